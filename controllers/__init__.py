@@ -1,0 +1,1 @@
+"""Discrete-time control laws for the MAGLEV.  No MuJoCo here: a controller sees numbers."""

@@ -1,0 +1,1 @@
+"""Experiments on the twin: the paper's scenarios, their metrics, figures, report and CLI."""

@@ -1,0 +1,9 @@
+import pytest
+
+import twin
+
+
+@pytest.fixture
+def plant():
+    """A fresh twin at the default 1 kHz control rate, ideal sensors."""
+    return twin.Plant(sensor=twin.SensorParams(ideal=True))

@@ -1,0 +1,42 @@
+"""The Quanser MAGLEV plant, as the hardware presents it.
+
+Importing this package loads the electromagnet actuator plugin into MuJoCo, so that
+``mujoco.MjModel.from_xml_path("models/maglev.xml")`` works afterwards.
+"""
+
+import importlib.machinery
+from pathlib import Path
+
+import mujoco
+
+_PACKAGE_DIR = Path(__file__).parent
+
+
+def _plugin_library() -> Path:
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = _PACKAGE_DIR / f"_electromagnet{suffix}"
+        if candidate.exists():
+            return candidate
+    raise ImportError(
+        f"the electromagnet plugin is not built in {_PACKAGE_DIR}: "
+        "reinstall the package (pip install -e . or pip install .) to compile it"
+    )
+
+
+mujoco.mj_loadPluginLibrary(str(_plugin_library()))
+
+from twin.model import MODEL_PATH, load_model  # noqa: E402
+from twin.params import PlantParams  # noqa: E402
+from twin.plant import Plant, PlantStatus  # noqa: E402
+from twin.sensor import CurrentSensor, PositionSensor, SensorParams  # noqa: E402
+
+__all__ = [
+    "MODEL_PATH",
+    "CurrentSensor",
+    "Plant",
+    "PlantParams",
+    "PlantStatus",
+    "PositionSensor",
+    "SensorParams",
+    "load_model",
+]

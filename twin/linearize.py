@@ -1,0 +1,121 @@
+"""Linearise the twin itself about a levitating equilibrium, with ``mujoco.mjd_transitionFD``.
+
+MuJoCo returns the discrete transition x[k+1] = A_d·x[k] + B_d·u[k] for one physics step h,
+state x = (Δx_b, Δẋ_b, ΔI), input u = ΔV.  Semi-implicit Euler's one-step map matches the
+exponential of the continuous dynamics only to O(h), and mjd_transitionFD does not take the
+model's RK4, so the transition is taken on a copy of the model (same plugin, same forces)
+with semi-implicit Euler and a step of ``LINEARIZATION_STEP_S``, where those artefacts fall
+below 1e-4.  The
+continuous model follows from the matrix logarithm of the augmented transition:
+
+    logm([[A_d, B_d], [0, 1]])/h = [[A, B], [0, 0]]
+
+The ball's current→gap transfer function is then read off A, to compare with eq. (31):
+Δx_b/ΔI = −K_b·ω_b²/(s² − ω_b²).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import scipy.signal
+
+from twin.plant import Plant
+
+#: physics step of the model copy that mjd_transitionFD differentiates [s]
+LINEARIZATION_STEP_S = 2e-6
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """The twin's linear model at one gap (SI units; state Δx_b [m], Δẋ_b [m/s], ΔI [A])."""
+
+    gap_m: float
+    equilibrium_current_A: float
+    A: np.ndarray  # continuous-time state matrix
+    B: np.ndarray  # input: coil voltage [V]
+    ball_poles_rad_s: tuple[float, float]
+    coil_pole_rad_s: float
+    current_to_gap_num: np.ndarray  # Δx_b/ΔI, coefficients in s, highest first
+    current_to_gap_den: np.ndarray
+
+    @property
+    def gain_m_per_A(self) -> float:
+        """|Δx_b/ΔI| at s = 0: the K_b of eq. (31) (the sign of eq. 32's K is negative)."""
+        return float(self.current_to_gap_num[-1] / self.current_to_gap_den[-1])
+
+
+def equilibrium_current_A(plant: Plant, gap_m: float) -> float:
+    """The current at which the twin's ball has zero acceleration at ``gap_m`` (root of qacc)."""
+    data = plant.data
+
+    def qacc(current_A: float) -> float:
+        plant.reset_levitating(gap_m)
+        data.act[plant._act] = current_A
+        data.ctrl[plant._actuator] = plant.params.resistance_ohm * current_A
+        mujoco.mj_forward(plant.model, data)
+        return float(data.qacc[plant._qvel])
+
+    guess = plant.params.equilibrium_current_A(gap_m)
+    return float(scipy.optimize.brentq(qacc, 0.5 * guess, 2.0 * guess, xtol=1e-14, rtol=1e-14))
+
+
+def linearize(plant: Plant, gap_m: float, eps: float = 1e-7,
+              timestep_s: float = LINEARIZATION_STEP_S) -> Linearization:
+    """Linearise ``plant`` at the equilibrium for ``gap_m`` (the plant is left levitating there)."""
+    current = equilibrium_current_A(plant, gap_m)
+    model = copy.copy(plant.model)
+    model.opt.timestep = timestep_s
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    data = mujoco.MjData(model)
+    data.qpos[plant._qpos] = gap_m
+    data.act[plant._act] = current
+    data.ctrl[plant._actuator] = plant.params.resistance_ohm * current
+    mujoco.mj_forward(model, data)
+
+    nx = 2 * model.nv + model.na
+    A_d = np.zeros((nx, nx))
+    B_d = np.zeros((nx, model.nu))
+    mujoco.mjd_transitionFD(model, data, eps, True, A_d, B_d, None, None)
+
+    h = model.opt.timestep
+    augmented = np.zeros((nx + model.nu, nx + model.nu))
+    augmented[:nx, :nx] = A_d
+    augmented[:nx, nx:] = B_d
+    augmented[nx:, nx:] = np.eye(model.nu)
+    log = np.real(scipy.linalg.logm(augmented)) / h
+    A, B = log[:nx, :nx], log[:nx, nx:]
+
+    # the ball's two states, driven by the current (the coupling column of A)
+    ball = slice(0, 2)
+    num, den = scipy.signal.ss2tf(A[ball, ball], A[ball, 2:3], np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+    poles = np.sort(np.real(np.linalg.eigvals(A[ball, ball])))
+    return Linearization(
+        gap_m=gap_m,
+        equilibrium_current_A=current,
+        A=A,
+        B=B,
+        ball_poles_rad_s=(float(poles[0]), float(poles[1])),
+        coil_pole_rad_s=float(np.real(A[2, 2])),
+        current_to_gap_num=np.trim_zeros(num[0], "f") if np.any(num[0]) else num[0],
+        current_to_gap_den=den,
+    )
+
+
+def analytic(plant: Plant, gap_m: float) -> dict:
+    """The same quantities from eq. (31)/(32)'s formulas, for comparison."""
+    p = plant.params
+    omega = p.ball_pole_rad_s(gap_m)
+    return {
+        "gap_mm": gap_m * 1e3,
+        "equilibrium_current_A": p.equilibrium_current_A(gap_m),
+        "ball_poles_rad_s": [-omega, omega],
+        "coil_pole_rad_s": -1 / p.coil_time_constant_s,
+        "gain_m_per_A": p.gain_m_per_A,
+        "time_constant_s": 1 / omega,
+    }

@@ -1,0 +1,138 @@
+"""The plant's physical parameters, read back from the MJCF model (their one source of truth).
+
+Quanser's values (``config_maglev.m``) live in ``models/maglev.xml``.  The paper's Table 1 has
+typos that this twin corrects:
+
+- K_m is 6.5308e-5 N·m²/A², not "0.653 µN·m²/A²": only the former gives the paper's own
+  gain K = 0.007 m/A (eq. 32).
+- The ball's radius is 12.7 mm (a 1-inch ball), not 0.127 mm.
+- T_b, the travel, is 14 mm (the gap with the ball on the post); the 9 mm Table 1 prints is
+  the usual set-point.
+- The amplifier's rail is ±24 V; the "±10 V at 3 A" of section 6 is the DAQ's analogue range.
+
+Linearised about (x_b0, I_c0) (paper eq. 31, signs from first principles):
+
+    Δx_b/ΔI = −K_b·ω_b²/(s² − ω_b²),  K_b = x_b0/I_c0 = √(K_m/(2·M_b·g)),  ω_b = √(2g/x_b0)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import mujoco
+
+# Names in models/maglev.xml, read by the twin (one place for them).
+BALL_BODY = "ball"
+BALL_GEOM = "ball"
+GAP_JOINT = "gap"
+COIL_ACTUATOR = "coil"
+CORE_GEOM = "core"
+COIL_GEOM = "coil"
+POST_GEOM = "post"
+PLUGIN_INSTANCE = "electromagnet"
+PLUGIN_KEYS = {"km": "Km", "inductance_H": "L", "coil_resistance_ohm": "Rc",
+               "sense_resistance_ohm": "Rs", "min_gap_m": "min_gap"}
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical constants of the MAGLEV, SI units.
+
+    Attributes
+    ----------
+    mass_kg : ball mass M_b.
+    radius_m : ball radius r_b.
+    km : force constant K_m [N·m²/A²] of F = K_m·I²/(2·x_b²) (paper eq. 27).
+    inductance_H : coil inductance L_c.
+    coil_resistance_ohm : coil resistance R_c.
+    sense_resistance_ohm : current-sense resistor R_s, in series with the coil.
+    gravity_m_s2 : g.
+    travel_m : T_b, the gap with the ball resting on the post.
+    min_gap_m : below this gap the plugin holds the force at its value here.
+    voltage_limit_V : the amplifier's rail (the coil actuator's ctrlrange).
+    """
+
+    mass_kg: float
+    radius_m: float
+    km: float
+    inductance_H: float
+    coil_resistance_ohm: float
+    sense_resistance_ohm: float
+    gravity_m_s2: float
+    travel_m: float
+    min_gap_m: float
+    voltage_limit_V: float
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"PlantParams.{f.name} = {value!r}: must be a finite number > 0")
+
+    @classmethod
+    def from_model(cls, model: mujoco.MjModel) -> PlantParams:
+        """Read every constant from a compiled model, by name."""
+        config = plugin_config(model)
+        post_top_z = _geom_top_z(model, POST_GEOM)
+        face_z = _geom_bottom_z(model, CORE_GEOM)
+        radius = float(model.geom(BALL_GEOM).size[0])
+        ctrlrange = model.actuator(COIL_ACTUATOR).ctrlrange
+        return cls(
+            mass_kg=float(model.body(BALL_BODY).mass[0]),
+            radius_m=radius,
+            gravity_m_s2=float(-model.opt.gravity[2]),
+            travel_m=face_z - post_top_z - 2 * radius,
+            voltage_limit_V=float(min(-ctrlrange[0], ctrlrange[1])),
+            **{name: config[key] for name, key in PLUGIN_KEYS.items()},
+        )
+
+    @property
+    def resistance_ohm(self) -> float:
+        """R = R_c + R_s, the resistance the amplifier drives."""
+        return self.coil_resistance_ohm + self.sense_resistance_ohm
+
+    @property
+    def coil_time_constant_s(self) -> float:
+        """τ_c = L_c/(R_c + R_s) (37.5 ms)."""
+        return self.inductance_H / self.resistance_ohm
+
+    def equilibrium_current_A(self, gap_m: float) -> float:
+        """I_c0 = x_b0·√(2·M_b·g/K_m): the current that holds the ball at gap x_b0."""
+        return gap_m * math.sqrt(2 * self.mass_kg * self.gravity_m_s2 / self.km)
+
+    @property
+    def gain_m_per_A(self) -> float:
+        """K_b = x_b0/I_c0 = √(K_m/(2·M_b·g)), the same at every gap (0.0070 m/A)."""
+        return math.sqrt(self.km / (2 * self.mass_kg * self.gravity_m_s2))
+
+    def ball_pole_rad_s(self, gap_m: float) -> float:
+        """ω_b = √(2g/x_b0) (57.18 rad/s at 6 mm): the open-loop poles are ±ω_b."""
+        return math.sqrt(2 * self.gravity_m_s2 / gap_m)
+
+    def time_constant_s(self, gap_m: float) -> float:
+        """τ = 1/ω_b (0.0175 s at 6 mm, the paper's eq. 32)."""
+        return 1 / self.ball_pole_rad_s(gap_m)
+
+
+def plugin_config(model: mujoco.MjModel) -> dict[str, float]:
+    """The electromagnet instance's <config>, as numbers, read from the compiled model."""
+    instance = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_PLUGIN, PLUGIN_INSTANCE)
+    if instance < 0:
+        raise ValueError(f"the model has no plugin instance named {PLUGIN_INSTANCE!r}")
+    start = model.plugin_attradr[instance]
+    end = model.plugin_attradr[instance + 1] if instance + 1 < model.nplugin else model.npluginattr
+    values = bytes(model.plugin_attr[start:end]).split(b"\0")
+    # MuJoCo stores the values in the order the plugin registered its attributes.
+    keys = list(PLUGIN_KEYS.values())
+    return {key: float(value) for key, value in zip(keys, values)}
+
+
+def _geom_top_z(model: mujoco.MjModel, name: str) -> float:
+    geom = model.geom(name)
+    return float(geom.pos[2] + geom.size[1])
+
+
+def _geom_bottom_z(model: mujoco.MjModel, name: str) -> float:
+    geom = model.geom(name)
+    return float(geom.pos[2] - geom.size[1])

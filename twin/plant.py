@@ -1,0 +1,175 @@
+"""The plant as the control computer sees it: MuJoCo physics, amplifier and sensors.
+
+One call of :meth:`Plant.step` is one control period: the amplifier's voltage is held
+(zero-order hold) while MuJoCo advances ``nstep = T_s/h`` physics steps with ``mj_step``.
+All plant state (gap, velocity, coil current) lives in ``mjData``, so copying or resetting
+the data copies or resets the plant; only the sensor's noise generator lives here.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import mujoco
+import numpy as np
+
+from twin.model import load_model
+from twin.params import BALL_BODY, BALL_GEOM, COIL_ACTUATOR, CORE_GEOM, GAP_JOINT, POST_GEOM, PlantParams
+from twin.sensor import CurrentSensor, PositionSensor, SensorParams
+
+
+class PlantStatus(str, enum.Enum):
+    """How a run ended: the ball levitating, or lost (and how)."""
+
+    OK = "ok"
+    BALL_DROPPED = "ball_dropped"
+    HIT_MAGNET = "hit_magnet"
+    DIVERGED = "diverged"
+
+
+def steps_per_period(control_period_s: float, timestep_s: float) -> int:
+    """n = T_s/h; an error unless the control period is a whole number of physics steps."""
+    if not (math.isfinite(control_period_s) and control_period_s > 0):
+        raise ValueError(f"control_period_s = {control_period_s!r}: must be a number > 0 s")
+    n = round(control_period_s / timestep_s)
+    if n < 1 or abs(n * timestep_s - control_period_s) > 1e-9 * control_period_s:
+        raise ValueError(
+            f"control_period_s = {control_period_s!r} s must be a whole multiple (≥ 1) of the "
+            f"physics timestep {timestep_s!r} s"
+        )
+    return n
+
+
+class Plant:
+    """The MAGLEV with its amplifier and sensors, stepped one control period at a time.
+
+    Parameters
+    ----------
+    control_period_s : T_s, a whole multiple of the model's timestep.
+    model : a compiled MAGLEV model (default: ``load_model()``).
+    sensor : settings of the position and current measurement chain.
+    seed : seed of the sensor-noise generator.
+    """
+
+    def __init__(self, control_period_s: float = 1e-3, model: mujoco.MjModel | None = None,
+                 sensor: SensorParams = SensorParams(), seed: int = 0):
+        self.model = load_model() if model is None else model
+        self.data = mujoco.MjData(self.model)
+        self.params = PlantParams.from_model(self.model)
+        self.control_period_s = control_period_s
+        self.nstep = steps_per_period(control_period_s, self.model.opt.timestep)
+        self.voltage_limit_V = self.params.voltage_limit_V
+        self.position_sensor = PositionSensor(sensor, self.params.travel_m, seed)
+        self.current_sensor = CurrentSensor(sensor, self.params.sense_resistance_ohm)
+        # addresses, looked up once by name
+        joint = self.model.joint(GAP_JOINT)
+        self._qpos = int(joint.qposadr[0])
+        self._qvel = int(joint.dofadr[0])
+        actuator = self.model.actuator(COIL_ACTUATOR)
+        self._actuator = int(actuator.id)
+        self._act = int(self.model.actuator_actadr[actuator.id])
+        self._ball = int(self.model.body(BALL_BODY).id)
+        self._ball_geom = int(self.model.geom(BALL_GEOM).id)
+        self._core_geom = int(self.model.geom(CORE_GEOM).id)
+        self._post_geom = int(self.model.geom(POST_GEOM).id)
+        self.reset_on_post()
+
+    # ---- reset -----------------------------------------------------------------------------
+    def reset_on_post(self, seed: int | None = None) -> None:
+        """Ball at rest on the post (x_b = T_b), coil off."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._qpos] = self.params.travel_m
+        self._finish_reset(seed)
+
+    def reset_levitating(self, gap_m: float, seed: int | None = None) -> None:
+        """Ball at rest at gap x_b0, in equilibrium: I = I_c0(x_b0), V = (R_c + R_s)·I_c0."""
+        if not (0 < gap_m <= self.params.travel_m):
+            raise ValueError(f"gap_m = {gap_m!r}: must be in (0, {self.params.travel_m}] m")
+        mujoco.mj_resetData(self.model, self.data)
+        current = self.params.equilibrium_current_A(gap_m)
+        self.data.qpos[self._qpos] = gap_m
+        self.data.act[self._act] = current
+        self.data.ctrl[self._actuator] = self.params.resistance_ohm * current
+        self._finish_reset(seed)
+
+    def _finish_reset(self, seed: int | None) -> None:
+        if seed is not None:
+            self.position_sensor.reset(seed)
+        mujoco.mj_forward(self.model, self.data)
+
+    # ---- stepping --------------------------------------------------------------------------
+    def saturate(self, voltage_V: float) -> float:
+        """The amplifier: V = clip(V_cmd, −V_max, V_max)."""
+        limit = self.voltage_limit_V
+        return -limit if voltage_V < -limit else limit if voltage_V > limit else voltage_V
+
+    def step(self, voltage_cmd_V: float) -> float:
+        """Hold the amplifier's output for one control period; returns the voltage applied [V]."""
+        voltage = self.saturate(voltage_cmd_V)
+        self.data.ctrl[self._actuator] = voltage
+        mujoco.mj_step(self.model, self.data, self.nstep)
+        return voltage
+
+    def apply_force(self, force_N: float) -> None:
+        """An external force on the ball along the gap axis (positive: down, away from the magnet).
+
+        It stays applied until changed (``apply_force(0)`` removes it).
+        """
+        self.data.xfrc_applied[self._ball, 2] = -force_N
+
+    # ---- readings, by name -----------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def gap_m(self) -> float:
+        """True air gap x_b between magnet face and ball [m]."""
+        return float(self.data.qpos[self._qpos])
+
+    @property
+    def velocity_m_s(self) -> float:
+        """dx_b/dt [m/s], positive downward."""
+        return float(self.data.qvel[self._qvel])
+
+    @property
+    def current_A(self) -> float:
+        """True coil current I [A] (the plugin's activation)."""
+        return float(self.data.act[self._act])
+
+    @property
+    def force_N(self) -> float:
+        """The magnetic force on the ball, upward [N]."""
+        return float(-self.data.actuator_force[self._actuator])
+
+    def measure_gap_m(self) -> float:
+        """The gap as the position sensor and ADC report it [m]."""
+        return self.position_sensor.measure(self.gap_m)
+
+    def measure_current_A(self) -> float:
+        """The current as read across the sense resistor [A]."""
+        return self.current_sensor.measure(self.current_A)
+
+    def _touching(self, geom: int) -> bool:
+        contact = self.data.contact
+        for i in range(self.data.ncon):
+            pair = (contact.geom1[i], contact.geom2[i])
+            if self._ball_geom in pair and geom in pair:
+                return True
+        return False
+
+    @property
+    def touching_magnet(self) -> bool:
+        """The ball is in contact with the magnet face."""
+        return self._touching(self._core_geom)
+
+    @property
+    def on_post(self) -> bool:
+        """The ball is in contact with the post."""
+        return self._touching(self._post_geom)
+
+    @property
+    def state_finite(self) -> bool:
+        return bool(np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all()
+                    and np.isfinite(self.data.act).all())

@@ -1,0 +1,123 @@
+"""The measurement chain: the ball-position sensor and current sensing, through a 12-bit ADC.
+
+Position (Quanser's convention): the sensor outputs V = (T_b − x_b)/K_B, 0 V with the ball on
+the post and 4.95 V at the magnet face, K_B = 2.83 mm/V.  The ADC quantises to
+q = 2·V_range/2^bits (20/4096 V = 4.88 mV, i.e. 0.0138 mm of gap) and clips to its range:
+
+    V_meas = q·clip(round((V + n)/q), −2^(bits−1), 2^(bits−1) − 1),   n ~ N(0, (σ_x/K_B)²)
+    x_meas = T_b − K_B·V_meas
+
+Current: the ADC reads the voltage across the sense resistor, I_meas = q·round(R_s·I/q)/R_s.
+
+With ``ideal=True`` both read the true value (no noise, no quantisation), for verification.
+The noise comes from a seeded generator, so the same seed gives the same noise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Settings of the measurement chain.
+
+    Attributes
+    ----------
+    sensitivity_m_per_V : K_B, the position sensor's gain (2.83 mm/V).
+    noise_std_m : σ of the additive Gaussian position noise, expressed as gap [m].
+    adc_bits : ADC resolution.
+    adc_range_V : the ADC reads ±adc_range_V.
+    ideal : read true values (no noise, no quantisation).
+    """
+
+    sensitivity_m_per_V: float = 2.83e-3
+    noise_std_m: float = 5e-6
+    adc_bits: int = 12
+    adc_range_V: float = 10.0
+    ideal: bool = False
+
+    def __post_init__(self):
+        if not (math.isfinite(self.sensitivity_m_per_V) and self.sensitivity_m_per_V > 0):
+            raise ValueError(f"SensorParams.sensitivity_m_per_V = {self.sensitivity_m_per_V!r}: must be > 0")
+        if not (math.isfinite(self.noise_std_m) and self.noise_std_m >= 0):
+            raise ValueError(f"SensorParams.noise_std_m = {self.noise_std_m!r}: must be ≥ 0 m")
+        if not (isinstance(self.adc_bits, int) and 2 <= self.adc_bits <= 24):
+            raise ValueError(f"SensorParams.adc_bits = {self.adc_bits!r}: must be an integer in [2, 24]")
+        if not (math.isfinite(self.adc_range_V) and self.adc_range_V > 0):
+            raise ValueError(f"SensorParams.adc_range_V = {self.adc_range_V!r}: must be > 0 V")
+
+    @property
+    def lsb_V(self) -> float:
+        """One ADC count, 2·V_range/2^bits [V]."""
+        return 2 * self.adc_range_V / 2**self.adc_bits
+
+
+class _Adc:
+    """V_meas = q·clip(round(V/q), −2^(bits−1), 2^(bits−1) − 1)."""
+
+    def __init__(self, params: SensorParams):
+        self._lsb = params.lsb_V
+        self._low = -(2 ** (params.adc_bits - 1))
+        self._high = 2 ** (params.adc_bits - 1) - 1
+
+    def __call__(self, volts: float) -> float:
+        counts = min(max(round(volts / self._lsb), self._low), self._high)
+        return counts * self._lsb
+
+
+class PositionSensor:
+    """x_meas = T_b − K_B·ADC((T_b − x_b)/K_B + n); the true gap when ideal."""
+
+    _BLOCK = 4096  # noise is drawn in blocks: one generator call per block, not per sample
+
+    def __init__(self, params: SensorParams, travel_m: float, seed: int = 0):
+        self.params = params
+        self.travel_m = travel_m
+        self._adc = _Adc(params)
+        self._noise_std_V = params.noise_std_m / params.sensitivity_m_per_V
+        self.reset(seed)
+
+    def reset(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._noise = np.empty(0)
+        self._next = 0
+
+    def _draw_noise_V(self) -> float:
+        if self._next == len(self._noise):
+            self._noise = self._rng.normal(0.0, self._noise_std_V, self._BLOCK)
+            self._next = 0
+        value = self._noise[self._next]
+        self._next += 1
+        return float(value)
+
+    def volts(self, gap_m: float) -> float:
+        """The sensor's output voltage as the ADC reads it [V]."""
+        k = self.params.sensitivity_m_per_V
+        raw = (self.travel_m - gap_m) / k
+        if self._noise_std_V > 0:
+            raw += self._draw_noise_V()
+        return self._adc(raw)
+
+    def measure(self, gap_m: float) -> float:
+        """The measured gap [m]."""
+        if self.params.ideal:
+            return gap_m
+        return self.travel_m - self.params.sensitivity_m_per_V * self.volts(gap_m)
+
+
+class CurrentSensor:
+    """I_meas = ADC(R_s·I)/R_s; the true current when ideal."""
+
+    def __init__(self, params: SensorParams, sense_resistance_ohm: float):
+        self.params = params
+        self.sense_resistance_ohm = sense_resistance_ohm
+        self._adc = _Adc(params)
+
+    def measure(self, current_A: float) -> float:
+        if self.params.ideal:
+            return current_A
+        return self._adc(self.sense_resistance_ohm * current_A) / self.sense_resistance_ohm
