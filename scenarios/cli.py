@@ -82,6 +82,86 @@ def cmd_linearize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive(unit: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number ({unit})") from None
+        if not (value > 0 and np.isfinite(value)):
+            raise argparse.ArgumentTypeError(f"{value} {unit}: must be > 0")
+        return value
+    return parse
+
+
+def _non_negative_ms(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number (ms)") from None
+    if not (value >= 0 and np.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{value} ms: a delay must be ≥ 0 ms")
+    return value
+
+
+def _discrete(block) -> dict:
+    return {"num_z": block.num_z.tolist(), "den_z": block.den_z.tolist()}
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    from scenarios.build import ControllerSettings, build_controller, build_current_loop
+    from twin import Plant
+
+    rate = args.rate
+    plant = Plant(control_period_s=1 / rate) if args.which != "current" else Plant()
+    result: dict = {"controller": args.which, "rate_hz": rate, "dt_s": 1 / rate}
+    if args.which == "current":
+        loop = build_current_loop(plant, rate)
+        d = loop.design
+        result |= {"kp": d.kp_V_per_A, "ki": d.ki_V_per_A_s, "zeta": d.zeta, "omega_n_rad_s": d.omega_n_rad_s,
+                   "units": {"kp": "V/A", "ki": "V/(A·s)"}}
+        rows = [("Kp", d.kp_V_per_A, "V/A"), ("Ki", d.ki_V_per_A_s, "V/(A·s)"),
+                ("ζ", d.zeta, ""), ("ωn", d.omega_n_rad_s, "rad/s")]
+    else:
+        settings = ControllerSettings(kind=args.which, rate_hz=rate, lambda_s=args.lambda_s,
+                                      theta_s=args.theta_ms * 1e-3, k2_theta_s=args.k2_theta_ms * 1e-3)
+        controller = build_controller(settings, plant)
+        if args.which == "piv":
+            d = controller.design
+            result |= {"kp": d.kp_A_per_m, "ki": d.ki_A_per_m_s, "kv": d.kv_A_s_per_m, "kff": d.kff_A_per_m,
+                       "gap_m": d.gap_m, "velocity_filter": {"omega": d.velocity_filter.omega_rad_s,
+                                                             "zeta": d.velocity_filter.zeta},
+                       "discrete": {"velocity_filter": _discrete(controller.velocity)},
+                       "units": {"kp": "A/m", "ki": "A/(m·s)", "kv": "A·s/m", "kff": "A/m"}}
+            rows = [("Kp", d.kp_A_per_m, "A/m"), ("Ki", d.ki_A_per_m_s, "A/(m·s)"),
+                    ("Kv", d.kv_A_s_per_m, "A·s/m"), ("Kff", d.kff_A_per_m, "A/m")]
+        else:
+            d = controller.design
+            result |= d.as_dict() | {"model_delay_samples": controller.delay_n,
+                                     "discrete": {name: _discrete(getattr(controller, name))
+                                                  for name in ("k0", "k1", "k2", "k3", "g_star")},
+                                     "units": {"gain": "A/m (K3: A·s/m)", "tau": "s", "omega": "rad/s"}}
+            rows = [("K0 gain (2/K)", d.k0_gain, "A/m"), ("K0 τ", d.tau1_s, "s"),
+                    ("K1 gain (1/K)", d.k1_gain, "A/m"), ("K1 τ", d.tau1_s, "s"), ("K1 λ", d.lambda_s, "s"),
+                    ("K2 Kc", d.k2_gain, "A/m"), ("K2 τc", d.k2_tau_s, "s"), ("K2 θ", d.k2_theta_s, "s"),
+                    ("K3 Kp", d.k3_gain, "A·s/m"), ("K3 ω", d.k3_omega_rad_s, "rad/s"), ("K3 δ", d.k3_zeta, ""),
+                    ("derivative filter τf", d.derivative_filter_s, "s"), ("model delay θ", d.theta_s, "s"),
+                    ("model delay", controller.delay_n, "samples")]
+    if args.json:
+        json.dump(result, sys.stdout, indent=2)
+        print()
+        return 0
+    print(f"{args.which} design at {rate:g} Hz (continuous gains)")
+    for name, value, unit in rows:
+        print(f"  {name:<24}{value:>14.6g} {unit}")
+    if "discrete" in result:
+        print("discrete blocks (coefficients of z⁻¹):")
+        for name, tf in result["discrete"].items():
+            print(f"  {name:<8} num {np.array2string(np.array(tf['num_z']), precision=6)}")
+            print(f"  {'':<8} den {np.array2string(np.array(tf['den_z']), precision=6)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maglev", description="The Quanser MAGLEV digital twin.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -90,6 +170,16 @@ def build_parser() -> argparse.ArgumentParser:
     lin.add_argument("--gap-mm", type=_positive_mm, default=6.0, help="operating gap x_b0 [mm] (default 6)")
     lin.add_argument("--json", action="store_true", help="print JSON")
     lin.set_defaults(func=cmd_linearize)
+
+    des = sub.add_parser("design", help="print a controller's designed gains, continuous and discrete")
+    des.add_argument("which", choices=["eimc", "piv", "current"])
+    des.add_argument("--lambda", dest="lambda_s", type=_positive("s"), default=0.2, help="EIMC λ [s] (default 0.2)")
+    des.add_argument("--theta-ms", type=_non_negative_ms, default=1.0, help="model delay θ [ms] (default 1, eq. 32)")
+    des.add_argument("--k2-theta-ms", type=_positive("ms"), default=10.0,
+                     help="θ at which K2's rule, eqs. (24)-(25), is evaluated [ms] (default 10, eq. 35)")
+    des.add_argument("--rate", type=_positive("Hz"), default=1000.0, help="control rate [Hz] (default 1000)")
+    des.add_argument("--json", action="store_true", help="print JSON")
+    des.set_defaults(func=cmd_design)
     return parser
 
 

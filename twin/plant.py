@@ -9,6 +9,7 @@ the data copies or resets the plant; only the sensor's noise generator lives her
 from __future__ import annotations
 
 import enum
+import functools
 import math
 
 import mujoco
@@ -39,6 +40,11 @@ def steps_per_period(control_period_s: float, timestep_s: float) -> int:
             f"physics timestep {timestep_s!r} s"
         )
     return n
+
+
+@functools.lru_cache(maxsize=1)
+def _nominal_params() -> PlantParams:
+    return PlantParams.from_model(load_model())
 
 
 class Plant:
@@ -74,6 +80,11 @@ class Plant:
         self._core_geom = int(self.model.geom(CORE_GEOM).id)
         self._post_geom = int(self.model.geom(POST_GEOM).id)
         self.reset_on_post()
+
+    @staticmethod
+    def nominal_params() -> PlantParams:
+        """The parameters of the unmodified ``models/maglev.xml``."""
+        return _nominal_params()
 
     # ---- reset -----------------------------------------------------------------------------
     def reset_on_post(self, seed: int | None = None) -> None:

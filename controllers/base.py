@@ -1,0 +1,52 @@
+"""The interface every position controller offers, and the constants they share."""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+#: The default control rate [Hz]; Quanser's own models run at 500 Hz.
+DEFAULT_RATE_HZ = 1000.0
+QUANSER_RATE_HZ = 500.0
+
+#: Quanser limits the commanded coil current to this range [A].
+CURRENT_COMMAND_LIMITS_A = (0.0, 3.0)
+
+
+class PositionController(Protocol):
+    """A discrete position controller: gap reference and measurement in, current command out.
+
+    ``dt`` is its fixed sample period [s].  ``step`` is called once per period with the time
+    [s], the reference gap [m] and the measured gap [m]; it returns the coil-current command
+    [A], which the loop holds for one period.  ``reset`` returns it to its initial state.
+    """
+
+    dt: float
+
+    def reset(self, initial_gap_m: float | None = None) -> None:
+        """Return to the initial state; filters on the measurement start at rest at
+        ``initial_gap_m`` when it is given (a bumpless start)."""
+
+    def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float: ...
+
+
+def sample_period_s(rate_hz: float) -> float:
+    """T = 1/f, with a check that the rate is a positive number."""
+    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate_hz = {rate_hz!r}: must be a number > 0 Hz")
+    return 1.0 / rate_hz
+
+
+def delay_samples(theta_s: float, dt: float) -> int:
+    """n = ⌊θ/T + ½⌋: a delay θ as the nearest whole number of samples (halves round up)."""
+    if not (math.isfinite(theta_s) and theta_s >= 0):
+        raise ValueError(f"delay θ = {theta_s!r} s: must be ≥ 0 s")
+    return int(math.floor(theta_s / dt + 0.5 + 1e-9))
+
+
+def overshoot_damping(overshoot: float) -> float:
+    """ζ = |ln PO|/√(π² + ln² PO), the damping ratio that gives a step overshoot PO."""
+    if not (0 < overshoot < 1):
+        raise ValueError(f"overshoot = {overshoot!r}: must be a fraction in (0, 1)")
+    log = math.log(overshoot)
+    return abs(log) / math.sqrt(math.pi**2 + log**2)

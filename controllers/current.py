@@ -1,0 +1,81 @@
+"""The PI current loop: Quanser's design, from overshoot and peak time.
+
+Plant G_c(s) = K_c/(τ_c·s + 1), K_c = 1/(R_c + R_s), τ_c = L_c/(R_c + R_s).  With
+ζ = |ln PO|/√(π² + ln² PO) and ω_n = π/(t_p·√(1 − ζ²)):
+
+    K_p = (2ζω_n·τ_c − 1)/K_c  ≈ 220 V/A,   K_i = ω_n²·τ_c/K_c  ≈ 50 430 V/(A·s)
+
+Law (discrete, at the control rate):
+
+    i*[k] = clip(I_cmd[k], 0, 3 A)            (Quanser's command limit)
+    e[k]  = i*[k] − I_meas[k]
+    V[k]  = clip(K_p·e[k] + s[k], ±24 V),  s[k+1] = clip(s[k] + K_i·T·e[k], ±24 V)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from controllers.base import CURRENT_COMMAND_LIMITS_A, overshoot_damping
+from controllers.blocks import ClampedIntegrator, saturate
+
+if TYPE_CHECKING:
+    from twin.params import PlantParams
+
+
+@dataclass(frozen=True)
+class CurrentLoopDesign:
+    """PI gains of the current loop and the specification they came from."""
+
+    kp_V_per_A: float
+    ki_V_per_A_s: float
+    overshoot: float
+    peak_time_s: float
+    zeta: float
+    omega_n_rad_s: float
+
+
+def design_current_loop(plant: PlantParams, overshoot: float = 0.015,
+                        peak_time_s: float = 0.015) -> CurrentLoopDesign:
+    """Quanser's pole-placement PI design for the coil (see the module docstring)."""
+    if not (peak_time_s > 0):
+        raise ValueError(f"peak_time_s = {peak_time_s!r}: must be > 0 s")
+    zeta = overshoot_damping(overshoot)
+    omega = math.pi / (peak_time_s * math.sqrt(1 - zeta**2))
+    gain = 1 / plant.resistance_ohm
+    tau = plant.inductance_H / plant.resistance_ohm
+    return CurrentLoopDesign(
+        kp_V_per_A=(2 * zeta * omega * tau - 1) / gain,
+        ki_V_per_A_s=omega**2 * tau / gain,
+        overshoot=overshoot,
+        peak_time_s=peak_time_s,
+        zeta=zeta,
+        omega_n_rad_s=omega,
+    )
+
+
+class CurrentLoop:
+    """The discrete PI current loop with its command limit, clamped integrator and ±V rail."""
+
+    def __init__(self, design: CurrentLoopDesign, dt: float, voltage_limit_V: float = 24.0,
+                 current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A):
+        if not (voltage_limit_V > 0):
+            raise ValueError(f"voltage_limit_V = {voltage_limit_V!r}: must be > 0 V")
+        self.design = design
+        self.dt = dt
+        self.voltage_limit_V = voltage_limit_V
+        self.current_limits_A = current_limits_A
+        self._kp = design.kp_V_per_A
+        self.integrator = ClampedIntegrator(design.ki_V_per_A_s, dt, -voltage_limit_V, voltage_limit_V)
+
+    def reset(self) -> None:
+        self.integrator.reset()
+
+    def step(self, current_cmd_A: float, current_meas_A: float) -> float:
+        """The amplifier's voltage command [V] for one period."""
+        low, high = self.current_limits_A
+        error = saturate(current_cmd_A, low, high) - current_meas_A
+        limit = self.voltage_limit_V
+        return saturate(self._kp * error + self.integrator.step(error), -limit, limit)

@@ -1,0 +1,116 @@
+"""PIV + feed-forward position control: Quanser's design, the paper's baseline [15].
+
+Law (e = x_d − x_meas, v̂ the filtered velocity of the measured gap):
+
+    I_cmd = K_ff·x_d + K_p·e + sat_{±1 A}(K_i·∫e dt) − K_v·v̂
+    v̂ = x_meas · s·ω_f²/(s² + 2ζ_f·ω_f·s + ω_f²),   ω_f = 2π·75 rad/s, ζ_f = 0.9
+
+Gains by pole placement at (x_b0, I_c0), closed-loop poles (s² + 2ζ_b·ω_b·s + ω_b²)(s + p₀),
+ζ_b from the overshoot, ω_b = 4/(ζ_b·t_s) (2 % settling):
+
+    K_p  = −(2·p₀·ζ_b·ω_b·x_b0 + ω_b²·x_b0 + 2g)·I_c0/(2·x_b0·g)   ≈ −194.2 A/m
+    K_v  = −(p₀ + 2ζ_b·ω_b)·I_c0/(2g)                               ≈ −2.477 A·s/m
+    K_i  = −p₀·ω_b²·I_c0/(2g)                                       ≈ −489.5 A/(m·s)
+    K_ff = I_c0/x_b0                                                ≈ 142.93 A/m
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from controllers.base import overshoot_damping
+from controllers.blocks import ClampedIntegrator, DiscreteTF
+
+if TYPE_CHECKING:
+    from twin.params import PlantParams
+
+
+@dataclass(frozen=True)
+class VelocityFilter:
+    """s·ω²/(s² + 2ζω·s + ω²): a derivative rolled off above ω (the paper's K3 shape, eq. 36)."""
+
+    omega_rad_s: float = 2 * math.pi * 75
+    zeta: float = 0.9
+
+    def __post_init__(self):
+        if not (self.omega_rad_s > 0 and self.zeta > 0):
+            raise ValueError(f"velocity filter ω = {self.omega_rad_s!r} rad/s, ζ = {self.zeta!r}: both must be > 0")
+
+    @property
+    def num(self) -> list[float]:
+        return [self.omega_rad_s**2, 0.0]
+
+    @property
+    def den(self) -> list[float]:
+        return [1.0, 2 * self.zeta * self.omega_rad_s, self.omega_rad_s**2]
+
+
+@dataclass(frozen=True)
+class PIVDesign:
+    """PIV + feed-forward gains (SI) and the specification they came from."""
+
+    kp_A_per_m: float
+    ki_A_per_m_s: float
+    kv_A_s_per_m: float
+    kff_A_per_m: float
+    gap_m: float
+    overshoot: float
+    settling_time_s: float
+    p0_rad_s: float
+    velocity_filter: VelocityFilter
+    integrator_limit_A: float
+
+
+def design_piv(plant: PlantParams, gap_m: float = 0.006, overshoot: float = 0.05,
+               settling_time_s: float = 0.3, p0_rad_s: float = 30.0,
+               velocity_filter: VelocityFilter = VelocityFilter(),
+               integrator_limit_A: float = 1.0) -> PIVDesign:
+    """Quanser's pole-placement PIV design at the gap ``gap_m`` (module docstring)."""
+    if not (0 < gap_m <= plant.travel_m):
+        raise ValueError(f"gap_m = {gap_m!r}: must be in (0, {plant.travel_m}] m")
+    for name, value in (("settling_time_s", settling_time_s), ("p0_rad_s", p0_rad_s),
+                        ("integrator_limit_A", integrator_limit_A)):
+        if not (value > 0):
+            raise ValueError(f"{name} = {value!r}: must be > 0")
+    zeta = overshoot_damping(overshoot)
+    omega = 4 / (zeta * settling_time_s)
+    g = plant.gravity_m_s2
+    current = plant.equilibrium_current_A(gap_m)
+    return PIVDesign(
+        kp_A_per_m=-(2 * p0_rad_s * zeta * omega * gap_m + omega**2 * gap_m + 2 * g) * current / (2 * gap_m * g),
+        ki_A_per_m_s=-p0_rad_s * omega**2 * current / (2 * g),
+        kv_A_s_per_m=-(p0_rad_s + 2 * zeta * omega) * current / (2 * g),
+        kff_A_per_m=current / gap_m,
+        gap_m=gap_m,
+        overshoot=overshoot,
+        settling_time_s=settling_time_s,
+        p0_rad_s=p0_rad_s,
+        velocity_filter=velocity_filter,
+        integrator_limit_A=integrator_limit_A,
+    )
+
+
+class PIV:
+    """The discrete PIV + feed-forward law (module docstring); forward-Euler integral."""
+
+    def __init__(self, design: PIVDesign, dt: float, method: str = "tustin"):
+        self.design = design
+        self.dt = dt
+        f = design.velocity_filter
+        self.velocity = DiscreteTF(f.num, f.den, dt, method)
+        limit = design.integrator_limit_A
+        self.integrator = ClampedIntegrator(design.ki_A_per_m_s, dt, -limit, limit)
+        self._kp, self._kv, self._kff = design.kp_A_per_m, design.kv_A_s_per_m, design.kff_A_per_m
+
+    def reset(self, initial_gap_m: float | None = None) -> None:
+        """Zero integral; with ``initial_gap_m``, the velocity filter starts at rest there."""
+        self.velocity.reset(0.0 if initial_gap_m is None else initial_gap_m)
+        self.integrator.reset()
+
+    def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:
+        error = ref_m - gap_meas_m
+        velocity = self.velocity.step(gap_meas_m)
+        return (self._kff * ref_m + self._kp * error + self.integrator.step(error)
+                - self._kv * velocity)

@@ -1,0 +1,39 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def _design(*args):
+    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "design", *args], capture_output=True, text=True)
+    return proc
+
+
+def test_eimc_json_has_the_documented_keys_and_eq_35():
+    result = json.loads(_design("eimc", "--json").stdout)
+    for key, fields in {"K0": ("gain", "tau"), "K1": ("gain", "tau", "lambda"), "K2": ("gain", "tau"),
+                        "K3": ("gain", "omega", "zeta")}.items():
+        assert all(f in result[key] for f in fields)
+    assert result["theta_s"] == pytest.approx(0.001)
+    assert result["K2"]["gain"] == pytest.approx(-239.92, rel=5e-3)
+    assert result["K0"]["tau"] == pytest.approx(0.0175, rel=5e-3)
+
+
+def test_piv_and_current_json():
+    piv = json.loads(_design("piv", "--json").stdout)
+    assert {"kp", "ki", "kv", "kff"} <= set(piv)
+    assert piv["kp"] == pytest.approx(-194.2, rel=5e-3)
+    current = json.loads(_design("current", "--json").stdout)
+    assert current["kp"] == pytest.approx(220, rel=5e-3) and current["ki"] == pytest.approx(50430, rel=5e-3)
+
+
+def test_500hz_design_runs_and_rounds_the_model_delay():
+    result = json.loads(_design("eimc", "--rate", "500", "--json").stdout)
+    assert result["model_delay_samples"] == 1 and result["dt_s"] == 0.002
+
+
+def test_out_of_range_k2_delay_is_a_clean_error():
+    proc = _design("eimc", "--k2-theta-ms", "30")
+    assert proc.returncode == 2
+    assert "θ/τ₁" in proc.stderr and "1.5" in proc.stderr and "Traceback" not in proc.stderr
