@@ -70,7 +70,10 @@ class CurrentLoop:
         self._kp = design.kp_V_per_A
         self.integrator = ClampedIntegrator(design.ki_V_per_A_s, dt, -voltage_limit_V, voltage_limit_V)
 
-    def reset(self) -> None:
+    def reset(self, initial_voltage_V: float = 0.0) -> None:
+        """Zero error history; the integrator starts at ``initial_voltage_V`` (e.g. R·I_c0 to
+        hold a levitating ball without a bump)."""
+        self.integrator.initial = saturate(initial_voltage_V, -self.voltage_limit_V, self.voltage_limit_V)
         self.integrator.reset()
 
     def step(self, current_cmd_A: float, current_meas_A: float) -> float:

@@ -221,12 +221,26 @@ class EIMC:
         self.reset()
 
     def reset(self, initial_gap_m: float | None = None) -> None:
-        """Zero state; with ``initial_gap_m``, K2 and K3 start at rest on that measurement."""
-        y0 = 0.0 if initial_gap_m is None else initial_gap_m - self.operating_gap_m
-        for block in (self.k0, self.k1, self.g_star):
-            block.reset()
-        self.k2.reset(y0)  # e = y − y_m = y0 while the model output is still 0
+        """Zero state, or, with ``initial_gap_m``, at rest there (a bumpless start).
+
+        At rest with r = y = y0 (deviations) and the model agreeing with the plant (e = 0):
+        y_m0 = y_m = y0, v = K1(1)·y0 = y0/K, u_m = y0/G*(1) = −y0/K and u = u_m, which
+        is the linear model's equilibrium current at y0 (2.0 A on the post).  The reference
+        is assumed to start at the same gap.
+        """
+        if initial_gap_m is None:
+            for block in (self.k0, self.k1, self.k2, self.k3, self.g_star):
+                block.reset()
+            self.model_delay.initial = 0.0
+            self.model_delay.reset()
+            return
+        y0 = initial_gap_m - self.operating_gap_m
+        self.k1.reset(y0)  # its input r − e = y0
+        self.g_star.reset(y0 / self.g_star.dc_gain())  # its input u_m, whose output is y0
+        self.k0.reset(y0)
+        self.k2.reset(0.0)  # e = 0
         self.k3.reset(y0)
+        self.model_delay.initial = y0
         self.model_delay.reset()
 
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:

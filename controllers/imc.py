@@ -45,8 +45,13 @@ class ConventionalIMC:
         self.model_delay = DelayLine(delay_samples(theta_s, dt))
 
     def reset(self, initial_gap_m: float | None = None) -> None:
-        self.q.reset()
-        self.model.reset()
+        """Zero state, or, with ``initial_gap_m``, at rest there with ỹ = y (e = 0): the same
+        bumpless start as the EIMC's.  The model's rest is an unstable equilibrium."""
+        y0 = 0.0 if initial_gap_m is None else initial_gap_m - self.operating_gap_m
+        u0 = y0 / self.model.dc_gain() if y0 else 0.0
+        self.q.reset(y0)  # its input r − e = y0
+        self.model.reset(u0)
+        self.model_delay.initial = y0
         self.model_delay.reset()
 
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -162,6 +163,123 @@ def cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_set(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--set {item!r}: must be key=value")
+        out[key.strip()] = value
+    return out
+
+
+def run_overrides(args: argparse.Namespace) -> dict:
+    """The RunConfig overrides that ``maglev run``'s options ask for (text values are parsed
+    by the config, which names the field in any error)."""
+    overrides: dict = _parse_set(args.set or [])
+    for option, field in (("controller", "controller"), ("lambda_s", "lambda_s"), ("delay_ms", "delay_ms"),
+                          ("duration", "duration_s"), ("rate", "rate_hz"), ("seed", "seed")):
+        value = getattr(args, option)
+        if value is not None:
+            overrides[field] = value
+    if args.ideal_sensor:
+        overrides["ideal_sensor"] = True
+    if args.force:
+        overrides["force"] = True
+    return overrides
+
+
+def _check_out_dir(path: Path, force: bool) -> None:
+    if path.exists() and any(path.iterdir()) and not force:
+        raise UsageError(f"--out {str(path)!r} exists and is not empty: choose another or pass --force")
+
+
+def format_metrics_table(outcome) -> str:
+    """Metrics of every run as an aligned text table (the unit is in each metric's name)."""
+    runs = outcome.runs
+    names = []
+    for _, _, metrics in runs:
+        names += [n for n in metrics if n not in names]
+    header = ["metric"] + [v.label for v, _, _ in runs]
+    rows = [["status"] + [r.outcome.status.value for _, r, _ in runs],
+            ["t_end_s"] + [f"{r.outcome.t_end_s:.3f}" for _, r, _ in runs],
+            ["realtime_factor"] + [f"{r.realtime_factor:.1f}" for _, r, _ in runs]]
+    for name in names:
+        rows.append([name] + [_fmt(m.get(name)) for _, _, m in runs])
+    widths = [max(len(row[i]) for row in [header] + rows) for i in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in [header] + rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from scenarios.build import CONTROLLERS
+    from scenarios.registry import SCENARIOS
+
+    print("scenarios:")
+    for name, scenario in SCENARIOS.items():
+        variants = ", ".join(v.label for v in scenario.variants) if len(scenario.variants) > 1 else ""
+        print(f"  {name:<14}{scenario.title}" + (f"  [{variants}]" if variants else ""))
+    print("controllers:")
+    for name, text in CONTROLLERS.items():
+        print(f"  {name:<14}{text}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from scenarios import registry
+    from scenarios.scenario import run_scenario
+
+    scenario = registry.get(args.scenario)
+    overrides = run_overrides(args)
+    scenario.configs(overrides)  # validate every variant before any output is written
+    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    _check_out_dir(out, args.force)
+    outcome = run_scenario(scenario, overrides, out_dir=out, progress=not args.quiet)
+    print(f"{scenario.title}")
+    print(format_metrics_table(outcome))
+    if outcome.combined:
+        print("combined: " + json.dumps(outcome.combined, ensure_ascii=False))
+    print(f"written to {out}/ (trace.csv, metrics.json, figure.png)")
+    statuses = {r.outcome.status.value for _, r, _ in outcome.runs}
+    return 1 if args.strict and statuses != {"ok"} else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from scenarios.report import build_report
+
+    path = build_report(Path(args.out), quick_mode=args.quick, progress=not args.quiet)
+    print(f"report written to {path}")
+    return 0
+
+
+def add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The options of ``maglev run`` (also the base of ``maglev sweep``)."""
+    parser.add_argument("--controller", choices=["eimc", "piv", "imc"], help="position controller")
+    parser.add_argument("--lambda", dest="lambda_s", type=_positive("s"), help="IMC filter λ [s]")
+    parser.add_argument("--delay-ms", dest="delay_ms", type=_non_negative_ms,
+                        help="added transport delay on the current command [ms]")
+    parser.add_argument("--duration", type=_positive("s"), help="simulated time [s]")
+    parser.add_argument("--rate", type=_positive("Hz"), help="control rate [Hz] (1000/n)")
+    parser.add_argument("--seed", type=int, help="sensor-noise seed")
+    parser.add_argument("--ideal-sensor", action="store_true", help="no noise, no quantisation")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="any other setting (repeatable); see `maglev list --settings`")
+    parser.add_argument("--force", action="store_true",
+                        help="overwrite a non-empty --out; allow runs longer than an hour")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maglev", description="The Quanser MAGLEV digital twin.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -180,6 +298,22 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--rate", type=_positive("Hz"), default=1000.0, help="control rate [Hz] (default 1000)")
     des.add_argument("--json", action="store_true", help="print JSON")
     des.set_defaults(func=cmd_design)
+
+    lst = sub.add_parser("list", help="the scenarios and controllers")
+    lst.set_defaults(func=cmd_list)
+
+    run = sub.add_parser("run", help="run a scenario; writes trace.csv, metrics.json, figure.png")
+    run.add_argument("scenario", help="scenario name (see `maglev list`)")
+    add_run_options(run)
+    run.add_argument("--out", help="output directory (default runs/<scenario>)")
+    run.add_argument("--strict", action="store_true", help="exit 1 if any run lost the ball")
+    run.set_defaults(func=cmd_run)
+
+    rep = sub.add_parser("report", help="run every scenario; write the figures and results.md")
+    rep.add_argument("--out", default="report", help="output directory (default ./report)")
+    rep.add_argument("--quick", action="store_true", help="short runs (minutes → seconds)")
+    rep.add_argument("--quiet", action="store_true", help="no progress bar")
+    rep.set_defaults(func=cmd_report)
     return parser
 
 

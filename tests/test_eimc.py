@@ -149,11 +149,14 @@ def test_no_offset_at_dc_even_with_a_mismatched_plant(model):
         assert abs(t_ry[0]) == pytest.approx(1.0, abs=1e-4)
 
 
-def test_bumpless_reset_starts_k2_and_k3_at_rest(model):
+def test_bumpless_reset_starts_at_rest_on_the_post(model):
+    """At rest at 14 mm the command is the linear model's equilibrium current there,
+    I_c0 + Δx/K_b, and it stays there while nothing moves."""
     design = design_eimc(**model, theta_s=0.001, k2_theta_s=0.010)
-    c = EIMC(design, DT, 0.006, 0.8576)
+    i0 = 0.8576
+    c = EIMC(design, DT, 0.006, i0)
     c.reset(0.014)
-    first = c.step(0.0, 0.014, 0.014)
-    # at rest: only the static parts act: u = −Kc·e with e = y − 0 = 8 mm
-    assert first == pytest.approx(0.8576 - design.k2_gain * 0.008, rel=1e-9)
-    assert math.isfinite(first)
+    commands = [c.step(k * DT, 0.014, 0.014) for k in range(200)]
+    expected = i0 + 0.008 / abs(design.K)
+    assert commands == pytest.approx([expected] * 200, rel=1e-9)
+    assert math.isfinite(commands[-1])

@@ -64,15 +64,14 @@ def test_conventional_imc_loses_a_levitating_ball_after_a_tiny_disturbance():
     disturbance[100:200] = 1e-5
     plant.reset_levitating(0.009)
     controller.reset(0.009)
-    loop.integrator.state = plant.params.resistance_ohm * plant.current_A  # the loop at rest
+    loop.reset(plant.params.resistance_ohm * plant.current_A)  # the loop at rest
     trace, outcome = simulate(plant, controller, loop, reference, output_disturbance_m=disturbance)
     assert outcome.status in (PlantStatus.HIT_MAGNET, PlantStatus.BALL_DROPPED, PlantStatus.DIVERGED)
     assert outcome.t_end_s < n / rate
     # and without the disturbance it does hold the ball for a while: the loss is the disturbance's
     plant.reset_levitating(0.009)
     controller.reset(0.009)
-    loop.reset()
-    loop.integrator.state = plant.params.resistance_ohm * plant.current_A
+    loop.reset(plant.params.resistance_ohm * plant.current_A)
     calm, calm_outcome = simulate(plant, controller, loop, reference[:300])
     assert calm_outcome.status is PlantStatus.OK
     assert np.max(np.abs(calm["gap_m"] - 0.009)) < 1e-6

@@ -1,0 +1,68 @@
+"""EIMC against PIV on the servo reference (paper section 6.4, Figs. 9 and 10).
+
+The cumulative power spectrum of the tracking error, CPS_e(f) = ∫₀^f S_e(ν) dν, with S_e the
+one-sided Welch PSD (four rectangular segments tiling the window: see
+``scenarios.metrics.cumulative_power_spectrum``), over the tracking window of the servo
+scenario.  At the Nyquist frequency it equals the error's mean square (Parseval), which is
+its variance to within its squared mean.  Metrics: CPS at 1 Hz and at Nyquist for each controller, and
+the variance it should equal.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from scenarios.config import RunConfig
+from scenarios.metrics import cumulative_power_spectrum
+from scenarios.runner import RunResult
+from scenarios.scenario import Scenario, Variant
+from scenarios.servo import servo_metrics, tracking_windows
+
+LOW_FREQUENCY_HZ = 1.0
+
+
+def error_spectrum(result: RunResult):
+    """(f [Hz], CPS [mm²], the error's variance [mm²]) over the tracking window."""
+    _, tracking = tracking_windows(result)
+    e_mm = result.error_m[tracking] * 1e3
+    f, _, cps = cumulative_power_spectrum(e_mm, result.dt)
+    return f, cps, float(np.var(e_mm))
+
+
+def compare_metrics(result: RunResult) -> dict:
+    metrics = servo_metrics(result)
+    if result.outcome.status.value != "ok":
+        return metrics
+    f, cps, variance = error_spectrum(result)
+    return metrics | {
+        "cps_at_1Hz_mm2": float(np.interp(LOW_FREQUENCY_HZ, f, cps)),
+        "cps_at_nyquist_mm2": float(cps[-1]),
+        "error_variance_mm2": variance,
+        "nyquist_hz": float(f[-1]),
+    }
+
+
+def compare_cps(runs) -> dict:
+    at_1hz = {r.config.controller: m.get("cps_at_1Hz_mm2") for _, r, m in runs}
+    if len(at_1hz) != 2 or None in at_1hz.values():
+        return {}
+    return {"cps_at_1Hz_mm2": at_1hz, "lower_low_frequency_cps": min(at_1hz, key=at_1hz.get)}
+
+
+SCENARIO = Scenario(
+    name="compare",
+    title="Servo tracking, EIMC against PIV (paper Fig. 9)",
+    description=__doc__.strip(),
+    base=RunConfig(reference="servo", duration_s=60.0),
+    metrics=compare_metrics,
+    variants=(Variant("EIMC", "eimc", {"controller": "eimc"}), Variant("PIV", "piv", {"controller": "piv"})),
+    combine=compare_cps,
+    quick={"duration_s": 20.0},
+)
+
+if __name__ == "__main__":
+    from scenarios.cli import main
+
+    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))

@@ -1,0 +1,83 @@
+"""Tracking with an added time delay (paper section 6.3): 10 ms and 30 ms.
+
+Set-up: the delay is a transport delay of whole samples on the current command, between the
+position controller and the current loop (the EIMC's G is current command → gap, so this is
+the θ of G = G*·e^(−θs)).  The EIMC's model delay is updated to θ = 1 ms + the added delay;
+K2 keeps the paper's tuning (eq. 35, θ₂ = 10 ms), because eq. (24) is undefined for θ/τ₁ > 1.5
+(θ > 26 ms): the paper's 30 ms case cannot have been tuned by its own rule.  The reference
+is the servo pattern of eq. (37), from the post.
+
+Metrics: the status (a lost ball is reported with its time), the peak-to-peak error during
+tracking, and the linear verdict: the eigenvalues of the whole linearised interconnection
+(twin at the set-point, the controller as implemented, the delay) — stable or not, and the
+largest |z|.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from controllers.linear import closed_loop
+from scenarios.build import build_controller, build_current_loop, plant_linearization
+from scenarios.config import RunConfig
+from scenarios.metrics import finite_or_none, peak_to_peak
+from scenarios.runner import RunResult
+from scenarios.scenario import Scenario, Variant
+from scenarios.servo import tracking_windows
+from twin.plant import Plant
+
+
+def linear_stability(config: RunConfig) -> dict:
+    """Eigenvalues of the linearised loop at the set-point for ``config``."""
+    plant = Plant(control_period_s=1 / config.rate_hz)
+    controller = build_controller(config.controller_settings(), plant)
+    lin = plant_linearization(plant, config.setpoint_mm * 1e-3)
+    system = closed_loop(controller, build_current_loop(plant, config.rate_hz), lin.A, lin.B,
+                         command_delay_samples=config.delay_samples)
+    radius = float(np.max(np.abs(np.linalg.eigvals(np.asarray(system.A)))))
+    return {"linear_stable": radius < 1.0, "spectral_radius": radius}
+
+
+def delay_metrics(result: RunResult) -> dict:
+    _, tracking = tracking_windows(result)
+    e_mm = result.error_m * 1e3
+    lost = result.outcome.status.value != "ok"
+    return {
+        "added_delay_ms": result.config.delay_ms,
+        "model_delay_ms": result.config.controller_settings().theta_s * 1e3,
+        "stable": not lost,
+        "lost_at_s": result.outcome.t_end_s if lost else None,
+        "tracking_p2p_error_mm": None if lost else finite_or_none(peak_to_peak(e_mm[tracking])),
+        "max_abs_error_mm": finite_or_none(np.max(np.abs(e_mm))),
+    } | linear_stability(result.config)
+
+
+SCENARIO = Scenario(
+    name="delay",
+    title="Tracking with an added delay on the current command (paper Fig. 8)",
+    description=__doc__.strip(),
+    base=RunConfig(controller="eimc", reference="servo", duration_s=30.0),
+    metrics=delay_metrics,
+    variants=(Variant("10 ms added", "delay-10ms", {"delay_ms": 10.0}), Variant("30 ms added", "delay-30ms", {"delay_ms": 30.0})),
+    quick={"duration_s": 8.0},
+)
+
+if __name__ == "__main__":
+    from scenarios.cli import main
+
+    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))
+
+
+def max_stable_delay_ms(config: RunConfig, limit_ms: float = 40.0) -> float | None:
+    """The largest added delay (whole samples, model delay updated) for which the linearised
+    loop at the set-point is stable; None if even no added delay is unstable."""
+    step_ms = 1e3 / config.rate_hz
+    best = None
+    for n in range(int(limit_ms / step_ms) + 1):
+        delay = n * step_ms
+        if not linear_stability(config.with_overrides({"delay_ms": delay}))["linear_stable"]:
+            break
+        best = delay
+    return best

@@ -1,0 +1,39 @@
+"""Reference trajectories, sampled on the control grid.
+
+Eq. (37), the servo pattern (mm, t in s), centred at the set-point T_b = 9 mm:
+
+    r*(t) = 9 + sin(2π·0.015t) + 0.5·sin(2π·0.5t + sin(2π·0.7t))
+
+The ball starts on the post (14 mm) and the reference moves toward r* no faster than
+5 mm/s (Quanser's slew limit, the paper's "|ṙ| ≤ 5 mm"):
+
+    r[0] = x_start,   r[k] = r[k−1] + clip(r*[k] − r[k−1], −Ṙ·T, Ṙ·T)
+
+r* itself never moves faster than 3.9 mm/s, so once r has met r* it stays on it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def servo_pattern_mm(t_s: np.ndarray, centre_mm: float = 9.0) -> np.ndarray:
+    """r*(t) of eq. (37) [mm]."""
+    t = np.asarray(t_s, dtype=float)
+    return centre_mm + np.sin(2 * np.pi * 0.015 * t) + 0.5 * np.sin(2 * np.pi * 0.5 * t + np.sin(2 * np.pi * 0.7 * t))
+
+
+def slew_limited(target: np.ndarray, start: float, max_step: float) -> np.ndarray:
+    """r[k] = r[k−1] + clip(target[k] − r[k−1], ±max_step), r[−1] = start."""
+    out = np.empty(len(target))
+    r = start
+    for k, goal in enumerate(np.asarray(target, dtype=float).tolist()):
+        r += min(max(goal - r, -max_step), max_step)
+        out[k] = r
+    return out
+
+
+def join_time_s(reference: np.ndarray, target: np.ndarray, t_s: np.ndarray) -> float:
+    """The first time the slew-limited reference meets its target (the end of the approach)."""
+    on_target = np.flatnonzero(np.abs(reference - target) < 1e-12)
+    return float(t_s[on_target[0]]) if on_target.size else float("inf")

@@ -1,0 +1,15 @@
+"""All scenarios, by name."""
+
+from __future__ import annotations
+
+from scenarios import compare, delay, imc_unstable, regulatory, servo
+from scenarios.scenario import Scenario
+
+SCENARIOS: dict[str, Scenario] = {m.SCENARIO.name: m.SCENARIO for m in (servo, regulatory, delay, compare, imc_unstable)}
+
+
+def get(name: str) -> Scenario:
+    key = name.replace("_", "-")
+    if key not in SCENARIOS:
+        raise ValueError(f"scenario = {name!r}: must be one of {', '.join(SCENARIOS)}")
+    return SCENARIOS[key]

@@ -1,0 +1,70 @@
+"""Regulatory response (paper section 6.2): set-point 9 mm, a 0.2 mm disturbance 20–22 s,
+EIMC at λ = 0.17 and λ = 0.2 side by side.
+
+How the disturbance enters: the paper's "external impulse disturbance with a magnitude of
+0.2 mm" is taken as an output (sensor) disturbance, 0.2 mm added to the measured gap from
+20 s to 22 s: the controller sees the ball 0.2 mm lower than it is and moves it.  The
+physical variant, ``--set disturbance=force``, pushes the ball down with a force pulse
+(``disturbance_force_N``, 0.1 N ≈ 15 % of its weight) over the same window; ``input`` adds a
+current at the plant input (eq. 10's d).
+
+Metrics, on the true gap from the disturbance's start: the peak deviation |x_b − 9 mm|, the
+recovery time after the disturbance ends until |e| stays within 0.01 mm, and the IAE ∫|e|dt.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from scenarios.config import RunConfig
+from scenarios.metrics import finite_or_none, iae, max_abs, recovery_time_s, window
+from scenarios.runner import RunResult
+from scenarios.scenario import Scenario, Variant
+
+RECOVERY_BAND_MM = 0.01
+
+
+def regulatory_metrics(result: RunResult) -> dict:
+    c = result.config
+    t = result.trace["time_s"]
+    e_mm = result.error_m * 1e3
+    after = window(t, c.disturbance_start_s)
+    before = window(t, c.disturbance_start_s - 5.0, c.disturbance_start_s)
+    return {
+        "steady_error_before_mm": finite_or_none(max_abs(e_mm[before])),
+        "peak_deviation_mm": finite_or_none(max_abs(e_mm[after])),
+        "recovery_time_s": finite_or_none(recovery_time_s(t, e_mm, c.disturbance_end_s, RECOVERY_BAND_MM)),
+        "iae_mm_s": finite_or_none(iae(t[after], e_mm[after], result.dt)),
+    }
+
+
+def compare_lambdas(runs) -> dict:
+    by_label = {v.label: m for v, _, m in runs}
+    if len(by_label) != 2:
+        return {}
+    (a, ma), (b, mb) = sorted(by_label.items())
+    if ma["peak_deviation_mm"] is None or mb["peak_deviation_mm"] is None:
+        return {}
+    better = a if (ma["peak_deviation_mm"], ma["iae_mm_s"]) < (mb["peak_deviation_mm"], mb["iae_mm_s"]) else b
+    return {"smaller_peak_deviation": a if ma["peak_deviation_mm"] < mb["peak_deviation_mm"] else b,
+            "smaller_iae": a if ma["iae_mm_s"] < mb["iae_mm_s"] else b,
+            "better_rejection": better}
+
+
+SCENARIO = Scenario(
+    name="regulatory",
+    title="Regulatory response to a 0.2 mm disturbance, 20–22 s (paper Fig. 7)",
+    description=__doc__.strip(),
+    base=RunConfig(controller="eimc", reference="setpoint", setpoint_mm=9.0, duration_s=30.0,
+                   disturbance="output", disturbance_output_mm=0.2, disturbance_start_s=20.0,
+                   disturbance_end_s=22.0),
+    metrics=regulatory_metrics,
+    variants=(Variant("λ = 0.17 s", "lambda-0.17", {"lambda_s": 0.17}), Variant("λ = 0.2 s", "lambda-0.2", {"lambda_s": 0.2})),
+    combine=compare_lambdas,
+    quick={"duration_s": 12.0, "disturbance_start_s": 6.0, "disturbance_end_s": 8.0},
+)
+
+if __name__ == "__main__":
+    from scenarios.cli import main
+
+    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))

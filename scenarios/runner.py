@@ -1,0 +1,155 @@
+"""Run one configuration on the twin: build plant and controller, simulate, write outputs."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from scenarios.build import build_controller, build_current_loop
+from scenarios.config import RunConfig
+from scenarios.io import write_csv_atomic, write_json_atomic
+from scenarios.references import join_time_s, servo_pattern_mm, slew_limited
+from twin.loop import Outcome, Trace, simulate
+from twin.plant import Plant
+from twin.sensor import SensorParams
+
+#: trace.csv's columns: (name, trace column, scale)
+CSV_COLUMNS = (
+    ("time_s", "time_s", 1.0),
+    ("ref_mm", "ref_m", 1e3),
+    ("gap_mm", "gap_m", 1e3),
+    ("gap_meas_mm", "gap_meas_m", 1e3),
+    ("error_mm", None, 1e3),
+    ("velocity_mm_s", "velocity_m_s", 1e3),
+    ("current_A", "current_A", 1.0),
+    ("current_cmd_A", "current_cmd_A", 1.0),
+    ("voltage_V", "voltage_V", 1.0),
+)
+
+
+@dataclass
+class RunResult:
+    """A finished run: its settings, trace (SI), outcome and timing."""
+
+    config: RunConfig
+    trace: Trace
+    outcome: Outcome
+    wall_time_s: float
+    voltage_limit_V: float
+    target_m: np.ndarray  # the unlimited reference (eq. 37's pattern, or the set-point)
+
+    @property
+    def dt(self) -> float:
+        return 1 / self.config.rate_hz
+
+    @property
+    def error_m(self) -> np.ndarray:
+        """e = r − x_b, the tracking error on the true gap [m]."""
+        return self.trace["ref_m"] - self.trace["gap_m"]
+
+    @property
+    def join_time_s(self) -> float:
+        """When the slew-limited reference first meets its target."""
+        n = len(self.trace)
+        return join_time_s(self.trace["ref_m"], self.target_m[:n], self.trace["time_s"])
+
+    @property
+    def realtime_factor(self) -> float:
+        simulated = len(self.trace) * self.dt
+        return simulated / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    def csv_columns(self) -> dict[str, np.ndarray]:
+        out = {}
+        for name, column, scale in CSV_COLUMNS:
+            out[name] = (self.error_m if column is None else self.trace[column]) * scale
+        return out
+
+    def summary(self) -> dict:
+        o = self.outcome
+        return {"status": o.status.value, "t_end_s": o.t_end_s, "message": o.message,
+                "last_good_state": o.last_good_state, "wall_time_s": self.wall_time_s,
+                "realtime_factor": self.realtime_factor}
+
+
+def time_grid_s(config: RunConfig) -> np.ndarray:
+    return np.arange(config.samples) / config.rate_hz
+
+
+def reference_m(config: RunConfig, travel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(slew-limited reference, its target) on the control grid [m]."""
+    t = time_grid_s(config)
+    if config.reference == "servo":
+        target = servo_pattern_mm(t, config.setpoint_mm) * 1e-3
+    else:
+        target = np.full(t.size, config.setpoint_mm * 1e-3)
+    start = travel_m if config.initial == "post" else target[0]
+    return slew_limited(target, start, config.slew_mm_s * 1e-3 / config.rate_hz), target
+
+
+def disturbances(config: RunConfig) -> dict[str, np.ndarray]:
+    """The disturbance arrays ``simulate`` takes, for the configured kind and window."""
+    if config.disturbance == "none":
+        return {}
+    t = time_grid_s(config)
+    pulse = ((t >= config.disturbance_start_s) & (t < config.disturbance_end_s)).astype(float)
+    kind, size = {
+        "output": ("output_disturbance_m", config.disturbance_output_mm * 1e-3),
+        "force": ("force_disturbance_N", config.disturbance_force_N),
+        "input": ("input_disturbance_A", config.disturbance_input_A),
+    }[config.disturbance]
+    return {kind: size * pulse}
+
+
+def run(config: RunConfig, progress: bool = True, description: str = "") -> RunResult:
+    """Simulate ``config`` on the twin."""
+    sensor = SensorParams(noise_std_m=config.noise_std_mm * 1e-3, ideal=config.ideal_sensor)
+    plant = Plant(control_period_s=1 / config.rate_hz, sensor=sensor, seed=config.seed)
+    controller = build_controller(config.controller_settings(), plant)
+    current_loop = build_current_loop(plant, config.rate_hz)
+    reference, target = reference_m(config, plant.params.travel_m)
+    if config.initial == "post":
+        plant.reset_on_post()
+        current_loop.reset()
+    else:
+        plant.reset_levitating(float(reference[0]))
+        current_loop.reset(plant.params.resistance_ohm * plant.current_A)
+    controller.reset(plant.gap_m)
+    with _progress_bar(config.samples, progress, description) as update:
+        start = time.perf_counter()
+        trace, outcome = simulate(plant, controller, current_loop, reference,
+                                  command_delay_samples=config.delay_samples,
+                                  on_progress=update, **disturbances(config))
+        wall = time.perf_counter() - start
+    return RunResult(config, trace, outcome, wall, plant.voltage_limit_V, target)
+
+
+@contextlib.contextmanager
+def _progress_bar(total: int, enabled: bool, description: str):
+    """A tqdm bar on stderr that appears only for runs longer than a second."""
+    if not enabled:
+        yield None
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=total, desc=description or "simulating", unit="sample", unit_scale=True,
+              delay=1.0, leave=False) as bar:
+        done = [0]
+
+        def update(k: int) -> None:
+            bar.update(k - done[0])
+            done[0] = k
+
+        yield update
+
+
+def write_run(result: RunResult, out_dir: Path, metrics: dict, extra: dict | None = None) -> None:
+    """trace.csv and metrics.json (atomically) in ``out_dir``."""
+    out_dir = Path(out_dir)
+    write_csv_atomic(out_dir / "trace.csv", result.csv_columns())
+    payload = {"config": result.config.as_dict(), "metrics": metrics} | result.summary() | (extra or {})
+    write_json_atomic(out_dir / "metrics.json", payload)

@@ -1,0 +1,114 @@
+"""A scenario: a base configuration, its variants (run side by side) and its metrics.
+
+Scenarios are declarative: each module in this package defines one ``SCENARIO``.  Running
+it applies each variant's overrides to the base, then the user's overrides on top (the user
+wins; variants that become identical run once).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from scenarios.config import RunConfig
+from scenarios.runner import RunResult, run, write_run
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One run of a scenario: a label for tables and figures, a directory name, overrides."""
+
+    label: str
+    slug: str = "run"
+    overrides: Mapping = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not re.fullmatch(r"[a-z0-9][a-z0-9.\-]*", self.slug):
+            raise ValueError(f"variant slug = {self.slug!r}: must be lower-case letters, digits, '.' or '-'")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One experiment: what it reproduces, how to run it, what to measure.
+
+    ``metrics(result)`` gives one run's metrics; ``combine(results)`` (optional) metrics that
+    compare the variants (e.g. the λ comparison, the CPS of EIMC against PIV).
+    """
+
+    name: str
+    title: str
+    description: str
+    base: RunConfig
+    metrics: Callable[[RunResult], dict]
+    variants: tuple[Variant, ...] = (Variant("run"),)
+    combine: Callable[[list[tuple[Variant, RunResult, dict]]], dict] | None = None
+    #: overrides for a short version of the scenario (``maglev report --quick``, the tests)
+    quick: Mapping = field(default_factory=lambda: {"duration_s": 10.0})
+
+    def configs(self, overrides: Mapping | None = None) -> list[tuple[Variant, RunConfig]]:
+        overrides = dict(overrides or {})
+        out: list[tuple[Variant, RunConfig]] = []
+        for variant in self.variants:
+            config = self.base.with_overrides(dict(variant.overrides)).with_overrides(overrides)
+            if all(config != seen for _, seen in out):
+                out.append((variant, config))
+        return out
+
+
+@dataclass
+class ScenarioResult:
+    scenario: Scenario
+    runs: list[tuple[Variant, RunResult, dict]]
+    combined: dict
+
+    def metrics_payload(self) -> dict:
+        return {
+            "scenario": self.scenario.name,
+            "title": self.scenario.title,
+            "description": self.scenario.description,
+            "runs": [{"variant": v.label, "controller": r.config.controller, "config": r.config.as_dict(),
+                      "metrics": m} | r.summary() for v, r, m in self.runs],
+            "combined": self.combined,
+        }
+
+
+def run_scenario(scenario: Scenario, overrides: Mapping | None = None, out_dir: Path | None = None,
+                 progress: bool = True) -> ScenarioResult:
+    """Run every variant; with ``out_dir``, write each run's trace and metrics, the combined
+    metrics.json and figure.png."""
+    runs = []
+    configs = scenario.configs(overrides)
+    for variant, config in configs:
+        result = run(config, progress=progress, description=f"{scenario.name} {variant.label}")
+        runs.append((variant, result, scenario.metrics(result)))
+    combined = scenario.combine(runs) if scenario.combine else {}
+    outcome = ScenarioResult(scenario, runs, combined)
+    if out_dir is not None:
+        write_scenario(outcome, Path(out_dir))
+    return outcome
+
+
+def write_scenario(outcome: ScenarioResult, out_dir: Path) -> None:
+    from scenarios.figures import scenario_figure
+    from scenarios.io import save_figure_atomic, write_json_atomic
+
+    single = len(outcome.runs) == 1
+    for variant, result, metrics in outcome.runs:
+        run_dir = out_dir if single else out_dir / variant.slug
+        write_run(result, run_dir, metrics, {"scenario": outcome.scenario.name, "variant": variant.label,
+                                             "controller": result.config.controller})
+        if not single:
+            fig = scenario_figure(outcome.scenario.title + f" — {variant.label}", [(variant, result)])
+            save_figure_atomic(fig, run_dir / "figure.png", dpi=110)
+    fig = scenario_figure(outcome.scenario.title, [(v, r) for v, r, _ in outcome.runs])
+    save_figure_atomic(fig, out_dir / "figure.png", dpi=110)
+    if not single:
+        write_json_atomic(out_dir / "metrics.json", outcome.metrics_payload())
+
+
+def quick(scenario: Scenario) -> Scenario:
+    """The scenario's short version: its ``quick`` overrides applied to the base."""
+    return dataclasses.replace(scenario, base=scenario.base.with_overrides(dict(scenario.quick)))

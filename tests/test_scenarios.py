@@ -1,0 +1,142 @@
+"""Scenario metrics, with thresholds from physics and the design (short runs)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from scenarios import registry
+from scenarios.compare import error_spectrum
+from scenarios.config import RunConfig
+from scenarios.metrics import cumulative_power_spectrum, recovery_time_s
+from scenarios.runner import CSV_COLUMNS, run
+from scenarios.scenario import quick, run_scenario
+from scenarios.servo import predicted_error_m, servo_metrics, tracking_windows
+
+EXPECTED_STATUS = {"servo": {"ok"}, "regulatory": {"ok"}, "compare": {"ok"},
+                   "imc-unstable": {"ball_dropped", "hit_magnet", "diverged"}}
+
+
+@pytest.fixture(scope="module")
+def quick_results():
+    return {name: run_scenario(quick(s), progress=False) for name, s in registry.SCENARIOS.items()}
+
+
+@pytest.mark.parametrize("name", list(registry.SCENARIOS))
+def test_every_scenario_runs_to_its_end_with_finite_values(quick_results, name):
+    result = quick_results[name]
+    for variant, run_result, metrics in result.runs:
+        trace = run_result.trace
+        assert all(np.all(np.isfinite(col)) for col in run_result.csv_columns().values())
+        if name in EXPECTED_STATUS:
+            assert run_result.outcome.status.value in EXPECTED_STATUS[name], variant.label
+        if run_result.outcome.status.value == "ok":
+            assert len(trace) == run_result.config.samples
+        json.dumps(metrics, allow_nan=False)  # every metric is a finite number, a string or None
+
+
+@pytest.mark.parametrize("controller", ["eimc", "piv"])
+def test_servo_error_is_what_the_linearised_loop_predicts(controller):
+    """With an ideal sensor the tracking error follows the linear closed loop (the implemented
+    controller, current loop and the twin's linearisation at 9 mm): eq. (14) for the EIMC.
+    The nonlinearity over the ±1.5 mm pattern may change the peak-to-peak by a few percent."""
+    config = RunConfig(controller=controller, ideal_sensor=True, duration_s=15.0)
+    result = run(config, progress=False)
+    _, tracking = tracking_windows(result)
+    twin_p2p = np.ptp(result.error_m[tracking])
+    predicted_p2p = np.ptp(predicted_error_m(result)[tracking])
+    assert twin_p2p == pytest.approx(predicted_p2p, rel=0.05)
+
+
+def test_eimc_servo_lag_is_set_by_lambda():
+    """Eq. (14): y/r ≈ 1/(λs + 1) below the plant's 57 rad/s, so the error on the eq. (37)
+    pattern grows with λ, and roughly in proportion at these frequencies (ωλ < 1)."""
+    p2p = {}
+    for lam in (0.1, 0.2):
+        result = run(RunConfig(lambda_s=lam, ideal_sensor=True, duration_s=10.0), progress=False)
+        p2p[lam] = servo_metrics(result)["tracking_p2p_error_mm"]
+    assert p2p[0.2] > 1.4 * p2p[0.1]
+
+
+def test_regulatory_returns_to_the_set_point(quick_results):
+    for variant, result, metrics in quick_results["regulatory"].runs:
+        assert metrics["recovery_time_s"] is not None and metrics["recovery_time_s"] < 3.0
+        e_end = np.abs(result.error_m[-500:]) * 1e3
+        assert e_end.max() < 0.05  # back within 0.05 mm, with sensor noise (σ = 0.005 mm)
+        # the 0.2 mm output disturbance moves the true ball by about 0.2 mm (integral action)
+        assert 0.15 < metrics["peak_deviation_mm"] < 1.0
+
+
+def test_lambda_comparison_in_one_test():
+    outcome = run_scenario(quick(registry.get("regulatory")), {"ideal_sensor": True}, progress=False)
+    labels = [v.label for v, _, _ in outcome.runs]
+    assert labels == ["λ = 0.17 s", "λ = 0.2 s"]
+    combined = outcome.combined
+    assert combined["smaller_iae"] in labels and combined["better_rejection"] in labels
+    # eq. (15): the slower IMC filter removes the disturbance more slowly
+    by = {v.label: m for v, _, m in outcome.runs}
+    assert by["λ = 0.2 s"]["recovery_time_s"] > by["λ = 0.17 s"]["recovery_time_s"]
+
+
+def test_cps_at_nyquist_is_the_variance(quick_results):
+    """Parseval: CPS at the Nyquist frequency equals the error's variance within 1 %."""
+    for _, result, metrics in quick_results["compare"].runs:
+        f, cps, variance = error_spectrum(result)
+        assert f[-1] == pytest.approx(result.config.rate_hz / 2)
+        assert cps[-1] == pytest.approx(variance, rel=0.01)
+        assert np.all(np.diff(cps) >= 0)  # cumulative, so monotone
+
+
+def test_cps_of_a_pure_sine_sits_at_its_frequency():
+    dt = 1e-3
+    t = np.arange(40000) * dt
+    x = 0.3 * np.sin(2 * np.pi * 2.0 * t)
+    f, _, cps = cumulative_power_spectrum(x, dt)
+    assert cps[-1] == pytest.approx(0.045, rel=1e-3)  # a²/2
+    assert np.interp(1.5, f, cps) < 0.01 * cps[-1] and np.interp(2.5, f, cps) > 0.99 * cps[-1]
+
+
+def test_delay_scenario_reports_the_lost_ball_with_its_time():
+    outcome = run_scenario(quick(registry.get("delay")), progress=False)
+    by = {v.label: (r, m) for v, r, m in outcome.runs}
+    result, metrics = by["30 ms added"]
+    # 30 ms is 1.7·τ₁: the linearised loop is unstable, and the twin says so
+    assert metrics["linear_stable"] is False
+    assert result.outcome.status.value != "ok" and metrics["lost_at_s"] is not None
+    assert metrics["stable"] is False
+
+
+def test_imc_unstable_loses_the_ball_at_the_ball_pole_rate(quick_results):
+    (_, result, metrics), = quick_results["imc-unstable"].runs
+    assert result.outcome.status.value != "ok"
+    assert metrics["gap_growth_rate_1_s"] == pytest.approx(metrics["ball_pole_rad_s"], rel=0.25)
+
+
+def test_recovery_time_definition():
+    t = np.arange(10) * 1.0
+    e = np.array([0, 0, 5, 5, 0.5, 0, 0, 0, 0, 0])
+    assert recovery_time_s(t, e, after_s=3.0, band=1.0) == 1.0
+    assert recovery_time_s(t, e, after_s=5.0, band=1.0) == 0.0
+    assert math.isinf(recovery_time_s(t, np.ones(10) * 2, after_s=0.0, band=1.0))
+
+
+def test_outputs_are_written(tmp_path):
+    outcome = run_scenario(quick(registry.get("servo")), {"duration_s": 2.0}, out_dir=tmp_path, progress=False)
+    header = (tmp_path / "trace.csv").read_text().splitlines()[0].split(",")
+    assert header == [name for name, _, _ in CSV_COLUMNS]
+    rows = (tmp_path / "trace.csv").read_text().splitlines()[1:]
+    assert len(rows) == 2000
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("scenario", "controller", "config", "metrics", "status", "t_end_s", "wall_time_s", "realtime_factor"):
+        assert key in metrics
+    assert metrics["status"] == "ok"
+    assert (tmp_path / "figure.png").stat().st_size > 10000
+    assert outcome.runs[0][1].realtime_factor > 1
+
+
+def test_multi_variant_scenarios_write_one_directory_per_variant(tmp_path):
+    run_scenario(quick(registry.get("compare")), {"duration_s": 3.0}, out_dir=tmp_path, progress=False)
+    assert (tmp_path / "eimc" / "trace.csv").exists() and (tmp_path / "piv" / "trace.csv").exists()
+    combined = json.loads((tmp_path / "metrics.json").read_text())
+    assert [r["variant"] for r in combined["runs"]] == ["EIMC", "PIV"]
