@@ -64,6 +64,8 @@ class DiscreteTF:
         self._b = self.num_z.tolist()
         self._a = self.den_z.tolist()
         self._n = len(self._a) - 1
+        self._coeffs = tuple(self._b + self._a[1:])
+        self._strictly_proper = self._b[0] == 0.0
         self.reset()
 
     @property
@@ -81,7 +83,20 @@ class DiscreteTF:
                 self.state[i - 1] = acc
 
     def step(self, u: float) -> float:
-        b, a, z, n = self._b, self._a, self.state, self._n
+        z, n = self.state, self._n
+        # orders 1 and 2 (every block of the controllers) are unrolled: this runs every tick
+        if n == 1:
+            b0, b1, a1 = self._coeffs
+            y = b0 * u + z[0]
+            z[0] = b1 * u - a1 * y
+            return y
+        if n == 2:
+            b0, b1, b2, a1, a2 = self._coeffs
+            y = b0 * u + z[0]
+            z[0] = b1 * u - a1 * y + z[1]
+            z[1] = b2 * u - a2 * y
+            return y
+        b, a = self._b, self._a
         y = b[0] * u + (z[0] if n else 0.0)
         for i in range(n - 1):
             z[i] = b[i + 1] * u - a[i + 1] * y + z[i + 1]
@@ -96,7 +111,7 @@ class DiscreteTF:
 
     def peek(self) -> float:
         """y[k] before u[k] is known, for a strictly proper filter (y[k] = z₁[k])."""
-        if not self.strictly_proper:
+        if not self._strictly_proper:
             raise ValueError("peek() needs a strictly proper filter (b₀ = 0), e.g. discretised by ZOH")
         return self.state[0] if self._n else 0.0
 

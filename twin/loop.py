@@ -19,6 +19,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 from controllers.blocks import DelayLine
@@ -75,7 +76,8 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
                         ("force_disturbance_N", force_disturbance_N)):
         if array is not None and len(array) != n:
             raise ValueError(f"{name} has {len(array)} samples; the reference has {n}")
-    cols = {name: np.full(n, np.nan) for name in TRACE_COLUMNS}
+    # preallocated Python lists: a float stored in a list costs a third of one stored in an array
+    cols = {name: [math.nan] * n for name in TRACE_COLUMNS}
     time_s, ref_col, gap_col, meas_col, vel_col, cur_col, cmd_col, volt_col = (cols[c] for c in TRACE_COLUMNS)
 
     reference = np.asarray(reference_m, dtype=float).tolist()
@@ -86,39 +88,51 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     delay = DelayLine(command_delay_samples, initial=plant.current_A)
     travel = plant.params.travel_m
     t0 = plant.time_s
-    status, message, last_good = PlantStatus.OK, "", {}
+    status, message = PlantStatus.OK, ""
     applied_force = 0.0
+    # the hot loop: names bound once, MuJoCo arrays read by index, no objects made per tick
+    data = plant.data
+    qpos, qvel, act = data.qpos, data.qvel, data.act
+    i_qpos, i_qvel, i_act = plant.gap_index, plant.velocity_index, plant.current_index
+    measure_gap = plant.position_sensor.measure
+    measure_current = plant.current_sensor.measure
+    controller_step, loop_step, delay_step = controller.step, current_loop.step, delay.step
+    model, ctrl, actuator, nstep, saturate = plant.model, plant.data.ctrl, plant.actuator_index, plant.nstep, plant.saturate
+    mj_step = mujoco.mj_step
+    isfinite = math.isfinite
+    last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
     k = -1
     for k in range(n):
-        gap, current = plant.gap_m, plant.current_A
+        gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
         t = t0 + k * dt
-        y = plant.position_sensor.measure(gap)
+        if not (isfinite(gap) and isfinite(velocity) and isfinite(current)):
+            status, message = PlantStatus.DIVERGED, "non-finite plant state"
+            k -= 1  # this sample holds no valid state: the trace ends at the previous one
+            break
+        y = measure_gap(gap)
         if d_y is not None:
             y += d_y[k]
-        i_meas = plant.current_sensor.measure(current)
+        i_meas = measure_current(current)
         ref = reference[k]
-        i_cmd = controller.step(t, ref, y)
-        i_star = delay.step(i_cmd)
+        i_cmd = controller_step(t, ref, y)
+        i_star = delay_step(i_cmd)
         if d_u is not None:
             i_star += d_u[k]
-        voltage = current_loop.step(i_star, i_meas)
+        voltage = loop_step(i_star, i_meas)
         if force is not None and force[k] != applied_force:
             applied_force = force[k]
             plant.apply_force(applied_force)
 
         time_s[k], ref_col[k], gap_col[k], meas_col[k] = t, ref, gap, y
-        vel_col[k], cur_col[k], cmd_col[k], volt_col[k] = plant.velocity_m_s, current, i_cmd, voltage
+        vel_col[k], cur_col[k], cmd_col[k], volt_col[k] = velocity, current, i_cmd, voltage
+        last_good = (t, gap, velocity, current)
 
-        if not (math.isfinite(i_cmd) and math.isfinite(voltage)):
+        if not (isfinite(i_cmd) and isfinite(voltage)):
             status, message = PlantStatus.DIVERGED, f"non-finite command (I_cmd = {i_cmd}, V = {voltage})"
-            last_good = _state(plant)
             break
-        last_good = _state(plant)
-        plant.step(voltage)
-        if not plant.state_finite:
-            status, message = PlantStatus.DIVERGED, "non-finite plant state"
-            break
-        if plant.data.ncon:
+        ctrl[actuator] = saturate(voltage)  # Plant.step, inlined
+        mj_step(model, data, nstep)
+        if data.ncon:
             if plant.touching_magnet:
                 status, message = PlantStatus.HIT_MAGNET, "the ball struck the magnet face"
                 break
@@ -128,13 +142,9 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         if on_progress is not None and k % 1000 == 999:
             on_progress(k + 1)
     rows = k + 1
-    trace = Trace({name: col[:rows] for name, col in cols.items()})
+    trace = Trace({name: np.array(col[:rows]) for name, col in cols.items()})
     t_end = float(time_s[rows - 1]) if rows else t0
-    if status is not PlantStatus.OK:
-        t_end = plant.time_s if status is not PlantStatus.DIVERGED else t_end
-    return trace, Outcome(status, t_end, message, last_good)
-
-
-def _state(plant: Plant) -> dict[str, float]:
-    return {"time_s": plant.time_s, "gap_m": plant.gap_m, "velocity_m_s": plant.velocity_m_s,
-            "current_A": plant.current_A}
+    if status in (PlantStatus.HIT_MAGNET, PlantStatus.BALL_DROPPED):
+        t_end = plant.time_s  # the contact was found at the end of the last period
+    state = dict(zip(("time_s", "gap_m", "velocity_m_s", "current_A"), last_good))
+    return trace, Outcome(status, t_end, message, state)

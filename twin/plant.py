@@ -70,11 +70,12 @@ class Plant:
         self.current_sensor = CurrentSensor(sensor, self.params.sense_resistance_ohm)
         # addresses, looked up once by name
         joint = self.model.joint(GAP_JOINT)
-        self._qpos = int(joint.qposadr[0])
-        self._qvel = int(joint.dofadr[0])
+        self._qpos = self.gap_index = int(joint.qposadr[0])
+        self._qvel = self.velocity_index = int(joint.dofadr[0])
         actuator = self.model.actuator(COIL_ACTUATOR)
-        self._actuator = int(actuator.id)
-        self._act = int(self.model.actuator_actadr[actuator.id])
+        self._actuator = self.actuator_index = int(actuator.id)
+        self._act = self.current_index = int(self.model.actuator_actadr[actuator.id])
+        self._ctrl = self.data.ctrl
         self._ball = int(self.model.body(BALL_BODY).id)
         self._ball_geom = int(self.model.geom(BALL_GEOM).id)
         self._core_geom = int(self.model.geom(CORE_GEOM).id)
@@ -118,7 +119,7 @@ class Plant:
     def step(self, voltage_cmd_V: float) -> float:
         """Hold the amplifier's output for one control period; returns the voltage applied [V]."""
         voltage = self.saturate(voltage_cmd_V)
-        self.data.ctrl[self._actuator] = voltage
+        self._ctrl[self._actuator] = voltage
         mujoco.mj_step(self.model, self.data, self.nstep)
         return voltage
 

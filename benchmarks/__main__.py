@@ -1,0 +1,8 @@
+"""``python -m benchmarks``: every benchmark, one after the other."""
+
+from benchmarks import bench_loop, bench_plugin
+
+if __name__ == "__main__":
+    bench_plugin.main()
+    print()
+    bench_loop.main()

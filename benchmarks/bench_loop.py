@@ -1,0 +1,123 @@
+"""The twin's loop: per-tick costs, the servo scenario against bare mj_step, memory, and
+the independent solve_ivp simulation as speed baseline and accuracy cross-check.
+
+Run: ``python -m benchmarks.bench_loop`` (or ``python -m benchmarks`` for everything).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import timeit
+
+import mujoco
+import numpy as np
+
+from benchmarks.common import machine, median_seconds
+from scenarios.build import build_controller, build_current_loop
+from scenarios.config import RunConfig
+from scenarios.runner import reference_m, run
+from twin.plant import Plant
+from twin.sensor import SensorParams
+
+SERVO = RunConfig(controller="eimc", duration_s=60.0)
+
+
+def per_tick_costs_us() -> dict[str, float]:
+    """Median cost of one call of each block of the loop [µs]."""
+    plant = Plant()
+    out = {}
+    for kind in ("eimc", "piv", "imc"):
+        controller = build_controller(RunConfig(controller=kind).controller_settings(), plant)
+        controller.reset(0.009)
+        out[f"{kind}.step"] = _per_call(lambda c=controller: c.step(0.0, 0.009, 0.00901))
+    loop = build_current_loop(plant, 1000.0)
+    out["current_loop.step"] = _per_call(lambda: loop.step(1.3, 1.29))
+    out["position_sensor.measure"] = _per_call(lambda: plant.position_sensor.measure(0.009))
+    out["current_sensor.measure"] = _per_call(lambda: plant.current_sensor.measure(1.29))
+    return out
+
+
+def _per_call(fn, number: int = 20000) -> float:
+    return min(timeit.repeat(fn, number=number, repeat=5)) / number * 1e6
+
+
+def bare_mj_step_s(steps: int) -> float:
+    """The floor: the same model, the same number of physics steps, one mj_step call per tick."""
+    plant = Plant()
+    model, data = plant.model, plant.data
+
+    def go():
+        plant.reset_levitating(0.009)
+        for _ in range(steps // plant.nstep):
+            data.qpos[0], data.qvel[0] = 0.009, 0.0  # stay in free flight, like the controlled ball
+            mujoco.mj_step(model, data, plant.nstep)
+
+    return median_seconds(go, repeats=5)
+
+
+def peak_memory_mb(config: RunConfig) -> float:
+    """Peak resident memory of a fresh process running one scenario run [MB]."""
+    code = ("import resource, sys\nfrom scenarios.config import RunConfig\nfrom scenarios.runner import run\n"
+            f"run(RunConfig(**{config.as_dict()!r}), progress=False)\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def independent_comparison(duration_s: float = 10.0) -> dict:
+    """PIV on the servo reference, ideal sensor: twin against solve_ivp, time and gap RMS."""
+    from benchmarks.independent import simulate_independent
+
+    config = RunConfig(controller="piv", ideal_sensor=True, duration_s=duration_s)
+    twin_result = run(config, progress=False)
+    plant = Plant(sensor=SensorParams(ideal=True))
+    controller = build_controller(config.controller_settings(), plant)
+    loop = build_current_loop(plant, config.rate_hz)
+    reference, _ = reference_m(config, plant.params.travel_m)
+    import time
+
+    start = time.perf_counter()
+    gaps = simulate_independent(controller, loop, reference, 1 / config.rate_hz)
+    ivp_wall = time.perf_counter() - start
+    twin_gap = twin_result.trace["gap_m"]
+    variation = np.sqrt(np.mean(np.square(twin_gap - twin_gap.mean())))
+    rms_diff = np.sqrt(np.mean(np.square(twin_gap - gaps)))
+    return {"duration_s": duration_s, "twin_wall_s": twin_result.wall_time_s, "solve_ivp_wall_s": ivp_wall,
+            "speedup": ivp_wall / twin_result.wall_time_s, "gap_rms_difference_mm": rms_diff * 1e3,
+            "gap_rms_variation_mm": variation * 1e3, "relative_rms_difference": rms_diff / variation}
+
+
+def main() -> dict:
+    print(f"machine: {machine()}, mujoco {mujoco.__version__}")
+    ticks = per_tick_costs_us()
+    for name, us in ticks.items():
+        print(f"  {name:<28}{us:8.2f} µs")
+    run(SERVO, progress=False)  # warm-up (imports, linearisation cache)
+    walls = [run(SERVO, progress=False).wall_time_s for _ in range(5)]
+    wall = float(np.median(walls))
+    steps = SERVO.samples * Plant().nstep
+    floor = bare_mj_step_s(steps)
+    memory = peak_memory_mb(SERVO)
+    independent = independent_comparison()
+    result = {
+        "per_tick_us": ticks,
+        "servo_60s": {"wall_s": wall, "realtime_factor": SERVO.duration_s / wall, "bare_mj_step_s": floor,
+                      "ratio_to_bare": wall / floor, "peak_memory_mb": memory},
+        "independent": independent,
+    }
+    s = result["servo_60s"]
+    print(f"servo 60 s, EIMC: wall {s['wall_s']:.3f} s, real-time factor {s['realtime_factor']:.1f}× (target ≥ 50×)")
+    print(f"bare mj_step, same {steps} steps: {floor:.3f} s; twin/bare = {s['ratio_to_bare']:.2f} (target ≤ 2.0)")
+    print(f"peak memory of one run: {memory:.0f} MB (target ≤ 200 MB)")
+    i = independent
+    print(f"solve_ivp, PIV servo {i['duration_s']:g} s: {i['solve_ivp_wall_s']:.2f} s vs twin {i['twin_wall_s']:.3f} s: "
+          f"twin {i['speedup']:.0f}× faster (target ≥ 10×)")
+    print(f"gap RMS difference {i['gap_rms_difference_mm'] * 1e3:.3f} µm = {i['relative_rms_difference']:.2%} "
+          f"of the gap's RMS variation {i['gap_rms_variation_mm']:.3f} mm (target ≤ 2 %)")
+    return result
+
+
+if __name__ == "__main__":
+    json.dump(main(), sys.stdout if "--json" in sys.argv else open("/dev/null", "w"), indent=2)
