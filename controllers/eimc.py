@@ -100,7 +100,7 @@ class EIMCDesign:
         ratio = self.k2_theta_s / self.tau1_s
         if not (math.isfinite(ratio) and 0 < ratio <= THETA_RATIO_MAX):
             raise ValueError(
-                f"EIMC θ/τ₁ = {self.k2_theta_s!r} s/{self.tau1_s!r} s = {ratio:.4g}: eq. (24) is "
+                f"EIMC k2_theta_s: θ/τ₁ = {self.k2_theta_s!r} s/{self.tau1_s!r} s = {ratio:.4g}: eq. (24) is "
                 f"defined only for 0 < θ/τ₁ ≤ {THETA_RATIO_MAX}, i.e. 0 < θ ≤ "
                 f"{THETA_RATIO_MAX * self.tau1_s * 1e3:.4g} ms"
             )

@@ -238,14 +238,18 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from scenarios import registry
-    from scenarios.scenario import run_scenario
+    from scenarios.scenario import run_scenario, validate
 
     scenario = registry.get(args.scenario)
     overrides = run_overrides(args)
-    scenario.configs(overrides)  # validate every variant before any output is written
+    validate(scenario, overrides)  # every variant, before any output is written
     out = Path(args.out) if args.out else Path("runs") / scenario.name
     _check_out_dir(out, args.force)
-    outcome = run_scenario(scenario, overrides, out_dir=out, progress=not args.quiet)
+    try:
+        outcome = run_scenario(scenario, overrides, out_dir=out, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"maglev run: interrupted; the runs that finished are in {out}/", file=sys.stderr)
+        return 130
     print(f"{scenario.title}")
     print(format_metrics_table(outcome))
     if outcome.combined:
@@ -258,7 +262,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from scenarios.report import build_report
 
-    path = build_report(Path(args.out), quick_mode=args.quick, progress=not args.quiet)
+    try:
+        path = build_report(Path(args.out), quick_mode=args.quick, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print("maglev report: interrupted; nothing was written (the report is written at the end)", file=sys.stderr)
+        return 130
     print(f"report written to {path}")
     return 0
 

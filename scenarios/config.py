@@ -16,10 +16,14 @@ from scenarios.build import CONTROLLERS, ControllerSettings
 from twin.model import load_model
 
 REFERENCES = ("servo", "setpoint")
+DROPOUTS = ("none", "stuck", "zero")
 INITIAL_STATES = ("post", "levitating")
 DISTURBANCES = ("none", "output", "force", "input")
 #: a run longer than this needs ``force=True`` (a typo guard: 1 h simulated takes ~1 min)
 MAX_DURATION_S = 3600.0
+
+#: RunConfig fields that are plant constants (``twin.load_model`` keywords)
+PLANT_FIELDS = ("mass_kg", "km", "coil_resistance_ohm", "inductance_H")
 
 #: the names ``maglev run`` options use, for the fields they set
 ALIASES = {
@@ -56,6 +60,20 @@ class RunConfig:
         or "input" (a current added at the plant input, eq. 10's d).
     disturbance_output_mm, disturbance_force_N, disturbance_input_A : its size, by kind.
     disturbance_start_s, disturbance_end_s : when it acts.
+    mass_kg, km, coil_resistance_ohm, inductance_H : the true plant's constants, written into
+        the model (None: as in models/maglev.xml).  The controllers are always designed on the
+        nominal model, so a change here is a model mismatch, as on a real rig.
+    fault_start_s, fault_end_s : the window every fault below acts in.
+    fault_dropout : "none", "stuck" (the sensor holds its last reading) or "zero" (it reads 0 V,
+        the post).
+    fault_spike_mm, fault_spike_rate_hz : sensor spikes of ± this size at this mean rate.
+    fault_voltage_limit_V : the amplifier's limit, lowered (None: no fault).
+    fault_resistance_drift_ohm_per_s : the coil's resistance rises at this rate (heating),
+        and stays at its last value after the window.
+    fault_mass_kg : the ball's mass from fault_start_s on (None: no fault).
+    fault_lost_sample_prob : each control sample in the window is lost with this probability
+        (the DAQ holds its last output; 1 loses them all).
+    force : allow a run longer than ``MAX_DURATION_S``.
     """
 
     controller: str = "eimc"
@@ -80,12 +98,29 @@ class RunConfig:
     disturbance_input_A: float = 0.1
     disturbance_start_s: float = 20.0
     disturbance_end_s: float = 22.0
+    mass_kg: float | None = None
+    km: float | None = None
+    coil_resistance_ohm: float | None = None
+    inductance_H: float | None = None
+    fault_start_s: float = 10.0
+    fault_end_s: float = 10.1
+    fault_dropout: str = "none"
+    fault_spike_mm: float = 0.0
+    fault_spike_rate_hz: float = 2.0
+    fault_voltage_limit_V: float | None = None
+    fault_resistance_drift_ohm_per_s: float = 0.0
+    fault_mass_kg: float | None = None
+    fault_lost_sample_prob: float = 0.0
     force: bool = False
 
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.type in ("float", float):
+            if f.type == "float | None":
+                if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                          or not math.isfinite(value) or value <= 0):
+                    _fail(f.name, value, "a number > 0, or none (the model's value)")
+            elif f.type in ("float", float):
                 if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                     _fail(f.name, value, "a finite number")
             elif f.type in ("int", int) and (isinstance(value, bool) or not isinstance(value, int)):
@@ -96,10 +131,13 @@ class RunConfig:
         _choice("reference", self.reference, REFERENCES)
         _choice("initial", self.initial, INITIAL_STATES)
         _choice("disturbance", self.disturbance, DISTURBANCES)
+        _choice("fault_dropout", self.fault_dropout, DROPOUTS)
         for name in ("lambda_s", "rate_hz", "slew_mm_s", "k2_theta_ms"):
             if not getattr(self, name) > 0:
                 _fail(name, getattr(self, name), "> 0")
-        for name in ("theta_ms", "delay_ms", "noise_std_mm", "disturbance_start_s", "disturbance_end_s"):
+        for name in ("theta_ms", "delay_ms", "noise_std_mm", "disturbance_start_s", "disturbance_end_s",
+                     "fault_start_s", "fault_end_s", "fault_spike_mm", "fault_spike_rate_hz",
+                     "fault_resistance_drift_ohm_per_s"):
             if not getattr(self, name) >= 0:
                 _fail(name, getattr(self, name), "≥ 0")
         for name in ("setpoint_mm", "design_gap_mm"):
@@ -119,6 +157,10 @@ class RunConfig:
             _fail("delay_ms", self.delay_ms, f"a whole number of {period * 1e3:g} ms samples at {self.rate_hz:g} Hz")
         if self.disturbance_end_s < self.disturbance_start_s:
             _fail("disturbance_end_s", self.disturbance_end_s, f"≥ disturbance_start_s = {self.disturbance_start_s}")
+        if self.fault_end_s < self.fault_start_s:
+            _fail("fault_end_s", self.fault_end_s, f"≥ fault_start_s = {self.fault_start_s}")
+        if not (0 <= self.fault_lost_sample_prob <= 1):
+            _fail("fault_lost_sample_prob", self.fault_lost_sample_prob, "a probability in [0, 1]")
         self.controller_settings()  # the design's own checks (θ/τ₁ of eq. 24 is checked at build)
 
     # ---- derived ---------------------------------------------------------------------------
@@ -129,6 +171,10 @@ class RunConfig:
     @property
     def samples(self) -> int:
         return max(1, round(self.duration_s * self.rate_hz))
+
+    def plant_overrides(self) -> dict[str, float]:
+        """The constants to write into the model (``twin.load_model``'s keywords)."""
+        return {name: getattr(self, name) for name in PLANT_FIELDS if getattr(self, name) is not None}
 
     def controller_settings(self) -> ControllerSettings:
         theta_ms = self.theta_ms + (self.delay_ms if self.update_model_delay else 0.0)
@@ -162,8 +208,10 @@ def physics_step_s() -> float:
 
 def parse_value(name: str, kind, text: str):
     """Text to the field's type, or a ValueError naming the field."""
-    kind = {"float": float, "int": int, "bool": bool, "str": str}.get(kind, kind)
     text = text.strip()
+    if kind == "float | None":
+        return None if text.lower() in ("none", "") else parse_value(name, float, text)
+    kind = {"float": float, "int": int, "bool": bool, "str": str}.get(kind, kind)
     if kind is bool:
         lowered = text.lower()
         if lowered in ("1", "true", "yes", "on"):

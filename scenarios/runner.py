@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -14,7 +15,9 @@ from scenarios.build import build_controller, build_current_loop
 from scenarios.config import RunConfig
 from scenarios.io import write_csv_atomic, write_json_atomic
 from scenarios.references import join_time_s, servo_pattern_mm, slew_limited
+from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT, Faults
 from twin.loop import Outcome, Trace, simulate
+from twin.model import load_model
 from twin.plant import Plant
 from twin.sensor import SensorParams
 
@@ -67,6 +70,8 @@ class RunResult:
         out = {}
         for name, column, scale in CSV_COLUMNS:
             out[name] = (self.error_m if column is None else self.trace[column]) * scale
+        if "fault" in self.trace.columns:
+            out["fault"] = self.trace["fault"]
         return out
 
     def summary(self) -> dict:
@@ -74,6 +79,12 @@ class RunResult:
         return {"status": o.status.value, "t_end_s": o.t_end_s, "message": o.message,
                 "last_good_state": o.last_good_state, "wall_time_s": self.wall_time_s,
                 "realtime_factor": self.realtime_factor}
+
+
+@functools.lru_cache(maxsize=8)
+def nominal_plant(rate_hz: float) -> Plant:
+    """The nominal model at ``rate_hz``: what every controller is designed on."""
+    return Plant(control_period_s=1 / rate_hz)
 
 
 def time_grid_s(config: RunConfig) -> np.ndarray:
@@ -105,12 +116,57 @@ def disturbances(config: RunConfig) -> dict[str, np.ndarray]:
     return {kind: size * pulse}
 
 
+def faults(config: RunConfig, plant: Plant) -> Faults | None:
+    """The fault schedules ``config`` asks for, on the control grid (None if none)."""
+    c = config
+    t = time_grid_s(c)
+    inside = (t >= c.fault_start_s) & (t < c.fault_end_s)
+    rng = np.random.default_rng([c.seed, 1])  # a stream of its own: faults never shift the sensor noise
+    out = Faults()
+    flags = np.zeros(t.size, dtype=int)
+    if c.fault_spike_mm > 0:
+        hits = inside & (rng.random(t.size) < c.fault_spike_rate_hz / c.rate_hz)
+        out.spike_m = np.where(hits, rng.choice([-1.0, 1.0], t.size) * c.fault_spike_mm * 1e-3, 0.0)
+        flags |= np.where(hits, FLAG_SPIKE, 0)
+    if c.fault_dropout == "stuck":
+        out.hold_measurement = inside
+    elif c.fault_dropout == "zero":  # 0 V is the reading with the ball on the post
+        out.measurement_override_m = np.where(inside, plant.params.travel_m, np.nan)
+    if c.fault_dropout != "none":
+        flags |= np.where(inside, FLAG_DROPOUT, 0)
+    if c.fault_lost_sample_prob > 0:
+        lost = inside & (rng.random(t.size) < c.fault_lost_sample_prob)
+        out.sample_lost = lost
+        flags |= np.where(lost, FLAG_LOST_SAMPLE, 0)
+    if c.fault_voltage_limit_V is not None:
+        out.voltage_limit_V = np.where(inside, min(c.fault_voltage_limit_V, plant.voltage_limit_V), plant.voltage_limit_V)
+        flags |= np.where(inside, FLAG_VOLTAGE_LIMIT, 0)
+    if c.fault_resistance_drift_ohm_per_s > 0:
+        heating_s = np.clip(t, c.fault_start_s, c.fault_end_s) - c.fault_start_s
+        out.extra_resistance_ohm = c.fault_resistance_drift_ohm_per_s * heating_s
+        flags |= np.where(t >= c.fault_start_s, FLAG_RESISTANCE, 0)
+    if c.fault_mass_kg is not None:
+        after = t >= c.fault_start_s
+        out.mass_kg = np.where(after, c.fault_mass_kg, plant.model.body_mass[plant.ball_index])
+        flags |= np.where(after, FLAG_MASS, 0)
+    if not flags.any() and all(v is None for k, v in out.__dict__.items() if k != "flags"):
+        return None
+    out.flags = flags
+    return out
+
+
 def run(config: RunConfig, progress: bool = True, description: str = "") -> RunResult:
-    """Simulate ``config`` on the twin."""
+    """Simulate ``config`` on the twin.
+
+    The plant is ``models/maglev.xml`` with ``config``'s constants written in; the
+    controllers are designed on the nominal model, so those constants are a mismatch.
+    """
     sensor = SensorParams(noise_std_m=config.noise_std_mm * 1e-3, ideal=config.ideal_sensor)
-    plant = Plant(control_period_s=1 / config.rate_hz, sensor=sensor, seed=config.seed)
-    controller = build_controller(config.controller_settings(), plant)
-    current_loop = build_current_loop(plant, config.rate_hz)
+    plant = Plant(control_period_s=1 / config.rate_hz, model=load_model(**config.plant_overrides()),
+                  sensor=sensor, seed=config.seed)
+    design_plant = nominal_plant(config.rate_hz)
+    controller = build_controller(config.controller_settings(), design_plant)
+    current_loop = build_current_loop(design_plant, config.rate_hz)
     reference, target = reference_m(config, plant.params.travel_m)
     if config.initial == "post":
         plant.reset_on_post()
@@ -123,7 +179,7 @@ def run(config: RunConfig, progress: bool = True, description: str = "") -> RunR
         start = time.perf_counter()
         trace, outcome = simulate(plant, controller, current_loop, reference,
                                   command_delay_samples=config.delay_samples,
-                                  on_progress=update, **disturbances(config))
+                                  faults=faults(config, plant), on_progress=update, **disturbances(config))
         wall = time.perf_counter() - start
     return RunResult(config, trace, outcome, wall, plant.voltage_limit_V, target)
 

@@ -75,38 +75,53 @@ class ScenarioResult:
         }
 
 
+def validate(scenario: Scenario, overrides: Mapping | None = None) -> None:
+    """Every variant's configuration and controller design, checked before anything runs."""
+    from scenarios.build import build_controller
+    from scenarios.runner import nominal_plant
+
+    for _, config in scenario.configs(overrides):
+        build_controller(config.controller_settings(), nominal_plant(config.rate_hz))
+
+
 def run_scenario(scenario: Scenario, overrides: Mapping | None = None, out_dir: Path | None = None,
                  progress: bool = True) -> ScenarioResult:
-    """Run every variant; with ``out_dir``, write each run's trace and metrics, the combined
+    """Run every variant; with ``out_dir``, write each run's trace, metrics and figure as soon
+    as it finishes (so an interrupted scenario keeps its finished runs), then the combined
     metrics.json and figure.png."""
     runs = []
     configs = scenario.configs(overrides)
+    single = len(configs) == 1
     for variant, config in configs:
         result = run(config, progress=progress, description=f"{scenario.name} {variant.label}")
         runs.append((variant, result, scenario.metrics(result)))
+        if out_dir is not None:
+            _write_variant(scenario, runs[-1], Path(out_dir) if single else Path(out_dir) / variant.slug, single)
     combined = scenario.combine(runs) if scenario.combine else {}
     outcome = ScenarioResult(scenario, runs, combined)
-    if out_dir is not None:
-        write_scenario(outcome, Path(out_dir))
+    if out_dir is not None and not single:
+        _write_summary(outcome, Path(out_dir))
     return outcome
 
 
-def write_scenario(outcome: ScenarioResult, out_dir: Path) -> None:
+def _write_variant(scenario: Scenario, run_: tuple, run_dir: Path, single: bool) -> None:
+    from scenarios.figures import scenario_figure
+    from scenarios.io import save_figure_atomic
+
+    variant, result, metrics = run_
+    write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label,
+                                         "controller": result.config.controller})
+    title = scenario.title if single else f"{scenario.title} — {variant.label}"
+    save_figure_atomic(scenario_figure(title, [(variant, result)]), run_dir / "figure.png", dpi=110)
+
+
+def _write_summary(outcome: ScenarioResult, out_dir: Path) -> None:
     from scenarios.figures import scenario_figure
     from scenarios.io import save_figure_atomic, write_json_atomic
 
-    single = len(outcome.runs) == 1
-    for variant, result, metrics in outcome.runs:
-        run_dir = out_dir if single else out_dir / variant.slug
-        write_run(result, run_dir, metrics, {"scenario": outcome.scenario.name, "variant": variant.label,
-                                             "controller": result.config.controller})
-        if not single:
-            fig = scenario_figure(outcome.scenario.title + f" — {variant.label}", [(variant, result)])
-            save_figure_atomic(fig, run_dir / "figure.png", dpi=110)
     fig = scenario_figure(outcome.scenario.title, [(v, r) for v, r, _ in outcome.runs])
     save_figure_atomic(fig, out_dir / "figure.png", dpi=110)
-    if not single:
-        write_json_atomic(out_dir / "metrics.json", outcome.metrics_payload())
+    write_json_atomic(out_dir / "metrics.json", outcome.metrics_payload())
 
 
 def quick(scenario: Scenario) -> Scenario:

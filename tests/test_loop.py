@@ -45,11 +45,12 @@ def test_trace_has_every_column_and_one_row_per_sample():
     assert all(np.all(np.isfinite(trace[c])) for c in TRACE_COLUMNS)
 
 
-def test_conventional_imc_cannot_lift_the_ball():
+def test_conventional_imc_loses_the_ball_at_lift_off():
     _, (trace, outcome) = _lift_to_9mm("imc", 1000.0)
-    assert outcome.status is not PlantStatus.OK
-    assert outcome.t_end_s < 1.0
-    assert outcome.last_good_state  # the last good state is reported
+    assert outcome.status in (PlantStatus.BALL_DROPPED, PlantStatus.HIT_MAGNET, PlantStatus.DIVERGED)
+    assert outcome.t_end_s < 1.5  # 0.2 s for the reference to leave the post, then at most 1 s of grace
+    state = outcome.last_good_state
+    assert 0 < state["gap_m"] <= 0.0141 and abs(state["time_s"] - trace["time_s"][-1]) < 1e-12
 
 
 def test_conventional_imc_loses_a_levitating_ball_after_a_tiny_disturbance():

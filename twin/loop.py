@@ -2,20 +2,30 @@
 
 Each tick k, at t_k = k·T:
 
-    y[k]     = sensor(x_b(t_k)) + d_y[k]            (ADC, noise, output disturbance)
+    y[k]     = sensor(x_b(t_k)) + d_y[k]            (ADC, noise, output disturbance; sensor faults)
     I_m[k]   = current sensor(I(t_k))
     I_cmd[k] = controller.step(t_k, r[k], y[k])
     i*[k]    = I_cmd[k − n_d] + d_u[k]              (transport delay n_d, input disturbance)
-    V[k]     = current_loop.step(i*[k], I_m[k])
+    V[k]     = current_loop.step(i*[k], I_m[k])     (then amplifier and coil faults)
     physics over [t_k, t_k+1) with V[k] held, the external force f[k] applied
 
-The trace row k holds the state at t_k and the signals computed from it.  After each tick
-the loop checks the ball; a lost ball ends the run with its status, time and last good state.
+The trace row k holds the state at t_k and the signals computed from it.  At the start of
+each tick the loop checks the ball's state (the gap itself, not MuJoCo's contact list, which
+describes the state before the last step):
+
+    x_b ≤ 0                        → hit_magnet
+    x_b ≥ T_b with r < T_b − 1 mm  → ball_dropped, if the ball had been airborne, or if it
+                                     has not lifted off within 1 s of the reference leaving
+    non-finite state or command    → diverged
+
+A lost ball ends the run: the trace stops at the last good sample, ``t_end_s`` is the time
+the loss was seen, and the outcome carries the last good state.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -23,10 +33,17 @@ import mujoco
 import numpy as np
 
 from controllers.blocks import DelayLine
+from twin.faults import Faults
 from twin.plant import Plant, PlantStatus
 
-#: A ball on the post while the reference is this far above it has been dropped [m].
+#: A ball on the post while the reference is this far above it is not levitating [m].
 DROP_MARGIN_M = 1e-3
+#: How long a ball may stay on the post after the reference has left it, before the run
+#: reports that it never lifted off [s].
+LIFT_TIMEOUT_S = 1.0
+#: The ball is on the post when its gap is within this of the travel [m] (the contact
+#: lets it sink 2 µm into the post at rest).
+POST_TOLERANCE_M = 1e-5
 
 TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A",
                  "current_cmd_A", "voltage_V")
@@ -60,24 +77,28 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
              output_disturbance_m: np.ndarray | None = None,
              input_disturbance_A: np.ndarray | None = None,
              force_disturbance_N: np.ndarray | None = None,
+             faults: Faults | None = None,
              on_progress: Callable[[int], None] | None = None) -> tuple[Trace, Outcome]:
     """Run ``len(reference_m)`` control periods from the plant's current state.
 
-    The controller must share the plant's control period.  The disturbance arrays, when
-    given, have one value per tick.  ``on_progress(k)`` is called every 1000 ticks.
+    The controller must share the plant's control period.  The disturbance arrays and the
+    fault schedules, when given, have one value per tick.  ``on_progress(k)`` is called
+    every 1000 ticks.
     """
     dt = plant.control_period_s
     if abs(controller.dt - dt) > 1e-12 * dt or abs(current_loop.dt - dt) > 1e-12 * dt:
         raise ValueError(f"controller dt {controller.dt!r} s and current loop dt {current_loop.dt!r} s "
                          f"must equal the plant's control period {dt!r} s")
     n = len(reference_m)
-    for name, array in (("output_disturbance_m", output_disturbance_m),
-                        ("input_disturbance_A", input_disturbance_A),
-                        ("force_disturbance_N", force_disturbance_N)):
-        if array is not None and len(array) != n:
-            raise ValueError(f"{name} has {len(array)} samples; the reference has {n}")
-    # preallocated Python lists: a float stored in a list costs a third of one stored in an array
-    cols = {name: [math.nan] * n for name in TRACE_COLUMNS}
+    for name, values in (("output_disturbance_m", output_disturbance_m),
+                         ("input_disturbance_A", input_disturbance_A),
+                         ("force_disturbance_N", force_disturbance_N)):
+        if values is not None and len(values) != n:
+            raise ValueError(f"{name} has {len(values)} samples; the reference has {n}")
+    if faults is not None:
+        faults.check_length(n)
+    # preallocated arrays of doubles: 8 bytes a sample (a list would take 32), stored at C speed
+    cols = {name: array("d", bytes(8 * n)) for name in TRACE_COLUMNS}
     time_s, ref_col, gap_col, meas_col, vel_col, cur_col, cmd_col, volt_col = (cols[c] for c in TRACE_COLUMNS)
 
     reference = np.asarray(reference_m, dtype=float).tolist()
@@ -101,19 +122,48 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     mj_step = mujoco.mj_step
     isfinite = math.isfinite
     last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
+    f = faults.as_lists() if faults is not None else {}
+    spike, override, hold, lost = f.get("spike_m"), f.get("measurement_override_m"), f.get("hold_measurement"), f.get("sample_lost")
+    vlimit, extra_r, mass = f.get("voltage_limit_V"), f.get("extra_resistance_ohm"), f.get("mass_kg")
+    any_fault = faults is not None
+    body_mass, ball = plant.model.body_mass, plant.ball_index
+    last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
+    on_post_gap = travel - POST_TOLERANCE_M
+    airborne, lift_requested_at, t_lost = float(qpos[i_qpos]) < on_post_gap, None, None
     k = -1
     for k in range(n):
         gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
         t = t0 + k * dt
+        ref = reference[k]
         if not (isfinite(gap) and isfinite(velocity) and isfinite(current)):
             status, message = PlantStatus.DIVERGED, "non-finite plant state"
-            k -= 1  # this sample holds no valid state: the trace ends at the previous one
+        elif gap <= 0.0:
+            status, message = PlantStatus.HIT_MAGNET, "the ball struck the magnet face"
+        elif gap >= on_post_gap and ref < travel - DROP_MARGIN_M:
+            if lift_requested_at is None:
+                lift_requested_at = t
+            if airborne:
+                status, message = PlantStatus.BALL_DROPPED, "the ball fell back onto the post"
+            elif t - lift_requested_at > LIFT_TIMEOUT_S:
+                status, message = PlantStatus.BALL_DROPPED, f"the ball did not lift off within {LIFT_TIMEOUT_S:g} s"
+        elif gap < on_post_gap:
+            airborne = True
+        if status is not PlantStatus.OK:
+            t_lost = t
+            k -= 1  # the trace ends at the last good sample
             break
         y = measure_gap(gap)
         if d_y is not None:
             y += d_y[k]
+        if any_fault:
+            if spike is not None:
+                y += spike[k]
+            if override is not None and override[k] == override[k]:
+                y = override[k]
+            if hold is not None and hold[k]:
+                y = last_y
+        last_y = y
         i_meas = measure_current(current)
-        ref = reference[k]
         i_cmd = controller_step(t, ref, y)
         i_star = delay_step(i_cmd)
         if d_u is not None:
@@ -124,27 +174,35 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
             plant.apply_force(applied_force)
 
         time_s[k], ref_col[k], gap_col[k], meas_col[k] = t, ref, gap, y
-        vel_col[k], cur_col[k], cmd_col[k], volt_col[k] = velocity, current, i_cmd, voltage
-        last_good = (t, gap, velocity, current)
+        vel_col[k], cur_col[k], cmd_col[k] = velocity, current, i_cmd
+
+        coil_voltage = voltage
+        if any_fault:
+            if lost is not None and lost[k]:
+                voltage = last_voltage
+            if vlimit is not None:
+                voltage = min(max(voltage, -vlimit[k]), vlimit[k])
+            coil_voltage = voltage if extra_r is None else voltage - extra_r[k] * current
+            if mass is not None and mass[k] != body_mass[ball]:
+                body_mass[ball] = mass[k]
+        volt_col[k] = voltage
+        last_voltage = voltage
 
         if not (isfinite(i_cmd) and isfinite(voltage)):
             status, message = PlantStatus.DIVERGED, f"non-finite command (I_cmd = {i_cmd}, V = {voltage})"
+            t_lost = t
+            k -= 1
             break
-        ctrl[actuator] = saturate(voltage)  # Plant.step, inlined
+        last_good = (t, gap, velocity, current)
+        ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
         mj_step(model, data, nstep)
-        if data.ncon:
-            if plant.touching_magnet:
-                status, message = PlantStatus.HIT_MAGNET, "the ball struck the magnet face"
-                break
-            if plant.on_post and ref < travel - DROP_MARGIN_M:
-                status, message = PlantStatus.BALL_DROPPED, "the ball is on the post below a levitation reference"
-                break
         if on_progress is not None and k % 1000 == 999:
             on_progress(k + 1)
     rows = k + 1
-    trace = Trace({name: np.array(col[:rows]) for name, col in cols.items()})
-    t_end = float(time_s[rows - 1]) if rows else t0
-    if status in (PlantStatus.HIT_MAGNET, PlantStatus.BALL_DROPPED):
-        t_end = plant.time_s  # the contact was found at the end of the last period
+    columns = {name: np.frombuffer(col, dtype=float, count=rows).copy() for name, col in cols.items()}
+    if faults is not None and faults.flags is not None:
+        columns["fault"] = np.asarray(faults.flags[:rows], dtype=float)
+    trace = Trace(columns)
+    t_end = t_lost if t_lost is not None else (float(time_s[rows - 1]) if rows else t0)
     state = dict(zip(("time_s", "gap_m", "velocity_m_s", "current_A"), last_good))
     return trace, Outcome(status, t_end, message, state)

@@ -76,7 +76,7 @@ class Plant:
         self._actuator = self.actuator_index = int(actuator.id)
         self._act = self.current_index = int(self.model.actuator_actadr[actuator.id])
         self._ctrl = self.data.ctrl
-        self._ball = int(self.model.body(BALL_BODY).id)
+        self._ball = self.ball_index = int(self.model.body(BALL_BODY).id)
         self._ball_geom = int(self.model.geom(BALL_GEOM).id)
         self._core_geom = int(self.model.geom(CORE_GEOM).id)
         self._post_geom = int(self.model.geom(POST_GEOM).id)
