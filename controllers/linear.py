@@ -113,22 +113,36 @@ def plant_system(A: np.ndarray, B: np.ndarray, dt: float) -> control.StateSpace:
     return control.sample_system(cont, dt, "zoh", inputs=["V"], outputs=["y", "i_meas"], name="plant")
 
 
-def closed_loop(controller, current_loop: CurrentLoop, A: np.ndarray, B: np.ndarray,
+def plant_chain(current_loop: CurrentLoop, A: np.ndarray, B: np.ndarray,
                 command_delay_samples: int = 0) -> control.InterconnectedSystem:
-    """The whole loop: controller → z⁻ⁿ → (+ d) → current loop → plant.
-
-    Inputs ``r`` (reference) and ``d`` (a current disturbance at the plant input, as in
-    eq. 10); outputs ``y`` (gap) and ``u`` (the controller's command), in deviations.
-    """
-    dt = controller.dt
+    """What a position controller drives: its current command ``u`` → z⁻ⁿ → current loop →
+    plant → gap ``y`` (the "plant" G of eq. 10, current loop included)."""
+    dt = current_loop.dt
     blocks = [
-        controller_system(controller),
-        delay_system(command_delay_samples, dt, "u", "u_delayed", "command_delay"),
-        control.summing_junction(["u_delayed", "d"], "i_star", dt=dt, name="d_sum"),
+        delay_system(command_delay_samples, dt, "u", "i_star", "command_delay"),
         current_loop_system(current_loop),
         plant_system(A, B, dt),
     ]
-    return control.interconnect(blocks, inplist=["r", "d"], outlist=["y", "u"], inputs=["r", "d"], outputs=["y", "u"], name="closed_loop")
+    return control.interconnect(blocks, inplist=["u"], outlist=["y"], inputs=["u"], outputs=["y"], name="plant_chain")
+
+
+def closed_loop(controller, current_loop: CurrentLoop, A: np.ndarray, B: np.ndarray,
+                command_delay_samples: int = 0) -> control.InterconnectedSystem:
+    """The whole loop: controller → (+ d) → z⁻ⁿ → current loop → plant.
+
+    Inputs ``r`` (reference) and ``d`` (a current disturbance at the plant input, as in
+    eq. 10, where G includes the delay); outputs ``y`` (gap) and ``u`` (the controller's
+    command), in deviations.
+    """
+    dt = controller.dt
+    chain = plant_chain(current_loop, A, B, command_delay_samples)
+    blocks = [
+        controller_system(controller),
+        control.summing_junction(["u", "d"], "u_plant", dt=dt, name="d_sum"),
+        control.interconnect([chain], inplist=["u"], outlist=["y"], inputs=["u_plant"], outputs=["y"], name="G"),
+    ]
+    return control.interconnect(blocks, inplist=["r", "d"], outlist=["y", "u"], inputs=["r", "d"], outputs=["y", "u"],
+                                name="closed_loop")
 
 
 def is_internally_stable(system) -> bool:

@@ -1,0 +1,150 @@
+"""Determinism, safe outputs and property-based checks over scenario configurations."""
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import fields
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from scenarios import registry
+from scenarios.config import RunConfig
+from scenarios.runner import run
+from scenarios.scenario import run_scenario, validate
+from scenarios.servo import servo_metrics
+
+SHORT = {"duration_s": 1.5}
+
+
+def test_same_seed_gives_a_byte_identical_trace(tmp_path):
+    scenario = registry.get("servo")
+    for name in ("a", "b"):
+        run_scenario(scenario, SHORT | {"seed": 7}, out_dir=tmp_path / name, progress=False)
+    assert (tmp_path / "a" / "trace.csv").read_bytes() == (tmp_path / "b" / "trace.csv").read_bytes()
+
+
+def test_a_different_seed_changes_only_the_noise():
+    a = run(RunConfig(seed=1, **SHORT), progress=False)
+    b = run(RunConfig(seed=2, **SHORT), progress=False)
+    np.testing.assert_array_equal(a.trace["time_s"], b.trace["time_s"])
+    np.testing.assert_array_equal(a.trace["ref_m"], b.trace["ref_m"])
+    assert not np.array_equal(a.trace["gap_meas_m"], b.trace["gap_meas_m"])
+    # with no noise there is nothing for the seed to change
+    ideal_a = run(RunConfig(seed=1, ideal_sensor=True, **SHORT), progress=False)
+    ideal_b = run(RunConfig(seed=2, ideal_sensor=True, **SHORT), progress=False)
+    for column in ideal_a.trace.columns:
+        np.testing.assert_array_equal(ideal_a.trace[column], ideal_b.trace[column])
+
+
+# ---- invalid input at the CLI: exit 2 and a message naming the field ---------------------------
+INVALID = [
+    (["--set", "mass_kg=0"], "mass_kg"),
+    (["--set", "mass_kg=-0.1"], "mass_kg"),
+    (["--set", "km=0"], "km"),
+    (["--set", "km=-1e-5"], "km"),
+    (["--set", "coil_resistance_ohm=0"], "coil_resistance_ohm"),
+    (["--rate", "750"], "rate_hz"),  # 1.33 ms is not a whole number of 1 ms physics steps
+    (["--lambda", "0"], "lambda"),
+    (["--lambda", "-0.2"], "lambda"),
+    (["--delay-ms", "-5"], "delay"),
+    (["--set", "theta_ms=-1"], "theta_ms"),
+    (["--set", "k2_theta_ms=30"], "k2_theta"),  # θ/τ₁ = 1.7, outside eq. (24)
+    (["--set", "setpoint_mm=0"], "setpoint_mm"),
+    (["--set", "setpoint_mm=15"], "setpoint_mm"),
+    (["--set", "design_gap_mm=20"], "design_gap_mm"),
+    (["--duration", "0"], "duration"),
+    (["--duration", "7200"], "duration_s"),
+    (["--controller", "lqr"], "controller"),
+    (["--set", "lambda=fast"], "lambda_s"),
+    (["--set", "seed=1.5"], "seed"),
+    (["--set", "ideal_sensor=maybe"], "ideal_sensor"),
+    (["--set", "fault_dropout=sometimes"], "fault_dropout"),
+    (["--set", "fault_lost_sample_prob=2"], "fault_lost_sample_prob"),
+    (["--set", "colour=red"], "colour"),
+]
+
+
+@pytest.mark.parametrize("args, field", INVALID, ids=[" ".join(a) for a, _ in INVALID])
+def test_invalid_input_exits_2_naming_the_field(tmp_path, args, field):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "run", "servo", *args, "--out", str(out), "--quiet"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    assert field in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_a_long_run_is_allowed_with_force():
+    config = RunConfig(duration_s=7200.0, force=True)
+    assert config.samples == 7_200_000
+
+
+# ---- safe outputs --------------------------------------------------------------------------------
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_a_killed_run_leaves_no_or_a_complete_metrics_file(tmp_path, sig):
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", "servo", "--duration", "600",
+                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # imports, design, and well into the simulation
+    proc.send_signal(sig)
+    _, stderr = proc.communicate(timeout=30)
+    metrics = out / "metrics.json"
+    if metrics.exists():
+        json.loads(metrics.read_text())  # complete, or it would not parse
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted" in stderr
+    assert not list(out.glob("*.json")) or metrics.exists()
+
+
+# ---- property-based: every configuration is rejected clearly or runs to a status --------------
+FIELD_NAMES = {f.name for f in fields(RunConfig)}
+
+configs = st.fixed_dictionaries(
+    {
+        "controller": st.sampled_from(["eimc", "piv", "imc", "pid"]),
+        "lambda_s": st.one_of(st.floats(0.02, 1.0), st.just(0.0)),
+        "rate_hz": st.sampled_from([1000.0, 500.0, 250.0, 750.0]),
+        "duration_s": st.floats(0.05, 0.6),
+        "delay_ms": st.sampled_from([0.0, 2.0, 4.0, 30.0, 1.5]),
+        "noise_std_mm": st.sampled_from([0.0, 0.005, 0.05]),
+        "ideal_sensor": st.booleans(),
+        "initial": st.sampled_from(["post", "levitating"]),
+        "reference": st.sampled_from(["servo", "setpoint"]),
+        "setpoint_mm": st.floats(3.0, 13.0),
+        "disturbance": st.sampled_from(["none", "output", "force", "input"]),
+        "disturbance_start_s": st.floats(0.0, 0.3),
+        "disturbance_end_s": st.floats(0.0, 0.6),
+        "mass_kg": st.one_of(st.none(), st.floats(-0.01, 0.1)),
+        "fault_dropout": st.sampled_from(["none", "stuck", "zero"]),
+        "fault_spike_mm": st.sampled_from([0.0, 0.2]),
+        "fault_lost_sample_prob": st.floats(0.0, 1.0),
+        "fault_voltage_limit_V": st.one_of(st.none(), st.floats(1.0, 30.0)),
+        "fault_start_s": st.floats(0.0, 0.3),
+        "fault_end_s": st.floats(0.0, 0.6),
+    }
+)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(configs)
+def test_every_configuration_is_rejected_clearly_or_runs_to_a_status(values):
+    try:
+        config = RunConfig(**values)
+        validate(registry.get("servo"), config.as_dict())
+    except ValueError as error:
+        text = str(error)
+        assert any(name in text for name in FIELD_NAMES) or "θ/τ₁" in text, text
+        return
+    result = run(config, progress=False)
+    assert result.outcome.status.value in ("ok", "ball_dropped", "hit_magnet", "diverged")
+    for name, column in result.csv_columns().items():
+        assert np.all(np.isfinite(column)), name
+    if len(result.trace):
+        json.dumps(servo_metrics(result), allow_nan=False)
+    assert math.isfinite(result.outcome.t_end_s)
