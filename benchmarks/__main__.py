@@ -1,8 +1,10 @@
 """``python -m benchmarks``: every benchmark, one after the other."""
 
-from benchmarks import bench_loop, bench_plugin
+from benchmarks import bench_loop, bench_plugin, bench_sweep
 
 if __name__ == "__main__":
     bench_plugin.main()
     print()
     bench_loop.main()
+    print()
+    bench_sweep.main()

@@ -75,6 +75,8 @@ class EIMCDesign:
     lambda_s : the IMC filter's time constant λ (the tuning parameter).
     k3_gain : K_p of K3 [A·s/m]; k3_omega_rad_s, k3_zeta: ω and δ of its filter.
     derivative_filter_s : τ_f of the K0 and K2 derivative filters.
+    k2_gain_override, k2_tau_override_s : K2's (K_c, τ_c) chosen another way (e.g. by the H∞
+        optimisation of eq. 17) instead of eqs. (24)–(25); None: the rule.
     """
 
     K: float
@@ -87,6 +89,8 @@ class EIMCDesign:
     k3_omega_rad_s: float
     k3_zeta: float
     derivative_filter_s: float
+    k2_gain_override: float | None = None
+    k2_tau_override_s: float | None = None
 
     def __post_init__(self):
         if not (math.isfinite(self.K) and self.K < 0):
@@ -95,6 +99,10 @@ class EIMCDesign:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"EIMC {name} = {value!r}: must be > 0")
+        if self.k2_gain_override is not None and not (math.isfinite(self.k2_gain_override) and self.k2_gain_override < 0):
+            raise ValueError(f"EIMC k2_gain_override = {self.k2_gain_override!r} A/m: must be negative, like K")
+        if self.k2_tau_override_s is not None and not (math.isfinite(self.k2_tau_override_s) and self.k2_tau_override_s > 0):
+            raise ValueError(f"EIMC k2_tau_override_s = {self.k2_tau_override_s!r} s: must be > 0 s")
         if not (math.isfinite(self.theta_s) and self.theta_s >= 0):
             raise ValueError(f"EIMC theta_s = {self.theta_s!r}: the model delay must be ≥ 0 s")
         ratio = self.k2_theta_s / self.tau1_s
@@ -118,7 +126,9 @@ class EIMCDesign:
 
     @property
     def k2_gain(self) -> float:
-        """K_c of eq. (24) [A/m] (eq. 35: −239.92 at θ = 10 ms)."""
+        """K_c of eq. (24) [A/m] (eq. 35: −239.92 at θ = 10 ms), unless overridden."""
+        if self.k2_gain_override is not None:
+            return self.k2_gain_override
         ratio = self.k2_theta_s / self.tau1_s
         if ratio <= 0.7:
             return (0.53 / ratio + 0.75) / self.K
@@ -126,7 +136,9 @@ class EIMCDesign:
 
     @property
     def k2_tau_s(self) -> float:
-        """τ_c of eq. (25) [s] (eq. 35: 0.0215 at θ = 10 ms)."""
+        """τ_c of eq. (25) [s] (eq. 35: 0.0215 at θ = 10 ms), unless overridden."""
+        if self.k2_tau_override_s is not None:
+            return self.k2_tau_override_s
         return (0.426 * self.k2_theta_s / self.tau1_s - 0.014) * self.tau1_s + self.tau2_s
 
     # ---- continuous transfer functions (what the discrete blocks are made from) ------------
@@ -166,18 +178,20 @@ class EIMCDesign:
 
 def design_eimc(K: float, tau1_s: float, tau2_s: float, theta_s: float, lambda_s: float = 0.2,
                 kp: float = -1.3, omega_rad_s: float = 2 * math.pi * 75, delta: float = 0.9,
-                k2_theta_s: float | None = None,
-                derivative_filter_s: float | None = None) -> EIMCDesign:
+                k2_theta_s: float | None = None, derivative_filter_s: float | None = None,
+                k2_gain: float | None = None, k2_tau_s: float | None = None) -> EIMCDesign:
     """K0–K3 from the model (K, τ₁, τ₂, θ), λ and K3's (K_p, ω, δ) (eqs. 18–26).
 
-    K2's rule is evaluated at ``k2_theta_s`` (default θ); the derivative filter defaults to
-    τ_f = 1/ω.  Raises ValueError outside eq. (24)'s domain.
+    K2's rule is evaluated at ``k2_theta_s`` (default θ), unless ``k2_gain``/``k2_tau_s``
+    give K2 directly; the derivative filter defaults to τ_f = 1/ω.  Raises ValueError outside
+    eq. (24)'s domain.
     """
     return EIMCDesign(
         K=K, tau1_s=tau1_s, tau2_s=tau2_s, theta_s=theta_s,
         k2_theta_s=theta_s if k2_theta_s is None else k2_theta_s, lambda_s=lambda_s,
         k3_gain=kp, k3_omega_rad_s=omega_rad_s, k3_zeta=delta,
         derivative_filter_s=1 / omega_rad_s if derivative_filter_s is None else derivative_filter_s,
+        k2_gain_override=k2_gain, k2_tau_override_s=k2_tau_s,
     )
 
 

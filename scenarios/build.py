@@ -27,7 +27,8 @@ class ControllerSettings:
 
     ``design_gap_m`` is the operating point the designs linearise at (eq. 32: 6 mm);
     ``theta_s`` the EIMC/IMC model delay (eq. 32: 1 ms); ``k2_theta_s`` the delay K2's rule
-    is evaluated at (eq. 35: 10 ms); ``lambda_s`` the IMC filter's λ.
+    is evaluated at (eq. 35: 10 ms); ``lambda_s`` the IMC filter's λ; ``k2_gain`` and
+    ``k2_tau_s`` replace eqs. (24)–(25)'s K2 when given.
     """
 
     kind: str = "eimc"
@@ -36,6 +37,8 @@ class ControllerSettings:
     theta_s: float = PAPER_THETA_S
     k2_theta_s: float = PAPER_K2_THETA_S
     design_gap_m: float = 0.006
+    k2_gain: float | None = None
+    k2_tau_s: float | None = None
 
     def __post_init__(self):
         if self.kind not in CONTROLLERS:
@@ -74,5 +77,5 @@ def build_controller(settings: ControllerSettings, plant: Plant):
         return ConventionalIMC(**model, theta_s=settings.theta_s, lambda_s=settings.lambda_s, dt=dt,
                                operating_gap_m=gap, operating_current_A=current)
     design = design_eimc(**model, theta_s=settings.theta_s, k2_theta_s=settings.k2_theta_s,
-                         lambda_s=settings.lambda_s)
+                         lambda_s=settings.lambda_s, k2_gain=settings.k2_gain, k2_tau_s=settings.k2_tau_s)
     return EIMC(design, dt, gap, current)

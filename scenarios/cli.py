@@ -271,6 +271,100 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from scenarios.analysis import analyze, figures
+    from scenarios.config import RunConfig
+    from scenarios.io import save_figure_atomic, write_json_atomic
+
+    overrides = {"controller": args.controller}
+    for option, field in (("lambda_s", "lambda_s"), ("delay_ms", "delay_ms"), ("rate", "rate_hz")):
+        if getattr(args, option) is not None:
+            overrides[field] = getattr(args, option)
+    overrides |= _parse_set(args.set or [])
+    config = RunConfig().with_overrides(overrides)
+    result = analyze(config, args.gap_mm)
+    summary = result.summary() | {"config": config.as_dict()}
+    if args.out:
+        out = Path(args.out)
+        bode, sens = figures(result)
+        save_figure_atomic(bode, out / "bode.png", dpi=110)
+        save_figure_atomic(sens, out / "sensitivity.png", dpi=110)
+        write_json_atomic(out / "analysis.json", summary)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2, ensure_ascii=False)
+        print()
+        return 0
+    a = result
+    print(f"{a.controller.upper()} on the twin linearised at {a.gap_mm:g} mm, {config.rate_hz:g} Hz, "
+          f"{config.delay_ms:g} ms added delay")
+    print(f"  internally stable          {'yes' if a.internally_stable else 'NO'} "
+          f"(spectral radius {a.spectral_radius:.5f}, {len(a.poles)} closed-loop poles)")
+    print(f"  gain margin (reduction)    {a.gain_margin:.3f} ({20 * np.log10(a.gain_margin):.1f} dB) "
+          f"at {a.phase_crossover_rad_s:.1f} rad/s")
+    print(f"  phase margin               {a.phase_margin_deg:.1f}° at {a.gain_crossover_rad_s:.1f} rad/s")
+    print(f"  delay margin               {a.delay_margin_ms:.2f} ms")
+    print(f"  disk (stability) margin    {a.stability_margin:.3f}")
+    print(f"  peak |S_yd|/K_b (eq. 15)   {a.s_yd_peak_db:.1f} dB ({a.s_yd_peak_m_per_A * 1e3:.2f} mm/A)  "
+          f"{'within' if a.s_yd_peak_db <= 6 else 'ABOVE'} the 6 dB bound")
+    print(f"  peak |R_ud| (eq. 16)       {a.r_ud_peak_db:.1f} dB ({a.r_ud_peak:.2f} A/A)  "
+          f"{'within' if a.r_ud_peak_db <= 6 else 'ABOVE'} the 6 dB bound")
+    print(f"  H∞ cost of eq. (17)        {a.hinf_cost:.3f} (W1 = 1/(2·K_b), W2 = 1/2; ≤ 1 meets both bounds)")
+    slow = sorted(np.log(a.poles.astype(complex)) * config.rate_hz, key=lambda p: -p.real)[:6]
+    print("  slowest closed-loop poles  " + ", ".join(f"{p.real:.1f}{p.imag:+.1f}j" for p in slow) + " rad/s")
+    if args.out:
+        print(f"written to {args.out}/ (analysis.json, bode.png, sensitivity.png)")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from scenarios import registry
+    from scenarios.config import RunConfig
+    from scenarios.io import save_figure_atomic
+    from scenarios.scenario import validate
+    from scenarios.sweep import (SweepInterrupted, grid_points, make_executor, map_figure, monte_carlo_points,
+                                 parse_grid, parse_vary, run_sweep, write_rows)
+
+    scenario = registry.get(args.scenario)
+    base = run_overrides(args)
+    validate(scenario, base)
+    grid = parse_grid(args.grid or [])
+    vary = parse_vary(args.vary or [])
+    if args.monte_carlo and not vary:
+        raise UsageError("--monte-carlo N needs at least one --vary key=±P%")
+    if vary and not args.monte_carlo:
+        raise UsageError("--vary needs --monte-carlo N")
+    points = grid_points(grid)
+    if args.monte_carlo:
+        base_config = scenario.base.with_overrides(base)
+        draws = monte_carlo_points(args.monte_carlo, vary, base_config, args.sweep_seed)
+        points = [g | d for g in points for d in draws]
+    for point in points:  # every point valid before anything runs
+        RunConfig().with_overrides(base).with_overrides(point)
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{scenario.name}"
+    _check_out_dir(out, args.force)
+    executor, client = make_executor(args.workers, args.dask)
+    swept = list(grid) + list(vary)
+    try:
+        with executor:
+            rows = run_sweep(scenario.name, base, points, executor, args.sweep_seed, progress=not args.quiet,
+                             on_rows=lambda r: write_rows(r, out))
+    except SweepInterrupted as stop:
+        write_rows(stop.rows, out)
+        print(f"maglev sweep: interrupted; {len(stop.rows)} finished rows kept in {out}/", file=sys.stderr)
+        return 130
+    finally:
+        if client is not None:
+            client.close()
+    write_rows(rows, out)
+    save_figure_atomic(map_figure(rows, swept, f"{scenario.title}: sweep of {', '.join(swept) or 'nothing'}"),
+                       out / "map.png", dpi=110)
+    failed = sum(r.get("status") == "error" for r in rows)
+    lost = sum(r.get("status") not in ("ok", "error") for r in rows)
+    print(f"{len(points)} points, {len(rows)} runs: {len(rows) - failed - lost} ok, {lost} lost the ball, "
+          f"{failed} failed; written to {out}/ (sweep.csv, sweep.parquet, map.png)")
+    return 0
+
+
 def add_run_options(parser: argparse.ArgumentParser) -> None:
     """The options of ``maglev run`` (also the base of ``maglev sweep``)."""
     parser.add_argument("--controller", choices=["eimc", "piv", "imc"], help="position controller")
@@ -316,6 +410,29 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output directory (default runs/<scenario>)")
     run.add_argument("--strict", action="store_true", help="exit 1 if any run lost the ball")
     run.set_defaults(func=cmd_run)
+
+    ana = sub.add_parser("analyze", help="closed-loop poles, margins, sensitivities and eq. (17)'s H∞ cost")
+    ana.add_argument("--controller", choices=["eimc", "piv"], default="eimc")
+    ana.add_argument("--lambda", dest="lambda_s", type=_positive("s"), help="IMC filter λ [s]")
+    ana.add_argument("--delay-ms", dest="delay_ms", type=_non_negative_ms, help="added delay [ms]")
+    ana.add_argument("--gap-mm", type=_positive_mm, default=None, help="linearisation gap [mm] (default: the 9 mm set-point)")
+    ana.add_argument("--rate", type=_positive("Hz"), help="control rate [Hz]")
+    ana.add_argument("--set", action="append", metavar="KEY=VALUE", help="any run setting")
+    ana.add_argument("--json", action="store_true", help="print JSON")
+    ana.add_argument("--out", help="write analysis.json, bode.png and sensitivity.png here")
+    ana.set_defaults(func=cmd_analyze)
+
+    swp = sub.add_parser("sweep", help="run a scenario over a grid or Monte-Carlo draws, in parallel")
+    swp.add_argument("scenario", help="scenario name (see `maglev list`)")
+    add_run_options(swp)
+    swp.add_argument("--grid", action="append", metavar="KEY=V1,V2,...", help="a swept setting (repeatable)")
+    swp.add_argument("--monte-carlo", type=int, metavar="N", help="N random draws of the --vary settings")
+    swp.add_argument("--vary", action="append", metavar="KEY=±P%", help="a setting drawn uniformly within ±P %")
+    swp.add_argument("--workers", type=int, help="local processes (default: the number of cores)")
+    swp.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler instead")
+    swp.add_argument("--sweep-seed", type=int, default=0, help="seed the per-run seeds derive from")
+    swp.add_argument("--out", help="output directory (default runs/sweep-<scenario>)")
+    swp.set_defaults(func=cmd_sweep)
 
     rep = sub.add_parser("report", help="run every scenario; write the figures and results.md")
     rep.add_argument("--out", default="report", help="output directory (default ./report)")

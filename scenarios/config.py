@@ -25,6 +25,9 @@ MAX_DURATION_S = 3600.0
 #: RunConfig fields that are plant constants (``twin.load_model`` keywords)
 PLANT_FIELDS = ("mass_kg", "km", "coil_resistance_ohm", "inductance_H")
 
+#: optional fields whose values must be negative (K_c has the sign of K)
+NEGATIVE_FIELDS = ("k2_kc_A_per_m",)
+
 #: the names ``maglev run`` options use, for the fields they set
 ALIASES = {
     "lambda": "lambda_s",
@@ -63,6 +66,8 @@ class RunConfig:
     mass_kg, km, coil_resistance_ohm, inductance_H : the true plant's constants, written into
         the model (None: as in models/maglev.xml).  The controllers are always designed on the
         nominal model, so a change here is a model mismatch, as on a real rig.
+    k2_kc_A_per_m, k2_tau_s : K2 given directly (K_c < 0, τ_c > 0) instead of eqs. (24)–(25);
+        None: the rule.
     fault_start_s, fault_end_s : the window every fault below acts in.
     fault_dropout : "none", "stuck" (the sensor holds its last reading) or "zero" (it reads 0 V,
         the post).
@@ -102,6 +107,8 @@ class RunConfig:
     km: float | None = None
     coil_resistance_ohm: float | None = None
     inductance_H: float | None = None
+    k2_kc_A_per_m: float | None = None
+    k2_tau_s: float | None = None
     fault_start_s: float = 10.0
     fault_end_s: float = 10.1
     fault_dropout: str = "none"
@@ -117,9 +124,10 @@ class RunConfig:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type == "float | None":
+                sign = -1 if f.name in NEGATIVE_FIELDS else 1
                 if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                                          or not math.isfinite(value) or value <= 0):
-                    _fail(f.name, value, "a number > 0, or none (the model's value)")
+                                          or not math.isfinite(value) or sign * value <= 0):
+                    _fail(f.name, value, f"a number {'< 0' if sign < 0 else '> 0'}, or none (the default)")
             elif f.type in ("float", float):
                 if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                     _fail(f.name, value, "a finite number")
@@ -180,7 +188,8 @@ class RunConfig:
         theta_ms = self.theta_ms + (self.delay_ms if self.update_model_delay else 0.0)
         return ControllerSettings(kind=self.controller, rate_hz=self.rate_hz, lambda_s=self.lambda_s,
                                   theta_s=theta_ms * 1e-3, k2_theta_s=self.k2_theta_ms * 1e-3,
-                                  design_gap_m=self.design_gap_mm * 1e-3)
+                                  design_gap_m=self.design_gap_mm * 1e-3, k2_gain=self.k2_kc_A_per_m,
+                                  k2_tau_s=self.k2_tau_s)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -22,7 +22,7 @@ import numpy as np
 from controllers.linear import closed_loop
 from scenarios.build import build_controller, build_current_loop, plant_linearization
 from scenarios.config import RunConfig
-from scenarios.metrics import finite_or_none, peak_to_peak
+from scenarios.metrics import finite_or_none, peak_to_peak, rms
 from scenarios.runner import RunResult
 from scenarios.scenario import Scenario, Variant
 from scenarios.servo import tracking_windows
@@ -50,6 +50,7 @@ def delay_metrics(result: RunResult) -> dict:
         "stable": not lost,
         "lost_at_s": result.outcome.t_end_s if lost else None,
         "tracking_p2p_error_mm": None if lost else finite_or_none(peak_to_peak(e_mm[tracking])),
+        "tracking_rms_error_mm": None if lost else finite_or_none(rms(e_mm[tracking])),
         "max_abs_error_mm": finite_or_none(np.max(np.abs(e_mm))),
     } | linear_stability(result.config)
 

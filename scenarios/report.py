@@ -170,6 +170,61 @@ def _status(result, metrics):
     return f"{status} at {result.outcome.t_end_s:.3f} s"
 
 
+ANALYSED = (("EIMC, λ = 0.17 s", {"controller": "eimc", "lambda_s": 0.17}),
+            ("EIMC, λ = 0.2 s", {"controller": "eimc", "lambda_s": 0.2}),
+            ("PIV", {"controller": "piv"}))
+
+
+def _analysis_section(quick_mode: bool, figures: Path) -> tuple[list[dict], dict, dict]:
+    """The analysis table, the H∞ comparison of K2 and the regulatory peak for each K2."""
+    from scenarios.analysis import analyze, figures as analysis_figures, optimise_k2
+    from scenarios.config import RunConfig
+
+    rows = []
+    for label, overrides in ANALYSED:
+        a = analyze(RunConfig().with_overrides(overrides))
+        rows.append({"label": label} | a.summary())
+        if label == "EIMC, λ = 0.2 s":
+            bode, sens = analysis_figures(a)
+            save_figure_atomic(bode, figures / "analysis_bode_eimc.png", dpi=110)
+            save_figure_atomic(sens, figures / "analysis_sensitivity_eimc.png", dpi=110)
+    k2 = optimise_k2(RunConfig())
+    regulatory = registry.get("regulatory")
+    if quick_mode:
+        regulatory = quick(regulatory)
+    comparison = {}
+    for name, values in (("rule", k2["rule"]), ("optimum", k2["optimum"])):
+        overrides = {"lambda_s": 0.2, "k2_kc_A_per_m": values["kc_A_per_m"], "k2_tau_s": values["tau_s"]}
+        a = analyze(RunConfig().with_overrides(overrides))
+        (_, run_result, metrics), = run_scenario(regulatory, overrides, progress=False).runs
+        comparison[name] = values | {"phase_margin_deg": a.phase_margin_deg, "delay_margin_ms": a.delay_margin_ms,
+                                     "gain_margin": a.gain_margin, "internally_stable": a.internally_stable,
+                                     "regulatory_peak_deviation_mm": metrics["peak_deviation_mm"],
+                                     "regulatory_iae_mm_s": metrics["iae_mm_s"],
+                                     "regulatory_status": run_result.outcome.status.value}
+    return rows, comparison, k2
+
+
+def _sweep_map(quick_mode: bool, figures: Path) -> dict:
+    """The delay × λ stability map, EIMC and PIV side by side, on local processes."""
+    from scenarios.sweep import grid_points, make_executor, map_figure, run_sweep
+
+    delays = [0.0, 4.0, 8.0, 12.0] if quick_mode else [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]
+    grid = {"controller": ["eimc", "piv"], "delay_ms": delays, "lambda_s": [0.1, 0.2, 0.3]}
+    base = {"duration_s": 4.0 if quick_mode else 10.0}
+    executor, _ = make_executor()
+    with executor:
+        rows = run_sweep("delay", base, grid_points(grid), executor, progress=False)
+    save_figure_atomic(map_figure(rows, ["delay_ms", "lambda_s", "controller"],
+                                  "Servo tracking with added delay: RMS error, and where the ball is lost"),
+                       figures / "map_delay_lambda.png", dpi=110)
+    tolerated = {}
+    for controller in ("eimc", "piv"):
+        ok = [r["delay_ms"] for r in rows if r.get("controller") == controller and r.get("status") == "ok"]
+        tolerated[controller] = max(ok) if ok else None
+    return {"grid": grid, "base": base, "rows": rows, "largest_delay_kept_ms": tolerated}
+
+
 def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True) -> Path:
     """Run everything, write figures, results.json and results.md into ``out_dir``."""
     out_dir = Path(out_dir)
@@ -187,15 +242,42 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True)
     if spectra:
         save_figure_atomic(cps_figure("Cumulative power spectrum of the tracking error (paper Fig. 10)", spectra),
                            figures / "fig10_cps.png", dpi=110)
-    claims = _claims(results)
-    write_json_atomic(out_dir / "results.json", {"quick": quick_mode, "claims": claims,
-                                                 "scenarios": {n: r.metrics_payload() for n, r in results.items()}})
+    analysis_rows, k2_comparison, k2 = _analysis_section(quick_mode, figures)
+    sweep = _sweep_map(quick_mode, figures)
+    claims = _claims(results) + [_k2_claim(k2_comparison)]
+    write_json_atomic(out_dir / "results.json", {
+        "quick": quick_mode, "claims": claims, "analysis": analysis_rows, "k2": k2_comparison | {"search": k2},
+        "sweep": {k: v for k, v in sweep.items() if k != "rows"} | {"rows": sweep["rows"]},
+        "scenarios": {n: r.metrics_payload() for n, r in results.items()}})
     path = out_dir / "results.md"
-    write_text_atomic(path, _markdown(results, claims, quick_mode))
+    write_text_atomic(path, _markdown(results, claims, quick_mode, analysis_rows, k2_comparison, sweep))
     return path
 
 
-def _markdown(results: dict[str, ScenarioResult], claims: list[dict], quick_mode: bool) -> str:
+def _k2_claim(comparison: dict) -> dict:
+    rule, best = comparison["rule"], comparison["optimum"]
+    solves = rule["hinf_cost"] <= best["hinf_cost"] * 1.01
+    return {
+        "section": "4.1",
+        "claim": "K2's tuning rule, eqs. (24)–(25), solves the H∞ problem of eq. (17)",
+        "twin": (f"eq. (17)'s cost is {rule['hinf_cost']:.3f} with the rule's K2 (K_c = {rule['kc_A_per_m']:.1f} A/m, "
+                 f"τ_c = {rule['tau_s'] * 1e3:.2f} ms) and {best['hinf_cost']:.3f} at the numerical optimum "
+                 f"(K_c = {best['kc_A_per_m']:.1f} A/m, τ_c = {best['tau_s'] * 1e3:.2f} ms)"),
+        "verdict": "reproduced" if solves else "not reproduced",
+        "reason": (("Minimising J = sup‖(W1·S_yd, W2·R_ud)‖ over (K_c, τ_c) on the implemented loop, subject to "
+                    "internal stability, finds a lower cost than the rule's: the rule is a tuning heuristic, not the "
+                    "solution of eq. (17) with the paper's 6 dB weights." if not solves else
+                    "The rule's K2 is at the optimum of eq. (17) with these weights.")
+                   + f" The optimum is not better everywhere: its delay margin is {best['delay_margin_ms']:.1f} ms "
+                   f"against the rule's {rule['delay_margin_ms']:.1f} ms, and the regulatory test's sensor step "
+                   f"moves the ball by {_mm(best['regulatory_peak_deviation_mm'])} against "
+                   f"{_mm(rule['regulatory_peak_deviation_mm'])}: eq. (17) weighs a disturbance at the plant input, "
+                   "and a higher-gain K2 reacts harder to a step in the measurement."),
+    }
+
+
+def _markdown(results: dict[str, ScenarioResult], claims: list[dict], quick_mode: bool, analysis_rows: list[dict],
+              k2: dict, sweep: dict) -> str:
     from scenarios.cli import format_metrics_table
 
     lines = [
@@ -212,6 +294,30 @@ def _markdown(results: dict[str, ScenarioResult], claims: list[dict], quick_mode
     ]
     for c in claims:
         lines.append(f"| {c['section']} | {c['claim']} | {c['twin']} | **{c['verdict']}** | {c['reason']} |")
+    lines += ["", "## Linear analysis at the 9 mm set-point", "",
+              "The implemented discrete controllers on the twin's linearisation (`maglev analyze`; "
+              "see `scenarios/analysis.py` for the definitions and the weights W1 = 1/(2·K_b), W2 = 1/2).", "",
+              "| controller | stable | spectral radius | gain margin (reduction) | phase margin | delay margin "
+              "| peak \\|S_yd\\|/K_b | peak \\|R_ud\\| | H∞ cost (eq. 17) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for row in analysis_rows:
+        lines.append(f"| {row['label']} | {'yes' if row['internally_stable'] else 'no'} | {row['spectral_radius']:.4f} | "
+                     f"{row['gain_margin']:.3f} | {row['phase_margin_deg']:.1f}° | {row['delay_margin_ms']:.2f} ms | "
+                     f"{row['s_yd_peak_db']:.1f} dB | {row['r_ud_peak_db']:.1f} dB | {row['hinf_cost']:.3f} |")
+    lines += ["", "![bode](figures/analysis_bode_eimc.png)", "", "![sensitivity](figures/analysis_sensitivity_eimc.png)",
+              "", "## K2: the rule of eqs. (24)–(25) against the numerical H∞ optimum of eq. (17)", "",
+              "| K2 | K_c [A/m] | τ_c [ms] | H∞ cost | phase margin | delay margin | regulatory peak deviation "
+              "| regulatory IAE |", "|---|---|---|---|---|---|---|---|"]
+    for name in ("rule", "optimum"):
+        r = k2[name]
+        lines.append(f"| {name} | {r['kc_A_per_m']:.1f} | {r['tau_s'] * 1e3:.2f} | {r['hinf_cost']:.3f} | "
+                     f"{r['phase_margin_deg']:.1f}° | {r['delay_margin_ms']:.2f} ms | "
+                     f"{_mm(r['regulatory_peak_deviation_mm'])} | {r['regulatory_iae_mm_s']:.4f} mm·s |")
+    kept = sweep["largest_delay_kept_ms"]
+    lines += ["", "## Stability map: added delay × λ, EIMC and PIV", "",
+              f"`maglev sweep delay --grid controller=eimc,piv --grid delay_ms=… --grid lambda=0.1,0.2,0.3 "
+              f"--duration {sweep['base']['duration_s']:g}`. The largest added delay at which the ball was kept: "
+              f"EIMC {_ms(kept['eimc'])}, PIV {_ms(kept['piv'])}.", "", "![map](figures/map_delay_lambda.png)"]
     for name, result in results.items():
         scenario = result.scenario
         lines += ["", f"## {scenario.title}", "", f"![{name}](figures/{FIGURES[name]})", ""]

@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from scenarios.config import RunConfig
+from scenarios.config import ALIASES, RunConfig
 from scenarios.runner import RunResult, run, write_run
 
 
@@ -53,6 +53,8 @@ class Scenario:
         out: list[tuple[Variant, RunConfig]] = []
         for variant in self.variants:
             config = self.base.with_overrides(dict(variant.overrides)).with_overrides(overrides)
+            if variant.overrides and {ALIASES.get(k, k) for k in overrides} >= set(variant.overrides):
+                variant = Variant("run")  # the user's settings replaced everything this variant set
             if all(config != seen for _, seen in out):
                 out.append((variant, config))
         return out

@@ -76,10 +76,12 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     proc = maglev("report", "--quick", "--out", str(tmp_path), "--quiet")
     assert proc.returncode == 0, proc.stderr
     text = (tmp_path / "results.md").read_text()
-    for section in ("6.1", "6.2", "6.3", "6.4", "| 3 |"):
+    for section in ("6.1", "6.2", "6.3", "6.4", "| 3 |", "4.1"):
         assert section in text
     assert text.count("reproduced") + text.count("partly") >= 5
-    for fig in ("fig6_servo", "fig7_regulatory", "fig8_delay", "fig9_compare", "fig10_cps", "fig_imc_unstable"):
+    for fig in ("fig6_servo", "fig7_regulatory", "fig8_delay", "fig9_compare", "fig10_cps", "fig_imc_unstable",
+                "analysis_bode_eimc", "analysis_sensitivity_eimc", "map_delay_lambda"):
         assert (tmp_path / "figures" / f"{fig}.png").exists()
     results = json.loads((tmp_path / "results.json").read_text())
-    assert len(results["claims"]) == 5
+    assert len(results["claims"]) == 6
+    assert results["k2"]["optimum"]["hinf_cost"] <= results["k2"]["rule"]["hinf_cost"]

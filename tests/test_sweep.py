@@ -1,0 +1,74 @@
+"""Sweeps: per-run seeds independent of workers and order, Dask, failing points, parsing."""
+
+import concurrent.futures
+
+import pytest
+
+from scenarios.sweep import grid_points, make_executor, monte_carlo_points, parse_grid, parse_vary, run_seed, run_sweep
+from scenarios.config import RunConfig
+
+BASE = {"duration_s": 0.4, "controller": "piv"}
+GRID = {"lambda_s": [0.1, 0.2], "delay_ms": [0.0, 2.0], "noise_std_mm": [0.005, 0.01]}  # 8 points
+
+
+def _comparable(rows):
+    return [{k: v for k, v in r.items() if k not in ("wall_time_s",)} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def serial_rows():
+    with concurrent.futures.ProcessPoolExecutor(max_workers=1) as pool:
+        return run_sweep("servo", BASE, grid_points(GRID), pool, sweep_seed=5, progress=False)
+
+
+def test_sweep_of_8_gives_identical_rows_with_1_and_2_workers(serial_rows):
+    assert len(serial_rows) == 8
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
+        parallel = run_sweep("servo", BASE, grid_points(GRID), pool, sweep_seed=5, progress=False)
+    assert _comparable(parallel) == _comparable(serial_rows)
+    assert len({r["seed"] for r in serial_rows}) == 8  # every run has its own seed
+
+
+def test_the_same_sweep_on_a_dask_local_cluster(serial_rows):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        executor, client = make_executor(dask_address=cluster.scheduler_address)
+        try:
+            rows = run_sweep("servo", BASE, grid_points(GRID), executor, sweep_seed=5, progress=False)
+        finally:
+            client.close()
+    assert _comparable(rows) == _comparable(serial_rows)
+
+
+def test_a_failing_point_is_a_row_with_its_error():
+    points = [{"lambda_s": 0.2}, {"k2_theta_ms": 30.0}, {"lambda_s": 0.1}]  # θ/τ₁ = 1.7 fails eq. (24)
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
+        rows = run_sweep("servo", {"duration_s": 0.3}, points, pool, progress=False)
+    assert [r["index"] for r in rows] == [0, 1, 2]
+    assert rows[1]["status"] == "error" and "θ/τ₁" in rows[1]["error"]
+    assert rows[0]["status"] == "ok" and rows[2]["status"] == "ok"
+
+
+def test_seeds_derive_from_the_sweep_seed_and_the_index():
+    assert run_seed(0, 3) == run_seed(0, 3)
+    assert run_seed(0, 3) != run_seed(0, 4) and run_seed(0, 3) != run_seed(1, 3)
+
+
+def test_grid_and_vary_parsing():
+    grid = parse_grid(["lambda=0.1,0.2", "controller=eimc,piv", "ideal_sensor=true"])
+    assert grid == {"lambda_s": [0.1, 0.2], "controller": ["eimc", "piv"], "ideal_sensor": [True]}
+    assert len(grid_points(grid)) == 4
+    assert parse_vary(["mass_kg=±20%", "km=+-5%"]) == {"mass_kg": 0.2, "km": 0.05}
+    for bad in (["colour=1,2"], ["lambda=abc"], ["lambda"]):
+        with pytest.raises(ValueError):
+            parse_grid(bad)
+    with pytest.raises(ValueError, match="±P%"):
+        parse_vary(["mass_kg=20"])
+
+
+def test_monte_carlo_draws_stay_in_the_band_and_are_reproducible():
+    draws = monte_carlo_points(50, {"mass_kg": 0.2}, RunConfig(), seed=1)
+    masses = [d["mass_kg"] for d in draws]
+    assert all(0.068 * 0.8 <= m <= 0.068 * 1.2 for m in masses)
+    assert max(masses) - min(masses) > 0.068 * 0.3  # they spread over the band
+    assert draws == monte_carlo_points(50, {"mass_kg": 0.2}, RunConfig(), seed=1)
