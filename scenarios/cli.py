@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -365,6 +366,64 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    import os
+
+    if args.png:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless rendering
+    from scenarios import registry
+    from scenarios.runner import run, write_run
+    from scenarios.scenario import validate
+    from scenarios.view import MeshcatServer, MaglevScene, ViewerUnavailable, build_animation, export_html, loss_note, play_live, render_png
+    from scenarios.io import write_text_atomic
+
+    scenario = registry.get(args.scenario)
+    overrides = run_overrides(args)
+    validate(scenario, overrides)
+    (variant, config), *rest = scenario.configs(overrides)
+    if rest:
+        print(f"maglev view: showing the first of {len(rest) + 1} variants ({variant.label}); "
+              "choose another with --set", file=sys.stderr)
+    out = Path(args.out) if args.out else Path("runs") / f"view-{scenario.name}"
+    _check_out_dir(out, args.force)
+    result = None
+    try:
+        with MeshcatServer() as server:
+            print(f"meshcat: open {server.url}", flush=True)
+            from twin.model import load_model
+
+            scene = MaglevScene(server.vis, load_model(**config.plant_overrides()))
+            if args.live:
+                result = play_live(scene, config, progress=not args.quiet)
+            else:
+                result = run(config, progress=not args.quiet)
+                server.vis.set_animation(build_animation(scene, result), play=True)
+            write_run(result, out, scenario.metrics(result), {"scenario": scenario.name, "variant": variant.label})
+            print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out}/")
+            if args.html:
+                if args.live:  # the live scene holds the last frame; the export is the recorded animation
+                    server.vis.set_animation(build_animation(scene, result), play=True)
+                write_text_atomic(Path(args.html), export_html(server.vis, result))
+                print(f"standalone replay written to {args.html}")
+            if args.png:
+                count = render_png(result, Path(args.png))
+                print(f"{count} frames rendered by MuJoCo into {args.png}/")
+            if not args.no_wait:
+                print("serving; press Ctrl-C to stop", flush=True)
+                try:
+                    while True:
+                        time.sleep(0.5)
+                except KeyboardInterrupt:
+                    print("stopped", file=sys.stderr)
+    except ViewerUnavailable as error:
+        if result is None:  # the simulation still runs and its results are kept
+            result = run(config, progress=not args.quiet)
+            write_run(result, out, scenario.metrics(result), {"scenario": scenario.name, "variant": variant.label})
+        print(f"maglev view: error: {error}; the simulation's results are in {out}/", file=sys.stderr)
+        return 3
+    return 0
+
+
 def add_run_options(parser: argparse.ArgumentParser) -> None:
     """The options of ``maglev run`` (also the base of ``maglev sweep``)."""
     parser.add_argument("--controller", choices=["eimc", "piv", "imc"], help="position controller")
@@ -433,6 +492,16 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--sweep-seed", type=int, default=0, help="seed the per-run seeds derive from")
     swp.add_argument("--out", help="output directory (default runs/sweep-<scenario>)")
     swp.set_defaults(func=cmd_sweep)
+
+    view = sub.add_parser("view", help="watch a scenario in 3D (meshcat), live or replayed; export HTML")
+    view.add_argument("scenario", help="scenario name (see `maglev list`)")
+    add_run_options(view)
+    view.add_argument("--live", action="store_true", help="animate while simulating, paced to real time")
+    view.add_argument("--html", metavar="FILE", help="write the recorded animation as one standalone HTML file")
+    view.add_argument("--png", metavar="DIR", help="also render frames with MuJoCo's Renderer (10 fps)")
+    view.add_argument("--no-wait", action="store_true", help="exit when done instead of serving until Ctrl-C")
+    view.add_argument("--out", help="where the run's results go (default runs/view-<scenario>)")
+    view.set_defaults(func=cmd_view)
 
     rep = sub.add_parser("report", help="run every scenario; write the figures and results.md")
     rep.add_argument("--out", default="report", help="output directory (default ./report)")

@@ -1,0 +1,317 @@
+"""``maglev view``: the ball in 3D with meshcat, live or replayed, and a standalone HTML export.
+
+The scene is drawn from the compiled MJCF model itself (geometry read from ``mjModel`` by
+name, at true scale, in metres): the electromagnet's core and coil, the post and the ball at
+its true gap.  A translucent ghost ball shows the reference, a bar beside the coil the coil
+current (0–3 A), an arrow above the ball the magnetic force F = K_m·I²/(2·x_b²).  The time and
+the key numbers (gap, reference, current) are a text panel in the live view and an overlay
+in the exported HTML, where they follow the animation's clock.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from twin import reference as physics
+from twin.params import BALL_BODY, BALL_GEOM, COIL_GEOM, CORE_GEOM, GAP_JOINT, POST_GEOM, PlantParams
+
+FPS = 30
+BAR_HEIGHT_M = 0.05  # the current bar at 3 A
+BAR_FULL_SCALE_A = 3.0
+ARROW_M_PER_N = 0.02  # force arrow: 2 cm per newton (the ball's weight, 0.67 N, is 13 mm)
+COLOURS = {"core": 0x59595f, "coil": 0xb87333, "post": 0x141414, "ball": 0xc0c0c8, "ghost": 0x3c8cff,
+           "bar": 0xff5500, "arrow": 0xffd000}
+
+
+class ViewerUnavailable(RuntimeError):
+    """meshcat is missing or its server cannot start."""
+
+
+@dataclass(frozen=True)
+class SceneGeometry:
+    """The sizes and places meshcat draws, read from the model (metres)."""
+
+    core: tuple  # (radius, half-length, centre z)
+    coil: tuple
+    post: tuple
+    ball_radius_m: float
+    ball_rest_z_m: float  # the ball's centre with the joint at its reference
+    joint_ref_m: float
+    joint_axis_z: float
+
+    @classmethod
+    def from_model(cls, model) -> SceneGeometry:
+        def cylinder(name):
+            geom = model.geom(name)
+            return float(geom.size[0]), float(geom.size[1]), float(geom.pos[2])
+
+        joint = model.joint(GAP_JOINT)
+        return cls(core=cylinder(CORE_GEOM), coil=cylinder(COIL_GEOM), post=cylinder(POST_GEOM),
+                   ball_radius_m=float(model.geom(BALL_GEOM).size[0]),
+                   ball_rest_z_m=float(model.body(BALL_BODY).pos[2]),
+                   joint_ref_m=float(model.qpos0[joint.qposadr[0]]), joint_axis_z=float(joint.axis[2]))
+
+    def ball_z_m(self, gap_m):
+        """The ball's centre height for a gap (the slide joint's position is the gap)."""
+        return self.ball_rest_z_m + self.joint_axis_z * (np.asarray(gap_m) - self.joint_ref_m)
+
+    @property
+    def face_z_m(self) -> float:
+        return self.core[2] - self.core[1]
+
+
+def _translation(x, y, z):
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+# meshcat's cylinders lie along y; the model's along z
+_Y_TO_Z = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], dtype=float)
+
+
+class MaglevScene:
+    """The meshcat scene of one model, driven by gap, reference and current."""
+
+    def __init__(self, vis, model):
+        import meshcat.geometry as g
+
+        self.g = g
+        self.vis = vis
+        self.geometry = SceneGeometry.from_model(model)
+        self.params = PlantParams.from_model(model)
+        geo = self.geometry
+        root = vis["maglev"]
+        for name, (radius, half, z), opacity in (("core", geo.core, 1.0), ("coil", geo.coil, 0.55),
+                                                 ("post", geo.post, 1.0)):
+            root[name].set_object(g.Cylinder(2 * half, radius),
+                                  g.MeshPhongMaterial(color=COLOURS[name], opacity=opacity, transparent=opacity < 1))
+            root[name].set_transform(_translation(0, 0, z) @ _Y_TO_Z)
+        root["ball"].set_object(g.Sphere(geo.ball_radius_m), g.MeshPhongMaterial(color=COLOURS["ball"], reflectivity=0.8))
+        root["ghost"].set_object(g.Sphere(geo.ball_radius_m),
+                                 g.MeshPhongMaterial(color=COLOURS["ghost"], opacity=0.3, transparent=True))
+        # the current bar and the force arrow's shaft: unit shapes standing on z = 0 inside a
+        # "scaled" node whose z scale is the quantity (a transform or an animated property)
+        bar_x = geo.coil[0] + 0.008
+        bar = root["current_bar"]
+        bar.set_transform(_translation(bar_x, 0, geo.face_z_m))
+        bar["scaled"]["box"].set_object(g.Box([0.006, 0.006, 1.0]), g.MeshLambertMaterial(color=COLOURS["bar"]))
+        bar["scaled"]["box"].set_transform(_translation(0, 0, 0.5))
+        root["current_scale"].set_object(g.Box([0.003, 0.003, BAR_HEIGHT_M]),
+                                         g.MeshBasicMaterial(color=0xffffff, opacity=0.35, transparent=True))
+        root["current_scale"].set_transform(_translation(bar_x + 0.006, 0, geo.face_z_m + BAR_HEIGHT_M / 2))
+        force = root["force"]
+        force["scaled"]["shaft"].set_object(g.Cylinder(1.0, 0.0012), g.MeshLambertMaterial(color=COLOURS["arrow"]))
+        force["scaled"]["shaft"].set_transform(_translation(0, 0, 0.5) @ _Y_TO_Z)
+        force["head"]["cone"].set_object(g.Cylinder(0.004, radiusTop=0.0, radiusBottom=0.003),
+                                         g.MeshLambertMaterial(color=COLOURS["arrow"]))
+        force["head"]["cone"].set_transform(_translation(0, 0, 0.002) @ _Y_TO_Z)
+        for hidden in ("/Grid", "/Axes"):
+            vis[hidden].set_property("visible", False)
+        # look at the gap, from the front (meshcat's camera frame is y-up)
+        vis["/Cameras/default"].set_transform(_translation(0, 0, (geo.face_z_m + geo.post[2] + geo.post[1]) / 2))
+        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.01, 0.2])
+
+    def pose(self, gap_m: float, ref_m: float, current_A: float):
+        """(ball z, ghost z, bar scale, arrow base z, arrow length) for one instant."""
+        geo = self.geometry
+        z = float(geo.ball_z_m(gap_m))
+        force = float(physics.magnetic_force_N(current_A, gap_m, self.params.km, self.params.min_gap_m))
+        bar = max(min(current_A / BAR_FULL_SCALE_A, 1.0), 1e-4) * BAR_HEIGHT_M
+        return z, float(geo.ball_z_m(ref_m)), bar, z + geo.ball_radius_m, max(force * ARROW_M_PER_N, 1e-5)
+
+    def apply(self, target, gap_m, ref_m, current_A):
+        """Set the moving parts on ``target`` (the visualizer, or an animation frame)."""
+        z, ghost, bar, arrow_z, arrow = self.pose(gap_m, ref_m, current_A)
+        root = target["maglev"]
+        root["ball"].set_transform(_translation(0, 0, z))
+        root["ghost"].set_transform(_translation(0, 0, ghost))
+        root["force"].set_transform(_translation(0, 0, arrow_z))
+        root["force"]["head"].set_transform(_translation(0, 0, arrow))
+        if hasattr(target, "current_frame"):  # an animation frame: scale is a property track
+            root["current_bar"]["scaled"].set_property("scale", "vector3", [1.0, 1.0, bar])
+            root["force"]["scaled"].set_property("scale", "vector3", [1.0, 1.0, arrow])
+        else:
+            root["current_bar"]["scaled"].set_transform(np.diag([1.0, 1.0, bar, 1.0]))
+            root["force"]["scaled"].set_transform(np.diag([1.0, 1.0, arrow, 1.0]))
+
+    def text(self, lines: list[str]) -> None:
+        """A panel beside the magnet with ``lines`` (the live view's numbers)."""
+        g = self.g
+        texture = g.GenericTexture({"type": "_text", "text": " | ".join(lines), "font_size": 20,
+                                    "font_face": "sans-serif"})
+        panel = self.vis["maglev"]["label"]
+        panel.set_object(g.Plane(width=0.12, height=0.12),
+                         g.MeshBasicMaterial(map=texture, transparent=True))
+        panel.set_transform(_translation(0.0, 0.0, self.geometry.face_z_m + 0.06) @ _Y_TO_Z)
+
+
+def frames(result, fps: int = FPS):
+    """Indices of the trace samples shown at ``fps`` (the last sample always included)."""
+    step = max(1, int(round(result.config.rate_hz / fps)))
+    index = np.arange(0, len(result.trace), step)
+    if len(result.trace) and index[-1] != len(result.trace) - 1:
+        index = np.append(index, len(result.trace) - 1)
+    return index
+
+
+def build_animation(scene: MaglevScene, result, fps: int = FPS):
+    """The recorded run as a meshcat animation: one frame per 1/fps s of simulated time."""
+    from meshcat.animation import Animation
+
+    animation = Animation(default_framerate=fps)
+    trace = result.trace
+    for i in frames(result, fps):
+        frame = int(round(trace["time_s"][i] * fps))
+        with animation.at_frame(scene.vis, frame) as target:
+            scene.apply(target, trace["gap_m"][i], trace["ref_m"][i], trace["current_A"][i])
+    return animation
+
+
+def overlay_data(result, fps: int = FPS) -> dict:
+    """Time and numbers per animation frame, for the HTML overlay."""
+    index = frames(result, fps)
+    t = result.trace
+    status = result.outcome.status.value
+    return {"t": np.round(t["time_s"][index], 4).tolist(), "gap_mm": np.round(t["gap_m"][index] * 1e3, 4).tolist(),
+            "ref_mm": np.round(t["ref_m"][index] * 1e3, 4).tolist(),
+            "current_A": np.round(t["current_A"][index], 4).tolist(),
+            "status": status, "t_end_s": result.outcome.t_end_s,
+            "title": f"{result.config.controller.upper()} — {status}"}
+
+
+OVERLAY = """
+<div id="maglev-overlay" style="position:absolute;left:12px;top:10px;padding:8px 12px;background:rgba(0,0,0,.55);
+ color:#fff;font:14px/1.4 monospace;border-radius:6px;pointer-events:none;z-index:10">loading…</div>
+<script>
+(function () {
+  var d = __DATA__;
+  var box = document.getElementById("maglev-overlay");
+  function show() {
+    var t = (window.viewer && viewer.animator) ? viewer.animator.time : 0;
+    var i = 0;
+    while (i + 1 < d.t.length && d.t[i + 1] <= t) { i++; }
+    box.innerHTML = d.title + "<br>t = " + d.t[i].toFixed(3) + " s<br>gap x_b = " + d.gap_mm[i].toFixed(3) +
+      " mm<br>reference r = " + d.ref_mm[i].toFixed(3) + " mm<br>coil current I = " + d.current_A[i].toFixed(3) + " A";
+  }
+  setInterval(show, 100);
+  show();
+})();
+</script>
+"""
+
+
+def export_html(vis, result) -> str:
+    """meshcat's standalone page (viewer, scene and animation inline), with the numbers overlay."""
+    html = vis.static_html()
+    overlay = OVERLAY.replace("__DATA__", json.dumps(overlay_data(result)))
+    return html.replace("</body>", overlay + "</body>", 1)
+
+
+class MeshcatServer:
+    """meshcat-python's server on loopback (it takes the next free port if 7000 is in use).
+
+    A context manager: the server process is stopped and reaped on exit, Ctrl-C included.
+    """
+
+    def __init__(self):
+        self.vis = None
+
+    def __enter__(self):
+        try:
+            import meshcat
+        except ImportError as error:
+            raise ViewerUnavailable(f"meshcat is not installed ({error}): pip install meshcat") from None
+        try:
+            self.vis = meshcat.Visualizer()
+        except Exception as error:
+            raise ViewerUnavailable(f"the meshcat server could not start: {error}") from None
+        return self
+
+    @property
+    def url(self) -> str:
+        return self.vis.url()
+
+    @property
+    def pid(self) -> int | None:
+        proc = getattr(self.vis.window, "server_proc", None) if self.vis else None
+        return proc.pid if proc else None
+
+    def __exit__(self, *exc):
+        self.stop()
+        return False
+
+    def stop(self) -> None:
+        if self.vis is None:
+            return
+        proc = getattr(self.vis.window, "server_proc", None)
+        try:
+            self.vis.window.zmq_socket.close(linger=0)
+        except Exception:
+            pass
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5)
+            except Exception:
+                proc.kill()
+                proc.wait()
+        self.vis = None
+
+
+def play_live(scene: MaglevScene, config, progress: bool = True):
+    """Run ``config`` while drawing it, paced to real time; returns the RunResult."""
+    from scenarios.runner import run
+
+    # The twin runs ~100× faster than real time: simulate in one go, then draw each frame at its
+    # wall-clock time, so what is shown is paced to real time and is exactly what was computed.
+    result = run(config, progress=progress)
+    start = time.perf_counter()
+    trace = result.trace
+    for i in frames(result, FPS):
+        delay = trace["time_s"][i] - (time.perf_counter() - start)
+        if delay > 0:
+            time.sleep(delay)
+        scene.apply(scene.vis, trace["gap_m"][i], trace["ref_m"][i], trace["current_A"][i])
+        if i % (FPS // 3 or 1) == 0 or i == len(trace) - 1:
+            scene.text([f"t = {trace['time_s'][i]:.2f} s", f"x = {trace['gap_m'][i] * 1e3:.3f} mm",
+                        f"r = {trace['ref_m'][i] * 1e3:.3f} mm", f"I = {trace['current_A'][i]:.3f} A"])
+    return result
+
+
+def render_png(result, out_dir, fps: int = 10, width: int = 640, height: int = 480) -> int:
+    """Frames rendered by MuJoCo's own Renderer (``MUJOCO_GL=egl`` works without a GPU)."""
+    import mujoco
+
+    from scenarios.io import write_bytes_atomic
+    from twin.model import load_model
+
+    model = load_model(**result.config.plant_overrides())
+    data = mujoco.MjData(model)
+    joint = model.joint(GAP_JOINT)
+    count = 0
+    import io
+
+    from PIL import Image
+
+    with mujoco.Renderer(model, height, width) as renderer:
+        for i in frames(result, fps):
+            data.qpos[joint.qposadr[0]] = result.trace["gap_m"][i]
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera="front")
+            buffer = io.BytesIO()
+            Image.fromarray(renderer.render()).save(buffer, format="png")
+            write_bytes_atomic(out_dir / f"frame_{count:05d}.png", buffer.getvalue())
+            count += 1
+    return count
+
+
+def loss_note(result) -> str:
+    o = result.outcome
+    return "" if o.status.value == "ok" else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
+
+

@@ -1,0 +1,161 @@
+"""meshcat: the scene matches the model, the HTML export is self-contained and plays in a real
+browser, and the server starts and stops cleanly."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+meshcat = pytest.importorskip("meshcat")
+
+from scenarios.config import RunConfig  # noqa: E402
+from scenarios.runner import run  # noqa: E402
+from scenarios.view import MaglevScene, MeshcatServer, SceneGeometry, build_animation, export_html  # noqa: E402
+from twin.model import load_model  # noqa: E402
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader"]
+
+
+class Recorder:
+    """A stand-in visualizer that records what the scene sends."""
+
+    def __init__(self, path=(), log=None):
+        self.path, self.log = path, ({} if log is None else log)
+
+    def __getitem__(self, name):
+        return Recorder(self.path + (name,), self.log)
+
+    def set_object(self, geometry, material=None):
+        self.log["/".join(self.path)] = geometry
+
+    def set_transform(self, matrix=None):
+        pass
+
+    def set_property(self, *args):
+        pass
+
+
+def test_scene_geometry_is_the_models():
+    model = load_model()
+    log = {}
+    MaglevScene(Recorder(log=log), model)
+    for name in ("core", "coil", "post"):
+        geom = model.geom(name)
+        cylinder = log[f"maglev/{name}"]
+        assert cylinder.radiusTop == pytest.approx(geom.size[0]) and cylinder.radiusBottom == pytest.approx(geom.size[0])
+        assert cylinder.height == pytest.approx(2 * geom.size[1])
+    assert log["maglev/ball"].radius == pytest.approx(model.geom("ball").size[0])
+    assert log["maglev/ghost"].radius == pytest.approx(model.geom("ball").size[0])
+
+
+def test_ball_height_follows_the_gap():
+    geo = SceneGeometry.from_model(load_model())
+    # the ball's top is `gap` below the magnet face
+    for gap in (0.0, 0.006, 0.014):
+        assert geo.ball_z_m(gap) + geo.ball_radius_m == pytest.approx(geo.face_z_m - gap, abs=1e-12)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    result = run(RunConfig(controller="eimc", duration_s=4.0), progress=False)
+    with MeshcatServer() as server:
+        scene = MaglevScene(server.vis, load_model())
+        server.vis.set_animation(build_animation(scene, result), play=True)
+        html = export_html(server.vis, result)
+    path = tmp_path_factory.mktemp("view") / "replay.html"
+    path.write_text(html)
+    return path, result
+
+
+def test_exported_html_is_self_contained(exported):
+    path, _ = exported
+    html = path.read_text()
+    assert not re.search(r"<script[^>]+src\s*=\s*[\"']?https?://", html, re.I)
+    assert not re.search(r"<link[^>]+href\s*=\s*[\"']?https?://", html, re.I)
+    bundled = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
+    assert len(html) > os.path.getsize(bundled)  # the viewer itself, and the scene on top
+    assert "maglev-overlay" in html
+
+
+def _grey_pixels(image: np.ndarray) -> np.ndarray:
+    """The steel ball: light and unsaturated (the background is blue, the coil copper, the post black)."""
+    r, g, b = (image[..., i].astype(int) for i in range(3))
+    return (r > 140) & (np.abs(r - g) < 25) & (np.abs(g - b) < 35)
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="no Chromium installed (Debian package 'chromium')")
+def test_a_real_browser_plays_the_replay_offline(exported, tmp_path):
+    playwright = pytest.importorskip("playwright.sync_api")
+    path, result = exported
+    requests = []
+    with playwright.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS[1:])
+        page = browser.new_page(viewport={"width": 900, "height": 700})
+        page.on("request", lambda request: requests.append(request.url))
+        page.goto(path.as_uri())
+        page.wait_for_timeout(1200)
+        first = page.screenshot()
+        page.wait_for_timeout(1500)
+        second = page.screenshot()
+        browser.close()
+    assert requests and all(url.startswith(("file:", "data:", "blob:")) for url in requests), requests
+    from io import BytesIO
+
+    from PIL import Image
+
+    a = np.asarray(Image.open(BytesIO(first)).convert("RGB"))
+    b = np.asarray(Image.open(BytesIO(second)).convert("RGB"))
+    height, width, _ = a.shape
+    # the ball hangs on the vertical axis of the scene, between the magnet and the post
+    centre = _grey_pixels(a[:, width // 2 - 40: width // 2 + 40])
+    assert centre.sum() > 200, "no steel-coloured pixels where the ball should be"
+    sides = _grey_pixels(a[height // 5:, : width // 4]) | _grey_pixels(a[height // 5:, -width // 4:])
+    assert sides.sum() < 50
+    scene_region = (slice(150, None), slice(0, None))  # below the text overlay
+    assert np.mean(np.any(a[scene_region] != b[scene_region], axis=-1)) > 0.0005, "the frame did not change"
+
+
+def test_starting_and_stopping_the_server_twice_leaves_no_process():
+    pids = []
+    for _ in range(2):
+        with MeshcatServer() as server:
+            pids.append(server.pid)
+            assert server.url.startswith("http://127.0.0.1:")
+    time.sleep(0.2)
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+def test_view_without_meshcat_keeps_the_results(tmp_path):
+    """meshcat missing: a clear message, a non-zero exit, and the run's results written."""
+    blocker = tmp_path / "block"
+    blocker.mkdir()
+    (blocker / "meshcat.py").write_text("raise ImportError('meshcat is blocked for this test')\n")
+    env = dict(os.environ, PYTHONPATH=f"{blocker}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "view", "servo", "--duration", "1", "--no-wait",
+                           "--out", str(out), "--quiet"], capture_output=True, text=True, env=env)
+    assert proc.returncode == 3
+    assert "meshcat" in proc.stderr and "Traceback" not in proc.stderr
+    assert (out / "metrics.json").exists() and (out / "trace.csv").exists()
+
+
+def test_a_lost_ball_is_shown_up_to_the_loss(tmp_path):
+    result = run(RunConfig(controller="imc", reference="setpoint", initial="levitating", design_gap_mm=9.0,
+                           ideal_sensor=True, duration_s=3.0, disturbance="output", disturbance_output_mm=0.01,
+                           disturbance_start_s=0.5, disturbance_end_s=0.6), progress=False)
+    assert result.outcome.status.value != "ok"
+    with MeshcatServer() as server:
+        scene = MaglevScene(server.vis, load_model())
+        animation = build_animation(scene, result)
+    last_frame = max(key["time"] for clip in animation.clips.values() for track in clip.tracks.values()
+                     for key in track.lower()["keys"])
+    assert last_frame == round(result.trace["time_s"][-1] * 30)
