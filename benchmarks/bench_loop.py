@@ -120,4 +120,6 @@ def main() -> dict:
 
 
 if __name__ == "__main__":
-    json.dump(main(), sys.stdout if "--json" in sys.argv else open("/dev/null", "w"), indent=2)
+    result = main()
+    if "--json" in sys.argv:
+        json.dump(result, sys.stdout, indent=2)

@@ -155,11 +155,13 @@ def faults(config: RunConfig, plant: Plant) -> Faults | None:
     return out
 
 
-def run(config: RunConfig, progress: bool = True, description: str = "") -> RunResult:
+def run(config: RunConfig, progress: bool = True, description: str = "",
+        on_tick=None, tick_every: int = 1000) -> RunResult:
     """Simulate ``config`` on the twin.
 
     The plant is ``models/maglev.xml`` with ``config``'s constants written in; the
     controllers are designed on the nominal model, so those constants are a mismatch.
+    ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view).
     """
     sensor = SensorParams(noise_std_m=config.noise_std_mm * 1e-3, ideal=config.ideal_sensor)
     plant = Plant(control_period_s=1 / config.rate_hz, model=load_model(**config.plant_overrides()),
@@ -175,11 +177,15 @@ def run(config: RunConfig, progress: bool = True, description: str = "") -> RunR
         plant.reset_levitating(float(reference[0]))
         current_loop.reset(plant.params.resistance_ohm * plant.current_A)
     controller.reset(plant.gap_m)
-    with _progress_bar(config.samples, progress, description) as update:
+    with _progress_bar(config.samples, progress and on_tick is None, description) as update:
+        callback, every = update, 1000
+        if on_tick is not None:
+            callback, every = (lambda k: on_tick(plant, k)), tick_every
         start = time.perf_counter()
         trace, outcome = simulate(plant, controller, current_loop, reference,
                                   command_delay_samples=config.delay_samples,
-                                  faults=faults(config, plant), on_progress=update, **disturbances(config))
+                                  faults=faults(config, plant), on_progress=callback, progress_every=every,
+                                  **disturbances(config))
         wall = time.perf_counter() - start
     return RunResult(config, trace, outcome, wall, plant.voltage_limit_V, target)
 

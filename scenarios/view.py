@@ -145,9 +145,8 @@ class MaglevScene:
         texture = g.GenericTexture({"type": "_text", "text": " | ".join(lines), "font_size": 20,
                                     "font_face": "sans-serif"})
         panel = self.vis["maglev"]["label"]
-        panel.set_object(g.Plane(width=0.12, height=0.12),
-                         g.MeshBasicMaterial(map=texture, transparent=True))
-        panel.set_transform(_translation(0.0, 0.0, self.geometry.face_z_m + 0.06) @ _Y_TO_Z)
+        panel.set_object(g.Box([0.12, 0.0005, 0.12]), g.MeshBasicMaterial(map=texture, transparent=True))
+        panel.set_transform(_translation(0.0, 0.0, self.geometry.face_z_m + 0.05))
 
 
 def frames(result, fps: int = FPS):
@@ -264,23 +263,28 @@ class MeshcatServer:
 
 
 def play_live(scene: MaglevScene, config, progress: bool = True):
-    """Run ``config`` while drawing it, paced to real time; returns the RunResult."""
-    from scenarios.runner import run
+    """Run ``config`` while drawing it, paced to real time; returns the RunResult.
 
-    # The twin runs ~100× faster than real time: simulate in one go, then draw each frame at its
-    # wall-clock time, so what is shown is paced to real time and is exactly what was computed.
-    result = run(config, progress=progress)
+    The loop calls back every 1/FPS s of simulated time; the callback draws the plant's
+    state and sleeps until the wall clock has caught up with the simulation.
+    """
+    from scenarios.runner import reference_m, run
+
+    reference, _ = reference_m(config, scene.params.travel_m)
+    every = max(1, int(round(config.rate_hz / FPS)))
     start = time.perf_counter()
-    trace = result.trace
-    for i in frames(result, FPS):
-        delay = trace["time_s"][i] - (time.perf_counter() - start)
+
+    def draw(plant, k):
+        i = min(k, len(reference) - 1)
+        scene.apply(scene.vis, plant.gap_m, reference[i], plant.current_A)
+        if k % (every * 10) == 0:
+            scene.text([f"t = {plant.time_s:.2f} s", f"x = {plant.gap_m * 1e3:.3f} mm",
+                        f"r = {reference[i] * 1e3:.3f} mm", f"I = {plant.current_A:.3f} A"])
+        delay = plant.time_s - (time.perf_counter() - start)
         if delay > 0:
             time.sleep(delay)
-        scene.apply(scene.vis, trace["gap_m"][i], trace["ref_m"][i], trace["current_A"][i])
-        if i % (FPS // 3 or 1) == 0 or i == len(trace) - 1:
-            scene.text([f"t = {trace['time_s'][i]:.2f} s", f"x = {trace['gap_m'][i] * 1e3:.3f} mm",
-                        f"r = {trace['ref_m'][i] * 1e3:.3f} mm", f"I = {trace['current_A'][i]:.3f} A"])
-    return result
+
+    return run(config, progress=False, on_tick=draw, tick_every=every)
 
 
 def render_png(result, out_dir, fps: int = 10, width: int = 640, height: int = 480) -> int:

@@ -159,3 +159,15 @@ def test_a_lost_ball_is_shown_up_to_the_loss(tmp_path):
     last_frame = max(key["time"] for clip in animation.clips.values() for track in clip.tracks.values()
                      for key in track.lower()["keys"])
     assert last_frame == round(result.trace["time_s"][-1] * 30)
+
+
+def test_live_view_is_paced_to_real_time(tmp_path):
+    """--live draws while simulating, never ahead of the wall clock: 1 s simulated takes ≥ 1 s."""
+    out = tmp_path / "live"
+    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "view", "servo", "--live", "--duration", "1",
+                           "--no-wait", "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["wall_time_s"] >= 0.95 and metrics["status"] == "ok"

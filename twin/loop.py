@@ -78,12 +78,13 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
              input_disturbance_A: np.ndarray | None = None,
              force_disturbance_N: np.ndarray | None = None,
              faults: Faults | None = None,
-             on_progress: Callable[[int], None] | None = None) -> tuple[Trace, Outcome]:
+             on_progress: Callable[[int], None] | None = None,
+             progress_every: int = 1000) -> tuple[Trace, Outcome]:
     """Run ``len(reference_m)`` control periods from the plant's current state.
 
     The controller must share the plant's control period.  The disturbance arrays and the
     fault schedules, when given, have one value per tick.  ``on_progress(k)`` is called
-    every 1000 ticks.
+    after every ``progress_every`` ticks, with the plant at the state of tick k.
     """
     dt = plant.control_period_s
     if abs(controller.dt - dt) > 1e-12 * dt or abs(current_loop.dt - dt) > 1e-12 * dt:
@@ -196,7 +197,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         last_good = (t, gap, velocity, current)
         ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
         mj_step(model, data, nstep)
-        if on_progress is not None and k % 1000 == 999:
+        if on_progress is not None and k % progress_every == progress_every - 1:
             on_progress(k + 1)
     rows = k + 1
     columns = {name: np.frombuffer(col, dtype=float, count=rows).copy() for name, col in cols.items()}
