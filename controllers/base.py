@@ -9,6 +9,9 @@ from typing import Protocol
 DEFAULT_RATE_HZ = 1000.0
 QUANSER_RATE_HZ = 500.0
 
+#: The operating gap the paper's model, eq. (32), and Quanser's PIV design use [m].
+DESIGN_GAP_M = 0.006
+
 #: Quanser limits the commanded coil current to this range [A].
 CURRENT_COMMAND_LIMITS_A = (0.0, 3.0)
 

@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from controllers.base import overshoot_damping
+from controllers.base import DESIGN_GAP_M, overshoot_damping
 from controllers.blocks import ClampedIntegrator, DiscreteTF
 
 if TYPE_CHECKING:
@@ -63,7 +63,7 @@ class PIVDesign:
     integrator_limit_A: float
 
 
-def design_piv(plant: PlantParams, gap_m: float = 0.006, overshoot: float = 0.05,
+def design_piv(plant: PlantParams, gap_m: float = DESIGN_GAP_M, overshoot: float = 0.05,
                settling_time_s: float = 0.3, p0_rad_s: float = 30.0,
                velocity_filter: VelocityFilter = VelocityFilter(),
                integrator_limit_A: float = 1.0) -> PIVDesign:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
-from controllers.base import sample_period_s
+from controllers.base import DESIGN_GAP_M, sample_period_s
 from controllers.current import CurrentLoop, design_current_loop
 from controllers.eimc import EIMC, PAPER_K2_THETA_S, PAPER_THETA_S, design_eimc, model_from_linearization
 from controllers.imc import ConventionalIMC
@@ -36,7 +36,7 @@ class ControllerSettings:
     lambda_s: float = 0.2
     theta_s: float = PAPER_THETA_S
     k2_theta_s: float = PAPER_K2_THETA_S
-    design_gap_m: float = 0.006
+    design_gap_m: float = DESIGN_GAP_M
     k2_gain: float | None = None
     k2_tau_s: float | None = None
 

@@ -10,6 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.base import DESIGN_GAP_M
+from controllers.eimc import PAPER_K2_THETA_S, PAPER_THETA_S
+
 
 class UsageError(Exception):
     """Bad input from the user: printed without a traceback, exit code 2."""
@@ -195,34 +198,6 @@ def _check_out_dir(path: Path, force: bool) -> None:
         raise UsageError(f"--out {str(path)!r} exists and is not empty: choose another or pass --force")
 
 
-def format_metrics_table(outcome) -> str:
-    """Metrics of every run as an aligned text table (the unit is in each metric's name)."""
-    runs = outcome.runs
-    names = []
-    for _, _, metrics in runs:
-        names += [n for n in metrics if n not in names]
-    header = ["metric"] + [v.label for v, _, _ in runs]
-    rows = [["status"] + [r.outcome.status.value for _, r, _ in runs],
-            ["t_end_s"] + [f"{r.outcome.t_end_s:.3f}" for _, r, _ in runs],
-            ["realtime_factor"] + [f"{r.realtime_factor:.1f}" for _, r, _ in runs]]
-    for name in names:
-        rows.append([name] + [_fmt(m.get(name)) for _, _, m in runs])
-    widths = [max(len(row[i]) for row in [header] + rows) for i in range(len(header))]
-    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in [header] + rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
-def _fmt(value) -> str:
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
-
 def cmd_list(args: argparse.Namespace) -> int:
     from scenarios.build import CONTROLLERS
     from scenarios.registry import SCENARIOS
@@ -252,7 +227,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"maglev run: interrupted; the runs that finished are in {out}/", file=sys.stderr)
         return 130
     print(f"{scenario.title}")
-    print(format_metrics_table(outcome))
+    print(outcome.table())
     if outcome.combined:
         print("combined: " + json.dumps(outcome.combined, ensure_ascii=False))
     print(f"written to {out}/ (trace.csv, metrics.json, figure.png)")
@@ -446,15 +421,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     lin = sub.add_parser("linearize", help="linearise the twin at a gap and compare with eq. (31)/(32)")
-    lin.add_argument("--gap-mm", type=_positive_mm, default=6.0, help="operating gap x_b0 [mm] (default 6)")
+    lin.add_argument("--gap-mm", type=_positive_mm, default=DESIGN_GAP_M * 1e3, help="operating gap x_b0 [mm] (default 6, eq. 32)")
     lin.add_argument("--json", action="store_true", help="print JSON")
     lin.set_defaults(func=cmd_linearize)
 
     des = sub.add_parser("design", help="print a controller's designed gains, continuous and discrete")
     des.add_argument("which", choices=["eimc", "piv", "current"])
     des.add_argument("--lambda", dest="lambda_s", type=_positive("s"), default=0.2, help="EIMC λ [s] (default 0.2)")
-    des.add_argument("--theta-ms", type=_non_negative_ms, default=1.0, help="model delay θ [ms] (default 1, eq. 32)")
-    des.add_argument("--k2-theta-ms", type=_positive("ms"), default=10.0,
+    des.add_argument("--theta-ms", type=_non_negative_ms, default=PAPER_THETA_S * 1e3,
+                     help="model delay θ [ms] (default 1, eq. 32)")
+    des.add_argument("--k2-theta-ms", type=_positive("ms"), default=PAPER_K2_THETA_S * 1e3,
                      help="θ at which K2's rule, eqs. (24)-(25), is evaluated [ms] (default 10, eq. 35)")
     des.add_argument("--rate", type=_positive("Hz"), default=1000.0, help="control rate [Hz] (default 1000)")
     des.add_argument("--json", action="store_true", help="print JSON")

@@ -12,6 +12,8 @@ import functools
 import math
 from dataclasses import dataclass, fields
 
+from controllers.base import DESIGN_GAP_M
+from controllers.eimc import PAPER_K2_THETA_S, PAPER_THETA_S
 from scenarios.build import CONTROLLERS, ControllerSettings
 from twin.model import load_model
 
@@ -83,9 +85,9 @@ class RunConfig:
 
     controller: str = "eimc"
     lambda_s: float = 0.2
-    theta_ms: float = 1.0
-    k2_theta_ms: float = 10.0
-    design_gap_mm: float = 6.0
+    theta_ms: float = PAPER_THETA_S * 1e3
+    k2_theta_ms: float = PAPER_K2_THETA_S * 1e3
+    design_gap_mm: float = DESIGN_GAP_M * 1e3
     rate_hz: float = 1000.0
     duration_s: float = 60.0
     seed: int = 0

@@ -18,10 +18,11 @@ from scenarios.figures import cps_figure, scenario_figure
 from scenarios.io import save_figure_atomic, write_json_atomic, write_text_atomic
 from scenarios.scenario import ScenarioResult, quick, run_scenario
 from scenarios.servo import predicted_error_m
+from twin.sensor import SensorParams
 from scenarios.servo import tracking_windows as servo_windows
 
 #: one ADC count of gap: K_B·20 V/4096 [mm], the smallest change the rig's sensor resolves
-ADC_COUNT_MM = 2.83 * 20 / 4096
+ADC_COUNT_MM = SensorParams().sensitivity_m_per_V * SensorParams().lsb_V * 1e3
 
 FIGURES = {
     "servo": "fig6_servo.png",
@@ -278,8 +279,6 @@ def _k2_claim(comparison: dict) -> dict:
 
 def _markdown(results: dict[str, ScenarioResult], claims: list[dict], quick_mode: bool, analysis_rows: list[dict],
               k2: dict, sweep: dict) -> str:
-    from scenarios.cli import format_metrics_table
-
     lines = [
         "# The paper's claims against the twin",
         "",
@@ -323,5 +322,5 @@ def _markdown(results: dict[str, ScenarioResult], claims: list[dict], quick_mode
         lines += ["", f"## {scenario.title}", "", f"![{name}](figures/{FIGURES[name]})", ""]
         if name == "compare":
             lines += ["![cps](figures/fig10_cps.png)", ""]
-        lines += ["```", format_metrics_table(result), "```", "", scenario.description]
+        lines += ["```", result.table(), "```", "", scenario.description]
     return "\n".join(lines) + "\n"

@@ -76,6 +76,33 @@ class ScenarioResult:
             "combined": self.combined,
         }
 
+    def table(self) -> str:
+        """Metrics of every run as an aligned text table (the unit is in each metric's name)."""
+        runs = self.runs
+        names = []
+        for _, _, metrics in runs:
+            names += [n for n in metrics if n not in names]
+        header = ["metric"] + [v.label for v, _, _ in runs]
+        rows = [["status"] + [r.outcome.status.value for _, r, _ in runs],
+                ["t_end_s"] + [f"{r.outcome.t_end_s:.3f}" for _, r, _ in runs],
+                ["realtime_factor"] + [f"{r.realtime_factor:.1f}" for _, r, _ in runs]]
+        for name in names:
+            rows.append([name] + [_cell_text(m.get(name)) for _, _, m in runs])
+        widths = [max(len(row[i]) for row in [header] + rows) for i in range(len(header))]
+        lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)) for row in [header] + rows]
+        lines.insert(1, "  ".join("-" * w for w in widths))
+        return "\n".join(lines)
+
+
+def _cell_text(value) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
 
 def validate(scenario: Scenario, overrides: Mapping | None = None) -> None:
     """Every variant's configuration and controller design, checked before anything runs."""
