@@ -238,6 +238,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from scenarios.report import build_report
 
+    if (Path(args.out) / "results.md").exists() and not args.force:
+        raise UsageError(f"--out {args.out!r} already holds a report: choose another or pass --force")
     try:
         path = build_report(Path(args.out), quick_mode=args.quick, progress=not args.quiet)
     except KeyboardInterrupt:
@@ -483,6 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="report", help="output directory (default ./report)")
     rep.add_argument("--quick", action="store_true", help="short runs (minutes → seconds)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
+    rep.add_argument("--force", action="store_true", help="overwrite an existing report in --out")
     rep.set_defaults(func=cmd_report)
     return parser
 

@@ -25,6 +25,9 @@ from threadpoolctl import threadpool_limits
 
 from scenarios.config import ALIASES, PLANT_FIELDS, RunConfig, parse_value
 
+#: partial results are saved at most this often during a sweep [s]
+SAVE_EVERY_S = 2.0
+
 #: the metric the stability/performance map colours by, in order of preference
 MAP_METRICS = ("tracking_rms_error_mm", "peak_deviation_mm", "max_abs_error_mm")
 
@@ -152,14 +155,18 @@ def run_sweep(scenario_name: str, base: Mapping, points: list[dict], executor, s
               progress: bool = True, on_rows=None) -> list[dict]:
     """Run every point on ``executor``; rows sorted by point index then variant.
 
-    ``on_rows(rows_so_far)`` is called as points finish (to save partial results).  On
-    KeyboardInterrupt the pending points are cancelled and the finished rows returned.
+    ``on_rows(rows_so_far)`` is called as points finish, at most every ``SAVE_EVERY_S``
+    seconds (to save partial results).  On KeyboardInterrupt the pending points are
+    cancelled and the finished rows returned.
     """
+    import time
+
     from tqdm import tqdm
 
     futures = {executor.submit(run_point, scenario_name, dict(base), point, index, sweep_seed): index
                for index, point in enumerate(points)}
     rows: list[dict] = []
+    saved_at = time.monotonic()
     try:
         with tqdm(total=len(futures), desc=f"sweep {scenario_name}", unit="run", disable=not progress) as bar:
             for future in concurrent.futures.as_completed(futures):
@@ -169,8 +176,9 @@ def run_sweep(scenario_name: str, base: Mapping, points: list[dict], executor, s
                 except Exception as error:  # the worker itself died
                     rows.append({"index": index, "status": "error", "error": f"{type(error).__name__}: {error}"})
                 bar.update(1)
-                if on_rows is not None:
+                if on_rows is not None and time.monotonic() - saved_at > SAVE_EVERY_S:
                     on_rows(sorted_rows(rows))
+                    saved_at = time.monotonic()
     except KeyboardInterrupt:
         for future in futures:
             future.cancel()

@@ -85,3 +85,10 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     results = json.loads((tmp_path / "results.json").read_text())
     assert len(results["claims"]) == 6
     assert results["k2"]["optimum"]["hinf_cost"] <= results["k2"]["rule"]["hinf_cost"]
+    # a plant the 24 V rail cannot lift off the post is never "kept"; within the margins
+    # (gain reduction margin 0.58: a ±20 % gain change) every liftable one is
+    for controller, summary in results["sweep"]["mismatch"]["summary"].items():
+        assert summary["kept_unliftable"] == 0
+        assert summary["kept"] == summary["liftable"], controller
+    again = maglev("report", "--quick", "--out", str(tmp_path), "--quiet")
+    assert again.returncode == 2 and "--force" in again.stderr
