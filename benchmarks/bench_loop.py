@@ -113,7 +113,7 @@ def main() -> dict:
     print(f"peak memory of one run: {memory:.0f} MB (target ≤ 200 MB)")
     i = independent
     print(f"solve_ivp, PIV servo {i['duration_s']:g} s: {i['solve_ivp_wall_s']:.2f} s vs twin {i['twin_wall_s']:.3f} s: "
-          f"twin {i['speedup']:.0f}× faster (target ≥ 10×)")
+          f"twin {i['speedup']:.1f}× faster (target ≥ 10×)")
     print(f"gap RMS difference {i['gap_rms_difference_mm'] * 1e3:.3f} µm = {i['relative_rms_difference']:.2%} "
           f"of the gap's RMS variation {i['gap_rms_variation_mm']:.3f} mm (target ≤ 2 %)")
     return result
