@@ -177,10 +177,33 @@ def _parse_set(items: list[str]) -> dict[str, str]:
     return out
 
 
+def load_config_file(path: str) -> dict:
+    """Run settings from a TOML or JSON file: a table of RunConfig fields (or their CLI aliases)."""
+    import tomllib
+
+    file = Path(path)
+    try:
+        text = file.read_text()
+    except OSError as error:
+        raise UsageError(f"--config {path!r}: cannot read it ({error.strerror})") from None
+    try:
+        data = json.loads(text) if file.suffix.lower() == ".json" else tomllib.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as error:
+        raise UsageError(f"--config {path!r}: not valid {'JSON' if file.suffix.lower() == '.json' else 'TOML'} ({error})") from None
+    if not isinstance(data, dict):
+        raise UsageError(f"--config {path!r}: must hold a table of settings, not {type(data).__name__}")
+    nested = [key for key, value in data.items() if isinstance(value, (dict, list))]
+    if nested:
+        raise UsageError(f"--config {path!r}: {nested[0]!r} must be a single value, not a table or list")
+    return dict(data)
+
+
 def run_overrides(args: argparse.Namespace) -> dict:
-    """The RunConfig overrides that ``maglev run``'s options ask for (text values are parsed
-    by the config, which names the field in any error)."""
-    overrides: dict = _parse_set(args.set or [])
+    """The RunConfig overrides that ``maglev run``'s options ask for, in increasing priority:
+    ``--config FILE``, the named options, ``--set`` (text values are parsed by the config,
+    which names the field in any error)."""
+    overrides: dict = load_config_file(args.config) if getattr(args, "config", None) else {}
+    set_values = _parse_set(args.set or [])
     for option, field in (("controller", "controller"), ("lambda_s", "lambda_s"), ("delay_ms", "delay_ms"),
                           ("duration", "duration_s"), ("rate", "rate_hz"), ("seed", "seed")):
         value = getattr(args, option)
@@ -190,7 +213,7 @@ def run_overrides(args: argparse.Namespace) -> dict:
         overrides["ideal_sensor"] = True
     if args.force:
         overrides["force"] = True
-    return overrides
+    return overrides | set_values
 
 
 def _check_out_dir(path: Path, force: bool) -> None:
@@ -412,7 +435,8 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help="sensor-noise seed")
     parser.add_argument("--ideal-sensor", action="store_true", help="no noise, no quantisation")
     parser.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="any other setting (repeatable); see `maglev list --settings`")
+                        help="any other setting (repeatable): a field of scenarios.config.RunConfig")
+    parser.add_argument("--config", metavar="FILE", help="settings from a TOML or JSON file (fields of RunConfig)")
     parser.add_argument("--force", action="store_true",
                         help="overwrite a non-empty --out; allow runs longer than an hour")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

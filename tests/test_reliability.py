@@ -148,3 +148,42 @@ def test_every_configuration_is_rejected_clearly_or_runs_to_a_status(values):
     if len(result.trace):
         json.dumps(servo_metrics(result), allow_nan=False)
     assert math.isfinite(result.outcome.t_end_s)
+
+
+# ---- settings from a file -------------------------------------------------------------------------
+def _run_with_config(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "run", "servo", "--config", str(path),
+                           "--out", str(out), "--quiet"], capture_output=True, text=True)
+    return proc, out
+
+
+def test_a_settings_file_is_applied(tmp_path):
+    proc, out = _run_with_config(tmp_path, "run.toml", 'controller = "piv"\nlambda = 0.17\nduration_s = 1.0\n'
+                                 "ideal_sensor = true\n")
+    assert proc.returncode == 0, proc.stderr
+    config = json.loads((out / "metrics.json").read_text())["config"]
+    assert (config["controller"], config["lambda_s"], config["duration_s"], config["ideal_sensor"]) == ("piv", 0.17, 1.0, True)
+
+
+@pytest.mark.parametrize("name, text, field", [
+    ("a.toml", 'duration_s = "long"\n', "duration_s"),
+    ("b.toml", "colour = 1\n", "colour"),
+    ("c.toml", "ideal_sensor = 3\n", "ideal_sensor"),
+    ("d.toml", "x = [\n", "TOML"),
+    ("e.json", '{"rate_hz": 300}', "rate_hz"),
+    ("f.json", "[1, 2]", "table"),
+    ("g.toml", "[fault]\nmass_kg = 1\n", "fault"),
+])
+def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, name, text, field):
+    proc, out = _run_with_config(tmp_path, name, text)
+    assert proc.returncode == 2 and field in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_a_missing_settings_file_is_a_clear_error(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "run", "servo", "--config", str(tmp_path / "no.toml")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "cannot read" in proc.stderr

@@ -171,3 +171,20 @@ def test_live_view_is_paced_to_real_time(tmp_path):
 
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["wall_time_s"] >= 0.95 and metrics["status"] == "ok"
+
+
+def test_png_frames_from_mujocos_renderer(tmp_path):
+    """``--png`` renders with MuJoCo's own Renderer on EGL (software, no GPU needed)."""
+    out = tmp_path / "png"
+    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "view", "servo", "--duration", "0.3", "--no-wait",
+                           "--png", str(out), "--out", str(tmp_path / "run"), "--quiet"],
+                          capture_output=True, text=True, timeout=120)
+    if proc.returncode != 0 and ("EGL" in proc.stderr or "gladLoadGL" in proc.stderr):
+        pytest.skip(f"no EGL on this machine: {proc.stderr.strip().splitlines()[-1]}")
+    assert proc.returncode == 0, proc.stderr
+    frames = sorted(out.glob("frame_*.png"))
+    assert len(frames) == 4  # 0.3 s at 10 fps, and the last sample
+    from PIL import Image
+
+    image = np.asarray(Image.open(frames[0]).convert("RGB"))
+    assert image.shape == (480, 640, 3) and image.std() > 5  # a picture, not a blank frame
