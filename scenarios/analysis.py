@@ -213,3 +213,35 @@ def figures(analysis: Analysis):
     ax.legend()
     sens.tight_layout()
     return bode, sens
+
+
+def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterations: int = 200) -> dict:
+    """Re-tune K2 (K_c, τ_c) and λ to make the loop as stable as possible.
+
+    Minimises the interconnection's spectral radius (Nelder–Mead on the logarithms, from the
+    rule's K2 and the configured λ; K0, K1's shape and K3 as designed).  A minimum ≥ 1 means
+    no re-tuning of those three found a stable loop: evidence, from a local search, that the
+    structure cannot hold the ball at that delay.
+    """
+    if config.controller != "eimc":
+        raise ValueError(f"controller = {config.controller!r}: the search re-tunes the EIMC")
+    gap_mm = config.setpoint_mm if gap_mm is None else gap_mm
+    plant = nominal_plant(config.rate_hz)
+    rule = build_controller(config.controller_settings(), plant).design
+    current_loop = build_current_loop(plant, config.rate_hz)
+    lin = plant_linearization(plant, gap_mm * 1e-3)
+
+    def radius(x: np.ndarray) -> float:
+        trial = config.with_overrides({"k2_kc_A_per_m": -math.exp(x[0]), "k2_tau_s": math.exp(x[1]),
+                                       "lambda_s": math.exp(x[2])})
+        controller = build_controller(trial.controller_settings(), plant)
+        system = closed_loop(controller, current_loop, lin.A, lin.B, command_delay_samples=config.delay_samples)
+        return float(np.max(np.abs(np.linalg.eigvals(np.asarray(system.A)))))
+
+    start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s), math.log(config.lambda_s)])
+    best = scipy.optimize.minimize(radius, start, method="Nelder-Mead",
+                                   options={"maxiter": max_iterations, "xatol": 1e-3, "fatol": 1e-7})
+    return {"delay_ms": config.delay_ms, "start_spectral_radius": radius(start),
+            "spectral_radius": float(best.fun), "stable": bool(best.fun < 1.0),
+            "kc_A_per_m": -math.exp(best.x[0]), "tau_s": math.exp(best.x[1]), "lambda_s": math.exp(best.x[2]),
+            "iterations": int(best.nit)}

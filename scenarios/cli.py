@@ -283,8 +283,14 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             overrides[field] = getattr(args, option)
     overrides |= _parse_set(args.set or [])
     config = RunConfig().with_overrides(overrides)
+    if args.retune and config.controller != "eimc":
+        raise UsageError("--retune re-tunes the EIMC's K2 and λ: use it with --controller eimc")
     result = analyze(config, args.gap_mm)
     summary = result.summary() | {"config": config.as_dict()}
+    if args.retune:
+        from scenarios.analysis import most_stable_eimc
+
+        summary["retuned"] = most_stable_eimc(config, args.gap_mm)
     if args.out:
         out = Path(args.out)
         bode, sens = figures(result)
@@ -312,6 +318,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     print(f"  H∞ cost of eq. (17)        {a.hinf_cost:.3f} (W1 = 1/(2·K_b), W2 = 1/2; ≤ 1 meets both bounds)")
     slow = sorted(np.log(a.poles.astype(complex)) * config.rate_hz, key=lambda p: -p.real)[:6]
     print("  slowest closed-loop poles  " + ", ".join(f"{p.real:.1f}{p.imag:+.1f}j" for p in slow) + " rad/s")
+    if args.retune:
+        r = summary["retuned"]
+        print(f"  re-tuned for stability     K_c = {r['kc_A_per_m']:.1f} A/m, τ_c = {r['tau_s'] * 1e3:.2f} ms, "
+              f"λ = {r['lambda_s']:.3f} s: spectral radius {r['spectral_radius']:.5f} "
+              f"({'stable' if r['stable'] else 'still unstable'}; from {r['start_spectral_radius']:.5f})")
     if args.out:
         print(f"written to {args.out}/ (analysis.json, bode.png, sensitivity.png)")
     return 0
@@ -479,6 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--gap-mm", type=_positive_mm, default=None, help="linearisation gap [mm] (default: the 9 mm set-point)")
     ana.add_argument("--rate", type=_positive("Hz"), help="control rate [Hz]")
     ana.add_argument("--set", action="append", metavar="KEY=VALUE", help="any run setting")
+    ana.add_argument("--retune", action="store_true",
+                     help="EIMC: search K2 and λ for the most stable loop (minimum spectral radius)")
     ana.add_argument("--json", action="store_true", help="print JSON")
     ana.add_argument("--out", help="write analysis.json, bode.png and sensitivity.png here")
     ana.set_defaults(func=cmd_analyze)

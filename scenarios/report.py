@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from scenarios import compare, delay, registry
+from scenarios.analysis import most_stable_eimc
 from scenarios.figures import cps_figure, scenario_figure
 from scenarios.io import save_figure_atomic, write_json_atomic, write_text_atomic
 from scenarios.scenario import ScenarioResult, quick, run_scenario
@@ -56,7 +57,7 @@ def _verdict(ok: int, total: int) -> str:
     return "reproduced" if ok == total else "partly" if ok else "not reproduced"
 
 
-def _claims(results: dict[str, ScenarioResult]) -> list[dict]:
+def _claims(results: dict[str, ScenarioResult], search_iterations: int = 200) -> list[dict]:
     claims = []
 
     servo = results["servo"].runs[0]
@@ -96,6 +97,8 @@ def _claims(results: dict[str, ScenarioResult]) -> list[dict]:
     r30, m30 = by["30 ms added"]
     r10, m10 = by["10 ms added"]
     base = dl.runs[0][1].config.with_overrides({"delay_ms": 0.0})
+    searches = {d: most_stable_eimc(base.with_overrides({"delay_ms": d}), max_iterations=search_iterations)
+                for d in (20.0, 30.0)}
     eimc_max = delay.max_stable_delay_ms(base)
     piv_max = delay.max_stable_delay_ms(base.with_overrides({"controller": "piv"}))
     within = m30["stable"] and m30["tracking_p2p_error_mm"] is not None and m30["tracking_p2p_error_mm"] <= 1.0
@@ -104,7 +107,11 @@ def _claims(results: dict[str, ScenarioResult]) -> list[dict]:
         "claim": "With 30 ms added delay the oscillations stay within 1 mm",
         "twin": (f"10 ms: {_status(r10, m10)}; 30 ms: {_status(r30, m30)}. Linearised at "
                  f"{base.setpoint_mm:g} mm, the loop is stable up to {_ms(eimc_max)} added delay for the EIMC "
-                 f"(model delay updated) and {_ms(piv_max)} for PIV"),
+                 f"(model delay updated) and {_ms(piv_max)} for PIV. Re-tuning K2 and λ to minimise the spectral "
+                 f"radius reaches {searches[20.0]['spectral_radius']:.4f} at 20 ms "
+                 f"({'stable' if searches[20.0]['stable'] else 'unstable'}) but no lower than "
+                 f"{searches[30.0]['spectral_radius']:.4f} at 30 ms "
+                 f"({'stable' if searches[30.0]['stable'] else 'unstable'})"),
         "verdict": "reproduced" if within else "not reproduced",
         "reason": ("A 30 ms delay is 1.7 times the unstable pole's time constant τ₁ = 17.5 ms: outside eq. (24)'s "
                    "domain θ/τ₁ ≤ 1.5, so the paper's own K2 rule cannot be applied, and K2 keeps its eq. (35) "
@@ -284,7 +291,7 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True)
     analysis_rows, k2_comparison, k2 = _analysis_section(quick_mode, figures)
     sweep = _sweep_map(quick_mode, figures)
     sweep["mismatch"] = _mismatch_sweep(quick_mode)
-    claims = _claims(results) + [_k2_claim(k2_comparison)]
+    claims = _claims(results, search_iterations=60 if quick_mode else 200) + [_k2_claim(k2_comparison)]
     write_json_atomic(out_dir / "results.json", {
         "quick": quick_mode, "claims": claims, "analysis": analysis_rows, "k2": k2_comparison | {"search": k2},
         "sweep": {k: v for k, v in sweep.items() if k != "rows"} | {"rows": sweep["rows"]},

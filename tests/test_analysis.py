@@ -108,3 +108,12 @@ def test_optimised_k2_is_stable_and_no_worse_than_the_rule(k2):
     a = analyze(optimum)
     assert a.internally_stable
     assert a.hinf_cost == pytest.approx(k2["optimum"]["hinf_cost"], rel=1e-9)
+
+
+def test_stability_search_never_worsens_its_start():
+    from scenarios.analysis import most_stable_eimc
+
+    result = most_stable_eimc(RunConfig(delay_ms=30.0), max_iterations=15)
+    assert result["spectral_radius"] <= result["start_spectral_radius"] + 1e-12
+    assert result["start_spectral_radius"] > 1.0  # eq. (35)'s K2 at 30 ms: unstable, as the delay scenario finds
+    assert result["kc_A_per_m"] < 0 and result["tau_s"] > 0 and result["lambda_s"] > 0

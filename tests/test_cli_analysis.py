@@ -51,3 +51,8 @@ def test_sweep_rejects_bad_keys_before_running(tmp_path):
         proc = maglev("sweep", "servo", *args, "--out", str(tmp_path / "x"), "--quiet")
         assert proc.returncode == 2 and field in proc.stderr and "Traceback" not in proc.stderr
         assert not (tmp_path / "x").exists()
+
+
+def test_retune_is_for_the_eimc():
+    proc = maglev("analyze", "--controller", "piv", "--retune")
+    assert proc.returncode == 2 and "--retune" in proc.stderr
