@@ -53,7 +53,7 @@ import control
 import numpy as np
 
 from controllers.base import delay_samples
-from controllers.blocks import DelayLine, DiscreteTF, filtered_derivative
+from controllers.blocks import DelayLine, DiscreteTF
 
 #: θ/τ₁ ≤ this is the domain of eq. (24)
 THETA_RATIO_MAX = 1.5

@@ -145,6 +145,11 @@ def closed_loop(controller, current_loop: CurrentLoop, A: np.ndarray, B: np.ndar
                                 name="closed_loop")
 
 
+def spectral_radius(system) -> float:
+    """max |λ| over the eigenvalues of the interconnection's state matrix."""
+    return float(np.max(np.abs(np.linalg.eigvals(np.asarray(system.A)))))
+
+
 def is_internally_stable(system) -> bool:
     """All eigenvalues of the interconnection's state matrix strictly inside the unit circle."""
-    return bool(np.all(np.abs(np.linalg.eigvals(np.asarray(system.A))) < 1.0))
+    return spectral_radius(system) < 1.0

@@ -27,7 +27,7 @@ import control
 import numpy as np
 import scipy.optimize
 
-from controllers.linear import closed_loop, controller_system, plant_chain
+from controllers.linear import closed_loop, controller_system, plant_chain, spectral_radius
 from scenarios.build import build_controller, build_current_loop, plant_linearization
 from scenarios.config import RunConfig
 from scenarios.runner import nominal_plant
@@ -107,9 +107,25 @@ def loop_margins(loop) -> dict[str, float]:
             "delay_margin_s": math.radians(pm) / wgc if ok else math.nan}
 
 
-def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
-    """Analyse ``config``'s controller on the nominal twin linearised at ``gap_mm``
-    (default: the set-point)."""
+@dataclass(frozen=True)
+class LinearLoop:
+    """``config``'s loop, linearised: the controller as implemented (designed on the nominal
+    model), the current loop, the twin's linearisation at the gap, and the interconnection."""
+
+    config: RunConfig
+    gap_mm: float
+    controller: object
+    current_loop: object
+    lin: object
+    system: object
+
+    @property
+    def spectral_radius(self) -> float:
+        return spectral_radius(self.system)
+
+
+def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
+    """The linear closed loop of ``config`` at ``gap_mm`` (default: the set-point)."""
     gap_mm = config.setpoint_mm if gap_mm is None else gap_mm
     if not (0 < gap_mm <= 14):
         raise ValueError(f"gap_mm = {gap_mm!r}: must be in (0, 14] mm, the ball's travel")
@@ -117,15 +133,19 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
     controller = build_controller(config.controller_settings(), plant)
     current_loop = build_current_loop(plant, config.rate_hz)
     lin = plant_linearization(plant, gap_mm * 1e-3)
-    return _analyze_loop(config.controller, gap_mm, controller, current_loop, lin, config.delay_samples)
+    system = closed_loop(controller, current_loop, lin.A, lin.B, command_delay_samples=config.delay_samples)
+    return LinearLoop(config, gap_mm, controller, current_loop, lin, system)
 
 
-def _analyze_loop(kind, gap_mm, controller, current_loop, lin, delay_samples) -> Analysis:
+def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
+    """Analyse ``config``'s controller on the nominal twin linearised at ``gap_mm``
+    (default: the set-point)."""
+    linear = linear_loop(config, gap_mm)
+    controller, current_loop, lin, system = linear.controller, linear.current_loop, linear.lin, linear.system
     dt = controller.dt
-    system = closed_loop(controller, current_loop, lin.A, lin.B, command_delay_samples=delay_samples)
     poles = np.linalg.eigvals(np.asarray(system.A))
     radius = float(np.max(np.abs(poles)))
-    chain = plant_chain(current_loop, lin.A, lin.B, delay_samples)
+    chain = plant_chain(current_loop, lin.A, lin.B, config.delay_samples)
     loop = -(controller_system(controller)[0, 1] * chain)
     margins = loop_margins(loop)
     gm, pm, sm, wpc, wgc = (margins[k] for k in ("gain_margin", "phase_margin_deg", "stability_margin",
@@ -135,7 +155,7 @@ def _analyze_loop(kind, gap_mm, controller, current_loop, lin, delay_samples) ->
     s_yd, r_ud = _response(system[0, 1], omega), _response(system[1, 1], omega)
     kb = lin.gain_m_per_A
     analysis = Analysis(
-        controller=kind, gap_mm=gap_mm, poles=poles, internally_stable=radius < 1.0, spectral_radius=radius,
+        controller=config.controller, gap_mm=linear.gap_mm, poles=poles, internally_stable=radius < 1.0, spectral_radius=radius,
         gain_margin=float(gm), phase_margin_deg=float(pm), gain_crossover_rad_s=float(wgc),
         phase_crossover_rad_s=float(wpc), delay_margin_ms=delay_margin, stability_margin=float(sm),
         s_yd_peak_m_per_A=float(np.max(np.abs(s_yd))),
@@ -153,23 +173,17 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
     Nelder–Mead on (log|K_c|, log τ_c) from eqs. (24)–(25)'s values; an unstable candidate
     costs 1e6.  Returns the optimum and the rule's K2 with their costs.
     """
-    if config.controller != "eimc":
-        raise ValueError(f"controller = {config.controller!r}: K2 belongs to the EIMC")
-    gap_mm = config.setpoint_mm if gap_mm is None else gap_mm
-    plant = nominal_plant(config.rate_hz)
-    rule = build_controller(config.controller_settings(), plant).design
-    current_loop = build_current_loop(plant, config.rate_hz)
-    lin = plant_linearization(plant, gap_mm * 1e-3)
+    start_loop = _eimc_rule(config, gap_mm)
+    rule = start_loop.controller.design
     omega = _frequencies(1 / config.rate_hz)
-    kb = lin.gain_m_per_A
+    kb = start_loop.lin.gain_m_per_A
 
     def cost(x: np.ndarray) -> float:
-        trial = config.with_overrides({"k2_kc_A_per_m": -math.exp(x[0]), "k2_tau_s": math.exp(x[1])})
-        controller = build_controller(trial.controller_settings(), plant)
-        system = closed_loop(controller, current_loop, lin.A, lin.B, command_delay_samples=config.delay_samples)
-        if np.max(np.abs(np.linalg.eigvals(np.asarray(system.A)))) >= 1.0:
+        trial = linear_loop(config.with_overrides({"k2_kc_A_per_m": -math.exp(x[0]), "k2_tau_s": math.exp(x[1])}),
+                            gap_mm)
+        if trial.spectral_radius >= 1.0:
             return 1e6
-        return hinf_cost(_response(system[0, 1], omega), _response(system[1, 1], omega), kb)
+        return hinf_cost(_response(trial.system[0, 1], omega), _response(trial.system[1, 1], omega), kb)
 
     start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s)])
     best = scipy.optimize.minimize(cost, start, method="Nelder-Mead",
@@ -178,6 +192,13 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
             "optimum": {"kc_A_per_m": -math.exp(best.x[0]), "tau_s": math.exp(best.x[1]),
                         "hinf_cost": float(best.fun)},
             "iterations": int(best.nit), "converged": bool(best.success)}
+
+
+def _eimc_rule(config: RunConfig, gap_mm: float | None) -> LinearLoop:
+    """The loop with K2 from eqs. (24)–(25): where the K2 searches start."""
+    if config.controller != "eimc":
+        raise ValueError(f"controller = {config.controller!r}: K2 belongs to the EIMC")
+    return linear_loop(config, gap_mm)
 
 
 def figures(analysis: Analysis):
@@ -223,20 +244,12 @@ def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterati
     no re-tuning of those three found a stable loop: evidence, from a local search, that the
     structure cannot hold the ball at that delay.
     """
-    if config.controller != "eimc":
-        raise ValueError(f"controller = {config.controller!r}: the search re-tunes the EIMC")
-    gap_mm = config.setpoint_mm if gap_mm is None else gap_mm
-    plant = nominal_plant(config.rate_hz)
-    rule = build_controller(config.controller_settings(), plant).design
-    current_loop = build_current_loop(plant, config.rate_hz)
-    lin = plant_linearization(plant, gap_mm * 1e-3)
+    rule = _eimc_rule(config, gap_mm).controller.design
 
     def radius(x: np.ndarray) -> float:
         trial = config.with_overrides({"k2_kc_A_per_m": -math.exp(x[0]), "k2_tau_s": math.exp(x[1]),
                                        "lambda_s": math.exp(x[2])})
-        controller = build_controller(trial.controller_settings(), plant)
-        system = closed_loop(controller, current_loop, lin.A, lin.B, command_delay_samples=config.delay_samples)
-        return float(np.max(np.abs(np.linalg.eigvals(np.asarray(system.A)))))
+        return linear_loop(trial, gap_mm).spectral_radius
 
     start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s), math.log(config.lambda_s)])
     best = scipy.optimize.minimize(radius, start, method="Nelder-Mead",

@@ -19,24 +19,17 @@ import sys
 
 import numpy as np
 
-from controllers.linear import closed_loop
-from scenarios.build import build_controller, build_current_loop, plant_linearization
+from scenarios.analysis import linear_loop
 from scenarios.config import RunConfig
 from scenarios.metrics import finite_or_none, peak_to_peak, rms
 from scenarios.runner import RunResult
 from scenarios.scenario import Scenario, Variant
 from scenarios.servo import tracking_windows
-from twin.plant import Plant
 
 
 def linear_stability(config: RunConfig) -> dict:
     """Eigenvalues of the linearised loop at the set-point for ``config``."""
-    plant = Plant(control_period_s=1 / config.rate_hz)
-    controller = build_controller(config.controller_settings(), plant)
-    lin = plant_linearization(plant, config.setpoint_mm * 1e-3)
-    system = closed_loop(controller, build_current_loop(plant, config.rate_hz), lin.A, lin.B,
-                         command_delay_samples=config.delay_samples)
-    radius = float(np.max(np.abs(np.linalg.eigvals(np.asarray(system.A)))))
+    radius = linear_loop(config).spectral_radius
     return {"linear_stable": radius < 1.0, "spectral_radius": radius}
 
 

@@ -14,13 +14,11 @@ import sys
 import control
 import numpy as np
 
-from controllers.linear import closed_loop
-from scenarios.build import build_controller, build_current_loop, plant_linearization
+from scenarios.analysis import linear_loop
 from scenarios.config import RunConfig
 from scenarios.metrics import finite_or_none, max_abs, peak_to_peak, rms, saturation_times_s, window
 from scenarios.runner import RunResult
 from scenarios.scenario import Scenario
-from twin.plant import Plant
 
 SETTLE_S = 1.0
 
@@ -58,11 +56,6 @@ SCENARIO = Scenario(
     quick={"duration_s": 12.0},
 )
 
-if __name__ == "__main__":
-    from scenarios.cli import main
-
-    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))
-
 
 def predicted_error_m(result: RunResult) -> np.ndarray:
     """The tracking error the linearised loop predicts for this run's reference [m].
@@ -71,11 +64,7 @@ def predicted_error_m(result: RunResult) -> np.ndarray:
     linearisation at the set-point, in deviations from it; r → y by ``forced_response``.
     """
     config = result.config
-    plant = Plant(control_period_s=1 / config.rate_hz)
-    controller = build_controller(config.controller_settings(), plant)
-    lin = plant_linearization(plant, config.setpoint_mm * 1e-3)
-    system = closed_loop(controller, build_current_loop(plant, config.rate_hz), lin.A, lin.B,
-                         command_delay_samples=config.delay_samples)
+    system = linear_loop(config).system
     r = result.trace["ref_m"] - config.setpoint_mm * 1e-3
     # start at rest at the first reference: the steady state of the loop for a constant r[0]
     response = control.forced_response(system, T=result.trace["time_s"], U=np.vstack([r, np.zeros_like(r)]),
@@ -87,3 +76,8 @@ def _rest_state(system, r0: float) -> np.ndarray:
     """x with x = A·x + B·(r0, 0): the loop at rest under a constant reference."""
     a, b = np.asarray(system.A), np.asarray(system.B)
     return np.linalg.lstsq(np.eye(a.shape[0]) - a, b[:, 0] * r0, rcond=None)[0]
+
+if __name__ == "__main__":
+    from scenarios.cli import main
+
+    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))

@@ -10,11 +10,11 @@ Each tick k, at t_k = k·T:
     physics over [t_k, t_k+1) with V[k] held, the external force f[k] applied
 
 The trace row k holds the state at t_k and the signals computed from it.  At the start of
-each tick the loop checks the ball's state (the gap itself, not MuJoCo's contact list, which
-describes the state before the last step):
+each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
+``Plant.on_post`` define it (from the gap itself):
 
     x_b ≤ 0                        → hit_magnet
-    x_b ≥ T_b with r < T_b − 1 mm  → ball_dropped, if the ball had been airborne, or if it
+    on the post, r < T_b − 1 mm    → ball_dropped, if the ball had been airborne, or if it
                                      has not lifted off within 1 s of the reference leaving
     non-finite state or command    → diverged
 
@@ -41,9 +41,6 @@ DROP_MARGIN_M = 1e-3
 #: How long a ball may stay on the post after the reference has left it, before the run
 #: reports that it never lifted off [s].
 LIFT_TIMEOUT_S = 1.0
-#: The ball is on the post when its gap is within this of the travel [m] (the contact
-#: lets it sink 2 µm into the post at rest).
-POST_TOLERANCE_M = 1e-5
 
 TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A",
                  "current_cmd_A", "voltage_V")
@@ -129,7 +126,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     any_fault = faults is not None
     body_mass, ball = plant.model.body_mass, plant.ball_index
     last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
-    on_post_gap = travel - POST_TOLERANCE_M
+    on_post_gap = plant.on_post_gap_m  # Plant.on_post, read as a float in the hot loop
     airborne, lift_requested_at, t_lost = float(qpos[i_qpos]) < on_post_gap, None, None
     k = -1
     for k in range(n):
@@ -138,7 +135,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         ref = reference[k]
         if not (isfinite(gap) and isfinite(velocity) and isfinite(current)):
             status, message = PlantStatus.DIVERGED, "non-finite plant state"
-        elif gap <= 0.0:
+        elif gap <= 0.0:  # Plant.touching_magnet
             status, message = PlantStatus.HIT_MAGNET, "the ball struck the magnet face"
         elif gap >= on_post_gap and ref < travel - DROP_MARGIN_M:
             if lift_requested_at is None:

@@ -16,8 +16,13 @@ import mujoco
 import numpy as np
 
 from twin.model import load_model
-from twin.params import BALL_BODY, BALL_GEOM, COIL_ACTUATOR, CORE_GEOM, GAP_JOINT, POST_GEOM, PlantParams
+from twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PlantParams
 from twin.sensor import CurrentSensor, PositionSensor, SensorParams
+
+
+#: The ball is on the post when its gap is within this of the travel [m] (the contact
+#: lets it sink 2 µm into the post at rest).
+POST_TOLERANCE_M = 1e-5
 
 
 class PlantStatus(str, enum.Enum):
@@ -77,9 +82,7 @@ class Plant:
         self._act = self.current_index = int(self.model.actuator_actadr[actuator.id])
         self._ctrl = self.data.ctrl
         self._ball = self.ball_index = int(self.model.body(BALL_BODY).id)
-        self._ball_geom = int(self.model.geom(BALL_GEOM).id)
-        self._core_geom = int(self.model.geom(CORE_GEOM).id)
-        self._post_geom = int(self.model.geom(POST_GEOM).id)
+        self.on_post_gap_m = self.params.travel_m - POST_TOLERANCE_M
         self.reset_on_post()
 
     @staticmethod
@@ -163,23 +166,18 @@ class Plant:
         """The current as read across the sense resistor [A]."""
         return self.current_sensor.measure(self.current_A)
 
-    def _touching(self, geom: int) -> bool:
-        contact = self.data.contact
-        for i in range(self.data.ncon):
-            pair = (contact.geom1[i], contact.geom2[i])
-            if self._ball_geom in pair and geom in pair:
-                return True
-        return False
-
+    # Contact is read off the gap itself: the slide joint's position is the distance from the
+    # magnet face to the ball, and the post's top is at the travel.  (MuJoCo's contact list
+    # describes the state before the last step, so it would report a strike one step late.)
     @property
     def touching_magnet(self) -> bool:
-        """The ball is in contact with the magnet face."""
-        return self._touching(self._core_geom)
+        """The ball is at (or, through soft contact, slightly past) the magnet face: x_b ≤ 0."""
+        return self.gap_m <= 0.0
 
     @property
     def on_post(self) -> bool:
-        """The ball is in contact with the post."""
-        return self._touching(self._post_geom)
+        """The ball rests on the post: x_b ≥ T_b − ``POST_TOLERANCE_M``."""
+        return self.gap_m >= self.on_post_gap_m
 
     @property
     def state_finite(self) -> bool:
