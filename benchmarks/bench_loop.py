@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 
 from benchmarks.common import machine, median_seconds
-from scenarios.build import build_controller, build_current_loop
-from scenarios.config import RunConfig
-from scenarios.runner import reference_m, run
+from sim.build import build_controller, build_current_loop
+from sim.config import RunConfig
+from sim.runner import reference_m, run
 from twin.plant import Plant
 from twin.sensor import SensorParams
 
@@ -59,7 +59,7 @@ def bare_mj_step_s(steps: int) -> float:
 
 def peak_memory_mb(config: RunConfig) -> float:
     """Peak resident memory of a fresh process running one scenario run [MB]."""
-    code = ("import resource, sys\nfrom scenarios.config import RunConfig\nfrom scenarios.runner import run\n"
+    code = ("import resource, sys\nfrom sim.config import RunConfig\nfrom sim.runner import run\n"
             f"run(RunConfig(**{config.as_dict()!r}), progress=False)\n"
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

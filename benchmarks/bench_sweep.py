@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 
 from benchmarks.common import machine
-from scenarios.sweep import grid_points, make_executor, run_sweep
+from maglev.sweep import grid_points, make_executor, run_sweep
 
 GRID = {"controller": ["eimc", "piv"], "delay_ms": [float(d) for d in range(16)]}
 BASE = {"duration_s": 5.0}

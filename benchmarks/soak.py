@@ -16,10 +16,10 @@ import time
 import numpy as np
 
 from benchmarks.common import machine
-from scenarios.build import build_controller, build_current_loop
-from scenarios.config import RunConfig
-from scenarios.runner import nominal_plant, reference_m
-from twin.loop import simulate
+from sim.build import build_controller, build_current_loop
+from sim.config import RunConfig
+from sim.runner import nominal_plant, reference_m
+from sim.loop import simulate
 from twin.plant import Plant
 from twin.sensor import SensorParams
 

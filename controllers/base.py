@@ -5,10 +5,6 @@ from __future__ import annotations
 import math
 from typing import Protocol
 
-#: The default control rate [Hz]; Quanser's own models run at 500 Hz.
-DEFAULT_RATE_HZ = 1000.0
-QUANSER_RATE_HZ = 500.0
-
 #: The operating gap the paper's model, eq. (32), and Quanser's PIV design use [m].
 DESIGN_GAP_M = 0.006
 
@@ -16,12 +12,30 @@ DESIGN_GAP_M = 0.006
 CURRENT_COMMAND_LIMITS_A = (0.0, 3.0)
 
 
+class PlantConstants(Protocol):
+    """The plant's constants a design reads (``twin.params.PlantParams`` is one), SI units."""
+
+    travel_m: float
+    gravity_m_s2: float
+    inductance_H: float
+
+    @property
+    def resistance_ohm(self) -> float: ...
+
+    def equilibrium_current_A(self, gap_m: float) -> float: ...
+
+
 class PositionController(Protocol):
     """A discrete position controller: gap reference and measurement in, current command out.
 
     ``dt`` is its fixed sample period [s].  ``step`` is called once per period with the time
     [s], the reference gap [m] and the measured gap [m]; it returns the coil-current command
-    [A], which the loop holds for one period.  ``reset`` returns it to its initial state.
+    [A], which the loop holds for one period (and the current loop clamps to 0–3 A).
+    ``reset`` returns it to its initial state.
+
+    Optionally, ``linear_system()`` returns the law as a discrete LTI (python-control, sample
+    time ``dt``) from inputs ``r`` and ``y`` to output ``u``, in deviations from the operating
+    point, for the linear analysis (``docs/controllers.md``).
     """
 
     dt: float
@@ -31,6 +45,10 @@ class PositionController(Protocol):
         ``initial_gap_m`` when it is given (a bumpless start)."""
 
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float: ...
+
+
+class NoLinearModel(TypeError):
+    """The controller offers no ``linear_system()``."""
 
 
 def sample_period_s(rate_hz: float) -> float:

@@ -68,6 +68,10 @@ class DiscreteTF:
         self._strictly_proper = self._b[0] == 0.0
         self.reset()
 
+    def coefficients(self) -> dict[str, list[float]]:
+        """b(z⁻¹) and a(z⁻¹), JSON-ready."""
+        return {"num_z": self.num_z.tolist(), "den_z": self.den_z.tolist()}
+
     @property
     def order(self) -> int:
         return self._n

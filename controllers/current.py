@@ -16,13 +16,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
-from controllers.base import CURRENT_COMMAND_LIMITS_A, overshoot_damping
+from controllers.base import CURRENT_COMMAND_LIMITS_A, PlantConstants, overshoot_damping
 from controllers.blocks import ClampedIntegrator, saturate
-
-if TYPE_CHECKING:
-    from twin.params import PlantParams
 
 
 @dataclass(frozen=True)
@@ -36,8 +31,16 @@ class CurrentLoopDesign:
     zeta: float
     omega_n_rad_s: float
 
+    def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
+        """(the gains as JSON, table rows of name, value, unit) for ``maglev design current``."""
+        gains = {"kp": self.kp_V_per_A, "ki": self.ki_V_per_A_s, "zeta": self.zeta,
+                 "omega_n_rad_s": self.omega_n_rad_s, "units": {"kp": "V/A", "ki": "V/(A·s)"}}
+        rows = [("Kp", self.kp_V_per_A, "V/A"), ("Ki", self.ki_V_per_A_s, "V/(A·s)"), ("ζ", self.zeta, ""),
+                ("ωn", self.omega_n_rad_s, "rad/s")]
+        return gains, rows
 
-def design_current_loop(plant: PlantParams, overshoot: float = 0.015,
+
+def design_current_loop(plant: PlantConstants, overshoot: float = 0.015,
                         peak_time_s: float = 0.015) -> CurrentLoopDesign:
     """Quanser's pole-placement PI design for the coil (see the module docstring)."""
     if not (peak_time_s > 0):
@@ -82,3 +85,18 @@ class CurrentLoop:
         error = saturate(current_cmd_A, low, high) - current_meas_A
         limit = self.voltage_limit_V
         return saturate(self._kp * error + self.integrator.step(error), -limit, limit)
+
+    def linear_system(self):
+        """V = K_p·(i* − I_m) + K_i·T/(z − 1)·(i* − I_m)."""
+        import control
+
+        from controllers.linear import gain_system, integrator_system
+
+        dt = self.dt
+        blocks = [
+            control.summing_junction(["i_star", "-i_meas"], "ie", dt=dt, name="ie_sum"),
+            gain_system(self.design.kp_V_per_A, dt, "ie", "vp", "Kp_c"),
+            integrator_system(self.integrator, "ie", "vi", "Ki_c"),
+            control.summing_junction(["vp", "vi"], "V", dt=dt, name="V_sum"),
+        ]
+        return control.interconnect(blocks, inplist=["i_star", "i_meas"], outlist=["V"], inputs=["i_star", "i_meas"], outputs=["V"], name="current_loop")

@@ -269,6 +269,41 @@ class EIMC:
         u = u_m - self.k2.step(e) - self.k3.step(y)
         return self.operating_current_A + u
 
+    def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
+        """(the gains as JSON, table rows of name, value, unit) for ``maglev design eimc``."""
+        d = self.design
+        gains = d.as_dict() | {"model_delay_samples": self.delay_n,
+                               "discrete": {name: getattr(self, name).coefficients()
+                                            for name in ("k0", "k1", "k2", "k3", "g_star")},
+                               "units": {"gain": "A/m (K3: A·s/m)", "tau": "s", "omega": "rad/s"}}
+        rows = [("K0 gain (2/K)", d.k0_gain, "A/m"), ("K0 τ", d.tau1_s, "s"),
+                ("K1 gain (1/K)", d.k1_gain, "A/m"), ("K1 τ", d.tau1_s, "s"), ("K1 λ", d.lambda_s, "s"),
+                ("K2 Kc", d.k2_gain, "A/m"), ("K2 τc", d.k2_tau_s, "s"), ("K2 θ", d.k2_theta_s, "s"),
+                ("K3 Kp", d.k3_gain, "A·s/m"), ("K3 ω", d.k3_omega_rad_s, "rad/s"), ("K3 δ", d.k3_zeta, ""),
+                ("derivative filter τf", d.derivative_filter_s, "s"), ("model delay θ", d.theta_s, "s"),
+                ("model delay", self.delay_n, "samples")]
+        return gains, rows
+
+    def linear_system(self):
+        """Fig. 3 as implemented: e = y − y_m, v = K1(r − e), u_m = v − K0·y_m0, y_m0 = G*·u_m,
+        y_m = z⁻ⁿy_m0, u = u_m − K2·e − K3·y."""
+        from controllers.linear import block_system, delay_system
+
+        dt = self.dt
+        blocks = [
+            block_system(self.k1, "k1_in", "v", "K1"),
+            block_system(self.g_star, "u_m", "y_m0", "G*"),
+            delay_system(self.delay_n, dt, "y_m0", "y_m", "model_delay"),
+            block_system(self.k0, "y_m0", "k0_out", "K0"),
+            block_system(self.k2, "e", "k2_out", "K2"),
+            block_system(self.k3, "y", "k3_out", "K3"),
+            control.summing_junction(["y", "-y_m"], "e", dt=dt, name="e_sum"),
+            control.summing_junction(["r", "-e"], "k1_in", dt=dt, name="k1_sum"),
+            control.summing_junction(["v", "-k0_out"], "u_m", dt=dt, name="u_m_sum"),
+            control.summing_junction(["u_m", "-k2_out", "-k3_out"], "u", dt=dt, name="u_sum"),
+        ]
+        return control.interconnect(blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="EIMC")
+
 
 def eq10(design: EIMCDesign, plant, s, model_delay_s: float | None = None, model=None):
     """Eq. (10)'s r→y and d→y responses at the complex frequencies ``s``, for plant ``plant``.

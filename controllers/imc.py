@@ -61,3 +61,19 @@ class ConventionalIMC:
         u = self.q.step(r - e)
         self.model.step(u)
         return self.operating_current_A + u
+
+    def linear_system(self):
+        """e = y − z⁻ⁿ·G*·u, u = Q·(r − e)."""
+        import control
+
+        from controllers.linear import block_system, delay_system
+
+        dt = self.dt
+        blocks = [
+            block_system(self.q, "q_in", "u", "Q"),
+            block_system(self.model, "u", "ym0", "G*"),
+            delay_system(self.model_delay.n, dt, "ym0", "ym", "model_delay"),
+            control.summing_junction(["y", "-ym"], "e", dt=dt, name="e_sum"),
+            control.summing_junction(["r", "-e"], "q_in", dt=dt, name="q_sum"),
+        ]
+        return control.interconnect(blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="IMC")

@@ -18,13 +18,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
-from controllers.base import DESIGN_GAP_M, overshoot_damping
+from controllers.base import DESIGN_GAP_M, PlantConstants, overshoot_damping
 from controllers.blocks import ClampedIntegrator, DiscreteTF
-
-if TYPE_CHECKING:
-    from twin.params import PlantParams
 
 
 @dataclass(frozen=True)
@@ -63,7 +58,7 @@ class PIVDesign:
     integrator_limit_A: float
 
 
-def design_piv(plant: PlantParams, gap_m: float = DESIGN_GAP_M, overshoot: float = 0.05,
+def design_piv(plant: PlantConstants, gap_m: float = DESIGN_GAP_M, overshoot: float = 0.05,
                settling_time_s: float = 0.3, p0_rad_s: float = 30.0,
                velocity_filter: VelocityFilter = VelocityFilter(),
                integrator_limit_A: float = 1.0) -> PIVDesign:
@@ -114,3 +109,34 @@ class PIV:
         velocity = self.velocity.step(gap_meas_m)
         return (self._kff * ref_m + self._kp * error + self.integrator.step(error)
                 - self._kv * velocity)
+
+    def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
+        """(the gains as JSON, table rows of name, value, unit) for ``maglev design piv``."""
+        d = self.design
+        gains = {"kp": d.kp_A_per_m, "ki": d.ki_A_per_m_s, "kv": d.kv_A_s_per_m, "kff": d.kff_A_per_m,
+                 "gap_m": d.gap_m, "velocity_filter": {"omega": d.velocity_filter.omega_rad_s,
+                                                       "zeta": d.velocity_filter.zeta},
+                 "discrete": {"velocity_filter": self.velocity.coefficients()},
+                 "units": {"kp": "A/m", "ki": "A/(m·s)", "kv": "A·s/m", "kff": "A/m"}}
+        rows = [("Kp", d.kp_A_per_m, "A/m"), ("Ki", d.ki_A_per_m_s, "A/(m·s)"), ("Kv", d.kv_A_s_per_m, "A·s/m"),
+                ("Kff", d.kff_A_per_m, "A/m")]
+        return gains, rows
+
+    def linear_system(self):
+        """u = K_ff·r + K_p·(r − y) + K_i·T/(z − 1)·(r − y) − K_v·F(z)·y."""
+        import control
+
+        from controllers.linear import block_system, gain_system, integrator_system
+
+        dt = self.dt
+        d = self.design
+        blocks = [
+            control.summing_junction(["r", "-y"], "e", dt=dt, name="e_sum"),
+            gain_system(d.kff_A_per_m, dt, "r", "ff", "Kff"),
+            gain_system(d.kp_A_per_m, dt, "e", "p", "Kp"),
+            integrator_system(self.integrator, "e", "i", "Ki"),
+            block_system(self.velocity, "y", "vel", "velocity_filter"),
+            gain_system(d.kv_A_s_per_m, dt, "vel", "kv_out", "Kv"),
+            control.summing_junction(["ff", "p", "i", "-kv_out"], "u", dt=dt, name="u_sum"),
+        ]
+        return control.interconnect(blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="PIV")

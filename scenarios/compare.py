@@ -10,13 +10,11 @@ the variance it should equal.
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
-from scenarios.config import RunConfig
+from sim.config import RunConfig
 from scenarios.metrics import cumulative_power_spectrum
-from scenarios.runner import RunResult
+from sim.runner import RunResult
 from scenarios.scenario import Scenario, Variant
 from scenarios.servo import servo_metrics, tracking_windows
 
@@ -61,8 +59,3 @@ SCENARIO = Scenario(
     combine=compare_cps,
     quick={"duration_s": 20.0},
 )
-
-if __name__ == "__main__":
-    from scenarios.cli import main
-
-    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))

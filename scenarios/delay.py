@@ -15,14 +15,12 @@ largest |z|.
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
-from scenarios.analysis import linear_loop
-from scenarios.config import RunConfig
+from sim.analysis import linear_loop
+from sim.config import RunConfig
 from scenarios.metrics import finite_or_none, peak_to_peak, rms
-from scenarios.runner import RunResult
+from sim.runner import RunResult
 from scenarios.scenario import Scenario, Variant
 from scenarios.servo import tracking_windows
 
@@ -33,13 +31,20 @@ def linear_stability(config: RunConfig) -> dict:
     return {"linear_stable": radius < 1.0, "spectral_radius": radius}
 
 
+def model_delay_ms(config: RunConfig) -> float | None:
+    """The controller's model delay θ [ms], for a controller that has one (EIMC, IMC)."""
+    params = config.controller_spec.params.model_validate(config.controller_params)
+    model_delay = getattr(params, "model_delay_ms", None)
+    return None if model_delay is None else model_delay(config.delay_ms)
+
+
 def delay_metrics(result: RunResult) -> dict:
     _, tracking = tracking_windows(result)
     e_mm = result.error_m * 1e3
     lost = result.outcome.status.value != "ok"
     return {
         "added_delay_ms": result.config.delay_ms,
-        "model_delay_ms": result.config.controller_settings().theta_s * 1e3,
+        "model_delay_ms": model_delay_ms(result.config),
         "stable": not lost,
         "lost_at_s": result.outcome.t_end_s if lost else None,
         "tracking_p2p_error_mm": None if lost else finite_or_none(peak_to_peak(e_mm[tracking])),
@@ -57,12 +62,6 @@ SCENARIO = Scenario(
     variants=(Variant("10 ms added", "delay-10ms", {"delay_ms": 10.0}), Variant("30 ms added", "delay-30ms", {"delay_ms": 30.0})),
     quick={"duration_s": 8.0},
 )
-
-if __name__ == "__main__":
-    from scenarios.cli import main
-
-    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))
-
 
 def max_stable_delay_ms(config: RunConfig, limit_ms: float = 40.0) -> float | None:
     """The largest added delay (whole samples, model delay updated) for which the linearised

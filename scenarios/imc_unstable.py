@@ -13,15 +13,13 @@ of the current command, to show what the paper's "control grows unbounded" becom
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
-from scenarios.config import RunConfig
+from sim.config import RunConfig
 from scenarios.metrics import finite_or_none
-from scenarios.runner import RunResult
+from sim.runner import RunResult
 from scenarios.scenario import Scenario
-from twin.plant import Plant
+from sim.fields import nominal_params
 
 
 def imc_metrics(result: RunResult) -> dict:
@@ -40,7 +38,7 @@ def imc_metrics(result: RunResult) -> dict:
     return {
         "lost_at_s": result.outcome.t_end_s if result.outcome.status.value != "ok" else None,
         "gap_growth_rate_1_s": growth,
-        "ball_pole_rad_s": Plant.nominal_params().ball_pole_rad_s(c.setpoint_mm * 1e-3),
+        "ball_pole_rad_s": nominal_params().ball_pole_rad_s(c.setpoint_mm * 1e-3),
         "max_command_change_A": finite_or_none(np.max(np.abs(command[finite] - command[0]))) if finite.any() else None,
     }
 
@@ -49,14 +47,9 @@ SCENARIO = Scenario(
     name="imc-unstable",
     title="Conventional IMC on the unstable plant (paper section 3)",
     description=__doc__.strip(),
-    base=RunConfig(controller="imc", reference="setpoint", setpoint_mm=9.0, design_gap_mm=9.0,
+    base=RunConfig(controller="imc", controller_params={"design_gap_mm": 9.0}, reference="setpoint", setpoint_mm=9.0,
                    initial="levitating", ideal_sensor=True, duration_s=5.0, disturbance="output",
                    disturbance_output_mm=0.01, disturbance_start_s=0.5, disturbance_end_s=0.6),
     metrics=imc_metrics,
     quick={"duration_s": 5.0},
 )
-
-if __name__ == "__main__":
-    from scenarios.cli import main
-
-    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from scenarios import compare, delay, imc_unstable, regulatory, servo
 from scenarios.scenario import Scenario
+from sim.errors import ConfigError
 
 SCENARIOS: dict[str, Scenario] = {m.SCENARIO.name: m.SCENARIO for m in (servo, regulatory, delay, compare, imc_unstable)}
 
@@ -11,5 +12,5 @@ SCENARIOS: dict[str, Scenario] = {m.SCENARIO.name: m.SCENARIO for m in (servo, r
 def get(name: str) -> Scenario:
     key = name.replace("_", "-")
     if key not in SCENARIOS:
-        raise ValueError(f"scenario = {name!r}: must be one of {', '.join(SCENARIOS)}")
+        raise ConfigError(f"scenario = {name!r}: must be one of {', '.join(SCENARIOS)}")
     return SCENARIOS[key]

@@ -14,11 +14,9 @@ recovery time after the disturbance ends until |e| stays within 0.01 mm, and the
 
 from __future__ import annotations
 
-import sys
-
-from scenarios.config import RunConfig
+from sim.config import RunConfig
 from scenarios.metrics import finite_or_none, iae, max_abs, recovery_time_s, window
-from scenarios.runner import RunResult
+from sim.runner import RunResult
 from scenarios.scenario import Scenario, Variant
 
 RECOVERY_BAND_MM = 0.01
@@ -59,12 +57,8 @@ SCENARIO = Scenario(
                    disturbance="output", disturbance_output_mm=0.2, disturbance_start_s=20.0,
                    disturbance_end_s=22.0),
     metrics=regulatory_metrics,
-    variants=(Variant("λ = 0.17 s", "lambda-0.17", {"lambda_s": 0.17}), Variant("λ = 0.2 s", "lambda-0.2", {"lambda_s": 0.2})),
+    variants=(Variant("λ = 0.17 s", "lambda-0.17", {"controller.lambda_s": 0.17}),
+              Variant("λ = 0.2 s", "lambda-0.2", {"controller.lambda_s": 0.2})),
     combine=compare_lambdas,
     quick={"duration_s": 12.0, "disturbance_start_s": 6.0, "disturbance_end_s": 8.0},
 )
-
-if __name__ == "__main__":
-    from scenarios.cli import main
-
-    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))

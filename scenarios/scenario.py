@@ -2,7 +2,10 @@
 
 Scenarios are declarative: each module in this package defines one ``SCENARIO``.  Running
 it applies each variant's overrides to the base, then the user's overrides on top (the user
-wins; variants that become identical run once).
+wins).  An override applies only where it means something: a variant's λ is dropped for a
+controller that has no λ, and a user's ``controller.KEY`` applies to the variants whose
+controller has that key (and is an error if none has).  A variant that changes nothing is
+not a variant, and variants that become identical run once.
 """
 
 from __future__ import annotations
@@ -11,10 +14,9 @@ import dataclasses
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from scenarios.config import ALIASES, RunConfig
-from scenarios.runner import RunResult, run, write_run
+from sim.config import ALIASES, CONTROLLER_PREFIX, RunConfig
+from sim.runner import RunResult, prepare, run
 
 
 @dataclass(frozen=True)
@@ -51,13 +53,37 @@ class Scenario:
     def configs(self, overrides: Mapping | None = None) -> list[tuple[Variant, RunConfig]]:
         overrides = dict(overrides or {})
         out: list[tuple[Variant, RunConfig]] = []
+        used: set[str] = set()
         for variant in self.variants:
-            config = self.base.with_overrides(dict(variant.overrides)).with_overrides(overrides)
-            if variant.overrides and {ALIASES.get(k, k) for k in overrides} >= set(variant.overrides):
-                variant = Variant("run")  # the user's settings replaced everything this variant set
+            varied = _apply(self.base, variant.overrides)
+            config = _apply(varied, overrides)
+            used |= set(varied.applicable(overrides))
+            if variant.overrides and not _still_set(variant.overrides, varied, overrides):
+                variant = Variant("run")  # the user's settings left nothing of this variant
             if all(config != seen for _, seen in out):
                 out.append((variant, config))
+        unused = set(overrides) - used
+        if unused:  # applies to no variant: the error names the key, for the user's controller
+            out[0][1].with_overrides({key: overrides[key] for key in unused})
         return out
+
+
+def _apply(config: RunConfig, overrides: Mapping) -> RunConfig:
+    return config.with_overrides(config.applicable(overrides))
+
+
+def _still_set(variant_overrides: Mapping, varied: RunConfig, overrides: Mapping) -> bool:
+    """Whether anything a variant set survives the user's ``overrides``: a key the variant's
+    controller has, that the user does not set, and (for a controller parameter) that the
+    user does not wipe by naming another controller."""
+    user = {ALIASES.get(key, key) for key in overrides}
+    other_controller = overrides.get("controller", varied.controller) != varied.controller
+    for key in varied.applicable(variant_overrides):
+        name = ALIASES.get(key, key)
+        if name in user or (other_controller and name.startswith(CONTROLLER_PREFIX)):
+            continue
+        return True
+    return False
 
 
 @dataclass
@@ -71,8 +97,8 @@ class ScenarioResult:
             "scenario": self.scenario.name,
             "title": self.scenario.title,
             "description": self.scenario.description,
-            "runs": [{"variant": v.label, "controller": r.config.controller, "config": r.config.as_dict(),
-                      "metrics": m} | r.summary() for v, r, m in self.runs],
+            "runs": [{"variant": v.label, "config": r.config.as_dict(), "metrics": m} | r.summary()
+                     for v, r, m in self.runs],
             "combined": self.combined,
         }
 
@@ -104,53 +130,20 @@ def _cell_text(value) -> str:
     return str(value)
 
 
-def validate(scenario: Scenario, overrides: Mapping | None = None) -> None:
-    """Every variant's configuration and controller design, checked before anything runs."""
-    from scenarios.build import build_controller
-    from scenarios.runner import nominal_plant
-
-    for _, config in scenario.configs(overrides):
-        build_controller(config.controller_settings(), nominal_plant(config.rate_hz))
-
-
-def run_scenario(scenario: Scenario, overrides: Mapping | None = None, out_dir: Path | None = None,
-                 progress: bool = True) -> ScenarioResult:
-    """Run every variant; with ``out_dir``, write each run's trace, metrics and figure as soon
-    as it finishes (so an interrupted scenario keeps its finished runs), then the combined
-    metrics.json and figure.png."""
+def run_scenario(scenario: Scenario, overrides: Mapping | None = None, progress: bool = True,
+                 on_run: Callable[[Variant, RunResult, dict], None] | None = None) -> ScenarioResult:
+    """Run every variant.  Each variant's controller is designed once, all of them before the
+    first run (a design that rejects its settings stops the scenario before anything ran);
+    ``on_run(variant, result, metrics)`` is called as each run finishes (to write it)."""
+    prepared = [(variant, prepare(config)) for variant, config in scenario.configs(overrides)]
     runs = []
-    configs = scenario.configs(overrides)
-    single = len(configs) == 1
-    for variant, config in configs:
-        result = run(config, progress=progress, description=f"{scenario.name} {variant.label}")
+    for variant, ready in prepared:
+        result = run(ready, progress=progress, description=f"{scenario.name} {variant.label}")
         runs.append((variant, result, scenario.metrics(result)))
-        if out_dir is not None:
-            _write_variant(scenario, runs[-1], Path(out_dir) if single else Path(out_dir) / variant.slug, single)
+        if on_run is not None:
+            on_run(*runs[-1])
     combined = scenario.combine(runs) if scenario.combine else {}
-    outcome = ScenarioResult(scenario, runs, combined)
-    if out_dir is not None and not single:
-        _write_summary(outcome, Path(out_dir))
-    return outcome
-
-
-def _write_variant(scenario: Scenario, run_: tuple, run_dir: Path, single: bool) -> None:
-    from scenarios.figures import scenario_figure
-    from scenarios.io import save_figure_atomic
-
-    variant, result, metrics = run_
-    write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label,
-                                         "controller": result.config.controller})
-    title = scenario.title if single else f"{scenario.title} — {variant.label}"
-    save_figure_atomic(scenario_figure(title, [(variant, result)]), run_dir / "figure.png", dpi=110)
-
-
-def _write_summary(outcome: ScenarioResult, out_dir: Path) -> None:
-    from scenarios.figures import scenario_figure
-    from scenarios.io import save_figure_atomic, write_json_atomic
-
-    fig = scenario_figure(outcome.scenario.title, [(v, r) for v, r, _ in outcome.runs])
-    save_figure_atomic(fig, out_dir / "figure.png", dpi=110)
-    write_json_atomic(out_dir / "metrics.json", outcome.metrics_payload())
+    return ScenarioResult(scenario, runs, combined)
 
 
 def quick(scenario: Scenario) -> Scenario:

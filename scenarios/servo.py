@@ -9,15 +9,13 @@ onto the pattern); tracking is [t_join + 1 s, end).  The error is e = r − x_b 
 
 from __future__ import annotations
 
-import sys
-
 import control
 import numpy as np
 
-from scenarios.analysis import linear_loop
-from scenarios.config import RunConfig
+from sim.analysis import linear_loop
+from sim.config import RunConfig
 from scenarios.metrics import finite_or_none, max_abs, peak_to_peak, rms, saturation_times_s, window
-from scenarios.runner import RunResult
+from sim.runner import RunResult
 from scenarios.scenario import Scenario
 
 SETTLE_S = 1.0
@@ -76,8 +74,3 @@ def _rest_state(system, r0: float) -> np.ndarray:
     """x with x = A·x + B·(r0, 0): the loop at rest under a constant reference."""
     a, b = np.asarray(system.A), np.asarray(system.B)
     return np.linalg.lstsq(np.eye(a.shape[0]) - a, b[:, 0] * r0, rcond=None)[0]
-
-if __name__ == "__main__":
-    from scenarios.cli import main
-
-    sys.exit(main(["run", SCENARIO.name, *sys.argv[1:]]))

@@ -9,10 +9,9 @@ import pytest
 from controllers.base import overshoot_damping
 from controllers.eimc import EIMC, design_eimc, model_from_linearization
 from controllers.linear import controller_system
-from scenarios.analysis import analyze, loop_margins, optimise_k2
-from scenarios.config import RunConfig
-from scenarios.runner import nominal_plant
-from scenarios.build import plant_linearization
+from sim.analysis import analyze, loop_margins, optimise_k2
+from sim.config import RunConfig
+from sim.build import design_plant
 
 
 @pytest.mark.parametrize("dt", [None, 1e-3])
@@ -57,7 +56,7 @@ def test_implemented_eimc_poles_are_the_roots_of_eq_10s_denominator():
     move more (−85 rad/s becomes −95 rad/s): the ZOH's half-sample delay and Tustin's warping
     grow with |s|·T."""
     dt = 1e-3
-    lin = plant_linearization(nominal_plant(1000.0), 0.006)
+    lin = design_plant(1000.0).linearization(0.006)
     model = model_from_linearization(lin)
     design = design_eimc(**model, theta_s=0.0, k2_theta_s=0.010, lambda_s=0.2)
     ball = control.tf(lin.current_to_gap_num, lin.current_to_gap_den)
@@ -104,14 +103,15 @@ def k2():
 
 def test_optimised_k2_is_stable_and_no_worse_than_the_rule(k2):
     assert k2["optimum"]["hinf_cost"] <= k2["rule"]["hinf_cost"] + 1e-12
-    optimum = RunConfig(k2_kc_A_per_m=k2["optimum"]["kc_A_per_m"], k2_tau_s=k2["optimum"]["tau_s"])
+    optimum = RunConfig().with_overrides({"controller.k2_kc_A_per_m": k2["optimum"]["kc_A_per_m"],
+                                          "controller.k2_tau_s": k2["optimum"]["tau_s"]})
     a = analyze(optimum)
     assert a.internally_stable
     assert a.hinf_cost == pytest.approx(k2["optimum"]["hinf_cost"], rel=1e-9)
 
 
 def test_stability_search_never_worsens_its_start():
-    from scenarios.analysis import most_stable_eimc
+    from sim.analysis import most_stable_eimc
 
     result = most_stable_eimc(RunConfig(delay_ms=30.0), max_iterations=15)
     assert result["spectral_radius"] <= result["start_spectral_radius"] + 1e-12

@@ -6,7 +6,7 @@ import pandas as pd
 
 
 def maglev(*args):
-    return subprocess.run([sys.executable, "-m", "scenarios.cli", *args], capture_output=True, text=True)
+    return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True)
 
 
 def test_analyze_json_and_figures(tmp_path):

@@ -6,7 +6,7 @@ import pytest
 
 
 def _design(*args):
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "design", *args], capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "maglev", "design", *args], capture_output=True, text=True)
     return proc
 
 

@@ -8,7 +8,7 @@ import pytest
 
 
 def maglev(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "scenarios.cli", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, cwd=cwd)
 
 
 def test_list_shows_scenarios_and_controllers():
@@ -28,9 +28,9 @@ def test_run_with_options_writes_outputs_and_prints_a_table(tmp_path):
     assert "max_transient_error_mm" in proc.stdout and "status" in proc.stdout
 
 
-def test_python_m_scenario_module_runs(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "scenarios.imc_unstable", "--out", str(tmp_path / "i"), "--quiet"],
-                          capture_output=True, text=True)
+def test_python_m_maglev_runs_a_scenario(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "imc-unstable", "--out", str(tmp_path / "i"),
+                           "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert json.loads((tmp_path / "i" / "metrics.json").read_text())["status"] != "ok"
 
@@ -46,7 +46,7 @@ def test_python_m_scenario_module_runs(tmp_path):
         (["--rate", "300"], "rate_hz"),
         (["--delay-ms", "2.5"], "delay_ms"),
         (["--lambda", "0"], "lambda"),
-        (["--controller", "lqr"], "controller"),
+        (["--controller", "nosuch"], "controller"),
         (["--duration", "-1"], "duration"),
         (["--duration", "1e6"], "duration_s"),
     ],

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from scenarios.config import RunConfig
-from scenarios.runner import run
+from sim.config import RunConfig
+from sim.runner import run
 from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT
 
 BASE = RunConfig(controller="piv", reference="setpoint", ideal_sensor=True, duration_s=4.0,

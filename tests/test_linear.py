@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 
 import twin
-from controllers.linear import closed_loop, controller_system, is_internally_stable
-from scenarios.build import ControllerSettings, build_controller, build_current_loop
+from controllers.linear import controller_system
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
+from sim.linear import closed_loop, is_internally_stable
 from twin.linearize import linearize
 
 
@@ -20,15 +22,16 @@ def setup(request):
 @pytest.mark.parametrize("kind, lam", [("eimc", 0.17), ("eimc", 0.2), ("piv", 0.2)])
 def test_eimc_and_piv_are_internally_stable(setup, gap, kind, lam):
     rate, plant, lins = setup
-    controller = build_controller(ControllerSettings(kind=kind, rate_hz=rate, lambda_s=lam), plant)
-    system = closed_loop(controller, build_current_loop(plant, rate), lins[gap].A, lins[gap].B)
+    params = {"lambda_s": lam} if kind == "eimc" else {}
+    controller = build_controller(RunConfig(controller=kind, controller_params=params, rate_hz=rate))
+    system = closed_loop(controller, design_plant(rate).current_loop(), lins[gap].A, lins[gap].B)
     assert is_internally_stable(system)
 
 
 def test_conventional_imc_is_not_internally_stable(setup):
     rate, plant, lins = setup
-    controller = build_controller(ControllerSettings(kind="imc", rate_hz=rate), plant)
-    system = closed_loop(controller, build_current_loop(plant, rate), lins[0.006].A, lins[0.006].B)
+    controller = build_controller(RunConfig(controller="imc", rate_hz=rate))
+    system = closed_loop(controller, design_plant(rate).current_loop(), lins[0.006].A, lins[0.006].B)
     eig = np.abs(np.linalg.eigvals(system.A))
     assert not is_internally_stable(system)
     # the offending mode is the ball's own unstable pole, carried by the internal model
@@ -39,8 +42,7 @@ def test_conventional_imc_is_not_internally_stable(setup):
 @pytest.mark.parametrize("kind", ["eimc", "piv", "imc"])
 def test_linear_model_is_the_implementation(kind):
     """The python-control model and step() give the same response to the same inputs."""
-    plant = twin.Plant()
-    controller = build_controller(ControllerSettings(kind=kind), plant)
+    controller = build_controller(RunConfig(controller=kind))
     system = controller_system(controller)
     rng = np.random.default_rng(1)
     n = 300

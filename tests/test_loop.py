@@ -4,15 +4,16 @@ import numpy as np
 import pytest
 
 import twin
-from scenarios.build import ControllerSettings, build_controller, build_current_loop
-from twin.loop import TRACE_COLUMNS, simulate
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
+from sim.loop import TRACE_COLUMNS, simulate
 from twin.plant import PlantStatus
 
 
 def _lift_to_9mm(kind, rate_hz, seconds=4.0):
     plant = twin.Plant(control_period_s=1 / rate_hz, sensor=twin.SensorParams(ideal=True))
-    controller = build_controller(ControllerSettings(kind=kind, rate_hz=rate_hz), plant)
-    loop = build_current_loop(plant, rate_hz)
+    controller = build_controller(RunConfig(controller=kind, rate_hz=rate_hz))
+    loop = design_plant(rate_hz).current_loop()
     t = np.arange(int(seconds * rate_hz)) / rate_hz
     reference = np.maximum(0.009, 0.014 - 0.005 * t)  # 5 mm/s slew from the post
     plant.reset_on_post()
@@ -57,8 +58,8 @@ def test_conventional_imc_loses_a_levitating_ball_after_a_tiny_disturbance():
     """Section 3's claim: started in equilibrium, a 0.01 mm output disturbance is enough."""
     rate = 1000.0
     plant = twin.Plant(sensor=twin.SensorParams(ideal=True))
-    controller = build_controller(ControllerSettings(kind="imc", design_gap_m=0.009), plant)
-    loop = build_current_loop(plant, rate)
+    controller = build_controller(RunConfig(controller="imc", controller_params={"design_gap_mm": 9.0}))
+    loop = design_plant(rate).current_loop()
     n = 5000
     reference = np.full(n, 0.009)
     disturbance = np.zeros(n)
@@ -80,8 +81,8 @@ def test_conventional_imc_loses_a_levitating_ball_after_a_tiny_disturbance():
 
 def test_command_delay_delays_the_current_command():
     plant = twin.Plant(sensor=twin.SensorParams(ideal=True))
-    controller = build_controller(ControllerSettings(kind="piv"), plant)
-    loop = build_current_loop(plant, 1000.0)
+    controller = build_controller(RunConfig(controller="piv"))
+    loop = design_plant(1000.0).current_loop()
 
     class Recorder:
         def __init__(self, inner):
@@ -101,6 +102,6 @@ def test_command_delay_delays_the_current_command():
 
 def test_mismatched_periods_are_rejected():
     plant = twin.Plant(control_period_s=2e-3)
-    controller = build_controller(ControllerSettings(kind="piv", rate_hz=1000.0), twin.Plant())
+    controller = build_controller(RunConfig(controller="piv", rate_hz=1000.0))
     with pytest.raises(ValueError, match="control period"):
-        simulate(plant, controller, build_current_loop(plant, 500.0), np.full(10, 0.014))
+        simulate(plant, controller, design_plant(500.0).current_loop(), np.full(10, 0.014))

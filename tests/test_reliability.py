@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -14,10 +13,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from scenarios import registry
-from scenarios.config import RunConfig
-from scenarios.runner import run
-from scenarios.scenario import run_scenario, validate
+from sim.config import RunConfig
+from maglev.api import run_scenario_to
+from maglev.outputs import trace_table
 from scenarios.servo import servo_metrics
+from sim.errors import ConfigError
+from sim.runner import prepare, run
 
 SHORT = {"duration_s": 1.5}
 
@@ -25,7 +26,7 @@ SHORT = {"duration_s": 1.5}
 def test_same_seed_gives_a_byte_identical_trace(tmp_path):
     scenario = registry.get("servo")
     for name in ("a", "b"):
-        run_scenario(scenario, SHORT | {"seed": 7}, out_dir=tmp_path / name, progress=False)
+        run_scenario_to(scenario.name, SHORT | {"seed": 7}, tmp_path / name, progress=False)
     assert (tmp_path / "a" / "trace.csv").read_bytes() == (tmp_path / "b" / "trace.csv").read_bytes()
 
 
@@ -53,15 +54,18 @@ INVALID = [
     (["--lambda", "0"], "lambda"),
     (["--lambda", "-0.2"], "lambda"),
     (["--delay-ms", "-5"], "delay"),
-    (["--set", "theta_ms=-1"], "theta_ms"),
-    (["--set", "k2_theta_ms=30"], "k2_theta"),  # θ/τ₁ = 1.7, outside eq. (24)
+    (["--set", "controller.theta_ms=-1"], "controller.theta_ms"),
+    (["--set", "controller.k2_theta_ms=30"], "k2_theta"),  # θ/τ₁ = 1.7, outside eq. (24)
     (["--set", "setpoint_mm=0"], "setpoint_mm"),
     (["--set", "setpoint_mm=15"], "setpoint_mm"),
-    (["--set", "design_gap_mm=20"], "design_gap_mm"),
+    (["--set", "controller.design_gap_mm=20"], "controller.design_gap_mm"),
+    (["--set", "controller.colour=1"], "controller.colour"),
+    (["--controller", "piv", "--lambda", "0.2"], "controller.lambda_s"),
+    (["--delay-ms", "1e6"], "delay_ms"),
     (["--duration", "0"], "duration"),
     (["--duration", "7200"], "duration_s"),
-    (["--controller", "lqr"], "controller"),
-    (["--set", "lambda=fast"], "lambda_s"),
+    (["--controller", "nosuch"], "controller"),
+    (["--set", "lambda=fast"], "controller.lambda_s"),
     (["--set", "seed=1.5"], "seed"),
     (["--set", "ideal_sensor=maybe"], "ideal_sensor"),
     (["--set", "fault_dropout=sometimes"], "fault_dropout"),
@@ -73,7 +77,7 @@ INVALID = [
 @pytest.mark.parametrize("args, field", INVALID, ids=[" ".join(a) for a, _ in INVALID])
 def test_invalid_input_exits_2_naming_the_field(tmp_path, args, field):
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "run", "servo", *args, "--out", str(out), "--quiet"],
+    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", *args, "--out", str(out), "--quiet"],
                           capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
     assert field in proc.stderr and "Traceback" not in proc.stderr
@@ -89,7 +93,7 @@ def test_a_long_run_is_allowed_with_force():
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_a_killed_run_leaves_no_or_a_complete_metrics_file(tmp_path, sig):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "scenarios.cli", "run", "servo", "--duration", "600",
+    proc = subprocess.Popen([sys.executable, "-m", "maglev", "run", "servo", "--duration", "600",
                              "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)  # imports, design, and well into the simulation
     proc.send_signal(sig)
@@ -103,12 +107,12 @@ def test_a_killed_run_leaves_no_or_a_complete_metrics_file(tmp_path, sig):
 
 
 # ---- property-based: every configuration is rejected clearly or runs to a status --------------
-FIELD_NAMES = {f.name for f in fields(RunConfig)}
+FIELD_NAMES = set(RunConfig.model_fields) | {"controller."}
 
 configs = st.fixed_dictionaries(
     {
         "controller": st.sampled_from(["eimc", "piv", "imc", "pid"]),
-        "lambda_s": st.one_of(st.floats(0.02, 1.0), st.just(0.0)),
+        "lambda": st.one_of(st.floats(0.02, 1.0), st.just(0.0)),
         "rate_hz": st.sampled_from([1000.0, 500.0, 250.0, 750.0]),
         "duration_s": st.floats(0.05, 0.6),
         "delay_ms": st.sampled_from([0.0, 2.0, 4.0, 30.0, 1.5]),
@@ -134,16 +138,18 @@ configs = st.fixed_dictionaries(
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(configs)
 def test_every_configuration_is_rejected_clearly_or_runs_to_a_status(values):
+    if values["controller"] != "eimc" and values["controller"] != "imc":
+        values.pop("lambda")  # λ means nothing to PIV (and "pid" is refused by its name)
     try:
-        config = RunConfig(**values)
-        validate(registry.get("servo"), config.as_dict())
-    except ValueError as error:
+        (_, config), = registry.get("servo").configs(values)
+        prepared = prepare(config)
+    except ConfigError as error:
         text = str(error)
         assert any(name in text for name in FIELD_NAMES) or "θ/τ₁" in text, text
         return
-    result = run(config, progress=False)
+    result = run(prepared, progress=False)
     assert result.outcome.status.value in ("ok", "ball_dropped", "hit_magnet", "diverged")
-    for name, column in result.csv_columns().items():
+    for name, column in trace_table(result).items():
         assert np.all(np.isfinite(column)), name
     if len(result.trace):
         json.dumps(servo_metrics(result), allow_nan=False)
@@ -155,17 +161,18 @@ def _run_with_config(tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "run", "servo", "--config", str(path),
+    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--config", str(path),
                            "--out", str(out), "--quiet"], capture_output=True, text=True)
     return proc, out
 
 
 def test_a_settings_file_is_applied(tmp_path):
-    proc, out = _run_with_config(tmp_path, "run.toml", 'controller = "piv"\nlambda = 0.17\nduration_s = 1.0\n'
-                                 "ideal_sensor = true\n")
+    proc, out = _run_with_config(tmp_path, "run.toml", 'lambda = 0.17\nduration_s = 1.0\nideal_sensor = true\n'
+                                 '[controller]\nname = "eimc"\ntheta_ms = 2\n')
     assert proc.returncode == 0, proc.stderr
     config = json.loads((out / "metrics.json").read_text())["config"]
-    assert (config["controller"], config["lambda_s"], config["duration_s"], config["ideal_sensor"]) == ("piv", 0.17, 1.0, True)
+    assert (config["controller"], config["duration_s"], config["ideal_sensor"]) == ("eimc", 1.0, True)
+    assert (config["controller_params"]["lambda_s"], config["controller_params"]["theta_ms"]) == (0.17, 2.0)
 
 
 @pytest.mark.parametrize("name, text, field", [
@@ -176,6 +183,7 @@ def test_a_settings_file_is_applied(tmp_path):
     ("e.json", '{"rate_hz": 300}', "rate_hz"),
     ("f.json", "[1, 2]", "table"),
     ("g.toml", "[fault]\nmass_kg = 1\n", "fault"),
+    ("h.toml", '[controller]\nname = "piv"\nlambda_s = 0.2\n', "controller.lambda_s"),
 ])
 def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, name, text, field):
     proc, out = _run_with_config(tmp_path, name, text)
@@ -184,6 +192,6 @@ def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, name, text, 
 
 
 def test_a_missing_settings_file_is_a_clear_error(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "run", "servo", "--config", str(tmp_path / "no.toml")],
+    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--config", str(tmp_path / "no.toml")],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "cannot read" in proc.stderr

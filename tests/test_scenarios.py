@@ -8,10 +8,12 @@ import pytest
 
 from scenarios import registry
 from scenarios.compare import error_spectrum
-from scenarios.config import RunConfig
+from sim.config import RunConfig
 from scenarios.metrics import cumulative_power_spectrum, recovery_time_s
-from scenarios.runner import CSV_COLUMNS, run
+from maglev.api import run_scenario_to
+from maglev.outputs import CSV_COLUMNS, trace_table
 from scenarios.scenario import quick, run_scenario
+from sim.runner import run
 from scenarios.servo import predicted_error_m, servo_metrics, tracking_windows
 
 EXPECTED_STATUS = {"servo": {"ok"}, "regulatory": {"ok"}, "compare": {"ok"},
@@ -28,7 +30,7 @@ def test_every_scenario_runs_to_its_end_with_finite_values(quick_results, name):
     result = quick_results[name]
     for variant, run_result, metrics in result.runs:
         trace = run_result.trace
-        assert all(np.all(np.isfinite(col)) for col in run_result.csv_columns().values())
+        assert all(np.all(np.isfinite(col)) for col in trace_table(run_result).values())
         if name in EXPECTED_STATUS:
             assert run_result.outcome.status.value in EXPECTED_STATUS[name], variant.label
         if run_result.outcome.status.value == "ok":
@@ -54,7 +56,7 @@ def test_eimc_servo_lag_is_set_by_lambda():
     pattern grows with λ, and roughly in proportion at these frequencies (ωλ < 1)."""
     p2p = {}
     for lam in (0.1, 0.2):
-        result = run(RunConfig(lambda_s=lam, ideal_sensor=True, duration_s=10.0), progress=False)
+        result = run(RunConfig(controller_params={"lambda_s": lam}, ideal_sensor=True, duration_s=10.0), progress=False)
         p2p[lam] = servo_metrics(result)["tracking_p2p_error_mm"]
     assert p2p[0.2] > 1.4 * p2p[0.1]
 
@@ -122,7 +124,7 @@ def test_recovery_time_definition():
 
 
 def test_outputs_are_written(tmp_path):
-    outcome = run_scenario(quick(registry.get("servo")), {"duration_s": 2.0}, out_dir=tmp_path, progress=False)
+    outcome, _ = run_scenario_to("servo", {"duration_s": 2.0}, tmp_path, progress=False)
     header = (tmp_path / "trace.csv").read_text().splitlines()[0].split(",")
     assert header == [name for name, _, _ in CSV_COLUMNS]
     rows = (tmp_path / "trace.csv").read_text().splitlines()[1:]
@@ -136,7 +138,7 @@ def test_outputs_are_written(tmp_path):
 
 
 def test_multi_variant_scenarios_write_one_directory_per_variant(tmp_path):
-    run_scenario(quick(registry.get("compare")), {"duration_s": 3.0}, out_dir=tmp_path, progress=False)
+    run_scenario_to("compare", {"duration_s": 3.0}, tmp_path, progress=False)
     assert (tmp_path / "eimc" / "trace.csv").exists() and (tmp_path / "piv" / "trace.csv").exists()
     combined = json.loads((tmp_path / "metrics.json").read_text())
     assert [r["variant"] for r in combined["runs"]] == ["EIMC", "PIV"]

@@ -4,11 +4,14 @@ import concurrent.futures
 
 import pytest
 
-from scenarios.sweep import grid_points, make_executor, monte_carlo_points, parse_grid, parse_vary, run_seed, run_sweep
-from scenarios.config import RunConfig
+from maglev.sweep import (grid_points, make_executor, monte_carlo_points, parse_grid, parse_vary, run_seed, run_sweep,
+                          sweep_points)
+from scenarios import registry
+from sim.config import RunConfig
+from sim.errors import ConfigError
 
-BASE = {"duration_s": 0.4, "controller": "piv"}
-GRID = {"lambda_s": [0.1, 0.2], "delay_ms": [0.0, 2.0], "noise_std_mm": [0.005, 0.01]}  # 8 points
+BASE = {"duration_s": 0.4, "controller": "eimc"}
+GRID = {"controller.lambda_s": [0.1, 0.2], "delay_ms": [0.0, 2.0], "noise_std_mm": [0.005, 0.01]}  # 8 points
 
 
 def _comparable(rows):
@@ -41,7 +44,8 @@ def test_the_same_sweep_on_a_dask_local_cluster(serial_rows):
 
 
 def test_a_failing_point_is_a_row_with_its_error():
-    points = [{"lambda_s": 0.2}, {"k2_theta_ms": 30.0}, {"lambda_s": 0.1}]  # θ/τ₁ = 1.7 fails eq. (24)
+    points = [{"controller.lambda_s": 0.2}, {"controller.k2_theta_ms": 30.0},  # θ/τ₁ = 1.7 fails eq. (24)
+              {"controller.lambda_s": 0.1}]
     with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
         rows = run_sweep("servo", {"duration_s": 0.3}, points, pool, progress=False)
     assert [r["index"] for r in rows] == [0, 1, 2]
@@ -56,13 +60,20 @@ def test_seeds_derive_from_the_sweep_seed_and_the_index():
 
 def test_grid_and_vary_parsing():
     grid = parse_grid(["lambda=0.1,0.2", "controller=eimc,piv", "ideal_sensor=true"])
-    assert grid == {"lambda_s": [0.1, 0.2], "controller": ["eimc", "piv"], "ideal_sensor": [True]}
+    assert grid == {"controller.lambda_s": ["0.1", "0.2"], "controller": ["eimc", "piv"], "ideal_sensor": ["true"]}
     assert len(grid_points(grid)) == 4
+    # typed by each point's own controller; λ means nothing to PIV, so its two points are one
+    points = sweep_points(registry.get("servo"), {}, grid_points(grid))
+    assert points == [{"controller.lambda_s": 0.1, "controller": "eimc", "ideal_sensor": True},
+                      {"controller": "piv", "ideal_sensor": True},
+                      {"controller.lambda_s": 0.2, "controller": "eimc", "ideal_sensor": True}]
     assert parse_vary(["mass_kg=±20%", "km=+-5%"]) == {"mass_kg": 0.2, "km": 0.05}
-    for bad in (["colour=1,2"], ["lambda=abc"], ["lambda"]):
-        with pytest.raises(ValueError):
-            parse_grid(bad)
-    with pytest.raises(ValueError, match="±P%"):
+    for bad, field in ((["colour=1,2"], "colour"), (["lambda=abc"], "controller.lambda_s")):
+        with pytest.raises(ConfigError, match=field):
+            sweep_points(registry.get("servo"), {}, grid_points(parse_grid(bad)))
+    with pytest.raises(ConfigError, match="key=v1"):
+        parse_grid(["lambda"])
+    with pytest.raises(ConfigError, match="±P%"):
         parse_vary(["mass_kg=20"])
 
 

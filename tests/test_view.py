@@ -13,9 +13,9 @@ import pytest
 
 meshcat = pytest.importorskip("meshcat")
 
-from scenarios.config import RunConfig  # noqa: E402
-from scenarios.runner import run  # noqa: E402
-from scenarios.view import MaglevScene, MeshcatServer, SceneGeometry, build_animation, export_html  # noqa: E402
+from sim.config import RunConfig  # noqa: E402
+from sim.runner import run  # noqa: E402
+from maglev.view import MaglevScene, MeshcatServer, SceneGeometry, build_animation, export_html  # noqa: E402
 from twin.model import load_model  # noqa: E402
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -141,7 +141,7 @@ def test_view_without_meshcat_keeps_the_results(tmp_path):
     (blocker / "meshcat.py").write_text("raise ImportError('meshcat is blocked for this test')\n")
     env = dict(os.environ, PYTHONPATH=f"{blocker}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "view", "servo", "--duration", "1", "--no-wait",
+    proc = subprocess.run([sys.executable, "-m", "maglev", "view", "servo", "--duration", "1", "--no-wait",
                            "--out", str(out), "--quiet"], capture_output=True, text=True, env=env)
     assert proc.returncode == 3
     assert "meshcat" in proc.stderr and "Traceback" not in proc.stderr
@@ -149,7 +149,8 @@ def test_view_without_meshcat_keeps_the_results(tmp_path):
 
 
 def test_a_lost_ball_is_shown_up_to_the_loss(tmp_path):
-    result = run(RunConfig(controller="imc", reference="setpoint", initial="levitating", design_gap_mm=9.0,
+    result = run(RunConfig(controller="imc", controller_params={"design_gap_mm": 9.0}, reference="setpoint",
+                           initial="levitating",
                            ideal_sensor=True, duration_s=3.0, disturbance="output", disturbance_output_mm=0.01,
                            disturbance_start_s=0.5, disturbance_end_s=0.6), progress=False)
     assert result.outcome.status.value != "ok"
@@ -164,7 +165,7 @@ def test_a_lost_ball_is_shown_up_to_the_loss(tmp_path):
 def test_live_view_is_paced_to_real_time(tmp_path):
     """--live draws while simulating, never ahead of the wall clock: 1 s simulated takes ≥ 1 s."""
     out = tmp_path / "live"
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "view", "servo", "--live", "--duration", "1",
+    proc = subprocess.run([sys.executable, "-m", "maglev", "view", "servo", "--live", "--duration", "1",
                            "--no-wait", "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     import json
@@ -176,7 +177,7 @@ def test_live_view_is_paced_to_real_time(tmp_path):
 def test_png_frames_from_mujocos_renderer(tmp_path):
     """``--png`` renders with MuJoCo's own Renderer on EGL (software, no GPU needed)."""
     out = tmp_path / "png"
-    proc = subprocess.run([sys.executable, "-m", "scenarios.cli", "view", "servo", "--duration", "0.3", "--no-wait",
+    proc = subprocess.run([sys.executable, "-m", "maglev", "view", "servo", "--duration", "0.3", "--no-wait",
                            "--png", str(out), "--out", str(tmp_path / "run"), "--quiet"],
                           capture_output=True, text=True, timeout=120)
     if proc.returncode != 0 and ("EGL" in proc.stderr or "gladLoadGL" in proc.stderr):

@@ -56,10 +56,10 @@ def equilibrium_current_A(plant: Plant, gap_m: float) -> float:
 
     def qacc(current_A: float) -> float:
         plant.reset_levitating(gap_m)
-        data.act[plant._act] = current_A
-        data.ctrl[plant._actuator] = plant.params.resistance_ohm * current_A
+        data.act[plant.current_index] = current_A
+        data.ctrl[plant.actuator_index] = plant.params.resistance_ohm * current_A
         mujoco.mj_forward(plant.model, data)
-        return float(data.qacc[plant._qvel])
+        return float(data.qacc[plant.velocity_index])
 
     guess = plant.params.equilibrium_current_A(gap_m)
     return float(scipy.optimize.brentq(qacc, 0.5 * guess, 2.0 * guess, xtol=1e-14, rtol=1e-14))
@@ -73,9 +73,9 @@ def linearize(plant: Plant, gap_m: float, eps: float = 1e-7,
     model.opt.timestep = timestep_s
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
     data = mujoco.MjData(model)
-    data.qpos[plant._qpos] = gap_m
-    data.act[plant._act] = current
-    data.ctrl[plant._actuator] = plant.params.resistance_ohm * current
+    data.qpos[plant.gap_index] = gap_m
+    data.act[plant.current_index] = current
+    data.ctrl[plant.actuator_index] = plant.params.resistance_ohm * current
     mujoco.mj_forward(model, data)
 
     nx = 2 * model.nv + model.na
@@ -119,3 +119,57 @@ def analytic(plant: Plant, gap_m: float) -> dict:
         "gain_m_per_A": p.gain_m_per_A,
         "time_constant_s": 1 / omega,
     }
+
+
+def _relative_error(value: float, reference: float) -> float:
+    return abs(value - reference) / abs(reference)
+
+
+def comparison(plant: Plant, gap_m: float) -> dict:
+    """The twin's linearisation at ``gap_m`` beside eq. (31)/(32)'s formulas, JSON-ready (SI)."""
+    lin = linearize(plant, gap_m)
+    ref = analytic(plant, gap_m)
+    return {
+        "gap_mm": gap_m * 1e3,
+        "equilibrium_current_A": lin.equilibrium_current_A,
+        "ball_poles_rad_s": list(lin.ball_poles_rad_s),
+        "coil_pole_rad_s": lin.coil_pole_rad_s,
+        "gain_m_per_A": lin.gain_m_per_A,
+        "time_constant_s": 1 / lin.ball_poles_rad_s[1],
+        "current_to_gap_tf": {"num": lin.current_to_gap_num.tolist(), "den": lin.current_to_gap_den.tolist()},
+        "A": lin.A.tolist(),
+        "B": lin.B.tolist(),
+        "state": ["gap_m", "velocity_m_s", "current_A"],
+        "input": "voltage_V",
+        "analytic": ref,
+        "relative_error": {
+            "equilibrium_current_A": _relative_error(lin.equilibrium_current_A, ref["equilibrium_current_A"]),
+            "ball_pole_rad_s": _relative_error(lin.ball_poles_rad_s[1], ref["ball_poles_rad_s"][1]),
+            "coil_pole_rad_s": _relative_error(lin.coil_pole_rad_s, ref["coil_pole_rad_s"]),
+            "gain_m_per_A": _relative_error(lin.gain_m_per_A, ref["gain_m_per_A"]),
+        },
+    }
+
+
+def format_comparison(result: dict) -> str:
+    """``comparison``'s result as the text ``maglev linearize`` prints."""
+    err, ref = result["relative_error"], result["analytic"]
+    A, B = np.array(result["A"]), np.array(result["B"])
+    with np.printoptions(precision=6, suppress=False):
+        lines = [f"Twin linearised at x_b0 = {result['gap_mm']:g} mm (mjd_transitionFD, continuous time)",
+                 "state (Δx_b [m], Δẋ_b [m/s], ΔI [A]), input ΔV [V]", f"A =\n{A}\nB =\n{B}",
+                 f"{'quantity':<28}{'twin':>16}{'eq. (31)/(32)':>16}{'rel. error':>12}"]
+    rows = [
+        ("equilibrium current [A]", result["equilibrium_current_A"], ref["equilibrium_current_A"],
+         err["equilibrium_current_A"]),
+        ("ball poles ±ω_b [rad/s]", result["ball_poles_rad_s"][1], ref["ball_poles_rad_s"][1], err["ball_pole_rad_s"]),
+        ("coil pole [rad/s]", result["coil_pole_rad_s"], ref["coil_pole_rad_s"], err["coil_pole_rad_s"]),
+        ("gain K_b [m/A]", result["gain_m_per_A"], ref["gain_m_per_A"], err["gain_m_per_A"]),
+        ("time constant τ [s]", result["time_constant_s"], ref["time_constant_s"], err["ball_pole_rad_s"]),
+    ]
+    lines += [f"{name:<28}{twin:>16.6g}{formula:>16.6g}{rel:>12.2e}" for name, twin, formula, rel in rows]
+    num, den = np.array(result["current_to_gap_tf"]["num"]), np.array(result["current_to_gap_tf"]["den"])
+    omega = ref["ball_poles_rad_s"][1]
+    lines.append(f"Δx_b/ΔI (twin)     = ({np.array2string(num, precision=5)}) / ({np.array2string(den, precision=5)})")
+    lines.append(f"Δx_b/ΔI (eq. 31)   = −{ref['gain_m_per_A'] * omega**2:.5g} / (s² − {omega**2:.5g})")
+    return "\n".join(lines)

@@ -9,7 +9,6 @@ the data copies or resets the plant; only the sensor's noise generator lives her
 from __future__ import annotations
 
 import enum
-import functools
 import math
 
 import mujoco
@@ -47,11 +46,6 @@ def steps_per_period(control_period_s: float, timestep_s: float) -> int:
     return n
 
 
-@functools.lru_cache(maxsize=1)
-def _nominal_params() -> PlantParams:
-    return PlantParams.from_model(load_model())
-
-
 class Plant:
     """The MAGLEV with its amplifier and sensors, stepped one control period at a time.
 
@@ -84,11 +78,6 @@ class Plant:
         self._ball = self.ball_index = int(self.model.body(BALL_BODY).id)
         self.on_post_gap_m = self.params.travel_m - POST_TOLERANCE_M
         self.reset_on_post()
-
-    @staticmethod
-    def nominal_params() -> PlantParams:
-        """The parameters of the unmodified ``models/maglev.xml``."""
-        return _nominal_params()
 
     # ---- reset -----------------------------------------------------------------------------
     def reset_on_post(self, seed: int | None = None) -> None:

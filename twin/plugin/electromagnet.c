@@ -14,8 +14,9 @@
 // real core saturates long before x → 0, and the held value keeps the force finite (no inf,
 // no NaN) when the ball touches or, through soft contact, slightly penetrates the magnet face.
 //
-// Every constant is read from the instance's <config>; a missing or non-positive value fails
-// the load with an error naming the attribute.  The plugin keeps no state of its own: the
+// Every constant is read from the instance's <config> once, in init; a missing or non-positive
+// value warns, naming the attribute, and init returns -1, which fails the load (as MuJoCo's
+// own pid.cc does: mju_error would not return, and would leak the half-built config).  The plugin keeps no state of its own: the
 // current lives in mjData.act, so copying or resetting mjData copies or resets the plant.
 // plugin_data only caches the parsed config (built by init from the model, never mutated).
 
@@ -48,15 +49,15 @@ static int em_read_config(const mjModel* m, int instance, EmConfig* cfg) {
   for (int i = 0; i < EM_NATTR; i++) {
     const char* text = mj_getPluginConfig(m, instance, em_attributes[i]);
     if (!text || !text[0]) {
-      mju_error(EM_NAME ": missing config attribute '%s'", em_attributes[i]);
+      mju_warning(EM_NAME ": missing config attribute '%s'", em_attributes[i]);
       return -1;
     }
     char* end = NULL;
     value[i] = strtod(text, &end);
     while (end && *end == ' ') end++;
     if (end == text || (end && *end) || !isfinite(value[i]) || value[i] <= 0) {
-      mju_error(EM_NAME ": config attribute '%s' = '%s' must be a finite number > 0",
-                em_attributes[i], text);
+      mju_warning(EM_NAME ": config attribute '%s' = '%s' must be a finite number > 0",
+                  em_attributes[i], text);
       return -1;
     }
   }
@@ -78,13 +79,13 @@ static int em_check_actuators(const mjModel* m, int instance) {
     if (m->actuator_plugin[id] != instance) continue;
     count++;
     if (m->actuator_actnum[id] != 1) {
-      mju_error(EM_NAME ": actuator %d needs actdim=\"1\" (the coil current), got %d", id,
-                m->actuator_actnum[id]);
+      mju_warning(EM_NAME ": actuator %d needs actdim=\"1\" (the coil current), got %d", id,
+                  m->actuator_actnum[id]);
       return -1;
     }
   }
   if (count == 0) {
-    mju_error(EM_NAME ": instance %d drives no actuator", instance);
+    mju_warning(EM_NAME ": instance %d drives no actuator", instance);
     return -1;
   }
   return 0;

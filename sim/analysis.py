@@ -27,10 +27,12 @@ import control
 import numpy as np
 import scipy.optimize
 
-from controllers.linear import closed_loop, controller_system, plant_chain, spectral_radius
-from scenarios.build import build_controller, build_current_loop, plant_linearization
-from scenarios.config import RunConfig
-from scenarios.runner import nominal_plant
+from controllers.linear import controller_system
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
+from sim.errors import ConfigError
+from sim.fields import GapMM, checked
+from sim.linear import closed_loop, plant_chain, spectral_radius
 
 SIX_DB = 2.0  # 6 dB, as a ratio
 
@@ -126,13 +128,11 @@ class LinearLoop:
 
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
     """The linear closed loop of ``config`` at ``gap_mm`` (default: the set-point)."""
-    gap_mm = config.setpoint_mm if gap_mm is None else gap_mm
-    if not (0 < gap_mm <= 14):
-        raise ValueError(f"gap_mm = {gap_mm!r}: must be in (0, 14] mm, the ball's travel")
-    plant = nominal_plant(config.rate_hz)
-    controller = build_controller(config.controller_settings(), plant)
-    current_loop = build_current_loop(plant, config.rate_hz)
-    lin = plant_linearization(plant, gap_mm * 1e-3)
+    gap_mm = config.setpoint_mm if gap_mm is None else checked(GapMM, gap_mm, "gap_mm")
+    plant = design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    controller = build_controller(config, plant)
+    current_loop = plant.current_loop()
+    lin = plant.linearization(gap_mm * 1e-3)
     system = closed_loop(controller, current_loop, lin.A, lin.B, command_delay_samples=config.delay_samples)
     return LinearLoop(config, gap_mm, controller, current_loop, lin, system)
 
@@ -155,7 +155,7 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
     s_yd, r_ud = _response(system[0, 1], omega), _response(system[1, 1], omega)
     kb = lin.gain_m_per_A
     analysis = Analysis(
-        controller=config.controller, gap_mm=linear.gap_mm, poles=poles, internally_stable=radius < 1.0, spectral_radius=radius,
+        controller=config.controller_label, gap_mm=linear.gap_mm, poles=poles, internally_stable=radius < 1.0, spectral_radius=radius,
         gain_margin=float(gm), phase_margin_deg=float(pm), gain_crossover_rad_s=float(wgc),
         phase_crossover_rad_s=float(wpc), delay_margin_ms=delay_margin, stability_margin=float(sm),
         s_yd_peak_m_per_A=float(np.max(np.abs(s_yd))),
@@ -179,7 +179,8 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
     kb = start_loop.lin.gain_m_per_A
 
     def cost(x: np.ndarray) -> float:
-        trial = linear_loop(config.with_overrides({"k2_kc_A_per_m": -math.exp(x[0]), "k2_tau_s": math.exp(x[1])}),
+        trial = linear_loop(config.with_overrides({"controller.k2_kc_A_per_m": -math.exp(x[0]),
+                                                   "controller.k2_tau_s": math.exp(x[1])}),
                             gap_mm)
         if trial.spectral_radius >= 1.0:
             return 1e6
@@ -197,43 +198,8 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
 def _eimc_rule(config: RunConfig, gap_mm: float | None) -> LinearLoop:
     """The loop with K2 from eqs. (24)–(25): where the K2 searches start."""
     if config.controller != "eimc":
-        raise ValueError(f"controller = {config.controller!r}: K2 belongs to the EIMC")
+        raise ConfigError(f"controller = {config.controller!r}: K2 belongs to the EIMC")
     return linear_loop(config, gap_mm)
-
-
-def figures(analysis: Analysis):
-    """(Bode of the loop, |S_yd| and |R_ud| against the 6 dB bound) as matplotlib figures."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    w = analysis.omega_rad_s
-    bode, (ax_mag, ax_phase) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    ax_mag.semilogx(w, 20 * np.log10(np.abs(analysis.loop)))
-    ax_mag.axhline(0, color="k", lw=0.6)
-    ax_mag.set_ylabel("|L| [dB]")
-    ax_mag.set_title(f"{analysis.controller.upper()} loop broken at the plant input, {analysis.gap_mm:g} mm: "
-                     f"PM {analysis.phase_margin_deg:.1f}°, delay margin {analysis.delay_margin_ms:.1f} ms")
-    ax_phase.semilogx(w, np.degrees(np.unwrap(np.angle(analysis.loop))))
-    ax_phase.set_ylabel("∠L [deg]")
-    ax_phase.set_xlabel("frequency ω [rad/s]")
-    for ax in (ax_mag, ax_phase):
-        ax.grid(True, which="both", alpha=0.3)
-    bode.tight_layout()
-
-    sens, ax = plt.subplots(figsize=(8, 4.5))
-    ax.semilogx(w, 20 * np.log10(np.abs(analysis.s_yd) / analysis._kb), label="|S_yd|/K_b (eq. 15)")
-    ax.semilogx(w, 20 * np.log10(np.abs(analysis.r_ud)), label="|R_ud| (eq. 16)")
-    ax.axhline(6.0, color="r", ls="--", lw=1, label="6 dB bound")
-    ax.set_xlabel("frequency ω [rad/s]")
-    ax.set_ylabel("magnitude [dB]")
-    ax.set_title(f"Disturbance sensitivities, {analysis.controller.upper()} at {analysis.gap_mm:g} mm "
-                 f"(H∞ cost of eq. 17: {analysis.hinf_cost:.3f})")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    sens.tight_layout()
-    return bode, sens
 
 
 def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterations: int = 200) -> dict:
@@ -247,14 +213,42 @@ def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterati
     rule = _eimc_rule(config, gap_mm).controller.design
 
     def radius(x: np.ndarray) -> float:
-        trial = config.with_overrides({"k2_kc_A_per_m": -math.exp(x[0]), "k2_tau_s": math.exp(x[1]),
-                                       "lambda_s": math.exp(x[2])})
+        trial = config.with_overrides({"controller.k2_kc_A_per_m": -math.exp(x[0]),
+                                       "controller.k2_tau_s": math.exp(x[1]), "controller.lambda_s": math.exp(x[2])})
         return linear_loop(trial, gap_mm).spectral_radius
 
-    start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s), math.log(config.lambda_s)])
+    start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s), math.log(config.get("controller.lambda_s"))])
     best = scipy.optimize.minimize(radius, start, method="Nelder-Mead",
                                    options={"maxiter": max_iterations, "xatol": 1e-3, "fatol": 1e-7})
     return {"delay_ms": config.delay_ms, "start_spectral_radius": radius(start),
             "spectral_radius": float(best.fun), "stable": bool(best.fun < 1.0),
             "kc_A_per_m": -math.exp(best.x[0]), "tau_s": math.exp(best.x[1]), "lambda_s": math.exp(best.x[2]),
             "iterations": int(best.nit)}
+
+
+def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None) -> str:
+    """``analyze``'s result as the text ``maglev analyze`` prints (units on every number)."""
+    lines = [
+        f"{a.controller} on the twin linearised at {a.gap_mm:g} mm, {config.rate_hz:g} Hz, "
+        f"{config.delay_ms:g} ms added delay",
+        f"  internally stable          {'yes' if a.internally_stable else 'NO'} "
+        f"(spectral radius {a.spectral_radius:.5f}, {len(a.poles)} closed-loop poles)",
+        f"  gain margin (reduction)    {a.gain_margin:.3f} ({20 * np.log10(a.gain_margin):.1f} dB) "
+        f"at {a.phase_crossover_rad_s:.1f} rad/s",
+        f"  phase margin               {a.phase_margin_deg:.1f}° at {a.gain_crossover_rad_s:.1f} rad/s",
+        f"  delay margin               {a.delay_margin_ms:.2f} ms",
+        f"  disk (stability) margin    {a.stability_margin:.3f}",
+        f"  peak |S_yd|/K_b (eq. 15)   {a.s_yd_peak_db:.1f} dB ({a.s_yd_peak_m_per_A * 1e3:.2f} mm/A)  "
+        f"{'within' if a.s_yd_peak_db <= 6 else 'ABOVE'} the 6 dB bound",
+        f"  peak |R_ud| (eq. 16)       {a.r_ud_peak_db:.1f} dB ({a.r_ud_peak:.2f} A/A)  "
+        f"{'within' if a.r_ud_peak_db <= 6 else 'ABOVE'} the 6 dB bound",
+        f"  H∞ cost of eq. (17)        {a.hinf_cost:.3f} (W1 = 1/(2·K_b), W2 = 1/2; ≤ 1 meets both bounds)",
+    ]
+    slow = sorted(np.log(a.poles.astype(complex)) * config.rate_hz, key=lambda p: -p.real)[:6]
+    lines.append("  slowest closed-loop poles  " + ", ".join(f"{p.real:.1f}{p.imag:+.1f}j" for p in slow) + " rad/s")
+    if retuned:
+        r = retuned
+        lines.append(f"  re-tuned for stability     K_c = {r['kc_A_per_m']:.1f} A/m, τ_c = {r['tau_s'] * 1e3:.2f} ms, "
+                     f"λ = {r['lambda_s']:.3f} s: spectral radius {r['spectral_radius']:.5f} "
+                     f"({'stable' if r['stable'] else 'still unstable'}; from {r['start_spectral_radius']:.5f})")
+    return "\n".join(lines)

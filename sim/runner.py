@@ -1,38 +1,22 @@
-"""Run one configuration on the twin: build plant and controller, simulate, write outputs."""
+"""Run one configuration on the twin: build the plant and the controller, simulate, keep the result."""
 
 from __future__ import annotations
 
 import contextlib
-import functools
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from scenarios.build import build_controller, build_current_loop
-from scenarios.config import RunConfig
-from scenarios.io import write_csv_atomic, write_json_atomic
-from scenarios.references import join_time_s, servo_pattern_mm, slew_limited
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
+from sim.loop import Outcome, Trace, simulate
+from sim.references import join_time_s, servo_pattern_mm, slew_limited
 from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT, Faults
-from twin.loop import Outcome, Trace, simulate
 from twin.model import load_model
 from twin.plant import Plant
 from twin.sensor import SensorParams
-
-#: trace.csv's columns: (name, trace column, scale)
-CSV_COLUMNS = (
-    ("time_s", "time_s", 1.0),
-    ("ref_mm", "ref_m", 1e3),
-    ("gap_mm", "gap_m", 1e3),
-    ("gap_meas_mm", "gap_meas_m", 1e3),
-    ("error_mm", None, 1e3),
-    ("velocity_mm_s", "velocity_m_s", 1e3),
-    ("current_A", "current_A", 1.0),
-    ("current_cmd_A", "current_cmd_A", 1.0),
-    ("voltage_V", "voltage_V", 1.0),
-)
 
 
 @dataclass
@@ -45,6 +29,7 @@ class RunResult:
     wall_time_s: float
     voltage_limit_V: float
     target_m: np.ndarray  # the unlimited reference (eq. 37's pattern, or the set-point)
+    controller_label: str = ""
 
     @property
     def dt(self) -> float:
@@ -66,25 +51,12 @@ class RunResult:
         simulated = len(self.trace) * self.dt
         return simulated / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
-    def csv_columns(self) -> dict[str, np.ndarray]:
-        out = {}
-        for name, column, scale in CSV_COLUMNS:
-            out[name] = (self.error_m if column is None else self.trace[column]) * scale
-        if "fault" in self.trace.columns:
-            out["fault"] = self.trace["fault"]
-        return out
-
     def summary(self) -> dict:
         o = self.outcome
-        return {"status": o.status.value, "t_end_s": o.t_end_s, "message": o.message,
+        return {"controller": self.config.controller, "controller_label": self.controller_label,
+                "status": o.status.value, "t_end_s": o.t_end_s, "message": o.message,
                 "last_good_state": o.last_good_state, "wall_time_s": self.wall_time_s,
                 "realtime_factor": self.realtime_factor}
-
-
-@functools.lru_cache(maxsize=8)
-def nominal_plant(rate_hz: float) -> Plant:
-    """The nominal model at ``rate_hz``: what every controller is designed on."""
-    return Plant(control_period_s=1 / rate_hz)
 
 
 def time_grid_s(config: RunConfig) -> np.ndarray:
@@ -155,20 +127,35 @@ def faults(config: RunConfig, plant: Plant) -> Faults | None:
     return out
 
 
-def run(config: RunConfig, progress: bool = True, description: str = "",
-        on_tick=None, tick_every: int = 1000) -> RunResult:
-    """Simulate ``config`` on the twin.
+@dataclass
+class PreparedRun:
+    """A run ready to simulate: the plant at its start, the designed controller and current
+    loop, and every per-tick schedule.  Preparing designs the controller (once)."""
+
+    config: RunConfig
+    plant: Plant
+    controller: object
+    current_loop: object
+    reference_m: np.ndarray
+    target_m: np.ndarray
+    faults: Faults | None
+    disturbances: dict[str, np.ndarray]
+
+
+def prepare(config: RunConfig) -> PreparedRun:
+    """Build ``config``'s plant, controller and schedules, without simulating.
 
     The plant is ``models/maglev.xml`` with ``config``'s constants written in; the
-    controllers are designed on the nominal model, so those constants are a mismatch.
-    ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view).
+    controller and the current loop are designed on the nominal model (``sim.build``), so
+    those constants are a mismatch.  Raises ConfigError for a design that rejects its
+    parameters, before anything runs.
     """
     sensor = SensorParams(noise_std_m=config.noise_std_mm * 1e-3, ideal=config.ideal_sensor)
-    plant = Plant(control_period_s=1 / config.rate_hz, model=load_model(**config.plant_overrides()),
-                  sensor=sensor, seed=config.seed)
-    design_plant = nominal_plant(config.rate_hz)
-    controller = build_controller(config.controller_settings(), design_plant)
-    current_loop = build_current_loop(design_plant, config.rate_hz)
+    plant = Plant(control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor,
+                  seed=config.seed)
+    design = design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    controller = build_controller(config, design)
+    current_loop = design.current_loop()
     reference, target = reference_m(config, plant.params.travel_m)
     if config.initial == "post":
         plant.reset_on_post()
@@ -177,17 +164,28 @@ def run(config: RunConfig, progress: bool = True, description: str = "",
         plant.reset_levitating(float(reference[0]))
         current_loop.reset(plant.params.resistance_ohm * plant.current_A)
     controller.reset(plant.gap_m)
+    return PreparedRun(config, plant, controller, current_loop, reference, target, faults(config, plant),
+                       disturbances(config))
+
+
+def run(config: RunConfig | PreparedRun, progress: bool = True, description: str = "",
+        on_tick=None, tick_every: int = 1000) -> RunResult:
+    """Simulate ``config`` (or a prepared run) on the twin.
+
+    ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view).
+    """
+    prepared = config if isinstance(config, PreparedRun) else prepare(config)
+    config, plant = prepared.config, prepared.plant
     with _progress_bar(config.samples, progress and on_tick is None, description) as update:
         callback, every = update, 1000
         if on_tick is not None:
             callback, every = (lambda k: on_tick(plant, k)), tick_every
         start = time.perf_counter()
-        trace, outcome = simulate(plant, controller, current_loop, reference,
-                                  command_delay_samples=config.delay_samples,
-                                  faults=faults(config, plant), on_progress=callback, progress_every=every,
-                                  **disturbances(config))
+        trace, outcome = simulate(plant, prepared.controller, prepared.current_loop, prepared.reference_m,
+                                  command_delay_samples=config.delay_samples, faults=prepared.faults,
+                                  on_progress=callback, progress_every=every, **prepared.disturbances)
         wall = time.perf_counter() - start
-    return RunResult(config, trace, outcome, wall, plant.voltage_limit_V, target)
+    return RunResult(config, trace, outcome, wall, plant.voltage_limit_V, prepared.target_m, config.controller_label)
 
 
 @contextlib.contextmanager
@@ -207,11 +205,3 @@ def _progress_bar(total: int, enabled: bool, description: str):
             done[0] = k
 
         yield update
-
-
-def write_run(result: RunResult, out_dir: Path, metrics: dict, extra: dict | None = None) -> None:
-    """trace.csv and metrics.json (atomically) in ``out_dir``."""
-    out_dir = Path(out_dir)
-    write_csv_atomic(out_dir / "trace.csv", result.csv_columns())
-    payload = {"config": result.config.as_dict(), "metrics": metrics} | result.summary() | (extra or {})
-    write_json_atomic(out_dir / "metrics.json", payload)

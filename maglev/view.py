@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -180,7 +181,7 @@ def overlay_data(result, fps: int = FPS) -> dict:
             "ref_mm": np.round(t["ref_m"][index] * 1e3, 4).tolist(),
             "current_A": np.round(t["current_A"][index], 4).tolist(),
             "status": status, "t_end_s": result.outcome.t_end_s,
-            "title": f"{result.config.controller.upper()} — {status}"}
+            "title": f"{result.controller_label} — {status}"}
 
 
 OVERLAY = """
@@ -262,16 +263,17 @@ class MeshcatServer:
         self.vis = None
 
 
-def play_live(scene: MaglevScene, config, progress: bool = True):
-    """Run ``config`` while drawing it, paced to real time; returns the RunResult.
+def play_live(scene: MaglevScene, prepared, progress: bool = True):
+    """Run ``prepared`` (a ``sim.runner.PreparedRun``) while drawing it, paced to real time;
+    returns the RunResult.
 
     The loop calls back every 1/FPS s of simulated time; the callback draws the plant's
     state and sleeps until the wall clock has caught up with the simulation.
     """
-    from scenarios.runner import reference_m, run
+    from sim.runner import run
 
-    reference, _ = reference_m(config, scene.params.travel_m)
-    every = max(1, int(round(config.rate_hz / FPS)))
+    reference = prepared.reference_m
+    every = max(1, int(round(prepared.config.rate_hz / FPS)))
     start = time.perf_counter()
 
     def draw(plant, k):
@@ -284,14 +286,14 @@ def play_live(scene: MaglevScene, config, progress: bool = True):
         if delay > 0:
             time.sleep(delay)
 
-    return run(config, progress=False, on_tick=draw, tick_every=every)
+    return run(prepared, progress=False, on_tick=draw, tick_every=every)
 
 
 def render_png(result, out_dir, fps: int = 10, width: int = 640, height: int = 480) -> int:
     """Frames rendered by MuJoCo's own Renderer (``MUJOCO_GL=egl`` works without a GPU)."""
     import mujoco
 
-    from scenarios.io import write_bytes_atomic
+    from maglev.outputs import write_bytes_atomic
     from twin.model import load_model
 
     model = load_model(**result.config.plant_overrides())
@@ -319,3 +321,70 @@ def loss_note(result) -> str:
     return "" if o.status.value == "ok" else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
 
 
+
+
+def view_command(scenario_name: str, overrides: dict, live: bool = False, html: str | None = None,
+                 png: str | None = None, wait: bool = True, out: str | None = None, force: bool = False,
+                 progress: bool = True) -> int:
+    """``maglev view``: simulate (or replay a run directory) and show it; returns the exit code."""
+    import sys
+
+    from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_run, write_text_atomic
+    from scenarios import registry
+    from sim.runner import prepare, run
+    from twin.model import load_model
+
+    replay = Path(scenario_name)
+    if (replay / "metrics.json").exists():
+        result, scenario, variant, out_dir = load_run(replay), None, None, None
+    else:
+        scenario = registry.get(scenario_name)
+        (variant, config), *rest = scenario.configs(overrides)
+        if rest:
+            print(f"maglev view: showing the first of {len(rest) + 1} variants ({variant.label}); "
+                  "choose another with --set", file=sys.stderr)
+        prepared = prepare(config)  # designs the controller: a bad setting stops here, before any output
+        out_dir = fresh_out_dir(f"view-{scenario.name}", out, force)
+        result = None
+
+    def keep(result) -> None:
+        if out_dir is not None:
+            write_run(result, out_dir, scenario.metrics(result), {"scenario": scenario.name, "variant": variant.label})
+            mark_latest(out_dir)
+            print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out_dir}/")
+
+    try:
+        with MeshcatServer() as server:
+            print(f"meshcat: open {server.url}", flush=True)
+            model = load_model(**(result.config if result is not None else prepared.config).plant_overrides())
+            scene = MaglevScene(server.vis, model)
+            if result is None:
+                if live:
+                    result = play_live(scene, prepared, progress=progress)
+                else:
+                    result = run(prepared, progress=progress)
+                keep(result)
+            if not live:
+                server.vis.set_animation(build_animation(scene, result), play=True)
+            if html:
+                if live:  # the live scene holds the last frame; the export is the recorded animation
+                    server.vis.set_animation(build_animation(scene, result), play=True)
+                write_text_atomic(Path(html), export_html(server.vis, result))
+                print(f"standalone replay written to {html}")
+            if png:
+                count = render_png(result, Path(png))
+                print(f"{count} frames rendered by MuJoCo into {png}/")
+            if wait:
+                print("serving; press Ctrl-C to stop", flush=True)
+                try:
+                    while True:
+                        time.sleep(0.5)
+                except KeyboardInterrupt:
+                    print("stopped", file=sys.stderr)
+    except ViewerUnavailable as error:
+        if result is None:  # the simulation still runs and its results are kept
+            result = run(prepared, progress=progress)
+            keep(result)
+        print(f"maglev view: error: {error}", file=sys.stderr)
+        return 3
+    return 0

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from scenarios import compare, delay, registry
-from scenarios.analysis import most_stable_eimc
-from scenarios.figures import cps_figure, scenario_figure
-from scenarios.io import save_figure_atomic, write_json_atomic, write_text_atomic
+from sim.analysis import most_stable_eimc
+from maglev.figures import cps_figure, scenario_figure
+from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from scenarios.scenario import ScenarioResult, quick, run_scenario
 from scenarios.servo import predicted_error_m
 from twin.sensor import SensorParams
@@ -79,8 +79,8 @@ def _claims(results: dict[str, ScenarioResult], search_iterations: int = 200) ->
     })
 
     reg = results["regulatory"]
-    by = {v.label: mm for v, _, mm in reg.runs}
-    a, b = by.get("λ = 0.17 s"), by.get("λ = 0.2 s")
+    by = {v.slug: mm for v, _, mm in reg.runs}
+    a, b = by.get("lambda-0.17"), by.get("lambda-0.2")
     wins = sum(b[k] is not None and a[k] is not None and b[k] < a[k] for k in ("peak_deviation_mm", "iae_mm_s"))
     claims.append({
         "section": "6.2",
@@ -93,9 +93,9 @@ def _claims(results: dict[str, ScenarioResult], search_iterations: int = 200) ->
     })
 
     dl = results["delay"]
-    by = {v.label: (r, mm) for v, r, mm in dl.runs}
-    r30, m30 = by["30 ms added"]
-    r10, m10 = by["10 ms added"]
+    by = {v.slug: (r, mm) for v, r, mm in dl.runs}
+    r30, m30 = by["delay-30ms"]
+    r10, m10 = by["delay-10ms"]
     base = dl.runs[0][1].config.with_overrides({"delay_ms": 0.0})
     searches = {d: most_stable_eimc(base.with_overrides({"delay_ms": d}), max_iterations=search_iterations)
                 for d in (20.0, 30.0)}
@@ -178,15 +178,16 @@ def _status(result, metrics):
     return f"{status} at {result.outcome.t_end_s:.3f} s"
 
 
-ANALYSED = (("EIMC, λ = 0.17 s", {"controller": "eimc", "lambda_s": 0.17}),
-            ("EIMC, λ = 0.2 s", {"controller": "eimc", "lambda_s": 0.2}),
+ANALYSED = (("EIMC, λ = 0.17 s", {"controller": "eimc", "controller.lambda_s": 0.17}),
+            ("EIMC, λ = 0.2 s", {"controller": "eimc", "controller.lambda_s": 0.2}),
             ("PIV", {"controller": "piv"}))
 
 
 def _analysis_section(quick_mode: bool, figures: Path) -> tuple[list[dict], dict, dict]:
     """The analysis table, the H∞ comparison of K2 and the regulatory peak for each K2."""
-    from scenarios.analysis import analyze, figures as analysis_figures, optimise_k2
-    from scenarios.config import RunConfig
+    from maglev.figures import analysis_figures
+    from sim.analysis import analyze, optimise_k2
+    from sim.config import RunConfig
 
     rows = []
     for label, overrides in ANALYSED:
@@ -202,7 +203,8 @@ def _analysis_section(quick_mode: bool, figures: Path) -> tuple[list[dict], dict
         regulatory = quick(regulatory)
     comparison = {}
     for name, values in (("rule", k2["rule"]), ("optimum", k2["optimum"])):
-        overrides = {"lambda_s": 0.2, "k2_kc_A_per_m": values["kc_A_per_m"], "k2_tau_s": values["tau_s"]}
+        overrides = {"controller.lambda_s": 0.2, "controller.k2_kc_A_per_m": values["kc_A_per_m"],
+                     "controller.k2_tau_s": values["tau_s"]}
         a = analyze(RunConfig().with_overrides(overrides))
         (_, run_result, metrics), = run_scenario(regulatory, overrides, progress=False).runs
         comparison[name] = values | {"phase_margin_deg": a.phase_margin_deg, "delay_margin_ms": a.delay_margin_ms,
@@ -215,15 +217,17 @@ def _analysis_section(quick_mode: bool, figures: Path) -> tuple[list[dict], dict
 
 def _sweep_map(quick_mode: bool, figures: Path) -> dict:
     """The delay × λ stability map, EIMC and PIV side by side, on local processes."""
-    from scenarios.sweep import grid_points, make_executor, map_figure, run_sweep
+    from maglev.figures import map_figure
+    from maglev.sweep import grid_points, make_executor, run_sweep, sweep_points
 
     delays = [0.0, 4.0, 8.0, 12.0] if quick_mode else [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]
-    grid = {"controller": ["eimc", "piv"], "delay_ms": delays, "lambda_s": [0.1, 0.2, 0.3]}
+    grid = {"controller": ["eimc", "piv"], "delay_ms": delays, "controller.lambda_s": [0.1, 0.2, 0.3]}
     base = {"duration_s": 4.0 if quick_mode else 10.0}
+    points = sweep_points(registry.get("delay"), base, grid_points(grid))
     executor, _ = make_executor()
     with executor:
-        rows = run_sweep("delay", base, grid_points(grid), executor, progress=False)
-    save_figure_atomic(map_figure(rows, ["delay_ms", "lambda_s", "controller"],
+        rows = run_sweep("delay", base, points, executor, progress=False)
+    save_figure_atomic(map_figure(rows, ["delay_ms", "controller.lambda_s", "controller"],
                                   "Servo tracking with added delay: RMS error, and where the ball is lost"),
                        figures / "map_delay_lambda.png", dpi=110)
     tolerated = {}
@@ -238,7 +242,7 @@ MISMATCH = {"mass_kg": 0.10, "km": 0.10, "coil_resistance_ohm": 0.20, "inductanc
 
 def _mismatch_sweep(quick_mode: bool) -> dict:
     """Monte-Carlo plant mismatch (controllers designed on the nominal model), EIMC and PIV."""
-    from scenarios.sweep import grid_points, make_executor, monte_carlo_points, run_sweep
+    from maglev.sweep import grid_points, make_executor, monte_carlo_points, run_sweep
 
     draws = monte_carlo_points(6 if quick_mode else 24, MISMATCH, registry.get("servo").base, seed=0)
     points = [g | d for g in grid_points({"controller": ["eimc", "piv"]}) for d in draws]
@@ -262,10 +266,10 @@ def _mismatch_sweep(quick_mode: bool) -> dict:
 def _liftable(row: dict) -> bool:
     """Whether the 24 V rail can lift this plant's ball off the post at all:
     I_c0(T_b) = T_b·√(2·M·g/K_m) ≤ V_max/(R_c + R_s)."""
+    from sim.fields import nominal_params
     from twin.params import PlantParams
-    from twin.plant import Plant
 
-    nominal = Plant.nominal_params()
+    nominal = nominal_params()
     drawn = {k: row[k] for k in MISMATCH}
     params = PlantParams(**(nominal.__dict__ | drawn))
     return params.equilibrium_current_A(params.travel_m) <= params.voltage_limit_V / params.resistance_ohm

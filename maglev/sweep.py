@@ -13,60 +13,49 @@ from __future__ import annotations
 
 import concurrent.futures
 import itertools
-import math
 import os
 import re
 import traceback
 from collections.abc import Iterable, Mapping
-from dataclasses import fields
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from scenarios.config import ALIASES, PLANT_FIELDS, RunConfig, parse_value
+from sim.config import ALIASES, PLANT_FIELDS, RunConfig
+from sim.errors import ConfigError
+from sim.fields import nominal_params
 
 #: partial results are saved at most this often during a sweep [s]
 SAVE_EVERY_S = 2.0
 
-#: the metric the stability/performance map colours by, in order of preference
-MAP_METRICS = ("tracking_rms_error_mm", "peak_deviation_mm", "max_abs_error_mm")
+
+def _key(key: str) -> str:
+    return ALIASES.get(key.strip(), key.strip())
 
 
-def _field(key: str):
-    name = ALIASES.get(key, key)
-    by_name = {f.name: f for f in fields(RunConfig)}
-    if name not in by_name:
-        raise ValueError(f"sweep key {key!r}: not a setting; allowed: {', '.join(sorted(set(by_name) | set(ALIASES)))}")
-    return by_name[name]
-
-
-def parse_grid(items: Iterable[str]) -> dict[str, list]:
-    """``key=v1,v2,…`` items to {field: [typed values]}."""
-    grid: dict[str, list] = {}
+def parse_grid(items: Iterable[str]) -> dict[str, list[str]]:
+    """``key=v1,v2,…`` items to {setting: [its values as text]}; each point checks them."""
+    grid: dict[str, list[str]] = {}
     for item in items:
         key, sep, values = item.partition("=")
         if not sep or not values.strip():
-            raise ValueError(f"--grid {item!r}: must be key=v1,v2,...")
-        f = _field(key.strip())
-        grid[f.name] = [parse_value(f.name, f.type, v) for v in values.split(",")]
+            raise ConfigError(f"--grid {item!r}: must be key=v1,v2,...")
+        grid[_key(key)] = [v.strip() for v in values.split(",")]
     return grid
 
 
 def parse_vary(items: Iterable[str]) -> dict[str, float]:
-    """``key=±20%`` items to {field: 0.2}."""
+    """``key=±20%`` items to {setting: 0.2}."""
     vary = {}
     for item in items:
         key, sep, spec = item.partition("=")
         match = re.fullmatch(r"\s*(?:±|\+-|\+/-)?\s*([0-9.]+)\s*%\s*", spec)
         if not sep or not match:
-            raise ValueError(f"--vary {item!r}: must be key=±P% (for example mass_kg=±20%)")
-        f = _field(key.strip())
-        if f.type not in ("float", "float | None"):
-            raise ValueError(f"--vary {key!r}: only numeric settings can vary (it is {f.type})")
+            raise ConfigError(f"--vary {item!r}: must be key=±P% (for example mass_kg=±20%)")
         fraction = float(match.group(1)) / 100
         if not 0 < fraction < 1:
-            raise ValueError(f"--vary {item!r}: the spread must be in (0, 100) %")
-        vary[f.name] = fraction
+            raise ConfigError(f"--vary {item!r}: the spread must be in (0, 100) %")
+        vary[_key(key)] = fraction
     return vary
 
 
@@ -77,23 +66,43 @@ def grid_points(grid: Mapping[str, list]) -> list[dict]:
 
 
 def monte_carlo_points(n: int, vary: Mapping[str, float], base: RunConfig, seed: int) -> list[dict]:
-    """n draws, each key uniform in base·(1 ± spread); plant constants default to the model's."""
-    from twin.plant import Plant
-
-    nominal = Plant.nominal_params().__dict__
+    """n draws, each setting uniform in base·(1 ± spread); plant constants default to the model's."""
+    nominal = nominal_params().__dict__
     centre = {}
     for key in vary:
-        value = getattr(base, key)
+        value = base.get(key)
         if value is None and key in PLANT_FIELDS:
             value = nominal[key]
         if value is None:
-            raise ValueError(f"--vary {key}: it has no base value to vary around; set one with --set {key}=…")
+            raise ConfigError(f"--vary {key}: it has no base value to vary around; set one with --set {key}=…")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"--vary {key}: only numeric settings can vary (it is {value!r})")
         centre[key] = float(value)
     points = []
     for index in range(n):
         rng = np.random.default_rng(np.random.SeedSequence([seed, index, 1]))
         points.append({key: centre[key] * (1 + rng.uniform(-spread, spread)) for key, spread in vary.items()})
     return points
+
+
+def sweep_points(scenario, base: Mapping, points: Iterable[Mapping]) -> list[dict]:
+    """The points a sweep runs, typed and checked before anything runs.
+
+    A key that means nothing to a point's controller (λ for PIV) is dropped from that point,
+    and points that become identical run once.  A bad value is a ConfigError naming it."""
+    scenario.configs(base)
+    start = scenario.base.with_overrides(scenario.base.applicable(base))
+    out: list[dict] = []
+    seen: list[RunConfig] = []
+    for point in points:
+        kept = start.applicable(point)
+        config = start.with_overrides(kept)
+        scenario.configs(dict(base) | dict(kept))  # every variant of the scenario accepts it
+        if config in seen:
+            continue
+        seen.append(config)
+        out.append({_key(key): config.get(key) for key in kept})
+    return out
 
 
 def run_seed(sweep_seed: int, index: int) -> int:
@@ -124,6 +133,7 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
     rows = []
     for variant, result, metrics in outcome.runs:
         rows.append(row_base | {"variant": variant.label, "controller": result.config.controller,
+                                "controller_label": result.controller_label,
                                 "status": result.outcome.status.value, "t_end_s": result.outcome.t_end_s,
                                 "error": "", "wall_time_s": result.wall_time_s}
                     | {k: _cell(v) for k, v in metrics.items() if k not in ("status",)})
@@ -142,12 +152,12 @@ def make_executor(workers: int | None = None, dask_address: str | None = None):
         try:
             from distributed import Client
         except ImportError:
-            raise ValueError("--dask needs dask.distributed: pip install 'dask[distributed]'") from None
+            raise ConfigError("--dask needs dask.distributed: pip install 'dask[distributed]'") from None
         client = Client(dask_address)
         return client.get_executor(), client
     workers = workers or os.cpu_count() or 1
     if workers < 1:
-        raise ValueError(f"--workers = {workers}: must be ≥ 1")
+        raise ConfigError(f"--workers = {workers}: must be ≥ 1")
     return concurrent.futures.ProcessPoolExecutor(max_workers=workers), None
 
 
@@ -196,66 +206,49 @@ def sorted_rows(rows: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda r: (r.get("index", -1), str(r.get("variant", ""))))
 
 
-def write_rows(rows: list[dict], out_dir, stem: str = "sweep") -> None:
-    """``sweep.csv`` and ``sweep.parquet``, atomically."""
-    import io
-    from pathlib import Path
+def sweep_command(scenario_name: str, base: dict, grid: list[str], vary: list[str], monte_carlo: int | None = None,
+                  workers: int | None = None, dask: str | None = None, sweep_seed: int = 0, out: str | None = None,
+                  force: bool = False, progress: bool = True) -> int:
+    """``maglev sweep``: every point checked, then run in parallel; rows written as they finish."""
+    import sys
 
-    import pandas as pd
+    from maglev.figures import map_figure
+    from maglev.outputs import fresh_out_dir, mark_latest, save_figure_atomic, write_rows
+    from scenarios import registry
 
-    from scenarios.io import write_bytes_atomic, write_text_atomic
-
-    frame = pd.DataFrame(rows).drop(columns=["traceback"], errors="ignore")
-    out_dir = Path(out_dir)
-    write_text_atomic(out_dir / f"{stem}.csv", frame.to_csv(index=False))
-    buffer = io.BytesIO()
-    frame.to_parquet(buffer, index=False)
-    write_bytes_atomic(out_dir / f"{stem}.parquet", buffer.getvalue())
-
-
-def map_figure(rows: list[dict], swept: list[str], title: str):
-    """The stability/performance map: the first two swept settings as axes, a panel per
-    controller, colour = the RMS error, a cross where the ball was lost."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    axes_keys = [k for k in swept if k != "controller"][:2]
-    metric = next((m for m in MAP_METRICS if any(isinstance(r.get(m), float) for r in rows)), None)
-    controllers = sorted({r.get("controller") or "?" for r in rows})
-    fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers) + 1.5, 4.8), squeeze=False,
-                             constrained_layout=True)
-    values = [r[metric] for r in rows if metric and isinstance(r.get(metric), float) and r.get("status") == "ok"]
-    vmin, vmax = (min(values), max(values)) if values else (0, 1)
-    scatter = None
-    for ax, controller in zip(axes[0], controllers):
-        mine = [r for r in rows if (r.get("controller") or "?") == controller]
-        x = [float(r.get(axes_keys[0], 0) or 0) if axes_keys else i for i, r in enumerate(mine)]
-        y = [float(r.get(axes_keys[1], 0) or 0) if len(axes_keys) > 1 else 0.0 for r in mine]
-        ok = [r.get("status") == "ok" for r in mine]
-        c = [r.get(metric) if isinstance(r.get(metric), float) else math.nan for r in mine]
-        scatter = ax.scatter([a for a, good in zip(x, ok) if good], [b for b, good in zip(y, ok) if good],
-                             c=[v for v, good in zip(c, ok) if good], cmap="viridis", vmin=vmin, vmax=vmax,
-                             s=120, marker="s", edgecolors="k")
-        ax.scatter([a for a, good in zip(x, ok) if not good], [b for b, good in zip(y, ok) if not good],
-                   marker="x", color="r", s=90)
-        ax.set_title(f"{controller.upper()}")
-        ax.set_xlabel(_label(axes_keys[0]) if axes_keys else "run")
-        ax.set_ylabel(_label(axes_keys[1]) if len(axes_keys) > 1 else "")
-        ax.grid(True, alpha=0.3)
-        ax.margins(0.12)
-    if scatter is not None and metric:
-        fig.colorbar(scatter, ax=axes[0].tolist(), label=_label(metric) + " (squares: ball kept)")
-    fig.suptitle(title + " — ✕: ball lost or run failed")
-    return fig
-
-
-def _label(key: str) -> str:
-    """A field name with its unit as an axis label (gap_mm → "gap [mm]")."""
-    units = {"_mm_s": "mm/s", "_mm2": "mm²", "_mm": "mm", "_ms": "ms", "_s": "s", "_hz": "Hz", "_kg": "kg",
-             "_ohm": "Ω", "_H": "H", "_A": "A", "_V": "V", "_N": "N"}
-    for suffix, unit in units.items():
-        if key.endswith(suffix):
-            return f"{key[: -len(suffix)].replace('_', ' ')} [{unit}]"
-    return {"km": "K_m [N·m²/A²]"}.get(key, key.replace("_", " "))
+    scenario = registry.get(scenario_name)
+    grid_values = parse_grid(grid)
+    spreads = parse_vary(vary)
+    if monte_carlo and not spreads:
+        raise ConfigError("--monte-carlo N needs at least one --vary key=±P%")
+    if spreads and not monte_carlo:
+        raise ConfigError("--vary needs --monte-carlo N")
+    combos = grid_points(grid_values)
+    if monte_carlo:
+        start = scenario.base.with_overrides(scenario.base.applicable(base))
+        draws = monte_carlo_points(monte_carlo, spreads, start, sweep_seed)
+        combos = [g | d for g in combos for d in draws]
+    points = sweep_points(scenario, base, combos)
+    out_dir = fresh_out_dir(f"sweep-{scenario.name}", out, force)
+    executor, client = make_executor(workers, dask)
+    swept = list(grid_values) + list(spreads)
+    try:
+        with executor:
+            rows = run_sweep(scenario.name, base, points, executor, sweep_seed, progress=progress,
+                             on_rows=lambda r: write_rows(r, out_dir))
+    except SweepInterrupted as stop:
+        write_rows(stop.rows, out_dir)
+        print(f"maglev sweep: interrupted; {len(stop.rows)} finished rows kept in {out_dir}/", file=sys.stderr)
+        return 130
+    finally:
+        if client is not None:
+            client.close()
+    write_rows(rows, out_dir)
+    save_figure_atomic(map_figure(rows, swept, f"{scenario.title}: sweep of {', '.join(swept) or 'nothing'}"),
+                       out_dir / "map.png", dpi=110)
+    mark_latest(out_dir)
+    failed = sum(r.get("status") == "error" for r in rows)
+    lost = sum(r.get("status") not in ("ok", "error") for r in rows)
+    print(f"{len(points)} points, {len(rows)} runs: {len(rows) - failed - lost} ok, {lost} lost the ball, "
+          f"{failed} failed; written to {out_dir}/ (sweep.csv, sweep.parquet, map.png)")
+    return 0

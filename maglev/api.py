@@ -1,0 +1,90 @@
+"""The application's operations, for the command line and for Python (``import maglev``).
+
+Each takes settings as ``RunConfig.with_overrides`` does (field names, aliases,
+``controller.KEY``), checks everything before it writes anything, and writes its outputs
+through ``maglev.outputs``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from maglev.outputs import (fresh_out_dir, mark_latest, save_figure_atomic, write_json_atomic, write_scenario_run,
+                            write_scenario_summary)
+from scenarios import registry as scenarios
+from scenarios.scenario import ScenarioResult, run_scenario
+from sim import registry as controllers
+from sim.errors import ConfigError
+
+
+def settings(controller=None, controller_params: Mapping | None = None, **values: Any) -> dict:
+    """Keyword settings as overrides: ``controller`` may be a name, ``module:attr``, a class or
+    factory of (params, plant), or a ready controller object; ``controller_params`` its
+    parameters."""
+    overrides = dict(values)
+    if controller is not None:
+        overrides["controller"] = controller if isinstance(controller, str) else controllers.as_ref(controller)
+    if controller_params:
+        overrides["controller_params"] = dict(controller_params)
+    return overrides
+
+
+def run(scenario: str = "servo", controller=None, *, out_dir: Path | str | None = None, progress: bool = False,
+        controller_params: Mapping | None = None, **values: Any) -> ScenarioResult:
+    """Run a scenario with any controller; returns its runs and metrics.
+
+    ``maglev.run("servo", controller=MyController, duration_s=10)``; with ``out_dir`` the
+    runs are written there as ``maglev run`` writes them.
+    """
+    overrides = settings(controller, controller_params, **values)
+    if out_dir is None:
+        return run_scenario(scenarios.get(scenario), overrides, progress=progress)
+    outcome, _ = run_scenario_to(scenario, overrides, out_dir, force=True, progress=progress)
+    return outcome
+
+
+def run_scenario_to(name: str, overrides: Mapping, out: Path | str | None, force: bool = False,
+                    progress: bool = True) -> tuple[ScenarioResult, Path]:
+    """Run scenario ``name``, writing each run as it finishes into ``out`` (default: a fresh
+    ``runs/<scenario>/<time>/``); an explicit ``out`` that is not empty needs ``force``."""
+    scenario = scenarios.get(name)
+    configs = scenario.configs(overrides)  # every setting checked before a directory is made
+    out_dir = fresh_out_dir(scenario.name, out, force)
+    single = len(configs) == 1
+
+    def write(variant, result, metrics):
+        write_scenario_run(scenario, variant, result, metrics, out_dir if single else out_dir / variant.slug, single)
+
+    try:
+        outcome = run_scenario(scenario, overrides, progress=progress, on_run=write)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(f"the runs that finished are in {out_dir}/") from None
+    if not single:
+        write_scenario_summary(outcome, out_dir)
+    mark_latest(out_dir)
+    return outcome, out_dir
+
+
+def analyze_to(overrides: Mapping, gap_mm: float | None = None, retune: bool = False,
+               out: Path | str | None = None, force: bool = False) -> tuple[dict, str, Path]:
+    """The linear analysis of a configuration, written to ``out`` (analysis.json and figures)."""
+    from maglev.figures import analysis_figures
+    from sim.analysis import analyze, format_analysis, most_stable_eimc
+    from sim.config import RunConfig
+
+    config = RunConfig().with_overrides(overrides)
+    if retune and config.controller != "eimc":
+        raise ConfigError("--retune re-tunes the EIMC's K2 and λ: use it with --controller eimc")
+    result = analyze(config, gap_mm)
+    summary = result.summary() | {"config": config.as_dict()}
+    if retune:
+        summary["retuned"] = most_stable_eimc(config, gap_mm)
+    out_dir = fresh_out_dir("analyze", out, force)
+    bode, sens = analysis_figures(result)
+    save_figure_atomic(bode, out_dir / "bode.png", dpi=110)
+    save_figure_atomic(sens, out_dir / "sensitivity.png", dpi=110)
+    write_json_atomic(out_dir / "analysis.json", summary)
+    mark_latest(out_dir)
+    return summary, format_analysis(result, config, summary.get("retuned")), out_dir

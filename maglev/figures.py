@@ -1,0 +1,141 @@
+"""Every figure the application draws: labelled axes with units, one panel per signal."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import math  # noqa: E402
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def scenario_figure(title: str, runs) -> plt.Figure:
+    """Gap and reference [mm], coil current [A] and tracking error [mm] against time [s]."""
+    fig, (ax_gap, ax_cur, ax_err) = plt.subplots(3, 1, figsize=(9, 8), sharex=True,
+                                                 gridspec_kw={"height_ratios": [2, 1, 1]})
+    for index, (variant, result) in enumerate(runs):
+        t = result.trace["time_s"]
+        color = f"C{index}"
+        label = variant.label if len(runs) > 1 else result.controller_label
+        if index == 0 or len({r.config.reference for _, r in runs}) > 1:
+            ax_gap.plot(t, result.trace["ref_m"] * 1e3, color="k", lw=0.8, ls="--", label="reference r")
+        ax_gap.plot(t, result.trace["gap_m"] * 1e3, color=color, lw=1.0, label=f"gap x_b ({label})")
+        ax_cur.plot(t, result.trace["current_A"], color=color, lw=0.8, label=label)
+        ax_err.plot(t, result.error_m * 1e3, color=color, lw=0.8, label=label)
+        if result.outcome.status.value != "ok":
+            for ax in (ax_gap, ax_cur, ax_err):
+                ax.axvline(result.outcome.t_end_s, color=color, ls=":", lw=1.0)
+            ax_gap.annotate(f"{result.outcome.status.value} at {result.outcome.t_end_s:.3f} s",
+                            (result.outcome.t_end_s, result.trace["gap_m"][-1] * 1e3), color=color,
+                            fontsize=8, xytext=(5, 5), textcoords="offset points")
+    ax_gap.set_ylabel("gap x_b [mm]")
+    ax_gap.invert_yaxis()  # smaller gap = ball higher, as on the rig
+    ax_gap.legend(loc="best", fontsize=8)
+    ax_gap.set_title(title)
+    ax_cur.set_ylabel("coil current I_c [A]")
+    ax_err.set_ylabel("error r − x_b [mm]")
+    ax_err.set_xlabel("time t [s]")
+    if len(runs) > 1:
+        ax_cur.legend(loc="best", fontsize=8)
+    for ax in (ax_gap, ax_cur, ax_err):
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def cps_figure(title: str, spectra: dict[str, tuple[np.ndarray, np.ndarray]]) -> plt.Figure:
+    """Cumulative power spectrum of the tracking error, one curve per controller (Fig. 10)."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for label, (f, cps) in spectra.items():
+        ax.semilogx(f[1:], cps[1:], label=label)
+    ax.set_xlabel("frequency f [Hz]")
+    ax.set_ylabel("cumulative power spectrum CPS_e [mm²]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def analysis_figures(analysis) -> tuple[plt.Figure, plt.Figure]:
+    """(Bode of the loop, |S_yd| and |R_ud| against the 6 dB bound) as matplotlib figures."""
+    w = analysis.omega_rad_s
+    bode, (ax_mag, ax_phase) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax_mag.semilogx(w, 20 * np.log10(np.abs(analysis.loop)))
+    ax_mag.axhline(0, color="k", lw=0.6)
+    ax_mag.set_ylabel("|L| [dB]")
+    ax_mag.set_title(f"{analysis.controller} loop broken at the plant input, {analysis.gap_mm:g} mm: "
+                     f"PM {analysis.phase_margin_deg:.1f}°, delay margin {analysis.delay_margin_ms:.1f} ms")
+    ax_phase.semilogx(w, np.degrees(np.unwrap(np.angle(analysis.loop))))
+    ax_phase.set_ylabel("∠L [deg]")
+    ax_phase.set_xlabel("frequency ω [rad/s]")
+    for ax in (ax_mag, ax_phase):
+        ax.grid(True, which="both", alpha=0.3)
+    bode.tight_layout()
+
+    sens, ax = plt.subplots(figsize=(8, 4.5))
+    ax.semilogx(w, 20 * np.log10(np.abs(analysis.s_yd) / analysis._kb), label="|S_yd|/K_b (eq. 15)")
+    ax.semilogx(w, 20 * np.log10(np.abs(analysis.r_ud)), label="|R_ud| (eq. 16)")
+    ax.axhline(6.0, color="r", ls="--", lw=1, label="6 dB bound")
+    ax.set_xlabel("frequency ω [rad/s]")
+    ax.set_ylabel("magnitude [dB]")
+    ax.set_title(f"Disturbance sensitivities, {analysis.controller} at {analysis.gap_mm:g} mm "
+                 f"(H∞ cost of eq. 17: {analysis.hinf_cost:.3f})")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    sens.tight_layout()
+    return bode, sens
+
+
+#: the metric the stability/performance map colours by, in order of preference
+MAP_METRICS = ("tracking_rms_error_mm", "peak_deviation_mm", "max_abs_error_mm")
+
+
+def map_figure(rows: list[dict], swept: list[str], title: str):
+    """The stability/performance map: the first two swept settings as axes, a panel per
+    controller, colour = the RMS error, a cross where the ball was lost."""
+    axes_keys = [k for k in swept if k != "controller"][:2]
+    metric = next((m for m in MAP_METRICS if any(isinstance(r.get(m), float) for r in rows)), None)
+    controllers = sorted({_controller(r) for r in rows})
+    fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers) + 1.5, 4.8), squeeze=False,
+                             constrained_layout=True)
+    values = [r[metric] for r in rows if metric and isinstance(r.get(metric), float) and r.get("status") == "ok"]
+    vmin, vmax = (min(values), max(values)) if values else (0, 1)
+    scatter = None
+    for ax, controller in zip(axes[0], controllers):
+        mine = [r for r in rows if _controller(r) == controller]
+        x = [float(r.get(axes_keys[0], 0) or 0) if axes_keys else i for i, r in enumerate(mine)]
+        y = [float(r.get(axes_keys[1], 0) or 0) if len(axes_keys) > 1 else 0.0 for r in mine]
+        ok = [r.get("status") == "ok" for r in mine]
+        c = [r.get(metric) if isinstance(r.get(metric), float) else math.nan for r in mine]
+        scatter = ax.scatter([a for a, good in zip(x, ok) if good], [b for b, good in zip(y, ok) if good],
+                             c=[v for v, good in zip(c, ok) if good], cmap="viridis", vmin=vmin, vmax=vmax,
+                             s=120, marker="s", edgecolors="k")
+        ax.scatter([a for a, good in zip(x, ok) if not good], [b for b, good in zip(y, ok) if not good],
+                   marker="x", color="r", s=90)
+        ax.set_title(controller)
+        ax.set_xlabel(_label(axes_keys[0]) if axes_keys else "run")
+        ax.set_ylabel(_label(axes_keys[1]) if len(axes_keys) > 1 else "")
+        ax.grid(True, alpha=0.3)
+        ax.margins(0.12)
+    if scatter is not None and metric:
+        fig.colorbar(scatter, ax=axes[0].tolist(), label=_label(metric) + " (squares: ball kept)")
+    fig.suptitle(title + " — ✕: ball lost or run failed")
+    return fig
+
+
+def _controller(row: dict) -> str:
+    return row.get("controller_label") or row.get("controller") or "?"
+
+
+def _label(key: str) -> str:
+    """A field name with its unit as an axis label (gap_mm → "gap [mm]")."""
+    units = {"_mm_s": "mm/s", "_mm2": "mm²", "_mm": "mm", "_ms": "ms", "_s": "s", "_hz": "Hz", "_kg": "kg",
+             "_ohm": "Ω", "_H": "H", "_A": "A", "_V": "V", "_N": "N"}
+    for suffix, unit in units.items():
+        if key.endswith(suffix):
+            return f"{key[: -len(suffix)].replace('_', ' ')} [{unit}]"
+    return {"km": "K_m [N·m²/A²]"}.get(key, key.replace("_", " "))

@@ -1,0 +1,213 @@
+"""Every file the application writes, and reading a run back.
+
+Every file is written to a temporary name beside it, then renamed, so an interrupted run
+leaves either the complete file or none (os.replace is atomic on POSIX within one file
+system).  A run's directory holds ``trace.csv`` (one row per control sample, the unit in each
+column's name), ``metrics.json`` (its configuration, metrics and outcome) and ``figure.png``;
+:func:`load_run` reads the first two back.
+"""
+
+from __future__ import annotations
+
+import datetime
+import io
+import json
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from sim.errors import ConfigError
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _current_umask()
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; an output should be as any new file
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    write_text_atomic(path, json.dumps(obj, indent=2, allow_nan=False, default=_jsonable) + "\n")
+
+
+def write_csv_atomic(path: Path, columns: Mapping[str, np.ndarray], fmt: str = "%.9g") -> None:
+    """One header line of column names, then one row per sample."""
+    names = list(columns)
+    table = np.column_stack([np.asarray(columns[n], dtype=float) for n in names]) if names else np.empty((0, 0))
+    buffer = io.StringIO()
+    np.savetxt(buffer, table, fmt=fmt, delimiter=",", header=",".join(names), comments="")
+    write_text_atomic(path, buffer.getvalue())
+
+
+def save_figure_atomic(fig, path: Path, **kwargs) -> None:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=Path(path).suffix.lstrip(".") or "png", **kwargs)
+    write_bytes_atomic(path, buffer.getvalue())
+
+
+def _jsonable(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if hasattr(value, "value"):  # enums
+        return value.value
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+# ---- one run ---------------------------------------------------------------------------------
+#: trace.csv's columns: (name, trace column, scale); error_mm is r − x_b
+CSV_COLUMNS = (
+    ("time_s", "time_s", 1.0),
+    ("ref_mm", "ref_m", 1e3),
+    ("gap_mm", "gap_m", 1e3),
+    ("gap_meas_mm", "gap_meas_m", 1e3),
+    ("error_mm", None, 1e3),
+    ("velocity_mm_s", "velocity_m_s", 1e3),
+    ("current_A", "current_A", 1.0),
+    ("current_cmd_A", "current_cmd_A", 1.0),
+    ("voltage_V", "voltage_V", 1.0),
+)
+
+
+def trace_table(result) -> dict[str, np.ndarray]:
+    """The trace in trace.csv's units (mm where the paper uses mm)."""
+    out = {}
+    for name, column, scale in CSV_COLUMNS:
+        out[name] = (result.error_m if column is None else result.trace[column]) * scale
+    if "fault" in result.trace.columns:
+        out["fault"] = result.trace["fault"]
+    return out
+
+
+def write_run(result, out_dir: Path, metrics: dict, extra: dict | None = None) -> None:
+    """trace.csv and metrics.json in ``out_dir``."""
+    out_dir = Path(out_dir)
+    write_csv_atomic(out_dir / "trace.csv", trace_table(result))
+    payload = {"config": result.config.as_dict(), "metrics": metrics} | result.summary() | (extra or {})
+    write_json_atomic(out_dir / "metrics.json", payload)
+
+
+def load_run(run_dir: Path):
+    """A run written by :func:`write_run`, read back as a ``sim.runner.RunResult`` (SI units)."""
+    from sim.config import validated
+    from sim.errors import ConfigError
+    from sim.loop import Outcome, Trace
+    from sim.runner import RunResult, reference_m
+    from twin.plant import PlantStatus
+
+    run_dir = Path(run_dir)
+    try:
+        payload = json.loads((run_dir / "metrics.json").read_text())
+        table = np.genfromtxt(run_dir / "trace.csv", delimiter=",", names=True)
+    except (OSError, ValueError) as error:
+        raise ConfigError(f"run directory {str(run_dir)!r}: not a run ({error})") from None
+    config = validated(payload["config"])
+    columns = {}
+    for name, column, scale in CSV_COLUMNS:
+        if column is not None:
+            columns[column] = np.atleast_1d(table[name]) / scale
+    trace = Trace(columns)
+    outcome = Outcome(PlantStatus(payload["status"]), payload["t_end_s"], payload.get("message", ""),
+                      payload.get("last_good_state", {}))
+    from sim.fields import nominal_params
+
+    _, target = reference_m(config, nominal_params().travel_m)
+    return RunResult(config, trace, outcome, payload.get("wall_time_s", 0.0), nominal_params().voltage_limit_V,
+                     target, payload.get("controller_label", config.controller))
+
+
+# ---- a scenario ------------------------------------------------------------------------------
+def write_scenario_run(scenario, variant, result, metrics, run_dir: Path, single: bool) -> None:
+    """One variant's trace, metrics and figure."""
+    from maglev.figures import scenario_figure
+
+    write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label})
+    title = scenario.title if single else f"{scenario.title} — {variant.label}"
+    save_figure_atomic(scenario_figure(title, [(variant, result)]), Path(run_dir) / "figure.png", dpi=110)
+
+
+def write_scenario_summary(outcome, out_dir: Path) -> None:
+    """The combined metrics.json and figure.png of a scenario with several variants."""
+    from maglev.figures import scenario_figure
+
+    fig = scenario_figure(outcome.scenario.title, [(v, r) for v, r, _ in outcome.runs])
+    save_figure_atomic(fig, Path(out_dir) / "figure.png", dpi=110)
+    write_json_atomic(Path(out_dir) / "metrics.json", outcome.metrics_payload())
+
+
+# ---- a sweep ---------------------------------------------------------------------------------
+def write_rows(rows: list[dict], out_dir, stem: str = "sweep") -> None:
+    """``sweep.csv`` and ``sweep.parquet``."""
+    import pandas as pd
+
+    frame = pd.DataFrame(rows).drop(columns=["traceback"], errors="ignore")
+    out_dir = Path(out_dir)
+    write_text_atomic(out_dir / f"{stem}.csv", frame.to_csv(index=False))
+    buffer = io.BytesIO()
+    frame.to_parquet(buffer, index=False)
+    write_bytes_atomic(out_dir / f"{stem}.parquet", buffer.getvalue())
+
+
+# ---- where outputs go ------------------------------------------------------------------------
+#: default outputs go under here (ignored by git)
+RUNS_DIR = Path("runs")
+
+
+def fresh_out_dir(kind: str, out: Path | str | None, force: bool = False) -> Path:
+    """Where a command's outputs go.
+
+    An explicit ``out`` must be empty or new (or ``force``); by default each command gets a
+    fresh ``runs/<kind>/<local time>/`` (a ``-2``, ``-3``… suffix if two start in the same
+    second), so running the same command twice loses nothing.  :func:`mark_latest` then points
+    ``runs/<kind>/latest`` at it.
+    """
+    if out is not None:
+        path = Path(out)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())) and not force:
+            raise ConfigError(f"--out {str(path)!r} exists and is not empty: choose another or pass --force")
+        return path
+    stamp = datetime.datetime.now().strftime("%Y-%m-%dT%H-%M-%S")
+    path = RUNS_DIR / kind / stamp
+    n = 2
+    while path.exists():
+        path = RUNS_DIR / kind / f"{stamp}-{n}"
+        n += 1
+    return path
+
+
+def mark_latest(path: Path) -> None:
+    """``<parent>/latest`` → ``path``, for a default output directory (replaced atomically)."""
+    path = Path(path)
+    if path.parent.parent != RUNS_DIR or not path.is_dir():
+        return
+    link = path.parent / "latest"
+    tmp = path.parent / f".latest.{os.getpid()}"
+    tmp.unlink(missing_ok=True)
+    tmp.symlink_to(path.name)
+    os.replace(tmp, link)

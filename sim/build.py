@@ -1,0 +1,141 @@
+"""Building a run's controllers: what they are designed on, and the one call that designs them.
+
+Every controller, built-in or a user's, is designed on a :class:`DesignPlant`: the nominal
+twin (``models/maglev.xml`` as it stands) at the run's control rate, with the run's known
+command delay.  A run whose plant constants differ from the model's is therefore a model
+mismatch, as on a real rig.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from controllers.current import CurrentLoop, design_current_loop
+from sim.config import RunConfig
+from sim.errors import ConfigError
+from sim.fields import nominal_params
+from twin.linearize import Linearization, linearize
+from twin.model import load_model
+from twin.params import PlantParams
+from twin.plant import Plant
+
+
+@functools.lru_cache(maxsize=32)
+def _nominal_linearization(gap_m: float) -> Linearization:
+    # the nominal model's linearisation is the same for every run: compute it once
+    return linearize(Plant(model=load_model()), gap_m)
+
+
+@dataclass(frozen=True)
+class DesignPlant:
+    """The plant as a controller's designer knows it (SI units).
+
+    Attributes
+    ----------
+    params : the plant's constants, read from the model.
+    dt : the control period T [s]; the controller must step at it.
+    command_delay_s : the transport delay the run adds to the current command [s], known to
+        the design (the EIMC's "model delay updated").
+    model : the model designed on; None is the nominal ``models/maglev.xml``.
+    """
+
+    params: PlantParams
+    dt: float
+    command_delay_s: float = 0.0
+    model: mujoco.MjModel | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / self.dt
+
+    @property
+    def command_delay_samples(self) -> int:
+        return round(self.command_delay_s / self.dt)
+
+    def equilibrium_current_A(self, gap_m: float) -> float:
+        """I_c0 = x_b0·√(2·M_b·g/K_m), the current that holds the ball at ``gap_m``."""
+        return self.params.equilibrium_current_A(gap_m)
+
+    def linearization(self, gap_m: float) -> Linearization:
+        """The twin linearised at ``gap_m`` (``mjd_transitionFD``; cached for the nominal model)."""
+        if self.model is None:
+            return _nominal_linearization(gap_m)
+        return linearize(Plant(model=self.model), gap_m)
+
+    def current_loop(self) -> CurrentLoop:
+        """Quanser's PI current loop at this rate (1.5 % overshoot, 15 ms peak time)."""
+        return CurrentLoop(design_current_loop(self.params), self.dt, self.params.voltage_limit_V)
+
+    def chain(self, gap_m: float, include_delay: bool = True):
+        """What a position controller drives, as a discrete python-control system at ``dt``:
+        current command u [A] → (z⁻ⁿ, the command delay) → current loop → amplifier →
+        ZOH-sampled twin linearised at ``gap_m`` → gap y [m], in deviations."""
+        from sim.linear import plant_chain
+
+        lin = self.linearization(gap_m)
+        return plant_chain(self.current_loop(), lin.A, lin.B, self.command_delay_samples if include_delay else 0)
+
+    def describe_chain(self, gap_m: float) -> dict:
+        """``chain(gap_m)`` as JSON: its matrices, poles and static gain (``maglev linearize --chain``)."""
+        system = self.chain(gap_m)
+        poles = np.linalg.eigvals(np.asarray(system.A))
+        return {"gap_mm": gap_m * 1e3, "rate_hz": self.rate_hz, "dt_s": self.dt,
+                "equilibrium_current_A": self.equilibrium_current_A(gap_m),
+                "input": "current_cmd_A (deviation from the equilibrium current)", "output": "gap_m (deviation)",
+                "A": np.asarray(system.A).tolist(), "B": np.asarray(system.B).tolist(),
+                "C": np.asarray(system.C).tolist(), "D": np.asarray(system.D).tolist(),
+                "poles_z": [[float(p.real), float(p.imag)] for p in poles],
+                "dc_gain_m_per_A": float(np.real(np.squeeze(system.dcgain())))}
+
+
+@functools.lru_cache(maxsize=16)
+def design_plant(rate_hz: float = 1000.0, command_delay_s: float = 0.0) -> DesignPlant:
+    """The nominal twin at ``rate_hz``: what every controller is designed on."""
+    return DesignPlant(nominal_params(), 1.0 / rate_hz, command_delay_s)
+
+
+def build_controller(config: RunConfig, plant: DesignPlant | None = None):
+    """The position controller ``config`` names, with its parameters, designed on ``plant``
+    (default: the nominal twin at the run's rate and command delay).
+
+    A factory that rejects its parameters (a ValueError: e.g. eq. (24) outside its domain)
+    is the user's input at fault: it becomes a ConfigError naming the controller.
+    """
+    spec = config.controller_spec
+    plant = plant or design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    params = spec.params.model_validate(config.controller_params)
+    try:
+        controller = spec.factory(params, plant)
+    except ConfigError:
+        raise
+    except ValueError as error:
+        raise ConfigError(f"controller {spec.ref!r}: {error}") from None
+    check_controller(controller, plant.dt, spec.ref)
+    return controller
+
+
+def check_controller(controller, dt: float, name: str) -> None:
+    """The position-controller protocol (``controllers.base.PositionController``) and its period."""
+    for method in ("step", "reset"):
+        if not callable(getattr(controller, method, None)):
+            raise ConfigError(f"controller {name!r}: {type(controller).__name__} has no {method}() method")
+    period = getattr(controller, "dt", None)
+    if not isinstance(period, (int, float)) or abs(period - dt) > 1e-12 * dt:
+        raise ConfigError(f"controller {name!r}: its dt = {period!r} s must equal the control period {dt!r} s")
+
+
+def format_chain(result: dict) -> str:
+    """``describe_chain``'s result as the text ``maglev linearize --chain`` prints."""
+    rate = result["rate_hz"]
+    unstable = [complex(*p) for p in result["poles_z"] if abs(complex(*p)) > 1]
+    rates = ", ".join(f"z = {p.real:.6f} ({np.log(p.real) * rate:.2f} rad/s)" for p in unstable)
+    return "\n".join([
+        f"Current command → gap at {rate:g} Hz (T = {result['dt_s'] * 1e3:g} ms), linearised at "
+        f"{result['gap_mm']:g} mm (I_c0 = {result['equilibrium_current_A']:.5f} A): current loop, amplifier, ZOH",
+        f"  {len(result['poles_z'])} states; unstable pole(s) {rates}",
+        f"  static gain {result['dc_gain_m_per_A'] * 1e3:.4f} mm/A",
+        "  (--json for A, B, C, D)"])

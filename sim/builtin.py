@@ -1,0 +1,81 @@
+"""The built-in controllers' parameters and factories (the registry's ``eimc``, ``piv``, ``imc``).
+
+Each factory takes its validated parameters and the :class:`sim.build.DesignPlant` and
+designs on the twin's own linearisation, as any user's controller would.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+from controllers.base import DESIGN_GAP_M
+from controllers.eimc import EIMC, PAPER_K2_THETA_S, PAPER_THETA_S, design_eimc, model_from_linearization
+from controllers.imc import ConventionalIMC
+from controllers.piv import PIV, design_piv
+from sim.build import DesignPlant
+from sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
+
+class _DesignGap(BaseModel):
+    model_config = SETTINGS_CONFIG
+
+    design_gap_mm: GapMM = Field(DESIGN_GAP_M * 1e3, description="the gap the design linearises at [mm] "
+                                                                 "(eq. 32 and Quanser: 6 mm)")
+
+
+class IMCParams(_DesignGap):
+    """The conventional IMC's parameters (paper section 3)."""
+
+    lambda_s: Positive = Field(0.2, description="the IMC filter's λ [s] (eq. 9)")
+    theta_ms: DelayMS = Field(PAPER_THETA_S * 1e3, description="the model delay θ [ms] (eq. 32: 1 ms)")
+    update_model_delay: bool = Field(True, description="the model delay becomes θ + the run's added delay")
+
+    def model_delay_ms(self, added_delay_ms: float) -> float:
+        """θ, plus the run's added command delay when ``update_model_delay`` [ms]."""
+        return self.theta_ms + (added_delay_ms if self.update_model_delay else 0.0)
+
+
+class EIMCParams(IMCParams):
+    """The EIMC's parameters (paper section 4, eqs. 19–26)."""
+
+    k2_theta_ms: Positive = Field(PAPER_K2_THETA_S * 1e3, description="the θ at which K2's rule, eqs. (24)–(25), "
+                                                                     "is evaluated [ms] (eq. 35: 10 ms)")
+    k2_kc_A_per_m: float | None = Field(None, lt=0, description="K2's K_c [A/m] given directly (< 0, like K); "
+                                                                  "none: eq. (24)")
+    k2_tau_s: Positive | None = Field(None, description="K2's τ_c [s] given directly; none: eq. (25)")
+
+
+class PIVParams(_DesignGap):
+    """Quanser's PIV design specification (``quanser-maglev.md``)."""
+
+    overshoot: float = Field(0.05, gt=0, lt=1, description="the designed step overshoot, a fraction (5 %)")
+    settling_time_s: Positive = Field(0.3, description="the designed 2 % settling time [s]")
+    p0_rad_s: Positive = Field(30.0, description="the third closed-loop pole [rad/s]")
+    integrator_limit_A: Positive = Field(1.0, description="the integral term's clamp [A]")
+
+
+def eimc(params: EIMCParams, plant: DesignPlant) -> EIMC:
+    """The EIMC of Fig. 3, its model (K, τ₁, τ₂) from the twin's linearisation at the design gap."""
+    gap = params.design_gap_mm * 1e-3
+    model = model_from_linearization(plant.linearization(gap))
+    design = design_eimc(**model, theta_s=params.model_delay_ms(plant.command_delay_s * 1e3) * 1e-3, k2_theta_s=params.k2_theta_ms * 1e-3,
+                         lambda_s=params.lambda_s, k2_gain=params.k2_kc_A_per_m, k2_tau_s=params.k2_tau_s)
+    return EIMC(design, plant.dt, gap, plant.equilibrium_current_A(gap))
+
+
+def piv(params: PIVParams, plant: DesignPlant) -> PIV:
+    """Quanser's pole-placement PIV + feed-forward at the design gap."""
+    design = design_piv(plant.params, params.design_gap_mm * 1e-3, overshoot=params.overshoot,
+                        settling_time_s=params.settling_time_s, p0_rad_s=params.p0_rad_s,
+                        integrator_limit_A=params.integrator_limit_A)
+    return PIV(design, plant.dt)
+
+
+def imc(params: IMCParams, plant: DesignPlant) -> ConventionalIMC:
+    """The conventional IMC of Fig. 1 on the twin's linearisation at the design gap."""
+    gap = params.design_gap_mm * 1e-3
+    model = model_from_linearization(plant.linearization(gap))
+    return ConventionalIMC(**model, theta_s=params.model_delay_ms(plant.command_delay_s * 1e3) * 1e-3, lambda_s=params.lambda_s, dt=plant.dt,
+                           operating_gap_m=gap, operating_current_A=plant.equilibrium_current_A(gap))
+
+
+eimc.Params, piv.Params, imc.Params = EIMCParams, PIVParams, IMCParams

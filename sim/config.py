@@ -1,0 +1,293 @@
+"""One run's settings, declared once: each field's type, unit, range and choices.
+
+``RunConfig`` is a frozen pydantic model.  Its fields carry their unit in their name and
+their meaning in their description (``maglev config --schema`` prints the JSON Schema an
+editor can check a settings file against).  The controller's own parameters live in
+``controller_params`` and are checked by the controller's own schema (``controller.KEY``
+on the command line, a ``[controller]`` table in a settings file).
+
+Every user-facing way in goes through :meth:`RunConfig.with_overrides`: typed values (from
+Python, TOML or JSON) are checked strictly; text (``--set key=value``) is parsed by the
+field's declared type first.  Any problem is a :class:`sim.errors.ConfigError` naming the
+field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+
+from sim import registry
+from sim.errors import ConfigError
+from sim.fields import (SETTINGS_CONFIG, DelayMS, GapMM, NonNegative, Positive, config_error, nominal_params,
+                        parse_text, physics_step_s)
+from twin.sensor import SensorParams
+
+#: a run longer than this needs ``force=True`` (a typo guard: 1 h simulated takes ~40 s)
+MAX_DURATION_S = 3600.0
+
+#: RunConfig fields that are plant constants (``twin.load_model`` keywords)
+PLANT_FIELDS = ("mass_kg", "km", "coil_resistance_ohm", "inductance_H")
+#: a true plant constant may differ from the model's by at most this factor (no MAGLEV's ball
+#: weighs 100 times another's; MuJoCo itself refuses a mass below 1e-15 kg)
+PLANT_RANGE = 100.0
+
+#: the names ``maglev run`` options use, for the settings they set
+ALIASES = {
+    "lambda": "controller.lambda_s",
+    "duration": "duration_s",
+    "rate": "rate_hz",
+    "delay": "delay_ms",
+}
+
+CONTROLLER_PREFIX = "controller."
+
+_SENSOR = SensorParams()  # the sensor's nominal settings: their one source
+
+PositiveOrNone = Positive | None
+
+
+class RunConfig(BaseModel):
+    """Everything one simulated run depends on (see each field's description)."""
+
+    model_config = SETTINGS_CONFIG
+
+    controller: str = Field("eimc", description="the position controller: a registered name (maglev list) "
+                                                "or module:attr")
+    controller_params: dict[str, Any] = Field(default_factory=dict, validate_default=True,
+                                              description="the controller's own parameters, checked by its schema")
+    rate_hz: Positive = Field(1000.0, description="control rate [Hz]: 1/(n·h) for the model's physics step h")
+    duration_s: Positive = Field(60.0, description="simulated time [s]")
+    seed: int = Field(0, description="seed of the sensor noise (and of the random faults)")
+    ideal_sensor: bool = Field(False, description="no noise, no quantisation")
+    noise_std_mm: NonNegative = Field(_SENSOR.noise_std_m * 1e3,
+                                      description="σ of the position sensor's noise, as gap [mm]")
+    delay_ms: DelayMS = Field(0.0, description="an added transport delay on the current command [ms], whole samples")
+    reference: Literal["servo", "setpoint"] = Field(
+        "servo", description="servo: the eq. (37) multi-sine; setpoint: constant setpoint_mm")
+    setpoint_mm: GapMM = Field(9.0, description="the set-point, and the centre of the servo pattern [mm] "
+                                                "(Table 1's 9 mm)")
+    slew_mm_s: Positive = Field(5.0, description="the reference's slew limit [mm/s] (Quanser's 5 mm/s)")
+    initial: Literal["post", "levitating"] = Field(
+        "post", description="post: resting on the post; levitating: in equilibrium at the first reference")
+    disturbance: Literal["none", "output", "force", "input"] = Field(
+        "none", description="output: added to the measured gap; force: on the ball, downward; input: a current "
+                            "added at the plant input (eq. 10's d)")
+    disturbance_output_mm: float = Field(0.2, description="the output disturbance [mm]")
+    disturbance_force_N: float = Field(0.1, description="the force disturbance [N], downward")
+    disturbance_input_A: float = Field(0.1, description="the input disturbance [A]")
+    disturbance_start_s: NonNegative = Field(20.0, description="when the disturbance starts [s]")
+    disturbance_end_s: NonNegative = Field(22.0, description="when it ends [s]")
+    mass_kg: PositiveOrNone = Field(None, description="the true ball mass [kg] (none: the model's); the "
+                                                      "controllers stay designed on the nominal model")
+    km: PositiveOrNone = Field(None, description="the true force constant K_m [N·m²/A²] (none: the model's)")
+    coil_resistance_ohm: PositiveOrNone = Field(None, description="the true coil resistance R_c [Ω]")
+    inductance_H: PositiveOrNone = Field(None, description="the true coil inductance L_c [H]")
+    fault_start_s: NonNegative = Field(10.0, description="the window every fault acts in starts [s]")
+    fault_end_s: NonNegative = Field(10.1, description="and ends [s]")
+    fault_dropout: Literal["none", "stuck", "zero"] = Field(
+        "none", description="stuck: the sensor holds its last reading; zero: it reads 0 V (the post)")
+    fault_spike_mm: NonNegative = Field(0.0, description="sensor spikes of ± this size [mm]")
+    fault_spike_rate_hz: NonNegative = Field(2.0, description="their mean rate [Hz]")
+    fault_voltage_limit_V: PositiveOrNone = Field(None, description="the amplifier's limit, lowered [V]")
+    fault_resistance_drift_ohm_per_s: NonNegative = Field(
+        0.0, description="the coil's resistance rises at this rate [Ω/s] (heating), held after the window")
+    fault_mass_kg: PositiveOrNone = Field(None, description="the ball's mass from fault_start_s on [kg]")
+    fault_lost_sample_prob: float = Field(0.0, ge=0, le=1, description="each control sample in the window is lost "
+                                                                       "with this probability (the DAQ holds)")
+    force: bool = Field(False, description=f"allow a run longer than {MAX_DURATION_S:g} s")
+
+    # ---- checks that need the model or more than one field ---------------------------------
+    @field_validator(*PLANT_FIELDS, "fault_mass_kg")
+    @classmethod
+    def _plant_constant_in_range(cls, value: float | None, info) -> float | None:
+        name = "mass_kg" if info.field_name == "fault_mass_kg" else info.field_name
+        nominal = getattr(nominal_params(), name)
+        if value is not None and not (nominal / PLANT_RANGE <= value <= nominal * PLANT_RANGE):
+            raise ValueError(f"must be within a factor {PLANT_RANGE:g} of the model's {nominal:g} "
+                             f"([{nominal / PLANT_RANGE:g}, {nominal * PLANT_RANGE:g}])")
+        return value
+
+    @field_validator("controller")
+    @classmethod
+    def _known_controller(cls, ref: str) -> str:
+        registry.resolve(ref)
+        return ref
+
+    @field_validator("controller_params")
+    @classmethod
+    def _controller_params(cls, values: dict, info) -> dict:
+        if "controller" not in info.data:  # the controller itself was refused
+            return values
+        return registry.resolve(info.data["controller"]).validate_params(values).model_dump()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RunConfig:
+        if self.duration_s > MAX_DURATION_S and not self.force:
+            _fail("duration_s", self.duration_s, f"≤ {MAX_DURATION_S:g} s (or pass --force for a longer run)")
+        step = physics_step_s()
+        steps = round(1 / (self.rate_hz * step))
+        if steps < 1 or abs(steps * step * self.rate_hz - 1) > 1e-9:
+            _fail("rate_hz", self.rate_hz, f"{1 / step:g}/n Hz for a whole n (the physics step is {step * 1e3:g} ms)")
+        samples = self.delay_ms * 1e-3 * self.rate_hz
+        if abs(samples - round(samples)) > 1e-9:
+            _fail("delay_ms", self.delay_ms, f"a whole number of {1e3 / self.rate_hz:g} ms samples at "
+                                             f"{self.rate_hz:g} Hz")
+        if self.disturbance_end_s < self.disturbance_start_s:
+            _fail("disturbance_end_s", self.disturbance_end_s, f"≥ disturbance_start_s = {self.disturbance_start_s}")
+        if self.fault_end_s < self.fault_start_s:
+            _fail("fault_end_s", self.fault_end_s, f"≥ fault_start_s = {self.fault_start_s}")
+        return self
+
+    # ---- derived ---------------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """The control period T = 1/rate [s]."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def delay_samples(self) -> int:
+        return round(self.delay_ms * 1e-3 * self.rate_hz)
+
+    @property
+    def samples(self) -> int:
+        return max(1, round(self.duration_s * self.rate_hz))
+
+    @property
+    def controller_spec(self) -> registry.ControllerSpec:
+        return registry.resolve(self.controller)
+
+    @property
+    def controller_label(self) -> str:
+        """The controller's name in tables, figures and titles."""
+        return self.controller_spec.label
+
+    def plant_overrides(self) -> dict[str, float]:
+        """The constants to write into the model (``twin.load_model``'s keywords)."""
+        return {name: getattr(self, name) for name in PLANT_FIELDS if getattr(self, name) is not None}
+
+    def as_dict(self) -> dict:
+        return self.model_dump()
+
+    def get(self, key: str):
+        """A setting by the name ``with_overrides`` takes (``controller.KEY`` included)."""
+        name = ALIASES.get(key, key)
+        if name.startswith(CONTROLLER_PREFIX):
+            return self.controller_params[_param_key(self, name)]
+        if name not in RunConfig.model_fields:
+            raise ConfigError(f"unknown setting {key!r}; allowed: {_allowed()}")
+        return getattr(self, name)
+
+    # ---- the one way in --------------------------------------------------------------------
+    def with_overrides(self, overrides: Mapping[str, Any]) -> RunConfig:
+        """A copy with ``overrides`` applied.
+
+        Keys are field names, ``ALIASES``, or ``controller.KEY`` for the controller's own
+        parameters (``controller_params`` takes a whole table).  Values are typed, or text as
+        ``--set key=value`` gives them.  Naming another controller starts its parameters from
+        its own defaults.
+        """
+        data = self.model_dump()
+        controller = overrides.get("controller", data["controller"])
+        if controller != data["controller"]:
+            data["controller_params"] = {}
+        params = dict(data["controller_params"])
+        for key, value in overrides.items():
+            name = ALIASES.get(key, key)
+            if name.startswith(CONTROLLER_PREFIX):
+                params[name[len(CONTROLLER_PREFIX):]] = value
+            elif name == "controller_params":
+                if not isinstance(value, Mapping):
+                    raise ConfigError(f"controller_params = {value!r}: must be a table of the controller's settings")
+                params.update(value)
+            elif name not in RunConfig.model_fields:
+                raise ConfigError(f"unknown setting {key!r}; allowed: {_allowed()}")
+            elif isinstance(value, str) and name != "controller":
+                data[name] = parse_text(RunConfig, name, value)
+            else:
+                data[name] = value
+        data["controller"] = controller
+        if any(isinstance(v, str) for v in params.values()):
+            schema = registry.resolve(controller).params
+            params = {k: parse_text(schema, k, v, CONTROLLER_PREFIX)
+                      if isinstance(v, str) and k in schema.model_fields and _text_needs_parsing(schema, k) else v
+                      for k, v in params.items()}
+        data["controller_params"] = params
+        return validated(data)
+
+    def applicable(self, overrides: Mapping[str, Any]) -> dict[str, Any]:
+        """``overrides`` without the ``controller.KEY`` entries that the controller they would
+        apply to does not have (a variant's λ means nothing to PIV)."""
+        controller = overrides.get("controller", self.controller)
+        spec = registry.resolve(controller)
+        return {key: value for key, value in overrides.items()
+                if not ALIASES.get(key, key).startswith(CONTROLLER_PREFIX)
+                or spec.accepts(ALIASES.get(key, key)[len(CONTROLLER_PREFIX):])}
+
+
+def validated(data: Mapping[str, Any]) -> RunConfig:
+    """A RunConfig from typed values, or a ConfigError naming each bad field."""
+    try:
+        return RunConfig.model_validate(dict(data))
+    except ValidationError as error:
+        raise config_error(error) from None
+
+
+def _text_needs_parsing(schema: type[BaseModel], key: str) -> bool:
+    return schema.model_fields[key].annotation is not str
+
+
+def _param_key(config: RunConfig, name: str) -> str:
+    key = name[len(CONTROLLER_PREFIX):]
+    if key not in config.controller_params:
+        raise ConfigError(f"{name!r}: not a parameter of controller {config.controller!r}; its parameters: "
+                          f"{', '.join(config.controller_params) or 'none'}")
+    return key
+
+
+def _allowed() -> str:
+    return ", ".join(sorted(set(RunConfig.model_fields) | set(ALIASES))) + ", controller.KEY"
+
+
+def _fail(name: str, value, allowed: str):
+    raise ValueError(f"{name} = {value!r}: must be {allowed}")
+
+
+def schema() -> dict:
+    """The JSON Schema of a settings file (``maglev config --schema``)."""
+    return RunConfig.model_json_schema()
+
+
+def load_settings_file(path: str) -> dict:
+    """Run settings from a TOML or JSON file: a table of RunConfig fields (or their aliases),
+    and optionally a ``[controller]`` table: ``name`` and the controller's parameters."""
+    import json
+    import tomllib
+    from pathlib import Path
+
+    file = Path(path)
+    kind = "JSON" if file.suffix.lower() == ".json" else "TOML"
+    try:
+        text = file.read_text()
+    except OSError as error:
+        raise ConfigError(f"--config {path!r}: cannot read it ({error.strerror})") from None
+    try:
+        data = json.loads(text) if kind == "JSON" else tomllib.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as error:
+        raise ConfigError(f"--config {path!r}: not valid {kind} ({error})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"--config {path!r}: must hold a table of settings, not {type(data).__name__}")
+    controller = data.pop("controller", None)
+    if isinstance(controller, dict):
+        controller = dict(controller)
+        if "name" in controller:
+            data["controller"] = controller.pop("name")
+        data |= {CONTROLLER_PREFIX + key: value for key, value in controller.items()}
+    elif controller is not None:
+        data["controller"] = controller
+    nested = [key for key, value in data.items() if isinstance(value, (dict, list))]
+    if nested:
+        raise ConfigError(f"--config {path!r}: {nested[0]!r} must be a single value, not a table or list")
+    return data

@@ -1,0 +1,179 @@
+"""The position controllers a run can name.
+
+A run names its controller by one string:
+
+- a built-in (``eimc``, ``piv``, ``imc``, ``lqr``);
+- a name installed through the ``maglev.controllers`` entry-point group, whose value is
+  ``module:attr`` (a user's package adds to the registry by installing itself);
+- ``module:attr`` directly, for a controller that is importable but not installed.
+
+``attr`` is a class or a factory called as ``attr(params, plant)``: ``params`` an instance of
+its parameter schema (``attr.Params``, a pydantic model; none declared: it takes no
+parameters) and ``plant`` a :class:`sim.design.DesignPlant`.  It returns a position
+controller (``controllers.base.PositionController``).  Its label in tables and figures is
+``attr.label`` if given, else the registered name.  See ``docs/controllers.md``.
+
+Resolving a name imports only what that name needs, so ``maglev list`` and ``maglev --help``
+stay fast.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import inspect
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from sim.errors import ConfigError
+
+ENTRY_POINT_GROUP = "maglev.controllers"
+
+#: The built-ins: name → (where the factory is, one line about it)
+BUILTIN = {
+    "eimc": ("sim.builtin:eimc", "enhanced IMC, K0–K3 (paper section 4)"),
+    "piv": ("sim.builtin:piv", "PIV + feed-forward, Quanser's design (the paper's baseline [15])"),
+    "imc": ("sim.builtin:imc", "conventional IMC (paper section 3): unstable on this plant by design"),
+}
+
+
+class NoParams(BaseModel):
+    """The parameter schema of a controller that declares none: it accepts no keys."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A resolved controller: how to build it, what it accepts, what to call it."""
+
+    ref: str  # what a configuration stores: a registered name or module:attr
+    label: str
+    factory: Callable[..., Any]
+    params: type[BaseModel]
+    description: str = ""
+
+    def validate_params(self, values: Mapping[str, Any]) -> BaseModel:
+        """``values`` checked by the controller's own schema (typed values; ConfigError naming
+        ``controller.KEY`` on an unknown key or a bad value)."""
+        try:
+            return self.params.model_validate(dict(values), strict=True)
+        except ValidationError as error:
+            from sim.fields import config_error
+
+            raise config_error(error, prefix="controller.", unknown=f"not a parameter of {self.ref}",
+                               allowed=[f"controller.{key}" for key in self.params.model_fields]) from None
+
+    def accepts(self, key: str) -> bool:
+        return key in self.params.model_fields
+
+
+def spec_of(obj, ref: str | None = None, label: str | None = None, description: str = "") -> ControllerSpec:
+    """The spec of a class or factory of ``(params, plant)``."""
+    if not callable(obj):
+        raise ConfigError(f"controller = {ref or obj!r}: must name a class or a factory of (params, plant)")
+    params = getattr(obj, "Params", None) or NoParams
+    if not (inspect.isclass(params) and issubclass(params, BaseModel)):
+        raise ConfigError(f"controller = {ref!r}: its Params must be a pydantic model, not {params!r}")
+    name = ref or f"{obj.__module__}:{obj.__qualname__}"
+    doc = (inspect.getdoc(obj) or "").strip().splitlines()
+    return ControllerSpec(ref=name, label=label or getattr(obj, "label", None) or name.rpartition(":")[2],
+                          factory=obj, params=params, description=description or (doc[0] if doc else ""))
+
+
+def _import(path: str, ref: str):
+    module_name, _, attr = path.partition(":")
+    try:
+        obj = importlib.import_module(module_name)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as error:
+        raise ConfigError(f"controller = {ref!r}: cannot import {path!r} ({error})") from None
+    return obj
+
+
+@functools.lru_cache(maxsize=1)
+def installed() -> dict[str, str]:
+    """Controllers installed through the ``maglev.controllers`` entry points: name → module:attr."""
+    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name not in BUILTIN}
+
+
+#: controllers registered in this process by ``register`` (objects that may not be importable)
+_LOCAL: dict[str, ControllerSpec] = {}
+
+
+def register(obj, name: str | None = None) -> str:
+    """Register a class or factory in this process; returns the name a configuration uses.
+
+    An importable object is named by its ``module:attr`` (so worker processes can import it);
+    one defined where it cannot be imported (a test function, ``__main__``) is kept here, for
+    in-process runs only."""
+    if isinstance(obj, str):
+        resolve(obj)
+        return obj
+    ref = name or f"{obj.__module__}:{obj.__qualname__}"
+    if name is None and "<locals>" not in ref and obj.__module__ != "__main__":
+        try:
+            if _import(ref, ref) is obj:
+                return ref
+        except ConfigError:
+            pass
+    _LOCAL[ref] = spec_of(obj, ref)
+    return ref
+
+
+def register_instance(controller) -> str:
+    """Register a ready controller object: a configuration naming it gets that very object
+    (for in-process runs: ``maglev.run(controller=instance)``, the pytest fixture)."""
+    label = getattr(controller, "label", None) or type(controller).__name__
+    ref = label if label not in BUILTIN and label not in installed() else f"user:{label}"
+
+    def factory(params, plant):
+        return controller
+
+    _LOCAL[ref] = ControllerSpec(ref=ref, label=label, factory=factory, params=NoParams,
+                                 description=f"the {type(controller).__name__} object given")
+    return ref
+
+
+def as_ref(controller) -> str:
+    """What a configuration stores for ``controller``: a name or module:attr as given, a class
+    or factory registered by :func:`register`, or an instance by :func:`register_instance`."""
+    if isinstance(controller, str):
+        return controller
+    if inspect.isclass(controller) or inspect.isfunction(controller):
+        return register(controller)
+    if callable(getattr(controller, "step", None)):
+        return register_instance(controller)
+    return register(controller)
+
+
+def names() -> dict[str, str]:
+    """Every name a configuration may use without ``module:attr``, with its description."""
+    return {name: text for name, (_, text) in BUILTIN.items()} | {name: path for name, path in installed().items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _resolve_cached(ref: str) -> ControllerSpec:
+    if ref in BUILTIN:
+        path, text = BUILTIN[ref]
+        return spec_of(_import(path, ref), ref, label=ref.upper(), description=text)
+    if ref in installed():
+        return spec_of(_import(installed()[ref], ref), ref, label=ref)
+    if ":" in ref:
+        return spec_of(_import(ref, ref), ref)
+    allowed = ", ".join(names())
+    raise ConfigError(f"controller = {ref!r}: must be one of {allowed}, or module:attr")
+
+
+def resolve(ref: str) -> ControllerSpec:
+    """The spec a configuration's ``controller`` names (ConfigError if it names none)."""
+    if not isinstance(ref, str):
+        raise ConfigError(f"controller = {ref!r}: must be a name or module:attr")
+    if ref in _LOCAL:
+        return _LOCAL[ref]
+    return _resolve_cached(ref)

@@ -1,0 +1,92 @@
+"""The import rules of the layout (README, "Layout"): packages import downward only, and no
+module imports itself back through others.
+
+    twin/         the plant                          imports nothing of ours
+    controllers/  the control laws, no MuJoCo        imports nothing of ours but itself
+    sim/          the closed loop                    twin, controllers
+    scenarios/    the experiments                    sim (and below)
+    maglev/       the application and public API     everything
+
+Every import statement counts, at module level or inside a function.
+"""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("twin", "controllers", "sim", "scenarios", "maglev")
+MAY_IMPORT = {
+    "twin": set(),
+    "controllers": set(),
+    "sim": {"twin", "controllers"},
+    "scenarios": {"sim", "twin", "controllers"},
+    "maglev": {"scenarios", "sim", "twin", "controllers"},
+}
+
+
+def _modules():
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            yield ".".join(parts[:-1] if parts[-1] == "__init__" else parts), path
+
+
+def _imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+            names |= {f"{node.module}.{alias.name}" for alias in node.names}
+    return {name for name in names if name.split(".")[0] in PACKAGES}
+
+
+GRAPH = {module: _imports(path) for module, path in _modules()}
+
+
+@pytest.mark.parametrize("module", sorted(GRAPH))
+def test_imports_run_downward_only(module):
+    package = module.split(".")[0]
+    upward = sorted(name for name in GRAPH[module]
+                    if name.split(".")[0] != package and name.split(".")[0] not in MAY_IMPORT[package])
+    assert not upward, f"{module} imports {upward}, against the layout"
+
+
+def test_no_import_cycles():
+    known = set(GRAPH)
+
+    def edges(module):  # "from a.b import c" is a.b, or a.b.c where c is a module
+        return {name for name in GRAPH[module] if name in known and name != module}
+
+    state: dict[str, int] = {}
+    path: list[str] = []
+
+    def visit(module):
+        state[module] = 1
+        path.append(module)
+        for target in sorted(edges(module)):
+            if state.get(target) == 1:
+                cycle = path[path.index(target):] + [target]
+                pytest.fail("import cycle: " + " → ".join(cycle))
+            if target not in state:
+                visit(target)
+        path.pop()
+        state[module] = 2
+
+    for module in sorted(GRAPH):
+        if module not in state:
+            visit(module)
+
+
+def test_controllers_do_not_import_mujoco():
+    """A controller sees numbers, so it could drive the real plant."""
+    modules = ", ".join(m for m in GRAPH if m.startswith("controllers"))
+    code = (f"import sys, {modules}; "
+            "assert 'mujoco' not in sys.modules, 'mujoco imported'; "
+            "assert not [m for m in sys.modules if m.split('.')[0] in ('twin', 'sim', 'scenarios', 'maglev')]")
+    subprocess.run([sys.executable, "-c", code], check=True)
