@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from benchmarks.common import machine, median_seconds
-from sim.build import build_controller, build_current_loop
+from sim.build import build_controller, design_plant
 from sim.config import RunConfig
 from sim.runner import reference_m, run
 from twin.plant import Plant
@@ -29,10 +29,10 @@ def per_tick_costs_us() -> dict[str, float]:
     plant = Plant()
     out = {}
     for kind in ("eimc", "piv", "imc"):
-        controller = build_controller(RunConfig(controller=kind).controller_settings(), plant)
+        controller = build_controller(RunConfig(controller=kind))
         controller.reset(0.009)
         out[f"{kind}.step"] = _per_call(lambda c=controller: c.step(0.0, 0.009, 0.00901))
-    loop = build_current_loop(plant, 1000.0)
+    loop = design_plant(1000.0).current_loop()
     out["current_loop.step"] = _per_call(lambda: loop.step(1.3, 1.29))
     out["position_sensor.measure"] = _per_call(lambda: plant.position_sensor.measure(0.009))
     out["current_sensor.measure"] = _per_call(lambda: plant.current_sensor.measure(1.29))
@@ -60,7 +60,7 @@ def bare_mj_step_s(steps: int) -> float:
 def peak_memory_mb(config: RunConfig) -> float:
     """Peak resident memory of a fresh process running one scenario run [MB]."""
     code = ("import resource, sys\nfrom sim.config import RunConfig\nfrom sim.runner import run\n"
-            f"run(RunConfig(**{config.as_dict()!r}), progress=False)\n"
+            f"run(RunConfig.model_validate({config.as_dict()!r}), progress=False)\n"
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])
@@ -73,8 +73,8 @@ def independent_comparison(duration_s: float = 10.0) -> dict:
     config = RunConfig(controller="piv", ideal_sensor=True, duration_s=duration_s)
     twin_result = run(config, progress=False)
     plant = Plant(sensor=SensorParams(ideal=True))
-    controller = build_controller(config.controller_settings(), plant)
-    loop = build_current_loop(plant, config.rate_hz)
+    controller = build_controller(config)
+    loop = design_plant(config.rate_hz).current_loop()
     reference, _ = reference_m(config, plant.params.travel_m)
     import time
 

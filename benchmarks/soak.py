@@ -16,10 +16,10 @@ import time
 import numpy as np
 
 from benchmarks.common import machine
-from sim.build import build_controller, build_current_loop
+from sim.build import build_controller, design_plant
 from sim.config import RunConfig
-from sim.runner import nominal_plant, reference_m
 from sim.loop import simulate
+from sim.runner import reference_m
 from twin.plant import Plant
 from twin.sensor import SensorParams
 
@@ -33,8 +33,8 @@ def rss_mb() -> float:
 def main(minutes: int = 60) -> dict:
     config = RunConfig(controller="eimc", reference="setpoint", setpoint_mm=9.0, duration_s=60.0)
     plant = Plant(sensor=SensorParams(noise_std_m=config.noise_std_mm * 1e-3), seed=config.seed)
-    controller = build_controller(config.controller_settings(), nominal_plant(config.rate_hz))
-    loop = build_current_loop(nominal_plant(config.rate_hz), config.rate_hz)
+    controller = build_controller(config)
+    loop = design_plant(config.rate_hz).current_loop()
     plant.reset_on_post()
     loop.reset()
     controller.reset(plant.gap_m)
