@@ -19,6 +19,8 @@ from scenarios.scenario import Scenario, Variant
 from scenarios.servo import servo_metrics, tracking_windows
 
 LOW_FREQUENCY_HZ = 1.0
+#: the tracking window needs at least this many samples for a spectrum (4 segments)
+MIN_SPECTRUM_SAMPLES = 8
 
 
 def error_spectrum(result: RunResult):
@@ -31,8 +33,9 @@ def error_spectrum(result: RunResult):
 
 def compare_metrics(result: RunResult) -> dict:
     metrics = servo_metrics(result)
-    if result.outcome.status.value != "ok":
-        return metrics
+    _, tracking = tracking_windows(result)
+    if result.outcome.status.value != "ok" or np.count_nonzero(tracking) < MIN_SPECTRUM_SAMPLES:
+        return metrics  # no spectrum of a lost run, or of one too short to track
     f, cps, variance = error_spectrum(result)
     return metrics | {
         "cps_at_1Hz_mm2": float(np.interp(LOW_FREQUENCY_HZ, f, cps)),

@@ -1,8 +1,10 @@
 """``maglev run``, ``list`` and ``report`` from the command line."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -92,3 +94,41 @@ def test_quick_report_writes_results_and_figures(tmp_path):
         assert summary["kept"] == summary["liftable"], controller
     again = maglev("report", "--quick", "--out", str(tmp_path), "--quiet")
     assert again.returncode == 2 and "--force" in again.stderr
+
+
+def _with_test_controllers(*args):
+    env = dict(os.environ, PYTHONPATH=f"{Path(__file__).parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, env=env)
+
+
+def test_a_user_error_is_one_line_and_a_bug_keeps_its_traceback(tmp_path):
+    rejected = _with_test_controllers("run", "servo", "--controller", "controllers_for_tests:rejecting_factory",
+                                      "--out", str(tmp_path / "a"), "--quiet")
+    assert rejected.returncode == 2 and "Traceback" not in rejected.stderr
+    assert "cannot design with these settings" in rejected.stderr and len(rejected.stderr.strip().splitlines()) == 1
+    bug = _with_test_controllers("run", "servo", "--controller", "controllers_for_tests:buggy_factory",
+                                 "--out", str(tmp_path / "b"), "--quiet")
+    assert bug.returncode == 1 and "Traceback" in bug.stderr and "KeyError" in bug.stderr
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_maglev_run_designs_each_controller_once(tmp_path, monkeypatch):
+    import controllers_for_tests
+
+    from maglev.cli import main
+
+    controllers_for_tests.CALLS.clear()
+    code = main(["run", "compare", "--duration", "0.3", "--set", "controller=controllers_for_tests:counting_piv",
+                 "--out", str(tmp_path / "c"), "--quiet"])
+    assert code == 0 and controllers_for_tests.CALLS == [1e-3]  # the variants collapse to one run, one design
+
+
+def test_the_settings_schema_declares_units_ranges_and_choices():
+    schema = json.loads(maglev("config", "--schema").stdout)
+    fields = schema["properties"]
+    assert fields["delay_ms"]["maximum"] == 100 and fields["delay_ms"]["minimum"] == 0
+    assert set(fields["reference"]["enum"]) == {"servo", "setpoint"}
+    assert all("description" in f for f in fields.values())
+    assert "[ms]" in fields["delay_ms"]["description"] and "[Hz]" in fields["rate_hz"]["description"]
+    params = json.loads(maglev("config", "--params-of", "eimc").stdout)["properties"]
+    assert params["lambda_s"]["exclusiveMinimum"] == 0 and "[s]" in params["lambda_s"]["description"]
