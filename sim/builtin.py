@@ -1,4 +1,4 @@
-"""The built-in controllers' parameters and factories (the registry's ``eimc``, ``piv``, ``imc``).
+"""The built-in controllers' parameters and factories (the registry's ``eimc``, ``piv``, ``imc``, ``lqr``).
 
 Each factory takes its validated parameters and the :class:`sim.build.DesignPlant` and
 designs on the twin's own linearisation, as any user's controller would.
@@ -6,14 +6,19 @@ designs on the twin's own linearisation, as any user's controller would.
 
 from __future__ import annotations
 
+import math
+
+import control
 from pydantic import BaseModel, Field
 
 from controllers.base import DESIGN_GAP_M
 from controllers.eimc import EIMC, PAPER_K2_THETA_S, PAPER_THETA_S, design_eimc, model_from_linearization
 from controllers.imc import ConventionalIMC
+from controllers.lqr import LQR, design_lqr
 from controllers.piv import PIV, design_piv
 from sim.build import DesignPlant
 from sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
+from twin.sensor import SensorParams
 
 class _DesignGap(BaseModel):
     model_config = SETTINGS_CONFIG
@@ -53,6 +58,20 @@ class PIVParams(_DesignGap):
     integrator_limit_A: Positive = Field(1.0, description="the integral term's clamp [A]")
 
 
+class LQRParams(_DesignGap):
+    """The LQR's weights (Bryson's rule: the largest value each quantity should take) and its
+    Kalman filter's noise model (``controllers/lqr.py``)."""
+
+    design_gap_mm: GapMM = Field(9.0, description="the gap the chain model is linearised at [mm] (the set-point)")
+    gap_error_mm: Positive = Field(1.0, description="the gap error weighted as one unit of cost [mm]")
+    integral_error_mm_s: Positive = Field(0.3, description="the integrated error weighted as one unit [mm·s]")
+    current_A: Positive = Field(0.3, description="the command deviation weighted as one unit [A]")
+    process_noise_A: Positive = Field(0.5, description="σ of the Kalman filter's input disturbance [A]")
+    measurement_noise_mm: Positive | None = Field(
+        None, description="σ of the measurement noise [mm]; none: the sensor's noise and the ADC's quantisation")
+    include_command_delay: bool = Field(True, description="the chain model includes the run's added command delay")
+
+
 def eimc(params: EIMCParams, plant: DesignPlant) -> EIMC:
     """The EIMC of Fig. 3, its model (K, τ₁, τ₂) from the twin's linearisation at the design gap."""
     gap = params.design_gap_mm * 1e-3
@@ -78,4 +97,18 @@ def imc(params: IMCParams, plant: DesignPlant) -> ConventionalIMC:
                            operating_gap_m=gap, operating_current_A=plant.equilibrium_current_A(gap))
 
 
-eimc.Params, piv.Params, imc.Params = EIMCParams, PIVParams, IMCParams
+def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
+    """LQR + integral + Kalman filter on the chain model at the design gap (``maglev linearize --chain``)."""
+    gap = params.design_gap_mm * 1e-3
+    chain = control.ss(plant.chain(gap, include_delay=params.include_command_delay))
+    sensor = SensorParams()
+    adc_m = sensor.sensitivity_m_per_V * sensor.lsb_V
+    noise_m = (params.measurement_noise_mm * 1e-3 if params.measurement_noise_mm is not None
+               else math.hypot(sensor.noise_std_m, adc_m / math.sqrt(12)))
+    design = design_lqr(chain.A, chain.B, chain.C, plant.dt, gap_error_m=params.gap_error_mm * 1e-3,
+                        integral_error_m_s=params.integral_error_mm_s * 1e-3, current_A=params.current_A,
+                        process_noise_A=params.process_noise_A, measurement_noise_m=noise_m)
+    return LQR(design, gap, plant.equilibrium_current_A(gap))
+
+
+eimc.Params, piv.Params, imc.Params, lqr.Params = EIMCParams, PIVParams, IMCParams, LQRParams

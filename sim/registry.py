@@ -38,6 +38,8 @@ BUILTIN = {
     "eimc": ("sim.builtin:eimc", "enhanced IMC, K0–K3 (paper section 4)"),
     "piv": ("sim.builtin:piv", "PIV + feed-forward, Quanser's design (the paper's baseline [15])"),
     "imc": ("sim.builtin:imc", "conventional IMC (paper section 3): unstable on this plant by design"),
+    "lqr": ("sim.builtin:lqr", "discrete LQR + integral action + steady-state Kalman filter on the chain model "
+                               "(beyond the paper)"),
 }
 
 

@@ -19,7 +19,7 @@ def setup(request):
 
 
 @pytest.mark.parametrize("gap", [0.006, 0.009])
-@pytest.mark.parametrize("kind, lam", [("eimc", 0.17), ("eimc", 0.2), ("piv", 0.2)])
+@pytest.mark.parametrize("kind, lam", [("eimc", 0.17), ("eimc", 0.2), ("piv", 0.2), ("lqr", 0.2)])
 def test_eimc_and_piv_are_internally_stable(setup, gap, kind, lam):
     rate, plant, lins = setup
     params = {"lambda_s": lam} if kind == "eimc" else {}
@@ -39,14 +39,14 @@ def test_conventional_imc_is_not_internally_stable(setup):
     assert eig.max() == pytest.approx(np.exp(omega / rate), rel=1e-3)
 
 
-@pytest.mark.parametrize("kind", ["eimc", "piv", "imc"])
+@pytest.mark.parametrize("kind", ["eimc", "piv", "imc", "lqr"])
 def test_linear_model_is_the_implementation(kind):
     """The python-control model and step() give the same response to the same inputs."""
     controller = build_controller(RunConfig(controller=kind))
     system = controller_system(controller)
     rng = np.random.default_rng(1)
     n = 300
-    r, y = 1e-4 * rng.normal(size=n), 1e-4 * rng.normal(size=n)
+    r, y = 1e-5 * rng.normal(size=n), 1e-5 * rng.normal(size=n)  # small: the commands stay inside 0–3 A
     import control
 
     expected = control.forced_response(system, T=np.arange(n) * controller.dt, U=np.vstack([r, y])).outputs

@@ -38,7 +38,7 @@ def test_every_scenario_runs_to_its_end_with_finite_values(quick_results, name):
         json.dumps(metrics, allow_nan=False)  # every metric is a finite number, a string or None
 
 
-@pytest.mark.parametrize("controller", ["eimc", "piv"])
+@pytest.mark.parametrize("controller", ["eimc", "piv", "lqr"])
 def test_servo_error_is_what_the_linearised_loop_predicts(controller):
     """With an ideal sensor the tracking error follows the linear closed loop (the implemented
     controller, current loop and the twin's linearisation at 9 mm): eq. (14) for the EIMC.

@@ -1,0 +1,137 @@
+"""Discrete LQR with integral action and a steady-state Kalman filter (beyond the paper).
+
+Model: the chain a position controller drives, current command u [A] → current loop →
+amplifier → ZOH-sampled plant → gap y [m], linearised at (x_b0, I_c0), at the control period T:
+
+    x[k+1] = A·x[k] + B·u[k],   y[k] = C·x[k]        (deviations from x_b0, I_c0)
+
+Integral of the tracking error, and the regulator on the augmented state (python-control's
+``dlqr``, weights by Bryson's rule: each quantity divided by the largest value it should take):
+
+    q[k+1] = q[k] + T·(r[k] − y[k])
+    [K_x K_q] = dlqr([[A, 0], [−T·C, 1]], [[B], [0]], diag(CᵀC/e_y² + εI, 1/e_q²), 1/e_u²)
+
+Steady-state Kalman filter (``dlqe``, process noise at the plant input, σ_w [A]; measurement
+noise σ_v [m], the sensor's noise and the ADC's quantisation q/√12), in its current-estimate
+form, M = P·Cᵀ·(C·P·Cᵀ + σ_v²)⁻¹ with P the a-priori covariance:
+
+    x̂[k|k]   = x̂[k|k−1] + M·(y[k] − C·x̂[k|k−1])
+    x̂[k+1|k] = A·x̂[k|k] + B·sat(u[k])
+
+Reference feed-forward: (x_r, u_r) = (N_x, N_u)·r, the model's steady state with y = r
+([A − I, B; C, 0]·[N_x; N_u] = [0; 1]).  The law:
+
+    u[k] = N_u·r[k] − K_x·(x̂[k|k] − N_x·r[k]) − K_q·q[k],   I_cmd = I_c0 + u
+
+Anti-windup at Quanser's 0–3 A command limit: while the command is clamped, the integrator
+holds (conditional integration) and the filter predicts with the clamped command, which is
+what the current loop receives.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from controllers.base import CURRENT_COMMAND_LIMITS_A
+
+
+@dataclass(frozen=True)
+class LQRDesign:
+    """The gains of the LQR + integral + Kalman design (SI), from a chain model and weights."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    dt: float
+    K_x: np.ndarray
+    K_q: float
+    M: np.ndarray
+    N_x: np.ndarray
+    N_u: float
+    closed_loop_poles: np.ndarray
+    estimator_poles: np.ndarray
+
+
+def design_lqr(A, B, C, dt: float, gap_error_m: float, integral_error_m_s: float, current_A: float,
+               process_noise_A: float, measurement_noise_m: float, state_weight: float = 1e-9) -> LQRDesign:
+    """LQR + integral action + steady-state Kalman filter on the chain (A, B, C) (module doc)."""
+    for name, value in (("dt", dt), ("gap_error_m", gap_error_m), ("integral_error_m_s", integral_error_m_s),
+                        ("current_A", current_A), ("process_noise_A", process_noise_A),
+                        ("measurement_noise_m", measurement_noise_m)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"LQR {name} = {value!r}: must be > 0")
+    A, B, C = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, C))
+    n = A.shape[0]
+    if B.shape != (n, 1) or C.shape != (1, n):
+        raise ValueError(f"LQR: the chain must be single-input single-output; A {A.shape}, B {B.shape}, C {C.shape}")
+    Aa = np.block([[A, np.zeros((n, 1))], [-dt * C, np.ones((1, 1))]])
+    Ba = np.vstack([B, np.zeros((1, 1))])
+    Q = np.zeros((n + 1, n + 1))
+    Q[:n, :n] = C.T @ C / gap_error_m**2 + state_weight * np.eye(n)
+    Q[n, n] = 1 / integral_error_m_s**2
+    K, _, poles = control.dlqr(Aa, Ba, Q, np.array([[1 / current_A**2]]))
+    _, P, estimator_poles = control.dlqe(A, B, C, np.array([[process_noise_A**2]]),
+                                         np.array([[measurement_noise_m**2]]))
+    M = P @ C.T / (C @ P @ C.T + measurement_noise_m**2).item()
+    steady = np.linalg.solve(np.block([[A - np.eye(n), B], [C, np.zeros((1, 1))]]),
+                             np.concatenate([np.zeros(n), [1.0]]))
+    return LQRDesign(A=A, B=B, C=C, dt=dt, K_x=np.asarray(K)[0, :n], K_q=float(np.asarray(K)[0, n]),
+                     M=M[:, 0], N_x=steady[:n], N_u=float(steady[n]), closed_loop_poles=np.asarray(poles),
+                     estimator_poles=np.asarray(estimator_poles))
+
+
+class LQR:
+    """The discrete LQR + integral + Kalman position controller (module docstring)."""
+
+    label = "LQR"
+
+    def __init__(self, design: LQRDesign, operating_gap_m: float, operating_current_A: float,
+                 current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A):
+        self.design = design
+        self.dt = design.dt
+        self.operating_gap_m = operating_gap_m
+        self.operating_current_A = operating_current_A
+        self.current_limits_A = current_limits_A
+        d = design
+        self._A, self._B, self._C, self._M = d.A, d.B[:, 0], d.C[0], d.M
+        self._Kx, self._Kq, self._Nx, self._Nu = d.K_x, d.K_q, d.N_x, d.N_u
+        self.reset()
+
+    def reset(self, initial_gap_m: float | None = None) -> None:
+        """The estimate at rest at ``initial_gap_m`` (the model's steady state there), the integral
+        at zero: the first command is the model's equilibrium current there (a bumpless start)."""
+        y0 = 0.0 if initial_gap_m is None else initial_gap_m - self.operating_gap_m
+        self.x_pred = self._Nx * y0
+        self.integral = 0.0
+
+    def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:
+        r = ref_m - self.operating_gap_m
+        y = gap_meas_m - self.operating_gap_m
+        x = self.x_pred + self._M * (y - self._C @ self.x_pred)
+        u = self._Nu * r - self._Kx @ (x - self._Nx * r) - self._Kq * self.integral
+        low, high = (limit - self.operating_current_A for limit in self.current_limits_A)
+        applied = min(max(u, low), high)
+        if applied == u:  # conditional integration: hold the integral while the command is clamped
+            self.integral += self.dt * (r - y)
+        self.x_pred = self._A @ x + self._B * applied
+        return self.operating_current_A + float(u)
+
+    def linear_system(self) -> control.StateSpace:
+        """The law without its clamp, (r, y) → u, state (x̂[k|k−1], q) (module docstring)."""
+        d = self.design
+        n = d.A.shape[0]
+        correct = np.eye(n) - np.outer(d.M, d.C[0])  # x̂[k|k] = (I − MC)·x̂[k|k−1] + M·y
+        Kx = d.K_x[None, :]
+        # u = −Kx(I − MC)x̂ − Kq·q + (N_u + Kx·N_x)·r − Kx·M·y
+        C_out = np.hstack([-Kx @ correct, [[-d.K_q]]])
+        D_out = np.array([[d.N_u + (Kx @ d.N_x).item(), -(Kx @ d.M).item()]])
+        # x̂⁺ = A(I − MC)x̂ + A·M·y + B·u;  q⁺ = q + T·(r − y)
+        B_u = d.B
+        A_cl = np.block([[d.A @ correct + B_u @ C_out[:, :n], B_u @ C_out[:, n:]], [np.zeros((1, n)), np.ones((1, 1))]])
+        B_cl = np.block([[B_u @ D_out + np.hstack([np.zeros((n, 1)), (d.A @ d.M)[:, None]])],
+                         [np.array([[d.dt, -d.dt]])]])
+        return control.ss(A_cl, B_cl, C_out, D_out, d.dt, inputs=["r", "y"], outputs=["u"], name="LQR")

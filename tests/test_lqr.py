@@ -1,0 +1,60 @@
+"""The LQR + integral + Kalman law: its design equations, its feed-forward and its anti-windup."""
+
+import numpy as np
+import pytest
+
+from controllers.lqr import LQR
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
+
+
+@pytest.fixture(scope="module")
+def lqr():
+    return build_controller(RunConfig(controller="lqr"))
+
+
+def test_the_feed_forward_is_the_models_steady_state(lqr):
+    """(A − I)·N_x + B·N_u = 0 and C·N_x = 1: a constant r is an equilibrium with y = r."""
+    d = lqr.design
+    np.testing.assert_allclose((d.A - np.eye(len(d.N_x))) @ d.N_x + d.B[:, 0] * d.N_u, 0, atol=1e-9)
+    assert (d.C @ d.N_x).item() == pytest.approx(1.0, rel=1e-9)
+    # the chain's static gain is the ball's K_b: u_r = r/K_b
+    kb = design_plant(1000.0).params.gain_m_per_A
+    assert d.N_u == pytest.approx(1 / kb, rel=1e-3)
+
+
+def test_regulator_and_estimator_are_stable(lqr):
+    d = lqr.design
+    assert np.max(np.abs(d.closed_loop_poles)) < 1 and np.max(np.abs(d.estimator_poles)) < 1
+
+
+def test_a_bumpless_start_commands_the_equilibrium_current(lqr):
+    """At rest on the post with r = y = 14 mm, the first command is the equilibrium current there,
+    which for this plant is exactly linear in the gap (I_c0 = x·√(2Mg/K_m))."""
+    plant = design_plant(1000.0)
+    lqr.reset(0.014)
+    assert lqr.step(0.0, 0.014, 0.014) == pytest.approx(plant.equilibrium_current_A(0.014), rel=1e-3)
+
+
+def test_the_integral_holds_while_the_command_is_clamped():
+    controller = build_controller(RunConfig(controller="lqr"))
+    controller.reset(0.009)
+    clamped = 0
+    for _ in range(20):  # a measurement 4 mm off the reference drives the command out of 0–3 A
+        before = controller.integral
+        command = controller.step(0.0, 0.009, 0.013)
+        if not 0.0 <= command <= 3.0:
+            clamped += 1
+            assert controller.integral == before
+        else:
+            assert controller.integral == pytest.approx(before - 1e-3 * 4e-3)
+    assert clamped > 0
+    controller.reset(0.009)
+    controller.step(0.0, 0.009, 0.00901)  # a small error, inside the limits: it integrates
+    assert controller.integral == pytest.approx(-1e-3 * 1e-5)
+
+
+def test_it_declares_itself_and_its_parameters():
+    assert LQR.label == "LQR"
+    with pytest.raises(ValueError, match="controller.q_gap"):
+        RunConfig(controller="lqr").with_overrides({"controller.q_gap": 1.0})
