@@ -17,18 +17,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.analysis import linear_loop
+from sim.analysis import closed_loop_stability
 from sim.config import RunConfig
-from scenarios.metrics import finite_or_none, peak_to_peak, rms
-from sim.runner import RunResult
+from scenarios.metrics import peak_to_peak, rms
+from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario, Variant
 from scenarios.servo import tracking_windows
 
 
 def linear_stability(config: RunConfig) -> dict:
-    """Eigenvalues of the linearised loop at the set-point for ``config``."""
-    radius = linear_loop(config).spectral_radius
-    return {"linear_stable": radius < 1.0, "spectral_radius": radius}
+    """The linearised loop at the set-point for ``config``: the eigenvalues of the
+    interconnection, or, for a controller without ``linear_system()``, its identified loop."""
+    return closed_loop_stability(config)
 
 
 def model_delay_ms(config: RunConfig) -> float | None:

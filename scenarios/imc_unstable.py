@@ -16,8 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.config import RunConfig
-from scenarios.metrics import finite_or_none
-from sim.runner import RunResult
+from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario
 from sim.fields import nominal_params
 

@@ -10,12 +10,6 @@ import scipy.signal
 from controllers.base import CURRENT_COMMAND_LIMITS_A
 
 
-def finite_or_none(value: float) -> float | None:
-    """JSON has no inf or NaN: an undefined metric is None."""
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
 def window(t_s: np.ndarray, start_s: float, end_s: float = math.inf) -> np.ndarray:
     """Boolean mask of start ≤ t < end."""
     return (t_s >= start_s) & (t_s < end_s)

@@ -15,8 +15,8 @@ recovery time after the disturbance ends until |e| stays within 0.01 mm, and the
 from __future__ import annotations
 
 from sim.config import RunConfig
-from scenarios.metrics import finite_or_none, iae, max_abs, recovery_time_s, window
-from sim.runner import RunResult
+from scenarios.metrics import iae, max_abs, recovery_time_s, window
+from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario, Variant
 
 RECOVERY_BAND_MM = 0.01

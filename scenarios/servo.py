@@ -14,8 +14,8 @@ import numpy as np
 
 from sim.analysis import linear_loop
 from sim.config import RunConfig
-from scenarios.metrics import finite_or_none, max_abs, peak_to_peak, rms, saturation_times_s, window
-from sim.runner import RunResult
+from scenarios.metrics import max_abs, peak_to_peak, rms, saturation_times_s, window
+from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario
 
 SETTLE_S = 1.0

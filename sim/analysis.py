@@ -27,12 +27,14 @@ import control
 import numpy as np
 import scipy.optimize
 
+from controllers.base import NoLinearModel
 from controllers.linear import controller_system
 from sim.build import build_controller, design_plant
 from sim.config import RunConfig
 from sim.errors import ConfigError
 from sim.fields import GapMM, checked
 from sim.linear import closed_loop, plant_chain, spectral_radius
+from sim.runner import finite_or_none
 
 SIX_DB = 2.0  # 6 dB, as a ratio
 
@@ -57,6 +59,7 @@ class Analysis:
     r_ud_peak: float
     r_ud_peak_db: float
     hinf_cost: float
+    method: str  # "linear_system" (the controller's own) or "identified" (sim.identify)
     omega_rad_s: np.ndarray = field(repr=False)
     loop: np.ndarray = field(repr=False)
     s_yd: np.ndarray = field(repr=False)
@@ -92,6 +95,10 @@ def hinf_cost(s_yd: np.ndarray, r_ud: np.ndarray, kb: float) -> float:
     return float(np.max(np.hypot(np.abs(s_yd) / (SIX_DB * kb), np.abs(r_ud) / SIX_DB)))
 
 
+_MARGINS = ("gain_margin", "phase_margin_deg", "stability_margin", "phase_crossover_rad_s", "gain_crossover_rad_s",
+            "delay_margin_s")
+
+
 def loop_margins(loop) -> dict[str, float]:
     """Gain, phase, stability and delay margins of a loop transfer L (negative feedback).
 
@@ -112,18 +119,37 @@ def loop_margins(loop) -> dict[str, float]:
 @dataclass(frozen=True)
 class LinearLoop:
     """``config``'s loop, linearised: the controller as implemented (designed on the nominal
-    model), the current loop, the twin's linearisation at the gap, and the interconnection."""
+    model), the current loop, the twin's linearisation at the gap, and the interconnection
+    (None for a controller without ``linear_system()``: see ``sim.identify``)."""
 
     config: RunConfig
     gap_mm: float
     controller: object
     current_loop: object
     lin: object
-    system: object
+    chain: object
+    system: object | None
 
     @property
     def spectral_radius(self) -> float:
+        if self.system is None:
+            return self.identified().spectral_radius
         return spectral_radius(self.system)
+
+    @property
+    def stable(self) -> bool:
+        return self.spectral_radius < 1.0 if self.system is not None else self.identified().stable
+
+    @property
+    def method(self) -> str:
+        return "linear_system" if self.system is not None else "identified"
+
+    def identified(self):
+        """The loop identified from the controller's impulse response on the linearised twin."""
+        from sim.identify import identify
+
+        gap = self.gap_mm * 1e-3
+        return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A)
 
 
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
@@ -133,35 +159,58 @@ def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
     controller = build_controller(config, plant)
     current_loop = plant.current_loop()
     lin = plant.linearization(gap_mm * 1e-3)
-    system = closed_loop(controller, current_loop, lin.A, lin.B, command_delay_samples=config.delay_samples)
-    return LinearLoop(config, gap_mm, controller, current_loop, lin, system)
+    chain = plant_chain(current_loop, lin.A, lin.B, config.delay_samples)
+    try:
+        law = controller_system(controller)
+    except NoLinearModel:
+        law = None
+    system = None if law is None else closed_loop(law, current_loop, lin.A, lin.B,
+                                                  command_delay_samples=config.delay_samples)
+    return LinearLoop(config, gap_mm, controller, current_loop, lin, chain, system)
+
+
+def _peak(response: np.ndarray) -> float:
+    """sup |H| on the grid; inf for a response that is not finite (an unstable identified loop)."""
+    magnitude = np.abs(response)
+    return float(np.max(magnitude)) if np.all(np.isfinite(magnitude)) else math.inf
+
+
+def closed_loop_stability(config: RunConfig, gap_mm: float | None = None) -> dict:
+    """Whether ``config``'s linearised loop is stable, its spectral radius, and how it was found."""
+    linear = linear_loop(config, gap_mm)
+    radius = linear.spectral_radius
+    return {"linear_stable": linear.stable, "spectral_radius": finite_or_none(radius),
+            "stability_method": linear.method}
 
 
 def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
     """Analyse ``config``'s controller on the nominal twin linearised at ``gap_mm``
-    (default: the set-point)."""
+    (default: the set-point): from its ``linear_system()``, or identified (``sim.identify``)."""
     linear = linear_loop(config, gap_mm)
-    controller, current_loop, lin, system = linear.controller, linear.current_loop, linear.lin, linear.system
-    dt = controller.dt
-    poles = np.linalg.eigvals(np.asarray(system.A))
-    radius = float(np.max(np.abs(poles)))
-    chain = plant_chain(current_loop, lin.A, lin.B, config.delay_samples)
-    loop = -(controller_system(controller)[0, 1] * chain)
-    margins = loop_margins(loop)
-    gm, pm, sm, wpc, wgc = (margins[k] for k in ("gain_margin", "phase_margin_deg", "stability_margin",
-                                                 "phase_crossover_rad_s", "gain_crossover_rad_s"))
-    delay_margin = margins["delay_margin_s"] * 1e3
-    omega = _frequencies(dt)
-    s_yd, r_ud = _response(system[0, 1], omega), _response(system[1, 1], omega)
+    controller, lin, system = linear.controller, linear.lin, linear.system
     kb = lin.gain_m_per_A
+    if system is None:
+        found = linear.identified()
+        loop_data, omega, s_yd, r_ud = found.loop_frd(), found.omega_rad_s, found.s_yd, found.r_ud
+        poles, radius, stable, loop = np.array([]), found.spectral_radius, found.stable, found.loop
+    else:
+        poles = np.linalg.eigvals(np.asarray(system.A))
+        radius = float(np.max(np.abs(poles)))
+        stable = radius < 1.0
+        loop_data = -(controller_system(controller)[0, 1] * linear.chain)
+        omega = _frequencies(controller.dt)
+        s_yd, r_ud = _response(system[0, 1], omega), _response(system[1, 1], omega)
+        loop = _response(loop_data, omega)
+    margins = loop_margins(loop_data) if stable or system is not None else dict.fromkeys(_MARGINS, math.nan)
     analysis = Analysis(
-        controller=config.controller_label, gap_mm=linear.gap_mm, poles=poles, internally_stable=radius < 1.0, spectral_radius=radius,
-        gain_margin=float(gm), phase_margin_deg=float(pm), gain_crossover_rad_s=float(wgc),
-        phase_crossover_rad_s=float(wpc), delay_margin_ms=delay_margin, stability_margin=float(sm),
-        s_yd_peak_m_per_A=float(np.max(np.abs(s_yd))),
-        s_yd_peak_db=float(20 * np.log10(np.max(np.abs(s_yd)) / kb)),
-        r_ud_peak=float(np.max(np.abs(r_ud))), r_ud_peak_db=float(20 * np.log10(np.max(np.abs(r_ud)))),
-        hinf_cost=hinf_cost(s_yd, r_ud, kb), omega_rad_s=omega, loop=_response(loop, omega), s_yd=s_yd, r_ud=r_ud,
+        controller=config.controller_label, gap_mm=linear.gap_mm, poles=poles, internally_stable=stable,
+        spectral_radius=radius, gain_margin=margins["gain_margin"], phase_margin_deg=margins["phase_margin_deg"],
+        gain_crossover_rad_s=margins["gain_crossover_rad_s"], phase_crossover_rad_s=margins["phase_crossover_rad_s"],
+        delay_margin_ms=margins["delay_margin_s"] * 1e3, stability_margin=margins["stability_margin"],
+        s_yd_peak_m_per_A=_peak(s_yd), s_yd_peak_db=20 * math.log10(_peak(s_yd) / kb),
+        r_ud_peak=_peak(r_ud), r_ud_peak_db=20 * math.log10(_peak(r_ud)),
+        hinf_cost=hinf_cost(s_yd, r_ud, kb), omega_rad_s=omega, loop=loop, s_yd=s_yd, r_ud=r_ud,
+        method=linear.method,
     )
     analysis._kb = kb
     return analysis

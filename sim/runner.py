@@ -59,6 +59,12 @@ class RunResult:
                 "realtime_factor": self.realtime_factor}
 
 
+def finite_or_none(value: float) -> float | None:
+    """JSON has no inf or NaN: an undefined number is None."""
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
 def time_grid_s(config: RunConfig) -> np.ndarray:
     return np.arange(config.samples) / config.rate_hz
 

@@ -21,3 +21,34 @@ def counting_piv(params, plant):
     """Quanser's PIV, counting its designs."""
     CALLS.append(plant.dt)
     return piv(PIVParams(), plant)
+
+
+class Opaque:
+    """A built-in law behind only dt, reset() and step(): no linear_system() to read."""
+
+    def __init__(self, inner):
+        self._inner = inner
+        self.dt = inner.dt
+
+    def reset(self, initial_gap_m=None):
+        self._inner.reset(initial_gap_m)
+
+    def step(self, t_s, ref_m, gap_meas_m):
+        return self._inner.step(t_s, ref_m, gap_meas_m)
+
+
+def opaque(name):
+    """A factory of (params, plant) for the built-in ``name``, hidden behind ``Opaque``."""
+    from sim import registry
+
+    spec = registry.resolve(name)
+
+    def factory(params, plant):
+        return Opaque(spec.factory(params, plant))
+
+    factory.Params = spec.params
+    factory.label = f"opaque {name}"
+    return factory
+
+
+opaque_piv, opaque_lqr, opaque_eimc = opaque("piv"), opaque("lqr"), opaque("eimc")

@@ -1,0 +1,125 @@
+"""The linearised closed loop of a controller that offers no ``linear_system()``, identified.
+
+The controller itself is stepped in closed loop with the twin's linearisation (the chain
+``sim.build.DesignPlant.chain``: current loop, amplifier, ZOH-sampled plant, command delay), a
+discrete state space stepped here, twice from rest at the operating point x_b0: once
+undisturbed and once with a current impulse d0 at the plant input at k = 0.  Their difference,
+divided by d0, is the loop's impulse response to a plant-input disturbance d (exact for a
+linear controller; for a nonlinear one, its small-signal response), whatever the controller's
+resting command is:
+
+    y_d[k], u_d[k],   k = 0 … N − 1        (gap [m/A] and the controller's command [A/A])
+
+Their DFTs are the sensitivities of eqs. (15)–(16) on the DFT's frequency grid, and the loop
+broken at the plant input follows from u = C_y·y, y = P·(u + d):
+
+    S_yd(e^{jωT}) = Y_d(ω),   R_ud(e^{jωT}) = U_d(ω),   L = −C_y·P = −R_ud/(1 + R_ud)
+
+Stability: the impulse response of a stable loop decays.  The loop is called stable when the
+response's envelope has fallen below 1e-6 of its peak by the end of the record; the slowest
+mode's |z| is estimated from the envelope's rate of decay (``_decay``).  N = 2¹⁵ samples
+(32.8 s at 1 kHz) resolves modes down to about 0.4 rad/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from controllers.base import CURRENT_COMMAND_LIMITS_A
+
+#: samples of the identification record
+SAMPLES = 2**15
+#: the impulse at the plant input [A]: small against the 0–3 A range, large against round-off
+IMPULSE_A = 1e-3
+#: a response that has not decayed below this fraction of its peak by the end is not stable
+DECAYED = 1e-6
+#: a deviation this large [m] is a diverged linear loop (the ball's whole travel is 14 mm)
+LOST_M = 1.0
+
+
+@dataclass(frozen=True)
+class IdentifiedLoop:
+    """The identified loop: impulse responses to d and their frequency responses (SI units)."""
+
+    dt: float
+    y_d: np.ndarray  # gap per unit of d [m/A]
+    u_d: np.ndarray  # the controller's command per unit of d [A/A]
+    omega_rad_s: np.ndarray  # the DFT's grid, 0 excluded, up to Nyquist
+    s_yd: np.ndarray
+    r_ud: np.ndarray
+    spectral_radius: float
+    stable: bool
+
+    @property
+    def loop(self) -> np.ndarray:
+        """L = −R_ud/(1 + R_ud) on ``omega_rad_s`` (not finite for a diverged loop)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return -self.r_ud / (1 + self.r_ud)
+
+    def loop_frd(self) -> control.FrequencyResponseData:
+        return control.frd(self.loop, self.omega_rad_s, dt=self.dt)
+
+
+def identify(controller, chain, gap_m: float, current_A: float, samples: int = SAMPLES) -> IdentifiedLoop:
+    """Identify ``controller``'s loop with ``chain`` (a discrete python-control system from the
+    current command deviation to the gap deviation) at (x_b0, I_c0) = (``gap_m``, ``current_A``)."""
+    system = control.ss(chain)
+    A, B, C = (np.asarray(m, dtype=float) for m in (system.A, system.B, system.C))
+    dt = float(system.dt)
+    quiet_y, quiet_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, 0.0)
+    kicked_y, kicked_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, IMPULSE_A)
+    with np.errstate(invalid="ignore"):  # inf − inf where both runs diverged: not a number, not stable
+        y_d, u_d = (kicked_y - quiet_y) / IMPULSE_A, (kicked_u - quiet_u) / IMPULSE_A
+    with np.errstate(invalid="ignore"):
+        spectrum_y, spectrum_u = np.fft.rfft(y_d), np.fft.rfft(u_d)
+    omega = 2 * math.pi * np.fft.rfftfreq(samples, dt)
+    radius, stable = _decay(y_d)
+    return IdentifiedLoop(dt=dt, y_d=y_d, u_d=u_d, omega_rad_s=omega[1:], s_yd=spectrum_y[1:], r_ud=spectrum_u[1:],
+                          spectral_radius=radius, stable=stable)
+
+
+def _closed_loop(controller, A, B, C, gap_m, current_A, samples, impulse_A):
+    """The controller on the linear chain from rest at the operating point, an impulse at k = 0."""
+    low, high = CURRENT_COMMAND_LIMITS_A
+    controller.reset(gap_m)
+    x = np.zeros(A.shape[0])
+    y_out, u_out = np.empty(samples), np.empty(samples)
+    dt = controller.dt
+    for k in range(samples):
+        y = float(C @ x)
+        command = controller.step(k * dt, gap_m, gap_m + y) if abs(y) < LOST_M else math.inf
+        if not math.isfinite(command):  # diverged: the rest of the record is unbounded
+            y_out[k:], u_out[k:] = math.inf, math.inf
+            break
+        u = min(max(command, low), high) - current_A  # the current loop clamps the command
+        y_out[k], u_out[k] = y, u
+        x = A @ x + B * (u + (impulse_A if k == 0 else 0.0))
+    return y_out, u_out
+
+
+def _decay(response: np.ndarray) -> tuple[float, bool]:
+    """(ρ, whether the response decayed), from its envelope e[k] = max_{j ≥ k} |h[j]|.
+
+    A decayed response (e below ``DECAYED`` of its peak by the end): ρ is e's rate of decay
+    where it falls from 1e-3 to 1e-9 of the peak (above round-off).  One that has not
+    decayed: ρ from the record's last half, which is ≥ 1 for a growing or sustained mode."""
+    if not np.all(np.isfinite(response)):
+        return math.inf, False
+    envelope = np.maximum.accumulate(np.abs(response)[::-1])[::-1]
+    peak = float(envelope[0])
+    if peak == 0.0:
+        return 0.0, True
+    decayed = bool(envelope[-1] < DECAYED * peak)
+    if decayed:
+        span = np.flatnonzero((envelope < 1e-3 * peak) & (envelope > 1e-9 * peak))
+    else:
+        span = np.arange(len(response) // 2, len(response))
+    if span.size < 2 or envelope[span[-1]] == 0.0:
+        return 0.0, decayed
+    slope = math.log(envelope[span[-1]] / envelope[span[0]]) / (span[-1] - span[0])
+    radius = math.exp(slope)
+    return float(radius), decayed and radius < 1.0
