@@ -31,26 +31,28 @@ def settings(controller=None, controller_params: Mapping | None = None, **values
     return overrides
 
 
-def run(scenario: str = "servo", controller=None, *, out_dir: Path | str | None = None, progress: bool = False,
-        controller_params: Mapping | None = None, **values: Any) -> ScenarioResult:
+def run(scenario: str = "servo", controller=None, *, against=(), out_dir: Path | str | None = None,
+        progress: bool = False, controller_params: Mapping | None = None, **values: Any) -> ScenarioResult:
     """Run a scenario with any controller; returns its runs and metrics.
 
-    ``maglev.run("servo", controller=MyController, duration_s=10)``; with ``out_dir`` the
-    runs are written there as ``maglev run`` writes them.
+    ``maglev.run("servo", controller=MyController, duration_s=10)``; ``against=["piv"]`` adds
+    those controllers' runs; with ``out_dir`` the runs are written there as ``maglev run``
+    writes them.
     """
     overrides = settings(controller, controller_params, **values)
+    against = [name if isinstance(name, str) else controllers.as_ref(name) for name in against]
     if out_dir is None:
-        return run_scenario(scenarios.get(scenario), overrides, progress=progress)
-    outcome, _ = run_scenario_to(scenario, overrides, out_dir, force=True, progress=progress)
+        return run_scenario(scenarios.get(scenario), overrides, progress=progress, against=against)
+    outcome, _ = run_scenario_to(scenario, overrides, out_dir, force=True, progress=progress, against=against)
     return outcome
 
 
 def run_scenario_to(name: str, overrides: Mapping, out: Path | str | None, force: bool = False,
-                    progress: bool = True) -> tuple[ScenarioResult, Path]:
+                    progress: bool = True, against=()) -> tuple[ScenarioResult, Path]:
     """Run scenario ``name``, writing each run as it finishes into ``out`` (default: a fresh
     ``runs/<scenario>/<time>/``); an explicit ``out`` that is not empty needs ``force``."""
     scenario = scenarios.get(name)
-    configs = scenario.configs(overrides)  # every setting checked before a directory is made
+    configs = scenario.configs(overrides, against)  # every setting checked before a directory is made
     out_dir = fresh_out_dir(scenario.name, out, force)
     single = len(configs) == 1
 
@@ -58,7 +60,7 @@ def run_scenario_to(name: str, overrides: Mapping, out: Path | str | None, force
         write_scenario_run(scenario, variant, result, metrics, out_dir if single else out_dir / variant.slug, single)
 
     try:
-        outcome = run_scenario(scenario, overrides, progress=progress, on_run=write)
+        outcome = run_scenario(scenario, overrides, progress=progress, on_run=write, against=against)
     except KeyboardInterrupt:
         raise KeyboardInterrupt(f"the runs that finished are in {out_dir}/") from None
     if not single:

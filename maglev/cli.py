@@ -140,8 +140,9 @@ def cmd_config(args) -> int:
 def cmd_run(args) -> int:
     from maglev.api import run_scenario_to
 
+    against = [name.strip() for name in (args.against or "").split(",") if name.strip()]
     outcome, out = run_scenario_to(args.scenario, run_overrides(args), args.out, force=args.force,
-                                   progress=not args.quiet)
+                                   progress=not args.quiet, against=against)
     print(outcome.scenario.title)
     print(outcome.table())
     if outcome.combined:
@@ -251,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_options(run)
     run.add_argument("--out", help="output directory (default: a fresh runs/<scenario>/<time>/)")
     run.add_argument("--strict", action="store_true", help="exit 1 if any run lost the ball")
+    run.add_argument("--against", metavar="NAMES", help="also run these controllers (comma-separated), side by side")
     run.set_defaults(func=cmd_run)
 
     ana = sub.add_parser("analyze", help="closed-loop poles, margins, sensitivities and eq. (17)'s H∞ cost")

@@ -46,8 +46,9 @@ def compare_metrics(result: RunResult) -> dict:
 
 
 def compare_cps(runs) -> dict:
-    at_1hz = {r.config.controller: m.get("cps_at_1Hz_mm2") for _, r, m in runs}
-    if len(at_1hz) != 2 or None in at_1hz.values():
+    """The CPS at 1 Hz of every run that has one, and the run with the lowest (by label)."""
+    at_1hz = {variant.label: m["cps_at_1Hz_mm2"] for variant, _, m in runs if m.get("cps_at_1Hz_mm2") is not None}
+    if len(at_1hz) < 2 or len(at_1hz) < len(runs):
         return {}
     return {"cps_at_1Hz_mm2": at_1hz, "lower_low_frequency_cps": min(at_1hz, key=at_1hz.get)}
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from sim.config import ALIASES, CONTROLLER_PREFIX, RunConfig
@@ -50,8 +50,18 @@ class Scenario:
     #: overrides for a short version of the scenario (``maglev report --quick``, the tests)
     quick: Mapping = field(default_factory=lambda: {"duration_s": 10.0})
 
-    def configs(self, overrides: Mapping | None = None) -> list[tuple[Variant, RunConfig]]:
+    def configs(self, overrides: Mapping | None = None, against: Sequence[str] = ()) -> list[tuple[Variant, RunConfig]]:
+        """Every run: the variants with the user's ``overrides``, then the same for each controller
+        in ``against`` (``--against piv,eimc``), labelled by the controller."""
         overrides = dict(overrides or {})
+        out = self._configs(overrides, labelled=bool(against))
+        for controller in against:
+            for variant, config in self._configs(overrides | {"controller": controller}, labelled=True):
+                if all(config != seen for _, seen in out):
+                    out.append((variant, config))
+        return out
+
+    def _configs(self, overrides: dict, labelled: bool) -> list[tuple[Variant, RunConfig]]:
         out: list[tuple[Variant, RunConfig]] = []
         used: set[str] = set()
         for variant in self.variants:
@@ -60,12 +70,22 @@ class Scenario:
             used |= set(varied.applicable(overrides))
             if variant.overrides and not _still_set(variant.overrides, varied, overrides):
                 variant = Variant("run")  # the user's settings left nothing of this variant
+            if labelled and not (variant.overrides and "controller" in variant.overrides):
+                variant = _by_controller(variant, config)
             if all(config != seen for _, seen in out):
                 out.append((variant, config))
         unused = set(overrides) - used
         if unused:  # applies to no variant: the error names the key, for the user's controller
             out[0][1].with_overrides({key: overrides[key] for key in unused})
         return out
+
+
+def _by_controller(variant: Variant, config: RunConfig) -> Variant:
+    """The variant named by its controller too, for a table of several controllers."""
+    label, slug = config.controller_label, re.sub(r"[^a-z0-9.\-]+", "-", config.controller.lower()).strip("-.")
+    if variant.slug == "run":
+        return Variant(label, slug, variant.overrides)
+    return Variant(f"{label}, {variant.label}", f"{slug}-{variant.slug}", variant.overrides)
 
 
 def _apply(config: RunConfig, overrides: Mapping) -> RunConfig:
@@ -131,11 +151,13 @@ def _cell_text(value) -> str:
 
 
 def run_scenario(scenario: Scenario, overrides: Mapping | None = None, progress: bool = True,
-                 on_run: Callable[[Variant, RunResult, dict], None] | None = None) -> ScenarioResult:
+                 on_run: Callable[[Variant, RunResult, dict], None] | None = None,
+                 against: Sequence[str] = ()) -> ScenarioResult:
     """Run every variant.  Each variant's controller is designed once, all of them before the
     first run (a design that rejects its settings stops the scenario before anything ran);
-    ``on_run(variant, result, metrics)`` is called as each run finishes (to write it)."""
-    prepared = [(variant, prepare(config)) for variant, config in scenario.configs(overrides)]
+    ``on_run(variant, result, metrics)`` is called as each run finishes (to write it);
+    ``against`` adds each of those controllers' runs (``Scenario.configs``)."""
+    prepared = [(variant, prepare(config)) for variant, config in scenario.configs(overrides, against)]
     runs = []
     for variant, ready in prepared:
         result = run(ready, progress=progress, description=f"{scenario.name} {variant.label}")

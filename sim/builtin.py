@@ -66,7 +66,7 @@ class LQRParams(_DesignGap):
     gap_error_mm: Positive = Field(1.0, description="the gap error weighted as one unit of cost [mm]")
     integral_error_mm_s: Positive = Field(0.3, description="the integrated error weighted as one unit [mm·s]")
     current_A: Positive = Field(0.3, description="the command deviation weighted as one unit [A]")
-    process_noise_A: Positive = Field(0.5, description="σ of the Kalman filter's input disturbance [A]")
+    process_noise_A: Positive = Field(0.1, description="σ of the Kalman filter's input disturbance [A]")
     measurement_noise_mm: Positive | None = Field(
         None, description="σ of the measurement noise [mm]; none: the sensor's noise and the ADC's quantisation")
     include_command_delay: bool = Field(True, description="the chain model includes the run's added command delay")
