@@ -8,6 +8,7 @@ through ``maglev.outputs``.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,9 @@ from maglev.outputs import (fresh_out_dir, mark_latest, save_figure_atomic, writ
 from scenarios import registry as scenarios
 from scenarios.scenario import ScenarioResult, run_scenario
 from sim import registry as controllers
+from sim.config import RunConfig
 from sim.errors import ConfigError
+from sim.loop import Trace
 
 
 def settings(controller=None, controller_params: Mapping | None = None, **values: Any) -> dict:
@@ -47,6 +50,56 @@ def run(scenario: str = "servo", controller=None, *, against=(), out_dir: Path |
     return outcome
 
 
+@dataclass(frozen=True)
+class Run:
+    """One run of a scenario, as a test reads it: its status, metrics and trace (SI units)."""
+
+    label: str
+    status: str
+    t_end_s: float
+    metrics: dict
+    trace: Trace
+    config: RunConfig
+
+
+@dataclass(frozen=True)
+class ScenarioRuns:
+    """Every run of a scenario; ``status``, ``metrics`` and ``trace`` are the first run's."""
+
+    scenario: str
+    runs: tuple[Run, ...]
+    combined: dict
+
+    @property
+    def status(self) -> str:
+        return self.runs[0].status
+
+    @property
+    def metrics(self) -> dict:
+        return self.runs[0].metrics
+
+    @property
+    def trace(self) -> Trace:
+        return self.runs[0].trace
+
+    def __getitem__(self, label: str) -> Run:
+        """The run labelled ``label`` (``result["PIV"]``)."""
+        for run_ in self.runs:
+            if run_.label == label:
+                return run_
+        raise KeyError(f"no run labelled {label!r}; the runs: {', '.join(r.label for r in self.runs)}")
+
+
+def scenario_result(scenario: str = "servo", controller=None, *, against=(), controller_params: Mapping | None = None,
+                    **values: Any) -> ScenarioRuns:
+    """``run``'s result in the form a test reads (the ``maglev_scenario`` fixture)."""
+    outcome = run(scenario, controller, against=against, controller_params=controller_params, **values)
+    runs = tuple(Run(variant.label if len(outcome.runs) > 1 else result.controller_label,
+                     result.outcome.status.value, result.outcome.t_end_s, metrics, result.trace, result.config)
+                 for variant, result, metrics in outcome.runs)
+    return ScenarioRuns(outcome.scenario.name, runs, outcome.combined)
+
+
 def run_scenario_to(name: str, overrides: Mapping, out: Path | str | None, force: bool = False,
                     progress: bool = True, against=()) -> tuple[ScenarioResult, Path]:
     """Run scenario ``name``, writing each run as it finishes into ``out`` (default: a fresh
@@ -74,7 +127,6 @@ def analyze_to(overrides: Mapping, gap_mm: float | None = None, retune: bool = F
     """The linear analysis of a configuration, written to ``out`` (analysis.json and figures)."""
     from maglev.figures import analysis_figures
     from sim.analysis import analyze, format_analysis, most_stable_eimc
-    from sim.config import RunConfig
 
     config = RunConfig().with_overrides(overrides)
     if retune and config.controller != "eimc":

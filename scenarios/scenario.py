@@ -52,11 +52,14 @@ class Scenario:
 
     def configs(self, overrides: Mapping | None = None, against: Sequence[str] = ()) -> list[tuple[Variant, RunConfig]]:
         """Every run: the variants with the user's ``overrides``, then the same for each controller
-        in ``against`` (``--against piv,eimc``), labelled by the controller."""
+        in ``against`` (``--against piv,eimc``), labelled by the controller.  The user's
+        ``controller.KEY`` settings are the main controller's: the others keep their own."""
         overrides = dict(overrides or {})
         out = self._configs(overrides, labelled=bool(against))
+        shared = {key: value for key, value in overrides.items() if key != "controller_params"
+                  and not ALIASES.get(key, key).startswith(CONTROLLER_PREFIX)}
         for controller in against:
-            for variant, config in self._configs(overrides | {"controller": controller}, labelled=True):
+            for variant, config in self._configs(shared | {"controller": controller}, labelled=True):
                 if all(config != seen for _, seen in out):
                     out.append((variant, config))
         return out

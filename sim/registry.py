@@ -165,7 +165,7 @@ def _resolve_cached(ref: str) -> ControllerSpec:
         path, text = BUILTIN[ref]
         return spec_of(_import(path, ref), ref, label=ref.upper(), description=text)
     if ref in installed():
-        return spec_of(_import(installed()[ref], ref), ref, label=ref)
+        return spec_of(_import(installed()[ref], ref), ref)
     if ":" in ref:
         return spec_of(_import(ref, ref), ref)
     allowed = ", ".join(names())

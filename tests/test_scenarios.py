@@ -51,13 +51,11 @@ def test_servo_error_is_what_the_linearised_loop_predicts(controller):
     assert twin_p2p == pytest.approx(predicted_p2p, rel=0.05)
 
 
-def test_eimc_servo_lag_is_set_by_lambda():
+def test_eimc_servo_lag_is_set_by_lambda(maglev_scenario):
     """Eq. (14): y/r ≈ 1/(λs + 1) below the plant's 57 rad/s, so the error on the eq. (37)
     pattern grows with λ, and roughly in proportion at these frequencies (ωλ < 1)."""
-    p2p = {}
-    for lam in (0.1, 0.2):
-        result = run(RunConfig(controller_params={"lambda_s": lam}, ideal_sensor=True, duration_s=10.0), progress=False)
-        p2p[lam] = servo_metrics(result)["tracking_p2p_error_mm"]
+    p2p = {lam: maglev_scenario("servo", "eimc", controller_params={"lambda_s": lam}, ideal_sensor=True,
+                                duration_s=10.0).metrics["tracking_p2p_error_mm"] for lam in (0.1, 0.2)}
     assert p2p[0.2] > 1.4 * p2p[0.1]
 
 
@@ -70,15 +68,19 @@ def test_regulatory_returns_to_the_set_point(quick_results):
         assert 0.15 < metrics["peak_deviation_mm"] < 1.0
 
 
-def test_lambda_comparison_in_one_test():
-    outcome = run_scenario(quick(registry.get("regulatory")), {"ideal_sensor": True}, progress=False)
-    labels = [v.label for v, _, _ in outcome.runs]
+def test_lambda_comparison_in_one_test(maglev_scenario):
+    outcome = maglev_scenario("regulatory", ideal_sensor=True, **registry.get("regulatory").quick)
+    labels = [run_.label for run_ in outcome.runs]
     assert labels == ["λ = 0.17 s", "λ = 0.2 s"]
-    combined = outcome.combined
-    assert combined["smaller_iae"] in labels and combined["better_rejection"] in labels
+    assert outcome.combined["smaller_iae"] in labels and outcome.combined["better_rejection"] in labels
     # eq. (15): the slower IMC filter removes the disturbance more slowly
-    by = {v.label: m for v, _, m in outcome.runs}
-    assert by["λ = 0.2 s"]["recovery_time_s"] > by["λ = 0.17 s"]["recovery_time_s"]
+    assert outcome["λ = 0.2 s"].metrics["recovery_time_s"] > outcome["λ = 0.17 s"].metrics["recovery_time_s"]
+
+
+def test_lambda_means_nothing_to_piv(maglev_scenario):
+    """The regulatory scenario's λ variants collapse into one run for a controller without λ."""
+    outcome = maglev_scenario("regulatory", "piv", **registry.get("regulatory").quick)
+    assert [run_.label for run_ in outcome.runs] == ["PIV"] and outcome.combined == {}
 
 
 def test_cps_at_nyquist_is_the_variance(quick_results):
