@@ -157,7 +157,8 @@ def cmd_report(args) -> int:
 
     if (Path(args.out) / "results.md").exists() and not args.force:
         raise ConfigError(f"--out {args.out!r} already holds a report: choose another or pass --force")
-    path = build_report(Path(args.out), quick_mode=args.quick, progress=not args.quiet)
+    path = build_report(Path(args.out), quick_mode=args.quick, progress=not args.quiet,
+                        controllers=args.controller or ())
     print(f"report written to {path}")
     return 0
 
@@ -293,6 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quick", action="store_true", help="short runs (minutes → seconds)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
     rep.add_argument("--force", action="store_true", help="overwrite an existing report in --out")
+    rep.add_argument("--controller", action="append", metavar="NAME",
+                     help="add this controller (a name or module:attr) to every comparison (repeatable)")
     rep.set_defaults(func=cmd_report)
     return parser
 

@@ -55,16 +55,18 @@ class Scenario:
         in ``against`` (``--against piv,eimc``), labelled by the controller.  The user's
         ``controller.KEY`` settings are the main controller's: the others keep their own."""
         overrides = dict(overrides or {})
-        out = self._configs(overrides, labelled=bool(against))
+        out = self._configs(overrides, labelled="plain" if against else "")
         shared = {key: value for key, value in overrides.items() if key != "controller_params"
                   and not ALIASES.get(key, key).startswith(CONTROLLER_PREFIX)}
         for controller in against:
-            for variant, config in self._configs(shared | {"controller": controller}, labelled=True):
+            for variant, config in self._configs(shared | {"controller": controller}, labelled="all"):
                 if all(config != seen for _, seen in out):
                     out.append((variant, config))
         return out
 
-    def _configs(self, overrides: dict, labelled: bool) -> list[tuple[Variant, RunConfig]]:
+    def _configs(self, overrides: dict, labelled: str) -> list[tuple[Variant, RunConfig]]:
+        """The variants with ``overrides``; ``labelled``: "" keeps their labels, "plain" names
+        the plain run by its controller, "all" names every run by its controller."""
         out: list[tuple[Variant, RunConfig]] = []
         used: set[str] = set()
         for variant in self.variants:
@@ -73,7 +75,7 @@ class Scenario:
             used |= set(varied.applicable(overrides))
             if variant.overrides and not _still_set(variant.overrides, varied, overrides):
                 variant = Variant("run")  # the user's settings left nothing of this variant
-            if labelled and not (variant.overrides and "controller" in variant.overrides):
+            if labelled == "all" or (labelled == "plain" and variant.slug == "run"):
                 variant = _by_controller(variant, config)
             if all(config != seen for _, seen in out):
                 out.append((variant, config))

@@ -33,7 +33,7 @@ from sim.build import build_controller, design_plant
 from sim.config import RunConfig
 from sim.errors import ConfigError
 from sim.fields import GapMM, checked
-from sim.linear import closed_loop, plant_chain, spectral_radius
+from sim.linear import closed_loop, spectral_radius
 from sim.runner import finite_or_none
 
 SIX_DB = 2.0  # 6 dB, as a ratio
@@ -87,7 +87,15 @@ def _frequencies(dt: float) -> np.ndarray:
 
 
 def _response(system, omega: np.ndarray) -> np.ndarray:
-    return np.asarray(control.frequency_response(system, omega).complex).reshape(-1)
+    """H(e^{jωT}) = C·(zI − A)⁻¹·B + D of a SISO discrete system, one batched solve for every ω."""
+    ss = control.ss(system)
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
+    z = np.exp(1j * omega * ss.dt)
+    if A.shape[0] == 0:
+        return np.full(z.shape, D[0, 0], dtype=complex)
+    resolvent = z[:, None, None] * np.eye(A.shape[0]) - A
+    x = np.linalg.solve(resolvent, np.broadcast_to(B.astype(complex), (z.size,) + B.shape))
+    return (C @ x)[:, 0, 0] + D[0, 0]
 
 
 def hinf_cost(s_yd: np.ndarray, r_ud: np.ndarray, kb: float) -> float:
@@ -159,13 +167,12 @@ def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
     controller = build_controller(config, plant)
     current_loop = plant.current_loop()
     lin = plant.linearization(gap_mm * 1e-3)
-    chain = plant_chain(current_loop, lin.A, lin.B, config.delay_samples)
+    chain = plant.chain(gap_mm * 1e-3)
     try:
         law = controller_system(controller)
     except NoLinearModel:
         law = None
-    system = None if law is None else closed_loop(law, current_loop, lin.A, lin.B,
-                                                  command_delay_samples=config.delay_samples)
+    system = None if law is None else closed_loop(law, chain)
     return LinearLoop(config, gap_mm, controller, current_loop, lin, chain, system)
 
 

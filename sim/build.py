@@ -71,13 +71,13 @@ class DesignPlant:
         return CurrentLoop(design_current_loop(self.params), self.dt, self.params.voltage_limit_V)
 
     def chain(self, gap_m: float, include_delay: bool = True):
-        """What a position controller drives, as a discrete python-control system at ``dt``:
+        """What a position controller drives, as a discrete python-control state space at ``dt``:
         current command u [A] → (z⁻ⁿ, the command delay) → current loop → amplifier →
-        ZOH-sampled twin linearised at ``gap_m`` → gap y [m], in deviations."""
-        from sim.linear import plant_chain
-
-        lin = self.linearization(gap_m)
-        return plant_chain(self.current_loop(), lin.A, lin.B, self.command_delay_samples if include_delay else 0)
+        ZOH-sampled twin linearised at ``gap_m`` → gap y [m], in deviations (cached for the
+        nominal model)."""
+        if self.model is None:
+            return _nominal_chain(self, gap_m, include_delay)
+        return _chain(self, gap_m, include_delay)
 
     def describe_chain(self, gap_m: float) -> dict:
         """``chain(gap_m)`` as JSON: its matrices, poles and static gain (``maglev linearize --chain``)."""
@@ -90,6 +90,19 @@ class DesignPlant:
                 "C": np.asarray(system.C).tolist(), "D": np.asarray(system.D).tolist(),
                 "poles_z": [[float(p.real), float(p.imag)] for p in poles],
                 "dc_gain_m_per_A": float(np.real(np.squeeze(system.dcgain())))}
+
+
+def _chain(plant: DesignPlant, gap_m: float, include_delay: bool):
+    import control
+
+    from sim.linear import plant_chain
+
+    lin = plant.linearization(gap_m)
+    delay = plant.command_delay_samples if include_delay else 0
+    return control.ss(plant_chain(plant.current_loop(), lin.A, lin.B, delay))
+
+
+_nominal_chain = functools.lru_cache(maxsize=64)(_chain)
 
 
 @functools.lru_cache(maxsize=16)

@@ -35,25 +35,33 @@ def plant_chain(current_loop: CurrentLoop, A: np.ndarray, B: np.ndarray,
     return control.interconnect(blocks, inplist=["u"], outlist=["y"], inputs=["u"], outputs=["y"], name="plant_chain")
 
 
-def closed_loop(controller, current_loop: CurrentLoop, A: np.ndarray, B: np.ndarray,
-                command_delay_samples: int = 0) -> control.InterconnectedSystem:
-    """The whole loop: controller → (+ d) → z⁻ⁿ → current loop → plant.
+def closed_loop(controller, chain) -> control.StateSpace:
+    """The whole loop: controller → (+ d) → ``chain`` (``plant_chain``: command delay, current
+    loop, plant) → y, in deviations.
 
     ``controller`` is a position controller with ``linear_system()``, or that LTI itself
-    (inputs r, y; output u).  Inputs ``r`` (reference) and ``d`` (a current disturbance at the plant input, as in
-    eq. 10, where G includes the delay); outputs ``y`` (gap) and ``u`` (the controller's
-    command), in deviations.
+    (inputs r, y; output u).  Inputs ``r`` (reference) and ``d`` (a current disturbance at the
+    plant input, as in eq. 10, where G includes the delay); outputs ``y`` (gap) and ``u`` (the
+    controller's command).  With the controller x_c⁺ = A_c·x_c + B_r·r + B_y·y,
+    u = C_c·x_c + D_r·r + D_y·y and the chain x_p⁺ = A_p·x_p + B_p·(u + d), y = C_p·x_p, the
+    state (x_p, x_c) has
+
+        A = [[A_p + B_p·D_y·C_p, B_p·C_c], [B_y·C_p, A_c]],   B = [[B_p·D_r, B_p], [B_r, 0]]
+        y = [C_p, 0]·x,   u = [D_y·C_p, C_c]·x + D_r·r
     """
-    dt = current_loop.dt
     law = controller if isinstance(controller, control.LTI) else controller_system(controller)
-    chain = plant_chain(current_loop, A, B, command_delay_samples)
-    blocks = [
-        law,
-        control.summing_junction(["u", "d"], "u_plant", dt=dt, name="d_sum"),
-        control.interconnect([chain], inplist=["u"], outlist=["y"], inputs=["u_plant"], outputs=["y"], name="G"),
-    ]
-    return control.interconnect(blocks, inplist=["r", "d"], outlist=["y", "u"], inputs=["r", "d"], outputs=["y", "u"],
-                                name="closed_loop")
+    c, p = control.ss(law), control.ss(chain)
+    Ac, Bc, Cc, Dc = (np.asarray(m, dtype=float) for m in (c.A, c.B, c.C, c.D))
+    Ap, Bp, Cp, Dp = (np.asarray(m, dtype=float) for m in (p.A, p.B, p.C, p.D))
+    if np.any(Dp):
+        raise ValueError("closed_loop: the chain must be strictly proper (y[k] cannot depend on u[k])")
+    Br, By, Dr, Dy = Bc[:, :1], Bc[:, 1:], Dc[:, :1], Dc[:, 1:]
+    nc = Ac.shape[0]
+    A = np.block([[Ap + Bp @ Dy @ Cp, Bp @ Cc], [By @ Cp, Ac]])
+    B = np.block([[Bp @ Dr, Bp], [Br, np.zeros((nc, 1))]])
+    C = np.block([[Cp, np.zeros((1, nc))], [Dy @ Cp, Cc]])
+    D = np.block([[np.zeros((1, 2))], [Dr, np.zeros((1, 1))]])
+    return control.ss(A, B, C, D, p.dt, inputs=["r", "d"], outputs=["y", "u"], name="closed_loop")
 
 
 def spectral_radius(system) -> float:

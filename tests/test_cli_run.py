@@ -92,8 +92,18 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     for controller, summary in results["sweep"]["mismatch"]["summary"].items():
         assert summary["kept_unliftable"] == 0
         assert summary["kept"] == summary["liftable"], controller
+    # beyond the paper: LQR on every comparison, with a verdict that follows from the numbers
+    table = {row["controller"]: row for row in results["beyond_the_paper"]["table"]}
+    assert set(table) == {"eimc", "piv", "lqr"}
+    (lqr,) = results["beyond_the_paper"]["verdicts"]
+    lqr_margin = table["lqr"]["delay_margin_ms"]
+    if lqr_margin < min(table["eimc"]["delay_margin_ms"], table["piv"]["delay_margin_ms"]):
+        assert f"delay margin {lqr_margin:.3g} ms" in lqr["not_better"]
+    assert "LQR" in text and "Beyond the paper" in text
     again = maglev("report", "--quick", "--out", str(tmp_path), "--quiet")
     assert again.returncode == 2 and "--force" in again.stderr
+    unknown = maglev("report", "--quick", "--controller", "nosuch", "--out", str(tmp_path / "x"), "--quiet")
+    assert unknown.returncode == 2 and "nosuch" in unknown.stderr and not (tmp_path / "x").exists()
 
 
 def _with_test_controllers(*args):

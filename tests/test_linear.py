@@ -7,7 +7,7 @@ import twin
 from controllers.linear import controller_system
 from sim.build import build_controller, design_plant
 from sim.config import RunConfig
-from sim.linear import closed_loop, is_internally_stable
+from sim.linear import closed_loop, is_internally_stable, plant_chain
 from twin.linearize import linearize
 
 
@@ -24,14 +24,14 @@ def test_eimc_and_piv_are_internally_stable(setup, gap, kind, lam):
     rate, plant, lins = setup
     params = {"lambda_s": lam} if kind == "eimc" else {}
     controller = build_controller(RunConfig(controller=kind, controller_params=params, rate_hz=rate))
-    system = closed_loop(controller, design_plant(rate).current_loop(), lins[gap].A, lins[gap].B)
+    system = closed_loop(controller, plant_chain(design_plant(rate).current_loop(), lins[gap].A, lins[gap].B))
     assert is_internally_stable(system)
 
 
 def test_conventional_imc_is_not_internally_stable(setup):
     rate, plant, lins = setup
     controller = build_controller(RunConfig(controller="imc", rate_hz=rate))
-    system = closed_loop(controller, design_plant(rate).current_loop(), lins[0.006].A, lins[0.006].B)
+    system = closed_loop(controller, plant_chain(design_plant(rate).current_loop(), lins[0.006].A, lins[0.006].B))
     eig = np.abs(np.linalg.eigvals(system.A))
     assert not is_internally_stable(system)
     # the offending mode is the ball's own unstable pole, carried by the internal model

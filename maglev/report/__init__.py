@@ -1,0 +1,111 @@
+"""``maglev report``: every scenario, the paper's figures, its claims against the twin, and every
+controller beyond the paper on the same tests.
+
+Writes into OUT: ``results.md`` (the claims table and each section's numbers with units),
+``results.json`` (every number) and ``figures/`` (Figs. 6–10 equivalents, the analysis, the
+delay map).  Measuring (``measure``), judging (``claims``) and writing (``render``) are apart.
+On a terminal a progress bar shows the step in progress and how many are done.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from maglev.figures import analysis_figures, cps_figure, map_figure, scenario_figure
+from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
+from maglev.report import claims as judge
+from maglev.report import measure, render
+from sim.registry import resolve
+
+STEPS = ("the paper's experiments", "linear analysis", "K2: the H∞ optimum", "delay limits and re-tuning",
+         "delay × λ map", "Monte-Carlo mismatch", "figures and results")
+
+
+def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True, controllers=()) -> Path:
+    """Run everything, write figures, results.json and results.md into ``out_dir``.
+
+    ``controllers``: names (or ``module:attr``) added beyond the paper's EIMC and PIV, besides
+    the built-in ``lqr``."""
+    requested = tuple(dict.fromkeys(controllers))
+    for name in requested:
+        resolve(name)  # a bad name stops here, before anything runs
+    extra = tuple(dict.fromkeys(measure.BEYOND + requested))
+    data = {"quick": quick_mode, "requested": requested, "controllers": measure.PAPER + extra}
+    with _steps(progress and sys.stderr.isatty()) as step:
+        step()
+        data["scenarios"] = measure.experiments(quick_mode, extra)
+        data["servo_prediction_mm"] = measure.servo_prediction_mm(data["scenarios"]["servo"])
+        step()
+        data["analysis"], eimc_analysis = measure.analysis_rows(extra)
+        step()
+        data["k2"] = measure.k2_comparison(quick_mode)
+        step()
+        base = data["scenarios"]["delay"].runs[0][1].config.with_overrides({"delay_ms": 0.0})
+        data["delay_limits"] = measure.delay_limits(base, extra, search_iterations=60 if quick_mode else 200)
+        step()
+        data["delay_map"] = measure.delay_map(quick_mode, extra)
+        step()
+        data["mismatch"] = measure.mismatch(quick_mode, extra)
+        step()
+        claims = judge.paper_claims(data)
+        table = judge.comparison_table(data)
+        verdicts = judge.beyond_verdicts(table)
+        _figures(Path(out_dir) / "figures", data, eimc_analysis)
+        write_json_atomic(Path(out_dir) / "results.json", _json(data, claims, table, verdicts))
+        path = Path(out_dir) / "results.md"
+        write_text_atomic(path, render.markdown(data, claims, table, verdicts))
+    return path
+
+
+def _figures(figures: Path, data: dict, eimc_analysis) -> None:
+    for name, result in data["scenarios"].items():
+        fig = scenario_figure(result.scenario.title, [(v, r) for v, r, _ in result.runs])
+        save_figure_atomic(fig, figures / render.FIGURES[name], dpi=110)
+    spectra = measure.spectra(data["scenarios"]["compare"])
+    if spectra:
+        save_figure_atomic(cps_figure("Cumulative power spectrum of the tracking error (paper Fig. 10)", spectra),
+                           figures / "fig10_cps.png", dpi=110)
+    bode, sens = analysis_figures(eimc_analysis)
+    save_figure_atomic(bode, figures / "analysis_bode_eimc.png", dpi=110)
+    save_figure_atomic(sens, figures / "analysis_sensitivity_eimc.png", dpi=110)
+    save_figure_atomic(map_figure(data["delay_map"]["rows"], ["delay_ms", "controller.lambda_s", "controller"],
+                                  "Servo tracking with added delay: RMS error, and where the ball is lost"),
+                       figures / "map_delay_lambda.png", dpi=110)
+
+
+def _json(data: dict, claims: list, table: list, verdicts: list) -> dict:
+    return {"quick": data["quick"], "controllers": list(data["controllers"]), "claims": claims,
+            "beyond_the_paper": {"table": table, "verdicts": verdicts}, "analysis": data["analysis"],
+            "k2": data["k2"], "delay_limits": data["delay_limits"],
+            "sweep": data["delay_map"] | {"mismatch": data["mismatch"]},
+            "servo_prediction_mm": data["servo_prediction_mm"],
+            "scenarios": {name: result.metrics_payload() for name, result in data["scenarios"].items()}}
+
+
+class _steps:
+    """A context whose call marks the next of ``STEPS`` as in progress (a tqdm bar on stderr)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled, self.bar, self.index = enabled, None, -1
+
+    def __enter__(self):
+        if self.enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=len(STEPS), unit="step", leave=False, file=sys.stderr,
+                            bar_format="report: {n_fmt}/{total_fmt} {bar} {elapsed} · {desc}")
+        return self
+
+    def __call__(self) -> None:
+        self.index += 1
+        if self.bar is not None:
+            if self.index:
+                self.bar.update(1)
+            self.bar.set_description_str(STEPS[self.index])
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        return False
+

@@ -1,0 +1,151 @@
+"""The report's numbers: every experiment, analysis and sweep it rests on, and nothing else.
+
+Each function runs one part and returns JSON-ready numbers (plus the scenario results the
+figures are drawn from); ``claims`` turns them into verdicts and ``render`` into markdown.
+Controllers beyond the paper's (``lqr``, and any ``maglev report --controller``) join every
+comparison: the regulatory and delay tests, the EIMC-against-PIV comparison, the analysis
+table, the delay map and the Monte-Carlo mismatch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from maglev.sweep import grid_points, make_executor, monte_carlo_points, run_sweep, sweep_points
+from scenarios import compare, delay, registry
+from scenarios.scenario import ScenarioResult, quick, run_scenario
+from scenarios.servo import predicted_error_m, tracking_windows
+from sim.analysis import analyze, most_stable_eimc, optimise_k2
+from sim.config import RunConfig
+from sim.fields import nominal_params
+from twin.params import PlantParams
+
+#: the paper's own comparisons: EIMC (the scenarios' default) against PIV
+PAPER = ("eimc", "piv")
+#: controllers the report adds beyond the paper's
+BEYOND = ("lqr",)
+#: which controllers each scenario runs besides its own: (scenario, controllers added)
+AGAINST = {"servo": (), "regulatory": ("piv",), "delay": (), "compare": (), "imc-unstable": ()}
+
+#: Monte-Carlo mismatch spread: (setting, ± fraction)
+MISMATCH = {"mass_kg": 0.10, "km": 0.10, "coil_resistance_ohm": 0.20, "inductance_H": 0.20}
+
+
+def experiments(quick_mode: bool, extra: tuple[str, ...], progress: bool = False) -> dict[str, ScenarioResult]:
+    """Every scenario of the paper; the comparisons with ``extra`` controllers added."""
+    results = {}
+    for name, scenario in registry.SCENARIOS.items():
+        against = AGAINST.get(name, ()) + (extra if name in ("regulatory", "delay", "compare") else ())
+        results[name] = run_scenario(quick(scenario) if quick_mode else scenario, progress=progress, against=against)
+    return results
+
+
+def spectra(result: ScenarioResult) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The CPS of the tracking error of every run that kept the ball (Fig. 10)."""
+    out = {}
+    for variant, run_result, _ in result.runs:
+        if run_result.outcome.status.value == "ok":
+            f, cps, _ = compare.error_spectrum(run_result)
+            out[variant.label] = (f, cps)
+    return out
+
+
+def servo_prediction_mm(result: ScenarioResult) -> float:
+    """The EIMC servo run's tracking peak-to-peak error that its linearised loop predicts [mm]."""
+    _, run_result, _ = result.runs[0]
+    _, tracking = tracking_windows(run_result)
+    return float(np.ptp(predicted_error_m(run_result)[tracking]) * 1e3)
+
+
+def analysis_rows(extra: tuple[str, ...]):
+    """``maglev analyze`` at the 9 mm set-point for each controller (the EIMC at both λ's):
+    (rows of JSON numbers, the EIMC's Analysis for its figures)."""
+    cases = [("EIMC, λ = 0.17 s", {"controller": "eimc", "controller.lambda_s": 0.17}),
+             ("EIMC, λ = 0.2 s", {"controller": "eimc", "controller.lambda_s": 0.2}),
+             ("PIV", {"controller": "piv"})] + [(None, {"controller": name}) for name in extra]
+    rows, eimc = [], None
+    for label, overrides in cases:
+        config = RunConfig().with_overrides(overrides)
+        result = analyze(config)
+        rows.append(result.summary() | {"label": label or config.controller_label, "controller": config.controller})
+        if label == "EIMC, λ = 0.2 s":
+            eimc = result
+    return rows, eimc
+
+
+def k2_comparison(quick_mode: bool) -> dict:
+    """Eq. (17)'s H∞ optimum for K2 against the rule of eqs. (24)–(25), with the margins and
+    the regulatory test of each."""
+    search = optimise_k2(RunConfig())
+    regulatory = registry.get("regulatory")
+    if quick_mode:
+        regulatory = quick(regulatory)
+    out = {"search": search}
+    for name in ("rule", "optimum"):
+        values = search[name]
+        overrides = {"controller.lambda_s": 0.2, "controller.k2_kc_A_per_m": values["kc_A_per_m"],
+                     "controller.k2_tau_s": values["tau_s"]}
+        a = analyze(RunConfig().with_overrides(overrides))
+        (_, run_result, metrics), = run_scenario(regulatory, overrides, progress=False).runs
+        out[name] = values | {"phase_margin_deg": a.phase_margin_deg, "delay_margin_ms": a.delay_margin_ms,
+                              "gain_margin": a.gain_margin, "internally_stable": a.internally_stable,
+                              "regulatory_peak_deviation_mm": metrics["peak_deviation_mm"],
+                              "regulatory_iae_mm_s": metrics["iae_mm_s"],
+                              "regulatory_status": run_result.outcome.status.value}
+    return out
+
+
+def delay_limits(base: RunConfig, extra: tuple[str, ...], search_iterations: int) -> dict:
+    """The largest stable added delay of each controller's linearised loop, and the EIMC's
+    most stable re-tuning of K2 and λ at 20 and 30 ms."""
+    largest = {name: delay.max_stable_delay_ms(base.with_overrides({"controller": name})) for name in PAPER + extra}
+    searches = {f"{d:g}": most_stable_eimc(base.with_overrides({"delay_ms": d}), max_iterations=search_iterations)
+                for d in (20.0, 30.0)}
+    return {"largest_stable_delay_ms": largest, "retuned": searches, "setpoint_mm": base.setpoint_mm}
+
+
+def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
+    """The delay × λ stability map of servo tracking, every controller, on local processes."""
+    delays = [0.0, 4.0, 8.0, 12.0] if quick_mode else [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]
+    grid = {"controller": list(PAPER + extra), "delay_ms": delays, "controller.lambda_s": [0.1, 0.2, 0.3]}
+    base = {"duration_s": 4.0 if quick_mode else 10.0}
+    points = sweep_points(registry.get("delay"), base, grid_points(grid))
+    executor, _ = make_executor()
+    with executor:
+        rows = run_sweep("delay", base, points, executor, progress=False)
+    kept = {}
+    for row in rows:
+        if row.get("status") == "ok":
+            kept[row["controller"]] = max(kept.get(row["controller"], 0.0), row["delay_ms"])
+    return {"grid": grid, "base": base, "rows": rows,
+            "largest_delay_kept_ms": {name: kept.get(name) for name in PAPER + extra}}
+
+
+def mismatch(quick_mode: bool, extra: tuple[str, ...]) -> dict:
+    """Monte-Carlo plant mismatch (controllers designed on the nominal model), every controller."""
+    draws = monte_carlo_points(6 if quick_mode else 24, MISMATCH, registry.get("servo").base, seed=0)
+    points = [g | d for g in grid_points({"controller": list(PAPER + extra)}) for d in draws]
+    executor, _ = make_executor()
+    with executor:
+        rows = run_sweep("servo", {"duration_s": 6.0 if quick_mode else 15.0}, points, executor, progress=False)
+    for row in rows:
+        row["liftable"] = liftable(row)
+    summary = {}
+    for name in PAPER + extra:
+        mine = [r for r in rows if r.get("controller") == name]
+        rms = [r["tracking_rms_error_mm"] for r in mine if r.get("status") == "ok" and r.get("tracking_rms_error_mm")]
+        summary[name] = {"label": mine[0].get("controller_label", name) if mine else name, "runs": len(mine),
+                         "kept": sum(r.get("status") == "ok" for r in mine),
+                         "liftable": sum(r["liftable"] for r in mine),
+                         "kept_unliftable": sum(r.get("status") == "ok" and not r["liftable"] for r in mine),
+                         "median_rms_mm": float(np.median(rms)) if rms else None,
+                         "worst_rms_mm": float(np.max(rms)) if rms else None}
+    return {"spread": MISMATCH, "summary": summary, "rows": rows}
+
+
+def liftable(row: dict) -> bool:
+    """Whether the 24 V rail can lift this plant's ball off the post at all:
+    I_c0(T_b) = T_b·√(2·M·g/K_m) ≤ V_max/(R_c + R_s)."""
+    nominal = nominal_params()
+    params = PlantParams(**(nominal.__dict__ | {k: row[k] for k in MISMATCH}))
+    return params.equilibrium_current_A(params.travel_m) <= params.voltage_limit_V / params.resistance_ohm
