@@ -57,8 +57,45 @@ def test_current_is_read_across_the_sense_resistor():
         assert sensor.measure(current) / lsb == pytest.approx(round(sensor.measure(current) / lsb))
 
 
+def test_default_reading_is_quansers_formula_bit_for_bit():
+    """x_o = 0 and K_s = K_r change nothing: x_meas = T_b − K_B·ADC((T_b − x_b)/K_B + n)."""
+    sigma, k, q = 5e-6, 2.83e-3, 20 / 4096
+    sensor = PositionSensor(SensorParams(noise_std_m=sigma), TRAVEL, seed=3)
+    explicit = PositionSensor(SensorParams(noise_std_m=sigma, offset_m=0.0, readout_m_per_V=k), TRAVEL, seed=3)
+    noise = np.random.default_rng(3).normal(0.0, sigma / k, 4096)
+    gaps = np.linspace(0.005, 0.013, 3000)
+    for gap, n in zip(gaps, noise):
+        expected = TRAVEL - k * (min(max(round(((TRAVEL - gap) / k + n) / q), -2048), 2047) * q)
+        reading = sensor.measure(gap)
+        assert reading == expected
+        assert explicit.measure(gap) == reading
+
+
+@pytest.mark.parametrize("gain_m_per_V, offset_m", [(2.83e-3, 0.5e-3), (2.83e-3 * 1.05, 0.0),
+                                                    (2.83e-3 * 0.95, -0.4e-3)])
+def test_gain_error_and_offset_follow_the_stated_equation(gain_m_per_V, offset_m):
+    """Without noise, at 24 bits: x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o)."""
+    params = SensorParams(sensitivity_m_per_V=gain_m_per_V, offset_m=offset_m, noise_std_m=0.0, adc_bits=24)
+    sensor = PositionSensor(params, TRAVEL)
+    ratio = params.readout_m_per_V / gain_m_per_V
+    for gap in (0.004, 0.009, 0.0125):
+        expected = TRAVEL - ratio * (TRAVEL - gap - offset_m)
+        assert sensor.measure(gap) == pytest.approx(expected, abs=params.readout_m_per_V * params.lsb_V)
+    # a sensor at the software's gain reads the gap plus the offset; on the post it reads −x_o/K_s
+    if gain_m_per_V == params.readout_m_per_V:
+        assert sensor.measure(0.009) == pytest.approx(0.009 + offset_m, abs=1e-8)
+    assert sensor.volts(TRAVEL) == pytest.approx(-offset_m / gain_m_per_V, abs=params.lsb_V)
+
+
+def test_ideal_sensor_ignores_gain_error_and_offset():
+    params = SensorParams(ideal=True, sensitivity_m_per_V=3e-3, offset_m=4e-4)
+    assert PositionSensor(params, TRAVEL).measure(0.0091234) == 0.0091234
+
+
 @pytest.mark.parametrize("field, value", [("sensitivity_m_per_V", 0.0), ("noise_std_m", -1.0),
-                                          ("adc_bits", 0), ("adc_range_V", -10.0)])
+                                          ("adc_bits", 0), ("adc_range_V", -10.0),
+                                          ("readout_m_per_V", -2.83e-3), ("offset_m", float("nan")),
+                                          ("offset_m", float("inf")), ("offset_m", True)])
 def test_bad_sensor_settings_are_rejected(field, value):
     with pytest.raises(ValueError, match=field):
         SensorParams(**{field: value})

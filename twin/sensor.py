@@ -1,16 +1,25 @@
 """The measurement chain: the ball-position sensor and current sensing, through a 12-bit ADC.
 
-Position (Quanser's convention): the sensor outputs V = (T_b − x_b)/K_B, 0 V with the ball on
-the post and 4.95 V at the magnet face, K_B = 2.83 mm/V.  The ADC quantises to
-q = 2·V_range/2^bits (20/4096 V = 4.88 mV, i.e. 0.0138 mm of gap) and clips to its range:
+Position (Quanser's convention): the sensor outputs 0 V with the ball on the post and 4.95 V at
+the magnet face, and the control software turns volts into gap with Quanser's K_B = 2.83 mm/V.
+A real sensor's own gain K_s and its zero drift from those values; the twin keeps the two
+apart, so that a recording can carry a gain error and an offset:
 
-    V_meas = q·clip(round((V + n)/q), −2^(bits−1), 2^(bits−1) − 1),   n ~ N(0, (σ_x/K_B)²)
-    x_meas = T_b − K_B·V_meas
+    V      = (T_b − x_b − x_o)/K_s + n,        n ~ N(0, (σ_x/K_s)²)
+    V_meas = q·clip(round(V/q), −2^(bits−1), 2^(bits−1) − 1)
+    x_meas = T_b − K_r·V_meas
+
+with K_s the sensor's gain (``sensitivity_m_per_V``), K_r the gain the software reads it with
+(``readout_m_per_V``, Quanser's 2.83 mm/V), x_o the offset (``offset_m``) and
+q = 2·V_range/2^bits (20/4096 V = 4.88 mV, i.e. 0.0138 mm of gap).  Without noise and
+quantisation, x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): a sensor whose gain is the
+software's (K_s = K_r) reads x_b + x_o, and the defaults (K_s = K_r, x_o = 0) read x_b.
 
 Current: the ADC reads the voltage across the sense resistor, I_meas = q·round(R_s·I/q)/R_s.
 
-With ``ideal=True`` both read the true value (no noise, no quantisation), for verification.
-The noise comes from a seeded generator, so the same seed gives the same noise.
+With ``ideal=True`` both read the true value (no noise, no quantisation, no gain error and no
+offset), for verification.  The noise comes from a seeded generator, so the same seed gives
+the same noise.
 """
 
 from __future__ import annotations
@@ -20,6 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Quanser's K_B: the gain the control software converts the sensor's volts to gap with [m/V].
+QUANSER_SENSITIVITY_M_PER_V = 2.83e-3
+
 
 @dataclass(frozen=True)
 class SensorParams:
@@ -27,14 +39,19 @@ class SensorParams:
 
     Attributes
     ----------
-    sensitivity_m_per_V : K_B, the position sensor's gain (2.83 mm/V).
+    sensitivity_m_per_V : K_s, the position sensor's own gain [m/V] (Quanser's 2.83 mm/V).
+    readout_m_per_V : K_r, the gain the control software reads the sensor with [m/V]
+        (Quanser's 2.83 mm/V); K_s ≠ K_r is a gain error.
+    offset_m : x_o, the sensor's offset, as gap [m]: it reads x_b + x_o when K_s = K_r.
     noise_std_m : σ of the additive Gaussian position noise, expressed as gap [m].
     adc_bits : ADC resolution.
     adc_range_V : the ADC reads ±adc_range_V.
-    ideal : read true values (no noise, no quantisation).
+    ideal : read true values (no noise, no quantisation, no gain error, no offset).
     """
 
-    sensitivity_m_per_V: float = 2.83e-3
+    sensitivity_m_per_V: float = QUANSER_SENSITIVITY_M_PER_V
+    readout_m_per_V: float = QUANSER_SENSITIVITY_M_PER_V
+    offset_m: float = 0.0
     noise_std_m: float = 5e-6
     adc_bits: int = 12
     adc_range_V: float = 10.0
@@ -43,6 +60,10 @@ class SensorParams:
     def __post_init__(self):
         if not (math.isfinite(self.sensitivity_m_per_V) and self.sensitivity_m_per_V > 0):
             raise ValueError(f"SensorParams.sensitivity_m_per_V = {self.sensitivity_m_per_V!r}: must be > 0")
+        if not (math.isfinite(self.readout_m_per_V) and self.readout_m_per_V > 0):
+            raise ValueError(f"SensorParams.readout_m_per_V = {self.readout_m_per_V!r}: must be > 0")
+        if isinstance(self.offset_m, bool) or not (isinstance(self.offset_m, (int, float)) and math.isfinite(self.offset_m)):
+            raise ValueError(f"SensorParams.offset_m = {self.offset_m!r}: must be a finite number [m]")
         if not (math.isfinite(self.noise_std_m) and self.noise_std_m >= 0):
             raise ValueError(f"SensorParams.noise_std_m = {self.noise_std_m!r}: must be ≥ 0 m")
         if not (isinstance(self.adc_bits, int) and 2 <= self.adc_bits <= 24):
@@ -70,7 +91,7 @@ class _Adc:
 
 
 class PositionSensor:
-    """x_meas = T_b − K_B·ADC((T_b − x_b)/K_B + n); the true gap when ideal."""
+    """x_meas = T_b − K_r·ADC((T_b − x_b − x_o)/K_s + n); the true gap when ideal."""
 
     _BLOCK = 4096  # noise is drawn in blocks: one generator call per block, not per sample
 
@@ -97,7 +118,7 @@ class PositionSensor:
     def volts(self, gap_m: float) -> float:
         """The sensor's output voltage as the ADC reads it [V]."""
         k = self.params.sensitivity_m_per_V
-        raw = (self.travel_m - gap_m) / k
+        raw = (self.travel_m - gap_m - self.params.offset_m) / k
         if self._noise_std_V > 0:
             raw += self._draw_noise_V()
         return self._adc(raw)
@@ -106,7 +127,7 @@ class PositionSensor:
         """The measured gap [m]."""
         if self.params.ideal:
             return gap_m
-        return self.travel_m - self.params.sensitivity_m_per_V * self.volts(gap_m)
+        return self.travel_m - self.params.readout_m_per_V * self.volts(gap_m)
 
 
 class CurrentSensor:
