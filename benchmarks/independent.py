@@ -9,9 +9,18 @@ The controllers are the project's own, since the point is the plant.
 
 The post is a hard stop at x = T_b (the ball rests there until the magnet pulls harder than
 gravity); the run stays away from the magnet face.
+
+``record_independent`` also plays a rig for calibration tests: perturbed constants, a sensor
+with its own gain, offset, noise and 12-bit ADC, a transport delay on the current command,
+and the readings a DAQ logs.  Its sensor and ADC are written out here too:
+
+    V = (T_b − x − x_o)/K_s + n,  V_meas = q·round(V/q) (±10 V, 12 bits),  x_meas = T_b − K_r·V_meas
+    I_meas = q·round(R_s·I/q)/R_s
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -19,26 +28,63 @@ from scipy.integrate import solve_ivp
 # Quanser's values (config_maglev.m), typed here on purpose: an independent model
 KM, MASS, G, L, R, RS, TRAVEL = 6.5308e-5, 0.068, 9.81, 0.4125, 11.0, 1.0, 0.014
 RAIL = 24.0
+#: Quanser's sensor gain, the one the software reads volts with [m/V]; the ADC: ±10 V, 12 bits
+K_READOUT, ADC_RANGE_V, ADC_BITS = 2.83e-3, 10.0, 12
 
 
-def _rhs(t, state, voltage):
+def _rhs(t, state, voltage, km, mass, inductance, resistance):
     x, v, i = state
-    return [v, G - KM * i * i / (2 * MASS * x * x), (voltage - R * i) / L]
+    return [v, G - km * i * i / (2 * mass * x * x), (voltage - resistance * i) / inductance]
+
+
+def _adc(volts: float) -> float:
+    q = 2 * ADC_RANGE_V / 2**ADC_BITS
+    return q * min(max(round(volts / q), -(2 ** (ADC_BITS - 1))), 2 ** (ADC_BITS - 1) - 1)
+
+
+def record_independent(controller, current_loop, reference_m: np.ndarray, dt: float, *, km: float = KM,
+                       mass_kg: float = MASS, inductance_H: float = L, resistance_ohm: float = R,
+                       sensor_gain_m_per_V: float = K_READOUT, sensor_offset_m: float = 0.0,
+                       noise_std_m: float = 0.0, ideal_sensor: bool = True, delay_samples: int = 0,
+                       seed: int = 0, rtol: float = 1e-9, atol: float = 1e-12) -> dict[str, np.ndarray]:
+    """The closed loop from rest on the post; every tick's true and measured signals (SI).
+
+    ``resistance_ohm`` is the total R = R_c + R_s.  With ``ideal_sensor`` the controllers see
+    the true gap and current (as ``simulate_independent`` always has); otherwise the sensor of
+    the module docstring, with noise σ = ``noise_std_m`` expressed as gap.
+    """
+    rng = np.random.default_rng(seed)
+    state = np.array([TRAVEL, 0.0, 0.0])
+    controller.reset(TRAVEL)
+    current_loop.reset()
+    delay = deque([0.0] * delay_samples)
+    n = len(reference_m)
+    out = {name: np.empty(n) for name in ("time_s", "ref_m", "gap_m", "gap_meas_m", "current_A",
+                                          "current_meas_A", "current_cmd_A", "voltage_V")}
+    args = (km, mass_kg, inductance_H, resistance_ohm)
+    for k, ref in enumerate(np.asarray(reference_m, dtype=float)):
+        x, _, i = state
+        if ideal_sensor:
+            x_meas, i_meas = x, i
+        else:
+            volts = (TRAVEL - x - sensor_offset_m) / sensor_gain_m_per_V + rng.normal(0.0, noise_std_m / sensor_gain_m_per_V)
+            x_meas = TRAVEL - K_READOUT * _adc(volts)
+            i_meas = _adc(RS * i) / RS
+        command = controller.step(k * dt, ref, x_meas)
+        delay.append(command)
+        voltage = min(max(current_loop.step(delay.popleft(), i_meas), -RAIL), RAIL)
+        for name, value in (("time_s", k * dt), ("ref_m", ref), ("gap_m", x), ("gap_meas_m", x_meas),
+                            ("current_A", i), ("current_meas_A", i_meas), ("current_cmd_A", command),
+                            ("voltage_V", voltage)):
+            out[name][k] = value
+        solution = solve_ivp(_rhs, (0.0, dt), state, args=(voltage, *args), rtol=rtol, atol=atol, method="RK45")
+        state = solution.y[:, -1]
+        if state[0] >= TRAVEL:  # on the post: it pushes back, the ball rests
+            state[0], state[1] = TRAVEL, min(state[1], 0.0)
+    return out
 
 
 def simulate_independent(controller, current_loop, reference_m: np.ndarray, dt: float,
                          rtol: float = 1e-9, atol: float = 1e-12) -> np.ndarray:
-    """The true gap at every tick [m], the ball starting at rest on the post."""
-    state = np.array([TRAVEL, 0.0, 0.0])
-    controller.reset(TRAVEL)
-    current_loop.reset()
-    gaps = np.empty(len(reference_m))
-    for k, ref in enumerate(reference_m):
-        gaps[k] = state[0]
-        command = controller.step(k * dt, ref, state[0])
-        voltage = min(max(current_loop.step(command, state[2]), -RAIL), RAIL)
-        solution = solve_ivp(_rhs, (0.0, dt), state, args=(voltage,), rtol=rtol, atol=atol, method="RK45")
-        state = solution.y[:, -1]
-        if state[0] >= TRAVEL:  # on the post: it pushes back, the ball rests
-            state[0], state[1] = TRAVEL, min(state[1], 0.0)
-    return gaps
+    """The true gap at every tick [m], the ball starting at rest on the post, ideal sensors."""
+    return record_independent(controller, current_loop, reference_m, dt, rtol=rtol, atol=atol)["gap_m"]
