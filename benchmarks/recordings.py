@@ -1,0 +1,139 @@
+"""Recordings for calibration tests and benchmarks, made by the twin in closed loop.
+
+A rig logs what its DAQ reads: the measured gap (through a sensor with its own gain and
+offset, noise and the 12-bit ADC), the measured current (ADC across the sense resistor), the
+current command and the voltage sent to the amplifier.  ``twin_recording`` runs the twin as
+``scenarios.runner.run`` does (``Plant``, ``build_controller``, ``build_current_loop``,
+``simulate``), with a perturbed model and sensor, and keeps exactly those readings, plus the
+truth for the test to compare with.
+
+The controllers are designed on the nominal model, as on a real rig whose constants have
+drifted.  The excitation is the eq. (37) multi-sine, slew-limited from the post.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from scenarios.build import ControllerSettings, build_controller, build_current_loop
+from scenarios.io import write_csv_atomic
+from scenarios.references import servo_pattern_mm, slew_limited
+from twin.faults import Faults
+from twin.loop import simulate
+from twin.model import load_model
+from twin.plant import Plant
+from twin.sensor import SensorParams
+
+#: The truth a recording was made with: plant constants (``load_model`` names), sensor, delay.
+PLANT_KEYS = ("km", "coil_resistance_ohm", "inductance_H", "mass_kg")
+
+
+@dataclass(frozen=True)
+class TwinRecording:
+    """The columns a rig logs (``calibrate``'s CSV names and units) and the truth behind them."""
+
+    columns: dict[str, np.ndarray]
+    truth: dict[str, float]
+    true_gap_m: np.ndarray = field(repr=False)
+
+    def write_csv(self, path: Path) -> Path:
+        write_csv_atomic(path, self.columns, fmt="%.10g")
+        return Path(path)
+
+
+class _ReadingRecorder:
+    """Wraps a sensor: ``measure`` returns the wrapped reading and keeps it."""
+
+    def __init__(self, sensor):
+        self._sensor = sensor
+        self.readings: list[float] = []
+
+    def measure(self, value: float) -> float:
+        reading = self._sensor.measure(value)
+        self.readings.append(reading)
+        return reading
+
+
+def servo_reference_m(duration_s: float, rate_hz: float, travel_m: float, slew_mm_s: float = 5.0) -> np.ndarray:
+    """Eq. (37) about 9 mm, slew-limited from the post [m]."""
+    t = np.arange(round(duration_s * rate_hz)) / rate_hz
+    return slew_limited(servo_pattern_mm(t) * 1e-3, travel_m, slew_mm_s * 1e-3 / rate_hz)
+
+
+def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz: float = 1000.0,
+                   km_scale: float = 1.0, resistance_scale: float = 1.0, inductance_scale: float = 1.0,
+                   mass_kg: float | None = None, sensor_gain_scale: float = 1.0, sensor_offset_mm: float = 0.0,
+                   noise_std_mm: float = 0.005, delay_samples: int = 0, seed: int = 0,
+                   initial: str = "post", stop_s: float = 0.0) -> TwinRecording:
+    """A closed-loop servo run of the twin with perturbed constants, as a rig would log it.
+
+    ``*_scale`` multiply the model's K_m, R_c, L_c and the sensor's gain K_s (the software
+    reads it with Quanser's K_r, so a scale ≠ 1 is a gain error); ``delay_samples`` is the
+    added transport delay on the current command.  ``initial`` is "post" (Quanser's start:
+    the ball on the post, the reference slewing up from it) or "levitating" (in equilibrium at
+    the pattern's first value: a coil too hot to lift the ball at 24 V must start there).  The
+    last ``stop_s`` the amplifier is off and the reference at the post, so that the ball drops
+    and rests on the post (the end of a session).
+    """
+    nominal = Plant.nominal_params()
+    overrides = {"km": nominal.km * km_scale, "coil_resistance_ohm": nominal.coil_resistance_ohm * resistance_scale,
+                 "inductance_H": nominal.inductance_H * inductance_scale}
+    if mass_kg is not None:
+        overrides["mass_kg"] = mass_kg
+    base = SensorParams()
+    sensor = SensorParams(sensitivity_m_per_V=base.sensitivity_m_per_V * sensor_gain_scale,
+                          offset_m=sensor_offset_mm * 1e-3, noise_std_m=noise_std_mm * 1e-3)
+    plant = Plant(control_period_s=1 / rate_hz, model=load_model(**overrides), sensor=sensor, seed=seed)
+    design = Plant(control_period_s=1 / rate_hz)
+    position_loop = build_controller(ControllerSettings(kind=controller, rate_hz=rate_hz), design)
+    current_loop = build_current_loop(design, rate_hz)
+    travel = plant.params.travel_m
+    if initial == "post":
+        reference = servo_reference_m(duration_s, rate_hz, travel)
+        plant.reset_on_post()
+        current_loop.reset()
+    elif initial == "levitating":
+        t = np.arange(round(duration_s * rate_hz)) / rate_hz
+        reference = servo_pattern_mm(t) * 1e-3
+        # in equilibrium where the (perturbed) sensor reads the first reference, and bumpless:
+        # PIV's integral starts at what its feed-forward, designed on the nominal K_m, lacks
+        if controller != "piv":
+            raise ValueError("a levitating start is bumpless for PIV only")
+        ratio = sensor.sensitivity_m_per_V / sensor.readout_m_per_V
+        plant.reset_levitating(travel - sensor.offset_m - ratio * (travel - float(reference[0])))
+        current_loop.reset(plant.params.resistance_ohm * plant.current_A)
+        integral = position_loop.integrator
+        integral.initial = min(max(plant.current_A - position_loop.design.kff_A_per_m * float(reference[0]),
+                                   integral.low), integral.high)
+    else:
+        raise ValueError(f"initial = {initial!r}: must be 'post' or 'levitating'")
+    position_loop.reset(plant.gap_m)
+    faults = None
+    if stop_s > 0:
+        stopped = np.arange(len(reference)) >= len(reference) - round(stop_s * rate_hz)
+        reference = np.where(stopped, travel, reference)
+        faults = Faults(voltage_limit_V=np.where(stopped, 0.0, plant.voltage_limit_V))
+    gap_reader = _ReadingRecorder(plant.position_sensor)
+    current_reader = _ReadingRecorder(plant.current_sensor)
+    plant.position_sensor, plant.current_sensor = gap_reader, current_reader
+    trace, outcome = simulate(plant, position_loop, current_loop, reference, command_delay_samples=delay_samples,
+                              faults=faults)
+    if outcome.status.value != "ok":
+        raise RuntimeError(f"the recording run lost the ball: {outcome.status.value} at {outcome.t_end_s:.3f} s")
+    n = len(trace)
+    columns = {
+        "time_s": trace["time_s"],
+        "ref_mm": trace["ref_m"] * 1e3,
+        "gap_meas_mm": np.asarray(gap_reader.readings[:n]) * 1e3,
+        "current_A": np.asarray(current_reader.readings[:n]),
+        "current_cmd_A": trace["current_cmd_A"],
+        "voltage_V": trace["voltage_V"],
+    }
+    truth = dict(overrides)
+    truth.setdefault("mass_kg", nominal.mass_kg)
+    truth |= {"sensor_gain_mm_per_V": sensor.sensitivity_m_per_V * 1e3, "sensor_offset_mm": sensor_offset_mm,
+              "delay_ms": delay_samples * 1e3 / rate_hz}
+    return TwinRecording(columns, truth, trace["gap_m"])

@@ -1,0 +1,346 @@
+"""Calibration (issue #14): the twin's constants recovered from recordings, the recording's checks.
+
+Thresholds are the issue's: twin-made recordings within 1 % (the offset within 0.02 mm), a
+recording of the independent solve_ivp plant within 2 %; the delay is a whole number of
+samples and must be found exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+import scipy.io
+
+import twin
+from benchmarks.independent import K_READOUT, KM, L, R, RS, record_independent
+from benchmarks.recordings import servo_reference_m, twin_recording
+from maglev import calibrate as cal
+from scenarios.build import ControllerSettings, build_controller, build_current_loop
+from scenarios.io import write_csv_atomic
+
+#: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
+TWIN_REL_TOL = 0.01
+OFFSET_TOL_MM = 0.02
+#: issue #14: "a recording the twin did not make ... recovered within 2 %"
+INDEPENDENT_REL_TOL = 0.02
+
+DURATION_S = 6.0
+
+# K_m ±10 %, R ±20 %, L ±20 %, sensor gain ±5 %, offset ±0.5 mm: each sign in some case.  A coil
+# 20 % hotter cannot lift the ball off the post at 24 V (24 V/13.2 Ω = 1.82 A, lift-off needs
+# 1.9 A even with K_m +10 %), so that recording starts levitating, as it would on the rig.
+TWIN_CASES = {
+    "piv-from-post": dict(controller="piv", initial="post", km_scale=1.1, resistance_scale=0.8,
+                          inductance_scale=1.2, sensor_gain_scale=1.05, sensor_offset_mm=0.5, delay_samples=2,
+                          stop_s=0.5, seed=1),
+    "piv-hot-coil-levitating": dict(controller="piv", initial="levitating", km_scale=1.1, resistance_scale=1.2,
+                                    inductance_scale=0.8, sensor_gain_scale=0.95, sensor_offset_mm=-0.5,
+                                    delay_samples=0, stop_s=0.5, seed=2),
+    "eimc-from-post": dict(controller="eimc", initial="post", km_scale=0.9, resistance_scale=0.8,
+                           inductance_scale=0.8, sensor_gain_scale=1.05, sensor_offset_mm=-0.5, delay_samples=1,
+                           seed=3),
+}
+
+
+def _assert_recovered(values: dict, truth: dict, names, rel_tol: float) -> None:
+    for name in names:
+        if name == "sensor_offset_mm":
+            assert abs(values[name] - truth[name]) <= OFFSET_TOL_MM, (name, values[name], truth[name])
+        elif name == "delay_ms":
+            assert values[name] == pytest.approx(truth[name], abs=1e-9), (name, values[name], truth[name])
+        else:
+            assert values[name] == pytest.approx(truth[name], rel=rel_tol), (name, values[name], truth[name])
+
+
+@pytest.fixture(scope="module")
+def twin_runs(tmp_path_factory):
+    """Each case: its recording (written as a rig's CSV, read back) and its calibration."""
+    out = {}
+    folder = tmp_path_factory.mktemp("recordings")
+    for name, settings in TWIN_CASES.items():
+        made = twin_recording(DURATION_S, **settings)
+        recording = cal.load_recording(made.write_csv(folder / f"{name}.csv"))
+        out[name] = (made, recording, cal.calibrate(recording, progress=False))
+    return out
+
+
+@pytest.mark.parametrize("case", list(TWIN_CASES))
+def test_twin_recording_recovers_every_constant(twin_runs, case):
+    made, _, calibration = twin_runs[case]
+    assert calibration.fitted == cal.DEFAULT_FIT
+    _assert_recovered(calibration.values, made.truth, cal.DEFAULT_FIT, TWIN_REL_TOL)
+    assert calibration.values["mass_kg"] == made.truth["mass_kg"]  # held, as the default says
+
+
+@pytest.mark.parametrize("case", list(TWIN_CASES))
+def test_confidence_intervals_cover_the_truth(twin_runs, case):
+    """The 95 % half-widths are honest: no truth beyond three of them (six standard deviations)."""
+    made, _, calibration = twin_runs[case]
+    for name in calibration.fitted_constants:
+        assert abs(calibration.values[name] - made.truth[name]) <= 3 * calibration.ci95[name], name
+    correlation = calibration.correlation
+    assert np.allclose(np.diag(correlation), 1.0) and np.allclose(correlation, correlation.T)
+    assert np.all(np.abs(correlation) <= 1 + 1e-9)
+
+
+def test_calibrated_twin_predicts_the_held_out_segment_better_than_the_nominal(twin_runs):
+    for made, _, calibration in twin_runs.values():
+        v = calibration.validation
+        assert v.windows > 0 and v.horizon_s > 0
+        # the calibrated model's prediction error is a small part of the signal, the nominal's is not
+        assert v.nrmse_gap < 0.2 < v.nominal_nrmse_gap
+        assert v.nrmse_current < v.nominal_nrmse_current
+
+
+def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
+    """From motion alone only K_m/M is identifiable: with both free, corr(K_m, M) = +1."""
+    made, recording, calibration = twin_runs["piv-from-post"]
+    assert calibration.confound["correlation"] > 0.9999
+    assert calibration.confound["ratio_km_per_kg"] == pytest.approx(made.truth["km"] / made.truth["mass_kg"],
+                                                                    rel=TWIN_REL_TOL)
+    with pytest.raises(ValueError, match="km and mass_kg"):
+        cal.calibrate(recording, fit=("km", "mass_kg"), progress=False)
+
+
+def test_mass_is_recovered_when_km_is_held():
+    """The other way round: K_m known (fixed at the model's), the ball's mass fitted."""
+    made = twin_recording(DURATION_S, mass_kg=0.0748, resistance_scale=0.9, sensor_offset_mm=0.2, seed=5)
+    recording = cal.Recording(**_csv_roundtrip_fields(made))
+    calibration = cal.calibrate(recording, fit=("mass_kg", "coil_resistance_ohm", "inductance_H",
+                                                "sensor_gain_mm_per_V", "sensor_offset_mm"), progress=False)
+    _assert_recovered(calibration.values, made.truth, calibration.fitted, TWIN_REL_TOL)
+    assert calibration.confound["pair"] == "mass_kg, km"
+
+
+def _csv_roundtrip_fields(made) -> dict:
+    c = made.columns
+    return dict(time_s=c["time_s"], gap_meas_m=c["gap_meas_mm"] * 1e-3, current_A=c["current_A"],
+                voltage_V=c["voltage_V"], rate_hz=1000.0, ref_m=c["ref_mm"] * 1e-3, current_cmd_A=c["current_cmd_A"],
+                source="in-memory")
+
+
+def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path):
+    """A rig the twin did not make: no MuJoCo, hard-stop post, its own sensor and ADC."""
+    design = twin.Plant()
+    controller = build_controller(ControllerSettings(kind="piv"), design)
+    current_loop = build_current_loop(design, 1000.0)
+    truth = {"km": KM * 0.93, "coil_resistance_ohm": (R - RS) * 0.85, "inductance_H": L * 1.12,
+             "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03, "sensor_offset_mm": 0.3, "delay_ms": 1.0}
+    log = record_independent(controller, current_loop, servo_reference_m(DURATION_S, 1000.0, 0.014), 1e-3,
+                             km=truth["km"], resistance_ohm=truth["coil_resistance_ohm"] + RS,
+                             inductance_H=truth["inductance_H"], sensor_gain_m_per_V=truth["sensor_gain_mm_per_V"] * 1e-3,
+                             sensor_offset_m=truth["sensor_offset_mm"] * 1e-3, noise_std_m=5e-6,
+                             ideal_sensor=False, delay_samples=1, seed=11)
+    path = tmp_path / "rig.csv"
+    write_csv_atomic(path, {"time_s": log["time_s"], "ref_mm": log["ref_m"] * 1e3,
+                            "gap_meas_mm": log["gap_meas_m"] * 1e3, "current_A": log["current_meas_A"],
+                            "current_cmd_A": log["current_cmd_A"], "voltage_V": log["voltage_V"]}, fmt="%.10g")
+    calibration = cal.calibrate(cal.load_recording(path), progress=False)
+    _assert_recovered(calibration.values, truth, cal.DEFAULT_FIT, INDEPENDENT_REL_TOL)
+
+
+# ---- the twin in a batch is the twin ------------------------------------------------------------
+
+def test_batched_windows_step_exactly_as_the_plant_does(twin_runs):
+    """TwinBatch (mujoco.rollout) against Plant.step, for the nominal and a perturbed model in turn:
+    each model must run on data of its own (the plugin caches its constants in mjData)."""
+    _, recording, _ = twin_runs["piv-from-post"]
+    windows = cal.Windows(np.array([1500, 3000]), 40, np.array([True, True]))
+    perturbed = {"km": 7.1e-5, "coil_resistance_ohm": 8.5, "inductance_H": 0.45, "mass_kg": 0.068}
+    nominal = twin.PlantParams.from_model(twin.load_model())
+    nominal_plant = {k: getattr(nominal, k) for k in perturbed}
+    with cal.TwinBatch(recording, windows, nthread=2) as batch:
+        for constants in (nominal_plant, perturbed, nominal_plant):
+            start = (np.array([0.0091, 0.0088]), np.array([0.01, -0.02]), np.array([1.2, 1.1]))
+            gap, current = batch.run(constants, *start)
+            for w, k0 in enumerate(windows.start):
+                plant = twin.Plant(model=twin.load_model(**constants), sensor=twin.SensorParams(ideal=True))
+                plant.data.qpos[plant.gap_index], plant.data.qvel[plant.velocity_index] = start[0][w], start[1][w]
+                plant.data.act[plant.current_index] = start[2][w]
+                gaps, currents = [plant.gap_m], [plant.current_A]
+                for k in range(k0, k0 + windows.length - 1):
+                    plant.step(recording.voltage_V[k])
+                    gaps.append(plant.gap_m), currents.append(plant.current_A)
+                np.testing.assert_allclose(gap[w], gaps, rtol=0, atol=1e-12)
+                np.testing.assert_allclose(current[w], currents, rtol=0, atol=1e-12)
+
+
+# ---- outputs ------------------------------------------------------------------------------------
+
+def test_outputs_round_trip(twin_runs, tmp_path):
+    made, _, calibration = twin_runs["piv-from-post"]
+    written = cal.write_calibration(calibration, tmp_path / "out")
+    assert sorted(p.name for p in written) == sorted(cal.OUTPUT_FILES)
+    with open(tmp_path / "out" / "calibrated.toml", "rb") as f:
+        toml = tomllib.load(f)
+    assert set(toml) == set(cal.DEFAULT_FIT)  # the fitted keys only; mass_kg is held at the model's
+    for name in cal.DEFAULT_FIT:
+        assert toml[name] == calibration.values[name]
+    text = (tmp_path / "out" / "calibrated.toml").read_text()
+    assert text.startswith("# ") and "# mass_kg = 0.068 kg not written" in text
+    summary = json.loads((tmp_path / "out" / "calibration.json").read_text())
+    assert summary["values"] == pytest.approx(calibration.values)
+    report = (tmp_path / "out" / "results.md").read_text()
+    for name in cal.QUANTITIES:
+        assert f"`{name}`" in report
+    for figure in ("residuals.png", "validation.png", "delay.png"):
+        assert (tmp_path / "out" / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_held_value_given_by_the_user_is_written_with_the_fit(twin_runs, tmp_path):
+    """A weighed ball: K_m is fitted with that mass, so the calibrated run needs it too."""
+    made, recording, _ = twin_runs["eimc-from-post"]
+    fit = tuple(n for n in cal.DEFAULT_FIT if n != "delay_ms")
+    calibration = cal.calibrate(recording, fit=fit, fixed={"mass_kg": 0.0712}, progress=False, max_windows=30)
+    # a ball said to be 4.7 % heavier: K_m comes out 4.7 % larger, K_m/M as before
+    assert calibration.values["km"] / 0.0712 == pytest.approx(made.truth["km"] / made.truth["mass_kg"], rel=TWIN_REL_TOL)
+    cal.write_calibration(calibration, tmp_path / "out")
+    with open(tmp_path / "out" / "calibrated.toml", "rb") as f:
+        toml = tomllib.load(f)
+    assert toml == {name: calibration.values[name] for name in fit} | {"mass_kg": 0.0712}
+
+
+def test_nothing_is_written_when_writing_fails(twin_runs, tmp_path, monkeypatch):
+    _, _, calibration = twin_runs["piv-from-post"]
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(cal, "save_figure_atomic", broken)
+    with pytest.raises(OSError, match="disk full"):
+        cal.write_calibration(calibration, tmp_path / "out")
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---- reading recordings -------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def columns():
+    """A short, good recording's columns (CSV names and units)."""
+    return twin_recording(3.0, seed=9).columns
+
+
+def _write(path, columns, **changes):
+    out = dict(columns)
+    for name, value in changes.items():
+        if value is None:
+            out.pop(name)
+        else:
+            out[name] = value
+    write_csv_atomic(path, out, fmt="%.10g")
+    return path
+
+
+def _nan_at(values, k):
+    values = values.copy()
+    values[k] = np.nan
+    return values
+
+
+def _repeat_at(values, k):
+    values = values.copy()
+    values[k] = values[k - 1]
+    return values
+
+
+BAD_RECORDINGS = {
+    "missing current": (dict(current_A=None), {}, ["'current_A'", "current_A"]),
+    "missing gap": (dict(gap_meas_mm=None), {}, ["gap_meas_mm", "sensor_V"]),
+    "time does not increase": (dict(time_s=lambda c: _repeat_at(c["time_s"], 100)), {},
+                               ["time_s", "line 102", "must increase"]),
+    "NaN": (dict(voltage_V=lambda c: _nan_at(c["voltage_V"], 57)), {}, ["voltage_V", "line 59", "nan"]),
+    "wrong rate": ({}, dict(expected_rate_hz=500.0), ["1000 Hz", "500 Hz"]),
+    "not uniform": (dict(time_s=lambda c: c["time_s"] + np.where(np.arange(c["time_s"].size) >= 200, 4e-4, 0)), {},
+                    ["line 202", "uniformly"]),
+    "not a twin rate": (dict(time_s=lambda c: c["time_s"] * 1.5), {}, ["667 Hz", "whole number"]),
+    "too short": (dict((k, (lambda name: lambda c: c[name][:1500])(k))
+                       for k in ("time_s", "ref_mm", "gap_meas_mm", "current_A", "current_cmd_A", "voltage_V")), {},
+                  ["1.5 s", "at least 2 s"]),
+    "map names an unknown column": ({}, dict(column_map={"gap_mm": "gap_meas_mm"}), ["'gap_mm'", "allowed"]),
+    "map names a missing file column": ({}, dict(column_map={"current_A": "I"}), ["column_map['current_A']", "'I'"]),
+    "map gives a CSV column a number": ({}, dict(column_map={"current_A": 3}), ["column_map['current_A']", "name"]),
+    "map sends two names to one column": ({}, dict(column_map={"current_A": "voltage_V", "voltage_V": "voltage_V"}),
+                                          ["voltage_V", "same file column"]),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_RECORDINGS))
+def test_bad_recordings_are_refused_naming_the_problem_and_nothing_is_written(case, columns, tmp_path):
+    changes, options, expected = BAD_RECORDINGS[case]
+    changes = {k: (v(columns) if callable(v) else v) for k, v in changes.items()}
+    path = _write(tmp_path / "rec.csv", columns, **changes)
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(path, options.get("column_map"), options.get("expected_rate_hz"))
+    for text in expected:
+        assert text in str(error.value), (text, str(error.value))
+    with pytest.raises(cal.RecordingError):
+        cal.calibrate_command(path, tmp_path / "out", column_map=options.get("column_map"),
+                              rate_hz=options.get("expected_rate_hz"), progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_ball_that_never_lifts_off_is_refused(columns, tmp_path):
+    on_post = np.full(columns["time_s"].size, 14.0)
+    path = _write(tmp_path / "rec.csv", columns, gap_meas_mm=on_post)
+    with pytest.raises(cal.RecordingError, match="airborne in none"):
+        cal.calibrate_command(path, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_non_numeric_cell_is_named(columns, tmp_path):
+    path = _write(tmp_path / "rec.csv", columns)
+    lines = path.read_text().splitlines()
+    cells = lines[10].split(",")
+    cells[4] = "n/a"
+    lines[10] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(cal.RecordingError, match=r"column 'current_cmd_A', line 11: 'n/a' is not a number"):
+        cal.load_recording(path)
+
+
+def test_delay_without_the_current_command_is_an_error_only_when_asked(columns, tmp_path):
+    path = _write(tmp_path / "rec.csv", columns, current_cmd_A=None)
+    recording = cal.load_recording(path)
+    with pytest.raises(cal.RecordingError, match="current_cmd_A"):
+        cal.calibrate(recording, fit=("km", "delay_ms"), progress=False)
+    names, _, notes = cal._check_fit(None, None, recording)
+    assert "delay_ms" not in names and any("current_cmd_A" in note for note in notes)
+
+
+def test_quarc_mat_layout_reads_as_the_csv(columns, tmp_path):
+    """First row time, then a row per signal, in any order given by a column map (MATLAB's rows)."""
+    csv = cal.load_recording(_write(tmp_path / "rec.csv", columns))
+    matrix = np.vstack([columns["time_s"], columns["voltage_V"], columns["gap_meas_mm"] * 1e-3, columns["current_A"],
+                        columns["current_cmd_A"]])
+    scipy.io.savemat(tmp_path / "rec.mat", {"maglev": matrix})
+    mat = cal.load_recording(tmp_path / "rec.mat",
+                             {"voltage_V": 2, "gap_meas_m": 3, "current_A": 4, "current_cmd_A": 5})
+    for name in ("time_s", "gap_meas_m", "current_A", "voltage_V", "current_cmd_A"):
+        np.testing.assert_allclose(getattr(mat, name), getattr(csv, name), rtol=1e-9, atol=1e-15)
+    assert mat.ref_m is None and mat.rate_hz == csv.rate_hz
+    with pytest.raises(cal.RecordingError, match=r"column_map\['current_A'\] = 9: matrix 'maglev' has rows 1–5"):
+        cal.load_recording(tmp_path / "rec.mat", {"voltage_V": 2, "gap_meas_m": 3, "current_A": 9})
+    with pytest.raises(cal.RecordingError, match="transpose"):
+        scipy.io.savemat(tmp_path / "t.mat", {"maglev": matrix.T})
+        cal.load_recording(tmp_path / "t.mat")
+    scipy.io.savemat(tmp_path / "two.mat", {"a": matrix, "b": matrix})
+    with pytest.raises(cal.RecordingError, match="mat_variable"):
+        cal.load_recording(tmp_path / "two.mat")
+
+
+def test_sensor_volts_are_read_with_quansers_gain(columns, tmp_path):
+    volts = (0.014 - columns["gap_meas_mm"] * 1e-3) / 2.83e-3
+    recording = cal.load_recording(_write(tmp_path / "rec.csv", columns, gap_meas_mm=None, sensor_V=volts))
+    np.testing.assert_allclose(recording.gap_meas_m, columns["gap_meas_mm"] * 1e-3, atol=1e-12)
+
+
+def test_sensor_equations_invert_each_other():
+    gap = np.linspace(0.006, 0.013, 7)
+    measured = cal.measured_gap_m(gap, 2.9e-3, 3e-4, 0.014, 2.83e-3)
+    np.testing.assert_allclose(cal.true_gap_m(measured, 2.9e-3, 3e-4, 0.014, 2.83e-3), gap, atol=1e-15)
+    sensor = twin.PositionSensor(twin.SensorParams(sensitivity_m_per_V=2.9e-3, offset_m=3e-4, noise_std_m=0.0,
+                                                   adc_bits=24), 0.014)
+    np.testing.assert_allclose([sensor.measure(g) for g in gap], measured, atol=2e-9)
