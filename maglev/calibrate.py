@@ -632,6 +632,12 @@ def make_windows(recording: Recording, first: int, stop: int, length: int, max_w
 
 # ---- the twin, many windows at once -------------------------------------------------------------
 
+def _default_threads() -> int:
+    """The cores this process may run on, at most 8."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, 8))
+
+
 class TwinBatch:
     """The twin's windows as one ``mujoco.rollout`` batch.
 
@@ -660,7 +666,7 @@ class TwinBatch:
         self._i_vel = 1 + model.nq + int(joint.dofadr[0])
         self._i_cur = 1 + model.nq + model.nv + int(model.actuator_actadr[actuator.id])
         self._time = recording.time_s[windows.start]
-        self._nthread = max(1, min(len(os.sched_getaffinity(0)), 8)) if nthread is None else nthread
+        self._nthread = _default_threads() if nthread is None else nthread
         self._pool = mujoco.rollout.Rollout(nthread=self._nthread)
         self._models: dict[tuple, tuple[mujoco.MjModel, list[mujoco.MjData]]] = {}
         self.rollouts = 0
@@ -1202,9 +1208,9 @@ def _check_fit(fit: Sequence[str] | None, fixed: Mapping[str, float] | None,
     """The names to fit and the values to hold, checked; notes for the report."""
     notes = []
     explicit = fit is not None
-    names = tuple(DEFAULT_FIT if fit is None else fit)
     if isinstance(fit, str):
         raise ValueError(f"fit = {fit!r}: must be a sequence of names, e.g. ('km', 'inductance_H')")
+    names = tuple(DEFAULT_FIT if fit is None else fit)
     unknown = [n for n in names if n not in QUANTITIES]
     if unknown:
         raise ValueError(f"fit: unknown constant(s) {unknown}; allowed: {', '.join(QUANTITIES)}")
@@ -1438,47 +1444,66 @@ def _residual_series(problem: _Shooting, z: np.ndarray):
     return t[order], gap.ravel()[order], (current - problem.measured_current).ravel()[order]
 
 
-def _validate(recording: Recording, fitted: Constants, nominal: Constants, first: int, length: int,
-              estimate: int, sigma: tuple[float, float], nthread: int | None) -> tuple[Validation, int]:
-    """Held-out windows: the state from the first ``estimate`` samples, then a prediction."""
+@dataclass(frozen=True)
+class HeldOutPrediction:
+    """One set of constants on the held-out windows: x̂_meas [m] and Î [A] (windows × samples),
+    the first ``estimate`` samples of each the state estimate's, and the NRMSE of the rest."""
+
+    windows: Windows
+    estimate: int
+    gap_meas_m: np.ndarray
+    current_A: np.ndarray
+    nrmse_gap: float
+    nrmse_current: float
+    rollouts: int
+
+
+def nrmse(predicted: np.ndarray, measured: np.ndarray) -> float:
+    """NRMSE = ‖y − ŷ‖/‖y − ȳ‖ (NaN for no samples)."""
+    if predicted.size == 0:
+        return math.nan
+    return float(np.linalg.norm(predicted - measured) / np.linalg.norm(measured - measured.mean()))
+
+
+def predict_held_out(recording: Recording, constants: Constants, first: int, length: int, estimate: int,
+                     sigma: tuple[float, float], nthread: int | None = None) -> HeldOutPrediction:
+    """Windows of ``length`` samples from sample ``first`` on: each window's state estimated from
+    its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin."""
     windows = make_windows(recording, first, len(recording), length)
     head = Windows(windows.start, estimate, windows.airborne)
-    results, rollouts = {}, 0
-    for label, constants in (("fitted", fitted), ("nominal", nominal)):
-        with TwinBatch(recording, head, nthread) as batch:
-            problem = _Shooting(recording, batch, (), constants, *sigma)
-            z = problem.solve_states(problem.guess(constants))
-            states = problem.initial_states(z)
-            rollouts += batch.rollouts
-        with TwinBatch(recording, windows, nthread) as batch:
-            gap, current = batch.run(constants.plant(), *states)
-            rollouts += batch.rollouts
-        gap_meas = measured_gap_m(gap, constants.sensor_gain_mm_per_V * 1e-3, constants.sensor_offset_mm * 1e-3,
-                                  _nominal_params().travel_m, SensorParams().readout_m_per_V)
-        results[label] = (gap_meas, current)
-    index = windows.indices()
+    with TwinBatch(recording, head, nthread) as batch:
+        problem = _Shooting(recording, batch, (), constants, *sigma)
+        states = problem.initial_states(problem.solve_states(problem.guess(constants)))
+        rollouts = batch.rollouts
+    with TwinBatch(recording, windows, nthread) as batch:
+        gap, current = batch.run(constants.plant(), *states)
+        rollouts += batch.rollouts
+    gap_meas = measured_gap_m(gap, constants.sensor_gain_mm_per_V * 1e-3, constants.sensor_offset_mm * 1e-3,
+                              _nominal_params().travel_m, SensorParams().readout_m_per_V)
+    index, air = windows.indices(), windows.airborne
     horizon = slice(estimate, length)
-    air = windows.airborne
-    measured_gap = recording.gap_meas_m[index]
-    measured_current = recording.current_A[index]
+    return HeldOutPrediction(
+        windows=windows, estimate=estimate, gap_meas_m=gap_meas, current_A=current,
+        nrmse_gap=nrmse(gap_meas[air][:, horizon], recording.gap_meas_m[index][air][:, horizon]),
+        nrmse_current=nrmse(current[:, horizon], recording.current_A[index][:, horizon]), rollouts=rollouts)
 
-    def nrmse(predicted, measured):
-        if predicted.size == 0:
-            return math.nan
-        return float(np.linalg.norm(predicted - measured) / np.linalg.norm(measured - measured.mean()))
 
-    scores = {label: (nrmse(g[air][:, horizon], measured_gap[air][:, horizon]),
-                      nrmse(c[:, horizon], measured_current[:, horizon])) for label, (g, c) in results.items()}
-    gap_fit, current_fit = results["fitted"]
+def _validate(recording: Recording, fitted: Constants, nominal: Constants, first: int, length: int,
+              estimate: int, sigma: tuple[float, float], nthread: int | None) -> tuple[Validation, int]:
+    """The held-out score of the calibrated constants, and of the nominal ones for comparison."""
+    calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread)
+    reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread)
+    index, air = calibrated.windows.indices(), calibrated.windows.airborne
     validation = Validation(
-        start_s=first / recording.rate_hz, end_s=len(recording) / recording.rate_hz, windows=len(windows),
+        start_s=first / recording.rate_hz, end_s=len(recording) / recording.rate_hz, windows=len(calibrated.windows),
         estimate_s=estimate / recording.rate_hz, horizon_s=(length - estimate) / recording.rate_hz,
-        nrmse_gap=scores["fitted"][0], nrmse_current=scores["fitted"][1],
-        nominal_nrmse_gap=scores["nominal"][0], nominal_nrmse_current=scores["nominal"][1],
-        time_s=recording.time_s[index], measured_gap_mm=np.where(air[:, None], measured_gap, np.nan) * 1e3,
-        predicted_gap_mm=np.where(air[:, None], gap_fit, np.nan) * 1e3, measured_current_A=measured_current,
-        predicted_current_A=current_fit)
-    return validation, rollouts
+        nrmse_gap=calibrated.nrmse_gap, nrmse_current=calibrated.nrmse_current,
+        nominal_nrmse_gap=reference.nrmse_gap, nominal_nrmse_current=reference.nrmse_current,
+        time_s=recording.time_s[index],
+        measured_gap_mm=np.where(air[:, None], recording.gap_meas_m[index], np.nan) * 1e3,
+        predicted_gap_mm=np.where(air[:, None], calibrated.gap_meas_m, np.nan) * 1e3,
+        measured_current_A=recording.current_A[index], predicted_current_A=calibrated.current_A)
+    return validation, calibrated.rollouts + reference.rollouts
 
 
 # ---- outputs ------------------------------------------------------------------------------------

@@ -86,13 +86,20 @@ def test_confidence_intervals_cover_the_truth(twin_runs, case):
     assert np.all(np.abs(correlation) <= 1 + 1e-9)
 
 
-def test_calibrated_twin_predicts_the_held_out_segment_better_than_the_nominal(twin_runs):
-    for made, _, calibration in twin_runs.values():
+def test_calibrated_twin_predicts_the_held_out_segment_as_well_as_the_truth(twin_runs):
+    """Held out: the calibrated constants predict as the true ones do (the state estimated from
+    20 ms of noisy data limits both), and far better than the nominal model."""
+    for case, (made, recording, calibration) in twin_runs.items():
         v = calibration.validation
         assert v.windows > 0 and v.horizon_s > 0
-        # the calibrated model's prediction error is a small part of the signal, the nominal's is not
-        assert v.nrmse_gap < 0.2 < v.nominal_nrmse_gap
-        assert v.nrmse_current < v.nominal_nrmse_current
+        truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
+        best = cal.predict_held_out(recording, truth, round(v.start_s * recording.rate_hz),
+                                    round(calibration.window_s * recording.rate_hz),
+                                    round(v.estimate_s * recording.rate_hz),
+                                    (calibration.sigma_gap_m, calibration.sigma_current_A))
+        assert v.nrmse_gap <= 1.05 * best.nrmse_gap, case
+        assert v.nrmse_current <= 1.05 * best.nrmse_current, case
+        assert v.nominal_nrmse_gap > 3 * v.nrmse_gap and v.nominal_nrmse_current > 3 * v.nrmse_current, case
 
 
 def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
