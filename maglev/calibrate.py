@@ -57,7 +57,7 @@ sensor's offset is pinned by the ball resting on the post (x_b = T_b); its gain 
 the motion: across the gaps flown, the equilibrium current x_b·√(2Mg/K_m) and the current's
 pull on the ball, 2g/I per ampere, separate them, with the correlation the report shows.  A
 recording without the ball on the post leaves gain, offset and K_m nearly confounded
-(correlations near 0.999 on the servo pattern): record from the post, or hold the offset.
+(|correlations| of 0.996 to 1 on the servo pattern): record from the post, or hold the offset.
 
 Transport delay: the delay sits between the position controller's current command and the
 PI current loop, ahead of the recorded voltage, so the plant (driven by V) does not see it:
@@ -105,6 +105,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 import scipy.io
+import scipy.ndimage
 import scipy.optimize
 import scipy.stats
 
@@ -171,17 +172,17 @@ COLUMNS = {
 }
 _GAP_COLUMNS = ("gap_meas_mm", "gap_meas_m", "sensor_V")
 _REQUIRED = ("time_s", "current_A", "voltage_V")
-_OPTIONAL = ("ref_mm", "ref_m", "current_cmd_A")
 #: A .mat file without a column map: QUARC's layout, time first, then these rows.
 MAT_DEFAULT_ROWS = ("time_s", "gap_meas_mm", "current_A", "voltage_V", "ref_mm", "current_cmd_A")
 
 
 @dataclass(frozen=True)
 class Recording:
-    """A rig's run on a uniform time grid, in SI units.
+    """A rig's run on a uniform time grid, in SI units, time from the first sample.
 
     ``gap_meas_m`` is the gap the rig's software computed, x_meas = T_b − K_r·V_sensor
-    (from ``sensor_V`` when the file holds volts).  ``current_A`` is the measured current.
+    (from ``sensor_V`` when the file holds volts).  ``current_A`` is the measured current,
+    ``voltage_V`` the amplifier's.  ``columns`` are the file's columns that were read.
     """
 
     time_s: np.ndarray
@@ -342,24 +343,45 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
 
 
 def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expected_rate_hz: float | None) -> Recording:
-    """Checks, units and the sample rate; ``where[name]`` says how to point at a sample."""
-    name = path.name
+    """The checks, then SI units; ``where[name]`` says how to point at a sample of a column."""
+    _check_columns(path.name, raw)
+    _check_finite(path.name, raw, where)
+    rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
+    si = {}
+    for column, values in raw.items():
+        field_name, scale, _ = COLUMNS[column]
+        si.setdefault(field_name, values * scale)  # the first of gap_meas_mm, gap_meas_m, sensor_V wins
+    if "gap_meas_m" not in si:  # the sensor's volts, read as the rig's software does
+        si["gap_meas_m"] = _nominal_params().travel_m - SensorParams().readout_m_per_V * si["sensor_V"]
+    t = si["time_s"]
+    return Recording(time_s=t - t[0], gap_meas_m=si["gap_meas_m"], current_A=si["current_A"],
+                     voltage_V=si["voltage_V"], rate_hz=rate, ref_m=si.get("ref_m"),
+                     current_cmd_A=si.get("current_cmd_A"), source=str(path), columns=tuple(raw))
+
+
+def _check_columns(name: str, raw: dict[str, np.ndarray]) -> None:
     for column in _REQUIRED:
         if column not in raw:
             raise RecordingError(f"{name}: no column {column!r} ({COLUMNS[column][2]}); "
                                  f"it has: {', '.join(raw) or 'none'} (map one with column_map)")
-    gaps = [c for c in _GAP_COLUMNS if c in raw]
-    if not gaps:
+    if not any(c in raw for c in _GAP_COLUMNS):
         raise RecordingError(f"{name}: no measured gap: a column gap_meas_mm (or gap_meas_m, or sensor_V) is needed; "
                              f"it has: {', '.join(raw)} (map one with column_map)")
+
+
+def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
     for column, values in raw.items():
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             label, unit, numbers = where[column]
             raise RecordingError(f"{name}: {label} ({column}), {unit} {numbers[bad[0]]}: {values[bad[0]]!r}; "
                                  f"every value must be a finite number ({bad.size} are not)")
-    t = raw["time_s"]
-    label, unit, numbers = where["time_s"]
+
+
+def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float | None) -> float:
+    """The sample rate [Hz]: increasing, uniform within ``PERIOD_TOLERANCE``, the one expected,
+    a whole number of physics steps per sample, and long enough."""
+    label, unit, numbers = where
     if t.size < 2:
         raise RecordingError(f"{name}: {t.size} sample(s); calibrate needs at least {MIN_DURATION_S:g} s of data")
     steps = np.diff(t)
@@ -377,7 +399,8 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
                              f"(±{PERIOD_TOLERANCE:.0%})")
     rate = 1.0 / period
     if expected_rate_hz is not None:
-        if not (isinstance(expected_rate_hz, (int, float)) and expected_rate_hz > 0):
+        if isinstance(expected_rate_hz, bool) or not (isinstance(expected_rate_hz, (int, float))
+                                                      and expected_rate_hz > 0):
             raise RecordingError(f"rate_hz = {expected_rate_hz!r}: must be a number > 0 Hz")
         if abs(rate - expected_rate_hz) > PERIOD_TOLERANCE * expected_rate_hz:
             raise RecordingError(f"{name}: time_s steps by {period * 1e3:.6g} ms ({rate:.6g} Hz), "
@@ -388,18 +411,10 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
         raise RecordingError(f"{name}: sampled at {rate:.6g} Hz; the twin's control period must be a whole number "
                              f"of its {timestep * 1e3:g} ms physics steps ({1 / timestep:g}/n Hz)")
     rate = 1.0 / (n_sub * timestep)
-    if t.size * n_sub * timestep < MIN_DURATION_S:
-        raise RecordingError(f"{name}: {t.size * n_sub * timestep:.3g} s of data ({t.size} samples at {rate:g} Hz); "
+    if t.size / rate < MIN_DURATION_S:
+        raise RecordingError(f"{name}: {t.size / rate:.3g} s of data ({t.size} samples at {rate:g} Hz); "
                              f"calibrate needs at least {MIN_DURATION_S:g} s to fit and to hold a part out")
-    params = _nominal_params()
-    if "sensor_V" in raw and not any(c in raw for c in ("gap_meas_mm", "gap_meas_m")):
-        gap = params.travel_m - SensorParams().readout_m_per_V * raw["sensor_V"]
-    else:
-        gap = raw["gap_meas_mm"] * 1e-3 if "gap_meas_mm" in raw else raw["gap_meas_m"]
-    ref = raw["ref_mm"] * 1e-3 if "ref_mm" in raw else raw.get("ref_m")
-    return Recording(time_s=t - t[0], gap_meas_m=gap, current_A=raw["current_A"], voltage_V=raw["voltage_V"],
-                     rate_hz=rate, ref_m=ref, current_cmd_A=raw.get("current_cmd_A"), source=str(path),
-                     columns=tuple(raw))
+    return rate
 
 
 @functools.lru_cache(maxsize=1)
@@ -520,8 +535,9 @@ def _trimmed_lstsq(a: np.ndarray, b: np.ndarray, blocks: int = 10, passes: int =
 def coil_seed(recording: Recording, sense_resistance_ohm: float) -> tuple[float, float]:
     """(R_c, L_c) from I[k+1] = a·I[k] + b·V[k], a = e^(−R·T/L), b = (1 − a)/R, R = R_c + R_s.
 
-    The coil's exact zero-order-hold discretisation, fitted by linear least squares; None
-    values (a regression that is not a first-order lag) fall back to the model's.
+    The coil's exact zero-order-hold discretisation, fitted by linear least squares: a seed
+    only, biased by the closed loop (V[k] answers the quantisation error of I_meas[k]; a few %
+    on L_c); a fit that is not a first-order lag falls back to the model's values.
     """
     i, v = recording.current_A, recording.voltage_V
     a_matrix = np.column_stack([i[:-1], v[:-1]])
@@ -563,8 +579,6 @@ def resting_samples(recording: Recording, km: float, mass_kg: float, gravity_m_s
     median of such samples, which must lie within ``REST_RANGE_M`` of T_b.  Empty if there are
     fewer than ``REST_MIN_SAMPLES``.
     """
-    import scipy.ndimage
-
     gap, current = recording.gap_meas_m, recording.current_A
     travel = _nominal_params().travel_m
     half = max(1, int(round(REST_FLAT_S * recording.rate_hz)))
@@ -656,10 +670,8 @@ class TwinBatch:
         model = _nominal_model()
         self.n_sub = steps_per_period(recording.period_s, model.opt.timestep)
         self.windows = windows
-        steps = (windows.length - 1) * self.n_sub
         volts = recording.voltage_V[windows.indices()[:, :-1]]
         self._control = np.ascontiguousarray(np.repeat(volts, self.n_sub, axis=1)[:, :, None])
-        self._nstep = steps
         self._nstate = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         joint, actuator = model.joint(GAP_JOINT), model.actuator(COIL_ACTUATOR)
         self._i_gap = 1 + int(joint.qposadr[0])
@@ -712,10 +724,9 @@ class TwinBatch:
 
 # ---- the multiple-shooting problem --------------------------------------------------------------
 
-#: Forward-difference steps: ln of a constant, the offset [mm], and the initial states
-#: (gap [mm], velocity [mm/s], current [A]).
+#: Forward-difference steps: ln of a plugin constant, and the initial states (gap [mm],
+#: velocity [mm/s], current [A]).  The sensor's columns are analytic.
 _STEP_LOG = 1e-6
-_STEP_OFFSET_MM = 1e-6
 _STEP_STATE = (1e-6, 1e-4, 1e-6)
 
 
@@ -884,7 +895,8 @@ class _Shooting:
             if name == "sensor_gain_mm_per_V":  # ∂x̂/∂ln K_s = (K_r/K_s)·(T_b − x_b − x_o)
                 d_gap = scale * (self.travel_m - gap0[self.air] - constants.sensor_offset_mm * 1e-3)
                 d_current = np.zeros((self.n_windows, self.length))
-                d_post = np.full(self.post.size, scale * (self.travel_m - self.post_gap_m - constants.sensor_offset_mm * 1e-3))
+                d_post = np.full(self.post.size,
+                                 scale * (self.travel_m - self.post_gap_m - constants.sensor_offset_mm * 1e-3))
             elif name == "sensor_offset_mm":  # ∂x̂/∂x_o = K_r/K_s, per mm
                 d_gap = np.full((self.n_air, self.length), scale * 1e-3)
                 d_current = np.zeros((self.n_windows, self.length))
@@ -1020,7 +1032,8 @@ class _Shooting:
                 res = np.concatenate([r_gap, r_current[self.air]], axis=1)
                 h = np.swapaxes(jac, 1, 2) @ jac
                 g = np.einsum("wkc,wk->wc", jac, res)
-                h = h + damping[self.air, None, None] * np.eye(3) * np.maximum(np.diagonal(h, axis1=1, axis2=2), 1e-30)[:, None, :]
+                diagonal = np.maximum(np.diagonal(h, axis1=1, axis2=2), 1e-30)  # Marquardt's scaling
+                h = h + damping[self.air, None, None] * np.eye(3) * diagonal[:, None, :]
                 step[self.air] = -np.linalg.solve(h, g[:, :, None])[:, :, 0]
             ground = np.setdiff1d(np.arange(n), self.air)
             if ground.size:
@@ -1152,6 +1165,7 @@ class Calibration:
     fit_end_s: float
     holdout_fraction: float
     recording: str
+    columns: tuple[str, ...]
     rate_hz: float
     duration_s: float
     samples: int
@@ -1165,8 +1179,8 @@ class Calibration:
 
     def summary(self) -> dict:
         """Everything but the arrays, JSON-ready."""
-        out = {"recording": self.recording, "rate_hz": self.rate_hz, "duration_s": self.duration_s,
-               "samples": self.samples, "fitted": list(self.fitted), "held": self.held,
+        out = {"recording": self.recording, "columns": list(self.columns), "rate_hz": self.rate_hz,
+               "duration_s": self.duration_s, "samples": self.samples, "fitted": list(self.fitted), "held": self.held,
                "values": self.values, "nominal": self.nominal, "ci95": self.ci95, "std": self.std,
                "units": {name: QUANTITIES[name][0] for name in self.values},
                "correlation": {"names": list(self.fitted_constants), "matrix": self.correlation.tolist()},
@@ -1223,7 +1237,8 @@ def _check_fit(fit: Sequence[str] | None, fixed: Mapping[str, float] | None,
     fixed = dict(fixed or {})
     for name, value in fixed.items():
         if name not in QUANTITIES or name == "delay_ms":
-            raise ValueError(f"fixed: {name!r} cannot be held; allowed: {', '.join(n for n in QUANTITIES if n != 'delay_ms')}")
+            allowed = ", ".join(n for n in QUANTITIES if n != "delay_ms")
+            raise ValueError(f"fixed: {name!r} cannot be held; allowed: {allowed}")
         if name in names:
             raise ValueError(f"fixed: {name!r} is also in fit; a constant is either fitted or held")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -1327,7 +1342,8 @@ def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Map
         noise_variance_ratio=uncertainty["s2"], degrees_of_freedom=uncertainty["dof"], windows=len(windows),
         airborne_windows=int(windows.airborne.sum()), window_s=length / recording.rate_hz,
         resting_samples=int(post.size), fit_end_s=n_fit / recording.rate_hz, holdout_fraction=holdout_fraction,
-        recording=recording.source, rate_hz=recording.rate_hz, duration_s=recording.duration_s, samples=len(recording),
+        recording=recording.source, columns=recording.columns, rate_hz=recording.rate_hz,
+        duration_s=recording.duration_s, samples=len(recording),
         evaluations=evaluations[0], rollouts=rollouts + validation_rollouts,
         wall_time_s=time.perf_counter() - started, notes=tuple(notes),
         residual_time_s=residual_time, residual_gap_m=residual_gap, residual_current_A=residual_current)
@@ -1624,7 +1640,8 @@ def results_markdown(calibration: Calibration) -> str:
            f"{c.fit_end_s:.3f} s, in {c.windows} windows of {c.window_s * 1e3:g} ms ({c.airborne_windows} with the "
            f"ball airborne; the others give their current only) and {c.resting_samples} samples with the ball "
            f"resting on the post.  Held out: {c.validation.start_s:.3f}–{c.validation.end_s:.3f} s.  "
-           f"{c.evaluations} evaluations, {c.rollouts} batched rollouts of the twin, {c.wall_time_s:.1f} s.", "",
+           f"{c.evaluations} evaluations, {c.rollouts} batched rollouts of the twin, {c.wall_time_s:.1f} s.  "
+           f"Columns read: {', '.join(c.columns) or 'given in memory'}.", "",
            "Method: multiple shooting on the twin itself (`models/maglev.xml` and its plugin, stepped by "
            "`mujoco.rollout`), each window started from its own estimated state, constants by "
            "`scipy.optimize.least_squares` with the windows' states projected out; see `docs/calibration.md`.", "",
@@ -1650,16 +1667,18 @@ def results_markdown(calibration: Calibration) -> str:
                 "| | " + " | ".join(f"`{k}`" for k in c.fitted_constants) + " |",
                 "|---|" + "---|" * len(c.fitted_constants)]
         for i, key in enumerate(c.fitted_constants):
-            out.append(f"| `{key}` | " + " | ".join(f"{c.correlation[i, j]:+.3f}" for j in range(len(c.fitted_constants))) + " |")
+            row = " | ".join(f"{c.correlation[i, j]:+.3f}" for j in range(len(c.fitted_constants)))
+            out.append(f"| `{key}` | {row} |")
         out.append("")
     out += ["## What the data can separate", ""]
     if c.confound is not None:
         conf = c.confound
+        held_name = "mass_kg" if "km" in c.fitted else "km"
         out.append(f"- **K_m and M**: with both free, their estimates would be correlated {conf['correlation']:+.6f} "
                    f"(condition number of the information {conf['condition_number']:.2g}): the motion depends on "
                    f"K_m/M only, identified here as {conf['ratio_km_per_kg']:.6g} N·m²/(A²·kg).  The fit holds "
-                   f"{'M' if 'km' in c.fitted else 'K_m'} at {_format(c.values['mass_kg' if 'km' in c.fitted else 'km'])} "
-                   f"{QUANTITIES['mass_kg' if 'km' in c.fitted else 'km'][0]}; a ball 1 % heavier means a K_m 1 % larger.")
+                   f"`{held_name}` at {_format(c.values[held_name])} {QUANTITIES[held_name][0]}; a ball 1 % heavier "
+                   "means a K_m 1 % larger.")
     pairs = []
     names = c.fitted_constants
     for i in range(len(names)):
@@ -1690,7 +1709,8 @@ def results_markdown(calibration: Calibration) -> str:
             "NRMSE = ‖y − ŷ‖/‖y − ȳ‖ (0 is perfect; 1 is no better than the mean):", "",
             "| model | gap NRMSE | current NRMSE |", "|---|---|---|",
             f"| calibrated | {v.nrmse_gap:.4f} | {v.nrmse_current:.4f} |",
-            f"| nominal (`models/maglev.xml`, Quanser's sensor) | {v.nominal_nrmse_gap:.4f} | {v.nominal_nrmse_current:.4f} |",
+            f"| nominal (`models/maglev.xml`, Quanser's sensor) | {v.nominal_nrmse_gap:.4f} "
+            f"| {v.nominal_nrmse_current:.4f} |",
             "", "`validation.png` shows the predictions.", "",
             "## Residuals", "",
             f"RMS over the fitted windows: gap {c.sigma_gap_m * 1e6:.3f} µm, current {c.sigma_current_A * 1e3:.4f} mA "

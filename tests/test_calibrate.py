@@ -102,6 +102,22 @@ def test_calibrated_twin_predicts_the_held_out_segment_as_well_as_the_truth(twin
         assert v.nominal_nrmse_gap > 3 * v.nrmse_gap and v.nominal_nrmse_current > 3 * v.nrmse_current, case
 
 
+def test_without_the_ball_on_the_post_the_report_says_so_and_the_intervals_widen_honestly():
+    """No resting samples: gain, offset and K_m are then nearly confounded; the calibration says
+    so, and its intervals still cover the truth (they are wide, not wrong)."""
+    settings = dict(TWIN_CASES["piv-hot-coil-levitating"], stop_s=0.0)
+    made = twin_recording(DURATION_S, **settings)
+    recording = cal.Recording(**_csv_roundtrip_fields(made))
+    calibration = cal.calibrate(recording, progress=False)
+    assert calibration.resting_samples == 0
+    assert any("resting on the post" in note for note in calibration.notes)
+    for name in calibration.fitted_constants:
+        assert abs(calibration.values[name] - made.truth[name]) <= 3 * calibration.ci95[name], name
+    names = calibration.fitted_constants
+    gain, offset, km = (names.index(n) for n in ("sensor_gain_mm_per_V", "sensor_offset_mm", "km"))
+    assert abs(calibration.correlation[km, gain]) > 0.95 and abs(calibration.correlation[km, offset]) > 0.95
+
+
 def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
     """From motion alone only K_m/M is identifiable: with both free, corr(K_m, M) = +1."""
     made, recording, calibration = twin_runs["piv-from-post"]
