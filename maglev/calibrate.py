@@ -1543,6 +1543,7 @@ def write_calibration(calibration: Calibration, out_dir: Path | str) -> list[Pat
     figures = {"residuals.png": residual_figure(calibration), "validation.png": validation_figure(calibration)}
     if calibration.delay is not None:
         figures["delay.png"] = delay_figure(calibration)
+    created = [parent for parent in reversed(out_dir.absolute().parents) if not parent.exists()]
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
@@ -1557,6 +1558,14 @@ def write_calibration(calibration: Calibration, out_dir: Path | str) -> list[Pat
             os.replace(path, out_dir / path.name)
             written.append(out_dir / path.name)
         return written
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        for parent in reversed(created):  # the directories made for the outputs, innermost first
+            try:
+                parent.rmdir()
+            except OSError:
+                break
+        raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

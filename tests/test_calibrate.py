@@ -30,7 +30,7 @@ INDEPENDENT_REL_TOL = 0.02
 DURATION_S = 6.0
 
 # K_m ±10 %, R ±20 %, L ±20 %, sensor gain ±5 %, offset ±0.5 mm: each sign in some case.  A coil
-# 20 % hotter cannot lift the ball off the post at 24 V (24 V/13.2 Ω = 1.82 A, lift-off needs
+# 20 % hotter cannot lift the ball off the post at 24 V (24 V/(12 + 1) Ω = 1.85 A, lift-off needs
 # 1.9 A even with K_m +10 %), so that recording starts levitating, as it would on the rig.
 TWIN_CASES = {
     "piv-from-post": dict(controller="piv", initial="post", km_scale=1.1, resistance_scale=0.8,
@@ -107,7 +107,7 @@ def test_without_the_ball_on_the_post_the_report_says_so_and_the_intervals_widen
     so, and its intervals still cover the truth (they are wide, not wrong)."""
     settings = dict(TWIN_CASES["piv-hot-coil-levitating"], stop_s=0.0)
     made = twin_recording(DURATION_S, **settings)
-    recording = cal.Recording(**_csv_roundtrip_fields(made))
+    recording = _in_memory(made)
     calibration = cal.calibrate(recording, progress=False)
     assert calibration.resting_samples == 0
     assert any("resting on the post" in note for note in calibration.notes)
@@ -131,18 +131,19 @@ def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
 def test_mass_is_recovered_when_km_is_held():
     """The other way round: K_m known (fixed at the model's), the ball's mass fitted."""
     made = twin_recording(DURATION_S, mass_kg=0.0748, resistance_scale=0.9, sensor_offset_mm=0.2, seed=5)
-    recording = cal.Recording(**_csv_roundtrip_fields(made))
+    recording = _in_memory(made)
     calibration = cal.calibrate(recording, fit=("mass_kg", "coil_resistance_ohm", "inductance_H",
                                                 "sensor_gain_mm_per_V", "sensor_offset_mm"), progress=False)
     _assert_recovered(calibration.values, made.truth, calibration.fitted, TWIN_REL_TOL)
     assert calibration.confound["pair"] == "mass_kg, km"
 
 
-def _csv_roundtrip_fields(made) -> dict:
+def _in_memory(made) -> cal.Recording:
+    """A twin recording as a Recording without a file (the file path is tested elsewhere)."""
     c = made.columns
-    return dict(time_s=c["time_s"], gap_meas_m=c["gap_meas_mm"] * 1e-3, current_A=c["current_A"],
-                voltage_V=c["voltage_V"], rate_hz=1000.0, ref_m=c["ref_mm"] * 1e-3, current_cmd_A=c["current_cmd_A"],
-                source="in-memory")
+    return cal.Recording(time_s=c["time_s"], gap_meas_m=c["gap_meas_mm"] * 1e-3, current_A=c["current_A"],
+                         voltage_V=c["voltage_V"], rate_hz=1000.0, ref_m=c["ref_mm"] * 1e-3,
+                         current_cmd_A=c["current_cmd_A"], source="in-memory")
 
 
 def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path):
@@ -219,7 +220,8 @@ def test_held_value_given_by_the_user_is_written_with_the_fit(twin_runs, tmp_pat
     fit = tuple(n for n in cal.DEFAULT_FIT if n != "delay_ms")
     calibration = cal.calibrate(recording, fit=fit, fixed={"mass_kg": 0.0712}, progress=False, max_windows=30)
     # a ball said to be 4.7 % heavier: K_m comes out 4.7 % larger, K_m/M as before
-    assert calibration.values["km"] / 0.0712 == pytest.approx(made.truth["km"] / made.truth["mass_kg"], rel=TWIN_REL_TOL)
+    ratio = made.truth["km"] / made.truth["mass_kg"]
+    assert calibration.values["km"] / 0.0712 == pytest.approx(ratio, rel=TWIN_REL_TOL)
     cal.write_calibration(calibration, tmp_path / "out")
     with open(tmp_path / "out" / "calibrated.toml", "rb") as f:
         toml = tomllib.load(f)
@@ -235,6 +237,8 @@ def test_nothing_is_written_when_writing_fails(twin_runs, tmp_path, monkeypatch)
     monkeypatch.setattr(cal, "save_figure_atomic", broken)
     with pytest.raises(OSError, match="disk full"):
         cal.write_calibration(calibration, tmp_path / "out")
+    with pytest.raises(OSError, match="disk full"):
+        cal.write_calibration(calibration, tmp_path / "new" / "deeper" / "out")
     assert list(tmp_path.iterdir()) == []
 
 
