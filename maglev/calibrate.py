@@ -1429,7 +1429,11 @@ def _uncertainty(problem: _Shooting, z: np.ndarray) -> dict:
 
 
 def _confound(problem: _Shooting, z: np.ndarray, fitted: Sequence[str]) -> dict | None:
-    """corr(K_m, M) as it would be with the other one also free: from the Jacobian at the optimum."""
+    """What the data say of K_m and M together: the information S on the fitted constants and
+    the one held, at the optimum.  Its weakest direction (the eigenvector of its smallest
+    eigenvalue, in ln K_m and ln M) and the correlation S⁻¹ gives them; S is singular in
+    exact arithmetic, so S⁻¹ is taken by eigen-decomposition with every eigenvalue kept
+    (floored at ε²·λ_max): its weak direction then dominates, as it would with any prior."""
     if "km" in fitted:
         partner, name = "mass_kg", "km"
     elif "mass_kg" in fitted:
@@ -1437,15 +1441,18 @@ def _confound(problem: _Shooting, z: np.ndarray, fitted: Sequence[str]) -> dict 
     else:
         return None
     columns = tuple(fitted) + (partner,)
-    information = problem.marginal_information(z, columns)
-    covariance = np.linalg.pinv(information)
-    i, j = columns.index(name), len(columns) - 1
-    denominator = math.sqrt(abs(covariance[i, i] * covariance[j, j]))
-    correlation = covariance[i, j] / denominator if denominator > 0 else -1.0
-    eigenvalues = np.linalg.eigvalsh(information)
+    eigenvalues, vectors = np.linalg.eigh(problem.marginal_information(z, columns))
+    floored = np.maximum(eigenvalues, np.finfo(float).eps ** 2 * eigenvalues[-1])
+    covariance = (vectors / floored) @ vectors.T
+    i, j = columns.index("km"), columns.index("mass_kg")
+    correlation = covariance[i, j] / math.sqrt(covariance[i, i] * covariance[j, j])
+    weakest = vectors[:, 0] * np.sign(vectors[i, 0] or 1.0)
+    with np.errstate(over="ignore", divide="ignore"):  # a singular S is the point: its condition is inf
+        condition = float(eigenvalues[-1] / eigenvalues[0]) if eigenvalues[0] > 0 else math.inf
+    constants = problem.constants(z[:problem.p])
     return {"pair": f"{name}, {partner}", "correlation": float(np.clip(correlation, -1, 1)),
-            "condition_number": float(eigenvalues[-1] / max(eigenvalues[0], 1e-300)),
-            "ratio_km_per_kg": float(problem.constants(z[:problem.p]).km / problem.constants(z[:problem.p]).mass_kg)}
+            "condition_number": condition, "weakest_direction_ln_km": float(weakest[i]),
+            "weakest_direction_ln_mass": float(weakest[j]), "ratio_km_per_kg": constants.km / constants.mass_kg}
 
 
 def _residual_series(problem: _Shooting, z: np.ndarray):
@@ -1684,7 +1691,9 @@ def results_markdown(calibration: Calibration) -> str:
         conf = c.confound
         held_name = "mass_kg" if "km" in c.fitted else "km"
         out.append(f"- **K_m and M**: with both free, their estimates would be correlated {conf['correlation']:+.6f} "
-                   f"(condition number of the information {conf['condition_number']:.2g}): the motion depends on "
+                   f"(condition number of the information {conf['condition_number']:.2g}; its weakest direction is "
+                   f"δln K_m = {conf['weakest_direction_ln_km']:+.3f}, δln M = {conf['weakest_direction_ln_mass']:+.3f}, "
+                   "a change the data cannot see): the motion depends on "
                    f"K_m/M only, identified here as {conf['ratio_km_per_kg']:.6g} N·m²/(A²·kg).  The fit holds "
                    f"`{held_name}` at {_format(c.values[held_name])} {QUANTITIES[held_name][0]}; a ball 1 % heavier "
                    "means a K_m 1 % larger.")

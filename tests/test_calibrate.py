@@ -122,6 +122,9 @@ def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
     """From motion alone only K_m/M is identifiable: with both free, corr(K_m, M) = +1."""
     made, recording, calibration = twin_runs["piv-from-post"]
     assert calibration.confound["correlation"] > 0.9999
+    # the direction the data cannot see: equal relative changes of K_m and M
+    direction = (calibration.confound["weakest_direction_ln_km"], calibration.confound["weakest_direction_ln_mass"])
+    assert direction == pytest.approx((2**-0.5, 2**-0.5), abs=1e-3)
     assert calibration.confound["ratio_km_per_kg"] == pytest.approx(made.truth["km"] / made.truth["mass_kg"],
                                                                     rel=TWIN_REL_TOL)
     with pytest.raises(ValueError, match="km and mass_kg"):
