@@ -18,11 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from scenarios.build import ControllerSettings, build_controller, build_current_loop
-from scenarios.io import write_csv_atomic
-from scenarios.references import servo_pattern_mm, slew_limited
+from maglev.outputs import write_csv_atomic
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
+from sim.fields import nominal_params
+from sim.loop import simulate
+from sim.references import servo_pattern_mm, slew_limited
 from twin.faults import Faults
-from twin.loop import simulate
 from twin.model import load_model
 from twin.plant import Plant
 from twin.sensor import SensorParams
@@ -78,7 +80,7 @@ def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz:
     last ``stop_s`` the amplifier is off and the reference at the post, so that the ball drops
     and rests on the post (the end of a session).
     """
-    nominal = Plant.nominal_params()
+    nominal = nominal_params()
     overrides = {"km": nominal.km * km_scale, "coil_resistance_ohm": nominal.coil_resistance_ohm * resistance_scale,
                  "inductance_H": nominal.inductance_H * inductance_scale}
     if mass_kg is not None:
@@ -87,9 +89,8 @@ def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz:
     sensor = SensorParams(sensitivity_m_per_V=base.sensitivity_m_per_V * sensor_gain_scale,
                           offset_m=sensor_offset_mm * 1e-3, noise_std_m=noise_std_mm * 1e-3)
     plant = Plant(control_period_s=1 / rate_hz, model=load_model(**overrides), sensor=sensor, seed=seed)
-    design = Plant(control_period_s=1 / rate_hz)
-    position_loop = build_controller(ControllerSettings(kind=controller, rate_hz=rate_hz), design)
-    current_loop = build_current_loop(design, rate_hz)
+    position_loop = build_controller(RunConfig(controller=controller, rate_hz=rate_hz))
+    current_loop = design_plant(rate_hz).current_loop()
     travel = plant.params.travel_m
     if initial == "post":
         reference = servo_reference_m(duration_s, rate_hz, travel)

@@ -111,7 +111,8 @@ import scipy.stats
 
 from controllers.base import CURRENT_COMMAND_LIMITS_A
 from controllers.current import design_current_loop
-from scenarios.io import save_figure_atomic, write_json_atomic, write_text_atomic
+from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
+from sim.errors import ConfigError
 from twin.model import load_model
 from twin.params import GAP_JOINT, COIL_ACTUATOR, PlantParams
 from twin.plant import steps_per_period
@@ -152,7 +153,7 @@ MIN_DURATION_S = 2.0
 PERIOD_TOLERANCE = 0.01
 
 
-class RecordingError(ValueError):
+class RecordingError(ConfigError):
     """A recording calibrate cannot use; the message names the column, row and value."""
 
 
@@ -171,6 +172,8 @@ COLUMNS = {
     "current_cmd_A": ("current_cmd_A", 1.0, "current command [A]"),
 }
 _GAP_COLUMNS = ("gap_meas_mm", "gap_meas_m", "sensor_V")
+#: the twin's trace.csv logs the coil current both true (current_A) and as the ADC read it
+TWIN_MEASURED_CURRENT = "current_meas_A"
 _REQUIRED = ("time_s", "current_A", "voltage_V")
 #: A .mat file without a column map: QUARC's layout, time first, then these rows.
 MAT_DEFAULT_ROWS = ("time_s", "gap_meas_mm", "current_A", "voltage_V", "ref_mm", "current_cmd_A")
@@ -276,6 +279,8 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
     if not lines:
         raise RecordingError(f"{path.name}: empty file: a header line of column names is needed")
     header = [cell.strip() for cell in lines[0][1]]
+    if TWIN_MEASURED_CURRENT in header and "current_A" not in mapping:
+        mapping = mapping | {"current_A": TWIN_MEASURED_CURRENT}  # a twin trace: its current_A is the truth
     for key, value in mapping.items():
         if isinstance(value, int):
             raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
@@ -1176,6 +1181,18 @@ class Calibration:
     residual_time_s: np.ndarray = field(repr=False)
     residual_gap_m: np.ndarray = field(repr=False)
     residual_current_A: np.ndarray = field(repr=False)
+
+    def summary_text(self) -> str:
+        """The fitted values for a terminal: value, unit, 95 % half-width, change from the model."""
+        lines = [f"{self.recording}: {self.duration_s:.3f} s at {self.rate_hz:g} Hz, {self.windows} windows"]
+        for name in self.fitted:
+            unit, value, nominal = QUANTITIES[name][0], self.values[name], self.nominal[name]
+            spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
+            change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})" if nominal else ""
+            lines.append(f"  {name:<22}{value:.6g}{spread} {unit}{change}")
+        v = self.validation
+        lines.append(f"  held-out NRMSE of the gap {v.nrmse_gap:.3f} (the model's constants: {v.nominal_nrmse_gap:.3f})")
+        return "\n".join(lines)
 
     def summary(self) -> dict:
         """Everything but the arrays, JSON-ready."""

@@ -184,6 +184,23 @@ def cmd_sweep(args) -> int:
                          sweep_seed=args.sweep_seed, out=args.out, force=args.force, progress=not args.quiet)
 
 
+def cmd_calibrate(args) -> int:
+    from maglev.calibrate import calibrate_command
+    from maglev.outputs import fresh_out_dir, mark_latest
+
+    columns = {key: int(value) if value.isdigit() else value for key, value in _parse_set(args.column).items()}
+    fixed = {key: float(value) for key, value in _parse_set(args.fix).items()}
+    out = fresh_out_dir("calibrate", args.out, args.force)
+    calibration = calibrate_command(args.recording, out, fit=args.fit.split(",") if args.fit else None,
+                                    column_map=columns or None, rate_hz=float(args.rate) if args.rate else None,
+                                    progress=not args.quiet, fixed=fixed or None, mat_variable=args.mat_variable)
+    mark_latest(out)
+    print(calibration.summary_text())
+    print(f"written to {out}/ (results.md, calibration.json, calibrated.toml, figures); "
+          f"run on it: maglev run SCENARIO --config {out}/calibrated.toml")
+    return 0
+
+
 def cmd_view(args) -> int:
     if args.png:
         import os
@@ -288,6 +305,21 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--no-wait", action="store_true", help="exit when done instead of serving until Ctrl-C")
     view.add_argument("--out", help="where the run's results go (default: a fresh runs/view-<scenario>/<time>/)")
     view.set_defaults(func=cmd_view)
+
+    cal = sub.add_parser("calibrate", help="fit the plant's constants to a recorded run (CSV or QUARC .mat)")
+    cal.add_argument("recording", help="a CSV (time_s, gap_meas_mm or sensor_V, current_A, voltage_V, …) or .mat file")
+    cal.add_argument("--fit", metavar="NAMES", help="what to fit, comma-separated (default: km, coil_resistance_ohm, "
+                                                    "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms)")
+    cal.add_argument("--fix", action="append", metavar="KEY=VALUE", help="hold a constant at a measured value, in its "
+                                                                         "unit (mass_kg=0.0712)")
+    cal.add_argument("--column", action="append", metavar="NAME=SOURCE",
+                     help="our column NAME is the recording's column SOURCE (a .mat file: its row number)")
+    cal.add_argument("--rate", metavar="HZ", help="the sample rate the recording must have [Hz]")
+    cal.add_argument("--mat-variable", help="the .mat file's variable holding the matrix")
+    cal.add_argument("--out", help="output directory (default: a fresh runs/calibrate/<time>/)")
+    cal.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    cal.add_argument("--quiet", action="store_true", help="no progress bar")
+    cal.set_defaults(func=cmd_calibrate)
 
     rep = sub.add_parser("report", help="run every scenario; write the figures and results.md")
     rep.add_argument("--out", default="report", help="output directory (default ./report)")

@@ -90,6 +90,7 @@ CSV_COLUMNS = (
     ("error_mm", None, 1e3),
     ("velocity_mm_s", "velocity_m_s", 1e3),
     ("current_A", "current_A", 1.0),
+    ("current_meas_A", "current_meas_A", 1.0),
     ("current_cmd_A", "current_cmd_A", 1.0),
     ("voltage_V", "voltage_V", 1.0),
 )

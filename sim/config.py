@@ -64,6 +64,12 @@ class RunConfig(BaseModel):
     ideal_sensor: bool = Field(False, description="no noise, no quantisation")
     noise_std_mm: NonNegative = Field(_SENSOR.noise_std_m * 1e3,
                                       description="σ of the position sensor's noise, as gap [mm]")
+    sensor_gain_mm_per_V: Positive = Field(_SENSOR.sensitivity_m_per_V * 1e3,
+                                           description="the position sensor's own gain K_s [mm/V]; the software "
+                                                       "reads it with Quanser's 2.83 mm/V, so another value is a "
+                                                       "gain error")
+    sensor_offset_mm: float = Field(_SENSOR.offset_m * 1e3, ge=-5, le=5,
+                                    description="the position sensor's offset x_o, as gap [mm]")
     delay_ms: DelayMS = Field(0.0, description="an added transport delay on the current command [ms], whole samples")
     reference: Literal["servo", "setpoint"] = Field(
         "servo", description="servo: the eq. (37) multi-sine; setpoint: constant setpoint_mm")
@@ -97,6 +103,10 @@ class RunConfig(BaseModel):
     fault_mass_kg: PositiveOrNone = Field(None, description="the ball's mass from fault_start_s on [kg]")
     fault_lost_sample_prob: float = Field(0.0, ge=0, le=1, description="each control sample in the window is lost "
                                                                        "with this probability (the DAQ holds)")
+    design_on: Literal["nominal", "plant"] = Field(
+        "nominal", description="nominal: the controllers are designed on models/maglev.xml as it stands (other "
+                               "plant constants are a mismatch); plant: on this run's plant constants (a "
+                               "controller re-designed for a calibrated rig)")
     force: bool = Field(False, description=f"allow a run longer than {MAX_DURATION_S:g} s")
 
     # ---- checks that need the model or more than one field ---------------------------------

@@ -2,7 +2,7 @@
 
 Each tick k, at t_k = k·T:
 
-    y[k]     = sensor(x_b(t_k)) + d_y[k]            (ADC, noise, output disturbance; sensor faults)
+    y[k]     = sensor(x_b(t_k)) + d_y[k]            (ADC, noise, gain, offset, output disturbance; faults)
     I_m[k]   = current sensor(I(t_k))
     I_cmd[k] = controller.step(t_k, r[k], y[k])
     i*[k]    = I_cmd[k − n_d] + d_u[k]              (transport delay n_d, input disturbance)
@@ -42,7 +42,7 @@ DROP_MARGIN_M = 1e-3
 #: reports that it never lifted off [s].
 LIFT_TIMEOUT_S = 1.0
 
-TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A",
+TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A", "current_meas_A",
                  "current_cmd_A", "voltage_V")
 
 
@@ -97,7 +97,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         faults.check_length(n)
     # preallocated arrays of doubles: 8 bytes a sample (a list would take 32), stored at C speed
     cols = {name: array("d", bytes(8 * n)) for name in TRACE_COLUMNS}
-    time_s, ref_col, gap_col, meas_col, vel_col, cur_col, cmd_col, volt_col = (cols[c] for c in TRACE_COLUMNS)
+    time_s, ref_col, gap_col, meas_col, vel_col, cur_col, imeas_col, cmd_col, volt_col = (cols[c] for c in TRACE_COLUMNS)
 
     reference = np.asarray(reference_m, dtype=float).tolist()
     d_y = None if output_disturbance_m is None else np.asarray(output_disturbance_m, float).tolist()
@@ -172,7 +172,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
             plant.apply_force(applied_force)
 
         time_s[k], ref_col[k], gap_col[k], meas_col[k] = t, ref, gap, y
-        vel_col[k], cur_col[k], cmd_col[k] = velocity, current, i_cmd
+        vel_col[k], cur_col[k], imeas_col[k], cmd_col[k] = velocity, current, i_meas, i_cmd
 
         coil_voltage = voltage
         if any_fault:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.build import build_controller, design_plant
+from sim.build import DesignPlant, build_controller, design_plant
 from sim.config import RunConfig
 from sim.loop import Outcome, Trace, simulate
 from sim.references import join_time_s, servo_pattern_mm, slew_limited
@@ -153,13 +153,17 @@ def prepare(config: RunConfig) -> PreparedRun:
 
     The plant is ``models/maglev.xml`` with ``config``'s constants written in; the
     controller and the current loop are designed on the nominal model (``sim.build``), so
-    those constants are a mismatch.  Raises ConfigError for a design that rejects its
+    those constants are a mismatch, unless ``design_on = "plant"``.  Raises ConfigError for a design that rejects its
     parameters, before anything runs.
     """
-    sensor = SensorParams(noise_std_m=config.noise_std_mm * 1e-3, ideal=config.ideal_sensor)
+    sensor = SensorParams(sensitivity_m_per_V=config.sensor_gain_mm_per_V * 1e-3,
+                          offset_m=config.sensor_offset_mm * 1e-3, noise_std_m=config.noise_std_mm * 1e-3,
+                          ideal=config.ideal_sensor)
     plant = Plant(control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor,
                   seed=config.seed)
     design = design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    if config.design_on == "plant":
+        design = DesignPlant(plant.params, config.dt, config.delay_ms * 1e-3, plant.model)
     controller = build_controller(config, design)
     current_loop = design.current_loop()
     reference, target = reference_m(config, plant.params.travel_m)

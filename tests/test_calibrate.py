@@ -18,8 +18,9 @@ import twin
 from benchmarks.independent import K_READOUT, KM, L, R, RS, record_independent
 from benchmarks.recordings import servo_reference_m, twin_recording
 from maglev import calibrate as cal
-from scenarios.build import ControllerSettings, build_controller, build_current_loop
-from scenarios.io import write_csv_atomic
+from maglev.outputs import write_csv_atomic
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
 TWIN_REL_TOL = 0.01
@@ -151,9 +152,8 @@ def _in_memory(made) -> cal.Recording:
 
 def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path):
     """A rig the twin did not make: no MuJoCo, hard-stop post, its own sensor and ADC."""
-    design = twin.Plant()
-    controller = build_controller(ControllerSettings(kind="piv"), design)
-    current_loop = build_current_loop(design, 1000.0)
+    controller = build_controller(RunConfig(controller="piv"))
+    current_loop = design_plant(1000.0).current_loop()
     truth = {"km": KM * 0.93, "coil_resistance_ohm": (R - RS) * 0.85, "inductance_H": L * 1.12,
              "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03, "sensor_offset_mm": 0.3, "delay_ms": 1.0}
     log = record_independent(controller, current_loop, servo_reference_m(DURATION_S, 1000.0, 0.014), 1e-3,
@@ -374,3 +374,31 @@ def test_sensor_equations_invert_each_other():
     sensor = twin.PositionSensor(twin.SensorParams(sensitivity_m_per_V=2.9e-3, offset_m=3e-4, noise_std_m=0.0,
                                                    adc_bits=24), 0.014)
     np.testing.assert_allclose([sensor.measure(g) for g in gap], measured, atol=2e-9)
+
+
+def test_the_round_trip_is_one_command_each(tmp_path):
+    """maglev run with perturbed constants writes a trace calibrate reads as a rig's log; the
+    calibrated.toml it writes runs every scenario on the calibrated plant."""
+    import json
+    import subprocess
+    import sys
+
+    def maglev(*args):
+        return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, cwd=tmp_path)
+
+    truth = {"km": 7.0e-5, "coil_resistance_ohm": 9.0, "sensor_gain_mm_per_V": 2.9, "sensor_offset_mm": 0.3}
+    made = maglev("run", "servo", "--duration", "6", "--delay-ms", "2", "--quiet", "--out", "rig",
+                  *[arg for key, value in truth.items() for arg in ("--set", f"{key}={value}")])
+    assert made.returncode == 0, made.stderr
+    fitted = maglev("calibrate", "rig/trace.csv", "--quiet", "--out", "cal")
+    assert fitted.returncode == 0, fitted.stderr
+    values = tomllib.loads((tmp_path / "cal" / "calibrated.toml").read_text())
+    for key, value in truth.items():
+        assert values[key] == pytest.approx(value, rel=0.01), key
+    assert values["delay_ms"] == 2.0
+    again = maglev("run", "servo", "--duration", "1", "--config", "cal/calibrated.toml", "--quiet", "--out", "again")
+    assert again.returncode == 0, again.stderr
+    config = json.loads((tmp_path / "again" / "metrics.json").read_text())["config"]
+    assert config["km"] == values["km"] and config["sensor_offset_mm"] == values["sensor_offset_mm"]
+    bad = maglev("calibrate", "rig/metrics.json", "--out", "nothing")
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and not (tmp_path / "nothing").exists()
