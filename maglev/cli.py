@@ -209,7 +209,8 @@ def cmd_view(args) -> int:
     from maglev.view import view_command
 
     return view_command(args.scenario, run_overrides(args), live=args.live, html=args.html, png=args.png,
-                        wait=not args.no_wait, out=args.out, force=args.force, progress=not args.quiet)
+                        wait=not args.no_wait, out=args.out, force=args.force, progress=not args.quiet,
+                        host=args.host)
 
 
 # ---- the parser ------------------------------------------------------------------------------
@@ -303,6 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--html", metavar="FILE", help="write the recorded animation as one standalone HTML file")
     view.add_argument("--png", metavar="DIR", help="render frames with MuJoCo's Renderer (10 fps)")
     view.add_argument("--no-wait", action="store_true", help="exit when done instead of serving until Ctrl-C")
+    view.add_argument("--host", default="127.0.0.1",
+                      help="the address the viewer listens on (default loopback; another one with a warning)")
     view.add_argument("--out", help="where the run's results go (default: a fresh runs/view-<scenario>/<time>/)")
     view.set_defaults(func=cmd_view)
 

@@ -13,34 +13,51 @@ import numpy as np  # noqa: E402
 
 
 def scenario_figure(title: str, runs) -> plt.Figure:
-    """Gap and reference [mm], coil current [A] and tracking error [mm] against time [s]."""
-    fig, (ax_gap, ax_cur, ax_err) = plt.subplots(3, 1, figsize=(9, 8), sharex=True,
-                                                 gridspec_kw={"height_ratios": [2, 1, 1]})
-    for index, (variant, result) in enumerate(runs):
+    """Gap and reference [mm], coil current [A], coil voltage [V] and tracking error [mm] against
+    time [s], for ``runs`` of (variant, result, metrics).  A dotted line marks where the tracking
+    metrics start (``tracking_starts_s``) and where a ball was lost; the voltage panel shows the
+    amplifier's rail, where ``voltage_saturation_s`` is counted."""
+    fig, (ax_gap, ax_cur, ax_volt, ax_err) = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True,
+                                                          gridspec_kw={"height_ratios": [2, 1, 1, 1]})
+    panels = (ax_gap, ax_cur, ax_volt, ax_err)
+    for index, (variant, result, metrics) in enumerate(runs):
         t = result.trace["time_s"]
         color = f"C{index}"
         label = variant.label if len(runs) > 1 else result.controller_label
-        if index == 0 or len({r.config.reference for _, r in runs}) > 1:
+        if index == 0 or len({r.config.reference for _, r, _ in runs}) > 1:
             ax_gap.plot(t, result.trace["ref_m"] * 1e3, color="k", lw=0.8, ls="--", label="reference r")
         ax_gap.plot(t, result.trace["gap_m"] * 1e3, color=color, lw=1.0, label=f"gap x_b ({label})")
         ax_cur.plot(t, result.trace["current_A"], color=color, lw=0.8, label=label)
+        ax_volt.plot(t, result.trace["voltage_V"], color=color, lw=0.6, label=label)
         ax_err.plot(t, result.error_m * 1e3, color=color, lw=0.8, label=label)
+        start = metrics.get("tracking_starts_s")
+        if start is not None and index == 0:
+            for ax in panels:
+                ax.axvline(start, color="0.4", ls=(0, (1, 2)), lw=1.0)
+            ax_err.annotate("tracking metrics from here", (start, 0), fontsize=8, color="0.3", xytext=(4, 4),
+                            textcoords="offset points")
         if result.outcome.status.value != "ok":
-            for ax in (ax_gap, ax_cur, ax_err):
+            for ax in panels:
                 ax.axvline(result.outcome.t_end_s, color=color, ls=":", lw=1.0)
             ax_gap.annotate(f"{result.outcome.status.value} at {result.outcome.t_end_s:.3f} s",
                             (result.outcome.t_end_s, result.trace["gap_m"][-1] * 1e3), color=color,
                             fontsize=8, xytext=(5, 5), textcoords="offset points")
+    rail = runs[0][1].voltage_limit_V
+    for level in (-rail, rail):
+        ax_volt.axhline(level, color="r", lw=0.6, ls="--")
+    ax_volt.annotate(f"amplifier rail ±{rail:g} V", (0, -rail), fontsize=8, color="r", xytext=(2, 3),
+                     textcoords="offset points")
     ax_gap.set_ylabel("gap x_b [mm]")
     ax_gap.invert_yaxis()  # smaller gap = ball higher, as on the rig
     ax_gap.legend(loc="best", fontsize=8)
     ax_gap.set_title(title)
     ax_cur.set_ylabel("coil current I_c [A]")
+    ax_volt.set_ylabel("coil voltage V [V]")
     ax_err.set_ylabel("error r − x_b [mm]")
     ax_err.set_xlabel("time t [s]")
     if len(runs) > 1:
         ax_cur.legend(loc="best", fontsize=8)
-    for ax in (ax_gap, ax_cur, ax_err):
+    for ax in panels:
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
     return fig

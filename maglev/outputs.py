@@ -150,14 +150,14 @@ def write_scenario_run(scenario, variant, result, metrics, run_dir: Path, single
 
     write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label})
     title = scenario.title if single else f"{scenario.title} — {variant.label}"
-    save_figure_atomic(scenario_figure(title, [(variant, result)]), Path(run_dir) / "figure.png", dpi=110)
+    save_figure_atomic(scenario_figure(title, [(variant, result, metrics)]), Path(run_dir) / "figure.png", dpi=110)
 
 
 def write_scenario_summary(outcome, out_dir: Path) -> None:
     """The combined metrics.json and figure.png of a scenario with several variants."""
     from maglev.figures import scenario_figure
 
-    fig = scenario_figure(outcome.scenario.title, [(v, r) for v, r, _ in outcome.runs])
+    fig = scenario_figure(outcome.scenario.title, outcome.runs)
     save_figure_atomic(fig, Path(out_dir) / "figure.png", dpi=110)
     write_json_atomic(Path(out_dir) / "metrics.json", outcome.metrics_payload())
 

@@ -10,17 +10,29 @@ in the exported HTML, where they follow the animation's clock.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import select
+import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from maglev.processes import die_with_parent, signals_end_the_run
 from twin import reference as physics
 from twin.params import BALL_BODY, BALL_GEOM, COIL_GEOM, CORE_GEOM, GAP_JOINT, POST_GEOM, PlantParams
 
 FPS = 30
+LOOPBACK = "127.0.0.1"
+#: the camera's distance per metre of apparatus height: meshcat's 75° field of view shows
+#: 2·tan(37.5°) = 1.53 times the distance, so 1.0 leaves a 50 % margin around it
+CAMERA_DISTANCE_PER_M = 1.0
+#: the strip chart of the HTML replay shows this much of the past [s]
+CHART_WINDOW_S = 6.0
 BAR_HEIGHT_M = 0.05  # the current bar at 3 A
 BAR_FULL_SCALE_A = 3.0
 ARROW_M_PER_N = 0.02  # force arrow: 2 cm per newton (the ball's weight, 0.67 N, is 13 mm)
@@ -113,9 +125,11 @@ class MaglevScene:
         force["head"]["cone"].set_transform(_translation(0, 0, 0.002) @ _Y_TO_Z)
         for hidden in ("/Grid", "/Axes"):
             vis[hidden].set_property("visible", False)
-        # look at the gap, from the front (meshcat's camera frame is y-up)
-        vis["/Cameras/default"].set_transform(_translation(0, 0, (geo.face_z_m + geo.post[2] + geo.post[1]) / 2))
-        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.01, 0.2])
+        # meshcat's camera orbits the world origin: put the apparatus's middle there, and look at it
+        # from the front from far enough to see it whole, coil top to post foot (y-up camera frame)
+        top, bottom = max(geo.coil[2] + geo.coil[1], geo.core[2] + geo.core[1]), geo.post[2] - geo.post[1]
+        root.set_transform(_translation(0, 0, -(top + bottom) / 2))
+        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.0, CAMERA_DISTANCE_PER_M * (top - bottom)])
 
     def pose(self, gap_m: float, ref_m: float, current_A: float):
         """(ball z, ghost z, bar scale, arrow base z, arrow length) for one instant."""
@@ -187,16 +201,65 @@ def overlay_data(result, fps: int = FPS) -> dict:
 OVERLAY = """
 <div id="maglev-overlay" style="position:absolute;left:12px;top:10px;padding:8px 12px;background:rgba(0,0,0,.55);
  color:#fff;font:14px/1.4 monospace;border-radius:6px;pointer-events:none;z-index:10">loading…</div>
+<canvas id="maglev-chart" width="520" height="440" style="position:absolute;right:12px;top:40px;width:34vw;
+ max-width:520px;background:rgba(255,255,255,.88);border-radius:6px;pointer-events:none;z-index:10"></canvas>
 <script>
 (function () {
-  var d = __DATA__;
+  var d = __DATA__, windowS = __WINDOW__;
   var box = document.getElementById("maglev-overlay");
+  var canvas = document.getElementById("maglev-chart"), ctx = canvas.getContext("2d");
+  function range(arrays) {
+    var lo = Infinity, hi = -Infinity;
+    arrays.forEach(function (a) { a.forEach(function (v) { lo = Math.min(lo, v); hi = Math.max(hi, v); }); });
+    var pad = 0.08 * (hi - lo || 1);
+    return [lo - pad, hi + pad];
+  }
+  var gapRange = range([d.gap_mm, d.ref_mm]), currentRange = range([d.current_A]);
+  function index(t) {  // the last frame at or before t
+    var lo = 0, hi = d.t.length - 1;
+    while (lo < hi) { var mid = (lo + hi + 1) >> 1; if (d.t[mid] <= t) lo = mid; else hi = mid - 1; }
+    return lo;
+  }
+  function panel(top, height, series, yr, ylabel, t0, t1, now) {
+    var left = 62, right = canvas.width - 14, bottom = top + height;
+    ctx.strokeStyle = "#444"; ctx.lineWidth = 1; ctx.strokeRect(left, top, right - left, height);
+    ctx.fillStyle = "#222"; ctx.font = "12px sans-serif"; ctx.textAlign = "right";
+    for (var k = 0; k <= 4; k++) {
+      var v = yr[0] + (yr[1] - yr[0]) * k / 4, tick = bottom - height * k / 4;
+      ctx.fillText(v.toFixed(2), left - 4, tick + 4);
+    }
+    ctx.save(); ctx.translate(14, top + height / 2); ctx.rotate(-Math.PI / 2); ctx.textAlign = "center";
+    ctx.fillText(ylabel, 0, 0); ctx.restore();
+    function x(t) { return left + (right - left) * (t - t0) / (t1 - t0); }
+    function y(v) { return bottom - height * (v - yr[0]) / (yr[1] - yr[0]); }
+    var first = index(t0);
+    series.forEach(function (s) {
+      ctx.strokeStyle = s.colour; ctx.lineWidth = s.width; ctx.setLineDash(s.dash || []); ctx.beginPath();
+      for (var i = first; i <= now; i++) { var X = x(d.t[i]), Y = y(s.values[i]); if (i === first) ctx.moveTo(X, Y); else ctx.lineTo(X, Y); }
+      ctx.stroke(); ctx.setLineDash([]);
+    });
+    ctx.strokeStyle = "#c00"; ctx.beginPath(); ctx.moveTo(x(d.t[now]), top); ctx.lineTo(x(d.t[now]), bottom); ctx.stroke();
+    return x;
+  }
+  function chart(t, now) {
+    var t1 = Math.max(t, windowS), t0 = t1 - windowS;
+    ctx.clearRect(0, 0, canvas.width, canvas.height);
+    ctx.fillStyle = "#222"; ctx.font = "13px sans-serif"; ctx.textAlign = "left";
+    ctx.fillText("gap x_b (blue) and reference r (black, dashed)", 62, 16);
+    panel(24, 230, [{values: d.ref_mm, colour: "#000", width: 1, dash: [5, 4]}, {values: d.gap_mm, colour: "#1f5fbf", width: 2}],
+          gapRange, "gap [mm]", t0, t1, now);
+    ctx.fillStyle = "#222"; ctx.textAlign = "left"; ctx.fillText("coil current I (orange)", 62, 282);
+    var x = panel(290, 110, [{values: d.current_A, colour: "#e06000", width: 2}], currentRange, "current [A]", t0, t1, now);
+    ctx.textAlign = "center";
+    for (var k = 0; k <= 6; k++) { var tt = t0 + windowS * k / 6; ctx.fillText(tt.toFixed(1), x(tt), 416); }
+    ctx.fillText("time t [s]", canvas.width / 2 + 24, 434);
+  }
   function show() {
     var t = (window.viewer && viewer.animator) ? viewer.animator.time : 0;
-    var i = 0;
-    while (i + 1 < d.t.length && d.t[i + 1] <= t) { i++; }
+    var i = index(t);
     box.innerHTML = d.title + "<br>t = " + d.t[i].toFixed(3) + " s<br>gap x_b = " + d.gap_mm[i].toFixed(3) +
       " mm<br>reference r = " + d.ref_mm[i].toFixed(3) + " mm<br>coil current I = " + d.current_A[i].toFixed(3) + " A";
+    chart(t, i);
   }
   setInterval(show, 100);
   show();
@@ -206,31 +269,56 @@ OVERLAY = """
 
 
 def export_html(vis, result) -> str:
-    """meshcat's standalone page (viewer, scene and animation inline), with the numbers overlay."""
+    """meshcat's standalone page (viewer, scene and animation inline), with the numbers overlay and
+    a strip chart of gap, reference and current over the last ``CHART_WINDOW_S`` of the animation
+    clock."""
     html = vis.static_html()
-    overlay = OVERLAY.replace("__DATA__", json.dumps(overlay_data(result)))
+    overlay = OVERLAY.replace("__DATA__", json.dumps(overlay_data(result))).replace("__WINDOW__", f"{CHART_WINDOW_S:g}")
     return html.replace("</body>", overlay + "</body>", 1)
 
 
 class MeshcatServer:
-    """meshcat-python's server on loopback (it takes the next free port if 7000 is in use).
+    """A meshcat server of our own (``maglev.meshcat_server``), bound to ``host`` (loopback by
+    default), that ends with this process: stopped and reaped when the block exits (an
+    exception, Ctrl-C, or SIGTERM/SIGHUP under ``maglev.processes.signals_end_the_run``), and
+    sent SIGTERM by the kernel if this process dies any other way."""
 
-    A context manager: the server process is stopped and reaped on exit, Ctrl-C included.
-    """
+    START_TIMEOUT_S = 20.0
 
-    def __init__(self):
+    def __init__(self, host: str = LOOPBACK):
+        self.host = host
         self.vis = None
+        self._proc = None
 
     def __enter__(self):
         try:
             import meshcat
         except ImportError as error:
             raise ViewerUnavailable(f"meshcat is not installed ({error}): pip install meshcat") from None
+        self._proc = subprocess.Popen([sys.executable, "-u", "-m", "maglev.meshcat_server", "--host", self.host],
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0,
+                                      preexec_fn=die_with_parent, start_new_session=True)
         try:
-            self.vis = meshcat.Visualizer()
-        except Exception as error:
-            raise ViewerUnavailable(f"the meshcat server could not start: {error}") from None
+            urls = self._read_urls()
+            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL; we print it ourselves
+                self.vis = meshcat.Visualizer(zmq_url=urls["zmq_url"])
+        except BaseException:
+            self.stop()
+            raise
         return self
+
+    def _read_urls(self) -> dict[str, str]:
+        urls, deadline = {}, time.monotonic() + self.START_TIMEOUT_S
+        while len(urls) < 2:
+            ready, _, _ = select.select([self._proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            line = self._proc.stdout.readline().decode() if ready else ""  # unbuffered: select sees every byte
+            if not line:
+                error = self._proc.stderr.read().decode() if self._proc.poll() is not None else "no answer"
+                raise ViewerUnavailable(f"the meshcat server could not start: {error.strip()[-300:]}")
+            key, _, value = line.strip().partition("=")
+            if key in ("zmq_url", "web_url"):
+                urls[key] = value
+        return urls
 
     @property
     def url(self) -> str:
@@ -238,29 +326,28 @@ class MeshcatServer:
 
     @property
     def pid(self) -> int | None:
-        proc = getattr(self.vis.window, "server_proc", None) if self.vis else None
-        return proc.pid if proc else None
+        return self._proc.pid if self._proc else None
 
     def __exit__(self, *exc):
         self.stop()
         return False
 
     def stop(self) -> None:
-        if self.vis is None:
-            return
-        proc = getattr(self.vis.window, "server_proc", None)
-        try:
-            self.vis.window.zmq_socket.close(linger=0)
-        except Exception:
-            pass
+        if self.vis is not None:
+            with contextlib.suppress(Exception):
+                self.vis.window.zmq_socket.close(linger=0)
+            self.vis = None
+        proc, self._proc = self._proc, None
         if proc is not None and proc.poll() is None:
             proc.terminate()
             try:
                 proc.wait(timeout=5)
-            except Exception:
+            except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        self.vis = None
+        if proc is not None:
+            for stream in (proc.stdout, proc.stderr):
+                stream.close()
 
 
 def play_live(scene: MaglevScene, prepared, progress: bool = True):
@@ -325,18 +412,19 @@ def loss_note(result) -> str:
 
 def view_command(scenario_name: str, overrides: dict, live: bool = False, html: str | None = None,
                  png: str | None = None, wait: bool = True, out: str | None = None, force: bool = False,
-                 progress: bool = True) -> int:
-    """``maglev view``: simulate (or replay a run directory) and show it; returns the exit code."""
-    import sys
+                 progress: bool = True, host: str = LOOPBACK) -> int:
+    """``maglev view``: simulate a scenario's first run (or replay a run directory) and show it.
 
+    A live view (``live``) and a plain replay are served until Ctrl-C (``wait``); a command that
+    asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
+    MuJoCo and starts no server.  Returns the exit code."""
     from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_run, write_text_atomic
     from scenarios import registry
     from sim.runner import prepare, run
-    from twin.model import load_model
 
     replay = Path(scenario_name)
     if (replay / "metrics.json").exists():
-        result, scenario, variant, out_dir = load_run(replay), None, None, None
+        result, scenario, variant, prepared, out_dir = load_run(replay), None, None, None, None
     else:
         scenario = registry.get(scenario_name)
         (variant, config), *rest = scenario.configs(overrides)
@@ -346,45 +434,56 @@ def view_command(scenario_name: str, overrides: dict, live: bool = False, html: 
         prepared = prepare(config)  # designs the controller: a bad setting stops here, before any output
         out_dir = fresh_out_dir(f"view-{scenario.name}", out, force)
         result = None
+    if host != LOOPBACK:
+        print(f"maglev view: warning: the viewer listens on {host}: anyone who can reach this machine "
+              "there can open it", file=sys.stderr)
+    serve = (live or not (html or png)) and wait
 
     def keep(result) -> None:
-        if out_dir is not None:
-            write_run(result, out_dir, scenario.metrics(result), {"scenario": scenario.name, "variant": variant.label})
-            mark_latest(out_dir)
-            print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out_dir}/")
+        write_run(result, out_dir, scenario.metrics(result), {"scenario": scenario.name, "variant": variant.label})
+        mark_latest(out_dir)
+        print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out_dir}/")
 
-    try:
-        with MeshcatServer() as server:
-            print(f"meshcat: open {server.url}", flush=True)
-            model = load_model(**(result.config if result is not None else prepared.config).plant_overrides())
-            scene = MaglevScene(server.vis, model)
-            if result is None:
-                if live:
-                    result = play_live(scene, prepared, progress=progress)
-                else:
-                    result = run(prepared, progress=progress)
-                keep(result)
-            if not live:
-                server.vis.set_animation(build_animation(scene, result), play=True)
-            if html:
-                if live:  # the live scene holds the last frame; the export is the recorded animation
-                    server.vis.set_animation(build_animation(scene, result), play=True)
-                write_text_atomic(Path(html), export_html(server.vis, result))
-                print(f"standalone replay written to {html}")
-            if png:
-                count = render_png(result, Path(png))
-                print(f"{count} frames rendered by MuJoCo into {png}/")
-            if wait:
-                print("serving; press Ctrl-C to stop", flush=True)
-                try:
-                    while True:
-                        time.sleep(0.5)
-                except KeyboardInterrupt:
-                    print("stopped", file=sys.stderr)
-    except ViewerUnavailable as error:
-        if result is None:  # the simulation still runs and its results are kept
-            result = run(prepared, progress=progress)
-            keep(result)
-        print(f"maglev view: error: {error}", file=sys.stderr)
-        return 3
+    with signals_end_the_run():
+        if live or html or not png:
+            try:
+                result = _show(prepared, result, live, html, serve, progress, host, keep)
+            except ViewerUnavailable as error:
+                if result is None:  # the simulation still runs and its results are kept
+                    keep(result := run(prepared, progress=progress))
+                print(f"maglev view: error: {error}", file=sys.stderr)
+                return 3
+        elif result is None:
+            keep(result := run(prepared, progress=progress))
+        if png:
+            count = render_png(result, Path(png))
+            print(f"{count} frames rendered by MuJoCo into {png}/")
     return 0
+
+
+def _show(prepared, result, live: bool, html: str | None, serve: bool, progress: bool, host: str, keep):
+    """Run (live, or then replay) in a meshcat scene; export ``html``; serve while ``serve``."""
+    from maglev.outputs import write_text_atomic
+    from sim.runner import run
+    from twin.model import load_model
+
+    with MeshcatServer(host) as server:
+        print(f"meshcat: open {server.url}", flush=True)
+        config = result.config if result is not None else prepared.config
+        scene = MaglevScene(server.vis, load_model(**config.plant_overrides()))
+        if result is None:
+            result = play_live(scene, prepared, progress=progress) if live else run(prepared, progress=progress)
+            keep(result)
+        if html or not live:  # the live scene holds its last frame; a replay and the export need the animation
+            server.vis.set_animation(build_animation(scene, result), play=True)
+        if html:
+            write_text_atomic(Path(html), export_html(server.vis, result))
+            print(f"standalone replay written to {html}")
+        if serve:
+            print("serving; press Ctrl-C to stop", flush=True)
+            try:
+                while True:
+                    time.sleep(0.5)
+            except KeyboardInterrupt:
+                print("stopped", file=sys.stderr)
+    return result

@@ -9,17 +9,21 @@ physical variant, ``--set disturbance=force``, pushes the ball down with a force
 current at the plant input (eq. 10's d).
 
 Metrics, on the true gap from the disturbance's start: the peak deviation |x_b − 9 mm|, the
-recovery time after the disturbance ends until |e| stays within 0.01 mm, and the IAE ∫|e|dt.
+recovery time after the disturbance ends until |e| stays within a band of three ADC counts
+(3·K_B·20 V/4096 = 0.041 mm: one count is 0.0138 mm, so a narrower band is decided by the
+sensor's quantisation and noise, not by the loop), and the IAE ∫|e|dt.
 """
 
 from __future__ import annotations
 
 from sim.config import RunConfig
+from twin.sensor import SensorParams
 from scenarios.metrics import iae, max_abs, recovery_time_s, window
 from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario, Variant
 
-RECOVERY_BAND_MM = 0.01
+#: three ADC counts of gap [mm]: the smallest band the measured loop can be said to settle in
+RECOVERY_BAND_MM = 3 * SensorParams().sensitivity_m_per_V * SensorParams().lsb_V * 1e3
 
 
 def regulatory_metrics(result: RunResult) -> dict:
@@ -37,16 +41,25 @@ def regulatory_metrics(result: RunResult) -> dict:
 
 
 def compare_lambdas(runs) -> dict:
-    by_label = {v.label: m for v, _, m in runs}
+    """Which λ has the smaller peak and the smaller IAE ("tie" where equal), and which rejects
+    better: no worse on both and better on one ("neither" when each wins one)."""
+    by_label = {v.label: m for v, _, m in runs if v.slug.startswith("lambda-")}
     if len(by_label) != 2:
         return {}
     (a, ma), (b, mb) = sorted(by_label.items())
-    if ma["peak_deviation_mm"] is None or mb["peak_deviation_mm"] is None:
+    if None in (ma["peak_deviation_mm"], mb["peak_deviation_mm"], ma["iae_mm_s"], mb["iae_mm_s"]):
         return {}
-    better = a if (ma["peak_deviation_mm"], ma["iae_mm_s"]) < (mb["peak_deviation_mm"], mb["iae_mm_s"]) else b
-    return {"smaller_peak_deviation": a if ma["peak_deviation_mm"] < mb["peak_deviation_mm"] else b,
-            "smaller_iae": a if ma["iae_mm_s"] < mb["iae_mm_s"] else b,
-            "better_rejection": better}
+
+    keys = ("peak_deviation_mm", "iae_mm_s")
+
+    def smaller(key):
+        return a if ma[key] < mb[key] else b if mb[key] < ma[key] else "tie"
+
+    def dominates(m, other):  # no worse on both, better on one
+        return all(m[k] <= other[k] for k in keys) and any(m[k] < other[k] for k in keys)
+
+    better = a if dominates(ma, mb) else b if dominates(mb, ma) else "tie" if ma == mb else "neither"
+    return {"smaller_peak_deviation": smaller(keys[0]), "smaller_iae": smaller(keys[1]), "better_rejection": better}
 
 
 SCENARIO = Scenario(

@@ -72,7 +72,11 @@ def test_lambda_comparison_in_one_test(maglev_scenario):
     outcome = maglev_scenario("regulatory", ideal_sensor=True, **registry.get("regulatory").quick)
     labels = [run_.label for run_ in outcome.runs]
     assert labels == ["λ = 0.17 s", "λ = 0.2 s"]
-    assert outcome.combined["smaller_iae"] in labels and outcome.combined["better_rejection"] in labels
+    combined = outcome.combined
+    assert combined["smaller_iae"] in labels and combined["smaller_peak_deviation"] in labels
+    expected = (combined["smaller_iae"] if combined["smaller_iae"] == combined["smaller_peak_deviation"]
+                else "neither")
+    assert combined["better_rejection"] == expected
     # eq. (15): the slower IMC filter removes the disturbance more slowly
     assert outcome["λ = 0.2 s"].metrics["recovery_time_s"] > outcome["λ = 0.17 s"].metrics["recovery_time_s"]
 
@@ -115,6 +119,22 @@ def test_imc_unstable_loses_the_ball_at_the_ball_pole_rate(quick_results):
     (_, result, metrics), = quick_results["imc-unstable"].runs
     assert result.outcome.status.value != "ok"
     assert metrics["gap_growth_rate_1_s"] == pytest.approx(metrics["ball_pole_rad_s"], rel=0.25)
+
+
+def test_a_tie_is_a_tie():
+    from scenarios.regulatory import compare_lambdas
+    from scenarios.scenario import Variant
+
+    same = {"peak_deviation_mm": 0.4, "iae_mm_s": 0.5}
+    runs = [(Variant("λ = 0.17 s", "lambda-0.17"), None, same), (Variant("λ = 0.2 s", "lambda-0.2"), None, dict(same))]
+    assert compare_lambdas(runs) == {"smaller_peak_deviation": "tie", "smaller_iae": "tie", "better_rejection": "tie"}
+
+
+def test_the_recovery_band_is_three_adc_counts():
+    """Below one ADC count (0.0138 mm) the band would be decided by quantisation and noise."""
+    from scenarios.regulatory import RECOVERY_BAND_MM
+
+    assert RECOVERY_BAND_MM == pytest.approx(3 * 2.83 * 20 / 4096, rel=1e-9)
 
 
 def test_recovery_time_definition():

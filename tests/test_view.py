@@ -4,6 +4,7 @@ browser, and the server starts and stops cleanly."""
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -116,10 +117,13 @@ def test_a_real_browser_plays_the_replay_offline(exported, tmp_path):
     # the ball hangs on the vertical axis of the scene, between the magnet and the post
     centre = _grey_pixels(a[:, width // 2 - 40: width // 2 + 40])
     assert centre.sum() > 200, "no steel-coloured pixels where the ball should be"
-    sides = _grey_pixels(a[height // 5:, : width // 4]) | _grey_pixels(a[height // 5:, -width // 4:])
-    assert sides.sum() < 50
-    scene_region = (slice(150, None), slice(0, None))  # below the text overlay
+    assert _grey_pixels(a[height // 5:, : width // 4]).sum() < 50  # (the right side holds the strip chart)
+    scene_region = (slice(150, None), slice(0, width // 2))  # below the text overlay, left of the chart
     assert np.mean(np.any(a[scene_region] != b[scene_region], axis=-1)) > 0.0005, "the frame did not change"
+    # the strip chart beside the scene: drawn (dark curves on its light ground), and moving with the clock
+    chart = (slice(60, 380), slice(width - width // 3, width - 20))
+    assert np.mean(a[chart].max(axis=-1) < 120) > 0.002, "no curves in the strip chart"
+    assert np.any(a[chart] != b[chart]), "the strip chart did not move"
 
 
 def test_starting_and_stopping_the_server_twice_leaves_no_process():
@@ -189,3 +193,83 @@ def test_png_frames_from_mujocos_renderer(tmp_path):
 
     image = np.asarray(Image.open(frames[0]).convert("RGB"))
     assert image.shape == (480, 640, 3) and image.std() > 5  # a picture, not a blank frame
+
+
+# ---- the viewer's server: loopback only, and it ends with its parent ----------------------------
+def _maglev_view(*args, cwd):
+    return subprocess.Popen([sys.executable, "-m", "maglev", "view", "servo", "--duration", "0.5", "--quiet",
+                             "--out", "v", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _serving_port(proc) -> int:
+    """The web port, once the run is written and the replay is being served."""
+    port = None
+    for line in proc.stdout:
+        if "meshcat: open" in line:
+            port = int(re.search(r":(\d+)/", line).group(1))
+        if line.startswith("serving") and port:
+            return port
+    raise AssertionError(f"not serving: {proc.stderr.read()}")
+
+
+def _listening(port: int) -> list[str]:
+    """The local addresses of the sockets listening on ``port`` (hex, as /proc/net/tcp* has them)."""
+    out = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in open(table).read().splitlines()[1:]:
+            fields = line.split()
+            address, hex_port = fields[1].rsplit(":", 1)
+            if fields[3] == "0A" and int(hex_port, 16) == port:
+                out.append(address)
+    return out
+
+
+def _ppid(pid: int) -> int | None:
+    try:
+        return int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError):
+        return None
+
+
+def _children(pid: int) -> list[int]:
+    return [int(p) for p in os.listdir("/proc") if p.isdigit() and _ppid(int(p)) == pid]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_the_viewer_listens_on_loopback_only_and_dies_with_its_parent(tmp_path, sig):
+    proc = _maglev_view(cwd=tmp_path)
+    try:
+        port = _serving_port(proc)
+        children = _children(proc.pid)
+        assert children, "the viewer's server is a child process"
+        addresses = _listening(port)
+        assert addresses and set(addresses) == {"0100007F"}, addresses  # 127.0.0.1, and not 0.0.0.0 or ::
+        proc.send_signal(sig)
+        proc.wait(timeout=20)
+        deadline = time.monotonic() + 10
+        while [c for c in children if _ppid(c) is not None] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [c for c in children if _ppid(c) is not None], "the server outlived its parent"
+        assert not _listening(port), "the port is still taken"
+        if sig == signal.SIGTERM:
+            assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in proc.stderr.read()
+            assert (tmp_path / "v" / "metrics.json").exists()  # the run finished before the serving
+    finally:
+        proc.kill()
+        proc.communicate()
+
+
+def test_a_file_export_ends_the_command_and_a_run_directory_replays(tmp_path):
+    made = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--controller", "piv", "--duration", "1",
+                           "--quiet", "--out", "r"], cwd=tmp_path, capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    replay = subprocess.run([sys.executable, "-m", "maglev", "view", "r", "--html", "replay.html"], cwd=tmp_path,
+                            capture_output=True, text=True, timeout=120)  # no --no-wait: it must end by itself
+    assert replay.returncode == 0, replay.stderr
+    html = (tmp_path / "replay.html").read_text()
+    assert "PIV" in html and "maglev-chart" in html
+    import json
+
+    recorded = np.genfromtxt(tmp_path / "r" / "trace.csv", delimiter=",", names=True)
+    data = json.loads(re.search(r"var d = (\{.*?\}), windowS", html).group(1))
+    assert data["gap_mm"][0] == pytest.approx(recorded["gap_mm"][0], abs=1e-4)  # that run's trace, not a new one

@@ -60,7 +60,7 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
 
 def _figures(figures: Path, data: dict, eimc_analysis) -> None:
     for name, result in data["scenarios"].items():
-        fig = scenario_figure(result.scenario.title, [(v, r) for v, r, _ in result.runs])
+        fig = scenario_figure(result.scenario.title, result.runs)
         save_figure_atomic(fig, figures / render.FIGURES[name], dpi=110)
     spectra = measure.spectra(data["scenarios"]["compare"])
     if spectra:
