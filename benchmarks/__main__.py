@@ -1,6 +1,6 @@
 """``python -m benchmarks``: every benchmark, one after the other."""
 
-from benchmarks import bench_calibrate, bench_loop, bench_plugin, bench_sweep
+from benchmarks import bench_calibrate, bench_loop, bench_plugin, bench_startup, bench_sweep
 
 if __name__ == "__main__":
     bench_plugin.main()
@@ -10,3 +10,5 @@ if __name__ == "__main__":
     bench_sweep.main()
     print()
     bench_calibrate.main()
+    print()
+    bench_startup.main()

@@ -10,7 +10,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.signal
 
 
 def saturate(x: float, low: float, high: float) -> float:
@@ -54,6 +53,8 @@ class DiscreteTF:
         if den.size == 1:  # a static gain: nothing to discretise
             b, a = num / den, np.ones(1)
         else:
+            import scipy.signal  # imported when a filter is made, not with the module
+
             b, a, _ = scipy.signal.cont2discrete((num, den), dt, method=method)
             b = np.atleast_1d(np.squeeze(b))
             # ZOH leaves round-off (~1e-20) where a strictly proper filter has an exact zero

@@ -48,12 +48,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from controllers.base import delay_samples
 from controllers.blocks import DelayLine, DiscreteTF
+
+if TYPE_CHECKING:
+    import control
 
 #: θ/τ₁ ≤ this is the domain of eq. (24)
 THETA_RATIO_MAX = 1.5
@@ -144,23 +147,25 @@ class EIMCDesign:
     # ---- continuous transfer functions (what the discrete blocks are made from) ------------
     def g_star(self) -> control.TransferFunction:
         """G* = K/((τ₁s − 1)(τ₂s + 1)) (eq. 18)."""
-        return control.tf([self.K], [self.tau1_s * self.tau2_s, self.tau1_s - self.tau2_s, -1.0])
+        return _tf([self.K], [self.tau1_s * self.tau2_s, self.tau1_s - self.tau2_s, -1.0])
 
     def k0(self) -> control.TransferFunction:
-        return control.tf([self.k0_gain * self.tau1_s, self.k0_gain], [self.derivative_filter_s, 1.0])
+        return _tf([self.k0_gain * self.tau1_s, self.k0_gain], [self.derivative_filter_s, 1.0])
 
     def k1(self) -> control.TransferFunction:
-        return control.tf([self.k1_gain * self.tau1_s, self.k1_gain], [self.lambda_s, 1.0])
+        return _tf([self.k1_gain * self.tau1_s, self.k1_gain], [self.lambda_s, 1.0])
 
     def k2(self) -> control.TransferFunction:
-        return control.tf([self.k2_gain * self.k2_tau_s, self.k2_gain], [self.derivative_filter_s, 1.0])
+        return _tf([self.k2_gain * self.k2_tau_s, self.k2_gain], [self.derivative_filter_s, 1.0])
 
     def k3(self) -> control.TransferFunction:
         w, z = self.k3_omega_rad_s, self.k3_zeta
-        return control.tf([self.k3_gain * w**2, 0.0], [1.0, 2 * z * w, w**2])
+        return _tf([self.k3_gain * w**2, 0.0], [1.0, 2 * z * w, w**2])
 
     def p_star(self) -> control.TransferFunction:
         """P* = G*/(1 + G*·K0), with the filtered K0 (eqs. 12, 19)."""
+        import control
+
         return control.minreal(control.feedback(self.g_star(), self.k0()), verbose=False)
 
     def as_dict(self) -> dict:
@@ -174,6 +179,13 @@ class EIMCDesign:
             "theta_s": self.theta_s,
             "model": {"K": self.K, "tau1": self.tau1_s, "tau2": self.tau2_s},
         }
+
+
+def _tf(num, den):
+    """A python-control transfer function (imported when a design is made, not with the module)."""
+    import control
+
+    return control.tf(num, den)
 
 
 def design_eimc(K: float, tau1_s: float, tau2_s: float, theta_s: float, lambda_s: float = 0.2,
@@ -287,6 +299,8 @@ class EIMC:
     def linear_system(self):
         """Fig. 3 as implemented: e = y − y_m, v = K1(r − e), u_m = v − K0·y_m0, y_m0 = G*·u_m,
         y_m = z⁻ⁿy_m0, u = u_m − K2·e − K3·y."""
+        import control
+
         from controllers.linear import block_system, delay_system
 
         dt = self.dt

@@ -33,7 +33,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import control
 import numpy as np
 
 from controllers.base import CURRENT_COMMAND_LIMITS_A
@@ -64,6 +63,8 @@ def design_lqr(A, B, C, dt: float, gap_error_m: float, integral_error_m_s: float
                         ("measurement_noise_m", measurement_noise_m)):
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"LQR {name} = {value!r}: must be > 0")
+    import control
+
     A, B, C = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (A, B, C))
     n = A.shape[0]
     if B.shape != (n, 1) or C.shape != (1, n):
@@ -120,8 +121,10 @@ class LQR:
         self.x_pred = self._A @ x + self._B * applied
         return self.operating_current_A + float(u)
 
-    def linear_system(self) -> control.StateSpace:
+    def linear_system(self):
         """The law without its clamp, (r, y) → u, state (x̂[k|k−1], q) (module docstring)."""
+        import control
+
         d = self.design
         n = d.A.shape[0]
         correct = np.eye(n) - np.outer(d.M, d.C[0])  # x̂[k|k] = (I − MC)·x̂[k|k−1] + M·y

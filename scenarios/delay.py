@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.analysis import closed_loop_stability
 from sim.config import RunConfig
 from scenarios.metrics import peak_to_peak, rms
 from sim.runner import RunResult, finite_or_none
@@ -28,6 +27,8 @@ from scenarios.servo import tracking_windows
 def linear_stability(config: RunConfig) -> dict:
     """The linearised loop at the set-point for ``config``: the eigenvalues of the
     interconnection, or, for a controller without ``linear_system()``, its identified loop."""
+    from sim.analysis import closed_loop_stability
+
     return closed_loop_stability(config)
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.signal
 
 from controllers.base import CURRENT_COMMAND_LIMITS_A
 
@@ -68,6 +67,8 @@ def cumulative_power_spectrum(error: np.ndarray, dt: float, segments: int = 4):
 
     Returns (f [Hz], S_e [unit²/Hz], CPS [unit²]).
     """
+    import scipy.signal
+
     length = len(error) // segments
     if length < 2:
         raise ValueError(f"cumulative_power_spectrum: {len(error)} samples are too few for {segments} segments")

@@ -9,10 +9,8 @@ onto the pattern); tracking is [t_join + 1 s, end).  The error is e = r − x_b 
 
 from __future__ import annotations
 
-import control
 import numpy as np
 
-from sim.analysis import linear_loop
 from sim.config import RunConfig
 from scenarios.metrics import max_abs, peak_to_peak, rms, saturation_times_s, window
 from sim.runner import RunResult, finite_or_none
@@ -61,6 +59,10 @@ def predicted_error_m(result: RunResult) -> np.ndarray:
     The implemented controller (``controllers.linear``), the current loop and the twin's
     linearisation at the set-point, in deviations from it; r → y by ``forced_response``.
     """
+    import control
+
+    from sim.analysis import linear_loop
+
     config = result.config
     system = linear_loop(config).system
     r = result.trace["ref_m"] - config.setpoint_mm * 1e-3

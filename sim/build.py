@@ -18,15 +18,16 @@ from controllers.current import CurrentLoop, design_current_loop
 from sim.config import RunConfig
 from sim.errors import ConfigError
 from sim.fields import nominal_params
-from twin.linearize import Linearization, linearize
 from twin.model import load_model
 from twin.params import PlantParams
 from twin.plant import Plant
 
 
 @functools.lru_cache(maxsize=32)
-def _nominal_linearization(gap_m: float) -> Linearization:
+def _nominal_linearization(gap_m: float):
     # the nominal model's linearisation is the same for every run: compute it once
+    from twin.linearize import linearize
+
     return linearize(Plant(model=load_model()), gap_m)
 
 
@@ -60,10 +61,13 @@ class DesignPlant:
         """I_c0 = x_b0·√(2·M_b·g/K_m), the current that holds the ball at ``gap_m``."""
         return self.params.equilibrium_current_A(gap_m)
 
-    def linearization(self, gap_m: float) -> Linearization:
-        """The twin linearised at ``gap_m`` (``mjd_transitionFD``; cached for the nominal model)."""
+    def linearization(self, gap_m: float):
+        """The twin linearised at ``gap_m`` (a ``twin.linearize.Linearization``, by
+        ``mjd_transitionFD``; cached for the nominal model)."""
         if self.model is None:
             return _nominal_linearization(gap_m)
+        from twin.linearize import linearize
+
         return linearize(Plant(model=self.model), gap_m)
 
     def current_loop(self) -> CurrentLoop:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 
-import control
 from pydantic import BaseModel, Field
 
 from controllers.base import DESIGN_GAP_M
@@ -100,7 +99,7 @@ def imc(params: IMCParams, plant: DesignPlant) -> ConventionalIMC:
 def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     """LQR + integral + Kalman filter on the chain model at the design gap (``maglev linearize --chain``)."""
     gap = params.design_gap_mm * 1e-3
-    chain = control.ss(plant.chain(gap, include_delay=params.include_command_delay))
+    chain = plant.chain(gap, include_delay=params.include_command_delay)
     sensor = SensorParams()
     adc_m = sensor.sensitivity_m_per_V * sensor.lsb_V
     noise_m = (params.measurement_noise_mm * 1e-3 if params.measurement_noise_mm is not None

@@ -142,3 +142,25 @@ def test_the_settings_schema_declares_units_ranges_and_choices():
     assert "[ms]" in fields["delay_ms"]["description"] and "[Hz]" in fields["rate_hz"]["description"]
     params = json.loads(maglev("config", "--params-of", "eimc").stdout)["properties"]
     assert params["lambda_s"]["exclusiveMinimum"] == 0 and "[s]" in params["lambda_s"]["description"]
+
+
+def test_every_command_has_a_help_that_exits_0():
+    from maglev.cli import build_parser
+
+    commands = [name for action in build_parser()._subparsers._group_actions for name in action.choices]
+    assert {"run", "sweep", "view", "analyze", "report", "calibrate"} <= set(commands)
+    for command in [[], *([c] for c in commands)]:
+        proc = maglev(*command, "--help")
+        assert proc.returncode == 0 and "usage:" in proc.stdout, (command, proc.stderr)
+
+
+def test_the_same_command_twice_keeps_both_runs(tmp_path):
+    """Without --out each run gets a fresh directory under runs/ (ignored by git), and
+    runs/<scenario>/latest points at the newest."""
+    for _ in range(2):
+        proc = maglev("run", "servo", "--duration", "0.2", "--quiet", cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+    runs = sorted(p for p in (tmp_path / "runs" / "servo").iterdir() if p.name != "latest")
+    assert len(runs) == 2 and all((p / "metrics.json").exists() for p in runs)
+    assert (tmp_path / "runs" / "servo" / "latest").resolve() == runs[-1].resolve()
+    assert "/runs/" in (Path(__file__).parent.parent / ".gitignore").read_text().splitlines()
