@@ -40,8 +40,13 @@ class CurrentLoopDesign:
         return gains, rows
 
 
-def design_current_loop(plant: PlantConstants, overshoot: float = 0.015,
-                        peak_time_s: float = 0.015) -> CurrentLoopDesign:
+#: Quanser's specification of the current loop: 1.5 % overshoot, 15 ms peak time
+SPEC_OVERSHOOT = 0.015
+SPEC_PEAK_TIME_S = 0.015
+
+
+def design_current_loop(plant: PlantConstants, overshoot: float = SPEC_OVERSHOOT,
+                        peak_time_s: float = SPEC_PEAK_TIME_S) -> CurrentLoopDesign:
     """Quanser's pole-placement PI design for the coil (see the module docstring)."""
     if not (peak_time_s > 0):
         raise ValueError(f"peak_time_s = {peak_time_s!r}: must be > 0 s")

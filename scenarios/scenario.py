@@ -131,8 +131,8 @@ class ScenarioResult:
         """Metrics of every run as an aligned text table (the unit is in each metric's name)."""
         runs = self.runs
         names = []
-        for _, _, metrics in runs:
-            names += [n for n in metrics if n not in names]
+        for _, _, metrics in runs:  # scalars only: lists and tables are in metrics.json
+            names += [n for n, v in metrics.items() if n not in names and not isinstance(v, (list, dict))]
         header = ["metric"] + [v.label for v, _, _ in runs]
         rows = [["status"] + [r.outcome.status.value for _, r, _ in runs],
                 ["t_end_s"] + [f"{r.outcome.t_end_s:.3f}" for _, r, _ in runs],

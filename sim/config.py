@@ -22,7 +22,7 @@ from pydantic import BaseModel, Field, ValidationError, field_validator, model_v
 from sim import registry
 from sim.errors import ConfigError
 from sim.fields import (SETTINGS_CONFIG, DelayMS, GapMM, NonNegative, Positive, config_error, nominal_params,
-                        parse_text, physics_step_s)
+                        parse_text, physics_step_s, travel_mm)
 from twin.sensor import SensorParams
 
 #: a run longer than this needs ``force=True`` (a typo guard: 1 h simulated takes ~40 s)
@@ -71,11 +71,17 @@ class RunConfig(BaseModel):
     sensor_offset_mm: float = Field(_SENSOR.offset_m * 1e3, ge=-5, le=5,
                                     description="the position sensor's offset x_o, as gap [mm]")
     delay_ms: DelayMS = Field(0.0, description="an added transport delay on the current command [ms], whole samples")
-    reference: Literal["servo", "setpoint"] = Field(
-        "servo", description="servo: the eq. (37) multi-sine; setpoint: constant setpoint_mm")
+    reference: Literal["servo", "setpoint", "square"] = Field(
+        "servo", description="servo: the eq. (37) multi-sine; setpoint: constant setpoint_mm; square: a square "
+                             "wave about setpoint_mm")
     setpoint_mm: GapMM = Field(9.0, description="the set-point, and the centre of the servo pattern [mm] "
                                                 "(Table 1's 9 mm)")
     slew_mm_s: Positive = Field(5.0, description="the reference's slew limit [mm/s] (Quanser's 5 mm/s)")
+    slew_limit: bool = Field(True, description="the reference moves no faster than slew_mm_s (false: raw steps)")
+    square_amplitude_mm: Positive = Field(1.0, description="the square wave's amplitude [mm]: it steps between "
+                                                           "setpoint_mm ± this")
+    square_period_s: Positive = Field(4.0, description="the square wave's period [s]; it starts at "
+                                                       "setpoint_mm + amplitude (the ball lower)")
     initial: Literal["post", "levitating"] = Field(
         "post", description="post: resting on the post; levitating: in equilibrium at the first reference")
     disturbance: Literal["none", "output", "force", "input"] = Field(
@@ -147,6 +153,11 @@ class RunConfig(BaseModel):
                                              f"{self.rate_hz:g} Hz")
         if self.disturbance_end_s < self.disturbance_start_s:
             _fail("disturbance_end_s", self.disturbance_end_s, f"≥ disturbance_start_s = {self.disturbance_start_s}")
+        if self.reference == "square":
+            low, high = self.setpoint_mm - self.square_amplitude_mm, self.setpoint_mm + self.square_amplitude_mm
+            if not (0 < low and high <= travel_mm()):
+                _fail("square_amplitude_mm", self.square_amplitude_mm,
+                      f"such that setpoint_mm ± it stays in (0, {travel_mm():g}] mm (it spans {low:g}–{high:g} mm)")
         if self.fault_end_s < self.fault_start_s:
             _fail("fault_end_s", self.fault_end_s, f"≥ fault_start_s = {self.fault_start_s}")
         return self

@@ -23,6 +23,19 @@ def servo_pattern_mm(t_s: np.ndarray, centre_mm: float = 9.0) -> np.ndarray:
     return centre_mm + np.sin(2 * np.pi * 0.015 * t) + 0.5 * np.sin(2 * np.pi * 0.5 * t + np.sin(2 * np.pi * 0.7 * t))
 
 
+def square_wave_mm(t_s: np.ndarray, centre_mm: float, amplitude_mm: float, period_s: float) -> np.ndarray:
+    """r*(t) = c + A for the first half of each period, c − A for the second [mm]: the ball
+    is stepped up (the gap shrinks) at t = (k + ½)·T and down at t = k·T."""
+    phase = np.mod(np.asarray(t_s, dtype=float), period_s) / period_s
+    return centre_mm + np.where(phase < 0.5, amplitude_mm, -amplitude_mm)
+
+
+def step_edges(t_s: np.ndarray, target: np.ndarray) -> list[tuple[int, float]]:
+    """(sample, size [unit of target]) of every step of a piecewise-constant target."""
+    jumps = np.flatnonzero(np.diff(target) != 0) + 1
+    return [(int(k), float(target[k] - target[k - 1])) for k in jumps]
+
+
 def slew_limited(target: np.ndarray, start: float, max_step: float) -> np.ndarray:
     """r[k] = r[k−1] + clip(target[k] − r[k−1], ±max_step), r[−1] = start."""
     out = np.empty(len(target))

@@ -12,7 +12,7 @@ import numpy as np
 from sim.build import DesignPlant, build_controller, design_plant
 from sim.config import RunConfig
 from sim.loop import Outcome, Trace, simulate
-from sim.references import join_time_s, servo_pattern_mm, slew_limited
+from sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
 from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT, Faults
 from twin.model import load_model
 from twin.plant import Plant
@@ -74,10 +74,13 @@ def reference_m(config: RunConfig, travel_m: float) -> tuple[np.ndarray, np.ndar
     t = time_grid_s(config)
     if config.reference == "servo":
         target = servo_pattern_mm(t, config.setpoint_mm) * 1e-3
+    elif config.reference == "square":
+        target = square_wave_mm(t, config.setpoint_mm, config.square_amplitude_mm, config.square_period_s) * 1e-3
     else:
         target = np.full(t.size, config.setpoint_mm * 1e-3)
     start = travel_m if config.initial == "post" else target[0]
-    return slew_limited(target, start, config.slew_mm_s * 1e-3 / config.rate_hz), target
+    max_step = config.slew_mm_s * 1e-3 / config.rate_hz if config.slew_limit else math.inf
+    return slew_limited(target, start, max_step), target
 
 
 def disturbances(config: RunConfig) -> dict[str, np.ndarray]:

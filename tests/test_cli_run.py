@@ -82,7 +82,7 @@ def test_quick_report_writes_results_and_figures(tmp_path):
         assert section in text
     assert text.count("reproduced") + text.count("partly") >= 5
     for fig in ("fig6_servo", "fig7_regulatory", "fig8_delay", "fig9_compare", "fig10_cps", "fig_imc_unstable",
-                "analysis_bode_eimc", "analysis_sensitivity_eimc", "map_delay_lambda"):
+                "analysis_bode_eimc", "analysis_sensitivity_eimc", "map_delay_lambda", "fig_step"):
         assert (tmp_path / "figures" / f"{fig}.png").exists()
     results = json.loads((tmp_path / "results.json").read_text())
     assert len(results["claims"]) == 6
@@ -100,6 +100,7 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     if lqr_margin < min(table["eimc"]["delay_margin_ms"], table["piv"]["delay_margin_ms"]):
         assert f"delay margin {lqr_margin:.3g} ms" in lqr["not_better"]
     assert "LQR" in text and "Beyond the paper" in text
+    assert "## Quanser's specifications" in text and len(results["specifications"]["claims"]) == 2
     again = maglev("report", "--quick", "--out", str(tmp_path), "--quiet")
     assert again.returncode == 2 and "--force" in again.stderr
     unknown = maglev("report", "--quick", "--controller", "nosuch", "--out", str(tmp_path / "x"), "--quiet")

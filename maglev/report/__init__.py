@@ -18,8 +18,8 @@ from maglev.report import claims as judge
 from maglev.report import measure, render
 from sim.registry import resolve
 
-STEPS = ("the paper's experiments", "linear analysis", "K2: the H∞ optimum", "delay limits and re-tuning",
-         "delay × λ map", "Monte-Carlo mismatch", "figures and results")
+STEPS = ("the paper's experiments", "Quanser's specifications", "linear analysis", "K2: the H∞ optimum",
+         "delay limits and re-tuning", "delay × λ map", "Monte-Carlo mismatch", "figures and results")
 
 
 def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True, controllers=()) -> Path:
@@ -37,6 +37,8 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
         data["scenarios"] = measure.experiments(quick_mode, extra)
         data["servo_prediction_mm"] = measure.servo_prediction_mm(data["scenarios"]["servo"])
         step()
+        data["specifications"] = measure.specifications(quick_mode, extra)
+        step()
         data["analysis"], eimc_analysis = measure.analysis_rows(extra)
         step()
         data["k2"] = measure.k2_comparison(quick_mode)
@@ -51,10 +53,11 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
         claims = judge.paper_claims(data)
         table = judge.comparison_table(data)
         verdicts = judge.beyond_verdicts(table)
+        specs = judge.spec_claims(data["specifications"])
         _figures(Path(out_dir) / "figures", data, eimc_analysis)
-        write_json_atomic(Path(out_dir) / "results.json", _json(data, claims, table, verdicts))
+        write_json_atomic(Path(out_dir) / "results.json", _json(data, claims, table, verdicts, specs))
         path = Path(out_dir) / "results.md"
-        write_text_atomic(path, render.markdown(data, claims, table, verdicts))
+        write_text_atomic(path, render.markdown(data, claims, table, verdicts, specs))
     return path
 
 
@@ -66,6 +69,8 @@ def _figures(figures: Path, data: dict, eimc_analysis) -> None:
     if spectra:
         save_figure_atomic(cps_figure("Cumulative power spectrum of the tracking error (paper Fig. 10)", spectra),
                            figures / "fig10_cps.png", dpi=110)
+    step = data["specifications"]["step"]
+    save_figure_atomic(scenario_figure(step.scenario.title, step.runs), figures / "fig_step.png", dpi=110)
     bode, sens = analysis_figures(eimc_analysis)
     save_figure_atomic(bode, figures / "analysis_bode_eimc.png", dpi=110)
     save_figure_atomic(sens, figures / "analysis_sensitivity_eimc.png", dpi=110)
@@ -74,8 +79,13 @@ def _figures(figures: Path, data: dict, eimc_analysis) -> None:
                        figures / "map_delay_lambda.png", dpi=110)
 
 
-def _json(data: dict, claims: list, table: list, verdicts: list) -> dict:
+def _json(data: dict, claims: list, table: list, verdicts: list, specs: list) -> dict:
+    s = data["specifications"]
     return {"quick": data["quick"], "controllers": list(data["controllers"]), "claims": claims,
+            "specifications": {"claims": specs, "current_loop_linear": s["current_loop_linear"],
+                               "piv_linear": s["piv_linear"],
+                               "scenarios": {key: s[key].metrics_payload()
+                                             for key in ("step", "step_slew_limited", "current_step")}},
             "beyond_the_paper": {"table": table, "verdicts": verdicts}, "analysis": data["analysis"],
             "k2": data["k2"], "delay_limits": data["delay_limits"],
             "sweep": data["delay_map"] | {"mismatch": data["mismatch"]},

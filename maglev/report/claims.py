@@ -192,6 +192,60 @@ def paper_claims(data: dict) -> list[dict]:
             k2_claim(data["k2"])]
 
 
+# ---- Quanser's specifications ----------------------------------------------------------------
+def spec_claims(specs: dict) -> list[dict]:
+    """The current loop's and PIV's designed step responses against the twin's, explained by
+    the linear decomposition of ``sim.specs``."""
+    current = by_slug(specs["current_step"])
+    small, large = current["step-0.1a"][1], current["step-1a"][1]
+    c = specs["current_loop_linear"]
+    ok = abs(small["overshoot_pct"] - c["spec"]["overshoot_pct"]) <= 1.0 and \
+        abs(small["peak_time_s"] - c["spec"]["peak_time_s"]) <= 0.002
+    piv = by_slug(specs["step"])["piv"][1]
+    slewed = next(iter(by_slug(specs["step_slew_limited"]).values()))[1]
+    p = specs["piv_linear"]
+    twin_mean = (piv["up_overshoot_pct"] + piv["down_overshoot_pct"]) / 2
+    settles = [piv["up_settling_time_s"], piv["down_settling_time_s"]]
+    settle_ok = None not in settles and all(abs(s - p["spec"]["settling_time_s"]) <= 0.05 for s in settles)
+    over_ok = max(piv["up_overshoot_pct"], piv["down_overshoot_pct"]) <= p["spec"]["overshoot_pct"] + 1.0
+    poles = p["linear_poles"]
+    return [{
+        "section": "Quanser",
+        "claim": (f"Current loop (PI by pole placement): {c['spec']['overshoot_pct']:g} % overshoot, "
+                  f"{c['spec']['peak_time_s'] * 1e3:g} ms peak time"),
+        "twin": (f"0.1 A step (linear): {small['overshoot_pct']:.1f} % at {small['peak_time_s'] * 1e3:.0f} ms; "
+                 f"1 A step: {large['overshoot_pct']:.1f} % at {large['peak_time_s'] * 1e3:.0f} ms"),
+        "verdict": "reproduced" if ok else "not reproduced",
+        "reason": (f"The design places the poles alone ({c['poles_only']['overshoot_pct']:.1f} %, "
+                   f"{c['poles_only']['peak_time_s'] * 1e3:.0f} ms). The PI's zero lifts the continuous loop to "
+                   f"{c['continuous_with_zero']['overshoot_pct']:.1f} % at "
+                   f"{c['continuous_with_zero']['peak_time_s'] * 1e3:.1f} ms, and the 1 kHz implementation (a "
+                   f"forward-Euler integral and the held voltage) to {c['discrete_linear']['overshoot_pct']:.1f} % "
+                   f"at {c['discrete_linear']['peak_time_s'] * 1e3:.0f} ms: the twin's linear step shows exactly "
+                   f"that. A 1 A step asks K_p·1 A = 220 V of a ±24 V amplifier: the current slews at 24 V/L_c, "
+                   "which hides the overshoot and slows the peak."),
+    }, {
+        "section": "Quanser",
+        "claim": (f"PIV position loop: {p['spec']['overshoot_pct']:g} % overshoot, "
+                  f"{p['spec']['settling_time_s']:g} s 2 % settling, third pole at {p['spec']['p0_rad_s']:g} rad/s"),
+        "twin": (f"±1 mm steps at 6 mm: {piv['up_overshoot_pct']:.1f} % (up) / {piv['down_overshoot_pct']:.1f} % "
+                 f"(down), settling {seconds(settles[0])} / {seconds(settles[1])}; slew-limited to 5 mm/s: "
+                 f"{slewed['up_overshoot_pct']:.1f} % / {slewed['down_overshoot_pct']:.1f} %"),
+        "verdict": verdict(over_ok + settle_ok, 2),
+        "reason": (f"The placed poles alone overshoot {p['poles_only']['overshoot_pct']:.1f} % (the third pole "
+                   f"damps the 5 % pair). PIV's zeros, from K_ff·r + K_p·e + K_i·∫e acting on the reference, lift "
+                   f"the continuous loop to {p['continuous_with_zeros']['overshoot_pct']:.1f} %. On the twin the "
+                   f"current loop's lag moves the third pole from −{p['spec']['p0_rad_s']:g} to "
+                   f"−{abs(poles['third_pole_rad_s']):.0f} rad/s and the pair to ω_n = {poles['pair_omega_n_rad_s']:.1f} "
+                   f"rad/s, ζ = {poles['pair_zeta']:.2f}: the linearised loop predicts "
+                   f"{p['discrete_linear']['overshoot_pct']:.1f} % and {seconds(p['discrete_linear']['settling_time_s'])} "
+                   f"settling, the nonlinear twin averages {twin_mean:.1f} % (up and down differ because ω_b is "
+                   f"larger at 5 mm than at 7 mm). The slew limit turns each 2 mm edge into a 0.4 s ramp, which "
+                   f"excites the zeros less: the linear loop predicts "
+                   f"{p['discrete_linear_slew_limited']['overshoot_pct']:.1f} %."),
+    }]
+
+
 # ---- beyond the paper ----------------------------------------------------------------------------
 def comparison_table(data: dict) -> list[dict]:
     """One row per controller: servo, regulatory, delay margin and Monte-Carlo numbers (SI-ish

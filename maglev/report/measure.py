@@ -16,6 +16,8 @@ from scenarios import compare, delay, registry
 from scenarios.scenario import ScenarioResult, quick, run_scenario
 from scenarios.servo import predicted_error_m, tracking_windows
 from sim.analysis import analyze, most_stable_eimc, optimise_k2
+from sim.build import design_plant
+from sim.specs import current_loop_steps, piv_steps
 from sim.config import RunConfig
 from sim.fields import nominal_params
 from twin.params import PlantParams
@@ -24,7 +26,7 @@ from twin.params import PlantParams
 PAPER = ("eimc", "piv")
 #: controllers the report adds beyond the paper's
 BEYOND = ("lqr",)
-#: which controllers each scenario runs besides its own: (scenario, controllers added)
+#: the paper's experiments, and which controllers each runs besides its own
 AGAINST = {"servo": (), "regulatory": ("piv",), "delay": (), "compare": (), "imc-unstable": ()}
 
 #: Monte-Carlo mismatch spread: (setting, ± fraction)
@@ -34,10 +36,24 @@ MISMATCH = {"mass_kg": 0.10, "km": 0.10, "coil_resistance_ohm": 0.20, "inductanc
 def experiments(quick_mode: bool, extra: tuple[str, ...], progress: bool = False) -> dict[str, ScenarioResult]:
     """Every scenario of the paper; the comparisons with ``extra`` controllers added."""
     results = {}
-    for name, scenario in registry.SCENARIOS.items():
-        against = AGAINST.get(name, ()) + (extra if name in ("regulatory", "delay", "compare") else ())
+    for name, against in AGAINST.items():
+        scenario = registry.get(name)
+        against = against + (extra if name in ("regulatory", "delay", "compare") else ())
         results[name] = run_scenario(quick(scenario) if quick_mode else scenario, progress=progress, against=against)
     return results
+
+
+def specifications(quick_mode: bool, extra: tuple[str, ...]) -> dict:
+    """Quanser's lab checks: the step scenario (raw edges, every controller; PIV slew-limited too),
+    the current loop's step, and the linear predictions that explain them (``sim.specs``)."""
+    step = registry.get("step")
+    step = quick(step) if quick_mode else step
+    piv = step.base.with_overrides({"controller": "piv"})
+    return {"step": run_scenario(step, progress=False, against=extra),
+            "step_slew_limited": run_scenario(step, {"controller": "piv", "slew_limit": True}, progress=False),
+            "current_step": run_scenario(registry.get("current-step"), progress=False),
+            "current_loop_linear": current_loop_steps(design_plant(piv.rate_hz)),
+            "piv_linear": piv_steps(piv, 2 * step.base.square_amplitude_mm)}  # an edge spans ± the amplitude
 
 
 def spectra(result: ScenarioResult) -> dict[str, tuple[np.ndarray, np.ndarray]]:

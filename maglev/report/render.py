@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import datetime
 
-from maglev.report.claims import mm, ms
+from maglev.report.claims import mm, ms, seconds
 
 FIGURES = {
     "servo": "fig6_servo.png",
@@ -61,6 +61,26 @@ def beyond_section(table: list[dict], verdicts: list[dict]) -> list[str]:
         lines.append(f"- **{v['label']}**: {v['verdict']}." + (f" It is {v['not_better']}." if v["not_better"] else "")
                      + f" Under mismatch {v['mismatch']}.")
     return lines
+
+
+def spec_section(claims: list[dict], specs: dict) -> list[str]:
+    lines = ["", "## Quanser's specifications", "",
+             "The design specifications of Quanser's courseware checked on the twin with its lab's step tests "
+             "(`maglev run step`, `maglev run current-step`), and what each step of realism does to them "
+             "(`sim/specs.py`).", ""]
+    lines += claims_section(claims) + [""]
+    rows = []
+    for name, label in (("current_loop_linear", "current loop"), ("piv_linear", "PIV")):
+        for key, what in (("poles_only", "the placed poles alone"), ("continuous_with_zero", "continuous, with the PI's zero"),
+                          ("continuous_with_zeros", "continuous, with PIV's zeros (ideal current)"),
+                          ("discrete_linear", "linearised twin, discrete, current loop inside"),
+                          ("discrete_linear_slew_limited", "linearised twin, slew-limited edge")):
+            if key in specs[name]:
+                m = specs[name][key]
+                rows.append([label, what, f"{m['overshoot_pct']:.1f} %", f"{m['peak_time_s'] * 1e3:.0f} ms",
+                             seconds(m["settling_time_s"])])
+    lines += _table(["loop", "model", "overshoot", "peak time", "2 % settling"], rows)
+    return lines + ["", "![step](figures/fig_step.png)"]
 
 
 def analysis_section(rows: list[dict]) -> list[str]:
@@ -125,9 +145,10 @@ def scenario_sections(results: dict) -> list[str]:
     return lines
 
 
-def markdown(data: dict, claims: list[dict], table: list[dict], verdicts: list[dict]) -> str:
+def markdown(data: dict, claims: list[dict], table: list[dict], verdicts: list[dict], specs: list[dict]) -> str:
     labels = {row["controller"]: row["label"] for row in table}
-    lines = (header(data) + claims_section(claims) + beyond_section(table, verdicts) + analysis_section(data["analysis"])
+    lines = (header(data) + claims_section(claims) + beyond_section(table, verdicts)
+             + spec_section(specs, data["specifications"]) + analysis_section(data["analysis"])
              + k2_section(data["k2"]) + map_section(data["delay_map"], labels) + mismatch_section(data["mismatch"])
              + scenario_sections(data["scenarios"]))
     return "\n".join(lines) + "\n"
