@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 import timeit
 
 import mujoco
@@ -17,7 +18,8 @@ import numpy as np
 from benchmarks.common import machine, median_seconds
 from sim.build import build_controller, design_plant
 from sim.config import RunConfig
-from sim.runner import reference_m, run
+from sim.runner import prepare, reference_m, run
+from twin.contact import CONTACT_BIT
 from twin.plant import Plant
 from twin.sensor import SensorParams
 
@@ -43,10 +45,13 @@ def _per_call(fn, number: int = 20000) -> float:
     return min(timeit.repeat(fn, number=number, repeat=5)) / number * 1e6
 
 
-def bare_mj_step_s(steps: int) -> float:
-    """The floor: the same model, the same number of physics steps, one mj_step call per tick."""
+def bare_mj_step_s(steps: int, contacts: bool = True) -> float:
+    """The floor: the same model, the same number of physics steps, one mj_step call per tick
+    (``contacts=False``: with collision detection off, the contact-free floor)."""
     plant = Plant()
     model, data = plant.model, plant.data
+    if not contacts:
+        model.opt.disableflags |= CONTACT_BIT
 
     def go():
         plant.reset_levitating(0.009)
@@ -55,6 +60,40 @@ def bare_mj_step_s(steps: int) -> float:
             mujoco.mj_step(model, data, plant.nstep)
 
     return median_seconds(go, repeats=5)
+
+
+def tick_budget_us(config: RunConfig) -> dict[str, float]:
+    """Where one tick of ``config``'s run goes [µs]: physics (the gated steps of the run, replayed),
+    controller, current loop, sensors, and the loop's own bookkeeping (the rest)."""
+    prepared = prepare(config)
+    plant, controller, loop = prepared.plant, prepared.controller, prepared.current_loop
+    start = time.perf_counter()
+    result = run(prepared, progress=False)
+    total = (time.perf_counter() - start) / len(result.trace) * 1e6
+    trace = result.trace
+    replay = Plant(control_period_s=config.dt)
+    model, data, gate = replay.model, replay.data, replay.contact_gate.update
+    gaps, velocities, currents, volts = (trace[c].tolist() for c in ("gap_m", "velocity_m_s", "current_A", "voltage_V"))
+
+    def physics():
+        for gap, velocity, current, voltage in zip(gaps, velocities, currents, volts):
+            data.qpos[0], data.qvel[0], data.act[0], data.ctrl[0] = gap, velocity, current, voltage
+            gate(gap, velocity, current)
+            mujoco.mj_step(model, data, replay.nstep)
+
+    n = len(gaps)
+    physics_us = median_seconds(physics, repeats=3) / n * 1e6
+    refs, meas = trace["ref_m"].tolist(), trace["gap_meas_m"].tolist()
+    controller.reset(meas[0])
+    step = controller.step
+    controller_us = median_seconds(lambda: [step(0.0, r, y) for r, y in zip(refs, meas)], repeats=3) / n * 1e6
+    commands, measured = trace["current_cmd_A"].tolist(), trace["current_meas_A"].tolist()
+    loop_us = median_seconds(lambda: [loop.step(c, i) for c, i in zip(commands, measured)], repeats=3) / n * 1e6
+    position, current_sensor = plant.position_sensor.measure, plant.current_sensor.measure
+    sensors_us = median_seconds(lambda: [(position(g), current_sensor(i)) for g, i in zip(gaps, currents)],
+                                repeats=3) / n * 1e6
+    parts = {"physics": physics_us, "controller": controller_us, "current_loop": loop_us, "sensors": sensors_us}
+    return {"total": total} | parts | {"loop_bookkeeping": total - sum(parts.values())}
 
 
 def peak_memory_mb(config: RunConfig) -> float:
@@ -99,17 +138,28 @@ def main() -> dict:
     wall = float(np.median(walls))
     steps = SERVO.samples * Plant().nstep
     floor = bare_mj_step_s(steps)
+    contact_free = bare_mj_step_s(steps, contacts=False)
+    ungated = run(SERVO.with_overrides({"contact_gating": False}), progress=False).wall_time_s
+    budget = tick_budget_us(SERVO.with_overrides({"duration_s": 20.0}))
     memory = peak_memory_mb(SERVO)
     independent = independent_comparison()
     result = {
         "per_tick_us": ticks,
         "servo_60s": {"wall_s": wall, "realtime_factor": SERVO.duration_s / wall, "bare_mj_step_s": floor,
-                      "ratio_to_bare": wall / floor, "peak_memory_mb": memory},
+                      "ratio_to_bare": wall / floor, "peak_memory_mb": memory,
+                      "contact_free_mj_step_s": contact_free, "ungated_wall_s": ungated,
+                      "physics_to_contact_free_floor": budget["physics"] * 1e-6 * SERVO.samples / contact_free},
+        "tick_budget_us": budget,
         "independent": independent,
     }
     s = result["servo_60s"]
-    print(f"servo 60 s, EIMC: wall {s['wall_s']:.3f} s, real-time factor {s['realtime_factor']:.1f}× (target ≥ 50×)")
+    print(f"servo 60 s, EIMC: wall {s['wall_s']:.3f} s, real-time factor {s['realtime_factor']:.1f}× (target ≥ 140×)")
     print(f"bare mj_step, same {steps} steps: {floor:.3f} s; twin/bare = {s['ratio_to_bare']:.2f} (target ≤ 2.0)")
+    print(f"the same run with collision detection always on: {ungated:.3f} s "
+          f"({SERVO.duration_s / ungated:.1f}× real time); gated: {wall / ungated:.2f} of it")
+    print(f"contact-free mj_step floor, same steps: {contact_free:.3f} s; the run's gated physics step is "
+          f"{s['physics_to_contact_free_floor']:.2f}× it (target ≤ 1.2)")
+    print("per-tick budget [µs]: " + ", ".join(f"{k} {v:.2f}" for k, v in budget.items()))
     print(f"peak memory of one run: {memory:.0f} MB (target ≤ 200 MB)")
     i = independent
     print(f"solve_ivp, PIV servo {i['duration_s']:g} s: {i['solve_ivp_wall_s']:.2f} s vs twin {i['twin_wall_s']:.3f} s: "

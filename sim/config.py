@@ -109,6 +109,9 @@ class RunConfig(BaseModel):
     fault_mass_kg: PositiveOrNone = Field(None, description="the ball's mass from fault_start_s on [kg]")
     fault_lost_sample_prob: float = Field(0.0, ge=0, le=1, description="each control sample in the window is lost "
                                                                        "with this probability (the DAQ holds)")
+    contact_gating: bool = Field(True, description="skip MuJoCo's collision detection in each control period in "
+                                                   "which no contact is possible (the trajectory is bit-identical; "
+                                                   "off only to check that)")
     design_on: Literal["nominal", "plant"] = Field(
         "nominal", description="nominal: the controllers are designed on models/maglev.xml as it stands (other "
                                "plant constants are a mismatch); plant: on this run's plant constants (a "

@@ -117,6 +117,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     measure_current = plant.current_sensor.measure
     controller_step, loop_step, delay_step = controller.step, current_loop.step, delay.step
     model, ctrl, actuator, nstep, saturate = plant.model, plant.data.ctrl, plant.actuator_index, plant.nstep, plant.saturate
+    gate = plant.contact_gate.update
     mj_step = mujoco.mj_step
     isfinite = math.isfinite
     last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
@@ -193,6 +194,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
             break
         last_good = (t, gap, velocity, current)
         ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
+        gate(gap, velocity, current)
         mj_step(model, data, nstep)
         if on_progress is not None and k % progress_every == progress_every - 1:
             on_progress(k + 1)

@@ -15,6 +15,7 @@ from sim.loop import Outcome, Trace, simulate
 from sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
 from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT, Faults
 from twin.model import load_model
+from twin.contact import ContactGate
 from twin.plant import Plant
 from twin.sensor import SensorParams
 
@@ -168,6 +169,10 @@ def prepare(config: RunConfig) -> PreparedRun:
     if config.design_on == "plant":
         design = DesignPlant(plant.params, config.dt, config.delay_ms * 1e-3, plant.model)
     controller = build_controller(config, design)
+    schedules, pushes = faults(config, plant), disturbances(config)
+    plant.contact_gate = ContactGate(plant.model, plant.params, config.dt, mass_kg=_lightest_ball(config, plant),
+                                     external_force_N=float(np.max(np.abs(pushes.get("force_disturbance_N", 0.0)))),
+                                     enabled=config.contact_gating)
     current_loop = design.current_loop()
     reference, target = reference_m(config, plant.params.travel_m)
     if config.initial == "post":
@@ -177,8 +182,13 @@ def prepare(config: RunConfig) -> PreparedRun:
         plant.reset_levitating(float(reference[0]))
         current_loop.reset(plant.params.resistance_ohm * plant.current_A)
     controller.reset(plant.gap_m)
-    return PreparedRun(config, plant, controller, current_loop, reference, target, faults(config, plant),
-                       disturbances(config))
+    return PreparedRun(config, plant, controller, current_loop, reference, target, schedules, pushes)
+
+
+def _lightest_ball(config: RunConfig, plant: Plant) -> float:
+    """The smallest mass the ball has during the run [kg] (a mass fault may lighten it)."""
+    mass = float(plant.model.body_mass[plant.ball_index])
+    return mass if config.fault_mass_kg is None else min(mass, config.fault_mass_kg)
 
 
 def run(config: RunConfig | PreparedRun, progress: bool = True, description: str = "",

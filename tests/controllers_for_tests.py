@@ -52,3 +52,18 @@ def opaque(name):
 
 
 opaque_piv, opaque_lqr, opaque_eimc = opaque("piv"), opaque("lqr"), opaque("eimc")
+
+
+class FullCurrent:
+    """Commands 3 A whatever the gap: from levitation the ball flies into the magnet."""
+
+    label = "3 A"
+
+    def __init__(self, params, plant):
+        self.dt = plant.dt
+
+    def reset(self, initial_gap_m=None):
+        pass
+
+    def step(self, t_s, ref_m, gap_meas_m):
+        return 3.0

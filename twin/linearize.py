@@ -25,6 +25,7 @@ import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
+from twin.contact import CONTACT_BIT
 from twin.plant import Plant
 
 #: physics step of the model copy that mjd_transitionFD differentiates [s]
@@ -72,6 +73,7 @@ def linearize(plant: Plant, gap_m: float, eps: float = 1e-7,
     model = copy.copy(plant.model)
     model.opt.timestep = timestep_s
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    model.opt.disableflags |= CONTACT_BIT  # the levitating ball's dynamics: no contact in the differences
     data = mujoco.MjData(model)
     data.qpos[plant.gap_index] = gap_m
     data.act[plant.current_index] = current

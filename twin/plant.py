@@ -14,6 +14,7 @@ import math
 import mujoco
 import numpy as np
 
+from twin.contact import ContactGate
 from twin.model import load_model
 from twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PlantParams
 from twin.sensor import CurrentSensor, PositionSensor, SensorParams
@@ -55,6 +56,10 @@ class Plant:
     model : a compiled MAGLEV model (default: ``load_model()``).
     sensor : settings of the position and current measurement chain.
     seed : seed of the sensor-noise generator.
+
+    ``contact_gate`` (``twin.contact``) switches collision detection off for each period in
+    which no contact is possible; a run with faults or external forces replaces it with one
+    that bounds them.
     """
 
     def __init__(self, control_period_s: float = 1e-3, model: mujoco.MjModel | None = None,
@@ -77,6 +82,7 @@ class Plant:
         self._ctrl = self.data.ctrl
         self._ball = self.ball_index = int(self.model.body(BALL_BODY).id)
         self.on_post_gap_m = self.params.travel_m - POST_TOLERANCE_M
+        self.contact_gate = ContactGate(self.model, self.params, control_period_s)
         self.reset_on_post()
 
     # ---- reset -----------------------------------------------------------------------------
@@ -112,6 +118,7 @@ class Plant:
         """Hold the amplifier's output for one control period; returns the voltage applied [V]."""
         voltage = self.saturate(voltage_cmd_V)
         self._ctrl[self._actuator] = voltage
+        self.contact_gate.update(self.gap_m, self.velocity_m_s, self.current_A)
         mujoco.mj_step(self.model, self.data, self.nstep)
         return voltage
 
