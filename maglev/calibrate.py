@@ -113,8 +113,10 @@ from controllers.base import CURRENT_COMMAND_LIMITS_A
 from controllers.current import design_current_loop
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from sim.errors import ConfigError
+from sim.fields import nominal_params, physics_step_s
+from sim.runner import finite_or_none
 from twin.model import load_model
-from twin.params import GAP_JOINT, COIL_ACTUATOR, PlantParams
+from twin.params import GAP_JOINT, COIL_ACTUATOR
 from twin.plant import steps_per_period
 from twin.sensor import SensorParams
 
@@ -357,7 +359,7 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
         field_name, scale, _ = COLUMNS[column]
         si.setdefault(field_name, values * scale)  # the first of gap_meas_mm, gap_meas_m, sensor_V wins
     if "gap_meas_m" not in si:  # the sensor's volts, read as the rig's software does
-        si["gap_meas_m"] = _nominal_params().travel_m - SensorParams().readout_m_per_V * si["sensor_V"]
+        si["gap_meas_m"] = nominal_params().travel_m - SensorParams().readout_m_per_V * si["sensor_V"]
     t = si["time_s"]
     return Recording(time_s=t - t[0], gap_meas_m=si["gap_meas_m"], current_A=si["current_A"],
                      voltage_V=si["voltage_V"], rate_hz=rate, ref_m=si.get("ref_m"),
@@ -410,7 +412,7 @@ def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float 
         if abs(rate - expected_rate_hz) > PERIOD_TOLERANCE * expected_rate_hz:
             raise RecordingError(f"{name}: time_s steps by {period * 1e3:.6g} ms ({rate:.6g} Hz), "
                                  f"but the rate asked for is {expected_rate_hz:g} Hz")
-    timestep = float(_nominal_model().opt.timestep)
+    timestep = physics_step_s()
     n_sub = round(period / timestep)
     if n_sub < 1 or abs(n_sub * timestep - period) > PERIOD_TOLERANCE * period:
         raise RecordingError(f"{name}: sampled at {rate:.6g} Hz; the twin's control period must be a whole number "
@@ -420,16 +422,6 @@ def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float 
         raise RecordingError(f"{name}: {t.size / rate:.3g} s of data ({t.size} samples at {rate:g} Hz); "
                              f"calibrate needs at least {MIN_DURATION_S:g} s to fit and to hold a part out")
     return rate
-
-
-@functools.lru_cache(maxsize=1)
-def _nominal_model() -> mujoco.MjModel:
-    """``models/maglev.xml`` as it is: the constants calibrate starts from and holds."""
-    return load_model()
-
-
-def _nominal_params() -> PlantParams:
-    return PlantParams.from_model(_nominal_model())
 
 
 # ---- the sensor, as twin.sensor states it ------------------------------------------------------
@@ -476,7 +468,7 @@ def fit_delay(recording: Recording, max_delay_s: float = MAX_DELAY_S,
     if recording.current_cmd_A is None:
         raise RecordingError(f"{Path(recording.source).name or 'the recording'}: no current_cmd_A column; "
                              "the delay is only observable with the current command recorded")
-    params = _nominal_params()
+    params = nominal_params()
     limit = params.voltage_limit_V if voltage_limit_V is None else voltage_limit_V
     dt = recording.period_s
     n_max = max(0, int(round(max_delay_s / dt)))
@@ -547,7 +539,7 @@ def coil_seed(recording: Recording, sense_resistance_ohm: float) -> tuple[float,
     i, v = recording.current_A, recording.voltage_V
     a_matrix = np.column_stack([i[:-1], v[:-1]])
     (a, b), *_ = np.linalg.lstsq(a_matrix, i[1:], rcond=None)
-    params = _nominal_params()
+    params = nominal_params()
     if not (0 < a < 1 and b > 0):
         return params.coil_resistance_ohm, params.inductance_H
     resistance = (1 - a) / b
@@ -585,7 +577,7 @@ def resting_samples(recording: Recording, km: float, mass_kg: float, gravity_m_s
     fewer than ``REST_MIN_SAMPLES``.
     """
     gap, current = recording.gap_meas_m, recording.current_A
-    travel = _nominal_params().travel_m
+    travel = nominal_params().travel_m
     half = max(1, int(round(REST_FLAT_S * recording.rate_hz)))
     spread = (scipy.ndimage.maximum_filter1d(gap, 2 * half + 1, mode="nearest")
               - scipy.ndimage.minimum_filter1d(gap, 2 * half + 1, mode="nearest"))
@@ -603,10 +595,10 @@ def resting_samples(recording: Recording, km: float, mass_kg: float, gravity_m_s
 @functools.lru_cache(maxsize=1)
 def post_rest_gap_m() -> float:
     """The twin's gap with the ball at rest on the post, no current: T_b less the contact's sink."""
-    model = _nominal_model()
+    model = load_model()
     data = mujoco.MjData(model)
     joint = model.joint(GAP_JOINT)
-    data.qpos[joint.qposadr[0]] = _nominal_params().travel_m
+    data.qpos[joint.qposadr[0]] = nominal_params().travel_m
     mujoco.mj_step(model, data, int(round(0.2 / model.opt.timestep)))
     return float(data.qpos[joint.qposadr[0]])
 
@@ -672,7 +664,7 @@ class TwinBatch:
     _CACHE = 16
 
     def __init__(self, recording: Recording, windows: Windows, nthread: int | None = None):
-        model = _nominal_model()
+        model = load_model()
         self.n_sub = steps_per_period(recording.period_s, model.opt.timestep)
         self.windows = windows
         volts = recording.voltage_V[windows.indices()[:, :-1]]
@@ -767,7 +759,7 @@ class Constants:
 
 def nominal_constants() -> Constants:
     """The model's constants and Quanser's sensor (K_s = 2.83 mm/V, no offset)."""
-    params, sensor = _nominal_params(), SensorParams()
+    params, sensor = nominal_params(), SensorParams()
     return Constants(km=params.km, coil_resistance_ohm=params.coil_resistance_ohm, inductance_H=params.inductance_H,
                      mass_kg=params.mass_kg, sensor_gain_mm_per_V=sensor.sensitivity_m_per_V * 1e3,
                      sensor_offset_mm=sensor.offset_m * 1e3)
@@ -792,7 +784,7 @@ class _Shooting:
         self.n_windows, self.n_air, self.length = len(windows), self.air.size, windows.length
         self.p = len(self.names)
         self.index = windows.indices()
-        params = _nominal_params()
+        params = nominal_params()
         self.travel_m = params.travel_m
         self.readout_m_per_V = SensorParams().readout_m_per_V
         self.measured_gap = recording.gap_meas_m[self.index[self.air]]
@@ -1218,17 +1210,17 @@ class Calibration:
                             "ki_V_per_A_s": d.ki_V_per_A_s, "rms_V": d.rms_V, "next_best_ratio": d.next_best_ratio,
                             "used_samples": d.used_samples, "design_kp_V_per_A": d.design_kp_V_per_A,
                             "design_ki_V_per_A_s": d.design_ki_V_per_A_s, "rms_by_delay_V": list(d.rms_by_delay_V)}
-        return _finite_or_none(out)
+        return _json_ready(out)
 
 
-def _finite_or_none(value):
-    """The same structure with NaN and ±inf as None (JSON has no NaN)."""
+def _json_ready(value):
+    """The same structure, lists for tuples, with NaN and ±inf as None (``finite_or_none``)."""
     if isinstance(value, dict):
-        return {k: _finite_or_none(v) for k, v in value.items()}
+        return {k: _json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_finite_or_none(v) for v in value]
+        return [_json_ready(v) for v in value]
     if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
+        return finite_or_none(value)
     return value
 
 
@@ -1313,7 +1305,7 @@ def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Map
                                  f"{window_s * 1e3:g} ms windows of the fitted part: there is no motion to identify "
                                  "(is it levitating?)")
         start = seed_constants(recording, windows, constants_fitted, held_constants)
-        params = _nominal_params()
+        params = nominal_params()
         post = resting_samples(recording, start.km, start.mass_kg, params.gravity_m_s2)
         if post.size == 0 and set(SENSOR_NAMES) & set(constants_fitted):
             notes.append("No samples with the ball resting on the post: the sensor's offset and gain are then "
@@ -1388,7 +1380,7 @@ def _check_split(recording: Recording, window_s: float, holdout_fraction: float)
 def seed_constants(recording: Recording, windows: Windows, fitted: Sequence[str], held: Constants) -> Constants:
     """Where the fit starts: R_c, L_c from ``coil_seed``; K_m (or M) from the mean force balance
     over the airborne windows, the gap read through the held sensor; the rest as held."""
-    params = _nominal_params()
+    params = nominal_params()
     start = held
     if {"coil_resistance_ohm", "inductance_H"} & set(fitted):
         resistance, inductance = coil_seed(recording, params.sense_resistance_ohm)
@@ -1519,7 +1511,7 @@ def predict_held_out(recording: Recording, constants: Constants, first: int, len
         gap, current = batch.run(constants.plant(), *states)
         rollouts += batch.rollouts
     gap_meas = measured_gap_m(gap, constants.sensor_gain_mm_per_V * 1e-3, constants.sensor_offset_mm * 1e-3,
-                              _nominal_params().travel_m, SensorParams().readout_m_per_V)
+                              nominal_params().travel_m, SensorParams().readout_m_per_V)
     index, air = windows.indices(), windows.airborne
     horizon = slice(estimate, length)
     return HeldOutPrediction(
@@ -1666,7 +1658,7 @@ def results_markdown(calibration: Calibration) -> str:
     c = calibration
     sensor = SensorParams()
     adc_gap_um = sensor.readout_m_per_V * sensor.lsb_V / math.sqrt(12) * 1e6
-    adc_current_mA = sensor.lsb_V / _nominal_params().sense_resistance_ohm / math.sqrt(12) * 1e3
+    adc_current_mA = sensor.lsb_V / nominal_params().sense_resistance_ohm / math.sqrt(12) * 1e3
     name = Path(c.recording).name
     out = [f"# Calibration of the twin to `{name}`", "",
            f"Recording: {c.duration_s:.3f} s at {c.rate_hz:g} Hz ({c.samples} samples).  Fitted: the first "
