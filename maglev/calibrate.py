@@ -624,7 +624,11 @@ class Windows:
 
     def indices(self) -> np.ndarray:
         """Sample index of every window's every sample, (windows × length)."""
-        return self.start[:, None] + np.arange(self.length)[None, :]
+        return _sample_indices(self.start, self.length)
+
+
+def _sample_indices(start: np.ndarray, length: int) -> np.ndarray:
+    return start[:, None] + np.arange(length)[None, :]
 
 
 def make_windows(recording: Recording, first: int, stop: int, length: int, max_windows: int | None = None,
@@ -636,7 +640,7 @@ def make_windows(recording: Recording, first: int, stop: int, length: int, max_w
     if max_windows is not None and starts.size > max_windows:
         starts = starts[np.round(np.linspace(0, starts.size - 1, max_windows)).astype(int)]
     top = float(np.max(recording.gap_meas_m)) if post_gap_m is None else post_gap_m
-    gaps = recording.gap_meas_m[starts[:, None] + np.arange(length)[None, :]] if starts.size else np.empty((0, length))
+    gaps = recording.gap_meas_m[_sample_indices(starts, length)]
     airborne = np.all(gaps < top - POST_MARGIN_M, axis=1) & np.all(gaps > POST_MARGIN_M, axis=1)
     return Windows(starts, length, airborne)
 
@@ -756,6 +760,21 @@ class Constants:
     def replace(self, **values: float) -> Constants:
         return Constants(**(self.as_dict() | values))
 
+    @property
+    def readout_ratio(self) -> float:
+        """K_r/K_s, the measured gap's change per metre of true gap."""
+        return SensorParams().readout_m_per_V / (self.sensor_gain_mm_per_V * 1e-3)
+
+    def measured_gap_m(self, gap_m):
+        """``measured_gap_m`` with this sensor, about the model's T_b."""
+        return measured_gap_m(gap_m, self.sensor_gain_mm_per_V * 1e-3, self.sensor_offset_mm * 1e-3,
+                              nominal_params().travel_m, SensorParams().readout_m_per_V)
+
+    def true_gap_m(self, gap_meas_m):
+        """``true_gap_m`` with this sensor, about the model's T_b."""
+        return true_gap_m(gap_meas_m, self.sensor_gain_mm_per_V * 1e-3, self.sensor_offset_mm * 1e-3,
+                          nominal_params().travel_m, SensorParams().readout_m_per_V)
+
 
 def nominal_constants() -> Constants:
     """The model's constants and Quanser's sensor (K_s = 2.83 mm/V, no offset)."""
@@ -774,26 +793,25 @@ class _Shooting:
     """
 
     def __init__(self, recording: Recording, batch: TwinBatch, names: Sequence[str], reference: Constants,
-                 sigma_gap_m: float, sigma_current_A: float, post_samples: np.ndarray | None = None,
-                 post_gap_m: float | None = None):
+                 sigma_gap_m: float, sigma_current_A: float, post_samples: np.ndarray | None = None):
         self.recording, self.batch, self.names = recording, batch, tuple(names)
         self.reference = reference
         self.sigma = (sigma_gap_m, sigma_current_A)
         windows = batch.windows
         self.air = np.flatnonzero(windows.airborne)
+        self.ground = np.setdiff1d(np.arange(len(windows)), self.air)
         self.n_windows, self.n_air, self.length = len(windows), self.air.size, windows.length
         self.p = len(self.names)
         self.index = windows.indices()
-        params = nominal_params()
-        self.travel_m = params.travel_m
-        self.readout_m_per_V = SensorParams().readout_m_per_V
+        self.travel_m = nominal_params().travel_m
         self.measured_gap = recording.gap_meas_m[self.index[self.air]]
         self.measured_current = recording.current_A[self.index]
         self.post = np.empty(0, dtype=int) if post_samples is None else np.asarray(post_samples, dtype=int)
-        self.post_gap_m = self.travel_m if post_gap_m is None else post_gap_m
+        self.post_gap_m = post_rest_gap_m()
         self.measured_post = recording.gap_meas_m[self.post]
         self._last = None  # (z, prediction) of the last rollout
         self._blocks = None  # (z, local blocks) of the last ``local_blocks``
+        self._sensitivity = None  # (z, ∂s*/∂θ) of the last ``projected_columns``
 
     # -- unknowns
     def constants(self, theta: np.ndarray) -> Constants:
@@ -827,8 +845,7 @@ class _Shooting:
         through the sensor's inverse at ``constants``; the measured current."""
         k = min(fit_samples, self.length)
         t = np.arange(k) * self.recording.period_s
-        gap = true_gap_m(self.recording.gap_meas_m[self.index[self.air, :k]], constants.sensor_gain_mm_per_V * 1e-3,
-                         constants.sensor_offset_mm * 1e-3, self.travel_m, self.readout_m_per_V)
+        gap = constants.true_gap_m(self.recording.gap_meas_m[self.index[self.air, :k]])
         x0 = np.empty(self.n_air)
         v0 = np.empty(self.n_air)
         if self.n_air:
@@ -846,17 +863,14 @@ class _Shooting:
             return self._last[1]
         constants = self.constants(z[:self.p])
         gap, current = self.batch.run(constants.plant(), *self.initial_states(z))
-        gap_meas = measured_gap_m(gap[self.air], constants.sensor_gain_mm_per_V * 1e-3,
-                                  constants.sensor_offset_mm * 1e-3, self.travel_m, self.readout_m_per_V)
+        gap_meas = constants.measured_gap_m(gap[self.air])
         self._last = (key, (gap_meas, gap, current))
         return gap_meas, gap, current
 
     def post_prediction(self, z: np.ndarray) -> np.ndarray:
         """x̂_meas of the samples with the ball resting on the post, at the twin's rest gap."""
         constants = self.constants(z[:self.p])
-        return np.full(self.post.size, measured_gap_m(self.post_gap_m, constants.sensor_gain_mm_per_V * 1e-3,
-                                                      constants.sensor_offset_mm * 1e-3, self.travel_m,
-                                                      self.readout_m_per_V))
+        return np.full(self.post.size, constants.measured_gap_m(self.post_gap_m))
 
     def residual(self, z: np.ndarray) -> np.ndarray:
         gap_meas, _, current = self.predict(z)
@@ -878,7 +892,7 @@ class _Shooting:
         bumped = constants.replace(**{name: getattr(constants, name) * math.exp(step)})
         gap, current = self.batch.run(bumped.plant(), *self.initial_states(z))
         _, gap0, current0 = self.predict(z)
-        scale = self.readout_m_per_V / (constants.sensor_gain_mm_per_V * 1e-3)
+        scale = constants.readout_ratio
         return scale * (gap[self.air] - gap0[self.air]) / step, (current - current0) / step
 
     def global_columns(self, z: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
@@ -886,7 +900,7 @@ class _Shooting:
         names = self.names if names is None else tuple(names)
         constants = self.constants(z[:self.p])
         _, gap0, _ = self.predict(z)
-        scale = self.readout_m_per_V / (constants.sensor_gain_mm_per_V * 1e-3)
+        scale = constants.readout_ratio
         columns = []
         for name in names:
             if name == "sensor_gain_mm_per_V":  # ∂x̂/∂ln K_s = (K_r/K_s)·(T_b − x_b − x_o)
@@ -903,11 +917,7 @@ class _Shooting:
                 d_post = np.zeros(self.post.size)
             columns.append(np.concatenate([(d_gap / self.sigma[0]).ravel(), (d_current / self.sigma[1]).ravel(),
                                            d_post / self.sigma[0]]))
-        return np.column_stack(columns) if columns else np.empty((self.rows, 0))
-
-    @property
-    def rows(self) -> int:
-        return (self.n_air + self.n_windows) * self.length + self.post.size
+        return np.column_stack(columns)
 
     def local_blocks(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """∂r/∂(x_b0, ẋ_b0, I_0) per window, by one rollout per state component for all windows
@@ -931,8 +941,7 @@ class _Shooting:
             else:
                 cs += step
             gap, current = self.batch.run(constants.plant(), xs, vs, cs)
-            gap_meas = measured_gap_m(gap[self.air], constants.sensor_gain_mm_per_V * 1e-3,
-                                      constants.sensor_offset_mm * 1e-3, self.travel_m, self.readout_m_per_V)
+            gap_meas = constants.measured_gap_m(gap[self.air])
             gap_block[:, :, c] = (gap_meas - gap_meas0) / step / self.sigma[0]
             current_block[:, :, c] = (current - current0) / step / self.sigma[1]
         self._blocks = (z.tobytes(), (gap_block, current_block))
@@ -962,7 +971,7 @@ class _Shooting:
         out = dense.copy()
         gap_part = dense[:a * w].reshape(a, w, -1)
         current_part = dense[a * w:(a + n) * w].reshape(n, w, -1)
-        ground = np.setdiff1d(np.arange(n), self.air)
+        ground = self.ground
         projected_current = current_part.copy()
         sensitivity = np.zeros((n, 3, dense.shape[1]))
         if a:
@@ -988,7 +997,7 @@ class _Shooting:
         p, a = self.p, self.n_air
         out = z.copy()
         out[:p] = theta
-        if getattr(self, "_sensitivity", None) is None:
+        if self._sensitivity is None:
             return out
         z0, sensitivity = self._sensitivity
         move = sensitivity @ (theta - z0[:p])
@@ -1032,7 +1041,7 @@ class _Shooting:
                 diagonal = np.maximum(np.diagonal(h, axis1=1, axis2=2), 1e-30)  # Marquardt's scaling
                 h = h + damping[self.air, None, None] * np.eye(3) * diagonal[:, None, :]
                 step[self.air] = -np.linalg.solve(h, g[:, :, None])[:, :, 0]
-            ground = np.setdiff1d(np.arange(n), self.air)
+            ground = self.ground
             if ground.size:
                 jc = current_block[ground, :, 2]
                 hh = np.sum(jc * jc, axis=1) * (1 + damping[ground])
@@ -1076,7 +1085,6 @@ class _Projected:
     def __init__(self, problem: _Shooting, z0: np.ndarray, on_evaluation=None):
         self.problem = problem
         self.z = problem.solve_states(z0)
-        self.evaluations = 0
         self._on_evaluation = on_evaluation
 
     def at(self, theta: np.ndarray) -> np.ndarray:
@@ -1086,7 +1094,6 @@ class _Projected:
 
     def fun(self, theta: np.ndarray) -> np.ndarray:
         r = self.problem.residual(self.at(theta))
-        self.evaluations += 1
         if self._on_evaluation is not None:
             self._on_evaluation(0.5 * float(r @ r))
         return r
@@ -1146,7 +1153,6 @@ class Calibration:
     held: dict[str, str]
     ci95: dict[str, float]
     std: dict[str, float]
-    fitted_constants: tuple[str, ...]
     correlation: np.ndarray
     confound: dict[str, float | str] | None
     delay: DelayFit | None
@@ -1173,6 +1179,11 @@ class Calibration:
     residual_time_s: np.ndarray = field(repr=False)
     residual_gap_m: np.ndarray = field(repr=False)
     residual_current_A: np.ndarray = field(repr=False)
+
+    @property
+    def fitted_constants(self) -> tuple[str, ...]:
+        """The fitted constants of the twin: ``fitted`` without the delay."""
+        return tuple(name for name in self.fitted if name != "delay_ms")
 
     def summary_text(self) -> str:
         """The fitted values for a terminal: value, unit, 95 % half-width, change from the model."""
@@ -1290,7 +1301,8 @@ def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Map
     started = time.perf_counter()
     names, fixed, notes = _check_fit(fit, fixed, recording)
     length, n_fit, estimate = _check_split(recording, window_s, holdout_fraction)
-    held_constants = nominal_constants().replace(**fixed)  # the model's, with the user's values where given
+    nominal = nominal_constants()
+    held_constants = nominal.replace(**fixed)  # the model's, with the user's values where given
     constants_fitted = tuple(name for name in names if name != "delay_ms")
     with _progress(progress, 5 + ("delay_ms" in names)) as bar:
         delay = None
@@ -1319,8 +1331,7 @@ def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Map
             bar.set_postfix(evaluations=evaluations[0], cost=f"{cost:.4g}", refresh=False)
 
         with TwinBatch(recording, windows, nthread) as batch:
-            problem = _Shooting(recording, batch, constants_fitted, held_constants, 1e-5, 2e-3, post,
-                                post_rest_gap_m())
+            problem = _Shooting(recording, batch, constants_fitted, held_constants, 1e-5, 2e-3, post)
             bar.set_description(f"calibrate: fit, {len(windows)} windows")
             z, _ = _solve(problem, problem.guess(start), count)
             bar.update()
@@ -1337,16 +1348,16 @@ def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Map
             residual_time, residual_gap, residual_current = _residual_series(problem, z)
             rollouts = batch.rollouts
             bar.update()
-        fitted_constants = problem.constants(z[:problem.p])
+        calibrated = problem.constants(z[:problem.p])
         bar.set_description("calibrate: validation")
-        validation, validation_rollouts = _validate(recording, fitted_constants, held_constants, n_fit, length,
+        validation, validation_rollouts = _validate(recording, calibrated, held_constants, n_fit, length,
                                                     estimate, problem.sigma, nthread)
         bar.update()
-    values = fitted_constants.as_dict() | {"delay_ms": delay.delay_ms if delay is not None else 0.0}
+    values = calibrated.as_dict() | {"delay_ms": delay.delay_ms if delay is not None else 0.0}
     return Calibration(
-        values=values, nominal=nominal_constants().as_dict() | {"delay_ms": 0.0}, fitted=names,
+        values=values, nominal=nominal.as_dict() | {"delay_ms": 0.0}, fitted=names,
         held=_held_reasons(names, fixed, recording), ci95=uncertainty["ci95"], std=uncertainty["std"],
-        fitted_constants=constants_fitted, correlation=uncertainty["correlation"], confound=confound, delay=delay,
+        correlation=uncertainty["correlation"], confound=confound, delay=delay,
         validation=validation, sigma_gap_m=problem.sigma[0], sigma_current_A=problem.sigma[1],
         noise_variance_ratio=uncertainty["s2"], degrees_of_freedom=uncertainty["dof"], windows=len(windows),
         airborne_windows=int(windows.airborne.sum()), window_s=length / recording.rate_hz,
@@ -1387,8 +1398,7 @@ def seed_constants(recording: Recording, windows: Windows, fitted: Sequence[str]
         seeds = {"coil_resistance_ohm": resistance, "inductance_H": inductance}
         start = start.replace(**{k: v for k, v in seeds.items() if k in fitted})
     airborne = windows.indices()[windows.airborne].ravel()
-    gap = true_gap_m(recording.gap_meas_m[airborne], held.sensor_gain_mm_per_V * 1e-3, held.sensor_offset_mm * 1e-3,
-                     params.travel_m, SensorParams().readout_m_per_V)
+    gap = held.true_gap_m(recording.gap_meas_m[airborne])
     km = force_balance_km(gap, recording.current_A[airborne], start.mass_kg, params.gravity_m_s2)
     if "km" in fitted:
         start = start.replace(km=km)
@@ -1510,8 +1520,7 @@ def predict_held_out(recording: Recording, constants: Constants, first: int, len
     with TwinBatch(recording, windows, nthread) as batch:
         gap, current = batch.run(constants.plant(), *states)
         rollouts += batch.rollouts
-    gap_meas = measured_gap_m(gap, constants.sensor_gain_mm_per_V * 1e-3, constants.sensor_offset_mm * 1e-3,
-                              nominal_params().travel_m, SensorParams().readout_m_per_V)
+    gap_meas = constants.measured_gap_m(gap)
     index, air = windows.indices(), windows.airborne
     horizon = slice(estimate, length)
     return HeldOutPrediction(
