@@ -18,6 +18,8 @@ import twin
 from benchmarks.independent import K_READOUT, KM, L, R, RS, record_independent
 from benchmarks.recordings import servo_reference_m, twin_recording
 from maglev import calibrate as cal
+from maglev.calibrate import fit as cal_fit
+from maglev.calibrate import report as cal_report
 from maglev.outputs import write_csv_atomic
 from sim.build import build_controller, design_plant
 from sim.config import RunConfig
@@ -237,7 +239,7 @@ def test_nothing_is_written_when_writing_fails(twin_runs, tmp_path, monkeypatch)
     def broken(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(cal, "save_figure_atomic", broken)
+    monkeypatch.setattr(cal_report, "save_figure_atomic", broken)
     with pytest.raises(OSError, match="disk full"):
         cal.write_calibration(calibration, tmp_path / "out")
     with pytest.raises(OSError, match="disk full"):
@@ -336,7 +338,7 @@ def test_delay_without_the_current_command_is_an_error_only_when_asked(columns, 
     recording = cal.load_recording(path)
     with pytest.raises(cal.RecordingError, match="current_cmd_A"):
         cal.calibrate(recording, fit=("km", "delay_ms"), progress=False)
-    names, _, notes = cal._check_fit(None, None, recording)
+    names, _, notes = cal_fit._check_fit(None, None, recording)
     assert "delay_ms" not in names and any("current_cmd_A" in note for note in notes)
 
 

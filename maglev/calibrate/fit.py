@@ -1,0 +1,304 @@
+"""``calibrate``: every step of the fit in turn, and what it found, ``Calibration``.
+
+In order: the delay from the current loop (``delay``); the fitted part (all but the last
+``holdout_fraction``) cut into windows (``windows``), the seeds and the samples resting on the
+post (``seeds``); the multiple-shooting fit (``shooting``), whitened by σ_x = 10 µm and
+σ_I = 2 mA, then σ_x and σ_I set to the residuals' RMS per channel and the fit repeated; the
+intervals and the K_m/M confound at the optimum (``uncertainty``); the held-out score
+(``validation``).
+
+K_m and M enter the motion only as K_m/M, so one of them must be held: the default
+(``DEFAULT_FIT``) fits K_m with M at the model's value (a user weighs the ball:
+``fixed={"mass_kg": …}``), and asking for both is an error.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from maglev.calibrate.constants import QUANTITIES, SENSOR_NAMES, nominal_constants
+from maglev.calibrate.delay import DelayFit, fit_delay
+from maglev.calibrate.recording import Recording, RecordingError
+from maglev.calibrate.seeds import resting_samples, seed_constants
+from maglev.calibrate.shooting import Shooting, solve
+from maglev.calibrate.uncertainty import confound_at, uncertainty_at
+from maglev.calibrate.validation import ESTIMATE_S, Validation, validate
+from maglev.calibrate.windows import DEFAULT_WINDOW_S, TwinBatch, make_windows
+from sim.fields import nominal_params
+from sim.runner import finite_or_none
+
+#: The default fit: everything but the ball's mass (K_m/M is all the motion sees).
+DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_V", "sensor_offset_mm",
+               "delay_ms")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What ``calibrate`` found.  Values in ``QUANTITIES`` units; ``ci95`` are half-widths.
+
+    ``correlation`` is over ``fitted_constants`` (the delay apart: it is independent of them by
+    construction).  ``confound`` is the correlation K_m would have with M if both were free.
+    """
+
+    values: dict[str, float]
+    nominal: dict[str, float]
+    fitted: tuple[str, ...]
+    held: dict[str, str]
+    ci95: dict[str, float]
+    std: dict[str, float]
+    correlation: np.ndarray
+    confound: dict[str, float | str] | None
+    delay: DelayFit | None
+    validation: Validation
+    sigma_gap_m: float
+    sigma_current_A: float
+    noise_variance_ratio: float
+    degrees_of_freedom: int
+    windows: int
+    airborne_windows: int
+    window_s: float
+    resting_samples: int
+    fit_end_s: float
+    holdout_fraction: float
+    recording: str
+    columns: tuple[str, ...]
+    rate_hz: float
+    duration_s: float
+    samples: int
+    evaluations: int
+    rollouts: int
+    wall_time_s: float
+    notes: tuple[str, ...]
+    residual_time_s: np.ndarray = field(repr=False)
+    residual_gap_m: np.ndarray = field(repr=False)
+    residual_current_A: np.ndarray = field(repr=False)
+
+    @property
+    def fitted_constants(self) -> tuple[str, ...]:
+        """The fitted constants of the twin: ``fitted`` without the delay."""
+        return tuple(name for name in self.fitted if name != "delay_ms")
+
+    def summary_text(self) -> str:
+        """The fitted values for a terminal: value, unit, 95 % half-width, change from the model."""
+        lines = [f"{self.recording}: {self.duration_s:.3f} s at {self.rate_hz:g} Hz, {self.windows} windows"]
+        for name in self.fitted:
+            unit, value, nominal = QUANTITIES[name][0], self.values[name], self.nominal[name]
+            spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
+            change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})" if nominal else ""
+            lines.append(f"  {name:<22}{value:.6g}{spread} {unit}{change}")
+        v = self.validation
+        lines.append(f"  held-out NRMSE of the gap {v.nrmse_gap:.3f} (the model's constants: {v.nominal_nrmse_gap:.3f})")
+        return "\n".join(lines)
+
+    def summary(self) -> dict:
+        """Everything but the arrays, JSON-ready."""
+        out = {"recording": self.recording, "columns": list(self.columns), "rate_hz": self.rate_hz,
+               "duration_s": self.duration_s, "samples": self.samples, "fitted": list(self.fitted), "held": self.held,
+               "values": self.values, "nominal": self.nominal, "ci95": self.ci95, "std": self.std,
+               "units": {name: QUANTITIES[name][0] for name in self.values},
+               "correlation": {"names": list(self.fitted_constants), "matrix": self.correlation.tolist()},
+               "confound": self.confound,
+               "sigma_gap_um": self.sigma_gap_m * 1e6, "sigma_current_mA": self.sigma_current_A * 1e3,
+               "noise_variance_ratio": self.noise_variance_ratio, "degrees_of_freedom": self.degrees_of_freedom,
+               "windows": self.windows, "airborne_windows": self.airborne_windows, "window_s": self.window_s,
+               "resting_samples": self.resting_samples, "fit_end_s": self.fit_end_s,
+               "holdout_fraction": self.holdout_fraction, "evaluations": self.evaluations,
+               "rollouts": self.rollouts, "wall_time_s": self.wall_time_s, "notes": list(self.notes)}
+        v = self.validation
+        out["validation"] = {k: getattr(v, k) for k in ("start_s", "end_s", "windows", "estimate_s", "horizon_s",
+                                                        "nrmse_gap", "nrmse_current", "nominal_nrmse_gap",
+                                                        "nominal_nrmse_current")}
+        if self.delay is not None:
+            d = self.delay
+            out["delay"] = {"samples": d.samples, "delay_ms": d.delay_ms, "kp_V_per_A": d.kp_V_per_A,
+                            "ki_V_per_A_s": d.ki_V_per_A_s, "rms_V": d.rms_V, "next_best_ratio": d.next_best_ratio,
+                            "used_samples": d.used_samples, "design_kp_V_per_A": d.design_kp_V_per_A,
+                            "design_ki_V_per_A_s": d.design_ki_V_per_A_s, "rms_by_delay_V": list(d.rms_by_delay_V)}
+        return _json_ready(out)
+
+
+def _json_ready(value):
+    """The same structure, lists for tuples, with NaN and ±inf as None (``finite_or_none``)."""
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return finite_or_none(value)
+    return value
+
+
+def _check_fit(fit: Sequence[str] | None, fixed: Mapping[str, float] | None,
+               recording: Recording) -> tuple[tuple[str, ...], dict[str, float], list[str]]:
+    """The names to fit and the values to hold, checked; notes for the report."""
+    notes = []
+    explicit = fit is not None
+    if isinstance(fit, str):
+        raise ValueError(f"fit = {fit!r}: must be a sequence of names, e.g. ('km', 'inductance_H')")
+    names = tuple(DEFAULT_FIT if fit is None else fit)
+    unknown = [n for n in names if n not in QUANTITIES]
+    if unknown:
+        raise ValueError(f"fit: unknown constant(s) {unknown}; allowed: {', '.join(QUANTITIES)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"fit = {list(names)}: a name appears twice")
+    if "km" in names and "mass_kg" in names:
+        raise ValueError("fit: km and mass_kg together cannot be identified: the motion depends on K_m/M only "
+                         "(and the equilibrium current on √(2·M·g/K_m)); fit one and fix the other "
+                         "(weigh the ball: fixed={'mass_kg': ...})")
+    fixed = dict(fixed or {})
+    for name, value in fixed.items():
+        if name not in QUANTITIES or name == "delay_ms":
+            allowed = ", ".join(n for n in QUANTITIES if n != "delay_ms")
+            raise ValueError(f"fixed: {name!r} cannot be held; allowed: {allowed}")
+        if name in names:
+            raise ValueError(f"fixed: {name!r} is also in fit; a constant is either fitted or held")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"fixed[{name!r}] = {value!r}: must be a finite number [{QUANTITIES[name][0]}]")
+    if "delay_ms" in names and recording.current_cmd_A is None:
+        if explicit:
+            raise RecordingError(f"{Path(recording.source).name}: fit asks for delay_ms, but the recording has no "
+                                 "current_cmd_A column: the delay is observable only with the current command")
+        names = tuple(n for n in names if n != "delay_ms")
+        notes.append("delay_ms not fitted: the recording has no current_cmd_A column, so the delay between the "
+                     "current command and the current loop is not observable.")
+    return names, fixed, notes
+
+
+def _progress(enabled: bool, total: int):
+    """A tqdm bar on stderr, shown only on a terminal."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="calibrate", unit="stage", file=sys.stderr, leave=False,
+                disable=not (enabled and sys.stderr.isatty()))
+
+
+def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Mapping[str, float] | None = None, *,
+              window_s: float = DEFAULT_WINDOW_S, holdout_fraction: float = 0.2, max_windows: int | None = None,
+              progress: bool = True, nthread: int | None = None) -> Calibration:
+    """Fit the twin's constants to ``recording`` by multiple shooting (``maglev.calibrate``).
+
+    Parameters
+    ----------
+    recording : from ``load_recording``.
+    fit : names from ``QUANTITIES`` (default ``DEFAULT_FIT``: all but ``mass_kg``).
+    fixed : values to hold instead of the model's, in ``QUANTITIES`` units (a weighed ball:
+        ``{"mass_kg": 0.0712}``).
+    window_s : the shooting windows' length [s].
+    holdout_fraction : the last part of the recording, kept out of the fit for validation.
+    max_windows : at most this many windows (evenly spread) in the fit (None: all).
+    progress : a progress bar on stderr, when it is a terminal.
+    nthread : rollout threads (None: the cores this process may use, at most 8).
+    """
+    started = time.perf_counter()
+    names, fixed, notes = _check_fit(fit, fixed, recording)
+    length, n_fit, estimate = _check_split(recording, window_s, holdout_fraction)
+    nominal = nominal_constants()
+    held_constants = nominal.replace(**fixed)  # the model's, with the user's values where given
+    constants_fitted = tuple(name for name in names if name != "delay_ms")
+    with _progress(progress, 5 + ("delay_ms" in names)) as bar:
+        delay = None
+        if "delay_ms" in names:
+            bar.set_description("calibrate: delay")
+            delay = fit_delay(recording)
+            bar.update()
+        bar.set_description("calibrate: seeds")
+        windows = make_windows(recording, 0, n_fit, length, max_windows)
+        if not windows.airborne.any():
+            raise RecordingError(f"{Path(recording.source).name}: the ball is airborne in none of the "
+                                 f"{window_s * 1e3:g} ms windows of the fitted part: there is no motion to identify "
+                                 "(is it levitating?)")
+        start = seed_constants(recording, windows, constants_fitted, held_constants)
+        params = nominal_params()
+        post = resting_samples(recording, start.km, start.mass_kg, params.gravity_m_s2)
+        if post.size == 0 and set(SENSOR_NAMES) & set(constants_fitted):
+            notes.append("No samples with the ball resting on the post: the sensor's offset and gain are then "
+                         "separated from K_m by the motion alone, which the correlations show to be weak. Record "
+                         "from the post, or hold the offset (fixed).")
+        bar.update()
+        evaluations = [0]
+
+        def count(cost: float) -> None:
+            evaluations[0] += 1
+            bar.set_postfix(evaluations=evaluations[0], cost=f"{cost:.4g}", refresh=False)
+
+        with TwinBatch(recording, windows, nthread) as batch:
+            problem = Shooting(recording, batch, constants_fitted, held_constants, 1e-5, 2e-3, post)
+            bar.set_description(f"calibrate: fit, {len(windows)} windows")
+            z, _ = solve(problem, problem.guess(start), count)
+            bar.update()
+            bar.set_description("calibrate: reweighted fit")
+            problem.sigma = problem.channel_rms(z)  # whiten each channel by its residual
+            z, result = solve(problem, z, count)
+            problem.sigma = problem.channel_rms(z)
+            if result is not None and result.status <= 0:
+                notes.append(f"The fit stopped at its evaluation limit ({result.nfev}) before converging.")
+            bar.update()
+            bar.set_description("calibrate: uncertainty")
+            uncertainty = uncertainty_at(problem, z)
+            confound = confound_at(problem, z, constants_fitted)
+            residual_time, residual_gap, residual_current = problem.residual_series(z)
+            rollouts = batch.rollouts
+            bar.update()
+        calibrated = problem.constants(z[:problem.p])
+        bar.set_description("calibrate: validation")
+        validation, validation_rollouts = validate(recording, calibrated, held_constants, n_fit, length,
+                                                   estimate, problem.sigma, nthread)
+        bar.update()
+    values = calibrated.as_dict() | {"delay_ms": delay.delay_ms if delay is not None else 0.0}
+    return Calibration(
+        values=values, nominal=nominal.as_dict() | {"delay_ms": 0.0}, fitted=names,
+        held=_held_reasons(names, fixed, recording), ci95=uncertainty["ci95"], std=uncertainty["std"],
+        correlation=uncertainty["correlation"], confound=confound, delay=delay,
+        validation=validation, sigma_gap_m=problem.sigma[0], sigma_current_A=problem.sigma[1],
+        noise_variance_ratio=uncertainty["s2"], degrees_of_freedom=uncertainty["dof"], windows=len(windows),
+        airborne_windows=int(windows.airborne.sum()), window_s=length / recording.rate_hz,
+        resting_samples=int(post.size), fit_end_s=n_fit / recording.rate_hz, holdout_fraction=holdout_fraction,
+        recording=recording.source, columns=recording.columns, rate_hz=recording.rate_hz,
+        duration_s=recording.duration_s, samples=len(recording),
+        evaluations=evaluations[0], rollouts=rollouts + validation_rollouts,
+        wall_time_s=time.perf_counter() - started, notes=tuple(notes),
+        residual_time_s=residual_time, residual_gap_m=residual_gap, residual_current_A=residual_current)
+
+
+def _check_split(recording: Recording, window_s: float, holdout_fraction: float) -> tuple[int, int, int]:
+    """(window length, samples fitted, samples of a held-out window's state estimate), checked."""
+    if not (isinstance(holdout_fraction, (int, float)) and 0 < holdout_fraction < 0.9):
+        raise ValueError(f"holdout_fraction = {holdout_fraction!r}: must be in (0, 0.9)")
+    if not (isinstance(window_s, (int, float)) and math.isfinite(window_s)):
+        raise ValueError(f"window_s = {window_s!r}: must be a number of seconds")
+    length = int(round(window_s * recording.rate_hz))
+    estimate = int(round(ESTIMATE_S * recording.rate_hz))
+    if length <= estimate + 2:
+        raise ValueError(f"window_s = {window_s!r} s: must be longer than the {ESTIMATE_S * 1e3:g} ms a held-out "
+                         f"window's state is estimated from, by at least 3 samples")
+    n_fit = int(round(len(recording) * (1 - holdout_fraction)))
+    if len(recording) - n_fit < length:
+        raise RecordingError(f"{Path(recording.source).name}: the held-out part "
+                             f"({(len(recording) - n_fit) / recording.rate_hz:.3g} s) must hold at least one "
+                             f"{window_s * 1e3:g} ms window")
+    return length, n_fit, estimate
+
+
+def _held_reasons(names: Sequence[str], fixed: Mapping[str, float], recording: Recording) -> dict[str, str]:
+    """Why each quantity not fitted has the value it has."""
+    held = {}
+    for name in QUANTITIES:
+        if name in names:
+            continue
+        if name in fixed:
+            held[name] = "held at the value given (fixed)"
+        elif name in ("mass_kg", "km") and ({"km", "mass_kg"} & set(names)):
+            held[name] = "held at the model's value: the motion depends on K_m/M only (weigh the ball to set M)"
+        elif name == "delay_ms":
+            held[name] = "not fitted" + (": no current_cmd_A in the recording" if recording.current_cmd_A is None
+                                         else "")
+        else:
+            held[name] = "held at the model's value (not in fit)"
+    return held

@@ -1,0 +1,297 @@
+"""A rig's recorded run: read from CSV or QUARC's ``.mat`` layout, checked, in SI units.
+
+A recording holds the measured gap x_meas (or the sensor's volts, read as the rig's software
+does, x_meas = T_b − K_r·V_sensor), the measured coil current, the amplifier voltage and,
+where recorded, the reference and the current command (``COLUMNS``).  ``load_recording``
+refuses, with a ``RecordingError`` naming the column, row and value, a file with a column
+missing or not finite, time that does not increase uniformly (within ``PERIOD_TOLERANCE``),
+a rate the twin does not run at (a whole number of physics steps a sample), or less than
+``MIN_DURATION_S`` of data.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.io
+
+from sim.errors import ConfigError
+from sim.fields import nominal_params, physics_step_s
+from twin.sensor import SensorParams
+
+#: The shortest recording calibrate accepts [s] (fit and held-out part together).
+MIN_DURATION_S = 2.0
+#: Tolerance on the sample period: every step within this fraction of the median.
+PERIOD_TOLERANCE = 0.01
+
+
+class RecordingError(ConfigError):
+    """A recording calibrate cannot use; the message names the column, row and value."""
+
+
+#: Recording columns calibrate reads: name → (Recording field, scale to SI, what it is).
+COLUMNS = {
+    "time_s": ("time_s", 1.0, "sample time [s]"),
+    "gap_meas_mm": ("gap_meas_m", 1e-3, "measured gap [mm]"),
+    "gap_meas_m": ("gap_meas_m", 1.0, "measured gap [m]"),
+    "sensor_V": ("sensor_V", 1.0, "position sensor's output [V] (0 V on the post)"),
+    "current_A": ("current_A", 1.0, "measured coil current [A]"),
+    "voltage_V": ("voltage_V", 1.0, "amplifier voltage [V]"),
+    "ref_mm": ("ref_m", 1e-3, "reference gap [mm]"),
+    "ref_m": ("ref_m", 1.0, "reference gap [m]"),
+    "current_cmd_A": ("current_cmd_A", 1.0, "current command [A]"),
+}
+_GAP_COLUMNS = ("gap_meas_mm", "gap_meas_m", "sensor_V")
+#: the twin's trace.csv logs the coil current both true (current_A) and as the ADC read it
+TWIN_MEASURED_CURRENT = "current_meas_A"
+_REQUIRED = ("time_s", "current_A", "voltage_V")
+#: A .mat file without a column map: QUARC's layout, time first, then these rows.
+MAT_DEFAULT_ROWS = ("time_s", "gap_meas_mm", "current_A", "voltage_V", "ref_mm", "current_cmd_A")
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A rig's run on a uniform time grid, in SI units, time from the first sample.
+
+    ``gap_meas_m`` is the gap the rig's software computed, x_meas = T_b − K_r·V_sensor
+    (from ``sensor_V`` when the file holds volts).  ``current_A`` is the measured current,
+    ``voltage_V`` the amplifier's.  ``columns`` are the file's columns that were read.
+    """
+
+    time_s: np.ndarray
+    gap_meas_m: np.ndarray
+    current_A: np.ndarray
+    voltage_V: np.ndarray
+    rate_hz: float
+    ref_m: np.ndarray | None = None
+    current_cmd_A: np.ndarray | None = None
+    source: str = ""
+    columns: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        n = len(self.time_s)
+        for name in ("gap_meas_m", "current_A", "voltage_V", "ref_m", "current_cmd_A"):
+            value = getattr(self, name)
+            if value is not None and len(value) != n:
+                raise RecordingError(f"Recording.{name} has {len(value)} samples; time_s has {n}")
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise RecordingError(f"Recording.rate_hz = {self.rate_hz!r}: must be a number > 0 Hz")
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def duration_s(self) -> float:
+        return len(self) * self.period_s
+
+
+def load_recording(path: Path | str, column_map: Mapping[str, str | int] | None = None,
+                   expected_rate_hz: float | None = None, *, mat_variable: str | None = None) -> Recording:
+    """Read a recording from CSV or QUARC's ``.mat`` layout, checked.
+
+    Parameters
+    ----------
+    path : a ``.csv`` with a header line of column names (``COLUMNS``), or a ``.mat`` whose
+        matrix holds time in its first row and one signal per further row (QUARC's "To File").
+    column_map : our column name → the file's column name (CSV) or row number (``.mat``,
+        counted as MATLAB does: row 1 is time).  Unmapped CSV columns are looked up by our
+        names; a ``.mat`` without a map holds ``MAT_DEFAULT_ROWS`` in that order.
+    expected_rate_hz : the rate the recording must have (None: any the twin can run).
+    mat_variable : the ``.mat`` variable to read (None: the file's only matrix).
+
+    Raises ``RecordingError`` naming the column, row or value for a missing column, a bad
+    column map, a non-numeric or non-finite value, time that does not increase, a sample rate
+    that is not uniform, not the expected one or not one the twin runs at, and a recording
+    too short to identify anything.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such file")
+    mapping = _check_column_map(column_map)
+    suffix = path.suffix.lower()
+    if suffix == ".mat":
+        raw, where = _read_mat(path, mapping, mat_variable)
+    elif suffix in (".csv", ".txt"):
+        raw, where = _read_csv(path, mapping)
+    else:
+        raise RecordingError(f"{path}: unknown format {path.suffix!r}; calibrate reads .csv and .mat (QUARC)")
+    return _build_recording(path, raw, where, expected_rate_hz)
+
+
+def _check_column_map(column_map: Mapping[str, str | int] | None) -> dict[str, str | int]:
+    if column_map is None:
+        return {}
+    if not isinstance(column_map, Mapping):
+        raise RecordingError(f"column_map = {column_map!r}: must be a mapping of column names")
+    out = {}
+    for key, value in column_map.items():
+        if key not in COLUMNS:
+            raise RecordingError(f"column_map: {key!r} is not a recording column; allowed: {', '.join(COLUMNS)}")
+        if isinstance(value, bool) or not isinstance(value, (str, int)) or value == "":
+            raise RecordingError(f"column_map[{key!r}] = {value!r}: must be a column name (CSV) or a row number (.mat)")
+        out[key] = value
+    targets = list(out.values())
+    for key, value in out.items():
+        if targets.count(value) > 1:
+            others = [k for k, v in out.items() if v == value and k != key]
+            raise RecordingError(f"column_map[{key!r}] = {value!r}: the same file column as {', '.join(others)}")
+    return out
+
+
+def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
+    """Columns by our names, from a CSV file with a header line; blank lines are skipped."""
+    with open(path, newline="", encoding="utf-8-sig") as f:
+        lines = [(number, row) for number, row in enumerate(csv.reader(f), start=1) if any(c.strip() for c in row)]
+    if not lines:
+        raise RecordingError(f"{path.name}: empty file: a header line of column names is needed")
+    header = [cell.strip() for cell in lines[0][1]]
+    if TWIN_MEASURED_CURRENT in header and "current_A" not in mapping:
+        mapping = mapping | {"current_A": TWIN_MEASURED_CURRENT}  # a twin trace: its current_A is the truth
+    for key, value in mapping.items():
+        if isinstance(value, int):
+            raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
+        if value not in header:
+            raise RecordingError(f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; "
+                                 f"it has: {', '.join(header)}")
+    body = lines[1:]
+    numbers = np.array([number for number, _ in body], dtype=int)
+    raw, where = {}, {}
+    for name in COLUMNS:
+        source = mapping.get(name, name)
+        if source not in header:
+            continue
+        index = header.index(source)
+        values = np.empty(len(body))
+        for r, (number, row) in enumerate(body):
+            cell = row[index].strip() if index < len(row) else ""
+            try:
+                values[r] = float(cell)
+            except ValueError:
+                raise RecordingError(f"{path.name}: column {source!r}, line {number}: {cell!r} is not a number") from None
+        raw[name] = values
+        where[name] = (f"column {source!r}", "line", numbers)
+    return raw, where
+
+
+def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str, np.ndarray], dict]:
+    """Rows by our names, from QUARC's layout: a matrix with time in row 1, a signal per row."""
+    try:
+        content = scipy.io.loadmat(str(path))
+    except Exception as error:  # scipy raises several types for a damaged file
+        raise RecordingError(f"{path.name}: not a readable .mat file ({error})") from None
+    matrices = {k: v for k, v in content.items() if not k.startswith("__") and isinstance(v, np.ndarray)
+                and v.ndim == 2 and v.dtype.kind in "fiu"}
+    if variable is not None:
+        if variable not in matrices:
+            raise RecordingError(f"{path.name}: no numeric matrix {variable!r}; it holds: {', '.join(matrices) or 'none'}")
+        name, matrix = variable, matrices[variable]
+    elif len(matrices) == 1:
+        name, matrix = next(iter(matrices.items()))
+    else:
+        raise RecordingError(f"{path.name}: {len(matrices)} numeric matrices ({', '.join(matrices) or 'none'}); "
+                             "name the one to read (mat_variable)")
+    nrows, ncols = matrix.shape
+    if nrows > ncols:
+        raise RecordingError(f"{path.name}: matrix {name!r} is {nrows}×{ncols}; QUARC's layout has one row per "
+                             "signal (time first) and one column per sample: transpose it")
+    for key, value in mapping.items():
+        if not isinstance(value, int):
+            raise RecordingError(f"column_map[{key!r}] = {value!r}: a .mat signal is given by its row number "
+                                 "(row 1 is time)")
+        if not 1 <= value <= nrows:
+            raise RecordingError(f"column_map[{key!r}] = {value}: matrix {name!r} has rows 1–{nrows} (row 1 is time)")
+    if mapping:
+        rows = {"time_s": 1} | dict(mapping)
+        clash = [k for k, v in mapping.items() if v == rows["time_s"] and k != "time_s"]
+        if clash:
+            raise RecordingError(f"column_map[{clash[0]!r}] = {rows['time_s']}: that row is time_s")
+    else:
+        rows = {n: i + 1 for i, n in enumerate(MAT_DEFAULT_ROWS) if i < nrows}
+    numbers = np.arange(1, ncols + 1)
+    raw = {key: np.asarray(matrix[row - 1], dtype=float) for key, row in rows.items()}
+    where = {key: (f"row {row} of {name!r}", "column", numbers) for key, row in rows.items()}
+    return raw, where
+
+
+def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expected_rate_hz: float | None) -> Recording:
+    """The checks, then SI units; ``where[name]`` says how to point at a sample of a column."""
+    _check_columns(path.name, raw)
+    _check_finite(path.name, raw, where)
+    rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
+    si = {}
+    for column, values in raw.items():
+        field_name, scale, _ = COLUMNS[column]
+        si.setdefault(field_name, values * scale)  # the first of gap_meas_mm, gap_meas_m, sensor_V wins
+    if "gap_meas_m" not in si:  # the sensor's volts, read as the rig's software does
+        si["gap_meas_m"] = nominal_params().travel_m - SensorParams().readout_m_per_V * si["sensor_V"]
+    t = si["time_s"]
+    return Recording(time_s=t - t[0], gap_meas_m=si["gap_meas_m"], current_A=si["current_A"],
+                     voltage_V=si["voltage_V"], rate_hz=rate, ref_m=si.get("ref_m"),
+                     current_cmd_A=si.get("current_cmd_A"), source=str(path), columns=tuple(raw))
+
+
+def _check_columns(name: str, raw: dict[str, np.ndarray]) -> None:
+    for column in _REQUIRED:
+        if column not in raw:
+            raise RecordingError(f"{name}: no column {column!r} ({COLUMNS[column][2]}); "
+                                 f"it has: {', '.join(raw) or 'none'} (map one with column_map)")
+    if not any(c in raw for c in _GAP_COLUMNS):
+        raise RecordingError(f"{name}: no measured gap: a column gap_meas_mm (or gap_meas_m, or sensor_V) is needed; "
+                             f"it has: {', '.join(raw)} (map one with column_map)")
+
+
+def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
+    for column, values in raw.items():
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            label, unit, numbers = where[column]
+            raise RecordingError(f"{name}: {label} ({column}), {unit} {numbers[bad[0]]}: {values[bad[0]]!r}; "
+                                 f"every value must be a finite number ({bad.size} are not)")
+
+
+def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float | None) -> float:
+    """The sample rate [Hz]: increasing, uniform within ``PERIOD_TOLERANCE``, the one expected,
+    a whole number of physics steps per sample, and long enough."""
+    label, unit, numbers = where
+    if t.size < 2:
+        raise RecordingError(f"{name}: {t.size} sample(s); calibrate needs at least {MIN_DURATION_S:g} s of data")
+    steps = np.diff(t)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        k = bad[0] + 1
+        raise RecordingError(f"{name}: {label} (time_s), {unit} {numbers[k]}: t = {t[k]!r} s is not after "
+                             f"{unit} {numbers[k - 1]} (t = {t[k - 1]!r} s); time must increase")
+    period = float(np.median(steps))
+    off = np.flatnonzero(np.abs(steps - period) > PERIOD_TOLERANCE * period)
+    if off.size:
+        k = off[0] + 1
+        raise RecordingError(f"{name}: {label} (time_s), {unit} {numbers[k]}: a step of {steps[k - 1] * 1e3:.6g} ms; "
+                             f"the recording must be sampled uniformly, every {period * 1e3:.6g} ms "
+                             f"(±{PERIOD_TOLERANCE:.0%})")
+    rate = 1.0 / period
+    if expected_rate_hz is not None:
+        if isinstance(expected_rate_hz, bool) or not (isinstance(expected_rate_hz, (int, float))
+                                                      and expected_rate_hz > 0):
+            raise RecordingError(f"rate_hz = {expected_rate_hz!r}: must be a number > 0 Hz")
+        if abs(rate - expected_rate_hz) > PERIOD_TOLERANCE * expected_rate_hz:
+            raise RecordingError(f"{name}: time_s steps by {period * 1e3:.6g} ms ({rate:.6g} Hz), "
+                                 f"but the rate asked for is {expected_rate_hz:g} Hz")
+    timestep = physics_step_s()
+    n_sub = round(period / timestep)
+    if n_sub < 1 or abs(n_sub * timestep - period) > PERIOD_TOLERANCE * period:
+        raise RecordingError(f"{name}: sampled at {rate:.6g} Hz; the twin's control period must be a whole number "
+                             f"of its {timestep * 1e3:g} ms physics steps ({1 / timestep:g}/n Hz)")
+    rate = 1.0 / (n_sub * timestep)
+    if t.size / rate < MIN_DURATION_S:
+        raise RecordingError(f"{name}: {t.size / rate:.3g} s of data ({t.size} samples at {rate:g} Hz); "
+                             f"calibrate needs at least {MIN_DURATION_S:g} s to fit and to hold a part out")
+    return rate
