@@ -64,15 +64,15 @@ def _sample_indices(start: np.ndarray, length: int) -> np.ndarray:
     return start[:, None] + np.arange(length)[None, :]
 
 
-def make_windows(recording: Recording, first: int, stop: int, length: int, max_windows: int | None = None,
-                 post_gap_m: float | None = None) -> Windows:
+def make_windows(recording: Recording, first: int, stop: int, length: int,
+                 max_windows: int | None = None) -> Windows:
     """Back-to-back windows of ``length`` samples in [first, stop), at most ``max_windows``
-    (evenly spread); a window is airborne if its measured gap stays ``POST_MARGIN_M`` below
-    ``post_gap_m`` (default: the recording's largest measured gap)."""
+    (evenly spread); a window is airborne if its measured gap stays ``POST_MARGIN_M`` below the
+    recording's largest and above the magnet."""
     starts = np.arange(first, stop - length + 1, length)
     if max_windows is not None and starts.size > max_windows:
         starts = starts[np.round(np.linspace(0, starts.size - 1, max_windows)).astype(int)]
-    top = float(np.max(recording.gap_meas_m)) if post_gap_m is None else post_gap_m
+    top = float(np.max(recording.gap_meas_m))
     gaps = recording.gap_meas_m[_sample_indices(starts, length)]
     airborne = np.all(gaps < top - POST_MARGIN_M, axis=1) & np.all(gaps > POST_MARGIN_M, axis=1)
     return Windows(starts, length, airborne)
