@@ -46,7 +46,7 @@ _STEP_STATE = (1e-6, 1e-4, 1e-6)
 
 @functools.lru_cache(maxsize=1)
 def post_rest_gap_m() -> float:
-    """The twin's gap with the ball at rest on the post, no current: T_b less the contact's sink."""
+    """The twin's gap with the ball at rest on the post, no current: T_b plus the contact's sink."""
     model = load_model()
     data = mujoco.MjData(model)
     joint = model.joint(GAP_JOINT)
