@@ -135,7 +135,8 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
         rows.append(row_base | {"variant": variant.label, "controller": result.config.controller,
                                 "controller_label": result.controller_label,
                                 "status": result.outcome.status.value, "t_end_s": result.outcome.t_end_s,
-                                "error": "", "wall_time_s": result.wall_time_s}
+                                "error": (result.outcome.error or {}).get("message", ""),
+                                "wall_time_s": result.wall_time_s}
                     | {k: _cell(v) for k, v in metrics.items() if k not in ("status",)})
     return rows
 

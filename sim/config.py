@@ -109,6 +109,8 @@ class RunConfig(BaseModel):
     fault_mass_kg: PositiveOrNone = Field(None, description="the ball's mass from fault_start_s on [kg]")
     fault_lost_sample_prob: float = Field(0.0, ge=0, le=1, description="each control sample in the window is lost "
                                                                        "with this probability (the DAQ holds)")
+    controller_time_limit_s: Positive = Field(1.0, description="one controller step longer than this [s] ends "
+                                                               "the run with status controller_error")
     contact_gating: bool = Field(True, description="skip MuJoCo's collision detection in each control period in "
                                                    "which no contact is possible (the trajectory is bit-identical; "
                                                    "off only to check that)")

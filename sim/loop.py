@@ -16,15 +16,23 @@ each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
     x_b ≤ 0                        → hit_magnet
     on the post, r < T_b − 1 mm    → ball_dropped, if the ball had been airborne, or if it
                                      has not lifted off within 1 s of the reference leaving
-    non-finite state or command    → diverged
+    non-finite state or voltage    → diverged
 
-A lost ball ends the run: the trace stops at the last good sample, ``t_end_s`` is the time
-the loss was seen, and the outcome carries the last good state.
+The controller failing ends the run too, with ``controller_error`` and the error (its type,
+message and traceback) in the outcome: an exception from ``step``, a command that is not a
+finite number, or one step taking longer than ``controller_time_limit_s`` (far beyond any
+control period: a controller that slow could never run on the rig).  A command outside
+0–3 A is not a failure: the current loop clamps it, and the run counts those samples.
+
+A lost ball or a failed controller ends the run: the trace stops at the last good sample,
+``t_end_s`` is the time the loss was seen, and the outcome carries the last good state.
 """
 
 from __future__ import annotations
 
 import math
+import time
+import traceback
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,6 +49,8 @@ DROP_MARGIN_M = 1e-3
 #: How long a ball may stay on the post after the reference has left it, before the run
 #: reports that it never lifted off [s].
 LIFT_TIMEOUT_S = 1.0
+#: One controller step longer than this is a failed controller [s] (1000 periods at 1 kHz).
+CONTROLLER_TIME_LIMIT_S = 1.0
 
 TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A", "current_meas_A",
                  "current_cmd_A", "voltage_V")
@@ -67,6 +77,7 @@ class Outcome:
     t_end_s: float
     message: str = ""
     last_good_state: dict[str, float] = field(default_factory=dict)
+    error: dict[str, str] | None = None  # the controller's failure: type, message, traceback
 
 
 def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
@@ -76,7 +87,8 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
              force_disturbance_N: np.ndarray | None = None,
              faults: Faults | None = None,
              on_progress: Callable[[int], None] | None = None,
-             progress_every: int = 1000) -> tuple[Trace, Outcome]:
+             progress_every: int = 1000,
+             controller_time_limit_s: float = CONTROLLER_TIME_LIMIT_S) -> tuple[Trace, Outcome]:
     """Run ``len(reference_m)`` control periods from the plant's current state.
 
     The controller must share the plant's control period.  The disturbance arrays and the
@@ -119,7 +131,8 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     model, ctrl, actuator, nstep, saturate = plant.model, plant.data.ctrl, plant.actuator_index, plant.nstep, plant.saturate
     gate = plant.contact_gate.update
     mj_step = mujoco.mj_step
-    isfinite = math.isfinite
+    isfinite, perf_counter = math.isfinite, time.perf_counter
+    error = None
     last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
     f = faults.as_lists() if faults is not None else {}
     spike, override, hold, lost = f.get("spike_m"), f.get("measurement_override_m"), f.get("hold_measurement"), f.get("sample_lost")
@@ -163,7 +176,25 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
                 y = last_y
         last_y = y
         i_meas = measure_current(current)
-        i_cmd = controller_step(t, ref, y)
+        try:
+            asked = perf_counter()
+            i_cmd = float(controller_step(t, ref, y))
+            took = perf_counter() - asked
+        except Exception as failure:  # the controller's bug ends its run, not the program
+            status, message = PlantStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
+            error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
+        else:
+            if not isfinite(i_cmd):
+                status, message = PlantStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
+            elif took > controller_time_limit_s:
+                status, message = (PlantStatus.CONTROLLER_ERROR,
+                                   f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)")
+            if status is not PlantStatus.OK:
+                error = {"type": "ControllerError", "message": message, "traceback": ""}
+        if status is not PlantStatus.OK:
+            t_lost = t
+            k -= 1
+            break
         i_star = delay_step(i_cmd)
         if d_u is not None:
             i_star += d_u[k]
@@ -187,8 +218,8 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         volt_col[k] = voltage
         last_voltage = voltage
 
-        if not (isfinite(i_cmd) and isfinite(voltage)):
-            status, message = PlantStatus.DIVERGED, f"non-finite command (I_cmd = {i_cmd}, V = {voltage})"
+        if not isfinite(voltage):
+            status, message = PlantStatus.DIVERGED, f"non-finite voltage (V = {voltage})"
             t_lost = t
             k -= 1
             break
@@ -205,4 +236,4 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     trace = Trace(columns)
     t_end = t_lost if t_lost is not None else (float(time_s[rows - 1]) if rows else t0)
     state = dict(zip(("time_s", "gap_m", "velocity_m_s", "current_A"), last_good))
-    return trace, Outcome(status, t_end, message, state)
+    return trace, Outcome(status, t_end, message, state, error)

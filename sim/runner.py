@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.base import CURRENT_COMMAND_LIMITS_A
 from sim.build import DesignPlant, build_controller, design_plant
 from sim.config import RunConfig
 from sim.loop import Outcome, Trace, simulate
@@ -54,10 +55,14 @@ class RunResult:
 
     def summary(self) -> dict:
         o = self.outcome
-        return {"controller": self.config.controller, "controller_label": self.controller_label,
-                "status": o.status.value, "t_end_s": o.t_end_s, "message": o.message,
-                "last_good_state": o.last_good_state, "wall_time_s": self.wall_time_s,
-                "realtime_factor": self.realtime_factor}
+        low, high = CURRENT_COMMAND_LIMITS_A
+        command = self.trace["current_cmd_A"]
+        out = {"controller": self.config.controller, "controller_label": self.controller_label,
+               "status": o.status.value, "t_end_s": o.t_end_s, "message": o.message,
+               "last_good_state": o.last_good_state, "wall_time_s": self.wall_time_s,
+               "realtime_factor": self.realtime_factor,
+               "clamped_command_samples": int(np.count_nonzero((command < low) | (command > high)))}
+        return out | ({"error": o.error} if o.error else {})
 
 
 def finite_or_none(value: float) -> float | None:
@@ -206,7 +211,8 @@ def run(config: RunConfig | PreparedRun, progress: bool = True, description: str
         start = time.perf_counter()
         trace, outcome = simulate(plant, prepared.controller, prepared.current_loop, prepared.reference_m,
                                   command_delay_samples=config.delay_samples, faults=prepared.faults,
-                                  on_progress=callback, progress_every=every, **prepared.disturbances)
+                                  on_progress=callback, progress_every=every,
+                                  controller_time_limit_s=config.controller_time_limit_s, **prepared.disturbances)
         wall = time.perf_counter() - start
     return RunResult(config, trace, outcome, wall, plant.voltage_limit_V, prepared.target_m, config.controller_label)
 

@@ -67,3 +67,37 @@ class FullCurrent:
 
     def step(self, t_s, ref_m, gap_meas_m):
         return 3.0
+
+
+class Failing:
+    """Quanser's PIV, until it fails the way ``controller.mode`` says: "raise" on its 100th step,
+    "nan" from its 100th step, "slow" (one 50 ms step on the 100th) or "high" (5 A throughout)."""
+
+    label = "failing PIV"
+
+    class Params(__import__("pydantic").BaseModel):
+        mode: str = "raise"
+
+    def __init__(self, params, plant):
+        from sim.builtin import PIVParams, piv
+
+        self.mode, self.dt, self._piv, self.steps = params.mode, plant.dt, piv(PIVParams(), plant), 0
+
+    def reset(self, initial_gap_m=None):
+        self._piv.reset(initial_gap_m)
+        self.steps = 0
+
+    def step(self, t_s, ref_m, gap_meas_m):
+        self.steps += 1
+        if self.mode == "high":
+            return 5.0
+        if self.steps == 100:
+            if self.mode == "raise":
+                raise RuntimeError("a bug on the 100th step")
+            if self.mode == "slow":
+                import time
+
+                time.sleep(0.05)
+        if self.mode == "nan" and self.steps >= 100:
+            return float("nan")
+        return self._piv.step(t_s, ref_m, gap_meas_m)

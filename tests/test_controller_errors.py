@@ -1,0 +1,63 @@
+"""A controller that fails ends its run with a status of its own; a sweep goes on with it."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))
+
+
+
+@pytest.mark.parametrize("mode, message", [("raise", "raised RuntimeError"), ("nan", "returned nan"),
+                                           ("slow", "took")])
+def test_a_failing_controller_ends_the_run_with_controller_error(mode, message):
+    from maglev.api import run
+
+    outcome = run("servo", "controllers_for_tests:Failing", controller_params={"mode": mode}, duration_s=1.0,
+                  controller_time_limit_s=0.02)
+    (_, result, metrics), = outcome.runs
+    assert result.outcome.status.value == "controller_error" and message in result.outcome.message
+    assert len(result.trace) == 99  # up to the last good sample, before the 100th step
+    assert result.outcome.t_end_s == pytest.approx(0.099)
+    assert result.summary()["error"]["message"]
+    json.dumps(metrics, allow_nan=False)  # no NaN reaches the metrics
+
+
+def test_the_error_is_in_metrics_json_and_the_traceback_with_it(tmp_path):
+    env = dict(os.environ, PYTHONPATH=f"{HERE}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--controller", "controllers_for_tests:Failing",
+                           "--duration", "1", "--quiet", "--out", "o"], cwd=tmp_path, env=env, capture_output=True,
+                          text=True)
+    assert proc.returncode == 0 and "controller_error" in proc.stdout, proc.stderr
+    payload = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert payload["status"] == "controller_error"
+    assert payload["error"]["type"] == "RuntimeError" and payload["error"]["message"] == "a bug on the 100th step"
+    assert "Traceback" in payload["error"]["traceback"] and "controllers_for_tests.py" in payload["error"]["traceback"]
+    assert len((tmp_path / "o" / "trace.csv").read_text().splitlines()) == 1 + 99
+
+
+def test_a_command_outside_the_limits_is_clamped_and_counted():
+    from maglev.api import run
+
+    outcome = run("servo", "controllers_for_tests:Failing", controller_params={"mode": "high"}, duration_s=0.2)
+    (_, result, _), = outcome.runs
+    assert result.outcome.status.value in ("ok", "hit_magnet")  # 3 A, clamped: the ball flies up; nothing failed
+    assert result.summary()["clamped_command_samples"] == len(result.trace) > 0
+    assert max(result.trace["current_A"]) <= 3.0 + 1e-6
+
+
+def test_a_sweep_goes_on_with_a_failing_row():
+    import concurrent.futures
+
+    from maglev.sweep import run_sweep
+
+    points = [{"controller": "piv"}, {"controller": "controllers_for_tests:Failing"}, {"controller": "eimc"}]
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
+        rows = run_sweep("servo", {"duration_s": 0.5}, points, pool, progress=False)
+    assert [r["status"] for r in rows] == ["ok", "controller_error", "ok"]
+    assert "a bug on the 100th step" in rows[1]["error"]
