@@ -181,7 +181,8 @@ def cmd_sweep(args) -> int:
 
     return sweep_command(args.scenario, run_overrides(args), grid=args.grid or [], vary=args.vary or [],
                          monte_carlo=args.monte_carlo, workers=args.workers, dask=args.dask,
-                         sweep_seed=args.sweep_seed, out=args.out, force=args.force, progress=not args.quiet)
+                         sweep_seed=args.sweep_seed, out=args.out, force=args.force, progress=not args.quiet,
+                         resume=args.resume)
 
 
 def cmd_calibrate(args) -> int:
@@ -295,6 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler instead")
     swp.add_argument("--sweep-seed", type=int, default=0, help="seed the per-run seeds derive from")
     swp.add_argument("--out", help="output directory (default: a fresh runs/sweep-<scenario>/<time>/)")
+    swp.add_argument("--resume", metavar="DIR", help="go on with the sweep in DIR (the same command): run only the "
+                                                     "points it lacks or that failed")
     swp.set_defaults(func=cmd_sweep)
 
     view = sub.add_parser("view", help="watch a scenario in 3D (meshcat), live or replayed; export HTML")

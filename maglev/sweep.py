@@ -16,16 +16,21 @@ import itertools
 import os
 import re
 import traceback
+import json
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from maglev.outputs import write_json_atomic, write_rows
+from maglev.processes import signals_end_the_run, worker_init
 from sim.config import ALIASES, PLANT_FIELDS, RunConfig
 from sim.errors import ConfigError
 from sim.fields import nominal_params
 
-#: partial results are saved at most this often during a sweep [s]
+#: the tables are rewritten from the finished points at most this often during a sweep [s]
 SAVE_EVERY_S = 2.0
 
 
@@ -148,7 +153,8 @@ def _cell(value):
 
 
 def make_executor(workers: int | None = None, dask_address: str | None = None):
-    """A concurrent.futures executor: local processes, or a Dask cluster's."""
+    """(executor, Dask client or None): local processes, or a Dask cluster (its tasks are
+    submitted through the client, which also counts the retries of a lost worker's tasks)."""
     if dask_address:
         try:
             from distributed import Client
@@ -159,48 +165,171 @@ def make_executor(workers: int | None = None, dask_address: str | None = None):
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise ConfigError(f"--workers = {workers}: must be ≥ 1")
-    return concurrent.futures.ProcessPoolExecutor(max_workers=workers), None
+    return _pool(workers), None
+
+
+def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
+    """Local worker processes that end with this one, however it ends (``worker_init``)."""
+    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, initializer=worker_init)
 
 
 def run_sweep(scenario_name: str, base: Mapping, points: list[dict], executor, sweep_seed: int = 0,
-              progress: bool = True, on_rows=None) -> list[dict]:
-    """Run every point on ``executor``; rows sorted by point index then variant.
+              progress: bool = True, on_point=None, skip: Iterable[int] = (), client=None,
+              stats: dict | None = None) -> list[dict]:
+    """Run every point not in ``skip`` on ``executor`` (or through the Dask ``client``); the
+    rows sorted by point index then variant.
 
-    ``on_rows(rows_so_far)`` is called as points finish, at most every ``SAVE_EVERY_S``
-    seconds (to save partial results).  On KeyboardInterrupt the pending points are
-    cancelled and the finished rows returned.
+    ``on_point(index, rows)`` is called as each point finishes (to write it).  A point whose
+    worker was lost is retried (Dask reschedules it; a broken process pool is replaced and
+    the point resubmitted), at most ``MAX_RETRIES`` times; ``stats["retries"]`` counts the
+    retries.  On KeyboardInterrupt the pending points are cancelled and the finished rows
+    returned in ``SweepInterrupted``.
     """
-    import time
-
     from tqdm import tqdm
 
-    futures = {executor.submit(run_point, scenario_name, dict(base), point, index, sweep_seed): index
-               for index, point in enumerate(points)}
+    todo = {index: point for index, point in enumerate(points) if index not in set(skip)}
+    stats = {} if stats is None else stats
+    stats.setdefault("retries", 0)
     rows: list[dict] = []
-    saved_at = time.monotonic()
+    attempts = dict.fromkeys(todo, 0)
     try:
-        with tqdm(total=len(futures), desc=f"sweep {scenario_name}", unit="run", disable=not progress) as bar:
-            for future in concurrent.futures.as_completed(futures):
-                index = futures[future]
-                try:
-                    rows.extend(future.result())
-                except Exception as error:  # the worker itself died
-                    rows.append({"index": index, "status": "error", "error": f"{type(error).__name__}: {error}"})
-                bar.update(1)
-                if on_rows is not None and time.monotonic() - saved_at > SAVE_EVERY_S:
-                    on_rows(sorted_rows(rows))
-                    saved_at = time.monotonic()
-    except KeyboardInterrupt:
-        for future in futures:
-            future.cancel()
-        raise SweepInterrupted(sorted_rows(rows)) from None
+        with tqdm(total=len(todo), desc=f"sweep {scenario_name}", unit="run", disable=not progress) as bar:
+            while todo:
+                submit = client.submit if client is not None else executor.submit
+                futures = {submit(run_point, scenario_name, dict(base), point, index, sweep_seed,
+                                  **({"pure": False} if client is not None else {})): index
+                           for index, point in todo.items()}
+                lost = []
+                for future in _completed(futures, client):
+                    index = futures[future]
+                    try:
+                        found = future.result()
+                    except Exception as error:  # run_point records every error of its own: the worker was lost
+                        attempts[index] += 1
+                        if attempts[index] > MAX_RETRIES:
+                            found = [{"index": index, "status": "error", "error": f"{type(error).__name__}: {error}"}]
+                        else:
+                            lost.append(index)
+                            continue
+                    rows.extend(found)
+                    if on_point is not None:
+                        on_point(index, found)
+                    todo.pop(index)
+                    bar.update(1)
+                if client is not None:
+                    stats["retries"] += _dask_retries(client, futures)
+                if lost:
+                    stats["retries"] += len(lost)
+                    executor = _replace_broken(executor)
+    except (KeyboardInterrupt, SystemExit) as stop:  # Ctrl-C, or SIGTERM/SIGHUP (signals_end_the_run)
+        raise SweepInterrupted(sorted_rows(rows), 130 if isinstance(stop, KeyboardInterrupt) else stop.code) from None
     return sorted_rows(rows)
 
 
+#: a point is retried at most this many times after its worker was lost
+MAX_RETRIES = 3
+
+
+def _completed(futures: dict, client):
+    if client is None:
+        return concurrent.futures.as_completed(futures)
+    from distributed import as_completed
+
+    return as_completed(list(futures))
+
+
+def _dask_retries(client, futures: dict) -> int:
+    """How often the scheduler rescheduled these tasks after their worker died (each task's
+    ``suspicious`` count)."""
+    keys = [future.key for future in futures]
+
+    def suspicious(dask_scheduler, keys=keys):
+        return sum(dask_scheduler.tasks[key].suspicious for key in keys if key in dask_scheduler.tasks)
+
+    return int(client.run_on_scheduler(suspicious))
+
+
+def _replace_broken(executor):
+    """A new pool like ``executor`` if it is broken (a worker process died)."""
+    if isinstance(executor, concurrent.futures.ProcessPoolExecutor) and executor._broken:
+        workers = executor._max_workers
+        executor.shutdown(wait=False, cancel_futures=True)
+        return _pool(workers)
+    return executor
+
+
 class SweepInterrupted(Exception):
-    def __init__(self, rows: list[dict]):
+    """A sweep stopped by Ctrl-C or a signal: the rows that finished, and the exit code."""
+
+    def __init__(self, rows: list[dict], code: int = 130):
         super().__init__(f"interrupted after {len(rows)} rows")
-        self.rows = rows
+        self.rows, self.code = rows, code
+
+
+# ---- a sweep on disk: its plan, its finished points, resuming ---------------------------------
+@dataclass(frozen=True)
+class SweepPlan:
+    """What a sweep runs: the scenario, the base settings, every point and the sweep seed
+    (``sweep.json``); two plans that differ cannot share a directory."""
+
+    scenario: str
+    base: dict
+    points: list
+    sweep_seed: int
+
+    def as_json(self) -> dict:
+        return {"scenario": self.scenario, "base": self.base, "points": self.points, "sweep_seed": self.sweep_seed}
+
+    def differences(self, other: SweepPlan) -> list[str]:
+        out = [f"{name}: {getattr(other, name)!r} there, {getattr(self, name)!r} here"
+               for name in ("scenario", "base", "sweep_seed") if getattr(self, name) != getattr(other, name)]
+        if self.points != other.points:
+            out.append(f"the points: {len(other.points)} there, {len(self.points)} here"
+                       + ("" if len(self.points) != len(other.points) else ", with other values"))
+        return out
+
+
+class SweepDirectory:
+    """A sweep's directory: ``sweep.json`` (the plan), ``points/<index>.json`` (each finished
+    point's rows, written atomically as it finishes, so a kill loses only the points in flight)
+    and the tables ``sweep.csv`` and ``sweep.parquet`` of every finished row."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def start(self, plan: SweepPlan) -> None:
+        write_json_atomic(self.path / "sweep.json", plan.as_json())
+
+    def plan(self) -> SweepPlan:
+        try:
+            data = json.loads((self.path / "sweep.json").read_text())
+        except (OSError, ValueError) as error:
+            raise ConfigError(f"--resume {str(self.path)!r}: not a sweep directory ({error})") from None
+        return SweepPlan(data["scenario"], data["base"], data["points"], data["sweep_seed"])
+
+    def save(self, index: int, rows: list[dict]) -> None:
+        write_json_atomic(self.path / "points" / f"{index:06d}.json", rows)
+
+    def finished(self) -> dict[int, list[dict]]:
+        """The rows of every point written so far, by index."""
+        out = {}
+        for file in sorted((self.path / "points").glob("*.json")):
+            out[int(file.stem)] = json.loads(file.read_text())
+        return out
+
+    def write_tables(self, rows: list[dict]) -> None:
+        write_rows(rows, self.path)
+
+
+def resume_plan(directory: SweepDirectory, plan: SweepPlan) -> tuple[dict[int, list[dict]], set[int]]:
+    """(the rows kept from ``directory``, the indices that need no run): every point finished
+    without an ``error`` row.  A directory made for another plan is refused, naming what differs."""
+    differences = plan.differences(directory.plan())
+    if differences:
+        raise ConfigError(f"--resume {str(directory.path)!r}: made for another sweep; " + "; ".join(differences))
+    kept = {index: rows for index, rows in directory.finished().items()
+            if not any(row.get("status") == "error" for row in rows)}
+    return kept, set(kept)
 
 
 def sorted_rows(rows: list[dict]) -> list[dict]:
@@ -209,12 +338,14 @@ def sorted_rows(rows: list[dict]) -> list[dict]:
 
 def sweep_command(scenario_name: str, base: dict, grid: list[str], vary: list[str], monte_carlo: int | None = None,
                   workers: int | None = None, dask: str | None = None, sweep_seed: int = 0, out: str | None = None,
-                  force: bool = False, progress: bool = True) -> int:
-    """``maglev sweep``: every point checked, then run in parallel; rows written as they finish."""
+                  force: bool = False, progress: bool = True, resume: str | None = None) -> int:
+    """``maglev sweep``: every point checked, then run in parallel, each point's rows written as
+    it finishes; ``resume`` (a directory of this very sweep) runs only what it lacks."""
     import sys
+    import time
 
     from maglev.figures import map_figure
-    from maglev.outputs import fresh_out_dir, mark_latest, save_figure_atomic, write_rows
+    from maglev.outputs import fresh_out_dir, mark_latest, save_figure_atomic
     from scenarios import registry
 
     scenario = registry.get(scenario_name)
@@ -230,26 +361,48 @@ def sweep_command(scenario_name: str, base: dict, grid: list[str], vary: list[st
         draws = monte_carlo_points(monte_carlo, spreads, start, sweep_seed)
         combos = [g | d for g in combos for d in draws]
     points = sweep_points(scenario, base, combos)
-    out_dir = fresh_out_dir(f"sweep-{scenario.name}", out, force)
+    plan = SweepPlan(scenario.name, json.loads(json.dumps(dict(base), default=str)),
+                     json.loads(json.dumps(points, default=str)), sweep_seed)
+    if resume is not None:
+        directory = SweepDirectory(Path(resume))
+        kept, skip = resume_plan(directory, plan)
+    else:
+        directory = SweepDirectory(fresh_out_dir(f"sweep-{scenario.name}", out, force))
+        kept, skip = {}, set()
+        directory.start(plan)
+    finished = {index: rows for index, rows in kept.items()}
+    saved_at = [time.monotonic()]
+
+    def on_point(index, rows):
+        directory.save(index, rows)
+        finished[index] = rows
+        if time.monotonic() - saved_at[0] > SAVE_EVERY_S:
+            directory.write_tables(sorted_rows([r for rs in finished.values() for r in rs]))
+            saved_at[0] = time.monotonic()
+
     executor, client = make_executor(workers, dask)
+    stats: dict = {}
     swept = list(grid_values) + list(spreads)
     try:
-        with executor:
-            rows = run_sweep(scenario.name, base, points, executor, sweep_seed, progress=progress,
-                             on_rows=lambda r: write_rows(r, out_dir))
+        with signals_end_the_run(), executor:
+            run_sweep(scenario.name, base, points, executor, sweep_seed, progress=progress, on_point=on_point,
+                      skip=skip, client=client, stats=stats)
     except SweepInterrupted as stop:
-        write_rows(stop.rows, out_dir)
-        print(f"maglev sweep: interrupted; {len(stop.rows)} finished rows kept in {out_dir}/", file=sys.stderr)
-        return 130
+        directory.write_tables(sorted_rows([r for rs in finished.values() for r in rs]))
+        print(f"maglev sweep: interrupted; {len(finished)} of {len(points)} points kept in {directory.path}/ "
+              f"(go on with --resume {directory.path})", file=sys.stderr)
+        return stop.code
     finally:
         if client is not None:
             client.close()
-    write_rows(rows, out_dir)
+    rows = sorted_rows([r for rs in finished.values() for r in rs])
+    directory.write_tables(rows)
     save_figure_atomic(map_figure(rows, swept, f"{scenario.title}: sweep of {', '.join(swept) or 'nothing'}"),
-                       out_dir / "map.png", dpi=110)
-    mark_latest(out_dir)
+                       directory.path / "map.png", dpi=110)
+    mark_latest(directory.path)
     failed = sum(r.get("status") == "error" for r in rows)
     lost = sum(r.get("status") not in ("ok", "error") for r in rows)
-    print(f"{len(points)} points, {len(rows)} runs: {len(rows) - failed - lost} ok, {lost} lost the ball, "
-          f"{failed} failed; written to {out_dir}/ (sweep.csv, sweep.parquet, map.png)")
+    print(f"{len(points)} points ({len(skip)} kept from before), {len(rows)} runs: {len(rows) - failed - lost} ok, "
+          f"{lost} lost the ball or failed their controller, {failed} failed; {stats.get('retries', 0)} retries "
+          f"after a lost worker; written to {directory.path}/ (sweep.csv, sweep.parquet, map.png)")
     return 0
