@@ -11,7 +11,7 @@ Each tick k, at t_k = k·T:
 
 The trace row k holds the state at t_k and the signals computed from it.  At the start of
 each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
-``Plant.on_post`` define it (from the gap itself):
+``Plant.on_post`` define it (from the gap itself), by the rules of ``sim.status``:
 
     x_b ≤ 0                        → hit_magnet
     on the post, r < T_b − 1 mm    → ball_dropped, if the ball had been airborne, or if it
@@ -24,7 +24,6 @@ the loss was seen, and the outcome carries the last good state.
 
 from __future__ import annotations
 
-import math
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,14 +32,9 @@ import mujoco
 import numpy as np
 
 from controllers.blocks import DelayLine
+from sim.status import BallMonitor, check_command
 from twin.faults import Faults
 from twin.plant import Plant, PlantStatus
-
-#: A ball on the post while the reference is this far above it is not levitating [m].
-DROP_MARGIN_M = 1e-3
-#: How long a ball may stay on the post after the reference has left it, before the run
-#: reports that it never lifted off [s].
-LIFT_TIMEOUT_S = 1.0
 
 TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A",
                  "current_cmd_A", "voltage_V")
@@ -105,7 +99,8 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     force = None if force_disturbance_N is None else np.asarray(force_disturbance_N, float).tolist()
 
     delay = DelayLine(command_delay_samples, initial=plant.current_A)
-    travel = plant.params.travel_m
+    monitor = BallMonitor(plant)
+    check_state = monitor.check
     t0 = plant.time_s
     status, message = PlantStatus.OK, ""
     applied_force = 0.0
@@ -118,7 +113,6 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     controller_step, loop_step, delay_step = controller.step, current_loop.step, delay.step
     model, ctrl, actuator, nstep, saturate = plant.model, plant.data.ctrl, plant.actuator_index, plant.nstep, plant.saturate
     mj_step = mujoco.mj_step
-    isfinite = math.isfinite
     last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
     f = faults.as_lists() if faults is not None else {}
     spike, override, hold, lost = f.get("spike_m"), f.get("measurement_override_m"), f.get("hold_measurement"), f.get("sample_lost")
@@ -126,27 +120,15 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     any_fault = faults is not None
     body_mass, ball = plant.model.body_mass, plant.ball_index
     last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
-    on_post_gap = plant.on_post_gap_m  # Plant.on_post, read as a float in the hot loop
-    airborne, lift_requested_at, t_lost = float(qpos[i_qpos]) < on_post_gap, None, None
+    t_lost = None
     k = -1
     for k in range(n):
         gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
         t = t0 + k * dt
         ref = reference[k]
-        if not (isfinite(gap) and isfinite(velocity) and isfinite(current)):
-            status, message = PlantStatus.DIVERGED, "non-finite plant state"
-        elif gap <= 0.0:  # Plant.touching_magnet
-            status, message = PlantStatus.HIT_MAGNET, "the ball struck the magnet face"
-        elif gap >= on_post_gap and ref < travel - DROP_MARGIN_M:
-            if lift_requested_at is None:
-                lift_requested_at = t
-            if airborne:
-                status, message = PlantStatus.BALL_DROPPED, "the ball fell back onto the post"
-            elif t - lift_requested_at > LIFT_TIMEOUT_S:
-                status, message = PlantStatus.BALL_DROPPED, f"the ball did not lift off within {LIFT_TIMEOUT_S:g} s"
-        elif gap < on_post_gap:
-            airborne = True
-        if status is not PlantStatus.OK:
+        loss = check_state(t, ref, gap, velocity, current)
+        if loss is not None:
+            status, message = loss
             t_lost = t
             k -= 1  # the trace ends at the last good sample
             break
@@ -186,8 +168,9 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         volt_col[k] = voltage
         last_voltage = voltage
 
-        if not (isfinite(i_cmd) and isfinite(voltage)):
-            status, message = PlantStatus.DIVERGED, f"non-finite command (I_cmd = {i_cmd}, V = {voltage})"
+        loss = check_command(i_cmd, voltage)
+        if loss is not None:
+            status, message = loss
             t_lost = t
             k -= 1
             break

@@ -1,0 +1,84 @@
+"""When the ball is lost: the run loop's status rules, one tick at a time (their one implementation).
+
+At the start of tick k, at t_k, from the state (x_b, ẋ_b, I) and the reference r[k], with the
+ball on the post meaning x_b ≥ T_b − ``twin.plant.POST_TOLERANCE_M`` (``Plant.on_post``):
+
+    x_b, ẋ_b or I not finite       → diverged
+    x_b ≤ 0                        → hit_magnet        (``Plant.touching_magnet``)
+    on the post, r < T_b − 1 mm    → ball_dropped, if the ball had been airborne, or if it
+                                     has not lifted off within 1 s of the reference leaving
+    otherwise                      → levitating (or resting on the post while r asks for it)
+
+and once the command of tick k is known:
+
+    I_cmd or V not finite          → diverged
+
+A ball that starts on the post is not lost: it may rest there while the reference stays
+within 1 mm of the post, and for 1 s after the reference has left it (the time to lift off).
+A ball that has once been airborne and lands on the post again has dropped.
+``sim.loop.simulate`` and ``sim.stepper.LoopStepper`` both judge a run by these rules.
+"""
+
+from __future__ import annotations
+
+import math
+
+from twin.plant import Plant, PlantStatus
+
+#: A ball on the post while the reference is this far above it is not levitating [m].
+DROP_MARGIN_M = 1e-3
+#: How long a ball may stay on the post after the reference has left it, before the run
+#: reports that it never lifted off [s].
+LIFT_TIMEOUT_S = 1.0
+
+#: A lost ball: its status and a sentence that says how.
+Loss = tuple[PlantStatus, str]
+
+_NON_FINITE_STATE: Loss = (PlantStatus.DIVERGED, "non-finite plant state")
+_STRUCK: Loss = (PlantStatus.HIT_MAGNET, "the ball struck the magnet face")
+_FELL: Loss = (PlantStatus.BALL_DROPPED, "the ball fell back onto the post")
+_NO_LIFT: Loss = (PlantStatus.BALL_DROPPED, f"the ball did not lift off within {LIFT_TIMEOUT_S:g} s")
+
+
+class BallMonitor:
+    """The status rules above, for one run from the plant's present state.
+
+    ``check`` is called once per tick, in order; it keeps the two facts the rules need from
+    earlier ticks: whether the ball has been airborne, and when the reference first asked it
+    to leave the post.
+    """
+
+    __slots__ = ("on_post_gap_m", "lift_ref_m", "airborne", "lift_requested_s")
+
+    def __init__(self, plant: Plant):
+        self.on_post_gap_m = plant.on_post_gap_m
+        self.lift_ref_m = plant.params.travel_m - DROP_MARGIN_M
+        self.airborne = plant.gap_m < self.on_post_gap_m
+        self.lift_requested_s: float | None = None
+
+    def check(self, t_s: float, ref_m: float, gap_m: float, velocity_m_s: float, current_A: float) -> Loss | None:
+        """The loss the state at ``t_s`` shows, or None while the ball is not lost."""
+        isfinite = math.isfinite
+        if not (isfinite(gap_m) and isfinite(velocity_m_s) and isfinite(current_A)):
+            return _NON_FINITE_STATE
+        if gap_m <= 0.0:
+            return _STRUCK
+        if gap_m >= self.on_post_gap_m:
+            if ref_m < self.lift_ref_m:
+                if self.lift_requested_s is None:
+                    self.lift_requested_s = t_s
+                if self.airborne:
+                    return _FELL
+                if t_s - self.lift_requested_s > LIFT_TIMEOUT_S:
+                    return _NO_LIFT
+            return None
+        self.airborne = True
+        return None
+
+
+def check_command(command: float, voltage_V: float, name: str = "I_cmd") -> Loss | None:
+    """Diverged if the tick's command (``name``: a current command I_cmd [A], or a voltage
+    command V_cmd [V]) or the voltage it asks of the amplifier is not finite; None otherwise."""
+    if math.isfinite(command) and math.isfinite(voltage_V):
+        return None
+    return PlantStatus.DIVERGED, f"non-finite command ({name} = {command}, V = {voltage_V})"
