@@ -1,0 +1,307 @@
+"""``maglev/Levitation-v0``: the twin as a Gymnasium environment.
+
+One step is one control period of the run loop, driven through ``sim.stepper.LoopStepper``
+(``sim.loop.simulate``'s order and status rules), at t_k = k·T:
+
+    observe   y_k = sensor(x_b(t_k)),  I_m,k = current sensor(I(t_k))   (noise, 12-bit ADC)
+    act       u_k → command delay → PI current loop (current action only) → amplifier (±24 V)
+              → MuJoCo with the electromagnet plugin over [t_k, t_k+1)
+
+Spaces (float64, SI units):
+
+    action       u_k = I_cmd ∈ [0, 3] A (``action="current"``)  or  V ∈ [−24, 24] V (``"voltage"``);
+                 beyond the range, the current loop or the amplifier clips it, as in a run
+    observation  (y_k [m], I_m,k [A], r_k [m], u_{k−1} [A or V]): the measured gap, the measured
+                 current, the reference and the previous action (at reset: the command that
+                 holds the plant, I_c0 or R·I_c0 levitating, 0 on the post)
+
+Reward: ``maglev.gym.reward`` (e = r − x_b on the true gap).  Termination: the twin reports
+the ball lost (``sim.status``: ``ball_dropped``, ``hit_magnet``, ``diverged``); a ball that
+starts on the post may rest there until the reference has been more than 1 mm above it for
+1 s.  Truncation: after ``EnvOptions.episode_steps`` steps.
+
+Seeding: ``reset(seed=…)`` seeds ``np_random``, and every draw of the episode comes from it
+in a fixed order (set-point, start, the four plant constants, noise, added delay, the
+sensor's noise seed), each drawn whether or not it is used: the same seed gives the same
+episode, and switching one randomisation on leaves the others' draws unchanged.
+
+``reset(options=…)`` fixes this episode's ``setpoint_mm`` (or the pattern's centre),
+``initial`` state, or levitating ``initial_gap_mm``, after the draws.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from maglev.gym.options import PLANT_FRACTIONS, EnvOptions, highest_gap_mm
+from sim.build import design_plant
+from sim.config import RunConfig
+from sim.runner import reference_m
+from sim.stepper import LoopStepper
+from twin.model import load_model
+from twin.params import PlantParams
+from twin.plant import Plant, PlantStatus
+from twin.sensor import SensorParams
+
+#: The keys ``reset(options=…)`` accepts.
+RESET_OPTIONS = ("setpoint_mm", "initial", "initial_gap_mm")
+
+
+class LevitationEnv(gymnasium.Env):
+    """The Quanser MAGLEV twin, one control period per step (module docstring).
+
+    Parameters
+    ----------
+    render_mode : None, ``"rgb_array"`` (MuJoCo frames) or ``"human"`` (meshcat on loopback).
+    options : an ``EnvOptions``; or its fields as keywords (what ``gymnasium.make`` passes).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 1000}
+
+    def __init__(self, render_mode: str | None = None, options: EnvOptions | None = None, **fields: Any):
+        if options is not None and fields:
+            raise TypeError("LevitationEnv: give options or its fields as keywords, not both")
+        self.options = options if options is not None else EnvOptions(**fields)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode = {render_mode!r}: must be None or one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        o = self.options
+        # one frame per step: RecordVideo and friends play it back in real time
+        self.metadata = {**type(self).metadata, "render_fps": o.rate_hz}
+        self._nominal_model = load_model()
+        self._design = design_plant(o.rate_hz)
+        self._current_loop = self._design.current_loop() if o.action == "current" else None
+        self._action_low, self._action_high = o.action_limits
+        self._action_scale = o.action_scale
+        self.action_space = spaces.Box(self._action_low, self._action_high, shape=(1,), dtype=np.float64)
+        self.observation_space = _observation_space(self._design.params.travel_m, self._design.params.sense_resistance_ohm,
+                                                    self._action_low, self._action_high)
+        self._plant: Plant | None = None
+        self._plant_key = None
+        self._stepper: LoopStepper | None = None
+        self._frames = None
+        self._view = None
+
+    # ---- episodes --------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        o = self.options
+        rng = self.np_random
+        # every draw, in a fixed order, used or not (module docstring)
+        u_setpoint, u_start = rng.uniform(), rng.uniform(-1.0, 1.0)
+        u_plant = rng.uniform(-1.0, 1.0, len(PLANT_FRACTIONS))
+        u_noise, u_delay = rng.uniform(), rng.uniform()
+        sensor_seed = int(rng.integers(2**63))
+
+        low, high = o.setpoint_mm
+        episode = {"setpoint_mm": low + (high - low) * u_setpoint, "initial": o.initial}
+        episode |= _reset_options(o, options)
+        setpoint_mm, initial = episode["setpoint_mm"], episode["initial"]
+        start_gap_mm = episode.get("initial_gap_mm", setpoint_mm + o.initial_offset_mm * u_start)
+
+        dr = o.randomization
+        nominal = self._design.params
+        constants = {name: getattr(nominal, name) * (1.0 + getattr(dr, fraction) * u)
+                     for (name, fraction), u in zip(PLANT_FRACTIONS.items(), u_plant.tolist())}
+        noise_mm = o.noise_std_mm if dr.noise_std_mm is None else dr.noise_std_mm[0] + (
+            dr.noise_std_mm[1] - dr.noise_std_mm[0]) * u_noise
+        added_delay = min(math.floor(u_delay * (o.max_added_delay_samples + 1)), o.max_added_delay_samples)
+
+        plant = self._plant_for(constants if dr.varies_plant else None,
+                                SensorParams(noise_std_m=noise_mm * 1e-3, ideal=o.ideal_sensor), sensor_seed)
+        self._reference = _reference(o, setpoint_mm, initial, plant.params.travel_m)
+        if initial == "post":
+            plant.reset_on_post(seed=sensor_seed)
+        else:
+            plant.reset_levitating(start_gap_mm * 1e-3, seed=sensor_seed)
+        if self._current_loop is not None:
+            # at rest: 0 V on the post, the voltage that holds the true plant when levitating (as prepare does)
+            self._current_loop.reset(0.0 if initial == "post" else plant.params.resistance_ohm * plant.current_A)
+        self._stepper = LoopStepper(plant, self._current_loop, o.command_delay_samples + added_delay)
+        self._k = 0
+        y, i_m = self._stepper.observe(self._reference[0])
+        self._last = (y, i_m, self._reference[0], self._stepper.held_command)
+        info = self._info()
+        info |= {"setpoint_m": setpoint_mm * 1e-3, "initial": initial,
+                 "initial_gap_m": plant.gap_m, "noise_std_m": noise_mm * 1e-3,
+                 "command_delay_samples": o.command_delay_samples + added_delay, "sensor_seed": sensor_seed,
+                 "plant": {"mass_kg": plant.params.mass_kg, "km": plant.params.km,
+                           "coil_resistance_ohm": plant.params.coil_resistance_ohm,
+                           "inductance_H": plant.params.inductance_H}}
+        if self.render_mode == "human":
+            self._draw(force=True, restart=True)
+        return np.array(self._last, dtype=np.float64), info
+
+    def step(self, action):
+        stepper = self._stepper
+        if stepper is None:
+            raise RuntimeError("LevitationEnv.step() before reset()")
+        if self._k >= self.options.episode_steps:
+            raise RuntimeError(f"LevitationEnv.step(): the episode was truncated after {self._k} steps; reset()")
+        command = float(action[0])
+        plant, reward = self._plant, 0.0
+        # the raw command goes in, as a controller's does in the run loop: the current loop clamps
+        # it to 0–3 A, the amplifier to its rail, and a non-finite one ends the run, unstepped
+        stepper.act(command)
+        u = self._action_low if command < self._action_low else self._action_high if command > self._action_high else command
+        if stepper.status is PlantStatus.OK:
+            self._k += 1
+            ref = self._reference[self._k]
+            y, i_m = stepper.observe(ref)
+            if stepper.status is PlantStatus.OK:
+                reward = self.options.reward(ref - plant.gap_m, u / self._action_scale)
+            if stepper.status is not PlantStatus.DIVERGED:  # a non-finite state: the last readings stand
+                self._last = (y, i_m, ref, u)
+        terminated = stepper.status is not PlantStatus.OK
+        truncated = not terminated and self._k >= self.options.episode_steps
+        info = self._info()
+        if self.render_mode == "human":
+            self._draw()
+        return np.array(self._last, dtype=np.float64), reward, terminated, truncated, info
+
+    def _info(self) -> dict[str, Any]:
+        stepper, plant = self._stepper, self._plant
+        info = {"time_s": stepper.time_s, "gap_m": plant.gap_m, "current_A": plant.current_A,
+                "status": stepper.status.value}
+        if stepper.status is not PlantStatus.OK:
+            info["message"] = stepper.message
+        return info
+
+    def _plant_for(self, constants: dict[str, float] | None, sensor: SensorParams, seed: int) -> Plant:
+        """The episode's plant: the one in hand if its model and sensor are the same (an MjData
+        costs ~0.4 ms), otherwise a new one on the nominal or a freshly compiled model."""
+        key = (None if constants is None else tuple(constants.values()), sensor)
+        if self._plant is None or key != self._plant_key:
+            model = self._nominal_model if constants is None else load_model(**constants)
+            self._plant = Plant(self.options.dt, model=model, sensor=sensor, seed=seed)
+            self._plant_key = key
+        return self._plant
+
+    # ---- what a user or a policy may read --------------------------------------------------
+    @property
+    def plant(self) -> Plant:
+        """The twin of the current episode."""
+        if self._plant is None:
+            raise RuntimeError("LevitationEnv.plant before reset()")
+        return self._plant
+
+    @property
+    def viewer(self):
+        """The meshcat view of ``render_mode="human"`` (``maglev.gym.render.MeshcatView``; None
+        before the first reset, after ``close()``, or in another mode)."""
+        return self._view
+
+    @property
+    def viewer_url(self) -> str | None:
+        """The meshcat page of ``render_mode="human"`` (None when there is no viewer)."""
+        return self._view.url if self._view is not None else None
+
+    @property
+    def reference_m(self) -> float:
+        """r_k, the reference of the present step [m]."""
+        if self._stepper is None:
+            raise RuntimeError("LevitationEnv.reference_m before reset()")
+        return self._reference[self._k]
+
+    @property
+    def nominal_params(self) -> PlantParams:
+        """The nominal model's constants: what the current loop and every controller are designed on."""
+        return self._design.params
+
+    @property
+    def dt(self) -> float:
+        """The control period T [s]."""
+        return self.options.dt
+
+    # ---- rendering -------------------------------------------------------------------------
+    def render(self):
+        """``rgb_array``: the present frame (H×W×3 uint8); ``human``: draws the scene now."""
+        if self.render_mode is None or self._plant is None:
+            return None
+        if self.render_mode == "rgb_array":
+            if self._frames is None:
+                from maglev.gym.render import FrameRenderer
+
+                self._frames = FrameRenderer(self.options.render_width_px, self.options.render_height_px)
+            return self._frames.render(self._plant.gap_m)
+        self._draw(force=True)
+        return None
+
+    def _draw(self, force: bool = False, restart: bool = False) -> None:
+        """The meshcat scene at this step (``human``), started with the first episode."""
+        if self._view is None:
+            from maglev.gym.render import MeshcatView
+
+            self._view = MeshcatView(self.options.rate_hz)
+        if restart:
+            self._view.restart_clock()
+        self._view.draw(self._k, self._plant.gap_m, self._reference[self._k], self._plant.current_A, force)
+
+    def close(self):
+        """Stops the meshcat server (``human``) and frees the renderer (``rgb_array``)."""
+        if self._view is not None:
+            self._view.close()
+            self._view = None
+        if self._frames is not None:
+            self._frames.close()
+            self._frames = None
+        super().close()
+
+
+def _reference(options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float) -> list[float]:
+    """r_0 … r_N: the scenarios' reference (``sim.runner.reference_m``) for this episode.
+
+    Levitating at a set-point, the reference is the set-point throughout: that is what
+    ``reference_m`` gives (a slew from the target to itself), without its per-sample loop,
+    which would cost a short episode more than its steps."""
+    steps = options.episode_steps + 1
+    if options.task == "setpoint" and initial == "levitating":
+        return [setpoint_mm * 1e-3] * steps
+    run = RunConfig(reference=options.task, setpoint_mm=setpoint_mm, initial=initial, slew_mm_s=options.slew_mm_s,
+                    rate_hz=options.rate_hz, duration_s=steps / options.rate_hz)
+    return reference_m(run, travel_m)[0].tolist()
+
+
+def _observation_space(travel_m: float, sense_resistance_ohm: float, action_low: float,
+                       action_high: float) -> spaces.Box:
+    """Every reading the sensor chain can give (the ADC's range), the reference within the
+    travel and the previous action within its own range."""
+    sensor = SensorParams()
+    counts_low, counts_high = -(2 ** (sensor.adc_bits - 1)), 2 ** (sensor.adc_bits - 1) - 1
+    volts_low, volts_high = counts_low * sensor.lsb_V, counts_high * sensor.lsb_V
+    k = sensor.sensitivity_m_per_V
+    low = [travel_m - k * volts_high, volts_low / sense_resistance_ohm, 0.0, action_low]
+    high = [travel_m - k * volts_low, volts_high / sense_resistance_ohm, travel_m, action_high]
+    return spaces.Box(np.array(low), np.array(high), dtype=np.float64)
+
+
+def _reset_options(options: EnvOptions, overrides: dict[str, Any] | None) -> dict[str, Any]:
+    """``reset(options=…)``, checked as the environment's own fields are."""
+    if not overrides:
+        return {}
+    unknown = sorted(set(overrides) - set(RESET_OPTIONS))
+    if unknown:
+        raise ValueError(f"reset(options=…): unknown key(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}")
+    values = dict(overrides)
+    for key in ("setpoint_mm", "initial_gap_mm"):
+        if key in values and (isinstance(values[key], bool) or not isinstance(values[key], (int, float))):
+            raise ValueError(f"reset(options=…): {key} = {values[key]!r}: must be a number [mm]")
+    try:
+        checked = EnvOptions(task=options.task, setpoint_mm=values.get("setpoint_mm", options.setpoint_mm),
+                             initial=values.get("initial", options.initial),
+                             initial_offset_mm=0.0 if "initial_gap_mm" in values else options.initial_offset_mm)
+    except ValueError as error:
+        raise ValueError(f"reset(options=…): {str(error).replace('EnvOptions.', '')}") from None
+    if "setpoint_mm" in values:
+        values["setpoint_mm"] = checked.setpoint_mm[0]
+    if "initial_gap_mm" in values:
+        gap, top = values["initial_gap_mm"], highest_gap_mm()
+        if not 0 < gap <= top:
+            raise ValueError(f"reset(options=…): initial_gap_mm = {gap!r}: must be in (0, {top:g}] mm")
+        values["initial_gap_mm"] = float(gap)
+    return values

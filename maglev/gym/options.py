@@ -1,0 +1,242 @@
+"""The environment's settings, each checked once: an error names the field and what it allows.
+
+``EnvOptions`` holds the task, the action, the episode, the sensor, the reward and the domain
+randomisation; ``gymnasium.make("maglev/Levitation-v0", **fields)`` passes its fields.  The
+plant's own numbers (the travel T_b, the physics step) are read from the model, never copied.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.gym.reward import Reward
+from sim.fields import MAX_DELAY_MS, nominal_params, physics_step_s
+from sim.status import DROP_MARGIN_M
+from twin.plant import steps_per_period
+
+TASKS = ("setpoint", "servo")
+ACTIONS = ("current", "voltage")
+INITIAL_STATES = ("levitating", "post")
+#: The longest episode [s] (``sim.config.MAX_DURATION_S``'s hour).
+MAX_EPISODE_S = 3600.0
+#: Eq. (37)'s pattern stays within its centre ± 1.5 mm (|sin a + 0.5·sin b| ≤ 1.5).
+SERVO_AMPLITUDE_MM = 1.5
+#: The plant constants the randomisation draws, as ``twin.load_model`` names them, and the
+#: ``DomainRandomization`` field of each one's fraction.
+PLANT_FRACTIONS = {"mass_kg": "mass_fraction", "km": "km_fraction", "coil_resistance_ohm": "coil_resistance_fraction",
+                   "inductance_H": "inductance_fraction"}
+
+
+def highest_gap_mm() -> float:
+    """T_b − 1 mm: the lowest a set-point or a levitating start may be (nearer the post, a
+    ball resting on it is not lost, ``sim.status``) [mm]."""
+    return (nominal_params().travel_m - DROP_MARGIN_M) * 1e3
+
+
+def _number(owner: str, name: str, value: Any, allowed: str, test) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not test(value):
+        raise ValueError(f"{owner}.{name} = {value!r}: must be {allowed}")
+    return float(value)
+
+
+def _choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"{owner}.{name} = {value!r}: must be one of {', '.join(allowed)}")
+    return value
+
+
+@dataclass(frozen=True)
+class DomainRandomization:
+    """Per-episode draws of the plant and its measurement chain, for sim-to-real work.
+
+    Each plant constant is drawn uniformly within ± its fraction of the model's value and
+    written into the model (``twin.load_model``), so the plant itself changes:
+
+        M_b ~ U[(1 − f_M)·M_b0, (1 + f_M)·M_b0]     likewise K_m (f_K), R_c (f_R), L_c (f_L)
+        σ   ~ U[σ_lo, σ_hi]                         the position sensor's noise [mm]
+        n_a ~ U{0, 1, …, ⌊max_added_delay_ms/T⌋}    a transport delay added to the command [samples]
+
+    All are off by default (fractions 0, ``noise_std_mm`` None: ``EnvOptions.noise_std_mm``).
+    The current loop and every ``ControllerPolicy`` stay designed on the nominal model at the
+    environment's fixed ``command_delay_ms``: a draw is a mismatch they do not know of.
+
+    Attributes
+    ----------
+    mass_fraction, km_fraction, coil_resistance_fraction, inductance_fraction : f_M, f_K,
+        f_R, f_L, each in [0, 1).
+    noise_std_mm : (σ_lo, σ_hi) [mm], 0 ≤ σ_lo ≤ σ_hi; None: no draw.
+    max_added_delay_ms : the largest added delay [ms], ≥ 0.
+    """
+
+    mass_fraction: float = 0.0
+    km_fraction: float = 0.0
+    coil_resistance_fraction: float = 0.0
+    inductance_fraction: float = 0.0
+    noise_std_mm: tuple[float, float] | None = None
+    max_added_delay_ms: float = 0.0
+
+    def __post_init__(self):
+        owner = "DomainRandomization"
+        for name in PLANT_FRACTIONS.values():
+            _number(owner, name, getattr(self, name), "a fraction in [0, 1)", lambda v: 0 <= v < 1)
+        if self.noise_std_mm is not None:
+            low, high = _pair(owner, "noise_std_mm", self.noise_std_mm)
+            if not (0 <= low <= high):
+                raise ValueError(f"{owner}.noise_std_mm = {self.noise_std_mm!r}: must be (low, high) with "
+                                 "0 ≤ low ≤ high [mm]")
+            object.__setattr__(self, "noise_std_mm", (low, high))
+        _number(owner, "max_added_delay_ms", self.max_added_delay_ms, f"in [0, {MAX_DELAY_MS:g}] ms",
+                lambda v: 0 <= v <= MAX_DELAY_MS)
+
+    @property
+    def varies_plant(self) -> bool:
+        """A draw changes the model (so each episode compiles its own)."""
+        return any(getattr(self, name) > 0 for name in PLANT_FRACTIONS.values())
+
+
+def _pair(owner: str, name: str, value: Any) -> tuple[float, float]:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = (value, value)
+    try:
+        low, high = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} = {value!r}: must be a number or a (low, high) pair") from None
+    return (_number(owner, name, low, "a finite number", lambda v: True),
+            _number(owner, name, high, "a finite number", lambda v: True))
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """Everything an episode of the Levitation environment depends on (SI units unless named).
+
+    Attributes
+    ----------
+    task : ``setpoint``: hold a constant set-point; ``servo``: track eq. (37)'s multi-sine,
+        centred at the set-point (the ``servo`` scenario's reference).
+    action : ``current``: the coil-current command [A] in [0, 3], through the PI current loop;
+        ``voltage``: the amplifier's voltage [V] in [−24, 24], the current loop off.
+    rate_hz : the control rate: 1000 Hz, or 1000/n (500 Hz: Quanser's 2 ms).
+    episode_s : the episode's length [s]; it is truncated after round(episode_s·rate_hz) steps.
+    initial : ``levitating``: at rest in equilibrium at x_0 = r_0 + U[−δ, δ]; ``post``: resting
+        on the post, the reference slewing up from it (``slew_mm_s``).
+    setpoint_mm : the set-point (or the pattern's centre) is drawn uniformly from this
+        (low, high) range [mm] each episode; a number fixes it.
+    initial_offset_mm : δ, the largest distance of a levitating start from the set-point [mm].
+    slew_mm_s : the reference's slew limit from the post [mm/s] (Quanser's 5 mm/s).
+    command_delay_ms : a transport delay on the action, whole samples [ms], known to the
+        controllers ``ControllerPolicy`` designs.
+    noise_std_mm : σ of the position sensor's noise, as gap [mm].
+    ideal_sensor : read the true gap and current (no noise, no ADC), for verification.
+    reward : the reward's constants (``maglev.gym.reward``).
+    randomization : the per-episode draws (``DomainRandomization``).
+    render_width_px, render_height_px : the ``rgb_array`` frame's size.
+    """
+
+    task: str = "setpoint"
+    action: str = "current"
+    rate_hz: float = 1000.0
+    episode_s: float = 2.0
+    initial: str = "levitating"
+    setpoint_mm: tuple[float, float] = (7.0, 11.0)
+    initial_offset_mm: float = 0.5
+    slew_mm_s: float = 5.0
+    command_delay_ms: float = 0.0
+    noise_std_mm: float = 0.005
+    ideal_sensor: bool = False
+    reward: Reward = field(default_factory=Reward)
+    randomization: DomainRandomization = field(default_factory=DomainRandomization)
+    render_width_px: int = 640
+    render_height_px: int = 480
+
+    def __post_init__(self):
+        owner = "EnvOptions"
+        _choice(owner, "task", self.task, TASKS)
+        _choice(owner, "action", self.action, ACTIONS)
+        _choice(owner, "initial", self.initial, INITIAL_STATES)
+        step = physics_step_s()
+        rate = _number(owner, "rate_hz", self.rate_hz, "a number > 0 Hz", lambda v: v > 0)
+        try:
+            steps_per_period(1.0 / rate, step)
+        except ValueError:
+            raise ValueError(f"{owner}.rate_hz = {self.rate_hz!r}: must be {1 / step:g}/n Hz for a whole n "
+                             f"(the physics step is {step * 1e3:g} ms)") from None
+        _number(owner, "episode_s", self.episode_s, f"in (0, {MAX_EPISODE_S:g}] s",
+                lambda v: 0 < v <= MAX_EPISODE_S and round(v * rate) >= 1)
+        top_mm = highest_gap_mm()
+        low, high = _pair(owner, "setpoint_mm", self.setpoint_mm)
+        offset = _number(owner, "initial_offset_mm", self.initial_offset_mm, "a number ≥ 0 mm", lambda v: v >= 0)
+        # how far the reference (servo) or the start (levitating) may stray from a set-point
+        reach, what = 0.0, "set-points"
+        if self.initial == "levitating" and offset > reach:
+            reach, what = offset, "set-points ± initial_offset_mm"
+        if self.task == "servo" and SERVO_AMPLITUDE_MM > reach:
+            reach, what = SERVO_AMPLITUDE_MM, f"eq. (37)'s centre ± {SERVO_AMPLITUDE_MM:g} mm"
+        if not (0 < low - reach and low <= high and high + reach <= top_mm):
+            raise ValueError(f"{owner}.setpoint_mm = {self.setpoint_mm!r}: must be (low, high) with low ≤ high and "
+                             f"the {what} within (0, {top_mm:g}] mm (up to 1 mm below the post)")
+        object.__setattr__(self, "setpoint_mm", (low, high))
+        _number(owner, "slew_mm_s", self.slew_mm_s, "a number > 0 mm/s", lambda v: v > 0)
+        delay = _number(owner, "command_delay_ms", self.command_delay_ms, f"in [0, {MAX_DELAY_MS:g}] ms",
+                        lambda v: 0 <= v <= MAX_DELAY_MS)
+        if abs(delay * 1e-3 * rate - round(delay * 1e-3 * rate)) > 1e-9:
+            raise ValueError(f"{owner}.command_delay_ms = {self.command_delay_ms!r}: must be a whole number of "
+                             f"{1e3 / rate:g} ms samples")
+        _number(owner, "noise_std_mm", self.noise_std_mm, "a number ≥ 0 mm", lambda v: v >= 0)
+        if not isinstance(self.ideal_sensor, bool):
+            raise ValueError(f"{owner}.ideal_sensor = {self.ideal_sensor!r}: must be true or false")
+        object.__setattr__(self, "reward", _nested(owner, "reward", self.reward, Reward))
+        object.__setattr__(self, "randomization",
+                           _nested(owner, "randomization", self.randomization, DomainRandomization))
+        for name in ("render_width_px", "render_height_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 4096:
+                raise ValueError(f"{owner}.{name} = {value!r}: must be a whole number of pixels in [16, 4096]")
+
+    # ---- derived ---------------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """The control period T = 1/rate [s]."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def episode_steps(self) -> int:
+        """N, the steps after which an episode is truncated."""
+        return round(self.episode_s * self.rate_hz)
+
+    @property
+    def command_delay_samples(self) -> int:
+        return round(self.command_delay_ms * 1e-3 * self.rate_hz)
+
+    @property
+    def max_added_delay_samples(self) -> int:
+        """⌊max_added_delay_ms/T⌋, the largest delay the randomisation adds [samples]."""
+        return math.floor(self.randomization.max_added_delay_ms * 1e-3 * self.rate_hz + 1e-9)
+
+    @property
+    def action_limits(self) -> tuple[float, float]:
+        """The action's range: [0, 3] A, or [−V_max, V_max] V (the amplifier's rail, from the model)."""
+        if self.action == "current":
+            return CURRENT_COMMAND_LIMITS_A
+        rail = nominal_params().voltage_limit_V
+        return -rail, rail
+
+    @property
+    def action_scale(self) -> float:
+        """u_max of the reward's effort term: 3 A, or the rail [V]."""
+        return max(abs(limit) for limit in self.action_limits)
+
+
+def _nested(owner: str, name: str, value: Any, kind: type):
+    """A nested settings object, or a table of its fields."""
+    if isinstance(value, kind):
+        return value
+    if isinstance(value, dict):
+        known = {f.name for f in fields(kind)}
+        unknown = sorted(set(value) - known)
+        if unknown:
+            raise ValueError(f"{owner}.{name}: unknown field(s) {unknown}; allowed: {sorted(known)}")
+        return kind(**value)
+    raise ValueError(f"{owner}.{name} = {value!r}: must be a {kind.__name__} or a table of its fields")
