@@ -1,0 +1,70 @@
+"""Policies on the same episodes: a rollout per seed, and its summary.
+
+A policy is a callable from the observation to the action, with an optional
+``reset(observation)`` called at each episode's start (``ControllerPolicy`` has one; a
+learned policy, a zero or a random one need not).  The same seed gives every policy the same
+set-point, start, plant draw and sensor noise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+Policy = Callable[[np.ndarray], Any]
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode's outcome.
+
+    Attributes
+    ----------
+    seed : the seed the episode was reset with.
+    episode_return : Σ r_k, the sum of the rewards.
+    steps : how many steps it ran.
+    terminated, truncated : how it ended (the ball lost; the episode's length reached).
+    status : the twin's last status (``ok``, ``ball_dropped``, ``hit_magnet``, ``diverged``).
+    mean_abs_error_mm : mean |r − x_b| over the steps, on the true gap [mm].
+    """
+
+    seed: int | None
+    episode_return: float
+    steps: int
+    terminated: bool
+    truncated: bool
+    status: str
+    mean_abs_error_mm: float
+
+    @property
+    def mean_reward(self) -> float:
+        return self.episode_return / self.steps if self.steps else 0.0
+
+
+def rollout(env: gymnasium.Env, policy: Policy, seed: int | None = None,
+            options: Mapping[str, Any] | None = None) -> Episode:
+    """Run ``policy`` for one episode of ``env`` from ``reset(seed=seed, options=options)``."""
+    observation, info = env.reset(seed=seed, options=dict(options) if options else None)
+    reset = getattr(policy, "reset", None)
+    if callable(reset):
+        reset(observation)
+    total, steps, error_sum = 0.0, 0, 0.0
+    terminated = truncated = False
+    while not (terminated or truncated):
+        observation, reward, terminated, truncated, info = env.step(policy(observation))
+        total += float(reward)
+        steps += 1
+        error_sum += abs(float(env.unwrapped.reference_m) - info["gap_m"])
+    return Episode(seed=seed, episode_return=total, steps=steps, terminated=bool(terminated),
+                   truncated=bool(truncated), status=info["status"],
+                   mean_abs_error_mm=error_sum / steps * 1e3 if steps else 0.0)
+
+
+def compare(env: gymnasium.Env, policies: Mapping[str, Policy], seeds: Sequence[int],
+            options: Mapping[str, Any] | None = None) -> dict[str, list[Episode]]:
+    """Every policy on the episodes of ``seeds``: name → its episodes, in the seeds' order."""
+    return {name: [rollout(env, policy, seed, options) for seed in seeds] for name, policy in policies.items()}

@@ -1,0 +1,75 @@
+"""Any project controller as a policy of the environment, so that a learned policy can be
+compared with the EIMC, PIV or LQR on the same episodes.
+
+From the observation (y_k, I_m,k, r_k, u_{k−1}), at t_k = k·T:
+
+    u_k = controller.step(t_k, r_k, y_k)                         action = "current"
+    u_k = current_loop(controller.step(t_k, r_k, y_k), I_m,k)    action = "voltage": the PI
+                                                                 current loop the environment
+                                                                 runs in current mode, moved
+                                                                 into the policy
+
+The controller is the registry's (``sim.registry``: ``eimc``, ``piv``, ``imc``, ``lqr``, an
+installed name, ``module:attr``, a class or factory of (params, plant), or a ready object),
+designed as a run designs it (``sim.build.build_controller``): on the nominal twin at the
+environment's rate, knowing its fixed ``command_delay_ms`` and nothing of a randomised draw.
+``reset(observation)`` starts it at rest at the measured gap (a run starts it at the true
+gap: the same with ``ideal_sensor``) and the voltage mode's current loop at the held voltage
+u_{−1}.  With an ideal sensor, the current action and no randomisation, the episode is the run
+loop's to the bit (``tests/test_gym.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from sim import registry
+from sim.build import build_controller, design_plant
+from sim.config import RunConfig
+
+
+class ControllerPolicy:
+    """A position controller acting in a ``LevitationEnv`` (module docstring).
+
+    Parameters
+    ----------
+    env : the environment (wrappers are looked through to its ``unwrapped`` options; the
+        observations given to the policy must be the raw ones, in SI units).
+    controller : what a run's ``controller`` may name, or a class, factory or object.
+    params : the controller's own parameters (``maglev config --params-of NAME``).
+    """
+
+    def __init__(self, env: gymnasium.Env, controller: Any = "piv", params: Mapping[str, Any] | None = None):
+        options = env.unwrapped.options
+        config = RunConfig(controller=registry.as_ref(controller), controller_params=dict(params or {}),
+                           rate_hz=options.rate_hz, delay_ms=options.command_delay_ms)
+        self.label = config.controller_label
+        self.controller = build_controller(config)
+        self.dt = options.dt
+        self.current_loop = design_plant(options.rate_hz).current_loop() if options.action == "voltage" else None
+        self._step = self.controller.step
+        self._k = 0
+
+    def reset(self, observation: np.ndarray) -> None:
+        """A new episode: the controller at rest at the measured gap y_0 (and, for the voltage
+        action, the current loop's integrator at u_{−1})."""
+        self.controller.reset(float(observation[0]))
+        if self.current_loop is not None:
+            self.current_loop.reset(float(observation[3]))
+        self._k = 0
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        """u_k for the observation of step k, shape (1,)."""
+        y, current, ref = float(observation[0]), float(observation[1]), float(observation[2])
+        u = self._step(self._k * self.dt, ref, y)
+        self._k += 1
+        if self.current_loop is not None:
+            u = self.current_loop.step(u, current)
+        return np.array([u])
+
+    def __repr__(self) -> str:
+        return f"ControllerPolicy({self.label})"
