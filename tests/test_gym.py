@@ -1,0 +1,399 @@
+"""The Gymnasium environment: Gymnasium's contract, the run loop's physics and status rules,
+a reward that ranks controllers, seeded episodes and domain randomisation, and both renderings.
+
+Thresholds come from the reward's definition (r ∈ [0, 1], r = 1 − |e|/e_s − w·(u/u_max)²)
+and from the plant's physics (the coil's time constant, free fall, the loop's status rules).
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip("gymnasium")
+
+import maglev.gym  # noqa: E402  (registers the ids)
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+from maglev.gym import ControllerPolicy, DomainRandomization, EnvOptions, LevitationEnv, Normalized, rollout  # noqa: E402
+from sim.config import RunConfig  # noqa: E402
+from sim.fields import nominal_params  # noqa: E402
+from sim.runner import run  # noqa: E402
+from sim.status import DROP_MARGIN_M, LIFT_TIMEOUT_S  # noqa: E402
+from twin.params import PlantParams  # noqa: E402
+
+P = nominal_params()
+NORMALISE_WARNING = "symmetric and normalized"  # check_env's advice for a Box action space in physical units
+#: the set-point a loop holds to this mean error [mm] (a few ADC counts of 13.8 µm; tests/test_loop.py's
+#: settled bound)
+HOLD_MM = 0.05
+
+
+def _env(**fields) -> gymnasium.Env:
+    return gymnasium.make("maglev/Levitation-v0", **fields)
+
+
+AT_9MM = {"setpoint_mm": 9.0, "initial_gap_mm": 9.0}  # reset options: levitating exactly at the set-point
+
+
+# ---- Gymnasium's contract ------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id, fields", [
+    ("maglev/Levitation-v0", {}),
+    ("maglev/Levitation-v0", {"action": "voltage", "rate_hz": 500.0}),
+    ("maglev/Levitation-v0", {"randomization": {"mass_fraction": 0.1, "noise_std_mm": (0.0, 0.01),
+                                                "max_added_delay_ms": 3.0}}),
+    ("maglev/LevitationServo-v0", {}),
+], ids=["default", "voltage-500Hz", "randomised", "servo"])
+def test_check_env_passes(env_id, fields):
+    env = gymnasium.make(env_id, **fields)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)  # renderings: their own tests below
+    others = [str(w.message) for w in caught if NORMALISE_WARNING not in str(w.message)]
+    assert not others
+
+
+def test_the_normalized_wrapper_answers_check_envs_only_advice():
+    env = Normalized(_env())
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    assert not [w for w in caught if NORMALISE_WARNING in str(w.message)]
+    assert (env.action_space.low[0], env.action_space.high[0]) == (-1.0, 1.0)
+
+
+def test_the_ids_are_made_without_importing_the_package_first():
+    """Gymnasium ≥ 1.0 reads no plugin entry points: ``module:id`` imports the registering module."""
+    code = ("import gymnasium as gym; env = gym.make('maglev.gym:maglev/LevitationServo-v0'); "
+            "print(type(env.unwrapped).__name__, env.unwrapped.options.task)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["LevitationEnv", "servo"]
+
+
+def test_spaces_are_the_hardware_ranges_in_si_units():
+    current, voltage = _env().unwrapped, _env(action="voltage").unwrapped
+    assert (current.action_space.low[0], current.action_space.high[0]) == (0.0, 3.0)
+    assert (voltage.action_space.low[0], voltage.action_space.high[0]) == (-P.voltage_limit_V, P.voltage_limit_V)
+    low, high = current.observation_space.low, current.observation_space.high
+    # the measured gap spans the 12-bit ADC's ±10 V at 2.83 mm/V about the post; the reference the travel
+    assert low[0] == pytest.approx(P.travel_m - 2.83e-3 * (2047 * 20 / 4096)) and high[0] == pytest.approx(
+        P.travel_m + 2.83e-3 * 10)
+    assert (low[2], high[2]) == (0.0, P.travel_m)
+    assert current.observation_space.dtype == np.float64
+
+
+# ---- the run loop, stepped by the environment -----------------------------------------------------
+def test_a_controller_through_the_environment_is_the_run_loop_to_the_bit():
+    """PIV as a policy on the servo task from the post gives ``maglev run``'s trajectory."""
+    env = gymnasium.make("maglev/LevitationServo-v0", episode_s=1.5, ideal_sensor=True)
+    policy = ControllerPolicy(env, "piv")
+    observation, info = env.reset(seed=0)
+    policy.reset(observation)
+    gaps, commands = [info["gap_m"]], []
+    for _ in range(env.unwrapped.options.episode_steps):
+        action = policy(observation)
+        observation, _, terminated, truncated, info = env.step(action)
+        commands.append(action[0])
+        gaps.append(info["gap_m"])
+    assert truncated and not terminated
+    result = run(RunConfig(controller="piv", ideal_sensor=True, duration_s=len(gaps) / 1000.0), progress=False)
+    np.testing.assert_array_equal(gaps, result.trace["gap_m"])
+    np.testing.assert_array_equal(commands, result.trace["current_cmd_A"][:-1])
+
+
+def test_the_voltage_action_reaches_the_coil_with_the_current_loop_off():
+    """A held voltage V from the post: I(t) = (V/R)·(1 − e^(−t/τ_c)), the coil's own law (the
+    ball stays on the post: at 1 A the pull at 14 mm is a quarter of its weight)."""
+    env = _env(action="voltage", initial="post", ideal_sensor=True)
+    env.reset(seed=0)
+    volts, tau = 11.0, P.coil_time_constant_s
+    for _ in range(60):
+        observation, _, terminated, _, info = env.step(np.array([volts]))
+        expected = volts / P.resistance_ohm * (1 - math.exp(-info["time_s"] / tau))
+        assert info["current_A"] == pytest.approx(expected, rel=1e-6)
+        assert observation[3] == volts and not terminated
+
+
+def test_the_current_loop_moved_into_the_policy_is_the_current_action():
+    current, voltage = _env(), _env(action="voltage")
+    gaps = {}
+    for name, env in (("current", current), ("voltage", voltage)):
+        policy = ControllerPolicy(env, "piv")
+        observation, _ = env.reset(seed=3)
+        policy.reset(observation)
+        gaps[name] = []
+        for _ in range(500):
+            observation, _, _, _, info = env.step(policy(observation))
+            gaps[name].append(info["gap_m"])
+    np.testing.assert_array_equal(gaps["current"], gaps["voltage"])
+
+
+@pytest.mark.parametrize("fields, delays", [({"command_delay_ms": 4.0}, {4}),
+                                            ({"randomization": {"max_added_delay_ms": 9.0}}, set(range(10)))],
+                         ids=["fixed", "randomised"])
+def test_a_command_delay_holds_the_action_back_whole_samples(fields, delays):
+    """With n samples of delay the coil sees the post's 0 V for n periods, then the voltage."""
+    env = _env(action="voltage", initial="post", ideal_sensor=True, **fields)
+    seen = set()
+    for seed in range(8):
+        _, info = env.reset(seed=seed)
+        n = info["command_delay_samples"]
+        currents = [env.step(np.array([11.0]))[4]["current_A"] for _ in range(n + 2)]
+        assert currents[:n] == [0.0] * n and currents[n] > 0.0
+        seen.add(n)
+    assert seen <= delays
+    assert seen == delays if len(delays) == 1 else len(seen) > 1  # a randomised delay is drawn, not fixed
+
+
+# ---- reward, termination, truncation --------------------------------------------------------------
+def test_the_reward_is_its_definition():
+    env = _env()
+    reward = env.unwrapped.options.reward
+    policy = ControllerPolicy(env, "piv")
+    observation, _ = env.reset(seed=1)
+    policy.reset(observation)
+    for _ in range(300):
+        action = policy(observation)
+        observation, r, _, _, info = env.step(action)
+        error_mm = (env.unwrapped.reference_m - info["gap_m"]) * 1e3
+        u = min(max(action[0], 0.0), 3.0)
+        assert r == pytest.approx(max(0.0, 1 - abs(error_mm) / reward.error_scale_mm
+                                      - reward.effort_weight * (u / 3.0) ** 2), abs=1e-12)
+
+
+def _zero_fall_s() -> float:
+    """Zero command from equilibrium at 9 mm: the current loop drives −V_max, so the coil current
+    reaches 0 within τ_c·ln(1 + R·I_c0/V_max); then at most a free fall to the post."""
+    decay = P.coil_time_constant_s * math.log(1 + P.resistance_ohm * P.equilibrium_current_A(0.009) / P.voltage_limit_V)
+    return decay + math.sqrt(2 * (P.travel_m - 0.009) / P.gravity_m_s2)
+
+
+def test_controllers_keep_the_ball_and_beat_zero_and_random_by_the_rewards_margin():
+    """N steps of a held ball earn at least N·(1 − HOLD/e_s − w) (|e| ≤ HOLD on average, u ≤ u_max);
+    a lost ball earns at most one per step it lived, and the zero and random commands lose it
+    within a quarter second (the zero action within ``_zero_fall_s``, 49 ms; a uniformly random
+    command drives the PI loop's ±24 V rail about equally both ways, averaging ~0.9 A, below the
+    1.29 A that holds the ball).  So a controller beats them by at least N·(1 − HOLD/e_s − w) − 250
+    steps: more than half the episode's maximum."""
+    env = _env(episode_s=1.0)
+    o = env.unwrapped.options
+    n, floor = o.episode_steps, o.episode_steps * (1 - HOLD_MM / o.reward.error_scale_mm - o.reward.effort_weight)
+    env.action_space.seed(0)
+    poor = {"zero": rollout(env, lambda obs: np.zeros(1), seed=11, options=AT_9MM),
+            "random": rollout(env, lambda obs: env.action_space.sample(), seed=11, options=AT_9MM)}
+    assert poor["zero"].steps * o.dt <= _zero_fall_s() + 2 * o.dt
+    for name in ("piv", "lqr", "eimc"):
+        episode = rollout(env, ControllerPolicy(env, name), seed=11, options=AT_9MM)
+        assert (episode.steps, episode.truncated, episode.status) == (n, True, "ok"), name
+        assert episode.episode_return >= floor, name
+        for bad in poor.values():
+            assert bad.terminated and bad.status in ("ball_dropped", "hit_magnet")
+            assert bad.steps <= 250 and bad.episode_return <= bad.steps
+            assert episode.episode_return - bad.episode_return >= n / 2
+
+
+def test_a_zero_command_from_levitation_drops_the_ball_and_ends_the_episode():
+    env = _env()
+    env.reset(seed=2, options=AT_9MM)
+    for k in range(1, 1000):
+        _, r, terminated, truncated, info = env.step(np.zeros(1))
+        if terminated:
+            break
+    assert info["status"] == "ball_dropped" and "fell back" in info["message"]
+    assert r == 0.0 and not truncated and k * 1e-3 <= _zero_fall_s() + 2e-3
+    with pytest.raises(RuntimeError, match="ball_dropped"):
+        env.step(np.zeros(1))
+
+
+def test_a_ball_resting_on_the_post_is_lost_only_when_the_run_loop_says_so():
+    """From the post the reference slews up at 5 mm/s: it is DROP_MARGIN (1 mm) above the post
+    after 0.2 s, and the twin reports the ball lost LIFT_TIMEOUT (1 s) later, not before."""
+    env = _env(initial="post", episode_s=2.0)
+    env.reset(seed=0)
+    lost_after_s = DROP_MARGIN_M / 5e-3 + LIFT_TIMEOUT_S
+    terminated = False
+    while not terminated:
+        _, _, terminated, _, info = env.step(np.zeros(1))
+    assert info["status"] == "ball_dropped" and "did not lift off" in info["message"]
+    assert lost_after_s <= info["time_s"] <= lost_after_s + 2e-3
+
+
+def test_full_current_from_levitation_strikes_the_magnet():
+    env = _env()
+    env.reset(seed=0, options=AT_9MM)
+    terminated, steps = False, 0
+    while not terminated and steps < 500:
+        _, _, terminated, _, info = env.step(np.array([3.0]))
+        steps += 1
+    assert info["status"] == "hit_magnet"
+
+
+def test_a_non_finite_action_is_divergence_and_the_plant_is_not_stepped():
+    env = _env()
+    observation, info = env.reset(seed=0)
+    after, r, terminated, _, stepped = env.step(np.array([math.nan]))
+    assert terminated and stepped["status"] == "diverged" and r == 0.0
+    assert stepped["time_s"] == info["time_s"] and np.array_equal(after, observation)
+
+
+def test_the_episode_is_truncated_at_its_length():
+    env = _env(episode_s=0.25, rate_hz=500.0)
+    episode = rollout(env, ControllerPolicy(env, "piv"), seed=4)
+    assert (episode.steps, episode.truncated, episode.terminated) == (125, True, False)
+    with pytest.raises(RuntimeError, match="truncated"):
+        env.step(np.ones(1))
+
+
+# ---- seeding and domain randomisation ------------------------------------------------------------
+def _episode(env, seed: int, steps: int = 300):
+    """PIV with a seeded random dither: the observations and rewards of ``steps`` steps."""
+    env.action_space.seed(seed)
+    policy = ControllerPolicy(env, "piv")
+    observation, info = env.reset(seed=seed)
+    policy.reset(observation)
+    out = [observation]
+    for _ in range(steps):
+        action = policy(observation) + 0.1 * (env.action_space.sample() - 1.5)
+        observation, r, terminated, truncated, _ = env.step(action)
+        out.append(np.append(observation, r))
+        if terminated or truncated:
+            break
+    return info, np.concatenate(out)
+
+
+RANDOMISED = {"mass_fraction": 0.2, "km_fraction": 0.1, "coil_resistance_fraction": 0.15,
+              "inductance_fraction": 0.05, "noise_std_mm": (0.001, 0.02), "max_added_delay_ms": 5.0}
+
+
+@pytest.mark.parametrize("fields", [{}, {"randomization": RANDOMISED}], ids=["nominal", "randomised"])
+def test_the_same_seed_gives_the_same_episode(fields):
+    first_info, first = _episode(_env(**fields), seed=21)
+    second_info, second = _episode(_env(**fields), seed=21)
+    np.testing.assert_array_equal(first, second)
+    assert first_info == second_info
+    other_info, _ = _episode(_env(**fields), seed=22)
+    assert other_info["setpoint_m"] != first_info["setpoint_m"] and other_info["sensor_seed"] != first_info["sensor_seed"]
+
+
+def test_domain_randomisation_changes_the_plant_within_its_ranges():
+    env = _env(randomization=RANDOMISED)
+    raw = env.unwrapped
+    draws = []
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        model_params = PlantParams.from_model(raw.plant.model)  # the model itself carries the draw
+        for name, fraction in (("mass_kg", "mass_fraction"), ("km", "km_fraction"),
+                               ("coil_resistance_ohm", "coil_resistance_fraction"),
+                               ("inductance_H", "inductance_fraction")):
+            value, nominal = getattr(model_params, name), getattr(P, name)
+            assert value == pytest.approx(info["plant"][name], rel=1e-12)
+            assert abs(value / nominal - 1) <= RANDOMISED[fraction] + 1e-12, name
+        assert 1e-6 <= info["noise_std_m"] <= 20e-6 and 0 <= info["command_delay_samples"] <= 5
+        # levitating in the drawn plant's own equilibrium: I = x_0·√(2·M_b·g/K_m)
+        assert info["current_A"] == pytest.approx(model_params.equilibrium_current_A(info["initial_gap_m"]), rel=1e-12)
+        draws.append((model_params.mass_kg, model_params.km, model_params.coil_resistance_ohm,
+                      model_params.inductance_H, info["noise_std_m"], info["command_delay_samples"]))
+    assert all(len(set(column)) > 1 for column in zip(*draws))  # each one is drawn, not fixed
+
+
+def test_switching_randomisation_on_leaves_the_episodes_other_draws_alone():
+    _, nominal = _env().reset(seed=8)
+    _, randomised = _env(randomization=RANDOMISED).reset(seed=8)
+    assert (nominal["setpoint_m"], nominal["sensor_seed"]) == (randomised["setpoint_m"], randomised["sensor_seed"])
+    assert nominal["plant"] != randomised["plant"]
+
+
+# ---- options ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("fields, named", [
+    ({"task": "hover"}, "task"),
+    ({"action": "force"}, "action"),
+    ({"rate_hz": 750.0}, "rate_hz"),
+    ({"episode_s": 0.0}, "episode_s"),
+    ({"setpoint_mm": (11.0, 7.0)}, "setpoint_mm"),
+    ({"setpoint_mm": 13.5}, "setpoint_mm"),
+    ({"task": "servo", "setpoint_mm": 12.0}, "setpoint_mm"),
+    ({"command_delay_ms": 1.5}, "command_delay_ms"),
+    ({"noise_std_mm": -1.0}, "noise_std_mm"),
+    ({"reward": {"error_scale_mm": 0.0}}, "error_scale_mm"),
+    ({"reward": {"gain": 1.0}}, "reward"),
+    ({"randomization": {"mass_fraction": 1.0}}, "mass_fraction"),
+    ({"randomization": {"noise_std_mm": (0.02, 0.01)}}, "noise_std_mm"),
+])
+def test_a_bad_option_is_refused_naming_it(fields, named):
+    with pytest.raises(ValueError, match=named):
+        EnvOptions(**fields)
+
+
+@pytest.mark.parametrize("options, named", [({"colour": 1}, "colour"), ({"setpoint_mm": 13.9}, "setpoint_mm"),
+                                            ({"initial_gap_mm": 0.0}, "initial_gap_mm"),
+                                            ({"initial": "magnet"}, "initial")])
+def test_a_bad_reset_option_is_refused_naming_it(options, named):
+    with pytest.raises(ValueError, match=named):
+        _env().reset(seed=0, options=options)
+
+
+def test_the_normalized_maps_are_the_physical_ranges():
+    env = Normalized(_env())
+    assert np.allclose(env.to_normalized([0.0, 0.0, 0.0, 0.0]), [-1, -1, -1, -1])
+    assert np.allclose(env.to_normalized([P.travel_m, 3.0, P.travel_m, 3.0]), [1, 1, 1, 1])
+    assert env.action_to_physical([-1.0])[0] == 0.0 and env.action_to_physical([1.0])[0] == 3.0
+    raw = _env()
+    observation, _ = env.reset(seed=6)
+    raw_observation, _ = raw.reset(seed=6)
+    np.testing.assert_allclose(env.to_physical(observation), raw_observation, rtol=1e-12)
+    _, r, *_ = env.step(np.array([0.0]))  # 1.5 A
+    _, raw_r, *_ = raw.step(np.array([1.5]))
+    assert r == raw_r
+
+
+# ---- rendering -------------------------------------------------------------------------------------
+RGB = """
+import json, numpy as np, gymnasium as gym, maglev.gym
+from maglev.gym.render import RenderUnavailable
+try:
+    env = gym.make("maglev/Levitation-v0", render_mode="rgb_array", render_width_px=320, render_height_px=240)
+    env.reset(seed=0, options={"setpoint_mm": 7.0, "initial_gap_mm": 7.0})
+    high = env.render()
+except RenderUnavailable as error:
+    print(json.dumps({"skip": str(error)}))
+    raise SystemExit(0)
+env.reset(seed=0, options={"initial": "post"})
+low = env.render()
+def ball_row(frame):  # the steel ball is the brightest thing in the scene
+    rows, _ = np.nonzero(frame.mean(axis=2) > 150)
+    return float(rows.mean())
+print(json.dumps({"shape": high.shape, "dtype": str(high.dtype), "high": ball_row(high), "low": ball_row(low)}))
+env.close()
+"""
+
+
+def test_rgb_array_renders_the_ball_at_its_gap():
+    proc = subprocess.run([sys.executable, "-c", RGB], capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"MUJOCO_GL": "egl"})  # before mujoco is imported: a new process
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    if "skip" in out:
+        pytest.skip(f"no EGL here: {out['skip']}")
+    assert out["shape"] == [240, 320, 3] and out["dtype"] == "uint8"
+    # on the post, 7 mm farther from the magnet: the ball is lower in the image (rows grow downward)
+    assert out["low"] > out["high"] + 5
+
+
+def test_human_rendering_serves_meshcat_on_loopback_and_close_stops_it():
+    pytest.importorskip("meshcat")
+    env = _env(render_mode="human", episode_s=0.1)
+    raw = env.unwrapped
+    try:
+        env.reset(seed=0)
+        for _ in range(50):  # paced to real time: 50 ms
+            env.step(np.array([1.3]))
+        assert raw.viewer_url.startswith("http://127.0.0.1:")
+        pid = raw.viewer.server.pid
+        assert os.path.exists(f"/proc/{pid}")
+    finally:
+        env.close()
+    assert not os.path.exists(f"/proc/{pid}") and raw.viewer is None
