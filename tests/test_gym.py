@@ -174,11 +174,11 @@ def _zero_fall_s() -> float:
 
 def test_controllers_keep_the_ball_and_beat_zero_and_random_by_the_rewards_margin():
     """N steps of a held ball earn at least N·(1 − HOLD/e_s − w) (|e| ≤ HOLD on average, u ≤ u_max);
-    a lost ball earns at most one per step it lived, and the zero and random commands lose it
-    within a quarter second (the zero action within ``_zero_fall_s``, 49 ms; a uniformly random
-    command drives the PI loop's ±24 V rail about equally both ways, averaging ~0.9 A, below the
-    1.29 A that holds the ball).  So a controller beats them by at least N·(1 − HOLD/e_s − w) − 250
-    steps: more than half the episode's maximum."""
+    a lost ball earns at most one per step it lived.  The zero and random commands ignore the
+    state, so the ball's unstable pole (46.7 rad/s at 9 mm: e-fold every 21 ms) takes it away
+    within a quarter second, twelve e-folds (the zero command within ``_zero_fall_s``, 49 ms).
+    So a controller beats them by at least N·(1 − HOLD/e_s − w) − 250 steps: more than half the
+    episode's maximum N."""
     env = _env(episode_s=1.0)
     o = env.unwrapped.options
     n, floor = o.episode_steps, o.episode_steps * (1 - HOLD_MM / o.reward.error_scale_mm - o.reward.effort_weight)
