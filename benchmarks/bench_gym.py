@@ -1,0 +1,176 @@
+"""The Gymnasium environment's speed: steps per second of one environment and of a vector
+environment on both cores, against the run loop's own tick.
+
+Every measurement replays the actions a PIV policy chose on the same seeded episode, so the
+ball stays up, no episode ends inside the timed window, and the policy's own cost is left
+out (it is measured separately).  Figures are medians of repeated runs after a warm-up.
+
+Run: ``python -m benchmarks.bench_gym`` (``--json`` for the numbers).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+import time
+
+import gymnasium
+import numpy as np
+
+import maglev.gym  # noqa: F401  (registers the ids)
+from benchmarks.common import machine, median_seconds
+from maglev.gym import ControllerPolicy, LevitationEnv
+from sim.config import RunConfig
+from sim.runner import run
+
+ENV_ID = "maglev/Levitation-v0"
+STEPS = 20_000  # 20 s at 1 kHz: one episode, no reset inside
+SETTINGS = {"episode_s": STEPS / 1000 + 1.0}
+VECTOR_STEPS = 5_000
+WORKERS = 2
+
+
+def piv_actions(seed: int, steps: int = STEPS) -> np.ndarray:
+    """The PIV policy's actions on the episode of ``seed``, shape (steps, 1)."""
+    env = gymnasium.make(ENV_ID, **SETTINGS)
+    policy = ControllerPolicy(env, "piv")
+    observation, _ = env.reset(seed=seed)
+    policy.reset(observation)
+    actions = np.empty((steps, 1))
+    for k in range(steps):
+        actions[k] = policy(observation)
+        observation, _, terminated, truncated, _ = env.step(actions[k])
+        assert not (terminated or truncated), "the benchmark episode must not end"
+    env.close()
+    return actions
+
+
+def single_steps_per_s(env: gymnasium.Env, actions: np.ndarray, repeats: int = 5) -> float:
+    """Steps per second of ``env`` replaying ``actions`` from the episode of seed 0."""
+    def go():
+        env.reset(seed=0)
+        step = env.step
+        for action in actions:
+            step(action)
+
+    return len(actions) / median_seconds(go, repeats=repeats)
+
+
+def policy_steps_per_s(env: gymnasium.Env, steps: int = STEPS, repeats: int = 5) -> float:
+    """Steps per second of ``env`` with the PIV policy choosing each action."""
+    policy = ControllerPolicy(env, "piv")
+
+    def go():
+        observation, _ = env.reset(seed=0)
+        policy.reset(observation)
+        step = env.step
+        for _ in range(steps):
+            observation = step(policy(observation))[0]
+
+    return steps / median_seconds(go, repeats=repeats)
+
+
+def vector_steps_per_s(mode: str, batch: np.ndarray, repeats: int = 3) -> float:
+    """Environment steps per second (summed over the sub-environments) of a vector environment."""
+    venv = gymnasium.make_vec(ENV_ID, num_envs=batch.shape[1], vectorization_mode=mode, **SETTINGS)
+    seeds = list(range(batch.shape[1]))
+    walls = []
+    try:
+        for _ in range(repeats + 1):  # the first is the warm-up
+            venv.reset(seed=seeds)
+            start = time.perf_counter()
+            for actions in batch:
+                venv.step(actions)
+            walls.append(time.perf_counter() - start)
+    finally:
+        venv.close()
+    return batch.shape[0] * batch.shape[1] / statistics.median(walls[1:])
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(actions: np.ndarray) -> None:
+    _WORKER["env"] = gymnasium.make(ENV_ID, **SETTINGS)
+    _WORKER["actions"] = actions
+
+
+def _worker_run(_) -> tuple[float, float]:
+    env, actions = _WORKER["env"], _WORKER["actions"]
+    env.reset(seed=0)
+    start = time.perf_counter()  # CLOCK_MONOTONIC: one clock for every process
+    for action in actions:
+        env.step(action)
+    return start, time.perf_counter()
+
+
+def processes_steps_per_s(actions: np.ndarray, repeats: int = 3) -> float:
+    """Steps per second summed over ``WORKERS`` processes that each step their own environment
+    (no exchange per step): what both cores give when nothing crosses a process per step."""
+    import multiprocessing
+
+    rates = []
+    with multiprocessing.get_context("fork").Pool(WORKERS, initializer=_worker_init, initargs=(actions,)) as pool:
+        for _ in range(repeats + 1):  # the first is the warm-up
+            spans = pool.map(_worker_run, range(WORKERS), chunksize=1)
+            wall = max(end for _, end in spans) - min(start for start, _ in spans)
+            rates.append(WORKERS * len(actions) / wall)
+    return statistics.median(rates[1:])
+
+
+def reset_ms(env_id: str, repeats: int = 50) -> float:
+    env = gymnasium.make(env_id)
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for seed in range(repeats):
+        env.reset(seed=seed)
+    return (time.perf_counter() - start) / repeats * 1e3
+
+
+def loop_ticks_per_s() -> float:
+    """The run loop's ticks per second on a 20 s PIV set-point run (``simulate``, no Gymnasium)."""
+    config = RunConfig(controller="piv", reference="setpoint", initial="levitating", duration_s=STEPS / 1000)
+    run(config, progress=False)
+    walls = [run(config, progress=False).wall_time_s for _ in range(5)]
+    return config.samples / statistics.median(walls)
+
+
+def main() -> dict:
+    print(f"machine: {machine()}, gymnasium {gymnasium.__version__}")
+    actions = piv_actions(0)
+    raw = LevitationEnv(**SETTINGS)
+    made = gymnasium.make(ENV_ID, **SETTINGS)
+    result = {
+        "raw_env_steps_per_s": single_steps_per_s(raw, actions),
+        "made_env_steps_per_s": single_steps_per_s(made, actions),
+        "made_env_with_piv_policy_steps_per_s": policy_steps_per_s(made),
+        "run_loop_ticks_per_s": loop_ticks_per_s(),
+        "reset_ms": {"Levitation-v0": reset_ms(ENV_ID), "LevitationServo-v0": reset_ms("maglev/LevitationServo-v0")},
+    }
+    batch = np.stack([actions[:VECTOR_STEPS]] + [piv_actions(seed, VECTOR_STEPS) for seed in range(1, WORKERS)],
+                     axis=1)
+    result["sync_vector_steps_per_s"] = vector_steps_per_s("sync", batch)
+    result["async_vector_steps_per_s"] = vector_steps_per_s("async", batch)
+    result["independent_processes_steps_per_s"] = processes_steps_per_s(actions[:VECTOR_STEPS])
+    single = result["made_env_steps_per_s"]
+    print(f"one environment, raw LevitationEnv:     {result['raw_env_steps_per_s']:9.0f} steps/s")
+    print(f"one environment, gymnasium.make:        {single:9.0f} steps/s = {single / 1000:.0f}× real time at 1 kHz "
+          "(target ≥ 30 000)")
+    print(f"  with the PIV policy choosing actions: {result['made_env_with_piv_policy_steps_per_s']:9.0f} steps/s")
+    print(f"  the run loop's own tick (simulate):   {result['run_loop_ticks_per_s']:9.0f} ticks/s; "
+          f"an environment step costs {result['run_loop_ticks_per_s'] / single:.2f} ticks")
+    for mode in ("sync", "async"):
+        rate = result[f"{mode}_vector_steps_per_s"]
+        print(f"{mode} vector environment, {WORKERS} envs:     {rate:9.0f} env-steps/s = {rate / single:.2f}× one "
+              "environment")
+    rate = result["independent_processes_steps_per_s"]
+    print(f"{WORKERS} processes, one environment each:   {rate:9.0f} env-steps/s = {rate / single:.2f}× one environment")
+    print("reset: " + ", ".join(f"{k} {v:.2f} ms" for k, v in result["reset_ms"].items()))
+    return result
+
+
+if __name__ == "__main__":
+    numbers = main()
+    if "--json" in sys.argv:
+        json.dump(numbers, sys.stdout, indent=2)
