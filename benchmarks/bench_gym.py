@@ -3,7 +3,8 @@ environment on both cores, against the run loop's own tick.
 
 Every measurement replays the actions a PIV policy chose on the same seeded episode, so the
 ball stays up, no episode ends inside the timed window, and the policy's own cost is left
-out (it is measured separately).  Figures are medians of repeated runs after a warm-up.
+out (it is measured separately).  Figures are medians of repeated runs after a warm-up; for
+one environment the best run is printed too (on a shared machine the least disturbed one).
 
 Run: ``python -m benchmarks.bench_gym`` (``--json`` for the numbers).
 """
@@ -19,7 +20,7 @@ import gymnasium
 import numpy as np
 
 import maglev.gym  # noqa: F401  (registers the ids)
-from benchmarks.common import machine, median_seconds
+from benchmarks.common import machine
 from maglev.gym import ControllerPolicy, LevitationEnv
 from sim.config import RunConfig
 from sim.runner import run
@@ -46,7 +47,18 @@ def piv_actions(seed: int, steps: int = STEPS) -> np.ndarray:
     return actions
 
 
-def single_steps_per_s(env: gymnasium.Env, actions: np.ndarray, repeats: int = 5) -> float:
+def _rates(steps: int, fn, repeats: int) -> dict[str, float]:
+    """Median and best steps per second of ``fn`` (``steps`` steps a call), after a warm-up call."""
+    fn()
+    walls = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - start)
+    return {"median": steps / statistics.median(walls), "best": steps / min(walls)}
+
+
+def single_steps_per_s(env: gymnasium.Env, actions: np.ndarray, repeats: int = 7) -> dict[str, float]:
     """Steps per second of ``env`` replaying ``actions`` from the episode of seed 0."""
     def go():
         env.reset(seed=0)
@@ -54,10 +66,10 @@ def single_steps_per_s(env: gymnasium.Env, actions: np.ndarray, repeats: int = 5
         for action in actions:
             step(action)
 
-    return len(actions) / median_seconds(go, repeats=repeats)
+    return _rates(len(actions), go, repeats)
 
 
-def policy_steps_per_s(env: gymnasium.Env, steps: int = STEPS, repeats: int = 5) -> float:
+def policy_steps_per_s(env: gymnasium.Env, steps: int = STEPS, repeats: int = 7) -> dict[str, float]:
     """Steps per second of ``env`` with the PIV policy choosing each action."""
     policy = ControllerPolicy(env, "piv")
 
@@ -68,7 +80,7 @@ def policy_steps_per_s(env: gymnasium.Env, steps: int = STEPS, repeats: int = 5)
         for _ in range(steps):
             observation = step(policy(observation))[0]
 
-    return steps / median_seconds(go, repeats=repeats)
+    return _rates(steps, go, repeats)
 
 
 def vector_steps_per_s(mode: str, batch: np.ndarray, repeats: int = 3) -> float:
@@ -128,12 +140,12 @@ def reset_ms(env_id: str, repeats: int = 50) -> float:
     return (time.perf_counter() - start) / repeats * 1e3
 
 
-def loop_ticks_per_s() -> float:
+def loop_ticks_per_s(repeats: int = 7) -> dict[str, float]:
     """The run loop's ticks per second on a 20 s PIV set-point run (``simulate``, no Gymnasium)."""
     config = RunConfig(controller="piv", reference="setpoint", initial="levitating", duration_s=STEPS / 1000)
     run(config, progress=False)
-    walls = [run(config, progress=False).wall_time_s for _ in range(5)]
-    return config.samples / statistics.median(walls)
+    walls = [run(config, progress=False).wall_time_s for _ in range(repeats)]
+    return {"median": config.samples / statistics.median(walls), "best": config.samples / min(walls)}
 
 
 def main() -> dict:
@@ -153,19 +165,21 @@ def main() -> dict:
     result["sync_vector_steps_per_s"] = vector_steps_per_s("sync", batch)
     result["async_vector_steps_per_s"] = vector_steps_per_s("async", batch)
     result["independent_processes_steps_per_s"] = processes_steps_per_s(actions[:VECTOR_STEPS])
-    single = result["made_env_steps_per_s"]
-    print(f"one environment, raw LevitationEnv:     {result['raw_env_steps_per_s']:9.0f} steps/s")
-    print(f"one environment, gymnasium.make:        {single:9.0f} steps/s = {single / 1000:.0f}× real time at 1 kHz "
-          "(target ≥ 30 000)")
-    print(f"  with the PIV policy choosing actions: {result['made_env_with_piv_policy_steps_per_s']:9.0f} steps/s")
-    print(f"  the run loop's own tick (simulate):   {result['run_loop_ticks_per_s']:9.0f} ticks/s; "
-          f"an environment step costs {result['run_loop_ticks_per_s'] / single:.2f} ticks")
-    for mode in ("sync", "async"):
-        rate = result[f"{mode}_vector_steps_per_s"]
-        print(f"{mode} vector environment, {WORKERS} envs:     {rate:9.0f} env-steps/s = {rate / single:.2f}× one "
-              "environment")
-    rate = result["independent_processes_steps_per_s"]
-    print(f"{WORKERS} processes, one environment each:   {rate:9.0f} env-steps/s = {rate / single:.2f}× one environment")
+    single = result["made_env_steps_per_s"]["median"]
+    for label, key in (("one environment, raw LevitationEnv:    ", "raw_env_steps_per_s"),
+                       ("one environment, gymnasium.make:       ", "made_env_steps_per_s"),
+                       ("  with the PIV policy choosing actions:", "made_env_with_piv_policy_steps_per_s"),
+                       ("  the run loop's own tick (simulate):  ", "run_loop_ticks_per_s")):
+        rates = result[key]
+        print(f"{label} {rates['median']:9.0f} per s (best {rates['best']:.0f}) = {rates['median'] / 1000:.0f}× "
+              "real time at 1 kHz")
+    print(f"  target ≥ 30 000 steps/s; an environment step costs "
+          f"{result['run_loop_ticks_per_s']['median'] / single:.2f} run-loop ticks")
+    for label, key in ((f"sync vector environment, {WORKERS} envs: ", "sync_vector_steps_per_s"),
+                       (f"async vector environment, {WORKERS} envs:", "async_vector_steps_per_s"),
+                       (f"{WORKERS} processes, one environment each:", "independent_processes_steps_per_s")):
+        rate = result[key]
+        print(f"{label} {rate:9.0f} env-steps/s = {rate / single:.2f}× one environment")
     print("reset: " + ", ".join(f"{k} {v:.2f} ms" for k, v in result["reset_ms"].items()))
     return result
 
