@@ -11,7 +11,7 @@ Each tick k, at t_k = k·T:
 
 The trace row k holds the state at t_k and the signals computed from it.  At the start of
 each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
-``Plant.on_post`` define it (from the gap itself):
+``Plant.on_post`` define it (from the gap itself), by the rules of ``sim.status``:
 
     x_b ≤ 0                        → hit_magnet
     on the post, r < T_b − 1 mm    → ball_dropped, if the ball had been airborne, or if it
@@ -41,14 +41,10 @@ import mujoco
 import numpy as np
 
 from controllers.blocks import DelayLine
+from sim.status import BallMonitor, check_command
 from twin.faults import Faults
 from twin.plant import Plant, PlantStatus
 
-#: A ball on the post while the reference is this far above it is not levitating [m].
-DROP_MARGIN_M = 1e-3
-#: How long a ball may stay on the post after the reference has left it, before the run
-#: reports that it never lifted off [s].
-LIFT_TIMEOUT_S = 1.0
 #: One controller step longer than this is a failed controller [s] (1000 periods at 1 kHz).
 CONTROLLER_TIME_LIMIT_S = 1.0
 
@@ -117,7 +113,6 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     force = None if force_disturbance_N is None else np.asarray(force_disturbance_N, float).tolist()
 
     delay = DelayLine(command_delay_samples, initial=plant.current_A)
-    travel = plant.params.travel_m
     t0 = plant.time_s
     status, message = PlantStatus.OK, ""
     applied_force = 0.0
@@ -132,6 +127,7 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     gate = plant.contact_gate.update
     mj_step = mujoco.mj_step
     isfinite, perf_counter = math.isfinite, time.perf_counter
+    check_state = BallMonitor(plant).check
     error = None
     last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
     f = faults.as_lists() if faults is not None else {}
@@ -140,27 +136,15 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     any_fault = faults is not None
     body_mass, ball = plant.model.body_mass, plant.ball_index
     last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
-    on_post_gap = plant.on_post_gap_m  # Plant.on_post, read as a float in the hot loop
-    airborne, lift_requested_at, t_lost = float(qpos[i_qpos]) < on_post_gap, None, None
+    t_lost = None
     k = -1
     for k in range(n):
         gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
         t = t0 + k * dt
         ref = reference[k]
-        if not (isfinite(gap) and isfinite(velocity) and isfinite(current)):
-            status, message = PlantStatus.DIVERGED, "non-finite plant state"
-        elif gap <= 0.0:  # Plant.touching_magnet
-            status, message = PlantStatus.HIT_MAGNET, "the ball struck the magnet face"
-        elif gap >= on_post_gap and ref < travel - DROP_MARGIN_M:
-            if lift_requested_at is None:
-                lift_requested_at = t
-            if airborne:
-                status, message = PlantStatus.BALL_DROPPED, "the ball fell back onto the post"
-            elif t - lift_requested_at > LIFT_TIMEOUT_S:
-                status, message = PlantStatus.BALL_DROPPED, f"the ball did not lift off within {LIFT_TIMEOUT_S:g} s"
-        elif gap < on_post_gap:
-            airborne = True
-        if status is not PlantStatus.OK:
+        loss = check_state(t, ref, gap, velocity, current)  # sim.status: the lost-ball rules
+        if loss is not None:
+            status, message = loss
             t_lost = t
             k -= 1  # the trace ends at the last good sample
             break
@@ -218,8 +202,9 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         volt_col[k] = voltage
         last_voltage = voltage
 
-        if not isfinite(voltage):
-            status, message = PlantStatus.DIVERGED, f"non-finite voltage (V = {voltage})"
+        loss = check_command(i_cmd, voltage)
+        if loss is not None:
+            status, message = loss
             t_lost = t
             k -= 1
             break
