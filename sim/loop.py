@@ -42,6 +42,9 @@ DROP_MARGIN_M = 1e-3
 #: reports that it never lifted off [s].
 LIFT_TIMEOUT_S = 1.0
 
+#: What ``on_progress`` returns to end a run early (a stop request, a lost remote controller).
+STOP = object()
+
 TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A",
                  "current_cmd_A", "voltage_V")
 
@@ -75,13 +78,14 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
              input_disturbance_A: np.ndarray | None = None,
              force_disturbance_N: np.ndarray | None = None,
              faults: Faults | None = None,
-             on_progress: Callable[[int], None] | None = None,
+             on_progress: Callable[[int], object] | None = None,
              progress_every: int = 1000) -> tuple[Trace, Outcome]:
     """Run ``len(reference_m)`` control periods from the plant's current state.
 
     The controller must share the plant's control period.  The disturbance arrays and the
     fault schedules, when given, have one value per tick.  ``on_progress(k)`` is called
-    after every ``progress_every`` ticks, with the plant at the state of tick k.
+    after every ``progress_every`` ticks, with the plant at the state of tick k; if it returns
+    :data:`STOP`, the run ends there (status ok, the trace holds ticks 0 … k − 1).
     """
     dt = plant.control_period_s
     if abs(controller.dt - dt) > 1e-12 * dt or abs(current_loop.dt - dt) > 1e-12 * dt:
@@ -195,7 +199,8 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
         mj_step(model, data, nstep)
         if on_progress is not None and k % progress_every == progress_every - 1:
-            on_progress(k + 1)
+            if on_progress(k + 1) is STOP:
+                break  # the caller ends the run: tick k is complete and recorded
     rows = k + 1
     columns = {name: np.frombuffer(col, dtype=float, count=rows).copy() for name, col in cols.items()}
     if faults is not None and faults.flags is not None:

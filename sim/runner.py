@@ -178,7 +178,8 @@ def run(config: RunConfig | PreparedRun, progress: bool = True, description: str
         on_tick=None, tick_every: int = 1000) -> RunResult:
     """Simulate ``config`` (or a prepared run) on the twin.
 
-    ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view).
+    ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view, real-time
+    pacing); returning ``sim.loop.STOP`` ends the run there.
     """
     prepared = config if isinstance(config, PreparedRun) else prepare(config)
     config, plant = prepared.config, prepared.plant

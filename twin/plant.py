@@ -25,12 +25,13 @@ POST_TOLERANCE_M = 1e-5
 
 
 class PlantStatus(str, enum.Enum):
-    """How a run ended: the ball levitating, or lost (and how)."""
+    """How a run ended: the ball levitating, or lost (and how), or no controller to run it."""
 
     OK = "ok"
     BALL_DROPPED = "ball_dropped"
     HIT_MAGNET = "hit_magnet"
     DIVERGED = "diverged"
+    NO_CONTROLLER = "no_controller"  # a remote controller never announced itself, or went silent
 
 
 def steps_per_period(control_period_s: float, timestep_s: float) -> int:
