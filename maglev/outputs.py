@@ -143,11 +143,12 @@ def load_run(run_dir: Path):
 
 
 # ---- a scenario ------------------------------------------------------------------------------
-def write_scenario_run(scenario, variant, result, metrics, run_dir: Path, single: bool) -> None:
-    """One variant's trace, metrics and figure."""
+def write_scenario_run(scenario, variant, result, metrics, run_dir: Path, single: bool,
+                       extra: dict | None = None) -> None:
+    """One variant's trace, metrics and figure; ``extra`` adds top-level keys to metrics.json."""
     from maglev.figures import scenario_figure
 
-    write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label})
+    write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label} | (extra or {}))
     title = scenario.title if single else f"{scenario.title} — {variant.label}"
     save_figure_atomic(scenario_figure(title, [(variant, result)]), Path(run_dir) / "figure.png", dpi=110)
 
