@@ -194,6 +194,21 @@ def cmd_view(args) -> int:
                         wait=not args.no_wait, out=args.out, force=args.force, progress=not args.quiet)
 
 
+def cmd_serve(args) -> int:
+    from maglev.sil.server import serve_command
+
+    return serve_command(args.scenario, run_overrides(args), host=args.host, port=args.port, pace=args.pace,
+                         deadline_ms=args.deadline_ms, timeout_s=args.timeout, allow_remote=args.allow_remote,
+                         out=args.out, force=args.force, strict=args.strict)
+
+
+def cmd_client(args) -> int:
+    from maglev.sil.client import client_command
+
+    return client_command(run_overrides(args), scenario=args.scenario, host=args.host, port=args.port,
+                          timeout_s=args.timeout)
+
+
 # ---- the parser ------------------------------------------------------------------------------
 def add_run_options(parser: argparse.ArgumentParser) -> None:
     """The options that choose a run's settings (``run``, ``sweep``, ``view``, ``analyze``)."""
@@ -287,6 +302,37 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--no-wait", action="store_true", help="exit when done instead of serving until Ctrl-C")
     view.add_argument("--out", help="where the run's results go (default: a fresh runs/view-<scenario>/<time>/)")
     view.set_defaults(func=cmd_view)
+
+    from maglev.sil.options import DEFAULT_HOST, DEFAULT_PORT, PACES  # docs/sil.md
+
+    srv = sub.add_parser("serve", help="the twin in real time, for a controller in another process (UDP)")
+    srv.add_argument("scenario", help="scenario name (see `maglev list`)")
+    add_run_options(srv)
+    srv.add_argument("--host", default=DEFAULT_HOST, metavar="ADDRESS",
+                     help=f"address to listen on (default {DEFAULT_HOST})")
+    srv.add_argument("--port", type=int, default=DEFAULT_PORT, metavar="P",
+                     help=f"UDP port (default {DEFAULT_PORT}; 0: any free one)")
+    srv.add_argument("--allow-remote", action="store_true", help="allow a --host other than loopback")
+    srv.add_argument("--pace", choices=PACES, default="realtime",
+                     help="realtime, or none: lock-step, as fast as the controller answers")
+    srv.add_argument("--deadline-ms", type=float, metavar="MS",
+                     help="real time: a reply's budget after its tick is sent [ms] (default 90 %% of the period)")
+    srv.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                     help="wait this long for a controller, and for a valid reply before it counts as lost [s]")
+    srv.add_argument("--out", help="output directory (default: a fresh runs/serve-<scenario>/<time>/)")
+    srv.add_argument("--strict", action="store_true", help="exit 1 if the run's status is not ok")
+    srv.set_defaults(func=cmd_serve)
+
+    cln = sub.add_parser("client", help="run a controller as the remote side of `maglev serve`")
+    add_run_options(cln)
+    cln.add_argument("--scenario", metavar="NAME", help="build the controller as this scenario's first variant does")
+    cln.add_argument("--host", default=DEFAULT_HOST, metavar="ADDRESS",
+                     help=f"the twin's address (default {DEFAULT_HOST})")
+    cln.add_argument("--port", type=int, default=DEFAULT_PORT, metavar="P",
+                     help=f"the twin's UDP port (default {DEFAULT_PORT})")
+    cln.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                     help="give up after this long without the twin [s]")
+    cln.set_defaults(func=cmd_client)
 
     rep = sub.add_parser("report", help="run every scenario; write the figures and results.md")
     rep.add_argument("--out", default="report", help="output directory (default ./report)")

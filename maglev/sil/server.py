@@ -1,0 +1,187 @@
+"""``maglev serve``: a scenario's twin at its control rate, driven by a controller in another process.
+
+    prepare the run as ``maglev run`` does (plant, reference, disturbances, faults)
+    listen; the first datagram announces the controller     none within timeout_s: no_controller
+    START; ``sim.runner.run`` with a RemoteController in the controller's place and a Pacer
+        as its per-tick callback; END
+    write trace.csv, metrics.json (the link's statistics under "sil") and figure.png
+
+The run is the one loop every run uses (``sim.loop.simulate``): the remote controller is
+stepped like any other, so with ``--pace none`` and the same settings and seed a remote copy of
+an in-process law reproduces the in-process run bit for bit.  SIGINT and SIGTERM end the run
+at the next tick with its outputs complete; the exit code is then 128 + the signal's number.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from maglev.outputs import fresh_out_dir, mark_latest, write_run, write_scenario_run
+from maglev.sil.link import TwinEndpoint
+from maglev.sil.options import ServeOptions, is_loopback
+from maglev.sil.pacing import Pacer, TickClock
+from maglev.sil.remote import RemoteController
+from maglev.sil.scheduling import short_time_slice, timer_slack
+from maglev.sil.stats import format_statistics, sil_statistics
+from maglev.sil.stop import StopRequest
+from scenarios import registry
+from scenarios.scenario import Scenario, ScenarioResult, Variant
+from sim.loop import TRACE_COLUMNS, Outcome, Trace
+from sim.runner import RunResult, prepare, run
+from twin.plant import PlantStatus
+
+LABEL = "remote controller"
+
+
+@dataclass(frozen=True)
+class Served:
+    """A finished serving session: the run, its metrics and link statistics, where they went."""
+
+    scenario: Scenario
+    variant: Variant
+    result: RunResult
+    metrics: dict
+    statistics: dict
+    out_dir: Path
+    stopped_by: str | None
+    exit_code: int  # 128 + the signal's number if one ended the run, else 0
+
+
+class SilServer:
+    """One serving session: the run prepared and the socket bound on construction (so a bad
+    setting fails before anything listens), served by :meth:`run`.
+
+    Only the first of a scenario's variants is served (``other_variants`` counts the rest).
+    """
+
+    def __init__(self, scenario_name: str, overrides: Mapping, options: ServeOptions,
+                 out: Path | str | None = None, force: bool = False):
+        self.scenario = registry.get(scenario_name)
+        (self.variant, config), *rest = self.scenario.configs(overrides)
+        self.other_variants = len(rest)
+        self.options = options
+        self.budget_s = options.reply_budget_s(config.dt)
+        self.prepared = prepare(config)
+        self.out_dir = fresh_out_dir(f"serve-{self.scenario.name}", out, force)
+        self.endpoint = TwinEndpoint(options.host, options.port)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.endpoint.address
+
+    def close(self) -> None:
+        self.endpoint.close()
+
+    def __enter__(self) -> SilServer:
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
+        return False
+
+    def run(self, log: Callable[[str], None] | None = None) -> Served:
+        """Wait for a controller, run the scenario with it, write the outputs.  A signal ends the
+        run, never the writing: SIGINT and SIGTERM are caught until the outputs are complete."""
+        with StopRequest() as stop:
+            result, remote, clock, cpu_s = self._run(stop, log)
+            stopped_by, exit_code = stop.signal, stop.exit_code
+            period_s = self.prepared.plant.control_period_s
+            statistics = sil_statistics(self.options, self.endpoint, remote, clock, period_s)
+            statistics |= {"twin_cpu_s": cpu_s, "stopped_by": stopped_by}
+            metrics = self.scenario.metrics(result) if len(result.trace) else {}
+            self._write(result, metrics, statistics)
+        return Served(self.scenario, self.variant, result, metrics, statistics, self.out_dir, stopped_by, exit_code)
+
+    def _run(self, stop: StopRequest, log) -> tuple[RunResult, RemoteController | None, TickClock | None, float | None]:
+        """(the run, its remote controller, its clock, the twin's processor time [s])."""
+        options, prepared, endpoint = self.options, self.prepared, self.endpoint
+        plant = prepared.plant
+        waited_from = time.perf_counter()
+        peer = endpoint.await_controller(options.timeout_s, stop)
+        if peer is None:
+            why = (f"stopped by {stop.signal} before a controller announced itself" if stop.requested else
+                   f"no controller announced itself within {options.timeout_s:g} s")
+            return _unrun(prepared, why, time.perf_counter() - waited_from), None, None, None
+        if log is not None:
+            log(f"controller at {peer[0]}:{peer[1]}; running {prepared.config.duration_s:g} s at "
+                f"{prepared.config.rate_hz:g} Hz, pace {options.pace}")
+        clock = TickClock(plant.control_period_s) if options.realtime else None
+        remote = RemoteController(endpoint, plant, float(prepared.reference_m[0]), self.budget_s, options.timeout_s,
+                                  clock, stop)
+        remote.reset(plant.gap_m)
+        cpu_from = time.process_time()
+        with timer_slack(), short_time_slice():
+            result = run(dataclasses.replace(prepared, controller=remote), progress=False,
+                         on_tick=Pacer(remote, clock, stop), tick_every=1)
+        cpu_s = time.process_time() - cpu_from
+        endpoint.send_end()
+        result = dataclasses.replace(_ended(result, remote, stop, options.timeout_s), controller_label=LABEL)
+        return result, remote, clock, cpu_s
+
+    def _write(self, result: RunResult, metrics: dict, statistics: dict) -> None:
+        """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``."""
+        extra = {"controller": "remote", "sil": statistics}
+        if len(result.trace):
+            write_scenario_run(self.scenario, self.variant, result, metrics, self.out_dir, single=True, extra=extra)
+        else:  # nothing ran: no figure to draw
+            write_run(result, self.out_dir, metrics, {"scenario": self.scenario.name, "variant": self.variant.label}
+                      | extra)
+        mark_latest(self.out_dir)
+
+
+def _unrun(prepared, message: str, waited_s: float) -> RunResult:
+    """The result of a run that never started: no samples, status no_controller, the wall
+    time spent waiting (a real-time factor of 0)."""
+    plant = prepared.plant
+    trace = Trace({name: np.empty(0) for name in TRACE_COLUMNS})
+    return RunResult(prepared.config, trace, Outcome(PlantStatus.NO_CONTROLLER, plant.time_s, message), waited_s,
+                     plant.voltage_limit_V, prepared.target_m, LABEL)
+
+
+def _ended(result: RunResult, remote: RemoteController, stop: StopRequest, timeout_s: float) -> RunResult:
+    """The outcome of a run the server ended: a lost controller, or a stop request."""
+    outcome = result.outcome
+    if outcome.status is not PlantStatus.OK:
+        return result
+    if remote.lost:
+        why = f"no valid reply for {timeout_s:g} s: the controller was lost at t = {remote.lost_at_s:.3f} s"
+        outcome = Outcome(PlantStatus.NO_CONTROLLER, outcome.t_end_s, why, outcome.last_good_state)
+    elif stop.requested:
+        outcome = dataclasses.replace(outcome, message=f"stopped by {stop.signal} at t = {outcome.t_end_s:.3f} s")
+    return dataclasses.replace(result, outcome=outcome)
+
+
+def serve_command(scenario: str, overrides: Mapping, *, host: str, port: int, pace: str, deadline_ms: float | None,
+                  timeout_s: float, allow_remote: bool, out: str | None, force: bool, strict: bool) -> int:
+    """``maglev serve``: serve, print the run's metrics and the link's statistics; the exit code."""
+    options = ServeOptions(host=host, port=port, pace=pace, deadline_ms=deadline_ms, timeout_s=timeout_s,
+                           allow_remote=allow_remote)
+    with SilServer(scenario, overrides, options, out, force) as server:
+        listen_host, listen_port = server.address
+        if not is_loopback(options.host):
+            print(f"maglev serve: warning: listening on {listen_host}:{listen_port}, not loopback: any host that can "
+                  "reach it can drive the twin (the datagrams are not authenticated)", file=sys.stderr)
+        if server.other_variants:
+            print(f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "
+                  "choose another with --set", file=sys.stderr)
+        print(f"maglev serve: {server.scenario.title}: listening on udp://{listen_host}:{listen_port}, pace "
+              f"{options.pace}; waiting {options.timeout_s:g} s for a controller "
+              f"(maglev client --port {listen_port} --controller NAME)", flush=True)
+        served = server.run(log=lambda line: print(f"maglev serve: {line}", flush=True))
+    result = served.result
+    print(ScenarioResult(served.scenario, [(served.variant, result, served.metrics)], {}).table())
+    if result.outcome.message:
+        print(result.outcome.message)
+    print(format_statistics(served.statistics))
+    files = "trace.csv, metrics.json, figure.png" if len(result.trace) else "trace.csv, metrics.json"
+    print(f"written to {served.out_dir}/ ({files})")
+    if served.exit_code:
+        return served.exit_code
+    return 1 if strict and result.outcome.status is not PlantStatus.OK else 0

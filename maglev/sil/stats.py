@@ -1,0 +1,77 @@
+"""The link's statistics, as ``metrics.json`` reports them under ``"sil"``.
+
+    deadline_miss_fraction = (ticks without a reply by their deadline) / ticks
+    rtt_us                 = p50, p99 and max of send → arrival over the accepted replies [µs]
+    jitter_us.period_std   = σ of the interval between successive tick starts [µs] (real time)
+    jitter_us.lateness_*   = p50, p99 and max of each tick's start after its due time [µs]
+
+Percentiles are numpy's (linear interpolation); a statistic of no samples is None.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from maglev.sil.protocol import Verdict
+
+#: the rejected datagrams, in the order metrics.json lists them
+REJECTED = (Verdict.LATE, Verdict.WRONG_SEQ, Verdict.MALFORMED, Verdict.NON_FINITE, Verdict.FOREIGN)
+
+
+def percentiles_us(samples_s, keys=("p50", "p99", "max")) -> dict[str, float | None]:
+    """{p50, p99, max} of ``samples_s`` in µs (None for no samples)."""
+    values = np.asarray(samples_s, dtype=float) * 1e6
+    if values.size == 0:
+        return {key: None for key in keys}
+    q = {"p50": 50.0, "p99": 99.0, "max": 100.0}
+    return {key: float(np.percentile(values, q[key])) for key in keys}
+
+
+def sil_statistics(options, endpoint, remote, clock, period_s: float) -> dict:
+    """The SIL block of metrics.json (module docstring); ``remote`` and ``clock`` may be None
+    (no controller; lock-step has no clock)."""
+    ticks = 0 if remote is None else remote.seq
+    misses = 0 if remote is None else remote.deadline_misses
+    out = {
+        "pace": options.pace,
+        "listen": f"{endpoint.address[0]}:{endpoint.address[1]}",
+        "peer": None if endpoint.peer is None else f"{endpoint.peer[0]}:{endpoint.peer[1]}",
+        "period_ms": period_s * 1e3,
+        "reply_budget_ms": options.reply_budget_s(period_s) * 1e3,
+        "timeout_s": options.timeout_s,
+        "arrival_times": "kernel" if endpoint.kernel_timestamps else "user",
+        "ticks": ticks,
+        "deadline_misses": misses,
+        "deadline_miss_fraction": misses / ticks if ticks else None,
+        "held_commands": 0 if remote is None else remote.held,
+        "rejected": {verdict.value: endpoint.counts[verdict] for verdict in REJECTED},
+        "rtt_us": percentiles_us([] if remote is None else np.asarray(remote.rtt_ns, dtype=float) * 1e-9),
+        "controller_lost_at_s": None if remote is None else remote.lost_at_s,
+    }
+    out["rtt_us"]["replies"] = 0 if remote is None else len(remote.rtt_ns)
+    if clock is not None:
+        starts = np.asarray(clock.starts_s)
+        period_std = float(np.std(np.diff(starts)) * 1e6) if starts.size > 2 else None
+        lateness = {f"lateness_{key}": value for key, value in percentiles_us(clock.lateness_s).items()}
+        out["jitter_us"] = {"period_std": period_std} | lateness
+        out["overruns"] = clock.overruns
+    return out
+
+
+def format_statistics(stats: dict) -> str:
+    """The SIL block as the two or three lines ``maglev serve`` prints."""
+    ticks, misses = stats["ticks"], stats["deadline_misses"]
+    share = f" ({100 * misses / ticks:.2f} %)" if ticks else ""
+    lines = [f"SIL ({stats['pace']}, reply budget {stats['reply_budget_ms']:g} ms): {ticks} ticks, {misses} deadline "
+             f"misses{share}, {stats['held_commands']} commands held; rejected "
+             + ", ".join(f"{name} {count}" for name, count in stats["rejected"].items())]
+    rtt = stats["rtt_us"]
+    if rtt["replies"]:
+        lines.append(f"round trip ({rtt['replies']} replies, {stats['arrival_times']} arrival times): p50 "
+                     f"{rtt['p50']:.0f} µs, p99 {rtt['p99']:.0f} µs, max {rtt['max']:.0f} µs")
+    jitter = stats.get("jitter_us")
+    if jitter and jitter["period_std"] is not None:
+        lines.append(f"tick jitter: σ {jitter['period_std']:.0f} µs of the period; lateness p50 "
+                     f"{jitter['lateness_p50']:.0f} µs, p99 {jitter['lateness_p99']:.0f} µs, max "
+                     f"{jitter['lateness_max']:.0f} µs; {stats['overruns']} overruns")
+    return "\n".join(lines)
