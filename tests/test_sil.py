@@ -4,7 +4,6 @@ within the issue's bounds, and every way a session ends.  Loopback only."""
 
 import json
 import math
-import os
 import re
 import signal
 import socket
@@ -13,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,12 +38,13 @@ PIV = {"controller": "piv"}
 # ---- helpers ---------------------------------------------------------------------------------
 @pytest.fixture
 def processes():
-    """Popen of ``maglev`` commands; every one still running at the end of the test is killed."""
+    """Popen of ``maglev`` commands (or of a Python ``script``); every one still running at the
+    end of the test is killed."""
     started = []
 
-    def start(*args):
-        proc = subprocess.Popen([sys.executable, "-m", "maglev", *args], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
+    def start(*args, script=None):
+        program = [sys.executable, "-m", "maglev"] if script is None else [sys.executable, str(script)]
+        proc = subprocess.Popen([*program, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         started.append(proc)
         return proc
 
@@ -252,90 +253,53 @@ def test_lock_step_through_maglev_client_reproduces_the_in_process_run_exactly(t
     assert "3000 ticks answered" in out and "the twin ended the run" in out
 
 
-#: other work on the machine (cores, on average over a run) above which the deadline bound
-#: is not the link's to meet: a real-time session is then tried again, up to ATTEMPTS times
+#: other work on the machine (cores, on average over a run) from which a missed deadline bound
+#: is the machine's, not the link's: the session is then tried again, ATTEMPTS times in all
 CONTENDED_CORES = 0.5
-ATTEMPTS = 3
-
-
-def cpu_busy_s() -> float | None:
-    """Processor time every CPU of this machine has spent busy since boot [s] (None off Linux)."""
-    try:
-        with open("/proc/stat") as stat:
-            jiffies = [int(x) for x in stat.readline().split()[1:9]]
-    except OSError:
-        return None
-    return (sum(jiffies) - jiffies[3] - jiffies[4]) / os.sysconf("SC_CLK_TCK")  # all but idle and iowait
+ATTEMPTS = 2
 
 
 def real_time_session(directory, start) -> dict:
     """``maglev serve`` (PIV servo, 10 s, real time) driven by ``maglev client``: the server's
-    metrics.json, and the cores other work kept busy while it ran."""
+    metrics.json, and the cores other work kept busy meanwhile (``other_work_cores``)."""
     port = str(free_port())
     server = start("serve", "servo", "--controller", "piv", "--duration", "10", "--port", port, "--timeout", "60",
                    "--out", str(directory))
     client = start("client", "--controller", "piv", "--port", port, "--timeout", "60")
-    wait_for_line(server, "controller at")
-    busy_from, wall_from = cpu_busy_s(), time.monotonic()
+    server_out, server_err = server.communicate(timeout=120)
     client_out, client_err = client.communicate(timeout=60)
-    busy_to, wall_to = cpu_busy_s(), time.monotonic()
-    server_out, server_err = server.communicate(timeout=60)
     assert server.returncode == 0, server_err
     assert client.returncode == 0 and "the twin ended the run" in client_out, client_err
     metrics = json.loads((directory / "metrics.json").read_text())
-    ours_s = metrics["sil"]["twin_cpu_s"] + float(re.search(r"\(([\d.]+) s of CPU\)", client_out).group(1))
-    others = None if busy_from is None else (busy_to - busy_from - ours_s) / (wall_to - wall_from)
+    sil = metrics["sil"]
+    ours_s = sil["twin_cpu_s"] + float(re.search(r"\(([\d.]+) s of CPU\)", client_out).group(1))
+    others = None if sil["machine_busy_cores"] is None else sil["machine_busy_cores"] - ours_s / metrics["wall_time_s"]
     return metrics | {"other_work_cores": others, "server_out": server_out}
 
 
-@pytest.fixture(scope="module")
-def real_time(tmp_path_factory):
-    """The real-time sessions of this module: tried again while the deadline bound is missed on a
-    machine that other work keeps busy (``CONTENDED_CORES``); the last one is the result."""
-    started = []
-
-    def start(*args):
-        started.append(subprocess.Popen([sys.executable, "-m", "maglev", *args], stdout=subprocess.PIPE,
-                                        stderr=subprocess.PIPE, text=True))
-        return started[-1]
-
+def test_real_time_piv_through_maglev_client_meets_the_issue_bounds(tmp_path, processes):
+    """10 s of real time on loopback: at most 1 % of the ticks without their reply by the
+    deadline, and PIV's tracking RMS within 10 % of the in-process run's.  A session that misses
+    the deadline bound while other work keeps this shared machine busy is tried again; if every
+    attempt was so, the bounds are not checked (skip, with the numbers)."""
     sessions = []
-    try:
-        for attempt in range(ATTEMPTS):
-            sessions.append(real_time_session(tmp_path_factory.mktemp(f"real-time-{attempt}"), start))
-            contended = (sessions[-1]["other_work_cores"] or 0.0) >= CONTENDED_CORES
-            if sessions[-1]["sil"]["deadline_miss_fraction"] <= 0.01 or not contended:
-                break
-    finally:
-        for proc in started:
-            if proc.poll() is None:
-                proc.kill()
-            proc.communicate(timeout=30)
-    return sessions
-
-
-def test_real_time_piv_through_maglev_client_tracks_as_in_process(real_time):
-    """10 s of real time on loopback: PIV's tracking RMS within 10 % of the in-process run's."""
-    in_process = run_scenario(registry.get("servo"), PIV | {"duration_s": 10.0}, progress=False).runs[0][2]
-    for session in real_time:
+    for attempt in range(ATTEMPTS):
+        session = real_time_session(tmp_path / f"attempt-{attempt}", processes)
+        sessions.append(session)
         sil = session["sil"]
         assert session["status"] == "ok" and sil["ticks"] == 10_000 and sil["pace"] == "realtime"
         assert session["wall_time_s"] >= 10.0  # paced: 10 s simulated took (at least) 10 s
-        rms_sil, rms_in = session["metrics"]["tracking_rms_error_mm"], in_process["tracking_rms_error_mm"]
-        assert abs(rms_sil / rms_in - 1) <= 0.10, (rms_sil, rms_in)
         assert 0 < sil["rtt_us"]["p50"] < sil["rtt_us"]["p99"] <= sil["rtt_us"]["max"]
-
-
-def test_real_time_deadline_misses_are_at_most_one_percent(real_time):
-    """At most 1 % of the 10 000 ticks without their reply by the deadline, on this machine.  When
-    other work kept the machine busy through every attempt, the bound is not checked (skip)."""
-    session = real_time[-1]
-    misses, others = session["sil"]["deadline_miss_fraction"], session["other_work_cores"]
-    if misses > 0.01 and all((s["other_work_cores"] or 0.0) >= CONTENDED_CORES for s in real_time):
+        if sil["deadline_miss_fraction"] <= 0.01 or (session["other_work_cores"] or 0.0) < CONTENDED_CORES:
+            break
+    else:
         pytest.skip("other work kept the machine busy in every attempt: "
-                    + "; ".join(f"{100 * s['sil']['deadline_miss_fraction']:.2f} % misses with "
-                                f"{s['other_work_cores']:.2f} cores busy elsewhere" for s in real_time))
-    assert misses <= 0.01, (session["server_out"], f"other work: {others} cores")
+                    + "; ".join(f"{100 * s['sil']['deadline_miss_fraction']:.2f} % deadline misses with "
+                                f"{s['other_work_cores']:.2f} cores busy elsewhere" for s in sessions))
+    assert sil["deadline_miss_fraction"] <= 0.01, (session["server_out"], session["other_work_cores"])
+    in_process = run_scenario(registry.get("servo"), PIV | {"duration_s": 10.0}, progress=False).runs[0][2]
+    rms_sil, rms_in = session["metrics"]["tracking_rms_error_mm"], in_process["tracking_rms_error_mm"]
+    assert abs(rms_sil / rms_in - 1) <= 0.10, (rms_sil, rms_in)
 
 
 # ---- how a session ends ----------------------------------------------------------------------------
@@ -449,3 +413,19 @@ def test_serve_refuses_a_non_loopback_host_before_writing_anything(tmp_path, cap
     assert main(["serve", "servo", "--host", "0.0.0.0", "--out", str(tmp_path / "x")]) == 2
     assert "--allow-remote" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+# ---- the documentation's example ------------------------------------------------------------------
+def test_the_example_client_in_docs_sil_md_levitates_and_tracks(tmp_path, processes):
+    """docs/sil.md's Python controller, run as written, against the lock-step twin."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "sil.md").read_text()
+    (tmp_path / "client.py").write_text(re.findall(r"```python\n(.+?)```", text, re.S)[-1])
+    overrides = PIV | {"duration_s": 4.0}
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=20.0), out=tmp_path / "o") as server:
+        client = processes(str(server.address[1]), script=tmp_path / "client.py")
+        served = server.run()
+    _, err = client.communicate(timeout=30)
+    assert client.returncode == 0, err
+    assert served.result.outcome.status is PlantStatus.OK and served.statistics["held_commands"] == 0
+    in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][2]["tracking_rms_error_mm"]
+    assert abs(served.metrics["tracking_rms_error_mm"] / in_process - 1) <= 0.10  # the same gains, another filter

@@ -29,7 +29,7 @@ from maglev.sil.options import ServeOptions, is_loopback
 from maglev.sil.pacing import Pacer, TickClock
 from maglev.sil.remote import RemoteController
 from maglev.sil.scheduling import short_time_slice, timer_slack
-from maglev.sil.stats import format_statistics, sil_statistics
+from maglev.sil.stats import format_statistics, machine_busy_s, sil_statistics
 from maglev.sil.stop import StopRequest
 from scenarios import registry
 from scenarios.scenario import Scenario, ScenarioResult, Variant
@@ -90,17 +90,18 @@ class SilServer:
         """Wait for a controller, run the scenario with it, write the outputs.  A signal ends the
         run, never the writing: SIGINT and SIGTERM are caught until the outputs are complete."""
         with StopRequest() as stop:
-            result, remote, clock, cpu_s = self._run(stop, log)
+            result, remote, clock, cpu = self._run(stop, log)
             stopped_by, exit_code = stop.signal, stop.exit_code
             period_s = self.prepared.plant.control_period_s
             statistics = sil_statistics(self.options, self.endpoint, remote, clock, period_s)
-            statistics |= {"twin_cpu_s": cpu_s, "stopped_by": stopped_by}
+            statistics |= {"twin_cpu_s": None, "machine_busy_cores": None} | cpu | {"stopped_by": stopped_by}
             metrics = self.scenario.metrics(result) if len(result.trace) else {}
             self._write(result, metrics, statistics)
         return Served(self.scenario, self.variant, result, metrics, statistics, self.out_dir, stopped_by, exit_code)
 
-    def _run(self, stop: StopRequest, log) -> tuple[RunResult, RemoteController | None, TickClock | None, float | None]:
-        """(the run, its remote controller, its clock, the twin's processor time [s])."""
+    def _run(self, stop: StopRequest, log) -> tuple[RunResult, RemoteController | None, TickClock | None, dict]:
+        """(the run, its remote controller, its clock, the processor time it took: the twin's
+        [s] and the whole machine's [cores])."""
         options, prepared, endpoint = self.options, self.prepared, self.endpoint
         plant = prepared.plant
         waited_from = time.perf_counter()
@@ -108,7 +109,7 @@ class SilServer:
         if peer is None:
             why = (f"stopped by {stop.signal} before a controller announced itself" if stop.requested else
                    f"no controller announced itself within {options.timeout_s:g} s")
-            return _unrun(prepared, why, time.perf_counter() - waited_from), None, None, None
+            return _unrun(prepared, why, time.perf_counter() - waited_from), None, None, {}
         if log is not None:
             log(f"controller at {peer[0]}:{peer[1]}; running {prepared.config.duration_s:g} s at "
                 f"{prepared.config.rate_hz:g} Hz, pace {options.pace}")
@@ -116,14 +117,16 @@ class SilServer:
         remote = RemoteController(endpoint, plant, float(prepared.reference_m[0]), self.budget_s, options.timeout_s,
                                   clock, stop)
         remote.reset(plant.gap_m)
-        cpu_from = time.process_time()
+        cpu_from, busy_from = time.process_time(), machine_busy_s()
         with timer_slack(), short_time_slice():
             result = run(dataclasses.replace(prepared, controller=remote), progress=False,
                          on_tick=Pacer(remote, clock, stop), tick_every=1)
-        cpu_s = time.process_time() - cpu_from
+        cpu = {"twin_cpu_s": time.process_time() - cpu_from, "machine_busy_cores": None}
+        if busy_from is not None and result.wall_time_s > 0:
+            cpu["machine_busy_cores"] = (machine_busy_s() - busy_from) / result.wall_time_s
         endpoint.send_end()
         result = dataclasses.replace(_ended(result, remote, stop, options.timeout_s), controller_label=LABEL)
-        return result, remote, clock, cpu_s
+        return result, remote, clock, cpu
 
     def _write(self, result: RunResult, metrics: dict, statistics: dict) -> None:
         """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``."""

@@ -4,11 +4,15 @@
     rtt_us                 = p50, p99 and max of send → arrival over the accepted replies [µs]
     jitter_us.period_std   = σ of the interval between successive tick starts [µs] (real time)
     jitter_us.lateness_*   = p50, p99 and max of each tick's start after its due time [µs]
+    machine_busy_cores     = processor time every process on the machine used during the run,
+                             over its wall time (the load the timing figures were measured under)
 
 Percentiles are numpy's (linear interpolation); a statistic of no samples is None.
 """
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 
@@ -25,6 +29,17 @@ def percentiles_us(samples_s, keys=("p50", "p99", "max")) -> dict[str, float | N
         return {key: None for key in keys}
     q = {"p50": 50.0, "p99": 99.0, "max": 100.0}
     return {key: float(np.percentile(values, q[key])) for key in keys}
+
+
+def machine_busy_s() -> float | None:
+    """Processor time all CPUs of this machine have spent busy since boot [s] (/proc/stat: all
+    but idle and I/O wait; None where it cannot be read)."""
+    try:
+        with open("/proc/stat") as stat:
+            jiffies = [int(x) for x in stat.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return (sum(jiffies) - jiffies[3] - jiffies[4]) / os.sysconf("SC_CLK_TCK")
 
 
 def sil_statistics(options, endpoint, remote, clock, period_s: float) -> dict:
