@@ -1,6 +1,6 @@
 """``python -m benchmarks``: every benchmark, one after the other."""
 
-from benchmarks import bench_loop, bench_plugin, bench_sweep
+from benchmarks import bench_loop, bench_plugin, bench_sil, bench_sweep
 
 if __name__ == "__main__":
     bench_plugin.main()
@@ -8,3 +8,5 @@ if __name__ == "__main__":
     bench_loop.main()
     print()
     bench_sweep.main()
+    print()
+    bench_sil.main()
