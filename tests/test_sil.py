@@ -264,10 +264,19 @@ def test_lock_step_through_maglev_client_reproduces_the_in_process_run_exactly(t
     assert "3000 ticks answered" in out and "the twin ended the run" in out
 
 
-#: other work on the machine (cores, on average over a run) from which a missed deadline bound
-#: is the machine's, not the link's: the session is then tried again, ATTEMPTS times in all
+#: When a session misses the deadline bound on a machine that is not giving real-time service,
+#: the miss is the machine's, not the link's, and the session is tried again (ATTEMPTS in all).
+#: Not real-time service: other processes kept CONTENDED_CORES busy on average, or the machine
+#: woke the twin's own sleeping thread more than UNRESPONSIVE_US late at its 99th percentile
+#: (this shared machine is a virtual one: its host's load shows only as such latency).
 CONTENDED_CORES = 0.5
+UNRESPONSIVE_US = 500.0
 ATTEMPTS = 2
+
+
+def machine_was_busy(session: dict) -> bool:
+    others, lateness_p99 = session["other_work_cores"], session["sil"]["jitter_us"]["lateness_p99"]
+    return (others is not None and others >= CONTENDED_CORES) or lateness_p99 >= UNRESPONSIVE_US
 
 
 def real_time_session(directory, start) -> dict:
@@ -288,10 +297,17 @@ def real_time_session(directory, start) -> dict:
     return metrics | {"other_work_cores": others, "server_out": server_out}
 
 
+def _service(session: dict) -> str:
+    others = session["other_work_cores"]
+    return (f"{100 * session['sil']['deadline_miss_fraction']:.2f} % deadline misses, "
+            f"{'?' if others is None else f'{others:.2f}'} cores busy elsewhere, "
+            f"the twin woken {session['sil']['jitter_us']['lateness_p99']:.0f} µs late (p99)")
+
+
 def test_real_time_piv_through_maglev_client_meets_the_issue_bounds(tmp_path, processes):
     """10 s of real time on loopback: at most 1 % of the ticks without their reply by the
     deadline, and PIV's tracking RMS within 10 % of the in-process run's.  A session that misses
-    the deadline bound while other work keeps this shared machine busy is tried again; if every
+    the deadline bound while the machine is not giving real-time service is tried again; if every
     attempt was so, the bounds are not checked (skip, with the numbers)."""
     sessions = []
     for attempt in range(ATTEMPTS):
@@ -299,15 +315,13 @@ def test_real_time_piv_through_maglev_client_meets_the_issue_bounds(tmp_path, pr
         sessions.append(session)
         sil = session["sil"]
         assert session["status"] == "ok" and sil["ticks"] == 10_000 and sil["pace"] == "realtime"
-        assert session["wall_time_s"] >= 10.0  # paced: 10 s simulated took (at least) 10 s
+        assert 10.0 <= session["wall_time_s"] < 20.0  # paced: 10 s simulated took 10 s, give or take overruns
         assert 0 < sil["rtt_us"]["p50"] < sil["rtt_us"]["p99"] <= sil["rtt_us"]["max"]
-        if sil["deadline_miss_fraction"] <= 0.01 or (session["other_work_cores"] or 0.0) < CONTENDED_CORES:
+        if sil["deadline_miss_fraction"] <= 0.01 or not machine_was_busy(session):
             break
     else:
-        pytest.skip("other work kept the machine busy in every attempt: "
-                    + "; ".join(f"{100 * s['sil']['deadline_miss_fraction']:.2f} % deadline misses with "
-                                f"{s['other_work_cores']:.2f} cores busy elsewhere" for s in sessions))
-    assert sil["deadline_miss_fraction"] <= 0.01, (session["server_out"], session["other_work_cores"])
+        pytest.skip("the machine gave no real-time service in any attempt: " + "; ".join(map(_service, sessions)))
+    assert sil["deadline_miss_fraction"] <= 0.01, (_service(session), session["server_out"])
     in_process = run_scenario(registry.get("servo"), PIV | {"duration_s": 10.0}, progress=False).runs[0][2]
     rms_sil, rms_in = session["metrics"]["tracking_rms_error_mm"], in_process["tracking_rms_error_mm"]
     assert abs(rms_sil / rms_in - 1) <= 0.10, (rms_sil, rms_in)
