@@ -5,6 +5,7 @@
 - :mod:`~maglev.sil.link`: the twin's socket (the controller's address, arrival times, counts);
 - :mod:`~maglev.sil.remote`: the remote controller as the run loop steps it (the held command);
 - :mod:`~maglev.sil.pacing`: the wall-clock schedule and the per-tick callback that keeps it;
+- :mod:`~maglev.sil.scheduling`: what both sides ask of the Linux scheduler (timer slack, time slice);
 - :mod:`~maglev.sil.stop`: SIGINT and SIGTERM as a request to end the run cleanly;
 - :mod:`~maglev.sil.stats`: the link's statistics in metrics.json;
 - :mod:`~maglev.sil.server`, :mod:`~maglev.sil.client`: the two commands.

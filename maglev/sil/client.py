@@ -21,8 +21,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from maglev.sil.options import ClientOptions, resolve
+from maglev.sil.protocol import COMMAND, END_SEQ, FIRST_CONTROL_SEQ, OBSERVATION, OBSERVATION_BYTES, START_SEQ
 from maglev.sil.scheduling import short_time_slice
-from maglev.sil.protocol import COMMAND, END_SEQ, OBSERVATION, OBSERVATION_BYTES, START_SEQ, FIRST_CONTROL_SEQ
 from sim.errors import ConfigError
 
 ANNOUNCE_EVERY_S = 0.1
@@ -75,6 +75,7 @@ def _announce(sock: socket.socket, timeout_s: float) -> bool:
 
 
 def _answer(sock: socket.socket, controller) -> ClientSummary:
+    """Answer every tick until the run ends (module docstring); how it ended."""
     buffer = bytearray(65536)
     step, pack, unpack = controller.step, COMMAND.pack, OBSERVATION.unpack_from
     started, answered, malformed = False, 0, 0
