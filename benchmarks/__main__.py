@@ -1,6 +1,6 @@
 """``python -m benchmarks``: every benchmark, one after the other."""
 
-from benchmarks import bench_calibrate, bench_loop, bench_plugin, bench_startup, bench_sweep
+from benchmarks import bench_calibrate, bench_loop, bench_plugin, bench_sil, bench_startup, bench_sweep
 
 if __name__ == "__main__":
     bench_plugin.main()
@@ -12,3 +12,5 @@ if __name__ == "__main__":
     bench_calibrate.main()
     print()
     bench_startup.main()
+    print()
+    bench_sil.main()

@@ -43,7 +43,7 @@ def test_python_m_maglev_runs_a_scenario(tmp_path):
         (["--set", "colour=red"], "colour"),
         (["--set", "lambda=abc"], "lambda_s"),
         (["--set", "noise_std_mm=-1"], "noise_std_mm"),
-        (["--set", "reference=square"], "reference"),
+        (["--set", "reference=triangle"], "reference"),
         (["--set", "nokey"], "key=value"),
         (["--rate", "300"], "rate_hz"),
         (["--delay-ms", "2.5"], "delay_ms"),
@@ -138,7 +138,7 @@ def test_the_settings_schema_declares_units_ranges_and_choices():
     schema = json.loads(maglev("config", "--schema").stdout)
     fields = schema["properties"]
     assert fields["delay_ms"]["maximum"] == 100 and fields["delay_ms"]["minimum"] == 0
-    assert set(fields["reference"]["enum"]) == {"servo", "setpoint"}
+    assert set(fields["reference"]["enum"]) == {"servo", "setpoint", "square"}
     assert all("description" in f for f in fields.values())
     assert "[ms]" in fields["delay_ms"]["description"] and "[Hz]" in fields["rate_hz"]["description"]
     params = json.loads(maglev("config", "--params-of", "eimc").stdout)["properties"]
