@@ -25,8 +25,17 @@ from maglev.calibrate import DEFAULT_FIT, calibrate, load_recording
 
 DURATION_S = 20.0
 TARGET_S = 60.0
-PERTURBED = dict(controller="piv", km_scale=1.1, resistance_scale=0.8, inductance_scale=1.2,
-                 sensor_gain_scale=1.05, sensor_offset_mm=0.5, delay_samples=2, stop_s=0.5, seed=7)
+PERTURBED = dict(
+    controller="piv",
+    km_scale=1.1,
+    resistance_scale=0.8,
+    inductance_scale=1.2,
+    sensor_gain_scale=1.05,
+    sensor_offset_mm=0.5,
+    delay_samples=2,
+    stop_s=0.5,
+    seed=7,
+)
 
 
 def main() -> dict:
@@ -37,9 +46,11 @@ def main() -> dict:
         start = time.perf_counter()
         calibration = calibrate(load_recording(path), progress=False)
         wall = time.perf_counter() - start
-    print(f"{DURATION_S:g} s recording, {calibration.windows} windows of {calibration.window_s * 1e3:g} ms, "
-          f"{calibration.evaluations} evaluations, {calibration.rollouts} rollouts: "
-          f"wall {wall:.1f} s (target < {TARGET_S:g} s)")
+    print(
+        f"{DURATION_S:g} s recording, {calibration.windows} windows of {calibration.window_s * 1e3:g} ms, "
+        f"{calibration.evaluations} evaluations, {calibration.rollouts} rollouts: "
+        f"wall {wall:.1f} s (target < {TARGET_S:g} s)"
+    )
     errors = {}
     for name in DEFAULT_FIT:
         value, truth = calibration.values[name], made.truth[name]
@@ -51,11 +62,21 @@ def main() -> dict:
             text = f"{(value / truth - 1) * 100:+.3f} %"
         print(f"  {name:<22}{value:<14.6g} truth {truth:<14.6g} error {text}")
     v = calibration.validation
-    print(f"  held-out NRMSE: gap {v.nrmse_gap:.4f} (nominal {v.nominal_nrmse_gap:.3f}), "
-          f"current {v.nrmse_current:.4f} (nominal {v.nominal_nrmse_current:.3f})")
-    return {"duration_s": DURATION_S, "wall_s": wall, "target_s": TARGET_S, "windows": calibration.windows,
-            "evaluations": calibration.evaluations, "rollouts": calibration.rollouts, "errors": errors,
-            "nrmse_gap": v.nrmse_gap, "nrmse_current": v.nrmse_current}
+    print(
+        f"  held-out NRMSE: gap {v.nrmse_gap:.4f} (nominal {v.nominal_nrmse_gap:.3f}), "
+        f"current {v.nrmse_current:.4f} (nominal {v.nominal_nrmse_current:.3f})"
+    )
+    return {
+        "duration_s": DURATION_S,
+        "wall_s": wall,
+        "target_s": TARGET_S,
+        "windows": calibration.windows,
+        "evaluations": calibration.evaluations,
+        "rollouts": calibration.rollouts,
+        "errors": errors,
+        "nrmse_gap": v.nrmse_gap,
+        "nrmse_current": v.nrmse_current,
+    }
 
 
 if __name__ == "__main__":

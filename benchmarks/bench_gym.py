@@ -60,6 +60,7 @@ def _rates(steps: int, fn, repeats: int) -> dict[str, float]:
 
 def single_steps_per_s(env: gymnasium.Env, actions: np.ndarray, repeats: int = 7) -> dict[str, float]:
     """Steps per second of ``env`` replaying ``actions`` from the episode of seed 0."""
+
     def go():
         env.reset(seed=0)
         step = env.step
@@ -160,24 +161,31 @@ def main() -> dict:
         "run_loop_ticks_per_s": loop_ticks_per_s(),
         "reset_ms": {"Levitation-v0": reset_ms(ENV_ID), "LevitationServo-v0": reset_ms("maglev/LevitationServo-v0")},
     }
-    batch = np.stack([actions[:VECTOR_STEPS]] + [piv_actions(seed, VECTOR_STEPS) for seed in range(1, WORKERS)],
-                     axis=1)
+    batch = np.stack([actions[:VECTOR_STEPS]] + [piv_actions(seed, VECTOR_STEPS) for seed in range(1, WORKERS)], axis=1)
     result["sync_vector_steps_per_s"] = vector_steps_per_s("sync", batch)
     result["async_vector_steps_per_s"] = vector_steps_per_s("async", batch)
     result["independent_processes_steps_per_s"] = processes_steps_per_s(actions[:VECTOR_STEPS])
     single = result["made_env_steps_per_s"]["median"]
-    for label, key in (("one environment, raw LevitationEnv:    ", "raw_env_steps_per_s"),
-                       ("one environment, gymnasium.make:       ", "made_env_steps_per_s"),
-                       ("  with the PIV policy choosing actions:", "made_env_with_piv_policy_steps_per_s"),
-                       ("  the run loop's own tick (simulate):  ", "run_loop_ticks_per_s")):
+    for label, key in (
+        ("one environment, raw LevitationEnv:    ", "raw_env_steps_per_s"),
+        ("one environment, gymnasium.make:       ", "made_env_steps_per_s"),
+        ("  with the PIV policy choosing actions:", "made_env_with_piv_policy_steps_per_s"),
+        ("  the run loop's own tick (simulate):  ", "run_loop_ticks_per_s"),
+    ):
         rates = result[key]
-        print(f"{label} {rates['median']:9.0f} per s (best {rates['best']:.0f}) = {rates['median'] / 1000:.0f}× "
-              "real time at 1 kHz")
-    print(f"  target ≥ 30 000 steps/s; an environment step costs "
-          f"{result['run_loop_ticks_per_s']['median'] / single:.2f} run-loop ticks")
-    for label, key in ((f"sync vector environment, {WORKERS} envs: ", "sync_vector_steps_per_s"),
-                       (f"async vector environment, {WORKERS} envs:", "async_vector_steps_per_s"),
-                       (f"{WORKERS} processes, one environment each:", "independent_processes_steps_per_s")):
+        print(
+            f"{label} {rates['median']:9.0f} per s (best {rates['best']:.0f}) = {rates['median'] / 1000:.0f}× "
+            "real time at 1 kHz"
+        )
+    print(
+        f"  target ≥ 30 000 steps/s; an environment step costs "
+        f"{result['run_loop_ticks_per_s']['median'] / single:.2f} run-loop ticks"
+    )
+    for label, key in (
+        (f"sync vector environment, {WORKERS} envs: ", "sync_vector_steps_per_s"),
+        (f"async vector environment, {WORKERS} envs:", "async_vector_steps_per_s"),
+        (f"{WORKERS} processes, one environment each:", "independent_processes_steps_per_s"),
+    ):
         rate = result[key]
         print(f"{label} {rate:9.0f} env-steps/s = {rate / single:.2f}× one environment")
     print("reset: " + ", ".join(f"{k} {v:.2f} ms" for k, v in result["reset_ms"].items()))

@@ -90,17 +90,20 @@ def tick_budget_us(config: RunConfig) -> dict[str, float]:
     commands, measured = trace["current_cmd_A"].tolist(), trace["current_meas_A"].tolist()
     loop_us = median_seconds(lambda: [loop.step(c, i) for c, i in zip(commands, measured)], repeats=3) / n * 1e6
     position, current_sensor = plant.position_sensor.measure, plant.current_sensor.measure
-    sensors_us = median_seconds(lambda: [(position(g), current_sensor(i)) for g, i in zip(gaps, currents)],
-                                repeats=3) / n * 1e6
+    sensors_us = (
+        median_seconds(lambda: [(position(g), current_sensor(i)) for g, i in zip(gaps, currents)], repeats=3) / n * 1e6
+    )
     parts = {"physics": physics_us, "controller": controller_us, "current_loop": loop_us, "sensors": sensors_us}
     return {"total": total} | parts | {"loop_bookkeeping": total - sum(parts.values())}
 
 
 def peak_memory_mb(config: RunConfig) -> float:
     """Peak resident memory of a fresh process running one scenario run [MB]."""
-    code = ("import resource, sys\nfrom sim.config import RunConfig\nfrom sim.runner import run\n"
-            f"run(RunConfig.model_validate({config.as_dict()!r}), progress=False)\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)")
+    code = (
+        "import resource, sys\nfrom sim.config import RunConfig\nfrom sim.runner import run\n"
+        f"run(RunConfig.model_validate({config.as_dict()!r}), progress=False)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -123,9 +126,15 @@ def independent_comparison(duration_s: float = 10.0) -> dict:
     twin_gap = twin_result.trace["gap_m"]
     variation = np.sqrt(np.mean(np.square(twin_gap - twin_gap.mean())))
     rms_diff = np.sqrt(np.mean(np.square(twin_gap - gaps)))
-    return {"duration_s": duration_s, "twin_wall_s": twin_result.wall_time_s, "solve_ivp_wall_s": ivp_wall,
-            "speedup": ivp_wall / twin_result.wall_time_s, "gap_rms_difference_mm": rms_diff * 1e3,
-            "gap_rms_variation_mm": variation * 1e3, "relative_rms_difference": rms_diff / variation}
+    return {
+        "duration_s": duration_s,
+        "twin_wall_s": twin_result.wall_time_s,
+        "solve_ivp_wall_s": ivp_wall,
+        "speedup": ivp_wall / twin_result.wall_time_s,
+        "gap_rms_difference_mm": rms_diff * 1e3,
+        "gap_rms_variation_mm": variation * 1e3,
+        "relative_rms_difference": rms_diff / variation,
+    }
 
 
 def main() -> dict:
@@ -145,27 +154,41 @@ def main() -> dict:
     independent = independent_comparison()
     result = {
         "per_tick_us": ticks,
-        "servo_60s": {"wall_s": wall, "realtime_factor": SERVO.duration_s / wall, "bare_mj_step_s": floor,
-                      "ratio_to_bare": wall / floor, "peak_memory_mb": memory,
-                      "contact_free_mj_step_s": contact_free, "ungated_wall_s": ungated,
-                      "physics_to_contact_free_floor": budget["physics"] * 1e-6 * SERVO.samples / contact_free},
+        "servo_60s": {
+            "wall_s": wall,
+            "realtime_factor": SERVO.duration_s / wall,
+            "bare_mj_step_s": floor,
+            "ratio_to_bare": wall / floor,
+            "peak_memory_mb": memory,
+            "contact_free_mj_step_s": contact_free,
+            "ungated_wall_s": ungated,
+            "physics_to_contact_free_floor": budget["physics"] * 1e-6 * SERVO.samples / contact_free,
+        },
         "tick_budget_us": budget,
         "independent": independent,
     }
     s = result["servo_60s"]
     print(f"servo 60 s, EIMC: wall {s['wall_s']:.3f} s, real-time factor {s['realtime_factor']:.1f}× (target ≥ 140×)")
     print(f"bare mj_step, same {steps} steps: {floor:.3f} s; twin/bare = {s['ratio_to_bare']:.2f} (target ≤ 2.0)")
-    print(f"the same run with collision detection always on: {ungated:.3f} s "
-          f"({SERVO.duration_s / ungated:.1f}× real time); gated: {wall / ungated:.2f} of it")
-    print(f"contact-free mj_step floor, same steps: {contact_free:.3f} s; the run's gated physics step is "
-          f"{s['physics_to_contact_free_floor']:.2f}× it (target ≤ 1.2)")
+    print(
+        f"the same run with collision detection always on: {ungated:.3f} s "
+        f"({SERVO.duration_s / ungated:.1f}× real time); gated: {wall / ungated:.2f} of it"
+    )
+    print(
+        f"contact-free mj_step floor, same steps: {contact_free:.3f} s; the run's gated physics step is "
+        f"{s['physics_to_contact_free_floor']:.2f}× it (target ≤ 1.2)"
+    )
     print("per-tick budget [µs]: " + ", ".join(f"{k} {v:.2f}" for k, v in budget.items()))
     print(f"peak memory of one run: {memory:.0f} MB (target ≤ 200 MB)")
     i = independent
-    print(f"solve_ivp, PIV servo {i['duration_s']:g} s: {i['solve_ivp_wall_s']:.2f} s vs twin {i['twin_wall_s']:.3f} s: "
-          f"twin {i['speedup']:.1f}× faster (target ≥ 10×)")
-    print(f"gap RMS difference {i['gap_rms_difference_mm'] * 1e3:.3f} µm = {i['relative_rms_difference']:.2%} "
-          f"of the gap's RMS variation {i['gap_rms_variation_mm']:.3f} mm (target ≤ 2 %)")
+    print(
+        f"solve_ivp, PIV servo {i['duration_s']:g} s: {i['solve_ivp_wall_s']:.2f} s vs twin {i['twin_wall_s']:.3f} s: "
+        f"twin {i['speedup']:.1f}× faster (target ≥ 10×)"
+    )
+    print(
+        f"gap RMS difference {i['gap_rms_difference_mm'] * 1e3:.3f} µm = {i['relative_rms_difference']:.2%} "
+        f"of the gap's RMS variation {i['gap_rms_variation_mm']:.3f} mm (target ≤ 2 %)"
+    )
     return result
 
 

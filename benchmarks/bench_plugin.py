@@ -54,8 +54,7 @@ def main() -> dict:
     weight = params.mass_kg * params.gravity_m_s2
     plain = steps_per_second(plain_model(), 0.006, weight, weight)
     result = {"plugin_steps_per_s": plugin, "plain_steps_per_s": plain, "ratio": plain / plugin}
-    print(f"machine: {machine()}, mujoco {mujoco.__version__}, "
-          f"{plugin_model.opt.timestep * 1e3:g} ms RK4 step")
+    print(f"machine: {machine()}, mujoco {mujoco.__version__}, {plugin_model.opt.timestep * 1e3:g} ms RK4 step")
     print(f"plugin model: {plugin:,.0f} steps/s")
     print(f"plain model:  {plain:,.0f} steps/s")
     print(f"plugin step cost / plain step cost = {result['ratio']:.3f} (target ≤ 1.3)")

@@ -54,8 +54,12 @@ def bare_loop(duration_s: float = 5.0, tuned: bool = False, period_s: float = 1e
             starts.append(now)
             lateness.append(now - due)
     busy = None if busy_from is None else (machine_busy_s() - busy_from) / (time.monotonic() - wall_from)
-    return {"ticks": len(starts), "period_std_us": float(np.std(np.diff(starts)) * 1e6),
-            "lateness_us": percentiles_us(lateness), "machine_busy_cores": busy}
+    return {
+        "ticks": len(starts),
+        "period_std_us": float(np.std(np.diff(starts)) * 1e6),
+        "lateness_us": percentiles_us(lateness),
+        "machine_busy_cores": busy,
+    }
 
 
 def bare_loops(repeats: int = 3, duration_s: float = 2.0) -> dict:
@@ -65,11 +69,16 @@ def bare_loops(repeats: int = 3, duration_s: float = 2.0) -> dict:
     for _ in range(repeats):
         for name in runs:
             runs[name].append(bare_loop(duration_s, tuned=name == "tuned"))
-    return {name: {"period_std_us": float(np.median([r["period_std_us"] for r in rs])),
-                   "lateness_us": {key: float(np.median([r["lateness_us"][key] for r in rs]))
-                                   for key in ("p50", "p99", "max")},
-                   "machine_busy_cores": float(np.median([r["machine_busy_cores"] or 0.0 for r in rs]))}
-            for name, rs in runs.items()}
+    return {
+        name: {
+            "period_std_us": float(np.median([r["period_std_us"] for r in rs])),
+            "lateness_us": {
+                key: float(np.median([r["lateness_us"][key] for r in rs])) for key in ("p50", "p99", "max")
+            },
+            "machine_busy_cores": float(np.median([r["machine_busy_cores"] or 0.0 for r in rs])),
+        }
+        for name, rs in runs.items()
+    }
 
 
 @contextmanager
@@ -99,12 +108,44 @@ def session(pace: str = "realtime", settings: dict = SESSION) -> dict:
     options = ["--controller", settings["controller"], "--duration", str(settings["duration_s"])]
     with tempfile.TemporaryDirectory() as directory:
         out = Path(directory) / "run"
-        server = subprocess.Popen([sys.executable, "-m", "maglev", "serve", "servo", *options, "--pace", pace,
-                                   "--port", port, "--timeout", "60", "--out", str(out)],
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        client = subprocess.Popen([sys.executable, "-m", "maglev", "client", "--controller", settings["controller"],
-                                   "--port", port, "--timeout", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                  text=True)
+        server = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "maglev",
+                "serve",
+                "servo",
+                *options,
+                "--pace",
+                pace,
+                "--port",
+                port,
+                "--timeout",
+                "60",
+                "--out",
+                str(out),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        client = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "maglev",
+                "client",
+                "--controller",
+                settings["controller"],
+                "--port",
+                port,
+                "--timeout",
+                "60",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             _, server_err = server.communicate(timeout=300)
             client_out, _ = client.communicate(timeout=60)
@@ -121,9 +162,14 @@ def session(pace: str = "realtime", settings: dict = SESSION) -> dict:
     others = None
     if sil["machine_busy_cores"] is not None:
         others = sil["machine_busy_cores"] - (sil["twin_cpu_s"] + client_cpu_s) / metrics["wall_time_s"]
-    return {"sil": sil, "wall_time_s": metrics["wall_time_s"], "status": metrics["status"],
-            "tracking_rms_error_mm": metrics["metrics"]["tracking_rms_error_mm"], "client_cpu_s": client_cpu_s,
-            "other_work_cores": others}
+    return {
+        "sil": sil,
+        "wall_time_s": metrics["wall_time_s"],
+        "status": metrics["status"],
+        "tracking_rms_error_mm": metrics["metrics"]["tracking_rms_error_mm"],
+        "client_cpu_s": client_cpu_s,
+        "other_work_cores": others,
+    }
 
 
 def main() -> dict:
@@ -131,29 +177,39 @@ def main() -> dict:
     result = {"bare_loop": bare_loops()}
     with cpu_hogs():
         result["bare_loop_hogs"] = bare_loops()
-    print(f"a bare 1 ms Python loop (median of 3 × 2 s; published for stock Linux: period σ ≈ "
-          f"{PUBLISHED_PERIOD_STD_US:g} µs)")
+    print(
+        f"a bare 1 ms Python loop (median of 3 × 2 s; published for stock Linux: period σ ≈ "
+        f"{PUBLISHED_PERIOD_STD_US:g} µs)"
+    )
     for key, where in (("bare_loop", "as the machine is"), ("bare_loop_hogs", "a spinning process a core")):
         for name, b in result[key].items():
             late, label = b["lateness_us"], f"{where}, {name}"
-            print(f"  {label:<36} period σ {b['period_std_us']:6.1f} µs; lateness p50 {late['p50']:5.0f} "
-                  f"p99 {late['p99']:6.0f} max {late['max']:6.0f} µs; machine busy "
-                  f"{b['machine_busy_cores']:.2f} cores")
+            print(
+                f"  {label:<36} period σ {b['period_std_us']:6.1f} µs; lateness p50 {late['p50']:5.0f} "
+                f"p99 {late['p99']:6.0f} max {late['max']:6.0f} µs; machine busy "
+                f"{b['machine_busy_cores']:.2f} cores"
+            )
     in_process = run_scenario(registry.get("servo"), SESSION, progress=False).runs[0][2]["tracking_rms_error_mm"]
     result["in_process_rms_mm"] = in_process
     for pace in ("realtime", "none"):
         s = result[f"sil_{pace}"] = session(pace)
         sil, rtt = s["sil"], s["sil"]["rtt_us"]
-        print(f"SIL, pace {pace}: {sil['ticks']} ticks in {s['wall_time_s']:.2f} s, {sil['deadline_misses']} deadline "
-              f"misses ({100 * sil['deadline_miss_fraction']:.2f} %); RTT p50 {rtt['p50']:.0f} p99 {rtt['p99']:.0f} "
-              f"max {rtt['max']:.0f} µs; twin {sil['twin_cpu_s']:.2f} s CPU, client {s['client_cpu_s']:.2f} s; other "
-              f"work {max(s['other_work_cores'], 0.0):.2f} cores")
+        print(
+            f"SIL, pace {pace}: {sil['ticks']} ticks in {s['wall_time_s']:.2f} s, {sil['deadline_misses']} deadline "
+            f"misses ({100 * sil['deadline_miss_fraction']:.2f} %); RTT p50 {rtt['p50']:.0f} p99 {rtt['p99']:.0f} "
+            f"max {rtt['max']:.0f} µs; twin {sil['twin_cpu_s']:.2f} s CPU, client {s['client_cpu_s']:.2f} s; other "
+            f"work {max(s['other_work_cores'], 0.0):.2f} cores"
+        )
         if "jitter_us" in sil:
             j = sil["jitter_us"]
-            print(f"  tick jitter: period σ {j['period_std']:.1f} µs; lateness p50 {j['lateness_p50']:.0f} "
-                  f"p99 {j['lateness_p99']:.0f} max {j['lateness_max']:.0f} µs; {sil['overruns']} overruns")
-        print(f"  tracking RMS {s['tracking_rms_error_mm'] * 1e3:.3f} µm against {in_process * 1e3:.3f} µm "
-              f"in-process ({100 * (s['tracking_rms_error_mm'] / in_process - 1):+.2f} %)")
+            print(
+                f"  tick jitter: period σ {j['period_std']:.1f} µs; lateness p50 {j['lateness_p50']:.0f} "
+                f"p99 {j['lateness_p99']:.0f} max {j['lateness_max']:.0f} µs; {sil['overruns']} overruns"
+            )
+        print(
+            f"  tracking RMS {s['tracking_rms_error_mm'] * 1e3:.3f} µm against {in_process * 1e3:.3f} µm "
+            f"in-process ({100 * (s['tracking_rms_error_mm'] / in_process - 1):+.2f} %)"
+        )
     return result
 
 

@@ -14,9 +14,11 @@ import time
 
 from benchmarks.common import machine
 
-COMMANDS = {"python -c pass": [sys.executable, "-c", "pass"],
-            "maglev --help": [sys.executable, "-m", "maglev", "--help"],
-            "maglev list": [sys.executable, "-m", "maglev", "list"]}
+COMMANDS = {
+    "python -c pass": [sys.executable, "-c", "pass"],
+    "maglev --help": [sys.executable, "-m", "maglev", "--help"],
+    "maglev list": [sys.executable, "-m", "maglev", "list"],
+}
 
 
 def wall_s(argv: list[str]) -> float:

@@ -29,8 +29,10 @@ def throughput(workers: int) -> float:
 def main() -> dict:
     one, two = throughput(1), throughput(2)
     print(f"machine: {machine()}")
-    print(f"sweep of {len(grid_points(GRID))} runs: {one:.2f} runs/s with 1 worker, {two:.2f} runs/s with 2; "
-          f"speed-up {two / one:.2f}× (target ≥ 1.8×)")
+    print(
+        f"sweep of {len(grid_points(GRID))} runs: {one:.2f} runs/s with 1 worker, {two:.2f} runs/s with 2; "
+        f"speed-up {two / one:.2f}× (target ≥ 1.8×)"
+    )
     return {"runs_per_s_1": one, "runs_per_s_2": two, "speedup": two / one}
 
 

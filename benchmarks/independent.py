@@ -42,11 +42,25 @@ def _adc(volts: float) -> float:
     return q * min(max(round(volts / q), -(2 ** (ADC_BITS - 1))), 2 ** (ADC_BITS - 1) - 1)
 
 
-def record_independent(controller, current_loop, reference_m: np.ndarray, dt: float, *, km: float = KM,
-                       mass_kg: float = MASS, inductance_H: float = L, resistance_ohm: float = R,
-                       sensor_gain_m_per_V: float = K_READOUT, sensor_offset_m: float = 0.0,
-                       noise_std_m: float = 0.0, ideal_sensor: bool = True, delay_samples: int = 0,
-                       seed: int = 0, rtol: float = 1e-9, atol: float = 1e-12) -> dict[str, np.ndarray]:
+def record_independent(
+    controller,
+    current_loop,
+    reference_m: np.ndarray,
+    dt: float,
+    *,
+    km: float = KM,
+    mass_kg: float = MASS,
+    inductance_H: float = L,
+    resistance_ohm: float = R,
+    sensor_gain_m_per_V: float = K_READOUT,
+    sensor_offset_m: float = 0.0,
+    noise_std_m: float = 0.0,
+    ideal_sensor: bool = True,
+    delay_samples: int = 0,
+    seed: int = 0,
+    rtol: float = 1e-9,
+    atol: float = 1e-12,
+) -> dict[str, np.ndarray]:
     """The closed loop from rest on the post; every tick's true and measured signals (SI).
 
     ``resistance_ohm`` is the total R = R_c + R_s.  With ``ideal_sensor`` the controllers see
@@ -59,23 +73,43 @@ def record_independent(controller, current_loop, reference_m: np.ndarray, dt: fl
     current_loop.reset()
     delay = deque([0.0] * delay_samples)
     n = len(reference_m)
-    out = {name: np.empty(n) for name in ("time_s", "ref_m", "gap_m", "gap_meas_m", "current_A",
-                                          "current_meas_A", "current_cmd_A", "voltage_V")}
+    out = {
+        name: np.empty(n)
+        for name in (
+            "time_s",
+            "ref_m",
+            "gap_m",
+            "gap_meas_m",
+            "current_A",
+            "current_meas_A",
+            "current_cmd_A",
+            "voltage_V",
+        )
+    }
     args = (km, mass_kg, inductance_H, resistance_ohm)
     for k, ref in enumerate(np.asarray(reference_m, dtype=float)):
         x, _, i = state
         if ideal_sensor:
             x_meas, i_meas = x, i
         else:
-            volts = (TRAVEL - x - sensor_offset_m) / sensor_gain_m_per_V + rng.normal(0.0, noise_std_m / sensor_gain_m_per_V)
+            volts = (TRAVEL - x - sensor_offset_m) / sensor_gain_m_per_V + rng.normal(
+                0.0, noise_std_m / sensor_gain_m_per_V
+            )
             x_meas = TRAVEL - K_READOUT * _adc(volts)
             i_meas = _adc(RS * i) / RS
         command = controller.step(k * dt, ref, x_meas)
         delay.append(command)
         voltage = min(max(current_loop.step(delay.popleft(), i_meas), -RAIL), RAIL)
-        for name, value in (("time_s", k * dt), ("ref_m", ref), ("gap_m", x), ("gap_meas_m", x_meas),
-                            ("current_A", i), ("current_meas_A", i_meas), ("current_cmd_A", command),
-                            ("voltage_V", voltage)):
+        for name, value in (
+            ("time_s", k * dt),
+            ("ref_m", ref),
+            ("gap_m", x),
+            ("gap_meas_m", x_meas),
+            ("current_A", i),
+            ("current_meas_A", i_meas),
+            ("current_cmd_A", command),
+            ("voltage_V", voltage),
+        ):
             out[name][k] = value
         solution = solve_ivp(_rhs, (0.0, dt), state, args=(voltage, *args), rtol=rtol, atol=atol, method="RK45")
         state = solution.y[:, -1]
@@ -84,7 +118,8 @@ def record_independent(controller, current_loop, reference_m: np.ndarray, dt: fl
     return out
 
 
-def simulate_independent(controller, current_loop, reference_m: np.ndarray, dt: float,
-                         rtol: float = 1e-9, atol: float = 1e-12) -> np.ndarray:
+def simulate_independent(
+    controller, current_loop, reference_m: np.ndarray, dt: float, rtol: float = 1e-9, atol: float = 1e-12
+) -> np.ndarray:
     """The true gap at every tick [m], the ball starting at rest on the post, ideal sensors."""
     return record_independent(controller, current_loop, reference_m, dt, rtol=rtol, atol=atol)["gap_m"]

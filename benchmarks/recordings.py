@@ -65,11 +65,23 @@ def servo_reference_m(duration_s: float, rate_hz: float, travel_m: float, slew_m
     return slew_limited(servo_pattern_mm(t) * 1e-3, travel_m, slew_mm_s * 1e-3 / rate_hz)
 
 
-def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz: float = 1000.0,
-                   km_scale: float = 1.0, resistance_scale: float = 1.0, inductance_scale: float = 1.0,
-                   mass_kg: float | None = None, sensor_gain_scale: float = 1.0, sensor_offset_mm: float = 0.0,
-                   noise_std_mm: float = 0.005, delay_samples: int = 0, seed: int = 0,
-                   initial: str = "post", stop_s: float = 0.0) -> TwinRecording:
+def twin_recording(
+    duration_s: float = 8.0,
+    *,
+    controller: str = "piv",
+    rate_hz: float = 1000.0,
+    km_scale: float = 1.0,
+    resistance_scale: float = 1.0,
+    inductance_scale: float = 1.0,
+    mass_kg: float | None = None,
+    sensor_gain_scale: float = 1.0,
+    sensor_offset_mm: float = 0.0,
+    noise_std_mm: float = 0.005,
+    delay_samples: int = 0,
+    seed: int = 0,
+    initial: str = "post",
+    stop_s: float = 0.0,
+) -> TwinRecording:
     """A closed-loop servo run of the twin with perturbed constants, as a rig would log it.
 
     ``*_scale`` multiply the model's K_m, R_c, L_c and the sensor's gain K_s (the software
@@ -81,13 +93,19 @@ def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz:
     and rests on the post (the end of a session).
     """
     nominal = nominal_params()
-    overrides = {"km": nominal.km * km_scale, "coil_resistance_ohm": nominal.coil_resistance_ohm * resistance_scale,
-                 "inductance_H": nominal.inductance_H * inductance_scale}
+    overrides = {
+        "km": nominal.km * km_scale,
+        "coil_resistance_ohm": nominal.coil_resistance_ohm * resistance_scale,
+        "inductance_H": nominal.inductance_H * inductance_scale,
+    }
     if mass_kg is not None:
         overrides["mass_kg"] = mass_kg
     base = SensorParams()
-    sensor = SensorParams(sensitivity_m_per_V=base.sensitivity_m_per_V * sensor_gain_scale,
-                          offset_m=sensor_offset_mm * 1e-3, noise_std_m=noise_std_mm * 1e-3)
+    sensor = SensorParams(
+        sensitivity_m_per_V=base.sensitivity_m_per_V * sensor_gain_scale,
+        offset_m=sensor_offset_mm * 1e-3,
+        noise_std_m=noise_std_mm * 1e-3,
+    )
     plant = Plant(control_period_s=1 / rate_hz, model=load_model(**overrides), sensor=sensor, seed=seed)
     position_loop = build_controller(RunConfig(controller=controller, rate_hz=rate_hz))
     current_loop = design_plant(rate_hz).current_loop()
@@ -107,8 +125,9 @@ def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz:
         plant.reset_levitating(travel - sensor.offset_m - ratio * (travel - float(reference[0])))
         current_loop.reset(plant.params.resistance_ohm * plant.current_A)
         integral = position_loop.integrator
-        integral.initial = min(max(plant.current_A - position_loop.design.kff_A_per_m * float(reference[0]),
-                                   integral.low), integral.high)
+        integral.initial = min(
+            max(plant.current_A - position_loop.design.kff_A_per_m * float(reference[0]), integral.low), integral.high
+        )
     else:
         raise ValueError(f"initial = {initial!r}: must be 'post' or 'levitating'")
     position_loop.reset(plant.gap_m)
@@ -120,8 +139,9 @@ def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz:
     gap_reader = _ReadingRecorder(plant.position_sensor)
     current_reader = _ReadingRecorder(plant.current_sensor)
     plant.position_sensor, plant.current_sensor = gap_reader, current_reader
-    trace, outcome = simulate(plant, position_loop, current_loop, reference, command_delay_samples=delay_samples,
-                              faults=faults)
+    trace, outcome = simulate(
+        plant, position_loop, current_loop, reference, command_delay_samples=delay_samples, faults=faults
+    )
     if outcome.status.value != "ok":
         raise RuntimeError(f"the recording run lost the ball: {outcome.status.value} at {outcome.t_end_s:.3f} s")
     n = len(trace)
@@ -135,6 +155,9 @@ def twin_recording(duration_s: float = 8.0, *, controller: str = "piv", rate_hz:
     }
     truth = dict(overrides)
     truth.setdefault("mass_kg", nominal.mass_kg)
-    truth |= {"sensor_gain_mm_per_V": sensor.sensitivity_m_per_V * 1e3, "sensor_offset_mm": sensor_offset_mm,
-              "delay_ms": delay_samples * 1e3 / rate_hz}
+    truth |= {
+        "sensor_gain_mm_per_V": sensor.sensitivity_m_per_V * 1e3,
+        "sensor_offset_mm": sensor_offset_mm,
+        "delay_ms": delay_samples * 1e3 / rate_hz,
+    }
     return TwinRecording(columns, truth, trace["gap_m"])

@@ -46,22 +46,39 @@ def main(minutes: int = 60) -> dict:
         trace, outcome = simulate(plant, controller, loop, first if minute == 0 else steady)
         e_um = (trace["ref_m"] - trace["gap_m"]) * 1e6
         late = trace["time_s"] >= trace["time_s"][0] + (5.0 if minute == 0 else 0.0)
-        rows.append({"minute": minute + 1, "status": outcome.status.value, "mean_error_um": float(e_um[late].mean()),
-                     "rms_error_um": float(np.sqrt(np.mean(e_um[late] ** 2))), "rss_mb": rss_mb()})
+        rows.append(
+            {
+                "minute": minute + 1,
+                "status": outcome.status.value,
+                "mean_error_um": float(e_um[late].mean()),
+                "rms_error_um": float(np.sqrt(np.mean(e_um[late] ** 2))),
+                "rss_mb": rss_mb(),
+            }
+        )
         if minute == 0:
             rss_start = rows[0]["rss_mb"]
         if outcome.status.value != "ok":
             break
     wall = time.perf_counter() - start
-    result = {"machine": machine(), "simulated_s": 60.0 * len(rows), "wall_s": wall, "rss_start_mb": rss_start,
-              "rss_end_mb": rows[-1]["rss_mb"], "status": rows[-1]["status"], "minutes": rows}
+    result = {
+        "machine": machine(),
+        "simulated_s": 60.0 * len(rows),
+        "wall_s": wall,
+        "rss_start_mb": rss_start,
+        "rss_end_mb": rows[-1]["rss_mb"],
+        "status": rows[-1]["status"],
+        "minutes": rows,
+    }
     print(f"machine: {result['machine']}")
-    print(f"{len(rows)} min simulated in {wall:.1f} s ({60 * len(rows) / wall:.0f}× real time); "
-          f"status {result['status']}")
+    print(
+        f"{len(rows)} min simulated in {wall:.1f} s ({60 * len(rows) / wall:.0f}× real time); status {result['status']}"
+    )
     print(f"RSS after minute 1: {rss_start:.1f} MB, after minute {len(rows)}: {result['rss_end_mb']:.1f} MB")
     for row in rows[:: max(1, len(rows) // 6)] + [rows[-1]]:
-        print(f"  minute {row['minute']:>3}: mean error {row['mean_error_um']:+7.3f} µm, "
-              f"RMS {row['rms_error_um']:6.3f} µm, RSS {row['rss_mb']:.1f} MB")
+        print(
+            f"  minute {row['minute']:>3}: mean error {row['mean_error_um']:+7.3f} µm, "
+            f"RMS {row['rms_error_um']:6.3f} µm, RSS {row['rss_mb']:.1f} MB"
+        )
     return result
 
 

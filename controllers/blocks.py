@@ -42,11 +42,14 @@ class DiscreteTF:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt = {dt!r}: must be a number > 0 s")
         if den.size == 0 or not np.all(np.isfinite(den)) or not np.all(np.isfinite(num)):
-            raise ValueError(f"transfer function {num.tolist()}/{den.tolist()}: coefficients must be finite, den nonzero")
+            raise ValueError(
+                f"transfer function {num.tolist()}/{den.tolist()}: coefficients must be finite, den nonzero"
+            )
         num = np.trim_zeros(num, "f") if np.any(num) else np.zeros(1)
         if num.size > den.size:
-            raise ValueError(f"transfer function {num.tolist()}/{den.tolist()} is improper: "
-                             "len(num) must be ≤ len(den)")
+            raise ValueError(
+                f"transfer function {num.tolist()}/{den.tolist()} is improper: len(num) must be ≤ len(den)"
+            )
         self.continuous = (num, den)
         self.dt = dt
         self.method = method
@@ -128,8 +131,9 @@ class DiscreteTF:
         return float(np.sum(self.num_z)) / den
 
 
-def filtered_derivative(gain: float, tau_s: float, tau_filter_s: float, dt: float,
-                        method: str = "tustin") -> DiscreteTF:
+def filtered_derivative(
+    gain: float, tau_s: float, tau_filter_s: float, dt: float, method: str = "tustin"
+) -> DiscreteTF:
     """A PD law with a first-order derivative filter, K·(τ·s + 1)/(τ_f·s + 1), discretised.
 
     Difference equation: that of :class:`DiscreteTF` (order 1).  Initial output: K·(b₀/1)·u[0].

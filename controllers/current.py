@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
 from controllers.base import CURRENT_COMMAND_LIMITS_A, PlantConstants, overshoot_damping
 from controllers.blocks import ClampedIntegrator, saturate
 
@@ -33,10 +34,19 @@ class CurrentLoopDesign:
 
     def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
         """(the gains as JSON, table rows of name, value, unit) for ``maglev design current``."""
-        gains = {"kp": self.kp_V_per_A, "ki": self.ki_V_per_A_s, "zeta": self.zeta,
-                 "omega_n_rad_s": self.omega_n_rad_s, "units": {"kp": "V/A", "ki": "V/(A·s)"}}
-        rows = [("Kp", self.kp_V_per_A, "V/A"), ("Ki", self.ki_V_per_A_s, "V/(A·s)"), ("ζ", self.zeta, ""),
-                ("ωn", self.omega_n_rad_s, "rad/s")]
+        gains = {
+            "kp": self.kp_V_per_A,
+            "ki": self.ki_V_per_A_s,
+            "zeta": self.zeta,
+            "omega_n_rad_s": self.omega_n_rad_s,
+            "units": {"kp": "V/A", "ki": "V/(A·s)"},
+        }
+        rows = [
+            ("Kp", self.kp_V_per_A, "V/A"),
+            ("Ki", self.ki_V_per_A_s, "V/(A·s)"),
+            ("ζ", self.zeta, ""),
+            ("ωn", self.omega_n_rad_s, "rad/s"),
+        ]
         return gains, rows
 
 
@@ -45,8 +55,9 @@ SPEC_OVERSHOOT = 0.015
 SPEC_PEAK_TIME_S = 0.015
 
 
-def design_current_loop(plant: PlantConstants, overshoot: float = SPEC_OVERSHOOT,
-                        peak_time_s: float = SPEC_PEAK_TIME_S) -> CurrentLoopDesign:
+def design_current_loop(
+    plant: PlantConstants, overshoot: float = SPEC_OVERSHOOT, peak_time_s: float = SPEC_PEAK_TIME_S
+) -> CurrentLoopDesign:
     """Quanser's pole-placement PI design for the coil (see the module docstring)."""
     if not (peak_time_s > 0):
         raise ValueError(f"peak_time_s = {peak_time_s!r}: must be > 0 s")
@@ -67,8 +78,13 @@ def design_current_loop(plant: PlantConstants, overshoot: float = SPEC_OVERSHOOT
 class CurrentLoop:
     """The discrete PI current loop with its command limit, clamped integrator and ±V rail."""
 
-    def __init__(self, design: CurrentLoopDesign, dt: float, voltage_limit_V: float = 24.0,
-                 current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A):
+    def __init__(
+        self,
+        design: CurrentLoopDesign,
+        dt: float,
+        voltage_limit_V: float = 24.0,
+        current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A,
+    ):
         if not (voltage_limit_V > 0):
             raise ValueError(f"voltage_limit_V = {voltage_limit_V!r}: must be > 0 V")
         self.design = design
@@ -104,4 +120,11 @@ class CurrentLoop:
             integrator_system(self.integrator, "ie", "vi", "Ki_c"),
             control.summing_junction(["vp", "vi"], "V", dt=dt, name="V_sum"),
         ]
-        return control.interconnect(blocks, inplist=["i_star", "i_meas"], outlist=["V"], inputs=["i_star", "i_meas"], outputs=["V"], name="current_loop")
+        return control.interconnect(
+            blocks,
+            inplist=["i_star", "i_meas"],
+            outlist=["V"],
+            inputs=["i_star", "i_meas"],
+            outputs=["V"],
+            name="current_loop",
+        )

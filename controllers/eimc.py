@@ -102,9 +102,13 @@ class EIMCDesign:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"EIMC {name} = {value!r}: must be > 0")
-        if self.k2_gain_override is not None and not (math.isfinite(self.k2_gain_override) and self.k2_gain_override < 0):
+        if self.k2_gain_override is not None and not (
+            math.isfinite(self.k2_gain_override) and self.k2_gain_override < 0
+        ):
             raise ValueError(f"EIMC k2_gain_override = {self.k2_gain_override!r} A/m: must be negative, like K")
-        if self.k2_tau_override_s is not None and not (math.isfinite(self.k2_tau_override_s) and self.k2_tau_override_s > 0):
+        if self.k2_tau_override_s is not None and not (
+            math.isfinite(self.k2_tau_override_s) and self.k2_tau_override_s > 0
+        ):
             raise ValueError(f"EIMC k2_tau_override_s = {self.k2_tau_override_s!r} s: must be > 0 s")
         if not (math.isfinite(self.theta_s) and self.theta_s >= 0):
             raise ValueError(f"EIMC theta_s = {self.theta_s!r}: the model delay must be ≥ 0 s")
@@ -173,8 +177,12 @@ class EIMCDesign:
         return {
             "K0": {"gain": self.k0_gain, "tau": self.tau1_s, "filter_tau": self.derivative_filter_s},
             "K1": {"gain": self.k1_gain, "tau": self.tau1_s, "lambda": self.lambda_s},
-            "K2": {"gain": self.k2_gain, "tau": self.k2_tau_s, "filter_tau": self.derivative_filter_s,
-                   "theta_s": self.k2_theta_s},
+            "K2": {
+                "gain": self.k2_gain,
+                "tau": self.k2_tau_s,
+                "filter_tau": self.derivative_filter_s,
+                "theta_s": self.k2_theta_s,
+            },
             "K3": {"gain": self.k3_gain, "omega": self.k3_omega_rad_s, "zeta": self.k3_zeta},
             "theta_s": self.theta_s,
             "model": {"K": self.K, "tau1": self.tau1_s, "tau2": self.tau2_s},
@@ -188,10 +196,20 @@ def _tf(num, den):
     return control.tf(num, den)
 
 
-def design_eimc(K: float, tau1_s: float, tau2_s: float, theta_s: float, lambda_s: float = 0.2,
-                kp: float = -1.3, omega_rad_s: float = 2 * math.pi * 75, delta: float = 0.9,
-                k2_theta_s: float | None = None, derivative_filter_s: float | None = None,
-                k2_gain: float | None = None, k2_tau_s: float | None = None) -> EIMCDesign:
+def design_eimc(
+    K: float,
+    tau1_s: float,
+    tau2_s: float,
+    theta_s: float,
+    lambda_s: float = 0.2,
+    kp: float = -1.3,
+    omega_rad_s: float = 2 * math.pi * 75,
+    delta: float = 0.9,
+    k2_theta_s: float | None = None,
+    derivative_filter_s: float | None = None,
+    k2_gain: float | None = None,
+    k2_tau_s: float | None = None,
+) -> EIMCDesign:
     """K0–K3 from the model (K, τ₁, τ₂, θ), λ and K3's (K_p, ω, δ) (eqs. 18–26).
 
     K2's rule is evaluated at ``k2_theta_s`` (default θ), unless ``k2_gain``/``k2_tau_s``
@@ -199,11 +217,18 @@ def design_eimc(K: float, tau1_s: float, tau2_s: float, theta_s: float, lambda_s
     eq. (24)'s domain.
     """
     return EIMCDesign(
-        K=K, tau1_s=tau1_s, tau2_s=tau2_s, theta_s=theta_s,
-        k2_theta_s=theta_s if k2_theta_s is None else k2_theta_s, lambda_s=lambda_s,
-        k3_gain=kp, k3_omega_rad_s=omega_rad_s, k3_zeta=delta,
+        K=K,
+        tau1_s=tau1_s,
+        tau2_s=tau2_s,
+        theta_s=theta_s,
+        k2_theta_s=theta_s if k2_theta_s is None else k2_theta_s,
+        lambda_s=lambda_s,
+        k3_gain=kp,
+        k3_omega_rad_s=omega_rad_s,
+        k3_zeta=delta,
         derivative_filter_s=1 / omega_rad_s if derivative_filter_s is None else derivative_filter_s,
-        k2_gain_override=k2_gain, k2_tau_override_s=k2_tau_s,
+        k2_gain_override=k2_gain,
+        k2_tau_override_s=k2_tau_s,
     )
 
 
@@ -231,8 +256,9 @@ class EIMC:
     method : discretisation of K0–K3 (default Tustin); G* is always discretised by ZOH.
     """
 
-    def __init__(self, design: EIMCDesign, dt: float, operating_gap_m: float,
-                 operating_current_A: float, method: str = "tustin"):
+    def __init__(
+        self, design: EIMCDesign, dt: float, operating_gap_m: float, operating_current_A: float, method: str = "tustin"
+    ):
         self.design = design
         self.dt = dt
         self.operating_gap_m = operating_gap_m
@@ -284,16 +310,27 @@ class EIMC:
     def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
         """(the gains as JSON, table rows of name, value, unit) for ``maglev design eimc``."""
         d = self.design
-        gains = d.as_dict() | {"model_delay_samples": self.delay_n,
-                               "discrete": {name: getattr(self, name).coefficients()
-                                            for name in ("k0", "k1", "k2", "k3", "g_star")},
-                               "units": {"gain": "A/m (K3: A·s/m)", "tau": "s", "omega": "rad/s"}}
-        rows = [("K0 gain (2/K)", d.k0_gain, "A/m"), ("K0 τ", d.tau1_s, "s"),
-                ("K1 gain (1/K)", d.k1_gain, "A/m"), ("K1 τ", d.tau1_s, "s"), ("K1 λ", d.lambda_s, "s"),
-                ("K2 Kc", d.k2_gain, "A/m"), ("K2 τc", d.k2_tau_s, "s"), ("K2 θ", d.k2_theta_s, "s"),
-                ("K3 Kp", d.k3_gain, "A·s/m"), ("K3 ω", d.k3_omega_rad_s, "rad/s"), ("K3 δ", d.k3_zeta, ""),
-                ("derivative filter τf", d.derivative_filter_s, "s"), ("model delay θ", d.theta_s, "s"),
-                ("model delay", self.delay_n, "samples")]
+        gains = d.as_dict() | {
+            "model_delay_samples": self.delay_n,
+            "discrete": {name: getattr(self, name).coefficients() for name in ("k0", "k1", "k2", "k3", "g_star")},
+            "units": {"gain": "A/m (K3: A·s/m)", "tau": "s", "omega": "rad/s"},
+        }
+        rows = [
+            ("K0 gain (2/K)", d.k0_gain, "A/m"),
+            ("K0 τ", d.tau1_s, "s"),
+            ("K1 gain (1/K)", d.k1_gain, "A/m"),
+            ("K1 τ", d.tau1_s, "s"),
+            ("K1 λ", d.lambda_s, "s"),
+            ("K2 Kc", d.k2_gain, "A/m"),
+            ("K2 τc", d.k2_tau_s, "s"),
+            ("K2 θ", d.k2_theta_s, "s"),
+            ("K3 Kp", d.k3_gain, "A·s/m"),
+            ("K3 ω", d.k3_omega_rad_s, "rad/s"),
+            ("K3 δ", d.k3_zeta, ""),
+            ("derivative filter τf", d.derivative_filter_s, "s"),
+            ("model delay θ", d.theta_s, "s"),
+            ("model delay", self.delay_n, "samples"),
+        ]
         return gains, rows
 
     def linear_system(self):
@@ -316,7 +353,9 @@ class EIMC:
             control.summing_junction(["v", "-k0_out"], "u_m", dt=dt, name="u_m_sum"),
             control.summing_junction(["u_m", "-k2_out", "-k3_out"], "u", dt=dt, name="u_sum"),
         ]
-        return control.interconnect(blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="EIMC")
+        return control.interconnect(
+            blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="EIMC"
+        )
 
 
 def eq10(design: EIMCDesign, plant, s, model_delay_s: float | None = None, model=None):

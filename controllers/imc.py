@@ -26,9 +26,18 @@ from controllers.blocks import DelayLine, DiscreteTF
 class ConventionalIMC:
     """The discrete conventional IMC of Fig. 1 (module docstring)."""
 
-    def __init__(self, K: float, tau1_s: float, tau2_s: float, theta_s: float, lambda_s: float,
-                 dt: float, operating_gap_m: float, operating_current_A: float,
-                 method: str = "tustin"):
+    def __init__(
+        self,
+        K: float,
+        tau1_s: float,
+        tau2_s: float,
+        theta_s: float,
+        lambda_s: float,
+        dt: float,
+        operating_gap_m: float,
+        operating_current_A: float,
+        method: str = "tustin",
+    ):
         if not (math.isfinite(K) and K < 0):
             raise ValueError(f"IMC K = {K!r} m/A: must be negative")
         for name, value in (("tau1_s", tau1_s), ("tau2_s", tau2_s), ("lambda_s", lambda_s)):
@@ -39,8 +48,7 @@ class ConventionalIMC:
         self.operating_gap_m = operating_gap_m
         self.operating_current_A = operating_current_A
         lam = lambda_s
-        self.q = DiscreteTF([tau1_s * tau2_s, tau1_s - tau2_s, -1.0],
-                            [K * lam * lam, 2 * K * lam, K], dt, method)
+        self.q = DiscreteTF([tau1_s * tau2_s, tau1_s - tau2_s, -1.0], [K * lam * lam, 2 * K * lam, K], dt, method)
         self.model = DiscreteTF([K], [tau1_s * tau2_s, tau1_s - tau2_s, -1.0], dt, "zoh")
         self.model_delay = DelayLine(delay_samples(theta_s, dt))
 
@@ -76,4 +84,6 @@ class ConventionalIMC:
             control.summing_junction(["y", "-ym"], "e", dt=dt, name="e_sum"),
             control.summing_junction(["r", "-e"], "q_in", dt=dt, name="q_sum"),
         ]
-        return control.interconnect(blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="IMC")
+        return control.interconnect(
+            blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="IMC"
+        )

@@ -45,8 +45,9 @@ def controller_system(controller) -> control.LTI:
     if system is None:
         raise NoLinearModel(f"{name} has no linear_system()")
     if system.ninputs != 2 or system.noutputs != 1:
-        raise ValueError(f"{name}.linear_system() must map (r, y) to u: it has {system.ninputs} inputs and "
-                         f"{system.noutputs} outputs")
+        raise ValueError(
+            f"{name}.linear_system() must map (r, y) to u: it has {system.ninputs} inputs and {system.noutputs} outputs"
+        )
     if not control.isdtime(system, strict=True) or abs(system.dt - controller.dt) > 1e-12 * controller.dt:
         raise ValueError(f"{name}.linear_system() must be discrete with dt = {controller.dt!r} s, not {system.dt!r}")
     if list(system.input_labels) == ["r", "y"] and list(system.output_labels) == ["u"]:

@@ -55,12 +55,27 @@ class LQRDesign:
     estimator_poles: np.ndarray
 
 
-def design_lqr(A, B, C, dt: float, gap_error_m: float, integral_error_m_s: float, current_A: float,
-               process_noise_A: float, measurement_noise_m: float, state_weight: float = 1e-9) -> LQRDesign:
+def design_lqr(
+    A,
+    B,
+    C,
+    dt: float,
+    gap_error_m: float,
+    integral_error_m_s: float,
+    current_A: float,
+    process_noise_A: float,
+    measurement_noise_m: float,
+    state_weight: float = 1e-9,
+) -> LQRDesign:
     """LQR + integral action + steady-state Kalman filter on the chain (A, B, C) (module doc)."""
-    for name, value in (("dt", dt), ("gap_error_m", gap_error_m), ("integral_error_m_s", integral_error_m_s),
-                        ("current_A", current_A), ("process_noise_A", process_noise_A),
-                        ("measurement_noise_m", measurement_noise_m)):
+    for name, value in (
+        ("dt", dt),
+        ("gap_error_m", gap_error_m),
+        ("integral_error_m_s", integral_error_m_s),
+        ("current_A", current_A),
+        ("process_noise_A", process_noise_A),
+        ("measurement_noise_m", measurement_noise_m),
+    ):
         if not (math.isfinite(value) and value > 0):
             raise ValueError(f"LQR {name} = {value!r}: must be > 0")
     import control
@@ -75,14 +90,26 @@ def design_lqr(A, B, C, dt: float, gap_error_m: float, integral_error_m_s: float
     Q[:n, :n] = C.T @ C / gap_error_m**2 + state_weight * np.eye(n)
     Q[n, n] = 1 / integral_error_m_s**2
     K, _, poles = control.dlqr(Aa, Ba, Q, np.array([[1 / current_A**2]]))
-    _, P, estimator_poles = control.dlqe(A, B, C, np.array([[process_noise_A**2]]),
-                                         np.array([[measurement_noise_m**2]]))
+    _, P, estimator_poles = control.dlqe(
+        A, B, C, np.array([[process_noise_A**2]]), np.array([[measurement_noise_m**2]])
+    )
     M = P @ C.T / (C @ P @ C.T + measurement_noise_m**2).item()
-    steady = np.linalg.solve(np.block([[A - np.eye(n), B], [C, np.zeros((1, 1))]]),
-                             np.concatenate([np.zeros(n), [1.0]]))
-    return LQRDesign(A=A, B=B, C=C, dt=dt, K_x=np.asarray(K)[0, :n], K_q=float(np.asarray(K)[0, n]),
-                     M=M[:, 0], N_x=steady[:n], N_u=float(steady[n]), closed_loop_poles=np.asarray(poles),
-                     estimator_poles=np.asarray(estimator_poles))
+    steady = np.linalg.solve(
+        np.block([[A - np.eye(n), B], [C, np.zeros((1, 1))]]), np.concatenate([np.zeros(n), [1.0]])
+    )
+    return LQRDesign(
+        A=A,
+        B=B,
+        C=C,
+        dt=dt,
+        K_x=np.asarray(K)[0, :n],
+        K_q=float(np.asarray(K)[0, n]),
+        M=M[:, 0],
+        N_x=steady[:n],
+        N_u=float(steady[n]),
+        closed_loop_poles=np.asarray(poles),
+        estimator_poles=np.asarray(estimator_poles),
+    )
 
 
 class LQR:
@@ -90,8 +117,13 @@ class LQR:
 
     label = "LQR"
 
-    def __init__(self, design: LQRDesign, operating_gap_m: float, operating_current_A: float,
-                 current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A):
+    def __init__(
+        self,
+        design: LQRDesign,
+        operating_gap_m: float,
+        operating_current_A: float,
+        current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A,
+    ):
         self.design = design
         self.dt = design.dt
         self.operating_gap_m = operating_gap_m
@@ -135,6 +167,7 @@ class LQR:
         # x̂⁺ = A(I − MC)x̂ + A·M·y + B·u;  q⁺ = q + T·(r − y)
         B_u = d.B
         A_cl = np.block([[d.A @ correct + B_u @ C_out[:, :n], B_u @ C_out[:, n:]], [np.zeros((1, n)), np.ones((1, 1))]])
-        B_cl = np.block([[B_u @ D_out + np.hstack([np.zeros((n, 1)), (d.A @ d.M)[:, None]])],
-                         [np.array([[d.dt, -d.dt]])]])
+        B_cl = np.block(
+            [[B_u @ D_out + np.hstack([np.zeros((n, 1)), (d.A @ d.M)[:, None]])], [np.array([[d.dt, -d.dt]])]]
+        )
         return control.ss(A_cl, B_cl, C_out, D_out, d.dt, inputs=["r", "y"], outputs=["u"], name="LQR")

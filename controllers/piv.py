@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
 from controllers.base import DESIGN_GAP_M, PlantConstants, overshoot_damping
 from controllers.blocks import ClampedIntegrator, DiscreteTF
 
@@ -58,15 +59,23 @@ class PIVDesign:
     integrator_limit_A: float
 
 
-def design_piv(plant: PlantConstants, gap_m: float = DESIGN_GAP_M, overshoot: float = 0.05,
-               settling_time_s: float = 0.3, p0_rad_s: float = 30.0,
-               velocity_filter: VelocityFilter = VelocityFilter(),
-               integrator_limit_A: float = 1.0) -> PIVDesign:
+def design_piv(
+    plant: PlantConstants,
+    gap_m: float = DESIGN_GAP_M,
+    overshoot: float = 0.05,
+    settling_time_s: float = 0.3,
+    p0_rad_s: float = 30.0,
+    velocity_filter: VelocityFilter = VelocityFilter(),
+    integrator_limit_A: float = 1.0,
+) -> PIVDesign:
     """Quanser's pole-placement PIV design at the gap ``gap_m`` (module docstring)."""
     if not (0 < gap_m <= plant.travel_m):
         raise ValueError(f"gap_m = {gap_m!r}: must be in (0, {plant.travel_m}] m")
-    for name, value in (("settling_time_s", settling_time_s), ("p0_rad_s", p0_rad_s),
-                        ("integrator_limit_A", integrator_limit_A)):
+    for name, value in (
+        ("settling_time_s", settling_time_s),
+        ("p0_rad_s", p0_rad_s),
+        ("integrator_limit_A", integrator_limit_A),
+    ):
         if not (value > 0):
             raise ValueError(f"{name} = {value!r}: must be > 0")
     zeta = overshoot_damping(overshoot)
@@ -107,19 +116,27 @@ class PIV:
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:
         error = ref_m - gap_meas_m
         velocity = self.velocity.step(gap_meas_m)
-        return (self._kff * ref_m + self._kp * error + self.integrator.step(error)
-                - self._kv * velocity)
+        return self._kff * ref_m + self._kp * error + self.integrator.step(error) - self._kv * velocity
 
     def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
         """(the gains as JSON, table rows of name, value, unit) for ``maglev design piv``."""
         d = self.design
-        gains = {"kp": d.kp_A_per_m, "ki": d.ki_A_per_m_s, "kv": d.kv_A_s_per_m, "kff": d.kff_A_per_m,
-                 "gap_m": d.gap_m, "velocity_filter": {"omega": d.velocity_filter.omega_rad_s,
-                                                       "zeta": d.velocity_filter.zeta},
-                 "discrete": {"velocity_filter": self.velocity.coefficients()},
-                 "units": {"kp": "A/m", "ki": "A/(m·s)", "kv": "A·s/m", "kff": "A/m"}}
-        rows = [("Kp", d.kp_A_per_m, "A/m"), ("Ki", d.ki_A_per_m_s, "A/(m·s)"), ("Kv", d.kv_A_s_per_m, "A·s/m"),
-                ("Kff", d.kff_A_per_m, "A/m")]
+        gains = {
+            "kp": d.kp_A_per_m,
+            "ki": d.ki_A_per_m_s,
+            "kv": d.kv_A_s_per_m,
+            "kff": d.kff_A_per_m,
+            "gap_m": d.gap_m,
+            "velocity_filter": {"omega": d.velocity_filter.omega_rad_s, "zeta": d.velocity_filter.zeta},
+            "discrete": {"velocity_filter": self.velocity.coefficients()},
+            "units": {"kp": "A/m", "ki": "A/(m·s)", "kv": "A·s/m", "kff": "A/m"},
+        }
+        rows = [
+            ("Kp", d.kp_A_per_m, "A/m"),
+            ("Ki", d.ki_A_per_m_s, "A/(m·s)"),
+            ("Kv", d.kv_A_s_per_m, "A·s/m"),
+            ("Kff", d.kff_A_per_m, "A/m"),
+        ]
         return gains, rows
 
     def linear_system(self):
@@ -139,4 +156,6 @@ class PIV:
             gain_system(d.kv_A_s_per_m, dt, "vel", "kv_out", "Kv"),
             control.summing_junction(["ff", "p", "i", "-kv_out"], "u", dt=dt, name="u_sum"),
         ]
-        return control.interconnect(blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="PIV")
+        return control.interconnect(
+            blocks, inplist=["r", "y"], outlist=["u"], inputs=["r", "y"], outputs=["u"], name="PIV"
+        )

@@ -12,8 +12,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from maglev.outputs import (fresh_out_dir, mark_latest, save_figure_atomic, write_json_atomic, write_scenario_run,
-                            write_scenario_summary)
+from maglev.outputs import (
+    fresh_out_dir,
+    mark_latest,
+    save_figure_atomic,
+    write_json_atomic,
+    write_scenario_run,
+    write_scenario_summary,
+)
 from scenarios import registry as scenarios
 from scenarios.scenario import ScenarioResult, run_scenario
 from sim import registry as controllers
@@ -34,8 +40,16 @@ def settings(controller=None, controller_params: Mapping | None = None, **values
     return overrides
 
 
-def run(scenario: str = "servo", controller=None, *, against=(), out_dir: Path | str | None = None,
-        progress: bool = False, controller_params: Mapping | None = None, **values: Any) -> ScenarioResult:
+def run(
+    scenario: str = "servo",
+    controller=None,
+    *,
+    against=(),
+    out_dir: Path | str | None = None,
+    progress: bool = False,
+    controller_params: Mapping | None = None,
+    **values: Any,
+) -> ScenarioResult:
     """Run a scenario with any controller; returns its runs and metrics.
 
     ``maglev.run("servo", controller=MyController, duration_s=10)``; ``against=["piv"]`` adds
@@ -90,18 +104,28 @@ class ScenarioRuns:
         raise KeyError(f"no run labelled {label!r}; the runs: {', '.join(r.label for r in self.runs)}")
 
 
-def scenario_result(scenario: str = "servo", controller=None, *, against=(), controller_params: Mapping | None = None,
-                    **values: Any) -> ScenarioRuns:
+def scenario_result(
+    scenario: str = "servo", controller=None, *, against=(), controller_params: Mapping | None = None, **values: Any
+) -> ScenarioRuns:
     """``run``'s result in the form a test reads (the ``maglev_scenario`` fixture)."""
     outcome = run(scenario, controller, against=against, controller_params=controller_params, **values)
-    runs = tuple(Run(variant.label if len(outcome.runs) > 1 else result.controller_label,
-                     result.outcome.status.value, result.outcome.t_end_s, metrics, result.trace, result.config)
-                 for variant, result, metrics in outcome.runs)
+    runs = tuple(
+        Run(
+            variant.label if len(outcome.runs) > 1 else result.controller_label,
+            result.outcome.status.value,
+            result.outcome.t_end_s,
+            metrics,
+            result.trace,
+            result.config,
+        )
+        for variant, result, metrics in outcome.runs
+    )
     return ScenarioRuns(outcome.scenario.name, runs, outcome.combined)
 
 
-def run_scenario_to(name: str, overrides: Mapping, out: Path | str | None, force: bool = False,
-                    progress: bool = True, against=()) -> tuple[ScenarioResult, Path]:
+def run_scenario_to(
+    name: str, overrides: Mapping, out: Path | str | None, force: bool = False, progress: bool = True, against=()
+) -> tuple[ScenarioResult, Path]:
     """Run scenario ``name``, writing each run as it finishes into ``out`` (default: a fresh
     ``runs/<scenario>/<time>/``); an explicit ``out`` that is not empty needs ``force``."""
     scenario = scenarios.get(name)
@@ -122,8 +146,13 @@ def run_scenario_to(name: str, overrides: Mapping, out: Path | str | None, force
     return outcome, out_dir
 
 
-def analyze_to(overrides: Mapping, gap_mm: float | None = None, retune: bool = False,
-               out: Path | str | None = None, force: bool = False) -> tuple[dict, str, Path]:
+def analyze_to(
+    overrides: Mapping,
+    gap_mm: float | None = None,
+    retune: bool = False,
+    out: Path | str | None = None,
+    force: bool = False,
+) -> tuple[dict, str, Path]:
     """The linear analysis of a configuration, written to ``out`` (analysis.json and figures)."""
     from maglev.figures import analysis_figures
     from sim.analysis import analyze, format_analysis, most_stable_eimc

@@ -16,8 +16,14 @@ from pathlib import Path
 from sim.errors import ConfigError
 
 #: the CLI options that set a run setting directly: option dest → setting
-RUN_OPTIONS = {"controller": "controller", "lambda_s": "lambda", "delay_ms": "delay_ms", "duration": "duration_s",
-               "rate": "rate_hz", "seed": "seed"}
+RUN_OPTIONS = {
+    "controller": "controller",
+    "lambda_s": "lambda",
+    "delay_ms": "delay_ms",
+    "duration": "duration_s",
+    "rate": "rate_hz",
+    "seed": "seed",
+}
 
 
 def _print_json(payload) -> None:
@@ -86,9 +92,11 @@ def cmd_design(args) -> int:
     if args.which == "current":
         gains, rows = plant.current_loop().design.describe()
     else:
-        overrides = {"controller": args.which} | {f"controller.{key}": getattr(args, key)
-                                                  for key in ("lambda_s", "theta_ms", "k2_theta_ms")
-                                                  if getattr(args, key) is not None}
+        overrides = {"controller": args.which} | {
+            f"controller.{key}": getattr(args, key)
+            for key in ("lambda_s", "theta_ms", "k2_theta_ms")
+            if getattr(args, key) is not None
+        }
         config = RunConfig(rate_hz=plant.rate_hz).with_overrides(overrides | _parse_set(args.set))
         controller = build_controller(config, plant)
         if not hasattr(controller, "describe"):
@@ -141,8 +149,9 @@ def cmd_run(args) -> int:
     from maglev.api import run_scenario_to
 
     against = [name.strip() for name in (args.against or "").split(",") if name.strip()]
-    outcome, out = run_scenario_to(args.scenario, run_overrides(args), args.out, force=args.force,
-                                   progress=not args.quiet, against=against)
+    outcome, out = run_scenario_to(
+        args.scenario, run_overrides(args), args.out, force=args.force, progress=not args.quiet, against=against
+    )
     print(outcome.scenario.title)
     print(outcome.table())
     if outcome.combined:
@@ -157,8 +166,9 @@ def cmd_report(args) -> int:
 
     if (Path(args.out) / "results.md").exists() and not args.force:
         raise ConfigError(f"--out {args.out!r} already holds a report: choose another or pass --force")
-    path = build_report(Path(args.out), quick_mode=args.quick, progress=not args.quiet,
-                        controllers=args.controller or ())
+    path = build_report(
+        Path(args.out), quick_mode=args.quick, progress=not args.quiet, controllers=args.controller or ()
+    )
     print(f"report written to {path}")
     return 0
 
@@ -166,8 +176,9 @@ def cmd_report(args) -> int:
 def cmd_analyze(args) -> int:
     from maglev.api import analyze_to
 
-    summary, text, out = analyze_to(run_overrides(args), args.gap_mm, retune=args.retune, out=args.out,
-                                    force=args.force)
+    summary, text, out = analyze_to(
+        run_overrides(args), args.gap_mm, retune=args.retune, out=args.out, force=args.force
+    )
     if args.json:
         _print_json(summary)
     else:
@@ -179,10 +190,20 @@ def cmd_analyze(args) -> int:
 def cmd_sweep(args) -> int:
     from maglev.sweep import sweep_command
 
-    return sweep_command(args.scenario, run_overrides(args), grid=args.grid or [], vary=args.vary or [],
-                         monte_carlo=args.monte_carlo, workers=args.workers, dask=args.dask,
-                         sweep_seed=args.sweep_seed, out=args.out, force=args.force, progress=not args.quiet,
-                         resume=args.resume)
+    return sweep_command(
+        args.scenario,
+        run_overrides(args),
+        grid=args.grid or [],
+        vary=args.vary or [],
+        monte_carlo=args.monte_carlo,
+        workers=args.workers,
+        dask=args.dask,
+        sweep_seed=args.sweep_seed,
+        out=args.out,
+        force=args.force,
+        progress=not args.quiet,
+        resume=args.resume,
+    )
 
 
 def cmd_calibrate(args) -> int:
@@ -192,13 +213,22 @@ def cmd_calibrate(args) -> int:
     columns = {key: int(value) if value.isdigit() else value for key, value in _parse_set(args.column).items()}
     fixed = {key: float(value) for key, value in _parse_set(args.fix).items()}
     out = fresh_out_dir("calibrate", args.out, args.force)
-    calibration = calibrate_command(args.recording, out, fit=args.fit.split(",") if args.fit else None,
-                                    column_map=columns or None, rate_hz=float(args.rate) if args.rate else None,
-                                    progress=not args.quiet, fixed=fixed or None, mat_variable=args.mat_variable)
+    calibration = calibrate_command(
+        args.recording,
+        out,
+        fit=args.fit.split(",") if args.fit else None,
+        column_map=columns or None,
+        rate_hz=float(args.rate) if args.rate else None,
+        progress=not args.quiet,
+        fixed=fixed or None,
+        mat_variable=args.mat_variable,
+    )
     mark_latest(out)
     print(calibration.summary_text())
-    print(f"written to {out}/ (results.md, calibration.json, calibrated.toml, figures); "
-          f"run on it: maglev run SCENARIO --config {out}/calibrated.toml")
+    print(
+        f"written to {out}/ (results.md, calibration.json, calibrated.toml, figures); "
+        f"run on it: maglev run SCENARIO --config {out}/calibrated.toml"
+    )
     return 0
 
 
@@ -209,24 +239,44 @@ def cmd_view(args) -> int:
         os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is first imported: headless rendering
     from maglev.view import view_command
 
-    return view_command(args.scenario, run_overrides(args), live=args.live, html=args.html, png=args.png,
-                        wait=not args.no_wait, out=args.out, force=args.force, progress=not args.quiet,
-                        host=args.host)
+    return view_command(
+        args.scenario,
+        run_overrides(args),
+        live=args.live,
+        html=args.html,
+        png=args.png,
+        wait=not args.no_wait,
+        out=args.out,
+        force=args.force,
+        progress=not args.quiet,
+        host=args.host,
+    )
 
 
 def cmd_serve(args) -> int:
     from maglev.sil.server import serve_command
 
-    return serve_command(args.scenario, run_overrides(args), host=args.host, port=args.port, pace=args.pace,
-                         deadline_ms=args.deadline_ms, timeout_s=args.timeout, allow_remote=args.allow_remote,
-                         out=args.out, force=args.force, strict=args.strict)
+    return serve_command(
+        args.scenario,
+        run_overrides(args),
+        host=args.host,
+        port=args.port,
+        pace=args.pace,
+        deadline_ms=args.deadline_ms,
+        timeout_s=args.timeout,
+        allow_remote=args.allow_remote,
+        out=args.out,
+        force=args.force,
+        strict=args.strict,
+    )
 
 
 def cmd_client(args) -> int:
     from maglev.sil.client import client_command
 
-    return client_command(run_overrides(args), scenario=args.scenario, host=args.host, port=args.port,
-                          timeout_s=args.timeout)
+    return client_command(
+        run_overrides(args), scenario=args.scenario, host=args.host, port=args.port, timeout_s=args.timeout
+    )
 
 
 # ---- the parser ------------------------------------------------------------------------------
@@ -234,18 +284,24 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     """The options that choose a run's settings (``run``, ``sweep``, ``view``, ``analyze``)."""
     parser.add_argument("--controller", help="position controller: a name (maglev list) or module:attr")
     parser.add_argument("--lambda", dest="lambda_s", metavar="L", help="the IMC filter's λ [s] (EIMC, IMC)")
-    parser.add_argument("--delay-ms", dest="delay_ms", metavar="D",
-                        help="added transport delay on the current command [ms]")
+    parser.add_argument(
+        "--delay-ms", dest="delay_ms", metavar="D", help="added transport delay on the current command [ms]"
+    )
     parser.add_argument("--duration", metavar="S", help="simulated time [s]")
     parser.add_argument("--rate", metavar="HZ", help="control rate [Hz] (1000/n)")
     parser.add_argument("--seed", metavar="N", help="sensor-noise seed")
     parser.add_argument("--ideal-sensor", action="store_true", help="no noise, no quantisation")
-    parser.add_argument("--set", action="append", metavar="KEY=VALUE",
-                        help="any setting (repeatable): see `maglev config --schema`; controller.KEY for the "
-                             "controller's own parameters")
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="any setting (repeatable): see `maglev config --schema`; controller.KEY for the "
+        "controller's own parameters",
+    )
     parser.add_argument("--config", metavar="FILE", help="settings from a TOML or JSON file")
-    parser.add_argument("--force", action="store_true",
-                        help="overwrite a non-empty --out; allow runs longer than an hour")
+    parser.add_argument(
+        "--force", action="store_true", help="overwrite a non-empty --out; allow runs longer than an hour"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -255,8 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     lin = sub.add_parser("linearize", help="linearise the twin at a gap and compare with eq. (31)/(32)")
     lin.add_argument("--gap-mm", default="6", help="operating gap x_b0 [mm] (default 6, eq. 32)")
-    lin.add_argument("--chain", action="store_true",
-                     help="the current-command → gap model a controller drives (current loop and ZOH included)")
+    lin.add_argument(
+        "--chain",
+        action="store_true",
+        help="the current-command → gap model a controller drives (current loop and ZOH included)",
+    )
     lin.add_argument("--discrete", action="store_true", help="with --chain: at the control rate (it always is)")
     lin.add_argument("--rate", default="1000", help="with --chain: the control rate [Hz] (default 1000)")
     lin.add_argument("--json", action="store_true", help="print JSON")
@@ -266,8 +325,11 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("which", help="eimc, piv, current (the current loop), or a controller with describe()")
     des.add_argument("--lambda", dest="lambda_s", help="EIMC λ [s] (default 0.2)")
     des.add_argument("--theta-ms", dest="theta_ms", help="model delay θ [ms] (default 1, eq. 32)")
-    des.add_argument("--k2-theta-ms", dest="k2_theta_ms",
-                     help="θ at which K2's rule, eqs. (24)-(25), is evaluated [ms] (default 10, eq. 35)")
+    des.add_argument(
+        "--k2-theta-ms",
+        dest="k2_theta_ms",
+        help="θ at which K2's rule, eqs. (24)-(25), is evaluated [ms] (default 10, eq. 35)",
+    )
     des.add_argument("--rate", default="1000", help="control rate [Hz] (default 1000)")
     des.add_argument("--set", action="append", metavar="controller.KEY=VALUE", help="a controller parameter")
     des.add_argument("--json", action="store_true", help="print JSON")
@@ -292,13 +354,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     ana = sub.add_parser("analyze", help="closed-loop poles, margins, sensitivities and eq. (17)'s H∞ cost")
     add_run_options(ana)
-    ana.add_argument("--gap-mm", default=None,
-                     help="linearisation gap [mm] (default: the 9 mm set-point)")
-    ana.add_argument("--retune", action="store_true",
-                     help="EIMC: search K2 and λ for the most stable loop (minimum spectral radius)")
+    ana.add_argument("--gap-mm", default=None, help="linearisation gap [mm] (default: the 9 mm set-point)")
+    ana.add_argument(
+        "--retune", action="store_true", help="EIMC: search K2 and λ for the most stable loop (minimum spectral radius)"
+    )
     ana.add_argument("--json", action="store_true", help="print JSON")
-    ana.add_argument("--out", help="where analysis.json, bode.png, sensitivity.png go "
-                                   "(default: a fresh runs/analyze/<time>/)")
+    ana.add_argument(
+        "--out", help="where analysis.json, bode.png, sensitivity.png go (default: a fresh runs/analyze/<time>/)"
+    )
     ana.set_defaults(func=cmd_analyze)
 
     swp = sub.add_parser("sweep", help="run a scenario over a grid or Monte-Carlo draws, in parallel")
@@ -311,8 +374,11 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler instead")
     swp.add_argument("--sweep-seed", type=int, default=0, help="seed the per-run seeds derive from")
     swp.add_argument("--out", help="output directory (default: a fresh runs/sweep-<scenario>/<time>/)")
-    swp.add_argument("--resume", metavar="DIR", help="go on with the sweep in DIR (the same command): run only the "
-                                                     "points it lacks or that failed")
+    swp.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="go on with the sweep in DIR (the same command): run only the points it lacks or that failed",
+    )
     swp.set_defaults(func=cmd_sweep)
 
     view = sub.add_parser("view", help="watch a scenario in 3D (meshcat), live or replayed; export HTML")
@@ -322,19 +388,34 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--html", metavar="FILE", help="write the recorded animation as one standalone HTML file")
     view.add_argument("--png", metavar="DIR", help="render frames with MuJoCo's Renderer (10 fps)")
     view.add_argument("--no-wait", action="store_true", help="exit when done instead of serving until Ctrl-C")
-    view.add_argument("--host", default="127.0.0.1",
-                      help="the address the viewer listens on (default loopback; another one with a warning)")
+    view.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="the address the viewer listens on (default loopback; another one with a warning)",
+    )
     view.add_argument("--out", help="where the run's results go (default: a fresh runs/view-<scenario>/<time>/)")
     view.set_defaults(func=cmd_view)
 
     cal = sub.add_parser("calibrate", help="fit the plant's constants to a recorded run (CSV or QUARC .mat)")
     cal.add_argument("recording", help="a CSV (time_s, gap_meas_mm or sensor_V, current_A, voltage_V, …) or .mat file")
-    cal.add_argument("--fit", metavar="NAMES", help="what to fit, comma-separated (default: km, coil_resistance_ohm, "
-                                                    "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms)")
-    cal.add_argument("--fix", action="append", metavar="KEY=VALUE", help="hold a constant at a measured value, in its "
-                                                                         "unit (mass_kg=0.0712)")
-    cal.add_argument("--column", action="append", metavar="NAME=SOURCE",
-                     help="our column NAME is the recording's column SOURCE (a .mat file: its row number)")
+    cal.add_argument(
+        "--fit",
+        metavar="NAMES",
+        help="what to fit, comma-separated (default: km, coil_resistance_ohm, "
+        "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms)",
+    )
+    cal.add_argument(
+        "--fix",
+        action="append",
+        metavar="KEY=VALUE",
+        help="hold a constant at a measured value, in its unit (mass_kg=0.0712)",
+    )
+    cal.add_argument(
+        "--column",
+        action="append",
+        metavar="NAME=SOURCE",
+        help="our column NAME is the recording's column SOURCE (a .mat file: its row number)",
+    )
     cal.add_argument("--rate", metavar="HZ", help="the sample rate the recording must have [Hz]")
     cal.add_argument("--mat-variable", help="the .mat file's variable holding the matrix")
     cal.add_argument("--out", help="output directory (default: a fresh runs/calibrate/<time>/)")
@@ -347,17 +428,36 @@ def build_parser() -> argparse.ArgumentParser:
     srv = sub.add_parser("serve", help="the twin in real time, for a controller in another process (UDP)")
     srv.add_argument("scenario", help="scenario name (see `maglev list`)")
     add_run_options(srv)
-    srv.add_argument("--host", default=DEFAULT_HOST, metavar="ADDRESS",
-                     help=f"address to listen on (default {DEFAULT_HOST})")
-    srv.add_argument("--port", type=int, default=DEFAULT_PORT, metavar="P",
-                     help=f"UDP port (default {DEFAULT_PORT}; 0: any free one)")
+    srv.add_argument(
+        "--host", default=DEFAULT_HOST, metavar="ADDRESS", help=f"address to listen on (default {DEFAULT_HOST})"
+    )
+    srv.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        metavar="P",
+        help=f"UDP port (default {DEFAULT_PORT}; 0: any free one)",
+    )
     srv.add_argument("--allow-remote", action="store_true", help="allow a --host other than loopback")
-    srv.add_argument("--pace", choices=PACES, default="realtime",
-                     help="realtime, or none: lock-step, as fast as the controller answers")
-    srv.add_argument("--deadline-ms", type=float, metavar="MS",
-                     help="real time: a reply's budget after its tick is sent [ms] (default 90 %% of the period)")
-    srv.add_argument("--timeout", type=float, default=10.0, metavar="S",
-                     help="wait this long for a controller, and for a valid reply before it counts as lost [s]")
+    srv.add_argument(
+        "--pace",
+        choices=PACES,
+        default="realtime",
+        help="realtime, or none: lock-step, as fast as the controller answers",
+    )
+    srv.add_argument(
+        "--deadline-ms",
+        type=float,
+        metavar="MS",
+        help="real time: a reply's budget after its tick is sent [ms] (default 90 %% of the period)",
+    )
+    srv.add_argument(
+        "--timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="wait this long for a controller, and for a valid reply before it counts as lost [s]",
+    )
     srv.add_argument("--out", help="output directory (default: a fresh runs/serve-<scenario>/<time>/)")
     srv.add_argument("--strict", action="store_true", help="exit 1 if the run's status is not ok")
     srv.set_defaults(func=cmd_serve)
@@ -365,12 +465,15 @@ def build_parser() -> argparse.ArgumentParser:
     cln = sub.add_parser("client", help="run a controller as the remote side of `maglev serve`")
     add_run_options(cln)
     cln.add_argument("--scenario", metavar="NAME", help="build the controller as this scenario's first variant does")
-    cln.add_argument("--host", default=DEFAULT_HOST, metavar="ADDRESS",
-                     help=f"the twin's address (default {DEFAULT_HOST})")
-    cln.add_argument("--port", type=int, default=DEFAULT_PORT, metavar="P",
-                     help=f"the twin's UDP port (default {DEFAULT_PORT})")
-    cln.add_argument("--timeout", type=float, default=10.0, metavar="S",
-                     help="give up after this long without the twin [s]")
+    cln.add_argument(
+        "--host", default=DEFAULT_HOST, metavar="ADDRESS", help=f"the twin's address (default {DEFAULT_HOST})"
+    )
+    cln.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, metavar="P", help=f"the twin's UDP port (default {DEFAULT_PORT})"
+    )
+    cln.add_argument(
+        "--timeout", type=float, default=10.0, metavar="S", help="give up after this long without the twin [s]"
+    )
     cln.set_defaults(func=cmd_client)
 
     rep = sub.add_parser("report", help="run every scenario; write the figures and results.md")
@@ -378,8 +481,12 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--quick", action="store_true", help="short runs (minutes → seconds)")
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
     rep.add_argument("--force", action="store_true", help="overwrite an existing report in --out")
-    rep.add_argument("--controller", action="append", metavar="NAME",
-                     help="add this controller (a name or module:attr) to every comparison (repeatable)")
+    rep.add_argument(
+        "--controller",
+        action="append",
+        metavar="NAME",
+        help="add this controller (a name or module:attr) to every comparison (repeatable)",
+    )
     rep.set_defaults(func=cmd_report)
     return parser
 

@@ -6,10 +6,10 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import math  # noqa: E402
+import math
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 
 def scenario_figure(title: str, runs) -> plt.Figure:
@@ -17,8 +17,9 @@ def scenario_figure(title: str, runs) -> plt.Figure:
     time [s], for ``runs`` of (variant, result, metrics).  A dotted line marks where the tracking
     metrics start (``tracking_starts_s``) and where a ball was lost; the voltage panel shows the
     amplifier's rail, where ``voltage_saturation_s`` is counted."""
-    fig, (ax_gap, ax_cur, ax_volt, ax_err) = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True,
-                                                          gridspec_kw={"height_ratios": [2, 1, 1, 1]})
+    fig, (ax_gap, ax_cur, ax_volt, ax_err) = plt.subplots(
+        4, 1, figsize=(9, 9.5), sharex=True, gridspec_kw={"height_ratios": [2, 1, 1, 1]}
+    )
     panels = (ax_gap, ax_cur, ax_volt, ax_err)
     for index, (variant, result, metrics) in enumerate(runs):
         t = result.trace["time_s"]
@@ -34,19 +35,31 @@ def scenario_figure(title: str, runs) -> plt.Figure:
         if start is not None and index == 0:
             for ax in panels:
                 ax.axvline(start, color="0.4", ls=(0, (1, 2)), lw=1.0)
-            ax_err.annotate("tracking metrics from here", (start, 0), fontsize=8, color="0.3", xytext=(4, 4),
-                            textcoords="offset points")
+            ax_err.annotate(
+                "tracking metrics from here",
+                (start, 0),
+                fontsize=8,
+                color="0.3",
+                xytext=(4, 4),
+                textcoords="offset points",
+            )
         if result.outcome.status.value != "ok":
             for ax in panels:
                 ax.axvline(result.outcome.t_end_s, color=color, ls=":", lw=1.0)
-            ax_gap.annotate(f"{result.outcome.status.value} at {result.outcome.t_end_s:.3f} s",
-                            (result.outcome.t_end_s, result.trace["gap_m"][-1] * 1e3), color=color,
-                            fontsize=8, xytext=(5, 5), textcoords="offset points")
+            ax_gap.annotate(
+                f"{result.outcome.status.value} at {result.outcome.t_end_s:.3f} s",
+                (result.outcome.t_end_s, result.trace["gap_m"][-1] * 1e3),
+                color=color,
+                fontsize=8,
+                xytext=(5, 5),
+                textcoords="offset points",
+            )
     rail = runs[0][1].voltage_limit_V
     for level in (-rail, rail):
         ax_volt.axhline(level, color="r", lw=0.6, ls="--")
-    ax_volt.annotate(f"amplifier rail ±{rail:g} V", (0, -rail), fontsize=8, color="r", xytext=(2, 3),
-                     textcoords="offset points")
+    ax_volt.annotate(
+        f"amplifier rail ±{rail:g} V", (0, -rail), fontsize=8, color="r", xytext=(2, 3), textcoords="offset points"
+    )
     ax_gap.set_ylabel("gap x_b [mm]")
     ax_gap.invert_yaxis()  # smaller gap = ball higher, as on the rig
     ax_gap.legend(loc="best", fontsize=8)
@@ -84,8 +97,10 @@ def analysis_figures(analysis) -> tuple[plt.Figure, plt.Figure]:
     ax_mag.semilogx(w, 20 * np.log10(np.abs(analysis.loop)))
     ax_mag.axhline(0, color="k", lw=0.6)
     ax_mag.set_ylabel("|L| [dB]")
-    ax_mag.set_title(f"{analysis.controller} loop broken at the plant input, {analysis.gap_mm:g} mm: "
-                     f"PM {analysis.phase_margin_deg:.1f}°, delay margin {analysis.delay_margin_ms:.1f} ms")
+    ax_mag.set_title(
+        f"{analysis.controller} loop broken at the plant input, {analysis.gap_mm:g} mm: "
+        f"PM {analysis.phase_margin_deg:.1f}°, delay margin {analysis.delay_margin_ms:.1f} ms"
+    )
     ax_phase.semilogx(w, np.degrees(np.unwrap(np.angle(analysis.loop))))
     ax_phase.set_ylabel("∠L [deg]")
     ax_phase.set_xlabel("frequency ω [rad/s]")
@@ -99,8 +114,10 @@ def analysis_figures(analysis) -> tuple[plt.Figure, plt.Figure]:
     ax.axhline(6.0, color="r", ls="--", lw=1, label="6 dB bound")
     ax.set_xlabel("frequency ω [rad/s]")
     ax.set_ylabel("magnitude [dB]")
-    ax.set_title(f"Disturbance sensitivities, {analysis.controller} at {analysis.gap_mm:g} mm "
-                 f"(H∞ cost of eq. 17: {analysis.hinf_cost:.3f})")
+    ax.set_title(
+        f"Disturbance sensitivities, {analysis.controller} at {analysis.gap_mm:g} mm "
+        f"(H∞ cost of eq. 17: {analysis.hinf_cost:.3f})"
+    )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     sens.tight_layout()
@@ -117,8 +134,9 @@ def map_figure(rows: list[dict], swept: list[str], title: str):
     axes_keys = [k for k in swept if k != "controller"][:2]
     metric = next((m for m in MAP_METRICS if any(isinstance(r.get(m), float) for r in rows)), None)
     controllers = sorted({_controller(r) for r in rows})
-    fig, axes = plt.subplots(1, len(controllers), figsize=(5.5 * len(controllers) + 1.5, 4.8), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(
+        1, len(controllers), figsize=(5.5 * len(controllers) + 1.5, 4.8), squeeze=False, constrained_layout=True
+    )
     values = [r[metric] for r in rows if metric and isinstance(r.get(metric), float) and r.get("status") == "ok"]
     vmin, vmax = (min(values), max(values)) if values else (0, 1)
     scatter = None
@@ -128,11 +146,24 @@ def map_figure(rows: list[dict], swept: list[str], title: str):
         y = [float(r.get(axes_keys[1], 0) or 0) if len(axes_keys) > 1 else 0.0 for r in mine]
         ok = [r.get("status") == "ok" for r in mine]
         c = [r.get(metric) if isinstance(r.get(metric), float) else math.nan for r in mine]
-        scatter = ax.scatter([a for a, good in zip(x, ok) if good], [b for b, good in zip(y, ok) if good],
-                             c=[v for v, good in zip(c, ok) if good], cmap="viridis", vmin=vmin, vmax=vmax,
-                             s=120, marker="s", edgecolors="k")
-        ax.scatter([a for a, good in zip(x, ok) if not good], [b for b, good in zip(y, ok) if not good],
-                   marker="x", color="r", s=90)
+        scatter = ax.scatter(
+            [a for a, good in zip(x, ok) if good],
+            [b for b, good in zip(y, ok) if good],
+            c=[v for v, good in zip(c, ok) if good],
+            cmap="viridis",
+            vmin=vmin,
+            vmax=vmax,
+            s=120,
+            marker="s",
+            edgecolors="k",
+        )
+        ax.scatter(
+            [a for a, good in zip(x, ok) if not good],
+            [b for b, good in zip(y, ok) if not good],
+            marker="x",
+            color="r",
+            s=90,
+        )
         ax.set_title(controller)
         ax.set_xlabel(_label(axes_keys[0]) if axes_keys else "run")
         ax.set_ylabel(_label(axes_keys[1]) if len(axes_keys) > 1 else "")
@@ -150,8 +181,20 @@ def _controller(row: dict) -> str:
 
 def _label(key: str) -> str:
     """A field name with its unit as an axis label (gap_mm → "gap [mm]")."""
-    units = {"_mm_s": "mm/s", "_mm2": "mm²", "_mm": "mm", "_ms": "ms", "_s": "s", "_hz": "Hz", "_kg": "kg",
-             "_ohm": "Ω", "_H": "H", "_A": "A", "_V": "V", "_N": "N"}
+    units = {
+        "_mm_s": "mm/s",
+        "_mm2": "mm²",
+        "_mm": "mm",
+        "_ms": "ms",
+        "_s": "s",
+        "_hz": "Hz",
+        "_kg": "kg",
+        "_ohm": "Ω",
+        "_H": "H",
+        "_A": "A",
+        "_V": "V",
+        "_N": "N",
+    }
     for suffix, unit in units.items():
         if key.endswith(suffix):
             return f"{key[: -len(suffix)].replace('_', ' ')} [{unit}]"

@@ -134,18 +134,30 @@ def load_run(run_dir: Path):
         if column is not None:
             columns[column] = np.atleast_1d(table[name]) / scale
     trace = Trace(columns)
-    outcome = Outcome(PlantStatus(payload["status"]), payload["t_end_s"], payload.get("message", ""),
-                      payload.get("last_good_state", {}))
+    outcome = Outcome(
+        PlantStatus(payload["status"]),
+        payload["t_end_s"],
+        payload.get("message", ""),
+        payload.get("last_good_state", {}),
+    )
     from sim.fields import nominal_params
 
     _, target = reference_m(config, nominal_params().travel_m)
-    return RunResult(config, trace, outcome, payload.get("wall_time_s", 0.0), nominal_params().voltage_limit_V,
-                     target, payload.get("controller_label", config.controller))
+    return RunResult(
+        config,
+        trace,
+        outcome,
+        payload.get("wall_time_s", 0.0),
+        nominal_params().voltage_limit_V,
+        target,
+        payload.get("controller_label", config.controller),
+    )
 
 
 # ---- a scenario ------------------------------------------------------------------------------
-def write_scenario_run(scenario, variant, result, metrics, run_dir: Path, single: bool,
-                       extra: dict | None = None) -> None:
+def write_scenario_run(
+    scenario, variant, result, metrics, run_dir: Path, single: bool, extra: dict | None = None
+) -> None:
     """One variant's trace, metrics and figure; ``extra`` adds top-level keys to metrics.json."""
     from maglev.figures import scenario_figure
 

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import concurrent.futures
 import itertools
+import json
 import os
 import re
 import traceback
-import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -133,16 +133,31 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
         with threadpool_limits(limits=1):
             outcome = run_scenario(registry.get(scenario_name), overrides, progress=False)
     except Exception as error:  # recorded, never raised: one bad point must not stop the sweep
-        return [row_base | {"variant": "", "status": "error", "error": f"{type(error).__name__}: {error}",
-                            "traceback": traceback.format_exc(limit=3), "wall_time_s": time.perf_counter() - start}]
+        return [
+            row_base
+            | {
+                "variant": "",
+                "status": "error",
+                "error": f"{type(error).__name__}: {error}",
+                "traceback": traceback.format_exc(limit=3),
+                "wall_time_s": time.perf_counter() - start,
+            }
+        ]
     rows = []
     for variant, result, metrics in outcome.runs:
-        rows.append(row_base | {"variant": variant.label, "controller": result.config.controller,
-                                "controller_label": result.controller_label,
-                                "status": result.outcome.status.value, "t_end_s": result.outcome.t_end_s,
-                                "error": (result.outcome.error or {}).get("message", ""),
-                                "wall_time_s": result.wall_time_s}
-                    | {k: _cell(v) for k, v in metrics.items() if k not in ("status",)})
+        rows.append(
+            row_base
+            | {
+                "variant": variant.label,
+                "controller": result.config.controller,
+                "controller_label": result.controller_label,
+                "status": result.outcome.status.value,
+                "t_end_s": result.outcome.t_end_s,
+                "error": (result.outcome.error or {}).get("message", ""),
+                "wall_time_s": result.wall_time_s,
+            }
+            | {k: _cell(v) for k, v in metrics.items() if k not in ("status",)}
+        )
     return rows
 
 
@@ -173,9 +188,18 @@ def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     return concurrent.futures.ProcessPoolExecutor(max_workers=workers, initializer=worker_init)
 
 
-def run_sweep(scenario_name: str, base: Mapping, points: list[dict], executor, sweep_seed: int = 0,
-              progress: bool = True, on_point=None, skip: Iterable[int] = (), client=None,
-              stats: dict | None = None) -> list[dict]:
+def run_sweep(
+    scenario_name: str,
+    base: Mapping,
+    points: list[dict],
+    executor,
+    sweep_seed: int = 0,
+    progress: bool = True,
+    on_point=None,
+    skip: Iterable[int] = (),
+    client=None,
+    stats: dict | None = None,
+) -> list[dict]:
     """Run every point not in ``skip`` on ``executor`` (or through the Dask ``client``); the
     rows sorted by point index then variant.
 
@@ -196,9 +220,18 @@ def run_sweep(scenario_name: str, base: Mapping, points: list[dict], executor, s
         with tqdm(total=len(todo), desc=f"sweep {scenario_name}", unit="run", disable=not progress) as bar:
             while todo:
                 submit = client.submit if client is not None else executor.submit
-                futures = {submit(run_point, scenario_name, dict(base), point, index, sweep_seed,
-                                  **({"pure": False} if client is not None else {})): index
-                           for index, point in todo.items()}
+                futures = {
+                    submit(
+                        run_point,
+                        scenario_name,
+                        dict(base),
+                        point,
+                        index,
+                        sweep_seed,
+                        **({"pure": False} if client is not None else {}),
+                    ): index
+                    for index, point in todo.items()
+                }
                 lost = []
                 for future in _completed(futures, client):
                     index = futures[future]
@@ -281,11 +314,16 @@ class SweepPlan:
         return {"scenario": self.scenario, "base": self.base, "points": self.points, "sweep_seed": self.sweep_seed}
 
     def differences(self, other: SweepPlan) -> list[str]:
-        out = [f"{name}: {getattr(other, name)!r} there, {getattr(self, name)!r} here"
-               for name in ("scenario", "base", "sweep_seed") if getattr(self, name) != getattr(other, name)]
+        out = [
+            f"{name}: {getattr(other, name)!r} there, {getattr(self, name)!r} here"
+            for name in ("scenario", "base", "sweep_seed")
+            if getattr(self, name) != getattr(other, name)
+        ]
         if self.points != other.points:
-            out.append(f"the points: {len(other.points)} there, {len(self.points)} here"
-                       + ("" if len(self.points) != len(other.points) else ", with other values"))
+            out.append(
+                f"the points: {len(other.points)} there, {len(self.points)} here"
+                + ("" if len(self.points) != len(other.points) else ", with other values")
+            )
         return out
 
 
@@ -327,8 +365,11 @@ def resume_plan(directory: SweepDirectory, plan: SweepPlan) -> tuple[dict[int, l
     differences = plan.differences(directory.plan())
     if differences:
         raise ConfigError(f"--resume {str(directory.path)!r}: made for another sweep; " + "; ".join(differences))
-    kept = {index: rows for index, rows in directory.finished().items()
-            if not any(row.get("status") == "error" for row in rows)}
+    kept = {
+        index: rows
+        for index, rows in directory.finished().items()
+        if not any(row.get("status") == "error" for row in rows)
+    }
     return kept, set(kept)
 
 
@@ -336,9 +377,20 @@ def sorted_rows(rows: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda r: (r.get("index", -1), str(r.get("variant", ""))))
 
 
-def sweep_command(scenario_name: str, base: dict, grid: list[str], vary: list[str], monte_carlo: int | None = None,
-                  workers: int | None = None, dask: str | None = None, sweep_seed: int = 0, out: str | None = None,
-                  force: bool = False, progress: bool = True, resume: str | None = None) -> int:
+def sweep_command(
+    scenario_name: str,
+    base: dict,
+    grid: list[str],
+    vary: list[str],
+    monte_carlo: int | None = None,
+    workers: int | None = None,
+    dask: str | None = None,
+    sweep_seed: int = 0,
+    out: str | None = None,
+    force: bool = False,
+    progress: bool = True,
+    resume: str | None = None,
+) -> int:
     """``maglev sweep``: every point checked, then run in parallel, each point's rows written as
     it finishes; ``resume`` (a directory of this very sweep) runs only what it lacks."""
     import sys
@@ -361,8 +413,12 @@ def sweep_command(scenario_name: str, base: dict, grid: list[str], vary: list[st
         draws = monte_carlo_points(monte_carlo, spreads, start, sweep_seed)
         combos = [g | d for g in combos for d in draws]
     points = sweep_points(scenario, base, combos)
-    plan = SweepPlan(scenario.name, json.loads(json.dumps(dict(base), default=str)),
-                     json.loads(json.dumps(points, default=str)), sweep_seed)
+    plan = SweepPlan(
+        scenario.name,
+        json.loads(json.dumps(dict(base), default=str)),
+        json.loads(json.dumps(points, default=str)),
+        sweep_seed,
+    )
     if resume is not None:
         directory = SweepDirectory(Path(resume))
         kept, skip = resume_plan(directory, plan)
@@ -370,7 +426,7 @@ def sweep_command(scenario_name: str, base: dict, grid: list[str], vary: list[st
         directory = SweepDirectory(fresh_out_dir(f"sweep-{scenario.name}", out, force))
         kept, skip = {}, set()
         directory.start(plan)
-    finished = {index: rows for index, rows in kept.items()}
+    finished = dict(kept.items())
     saved_at = [time.monotonic()]
 
     def on_point(index, rows):
@@ -385,24 +441,42 @@ def sweep_command(scenario_name: str, base: dict, grid: list[str], vary: list[st
     swept = list(grid_values) + list(spreads)
     try:
         with signals_end_the_run(), executor:
-            run_sweep(scenario.name, base, points, executor, sweep_seed, progress=progress, on_point=on_point,
-                      skip=skip, client=client, stats=stats)
+            run_sweep(
+                scenario.name,
+                base,
+                points,
+                executor,
+                sweep_seed,
+                progress=progress,
+                on_point=on_point,
+                skip=skip,
+                client=client,
+                stats=stats,
+            )
     except SweepInterrupted as stop:
         directory.write_tables(sorted_rows([r for rs in finished.values() for r in rs]))
-        print(f"maglev sweep: interrupted; {len(finished)} of {len(points)} points kept in {directory.path}/ "
-              f"(go on with --resume {directory.path})", file=sys.stderr)
+        print(
+            f"maglev sweep: interrupted; {len(finished)} of {len(points)} points kept in {directory.path}/ "
+            f"(go on with --resume {directory.path})",
+            file=sys.stderr,
+        )
         return stop.code
     finally:
         if client is not None:
             client.close()
     rows = sorted_rows([r for rs in finished.values() for r in rs])
     directory.write_tables(rows)
-    save_figure_atomic(map_figure(rows, swept, f"{scenario.title}: sweep of {', '.join(swept) or 'nothing'}"),
-                       directory.path / "map.png", dpi=110)
+    save_figure_atomic(
+        map_figure(rows, swept, f"{scenario.title}: sweep of {', '.join(swept) or 'nothing'}"),
+        directory.path / "map.png",
+        dpi=110,
+    )
     mark_latest(directory.path)
     failed = sum(r.get("status") == "error" for r in rows)
     lost = sum(r.get("status") not in ("ok", "error") for r in rows)
-    print(f"{len(points)} points ({len(skip)} kept from before), {len(rows)} runs: {len(rows) - failed - lost} ok, "
-          f"{lost} lost the ball or failed their controller, {failed} failed; {stats.get('retries', 0)} retries "
-          f"after a lost worker; written to {directory.path}/ (sweep.csv, sweep.parquet, map.png)")
+    print(
+        f"{len(points)} points ({len(skip)} kept from before), {len(rows)} runs: {len(rows) - failed - lost} ok, "
+        f"{lost} lost the ball or failed their controller, {failed} failed; {stats.get('retries', 0)} retries "
+        f"after a lost worker; written to {directory.path}/ (sweep.csv, sweep.parquet, map.png)"
+    )
     return 0

@@ -36,8 +36,15 @@ CHART_WINDOW_S = 6.0
 BAR_HEIGHT_M = 0.05  # the current bar at 3 A
 BAR_FULL_SCALE_A = 3.0
 ARROW_M_PER_N = 0.02  # force arrow: 2 cm per newton (the ball's weight, 0.67 N, is 13 mm)
-COLOURS = {"core": 0x59595f, "coil": 0xb87333, "post": 0x141414, "ball": 0xc0c0c8, "ghost": 0x3c8cff,
-           "bar": 0xff5500, "arrow": 0xffd000}
+COLOURS = {
+    "core": 0x59595F,
+    "coil": 0xB87333,
+    "post": 0x141414,
+    "ball": 0xC0C0C8,
+    "ghost": 0x3C8CFF,
+    "bar": 0xFF5500,
+    "arrow": 0xFFD000,
+}
 
 
 class ViewerUnavailable(RuntimeError):
@@ -63,10 +70,15 @@ class SceneGeometry:
             return float(geom.size[0]), float(geom.size[1]), float(geom.pos[2])
 
         joint = model.joint(GAP_JOINT)
-        return cls(core=cylinder(CORE_GEOM), coil=cylinder(COIL_GEOM), post=cylinder(POST_GEOM),
-                   ball_radius_m=float(model.geom(BALL_GEOM).size[0]),
-                   ball_rest_z_m=float(model.body(BALL_BODY).pos[2]),
-                   joint_ref_m=float(model.qpos0[joint.qposadr[0]]), joint_axis_z=float(joint.axis[2]))
+        return cls(
+            core=cylinder(CORE_GEOM),
+            coil=cylinder(COIL_GEOM),
+            post=cylinder(POST_GEOM),
+            ball_radius_m=float(model.geom(BALL_GEOM).size[0]),
+            ball_rest_z_m=float(model.body(BALL_BODY).pos[2]),
+            joint_ref_m=float(model.qpos0[joint.qposadr[0]]),
+            joint_axis_z=float(joint.axis[2]),
+        )
 
     def ball_z_m(self, gap_m):
         """The ball's centre height for a gap (the slide joint's position is the gap)."""
@@ -99,14 +111,22 @@ class MaglevScene:
         self.params = PlantParams.from_model(model)
         geo = self.geometry
         root = vis["maglev"]
-        for name, (radius, half, z), opacity in (("core", geo.core, 1.0), ("coil", geo.coil, 0.55),
-                                                 ("post", geo.post, 1.0)):
-            root[name].set_object(g.Cylinder(2 * half, radius),
-                                  g.MeshPhongMaterial(color=COLOURS[name], opacity=opacity, transparent=opacity < 1))
+        for name, (radius, half, z), opacity in (
+            ("core", geo.core, 1.0),
+            ("coil", geo.coil, 0.55),
+            ("post", geo.post, 1.0),
+        ):
+            root[name].set_object(
+                g.Cylinder(2 * half, radius),
+                g.MeshPhongMaterial(color=COLOURS[name], opacity=opacity, transparent=opacity < 1),
+            )
             root[name].set_transform(_translation(0, 0, z) @ _Y_TO_Z)
-        root["ball"].set_object(g.Sphere(geo.ball_radius_m), g.MeshPhongMaterial(color=COLOURS["ball"], reflectivity=0.8))
-        root["ghost"].set_object(g.Sphere(geo.ball_radius_m),
-                                 g.MeshPhongMaterial(color=COLOURS["ghost"], opacity=0.3, transparent=True))
+        root["ball"].set_object(
+            g.Sphere(geo.ball_radius_m), g.MeshPhongMaterial(color=COLOURS["ball"], reflectivity=0.8)
+        )
+        root["ghost"].set_object(
+            g.Sphere(geo.ball_radius_m), g.MeshPhongMaterial(color=COLOURS["ghost"], opacity=0.3, transparent=True)
+        )
         # the current bar and the force arrow's shaft: unit shapes standing on z = 0 inside a
         # "scaled" node whose z scale is the quantity (a transform or an animated property)
         bar_x = geo.coil[0] + 0.008
@@ -114,14 +134,16 @@ class MaglevScene:
         bar.set_transform(_translation(bar_x, 0, geo.face_z_m))
         bar["scaled"]["box"].set_object(g.Box([0.006, 0.006, 1.0]), g.MeshLambertMaterial(color=COLOURS["bar"]))
         bar["scaled"]["box"].set_transform(_translation(0, 0, 0.5))
-        root["current_scale"].set_object(g.Box([0.003, 0.003, BAR_HEIGHT_M]),
-                                         g.MeshBasicMaterial(color=0xffffff, opacity=0.35, transparent=True))
+        root["current_scale"].set_object(
+            g.Box([0.003, 0.003, BAR_HEIGHT_M]), g.MeshBasicMaterial(color=0xFFFFFF, opacity=0.35, transparent=True)
+        )
         root["current_scale"].set_transform(_translation(bar_x + 0.006, 0, geo.face_z_m + BAR_HEIGHT_M / 2))
         force = root["force"]
         force["scaled"]["shaft"].set_object(g.Cylinder(1.0, 0.0012), g.MeshLambertMaterial(color=COLOURS["arrow"]))
         force["scaled"]["shaft"].set_transform(_translation(0, 0, 0.5) @ _Y_TO_Z)
-        force["head"]["cone"].set_object(g.Cylinder(0.004, radiusTop=0.0, radiusBottom=0.003),
-                                         g.MeshLambertMaterial(color=COLOURS["arrow"]))
+        force["head"]["cone"].set_object(
+            g.Cylinder(0.004, radiusTop=0.0, radiusBottom=0.003), g.MeshLambertMaterial(color=COLOURS["arrow"])
+        )
         force["head"]["cone"].set_transform(_translation(0, 0, 0.002) @ _Y_TO_Z)
         for hidden in ("/Grid", "/Axes"):
             vis[hidden].set_property("visible", False)
@@ -129,7 +151,9 @@ class MaglevScene:
         # from the front from far enough to see it whole, coil top to post foot (y-up camera frame)
         top, bottom = max(geo.coil[2] + geo.coil[1], geo.core[2] + geo.core[1]), geo.post[2] - geo.post[1]
         root.set_transform(_translation(0, 0, -(top + bottom) / 2))
-        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.0, CAMERA_DISTANCE_PER_M * (top - bottom)])
+        vis["/Cameras/default/rotated/<object>"].set_property(
+            "position", [0.0, 0.0, CAMERA_DISTANCE_PER_M * (top - bottom)]
+        )
 
     def pose(self, gap_m: float, ref_m: float, current_A: float):
         """(ball z, ghost z, bar scale, arrow base z, arrow length) for one instant."""
@@ -157,8 +181,9 @@ class MaglevScene:
     def text(self, lines: list[str]) -> None:
         """A panel beside the magnet with ``lines`` (the live view's numbers)."""
         g = self.g
-        texture = g.GenericTexture({"type": "_text", "text": " | ".join(lines), "font_size": 20,
-                                    "font_face": "sans-serif"})
+        texture = g.GenericTexture(
+            {"type": "_text", "text": " | ".join(lines), "font_size": 20, "font_face": "sans-serif"}
+        )
         panel = self.vis["maglev"]["label"]
         panel.set_object(g.Box([0.12, 0.0005, 0.12]), g.MeshBasicMaterial(map=texture, transparent=True))
         panel.set_transform(_translation(0.0, 0.0, self.geometry.face_z_m + 0.05))
@@ -191,11 +216,15 @@ def overlay_data(result, fps: int = FPS) -> dict:
     index = frames(result, fps)
     t = result.trace
     status = result.outcome.status.value
-    return {"t": np.round(t["time_s"][index], 4).tolist(), "gap_mm": np.round(t["gap_m"][index] * 1e3, 4).tolist(),
-            "ref_mm": np.round(t["ref_m"][index] * 1e3, 4).tolist(),
-            "current_A": np.round(t["current_A"][index], 4).tolist(),
-            "status": status, "t_end_s": result.outcome.t_end_s,
-            "title": f"{result.controller_label} — {status}"}
+    return {
+        "t": np.round(t["time_s"][index], 4).tolist(),
+        "gap_mm": np.round(t["gap_m"][index] * 1e3, 4).tolist(),
+        "ref_mm": np.round(t["ref_m"][index] * 1e3, 4).tolist(),
+        "current_A": np.round(t["current_A"][index], 4).tolist(),
+        "status": status,
+        "t_end_s": result.outcome.t_end_s,
+        "title": f"{result.controller_label} — {status}",
+    }
 
 
 OVERLAY = """
@@ -235,10 +264,14 @@ OVERLAY = """
     var first = index(t0);
     series.forEach(function (s) {
       ctx.strokeStyle = s.colour; ctx.lineWidth = s.width; ctx.setLineDash(s.dash || []); ctx.beginPath();
-      for (var i = first; i <= now; i++) { var X = x(d.t[i]), Y = y(s.values[i]); if (i === first) ctx.moveTo(X, Y); else ctx.lineTo(X, Y); }
+      for (var i = first; i <= now; i++) {
+        var X = x(d.t[i]), Y = y(s.values[i]);
+        if (i === first) ctx.moveTo(X, Y); else ctx.lineTo(X, Y);
+      }
       ctx.stroke(); ctx.setLineDash([]);
     });
-    ctx.strokeStyle = "#c00"; ctx.beginPath(); ctx.moveTo(x(d.t[now]), top); ctx.lineTo(x(d.t[now]), bottom); ctx.stroke();
+    ctx.strokeStyle = "#c00"; ctx.beginPath();
+    ctx.moveTo(x(d.t[now]), top); ctx.lineTo(x(d.t[now]), bottom); ctx.stroke();
     return x;
   }
   function chart(t, now) {
@@ -246,10 +279,11 @@ OVERLAY = """
     ctx.clearRect(0, 0, canvas.width, canvas.height);
     ctx.fillStyle = "#222"; ctx.font = "13px sans-serif"; ctx.textAlign = "left";
     ctx.fillText("gap x_b (blue) and reference r (black, dashed)", 62, 16);
-    panel(24, 230, [{values: d.ref_mm, colour: "#000", width: 1, dash: [5, 4]}, {values: d.gap_mm, colour: "#1f5fbf", width: 2}],
-          gapRange, "gap [mm]", t0, t1, now);
+    panel(24, 230, [{values: d.ref_mm, colour: "#000", width: 1, dash: [5, 4]},
+                    {values: d.gap_mm, colour: "#1f5fbf", width: 2}], gapRange, "gap [mm]", t0, t1, now);
     ctx.fillStyle = "#222"; ctx.textAlign = "left"; ctx.fillText("coil current I (orange)", 62, 282);
-    var x = panel(290, 110, [{values: d.current_A, colour: "#e06000", width: 2}], currentRange, "current [A]", t0, t1, now);
+    var x = panel(290, 110, [{values: d.current_A, colour: "#e06000", width: 2}], currentRange, "current [A]",
+                  t0, t1, now);
     ctx.textAlign = "center";
     for (var k = 0; k <= 6; k++) { var tt = t0 + windowS * k / 6; ctx.fillText(tt.toFixed(1), x(tt), 416); }
     ctx.fillText("time t [s]", canvas.width / 2 + 24, 434);
@@ -295,9 +329,14 @@ class MeshcatServer:
             import meshcat
         except ImportError as error:
             raise ViewerUnavailable(f"meshcat is not installed ({error}): pip install meshcat") from None
-        self._proc = subprocess.Popen([sys.executable, "-u", "-m", "maglev.meshcat_server", "--host", self.host],
-                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0,
-                                      preexec_fn=die_with_parent, start_new_session=True)
+        self._proc = subprocess.Popen(
+            [sys.executable, "-u", "-m", "maglev.meshcat_server", "--host", self.host],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            bufsize=0,
+            preexec_fn=die_with_parent,
+            start_new_session=True,
+        )
         try:
             urls = self._read_urls()
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL; we print it ourselves
@@ -367,8 +406,14 @@ def play_live(scene: MaglevScene, prepared, progress: bool = True):
         i = min(k, len(reference) - 1)
         scene.apply(scene.vis, plant.gap_m, reference[i], plant.current_A)
         if k % (every * 10) == 0:
-            scene.text([f"t = {plant.time_s:.2f} s", f"x = {plant.gap_m * 1e3:.3f} mm",
-                        f"r = {reference[i] * 1e3:.3f} mm", f"I = {plant.current_A:.3f} A"])
+            scene.text(
+                [
+                    f"t = {plant.time_s:.2f} s",
+                    f"x = {plant.gap_m * 1e3:.3f} mm",
+                    f"r = {reference[i] * 1e3:.3f} mm",
+                    f"I = {plant.current_A:.3f} A",
+                ]
+            )
         delay = plant.time_s - (time.perf_counter() - start)
         if delay > 0:
             time.sleep(delay)
@@ -405,20 +450,31 @@ def render_png(result, out_dir, fps: int = 10, width: int = 640, height: int = 4
 
 def loss_note(result) -> str:
     o = result.outcome
-    return "" if o.status.value == "ok" else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
+    return (
+        ""
+        if o.status.value == "ok"
+        else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
+    )
 
 
-
-
-def view_command(scenario_name: str, overrides: dict, live: bool = False, html: str | None = None,
-                 png: str | None = None, wait: bool = True, out: str | None = None, force: bool = False,
-                 progress: bool = True, host: str = LOOPBACK) -> int:
+def view_command(
+    scenario_name: str,
+    overrides: dict,
+    live: bool = False,
+    html: str | None = None,
+    png: str | None = None,
+    wait: bool = True,
+    out: str | None = None,
+    force: bool = False,
+    progress: bool = True,
+    host: str = LOOPBACK,
+) -> int:
     """``maglev view``: simulate a scenario's first run (or replay a run directory) and show it.
 
     A live view (``live``) and a plain replay are served until Ctrl-C (``wait``); a command that
     asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
     MuJoCo and starts no server.  Returns the exit code."""
-    from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_run, write_text_atomic
+    from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_run
     from scenarios import registry
     from sim.runner import prepare, run
 
@@ -429,14 +485,19 @@ def view_command(scenario_name: str, overrides: dict, live: bool = False, html: 
         scenario = registry.get(scenario_name)
         (variant, config), *rest = scenario.configs(overrides)
         if rest:
-            print(f"maglev view: showing the first of {len(rest) + 1} variants ({variant.label}); "
-                  "choose another with --set", file=sys.stderr)
+            print(
+                f"maglev view: showing the first of {len(rest) + 1} variants ({variant.label}); "
+                "choose another with --set",
+                file=sys.stderr,
+            )
         prepared = prepare(config)  # designs the controller: a bad setting stops here, before any output
         out_dir = fresh_out_dir(f"view-{scenario.name}", out, force)
         result = None
     if host != LOOPBACK:
-        print(f"maglev view: warning: the viewer listens on {host}: anyone who can reach this machine "
-              "there can open it", file=sys.stderr)
+        print(
+            f"maglev view: warning: the viewer listens on {host}: anyone who can reach this machine there can open it",
+            file=sys.stderr,
+        )
     serve = (live or not (html or png)) and wait
 
     def keep(result) -> None:

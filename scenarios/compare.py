@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.config import RunConfig
 from scenarios.metrics import cumulative_power_spectrum
-from sim.runner import RunResult
 from scenarios.scenario import Scenario, Variant
 from scenarios.servo import servo_metrics, tracking_windows
+from sim.config import RunConfig
+from sim.runner import RunResult
 
 LOW_FREQUENCY_HZ = 1.0
 #: the tracking window needs at least this many samples for a spectrum (4 segments)

@@ -17,9 +17,9 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from scenarios.scenario import Scenario, Variant
-from sim.specs import edge_response
 from sim.config import RunConfig
 from sim.runner import RunResult
+from sim.specs import edge_response
 
 
 class CurrentStepParams(BaseModel):
@@ -27,8 +27,12 @@ class CurrentStepParams(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    step_A: float = Field(1.0, gt=0, le=1.9, description="the commanded current after the step [A]; below the "
-                                                         "2.0 A that lifts the ball off the post")
+    step_A: float = Field(
+        1.0,
+        gt=0,
+        le=1.9,
+        description="the commanded current after the step [A]; below the 2.0 A that lifts the ball off the post",
+    )
     step_time_s: float = Field(0.05, ge=0, description="when the command steps [s]")
 
 
@@ -54,20 +58,31 @@ def current_step_metrics(result: RunResult) -> dict:
     after = t >= params["step_time_s"] - 1e-12
     edge = edge_response(t[after], current[after], 0.0, params["step_A"], float(t[after][0]))
     tail = t >= t[-1] - 0.2 * (t[-1] - t[0])
-    return {"overshoot_pct": edge["overshoot_pct"], "peak_time_s": edge["peak_time_s"],
-            "rise_time_s": edge["rise_time_s"], "settling_time_s": edge["settling_time_s"],
-            "steady_error_A": float(params["step_A"] - current[tail].mean()),
-            "ball_on_post": bool(result.trace["gap_m"].min() >= 0.014 - 1e-5)}
+    return {
+        "overshoot_pct": edge["overshoot_pct"],
+        "peak_time_s": edge["peak_time_s"],
+        "rise_time_s": edge["rise_time_s"],
+        "settling_time_s": edge["settling_time_s"],
+        "steady_error_A": float(params["step_A"] - current[tail].mean()),
+        "ball_on_post": bool(result.trace["gap_m"].min() >= 0.014 - 1e-5),
+    }
 
 
 SCENARIO = Scenario(
     name="current-step",
     title="The current loop's step response, the ball held on the post (Quanser's lab check)",
     description=__doc__.strip(),
-    base=RunConfig(controller="scenarios.current_step:CurrentStep", reference="setpoint", setpoint_mm=14.0,
-                   initial="post", duration_s=0.3),
+    base=RunConfig(
+        controller="scenarios.current_step:CurrentStep",
+        reference="setpoint",
+        setpoint_mm=14.0,
+        initial="post",
+        duration_s=0.3,
+    ),
     metrics=current_step_metrics,
-    variants=(Variant("0.1 A step, linear", "step-0.1a", {"controller.step_A": 0.1, "ideal_sensor": True}),
-              Variant("1 A step, on the 24 V rail", "step-1a", {"controller.step_A": 1.0})),
+    variants=(
+        Variant("0.1 A step, linear", "step-0.1a", {"controller.step_A": 0.1, "ideal_sensor": True}),
+        Variant("1 A step, on the 24 V rail", "step-1a", {"controller.step_A": 1.0}),
+    ),
     quick={"duration_s": 0.3},
 )

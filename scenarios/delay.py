@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.config import RunConfig
 from scenarios.metrics import peak_to_peak, rms
-from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario, Variant
 from scenarios.servo import tracking_windows
+from sim.config import RunConfig
+from sim.runner import RunResult, finite_or_none
 
 
 def linear_stability(config: RunConfig) -> dict:
@@ -60,9 +60,13 @@ SCENARIO = Scenario(
     description=__doc__.strip(),
     base=RunConfig(controller="eimc", reference="servo", duration_s=30.0),
     metrics=delay_metrics,
-    variants=(Variant("10 ms added", "delay-10ms", {"delay_ms": 10.0}), Variant("30 ms added", "delay-30ms", {"delay_ms": 30.0})),
+    variants=(
+        Variant("10 ms added", "delay-10ms", {"delay_ms": 10.0}),
+        Variant("30 ms added", "delay-30ms", {"delay_ms": 30.0}),
+    ),
     quick={"duration_s": 8.0},
 )
+
 
 def max_stable_delay_ms(config: RunConfig, limit_ms: float = 40.0) -> float | None:
     """The largest added delay (whole samples, model delay updated) for which the linearised

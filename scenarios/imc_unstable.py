@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.config import RunConfig
-from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario
+from sim.config import RunConfig
 from sim.fields import nominal_params
+from sim.runner import RunResult, finite_or_none
 
 
 def imc_metrics(result: RunResult) -> dict:
@@ -46,9 +46,19 @@ SCENARIO = Scenario(
     name="imc-unstable",
     title="Conventional IMC on the unstable plant (paper section 3)",
     description=__doc__.strip(),
-    base=RunConfig(controller="imc", controller_params={"design_gap_mm": 9.0}, reference="setpoint", setpoint_mm=9.0,
-                   initial="levitating", ideal_sensor=True, duration_s=5.0, disturbance="output",
-                   disturbance_output_mm=0.01, disturbance_start_s=0.5, disturbance_end_s=0.6),
+    base=RunConfig(
+        controller="imc",
+        controller_params={"design_gap_mm": 9.0},
+        reference="setpoint",
+        setpoint_mm=9.0,
+        initial="levitating",
+        ideal_sensor=True,
+        duration_s=5.0,
+        disturbance="output",
+        disturbance_output_mm=0.01,
+        disturbance_start_s=0.5,
+        disturbance_end_s=0.6,
+    ),
     metrics=imc_metrics,
     quick={"duration_s": 5.0},
 )

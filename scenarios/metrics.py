@@ -26,8 +26,9 @@ def max_abs(x: np.ndarray) -> float:
     return float(np.max(np.abs(x))) if x.size else math.nan
 
 
-def saturation_times_s(current_cmd_A: np.ndarray, voltage_V: np.ndarray, voltage_limit_V: float,
-                       dt: float) -> tuple[float, float]:
+def saturation_times_s(
+    current_cmd_A: np.ndarray, voltage_V: np.ndarray, voltage_limit_V: float, dt: float
+) -> tuple[float, float]:
     """Time the current command spent outside Quanser's 0–3 A, and the voltage at the rail."""
     low, high = CURRENT_COMMAND_LIMITS_A
     current = np.count_nonzero((current_cmd_A < low) | (current_cmd_A > high)) * dt
@@ -72,6 +73,13 @@ def cumulative_power_spectrum(error: np.ndarray, dt: float, segments: int = 4):
     length = len(error) // segments
     if length < 2:
         raise ValueError(f"cumulative_power_spectrum: {len(error)} samples are too few for {segments} segments")
-    f, psd = scipy.signal.welch(np.asarray(error[: length * segments]), fs=1 / dt, window="boxcar",
-                                nperseg=length, noverlap=0, detrend=False, scaling="density")
+    f, psd = scipy.signal.welch(
+        np.asarray(error[: length * segments]),
+        fs=1 / dt,
+        window="boxcar",
+        nperseg=length,
+        noverlap=0,
+        detrend=False,
+        scaling="density",
+    )
     return f, psd, np.cumsum(psd) * (f[1] - f[0])

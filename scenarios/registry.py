@@ -6,8 +6,9 @@ from scenarios import compare, current_step, delay, imc_unstable, regulatory, se
 from scenarios.scenario import Scenario
 from sim.errors import ConfigError
 
-SCENARIOS: dict[str, Scenario] = {m.SCENARIO.name: m.SCENARIO
-                                  for m in (servo, regulatory, delay, compare, imc_unstable, step, current_step)}
+SCENARIOS: dict[str, Scenario] = {
+    m.SCENARIO.name: m.SCENARIO for m in (servo, regulatory, delay, compare, imc_unstable, step, current_step)
+}
 
 
 def get(name: str) -> Scenario:

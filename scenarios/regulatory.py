@@ -16,11 +16,11 @@ sensor's quantisation and noise, not by the loop), and the IAE ∫|e|dt.
 
 from __future__ import annotations
 
-from sim.config import RunConfig
-from twin.sensor import SensorParams
 from scenarios.metrics import iae, max_abs, recovery_time_s, window
-from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario, Variant
+from sim.config import RunConfig
+from sim.runner import RunResult, finite_or_none
+from twin.sensor import SensorParams
 
 #: three ADC counts of gap [mm]: the smallest band the measured loop can be said to settle in
 RECOVERY_BAND_MM = 3 * SensorParams().sensitivity_m_per_V * SensorParams().lsb_V * 1e3
@@ -66,12 +66,21 @@ SCENARIO = Scenario(
     name="regulatory",
     title="Regulatory response to a 0.2 mm disturbance, 20–22 s (paper Fig. 7)",
     description=__doc__.strip(),
-    base=RunConfig(controller="eimc", reference="setpoint", setpoint_mm=9.0, duration_s=30.0,
-                   disturbance="output", disturbance_output_mm=0.2, disturbance_start_s=20.0,
-                   disturbance_end_s=22.0),
+    base=RunConfig(
+        controller="eimc",
+        reference="setpoint",
+        setpoint_mm=9.0,
+        duration_s=30.0,
+        disturbance="output",
+        disturbance_output_mm=0.2,
+        disturbance_start_s=20.0,
+        disturbance_end_s=22.0,
+    ),
     metrics=regulatory_metrics,
-    variants=(Variant("λ = 0.17 s", "lambda-0.17", {"controller.lambda_s": 0.17}),
-              Variant("λ = 0.2 s", "lambda-0.2", {"controller.lambda_s": 0.2})),
+    variants=(
+        Variant("λ = 0.17 s", "lambda-0.17", {"controller.lambda_s": 0.17}),
+        Variant("λ = 0.2 s", "lambda-0.2", {"controller.lambda_s": 0.2}),
+    ),
     combine=compare_lambdas,
     quick={"duration_s": 12.0, "disturbance_start_s": 6.0, "disturbance_end_s": 8.0},
 )

@@ -56,8 +56,11 @@ class Scenario:
         ``controller.KEY`` settings are the main controller's: the others keep their own."""
         overrides = dict(overrides or {})
         out = self._configs(overrides, labelled="plain" if against else "")
-        shared = {key: value for key, value in overrides.items() if key != "controller_params"
-                  and not ALIASES.get(key, key).startswith(CONTROLLER_PREFIX)}
+        shared = {
+            key: value
+            for key, value in overrides.items()
+            if key != "controller_params" and not ALIASES.get(key, key).startswith(CONTROLLER_PREFIX)
+        }
         for controller in against:
             for variant, config in self._configs(shared | {"controller": controller}, labelled="all"):
                 if all(config != seen for _, seen in out):
@@ -122,8 +125,9 @@ class ScenarioResult:
             "scenario": self.scenario.name,
             "title": self.scenario.title,
             "description": self.scenario.description,
-            "runs": [{"variant": v.label, "config": r.config.as_dict(), "metrics": m} | r.summary()
-                     for v, r, m in self.runs],
+            "runs": [
+                {"variant": v.label, "config": r.config.as_dict(), "metrics": m} | r.summary() for v, r, m in self.runs
+            ],
             "combined": self.combined,
         }
 
@@ -134,9 +138,11 @@ class ScenarioResult:
         for _, _, metrics in runs:  # scalars only: lists and tables are in metrics.json
             names += [n for n, v in metrics.items() if n not in names and not isinstance(v, (list, dict))]
         header = ["metric"] + [v.label for v, _, _ in runs]
-        rows = [["status"] + [r.outcome.status.value for _, r, _ in runs],
-                ["t_end_s"] + [f"{r.outcome.t_end_s:.3f}" for _, r, _ in runs],
-                ["realtime_factor"] + [f"{r.realtime_factor:.1f}" for _, r, _ in runs]]
+        rows = [
+            ["status"] + [r.outcome.status.value for _, r, _ in runs],
+            ["t_end_s"] + [f"{r.outcome.t_end_s:.3f}" for _, r, _ in runs],
+            ["realtime_factor"] + [f"{r.realtime_factor:.1f}" for _, r, _ in runs],
+        ]
         for name in names:
             rows.append([name] + [_cell_text(m.get(name)) for _, _, m in runs])
         widths = [max(len(row[i]) for row in [header] + rows) for i in range(len(header))]
@@ -155,9 +161,13 @@ def _cell_text(value) -> str:
     return str(value)
 
 
-def run_scenario(scenario: Scenario, overrides: Mapping | None = None, progress: bool = True,
-                 on_run: Callable[[Variant, RunResult, dict], None] | None = None,
-                 against: Sequence[str] = ()) -> ScenarioResult:
+def run_scenario(
+    scenario: Scenario,
+    overrides: Mapping | None = None,
+    progress: bool = True,
+    on_run: Callable[[Variant, RunResult, dict], None] | None = None,
+    against: Sequence[str] = (),
+) -> ScenarioResult:
     """Run every variant.  Each variant's controller is designed once, all of them before the
     first run (a design that rejects its settings stops the scenario before anything ran);
     ``on_run(variant, result, metrics)`` is called as each run finishes (to write it);

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.config import RunConfig
 from scenarios.metrics import max_abs, peak_to_peak, rms, saturation_times_s, window
-from sim.runner import RunResult, finite_or_none
 from scenarios.scenario import Scenario
+from sim.config import RunConfig
+from sim.runner import RunResult, finite_or_none
 
 SETTLE_S = 1.0
 
@@ -29,8 +29,9 @@ def tracking_windows(result: RunResult):
 def servo_metrics(result: RunResult) -> dict:
     transient, tracking = tracking_windows(result)
     e_mm = result.error_m * 1e3
-    current_s, voltage_s = saturation_times_s(result.trace["current_cmd_A"], result.trace["voltage_V"],
-                                              result.voltage_limit_V, result.dt)
+    current_s, voltage_s = saturation_times_s(
+        result.trace["current_cmd_A"], result.trace["voltage_V"], result.voltage_limit_V, result.dt
+    )
     return {
         "join_time_s": finite_or_none(result.join_time_s),
         "tracking_starts_s": finite_or_none(result.join_time_s + SETTLE_S),
@@ -67,8 +68,9 @@ def predicted_error_m(result: RunResult) -> np.ndarray:
     system = linear_loop(config).system
     r = result.trace["ref_m"] - config.setpoint_mm * 1e-3
     # start at rest at the first reference: the steady state of the loop for a constant r[0]
-    response = control.forced_response(system, T=result.trace["time_s"], U=np.vstack([r, np.zeros_like(r)]),
-                                       X0=_rest_state(system, r[0]))
+    response = control.forced_response(
+        system, T=result.trace["time_s"], U=np.vstack([r, np.zeros_like(r)]), X0=_rest_state(system, r[0])
+    )
     return r - response.outputs[0]
 
 

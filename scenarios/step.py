@@ -24,8 +24,9 @@ from scenarios.metrics import saturation_times_s
 from scenarios.scenario import Scenario, Variant
 from sim.config import RunConfig
 from sim.references import step_edges
-from sim.specs import edge_response
 from sim.runner import RunResult, finite_or_none
+from sim.specs import edge_response
+
 
 def edges(result: RunResult, y: np.ndarray | None = None) -> list[dict]:
     """Every complete edge of the run's square wave, on the true gap (or on ``y``)."""
@@ -48,18 +49,20 @@ def summary(per_edge: list[dict]) -> dict:
         mine = [e for e in per_edge if e["direction"] == direction]
         for key in ("overshoot_pct", "peak_time_s", "rise_time_s", "settling_time_s", "steady_error_mm"):
             values = [e[key] for e in mine]
-            out[f"{direction}_{key}"] = (finite_or_none(np.mean(values)) if values and None not in values else None)
+            out[f"{direction}_{key}"] = finite_or_none(np.mean(values)) if values and None not in values else None
     return out
 
 
 def step_metrics(result: RunResult) -> dict:
     per_edge = edges(result) if result.outcome.status.value == "ok" else []
-    current_s, voltage_s = saturation_times_s(result.trace["current_cmd_A"], result.trace["voltage_V"],
-                                              result.voltage_limit_V, result.dt)
+    current_s, voltage_s = saturation_times_s(
+        result.trace["current_cmd_A"], result.trace["voltage_V"], result.voltage_limit_V, result.dt
+    )
     return summary(per_edge) | {
         "edges": len(per_edge),
         "peak_current_A": finite_or_none(np.max(result.trace["current_A"])) if len(result.trace) else None,
-        "command_saturated": current_s > 0, "voltage_saturated": voltage_s > 0,
+        "command_saturated": current_s > 0,
+        "voltage_saturated": voltage_s > 0,
         "per_edge": per_edge,
     }
 
@@ -68,8 +71,15 @@ SCENARIO = Scenario(
     name="step",
     title="Step responses: a ±1 mm square wave about 6 mm (Quanser's lab check)",
     description=__doc__.strip(),
-    base=RunConfig(reference="square", setpoint_mm=6.0, square_amplitude_mm=1.0, square_period_s=4.0,
-                   slew_limit=False, initial="levitating", duration_s=12.0),
+    base=RunConfig(
+        reference="square",
+        setpoint_mm=6.0,
+        square_amplitude_mm=1.0,
+        square_period_s=4.0,
+        slew_limit=False,
+        initial="levitating",
+        duration_s=12.0,
+    ),
     metrics=step_metrics,
     variants=(Variant("EIMC", "eimc", {"controller": "eimc"}), Variant("PIV", "piv", {"controller": "piv"})),
     quick={"duration_s": 8.0},

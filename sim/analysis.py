@@ -103,8 +103,14 @@ def hinf_cost(s_yd: np.ndarray, r_ud: np.ndarray, kb: float) -> float:
     return float(np.max(np.hypot(np.abs(s_yd) / (SIX_DB * kb), np.abs(r_ud) / SIX_DB)))
 
 
-_MARGINS = ("gain_margin", "phase_margin_deg", "stability_margin", "phase_crossover_rad_s", "gain_crossover_rad_s",
-            "delay_margin_s")
+_MARGINS = (
+    "gain_margin",
+    "phase_margin_deg",
+    "stability_margin",
+    "phase_crossover_rad_s",
+    "gain_crossover_rad_s",
+    "delay_margin_s",
+)
 
 
 def loop_margins(loop) -> dict[str, float]:
@@ -119,9 +125,14 @@ def loop_margins(loop) -> dict[str, float]:
         warnings.simplefilter("ignore", UserWarning)  # python-control's note on its 'frd' fallback
         gm, pm, sm, wpc, wgc, _ = control.stability_margins(loop)
     ok = math.isfinite(pm) and math.isfinite(wgc) and wgc > 0
-    return {"gain_margin": float(gm), "phase_margin_deg": float(pm), "stability_margin": float(sm),
-            "phase_crossover_rad_s": float(wpc), "gain_crossover_rad_s": float(wgc),
-            "delay_margin_s": math.radians(pm) / wgc if ok else math.nan}
+    return {
+        "gain_margin": float(gm),
+        "phase_margin_deg": float(pm),
+        "stability_margin": float(sm),
+        "phase_crossover_rad_s": float(wpc),
+        "gain_crossover_rad_s": float(wgc),
+        "delay_margin_s": math.radians(pm) / wgc if ok else math.nan,
+    }
 
 
 @dataclass(frozen=True)
@@ -186,8 +197,11 @@ def closed_loop_stability(config: RunConfig, gap_mm: float | None = None) -> dic
     """Whether ``config``'s linearised loop is stable, its spectral radius, and how it was found."""
     linear = linear_loop(config, gap_mm)
     radius = linear.spectral_radius
-    return {"linear_stable": linear.stable, "spectral_radius": finite_or_none(radius),
-            "stability_method": linear.method}
+    return {
+        "linear_stable": linear.stable,
+        "spectral_radius": finite_or_none(radius),
+        "stability_method": linear.method,
+    }
 
 
 def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
@@ -210,13 +224,26 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
         loop = _response(loop_data, omega)
     margins = loop_margins(loop_data) if stable or system is not None else dict.fromkeys(_MARGINS, math.nan)
     analysis = Analysis(
-        controller=config.controller_label, gap_mm=linear.gap_mm, poles=poles, internally_stable=stable,
-        spectral_radius=radius, gain_margin=margins["gain_margin"], phase_margin_deg=margins["phase_margin_deg"],
-        gain_crossover_rad_s=margins["gain_crossover_rad_s"], phase_crossover_rad_s=margins["phase_crossover_rad_s"],
-        delay_margin_ms=margins["delay_margin_s"] * 1e3, stability_margin=margins["stability_margin"],
-        s_yd_peak_m_per_A=_peak(s_yd), s_yd_peak_db=20 * math.log10(_peak(s_yd) / kb),
-        r_ud_peak=_peak(r_ud), r_ud_peak_db=20 * math.log10(_peak(r_ud)),
-        hinf_cost=hinf_cost(s_yd, r_ud, kb), omega_rad_s=omega, loop=loop, s_yd=s_yd, r_ud=r_ud,
+        controller=config.controller_label,
+        gap_mm=linear.gap_mm,
+        poles=poles,
+        internally_stable=stable,
+        spectral_radius=radius,
+        gain_margin=margins["gain_margin"],
+        phase_margin_deg=margins["phase_margin_deg"],
+        gain_crossover_rad_s=margins["gain_crossover_rad_s"],
+        phase_crossover_rad_s=margins["phase_crossover_rad_s"],
+        delay_margin_ms=margins["delay_margin_s"] * 1e3,
+        stability_margin=margins["stability_margin"],
+        s_yd_peak_m_per_A=_peak(s_yd),
+        s_yd_peak_db=20 * math.log10(_peak(s_yd) / kb),
+        r_ud_peak=_peak(r_ud),
+        r_ud_peak_db=20 * math.log10(_peak(r_ud)),
+        hinf_cost=hinf_cost(s_yd, r_ud, kb),
+        omega_rad_s=omega,
+        loop=loop,
+        s_yd=s_yd,
+        r_ud=r_ud,
         method=linear.method,
     )
     analysis._kb = kb
@@ -235,20 +262,24 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
     kb = start_loop.lin.gain_m_per_A
 
     def cost(x: np.ndarray) -> float:
-        trial = linear_loop(config.with_overrides({"controller.k2_kc_A_per_m": -math.exp(x[0]),
-                                                   "controller.k2_tau_s": math.exp(x[1])}),
-                            gap_mm)
+        trial = linear_loop(
+            config.with_overrides({"controller.k2_kc_A_per_m": -math.exp(x[0]), "controller.k2_tau_s": math.exp(x[1])}),
+            gap_mm,
+        )
         if trial.spectral_radius >= 1.0:
             return 1e6
         return hinf_cost(_response(trial.system[0, 1], omega), _response(trial.system[1, 1], omega), kb)
 
     start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s)])
-    best = scipy.optimize.minimize(cost, start, method="Nelder-Mead",
-                                   options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400})
-    return {"rule": {"kc_A_per_m": rule.k2_gain, "tau_s": rule.k2_tau_s, "hinf_cost": cost(start)},
-            "optimum": {"kc_A_per_m": -math.exp(best.x[0]), "tau_s": math.exp(best.x[1]),
-                        "hinf_cost": float(best.fun)},
-            "iterations": int(best.nit), "converged": bool(best.success)}
+    best = scipy.optimize.minimize(
+        cost, start, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400}
+    )
+    return {
+        "rule": {"kc_A_per_m": rule.k2_gain, "tau_s": rule.k2_tau_s, "hinf_cost": cost(start)},
+        "optimum": {"kc_A_per_m": -math.exp(best.x[0]), "tau_s": math.exp(best.x[1]), "hinf_cost": float(best.fun)},
+        "iterations": int(best.nit),
+        "converged": bool(best.success),
+    }
 
 
 def _eimc_rule(config: RunConfig, gap_mm: float | None) -> LinearLoop:
@@ -269,17 +300,29 @@ def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterati
     rule = _eimc_rule(config, gap_mm).controller.design
 
     def radius(x: np.ndarray) -> float:
-        trial = config.with_overrides({"controller.k2_kc_A_per_m": -math.exp(x[0]),
-                                       "controller.k2_tau_s": math.exp(x[1]), "controller.lambda_s": math.exp(x[2])})
+        trial = config.with_overrides(
+            {
+                "controller.k2_kc_A_per_m": -math.exp(x[0]),
+                "controller.k2_tau_s": math.exp(x[1]),
+                "controller.lambda_s": math.exp(x[2]),
+            }
+        )
         return linear_loop(trial, gap_mm).spectral_radius
 
     start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s), math.log(config.get("controller.lambda_s"))])
-    best = scipy.optimize.minimize(radius, start, method="Nelder-Mead",
-                                   options={"maxiter": max_iterations, "xatol": 1e-3, "fatol": 1e-7})
-    return {"delay_ms": config.delay_ms, "start_spectral_radius": radius(start),
-            "spectral_radius": float(best.fun), "stable": bool(best.fun < 1.0),
-            "kc_A_per_m": -math.exp(best.x[0]), "tau_s": math.exp(best.x[1]), "lambda_s": math.exp(best.x[2]),
-            "iterations": int(best.nit)}
+    best = scipy.optimize.minimize(
+        radius, start, method="Nelder-Mead", options={"maxiter": max_iterations, "xatol": 1e-3, "fatol": 1e-7}
+    )
+    return {
+        "delay_ms": config.delay_ms,
+        "start_spectral_radius": radius(start),
+        "spectral_radius": float(best.fun),
+        "stable": bool(best.fun < 1.0),
+        "kc_A_per_m": -math.exp(best.x[0]),
+        "tau_s": math.exp(best.x[1]),
+        "lambda_s": math.exp(best.x[2]),
+        "iterations": int(best.nit),
+    }
 
 
 def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None) -> str:
@@ -304,7 +347,9 @@ def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None)
     lines.append("  slowest closed-loop poles  " + ", ".join(f"{p.real:.1f}{p.imag:+.1f}j" for p in slow) + " rad/s")
     if retuned:
         r = retuned
-        lines.append(f"  re-tuned for stability     K_c = {r['kc_A_per_m']:.1f} A/m, τ_c = {r['tau_s'] * 1e3:.2f} ms, "
-                     f"λ = {r['lambda_s']:.3f} s: spectral radius {r['spectral_radius']:.5f} "
-                     f"({'stable' if r['stable'] else 'still unstable'}; from {r['start_spectral_radius']:.5f})")
+        lines.append(
+            f"  re-tuned for stability     K_c = {r['kc_A_per_m']:.1f} A/m, τ_c = {r['tau_s'] * 1e3:.2f} ms, "
+            f"λ = {r['lambda_s']:.3f} s: spectral radius {r['spectral_radius']:.5f} "
+            f"({'stable' if r['stable'] else 'still unstable'}; from {r['start_spectral_radius']:.5f})"
+        )
     return "\n".join(lines)

@@ -87,13 +87,20 @@ class DesignPlant:
         """``chain(gap_m)`` as JSON: its matrices, poles and static gain (``maglev linearize --chain``)."""
         system = self.chain(gap_m)
         poles = np.linalg.eigvals(np.asarray(system.A))
-        return {"gap_mm": gap_m * 1e3, "rate_hz": self.rate_hz, "dt_s": self.dt,
-                "equilibrium_current_A": self.equilibrium_current_A(gap_m),
-                "input": "current_cmd_A (deviation from the equilibrium current)", "output": "gap_m (deviation)",
-                "A": np.asarray(system.A).tolist(), "B": np.asarray(system.B).tolist(),
-                "C": np.asarray(system.C).tolist(), "D": np.asarray(system.D).tolist(),
-                "poles_z": [[float(p.real), float(p.imag)] for p in poles],
-                "dc_gain_m_per_A": float(np.real(np.squeeze(system.dcgain())))}
+        return {
+            "gap_mm": gap_m * 1e3,
+            "rate_hz": self.rate_hz,
+            "dt_s": self.dt,
+            "equilibrium_current_A": self.equilibrium_current_A(gap_m),
+            "input": "current_cmd_A (deviation from the equilibrium current)",
+            "output": "gap_m (deviation)",
+            "A": np.asarray(system.A).tolist(),
+            "B": np.asarray(system.B).tolist(),
+            "C": np.asarray(system.C).tolist(),
+            "D": np.asarray(system.D).tolist(),
+            "poles_z": [[float(p.real), float(p.imag)] for p in poles],
+            "dc_gain_m_per_A": float(np.real(np.squeeze(system.dcgain()))),
+        }
 
 
 def _chain(plant: DesignPlant, gap_m: float, include_delay: bool):
@@ -150,9 +157,12 @@ def format_chain(result: dict) -> str:
     rate = result["rate_hz"]
     unstable = [complex(*p) for p in result["poles_z"] if abs(complex(*p)) > 1]
     rates = ", ".join(f"z = {p.real:.6f} ({np.log(p.real) * rate:.2f} rad/s)" for p in unstable)
-    return "\n".join([
-        f"Current command → gap at {rate:g} Hz (T = {result['dt_s'] * 1e3:g} ms), linearised at "
-        f"{result['gap_mm']:g} mm (I_c0 = {result['equilibrium_current_A']:.5f} A): current loop, amplifier, ZOH",
-        f"  {len(result['poles_z'])} states; unstable pole(s) {rates}",
-        f"  static gain {result['dc_gain_m_per_A'] * 1e3:.4f} mm/A",
-        "  (--json for A, B, C, D)"])
+    return "\n".join(
+        [
+            f"Current command → gap at {rate:g} Hz (T = {result['dt_s'] * 1e3:g} ms), linearised at "
+            f"{result['gap_mm']:g} mm (I_c0 = {result['equilibrium_current_A']:.5f} A): current loop, amplifier, ZOH",
+            f"  {len(result['poles_z'])} states; unstable pole(s) {rates}",
+            f"  static gain {result['dc_gain_m_per_A'] * 1e3:.4f} mm/A",
+            "  (--json for A, B, C, D)",
+        ]
+    )

@@ -19,11 +19,13 @@ from sim.build import DesignPlant
 from sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
 from twin.sensor import SensorParams
 
+
 class _DesignGap(BaseModel):
     model_config = SETTINGS_CONFIG
 
-    design_gap_mm: GapMM = Field(DESIGN_GAP_M * 1e3, description="the gap the design linearises at [mm] "
-                                                                 "(eq. 32 and Quanser: 6 mm)")
+    design_gap_mm: GapMM = Field(
+        DESIGN_GAP_M * 1e3, description="the gap the design linearises at [mm] (eq. 32 and Quanser: 6 mm)"
+    )
 
 
 class IMCParams(_DesignGap):
@@ -41,10 +43,13 @@ class IMCParams(_DesignGap):
 class EIMCParams(IMCParams):
     """The EIMC's parameters (paper section 4, eqs. 19–26)."""
 
-    k2_theta_ms: Positive = Field(PAPER_K2_THETA_S * 1e3, description="the θ at which K2's rule, eqs. (24)–(25), "
-                                                                     "is evaluated [ms] (eq. 35: 10 ms)")
-    k2_kc_A_per_m: float | None = Field(None, lt=0, description="K2's K_c [A/m] given directly (< 0, like K); "
-                                                                  "none: eq. (24)")
+    k2_theta_ms: Positive = Field(
+        PAPER_K2_THETA_S * 1e3,
+        description="the θ at which K2's rule, eqs. (24)–(25), is evaluated [ms] (eq. 35: 10 ms)",
+    )
+    k2_kc_A_per_m: float | None = Field(
+        None, lt=0, description="K2's K_c [A/m] given directly (< 0, like K); none: eq. (24)"
+    )
     k2_tau_s: Positive | None = Field(None, description="K2's τ_c [s] given directly; none: eq. (25)")
 
 
@@ -67,7 +72,8 @@ class LQRParams(_DesignGap):
     current_A: Positive = Field(0.3, description="the command deviation weighted as one unit [A]")
     process_noise_A: Positive = Field(0.1, description="σ of the Kalman filter's input disturbance [A]")
     measurement_noise_mm: Positive | None = Field(
-        None, description="σ of the measurement noise [mm]; none: the sensor's noise and the ADC's quantisation")
+        None, description="σ of the measurement noise [mm]; none: the sensor's noise and the ADC's quantisation"
+    )
     include_command_delay: bool = Field(True, description="the chain model includes the run's added command delay")
 
 
@@ -75,16 +81,27 @@ def eimc(params: EIMCParams, plant: DesignPlant) -> EIMC:
     """The EIMC of Fig. 3, its model (K, τ₁, τ₂) from the twin's linearisation at the design gap."""
     gap = params.design_gap_mm * 1e-3
     model = model_from_linearization(plant.linearization(gap))
-    design = design_eimc(**model, theta_s=params.model_delay_ms(plant.command_delay_s * 1e3) * 1e-3, k2_theta_s=params.k2_theta_ms * 1e-3,
-                         lambda_s=params.lambda_s, k2_gain=params.k2_kc_A_per_m, k2_tau_s=params.k2_tau_s)
+    design = design_eimc(
+        **model,
+        theta_s=params.model_delay_ms(plant.command_delay_s * 1e3) * 1e-3,
+        k2_theta_s=params.k2_theta_ms * 1e-3,
+        lambda_s=params.lambda_s,
+        k2_gain=params.k2_kc_A_per_m,
+        k2_tau_s=params.k2_tau_s,
+    )
     return EIMC(design, plant.dt, gap, plant.equilibrium_current_A(gap))
 
 
 def piv(params: PIVParams, plant: DesignPlant) -> PIV:
     """Quanser's pole-placement PIV + feed-forward at the design gap."""
-    design = design_piv(plant.params, params.design_gap_mm * 1e-3, overshoot=params.overshoot,
-                        settling_time_s=params.settling_time_s, p0_rad_s=params.p0_rad_s,
-                        integrator_limit_A=params.integrator_limit_A)
+    design = design_piv(
+        plant.params,
+        params.design_gap_mm * 1e-3,
+        overshoot=params.overshoot,
+        settling_time_s=params.settling_time_s,
+        p0_rad_s=params.p0_rad_s,
+        integrator_limit_A=params.integrator_limit_A,
+    )
     return PIV(design, plant.dt)
 
 
@@ -92,8 +109,14 @@ def imc(params: IMCParams, plant: DesignPlant) -> ConventionalIMC:
     """The conventional IMC of Fig. 1 on the twin's linearisation at the design gap."""
     gap = params.design_gap_mm * 1e-3
     model = model_from_linearization(plant.linearization(gap))
-    return ConventionalIMC(**model, theta_s=params.model_delay_ms(plant.command_delay_s * 1e3) * 1e-3, lambda_s=params.lambda_s, dt=plant.dt,
-                           operating_gap_m=gap, operating_current_A=plant.equilibrium_current_A(gap))
+    return ConventionalIMC(
+        **model,
+        theta_s=params.model_delay_ms(plant.command_delay_s * 1e3) * 1e-3,
+        lambda_s=params.lambda_s,
+        dt=plant.dt,
+        operating_gap_m=gap,
+        operating_current_A=plant.equilibrium_current_A(gap),
+    )
 
 
 def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
@@ -102,11 +125,22 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     chain = plant.chain(gap, include_delay=params.include_command_delay)
     sensor = SensorParams()
     adc_m = sensor.sensitivity_m_per_V * sensor.lsb_V
-    noise_m = (params.measurement_noise_mm * 1e-3 if params.measurement_noise_mm is not None
-               else math.hypot(sensor.noise_std_m, adc_m / math.sqrt(12)))
-    design = design_lqr(chain.A, chain.B, chain.C, plant.dt, gap_error_m=params.gap_error_mm * 1e-3,
-                        integral_error_m_s=params.integral_error_mm_s * 1e-3, current_A=params.current_A,
-                        process_noise_A=params.process_noise_A, measurement_noise_m=noise_m)
+    noise_m = (
+        params.measurement_noise_mm * 1e-3
+        if params.measurement_noise_mm is not None
+        else math.hypot(sensor.noise_std_m, adc_m / math.sqrt(12))
+    )
+    design = design_lqr(
+        chain.A,
+        chain.B,
+        chain.C,
+        plant.dt,
+        gap_error_m=params.gap_error_mm * 1e-3,
+        integral_error_m_s=params.integral_error_mm_s * 1e-3,
+        current_A=params.current_A,
+        process_noise_A=params.process_noise_A,
+        measurement_noise_m=noise_m,
+    )
     return LQR(design, gap, plant.equilibrium_current_A(gap))
 
 

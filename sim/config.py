@@ -21,8 +21,18 @@ from pydantic import BaseModel, Field, ValidationError, field_validator, model_v
 
 from sim import registry
 from sim.errors import ConfigError
-from sim.fields import (SETTINGS_CONFIG, DelayMS, GapMM, NonNegative, Positive, config_error, nominal_params,
-                        parse_text, physics_step_s, travel_mm)
+from sim.fields import (
+    SETTINGS_CONFIG,
+    DelayMS,
+    GapMM,
+    NonNegative,
+    Positive,
+    config_error,
+    nominal_params,
+    parse_text,
+    physics_step_s,
+    travel_mm,
+)
 from twin.sensor import SensorParams
 
 #: a run longer than this needs ``force=True`` (a typo guard: 1 h simulated takes ~40 s)
@@ -54,70 +64,97 @@ class RunConfig(BaseModel):
 
     model_config = SETTINGS_CONFIG
 
-    controller: str = Field("eimc", description="the position controller: a registered name (maglev list) "
-                                                "or module:attr")
-    controller_params: dict[str, Any] = Field(default_factory=dict, validate_default=True,
-                                              description="the controller's own parameters, checked by its schema")
+    controller: str = Field(
+        "eimc", description="the position controller: a registered name (maglev list) or module:attr"
+    )
+    controller_params: dict[str, Any] = Field(
+        default_factory=dict,
+        validate_default=True,
+        description="the controller's own parameters, checked by its schema",
+    )
     rate_hz: Positive = Field(1000.0, description="control rate [Hz]: 1/(n·h) for the model's physics step h")
     duration_s: Positive = Field(60.0, description="simulated time [s]")
     seed: int = Field(0, description="seed of the sensor noise (and of the random faults)")
     ideal_sensor: bool = Field(False, description="no noise, no quantisation")
-    noise_std_mm: NonNegative = Field(_SENSOR.noise_std_m * 1e3,
-                                      description="σ of the position sensor's noise, as gap [mm]")
-    sensor_gain_mm_per_V: Positive = Field(_SENSOR.sensitivity_m_per_V * 1e3,
-                                           description="the position sensor's own gain K_s [mm/V]; the software "
-                                                       "reads it with Quanser's 2.83 mm/V, so another value is a "
-                                                       "gain error")
-    sensor_offset_mm: float = Field(_SENSOR.offset_m * 1e3, ge=-5, le=5,
-                                    description="the position sensor's offset x_o, as gap [mm]")
+    noise_std_mm: NonNegative = Field(
+        _SENSOR.noise_std_m * 1e3, description="σ of the position sensor's noise, as gap [mm]"
+    )
+    sensor_gain_mm_per_V: Positive = Field(
+        _SENSOR.sensitivity_m_per_V * 1e3,
+        description="the position sensor's own gain K_s [mm/V]; the software "
+        "reads it with Quanser's 2.83 mm/V, so another value is a "
+        "gain error",
+    )
+    sensor_offset_mm: float = Field(
+        _SENSOR.offset_m * 1e3, ge=-5, le=5, description="the position sensor's offset x_o, as gap [mm]"
+    )
     delay_ms: DelayMS = Field(0.0, description="an added transport delay on the current command [ms], whole samples")
     reference: Literal["servo", "setpoint", "square"] = Field(
-        "servo", description="servo: the eq. (37) multi-sine; setpoint: constant setpoint_mm; square: a square "
-                             "wave about setpoint_mm")
-    setpoint_mm: GapMM = Field(9.0, description="the set-point, and the centre of the servo pattern [mm] "
-                                                "(Table 1's 9 mm)")
+        "servo",
+        description="servo: the eq. (37) multi-sine; setpoint: constant setpoint_mm; square: a square "
+        "wave about setpoint_mm",
+    )
+    setpoint_mm: GapMM = Field(
+        9.0, description="the set-point, and the centre of the servo pattern [mm] (Table 1's 9 mm)"
+    )
     slew_mm_s: Positive = Field(5.0, description="the reference's slew limit [mm/s] (Quanser's 5 mm/s)")
     slew_limit: bool = Field(True, description="the reference moves no faster than slew_mm_s (false: raw steps)")
-    square_amplitude_mm: Positive = Field(1.0, description="the square wave's amplitude [mm]: it steps between "
-                                                           "setpoint_mm ± this")
-    square_period_s: Positive = Field(4.0, description="the square wave's period [s]; it starts at "
-                                                       "setpoint_mm + amplitude (the ball lower)")
+    square_amplitude_mm: Positive = Field(
+        1.0, description="the square wave's amplitude [mm]: it steps between setpoint_mm ± this"
+    )
+    square_period_s: Positive = Field(
+        4.0, description="the square wave's period [s]; it starts at setpoint_mm + amplitude (the ball lower)"
+    )
     initial: Literal["post", "levitating"] = Field(
-        "post", description="post: resting on the post; levitating: in equilibrium at the first reference")
+        "post", description="post: resting on the post; levitating: in equilibrium at the first reference"
+    )
     disturbance: Literal["none", "output", "force", "input"] = Field(
-        "none", description="output: added to the measured gap; force: on the ball, downward; input: a current "
-                            "added at the plant input (eq. 10's d)")
+        "none",
+        description="output: added to the measured gap; force: on the ball, downward; input: a current "
+        "added at the plant input (eq. 10's d)",
+    )
     disturbance_output_mm: float = Field(0.2, description="the output disturbance [mm]")
     disturbance_force_N: float = Field(0.1, description="the force disturbance [N], downward")
     disturbance_input_A: float = Field(0.1, description="the input disturbance [A]")
     disturbance_start_s: NonNegative = Field(20.0, description="when the disturbance starts [s]")
     disturbance_end_s: NonNegative = Field(22.0, description="when it ends [s]")
-    mass_kg: PositiveOrNone = Field(None, description="the true ball mass [kg] (none: the model's); the "
-                                                      "controllers stay designed on the nominal model")
+    mass_kg: PositiveOrNone = Field(
+        None,
+        description="the true ball mass [kg] (none: the model's); the controllers stay designed on the nominal model",
+    )
     km: PositiveOrNone = Field(None, description="the true force constant K_m [N·m²/A²] (none: the model's)")
     coil_resistance_ohm: PositiveOrNone = Field(None, description="the true coil resistance R_c [Ω]")
     inductance_H: PositiveOrNone = Field(None, description="the true coil inductance L_c [H]")
     fault_start_s: NonNegative = Field(10.0, description="the window every fault acts in starts [s]")
     fault_end_s: NonNegative = Field(10.1, description="and ends [s]")
     fault_dropout: Literal["none", "stuck", "zero"] = Field(
-        "none", description="stuck: the sensor holds its last reading; zero: it reads 0 V (the post)")
+        "none", description="stuck: the sensor holds its last reading; zero: it reads 0 V (the post)"
+    )
     fault_spike_mm: NonNegative = Field(0.0, description="sensor spikes of ± this size [mm]")
     fault_spike_rate_hz: NonNegative = Field(2.0, description="their mean rate [Hz]")
     fault_voltage_limit_V: PositiveOrNone = Field(None, description="the amplifier's limit, lowered [V]")
     fault_resistance_drift_ohm_per_s: NonNegative = Field(
-        0.0, description="the coil's resistance rises at this rate [Ω/s] (heating), held after the window")
+        0.0, description="the coil's resistance rises at this rate [Ω/s] (heating), held after the window"
+    )
     fault_mass_kg: PositiveOrNone = Field(None, description="the ball's mass from fault_start_s on [kg]")
-    fault_lost_sample_prob: float = Field(0.0, ge=0, le=1, description="each control sample in the window is lost "
-                                                                       "with this probability (the DAQ holds)")
-    controller_time_limit_s: Positive = Field(1.0, description="one controller step longer than this [s] ends "
-                                                               "the run with status controller_error")
-    contact_gating: bool = Field(True, description="skip MuJoCo's collision detection in each control period in "
-                                                   "which no contact is possible (the trajectory is bit-identical; "
-                                                   "off only to check that)")
+    fault_lost_sample_prob: float = Field(
+        0.0, ge=0, le=1, description="each control sample in the window is lost with this probability (the DAQ holds)"
+    )
+    controller_time_limit_s: Positive = Field(
+        1.0, description="one controller step longer than this [s] ends the run with status controller_error"
+    )
+    contact_gating: bool = Field(
+        True,
+        description="skip MuJoCo's collision detection in each control period in "
+        "which no contact is possible (the trajectory is bit-identical; "
+        "off only to check that)",
+    )
     design_on: Literal["nominal", "plant"] = Field(
-        "nominal", description="nominal: the controllers are designed on models/maglev.xml as it stands (other "
-                               "plant constants are a mismatch); plant: on this run's plant constants (a "
-                               "controller re-designed for a calibrated rig)")
+        "nominal",
+        description="nominal: the controllers are designed on models/maglev.xml as it stands (other "
+        "plant constants are a mismatch); plant: on this run's plant constants (a "
+        "controller re-designed for a calibrated rig)",
+    )
     force: bool = Field(False, description=f"allow a run longer than {MAX_DURATION_S:g} s")
 
     # ---- checks that need the model or more than one field ---------------------------------
@@ -127,8 +164,10 @@ class RunConfig(BaseModel):
         name = "mass_kg" if info.field_name == "fault_mass_kg" else info.field_name
         nominal = getattr(nominal_params(), name)
         if value is not None and not (nominal / PLANT_RANGE <= value <= nominal * PLANT_RANGE):
-            raise ValueError(f"must be within a factor {PLANT_RANGE:g} of the model's {nominal:g} "
-                             f"([{nominal / PLANT_RANGE:g}, {nominal * PLANT_RANGE:g}])")
+            raise ValueError(
+                f"must be within a factor {PLANT_RANGE:g} of the model's {nominal:g} "
+                f"([{nominal / PLANT_RANGE:g}, {nominal * PLANT_RANGE:g}])"
+            )
         return value
 
     @field_validator("controller")
@@ -154,15 +193,19 @@ class RunConfig(BaseModel):
             _fail("rate_hz", self.rate_hz, f"{1 / step:g}/n Hz for a whole n (the physics step is {step * 1e3:g} ms)")
         samples = self.delay_ms * 1e-3 * self.rate_hz
         if abs(samples - round(samples)) > 1e-9:
-            _fail("delay_ms", self.delay_ms, f"a whole number of {1e3 / self.rate_hz:g} ms samples at "
-                                             f"{self.rate_hz:g} Hz")
+            _fail(
+                "delay_ms", self.delay_ms, f"a whole number of {1e3 / self.rate_hz:g} ms samples at {self.rate_hz:g} Hz"
+            )
         if self.disturbance_end_s < self.disturbance_start_s:
             _fail("disturbance_end_s", self.disturbance_end_s, f"≥ disturbance_start_s = {self.disturbance_start_s}")
         if self.reference == "square":
             low, high = self.setpoint_mm - self.square_amplitude_mm, self.setpoint_mm + self.square_amplitude_mm
-            if not (0 < low and high <= travel_mm()):
-                _fail("square_amplitude_mm", self.square_amplitude_mm,
-                      f"such that setpoint_mm ± it stays in (0, {travel_mm():g}] mm (it spans {low:g}–{high:g} mm)")
+            if not (low > 0 and high <= travel_mm()):
+                _fail(
+                    "square_amplitude_mm",
+                    self.square_amplitude_mm,
+                    f"such that setpoint_mm ± it stays in (0, {travel_mm():g}] mm (it spans {low:g}–{high:g} mm)",
+                )
         if self.fault_end_s < self.fault_start_s:
             _fail("fault_end_s", self.fault_end_s, f"≥ fault_start_s = {self.fault_start_s}")
         return self
@@ -223,7 +266,7 @@ class RunConfig(BaseModel):
         for key, value in overrides.items():
             name = ALIASES.get(key, key)
             if name.startswith(CONTROLLER_PREFIX):
-                params[name[len(CONTROLLER_PREFIX):]] = value
+                params[name[len(CONTROLLER_PREFIX) :]] = value
             elif name == "controller_params":
                 if not isinstance(value, Mapping):
                     raise ConfigError(f"controller_params = {value!r}: must be a table of the controller's settings")
@@ -237,9 +280,12 @@ class RunConfig(BaseModel):
         data["controller"] = controller
         if any(isinstance(v, str) for v in params.values()):
             schema = registry.resolve(controller).params
-            params = {k: parse_text(schema, k, v, CONTROLLER_PREFIX)
-                      if isinstance(v, str) and k in schema.model_fields and _text_needs_parsing(schema, k) else v
-                      for k, v in params.items()}
+            params = {
+                k: parse_text(schema, k, v, CONTROLLER_PREFIX)
+                if isinstance(v, str) and k in schema.model_fields and _text_needs_parsing(schema, k)
+                else v
+                for k, v in params.items()
+            }
         data["controller_params"] = params
         return validated(data)
 
@@ -248,9 +294,12 @@ class RunConfig(BaseModel):
         apply to does not have (a variant's λ means nothing to PIV)."""
         controller = overrides.get("controller", self.controller)
         spec = registry.resolve(controller)
-        return {key: value for key, value in overrides.items()
-                if not ALIASES.get(key, key).startswith(CONTROLLER_PREFIX)
-                or spec.accepts(ALIASES.get(key, key)[len(CONTROLLER_PREFIX):])}
+        return {
+            key: value
+            for key, value in overrides.items()
+            if not ALIASES.get(key, key).startswith(CONTROLLER_PREFIX)
+            or spec.accepts(ALIASES.get(key, key)[len(CONTROLLER_PREFIX) :])
+        }
 
 
 def validated(data: Mapping[str, Any]) -> RunConfig:
@@ -266,10 +315,12 @@ def _text_needs_parsing(schema: type[BaseModel], key: str) -> bool:
 
 
 def _param_key(config: RunConfig, name: str) -> str:
-    key = name[len(CONTROLLER_PREFIX):]
+    key = name[len(CONTROLLER_PREFIX) :]
     if key not in config.controller_params:
-        raise ConfigError(f"{name!r}: not a parameter of controller {config.controller!r}; its parameters: "
-                          f"{', '.join(config.controller_params) or 'none'}")
+        raise ConfigError(
+            f"{name!r}: not a parameter of controller {config.controller!r}; its parameters: "
+            f"{', '.join(config.controller_params) or 'none'}"
+        )
     return key
 
 

@@ -14,7 +14,6 @@ from typing import Annotated
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from sim.errors import ConfigError
-
 from twin.model import load_model
 from twin.params import PlantParams
 
@@ -80,8 +79,13 @@ def _admits_none(annotation) -> bool:
     return type(None) in typing.get_args(annotation)
 
 
-def config_error(error: ValidationError, name: str | None = None, prefix: str = "",
-                 allowed: list[str] | None = None, unknown: str = "unknown setting") -> ConfigError:
+def config_error(
+    error: ValidationError,
+    name: str | None = None,
+    prefix: str = "",
+    allowed: list[str] | None = None,
+    unknown: str = "unknown setting",
+) -> ConfigError:
     """A pydantic error as one line per problem: ``field = value: what is allowed``.
 
     ``name`` replaces the field's location (a single value parsed alone); ``prefix`` goes

@@ -78,8 +78,16 @@ def identify(controller, chain, gap_m: float, current_A: float, samples: int = S
         spectrum_y, spectrum_u = np.fft.rfft(y_d), np.fft.rfft(u_d)
     omega = 2 * math.pi * np.fft.rfftfreq(samples, dt)
     radius, stable = _decay(y_d)
-    return IdentifiedLoop(dt=dt, y_d=y_d, u_d=u_d, omega_rad_s=omega[1:], s_yd=spectrum_y[1:], r_ud=spectrum_u[1:],
-                          spectral_radius=radius, stable=stable)
+    return IdentifiedLoop(
+        dt=dt,
+        y_d=y_d,
+        u_d=u_d,
+        omega_rad_s=omega[1:],
+        s_yd=spectrum_y[1:],
+        r_ud=spectrum_u[1:],
+        spectral_radius=radius,
+        stable=stable,
+    )
 
 
 def _closed_loop(controller, A, B, C, gap_m, current_A, samples, impulse_A):

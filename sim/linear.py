@@ -22,8 +22,9 @@ def plant_system(A: np.ndarray, B: np.ndarray, dt: float) -> control.StateSpace:
     return control.sample_system(cont, dt, "zoh", inputs=["V"], outputs=["y", "i_meas"], name="plant")
 
 
-def plant_chain(current_loop: CurrentLoop, A: np.ndarray, B: np.ndarray,
-                command_delay_samples: int = 0) -> control.InterconnectedSystem:
+def plant_chain(
+    current_loop: CurrentLoop, A: np.ndarray, B: np.ndarray, command_delay_samples: int = 0
+) -> control.InterconnectedSystem:
     """What a position controller drives: its current command ``u`` → z⁻ⁿ → current loop →
     plant → gap ``y`` (the "plant" G of eq. 10, current loop included)."""
     dt = current_loop.dt

@@ -51,8 +51,17 @@ CONTROLLER_TIME_LIMIT_S = 1.0
 #: What ``on_progress`` returns to end a run early (a stop request, a lost remote controller).
 STOP = object()
 
-TRACE_COLUMNS = ("time_s", "ref_m", "gap_m", "gap_meas_m", "velocity_m_s", "current_A", "current_meas_A",
-                 "current_cmd_A", "voltage_V")
+TRACE_COLUMNS = (
+    "time_s",
+    "ref_m",
+    "gap_m",
+    "gap_meas_m",
+    "velocity_m_s",
+    "current_A",
+    "current_meas_A",
+    "current_cmd_A",
+    "voltage_V",
+)
 
 
 @dataclass
@@ -79,15 +88,21 @@ class Outcome:
     error: dict[str, str] | None = None  # the controller's failure: type, message, traceback
 
 
-def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
-             command_delay_samples: int = 0,
-             output_disturbance_m: np.ndarray | None = None,
-             input_disturbance_A: np.ndarray | None = None,
-             force_disturbance_N: np.ndarray | None = None,
-             faults: Faults | None = None,
-             on_progress: Callable[[int], object] | None = None,
-             progress_every: int = 1000,
-             controller_time_limit_s: float = CONTROLLER_TIME_LIMIT_S) -> tuple[Trace, Outcome]:
+def simulate(
+    plant: Plant,
+    controller,
+    current_loop,
+    reference_m: np.ndarray,
+    *,
+    command_delay_samples: int = 0,
+    output_disturbance_m: np.ndarray | None = None,
+    input_disturbance_A: np.ndarray | None = None,
+    force_disturbance_N: np.ndarray | None = None,
+    faults: Faults | None = None,
+    on_progress: Callable[[int], object] | None = None,
+    progress_every: int = 1000,
+    controller_time_limit_s: float = CONTROLLER_TIME_LIMIT_S,
+) -> tuple[Trace, Outcome]:
     """Run ``len(reference_m)`` control periods from the plant's current state.
 
     The controller must share the plant's control period.  The disturbance arrays and the
@@ -97,19 +112,25 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     """
     dt = plant.control_period_s
     if abs(controller.dt - dt) > 1e-12 * dt or abs(current_loop.dt - dt) > 1e-12 * dt:
-        raise ValueError(f"controller dt {controller.dt!r} s and current loop dt {current_loop.dt!r} s "
-                         f"must equal the plant's control period {dt!r} s")
+        raise ValueError(
+            f"controller dt {controller.dt!r} s and current loop dt {current_loop.dt!r} s "
+            f"must equal the plant's control period {dt!r} s"
+        )
     n = len(reference_m)
-    for name, values in (("output_disturbance_m", output_disturbance_m),
-                         ("input_disturbance_A", input_disturbance_A),
-                         ("force_disturbance_N", force_disturbance_N)):
+    for name, values in (
+        ("output_disturbance_m", output_disturbance_m),
+        ("input_disturbance_A", input_disturbance_A),
+        ("force_disturbance_N", force_disturbance_N),
+    ):
         if values is not None and len(values) != n:
             raise ValueError(f"{name} has {len(values)} samples; the reference has {n}")
     if faults is not None:
         faults.check_length(n)
     # preallocated arrays of doubles: 8 bytes a sample (a list would take 32), stored at C speed
     cols = {name: array("d", bytes(8 * n)) for name in TRACE_COLUMNS}
-    time_s, ref_col, gap_col, meas_col, vel_col, cur_col, imeas_col, cmd_col, volt_col = (cols[c] for c in TRACE_COLUMNS)
+    time_s, ref_col, gap_col, meas_col, vel_col, cur_col, imeas_col, cmd_col, volt_col = (
+        cols[c] for c in TRACE_COLUMNS
+    )
 
     reference = np.asarray(reference_m, dtype=float).tolist()
     d_y = None if output_disturbance_m is None else np.asarray(output_disturbance_m, float).tolist()
@@ -127,7 +148,13 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     measure_gap = plant.position_sensor.measure
     measure_current = plant.current_sensor.measure
     controller_step, loop_step, delay_step = controller.step, current_loop.step, delay.step
-    model, ctrl, actuator, nstep, saturate = plant.model, plant.data.ctrl, plant.actuator_index, plant.nstep, plant.saturate
+    model, ctrl, actuator, nstep, saturate = (
+        plant.model,
+        plant.data.ctrl,
+        plant.actuator_index,
+        plant.nstep,
+        plant.saturate,
+    )
     gate = plant.contact_gate.update
     mj_step = mujoco.mj_step
     isfinite, perf_counter = math.isfinite, time.perf_counter
@@ -135,7 +162,12 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
     error = None
     last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
     f = faults.as_lists() if faults is not None else {}
-    spike, override, hold, lost = f.get("spike_m"), f.get("measurement_override_m"), f.get("hold_measurement"), f.get("sample_lost")
+    spike, override, hold, lost = (
+        f.get("spike_m"),
+        f.get("measurement_override_m"),
+        f.get("hold_measurement"),
+        f.get("sample_lost"),
+    )
     vlimit, extra_r, mass = f.get("voltage_limit_V"), f.get("extra_resistance_ohm"), f.get("mass_kg")
     any_fault = faults is not None
     body_mass, ball = plant.model.body_mass, plant.ball_index
@@ -175,8 +207,10 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
             if not isfinite(i_cmd):
                 status, message = PlantStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
             elif took > controller_time_limit_s:
-                status, message = (PlantStatus.CONTROLLER_ERROR,
-                                   f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)")
+                status, message = (
+                    PlantStatus.CONTROLLER_ERROR,
+                    f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)",
+                )
             if status is not PlantStatus.OK:
                 error = {"type": "ControllerError", "message": message, "traceback": ""}
         if status is not PlantStatus.OK:
@@ -216,9 +250,8 @@ def simulate(plant: Plant, controller, current_loop, reference_m: np.ndarray, *,
         ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
         gate(gap, velocity, current)
         mj_step(model, data, nstep)
-        if on_progress is not None and k % progress_every == progress_every - 1:
-            if on_progress(k + 1) is STOP:
-                break  # the caller ends the run: tick k is complete and recorded
+        if on_progress is not None and k % progress_every == progress_every - 1 and on_progress(k + 1) is STOP:
+            break  # the caller ends the run: tick k is complete and recorded
     rows = k + 1
     columns = {name: np.frombuffer(col, dtype=float, count=rows).copy() for name, col in cols.items()}
     if faults is not None and faults.flags is not None:

@@ -38,8 +38,10 @@ BUILTIN = {
     "eimc": ("sim.builtin:eimc", "enhanced IMC, K0–K3 (paper section 4)"),
     "piv": ("sim.builtin:piv", "PIV + feed-forward, Quanser's design (the paper's baseline [15])"),
     "imc": ("sim.builtin:imc", "conventional IMC (paper section 3): unstable on this plant by design"),
-    "lqr": ("sim.builtin:lqr", "discrete LQR + integral action + steady-state Kalman filter on the chain model "
-                               "(beyond the paper)"),
+    "lqr": (
+        "sim.builtin:lqr",
+        "discrete LQR + integral action + steady-state Kalman filter on the chain model (beyond the paper)",
+    ),
 }
 
 
@@ -67,8 +69,12 @@ class ControllerSpec:
         except ValidationError as error:
             from sim.fields import config_error
 
-            raise config_error(error, prefix="controller.", unknown=f"not a parameter of {self.ref}",
-                               allowed=[f"controller.{key}" for key in self.params.model_fields]) from None
+            raise config_error(
+                error,
+                prefix="controller.",
+                unknown=f"not a parameter of {self.ref}",
+                allowed=[f"controller.{key}" for key in self.params.model_fields],
+            ) from None
 
     def accepts(self, key: str) -> bool:
         return key in self.params.model_fields
@@ -83,8 +89,13 @@ def spec_of(obj, ref: str | None = None, label: str | None = None, description: 
         raise ConfigError(f"controller = {ref!r}: its Params must be a pydantic model, not {params!r}")
     name = ref or f"{obj.__module__}:{obj.__qualname__}"
     doc = (inspect.getdoc(obj) or "").strip().splitlines()
-    return ControllerSpec(ref=name, label=label or getattr(obj, "label", None) or name.rpartition(":")[2],
-                          factory=obj, params=params, description=description or (doc[0] if doc else ""))
+    return ControllerSpec(
+        ref=name,
+        label=label or getattr(obj, "label", None) or name.rpartition(":")[2],
+        factory=obj,
+        params=params,
+        description=description or (doc[0] if doc else ""),
+    )
 
 
 def _import(path: str, ref: str):
@@ -137,8 +148,13 @@ def register_instance(controller) -> str:
     def factory(params, plant):
         return controller
 
-    _LOCAL[ref] = ControllerSpec(ref=ref, label=label, factory=factory, params=NoParams,
-                                 description=f"the {type(controller).__name__} object given")
+    _LOCAL[ref] = ControllerSpec(
+        ref=ref,
+        label=label,
+        factory=factory,
+        params=NoParams,
+        description=f"the {type(controller).__name__} object given",
+    )
     return ref
 
 
@@ -156,7 +172,7 @@ def as_ref(controller) -> str:
 
 def names() -> dict[str, str]:
     """Every name a configuration may use without ``module:attr``, with its description."""
-    return {name: text for name, (_, text) in BUILTIN.items()} | {name: path for name, path in installed().items()}
+    return {name: text for name, (_, text) in BUILTIN.items()} | dict(installed().items())
 
 
 @functools.lru_cache(maxsize=64)

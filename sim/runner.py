@@ -14,9 +14,17 @@ from sim.build import DesignPlant, build_controller, design_plant
 from sim.config import RunConfig
 from sim.loop import Outcome, Trace, simulate
 from sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
-from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT, Faults
-from twin.model import load_model
 from twin.contact import ContactGate
+from twin.faults import (
+    FLAG_DROPOUT,
+    FLAG_LOST_SAMPLE,
+    FLAG_MASS,
+    FLAG_RESISTANCE,
+    FLAG_SPIKE,
+    FLAG_VOLTAGE_LIMIT,
+    Faults,
+)
+from twin.model import load_model
 from twin.plant import Plant
 from twin.sensor import SensorParams
 
@@ -57,11 +65,17 @@ class RunResult:
         o = self.outcome
         low, high = CURRENT_COMMAND_LIMITS_A
         command = self.trace["current_cmd_A"]
-        out = {"controller": self.config.controller, "controller_label": self.controller_label,
-               "status": o.status.value, "t_end_s": o.t_end_s, "message": o.message,
-               "last_good_state": o.last_good_state, "wall_time_s": self.wall_time_s,
-               "realtime_factor": self.realtime_factor,
-               "clamped_command_samples": int(np.count_nonzero((command < low) | (command > high)))}
+        out = {
+            "controller": self.config.controller,
+            "controller_label": self.controller_label,
+            "status": o.status.value,
+            "t_end_s": o.t_end_s,
+            "message": o.message,
+            "last_good_state": o.last_good_state,
+            "wall_time_s": self.wall_time_s,
+            "realtime_factor": self.realtime_factor,
+            "clamped_command_samples": int(np.count_nonzero((command < low) | (command > high))),
+        }
         return out | ({"error": o.error} if o.error else {})
 
 
@@ -126,7 +140,9 @@ def faults(config: RunConfig, plant: Plant) -> Faults | None:
         out.sample_lost = lost
         flags |= np.where(lost, FLAG_LOST_SAMPLE, 0)
     if c.fault_voltage_limit_V is not None:
-        out.voltage_limit_V = np.where(inside, min(c.fault_voltage_limit_V, plant.voltage_limit_V), plant.voltage_limit_V)
+        out.voltage_limit_V = np.where(
+            inside, min(c.fault_voltage_limit_V, plant.voltage_limit_V), plant.voltage_limit_V
+        )
         flags |= np.where(inside, FLAG_VOLTAGE_LIMIT, 0)
     if c.fault_resistance_drift_ohm_per_s > 0:
         heating_s = np.clip(t, c.fault_start_s, c.fault_end_s) - c.fault_start_s
@@ -165,19 +181,28 @@ def prepare(config: RunConfig) -> PreparedRun:
     those constants are a mismatch, unless ``design_on = "plant"``.  Raises ConfigError for a design that rejects its
     parameters, before anything runs.
     """
-    sensor = SensorParams(sensitivity_m_per_V=config.sensor_gain_mm_per_V * 1e-3,
-                          offset_m=config.sensor_offset_mm * 1e-3, noise_std_m=config.noise_std_mm * 1e-3,
-                          ideal=config.ideal_sensor)
-    plant = Plant(control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor,
-                  seed=config.seed)
+    sensor = SensorParams(
+        sensitivity_m_per_V=config.sensor_gain_mm_per_V * 1e-3,
+        offset_m=config.sensor_offset_mm * 1e-3,
+        noise_std_m=config.noise_std_mm * 1e-3,
+        ideal=config.ideal_sensor,
+    )
+    plant = Plant(
+        control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor, seed=config.seed
+    )
     design = design_plant(config.rate_hz, config.delay_ms * 1e-3)
     if config.design_on == "plant":
         design = DesignPlant(plant.params, config.dt, config.delay_ms * 1e-3, plant.model)
     controller = build_controller(config, design)
     schedules, pushes = faults(config, plant), disturbances(config)
-    plant.contact_gate = ContactGate(plant.model, plant.params, config.dt, mass_kg=_lightest_ball(config, plant),
-                                     external_force_N=float(np.max(np.abs(pushes.get("force_disturbance_N", 0.0)))),
-                                     enabled=config.contact_gating)
+    plant.contact_gate = ContactGate(
+        plant.model,
+        plant.params,
+        config.dt,
+        mass_kg=_lightest_ball(config, plant),
+        external_force_N=float(np.max(np.abs(pushes.get("force_disturbance_N", 0.0)))),
+        enabled=config.contact_gating,
+    )
     current_loop = design.current_loop()
     reference, target = reference_m(config, plant.params.travel_m)
     if config.initial == "post":
@@ -196,8 +221,9 @@ def _lightest_ball(config: RunConfig, plant: Plant) -> float:
     return mass if config.fault_mass_kg is None else min(mass, config.fault_mass_kg)
 
 
-def run(config: RunConfig | PreparedRun, progress: bool = True, description: str = "",
-        on_tick=None, tick_every: int = 1000) -> RunResult:
+def run(
+    config: RunConfig | PreparedRun, progress: bool = True, description: str = "", on_tick=None, tick_every: int = 1000
+) -> RunResult:
     """Simulate ``config`` (or a prepared run) on the twin.
 
     ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view, real-time
@@ -210,10 +236,18 @@ def run(config: RunConfig | PreparedRun, progress: bool = True, description: str
         if on_tick is not None:
             callback, every = (lambda k: on_tick(plant, k)), tick_every
         start = time.perf_counter()
-        trace, outcome = simulate(plant, prepared.controller, prepared.current_loop, prepared.reference_m,
-                                  command_delay_samples=config.delay_samples, faults=prepared.faults,
-                                  on_progress=callback, progress_every=every,
-                                  controller_time_limit_s=config.controller_time_limit_s, **prepared.disturbances)
+        trace, outcome = simulate(
+            plant,
+            prepared.controller,
+            prepared.current_loop,
+            prepared.reference_m,
+            command_delay_samples=config.delay_samples,
+            faults=prepared.faults,
+            on_progress=callback,
+            progress_every=every,
+            controller_time_limit_s=config.controller_time_limit_s,
+            **prepared.disturbances,
+        )
         wall = time.perf_counter() - start
     return RunResult(config, trace, outcome, wall, plant.voltage_limit_V, prepared.target_m, config.controller_label)
 
@@ -226,8 +260,9 @@ def _progress_bar(total: int, enabled: bool, description: str):
         return
     from tqdm import tqdm
 
-    with tqdm(total=total, desc=description or "simulating", unit="sample", unit_scale=True,
-              delay=1.0, leave=False) as bar:
+    with tqdm(
+        total=total, desc=description or "simulating", unit="sample", unit_scale=True, delay=1.0, leave=False
+    ) as bar:
         done = [0]
 
         def update(k: int) -> None:

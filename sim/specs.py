@@ -76,11 +76,15 @@ def current_loop_steps(plant, duration_s: float = 0.2) -> dict:
     pi = control.tf([design.kp_V_per_A, design.ki_V_per_A_s], [1, 0])
     w, z = design.omega_n_rad_s, design.zeta
     pair = [complex(-z * w, w * math.sqrt(1 - z * z)), complex(-z * w, -w * math.sqrt(1 - z * z))]
-    discrete = control.feedback(plant.current_loop().linear_system()[0, 0] * control.sample_system(coil, plant.dt, "zoh"))
-    return {"spec": {"overshoot_pct": design.overshoot * 100, "peak_time_s": design.peak_time_s},
-            "poles_only": _poles_only(pair, duration_s),
-            "continuous_with_zero": _step(control.feedback(pi * coil), duration_s),
-            "discrete_linear": _step(discrete, duration_s, plant.dt)}
+    discrete = control.feedback(
+        plant.current_loop().linear_system()[0, 0] * control.sample_system(coil, plant.dt, "zoh")
+    )
+    return {
+        "spec": {"overshoot_pct": design.overshoot * 100, "peak_time_s": design.peak_time_s},
+        "poles_only": _poles_only(pair, duration_s),
+        "continuous_with_zero": _step(control.feedback(pi * coil), duration_s),
+        "discrete_linear": _step(discrete, duration_s, plant.dt),
+    }
 
 
 def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
@@ -100,7 +104,7 @@ def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
     zeta, w = _pair(d)
     pair = [complex(-zeta * w, w * math.sqrt(1 - zeta**2)), complex(-zeta * w, -w * math.sqrt(1 - zeta**2))]
     # x_b/I = −K_b·ω_b²/(s² − ω_b²); I = K_ff·r + (K_p + K_i/s)·(r − x) − K_v·s·x (the design's ideal derivative)
-    ball = control.tf([-plant.params.gain_m_per_A * w_b**2], [1, 0, -w_b**2])
+    ball = control.tf([-plant.params.gain_m_per_A * w_b**2], [1, 0, -(w_b**2)])
     forward = control.tf([d.kff_A_per_m + d.kp_A_per_m, d.ki_A_per_m_s], [1, 0])  # acts on r (K_ff + PI)
     feedback = control.tf([d.kv_A_s_per_m, d.kp_A_per_m, d.ki_A_per_m_s], [1, 0])  # acts on x (K_v·s + PI)
     continuous = ball * forward / (1 + ball * feedback)
@@ -109,12 +113,14 @@ def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
     poles = np.log(np.linalg.eigvals(np.asarray(loop.A)).astype(complex)) / plant.dt
     raw = _linear_edge(linear, edge_mm * 1e-3, duration_s, None)
     ramp = _linear_edge(linear, edge_mm * 1e-3, duration_s, config.slew_mm_s * 1e-3)
-    return {"spec": {"overshoot_pct": d.overshoot * 100, "settling_time_s": d.settling_time_s,
-                     "p0_rad_s": d.p0_rad_s},
-            "poles_only": _poles_only(pair + [-d.p0_rad_s], duration_s),
-            "continuous_with_zeros": _step(control.minreal(continuous, verbose=False), duration_s),
-            "discrete_linear": raw, "discrete_linear_slew_limited": ramp,
-            "linear_poles": _dominant(poles, d.p0_rad_s)}
+    return {
+        "spec": {"overshoot_pct": d.overshoot * 100, "settling_time_s": d.settling_time_s, "p0_rad_s": d.p0_rad_s},
+        "poles_only": _poles_only(pair + [-d.p0_rad_s], duration_s),
+        "continuous_with_zeros": _step(control.minreal(continuous, verbose=False), duration_s),
+        "discrete_linear": raw,
+        "discrete_linear_slew_limited": ramp,
+        "linear_poles": _dominant(poles, d.p0_rad_s),
+    }
 
 
 def _dominant(poles_rad_s: np.ndarray, p0_rad_s: float) -> dict:
@@ -123,8 +129,11 @@ def _dominant(poles_rad_s: np.ndarray, p0_rad_s: float) -> dict:
     pair = max((p for p in poles_rad_s if p.imag > 1), key=lambda p: p.real)
     real = [p.real for p in poles_rad_s if abs(p.imag) < 1e-6 and p.real < -1]
     third = min(real, key=lambda r: abs(r + p0_rad_s))
-    return {"pair_omega_n_rad_s": float(abs(pair)), "pair_zeta": float(-pair.real / abs(pair)),
-            "third_pole_rad_s": float(third)}
+    return {
+        "pair_omega_n_rad_s": float(abs(pair)),
+        "pair_zeta": float(-pair.real / abs(pair)),
+        "third_pole_rad_s": float(third),
+    }
 
 
 def _pair(design) -> tuple[float, float]:

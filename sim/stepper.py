@@ -46,8 +46,9 @@ class LoopStepper:
     def __init__(self, plant: Plant, current_loop: CurrentLoop | None = None, command_delay_samples: int = 0):
         dt = plant.control_period_s
         if current_loop is not None and abs(current_loop.dt - dt) > 1e-12 * dt:
-            raise ValueError(f"the current loop's dt {current_loop.dt!r} s must equal the plant's control "
-                             f"period {dt!r} s")
+            raise ValueError(
+                f"the current loop's dt {current_loop.dt!r} s must equal the plant's control period {dt!r} s"
+            )
         self.plant = plant
         self.current_loop = current_loop
         self.command_delay_samples = command_delay_samples
@@ -63,8 +64,9 @@ class LoopStepper:
         one), and the status rules start afresh.
         """
         plant = self.plant
-        self.held_command = (plant.current_A if self.current_loop is not None
-                             else float(plant.data.ctrl[plant.actuator_index]))
+        self.held_command = (
+            plant.current_A if self.current_loop is not None else float(plant.data.ctrl[plant.actuator_index])
+        )
         self._delay = DelayLine(self.command_delay_samples, initial=self.held_command)
         self._monitor = BallMonitor(plant)
         self._t0 = plant.time_s
@@ -101,8 +103,7 @@ class LoopStepper:
         A non-finite command (or voltage) ends the run as diverged, without stepping."""
         self._check_running()
         delayed = self._delay.step(command)
-        voltage = (self.current_loop.step(delayed, self._current_meas_A) if self.current_loop is not None
-                   else delayed)
+        voltage = self.current_loop.step(delayed, self._current_meas_A) if self.current_loop is not None else delayed
         lost = check_command(command, voltage, self._command_name)
         if lost is not None:
             self._end(lost)
@@ -116,5 +117,6 @@ class LoopStepper:
 
     def _check_running(self) -> None:
         if self.status is not PlantStatus.OK:
-            raise RunEnded(f"the run ended at t = {self.time_s:g} s ({self.status.value}: {self.message}); "
-                           "start a new one")
+            raise RunEnded(
+                f"the run ended at t = {self.time_s:g} s ({self.status.value}: {self.message}); start a new one"
+            )

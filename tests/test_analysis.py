@@ -10,8 +10,8 @@ from controllers.base import overshoot_damping
 from controllers.eimc import EIMC, design_eimc, model_from_linearization
 from controllers.linear import controller_system
 from sim.analysis import analyze, loop_margins, optimise_k2
-from sim.config import RunConfig
 from sim.build import design_plant
+from sim.config import RunConfig
 
 
 @pytest.mark.parametrize("dt", [None, 1e-3])
@@ -103,8 +103,9 @@ def k2():
 
 def test_optimised_k2_is_stable_and_no_worse_than_the_rule(k2):
     assert k2["optimum"]["hinf_cost"] <= k2["rule"]["hinf_cost"] + 1e-12
-    optimum = RunConfig().with_overrides({"controller.k2_kc_A_per_m": k2["optimum"]["kc_A_per_m"],
-                                          "controller.k2_tau_s": k2["optimum"]["tau_s"]})
+    optimum = RunConfig().with_overrides(
+        {"controller.k2_kc_A_per_m": k2["optimum"]["kc_A_per_m"], "controller.k2_tau_s": k2["optimum"]["tau_s"]}
+    )
     a = analyze(optimum)
     assert a.internally_stable
     assert a.hinf_cost == pytest.approx(k2["optimum"]["hinf_cost"], rel=1e-9)

@@ -52,8 +52,11 @@ GRAPH = {module: _imports(path) for module, path in _modules()}
 @pytest.mark.parametrize("module", sorted(GRAPH))
 def test_imports_run_downward_only(module):
     package = module.split(".")[0]
-    upward = sorted(name for name in GRAPH[module]
-                    if name.split(".")[0] != package and name.split(".")[0] not in MAY_IMPORT[package])
+    upward = sorted(
+        name
+        for name in GRAPH[module]
+        if name.split(".")[0] != package and name.split(".")[0] not in MAY_IMPORT[package]
+    )
     assert not upward, f"{module} imports {upward}, against the layout"
 
 
@@ -71,7 +74,7 @@ def test_no_import_cycles():
         path.append(module)
         for target in sorted(edges(module)):
             if state.get(target) == 1:
-                cycle = path[path.index(target):] + [target]
+                cycle = path[path.index(target) :] + [target]
                 pytest.fail("import cycle: " + " → ".join(cycle))
             if target not in state:
                 visit(target)
@@ -86,7 +89,9 @@ def test_no_import_cycles():
 def test_controllers_do_not_import_mujoco():
     """A controller sees numbers, so it could drive the real plant."""
     modules = ", ".join(m for m in GRAPH if m.startswith("controllers"))
-    code = (f"import sys, {modules}; "
-            "assert 'mujoco' not in sys.modules, 'mujoco imported'; "
-            "assert not [m for m in sys.modules if m.split('.')[0] in ('twin', 'sim', 'scenarios', 'maglev')]")
+    code = (
+        f"import sys, {modules}; "
+        "assert 'mujoco' not in sys.modules, 'mujoco imported'; "
+        "assert not [m for m in sys.modules if m.split('.')[0] in ('twin', 'sim', 'scenarios', 'maglev')]"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

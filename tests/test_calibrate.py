@@ -15,7 +15,7 @@ import pytest
 import scipy.io
 
 import twin
-from benchmarks.independent import K_READOUT, KM, L, R, RS, record_independent
+from benchmarks.independent import K_READOUT, KM, RS, L, R, record_independent
 from benchmarks.recordings import servo_reference_m, twin_recording
 from maglev import calibrate as cal
 from maglev.calibrate import fit as cal_fit
@@ -36,15 +36,41 @@ DURATION_S = 6.0
 # 20 % hotter cannot lift the ball off the post at 24 V (24 V/(12 + 1) Ω = 1.85 A, lift-off needs
 # 1.9 A even with K_m +10 %), so that recording starts levitating, as it would on the rig.
 TWIN_CASES = {
-    "piv-from-post": dict(controller="piv", initial="post", km_scale=1.1, resistance_scale=0.8,
-                          inductance_scale=1.2, sensor_gain_scale=1.05, sensor_offset_mm=0.5, delay_samples=2,
-                          stop_s=0.5, seed=1),
-    "piv-hot-coil-levitating": dict(controller="piv", initial="levitating", km_scale=1.1, resistance_scale=1.2,
-                                    inductance_scale=0.8, sensor_gain_scale=0.95, sensor_offset_mm=-0.5,
-                                    delay_samples=0, stop_s=0.5, seed=2),
-    "eimc-from-post": dict(controller="eimc", initial="post", km_scale=0.9, resistance_scale=0.8,
-                           inductance_scale=0.8, sensor_gain_scale=1.05, sensor_offset_mm=-0.5, delay_samples=1,
-                           seed=3),
+    "piv-from-post": dict(
+        controller="piv",
+        initial="post",
+        km_scale=1.1,
+        resistance_scale=0.8,
+        inductance_scale=1.2,
+        sensor_gain_scale=1.05,
+        sensor_offset_mm=0.5,
+        delay_samples=2,
+        stop_s=0.5,
+        seed=1,
+    ),
+    "piv-hot-coil-levitating": dict(
+        controller="piv",
+        initial="levitating",
+        km_scale=1.1,
+        resistance_scale=1.2,
+        inductance_scale=0.8,
+        sensor_gain_scale=0.95,
+        sensor_offset_mm=-0.5,
+        delay_samples=0,
+        stop_s=0.5,
+        seed=2,
+    ),
+    "eimc-from-post": dict(
+        controller="eimc",
+        initial="post",
+        km_scale=0.9,
+        resistance_scale=0.8,
+        inductance_scale=0.8,
+        sensor_gain_scale=1.05,
+        sensor_offset_mm=-0.5,
+        delay_samples=1,
+        seed=3,
+    ),
 }
 
 
@@ -96,10 +122,14 @@ def test_calibrated_twin_predicts_the_held_out_segment_as_well_as_the_truth(twin
         v = calibration.validation
         assert v.windows > 0 and v.horizon_s > 0
         truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
-        best = cal.predict_held_out(recording, truth, round(v.start_s * recording.rate_hz),
-                                    round(calibration.window_s * recording.rate_hz),
-                                    round(v.estimate_s * recording.rate_hz),
-                                    (calibration.sigma_gap_m, calibration.sigma_current_A))
+        best = cal.predict_held_out(
+            recording,
+            truth,
+            round(v.start_s * recording.rate_hz),
+            round(calibration.window_s * recording.rate_hz),
+            round(v.estimate_s * recording.rate_hz),
+            (calibration.sigma_gap_m, calibration.sigma_current_A),
+        )
         assert v.nrmse_gap <= 1.05 * best.nrmse_gap, case
         assert v.nrmse_current <= 1.05 * best.nrmse_current, case
         assert v.nominal_nrmse_gap > 3 * v.nrmse_gap and v.nominal_nrmse_current > 3 * v.nrmse_current, case
@@ -128,8 +158,9 @@ def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
     # the direction the data cannot see: equal relative changes of K_m and M
     direction = (calibration.confound["weakest_direction_ln_km"], calibration.confound["weakest_direction_ln_mass"])
     assert direction == pytest.approx((2**-0.5, 2**-0.5), abs=1e-3)
-    assert calibration.confound["ratio_km_per_kg"] == pytest.approx(made.truth["km"] / made.truth["mass_kg"],
-                                                                    rel=TWIN_REL_TOL)
+    assert calibration.confound["ratio_km_per_kg"] == pytest.approx(
+        made.truth["km"] / made.truth["mass_kg"], rel=TWIN_REL_TOL
+    )
     with pytest.raises(ValueError, match="km and mass_kg"):
         cal.calibrate(recording, fit=("km", "mass_kg"), progress=False)
 
@@ -138,8 +169,11 @@ def test_mass_is_recovered_when_km_is_held():
     """The other way round: K_m known (fixed at the model's), the ball's mass fitted."""
     made = twin_recording(DURATION_S, mass_kg=0.0748, resistance_scale=0.9, sensor_offset_mm=0.2, seed=5)
     recording = _in_memory(made)
-    calibration = cal.calibrate(recording, fit=("mass_kg", "coil_resistance_ohm", "inductance_H",
-                                                "sensor_gain_mm_per_V", "sensor_offset_mm"), progress=False)
+    calibration = cal.calibrate(
+        recording,
+        fit=("mass_kg", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_V", "sensor_offset_mm"),
+        progress=False,
+    )
     _assert_recovered(calibration.values, made.truth, calibration.fitted, TWIN_REL_TOL)
     assert calibration.confound["pair"] == "mass_kg, km"
 
@@ -147,31 +181,64 @@ def test_mass_is_recovered_when_km_is_held():
 def _in_memory(made) -> cal.Recording:
     """A twin recording as a Recording without a file (the file path is tested elsewhere)."""
     c = made.columns
-    return cal.Recording(time_s=c["time_s"], gap_meas_m=c["gap_meas_mm"] * 1e-3, current_A=c["current_A"],
-                         voltage_V=c["voltage_V"], rate_hz=1000.0, ref_m=c["ref_mm"] * 1e-3,
-                         current_cmd_A=c["current_cmd_A"], source="in-memory")
+    return cal.Recording(
+        time_s=c["time_s"],
+        gap_meas_m=c["gap_meas_mm"] * 1e-3,
+        current_A=c["current_A"],
+        voltage_V=c["voltage_V"],
+        rate_hz=1000.0,
+        ref_m=c["ref_mm"] * 1e-3,
+        current_cmd_A=c["current_cmd_A"],
+        source="in-memory",
+    )
 
 
 def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path):
     """A rig the twin did not make: no MuJoCo, hard-stop post, its own sensor and ADC."""
     controller = build_controller(RunConfig(controller="piv"))
     current_loop = design_plant(1000.0).current_loop()
-    truth = {"km": KM * 0.93, "coil_resistance_ohm": (R - RS) * 0.85, "inductance_H": L * 1.12,
-             "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03, "sensor_offset_mm": 0.3, "delay_ms": 1.0}
-    log = record_independent(controller, current_loop, servo_reference_m(DURATION_S, 1000.0, 0.014), 1e-3,
-                             km=truth["km"], resistance_ohm=truth["coil_resistance_ohm"] + RS,
-                             inductance_H=truth["inductance_H"], sensor_gain_m_per_V=truth["sensor_gain_mm_per_V"] * 1e-3,
-                             sensor_offset_m=truth["sensor_offset_mm"] * 1e-3, noise_std_m=5e-6,
-                             ideal_sensor=False, delay_samples=1, seed=11)
+    truth = {
+        "km": KM * 0.93,
+        "coil_resistance_ohm": (R - RS) * 0.85,
+        "inductance_H": L * 1.12,
+        "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03,
+        "sensor_offset_mm": 0.3,
+        "delay_ms": 1.0,
+    }
+    log = record_independent(
+        controller,
+        current_loop,
+        servo_reference_m(DURATION_S, 1000.0, 0.014),
+        1e-3,
+        km=truth["km"],
+        resistance_ohm=truth["coil_resistance_ohm"] + RS,
+        inductance_H=truth["inductance_H"],
+        sensor_gain_m_per_V=truth["sensor_gain_mm_per_V"] * 1e-3,
+        sensor_offset_m=truth["sensor_offset_mm"] * 1e-3,
+        noise_std_m=5e-6,
+        ideal_sensor=False,
+        delay_samples=1,
+        seed=11,
+    )
     path = tmp_path / "rig.csv"
-    write_csv_atomic(path, {"time_s": log["time_s"], "ref_mm": log["ref_m"] * 1e3,
-                            "gap_meas_mm": log["gap_meas_m"] * 1e3, "current_A": log["current_meas_A"],
-                            "current_cmd_A": log["current_cmd_A"], "voltage_V": log["voltage_V"]}, fmt="%.10g")
+    write_csv_atomic(
+        path,
+        {
+            "time_s": log["time_s"],
+            "ref_mm": log["ref_m"] * 1e3,
+            "gap_meas_mm": log["gap_meas_m"] * 1e3,
+            "current_A": log["current_meas_A"],
+            "current_cmd_A": log["current_cmd_A"],
+            "voltage_V": log["voltage_V"],
+        },
+        fmt="%.10g",
+    )
     calibration = cal.calibrate(cal.load_recording(path), progress=False)
     _assert_recovered(calibration.values, truth, cal.DEFAULT_FIT, INDEPENDENT_REL_TOL)
 
 
 # ---- the twin in a batch is the twin ------------------------------------------------------------
+
 
 def test_batched_windows_step_exactly_as_the_plant_does(twin_runs):
     """TwinBatch (mujoco.rollout) against Plant.step, for the nominal and a perturbed model in turn:
@@ -198,6 +265,7 @@ def test_batched_windows_step_exactly_as_the_plant_does(twin_runs):
 
 
 # ---- outputs ------------------------------------------------------------------------------------
+
 
 def test_outputs_round_trip(twin_runs, tmp_path):
     made, _, calibration = twin_runs["piv-from-post"]
@@ -249,6 +317,7 @@ def test_nothing_is_written_when_writing_fails(twin_runs, tmp_path, monkeypatch)
 
 # ---- reading recordings -------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def columns():
     """A short, good recording's columns (CSV names and units)."""
@@ -281,21 +350,35 @@ def _repeat_at(values, k):
 BAD_RECORDINGS = {
     "missing current": (dict(current_A=None), {}, ["'current_A'", "current_A"]),
     "missing gap": (dict(gap_meas_mm=None), {}, ["gap_meas_mm", "sensor_V"]),
-    "time does not increase": (dict(time_s=lambda c: _repeat_at(c["time_s"], 100)), {},
-                               ["time_s", "line 102", "must increase"]),
+    "time does not increase": (
+        dict(time_s=lambda c: _repeat_at(c["time_s"], 100)),
+        {},
+        ["time_s", "line 102", "must increase"],
+    ),
     "NaN": (dict(voltage_V=lambda c: _nan_at(c["voltage_V"], 57)), {}, ["voltage_V", "line 59", "nan"]),
     "wrong rate": ({}, dict(expected_rate_hz=500.0), ["1000 Hz", "500 Hz"]),
-    "not uniform": (dict(time_s=lambda c: c["time_s"] + np.where(np.arange(c["time_s"].size) >= 200, 4e-4, 0)), {},
-                    ["line 202", "uniformly"]),
+    "not uniform": (
+        dict(time_s=lambda c: c["time_s"] + np.where(np.arange(c["time_s"].size) >= 200, 4e-4, 0)),
+        {},
+        ["line 202", "uniformly"],
+    ),
     "not a twin rate": (dict(time_s=lambda c: c["time_s"] * 1.5), {}, ["667 Hz", "whole number"]),
-    "too short": (dict((k, (lambda name: lambda c: c[name][:1500])(k))
-                       for k in ("time_s", "ref_mm", "gap_meas_mm", "current_A", "current_cmd_A", "voltage_V")), {},
-                  ["1.5 s", "at least 2 s"]),
+    "too short": (
+        {
+            k: (lambda name: lambda c: c[name][:1500])(k)
+            for k in ("time_s", "ref_mm", "gap_meas_mm", "current_A", "current_cmd_A", "voltage_V")
+        },
+        {},
+        ["1.5 s", "at least 2 s"],
+    ),
     "map names an unknown column": ({}, dict(column_map={"gap_mm": "gap_meas_mm"}), ["'gap_mm'", "allowed"]),
     "map names a missing file column": ({}, dict(column_map={"current_A": "I"}), ["column_map['current_A']", "'I'"]),
     "map gives a CSV column a number": ({}, dict(column_map={"current_A": 3}), ["column_map['current_A']", "name"]),
-    "map sends two names to one column": ({}, dict(column_map={"current_A": "voltage_V", "voltage_V": "voltage_V"}),
-                                          ["voltage_V", "same file column"]),
+    "map sends two names to one column": (
+        {},
+        dict(column_map={"current_A": "voltage_V", "voltage_V": "voltage_V"}),
+        ["voltage_V", "same file column"],
+    ),
 }
 
 
@@ -309,8 +392,13 @@ def test_bad_recordings_are_refused_naming_the_problem_and_nothing_is_written(ca
     for text in expected:
         assert text in str(error.value), (text, str(error.value))
     with pytest.raises(cal.RecordingError):
-        cal.calibrate_command(path, tmp_path / "out", column_map=options.get("column_map"),
-                              rate_hz=options.get("expected_rate_hz"), progress=False)
+        cal.calibrate_command(
+            path,
+            tmp_path / "out",
+            column_map=options.get("column_map"),
+            rate_hz=options.get("expected_rate_hz"),
+            progress=False,
+        )
     assert not (tmp_path / "out").exists()
 
 
@@ -345,11 +433,19 @@ def test_delay_without_the_current_command_is_an_error_only_when_asked(columns, 
 def test_quarc_mat_layout_reads_as_the_csv(columns, tmp_path):
     """First row time, then a row per signal, in any order given by a column map (MATLAB's rows)."""
     csv = cal.load_recording(_write(tmp_path / "rec.csv", columns))
-    matrix = np.vstack([columns["time_s"], columns["voltage_V"], columns["gap_meas_mm"] * 1e-3, columns["current_A"],
-                        columns["current_cmd_A"]])
+    matrix = np.vstack(
+        [
+            columns["time_s"],
+            columns["voltage_V"],
+            columns["gap_meas_mm"] * 1e-3,
+            columns["current_A"],
+            columns["current_cmd_A"],
+        ]
+    )
     scipy.io.savemat(tmp_path / "rec.mat", {"maglev": matrix})
-    mat = cal.load_recording(tmp_path / "rec.mat",
-                             {"voltage_V": 2, "gap_meas_m": 3, "current_A": 4, "current_cmd_A": 5})
+    mat = cal.load_recording(
+        tmp_path / "rec.mat", {"voltage_V": 2, "gap_meas_m": 3, "current_A": 4, "current_cmd_A": 5}
+    )
     for name in ("time_s", "gap_meas_m", "current_A", "voltage_V", "current_cmd_A"):
         np.testing.assert_allclose(getattr(mat, name), getattr(csv, name), rtol=1e-9, atol=1e-15)
     assert mat.ref_m is None and mat.rate_hz == csv.rate_hz
@@ -373,8 +469,9 @@ def test_sensor_equations_invert_each_other():
     gap = np.linspace(0.006, 0.013, 7)
     measured = cal.measured_gap_m(gap, 2.9e-3, 3e-4, 0.014, 2.83e-3)
     np.testing.assert_allclose(cal.true_gap_m(measured, 2.9e-3, 3e-4, 0.014, 2.83e-3), gap, atol=1e-15)
-    sensor = twin.PositionSensor(twin.SensorParams(sensitivity_m_per_V=2.9e-3, offset_m=3e-4, noise_std_m=0.0,
-                                                   adc_bits=24), 0.014)
+    sensor = twin.PositionSensor(
+        twin.SensorParams(sensitivity_m_per_V=2.9e-3, offset_m=3e-4, noise_std_m=0.0, adc_bits=24), 0.014
+    )
     np.testing.assert_allclose([sensor.measure(g) for g in gap], measured, atol=2e-9)
 
 
@@ -389,8 +486,18 @@ def test_the_round_trip_is_one_command_each(tmp_path):
         return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, cwd=tmp_path)
 
     truth = {"km": 7.0e-5, "coil_resistance_ohm": 9.0, "sensor_gain_mm_per_V": 2.9, "sensor_offset_mm": 0.3}
-    made = maglev("run", "servo", "--duration", "6", "--delay-ms", "2", "--quiet", "--out", "rig",
-                  *[arg for key, value in truth.items() for arg in ("--set", f"{key}={value}")])
+    made = maglev(
+        "run",
+        "servo",
+        "--duration",
+        "6",
+        "--delay-ms",
+        "2",
+        "--quiet",
+        "--out",
+        "rig",
+        *[arg for key, value in truth.items() for arg in ("--set", f"{key}={value}")],
+    )
     assert made.returncode == 0, made.stderr
     fitted = maglev("calibrate", "rig/trace.csv", "--quiet", "--out", "cal")
     assert fitted.returncode == 0, fitted.stderr

@@ -13,8 +13,18 @@ def test_analyze_json_and_figures(tmp_path):
     proc = maglev("analyze", "--controller", "eimc", "--lambda", "0.17", "--json", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
-    for key in ("internally_stable", "gain_margin", "phase_margin_deg", "delay_margin_ms", "s_yd_peak_db",
-                "r_ud_peak_db", "hinf_cost", "closed_loop_poles", "weights", "six_db_bound"):
+    for key in (
+        "internally_stable",
+        "gain_margin",
+        "phase_margin_deg",
+        "delay_margin_ms",
+        "s_yd_peak_db",
+        "r_ud_peak_db",
+        "hinf_cost",
+        "closed_loop_poles",
+        "weights",
+        "six_db_bound",
+    ):
         assert key in result
     assert result["internally_stable"] is True
     assert (tmp_path / "bode.png").exists() and (tmp_path / "sensitivity.png").exists()
@@ -27,8 +37,21 @@ def test_analyze_reports_an_unstable_delay():
 
 def test_sweep_writes_csv_parquet_and_a_map(tmp_path):
     out = tmp_path / "sweep"
-    proc = maglev("sweep", "servo", "--grid", "controller=eimc,piv", "--grid", "delay_ms=0,30", "--duration", "1",
-                  "--workers", "2", "--out", str(out), "--quiet")
+    proc = maglev(
+        "sweep",
+        "servo",
+        "--grid",
+        "controller=eimc,piv",
+        "--grid",
+        "delay_ms=0,30",
+        "--duration",
+        "1",
+        "--workers",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+    )
     assert proc.returncode == 0, proc.stderr
     frame = pd.read_parquet(out / "sweep.parquet")
     assert len(frame) == 4 and set(frame["controller"]) == {"eimc", "piv"}
@@ -38,16 +61,33 @@ def test_sweep_writes_csv_parquet_and_a_map(tmp_path):
 
 
 def test_monte_carlo_sweep(tmp_path):
-    proc = maglev("sweep", "servo", "--monte-carlo", "3", "--vary", "mass_kg=±10%", "--duration", "0.5",
-                  "--workers", "1", "--out", str(tmp_path / "mc"), "--quiet")
+    proc = maglev(
+        "sweep",
+        "servo",
+        "--monte-carlo",
+        "3",
+        "--vary",
+        "mass_kg=±10%",
+        "--duration",
+        "0.5",
+        "--workers",
+        "1",
+        "--out",
+        str(tmp_path / "mc"),
+        "--quiet",
+    )
     assert proc.returncode == 0, proc.stderr
     frame = pd.read_csv(tmp_path / "mc" / "sweep.csv")
     assert len(frame) == 3 and frame["mass_kg"].between(0.068 * 0.9, 0.068 * 1.1).all()
 
 
 def test_sweep_rejects_bad_keys_before_running(tmp_path):
-    for args, field in ((["--grid", "colour=1,2"], "colour"), (["--vary", "mass_kg=20"], "±P%"),
-                        (["--grid", "lambda=0,0.1"], "lambda_s"), (["--monte-carlo", "3"], "--vary")):
+    for args, field in (
+        (["--grid", "colour=1,2"], "colour"),
+        (["--vary", "mass_kg=20"], "±P%"),
+        (["--grid", "lambda=0,0.1"], "lambda_s"),
+        (["--monte-carlo", "3"], "--vary"),
+    ):
         proc = maglev("sweep", "servo", *args, "--out", str(tmp_path / "x"), "--quiet")
         assert proc.returncode == 2 and field in proc.stderr and "Traceback" not in proc.stderr
         assert not (tmp_path / "x").exists()

@@ -12,8 +12,12 @@ def _design(*args):
 
 def test_eimc_json_has_the_documented_keys_and_eq_35():
     result = json.loads(_design("eimc", "--json").stdout)
-    for key, fields in {"K0": ("gain", "tau"), "K1": ("gain", "tau", "lambda"), "K2": ("gain", "tau"),
-                        "K3": ("gain", "omega", "zeta")}.items():
+    for key, fields in {
+        "K0": ("gain", "tau"),
+        "K1": ("gain", "tau", "lambda"),
+        "K2": ("gain", "tau"),
+        "K3": ("gain", "omega", "zeta"),
+    }.items():
         assert all(f in result[key] for f in fields)
     assert result["theta_s"] == pytest.approx(0.001)
     assert result["K2"]["gain"] == pytest.approx(-239.92, rel=5e-3)

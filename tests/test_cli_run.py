@@ -20,8 +20,24 @@ def test_list_shows_scenarios_and_controllers():
 
 
 def test_run_with_options_writes_outputs_and_prints_a_table(tmp_path):
-    proc = maglev("run", "servo", "--controller", "piv", "--duration", "2", "--rate", "500", "--seed", "3",
-                  "--ideal-sensor", "--set", "slew_mm_s=4", "--out", str(tmp_path / "o"), "--quiet")
+    proc = maglev(
+        "run",
+        "servo",
+        "--controller",
+        "piv",
+        "--duration",
+        "2",
+        "--rate",
+        "500",
+        "--seed",
+        "3",
+        "--ideal-sensor",
+        "--set",
+        "slew_mm_s=4",
+        "--out",
+        str(tmp_path / "o"),
+        "--quiet",
+    )
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     config = metrics["config"]
@@ -31,8 +47,11 @@ def test_run_with_options_writes_outputs_and_prints_a_table(tmp_path):
 
 
 def test_python_m_maglev_runs_a_scenario(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "imc-unstable", "--out", str(tmp_path / "i"),
-                           "--quiet"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "maglev", "run", "imc-unstable", "--out", str(tmp_path / "i"), "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads((tmp_path / "i" / "metrics.json").read_text())["status"] != "ok"
 
@@ -81,8 +100,18 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     for section in ("6.1", "6.2", "6.3", "6.4", "| 3 |", "4.1"):
         assert section in text
     assert text.count("reproduced") + text.count("partly") >= 5
-    for fig in ("fig6_servo", "fig7_regulatory", "fig8_delay", "fig9_compare", "fig10_cps", "fig_imc_unstable",
-                "analysis_bode_eimc", "analysis_sensitivity_eimc", "map_delay_lambda", "fig_step"):
+    for fig in (
+        "fig6_servo",
+        "fig7_regulatory",
+        "fig8_delay",
+        "fig9_compare",
+        "fig10_cps",
+        "fig_imc_unstable",
+        "analysis_bode_eimc",
+        "analysis_sensitivity_eimc",
+        "map_delay_lambda",
+        "fig_step",
+    ):
         assert (tmp_path / "figures" / f"{fig}.png").exists()
     results = json.loads((tmp_path / "results.json").read_text())
     assert len(results["claims"]) == 6
@@ -113,12 +142,20 @@ def _with_test_controllers(*args):
 
 
 def test_a_user_error_is_one_line_and_a_bug_keeps_its_traceback(tmp_path):
-    rejected = _with_test_controllers("run", "servo", "--controller", "controllers_for_tests:rejecting_factory",
-                                      "--out", str(tmp_path / "a"), "--quiet")
+    rejected = _with_test_controllers(
+        "run",
+        "servo",
+        "--controller",
+        "controllers_for_tests:rejecting_factory",
+        "--out",
+        str(tmp_path / "a"),
+        "--quiet",
+    )
     assert rejected.returncode == 2 and "Traceback" not in rejected.stderr
     assert "cannot design with these settings" in rejected.stderr and len(rejected.stderr.strip().splitlines()) == 1
-    bug = _with_test_controllers("run", "servo", "--controller", "controllers_for_tests:buggy_factory",
-                                 "--out", str(tmp_path / "b"), "--quiet")
+    bug = _with_test_controllers(
+        "run", "servo", "--controller", "controllers_for_tests:buggy_factory", "--out", str(tmp_path / "b"), "--quiet"
+    )
     assert bug.returncode == 1 and "Traceback" in bug.stderr and "KeyError" in bug.stderr
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
@@ -129,8 +166,19 @@ def test_maglev_run_designs_each_controller_once(tmp_path, monkeypatch):
     from maglev.cli import main
 
     controllers_for_tests.CALLS.clear()
-    code = main(["run", "compare", "--duration", "0.3", "--set", "controller=controllers_for_tests:counting_piv",
-                 "--out", str(tmp_path / "c"), "--quiet"])
+    code = main(
+        [
+            "run",
+            "compare",
+            "--duration",
+            "0.3",
+            "--set",
+            "controller=controllers_for_tests:counting_piv",
+            "--out",
+            str(tmp_path / "c"),
+            "--quiet",
+        ]
+    )
     assert code == 0 and controllers_for_tests.CALLS == [1e-3]  # the variants collapse to one run, one design
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sim.config import RunConfig
-from sim.runner import prepare, run
+from sim.runner import run
 from twin.contact import ContactGate
 from twin.plant import Plant
 
@@ -15,17 +15,41 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 CASES = {
     "servo, EIMC": {"duration_s": 6.0},
-    "regulatory force pulse, PIV": {"controller": "piv", "reference": "setpoint", "duration_s": 4.0,
-                                    "disturbance": "force", "disturbance_force_N": 0.1, "disturbance_start_s": 2.0,
-                                    "disturbance_end_s": 2.5},
-    "lighter ball and sensor spikes": {"controller": "piv", "duration_s": 4.0, "fault_mass_kg": 0.05,
-                                       "fault_start_s": 2.0, "fault_end_s": 3.0, "fault_spike_mm": 0.5},
-    "ends on the post (IMC)": {"controller": "imc", "controller_params": {"design_gap_mm": 9.0},
-                               "reference": "setpoint", "initial": "levitating", "disturbance": "output",
-                               "disturbance_output_mm": 0.01, "disturbance_start_s": 0.5, "disturbance_end_s": 0.6,
-                               "ideal_sensor": True, "duration_s": 3.0},
-    "ends on the magnet (3 A)": {"controller": "controllers_for_tests:FullCurrent", "reference": "setpoint",
-                                 "initial": "levitating", "duration_s": 1.0},
+    "regulatory force pulse, PIV": {
+        "controller": "piv",
+        "reference": "setpoint",
+        "duration_s": 4.0,
+        "disturbance": "force",
+        "disturbance_force_N": 0.1,
+        "disturbance_start_s": 2.0,
+        "disturbance_end_s": 2.5,
+    },
+    "lighter ball and sensor spikes": {
+        "controller": "piv",
+        "duration_s": 4.0,
+        "fault_mass_kg": 0.05,
+        "fault_start_s": 2.0,
+        "fault_end_s": 3.0,
+        "fault_spike_mm": 0.5,
+    },
+    "ends on the post (IMC)": {
+        "controller": "imc",
+        "controller_params": {"design_gap_mm": 9.0},
+        "reference": "setpoint",
+        "initial": "levitating",
+        "disturbance": "output",
+        "disturbance_output_mm": 0.01,
+        "disturbance_start_s": 0.5,
+        "disturbance_end_s": 0.6,
+        "ideal_sensor": True,
+        "duration_s": 3.0,
+    },
+    "ends on the magnet (3 A)": {
+        "controller": "controllers_for_tests:FullCurrent",
+        "reference": "setpoint",
+        "initial": "levitating",
+        "duration_s": 1.0,
+    },
 }
 
 

@@ -12,15 +12,18 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
 
-
-@pytest.mark.parametrize("mode, message", [("raise", "raised RuntimeError"), ("nan", "returned nan"),
-                                           ("slow", "took")])
+@pytest.mark.parametrize("mode, message", [("raise", "raised RuntimeError"), ("nan", "returned nan"), ("slow", "took")])
 def test_a_failing_controller_ends_the_run_with_controller_error(mode, message):
     from maglev.api import run
 
-    outcome = run("servo", "controllers_for_tests:Failing", controller_params={"mode": mode}, duration_s=1.0,
-                  controller_time_limit_s=0.02)
-    (_, result, metrics), = outcome.runs
+    outcome = run(
+        "servo",
+        "controllers_for_tests:Failing",
+        controller_params={"mode": mode},
+        duration_s=1.0,
+        controller_time_limit_s=0.02,
+    )
+    ((_, result, metrics),) = outcome.runs
     assert result.outcome.status.value == "controller_error" and message in result.outcome.message
     assert len(result.trace) == 99  # up to the last good sample, before the 100th step
     assert result.outcome.t_end_s == pytest.approx(0.099)
@@ -30,9 +33,26 @@ def test_a_failing_controller_ends_the_run_with_controller_error(mode, message):
 
 def test_the_error_is_in_metrics_json_and_the_traceback_with_it(tmp_path):
     env = dict(os.environ, PYTHONPATH=f"{HERE}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--controller", "controllers_for_tests:Failing",
-                           "--duration", "1", "--quiet", "--out", "o"], cwd=tmp_path, env=env, capture_output=True,
-                          text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "maglev",
+            "run",
+            "servo",
+            "--controller",
+            "controllers_for_tests:Failing",
+            "--duration",
+            "1",
+            "--quiet",
+            "--out",
+            "o",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0 and "controller_error" in proc.stdout, proc.stderr
     payload = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert payload["status"] == "controller_error"
@@ -45,7 +65,7 @@ def test_a_command_outside_the_limits_is_clamped_and_counted():
     from maglev.api import run
 
     outcome = run("servo", "controllers_for_tests:Failing", controller_params={"mode": "high"}, duration_s=0.2)
-    (_, result, _), = outcome.runs
+    ((_, result, _),) = outcome.runs
     assert result.outcome.status.value in ("ok", "hit_magnet")  # 3 A, clamped: the ball flies up; nothing failed
     assert result.summary()["clamped_command_samples"] == len(result.trace) > 0
     assert max(result.trace["current_A"]) <= 3.0 + 1e-6

@@ -7,8 +7,9 @@ from sim.config import RunConfig
 from sim.runner import run
 from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT
 
-BASE = RunConfig(controller="piv", reference="setpoint", ideal_sensor=True, duration_s=4.0,
-                 fault_start_s=2.0, fault_end_s=2.2)
+BASE = RunConfig(
+    controller="piv", reference="setpoint", ideal_sensor=True, duration_s=4.0, fault_start_s=2.0, fault_end_s=2.2
+)
 
 
 def _run(**overrides):

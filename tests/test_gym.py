@@ -17,9 +17,9 @@ import pytest
 
 gymnasium = pytest.importorskip("gymnasium")
 
-import maglev.gym  # noqa: E402  (registers the ids)
 from gymnasium.utils.env_checker import check_env  # noqa: E402
-from maglev.gym import ControllerPolicy, DomainRandomization, EnvOptions, LevitationEnv, Normalized, rollout  # noqa: E402
+
+from maglev.gym import ControllerPolicy, EnvOptions, Normalized, rollout  # noqa: E402
 from sim.config import RunConfig  # noqa: E402
 from sim.fields import nominal_params  # noqa: E402
 from sim.runner import run  # noqa: E402
@@ -41,13 +41,19 @@ AT_9MM = {"setpoint_mm": 9.0, "initial_gap_mm": 9.0}  # reset options: levitatin
 
 
 # ---- Gymnasium's contract ------------------------------------------------------------------------
-@pytest.mark.parametrize("env_id, fields", [
-    ("maglev/Levitation-v0", {}),
-    ("maglev/Levitation-v0", {"action": "voltage", "rate_hz": 500.0}),
-    ("maglev/Levitation-v0", {"randomization": {"mass_fraction": 0.1, "noise_std_mm": (0.0, 0.01),
-                                                "max_added_delay_ms": 3.0}}),
-    ("maglev/LevitationServo-v0", {}),
-], ids=["default", "voltage-500Hz", "randomised", "servo"])
+@pytest.mark.parametrize(
+    "env_id, fields",
+    [
+        ("maglev/Levitation-v0", {}),
+        ("maglev/Levitation-v0", {"action": "voltage", "rate_hz": 500.0}),
+        (
+            "maglev/Levitation-v0",
+            {"randomization": {"mass_fraction": 0.1, "noise_std_mm": (0.0, 0.01), "max_added_delay_ms": 3.0}},
+        ),
+        ("maglev/LevitationServo-v0", {}),
+    ],
+    ids=["default", "voltage-500Hz", "randomised", "servo"],
+)
 def test_check_env_passes(env_id, fields):
     env = gymnasium.make(env_id, **fields)
     with warnings.catch_warnings(record=True) as caught:
@@ -68,8 +74,10 @@ def test_the_normalized_wrapper_answers_check_envs_only_advice():
 
 def test_the_ids_are_made_without_importing_the_package_first():
     """Gymnasium ≥ 1.0 reads no plugin entry points: ``module:id`` imports the registering module."""
-    code = ("import gymnasium as gym; env = gym.make('maglev.gym:maglev/LevitationServo-v0'); "
-            "print(type(env.unwrapped).__name__, env.unwrapped.options.task)")
+    code = (
+        "import gymnasium as gym; env = gym.make('maglev.gym:maglev/LevitationServo-v0'); "
+        "print(type(env.unwrapped).__name__, env.unwrapped.options.task)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["LevitationEnv", "servo"]
 
@@ -81,7 +89,8 @@ def test_spaces_are_the_hardware_ranges_in_si_units():
     low, high = current.observation_space.low, current.observation_space.high
     # the measured gap spans the 12-bit ADC's ±10 V at 2.83 mm/V about the post; the reference the travel
     assert low[0] == pytest.approx(P.travel_m - 2.83e-3 * (2047 * 20 / 4096)) and high[0] == pytest.approx(
-        P.travel_m + 2.83e-3 * 10)
+        P.travel_m + 2.83e-3 * 10
+    )
     assert (low[2], high[2]) == (0.0, P.travel_m)
     assert current.observation_space.dtype == np.float64
 
@@ -132,9 +141,11 @@ def test_the_current_loop_moved_into_the_policy_is_the_current_action():
     np.testing.assert_array_equal(gaps["current"], gaps["voltage"])
 
 
-@pytest.mark.parametrize("fields, delays", [({"command_delay_ms": 4.0}, {4}),
-                                            ({"randomization": {"max_added_delay_ms": 9.0}}, set(range(10)))],
-                         ids=["fixed", "randomised"])
+@pytest.mark.parametrize(
+    "fields, delays",
+    [({"command_delay_ms": 4.0}, {4}), ({"randomization": {"max_added_delay_ms": 9.0}}, set(range(10)))],
+    ids=["fixed", "randomised"],
+)
 def test_a_command_delay_holds_the_action_back_whole_samples(fields, delays):
     """With n samples of delay the coil sees the post's 0 V for n periods, then the voltage."""
     env = _env(action="voltage", initial="post", ideal_sensor=True, **fields)
@@ -161,8 +172,9 @@ def test_the_reward_is_its_definition():
         observation, r, _, _, info = env.step(action)
         error_mm = (env.unwrapped.reference_m - info["gap_m"]) * 1e3
         u = min(max(action[0], 0.0), 3.0)
-        assert r == pytest.approx(max(0.0, 1 - abs(error_mm) / reward.error_scale_mm
-                                      - reward.effort_weight * (u / 3.0) ** 2), abs=1e-12)
+        assert r == pytest.approx(
+            max(0.0, 1 - abs(error_mm) / reward.error_scale_mm - reward.effort_weight * (u / 3.0) ** 2), abs=1e-12
+        )
 
 
 def _zero_fall_s() -> float:
@@ -183,8 +195,10 @@ def test_controllers_keep_the_ball_and_beat_zero_and_random_by_the_rewards_margi
     o = env.unwrapped.options
     n, floor = o.episode_steps, o.episode_steps * (1 - HOLD_MM / o.reward.error_scale_mm - o.reward.effort_weight)
     env.action_space.seed(0)
-    poor = {"zero": rollout(env, lambda obs: np.zeros(1), seed=11, options=AT_9MM),
-            "random": rollout(env, lambda obs: env.action_space.sample(), seed=11, options=AT_9MM)}
+    poor = {
+        "zero": rollout(env, lambda obs: np.zeros(1), seed=11, options=AT_9MM),
+        "random": rollout(env, lambda obs: env.action_space.sample(), seed=11, options=AT_9MM),
+    }
     assert poor["zero"].steps * o.dt <= _zero_fall_s() + 2 * o.dt
     for name in ("piv", "lqr", "eimc"):
         episode = rollout(env, ControllerPolicy(env, name), seed=11, options=AT_9MM)
@@ -199,7 +213,7 @@ def test_controllers_keep_the_ball_and_beat_zero_and_random_by_the_rewards_margi
 def test_a_zero_command_from_levitation_drops_the_ball_and_ends_the_episode():
     env = _env()
     env.reset(seed=2, options=AT_9MM)
-    for k in range(1, 1000):
+    for k in range(1, 1000):  # noqa: B007 (k, the steps taken, is read after the loop)
         _, r, terminated, truncated, info = env.step(np.zeros(1))
         if terminated:
             break
@@ -265,8 +279,14 @@ def _episode(env, seed: int, steps: int = 300):
     return info, np.concatenate(out)
 
 
-RANDOMISED = {"mass_fraction": 0.2, "km_fraction": 0.1, "coil_resistance_fraction": 0.15,
-              "inductance_fraction": 0.05, "noise_std_mm": (0.001, 0.02), "max_added_delay_ms": 5.0}
+RANDOMISED = {
+    "mass_fraction": 0.2,
+    "km_fraction": 0.1,
+    "coil_resistance_fraction": 0.15,
+    "inductance_fraction": 0.05,
+    "noise_std_mm": (0.001, 0.02),
+    "max_added_delay_ms": 5.0,
+}
 
 
 @pytest.mark.parametrize("fields", [{}, {"randomization": RANDOMISED}], ids=["nominal", "randomised"])
@@ -276,7 +296,9 @@ def test_the_same_seed_gives_the_same_episode(fields):
     np.testing.assert_array_equal(first, second)
     assert first_info == second_info
     other_info, _ = _episode(_env(**fields), seed=22)
-    assert other_info["setpoint_m"] != first_info["setpoint_m"] and other_info["sensor_seed"] != first_info["sensor_seed"]
+    assert (
+        other_info["setpoint_m"] != first_info["setpoint_m"] and other_info["sensor_seed"] != first_info["sensor_seed"]
+    )
 
 
 def test_domain_randomisation_changes_the_plant_within_its_ranges():
@@ -286,17 +308,28 @@ def test_domain_randomisation_changes_the_plant_within_its_ranges():
     for seed in range(12):
         _, info = env.reset(seed=seed)
         model_params = PlantParams.from_model(raw.plant.model)  # the model itself carries the draw
-        for name, fraction in (("mass_kg", "mass_fraction"), ("km", "km_fraction"),
-                               ("coil_resistance_ohm", "coil_resistance_fraction"),
-                               ("inductance_H", "inductance_fraction")):
+        for name, fraction in (
+            ("mass_kg", "mass_fraction"),
+            ("km", "km_fraction"),
+            ("coil_resistance_ohm", "coil_resistance_fraction"),
+            ("inductance_H", "inductance_fraction"),
+        ):
             value, nominal = getattr(model_params, name), getattr(P, name)
             assert value == pytest.approx(info["plant"][name], rel=1e-12)
             assert abs(value / nominal - 1) <= RANDOMISED[fraction] + 1e-12, name
         assert 1e-6 <= info["noise_std_m"] <= 20e-6 and 0 <= info["command_delay_samples"] <= 5
         # levitating in the drawn plant's own equilibrium: I = x_0·√(2·M_b·g/K_m)
         assert info["current_A"] == pytest.approx(model_params.equilibrium_current_A(info["initial_gap_m"]), rel=1e-12)
-        draws.append((model_params.mass_kg, model_params.km, model_params.coil_resistance_ohm,
-                      model_params.inductance_H, info["noise_std_m"], info["command_delay_samples"]))
+        draws.append(
+            (
+                model_params.mass_kg,
+                model_params.km,
+                model_params.coil_resistance_ohm,
+                model_params.inductance_H,
+                info["noise_std_m"],
+                info["command_delay_samples"],
+            )
+        )
     assert all(len(set(column)) > 1 for column in zip(*draws))  # each one is drawn, not fixed
 
 
@@ -308,29 +341,38 @@ def test_switching_randomisation_on_leaves_the_episodes_other_draws_alone():
 
 
 # ---- options ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("fields, named", [
-    ({"task": "hover"}, "task"),
-    ({"action": "force"}, "action"),
-    ({"rate_hz": 750.0}, "rate_hz"),
-    ({"episode_s": 0.0}, "episode_s"),
-    ({"setpoint_mm": (11.0, 7.0)}, "setpoint_mm"),
-    ({"setpoint_mm": 13.5}, "setpoint_mm"),
-    ({"task": "servo", "setpoint_mm": 12.0}, "setpoint_mm"),
-    ({"command_delay_ms": 1.5}, "command_delay_ms"),
-    ({"noise_std_mm": -1.0}, "noise_std_mm"),
-    ({"reward": {"error_scale_mm": 0.0}}, "error_scale_mm"),
-    ({"reward": {"gain": 1.0}}, "reward"),
-    ({"randomization": {"mass_fraction": 1.0}}, "mass_fraction"),
-    ({"randomization": {"noise_std_mm": (0.02, 0.01)}}, "noise_std_mm"),
-])
+@pytest.mark.parametrize(
+    "fields, named",
+    [
+        ({"task": "hover"}, "task"),
+        ({"action": "force"}, "action"),
+        ({"rate_hz": 750.0}, "rate_hz"),
+        ({"episode_s": 0.0}, "episode_s"),
+        ({"setpoint_mm": (11.0, 7.0)}, "setpoint_mm"),
+        ({"setpoint_mm": 13.5}, "setpoint_mm"),
+        ({"task": "servo", "setpoint_mm": 12.0}, "setpoint_mm"),
+        ({"command_delay_ms": 1.5}, "command_delay_ms"),
+        ({"noise_std_mm": -1.0}, "noise_std_mm"),
+        ({"reward": {"error_scale_mm": 0.0}}, "error_scale_mm"),
+        ({"reward": {"gain": 1.0}}, "reward"),
+        ({"randomization": {"mass_fraction": 1.0}}, "mass_fraction"),
+        ({"randomization": {"noise_std_mm": (0.02, 0.01)}}, "noise_std_mm"),
+    ],
+)
 def test_a_bad_option_is_refused_naming_it(fields, named):
     with pytest.raises(ValueError, match=named):
         EnvOptions(**fields)
 
 
-@pytest.mark.parametrize("options, named", [({"colour": 1}, "colour"), ({"setpoint_mm": 13.9}, "setpoint_mm"),
-                                            ({"initial_gap_mm": 0.0}, "initial_gap_mm"),
-                                            ({"initial": "magnet"}, "initial")])
+@pytest.mark.parametrize(
+    "options, named",
+    [
+        ({"colour": 1}, "colour"),
+        ({"setpoint_mm": 13.9}, "setpoint_mm"),
+        ({"initial_gap_mm": 0.0}, "initial_gap_mm"),
+        ({"initial": "magnet"}, "initial"),
+    ],
+)
 def test_a_bad_reset_option_is_refused_naming_it(options, named):
     with pytest.raises(ValueError, match=named):
         _env().reset(seed=0, options=options)
@@ -372,8 +414,9 @@ env.close()
 
 
 def test_rgb_array_renders_the_ball_at_its_gap():
-    proc = subprocess.run([sys.executable, "-c", RGB], capture_output=True, text=True, timeout=120,
-                          env=os.environ | {"MUJOCO_GL": "egl"})  # before mujoco is imported: a new process
+    proc = subprocess.run(
+        [sys.executable, "-c", RGB], capture_output=True, text=True, timeout=120, env=os.environ | {"MUJOCO_GL": "egl"}
+    )  # before mujoco is imported: a new process
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     if "skip" in out:

@@ -88,8 +88,9 @@ def test_external_force_moves_the_ball_down(plant):
 
 def _open_loop_flight(timestep_s):
     """50 ms from 6 mm with 10 % more than I_c0: coil transient and ball flight, no contact."""
-    plant = twin.Plant(model=twin.load_model(timestep_s=timestep_s), control_period_s=1e-3,
-                       sensor=twin.SensorParams(ideal=True))
+    plant = twin.Plant(
+        model=twin.load_model(timestep_s=timestep_s), control_period_s=1e-3, sensor=twin.SensorParams(ideal=True)
+    )
     plant.reset_levitating(0.006)
     voltage = 1.1 * plant.data.ctrl[plant._actuator]
     out = []

@@ -12,11 +12,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from scenarios import registry
-from sim.config import RunConfig
 from maglev.api import run_scenario_to
 from maglev.outputs import trace_table
+from scenarios import registry
 from scenarios.servo import servo_metrics
+from sim.config import RunConfig
 from sim.errors import ConfigError
 from sim.runner import prepare, run
 
@@ -77,8 +77,11 @@ INVALID = [
 @pytest.mark.parametrize("args, field", INVALID, ids=[" ".join(a) for a, _ in INVALID])
 def test_invalid_input_exits_2_naming_the_field(tmp_path, args, field):
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", *args, "--out", str(out), "--quiet"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "maglev", "run", "servo", *args, "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2, proc.stderr
     assert field in proc.stderr and "Traceback" not in proc.stderr
     assert not out.exists()
@@ -93,8 +96,12 @@ def test_a_long_run_is_allowed_with_force():
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_a_killed_run_leaves_no_or_a_complete_metrics_file(tmp_path, sig):
     out = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "maglev", "run", "servo", "--duration", "600",
-                             "--out", str(out), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "maglev", "run", "servo", "--duration", "600", "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(4.0)  # imports, design, and well into the simulation
     proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=30)
@@ -141,7 +148,7 @@ def test_every_configuration_is_rejected_clearly_or_runs_to_a_status(values):
     if values["controller"] != "eimc" and values["controller"] != "imc":
         values.pop("lambda")  # λ means nothing to PIV (and "pid" is refused by its name)
     try:
-        (_, config), = registry.get("servo").configs(values)
+        ((_, config),) = registry.get("servo").configs(values)
         prepared = prepare(config)
     except ConfigError as error:
         text = str(error)
@@ -161,30 +168,39 @@ def _run_with_config(tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--config", str(path),
-                           "--out", str(out), "--quiet"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "maglev", "run", "servo", "--config", str(path), "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+    )
     return proc, out
 
 
 def test_a_settings_file_is_applied(tmp_path):
-    proc, out = _run_with_config(tmp_path, "run.toml", 'lambda = 0.17\nduration_s = 1.0\nideal_sensor = true\n'
-                                 '[controller]\nname = "eimc"\ntheta_ms = 2\n')
+    proc, out = _run_with_config(
+        tmp_path,
+        "run.toml",
+        'lambda = 0.17\nduration_s = 1.0\nideal_sensor = true\n[controller]\nname = "eimc"\ntheta_ms = 2\n',
+    )
     assert proc.returncode == 0, proc.stderr
     config = json.loads((out / "metrics.json").read_text())["config"]
     assert (config["controller"], config["duration_s"], config["ideal_sensor"]) == ("eimc", 1.0, True)
     assert (config["controller_params"]["lambda_s"], config["controller_params"]["theta_ms"]) == (0.17, 2.0)
 
 
-@pytest.mark.parametrize("name, text, field", [
-    ("a.toml", 'duration_s = "long"\n', "duration_s"),
-    ("b.toml", "colour = 1\n", "colour"),
-    ("c.toml", "ideal_sensor = 3\n", "ideal_sensor"),
-    ("d.toml", "x = [\n", "TOML"),
-    ("e.json", '{"rate_hz": 300}', "rate_hz"),
-    ("f.json", "[1, 2]", "table"),
-    ("g.toml", "[fault]\nmass_kg = 1\n", "fault"),
-    ("h.toml", '[controller]\nname = "piv"\nlambda_s = 0.2\n', "controller.lambda_s"),
-])
+@pytest.mark.parametrize(
+    "name, text, field",
+    [
+        ("a.toml", 'duration_s = "long"\n', "duration_s"),
+        ("b.toml", "colour = 1\n", "colour"),
+        ("c.toml", "ideal_sensor = 3\n", "ideal_sensor"),
+        ("d.toml", "x = [\n", "TOML"),
+        ("e.json", '{"rate_hz": 300}', "rate_hz"),
+        ("f.json", "[1, 2]", "table"),
+        ("g.toml", "[fault]\nmass_kg = 1\n", "fault"),
+        ("h.toml", '[controller]\nname = "piv"\nlambda_s = 0.2\n', "controller.lambda_s"),
+    ],
+)
 def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, name, text, field):
     proc, out = _run_with_config(tmp_path, name, text)
     assert proc.returncode == 2 and field in proc.stderr and "Traceback" not in proc.stderr
@@ -192,6 +208,9 @@ def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, name, text, 
 
 
 def test_a_missing_settings_file_is_a_clear_error(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--config", str(tmp_path / "no.toml")],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "maglev", "run", "servo", "--config", str(tmp_path / "no.toml")],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "cannot read" in proc.stderr

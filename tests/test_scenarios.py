@@ -6,18 +6,22 @@ import math
 import numpy as np
 import pytest
 
-from scenarios import registry
-from scenarios.compare import error_spectrum
-from sim.config import RunConfig
-from scenarios.metrics import cumulative_power_spectrum, recovery_time_s
 from maglev.api import run_scenario_to
 from maglev.outputs import CSV_COLUMNS, trace_table
+from scenarios import registry
+from scenarios.compare import error_spectrum
+from scenarios.metrics import cumulative_power_spectrum, recovery_time_s
 from scenarios.scenario import quick, run_scenario
+from scenarios.servo import predicted_error_m, tracking_windows
+from sim.config import RunConfig
 from sim.runner import run
-from scenarios.servo import predicted_error_m, servo_metrics, tracking_windows
 
-EXPECTED_STATUS = {"servo": {"ok"}, "regulatory": {"ok"}, "compare": {"ok"},
-                   "imc-unstable": {"ball_dropped", "hit_magnet", "diverged"}}
+EXPECTED_STATUS = {
+    "servo": {"ok"},
+    "regulatory": {"ok"},
+    "compare": {"ok"},
+    "imc-unstable": {"ball_dropped", "hit_magnet", "diverged"},
+}
 
 
 @pytest.fixture(scope="module")
@@ -54,13 +58,17 @@ def test_servo_error_is_what_the_linearised_loop_predicts(controller):
 def test_eimc_servo_lag_is_set_by_lambda(maglev_scenario):
     """Eq. (14): y/r ≈ 1/(λs + 1) below the plant's 57 rad/s, so the error on the eq. (37)
     pattern grows with λ, and roughly in proportion at these frequencies (ωλ < 1)."""
-    p2p = {lam: maglev_scenario("servo", "eimc", controller_params={"lambda_s": lam}, ideal_sensor=True,
-                                duration_s=10.0).metrics["tracking_p2p_error_mm"] for lam in (0.1, 0.2)}
+    p2p = {
+        lam: maglev_scenario(
+            "servo", "eimc", controller_params={"lambda_s": lam}, ideal_sensor=True, duration_s=10.0
+        ).metrics["tracking_p2p_error_mm"]
+        for lam in (0.1, 0.2)
+    }
     assert p2p[0.2] > 1.4 * p2p[0.1]
 
 
 def test_regulatory_returns_to_the_set_point(quick_results):
-    for variant, result, metrics in quick_results["regulatory"].runs:
+    for _variant, result, metrics in quick_results["regulatory"].runs:
         assert metrics["recovery_time_s"] is not None and metrics["recovery_time_s"] < 3.0
         e_end = np.abs(result.error_m[-500:]) * 1e3
         assert e_end.max() < 0.05  # back within 0.05 mm, with sensor noise (σ = 0.005 mm)
@@ -74,8 +82,7 @@ def test_lambda_comparison_in_one_test(maglev_scenario):
     assert labels == ["λ = 0.17 s", "λ = 0.2 s"]
     combined = outcome.combined
     assert combined["smaller_iae"] in labels and combined["smaller_peak_deviation"] in labels
-    expected = (combined["smaller_iae"] if combined["smaller_iae"] == combined["smaller_peak_deviation"]
-                else "neither")
+    expected = combined["smaller_iae"] if combined["smaller_iae"] == combined["smaller_peak_deviation"] else "neither"
     assert combined["better_rejection"] == expected
     # eq. (15): the slower IMC filter removes the disturbance more slowly
     assert outcome["λ = 0.2 s"].metrics["recovery_time_s"] > outcome["λ = 0.17 s"].metrics["recovery_time_s"]
@@ -89,7 +96,7 @@ def test_lambda_means_nothing_to_piv(maglev_scenario):
 
 def test_cps_at_nyquist_is_the_variance(quick_results):
     """Parseval: CPS at the Nyquist frequency equals the error's variance within 1 %."""
-    for _, result, metrics in quick_results["compare"].runs:
+    for _, result, _metrics in quick_results["compare"].runs:
         f, cps, variance = error_spectrum(result)
         assert f[-1] == pytest.approx(result.config.rate_hz / 2)
         assert cps[-1] == pytest.approx(variance, rel=0.01)
@@ -116,7 +123,7 @@ def test_delay_scenario_reports_the_lost_ball_with_its_time():
 
 
 def test_imc_unstable_loses_the_ball_at_the_ball_pole_rate(quick_results):
-    (_, result, metrics), = quick_results["imc-unstable"].runs
+    ((_, result, metrics),) = quick_results["imc-unstable"].runs
     assert result.outcome.status.value != "ok"
     assert metrics["gap_growth_rate_1_s"] == pytest.approx(metrics["ball_pole_rad_s"], rel=0.25)
 
@@ -134,7 +141,7 @@ def test_the_recovery_band_is_three_adc_counts():
     """Below one ADC count (0.0138 mm) the band would be decided by quantisation and noise."""
     from scenarios.regulatory import RECOVERY_BAND_MM
 
-    assert RECOVERY_BAND_MM == pytest.approx(3 * 2.83 * 20 / 4096, rel=1e-9)
+    assert pytest.approx(3 * 2.83 * 20 / 4096, rel=1e-9) == RECOVERY_BAND_MM
 
 
 def test_recovery_time_definition():

@@ -71,8 +71,9 @@ def test_default_reading_is_quansers_formula_bit_for_bit():
         assert explicit.measure(gap) == reading
 
 
-@pytest.mark.parametrize("gain_m_per_V, offset_m", [(2.83e-3, 0.5e-3), (2.83e-3 * 1.05, 0.0),
-                                                    (2.83e-3 * 0.95, -0.4e-3)])
+@pytest.mark.parametrize(
+    "gain_m_per_V, offset_m", [(2.83e-3, 0.5e-3), (2.83e-3 * 1.05, 0.0), (2.83e-3 * 0.95, -0.4e-3)]
+)
 def test_gain_error_and_offset_follow_the_stated_equation(gain_m_per_V, offset_m):
     """Without noise, at 24 bits: x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o)."""
     params = SensorParams(sensitivity_m_per_V=gain_m_per_V, offset_m=offset_m, noise_std_m=0.0, adc_bits=24)
@@ -92,10 +93,19 @@ def test_ideal_sensor_ignores_gain_error_and_offset():
     assert PositionSensor(params, TRAVEL).measure(0.0091234) == 0.0091234
 
 
-@pytest.mark.parametrize("field, value", [("sensitivity_m_per_V", 0.0), ("noise_std_m", -1.0),
-                                          ("adc_bits", 0), ("adc_range_V", -10.0),
-                                          ("readout_m_per_V", -2.83e-3), ("offset_m", float("nan")),
-                                          ("offset_m", float("inf")), ("offset_m", True)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("sensitivity_m_per_V", 0.0),
+        ("noise_std_m", -1.0),
+        ("adc_bits", 0),
+        ("adc_range_V", -10.0),
+        ("readout_m_per_V", -2.83e-3),
+        ("offset_m", float("nan")),
+        ("offset_m", float("inf")),
+        ("offset_m", True),
+    ],
+)
 def test_bad_sensor_settings_are_rejected(field, value):
     with pytest.raises(ValueError, match=field):
         SensorParams(**{field: value})

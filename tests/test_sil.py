@@ -20,8 +20,18 @@ import pytest
 
 from maglev.sil.link import TwinEndpoint
 from maglev.sil.options import ClientOptions, ServeOptions
-from maglev.sil.protocol import (COMMAND_BYTES, END_SEQ, OBSERVATION, OBSERVATION_BYTES, START_SEQ, Verdict,
-                                 decode_observation, encode_command, encode_observation, judge_reply)
+from maglev.sil.protocol import (
+    COMMAND_BYTES,
+    END_SEQ,
+    OBSERVATION,
+    OBSERVATION_BYTES,
+    START_SEQ,
+    Verdict,
+    decode_observation,
+    encode_command,
+    encode_observation,
+    judge_reply,
+)
 from maglev.sil.remote import RemoteController
 from maglev.sil.server import SilServer
 from scenarios import registry
@@ -121,8 +131,13 @@ class ScriptedController(threading.Thread):
 def test_datagrams_are_little_endian_fixed_size_and_exact():
     observation = encode_observation(3, 0.003, 9.0e-3, 9.0138e-3, 1.2345678901234567)
     assert len(observation) == OBSERVATION_BYTES == 40
-    assert observation == (struct.pack("<Q", 3) + struct.pack("<d", 0.003) + struct.pack("<d", 9.0e-3)
-                           + struct.pack("<d", 9.0138e-3) + struct.pack("<d", 1.2345678901234567))
+    assert observation == (
+        struct.pack("<Q", 3)
+        + struct.pack("<d", 0.003)
+        + struct.pack("<d", 9.0e-3)
+        + struct.pack("<d", 9.0138e-3)
+        + struct.pack("<d", 1.2345678901234567)
+    )
     assert observation[:8] == b"\x03" + bytes(7)  # seq first, least significant byte first
     assert decode_observation(observation) == (3, 0.003, 9.0e-3, 9.0138e-3, 1.2345678901234567)  # float64: exact
     command = encode_command(2**40 + 1, -0.1)
@@ -213,8 +228,13 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
         if seq % 97 == 96:
             return [encode_command(seq, math.nan)]
         if seq % 50 == 49:
-            return [b"\xff" * 7, encode_command(seq, command)[:12], encode_command(seq, command) + b"!",
-                    encode_command(seq - 1, 0.0), encode_command(seq, command)]
+            return [
+                b"\xff" * 7,
+                encode_command(seq, command)[:12],
+                encode_command(seq, command) + b"!",
+                encode_command(seq - 1, 0.0),
+                encode_command(seq, command),
+            ]
         return None
 
     with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=10.0), out=tmp_path / "o") as server:
@@ -226,8 +246,13 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
     stats = served.statistics
     nan_ticks = [k for k in range(1000) if k % 97 == 96]
     abused = [k for k in range(1000) if k % 50 == 49 and k % 97 != 96]
-    assert stats["rejected"] == {"late": len(abused), "wrong_seq": 0, "malformed": 3 * len(abused),
-                                 "non_finite": len(nan_ticks), "foreign": 0}
+    assert stats["rejected"] == {
+        "late": len(abused),
+        "wrong_seq": 0,
+        "malformed": 3 * len(abused),
+        "non_finite": len(nan_ticks),
+        "foreign": 0,
+    }
     assert stats["held_commands"] == len(nan_ticks) and stats["deadline_misses"] == 0
     command = served.result.trace["current_cmd_A"]
     assert all(command[k] == command[k - 1] for k in nan_ticks)
@@ -283,8 +308,20 @@ def real_time_session(directory, start) -> dict:
     """``maglev serve`` (PIV servo, 10 s, real time) driven by ``maglev client``: the server's
     metrics.json, and the cores other work kept busy meanwhile (``other_work_cores``)."""
     port = str(free_port())
-    server = start("serve", "servo", "--controller", "piv", "--duration", "10", "--port", port, "--timeout", "60",
-                   "--out", str(directory))
+    server = start(
+        "serve",
+        "servo",
+        "--controller",
+        "piv",
+        "--duration",
+        "10",
+        "--port",
+        port,
+        "--timeout",
+        "60",
+        "--out",
+        str(directory),
+    )
     client = start("client", "--controller", "piv", "--port", port, "--timeout", "60")
     server_out, server_err = server.communicate(timeout=120)
     client_out, client_err = client.communicate(timeout=60)
@@ -299,9 +336,11 @@ def real_time_session(directory, start) -> dict:
 
 def _service(session: dict) -> str:
     others = session["other_work_cores"]
-    return (f"{100 * session['sil']['deadline_miss_fraction']:.2f} % deadline misses, "
-            f"{'?' if others is None else f'{others:.2f}'} cores busy elsewhere, "
-            f"the twin woken {session['sil']['jitter_us']['lateness_p99']:.0f} µs late (p99)")
+    return (
+        f"{100 * session['sil']['deadline_miss_fraction']:.2f} % deadline misses, "
+        f"{'?' if others is None else f'{others:.2f}'} cores busy elsewhere, "
+        f"the twin woken {session['sil']['jitter_us']['lateness_p99']:.0f} µs late (p99)"
+    )
 
 
 def test_real_time_piv_through_maglev_client_meets_the_issue_bounds(tmp_path, processes):
@@ -347,8 +386,9 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
     overrides = PIV | {"duration_s": 5.0, "initial": "levitating"}
     options = ServeOptions(port=0, timeout_s=0.5)
     with SilServer("servo", overrides, options, out=tmp_path / "silent") as server:
-        client = ScriptedController(server.address, RunConfig().with_overrides(overrides),
-                                    lambda seq, command: [] if seq >= 300 else None)
+        client = ScriptedController(
+            server.address, RunConfig().with_overrides(overrides), lambda seq, command: [] if seq >= 300 else None
+        )
         client.start()
         served = server.run()
     client.join(10.0)
@@ -366,8 +406,20 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda sig: sig.name)
 def test_a_signal_ends_serve_cleanly_with_complete_outputs_and_ends_the_client(tmp_path, processes, sig):
     port, out = str(free_port()), tmp_path / "stopped"
-    server = processes("serve", "servo", "--controller", "piv", "--duration", "60", "--port", port,
-                       "--timeout", "60", "--out", str(out))
+    server = processes(
+        "serve",
+        "servo",
+        "--controller",
+        "piv",
+        "--duration",
+        "60",
+        "--port",
+        port,
+        "--timeout",
+        "60",
+        "--out",
+        str(out),
+    )
     client = processes("client", "--controller", "piv", "--port", port, "--timeout", "60")
     wait_for_line(server, "controller at")
     time.sleep(0.5)
@@ -390,8 +442,14 @@ def test_a_controller_designed_for_another_rate_is_refused_by_the_client(tmp_pat
     overrides = PIV | {"duration_s": 1.0, "rate_hz": 500.0}
     with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=0.5), out=tmp_path / "o") as server:
         errors = []
-        thread = threading.Thread(target=lambda: _capture(errors, run_client, build_controller(RunConfig(**PIV)),
-                                                          ClientOptions(port=server.address[1], timeout_s=2.0)))
+        thread = threading.Thread(
+            target=lambda: _capture(
+                errors,
+                run_client,
+                build_controller(RunConfig(**PIV)),
+                ClientOptions(port=server.address[1], timeout_s=2.0),
+            )
+        )
         thread.start()
         served = server.run()
     thread.join(10.0)
@@ -407,17 +465,20 @@ def _capture(errors, fn, *args):
 
 
 # ---- settings ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("values, field", [
-    ({"host": "0.0.0.0"}, "--allow-remote"),
-    ({"port": -1}, "port"),
-    ({"port": 65536}, "port"),
-    ({"port": "47100"}, "port"),
-    ({"pace": "fast"}, "pace"),
-    ({"deadline_ms": 0.0}, "deadline_ms"),
-    ({"deadline_ms": math.nan}, "deadline_ms"),
-    ({"timeout_s": 0.0}, "timeout_s"),
-    ({"host": "no such host.invalid"}, "host"),
-])
+@pytest.mark.parametrize(
+    "values, field",
+    [
+        ({"host": "0.0.0.0"}, "--allow-remote"),
+        ({"port": -1}, "port"),
+        ({"port": 65536}, "port"),
+        ({"port": "47100"}, "port"),
+        ({"pace": "fast"}, "pace"),
+        ({"deadline_ms": 0.0}, "deadline_ms"),
+        ({"deadline_ms": math.nan}, "deadline_ms"),
+        ({"timeout_s": 0.0}, "timeout_s"),
+        ({"host": "no such host.invalid"}, "host"),
+    ],
+)
 def test_bad_serve_settings_are_refused_naming_them(values, field):
     with pytest.raises(ConfigError, match=field.replace("-", r"\-")):
         ServeOptions(**values)

@@ -33,16 +33,25 @@ def _drive(prepared) -> tuple[dict[str, list[float]], LoopStepper]:
     return rows, stepper
 
 
-@pytest.mark.parametrize("settings", [
-    {"controller": "piv", "delay_ms": 3.0},                 # from the post, noise and ADC on, a command delay
-    {"controller": "eimc", "rate_hz": 500.0},                # 2 ms
-    {"controller": "lqr", "initial": "levitating", "reference": "setpoint"},
-], ids=["piv-delay", "eimc-500Hz", "lqr-levitating"])
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {"controller": "piv", "delay_ms": 3.0},  # from the post, noise and ADC on, a command delay
+        {"controller": "eimc", "rate_hz": 500.0},  # 2 ms
+        {"controller": "lqr", "initial": "levitating", "reference": "setpoint"},
+    ],
+    ids=["piv-delay", "eimc-500Hz", "lqr-levitating"],
+)
 def test_the_stepper_reproduces_simulate_bit_for_bit(settings):
     config = RunConfig(duration_s=1.5, seed=4, **settings)
     reference = prepare(config)
-    trace, outcome = simulate(reference.plant, reference.controller, reference.current_loop, reference.reference_m,
-                              command_delay_samples=config.delay_samples)
+    trace, outcome = simulate(
+        reference.plant,
+        reference.controller,
+        reference.current_loop,
+        reference.reference_m,
+        command_delay_samples=config.delay_samples,
+    )
     rows, stepper = _drive(prepare(config))
     assert outcome.status is PlantStatus.OK and stepper.status is PlantStatus.OK
     for name, values in rows.items():
@@ -103,13 +112,16 @@ def test_a_ball_that_was_airborne_has_dropped_the_moment_it_is_on_the_post():
     assert status is PlantStatus.BALL_DROPPED and "fell back" in message
 
 
-@pytest.mark.parametrize("state, status", [
-    ((0.0, 0.0, 1.0), PlantStatus.HIT_MAGNET),
-    ((-1e-5, 0.0, 1.0), PlantStatus.HIT_MAGNET),
-    ((math.nan, 0.0, 1.0), PlantStatus.DIVERGED),
-    ((0.009, math.inf, 1.0), PlantStatus.DIVERGED),
-    ((0.009, 0.0, math.nan), PlantStatus.DIVERGED),
-])
+@pytest.mark.parametrize(
+    "state, status",
+    [
+        ((0.0, 0.0, 1.0), PlantStatus.HIT_MAGNET),
+        ((-1e-5, 0.0, 1.0), PlantStatus.HIT_MAGNET),
+        ((math.nan, 0.0, 1.0), PlantStatus.DIVERGED),
+        ((0.009, math.inf, 1.0), PlantStatus.DIVERGED),
+        ((0.009, 0.0, math.nan), PlantStatus.DIVERGED),
+    ],
+)
 def test_the_magnet_face_and_a_non_finite_state_end_a_run(state, status):
     _, monitor = _monitor(0.009)
     assert monitor.check(0.0, 0.009, *state)[0] is status

@@ -10,11 +10,18 @@ import threading
 import time
 
 import pandas as pd
-
 import pytest
 
-from maglev.sweep import (grid_points, make_executor, monte_carlo_points, parse_grid, parse_vary, run_seed, run_sweep,
-                          sweep_points)
+from maglev.sweep import (
+    grid_points,
+    make_executor,
+    monte_carlo_points,
+    parse_grid,
+    parse_vary,
+    run_seed,
+    run_sweep,
+    sweep_points,
+)
 from scenarios import registry
 from sim.config import RunConfig
 from sim.errors import ConfigError
@@ -53,8 +60,11 @@ def test_the_same_sweep_on_a_dask_local_cluster(serial_rows):
 
 
 def test_a_failing_point_is_a_row_with_its_error():
-    points = [{"controller.lambda_s": 0.2}, {"controller.k2_theta_ms": 30.0},  # θ/τ₁ = 1.7 fails eq. (24)
-              {"controller.lambda_s": 0.1}]
+    points = [
+        {"controller.lambda_s": 0.2},
+        {"controller.k2_theta_ms": 30.0},  # θ/τ₁ = 1.7 fails eq. (24)
+        {"controller.lambda_s": 0.1},
+    ]
     with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
         rows = run_sweep("servo", {"duration_s": 0.3}, points, pool, progress=False)
     assert [r["index"] for r in rows] == [0, 1, 2]
@@ -73,9 +83,11 @@ def test_grid_and_vary_parsing():
     assert len(grid_points(grid)) == 4
     # typed by each point's own controller; λ means nothing to PIV, so its two points are one
     points = sweep_points(registry.get("servo"), {}, grid_points(grid))
-    assert points == [{"controller.lambda_s": 0.1, "controller": "eimc", "ideal_sensor": True},
-                      {"controller": "piv", "ideal_sensor": True},
-                      {"controller.lambda_s": 0.2, "controller": "eimc", "ideal_sensor": True}]
+    assert points == [
+        {"controller.lambda_s": 0.1, "controller": "eimc", "ideal_sensor": True},
+        {"controller": "piv", "ideal_sensor": True},
+        {"controller.lambda_s": 0.2, "controller": "eimc", "ideal_sensor": True},
+    ]
     assert parse_vary(["mass_kg=±20%", "km=+-5%"]) == {"mass_kg": 0.2, "km": 0.05}
     for bad, field in ((["colour=1,2"], "colour"), (["lambda=abc"], "controller.lambda_s")):
         with pytest.raises(ConfigError, match=field):
@@ -96,8 +108,21 @@ def test_monte_carlo_draws_stay_in_the_band_and_are_reproducible():
 
 # ---- sweeps that survive: resume, lost workers ----------------------------------------------------
 def _sweep(*args, cwd, wait=True):
-    argv = [sys.executable, "-m", "maglev", "sweep", "servo", "--grid", "delay_ms=0,1,2,3,4,5,6,7", "--duration", "25",
-            "--workers", "1", "--quiet", *args]
+    argv = [
+        sys.executable,
+        "-m",
+        "maglev",
+        "sweep",
+        "servo",
+        "--grid",
+        "delay_ms=0,1,2,3,4,5,6,7",
+        "--duration",
+        "25",
+        "--workers",
+        "1",
+        "--quiet",
+        *args,
+    ]
     if wait:
         return subprocess.run(argv, cwd=cwd, capture_output=True, text=True)
     return subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -131,8 +156,27 @@ def test_a_killed_sweep_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path):
 def test_resuming_another_sweeps_directory_is_refused_naming_what_differs(tmp_path):
     first = _sweep("--out", "s", cwd=tmp_path)
     assert first.returncode == 0, first.stderr
-    other = subprocess.run([sys.executable, "-m", "maglev", "sweep", "servo", "--grid", "delay_ms=0,1", "--duration", "25",
-                            "--workers", "1", "--quiet", "--resume", "s"], cwd=tmp_path, capture_output=True, text=True)
+    other = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "maglev",
+            "sweep",
+            "servo",
+            "--grid",
+            "delay_ms=0,1",
+            "--duration",
+            "25",
+            "--workers",
+            "1",
+            "--quiet",
+            "--resume",
+            "s",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
     assert other.returncode == 2 and "the points: 8 there, 2 here" in other.stderr
     seed = _sweep("--sweep-seed", "9", "--resume", "s", cwd=tmp_path)
     assert seed.returncode == 2 and "sweep_seed: 0 there, 9 here" in seed.stderr
@@ -161,7 +205,9 @@ def test_a_dask_worker_killed_mid_sweep_loses_no_row(tmp_path):
         killer = threading.Timer(1.5, lambda: os.kill(pids[0], signal.SIGKILL))
         killer.start()
         try:
-            rows = run_sweep("servo", {"duration_s": 20.0}, points, executor, progress=False, client=client, stats=stats)
+            rows = run_sweep(
+                "servo", {"duration_s": 20.0}, points, executor, progress=False, client=client, stats=stats
+            )
         finally:
             killer.cancel()
             client.close()

@@ -8,20 +8,29 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 meshcat = pytest.importorskip("meshcat")
 
+from maglev.view import MaglevScene, MeshcatServer, SceneGeometry, build_animation, export_html  # noqa: E402
 from sim.config import RunConfig  # noqa: E402
 from sim.runner import run  # noqa: E402
-from maglev.view import MaglevScene, MeshcatServer, SceneGeometry, build_animation, export_html  # noqa: E402
 from twin.model import load_model  # noqa: E402
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--enable-unsafe-swiftshader"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--enable-unsafe-swiftshader",
+]
 
 
 class Recorder:
@@ -50,7 +59,9 @@ def test_scene_geometry_is_the_models():
     for name in ("core", "coil", "post"):
         geom = model.geom(name)
         cylinder = log[f"maglev/{name}"]
-        assert cylinder.radiusTop == pytest.approx(geom.size[0]) and cylinder.radiusBottom == pytest.approx(geom.size[0])
+        assert cylinder.radiusTop == pytest.approx(geom.size[0]) and cylinder.radiusBottom == pytest.approx(
+            geom.size[0]
+        )
         assert cylinder.height == pytest.approx(2 * geom.size[1])
     assert log["maglev/ball"].radius == pytest.approx(model.geom("ball").size[0])
     assert log["maglev/ghost"].radius == pytest.approx(model.geom("ball").size[0])
@@ -115,9 +126,9 @@ def test_a_real_browser_plays_the_replay_offline(exported, tmp_path):
     b = np.asarray(Image.open(BytesIO(second)).convert("RGB"))
     height, width, _ = a.shape
     # the ball hangs on the vertical axis of the scene, between the magnet and the post
-    centre = _grey_pixels(a[:, width // 2 - 40: width // 2 + 40])
+    centre = _grey_pixels(a[:, width // 2 - 40 : width // 2 + 40])
     assert centre.sum() > 200, "no steel-coloured pixels where the ball should be"
-    assert _grey_pixels(a[height // 5:, : width // 4]).sum() < 50  # (the right side holds the strip chart)
+    assert _grey_pixels(a[height // 5 :, : width // 4]).sum() < 50  # (the right side holds the strip chart)
     scene_region = (slice(150, None), slice(0, width // 2))  # below the text overlay, left of the chart
     assert np.mean(np.any(a[scene_region] != b[scene_region], axis=-1)) > 0.0005, "the frame did not change"
     # the strip chart beside the scene: drawn (dark curves on its light ground), and moving with the clock
@@ -145,32 +156,68 @@ def test_view_without_meshcat_keeps_the_results(tmp_path):
     (blocker / "meshcat.py").write_text("raise ImportError('meshcat is blocked for this test')\n")
     env = dict(os.environ, PYTHONPATH=f"{blocker}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "maglev", "view", "servo", "--duration", "1", "--no-wait",
-                           "--out", str(out), "--quiet"], capture_output=True, text=True, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-m", "maglev", "view", "servo", "--duration", "1", "--no-wait", "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert proc.returncode == 3
     assert "meshcat" in proc.stderr and "Traceback" not in proc.stderr
     assert (out / "metrics.json").exists() and (out / "trace.csv").exists()
 
 
 def test_a_lost_ball_is_shown_up_to_the_loss(tmp_path):
-    result = run(RunConfig(controller="imc", controller_params={"design_gap_mm": 9.0}, reference="setpoint",
-                           initial="levitating",
-                           ideal_sensor=True, duration_s=3.0, disturbance="output", disturbance_output_mm=0.01,
-                           disturbance_start_s=0.5, disturbance_end_s=0.6), progress=False)
+    result = run(
+        RunConfig(
+            controller="imc",
+            controller_params={"design_gap_mm": 9.0},
+            reference="setpoint",
+            initial="levitating",
+            ideal_sensor=True,
+            duration_s=3.0,
+            disturbance="output",
+            disturbance_output_mm=0.01,
+            disturbance_start_s=0.5,
+            disturbance_end_s=0.6,
+        ),
+        progress=False,
+    )
     assert result.outcome.status.value != "ok"
     with MeshcatServer() as server:
         scene = MaglevScene(server.vis, load_model())
         animation = build_animation(scene, result)
-    last_frame = max(key["time"] for clip in animation.clips.values() for track in clip.tracks.values()
-                     for key in track.lower()["keys"])
+    last_frame = max(
+        key["time"]
+        for clip in animation.clips.values()
+        for track in clip.tracks.values()
+        for key in track.lower()["keys"]
+    )
     assert last_frame == round(result.trace["time_s"][-1] * 30)
 
 
 def test_live_view_is_paced_to_real_time(tmp_path):
     """--live draws while simulating, never ahead of the wall clock: 1 s simulated takes ≥ 1 s."""
     out = tmp_path / "live"
-    proc = subprocess.run([sys.executable, "-m", "maglev", "view", "servo", "--live", "--duration", "1",
-                           "--no-wait", "--out", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "maglev",
+            "view",
+            "servo",
+            "--live",
+            "--duration",
+            "1",
+            "--no-wait",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     import json
 
@@ -181,9 +228,26 @@ def test_live_view_is_paced_to_real_time(tmp_path):
 def test_png_frames_from_mujocos_renderer(tmp_path):
     """``--png`` renders with MuJoCo's own Renderer on EGL (software, no GPU needed)."""
     out = tmp_path / "png"
-    proc = subprocess.run([sys.executable, "-m", "maglev", "view", "servo", "--duration", "0.3", "--no-wait",
-                           "--png", str(out), "--out", str(tmp_path / "run"), "--quiet"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "maglev",
+            "view",
+            "servo",
+            "--duration",
+            "0.3",
+            "--no-wait",
+            "--png",
+            str(out),
+            "--out",
+            str(tmp_path / "run"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     if proc.returncode != 0 and ("EGL" in proc.stderr or "gladLoadGL" in proc.stderr):
         pytest.skip(f"no EGL on this machine: {proc.stderr.strip().splitlines()[-1]}")
     assert proc.returncode == 0, proc.stderr
@@ -197,8 +261,13 @@ def test_png_frames_from_mujocos_renderer(tmp_path):
 
 # ---- the viewer's server: loopback only, and it ends with its parent ----------------------------
 def _maglev_view(*args, cwd):
-    return subprocess.Popen([sys.executable, "-m", "maglev", "view", "servo", "--duration", "0.5", "--quiet",
-                             "--out", "v", *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "maglev", "view", "servo", "--duration", "0.5", "--quiet", "--out", "v", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _serving_port(proc) -> int:
@@ -216,7 +285,7 @@ def _listening(port: int) -> list[str]:
     """The local addresses of the sockets listening on ``port`` (hex, as /proc/net/tcp* has them)."""
     out = []
     for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        for line in open(table).read().splitlines()[1:]:
+        for line in Path(table).read_text().splitlines()[1:]:
             fields = line.split()
             address, hex_port = fields[1].rsplit(":", 1)
             if fields[3] == "0A" and int(hex_port, 16) == port:
@@ -260,11 +329,33 @@ def test_the_viewer_listens_on_loopback_only_and_dies_with_its_parent(tmp_path, 
 
 
 def test_a_file_export_ends_the_command_and_a_run_directory_replays(tmp_path):
-    made = subprocess.run([sys.executable, "-m", "maglev", "run", "servo", "--controller", "piv", "--duration", "1",
-                           "--quiet", "--out", "r"], cwd=tmp_path, capture_output=True, text=True)
+    made = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "maglev",
+            "run",
+            "servo",
+            "--controller",
+            "piv",
+            "--duration",
+            "1",
+            "--quiet",
+            "--out",
+            "r",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
     assert made.returncode == 0, made.stderr
-    replay = subprocess.run([sys.executable, "-m", "maglev", "view", "r", "--html", "replay.html"], cwd=tmp_path,
-                            capture_output=True, text=True, timeout=120)  # no --no-wait: it must end by itself
+    replay = subprocess.run(
+        [sys.executable, "-m", "maglev", "view", "r", "--html", "replay.html"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )  # no --no-wait: it must end by itself
     assert replay.returncode == 0, replay.stderr
     html = (tmp_path / "replay.html").read_text()
     assert "PIV" in html and "maglev-chart" in html

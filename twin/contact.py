@@ -38,8 +38,15 @@ class ContactGate:
     enabled : False leaves collision detection on throughout (to check the gate).
     """
 
-    def __init__(self, model: mujoco.MjModel, params, control_period_s: float, mass_kg: float | None = None,
-                 external_force_N: float = 0.0, enabled: bool = True):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        params,
+        control_period_s: float,
+        mass_kg: float | None = None,
+        external_force_N: float = 0.0,
+        enabled: bool = True,
+    ):
         self.model, self.enabled = model, enabled
         mass = params.mass_kg if mass_kg is None else mass_kg
         self._T = control_period_s

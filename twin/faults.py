@@ -51,5 +51,8 @@ class Faults:
 
     def as_lists(self) -> dict:
         """The schedules as Python lists (fast to index in the loop), None where absent."""
-        return {name: (None if value is None else np.asarray(value).tolist())
-                for name, value in self.__dict__.items() if name != "flags"}
+        return {
+            name: (None if value is None else np.asarray(value).tolist())
+            for name, value in self.__dict__.items()
+            if name != "flags"
+        }

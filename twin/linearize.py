@@ -66,8 +66,7 @@ def equilibrium_current_A(plant: Plant, gap_m: float) -> float:
     return float(scipy.optimize.brentq(qacc, 0.5 * guess, 2.0 * guess, xtol=1e-14, rtol=1e-14))
 
 
-def linearize(plant: Plant, gap_m: float, eps: float = 1e-7,
-              timestep_s: float = LINEARIZATION_STEP_S) -> Linearization:
+def linearize(plant: Plant, gap_m: float, eps: float = 1e-7, timestep_s: float = LINEARIZATION_STEP_S) -> Linearization:
     """Linearise ``plant`` at the equilibrium for ``gap_m`` (the plant is left levitating there)."""
     current = equilibrium_current_A(plant, gap_m)
     model = copy.copy(plant.model)
@@ -158,12 +157,19 @@ def format_comparison(result: dict) -> str:
     err, ref = result["relative_error"], result["analytic"]
     A, B = np.array(result["A"]), np.array(result["B"])
     with np.printoptions(precision=6, suppress=False):
-        lines = [f"Twin linearised at x_b0 = {result['gap_mm']:g} mm (mjd_transitionFD, continuous time)",
-                 "state (Δx_b [m], Δẋ_b [m/s], ΔI [A]), input ΔV [V]", f"A =\n{A}\nB =\n{B}",
-                 f"{'quantity':<28}{'twin':>16}{'eq. (31)/(32)':>16}{'rel. error':>12}"]
+        lines = [
+            f"Twin linearised at x_b0 = {result['gap_mm']:g} mm (mjd_transitionFD, continuous time)",
+            "state (Δx_b [m], Δẋ_b [m/s], ΔI [A]), input ΔV [V]",
+            f"A =\n{A}\nB =\n{B}",
+            f"{'quantity':<28}{'twin':>16}{'eq. (31)/(32)':>16}{'rel. error':>12}",
+        ]
     rows = [
-        ("equilibrium current [A]", result["equilibrium_current_A"], ref["equilibrium_current_A"],
-         err["equilibrium_current_A"]),
+        (
+            "equilibrium current [A]",
+            result["equilibrium_current_A"],
+            ref["equilibrium_current_A"],
+            err["equilibrium_current_A"],
+        ),
         ("ball poles ±ω_b [rad/s]", result["ball_poles_rad_s"][1], ref["ball_poles_rad_s"][1], err["ball_pole_rad_s"]),
         ("coil pole [rad/s]", result["coil_pole_rad_s"], ref["coil_pole_rad_s"], err["coil_pole_rad_s"]),
         ("gain K_b [m/A]", result["gain_m_per_A"], ref["gain_m_per_A"], err["gain_m_per_A"]),

@@ -31,8 +31,13 @@ CORE_GEOM = "core"
 COIL_GEOM = "coil"
 POST_GEOM = "post"
 PLUGIN_INSTANCE = "electromagnet"
-PLUGIN_KEYS = {"km": "Km", "inductance_H": "L", "coil_resistance_ohm": "Rc",
-               "sense_resistance_ohm": "Rs", "min_gap_m": "min_gap"}
+PLUGIN_KEYS = {
+    "km": "Km",
+    "inductance_H": "L",
+    "coil_resistance_ohm": "Rc",
+    "sense_resistance_ohm": "Rs",
+    "min_gap_m": "min_gap",
+}
 
 
 @dataclass(frozen=True)

@@ -19,13 +19,12 @@ from twin.model import load_model
 from twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PlantParams
 from twin.sensor import CurrentSensor, PositionSensor, SensorParams
 
-
 #: The ball is on the post when its gap is within this of the travel [m] (the contact
 #: lets it sink 2 µm into the post at rest).
 POST_TOLERANCE_M = 1e-5
 
 
-class PlantStatus(str, enum.Enum):
+class PlantStatus(enum.StrEnum):
     """How a run ended: the ball levitating, or lost (and how), or the controller failing or missing."""
 
     OK = "ok"
@@ -64,8 +63,13 @@ class Plant:
     that bounds them.
     """
 
-    def __init__(self, control_period_s: float = 1e-3, model: mujoco.MjModel | None = None,
-                 sensor: SensorParams = SensorParams(), seed: int = 0):
+    def __init__(
+        self,
+        control_period_s: float = 1e-3,
+        model: mujoco.MjModel | None = None,
+        sensor: SensorParams = SensorParams(),
+        seed: int = 0,
+    ):
         self.model = load_model() if model is None else model
         self.data = mujoco.MjData(self.model)
         self.params = PlantParams.from_model(self.model)
@@ -179,5 +183,6 @@ class Plant:
 
     @property
     def state_finite(self) -> bool:
-        return bool(np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all()
-                    and np.isfinite(self.data.act).all())
+        return bool(
+            np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all() and np.isfinite(self.data.act).all()
+        )

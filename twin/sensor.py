@@ -62,7 +62,9 @@ class SensorParams:
             raise ValueError(f"SensorParams.sensitivity_m_per_V = {self.sensitivity_m_per_V!r}: must be > 0")
         if not (math.isfinite(self.readout_m_per_V) and self.readout_m_per_V > 0):
             raise ValueError(f"SensorParams.readout_m_per_V = {self.readout_m_per_V!r}: must be > 0")
-        if isinstance(self.offset_m, bool) or not (isinstance(self.offset_m, (int, float)) and math.isfinite(self.offset_m)):
+        if isinstance(self.offset_m, bool) or not (
+            isinstance(self.offset_m, (int, float)) and math.isfinite(self.offset_m)
+        ):
             raise ValueError(f"SensorParams.offset_m = {self.offset_m!r}: must be a finite number [m]")
         if not (math.isfinite(self.noise_std_m) and self.noise_std_m >= 0):
             raise ValueError(f"SensorParams.noise_std_m = {self.noise_std_m!r}: must be ≥ 0 m")

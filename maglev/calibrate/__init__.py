@@ -33,7 +33,14 @@ and ``constants``: what can be fitted, and the sensor's equation at a set of con
 """
 
 from maglev.calibrate.command import calibrate_command
-from maglev.calibrate.constants import PLANT_NAMES, QUANTITIES, SENSOR_NAMES, measured_gap_m, nominal_constants, true_gap_m
+from maglev.calibrate.constants import (
+    PLANT_NAMES,
+    QUANTITIES,
+    SENSOR_NAMES,
+    measured_gap_m,
+    nominal_constants,
+    true_gap_m,
+)
 from maglev.calibrate.fit import DEFAULT_FIT, Calibration, calibrate
 from maglev.calibrate.recording import Recording, RecordingError, load_recording
 from maglev.calibrate.report import OUTPUT_FILES, write_calibration

@@ -11,10 +11,18 @@ from maglev.calibrate.report import write_calibration
 from maglev.calibrate.windows import DEFAULT_WINDOW_S
 
 
-def calibrate_command(recording_path: Path | str, out_dir: Path | str, fit: Sequence[str] | None = None,
-                      column_map: Mapping[str, str | int] | None = None, rate_hz: float | None = None,
-                      progress: bool = True, *, fixed: Mapping[str, float] | None = None,
-                      mat_variable: str | None = None, window_s: float = DEFAULT_WINDOW_S) -> Calibration:
+def calibrate_command(
+    recording_path: Path | str,
+    out_dir: Path | str,
+    fit: Sequence[str] | None = None,
+    column_map: Mapping[str, str | int] | None = None,
+    rate_hz: float | None = None,
+    progress: bool = True,
+    *,
+    fixed: Mapping[str, float] | None = None,
+    mat_variable: str | None = None,
+    window_s: float = DEFAULT_WINDOW_S,
+) -> Calibration:
     """``maglev calibrate RECORDING``: load, calibrate, write ``out_dir`` (nothing on error)."""
     recording = load_recording(recording_path, column_map, rate_hz, mat_variable=mat_variable)
     calibration = calibrate(recording, fit, fixed, window_s=window_s, progress=progress)

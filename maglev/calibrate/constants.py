@@ -82,18 +82,33 @@ class Constants:
 
     def measured_gap_m(self, gap_m):
         """``measured_gap_m`` with this sensor, about the model's T_b."""
-        return measured_gap_m(gap_m, self.sensor_gain_mm_per_V * 1e-3, self.sensor_offset_mm * 1e-3,
-                              nominal_params().travel_m, SensorParams().readout_m_per_V)
+        return measured_gap_m(
+            gap_m,
+            self.sensor_gain_mm_per_V * 1e-3,
+            self.sensor_offset_mm * 1e-3,
+            nominal_params().travel_m,
+            SensorParams().readout_m_per_V,
+        )
 
     def true_gap_m(self, gap_meas_m):
         """``true_gap_m`` with this sensor, about the model's T_b."""
-        return true_gap_m(gap_meas_m, self.sensor_gain_mm_per_V * 1e-3, self.sensor_offset_mm * 1e-3,
-                          nominal_params().travel_m, SensorParams().readout_m_per_V)
+        return true_gap_m(
+            gap_meas_m,
+            self.sensor_gain_mm_per_V * 1e-3,
+            self.sensor_offset_mm * 1e-3,
+            nominal_params().travel_m,
+            SensorParams().readout_m_per_V,
+        )
 
 
 def nominal_constants() -> Constants:
     """The model's constants and Quanser's sensor (K_s = 2.83 mm/V, no offset)."""
     params, sensor = nominal_params(), SensorParams()
-    return Constants(km=params.km, coil_resistance_ohm=params.coil_resistance_ohm, inductance_H=params.inductance_H,
-                     mass_kg=params.mass_kg, sensor_gain_mm_per_V=sensor.sensitivity_m_per_V * 1e3,
-                     sensor_offset_mm=sensor.offset_m * 1e3)
+    return Constants(
+        km=params.km,
+        coil_resistance_ohm=params.coil_resistance_ohm,
+        inductance_H=params.inductance_H,
+        mass_kg=params.mass_kg,
+        sensor_gain_mm_per_V=sensor.sensitivity_m_per_V * 1e3,
+        sensor_offset_mm=sensor.offset_m * 1e3,
+    )

@@ -52,16 +52,17 @@ class DelayFit:
     design_ki_V_per_A_s: float
 
 
-def fit_delay(recording: Recording, max_delay_s: float = MAX_DELAY_S,
-              voltage_limit_V: float | None = None) -> DelayFit:
+def fit_delay(recording: Recording, max_delay_s: float = MAX_DELAY_S, voltage_limit_V: float | None = None) -> DelayFit:
     """ΔV[k] = K_p·Δe[k] + K_i·T·e[k−1], e[k] = clip(I_cmd[k − n], 0, 3 A) − I_meas[k], for each n.
 
     Samples where V[k] or V[k−1] is at the rail are left out (the PI law is not linear
     there), and so are the first n_max + 1 samples, so every delay is scored on the same set.
     """
     if recording.current_cmd_A is None:
-        raise RecordingError(f"{Path(recording.source).name or 'the recording'}: no current_cmd_A column; "
-                             "the delay is only observable with the current command recorded")
+        raise RecordingError(
+            f"{Path(recording.source).name or 'the recording'}: no current_cmd_A column; "
+            "the delay is only observable with the current command recorded"
+        )
     params = nominal_params()
     limit = params.voltage_limit_V if voltage_limit_V is None else voltage_limit_V
     dt = recording.period_s
@@ -73,8 +74,10 @@ def fit_delay(recording: Recording, max_delay_s: float = MAX_DELAY_S,
     inside = (np.abs(v[k]) < limit * (1 - 1e-9)) & (np.abs(v[k - 1]) < limit * (1 - 1e-9))
     k = k[inside]
     if k.size < 100:
-        raise RecordingError(f"{Path(recording.source).name}: only {k.size} samples with the voltage inside the "
-                             f"±{limit:g} V rail; too few to find the delay")
+        raise RecordingError(
+            f"{Path(recording.source).name}: only {k.size} samples with the voltage inside the "
+            f"±{limit:g} V rail; too few to find the delay"
+        )
     dv = v[k] - v[k - 1]
     rms, gains, inliers = [], [], []
     for n in range(n_max + 1):
@@ -90,10 +93,18 @@ def fit_delay(recording: Recording, max_delay_s: float = MAX_DELAY_S,
     best = int(order[0])
     design = design_current_loop(params)
     ratio = rms[order[1]] / rms[best] if len(rms) > 1 and rms[best] > 0 else math.inf
-    return DelayFit(samples=best, delay_ms=best * dt * 1e3, kp_V_per_A=float(gains[best][0]),
-                    ki_V_per_A_s=float(gains[best][1]), rms_V=rms[best], next_best_ratio=float(ratio),
-                    rms_by_delay_V=tuple(rms), used_samples=inliers[best],
-                    design_kp_V_per_A=design.kp_V_per_A, design_ki_V_per_A_s=design.ki_V_per_A_s)
+    return DelayFit(
+        samples=best,
+        delay_ms=best * dt * 1e3,
+        kp_V_per_A=float(gains[best][0]),
+        ki_V_per_A_s=float(gains[best][1]),
+        rms_V=rms[best],
+        next_best_ratio=float(ratio),
+        rms_by_delay_V=tuple(rms),
+        used_samples=inliers[best],
+        design_kp_V_per_A=design.kp_V_per_A,
+        design_ki_V_per_A_s=design.ki_V_per_A_s,
+    )
 
 
 def _trimmed_lstsq(a: np.ndarray, b: np.ndarray, blocks: int = 10, passes: int = 5, cut: float = 6.0):
@@ -103,8 +114,9 @@ def _trimmed_lstsq(a: np.ndarray, b: np.ndarray, blocks: int = 10, passes: int =
     samples beyond ``cut`` robust σ (1.4826·MAD) until the set is stable.
     Returns (coefficients, mask of the samples kept)."""
     edges = np.linspace(0, b.size, blocks + 1).astype(int)
-    parts = [np.linalg.lstsq(a[i:j], b[i:j], rcond=None)[0] for i, j in zip(edges[:-1], edges[1:])
-             if j - i > a.shape[1]]
+    parts = [
+        np.linalg.lstsq(a[i:j], b[i:j], rcond=None)[0] for i, j in zip(edges[:-1], edges[1:]) if j - i > a.shape[1]
+    ]
     coef = np.median(parts, axis=0) if parts else np.linalg.lstsq(a, b, rcond=None)[0]
     kept = np.ones(b.size, dtype=bool)
     floor = 1e-12 * float(np.max(np.abs(b)) or 1.0)

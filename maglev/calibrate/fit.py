@@ -35,8 +35,7 @@ from sim.fields import nominal_params
 from sim.runner import finite_or_none
 
 #: The default fit: everything but the ball's mass (K_m/M is all the motion sees).
-DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_V", "sensor_offset_mm",
-               "delay_ms")
+DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_V", "sensor_offset_mm", "delay_ms")
 
 
 @dataclass(frozen=True)
@@ -94,33 +93,72 @@ class Calibration:
             change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})" if nominal else ""
             lines.append(f"  {name:<22}{value:.6g}{spread} {unit}{change}")
         v = self.validation
-        lines.append(f"  held-out NRMSE of the gap {v.nrmse_gap:.3f} (the model's constants: {v.nominal_nrmse_gap:.3f})")
+        lines.append(
+            f"  held-out NRMSE of the gap {v.nrmse_gap:.3f} (the model's constants: {v.nominal_nrmse_gap:.3f})"
+        )
         return "\n".join(lines)
 
     def summary(self) -> dict:
         """Everything but the arrays, JSON-ready."""
-        out = {"recording": self.recording, "columns": list(self.columns), "rate_hz": self.rate_hz,
-               "duration_s": self.duration_s, "samples": self.samples, "fitted": list(self.fitted), "held": self.held,
-               "values": self.values, "nominal": self.nominal, "ci95": self.ci95, "std": self.std,
-               "units": {name: QUANTITIES[name][0] for name in self.values},
-               "correlation": {"names": list(self.fitted_constants), "matrix": self.correlation.tolist()},
-               "confound": self.confound,
-               "sigma_gap_um": self.sigma_gap_m * 1e6, "sigma_current_mA": self.sigma_current_A * 1e3,
-               "noise_variance_ratio": self.noise_variance_ratio, "degrees_of_freedom": self.degrees_of_freedom,
-               "windows": self.windows, "airborne_windows": self.airborne_windows, "window_s": self.window_s,
-               "resting_samples": self.resting_samples, "fit_end_s": self.fit_end_s,
-               "holdout_fraction": self.holdout_fraction, "evaluations": self.evaluations,
-               "rollouts": self.rollouts, "wall_time_s": self.wall_time_s, "notes": list(self.notes)}
+        out = {
+            "recording": self.recording,
+            "columns": list(self.columns),
+            "rate_hz": self.rate_hz,
+            "duration_s": self.duration_s,
+            "samples": self.samples,
+            "fitted": list(self.fitted),
+            "held": self.held,
+            "values": self.values,
+            "nominal": self.nominal,
+            "ci95": self.ci95,
+            "std": self.std,
+            "units": {name: QUANTITIES[name][0] for name in self.values},
+            "correlation": {"names": list(self.fitted_constants), "matrix": self.correlation.tolist()},
+            "confound": self.confound,
+            "sigma_gap_um": self.sigma_gap_m * 1e6,
+            "sigma_current_mA": self.sigma_current_A * 1e3,
+            "noise_variance_ratio": self.noise_variance_ratio,
+            "degrees_of_freedom": self.degrees_of_freedom,
+            "windows": self.windows,
+            "airborne_windows": self.airborne_windows,
+            "window_s": self.window_s,
+            "resting_samples": self.resting_samples,
+            "fit_end_s": self.fit_end_s,
+            "holdout_fraction": self.holdout_fraction,
+            "evaluations": self.evaluations,
+            "rollouts": self.rollouts,
+            "wall_time_s": self.wall_time_s,
+            "notes": list(self.notes),
+        }
         v = self.validation
-        out["validation"] = {k: getattr(v, k) for k in ("start_s", "end_s", "windows", "estimate_s", "horizon_s",
-                                                        "nrmse_gap", "nrmse_current", "nominal_nrmse_gap",
-                                                        "nominal_nrmse_current")}
+        out["validation"] = {
+            k: getattr(v, k)
+            for k in (
+                "start_s",
+                "end_s",
+                "windows",
+                "estimate_s",
+                "horizon_s",
+                "nrmse_gap",
+                "nrmse_current",
+                "nominal_nrmse_gap",
+                "nominal_nrmse_current",
+            )
+        }
         if self.delay is not None:
             d = self.delay
-            out["delay"] = {"samples": d.samples, "delay_ms": d.delay_ms, "kp_V_per_A": d.kp_V_per_A,
-                            "ki_V_per_A_s": d.ki_V_per_A_s, "rms_V": d.rms_V, "next_best_ratio": d.next_best_ratio,
-                            "used_samples": d.used_samples, "design_kp_V_per_A": d.design_kp_V_per_A,
-                            "design_ki_V_per_A_s": d.design_ki_V_per_A_s, "rms_by_delay_V": list(d.rms_by_delay_V)}
+            out["delay"] = {
+                "samples": d.samples,
+                "delay_ms": d.delay_ms,
+                "kp_V_per_A": d.kp_V_per_A,
+                "ki_V_per_A_s": d.ki_V_per_A_s,
+                "rms_V": d.rms_V,
+                "next_best_ratio": d.next_best_ratio,
+                "used_samples": d.used_samples,
+                "design_kp_V_per_A": d.design_kp_V_per_A,
+                "design_ki_V_per_A_s": d.design_ki_V_per_A_s,
+                "rms_by_delay_V": list(d.rms_by_delay_V),
+            }
         return _json_ready(out)
 
 
@@ -135,8 +173,9 @@ def _json_ready(value):
     return value
 
 
-def _check_fit(fit: Sequence[str] | None, fixed: Mapping[str, float] | None,
-               recording: Recording) -> tuple[tuple[str, ...], dict[str, float], list[str]]:
+def _check_fit(
+    fit: Sequence[str] | None, fixed: Mapping[str, float] | None, recording: Recording
+) -> tuple[tuple[str, ...], dict[str, float], list[str]]:
     """The names to fit and the values to hold, checked; notes for the report."""
     notes = []
     explicit = fit is not None
@@ -149,9 +188,11 @@ def _check_fit(fit: Sequence[str] | None, fixed: Mapping[str, float] | None,
     if len(set(names)) != len(names):
         raise ValueError(f"fit = {list(names)}: a name appears twice")
     if "km" in names and "mass_kg" in names:
-        raise ValueError("fit: km and mass_kg together cannot be identified: the motion depends on K_m/M only "
-                         "(and the equilibrium current on √(2·M·g/K_m)); fit one and fix the other "
-                         "(weigh the ball: fixed={'mass_kg': ...})")
+        raise ValueError(
+            "fit: km and mass_kg together cannot be identified: the motion depends on K_m/M only "
+            "(and the equilibrium current on √(2·M·g/K_m)); fit one and fix the other "
+            "(weigh the ball: fixed={'mass_kg': ...})"
+        )
     fixed = dict(fixed or {})
     for name, value in fixed.items():
         if name not in QUANTITIES or name == "delay_ms":
@@ -163,11 +204,15 @@ def _check_fit(fit: Sequence[str] | None, fixed: Mapping[str, float] | None,
             raise ValueError(f"fixed[{name!r}] = {value!r}: must be a finite number [{QUANTITIES[name][0]}]")
     if "delay_ms" in names and recording.current_cmd_A is None:
         if explicit:
-            raise RecordingError(f"{Path(recording.source).name}: fit asks for delay_ms, but the recording has no "
-                                 "current_cmd_A column: the delay is observable only with the current command")
+            raise RecordingError(
+                f"{Path(recording.source).name}: fit asks for delay_ms, but the recording has no "
+                "current_cmd_A column: the delay is observable only with the current command"
+            )
         names = tuple(n for n in names if n != "delay_ms")
-        notes.append("delay_ms not fitted: the recording has no current_cmd_A column, so the delay between the "
-                     "current command and the current loop is not observable.")
+        notes.append(
+            "delay_ms not fitted: the recording has no current_cmd_A column, so the delay between the "
+            "current command and the current loop is not observable."
+        )
     return names, fixed, notes
 
 
@@ -175,13 +220,27 @@ def _progress(enabled: bool, total: int):
     """A tqdm bar on stderr, shown only on a terminal."""
     from tqdm import tqdm
 
-    return tqdm(total=total, desc="calibrate", unit="stage", file=sys.stderr, leave=False,
-                disable=not (enabled and sys.stderr.isatty()))
+    return tqdm(
+        total=total,
+        desc="calibrate",
+        unit="stage",
+        file=sys.stderr,
+        leave=False,
+        disable=not (enabled and sys.stderr.isatty()),
+    )
 
 
-def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Mapping[str, float] | None = None, *,
-              window_s: float = DEFAULT_WINDOW_S, holdout_fraction: float = 0.2, max_windows: int | None = None,
-              progress: bool = True, nthread: int | None = None) -> Calibration:
+def calibrate(
+    recording: Recording,
+    fit: Sequence[str] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    *,
+    window_s: float = DEFAULT_WINDOW_S,
+    holdout_fraction: float = 0.2,
+    max_windows: int | None = None,
+    progress: bool = True,
+    nthread: int | None = None,
+) -> Calibration:
     """Fit the twin's constants to ``recording`` by multiple shooting (``maglev.calibrate``).
 
     Parameters
@@ -211,16 +270,20 @@ def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Map
         bar.set_description("calibrate: seeds")
         windows = make_windows(recording, 0, n_fit, length, max_windows)
         if not windows.airborne.any():
-            raise RecordingError(f"{Path(recording.source).name}: the ball is airborne in none of the "
-                                 f"{window_s * 1e3:g} ms windows of the fitted part: there is no motion to identify "
-                                 "(is it levitating?)")
+            raise RecordingError(
+                f"{Path(recording.source).name}: the ball is airborne in none of the "
+                f"{window_s * 1e3:g} ms windows of the fitted part: there is no motion to identify "
+                "(is it levitating?)"
+            )
         start = seed_constants(recording, windows, constants_fitted, held_constants)
         params = nominal_params()
         post = resting_samples(recording, start.km, start.mass_kg, params.gravity_m_s2)
         if post.size == 0 and set(SENSOR_NAMES) & set(constants_fitted):
-            notes.append("No samples with the ball resting on the post: the sensor's offset and gain are then "
-                         "separated from K_m by the motion alone, which the correlations show to be weak. Record "
-                         "from the post, or hold the offset (fixed).")
+            notes.append(
+                "No samples with the ball resting on the post: the sensor's offset and gain are then "
+                "separated from K_m by the motion alone, which the correlations show to be weak. Record "
+                "from the post, or hold the offset (fixed)."
+            )
         bar.update()
         evaluations = [0]
 
@@ -246,25 +309,47 @@ def calibrate(recording: Recording, fit: Sequence[str] | None = None, fixed: Map
             residual_time, residual_gap, residual_current = problem.residual_series(z)
             rollouts = batch.rollouts
             bar.update()
-        calibrated = problem.constants(z[:problem.p])
+        calibrated = problem.constants(z[: problem.p])
         bar.set_description("calibrate: validation")
-        validation, validation_rollouts = validate(recording, calibrated, held_constants, n_fit, length,
-                                                   estimate, problem.sigma, nthread)
+        validation, validation_rollouts = validate(
+            recording, calibrated, held_constants, n_fit, length, estimate, problem.sigma, nthread
+        )
         bar.update()
     values = calibrated.as_dict() | {"delay_ms": delay.delay_ms if delay is not None else 0.0}
     return Calibration(
-        values=values, nominal=nominal.as_dict() | {"delay_ms": 0.0}, fitted=names,
-        held=_held_reasons(names, fixed, recording), ci95=uncertainty["ci95"], std=uncertainty["std"],
-        correlation=uncertainty["correlation"], confound=confound, delay=delay,
-        validation=validation, sigma_gap_m=problem.sigma[0], sigma_current_A=problem.sigma[1],
-        noise_variance_ratio=uncertainty["s2"], degrees_of_freedom=uncertainty["dof"], windows=len(windows),
-        airborne_windows=int(windows.airborne.sum()), window_s=length / recording.rate_hz,
-        resting_samples=int(post.size), fit_end_s=n_fit / recording.rate_hz, holdout_fraction=holdout_fraction,
-        recording=recording.source, columns=recording.columns, rate_hz=recording.rate_hz,
-        duration_s=recording.duration_s, samples=len(recording),
-        evaluations=evaluations[0], rollouts=rollouts + validation_rollouts,
-        wall_time_s=time.perf_counter() - started, notes=tuple(notes),
-        residual_time_s=residual_time, residual_gap_m=residual_gap, residual_current_A=residual_current)
+        values=values,
+        nominal=nominal.as_dict() | {"delay_ms": 0.0},
+        fitted=names,
+        held=_held_reasons(names, fixed, recording),
+        ci95=uncertainty["ci95"],
+        std=uncertainty["std"],
+        correlation=uncertainty["correlation"],
+        confound=confound,
+        delay=delay,
+        validation=validation,
+        sigma_gap_m=problem.sigma[0],
+        sigma_current_A=problem.sigma[1],
+        noise_variance_ratio=uncertainty["s2"],
+        degrees_of_freedom=uncertainty["dof"],
+        windows=len(windows),
+        airborne_windows=int(windows.airborne.sum()),
+        window_s=length / recording.rate_hz,
+        resting_samples=int(post.size),
+        fit_end_s=n_fit / recording.rate_hz,
+        holdout_fraction=holdout_fraction,
+        recording=recording.source,
+        columns=recording.columns,
+        rate_hz=recording.rate_hz,
+        duration_s=recording.duration_s,
+        samples=len(recording),
+        evaluations=evaluations[0],
+        rollouts=rollouts + validation_rollouts,
+        wall_time_s=time.perf_counter() - started,
+        notes=tuple(notes),
+        residual_time_s=residual_time,
+        residual_gap_m=residual_gap,
+        residual_current_A=residual_current,
+    )
 
 
 def _check_split(recording: Recording, window_s: float, holdout_fraction: float) -> tuple[int, int, int]:
@@ -276,13 +361,17 @@ def _check_split(recording: Recording, window_s: float, holdout_fraction: float)
     length = int(round(window_s * recording.rate_hz))
     estimate = int(round(ESTIMATE_S * recording.rate_hz))
     if length <= estimate + 2:
-        raise ValueError(f"window_s = {window_s!r} s: must be longer than the {ESTIMATE_S * 1e3:g} ms a held-out "
-                         f"window's state is estimated from, by at least 3 samples")
+        raise ValueError(
+            f"window_s = {window_s!r} s: must be longer than the {ESTIMATE_S * 1e3:g} ms a held-out "
+            f"window's state is estimated from, by at least 3 samples"
+        )
     n_fit = int(round(len(recording) * (1 - holdout_fraction)))
     if len(recording) - n_fit < length:
-        raise RecordingError(f"{Path(recording.source).name}: the held-out part "
-                             f"({(len(recording) - n_fit) / recording.rate_hz:.3g} s) must hold at least one "
-                             f"{window_s * 1e3:g} ms window")
+        raise RecordingError(
+            f"{Path(recording.source).name}: the held-out part "
+            f"({(len(recording) - n_fit) / recording.rate_hz:.3g} s) must hold at least one "
+            f"{window_s * 1e3:g} ms window"
+        )
     return length, n_fit, estimate
 
 
@@ -297,8 +386,9 @@ def _held_reasons(names: Sequence[str], fixed: Mapping[str, float], recording: R
         elif name in ("mass_kg", "km") and ({"km", "mass_kg"} & set(names)):
             held[name] = "held at the model's value: the motion depends on K_m/M only (weigh the ball to set M)"
         elif name == "delay_ms":
-            held[name] = "not fitted" + (": no current_cmd_A in the recording" if recording.current_cmd_A is None
-                                         else "")
+            held[name] = "not fitted" + (
+                ": no current_cmd_A in the recording" if recording.current_cmd_A is None else ""
+            )
         else:
             held[name] = "held at the model's value (not in fit)"
     return held

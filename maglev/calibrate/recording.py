@@ -94,8 +94,13 @@ class Recording:
         return len(self) * self.period_s
 
 
-def load_recording(path: Path | str, column_map: Mapping[str, str | int] | None = None,
-                   expected_rate_hz: float | None = None, *, mat_variable: str | None = None) -> Recording:
+def load_recording(
+    path: Path | str,
+    column_map: Mapping[str, str | int] | None = None,
+    expected_rate_hz: float | None = None,
+    *,
+    mat_variable: str | None = None,
+) -> Recording:
     """Read a recording from CSV or QUARC's ``.mat`` layout, checked.
 
     Parameters
@@ -160,8 +165,9 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
         if isinstance(value, int):
             raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
         if value not in header:
-            raise RecordingError(f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; "
-                                 f"it has: {', '.join(header)}")
+            raise RecordingError(
+                f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; it has: {', '.join(header)}"
+            )
     body = lines[1:]
     numbers = np.array([number for number, _ in body], dtype=int)
     raw, where = {}, {}
@@ -176,7 +182,9 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
             try:
                 values[r] = float(cell)
             except ValueError:
-                raise RecordingError(f"{path.name}: column {source!r}, line {number}: {cell!r} is not a number") from None
+                raise RecordingError(
+                    f"{path.name}: column {source!r}, line {number}: {cell!r} is not a number"
+                ) from None
         raw[name] = values
         where[name] = (f"column {source!r}", "line", numbers)
     return raw, where
@@ -188,25 +196,35 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
         content = scipy.io.loadmat(str(path))
     except Exception as error:  # scipy raises several types for a damaged file
         raise RecordingError(f"{path.name}: not a readable .mat file ({error})") from None
-    matrices = {k: v for k, v in content.items() if not k.startswith("__") and isinstance(v, np.ndarray)
-                and v.ndim == 2 and v.dtype.kind in "fiu"}
+    matrices = {
+        k: v
+        for k, v in content.items()
+        if not k.startswith("__") and isinstance(v, np.ndarray) and v.ndim == 2 and v.dtype.kind in "fiu"
+    }
     if variable is not None:
         if variable not in matrices:
-            raise RecordingError(f"{path.name}: no numeric matrix {variable!r}; it holds: {', '.join(matrices) or 'none'}")
+            raise RecordingError(
+                f"{path.name}: no numeric matrix {variable!r}; it holds: {', '.join(matrices) or 'none'}"
+            )
         name, matrix = variable, matrices[variable]
     elif len(matrices) == 1:
         name, matrix = next(iter(matrices.items()))
     else:
-        raise RecordingError(f"{path.name}: {len(matrices)} numeric matrices ({', '.join(matrices) or 'none'}); "
-                             "name the one to read (mat_variable)")
+        raise RecordingError(
+            f"{path.name}: {len(matrices)} numeric matrices ({', '.join(matrices) or 'none'}); "
+            "name the one to read (mat_variable)"
+        )
     nrows, ncols = matrix.shape
     if nrows > ncols:
-        raise RecordingError(f"{path.name}: matrix {name!r} is {nrows}×{ncols}; QUARC's layout has one row per "
-                             "signal (time first) and one column per sample: transpose it")
+        raise RecordingError(
+            f"{path.name}: matrix {name!r} is {nrows}×{ncols}; QUARC's layout has one row per "
+            "signal (time first) and one column per sample: transpose it"
+        )
     for key, value in mapping.items():
         if not isinstance(value, int):
-            raise RecordingError(f"column_map[{key!r}] = {value!r}: a .mat signal is given by its row number "
-                                 "(row 1 is time)")
+            raise RecordingError(
+                f"column_map[{key!r}] = {value!r}: a .mat signal is given by its row number (row 1 is time)"
+            )
         if not 1 <= value <= nrows:
             raise RecordingError(f"column_map[{key!r}] = {value}: matrix {name!r} has rows 1–{nrows} (row 1 is time)")
     if mapping:
@@ -234,19 +252,31 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
     if "gap_meas_m" not in si:  # the sensor's volts, read as the rig's software does
         si["gap_meas_m"] = nominal_params().travel_m - SensorParams().readout_m_per_V * si["sensor_V"]
     t = si["time_s"]
-    return Recording(time_s=t - t[0], gap_meas_m=si["gap_meas_m"], current_A=si["current_A"],
-                     voltage_V=si["voltage_V"], rate_hz=rate, ref_m=si.get("ref_m"),
-                     current_cmd_A=si.get("current_cmd_A"), source=str(path), columns=tuple(raw))
+    return Recording(
+        time_s=t - t[0],
+        gap_meas_m=si["gap_meas_m"],
+        current_A=si["current_A"],
+        voltage_V=si["voltage_V"],
+        rate_hz=rate,
+        ref_m=si.get("ref_m"),
+        current_cmd_A=si.get("current_cmd_A"),
+        source=str(path),
+        columns=tuple(raw),
+    )
 
 
 def _check_columns(name: str, raw: dict[str, np.ndarray]) -> None:
     for column in _REQUIRED:
         if column not in raw:
-            raise RecordingError(f"{name}: no column {column!r} ({COLUMNS[column][2]}); "
-                                 f"it has: {', '.join(raw) or 'none'} (map one with column_map)")
+            raise RecordingError(
+                f"{name}: no column {column!r} ({COLUMNS[column][2]}); "
+                f"it has: {', '.join(raw) or 'none'} (map one with column_map)"
+            )
     if not any(c in raw for c in _GAP_COLUMNS):
-        raise RecordingError(f"{name}: no measured gap: a column gap_meas_mm (or gap_meas_m, or sensor_V) is needed; "
-                             f"it has: {', '.join(raw)} (map one with column_map)")
+        raise RecordingError(
+            f"{name}: no measured gap: a column gap_meas_mm (or gap_meas_m, or sensor_V) is needed; "
+            f"it has: {', '.join(raw)} (map one with column_map)"
+        )
 
 
 def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
@@ -254,8 +284,10 @@ def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
             label, unit, numbers = where[column]
-            raise RecordingError(f"{name}: {label} ({column}), {unit} {numbers[bad[0]]}: {values[bad[0]]!r}; "
-                                 f"every value must be a finite number ({bad.size} are not)")
+            raise RecordingError(
+                f"{name}: {label} ({column}), {unit} {numbers[bad[0]]}: {values[bad[0]]!r}; "
+                f"every value must be a finite number ({bad.size} are not)"
+            )
 
 
 def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float | None) -> float:
@@ -268,30 +300,41 @@ def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float 
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         k = bad[0] + 1
-        raise RecordingError(f"{name}: {label} (time_s), {unit} {numbers[k]}: t = {t[k]!r} s is not after "
-                             f"{unit} {numbers[k - 1]} (t = {t[k - 1]!r} s); time must increase")
+        raise RecordingError(
+            f"{name}: {label} (time_s), {unit} {numbers[k]}: t = {t[k]!r} s is not after "
+            f"{unit} {numbers[k - 1]} (t = {t[k - 1]!r} s); time must increase"
+        )
     period = float(np.median(steps))
     off = np.flatnonzero(np.abs(steps - period) > PERIOD_TOLERANCE * period)
     if off.size:
         k = off[0] + 1
-        raise RecordingError(f"{name}: {label} (time_s), {unit} {numbers[k]}: a step of {steps[k - 1] * 1e3:.6g} ms; "
-                             f"the recording must be sampled uniformly, every {period * 1e3:.6g} ms "
-                             f"(±{PERIOD_TOLERANCE:.0%})")
+        raise RecordingError(
+            f"{name}: {label} (time_s), {unit} {numbers[k]}: a step of {steps[k - 1] * 1e3:.6g} ms; "
+            f"the recording must be sampled uniformly, every {period * 1e3:.6g} ms "
+            f"(±{PERIOD_TOLERANCE:.0%})"
+        )
     rate = 1.0 / period
     if expected_rate_hz is not None:
-        if isinstance(expected_rate_hz, bool) or not (isinstance(expected_rate_hz, (int, float))
-                                                      and expected_rate_hz > 0):
+        if isinstance(expected_rate_hz, bool) or not (
+            isinstance(expected_rate_hz, (int, float)) and expected_rate_hz > 0
+        ):
             raise RecordingError(f"rate_hz = {expected_rate_hz!r}: must be a number > 0 Hz")
         if abs(rate - expected_rate_hz) > PERIOD_TOLERANCE * expected_rate_hz:
-            raise RecordingError(f"{name}: time_s steps by {period * 1e3:.6g} ms ({rate:.6g} Hz), "
-                                 f"but the rate asked for is {expected_rate_hz:g} Hz")
+            raise RecordingError(
+                f"{name}: time_s steps by {period * 1e3:.6g} ms ({rate:.6g} Hz), "
+                f"but the rate asked for is {expected_rate_hz:g} Hz"
+            )
     timestep = physics_step_s()
     n_sub = round(period / timestep)
     if n_sub < 1 or abs(n_sub * timestep - period) > PERIOD_TOLERANCE * period:
-        raise RecordingError(f"{name}: sampled at {rate:.6g} Hz; the twin's control period must be a whole number "
-                             f"of its {timestep * 1e3:g} ms physics steps ({1 / timestep:g}/n Hz)")
+        raise RecordingError(
+            f"{name}: sampled at {rate:.6g} Hz; the twin's control period must be a whole number "
+            f"of its {timestep * 1e3:g} ms physics steps ({1 / timestep:g}/n Hz)"
+        )
     rate = 1.0 / (n_sub * timestep)
     if t.size / rate < MIN_DURATION_S:
-        raise RecordingError(f"{name}: {t.size / rate:.3g} s of data ({t.size} samples at {rate:g} Hz); "
-                             f"calibrate needs at least {MIN_DURATION_S:g} s to fit and to hold a part out")
+        raise RecordingError(
+            f"{name}: {t.size / rate:.3g} s of data ({t.size} samples at {rate:g} Hz); "
+            f"calibrate needs at least {MIN_DURATION_S:g} s to fit and to hold a part out"
+        )
     return rate

@@ -24,8 +24,7 @@ from sim.fields import nominal_params
 from twin.sensor import SensorParams
 
 #: Files ``write_calibration`` writes.
-OUTPUT_FILES = ("results.md", "calibration.json", "calibrated.toml", "residuals.png", "validation.png",
-                "delay.png")
+OUTPUT_FILES = ("results.md", "calibration.json", "calibrated.toml", "residuals.png", "validation.png", "delay.png")
 
 
 def write_calibration(calibration: Calibration, out_dir: Path | str) -> list[Path]:
@@ -71,6 +70,7 @@ def write_calibration(calibration: Calibration, out_dir: Path | str) -> list[Pat
 
 # -- calibrated.toml
 
+
 #: How a value is written in calibrated.toml and results.md.
 def _number(value: float) -> str:
     return repr(float(value))
@@ -80,16 +80,16 @@ def calibrated_toml(calibration: Calibration) -> str:
     """Flat keys the run configuration takes: the fitted constants, and those held at a value
     other than the model's (the fit depends on them); comments say where they came from."""
     c = calibration
-    lines = [f"# Constants of the MAGLEV twin calibrated by maglev calibrate from {Path(c.recording).name}",
-             f"# ({c.duration_s:.3f} s at {c.rate_hz:g} Hz) on {datetime.date.today().isoformat()}; fitted: "
-             f"{', '.join(c.fitted) or 'nothing'}.",
-             "# Use: maglev run SCENARIO --config calibrated.toml.  Each value is followed by its unit and",
-             "# its 95 % confidence half-width; see results.md beside this file."]
+    lines = [
+        f"# Constants of the MAGLEV twin calibrated by maglev calibrate from {Path(c.recording).name}",
+        f"# ({c.duration_s:.3f} s at {c.rate_hz:g} Hz) on {datetime.date.today().isoformat()}; fitted: "
+        f"{', '.join(c.fitted) or 'nothing'}.",
+        "# Use: maglev run SCENARIO --config calibrated.toml.  Each value is followed by its unit and",
+        "# its 95 % confidence half-width; see results.md beside this file.",
+    ]
     keys = []
     for name in QUANTITIES:
-        if name in c.fitted:
-            keys.append(name)
-        elif name in c.held and c.held[name].startswith("held at the value given"):
+        if name in c.fitted or name in c.held and c.held[name].startswith("held at the value given"):
             keys.append(name)
     for name, why in c.held.items():
         if name not in keys:
@@ -114,6 +114,7 @@ def _format(value: float, digits: int = 5) -> str:
 
 # -- results.md
 
+
 def _interval_and_change(c: Calibration, key: str) -> tuple[str, str]:
     """A fitted value's 95 % half-width and its change from the nominal, as text with units."""
     value, nominal = c.values[key], c.nominal[key]
@@ -132,37 +133,52 @@ def results_markdown(calibration: Calibration) -> str:
     adc_gap_um = sensor.readout_m_per_V * sensor.lsb_V / math.sqrt(12) * 1e6
     adc_current_mA = sensor.lsb_V / nominal_params().sense_resistance_ohm / math.sqrt(12) * 1e3
     name = Path(c.recording).name
-    out = [f"# Calibration of the twin to `{name}`", "",
-           f"Recording: {c.duration_s:.3f} s at {c.rate_hz:g} Hz ({c.samples} samples).  Fitted: the first "
-           f"{c.fit_end_s:.3f} s, in {c.windows} windows of {c.window_s * 1e3:g} ms ({c.airborne_windows} with the "
-           f"ball airborne; the others give their current only) and {c.resting_samples} samples with the ball "
-           f"resting on the post.  Held out: {c.validation.start_s:.3f}–{c.validation.end_s:.3f} s.  "
-           f"{c.evaluations} evaluations, {c.rollouts} batched rollouts of the twin, {c.wall_time_s:.1f} s.  "
-           f"Columns read: {', '.join(c.columns) or 'given in memory'}.", "",
-           "Method: multiple shooting on the twin itself (`models/maglev.xml` and its plugin, stepped by "
-           "`mujoco.rollout`), each window started from its own estimated state, constants by "
-           "`scipy.optimize.least_squares` with the windows' states projected out; see `docs/calibration.md`.", "",
-           "## Constants", "",
-           "| constant | unit | nominal | calibrated | 95 % interval (±) | change from nominal |",
-           "|---|---|---|---|---|---|"]
+    out = [
+        f"# Calibration of the twin to `{name}`",
+        "",
+        f"Recording: {c.duration_s:.3f} s at {c.rate_hz:g} Hz ({c.samples} samples).  Fitted: the first "
+        f"{c.fit_end_s:.3f} s, in {c.windows} windows of {c.window_s * 1e3:g} ms ({c.airborne_windows} with the "
+        f"ball airborne; the others give their current only) and {c.resting_samples} samples with the ball "
+        f"resting on the post.  Held out: {c.validation.start_s:.3f}–{c.validation.end_s:.3f} s.  "
+        f"{c.evaluations} evaluations, {c.rollouts} batched rollouts of the twin, {c.wall_time_s:.1f} s.  "
+        f"Columns read: {', '.join(c.columns) or 'given in memory'}.",
+        "",
+        "Method: multiple shooting on the twin itself (`models/maglev.xml` and its plugin, stepped by "
+        "`mujoco.rollout`), each window started from its own estimated state, constants by "
+        "`scipy.optimize.least_squares` with the windows' states projected out; see `docs/calibration.md`.",
+        "",
+        "## Constants",
+        "",
+        "| constant | unit | nominal | calibrated | 95 % interval (±) | change from nominal |",
+        "|---|---|---|---|---|---|",
+    ]
     for key in QUANTITIES:
         unit, what = QUANTITIES[key]
         value, nominal = c.values[key], c.nominal[key]
         if key in c.fitted:
             interval, change = _interval_and_change(c, key)
-            out.append(f"| {what} `{key}` | {unit} | {_format(nominal)} | **{_format(value, 6)}** | {interval} "
-                       f"| {change} |")
+            out.append(
+                f"| {what} `{key}` | {unit} | {_format(nominal)} | **{_format(value, 6)}** | {interval} | {change} |"
+            )
         else:
-            out.append(f"| {what} `{key}` | {unit} | {_format(nominal)} | {_format(value, 6)} (held) | — "
-                       f"| {c.held[key]} |")
-    out += ["", "The intervals are ±t₀.₉₇₅·σ from covariance = s²·(JᵀJ)⁻¹ at the optimum, the windows' initial "
-            f"states eliminated; s² = {c.noise_variance_ratio:.3f} (whitened residuals), {c.degrees_of_freedom} "
-            "degrees of freedom.  They assume white residuals and a right model; they are not a bound on "
-            "model error.", ""]
+            out.append(
+                f"| {what} `{key}` | {unit} | {_format(nominal)} | {_format(value, 6)} (held) | — | {c.held[key]} |"
+            )
+    out += [
+        "",
+        "The intervals are ±t₀.₉₇₅·σ from covariance = s²·(JᵀJ)⁻¹ at the optimum, the windows' initial "
+        f"states eliminated; s² = {c.noise_variance_ratio:.3f} (whitened residuals), {c.degrees_of_freedom} "
+        "degrees of freedom.  They assume white residuals and a right model; they are not a bound on "
+        "model error.",
+        "",
+    ]
     if c.fitted_constants:
-        out += ["## Correlations of the fitted constants", "",
-                "| | " + " | ".join(f"`{k}`" for k in c.fitted_constants) + " |",
-                "|---|" + "---|" * len(c.fitted_constants)]
+        out += [
+            "## Correlations of the fitted constants",
+            "",
+            "| | " + " | ".join(f"`{k}`" for k in c.fitted_constants) + " |",
+            "|---|" + "---|" * len(c.fitted_constants),
+        ]
         for i, key in enumerate(c.fitted_constants):
             row = " | ".join(f"{c.correlation[i, j]:+.3f}" for j in range(len(c.fitted_constants)))
             out.append(f"| `{key}` | {row} |")
@@ -171,13 +187,15 @@ def results_markdown(calibration: Calibration) -> str:
     if c.confound is not None:
         conf = c.confound
         held_name = "mass_kg" if "km" in c.fitted else "km"
-        out.append(f"- **K_m and M**: with both free, their estimates would be correlated {conf['correlation']:+.6f} "
-                   f"(condition number of the information {conf['condition_number']:.2g}; its weakest direction is "
-                   f"δln K_m = {conf['weakest_direction_ln_km']:+.3f}, δln M = {conf['weakest_direction_ln_mass']:+.3f}, "
-                   "a change the data cannot see): the motion depends on "
-                   f"K_m/M only, identified here as {conf['ratio_km_per_kg']:.6g} N·m²/(A²·kg).  The fit holds "
-                   f"`{held_name}` at {_format(c.values[held_name])} {QUANTITIES[held_name][0]}; a ball 1 % heavier "
-                   "means a K_m 1 % larger.")
+        out.append(
+            f"- **K_m and M**: with both free, their estimates would be correlated {conf['correlation']:+.6f} "
+            f"(condition number of the information {conf['condition_number']:.2g}; its weakest direction is "
+            f"δln K_m = {conf['weakest_direction_ln_km']:+.3f}, δln M = {conf['weakest_direction_ln_mass']:+.3f}, "
+            "a change the data cannot see): the motion depends on "
+            f"K_m/M only, identified here as {conf['ratio_km_per_kg']:.6g} N·m²/(A²·kg).  The fit holds "
+            f"`{held_name}` at {_format(c.values[held_name])} {QUANTITIES[held_name][0]}; a ball 1 % heavier "
+            "means a K_m 1 % larger."
+        )
     pairs = []
     names = c.fitted_constants
     for i in range(len(names)):
@@ -187,39 +205,62 @@ def results_markdown(calibration: Calibration) -> str:
         if value > 0.3:
             out.append(f"- `{a}` and `{b}`: correlation {signed:+.3f}.")
     if c.resting_samples:
-        out.append(f"- The sensor's offset is pinned by the {c.resting_samples} samples with the ball resting on the "
-                   "post (x_b = T_b there); its gain, and K_m, by the motion over the range of gaps flown.")
-    out.append("- The delay acts ahead of the recorded voltage, so it is found from the current loop alone and is "
-               "independent of the plant's constants.")
+        out.append(
+            f"- The sensor's offset is pinned by the {c.resting_samples} samples with the ball resting on the "
+            "post (x_b = T_b there); its gain, and K_m, by the motion over the range of gaps flown."
+        )
+    out.append(
+        "- The delay acts ahead of the recorded voltage, so it is found from the current loop alone and is "
+        "independent of the plant's constants."
+    )
     out += [f"- {note}" for note in c.notes]
     out.append("")
     if c.delay is not None:
         d = c.delay
-        out += ["## Transport delay on the current command", "",
-                f"{d.samples} sample(s) = {d.delay_ms:g} ms (resolution one sample, {1e3 / c.rate_hz:g} ms).  The PI "
-                f"law ΔV[k] = K_p·Δe[k] + K_i·T·e[k−1] leaves {d.rms_V:.3g} V RMS at this delay and "
-                f"{d.next_best_ratio:.3g} times that at the next best ({d.used_samples} samples inside the rail).  "
-                f"Fitted K_p = {d.kp_V_per_A:.5g} V/A and K_i = {d.ki_V_per_A_s:.5g} V/(A·s), against the "
-                f"design's {d.design_kp_V_per_A:.5g} V/A and {d.design_ki_V_per_A_s:.5g} V/(A·s) (`delay.png`).", ""]
+        out += [
+            "## Transport delay on the current command",
+            "",
+            f"{d.samples} sample(s) = {d.delay_ms:g} ms (resolution one sample, {1e3 / c.rate_hz:g} ms).  The PI "
+            f"law ΔV[k] = K_p·Δe[k] + K_i·T·e[k−1] leaves {d.rms_V:.3g} V RMS at this delay and "
+            f"{d.next_best_ratio:.3g} times that at the next best ({d.used_samples} samples inside the rail).  "
+            f"Fitted K_p = {d.kp_V_per_A:.5g} V/A and K_i = {d.ki_V_per_A_s:.5g} V/(A·s), against the "
+            f"design's {d.design_kp_V_per_A:.5g} V/A and {d.design_ki_V_per_A_s:.5g} V/(A·s) (`delay.png`).",
+            "",
+        ]
     v = c.validation
-    out += ["## Validation on the held-out segment", "",
-            f"{v.windows} windows from {v.start_s:.3f} s to {v.end_s:.3f} s: each window's state is estimated from "
-            f"its first {v.estimate_s * 1e3:g} ms, then the next {v.horizon_s * 1e3:g} ms are predicted.  "
-            "NRMSE = ‖y − ŷ‖/‖y − ȳ‖ (0 is perfect; 1 is no better than the mean):", "",
-            "| model | gap NRMSE | current NRMSE |", "|---|---|---|",
-            f"| calibrated | {v.nrmse_gap:.4f} | {v.nrmse_current:.4f} |",
-            f"| nominal (`models/maglev.xml`, Quanser's sensor) | {v.nominal_nrmse_gap:.4f} "
-            f"| {v.nominal_nrmse_current:.4f} |",
-            "", "`validation.png` shows the predictions.", "",
-            "## Residuals", "",
-            f"RMS over the fitted windows: gap {c.sigma_gap_m * 1e6:.3f} µm, current {c.sigma_current_A * 1e3:.4f} mA "
-            f"(the 12-bit ADC's quantisation alone gives {adc_gap_um:.2f} µm and {adc_current_mA:.3f} mA).  "
-            "`residuals.png` shows them against time.", "",
-            "## Use", "", "```sh", "maglev run servo --config calibrated.toml", "```", ""]
+    out += [
+        "## Validation on the held-out segment",
+        "",
+        f"{v.windows} windows from {v.start_s:.3f} s to {v.end_s:.3f} s: each window's state is estimated from "
+        f"its first {v.estimate_s * 1e3:g} ms, then the next {v.horizon_s * 1e3:g} ms are predicted.  "
+        "NRMSE = ‖y − ŷ‖/‖y − ȳ‖ (0 is perfect; 1 is no better than the mean):",
+        "",
+        "| model | gap NRMSE | current NRMSE |",
+        "|---|---|---|",
+        f"| calibrated | {v.nrmse_gap:.4f} | {v.nrmse_current:.4f} |",
+        f"| nominal (`models/maglev.xml`, Quanser's sensor) | {v.nominal_nrmse_gap:.4f} "
+        f"| {v.nominal_nrmse_current:.4f} |",
+        "",
+        "`validation.png` shows the predictions.",
+        "",
+        "## Residuals",
+        "",
+        f"RMS over the fitted windows: gap {c.sigma_gap_m * 1e6:.3f} µm, current {c.sigma_current_A * 1e3:.4f} mA "
+        f"(the 12-bit ADC's quantisation alone gives {adc_gap_um:.2f} µm and {adc_current_mA:.3f} mA).  "
+        "`residuals.png` shows them against time.",
+        "",
+        "## Use",
+        "",
+        "```sh",
+        "maglev run servo --config calibrated.toml",
+        "```",
+        "",
+    ]
     return "\n".join(out)
 
 
 # -- figures
+
 
 def _figure(rows: int, height: float):
     from matplotlib.figure import Figure
@@ -234,8 +275,10 @@ def residual_figure(calibration: Calibration):
     figure, (gap, current) = _figure(2, 6)
     gap.plot(c.residual_time_s, c.residual_gap_m * 1e6, ".", ms=1.5, color="C0")
     gap.set_ylabel("gap residual x̂_meas − x_meas [µm]")
-    gap.set_title(f"Residuals of the calibrated twin, {Path(c.recording).name} "
-                  f"(RMS {c.sigma_gap_m * 1e6:.2f} µm, {c.sigma_current_A * 1e3:.3f} mA)")
+    gap.set_title(
+        f"Residuals of the calibrated twin, {Path(c.recording).name} "
+        f"(RMS {c.sigma_gap_m * 1e6:.2f} µm, {c.sigma_current_A * 1e3:.3f} mA)"
+    )
     current.plot(c.residual_time_s, c.residual_current_A * 1e3, ".", ms=1.5, color="C1")
     current.set_ylabel("current residual Î − I_meas [mA]")
     current.set_xlabel("time t [s]")
@@ -253,15 +296,22 @@ def validation_figure(calibration: Calibration):
     for w in range(v.windows):
         t = v.time_s[w]
         gap.plot(t, v.measured_gap_mm[w], color="0.6", lw=0.8, label="measured" if w == 0 else None)
-        gap.plot(t[estimate:], v.predicted_gap_mm[w, estimate:], color="C0", lw=1.0,
-                 label="predicted (calibrated)" if w == 0 else None)
+        gap.plot(
+            t[estimate:],
+            v.predicted_gap_mm[w, estimate:],
+            color="C0",
+            lw=1.0,
+            label="predicted (calibrated)" if w == 0 else None,
+        )
         current.plot(t, v.measured_current_A[w], color="0.6", lw=0.8)
         current.plot(t[estimate:], v.predicted_current_A[w, estimate:], color="C1", lw=1.0)
     gap.set_ylabel("measured gap x_meas [mm]")
     gap.invert_yaxis()
     gap.legend(loc="best", fontsize=8)
-    gap.set_title(f"Held-out prediction: state from {v.estimate_s * 1e3:g} ms, then {v.horizon_s * 1e3:g} ms ahead "
-                  f"(NRMSE gap {v.nrmse_gap:.3f}, current {v.nrmse_current:.3f})")
+    gap.set_title(
+        f"Held-out prediction: state from {v.estimate_s * 1e3:g} ms, then {v.horizon_s * 1e3:g} ms ahead "
+        f"(NRMSE gap {v.nrmse_gap:.3f}, current {v.nrmse_current:.3f})"
+    )
     current.set_ylabel("coil current I [A]")
     current.set_xlabel("time t [s]")
     for ax in (gap, current):

@@ -92,12 +92,16 @@ def resting_samples(recording: Recording, km: float, mass_kg: float, gravity_m_s
     gap, current = recording.gap_meas_m, recording.current_A
     travel = nominal_params().travel_m
     half = max(1, int(round(REST_FLAT_S * recording.rate_hz)))
-    spread = (scipy.ndimage.maximum_filter1d(gap, 2 * half + 1, mode="nearest")
-              - scipy.ndimage.minimum_filter1d(gap, 2 * half + 1, mode="nearest"))
+    spread = scipy.ndimage.maximum_filter1d(gap, 2 * half + 1, mode="nearest") - scipy.ndimage.minimum_filter1d(
+        gap, 2 * half + 1, mode="nearest"
+    )
     with np.errstate(divide="ignore"):
         pull = km * np.square(current / gap) / 2
-    candidate = ((pull < REST_FORCE_FRACTION * mass_kg * gravity_m_s2) & (spread <= 2 * REST_BAND_M)
-                 & (np.abs(gap - travel) < REST_RANGE_M))
+    candidate = (
+        (pull < REST_FORCE_FRACTION * mass_kg * gravity_m_s2)
+        & (spread <= 2 * REST_BAND_M)
+        & (np.abs(gap - travel) < REST_RANGE_M)
+    )
     if candidate.sum() < REST_MIN_SAMPLES:
         return np.empty(0, dtype=int)
     level = float(np.median(gap[candidate]))

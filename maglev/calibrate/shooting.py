@@ -63,8 +63,16 @@ class Shooting:
     not airborne start on the post at rest; only their current is fitted.
     """
 
-    def __init__(self, recording: Recording, batch: TwinBatch, names: Sequence[str], reference: Constants,
-                 sigma_gap_m: float, sigma_current_A: float, post_samples: np.ndarray | None = None):
+    def __init__(
+        self,
+        recording: Recording,
+        batch: TwinBatch,
+        names: Sequence[str],
+        reference: Constants,
+        sigma_gap_m: float,
+        sigma_current_A: float,
+        post_samples: np.ndarray | None = None,
+    ):
         self.recording, self.batch, self.names = recording, batch, tuple(names)
         self.reference = reference
         self.sigma = (sigma_gap_m, sigma_current_A)
@@ -101,7 +109,7 @@ class Shooting:
 
     def split(self, z: np.ndarray):
         p, a, n = self.p, self.n_air, self.n_windows
-        return z[:p], z[p:p + a], z[p + a:p + 2 * a], z[p + 2 * a:p + 2 * a + n]
+        return z[:p], z[p : p + a], z[p + a : p + 2 * a], z[p + 2 * a : p + 2 * a + n]
 
     def initial_states(self, z: np.ndarray):
         """(x_b0 [m], ẋ_b0 [m/s], I_0 [A]) of every window."""
@@ -132,7 +140,7 @@ class Shooting:
         key = z.tobytes()
         if self._last is not None and self._last[0] == key:
             return self._last[1]
-        constants = self.constants(z[:self.p])
+        constants = self.constants(z[: self.p])
         gap, current = self.batch.run(constants.plant(), *self.initial_states(z))
         gap_meas = constants.measured_gap_m(gap[self.air])
         self._last = (key, (gap_meas, gap, current))
@@ -140,19 +148,25 @@ class Shooting:
 
     def post_prediction(self, z: np.ndarray) -> np.ndarray:
         """x̂_meas of the samples with the ball resting on the post, at the twin's rest gap."""
-        constants = self.constants(z[:self.p])
+        constants = self.constants(z[: self.p])
         return np.full(self.post.size, constants.measured_gap_m(self.post_gap_m))
 
     def residual(self, z: np.ndarray) -> np.ndarray:
         gap_meas, _, current = self.predict(z)
-        return np.concatenate([((gap_meas - self.measured_gap) / self.sigma[0]).ravel(),
-                               ((current - self.measured_current) / self.sigma[1]).ravel(),
-                               (self.post_prediction(z) - self.measured_post) / self.sigma[0]])
+        return np.concatenate(
+            [
+                ((gap_meas - self.measured_gap) / self.sigma[0]).ravel(),
+                ((current - self.measured_current) / self.sigma[1]).ravel(),
+                (self.post_prediction(z) - self.measured_post) / self.sigma[0],
+            ]
+        )
 
     def channel_rms(self, z: np.ndarray) -> tuple[float, float]:
         """RMS of the unweighted residuals: gap [m] (airborne windows), current [A]."""
         gap_meas, _, current = self.predict(z)
-        gap_error = np.concatenate([(gap_meas - self.measured_gap).ravel(), self.post_prediction(z) - self.measured_post])
+        gap_error = np.concatenate(
+            [(gap_meas - self.measured_gap).ravel(), self.post_prediction(z) - self.measured_post]
+        )
         gap_rms = float(np.sqrt(np.mean(np.square(gap_error)))) if gap_error.size else math.nan
         return gap_rms, float(np.sqrt(np.mean(np.square(current - self.measured_current))))
 
@@ -169,7 +183,7 @@ class Shooting:
     # -- Jacobian
     def _plant_column(self, z: np.ndarray, name: str, step: float):
         """(∂x̂_meas, ∂Î)/∂ln c for a plugin constant, by one perturbed rollout."""
-        constants = self.constants(z[:self.p])
+        constants = self.constants(z[: self.p])
         bumped = constants.replace(**{name: getattr(constants, name) * math.exp(step)})
         gap, current = self.batch.run(bumped.plant(), *self.initial_states(z))
         _, gap0, current0 = self.predict(z)
@@ -179,7 +193,7 @@ class Shooting:
     def global_columns(self, z: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
         """∂r/∂θ for ``names`` (default: the fitted constants), dense (rows × names)."""
         names = self.names if names is None else tuple(names)
-        constants = self.constants(z[:self.p])
+        constants = self.constants(z[: self.p])
         _, gap0, _ = self.predict(z)
         scale = constants.readout_ratio
         columns = []
@@ -187,8 +201,9 @@ class Shooting:
             if name == "sensor_gain_mm_per_V":  # ∂x̂/∂ln K_s = (K_r/K_s)·(T_b − x_b − x_o)
                 d_gap = scale * (self.travel_m - gap0[self.air] - constants.sensor_offset_mm * 1e-3)
                 d_current = np.zeros((self.n_windows, self.length))
-                d_post = np.full(self.post.size,
-                                 scale * (self.travel_m - self.post_gap_m - constants.sensor_offset_mm * 1e-3))
+                d_post = np.full(
+                    self.post.size, scale * (self.travel_m - self.post_gap_m - constants.sensor_offset_mm * 1e-3)
+                )
             elif name == "sensor_offset_mm":  # ∂x̂/∂x_o = K_r/K_s, per mm
                 d_gap = np.full((self.n_air, self.length), scale * 1e-3)
                 d_current = np.zeros((self.n_windows, self.length))
@@ -196,8 +211,11 @@ class Shooting:
             else:
                 d_gap, d_current = self._plant_column(z, name, _STEP_LOG)
                 d_post = np.zeros(self.post.size)
-            columns.append(np.concatenate([(d_gap / self.sigma[0]).ravel(), (d_current / self.sigma[1]).ravel(),
-                                           d_post / self.sigma[0]]))
+            columns.append(
+                np.concatenate(
+                    [(d_gap / self.sigma[0]).ravel(), (d_current / self.sigma[1]).ravel(), d_post / self.sigma[0]]
+                )
+            )
         return np.column_stack(columns)
 
     def local_blocks(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -206,7 +224,7 @@ class Shooting:
         gap and velocity columns of windows not airborne are zero."""
         if self._blocks is not None and self._blocks[0] == z.tobytes():
             return self._blocks[1]
-        constants = self.constants(z[:self.p])
+        constants = self.constants(z[: self.p])
         gap_meas0, _, current0 = self.predict(z)
         gap_block = np.zeros((self.n_air, self.length, 3))
         current_block = np.zeros((self.n_windows, self.length, 3))
@@ -250,8 +268,8 @@ class Shooting:
         (air_q, air_r), (ground_q, ground_r) = self._local_factors(z)
         w, a, n = self.length, self.n_air, self.n_windows
         out = dense.copy()
-        gap_part = dense[:a * w].reshape(a, w, -1)
-        current_part = dense[a * w:(a + n) * w].reshape(n, w, -1)
+        gap_part = dense[: a * w].reshape(a, w, -1)
+        current_part = dense[a * w : (a + n) * w].reshape(n, w, -1)
         ground = self.ground
         projected_current = current_part.copy()
         sensitivity = np.zeros((n, 3, dense.shape[1]))
@@ -260,14 +278,14 @@ class Shooting:
             coefficients = np.swapaxes(air_q, 1, 2) @ stacked
             sensitivity[self.air] = -np.linalg.solve(air_r, coefficients)
             stacked = stacked - air_q @ coefficients
-            out[:a * w] = stacked[:, :w].reshape(a * w, -1)
+            out[: a * w] = stacked[:, :w].reshape(a * w, -1)
             projected_current[self.air] = stacked[:, w:]
         if ground.size:
             q = ground_q[ground]
             coefficients = np.swapaxes(q, 1, 2) @ current_part[ground]
             sensitivity[ground, 2:3] = -coefficients / ground_r[ground]
             projected_current[ground] = current_part[ground] - q @ coefficients
-        out[a * w:(a + n) * w] = projected_current.reshape(n * w, -1)
+        out[a * w : (a + n) * w] = projected_current.reshape(n * w, -1)
         if names is None:
             self._sensitivity = (z.copy(), sensitivity)
         return out  # the post rows have no initial state to eliminate
@@ -282,9 +300,9 @@ class Shooting:
             return out
         z0, sensitivity = self._sensitivity
         move = sensitivity @ (theta - z0[:p])
-        out[p:p + a] = z0[p:p + a] + move[self.air, 0]
-        out[p + a:p + 2 * a] = z0[p + a:p + 2 * a] + move[self.air, 1]
-        out[p + 2 * a:] = z0[p + 2 * a:] + move[:, 2]
+        out[p : p + a] = z0[p : p + a] + move[self.air, 0]
+        out[p + a : p + 2 * a] = z0[p + a : p + 2 * a] + move[self.air, 1]
+        out[p + 2 * a :] = z0[p + 2 * a :] + move[:, 2]
         return out
 
     def marginal_information(self, z: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
@@ -311,7 +329,7 @@ class Shooting:
             else:
                 gap_block, current_block = self.local_blocks(z)
             r = self.residual(z)
-            r_gap, r_current = r[:a * w].reshape(a, w), r[a * w:(a + n) * w].reshape(n, w)
+            r_gap, r_current = r[: a * w].reshape(a, w), r[a * w : (a + n) * w].reshape(n, w)
             step = np.zeros((n, 3))
             # airborne windows: 3 unknowns
             if a:
@@ -328,16 +346,16 @@ class Shooting:
                 hh = np.sum(jc * jc, axis=1) * (1 + damping[ground])
                 step[ground, 2] = -np.sum(jc * r_current[ground], axis=1) / np.maximum(hh, 1e-300)
             trial = z.copy()
-            trial[p:p + a] += step[self.air, 0]
-            trial[p + a:p + 2 * a] += step[self.air, 1]
-            trial[p + 2 * a:] += step[:, 2]
+            trial[p : p + a] += step[self.air, 0]
+            trial[p + a : p + 2 * a] += step[self.air, 1]
+            trial[p + 2 * a :] += step[:, 2]
             new_cost = self._window_costs(trial)
             better = new_cost <= cost
             accepted = z.copy()
             keep_air = better[self.air]
-            accepted[p:p + a][keep_air] = trial[p:p + a][keep_air]
-            accepted[p + a:p + 2 * a][keep_air] = trial[p + a:p + 2 * a][keep_air]
-            accepted[p + 2 * a:][better] = trial[p + 2 * a:][better]
+            accepted[p : p + a][keep_air] = trial[p : p + a][keep_air]
+            accepted[p + a : p + 2 * a][keep_air] = trial[p + a : p + 2 * a][keep_air]
+            accepted[p + 2 * a :][better] = trial[p + 2 * a :][better]
             gain = np.where(better, cost - new_cost, 0.0)
             damping = np.where(better, np.maximum(damping / 10, 1e-9), damping * 10)
             z = accepted
@@ -350,9 +368,9 @@ class Shooting:
         """½‖r_w‖² of every window."""
         r = self.residual(z)
         a, n, w = self.n_air, self.n_windows, self.length
-        costs = 0.5 * np.sum(np.square(r[a * w:(a + n) * w].reshape(n, w)), axis=1)
+        costs = 0.5 * np.sum(np.square(r[a * w : (a + n) * w].reshape(n, w)), axis=1)
         if a:
-            costs[self.air] += 0.5 * np.sum(np.square(r[:a * w].reshape(a, w)), axis=1)
+            costs[self.air] += 0.5 * np.sum(np.square(r[: a * w].reshape(a, w)), axis=1)
         return costs
 
 
@@ -369,7 +387,7 @@ class Projected:
         self._on_evaluation = on_evaluation
 
     def at(self, theta: np.ndarray) -> np.ndarray:
-        if not np.array_equal(theta, self.z[:self.problem.p]):
+        if not np.array_equal(theta, self.z[: self.problem.p]):
             self.z = self.problem.solve_states(self.problem.predict_states(self.z, theta))
         return self.z
 
@@ -388,7 +406,15 @@ def solve(problem: Shooting, z0: np.ndarray, on_evaluation=None, max_evaluations
     projected = Projected(problem, z0, on_evaluation)
     if problem.p == 0:
         return projected.z, None
-    result = scipy.optimize.least_squares(projected.fun, projected.z[:problem.p], jac=projected.jac, method="trf",
-                                          x_scale="jac", xtol=1e-8, ftol=1e-9, gtol=1e-10,
-                                          max_nfev=max_evaluations)
+    result = scipy.optimize.least_squares(
+        projected.fun,
+        projected.z[: problem.p],
+        jac=projected.jac,
+        method="trf",
+        x_scale="jac",
+        xtol=1e-8,
+        ftol=1e-9,
+        gtol=1e-10,
+        max_nfev=max_evaluations,
+    )
     return projected.at(result.x), result

@@ -41,13 +41,18 @@ def uncertainty_at(problem: Shooting, z: np.ndarray) -> dict:
     covariance = s2 * np.linalg.pinv(information)
     sd = np.sqrt(np.diag(covariance))
     t = float(scipy.stats.t.ppf(0.975, dof))
-    constants = problem.constants(z[:problem.p])
+    constants = problem.constants(z[: problem.p])
     std = {}
     for name, s in zip(names, sd):
         value = getattr(constants, name)
         std[name] = float(s) if name == "sensor_offset_mm" else float(value * s)  # θ = ln c: σ_c = c·σ_θ
-    return {"ci95": {k: t * v for k, v in std.items()}, "std": std,
-            "correlation": covariance / np.outer(sd, sd), "s2": s2, "dof": dof}
+    return {
+        "ci95": {k: t * v for k, v in std.items()},
+        "std": std,
+        "correlation": covariance / np.outer(sd, sd),
+        "s2": s2,
+        "dof": dof,
+    }
 
 
 def confound_at(problem: Shooting, z: np.ndarray, fitted: Sequence[str]) -> dict | None:
@@ -71,7 +76,12 @@ def confound_at(problem: Shooting, z: np.ndarray, fitted: Sequence[str]) -> dict
     weakest = vectors[:, 0] * np.sign(vectors[i, 0] or 1.0)
     with np.errstate(over="ignore", divide="ignore"):  # a singular S is the point: its condition is inf
         condition = float(eigenvalues[-1] / eigenvalues[0]) if eigenvalues[0] > 0 else math.inf
-    constants = problem.constants(z[:problem.p])
-    return {"pair": f"{name}, {partner}", "correlation": float(np.clip(correlation, -1, 1)),
-            "condition_number": condition, "weakest_direction_ln_km": float(weakest[i]),
-            "weakest_direction_ln_mass": float(weakest[j]), "ratio_km_per_kg": constants.km / constants.mass_kg}
+    constants = problem.constants(z[: problem.p])
+    return {
+        "pair": f"{name}, {partner}",
+        "correlation": float(np.clip(correlation, -1, 1)),
+        "condition_number": condition,
+        "weakest_direction_ln_km": float(weakest[i]),
+        "weakest_direction_ln_mass": float(weakest[j]),
+        "ratio_km_per_kg": constants.km / constants.mass_kg,
+    }

@@ -68,8 +68,15 @@ def nrmse(predicted: np.ndarray, measured: np.ndarray) -> float:
     return float(np.linalg.norm(predicted - measured) / np.linalg.norm(measured - measured.mean()))
 
 
-def predict_held_out(recording: Recording, constants: Constants, first: int, length: int, estimate: int,
-                     sigma: tuple[float, float], nthread: int | None = None) -> HeldOutPrediction:
+def predict_held_out(
+    recording: Recording,
+    constants: Constants,
+    first: int,
+    length: int,
+    estimate: int,
+    sigma: tuple[float, float],
+    nthread: int | None = None,
+) -> HeldOutPrediction:
     """Windows of ``length`` samples from sample ``first`` on: each window's state estimated from
     its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin."""
     windows = make_windows(recording, first, len(recording), length)
@@ -85,24 +92,44 @@ def predict_held_out(recording: Recording, constants: Constants, first: int, len
     index, air = windows.indices(), windows.airborne
     horizon = slice(estimate, length)
     return HeldOutPrediction(
-        windows=windows, estimate=estimate, gap_meas_m=gap_meas, current_A=current,
+        windows=windows,
+        estimate=estimate,
+        gap_meas_m=gap_meas,
+        current_A=current,
         nrmse_gap=nrmse(gap_meas[air][:, horizon], recording.gap_meas_m[index][air][:, horizon]),
-        nrmse_current=nrmse(current[:, horizon], recording.current_A[index][:, horizon]), rollouts=rollouts)
+        nrmse_current=nrmse(current[:, horizon], recording.current_A[index][:, horizon]),
+        rollouts=rollouts,
+    )
 
 
-def validate(recording: Recording, fitted: Constants, nominal: Constants, first: int, length: int,
-             estimate: int, sigma: tuple[float, float], nthread: int | None) -> tuple[Validation, int]:
+def validate(
+    recording: Recording,
+    fitted: Constants,
+    nominal: Constants,
+    first: int,
+    length: int,
+    estimate: int,
+    sigma: tuple[float, float],
+    nthread: int | None,
+) -> tuple[Validation, int]:
     """The held-out score of the calibrated constants, and of the nominal ones for comparison."""
     calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread)
     reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread)
     index, air = calibrated.windows.indices(), calibrated.windows.airborne
     validation = Validation(
-        start_s=first / recording.rate_hz, end_s=len(recording) / recording.rate_hz, windows=len(calibrated.windows),
-        estimate_s=estimate / recording.rate_hz, horizon_s=(length - estimate) / recording.rate_hz,
-        nrmse_gap=calibrated.nrmse_gap, nrmse_current=calibrated.nrmse_current,
-        nominal_nrmse_gap=reference.nrmse_gap, nominal_nrmse_current=reference.nrmse_current,
+        start_s=first / recording.rate_hz,
+        end_s=len(recording) / recording.rate_hz,
+        windows=len(calibrated.windows),
+        estimate_s=estimate / recording.rate_hz,
+        horizon_s=(length - estimate) / recording.rate_hz,
+        nrmse_gap=calibrated.nrmse_gap,
+        nrmse_current=calibrated.nrmse_current,
+        nominal_nrmse_gap=reference.nrmse_gap,
+        nominal_nrmse_current=reference.nrmse_current,
         time_s=recording.time_s[index],
         measured_gap_mm=np.where(air[:, None], recording.gap_meas_m[index], np.nan) * 1e3,
         predicted_gap_mm=np.where(air[:, None], calibrated.gap_meas_m, np.nan) * 1e3,
-        measured_current_A=recording.current_A[index], predicted_current_A=calibrated.current_A)
+        measured_current_A=recording.current_A[index],
+        predicted_current_A=calibrated.current_A,
+    )
     return validation, calibrated.rollouts + reference.rollouts

@@ -64,8 +64,7 @@ def _sample_indices(start: np.ndarray, length: int) -> np.ndarray:
     return start[:, None] + np.arange(length)[None, :]
 
 
-def make_windows(recording: Recording, first: int, stop: int, length: int,
-                 max_windows: int | None = None) -> Windows:
+def make_windows(recording: Recording, first: int, stop: int, length: int, max_windows: int | None = None) -> Windows:
     """Back-to-back windows of ``length`` samples in [first, stop), at most ``max_windows``
     (evenly spread); a window is airborne if its measured gap stays ``POST_MARGIN_M`` below the
     recording's largest and above the magnet."""
@@ -136,8 +135,9 @@ class TwinBatch:
             self._models[key] = (model, [mujoco.MjData(model) for _ in range(self._nthread)])
         return self._models[key]
 
-    def run(self, plant: Mapping[str, float], gap_m: np.ndarray, velocity_m_s: np.ndarray,
-            current_A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def run(
+        self, plant: Mapping[str, float], gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(x_b, I) at every window's samples, (windows × W) each, from the given initial states."""
         model, datas = self._model(plant)
         n = len(self.windows)
@@ -148,7 +148,7 @@ class TwinBatch:
         initial[:, self._i_cur] = current_A
         state, _ = self._pool.rollout(model, datas, initial, self._control)
         self.rollouts += 1
-        sampled = state[:, self.n_sub - 1::self.n_sub, :]
+        sampled = state[:, self.n_sub - 1 :: self.n_sub, :]
         gap = np.concatenate([gap_m[:, None], sampled[:, :, self._i_gap]], axis=1)
         current = np.concatenate([current_A[:, None], sampled[:, :, self._i_cur]], axis=1)
         return gap, current

@@ -79,8 +79,9 @@ class LevitationEnv(gymnasium.Env):
         self._action_low, self._action_high = o.action_limits
         self._action_scale = o.action_scale
         self.action_space = spaces.Box(self._action_low, self._action_high, shape=(1,), dtype=np.float64)
-        self.observation_space = _observation_space(self._design.params.travel_m, self._design.params.sense_resistance_ohm,
-                                                    self._action_low, self._action_high)
+        self.observation_space = _observation_space(
+            self._design.params.travel_m, self._design.params.sense_resistance_ohm, self._action_low, self._action_high
+        )
         self._plant: Plant | None = None
         self._plant_key = None
         self._stepper: LoopStepper | None = None
@@ -106,14 +107,22 @@ class LevitationEnv(gymnasium.Env):
 
         dr = o.randomization
         nominal = self._design.params
-        constants = {name: getattr(nominal, name) * (1.0 + getattr(dr, fraction) * u)
-                     for (name, fraction), u in zip(PLANT_FRACTIONS.items(), u_plant.tolist())}
-        noise_mm = o.noise_std_mm if dr.noise_std_mm is None else dr.noise_std_mm[0] + (
-            dr.noise_std_mm[1] - dr.noise_std_mm[0]) * u_noise
+        constants = {
+            name: getattr(nominal, name) * (1.0 + getattr(dr, fraction) * u)
+            for (name, fraction), u in zip(PLANT_FRACTIONS.items(), u_plant.tolist())
+        }
+        noise_mm = (
+            o.noise_std_mm
+            if dr.noise_std_mm is None
+            else dr.noise_std_mm[0] + (dr.noise_std_mm[1] - dr.noise_std_mm[0]) * u_noise
+        )
         added_delay = min(math.floor(u_delay * (o.max_added_delay_samples + 1)), o.max_added_delay_samples)
 
-        plant = self._plant_for(constants if dr.varies_plant else None,
-                                SensorParams(noise_std_m=noise_mm * 1e-3, ideal=o.ideal_sensor), sensor_seed)
+        plant = self._plant_for(
+            constants if dr.varies_plant else None,
+            SensorParams(noise_std_m=noise_mm * 1e-3, ideal=o.ideal_sensor),
+            sensor_seed,
+        )
         self._reference = _reference(o, setpoint_mm, initial, plant.params.travel_m)
         if initial == "post":
             plant.reset_on_post(seed=sensor_seed)
@@ -127,12 +136,20 @@ class LevitationEnv(gymnasium.Env):
         y, i_m = self._stepper.observe(self._reference[0])
         self._last = (y, i_m, self._reference[0], self._stepper.held_command)
         info = self._info()
-        info |= {"setpoint_m": setpoint_mm * 1e-3, "initial": initial,
-                 "initial_gap_m": plant.gap_m, "noise_std_m": noise_mm * 1e-3,
-                 "command_delay_samples": o.command_delay_samples + added_delay, "sensor_seed": sensor_seed,
-                 "plant": {"mass_kg": plant.params.mass_kg, "km": plant.params.km,
-                           "coil_resistance_ohm": plant.params.coil_resistance_ohm,
-                           "inductance_H": plant.params.inductance_H}}
+        info |= {
+            "setpoint_m": setpoint_mm * 1e-3,
+            "initial": initial,
+            "initial_gap_m": plant.gap_m,
+            "noise_std_m": noise_mm * 1e-3,
+            "command_delay_samples": o.command_delay_samples + added_delay,
+            "sensor_seed": sensor_seed,
+            "plant": {
+                "mass_kg": plant.params.mass_kg,
+                "km": plant.params.km,
+                "coil_resistance_ohm": plant.params.coil_resistance_ohm,
+                "inductance_H": plant.params.inductance_H,
+            },
+        }
         if self.render_mode == "human":
             self._draw(force=True, restart=True)
         return np.array(self._last, dtype=np.float64), info
@@ -148,7 +165,13 @@ class LevitationEnv(gymnasium.Env):
         # the raw command goes in, as a controller's does in the run loop: the current loop clamps
         # it to 0–3 A, the amplifier to its rail, and a non-finite one ends the run, unstepped
         stepper.act(command)
-        u = self._action_low if command < self._action_low else self._action_high if command > self._action_high else command
+        u = (
+            self._action_low
+            if command < self._action_low
+            else self._action_high
+            if command > self._action_high
+            else command
+        )
         if stepper.status is PlantStatus.OK:
             self._k += 1
             ref = self._reference[self._k]
@@ -166,8 +189,12 @@ class LevitationEnv(gymnasium.Env):
 
     def _info(self) -> dict[str, Any]:
         stepper, plant = self._stepper, self._plant
-        info = {"time_s": stepper.time_s, "gap_m": plant.gap_m, "current_A": plant.current_A,
-                "status": stepper.status.value}
+        info = {
+            "time_s": stepper.time_s,
+            "gap_m": plant.gap_m,
+            "current_A": plant.current_A,
+            "status": stepper.status.value,
+        }
         if stepper.status is not PlantStatus.OK:
             info["message"] = stepper.message
         return info
@@ -262,13 +289,20 @@ def _reference(options: EnvOptions, setpoint_mm: float, initial: str, travel_m: 
     steps = options.episode_steps + 1
     if options.task == "setpoint" and initial == "levitating":
         return [setpoint_mm * 1e-3] * steps
-    run = RunConfig(reference=options.task, setpoint_mm=setpoint_mm, initial=initial, slew_mm_s=options.slew_mm_s,
-                    rate_hz=options.rate_hz, duration_s=steps / options.rate_hz)
+    run = RunConfig(
+        reference=options.task,
+        setpoint_mm=setpoint_mm,
+        initial=initial,
+        slew_mm_s=options.slew_mm_s,
+        rate_hz=options.rate_hz,
+        duration_s=steps / options.rate_hz,
+    )
     return reference_m(run, travel_m)[0].tolist()
 
 
-def _observation_space(travel_m: float, sense_resistance_ohm: float, action_low: float,
-                       action_high: float) -> spaces.Box:
+def _observation_space(
+    travel_m: float, sense_resistance_ohm: float, action_low: float, action_high: float
+) -> spaces.Box:
     """Every reading the sensor chain can give (the ADC's range), the reference within the
     travel and the previous action within its own range."""
     sensor = SensorParams()
@@ -292,9 +326,12 @@ def _reset_options(options: EnvOptions, overrides: dict[str, Any] | None) -> dic
         if key in values and (isinstance(values[key], bool) or not isinstance(values[key], (int, float))):
             raise ValueError(f"reset(options=…): {key} = {values[key]!r}: must be a number [mm]")
     try:
-        checked = EnvOptions(task=options.task, setpoint_mm=values.get("setpoint_mm", options.setpoint_mm),
-                             initial=values.get("initial", options.initial),
-                             initial_offset_mm=0.0 if "initial_gap_mm" in values else options.initial_offset_mm)
+        checked = EnvOptions(
+            task=options.task,
+            setpoint_mm=values.get("setpoint_mm", options.setpoint_mm),
+            initial=values.get("initial", options.initial),
+            initial_offset_mm=0.0 if "initial_gap_mm" in values else options.initial_offset_mm,
+        )
     except ValueError as error:
         raise ValueError(f"reset(options=…): {str(error).replace('EnvOptions.', '')}") from None
     if "setpoint_mm" in values:

@@ -45,8 +45,9 @@ class Episode:
         return self.episode_return / self.steps if self.steps else 0.0
 
 
-def rollout(env: gymnasium.Env, policy: Policy, seed: int | None = None,
-            options: Mapping[str, Any] | None = None) -> Episode:
+def rollout(
+    env: gymnasium.Env, policy: Policy, seed: int | None = None, options: Mapping[str, Any] | None = None
+) -> Episode:
     """Run ``policy`` for one episode of ``env`` from ``reset(seed=seed, options=options)``."""
     observation, info = env.reset(seed=seed, options=dict(options) if options else None)
     reset = getattr(policy, "reset", None)
@@ -59,12 +60,19 @@ def rollout(env: gymnasium.Env, policy: Policy, seed: int | None = None,
         total += float(reward)
         steps += 1
         error_sum += abs(float(env.unwrapped.reference_m) - info["gap_m"])
-    return Episode(seed=seed, episode_return=total, steps=steps, terminated=bool(terminated),
-                   truncated=bool(truncated), status=info["status"],
-                   mean_abs_error_mm=error_sum / steps * 1e3 if steps else 0.0)
+    return Episode(
+        seed=seed,
+        episode_return=total,
+        steps=steps,
+        terminated=bool(terminated),
+        truncated=bool(truncated),
+        status=info["status"],
+        mean_abs_error_mm=error_sum / steps * 1e3 if steps else 0.0,
+    )
 
 
-def compare(env: gymnasium.Env, policies: Mapping[str, Policy], seeds: Sequence[int],
-            options: Mapping[str, Any] | None = None) -> dict[str, list[Episode]]:
+def compare(
+    env: gymnasium.Env, policies: Mapping[str, Policy], seeds: Sequence[int], options: Mapping[str, Any] | None = None
+) -> dict[str, list[Episode]]:
     """Every policy on the episodes of ``seeds``: name → its episodes, in the seeds' order."""
     return {name: [rollout(env, policy, seed, options) for seed in seeds] for name, policy in policies.items()}

@@ -26,8 +26,12 @@ MAX_EPISODE_S = 3600.0
 SERVO_AMPLITUDE_MM = 1.5
 #: The plant constants the randomisation draws, as ``twin.load_model`` names them, and the
 #: ``DomainRandomization`` field of each one's fraction.
-PLANT_FRACTIONS = {"mass_kg": "mass_fraction", "km": "km_fraction", "coil_resistance_ohm": "coil_resistance_fraction",
-                   "inductance_H": "inductance_fraction"}
+PLANT_FRACTIONS = {
+    "mass_kg": "mass_fraction",
+    "km": "km_fraction",
+    "coil_resistance_ohm": "coil_resistance_fraction",
+    "inductance_H": "inductance_fraction",
+}
 
 
 def highest_gap_mm() -> float:
@@ -85,11 +89,17 @@ class DomainRandomization:
         if self.noise_std_mm is not None:
             low, high = _pair(owner, "noise_std_mm", self.noise_std_mm)
             if not (0 <= low <= high):
-                raise ValueError(f"{owner}.noise_std_mm = {self.noise_std_mm!r}: must be (low, high) with "
-                                 "0 ≤ low ≤ high [mm]")
+                raise ValueError(
+                    f"{owner}.noise_std_mm = {self.noise_std_mm!r}: must be (low, high) with 0 ≤ low ≤ high [mm]"
+                )
             object.__setattr__(self, "noise_std_mm", (low, high))
-        _number(owner, "max_added_delay_ms", self.max_added_delay_ms, f"in [0, {MAX_DELAY_MS:g}] ms",
-                lambda v: 0 <= v <= MAX_DELAY_MS)
+        _number(
+            owner,
+            "max_added_delay_ms",
+            self.max_added_delay_ms,
+            f"in [0, {MAX_DELAY_MS:g}] ms",
+            lambda v: 0 <= v <= MAX_DELAY_MS,
+        )
 
     @property
     def varies_plant(self) -> bool:
@@ -104,8 +114,10 @@ def _pair(owner: str, name: str, value: Any) -> tuple[float, float]:
         low, high = value
     except (TypeError, ValueError):
         raise ValueError(f"{owner}.{name} = {value!r}: must be a number or a (low, high) pair") from None
-    return (_number(owner, name, low, "a finite number", lambda v: True),
-            _number(owner, name, high, "a finite number", lambda v: True))
+    return (
+        _number(owner, name, low, "a finite number", lambda v: True),
+        _number(owner, name, high, "a finite number", lambda v: True),
+    )
 
 
 @dataclass(frozen=True)
@@ -161,10 +173,17 @@ class EnvOptions:
         try:
             steps_per_period(1.0 / rate, step)
         except ValueError:
-            raise ValueError(f"{owner}.rate_hz = {self.rate_hz!r}: must be {1 / step:g}/n Hz for a whole n "
-                             f"(the physics step is {step * 1e3:g} ms)") from None
-        _number(owner, "episode_s", self.episode_s, f"in (0, {MAX_EPISODE_S:g}] s",
-                lambda v: 0 < v <= MAX_EPISODE_S and round(v * rate) >= 1)
+            raise ValueError(
+                f"{owner}.rate_hz = {self.rate_hz!r}: must be {1 / step:g}/n Hz for a whole n "
+                f"(the physics step is {step * 1e3:g} ms)"
+            ) from None
+        _number(
+            owner,
+            "episode_s",
+            self.episode_s,
+            f"in (0, {MAX_EPISODE_S:g}] s",
+            lambda v: 0 < v <= MAX_EPISODE_S and round(v * rate) >= 1,
+        )
         top_mm = highest_gap_mm()
         low, high = _pair(owner, "setpoint_mm", self.setpoint_mm)
         offset = _number(owner, "initial_offset_mm", self.initial_offset_mm, "a number ≥ 0 mm", lambda v: v >= 0)
@@ -172,24 +191,34 @@ class EnvOptions:
         reach, what = 0.0, "set-points"
         if self.initial == "levitating" and offset > reach:
             reach, what = offset, "set-points ± initial_offset_mm"
-        if self.task == "servo" and SERVO_AMPLITUDE_MM > reach:
+        if self.task == "servo" and reach < SERVO_AMPLITUDE_MM:
             reach, what = SERVO_AMPLITUDE_MM, f"eq. (37)'s centre ± {SERVO_AMPLITUDE_MM:g} mm"
-        if not (0 < low - reach and low <= high and high + reach <= top_mm):
-            raise ValueError(f"{owner}.setpoint_mm = {self.setpoint_mm!r}: must be (low, high) with low ≤ high and "
-                             f"the {what} within (0, {top_mm:g}] mm (up to 1 mm below the post)")
+        if not (low - reach > 0 and low <= high and high + reach <= top_mm):
+            raise ValueError(
+                f"{owner}.setpoint_mm = {self.setpoint_mm!r}: must be (low, high) with low ≤ high and "
+                f"the {what} within (0, {top_mm:g}] mm (up to 1 mm below the post)"
+            )
         object.__setattr__(self, "setpoint_mm", (low, high))
         _number(owner, "slew_mm_s", self.slew_mm_s, "a number > 0 mm/s", lambda v: v > 0)
-        delay = _number(owner, "command_delay_ms", self.command_delay_ms, f"in [0, {MAX_DELAY_MS:g}] ms",
-                        lambda v: 0 <= v <= MAX_DELAY_MS)
+        delay = _number(
+            owner,
+            "command_delay_ms",
+            self.command_delay_ms,
+            f"in [0, {MAX_DELAY_MS:g}] ms",
+            lambda v: 0 <= v <= MAX_DELAY_MS,
+        )
         if abs(delay * 1e-3 * rate - round(delay * 1e-3 * rate)) > 1e-9:
-            raise ValueError(f"{owner}.command_delay_ms = {self.command_delay_ms!r}: must be a whole number of "
-                             f"{1e3 / rate:g} ms samples")
+            raise ValueError(
+                f"{owner}.command_delay_ms = {self.command_delay_ms!r}: must be a whole number of "
+                f"{1e3 / rate:g} ms samples"
+            )
         _number(owner, "noise_std_mm", self.noise_std_mm, "a number ≥ 0 mm", lambda v: v >= 0)
         if not isinstance(self.ideal_sensor, bool):
             raise ValueError(f"{owner}.ideal_sensor = {self.ideal_sensor!r}: must be true or false")
         object.__setattr__(self, "reward", _nested(owner, "reward", self.reward, Reward))
-        object.__setattr__(self, "randomization",
-                           _nested(owner, "randomization", self.randomization, DomainRandomization))
+        object.__setattr__(
+            self, "randomization", _nested(owner, "randomization", self.randomization, DomainRandomization)
+        )
         for name in ("render_width_px", "render_height_px"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 4096:

@@ -45,8 +45,12 @@ class ControllerPolicy:
 
     def __init__(self, env: gymnasium.Env, controller: Any = "piv", params: Mapping[str, Any] | None = None):
         options = env.unwrapped.options
-        config = RunConfig(controller=registry.as_ref(controller), controller_params=dict(params or {}),
-                           rate_hz=options.rate_hz, delay_ms=options.command_delay_ms)
+        config = RunConfig(
+            controller=registry.as_ref(controller),
+            controller_params=dict(params or {}),
+            rate_hz=options.rate_hz,
+            delay_ms=options.command_delay_ms,
+        )
         self.label = config.controller_label
         self.controller = build_controller(config)
         self.dt = options.dt

@@ -40,8 +40,10 @@ class FrameRenderer:
         try:
             self._renderer = mujoco.Renderer(self.model, height_px, width_px)
         except Exception as error:  # no OpenGL context: MuJoCo raises from its GL back-end
-            raise RenderUnavailable(f"render_mode='rgb_array' needs an OpenGL context ({error}); headless, set "
-                                    "MUJOCO_GL=egl (or osmesa) before mujoco is imported") from None
+            raise RenderUnavailable(
+                f"render_mode='rgb_array' needs an OpenGL context ({error}); headless, set "
+                "MUJOCO_GL=egl (or osmesa) before mujoco is imported"
+            ) from None
 
     def render(self, gap_m: float) -> np.ndarray:
         """The frame with the ball at ``gap_m``: an H×W×3 uint8 array."""

@@ -45,8 +45,11 @@ class Reward:
     effort_weight: float = 0.1
 
     def __post_init__(self):
-        if not (isinstance(self.error_scale_mm, (int, float)) and math.isfinite(self.error_scale_mm)
-                and self.error_scale_mm > 0):
+        if not (
+            isinstance(self.error_scale_mm, (int, float))
+            and math.isfinite(self.error_scale_mm)
+            and self.error_scale_mm > 0
+        ):
             raise ValueError(f"Reward.error_scale_mm = {self.error_scale_mm!r}: must be a number > 0 mm")
         if not (isinstance(self.effort_weight, (int, float)) and 0 <= self.effort_weight <= 1):
             raise ValueError(f"Reward.effort_weight = {self.effort_weight!r}: must be a number in [0, 1]")

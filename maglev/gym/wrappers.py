@@ -40,8 +40,9 @@ class Normalized(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         self.half_range = (highs - lows) / 2
         self._action_centre, self._action_half = (low + high) / 2, (high - low) / 2
         space = env.observation_space
-        self.observation_space = spaces.Box(self.to_normalized(space.low), self.to_normalized(space.high),
-                                            dtype=np.float64)
+        self.observation_space = spaces.Box(
+            self.to_normalized(space.low), self.to_normalized(space.high), dtype=np.float64
+        )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float64)
 
     def to_normalized(self, observation: np.ndarray) -> np.ndarray:

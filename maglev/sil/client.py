@@ -116,9 +116,11 @@ def _answer(sock: socket.socket, controller) -> ClientSummary:
 
 def _check_period(twin_period_s: float, controller_period_s: float) -> None:
     if not math.isclose(twin_period_s, controller_period_s, rel_tol=1e-6):
-        raise ConfigError(f"the twin ticks every {twin_period_s * 1e3:g} ms, the controller every "
-                          f"{controller_period_s * 1e3:g} ms: pass the twin's --rate "
-                          f"({1 / twin_period_s:g}) to maglev client")
+        raise ConfigError(
+            f"the twin ticks every {twin_period_s * 1e3:g} ms, the controller every "
+            f"{controller_period_s * 1e3:g} ms: pass the twin's --rate "
+            f"({1 / twin_period_s:g}) to maglev client"
+        )
 
 
 def client_command(overrides: Mapping, *, scenario: str | None, host: str, port: int, timeout_s: float) -> int:
@@ -134,12 +136,21 @@ def client_command(overrides: Mapping, *, scenario: str | None, host: str, port:
     else:
         config = RunConfig().with_overrides(overrides)
     controller = build_controller(config)
-    print(f"maglev client: {config.controller_label} at {config.rate_hz:g} Hz for the twin at "
-          f"udp://{options.host}:{options.port}", flush=True)
+    print(
+        f"maglev client: {config.controller_label} at {config.rate_hz:g} Hz for the twin at "
+        f"udp://{options.host}:{options.port}",
+        flush=True,
+    )
     summary = run_client(controller, options)
-    why = {"end": "the twin ended the run", "silence": f"the twin was silent for {options.timeout_s:g} s",
-           "refused": "the twin's port closed", "no_twin": f"no twin answered within {options.timeout_s:g} s"}
+    why = {
+        "end": "the twin ended the run",
+        "silence": f"the twin was silent for {options.timeout_s:g} s",
+        "refused": "the twin's port closed",
+        "no_twin": f"no twin answered within {options.timeout_s:g} s",
+    }
     extra = f"; {summary.malformed} malformed datagrams ignored" if summary.malformed else ""
-    print(f"maglev client: {summary.ticks_answered} ticks answered ({summary.cpu_s:.2f} s of CPU); "
-          f"{why[summary.ended]}{extra}")
+    print(
+        f"maglev client: {summary.ticks_answered} ticks answered ({summary.cpu_s:.2f} s of CPU); "
+        f"{why[summary.ended]}{extra}"
+    )
     return 3 if summary.ended == "no_twin" else 0

@@ -12,6 +12,7 @@ clock the kernel stamps with.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import select
 import socket
@@ -135,10 +136,9 @@ class TwinEndpoint:
     def send(self, datagram: bytes) -> int:
         """Send to the controller; returns the time it was handed to the system [ns]."""
         sent_ns = time.time_ns()
-        try:
+        # a full buffer or a gone peer is a lost datagram: the tick waits for a reply that will not come
+        with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
             self._sock.sendto(datagram, self.peer)
-        except (BlockingIOError, ConnectionRefusedError, InterruptedError):
-            pass  # a full buffer or a gone peer is a lost datagram: the tick waits for a reply that will not come
         return sent_ns
 
     def send_end(self) -> None:

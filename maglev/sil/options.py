@@ -49,8 +49,10 @@ class ServeOptions:
         if not _positive(self.timeout_s):
             raise ConfigError(f"timeout_s = {self.timeout_s!r}: must be a number > 0 s")
         if not is_loopback(self.host) and not self.allow_remote:
-            raise ConfigError(f"host = {self.host!r}: not a loopback address; the twin listens on another "
-                              "host only with --allow-remote (anyone who can reach it can drive the twin)")
+            raise ConfigError(
+                f"host = {self.host!r}: not a loopback address; the twin listens on another "
+                "host only with --allow-remote (anyone who can reach it can drive the twin)"
+            )
 
     @property
     def realtime(self) -> bool:
@@ -63,8 +65,10 @@ class ServeOptions:
         if self.deadline_ms is None:
             return DEFAULT_DEADLINE_FRACTION * period_s
         if self.deadline_ms * 1e-3 >= period_s:
-            raise ConfigError(f"deadline_ms = {self.deadline_ms!r}: must be below the control period "
-                              f"({period_s * 1e3:g} ms) in real time; lower --rate, or use --pace none")
+            raise ConfigError(
+                f"deadline_ms = {self.deadline_ms!r}: must be below the control period "
+                f"({period_s * 1e3:g} ms) in real time; lower --rate, or use --pace none"
+            )
         return self.deadline_ms * 1e-3
 
 

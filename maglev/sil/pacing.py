@@ -71,4 +71,3 @@ class Pacer:
         if self.clock is not None:
             self.clock.wait_for(k)
         return None
-

@@ -36,8 +36,16 @@ class RemoteController:
     stop : a ``stop.StopRequest``: a wait ends early when it is requested.
     """
 
-    def __init__(self, endpoint: TwinEndpoint, plant, first_reference_m: float, budget_s: float, timeout_s: float,
-                 clock=None, stop=None):
+    def __init__(
+        self,
+        endpoint: TwinEndpoint,
+        plant,
+        first_reference_m: float,
+        budget_s: float,
+        timeout_s: float,
+        clock=None,
+        stop=None,
+    ):
         self.dt = plant.control_period_s
         self._endpoint = endpoint
         self._plant = plant

@@ -61,8 +61,14 @@ class SilServer:
     Only the first of a scenario's variants is served (``other_variants`` counts the rest).
     """
 
-    def __init__(self, scenario_name: str, overrides: Mapping, options: ServeOptions,
-                 out: Path | str | None = None, force: bool = False):
+    def __init__(
+        self,
+        scenario_name: str,
+        overrides: Mapping,
+        options: ServeOptions,
+        out: Path | str | None = None,
+        force: bool = False,
+    ):
         self.scenario = registry.get(scenario_name)
         (self.variant, config), *rest = self.scenario.configs(overrides)
         self.other_variants = len(rest)
@@ -107,20 +113,30 @@ class SilServer:
         waited_from = time.perf_counter()
         peer = endpoint.await_controller(options.timeout_s, stop)
         if peer is None:
-            why = (f"stopped by {stop.signal} before a controller announced itself" if stop.requested else
-                   f"no controller announced itself within {options.timeout_s:g} s")
+            why = (
+                f"stopped by {stop.signal} before a controller announced itself"
+                if stop.requested
+                else f"no controller announced itself within {options.timeout_s:g} s"
+            )
             return _unrun(prepared, why, time.perf_counter() - waited_from), None, None, {}
         if log is not None:
-            log(f"controller at {peer[0]}:{peer[1]}; running {prepared.config.duration_s:g} s at "
-                f"{prepared.config.rate_hz:g} Hz, pace {options.pace}")
+            log(
+                f"controller at {peer[0]}:{peer[1]}; running {prepared.config.duration_s:g} s at "
+                f"{prepared.config.rate_hz:g} Hz, pace {options.pace}"
+            )
         clock = TickClock(plant.control_period_s) if options.realtime else None
-        remote = RemoteController(endpoint, plant, float(prepared.reference_m[0]), self.budget_s, options.timeout_s,
-                                  clock, stop)
+        remote = RemoteController(
+            endpoint, plant, float(prepared.reference_m[0]), self.budget_s, options.timeout_s, clock, stop
+        )
         remote.reset(plant.gap_m)
         cpu_from, busy_from = time.process_time(), machine_busy_s()
         with timer_slack(), short_time_slice():
-            result = run(dataclasses.replace(prepared, controller=remote), progress=False,
-                         on_tick=Pacer(remote, clock, stop), tick_every=1)
+            result = run(
+                dataclasses.replace(prepared, controller=remote),
+                progress=False,
+                on_tick=Pacer(remote, clock, stop),
+                tick_every=1,
+            )
         cpu = {"twin_cpu_s": time.process_time() - cpu_from, "machine_busy_cores": None}
         if busy_from is not None and result.wall_time_s > 0:
             cpu["machine_busy_cores"] = (machine_busy_s() - busy_from) / result.wall_time_s
@@ -134,8 +150,9 @@ class SilServer:
         if len(result.trace):
             write_scenario_run(self.scenario, self.variant, result, metrics, self.out_dir, single=True, extra=extra)
         else:  # nothing ran: no figure to draw
-            write_run(result, self.out_dir, metrics, {"scenario": self.scenario.name, "variant": self.variant.label}
-                      | extra)
+            write_run(
+                result, self.out_dir, metrics, {"scenario": self.scenario.name, "variant": self.variant.label} | extra
+            )
         mark_latest(self.out_dir)
 
 
@@ -144,8 +161,15 @@ def _unrun(prepared, message: str, waited_s: float) -> RunResult:
     time spent waiting (a real-time factor of 0)."""
     plant = prepared.plant
     trace = Trace({name: np.empty(0) for name in TRACE_COLUMNS})
-    return RunResult(prepared.config, trace, Outcome(PlantStatus.NO_CONTROLLER, plant.time_s, message), waited_s,
-                     plant.voltage_limit_V, prepared.target_m, LABEL)
+    return RunResult(
+        prepared.config,
+        trace,
+        Outcome(PlantStatus.NO_CONTROLLER, plant.time_s, message),
+        waited_s,
+        plant.voltage_limit_V,
+        prepared.target_m,
+        LABEL,
+    )
 
 
 def _ended(result: RunResult, remote: RemoteController, stop: StopRequest, timeout_s: float) -> RunResult:
@@ -161,22 +185,44 @@ def _ended(result: RunResult, remote: RemoteController, stop: StopRequest, timeo
     return dataclasses.replace(result, outcome=outcome)
 
 
-def serve_command(scenario: str, overrides: Mapping, *, host: str, port: int, pace: str, deadline_ms: float | None,
-                  timeout_s: float, allow_remote: bool, out: str | None, force: bool, strict: bool) -> int:
+def serve_command(
+    scenario: str,
+    overrides: Mapping,
+    *,
+    host: str,
+    port: int,
+    pace: str,
+    deadline_ms: float | None,
+    timeout_s: float,
+    allow_remote: bool,
+    out: str | None,
+    force: bool,
+    strict: bool,
+) -> int:
     """``maglev serve``: serve, print the run's metrics and the link's statistics; the exit code."""
-    options = ServeOptions(host=host, port=port, pace=pace, deadline_ms=deadline_ms, timeout_s=timeout_s,
-                           allow_remote=allow_remote)
+    options = ServeOptions(
+        host=host, port=port, pace=pace, deadline_ms=deadline_ms, timeout_s=timeout_s, allow_remote=allow_remote
+    )
     with SilServer(scenario, overrides, options, out, force) as server:
         listen_host, listen_port = server.address
         if not is_loopback(options.host):
-            print(f"maglev serve: warning: listening on {listen_host}:{listen_port}, not loopback: any host that can "
-                  "reach it can drive the twin (the datagrams are not authenticated)", file=sys.stderr)
+            print(
+                f"maglev serve: warning: listening on {listen_host}:{listen_port}, not loopback: any host that can "
+                "reach it can drive the twin (the datagrams are not authenticated)",
+                file=sys.stderr,
+            )
         if server.other_variants:
-            print(f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "
-                  "choose another with --set", file=sys.stderr)
-        print(f"maglev serve: {server.scenario.title}: listening on udp://{listen_host}:{listen_port}, pace "
-              f"{options.pace}; waiting {options.timeout_s:g} s for a controller "
-              f"(maglev client --port {listen_port} --controller NAME)", flush=True)
+            print(
+                f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "
+                "choose another with --set",
+                file=sys.stderr,
+            )
+        print(
+            f"maglev serve: {server.scenario.title}: listening on udp://{listen_host}:{listen_port}, pace "
+            f"{options.pace}; waiting {options.timeout_s:g} s for a controller "
+            f"(maglev client --port {listen_port} --controller NAME)",
+            flush=True,
+        )
         served = server.run(log=lambda line: print(f"maglev serve: {line}", flush=True))
     result = served.result
     print(ScenarioResult(served.scenario, [(served.variant, result, served.metrics)], {}).table())

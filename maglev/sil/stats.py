@@ -26,7 +26,7 @@ def percentiles_us(samples_s, keys=("p50", "p99", "max")) -> dict[str, float | N
     """{p50, p99, max} of ``samples_s`` in µs (None for no samples)."""
     values = np.asarray(samples_s, dtype=float) * 1e6
     if values.size == 0:
-        return {key: None for key in keys}
+        return dict.fromkeys(keys)
     q = {"p50": 50.0, "p99": 99.0, "max": 100.0}
     return {key: float(np.percentile(values, q[key])) for key in keys}
 
@@ -77,16 +77,22 @@ def format_statistics(stats: dict) -> str:
     """The SIL block as the two or three lines ``maglev serve`` prints."""
     ticks, misses = stats["ticks"], stats["deadline_misses"]
     share = f" ({100 * misses / ticks:.2f} %)" if ticks else ""
-    lines = [f"SIL ({stats['pace']}, reply budget {stats['reply_budget_ms']:g} ms): {ticks} ticks, {misses} deadline "
-             f"misses{share}, {stats['held_commands']} commands held; rejected "
-             + ", ".join(f"{name} {count}" for name, count in stats["rejected"].items())]
+    lines = [
+        f"SIL ({stats['pace']}, reply budget {stats['reply_budget_ms']:g} ms): {ticks} ticks, {misses} deadline "
+        f"misses{share}, {stats['held_commands']} commands held; rejected "
+        + ", ".join(f"{name} {count}" for name, count in stats["rejected"].items())
+    ]
     rtt = stats["rtt_us"]
     if rtt["replies"]:
-        lines.append(f"round trip ({rtt['replies']} replies, {stats['arrival_times']} arrival times): p50 "
-                     f"{rtt['p50']:.0f} µs, p99 {rtt['p99']:.0f} µs, max {rtt['max']:.0f} µs")
+        lines.append(
+            f"round trip ({rtt['replies']} replies, {stats['arrival_times']} arrival times): p50 "
+            f"{rtt['p50']:.0f} µs, p99 {rtt['p99']:.0f} µs, max {rtt['max']:.0f} µs"
+        )
     jitter = stats.get("jitter_us")
     if jitter and jitter["period_std"] is not None:
-        lines.append(f"tick jitter: σ {jitter['period_std']:.0f} µs of the period; lateness p50 "
-                     f"{jitter['lateness_p50']:.0f} µs, p99 {jitter['lateness_p99']:.0f} µs, max "
-                     f"{jitter['lateness_max']:.0f} µs; {stats['overruns']} overruns")
+        lines.append(
+            f"tick jitter: σ {jitter['period_std']:.0f} µs of the period; lateness p50 "
+            f"{jitter['lateness_p50']:.0f} µs, p99 {jitter['lateness_p99']:.0f} µs, max "
+            f"{jitter['lateness_max']:.0f} µs; {stats['overruns']} overruns"
+        )
     return "\n".join(lines)

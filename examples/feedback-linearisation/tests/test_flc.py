@@ -4,7 +4,6 @@ import subprocess
 import sys
 
 import pytest
-
 from maglev_flc import FeedbackLinearising
 
 
@@ -17,8 +16,9 @@ def test_it_holds_the_ball_on_the_servo_reference(maglev_scenario):
 
 
 def test_a_class_works_as_well_as_its_registered_name(maglev_scenario):
-    by_class = maglev_scenario("regulatory", controller=FeedbackLinearising, duration_s=12,
-                               disturbance_start_s=6, disturbance_end_s=8)
+    by_class = maglev_scenario(
+        "regulatory", controller=FeedbackLinearising, duration_s=12, disturbance_start_s=6, disturbance_end_s=8
+    )
     assert by_class.status == "ok" and by_class.metrics["peak_deviation_mm"] < 1.0
 
 
@@ -36,8 +36,22 @@ def _maglev(*args, cwd):
 def test_the_command_line_knows_it(tmp_path):
     listed = _maglev("list", cwd=tmp_path)
     assert "flc" in listed.stdout
-    run = _maglev("run", "compare", "--controller", "flc", "--against", "piv", "--duration", "4",
-                  "--set", "controller.omega_rad_s=20", "--quiet", "--out", "cmp", cwd=tmp_path)
+    run = _maglev(
+        "run",
+        "compare",
+        "--controller",
+        "flc",
+        "--against",
+        "piv",
+        "--duration",
+        "4",
+        "--set",
+        "controller.omega_rad_s=20",
+        "--quiet",
+        "--out",
+        "cmp",
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
     assert "FLC" in run.stdout and "PIV" in run.stdout
     analysed = _maglev("analyze", "--controller", "flc", "--json", "--out", "a", cwd=tmp_path)
@@ -49,12 +63,24 @@ def test_the_command_line_knows_it(tmp_path):
 def test_it_sweeps_on_processes_and_on_dask(tmp_path, where):
     import pandas as pd
 
-    args = ["sweep", "servo", "--controller", "flc", "--grid", "controller.omega_rad_s=15,25", "--duration", "2",
-            "--quiet", "--out", "s"]
+    args = [
+        "sweep",
+        "servo",
+        "--controller",
+        "flc",
+        "--grid",
+        "controller.omega_rad_s=15,25",
+        "--duration",
+        "2",
+        "--quiet",
+        "--out",
+        "s",
+    ]
     if where == "dask":
         distributed = pytest.importorskip("distributed")
-        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                      dashboard_address=None) as cluster:
+        with distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster:
             proc = _maglev(*args, "--dask", cluster.scheduler_address, cwd=tmp_path)
     else:
         proc = _maglev(*args, "--workers", "2", cwd=tmp_path)
@@ -64,7 +90,20 @@ def test_it_sweeps_on_processes_and_on_dask(tmp_path, where):
 
 
 def test_it_is_viewed_as_a_standalone_page(tmp_path):
-    proc = _maglev("view", "servo", "--controller", "flc", "--duration", "1", "--html", "flc.html", "--no-wait",
-                   "--quiet", "--out", "v", cwd=tmp_path)
+    proc = _maglev(
+        "view",
+        "servo",
+        "--controller",
+        "flc",
+        "--duration",
+        "1",
+        "--html",
+        "flc.html",
+        "--no-wait",
+        "--quiet",
+        "--out",
+        "v",
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "FLC" in (tmp_path / "flc.html").read_text()
