@@ -54,6 +54,8 @@ class CurrentStep:
 
 def current_step_metrics(result: RunResult) -> dict:
     params = result.config.controller_params
+    if "step_A" not in params or len(result.trace) < 2:  # another controller than the step: nothing to measure
+        return {}
     t, current = result.trace["time_s"], result.trace["current_A"]
     after = t >= params["step_time_s"] - 1e-12
     edge = edge_response(t[after], current[after], 0.0, params["step_A"], float(t[after][0]))

@@ -74,7 +74,7 @@ class RunConfig(BaseModel):
     )
     rate_hz: Positive = Field(1000.0, description="control rate [Hz]: 1/(n·h) for the model's physics step h")
     duration_s: Positive = Field(60.0, description="simulated time [s]")
-    seed: int = Field(0, description="seed of the sensor noise (and of the random faults)")
+    seed: int = Field(0, ge=0, description="seed of the sensor noise (and of the random faults)")
     ideal_sensor: bool = Field(False, description="no noise, no quantisation")
     noise_std_mm: NonNegative = Field(
         _SENSOR.noise_std_m * 1e3, description="σ of the position sensor's noise, as gap [mm]"

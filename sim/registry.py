@@ -84,6 +84,7 @@ def spec_of(obj, ref: str | None = None, label: str | None = None, description: 
     """The spec of a class or factory of ``(params, plant)``."""
     if not callable(obj):
         raise ConfigError(f"controller = {ref or obj!r}: must name a class or a factory of (params, plant)")
+    _check_factory(obj, ref)
     params = getattr(obj, "Params", None) or NoParams
     if not (inspect.isclass(params) and issubclass(params, BaseModel)):
         raise ConfigError(f"controller = {ref!r}: its Params must be a pydantic model, not {params!r}")
@@ -96,6 +97,25 @@ def spec_of(obj, ref: str | None = None, label: str | None = None, description: 
         params=params,
         description=description or (doc[0] if doc else ""),
     )
+
+
+def _check_factory(obj, ref: str | None) -> None:
+    """A class must have the controller's step() and reset(); a class or function must take
+    (params, plant).  What cannot be introspected (a builtin) is taken on trust."""
+    what = ref or repr(obj)
+    if inspect.isclass(obj) and not all(callable(getattr(obj, m, None)) for m in ("step", "reset")):
+        raise ConfigError(
+            f"controller = {what!r}: the class {obj.__qualname__} has no step() and reset(): not a position controller"
+        )
+    try:
+        inspect.signature(obj).bind(None, None)
+    except TypeError:
+        raise ConfigError(
+            f"controller = {what!r}: must be called as factory(params, plant), and "
+            f"{getattr(obj, '__qualname__', obj)}{inspect.signature(obj)} cannot be"
+        ) from None
+    except ValueError:  # no signature to read
+        pass
 
 
 def _import(path: str, ref: str):
