@@ -49,7 +49,7 @@ def _text_values(rng: np.random.Generator, field, default) -> list[str]:
     elif annotation is int:
         good, bad = [str(int(rng.integers(0, 10**6)))], ["1.5", "x", "-1"]
     elif annotation is str:
-        good, bad = ["eimc", "piv", "lqr", "imc"], ["nosuch", "os:system", "maglev.api:run", "twin:Plant"]
+        good, bad = ["eimc", "piv", "lqr", "imc"], ["nosuch", "os:system", "twin:Plant", "sim.config:RunConfig"]
     else:
         good = [repr(base * rng.uniform(0.5, 1.5)), repr(base * rng.uniform(0.0, 2.0))]
         bad = [repr(-abs(base)), "0", "nan", "inf", "-inf", "1e300", "abc", "none"]
@@ -142,7 +142,7 @@ def _through_the_command(main, load_run, scenario: str, overrides: dict[str, str
             return {"kind": "rejected"} if ok else {"kind": "failure", "error": f"exit 2 with: {text[:300]}"}
         if code != 0:
             return {"kind": "failure", "error": f"exit {code}: {text[:300]}"}
-        first = out if (out / "metrics.json").exists() else next(p.parent for p in out.glob("*/trace.csv"))
+        first = out if (out / "trace.csv").exists() else next(p.parent for p in out.glob("*/trace.csv"))
         result = load_run(first)
         bad = _bad_ok_run(result, json.loads((first / "metrics.json").read_text()))
         return {"kind": "failure", "error": bad} if bad else {"kind": result.outcome.status.value}

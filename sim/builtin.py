@@ -31,7 +31,7 @@ class _DesignGap(BaseModel):
 class IMCParams(_DesignGap):
     """The conventional IMC's parameters (paper section 3)."""
 
-    lambda_s: Positive = Field(0.2, description="the IMC filter's λ [s] (eq. 9)")
+    lambda_s: Positive = Field(0.2, le=10.0, description="the IMC filter's λ [s] (eq. 9), at most 10 s")
     theta_ms: DelayMS = Field(PAPER_THETA_S * 1e3, description="the model delay θ [ms] (eq. 32: 1 ms)")
     update_model_delay: bool = Field(True, description="the model delay becomes θ + the run's added delay")
 
@@ -48,18 +48,18 @@ class EIMCParams(IMCParams):
         description="the θ at which K2's rule, eqs. (24)–(25), is evaluated [ms] (eq. 35: 10 ms)",
     )
     k2_kc_A_per_m: float | None = Field(
-        None, lt=0, description="K2's K_c [A/m] given directly (< 0, like K); none: eq. (24)"
+        None, lt=0, ge=-1e5, description="K2's K_c [A/m] given directly (< 0, like K); none: eq. (24)"
     )
-    k2_tau_s: Positive | None = Field(None, description="K2's τ_c [s] given directly; none: eq. (25)")
+    k2_tau_s: Positive | None = Field(None, le=10.0, description="K2's τ_c [s] given directly; none: eq. (25)")
 
 
 class PIVParams(_DesignGap):
     """Quanser's PIV design specification (``quanser-maglev.md``)."""
 
     overshoot: float = Field(0.05, gt=0, lt=1, description="the designed step overshoot, a fraction (5 %)")
-    settling_time_s: Positive = Field(0.3, description="the designed 2 % settling time [s]")
-    p0_rad_s: Positive = Field(30.0, description="the third closed-loop pole [rad/s]")
-    integrator_limit_A: Positive = Field(1.0, description="the integral term's clamp [A]")
+    settling_time_s: Positive = Field(0.3, le=10.0, description="the designed 2 % settling time [s]")
+    p0_rad_s: Positive = Field(30.0, le=1e4, description="the third closed-loop pole [rad/s]")
+    integrator_limit_A: Positive = Field(1.0, le=3.0, description="the integral term's clamp [A]")
 
 
 class LQRParams(_DesignGap):
@@ -67,12 +67,12 @@ class LQRParams(_DesignGap):
     Kalman filter's noise model (``controllers/lqr.py``)."""
 
     design_gap_mm: GapMM = Field(9.0, description="the gap the chain model is linearised at [mm] (the set-point)")
-    gap_error_mm: Positive = Field(1.0, description="the gap error weighted as one unit of cost [mm]")
-    integral_error_mm_s: Positive = Field(0.3, description="the integrated error weighted as one unit [mm·s]")
-    current_A: Positive = Field(0.3, description="the command deviation weighted as one unit [A]")
-    process_noise_A: Positive = Field(0.1, description="σ of the Kalman filter's input disturbance [A]")
+    gap_error_mm: Positive = Field(1.0, le=14.0, description="the gap error weighted as one unit of cost [mm]")
+    integral_error_mm_s: Positive = Field(0.3, le=100.0, description="the integrated error weighted as one unit [mm·s]")
+    current_A: Positive = Field(0.3, le=3.0, description="the command deviation weighted as one unit [A]")
+    process_noise_A: Positive = Field(0.1, le=10.0, description="σ of the Kalman filter's input disturbance [A]")
     measurement_noise_mm: Positive | None = Field(
-        None, description="σ of the measurement noise [mm]; none: the sensor's noise and the ADC's quantisation"
+        None, le=1.0, description="σ of the measurement noise [mm]; none: the sensor's noise and the ADC's quantisation"
     )
     include_command_delay: bool = Field(True, description="the chain model includes the run's added command delay")
 
