@@ -45,12 +45,15 @@ def travel_mm() -> float:
 
 
 def _within_travel(gap_mm: float) -> float:
-    if not gap_mm <= travel_mm():
-        raise ValueError(f"must be in (0, {travel_mm():g}] mm, the ball's travel")
+    """Above the plugin's ``min_gap`` (below it the force is held constant: no design, no
+    equilibrium) and at most the travel."""
+    low = nominal_params().min_gap_m * 1e3
+    if not low < gap_mm <= travel_mm():
+        raise ValueError(f"must be in ({low:g}, {travel_mm():g}] mm: above the force law's min_gap, within the travel")
     return gap_mm
 
 
-#: A gap between the magnet face and the post [mm].
+#: A gap between the magnet face and the post [mm], where the force law holds.
 GapMM = Annotated[float, Field(gt=0), AfterValidator(_within_travel)]
 #: A transport delay [ms], bounded by ``MAX_DELAY_MS``.
 DelayMS = Annotated[float, Field(ge=0, le=MAX_DELAY_MS)]
