@@ -13,11 +13,18 @@ CURRENT_COMMAND_LIMITS_A = (0.0, 3.0)
 
 
 class PlantConstants(Protocol):
-    """The plant's constants a design reads (``twin.params.PlantParams`` is one), SI units."""
+    """The plant's constants a design reads (``twin.params.PlantParams`` is one), SI units.
 
-    travel_m: float
-    gravity_m_s2: float
-    inductance_H: float
+    Read-only members, so a frozen dataclass (``PlantParams``) is one."""
+
+    @property
+    def travel_m(self) -> float: ...
+
+    @property
+    def gravity_m_s2(self) -> float: ...
+
+    @property
+    def inductance_H(self) -> float: ...
 
     @property
     def resistance_ohm(self) -> float: ...
@@ -38,7 +45,10 @@ class PositionController(Protocol):
     point, for the linear analysis (``docs/controllers.md``).
     """
 
-    dt: float
+    @property
+    def dt(self) -> float:
+        """The fixed sample period [s] (a plain attribute is one)."""
+        ...
 
     def reset(self, initial_gap_m: float | None = None) -> None:
         """Return to the initial state; filters on the measurement start at rest at

@@ -7,9 +7,9 @@ input at sample k and returns the output at sample k.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def saturate(x: float, low: float, high: float) -> float:
@@ -36,7 +36,7 @@ class DiscreteTF:
     method : any ``scipy.signal.cont2discrete`` method ("zoh", "tustin", "bilinear", "foh", ...).
     """
 
-    def __init__(self, num: Sequence[float], den: Sequence[float], dt: float, method: str = "tustin"):
+    def __init__(self, num: ArrayLike, den: ArrayLike, dt: float, method: str = "tustin"):
         num = np.atleast_1d(np.asarray(num, dtype=float))
         den = np.trim_zeros(np.atleast_1d(np.asarray(den, dtype=float)), "f")
         if not (math.isfinite(dt) and dt > 0):

@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, TypedDict
 
 import numpy as np
 
@@ -232,7 +232,25 @@ def design_eimc(
     )
 
 
-def model_from_linearization(lin) -> dict[str, float]:
+class BallLinearization(Protocol):
+    """What eq. (18)'s model is read from (``twin.linearize.Linearization`` is one)."""
+
+    @property
+    def ball_poles_rad_s(self) -> tuple[float, float]: ...
+
+    @property
+    def gain_m_per_A(self) -> float: ...
+
+
+class PlantModel(TypedDict):
+    """Eq. (18)'s G* = K/((τ₁s − 1)(τ₂s + 1)): K [m/A], τ₁ and τ₂ [s] (keywords of the designs)."""
+
+    K: float
+    tau1_s: float
+    tau2_s: float
+
+
+def model_from_linearization(lin: BallLinearization) -> PlantModel:
     """(K, τ₁, τ₂) of eq. (18) from the twin's linearisation (``twin.linearize.Linearization``).
 
     G* = K/((τ₁s − 1)(τ₂s + 1)) = −K_b·ω²/(s² − ω²) gives K = −K_b, τ₁ = 1/p₊, τ₂ = −1/p₋.

@@ -18,6 +18,17 @@ start) stays fast.
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing is imported at run time)
+    from controllers.base import PositionController as PositionController
+    from maglev.api import run as run
+    from maglev.outputs import load_run as load_run
+    from scenarios.registry import SCENARIOS as scenarios
+    from sim.config import RunConfig as RunConfig
+    from sim.design import DesignPlant as DesignPlant
+    from sim.errors import ConfigError as ConfigError
+    from sim.registry import register as register_controller
 
 __version__ = "0.2.0"
 
@@ -27,15 +38,25 @@ _EXPORTS = {
     "RunConfig": "sim.config:RunConfig",
     "ConfigError": "sim.errors:ConfigError",
     "PositionController": "controllers.base:PositionController",
-    "DesignPlant": "sim.build:DesignPlant",
+    "DesignPlant": "sim.design:DesignPlant",
     "register_controller": "sim.registry:register",
     "scenarios": "scenarios.registry:SCENARIOS",
 }
 
-__all__ = sorted(_EXPORTS)
+#: the names of ``_EXPORTS``, sorted (a literal, so that a type checker reads it)
+__all__ = [
+    "ConfigError",
+    "DesignPlant",
+    "PositionController",
+    "RunConfig",
+    "load_run",
+    "register_controller",
+    "run",
+    "scenarios",
+]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     if name not in _EXPORTS:
         raise AttributeError(f"module 'maglev' has no attribute {name!r}")
     module, _, attr = _EXPORTS[name].partition(":")

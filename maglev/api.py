@@ -7,7 +7,7 @@ through ``maglev.outputs``.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,14 +21,18 @@ from maglev.outputs import (
     write_scenario_summary,
 )
 from scenarios import registry as scenarios
-from scenarios.scenario import ScenarioResult, run_scenario
+from scenarios.scenario import ScenarioResult, Variant, run_scenario
 from sim import registry as controllers
 from sim.config import RunConfig
 from sim.errors import ConfigError
 from sim.loop import Trace
+from sim.registry import ControllerLike
+from sim.runner import RunResult
 
 
-def settings(controller=None, controller_params: Mapping | None = None, **values: Any) -> dict:
+def settings(
+    controller: ControllerLike | None = None, controller_params: Mapping[str, Any] | None = None, **values: Any
+) -> dict[str, Any]:
     """Keyword settings as overrides: ``controller`` may be a name, ``module:attr``, a class or
     factory of (params, plant), or a ready controller object; ``controller_params`` its
     parameters."""
@@ -42,12 +46,12 @@ def settings(controller=None, controller_params: Mapping | None = None, **values
 
 def run(
     scenario: str = "servo",
-    controller=None,
+    controller: ControllerLike | None = None,
     *,
-    against=(),
+    against: Iterable[ControllerLike] = (),
     out_dir: Path | str | None = None,
     progress: bool = False,
-    controller_params: Mapping | None = None,
+    controller_params: Mapping[str, Any] | None = None,
     **values: Any,
 ) -> ScenarioResult:
     """Run a scenario with any controller; returns its runs and metrics.
@@ -57,10 +61,10 @@ def run(
     writes them.
     """
     overrides = settings(controller, controller_params, **values)
-    against = [name if isinstance(name, str) else controllers.as_ref(name) for name in against]
+    refs = [name if isinstance(name, str) else controllers.as_ref(name) for name in against]
     if out_dir is None:
-        return run_scenario(scenarios.get(scenario), overrides, progress=progress, against=against)
-    outcome, _ = run_scenario_to(scenario, overrides, out_dir, force=True, progress=progress, against=against)
+        return run_scenario(scenarios.get(scenario), overrides, progress=progress, against=refs)
+    outcome, _ = run_scenario_to(scenario, overrides, out_dir, force=True, progress=progress, against=refs)
     return outcome
 
 
@@ -71,7 +75,7 @@ class Run:
     label: str
     status: str
     t_end_s: float
-    metrics: dict
+    metrics: dict[str, Any]
     trace: Trace
     config: RunConfig
 
@@ -82,14 +86,14 @@ class ScenarioRuns:
 
     scenario: str
     runs: tuple[Run, ...]
-    combined: dict
+    combined: dict[str, Any]
 
     @property
     def status(self) -> str:
         return self.runs[0].status
 
     @property
-    def metrics(self) -> dict:
+    def metrics(self) -> dict[str, Any]:
         return self.runs[0].metrics
 
     @property
@@ -105,7 +109,12 @@ class ScenarioRuns:
 
 
 def scenario_result(
-    scenario: str = "servo", controller=None, *, against=(), controller_params: Mapping | None = None, **values: Any
+    scenario: str = "servo",
+    controller: ControllerLike | None = None,
+    *,
+    against: Iterable[ControllerLike] = (),
+    controller_params: Mapping[str, Any] | None = None,
+    **values: Any,
 ) -> ScenarioRuns:
     """``run``'s result in the form a test reads (the ``maglev_scenario`` fixture)."""
     outcome = run(scenario, controller, against=against, controller_params=controller_params, **values)
@@ -124,7 +133,12 @@ def scenario_result(
 
 
 def run_scenario_to(
-    name: str, overrides: Mapping, out: Path | str | None, force: bool = False, progress: bool = True, against=()
+    name: str,
+    overrides: Mapping[str, Any],
+    out: Path | str | None,
+    force: bool = False,
+    progress: bool = True,
+    against: Sequence[str] = (),
 ) -> tuple[ScenarioResult, Path]:
     """Run scenario ``name``, writing each run as it finishes into ``out`` (default: a fresh
     ``runs/<scenario>/<time>/``); an explicit ``out`` that is not empty needs ``force``."""
@@ -133,7 +147,7 @@ def run_scenario_to(
     out_dir = fresh_out_dir(scenario.name, out, force)
     single = len(configs) == 1
 
-    def write(variant, result, metrics):
+    def write(variant: Variant, result: RunResult, metrics: dict[str, Any]) -> None:
         write_scenario_run(scenario, variant, result, metrics, out_dir if single else out_dir / variant.slug, single)
 
     try:
@@ -147,12 +161,12 @@ def run_scenario_to(
 
 
 def analyze_to(
-    overrides: Mapping,
+    overrides: Mapping[str, Any],
     gap_mm: float | None = None,
     retune: bool = False,
     out: Path | str | None = None,
     force: bool = False,
-) -> tuple[dict, str, Path]:
+) -> tuple[dict[str, Any], str, Path]:
     """The linear analysis of a configuration, written to ``out`` (analysis.json and figures)."""
     from maglev.figures import analysis_figures
     from sim.analysis import analyze, format_analysis, most_stable_eimc

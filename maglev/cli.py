@@ -67,11 +67,11 @@ def cmd_linearize(args) -> int:
         from sim.build import design_plant, format_chain
         from sim.config import RunConfig
 
-        result = design_plant(RunConfig().with_overrides({"rate": args.rate}).rate_hz).describe_chain(gap_mm * 1e-3)
+        chain = design_plant(RunConfig().with_overrides({"rate": args.rate}).rate_hz).describe_chain(gap_mm * 1e-3)
         if args.json:
-            _print_json(result)
+            _print_json(chain)
         else:
-            print(format_chain(result))
+            print(format_chain(chain))
         return 0
     from twin import Plant
     from twin.linearize import comparison, format_comparison

@@ -14,11 +14,33 @@ Importing this plugin imports nothing heavy: the twin loads when the fixture is 
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING, Any, Protocol
+
 import pytest
+
+if TYPE_CHECKING:
+    from maglev.api import ScenarioRuns
+    from sim.registry import ControllerLike
+
+
+class MaglevScenario(Protocol):
+    """The ``maglev_scenario`` fixture's type (``maglev.api.scenario_result``), for a test's
+    annotation: ``def test_it(maglev_scenario: MaglevScenario)``."""
+
+    def __call__(
+        self,
+        scenario: str = ...,
+        controller: ControllerLike | None = ...,
+        *,
+        against: Iterable[ControllerLike] = ...,
+        controller_params: Mapping[str, Any] | None = ...,
+        **values: Any,
+    ) -> ScenarioRuns: ...
 
 
 @pytest.fixture
-def maglev_scenario():
+def maglev_scenario() -> MaglevScenario:
     """A function: ``maglev_scenario(name, controller=None, **settings)`` → the scenario's
     result (``.status``, ``.metrics``, ``.trace``, and ``.runs`` for every variant)."""
     from maglev.api import scenario_result

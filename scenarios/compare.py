@@ -50,7 +50,7 @@ def compare_cps(runs) -> dict:
     at_1hz = {variant.label: m["cps_at_1Hz_mm2"] for variant, _, m in runs if m.get("cps_at_1Hz_mm2") is not None}
     if len(at_1hz) < 2 or len(at_1hz) < len(runs):
         return {}
-    return {"cps_at_1Hz_mm2": at_1hz, "lower_low_frequency_cps": min(at_1hz, key=at_1hz.get)}
+    return {"cps_at_1Hz_mm2": at_1hz, "lower_low_frequency_cps": min(at_1hz, key=at_1hz.__getitem__)}
 
 
 SCENARIO = Scenario(

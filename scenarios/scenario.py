@@ -14,6 +14,7 @@ import dataclasses
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from sim.config import ALIASES, CONTROLLER_PREFIX, RunConfig
 from sim.runner import RunResult, prepare, run
@@ -25,7 +26,7 @@ class Variant:
 
     label: str
     slug: str = "run"
-    overrides: Mapping = field(default_factory=dict)
+    overrides: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         if not re.fullmatch(r"[a-z0-9][a-z0-9.\-]*", self.slug):
@@ -48,9 +49,11 @@ class Scenario:
     variants: tuple[Variant, ...] = (Variant("run"),)
     combine: Callable[[list[tuple[Variant, RunResult, dict]]], dict] | None = None
     #: overrides for a short version of the scenario (``maglev report --quick``, the tests)
-    quick: Mapping = field(default_factory=lambda: {"duration_s": 10.0})
+    quick: Mapping[str, Any] = field(default_factory=lambda: {"duration_s": 10.0})
 
-    def configs(self, overrides: Mapping | None = None, against: Sequence[str] = ()) -> list[tuple[Variant, RunConfig]]:
+    def configs(
+        self, overrides: Mapping[str, Any] | None = None, against: Sequence[str] = ()
+    ) -> list[tuple[Variant, RunConfig]]:
         """Every run: the variants with the user's ``overrides``, then the same for each controller
         in ``against`` (``--against piv,eimc``), labelled by the controller.  The user's
         ``controller.KEY`` settings are the main controller's: the others keep their own."""
@@ -67,7 +70,7 @@ class Scenario:
                     out.append((variant, config))
         return out
 
-    def _configs(self, overrides: dict, labelled: str) -> list[tuple[Variant, RunConfig]]:
+    def _configs(self, overrides: dict[str, Any], labelled: str) -> list[tuple[Variant, RunConfig]]:
         """The variants with ``overrides``; ``labelled``: "" keeps their labels, "plain" names
         the plain run by its controller, "all" names every run by its controller."""
         out: list[tuple[Variant, RunConfig]] = []
@@ -96,11 +99,11 @@ def _by_controller(variant: Variant, config: RunConfig) -> Variant:
     return Variant(f"{label}, {variant.label}", f"{slug}-{variant.slug}", variant.overrides)
 
 
-def _apply(config: RunConfig, overrides: Mapping) -> RunConfig:
+def _apply(config: RunConfig, overrides: Mapping[str, Any]) -> RunConfig:
     return config.with_overrides(config.applicable(overrides))
 
 
-def _still_set(variant_overrides: Mapping, varied: RunConfig, overrides: Mapping) -> bool:
+def _still_set(variant_overrides: Mapping[str, Any], varied: RunConfig, overrides: Mapping[str, Any]) -> bool:
     """Whether anything a variant set survives the user's ``overrides``: a key the variant's
     controller has, that the user does not set, and (for a controller parameter) that the
     user does not wipe by naming another controller."""
@@ -163,7 +166,7 @@ def _cell_text(value) -> str:
 
 def run_scenario(
     scenario: Scenario,
-    overrides: Mapping | None = None,
+    overrides: Mapping[str, Any] | None = None,
     progress: bool = True,
     on_run: Callable[[Variant, RunResult, dict], None] | None = None,
     against: Sequence[str] = (),

@@ -22,12 +22,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import control
 import numpy as np
 import scipy.optimize
 
-from controllers.base import NoLinearModel
+from controllers.base import NoLinearModel, PositionController
+from controllers.current import CurrentLoop
+from controllers.eimc import EIMC, EIMCDesign
 from controllers.linear import controller_system
 from sim.build import build_controller, design_plant
 from sim.config import RunConfig
@@ -35,6 +38,9 @@ from sim.errors import ConfigError
 from sim.fields import GapMM, checked
 from sim.linear import closed_loop, spectral_radius
 from sim.runner import finite_or_none
+
+if TYPE_CHECKING:
+    from twin.linearize import Linearization
 
 SIX_DB = 2.0  # 6 dB, as a ratio
 
@@ -143,11 +149,11 @@ class LinearLoop:
 
     config: RunConfig
     gap_mm: float
-    controller: object
-    current_loop: object
-    lin: object
-    chain: object
-    system: object | None
+    controller: PositionController
+    current_loop: CurrentLoop
+    lin: Linearization
+    chain: control.StateSpace
+    system: control.StateSpace | None
 
     @property
     def spectral_radius(self) -> float:
@@ -162,6 +168,12 @@ class LinearLoop:
     @property
     def method(self) -> str:
         return "linear_system" if self.system is not None else "identified"
+
+    def linear_system(self) -> control.StateSpace:
+        """The interconnection (``system``); NoLinearModel for a controller without ``linear_system()``."""
+        if self.system is None:
+            raise NoLinearModel(f"{type(self.controller).__name__} has no linear_system()")
+        return self.system
 
     def identified(self):
         """The loop identified from the controller's impulse response on the linearised twin."""
@@ -256,8 +268,7 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
     Nelder–Mead on (log|K_c|, log τ_c) from eqs. (24)–(25)'s values; an unstable candidate
     costs 1e6.  Returns the optimum and the rule's K2 with their costs.
     """
-    start_loop = _eimc_rule(config, gap_mm)
-    rule = start_loop.controller.design
+    start_loop, rule = _eimc_rule(config, gap_mm)
     omega = _frequencies(1 / config.rate_hz)
     kb = start_loop.lin.gain_m_per_A
 
@@ -268,7 +279,8 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
         )
         if trial.spectral_radius >= 1.0:
             return 1e6
-        return hinf_cost(_response(trial.system[0, 1], omega), _response(trial.system[1, 1], omega), kb)
+        system = trial.linear_system()
+        return hinf_cost(_response(system[0, 1], omega), _response(system[1, 1], omega), kb)
 
     start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s)])
     best = scipy.optimize.minimize(
@@ -282,11 +294,16 @@ def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
     }
 
 
-def _eimc_rule(config: RunConfig, gap_mm: float | None) -> LinearLoop:
-    """The loop with K2 from eqs. (24)–(25): where the K2 searches start."""
+def _eimc_rule(config: RunConfig, gap_mm: float | None) -> tuple[LinearLoop, EIMCDesign]:
+    """The loop with K2 from eqs. (24)–(25), and its design: where the K2 searches start."""
     if config.controller != "eimc":
         raise ConfigError(f"controller = {config.controller!r}: K2 belongs to the EIMC")
-    return linear_loop(config, gap_mm)
+    loop = linear_loop(config, gap_mm)
+    if not isinstance(loop.controller, EIMC):  # "eimc" registered over in this process
+        raise ConfigError(
+            f"controller = {config.controller!r}: K2 belongs to the EIMC, not a {type(loop.controller).__name__}"
+        )
+    return loop, loop.controller.design
 
 
 def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterations: int = 200) -> dict:
@@ -297,7 +314,7 @@ def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterati
     no re-tuning of those three found a stable loop: evidence, from a local search, that the
     structure cannot hold the ball at that delay.
     """
-    rule = _eimc_rule(config, gap_mm).controller.design
+    _, rule = _eimc_rule(config, gap_mm)
 
     def radius(x: np.ndarray) -> float:
         trial = config.with_overrides(

@@ -1,6 +1,6 @@
 """The built-in controllers' parameters and factories (the registry's ``eimc``, ``piv``, ``imc``, ``lqr``).
 
-Each factory takes its validated parameters and the :class:`sim.build.DesignPlant` and
+Each factory takes its validated parameters and the :class:`sim.design.DesignPlant` and
 designs on the twin's own linearisation, as any user's controller would.
 """
 
@@ -15,8 +15,9 @@ from controllers.eimc import EIMC, PAPER_K2_THETA_S, PAPER_THETA_S, design_eimc,
 from controllers.imc import ConventionalIMC
 from controllers.lqr import LQR, design_lqr
 from controllers.piv import PIV, design_piv
-from sim.build import DesignPlant
+from sim.design import DesignPlant
 from sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
+from sim.registry import PARAMS_ATTRIBUTE
 from twin.sensor import SensorParams
 
 
@@ -144,4 +145,8 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     return LQR(design, gap, plant.equilibrium_current_A(gap))
 
 
-eimc.Params, piv.Params, imc.Params, lqr.Params = EIMCParams, PIVParams, IMCParams, LQRParams
+# Each factory's parameter schema, as the registry reads it (``factory.Params``).  Set with
+# setattr: a type checker does not model attributes added to a function.
+for _factory, _params in ((eimc, EIMCParams), (piv, PIVParams), (imc, IMCParams), (lqr, LQRParams)):
+    setattr(_factory, PARAMS_ATTRIBUTE, _params)
+del _factory, _params

@@ -15,9 +15,9 @@ field, the value and what is allowed.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any, Literal, NoReturn
 
-from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from sim import registry
 from sim.errors import ConfigError
@@ -160,7 +160,8 @@ class RunConfig(BaseModel):
     # ---- checks that need the model or more than one field ---------------------------------
     @field_validator(*PLANT_FIELDS, "fault_mass_kg")
     @classmethod
-    def _plant_constant_in_range(cls, value: float | None, info) -> float | None:
+    def _plant_constant_in_range(cls, value: float | None, info: ValidationInfo) -> float | None:
+        assert info.field_name is not None  # pydantic names the field a field validator checks
         name = "mass_kg" if info.field_name == "fault_mass_kg" else info.field_name
         nominal = getattr(nominal_params(), name)
         if value is not None and not (nominal / PLANT_RANGE <= value <= nominal * PLANT_RANGE):
@@ -178,7 +179,7 @@ class RunConfig(BaseModel):
 
     @field_validator("controller_params")
     @classmethod
-    def _controller_params(cls, values: dict, info) -> dict:
+    def _controller_params(cls, values: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
         if "controller" not in info.data:  # the controller itself was refused
             return values
         return registry.resolve(info.data["controller"]).validate_params(values).model_dump()
@@ -237,11 +238,12 @@ class RunConfig(BaseModel):
         """The constants to write into the model (``twin.load_model``'s keywords)."""
         return {name: getattr(self, name) for name in PLANT_FIELDS if getattr(self, name) is not None}
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         return self.model_dump()
 
-    def get(self, key: str):
-        """A setting by the name ``with_overrides`` takes (``controller.KEY`` included)."""
+    def get(self, key: str) -> Any:
+        """A setting by the name ``with_overrides`` takes (``controller.KEY`` included); its
+        type is the field's (or the controller parameter's)."""
         name = ALIASES.get(key, key)
         if name.startswith(CONTROLLER_PREFIX):
             return self.controller_params[_param_key(self, name)]
@@ -328,16 +330,16 @@ def _allowed() -> str:
     return ", ".join(sorted(set(RunConfig.model_fields) | set(ALIASES))) + ", controller.KEY"
 
 
-def _fail(name: str, value, allowed: str):
+def _fail(name: str, value: object, allowed: str) -> NoReturn:
     raise ValueError(f"{name} = {value!r}: must be {allowed}")
 
 
-def schema() -> dict:
+def schema() -> dict[str, Any]:
     """The JSON Schema of a settings file (``maglev config --schema``)."""
     return RunConfig.model_json_schema()
 
 
-def load_settings_file(path: str) -> dict:
+def load_settings_file(path: str) -> dict[str, Any]:
     """Run settings from a TOML or JSON file: a table of RunConfig fields (or their aliases),
     and optionally a ``[controller]`` table: ``name`` and the controller's parameters."""
     import json

@@ -71,9 +71,8 @@ def parse_text(model: type[BaseModel], key: str, text: str, prefix: str = ""):
     stripped = text.strip()
     if stripped.lower() in ("none", "") and _admits_none(field.annotation):
         return None
-    declared = Annotated[field.annotation, *field.metadata] if field.metadata else field.annotation
-    try:
-        return TypeAdapter(declared).validate_strings(stripped)
+    try:  # the field's type with its constraints (Annotated[annotation, *metadata])
+        return TypeAdapter(field.rebuild_annotation()).validate_strings(stripped)
     except ValidationError as error:
         raise config_error(error, name=prefix + key) from None
 

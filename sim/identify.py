@@ -1,7 +1,7 @@
 """The linearised closed loop of a controller that offers no ``linear_system()``, identified.
 
 The controller itself is stepped in closed loop with the twin's linearisation (the chain
-``sim.build.DesignPlant.chain``: current loop, amplifier, ZOH-sampled plant, command delay), a
+``sim.design.DesignPlant.chain``: current loop, amplifier, ZOH-sampled plant, command delay), a
 discrete state space stepped here, twice from rest at the operating point x_b0: once
 undisturbed and once with a current impulse d0 at the plant input at k = 0.  Their difference,
 divided by d0, is the loop's impulse response to a plant-input disturbance d (exact for a

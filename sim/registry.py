@@ -25,13 +25,31 @@ import inspect
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from sim.errors import ConfigError
 
+if TYPE_CHECKING:  # for the annotations only: resolving a name imports no more than it needs
+    from typing_extensions import TypeIs
+
+    from controllers.base import PositionController
+    from sim.design import DesignPlant
+
+#: A class or factory of ``(params, plant)`` that returns a position controller.  ``params``
+#: is an instance of the factory's own ``Params`` schema, a different pydantic model for each
+#: factory: no one type names them all, hence ``Any``.
+ControllerFactory: TypeAlias = "Callable[[Any, DesignPlant], PositionController]"
+
+#: What ``controller=`` takes in Python: a registered name or ``module:attr``, a class or
+#: factory of ``(params, plant)``, or a ready controller object.
+ControllerLike: TypeAlias = "str | ControllerFactory | PositionController"
+
 ENTRY_POINT_GROUP = "maglev.controllers"
+
+#: The attribute of a class or factory that holds its parameter schema (``attr.Params``)
+PARAMS_ATTRIBUTE = "Params"
 
 #: The built-ins: name → (where the factory is, one line about it)
 BUILTIN = {
@@ -57,7 +75,7 @@ class ControllerSpec:
 
     ref: str  # what a configuration stores: a registered name or module:attr
     label: str
-    factory: Callable[..., Any]
+    factory: ControllerFactory
     params: type[BaseModel]
     description: str = ""
 
@@ -80,26 +98,27 @@ class ControllerSpec:
         return key in self.params.model_fields
 
 
-def spec_of(obj, ref: str | None = None, label: str | None = None, description: str = "") -> ControllerSpec:
+def spec_of(obj: object, ref: str | None = None, label: str | None = None, description: str = "") -> ControllerSpec:
     """The spec of a class or factory of ``(params, plant)``."""
     if not callable(obj):
         raise ConfigError(f"controller = {ref or obj!r}: must name a class or a factory of (params, plant)")
-    _check_factory(obj, ref)
-    params = getattr(obj, "Params", None) or NoParams
+    factory: ControllerFactory = obj  # a callable; _check_factory reads its signature
+    _check_factory(factory, ref)
+    params = getattr(factory, PARAMS_ATTRIBUTE, None) or NoParams
     if not (inspect.isclass(params) and issubclass(params, BaseModel)):
         raise ConfigError(f"controller = {ref!r}: its Params must be a pydantic model, not {params!r}")
-    name = ref or f"{obj.__module__}:{obj.__qualname__}"
-    doc = (inspect.getdoc(obj) or "").strip().splitlines()
+    name = ref or f"{factory.__module__}:{factory.__qualname__}"
+    doc = (inspect.getdoc(factory) or "").strip().splitlines()
     return ControllerSpec(
         ref=name,
-        label=label or getattr(obj, "label", None) or name.rpartition(":")[2],
-        factory=obj,
+        label=label or getattr(factory, "label", None) or name.rpartition(":")[2],
+        factory=factory,
         params=params,
         description=description or (doc[0] if doc else ""),
     )
 
 
-def _check_factory(obj, ref: str | None) -> None:
+def _check_factory(obj: ControllerFactory, ref: str | None) -> None:
     """A class must have the controller's step() and reset(); a class or function must take
     (params, plant).  What cannot be introspected (a builtin) is taken on trust."""
     what = ref or repr(obj)
@@ -118,10 +137,10 @@ def _check_factory(obj, ref: str | None) -> None:
         pass
 
 
-def _import(path: str, ref: str):
+def _import(path: str, ref: str) -> object:
     module_name, _, attr = path.partition(":")
     try:
-        obj = importlib.import_module(module_name)
+        obj: object = importlib.import_module(module_name)
         for part in attr.split("."):
             obj = getattr(obj, part)
     except (ImportError, AttributeError) as error:
@@ -139,7 +158,7 @@ def installed() -> dict[str, str]:
 _LOCAL: dict[str, ControllerSpec] = {}
 
 
-def register(obj, name: str | None = None) -> str:
+def register(obj: str | ControllerFactory, name: str | None = None) -> str:
     """Register a class or factory in this process; returns the name a configuration uses.
 
     An importable object is named by its ``module:attr`` (so worker processes can import it);
@@ -159,13 +178,13 @@ def register(obj, name: str | None = None) -> str:
     return ref
 
 
-def register_instance(controller) -> str:
+def register_instance(controller: PositionController) -> str:
     """Register a ready controller object: a configuration naming it gets that very object
     (for in-process runs: ``maglev.run(controller=instance)``, the pytest fixture)."""
     label = getattr(controller, "label", None) or type(controller).__name__
     ref = label if label not in BUILTIN and label not in installed() else f"user:{label}"
 
-    def factory(params, plant):
+    def factory(params: object, plant: DesignPlant) -> PositionController:
         return controller
 
     _LOCAL[ref] = ControllerSpec(
@@ -178,16 +197,21 @@ def register_instance(controller) -> str:
     return ref
 
 
-def as_ref(controller) -> str:
+def as_ref(controller: ControllerLike) -> str:
     """What a configuration stores for ``controller``: a name or module:attr as given, a class
     or factory registered by :func:`register`, or an instance by :func:`register_instance`."""
     if isinstance(controller, str):
         return controller
-    if inspect.isclass(controller) or inspect.isfunction(controller):
-        return register(controller)
-    if callable(getattr(controller, "step", None)):
+    if _is_instance(controller):
         return register_instance(controller)
     return register(controller)
+
+
+def _is_instance(controller: ControllerFactory | PositionController) -> TypeIs[PositionController]:
+    """A ready controller object: not a class or function (a factory), and it has a ``step()`` method."""
+    if inspect.isclass(controller) or inspect.isfunction(controller):
+        return False
+    return callable(getattr(controller, "step", None))
 
 
 def names() -> dict[str, str]:

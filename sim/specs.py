@@ -93,11 +93,15 @@ def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
     edges of ``edge_mm``: the slew limit's effect depends on the edge's size)."""
     import control
 
+    from controllers.piv import PIV
     from sim.analysis import linear_loop
     from sim.build import build_controller, design_plant
+    from sim.errors import ConfigError
 
     plant = design_plant(config.rate_hz, config.delay_ms * 1e-3)
     piv = build_controller(config, plant)
+    if not isinstance(piv, PIV):
+        raise ConfigError(f"controller = {config.controller!r}: Quanser's specification is the PIV's")
     d = piv.design
     gap = config.setpoint_mm * 1e-3
     w_b = plant.params.ball_pole_rad_s(gap)
@@ -108,7 +112,7 @@ def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
     forward = control.tf([d.kff_A_per_m + d.kp_A_per_m, d.ki_A_per_m_s], [1, 0])  # acts on r (K_ff + PI)
     feedback = control.tf([d.kv_A_s_per_m, d.kp_A_per_m, d.ki_A_per_m_s], [1, 0])  # acts on x (K_v·s + PI)
     continuous = ball * forward / (1 + ball * feedback)
-    loop = linear_loop(config).system
+    loop = linear_loop(config).linear_system()
     linear = loop[0, 0]
     poles = np.log(np.linalg.eigvals(np.asarray(loop.A)).astype(complex)) / plant.dt
     raw = _linear_edge(linear, edge_mm * 1e-3, duration_s, None)
@@ -149,7 +153,7 @@ def linear_edge(config, edge_mm: float, slew_limited: bool, duration_s: float = 
     edge of ``edge_mm`` (> 0: down), raw or slew-limited at ``config.slew_mm_s``."""
     from sim.analysis import linear_loop
 
-    system = linear_loop(config).system[0, 0]
+    system = linear_loop(config).linear_system()[0, 0]
     return _linear_edge(system, edge_mm * 1e-3, duration_s, config.slew_mm_s * 1e-3 if slew_limited else None)
 
 

@@ -27,7 +27,7 @@ OVERRIDABLE = {
 }
 
 
-def load_model(path: Path | str = MODEL_PATH, **overrides: float) -> mujoco.MjModel:
+def load_model(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.MjModel:
     """Compile the MAGLEV model, with ``overrides`` (names from ``OVERRIDABLE``) written in."""
     if not overrides:
         return mujoco.MjModel.from_xml_path(str(path))

@@ -1,0 +1,160 @@
+"""What every controller is designed on: :class:`DesignPlant`, the plant as its designer knows it.
+
+Every controller, built-in or a user's, is designed on a :class:`DesignPlant`: the nominal
+twin (``models/maglev.xml`` as it stands) at the run's control rate, with the run's known
+command delay.  A run whose plant constants differ from the model's is therefore a model
+mismatch, as on a real rig.  (``sim.build`` designs a run's controller on it; the registry's
+factories take it.)
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, TypedDict
+
+import mujoco
+import numpy as np
+
+from controllers.current import CurrentLoop, design_current_loop
+from sim.fields import nominal_params
+from twin.model import load_model
+from twin.params import PlantParams
+from twin.plant import Plant
+
+if TYPE_CHECKING:  # imported where they are used, so that importing this module stays light
+    import control
+
+    from twin.linearize import Linearization
+
+
+class ChainDescription(TypedDict):
+    """``DesignPlant.describe_chain``'s result (``maglev linearize --chain --json``)."""
+
+    gap_mm: float
+    rate_hz: float
+    dt_s: float
+    equilibrium_current_A: float
+    input: str
+    output: str
+    A: list[list[float]]
+    B: list[list[float]]
+    C: list[list[float]]
+    D: list[list[float]]
+    poles_z: list[list[float]]
+    dc_gain_m_per_A: float
+
+
+@functools.lru_cache(maxsize=32)
+def _nominal_linearization(gap_m: float) -> Linearization:
+    # the nominal model's linearisation is the same for every run: compute it once
+    from twin.linearize import linearize
+
+    return linearize(Plant(model=load_model()), gap_m)
+
+
+@dataclass(frozen=True)
+class DesignPlant:
+    """The plant as a controller's designer knows it (SI units).
+
+    Attributes
+    ----------
+    params : the plant's constants, read from the model.
+    dt : the control period T [s]; the controller must step at it.
+    command_delay_s : the transport delay the run adds to the current command [s], known to
+        the design (the EIMC's "model delay updated").
+    model : the model designed on; None is the nominal ``models/maglev.xml``.
+    """
+
+    params: PlantParams
+    dt: float
+    command_delay_s: float = 0.0
+    model: mujoco.MjModel | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / self.dt
+
+    @property
+    def command_delay_samples(self) -> int:
+        return round(self.command_delay_s / self.dt)
+
+    def equilibrium_current_A(self, gap_m: float) -> float:
+        """I_c0 = x_b0·√(2·M_b·g/K_m), the current that holds the ball at ``gap_m``."""
+        return self.params.equilibrium_current_A(gap_m)
+
+    def linearization(self, gap_m: float) -> Linearization:
+        """The twin linearised at ``gap_m`` (a ``twin.linearize.Linearization``, by
+        ``mjd_transitionFD``; cached for the nominal model)."""
+        if self.model is None:
+            return _nominal_linearization(gap_m)
+        from twin.linearize import linearize
+
+        return linearize(Plant(model=self.model), gap_m)
+
+    def current_loop(self) -> CurrentLoop:
+        """Quanser's PI current loop at this rate (1.5 % overshoot, 15 ms peak time)."""
+        return CurrentLoop(design_current_loop(self.params), self.dt, self.params.voltage_limit_V)
+
+    def chain(self, gap_m: float, include_delay: bool = True) -> control.StateSpace:
+        """What a position controller drives, as a discrete python-control state space at ``dt``:
+        current command u [A] → (z⁻ⁿ, the command delay) → current loop → amplifier →
+        ZOH-sampled twin linearised at ``gap_m`` → gap y [m], in deviations (cached for the
+        nominal model)."""
+        if self.model is None:
+            return _nominal_chain(self, gap_m, include_delay)
+        return _chain(self, gap_m, include_delay)
+
+    def describe_chain(self, gap_m: float) -> ChainDescription:
+        """``chain(gap_m)`` as JSON: its matrices, poles and static gain (``maglev linearize --chain``)."""
+        system = self.chain(gap_m)
+        poles = np.linalg.eigvals(np.asarray(system.A))
+        return {
+            "gap_mm": gap_m * 1e3,
+            "rate_hz": self.rate_hz,
+            "dt_s": self.dt,
+            "equilibrium_current_A": self.equilibrium_current_A(gap_m),
+            "input": "current_cmd_A (deviation from the equilibrium current)",
+            "output": "gap_m (deviation)",
+            "A": np.asarray(system.A).tolist(),
+            "B": np.asarray(system.B).tolist(),
+            "C": np.asarray(system.C).tolist(),
+            "D": np.asarray(system.D).tolist(),
+            "poles_z": [[float(p.real), float(p.imag)] for p in poles],
+            "dc_gain_m_per_A": float(np.real(np.squeeze(system.dcgain()))),
+        }
+
+
+def _chain(plant: DesignPlant, gap_m: float, include_delay: bool) -> control.StateSpace:
+    import control
+
+    from sim.linear import plant_chain
+
+    lin = plant.linearization(gap_m)
+    delay = plant.command_delay_samples if include_delay else 0
+    return control.ss(plant_chain(plant.current_loop(), lin.A, lin.B, delay))
+
+
+_nominal_chain = functools.lru_cache(maxsize=64)(_chain)
+
+
+@functools.lru_cache(maxsize=16)
+def design_plant(rate_hz: float = 1000.0, command_delay_s: float = 0.0) -> DesignPlant:
+    """The nominal twin at ``rate_hz``: what every controller is designed on."""
+    return DesignPlant(nominal_params(), 1.0 / rate_hz, command_delay_s)
+
+
+def format_chain(result: ChainDescription) -> str:
+    """``describe_chain``'s result as the text ``maglev linearize --chain`` prints."""
+    rate = result["rate_hz"]
+    unstable = [complex(*p) for p in result["poles_z"] if abs(complex(*p)) > 1]
+    rates = ", ".join(f"z = {p.real:.6f} ({np.log(p.real) * rate:.2f} rad/s)" for p in unstable)
+    return "\n".join(
+        [
+            f"Current command → gap at {rate:g} Hz (T = {result['dt_s'] * 1e3:g} ms), linearised at "
+            f"{result['gap_mm']:g} mm (I_c0 = {result['equilibrium_current_A']:.5f} A): current loop, amplifier, ZOH",
+            f"  {len(result['poles_z'])} states; unstable pole(s) {rates}",
+            f"  static gain {result['dc_gain_m_per_A'] * 1e3:.4f} mm/A",
+            "  (--json for A, B, C, D)",
+        ]
+    )
