@@ -255,7 +255,10 @@ def run_sweep(
                     stats["retries"] += len(lost)
                     executor = _replace_broken(executor)
     except (KeyboardInterrupt, SystemExit) as stop:  # Ctrl-C, or SIGTERM/SIGHUP (signals_end_the_run)
-        raise SweepInterrupted(sorted_rows(rows), 130 if isinstance(stop, KeyboardInterrupt) else stop.code) from None
+        code = 130 if isinstance(stop, KeyboardInterrupt) else stop.code
+        if not isinstance(code, int):  # sys.exit() or sys.exit(message): no signal, it goes on as raised
+            raise
+        raise SweepInterrupted(sorted_rows(rows), code) from None
     return sorted_rows(rows)
 
 
@@ -285,7 +288,8 @@ def _dask_retries(client, futures: dict) -> int:
 def _replace_broken(executor):
     """A new pool like ``executor`` if it is broken (a worker process died)."""
     if isinstance(executor, concurrent.futures.ProcessPoolExecutor) and executor._broken:
-        workers = executor._max_workers
+        # typeshed declares the pool's _broken but not its _max_workers (CPython sets both)
+        workers = executor._max_workers  # type: ignore[attr-defined]
         executor.shutdown(wait=False, cancel_futures=True)
         return _pool(workers)
     return executor

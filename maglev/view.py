@@ -19,12 +19,18 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from maglev.processes import die_with_parent, signals_end_the_run
 from twin import reference as physics
 from twin.params import BALL_BODY, BALL_GEOM, COIL_GEOM, CORE_GEOM, GAP_JOINT, POST_GEOM, PlantParams
+
+if TYPE_CHECKING:
+    import meshcat
+
+    from sim.runner import RunResult
 
 FPS = 30
 LOOPBACK = "127.0.0.1"
@@ -321,15 +327,15 @@ class MeshcatServer:
 
     def __init__(self, host: str = LOOPBACK):
         self.host = host
-        self.vis = None
-        self._proc = None
+        self.vis: meshcat.Visualizer | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
 
     def __enter__(self):
         try:
             import meshcat
         except ImportError as error:
             raise ViewerUnavailable(f"meshcat is not installed ({error}): pip install meshcat") from None
-        self._proc = subprocess.Popen(
+        proc = self._proc = subprocess.Popen(
             [sys.executable, "-u", "-m", "maglev.meshcat_server", "--host", self.host],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -338,7 +344,7 @@ class MeshcatServer:
             start_new_session=True,
         )
         try:
-            urls = self._read_urls()
+            urls = self._read_urls(proc)
             with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL; we print it ourselves
                 self.vis = meshcat.Visualizer(zmq_url=urls["zmq_url"])
         except BaseException:
@@ -346,13 +352,16 @@ class MeshcatServer:
             raise
         return self
 
-    def _read_urls(self) -> dict[str, str]:
-        urls, deadline = {}, time.monotonic() + self.START_TIMEOUT_S
+    def _read_urls(self, proc: subprocess.Popen[bytes]) -> dict[str, str]:
+        stdout, stderr = proc.stdout, proc.stderr
+        assert stdout is not None and stderr is not None  # both are pipes
+        urls: dict[str, str] = {}
+        deadline = time.monotonic() + self.START_TIMEOUT_S
         while len(urls) < 2:
-            ready, _, _ = select.select([self._proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            line = self._proc.stdout.readline().decode() if ready else ""  # unbuffered: select sees every byte
+            ready, _, _ = select.select([stdout], [], [], max(0.0, deadline - time.monotonic()))
+            line = stdout.readline().decode() if ready else ""  # unbuffered: select sees every byte
             if not line:
-                error = self._proc.stderr.read().decode() if self._proc.poll() is not None else "no answer"
+                error = stderr.read().decode() if proc.poll() is not None else "no answer"
                 raise ViewerUnavailable(f"the meshcat server could not start: {error.strip()[-300:]}")
             key, _, value = line.strip().partition("=")
             if key in ("zmq_url", "web_url"):
@@ -361,6 +370,8 @@ class MeshcatServer:
 
     @property
     def url(self) -> str:
+        if self.vis is None:
+            raise RuntimeError("MeshcatServer.url outside its with block")
         return self.vis.url()
 
     @property
@@ -386,7 +397,8 @@ class MeshcatServer:
                 proc.wait()
         if proc is not None:
             for stream in (proc.stdout, proc.stderr):
-                stream.close()
+                if stream is not None:  # (both are pipes)
+                    stream.close()
 
 
 def play_live(scene: MaglevScene, prepared, progress: bool = True):
@@ -500,7 +512,9 @@ def view_command(
         )
     serve = (live or not (html or png)) and wait
 
-    def keep(result) -> None:
+    def keep(result: RunResult) -> None:
+        # only a new run is kept (a replay has its result from the start): these are set
+        assert scenario is not None and variant is not None and out_dir is not None
         write_run(result, out_dir, scenario.metrics(result), {"scenario": scenario.name, "variant": variant.label})
         mark_latest(out_dir)
         print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out_dir}/")
@@ -511,10 +525,12 @@ def view_command(
                 result = _show(prepared, result, live, html, serve, progress, host, keep)
             except ViewerUnavailable as error:
                 if result is None:  # the simulation still runs and its results are kept
+                    assert prepared is not None  # (a new run)
                     keep(result := run(prepared, progress=progress))
                 print(f"maglev view: error: {error}", file=sys.stderr)
                 return 3
         elif result is None:
+            assert prepared is not None  # (a new run)
             keep(result := run(prepared, progress=progress))
         if png:
             count = render_png(result, Path(png))

@@ -6,6 +6,7 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass
+from typing import SupportsFloat
 
 import numpy as np
 
@@ -79,7 +80,7 @@ class RunResult:
         return out | ({"error": o.error} if o.error else {})
 
 
-def finite_or_none(value: float) -> float | None:
+def finite_or_none(value: SupportsFloat) -> float | None:
     """JSON has no inf or NaN: an undefined number is None."""
     value = float(value)
     return value if math.isfinite(value) else None

@@ -245,7 +245,7 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
     _check_columns(path.name, raw)
     _check_finite(path.name, raw, where)
     rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
-    si = {}
+    si: dict[str, np.ndarray] = {}
     for column, values in raw.items():
         field_name, scale, _ = COLUMNS[column]
         si.setdefault(field_name, values * scale)  # the first of gap_meas_mm, gap_meas_m, sensor_V wins

@@ -93,12 +93,12 @@ def calibrated_toml(calibration: Calibration) -> str:
             keys.append(name)
     for name, why in c.held.items():
         if name not in keys:
-            value = c.values.get(name, c.nominal.get(name))
+            value = c.values[name] if name in c.values else c.nominal[name]
             lines.append(f"# {name} = {_format(value)} {QUANTITIES[name][0]} not written: {why}.")
     lines.append("")
     for name in keys:
         unit = QUANTITIES[name][0]
-        if name == "delay_ms":
+        if name == "delay_ms" and c.delay is not None:  # (delay_ms is a key only when it was fitted)
             note = f"{unit}, {c.delay.samples} sample(s) at {c.rate_hz:g} Hz (resolution one sample)"
         elif name in c.fitted:
             note = f"{unit}, ±{_format(c.ci95[name])}"
@@ -323,6 +323,8 @@ def validation_figure(calibration: Calibration):
 def delay_figure(calibration: Calibration):
     """RMS residual of the current loop's law [V] against the delay tried [ms]."""
     d, rate = calibration.delay, calibration.rate_hz
+    if d is None:
+        raise ValueError("delay_figure: the calibration fitted no delay")
     figure, (ax,) = _figure(1, 3.5)
     delays_ms = np.arange(len(d.rms_by_delay_V)) * 1e3 / rate
     ax.semilogy(delays_ms, d.rms_by_delay_V, "o-", ms=3)

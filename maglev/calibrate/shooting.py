@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
+from typing import TypeAlias
 
 import mujoco
 import numpy as np
@@ -37,6 +38,11 @@ from maglev.calibrate.windows import TwinBatch
 from sim.fields import nominal_params
 from twin.model import load_model
 from twin.params import GAP_JOINT
+
+#: (x̂_meas of the airborne windows, x_b, Î of every window), one rollout's prediction
+_Prediction: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray]
+#: two arrays: a (Q, R) factorisation, a pair of Jacobian blocks, (z, ∂s*/∂θ)
+_Pair: TypeAlias = tuple[np.ndarray, np.ndarray]
 
 #: Forward-difference steps: ln of a plugin constant, and the initial states (gap [mm],
 #: velocity [mm/s], current [A]).  The sensor's columns are analytic.
@@ -88,9 +94,9 @@ class Shooting:
         self.post = np.empty(0, dtype=int) if post_samples is None else np.asarray(post_samples, dtype=int)
         self.post_gap_m = post_rest_gap_m()
         self.measured_post = recording.gap_meas_m[self.post]
-        self._last = None  # (z, prediction) of the last rollout
-        self._blocks = None  # (z, local blocks) of the last ``local_blocks``
-        self._sensitivity = None  # (z, ∂s*/∂θ) of the last ``projected_columns``
+        self._last: tuple[bytes, _Prediction] | None = None  # (z, prediction) of the last rollout
+        self._blocks: tuple[bytes, _Pair] | None = None  # (z, local blocks) of the last ``local_blocks``
+        self._sensitivity: _Pair | None = None  # (z, ∂s*/∂θ) of the last ``projected_columns``
 
     # -- unknowns
     def constants(self, theta: np.ndarray) -> Constants:
@@ -135,7 +141,7 @@ class Shooting:
         return np.concatenate([self.theta(constants), x0 * 1e3, v0 * 1e3, current])
 
     # -- prediction and residual
-    def predict(self, z: np.ndarray):
+    def predict(self, z: np.ndarray) -> _Prediction:
         """(x̂_meas [m] of airborne windows, x_b [m], Î [A] of every window) at z."""
         key = z.tobytes()
         if self._last is not None and self._last[0] == key:
@@ -246,11 +252,12 @@ class Shooting:
         self._blocks = (z.tobytes(), (gap_block, current_block))
         return gap_block, current_block
 
-    def _local_factors(self, z: np.ndarray):
+    def _local_factors(self, z: np.ndarray) -> tuple[_Pair, _Pair]:
         """QR factors of every window's initial-state columns: (Q, R) of (airborne × 2W × 3)
         for the airborne windows (gap rows, then current rows), and of (windows × W × 1) for the
         current of the others."""
         gap_block, current_block = self.local_blocks(z)
+        air: _Pair
         if self.n_air:
             air = np.linalg.qr(np.concatenate([gap_block, current_block[self.air]], axis=1))
         else:

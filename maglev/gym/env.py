@@ -32,7 +32,7 @@ episode, and switching one randomisation on leaves the others' draws unchanged.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import gymnasium
 import numpy as np
@@ -48,8 +48,20 @@ from twin.params import PlantParams
 from twin.plant import Plant, PlantStatus
 from twin.sensor import SensorParams
 
+if TYPE_CHECKING:
+    from maglev.gym.render import FrameRenderer, MeshcatView
+
 #: The keys ``reset(options=…)`` accepts.
 RESET_OPTIONS = ("setpoint_mm", "initial", "initial_gap_mm")
+
+
+class _EpisodeStart(TypedDict, total=False):
+    """An episode's set-point [mm] and start (``initial``, and ``initial_gap_mm`` when
+    ``reset(options=…)`` gives it): the draws, then ``reset``'s options."""
+
+    setpoint_mm: float
+    initial: str
+    initial_gap_mm: float
 
 
 class LevitationEnv(gymnasium.Env):
@@ -62,6 +74,8 @@ class LevitationEnv(gymnasium.Env):
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 1000}
+    action_space: spaces.Box
+    observation_space: spaces.Box
 
     def __init__(self, render_mode: str | None = None, options: EnvOptions | None = None, **fields: Any):
         if options is not None and fields:
@@ -83,10 +97,10 @@ class LevitationEnv(gymnasium.Env):
             self._design.params.travel_m, self._design.params.sense_resistance_ohm, self._action_low, self._action_high
         )
         self._plant: Plant | None = None
-        self._plant_key = None
+        self._plant_key: tuple[tuple[float, ...] | None, SensorParams] | None = None
         self._stepper: LoopStepper | None = None
-        self._frames = None
-        self._view = None
+        self._frames: FrameRenderer | None = None
+        self._view: MeshcatView | None = None
 
     # ---- episodes --------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -100,7 +114,7 @@ class LevitationEnv(gymnasium.Env):
         sensor_seed = int(rng.integers(2**63))
 
         low, high = o.setpoint_mm
-        episode = {"setpoint_mm": low + (high - low) * u_setpoint, "initial": o.initial}
+        episode: _EpisodeStart = {"setpoint_mm": low + (high - low) * u_setpoint, "initial": o.initial}
         episode |= _reset_options(o, options)
         setpoint_mm, initial = episode["setpoint_mm"], episode["initial"]
         start_gap_mm = episode.get("initial_gap_mm", setpoint_mm + o.initial_offset_mm * u_start)
@@ -161,7 +175,7 @@ class LevitationEnv(gymnasium.Env):
         if self._k >= self.options.episode_steps:
             raise RuntimeError(f"LevitationEnv.step(): the episode was truncated after {self._k} steps; reset()")
         command = float(action[0])
-        plant, reward = self._plant, 0.0
+        plant, reward = self.plant, 0.0
         # the raw command goes in, as a controller's does in the run loop: the current loop clamps
         # it to 0–3 A, the amplifier to its rail, and a non-finite one ends the run, unstepped
         stepper.act(command)
@@ -188,7 +202,9 @@ class LevitationEnv(gymnasium.Env):
         return np.array(self._last, dtype=np.float64), reward, terminated, truncated, info
 
     def _info(self) -> dict[str, Any]:
-        stepper, plant = self._stepper, self._plant
+        stepper, plant = self._stepper, self.plant
+        if stepper is None:
+            raise RuntimeError("LevitationEnv before reset()")
         info = {
             "time_s": stepper.time_s,
             "gap_m": plant.gap_m,
@@ -267,7 +283,8 @@ class LevitationEnv(gymnasium.Env):
             self._view = MeshcatView(self.options.rate_hz)
         if restart:
             self._view.restart_clock()
-        self._view.draw(self._k, self._plant.gap_m, self._reference[self._k], self._plant.current_A, force)
+        plant = self.plant
+        self._view.draw(self._k, plant.gap_m, self._reference[self._k], plant.current_A, force)
 
     def close(self):
         """Stops the meshcat server (``human``) and frees the renderer (``rgb_array``)."""
@@ -278,6 +295,14 @@ class LevitationEnv(gymnasium.Env):
             self._frames.close()
             self._frames = None
         super().close()
+
+
+def levitation_env(env: gymnasium.Env) -> LevitationEnv:
+    """``env.unwrapped``, the ``LevitationEnv`` under any wrappers (TypeError if it is none)."""
+    raw = env.unwrapped
+    if not isinstance(raw, LevitationEnv):
+        raise TypeError(f"{type(raw).__name__} is not a maglev LevitationEnv")
+    return raw
 
 
 def _reference(options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float) -> list[float]:
@@ -314,10 +339,10 @@ def _observation_space(
     return spaces.Box(np.array(low), np.array(high), dtype=np.float64)
 
 
-def _reset_options(options: EnvOptions, overrides: dict[str, Any] | None) -> dict[str, Any]:
+def _reset_options(options: EnvOptions, overrides: dict[str, Any] | None) -> _EpisodeStart:
     """``reset(options=…)``, checked as the environment's own fields are."""
     if not overrides:
-        return {}
+        return _EpisodeStart()
     unknown = sorted(set(overrides) - set(RESET_OPTIONS))
     if unknown:
         raise ValueError(f"reset(options=…): unknown key(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}")
@@ -334,11 +359,14 @@ def _reset_options(options: EnvOptions, overrides: dict[str, Any] | None) -> dic
         )
     except ValueError as error:
         raise ValueError(f"reset(options=…): {str(error).replace('EnvOptions.', '')}") from None
+    episode = _EpisodeStart()
     if "setpoint_mm" in values:
-        values["setpoint_mm"] = checked.setpoint_mm[0]
+        episode["setpoint_mm"] = checked.setpoint_mm[0]
+    if "initial" in values:
+        episode["initial"] = values["initial"]
     if "initial_gap_mm" in values:
         gap, top = values["initial_gap_mm"], highest_gap_mm()
         if not 0 < gap <= top:
             raise ValueError(f"reset(options=…): initial_gap_mm = {gap!r}: must be in (0, {top:g}] mm")
-        values["initial_gap_mm"] = float(gap)
-    return values
+        episode["initial_gap_mm"] = float(gap)
+    return episode

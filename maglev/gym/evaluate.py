@@ -49,6 +49,9 @@ def rollout(
     env: gymnasium.Env, policy: Policy, seed: int | None = None, options: Mapping[str, Any] | None = None
 ) -> Episode:
     """Run ``policy`` for one episode of ``env`` from ``reset(seed=seed, options=options)``."""
+    from maglev.gym.env import levitation_env  # the twin, imported when an episode is run
+
+    raw = levitation_env(env)
     observation, info = env.reset(seed=seed, options=dict(options) if options else None)
     reset = getattr(policy, "reset", None)
     if callable(reset):
@@ -59,7 +62,7 @@ def rollout(
         observation, reward, terminated, truncated, info = env.step(policy(observation))
         total += float(reward)
         steps += 1
-        error_sum += abs(float(env.unwrapped.reference_m) - info["gap_m"])
+        error_sum += abs(float(raw.reference_m) - info["gap_m"])
     return Episode(
         seed=seed,
         episode_return=total,

@@ -27,6 +27,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from maglev.gym.env import levitation_env
 from sim import registry
 from sim.build import build_controller, design_plant
 from sim.config import RunConfig
@@ -44,7 +45,7 @@ class ControllerPolicy:
     """
 
     def __init__(self, env: gymnasium.Env, controller: Any = "piv", params: Mapping[str, Any] | None = None):
-        options = env.unwrapped.options
+        options = levitation_env(env).options
         config = RunConfig(
             controller=registry.as_ref(controller),
             controller_params=dict(params or {}),

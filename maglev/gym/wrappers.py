@@ -30,7 +30,9 @@ class Normalized(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     def __init__(self, env: gymnasium.Env):
         gymnasium.utils.RecordConstructorArgs.__init__(self)
         gymnasium.Wrapper.__init__(self, env)
-        raw = env.unwrapped
+        from maglev.gym.env import levitation_env  # the twin, imported when a wrapper is made
+
+        raw = levitation_env(env)
         travel = raw.nominal_params.travel_m
         low, high = raw.action_space.low[0], raw.action_space.high[0]
         current_low, current_high = CURRENT_COMMAND_LIMITS_A
@@ -40,6 +42,8 @@ class Normalized(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         self.half_range = (highs - lows) / 2
         self._action_centre, self._action_half = (low + high) / 2, (high - low) / 2
         space = env.observation_space
+        if not isinstance(space, spaces.Box):
+            raise TypeError(f"Normalized: the observation space is a {type(space).__name__}, not a Box")
         self.observation_space = spaces.Box(
             self.to_normalized(space.low), self.to_normalized(space.high), dtype=np.float64
         )

@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from maglev.figures import analysis_figures, cps_figure, map_figure, scenario_figure
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.report import claims as judge
 from maglev.report import measure, render
 from sim.registry import resolve
+
+if TYPE_CHECKING:
+    from maglev.report.measure import ReportData
 
 STEPS = ("the paper's experiments", "Quanser's specifications", "linear analysis", "K2: the H∞ optimum",
          "delay limits and re-tuning", "delay × λ map", "Monte-Carlo mismatch", "figures and results")
@@ -31,7 +35,7 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
     for name in requested:
         resolve(name)  # a bad name stops here, before anything runs
     extra = tuple(dict.fromkeys(measure.BEYOND + requested))
-    data = {"quick": quick_mode, "requested": requested, "controllers": measure.PAPER + extra}
+    data: ReportData = {"quick": quick_mode, "requested": requested, "controllers": measure.PAPER + extra}
     with _steps(progress and sys.stderr.isatty()) as step:
         step()
         data["scenarios"] = measure.experiments(quick_mode, extra)
@@ -61,7 +65,7 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
     return path
 
 
-def _figures(figures: Path, data: dict, eimc_analysis) -> None:
+def _figures(figures: Path, data: ReportData, eimc_analysis) -> None:
     for name, result in data["scenarios"].items():
         fig = scenario_figure(result.scenario.title, result.runs)
         save_figure_atomic(fig, figures / render.FIGURES[name], dpi=110)
@@ -79,7 +83,7 @@ def _figures(figures: Path, data: dict, eimc_analysis) -> None:
                        figures / "map_delay_lambda.png", dpi=110)
 
 
-def _json(data: dict, claims: list, table: list, verdicts: list, specs: list) -> dict:
+def _json(data: ReportData, claims: list, table: list, verdicts: list, specs: list) -> dict:
     s = data["specifications"]
     return {"quick": data["quick"], "controllers": list(data["controllers"]), "claims": claims,
             "specifications": {"claims": specs, "current_loop_linear": s["current_loop_linear"],

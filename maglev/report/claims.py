@@ -9,8 +9,12 @@ their display label.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from twin.sensor import SensorParams
+
+if TYPE_CHECKING:
+    from maglev.report.measure import ReportData
 
 #: one ADC count of gap: K_B·20 V/4096 [mm], the smallest change the rig's sensor resolves
 ADC_COUNT_MM = SensorParams().sensitivity_m_per_V * SensorParams().lsb_V * 1e3
@@ -133,7 +137,7 @@ def spectrum_claim(results) -> dict:
     runs = by_slug(results["compare"])
     cps = {slug: runs[slug][1].get("cps_at_1Hz_mm2") for slug in ("eimc", "piv") if slug in runs}
     have = len(cps) == 2 and None not in cps.values()
-    lower = min(cps, key=cps.get) if have else None
+    lower = min(cps, key=cps.__getitem__) if have else None
     return {
         "section": "6.4",
         "claim": "EIMC has a lower low-frequency CPSD of the tracking error than PIV",
@@ -185,7 +189,7 @@ def k2_claim(comparison: dict) -> dict:
     }
 
 
-def paper_claims(data: dict) -> list[dict]:
+def paper_claims(data: ReportData) -> list[dict]:
     results = data["scenarios"]
     return [servo_claim(results, data["servo_prediction_mm"]), regulatory_claim(results),
             delay_claim(results, data["delay_limits"]), spectrum_claim(results), imc_claim(results),
@@ -247,7 +251,7 @@ def spec_claims(specs: dict) -> list[dict]:
 
 
 # ---- beyond the paper ----------------------------------------------------------------------------
-def comparison_table(data: dict) -> list[dict]:
+def comparison_table(data: ReportData) -> list[dict]:
     """One row per controller: servo, regulatory, delay margin and Monte-Carlo numbers (SI-ish
     units in the keys).  The EIMC is the paper's λ = 0.2 s."""
     results = data["scenarios"]
@@ -289,7 +293,8 @@ def beyond_verdicts(table: list[dict]) -> list[dict]:
     for row in table:
         if row["controller"] in paper:
             continue
-        better, worse = [], []
+        better: list[str] = []
+        worse: list[str] = []
         for key, what, smaller in COMPARED:
             mine, theirs = row[key], [p[key] for p in paper.values()]
             if mine is None or None in theirs:

@@ -9,6 +9,8 @@ table, the delay map and the Monte-Carlo mismatch.
 
 from __future__ import annotations
 
+from typing import Any, TypedDict
+
 import numpy as np
 
 from maglev.sweep import grid_points, make_executor, monte_carlo_points, run_sweep, sweep_points
@@ -31,6 +33,22 @@ AGAINST = {"servo": (), "regulatory": ("piv",), "delay": (), "compare": (), "imc
 
 #: Monte-Carlo mismatch spread: (setting, ± fraction)
 MISMATCH = {"mass_kg": 0.10, "km": 0.10, "coil_resistance_ohm": 0.20, "inductance_H": 0.20}
+
+
+class ReportData(TypedDict, total=False):
+    """Everything ``build_report`` measures, step by step (each key filled by one step)."""
+
+    quick: bool
+    requested: tuple[str, ...]
+    controllers: tuple[str, ...]
+    scenarios: dict[str, ScenarioResult]
+    servo_prediction_mm: float
+    specifications: dict[str, Any]
+    analysis: list[dict[str, Any]]
+    k2: dict[str, Any]
+    delay_limits: dict[str, Any]
+    delay_map: dict[str, Any]
+    mismatch: dict[str, Any]
 
 
 def experiments(quick_mode: bool, extra: tuple[str, ...], progress: bool = False) -> dict[str, ScenarioResult]:
@@ -76,9 +94,12 @@ def servo_prediction_mm(result: ScenarioResult) -> float:
 def analysis_rows(extra: tuple[str, ...]):
     """``maglev analyze`` at the 9 mm set-point for each controller (the EIMC at both λ's):
     (rows of JSON numbers, the EIMC's Analysis for its figures)."""
-    cases = [("EIMC, λ = 0.17 s", {"controller": "eimc", "controller.lambda_s": 0.17}),
-             ("EIMC, λ = 0.2 s", {"controller": "eimc", "controller.lambda_s": 0.2}),
-             ("PIV", {"controller": "piv"})] + [(None, {"controller": name}) for name in extra]
+    cases: list[tuple[str | None, dict[str, Any]]] = [
+        ("EIMC, λ = 0.17 s", {"controller": "eimc", "controller.lambda_s": 0.17}),
+        ("EIMC, λ = 0.2 s", {"controller": "eimc", "controller.lambda_s": 0.2}),
+        ("PIV", {"controller": "piv"}),
+    ]
+    cases += [(None, {"controller": name}) for name in extra]
     rows, eimc = [], None
     for label, overrides in cases:
         config = RunConfig().with_overrides(overrides)
@@ -123,13 +144,13 @@ def delay_limits(base: RunConfig, extra: tuple[str, ...], search_iterations: int
 def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     """The delay × λ stability map of servo tracking, every controller, on local processes."""
     delays = [0.0, 4.0, 8.0, 12.0] if quick_mode else [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]
-    grid = {"controller": list(PAPER + extra), "delay_ms": delays, "controller.lambda_s": [0.1, 0.2, 0.3]}
+    grid: dict[str, list[Any]] = {"controller": list(PAPER + extra), "delay_ms": delays, "controller.lambda_s": [0.1, 0.2, 0.3]}
     base = {"duration_s": 4.0 if quick_mode else 10.0}
     points = sweep_points(registry.get("delay"), base, grid_points(grid))
     executor, _ = make_executor()
     with executor:
         rows = run_sweep("delay", base, points, executor, progress=False)
-    kept = {}
+    kept: dict[str, float] = {}
     for row in rows:
         if row.get("status") == "ok":
             kept[row["controller"]] = max(kept.get(row["controller"], 0.0), row["delay_ms"])

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import datetime
+from typing import TYPE_CHECKING
 
 from maglev.report.claims import mm, ms, seconds
+
+if TYPE_CHECKING:
+    from maglev.report.measure import ReportData
 
 FIGURES = {
     "servo": "fig6_servo.png",
@@ -19,7 +23,7 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(r) + " |" for r in rows]
 
 
-def header(data: dict) -> list[str]:
+def header(data: ReportData) -> list[str]:
     extra = ", ".join(f"`{name}`" for name in data["controllers"] if name not in ("eimc", "piv"))
     command = "maglev report" + (" --quick" if data["quick"] else "") + "".join(
         f" --controller {name}" for name in data["requested"]) + " --out DIR"
@@ -145,7 +149,7 @@ def scenario_sections(results: dict) -> list[str]:
     return lines
 
 
-def markdown(data: dict, claims: list[dict], table: list[dict], verdicts: list[dict], specs: list[dict]) -> str:
+def markdown(data: ReportData, claims: list[dict], table: list[dict], verdicts: list[dict], specs: list[dict]) -> str:
     labels = {row["controller"]: row["label"] for row in table}
     lines = (header(data) + claims_section(claims) + beyond_section(table, verdicts)
              + spec_section(specs, data["specifications"]) + analysis_section(data["analysis"])

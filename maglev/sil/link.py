@@ -20,6 +20,7 @@ import struct
 import sys
 import time
 from collections import Counter
+from typing import Literal
 
 from maglev.sil.options import resolve
 from maglev.sil.protocol import END_SEQ, Verdict, encode_observation, judge_reply
@@ -53,7 +54,7 @@ class TwinEndpoint:
         self._buffer = bytearray(_BUFFER_BYTES)
         self._view = memoryview(self._buffer)
         self._ancillary_bytes = socket.CMSG_SPACE(_TIMESPEC.size)
-        self.peer: tuple | None = None
+        self.peer: tuple[str, int] | None = None
         self.counts: Counter[Verdict] = Counter()
 
     @property
@@ -68,7 +69,7 @@ class TwinEndpoint:
     def __enter__(self) -> TwinEndpoint:
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
 
@@ -80,7 +81,7 @@ class TwinEndpoint:
         ready = [] if _stopped(stop) else select.select(watched, [], [], max(timeout_s, 0.0))[0]
         return not _stopped(stop) and self._sock in ready
 
-    def _read(self) -> tuple[int, tuple, int] | None:
+    def _read(self) -> tuple[int, tuple[str, int], int] | None:
         """(size, sender, arrival time [ns]) of the next datagram, or None if none is waiting."""
         try:
             size, ancillary, _, sender = self._sock.recvmsg_into([self._buffer], self._ancillary_bytes)
@@ -92,7 +93,7 @@ class TwinEndpoint:
                 return size, sender, seconds * 1_000_000_000 + nanoseconds
         return size, sender, time.time_ns()
 
-    def await_controller(self, timeout_s: float, stop=None) -> tuple | None:
+    def await_controller(self, timeout_s: float, stop=None) -> tuple[str, int] | None:
         """The address of the first sender within ``timeout_s`` (None if nobody, or on a stop
         request).  Its further datagrams already queued (repeated announcements) are dropped."""
         end = time.monotonic() + timeout_s
@@ -135,6 +136,8 @@ class TwinEndpoint:
     # ---- sending -----------------------------------------------------------------------------
     def send(self, datagram: bytes) -> int:
         """Send to the controller; returns the time it was handed to the system [ns]."""
+        if self.peer is None:
+            raise RuntimeError("TwinEndpoint.send() before a controller announced itself")
         sent_ns = time.time_ns()
         # a full buffer or a gone peer is a lost datagram: the tick waits for a reply that will not come
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):

@@ -37,6 +37,8 @@ class TickClock:
 
     def due_s(self, k: int) -> float:
         """t_wall(k) on ``time.perf_counter``'s clock [s]."""
+        if self._origin_s is None:
+            raise RuntimeError("TickClock.due_s() before start()")
         return self._origin_s + k * self.period_s
 
     def wait_for(self, k: int) -> None:

@@ -72,11 +72,11 @@ def short_time_slice(slice_ns: int = SLICE_NS):
     try:
         yield
     finally:
-        if changed:
+        if changed and attr is not None:  # (changed implies attr)
             _set_runtime(libc, attr, 0)  # 0: the default slice
 
 
-def _get_attr(libc) -> list | None:
+def _get_attr(libc: ctypes.CDLL | None) -> list[int] | None:
     numbers = _SCHED_ATTR_SYSCALLS.get(platform.machine())
     if libc is None or numbers is None:
         return None
@@ -86,7 +86,7 @@ def _get_attr(libc) -> list | None:
     return list(_SCHED_ATTR.unpack(buffer.raw))
 
 
-def _set_runtime(libc, attr: list, runtime_ns: int) -> bool:
+def _set_runtime(libc: ctypes.CDLL, attr: list[int], runtime_ns: int) -> bool:
     fields = list(attr)
     fields[0], fields[_RUNTIME] = _SCHED_ATTR.size, runtime_ns
     buffer = ctypes.create_string_buffer(_SCHED_ATTR.pack(*fields))

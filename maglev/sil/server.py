@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -88,7 +89,7 @@ class SilServer:
     def __enter__(self) -> SilServer:
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> Literal[False]:
         self.close()
         return False
 
@@ -139,7 +140,9 @@ class SilServer:
             )
         cpu = {"twin_cpu_s": time.process_time() - cpu_from, "machine_busy_cores": None}
         if busy_from is not None and result.wall_time_s > 0:
-            cpu["machine_busy_cores"] = (machine_busy_s() - busy_from) / result.wall_time_s
+            busy_to = machine_busy_s()
+            if busy_to is not None:  # /proc/stat could not be read this time
+                cpu["machine_busy_cores"] = (busy_to - busy_from) / result.wall_time_s
         endpoint.send_end()
         result = dataclasses.replace(_ended(result, remote, stop, options.timeout_s), controller_label=LABEL)
         return result, remote, clock, cpu

@@ -13,6 +13,15 @@ from __future__ import annotations
 import signal
 import socket
 import threading
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Literal, TypeAlias
+
+if TYPE_CHECKING:
+    from types import FrameType
+
+#: What ``signal.signal`` installs and returns: a handler, SIG_DFL or SIG_IGN, or None (not
+#: installed from Python)
+Handler: TypeAlias = "Callable[[int, FrameType | None], object] | int | signal.Handlers | None"
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -25,7 +34,7 @@ class StopRequest:
         self._signum: int | None = None
         self._reader: socket.socket | None = None
         self._writer: socket.socket | None = None
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, Handler] = {}
         self._previous_fd = -1
 
     @property
@@ -63,13 +72,14 @@ class StopRequest:
         self._previous = {signum: signal.signal(signum, self._handle) for signum in SIGNALS}
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc: object) -> Literal[False]:
         if self._reader is None:
             return False
         for signum, handler in self._previous.items():
             signal.signal(signum, handler)
         signal.set_wakeup_fd(self._previous_fd)
         for end in (self._reader, self._writer):
-            end.close()
+            if end is not None:  # both are set together
+                end.close()
         self._reader = self._writer = None
         return False
