@@ -173,8 +173,14 @@ def main(cases: int = 10_000, seed: int = 0, workers: int = 2) -> dict:
             if index % 1000 == 999:
                 print(f"  {index + 1} cases, {dict(kinds)}", flush=True)
     wall = time.perf_counter() - start
-    result = {"machine": machine(), "cases": cases, "seed": seed, "wall_s": wall, "kinds": dict(kinds),
-              "failures": failures[:20]}
+    result = {
+        "machine": machine(),
+        "cases": cases,
+        "seed": seed,
+        "wall_s": wall,
+        "kinds": dict(kinds),
+        "failures": failures[:20],
+    }
     print(f"machine: {result['machine']}")
     print(f"{cases} cases in {wall:.0f} s: {dict(kinds)}")
     for failure in failures[:20]:

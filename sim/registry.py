@@ -29,22 +29,21 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from controllers.base import PositionController
+from sim.design import DesignPlant  # the aliases below name both at run time (a run imports them anyway)
 from sim.errors import ConfigError
 
-if TYPE_CHECKING:  # for the annotations only: resolving a name imports no more than it needs
+if TYPE_CHECKING:
     from typing_extensions import TypeIs
-
-    from controllers.base import PositionController
-    from sim.design import DesignPlant
 
 #: A class or factory of ``(params, plant)`` that returns a position controller.  ``params``
 #: is an instance of the factory's own ``Params`` schema, a different pydantic model for each
 #: factory: no one type names them all, hence ``Any``.
-ControllerFactory: TypeAlias = "Callable[[Any, DesignPlant], PositionController]"
+ControllerFactory: TypeAlias = Callable[[Any, DesignPlant], PositionController]
 
 #: What ``controller=`` takes in Python: a registered name or ``module:attr``, a class or
 #: factory of ``(params, plant)``, or a ready controller object.
-ControllerLike: TypeAlias = "str | ControllerFactory | PositionController"
+ControllerLike: TypeAlias = str | ControllerFactory | PositionController
 
 ENTRY_POINT_GROUP = "maglev.controllers"
 

@@ -22,8 +22,16 @@ from sim.registry import resolve
 if TYPE_CHECKING:
     from maglev.report.measure import ReportData
 
-STEPS = ("the paper's experiments", "Quanser's specifications", "linear analysis", "K2: the H∞ optimum",
-         "delay limits and re-tuning", "delay × λ map", "Monte-Carlo mismatch", "figures and results")
+STEPS = (
+    "the paper's experiments",
+    "Quanser's specifications",
+    "linear analysis",
+    "K2: the H∞ optimum",
+    "delay limits and re-tuning",
+    "delay × λ map",
+    "Monte-Carlo mismatch",
+    "figures and results",
+)
 
 
 def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True, controllers=()) -> Path:
@@ -71,30 +79,47 @@ def _figures(figures: Path, data: ReportData, eimc_analysis) -> None:
         save_figure_atomic(fig, figures / render.FIGURES[name], dpi=110)
     spectra = measure.spectra(data["scenarios"]["compare"])
     if spectra:
-        save_figure_atomic(cps_figure("Cumulative power spectrum of the tracking error (paper Fig. 10)", spectra),
-                           figures / "fig10_cps.png", dpi=110)
+        save_figure_atomic(
+            cps_figure("Cumulative power spectrum of the tracking error (paper Fig. 10)", spectra),
+            figures / "fig10_cps.png",
+            dpi=110,
+        )
     step = data["specifications"]["step"]
     save_figure_atomic(scenario_figure(step.scenario.title, step.runs), figures / "fig_step.png", dpi=110)
     bode, sens = analysis_figures(eimc_analysis)
     save_figure_atomic(bode, figures / "analysis_bode_eimc.png", dpi=110)
     save_figure_atomic(sens, figures / "analysis_sensitivity_eimc.png", dpi=110)
-    save_figure_atomic(map_figure(data["delay_map"]["rows"], ["delay_ms", "controller.lambda_s", "controller"],
-                                  "Servo tracking with added delay: RMS error, and where the ball is lost"),
-                       figures / "map_delay_lambda.png", dpi=110)
+    save_figure_atomic(
+        map_figure(
+            data["delay_map"]["rows"],
+            ["delay_ms", "controller.lambda_s", "controller"],
+            "Servo tracking with added delay: RMS error, and where the ball is lost",
+        ),
+        figures / "map_delay_lambda.png",
+        dpi=110,
+    )
 
 
 def _json(data: ReportData, claims: list, table: list, verdicts: list, specs: list) -> dict:
     s = data["specifications"]
-    return {"quick": data["quick"], "controllers": list(data["controllers"]), "claims": claims,
-            "specifications": {"claims": specs, "current_loop_linear": s["current_loop_linear"],
-                               "piv_linear": s["piv_linear"],
-                               "scenarios": {key: s[key].metrics_payload()
-                                             for key in ("step", "step_slew_limited", "current_step")}},
-            "beyond_the_paper": {"table": table, "verdicts": verdicts}, "analysis": data["analysis"],
-            "k2": data["k2"], "delay_limits": data["delay_limits"],
-            "sweep": data["delay_map"] | {"mismatch": data["mismatch"]},
-            "servo_prediction_mm": data["servo_prediction_mm"],
-            "scenarios": {name: result.metrics_payload() for name, result in data["scenarios"].items()}}
+    return {
+        "quick": data["quick"],
+        "controllers": list(data["controllers"]),
+        "claims": claims,
+        "specifications": {
+            "claims": specs,
+            "current_loop_linear": s["current_loop_linear"],
+            "piv_linear": s["piv_linear"],
+            "scenarios": {key: s[key].metrics_payload() for key in ("step", "step_slew_limited", "current_step")},
+        },
+        "beyond_the_paper": {"table": table, "verdicts": verdicts},
+        "analysis": data["analysis"],
+        "k2": data["k2"],
+        "delay_limits": data["delay_limits"],
+        "sweep": data["delay_map"] | {"mismatch": data["mismatch"]},
+        "servo_prediction_mm": data["servo_prediction_mm"],
+        "scenarios": {name: result.metrics_payload() for name, result in data["scenarios"].items()},
+    }
 
 
 class _steps:
@@ -107,8 +132,13 @@ class _steps:
         if self.enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=len(STEPS), unit="step", leave=False, file=sys.stderr,
-                            bar_format="report: {n_fmt}/{total_fmt} {bar} {elapsed} · {desc}")
+            self.bar = tqdm(
+                total=len(STEPS),
+                unit="step",
+                leave=False,
+                file=sys.stderr,
+                bar_format="report: {n_fmt}/{total_fmt} {bar} {elapsed} · {desc}",
+            )
         return self
 
     def __call__(self) -> None:
@@ -122,4 +152,3 @@ class _steps:
         if self.bar is not None:
             self.bar.close()
         return False
-

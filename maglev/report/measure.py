@@ -19,9 +19,9 @@ from scenarios.scenario import ScenarioResult, quick, run_scenario
 from scenarios.servo import predicted_error_m, tracking_windows
 from sim.analysis import analyze, most_stable_eimc, optimise_k2
 from sim.build import design_plant
-from sim.specs import current_loop_steps, piv_steps
 from sim.config import RunConfig
 from sim.fields import nominal_params
+from sim.specs import current_loop_steps, piv_steps
 from twin.params import PlantParams
 
 #: the paper's own comparisons: EIMC (the scenarios' default) against PIV
@@ -67,11 +67,13 @@ def specifications(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     step = registry.get("step")
     step = quick(step) if quick_mode else step
     piv = step.base.with_overrides({"controller": "piv"})
-    return {"step": run_scenario(step, progress=False, against=extra),
-            "step_slew_limited": run_scenario(step, {"controller": "piv", "slew_limit": True}, progress=False),
-            "current_step": run_scenario(registry.get("current-step"), progress=False),
-            "current_loop_linear": current_loop_steps(design_plant(piv.rate_hz)),
-            "piv_linear": piv_steps(piv, 2 * step.base.square_amplitude_mm)}  # an edge spans ± the amplitude
+    return {
+        "step": run_scenario(step, progress=False, against=extra),
+        "step_slew_limited": run_scenario(step, {"controller": "piv", "slew_limit": True}, progress=False),
+        "current_step": run_scenario(registry.get("current-step"), progress=False),
+        "current_loop_linear": current_loop_steps(design_plant(piv.rate_hz)),
+        "piv_linear": piv_steps(piv, 2 * step.base.square_amplitude_mm),
+    }  # an edge spans ± the amplitude
 
 
 def spectra(result: ScenarioResult) -> dict[str, tuple[np.ndarray, np.ndarray]]:
@@ -120,15 +122,22 @@ def k2_comparison(quick_mode: bool) -> dict:
     out = {"search": search}
     for name in ("rule", "optimum"):
         values = search[name]
-        overrides = {"controller.lambda_s": 0.2, "controller.k2_kc_A_per_m": values["kc_A_per_m"],
-                     "controller.k2_tau_s": values["tau_s"]}
+        overrides = {
+            "controller.lambda_s": 0.2,
+            "controller.k2_kc_A_per_m": values["kc_A_per_m"],
+            "controller.k2_tau_s": values["tau_s"],
+        }
         a = analyze(RunConfig().with_overrides(overrides))
-        (_, run_result, metrics), = run_scenario(regulatory, overrides, progress=False).runs
-        out[name] = values | {"phase_margin_deg": a.phase_margin_deg, "delay_margin_ms": a.delay_margin_ms,
-                              "gain_margin": a.gain_margin, "internally_stable": a.internally_stable,
-                              "regulatory_peak_deviation_mm": metrics["peak_deviation_mm"],
-                              "regulatory_iae_mm_s": metrics["iae_mm_s"],
-                              "regulatory_status": run_result.outcome.status.value}
+        ((_, run_result, metrics),) = run_scenario(regulatory, overrides, progress=False).runs
+        out[name] = values | {
+            "phase_margin_deg": a.phase_margin_deg,
+            "delay_margin_ms": a.delay_margin_ms,
+            "gain_margin": a.gain_margin,
+            "internally_stable": a.internally_stable,
+            "regulatory_peak_deviation_mm": metrics["peak_deviation_mm"],
+            "regulatory_iae_mm_s": metrics["iae_mm_s"],
+            "regulatory_status": run_result.outcome.status.value,
+        }
     return out
 
 
@@ -136,15 +145,21 @@ def delay_limits(base: RunConfig, extra: tuple[str, ...], search_iterations: int
     """The largest stable added delay of each controller's linearised loop, and the EIMC's
     most stable re-tuning of K2 and λ at 20 and 30 ms."""
     largest = {name: delay.max_stable_delay_ms(base.with_overrides({"controller": name})) for name in PAPER + extra}
-    searches = {f"{d:g}": most_stable_eimc(base.with_overrides({"delay_ms": d}), max_iterations=search_iterations)
-                for d in (20.0, 30.0)}
+    searches = {
+        f"{d:g}": most_stable_eimc(base.with_overrides({"delay_ms": d}), max_iterations=search_iterations)
+        for d in (20.0, 30.0)
+    }
     return {"largest_stable_delay_ms": largest, "retuned": searches, "setpoint_mm": base.setpoint_mm}
 
 
 def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     """The delay × λ stability map of servo tracking, every controller, on local processes."""
     delays = [0.0, 4.0, 8.0, 12.0] if quick_mode else [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]
-    grid: dict[str, list[Any]] = {"controller": list(PAPER + extra), "delay_ms": delays, "controller.lambda_s": [0.1, 0.2, 0.3]}
+    grid: dict[str, list[Any]] = {
+        "controller": list(PAPER + extra),
+        "delay_ms": delays,
+        "controller.lambda_s": [0.1, 0.2, 0.3],
+    }
     base = {"duration_s": 4.0 if quick_mode else 10.0}
     points = sweep_points(registry.get("delay"), base, grid_points(grid))
     executor, _ = make_executor()
@@ -154,8 +169,12 @@ def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     for row in rows:
         if row.get("status") == "ok":
             kept[row["controller"]] = max(kept.get(row["controller"], 0.0), row["delay_ms"])
-    return {"grid": grid, "base": base, "rows": rows,
-            "largest_delay_kept_ms": {name: kept.get(name) for name in PAPER + extra}}
+    return {
+        "grid": grid,
+        "base": base,
+        "rows": rows,
+        "largest_delay_kept_ms": {name: kept.get(name) for name in PAPER + extra},
+    }
 
 
 def mismatch(quick_mode: bool, extra: tuple[str, ...]) -> dict:
@@ -171,12 +190,15 @@ def mismatch(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     for name in PAPER + extra:
         mine = [r for r in rows if r.get("controller") == name]
         rms = [r["tracking_rms_error_mm"] for r in mine if r.get("status") == "ok" and r.get("tracking_rms_error_mm")]
-        summary[name] = {"label": mine[0].get("controller_label", name) if mine else name, "runs": len(mine),
-                         "kept": sum(r.get("status") == "ok" for r in mine),
-                         "liftable": sum(r["liftable"] for r in mine),
-                         "kept_unliftable": sum(r.get("status") == "ok" and not r["liftable"] for r in mine),
-                         "median_rms_mm": float(np.median(rms)) if rms else None,
-                         "worst_rms_mm": float(np.max(rms)) if rms else None}
+        summary[name] = {
+            "label": mine[0].get("controller_label", name) if mine else name,
+            "runs": len(mine),
+            "kept": sum(r.get("status") == "ok" for r in mine),
+            "liftable": sum(r["liftable"] for r in mine),
+            "kept_unliftable": sum(r.get("status") == "ok" and not r["liftable"] for r in mine),
+            "median_rms_mm": float(np.median(rms)) if rms else None,
+            "worst_rms_mm": float(np.max(rms)) if rms else None,
+        }
     return {"spread": MISMATCH, "summary": summary, "rows": rows}
 
 
