@@ -72,17 +72,26 @@ def tick_budget_us(config: RunConfig) -> dict[str, float]:
     total = (time.perf_counter() - start) / len(result.trace) * 1e6
     trace = result.trace
     replay = Plant(control_period_s=config.dt)
-    model, data, gate = replay.model, replay.data, replay.contact_gate.update
+    model, data = replay.model, replay.data
     gaps, velocities, currents, volts = (trace[c].tolist() for c in ("gap_m", "velocity_m_s", "current_A", "voltage_V"))
 
-    def physics():
-        for gap, velocity, current, voltage in zip(gaps, velocities, currents, volts):
-            data.qpos[0], data.qvel[0], data.act[0], data.ctrl[0] = gap, velocity, current, voltage
-            gate(gap, velocity, current)
-            mujoco.mj_step(model, data, replay.nstep)
+    def replay_us(gated: bool, contacts: bool) -> float:
+        """The run's physics steps replayed, gated (as the run does) or with contacts fixed on/off."""
+        gate = replay.contact_gate.update if gated else lambda *_: None
+        if not gated:
+            model.opt.disableflags = (model.opt.disableflags & ~CONTACT_BIT) | (0 if contacts else CONTACT_BIT)
 
+        def physics():
+            for gap, velocity, current, voltage in zip(gaps, velocities, currents, volts):
+                data.qpos[0], data.qvel[0], data.act[0], data.ctrl[0] = gap, velocity, current, voltage
+                gate(gap, velocity, current)
+                mujoco.mj_step(model, data, replay.nstep)
+
+        return median_seconds(physics, repeats=5) / len(gaps) * 1e6
+
+    floor_us, always_on_us = replay_us(False, contacts=False), replay_us(False, contacts=True)
+    physics_us = replay_us(True, contacts=True)
     n = len(gaps)
-    physics_us = median_seconds(physics, repeats=3) / n * 1e6
     refs, meas = trace["ref_m"].tolist(), trace["gap_meas_m"].tolist()
     controller.reset(meas[0])
     step = controller.step
@@ -94,7 +103,12 @@ def tick_budget_us(config: RunConfig) -> dict[str, float]:
         median_seconds(lambda: [(position(g), current_sensor(i)) for g, i in zip(gaps, currents)], repeats=3) / n * 1e6
     )
     parts = {"physics": physics_us, "controller": controller_us, "current_loop": loop_us, "sensors": sensors_us}
-    return {"total": total} | parts | {"loop_bookkeeping": total - sum(parts.values())}
+    return (
+        {"total": total}
+        | parts
+        | {"loop_bookkeeping": total - sum(parts.values())}
+        | {"physics_contact_free_floor": floor_us, "physics_contacts_always_on": always_on_us}
+    )
 
 
 def peak_memory_mb(config: RunConfig) -> float:
@@ -162,7 +176,7 @@ def main() -> dict:
             "peak_memory_mb": memory,
             "contact_free_mj_step_s": contact_free,
             "ungated_wall_s": ungated,
-            "physics_to_contact_free_floor": budget["physics"] * 1e-6 * SERVO.samples / contact_free,
+            "physics_to_contact_free_floor": budget["physics"] / budget["physics_contact_free_floor"],
         },
         "tick_budget_us": budget,
         "independent": independent,
@@ -175,8 +189,13 @@ def main() -> dict:
         f"({SERVO.duration_s / ungated:.1f}× real time); gated: {wall / ungated:.2f} of it"
     )
     print(
-        f"contact-free mj_step floor, same steps: {contact_free:.3f} s; the run's gated physics step is "
-        f"{s['physics_to_contact_free_floor']:.2f}× it (target ≤ 1.2)"
+        f"bare mj_step with collision detection off, same steps: {contact_free:.3f} s "
+        f"({contact_free / floor:.2f} of it on)"
+    )
+    print(
+        f"the run's physics steps replayed: gated {budget['physics']:.2f} µs a tick, contacts always off "
+        f"{budget['physics_contact_free_floor']:.2f} µs, always on {budget['physics_contacts_always_on']:.2f} µs; "
+        f"gated/contact-free floor = {s['physics_to_contact_free_floor']:.2f} (target ≤ 1.2)"
     )
     print("per-tick budget [µs]: " + ", ".join(f"{k} {v:.2f}" for k, v in budget.items()))
     print(f"peak memory of one run: {memory:.0f} MB (target ≤ 200 MB)")

@@ -82,7 +82,8 @@ class ControllerSpec:
         """``values`` checked by the controller's own schema (typed values; ConfigError naming
         ``controller.KEY`` on an unknown key or a bad value)."""
         try:
-            return self.params.model_validate(dict(values), strict=True)
+            # extra="forbid" whatever the schema's own config: a mistyped key is an error, never ignored
+            return self.params.model_validate(dict(values), strict=True, extra="forbid")
         except ValidationError as error:
             from sim.fields import config_error
 
