@@ -101,6 +101,9 @@ def test_a_killed_run_leaves_no_or_a_complete_metrics_file(tmp_path, sig):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # Ctrl-C as at a terminal: a shell's background job inherits SIGINT ignored, and Python
+        # then (rightly) never raises KeyboardInterrupt
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(4.0)  # imports, design, and well into the simulation
     proc.send_signal(sig)
