@@ -38,7 +38,7 @@ def settings(
     parameters."""
     overrides = dict(values)
     if controller is not None:
-        overrides["controller"] = controller if isinstance(controller, str) else controllers.as_ref(controller)
+        overrides["controller"] = controllers.as_ref(controller)
     if controller_params:
         overrides["controller_params"] = dict(controller_params)
     return overrides
@@ -61,7 +61,7 @@ def run(
     writes them.
     """
     overrides = settings(controller, controller_params, **values)
-    refs = [name if isinstance(name, str) else controllers.as_ref(name) for name in against]
+    refs = [controllers.as_ref(name) for name in against]
     if out_dir is None:
         return run_scenario(scenarios.get(scenario), overrides, progress=progress, against=refs)
     outcome, _ = run_scenario_to(scenario, overrides, out_dir, force=True, progress=progress, against=refs)

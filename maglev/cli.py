@@ -65,9 +65,8 @@ def cmd_linearize(args) -> int:
     gap_mm = checked(GapMM, args.gap_mm, "--gap-mm")
     if args.chain:
         from sim.build import design_plant, format_chain
-        from sim.config import RunConfig
 
-        chain = design_plant(RunConfig().with_overrides({"rate": args.rate}).rate_hz).describe_chain(gap_mm * 1e-3)
+        chain = design_plant(_rate_hz(args.rate)).describe_chain(gap_mm * 1e-3)
         if args.json:
             _print_json(chain)
         else:
@@ -84,11 +83,18 @@ def cmd_linearize(args) -> int:
     return 0
 
 
+def _rate_hz(text: str) -> float:
+    """``--rate`` checked as the run configuration checks it (a ConfigError naming it)."""
+    from sim.config import RunConfig
+
+    return RunConfig().with_overrides({"rate": text}).rate_hz
+
+
 def cmd_design(args) -> int:
     from sim.build import build_controller, design_plant
     from sim.config import RunConfig
 
-    plant = design_plant(float(args.rate))
+    plant = design_plant(_rate_hz(args.rate))
     if args.which == "current":
         gains, rows = plant.current_loop().design.describe()
     else:

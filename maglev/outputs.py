@@ -156,12 +156,14 @@ def load_run(run_dir: Path):
 
 # ---- a scenario ------------------------------------------------------------------------------
 def write_scenario_run(
-    scenario, variant, result, metrics, run_dir: Path, single: bool, extra: dict | None = None
+    scenario, variant, result, metrics, run_dir: Path, single: bool, extra: dict | None = None, figure: bool = True
 ) -> None:
-    """One variant's trace, metrics and figure; ``extra`` adds top-level keys to metrics.json."""
+    """One variant's trace, metrics and (``figure``) figure; ``extra`` adds top-level keys to metrics.json."""
+    write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label} | (extra or {}))
+    if not figure:
+        return
     from maglev.figures import scenario_figure
 
-    write_run(result, run_dir, metrics, {"scenario": scenario.name, "variant": variant.label} | (extra or {}))
     title = scenario.title if single else f"{scenario.title} — {variant.label}"
     save_figure_atomic(scenario_figure(title, [(variant, result, metrics)]), Path(run_dir) / "figure.png", dpi=110)
 

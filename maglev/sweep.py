@@ -96,7 +96,7 @@ def sweep_points(scenario, base: Mapping, points: Iterable[Mapping]) -> list[dic
     A key that means nothing to a point's controller (λ for PIV) is dropped from that point,
     and points that become identical run once.  A bad value is a ConfigError naming it."""
     scenario.configs(base)
-    start = scenario.base.with_overrides(scenario.base.applicable(base))
+    start = scenario.base.with_applicable(base)
     out: list[dict] = []
     seen: list[RunConfig] = []
     for point in points:
@@ -211,7 +211,8 @@ def run_sweep(
     """
     from tqdm import tqdm
 
-    todo = {index: point for index, point in enumerate(points) if index not in set(skip)}
+    skipped = set(skip)
+    todo = {index: point for index, point in enumerate(points) if index not in skipped}
     stats = {} if stats is None else stats
     stats.setdefault("retries", 0)
     rows: list[dict] = []
@@ -413,7 +414,7 @@ def sweep_command(
         raise ConfigError("--vary needs --monte-carlo N")
     combos = grid_points(grid_values)
     if monte_carlo:
-        start = scenario.base.with_overrides(scenario.base.applicable(base))
+        start = scenario.base.with_applicable(base)
         draws = monte_carlo_points(monte_carlo, spreads, start, sweep_seed)
         combos = [g | d for g in combos for d in draws]
     points = sweep_points(scenario, base, combos)

@@ -486,7 +486,7 @@ def view_command(
     A live view (``live``) and a plain replay are served until Ctrl-C (``wait``); a command that
     asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
     MuJoCo and starts no server.  Returns the exit code."""
-    from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_run
+    from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_scenario_run
     from scenarios import registry
     from sim.runner import prepare, run
 
@@ -515,7 +515,7 @@ def view_command(
     def keep(result: RunResult) -> None:
         # only a new run is kept (a replay has its result from the start): these are set
         assert scenario is not None and variant is not None and out_dir is not None
-        write_run(result, out_dir, scenario.metrics(result), {"scenario": scenario.name, "variant": variant.label})
+        write_scenario_run(scenario, variant, result, scenario.metrics(result), out_dir, single=True, figure=False)
         mark_latest(out_dir)
         print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out_dir}/")
 

@@ -23,7 +23,7 @@ from sim.runner import RunResult, finite_or_none
 from twin.sensor import SensorParams
 
 #: three ADC counts of gap [mm]: the smallest band the measured loop can be said to settle in
-RECOVERY_BAND_MM = 3 * SensorParams().sensitivity_m_per_V * SensorParams().lsb_V * 1e3
+RECOVERY_BAND_MM = 3 * SensorParams().count_m * 1e3
 
 
 def regulatory_metrics(result: RunResult) -> dict:

@@ -76,9 +76,10 @@ class Scenario:
         out: list[tuple[Variant, RunConfig]] = []
         used: set[str] = set()
         for variant in self.variants:
-            varied = _apply(self.base, variant.overrides)
-            config = _apply(varied, overrides)
-            used |= set(varied.applicable(overrides))
+            varied = self.base.with_applicable(variant.overrides)
+            kept = varied.applicable(overrides)
+            config = varied.with_overrides(kept)
+            used |= set(kept)
             if variant.overrides and not _still_set(variant.overrides, varied, overrides):
                 variant = Variant("run")  # the user's settings left nothing of this variant
             if labelled == "all" or (labelled == "plain" and variant.slug == "run"):
@@ -97,10 +98,6 @@ def _by_controller(variant: Variant, config: RunConfig) -> Variant:
     if variant.slug == "run":
         return Variant(label, slug, variant.overrides)
     return Variant(f"{label}, {variant.label}", f"{slug}-{variant.slug}", variant.overrides)
-
-
-def _apply(config: RunConfig, overrides: Mapping[str, Any]) -> RunConfig:
-    return config.with_overrides(config.applicable(overrides))
 
 
 def _still_set(variant_overrides: Mapping[str, Any], varied: RunConfig, overrides: Mapping[str, Any]) -> bool:

@@ -125,11 +125,10 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     gap = params.design_gap_mm * 1e-3
     chain = plant.chain(gap, include_delay=params.include_command_delay)
     sensor = SensorParams()
-    adc_m = sensor.sensitivity_m_per_V * sensor.lsb_V
     noise_m = (
         params.measurement_noise_mm * 1e-3
         if params.measurement_noise_mm is not None
-        else math.hypot(sensor.noise_std_m, adc_m / math.sqrt(12))
+        else math.hypot(sensor.noise_std_m, sensor.count_m / math.sqrt(12))
     )
     design = design_lqr(
         chain.A,

@@ -303,6 +303,10 @@ class RunConfig(BaseModel):
             or spec.accepts(ALIASES.get(key, key)[len(CONTROLLER_PREFIX) :])
         }
 
+    def with_applicable(self, overrides: Mapping[str, Any]) -> RunConfig:
+        """This configuration with those of ``overrides`` that apply to it (:meth:`applicable`)."""
+        return self.with_overrides(self.applicable(overrides))
+
 
 def validated(data: Mapping[str, Any]) -> RunConfig:
     """A RunConfig from typed values, or a ConfigError naming each bad field."""

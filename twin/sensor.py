@@ -78,6 +78,11 @@ class SensorParams:
         """One ADC count, 2·V_range/2^bits [V]."""
         return 2 * self.adc_range_V / 2**self.adc_bits
 
+    @property
+    def count_m(self) -> float:
+        """One ADC count as the gap the software reads, K_r·q [m] (13.8 µm for Quanser's)."""
+        return self.readout_m_per_V * self.lsb_V
+
 
 class _Adc:
     """V_meas = q·clip(round(V/q), −2^(bits−1), 2^(bits−1) − 1)."""

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from maglev.report.measure import ReportData
 
 #: one ADC count of gap: K_B·20 V/4096 [mm], the smallest change the rig's sensor resolves
-ADC_COUNT_MM = SensorParams().sensitivity_m_per_V * SensorParams().lsb_V * 1e3
+ADC_COUNT_MM = SensorParams().count_m * 1e3
 
 
 def by_slug(result) -> dict:

@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from maglev.outputs import fresh_out_dir, mark_latest, write_run, write_scenario_run
+from maglev.outputs import fresh_out_dir, mark_latest, write_scenario_run
 from maglev.sil.link import TwinEndpoint
 from maglev.sil.options import ServeOptions, is_loopback
 from maglev.sil.pacing import Pacer, TickClock
@@ -150,12 +150,9 @@ class SilServer:
     def _write(self, result: RunResult, metrics: dict, statistics: dict) -> None:
         """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``."""
         extra = {"controller": "remote", "sil": statistics}
-        if len(result.trace):
-            write_scenario_run(self.scenario, self.variant, result, metrics, self.out_dir, single=True, extra=extra)
-        else:  # nothing ran: no figure to draw
-            write_run(
-                result, self.out_dir, metrics, {"scenario": self.scenario.name, "variant": self.variant.label} | extra
-            )
+        write_scenario_run(
+            self.scenario, self.variant, result, metrics, self.out_dir, single=True, extra=extra, figure=len(result.trace) > 0
+        )
         mark_latest(self.out_dir)
 
 
