@@ -20,12 +20,12 @@ if not (MUJOCO_DIR / LIBMUJOCO).exists():
 setup(
     ext_modules=[
         Extension(
-            "twin._electromagnet",
+            "maglev.twin._electromagnet",
             sources=["twin/plugin/electromagnet.c"],
             include_dirs=[str(MUJOCO_DIR / "include")],
             library_dirs=[str(MUJOCO_DIR)],
             libraries=[f":{LIBMUJOCO}"],
-            runtime_library_dirs=["$ORIGIN/../mujoco"],
+            runtime_library_dirs=["$ORIGIN/../../mujoco"],
             extra_compile_args=["-std=c11", "-O2", "-Wall", "-Wextra", "-Werror"],
             py_limited_api=False,
         )

@@ -22,8 +22,8 @@ import numpy as np
 import maglev.gym  # noqa: F401  (registers the ids)
 from benchmarks.common import machine
 from maglev.gym import ControllerPolicy, LevitationEnv
-from sim.config import RunConfig
-from sim.runner import run
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import run
 
 ENV_ID = "maglev/Levitation-v0"
 STEPS = 20_000  # 20 s at 1 kHz: one episode, no reset inside

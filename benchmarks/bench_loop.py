@@ -16,12 +16,12 @@ import mujoco
 import numpy as np
 
 from benchmarks.common import machine, median_seconds
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
-from sim.runner import prepare, reference_m, run
-from twin.contact import CONTACT_BIT
-from twin.plant import Plant
-from twin.sensor import SensorParams
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import prepare, reference_m, run
+from maglev.twin.contact import CONTACT_BIT
+from maglev.twin.plant import Plant
+from maglev.twin.sensor import SensorParams
 
 SERVO = RunConfig(controller="eimc", duration_s=60.0)
 

@@ -15,8 +15,8 @@ import re
 
 import mujoco
 
-import twin
 from benchmarks.common import machine, median_seconds
+from maglev import twin
 
 CHUNK = 200
 CHUNKS = 50

@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import machine
+from maglev.scenarios import registry
+from maglev.scenarios.scenario import run_scenario
 from maglev.sil.scheduling import short_time_slice, timer_slack
 from maglev.sil.stats import machine_busy_s, percentiles_us
-from scenarios import registry
-from scenarios.scenario import run_scenario
 
 #: a 1 ms Python loop on stock Linux: σ of its period, about 55 µs (the figure the issue cites)
 PUBLISHED_PERIOD_STD_US = 55.0

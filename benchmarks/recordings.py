@@ -19,15 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from maglev.outputs import write_csv_atomic
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
-from sim.fields import nominal_params
-from sim.loop import simulate
-from sim.references import servo_pattern_mm, slew_limited
-from twin.faults import Faults
-from twin.model import load_model
-from twin.plant import Plant
-from twin.sensor import SensorParams
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.fields import nominal_params
+from maglev.sim.loop import simulate
+from maglev.sim.references import servo_pattern_mm, slew_limited
+from maglev.twin.faults import Faults
+from maglev.twin.model import load_model
+from maglev.twin.plant import Plant
+from maglev.twin.sensor import SensorParams
 
 #: The truth a recording was made with: plant constants (``load_model`` names), sensor, delay.
 PLANT_KEYS = ("km", "coil_resistance_ohm", "inductance_H", "mass_kg")

@@ -16,12 +16,12 @@ import time
 import numpy as np
 
 from benchmarks.common import machine
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
-from sim.loop import simulate
-from sim.runner import reference_m
-from twin.plant import Plant
-from twin.sensor import SensorParams
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.loop import simulate
+from maglev.sim.runner import reference_m
+from maglev.twin.plant import Plant
+from maglev.twin.sensor import SensorParams
 
 
 def rss_mb() -> float:

@@ -49,7 +49,7 @@ def _text_values(rng: np.random.Generator, field, default) -> list[str]:
     elif annotation is int:
         good, bad = [str(int(rng.integers(0, 10**6)))], ["1.5", "x", "-1"]
     elif annotation is str:
-        good, bad = ["eimc", "piv", "lqr", "imc"], ["nosuch", "os:system", "twin:Plant", "sim.config:RunConfig"]
+        good, bad = ["eimc", "piv", "lqr", "imc"], ["nosuch", "os:system", "twin:Plant", "maglev.sim.config:RunConfig"]
     else:
         good = [repr(base * rng.uniform(0.5, 1.5)), repr(base * rng.uniform(0.0, 2.0))]
         bad = [repr(-abs(base)), "0", "nan", "inf", "-inf", "1e300", "abc", "none"]
@@ -58,9 +58,9 @@ def _text_values(rng: np.random.Generator, field, default) -> list[str]:
 
 def draw_case(rng: np.random.Generator) -> tuple[str, dict[str, str]]:
     """(scenario, overrides as text) for one case."""
-    from scenarios.registry import SCENARIOS
-    from sim import registry
-    from sim.config import RunConfig
+    from maglev.scenarios.registry import SCENARIOS
+    from maglev.sim import registry
+    from maglev.sim.config import RunConfig
 
     scenario = str(rng.choice(list(SCENARIOS)))
     fields = dict(RunConfig.model_fields)
@@ -96,9 +96,9 @@ def run_case(seed: int, index: int) -> dict:
     """One case: its outcome kind (``rejected``, a status, or ``failure``) and what happened."""
     from maglev.cli import main
     from maglev.outputs import load_run
-    from scenarios.registry import get
-    from scenarios.scenario import run_scenario
-    from sim.errors import ConfigError
+    from maglev.scenarios.registry import get
+    from maglev.scenarios.scenario import run_scenario
+    from maglev.sim.errors import ConfigError
 
     rng = np.random.default_rng([seed, index])
     scenario, overrides = draw_case(rng)

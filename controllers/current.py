@@ -17,8 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A, PlantConstants, overshoot_damping
-from controllers.blocks import ClampedIntegrator, saturate
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A, PlantConstants, overshoot_damping
+from maglev.controllers.blocks import ClampedIntegrator, saturate
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ class CurrentLoop:
         """V = K_p·(i* − I_m) + K_i·T/(z − 1)·(i* − I_m)."""
         import control
 
-        from controllers.linear import gain_system, integrator_system
+        from maglev.controllers.linear import gain_system, integrator_system
 
         dt = self.dt
         blocks = [

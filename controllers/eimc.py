@@ -52,8 +52,8 @@ from typing import TYPE_CHECKING, Protocol, TypedDict
 
 import numpy as np
 
-from controllers.base import delay_samples
-from controllers.blocks import DelayLine, DiscreteTF
+from maglev.controllers.base import delay_samples
+from maglev.controllers.blocks import DelayLine, DiscreteTF
 
 if TYPE_CHECKING:
     import control
@@ -356,7 +356,7 @@ class EIMC:
         y_m = z⁻ⁿy_m0, u = u_m − K2·e − K3·y."""
         import control
 
-        from controllers.linear import block_system, delay_system
+        from maglev.controllers.linear import block_system, delay_system
 
         dt = self.dt
         blocks = [

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import math
 
-from controllers.base import delay_samples
-from controllers.blocks import DelayLine, DiscreteTF
+from maglev.controllers.base import delay_samples
+from maglev.controllers.blocks import DelayLine, DiscreteTF
 
 
 class ConventionalIMC:
@@ -74,7 +74,7 @@ class ConventionalIMC:
         """e = y − z⁻ⁿ·G*·u, u = Q·(r − e)."""
         import control
 
-        from controllers.linear import block_system, delay_system
+        from maglev.controllers.linear import block_system, delay_system
 
         dt = self.dt
         blocks = [

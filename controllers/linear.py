@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import control
 
-from controllers.base import NoLinearModel
-from controllers.blocks import ClampedIntegrator, DiscreteTF
+from maglev.controllers.base import NoLinearModel
+from maglev.controllers.blocks import ClampedIntegrator, DiscreteTF
 
 
 def block_system(block: DiscreteTF, inputs: str, outputs: str, name: str) -> control.TransferFunction:

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.base import DESIGN_GAP_M, PlantConstants, overshoot_damping
-from controllers.blocks import ClampedIntegrator, DiscreteTF
+from maglev.controllers.base import DESIGN_GAP_M, PlantConstants, overshoot_damping
+from maglev.controllers.blocks import ClampedIntegrator, DiscreteTF
 
 
 @dataclass(frozen=True)
@@ -143,7 +143,7 @@ class PIV:
         """u = K_ff·r + K_p·(r − y) + K_i·T/(z − 1)·(r − y) − K_v·F(z)·y."""
         import control
 
-        from controllers.linear import block_system, gain_system, integrator_system
+        from maglev.controllers.linear import block_system, gain_system, integrator_system
 
         dt = self.dt
         d = self.design

@@ -21,26 +21,26 @@ import importlib
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing is imported at run time)
-    from controllers.base import PositionController as PositionController
     from maglev.api import run as run
+    from maglev.controllers.base import PositionController as PositionController
     from maglev.outputs import load_run as load_run
-    from scenarios.registry import SCENARIOS as scenarios
-    from sim.config import RunConfig as RunConfig
-    from sim.design import DesignPlant as DesignPlant
-    from sim.errors import ConfigError as ConfigError
-    from sim.registry import register as register_controller
+    from maglev.scenarios.registry import SCENARIOS as scenarios
+    from maglev.sim.config import RunConfig as RunConfig
+    from maglev.sim.design import DesignPlant as DesignPlant
+    from maglev.sim.errors import ConfigError as ConfigError
+    from maglev.sim.registry import register as register_controller
 
 __version__ = "0.2.0"
 
 _EXPORTS = {
     "run": "maglev.api:run",
     "load_run": "maglev.outputs:load_run",
-    "RunConfig": "sim.config:RunConfig",
-    "ConfigError": "sim.errors:ConfigError",
-    "PositionController": "controllers.base:PositionController",
-    "DesignPlant": "sim.design:DesignPlant",
-    "register_controller": "sim.registry:register",
-    "scenarios": "scenarios.registry:SCENARIOS",
+    "RunConfig": "maglev.sim.config:RunConfig",
+    "ConfigError": "maglev.sim.errors:ConfigError",
+    "PositionController": "maglev.controllers.base:PositionController",
+    "DesignPlant": "maglev.sim.design:DesignPlant",
+    "register_controller": "maglev.sim.registry:register",
+    "scenarios": "maglev.scenarios.registry:SCENARIOS",
 }
 
 #: the names of ``_EXPORTS``, sorted (a literal, so that a type checker reads it)

@@ -20,14 +20,14 @@ from maglev.outputs import (
     write_scenario_run,
     write_scenario_summary,
 )
-from scenarios import registry as scenarios
-from scenarios.scenario import ScenarioResult, Variant, run_scenario
-from sim import registry as controllers
-from sim.config import RunConfig
-from sim.errors import ConfigError
-from sim.loop import Trace
-from sim.registry import ControllerLike
-from sim.runner import RunResult
+from maglev.scenarios import registry as scenarios
+from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
+from maglev.sim import registry as controllers
+from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError
+from maglev.sim.loop import Trace
+from maglev.sim.registry import ControllerLike
+from maglev.sim.runner import RunResult
 
 
 def settings(
@@ -169,7 +169,7 @@ def analyze_to(
 ) -> tuple[dict[str, Any], str, Path]:
     """The linear analysis of a configuration, written to ``out`` (analysis.json and figures)."""
     from maglev.figures import analysis_figures
-    from sim.analysis import analyze, format_analysis, most_stable_eimc
+    from maglev.sim.analysis import analyze, format_analysis, most_stable_eimc
 
     config = RunConfig().with_overrides(overrides)
     if retune and config.controller != "eimc":

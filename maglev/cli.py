@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from sim.errors import ConfigError
+from maglev.sim.errors import ConfigError
 
 #: the CLI options that set a run setting directly: option dest → setting
 RUN_OPTIONS = {
@@ -44,7 +44,7 @@ def _parse_set(items: list[str] | None) -> dict[str, str]:
 def run_overrides(args: argparse.Namespace) -> dict:
     """The settings the options ask for, in increasing priority: ``--config FILE``, the named
     options, ``--set`` (all as given: the run configuration parses and checks them)."""
-    from sim.config import load_settings_file
+    from maglev.sim.config import load_settings_file
 
     overrides: dict = load_settings_file(args.config) if getattr(args, "config", None) else {}
     for option, setting in RUN_OPTIONS.items():
@@ -60,11 +60,11 @@ def run_overrides(args: argparse.Namespace) -> dict:
 
 # ---- commands ----------------------------------------------------------------------------------
 def cmd_linearize(args) -> int:
-    from sim.fields import GapMM, checked
+    from maglev.sim.fields import GapMM, checked
 
     gap_mm = checked(GapMM, args.gap_mm, "--gap-mm")
     if args.chain:
-        from sim.build import design_plant, format_chain
+        from maglev.sim.build import design_plant, format_chain
 
         chain = design_plant(_rate_hz(args.rate)).describe_chain(gap_mm * 1e-3)
         if args.json:
@@ -72,8 +72,8 @@ def cmd_linearize(args) -> int:
         else:
             print(format_chain(chain))
         return 0
-    from twin import Plant
-    from twin.linearize import comparison, format_comparison
+    from maglev.twin import Plant
+    from maglev.twin.linearize import comparison, format_comparison
 
     result = comparison(Plant(), gap_mm * 1e-3)
     if args.json:
@@ -85,14 +85,14 @@ def cmd_linearize(args) -> int:
 
 def _rate_hz(text: str) -> float:
     """``--rate`` checked as the run configuration checks it (a ConfigError naming it)."""
-    from sim.config import RunConfig
+    from maglev.sim.config import RunConfig
 
     return RunConfig().with_overrides({"rate": text}).rate_hz
 
 
 def cmd_design(args) -> int:
-    from sim.build import build_controller, design_plant
-    from sim.config import RunConfig
+    from maglev.sim.build import build_controller, design_plant
+    from maglev.sim.config import RunConfig
 
     plant = design_plant(_rate_hz(args.rate))
     if args.which == "current":
@@ -124,8 +124,8 @@ def cmd_design(args) -> int:
 
 
 def cmd_list(args) -> int:
-    from scenarios.registry import SCENARIOS
-    from sim.registry import names
+    from maglev.scenarios.registry import SCENARIOS
+    from maglev.sim.registry import names
 
     print("scenarios:")
     for name, scenario in SCENARIOS.items():
@@ -138,8 +138,8 @@ def cmd_list(args) -> int:
 
 
 def cmd_config(args) -> int:
-    from sim.config import RunConfig, schema
-    from sim.registry import resolve
+    from maglev.sim.config import RunConfig, schema
+    from maglev.sim.registry import resolve
 
     if args.params_of:
         _print_json(resolve(args.params_of).params.model_json_schema())

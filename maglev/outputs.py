@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import ConfigError
+from maglev.sim.errors import ConfigError
 
 
 def _current_umask() -> int:
@@ -116,11 +116,11 @@ def write_run(result, out_dir: Path, metrics: dict, extra: dict | None = None) -
 
 def load_run(run_dir: Path):
     """A run written by :func:`write_run`, read back as a ``sim.runner.RunResult`` (SI units)."""
-    from sim.config import validated
-    from sim.errors import ConfigError
-    from sim.loop import Outcome, Trace
-    from sim.runner import RunResult, reference_m
-    from twin.plant import PlantStatus
+    from maglev.sim.config import validated
+    from maglev.sim.errors import ConfigError
+    from maglev.sim.loop import Outcome, Trace
+    from maglev.sim.runner import RunResult, reference_m
+    from maglev.twin.plant import PlantStatus
 
     run_dir = Path(run_dir)
     try:
@@ -140,7 +140,7 @@ def load_run(run_dir: Path):
         payload.get("message", ""),
         payload.get("last_good_state", {}),
     )
-    from sim.fields import nominal_params
+    from maglev.sim.fields import nominal_params
 
     _, target = reference_m(config, nominal_params().travel_m)
     return RunResult(

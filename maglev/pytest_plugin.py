@@ -21,7 +21,7 @@ import pytest
 
 if TYPE_CHECKING:
     from maglev.api import ScenarioRuns
-    from sim.registry import ControllerLike
+    from maglev.sim.registry import ControllerLike
 
 
 class MaglevScenario(Protocol):

@@ -26,9 +26,9 @@ from threadpoolctl import threadpool_limits
 
 from maglev.outputs import write_json_atomic, write_rows
 from maglev.processes import signals_end_the_run, worker_init
-from sim.config import ALIASES, PLANT_FIELDS, RunConfig
-from sim.errors import ConfigError
-from sim.fields import nominal_params
+from maglev.sim.config import ALIASES, PLANT_FIELDS, RunConfig
+from maglev.sim.errors import ConfigError
+from maglev.sim.fields import nominal_params
 
 #: the tables are rewritten from the finished points at most this often during a sweep [s]
 SAVE_EVERY_S = 2.0
@@ -119,8 +119,8 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
     """One point of the sweep: a row per variant (parameters, metrics, status, or the error)."""
     import time
 
-    from scenarios import registry
-    from scenarios.scenario import run_scenario
+    from maglev.scenarios import registry
+    from maglev.scenarios.scenario import run_scenario
 
     overrides = dict(base) | dict(point)
     if "seed" not in point:
@@ -403,7 +403,7 @@ def sweep_command(
 
     from maglev.figures import map_figure
     from maglev.outputs import fresh_out_dir, mark_latest, save_figure_atomic
-    from scenarios import registry
+    from maglev.scenarios import registry
 
     scenario = registry.get(scenario_name)
     grid_values = parse_grid(grid)

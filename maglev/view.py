@@ -24,13 +24,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from maglev.processes import die_with_parent, signals_end_the_run
-from twin import reference as physics
-from twin.params import BALL_BODY, BALL_GEOM, COIL_GEOM, CORE_GEOM, GAP_JOINT, POST_GEOM, PlantParams
+from maglev.twin import reference as physics
+from maglev.twin.params import BALL_BODY, BALL_GEOM, COIL_GEOM, CORE_GEOM, GAP_JOINT, POST_GEOM, PlantParams
 
 if TYPE_CHECKING:
     import meshcat
 
-    from sim.runner import RunResult
+    from maglev.sim.runner import RunResult
 
 FPS = 30
 LOOPBACK = "127.0.0.1"
@@ -408,7 +408,7 @@ def play_live(scene: MaglevScene, prepared, progress: bool = True):
     The loop calls back every 1/FPS s of simulated time; the callback draws the plant's
     state and sleeps until the wall clock has caught up with the simulation.
     """
-    from sim.runner import run
+    from maglev.sim.runner import run
 
     reference = prepared.reference_m
     every = max(1, int(round(prepared.config.rate_hz / FPS)))
@@ -438,7 +438,7 @@ def render_png(result, out_dir, fps: int = 10, width: int = 640, height: int = 4
     import mujoco
 
     from maglev.outputs import write_bytes_atomic
-    from twin.model import load_model
+    from maglev.twin.model import load_model
 
     model = load_model(**result.config.plant_overrides())
     data = mujoco.MjData(model)
@@ -487,8 +487,8 @@ def view_command(
     asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
     MuJoCo and starts no server.  Returns the exit code."""
     from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_scenario_run
-    from scenarios import registry
-    from sim.runner import prepare, run
+    from maglev.scenarios import registry
+    from maglev.sim.runner import prepare, run
 
     replay = Path(scenario_name)
     if (replay / "metrics.json").exists():
@@ -541,8 +541,8 @@ def view_command(
 def _show(prepared, result, live: bool, html: str | None, serve: bool, progress: bool, host: str, keep):
     """Run (live, or then replay) in a meshcat scene; export ``html``; serve while ``serve``."""
     from maglev.outputs import write_text_atomic
-    from sim.runner import run
-    from twin.model import load_model
+    from maglev.sim.runner import run
+    from maglev.twin.model import load_model
 
     with MeshcatServer(host) as server:
         print(f"meshcat: open {server.url}", flush=True)

@@ -2,7 +2,7 @@
 
 The cumulative power spectrum of the tracking error, CPS_e(f) = ∫₀^f S_e(ν) dν, with S_e the
 one-sided Welch PSD (four rectangular segments tiling the window: see
-``scenarios.metrics.cumulative_power_spectrum``), over the tracking window of the servo
+``maglev.scenarios.metrics.cumulative_power_spectrum``), over the tracking window of the servo
 scenario.  At the Nyquist frequency it equals the error's mean square (Parseval), which is
 its variance to within its squared mean.  Metrics: CPS at 1 Hz and at Nyquist for each controller, and
 the variance it should equal.
@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenarios.metrics import cumulative_power_spectrum
-from scenarios.scenario import Scenario, Variant
-from scenarios.servo import servo_metrics, tracking_windows
-from sim.config import RunConfig
-from sim.runner import RunResult
+from maglev.scenarios.metrics import cumulative_power_spectrum
+from maglev.scenarios.scenario import Scenario, Variant
+from maglev.scenarios.servo import servo_metrics, tracking_windows
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import RunResult
 
 LOW_FREQUENCY_HZ = 1.0
 #: the tracking window needs at least this many samples for a spectrum (4 segments)

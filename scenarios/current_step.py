@@ -16,10 +16,10 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from scenarios.scenario import Scenario, Variant
-from sim.config import RunConfig
-from sim.runner import RunResult
-from sim.specs import edge_response
+from maglev.scenarios.scenario import Scenario, Variant
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import RunResult
+from maglev.sim.specs import edge_response
 
 
 class CurrentStepParams(BaseModel):
@@ -75,7 +75,7 @@ SCENARIO = Scenario(
     title="The current loop's step response, the ball held on the post (Quanser's lab check)",
     description=__doc__.strip(),
     base=RunConfig(
-        controller="scenarios.current_step:CurrentStep",
+        controller="maglev.scenarios.current_step:CurrentStep",
         reference="setpoint",
         setpoint_mm=14.0,
         initial="post",

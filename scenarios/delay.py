@@ -17,17 +17,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenarios.metrics import peak_to_peak, rms
-from scenarios.scenario import Scenario, Variant
-from scenarios.servo import tracking_windows
-from sim.config import RunConfig
-from sim.runner import RunResult, finite_or_none
+from maglev.scenarios.metrics import peak_to_peak, rms
+from maglev.scenarios.scenario import Scenario, Variant
+from maglev.scenarios.servo import tracking_windows
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import RunResult, finite_or_none
 
 
 def linear_stability(config: RunConfig) -> dict:
     """The linearised loop at the set-point for ``config``: the eigenvalues of the
     interconnection, or, for a controller without ``linear_system()``, its identified loop."""
-    from sim.analysis import closed_loop_stability
+    from maglev.sim.analysis import closed_loop_stability
 
     return closed_loop_stability(config)
 

@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenarios.scenario import Scenario
-from sim.config import RunConfig
-from sim.fields import nominal_params
-from sim.runner import RunResult, finite_or_none
+from maglev.scenarios.scenario import Scenario
+from maglev.sim.config import RunConfig
+from maglev.sim.fields import nominal_params
+from maglev.sim.runner import RunResult, finite_or_none
 
 
 def imc_metrics(result: RunResult) -> dict:

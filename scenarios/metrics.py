@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 
 
 def window(t_s: np.ndarray, start_s: float, end_s: float = math.inf) -> np.ndarray:

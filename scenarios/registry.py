@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from scenarios import compare, current_step, delay, imc_unstable, regulatory, servo, step
-from scenarios.scenario import Scenario
-from sim.errors import ConfigError
+from maglev.scenarios import compare, current_step, delay, imc_unstable, regulatory, servo, step
+from maglev.scenarios.scenario import Scenario
+from maglev.sim.errors import ConfigError
 
 SCENARIOS: dict[str, Scenario] = {
     m.SCENARIO.name: m.SCENARIO for m in (servo, regulatory, delay, compare, imc_unstable, step, current_step)

@@ -16,11 +16,11 @@ sensor's quantisation and noise, not by the loop), and the IAE ∫|e|dt.
 
 from __future__ import annotations
 
-from scenarios.metrics import iae, max_abs, recovery_time_s, window
-from scenarios.scenario import Scenario, Variant
-from sim.config import RunConfig
-from sim.runner import RunResult, finite_or_none
-from twin.sensor import SensorParams
+from maglev.scenarios.metrics import iae, max_abs, recovery_time_s, window
+from maglev.scenarios.scenario import Scenario, Variant
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import RunResult, finite_or_none
+from maglev.twin.sensor import SensorParams
 
 #: three ADC counts of gap [mm]: the smallest band the measured loop can be said to settle in
 RECOVERY_BAND_MM = 3 * SensorParams().count_m * 1e3

@@ -16,8 +16,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from sim.config import ALIASES, CONTROLLER_PREFIX, RunConfig
-from sim.runner import RunResult, prepare, run
+from maglev.sim.config import ALIASES, CONTROLLER_PREFIX, RunConfig
+from maglev.sim.runner import RunResult, prepare, run
 
 
 @dataclass(frozen=True)

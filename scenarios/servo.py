@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenarios.metrics import max_abs, peak_to_peak, rms, saturation_times_s, window
-from scenarios.scenario import Scenario
-from sim.config import RunConfig
-from sim.runner import RunResult, finite_or_none
+from maglev.scenarios.metrics import max_abs, peak_to_peak, rms, saturation_times_s, window
+from maglev.scenarios.scenario import Scenario
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import RunResult, finite_or_none
 
 SETTLE_S = 1.0
 
@@ -62,7 +62,7 @@ def predicted_error_m(result: RunResult) -> np.ndarray:
     """
     import control
 
-    from sim.analysis import linear_loop
+    from maglev.sim.analysis import linear_loop
 
     config = result.config
     system = linear_loop(config).system

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenarios.metrics import saturation_times_s
-from scenarios.scenario import Scenario, Variant
-from sim.config import RunConfig
-from sim.references import step_edges
-from sim.runner import RunResult, finite_or_none
-from sim.specs import edge_response
+from maglev.scenarios.metrics import saturation_times_s
+from maglev.scenarios.scenario import Scenario, Variant
+from maglev.sim.config import RunConfig
+from maglev.sim.references import step_edges
+from maglev.sim.runner import RunResult, finite_or_none
+from maglev.sim.specs import edge_response
 
 
 def edges(result: RunResult, y: np.ndarray | None = None) -> list[dict]:

@@ -28,19 +28,19 @@ import control
 import numpy as np
 import scipy.optimize
 
-from controllers.base import NoLinearModel, PositionController
-from controllers.current import CurrentLoop
-from controllers.eimc import EIMC, EIMCDesign
-from controllers.linear import controller_system
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
-from sim.errors import ConfigError
-from sim.fields import GapMM, checked
-from sim.linear import closed_loop, spectral_radius
-from sim.runner import finite_or_none
+from maglev.controllers.base import NoLinearModel, PositionController
+from maglev.controllers.current import CurrentLoop
+from maglev.controllers.eimc import EIMC, EIMCDesign
+from maglev.controllers.linear import controller_system
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError
+from maglev.sim.fields import GapMM, checked
+from maglev.sim.linear import closed_loop, spectral_radius
+from maglev.sim.runner import finite_or_none
 
 if TYPE_CHECKING:
-    from twin.linearize import Linearization
+    from maglev.twin.linearize import Linearization
 
 SIX_DB = 2.0  # 6 dB, as a ratio
 
@@ -177,7 +177,7 @@ class LinearLoop:
 
     def identified(self):
         """The loop identified from the controller's impulse response on the linearised twin."""
-        from sim.identify import identify
+        from maglev.sim.identify import identify
 
         gap = self.gap_mm * 1e-3
         return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A)

@@ -11,12 +11,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from sim.config import RunConfig
-from sim.design import ChainDescription, DesignPlant, design_plant, format_chain
-from sim.errors import ConfigError
+from maglev.sim.config import RunConfig
+from maglev.sim.design import ChainDescription, DesignPlant, design_plant, format_chain
+from maglev.sim.errors import ConfigError
 
 if TYPE_CHECKING:
-    from controllers.base import PositionController
+    from maglev.controllers.base import PositionController
 
 __all__ = ["ChainDescription", "DesignPlant", "build_controller", "check_controller", "design_plant", "format_chain"]
 

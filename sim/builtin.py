@@ -10,15 +10,15 @@ import math
 
 from pydantic import BaseModel, Field
 
-from controllers.base import DESIGN_GAP_M
-from controllers.eimc import EIMC, PAPER_K2_THETA_S, PAPER_THETA_S, design_eimc, model_from_linearization
-from controllers.imc import ConventionalIMC
-from controllers.lqr import LQR, design_lqr
-from controllers.piv import PIV, design_piv
-from sim.design import DesignPlant
-from sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
-from sim.registry import PARAMS_ATTRIBUTE
-from twin.sensor import SensorParams
+from maglev.controllers.base import DESIGN_GAP_M
+from maglev.controllers.eimc import EIMC, PAPER_K2_THETA_S, PAPER_THETA_S, design_eimc, model_from_linearization
+from maglev.controllers.imc import ConventionalIMC
+from maglev.controllers.lqr import LQR, design_lqr
+from maglev.controllers.piv import PIV, design_piv
+from maglev.sim.design import DesignPlant
+from maglev.sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
+from maglev.sim.registry import PARAMS_ATTRIBUTE
+from maglev.twin.sensor import SensorParams
 
 
 class _DesignGap(BaseModel):

@@ -19,9 +19,9 @@ from typing import Any, Literal, NoReturn
 
 from pydantic import BaseModel, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from sim import registry
-from sim.errors import ConfigError
-from sim.fields import (
+from maglev.sim import registry
+from maglev.sim.errors import ConfigError
+from maglev.sim.fields import (
     SETTINGS_CONFIG,
     DelayMS,
     GapMM,
@@ -33,7 +33,7 @@ from sim.fields import (
     physics_step_s,
     travel_mm,
 )
-from twin.sensor import SensorParams
+from maglev.twin.sensor import SensorParams
 
 #: a run longer than this needs ``force=True`` (a typo guard: 1 h simulated takes ~40 s)
 MAX_DURATION_S = 3600.0

@@ -16,16 +16,16 @@ from typing import TYPE_CHECKING, TypedDict
 import mujoco
 import numpy as np
 
-from controllers.current import CurrentLoop, design_current_loop
-from sim.fields import nominal_params
-from twin.model import load_model
-from twin.params import PlantParams
-from twin.plant import Plant
+from maglev.controllers.current import CurrentLoop, design_current_loop
+from maglev.sim.fields import nominal_params
+from maglev.twin.model import load_model
+from maglev.twin.params import PlantParams
+from maglev.twin.plant import Plant
 
 if TYPE_CHECKING:  # imported where they are used, so that importing this module stays light
     import control
 
-    from twin.linearize import Linearization
+    from maglev.twin.linearize import Linearization
 
 
 class ChainDescription(TypedDict):
@@ -48,7 +48,7 @@ class ChainDescription(TypedDict):
 @functools.lru_cache(maxsize=32)
 def _nominal_linearization(gap_m: float) -> Linearization:
     # the nominal model's linearisation is the same for every run: compute it once
-    from twin.linearize import linearize
+    from maglev.twin.linearize import linearize
 
     return linearize(Plant(model=load_model()), gap_m)
 
@@ -88,7 +88,7 @@ class DesignPlant:
         ``mjd_transitionFD``; cached for the nominal model)."""
         if self.model is None:
             return _nominal_linearization(gap_m)
-        from twin.linearize import linearize
+        from maglev.twin.linearize import linearize
 
         return linearize(Plant(model=self.model), gap_m)
 
@@ -128,7 +128,7 @@ class DesignPlant:
 def _chain(plant: DesignPlant, gap_m: float, include_delay: bool) -> control.StateSpace:
     import control
 
-    from sim.linear import plant_chain
+    from maglev.sim.linear import plant_chain
 
     lin = plant.linearization(gap_m)
     delay = plant.command_delay_samples if include_delay else 0

@@ -13,9 +13,9 @@ from typing import Annotated
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from sim.errors import ConfigError
-from twin.model import load_model
-from twin.params import PlantParams
+from maglev.sim.errors import ConfigError
+from maglev.twin.model import load_model
+from maglev.twin.params import PlantParams
 
 #: Every settings model: immutable, no unknown keys, typed values as given (text goes through
 #: ``validate_strings``), no inf or NaN.

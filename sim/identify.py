@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 
 #: samples of the identification record
 SAMPLES = 2**15

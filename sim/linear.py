@@ -10,8 +10,8 @@ from __future__ import annotations
 import control
 import numpy as np
 
-from controllers.current import CurrentLoop
-from controllers.linear import controller_system, delay_system
+from maglev.controllers.current import CurrentLoop
+from maglev.controllers.linear import controller_system, delay_system
 
 
 def plant_system(A: np.ndarray, B: np.ndarray, dt: float) -> control.StateSpace:

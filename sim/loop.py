@@ -40,10 +40,10 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from controllers.blocks import DelayLine
-from sim.status import BallMonitor, check_command
-from twin.faults import Faults
-from twin.plant import Plant, PlantStatus
+from maglev.controllers.blocks import DelayLine
+from maglev.sim.status import BallMonitor, check_command
+from maglev.twin.faults import Faults
+from maglev.twin.plant import Plant, PlantStatus
 
 #: One controller step longer than this is a failed controller [s] (1000 periods at 1 kHz).
 CONTROLLER_TIME_LIMIT_S = 1.0

@@ -29,9 +29,9 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from controllers.base import PositionController
-from sim.design import DesignPlant  # the aliases below name both at run time (a run imports them anyway)
-from sim.errors import ConfigError
+from maglev.controllers.base import PositionController
+from maglev.sim.design import DesignPlant  # the aliases below name both at run time (a run imports them anyway)
+from maglev.sim.errors import ConfigError
 
 if TYPE_CHECKING:
     from typing_extensions import TypeIs
@@ -52,11 +52,11 @@ PARAMS_ATTRIBUTE = "Params"
 
 #: The built-ins: name → (where the factory is, one line about it)
 BUILTIN = {
-    "eimc": ("sim.builtin:eimc", "enhanced IMC, K0–K3 (paper section 4)"),
-    "piv": ("sim.builtin:piv", "PIV + feed-forward, Quanser's design (the paper's baseline [15])"),
-    "imc": ("sim.builtin:imc", "conventional IMC (paper section 3): unstable on this plant by design"),
+    "eimc": ("maglev.sim.builtin:eimc", "enhanced IMC, K0–K3 (paper section 4)"),
+    "piv": ("maglev.sim.builtin:piv", "PIV + feed-forward, Quanser's design (the paper's baseline [15])"),
+    "imc": ("maglev.sim.builtin:imc", "conventional IMC (paper section 3): unstable on this plant by design"),
     "lqr": (
-        "sim.builtin:lqr",
+        "maglev.sim.builtin:lqr",
         "discrete LQR + integral action + steady-state Kalman filter on the chain model (beyond the paper)",
     ),
 }
@@ -85,7 +85,7 @@ class ControllerSpec:
             # extra="forbid" whatever the schema's own config: a mistyped key is an error, never ignored
             return self.params.model_validate(dict(values), strict=True, extra="forbid")
         except ValidationError as error:
-            from sim.fields import config_error
+            from maglev.sim.fields import config_error
 
             raise config_error(
                 error,

@@ -10,13 +10,13 @@ from typing import SupportsFloat
 
 import numpy as np
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A
-from sim.build import DesignPlant, build_controller, design_plant
-from sim.config import RunConfig
-from sim.loop import Outcome, Trace, simulate
-from sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
-from twin.contact import ContactGate
-from twin.faults import (
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.sim.build import DesignPlant, build_controller, design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.loop import Outcome, Trace, simulate
+from maglev.sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
+from maglev.twin.contact import ContactGate
+from maglev.twin.faults import (
     FLAG_DROPOUT,
     FLAG_LOST_SAMPLE,
     FLAG_MASS,
@@ -25,9 +25,9 @@ from twin.faults import (
     FLAG_VOLTAGE_LIMIT,
     Faults,
 )
-from twin.model import load_model
-from twin.plant import Plant
-from twin.sensor import SensorParams
+from maglev.twin.model import load_model
+from maglev.twin.plant import Plant
+from maglev.twin.sensor import SensorParams
 
 
 @dataclass

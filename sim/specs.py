@@ -93,10 +93,10 @@ def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
     edges of ``edge_mm``: the slew limit's effect depends on the edge's size)."""
     import control
 
-    from controllers.piv import PIV
-    from sim.analysis import linear_loop
-    from sim.build import build_controller, design_plant
-    from sim.errors import ConfigError
+    from maglev.controllers.piv import PIV
+    from maglev.sim.analysis import linear_loop
+    from maglev.sim.build import build_controller, design_plant
+    from maglev.sim.errors import ConfigError
 
     plant = design_plant(config.rate_hz, config.delay_ms * 1e-3)
     piv = build_controller(config, plant)
@@ -142,7 +142,7 @@ def _dominant(poles_rad_s: np.ndarray, p0_rad_s: float) -> dict:
 
 def _pair(design) -> tuple[float, float]:
     """ζ and ω of the designed complex pair (``controllers/piv.py``)."""
-    from controllers.base import overshoot_damping
+    from maglev.controllers.base import overshoot_damping
 
     zeta = overshoot_damping(design.overshoot)
     return zeta, 4 / (zeta * design.settling_time_s)
@@ -151,7 +151,7 @@ def _pair(design) -> tuple[float, float]:
 def linear_edge(config, edge_mm: float, slew_limited: bool, duration_s: float = 1.5) -> dict:
     """The edge metrics ``config``'s linearised loop (at its set-point) predicts for a reference
     edge of ``edge_mm`` (> 0: down), raw or slew-limited at ``config.slew_mm_s``."""
-    from sim.analysis import linear_loop
+    from maglev.sim.analysis import linear_loop
 
     system = linear_loop(config).linear_system()[0, 0]
     return _linear_edge(system, edge_mm * 1e-3, duration_s, config.slew_mm_s * 1e-3 if slew_limited else None)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 
-from twin.plant import Plant, PlantStatus
+from maglev.twin.plant import Plant, PlantStatus
 
 #: A ball on the post while the reference is this far above it is not levitating [m].
 DROP_MARGIN_M = 1e-3

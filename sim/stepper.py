@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import math
 
-from controllers.blocks import DelayLine
-from controllers.current import CurrentLoop
-from sim.status import BallMonitor, Loss, check_command
-from twin.plant import Plant, PlantStatus
+from maglev.controllers.blocks import DelayLine
+from maglev.controllers.current import CurrentLoop
+from maglev.sim.status import BallMonitor, Loss, check_command
+from maglev.twin.plant import Plant, PlantStatus
 
 
 class RunEnded(RuntimeError):

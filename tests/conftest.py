@@ -1,6 +1,6 @@
 import pytest
 
-import twin
+from maglev import twin
 
 
 @pytest.fixture

@@ -1,7 +1,7 @@
 """Controllers that live outside the project's packages, for the tests that import them by
 ``module:attr`` (the tests put this directory on PYTHONPATH)."""
 
-from sim.builtin import PIVParams, piv
+from maglev.sim.builtin import PIVParams, piv
 
 
 def rejecting_factory(params, plant):
@@ -39,7 +39,7 @@ class Opaque:
 
 def opaque(name):
     """A factory of (params, plant) for the built-in ``name``, hidden behind ``Opaque``."""
-    from sim import registry
+    from maglev.sim import registry
 
     spec = registry.resolve(name)
 
@@ -79,7 +79,7 @@ class Failing:
         mode: str = "raise"
 
     def __init__(self, params, plant):
-        from sim.builtin import PIVParams, piv
+        from maglev.sim.builtin import PIVParams, piv
 
         self.mode, self.dt, self._piv, self.steps = params.mode, plant.dt, piv(PIVParams(), plant), 0
 

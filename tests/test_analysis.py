@@ -6,12 +6,12 @@ import control
 import numpy as np
 import pytest
 
-from controllers.base import overshoot_damping
-from controllers.eimc import EIMC, design_eimc, model_from_linearization
-from controllers.linear import controller_system
-from sim.analysis import analyze, loop_margins, optimise_k2
-from sim.build import design_plant
-from sim.config import RunConfig
+from maglev.controllers.base import overshoot_damping
+from maglev.controllers.eimc import EIMC, design_eimc, model_from_linearization
+from maglev.controllers.linear import controller_system
+from maglev.sim.analysis import analyze, loop_margins, optimise_k2
+from maglev.sim.build import design_plant
+from maglev.sim.config import RunConfig
 
 
 @pytest.mark.parametrize("dt", [None, 1e-3])
@@ -89,7 +89,7 @@ def test_piv_dominant_poles_are_the_designed_pair():
 @pytest.mark.parametrize("controller", ["eimc", "piv"])
 def test_analysis_agrees_with_the_delay_sweep(controller):
     """The delay margin predicts the largest stable added delay to within one 1 ms sample."""
-    from scenarios.delay import max_stable_delay_ms
+    from maglev.scenarios.delay import max_stable_delay_ms
 
     config = RunConfig(controller=controller)
     margin = analyze(config).delay_margin_ms
@@ -112,7 +112,7 @@ def test_optimised_k2_is_stable_and_no_worse_than_the_rule(k2):
 
 
 def test_stability_search_never_worsens_its_start():
-    from sim.analysis import most_stable_eimc
+    from maglev.sim.analysis import most_stable_eimc
 
     result = most_stable_eimc(RunConfig(delay_ms=30.0), max_iterations=15)
     assert result["spectral_radius"] <= result["start_spectral_radius"] + 1e-12

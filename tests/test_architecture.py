@@ -1,13 +1,14 @@
-"""The import rules of the layout (README, "Layout"): packages import downward only, and no
-module imports itself back through others.
+"""The import rules of the layout (README, "Layout"): one import package, ``maglev``, whose
+layers import downward only, and no module imports itself back through others.
 
-    twin/         the plant                          imports nothing of ours
-    controllers/  the control laws, no MuJoCo        imports nothing of ours but itself
-    sim/          the closed loop                    twin, controllers
-    scenarios/    the experiments                    sim (and below)
-    maglev/       the application and public API     everything
+    maglev.twin/         the plant                          imports nothing of ours
+    maglev.controllers/  the control laws, no MuJoCo        imports nothing of ours but itself
+    maglev.sim/          the closed loop                    twin, controllers
+    maglev.scenarios/    the experiments                    sim (and below)
+    maglev/ (the rest)   the application and public API     everything
 
-Every import statement counts, at module level or inside a function.
+The first four are the repository's top-level folders of those names (``maglev/twin`` is a link
+to ``twin/``, and so on).  Every import statement counts, at module level or inside a function.
 """
 
 import ast
@@ -18,20 +19,28 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("twin", "controllers", "sim", "scenarios", "maglev")
+LAYERS = ("twin", "controllers", "sim", "scenarios")
+APP = "app"
 MAY_IMPORT = {
     "twin": set(),
     "controllers": set(),
     "sim": {"twin", "controllers"},
     "scenarios": {"sim", "twin", "controllers"},
-    "maglev": {"scenarios", "sim", "twin", "controllers"},
+    APP: {"scenarios", "sim", "twin", "controllers"},
 }
 
 
+def layer(module: str) -> str:
+    """``maglev.sim.loop`` → ``sim``; ``maglev.cli`` → the application layer."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in LAYERS else APP
+
+
 def _modules():
-    for package in PACKAGES:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            parts = path.relative_to(ROOT).with_suffix("").parts
+    """Every module of ours and its file: maglev/ (rglob does not follow its links) and each layer."""
+    for folder, prefix in [(ROOT / "maglev", ("maglev",))] + [(ROOT / name, ("maglev", name)) for name in LAYERS]:
+        for path in sorted(folder.rglob("*.py")):
+            parts = prefix + path.relative_to(folder).with_suffix("").parts
             yield ".".join(parts[:-1] if parts[-1] == "__init__" else parts), path
 
 
@@ -43,7 +52,7 @@ def _imports(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             names.add(node.module)
             names |= {f"{node.module}.{alias.name}" for alias in node.names}
-    return {name for name in names if name.split(".")[0] in PACKAGES}
+    return {name for name in names if name.split(".")[0] == "maglev" and name != "maglev"}
 
 
 GRAPH = {module: _imports(path) for module, path in _modules()}
@@ -51,12 +60,8 @@ GRAPH = {module: _imports(path) for module, path in _modules()}
 
 @pytest.mark.parametrize("module", sorted(GRAPH))
 def test_imports_run_downward_only(module):
-    package = module.split(".")[0]
-    upward = sorted(
-        name
-        for name in GRAPH[module]
-        if name.split(".")[0] != package and name.split(".")[0] not in MAY_IMPORT[package]
-    )
+    own = layer(module)
+    upward = sorted(name for name in GRAPH[module] if layer(name) != own and layer(name) not in MAY_IMPORT[own])
     assert not upward, f"{module} imports {upward}, against the layout"
 
 
@@ -88,10 +93,10 @@ def test_no_import_cycles():
 
 def test_controllers_do_not_import_mujoco():
     """A controller sees numbers, so it could drive the real plant."""
-    modules = ", ".join(m for m in GRAPH if m.startswith("controllers"))
+    modules = ", ".join(m for m in GRAPH if layer(m) == "controllers")
     code = (
         f"import sys, {modules}; "
         "assert 'mujoco' not in sys.modules, 'mujoco imported'; "
-        "assert not [m for m in sys.modules if m.split('.')[0] in ('twin', 'sim', 'scenarios', 'maglev')]"
+        "assert not [m for m in sys.modules if m.startswith('maglev.') and not m.startswith('maglev.controllers')]"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

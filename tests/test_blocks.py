@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from controllers.blocks import ClampedIntegrator, DelayLine, DiscreteTF, filtered_derivative, saturate
+from maglev.controllers.blocks import ClampedIntegrator, DelayLine, DiscreteTF, filtered_derivative, saturate
 
 DT = 1e-3
 RNG = np.random.default_rng(0)

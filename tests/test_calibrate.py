@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 import scipy.io
 
-import twin
 from benchmarks.independent import K_READOUT, KM, RS, L, R, record_independent
 from benchmarks.recordings import servo_reference_m, twin_recording
 from maglev import calibrate as cal
+from maglev import twin
 from maglev.calibrate import fit as cal_fit
 from maglev.calibrate import report as cal_report
 from maglev.outputs import write_csv_atomic
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
 TWIN_REL_TOL = 0.01

@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.config import RunConfig
-from sim.runner import run
-from twin.contact import ContactGate
-from twin.plant import Plant
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import run
+from maglev.twin.contact import ContactGate
+from maglev.twin.plant import Plant
 
 sys.path.insert(0, str(Path(__file__).parent))
 

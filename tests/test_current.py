@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-import twin
-from controllers.current import CurrentLoop, design_current_loop
+from maglev import twin
+from maglev.controllers.current import CurrentLoop, design_current_loop
 
 
 @pytest.fixture(scope="module")

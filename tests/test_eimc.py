@@ -6,10 +6,10 @@ import control
 import numpy as np
 import pytest
 
-import twin
-from controllers.blocks import DelayLine, DiscreteTF
-from controllers.eimc import EIMC, design_eimc, eq10, model_from_linearization
-from twin.linearize import linearize
+from maglev import twin
+from maglev.controllers.blocks import DelayLine, DiscreteTF
+from maglev.controllers.eimc import EIMC, design_eimc, eq10, model_from_linearization
+from maglev.twin.linearize import linearize
 
 DT = 1e-3
 

@@ -3,9 +3,16 @@
 import numpy as np
 import pytest
 
-from sim.config import RunConfig
-from sim.runner import run
-from twin.faults import FLAG_DROPOUT, FLAG_LOST_SAMPLE, FLAG_MASS, FLAG_RESISTANCE, FLAG_SPIKE, FLAG_VOLTAGE_LIMIT
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import run
+from maglev.twin.faults import (
+    FLAG_DROPOUT,
+    FLAG_LOST_SAMPLE,
+    FLAG_MASS,
+    FLAG_RESISTANCE,
+    FLAG_SPIKE,
+    FLAG_VOLTAGE_LIMIT,
+)
 
 BASE = RunConfig(
     controller="piv", reference="setpoint", ideal_sensor=True, duration_s=4.0, fault_start_s=2.0, fault_end_s=2.2

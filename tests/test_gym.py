@@ -20,11 +20,11 @@ gymnasium = pytest.importorskip("gymnasium")
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from maglev.gym import ControllerPolicy, EnvOptions, Normalized, rollout  # noqa: E402
-from sim.config import RunConfig  # noqa: E402
-from sim.fields import nominal_params  # noqa: E402
-from sim.runner import run  # noqa: E402
-from sim.status import DROP_MARGIN_M, LIFT_TIMEOUT_S  # noqa: E402
-from twin.params import PlantParams  # noqa: E402
+from maglev.sim.config import RunConfig  # noqa: E402
+from maglev.sim.fields import nominal_params  # noqa: E402
+from maglev.sim.runner import run  # noqa: E402
+from maglev.sim.status import DROP_MARGIN_M, LIFT_TIMEOUT_S  # noqa: E402
+from maglev.twin.params import PlantParams  # noqa: E402
 
 P = nominal_params()
 NORMALISE_WARNING = "symmetric and normalized"  # check_env's advice for a Box action space in physical units

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from sim.analysis import analyze
-from sim.config import RunConfig
+from maglev.sim.analysis import analyze
+from maglev.sim.config import RunConfig
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -41,8 +41,8 @@ def test_an_unstable_loop_is_identified_as_unstable():
 
 def test_the_delay_scenario_runs_with_any_controller():
     """Its stable flag comes from the identified loop, and agrees with the law's own model."""
-    from scenarios import registry
-    from scenarios.scenario import quick, run_scenario
+    from maglev.scenarios import registry
+    from maglev.scenarios.scenario import quick, run_scenario
 
     delay = quick(registry.get("delay"))
     exact = run_scenario(delay, {"controller": "piv", "duration_s": 2.0}, progress=False)

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-import twin
-from controllers.linear import controller_system
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
-from sim.linear import closed_loop, is_internally_stable, plant_chain
-from twin.linearize import linearize
+from maglev import twin
+from maglev.controllers.linear import controller_system
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.linear import closed_loop, is_internally_stable, plant_chain
+from maglev.twin.linearize import linearize
 
 
 @pytest.fixture(scope="module", params=[1000.0, 500.0], ids=["1kHz", "500Hz"])

@@ -4,8 +4,8 @@ import sys
 
 import pytest
 
-import twin
-from twin.linearize import linearize
+from maglev import twin
+from maglev.twin.linearize import linearize
 
 
 @pytest.fixture(scope="module")

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-import twin
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
-from sim.loop import TRACE_COLUMNS, simulate
-from twin.plant import PlantStatus
+from maglev import twin
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.loop import TRACE_COLUMNS, simulate
+from maglev.twin.plant import PlantStatus
 
 
 def _lift_to_9mm(kind, rate_hz, seconds=4.0):

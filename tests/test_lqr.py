@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from controllers.lqr import LQR
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
+from maglev.controllers.lqr import LQR
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-import twin
+from maglev import twin
 
 
 def test_equilibrium_at_6mm(plant):

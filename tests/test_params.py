@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-import twin
-from twin import PlantParams
+from maglev import twin
+from maglev.twin import PlantParams
 
 
 def test_parameters_read_from_the_model():

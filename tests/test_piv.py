@@ -1,7 +1,7 @@
 import pytest
 
-import twin
-from controllers.piv import PIV, VelocityFilter, design_piv
+from maglev import twin
+from maglev.controllers.piv import PIV, VelocityFilter, design_piv
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def test_closed_loop_poles_are_the_designed_ones(params):
     # x = (∫Δx, Δx, Δẋ); e = −Δx for a constant set-point
     a = np.array([[0, 1, 0], [0, 0, 1], [b * d.ki_A_per_m_s, w2 + b * d.kp_A_per_m, b * d.kv_A_s_per_m]])
     poles = np.sort_complex(np.linalg.eigvals(a))
-    from controllers.base import overshoot_damping
+    from maglev.controllers.base import overshoot_damping
 
     zeta = overshoot_damping(0.05)
     omega = 4 / (zeta * 0.3)

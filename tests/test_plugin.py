@@ -4,9 +4,9 @@ import mujoco
 import numpy as np
 import pytest
 
-import twin
-from twin import reference
-from twin.params import PLUGIN_KEYS, plugin_config
+from maglev import twin
+from maglev.twin import reference
+from maglev.twin.params import PLUGIN_KEYS, plugin_config
 
 
 @pytest.mark.parametrize("gap_mm", [0.1, 0.5, 3.0, 6.0, 9.0, 14.0])

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from pydantic import BaseModel
 
-from sim import registry
-from sim.builtin import PIVParams, piv
-from sim.errors import ConfigError
+from maglev.sim import registry
+from maglev.sim.builtin import PIVParams, piv
+from maglev.sim.errors import ConfigError
 
 SHORT = {"duration_s": 1.0}
 

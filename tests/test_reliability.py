@@ -14,11 +14,11 @@ from hypothesis import strategies as st
 
 from maglev.api import run_scenario_to
 from maglev.outputs import trace_table
-from scenarios import registry
-from scenarios.servo import servo_metrics
-from sim.config import RunConfig
-from sim.errors import ConfigError
-from sim.runner import prepare, run
+from maglev.scenarios import registry
+from maglev.scenarios.servo import servo_metrics
+from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError
+from maglev.sim.runner import prepare, run
 
 SHORT = {"duration_s": 1.5}
 

@@ -8,13 +8,13 @@ import pytest
 
 from maglev.api import run_scenario_to
 from maglev.outputs import CSV_COLUMNS, trace_table
-from scenarios import registry
-from scenarios.compare import error_spectrum
-from scenarios.metrics import cumulative_power_spectrum, recovery_time_s
-from scenarios.scenario import quick, run_scenario
-from scenarios.servo import predicted_error_m, tracking_windows
-from sim.config import RunConfig
-from sim.runner import run
+from maglev.scenarios import registry
+from maglev.scenarios.compare import error_spectrum
+from maglev.scenarios.metrics import cumulative_power_spectrum, recovery_time_s
+from maglev.scenarios.scenario import quick, run_scenario
+from maglev.scenarios.servo import predicted_error_m, tracking_windows
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import run
 
 EXPECTED_STATUS = {
     "servo": {"ok"},
@@ -129,8 +129,8 @@ def test_imc_unstable_loses_the_ball_at_the_ball_pole_rate(quick_results):
 
 
 def test_a_tie_is_a_tie():
-    from scenarios.regulatory import compare_lambdas
-    from scenarios.scenario import Variant
+    from maglev.scenarios.regulatory import compare_lambdas
+    from maglev.scenarios.scenario import Variant
 
     same = {"peak_deviation_mm": 0.4, "iae_mm_s": 0.5}
     runs = [(Variant("λ = 0.17 s", "lambda-0.17"), None, same), (Variant("λ = 0.2 s", "lambda-0.2"), None, dict(same))]
@@ -139,7 +139,7 @@ def test_a_tie_is_a_tie():
 
 def test_the_recovery_band_is_three_adc_counts():
     """Below one ADC count (0.0138 mm) the band would be decided by quantisation and noise."""
-    from scenarios.regulatory import RECOVERY_BAND_MM
+    from maglev.scenarios.regulatory import RECOVERY_BAND_MM
 
     assert pytest.approx(3 * 2.83 * 20 / 4096, rel=1e-9) == RECOVERY_BAND_MM
 

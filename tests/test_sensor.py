@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from twin import CurrentSensor, PositionSensor, SensorParams
+from maglev.twin import CurrentSensor, PositionSensor, SensorParams
 
 TRAVEL = 0.014
 

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from maglev.scenarios import registry
+from maglev.scenarios.scenario import run_scenario
 from maglev.sil.link import TwinEndpoint
 from maglev.sil.options import ClientOptions, ServeOptions
 from maglev.sil.protocol import (
@@ -34,14 +36,12 @@ from maglev.sil.protocol import (
 )
 from maglev.sil.remote import RemoteController
 from maglev.sil.server import SilServer
-from scenarios import registry
-from scenarios.scenario import run_scenario
-from sim.build import build_controller
-from sim.config import RunConfig
-from sim.errors import ConfigError
-from sim.loop import STOP, TRACE_COLUMNS
-from sim.runner import prepare, run
-from twin.plant import PlantStatus
+from maglev.sim.build import build_controller
+from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError
+from maglev.sim.loop import STOP, TRACE_COLUMNS
+from maglev.sim.runner import prepare, run
+from maglev.twin.plant import PlantStatus
 
 PIV = {"controller": "piv"}
 

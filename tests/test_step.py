@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from scenarios import registry
-from scenarios.scenario import run_scenario
-from sim.build import design_plant
-from sim.specs import current_loop_steps, edge_response, linear_edge
+from maglev.scenarios import registry
+from maglev.scenarios.scenario import run_scenario
+from maglev.sim.build import design_plant
+from maglev.sim.specs import current_loop_steps, edge_response, linear_edge
 
 
 def test_edge_metrics_of_a_second_order_response():

@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from sim.config import RunConfig
-from sim.loop import simulate
-from sim.runner import prepare
-from sim.status import DROP_MARGIN_M, LIFT_TIMEOUT_S, BallMonitor, check_command
-from sim.stepper import LoopStepper, RunEnded
-from twin.plant import Plant, PlantStatus
+from maglev.sim.config import RunConfig
+from maglev.sim.loop import simulate
+from maglev.sim.runner import prepare
+from maglev.sim.status import DROP_MARGIN_M, LIFT_TIMEOUT_S, BallMonitor, check_command
+from maglev.sim.stepper import LoopStepper, RunEnded
+from maglev.twin.plant import Plant, PlantStatus
 
 
 def _drive(prepared) -> tuple[dict[str, list[float]], LoopStepper]:

@@ -12,6 +12,9 @@ import time
 import pandas as pd
 import pytest
 
+from maglev.scenarios import registry
+from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError
 from maglev.sweep import (
     grid_points,
     make_executor,
@@ -22,9 +25,6 @@ from maglev.sweep import (
     run_sweep,
     sweep_points,
 )
-from scenarios import registry
-from sim.config import RunConfig
-from sim.errors import ConfigError
 
 BASE = {"duration_s": 0.4, "controller": "eimc"}
 GRID = {"controller.lambda_s": [0.1, 0.2], "delay_ms": [0.0, 2.0], "noise_std_mm": [0.005, 0.01]}  # 8 points

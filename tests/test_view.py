@@ -15,10 +15,10 @@ import pytest
 
 meshcat = pytest.importorskip("meshcat")
 
+from maglev.sim.config import RunConfig  # noqa: E402
+from maglev.sim.runner import run  # noqa: E402
+from maglev.twin.model import load_model  # noqa: E402
 from maglev.view import MaglevScene, MeshcatServer, SceneGeometry, build_animation, export_html  # noqa: E402
-from sim.config import RunConfig  # noqa: E402
-from sim.runner import run  # noqa: E402
-from twin.model import load_model  # noqa: E402
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = [

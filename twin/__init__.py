@@ -25,10 +25,10 @@ def _plugin_library() -> Path:
 
 mujoco.mj_loadPluginLibrary(str(_plugin_library()))
 
-from twin.model import MODEL_PATH, load_model  # noqa: E402
-from twin.params import PlantParams  # noqa: E402
-from twin.plant import Plant, PlantStatus  # noqa: E402
-from twin.sensor import CurrentSensor, PositionSensor, SensorParams  # noqa: E402
+from maglev.twin.model import MODEL_PATH, load_model  # noqa: E402
+from maglev.twin.params import PlantParams  # noqa: E402
+from maglev.twin.plant import Plant, PlantStatus  # noqa: E402
+from maglev.twin.sensor import CurrentSensor, PositionSensor, SensorParams  # noqa: E402
 
 __all__ = [
     "MODEL_PATH",

@@ -25,8 +25,8 @@ import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
-from twin.contact import CONTACT_BIT
-from twin.plant import Plant
+from maglev.twin.contact import CONTACT_BIT
+from maglev.twin.plant import Plant
 
 #: physics step of the model copy that mjd_transitionFD differentiates [s]
 LINEARIZATION_STEP_S = 2e-6

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import mujoco
 
-from twin.params import BALL_GEOM, PLUGIN_INSTANCE, PLUGIN_KEYS
+from maglev.twin.params import BALL_GEOM, PLUGIN_INSTANCE, PLUGIN_KEYS
 
 MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "maglev.xml"
 

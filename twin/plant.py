@@ -14,10 +14,10 @@ import math
 import mujoco
 import numpy as np
 
-from twin.contact import ContactGate
-from twin.model import load_model
-from twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PlantParams
-from twin.sensor import CurrentSensor, PositionSensor, SensorParams
+from maglev.twin.contact import ContactGate
+from maglev.twin.model import load_model
+from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PlantParams
+from maglev.twin.sensor import CurrentSensor, PositionSensor, SensorParams
 
 #: The ball is on the post when its gap is within this of the travel [m] (the contact
 #: lets it sink 2 µm into the post at rest).

@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sim.fields import nominal_params
-from twin.sensor import SensorParams
+from maglev.sim.fields import nominal_params
+from maglev.twin.sensor import SensorParams
 
 #: Every constant ``calibrate`` can fit: its unit (the name carries it too) and what it is.
 #: The names are those of ``calibrated.toml`` and of the run configuration.

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A
-from controllers.current import design_current_loop
 from maglev.calibrate.recording import Recording, RecordingError
-from sim.fields import nominal_params
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.current import design_current_loop
+from maglev.sim.fields import nominal_params
 
 #: Delays searched: 0 to this [s].
 MAX_DELAY_S = 0.05

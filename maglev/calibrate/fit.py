@@ -31,8 +31,8 @@ from maglev.calibrate.shooting import Shooting, solve
 from maglev.calibrate.uncertainty import confound_at, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, validate
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, TwinBatch, make_windows
-from sim.fields import nominal_params
-from sim.runner import finite_or_none
+from maglev.sim.fields import nominal_params
+from maglev.sim.runner import finite_or_none
 
 #: The default fit: everything but the ball's mass (K_m/M is all the motion sees).
 DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_V", "sensor_offset_mm", "delay_ms")

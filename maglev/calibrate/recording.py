@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from sim.errors import ConfigError
-from sim.fields import nominal_params, physics_step_s
-from twin.sensor import SensorParams
+from maglev.sim.errors import ConfigError
+from maglev.sim.fields import nominal_params, physics_step_s
+from maglev.twin.sensor import SensorParams
 
 #: The shortest recording calibrate accepts [s] (fit and held-out part together).
 MIN_DURATION_S = 2.0

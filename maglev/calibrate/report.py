@@ -20,8 +20,8 @@ import numpy as np
 from maglev.calibrate.constants import QUANTITIES
 from maglev.calibrate.fit import Calibration
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
-from sim.fields import nominal_params
-from twin.sensor import SensorParams
+from maglev.sim.fields import nominal_params
+from maglev.twin.sensor import SensorParams
 
 #: Files ``write_calibration`` writes.
 OUTPUT_FILES = ("results.md", "calibration.json", "calibrated.toml", "residuals.png", "validation.png", "delay.png")

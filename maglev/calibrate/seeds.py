@@ -20,7 +20,7 @@ import scipy.ndimage
 from maglev.calibrate.constants import Constants
 from maglev.calibrate.recording import Recording
 from maglev.calibrate.windows import Windows
-from sim.fields import nominal_params
+from maglev.sim.fields import nominal_params
 
 
 def coil_seed(recording: Recording, sense_resistance_ohm: float) -> tuple[float, float]:

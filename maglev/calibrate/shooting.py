@@ -35,9 +35,9 @@ import scipy.optimize
 from maglev.calibrate.constants import Constants
 from maglev.calibrate.recording import Recording
 from maglev.calibrate.windows import TwinBatch
-from sim.fields import nominal_params
-from twin.model import load_model
-from twin.params import GAP_JOINT
+from maglev.sim.fields import nominal_params
+from maglev.twin.model import load_model
+from maglev.twin.params import GAP_JOINT
 
 #: (x̂_meas of the airborne windows, x_b, Î of every window), one rollout's prediction
 _Prediction: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray]

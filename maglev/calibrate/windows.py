@@ -28,9 +28,9 @@ import mujoco.rollout
 import numpy as np
 
 from maglev.calibrate.recording import Recording
-from twin.model import load_model
-from twin.params import COIL_ACTUATOR, GAP_JOINT
-from twin.plant import steps_per_period
+from maglev.twin.model import load_model
+from maglev.twin.params import COIL_ACTUATOR, GAP_JOINT
+from maglev.twin.plant import steps_per_period
 
 #: The shooting windows' length [s].
 DEFAULT_WINDOW_S = 0.06

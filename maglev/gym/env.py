@@ -39,14 +39,14 @@ import numpy as np
 from gymnasium import spaces
 
 from maglev.gym.options import PLANT_FRACTIONS, EnvOptions, highest_gap_mm
-from sim.build import design_plant
-from sim.config import RunConfig
-from sim.runner import reference_m
-from sim.stepper import LoopStepper
-from twin.model import load_model
-from twin.params import PlantParams
-from twin.plant import Plant, PlantStatus
-from twin.sensor import SensorParams
+from maglev.sim.build import design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import reference_m
+from maglev.sim.stepper import LoopStepper
+from maglev.twin.model import load_model
+from maglev.twin.params import PlantParams
+from maglev.twin.plant import Plant, PlantStatus
+from maglev.twin.sensor import SensorParams
 
 if TYPE_CHECKING:
     from maglev.gym.render import FrameRenderer, MeshcatView

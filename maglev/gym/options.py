@@ -11,11 +11,11 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.reward import Reward
-from sim.fields import MAX_DELAY_MS, nominal_params, physics_step_s
-from sim.status import DROP_MARGIN_M
-from twin.plant import steps_per_period
+from maglev.sim.fields import MAX_DELAY_MS, nominal_params, physics_step_s
+from maglev.sim.status import DROP_MARGIN_M
+from maglev.twin.plant import steps_per_period
 
 TASKS = ("setpoint", "servo")
 ACTIONS = ("current", "voltage")

@@ -28,9 +28,9 @@ import gymnasium
 import numpy as np
 
 from maglev.gym.env import levitation_env
-from sim import registry
-from sim.build import build_controller, design_plant
-from sim.config import RunConfig
+from maglev.sim import registry
+from maglev.sim.build import build_controller, design_plant
+from maglev.sim.config import RunConfig
 
 
 class ControllerPolicy:

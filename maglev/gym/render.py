@@ -20,8 +20,8 @@ import weakref
 import mujoco
 import numpy as np
 
-from twin.model import load_model
-from twin.params import GAP_JOINT
+from maglev.twin.model import load_model
+from maglev.twin.params import GAP_JOINT
 
 CAMERA = "front"
 

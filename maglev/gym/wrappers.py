@@ -21,7 +21,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 
 
 class Normalized(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):

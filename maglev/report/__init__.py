@@ -17,7 +17,7 @@ from maglev.figures import analysis_figures, cps_figure, map_figure, scenario_fi
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.report import claims as judge
 from maglev.report import measure, render
-from sim.registry import resolve
+from maglev.sim.registry import resolve
 
 if TYPE_CHECKING:
     from maglev.report.measure import ReportData

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from twin.sensor import SensorParams
+from maglev.twin.sensor import SensorParams
 
 if TYPE_CHECKING:
     from maglev.report.measure import ReportData

@@ -13,16 +13,16 @@ from typing import Any, TypedDict
 
 import numpy as np
 
+from maglev.scenarios import compare, delay, registry
+from maglev.scenarios.scenario import ScenarioResult, quick, run_scenario
+from maglev.scenarios.servo import predicted_error_m, tracking_windows
+from maglev.sim.analysis import analyze, most_stable_eimc, optimise_k2
+from maglev.sim.build import design_plant
+from maglev.sim.config import RunConfig
+from maglev.sim.fields import nominal_params
+from maglev.sim.specs import current_loop_steps, piv_steps
 from maglev.sweep import grid_points, make_executor, monte_carlo_points, run_sweep, sweep_points
-from scenarios import compare, delay, registry
-from scenarios.scenario import ScenarioResult, quick, run_scenario
-from scenarios.servo import predicted_error_m, tracking_windows
-from sim.analysis import analyze, most_stable_eimc, optimise_k2
-from sim.build import design_plant
-from sim.config import RunConfig
-from sim.fields import nominal_params
-from sim.specs import current_loop_steps, piv_steps
-from twin.params import PlantParams
+from maglev.twin.params import PlantParams
 
 #: the paper's own comparisons: EIMC (the scenarios' default) against PIV
 PAPER = ("eimc", "piv")

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from maglev.sil.options import ClientOptions, resolve
 from maglev.sil.protocol import COMMAND, END_SEQ, FIRST_CONTROL_SEQ, OBSERVATION, OBSERVATION_BYTES, START_SEQ
 from maglev.sil.scheduling import short_time_slice
-from sim.errors import ConfigError
+from maglev.sim.errors import ConfigError
 
 ANNOUNCE_EVERY_S = 0.1
 ANNOUNCEMENT = b"maglev client"
@@ -126,9 +126,9 @@ def _check_period(twin_period_s: float, controller_period_s: float) -> None:
 def client_command(overrides: Mapping, *, scenario: str | None, host: str, port: int, timeout_s: float) -> int:
     """``maglev client``: build the controller the settings name, serve it, print how it ended; the exit code
     (0 when the run ended, 3 when no twin answered)."""
-    from scenarios import registry
-    from sim.build import build_controller
-    from sim.config import RunConfig
+    from maglev.scenarios import registry
+    from maglev.sim.build import build_controller
+    from maglev.sim.config import RunConfig
 
     options = ClientOptions(host=host, port=port, timeout_s=timeout_s)
     if scenario is not None:

@@ -24,7 +24,7 @@ from typing import Literal
 
 from maglev.sil.options import resolve
 from maglev.sil.protocol import END_SEQ, Verdict, encode_observation, judge_reply
-from sim.errors import ConfigError
+from maglev.sim.errors import ConfigError
 
 #: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) on every architecture the twin runs on
 _SO_TIMESTAMPNS = 35

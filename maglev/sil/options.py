@@ -7,7 +7,7 @@ import math
 import socket
 from dataclasses import dataclass
 
-from sim.errors import ConfigError
+from maglev.sim.errors import ConfigError
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 47100

@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from array import array
 
-from sim.loop import STOP
+from maglev.sim.loop import STOP
 
 
 class TickClock:

@@ -25,6 +25,8 @@ from typing import Literal
 import numpy as np
 
 from maglev.outputs import fresh_out_dir, mark_latest, write_scenario_run
+from maglev.scenarios import registry
+from maglev.scenarios.scenario import Scenario, ScenarioResult, Variant
 from maglev.sil.link import TwinEndpoint
 from maglev.sil.options import ServeOptions, is_loopback
 from maglev.sil.pacing import Pacer, TickClock
@@ -32,11 +34,9 @@ from maglev.sil.remote import RemoteController
 from maglev.sil.scheduling import short_time_slice, timer_slack
 from maglev.sil.stats import format_statistics, machine_busy_s, sil_statistics
 from maglev.sil.stop import StopRequest
-from scenarios import registry
-from scenarios.scenario import Scenario, ScenarioResult, Variant
-from sim.loop import TRACE_COLUMNS, Outcome, Trace
-from sim.runner import RunResult, prepare, run
-from twin.plant import PlantStatus
+from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
+from maglev.sim.runner import RunResult, prepare, run
+from maglev.twin.plant import PlantStatus
 
 LABEL = "remote controller"
 
@@ -151,7 +151,14 @@ class SilServer:
         """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``."""
         extra = {"controller": "remote", "sil": statistics}
         write_scenario_run(
-            self.scenario, self.variant, result, metrics, self.out_dir, single=True, extra=extra, figure=len(result.trace) > 0
+            self.scenario,
+            self.variant,
+            result,
+            metrics,
+            self.out_dir,
+            single=True,
+            extra=extra,
+            figure=len(result.trace) > 0,
         )
         mark_latest(self.out_dir)
 

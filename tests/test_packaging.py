@@ -1,0 +1,72 @@
+"""The distribution installs one import package, ``maglev``, and nothing else of ours: a user's
+own ``controllers`` or ``scenarios`` package (common names) neither shadows ours nor is shadowed.
+
+The wheel is built from this checkout (no build isolation: the venv already holds setuptools and
+the pinned mujoco the plugin compiles against), installed into a folder of its own, and run from a
+directory that holds the user's packages, so that both are first on ``sys.path``.
+"""
+
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(ROOT)],
+        check=True,
+        capture_output=True,
+    )
+    (built,) = out.glob("maglev_twin-*.whl")
+    return built
+
+
+def test_the_wheel_holds_maglev_and_its_metadata_only(wheel):
+    with zipfile.ZipFile(wheel) as archive:
+        top = {name.split("/")[0] for name in archive.namelist()}
+        names = set(archive.namelist())
+    assert {name for name in top if not name.endswith(".dist-info")} == {"maglev"}
+    # the layers, the model and the compiled plugin are inside it
+    layers = {"maglev/twin/plant.py", "maglev/controllers/eimc.py", "maglev/sim/loop.py", "maglev/scenarios/servo.py"}
+    assert layers | {"maglev/models/maglev.xml"} <= names
+    assert any(name.startswith("maglev/twin/_electromagnet") and name.endswith(".so") for name in names)
+
+
+def test_a_users_controllers_and_scenarios_packages_live_beside_it(wheel, tmp_path):
+    site = tmp_path / "site"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],
+        check=True,
+        capture_output=True,
+    )
+    project = tmp_path / "project"
+    for name in ("controllers", "scenarios"):
+        (project / name).mkdir(parents=True)
+        (project / name / "__init__.py").write_text(f"WHOSE = 'the user {name}'\n")
+    script = textwrap.dedent(
+        """
+        import controllers, scenarios, maglev
+        assert controllers.WHOSE == "the user controllers" and scenarios.WHOSE == "the user scenarios"
+        result = maglev.run("regulatory", controller="piv", duration_s=0.3)
+        import maglev.twin
+        variant, run, metrics = result.runs[0]
+        print(maglev.__file__, maglev.twin.__file__, run.outcome.status.value)
+        assert controllers.WHOSE == "the user controllers"
+        """
+    )
+    env = {"PYTHONPATH": f"{project}:{site}", "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
+    done = subprocess.run(
+        [sys.executable, "-c", script], cwd=project, env=env, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    maglev_file, twin_file, status = done.stdout.split()
+    assert Path(maglev_file).is_relative_to(site) and Path(twin_file).is_relative_to(site / "maglev")
+    assert status == "ok"
