@@ -6,8 +6,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import math
-
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -122,80 +120,3 @@ def analysis_figures(analysis) -> tuple[plt.Figure, plt.Figure]:
     ax.legend()
     sens.tight_layout()
     return bode, sens
-
-
-#: the metric the stability/performance map colours by, in order of preference
-MAP_METRICS = ("tracking_rms_error_mm", "peak_deviation_mm", "max_abs_error_mm")
-
-
-def map_figure(rows: list[dict], swept: list[str], title: str):
-    """The stability/performance map: the first two swept settings as axes, a panel per
-    controller, colour = the RMS error, a cross where the ball was lost."""
-    axes_keys = [k for k in swept if k != "controller"][:2]
-    metric = next((m for m in MAP_METRICS if any(isinstance(r.get(m), float) for r in rows)), None)
-    controllers = sorted({_controller(r) for r in rows})
-    fig, axes = plt.subplots(
-        1, len(controllers), figsize=(5.5 * len(controllers) + 1.5, 4.8), squeeze=False, constrained_layout=True
-    )
-    values = [r[metric] for r in rows if metric and isinstance(r.get(metric), float) and r.get("status") == "ok"]
-    vmin, vmax = (min(values), max(values)) if values else (0, 1)
-    scatter = None
-    for ax, controller in zip(axes[0], controllers):
-        mine = [r for r in rows if _controller(r) == controller]
-        x = [float(r.get(axes_keys[0], 0) or 0) if axes_keys else i for i, r in enumerate(mine)]
-        y = [float(r.get(axes_keys[1], 0) or 0) if len(axes_keys) > 1 else 0.0 for r in mine]
-        ok = [r.get("status") == "ok" for r in mine]
-        c = [r.get(metric) if isinstance(r.get(metric), float) else math.nan for r in mine]
-        scatter = ax.scatter(
-            [a for a, good in zip(x, ok) if good],
-            [b for b, good in zip(y, ok) if good],
-            c=[v for v, good in zip(c, ok) if good],
-            cmap="viridis",
-            vmin=vmin,
-            vmax=vmax,
-            s=120,
-            marker="s",
-            edgecolors="k",
-        )
-        ax.scatter(
-            [a for a, good in zip(x, ok) if not good],
-            [b for b, good in zip(y, ok) if not good],
-            marker="x",
-            color="r",
-            s=90,
-        )
-        ax.set_title(controller)
-        ax.set_xlabel(_label(axes_keys[0]) if axes_keys else "run")
-        ax.set_ylabel(_label(axes_keys[1]) if len(axes_keys) > 1 else "")
-        ax.grid(True, alpha=0.3)
-        ax.margins(0.12)
-    if scatter is not None and metric:
-        fig.colorbar(scatter, ax=axes[0].tolist(), label=_label(metric) + " (squares: ball kept)")
-    fig.suptitle(title + " — ✕: ball lost or run failed")
-    return fig
-
-
-def _controller(row: dict) -> str:
-    return row.get("controller_label") or row.get("controller") or "?"
-
-
-def _label(key: str) -> str:
-    """A field name with its unit as an axis label (gap_mm → "gap [mm]")."""
-    units = {
-        "_mm_s": "mm/s",
-        "_mm2": "mm²",
-        "_mm": "mm",
-        "_ms": "ms",
-        "_s": "s",
-        "_hz": "Hz",
-        "_kg": "kg",
-        "_ohm": "Ω",
-        "_H": "H",
-        "_A": "A",
-        "_V": "V",
-        "_N": "N",
-    }
-    for suffix, unit in units.items():
-        if key.endswith(suffix):
-            return f"{key[: -len(suffix)].replace('_', ' ')} [{unit}]"
-    return {"km": "K_m [N·m²/A²]"}.get(key, key.replace("_", " "))

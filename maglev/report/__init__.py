@@ -13,11 +13,12 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from maglev.figures import analysis_figures, cps_figure, map_figure, scenario_figure
+from maglev.figures import analysis_figures, cps_figure, scenario_figure
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.report import claims as judge
 from maglev.report import measure, render
 from maglev.sim.registry import resolve
+from maglev.sweep.figure import map_figure
 
 if TYPE_CHECKING:
     from maglev.report.measure import ReportData

@@ -1,4 +1,4 @@
-"""The meshcat server, bound to one address (``python -m maglev.meshcat_server --host H``).
+"""The meshcat server, bound to one address (``python -m maglev.view.meshcat_server --host H``).
 
 meshcat-python's own server binds its ZeroMQ socket to 127.0.0.1 but its web server to every
 interface.  This one binds both to ``--host`` (127.0.0.1 unless the user asks otherwise), and

@@ -1,0 +1,56 @@
+"""Parameter sweeps: grids and Monte-Carlo draws of any run setting, in parallel, resumable.
+
+Each point of a sweep is the scenario run with the base overrides (``maglev run``'s options) and
+the point's own; its rows depend only on the sweep seed and its index.  One module per job:
+
+- :mod:`~maglev.sweep.plan`: the points (grid, Monte-Carlo draws), checked, and their bound ``MAX_POINTS``;
+- :mod:`~maglev.sweep.seeds`: every point's seeds, from the sweep seed and its index;
+- :mod:`~maglev.sweep.execution`: the points run on local processes or a Dask cluster;
+- :mod:`~maglev.sweep.directory`: the sweep's directory, read back and checked on ``--resume``;
+- :mod:`~maglev.sweep.summary`: mean, median, 5 % and 95 % per metric, the lost runs explained;
+- :mod:`~maglev.sweep.labels`: axis labels with units, from the settings' declarations;
+- :mod:`~maglev.sweep.figure`: the metric against what was swept (line, map, or a panel per setting);
+- :mod:`~maglev.sweep.command`: ``maglev sweep``.
+"""
+
+from maglev.sweep.command import SAVE_EVERY_S, sweep_command
+from maglev.sweep.directory import SweepDirectory, resume_plan
+from maglev.sweep.execution import MAX_RETRIES, SweepInterrupted, make_executor, run_point, run_sweep, sorted_rows
+from maglev.sweep.figure import map_figure, sweep_figure
+from maglev.sweep.plan import (
+    MAX_POINTS,
+    SweepPlan,
+    check_size,
+    grid_points,
+    monte_carlo_points,
+    parse_grid,
+    parse_vary,
+    sweep_points,
+)
+from maglev.sweep.seeds import run_seed
+from maglev.sweep.summary import summarise
+
+__all__ = [
+    "MAX_POINTS",
+    "MAX_RETRIES",
+    "SAVE_EVERY_S",
+    "SweepDirectory",
+    "SweepInterrupted",
+    "SweepPlan",
+    "check_size",
+    "grid_points",
+    "make_executor",
+    "map_figure",
+    "monte_carlo_points",
+    "parse_grid",
+    "parse_vary",
+    "resume_plan",
+    "run_point",
+    "run_seed",
+    "run_sweep",
+    "sorted_rows",
+    "summarise",
+    "sweep_command",
+    "sweep_figure",
+    "sweep_points",
+]

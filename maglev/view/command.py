@@ -1,0 +1,127 @@
+"""``maglev view``: simulate a scenario's first run (or replay a run directory) and show it:
+served in meshcat, live or replayed, exported as a standalone HTML page, or rendered to PNG.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from maglev.processes import signals_end_the_run
+from maglev.view.animation import build_animation
+from maglev.view.export import export_html
+from maglev.view.live import play_live
+from maglev.view.png import render_png
+from maglev.view.scene import MaglevScene
+from maglev.view.server import LOOPBACK, MeshcatServer, ViewerUnavailable
+
+if TYPE_CHECKING:
+    from maglev.sim.runner import RunResult
+
+
+def loss_note(result) -> str:
+    o = result.outcome
+    return (
+        ""
+        if o.status.value == "ok"
+        else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
+    )
+
+
+def view_command(
+    scenario_name: str,
+    overrides: dict,
+    live: bool = False,
+    html: str | None = None,
+    png: str | None = None,
+    wait: bool = True,
+    out: str | None = None,
+    force: bool = False,
+    progress: bool = True,
+    host: str = LOOPBACK,
+) -> int:
+    """``maglev view``: simulate a scenario's first run (or replay a run directory) and show it.
+
+    A live view (``live``) and a plain replay are served until Ctrl-C (``wait``); a command that
+    asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
+    MuJoCo and starts no server.  Returns the exit code."""
+    from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_scenario_run
+    from maglev.scenarios import registry
+    from maglev.sim.runner import prepare, run
+
+    replay = Path(scenario_name)
+    if (replay / "metrics.json").exists():
+        result, scenario, variant, prepared, out_dir = load_run(replay), None, None, None, None
+    else:
+        scenario = registry.get(scenario_name)
+        (variant, config), *rest = scenario.configs(overrides)
+        if rest:
+            print(
+                f"maglev view: showing the first of {len(rest) + 1} variants ({variant.label}); "
+                "choose another with --set",
+                file=sys.stderr,
+            )
+        prepared = prepare(config)  # designs the controller: a bad setting stops here, before any output
+        out_dir = fresh_out_dir(f"view-{scenario.name}", out, force)
+        result = None
+    if host != LOOPBACK:
+        print(
+            f"maglev view: warning: the viewer listens on {host}: anyone who can reach this machine there can open it",
+            file=sys.stderr,
+        )
+    serve = (live or not (html or png)) and wait
+
+    def keep(result: RunResult) -> None:
+        # only a new run is kept (a replay has its result from the start): these are set
+        assert scenario is not None and variant is not None and out_dir is not None
+        write_scenario_run(scenario, variant, result, scenario.metrics(result), out_dir, single=True, figure=False)
+        mark_latest(out_dir)
+        print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out_dir}/")
+
+    with signals_end_the_run():
+        if live or html or not png:
+            try:
+                result = _show(prepared, result, live, html, serve, progress, host, keep)
+            except ViewerUnavailable as error:
+                if result is None:  # the simulation still runs and its results are kept
+                    assert prepared is not None  # (a new run)
+                    keep(result := run(prepared, progress=progress))
+                print(f"maglev view: error: {error}", file=sys.stderr)
+                return 3
+        elif result is None:
+            assert prepared is not None  # (a new run)
+            keep(result := run(prepared, progress=progress))
+        if png:
+            count = render_png(result, Path(png))
+            print(f"{count} frames rendered by MuJoCo into {png}/")
+    return 0
+
+
+def _show(prepared, result, live: bool, html: str | None, serve: bool, progress: bool, host: str, keep):
+    """Run (live, or then replay) in a meshcat scene; export ``html``; serve while ``serve``."""
+    from maglev.outputs import write_text_atomic
+    from maglev.sim.runner import run
+    from maglev.twin.model import load_model
+
+    with MeshcatServer(host) as server:
+        print(f"meshcat: open {server.url}", flush=True)
+        config = result.config if result is not None else prepared.config
+        scene = MaglevScene(server.vis, load_model(**config.plant_overrides()))
+        if result is None:
+            result = play_live(scene, prepared, progress=progress) if live else run(prepared, progress=progress)
+            keep(result)
+        if html or not live:  # the live scene holds its last frame; a replay and the export need the animation
+            server.vis.set_animation(build_animation(scene, result), play=True)
+        if html:
+            write_text_atomic(Path(html), export_html(server.vis, result))
+            print(f"standalone replay written to {html}")
+        if serve:
+            print("serving; press Ctrl-C to stop", flush=True)
+            try:
+                while True:
+                    time.sleep(0.5)
+            except KeyboardInterrupt:
+                print("stopped", file=sys.stderr)
+    return result
