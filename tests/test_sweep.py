@@ -4,27 +4,41 @@ import concurrent.futures
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import threading
 import time
 
+import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.figure import Figure
+from pydantic import BaseModel, Field
 
 from maglev.scenarios import registry
+from maglev.sim import registry as controllers
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sweep import (
+    MAX_POINTS,
+    SweepDirectory,
+    SweepPlan,
+    check_size,
     grid_points,
     make_executor,
     monte_carlo_points,
     parse_grid,
     parse_vary,
+    resume_plan,
     run_seed,
     run_sweep,
+    summarise,
+    sweep_figure,
     sweep_points,
 )
+from maglev.sweep.labels import axis_label
+from maglev.sweep.summary import explain
 
 BASE = {"duration_s": 0.4, "controller": "eimc"}
 GRID = {"controller.lambda_s": [0.1, 0.2], "delay_ms": [0.0, 2.0], "noise_std_mm": [0.005, 0.01]}  # 8 points
@@ -214,3 +228,233 @@ def test_a_dask_worker_killed_mid_sweep_loses_no_row(tmp_path):
     assert sorted(r["index"] for r in rows) == list(range(8)), "every point once"
     assert all(r["status"] in ("ok", "ball_dropped", "hit_magnet", "diverged") for r in rows)
     assert stats["retries"] >= 1
+
+
+# ---- outputs a person can read: the figure, its labels, the summary -----------------------------
+class Sliding:
+    """A stand-in for a user's sliding-mode controller: only its parameters' declaration matters here."""
+
+    class Params(BaseModel):
+        c_rad_s: float = Field(20.0, description="the sliding surface's slope c [rad/s]")
+        boundary_mm: float = Field(0.1, description="the boundary layer [mm]")
+        gain: float = Field(1.0, description="a gain without a unit")
+
+    def __init__(self, params, plant):
+        pass
+
+    def reset(self, initial_gap_m=None):
+        pass
+
+    def step(self, t_s, ref_m, gap_meas_m):
+        return 0.0
+
+
+def test_axis_labels_take_their_unit_from_the_settings_declaration():
+    sliding = controllers.register(Sliding, name="test-sliding")
+    assert axis_label("controller.c_rad_s", [sliding]) == "c [rad/s]"  # not "c rad [s]"
+    assert axis_label("controller.boundary_mm", [sliding]) == "boundary [mm]"
+    assert axis_label("controller.gain", [sliding]) == "gain"
+    assert axis_label("lambda", ["eimc"]) == "lambda [s]"  # an option's alias, the controller's schema
+    assert axis_label("controller.p0_rad_s", ["eimc", "piv"]) == "p0 [rad/s]"  # PIV's, in a sweep of both
+    assert axis_label("rate_hz") == "rate [Hz]"
+    assert axis_label("sensor_gain_mm_per_V") == "sensor gain [mm/V]"
+    assert axis_label("fault_resistance_drift_ohm_per_s") == "fault resistance drift [Ω/s]"
+    assert axis_label("km") == "km [N·m²/A²]"  # no suffix to strip: the name stays whole
+    assert axis_label("mass_kg") == "mass [kg]"
+    # a metric has no declaration: it is read with the suffixes the declarations spell
+    assert axis_label("tracking_rms_error_mm") == "tracking rms error [mm]"
+    assert axis_label("velocity_mm_s") == "velocity [mm/s]"
+    assert axis_label("realtime_factor") == "realtime factor"
+
+
+def _row(index, controller, label, status, rms=None, **point):
+    row = {"index": index, **point, "seed": index, "variant": "", "controller": controller}
+    return row | {"controller_label": label, "status": status, "t_end_s": 1.0, "tracking_rms_error_mm": rms}
+
+
+DELAYS = [0.0, 4.0, 8.0, 12.0]
+LINE_ROWS = [
+    _row(0, "eimc", "EIMC", "ok", 0.18, delay_ms=0.0),
+    _row(1, "eimc", "EIMC", "ok", 0.19, delay_ms=4.0),
+    _row(2, "eimc", "EIMC", "ok", 0.25, delay_ms=8.0),
+    _row(3, "eimc", "EIMC", "ball_dropped", None, delay_ms=12.0),
+    _row(4, "piv", "PIV", "ok", 0.05, delay_ms=0.0),
+    _row(5, "piv", "PIV", "ok", 0.04, delay_ms=4.0),
+    _row(6, "piv", "PIV", "hit_magnet", None, delay_ms=8.0),
+    _row(7, "piv", "PIV", "hit_magnet", None, delay_ms=12.0),
+]
+
+
+def test_a_1d_sweep_is_a_line_of_the_metric_against_the_swept_value_per_controller():
+    title = "Servo tracking of the eq. (37) multi-sine (paper Fig. 6): sweep of delay_ms, controller, and more words"
+    fig = sweep_figure(LINE_ROWS, ["delay_ms", "controller"], title)
+    assert isinstance(fig, Figure)
+    (ax,) = fig.axes
+    assert ax.get_xlabel() == "delay [ms]" and ax.get_ylabel() == "tracking rms error [mm]"
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert set(lines) == {"EIMC", "PIV"} and all(line.get_linestyle() == "-" for line in lines.values())
+    assert list(lines["EIMC"].get_xdata()) == [0.0, 4.0, 8.0] and list(lines["EIMC"].get_ydata()) == [0.18, 0.19, 0.25]
+    assert list(lines["PIV"].get_xdata()) == [0.0, 4.0]
+    lost_x = sorted(x for c in ax.collections for x, _ in c.get_offsets())
+    assert lost_x == [8.0, 12.0, 12.0]  # a ✕ per lost run, at its delay
+    assert ax.get_xlim()[0] < 0.0 and ax.get_xlim()[1] > 12.0  # the lost runs' delays are on the axis
+    fig.canvas.draw()
+    box = fig._suptitle.get_window_extent()
+    assert box.x0 >= 0 and box.x1 <= fig.bbox.width and box.y1 <= fig.bbox.height  # the title fits
+
+
+def test_a_monte_carlo_figure_shows_every_varied_setting():
+    rng = np.random.default_rng(3)
+    rows = [
+        _row(i, "eimc", "EIMC", "ok", float(rng.uniform(0.1, 0.3)), mass_kg=m, km=k, noise_std_mm=n)
+        for i, (m, k, n) in enumerate(rng.uniform([0.05, 5e-5, 0.001], [0.08, 7e-5, 0.01], size=(20, 3)))
+    ]
+    fig = sweep_figure(rows, ["mass_kg", "km", "noise_std_mm"], "draws", monte_carlo=True)
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_xlabel() for ax in shown] == ["mass [kg]", "km [N·m²/A²]", "noise std [mm]"]
+
+
+def test_the_monte_carlo_summary_against_numbers_computed_here():
+    rng = np.random.default_rng(11)
+    rows = []
+    for i in range(60):
+        mass, km = float(rng.uniform(0.054, 0.082)), float(rng.uniform(6e-5, 7e-5))
+        lost = mass > 0.077  # the losses follow the mass, and not K_m
+        rms = None if lost else float(rng.gamma(4.0, 0.05))
+        rows.append(_row(i, "eimc", "EIMC", "ball_dropped" if lost else "ok", rms, mass_kg=mass, km=km))
+    rows.append({"index": 60, "status": "error", "error": "a failed point", "controller_label": "EIMC"})
+    (summary,) = summarise(rows, ["mass_kg", "km"])
+    kept = [r["tracking_rms_error_mm"] for r in rows if r["status"] == "ok"]
+    lost_mass = [r["mass_kg"] for r in rows if r["status"] == "ball_dropped"]
+    kept_mass = [r["mass_kg"] for r in rows if r["status"] == "ok"]
+    assert (summary.runs, summary.kept, summary.lost, summary.failed) == (61, len(kept), len(lost_mass), 1)
+    assert 0 < len(lost_mass) < 30
+    stats = summary.metrics["tracking_rms_error_mm"]
+    cuts = statistics.quantiles(kept, n=20, method="inclusive")  # 5 %, 10 %, …, 95 %
+    assert stats.runs == len(kept)
+    assert stats.mean == pytest.approx(statistics.fmean(kept), rel=1e-12)
+    assert stats.median == pytest.approx(statistics.median(kept), rel=1e-12)
+    assert stats.p5 == pytest.approx(cuts[0], rel=1e-12) and stats.p95 == pytest.approx(cuts[-1], rel=1e-12)
+    assert "mass_kg" not in summary.metrics and "index" not in summary.metrics  # the settings are no metrics
+    best = summary.lost_by[0]
+    assert best.key == "mass_kg" and best.lost_higher and best.separation == pytest.approx(1.0)
+    assert (best.lost_min, best.lost_max) == (min(lost_mass), max(lost_mass))
+    assert (best.kept_min, best.kept_max) == (min(kept_mass), max(kept_mass))
+    assert summary.lost_by[1].key == "km" and summary.lost_by[1].separation < 0.5
+    sentence = explain(summary)
+    assert f"{len(lost_mass)} of 61 runs lost; mass_kg over the lost" in sentence and " kg" in sentence
+
+
+# ---- bounded sizes ---------------------------------------------------------------------------------
+def test_a_sweep_above_the_limit_is_refused_before_any_point_is_made():
+    assert check_size({"delay_ms": ["0"] * 10}, MAX_POINTS // 10) == MAX_POINTS
+    with pytest.raises(ConfigError, match=rf"^--monte-carlo 1000000: 1000000 points, more than the {MAX_POINTS}"):
+        check_size({}, 1_000_000)
+    with pytest.raises(ConfigError, match=r"^--grid: 1000 × 1000 = 1000000 points"):
+        check_size({"a": ["0"] * 1000, "b": ["0"] * 1000}, None)
+    with pytest.raises(ConfigError, match=r"^--grid × --monte-carlo: 2 × 6000 = 12000 points"):
+        check_size({"controller": ["eimc", "piv"]}, 6000)
+    with pytest.raises(ConfigError, match="--monte-carlo 0: must be ≥ 1"):
+        check_size({}, 0)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        ["--monte-carlo", "1000000", "--vary", "mass_kg=±10%"],
+        ["--grid", "delay_ms=" + ",".join(map(str, range(1000))), "--grid", "seed=" + ",".join(map(str, range(1000)))],
+    ],
+    ids=["monte-carlo", "grid"],
+)
+def test_a_million_point_sweep_is_one_line_and_exit_2(tmp_path, options):
+    proc = subprocess.run(
+        [sys.executable, "-m", "maglev", "sweep", "servo", *options, "--quiet", "--out", "s"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    (line,) = proc.stderr.strip().splitlines()
+    assert "1000000 points" in line and f"more than the {MAX_POINTS}" in line
+    assert not (tmp_path / "s").exists()  # refused before any output
+
+
+# ---- resuming a damaged sweep: one line naming the file and what is wrong ----------------------------
+PLAN = SweepPlan("servo", {"duration_s": 1.0}, [{"delay_ms": 0.0}, {"delay_ms": 1.0}, {"delay_ms": 2.0}], 0)
+
+
+def _made(path) -> SweepDirectory:
+    directory = SweepDirectory(path)
+    directory.start(PLAN)
+    for index, point in enumerate(PLAN.points):
+        directory.save(index, [_row(index, "eimc", "EIMC", "ok", 0.2, **point)])
+    return directory
+
+
+DAMAGE = {
+    "an empty row file": ("points/000001.json", "", "points/000001.json is empty"),
+    "garbage JSON": ("points/000001.json", "{'index': 1,", "points/000001.json is not JSON"),
+    "not UTF-8": ("points/000001.json", b"\xff\xfe\x00garbage", "points/000001.json is not UTF-8 text"),
+    "a table, not a list of rows": ("points/000001.json", '{"index": 1}', "must hold a list of the point's rows"),
+    "an empty list": ("points/000001.json", "[]", "must hold a list of the point's rows, found none"),
+    "rows that are not tables": ("points/000001.json", "[[1, 2]]", "must hold rows that are tables, found a list"),
+    "a row without an index": ("points/000001.json", '[{"status": "ok"}]', "holds a row of point None, not of point 1"),
+    "a row without a status": ("points/000001.json", '[{"index": 1}]', "holds a row without a status"),
+    "a row of another point": (
+        "points/000001.json",
+        '[{"index": 1, "delay_ms": 5.0, "status": "ok"}]',
+        "holds a row with delay_ms = 5.0, but the plan's point 1 has 1.0",
+    ),
+    "an index outside the plan": (
+        "points/000007.json",
+        '[{"index": 7, "delay_ms": 1.0, "status": "ok"}]',
+        "points/000007.json is point 7, outside the plan's 3 points",
+    ),
+    "a file that is no point's": ("points/notes.json", "[]", "points/notes.json is not a point's file"),
+    "sweep.json not JSON": ("sweep.json", "{", "sweep.json is not JSON"),
+    "sweep.json without points": (
+        "sweep.json",
+        '{"scenario": "servo", "base": {}, "sweep_seed": 0}',
+        "has no 'points'",
+    ),
+    "sweep.json's points of another type": (
+        "sweep.json",
+        '{"scenario": "servo", "base": {}, "points": 3, "sweep_seed": 0}',
+        "'points' must be a list, found a number",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(DAMAGE))
+def test_a_damaged_sweep_directory_is_refused_naming_the_file(tmp_path, case):
+    name, content, expected = DAMAGE[case]
+    directory = _made(tmp_path / "s")
+    file = tmp_path / "s" / name
+    file.write_bytes(content if isinstance(content, bytes) else content.encode())
+    with pytest.raises(ConfigError) as error:
+        resume_plan(directory, PLAN)
+    message = str(error.value)
+    assert "\n" not in message and message.startswith(f"--resume {str(tmp_path / 's')!r}: ")
+    assert expected in message
+
+
+def test_an_undamaged_directory_resumes_and_a_failed_point_runs_again(tmp_path):
+    directory = _made(tmp_path / "s")
+    directory.save(2, [{"index": 2, "status": "error", "error": "the worker died"}])
+    kept, skip = resume_plan(directory, PLAN)
+    assert skip == {0, 1} and kept[1][0]["delay_ms"] == 1.0
+
+
+def test_resuming_a_damaged_sweep_from_the_command_line_is_one_line_and_exit_2(tmp_path):
+    argv = [sys.executable, "-m", "maglev", "sweep", "servo", "--grid", "delay_ms=0,1", "--duration", "2"]
+    argv += ["--workers", "1", "--quiet"]
+    made = subprocess.run([*argv, "--out", "s"], cwd=tmp_path, capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    (tmp_path / "s" / "points" / "000001.json").write_text("")
+    again = subprocess.run([*argv, "--resume", "s"], cwd=tmp_path, capture_output=True, text=True)
+    assert again.returncode == 2 and "Traceback" not in again.stderr
+    (line,) = again.stderr.strip().splitlines()
+    assert "points/000001.json is empty" in line
+    summary = (tmp_path / "s" / "summary.md").read_text()  # the first sweep's outputs are readable too
+    assert "| tracking_rms_error_mm |" in summary and "mean" in summary

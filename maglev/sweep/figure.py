@@ -18,6 +18,7 @@ import textwrap
 from collections.abc import Sequence
 
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.transforms import blended_transform_factory
 
 from maglev.sweep.labels import axis_label
@@ -61,11 +62,28 @@ def _title(fig: Figure, text: str) -> None:
     fig.suptitle(textwrap.fill(text, int(width_pt / (TITLE_POINTS * CHARACTER_WIDTH))), fontsize=TITLE_POINTS)
 
 
-def _lost(ax, x: list[float], colour: str, label: str | None = None) -> None:
-    """✕ marks at the foot of ``ax`` for runs at ``x`` that lost the ball."""
+def _lost(ax, x: list[float], colour: str, row: int = 0) -> None:
+    """✕ marks at the foot of ``ax`` for runs at ``x`` that lost the ball, a row per controller."""
     if x:
         at_foot = blended_transform_factory(ax.transData, ax.transAxes)
-        ax.scatter(x, [LOST_AT] * len(x), marker="x", color=colour, s=60, transform=at_foot, label=label, zorder=3)
+        height = LOST_AT * (1 + 1.5 * row)
+        ax.scatter(x, [height] * len(x), marker="x", color=colour, s=60, transform=at_foot, zorder=3)
+
+
+def _x_range(ax, rows: Sequence[dict], key: str) -> None:
+    """The x axis over every run's value of ``key``, lost ones included (their ✕ is not data)."""
+    xs = [r[key] for r in rows if is_number(r.get(key))]
+    if xs and max(xs) > min(xs):
+        pad = 0.05 * (max(xs) - min(xs))
+        ax.set_xlim(min(xs) - pad, max(xs) + pad)
+
+
+def _legend(ax, any_lost: bool) -> None:
+    handles, _ = ax.get_legend_handles_labels()
+    if any_lost:
+        handles.append(Line2D([], [], marker="x", color="k", ls="", label="ball lost or run failed (at the foot)"))
+    if handles:
+        ax.legend(handles=handles, fontsize=8, loc="best")
 
 
 def _split(rows: list[dict], key: str, metric: str) -> tuple[list[tuple[float, float]], list[float]]:
@@ -83,7 +101,7 @@ def line_figure(rows: Sequence[dict], key: str, swept: Sequence[str], title: str
     controllers = _controllers(rows)
     fig = Figure(figsize=(8.0, 4.8), layout="constrained")
     ax = fig.subplots()
-    lost_labelled = False
+    any_lost = False
     for i, (group, mine) in enumerate(_groups(rows, swept).items()):
         colour = f"C{i}"
         if metric is None:
@@ -91,15 +109,16 @@ def line_figure(rows: Sequence[dict], key: str, swept: Sequence[str], title: str
         kept, lost = _split(mine, key, metric)
         if kept:
             ax.plot([x for x, _ in kept], [y for _, y in kept], "o-", color=colour, label=group)
-        _lost(ax, lost, colour, None if lost_labelled or not lost else "ball lost or run failed")
-        lost_labelled |= bool(lost)
+        _lost(ax, lost, colour, i)
+        any_lost |= bool(lost)
         level = [r[metric] for r in mine if key not in r and r.get("status") == OK and is_number(r.get(metric))]
         if level and not kept:
             ax.axhline(level[0], color=colour, ls="--", label=f"{group} (no {key})")
+    _x_range(ax, rows, key)
     ax.set_xlabel(axis_label(key, controllers))
     ax.set_ylabel(axis_label(metric, controllers) if metric else "no metric")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    _legend(ax, any_lost)
     _title(fig, title)
     return fig
 
@@ -155,18 +174,21 @@ def projection_figure(rows: Sequence[dict], keys: Sequence[str], swept: Sequence
     fig = Figure(figsize=(4.6 * columns + 0.6, 3.8 * lines + 0.6), layout="constrained")
     axes = fig.subplots(lines, columns, squeeze=False).ravel()
     groups = _groups(rows, swept)
+    any_lost = False
     for n, (ax, key) in enumerate(zip(axes, keys)):
         for i, (group, mine) in enumerate(groups.items()):
             kept, lost = _split(mine, key, metric) if metric else ([], [r[key] for r in mine if is_number(r.get(key))])
             ax.scatter([x for x, _ in kept], [y for _, y in kept], s=14, color=f"C{i}", alpha=0.7,
                        label=group if n == 0 else None)  # fmt: skip
-            _lost(ax, lost, f"C{i}", "ball lost or run failed" if n == 0 and i == 0 and lost else None)
+            _lost(ax, lost, f"C{i}", i)
+            any_lost |= bool(lost)
+        _x_range(ax, rows, key)
         ax.set_xlabel(axis_label(key, controllers))
         ax.set_ylabel(axis_label(metric, controllers) if metric else "no metric")
         ax.grid(True, alpha=0.3)
     for ax in axes[len(keys) :]:
         ax.set_visible(False)
-    axes[0].legend(fontsize=8, loc="best")
+    _legend(axes[0], any_lost)
     _title(fig, title)
     return fig
 

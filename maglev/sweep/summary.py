@@ -147,6 +147,10 @@ def _number(value: float) -> str:
     return f"{value:.4g}"
 
 
+def _range(low: float, high: float, unit: str) -> str:
+    return f"{_number(low)}{unit}" if _number(low) == _number(high) else f"{_number(low)}–{_number(high)}{unit}"
+
+
 def explain(summary: GroupSummary, controllers: Iterable[str] = ()) -> str:
     """One sentence on the lost runs: the setting that explains them, its range over the lost and the kept."""
     if not summary.lost:
@@ -156,10 +160,10 @@ def explain(summary: GroupSummary, controllers: Iterable[str] = ()) -> str:
         return head
     best, others = summary.lost_by[0], summary.lost_by[1:]
     unit = unit_text(best.key, controllers)
-    text = f"{head}; {best.key} over the lost {_number(best.lost_min)}–{_number(best.lost_max)}{unit}"
+    text = f"{head}; {best.key} over the lost {_range(best.lost_min, best.lost_max, unit)}"
     if best.kept_min is None or best.kept_max is None:
         return text + " (none kept)"
-    text += f", over the kept {_number(best.kept_min)}–{_number(best.kept_max)}{unit}"
+    text += f", over the kept {_range(best.kept_min, best.kept_max, unit)}"
     side = "larger" if best.lost_higher else "smaller"
     text += f" (the lost at its {side} values, separation {best.separation:.2f} of 1"
     if others:
