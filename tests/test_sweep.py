@@ -1,4 +1,6 @@
-"""Sweeps: per-run seeds independent of workers and order, Dask, failing points, parsing."""
+"""Sweeps: per-run seeds independent of workers and order, Dask, failing points, parsing, the
+bounded size, resuming (and refusing a damaged directory), and outputs a person can read: the
+figure, its labels with units, the summary's statistics and the lost runs explained."""
 
 import concurrent.futures
 import json

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,11 @@ def test_exported_html_is_self_contained(exported):
     bundled = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
     assert len(html) > os.path.getsize(bundled)  # the viewer itself, and the scene on top
     assert "maglev-overlay" in html
+    # the overlay is the package's file, filled in: no placeholder is left
+    overlay = resources.files("maglev.view").joinpath("overlay.html").read_text()
+    assert overlay.count("__DATA__") == 1 and overlay.count("__WINDOW__") == 1
+    assert "__DATA__" not in html and "__WINDOW__" not in html
+    assert overlay.split("__DATA__")[0] in html  # the script itself, up to its data
 
 
 def _grey_pixels(image: np.ndarray) -> np.ndarray:
