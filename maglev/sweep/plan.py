@@ -21,7 +21,7 @@ from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sweep.seeds import draw_rng
 
-#: the most points one sweep runs (grid points × Monte-Carlo draws); checking them takes ~3 s
+#: the most points one sweep runs (grid points × Monte-Carlo draws); checking them takes seconds
 MAX_POINTS = 10_000
 
 
