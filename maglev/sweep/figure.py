@@ -123,6 +123,11 @@ def line_figure(rows: Sequence[dict], key: str, swept: Sequence[str], title: str
     return fig
 
 
+def _at(rows: list[dict], key: str, has: bool) -> list[float]:
+    """Each row's ``key``, or 0 for a controller that does not take it."""
+    return [r[key] if has else 0.0 for r in rows]
+
+
 def map_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> Figure:
     """The stability/performance map of a sweep of two numeric settings: one on each axis, a
     panel per controller, colour = the metric, ✕ where the ball was lost."""
@@ -138,12 +143,15 @@ def map_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> Figure
     vmin, vmax = (min(values), max(values)) if values else (0.0, 1.0)
     shown = None
     for ax, (group, mine) in zip(axes, groups.items()):
-        placed = [r for r in mine if is_number(r.get(keys[0])) and is_number(r.get(keys[1]))]
+        # a setting this controller does not take (λ for PIV) is no axis of its panel: its runs sit at 0
+        has = [any(is_number(r.get(k)) for r in mine) for k in keys]
+        placed = [r for r in mine if all(is_number(r.get(k)) or not h for k, h in zip(keys, has))]
+
         good = [r for r in placed if r.get("status") == OK and metric and is_number(r.get(metric))]
         bad = [r for r in placed if r not in good]
         shown = ax.scatter(
-            [r[keys[0]] for r in good],
-            [r[keys[1]] for r in good],
+            _at(good, keys[0], has[0]),
+            _at(good, keys[1], has[1]),
             c=[r[metric] for r in good] if metric else None,
             cmap="viridis",
             vmin=vmin,
@@ -152,10 +160,12 @@ def map_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> Figure
             marker="s",
             edgecolors="k",
         )
-        ax.scatter([r[keys[0]] for r in bad], [r[keys[1]] for r in bad], marker="x", color="r", s=90)
+        ax.scatter(_at(bad, keys[0], has[0]), _at(bad, keys[1], has[1]), marker="x", color="r", s=90)
         ax.set_title(group, fontsize=10)
-        ax.set_xlabel(axis_label(keys[0], controllers))
-        ax.set_ylabel(axis_label(keys[1], controllers))
+        for n, (set_label, ticks) in enumerate(((ax.set_xlabel, ax.set_xticks), (ax.set_ylabel, ax.set_yticks))):
+            set_label(axis_label(keys[n], controllers) + ("" if has[n] else f" (not a setting of {group})"))
+            if not has[n]:
+                ticks([])
         ax.grid(True, alpha=0.3)
         ax.margins(0.12)
     if shown is not None and metric:
