@@ -305,6 +305,22 @@ def test_a_1d_sweep_is_a_line_of_the_metric_against_the_swept_value_per_controll
     assert box.x0 >= 0 and box.x1 <= fig.bbox.width and box.y1 <= fig.bbox.height  # the title fits
 
 
+def test_figures_leave_pyplot_untouched_and_a_map_shows_a_controller_without_the_setting():
+    import matplotlib.pyplot as plt
+
+    before = plt.get_fignums()
+    rows = [
+        _row(i, "eimc", "EIMC", "ok", 0.2, delay_ms=d, **{"controller.lambda_s": lam})
+        for i, (d, lam) in enumerate([(0.0, 0.1), (0.0, 0.2), (4.0, 0.1), (4.0, 0.2)])
+    ] + [_row(4 + i, "piv", "PIV", "ok", 0.05, delay_ms=d) for i, d in enumerate((0.0, 4.0))]
+    fig = sweep_figure(rows, ["delay_ms", "controller.lambda_s", "controller"], "the delay map")
+    eimc, piv = (ax for ax in fig.axes if ax.get_title())
+    assert (eimc.get_xlabel(), eimc.get_ylabel()) == ("delay [ms]", "lambda [s]")
+    assert len(eimc.collections[0].get_offsets()) == 4 and len(piv.collections[0].get_offsets()) == 2
+    assert piv.get_ylabel() == "lambda [s] (not a setting of PIV)"
+    assert plt.get_fignums() == before  # nothing global made or left open
+
+
 def test_a_monte_carlo_figure_shows_every_varied_setting():
     rng = np.random.default_rng(3)
     rows = [
