@@ -33,6 +33,7 @@ class PlantStatus(enum.StrEnum):
     DIVERGED = "diverged"
     CONTROLLER_ERROR = "controller_error"
     NO_CONTROLLER = "no_controller"  # a remote controller never announced itself, or went silent
+    STOPPED = "stopped"  # cut short by SIGINT/SIGTERM (maglev serve): the trace up to then
 
 
 def steps_per_period(control_period_s: float, timestep_s: float) -> int:

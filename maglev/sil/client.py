@@ -1,14 +1,17 @@
 """``maglev client``: any position controller of the registry, run as the twin's remote side.
 
-    announce (a datagram every 0.1 s until the twin answers; none within timeout_s: no twin)
-    START            → controller.reset(x_b0)         the bumpless start an in-process run makes
-    tick (k, t, r, y, I_m) → reply (k, controller.step(t, r, y))
-    END, or no datagram for timeout_s, or the twin's port closed → done
+    announce "maglev-sil/2 <label>" every 0.1 s until the twin answers (none within timeout_s: no twin;
+        "connection refused" while the twin is not up yet is waited out)
+    START (64 bytes: the period)  → controller.reset(x_b0)    the bumpless start an in-process run makes;
+                                    a START after the first tick (an answer to a late announcement) is ignored
+    tick (k, t, r, y, I_m)        → reply (k, controller.step(t, r, y))
+    tick k again (re-sent)        → the same reply again, the law not stepped (lock-step retransmission)
+    END, REFUSED (another client is served), no datagram for timeout_s, the twin's port closed → done
 
 The controller is built exactly as ``maglev run`` builds it (``sim.build.build_controller``)
 from the same settings, so the same law can be compared in-process and over the wire.  The
-twin's period is checked against the controller's on the first two ticks: a controller
-designed for another rate is an error, not a silently wrong loop.
+twin's period (in START; from a protocol-1 twin, from the first two ticks) is checked against
+the controller's: a controller designed for another rate is an error, not a silently wrong loop.
 """
 
 from __future__ import annotations
@@ -21,12 +24,22 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from maglev.sil.options import ClientOptions, resolve
-from maglev.sil.protocol import COMMAND, END_SEQ, FIRST_CONTROL_SEQ, OBSERVATION, OBSERVATION_BYTES, START_SEQ
+from maglev.sil.protocol import (
+    COMMAND,
+    END_SEQ,
+    FIRST_CONTROL_SEQ,
+    OBSERVATION,
+    OBSERVATION_BYTES,
+    REFUSED_SEQ,
+    START_SEQ,
+    START_V2,
+    START_V2_BYTES,
+    encode_announcement,
+)
 from maglev.sil.scheduling import short_time_slice
 from maglev.sim.errors import ConfigError
 
 ANNOUNCE_EVERY_S = 0.1
-ANNOUNCEMENT = b"maglev client"
 
 
 @dataclass(frozen=True)
@@ -34,21 +47,25 @@ class ClientSummary:
     """How a client session ended.
 
     ``ended``: ``end`` (the twin sent END), ``silence`` (no datagram for the timeout once the run
-    had started), ``refused`` (the twin's port closed), ``no_twin`` (no answer to the announcement).
+    had started), ``refused`` (the twin's port closed), ``busy`` (the twin refused us: it serves
+    another controller), ``no_twin`` (no answer to the announcement).  ``repeats``: observations
+    the twin re-sent, answered with the same reply.
     """
 
     ended: str
     ticks_answered: int
     malformed: int
+    repeats: int = 0
     cpu_s: float = 0.0  # the client's processor time while it answered
 
 
-def run_client(controller, options: ClientOptions) -> ClientSummary:
-    """Serve ``controller`` (a ``PositionController``) to the twin at ``options.host:port``."""
+def run_client(controller, options: ClientOptions, description: str = "") -> ClientSummary:
+    """Serve ``controller`` (a ``PositionController``) to the twin at ``options.host:port``;
+    ``description`` goes into the announcement (the twin records it)."""
     family, address = resolve(options.host, options.port)
     with socket.socket(family, socket.SOCK_DGRAM) as sock:
         sock.connect(address)  # replies go to the twin; datagrams from anyone else are dropped by the kernel
-        if not _announce(sock, options.timeout_s):
+        if not _announce(sock, encode_announcement(description), options.timeout_s):
             return ClientSummary("no_twin", 0, 0)
         sock.settimeout(options.timeout_s)
         cpu_from = time.process_time()
@@ -57,13 +74,13 @@ def run_client(controller, options: ClientOptions) -> ClientSummary:
         return dataclasses.replace(summary, cpu_s=time.process_time() - cpu_from)
 
 
-def _announce(sock: socket.socket, timeout_s: float) -> bool:
+def _announce(sock: socket.socket, announcement: bytes, timeout_s: float) -> bool:
     """Announce until the twin's first datagram is waiting (it is then read by ``_answer``)."""
     end = time.monotonic() + timeout_s
     while (remaining := end - time.monotonic()) > 0:
         wait_s = min(ANNOUNCE_EVERY_S, remaining)
         try:
-            sock.send(ANNOUNCEMENT)
+            sock.send(announcement)
             sock.settimeout(wait_s)
             sock.recv(OBSERVATION_BYTES, socket.MSG_PEEK)
             return True
@@ -78,40 +95,54 @@ def _answer(sock: socket.socket, controller) -> ClientSummary:
     """Answer every tick until the run ends (module docstring); how it ended."""
     buffer = bytearray(65536)
     step, pack, unpack = controller.step, COMMAND.pack, OBSERVATION.unpack_from
-    started, answered, malformed = False, 0, 0
+    started, answered, malformed, repeats = False, 0, 0, 0
+    last_seq, last_reply = -1, b""
     first, checked = None, False  # (seq, t_s) of the first tick, for the period check
     while True:
         try:
             size = sock.recv_into(buffer)
         except TimeoutError:
-            return ClientSummary("silence", answered, malformed)
+            return ClientSummary("silence", answered, malformed, repeats)
         except ConnectionRefusedError:
-            return ClientSummary("refused", answered, malformed)
-        if size != OBSERVATION_BYTES:
+            return ClientSummary("refused", answered, malformed, repeats)
+        if size not in (OBSERVATION_BYTES, START_V2_BYTES):
             malformed += 1
             continue
         seq, t_s, ref_m, gap_m, _current_A = unpack(buffer)
         if seq == END_SEQ:
-            return ClientSummary("end", answered, malformed)
+            return ClientSummary("end", answered, malformed, repeats)
+        if seq == REFUSED_SEQ:
+            return ClientSummary("busy", answered, malformed, repeats)
         if seq == START_SEQ:
-            controller.reset(gap_m)
-            started = True
+            if size == START_V2_BYTES and not checked:
+                _check_period(START_V2.unpack_from(buffer)[5], controller.dt)
+                checked = True
+            if last_seq < 0:  # a START after the first tick answers a late announcement: not a reset
+                controller.reset(gap_m)
+                started = True
             continue
-        if seq >= FIRST_CONTROL_SEQ:
+        if seq >= FIRST_CONTROL_SEQ or size != OBSERVATION_BYTES:
             continue  # a control message this client does not know
-        if not started:  # START was lost: start at rest at the first measurement
-            controller.reset(gap_m)
-            started = True
-        if first is None:
-            first = (seq, t_s)
-        elif not checked and seq > first[0]:
-            _check_period((t_s - first[1]) / (seq - first[0]), controller.dt)
-            checked = True
-        try:
-            sock.send(pack(seq, step(t_s, ref_m, gap_m)))
-        except ConnectionRefusedError:
-            return ClientSummary("refused", answered, malformed)
-        answered += 1
+        if seq <= last_seq:  # the twin re-sent a tick (our reply was lost or slow): the same reply again
+            reply = last_reply if seq == last_seq else b""
+            repeats += 1
+        else:
+            if not started:  # START was lost: start at rest at the first measurement
+                controller.reset(gap_m)
+                started = True
+            if first is None:
+                first = (seq, t_s)
+            elif not checked and seq > first[0]:
+                _check_period((t_s - first[1]) / (seq - first[0]), controller.dt)
+                checked = True
+            reply = pack(seq, step(t_s, ref_m, gap_m))
+            last_seq, last_reply = seq, reply
+            answered += 1
+        if reply:
+            try:
+                sock.send(reply)
+            except ConnectionRefusedError:
+                return ClientSummary("refused", answered, malformed, repeats)
 
 
 def _check_period(twin_period_s: float, controller_period_s: float) -> None:
@@ -125,7 +156,7 @@ def _check_period(twin_period_s: float, controller_period_s: float) -> None:
 
 def client_command(overrides: Mapping, *, scenario: str | None, host: str, port: int, timeout_s: float) -> int:
     """``maglev client``: build the controller the settings name, serve it, print how it ended; the exit code
-    (0 when the run ended, 3 when no twin answered)."""
+    (0 when the run ended, 3 when no twin answered or it refused us)."""
     from maglev.scenarios import registry
     from maglev.sim.build import build_controller
     from maglev.sim.config import RunConfig
@@ -141,16 +172,18 @@ def client_command(overrides: Mapping, *, scenario: str | None, host: str, port:
         f"udp://{options.host}:{options.port}",
         flush=True,
     )
-    summary = run_client(controller, options)
+    summary = run_client(controller, options, config.controller_label)
     why = {
         "end": "the twin ended the run",
         "silence": f"the twin was silent for {options.timeout_s:g} s",
         "refused": "the twin's port closed",
         "no_twin": f"no twin answered within {options.timeout_s:g} s",
+        "busy": "the twin refused us: it is serving another controller",
     }
     extra = f"; {summary.malformed} malformed datagrams ignored" if summary.malformed else ""
+    extra += f"; {summary.repeats} re-sent ticks answered again" if summary.repeats else ""
     print(
         f"maglev client: {summary.ticks_answered} ticks answered ({summary.cpu_s:.2f} s of CPU); "
         f"{why[summary.ended]}{extra}"
     )
-    return 3 if summary.ended == "no_twin" else 0
+    return 3 if summary.ended in ("no_twin", "busy") else 0

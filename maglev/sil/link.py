@@ -1,64 +1,104 @@
 """The twin's end of the link: one UDP socket, the controller's address, what arrived and when.
 
-The first datagram the socket receives, whatever it holds, announces the controller: from
-then on the twin sends to that address and takes replies only from it (any other sender's
-datagrams are counted as ``foreign``).  Each datagram is judged against the tick it arrives
-in (``protocol.judge_reply``) and against that tick's deadline, using the time it reached
-this machine as the kernel stamped it (``SO_TIMESTAMPNS``, Linux): a reply that arrived in
-time counts as in time even if the twin's own process was not running when it arrived.  On
-other systems the time is the moment the twin read it.  Times are ``time.time_ns()``'s, the
-clock the kernel stamps with.
+The first datagram the socket receives, whatever it holds, announces the controller
+(``protocol.parse_announcement``: its protocol version, its description): from then on the twin
+sends to that address and takes replies only from it.  Its later announcements are answered
+with START again.  Any other sender gets one REFUSED datagram per second at most, is counted as
+``foreign``, and is reported once (``on_foreign``, ``foreign_senders``).
+
+Each datagram is judged against the tick it arrives in (``protocol.judge_reply``) and against
+that tick's deadline, using the time it reached this machine as the kernel stamped it
+(``SO_TIMESTAMPNS``, Linux): a reply that arrived in time counts as in time even if the twin's
+own process was not running when it arrived.  Every time is on the monotonic clock
+(``time.monotonic_ns``): the kernel's stamp is on the wall clock, and is moved onto the
+monotonic one by the offset between the two read at the same moment (elsewhere, the time the
+twin read the datagram).  Datagrams the kernel dropped because the socket's receive buffer was
+full are counted from ``SO_RXQ_OVFL`` and ``/proc/net/udp`` (:meth:`TwinEndpoint.kernel_drops`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import math
+import os
 import select
 import socket
 import struct
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Literal
 
 from maglev.sil.options import resolve
-from maglev.sil.protocol import END_SEQ, Verdict, encode_observation, judge_reply
+from maglev.sil.protocol import (
+    END_SEQ,
+    REFUSED_SEQ,
+    Verdict,
+    encode_control,
+    judge_reply,
+    parse_announcement,
+)
 from maglev.sim.errors import ConfigError
 
-#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) on every architecture the twin runs on
+#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) and SO_RXQ_OVFL on every architecture the twin runs on
 _SO_TIMESTAMPNS = 35
+_SO_RXQ_OVFL = 40
 _TIMESPEC = struct.Struct("@ll")  # struct timespec: tv_sec, tv_nsec
+_DROPS = struct.Struct("@I")  # SO_RXQ_OVFL: datagrams dropped since the socket was opened
 #: larger than any UDP payload, so an oversized datagram is seen whole (and rejected by size)
 _BUFFER_BYTES = 65536
 #: END is repeated: a lost END would leave the client waiting for its silence timeout
 END_REPEATS = 3
+#: a foreign sender gets at most one REFUSED per this long [ns]; this many senders are remembered
+REFUSE_EVERY_NS = 1_000_000_000
+FOREIGN_SENDERS_KEPT = 16
+_FOREIGN_TRACKED = 1024
+
+Address = tuple[str, int]
 
 
 class TwinEndpoint:
     """The twin's UDP socket, bound to ``host:port`` (module docstring).
 
-    ``counts`` holds how many datagrams got each rejecting :class:`Verdict` while ticks waited.
+    ``counts`` holds how many datagrams got each :class:`Verdict` other than ACCEPTED;
+    ``start_datagram`` is what an announcement of the controller is answered with (set by
+    whoever sends START).  ``receive_buffer_bytes`` sets ``SO_RCVBUF`` (None: the system's).
     """
 
-    def __init__(self, host: str, port: int):
+    def __init__(self, host: str, port: int, receive_buffer_bytes: int | None = None):
         family, address = resolve(host, port)
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         try:
+            if receive_buffer_bytes is not None:
+                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, receive_buffer_bytes)
             self._sock.bind(address)
         except OSError as error:
             self._sock.close()
+            if error.errno == errno.EADDRNOTAVAIL:
+                raise ConfigError(
+                    f"host = {host!r}: not an address of this machine, cannot listen on it ({error.strerror})"
+                ) from None
             raise ConfigError(f"port = {port!r}: cannot listen on {host}:{port} ({error.strerror})") from None
         self._sock.setblocking(False)
-        self.kernel_timestamps = _enable_kernel_timestamps(self._sock)
+        self.kernel_timestamps = _enable(self._sock, _SO_TIMESTAMPNS)
+        self._drops_from_ancillary = _enable(self._sock, _SO_RXQ_OVFL)
+        self._ancillary_drops = 0
         self._buffer = bytearray(_BUFFER_BYTES)
         self._view = memoryview(self._buffer)
-        self._ancillary_bytes = socket.CMSG_SPACE(_TIMESPEC.size)
-        self.peer: tuple[str, int] | None = None
+        self._ancillary_bytes = socket.CMSG_SPACE(_TIMESPEC.size) + socket.CMSG_SPACE(_DROPS.size)
+        self.peer: Address | None = None
+        self.peer_version = 1
+        self.peer_description: str | None = None
+        self.start_datagram: bytes | None = None
         self.counts: Counter[Verdict] = Counter()
+        self.on_foreign: Callable[[Address], None] | None = None
+        self.foreign_senders: list[str] = []
+        self._refused_ns: dict[Address, int] = {}
 
     @property
-    def address(self) -> tuple[str, int]:
+    def address(self) -> Address:
         """(host, port) the socket is bound to (the port the system chose, for port 0)."""
         host, port = self._sock.getsockname()[:2]
         return host, port
@@ -73,6 +113,22 @@ class TwinEndpoint:
         self.close()
         return False
 
+    @property
+    def peer_text(self) -> str | None:
+        """The controller's address as ``host:port`` (None before one announced itself)."""
+        return None if self.peer is None else f"{self.peer[0]}:{self.peer[1]}"
+
+    def kernel_drops(self) -> tuple[int | None, str | None]:
+        """(datagrams the kernel dropped for a full receive buffer, where that was read): the
+        socket's line in ``/proc/net/udp`` (or ``udp6``), else the last ``SO_RXQ_OVFL`` seen;
+        (None, None) where neither can be read."""
+        proc = _proc_drops(self._sock)
+        if proc is not None:
+            return max(proc, self._ancillary_drops), "/proc/net/udp"
+        if self._drops_from_ancillary:
+            return self._ancillary_drops, "SO_RXQ_OVFL"
+        return None, None
+
     # ---- receiving ---------------------------------------------------------------------------
     def _wait_readable(self, timeout_s: float, stop) -> bool:
         """Whether a datagram is waiting, after at most ``timeout_s``; False at once on a stop request."""
@@ -81,21 +137,47 @@ class TwinEndpoint:
         ready = [] if _stopped(stop) else select.select(watched, [], [], max(timeout_s, 0.0))[0]
         return not _stopped(stop) and self._sock in ready
 
-    def _read(self) -> tuple[int, tuple[str, int], int] | None:
-        """(size, sender, arrival time [ns]) of the next datagram, or None if none is waiting."""
+    def _read(self) -> tuple[int, Address, int] | None:
+        """(size, sender, arrival time [ns, monotonic]) of the next datagram, or None if none is waiting."""
         try:
             size, ancillary, _, sender = self._sock.recvmsg_into([self._buffer], self._ancillary_bytes)
         except (BlockingIOError, InterruptedError):
             return None
+        except ConnectionRefusedError:  # an ICMP error for an earlier send (a gone peer): not a datagram
+            return None
+        arrival_ns = None
         for level, kind, data in ancillary:
-            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+            if level != socket.SOL_SOCKET:
+                continue
+            if kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
                 seconds, nanoseconds = _TIMESPEC.unpack_from(data)
-                return size, sender, seconds * 1_000_000_000 + nanoseconds
-        return size, sender, time.time_ns()
+                offset_ns = time.time_ns() - time.monotonic_ns()  # wall clock − monotonic clock, now
+                arrival_ns = seconds * 1_000_000_000 + nanoseconds - offset_ns
+            elif kind == _SO_RXQ_OVFL and len(data) >= _DROPS.size:
+                self._ancillary_drops = _DROPS.unpack_from(data)[0]
+        sender = sender[:2]
+        return size, sender, time.monotonic_ns() if arrival_ns is None else arrival_ns
 
-    def await_controller(self, timeout_s: float, stop=None) -> tuple[str, int] | None:
+    def _refuse(self, sender: Address) -> None:
+        """Count a foreign datagram; REFUSED to its sender (at most once a second); report it once."""
+        self.counts[Verdict.FOREIGN] += 1
+        now = time.monotonic_ns()
+        last = self._refused_ns.get(sender)
+        if last is None:
+            if len(self._refused_ns) >= _FOREIGN_TRACKED:
+                return  # a flood from many addresses: counted, not answered
+            if len(self.foreign_senders) < FOREIGN_SENDERS_KEPT:
+                self.foreign_senders.append(f"{sender[0]}:{sender[1]}")
+            if self.on_foreign is not None:
+                self.on_foreign(sender)
+        elif now - last < REFUSE_EVERY_NS:
+            return
+        self._refused_ns[sender] = now
+        self._send_to(encode_control(REFUSED_SEQ), sender)
+
+    def await_controller(self, timeout_s: float, stop=None) -> Address | None:
         """The address of the first sender within ``timeout_s`` (None if nobody, or on a stop
-        request).  Its further datagrams already queued (repeated announcements) are dropped."""
+        request).  Its further datagrams already queued (repeated announcements) are counted."""
         end = time.monotonic() + timeout_s
         while self.peer is None:
             if not self._wait_readable(end - time.monotonic(), stop):
@@ -105,50 +187,66 @@ class TwinEndpoint:
             got = self._read()
             if got is not None:
                 self.peer = got[1]
-        while self._read() is not None:
-            pass
+                self.peer_version, self.peer_description = parse_announcement(self._view[: got[0]])
+        while (got := self._read()) is not None:
+            if got[1] == self.peer:
+                self.counts[Verdict.ANNOUNCEMENT] += 1
+            else:
+                self._refuse(got[1])
         return self.peer
 
-    def await_reply(self, seq: int, deadline_ns: int, stop=None) -> tuple[Verdict | None, float, int]:
-        """Tick ``seq``'s reply if it arrives by ``deadline_ns``: (ACCEPTED, command [A], arrival
-        [ns]), or (NON_FINITE, NaN, arrival) for a reply with a non-finite command; (None, NaN,
-        0) if none came in time or a stop was requested.  Every other datagram read meanwhile
-        is counted in ``counts`` and dropped."""
+    def await_reply(
+        self, seq: int, deadline_ns: int, answered, in_time_ns: int | None = None, stop=None
+    ) -> tuple[Verdict | None, float, int]:
+        """Tick ``seq``'s reply, waiting until ``deadline_ns`` (monotonic): (ACCEPTED, command
+        [A], arrival [ns]), or (NON_FINITE, the command, arrival) for a non-finite one; (None,
+        NaN, 0) if none came, or on a stop request.  A reply that arrives after ``in_time_ns``
+        (default: the deadline) is LATE.  ``answered[j]`` says whether tick j got its reply.
+        Every other datagram read meanwhile is counted in ``counts`` and dropped (an
+        announcement of the controller is answered with ``start_datagram``)."""
+        in_time_ns = deadline_ns if in_time_ns is None else in_time_ns
         while True:
             got = self._read()
             if got is None:
-                if not self._wait_readable((deadline_ns - time.time_ns()) * 1e-9, stop):
+                if not self._wait_readable((deadline_ns - time.monotonic_ns()) * 1e-9, stop):
                     return None, math.nan, 0
                 continue
             size, sender, arrival_ns = got
             if sender != self.peer:
-                self.counts[Verdict.FOREIGN] += 1
+                self._refuse(sender)
                 continue
-            verdict, command = judge_reply(self._view[:size], seq)
-            if verdict in (Verdict.ACCEPTED, Verdict.NON_FINITE) and arrival_ns > deadline_ns:
+            verdict, command = judge_reply(self._view[:size], seq, answered)
+            if verdict is Verdict.MALFORMED and seq == 0 and not answered:
+                verdict = Verdict.ANNOUNCEMENT  # before any reply, whatever the controller sends announces it
+            if verdict in (Verdict.ACCEPTED, Verdict.NON_FINITE) and arrival_ns > in_time_ns:
                 verdict = Verdict.LATE  # tick seq's reply, but after its deadline
             if verdict is Verdict.ACCEPTED:
                 return verdict, command, arrival_ns
             self.counts[verdict] += 1
+            if verdict is Verdict.ANNOUNCEMENT and self.start_datagram is not None:
+                self.send(self.start_datagram)
             if verdict is Verdict.NON_FINITE:
-                return verdict, math.nan, arrival_ns
+                return verdict, command, arrival_ns
 
     # ---- sending -----------------------------------------------------------------------------
-    def send(self, datagram: bytes) -> int:
-        """Send to the controller; returns the time it was handed to the system [ns]."""
-        if self.peer is None:
-            raise RuntimeError("TwinEndpoint.send() before a controller announced itself")
-        sent_ns = time.time_ns()
+    def _send_to(self, datagram: bytes, address: Address) -> None:
         # a full buffer or a gone peer is a lost datagram: the tick waits for a reply that will not come
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
-            self._sock.sendto(datagram, self.peer)
+            self._sock.sendto(datagram, address)
+
+    def send(self, datagram: bytes) -> int:
+        """Send to the controller; returns the time it was handed to the system [ns, monotonic]."""
+        if self.peer is None:
+            raise RuntimeError("TwinEndpoint.send() before a controller announced itself")
+        sent_ns = time.monotonic_ns()
+        self._send_to(datagram, self.peer)
         return sent_ns
 
     def send_end(self) -> None:
         """END, repeated (``END_REPEATS``)."""
         if self.peer is not None:
             for _ in range(END_REPEATS):
-                self.send(encode_observation(END_SEQ, math.nan, math.nan, math.nan, math.nan))
+                self.send(encode_control(END_SEQ))
 
 
 def _stopped(stop) -> bool:
@@ -158,12 +256,30 @@ def _stopped(stop) -> bool:
     return True
 
 
-def _enable_kernel_timestamps(sock: socket.socket) -> bool:
-    """Ask the kernel to stamp each received datagram with its arrival time (Linux)."""
+def _enable(sock: socket.socket, option: int) -> bool:
+    """Turn on a Linux SOL_SOCKET flag (arrival stamps, drop counts); whether it took."""
     if not sys.platform.startswith("linux"):
         return False
     try:
-        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
-        return sock.getsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS) == 1
+        sock.setsockopt(socket.SOL_SOCKET, option, 1)
+        return sock.getsockopt(socket.SOL_SOCKET, option) == 1
     except OSError:
         return False
+
+
+def _proc_drops(sock: socket.socket) -> int | None:
+    """The ``drops`` column of this socket's line in /proc/net/udp or udp6 (found by its inode)."""
+    try:
+        inode = str(os.fstat(sock.fileno()).st_ino)
+    except OSError:
+        return None
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            with open(table) as lines:
+                for line in lines:
+                    fields = line.split()
+                    if len(fields) >= 13 and fields[9] == inode:
+                        return int(fields[12])
+        except (OSError, ValueError):
+            continue
+    return None

@@ -1,7 +1,8 @@
 """Real-time pacing: the wall-clock schedule of the ticks, and the loop callback that keeps it.
 
-Tick k is due at t_wall(k) = t_0 + k·T on the monotonic clock, t_0 being the moment tick 0 is
-sent.  After tick k − 1 the loop sleeps until t_wall(k); the tick's lateness is
+Tick k is due at t_wall(k) = t_0 + k·T on the monotonic clock (``time.monotonic``), t_0 being
+the moment tick 0's reply arrived (tick 0 is the handshake: ``remote``).  After tick k − 1 the
+loop sleeps until t_wall(k); the tick's lateness is
 
     λ_k = (wake-up time) − t_wall(k) ≥ 0
 
@@ -31,12 +32,12 @@ class TickClock:
         self.starts_s = array("d")
 
     def start(self) -> None:
-        """Tick 0 starts now."""
-        self._origin_s = time.perf_counter()
+        """The schedule starts now (tick 0's reply has arrived)."""
+        self._origin_s = time.monotonic()
         self.starts_s.append(self._origin_s)
 
     def due_s(self, k: int) -> float:
-        """t_wall(k) on ``time.perf_counter``'s clock [s]."""
+        """t_wall(k) on the monotonic clock [s]."""
         if self._origin_s is None:
             raise RuntimeError("TickClock.due_s() before start()")
         return self._origin_s + k * self.period_s
@@ -46,10 +47,10 @@ class TickClock:
         if self._origin_s is None:
             return
         due = self.due_s(k)
-        delay = due - time.perf_counter()
+        delay = due - time.monotonic()
         if delay > 0:
             time.sleep(delay)
-        now = time.perf_counter()
+        now = time.monotonic()
         late = now - due
         self.lateness_s.append(late)
         self.starts_s.append(now)
@@ -60,7 +61,8 @@ class TickClock:
 
 class Pacer:
     """The loop's ``on_tick(plant, k)``: ends the run (``sim.loop.STOP``) on a stop request or
-    a lost controller, and otherwise, in real time, waits until tick k is due."""
+    a lost controller, and otherwise, in real time, waits until tick k is due (and ends the run
+    if a stop was requested meanwhile, rather than starting a tick it would interrupt)."""
 
     def __init__(self, remote, clock: TickClock | None = None, stop=None):
         self.remote = remote
@@ -72,4 +74,6 @@ class Pacer:
             return STOP
         if self.clock is not None:
             self.clock.wait_for(k)
+            if self.stop is not None and self.stop.requested:
+                return STOP
         return None

@@ -8,8 +8,15 @@
 
 The run is the one loop every run uses (``sim.loop.simulate``): the remote controller is
 stepped like any other, so with ``--pace none`` and the same settings and seed a remote copy of
-an in-process law reproduces the in-process run bit for bit.  SIGINT and SIGTERM end the run
-at the next tick with its outputs complete; the exit code is then 128 + the signal's number.
+an in-process law reproduces the in-process run bit for bit.  The loop's limit on one
+controller step (``controller_time_limit_s``) is set beyond ``--timeout``: a remote controller's
+wait is bounded by the link's own rules (``remote``), not by the in-process one.
+
+A status means what it means in-process: a non-finite reply is ``controller_error``; a
+controller lost to silence is ``no_controller``; SIGINT and SIGTERM end the run at the next
+tick as ``stopped``, with its outputs complete, and the exit code is then 128 + the signal's
+number.  metrics.json names the controller ``remote`` (the twin does not know its law) and
+records what the client announced (``remote_controller``).
 """
 
 from __future__ import annotations
@@ -38,7 +45,11 @@ from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.runner import RunResult, prepare, run
 from maglev.twin.plant import PlantStatus
 
+#: settings of the in-process controller, which the twin serving a remote one does not know
+TWIN_UNKNOWN = ("controller", "controller_params")
 LABEL = "remote controller"
+#: the loop's limit on one controller step, beyond the longest wait a remote tick can make [s]
+LIMIT_BEYOND_TIMEOUT_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -69,15 +80,17 @@ class SilServer:
         options: ServeOptions,
         out: Path | str | None = None,
         force: bool = False,
+        receive_buffer_bytes: int | None = None,
     ):
         self.scenario = registry.get(scenario_name)
         (self.variant, config), *rest = self.scenario.configs(overrides)
         self.other_variants = len(rest)
         self.options = options
         self.budget_s = options.reply_budget_s(config.dt)
-        self.prepared = prepare(config)
+        limit_s = options.timeout_s + LIMIT_BEYOND_TIMEOUT_S
+        self.prepared = prepare(config.with_overrides({"controller_time_limit_s": limit_s}))
         self.out_dir = fresh_out_dir(f"serve-{self.scenario.name}", out, force)
-        self.endpoint = TwinEndpoint(options.host, options.port)
+        self.endpoint = TwinEndpoint(options.host, options.port, receive_buffer_bytes)
 
     @property
     def address(self) -> tuple[str, int]:
@@ -111,19 +124,25 @@ class SilServer:
         [s] and the whole machine's [cores])."""
         options, prepared, endpoint = self.options, self.prepared, self.endpoint
         plant = prepared.plant
-        waited_from = time.perf_counter()
+        waited_from = time.monotonic()
+        if log is not None:
+            endpoint.on_foreign = lambda sender: log(
+                f"refused a second client at {sender[0]}:{sender[1]} (serving {endpoint.peer_text})"
+            )
         peer = endpoint.await_controller(options.timeout_s, stop)
         if peer is None:
+            status = PlantStatus.STOPPED if stop.requested else PlantStatus.NO_CONTROLLER
             why = (
                 f"stopped by {stop.signal} before a controller announced itself"
                 if stop.requested
                 else f"no controller announced itself within {options.timeout_s:g} s"
             )
-            return _unrun(prepared, why, time.perf_counter() - waited_from), None, None, {}
+            return _unrun(prepared, status, why, time.monotonic() - waited_from), None, None, {}
         if log is not None:
+            described = f" ({endpoint.peer_description})" if endpoint.peer_description else ""
             log(
-                f"controller at {peer[0]}:{peer[1]}; running {prepared.config.duration_s:g} s at "
-                f"{prepared.config.rate_hz:g} Hz, pace {options.pace}"
+                f"controller at {endpoint.peer_text}{described}, protocol {endpoint.peer_version}; running "
+                f"{prepared.config.duration_s:g} s at {prepared.config.rate_hz:g} Hz, pace {options.pace}"
             )
         clock = TickClock(plant.control_period_s) if options.realtime else None
         remote = RemoteController(
@@ -149,7 +168,9 @@ class SilServer:
 
     def _write(self, result: RunResult, metrics: dict, statistics: dict) -> None:
         """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``."""
-        extra = {"controller": "remote", "sil": statistics}
+        config = {key: value for key, value in result.config.as_dict().items() if key not in TWIN_UNKNOWN}
+        announced = {"protocol": self.endpoint.peer_version, "announced": self.endpoint.peer_description}
+        extra = {"config": config, "controller": "remote", "remote_controller": announced, "sil": statistics}
         write_scenario_run(
             self.scenario,
             self.variant,
@@ -163,15 +184,15 @@ class SilServer:
         mark_latest(self.out_dir)
 
 
-def _unrun(prepared, message: str, waited_s: float) -> RunResult:
-    """The result of a run that never started: no samples, status no_controller, the wall
-    time spent waiting (a real-time factor of 0)."""
+def _unrun(prepared, status: PlantStatus, message: str, waited_s: float) -> RunResult:
+    """The result of a run that never started: no samples, ``status`` (no_controller, or
+    stopped), the wall time spent waiting (a real-time factor of 0)."""
     plant = prepared.plant
     trace = Trace({name: np.empty(0) for name in TRACE_COLUMNS})
     return RunResult(
         prepared.config,
         trace,
-        Outcome(PlantStatus.NO_CONTROLLER, plant.time_s, message),
+        Outcome(status, plant.time_s, message),
         waited_s,
         plant.voltage_limit_V,
         prepared.target_m,
@@ -180,15 +201,20 @@ def _unrun(prepared, message: str, waited_s: float) -> RunResult:
 
 
 def _ended(result: RunResult, remote: RemoteController, stop: StopRequest, timeout_s: float) -> RunResult:
-    """The outcome of a run the server ended: a lost controller, or a stop request."""
+    """The outcome of a run the link ended: a lost controller (no_controller), a stop request
+    (stopped), a non-finite reply (the loop's controller_error, said as a reply); a ball lost
+    first stays as the loop judged it."""
     outcome = result.outcome
-    if outcome.status is not PlantStatus.OK:
-        return result
-    if remote.lost:
-        why = f"no valid reply for {timeout_s:g} s: the controller was lost at t = {remote.lost_at_s:.3f} s"
-        outcome = Outcome(PlantStatus.NO_CONTROLLER, outcome.t_end_s, why, outcome.last_good_state)
-    elif stop.requested:
-        outcome = dataclasses.replace(outcome, message=f"stopped by {stop.signal} at t = {outcome.t_end_s:.3f} s")
+    t_s, state = outcome.t_end_s, outcome.last_good_state
+    if remote.ended == "non_finite" and outcome.status is PlantStatus.CONTROLLER_ERROR:
+        why = f"the remote controller replied {remote.non_finite_command} to tick {remote.seq - 1} at t = {t_s:.3f} s"
+        error = {"type": "ControllerError", "message": why, "traceback": ""}
+        outcome = Outcome(PlantStatus.CONTROLLER_ERROR, t_s, why, state, error)
+    elif remote.ended == "lost" and outcome.status is PlantStatus.CONTROLLER_ERROR:
+        why = f"no reply for {timeout_s:g} s: the controller was lost at t = {remote.lost_at_s:.3f} s"
+        outcome = Outcome(PlantStatus.NO_CONTROLLER, t_s, why, state)
+    elif stop.requested and (remote.ended == "stopped" or outcome.status is PlantStatus.OK):
+        outcome = Outcome(PlantStatus.STOPPED, t_s, f"stopped by {stop.signal} at t = {t_s:.3f} s", state)
     return dataclasses.replace(result, outcome=outcome)
 
 

@@ -1,5 +1,8 @@
 """The link's statistics, as ``metrics.json`` reports them under ``"sil"``.
 
+    ticks                  = replied + held_commands + (1 if the run ended at an unanswered tick: ended_at_tick)
+    held_commands          = deadline_misses (real time; 0 in lock-step, where a tick waits for its reply)
+    trace rows             = replied + held_commands
     deadline_miss_fraction = (ticks without a reply by their deadline) / ticks
     rtt_us                 = p50, p99 and max of send → arrival over the accepted replies [µs]
     jitter_us.period_std   = σ of the interval between successive tick starts [µs] (real time)
@@ -19,7 +22,15 @@ import numpy as np
 from maglev.sil.protocol import Verdict
 
 #: the rejected datagrams, in the order metrics.json lists them
-REJECTED = (Verdict.LATE, Verdict.WRONG_SEQ, Verdict.MALFORMED, Verdict.NON_FINITE, Verdict.FOREIGN)
+REJECTED = (
+    Verdict.LATE,
+    Verdict.DUPLICATE,
+    Verdict.WRONG_SEQ,
+    Verdict.MALFORMED,
+    Verdict.NON_FINITE,
+    Verdict.FOREIGN,
+    Verdict.ANNOUNCEMENT,
+)
 
 
 def percentiles_us(samples_s, keys=("p50", "p99", "max")) -> dict[str, float | None]:
@@ -47,19 +58,28 @@ def sil_statistics(options, endpoint, remote, clock, period_s: float) -> dict:
     (no controller; lock-step has no clock)."""
     ticks = 0 if remote is None else remote.seq
     misses = 0 if remote is None else remote.deadline_misses
+    drops, drops_from = endpoint.kernel_drops()
     out = {
         "pace": options.pace,
         "listen": f"{endpoint.address[0]}:{endpoint.address[1]}",
-        "peer": None if endpoint.peer is None else f"{endpoint.peer[0]}:{endpoint.peer[1]}",
+        "peer": endpoint.peer_text,
+        "protocol": endpoint.peer_version,
         "period_ms": period_s * 1e3,
         "reply_budget_ms": options.reply_budget_s(period_s) * 1e3,
         "timeout_s": options.timeout_s,
         "arrival_times": "kernel" if endpoint.kernel_timestamps else "user",
+        "clock": "monotonic",
         "ticks": ticks,
+        "replied": 0 if remote is None else remote.replied,
         "deadline_misses": misses,
         "deadline_miss_fraction": misses / ticks if ticks else None,
         "held_commands": 0 if remote is None else remote.held,
+        "ended_at_tick": None if remote is None or remote.ended is None else {"seq": ticks - 1, "why": remote.ended},
+        "retransmissions": 0 if remote is None else remote.retransmissions,
         "rejected": {verdict.value: endpoint.counts[verdict] for verdict in REJECTED},
+        "foreign_senders": list(endpoint.foreign_senders),
+        "kernel_drops": drops,
+        "kernel_drops_from": drops_from,
         "rtt_us": percentiles_us([] if remote is None else np.asarray(remote.rtt_ns, dtype=float) * 1e-9),
         "controller_lost_at_s": None if remote is None else remote.lost_at_s,
     }
@@ -77,10 +97,12 @@ def format_statistics(stats: dict) -> str:
     """The SIL block as the two or three lines ``maglev serve`` prints."""
     ticks, misses = stats["ticks"], stats["deadline_misses"]
     share = f" ({100 * misses / ticks:.2f} %)" if ticks else ""
+    drops = stats["kernel_drops"]
     lines = [
-        f"SIL ({stats['pace']}, reply budget {stats['reply_budget_ms']:g} ms): {ticks} ticks, {misses} deadline "
-        f"misses{share}, {stats['held_commands']} commands held; rejected "
-        + ", ".join(f"{name} {count}" for name, count in stats["rejected"].items())
+        f"SIL ({stats['pace']}, reply budget {stats['reply_budget_ms']:g} ms): {ticks} ticks, {stats['replied']} "
+        f"replied, {misses} deadline misses{share}, {stats['held_commands']} commands held, "
+        f"{stats['retransmissions']} observations re-sent; kernel drops {'?' if drops is None else drops}; "
+        "ignored: " + (", ".join(f"{name} {count}" for name, count in stats["rejected"].items() if count) or "none")
     ]
     rtt = stats["rtt_us"]
     if rtt["replies"]:
