@@ -1,11 +1,15 @@
 """Software in the loop (``maglev serve``, ``maglev client``; ``docs/sil.md``): the wire format, the
-datagrams the twin must survive, lock-step against the in-process run bit for bit, real time
-within the issue's bounds, and every way a session ends.  Loopback only."""
+datagrams the twin must survive (lost, slow, repeated, flooded, foreign), lock-step against the
+in-process run bit for bit (Python and C clients, protocol 1 and 2), real time within the issue's
+bounds, one meaning per status, counters that add up, and every way a session ends.  Loopback only."""
 
+import dataclasses
 import json
 import math
+import os
 import queue
 import re
+import shutil
 import signal
 import socket
 import struct
@@ -22,19 +26,26 @@ from maglev.scenarios import registry
 from maglev.scenarios.scenario import run_scenario
 from maglev.sil.link import TwinEndpoint
 from maglev.sil.options import ClientOptions, ServeOptions
+from maglev.sil.pacing import TickClock
 from maglev.sil.protocol import (
     COMMAND_BYTES,
     END_SEQ,
     OBSERVATION,
     OBSERVATION_BYTES,
+    REFUSED_SEQ,
     START_SEQ,
+    START_V2,
+    Observation,
     Verdict,
     decode_observation,
+    encode_announcement,
     encode_command,
     encode_observation,
+    encode_start,
     judge_reply,
+    parse_announcement,
 )
-from maglev.sil.remote import RemoteController
+from maglev.sil.remote import RETRANSMIT_FIRST_S, RemoteController
 from maglev.sil.server import SilServer
 from maglev.sim.build import build_controller
 from maglev.sim.config import RunConfig
@@ -95,36 +106,84 @@ def wait_for_line(proc, text: str, timeout_s: float = 60.0) -> str:
 
 
 class ScriptedController(threading.Thread):
-    """A controller written from docs/sil.md alone: a PIV behind a socket, with a ``script``
-    deciding, tick by tick, which datagrams go back (``None``: answer normally)."""
+    """A controller written from docs/sil.md alone: a PIV behind a socket, answering a re-sent tick
+    with the same reply, with a ``script(seq, command, attempt)`` deciding which datagrams go back
+    (``None``: the reply; ``attempt``: 0 for a tick's first observation, 1, 2 … for its repeats)."""
 
-    def __init__(self, address, config: RunConfig, script=lambda seq, command: None):
+    def __init__(self, address, config: RunConfig, script=lambda seq, command, attempt: None, announce=b"hello"):
         super().__init__(daemon=True)
         self.law = build_controller(config)
         self.script = script
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.announce = announce
+        self.sock = socket.socket(socket.AF_INET6 if ":" in address[0] else socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect(address)
-        self.sock.settimeout(10.0)
+        self.sock.settimeout(30.0)
         self.error = None
+        self.refused = False
+        self.starts: list[bytes] = []
 
     def run(self):
         try:
-            self.sock.send(b"hello")
+            self.sock.send(self.announce)
+            last_seq, attempt, command = -1, 0, math.nan
             while True:
-                seq, t, ref, gap, _ = OBSERVATION.unpack(self.sock.recv(64))
-                if seq == END_SEQ:
+                datagram = self.sock.recv(128)
+                seq, t, ref, gap, _ = OBSERVATION.unpack_from(datagram)
+                if seq in (END_SEQ, REFUSED_SEQ):
+                    self.refused = seq == REFUSED_SEQ
                     return
                 if seq == START_SEQ:
-                    self.law.reset(gap)
+                    self.starts.append(datagram)
+                    if last_seq < 0:
+                        self.law.reset(gap)
                     continue
-                command = self.law.step(t, ref, gap)
-                datagrams = self.script(seq, command)
+                if seq < last_seq:
+                    continue
+                if seq == last_seq:
+                    attempt += 1
+                else:
+                    last_seq, attempt, command = seq, 0, self.law.step(t, ref, gap)
+                datagrams = self.script(seq, command, attempt)
                 for datagram in [encode_command(seq, command)] if datagrams is None else datagrams:
                     self.sock.send(datagram)
         except Exception as error:  # reported by the test
             self.error = error
         finally:
             self.sock.close()
+
+
+def serve_scripted(tmp_path, overrides, script=lambda seq, command, attempt: None, options=None, **server):
+    """A lock-step session with a ScriptedController: (served, the controller) after both ended."""
+    options = options or ServeOptions(port=0, pace="none", timeout_s=10.0)
+    with SilServer("servo", overrides, options, out=tmp_path / "out", **server) as twin:
+        client = ScriptedController(twin.address, RunConfig().with_overrides(overrides), script)
+        client.start()
+        served = twin.run()
+    client.join(30.0)
+    assert client.error is None and not client.is_alive()
+    return served, client
+
+
+def in_process(overrides) -> "object":
+    """The in-process run of the same scenario and settings."""
+    return run_scenario(registry.get("servo"), overrides, progress=False).runs[0][1]
+
+
+def assert_same_trace(sil_trace, reference_trace):
+    for column in TRACE_COLUMNS:
+        assert np.array_equal(sil_trace[column], reference_trace[column]), column
+
+
+def assert_counts_add_up(stats: dict, rows: int) -> None:
+    """docs/sil.md's identities: ticks = replied + held (+ 1 for a run that ended at an unanswered
+    tick), held = deadline misses, the trace's rows = replied + held, one round trip per reply."""
+    unfinished = 0 if stats["ended_at_tick"] is None else 1
+    assert stats["ticks"] == stats["replied"] + stats["held_commands"] + unfinished, stats
+    assert stats["held_commands"] == stats["deadline_misses"]
+    assert rows == stats["replied"] + stats["held_commands"]
+    assert stats["rtt_us"]["replies"] == stats["replied"]
+    if unfinished:
+        assert stats["ended_at_tick"]["seq"] == stats["ticks"] - 1
 
 
 # ---- the wire format ----------------------------------------------------------------------------
@@ -158,6 +217,7 @@ ABUSE = {  # name: (datagram, verdict), judged while tick 5 waits
     "oversized": (bytes(1500), Verdict.MALFORMED),
     "observation echoed": (encode_observation(5, 0, 0, 0, 0), Verdict.MALFORMED),
     "stale seq": (encode_command(4, 1.0), Verdict.LATE),
+    "announcement": (encode_announcement("again"), Verdict.ANNOUNCEMENT),
     "future seq": (encode_command(6, 1.0), Verdict.WRONG_SEQ),
     "NaN": (encode_command(5, math.nan), Verdict.NON_FINITE),
     "+inf": (encode_command(5, math.inf), Verdict.NON_FINITE),
@@ -171,6 +231,25 @@ def test_each_bad_reply_gets_its_verdict(name):
     assert judge_reply(datagram, 5)[0] is verdict
 
 
+def test_a_reply_to_an_answered_tick_is_a_duplicate_and_to_an_unanswered_one_late():
+    answered = bytes([1, 1, 0, 1, 1])
+    assert judge_reply(encode_command(3, 1.0), 5, answered)[0] is Verdict.DUPLICATE
+    assert judge_reply(encode_command(2, 1.0), 5, answered)[0] is Verdict.LATE
+
+
+def test_start_carries_the_period_and_version_to_a_protocol_2_client_only():
+    start = Observation(START_SEQ, 0.0, 9e-3, 14e-3, 0.0)
+    old = encode_start(start, 1, 1e-3, 9e-4, realtime=True)
+    assert old == encode_observation(*start) and len(old) == OBSERVATION_BYTES  # protocol 1: unchanged
+    new = encode_start(start, 2, 2e-3, 9e-4, realtime=False)
+    assert len(new) == 64 and new[:40] == old  # the old fields where an old reader finds them
+    assert START_V2.unpack(new)[5:] == (2e-3, 9e-4, 2, 0)
+    assert parse_announcement(b"hello") == (1, None)  # any datagram: protocol 1
+    assert parse_announcement(b"maglev-sil/2 my law\x00\n") == (2, "my law")
+    assert parse_announcement(b"maglev-sil/9") == (2, None)  # a newer client gets what the twin speaks
+    assert parse_announcement(encode_announcement("x" * 500)).description == "x" * 200
+
+
 # ---- the datagram abuse table, through the twin's socket ----------------------------------------
 @pytest.fixture
 def wire(plant):
@@ -182,7 +261,7 @@ def wire(plant):
         sock.connect(endpoint.address)
     controller.send(b"announce")
     assert endpoint.await_controller(2.0) == controller.getsockname()
-    remote = RemoteController(endpoint, plant, 0.009, budget_s=0.05, timeout_s=10.0)
+    remote = RemoteController(endpoint, plant, 0.009, budget_s=0.05, timeout_s=10.0, clock=TickClock(1e-3))
     yield remote, endpoint, controller, stranger
     for closable in (endpoint, controller, stranger):
         closable.close()
@@ -190,6 +269,8 @@ def wire(plant):
 
 @pytest.mark.parametrize("name", [*ABUSE, "silence", "foreign"])
 def test_a_bad_or_missing_reply_is_counted_and_the_last_command_held(wire, name):
+    """Real time (a deadline of 50 ms), tick 5: each bad datagram is counted and ignored; a
+    missing reply holds the command; a non-finite one ends the run (NaN to the loop)."""
     remote, endpoint, controller, stranger = wire
     controller.send(encode_command(0, 1.5))  # tick 0: a good reply, queued before the observation leaves
     assert remote.step(0.0, 0.009, 0.009) == 1.5
@@ -200,63 +281,253 @@ def test_a_bad_or_missing_reply_is_counted_and_the_last_command_held(wire, name)
         stranger.send(encode_command(5, 2.5))
     elif name != "silence":
         controller.send(ABUSE[name][0])
-    answered = name not in ("silence", "NaN", "+inf", "-inf")
+    non_finite = name in ("NaN", "+inf", "-inf")
+    answered = name != "silence" and not non_finite
     if answered:  # the good reply follows the bad datagram: it must still be taken
         controller.send(encode_command(5, 2.0))
     command = remote.step(5e-3, 0.009, 0.009)
-    assert command == (2.0 if answered else 1.5)
-    if name == "silence":
-        expected = {}
-    elif name == "foreign":
-        expected = {Verdict.FOREIGN: 1}
+    if non_finite:
+        assert not math.isfinite(command) and remote.ended == "non_finite"
     else:
-        expected = {ABUSE[name][1]: 1}
+        assert command == (2.0 if answered else 1.5) and remote.ended is None
+    verdict = Verdict.DUPLICATE if name == "stale seq" else None  # tick 4 was answered: a repeat
+    expected = {} if name == "silence" else {Verdict.FOREIGN if name == "foreign" else verdict or ABUSE[name][1]: 1}
     assert dict(endpoint.counts) == expected
-    assert remote.deadline_misses == (1 if name == "silence" else 0)  # a NaN reply is an answer, rejected
-    assert remote.held == (0 if answered else 1)
+    assert remote.deadline_misses == remote.held == (1 if name == "silence" else 0)
+    if name == "foreign":
+        assert stranger.recv(64)[:8] == struct.pack("<Q", REFUSED_SEQ)  # told, not ignored
+        assert endpoint.foreign_senders == ["{}:{}".format(*stranger.getsockname())]
     controller.send(encode_command(6, 3.0))  # and the next tick is served as if nothing had happened
     assert remote.step(6e-3, 0.009, 0.009) == 3.0
 
 
 def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tmp_path):
-    """Lock-step: every 50th tick the controller sends garbage, a short, a long and a stale
-    reply before its good one; every 97th it answers NaN.  The counts are exact, the NaN
-    ticks hold the previous command, and the ball stays up."""
+    """Lock-step: every 50th tick the controller sends garbage, a short, a long, a repeat of the
+    previous reply and a reply to a tick not sent yet before its good one.  The counts are
+    exact, nothing is held, and the trace is the in-process one bit for bit."""
     overrides = PIV | {"duration_s": 1.0}
 
-    def script(seq, command):
-        if seq % 97 == 96:
-            return [encode_command(seq, math.nan)]
+    def script(seq, command, attempt):
         if seq % 50 == 49:
             return [
                 b"\xff" * 7,
                 encode_command(seq, command)[:12],
                 encode_command(seq, command) + b"!",
                 encode_command(seq - 1, 0.0),
+                encode_command(seq + 1, 0.0),
                 encode_command(seq, command),
             ]
         return None
 
-    with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=10.0), out=tmp_path / "o") as server:
-        client = ScriptedController(server.address, RunConfig().with_overrides(overrides), script)
-        client.start()
-        served = server.run()
-    client.join(10.0)
-    assert client.error is None and not client.is_alive()
+    served, _ = serve_scripted(tmp_path, overrides, script)
     stats = served.statistics
-    nan_ticks = [k for k in range(1000) if k % 97 == 96]
-    abused = [k for k in range(1000) if k % 50 == 49 and k % 97 != 96]
-    assert stats["rejected"] == {
-        "late": len(abused),
-        "wrong_seq": 0,
-        "malformed": 3 * len(abused),
-        "non_finite": len(nan_ticks),
-        "foreign": 0,
+    abused = len([k for k in range(1000) if k % 50 == 49])
+    assert {key: count for key, count in stats["rejected"].items() if count} == {
+        "malformed": 3 * abused,
+        "duplicate": abused,
+        "wrong_seq": abused,
     }
-    assert stats["held_commands"] == len(nan_ticks) and stats["deadline_misses"] == 0
-    command = served.result.trace["current_cmd_A"]
-    assert all(command[k] == command[k - 1] for k in nan_ticks)
-    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 1000
+    assert stats["held_commands"] == 0 and stats["retransmissions"] == 0 and stats["ticks"] == 1000
+    assert served.result.outcome.status is PlantStatus.OK
+    assert_counts_add_up(stats, len(served.result.trace))
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+# ---- lock-step that the network cannot break ----------------------------------------------------
+def test_a_lost_reply_is_recovered_by_retransmission_not_a_lost_controller(tmp_path):
+    """Every 10th tick's first reply never reaches the twin: the twin re-sends that observation
+    after RETRANSMIT_FIRST_S, the controller answers the repeat, and the run is the in-process one."""
+    overrides = PIV | {"duration_s": 0.3}
+    served, _ = serve_scripted(
+        tmp_path, overrides, lambda seq, command, attempt: [] if seq % 10 == 3 and attempt == 0 else None
+    )
+    stats = served.statistics
+    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 300
+    assert stats["retransmissions"] == 30 and stats["held_commands"] == 0
+    assert served.result.wall_time_s >= 30 * RETRANSMIT_FIRST_S
+    assert_counts_add_up(stats, len(served.result.trace))
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_a_slow_reply_is_waited_for_and_its_repeats_are_idempotent(tmp_path):
+    """One reply 1.5 s late (longer than the in-process controller_time_limit_s of 1 s, within
+    --timeout 10 s): the run goes on; each re-sent observation got the same reply again, counted
+    as a duplicate, and the law was stepped once per tick (the trace is the in-process one)."""
+    overrides = PIV | {"duration_s": 0.3}
+
+    def script(seq, command, attempt):
+        if seq == 100 and attempt == 0:
+            time.sleep(1.5)
+
+    served, _ = serve_scripted(tmp_path, overrides, script)
+    stats = served.statistics
+    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 300
+    assert stats["retransmissions"] >= 4  # re-sent at 0.05, 0.15, 0.35 and 0.75 s at least
+    assert stats["rejected"]["duplicate"] == stats["retransmissions"]
+    assert stats["rtt_us"]["max"] >= 1.5e6
+    assert_counts_add_up(stats, len(served.result.trace))
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_a_silent_lock_step_client_is_no_controller_with_the_time(tmp_path):
+    """The controller answers ticks 0–99, then nothing: after --timeout (0.5 s) of re-sending
+    tick 100 the run ends no_controller at t = 0.1 s (not controller_error), the trace up to then."""
+    overrides = PIV | {"duration_s": 1.0}
+    options = ServeOptions(port=0, pace="none", timeout_s=0.5)
+    served, _ = serve_scripted(tmp_path, overrides, lambda seq, command, attempt: [] if seq >= 100 else None, options)
+    outcome, stats = served.result.outcome, served.statistics
+    assert outcome.status is PlantStatus.NO_CONTROLLER and outcome.error is None
+    assert len(served.result.trace) == 100 and stats["controller_lost_at_s"] == pytest.approx(0.1)
+    assert "0.100 s" in outcome.message and "0.5 s" in outcome.message
+    assert stats["ended_at_tick"] == {"seq": 100, "why": "lost"}
+    assert 1 <= stats["retransmissions"] <= 3  # at 0.05, 0.15 and 0.35 s: the backoff doubles
+    assert_counts_add_up(stats, len(served.result.trace))
+
+
+def test_a_flood_that_makes_the_kernel_drop_datagrams_does_not_break_lock_step(tmp_path, processes):
+    """A stranger floods the twin's port (1 kB datagrams) while a lock-step run goes on, with a
+    receive buffer small enough that the kernel drops datagrams (replies among them): the drops
+    are read and reported, the lost replies re-sent for, and the run is the in-process one."""
+    overrides = PIV | {"duration_s": 0.3}
+    flood = tmp_path / "flood.py"
+    flood.write_text(
+        "import socket, sys, time\n"
+        "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n"
+        "s.connect(('127.0.0.1', int(sys.argv[1])))\n"
+        "end = time.monotonic() + 60\n"
+        "print('flooding', flush=True)\n"
+        "while time.monotonic() < end:\n"
+        "    try:\n"
+        "        s.send(bytes(1024))\n"
+        "    except OSError:\n"
+        "        pass\n"
+    )
+    flooding = threading.Event()
+
+    def script(seq, command, attempt):
+        if seq == 5 and attempt == 0:
+            flooding.wait(60.0)  # the rest of the run under the flood
+
+    options = ServeOptions(port=0, pace="none", timeout_s=20.0)
+    runs = []
+    with SilServer("servo", overrides, options, out=tmp_path / "out", receive_buffer_bytes=4096) as twin:
+        client = ScriptedController(twin.address, RunConfig().with_overrides(overrides), script)
+        client.start()
+        thread = threading.Thread(target=lambda: runs.append(twin.run()))
+        thread.start()
+        flooder = processes(str(twin.address[1]), script=flood)
+        wait_for_line(flooder, "flooding")
+        time.sleep(0.2)
+        flooding.set()
+        thread.join(120.0)
+    flooder.kill()
+    client.join(30.0)
+    served = runs[0]
+    assert client.error is None
+    stats = served.statistics
+    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 300
+    assert stats["rejected"]["foreign"] > 0 and len(stats["foreign_senders"]) == 1
+    assert stats["kernel_drops"] > 0, stats
+    assert_counts_add_up(stats, len(served.result.trace))
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_path, processes):
+    """While a lock-step run serves its controller, `maglev client` tries to join: it is told
+    (REFUSED) and exits 3 saying so; the twin logs its address once, a raw socket's five
+    announcements are logged once more, and the first controller's run is untouched."""
+    overrides = PIV | {"duration_s": 0.3}
+    joined = threading.Event()
+
+    def script(seq, command, attempt):
+        if seq == 10 and attempt == 0:
+            joined.wait(60.0)  # hold the run at tick 10 until the second client has been refused
+
+    lines = []
+    options = ServeOptions(port=0, pace="none", timeout_s=60.0)
+    with SilServer("servo", overrides, options, out=tmp_path / "out") as twin:
+        client = ScriptedController(twin.address, RunConfig().with_overrides(overrides), script)
+        client.start()
+        thread = threading.Thread(target=lambda: lines.append(twin.run(log=lines.append)))
+        thread.start()
+        second = processes("client", "--controller", "piv", "--port", str(twin.address[1]), "--timeout", "30")
+        out, err = second.communicate(timeout=60)
+        stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        stranger.connect(twin.address)
+        for _ in range(5):
+            stranger.send(b"hello")
+        stranger.settimeout(5.0)
+        refusal = stranger.recv(64)
+        joined.set()
+        thread.join(60.0)
+        stranger.close()
+    client.join(30.0)
+    served = lines.pop()
+    assert second.returncode == 3 and "refused us" in out, (out, err)
+    assert refusal[:8] == struct.pack("<Q", REFUSED_SEQ)
+    refusals = [line for line in lines if "refused a second client" in line]
+    assert len(refusals) == 2 and len(served.statistics["foreign_senders"]) == 2
+    assert served.statistics["rejected"]["foreign"] >= 6
+    assert served.result.outcome.status is PlantStatus.OK and not client.refused
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_a_repeated_announcement_is_answered_with_start_again(tmp_path):
+    """A client whose START was lost announces again: the twin answers with the same START (and
+    counts the announcement); the run is unaffected."""
+    overrides = PIV | {"duration_s": 0.2}
+
+    def script(seq, command, attempt):
+        return [encode_announcement("again"), encode_command(seq, command)] if seq == 5 else None
+
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=tmp_path / "o") as twin:
+        client = ScriptedController(
+            twin.address, RunConfig().with_overrides(overrides), script, announce=encode_announcement("scripted")
+        )
+        client.start()
+        served = twin.run()
+    client.join(30.0)
+    assert client.error is None and len(client.starts) == 2 and client.starts[0] == client.starts[1]
+    assert START_V2.unpack(client.starts[0])[5:8] == (1e-3, 10.0, 2)  # the period, lock-step's budget, version
+    assert served.statistics["rejected"]["announcement"] == 1 and served.statistics["protocol"] == 2
+    metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert metrics["remote_controller"] == {"protocol": 2, "announced": "scripted"}
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+# ---- one meaning per status ---------------------------------------------------------------------
+class NaNAt:
+    """An in-process law that returns NaN at tick ``k``."""
+
+    def __init__(self, law, k):
+        self.law, self.k, self.dt, self.calls = law, k, law.dt, 0
+
+    def reset(self, initial_gap_m=None):
+        self.law.reset(initial_gap_m)
+
+    def step(self, t_s, ref_m, gap_meas_m):
+        self.calls += 1
+        command = self.law.step(t_s, ref_m, gap_meas_m)
+        return math.nan if self.calls == self.k + 1 else command
+
+
+def test_a_non_finite_reply_is_controller_error_as_in_process(tmp_path):
+    overrides = PIV | {"duration_s": 0.5}
+    served, _ = serve_scripted(
+        tmp_path, overrides, lambda seq, command, attempt: [encode_command(seq, math.nan)] if seq == 200 else None
+    )
+    config = registry.get("servo").configs(overrides)[0][1]
+    prepared = prepare(config)
+    local = run(dataclasses.replace(prepared, controller=NaNAt(prepared.controller, 200)), progress=False)
+    sil = served.result
+    assert sil.outcome.status is local.outcome.status is PlantStatus.CONTROLLER_ERROR
+    assert sil.outcome.t_end_s == local.outcome.t_end_s == pytest.approx(0.2)
+    assert len(sil.trace) == len(local.trace) == 200 and "nan" in sil.outcome.message
+    assert served.statistics["ended_at_tick"] == {"seq": 200, "why": "non_finite"}
+    assert served.statistics["rejected"]["non_finite"] == 1
+    assert_counts_add_up(served.statistics, len(sil.trace))
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["status"] == "controller_error" and metrics["error"]["type"] == "ControllerError"
 
 
 # ---- the loop's stop request ---------------------------------------------------------------------
@@ -283,10 +554,15 @@ def test_lock_step_through_maglev_client_reproduces_the_in_process_run_exactly(t
     assert len(served.result.trace) == len(in_process.trace) == 3000
     for column in TRACE_COLUMNS:
         assert np.array_equal(served.result.trace[column], in_process.trace[column]), column
-    assert served.statistics["held_commands"] == 0
+    assert served.statistics["held_commands"] == 0 and served.statistics["protocol"] == 2
+    assert_counts_add_up(served.statistics, 3000)
     out, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
     assert "3000 ticks answered" in out and "the twin ended the run" in out
+    metrics = json.loads((tmp_path / "sil" / "metrics.json").read_text())  # issue 23: not the twin's default eimc
+    assert metrics["controller"] == "remote" and "controller" not in metrics["config"]
+    assert "controller_params" not in metrics["config"]
+    assert metrics["remote_controller"] == {"protocol": 2, "announced": "PIV"}
 
 
 #: When a session misses the deadline bound on a machine that is not giving real-time service,
@@ -387,7 +663,9 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
     options = ServeOptions(port=0, timeout_s=0.5)
     with SilServer("servo", overrides, options, out=tmp_path / "silent") as server:
         client = ScriptedController(
-            server.address, RunConfig().with_overrides(overrides), lambda seq, command: [] if seq >= 300 else None
+            server.address,
+            RunConfig().with_overrides(overrides),
+            lambda seq, command, attempt: [] if seq >= 300 else None,
         )
         client.start()
         served = server.run()
@@ -400,6 +678,7 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
     command = result.trace["current_cmd_A"]
     assert np.all(command[300:] == command[299])
     assert stats["deadline_misses"] >= rows - 300
+    assert_counts_add_up(stats, rows)
     assert json.loads((tmp_path / "silent" / "metrics.json").read_text())["status"] == result.outcome.status.value
 
 
@@ -429,10 +708,11 @@ def test_a_signal_ends_serve_cleanly_with_complete_outputs_and_ends_the_client(t
     client_out, _ = client.communicate(timeout=30)
     assert client.returncode == 0 and "the twin ended the run" in client_out
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["sil"]["stopped_by"] == sig.name and metrics["status"] == "ok"
-    assert f"stopped by {sig.name}" in metrics["message"]
+    assert metrics["sil"]["stopped_by"] == sig.name and metrics["status"] == "stopped"
+    assert f"stopped by {sig.name} at t = " in metrics["message"] and metrics["t_end_s"] > 0
     rows = len((out / "trace.csv").read_text().splitlines()) - 1
-    assert rows == metrics["sil"]["ticks"] and 0 < rows < 60_000
+    assert 0 < rows < 60_000
+    assert_counts_add_up(metrics["sil"], rows)  # the cut-short tick is not a held command
     assert (out / "figure.png").stat().st_size > 0
 
 
@@ -455,6 +735,7 @@ def test_a_controller_designed_for_another_rate_is_refused_by_the_client(tmp_pat
     thread.join(10.0)
     assert len(errors) == 1 and isinstance(errors[0], ConfigError) and "--rate (500)" in str(errors[0])
     assert served.result.outcome.status is PlantStatus.NO_CONTROLLER  # the twin saw it fall silent
+    assert served.statistics["ticks"] == 1 and served.statistics["ended_at_tick"]["why"] == "lost"
 
 
 def _capture(errors, fn, *args):
@@ -493,6 +774,11 @@ def test_loopback_is_the_default_and_another_host_needs_the_explicit_option():
     assert ServeOptions(pace="none", timeout_s=3.0).reply_budget_s(1e-3) == 3.0
 
 
+def test_an_address_that_is_not_this_machines_is_a_host_error_not_a_port_error():
+    with pytest.raises(ConfigError, match=r"host = '192\.0\.2\.1': not an address of this machine"):
+        TwinEndpoint("192.0.2.1", 0)  # TEST-NET-1: never assigned
+
+
 def test_serve_refuses_a_non_loopback_host_before_writing_anything(tmp_path, capsys):
     from maglev.cli import main
 
@@ -515,3 +801,107 @@ def test_the_example_client_in_docs_sil_md_levitates_and_tracks(tmp_path, proces
     assert served.result.outcome.status is PlantStatus.OK and served.statistics["held_commands"] == 0
     in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][2]["tracking_rms_error_mm"]
     assert abs(served.metrics["tracking_rms_error_mm"] / in_process - 1) <= 0.10  # the same gains, another filter
+
+
+# ---- protocol 1, tick 0, IPv6, the C client ------------------------------------------------------
+#: the example client of docs/sil.md before protocol 2, verbatim: any announcement, a 40-byte START,
+#: every control message a reset, no idea of repeats
+PROTOCOL_1_CLIENT = """\
+import math, socket, struct, sys
+
+OBSERVATION, COMMAND = struct.Struct("<Qdddd"), struct.Struct("<Qd")  # little-endian, no padding
+START, END, FIRST_CONTROL = 2**64 - 2, 2**64 - 1, 2**64 - 2**16
+T, KFF, KP, KI, KV = 1e-3, 142.93, -194.2, -489.5, -2.477  # `maglev design piv`: A/m, A/m, A/(m·s), A·s/m
+A = math.exp(-2 * math.pi * 75 * T)  # the velocity estimate's first-order filter, 75 Hz
+
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.connect(("127.0.0.1", int(sys.argv[1]) if len(sys.argv) > 1 else 47100))
+sock.settimeout(10.0)
+sock.send(b"hello")  # any datagram announces the controller
+integral = velocity = 0.0
+while True:
+    seq, t_s, ref_m, gap_m, current_A = OBSERVATION.unpack(sock.recv(64))
+    if seq == END:
+        break
+    if seq >= FIRST_CONTROL:  # START: reset at rest at the starting gap; ignore any other control message
+        integral, velocity, last_gap_m = 0.0, 0.0, gap_m
+        continue
+    error = ref_m - gap_m
+    integral = min(max(integral + KI * T * error, -1.0), 1.0)
+    velocity = A * velocity + (1 - A) * (gap_m - last_gap_m) / T
+    last_gap_m = gap_m
+    sock.send(COMMAND.pack(seq, KFF * ref_m + KP * error + integral - KV * velocity))
+"""
+
+
+def test_a_protocol_1_client_keeps_working_unchanged(tmp_path, processes):
+    (tmp_path / "client.py").write_text(PROTOCOL_1_CLIENT)
+    overrides = PIV | {"duration_s": 4.0}
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=20.0), out=tmp_path / "o") as server:
+        client = processes(str(server.address[1]), script=tmp_path / "client.py")
+        served = server.run()
+    _, err = client.communicate(timeout=30)
+    assert client.returncode == 0, err
+    stats = served.statistics
+    assert served.result.outcome.status is PlantStatus.OK and stats["protocol"] == 1 and stats["held_commands"] == 0
+    assert stats["rejected"]["malformed"] == 0  # its announcement is an announcement
+    assert_counts_add_up(stats, 4000)
+    reference_mm = registry.get("servo").metrics(in_process(overrides))["tracking_rms_error_mm"]
+    assert abs(served.metrics["tracking_rms_error_mm"] / reference_mm - 1) <= 0.10  # the same gains, another filter
+
+
+def test_tick_0_waits_for_a_slow_first_reply_in_real_time(tmp_path):
+    """A client whose first step takes 30 ms (30 control periods): tick 0 is the handshake, so
+    its reply is applied, not held, and the real-time schedule starts after it."""
+    overrides = PIV | {"duration_s": 0.3, "seed": 3}
+
+    def script(seq, command, attempt):
+        if seq == 0 and attempt == 0:
+            time.sleep(0.03)
+
+    served, _ = serve_scripted(tmp_path, overrides, script, ServeOptions(port=0, timeout_s=5.0))
+    reference = in_process(overrides).trace
+    assert served.result.trace["current_cmd_A"][0] == reference["current_cmd_A"][0]  # tick 0's own reply
+    assert served.statistics["rtt_us"]["max"] >= 30_000 and served.statistics["pace"] == "realtime"
+    assert_counts_add_up(served.statistics, len(served.result.trace))
+
+
+def test_the_twin_serves_over_ipv6_loopback(tmp_path):
+    overrides = PIV | {"duration_s": 0.2}
+    served, _ = serve_scripted(tmp_path, overrides, options=ServeOptions(host="::1", port=0, pace="none"))
+    assert served.statistics["listen"].startswith("::1:") and served.result.outcome.status is PlantStatus.OK
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+EXAMPLE_C = Path(__file__).resolve().parent.parent / "examples" / "sil-c"
+#: CI runs the C client for longer (.ci/run); the default keeps the test suite quick
+C_CLIENT_DURATION_S = float(os.environ.get("MAGLEV_SIL_C_DURATION_S", "2"))
+
+
+def test_the_c_client_in_lock_step_reproduces_the_in_process_piv_bit_for_bit(tmp_path, processes):
+    """examples/sil-c, built with its Makefile by the system's C compiler, against `--pace none`."""
+    if shutil.which("make") is None or shutil.which(os.environ.get("CC", "cc")) is None:
+        pytest.skip("no C compiler (cc) or make on this machine")
+    build = tmp_path / "sil-c"
+    shutil.copytree(EXAMPLE_C, build, ignore=shutil.ignore_patterns("piv_client"))
+    made = subprocess.run(["make", "-C", str(build)], capture_output=True, text=True)
+    assert made.returncode == 0 and "warning" not in made.stderr, made.stderr
+    overrides = PIV | {"duration_s": C_CLIENT_DURATION_S, "seed": 11}
+    options = ServeOptions(port=0, pace="none", timeout_s=30.0)
+    with SilServer("servo", overrides, options, out=tmp_path / "o") as server:
+        client = subprocess.Popen(
+            [str(build / "piv_client"), "127.0.0.1", str(server.address[1])],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            served = server.run()
+        finally:
+            out, err = client.communicate(timeout=30)
+    samples = round(C_CLIENT_DURATION_S * 1000)
+    assert client.returncode == 0 and f"{samples} ticks answered" in out, err
+    assert served.result.outcome.status is PlantStatus.OK and len(served.result.trace) == samples
+    assert served.statistics["protocol"] == 2
+    assert_counts_add_up(served.statistics, samples)
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
