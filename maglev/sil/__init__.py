@@ -1,6 +1,7 @@
 """Software in the loop: the twin in real time, its controller in another process, over UDP.
 
-- :mod:`~maglev.sil.protocol`: the two datagrams (40 and 16 bytes) and how a reply is judged;
+- :mod:`~maglev.sil.protocol`: the datagrams (observation 40 bytes, reply 16, START 40 or 64, the
+  announcement) and how a reply is judged;
 - :mod:`~maglev.sil.options`: the settings of ``maglev serve`` and ``maglev client``;
 - :mod:`~maglev.sil.link`: the twin's socket (the controller's address, arrival times, counts);
 - :mod:`~maglev.sil.remote`: the remote controller as the run loop steps it (the held command);
