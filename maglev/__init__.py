@@ -2,14 +2,22 @@
 
     import maglev
     result = maglev.run("servo", controller="piv", duration_s=10)
-    result.runs[0][2]["tracking_rms_error_mm"]
+    result.status, result.metrics["tracking_rms_error_mm"], result.trace["gap_m"]
 
-- :func:`run`: a scenario with any controller (a registered name, ``module:attr``, a class or
-  factory of ``(params, plant)``, or a ready object), returning its runs and metrics;
+One function per command, each with the command's semantics, keyword-only options and a typed
+result (``maglev.api`` is the manual):
+
+- :func:`run` → :class:`ScenarioRuns` (its :class:`Run` s: label, status, t_end_s, metrics,
+  trace as a mapping of named columns, config);
+- :func:`analyze`, :func:`design`, :func:`linearize` → :class:`Analysis`, :class:`Design`,
+  :class:`Linearization`;
+- :func:`sweep_scenario`, :func:`calibrate_recording`: ``maglev sweep`` and ``maglev
+  calibrate`` (``maglev.sweep`` and ``maglev.calibrate`` are the packages that do them);
 - :func:`load_run`: a run written by ``maglev run`` read back;
 - :class:`PositionController`: the interface a controller offers (``docs/controllers.md``);
-- :class:`DesignPlant`: what a controller factory is given to design on;
-- :class:`RunConfig`, :class:`ConfigError`: the run settings and the error bad input raises.
+  :func:`register_controller`; :class:`DesignPlant`: what a controller factory designs on;
+- :class:`RunConfig`, :class:`ConfigError`: the run settings and the error bad input raises;
+  ``scenarios``: the scenarios by name.
 
 Attributes are imported on first use, so ``import maglev`` (and the ``maglev`` command's
 start) stays fast.
@@ -18,10 +26,21 @@ start) stays fast.
 from __future__ import annotations
 
 import importlib
+from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing is imported at run time)
+    from maglev.api import Analysis as Analysis
+    from maglev.api import Design as Design
+    from maglev.api import Linearization as Linearization
+    from maglev.api import Run as Run
+    from maglev.api import ScenarioRuns as ScenarioRuns
+    from maglev.api import analyze as analyze
+    from maglev.api import calibrate_recording as calibrate_recording
+    from maglev.api import design as design
+    from maglev.api import linearize as linearize
     from maglev.api import run as run
+    from maglev.api import sweep_scenario as sweep_scenario
     from maglev.controllers.base import PositionController as PositionController
     from maglev.outputs import load_run as load_run
     from maglev.scenarios.registry import SCENARIOS as scenarios
@@ -30,10 +49,23 @@ if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing i
     from maglev.sim.errors import ConfigError as ConfigError
     from maglev.sim.registry import register as register_controller
 
-__version__ = "0.2.0"
+try:
+    __version__ = version("maglev-twin")
+except PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
 
 _EXPORTS = {
     "run": "maglev.api:run",
+    "analyze": "maglev.api:analyze",
+    "design": "maglev.api:design",
+    "linearize": "maglev.api:linearize",
+    "sweep_scenario": "maglev.api:sweep_scenario",
+    "calibrate_recording": "maglev.api:calibrate_recording",
+    "Run": "maglev.api:Run",
+    "ScenarioRuns": "maglev.api:ScenarioRuns",
+    "Analysis": "maglev.api:Analysis",
+    "Design": "maglev.api:Design",
+    "Linearization": "maglev.api:Linearization",
     "load_run": "maglev.outputs:load_run",
     "RunConfig": "maglev.sim.config:RunConfig",
     "ConfigError": "maglev.sim.errors:ConfigError",
@@ -45,14 +77,24 @@ _EXPORTS = {
 
 #: the names of ``_EXPORTS``, sorted (a literal, so that a type checker reads it)
 __all__ = [
+    "Analysis",
     "ConfigError",
+    "Design",
     "DesignPlant",
+    "Linearization",
     "PositionController",
+    "Run",
     "RunConfig",
+    "ScenarioRuns",
+    "analyze",
+    "calibrate_recording",
+    "design",
+    "linearize",
     "load_run",
     "register_controller",
     "run",
     "scenarios",
+    "sweep_scenario",
 ]
 
 

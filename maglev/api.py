@@ -1,25 +1,46 @@
-"""The application's operations, for the command line and for Python (``import maglev``).
+"""The twin from Python: one function per command, with the command's semantics and a typed result.
 
-Each takes settings as ``RunConfig.with_overrides`` does (field names, aliases,
-``controller.KEY``), checks everything before it writes anything, and writes its outputs
-through ``maglev.outputs``.
+    import maglev
+
+    result = maglev.run("servo", controller="piv", duration_s=10)
+    result.status                       # "ok", or how the ball was lost
+    result.metrics["tracking_rms_error_mm"]
+    "gap_m" in result.trace             # the trace: named columns, SI units
+    result.trace["gap_m"]               # a NumPy array, one value per control sample
+    result["PIV"]                       # a run by its label, when there are several
+
+Functions (every option is keyword-only; a bad value raises :class:`ConfigError` naming the
+argument or the setting, the value and what is allowed):
+
+- :func:`run` (``maglev run``) → :class:`ScenarioRuns` of :class:`Run`: ``controller=`` is a
+  registered name, ``module:attr``, a class or factory of ``(params, plant)``, or a ready
+  object; ``against=[...]`` adds runs of other controllers.  Objects are kept by identity:
+  two objects give two runs, each stepping its own object.  Any other keyword is a run setting
+  (``maglev config --schema``), ``controller_params={...}`` the controller's own.  With
+  ``out_dir`` the runs are also written there as ``maglev run`` writes them (a non-empty
+  directory only with ``force=True``).
+- :func:`analyze` (``maglev analyze``) → :class:`Analysis`: poles, margins, sensitivities.
+- :func:`design` (``maglev design``) → :class:`Design`: a controller's designed gains.
+- :func:`linearize` (``maglev linearize``) → :class:`Linearization`.
+- :func:`sweep_scenario` (``maglev sweep``) → :class:`Sweep`: the rows of a grid or
+  Monte-Carlo sweep.  (``maglev.sweep`` is the module that runs sweeps, hence the name.)
+- :func:`calibrate_recording` (``maglev calibrate``): the fitted constants, written to a
+  directory.  (``maglev.calibrate`` is the calibration package.)
+
+Each checks everything before it writes anything; an output directory is written all or
+nothing (``maglev.outputs.OutputDir``).  Nothing here prints.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from maglev.outputs import (
-    fresh_out_dir,
-    mark_latest,
-    save_figure_atomic,
-    write_json_atomic,
-    write_scenario_run,
-    write_scenario_summary,
-)
+import numpy as np
+
+from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -29,7 +50,138 @@ from maglev.sim.loop import Trace
 from maglev.sim.registry import ControllerLike
 from maglev.sim.runner import RunResult
 
+if TYPE_CHECKING:
+    from maglev.calibrate.fit import Calibration
 
+__all__ = [
+    "Analysis",
+    "Columns",
+    "Design",
+    "Linearization",
+    "Run",
+    "ScenarioRuns",
+    "Sweep",
+    "analyze",
+    "calibrate_recording",
+    "design",
+    "linearize",
+    "run",
+    "scenario_result",
+    "sweep_scenario",
+]
+
+
+# ---- the result of a run ---------------------------------------------------------------------
+class Columns(Mapping[str, np.ndarray]):
+    """A run's trace: a read-only mapping of column name (unit in the name) → one value per
+    control sample; ``len(columns)`` is the number of columns, :attr:`samples` of samples."""
+
+    def __init__(self, columns: Mapping[str, np.ndarray]):
+        self._columns = dict(columns)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self._columns[name]
+        except KeyError:
+            raise KeyError(f"no trace column {name!r}; the columns: {', '.join(self._columns)}") from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._columns)
+
+    def __len__(self) -> int:
+        return len(self._columns)
+
+    @property
+    def samples(self) -> int:
+        return len(self._columns["time_s"]) if "time_s" in self._columns else 0
+
+    def __repr__(self) -> str:
+        return f"Columns({', '.join(self._columns)}; {self.samples} samples)"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a scenario: its label, how it ended (``status``, at ``t_end_s`` [s], with
+    ``message`` and a controller's ``error``), its metrics (unit in each name), its trace (SI
+    units) and its settings.  ``result`` is the full record (``maglev.sim.runner.RunResult``)."""
+
+    label: str
+    status: str
+    t_end_s: float
+    metrics: Mapping[str, Any]
+    trace: Columns
+    config: RunConfig
+    message: str = ""
+    error: Mapping[str, str] | None = None
+    result: RunResult | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+@dataclass(frozen=True)
+class ScenarioRuns:
+    """Every run of a scenario; ``status``, ``metrics`` and ``trace`` are the first run's,
+    ``combined`` the metrics that compare them, ``out_dir`` where they were written (or None)."""
+
+    scenario: str
+    runs: tuple[Run, ...]
+    combined: Mapping[str, Any]
+    out_dir: Path | None = None
+
+    @property
+    def status(self) -> str:
+        return self.runs[0].status
+
+    @property
+    def metrics(self) -> Mapping[str, Any]:
+        return self.runs[0].metrics
+
+    @property
+    def trace(self) -> Columns:
+        return self.runs[0].trace
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return tuple(r.label for r in self.runs)
+
+    def __getitem__(self, label: str) -> Run:
+        """The run labelled ``label`` (``result["PIV"]``)."""
+        for run_ in self.runs:
+            if run_.label == label:
+                return run_
+        raise KeyError(f"no run labelled {label!r}; the runs: {', '.join(self.labels)}")
+
+    def __len__(self) -> int:
+        return len(self.runs)
+
+
+def _trace_columns(trace: Trace) -> Columns:
+    return Columns(trace.columns)
+
+
+def typed(outcome: ScenarioResult, out_dir: Path | None = None) -> ScenarioRuns:
+    """A scenario's result as :class:`ScenarioRuns` (a run is labelled by its variant, or by its
+    controller when it is the only one)."""
+    runs = tuple(
+        Run(
+            label=variant.label if len(outcome.runs) > 1 else result.controller_label,
+            status=result.outcome.status.value,
+            t_end_s=result.outcome.t_end_s,
+            metrics=metrics,
+            trace=_trace_columns(result.trace),
+            config=result.config,
+            message=result.outcome.message,
+            error=result.outcome.error,
+            result=result,
+        )
+        for variant, result, metrics in outcome.runs
+    )
+    return ScenarioRuns(outcome.scenario.name, runs, outcome.combined, out_dir)
+
+
+# ---- run -------------------------------------------------------------------------------------
 def settings(
     controller: ControllerLike | None = None, controller_params: Mapping[str, Any] | None = None, **values: Any
 ) -> dict[str, Any]:
@@ -50,62 +202,27 @@ def run(
     *,
     against: Iterable[ControllerLike] = (),
     out_dir: Path | str | None = None,
+    force: bool = False,
     progress: bool = False,
     controller_params: Mapping[str, Any] | None = None,
     **values: Any,
-) -> ScenarioResult:
-    """Run a scenario with any controller; returns its runs and metrics.
+) -> ScenarioRuns:
+    """Run a scenario with any controller (``maglev run``); its typed runs and metrics.
 
     ``maglev.run("servo", controller=MyController, duration_s=10)``; ``against=["piv"]`` adds
     those controllers' runs; with ``out_dir`` the runs are written there as ``maglev run``
-    writes them.
+    writes them (refused if it is not empty, unless ``force=True``).
     """
+    if isinstance(against, (str, bytes)):
+        raise ConfigError(f"against = {against!r}: must be a list of controllers, e.g. against=[{against!r}]")
     overrides = settings(controller, controller_params, **values)
     refs = [controllers.as_ref(name) for name in against]
     if out_dir is None:
-        return run_scenario(scenarios.get(scenario), overrides, progress=progress, against=refs)
-    outcome, _ = run_scenario_to(scenario, overrides, out_dir, force=True, progress=progress, against=refs)
-    return outcome
-
-
-@dataclass(frozen=True)
-class Run:
-    """One run of a scenario, as a test reads it: its status, metrics and trace (SI units)."""
-
-    label: str
-    status: str
-    t_end_s: float
-    metrics: dict[str, Any]
-    trace: Trace
-    config: RunConfig
-
-
-@dataclass(frozen=True)
-class ScenarioRuns:
-    """Every run of a scenario; ``status``, ``metrics`` and ``trace`` are the first run's."""
-
-    scenario: str
-    runs: tuple[Run, ...]
-    combined: dict[str, Any]
-
-    @property
-    def status(self) -> str:
-        return self.runs[0].status
-
-    @property
-    def metrics(self) -> dict[str, Any]:
-        return self.runs[0].metrics
-
-    @property
-    def trace(self) -> Trace:
-        return self.runs[0].trace
-
-    def __getitem__(self, label: str) -> Run:
-        """The run labelled ``label`` (``result["PIV"]``)."""
-        for run_ in self.runs:
-            if run_.label == label:
-                return run_
-        raise KeyError(f"no run labelled {label!r}; the runs: {', '.join(r.label for r in self.runs)}")
+        return typed(run_scenario(scenarios.get(scenario), overrides, progress=progress, against=refs))
+    outcome, path = run_scenario_to(
+        scenario, overrides, out_dir, force=force, progress=progress, against=refs, option="out_dir"
+    )
+    return typed(outcome, path)
 
 
 def scenario_result(
@@ -116,20 +233,8 @@ def scenario_result(
     controller_params: Mapping[str, Any] | None = None,
     **values: Any,
 ) -> ScenarioRuns:
-    """``run``'s result in the form a test reads (the ``maglev_scenario`` fixture)."""
-    outcome = run(scenario, controller, against=against, controller_params=controller_params, **values)
-    runs = tuple(
-        Run(
-            variant.label if len(outcome.runs) > 1 else result.controller_label,
-            result.outcome.status.value,
-            result.outcome.t_end_s,
-            metrics,
-            result.trace,
-            result.config,
-        )
-        for variant, result, metrics in outcome.runs
-    )
-    return ScenarioRuns(outcome.scenario.name, runs, outcome.combined)
+    """:func:`run` without files (the ``maglev_scenario`` fixture)."""
+    return run(scenario, controller, against=against, controller_params=controller_params, **values)
 
 
 def run_scenario_to(
@@ -139,49 +244,303 @@ def run_scenario_to(
     force: bool = False,
     progress: bool = True,
     against: Sequence[str] = (),
+    option: str = "--out",
 ) -> tuple[ScenarioResult, Path]:
-    """Run scenario ``name``, writing each run as it finishes into ``out`` (default: a fresh
-    ``runs/<scenario>/<time>/``); an explicit ``out`` that is not empty needs ``force``."""
+    """Run scenario ``name`` and write every run into ``out`` (default: a fresh
+    ``runs/<scenario>/<UTC time>/``), all or nothing; an ``out`` that is not empty needs
+    ``force``.  ``option`` is what an error calls ``out``."""
     scenario = scenarios.get(name)
     configs = scenario.configs(overrides, against)  # every setting checked before a directory is made
-    out_dir = fresh_out_dir(scenario.name, out, force)
+    hint = "--force" if option.startswith("--") else "force=True"
+    output = OutputDir.claim(scenario.name, out, force=force, option=option, force_hint=hint)
     single = len(configs) == 1
-
-    def write(variant: Variant, result: RunResult, metrics: dict[str, Any]) -> None:
-        write_scenario_run(scenario, variant, result, metrics, out_dir if single else out_dir / variant.slug, single)
-
     try:
-        outcome = run_scenario(scenario, overrides, progress=progress, on_run=write, against=against)
+        with output as staging:
+
+            def write(variant: Variant, result: RunResult, metrics: dict[str, Any]) -> None:
+                write_scenario_run(
+                    scenario, variant, result, metrics, staging if single else staging / variant.slug, single
+                )
+
+            outcome = run_scenario(scenario, overrides, progress=progress, on_run=write, against=against)
+            if not single:
+                write_scenario_summary(outcome, staging)
     except KeyboardInterrupt:
-        raise KeyboardInterrupt(f"the runs that finished are in {out_dir}/") from None
-    if not single:
-        write_scenario_summary(outcome, out_dir)
-    mark_latest(out_dir)
-    return outcome, out_dir
+        raise KeyboardInterrupt("nothing was written") from None
+    return outcome, output.path
+
+
+# ---- analyze -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Analysis:
+    """``maglev analyze``: ``summary`` (what analysis.json holds: poles, margins, H∞ cost, the
+    settings, and ``retuned`` if asked), ``text`` (what the command prints), ``out_dir``."""
+
+    summary: Mapping[str, Any]
+    text: str
+    out_dir: Path | None = None
+
+
+def analyze(
+    *,
+    controller: ControllerLike | None = None,
+    controller_params: Mapping[str, Any] | None = None,
+    gap_mm: float | str | None = None,
+    retune: bool = False,
+    out_dir: Path | str | None = None,
+    force: bool = False,
+    **values: Any,
+) -> Analysis:
+    """The closed loop linearised at ``gap_mm`` (default: the 9 mm set-point): poles, margins
+    at the plant input, the sensitivities and eq. (17)'s H∞ cost; ``retune`` (EIMC only) adds
+    the most stable K2 and λ.  With ``out_dir`` writes analysis.json, bode.png and
+    sensitivity.png there."""
+    return analyze_to(
+        settings(controller, controller_params, **values), gap_mm, retune, out_dir, force, write=out_dir is not None
+    )
 
 
 def analyze_to(
     overrides: Mapping[str, Any],
-    gap_mm: float | None = None,
+    gap_mm: float | str | None = None,
     retune: bool = False,
     out: Path | str | None = None,
     force: bool = False,
-) -> tuple[dict[str, Any], str, Path]:
-    """The linear analysis of a configuration, written to ``out`` (analysis.json and figures)."""
-    from maglev.figures import analysis_figures
-    from maglev.sim.analysis import analyze, format_analysis, most_stable_eimc
+    write: bool = True,
+    option: str = "out_dir",
+) -> Analysis:
+    """:func:`analyze` from overrides; ``write``: into ``out`` (default a fresh ``runs/analyze/<time>/``)."""
+    from maglev.sim.analysis import analyze as analyze_loop
+    from maglev.sim.analysis import format_analysis, most_stable_eimc
+    from maglev.sim.fields import GapMM, checked
 
     config = RunConfig().with_overrides(overrides)
+    gap = None if gap_mm is None else checked(GapMM, gap_mm, "gap_mm" if option == "out_dir" else "--gap-mm")
     if retune and config.controller != "eimc":
-        raise ConfigError("--retune re-tunes the EIMC's K2 and λ: use it with --controller eimc")
-    result = analyze(config, gap_mm)
+        raise ConfigError("retune re-tunes the EIMC's K2 and λ: use it with the eimc controller")
+    output = (
+        OutputDir.claim(
+            "analyze", out, force=force, option=option, force_hint="--force" if option[:2] == "--" else "force=True"
+        )
+        if write
+        else None
+    )
+    result = analyze_loop(config, gap)
     summary = result.summary() | {"config": config.as_dict()}
     if retune:
-        summary["retuned"] = most_stable_eimc(config, gap_mm)
-    out_dir = fresh_out_dir("analyze", out, force)
-    bode, sens = analysis_figures(result)
-    save_figure_atomic(bode, out_dir / "bode.png", dpi=110)
-    save_figure_atomic(sens, out_dir / "sensitivity.png", dpi=110)
-    write_json_atomic(out_dir / "analysis.json", summary)
-    mark_latest(out_dir)
-    return summary, format_analysis(result, config, summary.get("retuned")), out_dir
+        summary["retuned"] = most_stable_eimc(config, gap)
+    text = format_analysis(result, config, summary.get("retuned"))
+    if output is None:
+        return Analysis(summary, text)
+    from maglev.figures import analysis_figures
+
+    with output as staging:
+        bode, sens = analysis_figures(result)
+        save_figure_atomic(bode, staging / "bode.png", dpi=110)
+        save_figure_atomic(sens, staging / "sensitivity.png", dpi=110)
+        write_json_atomic(staging / "analysis.json", summary)
+    return Analysis(summary, text, output.path)
+
+
+# ---- design and linearize --------------------------------------------------------------------
+@dataclass(frozen=True)
+class Design:
+    """``maglev design``: a controller's designed gains at ``rate_hz`` [Hz] (period ``dt_s``):
+    ``gains`` (what ``--json`` prints, the discrete blocks under ``discrete``) and ``rows``
+    (name, value, unit), the table the command prints."""
+
+    controller: str
+    rate_hz: float
+    dt_s: float
+    gains: Mapping[str, Any]
+    rows: tuple[tuple[str, float, str], ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"controller": self.controller, "rate_hz": self.rate_hz, "dt_s": self.dt_s} | dict(self.gains)
+
+
+def design(
+    which: str = "eimc",
+    *,
+    rate_hz: float | str = 1000.0,
+    controller_params: Mapping[str, Any] | None = None,
+    **params: Any,
+) -> Design:
+    """The gains ``which`` (eimc, piv, lqr, current, or any controller with ``describe()``)
+    designs at ``rate_hz``; ``params`` (``lambda_s=0.17``) and ``controller_params`` are the
+    controller's own parameters, as text or values."""
+    from maglev.sim.build import build_controller, design_plant
+
+    plant = design_plant(checked_rate(rate_hz, "rate_hz"))
+    if which == "current":
+        if params or controller_params:
+            raise ConfigError(
+                f"design current: takes no parameters, not {', '.join({**params, **(controller_params or {})})}"
+            )
+        gains, rows = plant.current_loop().design.describe()
+    else:
+        overrides = {"controller": which} | {
+            f"controller.{k}": v for k, v in {**(controller_params or {}), **params}.items()
+        }
+        config = RunConfig(rate_hz=plant.rate_hz).with_overrides(overrides)
+        controller = build_controller(config, plant)
+        if not hasattr(controller, "describe"):
+            raise ConfigError(f"controller {which!r}: it describes no design (it has no describe())")
+        gains, rows = controller.describe()
+    return Design(which, plant.rate_hz, plant.dt, gains, tuple(rows))
+
+
+def checked_rate(value: float | str, name: str) -> float:
+    """A control rate [Hz] as the run configuration checks it (1000/n Hz), and fast enough to
+    design on: a ConfigError naming ``name``."""
+    from maglev.sim.fields import Positive, checked
+
+    rate = checked(Positive, value, name)
+    try:
+        rate = RunConfig().with_overrides({"rate_hz": rate}).rate_hz
+    except ConfigError as error:
+        raise ConfigError(str(error).replace("rate_hz", name, 1)) from None
+    minimum = min_design_rate_hz()
+    if rate < minimum:
+        raise ConfigError(
+            f"{name} = {rate:g}: must be ≥ {minimum:.3g} Hz to design on (at most one e-fold growth of the "
+            f"ball's unstable pole, {minimum:.3g} rad/s at {DESIGN_GAP_M * 1e3:g} mm, per sample)"
+        )
+    return rate
+
+
+#: the gap a design's rate bound is taken at [m]: the set-point of the paper's experiments
+DESIGN_GAP_M = 9e-3
+
+
+def min_design_rate_hz(gap_m: float = DESIGN_GAP_M) -> float:
+    """The slowest control rate a design is attempted at [Hz]: the gap error may grow at most
+    e-fold per sample, p·T ≤ 1 for the ball's unstable pole p (eq. 31 at ``gap_m``).  Slower,
+    the loop is all but open between samples and the designs' Riccati and pole-placement
+    numerics fail (e^{pT} per sample)."""
+    from maglev.sim.fields import nominal_params
+
+    return float(nominal_params().ball_pole_rad_s(gap_m))
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """``maglev linearize``: the twin linearised at ``gap_mm`` [mm]; ``chain`` the current-command
+    → gap model a controller drives (at ``rate_hz``) instead of the ball's own model against
+    eq. (31)/(32).  ``data`` is what ``--json`` prints, ``text`` the table."""
+
+    gap_mm: float
+    chain: bool
+    rate_hz: float | None
+    data: Mapping[str, Any]
+    text: str
+
+
+def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float | str = 1000.0) -> Linearization:
+    """The twin linearised by ``mjd_transitionFD`` at ``gap_mm`` (default 6 mm, eq. 32) against
+    eq. (31)/(32); ``chain``: the current-command → gap model at ``rate_hz``."""
+    from maglev.sim.fields import GapMM, checked
+
+    gap = checked(GapMM, gap_mm, "gap_mm")
+    if chain:
+        from maglev.sim.build import design_plant, format_chain
+
+        rate = checked_rate(rate_hz, "rate_hz")
+        description = design_plant(rate).describe_chain(gap * 1e-3)
+        return Linearization(gap, True, rate, description, format_chain(description))
+    from maglev.twin import Plant
+    from maglev.twin.linearize import comparison, format_comparison
+
+    result = comparison(Plant(), gap * 1e-3)
+    return Linearization(gap, False, None, result, format_comparison(result))
+
+
+# ---- sweep and calibrate: the owning packages' functions -------------------------------------
+@dataclass(frozen=True)
+class Sweep:
+    """``maglev sweep``'s rows, one per run (its point's settings, status and metrics)."""
+
+    scenario: str
+    rows: tuple[Mapping[str, Any], ...]
+
+
+def sweep_scenario(
+    scenario: str,
+    *,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    vary: Mapping[str, float] | None = None,
+    monte_carlo: int | None = None,
+    sweep_seed: int = 0,
+    workers: int | None = None,
+    progress: bool = False,
+    controller: str | None = None,
+    **values: Any,
+) -> Sweep:
+    """Run ``scenario`` at every combination of ``grid`` ({setting: values}) and, with
+    ``monte_carlo`` N, at N draws of each ``vary`` setting within ±P % ({setting: P}), in
+    ``workers`` processes (``maglev.sweep``'s engine; a controller by name or module:attr, as
+    workers import it).  Writes nothing."""
+    from maglev import sweep as engine
+
+    if grid is not None and not isinstance(grid, Mapping):
+        raise ConfigError(f"grid = {grid!r}: must be a mapping of setting → values")
+    grid_values = engine.parse_grid(f"{k}={','.join(str(v) for v in vs)}" for k, vs in (grid or {}).items())
+    spreads = engine.parse_vary(f"{k}=±{p}%" for k, p in (vary or {}).items())
+    if bool(monte_carlo) != bool(spreads):
+        raise ConfigError("monte_carlo = N and vary = {setting: P} go together")
+    the_scenario = scenarios.get(scenario)
+    base = settings(controller, None, **values)
+    combos = engine.grid_points(grid_values)
+    if monte_carlo:
+        start = the_scenario.base.with_applicable(base)
+        draws = engine.monte_carlo_points(monte_carlo, spreads, start, checked_seed(sweep_seed, "sweep_seed"))
+        combos = [g | d for g in combos for d in draws]
+    points = engine.sweep_points(the_scenario, base, combos)
+    executor, _ = engine.make_executor(workers, None)
+    with executor:
+        rows = engine.run_sweep(the_scenario.name, base, points, executor, sweep_seed, progress=progress)
+    return Sweep(the_scenario.name, tuple(engine.sorted_rows(rows)))
+
+
+def checked_seed(value: int | str, name: str) -> int:
+    """A seed: a whole number ≥ 0 (NumPy's generators take no negative seed)."""
+    from typing import Annotated
+
+    from pydantic import Field
+
+    from maglev.sim.fields import checked
+
+    seed: int = checked(Annotated[int, Field(ge=0)], value, name)
+    return seed
+
+
+def calibrate_recording(
+    recording: Path | str,
+    *,
+    out_dir: Path | str | None = None,
+    force: bool = False,
+    fit: Sequence[str] | None = None,
+    fixed: Mapping[str, float] | None = None,
+    columns: Mapping[str, str | int] | None = None,
+    rate_hz: float | None = None,
+    mat_variable: str | None = None,
+    progress: bool = False,
+) -> tuple[Calibration, Path]:
+    """``maglev calibrate``: fit the plant's constants to a recording, written to ``out_dir``
+    (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went."""
+    from maglev.calibrate import calibrate_command
+    from maglev.outputs import fresh_out_dir, mark_latest
+
+    out = fresh_out_dir("calibrate", out_dir, force)
+    calibration = calibrate_command(
+        recording,
+        out,
+        fit=fit,
+        column_map=columns,
+        rate_hz=rate_hz,
+        progress=progress,
+        fixed=fixed,
+        mat_variable=mat_variable,
+    )
+    mark_latest(out)
+    return calibration, out

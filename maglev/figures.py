@@ -1,25 +1,39 @@
-"""Every figure the application draws: labelled axes with units, one panel per signal."""
+"""Every figure the application draws: labelled axes with units, one panel per signal.
+
+Each is a :class:`matplotlib.figure.Figure` on its own Agg canvas (:func:`new_figure`), never
+pyplot's global figure manager: a figure is freed with its last reference, so a long-running
+process (a sweep, a server, a notebook) that draws thousands holds none of them.
+"""
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import matplotlib
 
-matplotlib.use("Agg")
-
-import math
+matplotlib.use("Agg")  # map_figure still draws through pyplot (it moves to the sweep's figures)
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 
-def scenario_figure(title: str, runs) -> plt.Figure:
+def new_figure(**kwargs: Any) -> Figure:
+    """A figure with its own Agg canvas (``Figure(**kwargs)``), outside pyplot's state."""
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def scenario_figure(title: str, runs) -> Figure:
     """Gap and reference [mm], coil current [A], coil voltage [V] and tracking error [mm] against
     time [s], for ``runs`` of (variant, result, metrics).  A dotted line marks where the tracking
     metrics start (``tracking_starts_s``) and where a ball was lost; the voltage panel shows the
     amplifier's rail, where ``voltage_saturation_s`` is counted."""
-    fig, (ax_gap, ax_cur, ax_volt, ax_err) = plt.subplots(
-        4, 1, figsize=(9, 9.5), sharex=True, gridspec_kw={"height_ratios": [2, 1, 1, 1]}
-    )
+    fig = new_figure(figsize=(9, 9.5))
+    ax_gap, ax_cur, ax_volt, ax_err = fig.subplots(4, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1, 1, 1]})
     panels = (ax_gap, ax_cur, ax_volt, ax_err)
     for index, (variant, result, metrics) in enumerate(runs):
         t = result.trace["time_s"]
@@ -76,9 +90,10 @@ def scenario_figure(title: str, runs) -> plt.Figure:
     return fig
 
 
-def cps_figure(title: str, spectra: dict[str, tuple[np.ndarray, np.ndarray]]) -> plt.Figure:
+def cps_figure(title: str, spectra: dict[str, tuple[np.ndarray, np.ndarray]]) -> Figure:
     """Cumulative power spectrum of the tracking error, one curve per controller (Fig. 10)."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig = new_figure(figsize=(8, 4.5))
+    ax = fig.subplots()
     for label, (f, cps) in spectra.items():
         ax.semilogx(f[1:], cps[1:], label=label)
     ax.set_xlabel("frequency f [Hz]")
@@ -90,10 +105,11 @@ def cps_figure(title: str, spectra: dict[str, tuple[np.ndarray, np.ndarray]]) ->
     return fig
 
 
-def analysis_figures(analysis) -> tuple[plt.Figure, plt.Figure]:
+def analysis_figures(analysis) -> tuple[Figure, Figure]:
     """(Bode of the loop, |S_yd| and |R_ud| against the 6 dB bound) as matplotlib figures."""
     w = analysis.omega_rad_s
-    bode, (ax_mag, ax_phase) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    bode = new_figure(figsize=(8, 6))
+    ax_mag, ax_phase = bode.subplots(2, 1, sharex=True)
     ax_mag.semilogx(w, 20 * np.log10(np.abs(analysis.loop)))
     ax_mag.axhline(0, color="k", lw=0.6)
     ax_mag.set_ylabel("|L| [dB]")
@@ -108,7 +124,8 @@ def analysis_figures(analysis) -> tuple[plt.Figure, plt.Figure]:
         ax.grid(True, which="both", alpha=0.3)
     bode.tight_layout()
 
-    sens, ax = plt.subplots(figsize=(8, 4.5))
+    sens = new_figure(figsize=(8, 4.5))
+    ax = sens.subplots()
     ax.semilogx(w, 20 * np.log10(np.abs(analysis.s_yd) / analysis._kb), label="|S_yd|/K_b (eq. 15)")
     ax.semilogx(w, 20 * np.log10(np.abs(analysis.r_ud)), label="|R_ud| (eq. 16)")
     ax.axhline(6.0, color="r", ls="--", lw=1, label="6 dB bound")

@@ -1,4 +1,10 @@
-"""Every file the application writes, and reading a run back.
+"""Every file the application writes, where it goes, and reading a run back.
+
+Where: a command's outputs go into one directory, ``--out DIR`` or by default a fresh
+``runs/<command>/<UTC time>/`` with ``runs/<command>/latest`` pointing at the newest; a
+non-empty ``--out`` needs ``--force``; a file, a path under a file or a missing parent is a
+one-line ConfigError.  :class:`OutputDir` stages the whole directory and renames it into place
+at the end, so a failed or interrupted command leaves nothing.
 
 Every file is written to a temporary name beside it, then renamed, so an interrupted run
 leaves either the complete file or none (os.replace is atomic on POSIX within one file
@@ -13,6 +19,7 @@ import datetime
 import io
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -195,26 +202,44 @@ def write_rows(rows: list[dict], out_dir, stem: str = "sweep") -> None:
 RUNS_DIR = Path("runs")
 
 
-def fresh_out_dir(kind: str, out: Path | str | None, force: bool = False) -> Path:
-    """Where a command's outputs go.
+def check_out_path(path: Path, force: bool = False, option: str = "--out", force_hint: str = "--force") -> None:
+    """An explicit output directory: new, or an empty directory, or (``force``) any directory;
+    never a file, a path under a file, or under a directory that does not exist.  A ConfigError
+    naming ``option`` and the path otherwise."""
+    shown = f"{option} {str(path)!r}"
+    for ancestor in reversed(path.parents):
+        if ancestor.exists() and not ancestor.is_dir():
+            raise ConfigError(f"{shown}: {str(ancestor)!r} is a file, not a directory: choose a directory's path")
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{shown} is a file: an output is a directory; choose a new or an empty one")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{shown}: its parent directory {str(path.parent)!r} does not exist: create it first")
+    if path.is_dir() and any(path.iterdir()) and not force:
+        raise ConfigError(f"{shown} exists and is not empty: choose another or pass {force_hint}")
 
-    An explicit ``out`` must be empty or new (or ``force``); by default each command gets a
-    fresh ``runs/<kind>/<local time>/`` (a ``-2``, ``-3``… suffix if two start in the same
-    second), so running the same command twice loses nothing.  :func:`mark_latest` then points
-    ``runs/<kind>/latest`` at it.
-    """
-    if out is not None:
-        path = Path(out)
-        if path.exists() and (not path.is_dir() or any(path.iterdir())) and not force:
-            raise ConfigError(f"--out {str(path)!r} exists and is not empty: choose another or pass --force")
-        return path
-    stamp = datetime.datetime.now().strftime("%Y-%m-%dT%H-%M-%S")
+
+def _default_dir(kind: str) -> Path:
+    """A fresh ``runs/<kind>/<UTC time>/`` (a ``-2``, ``-3``… suffix if two start in the same second)."""
+    stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H-%M-%SZ")
     path = RUNS_DIR / kind / stamp
     n = 2
     while path.exists():
         path = RUNS_DIR / kind / f"{stamp}-{n}"
         n += 1
     return path
+
+
+def fresh_out_dir(kind: str, out: Path | str | None, force: bool = False) -> Path:
+    """Where a command's outputs go, for a command that writes into it directly (its files
+    one by one, each atomic): ``out`` as :func:`check_out_path` allows it, or by default a
+    fresh ``runs/<kind>/<UTC time>/``, so running the same command twice loses nothing.
+    :func:`mark_latest` then points ``runs/<kind>/latest`` at it.  :class:`OutputDir` is the
+    all-or-nothing form."""
+    if out is not None:
+        path = Path(out)
+        check_out_path(path, force)
+        return path
+    return _default_dir(kind)
 
 
 def mark_latest(path: Path) -> None:
@@ -227,3 +252,60 @@ def mark_latest(path: Path) -> None:
     tmp.unlink(missing_ok=True)
     tmp.symlink_to(path.name)
     os.replace(tmp, link)
+
+
+class OutputDir:
+    """A command's output directory, written all or nothing.
+
+    ``OutputDir.claim(kind, out, force=...)`` checks the place (:func:`check_out_path`: a
+    ConfigError before any work) and picks it: ``out``, or a fresh ``runs/<kind>/<UTC time>/``.
+    Inside ``with output as staging:`` every file goes into ``staging``, a hidden directory
+    beside the final one (one file system, so the final rename is atomic); on a clean exit it
+    is renamed into place (a directory it replaces, with ``force``, is removed after) and, for a
+    default directory, ``runs/<kind>/latest`` points at it; on any exception (Ctrl-C
+    included) the staging directory is removed and the final one is untouched.
+    """
+
+    def __init__(self, path: Path, default: bool, force: bool):
+        self.path, self.default, self.force = Path(path), default, force
+        self.staging = self.path.parent / f".{self.path.name}.staging-{os.getpid()}"
+
+    @classmethod
+    def claim(
+        cls,
+        kind: str,
+        out: Path | str | None = None,
+        *,
+        force: bool = False,
+        option: str = "--out",
+        force_hint: str = "--force",
+    ) -> OutputDir:
+        if out is None:
+            return cls(_default_dir(kind), default=True, force=False)
+        path = Path(out)
+        check_out_path(path, force, option, force_hint)
+        return cls(path, default=False, force=force)
+
+    def __enter__(self) -> Path:
+        self.staging.parent.mkdir(parents=True, exist_ok=True)
+        if self.staging.exists():
+            shutil.rmtree(self.staging)
+        self.staging.mkdir()
+        return self.staging
+
+    def __exit__(self, kind, error, tb) -> None:
+        if kind is None:
+            self._commit()
+        else:
+            shutil.rmtree(self.staging, ignore_errors=True)
+
+    def _commit(self) -> None:
+        old = None
+        if self.path.exists():  # empty, or allowed by force: kept aside until the new one is in place
+            old = self.path.parent / f".{self.path.name}.old-{os.getpid()}"
+            os.replace(self.path, old)
+        os.replace(self.staging, self.path)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        if self.default:
+            mark_latest(self.path)

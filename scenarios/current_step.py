@@ -87,4 +87,5 @@ SCENARIO = Scenario(
         Variant("1 A step, on the 24 V rail", "step-1a", {"controller.step_A": 1.0}),
     ),
     quick={"duration_s": 0.3},
+    fixed_controller="its position loop is open: the command is a fixed current step",
 )

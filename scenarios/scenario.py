@@ -5,7 +5,9 @@ it applies each variant's overrides to the base, then the user's overrides on to
 wins).  An override applies only where it means something: a variant's λ is dropped for a
 controller that has no λ, and a user's ``controller.KEY`` applies to the variants whose
 controller has that key (and is an error if none has).  A variant that changes nothing is
-not a variant, and variants that become identical run once.
+not a variant, and variants that become identical run once; runs of different controllers
+are never merged (two objects given in Python are two controllers, ``sim.registry``).  A
+scenario whose controller is its experiment (``fixed_controller``) refuses another one.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from maglev.sim.config import ALIASES, CONTROLLER_PREFIX, RunConfig
+from maglev.sim.errors import ConfigError
 from maglev.sim.runner import RunResult, prepare, run
 
 
@@ -50,6 +53,8 @@ class Scenario:
     combine: Callable[[list[tuple[Variant, RunResult, dict]]], dict] | None = None
     #: overrides for a short version of the scenario (``maglev report --quick``, the tests)
     quick: Mapping[str, Any] = field(default_factory=lambda: {"duration_s": 10.0})
+    #: why the base's controller is part of the experiment and no other can replace it ("": any can)
+    fixed_controller: str = ""
 
     def configs(
         self, overrides: Mapping[str, Any] | None = None, against: Sequence[str] = ()
@@ -58,6 +63,12 @@ class Scenario:
         in ``against`` (``--against piv,eimc``), labelled by the controller.  The user's
         ``controller.KEY`` settings are the main controller's: the others keep their own."""
         overrides = dict(overrides or {})
+        if self.fixed_controller and ("controller" in overrides or against):
+            asked = overrides.get("controller", ", ".join(against))
+            raise ConfigError(
+                f"controller = {asked!r}: scenario {self.name!r} runs no position controller "
+                f"({self.fixed_controller}); choose another scenario"
+            )
         out = self._configs(overrides, labelled="plain" if against else "")
         shared = {
             key: value

@@ -138,14 +138,41 @@ def _check_factory(obj: ControllerFactory, ref: str | None) -> None:
 
 
 def _import(path: str, ref: str) -> object:
+    """``module:attr`` imported: a ConfigError naming ``ref`` if the text is not of that form, or
+    if the module cannot be imported (whatever the user's module raised: its type, message and
+    line) or lacks the attribute."""
     module_name, _, attr = path.partition(":")
+    if not module_name.strip() or not attr.strip():
+        raise ConfigError(f"controller = {ref!r}: must be a name, or module:attr with both parts")
     try:
         obj: object = importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        if error.name is None or not (module_name + ".").startswith(error.name + "."):
+            raise ConfigError(f"controller = {ref!r}: could not import {module_name} ({_where(error)})") from error
+        raise ConfigError(f"controller = {ref!r}: cannot import {path!r} ({error})") from None
+    except Exception as error:  # the user's module: anything it raises is their input's fault
+        raise ConfigError(f"controller = {ref!r}: could not import {module_name} ({_where(error)})") from error
+    try:
         for part in attr.split("."):
             obj = getattr(obj, part)
-    except (ImportError, AttributeError) as error:
+    except AttributeError as error:
         raise ConfigError(f"controller = {ref!r}: cannot import {path!r} ({error})") from None
     return obj
+
+
+def _where(error: BaseException) -> str:
+    """``Type: message, file.py:line`` of an exception, at its innermost frame (or the file and
+    line of a SyntaxError)."""
+    import os
+    import traceback
+
+    text = f"{type(error).__name__}: {error}"
+    if isinstance(error, SyntaxError) and error.filename:
+        return f"{type(error).__name__}: {error.msg}, {os.path.basename(error.filename)}:{error.lineno}"
+    frames = [f for f in traceback.extract_tb(error.__traceback__) if not f.filename.startswith("<frozen")]
+    if frames:
+        text += f", {os.path.basename(frames[-1].filename)}:{frames[-1].lineno}"
+    return text
 
 
 @functools.lru_cache(maxsize=1)
@@ -156,6 +183,24 @@ def installed() -> dict[str, str]:
 
 #: controllers registered in this process by ``register`` (objects that may not be importable)
 _LOCAL: dict[str, ControllerSpec] = {}
+#: the objects registered here, by identity: id → (the object, its ref).  Holding the object
+#: keeps its id from being reused.
+_BY_IDENTITY: dict[int, tuple[object, str]] = {}
+
+
+def _unique_ref(obj: object, ref: str) -> str:
+    """``ref`` for ``obj``, or ``ref#2``, ``ref#3``… if another object holds it: two objects are two
+    controllers, however alike their names (the same object always gets the same ref)."""
+    known = _BY_IDENTITY.get(id(obj))
+    if known is not None and known[0] is obj:
+        return known[1]
+    taken = {ref_ for _, ref_ in _BY_IDENTITY.values()} | set(BUILTIN) | set(installed())
+    unique, n = ref, 2
+    while unique in taken:
+        unique = f"{ref}#{n}"
+        n += 1
+    _BY_IDENTITY[id(obj)] = (obj, unique)
+    return unique
 
 
 def register(obj: str | ControllerFactory, name: str | None = None) -> str:
@@ -163,7 +208,7 @@ def register(obj: str | ControllerFactory, name: str | None = None) -> str:
 
     An importable object is named by its ``module:attr`` (so worker processes can import it);
     one defined where it cannot be imported (a test function, ``__main__``) is kept here, for
-    in-process runs only."""
+    in-process runs only, by identity: two such classes of one name are two controllers."""
     if isinstance(obj, str):
         resolve(obj)
         return obj
@@ -174,15 +219,23 @@ def register(obj: str | ControllerFactory, name: str | None = None) -> str:
                 return ref
         except ConfigError:
             pass
+    if name is None:
+        ref = _unique_ref(obj, ref)
     _LOCAL[ref] = spec_of(obj, ref)
     return ref
 
 
 def register_instance(controller: PositionController) -> str:
     """Register a ready controller object: a configuration naming it gets that very object
-    (for in-process runs: ``maglev.run(controller=instance)``, the pytest fixture)."""
+    (for in-process runs: ``maglev.run(controller=instance)``, the pytest fixture).
+
+    Objects are kept by identity: its ref is its label (``user:LABEL`` if a built-in or
+    installed controller has that name), and a second object of the same label gets
+    ``LABEL#2``, so that two objects give two runs, each stepping its own object."""
     label = getattr(controller, "label", None) or type(controller).__name__
-    ref = label if label not in BUILTIN and label not in installed() else f"user:{label}"
+    base = label if label not in BUILTIN and label not in installed() else f"user:{label}"
+    ref = _unique_ref(controller, base)
+    label += ref[len(base) :].replace("#", " #")  # "Hold", "Hold #2": tables tell them apart
 
     def factory(params: object, plant: DesignPlant) -> PositionController:
         return controller

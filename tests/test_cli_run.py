@@ -99,7 +99,6 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     text = (tmp_path / "results.md").read_text()
     for section in ("6.1", "6.2", "6.3", "6.4", "| 3 |", "4.1"):
         assert section in text
-    assert text.count("reproduced") + text.count("partly") >= 5
     for fig in (
         "fig6_servo",
         "fig7_regulatory",
@@ -115,6 +114,11 @@ def test_quick_report_writes_results_and_figures(tmp_path):
         assert (tmp_path / "figures" / f"{fig}.png").exists()
     results = json.loads((tmp_path / "results.json").read_text())
     assert len(results["claims"]) == 6
+    # five of the paper's six claims hold on the twin, at least in part (the sixth, K2's rule as
+    # the H∞ optimum, does not: docs/results.md); counted by verdict, so "not reproduced" is not one
+    verdicts = [claim["verdict"] for claim in results["claims"]]
+    assert sum(v in ("reproduced", "partly") for v in verdicts) >= 5, verdicts
+    assert all(v in text for v in verdicts)
     assert results["k2"]["optimum"]["hinf_cost"] <= results["k2"]["rule"]["hinf_cost"]
     # a plant the 24 V rail cannot lift off the post is never "kept"; within the margins
     # (gain reduction margin 0.58: a ±20 % gain change) every liftable one is
@@ -201,6 +205,31 @@ def test_every_command_has_a_help_that_exits_0():
     for command in [[], *([c] for c in commands)]:
         proc = maglev(*command, "--help")
         assert proc.returncode == 0 and "usage:" in proc.stdout, (command, proc.stderr)
+
+
+def test_report_defaults_to_a_fresh_directory_under_runs(tmp_path, monkeypatch):
+    """``maglev report`` without --out writes into runs/report/<UTC time>/ like every command,
+    all or nothing (the report itself is replaced by one file: the output policy is tested)."""
+    import maglev.report
+    from maglev.cli import main
+
+    def build_report(out_dir, **_):
+        (Path(out_dir) / "results.md").write_text("a report\n")
+        return Path(out_dir) / "results.md"
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(maglev.report, "build_report", build_report)
+    assert main(["report", "--quiet"]) == 0
+    (made,) = [p for p in (tmp_path / "runs" / "report").iterdir() if p.name != "latest"]
+    assert (made / "results.md").read_text() == "a report\n"
+    assert (tmp_path / "runs" / "report" / "latest").resolve() == made.resolve()
+
+    def failing(out_dir, **_):
+        (Path(out_dir) / "results.md").write_text("half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(maglev.report, "build_report", failing)
+    assert main(["report", "--quiet", "--out", "r"]) == 130 and not (tmp_path / "r").exists()
 
 
 def test_the_same_command_twice_keeps_both_runs(tmp_path):

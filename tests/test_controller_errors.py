@@ -23,12 +23,12 @@ def test_a_failing_controller_ends_the_run_with_controller_error(mode, message):
         duration_s=1.0,
         controller_time_limit_s=0.02,
     )
-    ((_, result, metrics),) = outcome.runs
-    assert result.outcome.status.value == "controller_error" and message in result.outcome.message
-    assert len(result.trace) == 99  # up to the last good sample, before the 100th step
-    assert result.outcome.t_end_s == pytest.approx(0.099)
-    assert result.summary()["error"]["message"]
-    json.dumps(metrics, allow_nan=False)  # no NaN reaches the metrics
+    (run_,) = outcome.runs
+    assert run_.status == "controller_error" and message in run_.message
+    assert run_.trace.samples == 99  # up to the last good sample, before the 100th step
+    assert run_.t_end_s == pytest.approx(0.099)
+    assert run_.error and run_.error["message"]
+    json.dumps(dict(run_.metrics), allow_nan=False)  # no NaN reaches the metrics
 
 
 def test_the_error_is_in_metrics_json_and_the_traceback_with_it(tmp_path):
@@ -54,6 +54,7 @@ def test_the_error_is_in_metrics_json_and_the_traceback_with_it(tmp_path):
         text=True,
     )
     assert proc.returncode == 0 and "controller_error" in proc.stdout, proc.stderr
+    assert "RuntimeError: a bug on the 100th step" in proc.stdout  # the exception on the terminal, in one line
     payload = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert payload["status"] == "controller_error"
     assert payload["error"]["type"] == "RuntimeError" and payload["error"]["message"] == "a bug on the 100th step"
@@ -65,10 +66,10 @@ def test_a_command_outside_the_limits_is_clamped_and_counted():
     from maglev.api import run
 
     outcome = run("servo", "controllers_for_tests:Failing", controller_params={"mode": "high"}, duration_s=0.2)
-    ((_, result, _),) = outcome.runs
-    assert result.outcome.status.value in ("ok", "hit_magnet")  # 3 A, clamped: the ball flies up; nothing failed
-    assert result.summary()["clamped_command_samples"] == len(result.trace) > 0
-    assert max(result.trace["current_A"]) <= 3.0 + 1e-6
+    (run_,) = outcome.runs
+    assert run_.status in ("ok", "hit_magnet")  # 3 A, clamped: the ball flies up; nothing failed
+    assert run_.result is not None and run_.result.summary()["clamped_command_samples"] == run_.trace.samples > 0
+    assert max(run_.trace["current_A"]) <= 3.0 + 1e-6
 
 
 def test_a_sweep_goes_on_with_a_failing_row():

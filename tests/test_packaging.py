@@ -57,8 +57,7 @@ def test_a_users_controllers_and_scenarios_packages_live_beside_it(wheel, tmp_pa
         assert controllers.WHOSE == "the user controllers" and scenarios.WHOSE == "the user scenarios"
         result = maglev.run("regulatory", controller="piv", duration_s=0.3)
         import maglev.twin
-        variant, run, metrics = result.runs[0]
-        print(maglev.__file__, maglev.twin.__file__, run.outcome.status.value)
+        print(maglev.__file__, maglev.twin.__file__, result.runs[0].status)
         assert controllers.WHOSE == "the user controllers"
         """
     )

@@ -19,3 +19,14 @@ def test_readme_has_exactly_two_setup_commands():
 
 def test_ci_runs_the_readme_test_command():
     assert _commands()[1] in (ROOT / ".ci" / "run").read_text().splitlines()
+
+
+def test_the_python_api_section_names_what_maglev_exports():
+    """Every ``maglev.NAME`` in the README's Python API section is in ``maglev.__all__``."""
+    import maglev
+
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Python API") :]
+    section = section[: section.index("\n## ", 1)]
+    named = set(re.findall(r"\bmaglev\.([A-Za-z_]+)\b", section)) - {"api", "sweep", "calibrate", "__version__"}
+    assert named and named <= set(maglev.__all__), named - set(maglev.__all__)

@@ -174,3 +174,41 @@ def test_controller_parameters_are_checked_by_the_controllers_own_schema():
     assert spec.validate_params({"gain": 2.0}).gain == 2.0
     with pytest.raises(ConfigError, match=r"controller\.gian.*not a parameter of mine.*controller\.gain"):
         spec.validate_params({"gian": 2.0})
+
+
+def test_objects_and_local_classes_are_kept_by_identity_not_by_name():
+    """Two objects of one label are two controllers (the second ``LABEL#2``, labelled
+    ``LABEL #2``); the same object twice is one; two local classes of one name are two."""
+
+    class Same:
+        label, dt = "same-label", 1e-3
+
+        def reset(self, initial_gap_m=None):
+            pass
+
+        def step(self, t_s, ref_m, gap_meas_m):
+            return 0.0
+
+    first, second = Same(), Same()
+    refs = registry.as_ref(first), registry.as_ref(second)
+    assert refs[0] != refs[1] and registry.as_ref(first) == refs[0]
+    assert registry.resolve(refs[1]).label == registry.resolve(refs[0]).label + " #2"
+    assert registry.resolve(refs[0]).factory(None, None) is first
+    assert registry.resolve(refs[1]).factory(None, None) is second
+
+    def make():
+        class Local:
+            def __init__(self, params, plant):
+                self.dt = plant.dt
+
+            def reset(self, initial_gap_m=None):
+                pass
+
+            def step(self, t_s, ref_m, gap_meas_m):
+                return 0.0
+
+        return Local
+
+    one, other = make(), make()
+    assert registry.as_ref(one) != registry.as_ref(other)
+    assert registry.resolve(registry.as_ref(other)).factory is other

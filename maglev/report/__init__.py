@@ -1,7 +1,8 @@
 """``maglev report``: every scenario, the paper's figures, its claims against the twin, and every
 controller beyond the paper on the same tests.
 
-Writes into OUT: ``results.md`` (the claims table and each section's numbers with units),
+Writes into OUT (``--out``, or a fresh ``runs/report/<UTC time>/``; all or nothing,
+``write_report``): ``results.md`` (the claims table and each section's numbers with units),
 ``results.json`` (every number) and ``figures/`` (Figs. 6–10 equivalents, the analysis, the
 delay map).  Measuring (``measure``), judging (``claims``) and writing (``render``) are apart.
 On a terminal a progress bar shows the step in progress and how many are done.
@@ -10,11 +11,12 @@ On a terminal a progress bar shows the step in progress and how many are done.
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from maglev.figures import analysis_figures, cps_figure, map_figure, scenario_figure
-from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
+from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.report import claims as judge
 from maglev.report import measure, render
 from maglev.sim.registry import resolve
@@ -32,6 +34,25 @@ STEPS = (
     "Monte-Carlo mismatch",
     "figures and results",
 )
+
+
+def write_report(
+    out: Path | str | None = None,
+    *,
+    force: bool = False,
+    quick_mode: bool = False,
+    progress: bool = True,
+    controllers: Sequence[str] = (),
+) -> Path:
+    """``maglev report``: :func:`build_report` into ``out`` (default: a fresh
+    ``runs/report/<UTC time>/``), all or nothing (``maglev.outputs.OutputDir``); a non-empty
+    ``out`` only with ``force``.  Returns the final ``results.md``."""
+    for name in dict.fromkeys(controllers):
+        resolve(name)  # a bad name stops here, before a directory is claimed
+    output = OutputDir.claim("report", out, force=force)
+    with output as staging:
+        written = build_report(staging, quick_mode=quick_mode, progress=progress, controllers=controllers)
+    return output.path / written.relative_to(staging)
 
 
 def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True, controllers=()) -> Path:

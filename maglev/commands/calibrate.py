@@ -1,0 +1,66 @@
+"""``maglev calibrate``: fit the plant's constants to a recorded run (``maglev.calibrate``)."""
+
+from __future__ import annotations
+
+import argparse
+
+from maglev.commands.options import FINITE, POSITIVE, checked, parse_pairs
+from maglev.sim.errors import ConfigError
+
+HELP = "fit the plant's constants to a recorded run (CSV or QUARC .mat)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "recording", help="a CSV (time_s, gap_meas_mm or sensor_V, current_A, voltage_V, …) or .mat file"
+    )
+    parser.add_argument(
+        "--fit",
+        metavar="NAMES",
+        help="what to fit, comma-separated (default: km, coil_resistance_ohm, "
+        "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms)",
+    )
+    parser.add_argument(
+        "--fix",
+        action="append",
+        metavar="KEY=VALUE",
+        help="hold a constant at a measured value, in its unit (mass_kg=0.0712)",
+    )
+    parser.add_argument(
+        "--column",
+        action="append",
+        metavar="NAME=SOURCE",
+        help="our column NAME is the recording's column SOURCE (a .mat file: its row number)",
+    )
+    parser.add_argument("--rate", metavar="HZ", help="the sample rate the recording must have [Hz]")
+    parser.add_argument("--mat-variable", help="the .mat file's variable holding the matrix")
+    parser.add_argument("--out", help="output directory (default: a fresh runs/calibrate/<time>/)")
+    parser.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.api import calibrate_recording
+
+    columns = {key: int(v) if v.strip().isdigit() else v for key, v in parse_pairs(args.column, "--column").items()}
+    fixed = {key: checked(FINITE, value, f"--fix {key}") for key, value in parse_pairs(args.fix, "--fix").items()}
+    fit = [name.strip() for name in args.fit.split(",")] if args.fit is not None else None
+    if fit is not None and not all(fit):
+        raise ConfigError(f"--fit {args.fit!r}: must be names separated by commas, none empty")
+    calibration, out = calibrate_recording(
+        args.recording,
+        out_dir=args.out,
+        force=args.force,
+        fit=fit,
+        fixed=fixed or None,
+        columns=columns or None,
+        rate_hz=checked(POSITIVE, args.rate, "--rate"),
+        mat_variable=args.mat_variable,
+        progress=not args.quiet,
+    )
+    print(calibration.summary_text())
+    print(
+        f"written to {out}/ (results.md, calibration.json, calibrated.toml, figures); "
+        f"run on it: maglev run SCENARIO --config {out}/calibrated.toml"
+    )
+    return 0

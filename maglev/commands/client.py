@@ -1,0 +1,36 @@
+"""``maglev client``: any controller as the remote side of ``maglev serve`` (``maglev.sil.client``)."""
+
+from __future__ import annotations
+
+import argparse
+
+from maglev.commands.options import add_run_options, checked, run_overrides
+from maglev.commands.serve import PORT, TIMEOUT
+
+HELP = "run a controller as the remote side of `maglev serve`"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from maglev.sil.options import DEFAULT_HOST, DEFAULT_PORT
+
+    add_run_options(parser)
+    parser.add_argument("--scenario", metavar="NAME", help="build the controller as this scenario's first variant does")
+    parser.add_argument(
+        "--host", default=DEFAULT_HOST, metavar="ADDRESS", help=f"the twin's address (default {DEFAULT_HOST})"
+    )
+    parser.add_argument(
+        "--port", default=str(DEFAULT_PORT), metavar="P", help=f"the twin's UDP port (default {DEFAULT_PORT})"
+    )
+    parser.add_argument("--timeout", default="10", metavar="S", help="give up after this long without the twin [s]")
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.sil.client import client_command
+
+    return client_command(
+        run_overrides(args),
+        scenario=args.scenario,
+        host=args.host,
+        port=checked(PORT, args.port, "--port"),
+        timeout_s=checked(TIMEOUT, args.timeout, "--timeout"),
+    )

@@ -1,0 +1,31 @@
+"""``maglev report``: every scenario, the paper's claims against the twin, the figures; written
+all or nothing into a fresh ``runs/report/<UTC time>/`` or ``--out``."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "run every scenario; write the figures and results.md"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", help="output directory (default: a fresh runs/report/<time>/)")
+    parser.add_argument("--quick", action="store_true", help="short runs (minutes → seconds)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    parser.add_argument(
+        "--controller",
+        action="append",
+        metavar="NAME",
+        help="add this controller (a name or module:attr) to every comparison (repeatable)",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.report import write_report
+
+    path = write_report(
+        args.out, force=args.force, quick_mode=args.quick, progress=not args.quiet, controllers=args.controller or ()
+    )
+    print(f"report written to {path}")
+    return 0

@@ -1,0 +1,42 @@
+"""``maglev run``: one scenario, its runs side by side; trace.csv, metrics.json and figure.png per
+run, written all or nothing into a fresh ``runs/<scenario>/<UTC time>/`` or ``--out``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from maglev.commands.options import add_run_options, run_overrides
+
+HELP = "run a scenario; writes trace.csv, metrics.json, figure.png"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="scenario name (see `maglev list`)")
+    add_run_options(parser)
+    parser.add_argument("--out", help="output directory (default: a fresh runs/<scenario>/<time>/)")
+    parser.add_argument("--strict", action="store_true", help="exit 1 if any run lost the ball")
+    parser.add_argument("--against", metavar="NAMES", help="also run these controllers (comma-separated), side by side")
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.api import run_scenario_to
+
+    against = [name.strip() for name in (args.against or "").split(",") if name.strip()]
+    outcome, out = run_scenario_to(
+        args.scenario, run_overrides(args), args.out, force=args.force, progress=not args.quiet, against=against
+    )
+    print(outcome.scenario.title)
+    print(outcome.table())
+    if outcome.combined:
+        print("combined: " + json.dumps(outcome.combined, ensure_ascii=False))
+    for variant, result, _ in outcome.runs:
+        error = result.outcome.error
+        if error:  # the controller's own exception, in one line; its traceback is in metrics.json
+            print(
+                f"{variant.label}: {result.outcome.status.value} at {result.outcome.t_end_s:.3f} s: "
+                f"{error.get('type', '?')}: {' '.join(str(error.get('message', '')).split())}"
+            )
+    print(f"written to {out}/ (trace.csv, metrics.json, figure.png)")
+    statuses = {r.outcome.status.value for _, r, _ in outcome.runs}
+    return 1 if args.strict and statuses != {"ok"} else 0

@@ -1,0 +1,45 @@
+"""``maglev sweep``: a scenario over a grid or Monte-Carlo draws, in parallel (``maglev.sweep``)."""
+
+from __future__ import annotations
+
+import argparse
+
+from maglev.commands.options import AT_LEAST_ONE, COUNT, add_run_options, checked, run_overrides
+
+HELP = "run a scenario over a grid or Monte-Carlo draws, in parallel"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="scenario name (see `maglev list`)")
+    add_run_options(parser)
+    parser.add_argument("--grid", action="append", metavar="KEY=V1,V2,...", help="a swept setting (repeatable)")
+    parser.add_argument("--monte-carlo", metavar="N", help="N random draws of the --vary settings")
+    parser.add_argument("--vary", action="append", metavar="KEY=±P%%", help="a setting drawn uniformly within ±P %%")
+    parser.add_argument("--workers", metavar="N", help="local processes (default: the number of cores)")
+    parser.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler instead")
+    parser.add_argument("--sweep-seed", default="0", metavar="N", help="seed the per-run seeds derive from (≥ 0)")
+    parser.add_argument("--out", help="output directory (default: a fresh runs/sweep-<scenario>/<time>/)")
+    parser.add_argument(
+        "--resume",
+        metavar="DIR",
+        help="go on with the sweep in DIR (the same command): run only the points it lacks or that failed",
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.sweep import sweep_command
+
+    return sweep_command(
+        args.scenario,
+        run_overrides(args),
+        grid=args.grid or [],
+        vary=args.vary or [],
+        monte_carlo=checked(AT_LEAST_ONE, args.monte_carlo, "--monte-carlo"),
+        workers=checked(AT_LEAST_ONE, args.workers, "--workers"),
+        dask=args.dask,
+        sweep_seed=checked(COUNT, args.sweep_seed, "--sweep-seed"),
+        out=args.out,
+        force=args.force,
+        progress=not args.quiet,
+        resume=args.resume,
+    )

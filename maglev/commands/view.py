@@ -1,0 +1,60 @@
+"""``maglev view``: a scenario in 3D with meshcat, live or replayed, or a run directory replayed
+(``maglev.view``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from maglev.commands.options import add_run_options, run_overrides
+from maglev.sim.errors import ConfigError
+
+HELP = "watch a scenario in 3D (meshcat), live or replayed; export HTML"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="scenario name (see `maglev list`), or a run directory to replay")
+    add_run_options(parser)
+    parser.add_argument("--live", action="store_true", help="animate while simulating, paced to real time")
+    parser.add_argument("--html", metavar="FILE", help="write the recorded animation as one standalone HTML file")
+    parser.add_argument("--png", metavar="DIR", help="render frames with MuJoCo's Renderer (10 fps)")
+    parser.add_argument("--no-wait", action="store_true", help="exit when done instead of serving until Ctrl-C")
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="the address the viewer listens on (default loopback; another one with a warning)",
+    )
+    parser.add_argument("--out", help="where the run's results go (default: a fresh runs/view-<scenario>/<time>/)")
+
+
+def check_replay(path: Path) -> None:
+    """A directory given to replay holds one run (trace.csv and metrics.json); the directory of
+    several runs (``maglev run --against``, a scenario's variants) is refused, naming them."""
+    if not path.is_dir() or (path / "trace.csv").exists():
+        return
+    runs = sorted(str(sub) for sub in path.iterdir() if (sub / "trace.csv").exists())
+    if runs:
+        raise ConfigError(f"{str(path)!r} holds {len(runs)} runs, not one: view one of {', '.join(runs)}")
+    raise ConfigError(f"{str(path)!r} is a directory but not a run (no trace.csv): give a run directory or a scenario")
+
+
+def main(args: argparse.Namespace) -> int:
+    check_replay(Path(args.scenario))
+    if args.png:
+        import os
+
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is first imported: headless rendering
+    from maglev.view import view_command
+
+    return view_command(
+        args.scenario,
+        run_overrides(args),
+        live=args.live,
+        html=args.html,
+        png=args.png,
+        wait=not args.no_wait,
+        out=args.out,
+        force=args.force,
+        progress=not args.quiet,
+        host=args.host,
+    )

@@ -1,0 +1,108 @@
+"""The Python API (``import maglev``): typed results, keyword options, identity of objects."""
+
+import json
+
+import numpy as np
+import pytest
+
+import maglev
+from maglev.sim.errors import ConfigError
+
+SHORT = {"duration_s": 0.1, "ideal_sensor": True}
+
+
+class Hold:
+    """Commands one fixed current [A], whatever the gap (the ball stays on the post below 2 A)."""
+
+    dt = 1e-3
+
+    def __init__(self, current_A):
+        self.current_A = current_A
+
+    def reset(self, initial_gap_m=None):
+        pass
+
+    def step(self, t_s, ref_m, gap_meas_m):
+        return self.current_A
+
+
+def test_two_objects_of_one_class_are_two_runs_each_commanding_its_own_current():
+    result = maglev.run("servo", controller=Hold(0.5), against=[Hold(1.5)], **SHORT)
+    assert len(result.runs) == 2 and len(set(result.labels)) == 2
+    commands = [np.unique(run.trace["current_cmd_A"]) for run in result.runs]
+    np.testing.assert_array_equal(commands[0], [0.5])
+    np.testing.assert_array_equal(commands[1], [1.5])
+
+
+def test_the_same_object_twice_is_one_controller():
+    hold = Hold(0.5)
+    result = maglev.run("servo", controller=hold, against=[hold], **SHORT)
+    assert len(result.runs) == 1
+
+
+def test_a_run_is_labelled_and_typed_and_its_trace_a_mapping_of_named_columns():
+    result = maglev.run("servo", controller="piv", **SHORT)
+    assert isinstance(result, maglev.ScenarioRuns) and isinstance(result.runs[0], maglev.Run)
+    run = result["PIV"]
+    assert run.status == result.status == "ok" and run.ok
+    assert run.t_end_s == pytest.approx(SHORT["duration_s"] - 1e-3)  # the last sample's time
+    assert "gap_m" in run.trace and "no_such_column" not in run.trace
+    assert set(run.trace) >= {"time_s", "gap_m", "current_A", "voltage_V"}
+    assert run.trace.samples == round(SHORT["duration_s"] / 1e-3) == len(run.trace["gap_m"])
+    assert run.config.controller == "piv" and "tracking_rms_error_mm" in run.metrics
+    with pytest.raises(KeyError, match="gap_m"):  # the error lists the columns there are
+        run.trace["gap_mm"]
+    with pytest.raises(KeyError, match="PIV"):
+        result["nosuch"]
+
+
+def test_options_are_keyword_only_and_errors_name_the_argument(tmp_path):
+    with pytest.raises(TypeError):
+        maglev.run("servo", "piv", ["eimc"])  # against is keyword-only
+    with pytest.raises(ConfigError, match="against"):
+        maglev.run("servo", against="piv", **SHORT)
+    with pytest.raises(ConfigError, match="duration_s"):
+        maglev.run("servo", duration_s=-1)
+    with pytest.raises(ConfigError, match="gap_mm"):
+        maglev.linearize(gap_mm=-3)
+    with pytest.raises(ConfigError, match="rate_hz"):
+        maglev.design("eimc", rate_hz=0)
+
+
+def test_run_out_dir_refuses_a_non_empty_directory_unless_forced(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    with pytest.raises(ConfigError, match="out_dir.*force=True"):
+        maglev.run("servo", controller="piv", out_dir=out, **SHORT)
+    assert (out / "keep.txt").exists()
+    result = maglev.run("servo", controller="piv", out_dir=out, force=True, **SHORT)
+    assert result.out_dir == out and not (out / "keep.txt").exists()
+    assert json.loads((out / "metrics.json").read_text())["status"] == "ok"
+
+
+def test_design_and_linearize_return_what_the_commands_print():
+    design = maglev.design("eimc", rate_hz=1000)
+    assert isinstance(design, maglev.Design) and design.dt_s == pytest.approx(1e-3)
+    assert design.as_dict()["controller"] == "eimc" and design.rows
+    lin = maglev.linearize(gap_mm=6)
+    assert isinstance(lin, maglev.Linearization) and not lin.chain and "6" in lin.text
+    chain = maglev.linearize(gap_mm=6, chain=True, rate_hz=500)
+    assert chain.chain and chain.rate_hz == 500
+
+
+def test_analyze_returns_the_summary_and_writes_only_when_asked(tmp_path):
+    result = maglev.analyze(controller="eimc")
+    assert result.out_dir is None and result.summary["config"]["controller"] == "eimc" and result.text
+    written = maglev.analyze(controller="piv", out_dir=tmp_path / "a")
+    assert {p.name for p in (tmp_path / "a").iterdir()} == {"analysis.json", "bode.png", "sensitivity.png"}
+    assert written.out_dir == tmp_path / "a"
+
+
+def test_the_package_names_its_api_and_its_version():
+    from importlib.metadata import version
+
+    assert maglev.__version__ == version("maglev-twin")
+    for name in maglev.__all__:
+        assert getattr(maglev, name) is not None
+    assert {"run", "analyze", "design", "linearize", "sweep_scenario", "calibrate_recording"} <= set(maglev.__all__)

@@ -1,0 +1,98 @@
+"""One output policy: a fresh runs/<command>/<UTC time>/ or --out, --force, latest, all or nothing."""
+
+import gc
+import os
+import weakref
+
+import numpy as np
+import pytest
+
+from maglev.outputs import OutputDir, check_out_path
+from maglev.sim.errors import ConfigError
+
+
+def test_an_output_is_staged_and_renamed_into_place(tmp_path):
+    output = OutputDir.claim("x", tmp_path / "o")
+    with output as staging:
+        (staging / "a.txt").write_text("1")
+        assert not (tmp_path / "o").exists()  # nothing final until the end
+    assert (tmp_path / "o" / "a.txt").read_text() == "1"
+    assert [p.name for p in tmp_path.iterdir()] == ["o"]  # no staging left
+
+
+def test_a_failure_leaves_nothing(tmp_path):
+    with pytest.raises(RuntimeError), OutputDir.claim("x", tmp_path / "o") as staging:
+        (staging / "a.txt").write_text("1")
+        raise RuntimeError("a failure half-way")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_force_replaces_a_directory_only_once_the_new_one_is_complete(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(ConfigError, match="--force"):
+        OutputDir.claim("x", out)
+    with pytest.raises(KeyboardInterrupt), OutputDir.claim("x", out, force=True):
+        raise KeyboardInterrupt
+    assert (out / "old.txt").exists()  # an interrupted --force keeps what was there
+    with OutputDir.claim("x", out, force=True) as staging:
+        (staging / "new.txt").write_text("new")
+    assert [p.name for p in out.iterdir()] == ["new.txt"]
+
+
+def test_default_directories_are_fresh_utc_stamped_and_linked_as_latest(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    made = []
+    for _ in range(2):
+        output = OutputDir.claim("kind")
+        with output as staging:
+            (staging / "f").write_text("")
+        made.append(output.path)
+    assert made[0] != made[1] and all(p.parent.name == "kind" and p.name.endswith(("Z", "Z-2")) for p in made)
+    assert (tmp_path / "runs" / "kind" / "latest").resolve() == (tmp_path / made[1]).resolve()
+
+
+def _a_file(t):
+    (t / "f").write_text("")
+    return t / "f"
+
+
+@pytest.mark.parametrize(
+    "make, says",
+    [
+        (_a_file, "is a file"),
+        (lambda t: _a_file(t) / "sub", "is a file, not a directory"),
+        (lambda t: t / "missing" / "sub", "does not exist"),
+    ],
+)
+def test_a_bad_out_path_is_one_line_naming_it(tmp_path, make, says):
+    path = make(tmp_path)
+    with pytest.raises(ConfigError, match=says) as error:
+        check_out_path(path)
+    assert "--out" in str(error.value) and str(path) in str(error.value) and "\n" not in str(error.value)
+
+
+def _resident_bytes() -> int:
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads the resident set from Linux's /proc")
+def test_200_figures_leave_memory_flat():
+    """Figures are freed with their last reference: none outlives it, and the resident set stays
+    flat.  A kept figure of this size holds ≈ 0.9 MB (pyplot's manager keeps every figure it
+    made: 200 of them grow the process by ~170 MB), so a 20 MB bound fails when more than ~20 of
+    the 200 are kept, while the allocator's own slack stays well inside it."""
+    from maglev.figures import cps_figure
+
+    f = np.linspace(0, 500, 256)
+    spectra = {"a": (f, np.cumsum(f)), "b": (f, np.cumsum(f) / 2)}
+    for _ in range(20):  # font caches and the like, made once
+        cps_figure("warm-up", spectra)
+    gc.collect()
+    before = _resident_bytes()
+    alive = [weakref.ref(cps_figure("a figure", spectra)) for _ in range(200)]
+    gc.collect()
+    assert not any(ref() is not None for ref in alive)
+    assert _resident_bytes() - before < 20e6
