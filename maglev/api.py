@@ -317,7 +317,8 @@ def analyze_to(
     config = RunConfig().with_overrides(overrides)
     gap = None if gap_mm is None else checked(GapMM, gap_mm, "gap_mm" if option == "out_dir" else "--gap-mm")
     if retune and config.controller != "eimc":
-        raise ConfigError("retune re-tunes the EIMC's K2 and λ: use it with the eimc controller")
+        asked = "--retune" if option.startswith("--") else "retune=True"
+        raise ConfigError(f"{asked} re-tunes the EIMC's K2 and λ: use it with the eimc controller")
     output = (
         OutputDir.claim(
             "analyze", out, force=force, option=option, force_hint="--force" if option[:2] == "--" else "force=True"

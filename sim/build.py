@@ -47,5 +47,5 @@ def check_controller(controller: object, dt: float, name: str) -> None:
         if not callable(getattr(controller, method, None)):
             raise ConfigError(f"controller {name!r}: {type(controller).__name__} has no {method}() method")
     period = getattr(controller, "dt", None)
-    if not isinstance(period, (int, float)) or abs(period - dt) > 1e-12 * dt:
+    if not isinstance(period, (int, float)) or not abs(period - dt) <= 1e-12 * dt:  # NaN fails too
         raise ConfigError(f"controller {name!r}: its dt = {period!r} s must equal the control period {dt!r} s")

@@ -106,3 +106,11 @@ def test_the_package_names_its_api_and_its_version():
     for name in maglev.__all__:
         assert getattr(maglev, name) is not None
     assert {"run", "analyze", "design", "linearize", "sweep_scenario", "calibrate_recording"} <= set(maglev.__all__)
+
+
+def test_sweep_scenario_runs_every_point_of_the_grid():
+    sweep = maglev.sweep_scenario("servo", grid={"controller": ["piv", "eimc"]}, workers=1, **SHORT)
+    assert sorted(row["controller"] for row in sweep.rows) == ["eimc", "piv"]
+    assert all(row["status"] == "ok" for row in sweep.rows)
+    with pytest.raises(ConfigError, match="sweep_seed"):
+        maglev.sweep_scenario("servo", vary={"mass_kg": 10}, monte_carlo=2, sweep_seed=-1, **SHORT)

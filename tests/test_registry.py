@@ -212,3 +212,19 @@ def test_objects_and_local_classes_are_kept_by_identity_not_by_name():
     one, other = make(), make()
     assert registry.as_ref(one) != registry.as_ref(other)
     assert registry.resolve(registry.as_ref(other)).factory is other
+
+
+def test_a_controller_whose_period_is_nan_is_refused():
+    from maglev.sim.build import check_controller
+
+    class NaNPeriod:
+        dt = float("nan")
+
+        def reset(self, initial_gap_m=None):
+            pass
+
+        def step(self, t_s, ref_m, gap_meas_m):
+            return 0.0
+
+    with pytest.raises(ConfigError, match="nan"):
+        check_controller(NaNPeriod(), 1e-3, "nan-period")

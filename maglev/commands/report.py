@@ -22,10 +22,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from maglev.processes import signals_end_the_run
     from maglev.report import write_report
 
-    path = write_report(
-        args.out, force=args.force, quick_mode=args.quick, progress=not args.quiet, controllers=args.controller or ()
-    )
+    with signals_end_the_run():  # SIGTERM and SIGHUP too remove the unfinished output
+        path = write_report(
+            args.out,
+            force=args.force,
+            quick_mode=args.quick,
+            progress=not args.quiet,
+            controllers=args.controller or (),
+        )
     print(f"report written to {path}")
     return 0

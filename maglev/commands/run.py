@@ -21,11 +21,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from maglev.api import run_scenario_to
+    from maglev.processes import signals_end_the_run
 
     against = [name.strip() for name in (args.against or "").split(",") if name.strip()]
-    outcome, out = run_scenario_to(
-        args.scenario, run_overrides(args), args.out, force=args.force, progress=not args.quiet, against=against
-    )
+    with signals_end_the_run():  # SIGTERM and SIGHUP too remove the unfinished output
+        outcome, out = run_scenario_to(
+            args.scenario, run_overrides(args), args.out, force=args.force, progress=not args.quiet, against=against
+        )
     print(outcome.scenario.title)
     print(outcome.table())
     if outcome.combined:
