@@ -114,11 +114,21 @@ def test_quick_report_writes_results_and_figures(tmp_path):
         assert (tmp_path / "figures" / f"{fig}.png").exists()
     results = json.loads((tmp_path / "results.json").read_text())
     assert len(results["claims"]) == 6
-    # five of the paper's six claims hold on the twin, at least in part (the sixth, K2's rule as
-    # the H∞ optimum, does not: docs/results.md); counted by verdict, so "not reproduced" is not one
-    verdicts = [claim["verdict"] for claim in results["claims"]]
-    assert sum(v in ("reproduced", "partly") for v in verdicts) >= 5, verdicts
-    assert all(v in text for v in verdicts)
+    # each claim's verdict, by section, as the README's findings give their physical reasons: 6.1's
+    # 0.004 mm is a third of an ADC count; 30 ms exceeds both delay margins (6.3); PIV's
+    # feed-forward wins below 1 Hz (6.4); K2's rule is not eq. (17)'s optimum (4.1); λ = 0.2 has
+    # the smaller peak but the larger IAE (6.2); IMC loses the ball while its command stays
+    # bounded (3).  Compared whole, so "not reproduced" never counts as "reproduced".
+    verdicts = {claim["section"]: claim["verdict"] for claim in results["claims"]}
+    assert verdicts == {
+        "6.1": "not reproduced",
+        "6.2": "partly",
+        "6.3": "not reproduced",
+        "6.4": "not reproduced",
+        "3": "partly",
+        "4.1": "not reproduced",
+    }
+    assert all(f"**{v}**" in text for v in verdicts.values())
     assert results["k2"]["optimum"]["hinf_cost"] <= results["k2"]["rule"]["hinf_cost"]
     # a plant the 24 V rail cannot lift off the post is never "kept"; within the margins
     # (gain reduction margin 0.58: a ±20 % gain change) every liftable one is
