@@ -28,6 +28,7 @@ from maglev.twin.faults import (
 from maglev.twin.model import load_model
 from maglev.twin.plant import Plant
 from maglev.twin.sensor import SensorParams
+from maglev.twin.warnings import captured_warnings
 
 
 @dataclass
@@ -41,6 +42,8 @@ class RunResult:
     voltage_limit_V: float
     target_m: np.ndarray  # the unlimited reference (eq. 37's pattern, or the set-point)
     controller_label: str = ""
+    mujoco_warnings: int = 0  # how many warnings MuJoCo raised during the run (twin.warnings)
+    mujoco_warning: str = ""  # the first one's text
 
     @property
     def dt(self) -> float:
@@ -76,7 +79,10 @@ class RunResult:
             "wall_time_s": self.wall_time_s,
             "realtime_factor": self.realtime_factor,
             "clamped_command_samples": int(np.count_nonzero((command < low) | (command > high))),
+            "mujoco_warnings": self.mujoco_warnings,
         }
+        if self.mujoco_warnings:
+            out["mujoco_warning"] = self.mujoco_warning
         return out | ({"error": o.error} if o.error else {})
 
 
@@ -228,9 +234,18 @@ def run(
     """Simulate ``config`` (or a prepared run) on the twin.
 
     ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view, real-time
-    pacing); returning ``sim.loop.STOP`` ends the run there.
+    pacing); returning ``sim.loop.STOP`` ends the run there.  MuJoCo's warnings are captured
+    (``twin.warnings``): the result counts them and keeps the first, none reaches the working
+    directory.
     """
-    prepared = config if isinstance(config, PreparedRun) else prepare(config)
+    with captured_warnings() as warnings:
+        prepared = config if isinstance(config, PreparedRun) else prepare(config)
+        result = _simulate(prepared, progress, description, on_tick, tick_every)
+    result.mujoco_warnings, result.mujoco_warning = warnings.count, warnings.first
+    return result
+
+
+def _simulate(prepared: PreparedRun, progress: bool, description: str, on_tick, tick_every: int) -> RunResult:
     config, plant = prepared.config, prepared.plant
     with _progress_bar(config.samples, progress and on_tick is None, description) as update:
         callback, every = update, 1000
