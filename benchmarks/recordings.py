@@ -142,7 +142,7 @@ def twin_recording(
     trace, outcome = simulate(
         plant, position_loop, current_loop, reference, command_delay_samples=delay_samples, faults=faults
     )
-    if outcome.status.value != "ok":
+    if not outcome.status.ok:
         raise RuntimeError(f"the recording run lost the ball: {outcome.status.value} at {outcome.t_end_s:.3f} s")
     n = len(trace)
     columns = {

@@ -57,7 +57,7 @@ def main(minutes: int = 60) -> dict:
         )
         if minute == 0:
             rss_start = rows[0]["rss_mb"]
-        if outcome.status.value != "ok":
+        if not outcome.status.ok:
             break
     wall = time.perf_counter() - start
     result = {

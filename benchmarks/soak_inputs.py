@@ -150,7 +150,7 @@ def _through_the_command(main, load_run, scenario: str, overrides: dict[str, str
 
 def _bad_ok_run(result, metrics) -> str:
     """What is wrong with a run's outputs: a NaN in the trace of an ok run, or in its metrics."""
-    if result.outcome.status.value == "ok":
+    if result.outcome.status.ok:
         for name, column in result.trace.columns.items():
             if not np.all(np.isfinite(column)):
                 return f"NaN in {name} of an ok run"

@@ -163,8 +163,7 @@ def cmd_run(args) -> int:
     if outcome.combined:
         print("combined: " + json.dumps(outcome.combined, ensure_ascii=False))
     print(f"written to {out}/ (trace.csv, metrics.json, figure.png)")
-    statuses = {r.outcome.status.value for _, r, _ in outcome.runs}
-    return 1 if args.strict and statuses != {"ok"} else 0
+    return 1 if args.strict and not all(r.outcome.status.ok for _, r, _ in outcome.runs) else 0
 
 
 def cmd_report(args) -> int:

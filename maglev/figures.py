@@ -11,6 +11,8 @@ import math
 import matplotlib.pyplot as plt
 import numpy as np
 
+from maglev.sim.status import RunStatus
+
 
 def scenario_figure(title: str, runs) -> plt.Figure:
     """Gap and reference [mm], coil current [A], coil voltage [V] and tracking error [mm] against
@@ -43,7 +45,7 @@ def scenario_figure(title: str, runs) -> plt.Figure:
                 xytext=(4, 4),
                 textcoords="offset points",
             )
-        if result.outcome.status.value != "ok":
+        if not result.outcome.status.ok:
             for ax in panels:
                 ax.axvline(result.outcome.t_end_s, color=color, ls=":", lw=1.0)
             ax_gap.annotate(
@@ -137,14 +139,14 @@ def map_figure(rows: list[dict], swept: list[str], title: str):
     fig, axes = plt.subplots(
         1, len(controllers), figsize=(5.5 * len(controllers) + 1.5, 4.8), squeeze=False, constrained_layout=True
     )
-    values = [r[metric] for r in rows if metric and isinstance(r.get(metric), float) and r.get("status") == "ok"]
+    values = [r[metric] for r in rows if metric and isinstance(r.get(metric), float) and RunStatus(r["status"]).ok]
     vmin, vmax = (min(values), max(values)) if values else (0, 1)
     scatter = None
     for ax, controller in zip(axes[0], controllers):
         mine = [r for r in rows if _controller(r) == controller]
         x = [float(r.get(axes_keys[0], 0) or 0) if axes_keys else i for i, r in enumerate(mine)]
         y = [float(r.get(axes_keys[1], 0) or 0) if len(axes_keys) > 1 else 0.0 for r in mine]
-        ok = [r.get("status") == "ok" for r in mine]
+        ok = [RunStatus(r["status"]).ok for r in mine]
         c = [r.get(metric) if isinstance(r.get(metric), float) else math.nan for r in mine]
         scatter = ax.scatter(
             [a for a, good in zip(x, ok) if good],

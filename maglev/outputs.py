@@ -120,7 +120,7 @@ def load_run(run_dir: Path):
     from maglev.sim.errors import ConfigError
     from maglev.sim.loop import Outcome, Trace
     from maglev.sim.runner import RunResult, reference_m
-    from maglev.twin.plant import PlantStatus
+    from maglev.sim.status import RunStatus
 
     run_dir = Path(run_dir)
     try:
@@ -135,7 +135,7 @@ def load_run(run_dir: Path):
             columns[column] = np.atleast_1d(table[name]) / scale
     trace = Trace(columns)
     outcome = Outcome(
-        PlantStatus(payload["status"]),
+        RunStatus(payload["status"]),
         payload["t_end_s"],
         payload.get("message", ""),
         payload.get("last_good_state", {}),

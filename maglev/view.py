@@ -462,11 +462,7 @@ def render_png(result, out_dir, fps: int = 10, width: int = 640, height: int = 4
 
 def loss_note(result) -> str:
     o = result.outcome
-    return (
-        ""
-        if o.status.value == "ok"
-        else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
-    )
+    return "" if o.status.ok else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
 
 
 def view_command(

@@ -34,7 +34,7 @@ def error_spectrum(result: RunResult):
 def compare_metrics(result: RunResult) -> dict:
     metrics = servo_metrics(result)
     _, tracking = tracking_windows(result)
-    if result.outcome.status.value != "ok" or np.count_nonzero(tracking) < MIN_SPECTRUM_SAMPLES:
+    if not result.outcome.status.ok or np.count_nonzero(tracking) < MIN_SPECTRUM_SAMPLES:
         return metrics  # no spectrum of a lost run, or of one too short to track
     f, cps, variance = error_spectrum(result)
     return metrics | {

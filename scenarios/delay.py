@@ -42,7 +42,7 @@ def model_delay_ms(config: RunConfig) -> float | None:
 def delay_metrics(result: RunResult) -> dict:
     _, tracking = tracking_windows(result)
     e_mm = result.error_m * 1e3
-    lost = result.outcome.status.value != "ok"
+    lost = not result.outcome.status.ok
     return {
         "added_delay_ms": result.config.delay_ms,
         "model_delay_ms": model_delay_ms(result.config),

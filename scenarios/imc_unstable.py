@@ -35,7 +35,7 @@ def imc_metrics(result: RunResult) -> dict:
     command = result.trace["current_cmd_A"]
     finite = np.isfinite(command)
     return {
-        "lost_at_s": result.outcome.t_end_s if result.outcome.status.value != "ok" else None,
+        "lost_at_s": result.outcome.t_end_s if not result.outcome.status.ok else None,
         "gap_growth_rate_1_s": growth,
         "ball_pole_rad_s": nominal_params().ball_pole_rad_s(c.setpoint_mm * 1e-3),
         "max_command_change_A": finite_or_none(np.max(np.abs(command[finite] - command[0]))) if finite.any() else None,

@@ -54,7 +54,7 @@ def summary(per_edge: list[dict]) -> dict:
 
 
 def step_metrics(result: RunResult) -> dict:
-    per_edge = edges(result) if result.outcome.status.value == "ok" else []
+    per_edge = edges(result) if result.outcome.status.ok else []
     current_s, voltage_s = saturation_times_s(
         result.trace["current_cmd_A"], result.trace["voltage_V"], result.voltage_limit_V, result.dt
     )

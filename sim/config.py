@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Literal, NoReturn
 
-from pydantic import BaseModel, Field, ValidationError, ValidationInfo, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, ValidationInfo, create_model, field_validator, model_validator
 
 from maglev.sim import registry
 from maglev.sim.errors import ConfigError
@@ -28,21 +28,22 @@ from maglev.sim.fields import (
     NonNegative,
     Positive,
     config_error,
-    nominal_params,
     parse_text,
     physics_step_s,
     travel_mm,
 )
+from maglev.twin.quantities import RANGE_FACTOR, Quantity, quantity, select
 from maglev.twin.sensor import SensorParams
 
 #: a run longer than this needs ``force=True`` (a typo guard: 1 h simulated takes ~40 s)
 MAX_DURATION_S = 3600.0
 
-#: RunConfig fields that are plant constants (``twin.load_model`` keywords)
-PLANT_FIELDS = ("mass_kg", "km", "coil_resistance_ohm", "inductance_H")
-#: a true plant constant may differ from the model's by at most this factor (no MAGLEV's ball
-#: weighs 100 times another's; MuJoCo itself refuses a mass below 1e-15 kg)
-PLANT_RANGE = 100.0
+#: RunConfig fields that are quantities of the plant or its sensor (``twin.quantities``' run settings)
+QUANTITY_FIELDS = tuple(q.name for q in select(run_setting=True))
+#: those that are plant constants (``twin.load_model`` keywords; None: the model's value)
+PLANT_FIELDS = tuple(q.name for q in select(run_setting=True, in_model=True))
+#: a true plant constant may differ from the model's by at most this factor
+PLANT_RANGE = RANGE_FACTOR
 
 #: the names ``maglev run`` options use, for the settings they set
 ALIASES = {
@@ -59,8 +60,8 @@ _SENSOR = SensorParams()  # the sensor's nominal settings: their one source
 PositiveOrNone = Positive | None
 
 
-class RunConfig(BaseModel):
-    """Everything one simulated run depends on (see each field's description)."""
+class _Settings(BaseModel):
+    """The run's settings up to the plant's quantities (``RunConfig`` adds those, then the faults)."""
 
     model_config = SETTINGS_CONFIG
 
@@ -78,15 +79,6 @@ class RunConfig(BaseModel):
     ideal_sensor: bool = Field(False, description="no noise, no quantisation")
     noise_std_mm: NonNegative = Field(
         _SENSOR.noise_std_m * 1e3, description="σ of the position sensor's noise, as gap [mm]"
-    )
-    sensor_gain_mm_per_V: Positive = Field(
-        _SENSOR.sensitivity_m_per_V * 1e3,
-        description="the position sensor's own gain K_s [mm/V]; the software "
-        "reads it with Quanser's 2.83 mm/V, so another value is a "
-        "gain error",
-    )
-    sensor_offset_mm: float = Field(
-        _SENSOR.offset_m * 1e3, ge=-5, le=5, description="the position sensor's offset x_o, as gap [mm]"
     )
     delay_ms: DelayMS = Field(0.0, description="an added transport delay on the current command [ms], whole samples")
     reference: Literal["servo", "setpoint", "square"] = Field(
@@ -118,13 +110,29 @@ class RunConfig(BaseModel):
     disturbance_input_A: float = Field(0.1, description="the input disturbance [A]")
     disturbance_start_s: NonNegative = Field(20.0, description="when the disturbance starts [s]")
     disturbance_end_s: NonNegative = Field(22.0, description="when it ends [s]")
-    mass_kg: PositiveOrNone = Field(
-        None,
-        description="the true ball mass [kg] (none: the model's); the controllers stay designed on the nominal model",
-    )
-    km: PositiveOrNone = Field(None, description="the true force constant K_m [N·m²/A²] (none: the model's)")
-    coil_resistance_ohm: PositiveOrNone = Field(None, description="the true coil resistance R_c [Ω]")
-    inductance_H: PositiveOrNone = Field(None, description="the true coil inductance L_c [H]")
+
+
+def _quantity_field(q: Quantity) -> tuple[Any, Any]:
+    """A run setting for a row of ``twin.quantities``: a plant constant is None (the model's
+    value) unless set; a sensor constant defaults to the sensor's nominal value."""
+    what = f"the true {q.description} [{q.unit}]"
+    if q.in_model:
+        return PositiveOrNone, Field(
+            None, description=f"{what} (none: the model's); the controllers stay designed on the nominal model"
+        )
+    if q.bounds is not None:
+        return float, Field(q.nominal, ge=q.low, le=q.high, description=f"{what} (default: the sensor's nominal)")
+    return Positive, Field(q.nominal, description=f"{what} (default: the sensor's nominal)")
+
+
+# The run settings of twin.quantities, one per row (typed Any: its fields are made from the table)
+_QUANTITY_FIELDS: dict[str, Any] = {q.name: _quantity_field(q) for q in select(run_setting=True)}
+_WithQuantities: Any = create_model("_WithQuantities", __base__=_Settings, **_QUANTITY_FIELDS)
+
+
+class RunConfig(_WithQuantities):
+    """Everything one simulated run depends on (see each field's description)."""
+
     fault_start_s: NonNegative = Field(10.0, description="the window every fault acts in starts [s]")
     fault_end_s: NonNegative = Field(10.1, description="and ends [s]")
     fault_dropout: Literal["none", "stuck", "zero"] = Field(
@@ -158,16 +166,15 @@ class RunConfig(BaseModel):
     force: bool = Field(False, description=f"allow a run longer than {MAX_DURATION_S:g} s")
 
     # ---- checks that need the model or more than one field ---------------------------------
-    @field_validator(*PLANT_FIELDS, "fault_mass_kg")
+    @field_validator(*(q.name for q in select(run_setting=True, bounds=None)), "fault_mass_kg")
     @classmethod
-    def _plant_constant_in_range(cls, value: float | None, info: ValidationInfo) -> float | None:
+    def _quantity_in_range(cls, value: float | None, info: ValidationInfo) -> float | None:
         assert info.field_name is not None  # pydantic names the field a field validator checks
-        name = "mass_kg" if info.field_name == "fault_mass_kg" else info.field_name
-        nominal = getattr(nominal_params(), name)
-        if value is not None and not (nominal / PLANT_RANGE <= value <= nominal * PLANT_RANGE):
+        q = quantity("mass_kg" if info.field_name == "fault_mass_kg" else info.field_name)
+        if value is not None and not q.allows(value):
+            where = "model's" if q.in_model else "sensor's"
             raise ValueError(
-                f"must be within a factor {PLANT_RANGE:g} of the model's {nominal:g} "
-                f"([{nominal / PLANT_RANGE:g}, {nominal * PLANT_RANGE:g}])"
+                f"must be within a factor {RANGE_FACTOR:g} of the {where} {q.nominal:g} ([{q.low:g}, {q.high:g}])"
             )
         return value
 

@@ -41,9 +41,9 @@ import mujoco
 import numpy as np
 
 from maglev.controllers.blocks import DelayLine
-from maglev.sim.status import BallMonitor, check_command
+from maglev.sim.status import BallMonitor, RunStatus, check_command
 from maglev.twin.faults import Faults
-from maglev.twin.plant import Plant, PlantStatus
+from maglev.twin.plant import Plant
 
 #: One controller step longer than this is a failed controller [s] (1000 periods at 1 kHz).
 CONTROLLER_TIME_LIMIT_S = 1.0
@@ -81,7 +81,7 @@ class Trace:
 class Outcome:
     """How the run ended.  ``t_end_s`` is the time of the last recorded sample."""
 
-    status: PlantStatus
+    status: RunStatus
     t_end_s: float
     message: str = ""
     last_good_state: dict[str, float] = field(default_factory=dict)
@@ -139,7 +139,7 @@ def simulate(
 
     delay = DelayLine(command_delay_samples, initial=plant.current_A)
     t0 = plant.time_s
-    status, message = PlantStatus.OK, ""
+    status, message = RunStatus.OK, ""
     applied_force = 0.0
     # the hot loop: names bound once, MuJoCo arrays read by index, no objects made per tick
     data = plant.data
@@ -201,19 +201,19 @@ def simulate(
             i_cmd = float(controller_step(t, ref, y))
             took = perf_counter() - asked
         except Exception as failure:  # the controller's bug ends its run, not the program
-            status, message = PlantStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
+            status, message = RunStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
             error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
         else:
             if not isfinite(i_cmd):
-                status, message = PlantStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
+                status, message = RunStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
             elif took > controller_time_limit_s:
                 status, message = (
-                    PlantStatus.CONTROLLER_ERROR,
+                    RunStatus.CONTROLLER_ERROR,
                     f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)",
                 )
-            if status is not PlantStatus.OK:
+            if not status.ok:
                 error = {"type": "ControllerError", "message": message, "traceback": ""}
-        if status is not PlantStatus.OK:
+        if not status.ok:
             t_lost = t
             k -= 1
             break

@@ -27,6 +27,7 @@ from maglev.twin.faults import (
 )
 from maglev.twin.model import load_model
 from maglev.twin.plant import Plant
+from maglev.twin.quantities import select
 from maglev.twin.sensor import SensorParams
 from maglev.twin.warnings import captured_warnings
 
@@ -189,10 +190,9 @@ def prepare(config: RunConfig) -> PreparedRun:
     parameters, before anything runs.
     """
     sensor = SensorParams(
-        sensitivity_m_per_V=config.sensor_gain_mm_per_V * 1e-3,
-        offset_m=config.sensor_offset_mm * 1e-3,
         noise_std_m=config.noise_std_mm * 1e-3,
         ideal=config.ideal_sensor,
+        **{q.key: config.get(q.name) * q.si_per_unit for q in select(run_setting=True, in_model=False)},
     )
     plant = Plant(
         control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor, seed=config.seed

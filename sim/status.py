@@ -21,9 +21,37 @@ A ball that has once been airborne and lands on the post again has dropped.
 
 from __future__ import annotations
 
+import enum
 import math
 
 from maglev.twin.plant import Plant, PlantStatus
+
+
+class RunStatus(enum.StrEnum):
+    """How a run ended: the ball kept (``ok``), lost (and how: the plant's own states), or the
+    controller failing or missing.  Its value is the text ``metrics.json`` and sweep rows hold:
+    ``RunStatus(row["status"]).ok`` reads one back."""
+
+    OK = "ok"
+    BALL_DROPPED = PlantStatus.BALL_DROPPED.value
+    HIT_MAGNET = PlantStatus.HIT_MAGNET.value
+    DIVERGED = PlantStatus.DIVERGED.value
+    CONTROLLER_ERROR = "controller_error"
+    NO_CONTROLLER = "no_controller"  # a remote controller never announced itself, or went silent
+    ERROR = "error"  # the run itself raised (a sweep's point that did not run)
+
+    @property
+    def ok(self) -> bool:
+        """The run ended with the ball kept and the controller answering."""
+        return self is RunStatus.OK
+
+    @property
+    def lost(self) -> bool:
+        """The ball was lost: it dropped, struck the magnet or the state diverged."""
+        return self in _LOST
+
+
+_LOST = frozenset({RunStatus.BALL_DROPPED, RunStatus.HIT_MAGNET, RunStatus.DIVERGED})
 
 #: A ball on the post while the reference is this far above it is not levitating [m].
 DROP_MARGIN_M = 1e-3
@@ -32,12 +60,12 @@ DROP_MARGIN_M = 1e-3
 LIFT_TIMEOUT_S = 1.0
 
 #: A lost ball: its status and a sentence that says how.
-Loss = tuple[PlantStatus, str]
+Loss = tuple[RunStatus, str]
 
-_NON_FINITE_STATE: Loss = (PlantStatus.DIVERGED, "non-finite plant state")
-_STRUCK: Loss = (PlantStatus.HIT_MAGNET, "the ball struck the magnet face")
-_FELL: Loss = (PlantStatus.BALL_DROPPED, "the ball fell back onto the post")
-_NO_LIFT: Loss = (PlantStatus.BALL_DROPPED, f"the ball did not lift off within {LIFT_TIMEOUT_S:g} s")
+_NON_FINITE_STATE: Loss = (RunStatus.DIVERGED, "non-finite plant state")
+_STRUCK: Loss = (RunStatus.HIT_MAGNET, "the ball struck the magnet face")
+_FELL: Loss = (RunStatus.BALL_DROPPED, "the ball fell back onto the post")
+_NO_LIFT: Loss = (RunStatus.BALL_DROPPED, f"the ball did not lift off within {LIFT_TIMEOUT_S:g} s")
 
 
 class BallMonitor:
@@ -81,4 +109,4 @@ def check_command(command: float, voltage_V: float, name: str = "I_cmd") -> Loss
     command V_cmd [V]) or the voltage it asks of the amplifier is not finite; None otherwise."""
     if math.isfinite(command) and math.isfinite(voltage_V):
         return None
-    return PlantStatus.DIVERGED, f"non-finite command ({name} = {command}, V = {voltage_V})"
+    return RunStatus.DIVERGED, f"non-finite command ({name} = {command}, V = {voltage_V})"

@@ -22,8 +22,8 @@ import math
 
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
-from maglev.sim.status import BallMonitor, Loss, check_command
-from maglev.twin.plant import Plant, PlantStatus
+from maglev.sim.status import BallMonitor, Loss, RunStatus, check_command
+from maglev.twin.plant import Plant
 
 
 class RunEnded(RuntimeError):
@@ -72,7 +72,7 @@ class LoopStepper:
         self._t0 = plant.time_s
         self._current_meas_A = math.nan
         self.k = 0
-        self.status: PlantStatus = PlantStatus.OK
+        self.status: RunStatus = RunStatus.OK
         self.message = ""
 
     @property
@@ -90,7 +90,7 @@ class LoopStepper:
         lost = self._monitor.check(self.time_s, ref_m, gap, velocity, current)
         if lost is not None:
             self._end(lost)
-            if lost[0] is PlantStatus.DIVERGED:
+            if lost[0] is RunStatus.DIVERGED:
                 return math.nan, math.nan
         y = plant.measure_gap_m()
         self._current_meas_A = plant.measure_current_A()
@@ -116,7 +116,7 @@ class LoopStepper:
         self.status, self.message = lost
 
     def _check_running(self) -> None:
-        if self.status is not PlantStatus.OK:
+        if not self.status.ok:
             raise RunEnded(
                 f"the run ended at t = {self.time_s:g} s ({self.status.value}: {self.message}); start a new one"
             )

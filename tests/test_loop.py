@@ -7,7 +7,7 @@ from maglev import twin
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.loop import TRACE_COLUMNS, simulate
-from maglev.twin.plant import PlantStatus
+from maglev.sim.status import RunStatus
 
 
 def _lift_to_9mm(kind, rate_hz, seconds=4.0):
@@ -25,7 +25,7 @@ def _lift_to_9mm(kind, rate_hz, seconds=4.0):
 @pytest.mark.parametrize("kind", ["piv", "eimc"])
 def test_ball_lifts_off_and_settles_at_9mm(kind, rate_hz):
     plant, (trace, outcome) = _lift_to_9mm(kind, rate_hz)
-    assert outcome.status is PlantStatus.OK
+    assert outcome.status is RunStatus.OK
     settled = trace["time_s"] > 3.0
     error = trace["ref_m"][settled] - trace["gap_m"][settled]
     assert np.max(np.abs(error)) < 0.05e-3
@@ -48,7 +48,7 @@ def test_trace_has_every_column_and_one_row_per_sample():
 
 def test_conventional_imc_loses_the_ball_at_lift_off():
     _, (trace, outcome) = _lift_to_9mm("imc", 1000.0)
-    assert outcome.status in (PlantStatus.BALL_DROPPED, PlantStatus.HIT_MAGNET, PlantStatus.DIVERGED)
+    assert outcome.status in (RunStatus.BALL_DROPPED, RunStatus.HIT_MAGNET, RunStatus.DIVERGED)
     assert outcome.t_end_s < 1.5  # 0.2 s for the reference to leave the post, then at most 1 s of grace
     state = outcome.last_good_state
     assert 0 < state["gap_m"] <= 0.0141 and abs(state["time_s"] - trace["time_s"][-1]) < 1e-12
@@ -68,14 +68,14 @@ def test_conventional_imc_loses_a_levitating_ball_after_a_tiny_disturbance():
     controller.reset(0.009)
     loop.reset(plant.params.resistance_ohm * plant.current_A)  # the loop at rest
     trace, outcome = simulate(plant, controller, loop, reference, output_disturbance_m=disturbance)
-    assert outcome.status in (PlantStatus.HIT_MAGNET, PlantStatus.BALL_DROPPED, PlantStatus.DIVERGED)
+    assert outcome.status in (RunStatus.HIT_MAGNET, RunStatus.BALL_DROPPED, RunStatus.DIVERGED)
     assert outcome.t_end_s < n / rate
     # and without the disturbance it does hold the ball for a while: the loss is the disturbance's
     plant.reset_levitating(0.009)
     controller.reset(0.009)
     loop.reset(plant.params.resistance_ohm * plant.current_A)
     calm, calm_outcome = simulate(plant, controller, loop, reference[:300])
-    assert calm_outcome.status is PlantStatus.OK
+    assert calm_outcome.status is RunStatus.OK
     assert np.max(np.abs(calm["gap_m"] - 0.009)) < 1e-6
 
 

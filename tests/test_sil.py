@@ -41,7 +41,7 @@ from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sim.loop import STOP, TRACE_COLUMNS
 from maglev.sim.runner import prepare, run
-from maglev.twin.plant import PlantStatus
+from maglev.sim.status import RunStatus
 
 PIV = {"controller": "piv"}
 
@@ -256,7 +256,7 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
     assert stats["held_commands"] == len(nan_ticks) and stats["deadline_misses"] == 0
     command = served.result.trace["current_cmd_A"]
     assert all(command[k] == command[k - 1] for k in nan_ticks)
-    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 1000
+    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 1000
 
 
 # ---- the loop's stop request ---------------------------------------------------------------------
@@ -264,7 +264,7 @@ def test_the_loop_ends_where_on_progress_asks_and_keeps_what_it_ran():
     config = RunConfig(controller="piv", duration_s=0.2)
     whole = run(config, progress=False)
     stopped = run(prepare(config), progress=False, on_tick=lambda plant, k: STOP if k == 50 else None, tick_every=1)
-    assert len(stopped.trace) == 50 and stopped.outcome.status is PlantStatus.OK
+    assert len(stopped.trace) == 50 and stopped.outcome.status is RunStatus.OK
     assert stopped.outcome.t_end_s == pytest.approx(0.049)
     for column in TRACE_COLUMNS:
         assert np.array_equal(stopped.trace[column], whole.trace[column][:50])
@@ -372,7 +372,7 @@ def test_no_controller_is_a_status_after_the_timeout_not_a_hang(tmp_path):
     with SilServer("servo", PIV, ServeOptions(port=0, timeout_s=0.3), out=tmp_path / "none") as server:
         served = server.run()
     assert 0.3 <= time.monotonic() - start < 5.0
-    assert served.result.outcome.status is PlantStatus.NO_CONTROLLER and len(served.result.trace) == 0
+    assert served.result.outcome.status is RunStatus.NO_CONTROLLER and len(served.result.trace) == 0
     metrics = json.loads((tmp_path / "none" / "metrics.json").read_text())
     assert metrics["status"] == "no_controller" and "0.3 s" in metrics["message"]
     assert metrics["sil"]["ticks"] == 0 and metrics["sil"]["peer"] is None
@@ -395,7 +395,7 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
     assert client.error is None and not client.is_alive()  # it heard END
     result, stats = served.result, served.statistics
     rows = len(result.trace)
-    assert result.outcome.status in (PlantStatus.BALL_DROPPED, PlantStatus.HIT_MAGNET, PlantStatus.NO_CONTROLLER)
+    assert result.outcome.status in (RunStatus.BALL_DROPPED, RunStatus.HIT_MAGNET, RunStatus.NO_CONTROLLER)
     assert 300 < rows < 5000 and stats["ticks"] == rows
     command = result.trace["current_cmd_A"]
     assert np.all(command[300:] == command[299])
@@ -454,7 +454,7 @@ def test_a_controller_designed_for_another_rate_is_refused_by_the_client(tmp_pat
         served = server.run()
     thread.join(10.0)
     assert len(errors) == 1 and isinstance(errors[0], ConfigError) and "--rate (500)" in str(errors[0])
-    assert served.result.outcome.status is PlantStatus.NO_CONTROLLER  # the twin saw it fall silent
+    assert served.result.outcome.status is RunStatus.NO_CONTROLLER  # the twin saw it fall silent
 
 
 def _capture(errors, fn, *args):
@@ -512,6 +512,6 @@ def test_the_example_client_in_docs_sil_md_levitates_and_tracks(tmp_path, proces
         served = server.run()
     _, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
-    assert served.result.outcome.status is PlantStatus.OK and served.statistics["held_commands"] == 0
+    assert served.result.outcome.status is RunStatus.OK and served.statistics["held_commands"] == 0
     in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][2]["tracking_rms_error_mm"]
     assert abs(served.metrics["tracking_rms_error_mm"] / in_process - 1) <= 0.10  # the same gains, another filter

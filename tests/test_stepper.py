@@ -9,9 +9,9 @@ import pytest
 from maglev.sim.config import RunConfig
 from maglev.sim.loop import simulate
 from maglev.sim.runner import prepare
-from maglev.sim.status import DROP_MARGIN_M, LIFT_TIMEOUT_S, BallMonitor, check_command
+from maglev.sim.status import DROP_MARGIN_M, LIFT_TIMEOUT_S, BallMonitor, RunStatus, check_command
 from maglev.sim.stepper import LoopStepper, RunEnded
-from maglev.twin.plant import Plant, PlantStatus
+from maglev.twin.plant import Plant
 
 
 def _drive(prepared) -> tuple[dict[str, list[float]], LoopStepper]:
@@ -22,13 +22,13 @@ def _drive(prepared) -> tuple[dict[str, list[float]], LoopStepper]:
     for ref in prepared.reference_m.tolist():
         t, gap, current = stepper.time_s, plant.gap_m, plant.current_A
         y, _ = stepper.observe(ref)
-        if stepper.status is not PlantStatus.OK:
+        if stepper.status is not RunStatus.OK:
             break
         i_cmd = controller.step(t, ref, y)
         voltage = stepper.act(i_cmd)
         for name, value in zip(rows, (t, gap, y, current, i_cmd, voltage)):
             rows[name].append(value)
-        if stepper.status is not PlantStatus.OK:
+        if stepper.status is not RunStatus.OK:
             break
     return rows, stepper
 
@@ -53,7 +53,7 @@ def test_the_stepper_reproduces_simulate_bit_for_bit(settings):
         command_delay_samples=config.delay_samples,
     )
     rows, stepper = _drive(prepare(config))
-    assert outcome.status is PlantStatus.OK and stepper.status is PlantStatus.OK
+    assert outcome.status is RunStatus.OK and stepper.status is RunStatus.OK
     for name, values in rows.items():
         np.testing.assert_array_equal(np.asarray(values), trace[name], err_msg=name)
 
@@ -63,7 +63,7 @@ def test_the_stepper_loses_the_ball_when_and_as_simulate_does():
     reference = prepare(config)
     trace, outcome = simulate(reference.plant, reference.controller, reference.current_loop, reference.reference_m)
     rows, stepper = _drive(prepare(config))
-    assert outcome.status is not PlantStatus.OK
+    assert outcome.status is not RunStatus.OK
     assert (stepper.status, stepper.message) == (outcome.status, outcome.message)
     assert stepper.time_s == outcome.t_end_s and len(rows["time_s"]) == len(trace)
     with pytest.raises(RunEnded, match=outcome.status.value):
@@ -77,7 +77,7 @@ def test_a_non_finite_command_ends_the_run_without_stepping():
     stepper.observe(0.009)
     state = (plant.time_s, plant.gap_m, plant.current_A)
     stepper.act(math.nan)
-    assert stepper.status is PlantStatus.DIVERGED and "V_cmd = nan" in stepper.message
+    assert stepper.status is RunStatus.DIVERGED and "V_cmd = nan" in stepper.message
     assert (plant.time_s, plant.gap_m, plant.current_A) == state
 
 
@@ -101,7 +101,7 @@ def test_a_ball_resting_on_the_post_is_lost_only_after_the_lift_timeout():
     assert monitor.check(6.0, above, travel, 0.0, 0.0) is None  # the request starts the clock
     assert monitor.check(6.0 + LIFT_TIMEOUT_S, above, travel, 0.0, 0.0) is None
     status, message = monitor.check(6.0 + LIFT_TIMEOUT_S + 1e-3, above, travel, 0.0, 0.0)
-    assert status is PlantStatus.BALL_DROPPED and "did not lift off" in message
+    assert status is RunStatus.BALL_DROPPED and "did not lift off" in message
 
 
 def test_a_ball_that_was_airborne_has_dropped_the_moment_it_is_on_the_post():
@@ -109,17 +109,17 @@ def test_a_ball_that_was_airborne_has_dropped_the_moment_it_is_on_the_post():
     travel = plant.params.travel_m
     assert monitor.check(0.0, 0.009, 0.0095, 0.1, 1.0) is None
     status, message = monitor.check(0.001, 0.009, travel, 0.1, 0.0)
-    assert status is PlantStatus.BALL_DROPPED and "fell back" in message
+    assert status is RunStatus.BALL_DROPPED and "fell back" in message
 
 
 @pytest.mark.parametrize(
     "state, status",
     [
-        ((0.0, 0.0, 1.0), PlantStatus.HIT_MAGNET),
-        ((-1e-5, 0.0, 1.0), PlantStatus.HIT_MAGNET),
-        ((math.nan, 0.0, 1.0), PlantStatus.DIVERGED),
-        ((0.009, math.inf, 1.0), PlantStatus.DIVERGED),
-        ((0.009, 0.0, math.nan), PlantStatus.DIVERGED),
+        ((0.0, 0.0, 1.0), RunStatus.HIT_MAGNET),
+        ((-1e-5, 0.0, 1.0), RunStatus.HIT_MAGNET),
+        ((math.nan, 0.0, 1.0), RunStatus.DIVERGED),
+        ((0.009, math.inf, 1.0), RunStatus.DIVERGED),
+        ((0.009, 0.0, math.nan), RunStatus.DIVERGED),
     ],
 )
 def test_the_magnet_face_and_a_non_finite_state_end_a_run(state, status):
@@ -129,5 +129,5 @@ def test_the_magnet_face_and_a_non_finite_state_end_a_run(state, status):
 
 def test_a_non_finite_command_is_divergence():
     assert check_command(1.0, 5.0) is None
-    assert check_command(math.nan, 5.0)[0] is PlantStatus.DIVERGED
-    assert check_command(1.0, math.inf)[0] is PlantStatus.DIVERGED
+    assert check_command(math.nan, 5.0)[0] is RunStatus.DIVERGED
+    assert check_command(1.0, math.inf)[0] is RunStatus.DIVERGED

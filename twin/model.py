@@ -11,20 +11,14 @@ from pathlib import Path
 
 import mujoco
 
-from maglev.twin.params import BALL_GEOM, PLUGIN_INSTANCE, PLUGIN_KEYS
+from maglev.twin.params import MODEL_PATH, PLUGIN_INSTANCE
+from maglev.twin.quantities import select
 
-MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "maglev.xml"
+__all__ = ["MODEL_PATH", "OVERRIDABLE", "load_model"]
 
-#: The constants ``load_model`` can override, with their units.
-OVERRIDABLE = {
-    "mass_kg": "kg",
-    "km": "N·m²/A²",
-    "inductance_H": "H",
-    "coil_resistance_ohm": "Ω",
-    "sense_resistance_ohm": "Ω",
-    "min_gap_m": "m",
-    "timestep_s": "s",
-}
+#: The constants ``load_model`` can override (``twin.quantities``' rows held in the model), with their units.
+OVERRIDABLE = {q.name: q.unit for q in select(in_model=True)}
+_ROWS = {q.name: q for q in select(in_model=True)}
 
 
 def load_model(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.MjModel:
@@ -38,18 +32,8 @@ def load_model(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.M
         if not (isinstance(value, (int, float)) and value > 0):
             raise ValueError(f"load_model: {name} = {value!r} {OVERRIDABLE[name]}: must be a number > 0")
     spec = mujoco.MjSpec.from_file(str(path))
-    config = None
-    for plugin in spec.plugins:
-        if plugin.name == PLUGIN_INSTANCE:
-            config = dict(plugin.config)
-            for name, key in PLUGIN_KEYS.items():
-                if name in overrides:
-                    config[key] = repr(float(overrides[name]))
-            plugin.config = config
-    if config is None:
+    if not any(plugin.name == PLUGIN_INSTANCE for plugin in spec.plugins):
         raise ValueError(f"load_model: {path} has no plugin instance named {PLUGIN_INSTANCE!r}")
-    if "mass_kg" in overrides:
-        spec.geom(BALL_GEOM).mass = float(overrides["mass_kg"])
-    if "timestep_s" in overrides:
-        spec.option.timestep = float(overrides["timestep_s"])
+    for name, value in overrides.items():
+        _ROWS[name].write(spec, value)
     return spec.compile()

@@ -19,8 +19,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import mujoco
+
+#: The MAGLEV model, whose constants this module reads back.
+MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "maglev.xml"
 
 # Names in models/maglev.xml, read by the twin (one place for them).
 BALL_BODY = "ball"

@@ -25,14 +25,18 @@ POST_TOLERANCE_M = 1e-5
 
 
 class PlantStatus(enum.StrEnum):
-    """How a run ended: the ball levitating, or lost (and how), or the controller failing or missing."""
+    """The plant's own state: the ball resting on the post, levitating, fallen back onto the
+    post after flying, against the magnet face, or a state that is not finite.
 
-    OK = "ok"
+    ``Plant.status`` tells all but ``BALL_DROPPED`` from the state alone; that one needs the
+    ball's history (``sim.status.BallMonitor``).  A run's outcome is ``sim.status.RunStatus``.
+    """
+
+    RESTING = "resting"
+    LEVITATING = "levitating"
     BALL_DROPPED = "ball_dropped"
     HIT_MAGNET = "hit_magnet"
     DIVERGED = "diverged"
-    CONTROLLER_ERROR = "controller_error"
-    NO_CONTROLLER = "no_controller"  # a remote controller never announced itself, or went silent
 
 
 def steps_per_period(control_period_s: float, timestep_s: float) -> int:
@@ -180,6 +184,15 @@ class Plant:
     def on_post(self) -> bool:
         """The ball rests on the post: x_b ≥ T_b − ``POST_TOLERANCE_M``."""
         return self.gap_m >= self.on_post_gap_m
+
+    @property
+    def status(self) -> PlantStatus:
+        """DIVERGED, HIT_MAGNET, RESTING (on the post) or LEVITATING, from the present state."""
+        if not self.state_finite:
+            return PlantStatus.DIVERGED
+        if self.touching_magnet:
+            return PlantStatus.HIT_MAGNET
+        return PlantStatus.RESTING if self.on_post else PlantStatus.LEVITATING
 
     @property
     def state_finite(self) -> bool:

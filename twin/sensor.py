@@ -83,6 +83,32 @@ class SensorParams:
         """One ADC count as the gap the software reads, K_r·q [m] (13.8 µm for Quanser's)."""
         return self.readout_m_per_V * self.lsb_V
 
+    def ideal_reading_m(self, gap_m, travel_m: float):
+        """x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): this sensor's reading without noise and ADC [m]."""
+        return ideal_reading_m(gap_m, self.sensitivity_m_per_V, self.offset_m, travel_m, self.readout_m_per_V)
+
+    def true_gap_m(self, reading_m, travel_m: float):
+        """x_b = T_b − x_o − (K_s/K_r)·(T_b − x_meas): the gap an ideal reading came from [m]."""
+        return true_gap_m(reading_m, self.sensitivity_m_per_V, self.offset_m, travel_m, self.readout_m_per_V)
+
+    def gap_range_m(self, travel_m: float) -> tuple[float, float]:
+        """The true gaps whose voltage the ADC reads without clipping, x_b = T_b − x_o − K_s·V for
+        V in [−2^(bits−1)·q, (2^(bits−1) − 1)·q] [m] (the face and the post lie within, for Quanser's)."""
+        v_low, v_high = -(2 ** (self.adc_bits - 1)) * self.lsb_V, (2 ** (self.adc_bits - 1) - 1) * self.lsb_V
+        k, base = self.sensitivity_m_per_V, travel_m - self.offset_m
+        return base - k * v_high, base - k * v_low
+
+
+def ideal_reading_m(gap_m, gain_m_per_V: float, offset_m: float, travel_m: float, readout_m_per_V: float):
+    """x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): the position sensor's law without noise and ADC
+    (K_s the sensor's gain, K_r the software's, x_o the offset; arrays or numbers) [m]."""
+    return travel_m - (readout_m_per_V / gain_m_per_V) * (travel_m - gap_m - offset_m)
+
+
+def true_gap_m(reading_m, gain_m_per_V: float, offset_m: float, travel_m: float, readout_m_per_V: float):
+    """x_b = T_b − x_o − (K_s/K_r)·(T_b − x_meas): the inverse of ``ideal_reading_m`` [m]."""
+    return travel_m - offset_m - (gain_m_per_V / readout_m_per_V) * (travel_m - reading_m)
+
 
 class _Adc:
     """V_meas = q·clip(round(V/q), −2^(bits−1), 2^(bits−1) − 1)."""

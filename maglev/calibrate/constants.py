@@ -1,8 +1,8 @@
 """What calibrate can fit: the constants, their units and model values, the sensor's equation.
 
-The plant's constants (K_m, R_c, L_c, M) are written into the model by ``twin.load_model``;
-the sensor's (K_s, x_o) act on the simulated gap, as ``twin.sensor`` states them without
-noise and ADC:
+The constants are ``twin.quantities``' fittable rows: the plant's (K_m, R_c, L_c, M) are
+written into the model by ``twin.load_model``; the sensor's (K_s, x_o) act on the simulated
+gap by the sensor's own law (``twin.sensor.ideal_reading_m``, without noise and ADC):
 
     x̂_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o),   x_b = T_b − x_o − (K_s/K_r)·(T_b − x̂_meas)
 
@@ -17,38 +17,36 @@ import math
 from dataclasses import dataclass
 
 from maglev.sim.fields import nominal_params
-from maglev.twin.sensor import SensorParams
+from maglev.twin.quantities import select
+from maglev.twin.sensor import SensorParams, true_gap_m
+from maglev.twin.sensor import ideal_reading_m as measured_gap_m
 
 #: Every constant ``calibrate`` can fit: its unit (the name carries it too) and what it is.
-#: The names are those of ``calibrated.toml`` and of the run configuration.
-QUANTITIES = {
-    "km": ("N·m²/A²", "force constant K_m"),
-    "coil_resistance_ohm": ("Ω", "coil resistance R_c"),
-    "inductance_H": ("H", "coil inductance L_c"),
-    "mass_kg": ("kg", "ball mass M_b"),
-    "sensor_gain_mm_per_V": ("mm/V", "position sensor's gain K_s"),
-    "sensor_offset_mm": ("mm", "position sensor's offset x_o"),
+#: The names are those of ``calibrated.toml`` and of the run configuration: ``twin.quantities``'
+#: fittable rows, and the loop's transport delay.
+QUANTITIES = {q.name: (q.unit, q.description) for q in select(fittable=True)} | {
     "delay_ms": ("ms", "transport delay on the current command"),
 }
 #: Constants of the plugin and the ball: written into the model by ``twin.load_model``.
-PLANT_NAMES = ("km", "coil_resistance_ohm", "inductance_H", "mass_kg")
+PLANT_NAMES = tuple(q.name for q in select(fittable=True, in_model=True))
 #: Constants of the sensor: applied to the simulated gap.
-SENSOR_NAMES = ("sensor_gain_mm_per_V", "sensor_offset_mm")
+SENSOR_NAMES = tuple(q.name for q in select(fittable=True, in_model=False))
 
-
-def measured_gap_m(gap_m, gain_m_per_V: float, offset_m: float, travel_m: float, readout_m_per_V: float):
-    """x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): ``twin.sensor`` without noise and ADC."""
-    return travel_m - (readout_m_per_V / gain_m_per_V) * (travel_m - gap_m - offset_m)
-
-
-def true_gap_m(gap_meas_m, gain_m_per_V: float, offset_m: float, travel_m: float, readout_m_per_V: float):
-    """x_b = T_b − x_o − (K_s/K_r)·(T_b − x_meas): the inverse of ``measured_gap_m``."""
-    return travel_m - offset_m - (gain_m_per_V / readout_m_per_V) * (travel_m - gap_meas_m)
+__all__ = [
+    "QUANTITIES",
+    "PLANT_NAMES",
+    "SENSOR_NAMES",
+    "Constants",
+    "measured_gap_m",
+    "nominal_constants",
+    "true_gap_m",
+]
 
 
 @dataclass(frozen=True)
 class Constants:
-    """Every constant the fit can touch, in ``QUANTITIES`` units (``delay_ms`` apart)."""
+    """Every constant the fit can touch, in ``QUANTITIES`` units (``delay_ms`` apart): one field
+    per fittable row of ``twin.quantities`` (``tests/test_quantities.py`` checks that)."""
 
     km: float
     coil_resistance_ohm: float
@@ -58,7 +56,7 @@ class Constants:
     sensor_offset_mm: float
 
     def __post_init__(self):
-        for name in ("km", "coil_resistance_ohm", "inductance_H", "mass_kg", "sensor_gain_mm_per_V"):
+        for name in PLANT_NAMES + ("sensor_gain_mm_per_V",):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} = {value!r} {QUANTITIES[name][0]}: must be a finite number > 0")
@@ -80,35 +78,19 @@ class Constants:
         """K_r/K_s, the measured gap's change per metre of true gap."""
         return SensorParams().readout_m_per_V / (self.sensor_gain_mm_per_V * 1e-3)
 
+    def sensor(self) -> SensorParams:
+        """The position sensor these constants describe (Quanser's read-out gain K_r)."""
+        return SensorParams(sensitivity_m_per_V=self.sensor_gain_mm_per_V * 1e-3, offset_m=self.sensor_offset_mm * 1e-3)
+
     def measured_gap_m(self, gap_m):
-        """``measured_gap_m`` with this sensor, about the model's T_b."""
-        return measured_gap_m(
-            gap_m,
-            self.sensor_gain_mm_per_V * 1e-3,
-            self.sensor_offset_mm * 1e-3,
-            nominal_params().travel_m,
-            SensorParams().readout_m_per_V,
-        )
+        """The sensor's ideal reading of ``gap_m`` (``twin.sensor``), about the model's T_b."""
+        return self.sensor().ideal_reading_m(gap_m, nominal_params().travel_m)
 
     def true_gap_m(self, gap_meas_m):
-        """``true_gap_m`` with this sensor, about the model's T_b."""
-        return true_gap_m(
-            gap_meas_m,
-            self.sensor_gain_mm_per_V * 1e-3,
-            self.sensor_offset_mm * 1e-3,
-            nominal_params().travel_m,
-            SensorParams().readout_m_per_V,
-        )
+        """Its inverse: the gap an ideal reading came from, about the model's T_b."""
+        return self.sensor().true_gap_m(gap_meas_m, nominal_params().travel_m)
 
 
 def nominal_constants() -> Constants:
     """The model's constants and Quanser's sensor (K_s = 2.83 mm/V, no offset)."""
-    params, sensor = nominal_params(), SensorParams()
-    return Constants(
-        km=params.km,
-        coil_resistance_ohm=params.coil_resistance_ohm,
-        inductance_H=params.inductance_H,
-        mass_kg=params.mass_kg,
-        sensor_gain_mm_per_V=sensor.sensitivity_m_per_V * 1e3,
-        sensor_offset_mm=sensor.offset_m * 1e3,
-    )
+    return Constants(**{q.name: q.nominal for q in select(fittable=True)})

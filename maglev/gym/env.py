@@ -42,10 +42,11 @@ from maglev.gym.options import PLANT_FRACTIONS, EnvOptions, highest_gap_mm
 from maglev.sim.build import design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.runner import reference_m
+from maglev.sim.status import RunStatus
 from maglev.sim.stepper import LoopStepper
 from maglev.twin.model import load_model
 from maglev.twin.params import PlantParams
-from maglev.twin.plant import Plant, PlantStatus
+from maglev.twin.plant import Plant
 from maglev.twin.sensor import SensorParams
 
 if TYPE_CHECKING:
@@ -186,15 +187,15 @@ class LevitationEnv(gymnasium.Env):
             if command > self._action_high
             else command
         )
-        if stepper.status is PlantStatus.OK:
+        if stepper.status.ok:
             self._k += 1
             ref = self._reference[self._k]
             y, i_m = stepper.observe(ref)
-            if stepper.status is PlantStatus.OK:
+            if stepper.status.ok:
                 reward = self.options.reward(ref - plant.gap_m, u / self._action_scale)
-            if stepper.status is not PlantStatus.DIVERGED:  # a non-finite state: the last readings stand
+            if stepper.status is not RunStatus.DIVERGED:  # a non-finite state: the last readings stand
                 self._last = (y, i_m, ref, u)
-        terminated = stepper.status is not PlantStatus.OK
+        terminated = not stepper.status.ok
         truncated = not terminated and self._k >= self.options.episode_steps
         info = self._info()
         if self.render_mode == "human":
@@ -211,7 +212,7 @@ class LevitationEnv(gymnasium.Env):
             "current_A": plant.current_A,
             "status": stepper.status.value,
         }
-        if stepper.status is not PlantStatus.OK:
+        if not stepper.status.ok:
             info["message"] = stepper.message
         return info
 

@@ -16,6 +16,7 @@ from maglev.gym.reward import Reward
 from maglev.sim.fields import MAX_DELAY_MS, nominal_params, physics_step_s
 from maglev.sim.status import DROP_MARGIN_M
 from maglev.twin.plant import steps_per_period
+from maglev.twin.quantities import fraction_field, select
 
 TASKS = ("setpoint", "servo")
 ACTIONS = ("current", "voltage")
@@ -24,14 +25,10 @@ INITIAL_STATES = ("levitating", "post")
 MAX_EPISODE_S = 3600.0
 #: Eq. (37)'s pattern stays within its centre ± 1.5 mm (|sin a + 0.5·sin b| ≤ 1.5).
 SERVO_AMPLITUDE_MM = 1.5
-#: The plant constants the randomisation draws, as ``twin.load_model`` names them, and the
-#: ``DomainRandomization`` field of each one's fraction.
-PLANT_FRACTIONS = {
-    "mass_kg": "mass_fraction",
-    "km": "km_fraction",
-    "coil_resistance_ohm": "coil_resistance_fraction",
-    "inductance_H": "inductance_fraction",
-}
+#: The plant constants the randomisation draws (``twin.quantities``' randomisable rows), as
+#: ``twin.load_model`` names them, and the ``DomainRandomization`` field of each one's fraction:
+#: the name without its unit, and ``_fraction`` (mass_kg: mass_fraction).
+PLANT_FRACTIONS = {q.name: fraction_field(q) for q in select(randomisable=True, in_model=True)}
 
 
 def highest_gap_mm() -> float:

@@ -42,8 +42,8 @@ def ms(x):
 
 
 def status_text(result, metrics) -> str:
-    status = result.outcome.status.value
-    if status == "ok":
+    status = result.outcome.status
+    if status.ok:
         return f"stable, tracking peak-to-peak {mm(metrics.get('tracking_p2p_error_mm'))}"
     return f"{status} at {result.outcome.t_end_s:.3f} s"
 
@@ -177,7 +177,7 @@ def spectrum_claim(results) -> dict:
 
 def imc_claim(results) -> dict:
     ((run_result, m),) = by_slug(results["imc-unstable"]).values()
-    lost = run_result.outcome.status.value != "ok"
+    lost = not run_result.outcome.status.ok
     return {
         "section": "3",
         "claim": "Conventional IMC goes unbounded on the unstable plant",

@@ -21,8 +21,10 @@ from maglev.sim.build import design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.fields import nominal_params
 from maglev.sim.specs import current_loop_steps, piv_steps
+from maglev.sim.status import RunStatus
 from maglev.sweep import grid_points, make_executor, monte_carlo_points, run_sweep, sweep_points
 from maglev.twin.params import PlantParams
+from maglev.twin.quantities import select
 
 #: the paper's own comparisons: EIMC (the scenarios' default) against PIV
 PAPER = ("eimc", "piv")
@@ -31,8 +33,8 @@ BEYOND = ("lqr",)
 #: the paper's experiments, and which controllers each runs besides its own
 AGAINST = {"servo": (), "regulatory": ("piv",), "delay": (), "compare": (), "imc-unstable": ()}
 
-#: Monte-Carlo mismatch spread: (setting, ± fraction)
-MISMATCH = {"mass_kg": 0.10, "km": 0.10, "coil_resistance_ohm": 0.20, "inductance_H": 0.20}
+#: Monte-Carlo mismatch spread: (setting, ± fraction), ``twin.quantities``' randomisable rows
+MISMATCH = {q.name: q.spread for q in select(randomisable=True)}
 
 
 class ReportData(TypedDict, total=False):
@@ -80,7 +82,7 @@ def spectra(result: ScenarioResult) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The CPS of the tracking error of every run that kept the ball (Fig. 10)."""
     out = {}
     for variant, run_result, _ in result.runs:
-        if run_result.outcome.status.value == "ok":
+        if run_result.outcome.status.ok:
             f, cps, _ = compare.error_spectrum(run_result)
             out[variant.label] = (f, cps)
     return out
@@ -167,7 +169,7 @@ def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
         rows = run_sweep("delay", base, points, executor, progress=False)
     kept: dict[str, float] = {}
     for row in rows:
-        if row.get("status") == "ok":
+        if RunStatus(row["status"]).ok:
             kept[row["controller"]] = max(kept.get(row["controller"], 0.0), row["delay_ms"])
     return {
         "grid": grid,
@@ -189,13 +191,13 @@ def mismatch(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     summary = {}
     for name in PAPER + extra:
         mine = [r for r in rows if r.get("controller") == name]
-        rms = [r["tracking_rms_error_mm"] for r in mine if r.get("status") == "ok" and r.get("tracking_rms_error_mm")]
+        rms = [r["tracking_rms_error_mm"] for r in mine if RunStatus(r["status"]).ok and r.get("tracking_rms_error_mm")]
         summary[name] = {
             "label": mine[0].get("controller_label", name) if mine else name,
             "runs": len(mine),
-            "kept": sum(r.get("status") == "ok" for r in mine),
+            "kept": sum(RunStatus(r["status"]).ok for r in mine),
             "liftable": sum(r["liftable"] for r in mine),
-            "kept_unliftable": sum(r.get("status") == "ok" and not r["liftable"] for r in mine),
+            "kept_unliftable": sum(RunStatus(r["status"]).ok and not r["liftable"] for r in mine),
             "median_rms_mm": float(np.median(rms)) if rms else None,
             "worst_rms_mm": float(np.max(rms)) if rms else None,
         }

@@ -36,7 +36,7 @@ from maglev.sil.stats import format_statistics, machine_busy_s, sil_statistics
 from maglev.sil.stop import StopRequest
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.runner import RunResult, prepare, run
-from maglev.twin.plant import PlantStatus
+from maglev.sim.status import RunStatus
 
 LABEL = "remote controller"
 
@@ -171,7 +171,7 @@ def _unrun(prepared, message: str, waited_s: float) -> RunResult:
     return RunResult(
         prepared.config,
         trace,
-        Outcome(PlantStatus.NO_CONTROLLER, plant.time_s, message),
+        Outcome(RunStatus.NO_CONTROLLER, plant.time_s, message),
         waited_s,
         plant.voltage_limit_V,
         prepared.target_m,
@@ -182,11 +182,11 @@ def _unrun(prepared, message: str, waited_s: float) -> RunResult:
 def _ended(result: RunResult, remote: RemoteController, stop: StopRequest, timeout_s: float) -> RunResult:
     """The outcome of a run the server ended: a lost controller, or a stop request."""
     outcome = result.outcome
-    if outcome.status is not PlantStatus.OK:
+    if not outcome.status.ok:
         return result
     if remote.lost:
         why = f"no valid reply for {timeout_s:g} s: the controller was lost at t = {remote.lost_at_s:.3f} s"
-        outcome = Outcome(PlantStatus.NO_CONTROLLER, outcome.t_end_s, why, outcome.last_good_state)
+        outcome = Outcome(RunStatus.NO_CONTROLLER, outcome.t_end_s, why, outcome.last_good_state)
     elif stop.requested:
         outcome = dataclasses.replace(outcome, message=f"stopped by {stop.signal} at t = {outcome.t_end_s:.3f} s")
     return dataclasses.replace(result, outcome=outcome)
@@ -240,4 +240,4 @@ def serve_command(
     print(f"written to {served.out_dir}/ ({files})")
     if served.exit_code:
         return served.exit_code
-    return 1 if strict and result.outcome.status is not PlantStatus.OK else 0
+    return 1 if strict and not result.outcome.status.ok else 0
