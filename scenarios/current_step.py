@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from maglev.scenarios.scenario import Scenario, Variant
 from maglev.sim.config import RunConfig
+from maglev.sim.fields import nominal_params
 from maglev.sim.runner import RunResult
 from maglev.sim.specs import edge_response
 
@@ -66,7 +67,7 @@ def current_step_metrics(result: RunResult) -> dict:
         "rise_time_s": edge["rise_time_s"],
         "settling_time_s": edge["settling_time_s"],
         "steady_error_A": float(params["step_A"] - current[tail].mean()),
-        "ball_on_post": bool(result.trace["gap_m"].min() >= 0.014 - 1e-5),
+        "ball_on_post": bool(result.trace["gap_m"].min() >= nominal_params().on_post_gap_m),
     }
 
 

@@ -28,9 +28,11 @@ from maglev.sim.fields import (
     NonNegative,
     Positive,
     config_error,
+    delay_samples,
     parse_text,
     physics_step_s,
     travel_mm,
+    whole_samples,
 )
 from maglev.twin.quantities import RANGE_FACTOR, Quantity, quantity, select
 from maglev.twin.sensor import SensorParams
@@ -199,8 +201,7 @@ class RunConfig(_WithQuantities):
         steps = round(1 / (self.rate_hz * step))
         if steps < 1 or abs(steps * step * self.rate_hz - 1) > 1e-9:
             _fail("rate_hz", self.rate_hz, f"{1 / step:g}/n Hz for a whole n (the physics step is {step * 1e3:g} ms)")
-        samples = self.delay_ms * 1e-3 * self.rate_hz
-        if abs(samples - round(samples)) > 1e-9:
+        if not whole_samples(self.delay_ms * 1e-3, self.dt):
             _fail(
                 "delay_ms", self.delay_ms, f"a whole number of {1e3 / self.rate_hz:g} ms samples at {self.rate_hz:g} Hz"
             )
@@ -226,7 +227,7 @@ class RunConfig(_WithQuantities):
 
     @property
     def delay_samples(self) -> int:
-        return round(self.delay_ms * 1e-3 * self.rate_hz)
+        return delay_samples(self.delay_ms * 1e-3, self.dt)
 
     @property
     def samples(self) -> int:

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from maglev.controllers.current import CurrentLoop, design_current_loop
-from maglev.sim.fields import nominal_params
+from maglev.sim.fields import delay_samples, nominal_params
 from maglev.twin.model import load_model
 from maglev.twin.params import PlantParams
 from maglev.twin.plant import Plant
@@ -77,7 +77,7 @@ class DesignPlant:
 
     @property
     def command_delay_samples(self) -> int:
-        return round(self.command_delay_s / self.dt)
+        return delay_samples(self.command_delay_s, self.dt)
 
     def equilibrium_current_A(self, gap_m: float) -> float:
         """I_c0 = x_b0·√(2·M_b·g/K_m), the current that holds the ball at ``gap_m``."""

@@ -8,6 +8,7 @@ a copy of its numbers.
 from __future__ import annotations
 
 import functools
+import math
 import typing
 from typing import Annotated
 
@@ -25,6 +26,23 @@ SETTINGS_CONFIG = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf
 #: time constant at 6 mm (17.5 ms), far beyond what any controller can hold, and bounds every
 #: delay line and every linear model built from a delay (100 states at 1 kHz).
 MAX_DELAY_MS = 100.0
+
+
+#: A delay within this many control periods of a whole number of them is that whole number
+#: (the round-off of ms·1e-3·Hz or s/T; far below any delay the loop can tell apart).
+DELAY_TOLERANCE_SAMPLES = 1e-9
+
+
+def delay_samples(delay_s: float, period_s: float) -> int:
+    """n_d = ⌊τ/T + 1e-9⌋: the whole control periods T within a transport delay τ (the one rule:
+    a delay of a whole number of periods, to round-off, is that number; a bound that is not,
+    the most periods within it)."""
+    return math.floor(delay_s / period_s + DELAY_TOLERANCE_SAMPLES)
+
+
+def whole_samples(delay_s: float, period_s: float) -> bool:
+    """τ is a whole number of control periods T, to round-off."""
+    return abs(delay_s / period_s - delay_samples(delay_s, period_s)) <= DELAY_TOLERANCE_SAMPLES
 
 
 @functools.lru_cache(maxsize=1)

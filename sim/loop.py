@@ -51,6 +51,26 @@ CONTROLLER_TIME_LIMIT_S = 1.0
 #: What ``on_progress`` returns to end a run early (a stop request, a lost remote controller).
 STOP = object()
 
+
+def start_at_rest(plant: Plant, current_loop, initial: str, gap_m: float, seed: int | None = None) -> None:
+    """Put the plant and its current loop at the start of a run (the runner's and the
+    environment's one episode start):
+
+        post        ball on the post (x_b = T_b), coil off; the current loop at 0 V
+        levitating  ball at rest at ``gap_m`` in equilibrium, I = I_c0(x_b0); the current loop
+                    holding V = (R_c + R_s)·I, the voltage that holds the true plant there
+
+    ``seed`` reseeds the sensor's noise (None: it goes on); ``current_loop`` may be None (the
+    command is the amplifier's voltage).
+    """
+    if initial == "post":
+        plant.reset_on_post(seed=seed)
+    else:
+        plant.reset_levitating(gap_m, seed=seed)
+    if current_loop is not None:
+        current_loop.reset(0.0 if initial == "post" else plant.params.resistance_ohm * plant.current_A)
+
+
 TRACE_COLUMNS = (
     "time_s",
     "ref_m",

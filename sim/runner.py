@@ -13,7 +13,7 @@ import numpy as np
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.sim.build import DesignPlant, build_controller, design_plant
 from maglev.sim.config import RunConfig
-from maglev.sim.loop import Outcome, Trace, simulate
+from maglev.sim.loop import Outcome, Trace, simulate, start_at_rest
 from maglev.sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
 from maglev.twin.contact import ContactGate
 from maglev.twin.faults import (
@@ -212,12 +212,7 @@ def prepare(config: RunConfig) -> PreparedRun:
     )
     current_loop = design.current_loop()
     reference, target = reference_m(config, plant.params.travel_m)
-    if config.initial == "post":
-        plant.reset_on_post()
-        current_loop.reset()
-    else:
-        plant.reset_levitating(float(reference[0]))
-        current_loop.reset(plant.params.resistance_ohm * plant.current_A)
+    start_at_rest(plant, current_loop, config.initial, float(reference[0]))
     controller.reset(plant.gap_m)
     return PreparedRun(config, plant, controller, current_loop, reference, target, schedules, pushes)
 

@@ -1,7 +1,7 @@
 """When the ball is lost: the run loop's status rules, one tick at a time (their one implementation).
 
 At the start of tick k, at t_k, from the state (x_b, ẋ_b, I) and the reference r[k], with the
-ball on the post meaning x_b ≥ T_b − ``twin.plant.POST_TOLERANCE_M`` (``Plant.on_post``):
+ball on the post meaning x_b ≥ T_b − ``twin.params.POST_TOLERANCE_M`` (``Plant.on_post``):
 
     x_b, ẋ_b or I not finite       → diverged
     x_b ≤ 0                        → hit_magnet        (``Plant.touching_magnet``)

@@ -40,3 +40,15 @@ def test_load_model_rejects_unknown_and_bad_overrides():
     with pytest.raises(ValueError, match="mass_kg"):
         twin.load_model(mass_kg=-0.1)
     assert twin.PlantParams.from_model(twin.load_model(mass_kg=0.1)).mass_kg == 0.1
+
+
+def test_rest_gap_and_lift_off_current_are_the_plants():
+    p = twin.Plant().params
+    # on the post at T_b = 14 mm; the contact lets it sink 2 µm, within the 10 µm tolerance
+    assert p.on_post_gap_m == pytest.approx(0.014 - 1e-5, abs=1e-12)
+    # I_c0(T_b) = T_b·√(2·M·g/K_m) = 14 mm·√(2·0.068·9.81/6.5308e-5) = 2.00 A ≤ 24 V/11 Ω = 2.18 A
+    assert p.lift_off_current_A == pytest.approx(0.014 * math.sqrt(2 * 0.068 * 9.81 / 6.5308e-5), rel=1e-9)
+    assert p.can_lift_off
+    # a ball 20 % heavier needs 2.19 A: beyond the rail's 2.18 A
+    heavier = PlantParams(**(p.__dict__ | {"mass_kg": 0.068 * 1.2}))
+    assert heavier.lift_off_current_A > p.voltage_limit_V / p.resistance_ohm and not heavier.can_lift_off

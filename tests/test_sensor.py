@@ -109,3 +109,24 @@ def test_ideal_sensor_ignores_gain_error_and_offset():
 def test_bad_sensor_settings_are_rejected(field, value):
     with pytest.raises(ValueError, match=field):
         SensorParams(**{field: value})
+
+
+@pytest.mark.parametrize("gain_m_per_V, offset_m", [(2.83e-3, 0.0), (2.9e-3, 3e-4), (2.7e-3, -2e-4)])
+def test_the_ideal_reading_and_its_inverse(gain_m_per_V, offset_m):
+    params = SensorParams(sensitivity_m_per_V=gain_m_per_V, offset_m=offset_m, noise_std_m=0.0)
+    gaps = np.linspace(0.001, TRAVEL, 9)
+    reading = params.ideal_reading_m(gaps, TRAVEL)
+    # the law without the ADC: the quantised sensor reads it to within one count
+    sensor = PositionSensor(params, TRAVEL)
+    for gap, ideal in zip(gaps, reading):
+        assert sensor.measure(gap) == pytest.approx(ideal, abs=params.count_m)
+    np.testing.assert_allclose(params.true_gap_m(reading, TRAVEL), gaps, rtol=0, atol=1e-15)
+
+
+def test_the_sensors_range_covers_the_travel():
+    params = SensorParams()
+    low, high = params.gap_range_m(TRAVEL)
+    # ±10 V at 2.83 mm/V: from T_b − 28.3 mm (above the face) to T_b + 28.3 mm (below the post)
+    assert low == pytest.approx(TRAVEL - 10 * 2.83e-3, abs=params.count_m)
+    assert high == pytest.approx(TRAVEL + 10 * 2.83e-3, abs=params.count_m)
+    assert low < 0 < TRAVEL < high

@@ -23,6 +23,10 @@ from pathlib import Path
 
 import mujoco
 
+#: The ball is on the post when its gap is within this of the travel [m] (the contact
+#: lets it sink 2 µm into the post at rest).
+POST_TOLERANCE_M = 1e-5
+
 #: The MAGLEV model, whose constants this module reads back.
 MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "maglev.xml"
 
@@ -105,6 +109,21 @@ class PlantParams:
     def coil_time_constant_s(self) -> float:
         """τ_c = L_c/(R_c + R_s) (37.5 ms)."""
         return self.inductance_H / self.resistance_ohm
+
+    @property
+    def on_post_gap_m(self) -> float:
+        """T_b − ``POST_TOLERANCE_M``: a ball at this gap or beyond rests on the post [m]."""
+        return self.travel_m - POST_TOLERANCE_M
+
+    @property
+    def lift_off_current_A(self) -> float:
+        """I_c0(T_b) = T_b·√(2·M_b·g/K_m): the least current that lifts the ball off the post (2.0 A)."""
+        return self.equilibrium_current_A(self.travel_m)
+
+    @property
+    def can_lift_off(self) -> bool:
+        """The amplifier's rail can drive the lift-off current: I_c0(T_b) ≤ V_max/(R_c + R_s)."""
+        return self.lift_off_current_A <= self.voltage_limit_V / self.resistance_ohm
 
     def equilibrium_current_A(self, gap_m: float) -> float:
         """I_c0 = x_b0·√(2·M_b·g/K_m): the current that holds the ball at gap x_b0."""

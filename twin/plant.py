@@ -19,10 +19,6 @@ from maglev.twin.model import load_model
 from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PlantParams
 from maglev.twin.sensor import CurrentSensor, PositionSensor, SensorParams
 
-#: The ball is on the post when its gap is within this of the travel [m] (the contact
-#: lets it sink 2 µm into the post at rest).
-POST_TOLERANCE_M = 1e-5
-
 
 class PlantStatus(enum.StrEnum):
     """The plant's own state: the ball resting on the post, levitating, fallen back onto the
@@ -91,7 +87,7 @@ class Plant:
         self._act = self.current_index = int(self.model.actuator_actadr[actuator.id])
         self._ctrl = self.data.ctrl
         self._ball = self.ball_index = int(self.model.body(BALL_BODY).id)
-        self.on_post_gap_m = self.params.travel_m - POST_TOLERANCE_M
+        self.on_post_gap_m = self.params.on_post_gap_m
         self.contact_gate = ContactGate(self.model, self.params, control_period_s)
         self.reset_on_post()
 

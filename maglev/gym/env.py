@@ -41,6 +41,7 @@ from gymnasium import spaces
 from maglev.gym.options import PLANT_FRACTIONS, EnvOptions, highest_gap_mm
 from maglev.sim.build import design_plant
 from maglev.sim.config import RunConfig
+from maglev.sim.loop import start_at_rest
 from maglev.sim.runner import reference_m
 from maglev.sim.status import RunStatus
 from maglev.sim.stepper import LoopStepper
@@ -139,13 +140,7 @@ class LevitationEnv(gymnasium.Env):
             sensor_seed,
         )
         self._reference = _reference(o, setpoint_mm, initial, plant.params.travel_m)
-        if initial == "post":
-            plant.reset_on_post(seed=sensor_seed)
-        else:
-            plant.reset_levitating(start_gap_mm * 1e-3, seed=sensor_seed)
-        if self._current_loop is not None:
-            # at rest: 0 V on the post, the voltage that holds the true plant when levitating (as prepare does)
-            self._current_loop.reset(0.0 if initial == "post" else plant.params.resistance_ohm * plant.current_A)
+        start_at_rest(plant, self._current_loop, initial, start_gap_mm * 1e-3, seed=sensor_seed)  # as prepare does
         self._stepper = LoopStepper(plant, self._current_loop, o.command_delay_samples + added_delay)
         self._k = 0
         y, i_m = self._stepper.observe(self._reference[0])

@@ -13,7 +13,7 @@ from typing import Any
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.reward import Reward
-from maglev.sim.fields import MAX_DELAY_MS, nominal_params, physics_step_s
+from maglev.sim.fields import MAX_DELAY_MS, delay_samples, nominal_params, physics_step_s, whole_samples
 from maglev.sim.status import DROP_MARGIN_M
 from maglev.twin.plant import steps_per_period
 from maglev.twin.quantities import fraction_field, select
@@ -204,7 +204,7 @@ class EnvOptions:
             f"in [0, {MAX_DELAY_MS:g}] ms",
             lambda v: 0 <= v <= MAX_DELAY_MS,
         )
-        if abs(delay * 1e-3 * rate - round(delay * 1e-3 * rate)) > 1e-9:
+        if not whole_samples(delay * 1e-3, 1.0 / rate):
             raise ValueError(
                 f"{owner}.command_delay_ms = {self.command_delay_ms!r}: must be a whole number of "
                 f"{1e3 / rate:g} ms samples"
@@ -234,12 +234,12 @@ class EnvOptions:
 
     @property
     def command_delay_samples(self) -> int:
-        return round(self.command_delay_ms * 1e-3 * self.rate_hz)
+        return delay_samples(self.command_delay_ms * 1e-3, self.dt)
 
     @property
     def max_added_delay_samples(self) -> int:
         """⌊max_added_delay_ms/T⌋, the largest delay the randomisation adds [samples]."""
-        return math.floor(self.randomization.max_added_delay_ms * 1e-3 * self.rate_hz + 1e-9)
+        return delay_samples(self.randomization.max_added_delay_ms * 1e-3, self.dt)
 
     @property
     def action_limits(self) -> tuple[float, float]:

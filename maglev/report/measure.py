@@ -209,4 +209,4 @@ def liftable(row: dict) -> bool:
     I_c0(T_b) = T_b·√(2·M·g/K_m) ≤ V_max/(R_c + R_s)."""
     nominal = nominal_params()
     params = PlantParams(**(nominal.__dict__ | {k: row[k] for k in MISMATCH}))
-    return params.equilibrium_current_A(params.travel_m) <= params.voltage_limit_V / params.resistance_ohm
+    return params.can_lift_off
