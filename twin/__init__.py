@@ -28,15 +28,19 @@ mujoco.mj_loadPluginLibrary(str(_plugin_library()))
 from maglev.twin.model import MODEL_PATH, load_model  # noqa: E402
 from maglev.twin.params import PlantParams  # noqa: E402
 from maglev.twin.plant import Plant, PlantStatus  # noqa: E402
+from maglev.twin.quantities import QUANTITIES, Quantity, quantity  # noqa: E402
 from maglev.twin.sensor import CurrentSensor, PositionSensor, SensorParams  # noqa: E402
 
 __all__ = [
     "MODEL_PATH",
+    "QUANTITIES",
     "CurrentSensor",
     "Plant",
     "PlantParams",
     "PlantStatus",
     "PositionSensor",
+    "Quantity",
     "SensorParams",
     "load_model",
+    "quantity",
 ]
