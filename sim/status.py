@@ -16,7 +16,9 @@ and once the command of tick k is known:
 A ball that starts on the post is not lost: it may rest there while the reference stays
 within 1 mm of the post, and for 1 s after the reference has left it (the time to lift off).
 A ball that has once been airborne and lands on the post again has dropped.
-``sim.loop.simulate`` and ``sim.stepper.LoopStepper`` both judge a run by these rules.
+``sim.loop.simulate`` and ``sim.stepper.LoopStepper`` both judge a run by these rules.  A
+run's outcome is a ``RunStatus``: ``ok``, a loss (named by the plant's own state,
+``twin.PlantStatus``), or the controller failing (``controller_error``, ``no_controller``).
 """
 
 from __future__ import annotations
