@@ -49,6 +49,7 @@ from maglev.sim.errors import ConfigError
 from maglev.sim.loop import Trace
 from maglev.sim.registry import ControllerLike
 from maglev.sim.runner import RunResult
+from maglev.sim.status import RunStatus
 
 if TYPE_CHECKING:
     from maglev.calibrate.fit import Calibration
@@ -106,7 +107,7 @@ class Run:
     units) and its settings.  ``result`` is the full record (``maglev.sim.runner.RunResult``)."""
 
     label: str
-    status: str
+    status: RunStatus
     t_end_s: float
     metrics: Mapping[str, Any]
     trace: Columns
@@ -117,7 +118,8 @@ class Run:
 
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        """The ball was kept and the controller answered (``RunStatus.ok``)."""
+        return self.status.ok
 
 
 @dataclass(frozen=True)
@@ -167,7 +169,7 @@ def typed(outcome: ScenarioResult, out_dir: Path | None = None) -> ScenarioRuns:
     runs = tuple(
         Run(
             label=variant.label if len(outcome.runs) > 1 else result.controller_label,
-            status=result.outcome.status.value,
+            status=result.outcome.status,
             t_end_s=result.outcome.t_end_s,
             metrics=metrics,
             trace=_trace_columns(result.trace),

@@ -51,7 +51,7 @@ def scenario_figure(title: str, runs) -> Figure:
                 xytext=(4, 4),
                 textcoords="offset points",
             )
-        if result.outcome.status.value != "ok":
+        if not result.outcome.status.ok:
             for ax in panels:
                 ax.axvline(result.outcome.t_end_s, color=color, ls=":", lw=1.0)
             ax_gap.annotate(

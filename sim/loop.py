@@ -41,15 +41,35 @@ import mujoco
 import numpy as np
 
 from maglev.controllers.blocks import DelayLine
-from maglev.sim.status import BallMonitor, check_command
+from maglev.sim.status import BallMonitor, RunStatus, check_command
 from maglev.twin.faults import Faults
-from maglev.twin.plant import Plant, PlantStatus
+from maglev.twin.plant import Plant
 
 #: One controller step longer than this is a failed controller [s] (1000 periods at 1 kHz).
 CONTROLLER_TIME_LIMIT_S = 1.0
 
 #: What ``on_progress`` returns to end a run early (a stop request, a lost remote controller).
 STOP = object()
+
+
+def start_at_rest(plant: Plant, current_loop, initial: str, gap_m: float, seed: int | None = None) -> None:
+    """Put the plant and its current loop at the start of a run (the runner's and the
+    environment's one episode start):
+
+        post        ball on the post (x_b = T_b), coil off; the current loop at 0 V
+        levitating  ball at rest at ``gap_m`` in equilibrium, I = I_c0(x_b0); the current loop
+                    holding V = (R_c + R_s)·I, the voltage that holds the true plant there
+
+    ``seed`` reseeds the sensor's noise (None: it goes on); ``current_loop`` may be None (the
+    command is the amplifier's voltage).
+    """
+    if initial == "post":
+        plant.reset_on_post(seed=seed)
+    else:
+        plant.reset_levitating(gap_m, seed=seed)
+    if current_loop is not None:
+        current_loop.reset(0.0 if initial == "post" else plant.params.resistance_ohm * plant.current_A)
+
 
 TRACE_COLUMNS = (
     "time_s",
@@ -81,7 +101,7 @@ class Trace:
 class Outcome:
     """How the run ended.  ``t_end_s`` is the time of the last recorded sample."""
 
-    status: PlantStatus
+    status: RunStatus
     t_end_s: float
     message: str = ""
     last_good_state: dict[str, float] = field(default_factory=dict)
@@ -139,7 +159,7 @@ def simulate(
 
     delay = DelayLine(command_delay_samples, initial=plant.current_A)
     t0 = plant.time_s
-    status, message = PlantStatus.OK, ""
+    status, message = RunStatus.OK, ""
     applied_force = 0.0
     # the hot loop: names bound once, MuJoCo arrays read by index, no objects made per tick
     data = plant.data
@@ -201,19 +221,19 @@ def simulate(
             i_cmd = float(controller_step(t, ref, y))
             took = perf_counter() - asked
         except Exception as failure:  # the controller's bug ends its run, not the program
-            status, message = PlantStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
+            status, message = RunStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
             error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
         else:
             if not isfinite(i_cmd):
-                status, message = PlantStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
+                status, message = RunStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
             elif took > controller_time_limit_s:
                 status, message = (
-                    PlantStatus.CONTROLLER_ERROR,
+                    RunStatus.CONTROLLER_ERROR,
                     f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)",
                 )
-            if status is not PlantStatus.OK:
+            if not status.ok:
                 error = {"type": "ControllerError", "message": message, "traceback": ""}
-        if status is not PlantStatus.OK:
+        if not status.ok:
             t_lost = t
             k -= 1
             break

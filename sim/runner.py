@@ -13,7 +13,7 @@ import numpy as np
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.sim.build import DesignPlant, build_controller, design_plant
 from maglev.sim.config import RunConfig
-from maglev.sim.loop import Outcome, Trace, simulate
+from maglev.sim.loop import Outcome, Trace, simulate, start_at_rest
 from maglev.sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
 from maglev.twin.contact import ContactGate
 from maglev.twin.faults import (
@@ -27,7 +27,9 @@ from maglev.twin.faults import (
 )
 from maglev.twin.model import load_model
 from maglev.twin.plant import Plant
+from maglev.twin.quantities import select
 from maglev.twin.sensor import SensorParams
+from maglev.twin.warnings import captured_warnings
 
 
 @dataclass
@@ -41,6 +43,8 @@ class RunResult:
     voltage_limit_V: float
     target_m: np.ndarray  # the unlimited reference (eq. 37's pattern, or the set-point)
     controller_label: str = ""
+    mujoco_warnings: int = 0  # how many warnings MuJoCo raised during the run (twin.warnings)
+    mujoco_warning: str = ""  # the first one's text
 
     @property
     def dt(self) -> float:
@@ -76,7 +80,10 @@ class RunResult:
             "wall_time_s": self.wall_time_s,
             "realtime_factor": self.realtime_factor,
             "clamped_command_samples": int(np.count_nonzero((command < low) | (command > high))),
+            "mujoco_warnings": self.mujoco_warnings,
         }
+        if self.mujoco_warnings:
+            out["mujoco_warning"] = self.mujoco_warning
         return out | ({"error": o.error} if o.error else {})
 
 
@@ -183,10 +190,9 @@ def prepare(config: RunConfig) -> PreparedRun:
     parameters, before anything runs.
     """
     sensor = SensorParams(
-        sensitivity_m_per_V=config.sensor_gain_mm_per_V * 1e-3,
-        offset_m=config.sensor_offset_mm * 1e-3,
         noise_std_m=config.noise_std_mm * 1e-3,
         ideal=config.ideal_sensor,
+        **{q.key: config.get(q.name) * q.si_per_unit for q in select(run_setting=True, in_model=False)},
     )
     plant = Plant(
         control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor, seed=config.seed
@@ -206,12 +212,7 @@ def prepare(config: RunConfig) -> PreparedRun:
     )
     current_loop = design.current_loop()
     reference, target = reference_m(config, plant.params.travel_m)
-    if config.initial == "post":
-        plant.reset_on_post()
-        current_loop.reset()
-    else:
-        plant.reset_levitating(float(reference[0]))
-        current_loop.reset(plant.params.resistance_ohm * plant.current_A)
+    start_at_rest(plant, current_loop, config.initial, float(reference[0]))
     controller.reset(plant.gap_m)
     return PreparedRun(config, plant, controller, current_loop, reference, target, schedules, pushes)
 
@@ -228,9 +229,18 @@ def run(
     """Simulate ``config`` (or a prepared run) on the twin.
 
     ``on_tick(plant, k)``, when given, is called every ``tick_every`` ticks (a live view, real-time
-    pacing); returning ``sim.loop.STOP`` ends the run there.
+    pacing); returning ``sim.loop.STOP`` ends the run there.  MuJoCo's warnings are captured
+    (``twin.warnings``): the result counts them and keeps the first, none reaches the working
+    directory.
     """
-    prepared = config if isinstance(config, PreparedRun) else prepare(config)
+    with captured_warnings() as warnings:
+        prepared = config if isinstance(config, PreparedRun) else prepare(config)
+        result = _simulate(prepared, progress, description, on_tick, tick_every)
+    result.mujoco_warnings, result.mujoco_warning = warnings.count, warnings.first
+    return result
+
+
+def _simulate(prepared: PreparedRun, progress: bool, description: str, on_tick, tick_every: int) -> RunResult:
     config, plant = prepared.config, prepared.plant
     with _progress_bar(config.samples, progress and on_tick is None, description) as update:
         callback, every = update, 1000

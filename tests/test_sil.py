@@ -52,7 +52,7 @@ from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sim.loop import STOP, TRACE_COLUMNS
 from maglev.sim.runner import prepare, run
-from maglev.twin.plant import PlantStatus
+from maglev.sim.status import RunStatus
 
 PIV = {"controller": "piv"}
 
@@ -328,7 +328,7 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
         "wrong_seq": abused,
     }
     assert stats["held_commands"] == 0 and stats["retransmissions"] == 0 and stats["ticks"] == 1000
-    assert served.result.outcome.status is PlantStatus.OK
+    assert served.result.outcome.status is RunStatus.OK
     assert_counts_add_up(stats, len(served.result.trace))
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
@@ -342,7 +342,7 @@ def test_a_lost_reply_is_recovered_by_retransmission_not_a_lost_controller(tmp_p
         tmp_path, overrides, lambda seq, command, attempt: [] if seq % 10 == 3 and attempt == 0 else None
     )
     stats = served.statistics
-    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 300
+    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 300
     assert stats["retransmissions"] == 30 and stats["held_commands"] == 0
     assert served.result.wall_time_s >= 30 * RETRANSMIT_FIRST_S
     assert_counts_add_up(stats, len(served.result.trace))
@@ -361,7 +361,7 @@ def test_a_slow_reply_is_waited_for_and_its_repeats_are_idempotent(tmp_path):
 
     served, _ = serve_scripted(tmp_path, overrides, script)
     stats = served.statistics
-    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 300
+    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 300
     assert stats["retransmissions"] >= 4  # re-sent at 0.05, 0.15, 0.35 and 0.75 s at least
     assert stats["rejected"]["duplicate"] == stats["retransmissions"]
     assert stats["rtt_us"]["max"] >= 1.5e6
@@ -376,7 +376,7 @@ def test_a_silent_lock_step_client_is_no_controller_with_the_time(tmp_path):
     options = ServeOptions(port=0, pace="none", timeout_s=0.5)
     served, _ = serve_scripted(tmp_path, overrides, lambda seq, command, attempt: [] if seq >= 100 else None, options)
     outcome, stats = served.result.outcome, served.statistics
-    assert outcome.status is PlantStatus.NO_CONTROLLER and outcome.error is None
+    assert outcome.status is RunStatus.NO_CONTROLLER and outcome.error is None
     assert len(served.result.trace) == 100 and stats["controller_lost_at_s"] == pytest.approx(0.1)
     assert "0.100 s" in outcome.message and "0.5 s" in outcome.message
     assert stats["ended_at_tick"] == {"seq": 100, "why": "lost"}
@@ -425,7 +425,7 @@ def test_a_flood_that_makes_the_kernel_drop_datagrams_does_not_break_lock_step(t
     served = runs[0]
     assert client.error is None
     stats = served.statistics
-    assert served.result.outcome.status is PlantStatus.OK and stats["ticks"] == 300
+    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 300
     assert stats["rejected"]["foreign"] > 0 and len(stats["foreign_senders"]) == 1
     assert stats["kernel_drops"] > 0, stats
     assert_counts_add_up(stats, len(served.result.trace))
@@ -468,7 +468,7 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
     refusals = [line for line in lines if "refused a second client" in line]
     assert len(refusals) == 2 and len(served.statistics["foreign_senders"]) == 2
     assert served.statistics["rejected"]["foreign"] >= 6
-    assert served.result.outcome.status is PlantStatus.OK and not client.refused
+    assert served.result.outcome.status is RunStatus.OK and not client.refused
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
 
@@ -520,7 +520,7 @@ def test_a_non_finite_reply_is_controller_error_as_in_process(tmp_path):
     prepared = prepare(config)
     local = run(dataclasses.replace(prepared, controller=NaNAt(prepared.controller, 200)), progress=False)
     sil = served.result
-    assert sil.outcome.status is local.outcome.status is PlantStatus.CONTROLLER_ERROR
+    assert sil.outcome.status is local.outcome.status is RunStatus.CONTROLLER_ERROR
     assert sil.outcome.t_end_s == local.outcome.t_end_s == pytest.approx(0.2)
     assert len(sil.trace) == len(local.trace) == 200 and "nan" in sil.outcome.message
     assert served.statistics["ended_at_tick"] == {"seq": 200, "why": "non_finite"}
@@ -535,7 +535,7 @@ def test_the_loop_ends_where_on_progress_asks_and_keeps_what_it_ran():
     config = RunConfig(controller="piv", duration_s=0.2)
     whole = run(config, progress=False)
     stopped = run(prepare(config), progress=False, on_tick=lambda plant, k: STOP if k == 50 else None, tick_every=1)
-    assert len(stopped.trace) == 50 and stopped.outcome.status is PlantStatus.OK
+    assert len(stopped.trace) == 50 and stopped.outcome.status is RunStatus.OK
     assert stopped.outcome.t_end_s == pytest.approx(0.049)
     for column in TRACE_COLUMNS:
         assert np.array_equal(stopped.trace[column], whole.trace[column][:50])
@@ -648,7 +648,7 @@ def test_no_controller_is_a_status_after_the_timeout_not_a_hang(tmp_path):
     with SilServer("servo", PIV, ServeOptions(port=0, timeout_s=0.3), out=tmp_path / "none") as server:
         served = server.run()
     assert 0.3 <= time.monotonic() - start < 5.0
-    assert served.result.outcome.status is PlantStatus.NO_CONTROLLER and len(served.result.trace) == 0
+    assert served.result.outcome.status is RunStatus.NO_CONTROLLER and len(served.result.trace) == 0
     metrics = json.loads((tmp_path / "none" / "metrics.json").read_text())
     assert metrics["status"] == "no_controller" and "0.3 s" in metrics["message"]
     assert metrics["sil"]["ticks"] == 0 and metrics["sil"]["peer"] is None
@@ -673,7 +673,7 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
     assert client.error is None and not client.is_alive()  # it heard END
     result, stats = served.result, served.statistics
     rows = len(result.trace)
-    assert result.outcome.status in (PlantStatus.BALL_DROPPED, PlantStatus.HIT_MAGNET, PlantStatus.NO_CONTROLLER)
+    assert result.outcome.status in (RunStatus.BALL_DROPPED, RunStatus.HIT_MAGNET, RunStatus.NO_CONTROLLER)
     assert 300 < rows < 5000 and stats["ticks"] == rows
     command = result.trace["current_cmd_A"]
     assert np.all(command[300:] == command[299])
@@ -734,7 +734,7 @@ def test_a_controller_designed_for_another_rate_is_refused_by_the_client(tmp_pat
         served = server.run()
     thread.join(10.0)
     assert len(errors) == 1 and isinstance(errors[0], ConfigError) and "--rate (500)" in str(errors[0])
-    assert served.result.outcome.status is PlantStatus.NO_CONTROLLER  # the twin saw it fall silent
+    assert served.result.outcome.status is RunStatus.NO_CONTROLLER  # the twin saw it fall silent
     assert served.statistics["ticks"] == 1 and served.statistics["ended_at_tick"]["why"] == "lost"
 
 
@@ -798,7 +798,7 @@ def test_the_example_client_in_docs_sil_md_levitates_and_tracks(tmp_path, proces
         served = server.run()
     _, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
-    assert served.result.outcome.status is PlantStatus.OK and served.statistics["held_commands"] == 0
+    assert served.result.outcome.status is RunStatus.OK and served.statistics["held_commands"] == 0
     in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][2]["tracking_rms_error_mm"]
     assert abs(served.metrics["tracking_rms_error_mm"] / in_process - 1) <= 0.10  # the same gains, another filter
 
@@ -843,7 +843,7 @@ def test_a_protocol_1_client_keeps_working_unchanged(tmp_path, processes):
     _, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
     stats = served.statistics
-    assert served.result.outcome.status is PlantStatus.OK and stats["protocol"] == 1 and stats["held_commands"] == 0
+    assert served.result.outcome.status is RunStatus.OK and stats["protocol"] == 1 and stats["held_commands"] == 0
     assert stats["rejected"]["malformed"] == 0  # its announcement is an announcement
     assert_counts_add_up(stats, 4000)
     reference_mm = registry.get("servo").metrics(in_process(overrides))["tracking_rms_error_mm"]
@@ -869,7 +869,7 @@ def test_tick_0_waits_for_a_slow_first_reply_in_real_time(tmp_path):
 def test_the_twin_serves_over_ipv6_loopback(tmp_path):
     overrides = PIV | {"duration_s": 0.2}
     served, _ = serve_scripted(tmp_path, overrides, options=ServeOptions(host="::1", port=0, pace="none"))
-    assert served.statistics["listen"].startswith("::1:") and served.result.outcome.status is PlantStatus.OK
+    assert served.statistics["listen"].startswith("::1:") and served.result.outcome.status is RunStatus.OK
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
 
@@ -901,7 +901,7 @@ def test_the_c_client_in_lock_step_reproduces_the_in_process_piv_bit_for_bit(tmp
             out, err = client.communicate(timeout=30)
     samples = round(C_CLIENT_DURATION_S * 1000)
     assert client.returncode == 0 and f"{samples} ticks answered" in out, err
-    assert served.result.outcome.status is PlantStatus.OK and len(served.result.trace) == samples
+    assert served.result.outcome.status is RunStatus.OK and len(served.result.trace) == samples
     assert served.statistics["protocol"] == 2
     assert_counts_add_up(served.statistics, samples)
     assert_same_trace(served.result.trace, in_process(overrides).trace)

@@ -40,5 +40,4 @@ def main(args: argparse.Namespace) -> int:
                 f"{error.get('type', '?')}: {' '.join(str(error.get('message', '')).split())}"
             )
     print(f"written to {out}/ (trace.csv, metrics.json, figure.png)")
-    statuses = {r.outcome.status.value for _, r, _ in outcome.runs}
-    return 1 if args.strict and statuses != {"ok"} else 0
+    return 1 if args.strict and not all(r.outcome.status.ok for _, r, _ in outcome.runs) else 0

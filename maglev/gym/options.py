@@ -13,9 +13,10 @@ from typing import Any
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.reward import Reward
-from maglev.sim.fields import MAX_DELAY_MS, nominal_params, physics_step_s
+from maglev.sim.fields import MAX_DELAY_MS, delay_samples, nominal_params, physics_step_s, whole_samples
 from maglev.sim.status import DROP_MARGIN_M
 from maglev.twin.plant import steps_per_period
+from maglev.twin.quantities import fraction_field, select
 
 TASKS = ("setpoint", "servo")
 ACTIONS = ("current", "voltage")
@@ -24,14 +25,10 @@ INITIAL_STATES = ("levitating", "post")
 MAX_EPISODE_S = 3600.0
 #: Eq. (37)'s pattern stays within its centre ± 1.5 mm (|sin a + 0.5·sin b| ≤ 1.5).
 SERVO_AMPLITUDE_MM = 1.5
-#: The plant constants the randomisation draws, as ``twin.load_model`` names them, and the
-#: ``DomainRandomization`` field of each one's fraction.
-PLANT_FRACTIONS = {
-    "mass_kg": "mass_fraction",
-    "km": "km_fraction",
-    "coil_resistance_ohm": "coil_resistance_fraction",
-    "inductance_H": "inductance_fraction",
-}
+#: The plant constants the randomisation draws (``twin.quantities``' randomisable rows), as
+#: ``twin.load_model`` names them, and the ``DomainRandomization`` field of each one's fraction:
+#: the name without its unit, and ``_fraction`` (mass_kg: mass_fraction).
+PLANT_FRACTIONS = {q.name: fraction_field(q) for q in select(randomisable=True, in_model=True)}
 
 
 def highest_gap_mm() -> float:
@@ -207,7 +204,7 @@ class EnvOptions:
             f"in [0, {MAX_DELAY_MS:g}] ms",
             lambda v: 0 <= v <= MAX_DELAY_MS,
         )
-        if abs(delay * 1e-3 * rate - round(delay * 1e-3 * rate)) > 1e-9:
+        if not whole_samples(delay * 1e-3, 1.0 / rate):
             raise ValueError(
                 f"{owner}.command_delay_ms = {self.command_delay_ms!r}: must be a whole number of "
                 f"{1e3 / rate:g} ms samples"
@@ -237,12 +234,12 @@ class EnvOptions:
 
     @property
     def command_delay_samples(self) -> int:
-        return round(self.command_delay_ms * 1e-3 * self.rate_hz)
+        return delay_samples(self.command_delay_ms * 1e-3, self.dt)
 
     @property
     def max_added_delay_samples(self) -> int:
         """⌊max_added_delay_ms/T⌋, the largest delay the randomisation adds [samples]."""
-        return math.floor(self.randomization.max_added_delay_ms * 1e-3 * self.rate_hz + 1e-9)
+        return delay_samples(self.randomization.max_added_delay_ms * 1e-3, self.dt)
 
     @property
     def action_limits(self) -> tuple[float, float]:

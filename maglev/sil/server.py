@@ -43,7 +43,7 @@ from maglev.sil.stats import format_statistics, machine_busy_s, sil_statistics
 from maglev.sil.stop import StopRequest
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.runner import RunResult, prepare, run
-from maglev.twin.plant import PlantStatus
+from maglev.sim.status import RunStatus
 
 #: settings of the in-process controller, which the twin serving a remote one does not know
 TWIN_UNKNOWN = ("controller", "controller_params")
@@ -131,7 +131,7 @@ class SilServer:
             )
         peer = endpoint.await_controller(options.timeout_s, stop)
         if peer is None:
-            status = PlantStatus.STOPPED if stop.requested else PlantStatus.NO_CONTROLLER
+            status = RunStatus.STOPPED if stop.requested else RunStatus.NO_CONTROLLER
             why = (
                 f"stopped by {stop.signal} before a controller announced itself"
                 if stop.requested
@@ -184,7 +184,7 @@ class SilServer:
         mark_latest(self.out_dir)
 
 
-def _unrun(prepared, status: PlantStatus, message: str, waited_s: float) -> RunResult:
+def _unrun(prepared, status: RunStatus, message: str, waited_s: float) -> RunResult:
     """The result of a run that never started: no samples, ``status`` (no_controller, or
     stopped), the wall time spent waiting (a real-time factor of 0)."""
     plant = prepared.plant
@@ -206,15 +206,15 @@ def _ended(result: RunResult, remote: RemoteController, stop: StopRequest, timeo
     first stays as the loop judged it."""
     outcome = result.outcome
     t_s, state = outcome.t_end_s, outcome.last_good_state
-    if remote.ended == "non_finite" and outcome.status is PlantStatus.CONTROLLER_ERROR:
+    if remote.ended == "non_finite" and outcome.status is RunStatus.CONTROLLER_ERROR:
         why = f"the remote controller replied {remote.non_finite_command} to tick {remote.seq - 1} at t = {t_s:.3f} s"
         error = {"type": "ControllerError", "message": why, "traceback": ""}
-        outcome = Outcome(PlantStatus.CONTROLLER_ERROR, t_s, why, state, error)
-    elif remote.ended == "lost" and outcome.status is PlantStatus.CONTROLLER_ERROR:
+        outcome = Outcome(RunStatus.CONTROLLER_ERROR, t_s, why, state, error)
+    elif remote.ended == "lost" and outcome.status is RunStatus.CONTROLLER_ERROR:
         why = f"no reply for {timeout_s:g} s: the controller was lost at t = {remote.lost_at_s:.3f} s"
-        outcome = Outcome(PlantStatus.NO_CONTROLLER, t_s, why, state)
-    elif stop.requested and (remote.ended == "stopped" or outcome.status is PlantStatus.OK):
-        outcome = Outcome(PlantStatus.STOPPED, t_s, f"stopped by {stop.signal} at t = {t_s:.3f} s", state)
+        outcome = Outcome(RunStatus.NO_CONTROLLER, t_s, why, state)
+    elif stop.requested and (remote.ended == "stopped" or outcome.status is RunStatus.OK):
+        outcome = Outcome(RunStatus.STOPPED, t_s, f"stopped by {stop.signal} at t = {t_s:.3f} s", state)
     return dataclasses.replace(result, outcome=outcome)
 
 
@@ -266,4 +266,4 @@ def serve_command(
     print(f"written to {served.out_dir}/ ({files})")
     if served.exit_code:
         return served.exit_code
-    return 1 if strict and result.outcome.status is not PlantStatus.OK else 0
+    return 1 if strict and not result.outcome.status.ok else 0

@@ -14,6 +14,7 @@ from pathlib import Path
 from maglev.outputs import fresh_out_dir, mark_latest, save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.processes import signals_end_the_run
 from maglev.sim.errors import ConfigError
+from maglev.sim.status import RunStatus
 from maglev.sweep.directory import SweepDirectory, resume_plan
 from maglev.sweep.execution import SweepInterrupted, make_executor, run_sweep, sorted_rows
 from maglev.sweep.figure import sweep_figure
@@ -26,7 +27,7 @@ from maglev.sweep.plan import (
     parse_vary,
     sweep_points,
 )
-from maglev.sweep.summary import explain, summarise, summary_markdown
+from maglev.sweep.summary import explain, lost_row, summarise, summary_markdown
 
 #: the tables are rewritten from the finished points at most this often during a sweep [s]
 SAVE_EVERY_S = 2.0
@@ -131,8 +132,8 @@ def sweep_command(
     write_json_atomic(directory.path / "summary.json", {"title": title, "controllers": [asdict(s) for s in summaries]})
     write_text_atomic(directory.path / "summary.md", summary_markdown(title, summaries, controllers))
     mark_latest(directory.path)
-    failed = sum(r.get("status") == "error" for r in rows)
-    lost = sum(r.get("status") not in ("ok", "error") for r in rows)
+    failed = sum(r.get("status") == RunStatus.ERROR for r in rows)
+    lost = sum(lost_row(r) for r in rows)
     for summary in summaries:
         if summary.lost:
             print(explain(summary, controllers))

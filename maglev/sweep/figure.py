@@ -22,7 +22,7 @@ from matplotlib.lines import Line2D
 from matplotlib.transforms import blended_transform_factory
 
 from maglev.sweep.labels import axis_label
-from maglev.sweep.summary import OK, group_of, is_number, metric_keys
+from maglev.sweep.summary import group_of, is_number, metric_keys, row_ok
 
 #: the metric a sweep's figure shows, in order of preference (else the rows' first metric)
 MAP_METRICS = ("tracking_rms_error_mm", "peak_deviation_mm", "max_abs_error_mm")
@@ -88,9 +88,9 @@ def _legend(ax, any_lost: bool) -> None:
 
 def _split(rows: list[dict], key: str, metric: str) -> tuple[list[tuple[float, float]], list[float]]:
     """((x, metric) of the kept runs sorted by x, x of the lost runs) for the rows that have ``key``."""
-    kept = sorted((r[key], r[metric]) for r in rows if is_number(r.get(key)) and r.get("status") == OK
+    kept = sorted((r[key], r[metric]) for r in rows if is_number(r.get(key)) and row_ok(r)
                   and is_number(r.get(metric)))  # fmt: skip
-    lost = [r[key] for r in rows if is_number(r.get(key)) and (r.get("status") != OK or not is_number(r.get(metric)))]
+    lost = [r[key] for r in rows if is_number(r.get(key)) and (not row_ok(r) or not is_number(r.get(metric)))]
     return kept, lost
 
 
@@ -111,7 +111,7 @@ def line_figure(rows: Sequence[dict], key: str, swept: Sequence[str], title: str
             ax.plot([x for x, _ in kept], [y for _, y in kept], "o-", color=colour, label=group)
         _lost(ax, lost, colour, i)
         any_lost |= bool(lost)
-        level = [r[metric] for r in mine if key not in r and r.get("status") == OK and is_number(r.get(metric))]
+        level = [r[metric] for r in mine if key not in r and row_ok(r) and is_number(r.get(metric))]
         if level and not kept:
             ax.axhline(level[0], color=colour, ls="--", label=f"{group} (no {key})")
     _x_range(ax, rows, key)
@@ -139,7 +139,7 @@ def map_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> Figure
     groups = _groups(rows, swept)
     fig = Figure(figsize=(5.5 * len(groups) + 1.5, 4.8), layout="constrained")
     axes = fig.subplots(1, len(groups), squeeze=False)[0]
-    values = [r[metric] for r in rows if metric and is_number(r.get(metric)) and r.get("status") == OK]
+    values = [r[metric] for r in rows if metric and is_number(r.get(metric)) and row_ok(r)]
     vmin, vmax = (min(values), max(values)) if values else (0.0, 1.0)
     shown = None
     for ax, (group, mine) in zip(axes, groups.items()):
@@ -147,7 +147,7 @@ def map_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> Figure
         has = [any(is_number(r.get(k)) for r in mine) for k in keys]
         placed = [r for r in mine if all(is_number(r.get(k)) or not h for k, h in zip(keys, has))]
 
-        good = [r for r in placed if r.get("status") == OK and metric and is_number(r.get(metric))]
+        good = [r for r in placed if row_ok(r) and metric and is_number(r.get(metric))]
         bad = [r for r in placed if r not in good]
         shown = ax.scatter(
             _at(good, keys[0], has[0]),
@@ -223,7 +223,7 @@ def _choices_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> F
     ax = fig.subplots()
     groups = _groups(rows, swept)
     for i, mine in enumerate(groups.values()):
-        good = [r[metric] for r in mine if metric and r.get("status") == OK and is_number(r.get(metric))]
+        good = [r[metric] for r in mine if metric and row_ok(r) and is_number(r.get(metric))]
         ax.plot([i] * len(good), good, "o", color=f"C{i}")
         _lost(ax, [i] * (len(mine) - len(good)), "r")
     ax.set_xticks(range(len(groups)), list(groups), rotation=20, ha="right", fontsize=8)

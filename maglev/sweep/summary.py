@@ -16,12 +16,26 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from maglev.sim.status import RunStatus
 from maglev.sweep.labels import unit_text
 
 #: row entries that are the sweep's bookkeeping or the wall clock's, not a run's metrics
 NOT_METRICS = frozenset({"index", "seed", "t_end_s", "wall_time_s", "realtime_factor"})
-#: the run statuses that are no loss of the ball: a good run, and a point that failed to run
-OK, FAILED = "ok", "error"
+
+
+def _status(row: dict) -> RunStatus:
+    return RunStatus(row.get("status", RunStatus.ERROR))
+
+
+def row_ok(row: dict) -> bool:
+    """A row whose run kept the ball and the controller answering."""
+    return _status(row).ok
+
+
+def lost_row(row: dict) -> bool:
+    """A row whose run did not keep the ball (or its controller): neither ok nor a point that failed to run."""
+    status = _status(row)
+    return not status.ok and status is not RunStatus.ERROR
 
 
 def group_of(row: dict) -> str:
@@ -96,8 +110,8 @@ def lost_by(rows: Sequence[dict], swept: Iterable[str]) -> list[LostBy]:
     """Each numeric swept setting's range over the lost runs against the kept, best separation first."""
     out = []
     for key in swept:
-        lost = np.array([r[key] for r in rows if r.get("status") not in (OK, FAILED) and is_number(r.get(key))])
-        kept = np.array([r[key] for r in rows if r.get("status") == OK and is_number(r.get(key))])
+        lost = np.array([r[key] for r in rows if lost_row(r) and is_number(r.get(key))])
+        kept = np.array([r[key] for r in rows if _status(r).ok and is_number(r.get(key))])
         if not lost.size:
             continue
         auc = _auc(lost, kept) if kept.size else 0.5
@@ -121,8 +135,8 @@ def summarise(rows: Sequence[dict], swept: Sequence[str]) -> list[GroupSummary]:
     out = []
     for controller in sorted({group_of(r) for r in rows}):
         mine = [r for r in rows if group_of(r) == controller]
-        kept = [r for r in mine if r.get("status") == OK]
-        failed = sum(r.get("status") == FAILED for r in mine)
+        kept = [r for r in mine if _status(r).ok]
+        failed = sum(_status(r) is RunStatus.ERROR for r in mine)
         stats = {}
         for key in metrics:
             values = np.array([r[key] for r in kept if is_number(r.get(key))], dtype=float)
