@@ -1,0 +1,401 @@
+"""Adversarial inputs over the whole command surface, and the one judge of their outcomes.
+
+A case is a command line and the files it is handed (settings files, recordings, run and sweep
+directories, a user's module), written into an empty working directory before the command runs
+there.  The contract every case is judged against (README, "Commands"):
+
+    ok         exit 0 (a run that lost the ball still exits 0: its status says so)
+    refused    exit 2, no traceback, and the error in one line ``maglev CMD: error: …`` (argparse's
+               usage line may stand before it)
+    traceback  any other end: an exception, exit 1, or "Traceback" on stderr; always our bug
+    hang       no answer within the case's time limit
+    stray      a file written into the working directory outside ``--out`` and the inputs
+
+The kinds of case (``KINDS``) follow what a user can hand over: option text, settings files,
+recordings, run directories, sweep directories, paths, their own modules, and sizes.  Every
+strategy keeps simulated runs short (the inputs are the point, not endurance).
+
+``judge`` runs one case in-process in a directory of its own; ``tests/test_adversarial.py`` runs a
+seeded sample, ``python -m benchmarks.soak_commands`` the long soak in worker processes that a hung
+case cannot stop.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import sys
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hypothesis import strategies as st
+
+OUTCOMES = ("ok", "refused", "traceback", "hang", "stray")
+#: the longest simulated time a case may ask for [s]
+SHORT_S = "0.2"
+
+
+@dataclass(frozen=True)
+class Case:
+    """A command line (``{out}`` and ``{cwd}`` stand for the case's output and working paths) and
+    the files to write first: relative path → bytes, or a directory's name → None."""
+
+    kind: str
+    argv: tuple[str, ...]
+    files: tuple[tuple[str, bytes | None], ...] = ()
+    #: where the command may write, relative to the working directory (its ``--out``)
+    out: str = "out"
+
+    def describe(self) -> str:
+        return f"[{self.kind}] maglev " + " ".join(self.argv)
+
+
+@dataclass
+class Outcome:
+    kind: str  # one of OUTCOMES
+    code: int | None
+    stderr: str
+    strays: list[str] = field(default_factory=list)
+
+
+# ---- strategies --------------------------------------------------------------------------------
+NUMBERS = st.sampled_from(
+    ["0", "-1", "1", "nan", "inf", "-inf", "1e308", "1e-300", "1e-9", "abc", "", "1,5", "0x10", "1000", "250", "7"]
+)
+SCENARIOS = st.sampled_from(["servo", "regulatory", "delay", "step", "current-step", "imc-unstable", "nosuch"])
+CONTROLLERS = st.sampled_from(["eimc", "piv", "lqr", "imc", "nosuch", ":x", "os:system", "usermod:Thing", "a:b:c"])
+SET_KEYS = st.sampled_from(
+    [
+        "mass_kg",
+        "km",
+        "duration_s",
+        "rate",
+        "delay_ms",
+        "seed",
+        "setpoint_mm",
+        "noise_std_mm",
+        "controller_time_limit_s",
+        "disturbance_force_N",
+        "controller.lambda_s",
+        "controller.theta_ms",
+        "colour",
+    ]
+)
+
+
+@st.composite
+def option_text(draw) -> Case:
+    """Any command with option values of every shape."""
+    command = draw(st.sampled_from(["run", "design", "linearize", "analyze", "config", "list"]))
+    if command == "run":
+        argv = ["run", draw(SCENARIOS), "--quiet", "--out", "{out}", "--duration", SHORT_S]
+        for _ in range(draw(st.integers(0, 3))):
+            option = draw(st.sampled_from(["--rate", "--lambda", "--delay-ms", "--seed", "--controller", "--set"]))
+            if option == "--set":
+                argv += ["--set", f"{draw(SET_KEYS)}={draw(NUMBERS)}"]
+            elif option == "--controller":
+                argv += ["--controller", draw(CONTROLLERS)]
+            else:
+                argv += [option, draw(NUMBERS)]
+        # keep the run short even if a --set duration_s was drawn
+        argv += ["--duration", SHORT_S] if draw(st.booleans()) else []
+    elif command == "design":
+        argv = ["design", draw(st.sampled_from(["eimc", "piv", "lqr", "current", "imc", "nosuch"]))]
+        argv += ["--rate", draw(NUMBERS)] if draw(st.booleans()) else []
+        argv += ["--lambda", draw(NUMBERS)] if draw(st.booleans()) else []
+        argv += ["--theta-ms", draw(NUMBERS)] if draw(st.booleans()) else []
+    elif command == "linearize":
+        argv = ["linearize", "--gap-mm", draw(NUMBERS)]
+        argv += ["--chain", "--rate", draw(NUMBERS)] if draw(st.booleans()) else []
+    elif command == "analyze":
+        argv = ["analyze", "--gap-mm", draw(NUMBERS)]
+        argv += ["--lambda", draw(NUMBERS)] if draw(st.booleans()) else []
+        argv += ["--controller", draw(CONTROLLERS)] if draw(st.booleans()) else []
+    elif command == "config":
+        argv = ["config", "--params-of", draw(CONTROLLERS)] if draw(st.booleans()) else ["config", "--schema"]
+    else:
+        argv = ["list"]
+    return Case("option", tuple(argv))
+
+
+def _nested_toml(depth: int) -> bytes:
+    return ("".join(f"[{'.'.join(['t'] * (i + 1))}]\n" for i in range(depth))).encode()
+
+
+SETTINGS_BODIES = st.one_of(
+    st.binary(min_size=1, max_size=200),
+    st.sampled_from(
+        [
+            b"\xff\xfe\x00garbage",
+            "duration_s = 0.2\n".encode("utf-16"),
+            _nested_toml(600),
+            b"a = " + b"[" * 5000 + b"]" * 5000,
+            b'{"a": ' * 3000 + b"1" + b"}" * 3000,
+            b"duration_s = 0.2\n" + b"# padding\n" * 200_000,
+            b"duration_s = 0.2\nmass_kg = -1\n",
+            b'duration_s = 0.2\n[controller]\nname = "piv"\nlambda_s = 0.2\n',
+            b'duration_s = 0.2\n[controller]\nname = "usermod:Thing"\n',
+            b"[1, 2]",
+            b"",
+        ]
+    ),
+)
+
+
+@st.composite
+def settings_file(draw) -> Case:
+    name = draw(st.sampled_from(["s.toml", "s.json", "s.txt", "s"]))
+    body = draw(SETTINGS_BODIES)
+    return Case("settings", ("run", "servo", "--quiet", "--out", "{out}", "--config", name), ((name, body),))
+
+
+def _csv(rows: list[list[str]], header: str = "time_s,gap_meas_mm,current_A,voltage_V") -> bytes:
+    return (header + "\n" + "\n".join(",".join(row) for row in rows) + "\n").encode()
+
+
+@st.composite
+def recording(draw) -> Case:
+    """A recording as a user might hand one over: wrong units, wrong encodings, damaged."""
+    n = draw(st.integers(0, 400))
+    dt = draw(st.sampled_from([0.001, 1.0, 0.002, 0.0, -0.001]))
+    gap_scale = draw(st.sampled_from([1.0, 1e-3, 1e3]))
+    current_scale = draw(st.sampled_from([1.0, 1e3]))
+    rows = [
+        [f"{i * dt:.6f}", f"{(8.0 + 0.5 * ((i // 50) % 2)) * gap_scale:.6g}", f"{1.2 * current_scale:.6g}", "10"]
+        for i in range(n)
+    ]
+    variant = draw(st.sampled_from(["plain", "latin1", "utf16", "long-field", "missing-column", "text", "mat"]))
+    if variant == "plain":
+        body = _csv(rows)
+    elif variant == "latin1":
+        body = _csv(rows, "time_s,gap_meas_mm,current_A,voltage_V,note_é").replace(b"\xc3\xa9", b"\xe9")
+    elif variant == "utf16":
+        body = _csv(rows).decode().encode("utf-16")
+    elif variant == "long-field":
+        body = _csv(rows) + b"1," + b"9" * 200_000 + b",1,1\n"
+    elif variant == "missing-column":
+        body = _csv([row[:2] for row in rows], "time_s,gap_meas_mm")
+    elif variant == "text":
+        body = draw(st.binary(max_size=300))
+    else:
+        body = b"MATLAB 5.0 MAT-file" + draw(st.binary(max_size=200))
+    name = "rec.mat" if variant == "mat" else "rec.csv"
+    argv = ["calibrate", name, "--quiet", "--out", "{out}"]
+    if draw(st.booleans()):
+        argv += [draw(st.sampled_from(["--fit", "--fix", "--rate", "--column"]))]
+        argv += [draw(st.sampled_from(["km", "km,mass_kg", "km=abc", "inductance_H=1e-30", "inf", "1000", "x=y*2"]))]
+    return Case("recording", tuple(argv), ((name, body),))
+
+
+TRACE_HEADER = "time_s,gap_m,gap_meas_m,ref_m,current_A,current_cmd_A,voltage_V\n"
+
+
+@st.composite
+def run_directory(draw) -> Case:
+    """A run directory as ``maglev run`` writes one, damaged."""
+    damage = draw(st.sampled_from(["truncated", "garbage", "no-columns", "odd-metrics", "empty", "no-metrics"]))
+    good_rows = "".join(f"{i * 1e-3:.3f},0.008,0.008,0.008,1.2,1.2,10\n" for i in range(50))
+    trace = {
+        "truncated": TRACE_HEADER + good_rows[: len(good_rows) // 2 - 3],
+        "garbage": "\x00\xff garbage\n",
+        "no-columns": "time_s,foo\n0,1\n",
+        "odd-metrics": TRACE_HEADER + good_rows,
+        "empty": "",
+        "no-metrics": TRACE_HEADER + good_rows,
+    }[damage]
+    metrics = {
+        "odd-metrics": draw(st.sampled_from(['{"status": 3}', "[1]", '{"config": "x"}', "not json", "{}"])),
+        "no-metrics": None,
+    }.get(damage, '{"status": "ok", "scenario": "servo", "config": {}}')
+    files: list[tuple[str, bytes | None]] = [("rundir", None), ("rundir/trace.csv", trace.encode("latin-1"))]
+    if metrics is not None:
+        files.append(("rundir/metrics.json", metrics.encode()))
+    argv = ("view", "rundir", "--html", "{out}/replay.html", "--no-wait", "--out", "{out}")
+    return Case("rundir", argv, tuple(files))
+
+
+@st.composite
+def sweep_directory(draw) -> Case:
+    """``--resume DIR`` on a sweep directory that is damaged or from another sweep."""
+    plan = draw(
+        st.sampled_from(
+            [
+                b"",
+                b"not json",
+                b'{"scenario": "servo"}',
+                b"[1, 2, 3]",
+                b'{"scenario": "servo", "points": "x"}',
+            ]
+        )
+    )
+    row = draw(st.sampled_from([b"", b"{", b'{"index": 99999}', b'{"index": -1, "status": "ok"}', b"[]"]))
+    files = (("sw", None), ("sw/plan.json", plan), ("sw/rows", None), ("sw/rows/00000.json", row))
+    argv = ("sweep", "servo", "--grid", "lambda=0.2,0.3", "--set", f"duration_s={SHORT_S}", "--workers", "1")
+    return Case("sweepdir", (*argv, "--resume", "sw"), files, out="sw")
+
+
+@st.composite
+def paths(draw) -> Case:
+    """Output paths that name a file, a path under a file, a missing parent, a directory."""
+    leaf = draw(st.text("abcxyz_-.", min_size=1, max_size=8).filter(lambda t: t not in (".", "..")))
+    target = draw(st.sampled_from(["afile", f"afile/{leaf}", f"missing/{leaf}/out", "adir", f"/proc/{leaf}", ""]))
+    command = draw(st.sampled_from(["run", "html", "calibrate"]))
+    files = (("afile", b"x"), ("adir", None), ("adir/keep", b"k"))
+    if command == "run":
+        argv = ("run", "servo", "--quiet", "--duration", SHORT_S, "--out", target)
+    elif command == "html":
+        argv = ("view", "servo", "--duration", SHORT_S, "--no-wait", "--html", target, "--out", "{out}")
+    else:
+        argv = ("calibrate", "afile", "--quiet", "--out", target)
+    return Case("path", argv, files, out=target)
+
+
+MODULE_BODIES = st.sampled_from(
+    [
+        "1 / 0\n",
+        "raise RuntimeError('no rig attached')\n",
+        "def broken(:\n",
+        "raise ValueError('bad')\n",
+        "raise KeyError('k')\n",
+        "import no_such_module_anywhere\n",
+        "Thing = 3\n",
+        "class Thing:\n    pass\n",
+        "def Thing(params, plant):\n    raise TypeError('factory says no')\n",
+        "class Thing:\n    dt = float('nan')\n    def __init__(self, params, plant): pass\n"
+        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return 1.0\n",
+        "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
+        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return float('nan')\n",
+        "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
+        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m):\n"
+        "        while True: pass\n",
+        "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
+        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return 1.0\n"
+        "    def linear_system(self): raise RuntimeError('no linear form')\n",
+    ]
+)
+
+
+@st.composite
+def user_module(draw) -> Case:
+    """``--controller usermod:Thing`` where usermod is whatever a user wrote."""
+    body = draw(MODULE_BODIES)
+    command = draw(st.sampled_from(["run", "analyze", "config"]))
+    if command == "run":
+        argv = ("run", "servo", "--quiet", "--duration", SHORT_S, "--out", "{out}", "--controller", "usermod:Thing")
+        argv += ("--set", "controller_time_limit_s=0.5")
+    elif command == "analyze":
+        argv = ("analyze", "--controller", "usermod:Thing", "--json")
+    else:
+        argv = ("config", "--params-of", "usermod:Thing")
+    return Case("module", argv, (("usermod.py", body.encode()),))
+
+
+@st.composite
+def sizes(draw) -> Case:
+    """Sizes: a huge Monte-Carlo, a huge grid, a huge duration, a huge rate divisor."""
+    which = draw(st.sampled_from(["monte-carlo", "grid", "duration", "rate"]))
+    if which == "monte-carlo":
+        n = draw(st.sampled_from(["1000000", "100000000", "-5", "0"]))
+        argv = ("sweep", "servo", "--monte-carlo", n, "--vary", "mass_kg=±5%", "--out", "{out}", "--workers", "1")
+    elif which == "grid":
+        values = ",".join(str(0.1 + i * 1e-6) for i in range(draw(st.sampled_from([1000, 1_000_000]))))
+        argv = ("sweep", "servo", "--grid", f"lambda={values}", "--out", "{out}", "--workers", "1")
+    elif which == "duration":
+        argv = ("run", "servo", "--quiet", "--out", "{out}", "--duration", draw(st.sampled_from(["1e9", "86400"])))
+    else:
+        argv = ("run", "current-step", "--quiet", "--out", "{out}", "--rate", draw(st.sampled_from(["1e-6", "0.5"])))
+    return Case("size", argv)
+
+
+KINDS = {
+    "option": option_text(),
+    "settings": settings_file(),
+    "recording": recording(),
+    "rundir": run_directory(),
+    "sweepdir": sweep_directory(),
+    "path": paths(),
+    "module": user_module(),
+    "size": sizes(),
+}
+CASES = st.one_of(*KINDS.values())
+
+
+# ---- the judge ---------------------------------------------------------------------------------
+def materialise(case: Case, workdir: Path) -> list[str]:
+    """Write the case's files into ``workdir``; return the command line with its paths filled in."""
+    for name, body in case.files:
+        path = workdir / name
+        if body is None:
+            path.mkdir(parents=True, exist_ok=True)
+        else:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(body)
+    return [arg.replace("{out}", str(workdir / "out")).replace("{cwd}", str(workdir)) for arg in case.argv]
+
+
+def classify(code: int | None, stderr: str) -> str:
+    """The outcome of an ended command from its exit code and standard error."""
+    if "Traceback" in stderr or code not in (0, 2):
+        return "traceback"
+    if code == 0:
+        return "ok"
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    error_lines = [line for line in lines if line.startswith("maglev") and ": error: " in line]
+    usage = [line for line in lines if line.startswith(("usage:", " ")) or line.strip().startswith("[")]
+    return "refused" if len(error_lines) == 1 and len(lines) == 1 + len(usage) else "traceback"
+
+
+class _Hang(BaseException):
+    """The case's time limit passed (raised from SIGALRM, so a Python-level loop is stopped)."""
+
+
+def _hang(signum, frame):
+    raise _Hang
+
+
+def judge(case: Case, workdir: Path, limit_s: float = 60.0) -> Outcome:
+    """Run one case in-process with ``workdir`` as its working directory and judge its end.
+
+    A case still running after ``limit_s`` is a hang (SIGALRM in the main thread; one stuck in C
+    is stopped only by the soak's worker processes)."""
+    import signal
+
+    from maglev.cli import main
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    argv = materialise(case, workdir)
+    before = {p.relative_to(workdir) for p in workdir.rglob("*")}
+    err, cwd, path = io.StringIO(), os.getcwd(), list(sys.path)
+    sys.path.insert(0, str(workdir))
+    sys.modules.pop("usermod", None)
+    os.chdir(workdir)
+    previous = signal.signal(signal.SIGALRM, _hang)
+    signal.setitimer(signal.ITIMER_REAL, limit_s)
+    hung = False
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+            try:
+                code: int | None = main(argv)
+            except SystemExit as stop:  # argparse's own exit
+                code = stop.code if isinstance(stop.code, int) else 2
+            except _Hang:
+                hung, code = True, None
+            except BaseException:
+                traceback.print_exc(file=err)
+                code = None
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+        os.chdir(cwd)
+        sys.path[:] = path
+        sys.modules.pop("usermod", None)
+    allowed = Path(case.out) if case.out else None
+    strays = sorted(
+        str(p)
+        for p in (q.relative_to(workdir) for q in workdir.rglob("*"))
+        if p not in before and not (allowed and not allowed.is_absolute() and (p.is_relative_to(allowed) or allowed.is_relative_to(p)))
+    )
+    kind = "hang" if hung else classify(code, err.getvalue())
+    return Outcome("stray" if strays and kind != "traceback" else kind, code, err.getvalue()[-2000:], strays)
