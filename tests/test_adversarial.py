@@ -24,8 +24,16 @@ HANGING_STEP = (
 #: what once ended in a traceback, a hang, a silent acceptance or a stray file, by kind
 REPRODUCERS = [
     # files
-    Case("settings", ("run", "servo", "--quiet", "--out", "{out}", "--config", "s.toml"), (("s.toml", b"\xff\xfe\x00\x81"),)),
-    Case("settings", ("run", "servo", "--quiet", "--out", "{out}", "--config", "s.toml"), (("s.toml", _nested_toml(800)),)),
+    Case(
+        "settings",
+        ("run", "servo", "--quiet", "--out", "{out}", "--config", "s.toml"),
+        (("s.toml", b"\xff\xfe\x00\x81"),),
+    ),
+    Case(
+        "settings",
+        ("run", "servo", "--quiet", "--out", "{out}", "--config", "s.toml"),
+        (("s.toml", _nested_toml(800)),),
+    ),
     Case(
         "settings",
         ("run", "servo", "--quiet", "--out", "{out}", "--config", "s.json"),
@@ -76,7 +84,9 @@ REPRODUCERS = [
     ),
     # a user's code
     *[
-        Case("module", ("run", "servo", "--quiet", *SHORT, "--out", "{out}", "--controller", "usermod:Thing"), _module(b))
+        Case(
+            "module", ("run", "servo", "--quiet", *SHORT, "--out", "{out}", "--controller", "usermod:Thing"), _module(b)
+        )
         for b in ("1 / 0\n", "raise RuntimeError('x')\n", "def f(:\n", "raise KeyError('k')\n", "Thing = 3\n")
     ],
     Case("option", ("config", "--params-of", ":x")),
@@ -96,7 +106,10 @@ REPRODUCERS = [
     Case("option", ("linearize", "--chain", "--rate", "0.001")),
     Case("option", ("run", "current-step", "--quiet", "--out", "{out}", "--rate", "1e-6")),
     Case("option", ("run", "servo", "--quiet", "--out", "{out}", *SHORT, "--set", "controller_time_limit_s=1e-9")),
-    *[Case("option", ("run", "servo", "--quiet", "--out", "{out}", "--duration", d)) for d in ("0.001", "0.01", "0.05")],
+    *[
+        Case("option", ("run", "servo", "--quiet", "--out", "{out}", "--duration", d))
+        for d in ("0.001", "0.01", "0.05")
+    ],
     Case("option", ("analyze", "--lambda", "1e-300")),
     # sizes
     Case("size", ("sweep", "servo", "--monte-carlo", "1000000", "--vary", "mass_kg=±5%", "--out", "{out}")),

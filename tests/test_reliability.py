@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 import signal
 import subprocess
 import sys
@@ -75,13 +76,9 @@ INVALID = [
 
 
 @pytest.mark.parametrize("args, field", INVALID, ids=[" ".join(a) for a, _ in INVALID])
-def test_invalid_input_exits_2_naming_the_field(tmp_path, args, field):
+def test_invalid_input_exits_2_naming_the_field(tmp_path, maglev_cli, args, field):
     out = tmp_path / "out"
-    proc = subprocess.run(
-        [sys.executable, "-m", "maglev", "run", "servo", *args, "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-    )
+    proc = maglev_cli("run", "servo", *args, "--out", out, "--quiet")
     assert proc.returncode == 2, proc.stderr
     assert field in proc.stderr and "Traceback" not in proc.stderr
     assert not out.exists()
@@ -94,30 +91,71 @@ def test_a_long_run_is_allowed_with_force():
 
 # ---- safe outputs --------------------------------------------------------------------------------
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
-def test_a_killed_run_leaves_no_or_a_complete_metrics_file(tmp_path, sig):
+def test_a_killed_run_leaves_nothing_half_written(tmp_path, maglev_cli, sig):
+    """Killed mid-simulation (the progress bar has moved), a run leaves no metrics or complete ones."""
     out = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "maglev", "run", "servo", "--duration", "600", "--out", str(out), "--quiet"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        # Ctrl-C as at a terminal: a shell's background job inherits SIGINT ignored, and Python
-        # then (rightly) never raises KeyboardInterrupt
+    # Ctrl-C as at a terminal: a shell's background job inherits SIGINT ignored, and Python then
+    # (rightly) never raises KeyboardInterrupt.  3000 s simulated is about 30 s of wall time.
+    proc = maglev_cli.start(
+        "run",
+        "servo",
+        "--duration",
+        "3000",
+        "--out",
+        out,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    time.sleep(4.0)  # imports, design, and well into the simulation
+    _wait_for_progress(proc)
     proc.send_signal(sig)
-    _, stderr = proc.communicate(timeout=30)
+    _, stderr = proc.communicate(timeout=60)
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted" in stderr
+    else:
+        assert proc.returncode == -signal.SIGKILL
     metrics = out / "metrics.json"
     if metrics.exists():
         json.loads(metrics.read_text())  # complete, or it would not parse
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130 and "interrupted" in stderr
     assert not list(out.glob("*.json")) or metrics.exists()
 
 
+def _wait_for_progress(proc, percent: int = 1) -> None:
+    """Read the progress bar (stderr, carriage-return separated) until it shows ``percent`` %."""
+    seen = ""
+    while proc.poll() is None:
+        seen += proc.stderr.read(1)
+        if re.search(rf"\b([{percent}-9]|\d\d)%\|", seen):
+            return
+    pytest.fail(f"the run ended before it was under way: {seen[-300:]}")
+
+
+def test_an_atomic_write_killed_at_any_moment_leaves_the_old_or_the_new_file(tmp_path):
+    """SIGKILL while metrics.json is being rewritten, again and again: the file always parses,
+    as the whole old or the whole new payload (``write_json_atomic``: temporary file, rename)."""
+    target = tmp_path / "metrics.json"
+    code = (
+        "import sys, itertools\n"
+        "from pathlib import Path\n"
+        "from maglev.outputs import write_json_atomic\n"
+        "target = Path(sys.argv[1])\n"
+        "for n in itertools.count():\n"
+        "    write_json_atomic(target, {'n': n, 'rows': list(range(200_000))})\n"
+    )
+    for attempt in range(5):
+        proc = subprocess.Popen([sys.executable, "-c", code, str(target)])
+        deadline = time.monotonic() + 60
+        while not target.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.05 + 0.13 * attempt)  # kill at different points of the write cycle
+        proc.kill()
+        proc.wait()
+        payload = json.loads(target.read_text())
+        assert payload["rows"][-1] == 199_999
+        assert not [p for p in tmp_path.iterdir() if p.name != "metrics.json"], "a temporary file was left behind"
+
+
 # ---- property-based: every configuration is rejected clearly or runs to a status --------------
-FIELD_NAMES = set(RunConfig.model_fields) | {"controller."}
+#: the names an error may use for a drawn key (the option's own, or the field it sets)
+ALSO_NAMED = {"lambda": ("controller.lambda_s", "lambda"), "rate_hz": ("rate",), "delay_ms": ("delay",)}
 
 configs = st.fixed_dictionaries(
     {
@@ -155,7 +193,9 @@ def test_every_configuration_is_rejected_clearly_or_runs_to_a_status(values):
         prepared = prepare(config)
     except ConfigError as error:
         text = str(error)
-        assert any(name in text for name in FIELD_NAMES) or "θ/τ₁" in text, text
+        names = [alias for key in values for alias in (key, *ALSO_NAMED.get(key, ()))]
+        # an error names a setting this configuration set (θ/τ₁ is eq. (24)'s ratio of two of them)
+        assert any(name in text for name in names) or "θ/τ₁" in text, text
         return
     result = run(prepared, progress=False)
     assert result.outcome.status.value in ("ok", "ball_dropped", "hit_magnet", "diverged")
@@ -167,20 +207,16 @@ def test_every_configuration_is_rejected_clearly_or_runs_to_a_status(values):
 
 
 # ---- settings from a file -------------------------------------------------------------------------
-def _run_with_config(tmp_path, name, text):
+def _run_with_config(maglev_cli, tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)
     out = tmp_path / "out"
-    proc = subprocess.run(
-        [sys.executable, "-m", "maglev", "run", "servo", "--config", str(path), "--out", str(out), "--quiet"],
-        capture_output=True,
-        text=True,
-    )
-    return proc, out
+    return maglev_cli("run", "servo", "--config", path, "--out", out, "--quiet"), out
 
 
-def test_a_settings_file_is_applied(tmp_path):
+def test_a_settings_file_is_applied(tmp_path, maglev_cli):
     proc, out = _run_with_config(
+        maglev_cli,
         tmp_path,
         "run.toml",
         'lambda = 0.17\nduration_s = 1.0\nideal_sensor = true\n[controller]\nname = "eimc"\ntheta_ms = 2\n',
@@ -204,16 +240,12 @@ def test_a_settings_file_is_applied(tmp_path):
         ("h.toml", '[controller]\nname = "piv"\nlambda_s = 0.2\n', "controller.lambda_s"),
     ],
 )
-def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, name, text, field):
-    proc, out = _run_with_config(tmp_path, name, text)
+def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, maglev_cli, name, text, field):
+    proc, out = _run_with_config(maglev_cli, tmp_path, name, text)
     assert proc.returncode == 2 and field in proc.stderr and "Traceback" not in proc.stderr
     assert not out.exists()
 
 
-def test_a_missing_settings_file_is_a_clear_error(tmp_path):
-    proc = subprocess.run(
-        [sys.executable, "-m", "maglev", "run", "servo", "--config", str(tmp_path / "no.toml")],
-        capture_output=True,
-        text=True,
-    )
+def test_a_missing_settings_file_is_a_clear_error(tmp_path, maglev_cli):
+    proc = maglev_cli("run", "servo", "--config", tmp_path / "no.toml")
     assert proc.returncode == 2 and "cannot read" in proc.stderr

@@ -395,7 +395,8 @@ def judge(case: Case, workdir: Path, limit_s: float = 60.0) -> Outcome:
     strays = sorted(
         str(p)
         for p in (q.relative_to(workdir) for q in workdir.rglob("*"))
-        if p not in before and not (allowed and not allowed.is_absolute() and (p.is_relative_to(allowed) or allowed.is_relative_to(p)))
+        if p not in before
+        and not (allowed and not allowed.is_absolute() and (p.is_relative_to(allowed) or allowed.is_relative_to(p)))
     )
     kind = "hang" if hung else classify(code, err.getvalue())
     return Outcome("stray" if strays and kind != "traceback" else kind, code, err.getvalue()[-2000:], strays)
