@@ -22,7 +22,7 @@ gives K_c = −1430 A/m, which destabilises the loop once the plant has the one-
 that θ = 1 ms models; θ₂ = 10 ms gives the paper's −240 A/m, which is stable.
 
 Structure (Fig. 3), in deviations from the operating point (x_b0, I_c0), derived so that
-eq. (10) holds exactly (see DESIGN.md):
+eq. (10) holds exactly (``docs/eimc.md``):
 
     e    = y − y_m              plant/model mismatch
     v    = K1·(r − e)

@@ -169,7 +169,8 @@ def analyze_to(
 ) -> tuple[dict[str, Any], str, Path]:
     """The linear analysis of a configuration, written to ``out`` (analysis.json and figures)."""
     from maglev.figures import analysis_figures
-    from maglev.sim.analysis import analyze, format_analysis, most_stable_eimc
+    from maglev.scenarios.eimc_tuning import most_stable_eimc
+    from maglev.sim.analysis import analyze, format_analysis
 
     config = RunConfig().with_overrides(overrides)
     if retune and config.controller != "eimc":

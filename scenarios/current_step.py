@@ -4,7 +4,7 @@ The position controller is replaced by a fixed command: I_cmd = 0 before ``step_
 ``step_A``, which holds the ball on the post (lifting it at 14 mm takes 2.0 A).  The PI current
 loop was designed for 1.5 % overshoot and a 15 ms peak time (``controllers/current.py``).  Two
 steps: 0.1 A with an ideal current sensor, small enough that K_p·ΔI = 22 V stays inside the
-±24 V rail (the loop is linear and ``sim.specs.current_loop_steps`` predicts it), and 1 A,
+±24 V rail (the loop is linear and ``scenarios.specs.current_loop_steps`` predicts it), and 1 A,
 where the rail limits the current's slew to 24 V/L_c = 58 A/s.
 
 Metrics, on the true coil current I against the commanded step: overshoot [%] =
@@ -16,10 +16,10 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from maglev.scenarios.metrics import edge_response
 from maglev.scenarios.scenario import Scenario, Variant
 from maglev.sim.config import RunConfig
 from maglev.sim.runner import RunResult
-from maglev.sim.specs import edge_response
 
 
 class CurrentStepParams(BaseModel):

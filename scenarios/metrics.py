@@ -1,4 +1,12 @@
-"""Metrics of a run's trace.  All take SI arrays and return the unit named in their key."""
+"""Metrics of a run's trace.  All take SI arrays and return the unit named in their key.
+
+Edge metrics (``edge_response``), for a response y from ``before`` to ``after``, normalised
+p = (y − before)/(after − before):
+
+    overshoot [%] = 100·max(0, max p − 1),   peak time = t(max p) − t_edge,
+    rise time = t(p ≥ 0.9) − t(p ≥ 0.1),     2 % settling = the last time |p − 1| > 0.02,
+    steady error = mean(after − y) over the edge's last 10 %.
+"""
 
 from __future__ import annotations
 
@@ -83,3 +91,31 @@ def cumulative_power_spectrum(error: np.ndarray, dt: float, segments: int = 4):
         scaling="density",
     )
     return f, psd, np.cumsum(psd) * (f[1] - f[0])
+
+
+#: the rise time runs between these fractions of the edge
+RISE = (0.1, 0.9)
+#: the settling band, a fraction of the edge (2 %)
+SETTLING_BAND = 0.02
+#: the steady error is the mean over this last fraction of the edge
+STEADY_TAIL = 0.1
+
+
+def edge_response(t_s: np.ndarray, y: np.ndarray, before: float, after: float, edge_s: float) -> dict:
+    """The metrics of one edge (module docstring) of ``y`` over ``t_s``, from the edge on
+    (SI units in; the keys' units out; the steady error in ``y``'s unit × 1e3, mm for a gap)."""
+    p = (y - before) / (after - before)
+    peak = int(np.argmax(p))
+    low, high = (np.flatnonzero(p >= level) for level in RISE)
+    outside = np.flatnonzero(np.abs(p - 1) > SETTLING_BAND)
+    tail = t_s >= t_s[0] + (1 - STEADY_TAIL) * (t_s[-1] - t_s[0])
+    settled = outside.size == 0 or outside[-1] < len(p) - 1
+    return {
+        "direction": "up" if after < before else "down",
+        "edge_s": edge_s,
+        "overshoot_pct": float(100 * max(0.0, p[peak] - 1)),
+        "peak_time_s": float(t_s[peak] - edge_s),
+        "rise_time_s": float(t_s[high[0]] - t_s[low[0]]) if low.size and high.size else None,
+        "settling_time_s": (float(t_s[outside[-1] + 1] - edge_s) if outside.size else 0.0) if settled else None,
+        "steady_error_mm": float(np.mean(after - y[tail]) * 1e3),
+    }

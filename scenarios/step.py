@@ -3,7 +3,7 @@
 The reference steps between 6 mm ± 1 mm every 2 s (period 4 s), the ball starting levitating
 in equilibrium at 7 mm; ``--set slew_limit=true`` applies Quanser's 5 mm/s slew limit to the
 edges.  The design specifications these are checked against: PIV 5 % overshoot and 0.3 s
-settling (``quanser-maglev.md``), and the twin's linearised loop predicts what they become.
+settling (``docs/plant.md``), and the twin's linearised loop predicts what they become.
 
 Metrics, per edge on the true gap x_b, normalised to the step: p(t) = (x_b − r_before)/(r_after
 − r_before); up edges (the gap shrinks, the ball rises) and down edges apart, averaged:
@@ -20,12 +20,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from maglev.scenarios.metrics import saturation_times_s
+from maglev.scenarios.metrics import edge_response, saturation_times_s
 from maglev.scenarios.scenario import Scenario, Variant
 from maglev.sim.config import RunConfig
 from maglev.sim.references import step_edges
 from maglev.sim.runner import RunResult, finite_or_none
-from maglev.sim.specs import edge_response
 
 
 def edges(result: RunResult, y: np.ndarray | None = None) -> list[dict]:

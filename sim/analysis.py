@@ -20,26 +20,25 @@ discrete controller exactly as implemented (``controllers.linear``), with python
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
 import control
 import numpy as np
-import scipy.optimize
 
 from maglev.controllers.base import NoLinearModel, PositionController
 from maglev.controllers.current import CurrentLoop
-from maglev.controllers.eimc import EIMC, EIMCDesign
 from maglev.controllers.linear import controller_system
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
-from maglev.sim.errors import ConfigError
 from maglev.sim.fields import GapMM, checked
 from maglev.sim.linear import closed_loop, spectral_radius
 from maglev.sim.runner import finite_or_none
 
 if TYPE_CHECKING:
+    from maglev.sim.identify import IdentifiedLoop
     from maglev.twin.linearize import Linearization
 
 SIX_DB = 2.0  # 6 dB, as a ratio
@@ -88,11 +87,11 @@ class Analysis:
     _kb: float = field(default=math.nan, repr=False)
 
 
-def _frequencies(dt: float) -> np.ndarray:
+def frequency_grid(dt: float) -> np.ndarray:
     return np.logspace(-2, np.log10(math.pi / dt * 0.999), 4000)
 
 
-def _response(system, omega: np.ndarray) -> np.ndarray:
+def frequency_response(system, omega: np.ndarray) -> np.ndarray:
     """H(e^{jωT}) = C·(zI − A)⁻¹·B + D of a SISO discrete system, one batched solve for every ω."""
     ss = control.ss(system)
     A, B, C, D = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
@@ -155,15 +154,23 @@ class LinearLoop:
     chain: control.StateSpace
     system: control.StateSpace | None
 
+    @functools.cached_property
+    def stability(self) -> tuple[float, bool]:
+        """(spectral radius, stable): from the interconnection's eigenvalues, or from the loop
+        identified once (``identified``) for a controller without ``linear_system()``."""
+        if self.system is None:
+            found = self.identified
+            return found.spectral_radius, found.stable
+        radius = spectral_radius(self.system)
+        return radius, radius < 1.0
+
     @property
     def spectral_radius(self) -> float:
-        if self.system is None:
-            return self.identified().spectral_radius
-        return spectral_radius(self.system)
+        return self.stability[0]
 
     @property
     def stable(self) -> bool:
-        return self.spectral_radius < 1.0 if self.system is not None else self.identified().stable
+        return self.stability[1]
 
     @property
     def method(self) -> str:
@@ -175,8 +182,10 @@ class LinearLoop:
             raise NoLinearModel(f"{type(self.controller).__name__} has no linear_system()")
         return self.system
 
-    def identified(self):
-        """The loop identified from the controller's impulse response on the linearised twin."""
+    @functools.cached_property
+    def identified(self) -> IdentifiedLoop:
+        """The loop identified from the controller's impulse response on the linearised twin
+        (``sim.identify``; computed once per loop: it steps the controller 2 × 2¹⁵ times)."""
         from maglev.sim.identify import identify
 
         gap = self.gap_mm * 1e-3
@@ -208,9 +217,9 @@ def _peak(response: np.ndarray) -> float:
 def closed_loop_stability(config: RunConfig, gap_mm: float | None = None) -> dict:
     """Whether ``config``'s linearised loop is stable, its spectral radius, and how it was found."""
     linear = linear_loop(config, gap_mm)
-    radius = linear.spectral_radius
+    radius, stable = linear.stability
     return {
-        "linear_stable": linear.stable,
+        "linear_stable": stable,
         "spectral_radius": finite_or_none(radius),
         "stability_method": linear.method,
     }
@@ -223,7 +232,7 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
     controller, lin, system = linear.controller, linear.lin, linear.system
     kb = lin.gain_m_per_A
     if system is None:
-        found = linear.identified()
+        found = linear.identified
         loop_data, omega, s_yd, r_ud = found.loop_frd(), found.omega_rad_s, found.s_yd, found.r_ud
         poles, radius, stable, loop = np.array([]), found.spectral_radius, found.stable, found.loop
     else:
@@ -231,9 +240,9 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
         radius = float(np.max(np.abs(poles)))
         stable = radius < 1.0
         loop_data = -(controller_system(controller)[0, 1] * linear.chain)
-        omega = _frequencies(controller.dt)
-        s_yd, r_ud = _response(system[0, 1], omega), _response(system[1, 1], omega)
-        loop = _response(loop_data, omega)
+        omega = frequency_grid(controller.dt)
+        s_yd, r_ud = frequency_response(system[0, 1], omega), frequency_response(system[1, 1], omega)
+        loop = frequency_response(loop_data, omega)
     margins = loop_margins(loop_data) if stable or system is not None else dict.fromkeys(_MARGINS, math.nan)
     analysis = Analysis(
         controller=config.controller_label,
@@ -260,86 +269,6 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
     )
     analysis._kb = kb
     return analysis
-
-
-def optimise_k2(config: RunConfig, gap_mm: float | None = None) -> dict:
-    """K2 = K_c(τ_c s + 1)/(τ_f s + 1) minimising eq. (17)'s J, subject to internal stability.
-
-    Nelder–Mead on (log|K_c|, log τ_c) from eqs. (24)–(25)'s values; an unstable candidate
-    costs 1e6.  Returns the optimum and the rule's K2 with their costs.
-    """
-    start_loop, rule = _eimc_rule(config, gap_mm)
-    omega = _frequencies(1 / config.rate_hz)
-    kb = start_loop.lin.gain_m_per_A
-
-    def cost(x: np.ndarray) -> float:
-        trial = linear_loop(
-            config.with_overrides({"controller.k2_kc_A_per_m": -math.exp(x[0]), "controller.k2_tau_s": math.exp(x[1])}),
-            gap_mm,
-        )
-        if trial.spectral_radius >= 1.0:
-            return 1e6
-        system = trial.linear_system()
-        return hinf_cost(_response(system[0, 1], omega), _response(system[1, 1], omega), kb)
-
-    start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s)])
-    best = scipy.optimize.minimize(
-        cost, start, method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400}
-    )
-    return {
-        "rule": {"kc_A_per_m": rule.k2_gain, "tau_s": rule.k2_tau_s, "hinf_cost": cost(start)},
-        "optimum": {"kc_A_per_m": -math.exp(best.x[0]), "tau_s": math.exp(best.x[1]), "hinf_cost": float(best.fun)},
-        "iterations": int(best.nit),
-        "converged": bool(best.success),
-    }
-
-
-def _eimc_rule(config: RunConfig, gap_mm: float | None) -> tuple[LinearLoop, EIMCDesign]:
-    """The loop with K2 from eqs. (24)–(25), and its design: where the K2 searches start."""
-    if config.controller != "eimc":
-        raise ConfigError(f"controller = {config.controller!r}: K2 belongs to the EIMC")
-    loop = linear_loop(config, gap_mm)
-    if not isinstance(loop.controller, EIMC):  # "eimc" registered over in this process
-        raise ConfigError(
-            f"controller = {config.controller!r}: K2 belongs to the EIMC, not a {type(loop.controller).__name__}"
-        )
-    return loop, loop.controller.design
-
-
-def most_stable_eimc(config: RunConfig, gap_mm: float | None = None, max_iterations: int = 200) -> dict:
-    """Re-tune K2 (K_c, τ_c) and λ to make the loop as stable as possible.
-
-    Minimises the interconnection's spectral radius (Nelder–Mead on the logarithms, from the
-    rule's K2 and the configured λ; K0, K1's shape and K3 as designed).  A minimum ≥ 1 means
-    no re-tuning of those three found a stable loop: evidence, from a local search, that the
-    structure cannot hold the ball at that delay.
-    """
-    _, rule = _eimc_rule(config, gap_mm)
-
-    def radius(x: np.ndarray) -> float:
-        trial = config.with_overrides(
-            {
-                "controller.k2_kc_A_per_m": -math.exp(x[0]),
-                "controller.k2_tau_s": math.exp(x[1]),
-                "controller.lambda_s": math.exp(x[2]),
-            }
-        )
-        return linear_loop(trial, gap_mm).spectral_radius
-
-    start = np.array([math.log(-rule.k2_gain), math.log(rule.k2_tau_s), math.log(config.get("controller.lambda_s"))])
-    best = scipy.optimize.minimize(
-        radius, start, method="Nelder-Mead", options={"maxiter": max_iterations, "xatol": 1e-3, "fatol": 1e-7}
-    )
-    return {
-        "delay_ms": config.delay_ms,
-        "start_spectral_radius": radius(start),
-        "spectral_radius": float(best.fun),
-        "stable": bool(best.fun < 1.0),
-        "kc_A_per_m": -math.exp(best.x[0]),
-        "tau_s": math.exp(best.x[1]),
-        "lambda_s": math.exp(best.x[2]),
-        "iterations": int(best.nit),
-    }
 
 
 def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None) -> str:

@@ -55,7 +55,7 @@ class EIMCParams(IMCParams):
 
 
 class PIVParams(_DesignGap):
-    """Quanser's PIV design specification (``quanser-maglev.md``)."""
+    """Quanser's PIV design specification (``docs/plant.md``)."""
 
     overshoot: float = Field(0.05, gt=0, lt=1, description="the designed step overshoot, a fraction (5 %)")
     settling_time_s: Positive = Field(0.3, le=10.0, description="the designed 2 % settling time [s]")

@@ -9,7 +9,8 @@ import pytest
 from maglev.controllers.base import overshoot_damping
 from maglev.controllers.eimc import EIMC, design_eimc, model_from_linearization
 from maglev.controllers.linear import controller_system
-from maglev.sim.analysis import analyze, loop_margins, optimise_k2
+from maglev.scenarios.eimc_tuning import k2_cost, k2_overrides, optimise_k2
+from maglev.sim.analysis import analyze, loop_margins
 from maglev.sim.build import design_plant
 from maglev.sim.config import RunConfig
 
@@ -101,18 +102,28 @@ def k2():
     return optimise_k2(RunConfig())
 
 
-def test_optimised_k2_is_stable_and_no_worse_than_the_rule(k2):
-    assert k2["optimum"]["hinf_cost"] <= k2["rule"]["hinf_cost"] + 1e-12
-    optimum = RunConfig().with_overrides(
-        {"controller.k2_kc_A_per_m": k2["optimum"]["kc_A_per_m"], "controller.k2_tau_s": k2["optimum"]["tau_s"]}
-    )
-    a = analyze(optimum)
+def test_optimised_k2_is_a_stable_local_minimum_of_eq_17(k2):
+    """The search's optimum is what eq. (17) asks for, checked apart from the search:
+
+    - its loop is internally stable and ``maglev analyze`` finds the same J;
+    - J is at least 1/2, the bound no controller with integral action can beat: a constant
+      current d at the plant input is cancelled in the steady state, so R_ud(0) = −1
+      (eq. 16) and W2·|R_ud(0)| = 1/2;
+    - no step of ±5 % in K_c or τ_c alone lowers J (a local minimum, not a point where the
+      search gave up)."""
+    best = k2["optimum"]
+    a = analyze(RunConfig().with_overrides(k2_overrides(best["kc_A_per_m"], best["tau_s"])))
     assert a.internally_stable
-    assert a.hinf_cost == pytest.approx(k2["optimum"]["hinf_cost"], rel=1e-9)
+    assert a.hinf_cost == pytest.approx(best["hinf_cost"], rel=1e-9)
+    assert a.r_ud[0] == pytest.approx(-1.0, abs=0.01)  # at 0.01 rad/s: the DC cancellation
+    assert best["hinf_cost"] >= 0.5
+    for kc, tau in [(1.05, 1), (1 / 1.05, 1), (1, 1.05), (1, 1 / 1.05)]:
+        nearby = k2_cost(RunConfig(), best["kc_A_per_m"] * kc, best["tau_s"] * tau)
+        assert nearby >= best["hinf_cost"] - 1e-6, (kc, tau)
 
 
 def test_stability_search_never_worsens_its_start():
-    from maglev.sim.analysis import most_stable_eimc
+    from maglev.scenarios.eimc_tuning import most_stable_eimc
 
     result = most_stable_eimc(RunConfig(delay_ms=30.0), max_iterations=15)
     assert result["spectral_radius"] <= result["start_spectral_radius"] + 1e-12

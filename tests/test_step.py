@@ -1,5 +1,5 @@
 """Quanser's lab checks: the step scenario and the current loop's step, against the
-specifications and the linearised loop's predictions (sim/specs.py)."""
+specifications and the linearised loop's predictions (scenarios/specs.py)."""
 
 import math
 
@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from maglev.scenarios import registry
+from maglev.scenarios.metrics import edge_response
 from maglev.scenarios.scenario import run_scenario
+from maglev.scenarios.specs import current_loop_steps, linear_edge
 from maglev.sim.build import design_plant
-from maglev.sim.specs import current_loop_steps, edge_response, linear_edge
 
 
 def test_edge_metrics_of_a_second_order_response():

@@ -239,7 +239,7 @@ def paper_claims(data: ReportData) -> list[dict]:
 # ---- Quanser's specifications ----------------------------------------------------------------
 def spec_claims(specs: dict) -> list[dict]:
     """The current loop's and PIV's designed step responses against the twin's, explained by
-    the linear decomposition of ``sim.specs``."""
+    the linear decomposition of ``scenarios.specs``."""
     current = by_slug(specs["current_step"])
     small, large = current["step-0.1a"][1], current["step-1a"][1]
     c = specs["current_loop_linear"]

@@ -14,13 +14,14 @@ from typing import Any, TypedDict
 import numpy as np
 
 from maglev.scenarios import compare, delay, registry
+from maglev.scenarios.eimc_tuning import most_stable_eimc, optimise_k2
 from maglev.scenarios.scenario import ScenarioResult, quick, run_scenario
 from maglev.scenarios.servo import predicted_error_m, tracking_windows
-from maglev.sim.analysis import analyze, most_stable_eimc, optimise_k2
+from maglev.scenarios.specs import current_loop_steps, piv_steps
+from maglev.sim.analysis import analyze
 from maglev.sim.build import design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.fields import nominal_params
-from maglev.sim.specs import current_loop_steps, piv_steps
 from maglev.sweep import grid_points, make_executor, monte_carlo_points, run_sweep, sweep_points
 from maglev.twin.params import PlantParams
 
@@ -63,7 +64,7 @@ def experiments(quick_mode: bool, extra: tuple[str, ...], progress: bool = False
 
 def specifications(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     """Quanser's lab checks: the step scenario (raw edges, every controller; PIV slew-limited too),
-    the current loop's step, and the linear predictions that explain them (``sim.specs``)."""
+    the current loop's step, and the linear predictions that explain them (``scenarios.specs``)."""
     step = registry.get("step")
     step = quick(step) if quick_mode else step
     piv = step.base.with_overrides({"controller": "piv"})

@@ -114,7 +114,7 @@ def spec_section(claims: list[dict], specs: dict) -> list[str]:
         "",
         "The design specifications of Quanser's courseware checked on the twin with its lab's step tests "
         "(`maglev run step`, `maglev run current-step`), and what each step of realism does to them "
-        "(`sim/specs.py`).",
+        "(`scenarios/specs.py`).",
         "",
     ]
     lines += claims_section(claims) + [""]

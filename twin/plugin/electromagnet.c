@@ -1,7 +1,7 @@
 // Electromagnet actuator plugin for the Quanser MAGLEV twin.
 //
 // Coil (activation, actdim = 1, integrated by MuJoCo):
-//     L_c · dI/dt = V − (R_c + R_s) · I                  (reference: quanser-maglev.md)
+//     L_c · dI/dt = V − (R_c + R_s) · I                  (reference: docs/plant.md)
 // Force on the ball, toward the magnet (paper eq. 27):
 //     F = K_m · I² / (2 · x_eff²),   x_eff = max(x_b, x_min)
 //

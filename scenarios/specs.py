@@ -13,11 +13,8 @@ twin adds what the design leaves out.  For each loop the step response's oversho
    for the position loop also with the reference slew-limited to 5 mm/s.
 
 The nonlinear twin's own steps (``scenarios/step.py``, ``scenarios/current_step.py``) are then
-compared with item 3.  Edge metrics, for a response y from ``before`` to ``after``, normalised
-p = (y − before)/(after − before):
-
-    overshoot [%] = 100·max(0, max p − 1),   peak time = t(max p) − t_edge,
-    rise time = t(p ≥ 0.9) − t(p ≥ 0.1),     2 % settling = the last time |p − 1| > 0.02.
+compared with item 3, all by the same edge metrics (``scenarios.metrics.edge_response``).  The
+specifications themselves, and where they come from, are in ``docs/plant.md``.
 """
 
 from __future__ import annotations
@@ -26,29 +23,7 @@ import math
 
 import numpy as np
 
-RISE = (0.1, 0.9)
-SETTLING_BAND = 0.02
-STEADY_TAIL = 0.1
-
-
-def edge_response(t_s: np.ndarray, y: np.ndarray, before: float, after: float, edge_s: float) -> dict:
-    """The metrics of one edge (module docstring) of ``y`` over ``t_s``, from the edge on
-    (SI units in; the keys' units out; the steady error in ``y``'s unit × 1e3, mm for a gap)."""
-    p = (y - before) / (after - before)
-    peak = int(np.argmax(p))
-    low, high = (np.flatnonzero(p >= level) for level in RISE)
-    outside = np.flatnonzero(np.abs(p - 1) > SETTLING_BAND)
-    tail = t_s >= t_s[0] + (1 - STEADY_TAIL) * (t_s[-1] - t_s[0])
-    settled = outside.size == 0 or outside[-1] < len(p) - 1
-    return {
-        "direction": "up" if after < before else "down",
-        "edge_s": edge_s,
-        "overshoot_pct": float(100 * max(0.0, p[peak] - 1)),
-        "peak_time_s": float(t_s[peak] - edge_s),
-        "rise_time_s": float(t_s[high[0]] - t_s[low[0]]) if low.size and high.size else None,
-        "settling_time_s": (float(t_s[outside[-1] + 1] - edge_s) if outside.size else 0.0) if settled else None,
-        "steady_error_mm": float(np.mean(after - y[tail]) * 1e3),
-    }
+from maglev.scenarios.metrics import edge_response
 
 
 def _step(system, duration_s: float, dt: float | None = None) -> dict:
