@@ -6,6 +6,7 @@
 
 - :func:`run`: a scenario with any controller (a registered name, ``module:attr``, a class or
   factory of ``(params, plant)``, or a ready object), returning its runs and metrics;
+- :func:`register_scenario`: a user's own experiment, named by every command like a built-in;
 - :func:`load_run`: a run written by ``maglev run`` read back;
 - :class:`PositionController`: the interface a controller offers (``docs/controllers.md``);
 - :class:`DesignPlant`: what a controller factory is given to design on;
@@ -25,6 +26,7 @@ if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing i
     from maglev.controllers.base import PositionController as PositionController
     from maglev.outputs import load_run as load_run
     from maglev.scenarios.registry import SCENARIOS as scenarios
+    from maglev.scenarios.registry import register_scenario as register_scenario
     from maglev.sim.config import RunConfig as RunConfig
     from maglev.sim.design import DesignPlant as DesignPlant
     from maglev.sim.errors import ConfigError as ConfigError
@@ -41,6 +43,7 @@ _EXPORTS = {
     "DesignPlant": "maglev.sim.design:DesignPlant",
     "register_controller": "maglev.sim.registry:register",
     "scenarios": "maglev.scenarios.registry:SCENARIOS",
+    "register_scenario": "maglev.scenarios.registry:register_scenario",
 }
 
 #: the names of ``_EXPORTS``, sorted (a literal, so that a type checker reads it)
@@ -51,6 +54,7 @@ __all__ = [
     "RunConfig",
     "load_run",
     "register_controller",
+    "register_scenario",
     "run",
     "scenarios",
 ]

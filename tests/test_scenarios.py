@@ -2,6 +2,10 @@
 
 import json
 import math
+import os
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -26,10 +30,10 @@ EXPECTED_STATUS = {
 
 @pytest.fixture(scope="module")
 def quick_results():
-    return {name: run_scenario(quick(s), progress=False) for name, s in registry.SCENARIOS.items()}
+    return {name: run_scenario(quick(s), progress=False) for name, s in registry.BUILTIN.items()}
 
 
-@pytest.mark.parametrize("name", list(registry.SCENARIOS))
+@pytest.mark.parametrize("name", list(registry.BUILTIN))
 def test_every_scenario_runs_to_its_end_with_finite_values(quick_results, name):
     result = quick_results[name]
     for variant, run_result, metrics in result.runs:
@@ -171,3 +175,121 @@ def test_multi_variant_scenarios_write_one_directory_per_variant(tmp_path):
     assert (tmp_path / "eimc" / "trace.csv").exists() and (tmp_path / "piv" / "trace.csv").exists()
     combined = json.loads((tmp_path / "metrics.json").read_text())
     assert [r["variant"] for r in combined["runs"]] == ["EIMC", "PIV"]
+
+
+# ---- a user's own experiment: the extension paths of the controllers' registry ------------------
+#: a scenario as a user's package would write it: the ball held at 9 mm, EIMC against PIV
+USER_SCENARIO = textwrap.dedent(
+    """
+    import numpy as np
+
+    from maglev.scenarios.scenario import Scenario, Variant
+    from maglev.sim.config import RunConfig
+
+
+    def hold_metrics(result):
+        return {"max_abs_error_mm": float(np.max(np.abs(result.error_m)) * 1e3)}
+
+
+    SCENARIO = Scenario(
+        name="hold",
+        title="Hold the ball at 9 mm",
+        description="Levitating in equilibrium at 9 mm; only the sensor's noise and quantisation excite it.",
+        base=RunConfig(reference="setpoint", setpoint_mm=9.0, initial="levitating", duration_s=0.5),
+        metrics=hold_metrics,
+        variants=(Variant("EIMC", "eimc", {"controller": "eimc"}), Variant("PIV", "piv", {"controller": "piv"})),
+    )
+    """
+)
+
+
+@pytest.fixture
+def user_package(tmp_path):
+    """``myexp`` on a path of its own, installed as a distribution whose entry point names
+    ``myexp:SCENARIO`` "hold" in the ``maglev.scenarios`` group."""
+    (tmp_path / "myexp").mkdir()
+    (tmp_path / "myexp" / "__init__.py").write_text(USER_SCENARIO)
+    info = tmp_path / "myexp-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: myexp\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[maglev.scenarios]\nhold = myexp:SCENARIO\n")
+    return tmp_path
+
+
+def _maglev(*args, cwd):
+    env = os.environ | {"PYTHONPATH": str(cwd)}
+    return subprocess.run([sys.executable, "-m", "maglev", *args], cwd=cwd, env=env, capture_output=True, text=True)
+
+
+def _held(metrics: dict) -> None:
+    """Held within three ADC counts (the regulatory scenario's settling band): nothing but the
+    sensor's σ = 0.005 mm noise and its 0.0138 mm counts move a ball held in equilibrium."""
+    from maglev.scenarios.regulatory import RECOVERY_BAND_MM
+
+    assert metrics["status"] == "ok"
+    assert 0 < metrics["metrics"]["max_abs_error_mm"] < RECOVERY_BAND_MM
+
+
+def test_an_installed_scenario_runs_through_run_sweep_view_and_list(user_package):
+    cwd = user_package
+    listed = _maglev("list", cwd=cwd)
+    assert listed.returncode == 0 and "hold" in listed.stdout and "Hold the ball at 9 mm" in listed.stdout
+    ran = _maglev("run", "hold", "--out", "r", cwd=cwd)
+    assert ran.returncode == 0, ran.stderr
+    for slug in ("eimc", "piv"):
+        _held(json.loads((cwd / "r" / slug / "metrics.json").read_text()))
+    swept = _maglev("sweep", "hold", "--grid", "delay_ms=0,2", "--workers", "1", "--out", "s", cwd=cwd)
+    assert swept.returncode == 0, swept.stderr
+    import pandas as pd
+
+    rows = pd.read_csv(cwd / "s" / "sweep.csv")
+    assert len(rows) == 4 and set(rows["status"]) == {"ok"}  # 2 delays × EIMC and PIV
+    viewed = _maglev("view", "hold", "--html", "hold.html", "--no-wait", "--quiet", "--out", "v", cwd=cwd)
+    assert viewed.returncode == 0, viewed.stderr
+    assert (cwd / "hold.html").stat().st_size > 10000
+    # module:attr names the same scenario without installing it
+    direct = _maglev("run", "myexp:SCENARIO", "--controller", "piv", "--out", "m", cwd=cwd)
+    assert direct.returncode == 0, direct.stderr
+    _held(json.loads((cwd / "m" / "metrics.json").read_text()))
+
+
+def test_a_registered_scenario_runs_by_name_in_process_and_in_sweep_workers(user_package, monkeypatch):
+    import maglev
+    from maglev.sweep import grid_points, make_executor, run_sweep, sweep_points
+
+    monkeypatch.syspath_prepend(str(user_package))
+    monkeypatch.setattr(registry, "_LOCAL", {})
+    from myexp import SCENARIO
+
+    assert maglev.register_scenario(SCENARIO, "my-hold") == "my-hold"
+    assert "my-hold" in registry.SCENARIOS and registry.get("my-hold") is SCENARIO
+    outcome = maglev.run("my-hold")
+    assert [v.label for v, _, _ in outcome.runs] == ["EIMC", "PIV"]
+    for _, result, metrics in outcome.runs:
+        _held({"status": result.outcome.status.value, "metrics": metrics})
+    points = sweep_points(registry.get("my-hold"), {}, grid_points({"delay_ms": [0.0, 2.0]}))
+    executor, _ = make_executor(1)  # a forked worker: it has the registration
+    with executor:
+        rows = run_sweep("my-hold", {}, points, executor, progress=False)
+    assert len(rows) == 4 and {row["status"] for row in rows} == {"ok"}
+
+
+@pytest.mark.parametrize(
+    "name, says",
+    [
+        ("nope", "must be one of servo, regulatory"),
+        ("myexp:MISSING", "cannot import 'myexp:MISSING'"),
+        ("myexp:hold_metrics", "is a function, not a Scenario"),
+    ],
+)
+def test_a_bad_scenario_name_is_one_line_naming_it(user_package, name, says):
+    proc = _maglev("run", name, cwd=user_package)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and f"scenario = {name!r}" in proc.stderr and says in proc.stderr
+
+
+def test_a_built_in_name_cannot_be_registered_over():
+    from maglev.sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="scenario name = 'servo'"):
+        registry.register_scenario(registry.get("step"), "servo")
