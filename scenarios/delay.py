@@ -68,7 +68,12 @@ SCENARIO = Scenario(
 )
 
 
-def max_stable_delay_ms(config: RunConfig, limit_ms: float = 40.0) -> float | None:
+#: the largest added delay ``max_stable_delay_ms`` tries [ms]: beyond twice τ₁ = 17.5 ms no
+#: controller here holds the ball, and the LQR, which knows the delay, holds it there still
+SEARCH_LIMIT_MS = 40.0
+
+
+def max_stable_delay_ms(config: RunConfig, limit_ms: float = SEARCH_LIMIT_MS) -> float | None:
     """The largest added delay (whole samples, model delay updated) for which the linearised
     loop at the set-point is stable; None if even no added delay is unstable."""
     step_ms = 1e3 / config.rate_hz

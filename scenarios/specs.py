@@ -80,7 +80,7 @@ def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
     d = piv.design
     gap = config.setpoint_mm * 1e-3
     w_b = plant.params.ball_pole_rad_s(gap)
-    zeta, w = _pair(d)
+    zeta, w = designed_pair(d)
     pair = [complex(-zeta * w, w * math.sqrt(1 - zeta**2)), complex(-zeta * w, -w * math.sqrt(1 - zeta**2))]
     # x_b/I = −K_b·ω_b²/(s² − ω_b²); I = K_ff·r + (K_p + K_i/s)·(r − x) − K_v·s·x (the design's ideal derivative)
     ball = control.tf([-plant.params.gain_m_per_A * w_b**2], [1, 0, -(w_b**2)])
@@ -115,7 +115,7 @@ def _dominant(poles_rad_s: np.ndarray, p0_rad_s: float) -> dict:
     }
 
 
-def _pair(design) -> tuple[float, float]:
+def designed_pair(design) -> tuple[float, float]:
     """ζ and ω of the designed complex pair (``controllers/piv.py``)."""
     from maglev.controllers.base import overshoot_damping
 

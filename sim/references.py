@@ -16,11 +16,17 @@ from __future__ import annotations
 
 import numpy as np
 
+#: eq. (37)'s slow sine, its phase-modulated carrier and the modulation [Hz]
+SERVO_SLOW_HZ, SERVO_CARRIER_HZ, SERVO_MODULATION_HZ = 0.015, 0.5, 0.7
+#: the carrier's instantaneous frequency peaks at 0.5 + 0.7 Hz (modulation index 1): the pattern's fastest
+SERVO_FASTEST_HZ = SERVO_CARRIER_HZ + SERVO_MODULATION_HZ
+
 
 def servo_pattern_mm(t_s: np.ndarray, centre_mm: float = 9.0) -> np.ndarray:
     """r*(t) of eq. (37) [mm]."""
     t = np.asarray(t_s, dtype=float)
-    return centre_mm + np.sin(2 * np.pi * 0.015 * t) + 0.5 * np.sin(2 * np.pi * 0.5 * t + np.sin(2 * np.pi * 0.7 * t))
+    carrier = 2 * np.pi * SERVO_CARRIER_HZ * t + np.sin(2 * np.pi * SERVO_MODULATION_HZ * t)
+    return centre_mm + np.sin(2 * np.pi * SERVO_SLOW_HZ * t) + 0.5 * np.sin(carrier)
 
 
 def square_wave_mm(t_s: np.ndarray, centre_mm: float, amplitude_mm: float, period_s: float) -> np.ndarray:
