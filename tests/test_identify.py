@@ -51,3 +51,22 @@ def test_the_delay_scenario_runs_with_any_controller():
         assert m_found["stability_method"] == "identified" and m_exact["stability_method"] == "linear_system"
         assert m_found["linear_stable"] == m_exact["linear_stable"], variant.label
         assert result.controller_label == "opaque piv"
+
+
+def test_the_stability_verdict_identifies_the_loop_once(monkeypatch):
+    """``closed_loop_stability`` reads the spectral radius and the verdict of one identification
+    (two closed-loop records of 2¹⁵ steps each), not one identification for each."""
+    from maglev.sim import analysis, identify
+
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    real = identify.identify
+    monkeypatch.setattr(identify, "identify", counted)
+    result = analysis.closed_loop_stability(RunConfig(controller="controllers_for_tests:opaque_piv"))
+    assert len(calls) == 1
+    assert result["stability_method"] == "identified" and result["linear_stable"] is True
+    assert 0 < result["spectral_radius"] < 1
