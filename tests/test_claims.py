@@ -21,7 +21,7 @@ def test_one_adc_count_is_the_sensor_gain_times_one_count_of_the_12_bit_adc():
 def test_the_grid_tolerance_is_the_spacing_of_eq_17s_frequency_grid():
     """4 000 log-spaced points from 0.01 rad/s to (just below) Nyquist at 1 kHz."""
     expected = (3141.59 * 0.999 / 0.01) ** (1 / 3999) - 1
-    assert claims._grid_resolution().value == pytest.approx(expected, rel=1e-4)
+    assert claims._grid_resolution().value == pytest.approx(100 * expected, rel=1e-4)
 
 
 @pytest.mark.parametrize("claim", ALL, ids=lambda c: f"{c.section}:{c.judge.__name__}")
@@ -65,6 +65,6 @@ def _k2_data(rule_cost: float, optimum_cost: float) -> dict:
 
 
 def test_the_k2_rule_solves_eq_17_only_within_the_grid_resolution_of_the_optimum():
-    step = claims._grid_resolution().value
+    step = claims._grid_resolution().value / 100
     assert claims.assess(claims.K2, _k2_data(1.0 + step / 2, 1.0))["verdict"] == "reproduced"
     assert claims.assess(claims.K2, _k2_data(1.0 + 2 * step, 1.0))["verdict"] == "not reproduced"

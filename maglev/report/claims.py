@@ -97,7 +97,7 @@ ADC_COUNT = Tolerance(
     "one ADC count",
     ADC_COUNT_MM,
     "mm",
-    f"K_B·2·{_SENSOR.adc_range_V:g} V/2^{_SENSOR.adc_bits} = {_SENSOR.sensitivity_m_per_V * 1e3:g} mm/V × "
+    f"K_B·2·{_SENSOR.adc_range_V:g} V/2^{_SENSOR.adc_bits} = {_SENSOR.sensitivity_m_per_V * 1e3:g} mm/V · "
     f"{2 * _SENSOR.adc_range_V / 2**_SENSOR.adc_bits * 1e3:.2f} mV: the smallest change of gap the rig's sensor "
     "resolves",
 )
@@ -109,10 +109,10 @@ def _grid_resolution() -> Tolerance:
     step = float(omega[1] / omega[0] - 1)
     return Tolerance(
         "the frequency grid's spacing",
-        step,
-        "(relative)",
-        f"J is a supremum sampled on {omega.size} log-spaced frequencies, {step:.2%} apart; a smooth peak "
-        "(damping ≥ 0.05) falls between two of them by less than that",
+        100 * step,
+        "%",
+        f"J is a supremum sampled on {omega.size} log-spaced frequencies, {100 * step:.2f} % apart: a smooth peak, "
+        "damped by at least 0.05, falls between two of them by less than that",
     )
 
 
@@ -248,8 +248,9 @@ def _disturbance_mm(data: ReportData) -> float:
     return data["scenarios"]["regulatory"].runs[0][1].config.disturbance_output_mm
 
 
-def _lambda_reason(a: dict, b: dict, lam_a: float, lam_b: float, size_mm: float) -> str:
-    """Why the two λ's compare as they do (a: the smaller λ, b: the larger), from the measured numbers."""
+def _lambda_reason(a: dict, b: dict, lam_a: float, lam_b: float, size_mm: float, count_mm: float) -> str:
+    """Why the two λ's compare as they do (a: the smaller λ, b: the larger), from the measured
+    numbers; peaks closer than ``count_mm`` (one ADC count) are the same to the rig."""
     parts = []
     if a["iae_mm_s"] is not None and b["iae_mm_s"] is not None and a["iae_mm_s"] != b["iae_mm_s"]:
         slower = f"λ = {lam_b:g}" if b["iae_mm_s"] > a["iae_mm_s"] else f"λ = {lam_a:g}"
@@ -259,15 +260,18 @@ def _lambda_reason(a: dict, b: dict, lam_a: float, lam_b: float, size_mm: float)
             "more slowly."
         )
     if a["peak_deviation_mm"] is not None and b["peak_deviation_mm"] is not None:
-        if b["peak_deviation_mm"] < a["peak_deviation_mm"]:
+        if abs(b["peak_deviation_mm"] - a["peak_deviation_mm"]) <= count_mm:
+            parts.append(
+                f"The two peaks differ by {abs(b['peak_deviation_mm'] - a['peak_deviation_mm']):.4f} mm, within one "
+                f"ADC count ({count_mm:.4f} mm): the rig's sensor could not tell them apart."
+            )
+        elif b["peak_deviation_mm"] < a["peak_deviation_mm"]:
             parts.append(
                 f"λ = {lam_b:g} has the smaller peak: K1's high-frequency gain τ₁/(λ·|K|) is larger for the "
                 f"smaller λ, so λ = {lam_a:g} reacts harder to the sudden {size_mm:g} mm and overshoots more."
             )
-        elif b["peak_deviation_mm"] > a["peak_deviation_mm"]:
-            parts.append(f"λ = {lam_a:g} also has the smaller peak.")
         else:
-            parts.append("The two peaks are equal.")
+            parts.append(f"λ = {lam_a:g} also has the smaller peak.")
     parts.append(
         f"The disturbance enters as {size_mm:g} mm added to the measured gap (the paper's wording); "
         "`--set disturbance=force` runs the physical variant."
@@ -291,7 +295,7 @@ def _regulatory(data: ReportData, tolerances: tuple[Tolerance, ...]) -> Finding:
             f"{seconds(a['recovery_time_s'])} vs {seconds(b['recovery_time_s'])}"
         ),
         verdict=verdict(peak_wins + iae_wins, 2),
-        reason=_lambda_reason(a, b, lam_a, lam_b, _disturbance_mm(data)),
+        reason=_lambda_reason(a, b, lam_a, lam_b, _disturbance_mm(data), count),
     )
 
 
@@ -408,7 +412,7 @@ SPECTRUM = Claim(
     section="6.4",
     text=lambda data: "EIMC has a lower low-frequency CPSD of the tracking error than PIV",
     measured=f"the compare scenario: the cumulative power spectrum of each tracking error at {LOW_FREQUENCY_HZ:g} Hz "
-    "(Welch, Parseval-exact), compared directly",
+    "(Welch, Parseval-exact)",
     tolerances=lambda data: (),
     judge=_spectrum,
 )
@@ -448,7 +452,7 @@ IMC = Claim(
 def _k2(data: ReportData, tolerances: tuple[Tolerance, ...]) -> Finding:
     comparison = data["k2"]
     rule, best = comparison["rule"], comparison["optimum"]
-    solves = rule["hinf_cost"] <= best["hinf_cost"] * (1 + _by_name(tolerances)["the frequency grid's spacing"])
+    solves = rule["hinf_cost"] <= best["hinf_cost"] * (1 + _by_name(tolerances)["the frequency grid's spacing"] / 100)
     return Finding(
         twin=(
             f"eq. (17)'s cost is {rule['hinf_cost']:.3f} with the rule's K2 (K_c = {rule['kc_A_per_m']:.1f} A/m, "

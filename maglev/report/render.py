@@ -61,11 +61,7 @@ def claims_section(claims: list[dict]) -> list[str]:
         + ["", "How each claim is measured, and the tolerances it is judged with:", ""]
         + [
             f"- §{c['section']} *{c['claim']}*: {c['measured']}; "
-            + (
-                "; ".join(_tolerance(t) for t in c["tolerances"])
-                if c["tolerances"]
-                else "no tolerance: compared directly"
-            )
+            + ("; ".join(_tolerance(t) for t in c["tolerances"]) if c["tolerances"] else "no tolerance")
             + "."
             for c in claims
         ]
