@@ -312,8 +312,9 @@ def analyze_to(
     option: str = "out_dir",
 ) -> Analysis:
     """:func:`analyze` from overrides; ``write``: into ``out`` (default a fresh ``runs/analyze/<time>/``)."""
+    from maglev.scenarios.eimc_tuning import most_stable_eimc
     from maglev.sim.analysis import analyze as analyze_loop
-    from maglev.sim.analysis import format_analysis, most_stable_eimc
+    from maglev.sim.analysis import format_analysis
     from maglev.sim.fields import GapMM, checked
 
     config = RunConfig().with_overrides(overrides)
