@@ -31,6 +31,11 @@ def load_model(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.M
     """Compile the MAGLEV model, with ``overrides`` (names from ``OVERRIDABLE``) written in."""
     if not overrides:
         return mujoco.MjModel.from_xml_path(str(path))
+    return model_spec(path, **overrides).compile()
+
+
+def model_spec(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.MjSpec:
+    """The MAGLEV model's spec, uncompiled, with ``overrides`` (names from ``OVERRIDABLE``) written in."""
     unknown = sorted(set(overrides) - set(OVERRIDABLE))
     if unknown:
         raise ValueError(f"load_model: unknown parameter(s) {unknown}; allowed: {sorted(OVERRIDABLE)}")
@@ -52,4 +57,4 @@ def load_model(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.M
         spec.geom(BALL_GEOM).mass = float(overrides["mass_kg"])
     if "timestep_s" in overrides:
         spec.option.timestep = float(overrides["timestep_s"])
-    return spec.compile()
+    return spec

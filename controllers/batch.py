@@ -1,0 +1,294 @@
+"""The controllers over N members at once: the same laws, one NumPy operation per term.
+
+Each built-in controller (``EIMC``, ``PIV``, ``ConventionalIMC``, ``LQR``) and the PI
+``CurrentLoop`` is an LTI law with saturations; its batch stacks N designed controllers (each
+member may have its own gains, orders permitting) and steps them with the scalar law's
+arithmetic in the scalar law's order, element-wise, so each member's command is the scalar
+controller's bit for bit (the LQR's matrix products excepted: those are summed in a fixed
+order, to within round-off of ``numpy``'s).  The blocks:
+
+    DiscreteTF        y = b₀·u + z₁,  zᵢ ← bᵢ·u − aᵢ·y + zᵢ₊₁     (direct form II transposed)
+    DelayLine         y[k] = u[k − nᵢ]                             (each member its own nᵢ)
+    ClampedIntegrator y = s,  s ← clip(s + K·T·u, low, high)
+    saturate          clip(x, low, high), NaN stays NaN
+
+``batch_controller(controllers)`` returns the batch for a list of scalar controllers: the
+vectorised one when all are one built-in type, otherwise :class:`PerMember`, which runs one
+object per member behind the same interface (a user's controller: slower, but correct).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from collections.abc import Sequence
+
+import numpy as np
+
+from maglev.controllers.blocks import ClampedIntegrator, DelayLine, DiscreteTF
+from maglev.controllers.current import CurrentLoop
+from maglev.controllers.eimc import EIMC
+from maglev.controllers.imc import ConventionalIMC
+from maglev.controllers.lqr import LQR
+from maglev.controllers.piv import PIV
+
+
+def saturate(x: np.ndarray, low, high) -> np.ndarray:
+    """``blocks.saturate`` over arrays: low if x < low, high if x > high, else x (NaN stays)."""
+    return np.where(x < low, low, np.where(x > high, high, x))
+
+
+def _column(values) -> np.ndarray:
+    return np.array(list(values), dtype=float)
+
+
+class BatchTF:
+    """N ``DiscreteTF`` of one order, stepped together; their states are the members' own."""
+
+    def __init__(self, filters: Sequence[DiscreteTF]):
+        orders = {f.order for f in filters}
+        if len(orders) != 1:
+            raise ValueError(f"BatchTF: the filters' orders differ: {sorted(orders)}")
+        self.order = n = orders.pop()
+        self.b = np.array([f._b for f in filters], dtype=float).T  # (n + 1, N)
+        self.a = np.array([f._a for f in filters], dtype=float).T
+        self.z = np.array([f.state for f in filters], dtype=float).T.reshape(n, len(filters))
+
+    def load(self, filters: Sequence[DiscreteTF], which: np.ndarray | None = None) -> None:
+        """The states of ``filters`` (members ``which``, default all) as they stand."""
+        states = np.array([f.state for f in filters], dtype=float).T.reshape(self.order, len(filters))
+        if which is None:
+            self.z[:] = states
+        else:
+            self.z[:, which] = states
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        z, b, a, n = self.z, self.b, self.a, self.order
+        if n == 0:
+            return b[0] * u
+        y = b[0] * u + z[0]
+        for i in range(n - 1):
+            z[i] = b[i + 1] * u - a[i + 1] * y + z[i + 1]
+        z[n - 1] = b[n] * u - a[n] * y
+        return y
+
+    def peek(self) -> np.ndarray:
+        """y[k] before u[k] (strictly proper filters): z₁."""
+        return self.z[0].copy() if self.order else np.zeros(self.z.shape[1])
+
+
+class BatchDelay:
+    """N ``DelayLine``, member i delaying by nᵢ samples (a ring of max nᵢ + 1 samples)."""
+
+    def __init__(self, lines: Sequence[DelayLine]):
+        self.n = np.array([d.n for d in lines], dtype=int)
+        self.size = int(self.n.max()) + 1
+        self.ring = np.zeros((self.size, len(lines)))
+        self.head = 0
+        self.load(lines)
+
+    def load(self, lines: Sequence[DelayLine], which: np.ndarray | None = None) -> None:
+        """The lines' contents as they stand (members ``which``, default all)."""
+        cols = np.arange(self.ring.shape[1]) if which is None else np.asarray(which)
+        for col, line in zip(cols, lines):
+            # u[k − j] for j = 1 … n, oldest first in the scalar buffer from its head
+            past = [line.buffer[(line._head + m) % line.n] for m in range(line.n)] if line.n else []
+            for j, value in enumerate(reversed(past), start=1):
+                self.ring[(self.head - j) % self.size, col] = value
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        ring, head = self.ring, self.head
+        ring[head] = u
+        y = ring[(head - self.n) % self.size, np.arange(ring.shape[1])]
+        self.head = (head + 1) % self.size
+        return y
+
+
+class BatchIntegrator:
+    """N ``ClampedIntegrator``."""
+
+    def __init__(self, integrators: Sequence[ClampedIntegrator]):
+        self.gain_dt = None
+        self.gain = _column(i.gain for i in integrators)
+        self.dt = _column(i.dt for i in integrators)
+        self.low = _column(i.low for i in integrators)
+        self.high = _column(i.high for i in integrators)
+        self.state = _column(i.state for i in integrators)
+
+    def step(self, u: np.ndarray) -> np.ndarray:
+        y = self.state
+        self.state = saturate(y + self.gain * self.dt * u, self.low, self.high)
+        return y
+
+
+class BatchCurrentLoop:
+    """N ``CurrentLoop`` (PI, command limit, clamped integrator, ±V rail), from their present state."""
+
+    def __init__(self, loops: Sequence[CurrentLoop]):
+        self.dt = loops[0].dt
+        self._kp = _column(loop._kp for loop in loops)
+        self._low = _column(loop.current_limits_A[0] for loop in loops)
+        self._high = _column(loop.current_limits_A[1] for loop in loops)
+        self._limit = _column(loop.voltage_limit_V for loop in loops)
+        self.integrator = BatchIntegrator([loop.integrator for loop in loops])
+
+    def step(self, current_cmd_A: np.ndarray, current_meas_A: np.ndarray) -> np.ndarray:
+        error = saturate(current_cmd_A, self._low, self._high) - current_meas_A
+        limit = self._limit
+        return saturate(self._kp * error + self.integrator.step(error), -limit, limit)
+
+
+class BatchEIMC:
+    """N ``EIMC`` (Fig. 3), stepped in ``EIMC.step``'s order."""
+
+    def __init__(self, members: Sequence[EIMC]):
+        self.dt = members[0].dt
+        self._gap = _column(c.operating_gap_m for c in members)
+        self._current = _column(c.operating_current_A for c in members)
+        self.k0, self.k1, self.k2, self.k3, self.g_star = (
+            BatchTF([getattr(c, name) for c in members]) for name in ("k0", "k1", "k2", "k3", "g_star")
+        )
+        self.model_delay = BatchDelay([c.model_delay for c in members])
+
+    def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
+        y = gap_meas_m - self._gap
+        r = ref_m - self._gap
+        y_m0 = self.g_star.peek()
+        y_m = self.model_delay.step(y_m0)
+        e = y - y_m
+        v = self.k1.step(r - e)
+        u_m = v - self.k0.step(y_m0)
+        self.g_star.step(u_m)
+        u = u_m - self.k2.step(e) - self.k3.step(y)
+        return self._current + u
+
+
+class BatchPIV:
+    """N ``PIV``, stepped in ``PIV.step``'s order."""
+
+    def __init__(self, members: Sequence[PIV]):
+        self.dt = members[0].dt
+        self.velocity = BatchTF([c.velocity for c in members])
+        self.integrator = BatchIntegrator([c.integrator for c in members])
+        self._kp, self._kv, self._kff = (_column(getattr(c, k) for c in members) for k in ("_kp", "_kv", "_kff"))
+
+    def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
+        error = ref_m - gap_meas_m
+        velocity = self.velocity.step(gap_meas_m)
+        return self._kff * ref_m + self._kp * error + self.integrator.step(error) - self._kv * velocity
+
+
+class BatchIMC:
+    """N ``ConventionalIMC`` (Fig. 1), stepped in its order."""
+
+    def __init__(self, members: Sequence[ConventionalIMC]):
+        self.dt = members[0].dt
+        self._gap = _column(c.operating_gap_m for c in members)
+        self._current = _column(c.operating_current_A for c in members)
+        self.q = BatchTF([c.q for c in members])
+        self.model = BatchTF([c.model for c in members])
+        self.model_delay = BatchDelay([c.model_delay for c in members])
+
+    def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
+        y = gap_meas_m - self._gap
+        r = ref_m - self._gap
+        e = y - self.model_delay.step(self.model.peek())
+        u = self.q.step(r - e)
+        self.model.step(u)
+        return self._current + u
+
+
+class BatchLQR:
+    """N ``LQR`` (one chain order), the matrix products summed term by term over the state."""
+
+    def __init__(self, members: Sequence[LQR]):
+        orders = {c._A.shape[0] for c in members}
+        if len(orders) != 1:
+            raise ValueError(f"BatchLQR: the members' chain orders differ: {sorted(orders)}")
+        self.dt = members[0].dt
+        self._dt = _column(c.dt for c in members)
+        self._gap = _column(c.operating_gap_m for c in members)
+        self._current = _column(c.operating_current_A for c in members)
+        self._low = _column(c.current_limits_A[0] - c.operating_current_A for c in members)
+        self._high = _column(c.current_limits_A[1] - c.operating_current_A for c in members)
+        stack = np.stack
+        self._A = stack([c._A for c in members], axis=-1)  # (n, n, N)
+        self._B, self._C, self._M = (stack([getattr(c, k) for c in members], axis=-1) for k in ("_B", "_C", "_M"))
+        self._Kx, self._Nx = (stack([getattr(c, k) for c in members], axis=-1) for k in ("_Kx", "_Nx"))
+        self._Kq, self._Nu = _column(c._Kq for c in members), _column(c._Nu for c in members)
+        self.x_pred = stack([c.x_pred for c in members], axis=-1).astype(float)  # (n, N)
+        self.integral = _column(c.integral for c in members)
+
+    def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
+        r = ref_m - self._gap
+        y = gap_meas_m - self._gap
+        x = self.x_pred + self._M * (y - _dot(self._C, self.x_pred))
+        u = self._Nu * r - _dot(self._Kx, x - self._Nx * r) - self._Kq * self.integral
+        applied = np.minimum(np.maximum(u, self._low), self._high)
+        self.integral = np.where(applied == u, self.integral + self._dt * (r - y), self.integral)
+        self.x_pred = np.einsum("ijm,jm->im", self._A, x) + self._B * applied
+        return self._current + u
+
+
+def _dot(row: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Σⱼ rowⱼ·xⱼ per member (both (n, N))."""
+    return np.einsum("jm,jm->m", row, x)
+
+
+class PerMember:
+    """One scalar controller per member behind the batch interface (any controller).
+
+    A member whose controller raises, returns a non-finite number or takes longer than
+    ``time_limit_s`` gets NaN, and ``errors[i]`` is (the run's message, the error: type,
+    message, traceback), as ``sim.loop.simulate`` reports them."""
+
+    def __init__(self, members: Sequence, time_limit_s: float = math.inf):
+        self.members = list(members)
+        self.dt = self.members[0].dt
+        self.time_limit_s = time_limit_s
+        self.errors: dict[int, tuple[str, dict[str, str]]] = {}
+
+    def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray, active: np.ndarray | None = None):
+        out = np.full(len(self.members), math.nan)
+        refs, gaps = ref_m.tolist(), gap_meas_m.tolist()
+        perf_counter = time.perf_counter
+        for i, controller in enumerate(self.members):
+            if (active is not None and not active[i]) or i in self.errors:
+                continue
+            try:
+                asked = perf_counter()
+                value = float(controller.step(t_s, refs[i], gaps[i]))
+                took = perf_counter() - asked
+            except Exception as failure:  # the member's bug ends its run only
+                error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
+                self.errors[i] = (f"the controller raised {type(failure).__name__}", error)
+                continue
+            message = ""
+            if not math.isfinite(value):
+                message = f"the controller returned {value}"
+            elif took > self.time_limit_s:
+                message = f"one controller step took {took:.3g} s (limit {self.time_limit_s:g} s)"
+            if message:
+                self.errors[i] = (message, {"type": "ControllerError", "message": message, "traceback": ""})
+            else:
+                out[i] = value
+        return out
+
+
+_BATCHES: dict[type, type] = {EIMC: BatchEIMC, PIV: BatchPIV, ConventionalIMC: BatchIMC, LQR: BatchLQR}
+
+
+def batch_controller(controllers: Sequence, time_limit_s: float = math.inf):
+    """The batch of ``controllers`` (each at the state it is in): vectorised when all are of
+    one built-in type (exactly that type: a subclass may change the law), else ``PerMember``."""
+    kinds = {type(c) for c in controllers}
+    if len(kinds) == 1:
+        kind = kinds.pop()
+        batch = _BATCHES.get(kind)
+        if batch is not None:
+            try:
+                return batch(controllers)
+            except ValueError:  # orders that differ: one object per member still works
+                pass
+    return PerMember(controllers, time_limit_s)

@@ -1,0 +1,298 @@
+"""N plants in one MuJoCo step: the twin's members side by side in one model.
+
+One ball is one slide joint, so almost all of a one-ball ``mj_step`` is fixed overhead.  The
+batch compiles ``models/maglev.xml`` N times into one ``MjModel`` (``MjSpec.attach``, member i
+as ``m{i}/…`` in a frame 0.1 m from the last, so no member's geoms can reach another's), each
+copy with its member's constants written in (``twin.model.model_spec``), and steps all of them
+with one ``mj_step``.  The members' joints, actuators and plugin instances are independent,
+and MuJoCo's RK4 works element-wise on them, so a member steps bit for bit as its own
+one-ball model does.
+
+The measurement chain and the amplifier are ``twin.sensor`` and ``Plant.saturate`` over arrays:
+
+    V_i = clip(V_cmd,i, ±V_max,i)
+    y_i = T_b,i − K_r,i·ADC_i((T_b,i − x_b,i − x_o,i)/K_s,i + n_i),   I_m,i = ADC_i(R_s,i·I_i)/R_s,i
+
+with n_i member i's own seeded noise stream, drawn in the same blocks as ``PositionSensor``'s.
+
+Contacts: the batch model never detects collisions.  Each member keeps its contact gate
+(``twin.contact``): in a period where a member *could* touch the magnet or the post, that
+member alone is stepped in its own one-ball model with collision detection on, from the same
+state (time, q, q̇, activation, warm start, control, applied force), and its state is copied
+back.  So a ball resting on its post costs only its own contacts, and its trajectory is the
+single plant's, bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from maglev.twin.contact import CONTACT_BIT
+from maglev.twin.model import MODEL_PATH, model_spec
+from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PLUGIN_INSTANCE
+from maglev.twin.plant import Plant
+from maglev.twin.sensor import PositionSensor
+
+#: Distance between neighbouring members [m]: far beyond any geom of the model (the coil's
+#: radius is 32 mm), so no member's geoms can touch another's.
+MEMBER_SPACING_M = 0.1
+
+
+def member_prefix(index: int) -> str:
+    """The name prefix of member ``index`` in the batch model (``m3/gap``)."""
+    return f"m{index}/"
+
+
+def batch_model(overrides: Sequence[Mapping[str, float]]) -> mujoco.MjModel:
+    """One model of len(overrides) members, member i ``models/maglev.xml`` with ``overrides[i]`` written in."""
+    if not overrides:
+        raise ValueError("batch_model: a batch needs at least one member")
+    first = model_spec(MODEL_PATH, **overrides[0])
+    parent = mujoco.MjSpec()
+    parent.compiler.autolimits = True
+    parent.option.timestep = first.option.timestep
+    parent.option.integrator = first.option.integrator
+    parent.option.gravity = first.option.gravity
+    for i, member in enumerate(overrides):
+        frame = parent.worldbody.add_frame(pos=[MEMBER_SPACING_M * i, 0.0, 0.0])
+        parent.attach(first if i == 0 else model_spec(MODEL_PATH, **member), frame=frame, prefix=member_prefix(i))
+    model = parent.compile()
+    model.opt.disableflags |= CONTACT_BIT
+    return model
+
+
+class BatchPlant:
+    """N MAGLEV plants stepped together (module docstring).
+
+    Parameters
+    ----------
+    members : one ``Plant`` per member, each on its own model (its constants), with its
+        sensor, noise generator and contact gate; the batch takes their state as it is
+        and, for contact periods, steps them.
+    overrides : each member's model constants, as ``load_model`` took them (checked
+        against the member's model).
+    """
+
+    def __init__(self, members: Sequence[Plant], overrides: Sequence[Mapping[str, float]]):
+        if len(members) != len(overrides):
+            raise ValueError(f"BatchPlant: {len(members)} members but {len(overrides)} sets of constants")
+        self.members = list(members)
+        self.n = n = len(self.members)
+        self.model = batch_model(overrides)
+        self.data = mujoco.MjData(self.model)
+        periods = {p.control_period_s for p in self.members}
+        if len(periods) != 1:
+            raise ValueError(f"BatchPlant: the members' control periods differ: {sorted(periods)} s")
+        self.control_period_s = periods.pop()
+        self.nstep = self.members[0].nstep
+        m = self.model
+        self.gap_index = np.array([m.joint(member_prefix(i) + GAP_JOINT).qposadr[0] for i in range(n)])
+        self.velocity_index = np.array([m.joint(member_prefix(i) + GAP_JOINT).dofadr[0] for i in range(n)])
+        self.actuator_index = np.array([m.actuator(member_prefix(i) + COIL_ACTUATOR).id for i in range(n)])
+        self.current_index = m.actuator_actadr[self.actuator_index].copy()
+        self.ball_index = np.array([m.body(member_prefix(i) + BALL_BODY).id for i in range(n)])
+        for i, plant in enumerate(self.members):
+            if _constants(m, member_prefix(i)) != _constants(plant.model, ""):
+                raise ValueError(f"BatchPlant: member {i}'s model constants differ from the ones given for it")
+        params = [p.params for p in self.members]
+        self.travel_m = np.array([p.travel_m for p in params])
+        self.resistance_ohm = np.array([p.resistance_ohm for p in params])
+        self.voltage_limit_V = np.array([p.voltage_limit_V for p in params])
+        self.on_post_gap_m = np.array([p.on_post_gap_m for p in self.members])
+        self.sensors = BatchSensors(self.members)
+        self.gate = BatchContactGate([p.contact_gate for p in self.members])
+        self.load_members()
+
+    # ---- state -----------------------------------------------------------------------------
+    def load_members(self, which: np.ndarray | None = None) -> None:
+        """Copy the members' own state (``which`` of them, default all) into the batch."""
+        for i in range(self.n) if which is None else np.flatnonzero(which):
+            self._copy(self.members[i].data, self.data, i, to_member=False)
+        mujoco.mj_forward(self.model, self.data)
+        self.data.time = self.members[0].data.time
+
+    def _copy(self, member: mujoco.MjData, batch: mujoco.MjData, i: int, to_member: bool) -> None:
+        """The integration state of member i between its own data and the batch's."""
+        q, v, a, u, b = (
+            self.gap_index[i],
+            self.velocity_index[i],
+            self.current_index[i],
+            self.actuator_index[i],
+            self.ball_index[i],
+        )
+        src, dst = (batch, member) if to_member else (member, batch)
+        s = (q, v, a, u, b) if to_member else (0, 0, 0, 0, 1)
+        d = (0, 0, 0, 0, 1) if to_member else (q, v, a, u, b)
+        dst.qpos[d[0]] = src.qpos[s[0]]
+        dst.qvel[d[1]] = src.qvel[s[1]]
+        dst.qacc_warmstart[d[1]] = src.qacc_warmstart[s[1]]
+        dst.act[d[2]] = src.act[s[2]]
+        dst.ctrl[d[3]] = src.ctrl[s[3]]
+        dst.xfrc_applied[d[4]] = src.xfrc_applied[s[4]]
+        if to_member:
+            dst.time = src.time
+
+    @property
+    def gap_m(self) -> np.ndarray:
+        """x_b of every member [m] (a copy)."""
+        return self.data.qpos[self.gap_index]
+
+    @property
+    def velocity_m_s(self) -> np.ndarray:
+        return self.data.qvel[self.velocity_index]
+
+    @property
+    def current_A(self) -> np.ndarray:
+        return self.data.act[self.current_index]
+
+    @property
+    def time_s(self) -> float:
+        return float(self.data.time)
+
+    def apply_force(self, force_N: np.ndarray) -> None:
+        """External forces along the gap axis, one per member (positive: down)."""
+        self.data.xfrc_applied[self.ball_index, 2] = -np.asarray(force_N, dtype=float)
+
+    # ---- stepping --------------------------------------------------------------------------
+    def saturate(self, voltage_V: np.ndarray) -> np.ndarray:
+        """The amplifiers: V = clip(V_cmd, −V_max, V_max) (NaN stays NaN)."""
+        limit = self.voltage_limit_V
+        return np.where(voltage_V < -limit, -limit, np.where(voltage_V > limit, limit, voltage_V))
+
+    def step(self, voltage_cmd_V: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
+        """Hold every amplifier's output for one period; returns the voltages applied [V].
+
+        Members outside ``active`` (frozen: lost balls) are parked at rest, coil off, so that
+        their state stays finite; their readings mean nothing."""
+        voltage = self.saturate(voltage_cmd_V)
+        if active is not None and not active.all():
+            self.park(~active)
+            voltage = np.where(active, voltage, 0.0)
+        data = self.data
+        data.ctrl[self.actuator_index] = voltage
+        contact = self.gate.contact_possible(self.gap_m, self.velocity_m_s, self.current_A)
+        if active is not None:
+            contact &= active
+        alone = np.flatnonzero(contact)
+        for i in alone:  # contact periods: the member in its own model (module docstring)
+            self._copy(self.members[i].data, data, i, to_member=True)
+        mujoco.mj_step(self.model, data, self.nstep)
+        for i in alone:
+            member = self.members[i]
+            member.model.opt.disableflags &= ~CONTACT_BIT
+            mujoco.mj_step(member.model, member.data, self.nstep)
+            self._copy(member.data, data, i, to_member=False)
+        return voltage
+
+    def park(self, which: np.ndarray) -> None:
+        """Members ``which`` at rest at the travel, coil off (finite, and out of everyone's way)."""
+        data = self.data
+        data.qpos[self.gap_index[which]] = self.travel_m[which]
+        data.qvel[self.velocity_index[which]] = 0.0
+        data.act[self.current_index[which]] = 0.0
+        data.ctrl[self.actuator_index[which]] = 0.0
+        data.xfrc_applied[self.ball_index[which], 2] = 0.0
+
+
+class BatchSensors:
+    """``twin.sensor``'s position and current chains over the members (module docstring)."""
+
+    def __init__(self, members: Sequence[Plant]):
+        positions = [p.position_sensor for p in members]
+        currents = [p.current_sensor for p in members]
+        self._positions = positions
+        params = [s.params for s in positions]
+        self.travel_m = np.array([s.travel_m for s in positions])
+        self.offset_m = np.array([p.offset_m for p in params])
+        self.sensitivity_m_per_V = np.array([p.sensitivity_m_per_V for p in params])
+        self.readout_m_per_V = np.array([p.readout_m_per_V for p in params])
+        self.ideal = np.array([p.ideal for p in params])
+        self.all_ideal = bool(self.ideal.all())
+        self.lsb_V = np.array([p.lsb_V for p in params])
+        self.low = np.array([-(2 ** (p.adc_bits - 1)) for p in params], dtype=float)
+        self.high = np.array([2 ** (p.adc_bits - 1) - 1 for p in params], dtype=float)
+        self.noise_std_V = np.array([p.noise_std_m / p.sensitivity_m_per_V for p in params])
+        self.noisy = np.flatnonzero(self.noise_std_V > 0)
+        self.sense_resistance_ohm = np.array([c.sense_resistance_ohm for c in currents])
+        self.current_ideal = np.array([c.params.ideal for c in currents])
+        block = PositionSensor._BLOCK
+        self._noise = np.zeros((len(members), block))
+        self._next = np.full(len(members), block)
+        self._rows = np.arange(len(members))
+
+    def reset(self, which: np.ndarray, seeds: Sequence[int]) -> None:
+        """Members ``which`` (indices) start their noise afresh from ``seeds`` (``PositionSensor.reset``)."""
+        for i, seed in zip(which, seeds):
+            self._positions[i].reset(seed)
+        self.restart(np.asarray(which))
+
+    def restart(self, which: np.ndarray | None = None) -> None:
+        """Members ``which`` (all by default) draw from their sensors' generators as they stand,
+        from a new block (as a freshly reset ``PositionSensor`` does)."""
+        self._next[slice(None) if which is None else which] = self._noise.shape[1]
+
+    def _noise_V(self) -> np.ndarray:
+        """One noise sample per member, from its own stream (a new block every 4096 samples)."""
+        block = self._noise.shape[1]
+        for i in self.noisy[self._next[self.noisy] == block]:
+            sensor = self._positions[i]
+            self._noise[i] = sensor._rng.normal(0.0, sensor._noise_std_V, block)
+            self._next[i] = 0
+        value = self._noise[self._rows, self._next]
+        self._next[self.noisy] += 1
+        return value
+
+    def _adc(self, volts: np.ndarray) -> np.ndarray:
+        counts = np.rint(volts / self.lsb_V)
+        return np.minimum(np.maximum(counts, self.low), self.high) * self.lsb_V
+
+    def measure_gap_m(self, gap_m: np.ndarray) -> np.ndarray:
+        """The measured gaps [m] (the true gap for an ideal sensor, which draws no noise)."""
+        if self.all_ideal:
+            return gap_m.copy()
+        raw = (self.travel_m - gap_m - self.offset_m) / self.sensitivity_m_per_V
+        if self.noisy.size:
+            raw = raw + self._noise_V()
+        measured = self.travel_m - self.readout_m_per_V * self._adc(raw)
+        return np.where(self.ideal, gap_m, measured)
+
+    def measure_current_A(self, current_A: np.ndarray) -> np.ndarray:
+        r = self.sense_resistance_ohm
+        return np.where(self.current_ideal, current_A, self._adc(r * current_A) / r)
+
+
+class BatchContactGate:
+    """``twin.contact.ContactGate.contact_possible`` over the members, from their own gates
+    (the constants each gate derived: its lightest mass, external force and margin)."""
+
+    def __init__(self, gates: Sequence):
+        def column(name: str) -> np.ndarray:
+            return np.array([getattr(g, name) for g in gates], dtype=float)
+
+        self._T, self._half_T2, self._rail_A = column("_T"), column("_half_T2"), column("_rail_A")
+        self._pull, self._min_gap, self._external = column("_pull"), column("_min_gap"), column("_external")
+        self._down, self._travel, self._margin = column("_down"), column("_travel"), column("_margin")
+        self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
+
+    def contact_possible(self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray) -> np.ndarray:
+        """Which members could touch the magnet or the post within one control period."""
+        i_max = np.maximum(np.abs(current_A), self._rail_A)
+        nearest = np.maximum(0.5 * gap_m, self._min_gap)
+        travel = np.abs(velocity_m_s) * self._T
+        up = travel + self._half_T2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
+        down = travel + self._half_T2 * self._down
+        safe = (up < 0.5 * gap_m) & (gap_m - up > self._margin) & (self._travel - gap_m - down > self._margin)
+        return ~safe | self.always
+
+
+def _constants(model: mujoco.MjModel, prefix: str) -> tuple:
+    """What a member's constants are compiled into: its ball's mass, its timestep and its
+    electromagnet's <config> text (``PlantParams.from_model`` reads them)."""
+    instance = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_PLUGIN, prefix + PLUGIN_INSTANCE)
+    start = model.plugin_attradr[instance]
+    end = model.plugin_attradr[instance + 1] if instance + 1 < model.nplugin else model.npluginattr
+    mass = float(model.body(prefix + BALL_BODY).mass[0])
+    return mass, float(model.opt.timestep), bytes(model.plugin_attr[start:end])
