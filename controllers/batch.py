@@ -35,8 +35,8 @@ from maglev.controllers.piv import PIV
 
 
 def saturate(x: np.ndarray, low, high) -> np.ndarray:
-    """``blocks.saturate`` over arrays: low if x < low, high if x > high, else x (NaN stays)."""
-    return np.where(x < low, low, np.where(x > high, high, x))
+    """``blocks.saturate`` over arrays: min(max(x, low), high) (NaN stays NaN)."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 def _column(values) -> np.ndarray:
@@ -44,24 +44,16 @@ def _column(values) -> np.ndarray:
 
 
 class BatchTF:
-    """N ``DiscreteTF`` of one order, stepped together; their states are the members' own."""
+    """N ``DiscreteTF`` of one order, stepped together, from the filters' present states."""
 
     def __init__(self, filters: Sequence[DiscreteTF]):
         orders = {f.order for f in filters}
         if len(orders) != 1:
             raise ValueError(f"BatchTF: the filters' orders differ: {sorted(orders)}")
         self.order = n = orders.pop()
-        self.b = np.array([f._b for f in filters], dtype=float).T  # (n + 1, N)
-        self.a = np.array([f._a for f in filters], dtype=float).T
-        self.z = np.array([f.state for f in filters], dtype=float).T.reshape(n, len(filters))
-
-    def load(self, filters: Sequence[DiscreteTF], which: np.ndarray | None = None) -> None:
-        """The states of ``filters`` (members ``which``, default all) as they stand."""
-        states = np.array([f.state for f in filters], dtype=float).T.reshape(self.order, len(filters))
-        if which is None:
-            self.z[:] = states
-        else:
-            self.z[:, which] = states
+        self.b = list(np.array([f._b for f in filters], dtype=float).T.copy())  # bⱼ, one array of N each
+        self.a = list(np.array([f._a for f in filters], dtype=float).T.copy())
+        self.z = list(np.array([f.state for f in filters], dtype=float).reshape(len(filters), n).T.copy())
 
     def step(self, u: np.ndarray) -> np.ndarray:
         z, b, a, n = self.z, self.b, self.a, self.order
@@ -75,32 +67,34 @@ class BatchTF:
 
     def peek(self) -> np.ndarray:
         """y[k] before u[k] (strictly proper filters): z₁."""
-        return self.z[0].copy() if self.order else np.zeros(self.z.shape[1])
+        return self.z[0] if self.order else np.zeros_like(self.b[0])
 
 
 class BatchDelay:
-    """N ``DelayLine``, member i delaying by nᵢ samples (a ring of max nᵢ + 1 samples)."""
+    """N ``DelayLine``, member i delaying by nᵢ samples (a ring of max nᵢ + 1 samples), from
+    the lines' present contents."""
 
     def __init__(self, lines: Sequence[DelayLine]):
         self.n = np.array([d.n for d in lines], dtype=int)
         self.size = int(self.n.max()) + 1
+        self._uniform = int(self.n[0]) if (self.n == self.n[0]).all() else None
+        self._members = np.arange(len(lines))
         self.ring = np.zeros((self.size, len(lines)))
         self.head = 0
-        self.load(lines)
-
-    def load(self, lines: Sequence[DelayLine], which: np.ndarray | None = None) -> None:
-        """The lines' contents as they stand (members ``which``, default all)."""
-        cols = np.arange(self.ring.shape[1]) if which is None else np.asarray(which)
-        for col, line in zip(cols, lines):
-            # u[k − j] for j = 1 … n, oldest first in the scalar buffer from its head
-            past = [line.buffer[(line._head + m) % line.n] for m in range(line.n)] if line.n else []
-            for j, value in enumerate(reversed(past), start=1):
-                self.ring[(self.head - j) % self.size, col] = value
+        for col, line in enumerate(lines):
+            # the scalar buffer from its head holds u[k − n] … u[k − 1]
+            for j in range(1, line.n + 1):
+                self.ring[-j, col] = line.buffer[(line._head - j) % line.n]
 
     def step(self, u: np.ndarray) -> np.ndarray:
+        if self.size == 1:
+            return u
         ring, head = self.ring, self.head
         ring[head] = u
-        y = ring[(head - self.n) % self.size, np.arange(ring.shape[1])]
+        if self._uniform is not None:
+            y = ring[(head - self._uniform) % self.size].copy()
+        else:
+            y = ring[(head - self.n) % self.size, self._members]
         self.head = (head + 1) % self.size
         return y
 
@@ -109,7 +103,6 @@ class BatchIntegrator:
     """N ``ClampedIntegrator``."""
 
     def __init__(self, integrators: Sequence[ClampedIntegrator]):
-        self.gain_dt = None
         self.gain = _column(i.gain for i in integrators)
         self.dt = _column(i.dt for i in integrators)
         self.low = _column(i.low for i in integrators)

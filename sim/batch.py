@@ -116,9 +116,8 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
     active = np.ones(N, dtype=bool)
     rows = np.full(N, n)
     ends: list[tuple[PlantStatus, float, str, dict | None] | None] = [None] * N
-    last_good = np.stack([np.zeros(N), plant.gap_m, plant.velocity_m_s, plant.current_A])
     t0 = plant.time_s
-    last_good[0] = t0
+    initial = (t0, plant.gap_m, plant.velocity_m_s, plant.current_A)
     data, gi, vi, ai = plant.data, plant.gap_index, plant.velocity_index, plant.current_index
     qpos, qvel, act = data.qpos, data.qvel, data.act
     measure_gap, measure_current = plant.sensors.measure_gap_m, plant.sensors.measure_current_A
@@ -135,8 +134,8 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
             t = t0 + k * dt
             ref = reference[k]
             # sim.status's rules, per member, wherever the ball is not plainly levitating
-            flying = np.isfinite(velocity) & np.isfinite(current) & (gap > 0.0) & (gap < on_post_gap) & airborne
-            for i in np.flatnonzero(active & ~flying):
+            flying = np.isfinite(velocity + current) & (gap > 0.0) & (gap < on_post_gap) & airborne
+            for i in np.flatnonzero(active & ~flying) if not flying.all() else ():
                 loss = monitors[i].check(t, float(ref[i]), float(gap[i]), float(velocity[i]), float(current[i]))
                 airborne[i] = monitors[i].airborne
                 if loss is not None:
@@ -154,8 +153,8 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
                     freeze([i], k, t, PlantStatus.CONTROLLER_ERROR, message, error)
             else:
                 i_cmd = controller.step(t, ref, y)
-                bad = np.flatnonzero(active & ~np.isfinite(i_cmd))
-                for i in bad:
+                finite = np.isfinite(i_cmd)
+                for i in np.flatnonzero(active & ~finite) if not finite.all() else ():
                     message = f"the controller returned {float(i_cmd[i])}"
                     error = {"type": "ControllerError", "message": message, "traceback": ""}
                     freeze([i], k, t, PlantStatus.CONTROLLER_ERROR, message, error)
@@ -167,14 +166,12 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
                 plant.apply_force(force[k])
             ref_col[k], gap_col[k], meas_col[k], vel_col[k] = ref, gap, y, velocity
             cur_col[k], imeas_col[k], cmd_col[k], volt_col[k] = current, i_meas, i_cmd, voltage
-            diverged = np.flatnonzero(active & ~(np.isfinite(i_cmd) & np.isfinite(voltage)))
-            for i in diverged:
+            finite = np.isfinite(i_cmd + voltage)
+            for i in np.flatnonzero(active & ~finite) if not finite.all() else ():
                 loss = check_command(float(i_cmd[i]), float(voltage[i]))
                 if loss is not None:
                     freeze([i], k, t, *loss)
-            running = active.copy()
-            last_good[:, running] = np.stack([np.full(N, t), gap, velocity, current])[:, running]
-            plant.step(voltage, running)
+            plant.step(voltage, active.copy(), (gap, velocity, current))
 
     time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise
     traces, outcomes = [], []
@@ -182,7 +179,13 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
         r = int(rows[i])
         columns = {"time_s": time_s[:r].copy()} | {name: col[:r, i].copy() for name, col in cols.items()}
         traces.append(Trace({name: columns[name] for name in TRACE_COLUMNS}))
-        state = dict(zip(("time_s", "gap_m", "velocity_m_s", "current_A"), last_good[:, i].tolist()))
+        # the last good state is the last recorded sample's (simulate's last_good)
+        good = (
+            (float(time_s[r - 1]), float(gap_col[r - 1, i]), float(vel_col[r - 1, i]), float(cur_col[r - 1, i]))
+            if r
+            else (t0, float(initial[1][i]), float(initial[2][i]), float(initial[3][i]))
+        )
+        state = dict(zip(("time_s", "gap_m", "velocity_m_s", "current_A"), good))
         end = ends[i]
         if end is None:
             outcomes.append(Outcome(PlantStatus.OK, float(time_s[r - 1]) if r else t0, "", state, None))

@@ -94,6 +94,20 @@ class BatchPlant:
         self.actuator_index = np.array([m.actuator(member_prefix(i) + COIL_ACTUATOR).id for i in range(n)])
         self.current_index = m.actuator_actadr[self.actuator_index].copy()
         self.ball_index = np.array([m.body(member_prefix(i) + BALL_BODY).id for i in range(n)])
+        self._addresses = list(
+            zip(
+                self.gap_index.tolist(),
+                self.velocity_index.tolist(),
+                self.current_index.tolist(),
+                self.actuator_index.tolist(),
+                self.ball_index.tolist(),
+            )
+        )
+        self._member_addresses = [
+            (p.gap_index, p.velocity_index, p.current_index, p.actuator_index, p.ball_index) for p in self.members
+        ]
+        for name in ("gap_index", "velocity_index", "current_index", "actuator_index"):
+            setattr(self, name, _as_slice(getattr(self, name)))
         for i, plant in enumerate(self.members):
             if _constants(m, member_prefix(i)) != _constants(plant.model, ""):
                 raise ValueError(f"BatchPlant: member {i}'s model constants differ from the ones given for it")
@@ -101,6 +115,7 @@ class BatchPlant:
         self.travel_m = np.array([p.travel_m for p in params])
         self.resistance_ohm = np.array([p.resistance_ohm for p in params])
         self.voltage_limit_V = np.array([p.voltage_limit_V for p in params])
+        self._minus_limit_V = -self.voltage_limit_V
         self.on_post_gap_m = np.array([p.on_post_gap_m for p in self.members])
         self.sensors = BatchSensors(self.members)
         self.gate = BatchContactGate([p.contact_gate for p in self.members])
@@ -115,25 +130,18 @@ class BatchPlant:
         self.data.time = self.members[0].data.time
 
     def _copy(self, member: mujoco.MjData, batch: mujoco.MjData, i: int, to_member: bool) -> None:
-        """The integration state of member i between its own data and the batch's."""
-        q, v, a, u, b = (
-            self.gap_index[i],
-            self.velocity_index[i],
-            self.current_index[i],
-            self.actuator_index[i],
-            self.ball_index[i],
-        )
-        src, dst = (batch, member) if to_member else (member, batch)
-        s = (q, v, a, u, b) if to_member else (0, 0, 0, 0, 1)
-        d = (0, 0, 0, 0, 1) if to_member else (q, v, a, u, b)
-        dst.qpos[d[0]] = src.qpos[s[0]]
-        dst.qvel[d[1]] = src.qvel[s[1]]
-        dst.qacc_warmstart[d[1]] = src.qacc_warmstart[s[1]]
-        dst.act[d[2]] = src.act[s[2]]
-        dst.ctrl[d[3]] = src.ctrl[s[3]]
-        dst.xfrc_applied[d[4]] = src.xfrc_applied[s[4]]
+        """The integration state of member i between its own data and the batch's: time,
+        q, q̇, warm start, activation, control and applied force (``mjSTATE_INTEGRATION``'s
+        fields this model uses)."""
+        q, v, a, u, b = self._addresses[i]
+        mq, mv, ma, mu, mb = self._member_addresses[i]
         if to_member:
-            dst.time = src.time
+            member.time = batch.time
+            member.qpos[mq], member.qvel[mv], member.qacc_warmstart[mv] = batch.qpos[q], batch.qvel[v], batch.qacc_warmstart[v]
+            member.act[ma], member.ctrl[mu], member.xfrc_applied[mb] = batch.act[a], batch.ctrl[u], batch.xfrc_applied[b]
+        else:
+            batch.qpos[q], batch.qvel[v], batch.qacc_warmstart[v] = member.qpos[mq], member.qvel[mv], member.qacc_warmstart[mv]
+            batch.act[a], batch.ctrl[u], batch.xfrc_applied[b] = member.act[ma], member.ctrl[mu], member.xfrc_applied[mb]
 
     @property
     def gap_m(self) -> np.ndarray:
@@ -160,23 +168,26 @@ class BatchPlant:
     def saturate(self, voltage_V: np.ndarray) -> np.ndarray:
         """The amplifiers: V = clip(V_cmd, −V_max, V_max) (NaN stays NaN)."""
         limit = self.voltage_limit_V
-        return np.where(voltage_V < -limit, -limit, np.where(voltage_V > limit, limit, voltage_V))
+        return np.minimum(np.maximum(voltage_V, self._minus_limit_V), limit)
 
-    def step(self, voltage_cmd_V: np.ndarray, active: np.ndarray | None = None) -> np.ndarray:
+    def step(self, voltage_cmd_V: np.ndarray, active: np.ndarray | None = None, state=None) -> np.ndarray:
         """Hold every amplifier's output for one period; returns the voltages applied [V].
 
         Members outside ``active`` (frozen: lost balls) are parked at rest, coil off, so that
-        their state stays finite; their readings mean nothing."""
+        their state stays finite; their readings mean nothing.  ``state``: (gap, velocity,
+        current) at the start of the period, if the caller has them already."""
         voltage = self.saturate(voltage_cmd_V)
-        if active is not None and not active.all():
+        some_frozen = active is not None and not active.all()
+        if some_frozen:
             self.park(~active)
             voltage = np.where(active, voltage, 0.0)
         data = self.data
         data.ctrl[self.actuator_index] = voltage
-        contact = self.gate.contact_possible(self.gap_m, self.velocity_m_s, self.current_A)
-        if active is not None:
+        gap, velocity, current = state if state is not None else (self.gap_m, self.velocity_m_s, self.current_A)
+        contact = self.gate.contact_possible(gap, velocity, current)
+        if some_frozen:
             contact &= active
-        alone = np.flatnonzero(contact)
+        alone = np.flatnonzero(contact) if contact.any() else ()
         for i in alone:  # contact periods: the member in its own model (module docstring)
             self._copy(self.members[i].data, data, i, to_member=True)
         mujoco.mj_step(self.model, data, self.nstep)
@@ -190,10 +201,16 @@ class BatchPlant:
     def park(self, which: np.ndarray) -> None:
         """Members ``which`` at rest at the travel, coil off (finite, and out of everyone's way)."""
         data = self.data
-        data.qpos[self.gap_index[which]] = self.travel_m[which]
-        data.qvel[self.velocity_index[which]] = 0.0
-        data.act[self.current_index[which]] = 0.0
-        data.ctrl[self.actuator_index[which]] = 0.0
+        gaps = data.qpos[self.gap_index]
+        gaps[which] = self.travel_m[which]
+        data.qpos[self.gap_index] = gaps
+        for field, index in ((data.qvel, self.velocity_index), (data.act, self.current_index)):
+            values = field[index]
+            values[which] = 0.0
+            field[index] = values
+        ctrl = data.ctrl[self.actuator_index]
+        ctrl[which] = 0.0
+        data.ctrl[self.actuator_index] = ctrl
         data.xfrc_applied[self.ball_index[which], 2] = 0.0
 
 
@@ -210,17 +227,20 @@ class BatchSensors:
         self.sensitivity_m_per_V = np.array([p.sensitivity_m_per_V for p in params])
         self.readout_m_per_V = np.array([p.readout_m_per_V for p in params])
         self.ideal = np.array([p.ideal for p in params])
-        self.all_ideal = bool(self.ideal.all())
+        self.all_ideal, self.any_ideal = bool(self.ideal.all()), bool(self.ideal.any())
         self.lsb_V = np.array([p.lsb_V for p in params])
         self.low = np.array([-(2 ** (p.adc_bits - 1)) for p in params], dtype=float)
         self.high = np.array([2 ** (p.adc_bits - 1) - 1 for p in params], dtype=float)
         self.noise_std_V = np.array([p.noise_std_m / p.sensitivity_m_per_V for p in params])
         self.noisy = np.flatnonzero(self.noise_std_V > 0)
+        self._all_noisy = self.noisy.size == len(members)
         self.sense_resistance_ohm = np.array([c.sense_resistance_ohm for c in currents])
         self.current_ideal = np.array([c.params.ideal for c in currents])
+        self._any_current_ideal = bool(self.current_ideal.any())
         block = PositionSensor._BLOCK
         self._noise = np.zeros((len(members), block))
-        self._next = np.full(len(members), block)
+        self._noisy_mask = self.noise_std_V > 0
+        self._next = np.where(self._noisy_mask, block, 0)
         self._rows = np.arange(len(members))
 
     def reset(self, which: np.ndarray, seeds: Sequence[int]) -> None:
@@ -232,17 +252,22 @@ class BatchSensors:
     def restart(self, which: np.ndarray | None = None) -> None:
         """Members ``which`` (all by default) draw from their sensors' generators as they stand,
         from a new block (as a freshly reset ``PositionSensor`` does)."""
-        self._next[slice(None) if which is None else which] = self._noise.shape[1]
+        which = slice(None) if which is None else which
+        self._next[which] = np.where(self._noisy_mask[which], self._noise.shape[1], 0)
 
     def _noise_V(self) -> np.ndarray:
         """One noise sample per member, from its own stream (a new block every 4096 samples)."""
         block = self._noise.shape[1]
-        for i in self.noisy[self._next[self.noisy] == block]:
-            sensor = self._positions[i]
-            self._noise[i] = sensor._rng.normal(0.0, sensor._noise_std_V, block)
-            self._next[i] = 0
+        if (self._next[self.noisy] == block).any():
+            for i in self.noisy[self._next[self.noisy] == block]:
+                sensor = self._positions[i]
+                self._noise[i] = sensor._rng.normal(0.0, sensor._noise_std_V, block)
+                self._next[i] = 0
         value = self._noise[self._rows, self._next]
-        self._next[self.noisy] += 1
+        if self._all_noisy:
+            self._next += 1
+        else:
+            self._next[self.noisy] += 1
         return value
 
     def _adc(self, volts: np.ndarray) -> np.ndarray:
@@ -257,11 +282,12 @@ class BatchSensors:
         if self.noisy.size:
             raw = raw + self._noise_V()
         measured = self.travel_m - self.readout_m_per_V * self._adc(raw)
-        return np.where(self.ideal, gap_m, measured)
+        return np.where(self.ideal, gap_m, measured) if self.any_ideal else measured
 
     def measure_current_A(self, current_A: np.ndarray) -> np.ndarray:
         r = self.sense_resistance_ohm
-        return np.where(self.current_ideal, current_A, self._adc(r * current_A) / r)
+        measured = self._adc(r * current_A) / r
+        return np.where(self.current_ideal, current_A, measured) if self._any_current_ideal else measured
 
 
 class BatchContactGate:
@@ -286,6 +312,17 @@ class BatchContactGate:
         down = travel + self._half_T2 * self._down
         safe = (up < 0.5 * gap_m) & (gap_m - up > self._margin) & (self._travel - gap_m - down > self._margin)
         return ~safe | self.always
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """A run of consecutive addresses as a slice (a view, not a gather), else the addresses."""
+    if index.size and (np.diff(index) == 1).all():
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
+
+
+def _at(index: slice | np.ndarray, i: int) -> int:
+    return index.start + i if isinstance(index, slice) else int(index[i])
 
 
 def _constants(model: mujoco.MjModel, prefix: str) -> tuple:
