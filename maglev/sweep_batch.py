@@ -1,0 +1,113 @@
+"""Sweep points that share a scenario, run as one batch (``sim.batch.simulate_batch``).
+
+``run_points(scenario, base, items, sweep_seed)`` is ``[maglev.sweep.run_point(scenario, base,
+point, index, sweep_seed) for index, point in items]`` with the runs of all the points stepped
+in lock-step: the same rows (parameters, seeds ``maglev.sweep.run_seed``, status, metrics), a
+point that fails recorded with its error and never stopping the others.  The runs batch by
+(rate, duration); a run with fault schedules, which the batch does not run, runs alone.  A
+row's ``wall_time_s`` is the point's share of its batches' wall time.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+
+from threadpoolctl import threadpool_limits
+
+from maglev.sim.batch import simulate_batch
+from maglev.sim.runner import PreparedRun, RunResult, prepare, run
+from maglev.sweep import run_seed
+
+
+def run_points(
+    scenario_name: str, base: Mapping, items: Sequence[tuple[int, Mapping]], sweep_seed: int
+) -> list[list[dict]]:
+    """The rows of each (index, point), in the items' order (module docstring)."""
+    from maglev.scenarios import registry
+
+    scenario = registry.get(scenario_name)
+    heads: list[dict] = []
+    runs: list[list[tuple[object, PreparedRun]] | None] = []
+    failures: dict[int, dict] = {}
+    spent = [0.0] * len(items)
+    with threadpool_limits(limits=1):  # one BLAS thread per run, as run_point
+        for n, (index, point) in enumerate(items):
+            overrides = dict(base) | dict(point)
+            if "seed" not in point:
+                overrides["seed"] = run_seed(sweep_seed, index)
+            heads.append({"index": index} | {k: _cell(v) for k, v in point.items()} | {"seed": overrides["seed"]})
+            start = time.perf_counter()
+            try:
+                runs.append([(variant, prepare(config)) for variant, config in scenario.configs(overrides)])
+            except Exception as error:  # recorded, never raised: one bad point must not stop the sweep
+                runs.append(None)
+                failures[n] = _error(error)
+            spent[n] += time.perf_counter() - start
+        results = _simulate([r for r in runs if r is not None], spent, [n for n, r in enumerate(runs) if r])
+    out = []
+    for n, head in enumerate(heads):
+        if n in failures:
+            out.append([head | failures[n] | {"wall_time_s": spent[n]}])
+            continue
+        try:
+            rows = []
+            for (variant, _), result in zip(runs[n] or [], results[n]):
+                metrics = scenario.metrics(result)
+                rows.append(
+                    head
+                    | {
+                        "variant": variant.label,  # type: ignore[attr-defined]
+                        "controller": result.config.controller,
+                        "controller_label": result.controller_label,
+                        "status": result.outcome.status.value,
+                        "t_end_s": result.outcome.t_end_s,
+                        "error": (result.outcome.error or {}).get("message", ""),
+                        "wall_time_s": result.wall_time_s,
+                    }
+                    | {k: _cell(v) for k, v in metrics.items() if k not in ("status",)}
+                )
+            if scenario.combine:
+                scenario.combine([(v, r, scenario.metrics(r)) for (v, _), r in zip(runs[n] or [], results[n])])
+        except Exception as error:
+            rows = [head | _error(error) | {"wall_time_s": spent[n]}]
+        out.append(rows)
+    return out
+
+
+def _cell(value):
+    """A table cell as ``maglev.sweep``'s rows hold it: a plain value, or its text."""
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    return str(value)
+
+
+def _error(error: Exception) -> dict:
+    return {
+        "variant": "",
+        "status": "error",
+        "error": f"{type(error).__name__}: {error}",
+        "traceback": traceback.format_exc(limit=3),
+    }
+
+
+def _simulate(points: list[list[tuple[object, PreparedRun]]], spent: list[float], owners: list[int]):
+    """Every point's results, the runs batched by (rate, samples); each result's wall time its share."""
+    groups: dict[tuple, list[tuple[int, int, PreparedRun]]] = defaultdict(list)
+    alone: list[tuple[int, int, PreparedRun]] = []
+    for owner, prepared in zip(owners, points):
+        for slot, (_, ready) in enumerate(prepared):
+            key = (ready.config.rate_hz, ready.config.samples)
+            (alone if ready.faults is not None else groups[key]).append((owner, slot, ready))
+    results: dict[int, list[RunResult | None]] = {o: [None] * len(p) for o, p in zip(owners, points)}
+    for members in groups.values():
+        for (owner, slot, _), result in zip(members, simulate_batch([m[2] for m in members])):
+            results[owner][slot] = result
+    for owner, slot, ready in alone:
+        results[owner][slot] = run(ready, progress=False)
+    for owner in owners:
+        for result in results[owner]:
+            spent[owner] += result.wall_time_s if result is not None else 0.0
+    return results
