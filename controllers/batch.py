@@ -77,14 +77,29 @@ class BatchDelay:
     def __init__(self, lines: Sequence[DelayLine]):
         self.n = np.array([d.n for d in lines], dtype=int)
         self.size = int(self.n.max()) + 1
-        self._uniform = int(self.n[0]) if (self.n == self.n[0]).all() else None
         self._members = np.arange(len(lines))
         self.ring = np.zeros((self.size, len(lines)))
         self.head = 0
-        for col, line in enumerate(lines):
+        self.load(range(len(lines)), lines)
+
+    def load(self, which, lines: Sequence[DelayLine]) -> None:
+        """Members ``which`` take over ``lines`` (their delays and contents) as they stand."""
+        for col, line in zip(which, lines):
+            if line.n >= self.size:
+                raise ValueError(f"BatchDelay: member {col}'s delay of {line.n} samples exceeds {self.size - 1}")
+            self.n[col] = line.n
             # the scalar buffer from its head holds u[k − n] … u[k − 1]
             for j in range(1, line.n + 1):
-                self.ring[-j, col] = line.buffer[(line._head - j) % line.n]
+                self.ring[(self.head - j) % self.size, col] = line.buffer[(line._head - j) % line.n]
+        self._uniform = int(self.n[0]) if (self.n == self.n[0]).all() else None
+
+    @classmethod
+    def of_size(cls, members: int, longest: int) -> BatchDelay:
+        """Delay lines for ``members`` members, none yet delaying, room for ``longest`` samples."""
+        batch = cls([DelayLine(0)] * members)
+        batch.size = longest + 1
+        batch.ring = np.zeros((batch.size, members))
+        return batch
 
     def step(self, u: np.ndarray) -> np.ndarray:
         if self.size == 1:
@@ -125,6 +140,11 @@ class BatchCurrentLoop:
         self._high = _column(loop.current_limits_A[1] for loop in loops)
         self._limit = _column(loop.voltage_limit_V for loop in loops)
         self.integrator = BatchIntegrator([loop.integrator for loop in loops])
+
+    def load(self, which, loops: Sequence[CurrentLoop]) -> None:
+        """Members ``which`` take over the integrator states of ``loops`` (same gains) as they stand."""
+        for i, loop in zip(which, loops):
+            self.integrator.state[i] = loop.integrator.state
 
     def step(self, current_cmd_A: np.ndarray, current_meas_A: np.ndarray) -> np.ndarray:
         error = saturate(current_cmd_A, self._low, self._high) - current_meas_A

@@ -126,8 +126,11 @@ class BatchPlant:
         """Copy the members' own state (``which`` of them, default all) into the batch."""
         for i in range(self.n) if which is None else np.flatnonzero(which):
             self._copy(self.members[i].data, self.data, i, to_member=False)
+        if which is None:
+            self.data.time = self.members[0].data.time
+        else:
+            self.sensors.adopt(np.flatnonzero(which))
         mujoco.mj_forward(self.model, self.data)
-        self.data.time = self.members[0].data.time
 
     def _copy(self, member: mujoco.MjData, batch: mujoco.MjData, i: int, to_member: bool) -> None:
         """The integration state of member i between its own data and the batch's: time,
@@ -241,19 +244,22 @@ class BatchSensors:
         self._noise = np.zeros((len(members), block))
         self._noisy_mask = self.noise_std_V > 0
         self._next = np.where(self._noisy_mask, block, 0)
+        self.adopt()
         self._rows = np.arange(len(members))
 
-    def reset(self, which: np.ndarray, seeds: Sequence[int]) -> None:
-        """Members ``which`` (indices) start their noise afresh from ``seeds`` (``PositionSensor.reset``)."""
-        for i, seed in zip(which, seeds):
-            self._positions[i].reset(seed)
-        self.restart(np.asarray(which))
-
-    def restart(self, which: np.ndarray | None = None) -> None:
-        """Members ``which`` (all by default) draw from their sensors' generators as they stand,
-        from a new block (as a freshly reset ``PositionSensor`` does)."""
-        which = slice(None) if which is None else which
-        self._next[which] = np.where(self._noisy_mask[which], self._noise.shape[1], 0)
+    def adopt(self, which=None) -> None:
+        """Members ``which`` (indices; all by default) go on with their sensors' noise streams
+        as they stand: the block in hand, and the generator for the next."""
+        block = self._noise.shape[1]
+        for i in range(len(self._positions)) if which is None else which:
+            sensor = self._positions[i]
+            if not self._noisy_mask[i]:
+                self._next[i] = 0
+            elif sensor._next < len(sensor._noise):
+                self._noise[i] = sensor._noise
+                self._next[i] = sensor._next
+            else:
+                self._next[i] = block
 
     def _noise_V(self) -> np.ndarray:
         """One noise sample per member, from its own stream (a new block every 4096 samples)."""
@@ -332,4 +338,5 @@ def _constants(model: mujoco.MjModel, prefix: str) -> tuple:
     start = model.plugin_attradr[instance]
     end = model.plugin_attradr[instance + 1] if instance + 1 < model.nplugin else model.npluginattr
     mass = float(model.body(prefix + BALL_BODY).mass[0])
-    return mass, float(model.opt.timestep), bytes(model.plugin_attr[start:end])
+    config = tuple(float(v) for v in bytes(model.plugin_attr[start:end]).split(b"\0") if v)
+    return mass, float(model.opt.timestep), config

@@ -58,7 +58,12 @@ def register_envs() -> None:
     """Register every id of ``ENVIRONMENTS`` with Gymnasium (again is harmless)."""
     for env_id, kwargs in ENVIRONMENTS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs))
+            gymnasium.register(
+                id=env_id,
+                entry_point=ENTRY_POINT,
+                vector_entry_point="maglev.gym.vector:LevitationVectorEnv",
+                kwargs=dict(kwargs),
+            )
 
 
 register_envs()

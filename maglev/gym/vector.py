@@ -1,0 +1,227 @@
+"""``maglev/Levitation-v0`` × N as one ``gymnasium.vector.VectorEnv``: all members in one batched step.
+
+    envs = gymnasium.make_vec("maglev/Levitation-v0", num_envs=64, vectorization_mode="vector_entry_point")
+
+Each member is a ``LevitationEnv`` (``maglev.gym.env``): its ``reset`` is the single
+environment's own (the draws, the plant, the reference, the first observation, the info), and
+its physics and sensors are a column of one ``twin.batch.BatchPlant``, so a step of N members
+is one ``mj_step``.  The step repeats ``LevitationEnv.step`` over the members, element-wise
+(``LoopStepper``'s act, then observe, by ``sim.status``'s rules; the reward is the options'
+own ``reward``), so each member's observations, rewards, terminations and truncations are those
+of a ``LevitationEnv`` given the same seed and actions (``tests/test_batch.py`` compares them).
+
+Autoreset: Gymnasium 1.x's ``NEXT_STEP`` mode (``SyncVectorEnv``'s): the step after a member
+terminates or truncates resets it (reward 0, not terminated, not truncated, the reset's
+observation and info).  Seeds: ``reset(seed=s)`` seeds member i with s + i; a list gives each
+member its own.
+
+A batch keeps one compiled model, so members whose episodes rebuild the plant (randomised
+plant constants or sensor noise) are refused: use ``SyncVectorEnv`` for those.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from maglev.controllers.batch import BatchCurrentLoop, BatchDelay
+from maglev.controllers.blocks import DelayLine
+from maglev.gym.env import LevitationEnv
+from maglev.gym.options import PLANT_FRACTIONS
+from maglev.sim.status import BallMonitor, check_command
+from maglev.twin.batch import BatchPlant
+from maglev.twin.plant import PlantStatus
+
+_STATUSES = list(PlantStatus)
+_OK, _DIVERGED = _STATUSES.index(PlantStatus.OK), _STATUSES.index(PlantStatus.DIVERGED)
+
+
+class LevitationVectorEnv(gymnasium.vector.VectorEnv):
+    """N ``LevitationEnv`` stepped as one batch (module docstring).
+
+    Parameters
+    ----------
+    num_envs : N, the members.
+    fields : ``EnvOptions`` fields, as ``gymnasium.make`` takes them (the same for every member).
+    """
+
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **fields: Any):
+        if not (isinstance(num_envs, int) and num_envs >= 1):
+            raise ValueError(f"num_envs = {num_envs!r}: must be a whole number ≥ 1")
+        if render_mode is not None:
+            raise ValueError(f"render_mode = {render_mode!r}: the batched environment does not render; use make_vec's sync mode")
+        fields.pop("max_episode_steps", None)  # the environment truncates its own episodes
+        self.envs = [LevitationEnv(**fields) for _ in range(num_envs)]
+        o = self.options = self.envs[0].options
+        dr = o.randomization
+        if dr.varies_plant or dr.noise_std_mm is not None:
+            raise ValueError(
+                "LevitationVectorEnv: randomization of the plant constants or the sensor noise rebuilds each "
+                "episode's plant, which a batch cannot: use vectorization_mode='sync'"
+            )
+        self.num_envs = num_envs
+        self.single_observation_space = self.envs[0].observation_space
+        self.single_action_space = self.envs[0].action_space
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.metadata = {**LevitationEnv.metadata, "render_fps": o.rate_hz, "autoreset_mode": AutoresetMode.NEXT_STEP}
+        self.render_mode = None
+        self._low, self._high = o.action_limits
+        self._scale = o.action_scale
+        self._batch: BatchPlant | None = None
+        n = num_envs
+        self._current_loop = (
+            BatchCurrentLoop([env._current_loop for env in self.envs]) if self.envs[0]._current_loop else None
+        )
+        self._delay = BatchDelay.of_size(n, o.command_delay_samples + o.max_added_delay_samples)
+        self._reference = np.zeros((n, o.episode_steps + 1))
+        self._k = np.zeros(n, dtype=int)
+        self._t0 = np.zeros(n)
+        self._monitors: list[BallMonitor] = []
+        self._airborne = np.zeros(n, dtype=bool)
+        self._status = np.zeros(n, dtype=int)
+        self._messages = [""] * n
+        self._current_meas = np.zeros(n)
+        self._obs = np.zeros((n, 4))
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._rows = np.arange(n)
+
+    # ---- episodes --------------------------------------------------------------------------
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"reset(seed=…): {len(seeds)} seeds for {n} environments")
+        infos: dict[str, Any] = {}
+        for i in range(n):
+            _, info = self.envs[i].reset(seed=seeds[i], options=options)
+            infos = self._add_info(infos, info, i)
+        self._build()
+        self._start(range(n))
+        self._autoreset[:] = False
+        return self._obs.copy(), infos
+
+    def _build(self) -> None:
+        """The batch over the members' plants (their plants are fixed: see the module docstring)."""
+        plants = [env.plant for env in self.envs]
+        if self._batch is None or any(a is not b for a, b in zip(plants, self._batch.members)):
+            overrides = [{name: getattr(p.params, name) for name in PLANT_FRACTIONS} for p in plants]
+            self._batch = BatchPlant(plants, overrides)
+
+    def _start(self, which) -> None:
+        """Members ``which`` begin the episodes their environments were just reset to."""
+        batch = self._batch
+        assert batch is not None
+        which = list(which)
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[which] = True
+        batch.load_members(mask)
+        lines = []
+        for i in which:
+            env = self.envs[i]
+            stepper = env._stepper
+            if env.plant is not batch.members[i]:
+                raise RuntimeError("LevitationVectorEnv: a member's plant was rebuilt on reset")
+            lines.append(DelayLine(stepper.command_delay_samples, initial=stepper.held_command))
+            self._reference[i] = env._reference
+            self._k[i] = 0
+            self._t0[i] = stepper._t0
+            monitor = BallMonitor(env.plant)
+            if i < len(self._monitors):
+                self._monitors[i] = monitor
+            else:
+                self._monitors.append(monitor)
+            self._airborne[i] = monitor.airborne
+            self._status[i] = _STATUSES.index(stepper.status)
+            self._messages[i] = stepper.message
+            self._current_meas[i] = stepper._current_meas_A
+            self._obs[i] = env._last
+        self._delay.load(which, lines)
+        if self._current_loop is not None:
+            self._current_loop.load(which, [self.envs[i]._current_loop for i in which])
+
+    # ---- stepping --------------------------------------------------------------------------
+    def step(self, actions):
+        batch = self._batch
+        if batch is None:
+            raise RuntimeError("LevitationVectorEnv.step() before reset()")
+        o, n = self.options, self.num_envs
+        command = np.asarray(actions, dtype=np.float64).reshape(n, -1)[:, 0]
+        resetting = self._autoreset.copy()
+        stepping = ~resetting
+        if (stepping & (self._k >= o.episode_steps)).any():
+            raise RuntimeError("LevitationVectorEnv.step(): a member's episode was truncated; reset()")
+        # LoopStepper.act: delay, current loop (or the voltage itself), the command check, the physics
+        delayed = self._delay.step(command)
+        voltage = self._current_loop.step(delayed, self._current_meas) if self._current_loop is not None else delayed
+        finite = np.isfinite(command + voltage)
+        for i in np.flatnonzero(stepping & ~finite) if not finite.all() else ():
+            loss = check_command(float(command[i]), float(voltage[i]), "I_cmd" if self._current_loop else "V_cmd")
+            if loss is not None:
+                self._end(i, loss)
+        stepped = stepping & (self._status == _OK)
+        batch.step(voltage, stepped)
+        self._k += stepped
+        u = np.minimum(np.maximum(command, self._low), self._high)
+        # LoopStepper.observe at the new tick, by sim.status's rules
+        ref = self._reference[self._rows, np.minimum(self._k, o.episode_steps)]
+        gap, velocity, current = batch.gap_m, batch.velocity_m_s, batch.current_A
+        t = self._t0 + self._k * batch.control_period_s
+        flying = np.isfinite(velocity + current) & (gap > 0.0) & (gap < batch.on_post_gap_m) & self._airborne
+        for i in np.flatnonzero(stepped & ~flying) if not (flying | ~stepped).all() else ():
+            monitor = self._monitors[i]
+            loss = monitor.check(float(t[i]), float(ref[i]), float(gap[i]), float(velocity[i]), float(current[i]))
+            self._airborne[i] = monitor.airborne
+            if loss is not None:
+                self._end(i, loss)
+        y = batch.sensors.measure_gap_m(gap)
+        self._current_meas = np.where(stepped, batch.sensors.measure_current_A(current), self._current_meas)
+        ok = stepped & (self._status == _OK)
+        reward = np.zeros(n)
+        if ok.any():
+            rows = np.flatnonzero(ok)
+            error, fraction = (ref - gap)[rows].tolist(), (u / self._scale)[rows].tolist()
+            reward[rows] = list(map(o.reward, error, fraction))
+        update = stepped & (self._status != _DIVERGED)
+        self._obs[update] = np.stack([y, self._current_meas, ref, u], axis=1)[update]
+        terminated = stepping & (self._status != _OK)
+        truncated = stepping & ~terminated & (self._k >= o.episode_steps)
+        infos: dict[str, Any] = self._infos(t, gap, current, stepping)
+        for i in np.flatnonzero(resetting):
+            _, info = self.envs[i].reset()
+            infos = self._add_info(infos, info, int(i))
+        if resetting.any():
+            self._start(np.flatnonzero(resetting))
+        self._autoreset = terminated | truncated
+        return self._obs.copy(), reward, terminated, truncated, infos
+
+    def _end(self, i: int, loss) -> None:
+        status, message = loss
+        self._status[i] = _STATUSES.index(status)
+        self._messages[i] = message
+
+    def _infos(self, t, gap, current, stepping) -> dict[str, Any]:
+        """``LevitationEnv``'s step info over the members that stepped (arrays with ``_key`` masks)."""
+        status = np.array([s.value for s in _STATUSES], dtype=object)[self._status]
+        infos = {"time_s": t, "gap_m": gap, "current_A": current, "status": status}
+        out: dict[str, Any] = {}
+        for key, value in infos.items():
+            out[key], out["_" + key] = value, stepping.copy()
+        lost = stepping & (self._status != _OK)
+        if lost.any():
+            out["message"] = np.array(self._messages, dtype=object)
+            out["_message"] = lost
+        return out
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
