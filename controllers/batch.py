@@ -213,7 +213,11 @@ class BatchIMC:
 
 
 class BatchLQR:
-    """N ``LQR`` (one chain order), the matrix products summed term by term over the state."""
+    """N ``LQR`` (one chain order).  Its matrix products are sums in the order the scalar
+    law's BLAS calls add them (a dot product left to right; a matrix-vector product as the
+    even-indexed terms plus the odd ones), checked at construction on each member's own
+    matrices: a library that sums otherwise raises ValueError (``batch_controller`` then runs
+    one object per member)."""
 
     def __init__(self, members: Sequence[LQR]):
         orders = {c._A.shape[0] for c in members}
@@ -232,6 +236,17 @@ class BatchLQR:
         self._Kq, self._Nu = _column(c._Kq for c in members), _column(c._Nu for c in members)
         self.x_pred = stack([c.x_pred for c in members], axis=-1).astype(float)  # (n, N)
         self.integral = _column(c.integral for c in members)
+        self._check_sums(members)
+
+    def _check_sums(self, members: Sequence[LQR]) -> None:
+        x = np.random.default_rng(0).normal(size=(self._A.shape[0], len(members)))
+        for m, c in enumerate(members):
+            if not (
+                np.array_equal(_gemv(self._A, x)[:, m], c._A @ x[:, m])
+                and _dot(self._C, x)[m] == c._C @ x[:, m]
+                and _dot(self._Kx, x)[m] == c._Kx @ x[:, m]
+            ):
+                raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
 
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
         r = ref_m - self._gap
@@ -240,13 +255,30 @@ class BatchLQR:
         u = self._Nu * r - _dot(self._Kx, x - self._Nx * r) - self._Kq * self.integral
         applied = np.minimum(np.maximum(u, self._low), self._high)
         self.integral = np.where(applied == u, self.integral + self._dt * (r - y), self.integral)
-        self.x_pred = np.einsum("ijm,jm->im", self._A, x) + self._B * applied
+        self.x_pred = _gemv(self._A, x) + self._B * applied
         return self._current + u
 
 
 def _dot(row: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Σⱼ rowⱼ·xⱼ per member (both (n, N))."""
-    return np.einsum("jm,jm->m", row, x)
+    """Σⱼ rowⱼ·xⱼ per member (both (n, N)), added left to right."""
+    total = row[0] * x[0]
+    for j in range(1, row.shape[0]):
+        total = total + row[j] * x[j]
+    return total
+
+
+def _gemv(matrix: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A·x per member (A (n, n, N), x (n, N)): each row's even-indexed terms plus its odd ones."""
+    products = matrix * x[None, :, :]  # (n, n, N)
+    even = products[:, 0]
+    for j in range(2, products.shape[1], 2):
+        even = even + products[:, j]
+    if products.shape[1] == 1:
+        return even
+    odd = products[:, 1]
+    for j in range(3, products.shape[1], 2):
+        odd = odd + products[:, j]
+    return even + odd
 
 
 class PerMember:

@@ -1,0 +1,190 @@
+"""The batch (twin/batch.py, controllers/batch.py, sim/batch.py, maglev/gym/vector.py,
+maglev/sweep_batch.py): each member is its single run, bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+
+from maglev.sim.batch import simulate_batch
+from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError
+from maglev.sim.runner import prepare, run
+from maglev.twin.batch import batch_model, member_prefix
+from maglev.twin.model import load_model
+from maglev.twin.params import BALL_BODY
+from maglev.twin.plant import PlantStatus
+
+BASE = RunConfig(duration_s=1.5)
+
+
+def assert_same_run(single, batched) -> None:
+    """The batched member's trace and outcome are the single run's, bit for bit."""
+    assert single.outcome == batched.outcome
+    assert list(single.trace.columns) == list(batched.trace.columns)
+    for name, column in single.trace.columns.items():
+        np.testing.assert_array_equal(batched.trace[name], column, err_msg=name)
+
+
+def test_members_are_apart_and_keep_their_constants():
+    overrides = [{}, {"mass_kg": 0.08, "km": 7e-5}, {"inductance_H": 0.5, "coil_resistance_ohm": 12.0}]
+    model = batch_model(overrides)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    assert model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    # every collidable geom of one member is farther from every geom of another than their bounding spheres
+    owner = np.array([int(model.geom(g).name.split("/")[0][1:]) for g in range(model.ngeom)])
+    for a in range(model.ngeom):
+        for b in range(a + 1, model.ngeom):
+            if owner[a] != owner[b]:
+                gap = np.linalg.norm(data.geom_xpos[a] - data.geom_xpos[b])
+                assert gap > model.geom_rbound[a] + model.geom_rbound[b]
+    nominal = float(load_model().body(BALL_BODY).mass[0])
+    for i, member in enumerate(overrides):
+        assert model.body(member_prefix(i) + BALL_BODY).mass[0] == member.get("mass_kg", nominal)
+
+
+def test_batched_eimc_runs_are_their_single_runs():
+    configs = [
+        BASE.with_overrides({"seed": 1}),
+        BASE.with_overrides({"seed": 2, "mass_kg": 0.075, "delay_ms": 2.0}),
+        BASE.with_overrides({"seed": 3, "km": 7e-5, "controller.lambda_s": 0.3, "sensor_offset_mm": 0.1}),
+        BASE.with_overrides(
+            {
+                "seed": 4,
+                "initial": "levitating",
+                "reference": "setpoint",
+                "disturbance": "force",
+                "disturbance_start_s": 0.5,
+                "disturbance_end_s": 0.8,
+            }
+        ),
+        BASE.with_overrides({"seed": 5, "ideal_sensor": True, "disturbance": "output", "disturbance_start_s": 0.3}),
+        BASE.with_overrides({"seed": 6, "contact_gating": False, "noise_std_mm": 0.0}),
+    ]
+    for single, batched in zip([run(c, progress=False) for c in configs], simulate_batch(configs)):
+        assert single.outcome.status is PlantStatus.OK
+        assert_same_run(single, batched)
+
+
+@pytest.mark.parametrize("controller", ["piv", "lqr", "imc"])
+def test_each_builtin_controller_batched_is_its_single_run(controller):
+    configs = [
+        BASE.with_overrides({"controller": controller, "seed": 7}),
+        BASE.with_overrides({"controller": controller, "seed": 8, "mass_kg": 0.072, "disturbance": "input"}),
+    ]
+    for single, batched in zip([run(c, progress=False) for c in configs], simulate_batch(configs)):
+        assert_same_run(single, batched)
+
+
+class Wrapped:
+    """A user's controller: only dt, reset() and step(); it raises after ``fail_at_s``."""
+
+    def __init__(self, inner, fail_at_s: float = np.inf):
+        self.inner, self.dt, self.fail_at_s = inner, inner.dt, fail_at_s
+
+    def reset(self, initial_gap_m=None):
+        self.inner.reset(initial_gap_m)
+
+    def step(self, t_s, ref_m, gap_meas_m):
+        if t_s >= self.fail_at_s:
+            raise RuntimeError("the user's bug")
+        return self.inner.step(t_s, ref_m, gap_meas_m)
+
+
+def test_a_lost_member_is_frozen_and_the_others_go_on():
+    """IMC strikes the magnet (the paper's point), a user's controller raises, a mix of types
+    runs one object per member: each is its single run, with its own status and time."""
+    configs = [
+        BASE.with_overrides({"controller": "imc", "seed": 1}),
+        BASE.with_overrides({"seed": 2}),
+        BASE.with_overrides({"controller": "piv", "seed": 3}),
+    ]
+
+    def prepared():
+        runs = [prepare(c) for c in configs]
+        runs[1] = dataclasses.replace(runs[1], controller=Wrapped(runs[1].controller, fail_at_s=0.7))
+        runs[2] = dataclasses.replace(runs[2], controller=Wrapped(runs[2].controller))
+        return runs
+
+    singles = [run(p, progress=False) for p in prepared()]
+    batched = simulate_batch(prepared())
+    assert [r.outcome.status for r in singles] == [
+        PlantStatus.HIT_MAGNET,
+        PlantStatus.CONTROLLER_ERROR,
+        PlantStatus.OK,
+    ]
+    for single, member in zip(singles, batched):
+        assert member.outcome.status is single.outcome.status
+        assert member.outcome.t_end_s == single.outcome.t_end_s
+        assert member.outcome.message == single.outcome.message
+        for name, column in single.trace.columns.items():
+            np.testing.assert_array_equal(member.trace[name], column, err_msg=name)
+    assert batched[0].outcome.t_end_s < 1.0 and len(batched[2].trace) == BASE.samples
+
+
+@pytest.mark.parametrize(
+    "other, words",
+    [
+        ({"rate_hz": 500.0}, "rate_hz"),
+        ({"duration_s": 2.0}, "duration"),
+        ({"fault_spike_mm": 0.5}, "fault"),
+    ],
+)
+def test_a_batch_refuses_runs_it_cannot_step_together(other, words):
+    with pytest.raises(ConfigError, match=words):
+        simulate_batch([BASE, BASE.with_overrides(other)])
+
+
+def test_the_vector_env_is_n_single_envs():
+    gymnasium = pytest.importorskip("gymnasium")
+    import maglev.gym  # noqa: F401  registers the ids
+    from maglev.gym.env import LevitationEnv
+
+    n = 3
+    vector = gymnasium.make_vec("maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    assert isinstance(vector, gymnasium.vector.VectorEnv)
+    singles = [LevitationEnv() for _ in range(n)]
+    obs, _ = vector.reset(seed=10)
+    np.testing.assert_array_equal(obs, [env.reset(seed=10 + i)[0] for i, env in enumerate(singles)])
+    rng = np.random.default_rng(0)
+    autoreset = [False] * n
+    ends = 0
+    for step in range(2600):
+        # hold, then push hard enough to lose the ball now and then: terminations and resets
+        hold = np.full((n, 1), 1.5) + 0.02 * rng.normal(size=(n, 1))
+        actions = rng.uniform(0.3, 2.7, (n, 1)) if step % 600 > 350 else hold
+        obs, rewards, terminated, truncated, _ = vector.step(actions)
+        for i, env in enumerate(singles):
+            if autoreset[i]:
+                expected = (env.reset()[0], 0.0, False, False)
+            else:
+                expected = env.step(actions[i])[:4]
+            autoreset[i] = expected[2] or expected[3]
+            np.testing.assert_array_equal(obs[i], expected[0])
+            assert (rewards[i], terminated[i], truncated[i]) == expected[1:]
+        ends += int(terminated.sum() + truncated.sum())
+    assert ends >= n  # every member ended an episode (and was reset) at least once
+    vector.close()
+
+
+def test_sweep_points_batched_give_run_points_rows():
+    from maglev.sweep import run_point
+    from maglev.sweep_batch import run_points
+
+    base = {"duration_s": 1.0}
+    items = [(0, {"mass_kg": 0.07}), (3, {"controller.lambda_s": 0.3}), (4, {"controller": "piv"}), (5, {"mass_kg": -1})]
+    expected = [run_point("servo", base, point, index, 7) for index, point in items]
+    got = run_points("servo", base, items, 7)
+    assert len(got) == len(expected)
+    for rows, want in zip(got, expected):
+        assert len(rows) == len(want)
+        for row, wanted in zip(rows, want):
+            ignore = {"wall_time_s", "traceback"}
+            assert {k: v for k, v in row.items() if k not in ignore} == {
+                k: v for k, v in wanted.items() if k not in ignore
+            }
+    assert got[-1][0]["status"] == "error"
