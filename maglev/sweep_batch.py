@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 
 from threadpoolctl import threadpool_limits
 
+from maglev.scenarios.scenario import Variant
 from maglev.sim.batch import simulate_batch
 from maglev.sim.runner import PreparedRun, RunResult, prepare, run
 from maglev.sweep import run_seed
@@ -30,7 +31,7 @@ def run_points(
 
     scenario = registry.get(scenario_name)
     heads: list[dict] = []
-    runs: list[list[tuple[object, PreparedRun]] | None] = []
+    runs: list[list[tuple[Variant, PreparedRun]] | None] = []
     failures: dict[int, dict] = {}
     spent = [0.0] * len(items)
     with threadpool_limits(limits=1):  # one BLAS thread per run, as run_point
@@ -59,7 +60,7 @@ def run_points(
                 rows.append(
                     head
                     | {
-                        "variant": variant.label,  # type: ignore[attr-defined]
+                        "variant": variant.label,
                         "controller": result.config.controller,
                         "controller_label": result.controller_label,
                         "status": result.outcome.status.value,
@@ -93,7 +94,7 @@ def _error(error: Exception) -> dict:
     }
 
 
-def _simulate(points: list[list[tuple[object, PreparedRun]]], spent: list[float], owners: list[int]):
+def _simulate(points: list[list[tuple[Variant, PreparedRun]]], spent: list[float], owners: list[int]):
     """Every point's results, the runs batched by (rate, samples); each result's wall time its share."""
     groups: dict[tuple, list[tuple[int, int, PreparedRun]]] = defaultdict(list)
     alone: list[tuple[int, int, PreparedRun]] = []
@@ -107,7 +108,8 @@ def _simulate(points: list[list[tuple[object, PreparedRun]]], spent: list[float]
             results[owner][slot] = result
     for owner, slot, ready in alone:
         results[owner][slot] = run(ready, progress=False)
+    done: dict[int, list[RunResult]] = {}
     for owner in owners:
-        for result in results[owner]:
-            spent[owner] += result.wall_time_s if result is not None else 0.0
-    return results
+        done[owner] = [r for r in results[owner] if r is not None]
+        spent[owner] += sum(r.wall_time_s for r in done[owner])
+    return done

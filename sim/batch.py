@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 
 from maglev.controllers.batch import BatchCurrentLoop, BatchDelay, PerMember, batch_controller
 from maglev.controllers.blocks import DelayLine
+from maglev.controllers.current import CurrentLoop
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sim.loop import CONTROLLER_TIME_LIMIT_S, TRACE_COLUMNS, Outcome, Trace
@@ -95,7 +97,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
     limit = min(c.controller_time_limit_s for c in configs) if configs else CONTROLLER_TIME_LIMIT_S
     controller = batch_controller([p.controller for p in prepared], limit)
     per_member = isinstance(controller, PerMember)
-    loop = BatchCurrentLoop([p.current_loop for p in prepared])
+    loop = BatchCurrentLoop([cast(CurrentLoop, p.current_loop) for p in prepared])
     delay = BatchDelay([DelayLine(c.delay_samples, initial=m.current_A) for c, m in zip(configs, members)])
     reference = np.stack([p.reference_m for p in prepared], axis=1)  # (samples, N)
     d_y = _schedule(prepared, "output_disturbance_m", n)
@@ -114,7 +116,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
         cols["voltage_V"],
     )
     active = np.ones(N, dtype=bool)
-    rows = np.full(N, n)
+    rows = [n] * N
     ends: list[tuple[PlantStatus, float, str, dict | None] | None] = [None] * N
     t0 = plant.time_s
     initial = (t0, plant.gap_m, plant.velocity_m_s, plant.current_A)
@@ -135,7 +137,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
             ref = reference[k]
             # sim.status's rules, per member, wherever the ball is not plainly levitating
             flying = np.isfinite(velocity + current) & (gap > 0.0) & (gap < on_post_gap) & airborne
-            for i in np.flatnonzero(active & ~flying) if not flying.all() else ():
+            for i in np.flatnonzero(active & ~flying).tolist() if not flying.all() else []:
                 loss = monitors[i].check(t, float(ref[i]), float(gap[i]), float(velocity[i]), float(current[i]))
                 airborne[i] = monitors[i].airborne
                 if loss is not None:
@@ -154,7 +156,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
             else:
                 i_cmd = controller.step(t, ref, y)
                 finite = np.isfinite(i_cmd)
-                for i in np.flatnonzero(active & ~finite) if not finite.all() else ():
+                for i in np.flatnonzero(active & ~finite).tolist() if not finite.all() else []:
                     message = f"the controller returned {float(i_cmd[i])}"
                     error = {"type": "ControllerError", "message": message, "traceback": ""}
                     freeze([i], k, t, PlantStatus.CONTROLLER_ERROR, message, error)
@@ -167,7 +169,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
             ref_col[k], gap_col[k], meas_col[k], vel_col[k] = ref, gap, y, velocity
             cur_col[k], imeas_col[k], cmd_col[k], volt_col[k] = current, i_meas, i_cmd, voltage
             finite = np.isfinite(i_cmd + voltage)
-            for i in np.flatnonzero(active & ~finite) if not finite.all() else ():
+            for i in np.flatnonzero(active & ~finite).tolist() if not finite.all() else []:
                 loss = check_command(float(i_cmd[i]), float(voltage[i]))
                 if loss is not None:
                     freeze([i], k, t, *loss)
@@ -176,7 +178,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
     time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise
     traces, outcomes = [], []
     for i in range(N):
-        r = int(rows[i])
+        r = rows[i]
         columns = {"time_s": time_s[:r].copy()} | {name: col[:r, i].copy() for name, col in cols.items()}
         traces.append(Trace({name: columns[name] for name in TRACE_COLUMNS}))
         # the last good state is the last recorded sample's (simulate's last_good)

@@ -176,7 +176,12 @@ def test_sweep_points_batched_give_run_points_rows():
     from maglev.sweep_batch import run_points
 
     base = {"duration_s": 1.0}
-    items = [(0, {"mass_kg": 0.07}), (3, {"controller.lambda_s": 0.3}), (4, {"controller": "piv"}), (5, {"mass_kg": -1})]
+    items = [
+        (0, {"mass_kg": 0.07}),
+        (3, {"controller.lambda_s": 0.3}),
+        (4, {"controller": "piv"}),
+        (5, {"mass_kg": -1}),
+    ]
     expected = [run_point("servo", base, point, index, 7) for index, point in items]
     got = run_points("servo", base, items, 7)
     assert len(got) == len(expected)

@@ -124,7 +124,7 @@ class BatchPlant:
     # ---- state -----------------------------------------------------------------------------
     def load_members(self, which: np.ndarray | None = None) -> None:
         """Copy the members' own state (``which`` of them, default all) into the batch."""
-        for i in range(self.n) if which is None else np.flatnonzero(which):
+        for i in range(self.n) if which is None else np.flatnonzero(which).tolist():
             self._copy(self.members[i].data, self.data, i, to_member=False)
         if which is None:
             self.data.time = self.members[0].data.time
@@ -140,11 +140,13 @@ class BatchPlant:
         mq, mv, ma, mu, mb = self._member_addresses[i]
         if to_member:
             member.time = batch.time
-            member.qpos[mq], member.qvel[mv], member.qacc_warmstart[mv] = batch.qpos[q], batch.qvel[v], batch.qacc_warmstart[v]
-            member.act[ma], member.ctrl[mu], member.xfrc_applied[mb] = batch.act[a], batch.ctrl[u], batch.xfrc_applied[b]
+            member.qpos[mq], member.qvel[mv] = batch.qpos[q], batch.qvel[v]
+            member.qacc_warmstart[mv], member.act[ma] = batch.qacc_warmstart[v], batch.act[a]
+            member.ctrl[mu], member.xfrc_applied[mb] = batch.ctrl[u], batch.xfrc_applied[b]
         else:
-            batch.qpos[q], batch.qvel[v], batch.qacc_warmstart[v] = member.qpos[mq], member.qvel[mv], member.qacc_warmstart[mv]
-            batch.act[a], batch.ctrl[u], batch.xfrc_applied[b] = member.act[ma], member.ctrl[mu], member.xfrc_applied[mb]
+            batch.qpos[q], batch.qvel[v] = member.qpos[mq], member.qvel[mv]
+            batch.qacc_warmstart[v], batch.act[a] = member.qacc_warmstart[mv], member.act[ma]
+            batch.ctrl[u], batch.xfrc_applied[b] = member.ctrl[mu], member.xfrc_applied[mb]
 
     @property
     def gap_m(self) -> np.ndarray:
@@ -180,17 +182,17 @@ class BatchPlant:
         their state stays finite; their readings mean nothing.  ``state``: (gap, velocity,
         current) at the start of the period, if the caller has them already."""
         voltage = self.saturate(voltage_cmd_V)
-        some_frozen = active is not None and not active.all()
-        if some_frozen:
-            self.park(~active)
-            voltage = np.where(active, voltage, 0.0)
+        frozen = None if active is None or active.all() else ~active
+        if frozen is not None:
+            self.park(frozen)
+            voltage = np.where(frozen, 0.0, voltage)
         data = self.data
         data.ctrl[self.actuator_index] = voltage
         gap, velocity, current = state if state is not None else (self.gap_m, self.velocity_m_s, self.current_A)
         contact = self.gate.contact_possible(gap, velocity, current)
-        if some_frozen:
-            contact &= active
-        alone = np.flatnonzero(contact) if contact.any() else ()
+        if frozen is not None:
+            contact &= ~frozen
+        alone: list[int] = np.flatnonzero(contact).tolist() if contact.any() else []
         for i in alone:  # contact periods: the member in its own model (module docstring)
             self._copy(self.members[i].data, data, i, to_member=True)
         mujoco.mj_step(self.model, data, self.nstep)

@@ -21,7 +21,7 @@ plant constants or sensor noise) are refused: use ``SyncVectorEnv`` for those.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import gymnasium
 import numpy as np
@@ -30,6 +30,7 @@ from gymnasium.vector.utils import batch_space
 
 from maglev.controllers.batch import BatchCurrentLoop, BatchDelay
 from maglev.controllers.blocks import DelayLine
+from maglev.controllers.current import CurrentLoop
 from maglev.gym.env import LevitationEnv
 from maglev.gym.options import PLANT_FRACTIONS
 from maglev.sim.status import BallMonitor, check_command
@@ -53,7 +54,9 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}: must be a whole number ≥ 1")
         if render_mode is not None:
-            raise ValueError(f"render_mode = {render_mode!r}: the batched environment does not render; use make_vec's sync mode")
+            raise ValueError(
+                f"render_mode = {render_mode!r}: the batched environment does not render; use make_vec's sync mode"
+            )
         fields.pop("max_episode_steps", None)  # the environment truncates its own episodes
         self.envs = [LevitationEnv(**fields) for _ in range(num_envs)]
         o = self.options = self.envs[0].options
@@ -75,7 +78,9 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self._batch: BatchPlant | None = None
         n = num_envs
         self._current_loop = (
-            BatchCurrentLoop([env._current_loop for env in self.envs]) if self.envs[0]._current_loop else None
+            BatchCurrentLoop([cast(CurrentLoop, env._current_loop) for env in self.envs])
+            if self.envs[0]._current_loop
+            else None
         )
         self._delay = BatchDelay.of_size(n, o.command_delay_samples + o.max_added_delay_samples)
         self._reference = np.zeros((n, o.episode_steps + 1))
@@ -167,7 +172,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         for i in np.flatnonzero(stepping & ~finite) if not finite.all() else ():
             loss = check_command(float(command[i]), float(voltage[i]), "I_cmd" if self._current_loop else "V_cmd")
             if loss is not None:
-                self._end(i, loss)
+                self._end(int(i), loss)
         stepped = stepping & (self._status == _OK)
         batch.step(voltage, stepped)
         self._k += stepped
@@ -182,7 +187,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             loss = monitor.check(float(t[i]), float(ref[i]), float(gap[i]), float(velocity[i]), float(current[i]))
             self._airborne[i] = monitor.airborne
             if loss is not None:
-                self._end(i, loss)
+                self._end(int(i), loss)
         y = batch.sensors.measure_gap_m(gap)
         self._current_meas = np.where(stepped, batch.sensors.measure_current_A(current), self._current_meas)
         ok = stepped & (self._status == _OK)
