@@ -176,14 +176,27 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
             plant.step(voltage, active.copy(), (gap, velocity, current))
 
     time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise
+    # the members' columns, one big column at a time (the batch's trace is never held twice)
+    del ref_col, gap_col, meas_col, vel_col, cur_col, imeas_col, cmd_col, volt_col
+    columns: list[dict[str, np.ndarray]] = [{"time_s": time_s[: rows[i]].copy()} for i in range(N)]
+    for name in list(cols):
+        big = cols.pop(name)
+        for i in range(N):
+            columns[i][name] = big[: rows[i], i].copy()
+        del big
     traces, outcomes = [], []
     for i in range(N):
         r = rows[i]
-        columns = {"time_s": time_s[:r].copy()} | {name: col[:r, i].copy() for name, col in cols.items()}
-        traces.append(Trace({name: columns[name] for name in TRACE_COLUMNS}))
+        traces.append(Trace({name: columns[i][name] for name in TRACE_COLUMNS}))
         # the last good state is the last recorded sample's (simulate's last_good)
+        c = columns[i]
         good = (
-            (float(time_s[r - 1]), float(gap_col[r - 1, i]), float(vel_col[r - 1, i]), float(cur_col[r - 1, i]))
+            (
+                float(time_s[r - 1]),
+                float(c["gap_m"][r - 1]),
+                float(c["velocity_m_s"][r - 1]),
+                float(c["current_A"][r - 1]),
+            )
             if r
             else (t0, float(initial[1][i]), float(initial[2][i]), float(initial[3][i]))
         )

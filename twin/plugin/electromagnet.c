@@ -41,6 +41,7 @@ static const char* const em_attributes[EM_NATTR] = {
 
 typedef struct {
   double km, inductance, resistance, min_gap;  // resistance = Rc + Rs
+  int first, last;  // the instance's actuators lie in ids [first, last] (a model of many instances: O(1) each)
 } EmConfig;
 
 // one config per instance; allocated in init, freed in destroy
@@ -73,10 +74,12 @@ static int em_nstate(const mjModel* m, int instance) {
   return 0;
 }
 
-static int em_check_actuators(const mjModel* m, int instance) {
+static int em_check_actuators(const mjModel* m, int instance, EmConfig* cfg) {
   int count = 0;
   for (int id = 0; id < m->nu; id++) {
     if (m->actuator_plugin[id] != instance) continue;
+    if (count == 0) cfg->first = id;
+    cfg->last = id;
     count++;
     if (m->actuator_actnum[id] != 1) {
       mju_warning(EM_NAME ": actuator %d needs actdim=\"1\" (the coil current), got %d", id,
@@ -94,7 +97,7 @@ static int em_check_actuators(const mjModel* m, int instance) {
 static int em_init(const mjModel* m, mjData* d, int instance) {
   EmConfig* cfg = (EmConfig*)malloc(sizeof(EmConfig));
   if (!cfg) return -1;
-  if (em_read_config(m, instance, cfg) != 0 || em_check_actuators(m, instance) != 0) {
+  if (em_read_config(m, instance, cfg) != 0 || em_check_actuators(m, instance, cfg) != 0) {
     free(cfg);
     return -1;
   }
@@ -120,7 +123,7 @@ static mjtNum em_force(const EmConfig* cfg, mjtNum current, mjtNum gap) {
 static void em_compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
   (void)capability_bit;
   const EmConfig* cfg = (const EmConfig*)d->plugin_data[instance];
-  for (int id = 0; id < m->nu; id++) {
+  for (int id = cfg->first; id <= cfg->last; id++) {
     if (m->actuator_plugin[id] != instance) continue;
     mjtNum current = d->act[m->actuator_actadr[id]];
     d->actuator_force[id] = -em_force(cfg, current, d->actuator_length[id]);
@@ -130,7 +133,7 @@ static void em_compute(const mjModel* m, mjData* d, int instance, int capability
 // dI/dt = (V − R·I)/L, with V = ctrl clamped to ctrlrange (the amplifier's rail)
 static void em_act_dot(const mjModel* m, mjData* d, int instance) {
   const EmConfig* cfg = (const EmConfig*)d->plugin_data[instance];
-  for (int id = 0; id < m->nu; id++) {
+  for (int id = cfg->first; id <= cfg->last; id++) {
     if (m->actuator_plugin[id] != instance) continue;
     mjtNum voltage = d->ctrl[id];
     if (m->actuator_ctrllimited[id]) {

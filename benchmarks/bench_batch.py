@@ -1,0 +1,149 @@
+"""The batch's speed and memory, each as a ratio measured in this one process.
+
+- Loop: ball-ticks per second of ``sim.batch.simulate_batch`` (N members of the EIMC servo
+  from the post, each its own seed) against today's single run loop (``sim.runner.run``) on
+  the same scenario, for N = 1, 16, 64, 256.  Only the simulation is timed (the controllers
+  are designed before); the single loop is timed before and after the batches, and the ratio
+  uses the faster of the two (the conservative one on a machine whose load changes).
+- Vector environment: env-steps per second of ``make_vec("maglev/Levitation-v0", N,
+  vectorization_mode="vector_entry_point")`` against one ``Levitation-v0`` and against
+  ``SyncVectorEnv`` of N, every member replaying the PIV policy's actions on its seeded
+  episode (``benchmarks.bench_gym.piv_actions``), so no episode ends in the timed window.
+- Memory: the peak resident set of a child process that runs 256 members of the servo.
+
+Run: ``python -m benchmarks.bench_batch`` (``--quick`` for shorter runs, ``--json`` for the numbers).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+
+import gymnasium
+import numpy as np
+
+import maglev.gym  # noqa: F401  (registers the ids)
+from benchmarks.bench_gym import piv_actions
+from benchmarks.common import machine
+from maglev.sim.batch import simulate_batch
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import prepare, run
+
+ENV_ID = "maglev/Levitation-v0"
+SIZES = (1, 16, 64, 256)
+VECTOR_SIZES = (2, 8, 64)
+
+
+def servo(seed: int, duration_s: float) -> RunConfig:
+    return RunConfig(duration_s=duration_s, seed=seed)
+
+
+def single_ticks_per_s(duration_s: float, repeats: int = 3) -> float:
+    """The best of ``repeats`` single runs' ticks per second (its simulation only)."""
+    best = 0.0
+    for r in range(repeats):
+        result = run(prepare(servo(r, duration_s)), progress=False)
+        best = max(best, len(result.trace) / result.wall_time_s)
+    return best
+
+
+def batch_ticks_per_s(n: int, duration_s: float) -> float:
+    """Ball-ticks per second of one batch of ``n`` members (its simulation, the batch model built in it)."""
+    prepared = [prepare(servo(i, duration_s)) for i in range(n)]
+    start = time.perf_counter()
+    results = simulate_batch(prepared)
+    wall = time.perf_counter() - start
+    return sum(len(r.trace) for r in results) / wall
+
+
+def env_steps_per_s(env, actions: np.ndarray, members: int, seed) -> float:
+    """Env-steps per second of ``env`` (a VectorEnv of ``members``, or one env) replaying ``actions``."""
+    env.reset(seed=seed)
+    batch = np.repeat(actions[:, None, :], members, axis=1) if members else actions
+    step = env.step
+    start = time.perf_counter()
+    for action in batch:
+        step(action)
+    return len(batch) * max(members, 1) / (time.perf_counter() - start)
+
+
+def vector_rates(steps: int) -> dict:
+    actions = piv_actions(0, steps)
+    single_env = gymnasium.make(ENV_ID, episode_s=steps / 1000 + 1.0)
+    single = env_steps_per_s(single_env, actions, 0, 0)
+    out: dict = {"single_steps_per_s": single, "sizes": {}}
+    for n in VECTOR_SIZES:
+        native = gymnasium.make_vec(
+            ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", episode_s=steps / 1000 + 1.0
+        )
+        sync = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", episode_s=steps / 1000 + 1.0)
+        sync_steps = max(200, steps // max(1, n // 4))
+        rate = env_steps_per_s(native, actions, n, [0] * n)
+        sync_rate = env_steps_per_s(sync, actions[:sync_steps], n, [0] * n)
+        out["sizes"][n] = {
+            "native_steps_per_s": rate,
+            "sync_steps_per_s": sync_rate,
+            "vs_single": rate / single,
+            "vs_sync": rate / sync_rate,
+        }
+        native.close()
+        sync.close()
+    return out
+
+
+def peak_rss_mb(members: int, duration_s: float) -> float:
+    """The peak resident set [MB] of a child process that runs ``members`` members of the servo."""
+    code = (
+        "import resource, sys\n"
+        "from benchmarks.bench_batch import servo\n"
+        "from maglev.sim.batch import simulate_batch\n"
+        f"results = simulate_batch([servo(i, {duration_s!r}) for i in range({members})])\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
+    return int(out.stdout.split()[-1]) / 1024  # Linux reports kB
+
+
+def main(argv: list[str] | None = None) -> dict:
+    argv = sys.argv[1:] if argv is None else argv
+    quick = "--quick" in argv
+    duration = 2.0 if quick else 5.0
+    load = os.getloadavg()
+    print(f"machine: {machine()}; load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
+    before = single_ticks_per_s(duration)
+    batched = {n: batch_ticks_per_s(n, duration) for n in SIZES}
+    after = single_ticks_per_s(duration)
+    single = max(before, after)
+    print(f"\nrun loop, EIMC servo from the post, {duration:g} s a run:")
+    print(f"  single loop: {before:,.0f} ticks/s before, {after:,.0f} after (ratios against {single:,.0f})")
+    for n, rate in batched.items():
+        print(f"  batch N = {n:>3}: {rate:>10,.0f} ball-ticks/s  = {rate / single:5.2f}× the single loop")
+    vector = vector_rates(1000 if quick else 3000)
+    print(f"\nvector environment ({ENV_ID}), one Levitation-v0: {vector['single_steps_per_s']:,.0f} steps/s")
+    for n, row in vector["sizes"].items():
+        print(
+            f"  N = {n:>2}: {row['native_steps_per_s']:>9,.0f} env-steps/s = {row['vs_single']:5.2f}× one env, "
+            f"{row['vs_sync']:5.2f}× SyncVectorEnv ({row['sync_steps_per_s']:,.0f})"
+        )
+    memory = peak_rss_mb(256, 20.0 if not quick else duration)
+    print(f"\nmemory: 256 members of a {20.0 if not quick else duration:g} s servo peak at {memory:,.0f} MB resident")
+    print(f"own peak resident set: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:,.0f} MB")
+    out = {
+        "load_average": load,
+        "single_ticks_per_s": single,
+        "batch_ball_ticks_per_s": batched,
+        "vector": vector,
+        "rss_256_mb": memory,
+    }
+    if "--json" in argv:
+        print(json.dumps(out, default=str))
+    return out
+
+
+if __name__ == "__main__":
+    main()
