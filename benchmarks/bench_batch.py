@@ -51,13 +51,15 @@ def single_ticks_per_s(duration_s: float, repeats: int = 3) -> float:
     return best
 
 
-def batch_ticks_per_s(n: int, duration_s: float) -> float:
-    """Ball-ticks per second of one batch of ``n`` members (its simulation, the batch model built in it)."""
+def batch_ticks_per_s(n: int, duration_s: float) -> tuple[float, float]:
+    """(ball-ticks per second of one batch of ``n`` members' lock-step loop, the seconds
+    ``simulate_batch`` took besides: building the batch model, splitting the traces)."""
     prepared = [prepare(servo(i, duration_s)) for i in range(n)]
     start = time.perf_counter()
     results = simulate_batch(prepared)
     wall = time.perf_counter() - start
-    return sum(len(r.trace) for r in results) / wall
+    loop = sum(r.wall_time_s for r in results)
+    return sum(len(r.trace) for r in results) / loop, wall - loop
 
 
 def env_steps_per_s(env, actions: np.ndarray, members: int, seed) -> float:
@@ -121,8 +123,11 @@ def main(argv: list[str] | None = None) -> dict:
     single = max(before, after)
     print(f"\nrun loop, EIMC servo from the post, {duration:g} s a run:")
     print(f"  single loop: {before:,.0f} ticks/s before, {after:,.0f} after (ratios against {single:,.0f})")
-    for n, rate in batched.items():
-        print(f"  batch N = {n:>3}: {rate:>10,.0f} ball-ticks/s  = {rate / single:5.2f}× the single loop")
+    for n, (rate, build) in batched.items():
+        print(
+            f"  batch N = {n:>3}: {rate:>10,.0f} ball-ticks/s  = {rate / single:5.2f}× the single loop "
+            f"(+ {build:.2f} s to build the model and split the traces)"
+        )
     vector = vector_rates(1000 if quick else 3000)
     print(f"\nvector environment ({ENV_ID}), one Levitation-v0: {vector['single_steps_per_s']:,.0f} steps/s")
     for n, row in vector["sizes"].items():

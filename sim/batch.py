@@ -60,7 +60,8 @@ def check_batchable(configs: Sequence[RunConfig]) -> None:
 def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult]:
     """Run every config (or prepared run) in one batch; the results in the configs' order.
 
-    ``wall_time_s`` of each result is the batch's wall time divided by the members: its share."""
+    ``wall_time_s`` of each result is its share of the batch's simulation: the lock-step loop's
+    wall time (the batch model built, not the controllers designed) divided by the members."""
     prepared = [c if isinstance(c, PreparedRun) else prepare(c) for c in configs]
     check_batchable([p.config for p in prepared])
     for i, p in enumerate(prepared):
@@ -68,9 +69,8 @@ def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult
             raise ConfigError(
                 f"simulate_batch: config {i} has fault schedules, which the batch does not run: run it alone"
             )
-    start = time.perf_counter()
-    traces, outcomes = _simulate(prepared)
-    share = (time.perf_counter() - start) / len(prepared)
+    traces, outcomes, wall = _simulate(prepared)
+    share = wall / len(prepared)
     return [
         RunResult(p.config, trace, outcome, share, p.plant.voltage_limit_V, p.target_m, p.config.controller_label)
         for p, trace, outcome in zip(prepared, traces, outcomes)
@@ -88,8 +88,8 @@ def _schedule(prepared: Sequence[PreparedRun], name: str, n: int) -> np.ndarray 
     return out
 
 
-def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcome]]:
-    """The lock-step loop (module docstring)."""
+def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcome], float]:
+    """The lock-step loop (module docstring), and its wall time [s]."""
     configs = [p.config for p in prepared]
     members = [p.plant for p in prepared]
     plant = BatchPlant(members, [c.plant_overrides() for c in configs])
@@ -130,6 +130,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
             rows[i] = k
             ends[i] = (status, t, message, error)
 
+    start = time.perf_counter()
     with np.errstate(all="ignore"):  # frozen members compute garbage, which nobody reads
         for k in range(n):
             gap, velocity, current = qpos[gi], qvel[vi], act[ai]
@@ -175,6 +176,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
                     freeze([i], k, t, *loss)
             plant.step(voltage, active.copy(), (gap, velocity, current))
 
+    wall = time.perf_counter() - start
     time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise
     # the members' columns, one big column at a time (the batch's trace is never held twice)
     del ref_col, gap_col, meas_col, vel_col, cur_col, imeas_col, cmd_col, volt_col
@@ -207,7 +209,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
         else:
             status, t_end, message, error = end
             outcomes.append(Outcome(status, t_end, message, state, error))
-    return traces, outcomes
+    return traces, outcomes, wall
 
 
 __all__ = ["check_batchable", "simulate_batch"]

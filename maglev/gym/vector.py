@@ -38,6 +38,7 @@ from maglev.twin.batch import BatchPlant
 from maglev.twin.plant import PlantStatus
 
 _STATUSES = list(PlantStatus)
+_STATUS_NAMES = np.array([s.value for s in _STATUSES], dtype=object)
 _OK, _DIVERGED = _STATUSES.index(PlantStatus.OK), _STATUSES.index(PlantStatus.DIVERGED)
 
 
@@ -197,7 +198,11 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             error, fraction = (ref - gap)[rows].tolist(), (u / self._scale)[rows].tolist()
             reward[rows] = list(map(o.reward, error, fraction))
         update = stepped & (self._status != _DIVERGED)
-        self._obs[update] = np.stack([y, self._current_meas, ref, u], axis=1)[update]
+        if update.all():
+            obs = self._obs
+            obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3] = y, self._current_meas, ref, u
+        else:
+            self._obs[update] = np.stack([y, self._current_meas, ref, u], axis=1)[update]
         terminated = stepping & (self._status != _OK)
         truncated = stepping & ~terminated & (self._k >= o.episode_steps)
         infos: dict[str, Any] = self._infos(t, gap, current, stepping)
@@ -216,11 +221,10 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
 
     def _infos(self, t, gap, current, stepping) -> dict[str, Any]:
         """``LevitationEnv``'s step info over the members that stepped (arrays with ``_key`` masks)."""
-        status = np.array([s.value for s in _STATUSES], dtype=object)[self._status]
-        infos = {"time_s": t, "gap_m": gap, "current_A": current, "status": status}
-        out: dict[str, Any] = {}
-        for key, value in infos.items():
-            out[key], out["_" + key] = value, stepping.copy()
+        status = _STATUS_NAMES[self._status]
+        out: dict[str, Any] = {"time_s": t, "gap_m": gap, "current_A": current, "status": status}
+        for key in ("time_s", "gap_m", "current_A", "status"):
+            out["_" + key] = stepping
         lost = stepping & (self._status != _OK)
         if lost.any():
             out["message"] = np.array(self._messages, dtype=object)
