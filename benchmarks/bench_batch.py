@@ -62,6 +62,25 @@ def batch_ticks_per_s(n: int, duration_s: float) -> tuple[float, float]:
     return sum(len(r.trace) for r in results) / loop, wall - loop
 
 
+def physics_us_per_ball_step(n: int, steps: int = 1000) -> float:
+    """µs per ball of one ``mj_step`` of an n-member batch model (n = 0: the one-ball model),
+    free flight near the set-point, collision detection off: the floor under the loop's ratio."""
+    import mujoco
+
+    from maglev.twin.batch import batch_model
+    from maglev.twin.contact import CONTACT_BIT
+    from maglev.twin.model import load_model
+
+    model = load_model() if n == 0 else batch_model([{}] * n)
+    model.opt.disableflags |= CONTACT_BIT
+    data = mujoco.MjData(model)
+    data.qpos[:], data.act[:], data.ctrl[:] = 0.009, 1.3, 14.3
+    start = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return (time.perf_counter() - start) / steps / max(n, 1) * 1e6
+
+
 def env_steps_per_s(env, actions: np.ndarray, members: int, seed) -> float:
     """Env-steps per second of ``env`` (a VectorEnv of ``members``, or one env) replaying ``actions``."""
     env.reset(seed=seed)
@@ -128,6 +147,11 @@ def main(argv: list[str] | None = None) -> dict:
             f"  batch N = {n:>3}: {rate:>10,.0f} ball-ticks/s  = {rate / single:5.2f}× the single loop "
             f"(+ {build:.2f} s to build the model and split the traces)"
         )
+    alone = physics_us_per_ball_step(0, 5000)
+    print(f"  physics alone (mj_step): one ball {alone:.2f} µs a step; per ball of a batch:", end="")
+    for n in SIZES[1:]:
+        print(f"  N = {n}: {physics_us_per_ball_step(n):.2f} µs", end="")
+    print()
     vector = vector_rates(1000 if quick else 3000)
     print(f"\nvector environment ({ENV_ID}), one Levitation-v0: {vector['single_steps_per_s']:,.0f} steps/s")
     for n, row in vector["sizes"].items():
