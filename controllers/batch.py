@@ -153,27 +153,34 @@ class BatchCurrentLoop:
 
 
 class BatchEIMC:
-    """N ``EIMC`` (Fig. 3), stepped in ``EIMC.step``'s order."""
+    """N ``EIMC`` (Fig. 3), stepped in ``EIMC.step``'s arithmetic.  The filters that can step
+    together do, as one batch of 3N (K1, K0, K2: first order, inputs known once e is) and one
+    of 2N (G*, K3: second order, inputs known once u_m is); the filters are independent, so
+    the order they update in changes nothing."""
 
     def __init__(self, members: Sequence[EIMC]):
         self.dt = members[0].dt
+        self.n = n = len(members)
         self._gap = _column(c.operating_gap_m for c in members)
         self._current = _column(c.operating_current_A for c in members)
-        self.k0, self.k1, self.k2, self.k3, self.g_star = (
-            BatchTF([getattr(c, name) for c in members]) for name in ("k0", "k1", "k2", "k3", "g_star")
-        )
+        self.first = BatchTF([c.k1 for c in members] + [c.k0 for c in members] + [c.k2 for c in members])
+        self.second = BatchTF([c.g_star for c in members] + [c.k3 for c in members])
+        if self.first.order != 1 or self.second.order != 2:
+            raise ValueError("BatchEIMC: K0–K2 must be first order, G* and K3 second")
         self.model_delay = BatchDelay([c.model_delay for c in members])
+        self._n2 = 2 * n
 
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
+        n = self.n
         y = gap_meas_m - self._gap
         r = ref_m - self._gap
-        y_m0 = self.g_star.peek()
+        y_m0 = self.second.z[0][:n]  # G*.peek()
         y_m = self.model_delay.step(y_m0)
         e = y - y_m
-        v = self.k1.step(r - e)
-        u_m = v - self.k0.step(y_m0)
-        self.g_star.step(u_m)
-        u = u_m - self.k2.step(e) - self.k3.step(y)
+        out = self.first.step(np.concatenate((r - e, y_m0, e)))  # K1(r − e), K0(y_m0), K2(e)
+        u_m = out[:n] - out[n : self._n2]
+        k3 = self.second.step(np.concatenate((u_m, y)))[n:]  # G*(u_m), K3(y)
+        u = u_m - out[self._n2 :] - k3
         return self._current + u
 
 

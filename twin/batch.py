@@ -130,6 +130,7 @@ class BatchPlant:
             self.data.time = self.members[0].data.time
         else:
             self.sensors.adopt(np.flatnonzero(which))
+            self.gate.invalidate()
         mujoco.mj_forward(self.model, self.data)
 
     def _copy(self, member: mujoco.MjData, batch: mujoco.MjData, i: int, to_member: bool) -> None:
@@ -300,26 +301,49 @@ class BatchSensors:
 
 class BatchContactGate:
     """``twin.contact.ContactGate.contact_possible`` over the members, from their own gates
-    (the constants each gate derived: its lightest mass, external force and margin)."""
+    (the constants each gate derived: its lightest mass, external force and margin), decided
+    once per ``every`` periods for all of them.
 
-    def __init__(self, gates: Sequence):
+    The gate's bound holds over any horizon τ, not only one period: d = |ẋ_b|·τ + ½·a·τ²
+    with the same a (the coil's current never leaves max(|I|, V_max/R), the ball does not
+    come nearer than x_b/2, which is checked).  So the decision is made with τ = every·T and
+    kept for ``every`` periods: a member is stepped alone (collision detection on) at least
+    whenever its own gate would have switched detection on, and a step that finds no contact
+    computes the same either way (``twin.contact``), so the trajectories are unchanged.
+    """
+
+    def __init__(self, gates: Sequence, every: int = 8):
         def column(name: str) -> np.ndarray:
             return np.array([getattr(g, name) for g in gates], dtype=float)
 
-        self._T, self._half_T2, self._rail_A = column("_T"), column("_half_T2"), column("_rail_A")
+        self.every = every
+        self._T = column("_T") * every
+        self._half_T2 = 0.5 * self._T * self._T
+        self._rail_A = column("_rail_A")
         self._pull, self._min_gap, self._external = column("_pull"), column("_min_gap"), column("_external")
         self._down, self._travel, self._margin = column("_down"), column("_travel"), column("_margin")
         self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
+        self._left = 0
+        self._decision = self.always.copy()
+
+    def invalidate(self) -> None:
+        """Decide afresh at the next call (a member's state was replaced)."""
+        self._left = 0
 
     def contact_possible(self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray) -> np.ndarray:
-        """Which members could touch the magnet or the post within one control period."""
+        """Which members could touch the magnet or the post within this period (decided for ``every``)."""
+        if self._left > 0:
+            self._left -= 1
+            return self._decision.copy()
         i_max = np.maximum(np.abs(current_A), self._rail_A)
         nearest = np.maximum(0.5 * gap_m, self._min_gap)
         travel = np.abs(velocity_m_s) * self._T
         up = travel + self._half_T2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
         down = travel + self._half_T2 * self._down
         safe = (up < 0.5 * gap_m) & (gap_m - up > self._margin) & (self._travel - gap_m - down > self._margin)
-        return ~safe | self.always
+        self._decision = ~safe | self.always
+        self._left = self.every - 1
+        return self._decision.copy()
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
