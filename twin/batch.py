@@ -25,7 +25,7 @@ single plant's, bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import mujoco
 import numpy as np
@@ -176,7 +176,12 @@ class BatchPlant:
         limit = self.voltage_limit_V
         return np.minimum(np.maximum(voltage_V, self._minus_limit_V), limit)
 
-    def step(self, voltage_cmd_V: np.ndarray, active: np.ndarray | None = None, state=None) -> np.ndarray:
+    def step(
+        self,
+        voltage_cmd_V: np.ndarray,
+        active: np.ndarray | None = None,
+        state: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> np.ndarray:
         """Hold every amplifier's output for one period; returns the voltages applied [V].
 
         Members outside ``active`` (frozen: lost balls) are parked at rest, coil off, so that
@@ -250,7 +255,7 @@ class BatchSensors:
         self.adopt()
         self._rows = np.arange(len(members))
 
-    def adopt(self, which=None) -> None:
+    def adopt(self, which: Iterable[int] | None = None) -> None:
         """Members ``which`` (indices; all by default) go on with their sensors' noise streams
         as they stand: the block in hand, and the generator for the next."""
         block = self._noise.shape[1]
