@@ -295,10 +295,11 @@ class PerMember:
     ``time_limit_s`` gets NaN, and ``errors[i]`` is (the run's message, the error: type,
     message, traceback), as ``sim.loop.simulate`` reports them."""
 
-    def __init__(self, members: Sequence, time_limit_s: float = math.inf):
+    def __init__(self, members: Sequence, time_limit_s: float | Sequence[float] = math.inf):
         self.members = list(members)
         self.dt = self.members[0].dt
-        self.time_limit_s = time_limit_s
+        limits = [time_limit_s] * len(self.members) if isinstance(time_limit_s, (int, float)) else time_limit_s
+        self.time_limit_s = list(limits)
         self.errors: dict[int, tuple[str, dict[str, str]]] = {}
 
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray, active: np.ndarray | None = None):
@@ -319,8 +320,8 @@ class PerMember:
             message = ""
             if not math.isfinite(value):
                 message = f"the controller returned {value}"
-            elif took > self.time_limit_s:
-                message = f"one controller step took {took:.3g} s (limit {self.time_limit_s:g} s)"
+            elif took > self.time_limit_s[i]:
+                message = f"one controller step took {took:.3g} s (limit {self.time_limit_s[i]:g} s)"
             if message:
                 self.errors[i] = (message, {"type": "ControllerError", "message": message, "traceback": ""})
             else:
@@ -331,7 +332,7 @@ class PerMember:
 _BATCHES: dict[type, type] = {EIMC: BatchEIMC, PIV: BatchPIV, ConventionalIMC: BatchIMC, LQR: BatchLQR}
 
 
-def batch_controller(controllers: Sequence, time_limit_s: float = math.inf):
+def batch_controller(controllers: Sequence, time_limit_s: float | Sequence[float] = math.inf):
     """The batch of ``controllers`` (each at the state it is in): vectorised when all are of
     one built-in type (exactly that type: a subclass may change the law), else ``PerMember``."""
     kinds = {type(c) for c in controllers}

@@ -32,7 +32,7 @@ from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
-from maglev.sim.loop import CONTROLLER_TIME_LIMIT_S, TRACE_COLUMNS, Outcome, Trace
+from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.runner import PreparedRun, RunResult, prepare
 from maglev.sim.status import BallMonitor, check_command
 from maglev.twin.batch import BatchPlant
@@ -94,8 +94,8 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
     members = [p.plant for p in prepared]
     plant = BatchPlant(members, [c.plant_overrides() for c in configs])
     N, n, dt = plant.n, configs[0].samples, members[0].control_period_s
-    limit = min(c.controller_time_limit_s for c in configs) if configs else CONTROLLER_TIME_LIMIT_S
-    controller = batch_controller([p.controller for p in prepared], limit)
+    limits = [c.controller_time_limit_s for c in configs]
+    controller = batch_controller([p.controller for p in prepared], limits)
     per_member = isinstance(controller, PerMember)
     loop = BatchCurrentLoop([cast(CurrentLoop, p.current_loop) for p in prepared])
     delay = BatchDelay([DelayLine(c.delay_samples, initial=m.current_A) for c, m in zip(configs, members)])

@@ -36,6 +36,9 @@ from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PLUGIN_INSTA
 from maglev.twin.plant import Plant
 from maglev.twin.sensor import PositionSensor
 
+#: MuJoCo's warning for a non-finite state, after which mj_step resets the whole mjData
+_BAD_STATE = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
 #: Distance between neighbouring members [m]: far beyond any geom of the model (the coil's
 #: radius is 32 mm), so no member's geoms can touch another's.
 MEMBER_SPACING_M = 0.1
@@ -201,7 +204,13 @@ class BatchPlant:
         alone: list[int] = np.flatnonzero(contact).tolist() if contact.any() else []
         for i in alone:  # contact periods: the member in its own model (module docstring)
             self._copy(self.members[i].data, data, i, to_member=True)
+        resets = data.warning[_BAD_STATE].number
         mujoco.mj_step(self.model, data, self.nstep)
+        if data.warning[_BAD_STATE].number != resets:
+            raise FloatingPointError(
+                "BatchPlant.step: a member's state became non-finite within a step and MuJoCo reset the "
+                "whole batch; run these members alone (sim.runner.run)"
+            )
         for i in alone:
             member = self.members[i]
             member.model.opt.disableflags &= ~CONTACT_BIT
