@@ -25,6 +25,11 @@ def load_model(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.M
     """Compile the MAGLEV model, with ``overrides`` (names from ``OVERRIDABLE``) written in."""
     if not overrides:
         return mujoco.MjModel.from_xml_path(str(path))
+    return model_spec(path, **overrides).compile()
+
+
+def model_spec(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.MjSpec:
+    """The MAGLEV model's spec, uncompiled, with ``overrides`` (names from ``OVERRIDABLE``) written in."""
     unknown = sorted(set(overrides) - set(OVERRIDABLE))
     if unknown:
         raise ValueError(f"load_model: unknown parameter(s) {unknown}; allowed: {sorted(OVERRIDABLE)}")
@@ -36,4 +41,4 @@ def load_model(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.M
         raise ValueError(f"load_model: {path} has no plugin instance named {PLUGIN_INSTANCE!r}")
     for name, value in overrides.items():
         _ROWS[name].write(spec, value)
-    return spec.compile()
+    return spec
