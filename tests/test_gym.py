@@ -1,10 +1,13 @@
 """The Gymnasium environment: Gymnasium's contract, the run loop's physics and status rules,
-a reward that ranks controllers, seeded episodes and domain randomisation, and both renderings.
+rewards that rank controllers, observations that carry the state, seeded episodes and domain
+randomisation, today's behaviour kept under its options, and both renderings.
 
-Thresholds come from the reward's definition (r ∈ [0, 1], r = 1 − |e|/e_s − w·(u/u_max)²)
-and from the plant's physics (the coil's time constant, free fall, the loop's status rules).
+Thresholds come from the rewards' definitions (legacy: r ∈ [0, 1], r = 1 − |e|/e_s − w·(u/u_max)²;
+shaped: ``maglev.gym.reward``), from the observation's declared scales and from the plant's
+physics (the coil's time constant, free fall, the loop's status rules).
 """
 
+import hashlib
 import json
 import math
 import os
@@ -19,7 +22,9 @@ gymnasium = pytest.importorskip("gymnasium")
 
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from maglev.gym import ControllerPolicy, EnvOptions, Normalized, rollout  # noqa: E402
+import maglev.gym  # noqa: E402
+from maglev.gym import LEGACY, ControllerPolicy, EnvOptions, Normalized, rollout  # noqa: E402
+from maglev.gym.observation import CURRENT_SCALE_A, ERROR_SCALE_M, VELOCITY_SCALE_M_S  # noqa: E402
 from maglev.sim.config import RunConfig  # noqa: E402
 from maglev.sim.fields import nominal_params  # noqa: E402
 from maglev.sim.runner import run  # noqa: E402
@@ -34,7 +39,12 @@ HOLD_MM = 0.05
 
 
 def _env(**fields) -> gymnasium.Env:
-    return gymnasium.make("maglev/Levitation-v0", **fields)
+    return maglev.gym.make("maglev/Levitation-v0", **fields)
+
+
+def _legacy(**fields) -> gymnasium.Env:
+    """Today's observation, reward and action space (``maglev.gym.LEGACY``)."""
+    return _env(**LEGACY, **fields)
 
 
 AT_9MM = {"setpoint_mm": 9.0, "initial_gap_mm": 9.0}  # reset options: levitating exactly at the set-point
@@ -51,8 +61,14 @@ AT_9MM = {"setpoint_mm": 9.0, "initial_gap_mm": 9.0}  # reset options: levitatin
             {"randomization": {"mass_fraction": 0.1, "noise_std_mm": (0.0, 0.01), "max_added_delay_ms": 3.0}},
         ),
         ("maglev/LevitationServo-v0", {}),
+        ("maglev/Levitation-v0", LEGACY),
+        (
+            "maglev/Levitation-v0",
+            {"observation": {"privileged": True, "frames": 6}, "command_delay_ms": 8.0, "rate_hz": 250.0},
+        ),
+        ("maglev/Levitation-v0", {"randomization": "declared", "initial_velocity_mm_s": 30.0}),
     ],
-    ids=["default", "voltage-500Hz", "randomised", "servo"],
+    ids=["default", "voltage-500Hz", "randomised", "servo", "legacy", "privileged-delayed-250Hz", "declared"],
 )
 def test_check_env_passes(env_id, fields):
     env = gymnasium.make(env_id, **fields)
@@ -64,7 +80,7 @@ def test_check_env_passes(env_id, fields):
 
 
 def test_the_normalized_wrapper_answers_check_envs_only_advice():
-    env = Normalized(_env())
+    env = Normalized(_legacy())
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env, skip_render_check=True)
@@ -82,8 +98,8 @@ def test_the_ids_are_made_without_importing_the_package_first():
     assert out.split() == ["LevitationEnv", "servo"]
 
 
-def test_spaces_are_the_hardware_ranges_in_si_units():
-    current, voltage = _env().unwrapped, _env(action="voltage").unwrapped
+def test_legacy_spaces_are_the_hardware_ranges_in_si_units():
+    current, voltage = _legacy().unwrapped, _legacy(action="voltage").unwrapped
     assert (current.action_space.low[0], current.action_space.high[0]) == (0.0, 3.0)
     assert (voltage.action_space.low[0], voltage.action_space.high[0]) == (-P.voltage_limit_V, P.voltage_limit_V)
     low, high = current.observation_space.low, current.observation_space.high
@@ -98,7 +114,7 @@ def test_spaces_are_the_hardware_ranges_in_si_units():
 # ---- the run loop, stepped by the environment -----------------------------------------------------
 def test_a_controller_through_the_environment_is_the_run_loop_to_the_bit():
     """PIV as a policy on the servo task from the post gives ``maglev run``'s trajectory."""
-    env = gymnasium.make("maglev/LevitationServo-v0", episode_s=1.5, ideal_sensor=True)
+    env = maglev.gym.make("maglev/LevitationServo-v0", episode_s=1.5, ideal_sensor=True, **LEGACY)
     policy = ControllerPolicy(env, "piv")
     observation, info = env.reset(seed=0)
     policy.reset(observation)
@@ -117,7 +133,7 @@ def test_a_controller_through_the_environment_is_the_run_loop_to_the_bit():
 def test_the_voltage_action_reaches_the_coil_with_the_current_loop_off():
     """A held voltage V from the post: I(t) = (V/R)·(1 − e^(−t/τ_c)), the coil's own law (the
     ball stays on the post: at 1 A the pull at 14 mm is a quarter of its weight)."""
-    env = _env(action="voltage", initial="post", ideal_sensor=True)
+    env = _legacy(action="voltage", initial="post", ideal_sensor=True)
     env.reset(seed=0)
     volts, tau = 11.0, P.coil_time_constant_s
     for _ in range(60):
@@ -128,7 +144,7 @@ def test_the_voltage_action_reaches_the_coil_with_the_current_loop_off():
 
 
 def test_the_current_loop_moved_into_the_policy_is_the_current_action():
-    current, voltage = _env(), _env(action="voltage")
+    current, voltage = _legacy(), _legacy(action="voltage")
     gaps = {}
     for name, env in (("current", current), ("voltage", voltage)):
         policy = ControllerPolicy(env, "piv")
@@ -148,7 +164,7 @@ def test_the_current_loop_moved_into_the_policy_is_the_current_action():
 )
 def test_a_command_delay_holds_the_action_back_whole_samples(fields, delays):
     """With n samples of delay the coil sees the post's 0 V for n periods, then the voltage."""
-    env = _env(action="voltage", initial="post", ideal_sensor=True, **fields)
+    env = _legacy(action="voltage", initial="post", ideal_sensor=True, **fields)
     seen = set()
     for seed in range(8):
         _, info = env.reset(seed=seed)
@@ -161,8 +177,8 @@ def test_a_command_delay_holds_the_action_back_whole_samples(fields, delays):
 
 
 # ---- reward, termination, truncation --------------------------------------------------------------
-def test_the_reward_is_its_definition():
-    env = _env()
+def test_the_legacy_reward_is_its_definition():
+    env = _legacy()
     reward = env.unwrapped.options.reward
     policy = ControllerPolicy(env, "piv")
     observation, _ = env.reset(seed=1)
@@ -191,7 +207,7 @@ def test_controllers_keep_the_ball_and_beat_zero_and_random_by_the_rewards_margi
     within a quarter second, twelve e-folds (the zero command within ``_zero_fall_s``, 49 ms).
     So a controller beats them by at least N·(1 − HOLD/e_s − w) − 250 steps: more than half the
     episode's maximum N."""
-    env = _env(episode_s=1.0)
+    env = _legacy(episode_s=1.0)
     o = env.unwrapped.options
     n, floor = o.episode_steps, o.episode_steps * (1 - HOLD_MM / o.reward.error_scale_mm - o.reward.effort_weight)
     env.action_space.seed(0)
@@ -211,7 +227,7 @@ def test_controllers_keep_the_ball_and_beat_zero_and_random_by_the_rewards_margi
 
 
 def test_a_zero_command_from_levitation_drops_the_ball_and_ends_the_episode():
-    env = _env()
+    env = _legacy()
     env.reset(seed=2, options=AT_9MM)
     for k in range(1, 1000):  # noqa: B007 (k, the steps taken, is read after the loop)
         _, r, terminated, truncated, info = env.step(np.zeros(1))
@@ -226,7 +242,7 @@ def test_a_zero_command_from_levitation_drops_the_ball_and_ends_the_episode():
 def test_a_ball_resting_on_the_post_is_lost_only_when_the_run_loop_says_so():
     """From the post the reference slews up at 5 mm/s: it is DROP_MARGIN (1 mm) above the post
     after 0.2 s, and the twin reports the ball lost LIFT_TIMEOUT (1 s) later, not before."""
-    env = _env(initial="post", episode_s=2.0)
+    env = _legacy(initial="post", episode_s=2.0)
     env.reset(seed=0)
     lost_after_s = DROP_MARGIN_M / 5e-3 + LIFT_TIMEOUT_S
     terminated = False
@@ -237,20 +253,20 @@ def test_a_ball_resting_on_the_post_is_lost_only_when_the_run_loop_says_so():
 
 
 def test_full_current_from_levitation_strikes_the_magnet():
-    env = _env()
+    env = _env()  # a = 1: 3 A
     env.reset(seed=0, options=AT_9MM)
     terminated, steps = False, 0
     while not terminated and steps < 500:
-        _, _, terminated, _, info = env.step(np.array([3.0]))
+        _, r, terminated, _, info = env.step(np.array([1.0]))
         steps += 1
-    assert info["status"] == "hit_magnet"
+    assert info["status"] == "hit_magnet" and r == -env.unwrapped.options.reward.termination_cost
 
 
 def test_a_non_finite_action_is_divergence_and_the_plant_is_not_stepped():
     env = _env()
     observation, info = env.reset(seed=0)
     after, r, terminated, _, stepped = env.step(np.array([math.nan]))
-    assert terminated and stepped["status"] == "diverged" and r == 0.0
+    assert terminated and stepped["status"] == "diverged" and r == -env.unwrapped.options.reward.termination_cost
     assert stepped["time_s"] == info["time_s"] and np.array_equal(after, observation)
 
 
@@ -270,8 +286,9 @@ def _episode(env, seed: int, steps: int = 300):
     observation, info = env.reset(seed=seed)
     policy.reset(observation)
     out = [observation]
+    space = env.action_space
     for _ in range(steps):
-        action = policy(observation) + 0.1 * (env.action_space.sample() - 1.5)
+        action = policy(observation) + 0.05 * (space.sample() - (space.low + space.high) / 2)
         observation, r, terminated, truncated, _ = env.step(action)
         out.append(np.append(observation, r))
         if terminated or truncated:
@@ -379,11 +396,11 @@ def test_a_bad_reset_option_is_refused_naming_it(options, named):
 
 
 def test_the_normalized_maps_are_the_physical_ranges():
-    env = Normalized(_env())
+    env = Normalized(_legacy())
     assert np.allclose(env.to_normalized([0.0, 0.0, 0.0, 0.0]), [-1, -1, -1, -1])
     assert np.allclose(env.to_normalized([P.travel_m, 3.0, P.travel_m, 3.0]), [1, 1, 1, 1])
     assert env.action_to_physical([-1.0])[0] == 0.0 and env.action_to_physical([1.0])[0] == 3.0
-    raw = _env()
+    raw = _legacy()
     observation, _ = env.reset(seed=6)
     raw_observation, _ = raw.reset(seed=6)
     np.testing.assert_allclose(env.to_physical(observation), raw_observation, rtol=1e-12)
@@ -428,7 +445,7 @@ def test_rgb_array_renders_the_ball_at_its_gap():
 
 def test_human_rendering_serves_meshcat_on_loopback_and_close_stops_it():
     pytest.importorskip("meshcat")
-    env = _env(render_mode="human", episode_s=0.1)
+    env = _legacy(render_mode="human", episode_s=0.1)
     raw = env.unwrapped
     try:
         env.reset(seed=0)
@@ -440,3 +457,201 @@ def test_human_rendering_serves_meshcat_on_loopback_and_close_stops_it():
     finally:
         env.close()
     assert not os.path.exists(f"/proc/{pid}") and raw.viewer is None
+
+
+# ---- today's behaviour, kept under its options -----------------------------------------------------
+#: sha256 of two seeded, dithered PIV episodes of 300 steps (observations, rewards, ends, true gaps),
+#: recorded with the environment as it was before issue 27 (commit bfb8aac), before the new options
+LEGACY_DIGESTS = {
+    "default": "4d34b6dbe3c504e3d97c7ca72750d262e76603a52703cfa7c65d17189c083b5b",
+    "voltage-500Hz": "a637406400a892a7dcca85bc9992e40fdcd16de4abb57b4e62ed9821f284c420",
+    "randomised": "cd9b8e723dc1213c4b6dc03e109156ada78f3d0b8c65344dd11dbd677530aa8e",
+    "servo": "6499319a46276ca90e722fa754fa42d3ecc7dffacf426ce99940b1d4da2c81fb",
+}
+LEGACY_CASES = {
+    "default": ("maglev/Levitation-v0", {}),
+    "voltage-500Hz": ("maglev/Levitation-v0", {"action": "voltage", "rate_hz": 500.0}),
+    "randomised": (
+        "maglev/Levitation-v0",
+        {
+            "randomization": {
+                "mass_fraction": 0.2,
+                "km_fraction": 0.1,
+                "noise_std_mm": (0.001, 0.02),
+                "max_added_delay_ms": 3.0,
+            }
+        },
+    ),
+    "servo": ("maglev/LevitationServo-v0", {"episode_s": 0.4}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(LEGACY_CASES))
+def test_the_legacy_options_step_as_the_environment_did_before_to_the_bit(case):
+    env_id, fields = LEGACY_CASES[case]
+    env = maglev.gym.make(env_id, **fields, **LEGACY)
+    low, high = env.action_space.low[0], env.action_space.high[0]
+    rng = np.random.default_rng(7)
+    digest = hashlib.sha256()
+    for seed in (3, 4):
+        policy = ControllerPolicy(env, "piv")
+        observation, _ = env.reset(seed=seed)
+        policy.reset(observation)
+        digest.update(np.asarray(observation, dtype=np.float64).tobytes())
+        for _ in range(300):
+            action = policy(observation) + 0.05 * (high - low) * rng.uniform(-1, 1)
+            observation, r, terminated, truncated, info = env.step(action)
+            digest.update(observation.tobytes() + np.array([r, terminated, truncated, info["gap_m"]]).tobytes())
+            if terminated or truncated:
+                break
+    assert digest.hexdigest() == LEGACY_DIGESTS[case]
+
+
+def test_the_ids_register_their_episodes_length_as_a_time_limit():
+    assert gymnasium.spec("maglev/Levitation-v0").max_episode_steps == 2000
+    assert gymnasium.spec("maglev/LevitationServo-v0").max_episode_steps == 10_000
+    env = maglev.gym.make("maglev/Levitation-v0", episode_s=0.5, rate_hz=250.0)
+    assert env.spec.max_episode_steps == 125
+    episode = rollout(env, ControllerPolicy(env, "lqr"), seed=0)
+    assert (episode.steps, episode.truncated, episode.held, episode.episode_steps) == (125, True, True, 125)
+
+
+# ---- the observation ---------------------------------------------------------------------------------
+def test_the_default_observation_is_the_scaled_history_of_the_readings():
+    """At rest at the set-point: zero error and differences, the current at I_c0, the commands
+    the held current; then each component follows its declared scale."""
+    env = _env(ideal_sensor=True)
+    raw = env.unwrapped
+    observation, info = env.reset(seed=0, options=AT_9MM)
+    k = raw.options.observation.frames
+    assert observation.shape == (3 * k + 1,) == env.observation_space.shape
+    current = P.equilibrium_current_A(0.009)
+    half = P.travel_m / 2
+    expected = [(0.009 - half) / half, 0.0] + [0.0] * (k - 1)
+    expected += [(current - CURRENT_SCALE_A) / CURRENT_SCALE_A] * k + [(current - 1.5) / 1.5] * k
+    np.testing.assert_allclose(observation, expected, atol=1e-12)
+    gaps = [info["gap_m"]]
+    for a in (0.4, -0.2, 0.1):
+        observation, _, _, _, info = env.step(np.array([a]))
+        gaps.append(info["gap_m"])
+    assert observation[1] == pytest.approx((0.009 - gaps[-1]) / ERROR_SCALE_M, abs=1e-12)
+    dt = raw.options.dt
+    for j in range(1, k):  # the backward differences, newest first, as velocities over V
+        assert observation[1 + j] == pytest.approx((gaps[-j] - gaps[-j - 1]) / (VELOCITY_SCALE_M_S * dt), abs=1e-9)
+    np.testing.assert_allclose(observation[-k:][:3], [0.1, -0.2, 0.4], atol=1e-12)  # the commands, newest first
+
+
+def test_the_delay_line_preview_and_privileged_components():
+    env = _env(command_delay_ms=3.0, observation={"preview_samples": 5, "privileged": True}, initial_velocity_mm_s=40.0)
+    observation, info = env.reset(seed=2)
+    k = env.unwrapped.options.observation.frames
+    assert observation.shape == (3 * k + 1 + 3 + 5 + 1,)
+    assert observation[-1] == pytest.approx(info["initial_velocity_m_s"] / VELOCITY_SCALE_M_S, rel=1e-12)
+    assert 0 < abs(info["initial_velocity_m_s"]) <= 0.040
+    np.testing.assert_array_equal(observation[-6:-1], 0.0)  # a set-point ahead: no change in the reference
+    for a in (0.3, -0.3, 0.6):
+        observation, *_ = env.step(np.array([a]))
+    pending = observation[3 * k + 1 : 3 * k + 4]
+    np.testing.assert_allclose(pending, [0.3, -0.3, 0.6])  # oldest first: the first reaches the loop next
+    servo = maglev.gym.make("maglev/LevitationServo-v0", observation={"preview_samples": 3}, episode_s=1.0)
+    observation, _ = servo.reset(seed=0)
+    reference = servo.unwrapped._reference
+    np.testing.assert_allclose(observation[-3:], (np.array(reference[1:4]) - reference[0]) / ERROR_SCALE_M)
+
+
+def test_the_normalized_action_spans_the_command_range():
+    env = _env()
+    assert (env.action_space.low[0], env.action_space.high[0]) == (-1.0, 1.0)
+    env.reset(seed=0)
+    for a, amperes in ((-1.0, 0.0), (1.0, 3.0), (0.0, 1.5)):
+        env.step(np.array([a]))
+        assert env.unwrapped.measurement[3] == amperes
+
+
+def _clone_lqr(env, seeds, dither: float):
+    """Least squares u ≈ W·o + b from LQR's actions on dithered LQR episodes (in the env's units)."""
+    rng = np.random.default_rng(0)
+    rows, targets = [], []
+    for seed in seeds:
+        policy = ControllerPolicy(env, "lqr")
+        observation, _ = env.reset(seed=seed)
+        policy.reset(observation)
+        truncated = terminated = False
+        while not (terminated or truncated):
+            action = policy(observation)
+            rows.append(np.append(observation, 1.0))
+            targets.append(action[0])
+            observation, _, terminated, truncated, _ = env.step(action + dither * rng.standard_normal(1))
+    w, *_ = np.linalg.lstsq(np.array(rows), np.array(targets), rcond=None)
+    return lambda observation: np.array([w[:-1] @ observation + w[-1]])
+
+
+def test_an_lqr_clone_holds_the_ball_from_the_default_observation_but_not_from_one_frame():
+    """The issue's behaviour-cloning check: LQR's law is a function of the plant's state, which
+    the default observation carries; a linear law on today's one frame (y, I_m, r, u_{k−1}) has
+    no velocity and is barely stable (issue 27: spectral radius 0.982), so it loses the ball.
+    The dither is the same 0.03 A in both (0.02 of the normalised half-range of 1.5 A)."""
+    held = {}
+    for name, env, dither in ((("default"), _env(), 0.02), ("legacy", _legacy(), 0.03)):
+        clone = _clone_lqr(env, range(10), dither)
+        episodes = [rollout(env, clone, seed=seed) for seed in range(100, 110)]
+        held[name] = sum(e.held for e in episodes)
+        if name == "default":
+            assert min(e.mean_abs_error_mm for e in episodes) < HOLD_MM
+    assert held["default"] == 10
+    assert held["legacy"] <= 5
+
+
+# ---- the shaped reward ---------------------------------------------------------------------------------
+def test_the_shaped_reward_has_a_gradient_at_several_millimetres_and_a_loss_is_worst():
+    reward = EnvOptions().reward
+    values = [reward(e * 1e-3, 0.43) for e in (0.0, 0.5, 1.0, 2.0, 4.0, 8.0)]
+    assert all(a > b for a, b in zip(values, values[1:]))  # strictly better nearer, at every distance
+    legacy = EnvOptions(reward="legacy").reward
+    assert legacy(2e-3, 0.43) == legacy(4e-3, 0.43) == 0.0  # today's: flat beyond 1 mm
+    floor = 1 - reward.tracking_weight - reward.rate_weight - reward.effort_weight
+    assert min(reward(14e-3, 1.0, 1.0), *values) >= floor > 0 > reward.lost  # a held step always beats a lost one
+    assert reward(0.0, 0.0, 0.5) == pytest.approx(1 - reward.rate_weight * 0.25)
+    assert values[0] == pytest.approx(1 - reward.effort_weight * 0.43**2)
+
+
+def test_the_shaped_reward_is_its_definition_along_an_episode():
+    env = _env()
+    reward = env.unwrapped.options.reward
+    policy = ControllerPolicy(env, "piv")
+    observation, _ = env.reset(seed=1)
+    policy.reset(observation)
+    previous = env.unwrapped.measurement[3]
+    for _ in range(200):
+        action = policy(observation)
+        observation, r, _, _, info = env.step(action)
+        e, u = env.unwrapped.reference_m - info["gap_m"], env.unwrapped.measurement[3]
+        h = (math.sqrt(e**2 + 1e-10) - 1e-5) / 1e-3
+        expected = 1 - 0.8 * h / (1 + h) - 0.1 * ((u - previous) / 3) ** 2 - 0.05 * (u / 3) ** 2
+        assert r == pytest.approx(expected, abs=1e-12) and reward.smoothing_mm == 0.01
+        previous = u
+
+
+# ---- the reinforcement-learning recipe ------------------------------------------------------------------
+def test_ppo_trains_a_few_thousand_steps_and_its_losses_move():
+    """The ``[rl]`` extra's smoke test (not in ``[test]``): SB3's PPO on the recipe's environment
+    for two rollouts of 1 024 decisions; the losses are finite and change, the policy moves, and
+    the evaluation the recipe reports runs."""
+    pytest.importorskip("stable_baselines3")
+    import torch
+    from stable_baselines3 import PPO
+
+    from benchmarks import train_rl
+
+    torch.set_num_threads(1)
+    env = maglev.gym.make("maglev/Levitation-v0", **train_rl.TRAIN_FIELDS)
+    model = PPO("MlpPolicy", env, n_steps=1024, batch_size=256, n_epochs=2, seed=0, verbose=0)
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    losses = []
+    for _ in range(2):
+        model.learn(total_timesteps=1024, reset_num_timesteps=False)
+        losses.append(model.logger.name_to_value["train/value_loss"])
+    assert all(math.isfinite(v) and v > 0 for v in losses) and losses[0] != losses[1]
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
+    summary = train_rl.summary(train_rl.evaluate(model, seeds=[0]))
+    assert summary["episodes"] == 1 and 0 <= summary["held"] <= 1

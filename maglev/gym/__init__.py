@@ -8,18 +8,22 @@ or, without the import, ``gym.make("maglev.gym:maglev/Levitation-v0")`` (Gymnasi
 the module named before the colon).  Gymnasium 1.0 removed the plugin entry points through
 which older versions registered packages' environments on ``import gymnasium``.
 
-| id | task |
-|---|---|
-| ``maglev/Levitation-v0`` | hold a set-point drawn in 7–11 mm, from levitating near it; 2 s |
-| ``maglev/LevitationServo-v0`` | eq. (37)'s multi-sine about 9 mm, from the post (the ``servo`` scenario); 10 s |
+| id | task | ``max_episode_steps`` |
+|---|---|---|
+| ``maglev/Levitation-v0`` | hold a set-point drawn in 7–11 mm, from levitating near it; 2 s | 2 000 |
+| ``maglev/LevitationServo-v0`` | eq. (37)'s multi-sine about 9 mm, from the post (``servo``); 10 s | 10 000 |
 
 Any field of ``EnvOptions`` is a keyword of ``gym.make`` (``action="voltage"``,
-``rate_hz=500``, ``randomization={"mass_fraction": 0.1}``, …).  See ``docs/gym.md``.
+``rate_hz=500``, ``randomization={"mass_fraction": 0.1}``, …).  Each id registers its default
+episode's steps as ``max_episode_steps`` (Gymnasium's ``TimeLimit``); :func:`make` is
+``gym.make`` with the ``TimeLimit`` set from the options, for a changed ``episode_s`` or
+``rate_hz``.  Today's observation, reward and action: ``observation="legacy",
+reward="legacy", action_units="physical"``.  See ``docs/gym.md``.
 
 - :class:`LevitationEnv`, :class:`EnvOptions`, :class:`DomainRandomization`, :class:`Reward`;
 - :class:`Normalized`: observations and actions on [−1, 1];
 - :class:`ControllerPolicy`: any project controller (EIMC, PIV, LQR, …) as a policy;
-- :func:`rollout`, :func:`compare`: policies on the same seeded episodes.
+- :func:`rollout`, :func:`compare`: policies on the same seeded episodes, as :class:`Episode` records.
 """
 
 from __future__ import annotations
@@ -39,9 +43,13 @@ ENVIRONMENTS = {
     "maglev/LevitationServo-v0": {"task": "servo", "initial": "post", "setpoint_mm": 9.0, "episode_s": 10.0},
 }
 
+#: Today's observation, reward and action space (the ids' behaviour before issue 27).
+LEGACY = {"observation": "legacy", "reward": "legacy", "action_units": "physical"}
+
 _EXPORTS = {
     "LevitationEnv": "maglev.gym.env:LevitationEnv",
     "EnvOptions": "maglev.gym.options:EnvOptions",
+    "Observation": "maglev.gym.observation:Observation",
     "DomainRandomization": "maglev.gym.options:DomainRandomization",
     "Reward": "maglev.gym.reward:Reward",
     "Normalized": "maglev.gym.wrappers:Normalized",
@@ -51,14 +59,34 @@ _EXPORTS = {
     "Episode": "maglev.gym.evaluate:Episode",
 }
 
-__all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "register_envs"]
+__all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "LEGACY", "make", "register_envs"]
+
+
+def _episode_steps(fields: dict) -> int:
+    from maglev.gym.options import EnvOptions
+
+    return EnvOptions(**fields).episode_steps
 
 
 def register_envs() -> None:
-    """Register every id of ``ENVIRONMENTS`` with Gymnasium (again is harmless)."""
+    """Register every id of ``ENVIRONMENTS`` with Gymnasium, ``max_episode_steps`` its default
+    episode's steps (again is harmless)."""
     for env_id, kwargs in ENVIRONMENTS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs))
+            gymnasium.register(
+                id=env_id,
+                entry_point=ENTRY_POINT,
+                kwargs=dict(kwargs),
+                max_episode_steps=_episode_steps(dict(kwargs)),
+            )
+
+
+def make(env_id: str, **fields) -> gymnasium.Env:
+    """``gymnasium.make(env_id, **fields)`` with the ``TimeLimit`` at the options' episode:
+    round(episode_s·rate_hz) steps, whatever ``episode_s`` and ``rate_hz`` are given."""
+    spec = gymnasium.spec(env_id)
+    steps = _episode_steps(dict(spec.kwargs) | {k: v for k, v in fields.items() if k != "render_mode"})
+    return gymnasium.make(env_id, max_episode_steps=steps, **fields)
 
 
 register_envs()

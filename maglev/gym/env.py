@@ -35,10 +35,12 @@ import math
 from typing import TYPE_CHECKING, Any, TypedDict
 
 import gymnasium
+import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from maglev.gym.options import PLANT_FRACTIONS, EnvOptions, highest_gap_mm
+from maglev.gym.observation import HistoryObserver
+from maglev.gym.options import PLANT_FRACTIONS, SENSOR_DRAWS, EnvOptions, highest_gap_mm
 from maglev.sim.build import design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.runner import reference_m
@@ -46,7 +48,7 @@ from maglev.sim.stepper import LoopStepper
 from maglev.twin.model import load_model
 from maglev.twin.params import PlantParams
 from maglev.twin.plant import Plant, PlantStatus
-from maglev.twin.sensor import SensorParams
+from maglev.twin.sensor import QUANSER_SENSITIVITY_M_PER_V, SensorParams
 
 if TYPE_CHECKING:
     from maglev.gym.render import FrameRenderer, MeshcatView
@@ -92,10 +94,32 @@ class LevitationEnv(gymnasium.Env):
         self._current_loop = self._design.current_loop() if o.action == "current" else None
         self._action_low, self._action_high = o.action_limits
         self._action_scale = o.action_scale
-        self.action_space = spaces.Box(self._action_low, self._action_high, shape=(1,), dtype=np.float64)
-        self.observation_space = _observation_space(
-            self._design.params.travel_m, self._design.params.sense_resistance_ohm, self._action_low, self._action_high
+        self._action_range = self._action_high - self._action_low
+        self._normalized = o.action_units == "normalized"
+        self._action_centre = (self._action_low + self._action_high) / 2
+        self._action_half = self._action_range / 2
+        if self._normalized:
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float64)
+        else:
+            self.action_space = spaces.Box(self._action_low, self._action_high, shape=(1,), dtype=np.float64)
+        travel = self._design.params.travel_m
+        legacy = _observation_space(
+            travel, self._design.params.sense_resistance_ohm, self._action_low, self._action_high
         )
+        self._observer: HistoryObserver | None = None
+        if o.observation.kind == "legacy":
+            self.observation_space = legacy
+        else:
+            self._observer = HistoryObserver(
+                o.observation,
+                travel,
+                o.dt,
+                (self._action_low, self._action_high),
+                o.max_delay_samples,
+                o.max_added_delay_samples > 0,
+            )
+            low, high = self._observer.bounds((legacy.low[0], legacy.high[0]), (legacy.low[1], legacy.high[1]), travel)
+            self.observation_space = spaces.Box(np.array(low), np.array(high), dtype=np.float64)
         self._plant: Plant | None = None
         self._plant_key: tuple[tuple[float, ...] | None, SensorParams] | None = None
         self._stepper: LoopStepper | None = None
@@ -112,12 +136,15 @@ class LevitationEnv(gymnasium.Env):
         u_plant = rng.uniform(-1.0, 1.0, len(PLANT_FRACTIONS))
         u_noise, u_delay = rng.uniform(), rng.uniform()
         sensor_seed = int(rng.integers(2**63))
+        u_velocity = rng.uniform(-1.0, 1.0)
+        u_sensor = rng.uniform(-1.0, 1.0, len(SENSOR_DRAWS))
 
         low, high = o.setpoint_mm
         episode: _EpisodeStart = {"setpoint_mm": low + (high - low) * u_setpoint, "initial": o.initial}
         episode |= _reset_options(o, options)
         setpoint_mm, initial = episode["setpoint_mm"], episode["initial"]
         start_gap_mm = episode.get("initial_gap_mm", setpoint_mm + o.initial_offset_mm * u_start)
+        start_velocity_m_s = o.initial_velocity_mm_s * 1e-3 * u_velocity
 
         dr = o.randomization
         nominal = self._design.params
@@ -132,28 +159,39 @@ class LevitationEnv(gymnasium.Env):
         )
         added_delay = min(math.floor(u_delay * (o.max_added_delay_samples + 1)), o.max_added_delay_samples)
 
-        plant = self._plant_for(
-            constants if dr.varies_plant else None,
-            SensorParams(noise_std_m=noise_mm * 1e-3, ideal=o.ideal_sensor),
-            sensor_seed,
+        sensor_u = dict(zip(SENSOR_DRAWS, u_sensor.tolist()))
+        sensor = SensorParams(
+            sensitivity_m_per_V=QUANSER_SENSITIVITY_M_PER_V
+            * (1.0 + dr.sensor_gain_fraction * sensor_u["sensitivity_m_per_V"]),
+            offset_m=dr.sensor_offset_mm * 1e-3 * sensor_u["offset_m"],
+            noise_std_m=noise_mm * 1e-3,
+            ideal=o.ideal_sensor,
         )
+        plant = self._plant_for(constants if dr.varies_plant else None, sensor, sensor_seed)
         self._reference = _reference(o, setpoint_mm, initial, plant.params.travel_m)
         if initial == "post":
             plant.reset_on_post(seed=sensor_seed)
         else:
             plant.reset_levitating(start_gap_mm * 1e-3, seed=sensor_seed)
+            if start_velocity_m_s:
+                plant.data.qvel[plant.velocity_index] = start_velocity_m_s
+                mujoco.mj_forward(plant.model, plant.data)
         if self._current_loop is not None:
             # at rest: 0 V on the post, the voltage that holds the true plant when levitating (as prepare does)
             self._current_loop.reset(0.0 if initial == "post" else plant.params.resistance_ohm * plant.current_A)
-        self._stepper = LoopStepper(plant, self._current_loop, o.command_delay_samples + added_delay)
+        delay = o.command_delay_samples + added_delay
+        self._stepper = LoopStepper(plant, self._current_loop, delay)
         self._k = 0
         y, i_m = self._stepper.observe(self._reference[0])
         self._last = (y, i_m, self._reference[0], self._stepper.held_command)
+        if self._observer is not None:
+            self._observer.reset(y, i_m, self._stepper.held_command, delay)
         info = self._info()
         info |= {
             "setpoint_m": setpoint_mm * 1e-3,
             "initial": initial,
             "initial_gap_m": plant.gap_m,
+            "initial_velocity_m_s": plant.velocity_m_s,
             "noise_std_m": noise_mm * 1e-3,
             "command_delay_samples": o.command_delay_samples + added_delay,
             "sensor_seed": sensor_seed,
@@ -163,10 +201,11 @@ class LevitationEnv(gymnasium.Env):
                 "coil_resistance_ohm": plant.params.coil_resistance_ohm,
                 "inductance_H": plant.params.inductance_H,
             },
+            "sensor": {"sensitivity_m_per_V": sensor.sensitivity_m_per_V, "offset_m": sensor.offset_m},
         }
         if self.render_mode == "human":
             self._draw(force=True, restart=True)
-        return np.array(self._last, dtype=np.float64), info
+        return self._observation(), info
 
     def step(self, action):
         stepper = self._stepper
@@ -175,7 +214,9 @@ class LevitationEnv(gymnasium.Env):
         if self._k >= self.options.episode_steps:
             raise RuntimeError(f"LevitationEnv.step(): the episode was truncated after {self._k} steps; reset()")
         command = float(action[0])
-        plant, reward = self.plant, 0.0
+        if self._normalized:
+            command = self._action_centre + self._action_half * command
+        plant, reward = self.plant, self.options.reward.lost
         # the raw command goes in, as a controller's does in the run loop: the current loop clamps
         # it to 0–3 A, the amplifier to its rail, and a non-finite one ends the run, unstepped
         stepper.act(command)
@@ -191,15 +232,36 @@ class LevitationEnv(gymnasium.Env):
             ref = self._reference[self._k]
             y, i_m = stepper.observe(ref)
             if stepper.status is PlantStatus.OK:
-                reward = self.options.reward(ref - plant.gap_m, u / self._action_scale)
+                reward = self.options.reward(
+                    ref - plant.gap_m, u / self._action_scale, (u - self._last[3]) / self._action_range
+                )
             if stepper.status is not PlantStatus.DIVERGED:  # a non-finite state: the last readings stand
                 self._last = (y, i_m, ref, u)
+                if self._observer is not None:
+                    self._observer.push(y, i_m, u)
         terminated = stepper.status is not PlantStatus.OK
         truncated = not terminated and self._k >= self.options.episode_steps
         info = self._info()
         if self.render_mode == "human":
             self._draw()
-        return np.array(self._last, dtype=np.float64), reward, terminated, truncated, info
+        return self._observation(), reward, terminated, truncated, info
+
+    def _observation(self) -> np.ndarray:
+        if self._observer is None:
+            return np.array(self._last, dtype=np.float64)
+        return np.array(self._observer.observe(self._reference, self._k, self.plant.velocity_m_s), dtype=np.float64)
+
+    @property
+    def measurement(self) -> tuple[float, float, float, float]:
+        """(y_k [m], I_m,k [A], r_k [m], u_{k−1} [A or V]): the rig's readings of the present step
+        in SI units, whatever the observation (the ``legacy`` observation is exactly this)."""
+        return self._last
+
+    def to_action(self, command: float) -> np.ndarray:
+        """The action that sends ``command`` [A or V] in this environment's ``action_units``."""
+        if self._normalized:
+            return np.array([(command - self._action_centre) / self._action_half])
+        return np.array([command])
 
     def _info(self) -> dict[str, Any]:
         stepper, plant = self._stepper, self.plant

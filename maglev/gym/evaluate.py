@@ -4,6 +4,11 @@ A policy is a callable from the observation to the action, with an optional
 ``reset(observation)`` called at each episode's start (``ControllerPolicy`` has one; a
 learned policy, a zero or a random one need not).  The same seed gives every policy the same
 set-point, start, plant draw and sensor noise.
+
+An episode's score is its return per step of the whole episode, R/N: the sum of its rewards
+over N = round(episode_s·rate_hz), the steps it would have run had the ball been held, so a
+ball lost early scores less than one held (``Episode.return_per_step``; ``docs/gym.md``'s
+tables are these).  An episode is *held* when it ran to its truncation with the ball up.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ class Episode:
     terminated, truncated : how it ended (the ball lost; the episode's length reached).
     status : the twin's last status (``ok``, ``ball_dropped``, ``hit_magnet``, ``diverged``).
     mean_abs_error_mm : mean |r − x_b| over the steps, on the true gap [mm].
+    episode_steps : N, the episode's full length (``EnvOptions.episode_steps``).
     """
 
     seed: int | None
@@ -39,10 +45,17 @@ class Episode:
     truncated: bool
     status: str
     mean_abs_error_mm: float
+    episode_steps: int
 
     @property
-    def mean_reward(self) -> float:
-        return self.episode_return / self.steps if self.steps else 0.0
+    def return_per_step(self) -> float:
+        """R/N: the return over the whole episode's steps, lived or not (module docstring)."""
+        return self.episode_return / self.episode_steps
+
+    @property
+    def held(self) -> bool:
+        """The episode ran to its truncation with the ball up."""
+        return self.truncated and not self.terminated and self.status == "ok"
 
 
 def rollout(
@@ -71,6 +84,7 @@ def rollout(
         truncated=bool(truncated),
         status=info["status"],
         mean_abs_error_mm=error_sum / steps * 1e3 if steps else 0.0,
+        episode_steps=raw.options.episode_steps,
     )
 
 

@@ -12,26 +12,45 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
-from maglev.gym.reward import Reward
+from maglev.gym.observation import Observation
+from maglev.gym.reward import REWARD_KINDS, Reward
 from maglev.sim.fields import MAX_DELAY_MS, nominal_params, physics_step_s
 from maglev.sim.status import DROP_MARGIN_M
+from maglev.twin.model import OVERRIDABLE
 from maglev.twin.plant import steps_per_period
 
 TASKS = ("setpoint", "servo")
 ACTIONS = ("current", "voltage")
+ACTION_UNITS = ("normalized", "physical")
 INITIAL_STATES = ("levitating", "post")
 #: The longest episode [s] (``sim.config.MAX_DURATION_S``'s hour).
 MAX_EPISODE_S = 3600.0
 #: Eq. (37)'s pattern stays within its centre ± 1.5 mm (|sin a + 0.5·sin b| ≤ 1.5).
 SERVO_AMPLITUDE_MM = 1.5
-#: The plant constants the randomisation draws, as ``twin.load_model`` names them, and the
-#: ``DomainRandomization`` field of each one's fraction.
-PLANT_FRACTIONS = {
-    "mass_kg": "mass_fraction",
-    "km": "km_fraction",
-    "coil_resistance_ohm": "coil_resistance_fraction",
-    "inductance_H": "inductance_fraction",
+#: The largest initial velocity a levitating start may be drawn with [mm/s].
+MAX_INITIAL_VELOCITY_MM_S = 500.0
+
+# The constants the per-episode randomisation draws, and the spread of each that
+# ``DomainRandomization.declared()`` uses.  They come from the plant's quantity table
+# (maglev.twin.quantities: its rows' name, unit, low, high, randomisable, spread) once that
+# lands; until then they are written here, in this one place.
+#: name (as ``twin.load_model`` or ``twin.sensor.SensorParams`` names it) → (its
+#: ``DomainRandomization`` field, the declared spread in that field's unit)
+RANDOMISED_CONSTANTS = {
+    "mass_kg": ("mass_fraction", 0.05),
+    "km": ("km_fraction", 0.05),
+    "coil_resistance_ohm": ("coil_resistance_fraction", 0.1),
+    "inductance_H": ("inductance_fraction", 0.1),
+    "sensitivity_m_per_V": ("sensor_gain_fraction", 0.02),
+    "offset_m": ("sensor_offset_mm", 0.1),
 }
+#: the measurement chain's declared draws: σ's range [mm] and the largest added delay [ms]
+DECLARED_NOISE_STD_MM = (0.0, 0.01)
+DECLARED_ADDED_DELAY_MS = 2.0
+#: the model's constants among them (drawn as fractions of the model's values, in this order)
+PLANT_FRACTIONS = {name: field for name, (field, _) in RANDOMISED_CONSTANTS.items() if name in OVERRIDABLE}
+#: the sensor's: its own gain K_s as a fraction, its offset x_o as ± mm
+SENSOR_DRAWS = {name: field for name, (field, _) in RANDOMISED_CONSTANTS.items() if name not in OVERRIDABLE}
 
 
 def highest_gap_mm() -> float:
@@ -59,18 +78,23 @@ class DomainRandomization:
     Each plant constant is drawn uniformly within ± its fraction of the model's value and
     written into the model (``twin.load_model``), so the plant itself changes:
 
-        M_b ~ U[(1 − f_M)·M_b0, (1 + f_M)·M_b0]     likewise K_m (f_K), R_c (f_R), L_c (f_L)
+        M_b ~ U[(1 − f_M)·M_b0, (1 + f_M)·M_b0]     likewise K_m (f_K), R_c (f_R), L_c (f_L),
+                                                    and the position sensor's own gain K_s (f_s)
+        x_o ~ U[−o, o]                              the position sensor's offset, as gap [mm]
         σ   ~ U[σ_lo, σ_hi]                         the position sensor's noise [mm]
         n_a ~ U{0, 1, …, ⌊max_added_delay_ms/T⌋}    a transport delay added to the command [samples]
 
-    All are off by default (fractions 0, ``noise_std_mm`` None: ``EnvOptions.noise_std_mm``).
+    All are off by default (fractions 0, ``noise_std_mm`` None: ``EnvOptions.noise_std_mm``);
+    ``DomainRandomization.declared()`` (or ``randomization="declared"``) draws every one within
+    the declared spreads (``RANDOMISED_CONSTANTS``).
     The current loop and every ``ControllerPolicy`` stay designed on the nominal model at the
     environment's fixed ``command_delay_ms``: a draw is a mismatch they do not know of.
 
     Attributes
     ----------
-    mass_fraction, km_fraction, coil_resistance_fraction, inductance_fraction : f_M, f_K,
-        f_R, f_L, each in [0, 1).
+    mass_fraction, km_fraction, coil_resistance_fraction, inductance_fraction,
+    sensor_gain_fraction : f_M, f_K, f_R, f_L, f_s, each in [0, 1).
+    sensor_offset_mm : o [mm], in [0, 2].
     noise_std_mm : (σ_lo, σ_hi) [mm], 0 ≤ σ_lo ≤ σ_hi; None: no draw.
     max_added_delay_ms : the largest added delay [ms], ≥ 0.
     """
@@ -79,13 +103,16 @@ class DomainRandomization:
     km_fraction: float = 0.0
     coil_resistance_fraction: float = 0.0
     inductance_fraction: float = 0.0
+    sensor_gain_fraction: float = 0.0
+    sensor_offset_mm: float = 0.0
     noise_std_mm: tuple[float, float] | None = None
     max_added_delay_ms: float = 0.0
 
     def __post_init__(self):
         owner = "DomainRandomization"
-        for name in PLANT_FRACTIONS.values():
+        for name in (*PLANT_FRACTIONS.values(), "sensor_gain_fraction"):
             _number(owner, name, getattr(self, name), "a fraction in [0, 1)", lambda v: 0 <= v < 1)
+        _number(owner, "sensor_offset_mm", self.sensor_offset_mm, "in [0, 2] mm", lambda v: 0 <= v <= 2)
         if self.noise_std_mm is not None:
             low, high = _pair(owner, "noise_std_mm", self.noise_std_mm)
             if not (0 <= low <= high):
@@ -99,6 +126,15 @@ class DomainRandomization:
             self.max_added_delay_ms,
             f"in [0, {MAX_DELAY_MS:g}] ms",
             lambda v: 0 <= v <= MAX_DELAY_MS,
+        )
+
+    @classmethod
+    def declared(cls) -> DomainRandomization:
+        """Every draw within its declared spread (``RANDOMISED_CONSTANTS``, ``DECLARED_…``)."""
+        return cls(
+            **dict(RANDOMISED_CONSTANTS.values()),
+            noise_std_mm=DECLARED_NOISE_STD_MM,
+            max_added_delay_ms=DECLARED_ADDED_DELAY_MS,
         )
 
     @property
@@ -130,6 +166,11 @@ class EnvOptions:
         centred at the set-point (the ``servo`` scenario's reference).
     action : ``current``: the coil-current command [A] in [0, 3], through the PI current loop;
         ``voltage``: the amplifier's voltage [V] in [−24, 24], the current loop off.
+    action_units : ``normalized``: the action a ∈ [−1, 1] is the command u = c + h·a (c, h the
+        centre and half-width of the range above: 0–3 A is 1.5 + 1.5·a); ``physical``: u itself
+        (today's); beyond the range, the current loop or the amplifier clips it.
+    observation : what the policy observes (``maglev.gym.observation``): an ``Observation``, a
+        table of its fields, or ``history`` (default), ``legacy`` (today's), ``privileged``.
     rate_hz : the control rate: 1000 Hz, or 1000/n (500 Hz: Quanser's 2 ms).
     episode_s : the episode's length [s]; it is truncated after round(episode_s·rate_hz) steps.
     initial : ``levitating``: at rest in equilibrium at x_0 = r_0 + U[−δ, δ]; ``post``: resting
@@ -137,23 +178,29 @@ class EnvOptions:
     setpoint_mm : the set-point (or the pattern's centre) is drawn uniformly from this
         (low, high) range [mm] each episode; a number fixes it.
     initial_offset_mm : δ, the largest distance of a levitating start from the set-point [mm].
+    initial_velocity_mm_s : v, a levitating start moves at U[−v, v] [mm/s] (0: at rest).
     slew_mm_s : the reference's slew limit from the post [mm/s] (Quanser's 5 mm/s).
     command_delay_ms : a transport delay on the action, whole samples [ms], known to the
         controllers ``ControllerPolicy`` designs.
     noise_std_mm : σ of the position sensor's noise, as gap [mm].
     ideal_sensor : read the true gap and current (no noise, no ADC), for verification.
-    reward : the reward's constants (``maglev.gym.reward``).
-    randomization : the per-episode draws (``DomainRandomization``).
+    reward : the reward (``maglev.gym.reward``): a ``Reward``, a table of its fields, or
+        ``shaped`` (default) or ``legacy`` (today's: ``Reward.legacy()``).
+    randomization : the per-episode draws (``DomainRandomization``), a table of its fields, or
+        ``declared`` (every draw within its declared spread).
     render_width_px, render_height_px : the ``rgb_array`` frame's size.
     """
 
     task: str = "setpoint"
     action: str = "current"
+    action_units: str = "normalized"
+    observation: Observation = field(default_factory=Observation)
     rate_hz: float = 1000.0
     episode_s: float = 2.0
     initial: str = "levitating"
     setpoint_mm: tuple[float, float] = (7.0, 11.0)
     initial_offset_mm: float = 0.5
+    initial_velocity_mm_s: float = 0.0
     slew_mm_s: float = 5.0
     command_delay_ms: float = 0.0
     noise_std_mm: float = 0.005
@@ -167,6 +214,8 @@ class EnvOptions:
         owner = "EnvOptions"
         _choice(owner, "task", self.task, TASKS)
         _choice(owner, "action", self.action, ACTIONS)
+        _choice(owner, "action_units", self.action_units, ACTION_UNITS)
+        object.__setattr__(self, "observation", Observation.parse(self.observation))
         _choice(owner, "initial", self.initial, INITIAL_STATES)
         step = physics_step_s()
         rate = _number(owner, "rate_hz", self.rate_hz, "a number > 0 Hz", lambda v: v > 0)
@@ -199,6 +248,13 @@ class EnvOptions:
                 f"the {what} within (0, {top_mm:g}] mm (up to 1 mm below the post)"
             )
         object.__setattr__(self, "setpoint_mm", (low, high))
+        _number(
+            owner,
+            "initial_velocity_mm_s",
+            self.initial_velocity_mm_s,
+            f"in [0, {MAX_INITIAL_VELOCITY_MM_S:g}] mm/s",
+            lambda v: 0 <= v <= MAX_INITIAL_VELOCITY_MM_S,
+        )
         _number(owner, "slew_mm_s", self.slew_mm_s, "a number > 0 mm/s", lambda v: v > 0)
         delay = _number(
             owner,
@@ -215,10 +271,12 @@ class EnvOptions:
         _number(owner, "noise_std_mm", self.noise_std_mm, "a number ≥ 0 mm", lambda v: v >= 0)
         if not isinstance(self.ideal_sensor, bool):
             raise ValueError(f"{owner}.ideal_sensor = {self.ideal_sensor!r}: must be true or false")
-        object.__setattr__(self, "reward", _nested(owner, "reward", self.reward, Reward))
-        object.__setattr__(
-            self, "randomization", _nested(owner, "randomization", self.randomization, DomainRandomization)
-        )
+        reward: Any = self.reward
+        if isinstance(reward, str) and reward in REWARD_KINDS:
+            reward = Reward.legacy() if reward == "legacy" else Reward()
+        object.__setattr__(self, "reward", _nested(owner, "reward", reward, Reward))
+        randomization = DomainRandomization.declared() if self.randomization == "declared" else self.randomization
+        object.__setattr__(self, "randomization", _nested(owner, "randomization", randomization, DomainRandomization))
         for name in ("render_width_px", "render_height_px"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 4096:
@@ -251,6 +309,11 @@ class EnvOptions:
             return CURRENT_COMMAND_LIMITS_A
         rail = nominal_params().voltage_limit_V
         return -rail, rail
+
+    @property
+    def max_delay_samples(self) -> int:
+        """n_max: the fixed delay plus the largest added one [samples]."""
+        return self.command_delay_samples + self.max_added_delay_samples
 
     @property
     def action_scale(self) -> float:

@@ -1,7 +1,8 @@
 """Any project controller as a policy of the environment, so that a learned policy can be
 compared with the EIMC, PIV or LQR on the same episodes.
 
-From the observation (y_k, I_m,k, r_k, u_{k−1}), at t_k = k·T:
+From the rig's readings (y_k, I_m,k, r_k, u_{k−1}) (``LevitationEnv.measurement``, whatever the
+observation the environment gives), at t_k = k·T:
 
     u_k = controller.step(t_k, r_k, y_k)                         action = "current"
     u_k = current_loop(controller.step(t_k, r_k, y_k), I_m,k)    action = "voltage": the PI
@@ -9,6 +10,7 @@ From the observation (y_k, I_m,k, r_k, u_{k−1}), at t_k = k·T:
                                                                  runs in current mode, moved
                                                                  into the policy
 
+and the command is sent in the environment's ``action_units`` (``LevitationEnv.to_action``).
 The controller is the registry's (``sim.registry``: ``eimc``, ``piv``, ``imc``, ``lqr``, an
 installed name, ``module:attr``, a class or factory of (params, plant), or a ready object),
 designed as a run designs it (``sim.build.build_controller``): on the nominal twin at the
@@ -38,14 +40,15 @@ class ControllerPolicy:
 
     Parameters
     ----------
-    env : the environment (wrappers are looked through to its ``unwrapped`` options; the
-        observations given to the policy must be the raw ones, in SI units).
+    env : the environment (wrappers are looked through to its ``unwrapped`` environment, whose
+        readings the policy acts on; the observation it is called with is not read).
     controller : what a run's ``controller`` may name, or a class, factory or object.
     params : the controller's own parameters (``maglev config --params-of NAME``).
     """
 
     def __init__(self, env: gymnasium.Env, controller: Any = "piv", params: Mapping[str, Any] | None = None):
-        options = levitation_env(env).options
+        self.env = levitation_env(env)
+        options = self.env.options
         config = RunConfig(
             controller=registry.as_ref(controller),
             controller_params=dict(params or {}),
@@ -61,20 +64,21 @@ class ControllerPolicy:
 
     def reset(self, observation: np.ndarray) -> None:
         """A new episode: the controller at rest at the measured gap y_0 (and, for the voltage
-        action, the current loop's integrator at u_{−1})."""
-        self.controller.reset(float(observation[0]))
+        action, the current loop's integrator at u_{−1}); ``observation`` is not read."""
+        y, _, _, held = self.env.measurement
+        self.controller.reset(y)
         if self.current_loop is not None:
-            self.current_loop.reset(float(observation[3]))
+            self.current_loop.reset(held)
         self._k = 0
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         """u_k for the observation of step k, shape (1,)."""
-        y, current, ref = float(observation[0]), float(observation[1]), float(observation[2])
+        y, current, ref, _ = self.env.measurement
         u = self._step(self._k * self.dt, ref, y)
         self._k += 1
         if self.current_loop is not None:
             u = self.current_loop.step(u, current)
-        return np.array([u])
+        return self.env.to_action(u)
 
     def __repr__(self) -> str:
         return f"ControllerPolicy({self.label})"

@@ -1,60 +1,105 @@
-"""The environment's reward: the tracking error in millimetres and a small effort term.
+"""The environment's reward: a shaped one with a gradient everywhere (default), or today's.
 
-After the action u_k, at t_{k+1}:
+After the action u_k, at t_{k+1}, with e = r − x_b on the true gap (as the scenarios' metrics),
+u_max the action's limit (3 A, or the 24 V rail) and Δu_max its range (3 A, or 48 V):
 
-    r_{k+1} = max(0, 1 − |e_{k+1}|/e_s − w·(u_k/u_max)²),   e = r − x_b  (true gap, as the scenarios' metrics)
+``kind="shaped"`` (the default)::
 
-with e_s = 1 mm and w = 0.1 by default, u_max the action's limit (3 A, or 24 V), and
-r_{k+1} = 0 on the step at which the twin reports the ball lost (``sim.status``).
+    r_{k+1} = 1 − w_e·φ(e_{k+1}) − w_Δ·((u_k − u_{k−1})/Δu_max)² − w_u·(u_k/u_max)²   while the ball is held
+    r_{k+1} = −C                                                                    on the step it is lost
 
-Scale.  Every step earns between 0 and 1, so an episode of N steps returns at most N, and
-while |e| < e_s the mean reward per step is
+    φ(e) = h/(1 + h),   h = (√(e² + δ²) − δ)/e_s        (0 at e = 0, → 1 as |e| → ∞)
 
-    R/N = 1 − mean|e|/e_s − w·mean (u/u_max)²        (with e_s = 1 mm: 1 − the mean error in mm)
+- tracking, w_e·φ: smooth at 0 (quadratic within δ = 0.01 mm, below one ADC count), then
+  |e|/e_s-like: its slope is w_e/e_s (0.8 per mm) at small errors, as today's, and stays
+  w_e/(e_s·(1 + h)²) > 0 at every distance: 0.2 per mm at 1 mm, 0.022 per mm at 5 mm, so
+  a ball held several millimetres off still learns which way is better;
+- command rate, w_Δ: a law that chatters 0 ↔ 3 A every step pays w_Δ a step (0.1);
+- energy, w_u: the coil's I² (its Joule power ∝ u²), w_u·(u/u_max)²: 0.009 holding at 9 mm;
+- termination, C: every held step earns at least 1 − w_e − w_Δ − w_u (0.05 with the defaults)
+  > 0, and losing the ball costs C = 100 (the whole discounted future 1/(1 − γ) of a perfect
+  hold at γ = 0.99): a lost ball is always worse than a poor one held for as long.
 
-- A ball lost after n steps returns less than n, whatever it did: losing the ball can never
-  pay, because no step's reward is negative.
-- Holding the ball at x_0 costs w·(I_c0(x_0)/3 A)² per step of current command: 0.018 at
-  9 mm (I_c0 = 1.286 A), the same for every controller; a controller's own effort is the
-  spread of its command about I_c0.  (In voltage mode u_max is 24 V and holding costs
-  w·(R·I_c0/24 V)² = 0.035: returns compare within one action mode.)
-- A controller that holds a set-point to the sensor's noise (a few µm) scores about 0.98 N; a
-  mean error of 0.25 mm on eq. (37) scores 1 − 0.25 − 0.02 ≈ 0.73 N; the zero action loses a
-  levitating ball within 49 ms (the coil's current is gone after τ_c·ln(1 + R·I_c0/24 V) =
-  17 ms, then at most 32 ms of free fall to the post), so it scores under 0.025 N in a 2 s
-  episode.
+``kind="legacy"`` (today's reward, named so that published numbers stay comparable)::
+
+    r_{k+1} = max(0, 1 − |e_{k+1}|/e_s − w_u·(u_k/u_max)²),   0 on the step the ball is lost
+
+with e_s = 1 mm and w_u = 0.1 (``Reward.legacy()``).  Every step earns between 0 and 1, so an
+episode of N steps returns at most N, and while |e| < e_s the return per step of the whole
+episode is R/N = 1 − mean|e|/e_s − w_u·mean (u/u_max)² (``Episode.return_per_step``); holding
+at 9 mm costs 0.1·(1.286 A/3 A)² = 0.018 a step; it has no gradient beyond e_s (a ball held
+2 mm off earns what a dropped one earns), and nothing penalises chatter.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
+
+REWARD_KINDS = ("shaped", "legacy")
+
+
+def _check(name: str, value: Any, allowed: str, test) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not test(value):
+        raise ValueError(f"Reward.{name} = {value!r}: must be {allowed}")
 
 
 @dataclass(frozen=True)
 class Reward:
-    """The reward's two constants (module docstring).
+    """The reward's kind and constants (module docstring).
 
     Attributes
     ----------
-    error_scale_mm : e_s, the tracking error that costs a whole step's reward [mm].
-    effort_weight : w, the weight of the action's share of its full scale, squared.
+    kind : ``shaped`` (default) or ``legacy`` (today's).
+    error_scale_mm : e_s [mm]: the error at which φ = 1/2 (shaped), or that costs a whole step (legacy).
+    effort_weight : w_u, the energy term's weight on (u/u_max)² (legacy: 0.1).
+    tracking_weight : w_e (shaped).
+    smoothing_mm : δ, the error below which the tracking term is quadratic [mm] (shaped).
+    rate_weight : w_Δ, on ((u_k − u_{k−1})/Δu_max)² (shaped).
+    termination_cost : C, the loss on the step the ball is lost (shaped; legacy: 0).
     """
 
+    kind: str = "shaped"
     error_scale_mm: float = 1.0
-    effort_weight: float = 0.1
+    effort_weight: float = 0.05
+    tracking_weight: float = 0.8
+    smoothing_mm: float = 0.01
+    rate_weight: float = 0.1
+    termination_cost: float = 100.0
 
     def __post_init__(self):
-        if not (
-            isinstance(self.error_scale_mm, (int, float))
-            and math.isfinite(self.error_scale_mm)
-            and self.error_scale_mm > 0
-        ):
-            raise ValueError(f"Reward.error_scale_mm = {self.error_scale_mm!r}: must be a number > 0 mm")
-        if not (isinstance(self.effort_weight, (int, float)) and 0 <= self.effort_weight <= 1):
-            raise ValueError(f"Reward.effort_weight = {self.effort_weight!r}: must be a number in [0, 1]")
+        if self.kind not in REWARD_KINDS:
+            raise ValueError(f"Reward.kind = {self.kind!r}: must be one of {', '.join(REWARD_KINDS)}")
+        _check("error_scale_mm", self.error_scale_mm, "a number > 0 mm", lambda v: v > 0)
+        for name in ("effort_weight", "tracking_weight", "rate_weight"):
+            _check(name, getattr(self, name), "a number in [0, 1]", lambda v: 0 <= v <= 1)
+        _check("smoothing_mm", self.smoothing_mm, "a number > 0 mm", lambda v: v > 0)
+        _check("termination_cost", self.termination_cost, "a number ≥ 0", lambda v: v >= 0)
 
-    def __call__(self, error_m: float, action_fraction: float) -> float:
-        """r = max(0, 1 − |e|/e_s − w·(u/u_max)²) for e [m] and u/u_max."""
-        value = 1.0 - abs(error_m) * 1e3 / self.error_scale_mm - self.effort_weight * action_fraction * action_fraction
-        return value if value > 0.0 else 0.0
+    @classmethod
+    def legacy(cls, **fields: Any) -> Reward:
+        """Today's reward: e_s = 1 mm, w_u = 0.1 (the other fields are not used)."""
+        values: dict[str, Any] = {"kind": "legacy", "effort_weight": 0.1}
+        return cls(**(values | fields))
+
+    @property
+    def lost(self) -> float:
+        """The reward of the step at which the ball is lost: −C, or 0 (legacy)."""
+        return 0.0 if self.kind == "legacy" else -float(self.termination_cost)
+
+    def __call__(self, error_m: float, action_fraction: float, rate_fraction: float = 0.0) -> float:
+        """The reward of a step with the ball held, for e [m], u/u_max and (u_k − u_{k−1})/Δu_max."""
+        if self.kind == "legacy":
+            value = (
+                1.0 - abs(error_m) * 1e3 / self.error_scale_mm - self.effort_weight * action_fraction * action_fraction
+            )
+            return value if value > 0.0 else 0.0
+        delta = self.smoothing_mm * 1e-3
+        h = (math.sqrt(error_m * error_m + delta * delta) - delta) / (self.error_scale_mm * 1e-3)
+        return (
+            1.0
+            - self.tracking_weight * h / (1.0 + h)
+            - self.rate_weight * rate_fraction * rate_fraction
+            - self.effort_weight * action_fraction * action_fraction
+        )

@@ -1,4 +1,7 @@
-"""``Normalized``: the environment's observation and action on [−1, 1], by fixed affine maps.
+"""``Normalized``: today's (``legacy``) observation and physical action on [−1, 1], by fixed
+affine maps.  The default options already give a scaled observation and a normalised action
+(``maglev.gym.observation``, ``EnvOptions.action_units``): this wrapper is for
+``observation="legacy", action_units="physical"`` (``maglev.gym.LEGACY``).
 
 Each physical quantity q with its natural range [q_lo, q_hi] is mapped as
 
@@ -33,6 +36,12 @@ class Normalized(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         from maglev.gym.env import levitation_env  # the twin, imported when a wrapper is made
 
         raw = levitation_env(env)
+        if raw.options.observation.kind != "legacy" or raw.options.action_units != "physical":
+            raise TypeError(
+                "Normalized: wraps observation='legacy', action_units='physical' (maglev.gym.LEGACY); found "
+                f"observation kind {raw.options.observation.kind!r}, action_units {raw.options.action_units!r}, "
+                "which are scaled already"
+            )
         travel = raw.nominal_params.travel_m
         low, high = raw.action_space.low[0], raw.action_space.high[0]
         current_low, current_high = CURRENT_COMMAND_LIMITS_A
