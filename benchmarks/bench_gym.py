@@ -1,5 +1,6 @@
-"""The Gymnasium environment's speed: steps per second of one environment and of a vector
-environment on both cores, against the run loop's own tick.
+"""The Gymnasium environment's speed: steps per second of one environment (default options,
+and today's ``maglev.gym.LEGACY`` ones) and of a vector environment on both cores, against the
+run loop's own tick; and the time to render one ``rgb_array`` frame.
 
 Every measurement replays the actions a PIV policy chose on the same seeded episode, so the
 ball stays up, no episode ends inside the timed window, and the policy's own cost is left
@@ -12,29 +13,34 @@ Run: ``python -m benchmarks.bench_gym`` (``--json`` for the numbers).
 from __future__ import annotations
 
 import json
+import os
 import statistics
+import subprocess
 import sys
 import time
 
 import gymnasium
 import numpy as np
 
-import maglev.gym  # noqa: F401  (registers the ids)
+import maglev.gym  # registers the ids
 from benchmarks.common import machine
-from maglev.gym import ControllerPolicy, LevitationEnv
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.gym import LEGACY, ControllerPolicy, LevitationEnv
 from maglev.sim.config import RunConfig
 from maglev.sim.runner import run
 
 ENV_ID = "maglev/Levitation-v0"
 STEPS = 20_000  # 20 s at 1 kHz: one episode, no reset inside
 SETTINGS = {"episode_s": STEPS / 1000 + 1.0}
+EPISODE_STEPS = STEPS + 1000
+RENDER_SIZES_PX = ((480, 360), (640, 480))
 VECTOR_STEPS = 5_000
 WORKERS = 2
 
 
 def piv_actions(seed: int, steps: int = STEPS) -> np.ndarray:
     """The PIV policy's actions on the episode of ``seed``, shape (steps, 1)."""
-    env = gymnasium.make(ENV_ID, **SETTINGS)
+    env = maglev.gym.make(ENV_ID, **SETTINGS)
     policy = ControllerPolicy(env, "piv")
     observation, _ = env.reset(seed=seed)
     policy.reset(observation)
@@ -45,6 +51,12 @@ def piv_actions(seed: int, steps: int = STEPS) -> np.ndarray:
         assert not (terminated or truncated), "the benchmark episode must not end"
     env.close()
     return actions
+
+
+def legacy_actions(actions: np.ndarray) -> np.ndarray:
+    """The same commands in amperes (the default action a ∈ [−1, 1] is c + h·a on 0–3 A)."""
+    low, high = CURRENT_COMMAND_LIMITS_A
+    return (low + high) / 2 + (high - low) / 2 * actions
 
 
 def _rates(steps: int, fn, repeats: int) -> dict[str, float]:
@@ -86,7 +98,9 @@ def policy_steps_per_s(env: gymnasium.Env, steps: int = STEPS, repeats: int = 7)
 
 def vector_steps_per_s(mode: str, batch: np.ndarray, repeats: int = 3) -> float:
     """Environment steps per second (summed over the sub-environments) of a vector environment."""
-    venv = gymnasium.make_vec(ENV_ID, num_envs=batch.shape[1], vectorization_mode=mode, **SETTINGS)
+    venv = gymnasium.make_vec(
+        ENV_ID, num_envs=batch.shape[1], vectorization_mode=mode, max_episode_steps=EPISODE_STEPS, **SETTINGS
+    )
     seeds = list(range(batch.shape[1]))
     walls = []
     try:
@@ -105,7 +119,7 @@ _WORKER: dict = {}
 
 
 def _worker_init(actions: np.ndarray) -> None:
-    _WORKER["env"] = gymnasium.make(ENV_ID, **SETTINGS)
+    _WORKER["env"] = maglev.gym.make(ENV_ID, **SETTINGS)
     _WORKER["actions"] = actions
 
 
@@ -141,6 +155,37 @@ def reset_ms(env_id: str, repeats: int = 50) -> float:
     return (time.perf_counter() - start) / repeats * 1e3
 
 
+RENDER = """
+import json, sys, time, numpy as np, gymnasium as gym, maglev.gym
+width, height = int(sys.argv[1]), int(sys.argv[2])
+env = gym.make("maglev/Levitation-v0", render_mode="rgb_array", render_width_px=width, render_height_px=height)
+env.reset(seed=0)
+env.render()  # the context and the renderer: once
+walls = []
+for _ in range(30):
+    env.step(np.zeros(1))
+    start = time.perf_counter()
+    env.render()
+    walls.append(time.perf_counter() - start)
+print(json.dumps({"median_ms": float(np.median(walls)) * 1e3, "best_ms": min(walls) * 1e3}))
+"""
+
+
+def render_ms(width_px: int, height_px: int) -> dict[str, float] | str:
+    """One ``rgb_array`` frame's time [ms] (median, best of 30), in a process of its own
+    (``MUJOCO_GL=egl`` before mujoco is imported); the reason when no OpenGL context starts."""
+    proc = subprocess.run(
+        [sys.executable, "-c", RENDER, str(width_px), str(height_px)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=os.environ | {"MUJOCO_GL": "egl"},
+    )
+    if proc.returncode:
+        return proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else f"exit {proc.returncode}"
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 def loop_ticks_per_s(repeats: int = 7) -> dict[str, float]:
     """The run loop's ticks per second on a 20 s PIV set-point run (``simulate``, no Gymnasium)."""
     config = RunConfig(controller="piv", reference="setpoint", initial="levitating", duration_s=STEPS / 1000)
@@ -153,10 +198,12 @@ def main() -> dict:
     print(f"machine: {machine()}, gymnasium {gymnasium.__version__}")
     actions = piv_actions(0)
     raw = LevitationEnv(**SETTINGS)
-    made = gymnasium.make(ENV_ID, **SETTINGS)
+    made = maglev.gym.make(ENV_ID, **SETTINGS)
+    legacy = maglev.gym.make(ENV_ID, **SETTINGS, **LEGACY)
     result = {
         "raw_env_steps_per_s": single_steps_per_s(raw, actions),
         "made_env_steps_per_s": single_steps_per_s(made, actions),
+        "made_legacy_env_steps_per_s": single_steps_per_s(legacy, legacy_actions(actions)),
         "made_env_with_piv_policy_steps_per_s": policy_steps_per_s(made),
         "run_loop_ticks_per_s": loop_ticks_per_s(),
         "reset_ms": {"Levitation-v0": reset_ms(ENV_ID), "LevitationServo-v0": reset_ms("maglev/LevitationServo-v0")},
@@ -165,10 +212,12 @@ def main() -> dict:
     result["sync_vector_steps_per_s"] = vector_steps_per_s("sync", batch)
     result["async_vector_steps_per_s"] = vector_steps_per_s("async", batch)
     result["independent_processes_steps_per_s"] = processes_steps_per_s(actions[:VECTOR_STEPS])
+    result["render_ms"] = {f"{w}x{h}": render_ms(w, h) for w, h in RENDER_SIZES_PX}
     single = result["made_env_steps_per_s"]["median"]
     for label, key in (
         ("one environment, raw LevitationEnv:    ", "raw_env_steps_per_s"),
         ("one environment, gymnasium.make:       ", "made_env_steps_per_s"),
+        ("  with today's options (LEGACY):       ", "made_legacy_env_steps_per_s"),
         ("  with the PIV policy choosing actions:", "made_env_with_piv_policy_steps_per_s"),
         ("  the run loop's own tick (simulate):  ", "run_loop_ticks_per_s"),
     ):
@@ -189,6 +238,9 @@ def main() -> dict:
         rate = result[key]
         print(f"{label} {rate:9.0f} env-steps/s = {rate / single:.2f}× one environment")
     print("reset: " + ", ".join(f"{k} {v:.2f} ms" for k, v in result["reset_ms"].items()))
+    for size, frame in result["render_ms"].items():
+        shown = frame if isinstance(frame, str) else f"{frame['median_ms']:.1f} ms (best {frame['best_ms']:.1f} ms)"
+        print(f"rgb_array frame {size}: {shown}; target < 20 ms at 480x360")
     return result
 
 

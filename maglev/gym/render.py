@@ -4,8 +4,13 @@ Both draw the nominal model's geometry with the ball at the twin's gap: the rand
 constants change no geometry, so one renderer serves every episode.
 
 - ``FrameRenderer``: MuJoCo's ``Renderer`` from the model's ``front`` camera, an H×W×3 uint8
-  image.  It needs an OpenGL context: headless, set ``MUJOCO_GL=egl`` (or ``osmesa``)
-  before mujoco is first imported.
+  image, without shadows, reflections, skybox or multisampling: on a software OpenGL (Mesa's
+  llvmpipe, what a headless machine without a GPU has) the 4096² shadow map, the reflection
+  pass and the model's 4× multisampling cost about a hundred times the rest of the frame
+  (≈ 200 ms against 2 ms at 480×360, ``python -m benchmarks.bench_gym``), and this scene's
+  look hardly depends on them (edges are not smoothed).  It
+  needs an OpenGL context: headless, set ``MUJOCO_GL=egl`` (or ``osmesa``) before mujoco is
+  first imported.
 - ``MeshcatView``: ``maglev.view``'s scene (ball, reference ghost, coil-current bar, force
   arrow) on ``maglev.view``'s server, drawn every 1/FPS s of simulated time and paced to real
   time, like ``maglev view --live``.  The server stops at ``close()``, when the view is
@@ -24,6 +29,8 @@ from maglev.twin.model import load_model
 from maglev.twin.params import GAP_JOINT
 
 CAMERA = "front"
+#: the scene's passes a frame leaves out (module docstring)
+FLAGS_OFF = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
 
 
 class RenderUnavailable(RuntimeError):
@@ -35,6 +42,7 @@ class FrameRenderer:
 
     def __init__(self, width_px: int, height_px: int):
         self.model = load_model()
+        self.model.vis.quality.offsamples = 0  # no multisampling (module docstring)
         self.data = mujoco.MjData(self.model)
         self._gap = int(self.model.joint(GAP_JOINT).qposadr[0])
         try:
@@ -44,6 +52,8 @@ class FrameRenderer:
                 f"render_mode='rgb_array' needs an OpenGL context ({error}); headless, set "
                 "MUJOCO_GL=egl (or osmesa) before mujoco is imported"
             ) from None
+        for flag in FLAGS_OFF:
+            self._renderer.scene.flags[flag] = False
 
     def render(self, gap_m: float) -> np.ndarray:
         """The frame with the ball at ``gap_m``: an H×W×3 uint8 array."""
