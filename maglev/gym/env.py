@@ -7,22 +7,28 @@ One step is one control period of the run loop, driven through ``sim.stepper.Loo
     act       u_k → command delay → PI current loop (current action only) → amplifier (±24 V)
               → MuJoCo with the electromagnet plugin over [t_k, t_k+1)
 
-Spaces (float64, SI units):
+Spaces (float64):
 
-    action       u_k = I_cmd ∈ [0, 3] A (``action="current"``)  or  V ∈ [−24, 24] V (``"voltage"``);
-                 beyond the range, the current loop or the amplifier clips it, as in a run
-    observation  (y_k [m], I_m,k [A], r_k [m], u_{k−1} [A or V]): the measured gap, the measured
-                 current, the reference and the previous action (at reset: the command that
-                 holds the plant, I_c0 or R·I_c0 levitating, 0 on the post)
+    action       ``action_units="normalized"`` (default): a ∈ [−1, 1], the command u_k = c + h·a on
+                 its range: I_cmd ∈ [0, 3] A (``action="current"``) or V ∈ [−24, 24] V (``"voltage"``);
+                 ``"physical"``: u_k itself; beyond the range, the current loop or the amplifier
+                 clips it, as in a run
+    observation  ``maglev.gym.observation``: by default the last frames of the readings and
+                 commands, scaled by declared constants; ``"legacy"``: (y_k [m], I_m,k [A], r_k [m],
+                 u_{k−1} [A or V]), the measured gap, the measured current, the reference and the
+                 previous command (at reset: the command that holds the plant, I_c0 or R·I_c0
+                 levitating, 0 on the post), which ``measurement`` always is
 
 Reward: ``maglev.gym.reward`` (e = r − x_b on the true gap).  Termination: the twin reports
 the ball lost (``sim.status``: ``ball_dropped``, ``hit_magnet``, ``diverged``); a ball that
 starts on the post may rest there until the reference has been more than 1 mm above it for
-1 s.  Truncation: after ``EnvOptions.episode_steps`` steps.
+1 s.  Truncation: after ``EnvOptions.episode_steps`` steps (and the registered ``TimeLimit``
+at the same step).
 
 Seeding: ``reset(seed=…)`` seeds ``np_random``, and every draw of the episode comes from it
 in a fixed order (set-point, start, the four plant constants, noise, added delay, the
-sensor's noise seed), each drawn whether or not it is used: the same seed gives the same
+sensor's noise seed, then the start's velocity and the sensor's gain and offset), each drawn
+whether or not it is used: the same seed gives the same
 episode, and switching one randomisation on leaves the others' draws unchanged.
 
 ``reset(options=…)`` fixes this episode's ``setpoint_mm`` (or the pattern's centre),
