@@ -78,7 +78,7 @@ def summary(episodes) -> dict:
     }
 
 
-def train(out: Path, minutes: float, steps: int, seed: int, eval_every: int) -> dict:
+def train(out: Path, minutes: float, steps: int, seed: int, eval_every: int, fields: dict | None = None) -> dict:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -95,7 +95,8 @@ def train(out: Path, minutes: float, steps: int, seed: int, eval_every: int) -> 
         log.write(text + "\n")
         log.flush()
 
-    venv = make_vec_env(lambda: maglev.gym.make(ENV_ID, **TRAIN_FIELDS), n_envs=N_ENVS, seed=seed)
+    train_fields = TRAIN_FIELDS | (fields or {})
+    venv = make_vec_env(lambda: maglev.gym.make(ENV_ID, **train_fields), n_envs=N_ENVS, seed=seed)
     params = dict(HYPERPARAMETERS)
     lr = params.pop("learning_rate")
     start = time.perf_counter()
@@ -129,7 +130,7 @@ def train(out: Path, minutes: float, steps: int, seed: int, eval_every: int) -> 
     final = summary(episodes := evaluate(model))
     result = {
         "env_id": ENV_ID,
-        "train_fields": TRAIN_FIELDS,
+        "train_fields": train_fields,
         "eval_fields": EVAL_FIELDS,
         "n_envs": N_ENVS,
         "hyperparameters": HYPERPARAMETERS,
@@ -187,8 +188,24 @@ def main(argv=None) -> dict:
     parser.add_argument("--steps", type=int, default=6_000_000, help="most decisions to train for")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-every", type=int, default=100_000, help="decisions between evaluations")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=JSON",
+        help="an EnvOptions field of the training environment, e.g. reward='{\"error_scale_mm\": 0.5}'",
+    )
     args = parser.parse_args(argv)
-    return train(args.out, args.minutes, args.steps, args.seed, args.eval_every)
+    fields = {}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        if not sep:
+            parser.error(f"--set {item!r}: must be FIELD=JSON")
+        try:
+            fields[name] = json.loads(value)
+        except json.JSONDecodeError as error:
+            parser.error(f"--set {item!r}: the value is not JSON ({error})")
+    return train(args.out, args.minutes, args.steps, args.seed, args.eval_every, fields)
 
 
 if __name__ == "__main__":
