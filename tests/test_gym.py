@@ -374,6 +374,16 @@ def test_switching_randomisation_on_leaves_the_episodes_other_draws_alone():
         ({"reward": {"gain": 1.0}}, "reward"),
         ({"randomization": {"mass_fraction": 1.0}}, "mass_fraction"),
         ({"randomization": {"noise_std_mm": (0.02, 0.01)}}, "noise_std_mm"),
+        ({"randomization": {"sensor_offset_mm": 5.0}}, "sensor_offset_mm"),
+        ({"randomization": "some"}, "randomization"),
+        ({"action_units": "amperes"}, "action_units"),
+        ({"observation": "full"}, "observation"),
+        ({"observation": {"frames": 0}}, "frames"),
+        ({"observation": {"kind": "legacy", "frames": 2}}, "legacy"),
+        ({"initial_velocity_mm_s": -1.0}, "initial_velocity_mm_s"),
+        ({"reward": "sparse"}, "reward"),
+        ({"reward": {"kind": "dense"}}, "kind"),
+        ({"reward": {"termination_cost": -1.0}}, "termination_cost"),
     ],
 )
 def test_a_bad_option_is_refused_naming_it(fields, named):
@@ -655,3 +665,20 @@ def test_ppo_trains_a_few_thousand_steps_and_its_losses_move():
     assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
     summary = train_rl.summary(train_rl.evaluate(model, seeds=[0]))
     assert summary["episodes"] == 1 and 0 <= summary["held"] <= 1
+
+
+def test_the_sensors_gain_and_offset_are_drawn_and_read_as_the_rig_would():
+    """K_s within ±f_s of 2.83 mm/V read at 2.83 mm/V, and x_o within ±o: at rest the sensor
+    reads T_b − (K_r/K_s)·(T_b − x_b − x_o), to half an ADC count (no noise)."""
+    env = _env(noise_std_mm=0.0, randomization={"sensor_gain_fraction": 0.1, "sensor_offset_mm": 0.5})
+    gains, offsets = set(), set()
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        k_s, x_o = info["sensor"]["sensitivity_m_per_V"], info["sensor"]["offset_m"]
+        assert abs(k_s / 2.83e-3 - 1) <= 0.1 + 1e-12 and abs(x_o) <= 0.5e-3
+        y = env.unwrapped.measurement[0]
+        expected = P.travel_m - 2.83e-3 / k_s * (P.travel_m - info["gap_m"] - x_o)
+        assert abs(y - expected) <= 2.83e-3 * 20 / 4096 / 2 + 1e-12  # K_r·q/2
+        gains.add(k_s)
+        offsets.add(x_o)
+    assert len(gains) == len(offsets) == 6
