@@ -85,8 +85,10 @@ def make(env_id: str, **fields) -> gymnasium.Env:
     """``gymnasium.make(env_id, **fields)`` with the ``TimeLimit`` at the options' episode:
     round(episode_s·rate_hz) steps, whatever ``episode_s`` and ``rate_hz`` are given."""
     spec = gymnasium.spec(env_id)
-    steps = _episode_steps(dict(spec.kwargs) | {k: v for k, v in fields.items() if k != "render_mode"})
-    return gymnasium.make(env_id, max_episode_steps=steps, **fields)
+    make_only = ("render_mode", "max_episode_steps", "disable_env_checker")  # gym.make's, not EnvOptions'
+    options = dict(spec.kwargs) | {k: v for k, v in fields.items() if k not in make_only}
+    fields.setdefault("max_episode_steps", _episode_steps(options))
+    return gymnasium.make(env_id, **fields)
 
 
 register_envs()
