@@ -46,6 +46,18 @@ class TwinRecording:
         return Path(path)
 
 
+class _Drifting:
+    """Wraps a position sensor: its offset drifts by ``rate_m_per_tick`` every reading."""
+
+    def __init__(self, sensor, rate_m_per_tick: float):
+        self._sensor, self._rate, self._ticks = sensor, rate_m_per_tick, 0
+
+    def measure(self, value: float) -> float:
+        reading = self._sensor.measure(value + self._rate * self._ticks)  # the offset adds to x_b
+        self._ticks += 1
+        return reading
+
+
 class _ReadingRecorder:
     """Wraps a sensor: ``measure`` returns the wrapped reading and keeps it."""
 
@@ -81,6 +93,7 @@ def twin_recording(
     seed: int = 0,
     initial: str = "post",
     stop_s: float = 0.0,
+    sensor_offset_drift_mm_per_s: float = 0.0,
 ) -> TwinRecording:
     """A closed-loop servo run of the twin with perturbed constants, as a rig would log it.
 
@@ -90,7 +103,8 @@ def twin_recording(
     the ball on the post, the reference slewing up from it) or "levitating" (in equilibrium at
     the pattern's first value: a coil too hot to lift the ball at 24 V must start there).  The
     last ``stop_s`` the amplifier is off and the reference at the post, so that the ball drops
-    and rests on the post (the end of a session).
+    and rests on the post (the end of a session).  ``sensor_offset_drift_mm_per_s`` makes the
+    sensor's offset drift linearly from ``sensor_offset_mm`` at t = 0 (a warming sensor).
     """
     nominal = nominal_params()
     overrides = {
@@ -136,7 +150,10 @@ def twin_recording(
         stopped = np.arange(len(reference)) >= len(reference) - round(stop_s * rate_hz)
         reference = np.where(stopped, travel, reference)
         faults = Faults(voltage_limit_V=np.where(stopped, 0.0, plant.voltage_limit_V))
-    gap_reader = _ReadingRecorder(plant.position_sensor)
+    position_sensor = plant.position_sensor
+    if sensor_offset_drift_mm_per_s:
+        position_sensor = _Drifting(position_sensor, sensor_offset_drift_mm_per_s * 1e-3 / rate_hz)
+    gap_reader = _ReadingRecorder(position_sensor)
     current_reader = _ReadingRecorder(plant.current_sensor)
     plant.position_sensor, plant.current_sensor = gap_reader, current_reader
     trace, outcome = simulate(

@@ -217,14 +217,14 @@ def cmd_calibrate(args) -> int:
     from maglev.outputs import fresh_out_dir, mark_latest
 
     columns = {key: int(value) if value.isdigit() else value for key, value in _parse_set(args.column).items()}
-    fixed = {key: float(value) for key, value in _parse_set(args.fix).items()}
+    fixed = _parse_set(args.fix)
     out = fresh_out_dir("calibrate", args.out, args.force)
     calibration = calibrate_command(
         args.recording,
         out,
-        fit=args.fit.split(",") if args.fit else None,
+        fit=args.fit,
         column_map=columns or None,
-        rate_hz=float(args.rate) if args.rate else None,
+        rate_hz=args.rate,
         progress=not args.quiet,
         fixed=fixed or None,
         mat_variable=args.mat_variable,
@@ -419,8 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument(
         "--column",
         action="append",
-        metavar="NAME=SOURCE",
-        help="our column NAME is the recording's column SOURCE (a .mat file: its row number)",
+        metavar="NAME=SOURCE[*SCALE]",
+        help="our column NAME is the recording's column SOURCE (a .mat file: its row number), times SCALE "
+        "to NAME's unit (current_A=I_mA*0.001, time_s=time_s*0.001 for milliseconds)",
     )
     cal.add_argument("--rate", metavar="HZ", help="the sample rate the recording must have [Hz]")
     cal.add_argument("--mat-variable", help="the .mat file's variable holding the matrix")

@@ -405,9 +405,125 @@ def test_bad_recordings_are_refused_naming_the_problem_and_nothing_is_written(ca
 def test_a_ball_that_never_lifts_off_is_refused(columns, tmp_path):
     on_post = np.full(columns["time_s"].size, 14.0)
     path = _write(tmp_path / "rec.csv", columns, gap_meas_mm=on_post)
-    with pytest.raises(cal.RecordingError, match="airborne in none"):
+    with pytest.raises(cal.RecordingError, match=r"gap_meas_mm\) holds 14 mm throughout: no motion"):
         cal.calibrate_command(path, tmp_path / "out", progress=False)
     assert not (tmp_path / "out").exists()
+
+
+# ---- units and plausibility, before any fit (issue #25) ------------------------------------------
+
+#: A column in the wrong unit: the change to the good recording, and what the one line must say.
+WRONG_UNITS = {
+    "mm under the metres column": (
+        lambda c: dict(gap_meas_mm=None, gap_meas_m=c["gap_meas_mm"]),
+        ["gap_meas_m", "millimetres under a metre column?", "--column gap_meas_m=gap_meas_m*0.001"],
+    ),
+    "metres under the mm column": (
+        lambda c: dict(gap_meas_mm=c["gap_meas_mm"] * 1e-3),
+        ["gap_meas_mm", "holds 0.00", "metres under a millimetre column?", "gap_meas_mm=gap_meas_mm*1000"],
+    ),
+    "current in mA": (
+        lambda c: dict(current_A=c["current_A"] * 1e3),
+        ["current_A", "milliamperes under an ampere column?", "current_A=current_A*0.001"],
+    ),
+    "time in ms": (
+        lambda c: dict(time_s=c["time_s"] * 1e3),
+        ["time_s steps by 1 s", "milliseconds under a second column?", "time_s=time_s*0.001"],
+    ),
+    "voltage in mV": (
+        lambda c: dict(voltage_V=c["voltage_V"] * 1e3),
+        ["voltage_V", "rail", "millivolts under a volt column?"],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(WRONG_UNITS))
+def test_a_column_in_the_wrong_unit_is_named_with_the_likely_mistake(case, columns, tmp_path):
+    """Each limit is the plant's (travel, ADC reach, the coil's 0–3 A, the rail, the unstable
+    time constant): the one line names the column, what it holds and the unit it looks like."""
+    change, expected = WRONG_UNITS[case]
+    path = _write(tmp_path / "rec.csv", columns, **change(columns))
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(path)
+    message = str(error.value)
+    assert "\n" not in message
+    for text in expected:
+        assert text in message, (text, message)
+
+
+def test_the_unit_can_be_stated_instead_of_rewriting_the_file(columns, tmp_path):
+    good = cal.load_recording(_write(tmp_path / "good.csv", columns))
+    path = _write(
+        tmp_path / "rec.csv",
+        columns,
+        current_A=None,
+        I_mA=columns["current_A"] * 1e3,
+        time_s=columns["time_s"] * 1e3,
+    )
+    stated = cal.load_recording(path, {"current_A": "I_mA*0.001", "time_s": "time_s*1e-3"})
+    np.testing.assert_allclose(stated.current_A, good.current_A, rtol=1e-9)
+    assert stated.rate_hz == good.rate_hz
+    with pytest.raises(cal.RecordingError, match=r"column_map\['current_A'\] = 'I_mA\*milli'"):
+        cal.load_recording(path, {"current_A": "I_mA*milli"})
+
+
+#: Every refusal of the command line: its arguments (beside the recording) and what the line says.
+REFUSALS = {
+    "km and mass": (["--fit", "km,mass_kg"], "km and mass_kg together"),
+    "fix a fitted constant": (["--fix", "km=7e-5"], "--fix km: km is also in --fit"),
+    "fix not a number": (["--fit", "inductance_H", "--fix", "km=abc"], "--fix km='abc': not a number"),
+    "fix beyond the plant": (["--fix", "inductance_H=1e-30", "--fit", "km"], "--fix inductance_H=1e-30: must be"),
+    "fix the delay": (["--fit", "km", "--fix", "delay_ms=2"], "--fix delay_ms: cannot be held"),
+    "unknown fit": (["--fit", "km,gain"], "--fit: unknown constant(s) gain"),
+    "rate inf": (["--rate", "inf"], "--rate inf: must be a finite number"),
+    "rate text": (["--rate", "fast"], "--rate 'fast': not a number"),
+    "column scale": (["--column", "current_A=current_A*x"], "is not a number (SOURCE*SCALE"),
+    "column unknown": (["--column", "gap=gap_meas_mm"], "'gap' is not a recording column"),
+}
+
+
+@pytest.mark.parametrize("case", list(REFUSALS))
+def test_every_refusal_is_one_line_and_exit_2(case, columns, tmp_path, capsys):
+    from maglev.cli import main
+
+    arguments, expected = REFUSALS[case]
+    path = _write(tmp_path / "rec.csv", columns)
+    code = main(["calibrate", str(path), "--quiet", "--out", str(tmp_path / "out"), *arguments])
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_a_recording_in_another_encoding_or_with_an_over_long_field_is_refused(columns, tmp_path):
+    path = _write(tmp_path / "rec.csv", columns)
+    text = path.read_text()
+    (tmp_path / "latin.csv").write_bytes(text.replace("time_s", "time_s\xb5", 1).encode("latin-1"))
+    with pytest.raises(cal.RecordingError, match="is not UTF-8 text"):
+        cal.load_recording(tmp_path / "latin.csv")
+    (tmp_path / "utf16.csv").write_text(text, encoding="utf-16")  # with its byte-order mark: read
+    assert len(cal.load_recording(tmp_path / "utf16.csv")) == len(columns["time_s"])
+    lines = text.splitlines()
+    lines[5] = lines[5] + "," + "9" * 200_000
+    (tmp_path / "long.csv").write_text("\n".join(lines))
+    with pytest.raises(cal.RecordingError, match=r"line 6: not CSV calibrate can read"):
+        cal.load_recording(tmp_path / "long.csv")
+
+
+def test_mujoco_warnings_are_counted_not_logged(tmp_path, monkeypatch):
+    """A diverging model warns; the warning is counted and kept, and no MUJOCO_LOG.TXT appears."""
+    import mujoco
+
+    from maglev.twin.warnings import captured_warnings
+
+    monkeypatch.chdir(tmp_path)
+    model = twin.load_model()
+    data = mujoco.MjData(model)
+    with captured_warnings() as warnings:
+        data.qvel[:] = np.nan
+        mujoco.mj_step(model, data)
+    assert warnings.count >= 1 and warnings.messages and all(isinstance(m, str) for m in warnings.messages)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
 def test_a_non_numeric_cell_is_named(columns, tmp_path):

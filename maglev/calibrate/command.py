@@ -14,16 +14,23 @@ from maglev.calibrate.windows import DEFAULT_WINDOW_S
 def calibrate_command(
     recording_path: Path | str,
     out_dir: Path | str,
-    fit: Sequence[str] | None = None,
+    fit: Sequence[str] | str | None = None,
     column_map: Mapping[str, str | int] | None = None,
-    rate_hz: float | None = None,
+    rate_hz: float | str | None = None,
     progress: bool = True,
     *,
-    fixed: Mapping[str, float] | None = None,
+    fixed: Mapping[str, float | str] | None = None,
     mat_variable: str | None = None,
     window_s: float = DEFAULT_WINDOW_S,
 ) -> Calibration:
-    """``maglev calibrate RECORDING``: load, calibrate, write ``out_dir`` (nothing on error)."""
+    """``maglev calibrate RECORDING``: load, calibrate, write ``out_dir`` (nothing on error).
+
+    The options may be given as the command line has them: ``fit`` as "km,inductance_H",
+    ``fixed`` values and ``rate_hz`` as text, ``column_map`` values as ``SOURCE*SCALE``; every
+    one that cannot be honoured is a ``ConfigError`` naming it, before anything is read or run.
+    """
+    if isinstance(fit, str):
+        fit = [name.strip() for name in fit.split(",") if name.strip()]
     recording = load_recording(recording_path, column_map, rate_hz, mat_variable=mat_variable)
     calibration = calibrate(recording, fit, fixed, window_s=window_s, progress=progress)
     write_calibration(calibration, out_dir)

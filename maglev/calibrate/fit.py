@@ -20,22 +20,30 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from maglev.calibrate.constants import QUANTITIES, SENSOR_NAMES, nominal_constants
+from maglev.calibrate.constants import QUANTITIES, nominal_constants
 from maglev.calibrate.delay import DelayFit, fit_delay
+from maglev.calibrate.plausibility import SENSOR_TOLERANCE_M
 from maglev.calibrate.recording import Recording, RecordingError
 from maglev.calibrate.seeds import resting_samples, seed_constants
-from maglev.calibrate.shooting import Shooting, solve
+from maglev.calibrate.shooting import Shooting, post_rest_gap_m, solve
 from maglev.calibrate.uncertainty import confound_at, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, validate
+from maglev.calibrate.verdict import Verdict, drift_note, verdict
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, TwinBatch, make_windows
+from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sim.runner import finite_or_none
+from maglev.twin.warnings import captured_warnings
 
 #: The default fit: everything but the ball's mass (K_m/M is all the motion sees).
 DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_V", "sensor_offset_mm", "delay_ms")
+#: A constant held (``fixed``) lies within this factor of the model's value (the offset within
+#: ``SENSOR_TOLERANCE_M``): beyond it the twin is no longer the rig (L_c = 1e-30 H is no coil).
+FIXED_FACTOR = 10.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +83,9 @@ class Calibration:
     rollouts: int
     wall_time_s: float
     notes: tuple[str, ...]
+    verdict: Verdict
+    mujoco_warnings: int
+    diagnostics: dict[str, Any]
     residual_time_s: np.ndarray = field(repr=False)
     residual_gap_m: np.ndarray = field(repr=False)
     residual_current_A: np.ndarray = field(repr=False)
@@ -84,18 +95,38 @@ class Calibration:
         """The fitted constants of the twin: ``fitted`` without the delay."""
         return tuple(name for name in self.fitted if name != "delay_ms")
 
-    def summary_text(self) -> str:
-        """The fitted values for a terminal: value, unit, 95 % half-width, change from the model."""
-        lines = [f"{self.recording}: {self.duration_s:.3f} s at {self.rate_hz:g} Hz, {self.windows} windows"]
+    def constant_lines(self) -> list[str]:
+        """One line per fitted value: value, unit, 95 % half-width, change from the model."""
+        lines = []
         for name in self.fitted:
             unit, value, nominal = QUANTITIES[name][0], self.values[name], self.nominal[name]
-            spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
-            change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})" if nominal else ""
-            lines.append(f"  {name:<22}{value:.6g}{spread} {unit}{change}")
+            if name == "delay_ms":
+                spread = f" (resolution {1e3 / self.rate_hz:g} ms)"
+            else:
+                spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
+            if name in ("sensor_offset_mm", "delay_ms"):
+                change = f" ({value - nominal:+.4g} {unit} from the model's {nominal:.5g})"
+            else:
+                change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})"
+            lines.append(f"{name:<22}{value:.6g}{spread} {unit}{change}")
+        return lines
+
+    def verdict_lines(self) -> list[str]:
+        """The fit's verdict, then every note: the same text in ``results.md`` and on the terminal."""
         v = self.validation
-        lines.append(
-            f"  held-out NRMSE of the gap {v.nrmse_gap:.3f} (the model's constants: {v.nominal_nrmse_gap:.3f})"
-        )
+        return [
+            self.verdict.text,
+            f"Held out {v.start_s:.3f}–{v.end_s:.3f} s (every sample): gap NRMSE {v.nrmse_gap:.3f} "
+            f"(the model's constants: {v.nominal_nrmse_gap:.3f}), current {v.nrmse_current:.3f} "
+            f"({v.nominal_nrmse_current:.3f}).",
+            *self.notes,
+        ]
+
+    def summary_text(self) -> str:
+        """For a terminal: the constants with their intervals, the verdict and every note."""
+        lines = [f"{self.recording}: {self.duration_s:.3f} s at {self.rate_hz:g} Hz, {self.windows} windows"]
+        lines += [f"  {line}" for line in self.constant_lines()]
+        lines += [f"  - {line}" for line in self.verdict_lines()]
         return "\n".join(lines)
 
     def summary(self) -> dict:
@@ -129,6 +160,15 @@ class Calibration:
             "rollouts": self.rollouts,
             "wall_time_s": self.wall_time_s,
             "notes": list(self.notes),
+            "verdict": {
+                "fits": self.verdict.fits,
+                "gap_residual_over_floor": self.verdict.gap_ratio,
+                "current_residual_over_floor": self.verdict.current_ratio,
+                "drift_mm": self.verdict.drift_mm,
+                "text": self.verdict.text,
+            },
+            "mujoco_warnings": self.mujoco_warnings,
+            "diagnostics": self.diagnostics,
         }
         v = self.validation
         out["validation"] = {
@@ -174,38 +214,60 @@ def _json_ready(value):
 
 
 def _check_fit(
-    fit: Sequence[str] | None, fixed: Mapping[str, float] | None, recording: Recording
+    fit: Sequence[str] | None, fixed: Mapping[str, float | str] | None, recording: Recording
 ) -> tuple[tuple[str, ...], dict[str, float], list[str]]:
-    """The names to fit and the values to hold, checked; notes for the report."""
+    """The names to fit and the values to hold, checked (``ConfigError`` naming the option);
+    notes for the report."""
     notes = []
     explicit = fit is not None
     if isinstance(fit, str):
-        raise ValueError(f"fit = {fit!r}: must be a sequence of names, e.g. ('km', 'inductance_H')")
+        fit = [name.strip() for name in fit.split(",") if name.strip()]
     names = tuple(DEFAULT_FIT if fit is None else fit)
     unknown = [n for n in names if n not in QUANTITIES]
     if unknown:
-        raise ValueError(f"fit: unknown constant(s) {unknown}; allowed: {', '.join(QUANTITIES)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"fit = {list(names)}: a name appears twice")
-    if "km" in names and "mass_kg" in names:
-        raise ValueError(
-            "fit: km and mass_kg together cannot be identified: the motion depends on K_m/M only "
-            "(and the equilibrium current on √(2·M·g/K_m)); fit one and fix the other "
-            "(weigh the ball: fixed={'mass_kg': ...})"
+        raise ConfigError(
+            f"--fit: unknown constant(s) {', '.join(map(str, unknown))}; allowed: {', '.join(QUANTITIES)}"
         )
-    fixed = dict(fixed or {})
-    for name, value in fixed.items():
-        if name not in QUANTITIES or name == "delay_ms":
-            allowed = ", ".join(n for n in QUANTITIES if n != "delay_ms")
-            raise ValueError(f"fixed: {name!r} cannot be held; allowed: {allowed}")
+    if explicit and not names:
+        raise ConfigError(f"--fit: no constant named; allowed: {', '.join(QUANTITIES)}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--fit {','.join(names)}: a name appears twice")
+    if "km" in names and "mass_kg" in names:
+        raise ConfigError(
+            "--fit: km and mass_kg together cannot be identified: the motion depends on K_m/M only "
+            "(and the equilibrium current on √(2·M·g/K_m)); fit one and fix the other "
+            "(weigh the ball: --fix mass_kg=...)"
+        )
+    nominal = nominal_constants().as_dict()
+    held = {}
+    for name, value in dict(fixed or {}).items():
+        if name not in nominal:
+            allowed = ", ".join(nominal)
+            raise ConfigError(f"--fix {name}: cannot be held; allowed: {allowed}")
         if name in names:
-            raise ValueError(f"fixed: {name!r} is also in fit; a constant is either fitted or held")
+            raise ConfigError(f"--fix {name}: {name} is also in --fit; a constant is either fitted or held")
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"--fix {name}={value!r}: not a number [{QUANTITIES[name][0]}]") from None
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ValueError(f"fixed[{name!r}] = {value!r}: must be a finite number [{QUANTITIES[name][0]}]")
+            raise ConfigError(f"--fix {name}={value!r}: must be a finite number [{QUANTITIES[name][0]}]")
+        model = nominal[name]
+        if name == "sensor_offset_mm":
+            limit = SENSOR_TOLERANCE_M * 1e3
+            if abs(value) > limit:
+                raise ConfigError(f"--fix {name}={value:g}: must be within ±{limit:g} mm (a sensor's offset)")
+        elif not model / FIXED_FACTOR <= value <= model * FIXED_FACTOR:
+            raise ConfigError(
+                f"--fix {name}={value:g}: must be within {model / FIXED_FACTOR:.4g}–{model * FIXED_FACTOR:.4g} "
+                f"{QUANTITIES[name][0]}, a factor {FIXED_FACTOR:g} of the model's {model:.5g}"
+            )
+        held[name] = float(value)
     if "delay_ms" in names and recording.current_cmd_A is None:
         if explicit:
             raise RecordingError(
-                f"{Path(recording.source).name}: fit asks for delay_ms, but the recording has no "
+                f"{Path(recording.source).name}: --fit asks for delay_ms, but the recording has no "
                 "current_cmd_A column: the delay is observable only with the current command"
             )
         names = tuple(n for n in names if n != "delay_ms")
@@ -213,7 +275,7 @@ def _check_fit(
             "delay_ms not fitted: the recording has no current_cmd_A column, so the delay between the "
             "current command and the current loop is not observable."
         )
-    return names, fixed, notes
+    return names, held, notes
 
 
 def _progress(enabled: bool, total: int):
@@ -233,7 +295,7 @@ def _progress(enabled: bool, total: int):
 def calibrate(
     recording: Recording,
     fit: Sequence[str] | None = None,
-    fixed: Mapping[str, float] | None = None,
+    fixed: Mapping[str, float | str] | None = None,
     *,
     window_s: float = DEFAULT_WINDOW_S,
     holdout_fraction: float = 0.2,
@@ -258,9 +320,37 @@ def calibrate(
     started = time.perf_counter()
     names, fixed, notes = _check_fit(fit, fixed, recording)
     length, n_fit, estimate = _check_split(recording, window_s, holdout_fraction)
+    with captured_warnings() as warnings:
+        found = _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, progress, nthread)
+    if warnings.count:
+        found["notes"].append(
+            f"MuJoCo warned {warnings.count} time(s) while the twin ran (first: {warnings.messages[0]!r}): "
+            "some windows went unstable; the fit may not be trustworthy."
+        )
+    found["notes"] = tuple(found["notes"])
+    return Calibration(
+        **found,
+        held=_held_reasons(names, fixed, recording),
+        window_s=length / recording.rate_hz,
+        fit_end_s=n_fit / recording.rate_hz,
+        holdout_fraction=holdout_fraction,
+        recording=recording.source,
+        columns=recording.columns,
+        rate_hz=recording.rate_hz,
+        duration_s=recording.duration_s,
+        samples=len(recording),
+        wall_time_s=time.perf_counter() - started,
+        mujoco_warnings=warnings.count,
+    )
+
+
+def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, progress, nthread) -> dict:
+    """The steps of ``calibrate``: what it found, as ``Calibration``'s fields."""
     nominal = nominal_constants()
     held_constants = nominal.replace(**fixed)  # the model's, with the user's values where given
     constants_fitted = tuple(name for name in names if name != "delay_ms")
+    params = nominal_params()
+    window_s = length / recording.rate_hz
     with _progress(progress, 5 + ("delay_ms" in names)) as bar:
         delay = None
         if "delay_ms" in names:
@@ -268,21 +358,28 @@ def calibrate(
             delay = fit_delay(recording)
             bar.update()
         bar.set_description("calibrate: seeds")
-        windows = make_windows(recording, 0, n_fit, length, max_windows)
+        # the post's reading: where the recorded gap rests, else the held sensor's reading of T_b
+        resting = resting_samples(recording, held_constants.km, held_constants.mass_kg, params.gravity_m_s2)
+        level = (
+            float(np.median(recording.gap_meas_m[resting]))
+            if resting.size
+            else float(held_constants.measured_gap_m(post_rest_gap_m()))
+        )
+        windows = make_windows(recording, 0, n_fit, length, max_windows, post_level_m=level)
         if not windows.airborne.any():
             raise RecordingError(
                 f"{Path(recording.source).name}: the ball is airborne in none of the "
-                f"{window_s * 1e3:g} ms windows of the fitted part: there is no motion to identify "
-                "(is it levitating?)"
+                f"{window_s * 1e3:g} ms windows of the fitted part (0–{n_fit / recording.rate_hz:.3g} s): "
+                "there is no motion to identify"
             )
         start = seed_constants(recording, windows, constants_fitted, held_constants)
-        params = nominal_params()
         post = resting_samples(recording, start.km, start.mass_kg, params.gravity_m_s2)
-        if post.size == 0 and set(SENSOR_NAMES) & set(constants_fitted):
+        post = post[post < n_fit]  # the held-out part is held out whole, its resting samples too
+        if post.size == 0 and "sensor_offset_mm" in constants_fitted:
             notes.append(
-                "No samples with the ball resting on the post: the sensor's offset and gain are then "
-                "separated from K_m by the motion alone, which the correlations show to be weak. Record "
-                "from the post, or hold the offset (fixed)."
+                "No samples with the ball resting on the post in the fitted part: the sensor's offset and gain "
+                "are then separated from K_m by the motion alone, which the correlations show to be weak. "
+                "Record from the post, or hold the offset (--fix sensor_offset_mm=...)."
             )
         bar.update()
         evaluations = [0]
@@ -315,12 +412,20 @@ def calibrate(
             recording, calibrated, held_constants, n_fit, length, estimate, problem.sigma, nthread
         )
         bar.update()
+    found = verdict(problem.sigma[0], problem.sigma[1], residual_time, residual_gap)
+    if found.drift_mm is not None:
+        notes.append(drift_note(found.drift_mm, n_fit / recording.rate_hz))
+    if uncertainty["inflation"] > 1.5:
+        notes.append(
+            f"The residuals are correlated (lag-1 autocorrelation {uncertainty['lag1_gap']:.2f} in the gap, "
+            f"{uncertainty['lag1_current']:.2f} in the current): the intervals count "
+            f"{1 / uncertainty['inflation']:.2g} of the samples as independent."
+        )
     values = calibrated.as_dict() | {"delay_ms": delay.delay_ms if delay is not None else 0.0}
-    return Calibration(
+    return dict(
         values=values,
         nominal=nominal.as_dict() | {"delay_ms": 0.0},
         fitted=names,
-        held=_held_reasons(names, fixed, recording),
         ci95=uncertainty["ci95"],
         std=uncertainty["std"],
         correlation=uncertainty["correlation"],
@@ -333,19 +438,19 @@ def calibrate(
         degrees_of_freedom=uncertainty["dof"],
         windows=len(windows),
         airborne_windows=int(windows.airborne.sum()),
-        window_s=length / recording.rate_hz,
         resting_samples=int(post.size),
-        fit_end_s=n_fit / recording.rate_hz,
-        holdout_fraction=holdout_fraction,
-        recording=recording.source,
-        columns=recording.columns,
-        rate_hz=recording.rate_hz,
-        duration_s=recording.duration_s,
-        samples=len(recording),
         evaluations=evaluations[0],
         rollouts=rollouts + validation_rollouts,
-        wall_time_s=time.perf_counter() - started,
-        notes=tuple(notes),
+        notes=notes,
+        verdict=found,
+        diagnostics={
+            "variance_inflation": uncertainty["inflation"],
+            "lag1_autocorrelation_gap": uncertainty["lag1_gap"],
+            "lag1_autocorrelation_current": uncertainty["lag1_current"],
+            "bootstrap_blocks": uncertainty["blocks"],
+            "ci95_classical": uncertainty["ci95_classical"],
+            "ci95_bootstrap": uncertainty["ci95_bootstrap"],
+        },
         residual_time_s=residual_time,
         residual_gap_m=residual_gap,
         residual_current_A=residual_current,
@@ -355,13 +460,13 @@ def calibrate(
 def _check_split(recording: Recording, window_s: float, holdout_fraction: float) -> tuple[int, int, int]:
     """(window length, samples fitted, samples of a held-out window's state estimate), checked."""
     if not (isinstance(holdout_fraction, (int, float)) and 0 < holdout_fraction < 0.9):
-        raise ValueError(f"holdout_fraction = {holdout_fraction!r}: must be in (0, 0.9)")
+        raise ConfigError(f"holdout_fraction = {holdout_fraction!r}: must be in (0, 0.9)")
     if not (isinstance(window_s, (int, float)) and math.isfinite(window_s)):
-        raise ValueError(f"window_s = {window_s!r}: must be a number of seconds")
+        raise ConfigError(f"window_s = {window_s!r}: must be a number of seconds")
     length = int(round(window_s * recording.rate_hz))
     estimate = int(round(ESTIMATE_S * recording.rate_hz))
     if length <= estimate + 2:
-        raise ValueError(
+        raise ConfigError(
             f"window_s = {window_s!r} s: must be longer than the {ESTIMATE_S * 1e3:g} ms a held-out "
             f"window's state is estimated from, by at least 3 samples"
         )

@@ -11,6 +11,7 @@ a rate the twin does not run at (a whole number of physics steps a sample), or l
 
 from __future__ import annotations
 
+import codecs
 import csv
 import math
 from collections.abc import Mapping
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
+from maglev.calibrate.plausibility import column_refusal, period_refusal
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params, physics_step_s
 from maglev.twin.sensor import SensorParams
@@ -97,7 +99,7 @@ class Recording:
 def load_recording(
     path: Path | str,
     column_map: Mapping[str, str | int] | None = None,
-    expected_rate_hz: float | None = None,
+    expected_rate_hz: float | str | None = None,
     *,
     mat_variable: str | None = None,
 ) -> Recording:
@@ -118,10 +120,11 @@ def load_recording(
     that is not uniform, not the expected one or not one the twin runs at, and a recording
     too short to identify anything.
     """
+    rate_hz = None if expected_rate_hz is None else check_rate(expected_rate_hz)
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
-    mapping = _check_column_map(column_map)
+    mapping, scales = _check_column_map(column_map)
     suffix = path.suffix.lower()
     if suffix == ".mat":
         raw, where = _read_mat(path, mapping, mat_variable)
@@ -129,33 +132,75 @@ def load_recording(
         raw, where = _read_csv(path, mapping)
     else:
         raise RecordingError(f"{path}: unknown format {path.suffix!r}; calibrate reads .csv and .mat (QUARC)")
-    return _build_recording(path, raw, where, expected_rate_hz)
+    for name, scale in scales.items():
+        if name in raw:
+            raw[name] = raw[name] * scale
+    return _build_recording(path, raw, where, rate_hz)
 
 
-def _check_column_map(column_map: Mapping[str, str | int] | None) -> dict[str, str | int]:
+def parse_source(key: str, value: str | int) -> tuple[str | int, float]:
+    """A column map's value: the file's column (a name, or a .mat row number) and the scale to
+    our column's unit, written ``SOURCE*SCALE`` (``I_mA*0.001``: the file's I_mA in mA)."""
+    if isinstance(value, bool) or not isinstance(value, (str, int)) or value == "":
+        raise RecordingError(f"column_map[{key!r}] = {value!r}: must be a column name (CSV) or a row number (.mat)")
+    if isinstance(value, int):
+        return value, 1.0
+    source, star, factor = value.rpartition("*")
+    if not star:
+        return value.strip(), 1.0
+    try:
+        scale = float(factor)
+    except ValueError:
+        raise RecordingError(
+            f"column_map[{key!r}] = {value!r}: {factor!r} after '*' is not a number (SOURCE*SCALE, e.g. I_mA*0.001)"
+        ) from None
+    if not (math.isfinite(scale) and scale != 0) or not source.strip():
+        raise RecordingError(
+            f"column_map[{key!r}] = {value!r}: SOURCE*SCALE needs a column and a finite, non-zero scale"
+        )
+    return source.strip(), scale
+
+
+def _check_column_map(column_map: Mapping[str, str | int] | None) -> tuple[dict[str, str | int], dict[str, float]]:
     if column_map is None:
-        return {}
+        return {}, {}
     if not isinstance(column_map, Mapping):
         raise RecordingError(f"column_map = {column_map!r}: must be a mapping of column names")
-    out = {}
+    out: dict[str, str | int] = {}
+    scales: dict[str, float] = {}
     for key, value in column_map.items():
         if key not in COLUMNS:
             raise RecordingError(f"column_map: {key!r} is not a recording column; allowed: {', '.join(COLUMNS)}")
-        if isinstance(value, bool) or not isinstance(value, (str, int)) or value == "":
-            raise RecordingError(f"column_map[{key!r}] = {value!r}: must be a column name (CSV) or a row number (.mat)")
-        out[key] = value
+        source, scale = parse_source(key, value)
+        out[key] = source
+        if scale != 1.0:
+            scales[key] = scale
     targets = list(out.values())
     for key, value in out.items():
         if targets.count(value) > 1:
             others = [k for k, v in out.items() if v == value and k != key]
             raise RecordingError(f"column_map[{key!r}] = {value!r}: the same file column as {', '.join(others)}")
-    return out
+    return out, scales
 
 
 def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
     """Columns by our names, from a CSV file with a header line; blank lines are skipped."""
-    with open(path, newline="", encoding="utf-8-sig") as f:
-        lines = [(number, row) for number, row in enumerate(csv.reader(f), start=1) if any(c.strip() for c in row)]
+    head = path.read_bytes()[:4]
+    encoding = "utf-16" if head[:2] in (codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE) else "utf-8-sig"
+    try:
+        with open(path, newline="", encoding=encoding) as f:
+            reader = csv.reader(f)
+            lines = [(number, row) for number, row in enumerate(reader, start=1) if any(c.strip() for c in row)]
+    except UnicodeDecodeError as error:
+        raise RecordingError(
+            f"{path.name}: byte {error.start} ({error.object[error.start : error.start + 1]!r}) is not UTF-8 "
+            "text: save the recording as UTF-8 (or UTF-16 with its byte-order mark) CSV"
+        ) from None
+    except csv.Error as error:
+        raise RecordingError(
+            f"{path.name}: line {reader.line_num}: not CSV calibrate can read ({error}); "
+            f"a field may hold at most {csv.field_size_limit()} characters"
+        ) from None
     if not lines:
         raise RecordingError(f"{path.name}: empty file: a header line of column names is needed")
     header = [cell.strip() for cell in lines[0][1]]
@@ -220,6 +265,7 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
             f"{path.name}: matrix {name!r} is {nrows}×{ncols}; QUARC's layout has one row per "
             "signal (time first) and one column per sample: transpose it"
         )
+    mapping = {k: int(v) if isinstance(v, str) and v.isdigit() else v for k, v in mapping.items() if v != k}
     for key, value in mapping.items():
         if not isinstance(value, int):
             raise RecordingError(
@@ -248,7 +294,21 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
     si: dict[str, np.ndarray] = {}
     for column, values in raw.items():
         field_name, scale, _ = COLUMNS[column]
+        label, _, _ = where[column]
+        refusal = column_refusal(column, values * scale, label, _source_of(label, column), values)
+        if refusal is not None:
+            raise RecordingError(f"{path.name}: {refusal}")
         si.setdefault(field_name, values * scale)  # the first of gap_meas_mm, gap_meas_m, sensor_V wins
+    if "gap_meas_mm" not in raw and "gap_meas_m" not in raw:  # the sensor's volts, as the gap they read
+        refusal = column_refusal(
+            "gap_meas_m",
+            nominal_params().travel_m - SensorParams().readout_m_per_V * si["sensor_V"],
+            where["sensor_V"][0],
+            "sensor_V",
+            raw["sensor_V"],
+        )
+        if refusal is not None:
+            raise RecordingError(f"{path.name}: {refusal} (read from sensor_V)")
     if "gap_meas_m" not in si:  # the sensor's volts, read as the rig's software does
         si["gap_meas_m"] = nominal_params().travel_m - SensorParams().readout_m_per_V * si["sensor_V"]
     t = si["time_s"]
@@ -263,6 +323,15 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
         source=str(path),
         columns=tuple(raw),
     )
+
+
+def _source_of(label: str, column: str) -> str:
+    """The file's column a ``where`` label names ("column 'I'" → I, "row 3 of 'x'" → 3)."""
+    if label.startswith("column "):
+        return label[len("column ") :].strip("'")
+    if label.startswith("row "):
+        return label.split()[1]
+    return column
 
 
 def _check_columns(name: str, raw: dict[str, np.ndarray]) -> None:
@@ -290,6 +359,18 @@ def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
             )
 
 
+def check_rate(rate_hz: object) -> float:
+    """The rate a user says the recording has (``--rate``): a finite number > 0 [Hz]."""
+    if isinstance(rate_hz, str):
+        try:
+            rate_hz = float(rate_hz)
+        except ValueError:
+            raise RecordingError(f"--rate {rate_hz!r}: not a number of Hz") from None
+    if isinstance(rate_hz, bool) or not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
+        raise RecordingError(f"--rate {rate_hz!r}: must be a finite number > 0 Hz")
+    return float(rate_hz)
+
+
 def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float | None) -> float:
     """The sample rate [Hz]: increasing, uniform within ``PERIOD_TOLERANCE``, the one expected,
     a whole number of physics steps per sample, and long enough."""
@@ -314,16 +395,14 @@ def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float 
             f"(±{PERIOD_TOLERANCE:.0%})"
         )
     rate = 1.0 / period
-    if expected_rate_hz is not None:
-        if isinstance(expected_rate_hz, bool) or not (
-            isinstance(expected_rate_hz, (int, float)) and expected_rate_hz > 0
-        ):
-            raise RecordingError(f"rate_hz = {expected_rate_hz!r}: must be a number > 0 Hz")
-        if abs(rate - expected_rate_hz) > PERIOD_TOLERANCE * expected_rate_hz:
-            raise RecordingError(
-                f"{name}: time_s steps by {period * 1e3:.6g} ms ({rate:.6g} Hz), "
-                f"but the rate asked for is {expected_rate_hz:g} Hz"
-            )
+    refusal = period_refusal(period, _source_of(label, "time_s"))
+    if refusal is not None:
+        raise RecordingError(f"{name}: {refusal}")
+    if expected_rate_hz is not None and abs(rate - expected_rate_hz) > PERIOD_TOLERANCE * expected_rate_hz:
+        raise RecordingError(
+            f"{name}: time_s steps by {period * 1e3:.6g} ms ({rate:.6g} Hz), "
+            f"but the rate asked for is {expected_rate_hz:g} Hz"
+        )
     timestep = physics_step_s()
     n_sub = round(period / timestep)
     if n_sub < 1 or abs(n_sub * timestep - period) > PERIOD_TOLERANCE * period:

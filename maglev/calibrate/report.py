@@ -147,6 +147,10 @@ def results_markdown(calibration: Calibration) -> str:
         "`mujoco.rollout`), each window started from its own estimated state, constants by "
         "`scipy.optimize.least_squares` with the windows' states projected out; see `docs/calibration.md`.",
         "",
+        "## Verdict",
+        "",
+        *[f"- {line}" for line in c.verdict_lines()],
+        "",
         "## Constants",
         "",
         "| constant | unit | nominal | calibrated | 95 % interval (±) | change from nominal |",
@@ -164,12 +168,15 @@ def results_markdown(calibration: Calibration) -> str:
             out.append(
                 f"| {what} `{key}` | {unit} | {_format(nominal)} | {_format(value, 6)} (held) | — | {c.held[key]} |"
             )
+    diag = c.diagnostics
     out += [
         "",
-        "The intervals are ±t₀.₉₇₅·σ from covariance = s²·(JᵀJ)⁻¹ at the optimum, the windows' initial "
-        f"states eliminated; s² = {c.noise_variance_ratio:.3f} (whitened residuals), {c.degrees_of_freedom} "
-        "degrees of freedom.  They assume white residuals and a right model; they are not a bound on "
-        "model error.",
+        "The intervals are the larger of ±t₀.₉₇₅·σ from covariance = s²·(JᵀJ)⁻¹ at the optimum (the windows' "
+        f"initial states eliminated; s² = {c.noise_variance_ratio:.3f} of the whitened residuals, "
+        f"{c.degrees_of_freedom} degrees of freedom), widened by n/n_eff = {diag['variance_inflation']:.3g} for "
+        f"the residuals' autocorrelation (lag 1: {diag['lag1_autocorrelation_gap']:.2f} in the gap, "
+        f"{diag['lag1_autocorrelation_current']:.2f} in the current), and the 95 % spread of a bootstrap over "
+        f"{diag['bootstrap_blocks']} blocks of windows.  They describe the noise, not a model error: see the verdict.",
         "",
     ]
     if c.fitted_constants:
@@ -213,7 +220,6 @@ def results_markdown(calibration: Calibration) -> str:
         "- The delay acts ahead of the recorded voltage, so it is found from the current loop alone and is "
         "independent of the plant's constants."
     )
-    out += [f"- {note}" for note in c.notes]
     out.append("")
     if c.delay is not None:
         d = c.delay

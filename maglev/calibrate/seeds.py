@@ -5,8 +5,8 @@ force balance, the sensor as Quanser's (or as held).
 
 Samples with the ball resting on the post (``resting_samples``: at the start, before
 lift-off, and after the ball is put down) are at the twin's rest gap, T_b plus the contact's
-2 µm sink, and pin the sensor's reading there.  They are used wherever they are in the
-recording; they carry no motion, so the held-out score (``validation``) is unaffected.
+2 µm sink, and pin the sensor's reading there.  Only those in the fitted part are used: the
+held-out part is held out whole.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import numpy as np
 import scipy.ndimage
 
 from maglev.calibrate.constants import Constants
+from maglev.calibrate.plausibility import SENSOR_TOLERANCE_M
 from maglev.calibrate.recording import Recording
 from maglev.calibrate.windows import Windows
 from maglev.sim.fields import nominal_params
@@ -74,7 +75,7 @@ REST_FLAT_S = 0.02
 #: ... with the magnet's pull K_m·I²/(2·x_meas²) below this fraction of the weight ...
 REST_FORCE_FRACTION = 0.8
 #: ... and the level within this of T_b (a larger sensor offset is not looked for) [m].
-REST_RANGE_M = 2e-3
+REST_RANGE_M = SENSOR_TOLERANCE_M
 #: Fewer resting samples than this are not used.
 REST_MIN_SAMPLES = 20
 

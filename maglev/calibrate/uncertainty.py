@@ -3,7 +3,10 @@
 Uncertainty: covariance = s²·(JᵀJ)⁻¹ at the optimum, s² = ‖r‖²/(N − n), n counting the
 initial states too; the constants' block is s²·S⁻¹, S = J_θᵀ(I − P_s)J_θ the Schur complement
 of the states' block of JᵀJ.  95 % intervals: Student's t with N − n degrees of freedom, by the
-delta method for θ = ln c.  They assume white residuals and the model's structure.
+delta method for θ = ln c, widened by the effective sample size n_eff = n/(1 + 2·Σ_k ρ_k) the
+residuals' autocorrelation gives, and by a bootstrap over blocks of windows when that is wider
+(a drift, a slow model error).  They still assume the model's structure: ``verdict`` says when
+the residual is far above what the sensor explains, and then they are not to be trusted.
 
 Identifiability: K_m and M enter the motion only as K_m/M (the acceleration is
 g − (K_m/M)·I²/(2x_b²); the equilibrium current x_b·√(2·M·g/K_m) is the same ratio), so one of
@@ -27,31 +30,119 @@ import scipy.stats
 
 from maglev.calibrate.shooting import Shooting
 
+#: Blocks of the window bootstrap: consecutive windows over this long [s] resampled together,
+#: so a correlation slower than a window (a drift) is in the spread.
+BLOCK_S = 0.6
+#: Draws of the bootstrap over blocks of windows.
+BOOTSTRAP_DRAWS = 4000
+#: Lags of the residual's autocorrelation counted in the effective sample size [samples].
+MAX_LAG = 20
 
-def uncertainty_at(problem: Shooting, z: np.ndarray) -> dict:
-    """Covariance s²·S⁻¹ of the constants (S the marginal information), 95 % half-widths in
-    ``QUANTITIES`` units by the delta method, and the correlation matrix."""
+
+def _row_times(problem: Shooting) -> np.ndarray:
+    """The time of every row of the residual [s]: gap rows, current rows, post rows."""
+    t = problem.recording.time_s
+    return np.concatenate([t[problem.index[problem.air]].ravel(), t[problem.index].ravel(), t[problem.post]])
+
+
+def autocorrelation(series: np.ndarray, max_lag: int) -> np.ndarray:
+    """ρ_k, k = 1 … max_lag, of residuals (windows × samples), pooled over the windows."""
+    if series.size == 0 or series.shape[1] < 2:
+        return np.zeros(0)
+    centred = series - series.mean(axis=1, keepdims=True)
+    variance = float(np.sum(centred * centred))
+    if variance <= 0:
+        return np.zeros(0)
+    lags = range(1, min(max_lag, series.shape[1] - 1) + 1)
+    return np.array([float(np.sum(centred[:, k:] * centred[:, :-k])) / variance for k in lags])
+
+
+def variance_inflation(rho: np.ndarray, length: int) -> float:
+    """n/n_eff = 1 + 2·Σ_k (1 − k/W)·ρ_k over the lags until ρ first drops below 0 (≥ 1)."""
+    total = 0.0
+    for k, value in enumerate(rho, start=1):
+        if value <= 0:
+            break
+        total += (1 - k / length) * value
+    return max(1.0, 1 + 2 * total)
+
+
+def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
+    """Covariance of the constants at the optimum three ways, and 95 % half-widths in
+    ``QUANTITIES`` units (θ = ln c: σ_c = c·σ_θ; the offset as it is):
+
+    - classical, s²·S⁻¹ (S the marginal information), times n/n_eff from the residuals'
+      autocorrelation within the windows (``variance_inflation``), with Student's t;
+    - a bootstrap over blocks of windows (``BLOCK_S``): the linearised estimate
+      θ* = θ̂ + S⁻¹·Σ_b w_b·g_b, g_b = J̃_bᵀ·r_b the block's score (the windows' states projected
+      out), w_b = ±1 (the wild score bootstrap), its 2.5–97.5 % spread;
+
+    the half-width reported is the larger.  Also the correlation matrix and the diagnostics."""
     r = problem.residual(z)
     dof = r.size - z.size
     s2 = float(r @ r) / dof
     names = problem.names
-    if not names:
-        return {"ci95": {}, "std": {}, "correlation": np.empty((0, 0)), "s2": s2, "dof": dof}
-    information = problem.marginal_information(z)
-    covariance = s2 * np.linalg.pinv(information)
-    sd = np.sqrt(np.diag(covariance))
-    t = float(scipy.stats.t.ppf(0.975, dof))
-    constants = problem.constants(z[: problem.p])
-    std = {}
-    for name, s in zip(names, sd):
-        value = getattr(constants, name)
-        std[name] = float(s) if name == "sensor_offset_mm" else float(value * s)  # θ = ln c: σ_c = c·σ_θ
-    return {
-        "ci95": {k: t * v for k, v in std.items()},
-        "std": std,
-        "correlation": covariance / np.outer(sd, sd),
+    gap_rows = problem.n_air * problem.length
+    gap_residual = r[:gap_rows].reshape(problem.n_air, problem.length)
+    current_residual = r[gap_rows : gap_rows + problem.n_windows * problem.length].reshape(
+        problem.n_windows, problem.length
+    )
+    rho_gap, rho_current = autocorrelation(gap_residual, MAX_LAG), autocorrelation(current_residual, MAX_LAG)
+    inflation = max(variance_inflation(rho_gap, problem.length), variance_inflation(rho_current, problem.length))
+    out = {
         "s2": s2,
         "dof": dof,
+        "inflation": inflation,
+        "lag1_gap": float(rho_gap[0]) if rho_gap.size else math.nan,
+        "lag1_current": float(rho_current[0]) if rho_current.size else math.nan,
+        "blocks": 0,
+    }
+    if not names:
+        return out | {
+            "ci95": {},
+            "std": {},
+            "ci95_classical": {},
+            "ci95_bootstrap": {},
+            "correlation": np.empty((0, 0)),
+        }
+    projected = problem.projected_columns(z)
+    information = projected.T @ projected
+    inverse = np.linalg.pinv(information)
+    classical = s2 * inverse * inflation
+    block = np.floor(_row_times(problem) / BLOCK_S).astype(int)
+    _, block = np.unique(block, return_inverse=True)
+    scores = np.zeros((int(block.max()) + 1, len(names)))
+    np.add.at(scores, block, projected * r[:, None])
+    scores -= scores.mean(axis=0)  # the score sums to zero at the optimum; the rest is its spread
+    blocks = scores.shape[0]
+    rng = np.random.default_rng(seed)
+    signs = rng.choice((-1.0, 1.0), size=(BOOTSTRAP_DRAWS, blocks))
+    draws = (signs @ scores) @ inverse.T * math.sqrt(blocks / max(blocks - 1, 1))
+    low, high = np.percentile(draws, (2.5, 97.5), axis=0)
+    boot_half = (high - low) / 2
+    t = float(scipy.stats.t.ppf(0.975, dof))
+    sd = np.sqrt(np.diag(classical))
+    half_theta = np.maximum(t * sd, boot_half)
+    robust = np.cov(draws, rowvar=False).reshape(len(names), len(names))
+    covariance = np.where(np.outer(t * sd >= boot_half, t * sd >= boot_half), classical, robust)
+    scale = np.sqrt(np.clip(np.diag(covariance), 1e-300, None))
+    constants = problem.constants(z[: problem.p])
+    std, ci95, ci_classical, ci_boot = {}, {}, {}, {}
+    for j, name in enumerate(names):
+        unit = 1.0 if name == "sensor_offset_mm" else getattr(constants, name)  # θ = ln c: σ_c = c·σ_θ
+        ci95[name] = float(unit * half_theta[j])
+        std[name] = ci95[name] / t
+        ci_classical[name] = float(unit * t * sd[j])
+        ci_boot[name] = float(unit * boot_half[j])
+    correlation = covariance / np.outer(scale, scale)
+    np.fill_diagonal(correlation, 1.0)
+    return out | {
+        "ci95": ci95,
+        "std": std,
+        "ci95_classical": ci_classical,
+        "ci95_bootstrap": ci_boot,
+        "correlation": np.clip(correlation, -1, 1),
+        "blocks": blocks,
     }
 
 

@@ -1,8 +1,10 @@
 """The held-out part of the recording, predicted by the twin and scored.
 
-The last ``holdout_fraction`` of the recording is not fitted.  It is cut into windows; each
-window's state is estimated from its first ``ESTIMATE_S`` (20 ms) with the calibrated
-constants, and the rest of the window is predicted.  The score is
+The last ``holdout_fraction`` of the recording is not fitted, not even its samples resting on
+the post.  It is cut into windows, the last ending at the recording's end so that every sample
+is scored, the ball flying or resting (a resting window starts on the post); each window's
+state is estimated from its first ``ESTIMATE_S`` (20 ms) with the calibrated constants, and
+the rest of the window is predicted.  The score is
 NRMSE = ‖y − ŷ‖/‖y − ȳ‖ per channel over the predicted samples (0 is perfect; MATLAB's
 ``compare`` reports 100·(1 − NRMSE) %), for the calibrated and for the nominal constants.
 """
@@ -16,7 +18,7 @@ import numpy as np
 
 from maglev.calibrate.constants import Constants
 from maglev.calibrate.recording import Recording
-from maglev.calibrate.shooting import Shooting
+from maglev.calibrate.shooting import Shooting, post_rest_gap_m
 from maglev.calibrate.windows import TwinBatch, Windows, make_windows
 
 #: Held-out windows: the initial state is estimated from this much of each [s].
@@ -79,7 +81,8 @@ def predict_held_out(
 ) -> HeldOutPrediction:
     """Windows of ``length`` samples from sample ``first`` on: each window's state estimated from
     its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin."""
-    windows = make_windows(recording, first, len(recording), length)
+    post_level = constants.measured_gap_m(post_rest_gap_m())
+    windows = make_windows(recording, first, len(recording), length, post_level_m=post_level, cover=True)
     head = Windows(windows.start, estimate, windows.airborne)
     with TwinBatch(recording, head, nthread) as batch:
         problem = Shooting(recording, batch, (), constants, *sigma)
@@ -89,14 +92,14 @@ def predict_held_out(
         gap, current = batch.run(constants.plant(), *states)
         rollouts += batch.rollouts
     gap_meas = constants.measured_gap_m(gap)
-    index, air = windows.indices(), windows.airborne
+    index = windows.indices()
     horizon = slice(estimate, length)
     return HeldOutPrediction(
         windows=windows,
         estimate=estimate,
         gap_meas_m=gap_meas,
         current_A=current,
-        nrmse_gap=nrmse(gap_meas[air][:, horizon], recording.gap_meas_m[index][air][:, horizon]),
+        nrmse_gap=nrmse(gap_meas[:, horizon], recording.gap_meas_m[index][:, horizon]),
         nrmse_current=nrmse(current[:, horizon], recording.current_A[index][:, horizon]),
         rollouts=rollouts,
     )
@@ -115,7 +118,7 @@ def validate(
     """The held-out score of the calibrated constants, and of the nominal ones for comparison."""
     calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread)
     reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread)
-    index, air = calibrated.windows.indices(), calibrated.windows.airborne
+    index = calibrated.windows.indices()
     validation = Validation(
         start_s=first / recording.rate_hz,
         end_s=len(recording) / recording.rate_hz,
@@ -127,8 +130,8 @@ def validate(
         nominal_nrmse_gap=reference.nrmse_gap,
         nominal_nrmse_current=reference.nrmse_current,
         time_s=recording.time_s[index],
-        measured_gap_mm=np.where(air[:, None], recording.gap_meas_m[index], np.nan) * 1e3,
-        predicted_gap_mm=np.where(air[:, None], calibrated.gap_meas_m, np.nan) * 1e3,
+        measured_gap_mm=recording.gap_meas_m[index] * 1e3,
+        predicted_gap_mm=calibrated.gap_meas_m * 1e3,
         measured_current_A=recording.current_A[index],
         predicted_current_A=calibrated.current_A,
     )

@@ -6,7 +6,7 @@ milliseconds.  The recording is therefore cut into windows of ``window_s`` (60 m
 three unstable time constants: long enough for the constants to shape each window's motion,
 short enough for the ball to stay near its recorded path from the seeds), each run from its
 own initial state s_w = (x_b, ẋ_b, I).  A window is airborne when its measured gap stays
-``POST_MARGIN_M`` below the largest of the recording and above the magnet; the others give
+``POST_MARGIN_M`` below the post's reading and above the magnet; the others give
 their current only (the coil does not see the ball).
 
 All windows run as one ``mujoco.rollout`` batch (``TwinBatch``).  ``mujoco.sysid`` is not
@@ -64,16 +64,28 @@ def _sample_indices(start: np.ndarray, length: int) -> np.ndarray:
     return start[:, None] + np.arange(length)[None, :]
 
 
-def make_windows(recording: Recording, first: int, stop: int, length: int, max_windows: int | None = None) -> Windows:
+def make_windows(
+    recording: Recording,
+    first: int,
+    stop: int,
+    length: int,
+    max_windows: int | None = None,
+    *,
+    post_level_m: float,
+    cover: bool = False,
+) -> Windows:
     """Back-to-back windows of ``length`` samples in [first, stop), at most ``max_windows``
-    (evenly spread); a window is airborne if its measured gap stays ``POST_MARGIN_M`` below the
-    recording's largest and above the magnet."""
+    (evenly spread); with ``cover``, one more ending at ``stop`` so that every sample is in one.
+    A window is airborne if its measured gap stays ``POST_MARGIN_M`` below ``post_level_m``, the
+    post's reading (not the recording's largest gap: a run that never touches the post flies
+    everywhere), and above the magnet."""
     starts = np.arange(first, stop - length + 1, length)
     if max_windows is not None and starts.size > max_windows:
         starts = starts[np.round(np.linspace(0, starts.size - 1, max_windows)).astype(int)]
-    top = float(np.max(recording.gap_meas_m))
+    if cover and stop - length >= first and (starts.size == 0 or starts[-1] + length < stop):
+        starts = np.append(starts, stop - length)
     gaps = recording.gap_meas_m[_sample_indices(starts, length)]
-    airborne = np.all(gaps < top - POST_MARGIN_M, axis=1) & np.all(gaps > POST_MARGIN_M, axis=1)
+    airborne = np.all(gaps < post_level_m - POST_MARGIN_M, axis=1) & np.all(gaps > POST_MARGIN_M, axis=1)
     return Windows(starts, length, airborne)
 
 

@@ -1,0 +1,195 @@
+"""Before any fit: does each column hold what its name says, in its unit?  Limits from the twin.
+
+Every limit is a fact of the plant, read from the model, the sensor and the amplifier:
+
+    gap x_meas      T_b ± K_r·V_range (the ADC's reach) every sample; the bulk (0.1–99.9 %)
+                    within [−SENSOR_TOLERANCE_M, T_b + SENSOR_TOLERANCE_M]; the median above
+                    the force law's min_gap (a ball held at the magnet face is not a run)
+    motion          the gap spans at least ``MIN_MOTION_COUNTS`` ADC counts
+    current I_meas  ±V_range/R_s (the current sensor's reach) every sample; the bulk within
+                    the command's 0–3 A widened by ``CURRENT_TOLERANCE`` of it
+    voltage V       |V| ≤ the amplifier's rail (``voltage_limit_V``), within ``RAIL_TOLERANCE``
+    sensor volts    ±V_range
+    sample period T ≤ τ/``SAMPLES_PER_TIME_CONSTANT``, τ = 1/√(2g/T_b) the ball's unstable time
+                    constant at its largest gap: a slower loop cannot levitate the ball
+
+A column that fails is refused in one line (``recording`` raises it as a ``RecordingError``) naming the column, what it
+holds and, when a power of 1000 would make it plausible, the likely unit mistake and the
+``--column NAME=SOURCE*SCALE`` that states it ("gap_meas_mm holds 0.006–0.014 mm: metres under
+a millimetre column?").  The checks see every sample once: milliseconds for an hour's run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.sim.fields import nominal_params
+from maglev.twin.sensor import SensorParams
+
+#: A sensor's gain error and offset move the reading this far past the travel at most [m]
+#: (a larger offset is not looked for on the post either: ``seeds.REST_RANGE_M``).
+SENSOR_TOLERANCE_M = 2e-3
+#: The bulk of the current may pass the command's limits by this fraction of the upper one.
+CURRENT_TOLERANCE = 0.1
+#: The amplifier's output may read this fraction beyond its rail (the ADC's own error).
+RAIL_TOLERANCE = 0.02
+#: A recording whose gap spans fewer ADC counts than this holds no motion.
+MIN_MOTION_COUNTS = 4
+#: A rig levitating the ball samples at least this often per unstable time constant.
+SAMPLES_PER_TIME_CONSTANT = 4
+#: The bulk of a column: these quantiles [%].
+BULK_PERCENT = (0.1, 99.9)
+
+#: The SI scales a column's unit may be confused with, by quantity: scale → (name, plural).
+_UNITS = {
+    "length": {1.0: "metres", 1e-3: "millimetres", 1e-6: "micrometres"},
+    "current": {1.0: "amperes", 1e-3: "milliamperes"},
+    "voltage": {1.0: "volts", 1e-3: "millivolts"},
+    "time": {1.0: "seconds", 1e-3: "milliseconds", 1e-6: "microseconds"},
+}
+#: Our columns: (quantity, SI scale of the column's unit).
+COLUMN_UNITS = {
+    "time_s": ("time", 1.0),
+    "gap_meas_mm": ("length", 1e-3),
+    "gap_meas_m": ("length", 1.0),
+    "sensor_V": ("voltage", 1.0),
+    "current_A": ("current", 1.0),
+    "voltage_V": ("voltage", 1.0),
+    "ref_mm": ("length", 1e-3),
+    "ref_m": ("length", 1.0),
+    "current_cmd_A": ("current", 1.0),
+}
+
+
+def _span(values: np.ndarray) -> tuple[float, float]:
+    low, high = np.percentile(values, BULK_PERCENT)
+    return float(low), float(high)
+
+
+def gap_problem(gap_m: np.ndarray) -> str | None:
+    """What is implausible about a measured gap [m], or None."""
+    params, sensor = nominal_params(), SensorParams()
+    reach = sensor.readout_m_per_V * sensor.adc_range_V
+    travel = params.travel_m
+    if np.any(np.abs(gap_m - travel) > reach * (1 + 1e-9)):
+        return f"beyond the sensor's reach, {(travel - reach) * 1e3:.3g}–{(travel + reach) * 1e3:.3g} mm"
+    low, high = _span(gap_m)
+    if low < -SENSOR_TOLERANCE_M or high > travel + SENSOR_TOLERANCE_M:
+        return (
+            f"outside the travel, 0–{travel * 1e3:g} mm ± {SENSOR_TOLERANCE_M * 1e3:g} mm for the sensor's "
+            "gain and offset"
+        )
+    if float(np.median(gap_m)) < params.min_gap_m:
+        return f"a ball held against the magnet (median below the force law's {params.min_gap_m * 1e3:g} mm)"
+    if float(np.ptp(gap_m)) < MIN_MOTION_COUNTS * sensor.count_m:
+        return (
+            f"no motion: it spans less than {MIN_MOTION_COUNTS} ADC counts "
+            f"({MIN_MOTION_COUNTS * sensor.count_m * 1e3:.3g} mm); is the ball levitating?"
+        )
+    return None
+
+
+def current_problem(current_A: np.ndarray) -> str | None:
+    """What is implausible about a measured coil current [A], or None."""
+    sensor = SensorParams()
+    reach = sensor.adc_range_V / nominal_params().sense_resistance_ohm
+    if np.any(np.abs(current_A) > reach * (1 + 1e-9)):
+        return f"beyond the current sensor's reach, ±{reach:g} A"
+    low_limit, high_limit = CURRENT_COMMAND_LIMITS_A
+    margin = CURRENT_TOLERANCE * high_limit
+    low, high = _span(current_A)
+    if low < low_limit - margin or high > high_limit + margin:
+        return f"outside the coil's {low_limit:g}–{high_limit:g} A (± {margin:g} A)"
+    return None
+
+
+def voltage_problem(voltage_V: np.ndarray) -> str | None:
+    """What is implausible about the amplifier's voltage [V], or None."""
+    rail = nominal_params().voltage_limit_V
+    if np.any(np.abs(voltage_V) > rail * (1 + RAIL_TOLERANCE)):
+        return f"beyond the amplifier's ±{rail:g} V rail"
+    return None
+
+
+def sensor_volts_problem(volts: np.ndarray) -> str | None:
+    """What is implausible about the position sensor's volts, or None."""
+    reach = SensorParams().adc_range_V
+    if np.any(np.abs(volts) > reach * (1 + 1e-9)):
+        return f"beyond the ADC's ±{reach:g} V"
+    return None
+
+
+def longest_period_s() -> float:
+    """τ/``SAMPLES_PER_TIME_CONSTANT``, τ = 1/√(2g/T_b): the longest period a levitating loop runs at."""
+    params = nominal_params()
+    return math.sqrt(params.travel_m / (2 * params.gravity_m_s2)) / SAMPLES_PER_TIME_CONSTANT
+
+
+def period_problem(period_s: np.ndarray) -> str | None:
+    """What is implausible about a sample period [s] (an array of one), or None."""
+    longest = longest_period_s()
+    if float(period_s[0]) > longest:
+        return (
+            f"a period beyond {longest * 1e3:.3g} ms ({1 / longest:.3g} Hz): a loop that slow cannot levitate "
+            f"the ball (its unstable time constant is {longest * SAMPLES_PER_TIME_CONSTANT * 1e3:.3g} ms)"
+        )
+    return None
+
+
+#: Our column → its check (on SI values).
+CHECKS: dict[str, Callable[[np.ndarray], str | None]] = {
+    "gap_meas_mm": gap_problem,
+    "gap_meas_m": gap_problem,
+    "sensor_V": sensor_volts_problem,
+    "current_A": current_problem,
+    "voltage_V": voltage_problem,
+}
+
+
+def _held(values: np.ndarray, unit: str) -> str:
+    low, high = float(np.min(values)), float(np.max(values))
+    if low == high:
+        return f"{low:.4g} {unit} throughout"
+    return f"{low:.4g}–{high:.4g} {unit}"
+
+
+def unit_hint(column: str, values_si: np.ndarray, check: Callable[[np.ndarray], str | None], source: str) -> str:
+    """'metres under a millimetre column? (--column C=SRC*1000)' if a power of 1000 cures it."""
+    quantity, unit_scale = COLUMN_UNITS[column]
+    units = _UNITS[quantity]
+    for factor in (1e3, 1e-3, 1e6, 1e-6):
+        if check(values_si * factor) is None:
+            actual = unit_scale * factor
+            name = next((n for s, n in units.items() if math.isclose(s, actual)), None)
+            said = units.get(unit_scale, "")
+            if name is None:
+                continue
+            article = "an" if said[:1] in "aeiou" else "a"
+            return f"{name} under {article} {said[:-1]} column? (say so: --column {column}={source}*{factor:g})"
+    return ""
+
+
+def column_refusal(column: str, values_si: np.ndarray, label: str, source: str, shown: np.ndarray) -> str | None:
+    """The one-line refusal of ``column`` if its check fails (None if it passes); ``shown`` are
+    its values as the file holds them."""
+    check = CHECKS.get(column)
+    problem = None if check is None else check(values_si)
+    if check is None or problem is None:
+        return None
+    unit = column.rsplit("_", 1)[-1]
+    hint = unit_hint(column, values_si, check, source)
+    return f"{label} ({column}) holds {_held(shown, unit)}: {problem}" + (f"; {hint}" if hint else "")
+
+
+def period_refusal(period_s: float, source: str) -> str | None:
+    """The one-line refusal of a sample period no rig levitates at (None if it is one)."""
+    values = np.array([period_s])
+    problem = period_problem(values)
+    if problem is None:
+        return None
+    hint = unit_hint("time_s", values, period_problem, source)
+    return f"time_s steps by {period_s:.6g} s ({1 / period_s:.4g} Hz): {problem}" + (f"; {hint}" if hint else "")

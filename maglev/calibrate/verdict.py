@@ -1,0 +1,109 @@
+"""Does the model fit?  The residual against the floor the sensor explains, and a drift in it.
+
+The floor is what a right model leaves, the measurement chain alone (``twin.sensor``):
+
+    σ_x,floor = √(σ_n² + q_x²/12),   σ_I,floor = q_I/√12
+
+σ_n the position sensor's noise, q_x = K_r·q its ADC count as gap, q_I = q/R_s the current
+ADC's count.  A fit whose residual RMS exceeds ``LACK_OF_FIT_RATIO`` times the floor in either
+channel does not fit: the model's structure, a sensor held wrong or a unit is amiss, and its
+intervals (which describe noise) are not to be trusted.
+
+Drift: the gap residual averaged over blocks of ``BLOCK_S``, a straight line fitted to the
+block means against time; a slope ``DRIFT_T`` standard errors from zero that moves the
+residual by more than ``DRIFT_FRACTION`` of the floor over the fit is reported as a drift of
+the sensor's offset (or of the plant), with its size.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from maglev.calibrate.uncertainty import BLOCK_S
+from maglev.sim.fields import nominal_params
+from maglev.twin.sensor import SensorParams
+
+#: The residual RMS over the floor beyond which the model does not fit.
+LACK_OF_FIT_RATIO = 3.0
+#: A drift: its slope this many standard errors from zero ...
+DRIFT_T = 5.0
+#: ... moving the residual by at least this fraction of the gap's floor over the fit.
+DRIFT_FRACTION = 0.5
+
+
+def noise_floor() -> tuple[float, float]:
+    """(σ_x,floor [m], σ_I,floor [A]): the sensor's noise and the ADC's quantisation."""
+    sensor = SensorParams()
+    gap = math.sqrt(sensor.noise_std_m**2 + sensor.count_m**2 / 12)
+    current = sensor.lsb_V / nominal_params().sense_resistance_ohm / math.sqrt(12)
+    return gap, current
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The residual over the floor per channel, whether the model fits, and any drift."""
+
+    gap_ratio: float
+    current_ratio: float
+    fits: bool
+    drift_mm: float | None
+    text: str
+
+
+def drift_in(time_s: np.ndarray, gap_residual_m: np.ndarray) -> float | None:
+    """The change of the gap residual over the fit [m] if a drift shows, else None."""
+    keep = np.isfinite(gap_residual_m)
+    t, r = time_s[keep], gap_residual_m[keep]
+    if t.size == 0:
+        return None
+    block = np.floor(t / BLOCK_S).astype(int)
+    labels, inverse, counts = np.unique(block, return_inverse=True, return_counts=True)
+    if labels.size < 4:
+        return None
+    means = np.bincount(inverse, r) / counts
+    centres = np.bincount(inverse, t) / counts
+    design = np.column_stack([np.ones_like(centres), centres - centres.mean()])
+    coef, *_ = np.linalg.lstsq(design, means, rcond=None)
+    scatter = means - design @ coef
+    se = math.sqrt(float(scatter @ scatter) / (labels.size - 2) / float(np.sum(design[:, 1] ** 2)))
+    change = float(coef[1] * (centres[-1] - centres[0]))
+    floor_gap, _ = noise_floor()
+    if abs(coef[1]) > DRIFT_T * se and abs(change) > DRIFT_FRACTION * floor_gap:
+        return change
+    return None
+
+
+def verdict(sigma_gap_m: float, sigma_current_A: float, time_s: np.ndarray, gap_residual_m: np.ndarray) -> Verdict:
+    """The fit's verdict from its residual RMS per channel and its gap residual series."""
+    floor_gap, floor_current = noise_floor()
+    gap_ratio = sigma_gap_m / floor_gap if math.isfinite(sigma_gap_m) else 0.0
+    current_ratio = sigma_current_A / floor_current
+    fits = gap_ratio <= LACK_OF_FIT_RATIO and current_ratio <= LACK_OF_FIT_RATIO
+    drift = drift_in(time_s, gap_residual_m)
+    floors = (
+        f"residual RMS {sigma_gap_m * 1e6:.3g} µm and {sigma_current_A * 1e3:.3g} mA, {gap_ratio:.2g} and "
+        f"{current_ratio:.2g} times what the sensor explains ({floor_gap * 1e6:.3g} µm, {floor_current * 1e3:.3g} mA: "
+        "its noise and the ADC's quantisation)"
+    )
+    if fits:
+        text = f"The model fits: {floors}."
+    else:
+        text = (
+            f"The model does NOT fit: {floors}, more than {LACK_OF_FIT_RATIO:g} times. The intervals describe "
+            "noise, not this error, and are not to be trusted: check the units, the sensor's constants held, "
+            "and the recording."
+        )
+    return Verdict(gap_ratio, current_ratio, fits, None if drift is None else drift * 1e3, text)
+
+
+def drift_note(drift_mm: float, span_s: float) -> str:
+    """The warning for a drift found in the residual."""
+    return (
+        f"Drift: the gap residual moves by {drift_mm * 1e3:+.3g} µm over the {span_s:.3g} s fitted "
+        f"({drift_mm / span_s * 1e3:+.3g} µm/s), a slow change of the sensor's offset or of the plant that the "
+        "constants cannot follow; the intervals are widened by the bootstrap over windows, but the values may "
+        "be biased. Re-zero the sensor, or calibrate a shorter stretch."
+    )
