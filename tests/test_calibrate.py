@@ -20,6 +20,7 @@ from maglev import calibrate as cal
 from maglev import twin
 from maglev.calibrate import fit as cal_fit
 from maglev.calibrate import report as cal_report
+from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
@@ -144,11 +145,91 @@ def test_without_the_ball_on_the_post_the_report_says_so_and_the_intervals_widen
     calibration = cal.calibrate(recording, progress=False)
     assert calibration.resting_samples == 0
     assert any("resting on the post" in note for note in calibration.notes)
+    # it never touches the post: every window is airborne, classified against the post, not the top
+    assert np.max(made.true_gap_m) < twin.PlantParams.from_model(twin.load_model()).travel_m - 1e-3
+    assert calibration.airborne_windows == calibration.windows
     for name in calibration.fitted_constants:
         assert abs(calibration.values[name] - made.truth[name]) <= 3 * calibration.ci95[name], name
     names = calibration.fitted_constants
     gain, offset, km = (names.index(n) for n in ("sensor_gain_mm_per_V", "sensor_offset_mm", "km"))
     assert abs(calibration.correlation[km, gain]) > 0.95 and abs(calibration.correlation[km, offset]) > 0.95
+
+
+def test_a_note_that_no_longer_applies_is_not_shown():
+    """Without the ball on the post, holding the offset answers the note: it is not shown."""
+    settings = dict(TWIN_CASES["piv-hot-coil-levitating"], stop_s=0.0, sensor_offset_mm=0.0)
+    recording = _in_memory(twin_recording(4.0, **settings))
+    calibration = cal.calibrate(
+        recording, fixed={"sensor_offset_mm": 0.0}, fit=("km", "sensor_gain_mm_per_V"), progress=False
+    )
+    assert not any("resting on the post" in note for note in calibration.notes)
+    assert "resting on the post" not in calibration.summary_text()
+
+
+def test_the_held_out_span_is_held_out_whole(twin_runs):
+    """Every sample after the fitted part is predicted and scored, the ball resting on the post
+    included (piv-from-post puts it down at the end), and none of them is fitted."""
+    made, recording, calibration = twin_runs["piv-from-post"]
+    v = calibration.validation
+    n_fit = round(calibration.fit_end_s * recording.rate_hz)
+    scored = np.unique(np.round(v.time_s.ravel() * recording.rate_hz).astype(int))
+    assert set(range(n_fit, len(recording))) <= set(scored.tolist())
+    resting = made.true_gap_m[n_fit:] >= twin.PlantParams.from_model(twin.load_model()).travel_m - 1e-5
+    assert resting.sum() > 100  # the put-down is in the held-out span, and scored
+    assert np.all(np.isfinite(v.predicted_gap_mm))
+    assert calibration.residual_time_s.max() < calibration.fit_end_s
+
+
+def test_a_plant_fit_through_a_miscalibrated_sensor_says_it_does_not_fit():
+    """Issue #25: K_m +11 % with an interval of ±0.28 % and no warning.  The sensor held at
+    Quanser's (gain 1.03, offset +0.2 mm in truth): the residual is far above the noise floor,
+    and the verdict says the intervals are not to be trusted."""
+    made = twin_recording(DURATION_S, sensor_gain_scale=1.03, sensor_offset_mm=0.2, seed=21)
+    calibration = cal.calibrate(_in_memory(made), fit=("km", "coil_resistance_ohm", "inductance_H"), progress=False)
+    assert not calibration.verdict.fits
+    assert calibration.verdict.gap_ratio > cal_verdict.LACK_OF_FIT_RATIO
+    assert "does NOT fit" in calibration.summary_text() and "not to be trusted" in calibration.summary_text()
+
+
+def test_a_drifting_offset_is_found_and_warned():
+    """Issue #25: a slow drift of the sensor's offset left K_m and the gain outside their
+    intervals with no word.  The score test finds the drift, within a third of its true rate."""
+    rate_mm_s = 0.005
+    made = twin_recording(DURATION_S, **TWIN_CASES["piv-from-post"] | dict(sensor_offset_drift_mm_per_s=rate_mm_s))
+    recording = _in_memory(made)
+    calibration = cal.calibrate(recording, progress=False)
+    assert any(note.startswith("Drift:") for note in calibration.notes)
+    assert calibration.verdict.drift_mm == pytest.approx(rate_mm_s * calibration.fit_end_s, rel=1 / 3)
+    # fitted, the drift is recovered and every interval holds the truth (the offset's at t̄)
+    drift = cal_fit.DRIFT_NAME
+    fitted = cal.calibrate(recording, fit=(*cal.DEFAULT_FIT, drift), progress=False)
+    truth = made.truth | {drift: rate_mm_s}
+    truth["sensor_offset_mm"] += rate_mm_s * fitted.drift_origin_s
+    for name in fitted.fitted_constants:
+        assert abs(fitted.values[name] - truth[name]) <= fitted.ci95[name], (name, fitted.values[name], truth[name])
+    assert not any(note.startswith("Drift:") for note in fitted.notes)
+    assert drift in fitted.summary_text()
+
+
+#: Repeated recordings: the same constants, independent noise (issue #25: "at least 90 %").
+COVERAGE_RECORDINGS = 20
+COVERAGE_AT_LEAST = 0.9
+
+
+@pytest.mark.slow
+def test_intervals_cover_the_truth_in_repeated_recordings():
+    """20 recordings of the twin (3 s each) with independent sensor noise: every fitted
+    constant's 95 % interval holds the truth in at least 90 % of them."""
+    covered: dict[str, int] = {}
+    settings = dict(TWIN_CASES["piv-from-post"], stop_s=0.0)
+    for k in range(COVERAGE_RECORDINGS):
+        made = twin_recording(3.0, **settings | dict(seed=100 + k))
+        calibration = cal.calibrate(_in_memory(made), progress=False)
+        for name in calibration.fitted_constants:
+            inside = abs(calibration.values[name] - made.truth[name]) <= calibration.ci95[name]
+            covered[name] = covered.get(name, 0) + int(inside)
+    for name, count in covered.items():
+        assert count >= COVERAGE_AT_LEAST * COVERAGE_RECORDINGS, (name, count, covered)
 
 
 def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
@@ -283,6 +364,13 @@ def test_outputs_round_trip(twin_runs, tmp_path):
     report = (tmp_path / "out" / "results.md").read_text()
     for name in cal.QUANTITIES:
         assert f"`{name}`" in report
+    # the terminal shows what results.md says: the verdict and every note, the same text
+    terminal = calibration.summary_text()
+    assert calibration.verdict.text.startswith("The model fits")
+    for line in calibration.verdict_lines():
+        assert f"- {line}" in report and f"- {line}" in terminal
+    for name in calibration.fitted_constants:
+        assert f"{calibration.ci95[name]:.3g}" in terminal
     for figure in ("residuals.png", "validation.png", "delay.png"):
         assert (tmp_path / "out" / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -29,8 +29,8 @@ from maglev.calibrate.delay import DelayFit, fit_delay
 from maglev.calibrate.plausibility import SENSOR_TOLERANCE_M
 from maglev.calibrate.recording import Recording, RecordingError
 from maglev.calibrate.seeds import resting_samples, seed_constants
-from maglev.calibrate.shooting import Shooting, post_rest_gap_m, solve
-from maglev.calibrate.uncertainty import confound_at, uncertainty_at
+from maglev.calibrate.shooting import DRIFT_NAME, Shooting, post_rest_gap_m, solve
+from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, TwinBatch, make_windows
@@ -41,6 +41,10 @@ from maglev.twin.warnings import captured_warnings
 
 #: The default fit: everything but the ball's mass (K_m/M is all the motion sees).
 DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_V", "sensor_offset_mm", "delay_ms")
+#: What ``fit`` may name: the constants, and a linear drift of the sensor's offset [mm/s].
+FITTABLE = (*QUANTITIES, DRIFT_NAME)
+#: Every fitted name's unit.
+UNITS = {name: unit for name, (unit, _) in QUANTITIES.items()} | {DRIFT_NAME: "mm/s"}
 #: A constant held (``fixed``) lies within this factor of the model's value (the offset within
 #: ``SENSOR_TOLERANCE_M``): beyond it the twin is no longer the rig (L_c = 1e-30 H is no coil).
 FIXED_FACTOR = 10.0
@@ -85,6 +89,7 @@ class Calibration:
     notes: tuple[str, ...]
     verdict: Verdict
     mujoco_warnings: int
+    drift_origin_s: float
     diagnostics: dict[str, Any]
     residual_time_s: np.ndarray = field(repr=False)
     residual_gap_m: np.ndarray = field(repr=False)
@@ -99,16 +104,16 @@ class Calibration:
         """One line per fitted value: value, unit, 95 % half-width, change from the model."""
         lines = []
         for name in self.fitted:
-            unit, value, nominal = QUANTITIES[name][0], self.values[name], self.nominal[name]
+            unit, value, nominal = UNITS[name], self.values[name], self.nominal[name]
             if name == "delay_ms":
                 spread = f" (resolution {1e3 / self.rate_hz:g} ms)"
             else:
                 spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
-            if name in ("sensor_offset_mm", "delay_ms"):
+            if name in ("sensor_offset_mm", "delay_ms", DRIFT_NAME):
                 change = f" ({value - nominal:+.4g} {unit} from the model's {nominal:.5g})"
             else:
                 change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})"
-            lines.append(f"{name:<22}{value:.6g}{spread} {unit}{change}")
+            lines.append(f"{name:<29}{value:.6g}{spread} {unit}{change}")
         return lines
 
     def verdict_lines(self) -> list[str]:
@@ -143,7 +148,7 @@ class Calibration:
             "nominal": self.nominal,
             "ci95": self.ci95,
             "std": self.std,
-            "units": {name: QUANTITIES[name][0] for name in self.values},
+            "units": {name: UNITS[name] for name in self.values},
             "correlation": {"names": list(self.fitted_constants), "matrix": self.correlation.tolist()},
             "confound": self.confound,
             "sigma_gap_um": self.sigma_gap_m * 1e6,
@@ -223,13 +228,11 @@ def _check_fit(
     if isinstance(fit, str):
         fit = [name.strip() for name in fit.split(",") if name.strip()]
     names = tuple(DEFAULT_FIT if fit is None else fit)
-    unknown = [n for n in names if n not in QUANTITIES]
+    unknown = [n for n in names if n not in FITTABLE]
     if unknown:
-        raise ConfigError(
-            f"--fit: unknown constant(s) {', '.join(map(str, unknown))}; allowed: {', '.join(QUANTITIES)}"
-        )
+        raise ConfigError(f"--fit: unknown constant(s) {', '.join(map(str, unknown))}; allowed: {', '.join(FITTABLE)}")
     if explicit and not names:
-        raise ConfigError(f"--fit: no constant named; allowed: {', '.join(QUANTITIES)}")
+        raise ConfigError(f"--fit: no constant named; allowed: {', '.join(FITTABLE)}")
     if len(set(names)) != len(names):
         raise ConfigError(f"--fit {','.join(names)}: a name appears twice")
     if "km" in names and "mass_kg" in names:
@@ -348,7 +351,7 @@ def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, p
     """The steps of ``calibrate``: what it found, as ``Calibration``'s fields."""
     nominal = nominal_constants()
     held_constants = nominal.replace(**fixed)  # the model's, with the user's values where given
-    constants_fitted = tuple(name for name in names if name != "delay_ms")
+    constants_fitted = tuple(name for name in names if name != "delay_ms")  # the drift among them
     params = nominal_params()
     window_s = length / recording.rate_hz
     with _progress(progress, 5 + ("delay_ms" in names)) as bar:
@@ -403,17 +406,19 @@ def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, p
             bar.set_description("calibrate: uncertainty")
             uncertainty = uncertainty_at(problem, z)
             confound = confound_at(problem, z, constants_fitted)
+            drift = drift_test(problem, z, uncertainty["inflation"])
             residual_time, residual_gap, residual_current = problem.residual_series(z)
             rollouts = batch.rollouts
             bar.update()
         calibrated = problem.constants(z[: problem.p])
         bar.set_description("calibrate: validation")
+        drift_fitted = (problem.drift(z), problem.mid_time_s)
         validation, validation_rollouts = validate(
-            recording, calibrated, held_constants, n_fit, length, estimate, problem.sigma, nthread
+            recording, calibrated, held_constants, n_fit, length, estimate, problem.sigma, nthread, drift_fitted
         )
         bar.update()
-    found = verdict(problem.sigma[0], problem.sigma[1], residual_time, residual_gap)
-    if found.drift_mm is not None:
+    found = verdict(problem.sigma[0], problem.sigma[1], *drift, n_fit / recording.rate_hz)
+    if found.drift_mm is not None and DRIFT_NAME not in names:
         notes.append(drift_note(found.drift_mm, n_fit / recording.rate_hz))
     if uncertainty["inflation"] > 1.5:
         notes.append(
@@ -422,9 +427,12 @@ def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, p
             f"{1 / uncertainty['inflation']:.2g} of the samples as independent."
         )
     values = calibrated.as_dict() | {"delay_ms": delay.delay_ms if delay is not None else 0.0}
+    nominal_values = nominal.as_dict() | {"delay_ms": 0.0}
+    if DRIFT_NAME in names:
+        values[DRIFT_NAME], nominal_values[DRIFT_NAME] = drift_fitted[0], 0.0
     return dict(
         values=values,
-        nominal=nominal.as_dict() | {"delay_ms": 0.0},
+        nominal=nominal_values,
         fitted=names,
         ci95=uncertainty["ci95"],
         std=uncertainty["std"],
@@ -443,8 +451,11 @@ def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, p
         rollouts=rollouts + validation_rollouts,
         notes=notes,
         verdict=found,
+        drift_origin_s=problem.mid_time_s,
         diagnostics={
             "variance_inflation": uncertainty["inflation"],
+            "drift_mm_per_s": drift[0],
+            "drift_t": drift[1],
             "lag1_autocorrelation_gap": uncertainty["lag1_gap"],
             "lag1_autocorrelation_current": uncertainty["lag1_current"],
             "bootstrap_blocks": uncertainty["blocks"],

@@ -47,6 +47,10 @@ _Pair: TypeAlias = tuple[np.ndarray, np.ndarray]
 #: Forward-difference steps: ln of a plugin constant, and the initial states (gap [mm],
 #: velocity [mm/s], current [A]).  The sensor's columns are analytic.
 _STEP_LOG = 1e-6
+#: A linear drift of the sensor's offset [mm/s] about the fitted part's mean time: fitted when
+#: asked for, and the column of ``uncertainty.drift_test``'s score test; not a constant of the
+#: twin (the run configuration has no drift).
+DRIFT_NAME = "sensor_offset_drift_mm_per_s"
 _STEP_STATE = (1e-6, 1e-4, 1e-6)
 
 
@@ -64,9 +68,10 @@ def post_rest_gap_m() -> float:
 class Shooting:
     """The whitened multiple-shooting residual and its Jacobian (module docstring).
 
-    Unknowns z = [θ | x_b0 [mm] of airborne windows | ẋ_b0 [mm/s] of airborne windows | I_0 [A]
-    of every window], θ_j = ln(c_j/c_j,ref) for a constant c_j > 0, the offset in mm.  Windows
-    not airborne start on the post at rest; only their current is fitted.
+        Unknowns z = [θ | x_b0 [mm] of airborne windows | ẋ_b0 [mm/s] of airborne windows | I_0 [A]
+        of every window], θ_j = ln(c_j/c_j,ref) for a constant c_j > 0, the offset in mm, its drift
+    (``DRIFT_NAME``, optional) in mm/s about t̄, the fitted windows' mean time.  Windows
+        not airborne start on the post at rest; only their current is fitted.
     """
 
     def __init__(
@@ -78,8 +83,12 @@ class Shooting:
         sigma_gap_m: float,
         sigma_current_A: float,
         post_samples: np.ndarray | None = None,
+        *,
+        drift_mm_per_s: float = 0.0,
+        drift_origin_s: float | None = None,
     ):
         self.recording, self.batch, self.names = recording, batch, tuple(names)
+        self.drift_mm_per_s = drift_mm_per_s  # held, unless DRIFT_NAME is in names
         self.reference = reference
         self.sigma = (sigma_gap_m, sigma_current_A)
         windows = batch.windows
@@ -94,6 +103,10 @@ class Shooting:
         self.post = np.empty(0, dtype=int) if post_samples is None else np.asarray(post_samples, dtype=int)
         self.post_gap_m = post_rest_gap_m()
         self.measured_post = recording.gap_meas_m[self.post]
+        # t̄, where a drift of the offset is zero: the fitted windows' mean time
+        self.mid_time_s = float(np.mean(recording.time_s[self.index])) if drift_origin_s is None else drift_origin_s
+        self._air_dt = recording.time_s[self.index[self.air]] - self.mid_time_s
+        self._post_dt = recording.time_s[self.post] - self.mid_time_s
         self._last: tuple[bytes, _Prediction] | None = None  # (z, prediction) of the last rollout
         self._blocks: tuple[bytes, _Pair] | None = None  # (z, local blocks) of the last ``local_blocks``
         self._sensitivity: _Pair | None = None  # (z, ∂s*/∂θ) of the last ``projected_columns``
@@ -102,6 +115,8 @@ class Shooting:
     def constants(self, theta: np.ndarray) -> Constants:
         values = {}
         for name, t in zip(self.names, theta):
+            if name == DRIFT_NAME:
+                continue
             ref = getattr(self.reference, name)
             values[name] = ref + t if name == "sensor_offset_mm" else ref * math.exp(t)
         return self.reference.replace(**values)
@@ -109,9 +124,20 @@ class Shooting:
     def theta(self, constants: Constants) -> np.ndarray:
         out = []
         for name in self.names:
+            if name == DRIFT_NAME:
+                out.append(self.drift_mm_per_s)
+                continue
             value, ref = getattr(constants, name), getattr(self.reference, name)
             out.append(value - ref if name == "sensor_offset_mm" else math.log(value / ref))
         return np.array(out, dtype=float)
+
+    def drift(self, z: np.ndarray) -> float:
+        """ẋ_o [mm/s] at z: fitted if DRIFT_NAME is in names, else the one held."""
+        return float(z[self.names.index(DRIFT_NAME)]) if DRIFT_NAME in self.names else self.drift_mm_per_s
+
+    def measured(self, constants: Constants, gap_m: np.ndarray, drift_mm_per_s: float, dt_s) -> np.ndarray:
+        """x̂_meas of true gaps at times t̄ + dt_s, the offset x_o + ẋ_o·(t − t̄)."""
+        return constants.measured_gap_m(gap_m) + constants.readout_ratio * 1e-3 * drift_mm_per_s * dt_s
 
     def split(self, z: np.ndarray):
         p, a, n = self.p, self.n_air, self.n_windows
@@ -148,14 +174,14 @@ class Shooting:
             return self._last[1]
         constants = self.constants(z[: self.p])
         gap, current = self.batch.run(constants.plant(), *self.initial_states(z))
-        gap_meas = constants.measured_gap_m(gap[self.air])
+        gap_meas = self.measured(constants, gap[self.air], self.drift(z), self._air_dt)
         self._last = (key, (gap_meas, gap, current))
         return gap_meas, gap, current
 
     def post_prediction(self, z: np.ndarray) -> np.ndarray:
         """x̂_meas of the samples with the ball resting on the post, at the twin's rest gap."""
         constants = self.constants(z[: self.p])
-        return np.full(self.post.size, constants.measured_gap_m(self.post_gap_m))
+        return self.measured(constants, np.full(self.post.size, self.post_gap_m), self.drift(z), self._post_dt)
 
     def residual(self, z: np.ndarray) -> np.ndarray:
         gap_meas, _, current = self.predict(z)
@@ -205,15 +231,20 @@ class Shooting:
         columns = []
         for name in names:
             if name == "sensor_gain_mm_per_V":  # ∂x̂/∂ln K_s = (K_r/K_s)·(T_b − x_b − x_o)
-                d_gap = scale * (self.travel_m - gap0[self.air] - constants.sensor_offset_mm * 1e-3)
+                drift_m = 1e-3 * self.drift(z)
+                offset_air = constants.sensor_offset_mm * 1e-3 + drift_m * self._air_dt
+                offset_post = constants.sensor_offset_mm * 1e-3 + drift_m * self._post_dt
+                d_gap = scale * (self.travel_m - gap0[self.air] - offset_air)
                 d_current = np.zeros((self.n_windows, self.length))
-                d_post = np.full(
-                    self.post.size, scale * (self.travel_m - self.post_gap_m - constants.sensor_offset_mm * 1e-3)
-                )
+                d_post = scale * (self.travel_m - self.post_gap_m - offset_post)
             elif name == "sensor_offset_mm":  # ∂x̂/∂x_o = K_r/K_s, per mm
                 d_gap = np.full((self.n_air, self.length), scale * 1e-3)
                 d_current = np.zeros((self.n_windows, self.length))
                 d_post = np.full(self.post.size, scale * 1e-3)
+            elif name == DRIFT_NAME:  # an offset x_o + ẋ_o·(t − t̄): ∂x̂/∂ẋ_o = (K_r/K_s)·(t − t̄), per mm/s
+                d_gap = scale * 1e-3 * self._air_dt
+                d_current = np.zeros((self.n_windows, self.length))
+                d_post = scale * 1e-3 * self._post_dt
             else:
                 d_gap, d_current = self._plant_column(z, name, _STEP_LOG)
                 d_post = np.zeros(self.post.size)
@@ -246,7 +277,7 @@ class Shooting:
             else:
                 cs += step
             gap, current = self.batch.run(constants.plant(), xs, vs, cs)
-            gap_meas = constants.measured_gap_m(gap[self.air])
+            gap_meas = self.measured(constants, gap[self.air], self.drift(z), self._air_dt)
             gap_block[:, :, c] = (gap_meas - gap_meas0) / step / self.sigma[0]
             current_block[:, :, c] = (current - current0) / step / self.sigma[1]
         self._blocks = (z.tobytes(), (gap_block, current_block))

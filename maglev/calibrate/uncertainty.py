@@ -5,7 +5,8 @@ initial states too; the constants' block is s²·S⁻¹, S = J_θᵀ(I − P_s)J
 of the states' block of JᵀJ.  95 % intervals: Student's t with N − n degrees of freedom, by the
 delta method for θ = ln c, widened by the effective sample size n_eff = n/(1 + 2·Σ_k ρ_k) the
 residuals' autocorrelation gives, and by a bootstrap over blocks of windows when that is wider
-(a drift, a slow model error).  They still assume the model's structure: ``verdict`` says when
+(a drift, a slow model error); the offset's also by the post's contact sink (2 µm in the twin),
+a systematic error a rig's harder or softer post makes.  They still assume the model's structure: ``verdict`` says when
 the residual is far above what the sensor explains, and then they are not to be trusted.
 
 Identifiability: K_m and M enter the motion only as K_m/M (the acceleration is
@@ -28,7 +29,7 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.stats
 
-from maglev.calibrate.shooting import Shooting
+from maglev.calibrate.shooting import DRIFT_NAME, Shooting, post_rest_gap_m
 
 #: Blocks of the window bootstrap: consecutive windows over this long [s] resampled together,
 #: so a correlation slower than a window (a drift) is in the spread.
@@ -128,9 +129,15 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
     scale = np.sqrt(np.clip(np.diag(covariance), 1e-300, None))
     constants = problem.constants(z[: problem.p])
     std, ci95, ci_classical, ci_boot = {}, {}, {}, {}
+    # the post's contact (the ball sinks T_b + 2 µm into it in the twin; a rig's post is harder or
+    # softer): a systematic half-width on the offset the samples on the post pin
+    sink_mm = abs(post_rest_gap_m() - problem.travel_m) * 1e3 if problem.post.size else 0.0
     for j, name in enumerate(names):
-        unit = 1.0 if name == "sensor_offset_mm" else getattr(constants, name)  # θ = ln c: σ_c = c·σ_θ
+        linear = name in ("sensor_offset_mm", DRIFT_NAME)
+        unit = 1.0 if linear else getattr(constants, name)  # θ = ln c: σ_c = c·σ_θ
         ci95[name] = float(unit * half_theta[j])
+        if name == "sensor_offset_mm":
+            ci95[name] = math.hypot(ci95[name], sink_mm)
         std[name] = ci95[name] / t
         ci_classical[name] = float(unit * t * sd[j])
         ci_boot[name] = float(unit * boot_half[j])
@@ -144,6 +151,25 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
         "correlation": np.clip(correlation, -1, 1),
         "blocks": blocks,
     }
+
+
+def drift_test(problem: Shooting, z: np.ndarray, inflation: float) -> tuple[float, float]:
+    """The score (Lagrange-multiplier) test for a linear drift ẋ_o of the sensor's offset the fit
+    left out: with g the drift's column and P the projection on the fitted constants' (the
+    windows' states projected out of both), the drift the residual shows is
+    ẋ_o = gᵀr/(gᵀ(I − P)g) [mm/s], its t statistic ẋ_o/σ, σ² = s²·n/n_eff/(gᵀ(I − P)g).
+    Returns (ẋ_o [mm/s], t)."""
+    r = problem.residual(z)
+    s2 = float(r @ r) / (r.size - z.size)
+    g = problem.projected_columns(z, (DRIFT_NAME,))[:, 0]
+    if problem.p:
+        fitted = problem.projected_columns(z)
+        g = g - fitted @ np.linalg.lstsq(fitted, g, rcond=None)[0]
+    information = float(g @ g)
+    if information <= 0:
+        return 0.0, 0.0
+    rate = -float(g @ r) / information  # r(ẋ_o) ≈ r + g·ẋ_o is least at ẋ_o = −gᵀr/gᵀg
+    return rate, rate / math.sqrt(s2 * inflation / information)
 
 
 def confound_at(problem: Shooting, z: np.ndarray, fitted: Sequence[str]) -> dict | None:

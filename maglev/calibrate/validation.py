@@ -78,21 +78,23 @@ def predict_held_out(
     estimate: int,
     sigma: tuple[float, float],
     nthread: int | None = None,
+    drift: tuple[float, float] = (0.0, 0.0),
 ) -> HeldOutPrediction:
     """Windows of ``length`` samples from sample ``first`` on: each window's state estimated from
-    its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin."""
+    its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin;
+    ``drift`` = (ẋ_o [mm/s], t̄ [s]), a drift of the sensor's offset fitted, carried on."""
     post_level = constants.measured_gap_m(post_rest_gap_m())
     windows = make_windows(recording, first, len(recording), length, post_level_m=post_level, cover=True)
     head = Windows(windows.start, estimate, windows.airborne)
     with TwinBatch(recording, head, nthread) as batch:
-        problem = Shooting(recording, batch, (), constants, *sigma)
+        problem = Shooting(recording, batch, (), constants, *sigma, drift_mm_per_s=drift[0], drift_origin_s=drift[1])
         states = problem.initial_states(problem.solve_states(problem.guess(constants)))
         rollouts = batch.rollouts
     with TwinBatch(recording, windows, nthread) as batch:
         gap, current = batch.run(constants.plant(), *states)
         rollouts += batch.rollouts
-    gap_meas = constants.measured_gap_m(gap)
     index = windows.indices()
+    gap_meas = problem.measured(constants, gap, drift[0], recording.time_s[index] - drift[1])
     horizon = slice(estimate, length)
     return HeldOutPrediction(
         windows=windows,
@@ -114,9 +116,10 @@ def validate(
     estimate: int,
     sigma: tuple[float, float],
     nthread: int | None,
+    drift: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[Validation, int]:
-    """The held-out score of the calibrated constants, and of the nominal ones for comparison."""
-    calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread)
+    """The held-out score of the calibrated constants (and drift), and of the nominal ones for comparison."""
+    calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread, drift)
     reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread)
     index = calibrated.windows.indices()
     validation = Validation(

@@ -9,10 +9,11 @@ ADC's count.  A fit whose residual RMS exceeds ``LACK_OF_FIT_RATIO`` times the f
 channel does not fit: the model's structure, a sensor held wrong or a unit is amiss, and its
 intervals (which describe noise) are not to be trusted.
 
-Drift: the gap residual averaged over blocks of ``BLOCK_S``, a straight line fitted to the
-block means against time; a slope ``DRIFT_T`` standard errors from zero that moves the
-residual by more than ``DRIFT_FRACTION`` of the floor over the fit is reported as a drift of
-the sensor's offset (or of the plant), with its size.
+Drift: the windows' own initial states absorb a slow offset drift window by window, so it does
+not show in the residual's mean; it shows in what the states cannot absorb, the motion and the
+samples on the post.  ``uncertainty.drift_test`` is the score test for a linear drift of the
+offset left out of the fit; one ``DRIFT_T`` standard errors from zero that moves the reading by
+more than ``DRIFT_FRACTION`` of the floor over the fit is reported, with its size.
 """
 
 from __future__ import annotations
@@ -20,9 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from maglev.calibrate.uncertainty import BLOCK_S
+from maglev.calibrate.shooting import DRIFT_NAME
 from maglev.sim.fields import nominal_params
 from maglev.twin.sensor import SensorParams
 
@@ -53,36 +52,17 @@ class Verdict:
     text: str
 
 
-def drift_in(time_s: np.ndarray, gap_residual_m: np.ndarray) -> float | None:
-    """The change of the gap residual over the fit [m] if a drift shows, else None."""
-    keep = np.isfinite(gap_residual_m)
-    t, r = time_s[keep], gap_residual_m[keep]
-    if t.size == 0:
-        return None
-    block = np.floor(t / BLOCK_S).astype(int)
-    labels, inverse, counts = np.unique(block, return_inverse=True, return_counts=True)
-    if labels.size < 4:
-        return None
-    means = np.bincount(inverse, r) / counts
-    centres = np.bincount(inverse, t) / counts
-    design = np.column_stack([np.ones_like(centres), centres - centres.mean()])
-    coef, *_ = np.linalg.lstsq(design, means, rcond=None)
-    scatter = means - design @ coef
-    se = math.sqrt(float(scatter @ scatter) / (labels.size - 2) / float(np.sum(design[:, 1] ** 2)))
-    change = float(coef[1] * (centres[-1] - centres[0]))
-    floor_gap, _ = noise_floor()
-    if abs(coef[1]) > DRIFT_T * se and abs(change) > DRIFT_FRACTION * floor_gap:
-        return change
-    return None
-
-
-def verdict(sigma_gap_m: float, sigma_current_A: float, time_s: np.ndarray, gap_residual_m: np.ndarray) -> Verdict:
-    """The fit's verdict from its residual RMS per channel and its gap residual series."""
+def verdict(
+    sigma_gap_m: float, sigma_current_A: float, drift_mm_per_s: float, drift_t: float, span_s: float
+) -> Verdict:
+    """The fit's verdict from its residual RMS per channel and the drift test
+    (``uncertainty.drift_test``: the drift the residual shows [mm/s], its t statistic)."""
     floor_gap, floor_current = noise_floor()
     gap_ratio = sigma_gap_m / floor_gap if math.isfinite(sigma_gap_m) else 0.0
     current_ratio = sigma_current_A / floor_current
     fits = gap_ratio <= LACK_OF_FIT_RATIO and current_ratio <= LACK_OF_FIT_RATIO
-    drift = drift_in(time_s, gap_residual_m)
+    change_mm = drift_mm_per_s * span_s
+    drifts = abs(drift_t) > DRIFT_T and abs(change_mm) * 1e-3 > DRIFT_FRACTION * floor_gap
     floors = (
         f"residual RMS {sigma_gap_m * 1e6:.3g} µm and {sigma_current_A * 1e3:.3g} mA, {gap_ratio:.2g} and "
         f"{current_ratio:.2g} times what the sensor explains ({floor_gap * 1e6:.3g} µm, {floor_current * 1e3:.3g} mA: "
@@ -96,7 +76,7 @@ def verdict(sigma_gap_m: float, sigma_current_A: float, time_s: np.ndarray, gap_
             "noise, not this error, and are not to be trusted: check the units, the sensor's constants held, "
             "and the recording."
         )
-    return Verdict(gap_ratio, current_ratio, fits, None if drift is None else drift * 1e3, text)
+    return Verdict(gap_ratio, current_ratio, fits, change_mm if drifts else None, text)
 
 
 def drift_note(drift_mm: float, span_s: float) -> str:
@@ -105,5 +85,5 @@ def drift_note(drift_mm: float, span_s: float) -> str:
         f"Drift: the gap residual moves by {drift_mm * 1e3:+.3g} µm over the {span_s:.3g} s fitted "
         f"({drift_mm / span_s * 1e3:+.3g} µm/s), a slow change of the sensor's offset or of the plant that the "
         "constants cannot follow; the intervals are widened by the bootstrap over windows, but the values may "
-        "be biased. Re-zero the sensor, or calibrate a shorter stretch."
+        f"be biased. Fit it (--fit ...,{DRIFT_NAME}), re-zero the sensor, or calibrate a shorter stretch."
     )
