@@ -6,7 +6,13 @@ constant perturbed (K_m +10 %, R_c −20 %, L_c +20 %, sensor gain +5 %, offset 
 The wall time is that of ``calibrate`` (reading the CSV included), default settings: every
 60 ms window of the first 16 s.
 
-Run: ``python -m benchmarks.bench_calibrate`` (``--json`` for the numbers).
+Coverage (issue #25), the long version of the test's 20 recordings: ``COVERAGE_RECORDINGS``
+recordings of ``COVERAGE_DURATION_S`` with the same constants and independent sensor noise;
+for each fitted constant, the fraction whose 95 % interval holds the truth (at least 90 %
+asked), and how the interval compares with the errors' own spread.
+
+Run: ``python -m benchmarks.bench_calibrate`` (``--json`` for the numbers; ``--coverage`` for
+the coverage, some minutes).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from benchmarks.common import machine
 from benchmarks.recordings import twin_recording
@@ -79,7 +86,38 @@ def main() -> dict:
     }
 
 
+COVERAGE_RECORDINGS = 50
+COVERAGE_DURATION_S = 6.0
+
+
+def coverage(recordings: int = COVERAGE_RECORDINGS, duration_s: float = COVERAGE_DURATION_S) -> dict:
+    """How often each fitted constant's 95 % interval holds the truth over independent noise."""
+    settings = dict(PERTURBED, stop_s=0.0)
+    inside: dict[str, int] = {}
+    errors: dict[str, list[float]] = {}
+    widths: dict[str, list[float]] = {}
+    for k in range(recordings):
+        made = twin_recording(duration_s, **settings | dict(seed=1000 + k))
+        with tempfile.TemporaryDirectory() as folder:
+            calibration = calibrate(load_recording(made.write_csv(Path(folder) / "r.csv")), progress=False)
+        for name in calibration.fitted_constants:
+            error = calibration.values[name] - made.truth[name]
+            inside[name] = inside.get(name, 0) + int(abs(error) <= calibration.ci95[name])
+            errors.setdefault(name, []).append(error)
+            widths.setdefault(name, []).append(calibration.ci95[name])
+    out = {}
+    print(f"coverage of the 95 % intervals, {recordings} recordings of {duration_s:g} s (independent noise):")
+    for name, count in inside.items():
+        spread = 1.96 * float(np.std(errors[name]))
+        out[name] = {"covered": count / recordings, "mean_half_width": float(np.mean(widths[name])), "spread95": spread}
+        print(
+            f"  {name:<22}{count / recordings:6.0%} covered; mean half-width {np.mean(widths[name]):.3g}, "
+            f"1.96·std of the errors {spread:.3g}"
+        )
+    return out
+
+
 if __name__ == "__main__":
-    result = main()
+    result = coverage() if "--coverage" in sys.argv else main()
     if "--json" in sys.argv:
         json.dump(result, sys.stdout, indent=2)

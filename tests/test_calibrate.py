@@ -167,17 +167,27 @@ def test_a_note_that_no_longer_applies_is_not_shown():
 
 
 def test_the_held_out_span_is_held_out_whole(twin_runs):
-    """Every sample after the fitted part is predicted and scored, the ball resting on the post
-    included (piv-from-post puts it down at the end), and none of them is fitted."""
+    """Every sample of the held-out span is predicted and scored and none is fitted; a run put
+    down at the end keeps its final rest in the fit (it pins the offset), before which the span
+    ends.  A span with the ball on the post scores the resting windows too."""
     made, recording, calibration = twin_runs["piv-from-post"]
     v = calibration.validation
-    n_fit = round(calibration.fit_end_s * recording.rate_hz)
-    scored = np.unique(np.round(v.time_s.ravel() * recording.rate_hz).astype(int))
-    assert set(range(n_fit, len(recording))) <= set(scored.tolist())
-    resting = made.true_gap_m[n_fit:] >= twin.PlantParams.from_model(twin.load_model()).travel_m - 1e-5
-    assert resting.sum() > 100  # the put-down is in the held-out span, and scored
-    assert np.all(np.isfinite(v.predicted_gap_mm))
-    assert calibration.residual_time_s.max() < calibration.fit_end_s
+    rate = recording.rate_hz
+    first, stop = round(v.start_s * rate), round(v.end_s * rate)
+    scored = set(np.round(v.time_s.ravel() * rate).astype(int).tolist())
+    assert set(range(first, stop)) <= scored
+    assert calibration.residual_time_s.max() < calibration.fit_end_s <= v.start_s
+    travel = twin.PlantParams.from_model(twin.load_model()).travel_m
+    assert np.all(made.true_gap_m[stop:] >= travel - 1e-5)  # after the span: resting only
+    assert any("rests on the post from" in note for note in calibration.notes)
+    # scored over the put-down itself: the resting windows are in the score
+    truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
+    window = round(calibration.window_s * rate)
+    held = cal.predict_held_out(
+        recording, truth, first, window, round(v.estimate_s * rate), (calibration.sigma_gap_m, 2e-3)
+    )
+    assert not held.windows.airborne.all() and held.windows.start[-1] + window == len(recording)
+    assert np.isfinite(held.nrmse_gap)
 
 
 def test_a_plant_fit_through_a_miscalibrated_sensor_says_it_does_not_fit():

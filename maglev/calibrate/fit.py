@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from maglev.calibrate.constants import QUANTITIES, nominal_constants
+from maglev.calibrate.constants import QUANTITIES, Constants, nominal_constants
 from maglev.calibrate.delay import DelayFit, fit_delay
 from maglev.calibrate.plausibility import SENSOR_TOLERANCE_M
 from maglev.calibrate.recording import Recording, RecordingError
@@ -322,9 +322,11 @@ def calibrate(
     """
     started = time.perf_counter()
     names, fixed, notes = _check_fit(fit, fixed, recording)
-    length, n_fit, estimate = _check_split(recording, window_s, holdout_fraction)
+    stop = final_rest_start(recording, nominal_constants().replace(**fixed))
+    length, n_fit, estimate = _check_split(recording, window_s, holdout_fraction, stop)
+    stop = min(len(recording), max(stop, n_fit + length))
     with captured_warnings() as warnings:
-        found = _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, progress, nthread)
+        found = _fit(recording, names, fixed, notes, length, (n_fit, stop), estimate, max_windows, progress, nthread)
     if warnings.count:
         found["notes"].append(
             f"MuJoCo warned {warnings.count} time(s) while the twin ran (first: {warnings.messages[0]!r}): "
@@ -347,8 +349,10 @@ def calibrate(
     )
 
 
-def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, progress, nthread) -> dict:
-    """The steps of ``calibrate``: what it found, as ``Calibration``'s fields."""
+def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, progress, nthread) -> dict:
+    """The steps of ``calibrate``: what it found, as ``Calibration``'s fields.  ``split`` is
+    (n_fit, stop): windows fitted in [0, n_fit), held out [n_fit, stop), resting after stop."""
+    n_fit, stop = split
     nominal = nominal_constants()
     held_constants = nominal.replace(**fixed)  # the model's, with the user's values where given
     constants_fitted = tuple(name for name in names if name != "delay_ms")  # the drift among them
@@ -377,7 +381,12 @@ def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, p
             )
         start = seed_constants(recording, windows, constants_fitted, held_constants)
         post = resting_samples(recording, start.km, start.mass_kg, params.gravity_m_s2)
-        post = post[post < n_fit]  # the held-out part is held out whole, its resting samples too
+        post = post[(post < n_fit) | (post >= stop)]  # the held-out span is held out whole, resting or not
+        if stop < len(recording):
+            notes.append(
+                f"The ball rests on the post from {stop / recording.rate_hz:.3f} s to the end: those samples are "
+                "fitted (they pin the sensor's offset), and the held-out span ends there."
+            )
         if post.size == 0 and "sensor_offset_mm" in constants_fitted:
             notes.append(
                 "No samples with the ball resting on the post in the fitted part: the sensor's offset and gain "
@@ -414,7 +423,7 @@ def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, p
         bar.set_description("calibrate: validation")
         drift_fitted = (problem.drift(z), problem.mid_time_s)
         validation, validation_rollouts = validate(
-            recording, calibrated, held_constants, n_fit, length, estimate, problem.sigma, nthread, drift_fitted
+            recording, calibrated, held_constants, (n_fit, stop), length, estimate, problem.sigma, nthread, drift_fitted
         )
         bar.update()
     found = verdict(problem.sigma[0], problem.sigma[1], *drift, n_fit / recording.rate_hz)
@@ -468,8 +477,24 @@ def _fit(recording, names, fixed, notes, length, n_fit, estimate, max_windows, p
     )
 
 
-def _check_split(recording: Recording, window_s: float, holdout_fraction: float) -> tuple[int, int, int]:
-    """(window length, samples fitted, samples of a held-out window's state estimate), checked."""
+def final_rest_start(recording: Recording, held: Constants) -> int:
+    """The first sample of the stretch at the recording's end with the ball resting on the post
+    (``len(recording)`` if it does not end resting): the session's put-down."""
+    params = nominal_params()
+    resting = resting_samples(recording, held.km, held.mass_kg, params.gravity_m_s2)
+    n = len(recording)
+    if resting.size == 0 or resting[-1] != n - 1:
+        return n
+    breaks = np.flatnonzero(np.diff(resting) != 1)
+    return int(resting[breaks[-1] + 1]) if breaks.size else int(resting[0])
+
+
+def _check_split(recording: Recording, window_s: float, holdout_fraction: float, stop: int) -> tuple[int, int, int]:
+    """(window length, samples fitted, samples of a held-out window's state estimate), checked.
+
+    The held-out span is the ``holdout_fraction`` of the recording that ends at ``stop``, the
+    start of the final rest on the post: a run put down at the end keeps its resting samples
+    in the fit, where they pin the sensor's offset, and the held-out span is held out whole."""
     if not (isinstance(holdout_fraction, (int, float)) and 0 < holdout_fraction < 0.9):
         raise ConfigError(f"holdout_fraction = {holdout_fraction!r}: must be in (0, 0.9)")
     if not (isinstance(window_s, (int, float)) and math.isfinite(window_s)):
@@ -481,13 +506,15 @@ def _check_split(recording: Recording, window_s: float, holdout_fraction: float)
             f"window_s = {window_s!r} s: must be longer than the {ESTIMATE_S * 1e3:g} ms a held-out "
             f"window's state is estimated from, by at least 3 samples"
         )
-    n_fit = int(round(len(recording) * (1 - holdout_fraction)))
-    if len(recording) - n_fit < length:
+    held_out = len(recording) - int(round(len(recording) * (1 - holdout_fraction)))
+    if held_out < length:
         raise RecordingError(
             f"{Path(recording.source).name}: the held-out part "
-            f"({(len(recording) - n_fit) / recording.rate_hz:.3g} s) must hold at least one "
-            f"{window_s * 1e3:g} ms window"
+            f"({held_out / recording.rate_hz:.3g} s) must hold at least one {window_s * 1e3:g} ms window"
         )
+    n_fit = stop - held_out
+    if n_fit < 3 * length:
+        n_fit = int(round(len(recording) * (1 - holdout_fraction)))  # too little flight before the rest
     return length, n_fit, estimate
 
 

@@ -1,8 +1,9 @@
 """The held-out part of the recording, predicted by the twin and scored.
 
-The last ``holdout_fraction`` of the recording is not fitted, not even its samples resting on
-the post.  It is cut into windows, the last ending at the recording's end so that every sample
-is scored, the ball flying or resting (a resting window starts on the post); each window's
+The last ``holdout_fraction`` of the recording (before the final rest on the post, if the run
+is put down at the end: those samples pin the offset) is not fitted, not even its samples
+resting on the post.  It is cut into windows, the last ending at the span's end so that every
+sample is scored, the ball flying or resting (a resting window starts on the post); each window's
 state is estimated from its first ``ESTIMATE_S`` (20 ms) with the calibrated constants, and
 the rest of the window is predicted.  The score is
 NRMSE = ‖y − ŷ‖/‖y − ȳ‖ per channel over the predicted samples (0 is perfect; MATLAB's
@@ -79,12 +80,15 @@ def predict_held_out(
     sigma: tuple[float, float],
     nthread: int | None = None,
     drift: tuple[float, float] = (0.0, 0.0),
+    stop: int | None = None,
 ) -> HeldOutPrediction:
     """Windows of ``length`` samples from sample ``first`` on: each window's state estimated from
-    its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin;
+    its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin,
+    every sample up to ``stop`` (None: the recording's end) scored;
     ``drift`` = (ẋ_o [mm/s], t̄ [s]), a drift of the sensor's offset fitted, carried on."""
     post_level = constants.measured_gap_m(post_rest_gap_m())
-    windows = make_windows(recording, first, len(recording), length, post_level_m=post_level, cover=True)
+    end = len(recording) if stop is None else stop
+    windows = make_windows(recording, first, end, length, post_level_m=post_level, cover=True)
     head = Windows(windows.start, estimate, windows.airborne)
     with TwinBatch(recording, head, nthread) as batch:
         problem = Shooting(recording, batch, (), constants, *sigma, drift_mm_per_s=drift[0], drift_origin_s=drift[1])
@@ -111,7 +115,7 @@ def validate(
     recording: Recording,
     fitted: Constants,
     nominal: Constants,
-    first: int,
+    span: tuple[int, int],
     length: int,
     estimate: int,
     sigma: tuple[float, float],
@@ -119,12 +123,13 @@ def validate(
     drift: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[Validation, int]:
     """The held-out score of the calibrated constants (and drift), and of the nominal ones for comparison."""
-    calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread, drift)
-    reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread)
+    first, stop = span
+    calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread, drift, stop)
+    reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread, stop=stop)
     index = calibrated.windows.indices()
     validation = Validation(
         start_s=first / recording.rate_hz,
-        end_s=len(recording) / recording.rate_hz,
+        end_s=stop / recording.rate_hz,
         windows=len(calibrated.windows),
         estimate_s=estimate / recording.rate_hz,
         horizon_s=(length - estimate) / recording.rate_hz,
