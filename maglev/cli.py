@@ -408,7 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--fit",
         metavar="NAMES",
         help="what to fit, comma-separated (default: km, coil_resistance_ohm, "
-        "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms)",
+        "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms; add sensor_offset_drift_mm_per_s "
+        "for a drifting sensor)",
     )
     cal.add_argument(
         "--fix",

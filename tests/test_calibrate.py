@@ -130,6 +130,7 @@ def test_calibrated_twin_predicts_the_held_out_segment_as_well_as_the_truth(twin
             round(calibration.window_s * recording.rate_hz),
             round(v.estimate_s * recording.rate_hz),
             (calibration.sigma_gap_m, calibration.sigma_current_A),
+            stop=round(v.end_s * recording.rate_hz),
         )
         assert v.nrmse_gap <= 1.05 * best.nrmse_gap, case
         assert v.nrmse_current <= 1.05 * best.nrmse_current, case

@@ -6,7 +6,8 @@ of the states' block of JᵀJ.  95 % intervals: Student's t with N − n degrees
 delta method for θ = ln c, widened by the effective sample size n_eff = n/(1 + 2·Σ_k ρ_k) the
 residuals' autocorrelation gives, and by a bootstrap over blocks of windows when that is wider
 (a drift, a slow model error); the offset's also by the post's contact sink (2 µm in the twin),
-a systematic error a rig's harder or softer post makes.  They still assume the model's structure: ``verdict`` says when
+a systematic error a rig's harder or softer post makes (and the drift's, √2·sink/Δt over the
+time Δt between the rests).  They still assume the model's structure: ``verdict`` says when
 the residual is far above what the sensor explains, and then they are not to be trusted.
 
 Identifiability: K_m and M enter the motion only as K_m/M (the acceleration is
@@ -138,6 +139,10 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
         ci95[name] = float(unit * half_theta[j])
         if name == "sensor_offset_mm":
             ci95[name] = math.hypot(ci95[name], sink_mm)
+        elif name == DRIFT_NAME and problem.post.size:  # two rests, each uncertain by the sink, Δt apart
+            span_s = float(np.ptp(problem.recording.time_s[problem.post]))
+            if span_s > 0:
+                ci95[name] = math.hypot(ci95[name], math.sqrt(2) * sink_mm / span_s)
         std[name] = ci95[name] / t
         ci_classical[name] = float(unit * t * sd[j])
         ci_boot[name] = float(unit * boot_half[j])
