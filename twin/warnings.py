@@ -1,14 +1,19 @@
 """MuJoCo's warnings, counted and kept instead of written to ``MUJOCO_LOG.TXT``.
 
-MuJoCo reports a warning (``mju_warning``: "Nan, Inf or huge value in QACC", "simulation is
-unstable" …) through its user warning callback; with none installed it prints it and
-appends it to ``MUJOCO_LOG.TXT`` in the working directory.  ``captured_warnings()`` installs
-a callback for the duration of a ``with`` block that counts the warnings and keeps their
-text, and restores the default handler on every exit path:
+MuJoCo reports a warning (``mju_warning``: "Nan, Inf or huge value in QACC …", "Too many
+contacts …") through one process-wide user callback; with none installed it prints the text
+and appends it to ``MUJOCO_LOG.TXT`` in the working directory, outside any output directory.
+``captured_warnings()`` installs a callback for the extent of a ``with`` block that counts
+the warnings and keeps the first few distinct texts, and restores the handler that was
+installed before on every exit path:
 
     with captured_warnings() as warnings:
-        ...                                   # step, roll out
-    warnings.count, warnings.messages         # how many, and what they said
+        ...                                   # build, step, roll out
+    warnings.count, warnings.messages         # how many, and the first distinct texts
+
+MuJoCo warns once per kind per ``MjData`` (``mj_warning`` counts repeats in
+``data.warning`` without calling the callback again), so ``count`` is the number of warnings
+MuJoCo raised, not the number of steps that were unstable.
 """
 
 from __future__ import annotations
@@ -20,31 +25,39 @@ from dataclasses import dataclass, field
 
 import mujoco
 
-#: At most this many messages are kept (the count goes on).
-MAX_MESSAGES = 100
+#: At most this many distinct messages are kept (the count goes on).
+MAX_MESSAGES = 5
 
 
 @dataclass
 class CapturedWarnings:
-    """MuJoCo's warnings in a ``captured_warnings`` block: how many, and the first messages."""
+    """MuJoCo's warnings in a ``captured_warnings`` block: how many, and the first distinct texts."""
 
     count: int = 0
     messages: list[str] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
-    def _record(self, message: str) -> None:
+    @property
+    def first(self) -> str:
+        """The first warning's text ("" if there was none)."""
+        return self.messages[0] if self.messages else ""
+
+    def record(self, message: str) -> None:
+        """Count one warning; keep its text if it is new and fewer than MAX_MESSAGES are kept."""
+        text = str(message).strip()
         with self._lock:  # mujoco.rollout warns from its worker threads
             self.count += 1
-            if len(self.messages) < MAX_MESSAGES:
-                self.messages.append(str(message).strip())
+            if len(self.messages) < MAX_MESSAGES and text not in self.messages:
+                self.messages.append(text)
 
 
 @contextlib.contextmanager
 def captured_warnings() -> Iterator[CapturedWarnings]:
     """Count MuJoCo's warnings in the block and keep their text; none reaches ``MUJOCO_LOG.TXT``."""
     captured = CapturedWarnings()
-    mujoco.set_mju_user_warning(captured._record)
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(captured.record)
     try:
         yield captured
     finally:
-        mujoco.set_mju_user_warning(None)
+        mujoco.set_mju_user_warning(previous)
