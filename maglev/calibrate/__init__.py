@@ -19,11 +19,15 @@ predicted.  One module a step, in the order ``calibrate`` runs them (each docstr
 equations and choices of its step):
 
 - ``recording``: a rig's run read from CSV or QUARC's ``.mat``, checked, in SI units;
+- ``plausibility``: each column against the plant's limits (travel, ADC reach, 0–3 A, the rail,
+  the unstable time constant), before any fit, naming the likely unit mistake;
 - ``delay``: the transport delay on the current command, from the PI current loop's law;
 - ``seeds``: where the fit starts, and the samples with the ball resting on the post;
 - ``windows``: the shooting windows, and the twin run over all of them as one batch;
 - ``shooting``: the multiple-shooting residual, its Jacobian and the solver;
-- ``uncertainty``: intervals and correlations at the optimum, and what K_m and M share;
+- ``uncertainty``: intervals and correlations at the optimum (the residuals' autocorrelation,
+  a bootstrap over blocks of windows), the score test for a drift, what K_m and M share;
+- ``verdict``: does the model fit (the residual against the sensor's noise floor), and a drift;
 - ``validation``: the held-out prediction and its NRMSE, calibrated against nominal;
 - ``fit``: ``calibrate``, which runs the steps, and its result ``Calibration``;
 - ``report``: ``results.md``, ``calibration.json``, ``calibrated.toml`` and the figures;
@@ -41,7 +45,7 @@ from maglev.calibrate.constants import (
     nominal_constants,
     true_gap_m,
 )
-from maglev.calibrate.fit import DEFAULT_FIT, Calibration, calibrate
+from maglev.calibrate.fit import DEFAULT_FIT, FITTABLE, Calibration, calibrate
 from maglev.calibrate.recording import Recording, RecordingError, load_recording
 from maglev.calibrate.report import OUTPUT_FILES, write_calibration
 from maglev.calibrate.validation import predict_held_out
@@ -49,6 +53,7 @@ from maglev.calibrate.windows import TwinBatch, Windows
 
 __all__ = [
     "DEFAULT_FIT",
+    "FITTABLE",
     "OUTPUT_FILES",
     "PLANT_NAMES",
     "QUANTITIES",

@@ -1,11 +1,15 @@
 """``calibrate``: every step of the fit in turn, and what it found, ``Calibration``.
 
 In order: the delay from the current loop (``delay``); the fitted part (all but the last
-``holdout_fraction``) cut into windows (``windows``), the seeds and the samples resting on the
-post (``seeds``); the multiple-shooting fit (``shooting``), whitened by σ_x = 10 µm and
-σ_I = 2 mA, then σ_x and σ_I set to the residuals' RMS per channel and the fit repeated; the
-intervals and the K_m/M confound at the optimum (``uncertainty``); the held-out score
-(``validation``).
+``holdout_fraction`` before the final rest on the post) cut into windows (``windows``), the
+seeds and the samples resting on the post outside the held-out span (``seeds``); the
+multiple-shooting fit (``shooting``), whitened by σ_x = 10 µm and σ_I = 2 mA, then σ_x and σ_I
+set to the residuals' RMS per channel and the fit repeated; the intervals, the drift's score
+test and the K_m/M confound at the optimum (``uncertainty``); the held-out score
+(``validation``); the verdict against the sensor's noise floor (``verdict``).
+The twin runs inside ``twin.warnings.captured_warnings``: MuJoCo's warnings are counted into
+the result, never written to ``MUJOCO_LOG.TXT``.  Every option that cannot be honoured is a
+``ConfigError`` naming it.
 
 K_m and M enter the motion only as K_m/M, so one of them must be held: the default
 (``DEFAULT_FIT``) fits K_m with M at the model's value (a user weighs the ball:
