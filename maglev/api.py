@@ -523,15 +523,16 @@ def calibrate_recording(
     *,
     out_dir: Path | str | None = None,
     force: bool = False,
-    fit: Sequence[str] | None = None,
-    fixed: Mapping[str, float] | None = None,
+    fit: Sequence[str] | str | None = None,
+    fixed: Mapping[str, float | str] | None = None,
     columns: Mapping[str, str | int] | None = None,
-    rate_hz: float | None = None,
+    rate_hz: float | str | None = None,
     mat_variable: str | None = None,
     progress: bool = False,
 ) -> tuple[Calibration, Path]:
     """``maglev calibrate``: fit the plant's constants to a recording, written to ``out_dir``
-    (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went."""
+    (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``,
+    ``fixed`` values and ``rate_hz`` may be text as the command line has them (checked there)."""
     from maglev.calibrate import calibrate_command
     from maglev.outputs import fresh_out_dir, mark_latest
 

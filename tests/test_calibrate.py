@@ -20,6 +20,7 @@ from maglev import calibrate as cal
 from maglev import twin
 from maglev.calibrate import fit as cal_fit
 from maglev.calibrate import report as cal_report
+from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
@@ -129,6 +130,7 @@ def test_calibrated_twin_predicts_the_held_out_segment_as_well_as_the_truth(twin
             round(calibration.window_s * recording.rate_hz),
             round(v.estimate_s * recording.rate_hz),
             (calibration.sigma_gap_m, calibration.sigma_current_A),
+            stop=round(v.end_s * recording.rate_hz),
         )
         assert v.nrmse_gap <= 1.05 * best.nrmse_gap, case
         assert v.nrmse_current <= 1.05 * best.nrmse_current, case
@@ -144,11 +146,101 @@ def test_without_the_ball_on_the_post_the_report_says_so_and_the_intervals_widen
     calibration = cal.calibrate(recording, progress=False)
     assert calibration.resting_samples == 0
     assert any("resting on the post" in note for note in calibration.notes)
+    # it never touches the post: every window is airborne, classified against the post, not the top
+    assert np.max(made.true_gap_m) < twin.PlantParams.from_model(twin.load_model()).travel_m - 1e-3
+    assert calibration.airborne_windows == calibration.windows
     for name in calibration.fitted_constants:
         assert abs(calibration.values[name] - made.truth[name]) <= 3 * calibration.ci95[name], name
     names = calibration.fitted_constants
     gain, offset, km = (names.index(n) for n in ("sensor_gain_mm_per_V", "sensor_offset_mm", "km"))
     assert abs(calibration.correlation[km, gain]) > 0.95 and abs(calibration.correlation[km, offset]) > 0.95
+
+
+def test_a_note_that_no_longer_applies_is_not_shown():
+    """Without the ball on the post, holding the offset answers the note: it is not shown."""
+    settings = dict(TWIN_CASES["piv-hot-coil-levitating"], stop_s=0.0, sensor_offset_mm=0.0)
+    recording = _in_memory(twin_recording(4.0, **settings))
+    calibration = cal.calibrate(
+        recording, fixed={"sensor_offset_mm": 0.0}, fit=("km", "sensor_gain_mm_per_V"), progress=False
+    )
+    assert not any("resting on the post" in note for note in calibration.notes)
+    assert "resting on the post" not in calibration.summary_text()
+
+
+def test_the_held_out_span_is_held_out_whole(twin_runs):
+    """Every sample of the held-out span is predicted and scored and none is fitted; a run put
+    down at the end keeps its final rest in the fit (it pins the offset), before which the span
+    ends.  A span with the ball on the post scores the resting windows too."""
+    made, recording, calibration = twin_runs["piv-from-post"]
+    v = calibration.validation
+    rate = recording.rate_hz
+    first, stop = round(v.start_s * rate), round(v.end_s * rate)
+    scored = set(np.round(v.time_s.ravel() * rate).astype(int).tolist())
+    assert set(range(first, stop)) <= scored
+    assert calibration.residual_time_s.max() < calibration.fit_end_s <= v.start_s
+    travel = twin.PlantParams.from_model(twin.load_model()).travel_m
+    assert np.all(made.true_gap_m[stop:] >= travel - 1e-5)  # after the span: resting only
+    assert any("rests on the post from" in note for note in calibration.notes)
+    # scored over the put-down itself: the resting windows are in the score
+    truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
+    window = round(calibration.window_s * rate)
+    held = cal.predict_held_out(
+        recording, truth, first, window, round(v.estimate_s * rate), (calibration.sigma_gap_m, 2e-3)
+    )
+    assert not held.windows.airborne.all() and held.windows.start[-1] + window == len(recording)
+    assert np.isfinite(held.nrmse_gap)
+
+
+def test_a_plant_fit_through_a_miscalibrated_sensor_says_it_does_not_fit():
+    """Issue #25: K_m +11 % with an interval of ±0.28 % and no warning.  The sensor held at
+    Quanser's (gain 1.03, offset +0.2 mm in truth): the residual is far above the noise floor,
+    and the verdict says the intervals are not to be trusted."""
+    made = twin_recording(DURATION_S, sensor_gain_scale=1.03, sensor_offset_mm=0.2, seed=21)
+    calibration = cal.calibrate(_in_memory(made), fit=("km", "coil_resistance_ohm", "inductance_H"), progress=False)
+    assert not calibration.verdict.fits
+    assert calibration.verdict.gap_ratio > cal_verdict.LACK_OF_FIT_RATIO
+    assert "does NOT fit" in calibration.summary_text() and "not to be trusted" in calibration.summary_text()
+
+
+def test_a_drifting_offset_is_found_and_warned():
+    """Issue #25: a slow drift of the sensor's offset left K_m and the gain outside their
+    intervals with no word.  The score test finds the drift, within a third of its true rate."""
+    rate_mm_s = 0.005
+    made = twin_recording(DURATION_S, **TWIN_CASES["piv-from-post"] | dict(sensor_offset_drift_mm_per_s=rate_mm_s))
+    recording = _in_memory(made)
+    calibration = cal.calibrate(recording, progress=False)
+    assert any(note.startswith("Drift:") for note in calibration.notes)
+    assert calibration.verdict.drift_mm == pytest.approx(rate_mm_s * calibration.fit_end_s, rel=1 / 3)
+    # fitted, the drift is recovered and every interval holds the truth (the offset's at t̄)
+    drift = cal_fit.DRIFT_NAME
+    fitted = cal.calibrate(recording, fit=(*cal.DEFAULT_FIT, drift), progress=False)
+    truth = made.truth | {drift: rate_mm_s}
+    truth["sensor_offset_mm"] += rate_mm_s * fitted.drift_origin_s
+    for name in fitted.fitted_constants:
+        assert abs(fitted.values[name] - truth[name]) <= fitted.ci95[name], (name, fitted.values[name], truth[name])
+    assert not any(note.startswith("Drift:") for note in fitted.notes)
+    assert drift in fitted.summary_text()
+
+
+#: Repeated recordings: the same constants, independent noise (issue #25: "at least 90 %").
+COVERAGE_RECORDINGS = 20
+COVERAGE_AT_LEAST = 0.9
+
+
+@pytest.mark.slow
+def test_intervals_cover_the_truth_in_repeated_recordings():
+    """20 recordings of the twin (3 s each) with independent sensor noise: every fitted
+    constant's 95 % interval holds the truth in at least 90 % of them."""
+    covered: dict[str, int] = {}
+    settings = dict(TWIN_CASES["piv-from-post"], stop_s=0.0)
+    for k in range(COVERAGE_RECORDINGS):
+        made = twin_recording(3.0, **settings | dict(seed=100 + k))
+        calibration = cal.calibrate(_in_memory(made), progress=False)
+        for name in calibration.fitted_constants:
+            inside = abs(calibration.values[name] - made.truth[name]) <= calibration.ci95[name]
+            covered[name] = covered.get(name, 0) + int(inside)
+    for name, count in covered.items():
+        assert count >= COVERAGE_AT_LEAST * COVERAGE_RECORDINGS, (name, count, covered)
 
 
 def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
@@ -283,6 +375,13 @@ def test_outputs_round_trip(twin_runs, tmp_path):
     report = (tmp_path / "out" / "results.md").read_text()
     for name in cal.QUANTITIES:
         assert f"`{name}`" in report
+    # the terminal shows what results.md says: the verdict and every note, the same text
+    terminal = calibration.summary_text()
+    assert calibration.verdict.text.startswith("The model fits")
+    for line in calibration.verdict_lines():
+        assert f"- {line}" in report and f"- {line}" in terminal
+    for name in calibration.fitted_constants:
+        assert f"{calibration.ci95[name]:.3g}" in terminal
     for figure in ("residuals.png", "validation.png", "delay.png"):
         assert (tmp_path / "out" / figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -405,9 +504,125 @@ def test_bad_recordings_are_refused_naming_the_problem_and_nothing_is_written(ca
 def test_a_ball_that_never_lifts_off_is_refused(columns, tmp_path):
     on_post = np.full(columns["time_s"].size, 14.0)
     path = _write(tmp_path / "rec.csv", columns, gap_meas_mm=on_post)
-    with pytest.raises(cal.RecordingError, match="airborne in none"):
+    with pytest.raises(cal.RecordingError, match=r"gap_meas_mm\) holds 14 mm throughout: no motion"):
         cal.calibrate_command(path, tmp_path / "out", progress=False)
     assert not (tmp_path / "out").exists()
+
+
+# ---- units and plausibility, before any fit (issue #25) ------------------------------------------
+
+#: A column in the wrong unit: the change to the good recording, and what the one line must say.
+WRONG_UNITS = {
+    "mm under the metres column": (
+        lambda c: dict(gap_meas_mm=None, gap_meas_m=c["gap_meas_mm"]),
+        ["gap_meas_m", "millimetres under a metre column?", "--column gap_meas_m=gap_meas_m*0.001"],
+    ),
+    "metres under the mm column": (
+        lambda c: dict(gap_meas_mm=c["gap_meas_mm"] * 1e-3),
+        ["gap_meas_mm", "holds 0.00", "metres under a millimetre column?", "gap_meas_mm=gap_meas_mm*1000"],
+    ),
+    "current in mA": (
+        lambda c: dict(current_A=c["current_A"] * 1e3),
+        ["current_A", "milliamperes under an ampere column?", "current_A=current_A*0.001"],
+    ),
+    "time in ms": (
+        lambda c: dict(time_s=c["time_s"] * 1e3),
+        ["time_s steps by 1 s", "milliseconds under a second column?", "time_s=time_s*0.001"],
+    ),
+    "voltage in mV": (
+        lambda c: dict(voltage_V=c["voltage_V"] * 1e3),
+        ["voltage_V", "rail", "millivolts under a volt column?"],
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(WRONG_UNITS))
+def test_a_column_in_the_wrong_unit_is_named_with_the_likely_mistake(case, columns, tmp_path):
+    """Each limit is the plant's (travel, ADC reach, the coil's 0–3 A, the rail, the unstable
+    time constant): the one line names the column, what it holds and the unit it looks like."""
+    change, expected = WRONG_UNITS[case]
+    path = _write(tmp_path / "rec.csv", columns, **change(columns))
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(path)
+    message = str(error.value)
+    assert "\n" not in message
+    for text in expected:
+        assert text in message, (text, message)
+
+
+def test_the_unit_can_be_stated_instead_of_rewriting_the_file(columns, tmp_path):
+    good = cal.load_recording(_write(tmp_path / "good.csv", columns))
+    path = _write(
+        tmp_path / "rec.csv",
+        columns,
+        current_A=None,
+        I_mA=columns["current_A"] * 1e3,
+        time_s=columns["time_s"] * 1e3,
+    )
+    stated = cal.load_recording(path, {"current_A": "I_mA*0.001", "time_s": "time_s*1e-3"})
+    np.testing.assert_allclose(stated.current_A, good.current_A, rtol=1e-9)
+    assert stated.rate_hz == good.rate_hz
+    with pytest.raises(cal.RecordingError, match=r"column_map\['current_A'\] = 'I_mA\*milli'"):
+        cal.load_recording(path, {"current_A": "I_mA*milli"})
+
+
+#: Every refusal of the command line: its arguments (beside the recording) and what the line says.
+REFUSALS = {
+    "km and mass": (["--fit", "km,mass_kg"], "km and mass_kg together"),
+    "fix a fitted constant": (["--fix", "km=7e-5"], "--fix km: km is also in --fit"),
+    "fix not a number": (["--fit", "inductance_H", "--fix", "km=abc"], "--fix km='abc': not a number"),
+    "fix beyond the plant": (["--fix", "inductance_H=1e-30", "--fit", "km"], "--fix inductance_H=1e-30: must be"),
+    "fix the delay": (["--fit", "km", "--fix", "delay_ms=2"], "--fix delay_ms: cannot be held"),
+    "unknown fit": (["--fit", "km,gain"], "--fit: unknown constant(s) gain"),
+    "rate inf": (["--rate", "inf"], "--rate inf: must be a finite number"),
+    "rate text": (["--rate", "fast"], "--rate 'fast': not a number"),
+    "column scale": (["--column", "current_A=current_A*x"], "is not a number (SOURCE*SCALE"),
+    "column unknown": (["--column", "gap=gap_meas_mm"], "'gap' is not a recording column"),
+}
+
+
+@pytest.mark.parametrize("case", list(REFUSALS))
+def test_every_refusal_is_one_line_and_exit_2(case, columns, tmp_path, capsys):
+    from maglev.cli import main
+
+    arguments, expected = REFUSALS[case]
+    path = _write(tmp_path / "rec.csv", columns)
+    code = main(["calibrate", str(path), "--quiet", "--out", str(tmp_path / "out"), *arguments])
+    err = capsys.readouterr().err
+    assert code == 2 and expected in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_a_recording_in_another_encoding_or_with_an_over_long_field_is_refused(columns, tmp_path):
+    path = _write(tmp_path / "rec.csv", columns)
+    text = path.read_text()
+    (tmp_path / "latin.csv").write_bytes(text.replace("time_s", "time_s\xb5", 1).encode("latin-1"))
+    with pytest.raises(cal.RecordingError, match="is not UTF-8 text"):
+        cal.load_recording(tmp_path / "latin.csv")
+    (tmp_path / "utf16.csv").write_text(text, encoding="utf-16")  # with its byte-order mark: read
+    assert len(cal.load_recording(tmp_path / "utf16.csv")) == len(columns["time_s"])
+    lines = text.splitlines()
+    lines[5] = lines[5] + "," + "9" * 200_000
+    (tmp_path / "long.csv").write_text("\n".join(lines))
+    with pytest.raises(cal.RecordingError, match=r"line 6: not CSV calibrate can read"):
+        cal.load_recording(tmp_path / "long.csv")
+
+
+def test_mujoco_warnings_are_counted_not_logged(tmp_path, monkeypatch):
+    """A diverging model warns; the warning is counted and kept, and no MUJOCO_LOG.TXT appears."""
+    import mujoco
+
+    from maglev.twin.warnings import captured_warnings
+
+    monkeypatch.chdir(tmp_path)
+    model = twin.load_model()
+    data = mujoco.MjData(model)
+    with captured_warnings() as warnings:
+        data.qvel[:] = np.nan
+        mujoco.mj_step(model, data)
+    assert warnings.count >= 1 and warnings.messages and all(isinstance(m, str) for m in warnings.messages)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
 
 
 def test_a_non_numeric_cell_is_named(columns, tmp_path):

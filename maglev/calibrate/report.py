@@ -19,6 +19,7 @@ import numpy as np
 
 from maglev.calibrate.constants import QUANTITIES
 from maglev.calibrate.fit import Calibration
+from maglev.calibrate.shooting import DRIFT_NAME
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.sim.fields import nominal_params
 from maglev.twin.sensor import SensorParams
@@ -95,6 +96,11 @@ def calibrated_toml(calibration: Calibration) -> str:
         if name not in keys:
             value = c.values[name] if name in c.values else c.nominal[name]
             lines.append(f"# {name} = {_format(value)} {QUANTITIES[name][0]} not written: {why}.")
+    if DRIFT_NAME in c.fitted:
+        lines.append(
+            f"# {DRIFT_NAME} = {_format(c.values[DRIFT_NAME])} mm/s (±{_format(c.ci95[DRIFT_NAME])}) not written: "
+            f"the twin's sensor has no drift; sensor_offset_mm is its value at t = {c.drift_origin_s:.3f} s."
+        )
     lines.append("")
     for name in keys:
         unit = QUANTITIES[name][0]
@@ -122,6 +128,8 @@ def _interval_and_change(c: Calibration, key: str) -> tuple[str, str]:
         return f"resolution {1e3 / c.rate_hz:g} ms (one sample)", f"{value - nominal:+g} ms"
     if key == "sensor_offset_mm":
         return f"{c.ci95[key]:.2g} mm", f"{value - nominal:+.4f} mm"
+    if key == DRIFT_NAME:
+        return f"{c.ci95[key]:.2g} mm/s", f"{value - nominal:+.4g} mm/s"
     ci = c.ci95[key]
     return f"{_format(ci, 3)} {QUANTITIES[key][0]} ({ci / value * 100:.3f} %)", f"{(value / nominal - 1) * 100:+.3f} %"
 
@@ -147,6 +155,10 @@ def results_markdown(calibration: Calibration) -> str:
         "`mujoco.rollout`), each window started from its own estimated state, constants by "
         "`scipy.optimize.least_squares` with the windows' states projected out; see `docs/calibration.md`.",
         "",
+        "## Verdict",
+        "",
+        *[f"- {line}" for line in c.verdict_lines()],
+        "",
         "## Constants",
         "",
         "| constant | unit | nominal | calibrated | 95 % interval (±) | change from nominal |",
@@ -164,12 +176,21 @@ def results_markdown(calibration: Calibration) -> str:
             out.append(
                 f"| {what} `{key}` | {unit} | {_format(nominal)} | {_format(value, 6)} (held) | — | {c.held[key]} |"
             )
+    if DRIFT_NAME in c.fitted:
+        interval, change = _interval_and_change(c, DRIFT_NAME)
+        out.append(
+            f"| the offset's drift, about t = {c.drift_origin_s:.3f} s `{DRIFT_NAME}` | mm/s | 0 | "
+            f"**{_format(c.values[DRIFT_NAME], 6)}** | {interval} | {change} |"
+        )
+    diag = c.diagnostics
     out += [
         "",
-        "The intervals are ±t₀.₉₇₅·σ from covariance = s²·(JᵀJ)⁻¹ at the optimum, the windows' initial "
-        f"states eliminated; s² = {c.noise_variance_ratio:.3f} (whitened residuals), {c.degrees_of_freedom} "
-        "degrees of freedom.  They assume white residuals and a right model; they are not a bound on "
-        "model error.",
+        "The intervals are the larger of ±t₀.₉₇₅·σ from covariance = s²·(JᵀJ)⁻¹ at the optimum (the windows' "
+        f"initial states eliminated; s² = {c.noise_variance_ratio:.3f} of the whitened residuals, "
+        f"{c.degrees_of_freedom} degrees of freedom), widened by n/n_eff = {diag['variance_inflation']:.3g} for "
+        f"the residuals' autocorrelation (lag 1: {diag['lag1_autocorrelation_gap']:.2f} in the gap, "
+        f"{diag['lag1_autocorrelation_current']:.2f} in the current), and the 95 % spread of a bootstrap over "
+        f"{diag['bootstrap_blocks']} blocks of windows.  They describe the noise, not a model error: see the verdict.",
         "",
     ]
     if c.fitted_constants:
@@ -213,7 +234,6 @@ def results_markdown(calibration: Calibration) -> str:
         "- The delay acts ahead of the recorded voltage, so it is found from the current loop alone and is "
         "independent of the plant's constants."
     )
-    out += [f"- {note}" for note in c.notes]
     out.append("")
     if c.delay is not None:
         d = c.delay

@@ -1,8 +1,11 @@
 """The held-out part of the recording, predicted by the twin and scored.
 
-The last ``holdout_fraction`` of the recording is not fitted.  It is cut into windows; each
-window's state is estimated from its first ``ESTIMATE_S`` (20 ms) with the calibrated
-constants, and the rest of the window is predicted.  The score is
+The last ``holdout_fraction`` of the recording (before the final rest on the post, if the run
+is put down at the end: those samples pin the offset) is not fitted, not even its samples
+resting on the post.  It is cut into windows, the last ending at the span's end so that every
+sample is scored, the ball flying or resting (a resting window starts on the post); each window's
+state is estimated from its first ``ESTIMATE_S`` (20 ms) with the calibrated constants, and
+the rest of the window is predicted.  The score is
 NRMSE = ‖y − ŷ‖/‖y − ȳ‖ per channel over the predicted samples (0 is perfect; MATLAB's
 ``compare`` reports 100·(1 − NRMSE) %), for the calibrated and for the nominal constants.
 """
@@ -16,7 +19,7 @@ import numpy as np
 
 from maglev.calibrate.constants import Constants
 from maglev.calibrate.recording import Recording
-from maglev.calibrate.shooting import Shooting
+from maglev.calibrate.shooting import Shooting, post_rest_gap_m
 from maglev.calibrate.windows import TwinBatch, Windows, make_windows
 
 #: Held-out windows: the initial state is estimated from this much of each [s].
@@ -76,27 +79,33 @@ def predict_held_out(
     estimate: int,
     sigma: tuple[float, float],
     nthread: int | None = None,
+    drift: tuple[float, float] = (0.0, 0.0),
+    stop: int | None = None,
 ) -> HeldOutPrediction:
     """Windows of ``length`` samples from sample ``first`` on: each window's state estimated from
-    its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin."""
-    windows = make_windows(recording, first, len(recording), length)
+    its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin,
+    every sample up to ``stop`` (None: the recording's end) scored;
+    ``drift`` = (ẋ_o [mm/s], t̄ [s]), a drift of the sensor's offset fitted, carried on."""
+    post_level = constants.measured_gap_m(post_rest_gap_m())
+    end = len(recording) if stop is None else stop
+    windows = make_windows(recording, first, end, length, post_level_m=post_level, cover=True)
     head = Windows(windows.start, estimate, windows.airborne)
     with TwinBatch(recording, head, nthread) as batch:
-        problem = Shooting(recording, batch, (), constants, *sigma)
+        problem = Shooting(recording, batch, (), constants, *sigma, drift_mm_per_s=drift[0], drift_origin_s=drift[1])
         states = problem.initial_states(problem.solve_states(problem.guess(constants)))
         rollouts = batch.rollouts
     with TwinBatch(recording, windows, nthread) as batch:
         gap, current = batch.run(constants.plant(), *states)
         rollouts += batch.rollouts
-    gap_meas = constants.measured_gap_m(gap)
-    index, air = windows.indices(), windows.airborne
+    index = windows.indices()
+    gap_meas = problem.measured(constants, gap, drift[0], recording.time_s[index] - drift[1])
     horizon = slice(estimate, length)
     return HeldOutPrediction(
         windows=windows,
         estimate=estimate,
         gap_meas_m=gap_meas,
         current_A=current,
-        nrmse_gap=nrmse(gap_meas[air][:, horizon], recording.gap_meas_m[index][air][:, horizon]),
+        nrmse_gap=nrmse(gap_meas[:, horizon], recording.gap_meas_m[index][:, horizon]),
         nrmse_current=nrmse(current[:, horizon], recording.current_A[index][:, horizon]),
         rollouts=rollouts,
     )
@@ -106,19 +115,21 @@ def validate(
     recording: Recording,
     fitted: Constants,
     nominal: Constants,
-    first: int,
+    span: tuple[int, int],
     length: int,
     estimate: int,
     sigma: tuple[float, float],
     nthread: int | None,
+    drift: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[Validation, int]:
-    """The held-out score of the calibrated constants, and of the nominal ones for comparison."""
-    calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread)
-    reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread)
-    index, air = calibrated.windows.indices(), calibrated.windows.airborne
+    """The held-out score of the calibrated constants (and drift), and of the nominal ones for comparison."""
+    first, stop = span
+    calibrated = predict_held_out(recording, fitted, first, length, estimate, sigma, nthread, drift, stop)
+    reference = predict_held_out(recording, nominal, first, length, estimate, sigma, nthread, stop=stop)
+    index = calibrated.windows.indices()
     validation = Validation(
         start_s=first / recording.rate_hz,
-        end_s=len(recording) / recording.rate_hz,
+        end_s=stop / recording.rate_hz,
         windows=len(calibrated.windows),
         estimate_s=estimate / recording.rate_hz,
         horizon_s=(length - estimate) / recording.rate_hz,
@@ -127,8 +138,8 @@ def validate(
         nominal_nrmse_gap=reference.nrmse_gap,
         nominal_nrmse_current=reference.nrmse_current,
         time_s=recording.time_s[index],
-        measured_gap_mm=np.where(air[:, None], recording.gap_meas_m[index], np.nan) * 1e3,
-        predicted_gap_mm=np.where(air[:, None], calibrated.gap_meas_m, np.nan) * 1e3,
+        measured_gap_mm=recording.gap_meas_m[index] * 1e3,
+        predicted_gap_mm=calibrated.gap_meas_m * 1e3,
         measured_current_A=recording.current_A[index],
         predicted_current_A=calibrated.current_A,
     )

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from maglev.commands.options import FINITE, POSITIVE, checked, parse_pairs
-from maglev.sim.errors import ConfigError
+from maglev.commands.options import parse_pairs
 
 HELP = "fit the plant's constants to a recorded run (CSV or QUARC .mat)"
 
@@ -18,7 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--fit",
         metavar="NAMES",
         help="what to fit, comma-separated (default: km, coil_resistance_ohm, "
-        "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms)",
+        "inductance_H, sensor_gain_mm_per_V, sensor_offset_mm, delay_ms; add sensor_offset_drift_mm_per_s "
+        "for a drifting sensor)",
     )
     parser.add_argument(
         "--fix",
@@ -29,8 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--column",
         action="append",
-        metavar="NAME=SOURCE",
-        help="our column NAME is the recording's column SOURCE (a .mat file: its row number)",
+        metavar="NAME=SOURCE[*SCALE]",
+        help="our column NAME is the recording's column SOURCE (a .mat file: its row number), times SCALE "
+        "to NAME's unit (current_A=I_mA*0.001, time_s=time_s*0.001 for milliseconds)",
     )
     parser.add_argument("--rate", metavar="HZ", help="the sample rate the recording must have [Hz]")
     parser.add_argument("--mat-variable", help="the .mat file's variable holding the matrix")
@@ -43,18 +44,16 @@ def main(args: argparse.Namespace) -> int:
     from maglev.api import calibrate_recording
 
     columns = {key: int(v) if v.strip().isdigit() else v for key, v in parse_pairs(args.column, "--column").items()}
-    fixed = {key: checked(FINITE, value, f"--fix {key}") for key, value in parse_pairs(args.fix, "--fix").items()}
-    fit = [name.strip() for name in args.fit.split(",")] if args.fit is not None else None
-    if fit is not None and not all(fit):
-        raise ConfigError(f"--fit {args.fit!r}: must be names separated by commas, none empty")
+    # the calibration checks --fit, --fix and --rate itself (names, values, what can be honoured)
+    fixed = parse_pairs(args.fix, "--fix")
     calibration, out = calibrate_recording(
         args.recording,
         out_dir=args.out,
         force=args.force,
-        fit=fit,
+        fit=args.fit,
         fixed=fixed or None,
         columns=columns or None,
-        rate_hz=checked(POSITIVE, args.rate, "--rate"),
+        rate_hz=args.rate,
         mat_variable=args.mat_variable,
         progress=not args.quiet,
     )
