@@ -56,7 +56,7 @@ def scenario_figure(title: str, runs) -> Figure:
                 ax.axvline(result.outcome.t_end_s, color=color, ls=":", lw=1.0)
             ax_gap.annotate(
                 f"{result.outcome.status.value} at {result.outcome.t_end_s:.3f} s",
-                (result.outcome.t_end_s, result.trace["gap_m"][-1] * 1e3),
+                (result.outcome.t_end_s, result.trace["gap_m"][-1] * 1e3 if len(result.trace) else 0.0),
                 color=color,
                 fontsize=8,
                 xytext=(5, 5),

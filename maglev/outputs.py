@@ -218,6 +218,20 @@ def check_out_path(path: Path, force: bool = False, option: str = "--out", force
         raise ConfigError(f"{shown} exists and is not empty: choose another or pass {force_hint}")
 
 
+def check_file_path(path: Path, option: str) -> Path:
+    """A file a user named for an output (``--html FILE``): not a directory, in a directory that
+    exists.  A ConfigError naming ``option`` and the path otherwise."""
+    shown = f"{option} {str(path)!r}"
+    for ancestor in reversed(path.parents):
+        if ancestor.exists() and not ancestor.is_dir():
+            raise ConfigError(f"{shown}: {str(ancestor)!r} is a file, not a directory")
+    if path.is_dir():
+        raise ConfigError(f"{shown} is a directory: name a file in it (for example {str(path / 'replay.html')!r})")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{shown}: its directory {str(path.parent)!r} does not exist: create it first")
+    return path
+
+
 def _default_dir(kind: str) -> Path:
     """A fresh ``runs/<kind>/<UTC time>/`` (a ``-2``, ``-3``… suffix if two start in the same second)."""
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H-%M-%SZ")

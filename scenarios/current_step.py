@@ -59,6 +59,9 @@ def current_step_metrics(result: RunResult) -> dict:
         return {}
     t, current = result.trace["time_s"], result.trace["current_A"]
     after = t >= params["step_time_s"] - 1e-12
+    if not after.any():  # the run ended before the step: nothing to measure
+        keys = ("overshoot_pct", "peak_time_s", "rise_time_s", "settling_time_s", "steady_error_A", "ball_on_post")
+        return dict.fromkeys(keys)
     edge = edge_response(t[after], current[after], 0.0, params["step_A"], float(t[after][0]))
     tail = t >= t[-1] - 0.2 * (t[-1] - t[0])
     return {

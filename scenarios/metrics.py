@@ -34,6 +34,10 @@ def max_abs(x: np.ndarray) -> float:
     return float(np.max(np.abs(x))) if x.size else math.nan
 
 
+def maximum(x: np.ndarray) -> float:
+    return float(np.max(x)) if x.size else math.nan
+
+
 def saturation_times_s(
     current_cmd_A: np.ndarray, voltage_V: np.ndarray, voltage_limit_V: float, dt: float
 ) -> tuple[float, float]:

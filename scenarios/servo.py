@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from maglev.scenarios.metrics import max_abs, peak_to_peak, rms, saturation_times_s, window
+from maglev.scenarios.metrics import max_abs, maximum, peak_to_peak, rms, saturation_times_s, window
 from maglev.scenarios.scenario import Scenario
 from maglev.sim.config import RunConfig
 from maglev.sim.runner import RunResult, finite_or_none
@@ -38,7 +38,7 @@ def servo_metrics(result: RunResult) -> dict:
         "max_transient_error_mm": finite_or_none(max_abs(e_mm[transient])),
         "tracking_p2p_error_mm": finite_or_none(peak_to_peak(e_mm[tracking])),
         "tracking_rms_error_mm": finite_or_none(rms(e_mm[tracking])),
-        "max_current_A": finite_or_none(result.trace["current_A"].max()),
+        "max_current_A": finite_or_none(maximum(result.trace["current_A"])),
         "current_saturation_s": current_s,
         "voltage_saturation_s": voltage_s,
     }

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from maglev.sim.config import RunConfig
 from maglev.sim.design import ChainDescription, DesignPlant, design_plant, format_chain
-from maglev.sim.errors import ConfigError
+from maglev.sim.errors import ConfigError, raised_in_user_code, where
 
 if TYPE_CHECKING:
     from maglev.controllers.base import PositionController
@@ -25,8 +25,9 @@ def build_controller(config: RunConfig, plant: DesignPlant | None = None) -> Pos
     """The position controller ``config`` names, with its parameters, designed on ``plant``
     (default: the nominal twin at the run's rate and command delay).
 
-    A factory that rejects its parameters (a ValueError: e.g. eq. (24) outside its domain)
-    is the user's input at fault: it becomes a ConfigError naming the controller.
+    A factory that rejects its parameters (a ValueError: e.g. eq. (24) outside its domain),
+    or a user's factory that fails in their own code, is the user's input at fault: it becomes
+    a ConfigError naming the controller (its cause chained, for ``--debug``).
     """
     spec = config.controller_spec
     plant = plant or design_plant(config.rate_hz, config.delay_ms * 1e-3)
@@ -36,7 +37,11 @@ def build_controller(config: RunConfig, plant: DesignPlant | None = None) -> Pos
     except ConfigError:
         raise
     except ValueError as error:
-        raise ConfigError(f"controller {spec.ref!r}: {error}") from None
+        raise ConfigError(f"controller {spec.ref!r}: {error}") from error
+    except Exception as error:
+        if not raised_in_user_code(error):
+            raise  # a bug of ours
+        raise ConfigError(f"controller {spec.ref!r}: its factory failed ({where(error)})") from error
     check_controller(controller, plant.dt, spec.ref)
     return controller
 

@@ -39,6 +39,10 @@ from maglev.twin.sensor import SensorParams
 
 #: a run longer than this needs ``force=True`` (a typo guard: 1 h simulated takes ~40 s)
 MAX_DURATION_S = 3600.0
+#: the slowest control rate [Hz]: one period of at most 1 s, already ~57 times the ball's unstable
+#: time constant (17.5 ms at 9 mm); a slower one is no control loop, and its period alone would
+#: take the physics ~1000 steps a second of it
+MIN_RATE_HZ = 1.0
 
 #: RunConfig fields that are quantities of the plant or its sensor (``twin.quantities``' run settings)
 QUANTITY_FIELDS = tuple(q.name for q in select(run_setting=True))
@@ -198,6 +202,8 @@ class RunConfig(_WithQuantities):
         if self.duration_s > MAX_DURATION_S and not self.force:
             _fail("duration_s", self.duration_s, f"≤ {MAX_DURATION_S:g} s (or pass --force for a longer run)")
         step = physics_step_s()
+        if self.rate_hz < MIN_RATE_HZ:
+            _fail("rate_hz", self.rate_hz, f"≥ {MIN_RATE_HZ:g} Hz, {1 / step:g}/n Hz for a whole n")
         steps = round(1 / (self.rate_hz * step))
         if steps < 1 or abs(steps * step * self.rate_hz - 1) > 1e-9:
             _fail("rate_hz", self.rate_hz, f"{1 / step:g}/n Hz for a whole n (the physics step is {step * 1e3:g} ms)")
@@ -351,9 +357,15 @@ def schema() -> dict[str, Any]:
     return RunConfig.model_json_schema()
 
 
+#: the largest settings file read [bytes]: every setting with a comment fits in a few kB
+MAX_SETTINGS_FILE_BYTES = 1_000_000
+
+
 def load_settings_file(path: str) -> dict[str, Any]:
     """Run settings from a TOML or JSON file: a table of RunConfig fields (or their aliases),
-    and optionally a ``[controller]`` table: ``name`` and the controller's parameters."""
+    and optionally a ``[controller]`` table: ``name`` and the controller's parameters.  A file
+    that is not UTF-8 text, larger than ``MAX_SETTINGS_FILE_BYTES`` or nested deeper than its
+    parser recurses is a ConfigError naming it."""
     import json
     import tomllib
     from pathlib import Path
@@ -361,13 +373,24 @@ def load_settings_file(path: str) -> dict[str, Any]:
     file = Path(path)
     kind = "JSON" if file.suffix.lower() == ".json" else "TOML"
     try:
-        text = file.read_text()
+        with file.open("rb") as stream:
+            raw = stream.read(MAX_SETTINGS_FILE_BYTES + 1)
     except OSError as error:
         raise ConfigError(f"--config {path!r}: cannot read it ({error.strerror})") from None
+    if len(raw) > MAX_SETTINGS_FILE_BYTES:
+        raise ConfigError(
+            f"--config {path!r}: larger than {MAX_SETTINGS_FILE_BYTES:,} bytes; a settings file is a few kB"
+        )
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"--config {path!r}: not UTF-8 text (byte {error.start}); save it as UTF-8 {kind}") from None
     try:
         data = json.loads(text) if kind == "JSON" else tomllib.loads(text)
     except (ValueError, tomllib.TOMLDecodeError) as error:
         raise ConfigError(f"--config {path!r}: not valid {kind} ({error})") from None
+    except RecursionError:
+        raise ConfigError(f"--config {path!r}: nested too deeply to be a table of settings") from None
     if not isinstance(data, dict):
         raise ConfigError(f"--config {path!r}: must hold a table of settings, not {type(data).__name__}")
     controller = data.pop("controller", None)

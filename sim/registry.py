@@ -31,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from maglev.controllers.base import PositionController
 from maglev.sim.design import DesignPlant  # the aliases below name both at run time (a run imports them anyway)
-from maglev.sim.errors import ConfigError
+from maglev.sim.errors import ConfigError, where
 
 if TYPE_CHECKING:
     from typing_extensions import TypeIs
@@ -148,31 +148,16 @@ def _import(path: str, ref: str) -> object:
         obj: object = importlib.import_module(module_name)
     except ModuleNotFoundError as error:
         if error.name is None or not (module_name + ".").startswith(error.name + "."):
-            raise ConfigError(f"controller = {ref!r}: could not import {module_name} ({_where(error)})") from error
+            raise ConfigError(f"controller = {ref!r}: could not import {module_name} ({where(error)})") from error
         raise ConfigError(f"controller = {ref!r}: cannot import {path!r} ({error})") from None
     except Exception as error:  # the user's module: anything it raises is their input's fault
-        raise ConfigError(f"controller = {ref!r}: could not import {module_name} ({_where(error)})") from error
+        raise ConfigError(f"controller = {ref!r}: could not import {module_name} ({where(error)})") from error
     try:
         for part in attr.split("."):
             obj = getattr(obj, part)
     except AttributeError as error:
         raise ConfigError(f"controller = {ref!r}: cannot import {path!r} ({error})") from None
     return obj
-
-
-def _where(error: BaseException) -> str:
-    """``Type: message, file.py:line`` of an exception, at its innermost frame (or the file and
-    line of a SyntaxError)."""
-    import os
-    import traceback
-
-    text = f"{type(error).__name__}: {error}"
-    if isinstance(error, SyntaxError) and error.filename:
-        return f"{type(error).__name__}: {error.msg}, {os.path.basename(error.filename)}:{error.lineno}"
-    frames = [f for f in traceback.extract_tb(error.__traceback__) if not f.filename.startswith("<frozen")]
-    if frames:
-        text += f", {os.path.basename(frames[-1].filename)}:{frames[-1].lineno}"
-    return text
 
 
 @functools.lru_cache(maxsize=1)

@@ -13,6 +13,7 @@ from maglev.sim.batch import simulate_batch
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sim.runner import prepare, run
+from maglev.sim.status import RunStatus
 from maglev.twin.batch import batch_model, member_prefix
 from maglev.twin.model import load_model
 from maglev.twin.params import BALL_BODY
@@ -66,7 +67,7 @@ def test_batched_eimc_runs_are_their_single_runs():
         BASE.with_overrides({"seed": 6, "contact_gating": False, "noise_std_mm": 0.0}),
     ]
     for single, batched in zip([run(c, progress=False) for c in configs], simulate_batch(configs)):
-        assert single.outcome.status is PlantStatus.OK
+        assert single.outcome.status is RunStatus.OK
         assert_same_run(single, batched)
 
 
@@ -114,8 +115,8 @@ def test_a_lost_member_is_frozen_and_the_others_go_on():
     batched = simulate_batch(prepared())
     assert [r.outcome.status for r in singles] == [
         PlantStatus.HIT_MAGNET,
-        PlantStatus.CONTROLLER_ERROR,
-        PlantStatus.OK,
+        RunStatus.CONTROLLER_ERROR,
+        RunStatus.OK,
     ]
     for single, member in zip(singles, batched):
         assert member.outcome.status is single.outcome.status
@@ -145,9 +146,11 @@ def test_the_vector_env_is_n_single_envs():
     from maglev.gym.env import LevitationEnv
 
     n = 3
-    vector = gymnasium.make_vec("maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point")
+    from maglev.gym import LEGACY
+
+    vector = gymnasium.make_vec("maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point", **LEGACY)
     assert isinstance(vector, gymnasium.vector.VectorEnv)
-    singles = [LevitationEnv() for _ in range(n)]
+    singles = [LevitationEnv(**LEGACY) for _ in range(n)]
     obs, _ = vector.reset(seed=10)
     np.testing.assert_array_equal(obs, [env.reset(seed=10 + i)[0] for i, env in enumerate(singles)])
     rng = np.random.default_rng(0)

@@ -690,6 +690,7 @@ def test_sensor_equations_invert_each_other():
     np.testing.assert_allclose([sensor.measure(g) for g in gap], measured, atol=2e-9)
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_the_round_trip_is_one_command_each(tmp_path):
     """maglev run with perturbed constants writes a trace calibrate reads as a rig's log; the
     calibrated.toml it writes runs every scenario on the calibrated plant."""

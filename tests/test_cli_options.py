@@ -32,7 +32,6 @@ def one_line_error(proc, *names):
         (["config", "--params-of", ":x"], ["controller", "':x'", "module:attr"]),
         (["sweep", "servo", "--grid", "lambda=0.1", "--sweep-seed", "-1"], ["--sweep-seed", "'-1'", "≥ 0"]),
         (["sweep", "servo", "--grid", "lambda=0.1", "--workers", "0"], ["--workers", "'0'", "≥ 1"]),
-        (["calibrate", "x.csv", "--fix", "km=abc"], ["--fix km", "'abc'", "must be a number"]),
         (["serve", "servo", "--timeout", "1e308"], ["--timeout", "≤ 86400"]),
         (["client", "--port", "70000"], ["--port", "≤ 65535"]),
         (["run", "current-step", "--controller", "piv"], ["controller", "'piv'", "current-step", "open"]),

@@ -93,6 +93,7 @@ def test_existing_output_needs_force_and_strict_reports_a_lost_ball(tmp_path):
     assert strict.returncode == 1
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_quick_report_writes_results_and_figures(tmp_path):
     proc = maglev("report", "--quick", "--out", str(tmp_path), "--quiet")
     assert proc.returncode == 0, proc.stderr
@@ -116,9 +117,10 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     assert len(results["claims"]) == 6
     # each claim's verdict, by section, as the README's findings give their physical reasons: 6.1's
     # 0.004 mm is a third of an ADC count; 30 ms exceeds both delay margins (6.3); PIV's
-    # feed-forward wins below 1 Hz (6.4); K2's rule is not eq. (17)'s optimum (4.1); λ = 0.2 has
-    # the smaller peak but the larger IAE (6.2); IMC loses the ball while its command stays
-    # bounded (3).  Compared whole, so "not reproduced" never counts as "reproduced".
+    # feed-forward wins below 1 Hz (6.4); K2's rule is not eq. (17)'s optimum (4.1); λ = 0.2's
+    # peak is within one ADC count of λ = 0.17's, which the rig's sensor cannot tell apart, and
+    # its IAE is the larger (6.2); IMC loses the ball while its command stays bounded (3).
+    # Compared whole, so "not reproduced" never counts as "reproduced".
     verdicts = {claim["section"]: claim["verdict"] for claim in results["claims"]}
     assert verdicts == {
         "6.1": "not reproduced",
@@ -155,7 +157,7 @@ def _with_test_controllers(*args):
     return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, env=env)
 
 
-def test_a_user_error_is_one_line_and_a_bug_keeps_its_traceback(tmp_path):
+def test_a_user_error_is_one_line_and_a_bug_keeps_its_traceback(tmp_path, monkeypatch):
     rejected = _with_test_controllers(
         "run",
         "servo",
@@ -167,11 +169,26 @@ def test_a_user_error_is_one_line_and_a_bug_keeps_its_traceback(tmp_path):
     )
     assert rejected.returncode == 2 and "Traceback" not in rejected.stderr
     assert "cannot design with these settings" in rejected.stderr and len(rejected.stderr.strip().splitlines()) == 1
-    bug = _with_test_controllers(
-        "run", "servo", "--controller", "controllers_for_tests:buggy_factory", "--out", str(tmp_path / "b"), "--quiet"
-    )
-    assert bug.returncode == 1 and "Traceback" in bug.stderr and "KeyError" in bug.stderr
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    # a user's factory failing in the user's own code is their input: one line naming where, and
+    # its traceback behind --debug
+    theirs = ("run", "servo", "--controller", "controllers_for_tests:buggy_factory", "--quiet")
+    failed = _with_test_controllers(*theirs, "--out", str(tmp_path / "b"))
+    assert failed.returncode == 2 and "Traceback" not in failed.stderr
+    assert "KeyError" in failed.stderr and "controllers_for_tests.py:" in failed.stderr
+    assert len(failed.stderr.strip().splitlines()) == 1
+    debug = _with_test_controllers(*theirs, "--out", str(tmp_path / "c"), "--debug")
+    assert debug.returncode == 2 and "Traceback" in debug.stderr and 'return {}["missing"]' in debug.stderr
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+    # a bug of ours (an exception raised inside maglev) keeps its traceback: main() does not catch it
+    from maglev import api, cli
+
+    def broken(*args, **kwargs):
+        return {}["ours"]
+
+    monkeypatch.setattr(api, "run_scenario", broken)
+    with pytest.raises(KeyError, match="ours"):
+        cli.main(["run", "servo", "--out", str(tmp_path / "d"), "--quiet", "--duration", "0.1"])
+    assert not (tmp_path / "d").exists()
 
 
 def test_maglev_run_designs_each_controller_once(tmp_path, monkeypatch):

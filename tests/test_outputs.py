@@ -78,6 +78,7 @@ def _resident_bytes() -> int:
         return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 @pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads the resident set from Linux's /proc")
 def test_200_figures_leave_memory_flat():
     """Figures are freed with their last reference: none outlives it, and the resident set stays

@@ -38,6 +38,18 @@ def test_the_wheel_holds_maglev_and_its_metadata_only(wheel):
     layers = {"maglev/twin/plant.py", "maglev/controllers/eimc.py", "maglev/sim/loop.py", "maglev/scenarios/servo.py"}
     assert layers | {"maglev/models/maglev.xml"} <= names
     assert any(name.startswith("maglev/twin/_electromagnet") and name.endswith(".so") for name in names)
+    # every package of the checkout (maglev/ and its linked layers) is in it, with every module
+    checkout = {str(path) for path in _package_files(ROOT / "maglev", "maglev")}
+    assert checkout <= names, sorted(checkout - names)[:5]
+
+
+def _package_files(folder: Path, prefix: str):
+    """The .py files of the package at ``folder`` as the wheel names them (links followed)."""
+    for path in sorted(folder.iterdir()):
+        if path.is_dir() and (path / "__init__.py").exists():
+            yield from _package_files(path, f"{prefix}/{path.name}")
+        elif path.suffix == ".py":
+            yield Path(prefix) / path.name
 
 
 def test_a_users_controllers_and_scenarios_packages_live_beside_it(wheel, tmp_path):
@@ -56,6 +68,11 @@ def test_a_users_controllers_and_scenarios_packages_live_beside_it(wheel, tmp_pa
         import controllers, scenarios, maglev
         assert controllers.WHOSE == "the user controllers" and scenarios.WHOSE == "the user scenarios"
         result = maglev.run("regulatory", controller="piv", duration_s=0.3)
+        import contextlib, io
+        from maglev.cli import main
+        with contextlib.redirect_stdout(io.StringIO()) as listed:
+            assert main(["list"]) == 0  # the command line is in the wheel too
+        assert "servo" in listed.getvalue()
         import maglev.twin
         print(maglev.__file__, maglev.twin.__file__, result.runs[0].status)
         assert controllers.WHOSE == "the user controllers"

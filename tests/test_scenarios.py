@@ -230,6 +230,7 @@ def _held(metrics: dict) -> None:
     assert 0 < metrics["metrics"]["max_abs_error_mm"] < RECOVERY_BAND_MM
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_an_installed_scenario_runs_through_run_sweep_view_and_list(user_package):
     cwd = user_package
     listed = _maglev("list", cwd=cwd)
@@ -264,9 +265,9 @@ def test_a_registered_scenario_runs_by_name_in_process_and_in_sweep_workers(user
     assert maglev.register_scenario(SCENARIO, "my-hold") == "my-hold"
     assert "my-hold" in registry.SCENARIOS and registry.get("my-hold") is SCENARIO
     outcome = maglev.run("my-hold")
-    assert [v.label for v, _, _ in outcome.runs] == ["EIMC", "PIV"]
-    for _, result, metrics in outcome.runs:
-        _held({"status": result.outcome.status.value, "metrics": metrics})
+    assert [member.label for member in outcome.runs] == ["EIMC", "PIV"]
+    for member in outcome.runs:
+        _held({"status": member.status.value, "metrics": member.metrics})
     points = sweep_points(registry.get("my-hold"), {}, grid_points({"delay_ms": [0.0, 2.0]}))
     executor, _ = make_executor(1)  # a forked worker: it has the registration
     with executor:

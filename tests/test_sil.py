@@ -384,6 +384,7 @@ def test_a_silent_lock_step_client_is_no_controller_with_the_time(tmp_path):
     assert_counts_add_up(stats, len(served.result.trace))
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_a_flood_that_makes_the_kernel_drop_datagrams_does_not_break_lock_step(tmp_path, processes):
     """A stranger floods the twin's port (1 kB datagrams) while a lock-step run goes on, with a
     receive buffer small enough that the kernel drops datagrams (replies among them): the drops
@@ -619,6 +620,7 @@ def _service(session: dict) -> str:
     )
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_real_time_piv_through_maglev_client_meets_the_issue_bounds(tmp_path, processes):
     """10 s of real time on loopback: at most 1 % of the ticks without their reply by the
     deadline, and PIV's tracking RMS within 10 % of the in-process run's.  A session that misses

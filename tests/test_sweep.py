@@ -149,6 +149,7 @@ def _rows(path):
     return frame.drop(columns=[c for c in ("wall_time_s", "realtime_factor") if c in frame])
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_a_killed_sweep_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path):
     whole = _sweep("--out", "whole", cwd=tmp_path)
     assert whole.returncode == 0, whole.stderr
@@ -169,6 +170,7 @@ def test_a_killed_sweep_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path):
     pd.testing.assert_frame_equal(_rows(tmp_path / "killed"), _rows(tmp_path / "whole"))
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_resuming_another_sweeps_directory_is_refused_naming_what_differs(tmp_path):
     first = _sweep("--out", "s", cwd=tmp_path)
     assert first.returncode == 0, first.stderr
@@ -198,6 +200,7 @@ def test_resuming_another_sweeps_directory_is_refused_naming_what_differs(tmp_pa
     assert seed.returncode == 2 and "sweep_seed: 0 there, 9 here" in seed.stderr
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_a_resume_reruns_the_failed_points_only(tmp_path):
     from maglev.sweep import SweepDirectory
 
@@ -211,6 +214,7 @@ def test_a_resume_reruns_the_failed_points_only(tmp_path):
     assert directory.finished()[3][0]["status"] == rows[3][0]["status"] != "error"
 
 
+@pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_a_dask_worker_killed_mid_sweep_loses_no_row(tmp_path):
     distributed = pytest.importorskip("distributed")
     points = [{"delay_ms": float(d)} for d in range(8)]

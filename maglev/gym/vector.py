@@ -60,6 +60,14 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         fields.pop("max_episode_steps", None)  # the environment truncates its own episodes
         self.envs = [LevitationEnv(**fields) for _ in range(num_envs)]
         o = self.options = self.envs[0].options
+        legacy = (o.observation.kind, o.reward.kind, o.action_units) == ("legacy", "legacy", "physical")
+        if not legacy:
+            raise ValueError(
+                "LevitationVectorEnv: the batched environment composes the one-frame observation, reward and "
+                "action of maglev.gym.LEGACY only (observation='legacy', reward='legacy', action_units="
+                f"'physical'; found {o.observation.kind!r}, {o.reward.kind!r}, {o.action_units!r}): pass those, or "
+                "use vectorization_mode='sync' for the default interface"
+            )
         dr = o.randomization
         if dr.varies_plant or dr.noise_std_mm is not None:
             raise ValueError(

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from maglev.processes import signals_end_the_run
+from maglev.sim.errors import ConfigError
 from maglev.view.animation import build_animation
 from maglev.view.export import export_html
 from maglev.view.live import play_live
@@ -43,10 +44,12 @@ def view_command(
     A live view (``live``) and a plain replay are served until Ctrl-C (``wait``); a command that
     asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
     MuJoCo and starts no server.  Returns the exit code."""
-    from maglev.outputs import fresh_out_dir, load_run, mark_latest, write_scenario_run
+    from maglev.outputs import check_file_path, fresh_out_dir, load_run, mark_latest, write_scenario_run
     from maglev.scenarios import registry
     from maglev.sim.runner import prepare, run
 
+    if html:
+        check_file_path(Path(html), "--html")
     replay = Path(scenario_name)
     if (replay / "metrics.json").exists():
         result, scenario, variant, prepared, out_dir = load_run(replay), None, None, None, None
@@ -111,7 +114,10 @@ def _show(prepared, result, live: bool, html: str | None, serve: bool, progress:
         if html or not live:  # the live scene holds its last frame; a replay and the export need the animation
             server.vis.set_animation(build_animation(scene, result), play=True)
         if html:
-            write_text_atomic(Path(html), export_html(server.vis, result))
+            try:
+                write_text_atomic(Path(html), export_html(server.vis, result))
+            except OSError as error:  # the place a user named cannot take a file
+                raise ConfigError(f"--html {html!r}: cannot write it ({error.strerror})") from error
             print(f"standalone replay written to {html}")
         if serve:
             print("serving; press Ctrl-C to stop", flush=True)

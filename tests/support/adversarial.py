@@ -249,7 +249,7 @@ def paths(draw) -> Case:
         argv = ("view", "servo", "--duration", SHORT_S, "--no-wait", "--html", target, "--out", "{out}")
     else:
         argv = ("calibrate", "afile", "--quiet", "--out", target)
-    return Case("path", argv, files, out=target)
+    return Case("path", argv, files, out="out" if command == "html" else target)
 
 
 MODULE_BODIES = st.sampled_from(
@@ -294,13 +294,15 @@ def user_module(draw) -> Case:
 
 @st.composite
 def sizes(draw) -> Case:
-    """Sizes: a huge Monte-Carlo, a huge grid, a huge duration, a huge rate divisor."""
+    """Sizes beyond what a command takes: a huge Monte-Carlo or grid, a day of simulated time
+    (over the hour a run takes without --force), a control period of days."""
     which = draw(st.sampled_from(["monte-carlo", "grid", "duration", "rate"]))
     if which == "monte-carlo":
         n = draw(st.sampled_from(["1000000", "100000000", "-5", "0"]))
         argv = ("sweep", "servo", "--monte-carlo", n, "--vary", "mass_kg=±5%", "--out", "{out}", "--workers", "1")
     elif which == "grid":
-        values = ",".join(str(0.1 + i * 1e-6) for i in range(draw(st.sampled_from([1000, 1_000_000]))))
+        # beyond the sweep's documented bound (10 000 points): refused before any work
+        values = ",".join(str(0.1 + i * 1e-7) for i in range(draw(st.sampled_from([10_001, 1_000_000]))))
         argv = ("sweep", "servo", "--grid", f"lambda={values}", "--out", "{out}", "--workers", "1")
     elif which == "duration":
         argv = ("run", "servo", "--quiet", "--out", "{out}", "--duration", draw(st.sampled_from(["1e9", "86400"])))
@@ -341,7 +343,9 @@ def classify(code: int | None, stderr: str) -> str:
         return "traceback"
     if code == 0:
         return "ok"
-    lines = [line for line in stderr.splitlines() if line.strip()]
+    # a progress bar redraws its line with carriage returns: what a terminal shows is the last
+    lines = [line.split("\r")[-1] for line in stderr.split("\n")]
+    lines = [line for line in lines if line.strip()]
     error_lines = [line for line in lines if line.startswith("maglev") and ": error: " in line]
     usage = [line for line in lines if line.startswith(("usage:", " ")) or line.strip().startswith("[")]
     return "refused" if len(error_lines) == 1 and len(lines) == 1 + len(usage) else "traceback"
