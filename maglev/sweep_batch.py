@@ -11,7 +11,6 @@ row's ``wall_time_s`` is the point's share of its batches' wall time.
 from __future__ import annotations
 
 import time
-import traceback
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 
@@ -21,6 +20,7 @@ from maglev.scenarios.scenario import Variant
 from maglev.sim.batch import simulate_batch
 from maglev.sim.runner import PreparedRun, RunResult, prepare, run
 from maglev.sweep import run_seed
+from maglev.sweep.execution import cell, error_row, run_row
 
 
 def run_points(
@@ -39,13 +39,13 @@ def run_points(
             overrides = dict(base) | dict(point)
             if "seed" not in point:
                 overrides["seed"] = run_seed(sweep_seed, index)
-            heads.append({"index": index} | {k: _cell(v) for k, v in point.items()} | {"seed": overrides["seed"]})
+            heads.append({"index": index} | {k: cell(v) for k, v in point.items()} | {"seed": overrides["seed"]})
             start = time.perf_counter()
             try:
                 runs.append([(variant, prepare(config)) for variant, config in scenario.configs(overrides)])
             except Exception as error:  # recorded, never raised: one bad point must not stop the sweep
                 runs.append(None)
-                failures[n] = _error(error)
+                failures[n] = error_row(error)
             spent[n] += time.perf_counter() - start
         results = _simulate([r for r in runs if r is not None], spent, [n for n, r in enumerate(runs) if r])
     out = []
@@ -57,41 +57,13 @@ def run_points(
             rows = []
             for (variant, _), result in zip(runs[n] or [], results[n]):
                 metrics = scenario.metrics(result)
-                rows.append(
-                    head
-                    | {
-                        "variant": variant.label,
-                        "controller": result.config.controller,
-                        "controller_label": result.controller_label,
-                        "status": result.outcome.status.value,
-                        "t_end_s": result.outcome.t_end_s,
-                        "error": (result.outcome.error or {}).get("message", ""),
-                        "wall_time_s": result.wall_time_s,
-                    }
-                    | {k: _cell(v) for k, v in metrics.items() if k not in ("status",)}
-                )
+                rows.append(head | run_row(variant, result, metrics))
             if scenario.combine:
                 scenario.combine([(v, r, scenario.metrics(r)) for (v, _), r in zip(runs[n] or [], results[n])])
         except Exception as error:
-            rows = [head | _error(error) | {"wall_time_s": spent[n]}]
+            rows = [head | error_row(error) | {"wall_time_s": spent[n]}]
         out.append(rows)
     return out
-
-
-def _cell(value):
-    """A table cell as ``maglev.sweep``'s rows hold it: a plain value, or its text."""
-    if isinstance(value, (bool, int, float, str)) or value is None:
-        return value
-    return str(value)
-
-
-def _error(error: Exception) -> dict:
-    return {
-        "variant": "",
-        "status": "error",
-        "error": f"{type(error).__name__}: {error}",
-        "traceback": traceback.format_exc(limit=3),
-    }
 
 
 def _simulate(points: list[list[tuple[Variant, PreparedRun]]], spent: list[float], owners: list[int]):

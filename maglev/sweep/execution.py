@@ -34,7 +34,7 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
     overrides = dict(base) | dict(point)
     if "seed" not in point:
         overrides["seed"] = run_seed(sweep_seed, index)
-    row_base = {"index": index} | {k: _cell(v) for k, v in point.items()} | {"seed": overrides["seed"]}
+    row_base = {"index": index} | {k: cell(v) for k, v in point.items()} | {"seed": overrides["seed"]}
     start = time.perf_counter()
     try:
         # one BLAS thread per run: the workers are the parallelism.  OpenBLAS's idle threads
@@ -42,35 +42,35 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
         with threadpool_limits(limits=1):
             outcome = run_scenario(registry.get(scenario_name), overrides, progress=False)
     except Exception as error:  # recorded, never raised: one bad point must not stop the sweep
-        return [
-            row_base
-            | {
-                "variant": "",
-                "status": "error",
-                "error": f"{type(error).__name__}: {error}",
-                "traceback": traceback.format_exc(limit=3),
-                "wall_time_s": time.perf_counter() - start,
-            }
-        ]
-    rows = []
-    for variant, result, metrics in outcome.runs:
-        rows.append(
-            row_base
-            | {
-                "variant": variant.label,
-                "controller": result.config.controller,
-                "controller_label": result.controller_label,
-                "status": result.outcome.status.value,
-                "t_end_s": result.outcome.t_end_s,
-                "error": (result.outcome.error or {}).get("message", ""),
-                "wall_time_s": result.wall_time_s,
-            }
-            | {k: _cell(v) for k, v in metrics.items() if k not in ("status",)}
-        )
-    return rows
+        return [row_base | error_row(error) | {"wall_time_s": time.perf_counter() - start}]
+    return [row_base | run_row(variant, result, metrics) for variant, result, metrics in outcome.runs]
 
 
-def _cell(value):
+def run_row(variant, result, metrics: Mapping) -> dict:
+    """One run's entries of a sweep row: how it ended, and its metrics as table cells."""
+    return {
+        "variant": variant.label,
+        "controller": result.config.controller,
+        "controller_label": result.controller_label,
+        "status": result.outcome.status.value,
+        "t_end_s": result.outcome.t_end_s,
+        "error": (result.outcome.error or {}).get("message", ""),
+        "wall_time_s": result.wall_time_s,
+    } | {k: cell(v) for k, v in metrics.items() if k != "status"}
+
+
+def error_row(error: Exception) -> dict:
+    """The entries of a point that did not run (called inside the ``except`` that caught ``error``)."""
+    return {
+        "variant": "",
+        "status": "error",
+        "error": f"{type(error).__name__}: {error}",
+        "traceback": traceback.format_exc(limit=3),
+    }
+
+
+def cell(value):
+    """A table cell: a plain value, or its text."""
     if isinstance(value, (bool, int, float, str)) or value is None:
         return value
     return str(value)
