@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from benchmarks.common import machine
-from benchmarks.recordings import twin_recording
+from tests.support.recordings import twin_recording
 from maglev.calibrate import DEFAULT_FIT, calibrate, load_recording
 
 DURATION_S = 20.0

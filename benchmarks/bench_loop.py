@@ -124,7 +124,7 @@ def peak_memory_mb(config: RunConfig) -> float:
 
 def independent_comparison(duration_s: float = 10.0) -> dict:
     """PIV on the servo reference, ideal sensor: twin against solve_ivp, time and gap RMS."""
-    from benchmarks.independent import simulate_independent
+    from tests.support.independent import simulate_independent
 
     config = RunConfig(controller="piv", ideal_sensor=True, duration_s=duration_s)
     twin_result = run(config, progress=False)

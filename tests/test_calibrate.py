@@ -14,8 +14,6 @@ import numpy as np
 import pytest
 import scipy.io
 
-from benchmarks.independent import K_READOUT, KM, RS, L, R, record_independent
-from benchmarks.recordings import servo_reference_m, twin_recording
 from maglev import calibrate as cal
 from maglev import twin
 from maglev.calibrate import fit as cal_fit
@@ -24,6 +22,8 @@ from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
+from tests.support.independent import K_READOUT, KM, RS, L, R, record_independent
+from tests.support.recordings import servo_reference_m, twin_recording
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
 TWIN_REL_TOL = 0.01

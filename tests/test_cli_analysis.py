@@ -1,12 +1,8 @@
 import json
-import subprocess
-import sys
 
 import pandas as pd
 
-
-def maglev(*args):
-    return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True)
+from tests.support.cli import maglev
 
 
 def test_analyze_json_and_figures(tmp_path):

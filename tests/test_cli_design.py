@@ -1,13 +1,12 @@
 import json
-import subprocess
-import sys
 
 import pytest
 
+from tests.support.cli import maglev
+
 
 def _design(*args):
-    proc = subprocess.run([sys.executable, "-m", "maglev", "design", *args], capture_output=True, text=True)
-    return proc
+    return maglev("design", *args)
 
 
 def test_eimc_json_has_the_documented_keys_and_eq_35():

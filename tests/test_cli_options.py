@@ -7,9 +7,7 @@ import sys
 
 import pytest
 
-
-def maglev(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, cwd=cwd)
+from tests.support.cli import maglev
 
 
 def one_line_error(proc, *names):

@@ -8,9 +8,7 @@ from pathlib import Path
 
 import pytest
 
-
-def maglev(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, cwd=cwd)
+from tests.support.cli import maglev
 
 
 def test_list_shows_scenarios_and_controllers():

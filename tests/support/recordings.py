@@ -3,7 +3,7 @@
 A rig logs what its DAQ reads: the measured gap (through a sensor with its own gain and
 offset, noise and the 12-bit ADC), the measured current (ADC across the sense resistor), the
 current command and the voltage sent to the amplifier.  ``twin_recording`` runs the twin as
-``scenarios.runner.run`` does (``Plant``, ``build_controller``, ``build_current_loop``,
+``maglev.sim.runner.run`` does (``Plant``, ``build_controller``, ``build_current_loop``,
 ``simulate``), with a perturbed model and sensor, and keeps exactly those readings, plus the
 truth for the test to compare with.
 
