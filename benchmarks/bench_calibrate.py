@@ -27,8 +27,8 @@ import mujoco
 import numpy as np
 
 from benchmarks.common import machine
-from tests.support.recordings import twin_recording
 from maglev.calibrate import DEFAULT_FIT, calibrate, load_recording
+from tests.support.recordings import twin_recording
 
 DURATION_S = 20.0
 TARGET_S = 60.0

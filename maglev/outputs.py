@@ -275,9 +275,12 @@ class OutputDir:
     ConfigError before any work) and picks it: ``out``, or a fresh ``runs/<kind>/<UTC time>/``.
     Inside ``with output as staging:`` every file goes into ``staging``, a hidden directory
     beside the final one (one file system, so the final rename is atomic); on a clean exit it
-    is renamed into place (a directory it replaces, with ``force``, is removed after) and, for a
-    default directory, ``runs/<kind>/latest`` points at it; on any exception (Ctrl-C
-    included) the staging directory is removed and the final one is untouched.
+    is renamed into place and, for a default directory, ``runs/<kind>/latest`` points at it; on
+    any exception (Ctrl-C included) the staging directory is removed and the final one is
+    untouched.  With ``force`` into a directory that holds files already, each staged file
+    replaces its namesake there (atomically, one by one) and every other file stays: ``--force``
+    overwrites what the command writes, never what it does not (``maglev report --out docs``
+    beside the project's other documents).
     """
 
     def __init__(self, path: Path, default: bool, force: bool):
@@ -314,12 +317,15 @@ class OutputDir:
             shutil.rmtree(self.staging, ignore_errors=True)
 
     def _commit(self) -> None:
-        old = None
-        if self.path.exists():  # empty, or allowed by force: kept aside until the new one is in place
-            old = self.path.parent / f".{self.path.name}.old-{os.getpid()}"
-            os.replace(self.path, old)
-        os.replace(self.staging, self.path)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
+        if self.path.is_dir() and any(self.path.iterdir()):  # allowed by force: merge, file by file
+            for staged in sorted(p for p in self.staging.rglob("*") if not p.is_dir()):
+                target = self.path / staged.relative_to(self.staging)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(staged, target)
+            shutil.rmtree(self.staging, ignore_errors=True)
+        else:
+            if self.path.exists():  # an empty directory
+                self.path.rmdir()
+            os.replace(self.staging, self.path)
         if self.default:
             mark_latest(self.path)

@@ -27,7 +27,7 @@ def test_a_failure_leaves_nothing(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_force_replaces_a_directory_only_once_the_new_one_is_complete(tmp_path):
+def test_force_writes_into_a_directory_only_once_the_new_files_are_complete(tmp_path):
     out = tmp_path / "o"
     out.mkdir()
     (out / "old.txt").write_text("old")
@@ -38,7 +38,7 @@ def test_force_replaces_a_directory_only_once_the_new_one_is_complete(tmp_path):
     assert (out / "old.txt").exists()  # an interrupted --force keeps what was there
     with OutputDir.claim("x", out, force=True) as staging:
         (staging / "new.txt").write_text("new")
-    assert [p.name for p in out.iterdir()] == ["new.txt"]
+    assert sorted(p.name for p in out.iterdir()) == ["new.txt", "old.txt"]  # what it did not write stays
 
 
 def test_default_directories_are_fresh_utc_stamped_and_linked_as_latest(tmp_path, monkeypatch):
@@ -97,3 +97,24 @@ def test_200_figures_leave_memory_flat():
     gc.collect()
     assert not any(ref() is not None for ref in alive)
     assert _resident_bytes() - before < 20e6
+
+
+def test_force_into_a_directory_overwrites_what_it_writes_and_keeps_the_rest(tmp_path):
+    """``maglev report --out docs --force`` beside other documents: each written file replaces
+    its namesake, nothing else in the directory is touched."""
+    from maglev.outputs import OutputDir
+
+    target = tmp_path / "docs"
+    (target / "figures").mkdir(parents=True)
+    (target / "plant.md").write_text("the user's own document")
+    (target / "figures" / "theirs.png").write_bytes(b"theirs")
+    (target / "results.md").write_text("old results")
+    with OutputDir.claim("report", target, force=True) as staging:
+        (staging / "figures").mkdir()
+        (staging / "figures" / "fig6.png").write_bytes(b"new figure")
+        (staging / "results.md").write_text("new results")
+    assert (target / "results.md").read_text() == "new results"
+    assert (target / "figures" / "fig6.png").read_bytes() == b"new figure"
+    assert (target / "plant.md").read_text() == "the user's own document"
+    assert (target / "figures" / "theirs.png").read_bytes() == b"theirs"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["docs"]  # no staging left behind
