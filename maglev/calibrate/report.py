@@ -283,9 +283,9 @@ def results_markdown(calibration: Calibration) -> str:
 
 
 def _figure(rows: int, height: float):
-    from matplotlib.figure import Figure
+    from maglev.figures import new_figure
 
-    figure = Figure(figsize=(9, height))
+    figure = new_figure(figsize=(9, height))
     return figure, figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
 
 

@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.transforms import blended_transform_factory
 
+from maglev.figures import new_figure
 from maglev.sweep.labels import axis_label
 from maglev.sweep.summary import group_of, is_number, metric_keys, row_ok
 
@@ -99,7 +100,7 @@ def line_figure(rows: Sequence[dict], key: str, swept: Sequence[str], title: str
     A controller the setting means nothing to (λ for PIV) is a dashed level line."""
     metric = chosen_metric(rows, swept)
     controllers = _controllers(rows)
-    fig = Figure(figsize=(8.0, 4.8), layout="constrained")
+    fig = new_figure(figsize=(8.0, 4.8), layout="constrained")
     ax = fig.subplots()
     any_lost = False
     for i, (group, mine) in enumerate(_groups(rows, swept).items()):
@@ -137,7 +138,7 @@ def map_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> Figure
     metric = chosen_metric(rows, swept)
     controllers = _controllers(rows)
     groups = _groups(rows, swept)
-    fig = Figure(figsize=(5.5 * len(groups) + 1.5, 4.8), layout="constrained")
+    fig = new_figure(figsize=(5.5 * len(groups) + 1.5, 4.8), layout="constrained")
     axes = fig.subplots(1, len(groups), squeeze=False)[0]
     values = [r[metric] for r in rows if metric and is_number(r.get(metric)) and row_ok(r)]
     vmin, vmax = (min(values), max(values)) if values else (0.0, 1.0)
@@ -181,7 +182,7 @@ def projection_figure(rows: Sequence[dict], keys: Sequence[str], swept: Sequence
     controllers = _controllers(rows)
     columns = min(3, len(keys))
     lines = math.ceil(len(keys) / columns)
-    fig = Figure(figsize=(4.6 * columns + 0.6, 3.8 * lines + 0.6), layout="constrained")
+    fig = new_figure(figsize=(4.6 * columns + 0.6, 3.8 * lines + 0.6), layout="constrained")
     axes = fig.subplots(lines, columns, squeeze=False).ravel()
     groups = _groups(rows, swept)
     any_lost = False
@@ -219,7 +220,7 @@ def _choices_figure(rows: Sequence[dict], swept: Sequence[str], title: str) -> F
     """A sweep of choices only (controllers, a reference): the metric per choice."""
     metric = chosen_metric(rows, swept)
     controllers = _controllers(rows)
-    fig = Figure(figsize=(8.0, 4.8), layout="constrained")
+    fig = new_figure(figsize=(8.0, 4.8), layout="constrained")
     ax = fig.subplots()
     groups = _groups(rows, swept)
     for i, mine in enumerate(groups.values()):
