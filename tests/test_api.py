@@ -77,7 +77,7 @@ def test_run_out_dir_refuses_a_non_empty_directory_unless_forced(tmp_path):
         maglev.run("servo", controller="piv", out_dir=out, **SHORT)
     assert (out / "keep.txt").exists()
     result = maglev.run("servo", controller="piv", out_dir=out, force=True, **SHORT)
-    assert result.out_dir == out and not (out / "keep.txt").exists()
+    assert result.out_dir == out and (out / "keep.txt").read_text() == "mine"  # force overwrites only what it writes
     assert json.loads((out / "metrics.json").read_text())["status"] == "ok"
 
 
