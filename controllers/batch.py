@@ -32,6 +32,7 @@ from maglev.controllers.eimc import EIMC
 from maglev.controllers.imc import ConventionalIMC
 from maglev.controllers.lqr import LQR
 from maglev.controllers.piv import PIV
+from maglev.controllers.watchdog import ControllerTimeout, StepWatchdog, overrun_message
 
 
 def saturate(x: np.ndarray, low, high) -> np.ndarray:
@@ -293,7 +294,9 @@ class PerMember:
 
     A member whose controller raises, returns a non-finite number or takes longer than
     ``time_limit_s`` gets NaN, and ``errors[i]`` is (the run's message, the error: type,
-    message, traceback), as ``sim.loop.simulate`` reports them."""
+    message, traceback), as ``sim.loop.simulate`` reports them.  ``with batch.watchdog:``
+    around the loop stops a member's step that never returns (``controllers.watchdog``, at
+    the smallest of the limits)."""
 
     def __init__(self, members: Sequence, time_limit_s: float | Sequence[float] = math.inf):
         self.members = list(members)
@@ -301,19 +304,26 @@ class PerMember:
         limits = [time_limit_s] * len(self.members) if isinstance(time_limit_s, (int, float)) else time_limit_s
         self.time_limit_s = list(limits)
         self.errors: dict[int, tuple[str, dict[str, str]]] = {}
+        self.watchdog = StepWatchdog(min(self.time_limit_s))
 
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray, active: np.ndarray | None = None):
         out = np.full(len(self.members), math.nan)
         refs, gaps = ref_m.tolist(), gap_meas_m.tolist()
-        perf_counter = time.perf_counter
+        perf_counter, started = time.perf_counter, self.watchdog.started
         for i, controller in enumerate(self.members):
             if (active is not None and not active[i]) or i in self.errors:
                 continue
             try:
-                asked = perf_counter()
+                started[0] = asked = perf_counter()
                 value = float(controller.step(t_s, refs[i], gaps[i]))
                 took = perf_counter() - asked
+                started[0] = math.inf
+            except ControllerTimeout as overrun:
+                message = overrun_message(self.watchdog.limit_s, overrun.args[0])
+                self.errors[i] = (message, {"type": "ControllerTimeout", "message": message, "traceback": ""})
+                continue
             except Exception as failure:  # the member's bug ends its run only
+                started[0] = math.inf
                 error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
                 self.errors[i] = (f"the controller raised {type(failure).__name__}", error)
                 continue

@@ -478,12 +478,14 @@ def sweep_scenario(
     workers: int | None = None,
     progress: bool = False,
     controller: str | None = None,
+    batch: int | None = None,
     **values: Any,
 ) -> Sweep:
     """Run ``scenario`` at every combination of ``grid`` ({setting: values}) and, with
     ``monte_carlo`` N, at N draws of each ``vary`` setting within ±P % ({setting: P}), in
     ``workers`` processes (``maglev.sweep``'s engine; a controller by name or module:attr, as
-    workers import it).  Writes nothing."""
+    workers import it), ``batch`` points a task run as one batch (None: ``maglev sweep``'s
+    ``--batch auto``; the rows are the same).  Writes nothing."""
     from maglev import sweep as engine
 
     if grid is not None and not isinstance(grid, Mapping):
@@ -492,6 +494,8 @@ def sweep_scenario(
     spreads = engine.parse_vary(f"{k}=±{p}%" for k, p in (vary or {}).items())
     if bool(monte_carlo) != bool(spreads):
         raise ConfigError("monte_carlo = N and vary = {setting: P} go together")
+    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int)):
+        raise ConfigError(f"batch = {batch!r}: must be a whole number ≥ 1 (points a task) or None (automatic)")
     the_scenario = scenarios.get(scenario)
     base = settings(controller, None, **values)
     combos = engine.grid_points(grid_values)
@@ -502,7 +506,7 @@ def sweep_scenario(
     points = engine.sweep_points(the_scenario, base, combos)
     executor, _ = engine.make_executor(workers, None)
     with executor:
-        rows = engine.run_sweep(the_scenario.name, base, points, executor, sweep_seed, progress=progress)
+        rows = engine.run_sweep(the_scenario.name, base, points, executor, sweep_seed, progress=progress, batch=batch)
     return Sweep(the_scenario.name, tuple(engine.sorted_rows(rows)))
 
 

@@ -216,6 +216,17 @@ def check_out_path(path: Path, force: bool = False, option: str = "--out", force
         raise ConfigError(f"{shown}: its parent directory {str(path.parent)!r} does not exist: create it first")
     if path.is_dir() and any(path.iterdir()) and not force:
         raise ConfigError(f"{shown} exists and is not empty: choose another or pass {force_hint}")
+    _check_writable(path.parent, shown)
+
+
+def _check_writable(directory: Path, shown: str) -> None:
+    """Create and remove a directory in ``directory`` (the staging directory goes there): the
+    one test that a file system will take our files (permissions, read-only mounts, ``/proc``)."""
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".maglev-probe-", dir=directory))
+    except OSError as error:
+        reason = f"cannot write in {str(directory)!r} ({error.strerror})"
+        raise ConfigError(f"{shown}: {reason}: choose a writable place") from None
 
 
 def check_file_path(path: Path, option: str) -> Path:
@@ -229,6 +240,7 @@ def check_file_path(path: Path, option: str) -> Path:
         raise ConfigError(f"{shown} is a directory: name a file in it (for example {str(path / 'replay.html')!r})")
     if not path.parent.is_dir():
         raise ConfigError(f"{shown}: its directory {str(path.parent)!r} does not exist: create it first")
+    _check_writable(path.parent, shown)
     return path
 
 

@@ -21,6 +21,7 @@ config with faults is refused: run it alone).
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Sequence
 from typing import cast
@@ -130,7 +131,9 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
             ends[i] = (status, t, message, error)
 
     start = time.perf_counter()
-    with np.errstate(all="ignore"):  # frozen members compute garbage, which nobody reads
+    watchdog = controller.watchdog if per_member else contextlib.nullcontext()
+    # frozen members compute garbage, which nobody reads
+    with np.errstate(all="ignore"), watchdog:
         for k in range(n):
             gap, velocity, current = qpos[gi], qvel[vi], act[ai]
             t = t0 + k * dt

@@ -21,7 +21,8 @@ each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
 The controller failing ends the run too, with ``controller_error`` and the error (its type,
 message and traceback) in the outcome: an exception from ``step``, a command that is not a
 finite number, or one step taking longer than ``controller_time_limit_s`` (far beyond any
-control period: a controller that slow could never run on the rig).  A command outside
+control period: a controller that slow could never run on the rig); a step that never returns
+is stopped by ``controllers.watchdog`` within 1.25 times that limit.  A command outside
 0–3 A is not a failure: the current loop clamps it, and the run counts those samples.
 
 A lost ball or a failed controller ends the run: the trace stops at the last good sample,
@@ -41,9 +42,12 @@ import mujoco
 import numpy as np
 
 from maglev.controllers.blocks import DelayLine
+from maglev.controllers.watchdog import ControllerTimeout, StepWatchdog, overrun_message
 from maglev.sim.status import BallMonitor, RunStatus, check_command
 from maglev.twin.faults import Faults
 from maglev.twin.plant import Plant
+
+INF = math.inf
 
 #: One controller step longer than this is a failed controller [s] (1000 periods at 1 kHz).
 CONTROLLER_TIME_LIMIT_S = 1.0
@@ -179,6 +183,7 @@ def simulate(
     mj_step = mujoco.mj_step
     isfinite, perf_counter = math.isfinite, time.perf_counter
     check_state = BallMonitor(plant).check
+    watchdog = StepWatchdog(controller_time_limit_s)
     error = None
     last_good = (t0, float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act]))
     f = faults.as_lists() if faults is not None else {}
@@ -194,84 +199,92 @@ def simulate(
     last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
     t_lost = None
     k = -1
-    for k in range(n):
-        gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
-        t = t0 + k * dt
-        ref = reference[k]
-        loss = check_state(t, ref, gap, velocity, current)  # sim.status: the lost-ball rules
-        if loss is not None:
-            status, message = loss
-            t_lost = t
-            k -= 1  # the trace ends at the last good sample
-            break
-        y = measure_gap(gap)
-        if d_y is not None:
-            y += d_y[k]
-        if any_fault:
-            if spike is not None:
-                y += spike[k]
-            if override is not None and override[k] == override[k]:
-                y = override[k]
-            if hold is not None and hold[k]:
-                y = last_y
-        last_y = y
-        i_meas = measure_current(current)
-        try:
-            asked = perf_counter()
-            i_cmd = float(controller_step(t, ref, y))
-            took = perf_counter() - asked
-        except Exception as failure:  # the controller's bug ends its run, not the program
-            status, message = RunStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
-            error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
-        else:
-            if not isfinite(i_cmd):
-                status, message = RunStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
-            elif took > controller_time_limit_s:
-                status, message = (
-                    RunStatus.CONTROLLER_ERROR,
-                    f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)",
-                )
+    started = watchdog.started  # controllers.watchdog: each step's start, inf between steps
+    with watchdog:
+        for k in range(n):
+            gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
+            t = t0 + k * dt
+            ref = reference[k]
+            loss = check_state(t, ref, gap, velocity, current)  # sim.status: the lost-ball rules
+            if loss is not None:
+                status, message = loss
+                t_lost = t
+                k -= 1  # the trace ends at the last good sample
+                break
+            y = measure_gap(gap)
+            if d_y is not None:
+                y += d_y[k]
+            if any_fault:
+                if spike is not None:
+                    y += spike[k]
+                if override is not None and override[k] == override[k]:
+                    y = override[k]
+                if hold is not None and hold[k]:
+                    y = last_y
+            last_y = y
+            i_meas = measure_current(current)
+            try:
+                started[0] = asked = perf_counter()
+                i_cmd = float(controller_step(t, ref, y))
+                took = perf_counter() - asked
+                started[0] = INF
+            except ControllerTimeout as overrun:  # the watchdog stopped a step that did not return
+                status = RunStatus.CONTROLLER_ERROR
+                message = overrun_message(controller_time_limit_s, overrun.args[0])
+                error = {"type": "ControllerTimeout", "message": message, "traceback": traceback.format_exc()}
+            except Exception as failure:  # the controller's bug ends its run, not the program
+                started[0] = INF
+                status, message = RunStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
+                error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
+            else:
+                if not isfinite(i_cmd):
+                    status, message = RunStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
+                elif took > controller_time_limit_s:
+                    status, message = (
+                        RunStatus.CONTROLLER_ERROR,
+                        f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)",
+                    )
+                if not status.ok:
+                    error = {"type": "ControllerError", "message": message, "traceback": ""}
             if not status.ok:
-                error = {"type": "ControllerError", "message": message, "traceback": ""}
-        if not status.ok:
-            t_lost = t
-            k -= 1
-            break
-        i_star = delay_step(i_cmd)
-        if d_u is not None:
-            i_star += d_u[k]
-        voltage = loop_step(i_star, i_meas)
-        if force is not None and force[k] != applied_force:
-            applied_force = force[k]
-            plant.apply_force(applied_force)
+                t_lost = t
+                k -= 1
+                break
+            i_star = delay_step(i_cmd)
+            if d_u is not None:
+                i_star += d_u[k]
+            voltage = loop_step(i_star, i_meas)
+            if force is not None and force[k] != applied_force:
+                applied_force = force[k]
+                plant.apply_force(applied_force)
 
-        time_s[k], ref_col[k], gap_col[k], meas_col[k] = t, ref, gap, y
-        vel_col[k], cur_col[k], imeas_col[k], cmd_col[k] = velocity, current, i_meas, i_cmd
+            time_s[k], ref_col[k], gap_col[k], meas_col[k] = t, ref, gap, y
+            vel_col[k], cur_col[k], imeas_col[k], cmd_col[k] = velocity, current, i_meas, i_cmd
 
-        coil_voltage = voltage
-        if any_fault:
-            if lost is not None and lost[k]:
-                voltage = last_voltage
-            if vlimit is not None:
-                voltage = min(max(voltage, -vlimit[k]), vlimit[k])
-            coil_voltage = voltage if extra_r is None else voltage - extra_r[k] * current
-            if mass is not None and mass[k] != body_mass[ball]:
-                body_mass[ball] = mass[k]
-        volt_col[k] = voltage
-        last_voltage = voltage
+            coil_voltage = voltage
+            if any_fault:
+                if lost is not None and lost[k]:
+                    voltage = last_voltage
+                if vlimit is not None:
+                    voltage = min(max(voltage, -vlimit[k]), vlimit[k])
+                coil_voltage = voltage if extra_r is None else voltage - extra_r[k] * current
+                if mass is not None and mass[k] != body_mass[ball]:
+                    body_mass[ball] = mass[k]
+            volt_col[k] = voltage
+            last_voltage = voltage
 
-        loss = check_command(i_cmd, voltage)
-        if loss is not None:
-            status, message = loss
-            t_lost = t
-            k -= 1
-            break
-        last_good = (t, gap, velocity, current)
-        ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
-        gate(gap, velocity, current)
-        mj_step(model, data, nstep)
-        if on_progress is not None and k % progress_every == progress_every - 1 and on_progress(k + 1) is STOP:
-            break  # the caller ends the run: tick k is complete and recorded
+            loss = check_command(i_cmd, voltage)
+            if loss is not None:
+                status, message = loss
+                t_lost = t
+                k -= 1
+                break
+            last_good = (t, gap, velocity, current)
+            ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
+            gate(gap, velocity, current)
+            mj_step(model, data, nstep)
+            if on_progress is not None and k % progress_every == progress_every - 1 and on_progress(k + 1) is STOP:
+                break  # the caller ends the run: tick k is complete and recorded
     rows = k + 1
     columns = {name: np.frombuffer(col, dtype=float, count=rows).copy() for name, col in cols.items()}
     if faults is not None and faults.flags is not None:

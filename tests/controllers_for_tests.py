@@ -71,7 +71,8 @@ class FullCurrent:
 
 class Failing:
     """Quanser's PIV, until it fails the way ``controller.mode`` says: "raise" on its 100th step,
-    "nan" from its 100th step, "slow" (one 50 ms step on the 100th) or "high" (5 A throughout)."""
+    "nan" from its 100th step, "slow" (one 50 ms step on the 100th), "spin" or "block" (its
+    100th step never returns: a busy loop, or a sleep of a day) or "high" (5 A throughout)."""
 
     label = "failing PIV"
 
@@ -98,6 +99,20 @@ class Failing:
                 import time
 
                 time.sleep(0.05)
+            if self.mode == "spin":
+                while True:
+                    pass
+            if self.mode == "block":
+                import time
+
+                time.sleep(86_400.0)
         if self.mode == "nan" and self.steps >= 100:
             return float("nan")
         return self._piv.step(t_s, ref_m, gap_meas_m)
+
+
+class Hanging(Failing):
+    """``Failing`` whose 100th step never returns (a busy loop), by default."""
+
+    class Params(Failing.Params):
+        mode: str = "spin"

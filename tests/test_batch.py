@@ -1,5 +1,5 @@
 """The batch (twin/batch.py, controllers/batch.py, sim/batch.py, maglev/gym/vector.py,
-maglev/sweep_batch.py): each member is its single run, bit for bit."""
+maglev/sweep/batch.py): each member is its single run, bit for bit."""
 
 from __future__ import annotations
 
@@ -175,8 +175,7 @@ def test_the_vector_env_is_n_single_envs():
 
 
 def test_sweep_points_batched_give_run_points_rows():
-    from maglev.sweep import run_point
-    from maglev.sweep_batch import run_points
+    from maglev.sweep import run_point, run_points
 
     base = {"duration_s": 1.0}
     items = [

@@ -12,7 +12,16 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
 
 
-@pytest.mark.parametrize("mode, message", [("raise", "raised RuntimeError"), ("nan", "returned nan"), ("slow", "took")])
+@pytest.mark.parametrize(
+    "mode, message",
+    [
+        ("raise", "raised RuntimeError"),
+        ("nan", "returned nan"),
+        ("slow", "did not return within 0.02 s"),  # a 50 ms step, stopped at 20–35 ms
+        ("spin", "did not return within 0.02 s"),
+        ("block", "did not return within 0.02 s"),
+    ],
+)
 def test_a_failing_controller_ends_the_run_with_controller_error(mode, message):
     from maglev.api import run
 
@@ -29,6 +38,31 @@ def test_a_failing_controller_ends_the_run_with_controller_error(mode, message):
     assert run_.t_end_s == pytest.approx(0.099)
     assert run_.error and run_.error["message"]
     json.dumps(dict(run_.metrics), allow_nan=False)  # no NaN reaches the metrics
+
+
+def test_off_the_main_thread_a_slow_step_is_caught_when_it_returns():
+    """Signals reach the main thread only: in another thread the watchdog is off and a step's
+    time is checked when it returns."""
+    import threading
+
+    from maglev.api import run
+
+    found = []
+    thread = threading.Thread(
+        target=lambda: found.append(
+            run(
+                "servo",
+                "controllers_for_tests:Failing",
+                controller_params={"mode": "slow"},
+                duration_s=0.2,
+                controller_time_limit_s=0.02,
+            )
+        )
+    )
+    thread.start()
+    thread.join()
+    (run_,) = found[0].runs
+    assert run_.status == "controller_error" and "took" in run_.message and "limit 0.02 s" in run_.message
 
 
 def test_the_error_is_in_metrics_json_and_the_traceback_with_it(tmp_path):
@@ -82,3 +116,33 @@ def test_a_sweep_goes_on_with_a_failing_row():
         rows = run_sweep("servo", {"duration_s": 0.5}, points, pool, progress=False)
     assert [r["status"] for r in rows] == ["ok", "controller_error", "ok"]
     assert "a bug on the 100th step" in rows[1]["error"]
+
+
+def test_a_step_that_never_returns_is_stopped_in_a_batch_and_in_a_sweep():
+    """controllers.watchdog: a never-returning step ends its member's run with controller_error
+    within 1.25 × the limit plus the watchdog's 10 ms period, the other members unharmed; in a
+    sweep's worker process too (the sweep ends, rather than waiting for ever)."""
+    import concurrent.futures
+    import time
+
+    from maglev.sim.batch import simulate_batch
+    from maglev.sim.config import RunConfig
+    from maglev.sweep import run_sweep
+
+    base = RunConfig(duration_s=0.3, controller_time_limit_s=0.2)
+    configs = [
+        base.with_overrides({"controller": "controllers_for_tests:Hanging"}),
+        base.with_overrides({"controller": "controllers_for_tests:Failing", "controller_params": {"mode": "high"}}),
+    ]
+    start = time.perf_counter()
+    hung, other = simulate_batch(configs)
+    assert time.perf_counter() - start < 5.0
+    assert hung.outcome.status == "controller_error" and "did not return within 0.2 s" in hung.outcome.message
+    assert hung.outcome.t_end_s == pytest.approx(0.099)
+    assert other.outcome.status != "controller_error" and len(other.trace["gap_m"]) > 100
+
+    points = [{"controller": "controllers_for_tests:Hanging"}, {"controller": "piv"}]
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
+        rows = run_sweep("servo", {"duration_s": 0.3, "controller_time_limit_s": 0.2}, points, pool, progress=False)
+    assert [r["status"] for r in rows] == ["controller_error", "ok"]
+    assert "did not return within 0.2 s" in rows[0]["error"]

@@ -56,33 +56,38 @@ def serial_rows():
         return run_sweep("servo", BASE, grid_points(GRID), pool, sweep_seed=5, progress=False)
 
 
-def test_sweep_of_8_gives_identical_rows_with_1_and_2_workers(serial_rows):
+@pytest.mark.parametrize("workers, batch", [(2, 1), (2, 3), (1, 8)])
+def test_sweep_of_8_gives_identical_rows_with_any_workers_and_batch(serial_rows, workers, batch):
+    """The rows do not depend on the worker count nor on how many points a task batches."""
     assert len(serial_rows) == 8
-    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
-        parallel = run_sweep("servo", BASE, grid_points(GRID), pool, sweep_seed=5, progress=False)
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers) as pool:
+        parallel = run_sweep("servo", BASE, grid_points(GRID), pool, sweep_seed=5, progress=False, batch=batch)
     assert _comparable(parallel) == _comparable(serial_rows)
     assert len({r["seed"] for r in serial_rows}) == 8  # every run has its own seed
 
 
-def test_the_same_sweep_on_a_dask_local_cluster(serial_rows):
+def test_the_same_sweep_batched_on_a_dask_local_cluster(serial_rows):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         executor, client = make_executor(dask_address=cluster.scheduler_address)
         try:
-            rows = run_sweep("servo", BASE, grid_points(GRID), executor, sweep_seed=5, progress=False, client=client)
+            rows = run_sweep(
+                "servo", BASE, grid_points(GRID), executor, sweep_seed=5, progress=False, client=client, batch=3
+            )
         finally:
             client.close()
     assert _comparable(rows) == _comparable(serial_rows)
 
 
-def test_a_failing_point_is_a_row_with_its_error():
+@pytest.mark.parametrize("batch", [1, 3])
+def test_a_failing_point_is_a_row_with_its_error(batch):
     points = [
         {"controller.lambda_s": 0.2},
         {"controller.k2_theta_ms": 30.0},  # θ/τ₁ = 1.7 fails eq. (24)
         {"controller.lambda_s": 0.1},
     ]
     with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
-        rows = run_sweep("servo", {"duration_s": 0.3}, points, pool, progress=False)
+        rows = run_sweep("servo", {"duration_s": 0.3}, points, pool, progress=False, batch=batch)
     assert [r["index"] for r in rows] == [0, 1, 2]
     assert rows[1]["status"] == "error" and "θ/τ₁" in rows[1]["error"]
     assert rows[0]["status"] == "ok" and rows[2]["status"] == "ok"
@@ -215,7 +220,8 @@ def test_a_resume_reruns_the_failed_points_only(tmp_path):
 
 
 @pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
-def test_a_dask_worker_killed_mid_sweep_loses_no_row(tmp_path):
+@pytest.mark.parametrize("batch", [1, 2])
+def test_a_dask_worker_killed_mid_sweep_loses_no_row(tmp_path, batch):
     distributed = pytest.importorskip("distributed")
     points = [{"delay_ms": float(d)} for d in range(8)]
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
@@ -226,7 +232,7 @@ def test_a_dask_worker_killed_mid_sweep_loses_no_row(tmp_path):
         killer.start()
         try:
             rows = run_sweep(
-                "servo", {"duration_s": 20.0}, points, executor, progress=False, client=client, stats=stats
+                "servo", {"duration_s": 20.0}, points, executor, progress=False, client=client, stats=stats, batch=batch
             )
         finally:
             killer.cancel()
@@ -480,3 +486,30 @@ def test_resuming_a_damaged_sweep_from_the_command_line_is_one_line_and_exit_2(t
     assert "points/000001.json is empty" in line
     summary = (tmp_path / "s" / "summary.md").read_text()  # the first sweep's outputs are readable too
     assert "| tracking_rms_error_mm |" in summary and "mean" in summary
+
+
+def test_the_automatic_batch_shares_the_points_among_the_workers_within_its_bounds():
+    from maglev.sweep import MAX_BATCH, MIN_BATCH, batch_size
+
+    assert batch_size(1000, 2) == MAX_BATCH  # 500 each, capped
+    assert batch_size(40, 2) == 20  # an even share
+    assert batch_size(2 * (MIN_BATCH - 1), 2) == 1  # a share below MIN_BATCH: a point a task
+    assert batch_size(MIN_BATCH, 1) == MIN_BATCH
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "abc", "1.5"])
+def test_a_bad_batch_is_one_line_and_exit_2(tmp_path, maglev_cli, value):
+    done = maglev_cli("sweep", "servo", "--grid", "delay_ms=0,1", "--batch", value, "--quiet", cwd=tmp_path)
+    assert done.returncode == 2 and "--batch" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_batched_sweep_from_the_command_line_says_so_and_writes_every_point(tmp_path, maglev_cli):
+    done = maglev_cli(
+        "sweep", "servo", "--monte-carlo", "6", "--vary", "mass_kg=±5%", "--duration", "0.3",
+        "--workers", "1", "--batch", "3", "--quiet", "--out", "s", cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "3 points a task" in done.stdout
+    assert len(pd.read_csv(tmp_path / "s" / "sweep.csv")) == 6
+    assert sorted(p.name for p in (tmp_path / "s" / "points").glob("*.json")) == [f"{i:06d}.json" for i in range(6)]

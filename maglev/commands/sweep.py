@@ -17,6 +17,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vary", action="append", metavar="KEY=±P%%", help="a setting drawn uniformly within ±P %%")
     parser.add_argument("--workers", metavar="N", help="local processes (default: the number of cores)")
     parser.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler instead")
+    parser.add_argument(
+        "--batch",
+        default="auto",
+        metavar="N|auto",
+        help="points a task runs as one batch, in lock-step in one MuJoCo model (same rows; "
+        "auto: the points shared among the workers, 16–64 a task, or 1 below 16)",
+    )
     parser.add_argument("--sweep-seed", default="0", metavar="N", help="seed the per-run seeds derive from (≥ 0)")
     parser.add_argument("--out", help="output directory (default: a fresh runs/sweep-<scenario>/<time>/)")
     parser.add_argument(
@@ -36,6 +43,7 @@ def main(args: argparse.Namespace) -> int:
         vary=args.vary or [],
         monte_carlo=checked(AT_LEAST_ONE, args.monte_carlo, "--monte-carlo"),
         workers=checked(AT_LEAST_ONE, args.workers, "--workers"),
+        batch=None if args.batch == "auto" else checked(AT_LEAST_ONE, args.batch, "--batch"),
         dask=args.dask,
         sweep_seed=checked(COUNT, args.sweep_seed, "--sweep-seed"),
         out=args.out,

@@ -167,7 +167,7 @@ def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     points = sweep_points(registry.get("delay"), base, grid_points(grid))
     executor, _ = make_executor()
     with executor:
-        rows = run_sweep("delay", base, points, executor, progress=False)
+        rows = run_sweep("delay", base, points, executor, progress=False, batch=None)
     kept: dict[str, float] = {}
     for row in rows:
         if RunStatus(row["status"]).ok:
@@ -186,7 +186,8 @@ def mismatch(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     points = [g | d for g in grid_points({"controller": list(PAPER + extra)}) for d in draws]
     executor, _ = make_executor()
     with executor:
-        rows = run_sweep("servo", {"duration_s": 6.0 if quick_mode else 15.0}, points, executor, progress=False)
+        base = {"duration_s": 6.0 if quick_mode else 15.0}
+        rows = run_sweep("servo", base, points, executor, progress=False, batch=None)
     for row in rows:
         row["liftable"] = liftable(row)
     summary = {}

@@ -5,7 +5,9 @@ the point's own; its rows depend only on the sweep seed and its index.  One modu
 
 - :mod:`~maglev.sweep.plan`: the points (grid, Monte-Carlo draws), checked, and their bound ``MAX_POINTS``;
 - :mod:`~maglev.sweep.seeds`: every point's seeds, from the sweep seed and its index;
-- :mod:`~maglev.sweep.execution`: the points run on local processes or a Dask cluster;
+- :mod:`~maglev.sweep.point`: one point run, as table rows;
+- :mod:`~maglev.sweep.batch`: many points run as one batch (the same rows);
+- :mod:`~maglev.sweep.execution`: the points run on local processes or a Dask cluster, a batch a task;
 - :mod:`~maglev.sweep.directory`: the sweep's directory, read back and checked on ``--resume``;
 - :mod:`~maglev.sweep.summary`: mean, median, 5 % and 95 % per metric, the lost runs explained;
 - :mod:`~maglev.sweep.labels`: axis labels with units, from the settings' declarations;
@@ -13,9 +15,19 @@ the point's own; its rows depend only on the sweep seed and its index.  One modu
 - :mod:`~maglev.sweep.command`: ``maglev sweep``.
 """
 
+from maglev.sweep.batch import run_points
 from maglev.sweep.command import SAVE_EVERY_S, sweep_command
 from maglev.sweep.directory import SweepDirectory, resume_plan
-from maglev.sweep.execution import MAX_RETRIES, SweepInterrupted, make_executor, run_point, run_sweep, sorted_rows
+from maglev.sweep.execution import (
+    MAX_BATCH,
+    MAX_RETRIES,
+    MIN_BATCH,
+    SweepInterrupted,
+    batch_size,
+    make_executor,
+    run_sweep,
+    sorted_rows,
+)
 from maglev.sweep.figure import map_figure, sweep_figure
 from maglev.sweep.plan import (
     MAX_POINTS,
@@ -27,16 +39,20 @@ from maglev.sweep.plan import (
     parse_vary,
     sweep_points,
 )
+from maglev.sweep.point import run_point
 from maglev.sweep.seeds import run_seed
 from maglev.sweep.summary import summarise
 
 __all__ = [
+    "MAX_BATCH",
     "MAX_POINTS",
     "MAX_RETRIES",
+    "MIN_BATCH",
     "SAVE_EVERY_S",
     "SweepDirectory",
     "SweepInterrupted",
     "SweepPlan",
+    "batch_size",
     "check_size",
     "grid_points",
     "make_executor",
@@ -46,6 +62,7 @@ __all__ = [
     "parse_vary",
     "resume_plan",
     "run_point",
+    "run_points",
     "run_seed",
     "run_sweep",
     "sorted_rows",

@@ -46,8 +46,10 @@ def sweep_command(
     force: bool = False,
     progress: bool = True,
     resume: str | None = None,
+    batch: int | None = None,
 ) -> int:
-    """``maglev sweep``; returns the exit code (a ConfigError for bad input, before any work)."""
+    """``maglev sweep``; returns the exit code (a ConfigError for bad input, before any work).
+    ``batch``: points a task (``execution.run_sweep``); None picks ``execution.batch_size``."""
     from maglev.scenarios import registry
 
     scenario = registry.get(scenario_name)
@@ -106,6 +108,7 @@ def sweep_command(
                 skip=skip,
                 client=client,
                 stats=stats,
+                batch=batch,
             )
     except SweepInterrupted as stop:
         directory.write_tables(all_rows())
@@ -140,6 +143,12 @@ def sweep_command(
     print(
         f"{len(points)} points ({len(skip)} kept from before), {len(rows)} runs: {len(rows) - failed - lost} ok, "
         f"{lost} lost the ball or failed their controller, {failed} failed; {stats.get('retries', 0)} retries "
-        f"after a lost worker; written to {directory.path}/ (sweep.csv, sweep.parquet, map.png, summary.md)"
+        f"after a lost worker; {_per_task(stats)}; "
+        f"written to {directory.path}/ (sweep.csv, sweep.parquet, map.png, summary.md)"
     )
     return 0
+
+
+def _per_task(stats: dict) -> str:
+    batch = stats.get("batch", 1)
+    return "1 point a task" if batch == 1 else f"{batch} points a task, each task one batch"

@@ -1,79 +1,39 @@
 """A sweep's points run on an executor: local processes, or a Dask cluster, through one code path.
 
 Points run on an executor with the ``concurrent.futures`` interface: local processes by default,
-or a Dask distributed cluster (``Client.get_executor()``).  Each point's run takes its seed from
-``seeds.run_seed(sweep_seed, index)``, so the rows do not depend on the worker count or the
-order the points finish in.  A point that fails is recorded with its error and never stops the
-sweep; a point whose worker was lost is retried at most ``MAX_RETRIES`` times.
+or a Dask distributed cluster (``Client.get_executor()``).  A task is ``batch`` points run as
+one batch (``batch.run_points``: their runs stepped in lock-step in one MuJoCo model) or, with
+``batch=1``, one point (``point.run_point``); the rows are the same either way.  Each point's
+run takes its seed from ``seeds.run_seed(sweep_seed, index)``, so the rows do not depend on the
+worker count, the batch size or the order the points finish in.  A point that fails is recorded
+with its error and never stops the sweep; the points of a task whose worker was lost are
+retried at most ``MAX_RETRIES`` times.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import math
 import os
-import traceback
 from collections.abc import Iterable, Mapping
-
-from threadpoolctl import threadpool_limits
 
 from maglev.processes import worker_init
 from maglev.sim.errors import ConfigError
-from maglev.sweep.seeds import run_seed
+from maglev.sweep.batch import run_points
 
 #: a point is retried at most this many times after its worker was lost
 MAX_RETRIES = 3
+#: ``batch_size``'s bounds: a batch of 16 members steps about as fast as 16 single runs, one of
+#: 64 about 5× faster a ball (``docs/benchmarks.md``, "Many plants in one step"); a bigger one
+#: gains little more, holds more traces at once and reports its points later
+MIN_BATCH, MAX_BATCH = 16, 64
 
 
-def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, sweep_seed: int) -> list[dict]:
-    """One point of the sweep: a row per variant (parameters, metrics, status, or the error)."""
-    import time
-
-    from maglev.scenarios import registry
-    from maglev.scenarios.scenario import run_scenario
-
-    overrides = dict(base) | dict(point)
-    if "seed" not in point:
-        overrides["seed"] = run_seed(sweep_seed, index)
-    row_base = {"index": index} | {k: cell(v) for k, v in point.items()} | {"seed": overrides["seed"]}
-    start = time.perf_counter()
-    try:
-        # one BLAS thread per run: the workers are the parallelism.  OpenBLAS's idle threads
-        # spin, so two workers with two BLAS threads each ran no faster than one worker.
-        with threadpool_limits(limits=1):
-            outcome = run_scenario(registry.get(scenario_name), overrides, progress=False)
-    except Exception as error:  # recorded, never raised: one bad point must not stop the sweep
-        return [row_base | error_row(error) | {"wall_time_s": time.perf_counter() - start}]
-    return [row_base | run_row(variant, result, metrics) for variant, result, metrics in outcome.runs]
-
-
-def run_row(variant, result, metrics: Mapping) -> dict:
-    """One run's entries of a sweep row: how it ended, and its metrics as table cells."""
-    return {
-        "variant": variant.label,
-        "controller": result.config.controller,
-        "controller_label": result.controller_label,
-        "status": result.outcome.status.value,
-        "t_end_s": result.outcome.t_end_s,
-        "error": (result.outcome.error or {}).get("message", ""),
-        "wall_time_s": result.wall_time_s,
-    } | {k: cell(v) for k, v in metrics.items() if k != "status"}
-
-
-def error_row(error: Exception) -> dict:
-    """The entries of a point that did not run (called inside the ``except`` that caught ``error``)."""
-    return {
-        "variant": "",
-        "status": "error",
-        "error": f"{type(error).__name__}: {error}",
-        "traceback": traceback.format_exc(limit=3),
-    }
-
-
-def cell(value):
-    """A table cell: a plain value, or its text."""
-    if isinstance(value, (bool, int, float, str)) or value is None:
-        return value
-    return str(value)
+def batch_size(points: int, workers: int) -> int:
+    """``--batch auto``: the points of one task.  The points shared evenly among the workers,
+    at most ``MAX_BATCH``; 1 (a point a task) when that share is below ``MIN_BATCH``."""
+    share = min(MAX_BATCH, math.ceil(points / max(workers, 1)))
+    return share if share >= MIN_BATCH else 1
 
 
 def make_executor(workers: int | None = None, dask_address: str | None = None):
@@ -92,6 +52,13 @@ def make_executor(workers: int | None = None, dask_address: str | None = None):
     return _pool(workers), None
 
 
+def worker_count(executor, client=None) -> int:
+    """How many tasks run at once: the pool's processes, or the Dask cluster's threads."""
+    if client is not None:
+        return max(1, sum(client.nthreads().values()))
+    return int(getattr(executor, "_max_workers", 1))  # CPython's pools set it; typeshed does not declare it
+
+
 def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
     """Local worker processes that end with this one, however it ends (``worker_init``)."""
     return concurrent.futures.ProcessPoolExecutor(max_workers=workers, initializer=worker_init)
@@ -108,57 +75,67 @@ def run_sweep(
     skip: Iterable[int] = (),
     client=None,
     stats: dict | None = None,
+    batch: int | None = 1,
 ) -> list[dict]:
-    """Run every point not in ``skip`` on ``executor`` (or through the Dask ``client``); the
-    rows sorted by point index then variant.
+    """Run every point not in ``skip`` on ``executor`` (or through the Dask ``client``), ``batch``
+    points a task (None: ``batch_size`` of the points and the workers, kept in
+    ``stats["batch"]``); the rows sorted by point index then variant.
 
-    ``on_point(index, rows)`` is called as each point finishes (to write it).  A point whose
-    worker was lost is retried (Dask reschedules it; a broken process pool is replaced and
-    the point resubmitted), at most ``MAX_RETRIES`` times; ``stats["retries"]`` counts the
-    retries.  On KeyboardInterrupt the pending points are cancelled and the finished rows
-    returned in ``SweepInterrupted``.
+    ``on_point(index, rows)`` is called as each point finishes (to write it; a task's points
+    finish together).  The points of a task whose worker was lost are retried (Dask
+    reschedules the task; a broken process pool is replaced and the points resubmitted), each
+    at most ``MAX_RETRIES`` times; ``stats["retries"]`` counts the points retried.  On
+    KeyboardInterrupt the pending points are cancelled and the finished rows returned in
+    ``SweepInterrupted``.
     """
     from tqdm import tqdm
 
     skipped = set(skip)
     todo = {index: point for index, point in enumerate(points) if index not in skipped}
+    if batch is None:
+        batch = batch_size(len(todo), worker_count(executor, client))
+    if batch < 1:
+        raise ConfigError(f"--batch = {batch}: must be ≥ 1 (points a task)")
     stats = {} if stats is None else stats
     stats.setdefault("retries", 0)
+    stats["batch"] = batch
     rows: list[dict] = []
     attempts = dict.fromkeys(todo, 0)
     try:
         with tqdm(total=len(todo), desc=f"sweep {scenario_name}", unit="run", disable=not progress) as bar:
             while todo:
                 submit = client.submit if client is not None else executor.submit
+                items = list(todo.items())
                 futures = {
                     submit(
-                        run_point,
+                        run_points,
                         scenario_name,
                         dict(base),
-                        point,
-                        index,
+                        chunk,
                         sweep_seed,
                         **({"pure": False} if client is not None else {}),
-                    ): index
-                    for index, point in todo.items()
+                    ): chunk
+                    for chunk in (items[i : i + batch] for i in range(0, len(items), batch))
                 }
-                lost = []
+                lost: list[int] = []
                 for future in _completed(futures, client):
-                    index = futures[future]
+                    chunk = futures[future]
                     try:
                         found = future.result()
-                    except Exception as error:  # run_point records every error of its own: the worker was lost
-                        attempts[index] += 1
-                        if attempts[index] > MAX_RETRIES:
-                            found = [{"index": index, "status": "error", "error": f"{type(error).__name__}: {error}"}]
-                        else:
-                            lost.append(index)
-                            continue
-                    rows.extend(found)
-                    if on_point is not None:
-                        on_point(index, found)
-                    todo.pop(index)
-                    bar.update(1)
+                    except Exception as error:  # run_points records every error of its own: the worker was lost
+                        given_up: list[int] = []
+                        for index, _ in chunk:
+                            attempts[index] += 1
+                            (given_up if attempts[index] > MAX_RETRIES else lost).append(index)
+                        message = f"{type(error).__name__}: {error}"
+                        found = [[{"index": index, "status": "error", "error": message}] for index in given_up]
+                        chunk = [(index, todo[index]) for index in given_up]
+                    for (index, _), point_rows in zip(chunk, found):
+                        rows.extend(point_rows)
+                        if on_point is not None:
+                            on_point(index, point_rows)
+                        todo.pop(index)
+                        bar.update(1)
                 if client is not None:
                     stats["retries"] += _dask_retries(client, futures)
                 if lost:
@@ -181,12 +158,13 @@ def _completed(futures: dict, client):
 
 
 def _dask_retries(client, futures: dict) -> int:
-    """How often the scheduler rescheduled these tasks after their worker died (each task's
-    ``suspicious`` count)."""
-    keys = [future.key for future in futures]
+    """How often the scheduler rescheduled these tasks' points after their worker died (each
+    task's ``suspicious`` count, times its points)."""
+    points = {future.key: len(chunk) for future, chunk in futures.items()}
 
-    def suspicious(dask_scheduler, keys=keys):
-        return sum(dask_scheduler.tasks[key].suspicious for key in keys if key in dask_scheduler.tasks)
+    def suspicious(dask_scheduler, points=points):
+        tasks = dask_scheduler.tasks
+        return sum(tasks[key].suspicious * n for key, n in points.items() if key in tasks)
 
     return int(client.run_on_scheduler(suspicious))
 

@@ -1,11 +1,13 @@
 """Sweep points that share a scenario, run as one batch (``sim.batch.simulate_batch``).
 
-``run_points(scenario, base, items, sweep_seed)`` is ``[maglev.sweep.run_point(scenario, base,
+``run_points(scenario, base, items, sweep_seed)`` is ``[point.run_point(scenario, base,
 point, index, sweep_seed) for index, point in items]`` with the runs of all the points stepped
-in lock-step: the same rows (parameters, seeds ``maglev.sweep.run_seed``, status, metrics), a
-point that fails recorded with its error and never stopping the others.  The runs batch by
-(rate, duration); a run with fault schedules, which the batch does not run, runs alone.  A
-row's ``wall_time_s`` is the point's share of its batches' wall time.
+in lock-step: the same rows (parameters, seeds ``seeds.run_seed``, status, metrics), a point
+that fails recorded with its error and never stopping the others.  The runs batch by (rate,
+duration, controller class: one vectorised law a batch); a run with fault schedules, which
+the batch does not run, or alone in its group, runs by itself (``sim.runner.run``); one point
+is ``run_point`` itself.  A row's ``wall_time_s`` is the point's share of its batches' wall
+time.
 """
 
 from __future__ import annotations
@@ -19,8 +21,8 @@ from threadpoolctl import threadpool_limits
 from maglev.scenarios.scenario import Variant
 from maglev.sim.batch import simulate_batch
 from maglev.sim.runner import PreparedRun, RunResult, prepare, run
-from maglev.sweep import run_seed
-from maglev.sweep.execution import cell, error_row, run_row
+from maglev.sweep.point import cell, error_row, run_point, run_row
+from maglev.sweep.seeds import run_seed
 
 
 def run_points(
@@ -28,6 +30,10 @@ def run_points(
 ) -> list[list[dict]]:
     """The rows of each (index, point), in the items' order (module docstring)."""
     from maglev.scenarios import registry
+
+    if len(items) == 1:
+        ((index, point),) = items
+        return [run_point(scenario_name, base, point, index, sweep_seed)]
 
     scenario = registry.get(scenario_name)
     heads: list[dict] = []
@@ -72,8 +78,10 @@ def _simulate(points: list[list[tuple[Variant, PreparedRun]]], spent: list[float
     alone: list[tuple[int, int, PreparedRun]] = []
     for owner, prepared in zip(owners, points):
         for slot, (_, ready) in enumerate(prepared):
-            key = (ready.config.rate_hz, ready.config.samples)
+            key = (ready.config.rate_hz, ready.config.samples, type(ready.controller))  # one law a batch
             (alone if ready.faults is not None else groups[key]).append((owner, slot, ready))
+    for key in [key for key, members in groups.items() if len(members) == 1]:
+        alone.extend(groups.pop(key))
     results: dict[int, list[RunResult | None]] = {o: [None] * len(p) for o, p in zip(owners, points)}
     for members in groups.values():
         for (owner, slot, _), result in zip(members, simulate_batch([m[2] for m in members])):

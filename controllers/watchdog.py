@@ -1,0 +1,109 @@
+"""A wall-clock limit on one controller step, for a step that never returns.
+
+    a step that began at t_a and is still running at t > t_a + limit_s  →  ControllerTimeout,
+    raised inside the step (so its run ends with status controller_error)
+
+The loop marks each step: ``started[0] = perf_counter()`` before the call and ``math.inf``
+after it (two list stores a tick).  While the watchdog is entered, a periodic ``SIGALRM``
+(``signal.setitimer``, every ``limit_s / 4`` but at most 100 times a second) compares the mark
+with the clock; once a step has overrun, the handler raises :class:`ControllerTimeout` in the
+main thread, which is inside the step, and the loop reports it.  A step is stopped between
+``limit_s`` and ``1.25·limit_s`` (or ``limit_s`` + 10 ms) after it began.
+
+Limits, stated:
+
+- Signals reach the main thread only: in another thread (a Dask worker's, a user's) the
+  watchdog is off, and a step's time is checked when it returns.
+- A step stuck inside C code that never returns to the interpreter (a blocking call that
+  retries on EINTR in C) is not interrupted; pure-Python loops, ``time.sleep`` and socket
+  waits are.
+- An interval timer the caller had armed (a test harness's own limit) keeps its time: its
+  handler runs when it is due, and on exit its timer is re-armed with what is left.
+
+:class:`ControllerTimeout` is a ``BaseException``, so a controller's own ``except Exception``
+cannot swallow it (as with ``KeyboardInterrupt``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+import time
+
+#: the watchdog's checks are at least this far apart [s]
+MIN_PERIOD_S = 0.01
+
+
+class ControllerTimeout(BaseException):
+    """A controller step overran its limit; ``args[0]`` is how long it had run [s]."""
+
+
+def overrun_message(limit_s: float, ran_s: float) -> str:
+    """The run's message for a step the watchdog stopped."""
+    return (
+        f"one controller step did not return within {limit_s:g} s "
+        f"(controller_time_limit_s; stopped after {ran_s:.3g} s)"
+    )
+
+
+class StepWatchdog:
+    """``with StepWatchdog(limit_s) as watch:`` arms the check; the loop writes each step's
+    start into ``watch.started[0]`` and ``math.inf`` after it (module docstring)."""
+
+    def __init__(self, limit_s: float):
+        self.limit_s = float(limit_s)
+        self.started = [math.inf]
+        self._armed = False
+        self._outer: tuple[float, float] | None = None
+        self._old_handler: signal._HANDLER = None
+
+    def __enter__(self) -> StepWatchdog:
+        usable = (
+            hasattr(signal, "setitimer")
+            and math.isfinite(self.limit_s)
+            and threading.current_thread() is threading.main_thread()
+        )
+        if not usable:
+            return self
+        period = max(self.limit_s / 4, MIN_PERIOD_S)
+        self._old_handler = signal.signal(signal.SIGALRM, self._alarm)
+        delay, interval = signal.setitimer(signal.ITIMER_REAL, period, period)
+        self._outer = (time.monotonic() + delay, interval) if delay > 0 else None
+        self._armed = True
+        return self
+
+    def _alarm(self, signum, frame) -> None:
+        now = time.monotonic()
+        if self._outer is not None and now >= self._outer[0]:
+            self._outer_due(signum, frame)
+        started = self.started[0]
+        if time.perf_counter() - started > self.limit_s:
+            self.started[0] = math.inf
+            raise ControllerTimeout(time.perf_counter() - started)
+
+    def _outer_due(self, signum, frame) -> None:
+        """The caller's own timer came due while ours ran: its handler, as if it had fired."""
+        deadline, interval = self._outer  # type: ignore[misc]
+        self._outer = (deadline + interval, interval) if interval > 0 else None
+        handler = self._old_handler
+        if callable(handler):
+            handler(signum, frame)
+        elif handler == signal.SIG_DFL:  # SIGALRM's default action: the process ends
+            self.__exit__(None, None, None)
+            os.kill(os.getpid(), signal.SIGALRM)
+
+    def __exit__(self, *exc) -> None:
+        if not self._armed:
+            return
+        self._armed = False
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, self._old_handler if self._old_handler is not None else signal.SIG_DFL)
+        if self._outer is not None:
+            deadline, interval = self._outer
+            signal.setitimer(signal.ITIMER_REAL, max(deadline - time.monotonic(), 1e-6), interval)
+            self._outer = None
+
+
+__all__ = ["MIN_PERIOD_S", "ControllerTimeout", "StepWatchdog", "overrun_message"]
