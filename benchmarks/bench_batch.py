@@ -2,13 +2,15 @@
 
 - Loop: ball-ticks per second of ``sim.batch.simulate_batch`` (N members of the EIMC servo
   from the post, each its own seed) against today's single run loop (``sim.runner.run``) on
-  the same scenario, for N = 1, 16, 64, 256.  Only the simulation is timed (the controllers
+  the same scenario, for N = 1, 16, 64, 256, with runs of 5 s and of 20 s (the Monte-Carlo's:
+  the first ~0.2 s on the post, where each member steps alone, weigh less in a longer run).  Only the simulation is timed (the controllers
   are designed before); the single loop is timed before and after the batches, and the ratio
   uses the faster of the two (the conservative one on a machine whose load changes).
 - Vector environment: env-steps per second of ``make_vec("maglev/Levitation-v0", N,
   vectorization_mode="vector_entry_point")`` against one ``Levitation-v0`` and against
   ``SyncVectorEnv`` of N, every member replaying the PIV policy's actions on its seeded
-  episode (``benchmarks.bench_gym.piv_actions``), so no episode ends in the timed window.
+  episode (``benchmarks.bench_gym.piv_actions``), so no episode ends in the timed window;
+  for the default interface and for ``maglev.gym.LEGACY``.
 - Memory: the peak resident set of a child process that runs 256 members of the servo.
 
 Run: ``python -m benchmarks.bench_batch`` (``--quick`` for shorter runs, ``--json`` for the numbers).
@@ -27,8 +29,9 @@ import gymnasium
 import numpy as np
 
 import maglev.gym  # noqa: F401  (registers the ids)
-from benchmarks.bench_gym import piv_actions
+from benchmarks.bench_gym import legacy_actions, piv_actions
 from benchmarks.common import machine
+from maglev.gym import LEGACY
 from maglev.sim.batch import simulate_batch
 from maglev.sim.config import RunConfig
 from maglev.sim.runner import prepare, run
@@ -92,27 +95,35 @@ def env_steps_per_s(env, actions: np.ndarray, members: int, seed) -> float:
     return len(batch) * max(members, 1) / (time.perf_counter() - start)
 
 
+#: the vector environment's interfaces measured: the default, and maglev.gym.LEGACY (its actions in amperes)
+INTERFACES = {"default": {}, "legacy": dict(LEGACY)}
+
+
 def vector_rates(steps: int) -> dict:
-    actions = piv_actions(0, steps)
-    single_env = gymnasium.make(ENV_ID, episode_s=steps / 1000 + 1.0)
-    single = env_steps_per_s(single_env, actions, 0, 0)
-    out: dict = {"single_steps_per_s": single, "sizes": {}}
-    for n in VECTOR_SIZES:
-        native = gymnasium.make_vec(
-            ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", episode_s=steps / 1000 + 1.0
-        )
-        sync = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", episode_s=steps / 1000 + 1.0)
-        sync_steps = max(200, steps // max(1, n // 4))
-        rate = env_steps_per_s(native, actions, n, [0] * n)
-        sync_rate = env_steps_per_s(sync, actions[:sync_steps], n, [0] * n)
-        out["sizes"][n] = {
-            "native_steps_per_s": rate,
-            "sync_steps_per_s": sync_rate,
-            "vs_single": rate / single,
-            "vs_sync": rate / sync_rate,
-        }
-        native.close()
-        sync.close()
+    """Per interface: one environment's steps per second, and per N the native vector
+    environment's and ``SyncVectorEnv``'s env-steps per second."""
+    default_actions = piv_actions(0, steps)
+    out: dict = {}
+    for name, fields in INTERFACES.items():
+        actions = legacy_actions(default_actions) if name == "legacy" else default_actions
+        settings = fields | {"episode_s": steps / 1000 + 1.0}
+        single = env_steps_per_s(gymnasium.make(ENV_ID, **settings), actions, 0, 0)
+        rows: dict = {"single_steps_per_s": single, "sizes": {}}
+        for n in VECTOR_SIZES:
+            native = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **settings)
+            sync = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", **settings)
+            sync_steps = max(200, steps // max(1, n // 4))
+            rate = env_steps_per_s(native, actions, n, [0] * n)
+            sync_rate = env_steps_per_s(sync, actions[:sync_steps], n, [0] * n)
+            rows["sizes"][n] = {
+                "native_steps_per_s": rate,
+                "sync_steps_per_s": sync_rate,
+                "vs_single": rate / single,
+                "vs_sync": rate / sync_rate,
+            }
+            native.close()
+            sync.close()
+        out[name] = rows
     return out
 
 
@@ -133,39 +144,45 @@ def peak_rss_mb(members: int, duration_s: float) -> float:
 def main(argv: list[str] | None = None) -> dict:
     argv = sys.argv[1:] if argv is None else argv
     quick = "--quick" in argv
-    duration = 2.0 if quick else 5.0
+    durations = (2.0,) if quick else (5.0, 20.0)
     load = os.getloadavg()
     print(f"machine: {machine()}; load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
-    before = single_ticks_per_s(duration)
-    batched = {n: batch_ticks_per_s(n, duration) for n in SIZES}
-    after = single_ticks_per_s(duration)
-    single = max(before, after)
-    print(f"\nrun loop, EIMC servo from the post, {duration:g} s a run:")
-    print(f"  single loop: {before:,.0f} ticks/s before, {after:,.0f} after (ratios against {single:,.0f})")
-    for n, (rate, build) in batched.items():
-        print(
-            f"  batch N = {n:>3}: {rate:>10,.0f} ball-ticks/s  = {rate / single:5.2f}× the single loop "
-            f"(+ {build:.2f} s to build the model and split the traces)"
-        )
+    loops: dict = {}
+    for duration in durations:
+        before = single_ticks_per_s(duration)
+        batched = {n: batch_ticks_per_s(n, duration) for n in SIZES}
+        after = single_ticks_per_s(duration)
+        single = max(before, after)
+        loops[duration] = {"single_ticks_per_s": single, "batch_ball_ticks_per_s": batched}
+        print(f"\nrun loop, EIMC servo from the post, {duration:g} s a run:")
+        print(f"  single loop: {before:,.0f} ticks/s before, {after:,.0f} after (ratios against {single:,.0f})")
+        for n, (rate, build) in batched.items():
+            print(
+                f"  batch N = {n:>3}: {rate:>10,.0f} ball-ticks/s  = {rate / single:5.2f}× the single loop "
+                f"(+ {build:.2f} s to build the model and split the traces)"
+            )
     alone = physics_us_per_ball_step(0, 5000)
     print(f"  physics alone (mj_step): one ball {alone:.2f} µs a step; per ball of a batch:", end="")
     for n in SIZES[1:]:
         print(f"  N = {n}: {physics_us_per_ball_step(n):.2f} µs", end="")
     print()
     vector = vector_rates(1000 if quick else 3000)
-    print(f"\nvector environment ({ENV_ID}), one Levitation-v0: {vector['single_steps_per_s']:,.0f} steps/s")
-    for n, row in vector["sizes"].items():
+    for name, rates in vector.items():
         print(
-            f"  N = {n:>2}: {row['native_steps_per_s']:>9,.0f} env-steps/s = {row['vs_single']:5.2f}× one env, "
-            f"{row['vs_sync']:5.2f}× SyncVectorEnv ({row['sync_steps_per_s']:,.0f})"
+            f"\nvector environment ({ENV_ID}, {name} interface), one environment: "
+            f"{rates['single_steps_per_s']:,.0f} steps/s"
         )
-    memory = peak_rss_mb(256, 20.0 if not quick else duration)
-    print(f"\nmemory: 256 members of a {20.0 if not quick else duration:g} s servo peak at {memory:,.0f} MB resident")
+        for n, row in rates["sizes"].items():
+            print(
+                f"  N = {n:>2}: {row['native_steps_per_s']:>9,.0f} env-steps/s = {row['vs_single']:5.2f}× one env, "
+                f"{row['vs_sync']:5.2f}× SyncVectorEnv ({row['sync_steps_per_s']:,.0f})"
+            )
+    memory = peak_rss_mb(256, durations[-1])
+    print(f"\nmemory: 256 members of a {durations[-1]:g} s servo peak at {memory:,.0f} MB resident")
     print(f"own peak resident set: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:,.0f} MB")
     out = {
         "load_average": load,
-        "single_ticks_per_s": single,
-        "batch_ball_ticks_per_s": batched,
+        "loops": loops,
         "vector": vector,
         "rss_256_mb": memory,
     }

@@ -140,17 +140,30 @@ def test_a_batch_refuses_runs_it_cannot_step_together(other, words):
         simulate_batch([BASE, BASE.with_overrides(other)])
 
 
-def test_the_vector_env_is_n_single_envs():
+VECTOR_INTERFACES = {
+    # (options, the action that holds about 1.5 A, the band of the pushes)
+    "legacy": ({"observation": "legacy", "reward": "legacy", "action_units": "physical"}, 1.5, (0.3, 2.7)),
+    "default": ({}, 0.0, (-0.8, 0.8)),
+    "default at 250 Hz, perturbed starts": (
+        {"rate_hz": 250.0, "initial_offset_mm": 1.0, "initial_velocity_mm_s": 20.0},
+        0.0,
+        (-0.8, 0.8),
+    ),
+}
+
+
+@pytest.mark.parametrize("interface", list(VECTOR_INTERFACES))
+def test_the_vector_env_is_n_single_envs(interface):
     gymnasium = pytest.importorskip("gymnasium")
     import maglev.gym  # noqa: F401  registers the ids
     from maglev.gym.env import LevitationEnv
 
     n = 3
-    from maglev.gym import LEGACY
-
-    vector = gymnasium.make_vec("maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point", **LEGACY)
+    fields, hold_action, (push_low, push_high) = VECTOR_INTERFACES[interface]
+    vector = gymnasium.make_vec("maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point", **fields)
     assert isinstance(vector, gymnasium.vector.VectorEnv)
-    singles = [LevitationEnv(**LEGACY) for _ in range(n)]
+    singles = [LevitationEnv(**fields) for _ in range(n)]
+    assert vector.single_observation_space == singles[0].observation_space
     obs, _ = vector.reset(seed=10)
     np.testing.assert_array_equal(obs, [env.reset(seed=10 + i)[0] for i, env in enumerate(singles)])
     rng = np.random.default_rng(0)
@@ -158,8 +171,8 @@ def test_the_vector_env_is_n_single_envs():
     ends = 0
     for step in range(2600):
         # hold, then push hard enough to lose the ball now and then: terminations and resets
-        hold = np.full((n, 1), 1.5) + 0.02 * rng.normal(size=(n, 1))
-        actions = rng.uniform(0.3, 2.7, (n, 1)) if step % 600 > 350 else hold
+        hold = np.full((n, 1), hold_action) + 0.02 * rng.normal(size=(n, 1))
+        actions = rng.uniform(push_low, push_high, (n, 1)) if step % 600 > 350 else hold
         obs, rewards, terminated, truncated, _ = vector.step(actions)
         for i, env in enumerate(singles):
             if autoreset[i]:

@@ -146,3 +146,37 @@ def test_a_step_that_never_returns_is_stopped_in_a_batch_and_in_a_sweep():
         rows = run_sweep("servo", {"duration_s": 0.3, "controller_time_limit_s": 0.2}, points, pool, progress=False)
     assert [r["status"] for r in rows] == ["controller_error", "ok"]
     assert "did not return within 0.2 s" in rows[0]["error"]
+
+
+class _OuterLimit(BaseException):
+    """A caller's own time limit (a test harness's SIGALRM)."""
+
+
+def test_the_watchdog_keeps_a_timer_its_caller_had_armed():
+    """controllers.watchdog: the caller's SIGALRM handler runs when its timer is due, even while
+    the watchdog's own timer runs; after a run that ends first, the caller's timer and handler
+    are back, with what was left of its time."""
+    import signal
+    import time
+
+    from maglev.api import run
+
+    def outer(signum, frame):
+        raise _OuterLimit
+
+    previous = signal.signal(signal.SIGALRM, outer)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.5)
+        start = time.perf_counter()
+        with pytest.raises(_OuterLimit):  # the controller spins; its own limit (10 s) is far off
+            run("servo", "controllers_for_tests:Hanging", duration_s=1.0, controller_time_limit_s=10.0)
+        assert time.perf_counter() - start < 3.0
+        assert signal.getsignal(signal.SIGALRM) is outer
+
+        signal.setitimer(signal.ITIMER_REAL, 30.0)
+        run("servo", "piv", duration_s=0.2)
+        left, _ = signal.getitimer(signal.ITIMER_REAL)
+        assert 20.0 < left < 30.0 and signal.getsignal(signal.SIGALRM) is outer
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)

@@ -6,9 +6,13 @@ Each member is a ``LevitationEnv`` (``maglev.gym.env``): its ``reset`` is the si
 environment's own (the draws, the plant, the reference, the first observation, the info), and
 its physics and sensors are a column of one ``twin.batch.BatchPlant``, so a step of N members
 is one ``mj_step``.  The step repeats ``LevitationEnv.step`` over the members, element-wise
-(``LoopStepper``'s act, then observe, by ``sim.status``'s rules; the reward is the options'
-own ``reward``), so each member's observations, rewards, terminations and truncations are those
-of a ``LevitationEnv`` given the same seed and actions (``tests/test_batch.py`` compares them).
+(the action mapped as the options say, ``LoopStepper``'s act, then observe, by
+``sim.status``'s rules; the reward is the options' own ``reward``, its ``lost`` on the step a
+ball is lost), so each member's observations, rewards, terminations and truncations are those
+of a ``LevitationEnv`` given the same seed and actions (``tests/test_batch.py`` compares them,
+for the default interface and ``maglev.gym.LEGACY``).  The ``history`` observation is each
+member's own ``HistoryObserver`` (one Python call a member a step: the single environment's
+code, so the default costs more a member than the legacy frame, which is one array store).
 
 Autoreset: Gymnasium 1.x's ``NEXT_STEP`` mode (``SyncVectorEnv``'s): the step after a member
 terminates or truncates resets it (reward 0, not terminated, not truncated, the reset's
@@ -60,14 +64,6 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         fields.pop("max_episode_steps", None)  # the environment truncates its own episodes
         self.envs = [LevitationEnv(**fields) for _ in range(num_envs)]
         o = self.options = self.envs[0].options
-        legacy = (o.observation.kind, o.reward.kind, o.action_units) == ("legacy", "legacy", "physical")
-        if not legacy:
-            raise ValueError(
-                "LevitationVectorEnv: the batched environment composes the one-frame observation, reward and "
-                "action of maglev.gym.LEGACY only (observation='legacy', reward='legacy', action_units="
-                f"'physical'; found {o.observation.kind!r}, {o.reward.kind!r}, {o.action_units!r}): pass those, or "
-                "use vectorization_mode='sync' for the default interface"
-            )
         dr = o.randomization
         if dr.varies_plant or dr.noise_std_mm is not None:
             raise ValueError(
@@ -81,8 +77,12 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.metadata = {**LevitationEnv.metadata, "render_fps": o.rate_hz, "autoreset_mode": AutoresetMode.NEXT_STEP}
         self.render_mode = None
-        self._low, self._high = o.action_limits
-        self._scale = o.action_scale
+        first = self.envs[0]
+        self._low, self._high = first._action_low, first._action_high
+        self._scale, self._range = first._action_scale, first._action_range
+        self._normalized = first._normalized
+        self._centre, self._half = first._action_centre, first._action_half
+        self._history = first._observer is not None
         self._batch: BatchPlant | None = None
         n = num_envs
         self._current_loop = (
@@ -99,7 +99,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self._status = np.zeros(n, dtype=int)
         self._messages = [""] * n
         self._current_meas = np.zeros(n)
-        self._obs = np.zeros((n, 4))
+        self._obs = np.zeros((n, self.single_observation_space.shape[0]))
+        self._u_prev = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
         self._rows = np.arange(n)
 
@@ -157,7 +158,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             self._status[i] = _STATUSES.index(stepper.status)
             self._messages[i] = stepper.message
             self._current_meas[i] = stepper._current_meas_A
-            self._obs[i] = env._last
+            self._obs[i] = env._observation()
+            self._u_prev[i] = env._last[3]
         self._delay.load(which, lines)
         if self._current_loop is not None:
             self._current_loop.load(which, [self.envs[i]._current_loop for i in which])
@@ -169,6 +171,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             raise RuntimeError("LevitationVectorEnv.step() before reset()")
         o, n = self.options, self.num_envs
         command = np.asarray(actions, dtype=np.float64).reshape(n, -1)[:, 0]
+        if self._normalized:
+            command = self._centre + self._half * command
         resetting = self._autoreset.copy()
         stepping = ~resetting
         if (stepping & (self._k >= o.episode_steps)).any():
@@ -199,13 +203,18 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         y = batch.sensors.measure_gap_m(gap)
         self._current_meas = np.where(stepped, batch.sensors.measure_current_A(current), self._current_meas)
         ok = stepped & (self._status == _OK)
-        reward = np.zeros(n)
+        # the reward: the options' own for a held ball, o.reward.lost on the step it is lost
+        reward = np.where(stepping, o.reward.lost, 0.0)
         if ok.any():
             rows = np.flatnonzero(ok)
-            error, fraction = (ref - gap)[rows].tolist(), (u / self._scale)[rows].tolist()
-            reward[rows] = list(map(o.reward, error, fraction))
+            error = (ref - gap)[rows].tolist()
+            fraction, rate = (u / self._scale)[rows].tolist(), ((u - self._u_prev) / self._range)[rows].tolist()
+            reward[rows] = list(map(o.reward, error, fraction, rate))
         update = stepped & (self._status != _DIVERGED)
-        if update.all():
+        self._u_prev = np.where(update, u, self._u_prev)
+        if self._history:
+            self._observe_history(update, stepping, y, u, velocity)
+        elif update.all():
             obs = self._obs
             obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3] = y, self._current_meas, ref, u
         else:
@@ -220,6 +229,16 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             self._start(np.flatnonzero(resetting))
         self._autoreset = terminated | truncated
         return self._obs.copy(), reward, terminated, truncated, infos
+
+    def _observe_history(self, update, stepping, y, u, velocity) -> None:
+        """The members' history observations, each by its own environment's observer (the
+        single environment's code: readings pushed where they stand, then observed at k)."""
+        measured = self._current_meas
+        for i in np.flatnonzero(update).tolist():
+            self.envs[i]._observer.push(float(y[i]), float(measured[i]), float(u[i]))
+        for i in np.flatnonzero(stepping).tolist():
+            env = self.envs[i]
+            self._obs[i] = env._observer.observe(env._reference, int(self._k[i]), float(velocity[i]))
 
     def _end(self, i: int, loss) -> None:
         status, message = loss
