@@ -3,9 +3,10 @@
 - Loop: ball-ticks per second of ``sim.batch.simulate_batch`` (N members of the EIMC servo
   from the post, each its own seed) against today's single run loop (``sim.runner.run``) on
   the same scenario, for N = 1, 16, 64, 256, with runs of 5 s and of 20 s (the Monte-Carlo's:
-  the first ~0.2 s on the post, where each member steps alone, weigh less in a longer run).  Only the simulation is timed (the controllers
-  are designed before); the single loop is timed before and after the batches, and the ratio
-  uses the faster of the two (the conservative one on a machine whose load changes).
+  the first ~0.2 s on the post, where each member steps alone, weigh less in a longer run).
+  Only the simulation is timed (the controllers are designed before); the single loop is
+  timed before and after the batches, and the ratio uses the faster of the two (the
+  conservative one on a machine whose load changes).
 - Vector environment: env-steps per second of ``make_vec("maglev/Levitation-v0", N,
   vectorization_mode="vector_entry_point")`` against one ``Levitation-v0`` and against
   ``SyncVectorEnv`` of N, every member replaying the PIV policy's actions on its seeded
