@@ -34,22 +34,29 @@ def gain_system(k: float, dt: float, inputs: str, outputs: str, name: str) -> co
     return control.tf([k], [1.0], dt, inputs=inputs, outputs=outputs, name=name)
 
 
+class BadLinearModel(ValueError):
+    """A controller's ``linear_system()`` is not a discrete (r, y) → u system at its own dt."""
+
+
 def controller_system(controller) -> control.LTI:
     """The controller's own ``linear_system()``: a discrete LTI from (r, y) to u, in deviations.
 
     Raises NoLinearModel for a controller that offers none (the analysis then identifies the
-    loop numerically, or reports the linear metrics as not available)."""
+    loop numerically, or reports the linear metrics as not available), BadLinearModel for one
+    that is not (r, y) → u, discrete at the controller's dt."""
     name = type(controller).__name__
     linear = getattr(controller, "linear_system", None)
     system = linear() if linear is not None else None
     if system is None:
         raise NoLinearModel(f"{name} has no linear_system()")
     if system.ninputs != 2 or system.noutputs != 1:
-        raise ValueError(
+        raise BadLinearModel(
             f"{name}.linear_system() must map (r, y) to u: it has {system.ninputs} inputs and {system.noutputs} outputs"
         )
     if not control.isdtime(system, strict=True) or abs(system.dt - controller.dt) > 1e-12 * controller.dt:
-        raise ValueError(f"{name}.linear_system() must be discrete with dt = {controller.dt!r} s, not {system.dt!r}")
+        raise BadLinearModel(
+            f"{name}.linear_system() must be discrete with dt = {controller.dt!r} s, not {system.dt!r}"
+        )
     if list(system.input_labels) == ["r", "y"] and list(system.output_labels) == ["u"]:
         return system
     ss = control.ss(system)  # named by position: inputs (r, y), output u

@@ -30,9 +30,10 @@ import numpy as np
 
 from maglev.controllers.base import NoLinearModel, PositionController
 from maglev.controllers.current import CurrentLoop
-from maglev.controllers.linear import controller_system
+from maglev.controllers.linear import BadLinearModel, controller_system
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError, in_users_code
 from maglev.sim.fields import GapMM, checked
 from maglev.sim.linear import closed_loop, spectral_radius
 from maglev.sim.runner import finite_or_none
@@ -189,7 +190,8 @@ class LinearLoop:
         from maglev.sim.identify import identify
 
         gap = self.gap_mm * 1e-3
-        return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A)
+        with in_users_code(f"controller {self.config.controller!r}: its step, identified at {self.gap_mm:g} mm,"):
+            return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A)
 
 
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
@@ -201,9 +203,12 @@ def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
     lin = plant.linearization(gap_mm * 1e-3)
     chain = plant.chain(gap_mm * 1e-3)
     try:
-        law = controller_system(controller)
+        with in_users_code(f"controller {config.controller!r}: its linear_system()"):
+            law = controller_system(controller)
     except NoLinearModel:
         law = None
+    except BadLinearModel as error:
+        raise ConfigError(f"controller {config.controller!r}: {error}") from error
     system = None if law is None else closed_loop(law, chain)
     return LinearLoop(config, gap_mm, controller, current_loop, lin, chain, system)
 

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from maglev.sim.config import RunConfig
 from maglev.sim.design import ChainDescription, DesignPlant, design_plant, format_chain
-from maglev.sim.errors import ConfigError, raised_in_user_code, where
+from maglev.sim.errors import ConfigError, in_users_code
 
 if TYPE_CHECKING:
     from maglev.controllers.base import PositionController
@@ -33,15 +33,12 @@ def build_controller(config: RunConfig, plant: DesignPlant | None = None) -> Pos
     plant = plant or design_plant(config.rate_hz, config.delay_ms * 1e-3)
     params = spec.params.model_validate(config.controller_params)
     try:
-        controller = spec.factory(params, plant)
-    except ConfigError:
-        raise
+        with in_users_code(f"controller {spec.ref!r}: its factory"):
+            controller = spec.factory(params, plant)
     except ValueError as error:
+        if isinstance(error, ConfigError):
+            raise
         raise ConfigError(f"controller {spec.ref!r}: {error}") from error
-    except Exception as error:
-        if not raised_in_user_code(error):
-            raise  # a bug of ours
-        raise ConfigError(f"controller {spec.ref!r}: its factory failed ({where(error)})") from error
     check_controller(controller, plant.dt, spec.ref)
     return controller
 

@@ -32,7 +32,13 @@ class _DesignGap(BaseModel):
 class IMCParams(_DesignGap):
     """The conventional IMC's parameters (paper section 3)."""
 
-    lambda_s: Positive = Field(0.2, le=10.0, description="the IMC filter's λ [s] (eq. 9), at most 10 s")
+    lambda_s: float = Field(
+        0.2,
+        ge=1e-4,
+        le=10.0,
+        description="the IMC filter's λ [s] (eq. 9), 0.1 ms to 10 s (below a tenth of the fastest "
+        "control period the discrete filter passes everything and its design is round-off)",
+    )
     theta_ms: DelayMS = Field(PAPER_THETA_S * 1e3, description="the model delay θ [ms] (eq. 32: 1 ms)")
     update_model_delay: bool = Field(True, description="the model delay becomes θ + the run's added delay")
 

@@ -7,8 +7,10 @@ innermost frame outside this package) is their input failing, said in one line b
 
 from __future__ import annotations
 
+import contextlib
 import os
 import traceback
+from collections.abc import Iterator
 from pathlib import Path
 
 #: this package's folders as the interpreter may name its files: maglev/ as imported, and its
@@ -38,3 +40,18 @@ def raised_in_user_code(error: BaseException) -> bool:
     """Whether the innermost frame of ``error`` lies outside this package (a user's module)."""
     frames = [f for f in traceback.extract_tb(error.__traceback__) if not f.filename.startswith("<frozen")]
     return bool(frames) and not any(frames[-1].filename.startswith(folder + os.sep) for folder in _OURS)
+
+
+@contextlib.contextmanager
+def in_users_code(what: str) -> Iterator[None]:
+    """Around a call into a user's code: an exception it raises in their own module becomes a
+    ConfigError "``what`` failed (Type: message, file.py:line)", its cause chained for
+    ``--debug``; a ConfigError passes as it is, and one raised in this package stays a bug."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except Exception as error:
+        if not raised_in_user_code(error):
+            raise  # a bug of ours
+        raise ConfigError(f"{what} failed ({where(error)})") from error

@@ -100,6 +100,22 @@ REPRODUCERS = [
         ("run", "servo", "--quiet", *SHORT, "--out", "{out}", "--controller", "usermod:Thing"),
         _module(HANGING_STEP),
     ),
+    *[
+        Case("module", ("analyze", "--controller", "usermod:Thing", "--json"), _module(body))
+        for body in (
+            "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
+            "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return 1.0\n"
+            "    def linear_system(self): raise RuntimeError('no linear form')\n",
+            "import control\nclass Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
+            "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return 1.0\n"
+            "    def linear_system(self): return control.tf([1], [1, 1])\n",
+            "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
+            "    def reset(self, initial_gap_m=None): pass\n"
+            "    def step(self, t_s, ref_m, gap_m): raise KeyError('k')\n",
+        )
+    ],
+    # paths on file systems that take no files
+    *[Case("path", ("run", "servo", "--quiet", *SHORT, "--out", out), out=out) for out in ("/proc/x", "/sys/x")],
     # numbers
     *[Case("option", ("design", "eimc", "--rate", rate)) for rate in ("0", "nan", "abc")],
     Case("option", ("design", "lqr", "--rate", "10")),

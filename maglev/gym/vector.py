@@ -36,6 +36,7 @@ from maglev.controllers.batch import BatchCurrentLoop, BatchDelay
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.gym.env import LevitationEnv
+from maglev.gym.observation import HistoryObserver
 from maglev.gym.options import PLANT_FRACTIONS
 from maglev.sim.status import BallMonitor, RunStatus, check_command
 from maglev.twin.batch import BatchPlant
@@ -83,6 +84,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self._normalized = first._normalized
         self._centre, self._half = first._action_centre, first._action_half
         self._history = first._observer is not None
+        self._observers = [cast(HistoryObserver, env._observer) for env in self.envs]
         self._batch: BatchPlant | None = None
         n = num_envs
         self._current_loop = (
@@ -234,11 +236,12 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         """The members' history observations, each by its own environment's observer (the
         single environment's code: readings pushed where they stand, then observed at k)."""
         measured = self._current_meas
+        observers = self._observers
         for i in np.flatnonzero(update).tolist():
-            self.envs[i]._observer.push(float(y[i]), float(measured[i]), float(u[i]))
+            observers[i].push(float(y[i]), float(measured[i]), float(u[i]))
         for i in np.flatnonzero(stepping).tolist():
-            env = self.envs[i]
-            self._obs[i] = env._observer.observe(env._reference, int(self._k[i]), float(velocity[i]))
+            reference = self.envs[i]._reference
+            self._obs[i] = observers[i].observe(reference, int(self._k[i]), float(velocity[i]))
 
     def _end(self, i: int, loss) -> None:
         status, message = loss
