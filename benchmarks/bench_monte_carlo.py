@@ -12,7 +12,11 @@ The command line this times is
 ``maglev sweep servo --controller eimc --duration 20 --monte-carlo 1000 --vary mass_kg=±P% …
 --workers 2 [--batch 1]``.
 
-Run: ``python -m benchmarks.bench_monte_carlo [--points 1000] [--duration 20] [--workers 2]``.
+``--report`` times the report's two sweeps instead (``maglev.report.measure.delay_map`` and
+``mismatch``, as ``maglev report`` runs them, full size), a point a task against the automatic
+batch, with their rows compared the same way.
+
+Run: ``python -m benchmarks.bench_monte_carlo [--points 1000] [--duration 20] [--workers 2] [--report]``.
 """
 
 from __future__ import annotations
@@ -50,12 +54,36 @@ def comparable(rows: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if k not in ("wall_time_s", "traceback")} for r in rows]
 
 
+def report_sweeps() -> dict:
+    """The report's delay map and mismatch study, with ``batch=1`` and automatic: wall times [s]."""
+    from maglev.report import measure
+
+    out = {}
+    for name, study in (("delay map", measure.delay_map), ("mismatch", measure.mismatch)):
+        walls, rows = [], []
+        for batch in (1, None):
+            start = time.perf_counter()
+            rows.append(study(False, (), batch=batch)["rows"])
+            walls.append(time.perf_counter() - start)
+        same = comparable(rows[0]) == comparable(rows[1])
+        print(
+            f"  report's {name}: {len(rows[0])} runs; a point a task {walls[0]:.1f} s, batched {walls[1]:.1f} s "
+            f"({walls[0] / walls[1]:.2f}×); rows identical: {same}"
+        )
+        out[name] = {"single_s": walls[0], "batched_s": walls[1], "identical": same}
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=1000)
     parser.add_argument("--duration", type=float, default=20.0, help="each run's length [s]")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--report", action="store_true", help="time the report's two sweeps instead")
     args = parser.parse_args(argv)
+    if args.report:
+        print(f"machine: {machine()}")
+        return report_sweeps()
     base, todo = points(args.points, args.duration)
     single_s, single_rows, _ = timed(base, todo, args.workers, batch=1)
     batched_s, batched_rows, batch = timed(base, todo, args.workers, batch=None)

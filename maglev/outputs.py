@@ -39,8 +39,40 @@ _UMASK = _current_umask()
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """``path`` holds ``data`` whole, or its old content: never a part.
+
+    The bytes go into an unnamed file in the target's directory (Linux's ``O_TMPFILE``), which
+    is given a hidden name only to be renamed over ``path``: a process killed while writing
+    (even by SIGKILL) leaves nothing behind.  Where the file system has no unnamed files, a
+    hidden temporary file, removed on any exception, takes its place."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        fd = os.open(path.parent, os.O_TMPFILE | os.O_WRONLY, 0o666)  # the umask applies, as to any new file
+    except (AttributeError, OSError):  # no O_TMPFILE here, or not on this file system
+        _write_named_temporary(path, data)
+        return
+    try:
+        with os.fdopen(fd, "wb", closefd=False) as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp = path.parent / f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
+        try:
+            os.link(f"/proc/self/fd/{fd}", tmp)
+        except OSError:  # no /proc to name it by
+            _write_named_temporary(path, data)
+            return
+        try:
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+    finally:
+        os.close(fd)
+
+
+def _write_named_temporary(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; an output should be as any new file

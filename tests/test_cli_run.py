@@ -222,7 +222,7 @@ def test_the_settings_schema_declares_units_ranges_and_choices():
     assert all("description" in f for f in fields.values())
     assert "[ms]" in fields["delay_ms"]["description"] and "[Hz]" in fields["rate_hz"]["description"]
     params = json.loads(maglev("config", "--params-of", "eimc").stdout)["properties"]
-    assert params["lambda_s"]["exclusiveMinimum"] == 0 and "[s]" in params["lambda_s"]["description"]
+    assert params["lambda_s"]["minimum"] == 1e-4 and "[s]" in params["lambda_s"]["description"]
 
 
 def test_every_command_has_a_help_that_exits_0():

@@ -155,8 +155,9 @@ def delay_limits(base: RunConfig, extra: tuple[str, ...], search_iterations: int
     return {"largest_stable_delay_ms": largest, "retuned": searches, "setpoint_mm": base.setpoint_mm}
 
 
-def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
-    """The delay × λ stability map of servo tracking, every controller, on local processes."""
+def delay_map(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None) -> dict:
+    """The delay × λ stability map of servo tracking, every controller, on local processes,
+    ``batch`` points a task (None: ``maglev sweep --batch auto``'s choice)."""
     delays = [0.0, 4.0, 8.0, 12.0] if quick_mode else [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]
     grid: dict[str, list[Any]] = {
         "controller": list(PAPER + extra),
@@ -167,7 +168,7 @@ def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     points = sweep_points(registry.get("delay"), base, grid_points(grid))
     executor, _ = make_executor()
     with executor:
-        rows = run_sweep("delay", base, points, executor, progress=False, batch=None)
+        rows = run_sweep("delay", base, points, executor, progress=False, batch=batch)
     kept: dict[str, float] = {}
     for row in rows:
         if RunStatus(row["status"]).ok:
@@ -180,14 +181,15 @@ def delay_map(quick_mode: bool, extra: tuple[str, ...]) -> dict:
     }
 
 
-def mismatch(quick_mode: bool, extra: tuple[str, ...]) -> dict:
-    """Monte-Carlo plant mismatch (controllers designed on the nominal model), every controller."""
+def mismatch(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None) -> dict:
+    """Monte-Carlo plant mismatch (controllers designed on the nominal model), every controller,
+    ``batch`` points a task (None: automatic)."""
     draws = monte_carlo_points(6 if quick_mode else 24, MISMATCH, registry.get("servo").base, seed=0)
     points = [g | d for g in grid_points({"controller": list(PAPER + extra)}) for d in draws]
     executor, _ = make_executor()
     with executor:
         base = {"duration_s": 6.0 if quick_mode else 15.0}
-        rows = run_sweep("servo", base, points, executor, progress=False, batch=None)
+        rows = run_sweep("servo", base, points, executor, progress=False, batch=batch)
     for row in rows:
         row["liftable"] = liftable(row)
     summary = {}
