@@ -58,11 +58,14 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         tmp = path.parent / f".{path.name}.{os.getpid()}.{os.urandom(4).hex()}.tmp"
-        try:
-            os.link(f"/proc/self/fd/{fd}", tmp)
+        directory = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:  # linkat(…, AT_SYMLINK_FOLLOW) through /proc: a plain link() would not follow it
+            os.link(f"/proc/self/fd/{fd}", tmp.name, dst_dir_fd=directory, follow_symlinks=True)
         except OSError:  # no /proc to name it by
             _write_named_temporary(path, data)
             return
+        finally:
+            os.close(directory)
         try:
             os.replace(tmp, path)
         except BaseException:
