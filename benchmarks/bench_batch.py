@@ -129,17 +129,20 @@ def vector_rates(steps: int) -> dict:
 
 
 def peak_rss_mb(members: int, duration_s: float) -> float:
-    """The peak resident set [MB] of a child process that runs ``members`` members of the servo."""
+    """The peak resident set [MB] of a child process that runs ``members`` members of the servo.
+
+    Read as the child's ``VmHWM`` (its address space's high-water mark, new at ``exec``), not
+    ``ru_maxrss``, which a child keeps from before its ``exec``: the forked copy of this
+    process, whose own peak it would report."""
     code = (
-        "import resource, sys\n"
         "from benchmarks.bench_batch import servo\n"
         "from maglev.sim.batch import simulate_batch\n"
         f"results = simulate_batch([servo(i, {duration_s!r}) for i in range({members})])\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        "print(next(line.split()[1] for line in open('/proc/self/status') if line.startswith('VmHWM:')))\n"
     )
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
-    return int(out.stdout.split()[-1]) / 1024  # Linux reports kB
+    return int(out.stdout.split()[-1]) / 1024  # kB
 
 
 def main(argv: list[str] | None = None) -> dict:

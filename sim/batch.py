@@ -182,7 +182,8 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
     time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise
     # the members' columns, one big column at a time (the batch's trace is never held twice)
     del ref_col, gap_col, meas_col, vel_col, cur_col, imeas_col, cmd_col, volt_col
-    columns: list[dict[str, np.ndarray]] = [{"time_s": time_s[: rows[i]].copy()} for i in range(N)]
+    time_s.flags.writeable = False  # every member's time column is a view of this one grid
+    columns: list[dict[str, np.ndarray]] = [{"time_s": time_s[: rows[i]]} for i in range(N)]
     for name in list(cols):
         big = cols.pop(name)
         for i in range(N):

@@ -86,14 +86,14 @@ class LoopStepper:
         then those of the lost state (NaN for a state that is not finite)."""
         self._check_running()
         plant = self.plant
-        gap, velocity, current = plant.gap_m, plant.velocity_m_s, plant.current_A
+        gap, velocity, current = plant.state()
         lost = self._monitor.check(self.time_s, ref_m, gap, velocity, current)
         if lost is not None:
             self._end(lost)
             if lost[0] is RunStatus.DIVERGED:
                 return math.nan, math.nan
-        y = plant.measure_gap_m()
-        self._current_meas_A = plant.measure_current_A()
+        y = plant.position_sensor.measure(gap)  # Plant.measure_gap_m, the gap read once
+        self._current_meas_A = plant.current_sensor.measure(current)
         return y, self._current_meas_A
 
     def act(self, command: float) -> float:
@@ -116,7 +116,7 @@ class LoopStepper:
         self.status, self.message = lost
 
     def _check_running(self) -> None:
-        if not self.status.ok:
+        if self.status is not RunStatus.OK:
             raise RunEnded(
                 f"the run ended at t = {self.time_s:g} s ({self.status.value}: {self.message}); start a new one"
             )

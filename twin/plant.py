@@ -124,7 +124,7 @@ class Plant:
         """Hold the amplifier's output for one control period; returns the voltage applied [V]."""
         voltage = self.saturate(voltage_cmd_V)
         self._ctrl[self._actuator] = voltage
-        self.contact_gate.update(self.gap_m, self.velocity_m_s, self.current_A)
+        self.contact_gate.update(*self.state())
         mujoco.mj_step(self.model, self.data, self.nstep)
         return voltage
 
@@ -139,6 +139,11 @@ class Plant:
     @property
     def time_s(self) -> float:
         return float(self.data.time)
+
+    def state(self) -> tuple[float, float, float]:
+        """(x_b [m], dx_b/dt [m/s], I [A]) read at once: what a loop reads every period."""
+        data = self.data
+        return float(data.qpos[self._qpos]), float(data.qvel[self._qvel]), float(data.act[self._act])
 
     @property
     def gap_m(self) -> float:

@@ -65,6 +65,9 @@ if TYPE_CHECKING:
 RESET_OPTIONS = ("setpoint_mm", "initial", "initial_gap_mm")
 
 
+_OK = RunStatus.OK  # compared by identity on every step (RunStatus.ok is a property call)
+
+
 class _EpisodeStart(TypedDict, total=False):
     """An episode's set-point [mm] and start (``initial``, and ``initial_gap_mm`` when
     ``reset(options=…)`` gives it): the draws, then ``reset``'s options."""
@@ -103,6 +106,7 @@ class LevitationEnv(gymnasium.Env):
         self._action_low, self._action_high = o.action_limits
         self._action_scale = o.action_scale
         self._action_range = self._action_high - self._action_low
+        self._reward, self._lost_reward = o.reward, o.reward.lost  # read on every step
         self._normalized = o.action_units == "normalized"
         self._action_centre = (self._action_low + self._action_high) / 2
         self._action_half = self._action_range / 2
@@ -218,7 +222,7 @@ class LevitationEnv(gymnasium.Env):
         command = float(action[0])
         if self._normalized:
             command = self._action_centre + self._action_half * command
-        plant, reward = self.plant, self.options.reward.lost
+        plant, reward = stepper.plant, self._lost_reward
         # the raw command goes in, as a controller's does in the run loop: the current loop clamps
         # it to 0–3 A, the amplifier to its rail, and a non-finite one ends the run, unstepped
         stepper.act(command)
@@ -229,19 +233,19 @@ class LevitationEnv(gymnasium.Env):
             if command > self._action_high
             else command
         )
-        if stepper.status.ok:
+        if stepper.status is _OK:
             self._k += 1
             ref = self._reference[self._k]
             y, i_m = stepper.observe(ref)
-            if stepper.status.ok:
-                reward = self.options.reward(
+            if stepper.status is _OK:
+                reward = self._reward(
                     ref - plant.gap_m, u / self._action_scale, (u - self._last[3]) / self._action_range
                 )
             if stepper.status is not RunStatus.DIVERGED:  # a non-finite state: the last readings stand
                 self._last = (y, i_m, ref, u)
                 if self._observer is not None:
                     self._observer.push(y, i_m, u)
-        terminated = not stepper.status.ok
+        terminated = stepper.status is not _OK
         truncated = not terminated and self._k >= self.options.episode_steps
         info = self._info()
         if self.render_mode == "human":
@@ -269,13 +273,10 @@ class LevitationEnv(gymnasium.Env):
         stepper, plant = self._stepper, self.plant
         if stepper is None:
             raise RuntimeError("LevitationEnv before reset()")
-        info = {
-            "time_s": stepper.time_s,
-            "gap_m": plant.gap_m,
-            "current_A": plant.current_A,
-            "status": stepper.status.value,
-        }
-        if not stepper.status.ok:
+        gap, _, current = plant.state()
+        status = stepper.status
+        info = {"time_s": stepper.time_s, "gap_m": gap, "current_A": current, "status": status.value}
+        if status is not _OK:
             info["message"] = stepper.message
         return info
 

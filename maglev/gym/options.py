@@ -7,6 +7,7 @@ plant's own numbers (the travel T_b, the physics step) are read from the model, 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -288,7 +289,7 @@ class EnvOptions:
         """The control period T = 1/rate [s]."""
         return 1.0 / self.rate_hz
 
-    @property
+    @functools.cached_property  # read twice a step: computed once (the options are frozen)
     def episode_steps(self) -> int:
         """N, the steps after which an episode is truncated."""
         return round(self.episode_s * self.rate_hz)

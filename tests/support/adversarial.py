@@ -294,20 +294,37 @@ def user_module(draw) -> Case:
 
 @st.composite
 def sizes(draw) -> Case:
-    """Sizes beyond what a command takes: a huge Monte-Carlo or grid, a day of simulated time
-    (over the hour a run takes without --force), a control period of days."""
-    which = draw(st.sampled_from(["monte-carlo", "grid", "duration", "rate"]))
+    """Sizes beyond what a command takes: a huge Monte-Carlo or grid (past the 10 000 points a
+    sweep takes), a run longer than the hour a run takes without --force, a control period of
+    seconds or days, a settings file past its 1 MB."""
+    which = draw(st.sampled_from(["monte-carlo", "grid", "grid2", "duration", "rate", "settings"]))
     if which == "monte-carlo":
-        n = draw(st.sampled_from(["1000000", "100000000", "-5", "0"]))
-        argv = ("sweep", "servo", "--monte-carlo", n, "--vary", "mass_kg=±5%", "--out", "{out}", "--workers", "1")
+        n = draw(st.integers(10_001, 10**15) | st.integers(-(10**6), 0))
+        argv = ("sweep", "servo", "--monte-carlo", str(n), "--vary", "mass_kg=±5%", "--out", "{out}", "--workers", "1")
     elif which == "grid":
-        # beyond the sweep's documented bound (10 000 points): refused before any work
-        values = ",".join(str(0.1 + i * 1e-7) for i in range(draw(st.sampled_from([10_001, 1_000_000]))))
+        count = draw(st.integers(10_001, 40_000))
+        values = ",".join(str(0.1 + i * 1e-7) for i in range(count))
         argv = ("sweep", "servo", "--grid", f"lambda={values}", "--out", "{out}", "--workers", "1")
+    elif which == "grid2":  # two settings whose product passes the bound, each well within it
+        a = draw(st.integers(101, 3000))
+        b = draw(st.integers(-(-10_001 // a), 3000))
+        grid = (
+            f"delay_ms={','.join(str(i * 1e-3) for i in range(a))}",
+            f"lambda={','.join(str(0.1 + i * 1e-4) for i in range(b))}",
+        )
+        argv = ("sweep", "servo", "--grid", grid[0], "--grid", grid[1], "--out", "{out}", "--workers", "1")
     elif which == "duration":
-        argv = ("run", "servo", "--quiet", "--out", "{out}", "--duration", draw(st.sampled_from(["1e9", "86400"])))
+        seconds = draw(st.floats(3600.5, 1e300) | st.sampled_from([float("inf"), 1e309]))
+        argv = ("run", "servo", "--quiet", "--out", "{out}", "--duration", repr(seconds))
+    elif which == "rate":
+        hz = draw(st.floats(1e-300, 0.999) | st.floats(1001.0, 1e300))
+        argv = ("run", "current-step", "--quiet", "--out", "{out}", "--rate", repr(hz))
     else:
-        argv = ("run", "current-step", "--quiet", "--out", "{out}", "--rate", draw(st.sampled_from(["1e-6", "0.5"])))
+        pad = draw(st.integers(1_000_001, 3_000_000))
+        body = b"duration_s = 0.2\n# " + b"x" * pad + b"\n"
+        return Case(
+            "size", ("run", "servo", "--quiet", "--out", "{out}", "--config", "big.toml"), (("big.toml", body),)
+        )
     return Case("size", argv)
 
 
