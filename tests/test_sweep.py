@@ -492,7 +492,7 @@ def test_the_automatic_batch_shares_the_points_among_the_workers_within_its_boun
     from maglev.sweep import MAX_BATCH, MIN_BATCH, batch_size
 
     assert batch_size(1000, 2) == MAX_BATCH  # 500 each, capped
-    assert batch_size(40, 2) == 20  # an even share
+    assert batch_size(80, 2) == 40  # an even share
     assert batch_size(2 * (MIN_BATCH - 1), 2) == 1  # a share below MIN_BATCH: a point a task
     assert batch_size(MIN_BATCH, 1) == MIN_BATCH
 

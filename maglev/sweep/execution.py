@@ -23,10 +23,12 @@ from maglev.sweep.batch import run_points
 
 #: a point is retried at most this many times after its worker was lost
 MAX_RETRIES = 3
-#: ``batch_size``'s bounds: a batch of 16 members steps about as fast as 16 single runs, one of
-#: 64 about 5× faster a ball (``docs/benchmarks.md``, "Many plants in one step"); a bigger one
-#: gains little more, holds more traces at once and reports its points later
-MIN_BATCH, MAX_BATCH = 16, 64
+#: ``batch_size``'s bounds, measured end to end (``docs/benchmarks.md``, "Many plants in one
+#: step"): tasks of 16 and 24 points ran the report's sweeps no faster than a point a task
+#: (1.04×, 0.79×: each batch designs its controllers and builds its model, and steps its
+#: dropped balls to its end), tasks of 64 ran a 1 000-plant Monte-Carlo 2.9× faster; a bigger
+#: batch gains little more, holds more traces at once and reports its points later
+MIN_BATCH, MAX_BATCH = 32, 64
 
 
 def batch_size(points: int, workers: int) -> int:
