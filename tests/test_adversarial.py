@@ -101,7 +101,7 @@ REPRODUCERS = [
         _module(HANGING_STEP),
     ),
     *[
-        Case("module", ("analyze", "--controller", "usermod:Thing", "--json"), _module(body))
+        Case("module", ("analyze", "--out", "{out}", "--controller", "usermod:Thing", "--json"), _module(body))
         for body in (
             "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
             "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return 1.0\n"
@@ -126,7 +126,7 @@ REPRODUCERS = [
         Case("option", ("run", "servo", "--quiet", "--out", "{out}", "--duration", d))
         for d in ("0.001", "0.01", "0.05")
     ],
-    Case("option", ("analyze", "--lambda", "1e-300")),
+    Case("option", ("analyze", "--out", "{out}", "--lambda", "1e-300")),
     # sizes
     Case("size", ("sweep", "servo", "--monte-carlo", "1000000", "--vary", "mass_kg=±5%", "--out", "{out}")),
 ]

@@ -26,8 +26,8 @@ def test_analyze_json_and_figures(tmp_path):
     assert (tmp_path / "bode.png").exists() and (tmp_path / "sensitivity.png").exists()
 
 
-def test_analyze_reports_an_unstable_delay():
-    proc = maglev("analyze", "--controller", "piv", "--delay-ms", "30")
+def test_analyze_reports_an_unstable_delay(tmp_path):
+    proc = maglev("analyze", "--controller", "piv", "--delay-ms", "30", cwd=tmp_path)  # its runs/ goes there
     assert proc.returncode == 0 and "internally stable          NO" in proc.stdout
 
 
@@ -89,6 +89,6 @@ def test_sweep_rejects_bad_keys_before_running(tmp_path):
         assert not (tmp_path / "x").exists()
 
 
-def test_retune_is_for_the_eimc():
-    proc = maglev("analyze", "--controller", "piv", "--retune")
+def test_retune_is_for_the_eimc(tmp_path):
+    proc = maglev("analyze", "--controller", "piv", "--retune", cwd=tmp_path)
     assert proc.returncode == 2 and "--retune" in proc.stderr

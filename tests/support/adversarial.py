@@ -110,7 +110,7 @@ def option_text(draw) -> Case:
         argv = ["linearize", "--gap-mm", draw(NUMBERS)]
         argv += ["--chain", "--rate", draw(NUMBERS)] if draw(st.booleans()) else []
     elif command == "analyze":
-        argv = ["analyze", "--gap-mm", draw(NUMBERS)]
+        argv = ["analyze", "--out", "{out}", "--gap-mm", draw(NUMBERS)]
         argv += ["--lambda", draw(NUMBERS)] if draw(st.booleans()) else []
         argv += ["--controller", draw(CONTROLLERS)] if draw(st.booleans()) else []
     elif command == "config":
@@ -286,7 +286,7 @@ def user_module(draw) -> Case:
         argv = ("run", "servo", "--quiet", "--duration", SHORT_S, "--out", "{out}", "--controller", "usermod:Thing")
         argv += ("--set", "controller_time_limit_s=0.5")
     elif command == "analyze":
-        argv = ("analyze", "--controller", "usermod:Thing", "--json")
+        argv = ("analyze", "--out", "{out}", "--controller", "usermod:Thing", "--json")
     else:
         argv = ("config", "--params-of", "usermod:Thing")
     return Case("module", argv, (("usermod.py", body.encode()),))
