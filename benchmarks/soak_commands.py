@@ -54,7 +54,13 @@ def draw_cases(kind: str, n: int, sweep_seed: int) -> list[Case]:
 def _worker(connection) -> None:
     with tempfile.TemporaryDirectory(prefix="soak-") as root:
         index = 0
-        while (case := connection.recv()) is not None:
+        while True:
+            try:
+                case = connection.recv()
+            except EOFError:  # the soak is gone: so is its worker
+                return
+            if case is None:
+                return
             index += 1
             outcome = judge(case, Path(root) / str(index), limit_s=LIMIT_S)
             connection.send((outcome.kind, outcome.stderr[-400:], outcome.strays))
@@ -63,7 +69,9 @@ def _worker(connection) -> None:
 class _Worker:
     def __init__(self) -> None:
         self.connection, child = mp.Pipe()
-        self.process = mp.get_context("spawn").Process(target=_worker, args=(child,), daemon=True)
+        # not a daemon: a case may start processes of its own (a resumed sweep's workers); the
+        # worker ends when its pipe closes, and a hung one is killed
+        self.process = mp.get_context("spawn").Process(target=_worker, args=(child,), daemon=False)
         self.process.start()
 
     def run(self, case: Case) -> tuple[str, str, list[str]]:

@@ -32,8 +32,9 @@ import signal
 import threading
 import time
 
-#: the watchdog's checks are at least this far apart [s]
-MIN_PERIOD_S = 0.01
+#: the watchdog's checks are at least this far apart [s], and at most (a limit beyond a day is
+#: checked hourly: an interval timer takes no more than the platform's time_t)
+MIN_PERIOD_S, MAX_PERIOD_S = 0.01, 3600.0
 
 
 class ControllerTimeout(BaseException):
@@ -67,7 +68,7 @@ class StepWatchdog:
         )
         if not usable:
             return self
-        period = max(self.limit_s / 4, MIN_PERIOD_S)
+        period = min(max(self.limit_s / 4, MIN_PERIOD_S), MAX_PERIOD_S)
         self._old_handler = signal.signal(signal.SIGALRM, self._alarm)
         delay, interval = signal.setitimer(signal.ITIMER_REAL, period, period)
         self._outer = (time.monotonic() + delay, interval) if delay > 0 else None
@@ -106,4 +107,4 @@ class StepWatchdog:
             self._outer = None
 
 
-__all__ = ["MIN_PERIOD_S", "ControllerTimeout", "StepWatchdog", "overrun_message"]
+__all__ = ["MAX_PERIOD_S", "MIN_PERIOD_S", "ControllerTimeout", "StepWatchdog", "overrun_message"]

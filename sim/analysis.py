@@ -31,6 +31,7 @@ import numpy as np
 from maglev.controllers.base import NoLinearModel, PositionController
 from maglev.controllers.current import CurrentLoop
 from maglev.controllers.linear import BadLinearModel, controller_system
+from maglev.controllers.watchdog import ControllerTimeout, overrun_message
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError, in_users_code
@@ -189,9 +190,13 @@ class LinearLoop:
         (``sim.identify``; computed once per loop: it steps the controller 2 × 2¹⁵ times)."""
         from maglev.sim.identify import identify
 
-        gap = self.gap_mm * 1e-3
-        with in_users_code(f"controller {self.config.controller!r}: its step, identified at {self.gap_mm:g} mm,"):
-            return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A)
+        gap, limit = self.gap_mm * 1e-3, self.config.controller_time_limit_s
+        what = f"controller {self.config.controller!r}: its step, identified at {self.gap_mm:g} mm,"
+        try:
+            with in_users_code(what):
+                return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A, time_limit_s=limit)
+        except ControllerTimeout as overrun:
+            raise ConfigError(f"{what} {overrun_message(limit, overrun.args[0])}") from None
 
 
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:

@@ -24,12 +24,15 @@ mode's |z| is estimated from the envelope's rate of decay (``_decay``).  N = 2¹
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import control
 import numpy as np
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.watchdog import StepWatchdog
+from maglev.sim.loop import CONTROLLER_TIME_LIMIT_S
 
 #: samples of the identification record
 SAMPLES = 2**15
@@ -64,14 +67,25 @@ class IdentifiedLoop:
         return control.frd(self.loop, self.omega_rad_s, dt=self.dt)
 
 
-def identify(controller, chain, gap_m: float, current_A: float, samples: int = SAMPLES) -> IdentifiedLoop:
+def identify(
+    controller,
+    chain,
+    gap_m: float,
+    current_A: float,
+    samples: int = SAMPLES,
+    time_limit_s: float = CONTROLLER_TIME_LIMIT_S,
+) -> IdentifiedLoop:
     """Identify ``controller``'s loop with ``chain`` (a discrete python-control system from the
-    current command deviation to the gap deviation) at (x_b0, I_c0) = (``gap_m``, ``current_A``)."""
+    current command deviation to the gap deviation) at (x_b0, I_c0) = (``gap_m``, ``current_A``).
+
+    A controller step that does not return within ``time_limit_s`` raises ControllerTimeout
+    (``controllers.watchdog``, in the main thread)."""
     system = control.ss(chain)
     A, B, C = (np.asarray(m, dtype=float) for m in (system.A, system.B, system.C))
     dt = float(system.dt)
-    quiet_y, quiet_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, 0.0)
-    kicked_y, kicked_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, IMPULSE_A)
+    with StepWatchdog(time_limit_s) as watch:
+        quiet_y, quiet_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, 0.0, watch)
+        kicked_y, kicked_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, IMPULSE_A, watch)
     with np.errstate(invalid="ignore"):  # inf − inf where both runs diverged: not a number, not stable
         y_d, u_d = (kicked_y - quiet_y) / IMPULSE_A, (kicked_u - quiet_u) / IMPULSE_A
     with np.errstate(invalid="ignore"):
@@ -90,16 +104,19 @@ def identify(controller, chain, gap_m: float, current_A: float, samples: int = S
     )
 
 
-def _closed_loop(controller, A, B, C, gap_m, current_A, samples, impulse_A):
+def _closed_loop(controller, A, B, C, gap_m, current_A, samples, impulse_A, watch: StepWatchdog):
     """The controller on the linear chain from rest at the operating point, an impulse at k = 0."""
     low, high = CURRENT_COMMAND_LIMITS_A
     controller.reset(gap_m)
     x = np.zeros(A.shape[0])
     y_out, u_out = np.empty(samples), np.empty(samples)
     dt = controller.dt
+    started, clock = watch.started, time.perf_counter
     for k in range(samples):
         y = float(C @ x)
+        started[0] = clock()
         command = controller.step(k * dt, gap_m, gap_m + y) if abs(y) < LOST_M else math.inf
+        started[0] = math.inf
         if not math.isfinite(command):  # diverged: the rest of the record is unbounded
             y_out[k:], u_out[k:] = math.inf, math.inf
             break

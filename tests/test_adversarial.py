@@ -114,6 +114,12 @@ REPRODUCERS = [
             "    def step(self, t_s, ref_m, gap_m): raise KeyError('k')\n",
         )
     ],
+    Case(
+        "module",
+        ("analyze", "--out", "{out}", "--controller", "usermod:Thing", "--set", "controller_time_limit_s=0.2"),
+        _module(HANGING_STEP),
+    ),
+    Case("option", ("run", "step", "--quiet", "--out", "{out}", *SHORT, "--set", "controller_time_limit_s=1e308")),
     # paths on file systems that take no files
     *[Case("path", ("run", "servo", "--quiet", *SHORT, "--out", out), out=out) for out in ("/proc/x", "/sys/x")],
     # numbers

@@ -23,9 +23,12 @@ case cannot stop.
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
+import json
 import os
 import sys
+import tempfile
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -192,48 +195,84 @@ def recording(draw) -> Case:
 TRACE_HEADER = "time_s,gap_m,gap_meas_m,ref_m,current_A,current_cmd_A,voltage_V\n"
 
 
+#: JSON values of every shape, with the keys a run or sweep file has among others
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-(10**20), 10**20) | st.floats(allow_nan=False) | st.text(max_size=12),
+    lambda inner: (
+        st.lists(inner, max_size=4)
+        | st.dictionaries(
+            st.sampled_from(["status", "scenario", "config", "metrics", "index", "variant", "points", "base"])
+            | st.text(max_size=6),
+            inner,
+            max_size=5,
+        )
+    ),
+    max_leaves=12,
+)
+CELLS = st.sampled_from(
+    ["0.008", "1.2", "10", "nan", "inf", "-inf", "", "abc", "-1", "1e308", "0", "1,5"]
+) | st.floats().map(repr)
+JSON_FILE = st.one_of(
+    JSON_VALUES.map(lambda v: json.dumps(v).encode()),
+    st.binary(max_size=64),
+    st.sampled_from([b"", b"{", b"not json", b"\xff\xfe"]),
+)
+
+
 @st.composite
 def run_directory(draw) -> Case:
-    """A run directory as ``maglev run`` writes one, damaged."""
-    damage = draw(st.sampled_from(["truncated", "garbage", "no-columns", "odd-metrics", "empty", "no-metrics"]))
-    good_rows = "".join(f"{i * 1e-3:.3f},0.008,0.008,0.008,1.2,1.2,10\n" for i in range(50))
-    trace = {
-        "truncated": TRACE_HEADER + good_rows[: len(good_rows) // 2 - 3],
-        "garbage": "\x00\xff garbage\n",
-        "no-columns": "time_s,foo\n0,1\n",
-        "odd-metrics": TRACE_HEADER + good_rows,
-        "empty": "",
-        "no-metrics": TRACE_HEADER + good_rows,
-    }[damage]
-    metrics = {
-        "odd-metrics": draw(st.sampled_from(['{"status": 3}', "[1]", '{"config": "x"}', "not json", "{}"])),
-        "no-metrics": None,
-    }.get(damage, '{"status": "ok", "scenario": "servo", "config": {}}')
-    files: list[tuple[str, bytes | None]] = [("rundir", None), ("rundir/trace.csv", trace.encode("latin-1"))]
+    """A run directory as ``maglev run`` writes one, damaged: any header, rows of any cells,
+    a trace cut anywhere, a ``metrics.json`` of any JSON, bytes or none."""
+    columns = draw(st.lists(st.sampled_from([*TRACE_HEADER.strip().split(","), "foo", ""]), max_size=9))
+    rows = draw(st.lists(st.lists(CELLS, max_size=9), max_size=30))
+    trace = (",".join(columns) + "\n" + "".join(",".join(row) + "\n" for row in rows)).encode()
+    trace = trace[: draw(st.integers(0, len(trace)))] if draw(st.booleans()) else trace
+    if draw(st.integers(0, 9)) == 0:
+        trace = draw(st.binary(max_size=200))
+    files: list[tuple[str, bytes | None]] = [("rundir", None), ("rundir/trace.csv", trace)]
+    metrics = draw(st.none() | JSON_FILE)
     if metrics is not None:
-        files.append(("rundir/metrics.json", metrics.encode()))
+        files.append(("rundir/metrics.json", metrics))
     argv = ("view", "rundir", "--html", "{out}/replay.html", "--no-wait", "--out", "{out}")
     return Case("rundir", argv, tuple(files))
 
 
+SWEEP_ARGV = ("sweep", "servo", "--grid", "lambda=0.2,0.3", "--set", f"duration_s={SHORT_S}", "--workers", "1")
+
+
+@functools.cache
+def _sweep_json() -> bytes:
+    """The ``sweep.json`` that ``SWEEP_ARGV`` writes (its plan, made once by the command itself)."""
+    from maglev.cli import main
+
+    with tempfile.TemporaryDirectory() as root, contextlib.redirect_stdout(io.StringIO()):
+        with contextlib.redirect_stderr(io.StringIO()):
+            main([*SWEEP_ARGV, "--quiet", "--out", f"{root}/sw"])
+        return Path(root, "sw", "sweep.json").read_bytes()
+
+
 @st.composite
 def sweep_directory(draw) -> Case:
-    """``--resume DIR`` on a sweep directory that is damaged or from another sweep."""
-    plan = draw(
-        st.sampled_from(
-            [
-                b"",
-                b"not json",
-                b'{"scenario": "servo"}',
-                b"[1, 2, 3]",
-                b'{"scenario": "servo", "points": "x"}',
-            ]
+    """``--resume DIR`` on a sweep directory that is damaged or from another sweep: its plan
+    (``sweep.json``) this sweep's, edited, any JSON or bytes; its point files any names and contents."""
+    which = draw(st.sampled_from(["this", "edited", "any"]))
+    if which == "this":
+        plan = _sweep_json()
+    elif which == "edited":
+        data = json.loads(_sweep_json())
+        data[draw(st.sampled_from(sorted(data)))] = draw(JSON_VALUES)
+        plan = json.dumps(data).encode()
+    else:
+        plan = draw(JSON_FILE)
+    files: list[tuple[str, bytes | None]] = [("sw", None), ("sw/sweep.json", plan), ("sw/points", None)]
+    for index in draw(st.lists(st.integers(-3, 4) | st.integers(99_990, 10**7), max_size=3, unique=True)):
+        name = draw(st.sampled_from([f"{index:06d}.json", f"{index}.json", f"{index:06d}.txt"]))
+        rows = st.lists(
+            st.fixed_dictionaries({"index": st.integers(-2, 5), "status": st.sampled_from(["ok", "error", "x"])})
         )
-    )
-    row = draw(st.sampled_from([b"", b"{", b'{"index": 99999}', b'{"index": -1, "status": "ok"}', b"[]"]))
-    files = (("sw", None), ("sw/plan.json", plan), ("sw/rows", None), ("sw/rows/00000.json", row))
-    argv = ("sweep", "servo", "--grid", "lambda=0.2,0.3", "--set", f"duration_s={SHORT_S}", "--workers", "1")
-    return Case("sweepdir", (*argv, "--resume", "sw"), files, out="sw")
+        body = draw(JSON_FILE | rows.map(lambda r: json.dumps(r).encode()))
+        files.append((f"sw/points/{name}", body))
+    return Case("sweepdir", (*SWEEP_ARGV, "--resume", "sw"), tuple(files), out="sw")
 
 
 @st.composite
@@ -252,41 +291,73 @@ def paths(draw) -> Case:
     return Case("path", argv, files, out="out" if command == "html" else target)
 
 
-MODULE_BODIES = st.sampled_from(
-    [
-        "1 / 0\n",
-        "raise RuntimeError('no rig attached')\n",
-        "def broken(:\n",
-        "raise ValueError('bad')\n",
-        "raise KeyError('k')\n",
-        "import no_such_module_anywhere\n",
-        "Thing = 3\n",
-        "class Thing:\n    pass\n",
-        "def Thing(params, plant):\n    raise TypeError('factory says no')\n",
-        "class Thing:\n    dt = float('nan')\n    def __init__(self, params, plant): pass\n"
-        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return 1.0\n",
-        "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
-        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return float('nan')\n",
-        "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
-        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m):\n"
-        "        while True: pass\n",
-        "class Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
-        "    def reset(self, initial_gap_m=None): pass\n    def step(self, t_s, ref_m, gap_m): return 1.0\n"
-        "    def linear_system(self): raise RuntimeError('no linear form')\n",
-    ]
-)
+#: what a user's code raises (the process-control exceptions, SystemExit and KeyboardInterrupt, are
+#: a program ending itself, not an error of its input, and stay out)
+EXCEPTIONS = st.sampled_from(
+    ["ZeroDivisionError", "RuntimeError", "ValueError", "TypeError", "KeyError", "AttributeError", "OSError",
+     "MemoryError", "RecursionError", "NotImplementedError", "AssertionError", "IndexError", "StopIteration"]
+)  # fmt: skip
+RAISE = st.builds(lambda exc, msg: f"raise {exc}({msg!r})", EXCEPTIONS, st.text(max_size=20))
+
+
+@st.composite
+def module_body(draw) -> str:
+    """A user's module: something at import, then ``Thing`` as anything from a literal to a
+    controller class whose parts (dt, __init__, reset, step, linear_system) each may be wrong."""
+    head = draw(
+        st.sampled_from(["", "import math\n", "x = 1 / 0\n", "def broken(:\n", "import no_such_module_anywhere\n"])
+    )
+    head += f"{draw(RAISE)}\n" if draw(st.integers(0, 9)) == 0 else ""
+    form = draw(st.sampled_from(["class", "class", "class", "literal", "factory", "none"]))
+    if form == "literal":
+        return head + f"Thing = {draw(st.sampled_from(['3', 'None', repr('s'), '[]', 'lambda: 1', 'math']))}\n"
+    if form == "factory":
+        return head + f"def Thing(params, plant):\n    {draw(RAISE)}\n"
+    if form == "none":
+        return head
+    dt = draw(st.sampled_from(["plant.dt", "plant.dt", "float('nan')", "0.0", "-1.0", "'x'", "None", "plant.dt * 2"]))
+    init = draw(st.sampled_from([f"self.dt = {dt}", f"self.dt = {dt}", draw(RAISE)]))
+    step = draw(
+        st.sampled_from(
+            ["1.0", "1.2", "float('nan')", "float('inf')", "None", "'x'", "[1.0]", "1e308", "-5.0", "ref_m"]
+        ).map(lambda value: f"return {value}")
+        | RAISE
+        | st.just("while True: pass")
+    )
+    body = head + "class Thing:\n"
+    body += f"    def __init__(self, params, plant):\n        {init}\n"
+    if draw(st.booleans()):
+        body += f"    def reset(self, initial_gap_m=None):\n        {draw(st.sampled_from(['pass', draw(RAISE)]))}\n"
+    body += f"    def step(self, t_s, ref_m, gap_m):\n        {step}\n"
+    linear = draw(
+        st.sampled_from(["", "raise", "return None", "return 3", "return __import__('control').tf([1], [1, 1])"])
+    )
+    if linear:
+        body += f"    def linear_system(self):\n        {draw(RAISE) if linear == 'raise' else linear}\n"
+    return body
 
 
 @st.composite
 def user_module(draw) -> Case:
     """``--controller usermod:Thing`` where usermod is whatever a user wrote."""
-    body = draw(MODULE_BODIES)
+    body = draw(module_body())
     command = draw(st.sampled_from(["run", "analyze", "config"]))
+    limit = ("--set", "controller_time_limit_s=0.5")  # a step that never returns is stopped within 0.625 s
     if command == "run":
-        argv = ("run", "servo", "--quiet", "--duration", SHORT_S, "--out", "{out}", "--controller", "usermod:Thing")
-        argv += ("--set", "controller_time_limit_s=0.5")
+        argv = (
+            "run",
+            "servo",
+            "--quiet",
+            "--duration",
+            SHORT_S,
+            "--out",
+            "{out}",
+            "--controller",
+            "usermod:Thing",
+            *limit,
+        )
     elif command == "analyze":
-        argv = ("analyze", "--out", "{out}", "--controller", "usermod:Thing", "--json")
+        argv = ("analyze", "--out", "{out}", "--controller", "usermod:Thing", "--json", *limit)
     else:
         argv = ("config", "--params-of", "usermod:Thing")
     return Case("module", argv, (("usermod.py", body.encode()),))
