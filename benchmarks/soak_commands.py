@@ -94,6 +94,7 @@ def soak(cases: int, sweep_seed: int, workers: int, kinds: list[str]) -> dict:
 
     start = time.perf_counter()
     table: dict[str, Counter] = {}
+    distinct: dict[str, int] = {}
     failures: list[tuple[str, str, str]] = []
     for kind in kinds:
         drawn = draw_cases(kind, cases, sweep_seed)
@@ -119,8 +120,15 @@ def soak(cases: int, sweep_seed: int, workers: int, kinds: list[str]) -> dict:
         for worker in pool:
             worker.close()
         table[kind] = counts
-        print(f"  {kind}: {len(drawn)} cases, {dict(counts)}", flush=True)
-    return {"machine": machine(), "wall_s": time.perf_counter() - start, "table": table, "failures": failures}
+        distinct[kind] = len({(case.argv, case.files) for case in drawn})
+        print(f"  {kind}: {len(drawn)} cases ({distinct[kind]} distinct), {dict(counts)}", flush=True)
+    return {
+        "machine": machine(),
+        "wall_s": time.perf_counter() - start,
+        "table": table,
+        "distinct": distinct,
+        "failures": failures,
+    }
 
 
 def main() -> int:
@@ -132,10 +140,11 @@ def main() -> int:
     args = parser.parse_args()
     result = soak(args.cases, args.seed, args.workers, args.kinds.split(","))
     print(f"machine: {result['machine']}; {result['wall_s']:.0f} s")
-    print("| kind | cases | " + " | ".join(OUTCOMES) + " |")
-    print("|---|---|" + "---|" * len(OUTCOMES))
+    print("| kind | cases | distinct | " + " | ".join(OUTCOMES) + " |")
+    print("|---|---|---|" + "---|" * len(OUTCOMES))
     for kind, counts in result["table"].items():
-        print(f"| {kind} | {sum(counts.values())} | " + " | ".join(str(counts.get(o, 0)) for o in OUTCOMES) + " |")
+        cells = " | ".join(str(counts.get(o, 0)) for o in OUTCOMES)
+        print(f"| {kind} | {sum(counts.values())} | {result['distinct'][kind]} | {cells} |")
     for failure in result["failures"][:30]:
         print("  FAILURE", *failure)
     return 1 if result["failures"] else 0
