@@ -488,6 +488,7 @@ def judge(case: Case, workdir: Path, limit_s: float = 60.0) -> Outcome:
         str(p)
         for p in (q.relative_to(workdir) for q in workdir.rglob("*"))
         if p not in before
+        and not p.name.startswith(".coverage")  # coverage.py's data from the case's own subprocesses (CI)
         and not (allowed and not allowed.is_absolute() and (p.is_relative_to(allowed) or allowed.is_relative_to(p)))
     )
     kind = "hang" if hung else classify(code, err.getvalue())
