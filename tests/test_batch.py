@@ -144,6 +144,16 @@ VECTOR_INTERFACES = {
     # (options, the action that holds about 1.5 A, the band of the pushes)
     "legacy": ({"observation": "legacy", "reward": "legacy", "action_units": "physical"}, 1.5, (0.3, 2.7)),
     "default": ({}, 0.0, (-0.8, 0.8)),
+    # a delay line (and a delay drawn per episode), the reference's preview and the true velocity
+    "default, delayed, previewed, privileged": (
+        {
+            "command_delay_ms": 2.0,
+            "randomization": {"max_added_delay_ms": 3.0},
+            "observation": {"preview_samples": 3, "privileged": True},
+        },
+        0.0,
+        (-0.8, 0.8),
+    ),
     "default at 250 Hz, perturbed starts": (
         {"rate_hz": 250.0, "initial_offset_mm": 1.0, "initial_velocity_mm_s": 20.0},
         0.0,

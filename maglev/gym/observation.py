@@ -34,6 +34,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 OBSERVATION_KINDS = ("history", "legacy")
 #: E: the tracking error (and preview) scale [m]
 ERROR_SCALE_M = 2e-3
@@ -191,3 +193,56 @@ class HistoryObserver:
         if self.privileged:
             out.append(velocity_m_s / VELOCITY_SCALE_M_S)
         return out
+
+
+class BatchHistory:
+    """``HistoryObserver``'s frames and observation over N members at once, element-wise in the
+    same arithmetic, so member i's observation equals its own observer's bit for bit.
+
+    ``load(i, observer)`` takes member i's frames from its (just reset) observer; ``push``
+    and ``observe`` are ``HistoryObserver``'s over the members a mask selects."""
+
+    def __init__(self, like: HistoryObserver, n: int):
+        self.like, self.n = like, n
+        self._y = np.zeros((n, like.frames))
+        self._i = np.zeros((n, like.frames))
+        self._u = np.zeros((n, like._keep))
+        self._n_d = np.zeros(n, dtype=int)
+
+    def load(self, i: int, observer: HistoryObserver) -> None:
+        self._y[i], self._i[i], self._u[i], self._n_d[i] = observer._y, observer._i, observer._u, observer._n_d
+
+    def push(self, rows: np.ndarray, y: np.ndarray, current: np.ndarray, command: np.ndarray) -> None:
+        """``HistoryObserver.push`` for members ``rows`` (indices), the readings given per member."""
+        like = self.like
+        for frames, value in (
+            (self._y, y[rows]),
+            (self._i, (current[rows] - CURRENT_SCALE_A) / CURRENT_SCALE_A),
+            (self._u, (command[rows] - like._uc) / like._uh),
+        ):
+            frames[rows, 1:] = frames[rows, :-1]
+            frames[rows, 0] = value
+
+    def observe(self, rows: np.ndarray, reference: np.ndarray, k: np.ndarray, velocity_m_s: np.ndarray) -> np.ndarray:
+        """``HistoryObserver.observe`` for members ``rows``: ``reference`` every member's episode
+        samples (a row each), ``k`` the steps of ``rows``, one observation per row."""
+        like = self.like
+        y, i_m, u, n_d = self._y[rows], self._i[rows], self._u[rows], self._n_d[rows]
+        last = reference.shape[1] - 1
+        r = reference[rows, k]
+        columns = [(r - like._half_travel) / like._half_travel, (r - y[:, 0]) / ERROR_SCALE_M]
+        columns += [(y[:, j] - y[:, j + 1]) / like._dy for j in range(like.frames - 1)]
+        columns += [i_m[:, j] for j in range(like.frames)]
+        columns += [u[:, j] for j in range(like.frames)]
+        if like.pending:
+            members = np.arange(len(rows))
+            for c in range(like.pending):  # p_{c+1} = u_{k−n_d+c}: the newest n_d commands, oldest first
+                index = n_d - 1 - c
+                columns.append(np.where(index >= 0, u[members, np.maximum(index, 0)], 0.0))
+            if like.delay_varies:
+                columns.append(n_d / like.pending)
+        for j in range(1, like.preview + 1):
+            columns.append((reference[rows, np.minimum(k + j, last)] - r) / ERROR_SCALE_M)
+        if like.privileged:
+            columns.append(velocity_m_s[rows] / VELOCITY_SCALE_M_S)
+        return np.stack(columns, axis=1)

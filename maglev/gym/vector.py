@@ -10,9 +10,9 @@ is one ``mj_step``.  The step repeats ``LevitationEnv.step`` over the members, e
 ``sim.status``'s rules; the reward is the options' own ``reward``, its ``lost`` on the step a
 ball is lost), so each member's observations, rewards, terminations and truncations are those
 of a ``LevitationEnv`` given the same seed and actions (``tests/test_batch.py`` compares them,
-for the default interface and ``maglev.gym.LEGACY``).  The ``history`` observation is each
-member's own ``HistoryObserver`` (one Python call a member a step: the single environment's
-code, so the default costs more a member than the legacy frame, which is one array store).
+for the default interface and ``maglev.gym.LEGACY``).  The ``history`` observation is
+``observation.BatchHistory``: the members' frames in one set of arrays, and
+``HistoryObserver``'s arithmetic element-wise over them.
 
 Autoreset: Gymnasium 1.x's ``NEXT_STEP`` mode (``SyncVectorEnv``'s): the step after a member
 terminates or truncates resets it (reward 0, not terminated, not truncated, the reset's
@@ -36,7 +36,7 @@ from maglev.controllers.batch import BatchCurrentLoop, BatchDelay
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.gym.env import LevitationEnv
-from maglev.gym.observation import HistoryObserver
+from maglev.gym.observation import BatchHistory, HistoryObserver
 from maglev.gym.options import PLANT_FRACTIONS
 from maglev.sim.status import BallMonitor, RunStatus, check_command
 from maglev.twin.batch import BatchPlant
@@ -83,8 +83,9 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self._scale, self._range = first._action_scale, first._action_range
         self._normalized = first._normalized
         self._centre, self._half = first._action_centre, first._action_half
-        self._history = first._observer is not None
-        self._observers = [cast(HistoryObserver, env._observer) for env in self.envs]
+        self._history = (
+            BatchHistory(first._observer, num_envs) if first._observer is not None else None
+        )  # the members' history observations, in one set of arrays
         self._batch: BatchPlant | None = None
         n = num_envs
         self._current_loop = (
@@ -161,6 +162,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             self._messages[i] = stepper.message
             self._current_meas[i] = stepper._current_meas_A
             self._obs[i] = env._observation()
+            if self._history is not None:
+                self._history.load(i, cast(HistoryObserver, env._observer))
             self._u_prev[i] = env._last[3]
         self._delay.load(which, lines)
         if self._current_loop is not None:
@@ -233,15 +236,14 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         return self._obs.copy(), reward, terminated, truncated, infos
 
     def _observe_history(self, update, stepping, y, u, velocity) -> None:
-        """The members' history observations, each by its own environment's observer (the
-        single environment's code: readings pushed where they stand, then observed at k)."""
-        measured = self._current_meas
-        observers = self._observers
-        for i in np.flatnonzero(update).tolist():
-            observers[i].push(float(y[i]), float(measured[i]), float(u[i]))
-        for i in np.flatnonzero(stepping).tolist():
-            reference = self.envs[i]._reference
-            self._obs[i] = observers[i].observe(reference, int(self._k[i]), float(velocity[i]))
+        """The members' history observations (``BatchHistory``: each member's own observer's
+        arithmetic, element-wise): readings pushed where they stand, then observed at k."""
+        history = cast(BatchHistory, self._history)
+        history.push(np.flatnonzero(update), y, self._current_meas, u)
+        rows = np.flatnonzero(stepping)
+        if rows.size:
+            k = np.minimum(self._k[rows], self.options.episode_steps)
+            self._obs[rows] = history.observe(rows, self._reference, k, velocity)
 
     def _end(self, i: int, loss) -> None:
         status, message = loss
