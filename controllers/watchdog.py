@@ -32,6 +32,9 @@ import signal
 import threading
 import time
 
+#: one controller step longer than this is a failed controller by default [s] (1000 periods at
+#: 1 kHz: a controller that slow could never run on the rig)
+DEFAULT_LIMIT_S = 1.0
 #: the watchdog's checks are at least this far apart [s], and at most (a limit beyond a day is
 #: checked hourly: an interval timer takes no more than the platform's time_t)
 MIN_PERIOD_S, MAX_PERIOD_S = 0.01, 3600.0
@@ -107,4 +110,4 @@ class StepWatchdog:
             self._outer = None
 
 
-__all__ = ["MAX_PERIOD_S", "MIN_PERIOD_S", "ControllerTimeout", "StepWatchdog", "overrun_message"]
+__all__ = ["DEFAULT_LIMIT_S", "MAX_PERIOD_S", "MIN_PERIOD_S", "ControllerTimeout", "StepWatchdog", "overrun_message"]

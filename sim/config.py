@@ -19,6 +19,7 @@ from typing import Any, Literal, NoReturn
 
 from pydantic import BaseModel, Field, ValidationError, ValidationInfo, create_model, field_validator, model_validator
 
+from maglev.controllers.watchdog import DEFAULT_LIMIT_S
 from maglev.sim import registry
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import (
@@ -155,7 +156,8 @@ class RunConfig(_WithQuantities):
         0.0, ge=0, le=1, description="each control sample in the window is lost with this probability (the DAQ holds)"
     )
     controller_time_limit_s: Positive = Field(
-        1.0, description="one controller step longer than this [s] ends the run with status controller_error"
+        DEFAULT_LIMIT_S,
+        description="one controller step longer than this [s] ends the run with status controller_error",
     )
     contact_gating: bool = Field(
         True,

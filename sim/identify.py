@@ -31,8 +31,7 @@ import control
 import numpy as np
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
-from maglev.controllers.watchdog import StepWatchdog
-from maglev.sim.loop import CONTROLLER_TIME_LIMIT_S
+from maglev.controllers.watchdog import DEFAULT_LIMIT_S, StepWatchdog
 
 #: samples of the identification record
 SAMPLES = 2**15
@@ -73,7 +72,7 @@ def identify(
     gap_m: float,
     current_A: float,
     samples: int = SAMPLES,
-    time_limit_s: float = CONTROLLER_TIME_LIMIT_S,
+    time_limit_s: float = DEFAULT_LIMIT_S,
 ) -> IdentifiedLoop:
     """Identify ``controller``'s loop with ``chain`` (a discrete python-control system from the
     current command deviation to the gap deviation) at (x_b0, I_c0) = (``gap_m``, ``current_A``).

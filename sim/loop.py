@@ -42,15 +42,15 @@ import mujoco
 import numpy as np
 
 from maglev.controllers.blocks import DelayLine
-from maglev.controllers.watchdog import ControllerTimeout, StepWatchdog, overrun_message
+from maglev.controllers.watchdog import DEFAULT_LIMIT_S, ControllerTimeout, StepWatchdog, overrun_message
 from maglev.sim.status import BallMonitor, RunStatus, check_command
 from maglev.twin.faults import Faults
 from maglev.twin.plant import Plant
 
 INF = math.inf
 
-#: One controller step longer than this is a failed controller [s] (1000 periods at 1 kHz).
-CONTROLLER_TIME_LIMIT_S = 1.0
+#: One controller step longer than this is a failed controller [s] (``controllers.watchdog``).
+CONTROLLER_TIME_LIMIT_S = DEFAULT_LIMIT_S
 
 #: What ``on_progress`` returns to end a run early (a stop request, a lost remote controller).
 STOP = object()

@@ -92,8 +92,8 @@ class LoopStepper:
             self._end(lost)
             if lost[0] is RunStatus.DIVERGED:
                 return math.nan, math.nan
-        y = plant.position_sensor.measure(gap)  # Plant.measure_gap_m, the gap read once
-        self._current_meas_A = plant.current_sensor.measure(current)
+        y = plant.measure_gap_m(gap)
+        self._current_meas_A = plant.measure_current_A(current)
         return y, self._current_meas_A
 
     def act(self, command: float) -> float:

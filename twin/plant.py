@@ -165,13 +165,13 @@ class Plant:
         """The magnetic force on the ball, upward [N]."""
         return float(-self.data.actuator_force[self._actuator])
 
-    def measure_gap_m(self) -> float:
-        """The gap as the position sensor and ADC report it [m]."""
-        return self.position_sensor.measure(self.gap_m)
+    def measure_gap_m(self, gap_m: float | None = None) -> float:
+        """The gap (``gap_m``, default the plant's own) as the position sensor and ADC report it [m]."""
+        return self.position_sensor.measure(self.gap_m if gap_m is None else gap_m)
 
-    def measure_current_A(self) -> float:
-        """The current as read across the sense resistor [A]."""
-        return self.current_sensor.measure(self.current_A)
+    def measure_current_A(self, current_A: float | None = None) -> float:
+        """The current (``current_A``, default the coil's) as read across the sense resistor [A]."""
+        return self.current_sensor.measure(self.current_A if current_A is None else current_A)
 
     # Contact is read off the gap itself: the slide joint's position is the distance from the
     # magnet face to the ball, and the post's top is at the travel.  (MuJoCo's contact list
