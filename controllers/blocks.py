@@ -6,6 +6,7 @@ input at sample k and returns the output at sample k.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -15,6 +16,26 @@ from numpy.typing import ArrayLike
 def saturate(x: float, low: float, high: float) -> float:
     """y[k] = min(max(x[k], low), high); NaN stays NaN, so a fault is never hidden."""
     return low if x < low else high if x > high else x
+
+
+@functools.lru_cache(maxsize=256)
+def _discretise(
+    num: tuple[float, ...], den: tuple[float, ...], dt: float, method: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) in z, len(b) = len(a), of num(s)/den(s) (``cont2discrete``): one design of a
+    sweep's controllers serves all its points, so it is made once."""
+    if len(den) == 1:  # a static gain: nothing to discretise
+        b, a = np.array(num) / den[0], np.ones(1)
+    else:
+        import scipy.signal  # imported when a filter is made, not with the module
+
+        b, a, _ = scipy.signal.cont2discrete((np.array(num), np.array(den)), dt, method=method)
+        b = np.atleast_1d(np.squeeze(b))
+        # ZOH leaves round-off (~1e-20) where a strictly proper filter has an exact zero
+        b[np.abs(b) < 1e-13 * np.max(np.abs(b))] = 0.0
+    b = np.concatenate([np.zeros(a.size - b.size), b])
+    b.flags.writeable = a.flags.writeable = False
+    return b, a
 
 
 class DiscreteTF:
@@ -53,16 +74,7 @@ class DiscreteTF:
         self.continuous = (num, den)
         self.dt = dt
         self.method = method
-        if den.size == 1:  # a static gain: nothing to discretise
-            b, a = num / den, np.ones(1)
-        else:
-            import scipy.signal  # imported when a filter is made, not with the module
-
-            b, a, _ = scipy.signal.cont2discrete((num, den), dt, method=method)
-            b = np.atleast_1d(np.squeeze(b))
-            # ZOH leaves round-off (~1e-20) where a strictly proper filter has an exact zero
-            b[np.abs(b) < 1e-13 * np.max(np.abs(b))] = 0.0
-        b = np.concatenate([np.zeros(a.size - b.size), b])
+        b, a = _discretise(tuple(num.tolist()), tuple(den.tolist()), dt, method)
         self.num_z = b / a[0]  # coefficients in z⁻¹: b₀ + b₁z⁻¹ + …
         self.den_z = a / a[0]
         self._b = self.num_z.tolist()

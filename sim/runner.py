@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -98,17 +99,39 @@ def time_grid_s(config: RunConfig) -> np.ndarray:
 
 
 def reference_m(config: RunConfig, travel_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """(slew-limited reference, its target) on the control grid [m]."""
-    t = time_grid_s(config)
-    if config.reference == "servo":
-        target = servo_pattern_mm(t, config.setpoint_mm) * 1e-3
-    elif config.reference == "square":
-        target = square_wave_mm(t, config.setpoint_mm, config.square_amplitude_mm, config.square_period_s) * 1e-3
+    """(slew-limited reference, its target) on the control grid [m], read-only.
+
+    Runs that differ only in the plant (a sweep's points) share one pair: the slew limiter
+    is a recursion over the samples, 20 ms for a 20 s run at 1 kHz."""
+    c = config
+    square = (c.square_amplitude_mm, c.square_period_s) if c.reference == "square" else None
+    slew = c.slew_mm_s if c.slew_limit else None
+    return _reference_m(c.reference, c.samples, c.rate_hz, c.setpoint_mm, square, c.initial == "post", travel_m, slew)
+
+
+@functools.lru_cache(maxsize=16)
+def _reference_m(
+    kind: str,
+    samples: int,
+    rate_hz: float,
+    setpoint_mm: float,
+    square: tuple[float, float] | None,
+    from_post: bool,
+    travel_m: float,
+    slew_mm_s: float | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(samples) / rate_hz  # time_grid_s
+    if kind == "servo":
+        target = servo_pattern_mm(t, setpoint_mm) * 1e-3
+    elif square is not None:
+        target = square_wave_mm(t, setpoint_mm, *square) * 1e-3
     else:
-        target = np.full(t.size, config.setpoint_mm * 1e-3)
-    start = travel_m if config.initial == "post" else target[0]
-    max_step = config.slew_mm_s * 1e-3 / config.rate_hz if config.slew_limit else math.inf
-    return slew_limited(target, start, max_step), target
+        target = np.full(t.size, setpoint_mm * 1e-3)
+    start = travel_m if from_post else target[0]
+    max_step = slew_mm_s * 1e-3 / rate_hz if slew_mm_s is not None else math.inf
+    reference = slew_limited(target, start, max_step)
+    reference.flags.writeable = target.flags.writeable = False
+    return reference, target
 
 
 def disturbances(config: RunConfig) -> dict[str, np.ndarray]:

@@ -81,6 +81,65 @@ def test_each_builtin_controller_batched_is_its_single_run(controller):
         assert_same_run(single, batched)
 
 
+def test_a_member_is_stepped_alone_exactly_when_its_own_gate_would_look_for_contacts(monkeypatch):
+    """The batch's gate (a long horizon, then a period's) against each single run's ContactGate:
+    the same periods with collision detection on, for a lift-off from the post, a square wave
+    that swings near the magnet, and a lost ball (frozen: never alone after its loss)."""
+    from maglev.twin import batch, contact
+
+    configs = [
+        BASE.with_overrides({"seed": 1}),
+        BASE.with_overrides({"seed": 2, "reference": "square", "setpoint_mm": 6.0, "square_amplitude_mm": 2.5}),
+        BASE.with_overrides({"seed": 3, "controller": "imc"}),  # strikes the magnet
+    ]
+    looked: list[list[int]] = [[] for _ in configs]
+    tick = [0]
+    update = contact.ContactGate.update
+
+    def recorded_update(gate, *state):
+        update(gate, *state)
+        if not gate.off:
+            looked[member[0]].append(tick[0])
+        tick[0] += 1
+
+    monkeypatch.setattr(contact.ContactGate, "update", recorded_update)
+    member = [0]
+    singles = []
+    for i, config in enumerate(configs):
+        member[0], tick[0] = i, 0
+        singles.append(run(config, progress=False))
+    monkeypatch.setattr(contact.ContactGate, "update", update)
+    assert singles[2].outcome.status == PlantStatus.HIT_MAGNET
+    assert all(looked)  # every run starts on the post: detection is on there
+
+    alone: list[list[int]] = [[] for _ in configs]
+    step = batch.BatchPlant.step
+
+    def recorded_step(plant, voltage, active=None, state=None):
+        possible = plant.gate.contact_possible
+        decided = []
+
+        def spy(*args):
+            decided.append(possible(*args))
+            return decided[-1]
+
+        plant.gate.contact_possible = spy
+        try:
+            return step(plant, voltage, active, state)
+        finally:
+            del plant.gate.contact_possible
+            k = tick[0]
+            tick[0] += 1
+            for i in np.flatnonzero(decided[0] & (True if active is None else active)).tolist():
+                alone[i].append(k)
+
+    tick[0] = 0
+    monkeypatch.setattr(batch.BatchPlant, "step", recorded_step)
+    for single, batched in zip(singles, simulate_batch(configs)):
+        assert_same_run(single, batched)
+    assert alone == looked
+
+
 class Wrapped:
     """A user's controller: only dt, reset() and step(); it raises after ``fail_at_s``."""
 

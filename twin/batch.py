@@ -122,6 +122,7 @@ class BatchPlant:
         self.on_post_gap_m = np.array([p.on_post_gap_m for p in self.members])
         self.sensors = BatchSensors(self.members)
         self.gate = BatchContactGate([p.contact_gate for p in self.members])
+        self.parked = np.zeros(n, dtype=bool)
         self.load_members()
 
     # ---- state -----------------------------------------------------------------------------
@@ -131,7 +132,9 @@ class BatchPlant:
             self._copy(self.members[i].data, self.data, i, to_member=False)
         if which is None:
             self.data.time = self.members[0].data.time
+            self.parked[:] = False
         else:
+            self.parked &= ~which
             self.sensors.adopt(np.flatnonzero(which))
             self.gate.invalidate()
         mujoco.mj_forward(self.model, self.data)
@@ -170,8 +173,9 @@ class BatchPlant:
         return float(self.data.time)
 
     def apply_force(self, force_N: np.ndarray) -> None:
-        """External forces along the gap axis, one per member (positive: down)."""
-        self.data.xfrc_applied[self.ball_index, 2] = -np.asarray(force_N, dtype=float)
+        """External forces along the gap axis, one per member (positive: down); none on a parked member."""
+        force = -np.asarray(force_N, dtype=float)
+        self.data.xfrc_applied[self.ball_index, 2] = np.where(self.parked, 0.0, force) if self.parked.any() else force
 
     # ---- stepping --------------------------------------------------------------------------
     def saturate(self, voltage_V: np.ndarray) -> np.ndarray:
@@ -187,13 +191,16 @@ class BatchPlant:
     ) -> np.ndarray:
         """Hold every amplifier's output for one period; returns the voltages applied [V].
 
-        Members outside ``active`` (frozen: lost balls) are parked at rest, coil off, so that
-        their state stays finite; their readings mean nothing.  ``state``: (gap, velocity,
+        Members outside ``active`` (frozen: lost balls) are parked once, at rest on the post's
+        side with the coil off and no force: from there they fall away from the magnet under
+        gravity alone, so their state stays finite; their readings mean nothing.  ``state``: (gap, velocity,
         current) at the start of the period, if the caller has them already."""
         voltage = self.saturate(voltage_cmd_V)
         frozen = None if active is None or active.all() else ~active
         if frozen is not None:
-            self.park(frozen)
+            new = frozen & ~self.parked
+            if new.any():
+                self.park(new)
             voltage = np.where(frozen, 0.0, voltage)
         data = self.data
         data.ctrl[self.actuator_index] = voltage
@@ -219,7 +226,8 @@ class BatchPlant:
         return voltage
 
     def park(self, which: np.ndarray) -> None:
-        """Members ``which`` at rest at the travel, coil off (finite, and out of everyone's way)."""
+        """Members ``which`` at rest at the travel, coil off, no force (finite, out of everyone's way)."""
+        self.parked |= which
         data = self.data
         gaps = data.qpos[self.gap_index]
         gaps[which] = self.travel_m[which]
@@ -315,15 +323,15 @@ class BatchSensors:
 
 class BatchContactGate:
     """``twin.contact.ContactGate.contact_possible`` over the members, from their own gates
-    (the constants each gate derived: its lightest mass, external force and margin), decided
-    once per ``every`` periods for all of them.
+    (the constants each gate derived: its lightest mass, external force and margin).
 
     The gate's bound holds over any horizon τ, not only one period: d = |ẋ_b|·τ + ½·a·τ²
     with the same a (the coil's current never leaves max(|I|, V_max/R), the ball does not
-    come nearer than x_b/2, which is checked).  So the decision is made with τ = every·T and
-    kept for ``every`` periods: a member is stepped alone (collision detection on) at least
-    whenever its own gate would have switched detection on, and a step that finds no contact
-    computes the same either way (``twin.contact``), so the trajectories are unchanged.
+    come nearer than x_b/2, which is checked).  So the members are sorted once per ``every``
+    periods with τ = every·T: one found safe over the whole horizon needs no look for that
+    long; the others are decided each period with τ = T, as their own gates decide.  A member
+    is stepped alone (collision detection on) exactly in the periods its own gate would have
+    switched detection on, or fewer: the long horizon's bound is the larger.
     """
 
     def __init__(self, gates: Sequence, every: int = 8):
@@ -331,33 +339,40 @@ class BatchContactGate:
             return np.array([getattr(g, name) for g in gates], dtype=float)
 
         self.every = every
-        self._T = column("_T") * every
-        self._half_T2 = 0.5 * self._T * self._T
+        T = column("_T")
+        self._horizons = [(T * every, 0.5 * (T * every) ** 2), (T, 0.5 * T * T)]
         self._rail_A = column("_rail_A")
         self._pull, self._min_gap, self._external = column("_pull"), column("_min_gap"), column("_external")
         self._down, self._travel, self._margin = column("_down"), column("_travel"), column("_margin")
         self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
         self._left = 0
-        self._decision = self.always.copy()
+        self._unsure = self.always.copy()  # members the long horizon could not clear
 
     def invalidate(self) -> None:
         """Decide afresh at the next call (a member's state was replaced)."""
         self._left = 0
 
-    def contact_possible(self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray) -> np.ndarray:
-        """Which members could touch the magnet or the post within this period (decided for ``every``)."""
-        if self._left > 0:
-            self._left -= 1
-            return self._decision.copy()
+    def _unsafe(self, gap_m, velocity_m_s, current_A, horizon: int) -> np.ndarray:
+        """Which members could touch within ``horizon`` (0: every·T, 1: T) of now (the module's bound)."""
+        tau, half_tau2 = self._horizons[horizon]
         i_max = np.maximum(np.abs(current_A), self._rail_A)
         nearest = np.maximum(0.5 * gap_m, self._min_gap)
-        travel = np.abs(velocity_m_s) * self._T
-        up = travel + self._half_T2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
-        down = travel + self._half_T2 * self._down
+        travel = np.abs(velocity_m_s) * tau
+        up = travel + half_tau2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
+        down = travel + half_tau2 * self._down
         safe = (up < 0.5 * gap_m) & (gap_m - up > self._margin) & (self._travel - gap_m - down > self._margin)
-        self._decision = ~safe | self.always
-        self._left = self.every - 1
-        return self._decision.copy()
+        return ~safe | self.always
+
+    def contact_possible(self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray) -> np.ndarray:
+        """Which members could touch the magnet or the post within this period."""
+        if self._left > 0:
+            self._left -= 1
+        else:
+            self._unsure = self._unsafe(gap_m, velocity_m_s, current_A, 0)
+            self._left = self.every - 1
+        if not self._unsure.any():
+            return self._unsure.copy()
+        return self._unsure & self._unsafe(gap_m, velocity_m_s, current_A, 1)
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
