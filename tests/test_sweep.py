@@ -491,7 +491,9 @@ def test_resuming_a_damaged_sweep_from_the_command_line_is_one_line_and_exit_2(t
 def test_the_automatic_batch_shares_the_points_among_the_workers_within_its_bounds():
     from maglev.sweep import MAX_BATCH, MIN_BATCH, batch_size
 
-    assert batch_size(1000, 2) == MAX_BATCH  # 500 each, capped
+    assert batch_size(2 * MAX_BATCH, 2) == MAX_BATCH  # one full batch each
+    assert batch_size(1000, 2) == 250  # 500 each, over MAX_BATCH: two tasks each, of equal size
+    assert batch_size(600, 2) == 150  # not 256, 256 and 88: the workers' shares stay equal
     assert batch_size(80, 2) == 40  # an even share
     assert batch_size(2 * (MIN_BATCH - 1), 2) == 1  # a share below MIN_BATCH: a point a task
     assert batch_size(MIN_BATCH, 1) == MIN_BATCH

@@ -24,17 +24,20 @@ from maglev.sweep.batch import run_points
 #: a point is retried at most this many times after its worker was lost
 MAX_RETRIES = 3
 #: ``batch_size``'s bounds, measured end to end (``docs/benchmarks.md``, "Many plants in one
-#: step"): tasks of 16 and 24 points ran the report's sweeps no faster than a point a task
-#: (1.04×, 0.79×: each batch designs its controllers and builds its model, and steps its
-#: dropped balls to its end), tasks of 64 ran a 1 000-plant Monte-Carlo 2.9× faster; a bigger
-#: batch gains little more, holds more traces at once and reports its points later
-MIN_BATCH, MAX_BATCH = 32, 64
+#: step"): below MIN_BATCH points a batch's fixed cost a tick (its NumPy calls) outweighs the
+#: physics it saves; a 1 000-plant Monte-Carlo ran 3.8× faster than a point a task with 64
+#: points a task and faster still with more, up to MAX_BATCH, whose traces (20 s at 1 kHz)
+#: stay under 1 GB a worker
+MIN_BATCH, MAX_BATCH = 32, 256
 
 
 def batch_size(points: int, workers: int) -> int:
-    """``--batch auto``: the points of one task.  The points shared evenly among the workers,
-    at most ``MAX_BATCH``; 1 (a point a task) when that share is below ``MIN_BATCH``."""
-    share = min(MAX_BATCH, math.ceil(points / max(workers, 1)))
+    """``--batch auto``: the points of one task.  As few tasks as keep every batch within
+    ``MAX_BATCH`` and give each worker the same number of them, the points shared evenly
+    among those tasks; 1 (a point a task) when that share is below ``MIN_BATCH``."""
+    workers = max(workers, 1)
+    tasks = workers * math.ceil(points / (workers * MAX_BATCH))
+    share = math.ceil(points / max(tasks, 1))
     return share if share >= MIN_BATCH else 1
 
 
