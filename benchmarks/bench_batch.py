@@ -9,7 +9,8 @@
   conservative one on a machine whose load changes).
 - Vector environment: env-steps per second of ``make_vec("maglev/Levitation-v0", N,
   vectorization_mode="vector_entry_point")`` against one ``Levitation-v0`` and against
-  ``SyncVectorEnv`` of N, every member replaying the PIV policy's actions on its seeded
+  ``SyncVectorEnv`` of N (and of its two ways of stepping, ``batched=True`` and ``False``,
+  whose crossover sets ``maglev.gym.vector.BATCHED_FROM``), every member replaying the PIV policy's actions on its seeded
   episode (``benchmarks.bench_gym.piv_actions``), so no episode ends in the timed window;
   for the default interface and for ``maglev.gym.LEGACY``.
 - Memory: the peak resident set of a child process that runs 256 members of the servo.
@@ -39,7 +40,7 @@ from maglev.sim.runner import prepare, run
 
 ENV_ID = "maglev/Levitation-v0"
 SIZES = (1, 16, 64, 256)
-VECTOR_SIZES = (2, 8, 64)
+VECTOR_SIZES = (2, 4, 8, 16, 64)
 
 
 def servo(seed: int, duration_s: float) -> RunConfig:
@@ -111,19 +112,26 @@ def vector_rates(steps: int) -> dict:
         single = env_steps_per_s(gymnasium.make(ENV_ID, **settings), actions, 0, 0)
         rows: dict = {"single_steps_per_s": single, "sizes": {}}
         for n in VECTOR_SIZES:
-            native = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **settings)
+            rates = {}
+            for path, batched in (("native", None), ("batched", True), ("each", False)):
+                native = gymnasium.make_vec(
+                    ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", batched=batched, **settings
+                )
+                rates[path] = env_steps_per_s(native, actions, n, [0] * n)
+                native.close()
             sync = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="sync", **settings)
             sync_steps = max(200, steps // max(1, n // 4))
-            rate = env_steps_per_s(native, actions, n, [0] * n)
             sync_rate = env_steps_per_s(sync, actions[:sync_steps], n, [0] * n)
+            sync.close()
+            rate = rates["native"]
             rows["sizes"][n] = {
                 "native_steps_per_s": rate,
+                "batched_steps_per_s": rates["batched"],
+                "each_steps_per_s": rates["each"],
                 "sync_steps_per_s": sync_rate,
                 "vs_single": rate / single,
                 "vs_sync": rate / sync_rate,
             }
-            native.close()
-            sync.close()
         out[name] = rows
     return out
 
@@ -179,7 +187,8 @@ def main(argv: list[str] | None = None) -> dict:
         for n, row in rates["sizes"].items():
             print(
                 f"  N = {n:>2}: {row['native_steps_per_s']:>9,.0f} env-steps/s = {row['vs_single']:5.2f}× one env, "
-                f"{row['vs_sync']:5.2f}× SyncVectorEnv ({row['sync_steps_per_s']:,.0f})"
+                f"{row['vs_sync']:5.2f}× SyncVectorEnv ({row['sync_steps_per_s']:,.0f}); batched "
+                f"{row['batched_steps_per_s']:,.0f}, one after the other {row['each_steps_per_s']:,.0f}"
             )
     memory = peak_rss_mb(256, durations[-1])
     print(f"\nmemory: 256 members of a {durations[-1]:g} s servo peak at {memory:,.0f} MB resident")

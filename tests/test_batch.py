@@ -221,16 +221,19 @@ VECTOR_INTERFACES = {
 }
 
 
+@pytest.mark.parametrize("batched", [True, False], ids=["batched", "one after the other"])
 @pytest.mark.parametrize("interface", list(VECTOR_INTERFACES))
-def test_the_vector_env_is_n_single_envs(interface):
+def test_the_vector_env_is_n_single_envs(interface, batched):
     gymnasium = pytest.importorskip("gymnasium")
     import maglev.gym  # noqa: F401  registers the ids
     from maglev.gym.env import LevitationEnv
 
     n = 3
     fields, hold_action, (push_low, push_high) = VECTOR_INTERFACES[interface]
-    vector = gymnasium.make_vec("maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point", **fields)
-    assert isinstance(vector, gymnasium.vector.VectorEnv)
+    vector = gymnasium.make_vec(
+        "maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point", batched=batched, **fields
+    )
+    assert isinstance(vector, gymnasium.vector.VectorEnv) and vector.unwrapped.batched is batched
     singles = [LevitationEnv(**fields) for _ in range(n)]
     assert vector.single_observation_space == singles[0].observation_space
     obs, _ = vector.reset(seed=10)
@@ -242,15 +245,25 @@ def test_the_vector_env_is_n_single_envs(interface):
         # hold, then push hard enough to lose the ball now and then: terminations and resets
         hold = np.full((n, 1), hold_action) + 0.02 * rng.normal(size=(n, 1))
         actions = rng.uniform(push_low, push_high, (n, 1)) if step % 600 > 350 else hold
-        obs, rewards, terminated, truncated, _ = vector.step(actions)
+        obs, rewards, terminated, truncated, infos = vector.step(actions)
         for i, env in enumerate(singles):
             if autoreset[i]:
-                expected = (env.reset()[0], 0.0, False, False)
+                first, info = env.reset()
+                expected = (first, 0.0, False, False, info)
             else:
-                expected = env.step(actions[i])[:4]
+                expected = env.step(actions[i])
             autoreset[i] = expected[2] or expected[3]
             np.testing.assert_array_equal(obs[i], expected[0])
-            assert (rewards[i], terminated[i], truncated[i]) == expected[1:]
+            assert (rewards[i], terminated[i], truncated[i]) == expected[1:4]
+            # the info: the step's (or the reset's) keys, each where its mask says
+            info = {
+                k: v[i]
+                for k, v in infos.items()
+                if not (k.startswith("_") or isinstance(v, dict)) and infos["_" + k][i]
+            }
+            assert info.keys() >= {"time_s", "gap_m", "current_A", "status"}
+            for key in ("time_s", "gap_m", "current_A", "status", "message", "setpoint_m", "sensor_seed"):
+                assert info.get(key) == expected[4].get(key), key
         ends += int(terminated.sum() + truncated.sum())
     assert ends >= n  # every member ended an episode (and was reset) at least once
     vector.close()
@@ -277,3 +290,29 @@ def test_sweep_points_batched_give_run_points_rows():
                 k: v for k, v in wanted.items() if k not in ignore
             }
     assert got[-1][0]["status"] == "error"
+
+
+def test_a_sweep_batches_only_the_groups_of_at_least_min_batch_runs(monkeypatch):
+    """Three EIMC points and two PIV points with ``min_batch=3``: the EIMC runs step as one
+    batch, the PIV runs alone (a group below the crossover), and the rows are run_point's."""
+    from maglev.sweep import batch as sweep_batch
+    from maglev.sweep import run_point, run_points
+
+    sizes: list[int] = []
+    simulate = sweep_batch.simulate_batch
+
+    def spy(prepared):
+        sizes.append(len(prepared))
+        return simulate(prepared)
+
+    monkeypatch.setattr(sweep_batch, "simulate_batch", spy)
+    base = {"duration_s": 0.5}
+    items = [(i, {"seed": i} | ({"controller": "piv"} if i >= 3 else {})) for i in range(5)]
+    got = run_points("servo", base, items, 7, min_batch=3)
+    assert sizes == [3]
+    ignore = {"wall_time_s", "traceback"}
+    for rows, (index, point) in zip(got, items):
+        (want,) = run_point("servo", base, point, index, 7)
+        assert {k: v for k, v in rows[0].items() if k not in ignore} == {
+            k: v for k, v in want.items() if k not in ignore
+        }

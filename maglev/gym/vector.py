@@ -21,6 +21,12 @@ member its own.
 
 A batch keeps one compiled model, so members whose episodes rebuild the plant (randomised
 plant constants or sensor noise) are refused: use ``SyncVectorEnv`` for those.
+
+Small N: one batched step costs about a hundred NumPy calls whatever N is, more than the
+physics it saves below ``BATCHED_FROM`` members (``docs/benchmarks.md``).  There, by default,
+the members step one after the other, each its own ``LevitationEnv.step`` (what
+``SyncVectorEnv`` does, without its wrappers and copies); the results are the same either
+way (``batched=True`` or ``False`` chooses; the test runs both).
 """
 
 from __future__ import annotations
@@ -39,11 +45,16 @@ from maglev.gym.env import LevitationEnv
 from maglev.gym.observation import BatchHistory, HistoryObserver
 from maglev.gym.options import PLANT_FRACTIONS
 from maglev.sim.status import BallMonitor, RunStatus, check_command
+from maglev.sim.stepper import LoopStepper
 from maglev.twin.batch import BatchPlant
 
 _STATUSES = list(RunStatus)
 _STATUS_NAMES = np.array([s.value for s in _STATUSES], dtype=object)
 _OK, _DIVERGED = _STATUSES.index(RunStatus.OK), _STATUSES.index(RunStatus.DIVERGED)
+
+#: the fewest members stepped as one batch by default (below: one after the other), the
+#: crossover measured by ``python -m benchmarks.bench_batch``
+BATCHED_FROM = 8
 
 
 class LevitationVectorEnv(gymnasium.vector.VectorEnv):
@@ -52,12 +63,17 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
     Parameters
     ----------
     num_envs : N, the members.
+    batched : step the members as one batch (True) or one after the other (False); by
+        default, as one batch from ``BATCHED_FROM`` members.
     fields : ``EnvOptions`` fields, as ``gymnasium.make`` takes them (the same for every member).
     """
 
-    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **fields: Any):
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, batched: bool | None = None, **fields: Any):
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}: must be a whole number ≥ 1")
+        if batched not in (None, True, False):
+            raise ValueError(f"batched = {batched!r}: must be True, False or None (batched from {BATCHED_FROM})")
+        self.batched = num_envs >= BATCHED_FROM if batched is None else batched
         if render_mode is not None:
             raise ValueError(
                 f"render_mode = {render_mode!r}: the batched environment does not render; use make_vec's sync mode"
@@ -106,6 +122,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self._u_prev = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
         self._rows = np.arange(n)
+        self._started = False
 
     # ---- episodes --------------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
@@ -120,11 +137,16 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
                 raise ValueError(f"reset(seed=…): {len(seeds)} seeds for {n} environments")
         infos: dict[str, Any] = {}
         for i in range(n):
-            _, info = self.envs[i].reset(seed=seeds[i], options=options)
+            self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options)
             infos = self._add_info(infos, info, i)
-        self._build()
-        self._start(range(n))
+        if self.batched:
+            self._build()
+            self._start(range(n))
+        else:
+            for i in range(n):
+                self._track(i)
         self._autoreset[:] = False
+        self._started = True
         return self._obs.copy(), infos
 
     def _build(self) -> None:
@@ -171,17 +193,20 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
 
     # ---- stepping --------------------------------------------------------------------------
     def step(self, actions):
-        batch = self._batch
-        if batch is None:
+        if not self._started:
             raise RuntimeError("LevitationVectorEnv.step() before reset()")
         o, n = self.options, self.num_envs
-        command = np.asarray(actions, dtype=np.float64).reshape(n, -1)[:, 0]
-        if self._normalized:
-            command = self._centre + self._half * command
         resetting = self._autoreset.copy()
         stepping = ~resetting
         if (stepping & (self._k >= o.episode_steps)).any():
             raise RuntimeError("LevitationVectorEnv.step(): a member's episode was truncated; reset()")
+        if not self.batched:
+            return self._step_each(np.asarray(actions, dtype=np.float64).reshape(n, -1), resetting)
+        batch = self._batch
+        assert batch is not None
+        command = np.asarray(actions, dtype=np.float64).reshape(n, -1)[:, 0]
+        if self._normalized:
+            command = self._centre + self._half * command
         # LoopStepper.act: delay, current loop (or the voltage itself), the command check, the physics
         delayed = self._delay.step(command)
         voltage = self._current_loop.step(delayed, self._current_meas) if self._current_loop is not None else delayed
@@ -234,6 +259,34 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             self._start(np.flatnonzero(resetting))
         self._autoreset = terminated | truncated
         return self._obs.copy(), reward, terminated, truncated, infos
+
+    def _step_each(self, actions: np.ndarray, resetting: np.ndarray):
+        """``step`` with the members one after the other: each its own ``LevitationEnv.step``
+        (or, after its episode ended, ``reset``), the results gathered as the batch's are."""
+        n = self.num_envs
+        obs, reward = self._obs, np.zeros(n)
+        terminated, truncated = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        t, gap, current = np.zeros(n), np.zeros(n), np.zeros(n)
+        resets = []
+        for i, env in enumerate(self.envs):
+            if resetting[i]:
+                obs[i], info = env.reset()
+                resets.append((i, info))
+            else:
+                obs[i], reward[i], terminated[i], truncated[i], info = env.step(actions[i])
+                t[i], gap[i], current[i] = info["time_s"], info["gap_m"], info["current_A"]
+            self._track(i)
+        infos: dict[str, Any] = self._infos(t, gap, current, ~resetting)
+        for i, info in resets:
+            infos = self._add_info(infos, info, i)
+        self._autoreset = terminated | truncated
+        return obs.copy(), reward, terminated, truncated, infos
+
+    def _track(self, i: int) -> None:
+        """Member i's step count and status, read from its environment (stepped by itself)."""
+        env = self.envs[i]
+        stepper = cast(LoopStepper, env._stepper)
+        self._k[i], self._status[i], self._messages[i] = env._k, _STATUSES.index(stepper.status), stepper.message
 
     def _observe_history(self, update, stepping, y, u, velocity) -> None:
         """The members' history observations (``BatchHistory``: each member's own observer's

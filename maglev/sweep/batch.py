@@ -5,9 +5,10 @@ point, index, sweep_seed) for index, point in items]`` with the runs of all the 
 in lock-step: the same rows (parameters, seeds ``seeds.run_seed``, status, metrics), a point
 that fails recorded with its error and never stopping the others.  The runs batch by (rate,
 duration, controller class: one vectorised law a batch); a run with fault schedules, which
-the batch does not run, or alone in its group, runs by itself (``sim.runner.run``); one point
-is ``run_point`` itself.  A row's ``wall_time_s`` is the point's share of its batches' wall
-time.
+the batch does not run, or in a group of fewer than ``min_batch`` runs, runs by itself
+(``sim.runner.run``: below some 16 runs a batch's fixed cost a tick outweighs the physics it
+saves, ``--batch auto`` passes ``execution.MIN_BATCH``); one point is ``run_point`` itself.  A
+row's ``wall_time_s`` is the point's share of its batches' wall time.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from maglev.sweep.seeds import run_seed
 
 
 def run_points(
-    scenario_name: str, base: Mapping, items: Sequence[tuple[int, Mapping]], sweep_seed: int
+    scenario_name: str, base: Mapping, items: Sequence[tuple[int, Mapping]], sweep_seed: int, min_batch: int = 2
 ) -> list[list[dict]]:
     """The rows of each (index, point), in the items' order (module docstring)."""
     from maglev.scenarios import registry
@@ -53,7 +54,7 @@ def run_points(
                 runs.append(None)
                 failures[n] = error_row(error)
             spent[n] += time.perf_counter() - start
-        results = _simulate([r for r in runs if r is not None], spent, [n for n, r in enumerate(runs) if r])
+        results = _simulate([r for r in runs if r is not None], spent, [n for n, r in enumerate(runs) if r], min_batch)
     out = []
     for n, head in enumerate(heads):
         if n in failures:
@@ -72,15 +73,16 @@ def run_points(
     return out
 
 
-def _simulate(points: list[list[tuple[Variant, PreparedRun]]], spent: list[float], owners: list[int]):
-    """Every point's results, the runs batched by (rate, samples); each result's wall time its share."""
+def _simulate(points: list[list[tuple[Variant, PreparedRun]]], spent: list[float], owners: list[int], min_batch: int):
+    """Every point's results, the runs batched by (rate, samples, law), a group of fewer than
+    ``min_batch`` run alone; each result's wall time its share."""
     groups: dict[tuple, list[tuple[int, int, PreparedRun]]] = defaultdict(list)
     alone: list[tuple[int, int, PreparedRun]] = []
     for owner, prepared in zip(owners, points):
         for slot, (_, ready) in enumerate(prepared):
             key = (ready.config.rate_hz, ready.config.samples, type(ready.controller))  # one law a batch
             (alone if ready.faults is not None else groups[key]).append((owner, slot, ready))
-    for key in [key for key, members in groups.items() if len(members) == 1]:
+    for key in [key for key, members in groups.items() if len(members) < max(min_batch, 2)]:
         alone.extend(groups.pop(key))
     results: dict[int, list[RunResult | None]] = {o: [None] * len(p) for o, p in zip(owners, points)}
     for members in groups.values():

@@ -24,11 +24,11 @@ from maglev.sweep.batch import run_points
 #: a point is retried at most this many times after its worker was lost
 MAX_RETRIES = 3
 #: ``batch_size``'s bounds, measured end to end (``docs/benchmarks.md``, "Many plants in one
-#: step"): below MIN_BATCH points a batch's fixed cost a tick (its NumPy calls) outweighs the
-#: physics it saves; a 1 000-plant Monte-Carlo ran 3.8× faster than a point a task with 64
-#: points a task and faster still with more, up to MAX_BATCH, whose traces (20 s at 1 kHz)
-#: stay under 1 GB a worker
-MIN_BATCH, MAX_BATCH = 32, 256
+#: step"): below MIN_BATCH runs a batch's fixed cost a tick (its NumPy calls) outweighs the
+#: physics it saves (8 Monte-Carlo runs batched took 1.4× as long as alone, 16 0.7×); a
+#: 1 000-plant Monte-Carlo ran 3.8× faster than a point a task with 64 points a task and
+#: faster still with more, up to MAX_BATCH, whose traces (20 s at 1 kHz) stay under 1 GB a worker
+MIN_BATCH, MAX_BATCH = 16, 256
 
 
 def batch_size(points: int, workers: int) -> int:
@@ -84,7 +84,8 @@ def run_sweep(
 ) -> list[dict]:
     """Run every point not in ``skip`` on ``executor`` (or through the Dask ``client``), ``batch``
     points a task (None: ``batch_size`` of the points and the workers, kept in
-    ``stats["batch"]``); the rows sorted by point index then variant.
+    ``stats["batch"]``, and within a task a group of fewer than ``MIN_BATCH`` runs of one law
+    run alone); the rows sorted by point index then variant.
 
     ``on_point(index, rows)`` is called as each point finishes (to write it; a task's points
     finish together).  The points of a task whose worker was lost are retried (Dask
@@ -97,6 +98,7 @@ def run_sweep(
 
     skipped = set(skip)
     todo = {index: point for index, point in enumerate(points) if index not in skipped}
+    automatic = batch is None
     if batch is None:
         batch = batch_size(len(todo), worker_count(executor, client))
     if batch < 1:
@@ -118,6 +120,7 @@ def run_sweep(
                         dict(base),
                         chunk,
                         sweep_seed,
+                        MIN_BATCH if automatic else 2,
                         **({"pure": False} if client is not None else {}),
                     ): chunk
                     for chunk in (items[i : i + batch] for i in range(0, len(items), batch))
