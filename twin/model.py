@@ -7,6 +7,7 @@ never a Python copy that could drift from it.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import mujoco
@@ -36,9 +37,23 @@ def model_spec(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.M
     for name, value in overrides.items():
         if not (isinstance(value, (int, float)) and value > 0):
             raise ValueError(f"load_model: {name} = {value!r} {OVERRIDABLE[name]}: must be a number > 0")
-    spec = mujoco.MjSpec.from_file(str(path))
+    spec = _parsed(str(path), *_stamp(path)).copy()
     if not any(plugin.name == PLUGIN_INSTANCE for plugin in spec.plugins):
         raise ValueError(f"load_model: {path} has no plugin instance named {PLUGIN_INSTANCE!r}")
     for name, value in overrides.items():
         _ROWS[name].write(spec, value)
     return spec
+
+
+def _stamp(path: Path | str) -> tuple[int, int]:
+    """(modification time [ns], size [bytes]): a file edited since it was parsed is parsed again."""
+    stat = Path(path).stat()
+    return stat.st_mtime_ns, stat.st_size
+
+
+@functools.lru_cache(maxsize=8)
+def _parsed(path: str, mtime_ns: int, size: int) -> mujoco.MjSpec:
+    """The file's spec, parsed once (0.5 ms) and copied for each use (25 µs): a batch of N
+    members writes its constants into N copies."""
+    return mujoco.MjSpec.from_file(path)
+
