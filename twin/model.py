@@ -56,4 +56,3 @@ def _parsed(path: str, mtime_ns: int, size: int) -> mujoco.MjSpec:
     """The file's spec, parsed once (0.5 ms) and copied for each use (25 µs): a batch of N
     members writes its constants into N copies."""
     return mujoco.MjSpec.from_file(path)
-
