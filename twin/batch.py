@@ -109,6 +109,11 @@ class BatchPlant:
         self._member_addresses = [
             (p.gap_index, p.velocity_index, p.current_index, p.actuator_index, p.ball_index) for p in self.members
         ]
+        # the arrays _copy moves state between (a view of an MjData field is made on each attribute read)
+        self._batch_views = _views(self.data)
+        self._member_views = [_views(p.data) for p in self.members]
+        #: members whose own data holds their state in the batch (stepped alone last period)
+        self._in_step = np.zeros(n, dtype=bool)
         for name in ("gap_index", "velocity_index", "current_index", "actuator_index"):
             setattr(self, name, _as_slice(getattr(self, name)))
         for i, plant in enumerate(self.members):
@@ -129,7 +134,9 @@ class BatchPlant:
     def load_members(self, which: np.ndarray | None = None) -> None:
         """Copy the members' own state (``which`` of them, default all) into the batch."""
         for i in range(self.n) if which is None else np.flatnonzero(which).tolist():
-            self._copy(self.members[i].data, self.data, i, to_member=False)
+            self._copy(i, to_member=False)
+            self._copy_inputs(i, to_member=False)
+            self._in_step[i] = False
         if which is None:
             self.data.time = self.members[0].data.time
             self.parked[:] = False
@@ -139,21 +146,27 @@ class BatchPlant:
             self.gate.invalidate()
         mujoco.mj_forward(self.model, self.data)
 
-    def _copy(self, member: mujoco.MjData, batch: mujoco.MjData, i: int, to_member: bool) -> None:
-        """The integration state of member i between its own data and the batch's: time,
-        q, q̇, warm start, activation, control and applied force (``mjSTATE_INTEGRATION``'s
-        fields this model uses)."""
-        q, v, a, u, b = self._addresses[i]
-        mq, mv, ma, mu, mb = self._member_addresses[i]
+    def _copy(self, i: int, to_member: bool) -> None:
+        """The state of member i between its own data and the batch's: q, q̇, warm start and
+        activation (with ``_copy_inputs`` and the time, ``mjSTATE_INTEGRATION``'s fields this
+        model uses)."""
+        q, v, a, _, _ = self._addresses[i]
+        mq, mv, ma, _, _ = self._member_addresses[i]
+        (bq, bv, bw, ba, _, _), (nq, nv, nw, na, _, _) = self._batch_views, self._member_views[i]
         if to_member:
-            member.time = batch.time
-            member.qpos[mq], member.qvel[mv] = batch.qpos[q], batch.qvel[v]
-            member.qacc_warmstart[mv], member.act[ma] = batch.qacc_warmstart[v], batch.act[a]
-            member.ctrl[mu], member.xfrc_applied[mb] = batch.ctrl[u], batch.xfrc_applied[b]
+            nq[mq], nv[mv], nw[mv], na[ma] = bq[q], bv[v], bw[v], ba[a]
         else:
-            batch.qpos[q], batch.qvel[v] = member.qpos[mq], member.qvel[mv]
-            batch.qacc_warmstart[v], batch.act[a] = member.qacc_warmstart[mv], member.act[ma]
-            batch.ctrl[u], batch.xfrc_applied[b] = member.ctrl[mu], member.xfrc_applied[mb]
+            bq[q], bv[v], bw[v], ba[a] = nq[mq], nv[mv], nw[mv], na[ma]
+
+    def _copy_inputs(self, i: int, to_member: bool) -> None:
+        """Member i's control and applied force between its own data and the batch's."""
+        _, _, _, u, b = self._addresses[i]
+        _, _, _, mu, mb = self._member_addresses[i]
+        (*_, bu, bf), (*_, nu, nf) = self._batch_views, self._member_views[i]
+        if to_member:
+            nu[mu], nf[mb] = bu[u], bf[b]
+        else:
+            bu[u], bf[b] = nu[mu], nf[mb]
 
     @property
     def gap_m(self) -> np.ndarray:
@@ -210,7 +223,10 @@ class BatchPlant:
             contact &= ~frozen
         alone: list[int] = np.flatnonzero(contact).tolist() if contact.any() else []
         for i in alone:  # contact periods: the member in its own model (module docstring)
-            self._copy(self.members[i].data, data, i, to_member=True)
+            if not self._in_step[i]:  # its own data holds its state already if it was alone last period
+                self.members[i].data.time = data.time
+                self._copy(i, to_member=True)
+            self._copy_inputs(i, to_member=True)
         resets = data.warning[_BAD_STATE].number
         mujoco.mj_step(self.model, data, self.nstep)
         if data.warning[_BAD_STATE].number != resets:
@@ -218,16 +234,19 @@ class BatchPlant:
                 "BatchPlant.step: a member's state became non-finite within a step and MuJoCo reset the "
                 "whole batch; run these members alone (sim.runner.run)"
             )
+        self._in_step[:] = False
         for i in alone:
             member = self.members[i]
             member.model.opt.disableflags &= ~CONTACT_BIT
             mujoco.mj_step(member.model, member.data, self.nstep)
-            self._copy(member.data, data, i, to_member=False)
+            self._copy(i, to_member=False)
+            self._in_step[i] = True
         return voltage
 
     def park(self, which: np.ndarray) -> None:
         """Members ``which`` at rest at the travel, coil off, no force (finite, out of everyone's way)."""
         self.parked |= which
+        self._in_step &= ~which
         data = self.data
         gaps = data.qpos[self.gap_index]
         gaps[which] = self.travel_m[which]
@@ -373,6 +392,11 @@ class BatchContactGate:
         if not self._unsure.any():
             return self._unsure.copy()
         return self._unsure & self._unsafe(gap_m, velocity_m_s, current_A, 1)
+
+
+def _views(data: mujoco.MjData) -> tuple[np.ndarray, ...]:
+    """(qpos, qvel, qacc_warmstart, act, ctrl, xfrc_applied) of ``data``: what ``_copy`` moves."""
+    return data.qpos, data.qvel, data.qacc_warmstart, data.act, data.ctrl, data.xfrc_applied
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
