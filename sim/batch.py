@@ -124,11 +124,14 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
     qpos, qvel, act = data.qpos, data.qvel, data.act
     measure_gap, measure_current = plant.sensors.measure_gap_m, plant.sensors.measure_current_A
 
+    lost = [0]  # members frozen so far
+
     def freeze(which, k: int, t: float, status: RunStatus, message: str, error=None) -> None:
         for i in which:
             active[i] = False
             rows[i] = k
             ends[i] = (status, t, message, error)
+            lost[0] += 1
 
     start = time.perf_counter()
     watchdog = controller.watchdog if per_member else contextlib.nullcontext()
@@ -145,7 +148,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
                 airborne[i] = monitors[i].airborne
                 if loss is not None:
                     freeze([i], k, t, *loss)
-            if not active.any():
+            if lost[0] == N:
                 break
             y = measure_gap(gap)
             if d_y is not None:
@@ -176,7 +179,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
                 loss = check_command(float(i_cmd[i]), float(voltage[i]))
                 if loss is not None:
                     freeze([i], k, t, *loss)
-            plant.step(voltage, active.copy(), (gap, velocity, current))
+            plant.step(voltage, active.copy() if lost[0] else None, (gap, velocity, current))
 
     wall = time.perf_counter() - start
     time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise

@@ -497,6 +497,14 @@ def test_the_automatic_batch_shares_the_points_among_the_workers_within_its_boun
     assert batch_size(80, 2) == 40  # an even share
     assert batch_size(2 * (MIN_BATCH - 1), 2) == 1  # a share below MIN_BATCH: a point a task
     assert batch_size(MIN_BATCH, 1) == MIN_BATCH
+    import argparse
+
+    from maglev.commands import sweep as command
+
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    (option,) = [a for a in parser._actions if "--batch" in a.option_strings]
+    assert f"up to {MAX_BATCH} a task" in option.help and f"at least {MIN_BATCH} of them" in option.help
 
 
 @pytest.mark.parametrize("value", ["0", "-3", "abc", "1.5"])

@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="auto",
         metavar="N|auto",
         help="points a task runs as one batch, in lock-step in one MuJoCo model (same rows; "
-        "auto: the points shared among the workers, 32–64 a task, or 1 below 32)",
+        "auto: the points shared evenly among the workers, up to 256 a task, and a law's runs "
+        "batched where a task has at least 16 of them, else a point a task)",
     )
     parser.add_argument("--sweep-seed", default="0", metavar="N", help="seed the per-run seeds derive from (≥ 0)")
     parser.add_argument("--out", help="output directory (default: a fresh runs/sweep-<scenario>/<time>/)")
