@@ -10,8 +10,9 @@
 - Vector environment: env-steps per second of ``make_vec("maglev/Levitation-v0", N,
   vectorization_mode="vector_entry_point")`` against one ``Levitation-v0`` and against
   ``SyncVectorEnv`` of N (and of its two ways of stepping, ``batched=True`` and ``False``,
-  whose crossover sets ``maglev.gym.vector.BATCHED_FROM``), every member replaying the PIV policy's actions on its seeded
-  episode (``benchmarks.bench_gym.piv_actions``), so no episode ends in the timed window;
+  whose crossover sets ``maglev.gym.vector.BATCHED_FROM``), every member replaying the PIV
+  policy's actions on its seeded episode (``benchmarks.bench_gym.piv_actions``), so no episode
+  ends in the timed window;
   for the default interface and for ``maglev.gym.LEGACY``.
 - Memory: the peak resident set of a child process that runs 256 members of the servo.
 

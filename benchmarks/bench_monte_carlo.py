@@ -63,7 +63,7 @@ def report_sweeps() -> dict:
         walls, rows = [], []
         for batch in (1, None):
             start = time.perf_counter()
-            rows.append(study(False, (), batch=batch)["rows"])
+            rows.append(study(False, measure.BEYOND, batch=batch)["rows"])  # as `maglev report` runs them
             walls.append(time.perf_counter() - start)
         same = comparable(rows[0]) == comparable(rows[1])
         print(

@@ -316,3 +316,16 @@ def test_a_sweep_batches_only_the_groups_of_at_least_min_batch_runs(monkeypatch)
         assert {k: v for k, v in rows[0].items() if k not in ignore} == {
             k: v for k, v in want.items() if k not in ignore
         }
+
+
+def test_a_batched_points_metrics_are_computed_on_one_blas_thread_as_its_single_runs():
+    """The delay scenario's LQR rows carry the closed loop's spectral radius, whose eigenvalues
+    differ in the last digits with the BLAS's thread count: batched, as alone, on one thread."""
+    from maglev.sweep import run_point, run_points
+
+    base = {"duration_s": 0.3, "controller": "lqr"}
+    items = [(0, {"delay_ms": 10.0}), (1, {"delay_ms": 14.0})]
+    got = run_points("delay", base, items, 0)
+    for rows, (index, point) in zip(got, items):
+        (want,) = run_point("delay", base, point, index, 0)
+        assert rows[0]["spectral_radius"] == want["spectral_radius"]

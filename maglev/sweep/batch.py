@@ -55,6 +55,14 @@ def run_points(
                 failures[n] = error_row(error)
             spent[n] += time.perf_counter() - start
         results = _simulate([r for r in runs if r is not None], spent, [n for n, r in enumerate(runs) if r], min_batch)
+    with threadpool_limits(limits=1):  # the metrics too: a linearisation's eigenvalues depend on the threads
+        return _rows(scenario, heads, runs, results, failures, spent)
+
+
+def _rows(
+    scenario, heads: list[dict], runs, results, failures: dict[int, dict], spent: list[float]
+) -> list[list[dict]]:
+    """Each point's rows: its head, and per run how it ended and its metrics (or its error)."""
     out = []
     for n, head in enumerate(heads):
         if n in failures:
