@@ -249,10 +249,11 @@ class BatchLQR:
     def _check_sums(self, members: Sequence[LQR]) -> None:
         x = np.random.default_rng(0).normal(size=(self._A.shape[0], len(members)))
         for m, c in enumerate(members):
+            own = x[:, m].copy()  # contiguous, as the scalar law's vectors are (a strided one takes another kernel)
             if not (
-                np.array_equal(_gemv(self._A, x)[:, m], c._A @ x[:, m])
-                and _dot(self._C, x)[m] == c._C @ x[:, m]
-                and _dot(self._Kx, x)[m] == c._Kx @ x[:, m]
+                np.array_equal(_gemv(self._A, x)[:, m], c._A @ own)
+                and _dot(self._C, x)[m] == c._C @ own
+                and _dot(self._Kx, x)[m] == c._Kx @ own
             ):
                 raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
 

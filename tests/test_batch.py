@@ -140,6 +140,21 @@ def test_a_member_is_stepped_alone_exactly_when_its_own_gate_would_look_for_cont
     assert alone == looked
 
 
+@pytest.mark.parametrize(
+    "controller, vectorised", [("eimc", "BatchEIMC"), ("piv", "BatchPIV"), ("imc", "BatchIMC"), ("lqr", "BatchLQR")]
+)
+def test_each_builtin_controller_batches_as_its_vectorised_law(controller, vectorised):
+    """Not one object per member: the LQR's batch checks its sums against the scalar law's BLAS
+    on contiguous vectors, as the law computes them (a strided column takes another kernel, which
+    had sent every LQR batch to one object per member).  Its default chain (no delay, order 4)
+    is summed left to right by numpy's bundled OpenBLAS."""
+    from maglev.controllers.batch import batch_controller
+
+    runs = [prepare(BASE.with_overrides({"controller": controller, "seed": s})) for s in (1, 2, 3)]
+    batch = batch_controller([r.controller for r in runs], [1.0] * len(runs))
+    assert type(batch).__name__ == vectorised
+
+
 class Wrapped:
     """A user's controller: only dt, reset() and step(); it raises after ``fail_at_s``."""
 
