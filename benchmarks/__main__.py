@@ -1,16 +1,24 @@
-"""``python -m benchmarks``: every benchmark, one after the other."""
+"""``python -m benchmarks``: every benchmark, one after the other (the soaks and the RL recipe,
+which run for an hour, are their own commands: ``docs/benchmarks.md``)."""
 
-from benchmarks import bench_calibrate, bench_loop, bench_plugin, bench_sil, bench_startup, bench_sweep
+from benchmarks import (
+    bench_batch,
+    bench_calibrate,
+    bench_gym,
+    bench_loop,
+    bench_monte_carlo,
+    bench_plugin,
+    bench_sil,
+    bench_startup,
+    bench_sweep,
+)
 
 if __name__ == "__main__":
-    bench_plugin.main()
+    for bench in (bench_plugin, bench_loop, bench_sweep, bench_calibrate, bench_startup, bench_sil, bench_gym):
+        bench.main()
+        print()
+    bench_batch.main([])
     print()
-    bench_loop.main()
+    bench_monte_carlo.main([])
     print()
-    bench_sweep.main()
-    print()
-    bench_calibrate.main()
-    print()
-    bench_startup.main()
-    print()
-    bench_sil.main()
+    bench_monte_carlo.main(["--report"])
