@@ -4,8 +4,8 @@ N plants (default 1 000), each constant of the quantity table that a run may ran
 uniformly within its declared spread (``twin.quantities``: mass, K_m, R_c, L_c, sensor gain
 and offset), a 20 s EIMC servo from the post for each, on the same local worker processes:
 once with ``batch=1`` (every point its own task and its own run loop, as ``maglev sweep`` ran
-before) and once with the automatic batch (``maglev sweep --batch auto``: 64 points a task,
-stepped in lock-step).  The ratio is of the two wall times measured in this one process, and
+before) and once with the automatic batch (``maglev sweep --batch auto``: on 2 workers, 4
+tasks of 250 points, each stepped in lock-step).  The ratio is of the two wall times measured in this one process, and
 the rows must be identical but for their wall times.
 
 The command line this times is

@@ -248,13 +248,10 @@ class BatchLQR:
 
     def _check_sums(self, members: Sequence[LQR]) -> None:
         x = np.random.default_rng(0).normal(size=(self._A.shape[0], len(members)))
+        gemv, dot_c, dot_k = _gemv(self._A, x), _dot(self._C, x), _dot(self._Kx, x)
         for m, c in enumerate(members):
             own = x[:, m].copy()  # contiguous, as the scalar law's vectors are (a strided one takes another kernel)
-            if not (
-                np.array_equal(_gemv(self._A, x)[:, m], c._A @ own)
-                and _dot(self._C, x)[m] == c._C @ own
-                and _dot(self._Kx, x)[m] == c._Kx @ own
-            ):
+            if not (np.array_equal(gemv[:, m], c._A @ own) and dot_c[m] == c._C @ own and dot_k[m] == c._Kx @ own):
                 raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
 
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:

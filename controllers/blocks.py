@@ -19,17 +19,17 @@ def saturate(x: float, low: float, high: float) -> float:
 
 
 @functools.lru_cache(maxsize=256)
-def _discretise(
-    num: tuple[float, ...], den: tuple[float, ...], dt: float, method: str
-) -> tuple[np.ndarray, np.ndarray]:
-    """(b, a) in z, len(b) = len(a), of num(s)/den(s) (``cont2discrete``): one design of a
-    sweep's controllers serves all its points, so it is made once."""
-    if len(den) == 1:  # a static gain: nothing to discretise
-        b, a = np.array(num) / den[0], np.ones(1)
+def _discretise(num_bytes: bytes, den_bytes: bytes, dt: float, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) in z, len(b) = len(a), of num(s)/den(s) (float64 coefficients as bytes, the
+    cache's key; ``cont2discrete``): one design of a sweep's controllers serves all its
+    points, so it is made once."""
+    num, den = np.frombuffer(num_bytes), np.frombuffer(den_bytes)
+    if den.size == 1:  # a static gain: nothing to discretise
+        b, a = num / den, np.ones(1)
     else:
         import scipy.signal  # imported when a filter is made, not with the module
 
-        b, a, _ = scipy.signal.cont2discrete((np.array(num), np.array(den)), dt, method=method)
+        b, a, _ = scipy.signal.cont2discrete((num, den), dt, method=method)
         b = np.atleast_1d(np.squeeze(b))
         # ZOH leaves round-off (~1e-20) where a strictly proper filter has an exact zero
         b[np.abs(b) < 1e-13 * np.max(np.abs(b))] = 0.0
@@ -74,7 +74,7 @@ class DiscreteTF:
         self.continuous = (num, den)
         self.dt = dt
         self.method = method
-        b, a = _discretise(tuple(num.tolist()), tuple(den.tolist()), dt, method)
+        b, a = _discretise(num.tobytes(), den.tobytes(), dt, method)  # bytes: −0.0 and 0.0 are two keys
         self.num_z = b / a[0]  # coefficients in z⁻¹: b₀ + b₁z⁻¹ + …
         self.den_z = a / a[0]
         self._b = self.num_z.tolist()

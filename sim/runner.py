@@ -95,7 +95,12 @@ def finite_or_none(value: SupportsFloat) -> float | None:
 
 
 def time_grid_s(config: RunConfig) -> np.ndarray:
-    return np.arange(config.samples) / config.rate_hz
+    """t_k = k/f_s [s], k = 0 … samples − 1: the control grid."""
+    return _grid_s(config.samples, config.rate_hz)
+
+
+def _grid_s(samples: int, rate_hz: float) -> np.ndarray:
+    return np.arange(samples) / rate_hz
 
 
 def reference_m(config: RunConfig, travel_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +125,9 @@ def _reference_m(
     travel_m: float,
     slew_mm_s: float | None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    t = np.arange(samples) / rate_hz  # time_grid_s
+    """``reference_m`` of the settings it reads (its cache key): the target r*(t_k) of the
+    reference kind, and r slew-limited toward it from the post (or from r*(0))."""
+    t = _grid_s(samples, rate_hz)
     if kind == "servo":
         target = servo_pattern_mm(t, setpoint_mm) * 1e-3
     elif square is not None:

@@ -148,8 +148,12 @@ def test_each_builtin_controller_batches_as_its_vectorised_law(controller, vecto
     on contiguous vectors, as the law computes them (a strided column takes another kernel, which
     had sent every LQR batch to one object per member).  Its default chain (no delay, order 4)
     is summed left to right by numpy's bundled OpenBLAS."""
+    from threadpoolctl import threadpool_info
+
     from maglev.controllers.batch import batch_controller
 
+    if controller == "lqr" and not any(pool.get("internal_api") == "openblas" for pool in threadpool_info()):
+        pytest.skip("the LQR batches where the BLAS sums as checked: numpy's bundled OpenBLAS does")
     runs = [prepare(BASE.with_overrides({"controller": controller, "seed": s})) for s in (1, 2, 3)]
     batch = batch_controller([r.controller for r in runs], [1.0] * len(runs))
     assert type(batch).__name__ == vectorised
@@ -284,6 +288,35 @@ def test_the_vector_env_is_n_single_envs(interface, batched):
     vector.close()
 
 
+def test_the_vector_env_one_after_the_other_runs_randomised_plants_a_batch_refuses():
+    """Plant constants drawn per episode rebuild a member's plant: refused in a batch (naming
+    the way out), stepped one after the other, each member its single environment."""
+    gymnasium = pytest.importorskip("gymnasium")
+    import maglev.gym  # noqa: F401  registers the ids
+    from maglev.gym.env import LevitationEnv
+
+    fields = {"randomization": "declared"}
+    with pytest.raises(ValueError, match="batched=False"):
+        gymnasium.make_vec("maglev/Levitation-v0", num_envs=8, vectorization_mode="vector_entry_point", **fields)
+    vector = gymnasium.make_vec(
+        "maglev/Levitation-v0", num_envs=2, vectorization_mode="vector_entry_point", batched=False, **fields
+    )
+    singles = [LevitationEnv(**fields) for _ in range(2)]
+    obs, infos = vector.reset(seed=4)
+    assert infos["plant"]["mass_kg"][0] != infos["plant"]["mass_kg"][1]  # each member its own draw
+    np.testing.assert_array_equal(obs, [env.reset(seed=4 + i)[0] for i, env in enumerate(singles)])
+    autoreset, ends = [False, False], 0
+    for _ in range(300):
+        obs, rewards, terminated, truncated, _ = vector.step(np.zeros((2, 1)))
+        for i, env in enumerate(singles):
+            expected = (env.reset()[0], 0.0, False, False) if autoreset[i] else env.step(np.zeros(1))[:4]
+            autoreset[i] = expected[2] or expected[3]
+            np.testing.assert_array_equal(obs[i], expected[0])
+            assert (rewards[i], terminated[i], truncated[i]) == expected[1:4]
+        ends += int(terminated.sum())
+    assert ends >= 2  # a constant mid-range command loses the ball: episodes ended and were redrawn
+
+
 def test_sweep_points_batched_give_run_points_rows():
     from maglev.sweep import run_point, run_points
 
@@ -333,14 +366,29 @@ def test_a_sweep_batches_only_the_groups_of_at_least_min_batch_runs(monkeypatch)
         }
 
 
-def test_a_batched_points_metrics_are_computed_on_one_blas_thread_as_its_single_runs():
+def test_a_batched_points_metrics_are_computed_on_one_blas_thread_as_its_single_runs(monkeypatch):
     """The delay scenario's LQR rows carry the closed loop's spectral radius, whose eigenvalues
-    differ in the last digits with the BLAS's thread count: batched, as alone, on one thread."""
+    differ in the last digits with the BLAS's thread count: batched, as alone, every metric is
+    computed with one BLAS thread (a scenario recording the threads), and the rows agree."""
+    import dataclasses
+
+    from threadpoolctl import threadpool_info
+
+    from maglev.scenarios import registry
     from maglev.sweep import run_point, run_points
 
+    delay = registry.get("delay")
+    threads: list[int] = []
+
+    def metrics(result):
+        threads.extend(pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas")
+        return delay.metrics(result)
+
+    monkeypatch.setitem(registry._LOCAL, "delay-recorded", dataclasses.replace(delay, metrics=metrics))
     base = {"duration_s": 0.3, "controller": "lqr"}
     items = [(0, {"delay_ms": 10.0}), (1, {"delay_ms": 14.0})]
-    got = run_points("delay", base, items, 0)
+    got = run_points("delay-recorded", base, items, 0)
+    assert threads and set(threads) == {1}
     for rows, (index, point) in zip(got, items):
-        (want,) = run_point("delay", base, point, index, 0)
+        (want,) = run_point("delay-recorded", base, point, index, 0)
         assert rows[0]["spectral_radius"] == want["spectral_radius"]

@@ -19,8 +19,9 @@ Contacts: the batch model never detects collisions.  Each member keeps its conta
 (``twin.contact``): in a period where a member *could* touch the magnet or the post, that
 member alone is stepped in its own one-ball model with collision detection on, from the same
 state (time, q, q̇, activation, warm start, control, applied force), and its state is copied
-back.  So a ball resting on its post costs only its own contacts, and its trajectory is the
-single plant's, bit for bit.
+back.  A member alone in consecutive periods already holds that state in its own data, so
+only its control and force are copied in.  So a ball resting on its post costs only its own
+contacts, and its trajectory is the single plant's, bit for bit.
 """
 
 from __future__ import annotations
@@ -142,8 +143,8 @@ class BatchPlant:
             self.parked[:] = False
         else:
             self.parked &= ~which
-            self.sensors.adopt(np.flatnonzero(which))
-            self.gate.invalidate()
+        self.sensors.adopt(None if which is None else np.flatnonzero(which))
+        self.gate.invalidate()
         mujoco.mj_forward(self.model, self.data)
 
     def _copy(self, i: int, to_member: bool) -> None:
@@ -218,9 +219,7 @@ class BatchPlant:
         data = self.data
         data.ctrl[self.actuator_index] = voltage
         gap, velocity, current = state if state is not None else (self.gap_m, self.velocity_m_s, self.current_A)
-        contact = self.gate.contact_possible(gap, velocity, current)
-        if frozen is not None:
-            contact &= ~frozen
+        contact = self.gate.contact_possible(gap, velocity, current, frozen)
         alone: list[int] = np.flatnonzero(contact).tolist() if contact.any() else []
         for i in alone:  # contact periods: the member in its own model (module docstring)
             if not self._in_step[i]:  # its own data holds its state already if it was alone last period
@@ -349,8 +348,9 @@ class BatchContactGate:
     come nearer than x_b/2, which is checked).  So the members are sorted once per ``every``
     periods with τ = every·T: one found safe over the whole horizon needs no look for that
     long; the others are decided each period with τ = T, as their own gates decide.  A member
-    is stepped alone (collision detection on) exactly in the periods its own gate would have
-    switched detection on, or fewer: the long horizon's bound is the larger.
+    is stepped alone (collision detection on) only in periods its own gate looks in, and in
+    all of them unless the long horizon's bound, the larger, cleared it (in practice it never
+    does where the period's bound does not: ``tests/test_batch.py`` finds the same periods).
     """
 
     def __init__(self, gates: Sequence, every: int = 8):
@@ -358,44 +358,49 @@ class BatchContactGate:
             return np.array([getattr(g, name) for g in gates], dtype=float)
 
         self.every = every
-        T = column("_T")
-        self._horizons = [(T * every, 0.5 * (T * every) ** 2), (T, 0.5 * T * T)]
+        self._T = column("_T")
         self._rail_A = column("_rail_A")
         self._pull, self._min_gap, self._external = column("_pull"), column("_min_gap"), column("_external")
         self._down, self._travel, self._margin = column("_down"), column("_travel"), column("_margin")
         self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
         self._left = 0
-        self._unsure = self.always.copy()  # members the long horizon could not clear
+        self._unsure = self.always  # members the long horizon could not clear (decided at the first call)
 
     def invalidate(self) -> None:
         """Decide afresh at the next call (a member's state was replaced)."""
         self._left = 0
 
-    def _unsafe(self, gap_m, velocity_m_s, current_A, horizon: int) -> np.ndarray:
-        """Which members could touch within ``horizon`` (0: every·T, 1: T) of now (the module's bound)."""
-        tau, half_tau2 = self._horizons[horizon]
+    def _unsafe(self, gap_m, velocity_m_s, current_A, tau_s: np.ndarray) -> np.ndarray:
+        """Which members could touch within ``tau_s`` of now (the module's bound)."""
         i_max = np.maximum(np.abs(current_A), self._rail_A)
         nearest = np.maximum(0.5 * gap_m, self._min_gap)
-        travel = np.abs(velocity_m_s) * tau
+        travel = np.abs(velocity_m_s) * tau_s
+        half_tau2 = 0.5 * tau_s * tau_s
         up = travel + half_tau2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
         down = travel + half_tau2 * self._down
         safe = (up < 0.5 * gap_m) & (gap_m - up > self._margin) & (self._travel - gap_m - down > self._margin)
         return ~safe | self.always
 
-    def contact_possible(self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray) -> np.ndarray:
-        """Which members could touch the magnet or the post within this period."""
+    def contact_possible(
+        self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray, ignored: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Which members could touch the magnet or the post within this period; never the
+        ``ignored`` (lost members, parked: a falling ball would keep the long horizon from
+        clearing anyone)."""
         if self._left > 0:
             self._left -= 1
         else:
-            self._unsure = self._unsafe(gap_m, velocity_m_s, current_A, 0)
+            self._unsure = self._unsafe(gap_m, velocity_m_s, current_A, self.every * self._T)
             self._left = self.every - 1
-        if not self._unsure.any():
-            return self._unsure.copy()
-        return self._unsure & self._unsafe(gap_m, velocity_m_s, current_A, 1)
+        unsure = self._unsure if ignored is None else self._unsure & ~ignored
+        if not unsure.any():
+            return np.zeros_like(unsure)
+        return unsure & self._unsafe(gap_m, velocity_m_s, current_A, self._T)
 
 
 def _views(data: mujoco.MjData) -> tuple[np.ndarray, ...]:
-    """(qpos, qvel, qacc_warmstart, act, ctrl, xfrc_applied) of ``data``: what ``_copy`` moves."""
+    """(qpos, qvel, qacc_warmstart, act, ctrl, xfrc_applied) of ``data``: what ``_copy`` (the
+    first four) and ``_copy_inputs`` (the last two) move."""
     return data.qpos, data.qvel, data.qacc_warmstart, data.act, data.ctrl, data.xfrc_applied
 
 

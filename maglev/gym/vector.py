@@ -20,7 +20,7 @@ observation and info).  Seeds: ``reset(seed=s)`` seeds member i with s + i; a li
 member its own.
 
 A batch keeps one compiled model, so members whose episodes rebuild the plant (randomised
-plant constants or sensor noise) are refused: use ``SyncVectorEnv`` for those.
+plant constants or sensor noise) are refused in a batch: ``batched=False`` steps them.
 
 Small N: one batched step costs about a hundred NumPy calls whatever N is, more than the
 physics it saves below ``BATCHED_FROM`` members (``docs/benchmarks.md``).  There, by default,
@@ -71,7 +71,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, batched: bool | None = None, **fields: Any):
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise ValueError(f"num_envs = {num_envs!r}: must be a whole number ≥ 1")
-        if batched not in (None, True, False):
+        if batched is not None and not isinstance(batched, bool):
             raise ValueError(f"batched = {batched!r}: must be True, False or None (batched from {BATCHED_FROM})")
         self.batched = num_envs >= BATCHED_FROM if batched is None else batched
         if render_mode is not None:
@@ -82,10 +82,10 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self.envs = [LevitationEnv(**fields) for _ in range(num_envs)]
         o = self.options = self.envs[0].options
         dr = o.randomization
-        if dr.varies_plant or dr.noise_std_mm is not None:
+        if self.batched and (dr.varies_plant or dr.noise_std_mm is not None):
             raise ValueError(
                 "LevitationVectorEnv: randomization of the plant constants or the sensor noise rebuilds each "
-                "episode's plant, which a batch cannot: use vectorization_mode='sync'"
+                "episode's plant, which a batch cannot: use batched=False (the members one after the other)"
             )
         self.num_envs = num_envs
         self.single_observation_space = self.envs[0].observation_space

@@ -41,7 +41,9 @@ def run_points(
     runs: list[list[tuple[Variant, PreparedRun]] | None] = []
     failures: dict[int, dict] = {}
     spent = [0.0] * len(items)
-    with threadpool_limits(limits=1):  # one BLAS thread per run, as run_point
+    # one BLAS thread per run, as run_point: the metrics too (a linearisation's eigenvalues
+    # differ in their last digits with the threads)
+    with threadpool_limits(limits=1):
         for n, (index, point) in enumerate(items):
             overrides = dict(base) | dict(point)
             if "seed" not in point:
@@ -55,7 +57,6 @@ def run_points(
                 failures[n] = error_row(error)
             spent[n] += time.perf_counter() - start
         results = _simulate([r for r in runs if r is not None], spent, [n for n, r in enumerate(runs) if r], min_batch)
-    with threadpool_limits(limits=1):  # the metrics too: a linearisation's eigenvalues depend on the threads
         return _rows(scenario, heads, runs, results, failures, spent)
 
 
@@ -90,7 +91,7 @@ def _simulate(points: list[list[tuple[Variant, PreparedRun]]], spent: list[float
         for slot, (_, ready) in enumerate(prepared):
             key = (ready.config.rate_hz, ready.config.samples, type(ready.controller))  # one law a batch
             (alone if ready.faults is not None else groups[key]).append((owner, slot, ready))
-    for key in [key for key, members in groups.items() if len(members) < max(min_batch, 2)]:
+    for key in [key for key, members in groups.items() if len(members) < min_batch]:
         alone.extend(groups.pop(key))
     results: dict[int, list[RunResult | None]] = {o: [None] * len(p) for o, p in zip(owners, points)}
     for members in groups.values():

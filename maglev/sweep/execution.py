@@ -23,11 +23,12 @@ from maglev.sweep.batch import run_points
 
 #: a point is retried at most this many times after its worker was lost
 MAX_RETRIES = 3
-#: ``batch_size``'s bounds, measured end to end (``docs/benchmarks.md``, "Many plants in one
-#: step"): below MIN_BATCH runs a batch's fixed cost a tick (its NumPy calls) outweighs the
-#: physics it saves (8 Monte-Carlo runs batched took 1.4× as long as alone, 16 0.7×); a
-#: 1 000-plant Monte-Carlo ran 3.8× faster than a point a task with 64 points a task and
-#: faster still with more, up to MAX_BATCH, whose traces (20 s at 1 kHz) stay under 1 GB a worker
+#: ``--batch auto``'s bounds, measured end to end (``docs/benchmarks.md``, "Many plants in one
+#: step").  Below MIN_BATCH runs of one law a batch's fixed cost a tick (its NumPy calls)
+#: outweighs the physics it saves, so a smaller group runs alone (``batch.run_points``), and a
+#: task is not made for fewer points (a point is at least one run).  Tasks grow to MAX_BATCH
+#: points: a point of the 1 000-plant Monte-Carlo cost 70 ms of a worker in a batch of 64 and
+#: 46 ms in one of 256, whose traces (20 s at 1 kHz) stay under 1 GB
 MIN_BATCH, MAX_BATCH = 16, 256
 
 
@@ -120,7 +121,7 @@ def run_sweep(
                         dict(base),
                         chunk,
                         sweep_seed,
-                        MIN_BATCH if automatic else 2,
+                        *((MIN_BATCH,) if automatic else ()),
                         **({"pure": False} if client is not None else {}),
                     ): chunk
                     for chunk in (items[i : i + batch] for i in range(0, len(items), batch))
