@@ -1,16 +1,16 @@
 """A Monte-Carlo of mismatched plants: today's sweep (a point a task) against the batched one.
 
 N plants (default 1 000), each constant of the quantity table that a run may randomise drawn
-uniformly within its declared spread (``twin.quantities``: mass, K_m, R_c, L_c, sensor gain
-and offset), a 20 s EIMC servo from the post for each, on the same local worker processes:
-once with ``batch=1`` (every point its own task and its own run loop, as ``maglev sweep`` ran
+uniformly within its declared spread (``twin.quantities``: mass and K_m ±10 %, R_c and L_c
+±20 %), a 20 s EIMC servo from the post for each, on the same local worker processes: once
+with ``batch=1`` (every point its own task and its own run loop, as ``maglev sweep`` ran
 before) and once with the automatic batch (``maglev sweep --batch auto``: on 2 workers, 4
-tasks of 250 points, each stepped in lock-step).  The ratio is of the two wall times measured in this one process, and
-the rows must be identical but for their wall times.
+tasks of 250 points, each stepped in lock-step).  The ratio is of the two wall times measured
+in this one process, and the rows must be identical but for their wall times.
 
 The command line this times is
-``maglev sweep servo --controller eimc --duration 20 --monte-carlo 1000 --vary mass_kg=±P% …
---workers 2 [--batch 1]``.
+``maglev sweep servo --controller eimc --duration 20 --monte-carlo 1000 --vary mass_kg=±10%
+--vary km=±10% --vary coil_resistance_ohm=±20% --vary inductance_H=±20% --workers 2 [--batch 1]``.
 
 ``--report`` times the report's two sweeps instead (``maglev.report.measure.delay_map`` and
 ``mismatch``, as ``maglev report`` runs them, full size), a point a task against the automatic
