@@ -14,7 +14,8 @@
   policy's actions on its seeded episode (``benchmarks.bench_gym.piv_actions``), so no episode
   ends in the timed window;
   for the default interface and for ``maglev.gym.LEGACY``.
-- Memory: the peak resident set of a child process that runs 256 members of the servo.
+- Memory: the peak resident set of a child process that runs 256 members of the servo, and
+  of one that runs two 250-point Monte-Carlo tasks in a row, as a sweep worker does.
 
 Run: ``python -m benchmarks.bench_batch`` (``--quick`` for shorter runs, ``--json`` for the numbers).
 """
@@ -154,6 +155,25 @@ def peak_rss_mb(members: int, duration_s: float) -> float:
     return int(out.stdout.split()[-1]) / 1024  # kB
 
 
+def worker_peak_rss_mb(points: int = 250, duration_s: float = 20.0) -> float:
+    """The peak resident set [MB] of a child that runs two tasks of ``points`` Monte-Carlo
+    points one after the other, as a sweep worker does (``maglev.sweep.batch.run_points``):
+    the second must start from the memory the first freed."""
+    code = (
+        "from benchmarks.bench_monte_carlo import points\n"
+        "from maglev.sweep.batch import run_points\n"
+        "from maglev.sweep.execution import MIN_BATCH\n"
+        f"base, todo = points({2 * points}, {duration_s!r})\n"
+        "items = list(enumerate(todo))\n"
+        f"for task in (items[:{points}], items[{points}:]):\n"
+        "    run_points('servo', base, task, 0, MIN_BATCH)\n"
+        "print(next(line.split()[1] for line in open('/proc/self/status') if line.startswith('VmHWM:')))\n"
+    )
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root)
+    return int(out.stdout.split()[-1]) / 1024  # kB
+
+
 def main(argv: list[str] | None = None) -> dict:
     argv = sys.argv[1:] if argv is None else argv
     quick = "--quick" in argv
@@ -193,12 +213,15 @@ def main(argv: list[str] | None = None) -> dict:
             )
     memory = peak_rss_mb(256, durations[-1])
     print(f"\nmemory: 256 members of a {durations[-1]:g} s servo peak at {memory:,.0f} MB resident")
+    worker = worker_peak_rss_mb(250, durations[-1])
+    print(f"  a sweep worker's two tasks of 250 Monte-Carlo points ({durations[-1]:g} s) peak at {worker:,.0f} MB")
     print(f"own peak resident set: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:,.0f} MB")
     out = {
         "load_average": load,
         "loops": loops,
         "vector": vector,
         "rss_256_mb": memory,
+        "worker_rss_mb": worker,
     }
     if "--json" in argv:
         print(json.dumps(out, default=str))

@@ -507,10 +507,23 @@ def test_the_automatic_batch_shares_the_points_among_the_workers_within_its_boun
     assert f"up to {MAX_BATCH} a task" in option.help and f"at least {MIN_BATCH} of them" in option.help
 
 
-@pytest.mark.parametrize("value", ["0", "-3", "abc", "1.5"])
+def test_an_explicit_batch_is_capped_at_the_workers_even_share(tmp_path):
+    """--batch 99999 for 10 points on 2 workers: 5 points a task, so neither worker idles."""
+    from maglev.sweep import make_executor, run_sweep
+
+    points = [{"delay_ms": d} for d in (0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5)]
+    executor, _ = make_executor(2)
+    stats: dict = {}
+    with executor:
+        rows = run_sweep("servo", {"duration_s": 0.1}, points, executor, progress=False, batch=99999, stats=stats)
+    assert stats["batch"] == 5 and len(rows) == 10
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "abc", "1.5", "AUTO"])
 def test_a_bad_batch_is_one_line_and_exit_2(tmp_path, maglev_cli, value):
     done = maglev_cli("sweep", "servo", "--grid", "delay_ms=0,1", "--batch", value, "--quiet", cwd=tmp_path)
-    assert done.returncode == 2 and "--batch" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+    assert "--batch" in done.stderr and "auto" in done.stderr  # it names what is allowed
     assert not any(tmp_path.iterdir())
 
 

@@ -21,9 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--batch",
         default="auto",
         metavar="N|auto",
-        help="points a task runs as one batch, in lock-step in one MuJoCo model (same rows; "
-        "auto: the points shared evenly among the workers, up to 256 a task, and a law's runs "
-        "batched where a task has at least 16 of them, else a point a task)",
+        help="points a task runs as one batch, in lock-step in one MuJoCo model (same rows; at most "
+        "the points' even share among the workers; auto: that share up to 256 a task, and a law's "
+        "runs batched where a task has at least 16 of them, else a point a task)",
     )
     parser.add_argument("--sweep-seed", default="0", metavar="N", help="seed the per-run seeds derive from (≥ 0)")
     parser.add_argument("--out", help="output directory (default: a fresh runs/sweep-<scenario>/<time>/)")
@@ -44,7 +44,7 @@ def main(args: argparse.Namespace) -> int:
         vary=args.vary or [],
         monte_carlo=checked(AT_LEAST_ONE, args.monte_carlo, "--monte-carlo"),
         workers=checked(AT_LEAST_ONE, args.workers, "--workers"),
-        batch=None if args.batch == "auto" else checked(AT_LEAST_ONE, args.batch, "--batch"),
+        batch=_batch(args.batch),
         dask=args.dask,
         sweep_seed=checked(COUNT, args.sweep_seed, "--sweep-seed"),
         out=args.out,
@@ -52,3 +52,15 @@ def main(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         resume=args.resume,
     )
+
+
+def _batch(text: str) -> int | None:
+    """``--batch``: None for ``auto``, else a whole number ≥ 1, or one line saying both are allowed."""
+    if text == "auto":
+        return None
+    from maglev.sim.errors import ConfigError
+
+    try:
+        return checked(AT_LEAST_ONE, text, "--batch")
+    except ConfigError:
+        raise ConfigError(f"--batch = {text!r}: must be auto or a whole number ≥ 1 (points a task)") from None

@@ -13,6 +13,7 @@ row's ``wall_time_s`` is the point's share of its batches' wall time.
 
 from __future__ import annotations
 
+import ctypes
 import time
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
@@ -30,11 +31,29 @@ def run_points(
     scenario_name: str, base: Mapping, items: Sequence[tuple[int, Mapping]], sweep_seed: int, min_batch: int = 2
 ) -> list[list[dict]]:
     """The rows of each (index, point), in the items' order (module docstring)."""
-    from maglev.scenarios import registry
-
     if len(items) == 1:
         ((index, point),) = items
         return [run_point(scenario_name, base, point, index, sweep_seed)]
+    rows = _run_points(scenario_name, base, items, sweep_seed, min_batch)
+    _release_freed_memory()
+    return rows
+
+
+def _release_freed_memory() -> None:
+    """Give the C heap's free pages back to the system (glibc's ``malloc_trim``; elsewhere
+    nothing).  A batch frees its traces, hundreds of MB, which glibc would otherwise keep: a
+    worker's next batch then peaked 1.4× higher (988 MB against 713 MB for 250 points of 20 s)."""
+    try:
+        trim = ctypes.CDLL(None).malloc_trim
+    except (OSError, AttributeError):
+        return
+    trim(0)
+
+
+def _run_points(
+    scenario_name: str, base: Mapping, items: Sequence[tuple[int, Mapping]], sweep_seed: int, min_batch: int
+) -> list[list[dict]]:
+    from maglev.scenarios import registry
 
     scenario = registry.get(scenario_name)
     heads: list[dict] = []

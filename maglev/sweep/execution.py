@@ -84,9 +84,10 @@ def run_sweep(
     batch: int | None = 1,
 ) -> list[dict]:
     """Run every point not in ``skip`` on ``executor`` (or through the Dask ``client``), ``batch``
-    points a task (None: ``batch_size`` of the points and the workers, kept in
-    ``stats["batch"]``, and within a task a group of fewer than ``MIN_BATCH`` runs of one law
-    run alone); the rows sorted by point index then variant.
+    points a task, at most the points' even share among the workers (None: ``batch_size`` of
+    the points and the workers, and within a task a group of fewer than ``MIN_BATCH`` runs of
+    one law run alone; the size used is kept in ``stats["batch"]``); the rows sorted by point
+    index then variant.
 
     ``on_point(index, rows)`` is called as each point finishes (to write it; a task's points
     finish together).  The points of a task whose worker was lost are retried (Dask
@@ -100,10 +101,12 @@ def run_sweep(
     skipped = set(skip)
     todo = {index: point for index, point in enumerate(points) if index not in skipped}
     automatic = batch is None
+    workers = worker_count(executor, client)
     if batch is None:
-        batch = batch_size(len(todo), worker_count(executor, client))
+        batch = batch_size(len(todo), workers)
     if batch < 1:
         raise ConfigError(f"--batch = {batch}: must be ≥ 1 (points a task)")
+    batch = min(batch, max(1, math.ceil(len(todo) / workers)))  # a bigger task would leave workers idle
     stats = {} if stats is None else stats
     stats.setdefault("retries", 0)
     stats["batch"] = batch
