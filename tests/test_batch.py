@@ -290,14 +290,19 @@ def test_the_vector_env_is_n_single_envs(interface, batched):
 
 def test_the_vector_env_one_after_the_other_runs_randomised_plants_a_batch_refuses():
     """Plant constants drawn per episode rebuild a member's plant: refused in a batch (naming
-    the way out), stepped one after the other, each member its single environment."""
+    the way out), stepped one after the other by default and when asked, each member its
+    single environment."""
     gymnasium = pytest.importorskip("gymnasium")
     import maglev.gym  # noqa: F401  registers the ids
     from maglev.gym.env import LevitationEnv
 
     fields = {"randomization": "declared"}
     with pytest.raises(ValueError, match="batched=False"):
-        gymnasium.make_vec("maglev/Levitation-v0", num_envs=8, vectorization_mode="vector_entry_point", **fields)
+        gymnasium.make_vec(
+            "maglev/Levitation-v0", num_envs=2, vectorization_mode="vector_entry_point", batched=True, **fields
+        )
+    many = gymnasium.make_vec("maglev/Levitation-v0", num_envs=8, vectorization_mode="vector_entry_point", **fields)
+    assert many.unwrapped.batched is False  # the default where a batch cannot be
     vector = gymnasium.make_vec(
         "maglev/Levitation-v0", num_envs=2, vectorization_mode="vector_entry_point", batched=False, **fields
     )

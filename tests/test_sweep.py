@@ -533,6 +533,6 @@ def test_a_batched_sweep_from_the_command_line_says_so_and_writes_every_point(tm
         "--workers", "1", "--batch", "3", "--quiet", "--out", "s", cwd=tmp_path,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    assert "3 points a task" in done.stdout
+    assert "3 points a task, each controller's runs in a task one batch" in done.stdout
     assert len(pd.read_csv(tmp_path / "s" / "sweep.csv")) == 6
     assert sorted(p.name for p in (tmp_path / "s" / "points").glob("*.json")) == [f"{i:06d}.json" for i in range(6)]

@@ -14,7 +14,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_options(parser)
     parser.add_argument("--grid", action="append", metavar="KEY=V1,V2,...", help="a swept setting (repeatable)")
     parser.add_argument("--monte-carlo", metavar="N", help="N random draws of the --vary settings")
-    parser.add_argument("--vary", action="append", metavar="KEY=±P%%", help="a setting drawn uniformly within ±P %%")
+    parser.add_argument("--vary", action="append", metavar="KEY=±P%", help="a setting drawn uniformly within ±P %%")
     parser.add_argument("--workers", metavar="N", help="local processes (default: the number of cores)")
     parser.add_argument("--dask", metavar="ADDRESS", help="run on this Dask distributed scheduler instead")
     parser.add_argument(

@@ -20,7 +20,8 @@ observation and info).  Seeds: ``reset(seed=s)`` seeds member i with s + i; a li
 member its own.
 
 A batch keeps one compiled model, so members whose episodes rebuild the plant (randomised
-plant constants or sensor noise) are refused in a batch: ``batched=False`` steps them.
+plant constants or noise level) step one after the other by default, and ``batched=True``
+refuses them.
 
 Small N: one batched step costs about a hundred NumPy calls whatever N is, more than the
 physics it saves below ``BATCHED_FROM`` members (``docs/benchmarks.md``).  There, by default,
@@ -64,7 +65,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
     ----------
     num_envs : N, the members.
     batched : step the members as one batch (True) or one after the other (False); by
-        default, as one batch from ``BATCHED_FROM`` members.
+        default, as one batch from ``BATCHED_FROM`` members, unless each episode rebuilds its
+        plant (randomised constants or noise level), which a batch cannot.
     fields : ``EnvOptions`` fields, as ``gymnasium.make`` takes them (the same for every member).
     """
 
@@ -73,7 +75,6 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             raise ValueError(f"num_envs = {num_envs!r}: must be a whole number ≥ 1")
         if batched is not None and not isinstance(batched, bool):
             raise ValueError(f"batched = {batched!r}: must be True, False or None (batched from {BATCHED_FROM})")
-        self.batched = num_envs >= BATCHED_FROM if batched is None else batched
         if render_mode is not None:
             raise ValueError(
                 f"render_mode = {render_mode!r}: the batched environment does not render; use make_vec's sync mode"
@@ -82,10 +83,13 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self.envs = [LevitationEnv(**fields) for _ in range(num_envs)]
         o = self.options = self.envs[0].options
         dr = o.randomization
-        if self.batched and (dr.varies_plant or dr.noise_std_mm is not None):
+        rebuilds = dr.varies_plant or dr.noise_std_mm is not None  # each episode's plant is a new one
+        self.batched = num_envs >= BATCHED_FROM and not rebuilds if batched is None else batched
+        if self.batched and rebuilds:
             raise ValueError(
-                "LevitationVectorEnv: randomization of the plant constants or the sensor noise rebuilds each "
-                "episode's plant, which a batch cannot: use batched=False (the members one after the other)"
+                "LevitationVectorEnv: randomization of the plant constants or of the noise level "
+                "(randomization.noise_std_mm) rebuilds each episode's plant, which a batch cannot: "
+                "use batched=False or leave it unset (the members one after the other)"
             )
         self.num_envs = num_envs
         self.single_observation_space = self.envs[0].observation_space

@@ -150,5 +150,9 @@ def sweep_command(
 
 
 def _per_task(stats: dict) -> str:
-    batch = stats.get("batch", 1)
-    return "1 point a task" if batch == 1 else f"{batch} points a task, each task one batch"
+    batch, least = stats.get("batch", 1), stats.get("min_batch", 2)
+    if batch == 1:
+        return "1 point a task"
+    return f"{batch} points a task, each controller's runs in a task one batch" + (
+        f" where there are at least {least} (fewer run alone)" if least > 2 else ""
+    )

@@ -109,7 +109,7 @@ def run_sweep(
     batch = min(batch, max(1, math.ceil(len(todo) / workers)))  # a bigger task would leave workers idle
     stats = {} if stats is None else stats
     stats.setdefault("retries", 0)
-    stats["batch"] = batch
+    stats["batch"], stats["min_batch"] = batch, MIN_BATCH if automatic else 2
     rows: list[dict] = []
     attempts = dict.fromkeys(todo, 0)
     try:
