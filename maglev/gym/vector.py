@@ -187,7 +187,6 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             self._status[i] = _STATUSES.index(stepper.status)
             self._messages[i] = stepper.message
             self._current_meas[i] = stepper._current_meas_A
-            self._obs[i] = env._observation()
             if self._history is not None:
                 self._history.load(i, cast(HistoryObserver, env._observer))
             self._u_prev[i] = env._last[3]
@@ -257,7 +256,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         truncated = stepping & ~terminated & (self._k >= o.episode_steps)
         infos: dict[str, Any] = self._infos(t, gap, current, stepping)
         for i in np.flatnonzero(resetting):
-            _, info = self.envs[i].reset()
+            self._obs[i], info = self.envs[i].reset()
             infos = self._add_info(infos, info, int(i))
         if resetting.any():
             self._start(np.flatnonzero(resetting))

@@ -100,7 +100,8 @@ def run_sweep(
 
     skipped = set(skip)
     todo = {index: point for index, point in enumerate(points) if index not in skipped}
-    automatic = batch is None
+    # the fewest runs of one law a task steps as one batch (run_points' own default when asked)
+    min_batch = MIN_BATCH if batch is None else 2
     workers = worker_count(executor, client)
     if batch is None:
         batch = batch_size(len(todo), workers)
@@ -109,7 +110,7 @@ def run_sweep(
     batch = min(batch, max(1, math.ceil(len(todo) / workers)))  # a bigger task would leave workers idle
     stats = {} if stats is None else stats
     stats.setdefault("retries", 0)
-    stats["batch"], stats["min_batch"] = batch, MIN_BATCH if automatic else 2
+    stats["batch"], stats["min_batch"] = batch, min_batch
     rows: list[dict] = []
     attempts = dict.fromkeys(todo, 0)
     try:
@@ -124,7 +125,7 @@ def run_sweep(
                         dict(base),
                         chunk,
                         sweep_seed,
-                        *((MIN_BATCH,) if automatic else ()),
+                        min_batch,
                         **({"pure": False} if client is not None else {}),
                     ): chunk
                     for chunk in (items[i : i + batch] for i in range(0, len(items), batch))
