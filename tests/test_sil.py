@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,7 @@ from maglev.sil.protocol import (
     START_V2,
     Observation,
     Verdict,
+    checksum,
     decode_observation,
     encode_announcement,
     encode_command,
@@ -44,6 +46,8 @@ from maglev.sil.protocol import (
     encode_start,
     judge_reply,
     parse_announcement,
+    seal,
+    unseal,
 )
 from maglev.sil.remote import RETRANSMIT_FIRST_S, RemoteController
 from maglev.sil.server import SilServer
@@ -246,8 +250,37 @@ def test_start_carries_the_period_and_version_to_a_protocol_2_client_only():
     assert START_V2.unpack(new)[5:] == (2e-3, 9e-4, 2, 0)
     assert parse_announcement(b"hello") == (1, None)  # any datagram: protocol 1
     assert parse_announcement(b"maglev-sil/2 my law\x00\n") == (2, "my law")
-    assert parse_announcement(b"maglev-sil/9") == (2, None)  # a newer client gets what the twin speaks
+    assert parse_announcement(seal(b"maglev-sil/9")) == (3, None)  # a newer client gets what the twin speaks
+    assert parse_announcement(b"maglev-sil/9") is None  # from protocol 3 on an announcement carries its CRC
     assert parse_announcement(encode_announcement("x" * 500)).description == "x" * 200
+    sealed = encode_start(start, 3, 2e-3, 9e-4, realtime=True)
+    assert len(sealed) == 68 and sealed[:64] == new[:56] + struct.pack("<II", 3, 1)
+    assert sealed[64:] == struct.pack("<I", zlib.crc32(sealed[:64]))
+
+
+def test_the_checksum_is_crc_32_and_any_corrupted_byte_is_caught():
+    """CRC-32/ISO-HDLC's check value, and every single-byte corruption of a protocol-3 reply,
+    observation and announcement judged corrupt (a CRC catches every burst of up to 32 bits)."""
+    assert checksum(b"123456789") == 0xCBF43926
+    reply = encode_command(5, 1.25, version=3)
+    assert len(reply) == 20 and reply[:16] == encode_command(5, 1.25) and unseal(reply) == reply[:16]
+    assert judge_reply(reply, 5, version=3) == (Verdict.ACCEPTED, 1.25)
+    assert judge_reply(encode_command(5, 1.25), 5, version=3)[0] is Verdict.MALFORMED  # a protocol-2 reply
+    observation = encode_observation(7, 0.007, 9e-3, 9.1e-3, 1.1, version=3)
+    announcement = encode_announcement("PIV")
+    rng = np.random.default_rng(35)
+    for position in range(len(reply)):
+        for flip in rng.integers(1, 256, 8):
+            corrupted = bytearray(reply)
+            corrupted[position] ^= int(flip)
+            assert judge_reply(bytes(corrupted), 5, version=3)[0] is Verdict.CORRUPT
+    for datagram in (observation, announcement):
+        for position in range(len(datagram)):
+            corrupted = bytearray(datagram)
+            corrupted[position] ^= int(rng.integers(1, 256))
+            assert unseal(bytes(corrupted)) is None
+    assert parse_announcement(announcement[:-1] + bytes([announcement[-1] ^ 1])) is None  # counted corrupt
+    assert judge_reply(announcement[:-1] + bytes([announcement[-1] ^ 1]), 5, version=3)[0] is Verdict.CORRUPT
 
 
 # ---- the datagram abuse table, through the twin's socket ----------------------------------------
@@ -479,11 +512,14 @@ def test_a_repeated_announcement_is_answered_with_start_again(tmp_path):
     overrides = PIV | {"duration_s": 0.2}
 
     def script(seq, command, attempt):
-        return [encode_announcement("again"), encode_command(seq, command)] if seq == 5 else None
+        return [encode_announcement("again", version=2), encode_command(seq, command)] if seq == 5 else None
 
     with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=tmp_path / "o") as twin:
         client = ScriptedController(
-            twin.address, RunConfig().with_overrides(overrides), script, announce=encode_announcement("scripted")
+            twin.address,
+            RunConfig().with_overrides(overrides),
+            script,
+            announce=encode_announcement("scripted", version=2),
         )
         client.start()
         served = twin.run()
@@ -555,7 +591,7 @@ def test_lock_step_through_maglev_client_reproduces_the_in_process_run_exactly(t
     assert len(served.result.trace) == len(in_process.trace) == 3000
     for column in TRACE_COLUMNS:
         assert np.array_equal(served.result.trace[column], in_process.trace[column]), column
-    assert served.statistics["held_commands"] == 0 and served.statistics["protocol"] == 2
+    assert served.statistics["held_commands"] == 0 and served.statistics["protocol"] == 3
     assert_counts_add_up(served.statistics, 3000)
     out, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
@@ -563,7 +599,7 @@ def test_lock_step_through_maglev_client_reproduces_the_in_process_run_exactly(t
     metrics = json.loads((tmp_path / "sil" / "metrics.json").read_text())  # issue 23: not the twin's default eimc
     assert metrics["controller"] == "remote" and "controller" not in metrics["config"]
     assert "controller_params" not in metrics["config"]
-    assert metrics["remote_controller"] == {"protocol": 2, "announced": "PIV"}
+    assert metrics["remote_controller"] == {"protocol": 3, "announced": "PIV"}
 
 
 #: When a session misses the deadline bound on a machine that is not giving real-time service,

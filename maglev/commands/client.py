@@ -11,7 +11,7 @@ HELP = "run a controller as the remote side of `maglev serve`"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from maglev.sil.options import DEFAULT_HOST, DEFAULT_PORT
+    from maglev.sil.options import CLIENT_TIMEOUT_S, DEFAULT_HOST, DEFAULT_PORT
 
     add_run_options(parser)
     parser.add_argument("--scenario", metavar="NAME", help="build the controller as this scenario's first variant does")
@@ -21,7 +21,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--port", default=str(DEFAULT_PORT), metavar="P", help=f"the twin's UDP port (default {DEFAULT_PORT})"
     )
-    parser.add_argument("--timeout", default="10", metavar="S", help="give up after this long without the twin [s]")
+    parser.add_argument(
+        "--timeout",
+        default=f"{CLIENT_TIMEOUT_S:g}",
+        metavar="S",
+        help=f"give up after this long without the twin [s] (default {CLIENT_TIMEOUT_S:g})",
+    )
 
 
 def main(args: argparse.Namespace) -> int:

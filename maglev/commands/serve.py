@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from maglev.sil.server import serve_command
+    from maglev.sil.command import serve_command
 
     return serve_command(
         args.scenario,

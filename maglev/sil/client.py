@@ -1,21 +1,25 @@
 """``maglev client``: any position controller of the registry, run as the twin's remote side.
 
-    announce "maglev-sil/2 <label>" every 0.1 s until the twin answers (none within timeout_s: no twin;
-        "connection refused" while the twin is not up yet is waited out)
-    START (64 bytes: the period)  → controller.reset(x_b0)    the bumpless start an in-process run makes;
+    announce "maglev-sil/3 <label>" every 0.1 s until START comes (none within timeout_s: no twin;
+        "connection refused" while the twin is not up yet is waited out; ticks before START are
+        dropped: the twin re-sends tick 0 until it is answered)
+    START (the period)            → controller.reset(x_b0)    the bumpless start an in-process run makes;
                                     a START after the first tick (an answer to a late announcement) is ignored
     tick (k, t, r, y, I_m)        → reply (k, controller.step(t, r, y))
     tick k again (re-sent)        → the same reply again, the law not stepped (lock-step retransmission)
+    a datagram whose checksum fails → dropped and counted (``corrupt``): lock-step re-sends the tick
     END, REFUSED (another client is served), no datagram for timeout_s, the twin's port closed → done
 
-The controller is built exactly as ``maglev run`` builds it (``sim.build.build_controller``)
-from the same settings, so the same law can be compared in-process and over the wire.  The
-twin's period (in START; from a protocol-1 twin, from the first two ticks) is checked against
-the controller's: a controller designed for another rate is an error, not a silently wrong loop.
+Protocol 3: every datagram both ways ends with its CRC-32 (``protocol``).  The controller is
+built exactly as ``maglev run`` builds it (``sim.build.build_controller``) from the same
+settings, so the same law can be compared in-process and over the wire.  The twin's period (in
+START) is checked against the controller's: a controller designed for another rate is an
+error, not a silently wrong loop.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import socket
@@ -25,6 +29,7 @@ from dataclasses import dataclass
 
 from maglev.sil.options import ClientOptions, resolve
 from maglev.sil.protocol import (
+    CHECKSUM_BYTES,
     COMMAND,
     END_SEQ,
     FIRST_CONTROL_SEQ,
@@ -35,11 +40,16 @@ from maglev.sil.protocol import (
     START_V2,
     START_V2_BYTES,
     encode_announcement,
+    seal,
+    unseal,
 )
 from maglev.sil.scheduling import short_time_slice
 from maglev.sim.errors import ConfigError
 
 ANNOUNCE_EVERY_S = 0.1
+#: a tick (or END, REFUSED) and START as this client receives them: with the checksum
+TICK_BYTES = OBSERVATION_BYTES + CHECKSUM_BYTES  # 44
+START_BYTES = START_V2_BYTES + CHECKSUM_BYTES  # 68
 
 
 @dataclass(frozen=True)
@@ -48,8 +58,9 @@ class ClientSummary:
 
     ``ended``: ``end`` (the twin sent END), ``silence`` (no datagram for the timeout once the run
     had started), ``refused`` (the twin's port closed), ``busy`` (the twin refused us: it serves
-    another controller), ``no_twin`` (no answer to the announcement).  ``repeats``: observations
-    the twin re-sent, answered with the same reply.
+    another controller), ``no_twin`` (no START within the timeout).  ``repeats``: observations
+    the twin re-sent, answered with the same reply; ``corrupt``: datagrams whose checksum failed;
+    ``malformed``: datagrams of another size.
     """
 
     ended: str
@@ -57,92 +68,115 @@ class ClientSummary:
     malformed: int
     repeats: int = 0
     cpu_s: float = 0.0  # the client's processor time while it answered
+    corrupt: int = 0
+
+
+class _Counts:
+    """What the session has dropped so far."""
+
+    def __init__(self):
+        self.malformed = self.corrupt = 0
 
 
 def run_client(controller, options: ClientOptions, description: str = "") -> ClientSummary:
     """Serve ``controller`` (a ``PositionController``) to the twin at ``options.host:port``;
     ``description`` goes into the announcement (the twin records it)."""
     family, address = resolve(options.host, options.port)
+    counts = _Counts()
     with socket.socket(family, socket.SOCK_DGRAM) as sock:
         sock.connect(address)  # replies go to the twin; datagrams from anyone else are dropped by the kernel
-        if not _announce(sock, encode_announcement(description), options.timeout_s):
-            return ClientSummary("no_twin", 0, 0)
+        start = _announce(sock, encode_announcement(description), options.timeout_s, counts)
+        if start is None or start == "busy":
+            return ClientSummary(start or "no_twin", 0, counts.malformed, corrupt=counts.corrupt)
+        _check_period(START_V2.unpack_from(start)[5], controller.dt)
+        controller.reset(OBSERVATION.unpack_from(start)[3])  # at rest at the gap the ball starts at
         sock.settimeout(options.timeout_s)
         cpu_from = time.process_time()
         with short_time_slice():
-            summary = _answer(sock, controller)
+            summary = _answer(sock, controller, counts)
         return dataclasses.replace(summary, cpu_s=time.process_time() - cpu_from)
 
 
-def _announce(sock: socket.socket, announcement: bytes, timeout_s: float) -> bool:
-    """Announce until the twin's first datagram is waiting (it is then read by ``_answer``)."""
+def _announce(sock: socket.socket, announcement: bytes, timeout_s: float, counts: _Counts) -> bytes | str | None:
+    """Announce every ANNOUNCE_EVERY_S until START arrives: START's payload (checksum checked),
+    ``"busy"`` if the twin refused us, None if nothing came within ``timeout_s``."""
+    buffer = bytearray(65536)
     end = time.monotonic() + timeout_s
+    next_announcement = time.monotonic()
     while (remaining := end - time.monotonic()) > 0:
-        wait_s = min(ANNOUNCE_EVERY_S, remaining)
+        if time.monotonic() >= next_announcement:
+            with contextlib.suppress(ConnectionRefusedError):  # an ICMP error for an earlier send: not up yet
+                sock.send(announcement)
+            next_announcement = time.monotonic() + ANNOUNCE_EVERY_S
+        sock.settimeout(max(min(next_announcement - time.monotonic(), remaining), 1e-3))
         try:
-            sock.send(announcement)
-            sock.settimeout(wait_s)
-            sock.recv(OBSERVATION_BYTES, socket.MSG_PEEK)
-            return True
-        except TimeoutError:  # nothing came: announce again
+            size = sock.recv_into(buffer)
+        except TimeoutError:
             continue
-        except ConnectionRefusedError:  # the twin is not up yet: its port refuses at once
-            time.sleep(wait_s)
-    return False
+        except ConnectionRefusedError:  # the twin is not up yet: its port refuses
+            continue
+        payload = _opened(buffer, size, counts)
+        if payload is None:
+            continue
+        seq = OBSERVATION.unpack_from(payload)[0]
+        if seq == START_SEQ and len(payload) == START_V2_BYTES:
+            return bytes(payload)
+        if seq == REFUSED_SEQ:
+            return "busy"
+        # a tick before START (START lost): dropped, the twin re-sends tick 0 until it is answered
+    return None
 
 
-def _answer(sock: socket.socket, controller) -> ClientSummary:
+def _opened(buffer: bytearray, size: int, counts: _Counts) -> memoryview | None:
+    """The payload of a datagram of the protocol (checksum checked), or None (counted)."""
+    if size not in (TICK_BYTES, START_BYTES):
+        counts.malformed += 1
+        return None
+    payload = unseal(memoryview(buffer)[:size])
+    if payload is None:
+        counts.corrupt += 1
+    return payload
+
+
+def _answer(sock: socket.socket, controller, counts: _Counts) -> ClientSummary:
     """Answer every tick until the run ends (module docstring); how it ended."""
     buffer = bytearray(65536)
     step, pack, unpack = controller.step, COMMAND.pack, OBSERVATION.unpack_from
-    started, answered, malformed, repeats = False, 0, 0, 0
+    answered, repeats = 0, 0
     last_seq, last_reply = -1, b""
-    first, checked = None, False  # (seq, t_s) of the first tick, for the period check
+
+    def summary(ended: str) -> ClientSummary:
+        return ClientSummary(ended, answered, counts.malformed, repeats, corrupt=counts.corrupt)
+
     while True:
         try:
             size = sock.recv_into(buffer)
         except TimeoutError:
-            return ClientSummary("silence", answered, malformed, repeats)
+            return summary("silence")
         except ConnectionRefusedError:
-            return ClientSummary("refused", answered, malformed, repeats)
-        if size not in (OBSERVATION_BYTES, START_V2_BYTES):
-            malformed += 1
+            return summary("refused")
+        payload = _opened(buffer, size, counts)
+        if payload is None:
             continue
-        seq, t_s, ref_m, gap_m, _current_A = unpack(buffer)
+        seq, t_s, ref_m, gap_m, _current_A = unpack(payload)
         if seq == END_SEQ:
-            return ClientSummary("end", answered, malformed, repeats)
+            return summary("end")
         if seq == REFUSED_SEQ:
-            return ClientSummary("busy", answered, malformed, repeats)
-        if seq == START_SEQ:
-            if size == START_V2_BYTES and not checked:
-                _check_period(START_V2.unpack_from(buffer)[5], controller.dt)
-                checked = True
-            if last_seq < 0:  # a START after the first tick answers a late announcement: not a reset
-                controller.reset(gap_m)
-                started = True
-            continue
-        if seq >= FIRST_CONTROL_SEQ or size != OBSERVATION_BYTES:
-            continue  # a control message this client does not know
+            return summary("busy")
+        if seq >= FIRST_CONTROL_SEQ or size != TICK_BYTES:
+            continue  # START again (answering a late announcement: not a reset), or a message we do not know
         if seq <= last_seq:  # the twin re-sent a tick (our reply was lost or slow): the same reply again
             reply = last_reply if seq == last_seq else b""
             repeats += 1
         else:
-            if not started:  # START was lost: start at rest at the first measurement
-                controller.reset(gap_m)
-                started = True
-            if first is None:
-                first = (seq, t_s)
-            elif not checked and seq > first[0]:
-                _check_period((t_s - first[1]) / (seq - first[0]), controller.dt)
-                checked = True
-            reply = pack(seq, step(t_s, ref_m, gap_m))
+            reply = seal(pack(seq, step(t_s, ref_m, gap_m)))
             last_seq, last_reply = seq, reply
             answered += 1
         if reply:
             try:
                 sock.send(reply)
             except ConnectionRefusedError:
-                return ClientSummary("refused", answered, malformed, repeats)
+                return summary("refused")
 
 
 def _check_period(twin_period_s: float, controller_period_s: float) -> None:
@@ -177,10 +211,11 @@ def client_command(overrides: Mapping, *, scenario: str | None, host: str, port:
         "end": "the twin ended the run",
         "silence": f"the twin was silent for {options.timeout_s:g} s",
         "refused": "the twin's port closed",
-        "no_twin": f"no twin answered within {options.timeout_s:g} s",
+        "no_twin": f"no twin answered within {options.timeout_s:g} s (exit 3)",
         "busy": "the twin refused us: it is serving another controller",
     }
     extra = f"; {summary.malformed} malformed datagrams ignored" if summary.malformed else ""
+    extra += f"; {summary.corrupt} corrupt datagrams dropped" if summary.corrupt else ""
     extra += f"; {summary.repeats} re-sent ticks answered again" if summary.repeats else ""
     print(
         f"maglev client: {summary.ticks_answered} ticks answered ({summary.cpu_s:.2f} s of CPU); "

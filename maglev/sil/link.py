@@ -1,10 +1,14 @@
 """The twin's end of the link: one UDP socket, the controller's address, what arrived and when.
 
 The first datagram the socket receives, whatever it holds, announces the controller
-(``protocol.parse_announcement``: its protocol version, its description): from then on the twin
+(``protocol.parse_announcement``: its protocol version, its description), unless it is a
+protocol-3 announcement whose checksum fails (corrupt: counted, not taken): from then on the twin
 sends to that address and takes replies only from it.  Its later announcements are answered
-with START again.  Any other sender gets one REFUSED datagram per second at most, is counted as
-``foreign``, and is reported once (``on_foreign``, ``foreign_senders``).
+with START again; until the controller's first reply, one that asks for a newer protocol also
+sets it (a protocol-3 announcement corrupted into a protocol-1 or -2 one is put right by the
+next; a corruption can make an announcement look older, never newer: its checksum).  Any other
+sender gets one REFUSED datagram per second at most, is counted as ``foreign``, and is reported
+once (``on_foreign``, ``foreign_senders``).
 
 Each datagram is judged against the tick it arrives in (``protocol.judge_reply``) and against
 that tick's deadline, using the time it reached this machine as the kernel stamped it
@@ -14,6 +18,10 @@ own process was not running when it arrived.  Every time is on the monotonic clo
 monotonic one by the offset between the two read at the same moment (elsewhere, the time the
 twin read the datagram).  Datagrams the kernel dropped because the socket's receive buffer was
 full are counted from ``SO_RXQ_OVFL`` and ``/proc/net/udp`` (:meth:`TwinEndpoint.kernel_drops`).
+
+Waiting (``select``) watches the stop request's wake-up socket too, which holds a byte for every
+signal the process caught (the stop's own, and any other: a timer's SIGALRM, SIGCHLD): it is
+drained on every wake and the stop flag read again, so only a stop ends a wait early.
 """
 
 from __future__ import annotations
@@ -34,9 +42,12 @@ from typing import Literal
 from maglev.sil.options import resolve
 from maglev.sil.protocol import (
     END_SEQ,
+    PROTOCOL_VERSION,
     REFUSED_SEQ,
+    Observation,
     Verdict,
     encode_control,
+    encode_start,
     judge_reply,
     parse_announcement,
 )
@@ -47,6 +58,7 @@ _SO_TIMESTAMPNS = 35
 _SO_RXQ_OVFL = 40
 _TIMESPEC = struct.Struct("@ll")  # struct timespec: tv_sec, tv_nsec
 _DROPS = struct.Struct("@I")  # SO_RXQ_OVFL: datagrams dropped since the socket was opened
+_SEQ = struct.Struct("<Q")
 #: larger than any UDP payload, so an oversized datagram is seen whole (and rejected by size)
 _BUFFER_BYTES = 65536
 #: END is repeated: a lost END would leave the client waiting for its silence timeout
@@ -63,8 +75,9 @@ class TwinEndpoint:
     """The twin's UDP socket, bound to ``host:port`` (module docstring).
 
     ``counts`` holds how many datagrams got each :class:`Verdict` other than ACCEPTED;
-    ``start_datagram`` is what an announcement of the controller is answered with (set by
-    whoever sends START).  ``receive_buffer_bytes`` sets ``SO_RCVBUF`` (None: the system's).
+    ``late_replies`` the (seq, arrival [ns, monotonic]) of each LATE one; ``start`` what START
+    says (set by whoever sends it: ``set_start``), with which an announcement of the controller
+    is answered.  ``receive_buffer_bytes`` sets ``SO_RCVBUF`` (None: the system's).
     """
 
     def __init__(self, host: str, port: int, receive_buffer_bytes: int | None = None):
@@ -91,8 +104,9 @@ class TwinEndpoint:
         self.peer: Address | None = None
         self.peer_version = 1
         self.peer_description: str | None = None
-        self.start_datagram: bytes | None = None
+        self._start: tuple[Observation, float, float, bool] | None = None
         self.counts: Counter[Verdict] = Counter()
+        self.late_replies: list[tuple[int, int]] = []
         self.on_foreign: Callable[[Address], None] | None = None
         self.foreign_senders: list[str] = []
         self._refused_ns: dict[Address, int] = {}
@@ -129,13 +143,35 @@ class TwinEndpoint:
             return self._ancillary_drops, "SO_RXQ_OVFL"
         return None, None
 
+    def set_start(self, start: Observation, period_s: float, reply_budget_s: float, realtime: bool) -> None:
+        """What START says: the fields of the reset, the period, the reply budget, the pace."""
+        self._start = (start, period_s, reply_budget_s, realtime)
+
+    def start_datagram(self) -> bytes:
+        """START as the controller's protocol reads it (``set_start`` first)."""
+        if self._start is None:
+            raise RuntimeError("TwinEndpoint.start_datagram() before set_start()")
+        start, period_s, budget_s, realtime = self._start
+        return encode_start(start, self.peer_version, period_s, budget_s, realtime)
+
     # ---- receiving ---------------------------------------------------------------------------
-    def _wait_readable(self, timeout_s: float, stop) -> bool:
-        """Whether a datagram is waiting, after at most ``timeout_s``; False at once on a stop request."""
+    def _wait_readable(self, deadline_ns: int, stop) -> bool:
+        """Whether a datagram is waiting, by ``deadline_ns`` (monotonic) at the latest; False at once
+        on a stop request.  A wake by any other signal's byte is drained and the wait goes on."""
         stop_fd = None if stop is None else stop.fileno()
         watched = [self._sock] if stop_fd is None else [self._sock, stop_fd]
-        ready = [] if _stopped(stop) else select.select(watched, [], [], max(timeout_s, 0.0))[0]
-        return not _stopped(stop) and self._sock in ready
+        while not _stopped(stop):
+            timeout_s = max((deadline_ns - time.monotonic_ns()) * 1e-9, 0.0)
+            ready = select.select(watched, [], [], timeout_s)[0]
+            if stop_fd is not None and stop_fd in ready:
+                stop.drain()  # one byte per signal caught, whichever: the flag says whether it was a stop
+                if _stopped(stop):
+                    return False
+            if self._sock in ready:
+                return True
+            if timeout_s == 0.0 or time.monotonic_ns() >= deadline_ns:
+                return False
+        return False
 
     def _read(self) -> tuple[int, Address, int] | None:
         """(size, sender, arrival time [ns, monotonic]) of the next datagram, or None if none is waiting."""
@@ -158,8 +194,9 @@ class TwinEndpoint:
         sender = sender[:2]
         return size, sender, time.monotonic_ns() if arrival_ns is None else arrival_ns
 
-    def _refuse(self, sender: Address) -> None:
-        """Count a foreign datagram; REFUSED to its sender (at most once a second); report it once."""
+    def _refuse(self, sender: Address, datagram: memoryview) -> None:
+        """Count a foreign datagram; REFUSED to its sender (at most once a second, in the protocol
+        it announced); report it once."""
         self.counts[Verdict.FOREIGN] += 1
         now = time.monotonic_ns()
         last = self._refused_ns.get(sender)
@@ -173,27 +210,40 @@ class TwinEndpoint:
         elif now - last < REFUSE_EVERY_NS:
             return
         self._refused_ns[sender] = now
-        self._send_to(encode_control(REFUSED_SEQ), sender)
+        announced = parse_announcement(datagram)
+        self._send_to(encode_control(REFUSED_SEQ, PROTOCOL_VERSION if announced is None else announced.version), sender)
 
     def await_controller(self, timeout_s: float, stop=None) -> Address | None:
         """The address of the first sender within ``timeout_s`` (None if nobody, or on a stop
-        request).  Its further datagrams already queued (repeated announcements) are counted."""
-        end = time.monotonic() + timeout_s
+        request); a corrupt protocol-3 announcement is counted and not taken.  Its further datagrams
+        already queued (repeated announcements) are counted."""
+        end_ns = time.monotonic_ns() + round(timeout_s * 1e9)
         while self.peer is None:
-            if not self._wait_readable(end - time.monotonic(), stop):
-                if (stop is not None and stop.requested) or time.monotonic() >= end:
-                    return None
-                continue
+            if not self._wait_readable(end_ns, stop):
+                return None
             got = self._read()
-            if got is not None:
-                self.peer = got[1]
-                self.peer_version, self.peer_description = parse_announcement(self._view[: got[0]])
+            if got is None:
+                continue
+            announced = parse_announcement(self._view[: got[0]])
+            if announced is None:
+                self.counts[Verdict.CORRUPT] += 1
+                continue
+            self.peer = got[1]
+            self.peer_version, self.peer_description = announced
         while (got := self._read()) is not None:
-            if got[1] == self.peer:
-                self.counts[Verdict.ANNOUNCEMENT] += 1
-            else:
-                self._refuse(got[1])
+            if got[1] != self.peer:
+                self._refuse(got[1], self._view[: got[0]])
+                continue
+            announced = parse_announcement(self._view[: got[0]])
+            self.counts[Verdict.CORRUPT if announced is None else Verdict.ANNOUNCEMENT] += 1
+            self._raise_protocol(announced)
         return self.peer
+
+    def _raise_protocol(self, announced) -> None:
+        """A later announcement asking for a newer protocol than the controller's first one
+        sets it (a corrupted byte can only make one look older, or corrupt)."""
+        if announced is not None and announced.version > self.peer_version:
+            self.peer_version, self.peer_description = announced
 
     def await_reply(
         self, seq: int, deadline_ns: int, answered, in_time_ns: int | None = None, stop=None
@@ -203,29 +253,41 @@ class TwinEndpoint:
         NaN, 0) if none came, or on a stop request.  A reply that arrives after ``in_time_ns``
         (default: the deadline) is LATE.  ``answered[j]`` says whether tick j got its reply.
         Every other datagram read meanwhile is counted in ``counts`` and dropped (an
-        announcement of the controller is answered with ``start_datagram``)."""
+        announcement of the controller is answered with START; before the first reply it also
+        sets the controller's protocol)."""
         in_time_ns = deadline_ns if in_time_ns is None else in_time_ns
+        first_reply = seq == 0 and not answered[0]
+        expired = False
         while True:
             got = self._read()
             if got is None:
-                if not self._wait_readable((deadline_ns - time.monotonic_ns()) * 1e-9, stop):
+                if expired:
                     return None, math.nan, 0
+                if not self._wait_readable(deadline_ns, stop):
+                    if stop is not None and stop.requested:
+                        return None, math.nan, 0
+                    expired = True  # one more look: a reply the kernel stamped by the deadline is in time
                 continue
             size, sender, arrival_ns = got
+            datagram = self._view[:size]
             if sender != self.peer:
-                self._refuse(sender)
+                self._refuse(sender, datagram)
                 continue
-            verdict, command = judge_reply(self._view[:size], seq, answered)
-            if verdict is Verdict.MALFORMED and seq == 0 and not answered:
+            verdict, command = judge_reply(datagram, seq, answered, self.peer_version)
+            if verdict is Verdict.MALFORMED and first_reply:
                 verdict = Verdict.ANNOUNCEMENT  # before any reply, whatever the controller sends announces it
             if verdict in (Verdict.ACCEPTED, Verdict.NON_FINITE) and arrival_ns > in_time_ns:
                 verdict = Verdict.LATE  # tick seq's reply, but after its deadline
             if verdict is Verdict.ACCEPTED:
                 return verdict, command, arrival_ns
             self.counts[verdict] += 1
-            if verdict is Verdict.ANNOUNCEMENT and self.start_datagram is not None:
-                self.send(self.start_datagram)
-            if verdict is Verdict.NON_FINITE:
+            if verdict is Verdict.LATE:
+                self.late_replies.append((_SEQ.unpack_from(datagram)[0], arrival_ns))
+            elif verdict is Verdict.ANNOUNCEMENT and self._start is not None:
+                if first_reply:
+                    self._raise_protocol(parse_announcement(datagram))
+                self.send(self.start_datagram())
+            elif verdict is Verdict.NON_FINITE:
                 return verdict, command, arrival_ns
 
     # ---- sending -----------------------------------------------------------------------------
@@ -246,7 +308,7 @@ class TwinEndpoint:
         """END, repeated (``END_REPEATS``)."""
         if self.peer is not None:
             for _ in range(END_REPEATS):
-                self.send(encode_control(END_SEQ))
+                self.send(encode_control(END_SEQ, self.peer_version))
 
 
 def _stopped(stop) -> bool:

@@ -15,6 +15,8 @@ DEFAULT_PORT = 47100
 #: twin's own part of a tick (physics, current loop, trace: about 25 µs) fits in the rest
 DEFAULT_DEADLINE_FRACTION = 0.9
 PACES = ("realtime", "none")
+#: how long a client waits for the twin by default [s]
+CLIENT_TIMEOUT_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -79,13 +81,14 @@ class ClientOptions:
     Attributes
     ----------
     host, port : the twin's address (UDP).
-    timeout_s : how long the client waits for the twin to answer its announcement, and, once
-        the run has started, how long a silence ends it [s].
+    timeout_s : how long the client waits for the twin to answer its announcement (a twin still
+        building its run on a loaded machine may take seconds), and, once the run has started,
+        how long a silence ends it [s].
     """
 
     host: str = DEFAULT_HOST
     port: int = DEFAULT_PORT
-    timeout_s: float = 10.0
+    timeout_s: float = CLIENT_TIMEOUT_S
 
     def __post_init__(self):
         _check_port(self.port, allow_any=False)

@@ -33,7 +33,7 @@ import time
 from array import array
 
 from maglev.sil.link import TwinEndpoint
-from maglev.sil.protocol import START_SEQ, Observation, Verdict, encode_observation, encode_start
+from maglev.sil.protocol import START_SEQ, Observation, Verdict, encode_observation
 
 #: lock-step: the first re-send of an unanswered observation after this long; the interval
 #: doubles up to RETRANSMIT_MAX_S [s]
@@ -82,6 +82,7 @@ class RemoteController:
         self.deadline_misses = 0  # real time: ticks without a reply by their deadline (their command held)
         self.retransmissions = 0  # observations sent again (lock-step, tick 0)
         self.answered = bytearray()  # answered[k]: tick k's reply was accepted
+        self.sent_ns = array("q")  # sent_ns[k]: when tick k's observation was first sent [ns, monotonic]
         self.rtt_ns = array("q")  # first send → arrival of each accepted reply
         self.ended: str | None = None  # "stopped", "lost" or "non_finite": why the last tick has no command
         self.non_finite_command: float | None = None
@@ -105,9 +106,8 @@ class RemoteController:
         current = self._measure_current(self._plant.current_A)
         start = Observation(START_SEQ, self._plant.time_s, self._first_reference_m, gap, current)
         budget_s = self._budget_s if self._clock is not None else self._timeout_ns * 1e-9
-        datagram = encode_start(start, self._endpoint.peer_version, self.dt, budget_s, self._clock is not None)
-        self._endpoint.start_datagram = datagram
-        self._endpoint.send(datagram)
+        self._endpoint.set_start(start, self.dt, budget_s, self._clock is not None)
+        self._endpoint.send(self._endpoint.start_datagram())
         self._last_valid_ns = time.monotonic_ns()
 
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:
@@ -116,8 +116,9 @@ class RemoteController:
         self.seq += 1
         self.answered.append(0)
         current = self._measure_current(self._plant.current_A)
-        observation = encode_observation(seq, t_s, ref_m, gap_meas_m, current)
-        sent_ns = self._endpoint.send(observation)
+        observation = Observation(seq, t_s, ref_m, gap_meas_m, current)
+        sent_ns = self._send(observation)
+        self.sent_ns.append(sent_ns)
         if self._clock is None or seq == 0:
             verdict, command, arrival_ns = self._await_retransmitting(seq, observation, sent_ns)
         else:
@@ -144,7 +145,14 @@ class RemoteController:
         self.deadline_misses += 1
         return self.command_A
 
-    def _await_retransmitting(self, seq: int, observation: bytes, sent_ns: int) -> tuple[Verdict | None, float, int]:
+    def _send(self, observation: Observation) -> int:
+        """Send an observation in the controller's protocol (which its announcements may still
+        raise before tick 0's reply: ``link``); when it was sent [ns, monotonic]."""
+        return self._endpoint.send(encode_observation(*observation, version=self._endpoint.peer_version))
+
+    def _await_retransmitting(
+        self, seq: int, observation: Observation, sent_ns: int
+    ) -> tuple[Verdict | None, float, int]:
         """Wait for tick ``seq``'s reply up to the timeout, re-sending its observation with a
         bounded exponential backoff (module docstring)."""
         give_up_ns = sent_ns + self._timeout_ns
@@ -161,7 +169,7 @@ class RemoteController:
             if now >= give_up_ns:
                 return None, math.nan, 0
             if now >= resend_ns:
-                self._endpoint.send(observation)
+                self._send(observation)
                 self.retransmissions += 1
                 interval_ns = min(2 * interval_ns, round(RETRANSMIT_MAX_S * 1e9))
                 resend_ns = now + interval_ns

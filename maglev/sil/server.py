@@ -1,7 +1,8 @@
 """``maglev serve``: a scenario's twin at its control rate, driven by a controller in another process.
 
+    listen (first: a client's early announcements queue in the socket while the run is built)
     prepare the run as ``maglev run`` does (plant, reference, disturbances, faults)
-    listen; the first datagram announces the controller     none within timeout_s: no_controller
+    the first datagram announces the controller             none within timeout_s: no_controller
     START; ``sim.runner.run`` with a RemoteController in the controller's place and a Pacer
         as its per-tick callback; END
     write trace.csv, metrics.json (the link's statistics under "sil") and figure.png
@@ -22,7 +23,6 @@ records what the client announced (``remote_controller``).
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -33,13 +33,13 @@ import numpy as np
 
 from maglev.outputs import fresh_out_dir, mark_latest, write_scenario_run
 from maglev.scenarios import registry
-from maglev.scenarios.scenario import Scenario, ScenarioResult, Variant
+from maglev.scenarios.scenario import Scenario, Variant
 from maglev.sil.link import TwinEndpoint
-from maglev.sil.options import ServeOptions, is_loopback
+from maglev.sil.options import ServeOptions
 from maglev.sil.pacing import Pacer, TickClock
 from maglev.sil.remote import RemoteController
 from maglev.sil.scheduling import short_time_slice, timer_slack
-from maglev.sil.stats import format_statistics, machine_busy_s, sil_statistics
+from maglev.sil.stats import machine_busy_s, sil_statistics
 from maglev.sil.stop import StopRequest
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.runner import RunResult, prepare, run
@@ -67,8 +67,9 @@ class Served:
 
 
 class SilServer:
-    """One serving session: the run prepared and the socket bound on construction (so a bad
-    setting fails before anything listens), served by :meth:`run`.
+    """One serving session: the socket bound, then the run prepared, on construction (a bad
+    setting closes the socket again), served by :meth:`run`.  ``endpoint``: a socket already
+    bound (``maglev serve`` binds before it imports what the run needs), else one is bound here.
 
     Only the first of a scenario's variants is served (``other_variants`` counts the rest).
     """
@@ -81,16 +82,21 @@ class SilServer:
         out: Path | str | None = None,
         force: bool = False,
         receive_buffer_bytes: int | None = None,
+        endpoint: TwinEndpoint | None = None,
     ):
-        self.scenario = registry.get(scenario_name)
-        (self.variant, config), *rest = self.scenario.configs(overrides)
-        self.other_variants = len(rest)
         self.options = options
-        self.budget_s = options.reply_budget_s(config.dt)
-        limit_s = options.timeout_s + LIMIT_BEYOND_TIMEOUT_S
-        self.prepared = prepare(config.with_overrides({"controller_time_limit_s": limit_s}))
-        self.out_dir = fresh_out_dir(f"serve-{self.scenario.name}", out, force)
-        self.endpoint = TwinEndpoint(options.host, options.port, receive_buffer_bytes)
+        self.endpoint = endpoint or TwinEndpoint(options.host, options.port, receive_buffer_bytes)
+        try:
+            self.scenario = registry.get(scenario_name)
+            (self.variant, config), *rest = self.scenario.configs(overrides)
+            self.other_variants = len(rest)
+            self.budget_s = options.reply_budget_s(config.dt)
+            limit_s = options.timeout_s + LIMIT_BEYOND_TIMEOUT_S
+            self.prepared = prepare(config.with_overrides({"controller_time_limit_s": limit_s}))
+            self.out_dir = fresh_out_dir(f"serve-{self.scenario.name}", out, force)
+        except BaseException:
+            self.endpoint.close()
+            raise
 
     @property
     def address(self) -> tuple[str, int]:
@@ -216,54 +222,3 @@ def _ended(result: RunResult, remote: RemoteController, stop: StopRequest, timeo
     elif stop.requested and (remote.ended == "stopped" or outcome.status is RunStatus.OK):
         outcome = Outcome(RunStatus.STOPPED, t_s, f"stopped by {stop.signal} at t = {t_s:.3f} s", state)
     return dataclasses.replace(result, outcome=outcome)
-
-
-def serve_command(
-    scenario: str,
-    overrides: Mapping,
-    *,
-    host: str,
-    port: int,
-    pace: str,
-    deadline_ms: float | None,
-    timeout_s: float,
-    allow_remote: bool,
-    out: str | None,
-    force: bool,
-    strict: bool,
-) -> int:
-    """``maglev serve``: serve, print the run's metrics and the link's statistics; the exit code."""
-    options = ServeOptions(
-        host=host, port=port, pace=pace, deadline_ms=deadline_ms, timeout_s=timeout_s, allow_remote=allow_remote
-    )
-    with SilServer(scenario, overrides, options, out, force) as server:
-        listen_host, listen_port = server.address
-        if not is_loopback(options.host):
-            print(
-                f"maglev serve: warning: listening on {listen_host}:{listen_port}, not loopback: any host that can "
-                "reach it can drive the twin (the datagrams are not authenticated)",
-                file=sys.stderr,
-            )
-        if server.other_variants:
-            print(
-                f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "
-                "choose another with --set",
-                file=sys.stderr,
-            )
-        print(
-            f"maglev serve: {server.scenario.title}: listening on udp://{listen_host}:{listen_port}, pace "
-            f"{options.pace}; waiting {options.timeout_s:g} s for a controller "
-            f"(maglev client --port {listen_port} --controller NAME)",
-            flush=True,
-        )
-        served = server.run(log=lambda line: print(f"maglev serve: {line}", flush=True))
-    result = served.result
-    print(ScenarioResult(served.scenario, [(served.variant, result, served.metrics)], {}).table())
-    if result.outcome.message:
-        print(result.outcome.message)
-    print(format_statistics(served.statistics))
-    files = "trace.csv, metrics.json, figure.png" if len(result.trace) else "trace.csv, metrics.json"
-    print(f"written to {served.out_dir}/ ({files})")
-    if served.exit_code:
-        return served.exit_code
-    return 1 if strict and not result.outcome.status.ok else 0

@@ -5,6 +5,8 @@
     trace rows             = replied + held_commands
     deadline_miss_fraction = (ticks without a reply by their deadline) / ticks
     rtt_us                 = p50, p99 and max of send → arrival over the accepted replies [µs]
+    rtt_with_late_us       = the same over the accepted and the late replies (the first to each tick)
+    late_rtt_min_us        = the quickest late reply's round trip (> the reply budget, by definition)
     jitter_us.period_std   = σ of the interval between successive tick starts [µs] (real time)
     jitter_us.lateness_*   = p50, p99 and max of each tick's start after its due time [µs]
     machine_busy_cores     = processor time every process on the machine used during the run,
@@ -27,6 +29,7 @@ REJECTED = (
     Verdict.DUPLICATE,
     Verdict.WRONG_SEQ,
     Verdict.MALFORMED,
+    Verdict.CORRUPT,
     Verdict.NON_FINITE,
     Verdict.FOREIGN,
     Verdict.ANNOUNCEMENT,
@@ -51,6 +54,16 @@ def machine_busy_s() -> float | None:
     except (OSError, ValueError):
         return None
     return (sum(jiffies) - jiffies[3] - jiffies[4]) / os.sysconf("SC_CLK_TCK")
+
+
+def late_round_trips_s(late_replies, sent_ns) -> np.ndarray:
+    """Send → arrival of each late reply [s], the first one to each tick (``late_replies``:
+    (seq, arrival [ns]); ``sent_ns[k]``: when tick k was first sent)."""
+    first: dict[int, int] = {}
+    for seq, arrival_ns in late_replies:
+        if seq < len(sent_ns) and seq not in first:
+            first[seq] = arrival_ns - sent_ns[seq]
+    return np.asarray(list(first.values()), dtype=float) * 1e-9
 
 
 def sil_statistics(options, endpoint, remote, clock, period_s: float) -> dict:
@@ -84,6 +97,12 @@ def sil_statistics(options, endpoint, remote, clock, period_s: float) -> dict:
         "controller_lost_at_s": None if remote is None else remote.lost_at_s,
     }
     out["rtt_us"]["replies"] = 0 if remote is None else len(remote.rtt_ns)
+    late_s = [] if remote is None else late_round_trips_s(endpoint.late_replies, remote.sent_ns)
+    accepted_s = [] if remote is None else np.asarray(remote.rtt_ns, dtype=float) * 1e-9
+    out["rtt_with_late_us"] = percentiles_us(np.concatenate([accepted_s, late_s])) | {
+        "replies": len(accepted_s) + len(late_s)
+    }
+    out["late_rtt_min_us"] = float(np.min(late_s) * 1e6) if len(late_s) else None
     if clock is not None:
         starts = np.asarray(clock.starts_s)
         period_std = float(np.std(np.diff(starts)) * 1e6) if starts.size > 2 else None

@@ -1,0 +1,78 @@
+"""``maglev serve`` as a command: listen first, then build the run, serve it, print what happened.
+
+    check the settings; bind the socket          (a client may announce itself from now on: its
+                                                  datagrams wait in the socket, none is refused)
+    import the physics and build the run         (seconds on a loaded machine)
+    serve (``server.SilServer``); print the metrics and the link's statistics
+
+Only the socket's modules are imported before it is bound, so a client started with the twin
+(or before it) is never told "connection refused" while the twin builds.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping
+
+from maglev.sil.link import TwinEndpoint
+from maglev.sil.options import ServeOptions, is_loopback
+
+
+def serve_command(
+    scenario: str,
+    overrides: Mapping,
+    *,
+    host: str,
+    port: int,
+    pace: str,
+    deadline_ms: float | None,
+    timeout_s: float,
+    allow_remote: bool,
+    out: str | None,
+    force: bool,
+    strict: bool,
+) -> int:
+    """``maglev serve``: serve, print the run's metrics and the link's statistics; the exit code."""
+    options = ServeOptions(
+        host=host, port=port, pace=pace, deadline_ms=deadline_ms, timeout_s=timeout_s, allow_remote=allow_remote
+    )
+    endpoint = TwinEndpoint(options.host, options.port)
+    listen_host, listen_port = endpoint.address
+    if not is_loopback(options.host):
+        print(
+            f"maglev serve: warning: listening on {listen_host}:{listen_port}, not loopback: any host that can "
+            "reach it can drive the twin (the datagrams are not authenticated)",
+            file=sys.stderr,
+        )
+    print(f"maglev serve: bound udp://{listen_host}:{listen_port}; building the run", flush=True)
+    try:
+        from maglev.scenarios.scenario import ScenarioResult
+        from maglev.sil.server import SilServer
+        from maglev.sil.stats import format_statistics
+    except BaseException:
+        endpoint.close()
+        raise
+    with SilServer(scenario, overrides, options, out, force, endpoint=endpoint) as server:
+        if server.other_variants:
+            print(
+                f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "
+                "choose another with --set",
+                file=sys.stderr,
+            )
+        print(
+            f"maglev serve: {server.scenario.title}: listening on udp://{listen_host}:{listen_port}, pace "
+            f"{options.pace}; waiting {options.timeout_s:g} s for a controller "
+            f"(maglev client --port {listen_port} --controller NAME)",
+            flush=True,
+        )
+        served = server.run(log=lambda line: print(f"maglev serve: {line}", flush=True))
+    result = served.result
+    print(ScenarioResult(served.scenario, [(served.variant, result, served.metrics)], {}).table())
+    if result.outcome.message:
+        print(result.outcome.message)
+    print(format_statistics(served.statistics))
+    files = "trace.csv, metrics.json, figure.png" if len(result.trace) else "trace.csv, metrics.json"
+    print(f"written to {served.out_dir}/ ({files})")
+    if served.exit_code:
+        return served.exit_code
+    return 1 if strict and not result.outcome.status.ok else 0
