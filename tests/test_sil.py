@@ -3,6 +3,7 @@ datagrams the twin must survive (lost, slow, repeated, flooded, foreign), lock-s
 in-process run bit for bit (Python and C clients, protocol 1 and 2), real time within the issue's
 bounds, one meaning per status, counters that add up, and every way a session ends.  Loopback only."""
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -36,6 +37,7 @@ from maglev.sil.protocol import (
     REFUSED_SEQ,
     START_SEQ,
     START_V2,
+    START_V2_BYTES,
     Observation,
     Verdict,
     checksum,
@@ -51,6 +53,7 @@ from maglev.sil.protocol import (
 )
 from maglev.sil.remote import RETRANSMIT_FIRST_S, RemoteController
 from maglev.sil.server import SilServer
+from maglev.sil.stop import StopRequest
 from maglev.sim.build import build_controller
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
@@ -943,3 +946,243 @@ def test_the_c_client_in_lock_step_reproduces_the_in_process_piv_bit_for_bit(tmp
     assert served.statistics["protocol"] == 2
     assert_counts_add_up(served.statistics, samples)
     assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+# ---- waits that wait (issue 35) -------------------------------------------------------------------
+@contextlib.contextmanager
+def signals_every(interval_s: float, sig=signal.SIGUSR1):
+    """A no-op Python handler for ``sig``, and a thread that sends it to the main thread every
+    ``interval_s``: each one leaves a byte in the stop request's wake-up socket, as the step
+    watchdog's SIGALRM does (and any other signal a program catches)."""
+    previous = signal.signal(sig, lambda signum, frame: None)
+    done = threading.Event()
+    main = threading.main_thread().ident
+
+    def ping():
+        while not done.wait(interval_s):
+            signal.pthread_kill(main, sig)
+
+    pinger = threading.Thread(target=ping, daemon=True)
+    pinger.start()
+    try:
+        yield
+    finally:
+        done.set()
+        pinger.join()
+        signal.signal(sig, previous)
+
+
+def test_a_signal_that_is_not_a_stop_does_not_end_a_wait(wire):
+    """Real time, a 50 ms budget, a signal every 2 ms: a reply sent 20 ms after the observation is
+    taken (not held), and the wait did last those 20 ms."""
+    remote, endpoint, controller, _ = wire
+    controller.send(encode_command(0, 1.5))
+    remote.step(0.0, 0.009, 0.009)
+    with StopRequest() as stop, signals_every(0.002):
+        remote._stop = stop
+        replier = threading.Timer(0.02, lambda: controller.send(encode_command(1, 2.0)))
+        began = time.monotonic()
+        replier.start()
+        command = remote.step(1e-3, 0.009, 0.009)
+        waited_s = time.monotonic() - began
+        replier.join()
+    assert command == 2.0 and remote.deadline_misses == 0 and not stop.requested
+    assert waited_s >= 0.02
+
+
+def test_a_lock_step_twin_idles_while_its_controller_thinks(tmp_path):
+    """Lock-step, a controller that takes 1 ms per reply, a signal every 10 ms: the twin sleeps in
+    select while it waits, so the processor time of a tick is a small part of the controller's
+    1 ms (the twin's own work is some tens of µs a tick; a spinning wait would be all of the 1 ms
+    it gets the processor for).  Per tick, not over the run's wall time: on a loaded machine a
+    spinning twin gets only its share of a core, and its wall time grows with the load."""
+    overrides = PIV | {"duration_s": 0.5}
+
+    def script(seq, command, attempt):
+        time.sleep(1e-3)
+
+    with signals_every(0.01):
+        served, _ = serve_scripted(tmp_path, overrides, script)
+    stats, wall_s = served.statistics, served.result.wall_time_s
+    assert served.result.outcome.status is RunStatus.OK and wall_s >= 500 * 1e-3
+    cpu_per_tick_s = stats["twin_cpu_s"] / stats["ticks"]  # the process's: the client thread's too
+    assert cpu_per_tick_s < 0.4 * 1e-3, (stats["twin_cpu_s"], wall_s)
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_in_real_time_a_reply_within_its_budget_is_never_counted_missed(tmp_path):
+    """Real time, a prompt controller, a signal every 5 ms: every reply counted late reached the
+    twin after its budget (its round trip is longer), so no tick was held whose reply came in time;
+    and every held tick is one such late reply (or the run's last, unread)."""
+    overrides = PIV | {"duration_s": 0.5, "initial": "levitating"}
+    with signals_every(0.005):
+        served, _ = serve_scripted(tmp_path, overrides, options=ServeOptions(port=0, timeout_s=5.0))
+    stats = served.statistics
+    assert stats["pace"] == "realtime" and stats["ticks"] == 500
+    budget_us = stats["reply_budget_ms"] * 1e3
+    if stats["late_rtt_min_us"] is not None:
+        assert stats["late_rtt_min_us"] > budget_us, stats
+    assert stats["deadline_misses"] <= stats["rejected"]["late"] + 1, stats
+    assert_counts_add_up(stats, len(served.result.trace))
+
+
+# ---- protocol 3: integrity ---------------------------------------------------------------------
+class CorruptingLink(threading.Thread):
+    """A UDP relay between a client and the twin that corrupts one byte (a random one, XOR a random
+    non-zero value) of each datagram with probability ``p``: every datagram to the client, every
+    reply-sized one (20 bytes) to the twin.  Counts what it corrupted, each way."""
+
+    def __init__(self, twin_address, p: float, seed: int):
+        super().__init__(daemon=True)
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.connect(twin_address)
+        self.port = self.front.getsockname()[1]
+        self.rng, self.p = np.random.default_rng(seed), p
+        self.to_twin = self.to_client = self.ticks_to_client = 0
+        self.done = threading.Event()
+
+    def _maybe_corrupt(self, datagram: bytes) -> tuple[bytes, bool]:
+        if self.rng.random() >= self.p:
+            return datagram, False
+        corrupted = bytearray(datagram)
+        corrupted[int(self.rng.integers(len(datagram)))] ^= int(self.rng.integers(1, 256))
+        return bytes(corrupted), True
+
+    def run(self):
+        import select
+
+        client = None
+        while not self.done.is_set():
+            for sock in select.select([self.front, self.back], [], [], 0.05)[0]:
+                if sock is self.front:
+                    datagram, client = self.front.recvfrom(65536)
+                    if len(datagram) == 20:
+                        datagram, hit = self._maybe_corrupt(datagram)
+                        self.to_twin += hit
+                    self.back.send(datagram)
+                elif client is not None:
+                    datagram = self.back.recv(65536)
+                    sent, hit = self._maybe_corrupt(datagram)
+                    self.to_client += hit
+                    self.ticks_to_client += hit and struct.unpack_from("<Q", datagram)[0] < 2**64 - 2**16
+                    self.front.sendto(sent, client)
+
+    def close(self):
+        self.done.set()
+        self.join(5.0)
+        self.front.close()
+        self.back.close()
+
+
+def test_a_one_percent_corrupted_link_ends_ok_with_the_in_process_trace(tmp_path):
+    """Lock-step through a link that corrupts 1 % of the datagrams each way, with `maglev client`'s
+    protocol 3: every corrupted datagram is caught (the twin's `corrupt` count and the client's
+    equal what the link did), each costs a re-send, and the trace is the in-process one."""
+    from maglev.sil.client import run_client
+
+    overrides = PIV | {"duration_s": 1.0, "seed": 5}
+    summaries = []
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=tmp_path / "o") as twin:
+        link = CorruptingLink(twin.address, p=0.01, seed=35)
+        link.start()
+        client = threading.Thread(
+            target=lambda: summaries.append(
+                run_client(build_controller(RunConfig(**overrides)), ClientOptions(port=link.port, timeout_s=10.0))
+            )
+        )
+        client.start()
+        served = twin.run()
+    client.join(30.0)
+    link.close()
+    stats, summary = served.statistics, summaries[0]
+    assert served.result.outcome.status is RunStatus.OK and stats["protocol"] == 3 and summary.ended == "end"
+    assert link.to_twin > 0 and link.ticks_to_client > 0
+    assert stats["rejected"]["corrupt"] == link.to_twin and summary.corrupt == link.to_client
+    assert stats["retransmissions"] >= link.to_twin + link.ticks_to_client
+    assert_counts_add_up(stats, 1000)
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_a_corrupt_announcement_is_not_taken_and_one_made_to_look_older_is_put_right(plant):
+    """A protocol-3 announcement whose checksum fails announces nobody; one whose prefix was
+    corrupted looks like protocol 1 (any datagram is one), and the client's next announcement
+    raises it to 3 before tick 0 is answered: START and tick 0 then come sealed."""
+    good = encode_announcement("PIV")
+    with TwinEndpoint("127.0.0.1", 0) as endpoint, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+        client.connect(endpoint.address)
+        client.settimeout(5.0)
+        client.send(good[:-1] + bytes([good[-1] ^ 0x10]))
+        assert endpoint.await_controller(0.2) is None and endpoint.counts[Verdict.CORRUPT] == 1
+        client.send(good[:3] + b"X" + good[4:])
+        assert endpoint.await_controller(2.0) == client.getsockname() and endpoint.peer_version == 1
+        remote = RemoteController(endpoint, plant, 0.009, budget_s=0.05, timeout_s=5.0)
+        remote.reset()
+        assert len(client.recv(128)) == OBSERVATION_BYTES  # a protocol-1 START, which this client cannot check
+        client.send(good)
+        received = []
+
+        def answer():
+            while (datagram := client.recv(128)) and len(datagram) != OBSERVATION_BYTES + 4:
+                received.append(datagram)
+            assert unseal(datagram) is not None and OBSERVATION.unpack_from(datagram)[0] == 0
+            client.send(encode_command(0, 1.5, version=3))
+
+        thread = threading.Thread(target=answer)
+        thread.start()
+        command = remote.step(0.0, 0.009, 0.009)
+        thread.join(5.0)
+    assert command == 1.5 and endpoint.peer_version == 3 and endpoint.peer_description == "PIV"
+    assert [len(d) for d in received] == [OBSERVATION_BYTES, START_V2_BYTES + 4]  # tick 0 as protocol 1, START 3
+    assert remote.retransmissions == 1
+
+
+# ---- the kernel's drops ----------------------------------------------------------------------------
+def test_the_kernel_drop_counter_counts_exactly_what_a_flood_lost():
+    """A flood into a receive buffer that holds a few datagrams: what the twin read plus what the
+    kernel says it dropped is what was sent."""
+    sent = 300
+    receiving = TwinEndpoint("127.0.0.1", 0, receive_buffer_bytes=4096)
+    with receiving as endpoint, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as flood:
+        flood.connect(endpoint.address)
+        for _ in range(sent):
+            flood.send(bytes(1024))
+        time.sleep(0.05)
+        assert endpoint.await_controller(1.0) == flood.getsockname()
+        read = 1 + endpoint.counts[Verdict.ANNOUNCEMENT]  # the first announces, the rest repeat it
+        drops, where = endpoint.kernel_drops()
+    assert where in ("/proc/net/udp", "SO_RXQ_OVFL") and 0 < drops < sent
+    assert read + drops == sent, (read, drops)
+
+
+# ---- readiness ---------------------------------------------------------------------------------------
+def test_the_client_waits_for_a_twin_that_is_not_listening_yet(tmp_path):
+    """`maglev client` started before the twin: "connection refused" meanwhile is waited out, and
+    the run is the in-process one."""
+    from maglev.sil.client import run_client
+
+    port, summaries = free_port(), []
+    overrides = PIV | {"duration_s": 0.2}
+    client = threading.Thread(
+        target=lambda: summaries.append(
+            run_client(build_controller(RunConfig(**overrides)), ClientOptions(port=port, timeout_s=20.0))
+        )
+    )
+    client.start()
+    time.sleep(0.5)  # five announcements refused
+    with SilServer("servo", overrides, ServeOptions(port=port, pace="none"), out=tmp_path / "o") as twin:
+        served = twin.run()
+    client.join(30.0)
+    assert summaries[0].ended == "end" and summaries[0].ticks_answered == 200
+    assert served.result.outcome.status is RunStatus.OK
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_no_twin_is_exit_3_after_the_clients_timeout(capsys):
+    from maglev.sil.client import client_command
+
+    began = time.monotonic()
+    assert client_command(PIV, scenario=None, host="127.0.0.1", port=free_port(), timeout_s=0.3) == 3
+    assert 0.3 <= time.monotonic() - began < 5.0
+    assert "no twin answered within 0.3 s" in capsys.readouterr().out
