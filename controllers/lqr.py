@@ -153,6 +153,43 @@ class LQR:
         self.x_pred = self._A @ x + self._B * applied
         return self.operating_current_A + float(u)
 
+    def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
+        """(every constant of the law as JSON, table rows of name, value, unit) for ``maglev design
+        lqr``: the model, the gains, the operating point, the command limits, and the law's order."""
+        d = self.design
+        gains = {
+            "operating_gap_m": self.operating_gap_m,
+            "operating_current_A": self.operating_current_A,
+            "current_limits_A": list(self.current_limits_A),
+            "A": d.A.tolist(),
+            "B": d.B[:, 0].tolist(),
+            "C": d.C[0].tolist(),
+            "M": d.M.tolist(),
+            "K_x": d.K_x.tolist(),
+            "K_q": d.K_q,
+            "N_x": d.N_x.tolist(),
+            "N_u": d.N_u,
+            "closed_loop_poles": [[p.real, p.imag] for p in np.asarray(d.closed_loop_poles, dtype=complex)],
+            "estimator_poles": [[p.real, p.imag] for p in np.asarray(d.estimator_poles, dtype=complex)],
+            "law": [
+                "r = ref - operating_gap_m;  y = gap_meas - operating_gap_m",
+                "x = x_pred + M*(y - C.x_pred)",
+                "u = N_u*r - K_x.(x - N_x*r) - K_q*q",
+                "applied = min(max(u, lo - operating_current_A), hi - operating_current_A)",
+                "q = q + dt*(r - y), only if applied == u (conditional integration)",
+                "x_pred = A.x + B*applied;  I_cmd = operating_current_A + u",
+            ],
+            "reset": ["x_pred = N_x*(y0 - operating_gap_m) at the starting gap y0 (0 if none);  q = 0"],
+        }
+        rows = [
+            ("K_q", d.K_q, "A/(m·s)"),
+            ("N_u", d.N_u, "A/m"),
+            *((f"K_x[{i}]", float(k), "A per state unit") for i, k in enumerate(d.K_x)),
+            ("operating gap", self.operating_gap_m, "m"),
+            ("operating current", self.operating_current_A, "A"),
+        ]
+        return gains, rows
+
     def linear_system(self):
         """The law without its clamp, (r, y) → u, state (x̂[k|k−1], q) (module docstring)."""
         import control

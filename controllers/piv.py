@@ -118,9 +118,25 @@ class PIV:
         velocity = self.velocity.step(gap_meas_m)
         return self._kff * ref_m + self._kp * error + self.integrator.step(error) - self._kv * velocity
 
+    #: the law as ``step`` evaluates it, in its order, and ``reset`` (what ``describe`` prints):
+    #: a client that does these float64 operations in this order reproduces the law bit for bit
+    LAW = (
+        "e = r - y",
+        "v = b0*y + z1;  z1 = b1*y - a1*v + z2;  z2 = b2*y - a2*v  (the velocity filter: num_z, den_z; DF2T)",
+        "u = ((kff*r + kp*e) + i) - kv*v",
+        "i = min(max(i + ki*dt*e, -limit_A), limit_A)  (after u: forward Euler, u[k] uses i[k])",
+    )
+    RESET = (
+        "i = initial_A",
+        "at rest at the starting gap y0 (START's gap): v0 = ((b0 + b1) + b2)/((a0 + a1) + a2)*y0; "
+        "z2 = b2*y0 - a2*v0; z1 = z2 + (b1*y0 - a1*v0)  (all zero if y0 = 0)",
+    )
+
     def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:
-        """(the gains as JSON, table rows of name, value, unit) for ``maglev design piv``."""
+        """(the gains as JSON, table rows of name, value, unit) for ``maglev design piv``: every
+        constant a client needs to reproduce the law exactly, and the law's order (``LAW``, ``RESET``)."""
         d = self.design
+        integrator = self.integrator
         gains = {
             "kp": d.kp_A_per_m,
             "ki": d.ki_A_per_m_s,
@@ -129,13 +145,17 @@ class PIV:
             "gap_m": d.gap_m,
             "velocity_filter": {"omega": d.velocity_filter.omega_rad_s, "zeta": d.velocity_filter.zeta},
             "discrete": {"velocity_filter": self.velocity.coefficients()},
-            "units": {"kp": "A/m", "ki": "A/(m·s)", "kv": "A·s/m", "kff": "A/m"},
+            "integrator": {"limit_A": integrator.high, "initial_A": integrator.initial},
+            "law": list(self.LAW),
+            "reset": list(self.RESET),
+            "units": {"kp": "A/m", "ki": "A/(m·s)", "kv": "A·s/m", "kff": "A/m", "limit_A": "A", "initial_A": "A"},
         }
         rows = [
             ("Kp", d.kp_A_per_m, "A/m"),
             ("Ki", d.ki_A_per_m_s, "A/(m·s)"),
             ("Kv", d.kv_A_s_per_m, "A·s/m"),
             ("Kff", d.kff_A_per_m, "A/m"),
+            ("integral limit", integrator.high, "A"),
         ]
         return gains, rows
 

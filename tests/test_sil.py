@@ -919,32 +919,101 @@ EXAMPLE_C = Path(__file__).resolve().parent.parent / "examples" / "sil-c"
 C_CLIENT_DURATION_S = float(os.environ.get("MAGLEV_SIL_C_DURATION_S", "2"))
 
 
-def test_the_c_client_in_lock_step_reproduces_the_in_process_piv_bit_for_bit(tmp_path, processes):
-    """examples/sil-c, built with its Makefile by the system's C compiler, against `--pace none`."""
+@pytest.fixture(scope="module")
+def c_client(tmp_path_factory):
+    """examples/sil-c built with its Makefile by the system's C compiler (in a copy): a function of
+    (port, rate [Hz], timeout [s]) that starts it with the constants `maglev design piv --rate HZ
+    --json` prints."""
     if shutil.which("make") is None or shutil.which(os.environ.get("CC", "cc")) is None:
         pytest.skip("no C compiler (cc) or make on this machine")
-    build = tmp_path / "sil-c"
-    shutil.copytree(EXAMPLE_C, build, ignore=shutil.ignore_patterns("piv_client"))
+    build = tmp_path_factory.mktemp("sil-c")
+    shutil.copytree(EXAMPLE_C, build, dirs_exist_ok=True, ignore=shutil.ignore_patterns("piv_client", "*.json"))
     made = subprocess.run(["make", "-C", str(build)], capture_output=True, text=True)
     assert made.returncode == 0 and "warning" not in made.stderr, made.stderr
-    overrides = PIV | {"duration_s": C_CLIENT_DURATION_S, "seed": 11}
-    options = ServeOptions(port=0, pace="none", timeout_s=30.0)
-    with SilServer("servo", overrides, options, out=tmp_path / "o") as server:
-        client = subprocess.Popen(
-            [str(build / "piv_client"), "127.0.0.1", str(server.address[1])],
+    started = []
+
+    def start(port: int, rate_hz: float = 1000.0, timeout_s: float = 30.0) -> subprocess.Popen:
+        constants = build / f"piv-{rate_hz:g}.json"
+        if not constants.exists():
+            constants.write_text(design_json("piv", rate_hz))
+        proc = subprocess.Popen(
+            [str(build / "piv_client"), "127.0.0.1", str(port), str(constants), f"{timeout_s:g}"],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
-        try:
-            served = server.run()
-        finally:
-            out, err = client.communicate(timeout=30)
-    samples = round(C_CLIENT_DURATION_S * 1000)
-    assert client.returncode == 0 and f"{samples} ticks answered" in out, err
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=30)
+
+
+def design_json(law: str, rate_hz: float) -> str:
+    """What `maglev design LAW --rate HZ --json` prints (through the command's entry function)."""
+    import io
+
+    from maglev.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["design", law, "--rate", f"{rate_hz:g}", "--json"]) == 0
+    return out.getvalue()
+
+
+def serve_c_client(tmp_path, c_client, overrides, rate_hz: float, port: int = 0, before=None):
+    """A lock-step session with the C client: (served, the client's stdout, stderr, exit code)."""
+    options = ServeOptions(port=port, pace="none", timeout_s=30.0)
+    client = before
+    with SilServer("servo", overrides, options, out=tmp_path / "o") as server:
+        client = client or c_client(server.address[1], rate_hz)
+        served = server.run()
+    out, err = client.communicate(timeout=30)
+    return served, out, err, client.returncode
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 500.0, 250.0])
+def test_the_c_client_in_lock_step_reproduces_the_in_process_piv_bit_for_bit(tmp_path, c_client, rate_hz):
+    """examples/sil-c against `--pace none` at three rates: its period from START, its constants from
+    `maglev design piv --rate HZ --json`; the twin's trace is `maglev run`'s bit for bit."""
+    overrides = PIV | {"duration_s": C_CLIENT_DURATION_S, "seed": 11, "rate_hz": rate_hz}
+    served, out, err, code = serve_c_client(tmp_path, c_client, overrides, rate_hz)
+    samples = round(C_CLIENT_DURATION_S * rate_hz)
+    assert code == 0 and f"{samples} ticks answered" in out, err
     assert served.result.outcome.status is RunStatus.OK and len(served.result.trace) == samples
-    assert served.statistics["protocol"] == 2
+    assert served.statistics["protocol"] == 3 and served.statistics["period_ms"] == pytest.approx(1e3 / rate_hz)
     assert_counts_add_up(served.statistics, samples)
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_the_c_client_refuses_a_twin_at_another_rate_and_says_no_twin_with_exit_3(tmp_path, c_client):
+    overrides = PIV | {"duration_s": 0.1, "rate_hz": 500.0}
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=0.5), out=tmp_path / "o") as server:
+        client = c_client(server.address[1], 1000.0)
+        served = server.run()
+    _, err = client.communicate(timeout=30)
+    assert client.returncode == 2 and "--rate 500" in err
+    assert served.result.outcome.status is RunStatus.NO_CONTROLLER
+    lonely = c_client(free_port(), 1000.0, timeout_s=0.3)
+    _, err = lonely.communicate(timeout=30)
+    assert lonely.returncode == 3 and "no twin answered" in err  # as `maglev client`
+
+
+@pytest.mark.slow  # waits 12 s for the twin on purpose
+def test_the_c_client_started_12_s_before_the_twin_is_served(tmp_path, c_client):
+    """A client started well before its twin (a loaded machine took 13.6 s to start one) waits
+    for it, its announcements refused meanwhile, and its run is the in-process one."""
+    port = free_port()
+    client = c_client(port, 1000.0, timeout_s=60.0)
+    time.sleep(12.0)
+    assert client.poll() is None  # still waiting
+    overrides = PIV | {"duration_s": 1.0, "seed": 2}
+    served, out, err, code = serve_c_client(tmp_path, c_client, overrides, 1000.0, port=port, before=client)
+    assert code == 0 and "1000 ticks answered" in out, err
+    assert served.result.outcome.status is RunStatus.OK
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
 
@@ -1186,3 +1255,20 @@ def test_no_twin_is_exit_3_after_the_clients_timeout(capsys):
     assert client_command(PIV, scenario=None, host="127.0.0.1", port=free_port(), timeout_s=0.3) == 3
     assert 0.3 <= time.monotonic() - began < 5.0
     assert "no twin answered within 0.3 s" in capsys.readouterr().out
+
+
+# ---- what `maglev design` gives a client ------------------------------------------------------------
+def test_maglev_design_prints_every_constant_of_piv_and_lqr_exactly():
+    """The JSON holds the design's float64 exactly (it parses back to the law's own numbers), the
+    integral's limit and initial value, the law's order and its reset; `maglev design lqr` exists."""
+    piv = json.loads(design_json("piv", 500.0))
+    law = build_controller(RunConfig(controller="piv", rate_hz=500.0))
+    assert piv["dt_s"] == law.dt == 0.002
+    assert (piv["kp"], piv["ki"], piv["kv"], piv["kff"]) == (law._kp, law.design.ki_A_per_m_s, law._kv, law._kff)
+    assert piv["integrator"] == {"limit_A": law.integrator.high, "initial_A": 0.0} and law.integrator.low == -1.0
+    assert piv["discrete"]["velocity_filter"]["num_z"] == law.velocity.num_z.tolist()
+    assert any("forward Euler" in line for line in piv["law"]) and piv["reset"]
+    lqr = json.loads(design_json("lqr", 1000.0))
+    lqr_law = build_controller(RunConfig(controller="lqr"))
+    assert lqr["K_x"] == lqr_law.design.K_x.tolist() and lqr["K_q"] == lqr_law.design.K_q
+    assert lqr["current_limits_A"] == [0.0, 3.0] and lqr["operating_gap_m"] == lqr_law.operating_gap_m
