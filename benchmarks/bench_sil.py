@@ -1,91 +1,50 @@
-"""Software in the loop on loopback (issue 16): round-trip time, tick jitter and deadline misses
-of ``maglev serve`` driven by ``maglev client``, against a bare 1 ms Python loop on the same
-machine and the published figure for one on stock Linux.
+"""Software in the loop on loopback (issues 16, 35): what a lab needs to trust the real-time link.
 
-    period σ   = standard deviation of the interval between successive tick starts [µs]
-    lateness   = a tick's start after its due time t_0 + k·T [µs]
-    RTT        = observation sent → reply's arrival (kernel stamp) [µs]
-    other work = the machine's busy cores during the session, less the twin's and the client's
+One command measures, for the C example (``examples/sil-c``) and ``maglev client``, at 1 kHz and
+500 Hz, as the machine is and with a spinning process on every core (``--hogs``):
 
-Run: ``python -m benchmarks.bench_sil [--json]``.
+    deadline misses   = ticks without a reply by their deadline (0.9·T after the send) / ticks
+    RTT               = observation sent → reply's arrival (kernel stamp), p50 / p99 / max, the late
+                        replies included (a reply that never came is a miss, not a round trip)
+    lateness          = a tick's start after its due time t_0 + k·T, p50 / p99 / max
+    jitter            = σ of the interval between successive tick starts
+    idle              = lock-step, a client that takes 1 ms a reply: the twin's processor time over
+                        the run's wall time (a waiting twin sleeps: it must be a small fraction)
+
+and prints (``--out FILE``: also writes) one Markdown table, with the machine and its load
+average (``uptime``'s) before and after, so that a run on an idle machine can be told from one
+on a busy one.
+
+Run: ``python -m benchmarks.bench_sil [--duration 60] [--rates 1000,500] [--out FILE] [--json]``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
-import re
+import shutil
 import socket
 import subprocess
 import sys
 import tempfile
 import time
-from array import array
-from contextlib import contextmanager, nullcontext
+from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
-
 from benchmarks.common import machine
-from maglev.scenarios import registry
-from maglev.scenarios.scenario import run_scenario
-from maglev.sil.scheduling import short_time_slice, timer_slack
-from maglev.sil.stats import machine_busy_s, percentiles_us
 
-#: a 1 ms Python loop on stock Linux: σ of its period, about 55 µs (the figure the issue cites)
-PUBLISHED_PERIOD_STD_US = 55.0
-SESSION = {"controller": "piv", "duration_s": 10.0}
-
-
-def bare_loop(duration_s: float = 5.0, tuned: bool = False, period_s: float = 1e-3) -> dict:
-    """A time-triggered Python loop that does nothing but sleep until each tick is due; ``tuned``:
-    with the twin's scheduler requests (1 ns timer slack, 0.1 ms time slice).  ``machine_busy_cores``
-    is /proc/stat's, sampled at the kernel's tick: it undercounts short bursts such as this loop's."""
-    starts, lateness = array("d"), array("d")
-    busy_from, wall_from = machine_busy_s(), time.monotonic()
-    with timer_slack() if tuned else nullcontext(), short_time_slice() if tuned else nullcontext():
-        origin = time.perf_counter()
-        for k in range(1, round(duration_s / period_s) + 1):
-            due = origin + k * period_s
-            delay = due - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            now = time.perf_counter()
-            starts.append(now)
-            lateness.append(now - due)
-    busy = None if busy_from is None else (machine_busy_s() - busy_from) / (time.monotonic() - wall_from)
-    return {
-        "ticks": len(starts),
-        "period_std_us": float(np.std(np.diff(starts)) * 1e6),
-        "lateness_us": percentiles_us(lateness),
-        "machine_busy_cores": busy,
-    }
-
-
-def bare_loops(repeats: int = 3, duration_s: float = 2.0) -> dict:
-    """``bare_loop`` default and tuned, interleaved ``repeats`` times (the machine's load drifts);
-    each figure the median over the repeats."""
-    runs = {"default": [], "tuned": []}
-    for _ in range(repeats):
-        for name in runs:
-            runs[name].append(bare_loop(duration_s, tuned=name == "tuned"))
-    return {
-        name: {
-            "period_std_us": float(np.median([r["period_std_us"] for r in rs])),
-            "lateness_us": {
-                key: float(np.median([r["lateness_us"][key] for r in rs])) for key in ("p50", "p99", "max")
-            },
-            "machine_busy_cores": float(np.median([r["machine_busy_cores"] or 0.0 for r in rs])),
-        }
-        for name, rs in runs.items()
-    }
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE_C = ROOT / "examples" / "sil-c"
+MAGLEV = [sys.executable, "-m", "maglev"]
+#: the think time of the idle session's client [s]
+THINK_S = 1e-3
 
 
 @contextmanager
 def cpu_hogs(count: int | None = None):
-    """``count`` (default: one per core) processes that spin at 100 % while inside: a
-    reproducible neighbour for the wake-up latency of a sleeping thread."""
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count or os.cpu_count())]
+    """``count`` (default: one per core) processes that spin at 100 % while inside."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count or os.cpu_count() or 1)]
     try:
         time.sleep(0.5)  # running, and their slices in steady state
         yield
@@ -101,119 +60,193 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-def session(pace: str = "realtime", settings: dict = SESSION) -> dict:
-    """``maglev serve servo`` and ``maglev client`` as two processes on loopback: the server's
-    metrics.json, the client's processor time and the cores other work kept busy."""
+def build_c_client(directory: Path) -> Path:
+    """examples/sil-c built with its Makefile in ``directory``; the binary."""
+    shutil.copytree(EXAMPLE_C, directory, dirs_exist_ok=True, ignore=shutil.ignore_patterns("piv_client", "*.json"))
+    subprocess.run(["make", "-s", "-C", str(directory)], check=True)
+    return directory / "piv_client"
+
+
+def design_constants(directory: Path, rate_hz: float) -> Path:
+    """``maglev design piv --rate HZ --json``, written where the C client reads it."""
+    path = directory / f"piv-{rate_hz:g}.json"
+    if not path.exists():
+        out = subprocess.run(
+            [*MAGLEV, "design", "piv", "--rate", f"{rate_hz:g}", "--json"], check=True, capture_output=True
+        )
+        path.write_bytes(out.stdout)
+    return path
+
+
+def session(client: list[str], rate_hz: float, duration_s: float, pace: str = "realtime") -> dict:
+    """``maglev serve servo`` (PIV's settings, ``rate_hz``) driven by ``client`` (its arguments after
+    the port); the server's metrics.json."""
     port = str(_free_port())
-    options = ["--controller", settings["controller"], "--duration", str(settings["duration_s"])]
     with tempfile.TemporaryDirectory() as directory:
         out = Path(directory) / "run"
         server = subprocess.Popen(
             [
-                sys.executable,
-                "-m",
-                "maglev",
+                *MAGLEV,
                 "serve",
                 "servo",
-                *options,
-                "--pace",
-                pace,
-                "--port",
-                port,
-                "--timeout",
-                "60",
-                "--out",
-                str(out),
-            ],
+                "--controller",
+                "piv",
+                "--rate",
+                f"{rate_hz:g}",
+                "--duration",
+                f"{duration_s:g}",
+            ]
+            + ["--pace", pace, "--port", port, "--timeout", "60", "--out", str(out)],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
-        client = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "maglev",
-                "client",
-                "--controller",
-                settings["controller"],
-                "--port",
-                port,
-                "--timeout",
-                "60",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
+        remote = subprocess.Popen(
+            [arg.replace("{port}", port) for arg in client], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
         try:
-            _, server_err = server.communicate(timeout=300)
-            client_out, _ = client.communicate(timeout=60)
+            _, server_err = server.communicate(timeout=duration_s * 3 + 120)
+            _, client_err = remote.communicate(timeout=60)
         finally:
-            for proc in (server, client):
+            for proc in (server, remote):
                 if proc.poll() is None:
                     proc.kill()
                     proc.communicate()
-        if server.returncode != 0:
-            raise RuntimeError(f"maglev serve failed: {server_err}")
-        metrics = json.loads((out / "metrics.json").read_text())
-    sil = metrics["sil"]
-    client_cpu_s = float(re.search(r"\(([\d.]+) s of CPU\)", client_out).group(1))
-    others = None
-    if sil["machine_busy_cores"] is not None:
-        others = sil["machine_busy_cores"] - (sil["twin_cpu_s"] + client_cpu_s) / metrics["wall_time_s"]
+        if server.returncode != 0 or remote.returncode != 0:
+            raise RuntimeError(f"the session failed: {server_err} {client_err}")
+        return json.loads((out / "metrics.json").read_text())
+
+
+def clients(build: Path, rate_hz: float) -> dict[str, list[str]]:
+    """The two clients' command lines for ``rate_hz`` ({port}: the twin's)."""
     return {
-        "sil": sil,
-        "wall_time_s": metrics["wall_time_s"],
-        "status": metrics["status"],
-        "tracking_rms_error_mm": metrics["metrics"]["tracking_rms_error_mm"],
-        "client_cpu_s": client_cpu_s,
-        "other_work_cores": others,
+        "C example": [str(build / "piv_client"), "127.0.0.1", "{port}", str(design_constants(build, rate_hz)), "60"],
+        "maglev client": [*MAGLEV, "client", "--controller", "piv", "--rate", f"{rate_hz:g}", "--port", "{port}"],
     }
 
 
-def main() -> dict:
-    print(f"machine: {machine()}")
-    result = {"bare_loop": bare_loops()}
-    with cpu_hogs():
-        result["bare_loop_hogs"] = bare_loops()
-    print(
-        f"a bare 1 ms Python loop (median of 3 × 2 s; published for stock Linux: period σ ≈ "
-        f"{PUBLISHED_PERIOD_STD_US:g} µs)"
-    )
-    for key, where in (("bare_loop", "as the machine is"), ("bare_loop_hogs", "a spinning process a core")):
-        for name, b in result[key].items():
-            late, label = b["lateness_us"], f"{where}, {name}"
-            print(
-                f"  {label:<36} period σ {b['period_std_us']:6.1f} µs; lateness p50 {late['p50']:5.0f} "
-                f"p99 {late['p99']:6.0f} max {late['max']:6.0f} µs; machine busy "
-                f"{b['machine_busy_cores']:.2f} cores"
-            )
-    in_process = run_scenario(registry.get("servo"), SESSION, progress=False).runs[0][2]["tracking_rms_error_mm"]
-    result["in_process_rms_mm"] = in_process
-    for pace in ("realtime", "none"):
-        s = result[f"sil_{pace}"] = session(pace)
-        sil, rtt = s["sil"], s["sil"]["rtt_us"]
-        print(
-            f"SIL, pace {pace}: {sil['ticks']} ticks in {s['wall_time_s']:.2f} s, {sil['deadline_misses']} deadline "
-            f"misses ({100 * sil['deadline_miss_fraction']:.2f} %); RTT p50 {rtt['p50']:.0f} p99 {rtt['p99']:.0f} "
-            f"max {rtt['max']:.0f} µs; twin {sil['twin_cpu_s']:.2f} s CPU, client {s['client_cpu_s']:.2f} s; other "
-            f"work {max(s['other_work_cores'], 0.0):.2f} cores"
+#: a client that thinks THINK_S per reply: maglev's PIV, slowed (``--controller slow_piv:slow``)
+SLOW_CLIENT = f"""
+import time
+from maglev.sim.builtin import PIVParams, piv
+
+def slow(params: PIVParams, plant):
+    law = piv(params, plant)
+    step = law.step
+
+    def thinking(t_s, ref_m, gap_meas_m):
+        time.sleep({THINK_S!r})
+        return step(t_s, ref_m, gap_meas_m)
+
+    law.step = thinking
+    return law
+
+slow.Params = PIVParams
+"""
+
+
+def idle_session(directory: Path, duration_s: float) -> dict:
+    """Lock-step with a client that takes THINK_S a reply: the server's metrics.json."""
+    (directory / "slow_piv.py").write_text(SLOW_CLIENT)
+    previous = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(directory), previous]))
+    try:
+        return session(
+            [*MAGLEV, "client", "--controller", "slow_piv:slow", "--port", "{port}"], 1000.0, duration_s, "none"
         )
-        if "jitter_us" in sil:
-            j = sil["jitter_us"]
-            print(
-                f"  tick jitter: period σ {j['period_std']:.1f} µs; lateness p50 {j['lateness_p50']:.0f} "
-                f"p99 {j['lateness_p99']:.0f} max {j['lateness_max']:.0f} µs; {sil['overruns']} overruns"
-            )
-        print(
-            f"  tracking RMS {s['tracking_rms_error_mm'] * 1e3:.3f} µm against {in_process * 1e3:.3f} µm "
-            f"in-process ({100 * (s['tracking_rms_error_mm'] / in_process - 1):+.2f} %)"
+    finally:
+        if previous is None:
+            del os.environ["PYTHONPATH"]
+        else:
+            os.environ["PYTHONPATH"] = previous
+
+
+def row(label: str, metrics: dict) -> dict:
+    sil = metrics["sil"]
+    rtt, jitter = sil["rtt_with_late_us"], sil.get("jitter_us") or {}
+    return {
+        "session": label,
+        "ticks": sil["ticks"],
+        "misses": sil["deadline_misses"],
+        "miss_percent": 100 * (sil["deadline_miss_fraction"] or 0.0),
+        "rtt_us": [rtt["p50"], rtt["p99"], rtt["max"]],
+        "lateness_us": [jitter.get("lateness_p50"), jitter.get("lateness_p99"), jitter.get("lateness_max")],
+        "period_std_us": jitter.get("period_std"),
+        "overruns": sil.get("overruns"),
+        "kernel_drops": sil["kernel_drops"],
+        "twin_cpu_percent": 100 * sil["twin_cpu_s"] / metrics["wall_time_s"],
+        "machine_busy_cores": sil["machine_busy_cores"],
+        "status": metrics["status"],
+    }
+
+
+def _us(values) -> str:
+    return " / ".join("–" if v is None else f"{v:,.0f}".replace(",", " ") for v in values)
+
+
+def table(rows: list[dict]) -> str:
+    lines = [
+        "| session | ticks | deadline misses | RTT p50 / p99 / max (µs, late replies in) "
+        "| lateness p50 / p99 / max (µs) | period σ (µs) | overruns | kernel drops | twin CPU / wall "
+        "| machine busy (cores) |",
+        "|---|---:|---:|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        sigma = "–" if r["period_std_us"] is None else f"{r['period_std_us']:.0f}"
+        busy = "?" if r["machine_busy_cores"] is None else f"{r['machine_busy_cores']:.2f}"
+        lines.append(
+            f"| {r['session']} | {r['ticks']} | {r['misses']} ({r['miss_percent']:.2f} %) | {_us(r['rtt_us'])} | "
+            f"{_us(r['lateness_us'])} | {sigma} | {'–' if r['overruns'] is None else r['overruns']} | "
+            f"{r['kernel_drops']} | {r['twin_cpu_percent']:.0f} % | {busy} |"
         )
+    return "\n".join(lines)
+
+
+def load_average() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"load average {one:.2f}, {five:.2f}, {fifteen:.2f}"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_sil", description=__doc__.split("\n")[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="each real-time session [s] (default 60)")
+    parser.add_argument("--rates", default="1000,500", help="control rates [Hz] (default 1000,500)")
+    parser.add_argument("--no-hogs", action="store_true", help="skip the sessions with a spinning process a core")
+    parser.add_argument("--out", help="also write the table (Markdown) here")
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON too")
+    args = parser.parse_args(argv)
+    rates = [float(rate) for rate in args.rates.split(",")]
+    header = [f"machine: {machine()}", f"before: {load_average()}"]
+    print("\n".join(header), flush=True)
+    rows = []
+    with tempfile.TemporaryDirectory() as directory:
+        build = Path(directory)
+        build_c_client(build)
+        plan = [(rate, name, False) for rate in rates for name in ("C example", "maglev client")]
+        if not args.no_hogs:
+            plan += [(rates[0], name, True) for name in ("C example", "maglev client")]
+        for rate, name, hogs in plan:
+            label = f"{name}, {rate:g} Hz" + (", a spinning process a core" if hogs else "")
+            command = clients(build, rate)[name]
+            if hogs:
+                with cpu_hogs():
+                    metrics = session(command, rate, args.duration)
+            else:
+                metrics = session(command, rate, args.duration)
+            rows.append(row(label, metrics))
+            print(table(rows[-1:]).splitlines()[-1], flush=True)
+        idle = idle_session(build, min(args.duration, 10.0))
+        rows.append(row(f"lock-step, a client thinking {THINK_S * 1e3:g} ms a reply (idle check)", idle))
+    footer = [f"after: {load_average()}", f"command: python -m benchmarks.bench_sil --duration {args.duration:g}"]
+    text = "\n".join([*header, "", table(rows), "", *footer])
+    print("\n" + text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    result = {"machine": machine(), "rows": rows, "duration_s": args.duration}
+    if args.json:
+        json.dump(result, sys.stdout, indent=2)
     return result
 
 
 if __name__ == "__main__":
-    result = main()
-    if "--json" in sys.argv:
-        json.dump(result, sys.stdout, indent=2)
+    main()

@@ -123,6 +123,8 @@ def _jsonable(value):
 
 
 # ---- one run ---------------------------------------------------------------------------------
+#: trace.csv's numbers: 17 significant digits, which every float64 needs to be read back exactly
+LOSSLESS_FORMAT = "%.17g"
 #: trace.csv's columns: (name, trace column, scale); error_mm is r − x_b
 CSV_COLUMNS = (
     ("time_s", "time_s", 1.0),
@@ -151,7 +153,7 @@ def trace_table(result) -> dict[str, np.ndarray]:
 def write_run(result, out_dir: Path, metrics: dict, extra: dict | None = None) -> None:
     """trace.csv and metrics.json in ``out_dir``."""
     out_dir = Path(out_dir)
-    write_csv_atomic(out_dir / "trace.csv", trace_table(result))
+    write_csv_atomic(out_dir / "trace.csv", trace_table(result), fmt=LOSSLESS_FORMAT)
     payload = {"config": result.config.as_dict(), "metrics": metrics} | result.summary() | (extra or {})
     write_json_atomic(out_dir / "metrics.json", payload)
 
