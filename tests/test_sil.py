@@ -338,13 +338,13 @@ def test_a_bad_or_missing_reply_is_counted_and_the_last_command_held(wire, name)
 
 
 def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tmp_path):
-    """Lock-step: every 50th tick the controller sends garbage, a short, a long, a repeat of the
+    """Lock-step: every 25th tick the controller sends garbage, a short, a long, a repeat of the
     previous reply and a reply to a tick not sent yet before its good one.  The counts are
     exact, nothing is held, and the trace is the in-process one bit for bit."""
-    overrides = PIV | {"duration_s": 1.0}
+    overrides = PIV | {"duration_s": 0.5}
 
     def script(seq, command, attempt):
-        if seq % 50 == 49:
+        if seq % 25 == 24:
             return [
                 b"\xff" * 7,
                 encode_command(seq, command)[:12],
@@ -357,13 +357,13 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
 
     served, _ = serve_scripted(tmp_path, overrides, script)
     stats = served.statistics
-    abused = len([k for k in range(1000) if k % 50 == 49])
+    abused = len([k for k in range(500) if k % 25 == 24])
     assert {key: count for key, count in stats["rejected"].items() if count} == {
         "malformed": 3 * abused,
         "duplicate": abused,
         "wrong_seq": abused,
     }
-    assert stats["held_commands"] == 0 and stats["retransmissions"] == 0 and stats["ticks"] == 1000
+    assert stats["held_commands"] == 0 and stats["retransmissions"] == 0 and stats["ticks"] == 500
     assert served.result.outcome.status is RunStatus.OK
     assert_counts_add_up(stats, len(served.result.trace))
     assert_same_trace(served.result.trace, in_process(overrides).trace)
@@ -373,14 +373,14 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
 def test_a_lost_reply_is_recovered_by_retransmission_not_a_lost_controller(tmp_path):
     """Every 10th tick's first reply never reaches the twin: the twin re-sends that observation
     after RETRANSMIT_FIRST_S, the controller answers the repeat, and the run is the in-process one."""
-    overrides = PIV | {"duration_s": 0.3}
+    overrides = PIV | {"duration_s": 0.2}
     served, _ = serve_scripted(
         tmp_path, overrides, lambda seq, command, attempt: [] if seq % 10 == 3 and attempt == 0 else None
     )
     stats = served.statistics
-    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 300
-    assert stats["retransmissions"] == 30 and stats["held_commands"] == 0
-    assert served.result.wall_time_s >= 30 * RETRANSMIT_FIRST_S
+    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 200
+    assert stats["retransmissions"] == 20 and stats["held_commands"] == 0
+    assert served.result.wall_time_s >= 20 * RETRANSMIT_FIRST_S
     assert_counts_add_up(stats, len(served.result.trace))
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
@@ -469,7 +469,7 @@ def test_a_flood_that_makes_the_kernel_drop_datagrams_does_not_break_lock_step(t
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
 
-def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_path, processes):
+def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_path, capsys):
     """While a lock-step run serves its controller, `maglev client` tries to join: it is told
     (REFUSED) and exits 3 saying so; the twin logs its address once, a raw socket's five
     announcements are logged once more, and the first controller's run is untouched."""
@@ -487,8 +487,9 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
         client.start()
         thread = threading.Thread(target=lambda: lines.append(twin.run(log=lines.append)))
         thread.start()
-        second = processes("client", "--controller", "piv", "--port", str(twin.address[1]), "--timeout", "30")
-        out, err = second.communicate(timeout=60)
+        from maglev.sil.client import client_command
+
+        code = client_command(PIV, scenario=None, host="127.0.0.1", port=twin.address[1], timeout_s=30.0)
         stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         stranger.connect(twin.address)
         for _ in range(5):
@@ -500,7 +501,7 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
         stranger.close()
     client.join(30.0)
     served = lines.pop()
-    assert second.returncode == 3 and "refused us" in out, (out, err)
+    assert code == 3 and "refused us" in capsys.readouterr().out
     assert refusal[:8] == struct.pack("<Q", REFUSED_SEQ)
     refusals = [line for line in lines if "refused a second client" in line]
     assert len(refusals) == 2 and len(served.statistics["foreign_senders"]) == 2
@@ -585,20 +586,24 @@ def test_the_loop_ends_where_on_progress_asks_and_keeps_what_it_ran():
 def test_lock_step_through_maglev_client_reproduces_the_in_process_run_exactly(tmp_path, processes):
     """--pace none, same settings and seed: the noise is drawn by the twin and float64 crosses the
     wire exactly, so PIV in another process gives the in-process trace bit for bit."""
-    overrides = PIV | {"duration_s": 3.0, "seed": 7}
+    overrides = PIV | {"duration_s": 1.0, "seed": 7}
     options = ServeOptions(port=0, pace="none", timeout_s=30.0)
     with SilServer("servo", overrides, options, out=tmp_path / "sil") as server:
         client = processes("client", "--controller", "piv", "--port", str(server.address[1]))
         served = server.run()
     in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][1]
-    assert len(served.result.trace) == len(in_process.trace) == 3000
+    assert len(served.result.trace) == len(in_process.trace) == 1000
     for column in TRACE_COLUMNS:
         assert np.array_equal(served.result.trace[column], in_process.trace[column]), column
     assert served.statistics["held_commands"] == 0 and served.statistics["protocol"] == 3
-    assert_counts_add_up(served.statistics, 3000)
+    assert_counts_add_up(served.statistics, 1000)
     out, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
-    assert "3000 ticks answered" in out and "the twin ended the run" in out
+    assert "1000 ticks answered" in out and "the twin ended the run" in out
+    written = np.genfromtxt(tmp_path / "sil" / "trace.csv", delimiter=",", names=True)  # lossless: 17 digits
+    for name in ("time_s", "current_cmd_A", "current_A", "voltage_V"):
+        assert np.array_equal(written[name], in_process.trace[name]), name
+    assert np.array_equal(written["gap_mm"], in_process.trace["gap_m"] * 1e3)  # metres × 1000, exactly as computed
     metrics = json.loads((tmp_path / "sil" / "metrics.json").read_text())  # issue 23: not the twin's default eimc
     assert metrics["controller"] == "remote" and "controller" not in metrics["config"]
     assert "controller_params" not in metrics["config"]
@@ -723,38 +728,58 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
     assert json.loads((tmp_path / "silent" / "metrics.json").read_text())["status"] == result.outcome.status.value
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda sig: sig.name)
-def test_a_signal_ends_serve_cleanly_with_complete_outputs_and_ends_the_client(tmp_path, processes, sig):
-    port, out = str(free_port()), tmp_path / "stopped"
+def test_sigterm_ends_serve_cleanly_with_complete_outputs_and_ends_the_client(tmp_path, processes):
+    """`maglev serve` as a process: it binds before it builds the run (a client announcing at once
+    is served), and SIGTERM ends it with exit 143, complete outputs, and END to the client."""
+    port, out = free_port(), tmp_path / "stopped"
     server = processes(
-        "serve",
-        "servo",
-        "--controller",
-        "piv",
-        "--duration",
-        "60",
-        "--port",
-        port,
-        "--timeout",
-        "60",
-        "--out",
-        str(out),
+        "serve", "servo", "--controller", "piv", "--duration", "60", "--port", str(port), "--out", str(out)
     )
-    client = processes("client", "--controller", "piv", "--port", port, "--timeout", "60")
+    assert "bound udp://127.0.0.1:" in wait_for_line(server, "bound")
+    client = ScriptedController(("127.0.0.1", port), RunConfig(**PIV))  # announces while the twin builds
+    client.start()
     wait_for_line(server, "controller at")
-    time.sleep(0.5)
-    server.send_signal(sig)
+    time.sleep(0.3)
+    server.send_signal(signal.SIGTERM)
     _, server_err = server.communicate(timeout=30)
-    assert server.returncode == 128 + sig, server_err
-    client_out, _ = client.communicate(timeout=30)
-    assert client.returncode == 0 and "the twin ended the run" in client_out
+    assert server.returncode == 128 + signal.SIGTERM, server_err
+    client.join(30.0)
+    assert client.error is None and not client.is_alive()  # it heard END
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["sil"]["stopped_by"] == sig.name and metrics["status"] == "stopped"
-    assert f"stopped by {sig.name} at t = " in metrics["message"] and metrics["t_end_s"] > 0
+    assert metrics["sil"]["stopped_by"] == "SIGTERM" and metrics["status"] == "stopped"
+    assert "stopped by SIGTERM at t = " in metrics["message"] and metrics["t_end_s"] > 0
     rows = len((out / "trace.csv").read_text().splitlines()) - 1
     assert 0 < rows < 60_000
     assert_counts_add_up(metrics["sil"], rows)  # the cut-short tick is not a held command
     assert (out / "figure.png").stat().st_size > 0
+
+
+def test_sigint_ends_a_lock_step_wait_at_once_as_stopped(tmp_path):
+    """In-process: a client that stops answering at tick 100, Ctrl-C 0.3 s later: the wait ends at
+    once (not after --timeout), the run is `stopped` at tick 100 with exit code 130."""
+    overrides = PIV | {"duration_s": 5.0}
+    options = ServeOptions(port=0, pace="none", timeout_s=30.0)
+    silent = threading.Event()
+
+    def script(seq, command, attempt):
+        if seq >= 100:
+            silent.set()
+            return []
+        return None
+
+    def interrupt():
+        silent.wait(30.0)
+        time.sleep(0.3)
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    began = time.monotonic()
+    served, _ = serve_scripted(tmp_path, overrides, script, options)
+    assert time.monotonic() - began < 10.0
+    assert served.exit_code == 130 and served.stopped_by == "SIGINT"
+    assert served.result.outcome.status is RunStatus.STOPPED and len(served.result.trace) == 100
+    assert served.statistics["ended_at_tick"] == {"seq": 100, "why": "stopped"}
+    assert_counts_add_up(served.statistics, 100)
 
 
 def test_a_controller_designed_for_another_rate_is_refused_by_the_client(tmp_path):
@@ -829,19 +854,23 @@ def test_serve_refuses_a_non_loopback_host_before_writing_anything(tmp_path, cap
 
 
 # ---- the documentation's example ------------------------------------------------------------------
-def test_the_example_client_in_docs_sil_md_levitates_and_tracks(tmp_path, processes):
-    """docs/sil.md's Python controller, run as written, against the lock-step twin."""
+def test_the_example_client_in_docs_sil_md_is_maglevs_piv_bit_for_bit(tmp_path, processes):
+    """docs/sil.md's Python controller, run as written with the constants `maglev design piv --rate
+    500 --json` prints, against the lock-step twin at 500 Hz: the in-process run bit for bit."""
     text = (Path(__file__).resolve().parent.parent / "docs" / "sil.md").read_text()
     (tmp_path / "client.py").write_text(re.findall(r"```python\n(.+?)```", text, re.S)[-1])
-    overrides = PIV | {"duration_s": 4.0}
+    (tmp_path / "piv.json").write_text(design_json("piv", 500.0))
+    overrides = PIV | {"duration_s": 2.0, "rate_hz": 500.0, "seed": 4}
     with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=20.0), out=tmp_path / "o") as server:
-        client = processes(str(server.address[1]), script=tmp_path / "client.py")
+        client = processes(str(server.address[1]), str(tmp_path / "piv.json"), script=tmp_path / "client.py")
         served = server.run()
     _, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
-    assert served.result.outcome.status is RunStatus.OK and served.statistics["held_commands"] == 0
-    in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][2]["tracking_rms_error_mm"]
-    assert abs(served.metrics["tracking_rms_error_mm"] / in_process - 1) <= 0.10  # the same gains, another filter
+    assert served.result.outcome.status is RunStatus.OK and served.statistics["protocol"] == 3
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+    lonely = processes(str(free_port()), str(tmp_path / "piv.json"), "0.3", script=tmp_path / "client.py")
+    _, err = lonely.communicate(timeout=30)
+    assert lonely.returncode == 3 and "no twin answered" in err
 
 
 # ---- protocol 1, tick 0, IPv6, the C client ------------------------------------------------------

@@ -274,8 +274,8 @@ class TwinEndpoint:
                 self._refuse(sender, datagram)
                 continue
             verdict, command = judge_reply(datagram, seq, answered, self.peer_version)
-            if verdict is Verdict.MALFORMED and first_reply:
-                verdict = Verdict.ANNOUNCEMENT  # before any reply, whatever the controller sends announces it
+            if verdict is Verdict.MALFORMED and first_reply and self.peer_version == 1:
+                verdict = Verdict.ANNOUNCEMENT  # protocol 1: before any reply, whatever it sends announces it
             if verdict in (Verdict.ACCEPTED, Verdict.NON_FINITE) and arrival_ns > in_time_ns:
                 verdict = Verdict.LATE  # tick seq's reply, but after its deadline
             if verdict is Verdict.ACCEPTED:

@@ -4,8 +4,11 @@ with its outputs written.
 Inside ``with StopRequest() as stop``, either signal sets ``stop.signal`` (its name) and makes
 ``stop.fileno()`` readable, so a ``select`` that includes it returns at once instead of
 sleeping through a long wait (a silent lock-step controller, a twin waiting for its first
-controller).  Outside the main thread (where Python delivers signals) it installs nothing
-and ``fileno()`` is None.  The previous handlers and wakeup descriptor are restored on exit.
+controller).  Python writes a byte there for *every* signal it catches, not only these two (the
+step watchdog's SIGALRM, a SIGCHLD): a waiter drains it on every wake (:meth:`StopRequest.drain`)
+and reads ``requested`` again, or its waits would return at once from then on.  Outside the main
+thread (where Python delivers signals) it installs nothing and ``fileno()`` is None.  The
+previous handlers and wakeup descriptor are restored on exit.
 """
 
 from __future__ import annotations
