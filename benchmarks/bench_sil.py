@@ -5,7 +5,8 @@ One command measures, for the C example (``examples/sil-c``) and ``maglev client
 
     deadline misses   = ticks without a reply by their deadline (0.9·T after the send) / ticks
     RTT               = observation sent → reply's arrival (kernel stamp), p50 / p99 / max, the late
-                        replies included (a reply that never came is a miss, not a round trip)
+                        replies included (a reply that never came is a miss, not a round trip); the
+                        quickest late reply's (above the budget: a reply in time is never late)
     lateness          = a tick's start after its due time t_0 + k·T, p50 / p99 / max
     jitter            = σ of the interval between successive tick starts
     idle              = lock-step, a client that takes 1 ms a reply: the twin's processor time over
@@ -170,6 +171,7 @@ def row(label: str, metrics: dict) -> dict:
         "misses": sil["deadline_misses"],
         "miss_percent": 100 * (sil["deadline_miss_fraction"] or 0.0),
         "rtt_us": [rtt["p50"], rtt["p99"], rtt["max"]],
+        "late_rtt_min_us": sil["late_rtt_min_us"],
         "lateness_us": [jitter.get("lateness_p50"), jitter.get("lateness_p99"), jitter.get("lateness_max")],
         "period_std_us": jitter.get("period_std"),
         "overruns": sil.get("overruns"),
@@ -187,16 +189,17 @@ def _us(values) -> str:
 def table(rows: list[dict]) -> str:
     lines = [
         "| session | ticks | deadline misses | RTT p50 / p99 / max (µs, late replies in) "
-        "| lateness p50 / p99 / max (µs) | period σ (µs) | overruns | kernel drops | twin CPU / wall "
-        "| machine busy (cores) |",
-        "|---|---:|---:|---|---|---:|---:|---:|---:|---:|",
+        "| quickest late reply (µs) | lateness p50 / p99 / max (µs) | period σ (µs) | overruns | kernel drops "
+        "| twin CPU / wall | machine busy (cores) |",
+        "|---|---:|---:|---|---:|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         sigma = "–" if r["period_std_us"] is None else f"{r['period_std_us']:.0f}"
         busy = "?" if r["machine_busy_cores"] is None else f"{r['machine_busy_cores']:.2f}"
+        overruns = "–" if r["overruns"] is None else r["overruns"]
         lines.append(
             f"| {r['session']} | {r['ticks']} | {r['misses']} ({r['miss_percent']:.2f} %) | {_us(r['rtt_us'])} | "
-            f"{_us(r['lateness_us'])} | {sigma} | {'–' if r['overruns'] is None else r['overruns']} | "
+            f"{_us([r['late_rtt_min_us']])} | {_us(r['lateness_us'])} | {sigma} | {overruns} | "
             f"{r['kernel_drops']} | {r['twin_cpu_percent']:.0f} % | {busy} |"
         )
     return "\n".join(lines)
