@@ -86,8 +86,8 @@ def run_client(controller, options: ClientOptions, description: str = "") -> Cli
     with socket.socket(family, socket.SOCK_DGRAM) as sock:
         sock.connect(address)  # replies go to the twin; datagrams from anyone else are dropped by the kernel
         start = _announce(sock, encode_announcement(description), options.timeout_s, counts)
-        if start is None or start == "busy":
-            return ClientSummary(start or "no_twin", 0, counts.malformed, corrupt=counts.corrupt)
+        if isinstance(start, str):  # no twin, or a busy one
+            return ClientSummary(start, 0, counts.malformed, corrupt=counts.corrupt)
         _check_period(START_V2.unpack_from(start)[5], controller.dt)
         controller.reset(OBSERVATION.unpack_from(start)[3])  # at rest at the gap the ball starts at
         sock.settimeout(options.timeout_s)
@@ -97,9 +97,9 @@ def run_client(controller, options: ClientOptions, description: str = "") -> Cli
         return dataclasses.replace(summary, cpu_s=time.process_time() - cpu_from)
 
 
-def _announce(sock: socket.socket, announcement: bytes, timeout_s: float, counts: _Counts) -> bytes | str | None:
+def _announce(sock: socket.socket, announcement: bytes, timeout_s: float, counts: _Counts) -> bytes | str:
     """Announce every ANNOUNCE_EVERY_S until START arrives: START's payload (checksum checked),
-    ``"busy"`` if the twin refused us, None if nothing came within ``timeout_s``."""
+    ``"busy"`` if the twin refused us, ``"no_twin"`` if nothing came within ``timeout_s``."""
     buffer = bytearray(65536)
     end = time.monotonic() + timeout_s
     next_announcement = time.monotonic()
@@ -124,10 +124,10 @@ def _announce(sock: socket.socket, announcement: bytes, timeout_s: float, counts
         if seq == REFUSED_SEQ:
             return "busy"
         # a tick before START (START lost): dropped, the twin re-sends tick 0 until it is answered
-    return None
+    return "no_twin"
 
 
-def _opened(buffer: bytearray, size: int, counts: _Counts) -> memoryview | None:
+def _opened(buffer: bytearray, size: int, counts: _Counts) -> bytes | memoryview | None:
     """The payload of a datagram of the protocol (checksum checked), or None (counted)."""
     if size not in (TICK_BYTES, START_BYTES):
         counts.malformed += 1

@@ -188,9 +188,9 @@ def parse_announcement(datagram: bytes | memoryview) -> Announcement | None:
     return Announcement(min(version, PROTOCOL_VERSION), "".join(c for c in text if c.isprintable()) or None)
 
 
-def _version(data: bytes) -> int:
+def _version(data: bytes | memoryview) -> int:
     """The version number after the announcement's prefix (0 if none)."""
-    rest = data[len(ANNOUNCE_PREFIX) :]
+    rest = bytes(data[len(ANNOUNCE_PREFIX) :])
     digits = len(rest) - len(rest.lstrip(b"0123456789"))
     return int(rest[:digits]) if 0 < digits <= 9 else 0
 

@@ -97,8 +97,8 @@ def sil_statistics(options, endpoint, remote, clock, period_s: float) -> dict:
         "controller_lost_at_s": None if remote is None else remote.lost_at_s,
     }
     out["rtt_us"]["replies"] = 0 if remote is None else len(remote.rtt_ns)
-    late_s = [] if remote is None else late_round_trips_s(endpoint.late_replies, remote.sent_ns)
-    accepted_s = [] if remote is None else np.asarray(remote.rtt_ns, dtype=float) * 1e-9
+    late_s: np.ndarray = np.empty(0) if remote is None else late_round_trips_s(endpoint.late_replies, remote.sent_ns)
+    accepted_s: np.ndarray = np.empty(0) if remote is None else np.asarray(remote.rtt_ns, dtype=float) * 1e-9
     out["rtt_with_late_us"] = percentiles_us(np.concatenate([accepted_s, late_s])) | {
         "replies": len(accepted_s) + len(late_s)
     }
