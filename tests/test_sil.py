@@ -1301,3 +1301,17 @@ def test_maglev_design_prints_every_constant_of_piv_and_lqr_exactly():
     lqr_law = build_controller(RunConfig(controller="lqr"))
     assert lqr["K_x"] == lqr_law.design.K_x.tolist() and lqr["K_q"] == lqr_law.design.K_q
     assert lqr["current_limits_A"] == [0.0, 3.0] and lqr["operating_gap_m"] == lqr_law.operating_gap_m
+
+
+def test_serve_refuses_a_port_in_use_and_a_bad_scenario_before_writing_anything(tmp_path, capsys):
+    """In-process, through the command's entry function: exit 2, one line naming the field."""
+    from maglev.cli import main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        assert main(["serve", "servo", "--port", str(port), "--out", str(tmp_path / "x")]) == 2
+    assert f"port = {port}" in capsys.readouterr().err
+    assert main(["serve", "no-such-scenario", "--port", "0", "--out", str(tmp_path / "y")]) == 2
+    assert "no-such-scenario" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
