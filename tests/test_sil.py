@@ -1127,8 +1127,9 @@ def test_in_real_time_a_reply_within_its_budget_is_never_counted_missed(tmp_path
 # ---- protocol 3: integrity ---------------------------------------------------------------------
 class CorruptingLink(threading.Thread):
     """A UDP relay between a client and the twin that corrupts one byte (a random one, XOR a random
-    non-zero value) of each datagram with probability ``p``: every datagram to the client, every
-    reply-sized one (20 bytes) to the twin.  Counts what it corrupted, each way."""
+    non-zero value) of each datagram with probability ``p``: ticks and START to the client (not END
+    or REFUSED, after which a client reads no more), every reply-sized one (20 bytes) to the twin.
+    Counts what it corrupted, each way."""
 
     def __init__(self, twin_address, p: float, seed: int):
         super().__init__(daemon=True)
@@ -1162,7 +1163,8 @@ class CorruptingLink(threading.Thread):
                     self.back.send(datagram)
                 elif client is not None:
                     datagram = self.back.recv(65536)
-                    sent, hit = self._maybe_corrupt(datagram)
+                    last = struct.unpack_from("<Q", datagram)[0] in (END_SEQ, REFUSED_SEQ)  # read once, or not at all
+                    sent, hit = (datagram, False) if last else self._maybe_corrupt(datagram)
                     self.to_client += hit
                     self.ticks_to_client += hit and struct.unpack_from("<Q", datagram)[0] < 2**64 - 2**16
                     self.front.sendto(sent, client)
@@ -1315,3 +1317,20 @@ def test_serve_refuses_a_port_in_use_and_a_bad_scenario_before_writing_anything(
     assert main(["serve", "no-such-scenario", "--port", "0", "--out", str(tmp_path / "y")]) == 2
     assert "no-such-scenario" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_the_c_client_through_a_one_percent_corrupting_link_is_bit_for_bit(tmp_path, c_client):
+    """The C example's CRC-32 catches every corrupted datagram (its count and the twin's equal
+    what the link did) and the lock-step run is the in-process one."""
+    overrides = PIV | {"duration_s": 1.0, "seed": 9}
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=tmp_path / "o") as twin:
+        link = CorruptingLink(twin.address, p=0.01, seed=36)
+        link.start()
+        client = c_client(link.port, 1000.0)
+        served = twin.run()
+    out, err = client.communicate(timeout=30)
+    link.close()
+    assert client.returncode == 0 and f"1000 ticks answered, {link.to_client} corrupt datagrams dropped" in out, err
+    assert link.to_twin > 0 and link.ticks_to_client > 0
+    assert served.statistics["rejected"]["corrupt"] == link.to_twin
+    assert_same_trace(served.result.trace, in_process(overrides).trace)

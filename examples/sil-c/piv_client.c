@@ -221,9 +221,12 @@ static double piv_step(const struct constants *c, struct piv *s, double r, doubl
     return command;
 }
 
+/* a recv waits at most this long (at least 1 µs: 0 would mean for ever) */
 static void set_timeout(int fd, double seconds)
 {
     struct timeval tv;
+    if (!(seconds > 1e-6))
+        seconds = 1e-6;
     tv.tv_sec = (time_t)seconds;
     tv.tv_usec = (suseconds_t)((seconds - (double)tv.tv_sec) * 1e6);
     if (tv.tv_sec == 0 && tv.tv_usec == 0)
