@@ -11,6 +11,8 @@ One command measures, for the C example (``examples/sil-c``) and ``maglev client
     jitter            = σ of the interval between successive tick starts
     idle              = lock-step, a client that takes 1 ms a reply: the twin's processor time over
                         the run's wall time (a waiting twin sleeps: it must be a small fraction)
+    bare loop         = the machine's own floor: a Python loop that only sleeps until each 1 ms tick
+                        is due, with the twin's scheduler requests (its lateness, its σ)
 
 and prints (``--out FILE``: also writes) one Markdown table, with the machine and its load
 average (``uptime``'s) before and after, so that a run on an idle machine can be told from one
@@ -30,10 +32,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from array import array
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
+
 from benchmarks.common import machine
+from maglev.sil.scheduling import short_time_slice, timer_slack
+from maglev.sil.stats import machine_busy_s, percentiles_us
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_C = ROOT / "examples" / "sil-c"
@@ -53,6 +60,40 @@ def cpu_hogs(count: int | None = None):
         for hog in hogs:
             hog.kill()
             hog.wait()
+
+
+def bare_loop(duration_s: float, period_s: float = 1e-3) -> dict:
+    """A time-triggered Python loop that does nothing but sleep until each tick is due, with the
+    twin's scheduler requests (1 ns timer slack, 0.1 ms time slice): a ``row`` of its own."""
+    starts, lateness = array("d"), array("d")
+    busy_from, wall_from = machine_busy_s(), time.monotonic()
+    with timer_slack(), short_time_slice():
+        origin = time.monotonic()
+        for k in range(1, round(duration_s / period_s) + 1):
+            due = origin + k * period_s
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            now = time.monotonic()
+            starts.append(now)
+            lateness.append(now - due)
+    wall_s = time.monotonic() - wall_from
+    late = percentiles_us(lateness)
+    return {
+        "session": f"bare {period_s * 1e3:g} ms Python loop (sleep until due), the machine's floor",
+        "ticks": len(starts),
+        "misses": None,
+        "miss_percent": None,
+        "rtt_us": [None] * 3,
+        "late_rtt_min_us": None,
+        "lateness_us": [late["p50"], late["p99"], late["max"]],
+        "period_std_us": float(np.std(np.diff(starts)) * 1e6),
+        "overruns": None,
+        "kernel_drops": None,
+        "twin_cpu_percent": None,
+        "machine_busy_cores": None if busy_from is None else (machine_busy_s() - busy_from) / wall_s,
+        "status": None,
+    }
 
 
 def _free_port() -> int:
@@ -197,10 +238,12 @@ def table(rows: list[dict]) -> str:
         sigma = "–" if r["period_std_us"] is None else f"{r['period_std_us']:.0f}"
         busy = "?" if r["machine_busy_cores"] is None else f"{r['machine_busy_cores']:.2f}"
         overruns = "–" if r["overruns"] is None else r["overruns"]
+        misses = "–" if r["misses"] is None else f"{r['misses']} ({r['miss_percent']:.2f} %)"
+        cpu = "–" if r["twin_cpu_percent"] is None else f"{r['twin_cpu_percent']:.0f} %"
+        drops = "–" if r["kernel_drops"] is None else r["kernel_drops"]
         lines.append(
-            f"| {r['session']} | {r['ticks']} | {r['misses']} ({r['miss_percent']:.2f} %) | {_us(r['rtt_us'])} | "
-            f"{_us([r['late_rtt_min_us']])} | {_us(r['lateness_us'])} | {sigma} | {overruns} | "
-            f"{r['kernel_drops']} | {r['twin_cpu_percent']:.0f} % | {busy} |"
+            f"| {r['session']} | {r['ticks']} | {misses} | {_us(r['rtt_us'])} | {_us([r['late_rtt_min_us']])} | "
+            f"{_us(r['lateness_us'])} | {sigma} | {overruns} | {drops} | {cpu} | {busy} |"
         )
     return "\n".join(lines)
 
@@ -221,7 +264,8 @@ def main(argv: list[str] | None = None) -> dict:
     rates = [float(rate) for rate in args.rates.split(",")]
     header = [f"machine: {machine()}", f"before: {load_average()}"]
     print("\n".join(header), flush=True)
-    rows = []
+    rows = [bare_loop(min(args.duration, 5.0))]
+    print(table(rows).splitlines()[-1], flush=True)
     with tempfile.TemporaryDirectory() as directory:
         build = Path(directory)
         build_c_client(build)

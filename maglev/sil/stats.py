@@ -123,11 +123,17 @@ def format_statistics(stats: dict) -> str:
         f"{stats['retransmissions']} observations re-sent; kernel drops {'?' if drops is None else drops}; "
         "ignored: " + (", ".join(f"{name} {count}" for name, count in stats["rejected"].items() if count) or "none")
     ]
-    rtt = stats["rtt_us"]
+    rtt, late = stats["rtt_us"], stats["rtt_with_late_us"]
     if rtt["replies"]:
+        with_late = ""
+        if late["replies"] > rtt["replies"]:
+            with_late = (
+                f"; with the {late['replies'] - rtt['replies']} late replies: p50 {late['p50']:.0f} µs, "
+                f"p99 {late['p99']:.0f} µs, max {late['max']:.0f} µs"
+            )
         lines.append(
             f"round trip ({rtt['replies']} replies, {stats['arrival_times']} arrival times): p50 "
-            f"{rtt['p50']:.0f} µs, p99 {rtt['p99']:.0f} µs, max {rtt['max']:.0f} µs"
+            f"{rtt['p50']:.0f} µs, p99 {rtt['p99']:.0f} µs, max {rtt['max']:.0f} µs{with_late}"
         )
     jitter = stats.get("jitter_us")
     if jitter and jitter["period_std"] is not None:
