@@ -330,7 +330,21 @@ class EIMC:
         d = self.design
         gains = d.as_dict() | {
             "model_delay_samples": self.delay_n,
+            "operating_gap_m": self.operating_gap_m,
+            "operating_current_A": self.operating_current_A,
             "discrete": {name: getattr(self, name).coefficients() for name in ("k0", "k1", "k2", "k3", "g_star")},
+            "law": [
+                "y = gap_meas - operating_gap_m;  r = ref - operating_gap_m  (deviations)",
+                "y_m0 = G*'s output before its input (G* discretised by ZOH: strictly proper)",
+                "y_m = y_m0 delayed model_delay_samples samples;  e = y - y_m",
+                "v = K1(r - e);  u_m = v - K0(y_m0);  then G* steps with u_m",
+                "u = u_m - K2(e) - K3(y);  I_cmd = operating_current_A + u",
+                "each block: direct form II transposed of its num_z/den_z (as the PIV's filter)",
+            ],
+            "reset": [
+                "at rest at the starting gap, y0 = gap0 - operating_gap_m: K1, K0, K3 at rest with input y0, "
+                "K2 with input 0, G* with input y0/G*(1), the delay line full of y0"
+            ],
             "units": {"gain": "A/m (K3: A·s/m)", "tau": "s", "omega": "rad/s"},
         }
         rows = [
