@@ -1,7 +1,9 @@
-"""Software in the loop (``maglev serve``, ``maglev client``; ``docs/sil.md``): the wire format, the
-datagrams the twin must survive (lost, slow, repeated, flooded, foreign), lock-step against the
-in-process run bit for bit (Python and C clients, protocol 1 and 2), real time within the issue's
-bounds, one meaning per status, counters that add up, and every way a session ends.  Loopback only."""
+"""Software in the loop (``maglev serve``, ``maglev client``; ``docs/sil.md``): the wire format and
+its checksum, the datagrams the twin must survive (lost, slow, repeated, corrupted, flooded,
+foreign), waits that a stray signal cannot cut short, lock-step against the in-process run bit
+for bit (Python and C clients, protocols 1, 2 and 3, at 1 kHz, 500 Hz and 250 Hz), readiness,
+real time within the issue's bounds, one meaning per status, counters that add up, and every way
+a session ends.  Loopback only; refusals in-process, one ``maglev serve`` process (SIGTERM)."""
 
 import contextlib
 import dataclasses
