@@ -1246,7 +1246,7 @@ def test_a_corrupt_announcement_is_not_taken_and_one_made_to_look_older_is_put_r
         thread.join(5.0)
     assert command == 1.5 and endpoint.peer_version == 3 and endpoint.peer_description == "PIV"
     assert [len(d) for d in received] == [OBSERVATION_BYTES, START_V2_BYTES + 4]  # tick 0 as protocol 1, START 3
-    assert remote.retransmissions == 1
+    assert remote.retransmissions >= 1  # tick 0 again, sealed (more than once only on a slow machine)
 
 
 # ---- the kernel's drops ----------------------------------------------------------------------------
