@@ -1072,10 +1072,11 @@ def signals_every(interval_s: float, sig=signal.SIGUSR1):
         signal.signal(sig, previous)
 
 
-def test_a_signal_that_is_not_a_stop_does_not_end_a_wait(wire):
-    """Real time, a 50 ms budget, a signal every 2 ms: a reply sent 20 ms after the observation is
+def test_a_signal_that_is_not_a_stop_does_not_end_a_wait(wire, plant):
+    """Real time, a 0.5 s budget, a signal every 2 ms: a reply sent 20 ms after the observation is
     taken (not held), and the wait did last those 20 ms."""
-    remote, endpoint, controller, _ = wire
+    _, endpoint, controller, _ = wire
+    remote = RemoteController(endpoint, plant, 0.009, budget_s=0.5, timeout_s=10.0, clock=TickClock(1e-3))
     controller.send(encode_command(0, 1.5))
     remote.step(0.0, 0.009, 0.009)
     with StopRequest() as stop, signals_every(0.002):
@@ -1259,10 +1260,16 @@ def test_the_kernel_drop_counter_counts_exactly_what_a_flood_lost():
         flood.connect(endpoint.address)
         for _ in range(sent):
             flood.send(bytes(1024))
-        time.sleep(0.05)
         assert endpoint.await_controller(1.0) == flood.getsockname()
-        read = 1 + endpoint.counts[Verdict.ANNOUNCEMENT]  # the first announces, the rest repeat it
-        drops, where = endpoint.kernel_drops()
+        counted = None
+        while True:  # until the kernel has handled every datagram (a loaded machine defers some)
+            now = (1 + endpoint.counts[Verdict.ANNOUNCEMENT], endpoint.kernel_drops())  # the first announced
+            if now == counted:
+                break
+            counted = now
+            time.sleep(0.05)
+            endpoint.await_controller(0.0)  # reads what is queued since: each a repeated announcement
+        read, (drops, where) = counted
     assert where in ("/proc/net/udp", "SO_RXQ_OVFL") and 0 < drops < sent
     assert read + drops == sent, (read, drops)
 
