@@ -775,9 +775,8 @@ def test_sigint_ends_a_lock_step_wait_at_once_as_stopped(tmp_path):
         signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
 
     threading.Thread(target=interrupt, daemon=True).start()
-    began = time.monotonic()
     served, _ = serve_scripted(tmp_path, overrides, script, options)
-    assert time.monotonic() - began < 10.0
+    assert served.result.wall_time_s < 10.0  # the wait ended at the signal, not after the 30 s timeout
     assert served.exit_code == 130 and served.stopped_by == "SIGINT"
     assert served.result.outcome.status is RunStatus.STOPPED and len(served.result.trace) == 100
     assert served.statistics["ended_at_tick"] == {"seq": 100, "why": "stopped"}
