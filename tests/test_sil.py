@@ -1,8 +1,11 @@
-"""Software in the loop (``maglev serve``, ``maglev client``; ``docs/sil.md``): the wire format, the
-datagrams the twin must survive (lost, slow, repeated, flooded, foreign), lock-step against the
-in-process run bit for bit (Python and C clients, protocol 1 and 2), real time within the issue's
-bounds, one meaning per status, counters that add up, and every way a session ends.  Loopback only."""
+"""Software in the loop (``maglev serve``, ``maglev client``; ``docs/sil.md``): the wire format and
+its checksum, the datagrams the twin must survive (lost, slow, repeated, corrupted, flooded,
+foreign), waits that a stray signal cannot cut short, lock-step against the in-process run bit
+for bit (Python and C clients, protocols 1, 2 and 3, at 1 kHz, 500 Hz and 250 Hz), readiness,
+real time within the issue's bounds, one meaning per status, counters that add up, and every way
+a session ends.  Loopback only; refusals in-process, one ``maglev serve`` process (SIGTERM)."""
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -17,6 +20,7 @@ import subprocess
 import sys
 import threading
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -35,8 +39,10 @@ from maglev.sil.protocol import (
     REFUSED_SEQ,
     START_SEQ,
     START_V2,
+    START_V2_BYTES,
     Observation,
     Verdict,
+    checksum,
     decode_observation,
     encode_announcement,
     encode_command,
@@ -44,9 +50,12 @@ from maglev.sil.protocol import (
     encode_start,
     judge_reply,
     parse_announcement,
+    seal,
+    unseal,
 )
 from maglev.sil.remote import RETRANSMIT_FIRST_S, RemoteController
 from maglev.sil.server import SilServer
+from maglev.sil.stop import StopRequest
 from maglev.sim.build import build_controller
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
@@ -246,8 +255,37 @@ def test_start_carries_the_period_and_version_to_a_protocol_2_client_only():
     assert START_V2.unpack(new)[5:] == (2e-3, 9e-4, 2, 0)
     assert parse_announcement(b"hello") == (1, None)  # any datagram: protocol 1
     assert parse_announcement(b"maglev-sil/2 my law\x00\n") == (2, "my law")
-    assert parse_announcement(b"maglev-sil/9") == (2, None)  # a newer client gets what the twin speaks
+    assert parse_announcement(seal(b"maglev-sil/9")) == (3, None)  # a newer client gets what the twin speaks
+    assert parse_announcement(b"maglev-sil/9") is None  # from protocol 3 on an announcement carries its CRC
     assert parse_announcement(encode_announcement("x" * 500)).description == "x" * 200
+    sealed = encode_start(start, 3, 2e-3, 9e-4, realtime=True)
+    assert len(sealed) == 68 and sealed[:64] == new[:56] + struct.pack("<II", 3, 1)
+    assert sealed[64:] == struct.pack("<I", zlib.crc32(sealed[:64]))
+
+
+def test_the_checksum_is_crc_32_and_any_corrupted_byte_is_caught():
+    """CRC-32/ISO-HDLC's check value, and every single-byte corruption of a protocol-3 reply,
+    observation and announcement judged corrupt (a CRC catches every burst of up to 32 bits)."""
+    assert checksum(b"123456789") == 0xCBF43926
+    reply = encode_command(5, 1.25, version=3)
+    assert len(reply) == 20 and reply[:16] == encode_command(5, 1.25) and unseal(reply) == reply[:16]
+    assert judge_reply(reply, 5, version=3) == (Verdict.ACCEPTED, 1.25)
+    assert judge_reply(encode_command(5, 1.25), 5, version=3)[0] is Verdict.MALFORMED  # a protocol-2 reply
+    observation = encode_observation(7, 0.007, 9e-3, 9.1e-3, 1.1, version=3)
+    announcement = encode_announcement("PIV")
+    rng = np.random.default_rng(35)
+    for position in range(len(reply)):
+        for flip in rng.integers(1, 256, 8):
+            corrupted = bytearray(reply)
+            corrupted[position] ^= int(flip)
+            assert judge_reply(bytes(corrupted), 5, version=3)[0] is Verdict.CORRUPT
+    for datagram in (observation, announcement):
+        for position in range(len(datagram)):
+            corrupted = bytearray(datagram)
+            corrupted[position] ^= int(rng.integers(1, 256))
+            assert unseal(bytes(corrupted)) is None
+    assert parse_announcement(announcement[:-1] + bytes([announcement[-1] ^ 1])) is None  # counted corrupt
+    assert judge_reply(announcement[:-1] + bytes([announcement[-1] ^ 1]), 5, version=3)[0] is Verdict.CORRUPT
 
 
 # ---- the datagram abuse table, through the twin's socket ----------------------------------------
@@ -302,13 +340,13 @@ def test_a_bad_or_missing_reply_is_counted_and_the_last_command_held(wire, name)
 
 
 def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tmp_path):
-    """Lock-step: every 50th tick the controller sends garbage, a short, a long, a repeat of the
+    """Lock-step: every 25th tick the controller sends garbage, a short, a long, a repeat of the
     previous reply and a reply to a tick not sent yet before its good one.  The counts are
     exact, nothing is held, and the trace is the in-process one bit for bit."""
-    overrides = PIV | {"duration_s": 1.0}
+    overrides = PIV | {"duration_s": 0.5}
 
     def script(seq, command, attempt):
-        if seq % 50 == 49:
+        if seq % 25 == 24:
             return [
                 b"\xff" * 7,
                 encode_command(seq, command)[:12],
@@ -321,13 +359,13 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
 
     served, _ = serve_scripted(tmp_path, overrides, script)
     stats = served.statistics
-    abused = len([k for k in range(1000) if k % 50 == 49])
+    abused = len([k for k in range(500) if k % 25 == 24])
     assert {key: count for key, count in stats["rejected"].items() if count} == {
         "malformed": 3 * abused,
         "duplicate": abused,
         "wrong_seq": abused,
     }
-    assert stats["held_commands"] == 0 and stats["retransmissions"] == 0 and stats["ticks"] == 1000
+    assert stats["held_commands"] == 0 and stats["retransmissions"] == 0 and stats["ticks"] == 500
     assert served.result.outcome.status is RunStatus.OK
     assert_counts_add_up(stats, len(served.result.trace))
     assert_same_trace(served.result.trace, in_process(overrides).trace)
@@ -337,14 +375,14 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
 def test_a_lost_reply_is_recovered_by_retransmission_not_a_lost_controller(tmp_path):
     """Every 10th tick's first reply never reaches the twin: the twin re-sends that observation
     after RETRANSMIT_FIRST_S, the controller answers the repeat, and the run is the in-process one."""
-    overrides = PIV | {"duration_s": 0.3}
+    overrides = PIV | {"duration_s": 0.2}
     served, _ = serve_scripted(
         tmp_path, overrides, lambda seq, command, attempt: [] if seq % 10 == 3 and attempt == 0 else None
     )
     stats = served.statistics
-    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 300
-    assert stats["retransmissions"] == 30 and stats["held_commands"] == 0
-    assert served.result.wall_time_s >= 30 * RETRANSMIT_FIRST_S
+    assert served.result.outcome.status is RunStatus.OK and stats["ticks"] == 200
+    assert stats["retransmissions"] == 20 and stats["held_commands"] == 0
+    assert served.result.wall_time_s >= 20 * RETRANSMIT_FIRST_S
     assert_counts_add_up(stats, len(served.result.trace))
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
@@ -433,7 +471,7 @@ def test_a_flood_that_makes_the_kernel_drop_datagrams_does_not_break_lock_step(t
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
 
-def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_path, processes):
+def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_path, capsys):
     """While a lock-step run serves its controller, `maglev client` tries to join: it is told
     (REFUSED) and exits 3 saying so; the twin logs its address once, a raw socket's five
     announcements are logged once more, and the first controller's run is untouched."""
@@ -451,8 +489,9 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
         client.start()
         thread = threading.Thread(target=lambda: lines.append(twin.run(log=lines.append)))
         thread.start()
-        second = processes("client", "--controller", "piv", "--port", str(twin.address[1]), "--timeout", "30")
-        out, err = second.communicate(timeout=60)
+        from maglev.sil.client import client_command
+
+        code = client_command(PIV, scenario=None, host="127.0.0.1", port=twin.address[1], timeout_s=30.0)
         stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         stranger.connect(twin.address)
         for _ in range(5):
@@ -464,7 +503,7 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
         stranger.close()
     client.join(30.0)
     served = lines.pop()
-    assert second.returncode == 3 and "refused us" in out, (out, err)
+    assert code == 3 and "refused us" in capsys.readouterr().out
     assert refusal[:8] == struct.pack("<Q", REFUSED_SEQ)
     refusals = [line for line in lines if "refused a second client" in line]
     assert len(refusals) == 2 and len(served.statistics["foreign_senders"]) == 2
@@ -479,11 +518,14 @@ def test_a_repeated_announcement_is_answered_with_start_again(tmp_path):
     overrides = PIV | {"duration_s": 0.2}
 
     def script(seq, command, attempt):
-        return [encode_announcement("again"), encode_command(seq, command)] if seq == 5 else None
+        return [encode_announcement("again", version=2), encode_command(seq, command)] if seq == 5 else None
 
     with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=tmp_path / "o") as twin:
         client = ScriptedController(
-            twin.address, RunConfig().with_overrides(overrides), script, announce=encode_announcement("scripted")
+            twin.address,
+            RunConfig().with_overrides(overrides),
+            script,
+            announce=encode_announcement("scripted", version=2),
         )
         client.start()
         served = twin.run()
@@ -546,24 +588,28 @@ def test_the_loop_ends_where_on_progress_asks_and_keeps_what_it_ran():
 def test_lock_step_through_maglev_client_reproduces_the_in_process_run_exactly(tmp_path, processes):
     """--pace none, same settings and seed: the noise is drawn by the twin and float64 crosses the
     wire exactly, so PIV in another process gives the in-process trace bit for bit."""
-    overrides = PIV | {"duration_s": 3.0, "seed": 7}
+    overrides = PIV | {"duration_s": 1.0, "seed": 7}
     options = ServeOptions(port=0, pace="none", timeout_s=30.0)
     with SilServer("servo", overrides, options, out=tmp_path / "sil") as server:
         client = processes("client", "--controller", "piv", "--port", str(server.address[1]))
         served = server.run()
     in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][1]
-    assert len(served.result.trace) == len(in_process.trace) == 3000
+    assert len(served.result.trace) == len(in_process.trace) == 1000
     for column in TRACE_COLUMNS:
         assert np.array_equal(served.result.trace[column], in_process.trace[column]), column
-    assert served.statistics["held_commands"] == 0 and served.statistics["protocol"] == 2
-    assert_counts_add_up(served.statistics, 3000)
+    assert served.statistics["held_commands"] == 0 and served.statistics["protocol"] == 3
+    assert_counts_add_up(served.statistics, 1000)
     out, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
-    assert "3000 ticks answered" in out and "the twin ended the run" in out
+    assert "1000 ticks answered" in out and "the twin ended the run" in out
+    written = np.genfromtxt(tmp_path / "sil" / "trace.csv", delimiter=",", names=True)  # lossless: 17 digits
+    for name in ("time_s", "current_cmd_A", "current_A", "voltage_V"):
+        assert np.array_equal(written[name], in_process.trace[name]), name
+    assert np.array_equal(written["gap_mm"], in_process.trace["gap_m"] * 1e3)  # metres × 1000, exactly as computed
     metrics = json.loads((tmp_path / "sil" / "metrics.json").read_text())  # issue 23: not the twin's default eimc
     assert metrics["controller"] == "remote" and "controller" not in metrics["config"]
     assert "controller_params" not in metrics["config"]
-    assert metrics["remote_controller"] == {"protocol": 2, "announced": "PIV"}
+    assert metrics["remote_controller"] == {"protocol": 3, "announced": "PIV"}
 
 
 #: When a session misses the deadline bound on a machine that is not giving real-time service,
@@ -684,38 +730,57 @@ def test_a_controller_that_stops_answering_gets_its_command_held_then_a_clean_en
     assert json.loads((tmp_path / "silent" / "metrics.json").read_text())["status"] == result.outcome.status.value
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda sig: sig.name)
-def test_a_signal_ends_serve_cleanly_with_complete_outputs_and_ends_the_client(tmp_path, processes, sig):
-    port, out = str(free_port()), tmp_path / "stopped"
+def test_sigterm_ends_serve_cleanly_with_complete_outputs_and_ends_the_client(tmp_path, processes):
+    """`maglev serve` as a process: it binds before it builds the run (a client announcing at once
+    is served), and SIGTERM ends it with exit 143, complete outputs, and END to the client."""
+    port, out = free_port(), tmp_path / "stopped"
     server = processes(
-        "serve",
-        "servo",
-        "--controller",
-        "piv",
-        "--duration",
-        "60",
-        "--port",
-        port,
-        "--timeout",
-        "60",
-        "--out",
-        str(out),
+        "serve", "servo", "--controller", "piv", "--duration", "60", "--port", str(port), "--out", str(out)
     )
-    client = processes("client", "--controller", "piv", "--port", port, "--timeout", "60")
+    assert "bound udp://127.0.0.1:" in wait_for_line(server, "bound")
+    client = ScriptedController(("127.0.0.1", port), RunConfig(**PIV))  # announces while the twin builds
+    client.start()
     wait_for_line(server, "controller at")
-    time.sleep(0.5)
-    server.send_signal(sig)
+    time.sleep(0.3)
+    server.send_signal(signal.SIGTERM)
     _, server_err = server.communicate(timeout=30)
-    assert server.returncode == 128 + sig, server_err
-    client_out, _ = client.communicate(timeout=30)
-    assert client.returncode == 0 and "the twin ended the run" in client_out
+    assert server.returncode == 128 + signal.SIGTERM, server_err
+    client.join(30.0)
+    assert client.error is None and not client.is_alive()  # it heard END
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["sil"]["stopped_by"] == sig.name and metrics["status"] == "stopped"
-    assert f"stopped by {sig.name} at t = " in metrics["message"] and metrics["t_end_s"] > 0
+    assert metrics["sil"]["stopped_by"] == "SIGTERM" and metrics["status"] == "stopped"
+    assert "stopped by SIGTERM at t = " in metrics["message"] and metrics["t_end_s"] > 0
     rows = len((out / "trace.csv").read_text().splitlines()) - 1
     assert 0 < rows < 60_000
     assert_counts_add_up(metrics["sil"], rows)  # the cut-short tick is not a held command
     assert (out / "figure.png").stat().st_size > 0
+
+
+def test_sigint_ends_a_lock_step_wait_at_once_as_stopped(tmp_path):
+    """In-process: a client that stops answering at tick 100, Ctrl-C 0.3 s later: the wait ends at
+    once (not after --timeout), the run is `stopped` at tick 100 with exit code 130."""
+    overrides = PIV | {"duration_s": 5.0}
+    options = ServeOptions(port=0, pace="none", timeout_s=30.0)
+    silent = threading.Event()
+
+    def script(seq, command, attempt):
+        if seq >= 100:
+            silent.set()
+            return []
+        return None
+
+    def interrupt():
+        silent.wait(30.0)
+        time.sleep(0.3)
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+
+    threading.Thread(target=interrupt, daemon=True).start()
+    served, _ = serve_scripted(tmp_path, overrides, script, options)
+    assert served.result.wall_time_s < 10.0  # the wait ended at the signal, not after the 30 s timeout
+    assert served.exit_code == 130 and served.stopped_by == "SIGINT"
+    assert served.result.outcome.status is RunStatus.STOPPED and len(served.result.trace) == 100
+    assert served.statistics["ended_at_tick"] == {"seq": 100, "why": "stopped"}
+    assert_counts_add_up(served.statistics, 100)
 
 
 def test_a_controller_designed_for_another_rate_is_refused_by_the_client(tmp_path):
@@ -790,19 +855,23 @@ def test_serve_refuses_a_non_loopback_host_before_writing_anything(tmp_path, cap
 
 
 # ---- the documentation's example ------------------------------------------------------------------
-def test_the_example_client_in_docs_sil_md_levitates_and_tracks(tmp_path, processes):
-    """docs/sil.md's Python controller, run as written, against the lock-step twin."""
+def test_the_example_client_in_docs_sil_md_is_maglevs_piv_bit_for_bit(tmp_path, processes):
+    """docs/sil.md's Python controller, run as written with the constants `maglev design piv --rate
+    500 --json` prints, against the lock-step twin at 500 Hz: the in-process run bit for bit."""
     text = (Path(__file__).resolve().parent.parent / "docs" / "sil.md").read_text()
     (tmp_path / "client.py").write_text(re.findall(r"```python\n(.+?)```", text, re.S)[-1])
-    overrides = PIV | {"duration_s": 4.0}
+    (tmp_path / "piv.json").write_text(design_json("piv", 500.0))
+    overrides = PIV | {"duration_s": 2.0, "rate_hz": 500.0, "seed": 4}
     with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=20.0), out=tmp_path / "o") as server:
-        client = processes(str(server.address[1]), script=tmp_path / "client.py")
+        client = processes(str(server.address[1]), str(tmp_path / "piv.json"), script=tmp_path / "client.py")
         served = server.run()
     _, err = client.communicate(timeout=30)
     assert client.returncode == 0, err
-    assert served.result.outcome.status is RunStatus.OK and served.statistics["held_commands"] == 0
-    in_process = run_scenario(registry.get("servo"), overrides, progress=False).runs[0][2]["tracking_rms_error_mm"]
-    assert abs(served.metrics["tracking_rms_error_mm"] / in_process - 1) <= 0.10  # the same gains, another filter
+    assert served.result.outcome.status is RunStatus.OK and served.statistics["protocol"] == 3
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+    lonely = processes(str(free_port()), str(tmp_path / "piv.json"), "0.3", script=tmp_path / "client.py")
+    _, err = lonely.communicate(timeout=30)
+    assert lonely.returncode == 3 and "no twin answered" in err
 
 
 # ---- protocol 1, tick 0, IPv6, the C client ------------------------------------------------------
@@ -880,30 +949,405 @@ EXAMPLE_C = Path(__file__).resolve().parent.parent / "examples" / "sil-c"
 C_CLIENT_DURATION_S = float(os.environ.get("MAGLEV_SIL_C_DURATION_S", "2"))
 
 
-def test_the_c_client_in_lock_step_reproduces_the_in_process_piv_bit_for_bit(tmp_path, processes):
-    """examples/sil-c, built with its Makefile by the system's C compiler, against `--pace none`."""
+@pytest.fixture(scope="module")
+def c_client(tmp_path_factory):
+    """examples/sil-c built with its Makefile by the system's C compiler (in a copy): a function of
+    (port, rate [Hz], timeout [s]) that starts it with the constants `maglev design piv --rate HZ
+    --json` prints."""
     if shutil.which("make") is None or shutil.which(os.environ.get("CC", "cc")) is None:
         pytest.skip("no C compiler (cc) or make on this machine")
-    build = tmp_path / "sil-c"
-    shutil.copytree(EXAMPLE_C, build, ignore=shutil.ignore_patterns("piv_client"))
+    build = tmp_path_factory.mktemp("sil-c")
+    shutil.copytree(EXAMPLE_C, build, dirs_exist_ok=True, ignore=shutil.ignore_patterns("piv_client", "*.json"))
     made = subprocess.run(["make", "-C", str(build)], capture_output=True, text=True)
     assert made.returncode == 0 and "warning" not in made.stderr, made.stderr
-    overrides = PIV | {"duration_s": C_CLIENT_DURATION_S, "seed": 11}
-    options = ServeOptions(port=0, pace="none", timeout_s=30.0)
-    with SilServer("servo", overrides, options, out=tmp_path / "o") as server:
-        client = subprocess.Popen(
-            [str(build / "piv_client"), "127.0.0.1", str(server.address[1])],
+    started = []
+
+    def start(port: int, rate_hz: float = 1000.0, timeout_s: float = 30.0) -> subprocess.Popen:
+        constants = build / f"piv-{rate_hz:g}.json"
+        if not constants.exists():
+            constants.write_text(design_json("piv", rate_hz))
+        proc = subprocess.Popen(
+            [str(build / "piv_client"), "127.0.0.1", str(port), str(constants), f"{timeout_s:g}"],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
-        try:
-            served = server.run()
-        finally:
-            out, err = client.communicate(timeout=30)
-    samples = round(C_CLIENT_DURATION_S * 1000)
-    assert client.returncode == 0 and f"{samples} ticks answered" in out, err
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=30)
+
+
+def design_json(law: str, rate_hz: float) -> str:
+    """What `maglev design LAW --rate HZ --json` prints (through the command's entry function)."""
+    import io
+
+    from maglev.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["design", law, "--rate", f"{rate_hz:g}", "--json"]) == 0
+    return out.getvalue()
+
+
+def serve_c_client(tmp_path, c_client, overrides, rate_hz: float, port: int = 0, before=None):
+    """A lock-step session with the C client: (served, the client's stdout, stderr, exit code)."""
+    options = ServeOptions(port=port, pace="none", timeout_s=30.0)
+    client = before
+    with SilServer("servo", overrides, options, out=tmp_path / "o") as server:
+        client = client or c_client(server.address[1], rate_hz)
+        served = server.run()
+    out, err = client.communicate(timeout=30)
+    return served, out, err, client.returncode
+
+
+@pytest.mark.parametrize("rate_hz", [1000.0, 500.0, 250.0])
+def test_the_c_client_in_lock_step_reproduces_the_in_process_piv_bit_for_bit(tmp_path, c_client, rate_hz):
+    """examples/sil-c against `--pace none` at three rates: its period from START, its constants from
+    `maglev design piv --rate HZ --json`; the twin's trace is `maglev run`'s bit for bit."""
+    overrides = PIV | {"duration_s": C_CLIENT_DURATION_S, "seed": 11, "rate_hz": rate_hz}
+    served, out, err, code = serve_c_client(tmp_path, c_client, overrides, rate_hz)
+    samples = round(C_CLIENT_DURATION_S * rate_hz)
+    assert code == 0 and f"{samples} ticks answered" in out, err
     assert served.result.outcome.status is RunStatus.OK and len(served.result.trace) == samples
-    assert served.statistics["protocol"] == 2
+    assert served.statistics["protocol"] == 3 and served.statistics["period_ms"] == pytest.approx(1e3 / rate_hz)
     assert_counts_add_up(served.statistics, samples)
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_the_c_client_refuses_a_twin_at_another_rate_and_says_no_twin_with_exit_3(tmp_path, c_client):
+    overrides = PIV | {"duration_s": 0.1, "rate_hz": 500.0}
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none", timeout_s=0.5), out=tmp_path / "o") as server:
+        client = c_client(server.address[1], 1000.0)
+        served = server.run()
+    _, err = client.communicate(timeout=30)
+    assert client.returncode == 2 and "--rate 500" in err
+    assert served.result.outcome.status is RunStatus.NO_CONTROLLER
+    lonely = c_client(free_port(), 1000.0, timeout_s=0.3)
+    _, err = lonely.communicate(timeout=30)
+    assert lonely.returncode == 3 and "no twin answered" in err  # as `maglev client`
+
+
+@pytest.mark.slow  # waits 12 s for the twin on purpose
+def test_the_c_client_started_12_s_before_the_twin_is_served(tmp_path, c_client):
+    """A client started well before its twin (a loaded machine took 13.6 s to start one) waits
+    for it, its announcements refused meanwhile, and its run is the in-process one."""
+    port = free_port()
+    client = c_client(port, 1000.0, timeout_s=60.0)
+    time.sleep(12.0)
+    assert client.poll() is None  # still waiting
+    overrides = PIV | {"duration_s": 1.0, "seed": 2}
+    served, out, err, code = serve_c_client(tmp_path, c_client, overrides, 1000.0, port=port, before=client)
+    assert code == 0 and "1000 ticks answered" in out, err
+    assert served.result.outcome.status is RunStatus.OK
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+# ---- waits that wait (issue 35) -------------------------------------------------------------------
+@contextlib.contextmanager
+def signals_every(interval_s: float, sig=signal.SIGUSR1):
+    """A no-op Python handler for ``sig``, and a thread that sends it to the main thread every
+    ``interval_s``: each one leaves a byte in the stop request's wake-up socket, as the step
+    watchdog's SIGALRM does (and any other signal a program catches)."""
+    previous = signal.signal(sig, lambda signum, frame: None)
+    done = threading.Event()
+    main = threading.main_thread().ident
+
+    def ping():
+        while not done.wait(interval_s):
+            signal.pthread_kill(main, sig)
+
+    pinger = threading.Thread(target=ping, daemon=True)
+    pinger.start()
+    try:
+        yield
+    finally:
+        done.set()
+        pinger.join()
+        signal.signal(sig, previous)
+
+
+def test_a_signal_that_is_not_a_stop_does_not_end_a_wait(wire, plant):
+    """Real time, a 0.5 s budget, a signal every 2 ms: a reply sent 20 ms after the observation is
+    taken (not held), and the wait did last those 20 ms."""
+    _, endpoint, controller, _ = wire
+    remote = RemoteController(endpoint, plant, 0.009, budget_s=0.5, timeout_s=10.0, clock=TickClock(1e-3))
+    controller.send(encode_command(0, 1.5))
+    remote.step(0.0, 0.009, 0.009)
+    with StopRequest() as stop, signals_every(0.002):
+        remote._stop = stop
+        replier = threading.Timer(0.02, lambda: controller.send(encode_command(1, 2.0)))
+        began = time.monotonic()
+        replier.start()
+        command = remote.step(1e-3, 0.009, 0.009)
+        waited_s = time.monotonic() - began
+        replier.join()
+    assert command == 2.0 and remote.deadline_misses == 0 and not stop.requested
+    assert waited_s >= 0.02
+
+
+#: how long the idle test's client thinks before each reply [s]
+THINK_S = 2e-3
+
+
+def test_a_lock_step_twin_idles_while_its_controller_thinks(tmp_path, processes):
+    """Lock-step, a controller in another process that thinks THINK_S before each reply (the
+    protocol-1 client with a sleep), a signal every 10 ms: the twin sleeps in select while it
+    waits, so its processor time (this process's) is a small part of the run's wall time (the
+    issue's target: under 40 %), and of each tick's thinking.  The twin's own work is some tens
+    of µs a tick (a few hundred on a saturated machine); a spinning wait takes all the time it
+    gets the processor for.  Per tick is the sharp test: on a loaded machine a spinning twin gets
+    only its share of a core while its wall time grows with the load."""
+    thinking = PROTOCOL_1_CLIENT.replace("import math,", "import math, time,").replace(
+        "    sock.send(COMMAND.pack(", f"    time.sleep({THINK_S!r})\n    sock.send(COMMAND.pack("
+    )
+    (tmp_path / "thinking.py").write_text(thinking)
+    overrides = PIV | {"duration_s": 0.3}
+    options = ServeOptions(port=0, pace="none", timeout_s=20.0)
+    with signals_every(0.01), SilServer("servo", overrides, options, out=tmp_path / "o") as server:
+        client = processes(str(server.address[1]), script=tmp_path / "thinking.py")
+        served = server.run()
+    _, err = client.communicate(timeout=30)
+    stats, wall_s = served.statistics, served.result.wall_time_s
+    assert client.returncode == 0 and served.result.outcome.status is RunStatus.OK, err
+    assert stats["ticks"] == 300 and wall_s >= 300 * THINK_S
+    assert stats["twin_cpu_s"] < 0.4 * wall_s
+    assert stats["twin_cpu_s"] / stats["ticks"] < 0.4 * THINK_S, (stats["twin_cpu_s"], wall_s)
+
+
+def test_in_real_time_a_reply_within_its_budget_is_never_counted_missed(tmp_path):
+    """Real time, a prompt controller, a signal every 5 ms: every reply counted late reached the
+    twin after its budget (its round trip is longer), so no tick was held whose reply came in time;
+    and every held tick is one such late reply (or the run's last, unread)."""
+    overrides = PIV | {"duration_s": 0.5, "initial": "levitating"}
+    with signals_every(0.005):
+        served, _ = serve_scripted(tmp_path, overrides, options=ServeOptions(port=0, timeout_s=5.0))
+    stats = served.statistics
+    assert stats["pace"] == "realtime" and stats["ticks"] > 0
+    budget_us = stats["reply_budget_ms"] * 1e3
+    if stats["late_rtt_min_us"] is not None:
+        assert stats["late_rtt_min_us"] > budget_us, stats
+    assert stats["deadline_misses"] <= stats["rejected"]["late"] + 1, stats
+    assert_counts_add_up(stats, len(served.result.trace))
+
+
+# ---- protocol 3: integrity ---------------------------------------------------------------------
+class CorruptingLink(threading.Thread):
+    """A UDP relay between a client and the twin that corrupts one byte (a random one, XOR a random
+    non-zero value) of each datagram with probability ``p``: ticks and START to the client (not END
+    or REFUSED, after which a client reads no more), every reply-sized one (20 bytes) to the twin.
+    Counts what it corrupted, each way."""
+
+    def __init__(self, twin_address, p: float, seed: int):
+        super().__init__(daemon=True)
+        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.front.bind(("127.0.0.1", 0))
+        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.back.connect(twin_address)
+        self.port = self.front.getsockname()[1]
+        self.rng, self.p = np.random.default_rng(seed), p
+        self.to_twin = self.to_client = self.ticks_to_client = 0
+        self.done = threading.Event()
+
+    def _maybe_corrupt(self, datagram: bytes) -> tuple[bytes, bool]:
+        if self.rng.random() >= self.p:
+            return datagram, False
+        corrupted = bytearray(datagram)
+        corrupted[int(self.rng.integers(len(datagram)))] ^= int(self.rng.integers(1, 256))
+        return bytes(corrupted), True
+
+    def run(self):
+        import select
+
+        client = None
+        while not self.done.is_set():
+            for sock in select.select([self.front, self.back], [], [], 0.05)[0]:
+                if sock is self.front:
+                    datagram, client = self.front.recvfrom(65536)
+                    if len(datagram) == 20:
+                        datagram, hit = self._maybe_corrupt(datagram)
+                        self.to_twin += hit
+                    self.back.send(datagram)
+                elif client is not None:
+                    datagram = self.back.recv(65536)
+                    last = struct.unpack_from("<Q", datagram)[0] in (END_SEQ, REFUSED_SEQ)  # read once, or not at all
+                    sent, hit = (datagram, False) if last else self._maybe_corrupt(datagram)
+                    self.to_client += hit
+                    self.ticks_to_client += hit and struct.unpack_from("<Q", datagram)[0] < 2**64 - 2**16
+                    self.front.sendto(sent, client)
+
+    def close(self):
+        self.done.set()
+        self.join(5.0)
+        self.front.close()
+        self.back.close()
+
+
+def test_a_one_percent_corrupted_link_ends_ok_with_the_in_process_trace(tmp_path):
+    """Lock-step through a link that corrupts 1 % of the datagrams each way, with `maglev client`'s
+    protocol 3: every corrupted datagram is caught (the twin's `corrupt` count and the client's
+    equal what the link did), each costs a re-send, and the trace is the in-process one."""
+    from maglev.sil.client import run_client
+
+    overrides = PIV | {"duration_s": 1.0, "seed": 5}
+    summaries = []
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=tmp_path / "o") as twin:
+        link = CorruptingLink(twin.address, p=0.01, seed=35)
+        link.start()
+        client = threading.Thread(
+            target=lambda: summaries.append(
+                run_client(build_controller(RunConfig(**overrides)), ClientOptions(port=link.port, timeout_s=10.0))
+            )
+        )
+        client.start()
+        served = twin.run()
+    client.join(30.0)
+    link.close()
+    stats, summary = served.statistics, summaries[0]
+    assert served.result.outcome.status is RunStatus.OK and stats["protocol"] == 3 and summary.ended == "end"
+    assert link.to_twin > 0 and link.ticks_to_client > 0
+    assert stats["rejected"]["corrupt"] == link.to_twin and summary.corrupt == link.to_client
+    assert stats["retransmissions"] >= link.to_twin + link.ticks_to_client
+    assert_counts_add_up(stats, 1000)
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_a_corrupt_announcement_is_not_taken_and_one_made_to_look_older_is_put_right(plant):
+    """A protocol-3 announcement whose checksum fails announces nobody; one whose prefix was
+    corrupted looks like protocol 1 (any datagram is one), and the client's next announcement
+    raises it to 3 before tick 0 is answered: START and tick 0 then come sealed."""
+    good = encode_announcement("PIV")
+    with TwinEndpoint("127.0.0.1", 0) as endpoint, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+        client.connect(endpoint.address)
+        client.settimeout(5.0)
+        client.send(good[:-1] + bytes([good[-1] ^ 0x10]))
+        assert endpoint.await_controller(0.2) is None and endpoint.counts[Verdict.CORRUPT] == 1
+        client.send(good[:3] + b"X" + good[4:])
+        assert endpoint.await_controller(2.0) == client.getsockname() and endpoint.peer_version == 1
+        remote = RemoteController(endpoint, plant, 0.009, budget_s=0.05, timeout_s=5.0)
+        remote.reset()
+        assert len(client.recv(128)) == OBSERVATION_BYTES  # a protocol-1 START, which this client cannot check
+        client.send(good)
+        received = []
+
+        def answer():
+            while (datagram := client.recv(128)) and len(datagram) != OBSERVATION_BYTES + 4:
+                received.append(datagram)
+            assert unseal(datagram) is not None and OBSERVATION.unpack_from(datagram)[0] == 0
+            client.send(encode_command(0, 1.5, version=3))
+
+        thread = threading.Thread(target=answer)
+        thread.start()
+        command = remote.step(0.0, 0.009, 0.009)
+        thread.join(5.0)
+    assert command == 1.5 and endpoint.peer_version == 3 and endpoint.peer_description == "PIV"
+    assert [len(d) for d in received] == [OBSERVATION_BYTES, START_V2_BYTES + 4]  # tick 0 as protocol 1, START 3
+    assert remote.retransmissions >= 1  # tick 0 again, sealed (more than once only on a slow machine)
+
+
+# ---- the kernel's drops ----------------------------------------------------------------------------
+def test_the_kernel_drop_counter_counts_exactly_what_a_flood_lost():
+    """A flood into a receive buffer that holds a few datagrams: what the twin read plus what the
+    kernel says it dropped is what was sent."""
+    sent = 300
+    receiving = TwinEndpoint("127.0.0.1", 0, receive_buffer_bytes=4096)
+    with receiving as endpoint, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as flood:
+        flood.connect(endpoint.address)
+        for _ in range(sent):
+            flood.send(bytes(1024))
+        assert endpoint.await_controller(1.0) == flood.getsockname()
+        counted = None
+        while True:  # until the kernel has handled every datagram (a loaded machine defers some)
+            now = (1 + endpoint.counts[Verdict.ANNOUNCEMENT], endpoint.kernel_drops())  # the first announced
+            if now == counted:
+                break
+            counted = now
+            time.sleep(0.05)
+            endpoint.await_controller(0.0)  # reads what is queued since: each a repeated announcement
+        read, (drops, where) = counted
+    assert where in ("/proc/net/udp", "SO_RXQ_OVFL") and 0 < drops < sent
+    assert read + drops == sent, (read, drops)
+
+
+# ---- readiness ---------------------------------------------------------------------------------------
+def test_the_client_waits_for_a_twin_that_is_not_listening_yet(tmp_path):
+    """`maglev client` started before the twin: "connection refused" meanwhile is waited out, and
+    the run is the in-process one."""
+    from maglev.sil.client import run_client
+
+    port, summaries = free_port(), []
+    overrides = PIV | {"duration_s": 0.2}
+    client = threading.Thread(
+        target=lambda: summaries.append(
+            run_client(build_controller(RunConfig(**overrides)), ClientOptions(port=port, timeout_s=20.0))
+        )
+    )
+    client.start()
+    time.sleep(0.5)  # five announcements refused
+    with SilServer("servo", overrides, ServeOptions(port=port, pace="none"), out=tmp_path / "o") as twin:
+        served = twin.run()
+    client.join(30.0)
+    assert summaries[0].ended == "end" and summaries[0].ticks_answered == 200
+    assert served.result.outcome.status is RunStatus.OK
+    assert_same_trace(served.result.trace, in_process(overrides).trace)
+
+
+def test_no_twin_is_exit_3_after_the_clients_timeout(capsys):
+    from maglev.sil.client import client_command
+
+    began = time.monotonic()
+    assert client_command(PIV, scenario=None, host="127.0.0.1", port=free_port(), timeout_s=0.3) == 3
+    assert 0.3 <= time.monotonic() - began < 5.0
+    assert "no twin answered within 0.3 s" in capsys.readouterr().out
+
+
+# ---- what `maglev design` gives a client ------------------------------------------------------------
+def test_maglev_design_prints_every_constant_of_piv_and_lqr_exactly():
+    """The JSON holds the design's float64 exactly (it parses back to the law's own numbers), the
+    integral's limit and initial value, the law's order and its reset; `maglev design lqr` exists."""
+    piv = json.loads(design_json("piv", 500.0))
+    law = build_controller(RunConfig(controller="piv", rate_hz=500.0))
+    assert piv["dt_s"] == law.dt == 0.002
+    assert (piv["kp"], piv["ki"], piv["kv"], piv["kff"]) == (law._kp, law.design.ki_A_per_m_s, law._kv, law._kff)
+    assert piv["integrator"] == {"limit_A": law.integrator.high, "initial_A": 0.0} and law.integrator.low == -1.0
+    assert piv["discrete"]["velocity_filter"]["num_z"] == law.velocity.num_z.tolist()
+    assert any("forward Euler" in line for line in piv["law"]) and piv["reset"]
+    lqr = json.loads(design_json("lqr", 1000.0))
+    lqr_law = build_controller(RunConfig(controller="lqr"))
+    assert lqr["K_x"] == lqr_law.design.K_x.tolist() and lqr["K_q"] == lqr_law.design.K_q
+    assert lqr["current_limits_A"] == [0.0, 3.0] and lqr["operating_gap_m"] == lqr_law.operating_gap_m
+
+
+def test_serve_refuses_a_port_in_use_and_a_bad_scenario_before_writing_anything(tmp_path, capsys):
+    """In-process, through the command's entry function: exit 2, one line naming the field."""
+    from maglev.cli import main
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        assert main(["serve", "servo", "--port", str(port), "--out", str(tmp_path / "x")]) == 2
+    assert f"port = {port}" in capsys.readouterr().err
+    assert main(["serve", "no-such-scenario", "--port", "0", "--out", str(tmp_path / "y")]) == 2
+    assert "no-such-scenario" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_the_c_client_through_a_one_percent_corrupting_link_is_bit_for_bit(tmp_path, c_client):
+    """The C example's CRC-32 catches every corrupted datagram (its count and the twin's equal
+    what the link did) and the lock-step run is the in-process one."""
+    overrides = PIV | {"duration_s": 1.0, "seed": 9}
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=tmp_path / "o") as twin:
+        link = CorruptingLink(twin.address, p=0.01, seed=36)
+        link.start()
+        client = c_client(link.port, 1000.0)
+        served = twin.run()
+    out, err = client.communicate(timeout=30)
+    link.close()
+    assert client.returncode == 0 and f"1000 ticks answered, {link.to_client} corrupt datagrams dropped" in out, err
+    assert link.to_twin > 0 and link.ticks_to_client > 0
+    assert served.statistics["rejected"]["corrupt"] == link.to_twin
     assert_same_trace(served.result.trace, in_process(overrides).trace)
