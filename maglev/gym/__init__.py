@@ -57,6 +57,7 @@ _EXPORTS = {
     "rollout": "maglev.gym.evaluate:rollout",
     "compare": "maglev.gym.evaluate:compare",
     "Episode": "maglev.gym.evaluate:Episode",
+    "sb3_vec_env": "maglev.gym.sb3:sb3_vec_env",
 }
 
 __all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "LEGACY", "make", "register_envs"]

@@ -7,7 +7,7 @@ One step is one control period of the run loop, driven through ``sim.stepper.Loo
     act       u_k → command delay → PI current loop (current action only) → amplifier (±24 V)
               → MuJoCo with the electromagnet plugin over [t_k, t_k+1)
 
-Spaces (float64):
+Spaces (float32; ``legacy`` observation and ``physical`` action: float64, as they were):
 
     action       ``action_units="normalized"`` (default): a ∈ [−1, 1], the command u_k = c + h·a on
                  its range: I_cmd ∈ [0, 3] A (``action="current"``) or V ∈ [−24, 24] V (``"voltage"``);
@@ -111,7 +111,7 @@ class LevitationEnv(gymnasium.Env):
         self._action_centre = (self._action_low + self._action_high) / 2
         self._action_half = self._action_range / 2
         if self._normalized:
-            self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float64)
+            self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         else:
             self.action_space = spaces.Box(self._action_low, self._action_high, shape=(1,), dtype=np.float64)
         travel = self._design.params.travel_m
@@ -122,16 +122,9 @@ class LevitationEnv(gymnasium.Env):
         if o.observation.kind == "legacy":
             self.observation_space = legacy
         else:
-            self._observer = HistoryObserver(
-                o.observation,
-                travel,
-                o.dt,
-                (self._action_low, self._action_high),
-                o.max_delay_samples,
-                o.max_added_delay_samples > 0,
-            )
+            self._observer = HistoryObserver(o.observation, travel, o.dt, (self._action_low, self._action_high))
             low, high = self._observer.bounds((legacy.low[0], legacy.high[0]), (legacy.low[1], legacy.high[1]), travel)
-            self.observation_space = spaces.Box(np.array(low), np.array(high), dtype=np.float64)
+            self.observation_space = spaces.Box(np.float32(low), np.float32(high), dtype=np.float32)
         self._plant: Plant | None = None
         self._plant_key: tuple[tuple[float, ...] | None, SensorParams] | None = None
         self._stepper: LoopStepper | None = None
@@ -255,7 +248,7 @@ class LevitationEnv(gymnasium.Env):
     def _observation(self) -> np.ndarray:
         if self._observer is None:
             return np.array(self._last, dtype=np.float64)
-        return np.array(self._observer.observe(self._reference, self._k, self.plant.velocity_m_s), dtype=np.float64)
+        return np.array(self._observer.observe(self._reference, self._k, self.plant.velocity_m_s), dtype=np.float32)
 
     @property
     def measurement(self) -> tuple[float, float, float, float]:

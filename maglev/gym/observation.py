@@ -1,33 +1,53 @@
 """What a policy observes: the rig's measurements, their history and what the rig knows ahead.
 
 ``Observation(kind="history")`` (the default) at step k, from the last k_f frames, every
-component scaled to about ±1 by the declared constants below (never running statistics, so a
-policy reads the same numbers in every run and every version):
+component scaled by the declared constants below (never running statistics, so a policy reads
+the same numbers in every run and every version), float32:
 
     r̃            = (r_k − T_b/2)/(T_b/2)                      reference (the travel onto ±1)
     ẽ            = (r_k − y_k)/E                               measured tracking error, E = 2 mm
     Δỹ_j         = (y_{k−j+1} − y_{k−j})/(V·T),  j = 1…k_f−1   measured gap's backward differences:
-                                                               velocity in units of V = 50 mm/s
+                                                               velocity in units of V = 50 mm/s,
+                                                               clipped to ±v_max/V (v_max = 1 m/s)
     Ĩ_j          = (I_m,k−j − I_c)/I_c,          j = 0…k_f−1   measured coil current, I_c = 1.5 A
     ũ_j          = (u_{k−j} − c_u)/h_u,          j = 1…k_f     previous commands (the action's range
                                                                onto ±1, clipped as the rig clips)
-    p̃_i          = (u_{k−n_d+i−1} − c_u)/h_u,    i = 1…n_max   the commands still in the delay line,
-                                                               p̃_1 reaching the loop now; 0 beyond n_d
-    ñ            = n_d/n_max                                   the episode's delay (randomised delay only)
+    p̃_s          = (u_{k−n_d+⌊s·h/T⌋} − c_u)/h_u, s = 0…S−1    the delay line on a fixed grid of the
+                                                               physics step h = 1 ms: p̃_s is the
+                                                               command the loop applies over
+                                                               [t_k + s·h, t_k + (s+1)·h); 0 where
+                                                               that is the action being chosen
+    ñ            = n_d·T/τ_max                                 the episode's delay over the declared
+                                                               maximum τ_max = S·h
     ρ̃_j          = (r_{k+j} − r_k)/E,            j = 1…m       the reference's next m samples (servo)
-    ṽ            = v_b/V                                       privileged: the TRUE gap velocity
+    ṽ            = v_b/V                                       privileged: the TRUE gap velocity,
+                                                               clipped to ±v_max/V
 
 (y measured gap, I_m measured current, r reference, u command, n_d the command delay in samples,
-n_max its largest value, T the control period).  The history is the last k_f measurements and
-commands mapped one-to-one (differences instead of raw gaps keep the velocity on a scale a
-network sees).  The plant with its current loop has four states (x_b, ẋ_b, I, the loop's
-integral) plus the n_d delayed commands; k_f = 4 frames of (y, I_m, u) determine them under the
-default delay, and the delay-line block carries the rest, so the default is Markov up to the
-sensor's noise.  Before the first step the frames repeat the reset's readings and the held
-command.  ``privileged`` adds what no rig measures, for benchmarking only.
+T the control period).  One layout for every option a policy may be evaluated under: the delay
+block has S = τ_max/h slots whatever the episode's delay (``max_delay_ms``, 4 ms by default: a
+2 ms fixed delay plus the ``declared`` randomisation's 2 ms), and every component is a physical
+quantity on a rate-independent scale (a velocity, a delay in ms), so the same space, the same
+bounds and the same meaning hold at 1 kHz, 500 Hz or 250 Hz, with or without a delay or a
+randomisation.  At a rate other than its training rate a policy reads the same quantities,
+sampled every T instead (the frames span k_f·T); how well its law holds there is what
+``maglev.gym.benchmark``'s rate variant measures.
+
+The history is the last k_f measurements and commands mapped one-to-one (differences instead
+of raw gaps keep the velocity on a scale a network sees).  The plant with its current loop has
+four states (x_b, ẋ_b, I, the loop's integral) plus the n_d delayed commands; k_f = 4 frames
+of (y, I_m, u) determine them under the default delay, and the delay block carries the rest,
+so the default is Markov up to the sensor's noise.  Before the first step the frames repeat
+the reset's readings and the held command.  ``privileged`` adds what no rig measures, for
+benchmarking only.
+
+Scales and bounds: while a ball is held every component is within about ±1 (a held LQR
+episode stays within ±1 in every component, ``tests/test_gym.py``); the space's bounds are
+the most each can reach (the ADC's span for the readings, the travel for the reference, ±1
+for the commands, v_max for a velocity), the same at every rate.
 
 ``Observation(kind="legacy")``: today's (y_k [m], I_m,k [A], r_k [m], u_{k−1} [A or V]) in SI
-units, unscaled: one frame, not a state (a memoryless law on it is barely stable).
+units, unscaled, float64: one frame, not a state (a memoryless law on it is barely stable).
 """
 
 from __future__ import annotations
@@ -36,6 +56,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from maglev.sim.fields import MAX_DELAY_MS, physics_step_s, whole_samples
+from maglev.twin.plant import steps_per_period
+
 OBSERVATION_KINDS = ("history", "legacy")
 #: E: the tracking error (and preview) scale [m]
 ERROR_SCALE_M = 2e-3
@@ -43,8 +66,11 @@ ERROR_SCALE_M = 2e-3
 VELOCITY_SCALE_M_S = 0.05
 #: I_c: the current's centre and half-range [A] (Quanser's 0–3 A)
 CURRENT_SCALE_A = 1.5
-#: the bound declared for the true velocity [m/s] (free fall over the 14 mm travel reaches 0.52 m/s)
-MAX_VELOCITY_M_S = 10.0
+#: v_max: the bound of a velocity component [m/s], beyond which it is clipped (free fall over the
+#: 14 mm travel reaches 0.52 m/s; a one-sample difference beyond 1 m/s is a ball being lost)
+MAX_VELOCITY_M_S = 1.0
+#: τ_max's default [ms]: the benchmark's 2 ms delay plus the ``declared`` randomisation's 2 ms
+DEFAULT_MAX_DELAY_MS = 4.0
 MAX_FRAMES = 64
 MAX_PREVIEW_SAMPLES = 10_000
 
@@ -57,7 +83,10 @@ class Observation:
     ----------
     kind : ``history`` (default) or ``legacy`` (today's one frame in SI units).
     frames : k_f, the measurements and commands kept (history), in [1, 64].
-    pending_commands : include the delay line's commands (history; only when a delay can occur).
+    pending_commands : include the delay block, S slots and ñ (history).
+    max_delay_ms : τ_max, the longest command delay the layout holds [ms], a whole number of
+        physics steps (history with ``pending_commands``); an environment whose delay can
+        exceed it is refused.
     preview_samples : m, the reference's next samples (history), ≥ 0.
     privileged : add the true gap velocity (history; benchmarking only: no rig measures it).
     """
@@ -67,6 +96,7 @@ class Observation:
     pending_commands: bool = True
     preview_samples: int = 0
     privileged: bool = False
+    max_delay_ms: float = DEFAULT_MAX_DELAY_MS
 
     def __post_init__(self):
         owner = "Observation"
@@ -79,6 +109,18 @@ class Observation:
         for name in ("pending_commands", "privileged"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{owner}.{name} = {getattr(self, name)!r}: must be true or false")
+        tau, step = self.max_delay_ms, physics_step_s()
+        if (
+            isinstance(tau, bool)
+            or not isinstance(tau, (int, float))
+            or not 0 <= tau <= MAX_DELAY_MS
+            or not whole_samples(tau * 1e-3, step)
+        ):
+            raise ValueError(
+                f"{owner}.max_delay_ms = {tau!r}: must be in [0, {MAX_DELAY_MS:g}] ms, a whole number of "
+                f"{step * 1e3:g} ms physics steps"
+            )
+        object.__setattr__(self, "max_delay_ms", float(tau))
         if self.kind == "legacy" and (self.frames, self.preview_samples, self.privileged) != (4, 0, False):
             raise ValueError(f"{owner}: kind 'legacy' takes no frames, preview_samples or privileged (found {self!r})")
 
@@ -99,14 +141,20 @@ class Observation:
             "table of its fields"
         )
 
-    def size(self, pending: int, delay_varies: bool) -> int:
-        """The observation's length, with ``pending`` = n_max delay-line entries."""
+    @property
+    def delay_slots(self) -> int:
+        """S = τ_max/h, the delay block's slots (0 without ``pending_commands``)."""
+        if self.kind == "legacy" or not self.pending_commands:
+            return 0
+        return round(self.max_delay_ms * 1e-3 / physics_step_s())
+
+    @property
+    def size(self) -> int:
+        """The observation's length: the same for every rate, delay and randomisation."""
         if self.kind == "legacy":
             return 4
-        n = 1 + 1 + (self.frames - 1) + self.frames + self.frames + self.preview_samples + int(self.privileged)
-        if self.pending_commands and pending:
-            n += pending + int(delay_varies)
-        return n
+        slots = self.delay_slots
+        return 2 + (self.frames - 1) + 2 * self.frames + slots + int(slots > 0) + self.preview_samples + self.privileged
 
 
 class HistoryObserver:
@@ -116,52 +164,51 @@ class HistoryObserver:
     ----------
     options : the observation's options.
     travel_m : T_b; dt : T [s]; action_limits : the command's range (u_lo, u_hi).
-    max_delay_samples : n_max; delay_varies : n_d is drawn per episode (adds ñ).
     """
 
-    def __init__(
-        self,
-        options: Observation,
-        travel_m: float,
-        dt: float,
-        action_limits: tuple[float, float],
-        max_delay_samples: int,
-        delay_varies: bool,
-    ):
+    def __init__(self, options: Observation, travel_m: float, dt: float, action_limits: tuple[float, float]):
         self.frames = options.frames
         self.preview = options.preview_samples
         self.privileged = options.privileged
-        self.pending = max_delay_samples if options.pending_commands else 0
-        self.delay_varies = delay_varies and self.pending > 0
+        self.slots = options.delay_slots
+        #: physics steps per control period: a sample of the delay line spans this many slots
+        self.steps_per_sample = steps_per_period(dt, physics_step_s())
         self._half_travel = travel_m / 2
         self._dy = VELOCITY_SCALE_M_S * dt
+        self._v_max = MAX_VELOCITY_M_S / VELOCITY_SCALE_M_S
         low, high = action_limits
         self._uc, self._uh = (low + high) / 2, (high - low) / 2
-        # the commands kept: enough for the frames and the delay line
-        self._keep = max(self.frames, self.pending)
+        # the commands kept: enough for the frames and the longest delay the slots hold
+        self._keep = max(self.frames, self.slots // self.steps_per_sample)
 
     def bounds(
         self, gap_range_m: tuple[float, float], current_range_A: tuple[float, float], travel_m: float
     ) -> tuple[list[float], list[float]]:
-        """Each component's range, from the readings' (the ADC's) and the travel's."""
+        """Each component's range, from the readings' (the ADC's) and the travel's: the same at
+        every rate, delay and randomisation."""
         y_lo, y_hi = gap_range_m
         i_lo, i_hi = ((i - CURRENT_SCALE_A) / CURRENT_SCALE_A for i in current_range_A)
-        span = (y_hi - y_lo) / self._dy
-        low = [-1.0, -y_hi / ERROR_SCALE_M] + [-span] * (self.frames - 1) + [i_lo] * self.frames + [-1.0] * self.frames
-        high = [1.0, (travel_m - y_lo) / ERROR_SCALE_M] + [span] * (self.frames - 1) + [i_hi] * self.frames
+        v = self._v_max
+        low = [-1.0, -y_hi / ERROR_SCALE_M] + [-v] * (self.frames - 1) + [i_lo] * self.frames + [-1.0] * self.frames
+        high = [1.0, (travel_m - y_lo) / ERROR_SCALE_M] + [v] * (self.frames - 1) + [i_hi] * self.frames
         high += [1.0] * self.frames
-        if self.pending:
-            low += [-1.0] * self.pending + [0.0] * self.delay_varies
-            high += [1.0] * self.pending + [1.0] * self.delay_varies
-        low += [-travel_m / ERROR_SCALE_M] * self.preview + [-MAX_VELOCITY_M_S / VELOCITY_SCALE_M_S] * self.privileged
-        high += [travel_m / ERROR_SCALE_M] * self.preview + [MAX_VELOCITY_M_S / VELOCITY_SCALE_M_S] * self.privileged
+        if self.slots:
+            low += [-1.0] * self.slots + [0.0]
+            high += [1.0] * self.slots + [1.0]
+        low += [-travel_m / ERROR_SCALE_M] * self.preview + [-v] * self.privileged
+        high += [travel_m / ERROR_SCALE_M] * self.preview + [v] * self.privileged
         return low, high
 
     def reset(self, y: float, current: float, command: float, delay_samples: int) -> None:
+        """A new episode at its first readings, the held command and its delay n_d [samples]
+        (``n_d·T ≤ τ_max``: ``EnvOptions`` refuses a longer one)."""
         self._y = [y] * self.frames
         self._i = [(current - CURRENT_SCALE_A) / CURRENT_SCALE_A] * self.frames
         self._u = [(command - self._uc) / self._uh] * self._keep
         self._n_d = delay_samples
+        # slot s holds u_{k−n_d+⌊s/n⌋} = _u[n_d − 1 − ⌊s/n⌋] (newest first), or nothing (−1)
+        n = self.steps_per_sample
+        self._slot_index = [delay_samples - 1 - s // n if s // n < delay_samples else -1 for s in range(self.slots)]
 
     def push(self, y: float, current: float, command: float) -> None:
         """A step: the command u_{k−1} just sent, then the readings y_k, I_m,k."""
@@ -175,24 +222,26 @@ class HistoryObserver:
     def observe(self, reference: list[float], k: int, velocity_m_s: float) -> list[float]:
         """The observation at step k (``reference`` the episode's samples r_0, r_1, …)."""
         r = reference[k]
-        y, dy = self._y, self._dy
+        y, dy, v = self._y, self._dy, self._v_max
         out = [(r - self._half_travel) / self._half_travel, (r - y[0]) / ERROR_SCALE_M]
-        out += [(y[j] - y[j + 1]) / dy for j in range(self.frames - 1)]
+        out += [_clip((y[j] - y[j + 1]) / dy, v) for j in range(self.frames - 1)]
         out += self._i
         out += self._u[: self.frames]
-        if self.pending:
-            n_d = self._n_d
-            # p_i = u_{k−n_d+i−1}: the newest n_d commands, oldest first; nothing pending beyond n_d
-            out += self._u[n_d - 1 :: -1] if n_d else []
-            out += [0.0] * (self.pending - n_d)
-            if self.delay_varies:
-                out.append(n_d / self.pending)
+        if self.slots:
+            u = self._u
+            out += [u[i] if i >= 0 else 0.0 for i in self._slot_index]
+            out.append(self._n_d * self.steps_per_sample / self.slots)
         if self.preview:
             last = len(reference) - 1
             out += [(reference[min(k + j, last)] - r) / ERROR_SCALE_M for j in range(1, self.preview + 1)]
         if self.privileged:
-            out.append(velocity_m_s / VELOCITY_SCALE_M_S)
+            out.append(_clip(velocity_m_s / VELOCITY_SCALE_M_S, v))
         return out
+
+
+def _clip(value: float, bound: float) -> float:
+    """value within ±bound (NaN stays NaN, as ``np.clip`` leaves it)."""
+    return bound if value > bound else -bound if value < -bound else value
 
 
 class BatchHistory:
@@ -227,22 +276,22 @@ class BatchHistory:
         """``HistoryObserver.observe`` for members ``rows``: ``reference`` every member's episode
         samples (a row each), ``k`` the steps of ``rows``, one observation per row."""
         like = self.like
+        v = like._v_max
         y, i_m, u, n_d = self._y[rows], self._i[rows], self._u[rows], self._n_d[rows]
         last = reference.shape[1] - 1
         r = reference[rows, k]
         columns = [(r - like._half_travel) / like._half_travel, (r - y[:, 0]) / ERROR_SCALE_M]
-        columns += [(y[:, j] - y[:, j + 1]) / like._dy for j in range(like.frames - 1)]
+        columns += [np.clip((y[:, j] - y[:, j + 1]) / like._dy, -v, v) for j in range(like.frames - 1)]
         columns += [i_m[:, j] for j in range(like.frames)]
         columns += [u[:, j] for j in range(like.frames)]
-        if like.pending:
+        if like.slots:
             members = np.arange(len(rows))
-            for c in range(like.pending):  # p_{c+1} = u_{k−n_d+c}: the newest n_d commands, oldest first
-                index = n_d - 1 - c
+            for s in range(like.slots):  # slot s: u_{k−n_d+⌊s/n⌋}, or nothing beyond the delay
+                index = n_d - 1 - s // like.steps_per_sample
                 columns.append(np.where(index >= 0, u[members, np.maximum(index, 0)], 0.0))
-            if like.delay_varies:
-                columns.append(n_d / like.pending)
+            columns.append(n_d * like.steps_per_sample / like.slots)
         for j in range(1, like.preview + 1):
             columns.append((reference[rows, np.minimum(k + j, last)] - r) / ERROR_SCALE_M)
         if like.privileged:
-            columns.append(velocity_m_s[rows] / VELOCITY_SCALE_M_S)
+            columns.append(np.clip(velocity_m_s[rows] / VELOCITY_SCALE_M_S, -v, v))
         return np.stack(columns, axis=1)

@@ -278,6 +278,14 @@ class EnvOptions:
         object.__setattr__(self, "reward", _nested(owner, "reward", reward, Reward))
         randomization = DomainRandomization.declared() if self.randomization == "declared" else self.randomization
         object.__setattr__(self, "randomization", _nested(owner, "randomization", randomization, DomainRandomization))
+        observation = self.observation
+        tau_ms = self.max_delay_samples * self.dt * 1e3
+        if observation.delay_slots and tau_ms > observation.max_delay_ms + 1e-9:
+            raise ValueError(
+                f"{owner}.observation.max_delay_ms = {observation.max_delay_ms:g}: the command delay here reaches "
+                f"{tau_ms:g} ms (command_delay_ms plus randomization.max_added_delay_ms): give "
+                f"observation={{'max_delay_ms': {tau_ms:g}}} or more"
+            )
         for name in ("render_width_px", "render_height_px"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 4096:

@@ -17,7 +17,9 @@ for the default interface and ``maglev.gym.LEGACY``).  The ``history`` observati
 Autoreset: Gymnasium 1.x's ``NEXT_STEP`` mode (``SyncVectorEnv``'s): the step after a member
 terminates or truncates resets it (reward 0, not terminated, not truncated, the reset's
 observation and info).  Seeds: ``reset(seed=s)`` seeds member i with s + i; a list gives each
-member its own.
+member its own.  ``reset(options={"reset_mask": mask})`` resets only the members of a boolean
+mask (Gymnasium's partial reset, ``SyncVectorEnv``'s), the others going on: SB3's same-step
+autoreset (``maglev.gym.sb3``) is built on it.
 
 A batch keeps one compiled model, so members whose episodes rebuild the plant (randomised
 plant constants or noise level) step one after the other by default, and ``batched=True``
@@ -122,7 +124,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self._status = np.zeros(n, dtype=int)
         self._messages = [""] * n
         self._current_meas = np.zeros(n)
-        self._obs = np.zeros((n, self.single_observation_space.shape[0]))
+        self._obs = np.zeros((n, self.single_observation_space.shape[0]), dtype=self.single_observation_space.dtype)
         self._u_prev = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
         self._rows = np.arange(n)
@@ -139,19 +141,35 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f"reset(seed=…): {len(seeds)} seeds for {n} environments")
+        which, options = self._reset_mask(options)
         infos: dict[str, Any] = {}
-        for i in range(n):
+        for i in which:
             self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options)
             infos = self._add_info(infos, info, i)
         if self.batched:
-            self._build()
-            self._start(range(n))
+            if len(which) == n:
+                self._build()
+            self._start(which)
         else:
-            for i in range(n):
+            for i in which:
                 self._track(i)
-        self._autoreset[:] = False
+        self._autoreset[which] = False
         self._started = True
         return self._obs.copy(), infos
+
+    def _reset_mask(self, options: dict[str, Any] | None) -> tuple[list[int], dict[str, Any] | None]:
+        """Gymnasium's ``reset(options={"reset_mask": mask})``: only the members ``mask`` (a
+        boolean array, one per member) reset; the others go on.  The members reset and the
+        other options, which their ``LevitationEnv.reset`` takes."""
+        if not options or "reset_mask" not in options:
+            return list(range(self.num_envs)), options
+        options = dict(options)
+        mask = options.pop("reset_mask")
+        if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_envs,)):
+            raise ValueError(f"reset(options=…): reset_mask must be a bool array of shape ({self.num_envs},)")
+        if not self._started and not mask.all():
+            raise ValueError("reset(options=…): reset_mask before the first reset must select every member")
+        return np.flatnonzero(mask).tolist(), options or None
 
     def _build(self) -> None:
         """The batch over the members' plants (their plants are fixed: see the module docstring)."""
