@@ -58,6 +58,8 @@ _EXPORTS = {
     "compare": "maglev.gym.evaluate:compare",
     "Episode": "maglev.gym.evaluate:Episode",
     "sb3_vec_env": "maglev.gym.sb3:sb3_vec_env",
+    "benchmark": "maglev.gym.benchmark:benchmark",
+    "BenchmarkResult": "maglev.gym.benchmark:BenchmarkResult",
 }
 
 __all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "LEGACY", "make", "register_envs"]

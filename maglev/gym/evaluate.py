@@ -13,6 +13,8 @@ tables are these).  An episode is *held* when it ran to its truncation with the 
 
 from __future__ import annotations
 
+import collections
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -21,6 +23,8 @@ import gymnasium
 import numpy as np
 
 Policy = Callable[[np.ndarray], Any]
+#: the window at an episode's end over which ``Episode.final_max_abs_error_mm`` is taken [s]
+FINAL_WINDOW_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -36,6 +40,8 @@ class Episode:
     status : the twin's last status (``ok``, ``ball_dropped``, ``hit_magnet``, ``diverged``).
     mean_abs_error_mm : mean |r − x_b| over the steps, on the true gap [mm].
     episode_steps : N, the episode's full length (``EnvOptions.episode_steps``).
+    final_max_abs_error_mm : max |r − x_b| over the episode's last ``FINAL_WINDOW_S`` [mm]
+        (the last steps it ran; NaN for an episode that ran none).
     """
 
     seed: int | None
@@ -46,6 +52,7 @@ class Episode:
     status: str
     mean_abs_error_mm: float
     episode_steps: int
+    final_max_abs_error_mm: float = math.nan
 
     @property
     def return_per_step(self) -> float:
@@ -70,12 +77,15 @@ def rollout(
     if callable(reset):
         reset(observation)
     total, steps, error_sum = 0.0, 0, 0.0
+    final: collections.deque[float] = collections.deque(maxlen=max(1, round(FINAL_WINDOW_S * raw.options.rate_hz)))
     terminated = truncated = False
     while not (terminated or truncated):
         observation, reward, terminated, truncated, info = env.step(policy(observation))
         total += float(reward)
         steps += 1
-        error_sum += abs(float(raw.reference_m) - info["gap_m"])
+        error = abs(float(raw.reference_m) - info["gap_m"])
+        error_sum += error
+        final.append(error)
     return Episode(
         seed=seed,
         episode_return=total,
@@ -85,6 +95,7 @@ def rollout(
         status=info["status"],
         mean_abs_error_mm=error_sum / steps * 1e3 if steps else 0.0,
         episode_steps=raw.options.episode_steps,
+        final_max_abs_error_mm=max(final) * 1e3 if final else math.nan,
     )
 
 
