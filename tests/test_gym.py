@@ -64,7 +64,11 @@ AT_9MM = {"setpoint_mm": 9.0, "initial_gap_mm": 9.0}  # reset options: levitatin
         ("maglev/Levitation-v0", LEGACY),
         (
             "maglev/Levitation-v0",
-            {"observation": {"privileged": True, "frames": 6}, "command_delay_ms": 8.0, "rate_hz": 250.0},
+            {
+                "observation": {"privileged": True, "frames": 6, "max_delay_ms": 8.0},
+                "command_delay_ms": 8.0,
+                "rate_hz": 250.0,
+            },
         ),
         ("maglev/Levitation-v0", {"randomization": "declared", "initial_velocity_mm_s": 30.0}),
     ],
@@ -302,7 +306,7 @@ RANDOMISED = {
     "coil_resistance_fraction": 0.15,
     "inductance_fraction": 0.05,
     "noise_std_mm": (0.001, 0.02),
-    "max_added_delay_ms": 5.0,
+    "max_added_delay_ms": 4.0,  # the default observation's τ_max
 }
 
 
@@ -334,7 +338,7 @@ def test_domain_randomisation_changes_the_plant_within_its_ranges():
             value, nominal = getattr(model_params, name), getattr(P, name)
             assert value == pytest.approx(info["plant"][name], rel=1e-12)
             assert abs(value / nominal - 1) <= RANDOMISED[fraction] + 1e-12, name
-        assert 1e-6 <= info["noise_std_m"] <= 20e-6 and 0 <= info["command_delay_samples"] <= 5
+        assert 1e-6 <= info["noise_std_m"] <= 20e-6 and 0 <= info["command_delay_samples"] <= 4
         # levitating in the drawn plant's own equilibrium: I = x_0·√(2·M_b·g/K_m)
         assert info["current_A"] == pytest.approx(model_params.equilibrium_current_A(info["initial_gap_m"]), rel=1e-12)
         draws.append(
@@ -533,36 +537,39 @@ def test_the_default_observation_is_the_scaled_history_of_the_readings():
     env = _env(ideal_sensor=True)
     raw = env.unwrapped
     observation, info = env.reset(seed=0, options=AT_9MM)
-    k = raw.options.observation.frames
-    assert observation.shape == (3 * k + 1,) == env.observation_space.shape
+    k, slots = raw.options.observation.frames, raw.options.observation.delay_slots
+    assert observation.shape == (3 * k + 1 + slots + 1,) == env.observation_space.shape
+    assert observation.dtype == env.observation_space.dtype == np.float32
     current = P.equilibrium_current_A(0.009)
     half = P.travel_m / 2
     expected = [(0.009 - half) / half, 0.0] + [0.0] * (k - 1)
     expected += [(current - CURRENT_SCALE_A) / CURRENT_SCALE_A] * k + [(current - 1.5) / 1.5] * k
-    np.testing.assert_allclose(observation, expected, atol=1e-12)
+    expected += [0.0] * slots + [0.0]  # no delay: nothing pending, ñ = 0
+    np.testing.assert_allclose(observation, expected, atol=1e-6)
     gaps = [info["gap_m"]]
     for a in (0.4, -0.2, 0.1):
         observation, _, _, _, info = env.step(np.array([a]))
         gaps.append(info["gap_m"])
-    assert observation[1] == pytest.approx((0.009 - gaps[-1]) / ERROR_SCALE_M, abs=1e-12)
+    assert observation[1] == pytest.approx((0.009 - gaps[-1]) / ERROR_SCALE_M, abs=1e-6)
     dt = raw.options.dt
     for j in range(1, k):  # the backward differences, newest first, as velocities over V
-        assert observation[1 + j] == pytest.approx((gaps[-j] - gaps[-j - 1]) / (VELOCITY_SCALE_M_S * dt), abs=1e-9)
-    np.testing.assert_allclose(observation[-k:][:3], [0.1, -0.2, 0.4], atol=1e-12)  # the commands, newest first
+        assert observation[1 + j] == pytest.approx((gaps[-j] - gaps[-j - 1]) / (VELOCITY_SCALE_M_S * dt), abs=1e-5)
+    np.testing.assert_allclose(observation[2 * k + 1 : 2 * k + 4], [0.1, -0.2, 0.4], atol=1e-7)  # newest first
 
 
 def test_the_delay_line_preview_and_privileged_components():
     env = _env(command_delay_ms=3.0, observation={"preview_samples": 5, "privileged": True}, initial_velocity_mm_s=40.0)
     observation, info = env.reset(seed=2)
     k = env.unwrapped.options.observation.frames
-    assert observation.shape == (3 * k + 1 + 3 + 5 + 1,)
-    assert observation[-1] == pytest.approx(info["initial_velocity_m_s"] / VELOCITY_SCALE_M_S, rel=1e-12)
+    assert observation.shape == (3 * k + 1 + 4 + 1 + 5 + 1,)  # τ_max = 4 ms: four 1 ms slots and ñ
+    assert observation[-1] == pytest.approx(info["initial_velocity_m_s"] / VELOCITY_SCALE_M_S, rel=1e-6)
     assert 0 < abs(info["initial_velocity_m_s"]) <= 0.040
     np.testing.assert_array_equal(observation[-6:-1], 0.0)  # a set-point ahead: no change in the reference
     for a in (0.3, -0.3, 0.6):
         observation, *_ = env.step(np.array([a]))
-    pending = observation[3 * k + 1 : 3 * k + 4]
-    np.testing.assert_allclose(pending, [0.3, -0.3, 0.6])  # oldest first: the first reaches the loop next
+    delay_block = observation[3 * k + 1 : 3 * k + 6]
+    # oldest first: the first reaches the loop next; nothing pending beyond 3 ms; ñ = 3 ms / 4 ms
+    np.testing.assert_allclose(delay_block, [0.3, -0.3, 0.6, 0.0, 0.75], atol=1e-7)
     servo = maglev.gym.make("maglev/LevitationServo-v0", observation={"preview_samples": 3}, episode_s=1.0)
     observation, _ = servo.reset(seed=0)
     reference = servo.unwrapped._reference
@@ -642,29 +649,233 @@ def test_the_shaped_reward_is_its_definition_along_an_episode():
         previous = u
 
 
-# ---- the reinforcement-learning recipe ------------------------------------------------------------------
-def test_ppo_trains_a_few_thousand_steps_and_its_losses_move():
-    """The ``[rl]`` extra's smoke test (not in ``[test]``): SB3's PPO on the recipe's environment
-    for two rollouts of 1 024 decisions; the losses are finite and change, the policy moves, and
-    the evaluation the recipe reports runs."""
-    pytest.importorskip("stable_baselines3")
-    import torch
+# ---- one observation space for every option a policy is evaluated under --------------------------------
+def test_one_observation_space_at_every_rate_delay_and_randomisation():
+    """The space (shape, bounds, float32) is the same whatever the rate, the delay or the
+    randomisation, so a policy trained under one is run under another."""
+    spaces = [
+        _env(**fields).observation_space
+        for fields in (
+            {},
+            {"rate_hz": 500.0},
+            {"rate_hz": 250.0},
+            {"command_delay_ms": 2.0},
+            {"randomization": "declared"},
+            {"randomization": "declared", "command_delay_ms": 2.0},
+        )
+    ]
+    assert all(space == spaces[0] for space in spaces) and spaces[0].dtype == np.float32
+    assert _env().action_space.dtype == np.float32
+    with pytest.raises(ValueError, match="max_delay_ms"):  # beyond the declared τ_max: refused, not truncated
+        EnvOptions(command_delay_ms=3.0, randomization={"max_added_delay_ms": 2.0})
+
+
+@pytest.mark.parametrize("rate_hz, delay_ms", [(1000.0, 2.0), (500.0, 2.0), (250.0, 4.0)])
+def test_the_delay_block_is_the_delay_line_on_the_physics_steps_grid(rate_hz, delay_ms):
+    """Slot s is the command the loop applies over [t + s·h, t + (s+1)·h), h = 1 ms: at 1 kHz
+    a 2 ms delay is the last two commands, at 500 Hz the last one twice (it lasts 2 ms); ñ is
+    the delay over τ_max = 4 ms at every rate."""
+    env = _env(rate_hz=rate_hz, command_delay_ms=delay_ms)
+    env.reset(seed=0)
+    k = env.unwrapped.options.observation.frames
+    for a in (0.5, -0.25, 0.75):
+        observation, *_ = env.step(np.array([a], dtype=np.float32))
+    n_d = round(delay_ms * rate_hz / 1000)  # samples of delay
+    per = round(1000 / rate_hz)  # 1 ms slots per sample
+    sent = [0.5, -0.25, 0.75]
+    pending = sent[len(sent) - n_d :]  # oldest first
+    expected = [pending[s // per] if s // per < n_d else 0.0 for s in range(4)] + [delay_ms / 4.0]
+    np.testing.assert_allclose(observation[3 * k + 1 : 3 * k + 6], expected, atol=1e-7)
+
+
+def test_a_held_ball_reads_about_one_in_every_component():
+    """The docs' claim on the scales: LQR holding the ball, every component within ±1."""
+    env = _env()
+    episode_max = np.zeros(env.observation_space.shape)
+    for seed in (0, 1):
+        policy = ControllerPolicy(env, "lqr")
+        observation, _ = env.reset(seed=seed)
+        policy.reset(observation)
+        terminated = truncated = False
+        while not (terminated or truncated):
+            episode_max = np.maximum(episode_max, np.abs(observation))
+            observation, _, terminated, truncated, _ = env.step(policy(observation))
+        assert truncated and not terminated
+    assert episode_max.max() <= 1.0
+
+
+# ---- Stable-Baselines3's door to the batched vector environment --------------------------------------------
+def _sb3():
+    """Stable-Baselines3 is the ``[rl]`` extra's, not ``[test]``'s: skip where it is absent."""
+    return pytest.importorskip("stable_baselines3")
+
+
+@pytest.mark.parametrize("batched", [True, False], ids=["batched", "one after the other"])
+def test_sb3_vec_env_is_dummy_vec_env_of_single_envs(batched):
+    """SB3's own reference semantics, DummyVecEnv over single environments seeded alike: the
+    same observations, rewards, dones, terminal observations, truncation flags and reset infos
+    through episodes that end (a short episode, random pushes that lose some balls)."""
+    _sb3()
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from maglev.gym import sb3_vec_env
+
+    n, fields = 8, {"episode_s": 0.04}
+    ours = sb3_vec_env(n, seed=5, monitor=False, batched=batched, **fields)
+    reference = DummyVecEnv([lambda: _env(**fields) for _ in range(n)])
+    reference.seed(5)
+    np.testing.assert_array_equal(ours.reset(), reference.reset())
+    rng = np.random.default_rng(1)
+    ended = 0
+    for _ in range(120):
+        actions = rng.uniform(-0.6, 0.9, (n, 1)).astype(np.float32)
+        obs, rewards, dones, infos = ours.step(actions)
+        obs_ref, rewards_ref, dones_ref, infos_ref = reference.step(actions)
+        np.testing.assert_array_equal(obs, obs_ref)
+        np.testing.assert_array_equal(rewards, rewards_ref)
+        np.testing.assert_array_equal(dones, dones_ref)
+        assert obs.dtype == obs_ref.dtype == np.float32 and rewards.dtype == rewards_ref.dtype
+        for mine, theirs in zip(infos, infos_ref):
+            assert mine.keys() == theirs.keys()
+            assert mine["TimeLimit.truncated"] == theirs["TimeLimit.truncated"]
+            if "terminal_observation" in theirs:
+                np.testing.assert_array_equal(mine["terminal_observation"], theirs["terminal_observation"])
+        for mine, theirs in zip(ours.reset_infos, reference.reset_infos):
+            assert mine["setpoint_m"] == theirs["setpoint_m"] and mine["sensor_seed"] == theirs["sensor_seed"]
+        ended += int(dones.sum())
+    assert ended >= n  # every member ended at least once (40-step episodes)
+
+
+def test_sb3_checks_pass_and_ppo_trains_on_the_batched_env():
+    """SB3's env checker on the environment (no warning: float32 spaces, normalised action),
+    and PPO on ``sb3_vec_env`` under SB3's NaN guard and monitor."""
+    _sb3()
     from stable_baselines3 import PPO
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    from stable_baselines3.common.vec_env import VecCheckNan
 
-    from benchmarks import train_rl
+    from maglev.gym import sb3_vec_env
 
-    torch.set_num_threads(1)
-    env = maglev.gym.make("maglev/Levitation-v0", **train_rl.TRAIN_FIELDS)
-    model = PPO("MlpPolicy", env, n_steps=1024, batch_size=256, n_epochs=2, seed=0, verbose=0)
-    before = [p.detach().clone() for p in model.policy.parameters()]
-    losses = []
-    for _ in range(2):
-        model.learn(total_timesteps=1024, reset_num_timesteps=False)
-        losses.append(model.logger.name_to_value["train/value_loss"])
-    assert all(math.isfinite(v) and v > 0 for v in losses) and losses[0] != losses[1]
-    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters()))
-    summary = train_rl.summary(train_rl.evaluate(model, seeds=[0]))
-    assert summary["episodes"] == 1 and 0 <= summary["held"] <= 1
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(_env(), warn=True)
+    assert not [str(w.message) for w in caught]
+    venv = VecCheckNan(sb3_vec_env(8, seed=0, episode_s=0.1), raise_exception=True)
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=128, n_epochs=1, seed=0, device="cpu")
+    model.learn(512)
+    assert model.num_timesteps == 512 and len(model.ep_info_buffer) >= 8  # 100-step episodes ended
+
+
+# ---- the benchmark ------------------------------------------------------------------------------------------
+def test_the_score_is_zero_for_random_and_one_for_lqr_on_the_same_episodes():
+    """LQR as a controller object of the user's (not the baseline's own path) scores exactly 1,
+    so the baselines ran on the very episodes the policy did; the same LQR told a set-point
+    1 mm off holds the ball its whole length, but not within the 0.5 mm band: not held."""
+    from maglev.gym.benchmark import EPISODE_SEEDS, HELD_BAND_MM, benchmark
+    from maglev.sim.build import build_controller
+
+    class Offset:
+        """LQR told the set-point is ``shift_m`` farther than it is."""
+
+        def __init__(self, shift_m):
+            self.inner, self.shift_m = build_controller(RunConfig(controller="lqr")), shift_m
+            self.dt = self.inner.dt
+
+        def reset(self, y):
+            self.inner.reset(y)
+
+        def step(self, t, r, y):
+            return self.inner.step(t, r + self.shift_m, y)
+
+    same = benchmark(Offset(0.0), episodes=2)
+    assert [e.seed for e in same.episodes] == list(EPISODE_SEEDS[:2])
+    assert same.score == pytest.approx(1.0, abs=1e-12) and same.held == 2
+    off = benchmark(Offset(1e-3), episodes=2)
+    assert all(e.held for e in off.episodes)  # ran its whole length with the ball up ...
+    assert off.held == 0 and min(e.final_max_abs_error_mm for e in off.episodes) > HELD_BAND_MM  # ... 1 mm off
+    assert 0 < off.score < 1
+    random = benchmark("random", episodes=2)
+    assert random.score == 0.0 and random.held == 0
+
+
+def test_the_registered_ids_carry_a_reward_threshold_lqr_passes_and_random_does_not():
+    from maglev.gym.benchmark import EPISODE_SEEDS
+
+    spec = gymnasium.spec("maglev/Levitation-v0")
+    env = maglev.gym.make("maglev/Levitation-v0")
+    per_step = spec.reward_threshold / spec.max_episode_steps
+    assert 0.9 < per_step < 0.95  # a ball held 0.1 mm off: 1 − 0.8·0.083 − 0.05·(1.57/3)²
+    assert gymnasium.spec("maglev/LevitationServo-v0").reward_threshold > 0
+    lqr = rollout(env, ControllerPolicy(env, "lqr"), seed=EPISODE_SEEDS[0])
+    env.action_space.seed(0)
+    random = rollout(env, lambda observation: env.action_space.sample(), seed=EPISODE_SEEDS[0])
+    assert lqr.episode_return > spec.reward_threshold > random.episode_return
+
+
+def test_a_policy_of_another_observation_is_refused_in_one_line():
+    from maglev.gym.benchmark import benchmark
+
+    class Other:
+        observation_space = gymnasium.spaces.Box(-1, 1, (13,), np.float32)
+        action_space = gymnasium.spaces.Box(-1, 1, (1,), np.float32)
+        rate_hz = 250.0
+
+        def predict(self, observation, deterministic=True):
+            return np.zeros(1), None
+
+    with pytest.raises(ValueError, match=r"trained at 250 Hz.*\(13,\).*\(18,\)") as refused:
+        benchmark(Other(), episodes=1)
+    assert "\n" not in str(refused.value)
+    with pytest.raises(ValueError, match="variant"):
+        benchmark("lqr", "1kHz")
+    with pytest.raises(ValueError, match="rate_hz"):
+        benchmark("lqr", rate_hz=500.0)
+
+
+# ---- the recipe -----------------------------------------------------------------------------------------------
+def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_same(tmp_path):
+    """One PPO rollout of 2 048 decisions through ``maglev.gym.train``: the result's fields agree with each other
+    (decisions over the training's seconds, the score from its own baselines, the documented
+    seeds), and the saved model, loaded back, scores what the result says."""
+    _sb3()
+    from maglev.gym import train
+    from maglev.gym.benchmark import EPISODE_SEEDS, benchmark
+
+    out = tmp_path / "ppo"
+    result = train.train("ppo", 5.0, out, max_decisions=2048, eval_every=2048, eval_episodes=1, final_episodes=2)
+    assert sorted(p.name for p in out.iterdir()) == ["curve.csv", "learning_curve.png", "model.zip", "result.json"]
+    assert json.loads((out / "result.json").read_text()) == json.loads(json.dumps(result))
+    assert result["decisions"] >= 2048 and result["decisions_per_s"] == pytest.approx(
+        result["decisions"] / result["train_wall_s"]
+    )
+    bench = result["benchmark"]
+    assert [e["seed"] for e in bench["per_episode"]] == list(EPISODE_SEEDS[:2])
+    base = bench["baselines"]
+    assert result["score"] == pytest.approx((result["return_per_step"] - base["random"]) / (base["lqr"] - base["random"]))
+    assert result["hyperparameters"]["gamma"] == pytest.approx(0.99**0.25)  # 0.99 per 4 ms at 1 kHz
+    policy = train.load(out)
+    again = benchmark(policy, episodes=2)
+    assert again.score == result["score"] and again.policy == "PPO"
+
+
+def test_the_recipes_bad_options_are_one_line_and_exit_2(tmp_path, capsys):
+    from maglev.gym import train
+
+    (tmp_path / "file").write_text("x")
+    for argv in (
+        ["--algo", "dqn", "--minutes", "1", "--out", str(tmp_path / "a")],
+        ["--algo", "ppo", "--minutes", "0", "--out", str(tmp_path / "a")],
+        ["--algo", "ppo", "--minutes", "1", "--out", str(tmp_path / "file" / "a")],
+        ["--algo", "ppo", "--minutes", "soon", "--out", str(tmp_path / "a")],
+        ["--algo", "ppo", "--minutes", "1"],
+    ):
+        try:
+            code = train.main(argv)
+        except SystemExit as exit_:  # argparse's own refusals
+            code = exit_.code
+        err = capsys.readouterr().err
+        assert code == 2 and err.count("\n") == 1 and "error" in err, (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # nothing written
 
 
 def test_the_sensors_gain_and_offset_are_drawn_and_read_as_the_rig_would():

@@ -62,13 +62,31 @@ _EXPORTS = {
     "BenchmarkResult": "maglev.gym.benchmark:BenchmarkResult",
 }
 
-__all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "LEGACY", "make", "register_envs"]
+__all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "LEGACY", "make", "register_envs", "reward_threshold"]
+
+
+#: the tracking error of the reward threshold's reference hold [mm]
+SOLVED_ERROR_MM = 0.1
 
 
 def _episode_steps(fields: dict) -> int:
     from maglev.gym.options import EnvOptions
 
     return EnvOptions(**fields).episode_steps
+
+
+def reward_threshold(fields: dict) -> float:
+    """An id's ``reward_threshold``: the return of a whole episode held ``SOLVED_ERROR_MM`` off
+    its reference at its farthest gap (the largest set-point, plus eq. (37)'s 1.5 mm on the servo
+    task, the costliest current): N·(1 − w_e·φ(0.1 mm) − w_u·(I_0(x_max)/u_max)²), with the
+    id's default shaped reward (about 0.92 a step)."""
+    from maglev.gym.options import SERVO_AMPLITUDE_MM, EnvOptions
+    from maglev.sim.fields import nominal_params
+
+    options = EnvOptions(**fields)
+    farthest_m = (options.setpoint_mm[1] + (SERVO_AMPLITUDE_MM if options.task == "servo" else 0.0)) * 1e-3
+    current = nominal_params().equilibrium_current_A(farthest_m)
+    return options.episode_steps * options.reward(SOLVED_ERROR_MM * 1e-3, current / options.action_scale)
 
 
 def register_envs() -> None:
@@ -82,6 +100,7 @@ def register_envs() -> None:
                 vector_entry_point="maglev.gym.vector:LevitationVectorEnv",
                 kwargs=dict(kwargs),
                 max_episode_steps=_episode_steps(dict(kwargs)),
+                reward_threshold=reward_threshold(dict(kwargs)),
             )
 
 
