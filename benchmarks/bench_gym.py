@@ -115,6 +115,34 @@ def vector_steps_per_s(mode: str, batch: np.ndarray, repeats: int = 3) -> float:
     return batch.shape[0] * batch.shape[1] / statistics.median(walls[1:])
 
 
+def sb3_steps_per_s(num_envs: int = 16, steps: int = 1000, repeats: int = 3) -> dict[str, float]:
+    """Decisions per second through SB3's ``VecEnv`` protocol, uniform random actions (resets
+    included, each run from the same seeds): ``maglev.gym.sb3_vec_env`` (the batched vector
+    environment) against SB3's ``DummyVecEnv`` of single environments (``make_vec_env``'s)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from maglev.gym.sb3 import sb3_vec_env
+
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, num_envs, 1)).astype(np.float32)
+    makers = {
+        "sb3_vec_env": lambda: sb3_vec_env(num_envs, monitor=False),
+        "DummyVecEnv": lambda: DummyVecEnv([lambda: maglev.gym.make(ENV_ID) for _ in range(num_envs)]),
+    }
+    out = {}
+    for name, make in makers.items():
+        venv, walls = make(), []
+        for _ in range(repeats + 1):  # the first is the warm-up
+            venv.seed(0)
+            venv.reset()
+            start = time.perf_counter()
+            for batch in actions:
+                venv.step(batch)
+            walls.append(time.perf_counter() - start)
+        venv.close()
+        out[name] = steps * num_envs / statistics.median(walls[1:])
+    return out
+
+
 _WORKER: dict = {}
 
 
@@ -244,7 +272,21 @@ def main() -> dict:
     return result
 
 
+def main_sb3() -> dict[str, float]:
+    """``--sb3``: only the SB3 protocol's decisions per second (needs the ``[rl]`` extra)."""
+    print(f"machine: {machine()}, load average {os.getloadavg()[0]:.2f}")
+    rates = sb3_steps_per_s()
+    print(
+        f"SB3 VecEnv, 16 members, random actions (resets included): sb3_vec_env {rates['sb3_vec_env']:.0f} "
+        f"decisions/s, DummyVecEnv {rates['DummyVecEnv']:.0f}: {rates['sb3_vec_env'] / rates['DummyVecEnv']:.2f}×"
+    )
+    return rates
+
+
 if __name__ == "__main__":
+    if "--sb3" in sys.argv:
+        main_sb3()
+        sys.exit(0)
     numbers = main()
     if "--json" in sys.argv:
         json.dump(numbers, sys.stdout, indent=2)
