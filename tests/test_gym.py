@@ -851,7 +851,8 @@ def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_
     bench = result["benchmark"]
     assert [e["seed"] for e in bench["per_episode"]] == list(EPISODE_SEEDS[:2])
     base = bench["baselines"]
-    assert result["score"] == pytest.approx((result["return_per_step"] - base["random"]) / (base["lqr"] - base["random"]))
+    normalised = (result["return_per_step"] - base["random"]) / (base["lqr"] - base["random"])
+    assert result["score"] == pytest.approx(normalised)
     assert result["hyperparameters"]["gamma"] == pytest.approx(0.99**0.25)  # 0.99 per 4 ms at 1 kHz
     policy = train.load(out)
     again = benchmark(policy, episodes=2)

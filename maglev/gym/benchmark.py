@@ -43,7 +43,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from maglev.gym.evaluate import FINAL_WINDOW_S, Episode, Policy, rollout
+from maglev.gym.evaluate import Episode, Policy, rollout
 
 BENCHMARK_ID = "maglev/Levitation-v0"
 #: the episodes' seeds (each fixes the set-point, the start, the noise and any drawn plant)

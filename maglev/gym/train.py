@@ -320,9 +320,9 @@ def _check(algo, minutes, max_decisions, eval_every, eval_episodes, final_episod
         raise ConfigError(f"--algo {algo!r}: must be one of {', '.join(ALGOS)}")
     if not (isinstance(minutes, (int, float)) and math.isfinite(minutes) and 0 < minutes <= 24 * 60):
         raise ConfigError(f"--minutes {minutes!r}: must be a number of minutes in (0, 1440]")
-    for name, value, low in (("--max-decisions", max_decisions, 1), ("--eval-every", eval_every, 1), ("--envs", envs, 1)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < low):
-            raise ConfigError(f"{name} {value!r}: must be a whole number ≥ {low}")
+    for name, value in (("--max-decisions", max_decisions), ("--eval-every", eval_every), ("--envs", envs)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ConfigError(f"{name} {value!r}: must be a whole number ≥ 1")
     top = len(EPISODE_SEEDS)
     for name, value in (("--eval-episodes", eval_episodes), ("--final-episodes", final_episodes)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= top):
