@@ -124,7 +124,9 @@ class LevitationEnv(gymnasium.Env):
         else:
             self._observer = HistoryObserver(o.observation, travel, o.dt, (self._action_low, self._action_high))
             low, high = self._observer.bounds((legacy.low[0], legacy.high[0]), (legacy.low[1], legacy.high[1]), travel)
-            self.observation_space = spaces.Box(np.float32(low), np.float32(high), dtype=np.float32)
+            self.observation_space = spaces.Box(
+                np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32
+            )
         self._plant: Plant | None = None
         self._plant_key: tuple[tuple[float, ...] | None, SensorParams] | None = None
         self._stepper: LoopStepper | None = None

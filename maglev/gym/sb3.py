@@ -72,7 +72,7 @@ class LevitationSB3VecEnv(VecEnv):
         for i, info in enumerate(members):
             info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         if done.any():
-            rows = np.flatnonzero(done)
+            rows = np.flatnonzero(done).tolist()
             for i in rows:
                 members[i]["terminal_observation"] = obs[i].copy()
             fresh, reset_infos = self.vector.reset(options={"reset_mask": done})

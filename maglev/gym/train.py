@@ -31,7 +31,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from maglev.sim.errors import ConfigError
 
@@ -332,7 +332,7 @@ def _check(algo, minutes, max_decisions, eval_every, eval_episodes, final_episod
 class _Parser(argparse.ArgumentParser):
     """argparse whose errors are one line (``prog: error: …``), exit 2."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
 
 
