@@ -143,6 +143,32 @@ def sb3_steps_per_s(num_envs: int = 16, steps: int = 1000, repeats: int = 3) -> 
     return out
 
 
+def sb3_ppo_decisions_per_s(decisions: int = 32_768) -> dict[str, float]:
+    """The recipe's PPO (``maglev.gym.train``'s settings) training for ``decisions`` on
+    ``sb3_vec_env`` and on ``DummyVecEnv`` of single environments: decisions per second."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    from maglev.gym.sb3 import sb3_vec_env
+    from maglev.gym.train import ALGORITHMS, TRAIN_FIELDS, gamma
+
+    torch.set_num_threads(1)
+    settings = ALGORITHMS["ppo"]
+    n = settings.envs
+    makers = {
+        "sb3_vec_env": lambda: sb3_vec_env(n, seed=0, **TRAIN_FIELDS),
+        "DummyVecEnv": lambda: VecMonitor(DummyVecEnv([lambda: maglev.gym.make(ENV_ID, **TRAIN_FIELDS)] * n)),
+    }
+    out = {}
+    for name, make in makers.items():
+        model = PPO("MlpPolicy", make(), gamma=gamma(1000.0), seed=0, device="cpu", **settings.kwargs)
+        start = time.perf_counter()
+        model.learn(decisions)
+        out[name] = model.num_timesteps / (time.perf_counter() - start)
+    return out
+
+
 _WORKER: dict = {}
 
 
@@ -280,7 +306,12 @@ def main_sb3() -> dict[str, float]:
         f"SB3 VecEnv, 16 members, random actions (resets included): sb3_vec_env {rates['sb3_vec_env']:.0f} "
         f"decisions/s, DummyVecEnv {rates['DummyVecEnv']:.0f}: {rates['sb3_vec_env'] / rates['DummyVecEnv']:.2f}×"
     )
-    return rates
+    ppo = sb3_ppo_decisions_per_s()
+    print(
+        f"the recipe's PPO training 32 768 decisions: on sb3_vec_env {ppo['sb3_vec_env']:.0f} decisions/s, on "
+        f"DummyVecEnv {ppo['DummyVecEnv']:.0f}: {ppo['sb3_vec_env'] / ppo['DummyVecEnv']:.2f}×"
+    )
+    return rates | {f"ppo_{k}": v for k, v in ppo.items()}
 
 
 if __name__ == "__main__":

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -257,17 +257,3 @@ def _check_spaces(policy: Any, env: gymnasium.Env) -> None:
                 f"benchmark: the policy{trained} has a {which} of shape {own.shape}; this variant's environment "
                 f"has {theirs.shape}: give the policy's observation options (observation=…)"
             )
-
-
-def as_rows(results: Mapping[str, BenchmarkResult]) -> list[dict[str, Any]]:
-    """One row per variant: the score, R/N, held and mean |e| (for a table)."""
-    return [
-        {
-            "variant": v,
-            "score": r.score,
-            "return_per_step": r.return_per_step,
-            "held": f"{r.held}/{len(r.episodes)}",
-            "mean_abs_error_mm": r.mean_abs_error_mm,
-        }
-        for v, r in results.items()
-    ]

@@ -108,22 +108,22 @@ class LevitationSB3VecEnv(VecEnv):
 
 
 def _per_member(infos: dict[str, Any], n: int) -> list[dict[str, Any]]:
-    """Gymnasium's vector infos (arrays, each with a ``_key`` mask) as SB3's list of dicts."""
+    """Gymnasium's vector infos (arrays, each with a ``_key`` mask) as SB3's list of dicts, the
+    numbers as Python's (what a single environment's info holds)."""
     out: list[dict[str, Any]] = [{} for _ in range(n)]
     for key, value in infos.items():
         if key.startswith("_"):
             continue
         mask = infos.get("_" + key)
+        rows = range(n) if mask is None else np.flatnonzero(mask).tolist()
         if isinstance(value, dict):
-            nested = _per_member(value, n)
-            for i in range(n):
-                if mask is None or mask[i]:
-                    out[i][key] = nested[i]
-            continue
-        for i in range(n):
-            if mask is None or mask[i]:
-                item = value[i]
-                out[i][key] = item.item() if isinstance(item, np.generic) else item
+            items: Sequence[Any] = _per_member(value, n)
+        elif isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype != object:
+            items = value.tolist()  # one conversion for the whole column
+        else:
+            items = value
+        for i in rows:
+            out[i][key] = items[i]
     return out
 
 
