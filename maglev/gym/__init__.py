@@ -23,7 +23,12 @@ reward="legacy", action_units="physical"``.  See ``docs/gym.md``.
 - :class:`LevitationEnv`, :class:`EnvOptions`, :class:`DomainRandomization`, :class:`Reward`;
 - :class:`Normalized`: observations and actions on [−1, 1];
 - :class:`ControllerPolicy`: any project controller (EIMC, PIV, LQR, …) as a policy;
-- :func:`rollout`, :func:`compare`: policies on the same seeded episodes, as :class:`Episode` records.
+- :func:`rollout`, :func:`compare`: policies on the same seeded episodes, as :class:`Episode` records;
+- :func:`benchmark`: a policy's score on fixed episodes (random actions 0, LQR 1) and robustness variants;
+- :func:`sb3_vec_env`: Stable-Baselines3's ``VecEnv`` over the batched vector environment (the ``rl`` extra);
+- ``python -m maglev.gym.train --algo ppo|sac|td3 --minutes M --out DIR``: the recipe.
+
+Each id carries a ``reward_threshold``: the return of an episode held 0.1 mm off its reference.
 """
 
 from __future__ import annotations
