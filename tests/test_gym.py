@@ -746,6 +746,23 @@ def test_sb3_vec_env_is_dummy_vec_env_of_single_envs(batched):
     assert ended >= n  # every member ended at least once (40-step episodes)
 
 
+def test_a_partial_reset_resets_only_its_members_and_refuses_a_bad_mask():
+    from maglev.gym.vector import LevitationVectorEnv
+
+    vector = LevitationVectorEnv(3)
+    with pytest.raises(ValueError, match="every member"):  # nothing to go on with yet
+        vector.reset(seed=0, options={"reset_mask": np.array([True, False, True])})
+    first, _ = vector.reset(seed=0)
+    stepped, *_ = vector.step(np.zeros((3, 1), dtype=np.float32))
+    again, infos = vector.reset(seed=[None, 7, None], options={"reset_mask": np.array([False, True, False])})
+    np.testing.assert_array_equal(again[[0, 2]], stepped[[0, 2]])  # the others went on
+    assert infos["_setpoint_m"].tolist() == [False, True, False]
+    assert infos["setpoint_m"][1] == _env().reset(seed=7)[1]["setpoint_m"]
+    for bad in (np.array([1, 0, 1]), np.array([True, False])):
+        with pytest.raises(ValueError, match="reset_mask"):
+            vector.reset(options={"reset_mask": bad})
+
+
 def test_sb3_checks_pass_and_ppo_trains_on_the_batched_env():
     """SB3's env checker on the environment (no warning: float32 spaces, normalised action),
     and PPO on ``sb3_vec_env`` under SB3's NaN guard and monitor."""
