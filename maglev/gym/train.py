@@ -9,7 +9,8 @@ at up to ±20 mm/s), torch on one thread.  The discount is time-scaled: γ = 0.9
 algorithm's settings are ``ALGORITHMS`` below (SB3's defaults but where named); the learning
 rate decays linearly with the wall time to 5 % at the end of the budget.
 
-Every ``--eval-every`` decisions the deterministic policy is scored on the first
+``--minutes`` is the wall time of the training and its scorings; ``decisions_per_s`` counts
+the training's seconds only.  Every ``--eval-every`` decisions the deterministic policy is scored on the first
 ``--eval-episodes`` episodes of ``maglev.gym.benchmark`` (nominal), and at the end on all ten:
 score = (R/N − R/N_random)/(R/N_LQR − R/N_random), 0 for uniform random actions, 1 for LQR.
 
@@ -33,6 +34,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from maglev.gym.options import EnvOptions
 from maglev.sim.errors import ConfigError
 
 ENV_ID = "maglev/Levitation-v0"
@@ -178,7 +180,7 @@ def train(
     settings = ALGORITHMS[algo]
     n = envs or settings.envs
     fields = dict(TRAIN_FIELDS)
-    rate = float(fields.get("rate_hz", 1000.0))
+    rate = EnvOptions(**fields).rate_hz
     venv = sb3_vec_env(n, ENV_ID, seed=seed, **fields)
     kwargs = dict(settings.kwargs)
     lr = kwargs.pop("learning_rate")
@@ -198,25 +200,26 @@ def train(
     )
     label = algo.upper()
     curve: list[dict[str, float]] = []
-    evaluating = [0.0]  # seconds spent scoring, not training
+    scoring_s = 0.0  # the wall time spent scoring, not training
 
     def evaluate(episodes: int | None):
+        nonlocal scoring_s
         began = time.perf_counter()
         result = benchmark(model, "nominal", episodes=episodes, label=label)
-        evaluating[0] += time.perf_counter() - began
+        scoring_s += time.perf_counter() - began
         return result
 
-    def record(decisions: int) -> None:
-        result = evaluate(eval_episodes)
+    def record(decisions: int, result) -> None:
         wall = time.perf_counter() - start
-        row = {
-            "decisions": float(decisions),
-            "wall_min": wall / 60.0,
-            "score": result.score,
-            "return_per_step": result.return_per_step,
-            "held": float(result.held),
-        }
-        curve.append(row)
+        curve.append(
+            {
+                "decisions": float(decisions),
+                "wall_min": wall / 60.0,
+                "score": result.score,
+                "return_per_step": result.return_per_step,
+                "held": float(result.held),
+            }
+        )
         if progress:
             progress(
                 f"{label}: {decisions} decisions, {wall / 60:.1f} min: score {result.score:.3f} "
@@ -235,24 +238,15 @@ def train(
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next_eval:
                 self.next_eval += eval_every
-                record(self.num_timesteps)
+                record(self.num_timesteps, evaluate(eval_episodes))
             return time.perf_counter() - start < budget_s
 
     with output as staging:
         model.learn(total_timesteps=max_decisions or 10**12, callback=Budget())
-        wall = time.perf_counter() - start
-        train_s = wall - evaluating[0]  # the scorings during training are not training
+        train_s = time.perf_counter() - start - scoring_s  # the scorings during training are not training
         decisions = int(model.num_timesteps)
         final = evaluate(final_episodes)
-        curve.append(
-            {
-                "decisions": float(decisions),
-                "wall_min": wall / 60.0,
-                "score": final.score,
-                "return_per_step": final.return_per_step,
-                "held": float(final.held),
-            }
-        )
+        record(decisions, final)
         result = {
             "algo": algo,
             "env_id": ENV_ID,
