@@ -788,7 +788,8 @@ def test_the_score_is_zero_for_random_and_one_for_lqr_on_the_same_episodes():
     """LQR as a controller object of the user's (not the baseline's own path) scores exactly 1,
     so the baselines ran on the very episodes the policy did; the same LQR told a set-point
     1 mm off holds the ball its whole length, but not within the 0.5 mm band: not held."""
-    from maglev.gym.benchmark import EPISODE_SEEDS, HELD_BAND_MM, benchmark
+    from maglev.gym.benchmark import EPISODE_SEEDS, benchmark
+    from maglev.gym.evaluate import HELD_BAND_MM
     from maglev.sim.build import build_controller
 
     class Offset:
@@ -808,7 +809,7 @@ def test_the_score_is_zero_for_random_and_one_for_lqr_on_the_same_episodes():
     assert [e.seed for e in same.episodes] == list(EPISODE_SEEDS[:2])
     assert same.score == pytest.approx(1.0, abs=1e-12) and same.held == 2
     off = benchmark(Offset(1e-3), episodes=2)
-    assert all(e.held for e in off.episodes)  # ran its whole length with the ball up ...
+    assert all(e.truncated and e.status == "ok" for e in off.episodes)  # ran its whole length, the ball up ...
     assert off.held == 0 and min(e.final_max_abs_error_mm for e in off.episodes) > HELD_BAND_MM  # ... 1 mm off
     assert 0 < off.score < 1
     random = benchmark("random", episodes=2)

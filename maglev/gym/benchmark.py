@@ -20,8 +20,8 @@ On each variant's episodes, with R/N an episode's return per step of the whole e
 so that uniform random actions (``action_space.sample()``, seeded by the episode's seed) score 0
 and the built-in LQR (``ControllerPolicy(env, "lqr")``, designed at the variant's rate and
 delay, on the nominal plant) scores 1, both run on the same episodes each time (never a stored
-number).  An episode is *held* when it runs its whole length with the ball up and ends within
-``HELD_BAND_MM`` (0.5 mm) of the set-point over its last second (``FINAL_WINDOW_S``).
+number).  An episode is *held* (``Episode.held``) when it runs its whole length with the ball
+up and ends within ``HELD_BAND_MM`` (0.5 mm) of the set-point over its last second.
 
 A policy is a controller's name (``"lqr"``, ``"piv"``, ``"eimc"``, anything a run can name:
 designed for each variant's environment), ``"random"``, a Stable-Baselines3 model (its
@@ -43,13 +43,11 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from maglev.gym.evaluate import Episode, Policy, rollout
+from maglev.gym.evaluate import HELD_BAND_MM, Episode, Policy, rollout
 
 BENCHMARK_ID = "maglev/Levitation-v0"
 #: the episodes' seeds (each fixes the set-point, the start, the noise and any drawn plant)
 EPISODE_SEEDS = tuple(range(10_000, 10_010))
-#: a held episode ends within this distance of its set-point over its last FINAL_WINDOW_S [mm]
-HELD_BAND_MM = 0.5
 #: variant → the ``EnvOptions`` fields it sets over the id's defaults
 VARIANTS: dict[str, dict[str, Any]] = {
     "nominal": {},
@@ -102,7 +100,7 @@ class BenchmarkResult:
                 {
                     "seed": e.seed,
                     "return_per_step": e.return_per_step,
-                    "held": held(e),
+                    "held": e.held,
                     "status": e.status,
                     "steps": e.steps,
                     "mean_abs_error_mm": e.mean_abs_error_mm,
@@ -111,12 +109,6 @@ class BenchmarkResult:
                 for e in self.episodes
             ],
         }
-
-
-def held(episode: Episode) -> bool:
-    """Ran its whole length with the ball up, ending within ``HELD_BAND_MM`` of the set-point
-    over its last ``FINAL_WINDOW_S``."""
-    return episode.held and episode.final_max_abs_error_mm <= HELD_BAND_MM
 
 
 def variant_fields(variant: str, **interface: Any) -> dict[str, Any]:
@@ -160,7 +152,7 @@ def benchmark(
         fields=fields,
         score=(mean - baselines["random"]) / (baselines["lqr"] - baselines["random"]),
         return_per_step=mean,
-        held=sum(held(e) for e in runs),
+        held=sum(e.held for e in runs),
         mean_abs_error_mm=float(np.mean([e.mean_abs_error_mm for e in runs])),
         baselines=baselines,
         episodes=runs,

@@ -8,7 +8,8 @@ set-point, start, plant draw and sensor noise.
 An episode's score is its return per step of the whole episode, R/N: the sum of its rewards
 over N = round(episode_s·rate_hz), the steps it would have run had the ball been held, so a
 ball lost early scores less than one held (``Episode.return_per_step``; ``docs/gym.md``'s
-tables are these).  An episode is *held* when it ran to its truncation with the ball up.
+tables are these).  An episode is *held* when it ran to its truncation with the ball up and
+ended within 0.5 mm of its reference over its last second (a ball parked 2 mm off is not held).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ import numpy as np
 Policy = Callable[[np.ndarray], Any]
 #: the window at an episode's end over which ``Episode.final_max_abs_error_mm`` is taken [s]
 FINAL_WINDOW_S = 1.0
+#: a held episode ends within this distance of its reference over its last FINAL_WINDOW_S [mm]
+HELD_BAND_MM = 0.5
 
 
 @dataclass(frozen=True)
@@ -61,8 +64,14 @@ class Episode:
 
     @property
     def held(self) -> bool:
-        """The episode ran to its truncation with the ball up."""
-        return self.truncated and not self.terminated and self.status == "ok"
+        """The episode ran to its truncation with the ball up, ending within ``HELD_BAND_MM``
+        (0.5 mm) of its reference over its last ``FINAL_WINDOW_S`` (1 s)."""
+        return (
+            self.truncated
+            and not self.terminated
+            and self.status == "ok"
+            and self.final_max_abs_error_mm <= HELD_BAND_MM
+        )
 
 
 def rollout(
