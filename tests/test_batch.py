@@ -227,7 +227,7 @@ VECTOR_INTERFACES = {
         {
             "command_delay_ms": 2.0,
             "randomization": {"max_added_delay_ms": 3.0},
-            "observation": {"preview_samples": 3, "privileged": True, "max_delay_ms": 5.0},
+            "observation": {"preview_samples": 3, "privileged": True},
         },
         0.0,
         (-0.8, 0.8),

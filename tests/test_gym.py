@@ -64,11 +64,7 @@ AT_9MM = {"setpoint_mm": 9.0, "initial_gap_mm": 9.0}  # reset options: levitatin
         ("maglev/Levitation-v0", LEGACY),
         (
             "maglev/Levitation-v0",
-            {
-                "observation": {"privileged": True, "frames": 6, "max_delay_ms": 8.0},
-                "command_delay_ms": 8.0,
-                "rate_hz": 250.0,
-            },
+            {"observation": {"privileged": True, "frames": 6}, "command_delay_ms": 8.0, "rate_hz": 250.0},
         ),
         ("maglev/Levitation-v0", {"randomization": "declared", "initial_velocity_mm_s": 30.0}),
     ],
@@ -306,7 +302,7 @@ RANDOMISED = {
     "coil_resistance_fraction": 0.15,
     "inductance_fraction": 0.05,
     "noise_std_mm": (0.001, 0.02),
-    "max_added_delay_ms": 4.0,  # the default observation's τ_max
+    "max_added_delay_ms": 5.0,
 }
 
 
@@ -338,7 +334,7 @@ def test_domain_randomisation_changes_the_plant_within_its_ranges():
             value, nominal = getattr(model_params, name), getattr(P, name)
             assert value == pytest.approx(info["plant"][name], rel=1e-12)
             assert abs(value / nominal - 1) <= RANDOMISED[fraction] + 1e-12, name
-        assert 1e-6 <= info["noise_std_m"] <= 20e-6 and 0 <= info["command_delay_samples"] <= 4
+        assert 1e-6 <= info["noise_std_m"] <= 20e-6 and 0 <= info["command_delay_samples"] <= 5
         # levitating in the drawn plant's own equilibrium: I = x_0·√(2·M_b·g/K_m)
         assert info["current_A"] == pytest.approx(model_params.equilibrium_current_A(info["initial_gap_m"]), rel=1e-12)
         draws.append(
@@ -666,8 +662,10 @@ def test_one_observation_space_at_every_rate_delay_and_randomisation():
     ]
     assert all(space == spaces[0] for space in spaces) and spaces[0].dtype == np.float32
     assert _env().action_space.dtype == np.float32
-    with pytest.raises(ValueError, match="max_delay_ms"):  # beyond the declared τ_max: refused, not truncated
-        EnvOptions(command_delay_ms=3.0, randomization={"max_added_delay_ms": 2.0})
+    longer = {"command_delay_ms": 3.0, "randomization": {"max_added_delay_ms": 2.0}}  # up to 5 ms
+    with pytest.raises(ValueError, match="max_delay_ms"):  # beyond a declared τ_max: refused, not truncated
+        EnvOptions(**longer, observation={"max_delay_ms": 4.0})
+    assert _env(**longer).observation_space.shape == (spaces[0].shape[0] + 1,)  # undeclared: its own 5 ms
 
 
 @pytest.mark.parametrize("rate_hz, delay_ms", [(1000.0, 2.0), (500.0, 2.0), (250.0, 4.0)])

@@ -26,7 +26,9 @@ the same numbers in every run and every version), float32:
 (y measured gap, I_m measured current, r reference, u command, n_d the command delay in samples,
 T the control period).  One layout for every option a policy may be evaluated under: the delay
 block has S = τ_max/h slots whatever the episode's delay (``max_delay_ms``, 4 ms by default: a
-2 ms fixed delay plus the ``declared`` randomisation's 2 ms), and every component is a physical
+2 ms fixed delay plus the ``declared`` randomisation's 2 ms; an environment whose delay can be
+longer gets its own longest delay unless ``max_delay_ms`` is given, which then refuses it), and
+every component is a physical
 quantity on a rate-independent scale (a velocity, a delay in ms), so the same space, the same
 bounds and the same meaning hold at 1 kHz, 500 Hz or 250 Hz, with or without a delay or a
 randomisation.  At a rate other than its training rate a policy reads the same quantities,
@@ -86,7 +88,8 @@ class Observation:
     pending_commands : include the delay block, S slots and ñ (history).
     max_delay_ms : τ_max, the longest command delay the layout holds [ms], a whole number of
         physics steps (history with ``pending_commands``); an environment whose delay can
-        exceed it is refused.
+        exceed it is refused.  None (the default): 4 ms, or the environment's longest delay
+        where that is longer (``EnvOptions`` settles it).
     preview_samples : m, the reference's next samples (history), ≥ 0.
     privileged : add the true gap velocity (history; benchmarking only: no rig measures it).
     """
@@ -96,7 +99,7 @@ class Observation:
     pending_commands: bool = True
     preview_samples: int = 0
     privileged: bool = False
-    max_delay_ms: float = DEFAULT_MAX_DELAY_MS
+    max_delay_ms: float | None = None
 
     def __post_init__(self):
         owner = "Observation"
@@ -110,7 +113,7 @@ class Observation:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{owner}.{name} = {getattr(self, name)!r}: must be true or false")
         tau, step = self.max_delay_ms, physics_step_s()
-        if (
+        if tau is not None and (
             isinstance(tau, bool)
             or not isinstance(tau, (int, float))
             or not 0 <= tau <= MAX_DELAY_MS
@@ -120,7 +123,8 @@ class Observation:
                 f"{owner}.max_delay_ms = {tau!r}: must be in [0, {MAX_DELAY_MS:g}] ms, a whole number of "
                 f"{step * 1e3:g} ms physics steps"
             )
-        object.__setattr__(self, "max_delay_ms", float(tau))
+        if tau is not None:
+            object.__setattr__(self, "max_delay_ms", float(tau))
         if self.kind == "legacy" and (self.frames, self.preview_samples, self.privileged) != (4, 0, False):
             raise ValueError(f"{owner}: kind 'legacy' takes no frames, preview_samples or privileged (found {self!r})")
 
@@ -146,7 +150,12 @@ class Observation:
         """S = τ_max/h, the delay block's slots (0 without ``pending_commands``)."""
         if self.kind == "legacy" or not self.pending_commands:
             return 0
-        return round(self.max_delay_ms * 1e-3 / physics_step_s())
+        return round(self.delay_ms * 1e-3 / physics_step_s())
+
+    @property
+    def delay_ms(self) -> float:
+        """τ_max [ms]: ``max_delay_ms``, or 4 ms where it is not settled."""
+        return DEFAULT_MAX_DELAY_MS if self.max_delay_ms is None else self.max_delay_ms
 
     @property
     def size(self) -> int:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
@@ -280,9 +280,12 @@ class EnvOptions:
         object.__setattr__(self, "randomization", _nested(owner, "randomization", randomization, DomainRandomization))
         observation = self.observation
         tau_ms = self.max_delay_samples * self.dt * 1e3
-        if observation.delay_slots and tau_ms > observation.max_delay_ms + 1e-9:
+        if observation.delay_slots and observation.max_delay_ms is None:  # τ_max settled: 4 ms or the longest delay
+            observation = replace(observation, max_delay_ms=max(observation.delay_ms, round(tau_ms, 9)))
+            object.__setattr__(self, "observation", observation)
+        elif observation.delay_slots and tau_ms > observation.delay_ms + 1e-9:
             raise ValueError(
-                f"{owner}.observation.max_delay_ms = {observation.max_delay_ms:g}: the command delay here reaches "
+                f"{owner}.observation.max_delay_ms = {observation.delay_ms:g}: the command delay here reaches "
                 f"{tau_ms:g} ms (command_delay_ms plus randomization.max_added_delay_ms): give "
                 f"observation={{'max_delay_ms': {tau_ms:g}}} or more"
             )
