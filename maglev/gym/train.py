@@ -221,9 +221,10 @@ def train(
             }
         )
         if progress:
+            rate = decisions / max(wall - scoring_s, 1e-9)  # the training's decisions a second so far
             progress(
-                f"{label}: {decisions} decisions, {wall / 60:.1f} min: score {result.score:.3f} "
-                f"(R/N {result.return_per_step:.3f}, held {result.held}/{len(result.episodes)})"
+                f"{label}: {decisions} decisions, {wall / 60:.1f} min ({rate:.0f} decisions/s): score "
+                f"{result.score:.3f} (R/N {result.return_per_step:.3f}, held {result.held}/{len(result.episodes)})"
             )
 
     from stable_baselines3.common.callbacks import BaseCallback
@@ -331,11 +332,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m maglev.gym.train", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="python -m maglev.gym.train",
+        description="Train a Stable-Baselines3 policy on maglev/Levitation-v0 (the batched environment) and "
+        "score it on maglev.gym.benchmark's episodes.",
+    )
     parser.add_argument("--algo", required=True, help=f"one of {', '.join(ALGOS)}")
-    parser.add_argument("--minutes", type=float, required=True, help="the training's wall-time budget [min]")
+    parser.add_argument("--minutes", type=float, required=True, help="the wall-time budget [min], scorings included")
     parser.add_argument("--out", type=Path, required=True, help="the results directory (new or empty)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="the members' first seeds and SB3's (default 0)")
     parser.add_argument("--envs", type=int, default=None, help="members stepped at once (default: the algorithm's)")
     parser.add_argument("--max-decisions", type=int, default=None, help="stop after this many decisions, too")
     parser.add_argument("--eval-every", type=int, default=100_000, help="decisions between scorings")
