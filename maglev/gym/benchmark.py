@@ -44,6 +44,7 @@ import gymnasium
 import numpy as np
 
 from maglev.gym.evaluate import HELD_BAND_MM, Episode, Policy, rollout
+from maglev.sim.errors import ConfigError
 
 BENCHMARK_ID = "maglev/Levitation-v0"
 #: the episodes' seeds (each fixes the set-point, the start, the noise and any drawn plant)
@@ -114,10 +115,10 @@ class BenchmarkResult:
 def variant_fields(variant: str, **interface: Any) -> dict[str, Any]:
     """The options of ``variant``'s environment, with the policy's ``interface`` fields."""
     if variant not in VARIANTS:
-        raise ValueError(f"benchmark: variant = {variant!r}: must be one of {', '.join(VARIANTS)}")
+        raise ConfigError(f"benchmark: variant = {variant!r}: must be one of {', '.join(VARIANTS)}")
     unknown = sorted(set(interface) - set(INTERFACE_FIELDS))
     if unknown:
-        raise ValueError(
+        raise ConfigError(
             f"benchmark: {', '.join(unknown)} would change the episodes; a policy may set only "
             f"{', '.join(INTERFACE_FIELDS)}"
         )
@@ -188,7 +189,7 @@ def _seeds(episodes: int | None) -> tuple[int, ...]:
     if episodes is None:
         return EPISODE_SEEDS
     if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= len(EPISODE_SEEDS):
-        raise ValueError(f"benchmark: episodes = {episodes!r}: must be a whole number in [1, {len(EPISODE_SEEDS)}]")
+        raise ConfigError(f"benchmark: episodes = {episodes!r}: must be a whole number in [1, {len(EPISODE_SEEDS)}]")
     return EPISODE_SEEDS[:episodes]
 
 
@@ -227,7 +228,7 @@ def _policy(policy: Any, env: gymnasium.Env) -> tuple[Callable[[int], Policy], s
         return (lambda seed: act), getattr(policy, "label", type(policy).__name__)
     if callable(policy):
         return (lambda seed: policy), getattr(policy, "label", getattr(policy, "__name__", type(policy).__name__))
-    raise TypeError(
+    raise ConfigError(
         f"benchmark: policy {policy!r} is none of a controller's name, 'random', an SB3 model or a callable"
     )
 
@@ -245,7 +246,7 @@ def _check_spaces(policy: Any, env: gymnasium.Env) -> None:
         if isinstance(own, gymnasium.spaces.Box) and own.shape != theirs.shape:
             rate = getattr(policy, "rate_hz", None)
             trained = f" (trained at {rate:g} Hz)" if rate else ""
-            raise ValueError(
+            raise ConfigError(
                 f"benchmark: the policy{trained} has a {which} of shape {own.shape}; this variant's environment "
                 f"has {theirs.shape}: give the policy's observation options (observation=…)"
             )

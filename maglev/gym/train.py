@@ -137,12 +137,12 @@ def load(directory: Path | str) -> TrainedPolicy:
     directory = Path(directory)
     try:
         result = json.loads((directory / "result.json").read_text())
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"{str(directory)!r}: no recipe's result.json there ({error})") from None
-    algo = result["algo"]
-    cls = _sb3_class(algo)
-    model = cls.load(directory / "model.zip", device="cpu")
-    fields = result["env_fields"]
+        algo, fields = result["algo"], result["env_fields"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ConfigError(f"{str(directory)!r}: no recipe's result.json there ({error!r})") from None
+    if algo not in ALGOS:
+        raise ConfigError(f"{str(directory)!r}: result.json names algo {algo!r}; the recipe's are {', '.join(ALGOS)}")
+    model = _sb3_class(algo).load(directory / "model.zip", device="cpu")
     interface = {k: fields[k] for k in ("observation", "action", "action_units") if k in fields}
     return TrainedPolicy(model, float(fields.get("rate_hz", 1000.0)), interface, algo.upper())
 
