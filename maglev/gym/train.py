@@ -67,7 +67,9 @@ ALGORITHMS = {
             "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -2.0},
         },
     ),
-    # off-policy: a gradient step every 4 decisions (8 members, 2 steps per batch of them)
+    # off-policy: a gradient step per decision (8 members, 8 steps per batch of them): on the
+    # shared machine 2 steps per batch had scored 0.05 after 42 688 decisions, 8 scored 0.58
+    # after 10 000 at about the same decisions a second (SB3's per-step work dominates)
     "sac": Algorithm(
         8,
         {
@@ -75,7 +77,7 @@ ALGORITHMS = {
             "batch_size": 256,
             "learning_starts": 5_000,
             "train_freq": 1,
-            "gradient_steps": 2,
+            "gradient_steps": 8,
             "learning_rate": 3e-4,
             "policy_kwargs": {"net_arch": [64, 64]},
         },
@@ -87,7 +89,7 @@ ALGORITHMS = {
             "batch_size": 256,
             "learning_starts": 5_000,
             "train_freq": 1,
-            "gradient_steps": 2,
+            "gradient_steps": 8,
             "learning_rate": 3e-4,
             "policy_kwargs": {"net_arch": [64, 64]},
         },
