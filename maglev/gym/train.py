@@ -69,7 +69,7 @@ ALGORITHMS = {
     ),
     # off-policy: a gradient step per decision (8 members, 8 steps per batch of them): on the
     # shared machine 2 steps per batch had scored 0.05 after 42 688 decisions, 8 scored 0.58
-    # after 10 000 at about the same decisions a second (SB3's per-step work dominates)
+    # after 10 000, at 126 decisions a second against 121 (docs/gym.md)
     "sac": Algorithm(
         8,
         {
