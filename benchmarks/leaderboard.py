@@ -101,7 +101,8 @@ def table(board: dict) -> str:
     lines += [
         "",
         "score: (R/N − R/N_random)/(R/N_LQR − R/N_random) on each variant's episodes (random 0, LQR 1); "
-        "(held/episodes): held within 0.5 mm of the set-point over the last second.",
+        "(held/episodes): held within 0.5 mm of the set-point over the last second; minutes and decisions/s: "
+        "the training's own, its scorings left out.",
         f"{board['machine']}; load average before {before}, after {after}; `{board['command']}`, "
         f"{board['wall_s'] / 60:.1f} min in all.",
     ]
