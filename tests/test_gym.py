@@ -873,6 +873,16 @@ def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_
     policy = train.load(out)
     again = benchmark(policy, episodes=2)
     assert again.score == result["score"] and again.policy == "PPO"
+    # and it trained: the saved weights are not those the same seed starts from
+    import torch
+    from stable_baselines3 import PPO
+
+    from maglev.gym import sb3_vec_env
+
+    kwargs = train.ALGORITHMS["ppo"].kwargs["policy_kwargs"]
+    fresh = PPO("MlpPolicy", sb3_vec_env(2, **train.TRAIN_FIELDS), seed=0, policy_kwargs=kwargs, device="cpu")
+    trained = dict(policy.model.policy.named_parameters())
+    assert any(not torch.equal(p, trained[name]) for name, p in fresh.policy.named_parameters() if name in trained)
 
 
 def test_the_recipes_bad_options_are_one_line_and_exit_2(tmp_path, capsys):
