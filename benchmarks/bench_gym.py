@@ -115,6 +115,60 @@ def vector_steps_per_s(mode: str, batch: np.ndarray, repeats: int = 3) -> float:
     return batch.shape[0] * batch.shape[1] / statistics.median(walls[1:])
 
 
+def sb3_steps_per_s(num_envs: int = 16, steps: int = 1000, repeats: int = 3) -> dict[str, float]:
+    """Decisions per second through SB3's ``VecEnv`` protocol, uniform random actions (resets
+    included, each run from the same seeds): ``maglev.gym.sb3_vec_env`` (the batched vector
+    environment) against SB3's ``DummyVecEnv`` of single environments (``make_vec_env``'s)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from maglev.gym.sb3 import sb3_vec_env
+
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, num_envs, 1)).astype(np.float32)
+    makers = {
+        "sb3_vec_env": lambda: sb3_vec_env(num_envs, monitor=False),
+        "DummyVecEnv": lambda: DummyVecEnv([lambda: maglev.gym.make(ENV_ID) for _ in range(num_envs)]),
+    }
+    out = {}
+    for name, make in makers.items():
+        venv, walls = make(), []
+        for _ in range(repeats + 1):  # the first is the warm-up
+            venv.seed(0)
+            venv.reset()
+            start = time.perf_counter()
+            for batch in actions:
+                venv.step(batch)
+            walls.append(time.perf_counter() - start)
+        venv.close()
+        out[name] = steps * num_envs / statistics.median(walls[1:])
+    return out
+
+
+def sb3_ppo_decisions_per_s(decisions: int = 32_768) -> dict[str, float]:
+    """The recipe's PPO (``maglev.gym.train``'s settings) training for ``decisions`` on
+    ``sb3_vec_env`` and on ``DummyVecEnv`` of single environments: decisions per second."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    from maglev.gym.sb3 import sb3_vec_env
+    from maglev.gym.train import ALGORITHMS, TRAIN_FIELDS, gamma
+
+    torch.set_num_threads(1)
+    settings = ALGORITHMS["ppo"]
+    n = settings.envs
+    makers = {
+        "sb3_vec_env": lambda: sb3_vec_env(n, seed=0, **TRAIN_FIELDS),
+        "DummyVecEnv": lambda: VecMonitor(DummyVecEnv([lambda: maglev.gym.make(ENV_ID, **TRAIN_FIELDS)] * n)),
+    }
+    out = {}
+    for name, make in makers.items():
+        model = PPO("MlpPolicy", make(), gamma=gamma(1000.0), seed=0, device="cpu", **settings.kwargs)
+        start = time.perf_counter()
+        model.learn(decisions)
+        out[name] = model.num_timesteps / (time.perf_counter() - start)
+    return out
+
+
 _WORKER: dict = {}
 
 
@@ -244,7 +298,26 @@ def main() -> dict:
     return result
 
 
+def main_sb3() -> dict[str, float]:
+    """``--sb3``: only the SB3 protocol's decisions per second (needs the ``[rl]`` extra)."""
+    print(f"machine: {machine()}, load average {os.getloadavg()[0]:.2f}")
+    rates = sb3_steps_per_s()
+    print(
+        f"SB3 VecEnv, 16 members, random actions (resets included): sb3_vec_env {rates['sb3_vec_env']:.0f} "
+        f"decisions/s, DummyVecEnv {rates['DummyVecEnv']:.0f}: {rates['sb3_vec_env'] / rates['DummyVecEnv']:.2f}×"
+    )
+    ppo = sb3_ppo_decisions_per_s()
+    print(
+        f"the recipe's PPO training 32 768 decisions: on sb3_vec_env {ppo['sb3_vec_env']:.0f} decisions/s, on "
+        f"DummyVecEnv {ppo['DummyVecEnv']:.0f}: {ppo['sb3_vec_env'] / ppo['DummyVecEnv']:.2f}×"
+    )
+    return rates | {f"ppo_{k}": v for k, v in ppo.items()}
+
+
 if __name__ == "__main__":
+    if "--sb3" in sys.argv:
+        main_sb3()
+        sys.exit(0)
     numbers = main()
     if "--json" in sys.argv:
         json.dump(numbers, sys.stdout, indent=2)

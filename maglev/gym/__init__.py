@@ -23,7 +23,12 @@ reward="legacy", action_units="physical"``.  See ``docs/gym.md``.
 - :class:`LevitationEnv`, :class:`EnvOptions`, :class:`DomainRandomization`, :class:`Reward`;
 - :class:`Normalized`: observations and actions on [−1, 1];
 - :class:`ControllerPolicy`: any project controller (EIMC, PIV, LQR, …) as a policy;
-- :func:`rollout`, :func:`compare`: policies on the same seeded episodes, as :class:`Episode` records.
+- :func:`rollout`, :func:`compare`: policies on the same seeded episodes, as :class:`Episode` records;
+- :func:`benchmark`: a policy's score on fixed episodes (random actions 0, LQR 1) and robustness variants;
+- :func:`sb3_vec_env`: Stable-Baselines3's ``VecEnv`` over the batched vector environment (the ``rl`` extra);
+- ``python -m maglev.gym.train --algo ppo|sac|td3 --minutes M --out DIR``: the recipe.
+
+Each id carries a ``reward_threshold``: the return of an episode held 0.1 mm off its reference.
 """
 
 from __future__ import annotations
@@ -57,15 +62,36 @@ _EXPORTS = {
     "rollout": "maglev.gym.evaluate:rollout",
     "compare": "maglev.gym.evaluate:compare",
     "Episode": "maglev.gym.evaluate:Episode",
+    "sb3_vec_env": "maglev.gym.sb3:sb3_vec_env",
+    "benchmark": "maglev.gym.benchmark:benchmark",
+    "BenchmarkResult": "maglev.gym.benchmark:BenchmarkResult",
 }
 
-__all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "LEGACY", "make", "register_envs"]
+__all__ = sorted(_EXPORTS) + ["ENVIRONMENTS", "LEGACY", "make", "register_envs", "reward_threshold"]
+
+
+#: the tracking error of the reward threshold's reference hold [mm]
+SOLVED_ERROR_MM = 0.1
 
 
 def _episode_steps(fields: dict) -> int:
     from maglev.gym.options import EnvOptions
 
     return EnvOptions(**fields).episode_steps
+
+
+def reward_threshold(fields: dict) -> float:
+    """An id's ``reward_threshold``: the return of a whole episode held ``SOLVED_ERROR_MM`` off
+    its reference at its farthest gap (the largest set-point, plus eq. (37)'s 1.5 mm on the servo
+    task, the costliest current): N·(1 − w_e·φ(0.1 mm) − w_u·(I_0(x_max)/u_max)²), with the
+    id's default shaped reward (about 0.92 a step)."""
+    from maglev.gym.options import SERVO_AMPLITUDE_MM, EnvOptions
+    from maglev.sim.fields import nominal_params
+
+    options = EnvOptions(**fields)
+    farthest_m = (options.setpoint_mm[1] + (SERVO_AMPLITUDE_MM if options.task == "servo" else 0.0)) * 1e-3
+    current = nominal_params().equilibrium_current_A(farthest_m)
+    return options.episode_steps * options.reward(SOLVED_ERROR_MM * 1e-3, current / options.action_scale)
 
 
 def register_envs() -> None:
@@ -79,6 +105,7 @@ def register_envs() -> None:
                 vector_entry_point="maglev.gym.vector:LevitationVectorEnv",
                 kwargs=dict(kwargs),
                 max_episode_steps=_episode_steps(dict(kwargs)),
+                reward_threshold=reward_threshold(dict(kwargs)),
             )
 
 

@@ -8,11 +8,14 @@ set-point, start, plant draw and sensor noise.
 An episode's score is its return per step of the whole episode, R/N: the sum of its rewards
 over N = round(episode_s·rate_hz), the steps it would have run had the ball been held, so a
 ball lost early scores less than one held (``Episode.return_per_step``; ``docs/gym.md``'s
-tables are these).  An episode is *held* when it ran to its truncation with the ball up.
+tables are these).  An episode is *held* when it ran to its truncation with the ball up and
+ended within 0.5 mm of its reference over its last second (a ball parked 2 mm off is not held).
 """
 
 from __future__ import annotations
 
+import collections
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -21,6 +24,10 @@ import gymnasium
 import numpy as np
 
 Policy = Callable[[np.ndarray], Any]
+#: the window at an episode's end over which ``Episode.final_max_abs_error_mm`` is taken [s]
+FINAL_WINDOW_S = 1.0
+#: a held episode ends within this distance of its reference over its last FINAL_WINDOW_S [mm]
+HELD_BAND_MM = 0.5
 
 
 @dataclass(frozen=True)
@@ -36,6 +43,8 @@ class Episode:
     status : the twin's last status (``ok``, ``ball_dropped``, ``hit_magnet``, ``diverged``).
     mean_abs_error_mm : mean |r − x_b| over the steps, on the true gap [mm].
     episode_steps : N, the episode's full length (``EnvOptions.episode_steps``).
+    final_max_abs_error_mm : max |r − x_b| over the episode's last ``FINAL_WINDOW_S`` [mm]
+        (the last steps it ran; NaN for an episode that ran none).
     """
 
     seed: int | None
@@ -46,6 +55,7 @@ class Episode:
     status: str
     mean_abs_error_mm: float
     episode_steps: int
+    final_max_abs_error_mm: float = math.nan
 
     @property
     def return_per_step(self) -> float:
@@ -54,8 +64,14 @@ class Episode:
 
     @property
     def held(self) -> bool:
-        """The episode ran to its truncation with the ball up."""
-        return self.truncated and not self.terminated and self.status == "ok"
+        """The episode ran to its truncation with the ball up, ending within ``HELD_BAND_MM``
+        (0.5 mm) of its reference over its last ``FINAL_WINDOW_S`` (1 s)."""
+        return (
+            self.truncated
+            and not self.terminated
+            and self.status == "ok"
+            and self.final_max_abs_error_mm <= HELD_BAND_MM
+        )
 
 
 def rollout(
@@ -70,12 +86,15 @@ def rollout(
     if callable(reset):
         reset(observation)
     total, steps, error_sum = 0.0, 0, 0.0
+    final: collections.deque[float] = collections.deque(maxlen=max(1, round(FINAL_WINDOW_S * raw.options.rate_hz)))
     terminated = truncated = False
     while not (terminated or truncated):
         observation, reward, terminated, truncated, info = env.step(policy(observation))
         total += float(reward)
         steps += 1
-        error_sum += abs(float(raw.reference_m) - info["gap_m"])
+        error = abs(float(raw.reference_m) - info["gap_m"])
+        error_sum += error
+        final.append(error)
     return Episode(
         seed=seed,
         episode_return=total,
@@ -85,6 +104,7 @@ def rollout(
         status=info["status"],
         mean_abs_error_mm=error_sum / steps * 1e3 if steps else 0.0,
         episode_steps=raw.options.episode_steps,
+        final_max_abs_error_mm=max(final) * 1e3 if final else math.nan,
     )
 
 
