@@ -170,13 +170,21 @@ def train(
 ) -> dict[str, Any]:
     """Train ``algo`` for ``minutes`` of wall time (or ``max_decisions``), write ``out`` (staged,
     all or nothing) and return ``result.json``'s content."""
-    import torch
-
-    from maglev.gym.benchmark import benchmark
-    from maglev.gym.sb3 import sb3_vec_env
     from maglev.outputs import OutputDir, save_figure_atomic, write_csv_atomic, write_json_atomic
 
     _check(algo, minutes, max_decisions, eval_every, eval_episodes, final_episodes, envs)
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch
+    except ImportError as missing:
+        raise ConfigError(
+            f"--algo {algo}: the recipe needs Stable-Baselines3 and torch ({missing.name} is not installed): "
+            "pip install 'maglev-twin[rl]'"
+        ) from None
+
+    from maglev.gym.benchmark import benchmark
+    from maglev.gym.sb3 import sb3_vec_env
+
     output = OutputDir.claim("train", out)  # a bad --out is refused before any work
     torch.set_num_threads(1)
     settings = ALGORITHMS[algo]
