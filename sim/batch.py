@@ -9,9 +9,11 @@ Tick k, at t_k = t_0 + k·T, for every member i still running, in ``simulate``'s
     V_i[k]     = current loop_i(i*_i[k], I_m,i[k])
     physics over [t_k, t_k+1) with V_i[k] held and f_i[k] applied (one ``mj_step`` for all)
 
-A member that is lost (by ``sim.status``'s rules) or whose controller fails is frozen at that
-tick: its trace ends at its last good sample and its outcome carries the time, as its single
-run's does, while the others go on.  Each member's trace and outcome are its single run's
+A member that is lost (by ``sim.status``'s rules, MuJoCo resetting its state among them) or
+whose controller fails is frozen at that tick: its trace ends at its last good sample and its
+outcome carries the time, as its single run's does, while the others go on.  MuJoCo's
+warnings are counted per member (``BatchPlant.capture_warnings``), as ``sim.runner.run``
+counts a single run's.  Each member's trace and outcome are its single run's
 (``sim.runner.run``) bit for bit: the batch repeats the single loop's arithmetic element-wise
 (``tests/test_batch.py`` compares them; the LQR's matrix products may differ by round-off).
 
@@ -35,7 +37,8 @@ from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.runner import PreparedRun, RunResult, prepare
-from maglev.sim.status import BallMonitor, RunStatus, check_command
+from maglev.sim.status import BallMonitor, RunStatus, check_command, reset_loss
+from maglev.twin.warnings import CapturedWarnings, captured_warnings
 from maglev.twin.batch import BatchPlant
 
 
@@ -62,19 +65,26 @@ def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult
 
     ``wall_time_s`` of each result is its share of the batch's simulation: the lock-step loop's
     wall time (the batch model built, not the controllers designed) divided by the members."""
-    prepared = [c if isinstance(c, PreparedRun) else prepare(c) for c in configs]
+    prepared, early = [], []
+    for c in configs:  # a config's warnings while it is prepared are its own (sim.runner.run's)
+        with captured_warnings() as warned:
+            prepared.append(c if isinstance(c, PreparedRun) else prepare(c))
+        early.append(warned)
     check_batchable([p.config for p in prepared])
     for i, p in enumerate(prepared):
         if p.faults is not None:
             raise ConfigError(
                 f"simulate_batch: config {i} has fault schedules, which the batch does not run: run it alone"
             )
-    traces, outcomes, wall = _simulate(prepared)
+    traces, outcomes, warnings, wall = _simulate(prepared)
     share = wall / len(prepared)
-    return [
-        RunResult(p.config, trace, outcome, share, p.plant.voltage_limit_V, p.target_m, p.config.controller_label)
-        for p, trace, outcome in zip(prepared, traces, outcomes)
-    ]
+    results = []
+    for p, trace, outcome, before, during in zip(prepared, traces, outcomes, early, warnings):
+        result = RunResult(p.config, trace, outcome, share, p.plant.voltage_limit_V, p.target_m, p.config.controller_label)
+        result.mujoco_warnings = before.count + during.count
+        result.mujoco_warning = (before.messages + during.messages + [""])[0]
+        results.append(result)
+    return results
 
 
 def _schedule(prepared: Sequence[PreparedRun], name: str, n: int) -> np.ndarray | None:
@@ -88,8 +98,11 @@ def _schedule(prepared: Sequence[PreparedRun], name: str, n: int) -> np.ndarray 
     return out
 
 
-def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcome], float]:
-    """The lock-step loop (module docstring), and its wall time [s]."""
+def _simulate(
+    prepared: Sequence[PreparedRun],
+) -> tuple[list[Trace], list[Outcome], list[CapturedWarnings], float]:
+    """The lock-step loop (module docstring): the traces, outcomes, MuJoCo's warnings per
+    member, and its wall time [s]."""
     configs = [p.config for p in prepared]
     members = [p.plant for p in prepared]
     plant = BatchPlant(members, [c.plant_overrides() for c in configs])
@@ -136,7 +149,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
     start = time.perf_counter()
     watchdog = controller.watchdog if per_member else contextlib.nullcontext()
     # frozen members compute garbage, which nobody reads
-    with np.errstate(all="ignore"), watchdog:
+    with np.errstate(all="ignore"), watchdog, plant.capture_warnings() as warned:
         for k in range(n):
             gap, velocity, current = qpos[gi], qvel[vi], act[ai]
             t = t0 + k * dt
@@ -180,6 +193,8 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
                 if loss is not None:
                     freeze([i], k, t, *loss)
             plant.step(voltage, active.copy() if lost[0] else None, (gap, velocity, current))
+            for i, reset in plant.resets:  # MuJoCo reset these members' state: lost at t_k+1
+                freeze([i], k + 1, t0 + (k + 1) * dt, *reset_loss(reset))
 
     wall = time.perf_counter() - start
     time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise
@@ -215,7 +230,7 @@ def _simulate(prepared: Sequence[PreparedRun]) -> tuple[list[Trace], list[Outcom
         else:
             status, t_end, message, error = end
             outcomes.append(Outcome(status, t_end, message, state, error))
-    return traces, outcomes, wall
+    return traces, outcomes, warned, wall
 
 
 __all__ = ["check_batchable", "simulate_batch"]

@@ -17,6 +17,7 @@ each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
     on the post, r < T_b − 1 mm    → ball_dropped, if the ball had been airborne, or if it
                                      has not lifted off within 1 s of the reference leaving
     non-finite state or voltage    → diverged
+    MuJoCo reset the state         → diverged, at t_k+1 (the physics of tick k failed)
 
 The controller failing ends the run too, with ``controller_error`` and the error (its type,
 message and traceback) in the outcome: an exception from ``step``, a command that is not a
@@ -43,9 +44,9 @@ import numpy as np
 
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.watchdog import DEFAULT_LIMIT_S, ControllerTimeout, StepWatchdog, overrun_message
-from maglev.sim.status import BallMonitor, RunStatus, check_command
+from maglev.sim.status import BallMonitor, RunStatus, check_command, reset_loss
 from maglev.twin.faults import Faults
-from maglev.twin.plant import Plant
+from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, state_reset
 
 INF = math.inf
 
@@ -198,6 +199,8 @@ def simulate(
     body_mass, ball = plant.model.body_mass, plant.ball_index
     last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
     t_lost = None
+    state_reset(data)  # twin.plant: counters cleared, so that a reset within the run is seen
+    resets, (bad_q, bad_v, bad_a) = data.warning.number, STATE_RESET_WARNINGS
     k = -1
     started = watchdog.started  # controllers.watchdog: each step's start, inf between steps
     with watchdog:
@@ -283,6 +286,10 @@ def simulate(
             ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
             gate(gap, velocity, current)
             mj_step(model, data, nstep)
+            if resets[bad_q] or resets[bad_v] or resets[bad_a]:  # MuJoCo reset the state: lost at t_k+1
+                status, message = reset_loss(state_reset(data))  # type: ignore[arg-type]
+                t_lost = t0 + (k + 1) * dt
+                break
             if on_progress is not None and k % progress_every == progress_every - 1 and on_progress(k + 1) is STOP:
                 break  # the caller ends the run: tick k is complete and recorded
     rows = k + 1

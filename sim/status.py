@@ -13,6 +13,11 @@ and once the command of tick k is known:
 
     I_cmd or V not finite          → diverged
 
+and once the physics has run over [t_k, t_k+1):
+
+    MuJoCo reset the state         → diverged at t_k+1   (``twin.plant.state_reset``: a state
+                                                          it could not integrate)
+
 A ball that starts on the post is not lost: it may rest there while the reference stays
 within 1 mm of the post, and for 1 s after the reference has left it (the time to lift off).
 A ball that has once been airborne and lands on the post again has dropped.
@@ -27,7 +32,7 @@ from __future__ import annotations
 import enum
 import math
 
-from maglev.twin.plant import Plant, PlantStatus
+from maglev.twin.plant import Plant, PlantStatus, reset_text
 
 
 class RunStatus(enum.StrEnum):
@@ -114,3 +119,9 @@ def check_command(command: float, voltage_V: float, name: str = "I_cmd") -> Loss
     if math.isfinite(command) and math.isfinite(voltage_V):
         return None
     return RunStatus.DIVERGED, f"non-finite command ({name} = {command}, V = {voltage_V})"
+
+
+def reset_loss(reset: tuple[int, int]) -> Loss:
+    """Diverged: MuJoCo reset the state within the period (``twin.plant.state_reset``'s
+    (warning, index)), in MuJoCo's words."""
+    return RunStatus.DIVERGED, f"MuJoCo reset the simulation: {reset_text(*reset)}"

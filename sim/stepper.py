@@ -11,7 +11,8 @@ Tick k, at t_k = t_0 + k·T, in ``sim.loop.simulate``'s order:
                     physics over [t_k, t_k+1) with V[k] held     (``Plant.step``: amplifier, MuJoCo)
 
 A run ends when the status stops being ok: at ``observe`` for a lost ball, at ``act`` for a
-non-finite command (the physics is then not stepped).  Fed a controller's commands, the
+non-finite command (the physics is then not stepped) or for a state MuJoCo reset within the
+period (``twin.plant.state_reset``: diverged at t_k+1).  Fed a controller's commands, the
 stepper reproduces ``simulate``'s trajectory bit for bit (``tests/test_stepper.py``);
 disturbances and faults stay ``simulate``'s.
 """
@@ -22,8 +23,8 @@ import math
 
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
-from maglev.sim.status import BallMonitor, Loss, RunStatus, check_command
-from maglev.twin.plant import Plant
+from maglev.sim.status import BallMonitor, Loss, RunStatus, check_command, reset_loss
+from maglev.twin.plant import Plant, state_reset
 
 
 class RunEnded(RuntimeError):
@@ -69,6 +70,7 @@ class LoopStepper:
         )
         self._delay = DelayLine(self.command_delay_samples, initial=self.held_command)
         self._monitor = BallMonitor(plant)
+        state_reset(plant.data)  # the counters cleared: a reset within the run is seen
         self._t0 = plant.time_s
         self._current_meas_A = math.nan
         self.k = 0
@@ -100,7 +102,8 @@ class LoopStepper:
         """Apply u[k] (a current command [A], or a voltage [V] without a current loop) and
         advance the physics one period; returns the voltage the amplifier applied [V].
 
-        A non-finite command (or voltage) ends the run as diverged, without stepping."""
+        A non-finite command (or voltage) ends the run as diverged, without stepping; a state
+        MuJoCo reset within the period ends it as diverged at t_k+1."""
         self._check_running()
         delayed = self._delay.step(command)
         voltage = self.current_loop.step(delayed, self._current_meas_A) if self.current_loop is not None else delayed
@@ -110,6 +113,9 @@ class LoopStepper:
             return voltage
         applied = self.plant.step(voltage)
         self.k += 1
+        reset = state_reset(self.plant.data)
+        if reset is not None:
+            self._end(reset_loss(reset))
         return applied
 
     def _end(self, lost: Loss) -> None:

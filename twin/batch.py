@@ -22,11 +22,20 @@ state (time, q, q̇, activation, warm start, control, applied force), and its st
 back.  A member alone in consecutive periods already holds that state in its own data, so
 only its control and force are copied in.  So a ball resting on its post costs only its own
 contacts, and its trajectory is the single plant's, bit for bit.
+
+A state MuJoCo cannot integrate (``twin.plant.state_reset``) resets the whole batch's
+``mjData``.  The batch keeps the state each period starts from (``mj_getState``), so it puts
+that state back, parks the member MuJoCo named (``park``), and steps the period again: that
+member is lost, as its single run is (``resets`` names it, with MuJoCo's warning), and the
+others' period is the one they would have had.  A member stepped alone may be reset in its
+own data: it is lost and parked too.  ``capture_warnings()`` counts MuJoCo's warnings per
+member (``member_warnings``), each in the words its own single run would have heard.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+import contextlib
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 
 import mujoco
 import numpy as np
@@ -34,11 +43,12 @@ import numpy as np
 from maglev.twin.contact import CONTACT_BIT
 from maglev.twin.model import MODEL_PATH, model_spec
 from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PLUGIN_INSTANCE
-from maglev.twin.plant import Plant
+from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, reset_text, state_reset
 from maglev.twin.sensor import PositionSensor
+from maglev.twin.warnings import CapturedWarnings, captured_warnings
 
-#: MuJoCo's warning for a non-finite state, after which mj_step resets the whole mjData
-_BAD_STATE = int(mujoco.mjtWarning.mjWARN_BADQACC)
+#: what ``mj_getState`` keeps of a period's start: everything ``mj_step`` integrates from
+_STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
 #: Distance between neighbouring members [m]: far beyond any geom of the model (the coil's
 #: radius is 32 mm), so no member's geoms can touch another's.
@@ -115,6 +125,8 @@ class BatchPlant:
         self._member_views = [_views(p.data) for p in self.members]
         #: members whose own data holds their state in the batch (stepped alone last period)
         self._in_step = np.zeros(n, dtype=bool)
+        self._dof_member = {int(a): i for i, a in enumerate(self.velocity_index.tolist())}
+        self._qpos_member = {int(a): i for i, a in enumerate(self.gap_index.tolist())}
         for name in ("gap_index", "velocity_index", "current_index", "actuator_index"):
             setattr(self, name, _as_slice(getattr(self, name)))
         for i, plant in enumerate(self.members):
@@ -129,6 +141,12 @@ class BatchPlant:
         self.sensors = BatchSensors(self.members)
         self.gate = BatchContactGate([p.contact_gate for p in self.members])
         self.parked = np.zeros(n, dtype=bool)
+        #: the members MuJoCo reset in the last period: (member, (warning, its own index))
+        self.resets: list[tuple[int, tuple[int, int]]] = []
+        #: each member's MuJoCo warnings, while ``capture_warnings()`` is entered
+        self.member_warnings = [CapturedWarnings() for _ in range(n)]
+        self._pending: CapturedWarnings | None = None
+        self._saved = np.empty(mujoco.mj_stateSize(self.model, _STATE))
         self.load_members()
 
     # ---- state -----------------------------------------------------------------------------
@@ -226,21 +244,87 @@ class BatchPlant:
                 self.members[i].data.time = data.time
                 self._copy(i, to_member=True)
             self._copy_inputs(i, to_member=True)
-        resets = data.warning[_BAD_STATE].number
+        self.resets = []
+        mujoco.mj_getState(self.model, data, self._saved, _STATE)
         mujoco.mj_step(self.model, data, self.nstep)
-        if data.warning[_BAD_STATE].number != resets:
-            raise FloatingPointError(
-                "BatchPlant.step: a member's state became non-finite within a step and MuJoCo reset the "
-                "whole batch; run these members alone (sim.runner.run)"
-            )
+        reset = state_reset(data)
+        while reset is not None:  # the period again, from its start, without the member MuJoCo named
+            i, local = self._member_of(reset)
+            mujoco.mj_setState(self.model, data, self._saved, _STATE)
+            if i in alone:  # its own model decides (below); its copy here only sits the period out
+                self._sit_out(i)
+                self._drop_pending()
+            else:
+                self._attribute(i, reset, local)
+                self.resets.append((i, (reset[0], local)))
+                self.park(_mask(self.n, i))
+            mujoco.mj_getState(self.model, data, self._saved, _STATE)  # the period's start, without it
+            mujoco.mj_step(self.model, data, self.nstep)
+            reset = state_reset(data)
+        self._give_pending(None)
         self._in_step[:] = False
         for i in alone:
             member = self.members[i]
             member.model.opt.disableflags &= ~CONTACT_BIT
             mujoco.mj_step(member.model, member.data, self.nstep)
+            self._give_pending(i)
+            own = state_reset(member.data)
+            if own is not None:
+                self.resets.append((i, own))
+                self.park(_mask(self.n, i))
+                continue
             self._copy(i, to_member=False)
             self._in_step[i] = True
         return voltage
+
+    def _member_of(self, reset: tuple[int, int]) -> tuple[int, int]:
+        """(member, its own index) of a batch reset's DOF (or, for a bad position, coordinate)."""
+        kind, index = reset
+        owners = self._qpos_member if kind == STATE_RESET_WARNINGS[0] else self._dof_member
+        first = max(a for a in owners if a <= index)
+        return owners[first], index - first
+
+    def _sit_out(self, i: int) -> None:
+        """Member i's copy in the batch at rest on its post, coil off, no force, for this period
+        (a member stepped alone: its own data holds its state, copied back after the period)."""
+        q, v, a, u, b = self._addresses[i]
+        bq, bv, _, ba, bu, bf = self._batch_views
+        bq[q], bv[v], ba[a], bu[u], bf[b] = self.travel_m[i], 0.0, 0.0, 0.0, 0.0
+
+    # ---- MuJoCo's warnings, per member -----------------------------------------------------
+    @contextlib.contextmanager
+    def capture_warnings(self) -> Iterator[list[CapturedWarnings]]:
+        """Within the block, each MuJoCo warning counted for the member whose step raised it
+        (``member_warnings``, fresh at entry); none reaches ``MUJOCO_LOG.TXT``."""
+        self.member_warnings = [CapturedWarnings() for _ in range(self.n)]
+        with captured_warnings(keep_texts=True) as pending:
+            self._pending = pending
+            try:
+                yield self.member_warnings
+            finally:
+                self._pending = None
+
+    def _attribute(self, i: int, reset: tuple[int, int], local: int) -> None:
+        """The batch's warning of a reset, in member i's words (its own DOF), to member i."""
+        if self._pending is None:
+            return
+        batch_text, own_text = reset_text(reset[0], reset[1]), reset_text(reset[0], local)
+        for text in self._pending.take():
+            self.member_warnings[i].record(own_text + text[len(batch_text) :] if text.startswith(batch_text) else text)
+
+    def _drop_pending(self) -> None:
+        """The warnings since the last look were nobody's (a copy that sat the period out)."""
+        if self._pending is not None:
+            self._pending.take()
+
+    def _give_pending(self, i: int | None) -> None:
+        """The warnings raised since the last look, to member i (None: to every member, as a
+        warning of the batch's model would have come in each single run)."""
+        if self._pending is None:
+            return
+        for text in self._pending.take():
+            for member in range(self.n) if i is None else (i,):
+                self.member_warnings[member].record(text)
 
     def park(self, which: np.ndarray) -> None:
         """Members ``which`` at rest at the travel, coil off, no force (finite, out of everyone's way)."""
@@ -396,6 +480,12 @@ class BatchContactGate:
         if not unsure.any():
             return np.zeros_like(unsure)
         return unsure & self._unsafe(gap_m, velocity_m_s, current_A, self._T)
+
+
+def _mask(n: int, i: int) -> np.ndarray:
+    mask = np.zeros(n, dtype=bool)
+    mask[i] = True
+    return mask
 
 
 def _views(data: mujoco.MjData) -> tuple[np.ndarray, ...]:

@@ -4,6 +4,13 @@ One call of :meth:`Plant.step` is one control period: the amplifier's voltage is
 (zero-order hold) while MuJoCo advances ``nstep = T_s/h`` physics steps with ``mj_step``.
 All plant state (gap, velocity, coil current) lives in ``mjData``, so copying or resetting
 the data copies or resets the plant; only the sensor's noise generator lives here.
+
+A state MuJoCo cannot integrate (a position, velocity or acceleration that is not finite or
+beyond ``mjMAXVAL``: a huge force, a singular pull) is not a state at all: ``mj_step`` warns
+(``mjWARN_BADQPOS``, ``mjWARN_BADQVEL``, ``mjWARN_BADQACC``) and resets the whole ``mjData``
+to the model's initial state, the ball teleported back onto its post.  :func:`state_reset`
+reads those warnings' counters (and clears them); a run takes the reset as its loss
+(``sim.status``: diverged).
 """
 
 from __future__ import annotations
@@ -33,6 +40,32 @@ class PlantStatus(enum.StrEnum):
     BALL_DROPPED = "ball_dropped"
     HIT_MAGNET = "hit_magnet"
     DIVERGED = "diverged"
+
+
+#: MuJoCo's warnings after which ``mj_step`` has reset the whole ``mjData`` (module docstring)
+STATE_RESET_WARNINGS = (
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+)
+
+
+def state_reset(data: mujoco.MjData) -> tuple[int, int] | None:
+    """(warning, the DOF or coordinate it names) if ``mj_step`` has reset ``data`` since the
+    counters were last cleared, else None; the counters are cleared either way, so that the
+    next reset is seen (and warned of) too."""
+    counts = data.warning.number
+    found = None
+    for kind in STATE_RESET_WARNINGS:
+        if counts[kind]:
+            found = found or (kind, int(data.warning.lastinfo[kind]))
+            counts[kind] = 0
+    return found
+
+
+def reset_text(kind: int, index: int) -> str:
+    """MuJoCo's own words for a state reset (``mju_warningText``), of DOF or coordinate ``index``."""
+    return mujoco.mju_warningText(kind, index)
 
 
 def steps_per_period(control_period_s: float, timestep_s: float) -> int:
@@ -121,7 +154,9 @@ class Plant:
         return -limit if voltage_V < -limit else limit if voltage_V > limit else voltage_V
 
     def step(self, voltage_cmd_V: float) -> float:
-        """Hold the amplifier's output for one control period; returns the voltage applied [V]."""
+        """Hold the amplifier's output for one control period; returns the voltage applied [V].
+
+        If MuJoCo reset the state within the period, :func:`state_reset` of ``data`` says so."""
         voltage = self.saturate(voltage_cmd_V)
         self._ctrl[self._actuator] = voltage
         self.contact_gate.update(*self.state())

@@ -36,6 +36,8 @@ class CapturedWarnings:
     count: int = 0
     messages: list[str] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    keep_texts: bool = False  # keep every text for ``take`` (a batch hands each to its member)
+    _texts: list[str] = field(default_factory=list, repr=False, compare=False)
 
     @property
     def first(self) -> str:
@@ -49,12 +51,22 @@ class CapturedWarnings:
             self.count += 1
             if len(self.messages) < MAX_MESSAGES and text not in self.messages:
                 self.messages.append(text)
+            if self.keep_texts:
+                self._texts.append(text)
+
+    def take(self) -> list[str]:
+        """Every warning's text since the last ``take``, in order (to hand each to whoever
+        raised it: ``twin.batch``); the count and the kept texts stay."""
+        with self._lock:
+            texts, self._texts = self._texts, []
+        return texts
 
 
 @contextlib.contextmanager
-def captured_warnings() -> Iterator[CapturedWarnings]:
-    """Count MuJoCo's warnings in the block and keep their text; none reaches ``MUJOCO_LOG.TXT``."""
-    captured = CapturedWarnings()
+def captured_warnings(keep_texts: bool = False) -> Iterator[CapturedWarnings]:
+    """Count MuJoCo's warnings in the block and keep their text; none reaches ``MUJOCO_LOG.TXT``.
+    ``keep_texts``: keep every warning's text for ``take`` too."""
+    captured = CapturedWarnings(keep_texts=keep_texts)
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(captured.record)
     try:

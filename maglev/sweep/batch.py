@@ -23,8 +23,7 @@ from threadpoolctl import threadpool_limits
 from maglev.scenarios.scenario import Variant
 from maglev.sim.batch import simulate_batch
 from maglev.sim.runner import PreparedRun, RunResult, prepare, run
-from maglev.sweep.point import cell, error_row, run_point, run_row
-from maglev.sweep.seeds import run_seed
+from maglev.sweep.point import error_row, point_overrides, row_head, run_point, run_row
 
 
 def run_points(
@@ -64,10 +63,8 @@ def _run_points(
     # differ in their last digits with the threads)
     with threadpool_limits(limits=1):
         for n, (index, point) in enumerate(items):
-            overrides = dict(base) | dict(point)
-            if "seed" not in point:
-                overrides["seed"] = run_seed(sweep_seed, index)
-            heads.append({"index": index} | {k: cell(v) for k, v in point.items()} | {"seed": overrides["seed"]})
+            overrides = point_overrides(base, point, index, sweep_seed)
+            heads.append(row_head(point, index, overrides))
             start = time.perf_counter()
             try:
                 runs.append([(variant, prepare(config)) for variant, config in scenario.configs(overrides)])

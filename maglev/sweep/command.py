@@ -142,11 +142,18 @@ def sweep_command(
             print(explain(summary, controllers))
     print(
         f"{len(points)} points ({len(skip)} kept from before), {len(rows)} runs: {len(rows) - failed - lost} ok, "
-        f"{lost} lost the ball or failed their controller, {failed} failed; {stats.get('retries', 0)} retries "
+        f"{lost} lost the ball or failed their controller, {failed} failed{_raised(stats)}; "
+        f"{stats.get('retries', 0)} retries "
         f"after a lost worker; {_per_task(stats)}; "
         f"written to {directory.path}/ (sweep.csv, sweep.parquet, map.png, summary.md)"
     )
     return 0
+
+
+def _raised(stats: dict) -> str:
+    """How many of the failed points' tasks raised (their exception is on their rows)."""
+    raised = stats.get("task_errors", 0)
+    return f" ({raised} because their task raised: see the error column)" if raised else ""
 
 
 def _per_task(stats: dict) -> str:

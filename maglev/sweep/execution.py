@@ -6,8 +6,10 @@ one batch (``batch.run_points``: their runs stepped in lock-step in one MuJoCo m
 ``batch=1``, one point (``point.run_point``); the rows are the same either way.  Each point's
 run takes its seed from ``seeds.run_seed(sweep_seed, index)``, so the rows do not depend on the
 worker count, the batch size or the order the points finish in.  A point that fails is recorded
-with its error and never stops the sweep; the points of a task whose worker was lost are
-retried at most ``MAX_RETRIES`` times.
+with its error and never stops the sweep.  The points of a task whose worker died (a broken
+process pool, a lost Dask worker: :func:`worker_died`) are retried at most ``MAX_RETRIES``
+times; a task whose own code raised is not retried (it would raise again): its exception is
+recorded on each of its points (status ``error``), and ``stats["task_errors"]`` counts them.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from collections.abc import Iterable, Mapping
 from maglev.processes import worker_init
 from maglev.sim.errors import ConfigError
 from maglev.sweep.batch import run_points
+from maglev.sweep.point import failed_rows
 
 #: a point is retried at most this many times after its worker was lost
 MAX_RETRIES = 3
@@ -40,6 +43,20 @@ def batch_size(points: int, workers: int) -> int:
     tasks = workers * math.ceil(points / (workers * MAX_BATCH))
     share = math.ceil(points / max(tasks, 1))
     return share if share >= MIN_BATCH else 1
+
+
+def worker_died(error: BaseException) -> bool:
+    """Whether a task's exception says its worker died (a process pool broken by a lost
+    process; Dask's worker killed or its connection closed), not that the task's code raised."""
+    if isinstance(error, concurrent.futures.BrokenExecutor):
+        return True
+    return any(
+        f"{kind.__module__.split('.')[0]}.{kind.__name__}" in _DASK_LOST for kind in type(error).__mro__
+    )
+
+
+#: Dask's exceptions for a task whose worker was lost (matched by name: dask is optional)
+_DASK_LOST = frozenset({"distributed.KilledWorker", "distributed.CommClosedError"})
 
 
 def make_executor(workers: int | None = None, dask_address: str | None = None):
@@ -94,7 +111,8 @@ def run_sweep(
     reschedules the task; a broken process pool is replaced and the points resubmitted), each
     at most ``MAX_RETRIES`` times; ``stats["retries"]`` counts the points retried.  On
     KeyboardInterrupt the pending points are cancelled and the finished rows returned in
-    ``SweepInterrupted``.
+    ``SweepInterrupted``.  A task whose own code raised is recorded on its points, unretried,
+    and counted in ``stats["task_errors"]``.
     """
     from tqdm import tqdm
 
@@ -110,6 +128,7 @@ def run_sweep(
     batch = min(batch, max(1, math.ceil(len(todo) / workers)))  # a bigger task would leave workers idle
     stats = {} if stats is None else stats
     stats.setdefault("retries", 0)
+    stats.setdefault("task_errors", 0)
     stats["batch"], stats["min_batch"] = batch, min_batch
     rows: list[dict] = []
     attempts = dict.fromkeys(todo, 0)
@@ -135,14 +154,16 @@ def run_sweep(
                     chunk = futures[future]
                     try:
                         found = future.result()
-                    except Exception as error:  # run_points records every error of its own: the worker was lost
+                    except Exception as error:
                         given_up: list[int] = []
+                        died = worker_died(error)
                         for index, _ in chunk:
                             attempts[index] += 1
-                            (given_up if attempts[index] > MAX_RETRIES else lost).append(index)
-                        message = f"{type(error).__name__}: {error}"
-                        found = [[{"index": index, "status": "error", "error": message}] for index in given_up]
+                            (given_up if not died or attempts[index] > MAX_RETRIES else lost).append(index)
+                        if not died:  # the task's own code raised: it would again
+                            stats["task_errors"] += len(given_up)
                         chunk = [(index, todo[index]) for index in given_up]
+                        found = [failed_rows(scenario_name, base, point, index, sweep_seed, error) for index, point in chunk]
                     for (index, _), point_rows in zip(chunk, found):
                         rows.extend(point_rows)
                         if on_point is not None:

@@ -21,10 +21,8 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
     from maglev.scenarios import registry
     from maglev.scenarios.scenario import run_scenario
 
-    overrides = dict(base) | dict(point)
-    if "seed" not in point:
-        overrides["seed"] = run_seed(sweep_seed, index)
-    row_base = {"index": index} | {k: cell(v) for k, v in point.items()} | {"seed": overrides["seed"]}
+    overrides = point_overrides(base, point, index, sweep_seed)
+    row_base = row_head(point, index, overrides)
     start = time.perf_counter()
     try:
         # one BLAS thread per run: the workers are the parallelism.  OpenBLAS's idle threads
@@ -34,6 +32,30 @@ def run_point(scenario_name: str, base: Mapping, point: Mapping, index: int, swe
     except Exception as error:  # recorded, never raised: one bad point must not stop the sweep
         return [row_base | error_row(error) | {"wall_time_s": time.perf_counter() - start}]
     return [row_base | run_row(variant, result, metrics) for variant, result, metrics in outcome.runs]
+
+
+def point_overrides(base: Mapping, point: Mapping, index: int, sweep_seed: int) -> dict:
+    """The point's settings: the base's, the point's own, and its seed (``seeds.run_seed``
+    unless the point sets one)."""
+    overrides = dict(base) | dict(point)
+    if "seed" not in point:
+        overrides["seed"] = run_seed(sweep_seed, index)
+    return overrides
+
+
+def row_head(point: Mapping, index: int, overrides: Mapping) -> dict:
+    """What every row of a point begins with: its index, its parameters and its seed."""
+    return {"index": index} | {k: cell(v) for k, v in point.items()} | {"seed": overrides["seed"]}
+
+
+def failed_rows(
+    scenario_name: str, base: Mapping, point: Mapping, index: int, sweep_seed: int, error: BaseException
+) -> list[dict]:
+    """The row of a point whose task raised (or whose worker died once too often): its head
+    and the error, as ``error_row`` gives it."""
+    head = row_head(point, index, point_overrides(base, point, index, sweep_seed))
+    text = "".join(traceback.format_exception(error, limit=3))
+    return [head | {"variant": "", "status": "error", "error": f"{type(error).__name__}: {error}", "traceback": text}]
 
 
 def run_row(variant, result, metrics: Mapping) -> dict:
