@@ -6,6 +6,7 @@ batch parks that member and goes on; MuJoCo's warnings are counted per member an
 from __future__ import annotations
 
 import concurrent.futures
+from concurrent.futures.process import BrokenProcessPool
 
 import mujoco
 import numpy as np
@@ -111,7 +112,7 @@ def test_a_sweep_records_a_task_that_raised_on_its_points_and_retries_only_a_dea
         if chunk[0][0] == 0:
             raise _Raising("a bug in the task")
         if calls.count(calls[-1]) == 1:  # the second task's first attempt: its worker died
-            raise concurrent.futures.process.BrokenProcessPool("a worker died")
+            raise BrokenProcessPool("a worker died")
         return [[{"index": i, "status": "ok"}] for i, _ in chunk]
 
     monkeypatch.setattr(execution, "run_points", task)
@@ -123,5 +124,5 @@ def test_a_sweep_records_a_task_that_raised_on_its_points_and_retries_only_a_dea
     assert all("_Raising: a bug in the task" == r["error"] and r["seed"] == i for i, r in enumerate(rows[:2]))
     assert stats["task_errors"] == 2 and stats["retries"] == 2  # the dead worker's two points, once
     assert sorted(map(tuple, calls)) == [(0, 1), (2, 3), (2, 3)]
-    assert execution.worker_died(concurrent.futures.process.BrokenProcessPool())
+    assert execution.worker_died(BrokenProcessPool())
     assert not execution.worker_died(FloatingPointError())
