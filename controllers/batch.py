@@ -12,16 +12,12 @@ order, to within round-off of ``numpy``'s).  The blocks:
     ClampedIntegrator y = s,  s ← clip(s + K·T·u, low, high)
     saturate          clip(x, low, high), NaN stays NaN
 
-``batch_controller(controllers)`` returns the batch for a list of scalar controllers: the
-vectorised one when all are one built-in type, otherwise :class:`PerMember`, which runs one
-object per member behind the same interface (a user's controller: slower, but correct).
+``BATCHES`` maps each built-in law to its batch; ``sim.members.batch_controller`` picks the
+vectorised one when all members are one built-in type, otherwise one object per member.
 """
 
 from __future__ import annotations
 
-import math
-import time
-import traceback
 from collections.abc import Sequence
 
 import numpy as np
@@ -32,7 +28,6 @@ from maglev.controllers.eimc import EIMC
 from maglev.controllers.imc import ConventionalIMC
 from maglev.controllers.lqr import LQR
 from maglev.controllers.piv import PIV
-from maglev.controllers.watchdog import ControllerTimeout, StepWatchdog, overrun_message
 
 
 def saturate(x: np.ndarray, low, high) -> np.ndarray:
@@ -287,69 +282,5 @@ def _gemv(matrix: np.ndarray, x: np.ndarray) -> np.ndarray:
     return even + odd
 
 
-class PerMember:
-    """One scalar controller per member behind the batch interface (any controller).
-
-    A member whose controller raises, returns a non-finite number or takes longer than
-    ``time_limit_s`` gets NaN, and ``errors[i]`` is (the run's message, the error: type,
-    message, traceback), as ``sim.loop.simulate`` reports them.  ``with batch.watchdog:``
-    around the loop stops a member's step that never returns (``controllers.watchdog``, at
-    the smallest of the limits)."""
-
-    def __init__(self, members: Sequence, time_limit_s: float | Sequence[float] = math.inf):
-        self.members = list(members)
-        self.dt = self.members[0].dt
-        limits = [time_limit_s] * len(self.members) if isinstance(time_limit_s, (int, float)) else time_limit_s
-        self.time_limit_s = list(limits)
-        self.errors: dict[int, tuple[str, dict[str, str]]] = {}
-        self.watchdog = StepWatchdog(min(self.time_limit_s))
-
-    def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray, active: np.ndarray | None = None):
-        out = np.full(len(self.members), math.nan)
-        refs, gaps = ref_m.tolist(), gap_meas_m.tolist()
-        perf_counter, started = time.perf_counter, self.watchdog.started
-        for i, controller in enumerate(self.members):
-            if (active is not None and not active[i]) or i in self.errors:
-                continue
-            try:
-                started[0] = asked = perf_counter()
-                value = float(controller.step(t_s, refs[i], gaps[i]))
-                took = perf_counter() - asked
-                started[0] = math.inf
-            except ControllerTimeout as overrun:
-                message = overrun_message(self.watchdog.limit_s, overrun.args[0])
-                self.errors[i] = (message, {"type": "ControllerTimeout", "message": message, "traceback": ""})
-                continue
-            except Exception as failure:  # the member's bug ends its run only
-                started[0] = math.inf
-                error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
-                self.errors[i] = (f"the controller raised {type(failure).__name__}", error)
-                continue
-            message = ""
-            if not math.isfinite(value):
-                message = f"the controller returned {value}"
-            elif took > self.time_limit_s[i]:
-                message = f"one controller step took {took:.3g} s (limit {self.time_limit_s[i]:g} s)"
-            if message:
-                self.errors[i] = (message, {"type": "ControllerError", "message": message, "traceback": ""})
-            else:
-                out[i] = value
-        return out
-
-
-_BATCHES: dict[type, type] = {EIMC: BatchEIMC, PIV: BatchPIV, ConventionalIMC: BatchIMC, LQR: BatchLQR}
-
-
-def batch_controller(controllers: Sequence, time_limit_s: float | Sequence[float] = math.inf):
-    """The batch of ``controllers`` (each at the state it is in): vectorised when all are of
-    one built-in type (exactly that type: a subclass may change the law), else ``PerMember``."""
-    kinds = {type(c) for c in controllers}
-    if len(kinds) == 1:
-        kind = kinds.pop()
-        batch = _BATCHES.get(kind)
-        if batch is not None:
-            try:
-                return batch(controllers)
-            except ValueError:  # orders that differ: one object per member still works
-                pass
-    return PerMember(controllers, time_limit_s)
+#: each built-in law's batch (``sim.members.batch_controller`` picks one)
+BATCHES: dict[type, type] = {EIMC: BatchEIMC, PIV: BatchPIV, ConventionalIMC: BatchIMC, LQR: BatchLQR}

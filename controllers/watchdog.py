@@ -7,7 +7,11 @@ The loop marks each step: ``started[0] = perf_counter()`` before the call and ``
 after it (two list stores a tick).  While the watchdog is entered, a periodic ``SIGALRM``
 (``signal.setitimer``, every ``limit_s / 4`` but at most 100 times a second) compares the mark
 with the clock; once a step has overrun, the handler raises :class:`ControllerTimeout` in the
-main thread, which is inside the step, and the loop reports it.  A step is stopped between
+main thread, which is inside the step, and the loop reports it.  It raises again at every
+check for as long as the step stays overdue (a step that catches the first and goes on is
+stopped by the next), but never in the frames of the loop that called the step (the one
+that entered the watchdog, and the ``callers`` it names): there the step is over, and the
+loop is about to clear its mark.  A step is stopped between
 ``limit_s`` and ``1.25·limit_s`` (or ``limit_s`` + 10 ms) after it began.
 
 Limits, stated:
@@ -29,6 +33,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import sys
 import threading
 import time
 
@@ -41,24 +46,30 @@ MIN_PERIOD_S, MAX_PERIOD_S = 0.01, 3600.0
 
 
 class ControllerTimeout(BaseException):
-    """A controller step overran its limit; ``args[0]`` is how long it had run [s]."""
+    """A controller step overran its limit ``limit_s``; ``ran_s`` is how long it had run [s]
+    (not in its text: the text says what failed, the same wherever the check came)."""
+
+    def __init__(self, limit_s: float, ran_s: float):
+        super().__init__(f"the step did not return within {limit_s:g} s")
+        self.limit_s, self.ran_s = limit_s, ran_s
 
 
-def overrun_message(limit_s: float, ran_s: float) -> str:
-    """The run's message for a step the watchdog stopped."""
-    return (
-        f"one controller step did not return within {limit_s:g} s "
-        f"(controller_time_limit_s; stopped after {ran_s:.3g} s)"
-    )
+def overrun_message(limit_s: float) -> str:
+    """The run's message for a step the watchdog stopped (the same for every run that stops
+    there: when the watchdog's check came is not the controller's failure)."""
+    return f"one controller step did not return within {limit_s:g} s (controller_time_limit_s)"
 
 
 class StepWatchdog:
     """``with StepWatchdog(limit_s) as watch:`` arms the check; the loop writes each step's
     start into ``watch.started[0]`` and ``math.inf`` after it (module docstring)."""
 
-    def __init__(self, limit_s: float):
+    def __init__(self, limit_s: float, callers: tuple = ()):
         self.limit_s = float(limit_s)
         self.started = [math.inf]
+        self._callers = set(callers)  # the code of the frames that call the steps
+        #: what the caller's own SIGALRM handler raised (not the step's failure: it goes on up)
+        self.passing: BaseException | None = None
         self._armed = False
         self._outer: tuple[float, float] | None = None
         self._old_handler: signal._HANDLER = None
@@ -71,6 +82,7 @@ class StepWatchdog:
         )
         if not usable:
             return self
+        self._callers.add(sys._getframe(1).f_code)  # the loop that entered: it calls the steps
         period = min(max(self.limit_s / 4, MIN_PERIOD_S), MAX_PERIOD_S)
         self._old_handler = signal.signal(signal.SIGALRM, self._alarm)
         delay, interval = signal.setitimer(signal.ITIMER_REAL, period, period)
@@ -82,10 +94,9 @@ class StepWatchdog:
         now = time.monotonic()
         if self._outer is not None and now >= self._outer[0]:
             self._outer_due(signum, frame)
-        started = self.started[0]
-        if time.perf_counter() - started > self.limit_s:
-            self.started[0] = math.inf
-            raise ControllerTimeout(time.perf_counter() - started)
+        ran = time.perf_counter() - self.started[0]
+        if ran > self.limit_s and (frame is None or frame.f_code not in self._callers):
+            raise ControllerTimeout(self.limit_s, ran)
 
     def _outer_due(self, signum, frame) -> None:
         """The caller's own timer came due while ours ran: its handler, as if it had fired."""
@@ -93,7 +104,11 @@ class StepWatchdog:
         self._outer = (deadline + interval, interval) if interval > 0 else None
         handler = self._old_handler
         if callable(handler):
-            handler(signum, frame)
+            try:
+                handler(signum, frame)
+            except BaseException as error:  # the caller's own: it passes through the step's capture
+                self.passing = error
+                raise
         elif handler == signal.SIG_DFL:  # SIGALRM's default action: the process ends
             self.__exit__(None, None, None)
             os.kill(os.getpid(), signal.SIGALRM)

@@ -195,8 +195,8 @@ class LinearLoop:
         try:
             with in_users_code(what):
                 return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A, time_limit_s=limit)
-        except ControllerTimeout as overrun:
-            raise ConfigError(f"{what} {overrun_message(limit, overrun.args[0])}") from None
+        except ControllerTimeout:
+            raise ConfigError(f"{what} {overrun_message(limit)}") from None
 
 
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:

@@ -24,22 +24,25 @@ config with faults is refused: run it alone).
 from __future__ import annotations
 
 import contextlib
+import math
 import time
 from collections.abc import Sequence
 from typing import cast
 
 import numpy as np
 
-from maglev.controllers.batch import BatchCurrentLoop, BatchDelay, PerMember, batch_controller
+from maglev.controllers.batch import BatchCurrentLoop, BatchDelay
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
+from maglev.sim.failure import returned
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
+from maglev.sim.members import PerMember, batch_controller
 from maglev.sim.runner import PreparedRun, RunResult, prepare
 from maglev.sim.status import BallMonitor, RunStatus, check_command, reset_loss
-from maglev.twin.warnings import CapturedWarnings, captured_warnings
 from maglev.twin.batch import BatchPlant
+from maglev.twin.warnings import CapturedWarnings, captured_warnings
 
 
 def check_batchable(configs: Sequence[RunConfig]) -> None:
@@ -80,7 +83,9 @@ def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult
     share = wall / len(prepared)
     results = []
     for p, trace, outcome, before, during in zip(prepared, traces, outcomes, early, warnings):
-        result = RunResult(p.config, trace, outcome, share, p.plant.voltage_limit_V, p.target_m, p.config.controller_label)
+        result = RunResult(
+            p.config, trace, outcome, share, p.plant.voltage_limit_V, p.target_m, p.config.controller_label
+        )
         result.mujoco_warnings = before.count + during.count
         result.mujoco_warning = (before.messages + during.messages + [""])[0]
         results.append(result)
@@ -176,8 +181,7 @@ def _simulate(
                 i_cmd = controller.step(t, ref, y)
                 finite = np.isfinite(i_cmd)
                 for i in np.flatnonzero(active & ~finite).tolist() if not finite.all() else []:
-                    message = f"the controller returned {float(i_cmd[i])}"
-                    error = {"type": "ControllerError", "message": message, "traceback": ""}
+                    message, error = returned(float(i_cmd[i]), float(i_cmd[i]), 0.0, math.inf)  # type: ignore[misc]
                     freeze([i], k, t, RunStatus.CONTROLLER_ERROR, message, error)
             i_star = delay.step(i_cmd)
             if d_u is not None:

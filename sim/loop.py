@@ -20,10 +20,11 @@ each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
     MuJoCo reset the state         → diverged, at t_k+1 (the physics of tick k failed)
 
 The controller failing ends the run too, with ``controller_error`` and the error (its type,
-message and traceback) in the outcome: an exception from ``step``, a command that is not a
-finite number, or one step taking longer than ``controller_time_limit_s`` (far beyond any
-control period: a controller that slow could never run on the rig); a step that never returns
-is stopped by ``controllers.watchdog`` within 1.25 times that limit.  A command outside
+message and traceback) in the outcome, by ``sim.failure``'s rules: anything but
+KeyboardInterrupt or SystemExit raised by ``step``, a command that is not a finite real
+number, or one step taking longer than ``controller_time_limit_s`` (far beyond any control
+period: a controller that slow could never run on the rig); a step that never returns is
+stopped by ``controllers.watchdog`` within 1.25 times that limit.  A command outside
 0–3 A is not a failure: the current loop clamps it, and the run counts those samples.
 
 A lost ball or a failed controller ends the run: the trace stops at the last good sample,
@@ -34,7 +35,6 @@ from __future__ import annotations
 
 import math
 import time
-import traceback
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,7 +43,8 @@ import mujoco
 import numpy as np
 
 from maglev.controllers.blocks import DelayLine
-from maglev.controllers.watchdog import DEFAULT_LIMIT_S, ControllerTimeout, StepWatchdog, overrun_message
+from maglev.controllers.watchdog import DEFAULT_LIMIT_S, StepWatchdog
+from maglev.sim.failure import as_command, passes, raised, returned
 from maglev.sim.status import BallMonitor, RunStatus, check_command, reset_loss
 from maglev.twin.faults import Faults
 from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, state_reset
@@ -228,27 +229,22 @@ def simulate(
             i_meas = measure_current(current)
             try:
                 started[0] = asked = perf_counter()
-                i_cmd = float(controller_step(t, ref, y))
+                value = controller_step(t, ref, y)
                 took = perf_counter() - asked
                 started[0] = INF
-            except ControllerTimeout as overrun:  # the watchdog stopped a step that did not return
-                status = RunStatus.CONTROLLER_ERROR
-                message = overrun_message(controller_time_limit_s, overrun.args[0])
-                error = {"type": "ControllerTimeout", "message": message, "traceback": traceback.format_exc()}
-            except Exception as failure:  # the controller's bug ends its run, not the program
+            except BaseException as failure:  # the controller's failure ends its run, not the program
                 started[0] = INF
-                status, message = RunStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
-                error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
+                if passes(failure, watchdog):
+                    raise
+                message, error = raised(failure, controller_time_limit_s)  # sim.failure
+                status = RunStatus.CONTROLLER_ERROR
             else:
-                if not isfinite(i_cmd):
-                    status, message = RunStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
-                elif took > controller_time_limit_s:
-                    status, message = (
-                        RunStatus.CONTROLLER_ERROR,
-                        f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)",
-                    )
-                if not status.ok:
-                    error = {"type": "ControllerError", "message": message, "traceback": ""}
+                command = value if type(value) is float else as_command(value)
+                if command is None or not isfinite(command) or took > controller_time_limit_s:
+                    bad = returned(value, command, took, controller_time_limit_s)
+                    if bad is not None:
+                        status, (message, error) = RunStatus.CONTROLLER_ERROR, bad
+                i_cmd = command  # type: ignore[assignment]  # a float unless the run ended just now
             if not status.ok:
                 t_lost = t
                 k -= 1

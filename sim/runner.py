@@ -14,6 +14,7 @@ import numpy as np
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.sim.build import DesignPlant, build_controller, design_plant
 from maglev.sim.config import RunConfig
+from maglev.sim.errors import in_users_code
 from maglev.sim.loop import Outcome, Trace, simulate, start_at_rest
 from maglev.sim.references import join_time_s, servo_pattern_mm, slew_limited, square_wave_mm
 from maglev.twin.contact import ContactGate
@@ -243,7 +244,8 @@ def prepare(config: RunConfig) -> PreparedRun:
     current_loop = design.current_loop()
     reference, target = reference_m(config, plant.params.travel_m)
     start_at_rest(plant, current_loop, config.initial, float(reference[0]))
-    controller.reset(plant.gap_m)
+    with in_users_code(f"controller {config.controller!r}: its reset()"):
+        controller.reset(plant.gap_m)
     return PreparedRun(config, plant, controller, current_loop, reference, target, schedules, pushes)
 
 

@@ -150,7 +150,7 @@ def test_each_builtin_controller_batches_as_its_vectorised_law(controller, vecto
     is summed left to right by numpy's bundled OpenBLAS."""
     from threadpoolctl import threadpool_info
 
-    from maglev.controllers.batch import batch_controller
+    from maglev.sim.members import batch_controller
 
     if controller == "lqr" and not any(pool.get("internal_api") == "openblas" for pool in threadpool_info()):
         pytest.skip("the LQR batches where the BLAS sums as checked: numpy's bundled OpenBLAS does")

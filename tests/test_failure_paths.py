@@ -121,7 +121,7 @@ def test_a_sweep_records_a_task_that_raised_on_its_points_and_retries_only_a_dea
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
         rows = execution.run_sweep("servo", {}, points, pool, progress=False, stats=stats, batch=2)
     assert [r["status"] for r in rows] == ["error", "error", "ok", "ok"]
-    assert all("_Raising: a bug in the task" == r["error"] and r["seed"] == i for i, r in enumerate(rows[:2]))
+    assert all(r["error"] == "_Raising: a bug in the task" and r["seed"] == i for i, r in enumerate(rows[:2]))
     assert stats["task_errors"] == 2 and stats["retries"] == 2  # the dead worker's two points, once
     assert sorted(map(tuple, calls)) == [(0, 1), (2, 3), (2, 3)]
     assert execution.worker_died(BrokenProcessPool())

@@ -50,9 +50,7 @@ def worker_died(error: BaseException) -> bool:
     process; Dask's worker killed or its connection closed), not that the task's code raised."""
     if isinstance(error, concurrent.futures.BrokenExecutor):
         return True
-    return any(
-        f"{kind.__module__.split('.')[0]}.{kind.__name__}" in _DASK_LOST for kind in type(error).__mro__
-    )
+    return any(f"{kind.__module__.split('.')[0]}.{kind.__name__}" in _DASK_LOST for kind in type(error).__mro__)
 
 
 #: Dask's exceptions for a task whose worker was lost (matched by name: dask is optional)
@@ -163,7 +161,9 @@ def run_sweep(
                         if not died:  # the task's own code raised: it would again
                             stats["task_errors"] += len(given_up)
                         chunk = [(index, todo[index]) for index in given_up]
-                        found = [failed_rows(scenario_name, base, point, index, sweep_seed, error) for index, point in chunk]
+                        found = [
+                            failed_rows(scenario_name, base, point, index, sweep_seed, error) for index, point in chunk
+                        ]
                     for (index, _), point_rows in zip(chunk, found):
                         rows.extend(point_rows)
                         if on_point is not None:
