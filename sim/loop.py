@@ -204,6 +204,7 @@ def simulate(
     resets, (bad_q, bad_v, bad_a) = data.warning.number, STATE_RESET_WARNINGS
     k = -1
     started = watchdog.started  # controllers.watchdog: each step's start, inf between steps
+    i_cmd: float
     with watchdog:
         for k in range(n):
             gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
