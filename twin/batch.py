@@ -189,16 +189,18 @@ class BatchPlant:
 
     @property
     def gap_m(self) -> np.ndarray:
-        """x_b of every member [m] (a copy)."""
-        return self.data.qpos[self.gap_index]
+        """x_b of every member [m] (a copy: the batch's own addresses may be a slice, a view)."""
+        return self.data.qpos[self.gap_index].copy()
 
     @property
     def velocity_m_s(self) -> np.ndarray:
-        return self.data.qvel[self.velocity_index]
+        """dx_b/dt of every member [m/s] (a copy)."""
+        return self.data.qvel[self.velocity_index].copy()
 
     @property
     def current_A(self) -> np.ndarray:
-        return self.data.act[self.current_index]
+        """I of every member [A] (a copy)."""
+        return self.data.act[self.current_index].copy()
 
     @property
     def time_s(self) -> float:
