@@ -174,6 +174,10 @@ class DelayLine:
         self.buffer = [self.initial] * self.n
         self._head = 0
 
+    def contents(self) -> list[float]:
+        """What the line holds, oldest first: u[k − n], …, u[k − 1]."""
+        return self.buffer[self._head :] + self.buffer[: self._head]
+
     def step(self, u: float) -> float:
         if self.n == 0:
             return u

@@ -4,7 +4,7 @@ Tick k, at t_k = t_0 + k·T, for every member i still running, in ``simulate``'s
 
     status(x_b,i(t_k), r_i[k])           (``sim.status.BallMonitor``, the member's own)
     y_i[k]     = sensor_i(x_b,i(t_k)) + d_y,i[k],     I_m,i[k] = current sensor_i(I_i(t_k))
-    I_cmd,i[k] = controller_i(t_k, r_i[k], y_i[k])    (``controllers.batch``: one call for all)
+    I_cmd,i[k] = controller_i(t_k, r_i[k], y_i[k])    (``controllers.batched``: one call for all)
     i*_i[k]    = I_cmd,i[k − n_d,i] + d_u,i[k]
     V_i[k]     = current loop_i(i*_i[k], I_m,i[k])
     physics over [t_k, t_k+1) with V_i[k] held and f_i[k] applied (one ``mj_step`` for all)
@@ -31,7 +31,8 @@ from typing import cast
 
 import numpy as np
 
-from maglev.controllers.batch import BatchCurrentLoop, BatchDelay
+from maglev.controllers.batched.blocks import BatchDelay
+from maglev.controllers.batched.current import BatchCurrentLoop
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.config import RunConfig

@@ -1,7 +1,7 @@
 """A batch's controllers: one vectorised law for all members, or one object per member.
 
 ``batch_controller(controllers, limits)`` is the built-in law's batch
-(``controllers.batch.BATCHES``) when every member's controller is exactly that type, and
+(``controllers.batched.BATCHES``) when every member's controller is exactly that type, and
 :class:`PerMember` otherwise: each member's own object, stepped in turn behind the same
 interface (a user's controller: slower, but correct).  A member's step that fails is that
 member's failure, in ``sim.failure``'s words, exactly as its single run (``sim.loop``) reports
@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from maglev.controllers.batch import BATCHES
+from maglev.controllers.batched import BATCHES
 from maglev.controllers.watchdog import StepWatchdog
 from maglev.sim.failure import Failure, as_command, passes, raised, returned
 

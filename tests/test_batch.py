@@ -1,4 +1,4 @@
-"""The batch (twin/batch.py, controllers/batch.py, sim/batch.py, maglev/gym/vector.py,
+"""The batch (twin/batch.py, controllers/batched/, sim/batch.py, maglev/gym/vector.py,
 maglev/sweep/batch.py): each member is its single run, bit for bit."""
 
 from __future__ import annotations

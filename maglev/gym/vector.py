@@ -39,7 +39,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from maglev.controllers.batch import BatchCurrentLoop, BatchDelay
+from maglev.controllers.batched.blocks import BatchDelay
+from maglev.controllers.batched.current import BatchCurrentLoop
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.gym.env import LevitationEnv

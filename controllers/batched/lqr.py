@@ -1,0 +1,85 @@
+"""``controllers.lqr.LQR`` over N members (one chain order), in ``LQR.step``'s arithmetic:
+
+    x = x̂ + M(y − C·x̂),  u = N_u·r − K_x(x − N_x·r) − K_q·q,  q ← q + T(r − y) unless clamped,
+    x̂ ← A·x + B·clip(u)
+
+Its matrix products are sums in the order the scalar law's BLAS calls add them, checked on
+each member's own matrices (``_check_sums``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from maglev.controllers.batched.blocks import column
+from maglev.controllers.lqr import LQR
+
+
+class BatchLQR:
+    """N ``LQR`` (one chain order).  Its matrix products are sums in the order the scalar
+    law's BLAS calls add them (a dot product left to right; a matrix-vector product as the
+    even-indexed terms plus the odd ones), checked at construction on each member's own
+    matrices: a library that sums otherwise raises ValueError (``batch_controller`` then runs
+    one object per member)."""
+
+    def __init__(self, members: Sequence[LQR]):
+        orders = {c.design.A.shape[0] for c in members}
+        if len(orders) != 1:
+            raise ValueError(f"BatchLQR: the members' chain orders differ: {sorted(orders)}")
+        self.dt = members[0].dt
+        self._dt = column(c.dt for c in members)
+        self._gap = column(c.operating_gap_m for c in members)
+        self._current = column(c.operating_current_A for c in members)
+        self._low = column(c.current_limits_A[0] - c.operating_current_A for c in members)
+        self._high = column(c.current_limits_A[1] - c.operating_current_A for c in members)
+        stack = np.stack
+        self._A = stack([c._A for c in members], axis=-1)  # (n, n, N)
+        self._B, self._C, self._M = (stack([getattr(c, k) for c in members], axis=-1) for k in ("_B", "_C", "_M"))
+        self._Kx, self._Nx = (stack([getattr(c, k) for c in members], axis=-1) for k in ("_Kx", "_Nx"))
+        self._Kq, self._Nu = column(c._Kq for c in members), column(c._Nu for c in members)
+        self.x_pred = stack([c.x_pred for c in members], axis=-1).astype(float)  # (n, N)
+        self.integral = column(c.integral for c in members)
+        self._check_sums(members)
+
+    def _check_sums(self, members: Sequence[LQR]) -> None:
+        x = np.random.default_rng(0).normal(size=(self._A.shape[0], len(members)))
+        gemv, dot_c, dot_k = _gemv(self._A, x), _dot(self._C, x), _dot(self._Kx, x)
+        for m, c in enumerate(members):
+            own = x[:, m].copy()  # contiguous, as the scalar law's vectors are (a strided one takes another kernel)
+            d = c.design
+            if not (np.array_equal(gemv[:, m], d.A @ own) and dot_c[m] == d.C[0] @ own and dot_k[m] == d.K_x @ own):
+                raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
+
+    def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
+        r = ref_m - self._gap
+        y = gap_meas_m - self._gap
+        x = self.x_pred + self._M * (y - _dot(self._C, self.x_pred))
+        u = self._Nu * r - _dot(self._Kx, x - self._Nx * r) - self._Kq * self.integral
+        applied = np.minimum(np.maximum(u, self._low), self._high)
+        self.integral = np.where(applied == u, self.integral + self._dt * (r - y), self.integral)
+        self.x_pred = _gemv(self._A, x) + self._B * applied
+        return self._current + u
+
+
+def _dot(row: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Σⱼ rowⱼ·xⱼ per member (both (n, N)), added left to right."""
+    total = row[0] * x[0]
+    for j in range(1, row.shape[0]):
+        total = total + row[j] * x[j]
+    return total
+
+
+def _gemv(matrix: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """A·x per member (A (n, n, N), x (n, N)): each row's even-indexed terms plus its odd ones."""
+    products = matrix * x[None, :, :]  # (n, n, N)
+    even = products[:, 0]
+    for j in range(2, products.shape[1], 2):
+        even = even + products[:, j]
+    if products.shape[1] == 1:
+        return even
+    odd = products[:, 1]
+    for j in range(3, products.shape[1], 2):
+        odd = odd + products[:, j]
+    return even + odd
