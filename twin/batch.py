@@ -35,16 +35,16 @@ member (``member_warnings``), each in the words its own single run would have he
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 
 import mujoco
 import numpy as np
 
-from maglev.twin.contact import CONTACT_BIT
+from maglev.twin.contact import CONTACT_BIT, BatchContactGate
 from maglev.twin.model import MODEL_PATH, model_spec
 from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PLUGIN_INSTANCE
 from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, reset_text, state_reset
-from maglev.twin.sensor import PositionSensor
+from maglev.twin.sensor import BatchSensors
 from maglev.twin.warnings import CapturedWarnings, captured_warnings
 
 #: what ``mj_getState`` keeps of a period's start: everything ``mj_step`` integrates from
@@ -138,7 +138,7 @@ class BatchPlant:
         self.voltage_limit_V = np.array([p.voltage_limit_V for p in params])
         self._minus_limit_V = -self.voltage_limit_V
         self.on_post_gap_m = np.array([p.on_post_gap_m for p in self.members])
-        self.sensors = BatchSensors(self.members)
+        self.sensors = BatchSensors([p.position_sensor for p in self.members], [p.current_sensor for p in self.members])
         self.gate = BatchContactGate([p.contact_gate for p in self.members])
         self.parked = np.zeros(n, dtype=bool)
         #: the members MuJoCo reset in the last period: (member, (warning, its own index))
@@ -344,144 +344,6 @@ class BatchPlant:
         ctrl[which] = 0.0
         data.ctrl[self.actuator_index] = ctrl
         data.xfrc_applied[self.ball_index[which], 2] = 0.0
-
-
-class BatchSensors:
-    """``twin.sensor``'s position and current chains over the members (module docstring)."""
-
-    def __init__(self, members: Sequence[Plant]):
-        positions = [p.position_sensor for p in members]
-        currents = [p.current_sensor for p in members]
-        self._positions = positions
-        params = [s.params for s in positions]
-        self.travel_m = np.array([s.travel_m for s in positions])
-        self.offset_m = np.array([p.offset_m for p in params])
-        self.sensitivity_m_per_V = np.array([p.sensitivity_m_per_V for p in params])
-        self.readout_m_per_V = np.array([p.readout_m_per_V for p in params])
-        self.ideal = np.array([p.ideal for p in params])
-        self.all_ideal, self.any_ideal = bool(self.ideal.all()), bool(self.ideal.any())
-        self.lsb_V = np.array([p.lsb_V for p in params])
-        self.low = np.array([-(2 ** (p.adc_bits - 1)) for p in params], dtype=float)
-        self.high = np.array([2 ** (p.adc_bits - 1) - 1 for p in params], dtype=float)
-        self.noise_std_V = np.array([p.noise_std_m / p.sensitivity_m_per_V for p in params])
-        self.noisy = np.flatnonzero(self.noise_std_V > 0)
-        self._all_noisy = self.noisy.size == len(members)
-        self.sense_resistance_ohm = np.array([c.sense_resistance_ohm for c in currents])
-        self.current_ideal = np.array([c.params.ideal for c in currents])
-        self._any_current_ideal = bool(self.current_ideal.any())
-        block = PositionSensor._BLOCK
-        self._noise = np.zeros((len(members), block))
-        self._noisy_mask = self.noise_std_V > 0
-        self._next = np.where(self._noisy_mask, block, 0)
-        self.adopt()
-        self._rows = np.arange(len(members))
-
-    def adopt(self, which: Iterable[int] | None = None) -> None:
-        """Members ``which`` (indices; all by default) go on with their sensors' noise streams
-        as they stand: the block in hand, and the generator for the next."""
-        block = self._noise.shape[1]
-        for i in range(len(self._positions)) if which is None else which:
-            sensor = self._positions[i]
-            if not self._noisy_mask[i]:
-                self._next[i] = 0
-            elif sensor._next < len(sensor._noise):
-                self._noise[i] = sensor._noise
-                self._next[i] = sensor._next
-            else:
-                self._next[i] = block
-
-    def _noise_V(self) -> np.ndarray:
-        """One noise sample per member, from its own stream (a new block every 4096 samples)."""
-        block = self._noise.shape[1]
-        if (self._next[self.noisy] == block).any():
-            for i in self.noisy[self._next[self.noisy] == block]:
-                sensor = self._positions[i]
-                self._noise[i] = sensor._rng.normal(0.0, sensor._noise_std_V, block)
-                self._next[i] = 0
-        value = self._noise[self._rows, self._next]
-        if self._all_noisy:
-            self._next += 1
-        else:
-            self._next[self.noisy] += 1
-        return value
-
-    def _adc(self, volts: np.ndarray) -> np.ndarray:
-        counts = np.rint(volts / self.lsb_V)
-        return np.minimum(np.maximum(counts, self.low), self.high) * self.lsb_V
-
-    def measure_gap_m(self, gap_m: np.ndarray) -> np.ndarray:
-        """The measured gaps [m] (the true gap for an ideal sensor, which draws no noise)."""
-        if self.all_ideal:
-            return gap_m.copy()
-        raw = (self.travel_m - gap_m - self.offset_m) / self.sensitivity_m_per_V
-        if self.noisy.size:
-            raw = raw + self._noise_V()
-        measured = self.travel_m - self.readout_m_per_V * self._adc(raw)
-        return np.where(self.ideal, gap_m, measured) if self.any_ideal else measured
-
-    def measure_current_A(self, current_A: np.ndarray) -> np.ndarray:
-        r = self.sense_resistance_ohm
-        measured = self._adc(r * current_A) / r
-        return np.where(self.current_ideal, current_A, measured) if self._any_current_ideal else measured
-
-
-class BatchContactGate:
-    """``twin.contact.ContactGate.contact_possible`` over the members, from their own gates
-    (the constants each gate derived: its lightest mass, external force and margin).
-
-    The gate's bound holds over any horizon τ, not only one period: d = |ẋ_b|·τ + ½·a·τ²
-    with the same a (the coil's current never leaves max(|I|, V_max/R), the ball does not
-    come nearer than x_b/2, which is checked).  So the members are sorted once per ``every``
-    periods with τ = every·T: one found safe over the whole horizon needs no look for that
-    long; the others are decided each period with τ = T, as their own gates decide.  A member
-    is stepped alone (collision detection on) only in periods its own gate looks in, and in
-    all of them unless the long horizon's bound, the larger, cleared it (in practice it never
-    does where the period's bound does not: ``tests/test_batch.py`` finds the same periods).
-    """
-
-    def __init__(self, gates: Sequence, every: int = 8):
-        def column(name: str) -> np.ndarray:
-            return np.array([getattr(g, name) for g in gates], dtype=float)
-
-        self.every = every
-        self._T = column("_T")
-        self._rail_A = column("_rail_A")
-        self._pull, self._min_gap, self._external = column("_pull"), column("_min_gap"), column("_external")
-        self._down, self._travel, self._margin = column("_down"), column("_travel"), column("_margin")
-        self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
-        self._left = 0
-        self._unsure = self.always  # members the long horizon could not clear (decided at the first call)
-
-    def invalidate(self) -> None:
-        """Decide afresh at the next call (a member's state was replaced)."""
-        self._left = 0
-
-    def _unsafe(self, gap_m, velocity_m_s, current_A, tau_s: np.ndarray) -> np.ndarray:
-        """Which members could touch within ``tau_s`` of now (the module's bound)."""
-        i_max = np.maximum(np.abs(current_A), self._rail_A)
-        nearest = np.maximum(0.5 * gap_m, self._min_gap)
-        travel = np.abs(velocity_m_s) * tau_s
-        half_tau2 = 0.5 * tau_s * tau_s
-        up = travel + half_tau2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
-        down = travel + half_tau2 * self._down
-        safe = (up < 0.5 * gap_m) & (gap_m - up > self._margin) & (self._travel - gap_m - down > self._margin)
-        return ~safe | self.always
-
-    def contact_possible(
-        self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray, ignored: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Which members could touch the magnet or the post within this period; never the
-        ``ignored`` (lost members, parked: a falling ball would keep the long horizon from
-        clearing anyone)."""
-        if self._left > 0:
-            self._left -= 1
-        else:
-            self._unsure = self._unsafe(gap_m, velocity_m_s, current_A, self.every * self._T)
-            self._left = self.every - 1
-        unsure = self._unsure if ignored is None else self._unsure & ~ignored
-        if not unsure.any():
-            return np.zeros_like(unsure)
-        return unsure & self._unsafe(gap_m, velocity_m_s, current_A, self._T)
 
 
 def _mask(n: int, i: int) -> np.ndarray:

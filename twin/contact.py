@@ -16,13 +16,29 @@ the ball can come near.  A step that finds no contact computes the same whether 
 looked for one, so the trajectory is bit-identical (``tests/test_contact.py``).
 
 M is the lightest mass the run may give the ball, and F_ext the largest external force on it.
+``BatchContactGate`` is the same bound over N members' gates at once (``twin.batch``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import mujoco
+import numpy as np
 
 CONTACT_BIT = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+
+#: the constants a gate derives and its bound reads (``BatchContactGate`` reads them of each member's gate)
+BOUND = (
+    "period_s",
+    "rail_current_A",
+    "pull_m3_per_A2_s2",
+    "min_gap_m",
+    "external_m_s2",
+    "down_m_s2",
+    "travel_m",
+    "margin_m",
+)
 
 
 class ContactGate:
@@ -49,26 +65,28 @@ class ContactGate:
     ):
         self.model, self.enabled = model, enabled
         mass = params.mass_kg if mass_kg is None else mass_kg
-        self._T = control_period_s
+        self.period_s = control_period_s
         self._half_T2 = 0.5 * control_period_s**2
-        self._rail_A = params.voltage_limit_V / params.resistance_ohm
-        self._pull = params.km / (2 * mass)  # a = pull·I²/x²
-        self._min_gap = params.min_gap_m
-        self._external = abs(external_force_N) / mass
-        self._down = params.gravity_m_s2 + self._external
-        self._travel = params.travel_m
-        self._margin = float(max(model.geom_margin.max(), 0.0))
+        self.rail_current_A = params.voltage_limit_V / params.resistance_ohm
+        self.pull_m3_per_A2_s2 = params.km / (2 * mass)  # a = pull·I²/x²
+        self.min_gap_m = params.min_gap_m
+        self.external_m_s2 = abs(external_force_N) / mass
+        self.down_m_s2 = params.gravity_m_s2 + self.external_m_s2
+        self.travel_m = params.travel_m
+        self.margin_m = float(max(model.geom_margin.max(), 0.0))
         self.off = False
         self._set(False)
 
     def contact_possible(self, gap_m: float, velocity_m_s: float, current_A: float) -> bool:
         """Whether the ball could touch the magnet or the post within one control period."""
-        i_max = max(abs(current_A), self._rail_A)
-        nearest = max(0.5 * gap_m, self._min_gap)
-        travel = abs(velocity_m_s) * self._T
-        up = travel + self._half_T2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
-        down = travel + self._half_T2 * self._down
-        return not (up < 0.5 * gap_m and gap_m - up > self._margin and self._travel - gap_m - down > self._margin)
+        i_max = max(abs(current_A), self.rail_current_A)
+        nearest = max(0.5 * gap_m, self.min_gap_m)
+        travel = abs(velocity_m_s) * self.period_s
+        up = travel + self._half_T2 * (
+            self.pull_m3_per_A2_s2 * i_max * i_max / (nearest * nearest) + self.external_m_s2
+        )
+        down = travel + self._half_T2 * self.down_m_s2
+        return not (up < 0.5 * gap_m and gap_m - up > self.margin_m and self.travel_m - gap_m - down > self.margin_m)
 
     def update(self, gap_m: float, velocity_m_s: float, current_A: float) -> None:
         """Collision detection off for the next period if no contact is possible, on otherwise."""
@@ -83,3 +101,62 @@ class ContactGate:
             self.model.opt.disableflags |= CONTACT_BIT
         else:
             self.model.opt.disableflags &= ~CONTACT_BIT
+
+
+class BatchContactGate:
+    """``ContactGate.contact_possible`` over N members (``twin.batch``), from their own gates
+    (the constants each gate derived: its lightest mass, external force and margin).
+
+    The gate's bound holds over any horizon τ, not only one period: d = |ẋ_b|·τ + ½·a·τ²
+    with the same a (the coil's current never leaves max(|I|, V_max/R), the ball does not
+    come nearer than x_b/2, which is checked).  So the members are sorted once per ``every``
+    periods with τ = every·T: one found safe over the whole horizon needs no look for that
+    long; the others are decided each period with τ = T, as their own gates decide.  A member
+    is stepped alone (collision detection on) only in periods its own gate looks in, and in
+    all of them unless the long horizon's bound, the larger, cleared it (in practice it never
+    does where the period's bound does not: ``tests/test_batch.py`` finds the same periods).
+    """
+
+    def __init__(self, gates: Sequence, every: int = 8):
+        def column(name: str) -> np.ndarray:
+            return np.array([getattr(g, name) for g in gates], dtype=float)
+
+        self.every = every
+        # each member's gate's own constants (``BOUND``), one array each
+        self.period_s, self.rail_current_A, self.pull_m3_per_A2_s2 = (column(n) for n in BOUND[:3])
+        self.min_gap_m, self.external_m_s2, self.down_m_s2 = (column(n) for n in BOUND[3:6])
+        self.travel_m, self.margin_m = (column(n) for n in BOUND[6:])
+        self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
+        self._left = 0
+        self._unsure = self.always  # members the long horizon could not clear (decided at the first call)
+
+    def invalidate(self) -> None:
+        """Decide afresh at the next call (a member's state was replaced)."""
+        self._left = 0
+
+    def _unsafe(self, gap_m, velocity_m_s, current_A, tau_s: np.ndarray) -> np.ndarray:
+        """Which members could touch within ``tau_s`` of now (the module's bound)."""
+        i_max = np.maximum(np.abs(current_A), self.rail_current_A)
+        nearest = np.maximum(0.5 * gap_m, self.min_gap_m)
+        travel = np.abs(velocity_m_s) * tau_s
+        half_tau2 = 0.5 * tau_s * tau_s
+        up = travel + half_tau2 * (self.pull_m3_per_A2_s2 * i_max * i_max / (nearest * nearest) + self.external_m_s2)
+        down = travel + half_tau2 * self.down_m_s2
+        safe = (up < 0.5 * gap_m) & (gap_m - up > self.margin_m) & (self.travel_m - gap_m - down > self.margin_m)
+        return ~safe | self.always
+
+    def contact_possible(
+        self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray, ignored: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Which members could touch the magnet or the post within this period; never the
+        ``ignored`` (lost members, parked: a falling ball would keep the long horizon from
+        clearing anyone)."""
+        if self._left > 0:
+            self._left -= 1
+        else:
+            self._unsure = self._unsafe(gap_m, velocity_m_s, current_A, self.every * self.period_s)
+            self._left = self.every - 1
+        unsure = self._unsure if ignored is None else self._unsure & ~ignored
+        if not unsure.any():
+            return np.zeros_like(unsure)
+        return unsure & self._unsafe(gap_m, velocity_m_s, current_A, self.period_s)

@@ -17,6 +17,9 @@ software's (K_s = K_r) reads x_b + x_o, and the defaults (K_s = K_r, x_o = 0) re
 
 Current: the ADC reads the voltage across the sense resistor, I_meas = q·round(R_s·I/q)/R_s.
 
+``BatchSensors`` is the same chain over N members' sensors at once (arrays, the same
+arithmetic element-wise, each member's own noise stream), for ``twin.batch``.
+
 With ``ideal=True`` both read the true value (no noise, no quantisation, no gain error and no
 offset), for verification.  The noise comes from a seeded generator, so the same seed gives
 the same noise.
@@ -25,6 +28,7 @@ the same noise.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,6 +83,12 @@ class SensorParams:
         return 2 * self.adc_range_V / 2**self.adc_bits
 
     @property
+    def adc_counts(self) -> tuple[int, int]:
+        """The ADC's count range, (−2^(bits−1), 2^(bits−1) − 1)."""
+        half = 2 ** (self.adc_bits - 1)
+        return -half, half - 1
+
+    @property
     def count_m(self) -> float:
         """One ADC count as the gap the software reads, K_r·q [m] (13.8 µm for Quanser's)."""
         return self.readout_m_per_V * self.lsb_V
@@ -94,7 +104,7 @@ class SensorParams:
     def gap_range_m(self, travel_m: float) -> tuple[float, float]:
         """The true gaps whose voltage the ADC reads without clipping, x_b = T_b − x_o − K_s·V for
         V in [−2^(bits−1)·q, (2^(bits−1) − 1)·q] [m] (the face and the post lie within, for Quanser's)."""
-        v_low, v_high = -(2 ** (self.adc_bits - 1)) * self.lsb_V, (2 ** (self.adc_bits - 1) - 1) * self.lsb_V
+        v_low, v_high = (count * self.lsb_V for count in self.adc_counts)
         k, base = self.sensitivity_m_per_V, travel_m - self.offset_m
         return base - k * v_high, base - k * v_low
 
@@ -115,45 +125,61 @@ class _Adc:
 
     def __init__(self, params: SensorParams):
         self._lsb = params.lsb_V
-        self._low = -(2 ** (params.adc_bits - 1))
-        self._high = 2 ** (params.adc_bits - 1) - 1
+        self._low, self._high = params.adc_counts
 
     def __call__(self, volts: float) -> float:
         counts = min(max(round(volts / self._lsb), self._low), self._high)
         return counts * self._lsb
 
 
+class NoiseStream:
+    """n ~ N(0, σ²) [V], one sample a call, from a seeded generator drawn ``BLOCK`` samples at a
+    time (one generator call per block, not per sample): ``block`` is the block in hand and
+    ``next`` the index of its next sample (``len(block)``: a new block is due)."""
+
+    BLOCK = 4096
+
+    def __init__(self, std_V: float, seed: int = 0):
+        self.std_V = std_V
+        self.reset(seed)
+
+    def reset(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.block = np.empty(0)
+        self.next = 0
+
+    def new_block(self) -> np.ndarray:
+        """The generator's next block (``next`` back at 0)."""
+        self.block = self.rng.normal(0.0, self.std_V, self.BLOCK)
+        self.next = 0
+        return self.block
+
+    def draw(self) -> float:
+        if self.next == len(self.block):
+            self.new_block()
+        value = self.block[self.next]
+        self.next += 1
+        return float(value)
+
+
 class PositionSensor:
     """x_meas = T_b − K_r·ADC((T_b − x_b − x_o)/K_s + n); the true gap when ideal."""
-
-    _BLOCK = 4096  # noise is drawn in blocks: one generator call per block, not per sample
 
     def __init__(self, params: SensorParams, travel_m: float, seed: int = 0):
         self.params = params
         self.travel_m = travel_m
         self._adc = _Adc(params)
-        self._noise_std_V = params.noise_std_m / params.sensitivity_m_per_V
-        self.reset(seed)
+        self.noise = NoiseStream(params.noise_std_m / params.sensitivity_m_per_V, seed)
 
     def reset(self, seed: int) -> None:
-        self._rng = np.random.default_rng(seed)
-        self._noise = np.empty(0)
-        self._next = 0
-
-    def _draw_noise_V(self) -> float:
-        if self._next == len(self._noise):
-            self._noise = self._rng.normal(0.0, self._noise_std_V, self._BLOCK)
-            self._next = 0
-        value = self._noise[self._next]
-        self._next += 1
-        return float(value)
+        self.noise.reset(seed)
 
     def volts(self, gap_m: float) -> float:
         """The sensor's output voltage as the ADC reads it [V]."""
         k = self.params.sensitivity_m_per_V
         raw = (self.travel_m - gap_m - self.params.offset_m) / k
-        if self._noise_std_V > 0:
-            raw += self._draw_noise_V()
+        if self.noise.std_V > 0:
+            raw += self.noise.draw()
         return self._adc(raw)
 
     def measure(self, gap_m: float) -> float:
@@ -175,3 +201,76 @@ class CurrentSensor:
         if self.params.ideal:
             return current_A
         return self._adc(self.sense_resistance_ohm * current_A) / self.sense_resistance_ohm
+
+
+class BatchSensors:
+    """The position and current chains above over N members (``twin.batch``): each member's
+    reading is its own sensors' bit for bit, from their parameters and noise streams."""
+
+    def __init__(self, positions: Sequence[PositionSensor], currents: Sequence[CurrentSensor]):
+        self._streams = [p.noise for p in positions]
+        params = [p.params for p in positions]
+        self.travel_m = np.array([p.travel_m for p in positions])
+        self.offset_m = np.array([p.offset_m for p in params])
+        self.sensitivity_m_per_V = np.array([p.sensitivity_m_per_V for p in params])
+        self.readout_m_per_V = np.array([p.readout_m_per_V for p in params])
+        self.ideal = np.array([p.ideal for p in params])
+        self.all_ideal, self.any_ideal = bool(self.ideal.all()), bool(self.ideal.any())
+        self.lsb_V = np.array([p.lsb_V for p in params])
+        self.low, self.high = (np.array(counts, dtype=float) for counts in zip(*(p.adc_counts for p in params)))
+        self.noisy = np.flatnonzero([s.std_V > 0 for s in self._streams])
+        self._all_noisy = self.noisy.size == len(positions)
+        self.sense_resistance_ohm = np.array([c.sense_resistance_ohm for c in currents])
+        self.current_ideal = np.array([c.params.ideal for c in currents])
+        self._any_current_ideal = bool(self.current_ideal.any())
+        self._block = NoiseStream.BLOCK
+        self._noise = np.zeros((len(positions), self._block))
+        self._next = np.zeros(len(positions), dtype=int)
+        self._rows = np.arange(len(positions))
+        self.adopt()
+
+    def adopt(self, which: Iterable[int] | None = None) -> None:
+        """Members ``which`` (indices; all by default) go on with their noise streams as they
+        stand: the block in hand, and the generator for the next."""
+        noisy = set(self.noisy.tolist())
+        for i in range(len(self._streams)) if which is None else which:
+            stream = self._streams[i]
+            if i not in noisy:
+                self._next[i] = 0
+            elif stream.next < len(stream.block):
+                self._noise[i], self._next[i] = stream.block, stream.next
+            else:
+                self._next[i] = self._block
+
+    def _noise_V(self) -> np.ndarray:
+        """One noise sample per member, from its own stream (a new block every ``BLOCK`` samples)."""
+        due = self._next[self.noisy] == self._block
+        if due.any():
+            for i in self.noisy[due].tolist():
+                self._noise[i] = self._streams[i].new_block()
+                self._next[i] = 0
+        value = self._noise[self._rows, self._next]
+        if self._all_noisy:
+            self._next += 1
+        else:
+            self._next[self.noisy] += 1
+        return value
+
+    def _adc(self, volts: np.ndarray) -> np.ndarray:
+        counts = np.rint(volts / self.lsb_V)
+        return np.minimum(np.maximum(counts, self.low), self.high) * self.lsb_V
+
+    def measure_gap_m(self, gap_m: np.ndarray) -> np.ndarray:
+        """The measured gaps [m] (the true gap for an ideal sensor, which draws no noise)."""
+        if self.all_ideal:
+            return gap_m.copy()
+        raw = (self.travel_m - gap_m - self.offset_m) / self.sensitivity_m_per_V
+        if self.noisy.size:
+            raw = raw + self._noise_V()
+        measured = self.travel_m - self.readout_m_per_V * self._adc(raw)
+        return np.where(self.ideal, gap_m, measured) if self.any_ideal else measured
+
+    def measure_current_A(self, current_A: np.ndarray) -> np.ndarray:
+        r = self.sense_resistance_ohm
+        measured = self._adc(r * current_A) / r
+        return np.where(self.current_ideal, current_A, measured) if self._any_current_ideal else measured

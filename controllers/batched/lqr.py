@@ -34,12 +34,20 @@ class BatchLQR:
         self._current = column(c.operating_current_A for c in members)
         self._low = column(c.current_limits_A[0] - c.operating_current_A for c in members)
         self._high = column(c.current_limits_A[1] - c.operating_current_A for c in members)
-        stack = np.stack
-        self._A = stack([c._A for c in members], axis=-1)  # (n, n, N)
-        self._B, self._C, self._M = (stack([getattr(c, k) for c in members], axis=-1) for k in ("_B", "_C", "_M"))
-        self._Kx, self._Nx = (stack([getattr(c, k) for c in members], axis=-1) for k in ("_Kx", "_Nx"))
-        self._Kq, self._Nu = column(c._Kq for c in members), column(c._Nu for c in members)
-        self.x_pred = stack([c.x_pred for c in members], axis=-1).astype(float)  # (n, N)
+        designs = [c.design for c in members]  # what LQR.step reads: its design's matrices
+
+        def stack(rows) -> np.ndarray:
+            return np.stack(list(rows), axis=-1)
+
+        self._A = stack(d.A for d in designs)  # (n, n, N)
+        self._B, self._C, self._M = (
+            stack(d.B[:, 0] for d in designs),
+            stack(d.C[0] for d in designs),
+            stack(d.M for d in designs),
+        )
+        self._Kx, self._Nx = stack(d.K_x for d in designs), stack(d.N_x for d in designs)
+        self._Kq, self._Nu = column(d.K_q for d in designs), column(d.N_u for d in designs)
+        self.x_pred = stack(c.x_pred for c in members).astype(float)  # (n, N)
         self.integral = column(c.integral for c in members)
         self._check_sums(members)
 
