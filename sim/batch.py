@@ -33,7 +33,6 @@ import numpy as np
 
 from maglev.controllers.batched.blocks import BatchDelay
 from maglev.controllers.batched.current import BatchCurrentLoop
-from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
@@ -41,7 +40,8 @@ from maglev.sim.failure import returned
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.members import PerMember, batch_controller
 from maglev.sim.runner import PreparedRun, RunResult, prepare
-from maglev.sim.status import BallMonitor, RunStatus, check_command, reset_loss
+from maglev.sim.status import RunStatus
+from maglev.sim.stepper import BatchStepper
 from maglev.twin.batch import BatchPlant
 from maglev.twin.warnings import CapturedWarnings, captured_warnings
 
@@ -112,19 +112,17 @@ def _simulate(
     configs = [p.config for p in prepared]
     members = [p.plant for p in prepared]
     plant = BatchPlant(members, [c.plant_overrides() for c in configs])
-    N, n, dt = plant.n, configs[0].samples, members[0].control_period_s
+    N, n = plant.n, configs[0].samples
     limits = [c.controller_time_limit_s for c in configs]
     controller = batch_controller([p.controller for p in prepared], limits)
     per_member = isinstance(controller, PerMember)
     loop = BatchCurrentLoop([cast(CurrentLoop, p.current_loop) for p in prepared])
-    delay = BatchDelay([DelayLine(c.delay_samples, initial=m.current_A) for c, m in zip(configs, members)])
+    stepper = BatchStepper(plant, loop, BatchDelay.of_size(N, max(c.delay_samples for c in configs)))
+    stepper.start(np.ones(N, dtype=bool), [c.delay_samples for c in configs])
     reference = np.stack([p.reference_m for p in prepared], axis=1)  # (samples, N)
     d_y = _schedule(prepared, "output_disturbance_m", n)
     d_u = _schedule(prepared, "input_disturbance_A", n)
     force = _schedule(prepared, "force_disturbance_N", n)
-    monitors = [BallMonitor(m) for m in members]
-    airborne = np.array([m.airborne for m in monitors])
-    on_post_gap = plant.on_post_gap_m
 
     cols = {name: np.zeros((n, N)) for name in TRACE_COLUMNS if name != "time_s"}
     ref_col, gap_col, meas_col, vel_col = cols["ref_m"], cols["gap_m"], cols["gap_meas_m"], cols["velocity_m_s"]
@@ -134,75 +132,45 @@ def _simulate(
         cols["current_cmd_A"],
         cols["voltage_V"],
     )
-    active = np.ones(N, dtype=bool)
-    rows = [n] * N
-    ends: list[tuple[RunStatus, float, str, dict | None] | None] = [None] * N
+    errors: dict[int, dict[str, str]] = {}
     t0 = plant.time_s
     initial = (t0, plant.gap_m, plant.velocity_m_s, plant.current_A)
-    data, gi, vi, ai = plant.data, plant.gap_index, plant.velocity_index, plant.current_index
-    qpos, qvel, act = data.qpos, data.qvel, data.act
-    measure_gap, measure_current = plant.sensors.measure_gap_m, plant.sensors.measure_current_A
-
-    lost = [0]  # members frozen so far
-
-    def freeze(which, k: int, t: float, status: RunStatus, message: str, error=None) -> None:
-        for i in which:
-            active[i] = False
-            rows[i] = k
-            ends[i] = (status, t, message, error)
-            lost[0] += 1
+    running = stepper.running
 
     start = time.perf_counter()
     watchdog = controller.watchdog if per_member else contextlib.nullcontext()
-    # frozen members compute garbage, which nobody reads
+    # members whose runs ended compute garbage, which nobody reads
     with np.errstate(all="ignore"), watchdog, plant.capture_warnings() as warned:
         for k in range(n):
-            gap, velocity, current = qpos[gi], qvel[vi], act[ai]
-            t = t0 + k * dt
             ref = reference[k]
-            # sim.status's rules, per member, wherever the ball is not plainly levitating
-            flying = np.isfinite(velocity + current) & (gap > 0.0) & (gap < on_post_gap) & airborne
-            for i in np.flatnonzero(active & ~flying).tolist() if not flying.all() else []:
-                loss = monitors[i].check(t, float(ref[i]), float(gap[i]), float(velocity[i]), float(current[i]))
-                airborne[i] = monitors[i].airborne
-                if loss is not None:
-                    freeze([i], k, t, *loss)
-            if lost[0] == N:
+            y, i_meas = stepper.observe(ref)  # sim.status's rules at t_k, then the readings
+            if not running.any():
                 break
-            y = measure_gap(gap)
             if d_y is not None:
                 y = y + d_y[k]
-            i_meas = measure_current(current)
+            t = t0 + k * stepper.dt
             if per_member:
-                i_cmd = controller.step(t, ref, y, active)
-                for i in [i for i in controller.errors if active[i]]:
-                    message, error = controller.errors[i]
-                    freeze([i], k, t, RunStatus.CONTROLLER_ERROR, message, error)
+                i_cmd = controller.step(t, ref, y, running)
+                failed = [i for i in controller.errors if running[i]]
             else:
                 i_cmd = controller.step(t, ref, y)
-                finite = np.isfinite(i_cmd)
-                for i in np.flatnonzero(active & ~finite).tolist() if not finite.all() else []:
-                    message, error = returned(float(i_cmd[i]), float(i_cmd[i]), 0.0, math.inf)  # type: ignore[misc]
-                    freeze([i], k, t, RunStatus.CONTROLLER_ERROR, message, error)
-            i_star = delay.step(i_cmd)
-            if d_u is not None:
-                i_star = i_star + d_u[k]
-            voltage = loop.step(i_star, i_meas)
+                failed = np.flatnonzero(running & ~np.isfinite(i_cmd)).tolist() if not np.isfinite(i_cmd).all() else []
+            for i in failed:  # sim.failure's words, as the single run's
+                message, errors[i] = (
+                    controller.errors[i] if per_member else returned(float(i_cmd[i]), float(i_cmd[i]), 0.0, math.inf)
+                )
+                stepper.lose(i, (RunStatus.CONTROLLER_ERROR, message))
             if force is not None:
                 plant.apply_force(force[k])
-            ref_col[k], gap_col[k], meas_col[k], vel_col[k] = ref, gap, y, velocity
-            cur_col[k], imeas_col[k], cmd_col[k], volt_col[k] = current, i_meas, i_cmd, voltage
-            finite = np.isfinite(i_cmd + voltage)
-            for i in np.flatnonzero(active & ~finite).tolist() if not finite.all() else []:
-                loss = check_command(float(i_cmd[i]), float(voltage[i]))
-                if loss is not None:
-                    freeze([i], k, t, *loss)
-            plant.step(voltage, active.copy() if lost[0] else None, (gap, velocity, current))
-            for i, reset in plant.resets:  # MuJoCo reset these members' state: lost at t_k+1
-                freeze([i], k + 1, t0 + (k + 1) * dt, *reset_loss(reset))
+            ref_col[k], gap_col[k], meas_col[k], vel_col[k] = ref, stepper.gap_m, y, stepper.velocity_m_s
+            cur_col[k], imeas_col[k], cmd_col[k] = stepper.current_A, i_meas, i_cmd
+            volt_col[k] = stepper.act(i_cmd, None if d_u is None else d_u[k])
 
     wall = time.perf_counter() - start
-    time_s = t0 + np.arange(n) * dt  # simulate's t0 + k·T, element-wise
+    ended = stepper.end
+    rows = [int(stepper.k[i]) if ended[i] is not None else n for i in range(N)]
+    ends_s = stepper.time_s
+    time_s = t0 + np.arange(n) * stepper.dt  # simulate's t0 + k·T, element-wise
     # the members' columns, one big column at a time (the batch's trace is never held twice)
     del ref_col, gap_col, meas_col, vel_col, cur_col, imeas_col, cmd_col, volt_col
     time_s.flags.writeable = False  # every member's time column is a view of this one grid
@@ -229,12 +197,12 @@ def _simulate(
             else (t0, float(initial[1][i]), float(initial[2][i]), float(initial[3][i]))
         )
         state = dict(zip(("time_s", "gap_m", "velocity_m_s", "current_A"), good))
-        end = ends[i]
+        end = ended[i]
         if end is None:
             outcomes.append(Outcome(RunStatus.OK, float(time_s[r - 1]) if r else t0, "", state, None))
         else:
-            status, t_end, message, error = end
-            outcomes.append(Outcome(status, t_end, message, state, error))
+            status, message = end
+            outcomes.append(Outcome(status, float(ends_s[i]), message, state, errors.get(i)))
     return traces, outcomes, warned, wall
 
 

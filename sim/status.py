@@ -21,7 +21,8 @@ and once the physics has run over [t_k, t_k+1):
 A ball that starts on the post is not lost: it may rest there while the reference stays
 within 1 mm of the post, and for 1 s after the reference has left it (the time to lift off).
 A ball that has once been airborne and lands on the post again has dropped.
-``sim.loop.simulate`` and ``sim.stepper.LoopStepper`` both judge a run by these rules.  A
+``sim.loop.simulate`` and ``sim.stepper.LoopStepper`` both judge a run by these rules;
+``BatchMonitor`` is their array form, over N members at once (``sim.stepper.BatchStepper``).  A
 run's outcome is a ``RunStatus``: ``ok``, a loss (named by the plant's own state,
 ``twin.PlantStatus``), the controller failing (``controller_error``, ``no_controller``), or the run cut short
 (``stopped``).
@@ -31,6 +32,8 @@ from __future__ import annotations
 
 import enum
 import math
+
+import numpy as np
 
 from maglev.twin.plant import Plant, PlantStatus, reset_text
 
@@ -111,6 +114,52 @@ class BallMonitor:
             return None
         self.airborne = True
         return None
+
+
+class BatchMonitor:
+    """``BallMonitor`` over N members, member i judged by the rules above exactly as its own
+    monitor would be.  A member certainly levitating (a finite state strictly between the
+    magnet face and the post, airborne before) needs no look: only the others are judged, in
+    arrays."""
+
+    def __init__(self, on_post_gap_m: np.ndarray, travel_m: np.ndarray):
+        self.on_post_gap_m = np.asarray(on_post_gap_m, dtype=float)
+        self.lift_ref_m = np.asarray(travel_m, dtype=float) - DROP_MARGIN_M
+        self.airborne = np.zeros(self.on_post_gap_m.size, dtype=bool)
+        self.lift_requested_s = np.full(self.on_post_gap_m.size, math.nan)  # NaN: not yet asked to leave
+
+    def start(self, which: np.ndarray, gap_m: np.ndarray) -> None:
+        """Members ``which`` (a mask) start a run at ``gap_m`` (``BallMonitor.__init__``)."""
+        self.airborne[which] = gap_m[which] < self.on_post_gap_m[which]
+        self.lift_requested_s[which] = math.nan
+
+    def check(
+        self, t_s, ref_m: np.ndarray, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray, running
+    ) -> list[tuple[int, Loss]]:
+        """The losses the members ``running`` (a mask) show at ``t_s`` (one time, or one a
+        member), as (member, loss), in the members' order."""
+        flying = np.isfinite(velocity_m_s + current_A) & (gap_m > 0.0) & (gap_m < self.on_post_gap_m) & self.airborne
+        look = running & ~flying
+        if not look.any():
+            return []
+        finite = np.isfinite(gap_m) & np.isfinite(velocity_m_s) & np.isfinite(current_A)
+        struck = finite & (gap_m <= 0.0)
+        post = finite & ~struck & (gap_m >= self.on_post_gap_m)
+        asked = look & post & (ref_m < self.lift_ref_m)
+        t = np.broadcast_to(np.asarray(t_s, dtype=float), gap_m.shape)
+        first = asked & np.isnan(self.lift_requested_s)
+        self.lift_requested_s[first] = t[first]
+        fell = asked & self.airborne
+        with np.errstate(invalid="ignore"):
+            no_lift = asked & ~self.airborne & (t - self.lift_requested_s > LIFT_TIMEOUT_S)
+        self.airborne |= look & finite & ~struck & ~post
+        losses = []
+        for i in np.flatnonzero(look & (~finite | struck | fell | no_lift)).tolist():
+            if not finite[i]:
+                losses.append((i, _NON_FINITE_STATE))
+            else:
+                losses.append((i, _STRUCK if struck[i] else _FELL if fell[i] else _NO_LIFT))
+        return losses
 
 
 def check_command(command: float, voltage_V: float, name: str = "I_cmd") -> Loss | None:

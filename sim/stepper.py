@@ -15,15 +15,21 @@ non-finite command (the physics is then not stepped) or for a state MuJoCo reset
 period (``twin.plant.state_reset``: diverged at t_k+1).  Fed a controller's commands, the
 stepper reproduces ``simulate``'s trajectory bit for bit (``tests/test_stepper.py``);
 disturbances and faults stay ``simulate``'s.
+
+``BatchStepper`` is its array form over a ``twin.batch.BatchPlant``'s members (the batched
+runs, ``sim.batch``, and the vector environment, ``maglev.gym.vector``): member i steps as
+its own ``LoopStepper`` would.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
-from maglev.sim.status import BallMonitor, Loss, RunStatus, check_command, reset_loss
+from maglev.sim.status import BallMonitor, BatchMonitor, Loss, RunStatus, check_command, reset_loss
 from maglev.twin.plant import Plant, state_reset
 
 
@@ -126,3 +132,109 @@ class LoopStepper:
             raise RunEnded(
                 f"the run ended at t = {self.time_s:g} s ({self.status.value}: {self.message}); start a new one"
             )
+
+
+class BatchStepper:
+    """``LoopStepper`` over the N members of a ``twin.batch.BatchPlant``, in arrays: member i
+    steps, and ends its run, exactly as its own ``LoopStepper`` would (by ``sim.status``'s
+    rules: ``BatchMonitor``; a state MuJoCo reset: ``BatchPlant.resets``).
+
+    ``running`` says which members' runs go on; ``k`` is each member's tick, ``end`` its loss
+    (status, message) once its run has ended, and ``time_s`` its t_k = t_0 + k·T.  A member
+    that is not running is parked by the plant (its readings then mean nothing) until
+    :meth:`start` begins a new run for it.
+
+    Parameters
+    ----------
+    plant : the batch, at the state its members' runs start from.
+    current_loop : the members' PI current loops (``controllers.batched.current``); None: the
+        command is the amplifier's voltage.
+    delay : the members' delay lines, with room for the longest delay (``BatchDelay``).
+    """
+
+    def __init__(self, plant, current_loop, delay):
+        self.plant, self.current_loop, self.delay = plant, current_loop, delay
+        n = plant.n
+        self.dt = plant.control_period_s
+        self._command_name = "I_cmd" if current_loop is not None else "V_cmd"
+        self.monitor = BatchMonitor(plant.on_post_gap_m, plant.travel_m)
+        self.k = np.zeros(n, dtype=int)
+        self.t0_s = np.zeros(n)
+        self.running = np.zeros(n, dtype=bool)
+        self.end: list[Loss | None] = [None] * n
+        self.held_command = np.zeros(n)
+        self.current_meas_A = np.full(n, math.nan)
+        #: the state ``observe`` judged and measured (x_b [m], ẋ_b [m/s], I [A])
+        self.gap_m = self.velocity_m_s = self.current_A = np.zeros(n)
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """t_k = t_0 + k·T of each member [s] (``LoopStepper.time_s``'s arithmetic)."""
+        return self.t0_s + self.k * self.dt
+
+    def start(self, which: np.ndarray, delays: list[int]) -> None:
+        """Members ``which`` (a mask) begin runs at their plants' present states, loaded into the
+        batch (``BatchPlant.load_members``), member i's command delayed by ``delays`` (one for
+        each, in order): ``LoopStepper.start``."""
+        plant, members = self.plant, np.flatnonzero(which).tolist()
+        voltage = plant.data.ctrl[plant.actuator_index]
+        held = plant.current_A if self.current_loop is not None else voltage
+        self.held_command[which] = held[which]
+        self.delay.load(members, [DelayLine(n, initial=float(held[i])) for i, n in zip(members, delays)])
+        self.monitor.start(which, plant.gap_m)
+        self.t0_s[which] = [plant.members[i].time_s for i in members]
+        self.k[which] = 0
+        self.running[which] = True
+        self.current_meas_A[which] = math.nan
+        for i in members:
+            self.end[i] = None
+
+    def stop(self, which: np.ndarray) -> None:
+        """Members ``which`` (a mask) run no more, without a loss (an episode truncated)."""
+        self.running &= ~which
+
+    def lose(self, i: int, loss: Loss) -> None:
+        """Member i's run ends with ``loss`` (its controller failed, say) at its present tick."""
+        self.running[i] = False
+        self.end[i] = loss
+
+    def observe(self, ref_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``LoopStepper.observe`` for the running members: their status at t_k against r[k]
+        [m], then the readings (y[k] [m], I_m[k] [A]) of every member (a member lost here, or
+        not running, reads what its parked state gives)."""
+        plant = self.plant
+        self.gap_m, self.velocity_m_s, self.current_A = gap, velocity, current = (
+            plant.gap_m,
+            plant.velocity_m_s,
+            plant.current_A,
+        )
+        for i, loss in self.monitor.check(self.time_s, ref_m, gap, velocity, current, self.running):
+            self.lose(i, loss)
+        y = plant.sensors.measure_gap_m(gap)
+        self.current_meas_A = plant.sensors.measure_current_A(current)
+        return y, self.current_meas_A
+
+    def act(self, command: np.ndarray, added_A: np.ndarray | None = None) -> np.ndarray:
+        """``LoopStepper.act`` for the running members: u[k] delayed (plus ``added_A``, an input
+        disturbance after the delay), through the current loops, checked (a non-finite one ends
+        the member's run unstepped), and one period of physics (a state MuJoCo reset ends it at
+        t_k+1); returns each member's commanded voltage V[k] [V]."""
+        delayed = self.delay.step(command)
+        if added_A is not None:
+            delayed = delayed + added_A
+        loop = self.current_loop
+        voltage = loop.step(delayed, self.current_meas_A) if loop is not None else delayed
+        running = self.running
+        finite = np.isfinite(command + voltage)
+        if not finite.all():
+            for i in np.flatnonzero(running & ~finite).tolist():
+                lost = check_command(float(command[i]), float(voltage[i]), self._command_name)
+                if lost is not None:
+                    self.lose(i, lost)
+        stepped = running.copy()
+        plant = self.plant
+        plant.step(voltage, None if stepped.all() else stepped, (self.gap_m, self.velocity_m_s, self.current_A))
+        self.k += stepped
+        for i, reset in plant.resets:
+            self.lose(i, reset_loss(reset))
+        return voltage
