@@ -36,7 +36,7 @@ from maglev.controllers.batched.current import BatchCurrentLoop
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
-from maglev.sim.failure import returned
+from maglev.sim.failure import Failure, returned
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.members import PerMember, batch_controller
 from maglev.sim.runner import PreparedRun, RunResult, prepare
@@ -156,9 +156,10 @@ def _simulate(
                 i_cmd = controller.step(t, ref, y)
                 failed = np.flatnonzero(running & ~np.isfinite(i_cmd)).tolist() if not np.isfinite(i_cmd).all() else []
             for i in failed:  # sim.failure's words, as the single run's
-                message, errors[i] = (
-                    controller.errors[i] if per_member else returned(float(i_cmd[i]), float(i_cmd[i]), 0.0, math.inf)
+                failure = (
+                    controller.errors[i] if per_member else returned(float(i_cmd[i]), float(i_cmd[i]), 0, math.inf)
                 )
+                message, errors[i] = cast(Failure, failure)
                 stepper.lose(i, (RunStatus.CONTROLLER_ERROR, message))
             if force is not None:
                 plant.apply_force(force[k])
