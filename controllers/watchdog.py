@@ -62,7 +62,9 @@ def overrun_message(limit_s: float) -> str:
 
 class StepWatchdog:
     """``with StepWatchdog(limit_s) as watch:`` arms the check; the loop writes each step's
-    start into ``watch.started[0]`` and ``math.inf`` after it (module docstring)."""
+    start into ``watch.started[0]`` and ``math.inf`` after it (module docstring).  A loop may
+    lower or raise ``limit_s`` for each step (a batch's members' own limits): the checks keep
+    the period the limit had at entry."""
 
     def __init__(self, limit_s: float, callers: tuple = ()):
         self.limit_s = float(limit_s)

@@ -26,7 +26,8 @@ class PerMember:
 
     A member whose step fails (``sim.failure``) gets NaN, and ``errors[i]`` is its failure (the
     run's message, the error).  ``with batch.watchdog:`` around the loop stops a member's step
-    that never returns (``controllers.watchdog``, at the smallest of the limits)."""
+    that never returns (``controllers.watchdog``: checked as often as the smallest limit
+    needs, each step against its member's own limit)."""
 
     def __init__(self, members: Sequence, time_limit_s: float | Sequence[float] = math.inf):
         self.members = list(members)
@@ -39,11 +40,12 @@ class PerMember:
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray, active: np.ndarray | None = None):
         out = np.full(len(self.members), math.nan)
         refs, gaps = ref_m.tolist(), gap_meas_m.tolist()
-        perf_counter, started, inf = time.perf_counter, self.watchdog.started, math.inf
+        watchdog = self.watchdog
+        perf_counter, started, inf = time.perf_counter, watchdog.started, math.inf
         for i, controller in enumerate(self.members):
             if (active is not None and not active[i]) or i in self.errors:
                 continue
-            limit = self.time_limit_s[i]
+            watchdog.limit_s = limit = self.time_limit_s[i]
             try:
                 started[0] = asked = perf_counter()
                 value = controller.step(t_s, refs[i], gaps[i])

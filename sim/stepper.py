@@ -84,6 +84,16 @@ class LoopStepper:
         self.message = ""
 
     @property
+    def t0_s(self) -> float:
+        """t_0, the time the run started [s]."""
+        return self._t0
+
+    @property
+    def current_meas_A(self) -> float:
+        """I_m[k], the current the last ``observe`` measured [A] (NaN before one)."""
+        return self._current_meas_A
+
+    @property
     def time_s(self) -> float:
         """t_k = t_0 + k·T, the time of the present tick [s] (``simulate``'s arithmetic)."""
         return self._t0 + self.k * self.dt
@@ -164,6 +174,8 @@ class BatchStepper:
         self.end: list[Loss | None] = [None] * n
         self.held_command = np.zeros(n)
         self.current_meas_A = np.full(n, math.nan)
+        #: the members the last ``act`` stepped (running, with a finite command)
+        self.stepped = np.zeros(n, dtype=bool)
         #: the state ``observe`` judged and measured (x_b [m], ẋ_b [m/s], I [A])
         self.gap_m = self.velocity_m_s = self.current_A = np.zeros(n)
 
@@ -231,7 +243,7 @@ class BatchStepper:
                 lost = check_command(float(command[i]), float(voltage[i]), self._command_name)
                 if lost is not None:
                     self.lose(i, lost)
-        stepped = running.copy()
+        self.stepped = stepped = running.copy()
         plant = self.plant
         plant.step(voltage, None if stepped.all() else stepped, (self.gap_m, self.velocity_m_s, self.current_A))
         self.k += stepped

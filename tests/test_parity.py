@@ -25,7 +25,7 @@ from maglev.sim.batch import simulate_batch
 from maglev.sim.config import RunConfig
 from maglev.sim.runner import prepare, run
 
-LIMIT_S = 0.02  # the controller time limit of every drawn run: a stopped step costs ~25 ms
+LIMIT_S = 0.02  # the time limit of a step that never returns: a stopped step costs ~25 ms
 
 
 class _Theirs(BaseException):
@@ -86,9 +86,10 @@ def members(draw, samples_s: float, rate_hz: float, law: str | None):
         disturbance_output_mm=draw(st.sampled_from([0.2, -1.0])),
         disturbance_input_A=draw(st.sampled_from([0.1, -0.5])),
         disturbance_start_s=draw(st.sampled_from([0.0, samples_s / 3])),
-        controller_time_limit_s=LIMIT_S,
     )
     mode = "none" if law is not None else draw(st.sampled_from(MODES))
+    if mode == "hang":  # the others keep the default limit: a loaded machine's slow step is no failure
+        config = config.with_overrides({"controller_time_limit_s": LIMIT_S})
     return config, mode, draw(st.integers(1, int(samples_s * rate_hz)))
 
 
@@ -124,7 +125,9 @@ def assert_parity(drawn) -> None:
 
 
 def _member(mode: str = "none", at: int = 10, **settings) -> tuple[RunConfig, str, int]:
-    base = {"duration_s": 0.03, "controller_time_limit_s": LIMIT_S, "initial": "levitating"}
+    base = {"duration_s": 0.03, "initial": "levitating"} | (
+        {"controller_time_limit_s": LIMIT_S} if mode == "hang" else {}
+    )
     return RunConfig(**(base | settings)), mode, at
 
 

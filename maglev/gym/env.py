@@ -299,6 +299,28 @@ class LevitationEnv(gymnasium.Env):
         return self._plant
 
     @property
+    def stepper(self) -> LoopStepper:
+        """The run loop's tick of the current episode (``sim.stepper.LoopStepper``)."""
+        if self._stepper is None:
+            raise RuntimeError("LevitationEnv.stepper before reset()")
+        return self._stepper
+
+    @property
+    def episode_reference_m(self) -> list[float]:
+        """The current episode's reference r[0 … episode_steps] [m] (read-only by convention)."""
+        return self._reference
+
+    @property
+    def observer(self) -> HistoryObserver | None:
+        """The history observation's observer (None for ``legacy``)."""
+        return self._observer
+
+    @property
+    def current_loop(self):
+        """The PI current loop the action goes through (None for ``action="voltage"``)."""
+        return self._current_loop
+
+    @property
     def viewer(self):
         """The meshcat view of ``render_mode="human"`` (``maglev.gym.render.MeshcatView``; None
         before the first reset, after ``close()``, or in another mode)."""

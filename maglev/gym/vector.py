@@ -41,13 +41,12 @@ from gymnasium.vector.utils import batch_space
 
 from maglev.controllers.batched.blocks import BatchDelay
 from maglev.controllers.batched.current import BatchCurrentLoop
-from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.gym.env import LevitationEnv
 from maglev.gym.observation import BatchHistory, HistoryObserver
 from maglev.gym.options import PLANT_FRACTIONS
-from maglev.sim.status import BallMonitor, RunStatus, check_command
-from maglev.sim.stepper import LoopStepper
+from maglev.sim.status import RunStatus
+from maglev.sim.stepper import BatchStepper
 from maglev.twin.batch import BatchPlant
 
 _STATUSES = list(RunStatus)
@@ -100,29 +99,22 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self.metadata = {**LevitationEnv.metadata, "render_fps": o.rate_hz, "autoreset_mode": AutoresetMode.NEXT_STEP}
         self.render_mode = None
         first = self.envs[0]
-        self._low, self._high = first._action_low, first._action_high
-        self._scale, self._range = first._action_scale, first._action_range
-        self._normalized = first._normalized
-        self._centre, self._half = first._action_centre, first._action_half
+        # the action's map (LevitationEnv.step's): u = c + h·a for normalised actions, then its range
+        self._low, self._high = o.action_limits
+        self._scale, self._range = o.action_scale, self._high - self._low
+        self._normalized = o.action_units == "normalized"
+        self._centre, self._half = (self._low + self._high) / 2, (self._high - self._low) / 2
         self._history = (
-            BatchHistory(first._observer, num_envs) if first._observer is not None else None
+            BatchHistory(first.observer, num_envs) if first.observer is not None else None
         )  # the members' history observations, in one set of arrays
         self._batch: BatchPlant | None = None
+        self._stepper: BatchStepper | None = None
         n = num_envs
-        self._current_loop = (
-            BatchCurrentLoop([cast(CurrentLoop, env._current_loop) for env in self.envs])
-            if self.envs[0]._current_loop
-            else None
-        )
-        self._delay = BatchDelay.of_size(n, o.command_delay_samples + o.max_added_delay_samples)
+        self._longest_delay = o.command_delay_samples + o.max_added_delay_samples
         self._reference = np.zeros((n, o.episode_steps + 1))
         self._k = np.zeros(n, dtype=int)
-        self._t0 = np.zeros(n)
-        self._monitors: list[BallMonitor] = []
-        self._airborne = np.zeros(n, dtype=bool)
         self._status = np.zeros(n, dtype=int)
         self._messages = [""] * n
-        self._current_meas = np.zeros(n)
         self._obs = np.zeros((n, self.single_observation_space.shape[0]))
         self._u_prev = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
@@ -155,45 +147,47 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         return self._obs.copy(), infos
 
     def _build(self) -> None:
-        """The batch over the members' plants (their plants are fixed: see the module docstring)."""
+        """The batch over the members' plants, and its stepper (their plants are fixed: see the
+        module docstring)."""
         plants = [env.plant for env in self.envs]
         if self._batch is None or any(a is not b for a, b in zip(plants, self._batch.members)):
             overrides = [{name: getattr(p.params, name) for name in PLANT_FRACTIONS} for p in plants]
             self._batch = BatchPlant(plants, overrides)
+            loops = [env.current_loop for env in self.envs]
+            current = BatchCurrentLoop(cast(list[CurrentLoop], loops)) if loops[0] is not None else None
+            delay = BatchDelay.of_size(self.num_envs, self._longest_delay)
+            self._stepper = BatchStepper(self._batch, current, delay)
 
     def _start(self, which) -> None:
-        """Members ``which`` begin the episodes their environments were just reset to."""
-        batch = self._batch
-        assert batch is not None
+        """Members ``which`` begin the episodes their environments were just reset to, where
+        each environment's ``reset`` left its run (``LevitationEnv.stepper``)."""
+        batch, stepper = self._batch, self._stepper
+        assert batch is not None and stepper is not None
         which = list(which)
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[which] = True
         batch.load_members(mask)
-        lines = []
+        steppers = [self.envs[i].stepper for i in which]
         for i in which:
-            env = self.envs[i]
-            stepper = env._stepper
-            if env.plant is not batch.members[i]:
+            if self.envs[i].plant is not batch.members[i]:
                 raise RuntimeError("LevitationVectorEnv: a member's plant was rebuilt on reset")
-            lines.append(DelayLine(stepper.command_delay_samples, initial=stepper.held_command))
-            self._reference[i] = env._reference
+            self._reference[i] = self.envs[i].episode_reference_m
+        stepper.start(mask, [s.command_delay_samples for s in steppers])
+        # the reset's own look at t_0 (its LoopStepper.observe): the status rules go on from there
+        ref0, state = self._reference[:, 0], (batch.gap_m, batch.velocity_m_s, batch.current_A)
+        stepper.monitor.check(stepper.time_s, ref0, *state, mask)
+        for i, single in zip(which, steppers):
+            env = self.envs[i]
             self._k[i] = 0
-            self._t0[i] = stepper._t0
-            monitor = BallMonitor(env.plant)
-            if i < len(self._monitors):
-                self._monitors[i] = monitor
-            else:
-                self._monitors.append(monitor)
-            self._airborne[i] = monitor.airborne
-            self._status[i] = _STATUSES.index(stepper.status)
-            self._messages[i] = stepper.message
-            self._current_meas[i] = stepper._current_meas_A
+            stepper.current_meas_A[i] = single.current_meas_A
+            self._status[i], self._messages[i] = _STATUSES.index(single.status), single.message
+            if single.status is not RunStatus.OK:
+                stepper.lose(i, (single.status, single.message))
             if self._history is not None:
-                self._history.load(i, cast(HistoryObserver, env._observer))
-            self._u_prev[i] = env._last[3]
-        self._delay.load(which, lines)
-        if self._current_loop is not None:
-            self._current_loop.load(which, [self.envs[i]._current_loop for i in which])
+                self._history.load(i, cast(HistoryObserver, env.observer))
+            self._u_prev[i] = env.measurement[3]
+        if stepper.current_loop is not None:
+            stepper.current_loop.load(which, [self.envs[i].current_loop for i in which])
 
     # ---- stepping --------------------------------------------------------------------------
     def step(self, actions):
@@ -206,36 +200,24 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             raise RuntimeError("LevitationVectorEnv.step(): a member's episode was truncated; reset()")
         if not self.batched:
             return self._step_each(np.asarray(actions, dtype=np.float64).reshape(n, -1), resetting)
-        batch = self._batch
-        assert batch is not None
+        batch, stepper = self._batch, self._stepper
+        assert batch is not None and stepper is not None
+        stepper.stop(resetting)  # their episodes ended at the last step: reset below
         command = np.asarray(actions, dtype=np.float64).reshape(n, -1)[:, 0]
         if self._normalized:
             command = self._centre + self._half * command
-        # LoopStepper.act: delay, current loop (or the voltage itself), the command check, the physics
-        delayed = self._delay.step(command)
-        voltage = self._current_loop.step(delayed, self._current_meas) if self._current_loop is not None else delayed
-        finite = np.isfinite(command + voltage)
-        for i in np.flatnonzero(stepping & ~finite) if not finite.all() else ():
-            loss = check_command(float(command[i]), float(voltage[i]), "I_cmd" if self._current_loop else "V_cmd")
-            if loss is not None:
-                self._end(int(i), loss)
-        stepped = stepping & (self._status == _OK)
-        batch.step(voltage, stepped)
-        self._k += stepped
+        stepper.act(command)  # LoopStepper.act: delay, current loop, the command check, the physics
+        stepped = stepper.stepped
         u = np.minimum(np.maximum(command, self._low), self._high)
-        # LoopStepper.observe at the new tick, by sim.status's rules
+        # LoopStepper.observe at the new tick, by sim.status's rules (the stepped members only)
+        self._k = stepper.k.copy()
         ref = self._reference[self._rows, np.minimum(self._k, o.episode_steps)]
-        gap, velocity, current = batch.gap_m, batch.velocity_m_s, batch.current_A
-        t = self._t0 + self._k * batch.control_period_s
-        flying = np.isfinite(velocity + current) & (gap > 0.0) & (gap < batch.on_post_gap_m) & self._airborne
-        for i in np.flatnonzero(stepped & ~flying) if not (flying | ~stepped).all() else ():
-            monitor = self._monitors[i]
-            loss = monitor.check(float(t[i]), float(ref[i]), float(gap[i]), float(velocity[i]), float(current[i]))
-            self._airborne[i] = monitor.airborne
-            if loss is not None:
-                self._end(int(i), loss)
-        y = batch.sensors.measure_gap_m(gap)
-        self._current_meas = np.where(stepped, batch.sensors.measure_current_A(current), self._current_meas)
+        y, current_meas = stepper.observe(ref)
+        gap, velocity, current, t = stepper.gap_m, stepper.velocity_m_s, stepper.current_A, stepper.time_s
+        for i in np.flatnonzero(stepping & ~stepper.running).tolist():
+            end = stepper.end[i]
+            if end is not None:
+                self._end(i, end)
         ok = stepped & (self._status == _OK)
         # the reward: the options' own for a held ball, o.reward.lost on the step it is lost
         reward = np.where(stepping, o.reward.lost, 0.0)
@@ -247,18 +229,18 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         update = stepped & (self._status != _DIVERGED)
         self._u_prev = np.where(update, u, self._u_prev)
         if self._history:
-            self._observe_history(update, stepping, y, u, velocity)
+            self._observe_history(update, stepping, y, current_meas, u, velocity)
         elif update.all():
             obs = self._obs
-            obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3] = y, self._current_meas, ref, u
+            obs[:, 0], obs[:, 1], obs[:, 2], obs[:, 3] = y, current_meas, ref, u
         else:
-            self._obs[update] = np.stack([y, self._current_meas, ref, u], axis=1)[update]
+            self._obs[update] = np.stack([y, current_meas, ref, u], axis=1)[update]
         terminated = stepping & (self._status != _OK)
         truncated = stepping & ~terminated & (self._k >= o.episode_steps)
         infos: dict[str, Any] = self._infos(t, gap, current, stepping)
-        for i in np.flatnonzero(resetting):
-            self._obs[i], info = self.envs[i].reset()
-            infos = self._add_info(infos, info, int(i))
+        for j in np.flatnonzero(resetting).tolist():
+            self._obs[j], info = self.envs[j].reset()
+            infos = self._add_info(infos, info, j)
         if resetting.any():
             self._start(np.flatnonzero(resetting))
         self._autoreset = terminated | truncated
@@ -288,15 +270,14 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
 
     def _track(self, i: int) -> None:
         """Member i's step count and status, read from its environment (stepped by itself)."""
-        env = self.envs[i]
-        stepper = cast(LoopStepper, env._stepper)
-        self._k[i], self._status[i], self._messages[i] = env._k, _STATUSES.index(stepper.status), stepper.message
+        stepper = self.envs[i].stepper
+        self._k[i], self._status[i], self._messages[i] = stepper.k, _STATUSES.index(stepper.status), stepper.message
 
-    def _observe_history(self, update, stepping, y, u, velocity) -> None:
+    def _observe_history(self, update, stepping, y, current_meas, u, velocity) -> None:
         """The members' history observations (``BatchHistory``: each member's own observer's
         arithmetic, element-wise): readings pushed where they stand, then observed at k."""
         history = cast(BatchHistory, self._history)
-        history.push(np.flatnonzero(update), y, self._current_meas, u)
+        history.push(np.flatnonzero(update), y, current_meas, u)
         rows = np.flatnonzero(stepping)
         if rows.size:
             k = np.minimum(self._k[rows], self.options.episode_steps)
