@@ -397,3 +397,36 @@ def test_a_batched_points_metrics_are_computed_on_one_blas_thread_as_its_single_
     for rows, (index, point) in zip(got, items):
         (want,) = run_point("delay-recorded", base, point, index, 0)
         assert rows[0]["spectral_radius"] == want["spectral_radius"]
+
+
+BATCHED_MODULES = (
+    "twin/batch.py",
+    "controllers/batched",
+    "sim/batch.py",
+    "sim/members.py",
+    "sim/stepper.py",
+    "maglev/gym/vector.py",
+    "maglev/sweep/batch.py",
+)
+
+
+def test_the_batched_code_reads_no_private_attribute_of_another_object():
+    """The batched forms read the scalar classes' public state only (``x._name`` with x not
+    ``self``, or ``getattr(x, "_name")``): a private attribute may change with its class,
+    which no test of the batch would notice until the two paths disagree."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent
+    files = [p for m in BATCHED_MODULES for p in ((root / m).glob("*.py") if (root / m).is_dir() else [root / m])]
+    found = []
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            private = isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+            if private and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+                found.append(f"{path.name}:{node.lineno}: {ast.unparse(node)}")
+            if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "getattr" and len(node.args) > 1:
+                name = node.args[1]
+                if isinstance(name, ast.Constant) and str(name.value).startswith("_"):
+                    found.append(f"{path.name}:{node.lineno}: {ast.unparse(node)}")
+    assert len(files) >= 10 and found == []
