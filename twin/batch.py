@@ -163,7 +163,8 @@ class BatchPlant:
             self.parked &= ~which
         self.sensors.adopt(None if which is None else np.flatnonzero(which))
         self.gate.invalidate()
-        mujoco.mj_forward(self.model, self.data)
+        if which is None:  # a reset member's derived quantities: mj_step computes them from its state
+            mujoco.mj_forward(self.model, self.data)
 
     def _copy(self, i: int, to_member: bool) -> None:
         """The state of member i between its own data and the batch's: q, q̇, warm start and

@@ -133,11 +133,16 @@ class _Adc:
 
 
 class NoiseStream:
-    """n ~ N(0, σ²) [V], one sample a call, from a seeded generator drawn ``BLOCK`` samples at a
-    time (one generator call per block, not per sample): ``block`` is the block in hand and
-    ``next`` the index of its next sample (``len(block)``: a new block is due)."""
+    """n ~ N(0, σ²) [V], one sample a call, from a seeded generator drawn a block at a time (one
+    generator call per block, not per sample): ``block`` is the block in hand and ``next`` the
+    index of its next sample (``len(block)``: a new block is due).
 
-    BLOCK = 4096
+    The blocks grow from ``FIRST`` to ``BLOCK`` samples (doubling): a short episode does not pay
+    for 4 096 draws.  The generator's normals do not depend on how they are blocked (NumPy's
+    ``Generator.normal`` draws them one after another), so the stream is the same sequence
+    whatever the blocks, and a batch may draw its members' in blocks of its own."""
+
+    FIRST, BLOCK = 64, 4096
 
     def __init__(self, std_V: float, seed: int = 0):
         self.std_V = std_V
@@ -148,9 +153,11 @@ class NoiseStream:
         self.block = np.empty(0)
         self.next = 0
 
-    def new_block(self) -> np.ndarray:
-        """The generator's next block (``next`` back at 0)."""
-        self.block = self.rng.normal(0.0, self.std_V, self.BLOCK)
+    def new_block(self, size: int | None = None) -> np.ndarray:
+        """The generator's next ``size`` samples (default: twice the last block, ``FIRST`` to
+        ``BLOCK``) as the block in hand (``next`` back at 0)."""
+        size = size or min(max(2 * len(self.block), self.FIRST), self.BLOCK)
+        self.block = self.rng.normal(0.0, self.std_V, size)
         self.next = 0
         return self.block
 
@@ -237,17 +244,17 @@ class BatchSensors:
             stream = self._streams[i]
             if i not in noisy:
                 self._next[i] = 0
-            elif stream.next < len(stream.block):
-                self._noise[i], self._next[i] = stream.block, stream.next
-            else:
-                self._next[i] = self._block
+            else:  # what is left of its block, at the end of the member's row (none: a new one is due)
+                left = stream.block[stream.next :]
+                self._next[i] = self._block - left.size
+                self._noise[i, self._next[i] :] = left
 
     def _noise_V(self) -> np.ndarray:
         """One noise sample per member, from its own stream (a new block every ``BLOCK`` samples)."""
         due = self._next[self.noisy] == self._block
         if due.any():
             for i in self.noisy[due].tolist():
-                self._noise[i] = self._streams[i].new_block()
+                self._noise[i] = self._streams[i].new_block(self._block)
                 self._next[i] = 0
         value = self._noise[self._rows, self._next]
         if self._all_noisy:

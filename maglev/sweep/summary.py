@@ -100,10 +100,13 @@ def metric_keys(rows: Sequence[dict], swept: Iterable[str]) -> list[str]:
 
 
 def _auc(lost: np.ndarray, kept: np.ndarray) -> float:
-    """P(lost > kept) + ½ P(lost = kept), over every pair: the U statistic of ``lost`` over n_lost·n_kept."""
-    from scipy.stats import mannwhitneyu
-
-    return float(mannwhitneyu(lost, kept, method="asymptotic").statistic / (lost.size * kept.size))
+    """P(lost > kept) + ½ P(lost = kept), over every pair: the Mann–Whitney U statistic of
+    ``lost`` over n_lost·n_kept, counted on the sorted kept values (no ``scipy.stats``: its
+    import was a second of every sweep's summary)."""
+    ordered = np.sort(kept)
+    below = np.searchsorted(ordered, lost, side="left")
+    tied = np.searchsorted(ordered, lost, side="right") - below
+    return float((below.sum() + 0.5 * tied.sum()) / (lost.size * kept.size))
 
 
 def lost_by(rows: Sequence[dict], swept: Iterable[str]) -> list[LostBy]:
