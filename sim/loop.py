@@ -201,7 +201,8 @@ def simulate(
     last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
     t_lost = None
     state_reset(data)  # twin.plant: counters cleared, so that a reset within the run is seen
-    resets, (bad_q, bad_v, bad_a) = data.warning.number, STATE_RESET_WARNINGS
+    # the reset warnings' counters, read as plain ints (a memoryview: a NumPy scalar a read is 3× slower)
+    resets, (bad_q, bad_v, bad_a) = memoryview(data.warning.number), STATE_RESET_WARNINGS
     k = -1
     started = watchdog.started  # controllers.watchdog: each step's start, inf between steps
     i_cmd: float
