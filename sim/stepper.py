@@ -30,7 +30,7 @@ import numpy as np
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.status import BallMonitor, BatchMonitor, Loss, RunStatus, check_command, reset_loss
-from maglev.twin.plant import Plant, state_reset
+from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, state_reset
 
 
 class RunEnded(RuntimeError):
@@ -77,6 +77,7 @@ class LoopStepper:
         self._delay = DelayLine(self.command_delay_samples, initial=self.held_command)
         self._monitor = BallMonitor(plant)
         state_reset(plant.data)  # the counters cleared: a reset within the run is seen
+        self._resets = memoryview(plant.data.warning.number)  # read as plain ints (sim.loop's way)
         self._t0 = plant.time_s
         self._current_meas_A = math.nan
         self.k = 0
@@ -129,9 +130,9 @@ class LoopStepper:
             return voltage
         applied = self.plant.step(voltage)
         self.k += 1
-        reset = state_reset(self.plant.data)
-        if reset is not None:
-            self._end(reset_loss(reset))
+        resets, (q, v, a) = self._resets, STATE_RESET_WARNINGS
+        if resets[q] or resets[v] or resets[a]:
+            self._end(reset_loss(state_reset(self.plant.data)))  # type: ignore[arg-type]
         return applied
 
     def _end(self, lost: Loss) -> None:

@@ -156,6 +156,7 @@ class BatchPlant:
             self._copy(i, to_member=False)
             self._copy_inputs(i, to_member=False)
             self._in_step[i] = False
+            state_reset(self.members[i].data)  # its counters cleared: a reset when it steps alone is seen
         if which is None:
             self.data.time = self.members[0].data.time
             self.parked[:] = False
