@@ -5,10 +5,13 @@
 Each member is a ``LevitationEnv`` (``maglev.gym.env``): its ``reset`` is the single
 environment's own (the draws, the plant, the reference, the first observation, the info), and
 its physics and sensors are a column of one ``twin.batch.BatchPlant``, so a step of N members
-is one ``mj_step``.  The step repeats ``LevitationEnv.step`` over the members, element-wise
-(the action mapped as the options say, ``LoopStepper``'s act, then observe, by
-``sim.status``'s rules; the reward is the options' own ``reward``, its ``lost`` on the step a
-ball is lost), so each member's observations, rewards, terminations and truncations are those
+is one ``mj_step``.  The step repeats ``LevitationEnv.step`` over the members, element-wise:
+the action mapped as the options say, then the run loop's tick through
+``sim.stepper.BatchStepper`` (``LoopStepper``'s act and observe over arrays, by
+``sim.status``'s rules: the one batched tick, ``simulate_batch``'s too); the reward is the
+options' own ``reward``, its ``lost`` on the step a ball is lost.  A member's reset is its
+``LevitationEnv.reset``, its episode then taken up where that reset left its run (its public
+``stepper``, ``episode_reference_m``, ``observer`` and ``current_loop``).  So each member's observations, rewards, terminations and truncations are those
 of a ``LevitationEnv`` given the same seed and actions (``tests/test_batch.py`` compares them,
 for the default interface and ``maglev.gym.LEGACY``).  The ``history`` observation is
 ``observation.BatchHistory``: the members' frames in one set of arrays, and
