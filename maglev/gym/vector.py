@@ -11,10 +11,11 @@ the action mapped as the options say, then the run loop's tick through
 ``sim.status``'s rules: the one batched tick, ``simulate_batch``'s too); the reward is the
 options' own ``reward``, its ``lost`` on the step a ball is lost.  A member's reset is its
 ``LevitationEnv.reset``, its episode then taken up where that reset left its run (its public
-``stepper``, ``episode_reference_m``, ``observer`` and ``current_loop``).  So each member's observations, rewards, terminations and truncations are those
-of a ``LevitationEnv`` given the same seed and actions (``tests/test_batch.py`` compares them,
-for the default interface and ``maglev.gym.LEGACY``).  The ``history`` observation is
-``observation.BatchHistory``: the members' frames in one set of arrays, and
+``stepper``, ``episode_reference_m``, ``observer`` and ``current_loop``).  So each member's
+observations, rewards, terminations and truncations are those of a ``LevitationEnv`` given
+the same seed and actions (``tests/test_batch.py`` compares them, for the default interface
+and ``maglev.gym.LEGACY``).  The ``history`` observation is ``observation.BatchHistory``: the
+members' frames in one set of arrays, and
 ``HistoryObserver``'s arithmetic element-wise over them.
 
 Autoreset: Gymnasium 1.x's ``NEXT_STEP`` mode (``SyncVectorEnv``'s): the step after a member
