@@ -27,9 +27,12 @@ import math
 
 import numpy as np
 
+from maglev.controllers.batched.blocks import BatchDelay
+from maglev.controllers.batched.current import BatchCurrentLoop
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.status import BallMonitor, BatchMonitor, Loss, RunStatus, check_command, reset_loss
+from maglev.twin.batch import BatchPlant
 from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, state_reset
 
 
@@ -163,7 +166,7 @@ class BatchStepper:
     delay : the members' delay lines, with room for the longest delay (``BatchDelay``).
     """
 
-    def __init__(self, plant, current_loop, delay):
+    def __init__(self, plant: BatchPlant, current_loop: BatchCurrentLoop | None, delay: BatchDelay):
         self.plant, self.current_loop, self.delay = plant, current_loop, delay
         n = plant.n
         self.dt = plant.control_period_s
