@@ -11,11 +11,12 @@ random actions, and the single run's loop against the code before this work.
                  space (resets included) against one environment under the same actions
     loop         ``bench_loop``'s servo run (60 s, EIMC) with this checkout's loop against the
                  loop of ``--base`` (a git commit, extracted to a temporary folder), interleaved
+    batch        ``simulate_batch`` of 64 EIMC servo runs of 5 s (mismatched K_m) here and at ``--base``
 
 Each prints its numbers and the machine's load (``os.getloadavg``): the machine may be shared,
 so ratios are measured inside one run, interleaved.
 
-Run: ``python -m benchmarks.bench_commands grid|monte-carlo|fixed|vector|loop [--repeats 2]``.
+Run: ``python -m benchmarks.bench_commands grid|monte-carlo|fixed|vector|loop|batch [--repeats 2]``.
 """
 
 from __future__ import annotations
@@ -144,9 +145,28 @@ print(min(best))
 """
 
 
-def loop_against(base: str, rounds: int = 3, repeats: int = 2) -> dict:
-    """The servo run's loop (60 s, EIMC: ``bench_loop``'s) in this checkout and at ``base``,
-    each in its own interpreter, interleaved ``rounds`` times: the ratio of their best times."""
+BATCH_TIMING = """
+import time
+import maglev
+assert maglev.__file__.startswith({folder!r}), maglev.__file__
+from maglev.sim.batch import simulate_batch
+from maglev.sim.config import RunConfig
+from maglev.sim.runner import prepare
+best = []
+for _ in range({repeats}):
+    ready = [prepare(RunConfig(controller="eimc", duration_s=5.0, seed=s, km=6.5e-5 * (0.9 + 0.2 * s / 63)))
+             for s in range(64)]
+    start = time.perf_counter()
+    simulate_batch(ready)
+    best.append(time.perf_counter() - start)
+print(min(best))
+"""
+
+
+def loop_against(base: str, rounds: int = 3, repeats: int = 2, timing: str = LOOP_TIMING) -> dict:
+    """The servo run's loop (60 s, EIMC: ``bench_loop``'s; or ``timing``'s code) in this
+    checkout and at ``base``, each in its own interpreter, interleaved ``rounds`` times: the
+    ratio of their best times."""
     folder = Path(tempfile.mkdtemp(prefix="bench-base-"))
     try:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", base], check=True, capture_output=True).stdout
@@ -157,7 +177,7 @@ def loop_against(base: str, rounds: int = 3, repeats: int = 2) -> dict:
         for _ in range(rounds):
             for name, path in (("now", ROOT), ("base", folder)):
                 env = os.environ | {"PYTHONPATH": str(path)}
-                code = LOOP_TIMING.format(repeats=repeats, folder=str(path))
+                code = timing.format(repeats=repeats, folder=str(path))
                 found = subprocess.run([sys.executable, "-c", code], env=env, cwd=path, capture_output=True, text=True)
                 found.check_returncode()
                 times[name].append(float(found.stdout.strip().splitlines()[-1]))
@@ -169,7 +189,7 @@ def loop_against(base: str, rounds: int = 3, repeats: int = 2) -> dict:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["grid", "monte-carlo", "fixed", "vector", "loop"])
+    parser.add_argument("what", choices=["grid", "monte-carlo", "fixed", "vector", "loop", "batch"])
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--base", default="40e8c6e", help="the commit the loop is compared with")
     args = parser.parse_args(argv)
@@ -182,6 +202,8 @@ def main(argv: list[str] | None = None) -> dict:
         out = batched_against_one_by_one(monte_carlo_command, 1)
     elif args.what == "vector":
         out = vector_ratio()
+    elif args.what == "batch":
+        out = loop_against(args.base, timing=BATCH_TIMING)
     else:
         out = loop_against(args.base)
     print(out)
