@@ -52,10 +52,8 @@ def failed_rows(
     scenario_name: str, base: Mapping, point: Mapping, index: int, sweep_seed: int, error: BaseException
 ) -> list[dict]:
     """The row of a point whose task raised (or whose worker died once too often): its head
-    and the error, as ``error_row`` gives it."""
-    head = row_head(point, index, point_overrides(base, point, index, sweep_seed))
-    text = "".join(traceback.format_exception(error, limit=3))
-    return [head | {"variant": "", "status": "error", "error": f"{type(error).__name__}: {error}", "traceback": text}]
+    and ``error_row`` (called, as that is, inside the ``except`` that caught ``error``)."""
+    return [row_head(point, index, point_overrides(base, point, index, sweep_seed)) | error_row(error)]
 
 
 def run_row(variant, result, metrics: Mapping) -> dict:
@@ -71,7 +69,7 @@ def run_row(variant, result, metrics: Mapping) -> dict:
     } | {k: cell(v) for k, v in metrics.items() if k != "status"}
 
 
-def error_row(error: Exception) -> dict:
+def error_row(error: BaseException) -> dict:
     """The entries of a point that did not run (called inside the ``except`` that caught ``error``)."""
     return {
         "variant": "",
