@@ -181,7 +181,7 @@ class BatchStepper:
         #: the members the last ``act`` stepped (running, with a finite command)
         self.stepped = np.zeros(n, dtype=bool)
         #: the state ``observe`` judged and measured (x_b [m], ẋ_b [m/s], I [A])
-        self.gap_m = self.velocity_m_s = self.current_A = np.zeros(n)
+        self.gap_m, self.velocity_m_s, self.current_A = np.zeros(n), np.zeros(n), np.zeros(n)
 
     @property
     def time_s(self) -> np.ndarray:
@@ -249,7 +249,9 @@ class BatchStepper:
                     self.lose(i, lost)
         self.stepped = stepped = running.copy()
         plant = self.plant
-        plant.step(voltage, None if stepped.all() else stepped, (self.gap_m, self.velocity_m_s, self.current_A))
+        # the plant reads the state the period starts from itself: a member started since the
+        # last observe (a reset) is not where that observe saw it
+        plant.step(voltage, None if stepped.all() else stepped)
         self.k += stepped
         for i, reset in plant.resets:
             self.lose(i, reset_loss(reset))

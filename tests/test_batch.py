@@ -237,6 +237,12 @@ VECTOR_INTERFACES = {
         0.0,
         (-0.8, 0.8),
     ),
+    # short episodes from the post: every reset puts a ball back on its post (contact periods)
+    "legacy, from the post": (
+        {"observation": "legacy", "reward": "legacy", "action_units": "physical", "initial": "post", "episode_s": 0.4},
+        1.4,
+        (0.0, 3.0),
+    ),
 }
 
 
