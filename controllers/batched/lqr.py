@@ -51,14 +51,21 @@ class BatchLQR:
         self.integral = column(c.integral for c in members)
         self._check_sums(members)
 
-    def _check_sums(self, members: Sequence[LQR]) -> None:
-        x = np.random.default_rng(0).normal(size=(self._A.shape[0], len(members)))
-        gemv, dot_c, dot_k = _gemv(self._A, x), _dot(self._C, x), _dot(self._Kx, x)
-        for m, c in enumerate(members):
-            own = x[:, m].copy()  # contiguous, as the scalar law's vectors are (a strided one takes another kernel)
-            d = c.design
-            if not (np.array_equal(gemv[:, m], d.A @ own) and dot_c[m] == d.C[0] @ own and dot_k[m] == d.K_x @ own):
-                raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
+    def _check_sums(self, members: Sequence[LQR], draws: int = 16) -> None:
+        """Each member's products as the scalar law's BLAS computes them, on ``draws`` random
+        vectors: one may agree by chance (for the order-6 chain of a 2 ms delay, one vector in
+        five did, and the one vector checked before had sent that LQR to a batch whose sums
+        differ from the scalar law's in the last bit)."""
+        rng = np.random.default_rng(0)
+        for _ in range(draws):
+            x = rng.normal(size=(self._A.shape[0], len(members)))
+            gemv, dot_c, dot_k = _gemv(self._A, x), _dot(self._C, x), _dot(self._Kx, x)
+            for m, c in enumerate(members):
+                own = x[:, m].copy()  # contiguous, as the scalar law's vectors are (a strided one takes another kernel)
+                d = c.design
+                same = np.array_equal(gemv[:, m], d.A @ own) and dot_c[m] == d.C[0] @ own and dot_k[m] == d.K_x @ own
+                if not same:
+                    raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
 
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
         r = ref_m - self._gap
