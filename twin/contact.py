@@ -28,18 +28,6 @@ import numpy as np
 
 CONTACT_BIT = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
-#: the constants a gate derives and its bound reads (``BatchContactGate`` reads them of each member's gate)
-BOUND = (
-    "period_s",
-    "rail_current_A",
-    "pull_m3_per_A2_s2",
-    "min_gap_m",
-    "external_m_s2",
-    "down_m_s2",
-    "travel_m",
-    "margin_m",
-)
-
 
 class ContactGate:
     """Switches ``model``'s collision detection per control period (module docstring).
@@ -122,10 +110,11 @@ class BatchContactGate:
             return np.array([getattr(g, name) for g in gates], dtype=float)
 
         self.every = every
-        # each member's gate's own constants (``BOUND``), one array each
-        self.period_s, self.rail_current_A, self.pull_m3_per_A2_s2 = (column(n) for n in BOUND[:3])
-        self.min_gap_m, self.external_m_s2, self.down_m_s2 = (column(n) for n in BOUND[3:6])
-        self.travel_m, self.margin_m = (column(n) for n in BOUND[6:])
+        # each member's gate's own constants, one array each
+        self.period_s, self.rail_current_A = column("period_s"), column("rail_current_A")
+        self.pull_m3_per_A2_s2, self.min_gap_m = column("pull_m3_per_A2_s2"), column("min_gap_m")
+        self.external_m_s2, self.down_m_s2 = column("external_m_s2"), column("down_m_s2")
+        self.travel_m, self.margin_m = column("travel_m"), column("margin_m")
         self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
         self._left = 0
         self._unsure = self.always  # members the long horizon could not clear (decided at the first call)
