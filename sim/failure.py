@@ -23,6 +23,7 @@ words in a single run (``sim.loop``) and as a batch's member (``sim.members``).
 
 from __future__ import annotations
 
+import math
 import numbers
 import traceback
 
@@ -72,7 +73,7 @@ def returned(value: object, command: float | None, took_s: float, limit_s: float
         text = repr(value)
         text = text if len(text) <= 40 else text[:37] + "..."
         message = f"the controller returned a {type(value).__name__} ({text}), not a real number"
-    elif command != command or command in (np.inf, -np.inf):
+    elif not math.isfinite(command):
         message = f"the controller returned {command}"
     elif took_s > limit_s:
         message = f"one controller step took {took_s:.3g} s (limit {limit_s:g} s)"
