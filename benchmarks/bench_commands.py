@@ -12,11 +12,12 @@ random actions, and the single run's loop against the code before this work.
     loop         ``bench_loop``'s servo run (60 s, EIMC) with this checkout's loop against the
                  loop of ``--base`` (a git commit, extracted to a temporary folder), interleaved
     batch        ``simulate_batch`` of 64 EIMC servo runs of 5 s (mismatched K_m) here and at ``--base``
+    vector-base  the vector environment (N = 64, 1 000 uniform random steps) here and at ``--base``
 
 Each prints its numbers and the machine's load (``os.getloadavg``): the machine may be shared,
 so ratios are measured inside one run, interleaved.
 
-Run: ``python -m benchmarks.bench_commands grid|monte-carlo|fixed|vector|loop|batch [--repeats 2]``.
+Run: ``python -m benchmarks.bench_commands grid|monte-carlo|fixed|vector|loop|batch|vector-base [--repeats 2]``.
 """
 
 from __future__ import annotations
@@ -163,6 +164,27 @@ print(min(best))
 """
 
 
+VECTOR_TIMING = """
+import time
+import maglev
+assert maglev.__file__.startswith({folder!r}), maglev.__file__
+import gymnasium
+import numpy as np
+import maglev.gym
+n, steps = 64, 1000
+actions = np.random.default_rng(0).uniform(-1.0, 1.0, (steps, n, 1))
+vector = gymnasium.make_vec("maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point")
+best = []
+for _ in range({repeats}):
+    vector.reset(seed=0)
+    start = time.perf_counter()
+    for action in actions:
+        vector.step(action)
+    best.append(time.perf_counter() - start)
+print(min(best))
+"""
+
+
 def loop_against(base: str, rounds: int = 3, repeats: int = 2, timing: str = LOOP_TIMING) -> dict:
     """The servo run's loop (60 s, EIMC: ``bench_loop``'s; or ``timing``'s code) in this
     checkout and at ``base``, each in its own interpreter, interleaved ``rounds`` times: the
@@ -189,7 +211,7 @@ def loop_against(base: str, rounds: int = 3, repeats: int = 2, timing: str = LOO
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["grid", "monte-carlo", "fixed", "vector", "loop", "batch"])
+    parser.add_argument("what", choices=["grid", "monte-carlo", "fixed", "vector", "loop", "batch", "vector-base"])
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--base", default="40e8c6e", help="the commit the loop is compared with")
     args = parser.parse_args(argv)
@@ -204,6 +226,8 @@ def main(argv: list[str] | None = None) -> dict:
         out = vector_ratio()
     elif args.what == "batch":
         out = loop_against(args.base, timing=BATCH_TIMING)
+    elif args.what == "vector-base":
+        out = loop_against(args.base, timing=VECTOR_TIMING)
     else:
         out = loop_against(args.base)
     print(out)

@@ -91,9 +91,14 @@ class BallMonitor:
     __slots__ = ("on_post_gap_m", "lift_ref_m", "airborne", "lift_requested_s")
 
     def __init__(self, plant: Plant):
-        self.on_post_gap_m = plant.on_post_gap_m
-        self.lift_ref_m = plant.params.travel_m - DROP_MARGIN_M
-        self.airborne = plant.gap_m < self.on_post_gap_m
+        self.start(plant.gap_m, plant.on_post_gap_m, plant.params.travel_m)
+
+    def start(self, gap_m: float, on_post_gap_m: float, travel_m: float) -> None:
+        """A run from ``gap_m``, on a plant whose post begins at ``on_post_gap_m`` [m] and whose
+        travel is ``travel_m`` [m] (``__init__`` with the plant's own)."""
+        self.on_post_gap_m = on_post_gap_m
+        self.lift_ref_m = travel_m - DROP_MARGIN_M
+        self.airborne = gap_m < on_post_gap_m
         self.lift_requested_s: float | None = None
 
     def check(self, t_s: float, ref_m: float, gap_m: float, velocity_m_s: float, current_A: float) -> Loss | None:
@@ -117,21 +122,24 @@ class BallMonitor:
 
 
 class BatchMonitor:
-    """``BallMonitor`` over N members, member i judged by the rules above exactly as its own
-    monitor would be.  A member certainly levitating (a finite state strictly between the
-    magnet face and the post, airborne before) needs no look: only the others are judged, in
-    arrays."""
+    """The rules above over N members: member i is judged by its own ``BallMonitor``, exactly
+    as its single run is, wherever its ball is not certainly levitating (a finite state
+    strictly between the magnet face and the post, airborne before: none of the rules can
+    fire).  That screen is one array expression a tick, so a batch of levitating balls costs
+    no member's look."""
 
     def __init__(self, on_post_gap_m: np.ndarray, travel_m: np.ndarray):
         self.on_post_gap_m = np.asarray(on_post_gap_m, dtype=float)
-        self.lift_ref_m = np.asarray(travel_m, dtype=float) - DROP_MARGIN_M
+        self.travel_m = np.asarray(travel_m, dtype=float)
         self.airborne = np.zeros(self.on_post_gap_m.size, dtype=bool)
-        self.lift_requested_s = np.full(self.on_post_gap_m.size, math.nan)  # NaN: not yet asked to leave
+        self.monitors = [BallMonitor.__new__(BallMonitor) for _ in range(self.on_post_gap_m.size)]
 
     def start(self, which: np.ndarray, gap_m: np.ndarray) -> None:
-        """Members ``which`` (a mask) start a run at ``gap_m`` (``BallMonitor.__init__``)."""
-        self.airborne[which] = gap_m[which] < self.on_post_gap_m[which]
-        self.lift_requested_s[which] = math.nan
+        """Members ``which`` (a mask) start a run at ``gap_m`` (``BallMonitor.start``)."""
+        for i in np.flatnonzero(which).tolist():
+            monitor = self.monitors[i]
+            monitor.start(float(gap_m[i]), float(self.on_post_gap_m[i]), float(self.travel_m[i]))
+            self.airborne[i] = monitor.airborne
 
     def check(
         self, t_s, ref_m: np.ndarray, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray, running
@@ -139,26 +147,19 @@ class BatchMonitor:
         """The losses the members ``running`` (a mask) show at ``t_s`` (one time, or one a
         member), as (member, loss), in the members' order."""
         flying = np.isfinite(velocity_m_s + current_A) & (gap_m > 0.0) & (gap_m < self.on_post_gap_m) & self.airborne
-        look = running & ~flying
-        if not look.any():
+        look = np.flatnonzero(running & ~flying).tolist()
+        if not look:
             return []
-        finite = np.isfinite(gap_m) & np.isfinite(velocity_m_s) & np.isfinite(current_A)
-        struck = finite & (gap_m <= 0.0)
-        post = finite & ~struck & (gap_m >= self.on_post_gap_m)
-        asked = look & post & (ref_m < self.lift_ref_m)
-        t = np.broadcast_to(np.asarray(t_s, dtype=float), gap_m.shape)
-        first = asked & np.isnan(self.lift_requested_s)
-        self.lift_requested_s[first] = t[first]
-        fell = asked & self.airborne
-        with np.errstate(invalid="ignore"):
-            no_lift = asked & ~self.airborne & (t - self.lift_requested_s > LIFT_TIMEOUT_S)
-        self.airborne |= look & finite & ~struck & ~post
+        times = np.broadcast_to(np.asarray(t_s, dtype=float), gap_m.shape)
         losses = []
-        for i in np.flatnonzero(look & (~finite | struck | fell | no_lift)).tolist():
-            if not finite[i]:
-                losses.append((i, _NON_FINITE_STATE))
-            else:
-                losses.append((i, _STRUCK if struck[i] else _FELL if fell[i] else _NO_LIFT))
+        for i in look:
+            monitor = self.monitors[i]
+            loss = monitor.check(
+                float(times[i]), float(ref_m[i]), float(gap_m[i]), float(velocity_m_s[i]), float(current_A[i])
+            )
+            self.airborne[i] = monitor.airborne
+            if loss is not None:
+                losses.append((i, loss))
         return losses
 
 
