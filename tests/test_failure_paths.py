@@ -19,6 +19,7 @@ from maglev.sim.status import RunStatus
 from maglev.sim.stepper import LoopStepper
 from maglev.twin.batch import BatchPlant
 from maglev.twin.plant import Plant
+from maglev.twin.warnings import captured_warnings
 
 #: the issue's probe: a force no state survives, from the first sample
 PROBE = RunConfig(
@@ -85,15 +86,18 @@ def test_a_member_reset_where_its_gate_saw_no_contact_is_parked_and_the_others_g
     assert not list(tmp_path.iterdir())
 
 
-def test_the_stepper_ends_a_run_whose_state_mujoco_reset():
+def test_the_stepper_ends_a_run_whose_state_mujoco_reset(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
     plant = Plant()
     plant.reset_levitating(0.008)
     stepper = LoopStepper(plant)
     stepper.observe(0.008)
     plant.apply_force(1e308)
-    stepper.act(plant.params.resistance_ohm * plant.current_A)
+    with captured_warnings() as warned:  # the stepper's caller (the environment) hears MuJoCo's warning
+        stepper.act(plant.params.resistance_ohm * plant.current_A)
     assert stepper.status is RunStatus.DIVERGED and "QACC" in stepper.message
-    assert stepper.time_s == pytest.approx(1e-3)
+    assert stepper.time_s == pytest.approx(1e-3) and warned.count == 1
+    assert not list(tmp_path.iterdir())
 
 
 class _Raising(RuntimeError):
