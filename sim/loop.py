@@ -17,12 +17,14 @@ each tick the loop checks the ball's state, as ``Plant.touching_magnet`` and
     on the post, r < T_b − 1 mm    → ball_dropped, if the ball had been airborne, or if it
                                      has not lifted off within 1 s of the reference leaving
     non-finite state or voltage    → diverged
+    MuJoCo reset the state         → diverged, at t_k+1 (the physics of tick k failed)
 
 The controller failing ends the run too, with ``controller_error`` and the error (its type,
-message and traceback) in the outcome: an exception from ``step``, a command that is not a
-finite number, or one step taking longer than ``controller_time_limit_s`` (far beyond any
-control period: a controller that slow could never run on the rig); a step that never returns
-is stopped by ``controllers.watchdog`` within 1.25 times that limit.  A command outside
+message and traceback) in the outcome, by ``sim.failure``'s rules: anything but
+KeyboardInterrupt or SystemExit raised by ``step``, a command that is not a finite real
+number, or one step taking longer than ``controller_time_limit_s`` (far beyond any control
+period: a controller that slow could never run on the rig); a step that never returns is
+stopped by ``controllers.watchdog`` within 1.25 times that limit.  A command outside
 0–3 A is not a failure: the current loop clamps it, and the run counts those samples.
 
 A lost ball or a failed controller ends the run: the trace stops at the last good sample,
@@ -33,7 +35,6 @@ from __future__ import annotations
 
 import math
 import time
-import traceback
 from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -42,10 +43,11 @@ import mujoco
 import numpy as np
 
 from maglev.controllers.blocks import DelayLine
-from maglev.controllers.watchdog import DEFAULT_LIMIT_S, ControllerTimeout, StepWatchdog, overrun_message
-from maglev.sim.status import BallMonitor, RunStatus, check_command
+from maglev.controllers.watchdog import DEFAULT_LIMIT_S, StepWatchdog
+from maglev.sim.failure import as_command, passes, raised, returned
+from maglev.sim.status import BallMonitor, RunStatus, check_command, reset_loss
 from maglev.twin.faults import Faults
-from maglev.twin.plant import Plant
+from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, state_reset
 
 INF = math.inf
 
@@ -198,8 +200,12 @@ def simulate(
     body_mass, ball = plant.model.body_mass, plant.ball_index
     last_y, last_voltage = float(qpos[i_qpos]), float(plant.data.ctrl[plant.actuator_index])
     t_lost = None
+    state_reset(data)  # twin.plant: counters cleared, so that a reset within the run is seen
+    # the reset warnings' counters, read as plain ints (a memoryview: a NumPy scalar a read is 3× slower)
+    resets, (bad_q, bad_v, bad_a) = memoryview(data.warning.number), STATE_RESET_WARNINGS
     k = -1
     started = watchdog.started  # controllers.watchdog: each step's start, inf between steps
+    i_cmd: float
     with watchdog:
         for k in range(n):
             gap, velocity, current = float(qpos[i_qpos]), float(qvel[i_qvel]), float(act[i_act])
@@ -225,27 +231,22 @@ def simulate(
             i_meas = measure_current(current)
             try:
                 started[0] = asked = perf_counter()
-                i_cmd = float(controller_step(t, ref, y))
+                value = controller_step(t, ref, y)
                 took = perf_counter() - asked
                 started[0] = INF
-            except ControllerTimeout as overrun:  # the watchdog stopped a step that did not return
-                status = RunStatus.CONTROLLER_ERROR
-                message = overrun_message(controller_time_limit_s, overrun.args[0])
-                error = {"type": "ControllerTimeout", "message": message, "traceback": traceback.format_exc()}
-            except Exception as failure:  # the controller's bug ends its run, not the program
+            except BaseException as failure:  # the controller's failure ends its run, not the program
                 started[0] = INF
-                status, message = RunStatus.CONTROLLER_ERROR, f"the controller raised {type(failure).__name__}"
-                error = {"type": type(failure).__name__, "message": str(failure), "traceback": traceback.format_exc()}
+                if passes(failure, watchdog):
+                    raise
+                message, error = raised(failure, controller_time_limit_s)  # sim.failure
+                status = RunStatus.CONTROLLER_ERROR
             else:
-                if not isfinite(i_cmd):
-                    status, message = RunStatus.CONTROLLER_ERROR, f"the controller returned {i_cmd}"
-                elif took > controller_time_limit_s:
-                    status, message = (
-                        RunStatus.CONTROLLER_ERROR,
-                        f"one controller step took {took:.3g} s (limit {controller_time_limit_s:g} s)",
-                    )
-                if not status.ok:
-                    error = {"type": "ControllerError", "message": message, "traceback": ""}
+                command = value if type(value) is float else as_command(value)
+                if command is None or not isfinite(command) or took > controller_time_limit_s:
+                    bad = returned(value, command, took, controller_time_limit_s)
+                    if bad is not None:
+                        status, (message, error) = RunStatus.CONTROLLER_ERROR, bad
+                i_cmd = command  # type: ignore[assignment]  # a float unless the run ended just now
             if not status.ok:
                 t_lost = t
                 k -= 1
@@ -283,6 +284,10 @@ def simulate(
             ctrl[actuator] = saturate(coil_voltage)  # Plant.step, inlined
             gate(gap, velocity, current)
             mj_step(model, data, nstep)
+            if resets[bad_q] or resets[bad_v] or resets[bad_a]:  # MuJoCo reset the state: lost at t_k+1
+                status, message = reset_loss(state_reset(data))  # type: ignore[arg-type]
+                t_lost = t0 + (k + 1) * dt
+                break
             if on_progress is not None and k % progress_every == progress_every - 1 and on_progress(k + 1) is STOP:
                 break  # the caller ends the run: tick k is complete and recorded
     rows = k + 1

@@ -13,10 +13,16 @@ and once the command of tick k is known:
 
     I_cmd or V not finite          → diverged
 
+and once the physics has run over [t_k, t_k+1):
+
+    MuJoCo reset the state         → diverged at t_k+1   (``twin.plant.state_reset``: a state
+                                                          it could not integrate)
+
 A ball that starts on the post is not lost: it may rest there while the reference stays
 within 1 mm of the post, and for 1 s after the reference has left it (the time to lift off).
 A ball that has once been airborne and lands on the post again has dropped.
-``sim.loop.simulate`` and ``sim.stepper.LoopStepper`` both judge a run by these rules.  A
+``sim.loop.simulate`` and ``sim.stepper.LoopStepper`` both judge a run by these rules;
+``BatchMonitor`` is their array form, over N members at once (``sim.stepper.BatchStepper``).  A
 run's outcome is a ``RunStatus``: ``ok``, a loss (named by the plant's own state,
 ``twin.PlantStatus``), the controller failing (``controller_error``, ``no_controller``), or the run cut short
 (``stopped``).
@@ -27,7 +33,9 @@ from __future__ import annotations
 import enum
 import math
 
-from maglev.twin.plant import Plant, PlantStatus
+import numpy as np
+
+from maglev.twin.plant import Plant, PlantStatus, reset_text
 
 
 class RunStatus(enum.StrEnum):
@@ -83,9 +91,14 @@ class BallMonitor:
     __slots__ = ("on_post_gap_m", "lift_ref_m", "airborne", "lift_requested_s")
 
     def __init__(self, plant: Plant):
-        self.on_post_gap_m = plant.on_post_gap_m
-        self.lift_ref_m = plant.params.travel_m - DROP_MARGIN_M
-        self.airborne = plant.gap_m < self.on_post_gap_m
+        self.start(plant.gap_m, plant.on_post_gap_m, plant.params.travel_m)
+
+    def start(self, gap_m: float, on_post_gap_m: float, travel_m: float) -> None:
+        """A run from ``gap_m``, on a plant whose post begins at ``on_post_gap_m`` [m] and whose
+        travel is ``travel_m`` [m] (``__init__`` with the plant's own)."""
+        self.on_post_gap_m = on_post_gap_m
+        self.lift_ref_m = travel_m - DROP_MARGIN_M
+        self.airborne = gap_m < on_post_gap_m
         self.lift_requested_s: float | None = None
 
     def check(self, t_s: float, ref_m: float, gap_m: float, velocity_m_s: float, current_A: float) -> Loss | None:
@@ -108,9 +121,57 @@ class BallMonitor:
         return None
 
 
+class BatchMonitor:
+    """The rules above over N members: member i is judged by its own ``BallMonitor``, exactly
+    as its single run is, wherever its ball is not certainly levitating (a finite state
+    strictly between the magnet face and the post, airborne before: none of the rules can
+    fire).  That screen is one array expression a tick, so a batch of levitating balls costs
+    no member's look."""
+
+    def __init__(self, on_post_gap_m: np.ndarray, travel_m: np.ndarray):
+        self.on_post_gap_m = np.asarray(on_post_gap_m, dtype=float)
+        self.travel_m = np.asarray(travel_m, dtype=float)
+        self.airborne = np.zeros(self.on_post_gap_m.size, dtype=bool)
+        self.monitors = [BallMonitor.__new__(BallMonitor) for _ in range(self.on_post_gap_m.size)]
+
+    def start(self, which: np.ndarray, gap_m: np.ndarray) -> None:
+        """Members ``which`` (a mask) start a run at ``gap_m`` (``BallMonitor.start``)."""
+        for i in np.flatnonzero(which).tolist():
+            monitor = self.monitors[i]
+            monitor.start(float(gap_m[i]), float(self.on_post_gap_m[i]), float(self.travel_m[i]))
+            self.airborne[i] = monitor.airborne
+
+    def check(
+        self, t_s, ref_m: np.ndarray, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray, running
+    ) -> list[tuple[int, Loss]]:
+        """The losses the members ``running`` (a mask) show at ``t_s`` (one time, or one a
+        member), as (member, loss), in the members' order."""
+        flying = np.isfinite(velocity_m_s + current_A) & (gap_m > 0.0) & (gap_m < self.on_post_gap_m) & self.airborne
+        look = np.flatnonzero(running & ~flying).tolist()
+        if not look:
+            return []
+        times = np.broadcast_to(np.asarray(t_s, dtype=float), gap_m.shape)
+        losses = []
+        for i in look:
+            monitor = self.monitors[i]
+            loss = monitor.check(
+                float(times[i]), float(ref_m[i]), float(gap_m[i]), float(velocity_m_s[i]), float(current_A[i])
+            )
+            self.airborne[i] = monitor.airborne
+            if loss is not None:
+                losses.append((i, loss))
+        return losses
+
+
 def check_command(command: float, voltage_V: float, name: str = "I_cmd") -> Loss | None:
     """Diverged if the tick's command (``name``: a current command I_cmd [A], or a voltage
     command V_cmd [V]) or the voltage it asks of the amplifier is not finite; None otherwise."""
     if math.isfinite(command) and math.isfinite(voltage_V):
         return None
     return RunStatus.DIVERGED, f"non-finite command ({name} = {command}, V = {voltage_V})"
+
+
+def reset_loss(reset: tuple[int, int]) -> Loss:
+    """Diverged: MuJoCo reset the state within the period (``twin.plant.state_reset``'s
+    (warning, index)), in MuJoCo's words."""
+    return RunStatus.DIVERGED, f"MuJoCo reset the simulation: {reset_text(*reset)}"

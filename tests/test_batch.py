@@ -1,4 +1,4 @@
-"""The batch (twin/batch.py, controllers/batch.py, sim/batch.py, maglev/gym/vector.py,
+"""The batch (twin/batch.py, controllers/batched/, sim/batch.py, maglev/gym/vector.py,
 maglev/sweep/batch.py): each member is its single run, bit for bit."""
 
 from __future__ import annotations
@@ -150,7 +150,7 @@ def test_each_builtin_controller_batches_as_its_vectorised_law(controller, vecto
     is summed left to right by numpy's bundled OpenBLAS."""
     from threadpoolctl import threadpool_info
 
-    from maglev.controllers.batch import batch_controller
+    from maglev.sim.members import batch_controller
 
     if controller == "lqr" and not any(pool.get("internal_api") == "openblas" for pool in threadpool_info()):
         pytest.skip("the LQR batches where the BLAS sums as checked: numpy's bundled OpenBLAS does")
@@ -236,6 +236,12 @@ VECTOR_INTERFACES = {
         {"rate_hz": 250.0, "initial_offset_mm": 1.0, "initial_velocity_mm_s": 20.0},
         0.0,
         (-0.8, 0.8),
+    ),
+    # short episodes from the post: every reset puts a ball back on its post (contact periods)
+    "legacy, from the post": (
+        {"observation": "legacy", "reward": "legacy", "action_units": "physical", "initial": "post", "episode_s": 0.4},
+        1.4,
+        (0.0, 3.0),
     ),
 }
 
@@ -397,3 +403,36 @@ def test_a_batched_points_metrics_are_computed_on_one_blas_thread_as_its_single_
     for rows, (index, point) in zip(got, items):
         (want,) = run_point("delay-recorded", base, point, index, 0)
         assert rows[0]["spectral_radius"] == want["spectral_radius"]
+
+
+BATCHED_MODULES = (
+    "twin/batch.py",
+    "controllers/batched",
+    "sim/batch.py",
+    "sim/members.py",
+    "sim/stepper.py",
+    "maglev/gym/vector.py",
+    "maglev/sweep/batch.py",
+)
+
+
+def test_the_batched_code_reads_no_private_attribute_of_another_object():
+    """The batched forms read the scalar classes' public state only (``x._name`` with x not
+    ``self``, or ``getattr(x, "_name")``): a private attribute may change with its class,
+    which no test of the batch would notice until the two paths disagree."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent
+    files = [p for m in BATCHED_MODULES for p in ((root / m).glob("*.py") if (root / m).is_dir() else [root / m])]
+    found = []
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            private = isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+            if private and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+                found.append(f"{path.name}:{node.lineno}: {ast.unparse(node)}")
+            if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "getattr" and len(node.args) > 1:
+                name = node.args[1]
+                if isinstance(name, ast.Constant) and str(name.value).startswith("_"):
+                    found.append(f"{path.name}:{node.lineno}: {ast.unparse(node)}")
+    assert len(files) >= 10 and found == []

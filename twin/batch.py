@@ -22,23 +22,33 @@ state (time, q, q̇, activation, warm start, control, applied force), and its st
 back.  A member alone in consecutive periods already holds that state in its own data, so
 only its control and force are copied in.  So a ball resting on its post costs only its own
 contacts, and its trajectory is the single plant's, bit for bit.
+
+A state MuJoCo cannot integrate (``twin.plant.state_reset``) resets the whole batch's
+``mjData``.  The batch keeps the state each period starts from (``mj_getState``), so it puts
+that state back, parks the member MuJoCo named (``park``), and steps the period again: that
+member is lost, as its single run is (``resets`` names it, with MuJoCo's warning), and the
+others' period is the one they would have had.  A member stepped alone may be reset in its
+own data: it is lost and parked too.  ``capture_warnings()`` counts MuJoCo's warnings per
+member (``member_warnings``), each in the words its own single run would have heard.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+import contextlib
+from collections.abc import Iterator, Mapping, Sequence
 
 import mujoco
 import numpy as np
 
-from maglev.twin.contact import CONTACT_BIT
+from maglev.twin.contact import CONTACT_BIT, BatchContactGate
 from maglev.twin.model import MODEL_PATH, model_spec
 from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PLUGIN_INSTANCE
-from maglev.twin.plant import Plant
-from maglev.twin.sensor import PositionSensor
+from maglev.twin.plant import STATE_RESET_WARNINGS, Plant, reset_text, state_reset
+from maglev.twin.sensor import BatchSensors
+from maglev.twin.warnings import CapturedWarnings, captured_warnings
 
-#: MuJoCo's warning for a non-finite state, after which mj_step resets the whole mjData
-_BAD_STATE = int(mujoco.mjtWarning.mjWARN_BADQACC)
+#: what ``mj_getState`` keeps of a period's start: everything ``mj_step`` integrates from
+_STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
 #: Distance between neighbouring members [m]: far beyond any geom of the model (the coil's
 #: radius is 32 mm), so no member's geoms can touch another's.
@@ -115,6 +125,8 @@ class BatchPlant:
         self._member_views = [_views(p.data) for p in self.members]
         #: members whose own data holds their state in the batch (stepped alone last period)
         self._in_step = np.zeros(n, dtype=bool)
+        self._dof_member = {int(a): i for i, a in enumerate(self.velocity_index.tolist())}
+        self._qpos_member = {int(a): i for i, a in enumerate(self.gap_index.tolist())}
         for name in ("gap_index", "velocity_index", "current_index", "actuator_index"):
             setattr(self, name, _as_slice(getattr(self, name)))
         for i, plant in enumerate(self.members):
@@ -126,9 +138,15 @@ class BatchPlant:
         self.voltage_limit_V = np.array([p.voltage_limit_V for p in params])
         self._minus_limit_V = -self.voltage_limit_V
         self.on_post_gap_m = np.array([p.on_post_gap_m for p in self.members])
-        self.sensors = BatchSensors(self.members)
+        self.sensors = BatchSensors([p.position_sensor for p in self.members], [p.current_sensor for p in self.members])
         self.gate = BatchContactGate([p.contact_gate for p in self.members])
         self.parked = np.zeros(n, dtype=bool)
+        #: the members MuJoCo reset in the last period: (member, (warning, its own index))
+        self.resets: list[tuple[int, tuple[int, int]]] = []
+        #: each member's MuJoCo warnings, while ``capture_warnings()`` is entered
+        self.member_warnings = [CapturedWarnings() for _ in range(n)]
+        self._pending: CapturedWarnings | None = None
+        self._saved = np.empty(mujoco.mj_stateSize(self.model, _STATE))
         self.load_members()
 
     # ---- state -----------------------------------------------------------------------------
@@ -138,6 +156,7 @@ class BatchPlant:
             self._copy(i, to_member=False)
             self._copy_inputs(i, to_member=False)
             self._in_step[i] = False
+            state_reset(self.members[i].data)  # its counters cleared: a reset when it steps alone is seen
         if which is None:
             self.data.time = self.members[0].data.time
             self.parked[:] = False
@@ -145,7 +164,8 @@ class BatchPlant:
             self.parked &= ~which
         self.sensors.adopt(None if which is None else np.flatnonzero(which))
         self.gate.invalidate()
-        mujoco.mj_forward(self.model, self.data)
+        if which is None:  # a reset member's derived quantities: mj_step computes them from its state
+            mujoco.mj_forward(self.model, self.data)
 
     def _copy(self, i: int, to_member: bool) -> None:
         """The state of member i between its own data and the batch's: q, q̇, warm start and
@@ -171,16 +191,18 @@ class BatchPlant:
 
     @property
     def gap_m(self) -> np.ndarray:
-        """x_b of every member [m] (a copy)."""
-        return self.data.qpos[self.gap_index]
+        """x_b of every member [m] (a copy: the batch's own addresses may be a slice, a view)."""
+        return self.data.qpos[self.gap_index].copy()
 
     @property
     def velocity_m_s(self) -> np.ndarray:
-        return self.data.qvel[self.velocity_index]
+        """dx_b/dt of every member [m/s] (a copy)."""
+        return self.data.qvel[self.velocity_index].copy()
 
     @property
     def current_A(self) -> np.ndarray:
-        return self.data.act[self.current_index]
+        """I of every member [A] (a copy)."""
+        return self.data.act[self.current_index].copy()
 
     @property
     def time_s(self) -> float:
@@ -226,21 +248,87 @@ class BatchPlant:
                 self.members[i].data.time = data.time
                 self._copy(i, to_member=True)
             self._copy_inputs(i, to_member=True)
-        resets = data.warning[_BAD_STATE].number
+        self.resets = []
+        mujoco.mj_getState(self.model, data, self._saved, _STATE)
         mujoco.mj_step(self.model, data, self.nstep)
-        if data.warning[_BAD_STATE].number != resets:
-            raise FloatingPointError(
-                "BatchPlant.step: a member's state became non-finite within a step and MuJoCo reset the "
-                "whole batch; run these members alone (sim.runner.run)"
-            )
+        reset = state_reset(data)
+        while reset is not None:  # the period again, from its start, without the member MuJoCo named
+            i, local = self._member_of(reset)
+            mujoco.mj_setState(self.model, data, self._saved, _STATE)
+            if i in alone:  # its own model decides (below); its copy here only sits the period out
+                self._sit_out(i)
+                self._drop_pending()
+            else:
+                self._attribute(i, reset, local)
+                self.resets.append((i, (reset[0], local)))
+                self.park(_mask(self.n, i))
+            mujoco.mj_getState(self.model, data, self._saved, _STATE)  # the period's start, without it
+            mujoco.mj_step(self.model, data, self.nstep)
+            reset = state_reset(data)
+        self._give_pending(None)
         self._in_step[:] = False
         for i in alone:
             member = self.members[i]
             member.model.opt.disableflags &= ~CONTACT_BIT
             mujoco.mj_step(member.model, member.data, self.nstep)
+            self._give_pending(i)
+            own = state_reset(member.data)
+            if own is not None:
+                self.resets.append((i, own))
+                self.park(_mask(self.n, i))
+                continue
             self._copy(i, to_member=False)
             self._in_step[i] = True
         return voltage
+
+    def _member_of(self, reset: tuple[int, int]) -> tuple[int, int]:
+        """(member, its own index) of a batch reset's DOF (or, for a bad position, coordinate)."""
+        kind, index = reset
+        owners = self._qpos_member if kind == STATE_RESET_WARNINGS[0] else self._dof_member
+        first = max(a for a in owners if a <= index)
+        return owners[first], index - first
+
+    def _sit_out(self, i: int) -> None:
+        """Member i's copy in the batch at rest on its post, coil off, no force, for this period
+        (a member stepped alone: its own data holds its state, copied back after the period)."""
+        q, v, a, u, b = self._addresses[i]
+        bq, bv, _, ba, bu, bf = self._batch_views
+        bq[q], bv[v], ba[a], bu[u], bf[b] = self.travel_m[i], 0.0, 0.0, 0.0, 0.0
+
+    # ---- MuJoCo's warnings, per member -----------------------------------------------------
+    @contextlib.contextmanager
+    def capture_warnings(self) -> Iterator[list[CapturedWarnings]]:
+        """Within the block, each MuJoCo warning counted for the member whose step raised it
+        (``member_warnings``, fresh at entry); none reaches ``MUJOCO_LOG.TXT``."""
+        self.member_warnings = [CapturedWarnings() for _ in range(self.n)]
+        with captured_warnings(keep_texts=True) as pending:
+            self._pending = pending
+            try:
+                yield self.member_warnings
+            finally:
+                self._pending = None
+
+    def _attribute(self, i: int, reset: tuple[int, int], local: int) -> None:
+        """The batch's warning of a reset, in member i's words (its own DOF), to member i."""
+        if self._pending is None:
+            return
+        batch_text, own_text = reset_text(reset[0], reset[1]), reset_text(reset[0], local)
+        for text in self._pending.take():
+            self.member_warnings[i].record(own_text + text[len(batch_text) :] if text.startswith(batch_text) else text)
+
+    def _drop_pending(self) -> None:
+        """The warnings since the last look were nobody's (a copy that sat the period out)."""
+        if self._pending is not None:
+            self._pending.take()
+
+    def _give_pending(self, i: int | None) -> None:
+        """The warnings raised since the last look, to member i (None: to every member, as a
+        warning of the batch's model would have come in each single run)."""
+        if self._pending is None:
+            return
+        for text in self._pending.take():
+            for member in range(self.n) if i is None else (i,):
+                self.member_warnings[member].record(text)
 
     def park(self, which: np.ndarray) -> None:
         """Members ``which`` at rest at the travel, coil off, no force (finite, out of everyone's way)."""
@@ -260,142 +348,10 @@ class BatchPlant:
         data.xfrc_applied[self.ball_index[which], 2] = 0.0
 
 
-class BatchSensors:
-    """``twin.sensor``'s position and current chains over the members (module docstring)."""
-
-    def __init__(self, members: Sequence[Plant]):
-        positions = [p.position_sensor for p in members]
-        currents = [p.current_sensor for p in members]
-        self._positions = positions
-        params = [s.params for s in positions]
-        self.travel_m = np.array([s.travel_m for s in positions])
-        self.offset_m = np.array([p.offset_m for p in params])
-        self.sensitivity_m_per_V = np.array([p.sensitivity_m_per_V for p in params])
-        self.readout_m_per_V = np.array([p.readout_m_per_V for p in params])
-        self.ideal = np.array([p.ideal for p in params])
-        self.all_ideal, self.any_ideal = bool(self.ideal.all()), bool(self.ideal.any())
-        self.lsb_V = np.array([p.lsb_V for p in params])
-        self.low = np.array([-(2 ** (p.adc_bits - 1)) for p in params], dtype=float)
-        self.high = np.array([2 ** (p.adc_bits - 1) - 1 for p in params], dtype=float)
-        self.noise_std_V = np.array([p.noise_std_m / p.sensitivity_m_per_V for p in params])
-        self.noisy = np.flatnonzero(self.noise_std_V > 0)
-        self._all_noisy = self.noisy.size == len(members)
-        self.sense_resistance_ohm = np.array([c.sense_resistance_ohm for c in currents])
-        self.current_ideal = np.array([c.params.ideal for c in currents])
-        self._any_current_ideal = bool(self.current_ideal.any())
-        block = PositionSensor._BLOCK
-        self._noise = np.zeros((len(members), block))
-        self._noisy_mask = self.noise_std_V > 0
-        self._next = np.where(self._noisy_mask, block, 0)
-        self.adopt()
-        self._rows = np.arange(len(members))
-
-    def adopt(self, which: Iterable[int] | None = None) -> None:
-        """Members ``which`` (indices; all by default) go on with their sensors' noise streams
-        as they stand: the block in hand, and the generator for the next."""
-        block = self._noise.shape[1]
-        for i in range(len(self._positions)) if which is None else which:
-            sensor = self._positions[i]
-            if not self._noisy_mask[i]:
-                self._next[i] = 0
-            elif sensor._next < len(sensor._noise):
-                self._noise[i] = sensor._noise
-                self._next[i] = sensor._next
-            else:
-                self._next[i] = block
-
-    def _noise_V(self) -> np.ndarray:
-        """One noise sample per member, from its own stream (a new block every 4096 samples)."""
-        block = self._noise.shape[1]
-        if (self._next[self.noisy] == block).any():
-            for i in self.noisy[self._next[self.noisy] == block]:
-                sensor = self._positions[i]
-                self._noise[i] = sensor._rng.normal(0.0, sensor._noise_std_V, block)
-                self._next[i] = 0
-        value = self._noise[self._rows, self._next]
-        if self._all_noisy:
-            self._next += 1
-        else:
-            self._next[self.noisy] += 1
-        return value
-
-    def _adc(self, volts: np.ndarray) -> np.ndarray:
-        counts = np.rint(volts / self.lsb_V)
-        return np.minimum(np.maximum(counts, self.low), self.high) * self.lsb_V
-
-    def measure_gap_m(self, gap_m: np.ndarray) -> np.ndarray:
-        """The measured gaps [m] (the true gap for an ideal sensor, which draws no noise)."""
-        if self.all_ideal:
-            return gap_m.copy()
-        raw = (self.travel_m - gap_m - self.offset_m) / self.sensitivity_m_per_V
-        if self.noisy.size:
-            raw = raw + self._noise_V()
-        measured = self.travel_m - self.readout_m_per_V * self._adc(raw)
-        return np.where(self.ideal, gap_m, measured) if self.any_ideal else measured
-
-    def measure_current_A(self, current_A: np.ndarray) -> np.ndarray:
-        r = self.sense_resistance_ohm
-        measured = self._adc(r * current_A) / r
-        return np.where(self.current_ideal, current_A, measured) if self._any_current_ideal else measured
-
-
-class BatchContactGate:
-    """``twin.contact.ContactGate.contact_possible`` over the members, from their own gates
-    (the constants each gate derived: its lightest mass, external force and margin).
-
-    The gate's bound holds over any horizon τ, not only one period: d = |ẋ_b|·τ + ½·a·τ²
-    with the same a (the coil's current never leaves max(|I|, V_max/R), the ball does not
-    come nearer than x_b/2, which is checked).  So the members are sorted once per ``every``
-    periods with τ = every·T: one found safe over the whole horizon needs no look for that
-    long; the others are decided each period with τ = T, as their own gates decide.  A member
-    is stepped alone (collision detection on) only in periods its own gate looks in, and in
-    all of them unless the long horizon's bound, the larger, cleared it (in practice it never
-    does where the period's bound does not: ``tests/test_batch.py`` finds the same periods).
-    """
-
-    def __init__(self, gates: Sequence, every: int = 8):
-        def column(name: str) -> np.ndarray:
-            return np.array([getattr(g, name) for g in gates], dtype=float)
-
-        self.every = every
-        self._T = column("_T")
-        self._rail_A = column("_rail_A")
-        self._pull, self._min_gap, self._external = column("_pull"), column("_min_gap"), column("_external")
-        self._down, self._travel, self._margin = column("_down"), column("_travel"), column("_margin")
-        self.always = ~np.array([g.enabled for g in gates])  # an ungated member: collision detection throughout
-        self._left = 0
-        self._unsure = self.always  # members the long horizon could not clear (decided at the first call)
-
-    def invalidate(self) -> None:
-        """Decide afresh at the next call (a member's state was replaced)."""
-        self._left = 0
-
-    def _unsafe(self, gap_m, velocity_m_s, current_A, tau_s: np.ndarray) -> np.ndarray:
-        """Which members could touch within ``tau_s`` of now (the module's bound)."""
-        i_max = np.maximum(np.abs(current_A), self._rail_A)
-        nearest = np.maximum(0.5 * gap_m, self._min_gap)
-        travel = np.abs(velocity_m_s) * tau_s
-        half_tau2 = 0.5 * tau_s * tau_s
-        up = travel + half_tau2 * (self._pull * i_max * i_max / (nearest * nearest) + self._external)
-        down = travel + half_tau2 * self._down
-        safe = (up < 0.5 * gap_m) & (gap_m - up > self._margin) & (self._travel - gap_m - down > self._margin)
-        return ~safe | self.always
-
-    def contact_possible(
-        self, gap_m: np.ndarray, velocity_m_s: np.ndarray, current_A: np.ndarray, ignored: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Which members could touch the magnet or the post within this period; never the
-        ``ignored`` (lost members, parked: a falling ball would keep the long horizon from
-        clearing anyone)."""
-        if self._left > 0:
-            self._left -= 1
-        else:
-            self._unsure = self._unsafe(gap_m, velocity_m_s, current_A, self.every * self._T)
-            self._left = self.every - 1
-        unsure = self._unsure if ignored is None else self._unsure & ~ignored
-        if not unsure.any():
-            return np.zeros_like(unsure)
-        return unsure & self._unsafe(gap_m, velocity_m_s, current_A, self._T)
+def _mask(n: int, i: int) -> np.ndarray:
+    mask = np.zeros(n, dtype=bool)
+    mask[i] = True
+    return mask
 
 
 def _views(data: mujoco.MjData) -> tuple[np.ndarray, ...]:
