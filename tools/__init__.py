@@ -1,0 +1,1 @@
+"""The project's maintenance scripts: the README's numbers from the results, the tutorials executed."""
