@@ -33,7 +33,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as workdir:
         out = Path(workdir) / "run"
         args = shlex.split(EXAMPLE_COMMAND)[1:]
-        made = subprocess.run([sys.executable, "-m", "maglev", *args, "--quiet", "--out", str(out)], capture_output=True, text=True)
+        made = subprocess.run(
+            [sys.executable, "-m", "maglev", *args, "--quiet", "--out", str(out)], capture_output=True, text=True
+        )
         if made.returncode:
             print(made.stderr, file=sys.stderr)
             return made.returncode

@@ -30,6 +30,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 TUTORIALS = ROOT / "docs" / "tutorials"
+README = ROOT / "README.md"
 #: the issue's limit for one tutorial on 2 cores [s]
 LIMIT_S = 300.0
 #: the figures a tutorial must show, at least
@@ -134,7 +135,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tools.tutorials", description=__doc__.split("\n")[0])
     parser.add_argument("names", nargs="*", help="run only the tutorials whose file name holds one of these")
     parser.add_argument("--write", action="store_true", help="store each executed notebook in place, outputs included")
-    parser.add_argument("--failed-to", type=Path, help="store a failed tutorial, executed as far as it ran, in this directory")
+    parser.add_argument(
+        "--failed-to", type=Path, help="store a failed tutorial, executed as far as it ran, in this directory"
+    )
     args = parser.parse_args(argv)
     chosen = notebooks(args.names)
     if not chosen:

@@ -29,9 +29,8 @@ EXAMPLE_TRUTH = {
     "delay_ms": 2.0,  # ms, on the current command (0)
 }
 #: the ``maglev run`` that made it (its trace.csv, the columns above taken, current_A measured)
-EXAMPLE_COMMAND = (
-    "maglev run servo --controller piv --duration 6 --seed 38 --delay-ms 2 --set km=7.0e-5 "
-    "--set coil_resistance_ohm=9.0 --set sensor_gain_mm_per_V=2.9 --set sensor_offset_mm=0.3"
+EXAMPLE_COMMAND = "maglev run servo --controller piv --duration 6 --seed 38 " + " ".join(
+    f"--set {name}={value!r}" for name, value in EXAMPLE_TRUTH.items()
 )
 
 
