@@ -117,11 +117,10 @@ def execute(path: Path) -> tuple[Any, Outcome]:
             kernel_name="python3",
             resources={"metadata": {"path": workdir}},
             record_timing=False,
-            env=kernel_env(),
         )
         began = time.perf_counter()
         try:
-            client.execute(cwd=workdir, env=kernel_env())
+            client.execute(env=kernel_env())  # the kernel starts in the resources' path
         except CellExecutionError as error:
             errors.append(ANSI.sub("", str(error)).strip().splitlines()[-1])
         except (CellTimeoutError, DeadKernelError) as error:
