@@ -5,6 +5,8 @@ minutes, not the default suite's seconds.)"""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import nbformat
 import pytest
 
@@ -73,3 +75,21 @@ def test_the_example_recording_is_one_calibrate_reads():
     assert recording.rate_hz == 1000 and len(recording.time_s) == 6000
     for name, value in EXAMPLE_TRUTH.items():
         assert f"--set {name}={value!r}" in EXAMPLE_COMMAND
+
+
+@pytest.mark.slow  # starts a kernel (seconds): CI's tutorials step runs the real ones
+def test_the_runner_fails_a_cell_that_raises_and_passes_one_that_draws(tmp_path):
+    pytest.importorskip("nbclient")  # the docs extra
+    pytest.importorskip("ipykernel")
+    raises = tmp_path / "raises.ipynb"
+    nbformat.write(_notebook(nbformat.v4.new_code_cell("raise KeyError('status')")), raises)
+    draws = tmp_path / "draws.ipynb"
+    source = "import tempfile\nimport matplotlib.pyplot as plt\nplt.plot([0, 1])\nprint(tempfile.gettempdir())"
+    nbformat.write(_notebook(nbformat.v4.new_code_cell(source)), draws)
+    _, failed = tutorials.execute(raises)
+    assert not failed.passed and "code cell 1 raised KeyError: 'status'" in failed.problems
+    executed, passed = tutorials.execute(draws)
+    assert passed.passed and passed.figures == 1, passed.problems
+    # the notebook's temporary files went into the runner's directory, which is gone
+    shown = next(o["text"] for o in executed.cells[0].outputs if o.get("name") == "stdout").strip()
+    assert "maglev-tutorial-" in shown and not Path(shown).exists()

@@ -17,7 +17,6 @@ The RL tutorial needs the ``rl`` extra; all need the ``docs`` extra (nbclient, i
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import re
 import sys
@@ -92,42 +91,44 @@ def problems(notebook: Any, wall_s: float | None = None) -> list[str]:
     return found
 
 
-def kernel_env() -> dict[str, str]:
-    """The kernel's environment: this interpreter's ``bin`` first on ``PATH``, MuJoCo headless."""
+def kernel_env(workdir: str) -> dict[str, str]:
+    """The kernel's environment: this interpreter's ``bin`` first on ``PATH``, MuJoCo headless,
+    and ``workdir`` as the temporary directory (the notebook's own ``mkdtemp`` goes inside it)."""
     env = dict(os.environ)
     env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
     env.setdefault("MUJOCO_GL", "egl")
+    env["TMPDIR"] = workdir
     env.pop("MPLBACKEND", None)  # the kernel's inline backend shows the figures
     return env
 
 
 def execute(path: Path) -> tuple[Any, Outcome]:
-    """Run ``path`` on a fresh kernel in a temporary directory: the executed notebook and its outcome."""
+    """Run ``path`` on a fresh kernel in a temporary directory (removed after): the executed
+    notebook and its outcome."""
     import nbformat
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError, CellTimeoutError, DeadKernelError
 
-    notebook = nbformat.read(path, as_version=4)
-    executed = copy.deepcopy(notebook)
-    errors: list[str] = []
+    executed = nbformat.read(path, as_version=4)
+    stopped: list[str] = []
     with tempfile.TemporaryDirectory(prefix="maglev-tutorial-") as workdir:
         client = NotebookClient(
             executed,
             timeout=CELL_TIMEOUT_S,
             kernel_name="python3",
             resources={"metadata": {"path": workdir}},
-            record_timing=False,
+            record_timing=False,  # no timestamps in the committed notebooks
         )
         began = time.perf_counter()
         try:
-            client.execute(env=kernel_env())  # the kernel starts in the resources' path
-        except CellExecutionError as error:
-            errors.append(ANSI.sub("", str(error)).strip().splitlines()[-1])
+            client.execute(env=kernel_env(workdir))  # the kernel starts in the resources' path
+        except CellExecutionError:
+            pass  # the cell's error output says what: problems() reports it
         except (CellTimeoutError, DeadKernelError) as error:
-            errors.append(f"{type(error).__name__}: {error}")
+            stopped.append(f"{type(error).__name__}: {ANSI.sub('', str(error)).strip().splitlines()[-1]}")
         wall_s = time.perf_counter() - began
-    found = errors + [p for p in problems(executed, wall_s) if p not in errors]
-    return executed, Outcome(path, wall_s, figures(executed), tuple(dict.fromkeys(found)))
+    found = stopped + problems(executed, wall_s)
+    return executed, Outcome(path, wall_s, figures(executed), tuple(found))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
