@@ -36,7 +36,7 @@ def test_the_wheel_holds_maglev_and_its_metadata_only(wheel):
     assert {name for name in top if not name.endswith(".dist-info")} == {"maglev"}
     # the layers, the model and the compiled plugin are inside it
     layers = {"maglev/twin/plant.py", "maglev/controllers/eimc.py", "maglev/sim/loop.py", "maglev/scenarios/servo.py"}
-    assert layers | {"maglev/models/maglev.xml"} <= names
+    assert layers | {"maglev/models/maglev.xml", "maglev/data/example-recording.csv"} <= names
     assert any(name.startswith("maglev/twin/_electromagnet") and name.endswith(".so") for name in names)
     # every package of the checkout (maglev/ and its linked layers) is in it, with every module
     checkout = {str(path) for path in _package_files(ROOT / "maglev", "maglev")}
