@@ -52,6 +52,15 @@ def test_a_changed_result_changes_the_readme(results, pyproject):
     assert f"{ratio:.1f} times better than the EIMC" in " ".join(after.split())
 
 
+def test_a_controller_added_to_the_table_is_quoted(results):
+    more = copy.deepcopy(results)
+    row = dict(_table(results, "lqr"), controller="mpc", label="MPC", servo_rms_mm=0.04321, delay_margin_ms=5.4)
+    more["beyond_the_paper"]["table"].append(row)
+    text = " ".join(numbers.findings(more).split())
+    assert "MPC tracks it with 0.0432 mm RMS, at a delay margin of 5.4 ms." in text
+    assert "MPC" not in " ".join(numbers.findings(results).split())
+
+
 def test_verdict_counts_add_up(results):
     text = " ".join(numbers.findings(results).split())
     found = re.search(r"of the paper's (\d+) claims, (\d+) reproduced, (\d+) partly, (\d+) not reproduced", text)

@@ -52,6 +52,16 @@ def _counts(claims: list[Mapping[str, Any]]) -> str:
     return ", ".join(f"{counts[v]} {v}" for v in VERDICTS)
 
 
+def _others(table: list[Mapping[str, Any]]) -> str:
+    """A sentence for each controller of the table beyond the paper's two and the LQR."""
+    return "".join(
+        f"{row['label']} tracks it with {row['servo_rms_mm']:.4f} mm RMS, at a delay margin of "
+        f"{row['delay_margin_ms']:.1f} ms.  "
+        for row in table
+        if row.get("controller") not in ("eimc", "piv", "lqr")
+    )
+
+
 def findings(results: Mapping[str, Any]) -> str:
     """The "What the twin finds" summary, its numbers from the results."""
     try:
@@ -88,6 +98,7 @@ def findings(results: Mapping[str, Any]) -> str:
         f"than the EIMC and {piv['servo_rms_mm'] / lqr['servo_rms_mm']:.1f} times better than PIV "
         f"({lqr['servo_rms_mm']:.4f} mm RMS against {eimc['servo_rms_mm']:.4f} mm and "
         f"{piv['servo_rms_mm']:.4f} mm), with a smaller delay margin ({lqr['delay_margin_ms']:.1f} ms).  "
+        f"{_others(table)}"
         f"The verdicts: of the paper's {len(claims)} claims, {_counts(claims)}; of Quanser's "
         f"{len(spec_claims)} design specifications, {_counts(spec_claims)}."
     )
