@@ -1,4 +1,4 @@
-"""The README's numbers are the results' (tools/readme_numbers.py): they fail here when they drift."""
+"""The README's numbers are the results' (docs/readme_numbers.py): they fail here when they drift."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import tomllib
 
 import pytest
 
-from tools import readme_numbers as numbers
+from tests.support import load_script
+
+numbers = load_script("docs/readme_numbers.py")
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +30,7 @@ def _table(results, controller):
 
 def test_the_readme_quotes_the_results():
     readme, generated = numbers.generated()
-    assert readme == generated, "README.md's numbers differ from docs/results.json: run python -m tools.readme_numbers"
+    assert readme == generated, "README.md's numbers differ from docs/results.json: run python docs/readme_numbers.py"
 
 
 def test_the_quoted_ratios_are_the_tables(results):

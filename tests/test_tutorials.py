@@ -1,6 +1,6 @@
 """The tutorials as committed: executed top to bottom with their figures, linked from the README's
-first screen; the checks tools/tutorials.py applies, on notebooks made to fail them; the example
-recording the lab's tutorial calibrates.  (Executing them is CI's step, python -m tools.tutorials:
+first screen; the checks docs/tutorials/run.py applies, on notebooks made to fail them; the example
+recording the lab's tutorial calibrates.  (Executing them is CI's step, python docs/tutorials/run.py:
 minutes, not the default suite's seconds.)"""
 
 from __future__ import annotations
@@ -11,7 +11,9 @@ import nbformat
 import pytest
 
 from maglev.data import EXAMPLE_COMMAND, EXAMPLE_RECORDING, EXAMPLE_TRUTH
-from tools import tutorials
+from tests.support import load_script
+
+tutorials = load_script("docs/tutorials/run.py")
 
 #: the README's first screen: its opening lines, before the set-up commands' detail
 FIRST_SCREEN_LINES = 30

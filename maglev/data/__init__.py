@@ -10,7 +10,7 @@ columns and units ``maglev calibrate`` reads (``docs/calibration.md``):
     current, through its ADC), voltage_V [V] (the amplifier's), current_cmd_A [A] (the
     position controller's command), ref_mm [mm] (the reference)
 
-rounded to 1 µs, 1 nm, 1 µA and 10 µV.  ``python -m tools.example_recording`` makes it again
+rounded to 1 µs, 1 nm, 1 µA and 10 µV.  ``python -m maglev.data`` makes it again
 (the command it runs is ``EXAMPLE_COMMAND``), so ``maglev calibrate`` on it recovers
 ``EXAMPLE_TRUTH`` within its intervals (``docs/tutorials/lab.ipynb`` shows it).
 """

@@ -6,9 +6,9 @@ under ``LIMIT_S`` of wall time.  Each runs in a fresh temporary directory (the n
 into one of their own as well), with the interpreter's ``bin`` first on ``PATH`` so that a
 cell's ``!maglev …`` is this installation's, and ``MUJOCO_GL=egl`` for MuJoCo's renders:
 
-    python -m tools.tutorials                 # execute each, check it, write nothing (CI)
-    python -m tools.tutorials --write         # the same, and store each executed notebook in place
-    python -m tools.tutorials --write rl      # only those whose name holds "rl"
+    python docs/tutorials/run.py                 # execute each, check it, write nothing (CI)
+    python docs/tutorials/run.py --write         # the same, and store each executed notebook in place
+    python docs/tutorials/run.py --write rl      # only those whose name holds "rl"
 
 Exit 0 when every tutorial passed, 1 otherwise (each failure one line naming the notebook).
 The RL tutorial needs the ``rl`` extra; all need the ``docs`` extra (nbclient, ipykernel).
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 TUTORIALS = ROOT / "docs" / "tutorials"
 README = ROOT / "README.md"
 #: the issue's limit for one tutorial on 2 cores [s]
@@ -132,7 +132,7 @@ def execute(path: Path) -> tuple[Any, Outcome]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.tutorials", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python docs/tutorials/run.py", description=__doc__.split("\n")[0])
     parser.add_argument("names", nargs="*", help="run only the tutorials whose file name holds one of these")
     parser.add_argument("--write", action="store_true", help="store each executed notebook in place, outputs included")
     parser.add_argument(

@@ -4,8 +4,8 @@ Each block of the README between ``<!-- numbers:NAME -->`` and ``<!-- /numbers:N
 text :func:`blocks` renders for NAME, every number in it read from the results (``maglev report
 --out docs --force`` writes them) or from the coverage floor in ``[tool.coverage.report]``:
 
-    python -m tools.readme_numbers           # rewrite the README's blocks
-    python -m tools.readme_numbers --check   # exit 1 when they differ from the results
+    python docs/readme_numbers.py           # rewrite the README's blocks
+    python docs/readme_numbers.py --check   # exit 1 when they differ from the results
 
 ``tests/test_readme_numbers.py`` fails when the README and the results drift apart.  A number
 typed by hand anywhere else in the README is a number that will go stale: put it in a block.
@@ -147,7 +147,7 @@ def generated(readme_path: Path = README) -> tuple[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tools.readme_numbers", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python docs/readme_numbers.py", description=__doc__.split("\n")[0])
     parser.add_argument("--check", action="store_true", help="exit 1 when the README's numbers differ from the results")
     args = parser.parse_args(argv)
     try:

@@ -1,4 +1,4 @@
-"""Make ``maglev/data/example-recording.csv`` again: ``python -m tools.example_recording``.
+"""Make ``maglev/data/example-recording.csv`` again: ``python -m maglev.data``.
 
 It runs ``maglev.data.EXAMPLE_COMMAND`` (the twin, seeded: the same file every time on the same
 MuJoCo), keeps the columns a rig records, the measured current under ``current_A`` as a rig's
