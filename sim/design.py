@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, TypedDict
 import mujoco
 import numpy as np
 
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.controllers.current import CurrentLoop, design_current_loop
 from maglev.sim.fields import delay_samples, nominal_params
 from maglev.twin.model import load_model
@@ -25,6 +26,7 @@ from maglev.twin.plant import Plant
 if TYPE_CHECKING:  # imported where they are used, so that importing this module stays light
     import control
 
+    from maglev.sim.linear import ChainLimits
     from maglev.twin.linearize import Linearization
 
 
@@ -37,12 +39,24 @@ class ChainDescription(TypedDict):
     equilibrium_current_A: float
     input: str
     output: str
+    states: list[str]
+    outputs: list[str]
+    limits: ChainLimitsDescription
     A: list[list[float]]
     B: list[list[float]]
     C: list[list[float]]
     D: list[list[float]]
     poles_z: list[list[float]]
     dc_gain_m_per_A: float
+
+
+class ChainLimitsDescription(TypedDict):
+    """``sim.linear.ChainLimits`` as JSON (absolute values, and the operating point)."""
+
+    current_command_A: list[float]
+    voltage_V: list[float]
+    operating_current_A: float
+    operating_voltage_V: float
 
 
 @functools.lru_cache(maxsize=32)
@@ -96,43 +110,72 @@ class DesignPlant:
         """Quanser's PI current loop at this rate (1.5 % overshoot, 15 ms peak time)."""
         return CurrentLoop(design_current_loop(self.params), self.dt, self.params.voltage_limit_V)
 
-    def chain(self, gap_m: float, include_delay: bool = True) -> control.StateSpace:
-        """What a position controller drives, as a discrete python-control state space at ``dt``:
-        current command u [A] → (z⁻ⁿ, the command delay) → current loop → amplifier →
-        ZOH-sampled twin linearised at ``gap_m`` → gap y [m], in deviations (cached for the
-        nominal model)."""
+    def chain(
+        self, gap_m: float, include_delay: bool = True, outputs: tuple[str, ...] = ("gap_m",)
+    ) -> control.StateSpace:
+        """What a position controller drives, as a discrete python-control state space at ``dt``
+        with named states (``sim.linear.plant_chain``): current command u [A] → (z⁻ⁿ, the command
+        delay) → current loop → amplifier → ZOH-sampled twin linearised at ``gap_m``, in
+        deviations; ``outputs`` any of ``sim.linear.CHAIN_OUTPUTS`` (the gap, the coil current,
+        the amplifier's voltage, the PI's integral), default the gap alone (cached for the
+        nominal model).  ``chain_limits`` gives its rails."""
         if self.model is None:
-            return _nominal_chain(self, gap_m, include_delay)
-        return _chain(self, gap_m, include_delay)
+            return _nominal_chain(self, gap_m, include_delay, tuple(outputs))
+        return _chain(self, gap_m, include_delay, tuple(outputs))
+
+    def chain_limits(self, gap_m: float) -> ChainLimits:
+        """The chain's limits at ``gap_m``: Quanser's 0–3 A on the command and the amplifier's
+        ±V rail, with the operating point (I_c0, V_0 = (R_c + R_s)·I_c0) its deviations start from."""
+        from maglev.sim.linear import ChainLimits
+
+        current = self.linearization(gap_m).equilibrium_current_A
+        rail = self.params.voltage_limit_V
+        return ChainLimits(
+            current_command_A=CURRENT_COMMAND_LIMITS_A,
+            voltage_V=(-rail, rail),
+            operating_gap_m=gap_m,
+            operating_current_A=current,
+            operating_voltage_V=self.params.resistance_ohm * current,
+        )
 
     def describe_chain(self, gap_m: float) -> ChainDescription:
-        """``chain(gap_m)`` as JSON: its matrices, poles and static gain (``maglev linearize --chain``)."""
-        system = self.chain(gap_m)
+        """``chain(gap_m)`` as JSON, every output: its named states and outputs, matrices, poles,
+        static gain and limits (``maglev linearize --chain``)."""
+        from maglev.sim.linear import CHAIN_OUTPUTS
+
+        system = self.chain(gap_m, outputs=CHAIN_OUTPUTS)
         poles = np.linalg.eigvals(np.asarray(system.A))
+        limits = self.chain_limits(gap_m)
         return {
             "gap_mm": gap_m * 1e3,
             "rate_hz": self.rate_hz,
             "dt_s": self.dt,
             "equilibrium_current_A": self.equilibrium_current_A(gap_m),
             "input": "current_cmd_A (deviation from the equilibrium current)",
-            "output": "gap_m (deviation)",
+            "output": "gap_m, current_A, voltage_V, pi_integral_V (deviations; the rows of C and D)",
+            "states": list(system.state_labels),
+            "outputs": list(system.output_labels),
+            "limits": {
+                "current_command_A": list(limits.current_command_A),
+                "voltage_V": list(limits.voltage_V),
+                "operating_current_A": limits.operating_current_A,
+                "operating_voltage_V": limits.operating_voltage_V,
+            },
             "A": np.asarray(system.A).tolist(),
             "B": np.asarray(system.B).tolist(),
             "C": np.asarray(system.C).tolist(),
             "D": np.asarray(system.D).tolist(),
             "poles_z": [[float(p.real), float(p.imag)] for p in poles],
-            "dc_gain_m_per_A": float(np.real(np.squeeze(system.dcgain()))),
+            "dc_gain_m_per_A": float(np.real(np.asarray(system.dcgain()).reshape(-1)[0])),
         }
 
 
-def _chain(plant: DesignPlant, gap_m: float, include_delay: bool) -> control.StateSpace:
-    import control
-
+def _chain(plant: DesignPlant, gap_m: float, include_delay: bool, outputs: tuple[str, ...]) -> control.StateSpace:
     from maglev.sim.linear import plant_chain
 
     lin = plant.linearization(gap_m)
     delay = plant.command_delay_samples if include_delay else 0
-    return control.ss(plant_chain(plant.current_loop(), lin.A, lin.B, delay))
+    return plant_chain(plant.current_loop(), lin.A, lin.B, delay, outputs)
 
 
 _nominal_chain = functools.lru_cache(maxsize=64)(_chain)
@@ -149,12 +192,18 @@ def format_chain(result: ChainDescription) -> str:
     rate = result["rate_hz"]
     unstable = [complex(*p) for p in result["poles_z"] if abs(complex(*p)) > 1]
     rates = ", ".join(f"z = {p.real:.6f} ({np.log(p.real) * rate:.2f} rad/s)" for p in unstable)
+    limits = result["limits"]
+    (low_A, high_A), rail = limits["current_command_A"], limits["voltage_V"][1]
     return "\n".join(
         [
             f"Current command → gap at {rate:g} Hz (T = {result['dt_s'] * 1e3:g} ms), linearised at "
             f"{result['gap_mm']:g} mm (I_c0 = {result['equilibrium_current_A']:.5f} A): current loop, amplifier, ZOH",
             f"  {len(result['poles_z'])} states; unstable pole(s) {rates}",
             f"  static gain {result['dc_gain_m_per_A'] * 1e3:.4f} mm/A",
+            f"  states {', '.join(result['states'])}",
+            f"  outputs {', '.join(result['outputs'])}",
+            f"  limits: command {low_A:g}–{high_A:g} A, voltage ±{rail:g} V (operating voltage "
+            f"{limits['operating_voltage_V']:.3f} V)",
             "  (--json for A, B, C, D)",
         ]
     )
