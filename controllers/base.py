@@ -57,6 +57,34 @@ class PositionController(Protocol):
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float: ...
 
 
+class MeasuringController(PositionController, Protocol):
+    """A position controller that also reads what the rig measures besides the gap.
+
+    It declares ``measures_current = True``, and every front end (a run, a batch, the
+    identification, SIL, the Gymnasium policy) then calls
+
+        step(t_s, ref_m, gap_meas_m, current_meas_A, voltage_V)
+
+    with I_m[k], the coil current the current loop's ADC reads at t_k [A] (the sense
+    resistor's, quantised: what the PI itself sees), and V[k − 1], the voltage the amplifier
+    applied over the last period [V], or None where the front end does not know it (SIL's
+    observation and the Gymnasium environment carry the current only).  A controller that does
+    not declare it keeps the three-argument ``step``.
+    """
+
+    measures_current: bool
+
+    def step(  # type: ignore[override]  # the measuring form: two readings more
+        self, t_s: float, ref_m: float, gap_meas_m: float, current_meas_A: float, voltage_V: float | None
+    ) -> float: ...
+
+
+def measures_current(controller: object) -> bool:
+    """Whether ``controller`` asks for the measured current and voltage at each step
+    (``MeasuringController``: its ``measures_current`` is True)."""
+    return getattr(controller, "measures_current", False) is True
+
+
 class NoLinearModel(TypeError):
     """The controller offers no ``linear_system()``."""
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import control
 
-from maglev.controllers.base import NoLinearModel
+from maglev.controllers.base import NoLinearModel, measures_current
 from maglev.controllers.blocks import ClampedIntegrator, DiscreteTF
 
 
@@ -39,7 +39,8 @@ class BadLinearModel(ValueError):
 
 
 def controller_system(controller) -> control.LTI:
-    """The controller's own ``linear_system()``: a discrete LTI from (r, y) to u, in deviations.
+    """The controller's own ``linear_system()``: a discrete LTI from (r, y) to u, in deviations;
+    from (r, y, i_meas) to u for a controller that measures the current (``base.measures_current``).
 
     Raises NoLinearModel for a controller that offers none (the analysis then identifies the
     loop numerically, or reports the linear metrics as not available), BadLinearModel for one
@@ -49,15 +50,17 @@ def controller_system(controller) -> control.LTI:
     system = linear() if linear is not None else None
     if system is None:
         raise NoLinearModel(f"{name} has no linear_system()")
-    if system.ninputs != 2 or system.noutputs != 1:
+    inputs = ["r", "y", "i_meas"] if measures_current(controller) else ["r", "y"]
+    if system.ninputs != len(inputs) or system.noutputs != 1:
         raise BadLinearModel(
-            f"{name}.linear_system() must map (r, y) to u: it has {system.ninputs} inputs and {system.noutputs} outputs"
+            f"{name}.linear_system() must map ({', '.join(inputs)}) to u: it has {system.ninputs} inputs and "
+            f"{system.noutputs} outputs"
         )
     if not control.isdtime(system, strict=True) or abs(system.dt - controller.dt) > 1e-12 * controller.dt:
         raise BadLinearModel(
             f"{name}.linear_system() must be discrete with dt = {controller.dt!r} s, not {system.dt!r}"
         )
-    if list(system.input_labels) == ["r", "y"] and list(system.output_labels) == ["u"]:
+    if list(system.input_labels) == inputs and list(system.output_labels) == ["u"]:
         return system
-    ss = control.ss(system)  # named by position: inputs (r, y), output u
-    return control.ss(ss.A, ss.B, ss.C, ss.D, ss.dt, inputs=["r", "y"], outputs=["u"], name=name)
+    ss = control.ss(system)  # named by position: inputs (r, y[, i_meas]), output u
+    return control.ss(ss.A, ss.B, ss.C, ss.D, ss.dt, inputs=inputs, outputs=["u"], name=name)

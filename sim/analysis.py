@@ -20,15 +20,18 @@ discrete controller exactly as implemented (``controllers.linear``), with python
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import json
 import math
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
 import control
 import numpy as np
 
-from maglev.controllers.base import NoLinearModel, PositionController
+from maglev.controllers.base import NoLinearModel, PositionController, measures_current
 from maglev.controllers.current import CurrentLoop
 from maglev.controllers.linear import BadLinearModel, controller_system
 from maglev.controllers.watchdog import ControllerTimeout, overrun_message
@@ -36,6 +39,7 @@ from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError, in_users_code
 from maglev.sim.fields import GapMM, checked
+from maglev.sim.identify import SAMPLES
 from maglev.sim.linear import closed_loop, spectral_radius
 from maglev.sim.runner import finite_or_none
 
@@ -120,17 +124,34 @@ _MARGINS = (
 )
 
 
+#: |L| at a gain crossover python-control reports may be off 1 by this much: more is a spurious root
+CROSSOVER_TOLERANCE = 1e-3
+
+
 def loop_margins(loop) -> dict[str, float]:
     """Gain, phase, stability and delay margins of a loop transfer L (negative feedback).
 
     python-control's ``stability_margins``; the delay margin is pm [rad]/ω_gc, the extra
-    delay that turns the phase margin to zero at the gain crossover.
+    delay that turns the phase margin to zero at the gain crossover.  Its crossovers of a
+    state-space L come from the roots of a polynomial, which for a high-order, badly scaled
+    loop can be spurious: a gain crossover where |L| is not 1 (within ``CROSSOVER_TOLERANCE``)
+    sends the margins to L's frequency response on ``frequency_grid`` instead.
     """
     import warnings
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # python-control's note on its 'frd' fallback
         gm, pm, sm, wpc, wgc, _ = control.stability_margins(loop)
+        spurious = (
+            isinstance(loop, control.StateSpace)
+            and math.isfinite(wgc)
+            and wgc > 0
+            and abs(abs(frequency_response(loop, np.array([wgc]))[0]) - 1) > CROSSOVER_TOLERANCE
+        )
+        if spurious:
+            omega = frequency_grid(loop.dt)
+            sampled = control.frd(frequency_response(loop, omega), omega, dt=loop.dt)
+            gm, pm, sm, wpc, wgc, _ = control.stability_margins(sampled)
     ok = math.isfinite(pm) and math.isfinite(wgc) and wgc > 0
     return {
         "gain_margin": float(gm),
@@ -188,15 +209,67 @@ class LinearLoop:
     def identified(self) -> IdentifiedLoop:
         """The loop identified from the controller's impulse response on the linearised twin
         (``sim.identify``; computed once per loop: it steps the controller 2 × 2¹⁵ times)."""
+        key = _identification_key(self.config, self.gap_mm)
+        found = None if _BUDGET.memo is None else _BUDGET.memo.get(key)
+        if found is None:
+            found = self._identify()
+            if _BUDGET.memo is not None:
+                _BUDGET.memo[key] = found
+        return found
+
+    def _identify(self) -> IdentifiedLoop:
         from maglev.sim.identify import identify
 
         gap, limit = self.gap_mm * 1e-3, self.config.controller_time_limit_s
         what = f"controller {self.config.controller!r}: its step, identified at {self.gap_mm:g} mm,"
+        plant = design_plant(self.config.rate_hz, self.config.delay_ms * 1e-3)
+        chain = plant.chain(gap, outputs=("gap_m", "current_A", "voltage_V"))
+        operating_voltage_V = plant.chain_limits(gap).operating_voltage_V
         try:
             with in_users_code(what):
-                return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A, time_limit_s=limit)
+                return identify(
+                    self.controller,
+                    chain,
+                    gap,
+                    self.lin.equilibrium_current_A,
+                    samples=_BUDGET.samples,
+                    time_limit_s=limit,
+                    voltage_V=operating_voltage_V,
+                )
         except ControllerTimeout as overrun:
             raise ConfigError(f"{what} {overrun_message(limit, overrun.args[0])}") from None
+
+
+@dataclass
+class _Budget:
+    """How loops are identified: the record's length, and the loops already identified (None:
+    none kept) by ``_identification_key``."""
+
+    samples: int
+    memo: dict[tuple, IdentifiedLoop] | None = None
+
+
+_BUDGET = _Budget(samples=SAMPLES)
+
+
+def _identification_key(config: RunConfig, gap_mm: float) -> tuple:
+    """What an identified loop depends on: the controller and its parameters, the rate, the
+    added delay, the gap and the step's time limit (not the run's duration, reference or plant)."""
+    params = json.dumps(config.controller_params, sort_keys=True, default=repr)
+    return (config.controller, params, config.rate_hz, config.delay_ms, gap_mm, config.controller_time_limit_s)
+
+
+@contextlib.contextmanager
+def identifications(samples: int | None = None) -> Iterator[None]:
+    """Within it, each loop without ``linear_system()`` is identified once (the report asks for
+    the same loop in the delay test, the analysis and the delay search), on ``samples`` samples
+    (default ``sim.identify.SAMPLES``; fewer resolve fewer slow modes: ``maglev report --quick``)."""
+    saved = (_BUDGET.samples, _BUDGET.memo)
+    _BUDGET.samples, _BUDGET.memo = samples or SAMPLES, {}
+    try:
+        yield
+    finally:
+        _BUDGET.samples, _BUDGET.memo = saved
 
 
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
@@ -206,7 +279,9 @@ def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
     controller = build_controller(config, plant)
     current_loop = plant.current_loop()
     lin = plant.linearization(gap_mm * 1e-3)
-    chain = plant.chain(gap_mm * 1e-3)
+    # a controller that measures the current reads the chain's current too (sim.linear.closed_loop)
+    outputs = ("gap_m", "current_A") if measures_current(controller) else ("gap_m",)
+    chain = plant.chain(gap_mm * 1e-3, outputs=outputs)
     try:
         with in_users_code(f"controller {config.controller!r}: its linear_system()"):
             law = controller_system(controller)
@@ -249,7 +324,7 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
         poles = np.linalg.eigvals(np.asarray(system.A))
         radius = float(np.max(np.abs(poles)))
         stable = radius < 1.0
-        loop_data = -(controller_system(controller)[0, 1] * linear.chain)
+        loop_data = -(controller_system(controller)[0, 1:] * linear.chain)
         omega = frequency_grid(controller.dt)
         s_yd, r_ud = frequency_response(system[0, 1], omega), frequency_response(system[1, 1], omega)
         loop = frequency_response(loop_data, omega)

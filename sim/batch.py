@@ -16,7 +16,9 @@ run's does, while the others go on.  Each member's trace and outcome are its sin
 (``tests/test_batch.py`` compares them; the LQR's matrix products may differ by round-off).
 
 The runs must share the control rate and the duration; fault schedules are not batched (a
-config with faults is refused: run it alone).
+config with faults is refused: run it alone).  A controller that reads the measured current
+(``controllers.base.measures_current``) makes the batch run its members one after the other,
+each its own ``sim.runner.run``.
 """
 
 from __future__ import annotations
@@ -28,13 +30,14 @@ from typing import cast
 
 import numpy as np
 
+from maglev.controllers.base import measures_current
 from maglev.controllers.batch import BatchCurrentLoop, BatchDelay, PerMember, batch_controller
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.current import CurrentLoop
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
-from maglev.sim.runner import PreparedRun, RunResult, prepare
+from maglev.sim.runner import PreparedRun, RunResult, prepare, run
 from maglev.sim.status import BallMonitor, RunStatus, check_command
 from maglev.twin.batch import BatchPlant
 
@@ -64,6 +67,8 @@ def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult
     wall time (the batch model built, not the controllers designed) divided by the members."""
     prepared = [c if isinstance(c, PreparedRun) else prepare(c) for c in configs]
     check_batchable([p.config for p in prepared])
+    if any(measures_current(p.controller) for p in prepared):  # it reads the current: each its own run
+        return [run(p, progress=False) for p in prepared]
     for i, p in enumerate(prepared):
         if p.faults is not None:
             raise ConfigError(

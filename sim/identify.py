@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A, measures_current
 from maglev.controllers.watchdog import DEFAULT_LIMIT_S, StepWatchdog
 
 #: samples of the identification record
@@ -73,18 +73,30 @@ def identify(
     current_A: float,
     samples: int = SAMPLES,
     time_limit_s: float = DEFAULT_LIMIT_S,
+    voltage_V: float = 0.0,
 ) -> IdentifiedLoop:
     """Identify ``controller``'s loop with ``chain`` (a discrete python-control system from the
-    current command deviation to the gap deviation) at (x_b0, I_c0) = (``gap_m``, ``current_A``).
+    current command deviation to the gap deviation, its first output or the one named
+    ``gap_m``) at (x_b0, I_c0) = (``gap_m``, ``current_A``).
 
-    A controller step that does not return within ``time_limit_s`` raises ControllerTimeout
-    (``controllers.watchdog``, in the main thread)."""
+    A controller that measures the current (``controllers.base.measures_current``) reads the
+    chain's ``current_A`` and ``voltage_V`` outputs (``sim.linear.plant_chain``), about I_c0 and
+    the operating voltage ``voltage_V``.  A controller step that does not return within
+    ``time_limit_s`` raises ControllerTimeout (``controllers.watchdog``, in the main thread)."""
     system = control.ss(chain)
-    A, B, C = (np.asarray(m, dtype=float) for m in (system.A, system.B, system.C))
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (system.A, system.B, system.C, system.D))
+    labels = list(system.output_labels)
+    rows = {"gap": labels.index("gap_m") if "gap_m" in labels else 0}
+    if measures_current(controller):
+        missing = [name for name in ("current_A", "voltage_V") if name not in labels]
+        if missing:
+            raise ValueError(f"identify: the controller measures the current; the chain lacks the outputs {missing}")
+        rows |= {"current": labels.index("current_A"), "voltage": labels.index("voltage_V")}
+    model = _Chain(A, B[:, 0], C, D[:, 0], rows, gap_m, current_A, voltage_V)
     dt = float(system.dt)
     with StepWatchdog(time_limit_s) as watch:
-        quiet_y, quiet_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, 0.0, watch)
-        kicked_y, kicked_u = _closed_loop(controller, A, B[:, 0], C[0], gap_m, current_A, samples, IMPULSE_A, watch)
+        quiet_y, quiet_u = _closed_loop(controller, model, samples, 0.0, watch)
+        kicked_y, kicked_u = _closed_loop(controller, model, samples, IMPULSE_A, watch)
     with np.errstate(invalid="ignore"):  # inf − inf where both runs diverged: not a number, not stable
         y_d, u_d = (kicked_y - quiet_y) / IMPULSE_A, (kicked_u - quiet_u) / IMPULSE_A
     with np.errstate(invalid="ignore"):
@@ -103,25 +115,60 @@ def identify(
     )
 
 
-def _closed_loop(controller, A, B, C, gap_m, current_A, samples, impulse_A, watch: StepWatchdog):
+@dataclass(frozen=True)
+class _Chain:
+    """The chain stepped by ``_closed_loop``: x⁺ = A·x + B·u, its readings C·x + D·u (rows by
+    name), and the operating point they are deviations from."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    rows: dict[str, int]
+    gap_m: float
+    current_A: float
+    voltage_V: float
+
+
+def _closed_loop(controller, chain: _Chain, samples, impulse_A, watch: StepWatchdog):
     """The controller on the linear chain from rest at the operating point, an impulse at k = 0."""
     low, high = CURRENT_COMMAND_LIMITS_A
+    gap_m, current_A = chain.gap_m, chain.current_A
+    A, B, C_gap = chain.A, chain.B, chain.C[chain.rows["gap"]]
+    measuring = "current" in chain.rows
+    if measuring:
+        C_current, (C_voltage, D_voltage) = (
+            chain.C[chain.rows["current"]],
+            (
+                chain.C[chain.rows["voltage"]],
+                float(chain.D[chain.rows["voltage"]]),
+            ),
+        )
     controller.reset(gap_m)
     x = np.zeros(A.shape[0])
+    voltage = chain.voltage_V  # V[k − 1]: at rest, the operating voltage
     y_out, u_out = np.empty(samples), np.empty(samples)
     dt = controller.dt
     started, clock = watch.started, time.perf_counter
     for k in range(samples):
-        y = float(C @ x)
+        y = float(C_gap @ x)
         started[0] = clock()
-        command = controller.step(k * dt, gap_m, gap_m + y) if abs(y) < LOST_M else math.inf
+        if abs(y) >= LOST_M:
+            command = math.inf
+        elif measuring:
+            command = controller.step(k * dt, gap_m, gap_m + y, current_A + float(C_current @ x), voltage)
+        else:
+            command = controller.step(k * dt, gap_m, gap_m + y)
         started[0] = math.inf
         if not math.isfinite(command):  # diverged: the rest of the record is unbounded
             y_out[k:], u_out[k:] = math.inf, math.inf
             break
         u = min(max(command, low), high) - current_A  # the current loop clamps the command
         y_out[k], u_out[k] = y, u
-        x = A @ x + B * (u + (impulse_A if k == 0 else 0.0))
+        kicked = u + (impulse_A if k == 0 else 0.0)
+        if measuring:
+            voltage = chain.voltage_V + float(C_voltage @ x) + D_voltage * kicked
+        x = A @ x + B * kicked
     return y_out, u_out
 
 

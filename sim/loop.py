@@ -4,7 +4,7 @@ Each tick k, at t_k = k·T:
 
     y[k]     = sensor(x_b(t_k)) + d_y[k]            (ADC, noise, gain, offset, output disturbance; faults)
     I_m[k]   = current sensor(I(t_k))
-    I_cmd[k] = controller.step(t_k, r[k], y[k])
+    I_cmd[k] = controller.step(t_k, r[k], y[k])     (+ I_m[k], V[k − 1] if it measures_current)
     i*[k]    = I_cmd[k − n_d] + d_u[k]              (transport delay n_d, input disturbance)
     V[k]     = current_loop.step(i*[k], I_m[k])     (then amplifier and coil faults)
     physics over [t_k, t_k+1) with V[k] held, the external force f[k] applied
@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from maglev.controllers.base import measures_current
 from maglev.controllers.blocks import DelayLine
 from maglev.controllers.watchdog import DEFAULT_LIMIT_S, ControllerTimeout, StepWatchdog, overrun_message
 from maglev.sim.status import BallMonitor, RunStatus, check_command
@@ -172,6 +173,7 @@ def simulate(
     measure_gap = plant.position_sensor.measure
     measure_current = plant.current_sensor.measure
     controller_step, loop_step, delay_step = controller.step, current_loop.step, delay.step
+    measuring = measures_current(controller)  # controllers.base: it reads I_m[k] and V[k − 1] too
     model, ctrl, actuator, nstep, saturate = (
         plant.model,
         plant.data.ctrl,
@@ -225,7 +227,9 @@ def simulate(
             i_meas = measure_current(current)
             try:
                 started[0] = asked = perf_counter()
-                i_cmd = float(controller_step(t, ref, y))
+                i_cmd = float(
+                    controller_step(t, ref, y, i_meas, last_voltage) if measuring else controller_step(t, ref, y)
+                )
                 took = perf_counter() - asked
                 started[0] = INF
             except ControllerTimeout as overrun:  # the watchdog stopped a step that did not return
