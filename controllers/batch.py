@@ -244,14 +244,27 @@ class BatchLQR:
         self._Kq, self._Nu = _column(c._Kq for c in members), _column(c._Nu for c in members)
         self.x_pred = stack([c.x_pred for c in members], axis=-1).astype(float)  # (n, N)
         self.integral = _column(c.integral for c in members)
+        self._rails = [c.rail for c in members]
+        if len({rail is not None for rail in self._rails}) != 1:
+            raise ValueError("BatchLQR: some members have the voltage rail's anti-windup, some not")
+        rails = [rail for rail in self._rails if rail is not None]
+        self._rail = bool(rails)
+        if rails:  # LQR.step's anti-windup on the voltage rail (controllers.lqr.VoltageRail)
+            self._CV, self._G = (stack([getattr(rail, k) for rail in rails], axis=-1) for k in ("C_V", "G"))
+            self._DV = _column(rail.D_V for rail in rails)
+            self._low_V, self._high_V = (_column(rail.limits_V[i] for rail in rails) for i in (0, 1))
         self._check_sums(members)
 
     def _check_sums(self, members: Sequence[LQR]) -> None:
         x = np.random.default_rng(0).normal(size=(self._A.shape[0], len(members)))
         gemv, dot_c, dot_k = _gemv(self._A, x), _dot(self._C, x), _dot(self._Kx, x)
+        dot_v = _dot(self._CV, x) if self._rail else None
         for m, c in enumerate(members):
             own = x[:, m].copy()  # contiguous, as the scalar law's vectors are (a strided one takes another kernel)
             if not (np.array_equal(gemv[:, m], c._A @ own) and dot_c[m] == c._C @ own and dot_k[m] == c._Kx @ own):
+                raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
+            rail = self._rails[m]
+            if dot_v is not None and rail is not None and dot_v[m] != rail.C_V @ own:
                 raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
 
     def step(self, t_s: float, ref_m: np.ndarray, gap_meas_m: np.ndarray) -> np.ndarray:
@@ -260,8 +273,15 @@ class BatchLQR:
         x = self.x_pred + self._M * (y - _dot(self._C, self.x_pred))
         u = self._Nu * r - _dot(self._Kx, x - self._Nx * r) - self._Kq * self.integral
         applied = np.minimum(np.maximum(u, self._low), self._high)
-        self.integral = np.where(applied == u, self.integral + self._dt * (r - y), self.integral)
+        free = applied == u
+        if self._rail:
+            voltage = _dot(self._CV, x) + self._DV * applied
+            off_rail = np.minimum(np.maximum(voltage, self._low_V), self._high_V) - voltage  # 0 inside the rail
+            free &= off_rail == 0.0
+        self.integral = np.where(free, self.integral + self._dt * (r - y), self.integral)
         self.x_pred = _gemv(self._A, x) + self._B * applied
+        if self._rail:
+            self.x_pred = np.where(off_rail != 0.0, self.x_pred + self._G * off_rail, self.x_pred)
         return self._current + u
 
 

@@ -25,7 +25,12 @@ Reference feed-forward: (x_r, u_r) = (N_x, N_u)·r, the model's steady state wit
 
 Anti-windup at Quanser's 0–3 A command limit: while the command is clamped, the integrator
 holds (conditional integration) and the filter predicts with the clamped command, which is
-what the current loop receives.
+what the current loop receives.  And on the amplifier's ±24 V rail (``VoltageRail``, from the
+chain's voltage output V = C_V·x + D_V·u): while the voltage the estimate predicts,
+V̂ = C_V·x̂[k|k] + D_V·sat(u), is beyond the rail, the integrator holds too, and the filter
+predicts with the voltage the rail lets through (G: how V enters the state):
+
+    x̂[k+1|k] = A·x̂[k|k] + B·sat(u[k]) + G·(clip(V̂, V_min, V_max) − V̂)
 """
 
 from __future__ import annotations
@@ -112,6 +117,17 @@ def design_lqr(
     )
 
 
+@dataclass(frozen=True)
+class VoltageRail:
+    """The amplifier's rail as the chain sees it, in deviations from the operating point: the
+    voltage V = C_V·x + D_V·u, its limits, and G, how V enters the state (``sim.linear``)."""
+
+    C_V: np.ndarray
+    D_V: float
+    G: np.ndarray
+    limits_V: tuple[float, float]
+
+
 class LQR:
     """The discrete LQR + integral + Kalman position controller (module docstring)."""
 
@@ -123,8 +139,10 @@ class LQR:
         operating_gap_m: float,
         operating_current_A: float,
         current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A,
+        rail: VoltageRail | None = None,
     ):
         self.design = design
+        self.rail = rail
         self.dt = design.dt
         self.operating_gap_m = operating_gap_m
         self.operating_current_A = operating_current_A
@@ -140,6 +158,7 @@ class LQR:
         y0 = 0.0 if initial_gap_m is None else initial_gap_m - self.operating_gap_m
         self.x_pred = self._Nx * y0
         self.integral = 0.0
+        self.integrating = True
 
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:
         r = ref_m - self.operating_gap_m
@@ -148,9 +167,17 @@ class LQR:
         u = self._Nu * r - self._Kx @ (x - self._Nx * r) - self._Kq * self.integral
         low, high = (limit - self.operating_current_A for limit in self.current_limits_A)
         applied = min(max(u, low), high)
-        if applied == u:  # conditional integration: hold the integral while the command is clamped
+        on_rail, rail = False, self.rail
+        if rail is not None:
+            voltage = float(rail.C_V @ x) + rail.D_V * applied
+            clipped = min(max(voltage, rail.limits_V[0]), rail.limits_V[1])
+            on_rail = clipped != voltage
+        self.integrating = applied == u and not on_rail  # conditional integration: hold while either is clamped
+        if self.integrating:
             self.integral += self.dt * (r - y)
         self.x_pred = self._A @ x + self._B * applied
+        if rail is not None and on_rail:  # the filter predicts with the voltage the rail lets through
+            self.x_pred = self.x_pred + rail.G * (clipped - voltage)
         return self.operating_current_A + float(u)
 
     def linear_system(self):

@@ -1,4 +1,4 @@
-"""The built-in controllers' parameters and factories (the registry's ``eimc``, ``piv``, ``imc``, ``lqr``).
+"""The built-in controllers' parameters and factories (the registry's ``eimc``, ``piv``, ``imc``, ``lqr``, ``mpc``).
 
 Each factory takes its validated parameters and the :class:`sim.design.DesignPlant` and
 designs on the twin's own linearisation, as any user's controller would.
@@ -8,15 +8,18 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pydantic import BaseModel, Field
 
 from maglev.controllers.base import DESIGN_GAP_M
 from maglev.controllers.eimc import EIMC, PAPER_K2_THETA_S, PAPER_THETA_S, design_eimc, model_from_linearization
 from maglev.controllers.imc import ConventionalIMC
-from maglev.controllers.lqr import LQR, design_lqr
+from maglev.controllers.lqr import LQR, VoltageRail, design_lqr
+from maglev.controllers.mpc import MPC, design_mpc
 from maglev.controllers.piv import PIV, design_piv
 from maglev.sim.design import DesignPlant
 from maglev.sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
+from maglev.sim.linear import chain_force_input, chain_voltage_input
 from maglev.sim.registry import PARAMS_ATTRIBUTE
 from maglev.twin.sensor import SensorParams
 
@@ -82,6 +85,29 @@ class LQRParams(_DesignGap):
         None, le=1.0, description="σ of the measurement noise [mm]; none: the sensor's noise and the ADC's quantisation"
     )
     include_command_delay: bool = Field(True, description="the chain model includes the run's added command delay")
+    voltage_anti_windup: bool = Field(
+        True,
+        description="the integral holds while the predicted voltage is on the ±24 V rail, and the filter "
+        "predicts with the voltage the rail allows",
+    )
+
+
+class MPCParams(_DesignGap):
+    """The MPC's weights (Bryson's rule), horizon and estimator noise model (``controllers/mpc.py``)."""
+
+    design_gap_mm: GapMM = Field(9.0, description="the gap the chain model is linearised at [mm] (the set-point)")
+    gap_error_mm: Positive = Field(0.5, le=14.0, description="the gap error weighted as one unit of cost [mm]")
+    current_A: Positive = Field(0.3, le=3.0, description="the command deviation weighted as one unit [A]")
+    horizon_blocks: int = Field(30, ge=1, le=200, description="the horizon's number of blocks")
+    block_samples: int = Field(4, ge=1, le=50, description="control periods a block holds the command for")
+    process_noise_A: Positive = Field(0.02, le=10.0, description="σ of the Kalman filter's input noise [A]")
+    disturbance_noise_A: Positive = Field(
+        0.0005, le=1.0, description="σ of the force disturbance's step each period, as coil current [A] (offset-free)"
+    )
+    measurement_noise_mm: Positive | None = Field(
+        None, le=1.0, description="σ of the gap's measurement noise [mm]; none: the sensor's noise and the ADC's"
+    )
+    include_command_delay: bool = Field(True, description="the chain model includes the run's added command delay")
 
 
 def eimc(params: EIMCParams, plant: DesignPlant) -> EIMC:
@@ -130,12 +156,7 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     """LQR + integral + Kalman filter on the chain model at the design gap (``maglev linearize --chain``)."""
     gap = params.design_gap_mm * 1e-3
     chain = plant.chain(gap, include_delay=params.include_command_delay)
-    sensor = SensorParams()
-    noise_m = (
-        params.measurement_noise_mm * 1e-3
-        if params.measurement_noise_mm is not None
-        else math.hypot(sensor.noise_std_m, sensor.count_m / math.sqrt(12))
-    )
+    noise_m = _gap_noise_m(params.measurement_noise_mm)
     design = design_lqr(
         chain.A,
         chain.B,
@@ -147,11 +168,74 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
         process_noise_A=params.process_noise_A,
         measurement_noise_m=noise_m,
     )
-    return LQR(design, gap, plant.equilibrium_current_A(gap))
+    rail = None
+    if params.voltage_anti_windup:
+        both = plant.chain(gap, include_delay=params.include_command_delay, outputs=("gap_m", "voltage_V"))
+        lin, limits = plant.linearization(gap), plant.chain_limits(gap)
+        delay = plant.command_delay_samples if params.include_command_delay else 0
+        rail = VoltageRail(
+            C_V=np.asarray(both.C, dtype=float)[1],
+            D_V=float(np.asarray(both.D)[1, 0]),
+            G=chain_voltage_input(lin.A, lin.B, plant.dt, delay),
+            limits_V=limits.voltage_deviation_V,
+        )
+    return LQR(design, gap, plant.equilibrium_current_A(gap), rail=rail)
+
+
+def _gap_noise_m(noise_mm: float | None) -> float:
+    """σ of the gap measurement [m]: given, or the sensor's noise and the ADC's quantisation q/√12."""
+    sensor = SensorParams()
+    return noise_mm * 1e-3 if noise_mm is not None else math.hypot(sensor.noise_std_m, sensor.count_m / math.sqrt(12))
+
+
+#: each chain state's typical size, by its unit (``sim.linear.CHAIN_STATES``), for the MPC's solver
+_STATE_SCALES = {"gap_m": 1e-3, "velocity_m_s": 0.03, "pi_integral_V": 10.0}
+
+
+def mpc(params: MPCParams, plant: DesignPlant) -> MPC:
+    """The constrained MPC on the chain with its gap, current and voltage outputs at the design gap,
+    the current box and the rail from ``DesignPlant.chain_limits``."""
+    gap = params.design_gap_mm * 1e-3
+    chain = plant.chain(gap, include_delay=params.include_command_delay, outputs=("gap_m", "current_A", "voltage_V"))
+    limits = plant.chain_limits(gap)
+    lin = plant.linearization(gap)
+    delay = plant.command_delay_samples if params.include_command_delay else 0
+    current_count_A = SensorParams().lsb_V / plant.params.sense_resistance_ohm
+    design = design_mpc(
+        chain.A,
+        chain.B,
+        chain.C,
+        chain.D,
+        plant.dt,
+        voltage_input=chain_voltage_input(lin.A, lin.B, plant.dt, delay),
+        disturbance_input=chain_force_input(lin.A, plant.dt, delay),
+        state_scales=[_STATE_SCALES.get(name, 1.0) for name in chain.state_labels],
+        operating_current_A=limits.operating_current_A,
+        operating_voltage_V=limits.operating_voltage_V,
+        voltage_limits_V=limits.voltage_V,
+        current_limits_A=limits.current_command_A,
+        gap_error_m=params.gap_error_mm * 1e-3,
+        current_A=params.current_A,
+        horizon=params.horizon_blocks,
+        block=params.block_samples,
+        process_noise_A=params.process_noise_A,
+        disturbance_noise_A=params.disturbance_noise_A,
+        measurement_noise_m=_gap_noise_m(params.measurement_noise_mm),
+        current_noise_A=current_count_A / math.sqrt(12),
+    )
+    # a reading within 0.05 mm of the post's (ADC noise included) is the ball on it
+    post_gap_m = plant.params.on_post_gap_m - 5e-5
+    return MPC(design, gap, limits.operating_current_A, limits.operating_voltage_V, post_gap_m)
 
 
 # Each factory's parameter schema, as the registry reads it (``factory.Params``).  Set with
 # setattr: a type checker does not model attributes added to a function.
-for _factory, _params in ((eimc, EIMCParams), (piv, PIVParams), (imc, IMCParams), (lqr, LQRParams)):
+for _factory, _params in (
+    (eimc, EIMCParams),
+    (piv, PIVParams),
+    (imc, IMCParams),
+    (lqr, LQRParams),
+    (mpc, MPCParams),
+):
     setattr(_factory, PARAMS_ATTRIBUTE, _params)
 del _factory, _params

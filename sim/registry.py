@@ -2,7 +2,7 @@
 
 A run names its controller by one string:
 
-- a built-in (``eimc``, ``piv``, ``imc``, ``lqr``);
+- a built-in (``eimc``, ``piv``, ``imc``, ``lqr``, ``mpc``);
 - a name installed through the ``maglev.controllers`` entry-point group, whose value is
   ``module:attr`` (a user's package adds to the registry by installing itself);
 - ``module:attr`` directly, for a controller that is importable but not installed.
@@ -58,6 +58,10 @@ BUILTIN = {
     "lqr": (
         "maglev.sim.builtin:lqr",
         "discrete LQR + integral action + steady-state Kalman filter on the chain model (beyond the paper)",
+    ),
+    "mpc": (
+        "maglev.sim.builtin:mpc",
+        "constrained linear MPC on the named chain: the 0–3 A box and the ±24 V rail, OSQP (beyond the paper)",
     ),
 }
 

@@ -37,21 +37,52 @@ class Opaque:
         return self._inner.step(t_s, ref_m, gap_meas_m)
 
 
+class OpaqueMeasuring(Opaque):
+    """A built-in law that measures the current, behind dt, reset() and its five-argument step()."""
+
+    measures_current = True
+
+    def step(self, t_s, ref_m, gap_meas_m, current_meas_A, voltage_V):
+        return self._inner.step(t_s, ref_m, gap_meas_m, current_meas_A, voltage_V)
+
+
+class Recording:
+    """PIV that measures the current: it records every step's arguments (``seen``)."""
+
+    measures_current = True
+
+    def __init__(self, params, plant):
+        from maglev.sim.builtin import PIVParams, piv
+
+        self._inner = piv(PIVParams(), plant)
+        self.dt = plant.dt
+        self.seen = []
+
+    def reset(self, initial_gap_m=None):
+        self._inner.reset(initial_gap_m)
+
+    def step(self, t_s, ref_m, gap_meas_m, current_meas_A, voltage_V):
+        self.seen.append((t_s, gap_meas_m, current_meas_A, voltage_V))
+        return self._inner.step(t_s, ref_m, gap_meas_m)
+
+
 def opaque(name):
     """A factory of (params, plant) for the built-in ``name``, hidden behind ``Opaque``."""
+    from maglev.controllers.base import measures_current
     from maglev.sim import registry
 
     spec = registry.resolve(name)
 
     def factory(params, plant):
-        return Opaque(spec.factory(params, plant))
+        inner = spec.factory(params, plant)
+        return OpaqueMeasuring(inner) if measures_current(inner) else Opaque(inner)
 
     factory.Params = spec.params
     factory.label = f"opaque {name}"
     return factory
 
 
-opaque_piv, opaque_lqr, opaque_eimc = opaque("piv"), opaque("lqr"), opaque("eimc")
+opaque_piv, opaque_lqr, opaque_eimc, opaque_mpc = opaque("piv"), opaque("lqr"), opaque("eimc"), opaque("mpc")
 
 
 class FullCurrent:
