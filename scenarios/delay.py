@@ -15,6 +15,8 @@ largest |z|.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from maglev.scenarios.metrics import peak_to_peak, rms
@@ -73,14 +75,35 @@ SCENARIO = Scenario(
 SEARCH_LIMIT_MS = 40.0
 
 
-def max_stable_delay_ms(config: RunConfig, limit_ms: float = SEARCH_LIMIT_MS) -> float | None:
-    """The largest added delay (whole samples, model delay updated) for which the linearised
-    loop at the set-point is stable; None if even no added delay is unstable."""
+def max_stable_delay_ms(
+    config: RunConfig, limit_ms: float = SEARCH_LIMIT_MS, on_try: Callable[[float, bool], None] | None = None
+) -> float | None:
+    """The largest added delay (whole samples, model delay updated) up to ``limit_ms`` for which
+    the linearised loop at the set-point is stable; None if even no added delay is.
+
+    Bisection over the whole samples 0 … n_max, on the assumption that stability is monotone in
+    the delay (stable up to a limit, unstable beyond): every loop here loses its phase margin as
+    the delay grows, and ``benchmarks/bench_delay_search.py`` checks it sample by sample for the
+    built-ins.  About log₂(n_max) + 2 loops are evaluated instead of up to n_max + 1 (6 of 41 at
+    1 kHz), each once; ``on_try(delay_ms, stable)`` is told of each."""
     step_ms = 1e3 / config.rate_hz
-    best = None
-    for n in range(int(limit_ms / step_ms) + 1):
+
+    def stable(n: int) -> bool:
         delay = n * step_ms
-        if not linear_stability(config.with_overrides({"delay_ms": delay}))["linear_stable"]:
-            break
-        best = delay
-    return best
+        verdict = bool(linear_stability(config.with_overrides({"delay_ms": delay}))["linear_stable"])
+        if on_try is not None:
+            on_try(delay, verdict)
+        return verdict
+
+    low, high = 0, int(limit_ms / step_ms + 1e-9)
+    if not stable(low):
+        return None
+    if stable(high):
+        return high * step_ms
+    while high - low > 1:  # low stable, high unstable
+        middle = (low + high) // 2
+        if stable(middle):
+            low = middle
+        else:
+            high = middle
+    return low * step_ms

@@ -69,7 +69,7 @@ class Scenario:
                 f"controller = {asked!r}: scenario {self.name!r} runs no position controller "
                 f"({self.fixed_controller}); choose another scenario"
             )
-        out = self._configs(overrides, labelled="plain" if against else "")
+        out = self._configs(overrides, labelled="" if self.fixed_controller else "main")
         shared = {
             key: value
             for key, value in overrides.items()
@@ -82,8 +82,9 @@ class Scenario:
         return out
 
     def _configs(self, overrides: dict[str, Any], labelled: str) -> list[tuple[Variant, RunConfig]]:
-        """The variants with ``overrides``; ``labelled``: "" keeps their labels, "plain" names
-        the plain run by its controller, "all" names every run by its controller."""
+        """The variants with ``overrides``; ``labelled``: "" keeps their labels, "main" names
+        each run by its controller too where its variant does not choose the controller (the
+        slug kept: claims find runs by it), "all" names every run by its controller, slug included."""
         out: list[tuple[Variant, RunConfig]] = []
         used: set[str] = set()
         for variant in self.variants:
@@ -93,8 +94,10 @@ class Scenario:
             used |= set(kept)
             if variant.overrides and not _still_set(variant.overrides, varied, overrides):
                 variant = Variant("run")  # the user's settings left nothing of this variant
-            if labelled == "all" or (labelled == "plain" and variant.slug == "run"):
+            if labelled == "all":
                 variant = _by_controller(variant, config)
+            elif labelled == "main" and "controller" not in variant.overrides:
+                variant = dataclasses.replace(variant, label=_by_controller(variant, config).label)
             if all(config != seen for _, seen in out):
                 out.append((variant, config))
         unused = set(overrides) - used

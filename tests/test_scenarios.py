@@ -83,13 +83,15 @@ def test_regulatory_returns_to_the_set_point(quick_results):
 def test_lambda_comparison_in_one_test(maglev_scenario):
     outcome = maglev_scenario("regulatory", ideal_sensor=True, **registry.get("regulatory").quick)
     labels = [run_.label for run_ in outcome.runs]
-    assert labels == ["λ = 0.17 s", "λ = 0.2 s"]
+    assert labels == ["EIMC, λ = 0.17 s", "EIMC, λ = 0.2 s"]  # each run named by its controller too
     combined = outcome.combined
     assert combined["smaller_iae"] in labels and combined["smaller_peak_deviation"] in labels
     expected = combined["smaller_iae"] if combined["smaller_iae"] == combined["smaller_peak_deviation"] else "neither"
     assert combined["better_rejection"] == expected
     # eq. (15): the slower IMC filter removes the disturbance more slowly
-    assert outcome["λ = 0.2 s"].metrics["recovery_time_s"] > outcome["λ = 0.17 s"].metrics["recovery_time_s"]
+    assert (
+        outcome["EIMC, λ = 0.2 s"].metrics["recovery_time_s"] > outcome["EIMC, λ = 0.17 s"].metrics["recovery_time_s"]
+    )
 
 
 def test_lambda_means_nothing_to_piv(maglev_scenario):
@@ -119,7 +121,7 @@ def test_cps_of_a_pure_sine_sits_at_its_frequency():
 def test_delay_scenario_reports_the_lost_ball_with_its_time():
     outcome = run_scenario(quick(registry.get("delay")), progress=False)
     by = {v.label: (r, m) for v, r, m in outcome.runs}
-    result, metrics = by["30 ms added"]
+    result, metrics = by["EIMC, 30 ms added"]
     # 30 ms is 1.7·τ₁: the linearised loop is unstable, and the twin says so
     assert metrics["linear_stable"] is False
     assert result.outcome.status.value != "ok" and metrics["lost_at_s"] is not None

@@ -5,12 +5,16 @@ Writes into OUT (``--out``, or a fresh ``runs/report/<UTC time>/``; all or nothi
 ``write_report``): ``results.md`` (the claims table and each section's numbers with units),
 ``results.json`` (every number) and ``figures/`` (Figs. 6–10 equivalents, the analysis, the
 delay map).  Measuring (``measure``), judging (``claims``) and writing (``render``) are apart.
-On a terminal a progress bar shows the step in progress and how many are done.
+On a terminal a progress bar shows the step in progress, how many are done, the time it has
+taken (its clock moves while a step works) and what the step is doing (its runs, loops and sweep
+points counted).  A loop without ``linear_system()`` is identified once for all the steps that
+ask for it (``sim.analysis.identifications``); ``--quick`` identifies on shorter records.
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,6 +23,7 @@ from maglev.figures import analysis_figures, cps_figure, scenario_figure
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.report import claims as judge
 from maglev.report import measure, render
+from maglev.sim.analysis import identifications
 from maglev.sim.registry import resolve
 from maglev.sweep.figure import map_figure
 
@@ -66,23 +71,25 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
         resolve(name)  # a bad name stops here, before anything runs
     extra = tuple(dict.fromkeys(measure.BEYOND + requested))
     data: ReportData = {"quick": quick_mode, "requested": requested, "controllers": measure.PAPER + extra}
-    with _steps(progress and sys.stderr.isatty()) as step:
+    samples = measure.QUICK_IDENTIFICATION_SAMPLES if quick_mode else None
+    with _steps(progress and sys.stderr.isatty()) as step, identifications(samples):
+        note = step.note
         step()
-        data["scenarios"] = measure.experiments(quick_mode, extra)
+        data["scenarios"] = measure.experiments(quick_mode, extra, note=note)
         data["servo_prediction_mm"] = measure.servo_prediction_mm(data["scenarios"]["servo"])
         step()
-        data["specifications"] = measure.specifications(quick_mode, extra)
+        data["specifications"] = measure.specifications(quick_mode, extra, note=note)
         step()
-        data["analysis"], eimc_analysis = measure.analysis_rows(extra)
+        data["analysis"], eimc_analysis = measure.analysis_rows(extra, note=note)
         step()
         data["k2"] = measure.k2_comparison(quick_mode)
         step()
         base = data["scenarios"]["delay"].runs[0][1].config.with_overrides({"delay_ms": 0.0})
-        data["delay_limits"] = measure.delay_limits(base, extra, search_iterations=60 if quick_mode else 200)
+        data["delay_limits"] = measure.delay_limits(base, extra, search_iterations=60 if quick_mode else 200, note=note)
         step()
-        data["delay_map"] = measure.delay_map(quick_mode, extra)
+        data["delay_map"] = measure.delay_map(quick_mode, extra, note=note)
         step()
-        data["mismatch"] = measure.mismatch(quick_mode, extra)
+        data["mismatch"] = measure.mismatch(quick_mode, extra, note=note)
         step()
         claims = judge.paper_claims(data)
         table = judge.comparison_table(data)
@@ -145,10 +152,16 @@ def _json(data: ReportData, claims: list, table: list, verdicts: list, specs: li
 
 
 class _steps:
-    """A context whose call marks the next of ``STEPS`` as in progress (a tqdm bar on stderr)."""
+    """A context whose call marks the next of ``STEPS`` as in progress and whose ``note(text)``
+    says what that step is doing (a tqdm bar on stderr, redrawn every second so that its clock
+    moves while a step works)."""
+
+    REDRAW_S = 1.0
 
     def __init__(self, enabled: bool):
         self.enabled, self.bar, self.index = enabled, None, -1
+        self._stop = threading.Event()
+        self._redraw: threading.Thread | None = None
 
     def __enter__(self):
         if self.enabled:
@@ -161,7 +174,14 @@ class _steps:
                 file=sys.stderr,
                 bar_format="report: {n_fmt}/{total_fmt} {bar} {elapsed} · {desc}",
             )
+            self._redraw = threading.Thread(target=self._keep_redrawing, name="report-progress", daemon=True)
+            self._redraw.start()
         return self
+
+    def _keep_redrawing(self) -> None:
+        while not self._stop.wait(self.REDRAW_S):
+            if self.bar is not None:
+                self.bar.refresh()
 
     def __call__(self) -> None:
         self.index += 1
@@ -170,7 +190,15 @@ class _steps:
                 self.bar.update(1)
             self.bar.set_description_str(STEPS[self.index])
 
+    def note(self, text: str) -> None:
+        """What the step in progress is doing now (``STEPS[i] · text``)."""
+        if self.bar is not None:
+            self.bar.set_description_str(f"{STEPS[self.index]} · {text}")
+
     def __exit__(self, *exc):
+        self._stop.set()
+        if self._redraw is not None:
+            self._redraw.join()
         if self.bar is not None:
             self.bar.close()
         return False

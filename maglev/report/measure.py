@@ -9,6 +9,7 @@ table, the delay map and the Monte-Carlo mismatch.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, TypedDict
 
 import numpy as np
@@ -30,9 +31,21 @@ from maglev.twin.quantities import select
 #: the paper's own comparisons: EIMC (the scenarios' default) against PIV
 PAPER = ("eimc", "piv")
 #: controllers the report adds beyond the paper's
-BEYOND = ("lqr",)
+BEYOND = ("lqr", "mpc")
 #: the paper's experiments, and which controllers each runs besides its own
 AGAINST = {"servo": (), "regulatory": ("piv",), "delay": (), "compare": (), "imc-unstable": ()}
+
+#: the identification record of ``--quick`` [samples]: 8.2 s at 1 kHz, a quarter of the full
+#: 2¹⁵; a stable loop's impulse response must fall below 1e-6 of its peak within it, so modes
+#: slower than ln(10⁶)/8.2 s ≈ 1.7 rad/s count as not stable (the built-ins' slowest is 3 rad/s)
+QUICK_IDENTIFICATION_SAMPLES = 2**13
+
+Note = Callable[[str], None]
+
+
+def _quiet(text: str) -> None:
+    """A ``note`` that shows nothing."""
+
 
 #: Monte-Carlo mismatch spread: (setting, ± fraction), ``twin.quantities``' randomisable rows
 MISMATCH = {q.name: q.spread for q in select(randomisable=True)}
@@ -54,26 +67,52 @@ class ReportData(TypedDict, total=False):
     mismatch: dict[str, Any]
 
 
-def experiments(quick_mode: bool, extra: tuple[str, ...], progress: bool = False) -> dict[str, ScenarioResult]:
+class _RunCounter:
+    """``on_run`` for ``run_scenario`` that notes "k/n runs · the scenario's variant" as each ends."""
+
+    def __init__(self, total: int, note: Note):
+        self.total, self.done, self.note = total, 0, note
+
+    def __call__(self, name: str):
+        def on_run(variant, result, metrics) -> None:
+            self.done += 1
+            self.note(f"{self.done}/{self.total} runs · {name} {variant.label}")
+
+        return on_run
+
+
+def experiments(
+    quick_mode: bool, extra: tuple[str, ...], progress: bool = False, note: Note = _quiet
+) -> dict[str, ScenarioResult]:
     """Every scenario of the paper; the comparisons with ``extra`` controllers added."""
-    results = {}
+    plan = {}
     for name, against in AGAINST.items():
         scenario = registry.get(name)
-        against = against + (extra if name in ("regulatory", "delay", "compare") else ())
-        results[name] = run_scenario(quick(scenario) if quick_mode else scenario, progress=progress, against=against)
-    return results
+        plan[name] = (quick(scenario) if quick_mode else scenario, against + (extra if name in COMPARED else ()))
+    counter = _RunCounter(sum(len(s.configs(None, a)) for s, a in plan.values()), note)
+    return {
+        name: run_scenario(scenario, progress=progress, against=against, on_run=counter(name))
+        for name, (scenario, against) in plan.items()
+    }
 
 
-def specifications(quick_mode: bool, extra: tuple[str, ...]) -> dict:
+#: the paper's experiments every controller beyond it joins
+COMPARED = ("regulatory", "delay", "compare")
+
+
+def specifications(quick_mode: bool, extra: tuple[str, ...], note: Note = _quiet) -> dict:
     """Quanser's lab checks: the step scenario (raw edges, every controller; PIV slew-limited too),
     the current loop's step, and the linear predictions that explain them (``scenarios.specs``)."""
     step = registry.get("step")
     step = quick(step) if quick_mode else step
     piv = step.base.with_overrides({"controller": "piv"})
+    slewed = {"controller": "piv", "slew_limit": True}
+    current = registry.get("current-step")
+    counter = _RunCounter(len(step.configs(None, extra)) + 1 + len(current.configs()), note)
     return {
-        "step": run_scenario(step, progress=False, against=extra),
-        "step_slew_limited": run_scenario(step, {"controller": "piv", "slew_limit": True}, progress=False),
-        "current_step": run_scenario(registry.get("current-step"), progress=False),
+        "step": run_scenario(step, progress=False, against=extra, on_run=counter("step")),
+        "step_slew_limited": run_scenario(step, slewed, progress=False, on_run=counter("step, slew-limited")),
+        "current_step": run_scenario(current, progress=False, on_run=counter("current-step")),
         "current_loop_linear": current_loop_steps(design_plant(piv.rate_hz)),
         "piv_linear": piv_steps(piv, 2 * step.base.square_amplitude_mm),
     }  # an edge spans ± the amplitude
@@ -96,7 +135,7 @@ def servo_prediction_mm(result: ScenarioResult) -> float:
     return float(np.ptp(predicted_error_m(run_result)[tracking]) * 1e3)
 
 
-def analysis_rows(extra: tuple[str, ...]):
+def analysis_rows(extra: tuple[str, ...], note: Note = _quiet):
     """``maglev analyze`` at the 9 mm set-point for each controller (the EIMC at both λ's):
     (rows of JSON numbers, the EIMC's Analysis for its figures)."""
     cases: list[tuple[str | None, dict[str, Any]]] = [
@@ -106,8 +145,9 @@ def analysis_rows(extra: tuple[str, ...]):
     ]
     cases += [(None, {"controller": name}) for name in extra]
     rows, eimc = [], None
-    for label, overrides in cases:
+    for i, (label, overrides) in enumerate(cases):
         config = RunConfig().with_overrides(overrides)
+        note(f"{i + 1}/{len(cases)} loops · {label or config.controller_label}")
         result = analyze(config)
         rows.append(result.summary() | {"label": label or config.controller_label, "controller": config.controller})
         if label == "EIMC, λ = 0.2 s":
@@ -144,18 +184,43 @@ def k2_comparison(quick_mode: bool) -> dict:
     return out
 
 
-def delay_limits(base: RunConfig, extra: tuple[str, ...], search_iterations: int) -> dict:
-    """The largest stable added delay of each controller's linearised loop, and the EIMC's
-    most stable re-tuning of K2 and λ at 20 and 30 ms."""
-    largest = {name: delay.max_stable_delay_ms(base.with_overrides({"controller": name})) for name in PAPER + extra}
+def delay_limits(base: RunConfig, extra: tuple[str, ...], search_iterations: int, note: Note = _quiet) -> dict:
+    """The largest stable added delay of each controller's linearised loop (bisected:
+    ``scenarios.delay.max_stable_delay_ms``), and the EIMC's most stable re-tuning of K2 and λ at
+    20 and 30 ms; ``tried`` the delays each search evaluated, in its order, with their verdicts."""
+    largest, tried = {}, {}
+    names = PAPER + extra
+    for i, name in enumerate(names):
+        config = base.with_overrides({"controller": name})
+        mine: list[dict[str, Any]] = []
+
+        def on_try(delay_ms: float, stable: bool, label=config.controller_label, mine=mine, i=i) -> None:
+            mine.append({"delay_ms": delay_ms, "stable": stable})
+            verdict = "stable" if stable else "unstable"
+            note(f"{i + 1}/{len(names)} controllers · {label}: {delay_ms:g} ms {verdict} ({len(mine)} loops)")
+
+        largest[name] = delay.max_stable_delay_ms(config, on_try=on_try)
+        tried[name] = mine
+    note("the EIMC re-tuned at 20 and 30 ms")
     searches = {
         f"{d:g}": most_stable_eimc(base.with_overrides({"delay_ms": d}), max_iterations=search_iterations)
         for d in (20.0, 30.0)
     }
-    return {"largest_stable_delay_ms": largest, "retuned": searches, "setpoint_mm": base.setpoint_mm}
+    return {"largest_stable_delay_ms": largest, "tried": tried, "retuned": searches, "setpoint_mm": base.setpoint_mm}
 
 
-def delay_map(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None) -> dict:
+def _point_counter(total: int, what: str, note: Note):
+    """``on_point`` for ``run_sweep`` that notes "k/n points · what" as each finishes."""
+    done = [0]
+
+    def on_point(index: int, rows: list[dict]) -> None:
+        done[0] += 1
+        note(f"{done[0]}/{total} points · {what}")
+
+    return on_point
+
+
+def delay_map(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None, note: Note = _quiet) -> dict:
     """The delay × λ stability map of servo tracking, every controller, on local processes,
     ``batch`` points a task (None: ``maglev sweep --batch auto``'s choice)."""
     delays = [0.0, 4.0, 8.0, 12.0] if quick_mode else [0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0]
@@ -167,8 +232,9 @@ def delay_map(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None
     base = {"duration_s": 4.0 if quick_mode else 10.0}
     points = sweep_points(registry.get("delay"), base, grid_points(grid))
     executor, _ = make_executor()
+    on_point = _point_counter(len(points), "delay × λ", note)
     with executor:
-        rows = run_sweep("delay", base, points, executor, progress=False, batch=batch)
+        rows = run_sweep("delay", base, points, executor, progress=False, batch=batch, on_point=on_point)
     kept: dict[str, float] = {}
     for row in rows:
         if RunStatus(row["status"]).ok:
@@ -181,15 +247,16 @@ def delay_map(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None
     }
 
 
-def mismatch(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None) -> dict:
+def mismatch(quick_mode: bool, extra: tuple[str, ...], batch: int | None = None, note: Note = _quiet) -> dict:
     """Monte-Carlo plant mismatch (controllers designed on the nominal model), every controller,
     ``batch`` points a task (None: automatic)."""
     draws = monte_carlo_points(6 if quick_mode else 24, MISMATCH, registry.get("servo").base, seed=0)
     points = [g | d for g in grid_points({"controller": list(PAPER + extra)}) for d in draws]
     executor, _ = make_executor()
+    on_point = _point_counter(len(points), "Monte-Carlo plants", note)
     with executor:
         base = {"duration_s": 6.0 if quick_mode else 15.0}
-        rows = run_sweep("servo", base, points, executor, progress=False, batch=batch)
+        rows = run_sweep("servo", base, points, executor, progress=False, batch=batch, on_point=on_point)
     for row in rows:
         row["liftable"] = liftable(row)
     summary = {}

@@ -162,7 +162,39 @@ def spec_section(claims: list[dict], specs: dict) -> list[str]:
                     ]
                 )
     lines += _table(["loop", "model", "overshoot", "peak time", "2 % settling"], rows)
-    return lines + ["", "![step](figures/fig_step.png)"]
+    return lines + [""] + step_table(specs["step"]) + ["", "![step](figures/fig_step.png)"]
+
+
+def step_table(result) -> list[str]:
+    """The step test (``maglev run step``) of every compared controller: each edge direction's
+    overshoot and 2 % settling (up: the gap shrinks, the ball rises), the peak current and
+    whether the voltage reached the rail."""
+    first = result.runs[0][1]
+    config = first.config
+    lines = [
+        f"The step test for every controller: ±{config.square_amplitude_mm:g} mm about {config.setpoint_mm:g} mm, "
+        "the edges unshaped (up: the ball rises); overshoot and 2 % settling averaged over each direction's edges; "
+        f"whether the amplifier's voltage reached its ±{first.voltage_limit_V:g} V rail.",
+        "",
+    ]
+    rows = []
+    for variant, run_result, m in result.runs:
+        if not run_result.outcome.status.ok:
+            rows.append([variant.label, run_result.outcome.status.value, "—", "—", "—", "—", "—"])
+            continue
+        rows.append(
+            [
+                variant.label,
+                _num(m["up_overshoot_pct"], ".1f", " %"),
+                seconds(m["up_settling_time_s"]),
+                _num(m["down_overshoot_pct"], ".1f", " %"),
+                seconds(m["down_settling_time_s"]),
+                _num(m["peak_current_A"], ".3f", " A"),
+                "yes" if m["voltage_saturated"] else "no",
+            ]
+        )
+    header = ["controller", "up: overshoot", "up: settling", "down: overshoot", "down: settling", "peak current"]
+    return lines + _table(header + ["voltage on the rail"], rows)
 
 
 def analysis_section(rows: list[dict]) -> list[str]:
