@@ -68,3 +68,43 @@ def test_the_k2_rule_solves_eq_17_only_within_the_grid_resolution_of_the_optimum
     step = claims._grid_resolution().value / 100
     assert claims.assess(claims.K2, _k2_data(1.0 + step / 2, 1.0))["verdict"] == "reproduced"
     assert claims.assess(claims.K2, _k2_data(1.0 + 2 * step, 1.0))["verdict"] == "not reproduced"
+
+
+def _step_run(label: str, status: str = "ok", **metrics):
+    from maglev.sim.status import RunStatus
+
+    config = RunConfig(reference="square", setpoint_mm=6.0, square_amplitude_mm=1.0)
+    outcome = SimpleNamespace(status=RunStatus(status))
+    return (Variant(label), SimpleNamespace(config=config, outcome=outcome, voltage_limit_V=24.0), metrics)
+
+
+def test_the_step_table_has_a_row_per_controller_with_both_directions():
+    from maglev.report.render import step_table
+
+    runs = [
+        _step_run(
+            "MPC",
+            up_overshoot_pct=7.25,
+            up_settling_time_s=0.14,
+            down_overshoot_pct=0.54,
+            down_settling_time_s=0.1075,
+            peak_current_A=1.33,
+            voltage_saturated=True,
+        ),
+        _step_run(
+            "EIMC",
+            up_overshoot_pct=0.4,
+            up_settling_time_s=None,
+            down_overshoot_pct=0.4,
+            down_settling_time_s=0.738,
+            peak_current_A=1.046,
+            voltage_saturated=False,
+        ),
+        _step_run("LOST", status="hit_magnet"),
+    ]
+    lines = step_table(SimpleNamespace(runs=runs))
+    text = "\n".join(lines)
+    assert "±1 mm about 6 mm" in text and "±24 V rail" in text
+    assert "| MPC | 7.2 % | 0.140 s | 0.5 % | 0.107 s | 1.330 A | yes |" in lines
+    assert "| EIMC | 0.4 % | not recovered | 0.4 % | 0.738 s | 1.046 A | no |" in lines
+    assert "| LOST | hit_magnet | — | — | — | — | — |" in lines

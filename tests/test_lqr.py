@@ -37,7 +37,8 @@ def test_a_bumpless_start_commands_the_equilibrium_current(lqr):
 
 
 def test_the_integral_holds_while_the_command_is_clamped():
-    controller = build_controller(RunConfig(controller="lqr"))
+    controller = build_controller(RunConfig(controller="lqr", controller_params={"voltage_anti_windup": False}))
+    assert controller.rail is None
     controller.reset(0.009)
     clamped = 0
     for _ in range(20):  # a measurement 4 mm off the reference drives the command out of 0–3 A
@@ -52,6 +53,50 @@ def test_the_integral_holds_while_the_command_is_clamped():
     controller.reset(0.009)
     controller.step(0.0, 0.009, 0.00901)  # a small error, inside the limits: it integrates
     assert controller.integral == pytest.approx(-1e-3 * 1e-5)
+
+
+def _predicted_voltage_V(controller, t_s, ref_m, gap_meas_m):
+    """V̂ = V_0 + C_V·x̂[k|k] + D_V·sat(u): what the step's rail check sees (the absolute voltage)."""
+    x = controller.x_pred + controller._M * (
+        gap_meas_m - controller.operating_gap_m - controller._C @ controller.x_pred
+    )
+    r = ref_m - controller.operating_gap_m
+    u = controller._Nu * r - controller._Kx @ (x - controller._Nx * r) - controller._Kq * controller.integral
+    low, high = (limit - controller.operating_current_A for limit in controller.current_limits_A)
+    rail = controller.rail
+    operating_V = design_plant(1000.0).chain_limits(controller.operating_gap_m).operating_voltage_V
+    return operating_V + float(rail.C_V @ x) + rail.D_V * min(max(u, low), high)
+
+
+def test_the_integral_holds_while_the_predicted_voltage_is_on_the_rail():
+    """A 1 mm step of the reference: the command stays inside 0–3 A, but the voltage it asks
+    of the amplifier is past ±24 V for a few periods, and there the integral holds."""
+    controller = build_controller(RunConfig(controller="lqr"))
+    controller.reset(0.009)
+    on_rail = held = 0
+    for k in range(30):
+        before = controller.integral
+        beyond = abs(_predicted_voltage_V(controller, k * 1e-3, 0.010, 0.009)) > 24.0
+        command = controller.step(k * 1e-3, 0.010, 0.009)
+        assert 0.0 <= command <= 3.0
+        on_rail += beyond
+        if beyond:
+            held += controller.integral == before
+        else:
+            assert controller.integral == pytest.approx(before + 1e-3 * 1e-3)
+    assert on_rail > 0 and held == on_rail
+
+
+def test_the_rail_changes_nothing_where_it_does_not_bind():
+    """Small signals never reach ±24 V: with and without the rail's anti-windup, the same commands."""
+    with_rail = build_controller(RunConfig(controller="lqr"))
+    without = build_controller(RunConfig(controller="lqr", controller_params={"voltage_anti_windup": False}))
+    rng = np.random.default_rng(0)
+    for controller in (with_rail, without):
+        controller.reset(0.009)
+    for k in range(200):
+        y = 0.009 + 1e-6 * rng.normal()  # at 9 mm the rail is 9.9 V above V_0: larger noise reaches it
+        assert with_rail.step(k * 1e-3, 0.009, y) == without.step(k * 1e-3, 0.009, y)
 
 
 def test_it_declares_itself_and_its_parameters():

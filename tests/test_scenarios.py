@@ -296,3 +296,21 @@ def test_a_built_in_name_cannot_be_registered_over():
 
     with pytest.raises(ConfigError, match="scenario name = 'servo'"):
         registry.register_scenario(registry.get("step"), "servo")
+
+
+def test_every_run_is_named_by_its_controller():
+    """With --against, the main controller's variants carry its name as the others do; a single
+    run is its controller's column, not "run"; slugs stay what the claims find runs by."""
+    delay = registry.get("delay")
+    configs = delay.configs({"controller": "mpc"}, against=("lqr",))
+    assert [v.label for v, _ in configs] == [
+        "MPC, 10 ms added",
+        "MPC, 30 ms added",
+        "LQR, 10 ms added",
+        "LQR, 30 ms added",
+    ]
+    assert [v.slug for v, _ in configs][:2] == ["delay-10ms", "delay-30ms"]
+    ((single, _),) = registry.get("servo").configs({"controller": "lqr"})
+    assert (single.label, single.slug) == ("LQR", "run")
+    step = [v.label for v, _ in registry.get("step").configs(against=("lqr",))]
+    assert step == ["EIMC", "PIV", "LQR"]  # variants that choose the controller are named by it already

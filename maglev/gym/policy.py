@@ -5,6 +5,7 @@ From the rig's readings (y_k, I_m,k, r_k, u_{k−1}) (``LevitationEnv.measuremen
 observation the environment gives), at t_k = k·T:
 
     u_k = controller.step(t_k, r_k, y_k)                         action = "current"
+          (step(t_k, r_k, y_k, I_m,k, None) for a controller that measures the current)
     u_k = current_loop(controller.step(t_k, r_k, y_k), I_m,k)    action = "voltage": the PI
                                                                  current loop the environment
                                                                  runs in current mode, moved
@@ -29,6 +30,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from maglev.controllers.base import measures_current
 from maglev.gym.env import levitation_env
 from maglev.sim import registry
 from maglev.sim.build import build_controller, design_plant
@@ -60,6 +62,7 @@ class ControllerPolicy:
         self.dt = options.dt
         self.current_loop = design_plant(options.rate_hz).current_loop() if options.action == "voltage" else None
         self._step = self.controller.step
+        self._measuring = measures_current(self.controller)  # controllers.base: it reads I_m,k too
         self._k = 0
 
     def reset(self, observation: np.ndarray) -> None:
@@ -74,7 +77,8 @@ class ControllerPolicy:
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         """u_k for the observation of step k, shape (1,)."""
         y, current, ref, _ = self.env.measurement
-        u = self._step(self._k * self.dt, ref, y)
+        t = self._k * self.dt
+        u = self._step(t, ref, y, current, None) if self._measuring else self._step(t, ref, y)
         self._k += 1
         if self.current_loop is not None:
             u = self.current_loop.step(u, current)

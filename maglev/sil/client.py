@@ -4,7 +4,8 @@
         "connection refused" while the twin is not up yet is waited out)
     START (64 bytes: the period)  → controller.reset(x_b0)    the bumpless start an in-process run makes;
                                     a START after the first tick (an answer to a late announcement) is ignored
-    tick (k, t, r, y, I_m)        → reply (k, controller.step(t, r, y))
+    tick (k, t, r, y, I_m)        → reply (k, controller.step(t, r, y)), or step(t, r, y, I_m, None) for a
+                                    controller that measures the current (the voltage is not sent)
     tick k again (re-sent)        → the same reply again, the law not stepped (lock-step retransmission)
     END, REFUSED (another client is served), no datagram for timeout_s, the twin's port closed → done
 
@@ -23,6 +24,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from maglev.controllers.base import measures_current
 from maglev.sil.options import ClientOptions, resolve
 from maglev.sil.protocol import (
     COMMAND,
@@ -95,6 +97,7 @@ def _answer(sock: socket.socket, controller) -> ClientSummary:
     """Answer every tick until the run ends (module docstring); how it ended."""
     buffer = bytearray(65536)
     step, pack, unpack = controller.step, COMMAND.pack, OBSERVATION.unpack_from
+    measuring = measures_current(controller)  # controllers.base: it reads I_m too
     started, answered, malformed, repeats = False, 0, 0, 0
     last_seq, last_reply = -1, b""
     first, checked = None, False  # (seq, t_s) of the first tick, for the period check
@@ -108,7 +111,7 @@ def _answer(sock: socket.socket, controller) -> ClientSummary:
         if size not in (OBSERVATION_BYTES, START_V2_BYTES):
             malformed += 1
             continue
-        seq, t_s, ref_m, gap_m, _current_A = unpack(buffer)
+        seq, t_s, ref_m, gap_m, current_A = unpack(buffer)
         if seq == END_SEQ:
             return ClientSummary("end", answered, malformed, repeats)
         if seq == REFUSED_SEQ:
@@ -135,7 +138,7 @@ def _answer(sock: socket.socket, controller) -> ClientSummary:
             elif not checked and seq > first[0]:
                 _check_period((t_s - first[1]) / (seq - first[0]), controller.dt)
                 checked = True
-            reply = pack(seq, step(t_s, ref_m, gap_m))
+            reply = pack(seq, step(t_s, ref_m, gap_m, current_A, None) if measuring else step(t_s, ref_m, gap_m))
             last_seq, last_reply = seq, reply
             answered += 1
         if reply:

@@ -1,0 +1,90 @@
+"""The built-in constrained MPC: its design on the named chain, its linear form, the rail."""
+
+import numpy as np
+import pytest
+
+import maglev
+from maglev.controllers.linear import controller_system
+from maglev.controllers.mpc import MPC, design_mpc
+from maglev.sim import registry
+from maglev.sim.build import build_controller
+from maglev.sim.config import RunConfig
+
+#: a short step test: edges every 0.5 s, so that 1.6 s holds an up, a down and an up edge
+SHORT_STEP = {"square_period_s": 1.0, "duration_s": 1.6}
+
+
+def test_its_linear_model_is_the_unconstrained_law():
+    """linear_system() (r, y, i_meas) → u and step() agree for signals that leave every
+    constraint inactive, to within the QP's tolerance."""
+    import control
+
+    controller = build_controller(RunConfig(controller="mpc"))
+    system = controller_system(controller)
+    assert list(system.input_labels) == ["r", "y", "i_meas"]
+    rng = np.random.default_rng(1)
+    n = 300
+    r, y, i = 1e-5 * rng.normal(size=n), 1e-5 * rng.normal(size=n), 1e-3 * rng.normal(size=n)
+    expected = np.squeeze(
+        control.forced_response(system, T=np.arange(n) * controller.dt, U=np.vstack([r, y, i])).outputs
+    )
+    gap, current = controller.operating_gap_m, controller.operating_current_A
+    controller.reset()
+    ours = np.array([controller.step(0.0, gap + r[k], gap + y[k], current + i[k], None) - current for k in range(n)])
+    np.testing.assert_allclose(ours, expected, atol=1e-3 * np.max(np.abs(expected)))
+    assert controller.unsolved == 0
+
+
+def test_it_knows_the_rail_where_the_lqr_does_not():
+    """The step down: the current must fall and then rise again to catch the ball, and the
+    amplifier's rail limits how fast; a law that plans inside the rail does not overshoot
+    (the issue's 5 %), the LQR without its anti-windup winds up past 50 %."""
+    mpc = maglev.run("step", controller="mpc", **SHORT_STEP)
+    plain = maglev.run("step", controller="lqr", controller_params={"voltage_anti_windup": False}, **SHORT_STEP)
+    assert mpc.status == "ok" and plain.status == "ok"
+    assert mpc.metrics["down_overshoot_pct"] < 5.0 < 50.0 < plain.metrics["down_overshoot_pct"]
+    assert mpc.metrics["down_settling_time_s"] < plain.metrics["down_settling_time_s"]
+
+
+def test_it_declares_itself():
+    assert "mpc" in registry.names()
+    assert MPC.label == "MPC" and MPC.measures_current is True
+    with pytest.raises(maglev.ConfigError, match="controller.horizon"):
+        RunConfig(controller="mpc").with_overrides({"controller.horizon": 3})
+    with pytest.raises(maglev.ConfigError, match="horizon_blocks"):
+        RunConfig(controller="mpc").with_overrides({"controller.horizon_blocks": 0})
+
+
+def test_a_bad_design_is_refused():
+    controller = build_controller(RunConfig(controller="mpc"))
+    d = controller.design
+    n = d.A.shape[0]
+    good = dict(
+        A=np.eye(n),
+        B=np.ones((n, 1)),
+        C=np.ones((3, n)),
+        D=np.zeros((3, 1)),
+        dt=1e-3,
+        voltage_input=np.ones(n),
+        disturbance_input=np.ones(n),
+        state_scales=np.ones(n),
+        operating_current_A=1.0,
+        operating_voltage_V=10.0,
+        voltage_limits_V=(-24.0, 24.0),
+        gap_error_m=1e-3,
+        current_A=0.3,
+        horizon=10,
+        block=4,
+        process_noise_A=0.1,
+        disturbance_noise_A=1e-3,
+        measurement_noise_m=1e-5,
+        current_noise_A=1e-3,
+    )
+    with pytest.raises(ValueError, match="gap_error_m = -1"):
+        design_mpc(**(good | {"gap_error_m": -1.0}))
+    with pytest.raises(ValueError, match="horizon = 0"):
+        design_mpc(**(good | {"horizon": 0}))
+    with pytest.raises(ValueError, match="the first two strictly proper"):
+        design_mpc(**(good | {"D": np.ones((3, 1))}))
+    with pytest.raises(ValueError, match="state_scales"):
+        design_mpc(**(good | {"state_scales": -np.ones(n)}))
