@@ -34,6 +34,8 @@ PAPER = ("eimc", "piv")
 BEYOND = ("lqr", "mpc")
 #: the paper's experiments, and which controllers each runs besides its own
 AGAINST = {"servo": (), "regulatory": ("piv",), "delay": (), "compare": (), "imc-unstable": ()}
+#: the paper's experiments every controller beyond it joins
+COMPARED = ("regulatory", "delay", "compare")
 
 #: the identification record of ``--quick`` [samples]: 8.2 s at 1 kHz, a quarter of the full
 #: 2¹⁵; a stable loop's impulse response must fall below 1e-6 of its peak within it, so modes
@@ -94,10 +96,6 @@ def experiments(
         name: run_scenario(scenario, progress=progress, against=against, on_run=counter(name))
         for name, (scenario, against) in plan.items()
     }
-
-
-#: the paper's experiments every controller beyond it joins
-COMPARED = ("regulatory", "delay", "compare")
 
 
 def specifications(quick_mode: bool, extra: tuple[str, ...], note: Note = _quiet) -> dict:

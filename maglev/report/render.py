@@ -83,8 +83,10 @@ def beyond_section(data: ReportData, table: list[dict], verdicts: list[dict]) ->
         f"Servo: the eq. (37) reference of the compare scenario; regulatory: the {regulatory.disturbance_output_mm:g} "
         f"mm output disturbance (the EIMC at λ = {regulatory.get('controller.lambda_s'):g} s); delay margin: the "
         f"unmodelled delay the loop tolerates (`maglev analyze` at {RunConfig().setpoint_mm:g} mm); known delay: the "
-        "largest added delay, known to the design (the EIMC's model delay, the LQR's delay states; PIV knows none), "
-        f"at which the linearised loop is stable (searched up to {SEARCH_LIMIT_MS:g} ms), and the largest at which "
+        "largest added delay, known to the design (the EIMC's model delay, the LQR's and the MPC's delay states; "
+        "PIV knows none), at which the linearised loop is stable (bisected over whole samples up to "
+        f"{SEARCH_LIMIT_MS:g} ms: stability is monotone in the delay for every built-in, "
+        "`benchmarks/bench_delay_search.py`), and the largest at which "
         "the twin kept the ball on the delay map below, lift-off from the post included; mismatch: the Monte-Carlo "
         "plants below.",
         "",
