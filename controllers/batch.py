@@ -253,6 +253,7 @@ class BatchLQR:
             self._CV, self._G = (stack([getattr(rail, k) for rail in rails], axis=-1) for k in ("C_V", "G"))
             self._DV = _column(rail.D_V for rail in rails)
             self._low_V, self._high_V = (_column(rail.limits_V[i] for rail in rails) for i in (0, 1))
+            self._post = _column(c.post_gap_m for c in members)
         self._check_sums(members)
 
     def _check_sums(self, members: Sequence[LQR]) -> None:
@@ -277,6 +278,7 @@ class BatchLQR:
         if self._rail:
             voltage = _dot(self._CV, x) + self._DV * applied
             off_rail = np.minimum(np.maximum(voltage, self._low_V), self._high_V) - voltage  # 0 inside the rail
+            off_rail = np.where(gap_meas_m < self._post, off_rail, 0.0)  # on the post: no rail
             free &= off_rail == 0.0
         self.integral = np.where(free, self.integral + self._dt * (r - y), self.integral)
         self.x_pred = _gemv(self._A, x) + self._B * applied

@@ -31,6 +31,9 @@ V̂ = C_V·x̂[k|k] + D_V·sat(u), is beyond the rail, the integrator holds too,
 predicts with the voltage the rail lets through (G: how V enters the state):
 
     x̂[k+1|k] = A·x̂[k|k] + B·sat(u[k]) + G·(clip(V̂, V_min, V_max) − V̂)
+
+except while the ball rests on the post (a reading within 0.05 mm of it), where the model does
+not hold and the integral is what lifts a ball heavier than the model's.
 """
 
 from __future__ import annotations
@@ -140,9 +143,11 @@ class LQR:
         operating_current_A: float,
         current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A,
         rail: VoltageRail | None = None,
+        post_gap_m: float = math.inf,
     ):
         self.design = design
         self.rail = rail
+        self.post_gap_m = post_gap_m
         self.dt = design.dt
         self.operating_gap_m = operating_gap_m
         self.operating_current_A = operating_current_A
@@ -168,7 +173,7 @@ class LQR:
         low, high = (limit - self.operating_current_A for limit in self.current_limits_A)
         applied = min(max(u, low), high)
         on_rail, rail = False, self.rail
-        if rail is not None:
+        if rail is not None and gap_meas_m < self.post_gap_m:  # on the post the model does not hold
             voltage = float(rail.C_V @ x) + rail.D_V * applied
             clipped = min(max(voltage, rail.limits_V[0]), rail.limits_V[1])
             on_rail = clipped != voltage

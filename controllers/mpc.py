@@ -11,7 +11,9 @@ does not carry, moves the state; a mass or K_m mismatch, an offset of the sensor
 
 The controller measures the coil current (``controllers.base.MeasuringController``).  A
 steady-state Kalman filter (``dlqe``) on z = (x, d) from m = (y, I), in its current-estimate form,
-predicts with the voltage the amplifier can give, the rail's clip (``G``: how V enters x):
+predicts with the voltage the amplifier can give, the rail's clip (``G``: how V enters x); on the
+post, where the model does not hold, the estimate is the model's rest at the reading, and d̂
+falls at ``LIFT_RATE_A_S`` while the current would lift the model's ball but the ball stays down:
 
     ẑ[k|k]   = ẑ[k|k−1] + M·(m[k] − H·ẑ[k|k−1])
     ẑ[k+1|k] = F·ẑ[k|k] + B_z·sat(u[k]) + G·(clip(V̂, V_min, V_max) − V̂),   V̂ = C_V·x̂ + D_V·sat(u)
@@ -255,6 +257,10 @@ def design_mpc(
 #: OSQP's iterations a step may take (a few µs each: a step stays well inside a 1 ms period); an
 #: iterate stopped there is used (ADMM's iterates approach the optimum; the next step starts from it)
 MAX_ITERATIONS = 60
+#: on the post, with the current the model says lifts the ball, d̂ falls at this rate [A/s]: a ball
+#: heavier than the model's (or a weaker magnet) is lifted by the disturbance estimate, as an
+#: integral would lift it; 0.1 A more takes 0.1 s
+LIFT_RATE_A_S = 1.0
 #: OSQP's statuses whose iterate is used: solved, solved inaccurate, the iteration limit reached
 _USABLE = (1, 2, 7)
 
@@ -319,8 +325,11 @@ class MPC:
         d = self.design
         r = ref_m - self.operating_gap_m
         reading = np.array([gap_meas_m - self.operating_gap_m, current_meas_A - self.operating_current_A])
-        if gap_meas_m >= self.post_gap_m:  # on the post the model does not hold: at rest there, d̂ kept
+        if gap_meas_m >= self.post_gap_m:  # on the post the model does not hold: at rest there
             dist = float(self.z_pred[self._n])
+            rest = d.target[: self._n] @ np.array([reading[0], 0.0])  # the model's rest there, no disturbance
+            if reading[1] + dist >= d.C_I @ rest:  # enough current to lift the model's ball, and still down:
+                dist -= LIFT_RATE_A_S * self.dt  # the force the model lacks is larger
             z = np.append(d.target[: self._n] @ np.array([reading[0], dist]), dist)
         else:
             z = self.z_pred + d.M @ (reading - self._H @ self.z_pred)

@@ -179,13 +179,18 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
             G=chain_voltage_input(lin.A, lin.B, plant.dt, delay),
             limits_V=limits.voltage_deviation_V,
         )
-    return LQR(design, gap, plant.equilibrium_current_A(gap), rail=rail)
+    return LQR(design, gap, plant.equilibrium_current_A(gap), rail=rail, post_gap_m=_post_reading_m(plant))
 
 
 def _gap_noise_m(noise_mm: float | None) -> float:
     """σ of the gap measurement [m]: given, or the sensor's noise and the ADC's quantisation q/√12."""
     sensor = SensorParams()
     return noise_mm * 1e-3 if noise_mm is not None else math.hypot(sensor.noise_std_m, sensor.count_m / math.sqrt(12))
+
+
+def _post_reading_m(plant: DesignPlant) -> float:
+    """A reading at or beyond this gap is the ball on the post: within 0.05 mm of it, ADC noise included [m]."""
+    return plant.params.on_post_gap_m - 5e-5
 
 
 #: each chain state's typical size, by its unit (``sim.linear.CHAIN_STATES``), for the MPC's solver
@@ -223,9 +228,7 @@ def mpc(params: MPCParams, plant: DesignPlant) -> MPC:
         measurement_noise_m=_gap_noise_m(params.measurement_noise_mm),
         current_noise_A=current_count_A / math.sqrt(12),
     )
-    # a reading within 0.05 mm of the post's (ADC noise included) is the ball on it
-    post_gap_m = plant.params.on_post_gap_m - 5e-5
-    return MPC(design, gap, limits.operating_current_A, limits.operating_voltage_V, post_gap_m)
+    return MPC(design, gap, limits.operating_current_A, limits.operating_voltage_V, _post_reading_m(plant))
 
 
 # Each factory's parameter schema, as the registry reads it (``factory.Params``).  Set with

@@ -46,7 +46,8 @@ def test_linear_model_is_the_implementation(kind):
     system = controller_system(controller)
     rng = np.random.default_rng(1)
     n = 300
-    r, y = 1e-5 * rng.normal(size=n), 1e-5 * rng.normal(size=n)  # small: the commands stay inside 0–3 A
+    # small: the commands stay inside 0–3 A and the voltage inside the rail (9.9 V above V_0 at 9 mm)
+    r, y = 1e-6 * rng.normal(size=n), 1e-6 * rng.normal(size=n)
     import control
 
     expected = control.forced_response(system, T=np.arange(n) * controller.dt, U=np.vstack([r, y])).outputs

@@ -88,3 +88,15 @@ def test_a_bad_design_is_refused():
         design_mpc(**(good | {"D": np.ones((3, 1))}))
     with pytest.raises(ValueError, match="state_scales"):
         design_mpc(**(good | {"state_scales": -np.ones(n)}))
+
+
+@pytest.mark.parametrize("name", ["mpc", "lqr"])
+def test_a_heavier_ball_is_lifted_off_the_post(name):
+    """A ball 7 % heavier than the design's, on a cooler coil: the rail can lift it (I_c0 at the post
+    is below 24 V/(R_c + R_s)), but not with the model's lift-off current.  On the post the model
+    does not hold: the MPC's disturbance estimate and the LQR's integral (its rail anti-windup off
+    there) raise the current until the ball lifts, within the 1 s the status rules allow."""
+    plant = {"mass_kg": 0.0727, "coil_resistance_ohm": 8.9088, "inductance_H": 0.4827}
+    result = maglev.run("servo", controller=name, duration_s=2.0, **plant)
+    assert result.status == "ok"
+    assert result.trace["gap_m"][-1] < 0.0125  # off the post (14 mm) and following the reference down
