@@ -254,6 +254,7 @@ class BatchLQR:
             self._DV = _column(rail.D_V for rail in rails)
             self._low_V, self._high_V = (_column(rail.limits_V[i] for rail in rails) for i in (0, 1))
             self._post = _column(c.post_gap_m for c in members)
+            self._clips = np.array([rail.filter_clips for rail in rails])
         self._check_sums(members)
 
     def _check_sums(self, members: Sequence[LQR]) -> None:
@@ -283,7 +284,7 @@ class BatchLQR:
         self.integral = np.where(free, self.integral + self._dt * (r - y), self.integral)
         self.x_pred = _gemv(self._A, x) + self._B * applied
         if self._rail:
-            self.x_pred = np.where(off_rail != 0.0, self.x_pred + self._G * off_rail, self.x_pred)
+            self.x_pred = np.where((off_rail != 0.0) & self._clips, self.x_pred + self._G * off_rail, self.x_pred)
         return self._current + u
 
 

@@ -27,12 +27,13 @@ Anti-windup at Quanser's 0–3 A command limit: while the command is clamped, th
 holds (conditional integration) and the filter predicts with the clamped command, which is
 what the current loop receives.  And on the amplifier's ±24 V rail (``VoltageRail``, from the
 chain's voltage output V = C_V·x + D_V·u): while the voltage the estimate predicts,
-V̂ = C_V·x̂[k|k] + D_V·sat(u), is beyond the rail, the integrator holds too, and the filter
-predicts with the voltage the rail lets through (G: how V enters the state):
+V̂ = C_V·x̂[k|k] + D_V·sat(u), is beyond the rail, the integrator holds too; optionally
+(``filter_clips``) the filter then predicts with the voltage the rail lets through (G: how V
+enters the state):
 
     x̂[k+1|k] = A·x̂[k|k] + B·sat(u[k]) + G·(clip(V̂, V_min, V_max) − V̂)
 
-except while the ball rests on the post (a reading within 0.05 mm of it), where the model does
+Neither while the ball rests on the post (a reading within 0.05 mm of it), where the model does
 not hold and the integral is what lifts a ball heavier than the model's.
 """
 
@@ -123,12 +124,14 @@ def design_lqr(
 @dataclass(frozen=True)
 class VoltageRail:
     """The amplifier's rail as the chain sees it, in deviations from the operating point: the
-    voltage V = C_V·x + D_V·u, its limits, and G, how V enters the state (``sim.linear``)."""
+    voltage V = C_V·x + D_V·u, its limits, and G, how V enters the state (``sim.linear``);
+    ``filter_clips``: the filter predicts with the voltage the rail lets through too."""
 
     C_V: np.ndarray
     D_V: float
     G: np.ndarray
     limits_V: tuple[float, float]
+    filter_clips: bool = False
 
 
 class LQR:
@@ -181,7 +184,7 @@ class LQR:
         if self.integrating:
             self.integral += self.dt * (r - y)
         self.x_pred = self._A @ x + self._B * applied
-        if rail is not None and on_rail:  # the filter predicts with the voltage the rail lets through
+        if rail is not None and on_rail and rail.filter_clips:  # it predicts with the voltage the rail gives
             self.x_pred = self.x_pred + rail.G * (clipped - voltage)
         return self.operating_current_A + float(u)
 

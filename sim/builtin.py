@@ -86,9 +86,12 @@ class LQRParams(_DesignGap):
     )
     include_command_delay: bool = Field(True, description="the chain model includes the run's added command delay")
     voltage_anti_windup: bool = Field(
-        True,
-        description="the integral holds while the predicted voltage is on the ±24 V rail, and the filter "
-        "predicts with the voltage the rail allows",
+        True, description="the integral holds while the predicted voltage is beyond the ±24 V rail"
+    )
+    rail_aware_filter: bool = Field(
+        False,
+        description="with voltage_anti_windup: the filter predicts with the voltage the rail lets through "
+        "(a smaller overshoot on the step down, a larger peak on a sensor step and less robustness to mismatch)",
     )
 
 
@@ -178,6 +181,7 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
             D_V=float(np.asarray(both.D)[1, 0]),
             G=chain_voltage_input(lin.A, lin.B, plant.dt, delay),
             limits_V=limits.voltage_deviation_V,
+            filter_clips=params.rail_aware_filter,
         )
     return LQR(design, gap, plant.equilibrium_current_A(gap), rail=rail, post_gap_m=_post_reading_m(plant))
 

@@ -103,3 +103,19 @@ def test_it_declares_itself_and_its_parameters():
     assert LQR.label == "LQR"
     with pytest.raises(ValueError, match="controller.q_gap"):
         RunConfig(controller="lqr").with_overrides({"controller.q_gap": 1.0})
+
+
+def test_a_batch_of_rail_aware_lqrs_is_their_single_runs():
+    """BatchLQR repeats the rail's anti-windup (the integral's hold, the filter's clip, the post)."""
+    from maglev.sim.batch import simulate_batch
+    from maglev.sim.runner import run
+
+    square = {"reference": "square", "setpoint_mm": 6.0, "square_amplitude_mm": 1.0, "square_period_s": 1.0}
+    configs = [
+        RunConfig(controller="lqr", controller_params={"rail_aware_filter": True}, duration_s=1.2, seed=s, **square)
+        for s in (1, 2)
+    ]
+    for config, member in zip(configs, simulate_batch(configs)):
+        alone = run(config, progress=False)
+        assert member.controller_label == "LQR" and alone.outcome.status.ok
+        np.testing.assert_allclose(member.trace["current_cmd_A"], alone.trace["current_cmd_A"], rtol=1e-12, atol=1e-15)

@@ -24,7 +24,7 @@ loop's to the bit (``tests/test_gym.py``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium
@@ -61,7 +61,7 @@ class ControllerPolicy:
         self.controller = build_controller(config)
         self.dt = options.dt
         self.current_loop = design_plant(options.rate_hz).current_loop() if options.action == "voltage" else None
-        self._step = self.controller.step
+        self._step: Callable[..., float] = self.controller.step  # three arguments, or five (measures_current)
         self._measuring = measures_current(self.controller)  # controllers.base: it reads I_m,k too
         self._k = 0
 
