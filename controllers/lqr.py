@@ -99,8 +99,11 @@ def design_lqr(
     Q[:n, :n] = C.T @ C / gap_error_m**2 + state_weight * np.eye(n)
     Q[n, n] = 1 / integral_error_m_s**2
     K, _, poles = control.dlqr(Aa, Ba, Q, np.array([[1 / current_A**2]]))
+    # the process noise's covariance σ_w²·B·Bᵀ, made exactly symmetric (python-control checks it,
+    # and (B·σ²)·Bᵀ can differ from its transpose in the last bit)
+    noise = process_noise_A**2 * (B @ B.T)
     _, P, estimator_poles = control.dlqe(
-        A, B, C, np.array([[process_noise_A**2]]), np.array([[measurement_noise_m**2]])
+        A, np.eye(n), C, (noise + noise.T) / 2, np.array([[measurement_noise_m**2]])
     )
     M = P @ C.T / (C @ P @ C.T + measurement_noise_m**2).item()
     steady = np.linalg.solve(

@@ -177,7 +177,7 @@ def design_mpc(
         weight = Pn if i == N - 1 else Q
         cost_rows[i * n : (i + 1) * n, :n] = -weight
         cost_rows[nx + i, n] = -R
-    # equalities: x_{i+1} − Φ·x_i − Γ·u_i = Γ·d (+ Φ·x_0 for i = 0)
+    # equalities: x_{i+1} − Φ·x_i − Γ_m·u_i = Λ_m·d (+ Φ·x_0 for i = 0)
     eq = sp.lil_matrix((nx, size))
     for i in range(N):
         eq[i * n : (i + 1) * n, i * n : (i + 1) * n] = np.eye(n)
