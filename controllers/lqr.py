@@ -102,9 +102,7 @@ def design_lqr(
     # the process noise's covariance σ_w²·B·Bᵀ, made exactly symmetric (python-control checks it,
     # and (B·σ²)·Bᵀ can differ from its transpose in the last bit)
     noise = process_noise_A**2 * (B @ B.T)
-    _, P, estimator_poles = control.dlqe(
-        A, np.eye(n), C, (noise + noise.T) / 2, np.array([[measurement_noise_m**2]])
-    )
+    _, P, estimator_poles = control.dlqe(A, np.eye(n), C, (noise + noise.T) / 2, np.array([[measurement_noise_m**2]]))
     M = P @ C.T / (C @ P @ C.T + measurement_noise_m**2).item()
     steady = np.linalg.solve(
         np.block([[A - np.eye(n), B], [C, np.zeros((1, 1))]]), np.concatenate([np.zeros(n), [1.0]])
