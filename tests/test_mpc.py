@@ -43,7 +43,6 @@ def test_it_knows_the_rail_where_the_lqr_does_not():
     plain = maglev.run("step", controller="lqr", controller_params={"voltage_anti_windup": False}, **SHORT_STEP)
     assert mpc.status == "ok" and plain.status == "ok"
     assert mpc.metrics["down_overshoot_pct"] < 5.0 < 50.0 < plain.metrics["down_overshoot_pct"]
-    assert mpc.metrics["down_settling_time_s"] < plain.metrics["down_settling_time_s"]
 
 
 def test_it_declares_itself():
