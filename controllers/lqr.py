@@ -25,7 +25,16 @@ Reference feed-forward: (x_r, u_r) = (N_x, N_u)·r, the model's steady state wit
 
 Anti-windup at Quanser's 0–3 A command limit: while the command is clamped, the integrator
 holds (conditional integration) and the filter predicts with the clamped command, which is
-what the current loop receives.
+what the current loop receives.  And on the amplifier's ±24 V rail (``VoltageRail``, from the
+chain's voltage output V = C_V·x + D_V·u): while the voltage the estimate predicts,
+V̂ = C_V·x̂[k|k] + D_V·sat(u), is beyond the rail, the integrator holds too; optionally
+(``filter_clips``) the filter then predicts with the voltage the rail lets through (G: how V
+enters the state):
+
+    x̂[k+1|k] = A·x̂[k|k] + B·sat(u[k]) + G·(clip(V̂, V_min, V_max) − V̂)
+
+Neither while the ball rests on the post (a reading within 0.05 mm of it), where the model does
+not hold and the integral is what lifts a ball heavier than the model's.
 """
 
 from __future__ import annotations
@@ -90,9 +99,10 @@ def design_lqr(
     Q[:n, :n] = C.T @ C / gap_error_m**2 + state_weight * np.eye(n)
     Q[n, n] = 1 / integral_error_m_s**2
     K, _, poles = control.dlqr(Aa, Ba, Q, np.array([[1 / current_A**2]]))
-    _, P, estimator_poles = control.dlqe(
-        A, B, C, np.array([[process_noise_A**2]]), np.array([[measurement_noise_m**2]])
-    )
+    # the process noise's covariance σ_w²·B·Bᵀ, made exactly symmetric (python-control checks it,
+    # and (B·σ²)·Bᵀ can differ from its transpose in the last bit)
+    noise = process_noise_A**2 * (B @ B.T)
+    _, P, estimator_poles = control.dlqe(A, np.eye(n), C, (noise + noise.T) / 2, np.array([[measurement_noise_m**2]]))
     M = P @ C.T / (C @ P @ C.T + measurement_noise_m**2).item()
     steady = np.linalg.solve(
         np.block([[A - np.eye(n), B], [C, np.zeros((1, 1))]]), np.concatenate([np.zeros(n), [1.0]])
@@ -112,6 +122,19 @@ def design_lqr(
     )
 
 
+@dataclass(frozen=True)
+class VoltageRail:
+    """The amplifier's rail as the chain sees it, in deviations from the operating point: the
+    voltage V = C_V·x + D_V·u, its limits, and G, how V enters the state (``sim.linear``);
+    ``filter_clips``: the filter predicts with the voltage the rail lets through too."""
+
+    C_V: np.ndarray
+    D_V: float
+    G: np.ndarray
+    limits_V: tuple[float, float]
+    filter_clips: bool = False
+
+
 class LQR:
     """The discrete LQR + integral + Kalman position controller (module docstring)."""
 
@@ -123,8 +146,12 @@ class LQR:
         operating_gap_m: float,
         operating_current_A: float,
         current_limits_A: tuple[float, float] = CURRENT_COMMAND_LIMITS_A,
+        rail: VoltageRail | None = None,
+        post_gap_m: float = math.inf,
     ):
         self.design = design
+        self.rail = rail
+        self.post_gap_m = post_gap_m
         self.dt = design.dt
         self.operating_gap_m = operating_gap_m
         self.operating_current_A = operating_current_A
@@ -140,6 +167,7 @@ class LQR:
         y0 = 0.0 if initial_gap_m is None else initial_gap_m - self.operating_gap_m
         self.x_pred = self._Nx * y0
         self.integral = 0.0
+        self.integrating = True
 
     def step(self, t_s: float, ref_m: float, gap_meas_m: float) -> float:
         r = ref_m - self.operating_gap_m
@@ -148,9 +176,17 @@ class LQR:
         u = self._Nu * r - self._Kx @ (x - self._Nx * r) - self._Kq * self.integral
         low, high = (limit - self.operating_current_A for limit in self.current_limits_A)
         applied = min(max(u, low), high)
-        if applied == u:  # conditional integration: hold the integral while the command is clamped
+        on_rail, rail = False, self.rail
+        if rail is not None and gap_meas_m < self.post_gap_m:  # on the post the model does not hold
+            voltage = float(rail.C_V @ x) + rail.D_V * applied
+            clipped = min(max(voltage, rail.limits_V[0]), rail.limits_V[1])
+            on_rail = clipped != voltage
+        self.integrating = applied == u and not on_rail  # conditional integration: hold while either is clamped
+        if self.integrating:
             self.integral += self.dt * (r - y)
         self.x_pred = self._A @ x + self._B * applied
+        if rail is not None and on_rail and rail.filter_clips:  # it predicts with the voltage the rail gives
+            self.x_pred = self.x_pred + rail.G * (clipped - voltage)
         return self.operating_current_A + float(u)
 
     def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:

@@ -52,13 +52,30 @@ def _counts(claims: list[Mapping[str, Any]]) -> str:
     return ", ".join(f"{counts[v]} {v}" for v in VERDICTS)
 
 
-def _others(table: list[Mapping[str, Any]]) -> str:
-    """A sentence for each controller of the table beyond the paper's two and the LQR."""
+def _others(table: list[Mapping[str, Any]], steps: Mapping[str, Mapping[str, Any]]) -> str:
+    """A sentence for each controller of the table beyond the paper's two and the LQR (its step
+    down's overshoot where the step test ran it)."""
     return "".join(
         f"{row['label']} tracks it with {row['servo_rms_mm']:.4f} mm RMS, at a delay margin of "
-        f"{row['delay_margin_ms']:.1f} ms.  "
+        f"{row['delay_margin_ms']:.1f} ms"
+        + (
+            f", and overshoots {steps[row['label']]['down_overshoot_pct']:.0f} % on the step down"
+            if row["label"] in steps
+            else ""
+        )
+        + ".  "
         for row in table
         if row.get("controller") not in ("eimc", "piv", "lqr")
+    )
+
+
+def _rail(steps: Mapping[str, Mapping[str, Any]]) -> str:
+    """The LQR's step down, where the amplifier's −24 V rail binds (when the step test ran it)."""
+    if "LQR" not in steps:
+        return ""
+    return (
+        f"On the step down the ±24 V rail makes it overshoot {steps['LQR']['down_overshoot_pct']:.0f} % "
+        "(its integral held on the rail).  "
     )
 
 
@@ -71,7 +88,8 @@ def findings(results: Mapping[str, Any]) -> str:
         adc_mm = next(t["value"] for t in servo["tolerances"] if t["unit"] == "mm")
         k2 = results["k2"]
         specs = results["specifications"]
-        step_piv = next(r for r in specs["scenarios"]["step"]["runs"] if r["variant"] == "PIV")["metrics"]
+        steps = {r["variant"]: r["metrics"] for r in specs["scenarios"]["step"]["runs"]}
+        step_piv = steps["PIV"]
         piv_linear = specs["piv_linear"]["discrete_linear"]["overshoot_pct"]
         current = specs["current_loop_linear"]["discrete_linear"]["overshoot_pct"]
         prediction_mm = results["servo_prediction_mm"]
@@ -98,7 +116,7 @@ def findings(results: Mapping[str, Any]) -> str:
         f"than the EIMC and {piv['servo_rms_mm'] / lqr['servo_rms_mm']:.1f} times better than PIV "
         f"({lqr['servo_rms_mm']:.4f} mm RMS against {eimc['servo_rms_mm']:.4f} mm and "
         f"{piv['servo_rms_mm']:.4f} mm), with a smaller delay margin ({lqr['delay_margin_ms']:.1f} ms).  "
-        f"{_others(table)}"
+        f"{_rail(steps)}{_others(table, steps)}"
         f"The verdicts: of the paper's {len(claims)} claims, {_counts(claims)}; of Quanser's "
         f"{len(spec_claims)} design specifications, {_counts(spec_claims)}."
     )

@@ -18,7 +18,9 @@ counts a single run's.  Each member's trace and outcome are its single run's
 (``tests/test_batch.py`` compares them; the LQR's matrix products may differ by round-off).
 
 The runs must share the control rate and the duration; fault schedules are not batched (a
-config with faults is refused: run it alone).
+config with faults is refused: run it alone).  A controller that reads the measured current
+(``controllers.base.measures_current``) makes the batch run its members one after the other,
+each its own ``sim.runner.run``.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from typing import cast
 
 import numpy as np
 
+from maglev.controllers.base import measures_current
 from maglev.controllers.batched.blocks import BatchDelay
 from maglev.controllers.batched.current import BatchCurrentLoop
 from maglev.controllers.current import CurrentLoop
@@ -39,7 +42,7 @@ from maglev.sim.errors import ConfigError
 from maglev.sim.failure import Failure, returned
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.members import PerMember, batch_controller
-from maglev.sim.runner import PreparedRun, RunResult, prepare
+from maglev.sim.runner import PreparedRun, RunResult, prepare, run
 from maglev.sim.status import RunStatus
 from maglev.sim.stepper import BatchStepper
 from maglev.twin.batch import BatchPlant
@@ -75,6 +78,8 @@ def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult
             prepared.append(c if isinstance(c, PreparedRun) else prepare(c))
         early.append(warned)
     check_batchable([p.config for p in prepared])
+    if any(measures_current(p.controller) for p in prepared):  # it reads the current: each its own run
+        return [run(p, progress=False) for p in prepared]
     for i, p in enumerate(prepared):
         if p.faults is not None:
             raise ConfigError(

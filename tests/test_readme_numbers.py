@@ -56,11 +56,21 @@ def test_a_changed_result_changes_the_readme(results, pyproject):
 
 def test_a_controller_added_to_the_table_is_quoted(results):
     more = copy.deepcopy(results)
-    row = dict(_table(results, "lqr"), controller="mpc", label="MPC", servo_rms_mm=0.04321, delay_margin_ms=5.4)
+    row = dict(_table(results, "lqr"), controller="xyz", label="XYZ", servo_rms_mm=0.04321, delay_margin_ms=5.4)
     more["beyond_the_paper"]["table"].append(row)
     text = " ".join(numbers.findings(more).split())
-    assert "MPC tracks it with 0.0432 mm RMS, at a delay margin of 5.4 ms." in text
-    assert "MPC" not in " ".join(numbers.findings(results).split())
+    assert "XYZ tracks it with 0.0432 mm RMS, at a delay margin of 5.4 ms." in text
+    assert "XYZ" not in " ".join(numbers.findings(results).split())
+
+
+def test_the_rail_sentence_quotes_the_step_test(results):
+    """The LQR's and any other controller's step-down overshoot are the step test's own numbers."""
+    steps = {r["variant"]: r["metrics"] for r in results["specifications"]["scenarios"]["step"]["runs"]}
+    text = " ".join(numbers.findings(results).split())
+    assert f"overshoot {steps['LQR']['down_overshoot_pct']:.0f} % (its integral held on the rail)" in text
+    for row in results["beyond_the_paper"]["table"]:
+        if row["controller"] not in ("eimc", "piv", "lqr") and row["label"] in steps:
+            assert f"overshoots {steps[row['label']]['down_overshoot_pct']:.0f} % on the step down" in text
 
 
 def test_verdict_counts_add_up(results):

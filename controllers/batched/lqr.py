@@ -1,7 +1,9 @@
 """``controllers.lqr.LQR`` over N members (one chain order), in ``LQR.step``'s arithmetic:
 
     x = x̂ + M(y − C·x̂),  u = N_u·r − K_x(x − N_x·r) − K_q·q,  q ← q + T(r − y) unless clamped,
-    x̂ ← A·x + B·clip(u)
+    x̂ ← A·x + B·clip(u)   (+ G·(clip_V(V) − V) where the rail binds and the filter clips)
+
+with V = C_V·x + D_V·clip(u) off the post, the rail's anti-windup (``controllers.lqr.VoltageRail``).
 
 Its matrix products are sums in the order the scalar law's BLAS calls add them, checked on
 each member's own matrices (``_check_sums``).
@@ -49,6 +51,16 @@ class BatchLQR:
         self._Kq, self._Nu = column(d.K_q for d in designs), column(d.N_u for d in designs)
         self.x_pred = stack(c.x_pred for c in members).astype(float)  # (n, N)
         self.integral = column(c.integral for c in members)
+        rails = [c.rail for c in members]
+        if len({rail is None for rail in rails}) != 1:
+            raise ValueError("BatchLQR: some members have the voltage rail's anti-windup, some not")
+        self._rails = [rail for rail in rails if rail is not None]
+        if self._rails:  # LQR.step's anti-windup on the voltage rail
+            self._CV, self._G = stack(r.C_V for r in self._rails), stack(r.G for r in self._rails)
+            self._DV = column(r.D_V for r in self._rails)
+            self._low_V, self._high_V = (column(r.limits_V[i] for r in self._rails) for i in (0, 1))
+            self._post = column(c.post_gap_m for c in members)
+            self._clips = np.array([r.filter_clips for r in self._rails])
         self._check_sums(members)
 
     def _check_sums(self, members: Sequence[LQR], draws: int = 16) -> None:
@@ -60,10 +72,13 @@ class BatchLQR:
         for _ in range(draws):
             x = rng.normal(size=(self._A.shape[0], len(members)))
             gemv, dot_c, dot_k = _gemv(self._A, x), _dot(self._C, x), _dot(self._Kx, x)
+            dot_v = _dot(self._CV, x) if self._rails else None
             for m, c in enumerate(members):
                 own = x[:, m].copy()  # contiguous, as the scalar law's vectors are (a strided one takes another kernel)
                 d = c.design
                 same = np.array_equal(gemv[:, m], d.A @ own) and dot_c[m] == d.C[0] @ own and dot_k[m] == d.K_x @ own
+                if dot_v is not None and c.rail is not None:
+                    same = same and dot_v[m] == c.rail.C_V @ own
                 if not same:
                     raise ValueError("BatchLQR: this BLAS sums matrix products in another order")
 
@@ -73,8 +88,16 @@ class BatchLQR:
         x = self.x_pred + self._M * (y - _dot(self._C, self.x_pred))
         u = self._Nu * r - _dot(self._Kx, x - self._Nx * r) - self._Kq * self.integral
         applied = np.minimum(np.maximum(u, self._low), self._high)
-        self.integral = np.where(applied == u, self.integral + self._dt * (r - y), self.integral)
+        free = applied == u
+        if self._rails:
+            voltage = _dot(self._CV, x) + self._DV * applied
+            off_rail = np.minimum(np.maximum(voltage, self._low_V), self._high_V) - voltage  # 0 within the rail
+            off_rail = np.where(gap_meas_m < self._post, off_rail, 0.0)  # on the post the model does not hold
+            free &= off_rail == 0.0
+        self.integral = np.where(free, self.integral + self._dt * (r - y), self.integral)
         self.x_pred = _gemv(self._A, x) + self._B * applied
+        if self._rails:
+            self.x_pred = np.where((off_rail != 0.0) & self._clips, self.x_pred + self._G * off_rail, self.x_pred)
         return self._current + u
 
 

@@ -83,8 +83,10 @@ def beyond_section(data: ReportData, table: list[dict], verdicts: list[dict]) ->
         f"Servo: the eq. (37) reference of the compare scenario; regulatory: the {regulatory.disturbance_output_mm:g} "
         f"mm output disturbance (the EIMC at λ = {regulatory.get('controller.lambda_s'):g} s); delay margin: the "
         f"unmodelled delay the loop tolerates (`maglev analyze` at {RunConfig().setpoint_mm:g} mm); known delay: the "
-        "largest added delay, known to the design (the EIMC's model delay, the LQR's delay states; PIV knows none), "
-        f"at which the linearised loop is stable (searched up to {SEARCH_LIMIT_MS:g} ms), and the largest at which "
+        "largest added delay, known to the design (the EIMC's model delay, the LQR's and the MPC's delay states; "
+        "PIV knows none), at which the linearised loop is stable (bisected over whole samples up to "
+        f"{SEARCH_LIMIT_MS:g} ms: stability is monotone in the delay for every built-in, "
+        "`benchmarks/bench_delay_search.py`), and the largest at which "
         "the twin kept the ball on the delay map below, lift-off from the post included; mismatch: the Monte-Carlo "
         "plants below.",
         "",
@@ -162,7 +164,39 @@ def spec_section(claims: list[dict], specs: dict) -> list[str]:
                     ]
                 )
     lines += _table(["loop", "model", "overshoot", "peak time", "2 % settling"], rows)
-    return lines + ["", "![step](figures/fig_step.png)"]
+    return lines + [""] + step_table(specs["step"]) + ["", "![step](figures/fig_step.png)"]
+
+
+def step_table(result) -> list[str]:
+    """The step test (``maglev run step``) of every compared controller: each edge direction's
+    overshoot and 2 % settling (up: the gap shrinks, the ball rises), the peak current and
+    whether the voltage reached the rail."""
+    first = result.runs[0][1]
+    config = first.config
+    lines = [
+        f"The step test for every controller: ±{config.square_amplitude_mm:g} mm about {config.setpoint_mm:g} mm, "
+        "the edges unshaped (up: the ball rises); overshoot and 2 % settling averaged over each direction's edges; "
+        f"whether the amplifier's voltage reached its ±{first.voltage_limit_V:g} V rail.",
+        "",
+    ]
+    rows = []
+    for variant, run_result, m in result.runs:
+        if not run_result.outcome.status.ok:
+            rows.append([variant.label, run_result.outcome.status.value, "—", "—", "—", "—", "—"])
+            continue
+        rows.append(
+            [
+                variant.label,
+                _num(m["up_overshoot_pct"], ".1f", " %"),
+                seconds(m["up_settling_time_s"]),
+                _num(m["down_overshoot_pct"], ".1f", " %"),
+                seconds(m["down_settling_time_s"]),
+                _num(m["peak_current_A"], ".3f", " A"),
+                "yes" if m["voltage_saturated"] else "no",
+            ]
+        )
+    header = ["controller", "up: overshoot", "up: settling", "down: overshoot", "down: settling", "peak current"]
+    return lines + _table(header + ["voltage on the rail"], rows)
 
 
 def analysis_section(rows: list[dict]) -> list[str]:

@@ -5,7 +5,8 @@
         dropped: the twin re-sends tick 0 until it is answered)
     START (the period)            → controller.reset(x_b0)    the bumpless start an in-process run makes;
                                     a START after the first tick (an answer to a late announcement) is ignored
-    tick (k, t, r, y, I_m)        → reply (k, controller.step(t, r, y))
+    tick (k, t, r, y, I_m)        → reply (k, controller.step(t, r, y)), or step(t, r, y, I_m, None) for a
+                                    controller that measures the current (the voltage is not sent)
     tick k again (re-sent)        → the same reply again, the law not stepped (lock-step retransmission)
     a datagram whose checksum fails → dropped and counted (``corrupt``): lock-step re-sends the tick
     END, REFUSED (another client is served), no datagram for timeout_s, the twin's port closed → done
@@ -27,6 +28,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from maglev.controllers.base import measures_current
 from maglev.sil.options import ClientOptions, resolve
 from maglev.sil.protocol import (
     CHECKSUM_BYTES,
@@ -142,6 +144,7 @@ def _answer(sock: socket.socket, controller, counts: _Counts) -> ClientSummary:
     """Answer every tick until the run ends (module docstring); how it ended."""
     buffer = bytearray(65536)
     step, pack, unpack = controller.step, COMMAND.pack, OBSERVATION.unpack_from
+    measuring = measures_current(controller)  # controllers.base: it reads I_m too
     answered, repeats = 0, 0
     last_seq, last_reply = -1, b""
 
@@ -158,7 +161,7 @@ def _answer(sock: socket.socket, controller, counts: _Counts) -> ClientSummary:
         payload = _opened(buffer, size, counts)
         if payload is None:
             continue
-        seq, t_s, ref_m, gap_m, _current_A = unpack(payload)
+        seq, t_s, ref_m, gap_m, current_A = unpack(payload)
         if seq == END_SEQ:
             return summary("end")
         if seq == REFUSED_SEQ:
@@ -169,7 +172,7 @@ def _answer(sock: socket.socket, controller, counts: _Counts) -> ClientSummary:
             reply = last_reply if seq == last_seq else b""
             repeats += 1
         else:
-            reply = seal(pack(seq, step(t_s, ref_m, gap_m)))
+            reply = seal(pack(seq, step(t_s, ref_m, gap_m, current_A, None) if measuring else step(t_s, ref_m, gap_m)))
             last_seq, last_reply = seq, reply
             answered += 1
         if reply:
