@@ -440,9 +440,16 @@ class Linearization:
     text: str
 
 
-def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float | str = 1000.0) -> Linearization:
+def linearize(
+    *,
+    gap_mm: float | str = 6.0,
+    chain: bool = False,
+    rate_hz: float | str = 1000.0,
+    plant: Mapping[str, Any] | None = None,
+) -> Linearization:
     """The twin linearised by ``mjd_transitionFD`` at ``gap_mm`` (default 6 mm, eq. 32) against
-    eq. (31)/(32); ``chain``: the current-command → gap model at ``rate_hz``."""
+    eq. (31)/(32); ``chain``: the current-command → gap model at ``rate_hz``.  ``plant``: the
+    plant's constants and ladder terms, as run settings (``{"force_gap_offset_mm": 0.3}``)."""
     from maglev.sim.fields import GapMM, checked
 
     gap = checked(GapMM, gap_mm, "gap_mm")
@@ -452,10 +459,15 @@ def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float 
         rate = checked_rate(rate_hz, "rate_hz")
         description = design_plant(rate).describe_chain(gap * 1e-3)
         return Linearization(gap, True, rate, description, format_chain(description))
-    from maglev.twin import Plant
+    from maglev.sim.config import PLANT_FIELDS, RunConfig
+    from maglev.twin import Plant, load_model
     from maglev.twin.linearize import comparison, format_comparison
 
-    result = comparison(Plant(), gap * 1e-3)
+    unknown = sorted(set(plant or {}) - set(PLANT_FIELDS))
+    if unknown:
+        raise ConfigError(f"--set {unknown[0]}: not a constant of the plant; allowed: {', '.join(PLANT_FIELDS)}")
+    model = load_model(**RunConfig().with_overrides(dict(plant or {})).plant_overrides())
+    result = comparison(Plant(model=model), gap * 1e-3)
     return Linearization(gap, False, None, result, format_comparison(result))
 
 

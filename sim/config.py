@@ -49,6 +49,8 @@ MIN_RATE_HZ = 1.0
 QUANTITY_FIELDS = tuple(q.name for q in select(run_setting=True))
 #: those that are plant constants (``twin.load_model`` keywords; None: the model's value)
 PLANT_FIELDS = tuple(q.name for q in select(run_setting=True, in_model=True))
+#: the ladder's terms off (twin.quantities): not written into the model at these values
+_OFF = {q.name: q.nominal for q in select(run_setting=True, ladder=True)}
 #: a true plant constant may differ from the model's by at most this factor
 PLANT_RANGE = RANGE_FACTOR
 
@@ -123,6 +125,10 @@ def _quantity_field(q: Quantity) -> tuple[Any, Any]:
     """A run setting for a row of ``twin.quantities``: a plant constant is None (the model's
     value) unless set; a sensor constant defaults to the sensor's nominal value."""
     what = f"the true {q.description} [{q.unit}]"
+    if q.ladder:  # a term beyond the ideal plant (twin.quantities), off at its nominal value
+        return float, Field(
+            q.nominal, ge=q.low, le=q.high, description=f"{what} (default {q.nominal:g}: off; docs/plant.md)"
+        )
     if q.in_model:
         return PositiveOrNone, Field(
             None, description=f"{what} (none: the model's); the controllers stay designed on the nominal model"
@@ -251,8 +257,13 @@ class RunConfig(_WithQuantities):
         return self.controller_spec.label
 
     def plant_overrides(self) -> dict[str, float]:
-        """The constants to write into the model (``twin.load_model``'s keywords)."""
-        return {name: getattr(self, name) for name in PLANT_FIELDS if getattr(self, name) is not None}
+        """The constants to write into the model (``twin.load_model``'s keywords): those set, and
+        the ladder's terms that are on (off, the model is the ideal plant as it stands)."""
+        return {
+            name: value
+            for name in PLANT_FIELDS
+            if (value := getattr(self, name)) is not None and not (quantity(name).ladder and value == _OFF[name])
+        }
 
     def as_dict(self) -> dict[str, Any]:
         return self.model_dump()

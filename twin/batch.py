@@ -11,9 +11,10 @@ one-ball model does.
 The measurement chain and the amplifier are ``twin.sensor`` and ``Plant.saturate`` over arrays:
 
     V_i = clip(V_cmd,i, ±V_max,i)
-    y_i = T_b,i − K_r,i·ADC_i((T_b,i − x_b,i − x_o,i)/K_s,i + n_i),   I_m,i = ADC_i(R_s,i·I_i)/R_s,i
+    y_i = T_b,i − K_r,i·ADC_i((u_i + c_i·u_i²)/K_s,i + n_i),   I_m,i = ADC_i(R_s,i·I_i)/R_s,i
 
-with n_i member i's own seeded noise stream, drawn in the same blocks as ``PositionSensor``'s.
+with u_i = T_b,i − x_b,i − x_o,i, c_i the sensor's quadratic term (0: linear) and n_i member
+i's own seeded noise stream, drawn in the same blocks as ``PositionSensor``'s.
 
 Contacts: the batch model never detects collisions.  Each member keeps its contact gate
 (``twin.contact``): in a period where a member *could* touch the magnet or the post, that
@@ -35,7 +36,7 @@ from maglev.twin.contact import CONTACT_BIT
 from maglev.twin.model import MODEL_PATH, model_spec
 from maglev.twin.params import BALL_BODY, COIL_ACTUATOR, GAP_JOINT, PLUGIN_INSTANCE
 from maglev.twin.plant import Plant
-from maglev.twin.sensor import PositionSensor
+from maglev.twin.sensor import PositionSensor, bent
 
 #: MuJoCo's warning for a non-finite state, after which mj_step resets the whole mjData
 _BAD_STATE = int(mujoco.mjtWarning.mjWARN_BADQACC)
@@ -270,6 +271,8 @@ class BatchSensors:
         params = [s.params for s in positions]
         self.travel_m = np.array([s.travel_m for s in positions])
         self.offset_m = np.array([p.offset_m for p in params])
+        self.quadratic_per_m = np.array([p.quadratic_per_m for p in params])
+        self._bent = bool(self.quadratic_per_m.any())
         self.sensitivity_m_per_V = np.array([p.sensitivity_m_per_V for p in params])
         self.readout_m_per_V = np.array([p.readout_m_per_V for p in params])
         self.ideal = np.array([p.ideal for p in params])
@@ -327,7 +330,10 @@ class BatchSensors:
         """The measured gaps [m] (the true gap for an ideal sensor, which draws no noise)."""
         if self.all_ideal:
             return gap_m.copy()
-        raw = (self.travel_m - gap_m - self.offset_m) / self.sensitivity_m_per_V
+        if self._bent:  # the sensor's quadratic term (twin.sensor.bent)
+            raw = bent(self.travel_m - gap_m - self.offset_m, self.quadratic_per_m) / self.sensitivity_m_per_V
+        else:
+            raw = (self.travel_m - gap_m - self.offset_m) / self.sensitivity_m_per_V
         if self.noisy.size:
             raw = raw + self._noise_V()
         measured = self.travel_m - self.readout_m_per_V * self._adc(raw)

@@ -12,6 +12,13 @@ continuous model follows from the matrix logarithm of the augmented transition:
 
 The ball's current→gap transfer function is then read off A, to compare with eq. (31):
 Δx_b/ΔI = −K_b·ω_b²/(s² − ω_b²).
+
+Every rung of the plant's ladder (``twin.quantities``) linearises the same way: its terms are
+in the plugin, so ``mjd_transitionFD`` sees them.  With the eddy lag the state has a fourth
+component, the lag's deficit e = I_f − I; the current→gap transfer is read in (x_b, ẋ_b, I_f),
+where τ_e·dI_f/dt = I − I_f, and is −K_b·ω_b²/((s² − ω_b²)(τ_e·s + 1)).  ``analytic`` gives the
+ladder's own formulas: ω_b = √(n·g/x_e), K_b = 2·x_e/(n·I_c0·(1 + β·I_c0²)), the coil's pole
+−(R_c + R_s)/L(x_b0).
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import scipy.optimize
 import scipy.signal
 
 from maglev.twin.contact import CONTACT_BIT
+from maglev.twin.params import LADDER_DEFAULTS
 from maglev.twin.plant import Plant
 
 #: physics step of the model copy that mjd_transitionFD differentiates [s]
@@ -92,9 +100,19 @@ def linearize(plant: Plant, gap_m: float, eps: float = 1e-7, timestep_s: float =
     log = np.real(scipy.linalg.logm(augmented)) / h
     A, B = log[:nx, :nx], log[:nx, nx:]
 
-    # the ball's two states, driven by the current (the coupling column of A)
+    # the ball's two states, driven by the current (the coupling column of A); with the eddy lag,
+    # the lagged current I_f = I + e too (the state moved to (x_b, ẋ_b, I, I_f))
     ball = slice(0, 2)
-    num, den = scipy.signal.ss2tf(A[ball, ball], A[ball, 2:3], np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+    if nx == 3:
+        num, den = scipy.signal.ss2tf(A[ball, ball], A[ball, 2:3], np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+    else:
+        to_lagged = np.eye(nx)
+        to_lagged[3, 2] = 1.0  # I_f = I + e
+        lagged = to_lagged @ A @ np.linalg.inv(to_lagged)
+        driven = [0, 1, 3]
+        num, den = scipy.signal.ss2tf(
+            lagged[np.ix_(driven, driven)], lagged[driven, 2:3], np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 1))
+        )
     poles = np.sort(np.real(np.linalg.eigvals(A[ball, ball])))
     return Linearization(
         gap_m=gap_m,
@@ -112,14 +130,20 @@ def analytic(plant: Plant, gap_m: float) -> dict:
     """The same quantities from eq. (31)/(32)'s formulas, for comparison."""
     p = plant.params
     omega = p.ball_pole_rad_s(gap_m)
+    coil_pole = -1 / p.coil_time_constant_s if p.inductance_gap_H == 0 else -p.resistance_ohm / p.inductance_at_H(gap_m)
     return {
         "gap_mm": gap_m * 1e3,
         "equilibrium_current_A": p.equilibrium_current_A(gap_m),
         "ball_poles_rad_s": [-omega, omega],
-        "coil_pole_rad_s": -1 / p.coil_time_constant_s,
-        "gain_m_per_A": p.gain_m_per_A,
+        "coil_pole_rad_s": coil_pole,
+        "gain_m_per_A": p.gain_at_m_per_A(gap_m),
         "time_constant_s": 1 / omega,
     }
+
+
+def ladder_terms(params) -> dict[str, float]:
+    """The ladder's terms that are on in ``params`` (PlantParams' fields, SI): {} for the ideal plant."""
+    return {name: getattr(params, name) for name, off in LADDER_DEFAULTS.items() if getattr(params, name) != off}
 
 
 def _relative_error(value: float, reference: float) -> float:
@@ -132,6 +156,7 @@ def comparison(plant: Plant, gap_m: float) -> dict:
     ref = analytic(plant, gap_m)
     return {
         "gap_mm": gap_m * 1e3,
+        "ladder": ladder_terms(plant.params),
         "equilibrium_current_A": lin.equilibrium_current_A,
         "ball_poles_rad_s": list(lin.ball_poles_rad_s),
         "coil_pole_rad_s": lin.coil_pole_rad_s,
@@ -157,9 +182,12 @@ def format_comparison(result: dict) -> str:
     err, ref = result["relative_error"], result["analytic"]
     A, B = np.array(result["A"]), np.array(result["B"])
     with np.printoptions(precision=6, suppress=False):
+        ladder = result.get("ladder") or {}
+        rung = ", ".join(f"{name} = {value:g}" for name, value in ladder.items()) or "the ideal plant"
+        state = "Δx_b [m], Δẋ_b [m/s], ΔI [A]" + (", Δe [A] (the eddy lag's I_f − I)" if len(result["A"]) == 4 else "")
         lines = [
-            f"Twin linearised at x_b0 = {result['gap_mm']:g} mm (mjd_transitionFD, continuous time)",
-            "state (Δx_b [m], Δẋ_b [m/s], ΔI [A]), input ΔV [V]",
+            f"Twin linearised at x_b0 = {result['gap_mm']:g} mm (mjd_transitionFD, continuous time); rung: {rung}",
+            f"state ({state}), input ΔV [V]",
             f"A =\n{A}\nB =\n{B}",
             f"{'quantity':<28}{'twin':>16}{'eq. (31)/(32)':>16}{'rel. error':>12}",
         ]

@@ -2,7 +2,8 @@
 
 The constants stay in the MJCF (one source of truth).  ``load_model(km=7e-5)`` writes a new
 value into the model's spec before compiling, so a parameter sweep changes the model itself,
-never a Python copy that could drift from it.
+never a Python copy that could drift from it.  The ladder's terms (``twin.quantities``) are
+written the same way: ``load_model(force_gap_offset_mm=0.3)``.
 """
 
 from __future__ import annotations
@@ -35,8 +36,13 @@ def model_spec(path: Path | str = MODEL_PATH, /, **overrides: float) -> mujoco.M
     if unknown:
         raise ValueError(f"load_model: unknown parameter(s) {unknown}; allowed: {sorted(OVERRIDABLE)}")
     for name, value in overrides.items():
-        if not (isinstance(value, (int, float)) and value > 0):
+        row = _ROWS[name]
+        if row.bounds is None and not (isinstance(value, (int, float)) and value > 0):
             raise ValueError(f"load_model: {name} = {value!r} {OVERRIDABLE[name]}: must be a number > 0")
+        if row.bounds is not None and not (isinstance(value, (int, float)) and row.allows(value)):
+            raise ValueError(
+                f"load_model: {name} = {value!r} {OVERRIDABLE[name]}: must be within [{row.low:g}, {row.high:g}]"
+            )
     spec = _parsed(str(path), *_stamp(path)).copy()
     if not any(plugin.name == PLUGIN_INSTANCE for plugin in spec.plugins):
         raise ValueError(f"load_model: {path} has no plugin instance named {PLUGIN_INSTANCE!r}")

@@ -13,6 +13,11 @@ never a copy.  Derived from ``QUANTITIES``:
     maglev.report.measure.MISMATCH         the rows with randomisable, ± their spread
 
 so adding a constant is one row here (``tests/test_quantities.py`` checks every consumer).
+
+The ladder (``docs/plant.md``): the terms beyond the ideal plant, each a row with its unit and
+bounds, off at its nominal value (0, or the exponent's 2), so that the model as it stands is the
+ideal plant bit for bit.  An eddy lag needs the coil actuator's second activation: writing a
+positive ``eddy_time_constant_ms`` also sets its actdim to 2.
 """
 
 from __future__ import annotations
@@ -23,7 +28,15 @@ from dataclasses import dataclass
 
 import mujoco
 
-from maglev.twin.params import BALL_BODY, BALL_GEOM, MODEL_PATH, PLUGIN_INSTANCE, PLUGIN_KEYS, plugin_config
+from maglev.twin.params import (
+    BALL_BODY,
+    BALL_GEOM,
+    COIL_ACTUATOR,
+    MODEL_PATH,
+    PLUGIN_INSTANCE,
+    PLUGIN_KEYS,
+    plugin_config,
+)
 from maglev.twin.sensor import SensorParams
 
 
@@ -58,6 +71,8 @@ class Quantity:
     randomisable : environment randomisation and the report's mismatch draws vary it.
     spread : the default relative spread of a draw, ± spread·nominal (0 if not randomisable).
     run_setting : a field of the run configuration (``sim.config.RunConfig``).
+    ladder : a term beyond the ideal plant, off at its nominal value (``docs/plant.md``).
+    fit_step : the forward-difference step of a ladder term's Jacobian column in calibration [unit].
     """
 
     name: str
@@ -71,6 +86,8 @@ class Quantity:
     randomisable: bool = False
     spread: float = 0.0
     run_setting: bool = False
+    ladder: bool = False
+    fit_step: float = 0.0
 
     @property
     def in_model(self) -> bool:
@@ -106,6 +123,8 @@ class Quantity:
             for plugin in spec.plugins:
                 if plugin.name == PLUGIN_INSTANCE:
                     plugin.config = dict(plugin.config) | {self.key: repr(si)}
+                    if self.key == PLUGIN_KEYS["eddy_time_constant_s"] and si > 0:
+                        spec.actuator(COIL_ACTUATOR).actdim = 2  # the lag's state (the plugin's header)
                     return
             raise ValueError(f"the model has no plugin instance named {PLUGIN_INSTANCE!r}")
         if self.where is Where.BALL_MASS:
@@ -136,6 +155,22 @@ class Quantity:
 
 def _plugin(name: str, unit: str, description: str, **flags) -> Quantity:
     return Quantity(name, unit, description, Where.PLUGIN, key=PLUGIN_KEYS[name], **flags)
+
+
+def _term(name: str, field: str, unit: str, si_per_unit: float, description: str, bounds, **flags) -> Quantity:
+    """A ladder term of the plugin: ``field`` is PlantParams' (and PLUGIN_KEYS') name, in SI."""
+    return Quantity(
+        name,
+        unit,
+        description,
+        Where.PLUGIN,
+        key=PLUGIN_KEYS[field],
+        si_per_unit=si_per_unit,
+        bounds=bounds,
+        run_setting=True,
+        ladder=True,
+        **flags,
+    )
 
 
 #: Every quantity, in the order lists of them are shown and drawn.
@@ -187,6 +222,86 @@ QUANTITIES: tuple[Quantity, ...] = (
         fittable=True,
         run_setting=True,
     ),
+    # ---- the ladder: terms beyond the ideal plant, each off at its nominal value ---------------
+    _term(
+        "force_gap_offset_mm",
+        "force_gap_offset_m",
+        "mm",
+        1e-3,
+        "force law's gap offset x_0, F ∝ 1/(x_b + x_0)²",
+        (-0.4, 5.0),
+        fittable=True,
+        fit_step=1e-4,
+    ),
+    _term(
+        "force_exponent",
+        "force_exponent",
+        "1",
+        1.0,
+        "force law's exponent n, F ∝ (x_r/x_b)^(n − 2)/x_b² (K_m holds at x_r)",
+        (1.0, 4.0),
+        fittable=True,
+        fit_step=1e-5,
+    ),
+    _plugin("force_reference_gap_m", "m", "the gap x_r at which K_m holds when the force's exponent is not 2"),
+    _term(
+        "km_saturation_per_A2",
+        "km_saturation_per_A2",
+        "1/A²",
+        1.0,
+        "saturation β of the force constant, K_m(I) = K_m/(1 + β·I²)",
+        (0.0, 1.0),
+        fittable=True,
+        fit_step=1e-5,
+    ),
+    _term(
+        "inductance_gap_H",
+        "inductance_gap_H",
+        "H",
+        1.0,
+        "gap-dependent inductance L_1, L(x) = L_c + L_1/(1 + x_b/a), with its motional back-EMF I·L'(x)·ẋ_b",
+        (0.0, 1.0),
+        fittable=True,
+        fit_step=1e-5,
+    ),
+    _term(
+        "inductance_gap_length_mm",
+        "inductance_gap_length_m",
+        "mm",
+        1e-3,
+        "length a of the gap-dependent inductance L(x) = L_c + L_1/(1 + x_b/a)",
+        (0.5, 50.0),
+    ),
+    _term(
+        "eddy_time_constant_ms",
+        "eddy_time_constant_s",
+        "ms",
+        1e-3,
+        "eddy-current lag τ_e of the force behind the coil current, τ_e·dI_f/dt = I − I_f",
+        (0.0, 50.0),
+    ),
+    _term(
+        "coil_resistance_drift_ohm_per_s",
+        "coil_resistance_drift_ohm_per_s",
+        "Ω/s",
+        1.0,
+        "drift Ṙ_c of the coil resistance as it warms, R_c + Ṙ_c·t",
+        (-1.0, 1.0),
+        fittable=True,
+        fit_step=1e-5,
+    ),
+    Quantity(
+        "sensor_quadratic_per_mm",
+        "1/mm",
+        "position sensor's quadratic term c, V = (u + c·u²)/K_s, u = T_b − x_b − x_o",
+        Where.SENSOR,
+        key="quadratic_per_m",
+        si_per_unit=1e3,
+        bounds=(-0.02, 0.02),
+        fittable=True,
+        run_setting=True,
+        ladder=True,
+    ),
 )
 
 _BY_NAME = {q.name: q for q in QUANTITIES}
@@ -213,7 +328,19 @@ def fraction_field(q: Quantity) -> str:
 
 
 # the unit as the names spell it
-_UNIT_SUFFIXES = {"kg": "kg", "Ω": "ohm", "H": "H", "m": "m", "s": "s", "mm": "mm", "mm/V": "mm_per_V"}
+_UNIT_SUFFIXES = {
+    "kg": "kg",
+    "Ω": "ohm",
+    "H": "H",
+    "m": "m",
+    "s": "s",
+    "mm": "mm",
+    "mm/V": "mm_per_V",
+    "ms": "ms",
+    "1/A²": "per_A2",
+    "Ω/s": "ohm_per_s",
+    "1/mm": "per_mm",
+}
 
 
 @functools.cache

@@ -5,13 +5,15 @@ the magnet face, and the control software turns volts into gap with Quanser's K_
 A real sensor's own gain K_s and its zero drift from those values; the twin keeps the two
 apart, so that a recording can carry a gain error and an offset:
 
-    V      = (T_b − x_b − x_o)/K_s + n,        n ~ N(0, (σ_x/K_s)²)
+    V      = (u + c·u²)/K_s + n,  u = T_b − x_b − x_o,        n ~ N(0, (σ_x/K_s)²)
     V_meas = q·clip(round(V/q), −2^(bits−1), 2^(bits−1) − 1)
     x_meas = T_b − K_r·V_meas
 
 with K_s the sensor's gain (``sensitivity_m_per_V``), K_r the gain the software reads it with
 (``readout_m_per_V``, Quanser's 2.83 mm/V), x_o the offset (``offset_m``) and
-q = 2·V_range/2^bits (20/4096 V = 4.88 mV, i.e. 0.0138 mm of gap).  Without noise and
+q = 2·V_range/2^bits (20/4096 V = 4.88 mV, i.e. 0.0138 mm of gap), and c the sensor's
+quadratic term (``quadratic_per_m``, a term of the plant's ladder, 0 by default: a linear
+sensor; ``docs/plant.md``).  Without noise, quantisation and quadratic term,
 quantisation, x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): a sensor whose gain is the
 software's (K_s = K_r) reads x_b + x_o, and the defaults (K_s = K_r, x_o = 0) read x_b.
 
@@ -43,6 +45,7 @@ class SensorParams:
     readout_m_per_V : K_r, the gain the control software reads the sensor with [m/V]
         (Quanser's 2.83 mm/V); K_s ≠ K_r is a gain error.
     offset_m : x_o, the sensor's offset, as gap [m]: it reads x_b + x_o when K_s = K_r.
+    quadratic_per_m : c, the sensor's quadratic term [1/m]: V = (u + c·u²)/K_s, u = T_b − x_b − x_o.
     noise_std_m : σ of the additive Gaussian position noise, expressed as gap [m].
     adc_bits : ADC resolution.
     adc_range_V : the ADC reads ±adc_range_V.
@@ -52,6 +55,7 @@ class SensorParams:
     sensitivity_m_per_V: float = QUANSER_SENSITIVITY_M_PER_V
     readout_m_per_V: float = QUANSER_SENSITIVITY_M_PER_V
     offset_m: float = 0.0
+    quadratic_per_m: float = 0.0
     noise_std_m: float = 5e-6
     adc_bits: int = 12
     adc_range_V: float = 10.0
@@ -66,6 +70,8 @@ class SensorParams:
             isinstance(self.offset_m, (int, float)) and math.isfinite(self.offset_m)
         ):
             raise ValueError(f"SensorParams.offset_m = {self.offset_m!r}: must be a finite number [m]")
+        if not math.isfinite(self.quadratic_per_m):
+            raise ValueError(f"SensorParams.quadratic_per_m = {self.quadratic_per_m!r}: must be a finite number [1/m]")
         if not (math.isfinite(self.noise_std_m) and self.noise_std_m >= 0):
             raise ValueError(f"SensorParams.noise_std_m = {self.noise_std_m!r}: must be ≥ 0 m")
         if not (isinstance(self.adc_bits, int) and 2 <= self.adc_bits <= 24):
@@ -84,12 +90,17 @@ class SensorParams:
         return self.readout_m_per_V * self.lsb_V
 
     def ideal_reading_m(self, gap_m, travel_m: float):
-        """x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): this sensor's reading without noise and ADC [m]."""
-        return ideal_reading_m(gap_m, self.sensitivity_m_per_V, self.offset_m, travel_m, self.readout_m_per_V)
+        """x_meas = T_b − (K_r/K_s)·(u + c·u²), u = T_b − x_b − x_o: this sensor's reading without
+        noise and ADC [m]."""
+        return ideal_reading_m(
+            gap_m, self.sensitivity_m_per_V, self.offset_m, travel_m, self.readout_m_per_V, self.quadratic_per_m
+        )
 
     def true_gap_m(self, reading_m, travel_m: float):
-        """x_b = T_b − x_o − (K_s/K_r)·(T_b − x_meas): the gap an ideal reading came from [m]."""
-        return true_gap_m(reading_m, self.sensitivity_m_per_V, self.offset_m, travel_m, self.readout_m_per_V)
+        """The gap an ideal reading came from, ``ideal_reading_m``'s inverse [m]."""
+        return true_gap_m(
+            reading_m, self.sensitivity_m_per_V, self.offset_m, travel_m, self.readout_m_per_V, self.quadratic_per_m
+        )
 
     def gap_range_m(self, travel_m: float) -> tuple[float, float]:
         """The true gaps whose voltage the ADC reads without clipping, x_b = T_b − x_o − K_s·V for
@@ -99,14 +110,36 @@ class SensorParams:
         return base - k * v_high, base - k * v_low
 
 
-def ideal_reading_m(gap_m, gain_m_per_V: float, offset_m: float, travel_m: float, readout_m_per_V: float):
-    """x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): the position sensor's law without noise and ADC
-    (K_s the sensor's gain, K_r the software's, x_o the offset; arrays or numbers) [m]."""
+def bent(distance_m, quadratic_per_m):
+    """u + c·u²: the sensor's distance from the post through its quadratic term [m] (callers take
+    u itself when c = 0, the linear sensor's arithmetic to the bit)."""
+    return distance_m + quadratic_per_m * distance_m * distance_m
+
+
+def ideal_reading_m(
+    gap_m, gain_m_per_V: float, offset_m: float, travel_m: float, readout_m_per_V: float, quadratic_per_m: float = 0.0
+):
+    """x_meas = T_b − (K_r/K_s)·(u + c·u²), u = T_b − x_b − x_o: the position sensor's law without
+    noise and ADC (K_s the sensor's gain, K_r the software's, x_o the offset, c the quadratic term;
+    arrays or numbers) [m]."""
+    if quadratic_per_m:
+        return travel_m - (readout_m_per_V / gain_m_per_V) * bent(travel_m - gap_m - offset_m, quadratic_per_m)
     return travel_m - (readout_m_per_V / gain_m_per_V) * (travel_m - gap_m - offset_m)
 
 
-def true_gap_m(reading_m, gain_m_per_V: float, offset_m: float, travel_m: float, readout_m_per_V: float):
-    """x_b = T_b − x_o − (K_s/K_r)·(T_b − x_meas): the inverse of ``ideal_reading_m`` [m]."""
+def true_gap_m(
+    reading_m,
+    gain_m_per_V: float,
+    offset_m: float,
+    travel_m: float,
+    readout_m_per_V: float,
+    quadratic_per_m: float = 0.0,
+):
+    """x_b = T_b − x_o − u, u the root of u + c·u² = s, s = (K_s/K_r)·(T_b − x_meas), the one
+    near s: u = 2s/(1 + √(1 + 4c·s)) (u = s when c = 0): the inverse of ``ideal_reading_m`` [m]."""
+    if quadratic_per_m:
+        s = (gain_m_per_V / readout_m_per_V) * (travel_m - reading_m)
+        return travel_m - offset_m - 2 * s / (1 + np.sqrt(1 + 4 * quadratic_per_m * s))
     return travel_m - offset_m - (gain_m_per_V / readout_m_per_V) * (travel_m - reading_m)
 
 
@@ -124,7 +157,7 @@ class _Adc:
 
 
 class PositionSensor:
-    """x_meas = T_b − K_r·ADC((T_b − x_b − x_o)/K_s + n); the true gap when ideal."""
+    """x_meas = T_b − K_r·ADC((u + c·u²)/K_s + n), u = T_b − x_b − x_o; the true gap when ideal."""
 
     _BLOCK = 4096  # noise is drawn in blocks: one generator call per block, not per sample
 
@@ -151,7 +184,10 @@ class PositionSensor:
     def volts(self, gap_m: float) -> float:
         """The sensor's output voltage as the ADC reads it [V]."""
         k = self.params.sensitivity_m_per_V
-        raw = (self.travel_m - gap_m - self.params.offset_m) / k
+        if self.params.quadratic_per_m:
+            raw = bent(self.travel_m - gap_m - self.params.offset_m, self.params.quadratic_per_m) / k
+        else:
+            raw = (self.travel_m - gap_m - self.params.offset_m) / k
         if self._noise_std_V > 0:
             raw += self._draw_noise_V()
         return self._adc(raw)

@@ -28,12 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from maglev.calibrate.constants import QUANTITIES, Constants, nominal_constants
+from maglev.calibrate.constants import DRIFT_NAME, QUANTITIES, Constants, nominal_constants
 from maglev.calibrate.delay import DelayFit, fit_delay
 from maglev.calibrate.plausibility import SENSOR_TOLERANCE_M
 from maglev.calibrate.recording import Recording, RecordingError
 from maglev.calibrate.seeds import resting_samples, seed_constants
-from maglev.calibrate.shooting import DRIFT_NAME, Shooting, post_rest_gap_m, solve
+from maglev.calibrate.shooting import Shooting, post_rest_gap_m, solve
 from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict

@@ -17,9 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from maglev.calibrate.constants import QUANTITIES
+from maglev.calibrate.constants import DRIFT_NAME, QUANTITIES
 from maglev.calibrate.fit import Calibration
-from maglev.calibrate.shooting import DRIFT_NAME
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.sim.fields import nominal_params
 from maglev.twin.sensor import SensorParams

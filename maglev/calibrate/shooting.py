@@ -32,12 +32,14 @@ import mujoco
 import numpy as np
 import scipy.optimize
 
-from maglev.calibrate.constants import Constants
+from maglev.calibrate.constants import DRIFT_NAME, LADDER_NAMES, LINEAR, Constants
 from maglev.calibrate.recording import Recording
 from maglev.calibrate.windows import TwinBatch
 from maglev.sim.fields import nominal_params
 from maglev.twin.model import load_model
 from maglev.twin.params import GAP_JOINT
+from maglev.twin.quantities import quantity
+from maglev.twin.sensor import bent
 
 #: (x̂_meas of the airborne windows, x_b, Î of every window), one rollout's prediction
 _Prediction: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -47,10 +49,9 @@ _Pair: TypeAlias = tuple[np.ndarray, np.ndarray]
 #: Forward-difference steps: ln of a plugin constant, and the initial states (gap [mm],
 #: velocity [mm/s], current [A]).  The sensor's columns are analytic.
 _STEP_LOG = 1e-6
-#: A linear drift of the sensor's offset [mm/s] about the fitted part's mean time: fitted when
-#: asked for, and the column of ``uncertainty.drift_test``'s score test; not a constant of the
-#: twin (the run configuration has no drift).
-DRIFT_NAME = "sensor_offset_drift_mm_per_s"
+#: ``DRIFT_NAME``: a linear drift of the sensor's offset [mm/s] about the fitted part's mean time:
+#: fitted when asked for, and the column of ``uncertainty.drift_test``'s score test; not a
+#: constant of the twin (the run configuration has no drift).
 _STEP_STATE = (1e-6, 1e-4, 1e-6)
 
 
@@ -68,10 +69,11 @@ def post_rest_gap_m() -> float:
 class Shooting:
     """The whitened multiple-shooting residual and its Jacobian (module docstring).
 
-        Unknowns z = [θ | x_b0 [mm] of airborne windows | ẋ_b0 [mm/s] of airborne windows | I_0 [A]
-        of every window], θ_j = ln(c_j/c_j,ref) for a constant c_j > 0, the offset in mm, its drift
-    (``DRIFT_NAME``, optional) in mm/s about t̄, the fitted windows' mean time.  Windows
-        not airborne start on the post at rest; only their current is fitted.
+    Unknowns z = [θ | x_b0 [mm] of airborne windows | ẋ_b0 [mm/s] of airborne windows | I_0 [A]
+    of every window], θ_j = ln(c_j/c_j,ref) for a constant c_j > 0, c_j − c_j,ref for the
+    ``LINEAR`` ones (the offset in mm, its drift ``DRIFT_NAME`` in mm/s about t̄, the fitted
+    windows' mean time, the ladder's terms in their units).  Windows not airborne start on the
+    post at rest; only their current is fitted.
     """
 
     def __init__(
@@ -118,7 +120,7 @@ class Shooting:
             if name == DRIFT_NAME:
                 continue
             ref = getattr(self.reference, name)
-            values[name] = ref + t if name == "sensor_offset_mm" else ref * math.exp(t)
+            values[name] = ref + t if name in LINEAR else ref * math.exp(t)
         return self.reference.replace(**values)
 
     def theta(self, constants: Constants) -> np.ndarray:
@@ -128,8 +130,18 @@ class Shooting:
                 out.append(self.drift_mm_per_s)
                 continue
             value, ref = getattr(constants, name), getattr(self.reference, name)
-            out.append(value - ref if name == "sensor_offset_mm" else math.log(value / ref))
+            out.append(value - ref if name in LINEAR else math.log(value / ref))
         return np.array(out, dtype=float)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) of θ: the ladder's terms within their rows' bounds (a saturation or an
+        inductance below zero is no plant), the others free."""
+        low, high = np.full(self.p, -np.inf), np.full(self.p, np.inf)
+        for j, name in enumerate(self.names):
+            if name in LADDER_NAMES:
+                q, ref = quantity(name), getattr(self.reference, name)
+                low[j], high[j] = q.low - ref, q.high - ref
+        return low, high
 
     def drift(self, z: np.ndarray) -> float:
         """ẋ_o [mm/s] at z: fitted if DRIFT_NAME is in names, else the one held."""
@@ -214,13 +226,23 @@ class Shooting:
 
     # -- Jacobian
     def _plant_column(self, z: np.ndarray, name: str, step: float):
-        """(∂x̂_meas, ∂Î)/∂ln c for a plugin constant, by one perturbed rollout."""
+        """(∂x̂_meas, ∂Î)/∂θ for a plugin constant, by one perturbed rollout: θ = ln c, or c itself
+        for a ladder term (stepped by its row's ``fit_step``, towards the inside of its bounds)."""
         constants = self.constants(z[: self.p])
-        bumped = constants.replace(**{name: getattr(constants, name) * math.exp(step)})
+        value = getattr(constants, name)
+        if name in LADDER_NAMES:
+            q = quantity(name)
+            step = q.fit_step if value + q.fit_step <= q.high else -q.fit_step
+            bumped = constants.replace(**{name: value + step})
+        else:
+            bumped = constants.replace(**{name: value * math.exp(step)})
         gap, current = self.batch.run(bumped.plant(), *self.initial_states(z))
         _, gap0, current0 = self.predict(z)
-        scale = constants.readout_ratio
-        return scale * (gap[self.air] - gap0[self.air]) / step, (current - current0) / step
+        change = gap[self.air] - gap0[self.air]
+        c = constants.sensor_quadratic_per_mm * 1e3
+        if c:  # ∂x̂/∂x_b = −(K_r/K_s)·(1 + 2c·u)·∂u/∂x_b, u = T_b − x_b − x_o
+            change = change * (1 + 2 * c * (self.travel_m - gap0[self.air] - constants.sensor_offset_mm * 1e-3))
+        return constants.readout_ratio * change / step, (current - current0) / step
 
     def global_columns(self, z: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
         """∂r/∂θ for ``names`` (default: the fitted constants), dense (rows × names)."""
@@ -229,22 +251,28 @@ class Shooting:
         _, gap0, _ = self.predict(z)
         scale = constants.readout_ratio
         columns = []
+        # the sensor's distance from the post, u = T_b − x_b − x_o(t), and its quadratic term c [1/m]
+        c = constants.sensor_quadratic_per_mm * 1e3
+        drift_m = 1e-3 * self.drift(z)
+        u_air = self.travel_m - gap0[self.air] - (constants.sensor_offset_mm * 1e-3 + drift_m * self._air_dt)
+        u_post = self.travel_m - self.post_gap_m - (constants.sensor_offset_mm * 1e-3 + drift_m * self._post_dt)
         for name in names:
-            if name == "sensor_gain_mm_per_V":  # ∂x̂/∂ln K_s = (K_r/K_s)·(T_b − x_b − x_o)
-                drift_m = 1e-3 * self.drift(z)
-                offset_air = constants.sensor_offset_mm * 1e-3 + drift_m * self._air_dt
-                offset_post = constants.sensor_offset_mm * 1e-3 + drift_m * self._post_dt
-                d_gap = scale * (self.travel_m - gap0[self.air] - offset_air)
+            if name == "sensor_gain_mm_per_V":  # ∂x̂/∂ln K_s = (K_r/K_s)·(u + c·u²)
+                d_gap = scale * bent(u_air, c)
                 d_current = np.zeros((self.n_windows, self.length))
-                d_post = scale * (self.travel_m - self.post_gap_m - offset_post)
-            elif name == "sensor_offset_mm":  # ∂x̂/∂x_o = K_r/K_s, per mm
-                d_gap = np.full((self.n_air, self.length), scale * 1e-3)
+                d_post = scale * bent(u_post, c)
+            elif name == "sensor_offset_mm":  # ∂x̂/∂x_o = (K_r/K_s)·(1 + 2c·u), per mm
+                d_gap = scale * 1e-3 * (1 + 2 * c * u_air)
                 d_current = np.zeros((self.n_windows, self.length))
-                d_post = np.full(self.post.size, scale * 1e-3)
-            elif name == DRIFT_NAME:  # an offset x_o + ẋ_o·(t − t̄): ∂x̂/∂ẋ_o = (K_r/K_s)·(t − t̄), per mm/s
-                d_gap = scale * 1e-3 * self._air_dt
+                d_post = scale * 1e-3 * (1 + 2 * c * u_post)
+            elif name == DRIFT_NAME:  # an offset x_o + ẋ_o·(t − t̄): ∂x̂/∂ẋ_o = (K_r/K_s)·(1 + 2c·u)·(t − t̄), per mm/s
+                d_gap = scale * 1e-3 * (1 + 2 * c * u_air) * self._air_dt
                 d_current = np.zeros((self.n_windows, self.length))
-                d_post = scale * 1e-3 * self._post_dt
+                d_post = scale * 1e-3 * (1 + 2 * c * u_post) * self._post_dt
+            elif name == "sensor_quadratic_per_mm":  # ∂x̂/∂c = −(K_r/K_s)·u², per 1/mm
+                d_gap = -scale * 1e3 * u_air * u_air
+                d_current = np.zeros((self.n_windows, self.length))
+                d_post = -scale * 1e3 * u_post * u_post
             else:
                 d_gap, d_current = self._plant_column(z, name, _STEP_LOG)
                 d_post = np.zeros(self.post.size)
@@ -444,10 +472,13 @@ def solve(problem: Shooting, z0: np.ndarray, on_evaluation=None, max_evaluations
     projected = Projected(problem, z0, on_evaluation)
     if problem.p == 0:
         return projected.z, None
+    low, high = problem.bounds()
+    theta0 = np.clip(projected.z[: problem.p], low, high)
     result = scipy.optimize.least_squares(
         projected.fun,
-        projected.z[: problem.p],
+        theta0,
         jac=projected.jac,
+        bounds=(low, high),
         method="trf",
         x_scale="jac",
         xtol=1e-8,

@@ -30,7 +30,8 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.stats
 
-from maglev.calibrate.shooting import DRIFT_NAME, Shooting, post_rest_gap_m
+from maglev.calibrate.constants import DRIFT_NAME, LINEAR
+from maglev.calibrate.shooting import Shooting, post_rest_gap_m
 
 #: Blocks of the window bootstrap: consecutive windows over this long [s] resampled together,
 #: so a correlation slower than a window (a drift) is in the spread.
@@ -134,7 +135,7 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
     # softer): a systematic half-width on the offset the samples on the post pin
     sink_mm = abs(post_rest_gap_m() - problem.travel_m) * 1e3 if problem.post.size else 0.0
     for j, name in enumerate(names):
-        linear = name in ("sensor_offset_mm", DRIFT_NAME)
+        linear = name in LINEAR
         unit = 1.0 if linear else getattr(constants, name)  # θ = ln c: σ_c = c·σ_θ
         ci95[name] = float(unit * half_theta[j])
         if name == "sensor_offset_mm":

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from maglev.calibrate.shooting import DRIFT_NAME
+from maglev.calibrate.constants import DRIFT_NAME
 from maglev.sim.fields import nominal_params
 from maglev.twin.sensor import SensorParams
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from maglev.commands.options import print_json
+from maglev.commands.options import parse_pairs, print_json
 
 HELP = "linearise the twin at a gap and compare with eq. (31)/(32)"
 
@@ -19,6 +19,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--discrete", action="store_true", help="with --chain: at the control rate (it always is)")
     parser.add_argument("--rate", default="1000", help="with --chain: the control rate [Hz] (default 1000)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a plant constant or a term of the ladder (maglev config --schema), e.g. force_gap_offset_mm=0.3",
+    )
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -28,7 +34,7 @@ def main(args: argparse.Namespace) -> int:
 
     gap_mm = checked(GapMM, args.gap_mm, "--gap-mm")
     rate_hz = checked_rate(args.rate, "--rate") if args.chain else 1000.0
-    result = linearize(gap_mm=gap_mm, chain=args.chain, rate_hz=rate_hz)
+    result = linearize(gap_mm=gap_mm, chain=args.chain, rate_hz=rate_hz, plant=parse_pairs(args.set))
     if args.json:
         print_json(result.data)
     else:
