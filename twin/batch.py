@@ -111,6 +111,9 @@ class BatchPlant:
         self._member_addresses = [
             (p.gap_index, p.velocity_index, p.current_index, p.actuator_index, p.ball_index) for p in self.members
         ]
+        # every activation of each member's coil: its current, and the eddy lag's state where it has one
+        self._activations = [_activations(m, int(u)) for u in self.actuator_index]
+        self._member_activations = [_activations(p.model, p.actuator_index) for p in self.members]
         # the arrays _copy moves state between (a view of an MjData field is made on each attribute read)
         self._batch_views = _views(self.data)
         self._member_views = [_views(p.data) for p in self.members]
@@ -152,8 +155,9 @@ class BatchPlant:
         """The state of member i between its own data and the batch's: q, q̇, warm start and
         activation (with ``_copy_inputs`` and the time, ``mjSTATE_INTEGRATION``'s fields this
         model uses)."""
-        q, v, a, _, _ = self._addresses[i]
-        mq, mv, ma, _, _ = self._member_addresses[i]
+        q, v, _, _, _ = self._addresses[i]
+        mq, mv, _, _, _ = self._member_addresses[i]
+        a, ma = self._activations[i], self._member_activations[i]
         (bq, bv, bw, ba, _, _), (nq, nv, nw, na, _, _) = self._batch_views, self._member_views[i]
         if to_member:
             nq[mq], nv[mv], nw[mv], na[ma] = bq[q], bv[v], bw[v], ba[a]
@@ -408,6 +412,12 @@ def _views(data: mujoco.MjData) -> tuple[np.ndarray, ...]:
     """(qpos, qvel, qacc_warmstart, act, ctrl, xfrc_applied) of ``data``: what ``_copy`` (the
     first four) and ``_copy_inputs`` (the last two) move."""
     return data.qpos, data.qvel, data.qacc_warmstart, data.act, data.ctrl, data.xfrc_applied
+
+
+def _activations(model: mujoco.MjModel, actuator: int) -> slice:
+    """The addresses of an actuator's activations in mjData.act."""
+    first = int(model.actuator_actadr[actuator])
+    return slice(first, first + int(model.actuator_actnum[actuator]))
 
 
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
