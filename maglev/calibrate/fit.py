@@ -6,7 +6,9 @@ seeds and the samples resting on the post outside the held-out span (``seeds``);
 multiple-shooting fit (``shooting``), whitened by σ_x = 10 µm and σ_I = 2 mA, then σ_x and σ_I
 set to the residuals' RMS per channel and the fit repeated; the intervals, the drift's score
 test and the K_m/M confound at the optimum (``uncertainty``); the held-out score
-(``validation``); the verdict against the sensor's noise floor (``verdict``).
+(``validation``); the rung of the plant's ladder the recording needs (``ladder``: the ideal law,
+or it and the one term beyond it the data call for, refitted); the verdict against the sensor's
+noise floor and the ladder (``verdict``).
 The twin runs inside ``twin.warnings.captured_warnings``: MuJoCo's warnings are counted into
 the result, never written to ``MUJOCO_LOG.TXT``.  Every option that cannot be honoured is a
 ``ConfigError`` naming it.
@@ -28,14 +30,15 @@ from typing import Any
 
 import numpy as np
 
-from maglev.calibrate.constants import DRIFT_NAME, QUANTITIES, Constants, nominal_constants
+from maglev.calibrate.constants import DRIFT_NAME, LADDER_NAMES, LINEAR, QUANTITIES, Constants, nominal_constants
 from maglev.calibrate.delay import DelayFit, fit_delay
+from maglev.calibrate.ladder import Ladder, climb, unidentified_notes, verdict_text
 from maglev.calibrate.plausibility import SENSOR_TOLERANCE_M
 from maglev.calibrate.recording import Recording, RecordingError
 from maglev.calibrate.seeds import resting_samples, seed_constants
-from maglev.calibrate.shooting import Shooting, post_rest_gap_m, solve
+from maglev.calibrate.shooting import Shooting, post_level_gap_m, solve
 from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
-from maglev.calibrate.validation import ESTIMATE_S, Validation, validate
+from maglev.calibrate.validation import ESTIMATE_S, Validation, predict_held_out, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, TwinBatch, make_windows
 from maglev.sim.errors import ConfigError
@@ -95,6 +98,7 @@ class Calibration:
     mujoco_warnings: int
     drift_origin_s: float
     diagnostics: dict[str, Any]
+    ladder: Ladder | None
     residual_time_s: np.ndarray = field(repr=False)
     residual_gap_m: np.ndarray = field(repr=False)
     residual_current_A: np.ndarray = field(repr=False)
@@ -113,7 +117,7 @@ class Calibration:
                 spread = f" (resolution {1e3 / self.rate_hz:g} ms)"
             else:
                 spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
-            if name in ("sensor_offset_mm", "delay_ms", DRIFT_NAME):
+            if name in LINEAR or name == "delay_ms":
                 change = f" ({value - nominal:+.4g} {unit} from the model's {nominal:.5g})"
             else:
                 change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})"
@@ -178,6 +182,7 @@ class Calibration:
             },
             "mujoco_warnings": self.mujoco_warnings,
             "diagnostics": self.diagnostics,
+            "ladder": None if self.ladder is None else self.ladder.summary(),
         }
         v = self.validation
         out["validation"] = {
@@ -309,6 +314,7 @@ def calibrate(
     max_windows: int | None = None,
     progress: bool = True,
     nthread: int | None = None,
+    ladder: bool = True,
 ) -> Calibration:
     """Fit the twin's constants to ``recording`` by multiple shooting (``maglev.calibrate``).
 
@@ -323,6 +329,8 @@ def calibrate(
     max_windows : at most this many windows (evenly spread) in the fit (None: all).
     progress : a progress bar on stderr, when it is a terminal.
     nthread : rollout threads (None: the cores this process may use, at most 8).
+    ladder : after the ideal law, score the ladder's terms and fit the rung the recording needs
+        (``maglev.calibrate.ladder``); only when ``fit`` names none of them itself.
     """
     started = time.perf_counter()
     names, fixed, notes = _check_fit(fit, fixed, recording)
@@ -330,7 +338,10 @@ def calibrate(
     length, n_fit, estimate = _check_split(recording, window_s, holdout_fraction, stop)
     stop = min(len(recording), max(stop, n_fit + length))
     with captured_warnings() as warnings:
-        found = _fit(recording, names, fixed, notes, length, (n_fit, stop), estimate, max_windows, progress, nthread)
+        climbing = ladder and not set(names) & set(LADDER_NAMES)
+        found = _fit(
+            recording, names, fixed, notes, length, (n_fit, stop), estimate, max_windows, progress, nthread, climbing
+        )
     if warnings.count:
         found["notes"].append(
             f"MuJoCo warned {warnings.count} time(s) while the twin ran (first: {warnings.messages[0]!r}): "
@@ -339,7 +350,7 @@ def calibrate(
     found["notes"] = tuple(found["notes"])
     return Calibration(
         **found,
-        held=_held_reasons(names, fixed, recording),
+        held=_held_reasons(found["fitted"], fixed, recording, climbing),
         window_s=length / recording.rate_hz,
         fit_end_s=n_fit / recording.rate_hz,
         holdout_fraction=holdout_fraction,
@@ -353,7 +364,7 @@ def calibrate(
     )
 
 
-def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, progress, nthread) -> dict:
+def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, progress, nthread, climbing) -> dict:
     """The steps of ``calibrate``: what it found, as ``Calibration``'s fields.  ``split`` is
     (n_fit, stop): windows fitted in [0, n_fit), held out [n_fit, stop), resting after stop."""
     n_fit, stop = split
@@ -374,7 +385,7 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
         level = (
             float(np.median(recording.gap_meas_m[resting]))
             if resting.size
-            else float(held_constants.measured_gap_m(post_rest_gap_m()))
+            else float(held_constants.measured_gap_m(post_level_gap_m()))
         )
         windows = make_windows(recording, 0, n_fit, length, max_windows, post_level_m=level)
         if not windows.airborne.any():
@@ -418,6 +429,26 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
             bar.update()
             bar.set_description("calibrate: uncertainty")
             uncertainty = uncertainty_at(problem, z)
+            rungs = None
+            if climbing:
+                bar.set_description("calibrate: the ladder")
+
+                def holdout(candidate: Shooting, zc: np.ndarray) -> float:
+                    constants = candidate.constants(zc[: candidate.p])
+                    drift = (candidate.drift(zc), candidate.mid_time_s)
+                    return predict_held_out(
+                        recording, constants, n_fit, length, estimate, candidate.sigma, nthread, drift, stop
+                    ).nrmse_gap
+
+                rungs, problem, z = climb(problem, z, uncertainty["inflation"], holdout, tuple(fixed), count)
+                if problem.p > len(constants_fitted):  # a rung: reweighted as the ideal fit was
+                    problem.sigma = problem.channel_rms(z)
+                    z, _ = solve(problem, z, count)
+                    problem.sigma = problem.channel_rms(z)
+                    names = (*names, problem.names[-1])
+                    constants_fitted = (*constants_fitted, problem.names[-1])
+                    uncertainty = uncertainty_at(problem, z)
+                notes.extend(unidentified_notes(rungs))
             confound = confound_at(problem, z, constants_fitted)
             drift = drift_test(problem, z, uncertainty["inflation"])
             residual_time, residual_gap, residual_current = problem.residual_series(z)
@@ -430,7 +461,15 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
             recording, calibrated, held_constants, (n_fit, stop), length, estimate, problem.sigma, nthread, drift_fitted
         )
         bar.update()
-    found = verdict(problem.sigma[0], problem.sigma[1], *drift, n_fit / recording.rate_hz)
+    ladder_text = verdict_text(rungs, uncertainty["ci95"]) if rungs is not None else None
+    found = verdict(
+        problem.sigma[0],
+        problem.sigma[1],
+        *drift,
+        n_fit / recording.rate_hz,
+        ladder_text,
+        ladder_fits=rungs is None or not rungs.ambiguous,
+    )
     if found.drift_mm is not None and DRIFT_NAME not in names:
         notes.append(drift_note(found.drift_mm, n_fit / recording.rate_hz))
     if uncertainty["inflation"] > 1.5:
@@ -478,6 +517,7 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
         residual_time_s=residual_time,
         residual_gap_m=residual_gap,
         residual_current_A=residual_current,
+        ladder=rungs,
     )
 
 
@@ -522,7 +562,9 @@ def _check_split(recording: Recording, window_s: float, holdout_fraction: float,
     return length, n_fit, estimate
 
 
-def _held_reasons(names: Sequence[str], fixed: Mapping[str, float], recording: Recording) -> dict[str, str]:
+def _held_reasons(
+    names: Sequence[str], fixed: Mapping[str, float], recording: Recording, climbing: bool
+) -> dict[str, str]:
     """Why each quantity not fitted has the value it has."""
     held = {}
     for name in QUANTITIES:
@@ -532,6 +574,10 @@ def _held_reasons(names: Sequence[str], fixed: Mapping[str, float], recording: R
             held[name] = "held at the value given (fixed)"
         elif name in ("mass_kg", "km") and ({"km", "mass_kg"} & set(names)):
             held[name] = "held at the model's value: the motion depends on K_m/M only (weigh the ball to set M)"
+        elif name in LADDER_NAMES:
+            held[name] = "off, the ideal law's" + (
+                ": the recording does not call for it (the ladder)" if climbing else ""
+            )
         elif name == "delay_ms":
             held[name] = "not fitted" + (
                 ": no current_cmd_A in the recording" if recording.current_cmd_A is None else ""

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from maglev.calibrate.constants import DRIFT_NAME, QUANTITIES
+from maglev.calibrate.constants import DRIFT_NAME, LADDER_NAMES, LINEAR, QUANTITIES
 from maglev.calibrate.fit import Calibration
+from maglev.calibrate.ladder import WORDS
 from maglev.outputs import save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.sim.fields import nominal_params
 from maglev.twin.sensor import SensorParams
@@ -91,8 +92,13 @@ def calibrated_toml(calibration: Calibration) -> str:
     for name in QUANTITIES:
         if name in c.fitted or name in c.held and c.held[name].startswith("held at the value given"):
             keys.append(name)
+    rung = [name for name in LADDER_NAMES if name in c.fitted]
+    lines.append(
+        "# The plant's ladder (docs/plant.md): "
+        + (f"the ideal law with {', '.join(rung)}." if rung else "the ideal law; every term beyond it is off.")
+    )
     for name, why in c.held.items():
-        if name not in keys:
+        if name not in keys and name not in LADDER_NAMES:
             value = c.values[name] if name in c.values else c.nominal[name]
             lines.append(f"# {name} = {_format(value)} {QUANTITIES[name][0]} not written: {why}.")
     if DRIFT_NAME in c.fitted:
@@ -127,10 +133,47 @@ def _interval_and_change(c: Calibration, key: str) -> tuple[str, str]:
         return f"resolution {1e3 / c.rate_hz:g} ms (one sample)", f"{value - nominal:+g} ms"
     if key == "sensor_offset_mm":
         return f"{c.ci95[key]:.2g} mm", f"{value - nominal:+.4f} mm"
-    if key == DRIFT_NAME:
-        return f"{c.ci95[key]:.2g} mm/s", f"{value - nominal:+.4g} mm/s"
+    if key in LINEAR:  # the drift and the ladder's terms: off at zero (the exponent at 2), either sign
+        unit = "mm/s" if key == DRIFT_NAME else QUANTITIES[key][0]
+        return f"{c.ci95[key]:.2g} {unit}", f"{value - nominal:+.4g} {unit}"
     ci = c.ci95[key]
     return f"{_format(ci, 3)} {QUANTITIES[key][0]} ({ci / value * 100:.3f} %)", f"{(value / nominal - 1) * 100:+.3f} %"
+
+
+def _ladder_section(c: Calibration) -> list[str]:
+    """results.md's account of the ladder: every term's score test, the rungs fitted, the choice."""
+    ladder = c.ladder
+    assert ladder is not None
+    out = [
+        "## The plant's ladder",
+        "",
+        "Each term beyond the ideal law, scored at the ideal optimum (the step δ the residual asks of it and "
+        "its t statistic; a rung is fitted beyond |t| = 5), and the rungs fitted: their likelihood ratio "
+        f"against the information criterion's price ln N_eff = {ladder.bic_price:.3g} (a rung needs 10 more) "
+        f"and their held-out gap NRMSE (the ideal law's: {ladder.ideal_holdout_nrmse_gap:.4f}); "
+        "see `docs/calibration.md`.",
+        "",
+        "| term | score step δ | t | rung's LR | rung's value | held-out gap NRMSE |",
+        "|---|---|---|---|---|---|",
+    ]
+    rungs = {r.name: r for r in ladder.rungs}
+    for name, (step, t) in ladder.scores.items():
+        unit = QUANTITIES[name][0]
+        rung = rungs.get(name)
+        fitted = (
+            f"{rung.likelihood_ratio:.4g} | {_format(rung.value)} {unit} | {rung.holdout_nrmse_gap:.4f}"
+            if rung
+            else "— | — | —"
+        )
+        out.append(f"| {WORDS[name]} `{name}` | {_format(step, 3)} {unit} | {t:+.3g} | {fitted} |")
+    choice = (
+        f"Chosen: `{ladder.chosen}`."
+        if ladder.chosen
+        else f"Not told apart: {', '.join(f'`{n}`' for n in ladder.ambiguous)}."
+        if ladder.ambiguous
+        else "No term is called for: the ideal law stands."
+    )
+    return [*out, "", choice, ""]
 
 
 def results_markdown(calibration: Calibration) -> str:
@@ -246,6 +289,8 @@ def results_markdown(calibration: Calibration) -> str:
             f"design's {d.design_kp_V_per_A:.5g} V/A and {d.design_ki_V_per_A_s:.5g} V/(A·s) (`delay.png`).",
             "",
         ]
+    if c.ladder is not None:
+        out += _ladder_section(c)
     v = c.validation
     out += [
         "## Validation on the held-out segment",

@@ -17,8 +17,11 @@ all windows in one batch; the Jacobian is Kaufman's, (I − Q_w·Q_wᵀ)·∂r/�
 Q_w a basis of ∂r/∂s_w.  The constants' columns come from forward differences through the twin
 (one rollout per plugin constant), analytic for the sensor's two; the states' columns from one
 perturbed rollout per state component, for all windows at once.  The samples resting on the
-post (``seeds.resting_samples``) are predicted at the twin's rest gap, T_b plus the contact's
-2 µm sink (``post_rest_gap_m``).
+post (``seeds.resting_samples``) are predicted at ``post_level_gap_m``: a rig's post is a hard
+stop, the ball at x_b = T_b on it; the twin's is a soft contact, its ball 2 µm deeper
+(``post_rest_gap_m``).  The rest is predicted halfway, T_b + sink/2, and the offset's interval
+carries the other half as a systematic bound (``uncertainty``), so neither a rig's recording nor
+the twin's own has a bias beyond its interval.
 """
 
 from __future__ import annotations
@@ -66,6 +69,17 @@ def post_rest_gap_m() -> float:
     return float(data.qpos[joint.qposadr[0]])
 
 
+def post_sink_m() -> float:
+    """How deep the twin's ball sinks into its post at rest (2 µm), which a rig's hard post does not."""
+    return post_rest_gap_m() - nominal_params().travel_m
+
+
+def post_level_gap_m() -> float:
+    """The true gap the samples resting on the post are predicted at: T_b + sink/2, halfway
+    between a rig's hard stop (T_b) and the twin's soft contact (T_b + sink)."""
+    return nominal_params().travel_m + post_sink_m() / 2
+
+
 class Shooting:
     """The whitened multiple-shooting residual and its Jacobian (module docstring).
 
@@ -103,7 +117,7 @@ class Shooting:
         self.measured_gap = recording.gap_meas_m[self.index[self.air]]
         self.measured_current = recording.current_A[self.index]
         self.post = np.empty(0, dtype=int) if post_samples is None else np.asarray(post_samples, dtype=int)
-        self.post_gap_m = post_rest_gap_m()
+        self.post_gap_m = post_level_gap_m()
         self.measured_post = recording.gap_meas_m[self.post]
         # t̄, where a drift of the offset is zero: the fitted windows' mean time
         self.mid_time_s = float(np.mean(recording.time_s[self.index])) if drift_origin_s is None else drift_origin_s

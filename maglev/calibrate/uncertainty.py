@@ -5,9 +5,10 @@ initial states too; the constants' block is s²·S⁻¹, S = J_θᵀ(I − P_s)J
 of the states' block of JᵀJ.  95 % intervals: Student's t with N − n degrees of freedom, by the
 delta method for θ = ln c, widened by the effective sample size n_eff = n/(1 + 2·Σ_k ρ_k) the
 residuals' autocorrelation gives, and by a bootstrap over blocks of windows when that is wider
-(a drift, a slow model error); the offset's also by the post's contact sink (2 µm in the twin),
-a systematic error a rig's harder or softer post makes (and the drift's, √2·sink/Δt over the
-time Δt between the rests).  They still assume the model's structure: ``verdict`` says when
+(a drift, a slow model error); the offset's also by a systematic bound for the post: the
+resting samples are predicted halfway between a rig's hard stop and the twin's 2 µm contact
+sink, so half the sink is added to the offset's half-width (linearly: a bound, not a noise)
+and √2·sink/2/Δt to the drift's (two rests Δt apart).  They still assume the model's structure: ``verdict`` says when
 the residual is far above what the sensor explains, and then they are not to be trusted.
 
 Identifiability: K_m and M enter the motion only as K_m/M (the acceleration is
@@ -31,7 +32,7 @@ import numpy as np
 import scipy.stats
 
 from maglev.calibrate.constants import DRIFT_NAME, LINEAR
-from maglev.calibrate.shooting import Shooting, post_rest_gap_m
+from maglev.calibrate.shooting import Shooting, post_sink_m
 
 #: Blocks of the window bootstrap: consecutive windows over this long [s] resampled together,
 #: so a correlation slower than a window (a drift) is in the spread.
@@ -131,19 +132,19 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
     scale = np.sqrt(np.clip(np.diag(covariance), 1e-300, None))
     constants = problem.constants(z[: problem.p])
     std, ci95, ci_classical, ci_boot = {}, {}, {}, {}
-    # the post's contact (the ball sinks T_b + 2 µm into it in the twin; a rig's post is harder or
-    # softer): a systematic half-width on the offset the samples on the post pin
-    sink_mm = abs(post_rest_gap_m() - problem.travel_m) * 1e3 if problem.post.size else 0.0
+    # the post: a rig's hard stop at T_b, the twin's ball 2 µm into it; the rest is predicted
+    # halfway, so half the sink bounds the offset the samples on the post pin (a systematic error)
+    bound_mm = abs(post_sink_m()) / 2 * 1e3 if problem.post.size else 0.0
     for j, name in enumerate(names):
         linear = name in LINEAR
         unit = 1.0 if linear else getattr(constants, name)  # θ = ln c: σ_c = c·σ_θ
         ci95[name] = float(unit * half_theta[j])
         if name == "sensor_offset_mm":
-            ci95[name] = math.hypot(ci95[name], sink_mm)
-        elif name == DRIFT_NAME and problem.post.size:  # two rests, each uncertain by the sink, Δt apart
+            ci95[name] = ci95[name] + bound_mm
+        elif name == DRIFT_NAME and problem.post.size:  # two rests, each uncertain by the bound, Δt apart
             span_s = float(np.ptp(problem.recording.time_s[problem.post]))
             if span_s > 0:
-                ci95[name] = math.hypot(ci95[name], math.sqrt(2) * sink_mm / span_s)
+                ci95[name] = ci95[name] + math.sqrt(2) * bound_mm / span_s
         std[name] = ci95[name] / t
         ci_classical[name] = float(unit * t * sd[j])
         ci_boot[name] = float(unit * boot_half[j])
@@ -159,23 +160,35 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
     }
 
 
+def score_tests(problem: Shooting, z: np.ndarray, names: Sequence[str], inflation: float) -> dict[str, tuple]:
+    """The score (Lagrange-multiplier) test for each of ``names``, a term the fit left out at its
+    held value: with g its column and P the projection on the fitted constants' (the windows'
+    states projected out of both), the step the residual asks of it is δ = −gᵀr/(gᵀ(I − P)g) [its
+    unit] and its t statistic δ/σ, σ² = s²·(n/n_eff)/(gᵀ(I − P)g).  Returns {name: (δ, t)}."""
+    r = problem.residual(z)
+    s2 = float(r @ r) / (r.size - z.size)
+    fitted = problem.projected_columns(z) if problem.p else None
+    out = {}
+    for name in names:
+        g = problem.projected_columns(z, (name,))[:, 0]
+        if fitted is not None:
+            g = g - fitted @ np.linalg.lstsq(fitted, g, rcond=None)[0]
+        information = float(g @ g)
+        if information <= 0:
+            out[name] = (0.0, 0.0)
+            continue
+        step = -float(g @ r) / information  # r(δ) ≈ r + g·δ is least at δ = −gᵀr/gᵀg
+        out[name] = (step, step / math.sqrt(s2 * inflation / information))
+    return out
+
+
 def drift_test(problem: Shooting, z: np.ndarray, inflation: float) -> tuple[float, float]:
     """The score (Lagrange-multiplier) test for a linear drift ẋ_o of the sensor's offset the fit
     left out: with g the drift's column and P the projection on the fitted constants' (the
     windows' states projected out of both), the drift the residual shows is
     ẋ_o = gᵀr/(gᵀ(I − P)g) [mm/s], its t statistic ẋ_o/σ, σ² = s²·n/n_eff/(gᵀ(I − P)g).
     Returns (ẋ_o [mm/s], t)."""
-    r = problem.residual(z)
-    s2 = float(r @ r) / (r.size - z.size)
-    g = problem.projected_columns(z, (DRIFT_NAME,))[:, 0]
-    if problem.p:
-        fitted = problem.projected_columns(z)
-        g = g - fitted @ np.linalg.lstsq(fitted, g, rcond=None)[0]
-    information = float(g @ g)
-    if information <= 0:
-        return 0.0, 0.0
-    rate = -float(g @ r) / information  # r(ẋ_o) ≈ r + g·ẋ_o is least at ẋ_o = −gᵀr/gᵀg
-    return rate, rate / math.sqrt(s2 * inflation / information)
+    return score_tests(problem, z, (DRIFT_NAME,), inflation)[DRIFT_NAME]
 
 
 def confound_at(problem: Shooting, z: np.ndarray, fitted: Sequence[str]) -> dict | None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from maglev.calibrate.constants import Constants
 from maglev.calibrate.recording import Recording
-from maglev.calibrate.shooting import Shooting, post_rest_gap_m
+from maglev.calibrate.shooting import Shooting, post_level_gap_m
 from maglev.calibrate.windows import TwinBatch, Windows, make_windows
 
 #: Held-out windows: the initial state is estimated from this much of each [s].
@@ -86,7 +86,7 @@ def predict_held_out(
     its first ``estimate`` samples with ``constants`` held, then the rest predicted by the twin,
     every sample up to ``stop`` (None: the recording's end) scored;
     ``drift`` = (ẋ_o [mm/s], t̄ [s]), a drift of the sensor's offset fitted, carried on."""
-    post_level = constants.measured_gap_m(post_rest_gap_m())
+    post_level = constants.measured_gap_m(post_level_gap_m())
     end = len(recording) if stop is None else stop
     windows = make_windows(recording, first, end, length, post_level_m=post_level, cover=True)
     head = Windows(windows.start, estimate, windows.airborne)

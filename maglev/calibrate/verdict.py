@@ -53,10 +53,18 @@ class Verdict:
 
 
 def verdict(
-    sigma_gap_m: float, sigma_current_A: float, drift_mm_per_s: float, drift_t: float, span_s: float
+    sigma_gap_m: float,
+    sigma_current_A: float,
+    drift_mm_per_s: float,
+    drift_t: float,
+    span_s: float,
+    ladder_text: str | None = None,
+    ladder_fits: bool = True,
 ) -> Verdict:
     """The fit's verdict from its residual RMS per channel and the drift test
-    (``uncertainty.drift_test``: the drift the residual shows [mm/s], its t statistic)."""
+    (``uncertainty.drift_test``: the drift the residual shows [mm/s], its t statistic), and what
+    the ladder found (``ladder.verdict_text``; ``ladder_fits`` False: a term is needed that the
+    recording cannot name, and the model does not fit)."""
     floor_gap, floor_current = noise_floor()
     gap_ratio = sigma_gap_m / floor_gap if math.isfinite(sigma_gap_m) else 0.0
     current_ratio = sigma_current_A / floor_current
@@ -68,8 +76,11 @@ def verdict(
         f"{current_ratio:.2g} times what the sensor explains ({floor_gap * 1e6:.3g} µm, {floor_current * 1e3:.3g} mA: "
         "its noise and the ADC's quantisation)"
     )
-    if fits:
-        text = f"The model fits: {floors}."
+    if fits and not ladder_fits:
+        fits = False
+        text = f"{ladder_text} ({floors[0].upper()}{floors[1:]}.)"
+    elif fits:
+        text = f"The model fits: {floors}." + (f" {ladder_text}" if ladder_text else "")
     else:
         text = (
             f"The model does NOT fit: {floors}, more than {LACK_OF_FIT_RATIO:g} times. The intervals describe "
