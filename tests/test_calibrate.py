@@ -2,12 +2,18 @@
 
 Thresholds are the issue's: twin-made recordings within 1 % (the offset within 0.02 mm), a
 recording of the independent solve_ivp plant within 2 %; the delay is a whole number of
-samples and must be found exactly.
+samples and must be found exactly.  The plant's ladder (issue #36): the ideal law stands on
+recordings of an ideal plant, and on the four rigs beyond it it is never reported fitting with
+a biased sensor.
+
+Each recording is fitted once per session (``twin_runs``, ``independent_run``: session
+fixtures shared by the tests that read them); the statistical checks are ``slow``.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 
 import numpy as np
@@ -16,13 +22,15 @@ import scipy.io
 
 from maglev import calibrate as cal
 from maglev import twin
+from maglev.calibrate import constants as cal_constants
 from maglev.calibrate import fit as cal_fit
+from maglev.calibrate import ladder as cal_ladder
 from maglev.calibrate import report as cal_report
 from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
-from tests.support.independent import K_READOUT, KM, RS, L, R, record_independent
+from tests.support.independent import IDEAL, K_READOUT, KM, RS, L, R, Rig, record_independent
 from tests.support.recordings import servo_reference_m, twin_recording
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
@@ -85,7 +93,13 @@ def _assert_recovered(values: dict, truth: dict, names, rel_tol: float) -> None:
             assert values[name] == pytest.approx(truth[name], rel=rel_tol), (name, values[name], truth[name])
 
 
-@pytest.fixture(scope="module")
+def _truth_constants(truth: dict) -> cal_constants.Constants:
+    """The constants a recording was made with (the ladder's terms off unless given)."""
+    names = cal.PLANT_NAMES + cal.SENSOR_NAMES
+    return cal.nominal_constants().replace(**{k: truth[k] for k in names if k in truth})
+
+
+@pytest.fixture(scope="session")
 def twin_runs(tmp_path_factory):
     """Each case: its recording (written as a rig's CSV, read back) and its calibration."""
     out = {}
@@ -122,7 +136,7 @@ def test_calibrated_twin_predicts_the_held_out_segment_as_well_as_the_truth(twin
     for case, (made, recording, calibration) in twin_runs.items():
         v = calibration.validation
         assert v.windows > 0 and v.horizon_s > 0
-        truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
+        truth = _truth_constants(made.truth)
         best = cal.predict_held_out(
             recording,
             truth,
@@ -182,7 +196,7 @@ def test_the_held_out_span_is_held_out_whole(twin_runs):
     assert np.all(made.true_gap_m[stop:] >= travel - 1e-5)  # after the span: resting only
     assert any("rests on the post from" in note for note in calibration.notes)
     # scored over the put-down itself: the resting windows are in the score
-    truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
+    truth = _truth_constants(made.truth)
     window = round(calibration.window_s * rate)
     held = cal.predict_held_out(
         recording, truth, first, window, round(v.estimate_s * rate), (calibration.sigma_gap_m, 2e-3)
@@ -211,7 +225,14 @@ def test_a_drifting_offset_is_found_and_warned():
     calibration = cal.calibrate(recording, progress=False)
     assert any(note.startswith("Drift:") for note in calibration.notes)
     assert calibration.verdict.drift_mm == pytest.approx(rate_mm_s * calibration.fit_end_s, rel=1 / 3)
-    # fitted, the drift is recovered and every interval holds the truth (the offset's at t̄)
+
+
+@pytest.mark.slow
+def test_a_drift_fitted_is_recovered_and_every_interval_holds_the_truth():
+    """Fitted, the drift is recovered and every interval holds the truth (the offset's at t̄)."""
+    rate_mm_s = 0.005
+    made = twin_recording(DURATION_S, **TWIN_CASES["piv-from-post"] | dict(sensor_offset_drift_mm_per_s=rate_mm_s))
+    recording = _in_memory(made)
     drift = cal_fit.DRIFT_NAME
     fitted = cal.calibrate(recording, fit=(*cal.DEFAULT_FIT, drift), progress=False)
     truth = made.truth | {drift: rate_mm_s}
@@ -257,6 +278,7 @@ def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
         cal.calibrate(recording, fit=("km", "mass_kg"), progress=False)
 
 
+@pytest.mark.slow
 def test_mass_is_recovered_when_km_is_held():
     """The other way round: K_m known (fixed at the model's), the ball's mass fitted."""
     made = twin_recording(DURATION_S, mass_kg=0.0748, resistance_scale=0.9, sensor_offset_mm=0.2, seed=5)
@@ -285,23 +307,40 @@ def _in_memory(made) -> cal.Recording:
     )
 
 
-def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path):
-    """A rig the twin did not make: no MuJoCo, hard-stop post, its own sensor and ADC."""
-    controller = build_controller(RunConfig(controller="piv"))
-    current_loop = design_plant(1000.0).current_loop()
-    truth = {
-        "km": KM * 0.93,
-        "coil_resistance_ohm": (R - RS) * 0.85,
-        "inductance_H": L * 1.12,
-        "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03,
-        "sensor_offset_mm": 0.3,
-        "delay_ms": 1.0,
-    }
-    log = record_independent(
+def _rig_recording(log: dict, rate_hz: float = 1000.0, source: str = "rig") -> cal.Recording:
+    """What a DAQ logged on the independent rig, as a Recording."""
+    return cal.Recording(
+        time_s=log["time_s"],
+        gap_meas_m=log["gap_meas_m"],
+        current_A=log["current_meas_A"],
+        voltage_V=log["voltage_V"],
+        rate_hz=rate_hz,
+        ref_m=log["ref_m"],
+        current_cmd_A=log["current_cmd_A"],
+        source=source,
+    )
+
+
+#: The independent rig's truth: K_m −7 %, R_c −15 %, L_c +12 %, gain +3 %, offset +0.3 mm, 1 ms.
+INDEPENDENT_TRUTH = {
+    "km": KM * 0.93,
+    "coil_resistance_ohm": (R - RS) * 0.85,
+    "inductance_H": L * 1.12,
+    "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03,
+    "sensor_offset_mm": 0.3,
+    "delay_ms": 1.0,
+}
+
+
+def _record_rig(truth: dict, duration_s: float = DURATION_S, rig: Rig = IDEAL, seed: int = 11, rate_hz=1000.0):
+    """A closed-loop PIV servo run of the independent rig from its post, as its DAQ logs it."""
+    controller = build_controller(RunConfig(controller="piv", rate_hz=rate_hz))
+    current_loop = design_plant(rate_hz).current_loop()
+    return record_independent(
         controller,
         current_loop,
-        servo_reference_m(DURATION_S, 1000.0, 0.014),
-        1e-3,
+        servo_reference_m(duration_s, rate_hz, 0.014),
+        1 / rate_hz,
         km=truth["km"],
         resistance_ohm=truth["coil_resistance_ohm"] + RS,
         inductance_H=truth["inductance_H"],
@@ -309,10 +348,18 @@ def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path)
         sensor_offset_m=truth["sensor_offset_mm"] * 1e-3,
         noise_std_m=5e-6,
         ideal_sensor=False,
-        delay_samples=1,
-        seed=11,
+        delay_samples=round(truth["delay_ms"] * 1e-3 * rate_hz),
+        seed=seed,
+        rig=rig,
     )
-    path = tmp_path / "rig.csv"
+
+
+@pytest.fixture(scope="session")
+def independent_run(tmp_path_factory):
+    """A rig the twin did not make (no MuJoCo, a hard-stop post, its own sensor and ADC), logged
+    to a CSV and read back; and its calibration."""
+    log = _record_rig(INDEPENDENT_TRUTH)
+    path = tmp_path_factory.mktemp("rig") / "rig.csv"
     write_csv_atomic(
         path,
         {
@@ -325,8 +372,81 @@ def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path)
         },
         fmt="%.10g",
     )
-    calibration = cal.calibrate(cal.load_recording(path), progress=False)
-    _assert_recovered(calibration.values, truth, cal.DEFAULT_FIT, INDEPENDENT_REL_TOL)
+    return cal.calibrate(cal.load_recording(path), progress=False)
+
+
+def test_independent_solve_ivp_recording_is_recovered_within_2_percent(independent_run):
+    _assert_recovered(independent_run.values, INDEPENDENT_TRUTH, cal.DEFAULT_FIT, INDEPENDENT_REL_TOL)
+
+
+def test_on_an_ideal_rig_the_ideal_law_stands_without_a_note_of_drift(independent_run, twin_runs):
+    """Issue #36: an ideal plant's recording climbs no rung and warns of no drift; on the rig's
+    hard-stop post the offset is no longer biased beyond its interval (it was by the twin's 2 µm sink)."""
+    for calibration in (independent_run, *(run[2] for run in twin_runs.values())):
+        assert calibration.ladder is not None and not calibration.ladder.needs_term, calibration.ladder
+        assert calibration.fitted == cal.DEFAULT_FIT and calibration.verdict.fits
+        assert not any(note.startswith("Drift:") for note in calibration.notes)
+    error = independent_run.values["sensor_offset_mm"] - INDEPENDENT_TRUTH["sensor_offset_mm"]
+    assert abs(error) <= independent_run.ci95["sensor_offset_mm"]
+
+
+def test_the_rung_decision():
+    """ΔBIC = ln N_eff − LR below −10 calls a rung; a rival within 10 of the best makes it ambiguous;
+    a rung that predicts the held-out span worse than the ideal law is refused."""
+    price = 9.0
+
+    def rung(name, ratio, holdout=0.10):
+        return cal_ladder.Rung(name, 0.1, ratio**0.5, ratio, 0.1, holdout)
+
+    assert cal_ladder.choose([rung("force_exponent", 18.0)], price, 0.10) == (None, ())  # ΔBIC −9
+    assert cal_ladder.choose([rung("force_exponent", 20.0)], price, 0.10) == ("force_exponent", ())
+    rungs = [rung("force_exponent", 120.0), rung("km_saturation_per_A2", 111.0), rung("inductance_gap_H", 60.0)]
+    assert cal_ladder.choose(rungs, price, 0.10) == (None, ("force_exponent", "km_saturation_per_A2"))
+    rungs[1] = rung("km_saturation_per_A2", 109.0)
+    assert cal_ladder.choose(rungs, price, 0.10) == ("force_exponent", ())
+    assert cal_ladder.choose([rung("force_exponent", 120.0, holdout=0.11)], price, 0.10) == (None, ())
+
+
+#: Issue #36's four rigs beyond the ideal law (each silently "fitted" before, its error absorbed
+#: into the sensor): the term, in calibration's name and unit, and the independent rig.
+BEYOND_IDEAL = {
+    "force ∝ x^-2.2": ("force_exponent", 2.2, Rig(exponent=2.2)),
+    "force ∝ 1/(x + 0.3 mm)²": ("force_gap_offset_mm", 0.3, Rig(gap_offset_m=3e-4)),
+    "K_m 10 % saturated at 2 A": ("km_saturation_per_A2", 1 / 36, Rig(saturation_per_A2=1 / 36)),
+    "a quadratic sensor": ("sensor_quadratic_per_mm", 0.004, Rig(sensor_quadratic_per_m=4.0)),
+}
+#: The ideal constants of the four rigs (Quanser's), and each rig's recording's length [s].
+BEYOND_TRUTH = {"km": KM, "coil_resistance_ohm": R - RS, "inductance_H": L, "sensor_gain_mm_per_V": 2.83}
+BEYOND_TRUTH |= {"sensor_offset_mm": 0.0, "delay_ms": 0.0}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("plant", list(BEYOND_IDEAL))
+def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant):
+    """Issue #36: either the right rung is chosen and every interval (its term's too) holds the
+    truth; or the verdict says the model does not fit and names the term among the likely ones;
+    or, for a term no recording of this kind can identify (a gap offset: the ball under
+    F ∝ 1/(x + x₀)² flies as an ideal ball at x + x₀ would), a note names it with what it does to
+    the sensor's gain, and that shift is the bias the gain shows."""
+    term, value, rig = BEYOND_IDEAL[plant]
+    calibration = cal.calibrate(_rig_recording(_record_rig(BEYOND_TRUTH, rig=rig, seed=12)), progress=False)
+    ladder = calibration.ladder
+    truth = BEYOND_TRUTH | {term: value}
+    if ladder.chosen is not None:
+        assert ladder.chosen == term, ladder
+        for name in calibration.fitted_constants:
+            assert abs(calibration.values[name] - truth[name]) <= calibration.ci95[name], name
+        assert term in calibration.verdict.text and calibration.verdict.fits
+    elif ladder.ambiguous:
+        assert term in ladder.ambiguous and not calibration.verdict.fits
+        assert "does NOT fit" in calibration.verdict.text and cal_ladder.WORDS[term] in calibration.verdict.text
+    else:
+        assert term in ladder.unidentified, ladder
+        note = next(n for n in calibration.notes if cal_ladder.WORDS[term] in n)
+        assert "sensor_gain_mm_per_V" in note
+        shift = ladder.unidentified[term]["moves"]["sensor_gain_mm_per_V"] * value / cal_ladder.PLAUSIBLE[term]
+        bias = math.log(calibration.values["sensor_gain_mm_per_V"] / truth["sensor_gain_mm_per_V"])
+        assert bias == pytest.approx(-shift, rel=0.3), (bias, shift)
 
 
 # ---- the twin in a batch is the twin ------------------------------------------------------------

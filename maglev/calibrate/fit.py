@@ -440,7 +440,10 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
                         recording, constants, n_fit, length, estimate, candidate.sigma, nthread, drift, stop
                     ).nrmse_gap
 
-                rungs, problem, z = climb(problem, z, uncertainty["inflation"], holdout, tuple(fixed), count)
+                floor_fits = verdict(problem.sigma[0], problem.sigma[1], 0.0, 0.0, 1.0).fits
+                rungs, problem, z = climb(
+                    problem, z, uncertainty["inflation"], holdout, tuple(fixed), count, fit_rungs=floor_fits
+                )
                 if problem.p > len(constants_fitted):  # a rung: reweighted as the ideal fit was
                     problem.sigma = problem.channel_rms(z)
                     z, _ = solve(problem, z, count)

@@ -46,6 +46,8 @@ MAX_RUNGS = 3
 BIC_MARGIN = 10.0
 #: A held-out gap NRMSE this much above the ideal law's rejects a rung (an over-fit).
 HOLDOUT_TOLERANCE = 0.01
+#: A rung's fit starts at the ideal optimum: at most this many evaluations.
+RUNG_EVALUATIONS = 30
 
 #: The size a rig's term has, in its unit (the issue's four rigs, and published electromagnets'
 #: departures; docs/plant.md): a term the recording cannot pin within this is named.
@@ -92,6 +94,8 @@ class Ladder:
     bic_price: float
     ideal_holdout_nrmse_gap: float
     unidentified: dict[str, dict] = field(default_factory=dict)
+    #: the terms the scores call for, largest first (when the rungs were not fitted: the suspects)
+    called: tuple[str, ...] = ()
 
     @property
     def needs_term(self) -> bool:
@@ -107,6 +111,7 @@ class Ladder:
             "bic_price": self.bic_price,
             "ideal_holdout_nrmse_gap": self.ideal_holdout_nrmse_gap,
             "unidentified": self.unidentified,
+            "called": list(self.called),
         }
 
 
@@ -163,22 +168,27 @@ def climb(
     holdout: Callable[[Shooting, np.ndarray], float],
     exclude: Sequence[str] = (),
     on_evaluation=None,
+    fit_rungs: bool = True,
 ) -> tuple[Ladder, Shooting, np.ndarray]:
     """Score every term at the ideal optimum ``z``, fit the called-for rungs, choose (module
-    docstring).  ``holdout(problem, z)`` is a fit's held-out gap NRMSE.  Returns the ladder and
-    the chosen rung's problem and unknowns (the ideal ones when no rung is chosen)."""
+    docstring).  ``holdout(problem, z)`` is a fit's held-out gap NRMSE.  Without ``fit_rungs``
+    (the ideal law's residual is far above the noise floor already: a unit, a constant held
+    wrong) only the scores.  Returns the ladder and the chosen rung's problem and unknowns (the
+    ideal ones when no rung is chosen)."""
     terms = [name for name in LADDER_NAMES if name not in problem.names and name not in exclude]
     scores = score_tests(problem, z, terms, inflation)
     r0 = problem.residual(z)
     s2 = float(r0 @ r0) / (r0.size - z.size)
     price = math.log(r0.size / inflation)
-    ideal_holdout = holdout(problem, z)
     called = sorted((n for n in terms if abs(scores[n][1]) > SCORE_T), key=lambda n: -abs(scores[n][1]))
+    if not fit_rungs:
+        return Ladder(scores, (), None, (), price, math.nan, {}, tuple(called)), problem, z
+    ideal_holdout = holdout(problem, z)
     rungs: list[Rung] = []
     fits = {}
     for name in called[:MAX_RUNGS]:
         wider, start = extended(problem, z, name)
-        zk, _ = solve(wider, start, on_evaluation)
+        zk, _ = solve(wider, start, on_evaluation, RUNG_EVALUATIONS)
         rk = wider.residual(zk)
         ratio = (float(r0 @ r0) - float(rk @ rk)) / (s2 * inflation)
         value = float(getattr(wider.constants(zk[: wider.p]), name))
@@ -192,7 +202,7 @@ def climb(
         width = 1.96 * abs(step / t) if t else math.inf
         if name not in called and width > PLAUSIBLE[name]:
             unidentified[name] = {"ci95": width, "moves": _sensitivity(problem, z, name)}
-    ladder = Ladder(scores, tuple(rungs), chosen, ambiguous, price, ideal_holdout, unidentified)
+    ladder = Ladder(scores, tuple(rungs), chosen, ambiguous, price, ideal_holdout, unidentified, tuple(called))
     best = chosen or (ambiguous[0] if ambiguous else None)
     if best is None:
         return ladder, problem, z
@@ -231,8 +241,15 @@ def verdict_text(ladder: Ladder, ci95: dict[str, float]) -> str | None:
 
 
 def unidentified_notes(ladder: Ladder) -> list[str]:
-    """A note for every term the recording cannot identify, with what it would do to the constants."""
+    """A note for every term the recording cannot identify, with what it would do to the constants;
+    when the rungs were not fitted, the terms the residual asks for most."""
     notes = []
+    if ladder.called and not ladder.rungs:
+        suspects = ", ".join(f"{WORDS[n]} (t = {ladder.scores[n][1]:+.3g})" for n in ladder.called[:MAX_RUNGS])
+        notes.append(
+            f"Beyond the ideal law the residual asks most for {suspects}; no rung was fitted, as the residual "
+            "is far above the noise floor (a unit or a constant held wrong is likelier: check them first)."
+        )
     for name, found in ladder.unidentified.items():
         shown = [n for n in ("km", "sensor_gain_mm_per_V", "sensor_offset_mm") if n in found["moves"]]
         moves = ", ".join(
