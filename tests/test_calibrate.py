@@ -28,10 +28,9 @@ from maglev.calibrate import ladder as cal_ladder
 from maglev.calibrate import report as cal_report
 from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
-from maglev.sim.build import build_controller, design_plant
-from maglev.sim.config import RunConfig
-from tests.support.independent import IDEAL, K_READOUT, KM, RS, L, R, Rig, record_independent
-from tests.support.recordings import servo_reference_m, twin_recording
+from tests.support.independent import K_READOUT, KM, RS, L, R, Rig
+from tests.support.recordings import twin_recording
+from tests.support.rigs import QUANSER, as_recording, record_rig
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
 TWIN_REL_TOL = 0.01
@@ -307,20 +306,6 @@ def _in_memory(made) -> cal.Recording:
     )
 
 
-def _rig_recording(log: dict, rate_hz: float = 1000.0, source: str = "rig") -> cal.Recording:
-    """What a DAQ logged on the independent rig, as a Recording."""
-    return cal.Recording(
-        time_s=log["time_s"],
-        gap_meas_m=log["gap_meas_m"],
-        current_A=log["current_meas_A"],
-        voltage_V=log["voltage_V"],
-        rate_hz=rate_hz,
-        ref_m=log["ref_m"],
-        current_cmd_A=log["current_cmd_A"],
-        source=source,
-    )
-
-
 #: The independent rig's truth: K_m −7 %, R_c −15 %, L_c +12 %, gain +3 %, offset +0.3 mm, 1 ms.
 INDEPENDENT_TRUTH = {
     "km": KM * 0.93,
@@ -332,33 +317,11 @@ INDEPENDENT_TRUTH = {
 }
 
 
-def _record_rig(truth: dict, duration_s: float = DURATION_S, rig: Rig = IDEAL, seed: int = 11, rate_hz=1000.0):
-    """A closed-loop PIV servo run of the independent rig from its post, as its DAQ logs it."""
-    controller = build_controller(RunConfig(controller="piv", rate_hz=rate_hz))
-    current_loop = design_plant(rate_hz).current_loop()
-    return record_independent(
-        controller,
-        current_loop,
-        servo_reference_m(duration_s, rate_hz, 0.014),
-        1 / rate_hz,
-        km=truth["km"],
-        resistance_ohm=truth["coil_resistance_ohm"] + RS,
-        inductance_H=truth["inductance_H"],
-        sensor_gain_m_per_V=truth["sensor_gain_mm_per_V"] * 1e-3,
-        sensor_offset_m=truth["sensor_offset_mm"] * 1e-3,
-        noise_std_m=5e-6,
-        ideal_sensor=False,
-        delay_samples=round(truth["delay_ms"] * 1e-3 * rate_hz),
-        seed=seed,
-        rig=rig,
-    )
-
-
 @pytest.fixture(scope="session")
 def independent_run(tmp_path_factory):
     """A rig the twin did not make (no MuJoCo, a hard-stop post, its own sensor and ADC), logged
     to a CSV and read back; and its calibration."""
-    log = _record_rig(INDEPENDENT_TRUTH)
+    log = record_rig(INDEPENDENT_TRUTH, DURATION_S)
     path = tmp_path_factory.mktemp("rig") / "rig.csv"
     write_csv_atomic(
         path,
@@ -415,9 +378,6 @@ BEYOND_IDEAL = {
     "K_m 10 % saturated at 2 A": ("km_saturation_per_A2", 1 / 36, Rig(saturation_per_A2=1 / 36)),
     "a quadratic sensor": ("sensor_quadratic_per_mm", 0.004, Rig(sensor_quadratic_per_m=4.0)),
 }
-#: The ideal constants of the four rigs (Quanser's), and each rig's recording's length [s].
-BEYOND_TRUTH = {"km": KM, "coil_resistance_ohm": R - RS, "inductance_H": L, "sensor_gain_mm_per_V": 2.83}
-BEYOND_TRUTH |= {"sensor_offset_mm": 0.0, "delay_ms": 0.0}
 
 
 @pytest.mark.slow
@@ -429,9 +389,9 @@ def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant):
     F ∝ 1/(x + x₀)² flies as an ideal ball at x + x₀ would), a note names it with what it does to
     the sensor's gain, and that shift is the bias the gain shows."""
     term, value, rig = BEYOND_IDEAL[plant]
-    calibration = cal.calibrate(_rig_recording(_record_rig(BEYOND_TRUTH, rig=rig, seed=12)), progress=False)
+    calibration = cal.calibrate(as_recording(record_rig(QUANSER, DURATION_S, rig=rig, seed=12)), progress=False)
     ladder = calibration.ladder
-    truth = BEYOND_TRUTH | {term: value}
+    truth = QUANSER | {term: value}
     if ladder.chosen is not None:
         assert ladder.chosen == term, ladder
         for name in calibration.fitted_constants:
@@ -847,3 +807,34 @@ def test_the_round_trip_is_one_command_each(tmp_path):
     assert config["km"] == values["km"] and config["sensor_offset_mm"] == values["sensor_offset_mm"]
     bad = maglev("calibrate", "rig/metrics.json", "--out", "nothing")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and not (tmp_path / "nothing").exists()
+
+
+# ---- files a lab has (issue #36) ----------------------------------------------------------------
+
+
+def test_a_semicolon_csv_with_decimal_commas_reads_as_the_comma_one(columns, tmp_path):
+    """A European spreadsheet's export: semicolons between cells, commas in the numbers."""
+    good = cal.load_recording(_write(tmp_path / "good.csv", columns))
+    text = (tmp_path / "good.csv").read_text().replace(",", ";").replace(".", ",")
+    (tmp_path / "euro.csv").write_text(text)
+    euro = cal.load_recording(tmp_path / "euro.csv")
+    for name in ("time_s", "gap_meas_m", "current_A", "voltage_V", "current_cmd_A", "ref_m"):
+        np.testing.assert_array_equal(getattr(euro, name), getattr(good, name), err_msg=name)
+    (tmp_path / "tabs.csv").write_text((tmp_path / "good.csv").read_text().replace(",", "\t"))
+    np.testing.assert_array_equal(cal.load_recording(tmp_path / "tabs.csv").gap_meas_m, good.gap_meas_m)
+
+
+def test_other_header_names_are_listed_with_the_column_option_to_map_them(columns, tmp_path):
+    """Issue #36: "it has: none (map one with column_map)" listed none of the file's columns and
+    named a Python option; the line lists them and suggests --column with the likely one."""
+    renamed = {"Time [s]": columns["time_s"], "I_coil [A]": columns["current_A"], "U (V)": columns["voltage_V"]}
+    renamed |= {"gap_meas_mm": columns["gap_meas_mm"]}
+    path = tmp_path / "lab.csv"
+    write_csv_atomic(path, renamed, fmt="%.10g")
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(path)
+    message = str(error.value)
+    assert "\n" not in message and "Time [s], I_coil [A], U (V), gap_meas_mm" in message
+    assert "--column time_s=Time [s]" in message and "column_map" not in message
+    mapped = cal.load_recording(path, {"time_s": "Time [s]", "current_A": "I_coil [A]", "voltage_V": "U (V)"})
+    np.testing.assert_allclose(mapped.current_A, columns["current_A"], rtol=1e-9)

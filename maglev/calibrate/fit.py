@@ -52,6 +52,10 @@ DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_
 FITTABLE = (*QUANTITIES, DRIFT_NAME)
 #: Every fitted name's unit.
 UNITS = {name: unit for name, (unit, _) in QUANTITIES.items()} | {DRIFT_NAME: "mm/s"}
+#: At most this many windows are fitted by default, evenly spread over the fitted part (a note
+#: says so): a recording of any length calibrates in bounded time (300 windows of 60 ms: 18 s of
+#: data, about a minute on two cores).
+MAX_WINDOWS = 300
 #: A constant held (``fixed``) lies within this factor of the model's value (the offset within
 #: ``SENSOR_TOLERANCE_M``): beyond it the twin is no longer the rig (L_c = 1e-30 H is no coil).
 FIXED_FACTOR = 10.0
@@ -311,7 +315,7 @@ def calibrate(
     *,
     window_s: float = DEFAULT_WINDOW_S,
     holdout_fraction: float = 0.2,
-    max_windows: int | None = None,
+    max_windows: int | None = MAX_WINDOWS,
     progress: bool = True,
     nthread: int | None = None,
     ladder: bool = True,
@@ -326,7 +330,8 @@ def calibrate(
         ``{"mass_kg": 0.0712}``).
     window_s : the shooting windows' length [s].
     holdout_fraction : the last part of the recording, kept out of the fit for validation.
-    max_windows : at most this many windows (evenly spread) in the fit (None: all).
+    max_windows : at most this many windows (evenly spread) in the fit (None: all; a note says
+        when some are left out).
     progress : a progress bar on stderr, when it is a terminal.
     nthread : rollout threads (None: the cores this process may use, at most 8).
     ladder : after the ideal law, score the ladder's terms and fit the rung the recording needs
@@ -388,6 +393,12 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
             else float(held_constants.measured_gap_m(post_level_gap_m()))
         )
         windows = make_windows(recording, 0, n_fit, length, max_windows, post_level_m=level)
+        every = max(0, (n_fit - length) // length + 1)
+        if len(windows) < every:
+            notes.append(
+                f"The fitted part holds {every} windows of {window_s * 1e3:g} ms; {len(windows)}, evenly spread, are "
+                f"fitted (max_windows = {max_windows}), so that a long recording calibrates in bounded time."
+            )
         if not windows.airborne.any():
             raise RecordingError(
                 f"{Path(recording.source).name}: the ball is airborne in none of the "

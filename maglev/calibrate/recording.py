@@ -7,13 +7,21 @@ refuses, with a ``RecordingError`` naming the column, row and value, a file with
 missing or not finite, time that does not increase uniformly (within ``PERIOD_TOLERANCE``),
 a rate the twin does not run at (a whole number of physics steps a sample), or less than
 ``MIN_DURATION_S`` of data.
+
+A CSV's delimiter (comma, semicolon, tab) and decimal separator (a point, or a European
+spreadsheet's comma under semicolons or tabs) are detected from its header and first rows, and
+its numbers parsed by NumPy in one pass (a 100 MB file in seconds, in about its own size of
+memory); a cell that is not a number is then found and named by its line.  A missing column is
+refused listing the file's columns and the ``--column`` that maps one.
 """
 
 from __future__ import annotations
 
 import codecs
 import csv
+import io
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -183,14 +191,45 @@ def _check_column_map(column_map: Mapping[str, str | int] | None) -> tuple[dict[
     return out, scales
 
 
+#: The delimiters a CSV may use, and the decimal separators (a comma only under another delimiter).
+DELIMITERS = (",", ";", "\t")
+
+
+def _dialect(text: str) -> tuple[str, str]:
+    """(delimiter, decimal separator) of a CSV text, from its header and first rows: the
+    delimiter that splits the header into the most fields, the same number on the next rows; a
+    decimal comma when the delimiter is not a comma and the rows' numbers hold commas."""
+    lines = [line for line in text.splitlines()[:6] if line.strip()]
+    if not lines:
+        return ",", "."
+    counts = {d: lines[0].count(d) for d in DELIMITERS}
+    delimiter = max(DELIMITERS, key=lambda d: (counts[d], d == ","))
+    decimal = "."
+    if delimiter != "," and any(re.search(r"\d,\d", line) for line in lines[1:]):
+        decimal = ","
+    return delimiter, decimal
+
+
 def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
     """Columns by our names, from a CSV file with a header line; blank lines are skipped."""
     head = path.read_bytes()[:4]
     encoding = "utf-16" if head[:2] in (codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE) else "utf-8-sig"
     try:
-        with open(path, newline="", encoding=encoding) as f:
-            reader = csv.reader(f)
-            lines = [(number, row) for number, row in enumerate(reader, start=1) if any(c.strip() for c in row)]
+        text = path.read_text(encoding=encoding)
+    except UnicodeDecodeError as error:
+        raise RecordingError(
+            f"{path.name}: byte {error.start} ({error.object[error.start : error.start + 1]!r}) is not UTF-8 "
+            "text: save the recording as UTF-8 (or UTF-16 with its byte-order mark) CSV"
+        ) from None
+    delimiter, decimal = _dialect(text)
+    fast = _read_csv_fast(path, text, mapping, delimiter, decimal)
+    if fast is not None:
+        return fast
+    if decimal == ",":
+        text = text.replace(",", ".")
+    try:
+        reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)
+        lines = [(number, row) for number, row in enumerate(reader, start=1) if any(c.strip() for c in row)]
     except UnicodeDecodeError as error:
         raise RecordingError(
             f"{path.name}: byte {error.start} ({error.object[error.start : error.start + 1]!r}) is not UTF-8 "
@@ -204,15 +243,7 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
     if not lines:
         raise RecordingError(f"{path.name}: empty file: a header line of column names is needed")
     header = [cell.strip() for cell in lines[0][1]]
-    if TWIN_MEASURED_CURRENT in header and "current_A" not in mapping:
-        mapping = mapping | {"current_A": TWIN_MEASURED_CURRENT}  # a twin trace: its current_A is the truth
-    for key, value in mapping.items():
-        if isinstance(value, int):
-            raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
-        if value not in header:
-            raise RecordingError(
-                f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; it has: {', '.join(header)}"
-            )
+    mapping = _check_header(path, header, mapping)
     body = lines[1:]
     numbers = np.array([number for number, _ in body], dtype=int)
     raw, where = {}, {}
@@ -232,6 +263,60 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
                 ) from None
         raw[name] = values
         where[name] = (f"column {source!r}", "line", numbers)
+    where[_HEADER] = header
+    return raw, where
+
+
+#: ``where``'s entry for the file's own column names (a CSV's header), for the messages.
+_HEADER = "__header__"
+
+
+def _check_header(path: Path, header: list[str], mapping: dict) -> dict:
+    """The column map checked against the header (a twin's trace: its measured current)."""
+    if TWIN_MEASURED_CURRENT in header and "current_A" not in mapping:
+        mapping = mapping | {"current_A": TWIN_MEASURED_CURRENT}  # a twin trace: its current_A is the truth
+    for key, value in mapping.items():
+        if isinstance(value, int):
+            raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
+        if value not in header:
+            raise RecordingError(
+                f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; it has: {', '.join(header)}"
+            )
+    return mapping
+
+
+def _read_csv_fast(path: Path, text: str, mapping: dict, delimiter: str, decimal: str):
+    """The columns in one NumPy pass, or None (blank lines, quotes, a row with more or fewer
+    cells than the header, a cell that is not a number) for the line-by-line reader to name the
+    problem."""
+    newline = text.find("\n")
+    header_line = text if newline < 0 else text[:newline]
+    header = [cell.strip().strip('"') for cell in header_line.rstrip("\r").split(delimiter)]
+    if not header_line.strip() or any('"' in cell for cell in header) or re.search(r"\n[ \t\r]*(\n|$)", text.rstrip()):
+        return None
+    mapping = _check_header(path, header, mapping)
+    wanted = {name: header.index(mapping.get(name, name)) for name in COLUMNS if mapping.get(name, name) in header}
+    if not wanted:
+        return {_HEADER: header}, {_HEADER: header}
+    body = text[newline + 1 :] if newline >= 0 else ""
+    rows = body.count("\n") + (0 if body.endswith("\n") or not body else 1)
+    if body.count(delimiter) != (len(header) - 1) * rows:  # a ragged row: the line-by-line reader names it
+        return None
+    if decimal == ",":
+        body = body.replace(",", ".")
+    try:
+        table = np.loadtxt(
+            io.StringIO(body), delimiter=delimiter, usecols=sorted(set(wanted.values())), ndmin=2, dtype=float
+        )
+    except ValueError:
+        return None
+    if table.shape[1] != len(set(wanted.values())):
+        return None
+    position = {column: k for k, column in enumerate(sorted(set(wanted.values())))}
+    numbers = np.arange(2, table.shape[0] + 2)
+    raw = {name: np.ascontiguousarray(table[:, position[index]]) for name, index in wanted.items()}
+    where = {name: (f"column {header[index]!r}", "line", numbers) for name, index in wanted.items()}
+    where[_HEADER] = header
     return raw, where
 
 
@@ -288,7 +373,8 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
 
 def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expected_rate_hz: float | None) -> Recording:
     """The checks, then SI units; ``where[name]`` says how to point at a sample of a column."""
-    _check_columns(path.name, raw)
+    raw.pop(_HEADER, None)
+    _check_columns(path.name, raw, where.pop(_HEADER, None))
     _check_finite(path.name, raw, where)
     rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
     si: dict[str, np.ndarray] = {}
@@ -334,18 +420,42 @@ def _source_of(label: str, column: str) -> str:
     return column
 
 
-def _check_columns(name: str, raw: dict[str, np.ndarray]) -> None:
+def _check_columns(name: str, raw: dict[str, np.ndarray], header: list[str] | None) -> None:
+    """Every column needed is there; else the file's own columns and the ``--column`` that maps one."""
+    has = ", ".join(header) if header is not None else ", ".join(raw) or "none"
     for column in _REQUIRED:
         if column not in raw:
+            source = _likely(column, header) if header else None
+            hint = f"--column {column}={source or 'SOURCE'}"
             raise RecordingError(
-                f"{name}: no column {column!r} ({COLUMNS[column][2]}); "
-                f"it has: {', '.join(raw) or 'none'} (map one with column_map)"
+                f"{name}: no column {column!r} ({COLUMNS[column][2]}); the file's columns are: {has}; "
+                f"name the one that holds it: {hint}"
             )
     if not any(c in raw for c in _GAP_COLUMNS):
+        source = _likely("gap_meas_mm", header) if header else None
         raise RecordingError(
             f"{name}: no measured gap: a column gap_meas_mm (or gap_meas_m, or sensor_V) is needed; "
-            f"it has: {', '.join(raw)} (map one with column_map)"
+            f"the file's columns are: {has}; name the one that holds it: --column gap_meas_mm={source or 'SOURCE'}"
         )
+
+
+#: Words a lab's header uses for each of our columns (lower case), to suggest a --column.
+_ALIASES = {
+    "time_s": ("time", "t", "zeit", "temps", "seconds", "sec"),
+    "current_A": ("current", "i", "i_coil", "icoil", "coil_current", "strom", "courant", "ic"),
+    "voltage_V": ("voltage", "v", "u", "v_coil", "vcoil", "coil_voltage", "spannung", "tension", "vm", "amp"),
+    "gap_meas_mm": ("gap", "position", "x", "xb", "x_b", "ball", "ball_position", "pos", "y"),
+}
+
+
+def _likely(column: str, header: list[str]) -> str | None:
+    """The file's column a lab most likely used for ours, by its name (before any unit)."""
+    words = _ALIASES.get(column, ())
+    for cell in header:
+        stem = re.sub(r"[\s_]*[\[(]?(m?a|m?v|mm|m|µm|um|m?s)[\])]?$", "", cell.strip().lower())
+        if stem in words:
+            return cell
+    return None
 
 
 def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:

@@ -100,6 +100,7 @@ def record_independent(
     atol: float = 1e-12,
     rig: Rig = IDEAL,
     levitating_m: float | None = None,
+    velocity_m_s: float = 0.0,
     release: tuple[int, float] | None = None,
 ) -> dict[str, np.ndarray]:
     """The closed loop from rest on the post; every tick's true and measured signals (SI).
@@ -107,15 +108,16 @@ def record_independent(
     ``resistance_ohm`` is the total R = R_c + R_s.  With ``ideal_sensor`` the controllers see
     the true gap and current (as ``simulate_independent`` always has); otherwise the sensor of
     the module docstring, with noise σ = ``noise_std_m`` expressed as gap.  ``rig``: the rig's
-    departures from the ideal law.  ``levitating_m``: start at rest at that gap with the current
-    that holds the ball there (the controller starts from there too) instead of on the post.
+    departures from the ideal law.  ``levitating_m``: start at that gap with the current that
+    holds the ball there (the controller starts from there too) instead of on the post, moving at
+    ``velocity_m_s`` (negative: up, towards the magnet: a launch).
     ``release`` = (k, V): from tick k on the amplifier puts out V regardless of the loops (a
     launch: the ball dropped, or thrown at the magnet, and left to land on the post).
     """
     rng = np.random.default_rng(seed)
     state = np.array([TRAVEL, 0.0, 0.0])
     if levitating_m is not None:
-        state = np.array([levitating_m, 0.0, _holding_current(levitating_m, km, mass_kg, rig)])
+        state = np.array([levitating_m, velocity_m_s, _holding_current(levitating_m, km, mass_kg, rig)])
     controller.reset(float(state[0]))
     current_loop.reset(float(state[2]) * resistance_ohm if levitating_m is not None else 0.0)
     delay = deque([0.0] * delay_samples)
