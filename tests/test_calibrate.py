@@ -838,3 +838,56 @@ def test_other_header_names_are_listed_with_the_column_option_to_map_them(column
     assert "--column time_s=Time [s]" in message and "column_map" not in message
     mapped = cal.load_recording(path, {"time_s": "Time [s]", "current_A": "I_coil [A]", "voltage_V": "U (V)"})
     np.testing.assert_allclose(mapped.current_A, columns["current_A"], rtol=1e-9)
+
+
+SWAPS = {
+    "current and voltage": ({"current_A": "voltage_V", "voltage_V": "current_A"}, "--column current_A=voltage_V"),
+    "current and command": ({"current_A": "current_cmd_A", "current_cmd_A": "current_A"}, "current_cmd_A"),
+}
+
+
+@pytest.mark.parametrize("case", list(SWAPS))
+def test_swapped_signals_are_told_apart_by_the_coils_law(case, columns, tmp_path):
+    """Issue #36: swapped current and voltage were blamed on milliamperes.  The coil's law
+    I[k+1] = a·I[k] + b·V[k] holds for the current and voltage only: the line names the swap."""
+    swap, expected = SWAPS[case]
+    path = _write(tmp_path / "rec.csv", columns, **{ours: columns[theirs] for ours, theirs in swap.items()})
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(path)
+    message = str(error.value)
+    assert "look swapped" in message and expected in message and "milliamperes" not in message, message
+    mapped = cal.load_recording(path, swap)  # said so, it reads
+    np.testing.assert_allclose(mapped.current_A, columns["current_A"], rtol=1e-9)
+
+
+def _matrix(columns, order):
+    return np.vstack([columns["time_s"], *[columns[n] * (1e-3 if n == "gap_meas_m" else 1) for n in order]])
+
+
+def test_a_mat_is_checked_by_its_values_and_simulinks_layouts_are_read(columns, tmp_path):
+    """Rows in another order are named by their values (not fitted as nonsense); a Simulink "To
+    Workspace" structure with time and one vector per signal read as QUARC's matrix is."""
+    quarc = ["gap_meas_mm", "current_A", "voltage_V", "ref_mm", "current_cmd_A"]
+    scipy.io.savemat(tmp_path / "good.mat", {"maglev": _matrix(columns, quarc)})
+    good = cal.load_recording(tmp_path / "good.mat")
+    shuffled = ["voltage_V", "ref_mm", "current_A", "current_cmd_A", "gap_meas_mm"]
+    scipy.io.savemat(tmp_path / "shuffled.mat", {"maglev": _matrix(columns, shuffled)})
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(tmp_path / "shuffled.mat")
+    expected = (
+        "--column gap_meas_mm=6 --column current_A=4 --column voltage_V=2 --column ref_mm=3 --column current_cmd_A=5"
+    )
+    assert "not in QUARC's order" in str(error.value) and expected in str(error.value), str(error.value)
+    values = np.column_stack([columns[n] for n in quarc])
+    structure = {"time": columns["time_s"][:, None], "signals": {"values": values, "dimensions": 5}, "blockName": "x"}
+    scipy.io.savemat(tmp_path / "simulink.mat", {"maglev_out": structure})
+    vectors = {"time": columns["time_s"], "gap_meas_mm": columns["gap_meas_mm"], "I_coil": columns["current_A"]}
+    vectors |= {"voltage": columns["voltage_V"]}
+    scipy.io.savemat(tmp_path / "vectors.mat", vectors)
+    for name in ("simulink.mat", "vectors.mat"):
+        read = cal.load_recording(tmp_path / name)
+        for field in ("time_s", "gap_meas_m", "current_A", "voltage_V"):
+            np.testing.assert_array_equal(getattr(read, field), getattr(good, field), err_msg=(name, field))
+    scipy.io.savemat(tmp_path / "other.mat", {"a": np.ones((3, 3)), "b": np.ones((4, 4)), "s": {"x": 1.0}})
+    with pytest.raises(cal.RecordingError, match="Simulink To Workspace structure with time"):
+        cal.load_recording(tmp_path / "other.mat")

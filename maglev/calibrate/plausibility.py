@@ -13,6 +13,13 @@ Every limit is a fact of the plant, read from the model, the sensor and the ampl
     sample period T ≤ τ/``SAMPLES_PER_TIME_CONSTANT``, τ = 1/√(2g/T_b) the ball's unstable time
                     constant at its largest gap: a slower loop cannot levitate the ball
 
+Between columns, the coil's law tells the current from the voltage and the command: the
+measured current obeys I[k+1] = a·I[k] + b·V[k], a = e^(−R·T/L), b = (1 − a)/R, with R and L
+a coil's (``coil_law``); a command, or the voltage, in the current's column does not.  A pair
+of columns that obeys it only swapped is refused naming the swap and the ``--column`` options
+that state it (``swap_refusal``); so is a ``.mat`` whose rows are not in QUARC's order, with
+the order their values say (``recording``).
+
 A column that fails is refused in one line (``recording`` raises it as a ``RecordingError``) naming the column, what it
 holds and, when a power of 1000 would make it plausible, the likely unit mistake and the
 ``--column NAME=SOURCE*SCALE`` that states it ("gap_meas_mm holds 0.006–0.014 mm: metres under
@@ -148,6 +155,62 @@ CHECKS: dict[str, Callable[[np.ndarray], str | None]] = {
     "current_A": current_problem,
     "voltage_V": voltage_problem,
 }
+
+
+#: The coil's law must explain at least this fraction of the current's sample-to-sample change ...
+COIL_LAW_R2 = 0.5
+#: ... with a resistance R = R_c + R_s and an inductance within this factor of the model's.
+COIL_LAW_FACTOR = 10.0
+
+
+def coil_law(current_A: np.ndarray, voltage_V: np.ndarray, period_s: float) -> tuple[float, float, float]:
+    """(R [Ω], L [H], r²) of I[k+1] = a·I[k] + b·V[k] fitted by least squares, R = (1 − a)/b,
+    L = −R·T/ln a, r² the fraction of Σ(I[k+1] − I[k])² it explains (NaN where a, b are no coil's)."""
+    design = np.column_stack([current_A[:-1], voltage_V[:-1]])
+    (a, b), *_ = np.linalg.lstsq(design, current_A[1:], rcond=None)
+    change = float(np.sum(np.square(np.diff(current_A))))
+    r2 = 1 - float(np.sum(np.square(current_A[1:] - design @ (a, b)))) / change if change > 0 else math.nan
+    if not (0 < a < 1 and b > 0):
+        return math.nan, math.nan, r2
+    resistance = (1 - a) / b
+    return resistance, -resistance * period_s / math.log(a), r2
+
+
+def obeys_coil_law(current_A: np.ndarray, voltage_V: np.ndarray, period_s: float) -> bool:
+    """The pair behaves as a coil's current and voltage: R and L within ``COIL_LAW_FACTOR`` of
+    the model's, r² ≥ ``COIL_LAW_R2``."""
+    params = nominal_params()
+    resistance, inductance, r2 = coil_law(current_A, voltage_V, period_s)
+    within = [
+        params.resistance_ohm / COIL_LAW_FACTOR <= resistance <= params.resistance_ohm * COIL_LAW_FACTOR,
+        params.inductance_H / COIL_LAW_FACTOR <= inductance <= params.inductance_H * COIL_LAW_FACTOR,
+    ]
+    return all(within) and r2 >= COIL_LAW_R2
+
+
+def swap_refusal(columns: dict[str, np.ndarray], sources: dict[str, str], period_s: float) -> str | None:
+    """The one-line refusal of a current, voltage and command that obey the coil's law only
+    swapped (None if the recorded pair obeys it, or no swap does)."""
+    if "current_A" not in columns or "voltage_V" not in columns:
+        return None
+    if obeys_coil_law(columns["current_A"], columns["voltage_V"], period_s):
+        return None
+    roles = [name for name in ("current_A", "voltage_V", "current_cmd_A") if name in columns]
+    for current in roles:
+        for voltage in roles:
+            if current == voltage or (current, voltage) == ("current_A", "voltage_V"):
+                continue
+            if obeys_coil_law(columns[current], columns[voltage], period_s):
+                said = {"current_A": current, "voltage_V": voltage}
+                if "current_cmd_A" in columns:
+                    said["current_cmd_A"] = next(r for r in roles if r not in (current, voltage))
+                options = " ".join(f"--column {ours}={sources[other]}" for ours, other in said.items() if ours != other)
+                return (
+                    f"{sources['current_A']} (current_A) and {sources['voltage_V']} (voltage_V) do not behave as a "
+                    f"coil's current and voltage (I[k+1] = a·I[k] + b·V[k] explains too little), but "
+                    f"{sources[current]} and {sources[voltage]} do: the columns look swapped (say so: {options})"
+                )
+    return None
 
 
 def _held(values: np.ndarray, unit: str) -> str:

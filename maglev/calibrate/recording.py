@@ -20,16 +20,26 @@ from __future__ import annotations
 import codecs
 import csv
 import io
+import itertools
 import math
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.io
 
-from maglev.calibrate.plausibility import column_refusal, period_refusal
+from maglev.calibrate.plausibility import (
+    column_refusal,
+    current_problem,
+    gap_problem,
+    obeys_coil_law,
+    period_refusal,
+    swap_refusal,
+    voltage_problem,
+)
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params, physics_step_s
 from maglev.twin.sensor import SensorParams
@@ -246,7 +256,8 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
     mapping = _check_header(path, header, mapping)
     body = lines[1:]
     numbers = np.array([number for number, _ in body], dtype=int)
-    raw, where = {}, {}
+    raw: dict[str, np.ndarray] = {}
+    where: dict[str, Any] = {}
     for name in COLUMNS:
         source = mapping.get(name, name)
         if source not in header:
@@ -315,13 +326,58 @@ def _read_csv_fast(path: Path, text: str, mapping: dict, delimiter: str, decimal
     position = {column: k for k, column in enumerate(sorted(set(wanted.values())))}
     numbers = np.arange(2, table.shape[0] + 2)
     raw = {name: np.ascontiguousarray(table[:, position[index]]) for name, index in wanted.items()}
-    where = {name: (f"column {header[index]!r}", "line", numbers) for name, index in wanted.items()}
+    where: dict[str, Any] = {name: (f"column {header[index]!r}", "line", numbers) for name, index in wanted.items()}
     where[_HEADER] = header
     return raw, where
 
 
+def _simulink(name: str, value: np.ndarray) -> np.ndarray | None:
+    """A Simulink "To Workspace" structure with time (``s.time``, ``s.signals.values``, a row per
+    sample) as QUARC's layout (time in row 1, a signal per row), or None if ``value`` is not one."""
+    fields = value.dtype.names or ()
+    if value.dtype.kind != "V" or "time" not in fields or "signals" not in fields or value.size != 1:
+        return None
+    try:
+        time = np.asarray(value["time"].flat[0], dtype=float).ravel()
+        signals = value["signals"].flat[0]
+        values = np.asarray(signals["values"].flat[0], dtype=float)
+    except (KeyError, ValueError, TypeError, IndexError):
+        return None
+    values = values.reshape(len(time), -1) if values.size % max(len(time), 1) == 0 else values
+    if values.shape[0] != len(time):
+        return None
+    return np.vstack([time, values.T])
+
+
+def _vectors(content: dict) -> tuple[str, np.ndarray] | None:
+    """One vector per signal (time, gap, … each a variable of the same length), named as our
+    columns are or as a lab's header would be, as QUARC's layout; None if the file is not that."""
+    vectors = {
+        k: np.asarray(v, dtype=float).ravel()
+        for k, v in content.items()
+        if not k.startswith("__")
+        and isinstance(v, np.ndarray)
+        and v.dtype.kind in "fiu"
+        and min(v.shape, default=0) == 1
+    }
+    lengths = {len(v) for v in vectors.values()}
+    if len(vectors) < 4 or len(lengths) != 1 or lengths.pop() < 2:
+        return None
+    by_ours: dict[str, str] = {}
+    for ours in MAT_DEFAULT_ROWS:
+        source = ours if ours in vectors else _likely(ours, list(vectors))
+        if source is not None and source not in by_ours.values():
+            by_ours[ours] = source
+    if not {"time_s", "gap_meas_mm", "current_A", "voltage_V"} <= set(by_ours):
+        return None
+    rows = [vectors[by_ours[ours]] for ours in MAT_DEFAULT_ROWS if ours in by_ours]
+    return "+".join(by_ours.values()), np.vstack(rows)
+
+
 def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str, np.ndarray], dict]:
-    """Rows by our names, from QUARC's layout: a matrix with time in row 1, a signal per row."""
+    """Rows by our names, from QUARC's layout: a matrix with time in row 1, a signal per row; a
+    Simulink "To Workspace" structure with time, or one vector per signal named as our columns
+    (or a lab's header) are read into that layout; any other is refused naming what it holds."""
     try:
         content = scipy.io.loadmat(str(path))
     except Exception as error:  # scipy raises several types for a damaged file
@@ -331,6 +387,11 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
         for k, v in content.items()
         if not k.startswith("__") and isinstance(v, np.ndarray) and v.ndim == 2 and v.dtype.kind in "fiu"
     }
+    for key, value in content.items():
+        if not key.startswith("__") and isinstance(value, np.ndarray) and (layout := _simulink(key, value)) is not None:
+            matrices[key] = layout  # a Simulink structure, as QUARC's layout
+    if variable is None and (vectors := _vectors(content)) is not None and not mapping:
+        matrices = {vectors[0]: vectors[1]}
     if variable is not None:
         if variable not in matrices:
             raise RecordingError(
@@ -340,9 +401,15 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
     elif len(matrices) == 1:
         name, matrix = next(iter(matrices.items()))
     else:
+        held = ", ".join(
+            f"{k} ({'×'.join(map(str, v.shape))} {v.dtype.kind == 'V' and 'structure' or 'array'})"
+            for k, v in content.items()
+            if not k.startswith("__") and isinstance(v, np.ndarray)
+        )
         raise RecordingError(
-            f"{path.name}: {len(matrices)} numeric matrices ({', '.join(matrices) or 'none'}); "
-            "name the one to read (mat_variable)"
+            f"{path.name}: holds {held or 'no arrays'}; calibrate reads QUARC's layout (one matrix, time in row 1, "
+            "a signal per row: name it with mat_variable when there are several), a Simulink To Workspace "
+            "structure with time, or one vector per signal named time_s, gap_meas_mm, current_A, voltage_V"
         )
     nrows, ncols = matrix.shape
     if nrows > ncols:
@@ -365,10 +432,60 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
             raise RecordingError(f"column_map[{clash[0]!r}] = {rows['time_s']}: that row is time_s")
     else:
         rows = {n: i + 1 for i, n in enumerate(MAT_DEFAULT_ROWS) if i < nrows}
+        refusal = _mat_order_refusal(name, matrix)
+        if refusal is not None:
+            raise RecordingError(f"{path.name}: {refusal}")
     numbers = np.arange(1, ncols + 1)
     raw = {key: np.asarray(matrix[row - 1], dtype=float) for key, row in rows.items()}
     where = {key: (f"row {row} of {name!r}", "column", numbers) for key, row in rows.items()}
     return raw, where
+
+
+def _plausible_rows(matrix: np.ndarray, rows: dict[str, int], period_s: float) -> bool:
+    """Each row holds what its role says: the gap (mm), current, voltage and command within the
+    plant's limits, the current and voltage obeying the coil's law, the measured gap rougher than the
+    reference (the sensor's noise and ADC against a slew-limited path)."""
+    value = {role: np.asarray(matrix[row - 1], dtype=float) for role, row in rows.items()}
+    if not np.all(np.isfinite(matrix)):
+        return False
+    if gap_problem(value["gap_meas_mm"] * 1e-3) or current_problem(value["current_A"]):
+        return False
+    if voltage_problem(value["voltage_V"]) or not obeys_coil_law(value["current_A"], value["voltage_V"], period_s):
+        return False
+    if "current_cmd_A" in value and current_problem(value["current_cmd_A"]):
+        return False
+    if "ref_mm" in value:
+        rough = {role: float(np.std(np.diff(value[role], 2))) for role in ("gap_meas_mm", "ref_mm")}
+        if rough["ref_mm"] > rough["gap_meas_mm"] or gap_problem(value["ref_mm"] * 1e-3):
+            return False
+    return True
+
+
+def _mat_order_refusal(name: str, matrix: np.ndarray) -> str | None:
+    """QUARC's row order checked by the rows' values: None if it holds, or no order does (the
+    columns' own checks then say what is wrong); else the refusal naming the order the values
+    say, as the ``--column`` options that state it."""
+    nrows = matrix.shape[0]
+    roles = MAT_DEFAULT_ROWS[1:nrows]
+    if len(roles) < 3 or matrix.shape[1] < 3:
+        return None
+    steps = np.diff(matrix[0])
+    period = float(np.median(steps)) if steps.size else 0.0
+    if not (period > 0 and math.isfinite(period)):
+        return None
+    default = {role: i + 2 for i, role in enumerate(roles)}
+    if _plausible_rows(matrix, default, period):
+        return None
+    for order in itertools.permutations(range(2, nrows + 1), len(roles)):
+        rows = dict(zip(roles, order))
+        if _plausible_rows(matrix, rows, period):
+            options = " ".join(f"--column {role}={row}" for role, row in rows.items())
+            return (
+                f"matrix {name!r}'s rows are not in QUARC's order ({', '.join(MAT_DEFAULT_ROWS[:nrows])}): by their "
+                f"values row {rows['gap_meas_mm']} is the gap [mm], row {rows['current_A']} the current, row "
+                f"{rows['voltage_V']} the voltage; say so: {options}"
+            )
+    return None
 
 
 def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expected_rate_hz: float | None) -> Recording:
@@ -377,6 +494,10 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
     _check_columns(path.name, raw, where.pop(_HEADER, None))
     _check_finite(path.name, raw, where)
     rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
+    sources = {column: _source_of(where[column][0], column) for column in raw}
+    swapped = swap_refusal({c: raw[c] * COLUMNS[c][1] for c in raw}, sources, 1 / rate)
+    if swapped is not None:
+        raise RecordingError(f"{path.name}: {swapped}")
     si: dict[str, np.ndarray] = {}
     for column, values in raw.items():
         field_name, scale, _ = COLUMNS[column]
