@@ -11,8 +11,11 @@ recordings of ``COVERAGE_DURATION_S`` with the same constants and independent se
 for each fitted constant, the fraction whose 95 % interval holds the truth (at least 90 %
 asked), and how the interval compares with the errors' own spread.
 
+Long recordings (issue #36, ``--long``): a 130 s recording, about 10 MB of CSV, through
+``maglev calibrate`` in a child process: its wall time and peak memory (targets 120 s, 1 GB).
+
 Run: ``python -m benchmarks.bench_calibrate`` (``--json`` for the numbers; ``--coverage`` for
-the coverage, some minutes).
+the coverage, some minutes; ``--long`` for the long recording).
 """
 
 from __future__ import annotations
@@ -117,7 +120,38 @@ def coverage(recordings: int = COVERAGE_RECORDINGS, duration_s: float = COVERAGE
     return out
 
 
+LONG_DURATION_S = 130.0
+LONG_TARGET_S, LONG_TARGET_MB = 120.0, 1024.0
+
+
+def long_recording(duration_s: float = LONG_DURATION_S) -> dict:
+    """Issue #36: a 10 MB recording (130 s at 1 kHz) calibrated within 120 s and 1 GB, as a user
+    types it: ``maglev calibrate`` in a child process, its wall time and peak resident memory."""
+    import resource
+    import subprocess
+
+    made = twin_recording(duration_s, **PERTURBED)
+    with tempfile.TemporaryDirectory() as folder:
+        path = made.write_csv(Path(folder) / "long.csv")
+        size_mb = path.stat().st_size / 1e6
+        start = time.perf_counter()
+        done = subprocess.run(
+            [sys.executable, "-m", "maglev", "calibrate", str(path), "--quiet", "--out", str(Path(folder) / "out")],
+            capture_output=True,
+            text=True,
+        )
+        wall = time.perf_counter() - start
+    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(
+        f"{duration_s:g} s recording, {size_mb:.1f} MB: maglev calibrate exit {done.returncode}, wall {wall:.1f} s "
+        f"(target < {LONG_TARGET_S:g} s), peak memory {peak_mb:.0f} MB (target < {LONG_TARGET_MB:g} MB)"
+    )
+    if done.returncode:
+        print(done.stderr.strip())
+    return {"size_mb": size_mb, "wall_s": wall, "peak_mb": peak_mb, "exit": done.returncode}
+
+
 if __name__ == "__main__":
-    result = coverage() if "--coverage" in sys.argv else main()
+    result = coverage() if "--coverage" in sys.argv else long_recording() if "--long" in sys.argv else main()
     if "--json" in sys.argv:
         json.dump(result, sys.stdout, indent=2)

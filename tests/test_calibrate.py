@@ -28,6 +28,8 @@ from maglev.calibrate import ladder as cal_ladder
 from maglev.calibrate import report as cal_report
 from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
+from maglev.sim.config import RunConfig
+from maglev.twin.quantities import quantity
 from tests.support.independent import K_READOUT, KM, RS, L, R, Rig
 from tests.support.recordings import twin_recording
 from tests.support.rigs import QUANSER, as_recording, record_rig
@@ -382,7 +384,7 @@ BEYOND_IDEAL = {
 
 @pytest.mark.slow
 @pytest.mark.parametrize("plant", list(BEYOND_IDEAL))
-def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant):
+def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant, tmp_path):
     """Issue #36: either the right rung is chosen and every interval (its term's too) holds the
     truth; or the verdict says the model does not fit and names the term among the likely ones;
     or, for a term no recording of this kind can identify (a gap offset: the ball under
@@ -397,6 +399,14 @@ def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant):
         for name in calibration.fitted_constants:
             assert abs(calibration.values[name] - truth[name]) <= calibration.ci95[name], name
         assert term in calibration.verdict.text and calibration.verdict.fits
+        # calibrated.toml carries the rung, and a run on it is that rung
+        cal.write_calibration(calibration, tmp_path / "out")
+        values = tomllib.loads((tmp_path / "out" / "calibrated.toml").read_text())
+        assert values[term] == calibration.values[term]
+        config = RunConfig().with_overrides(values)
+        assert getattr(config, term) == values[term]
+        if quantity(term).in_model:  # written into the twin's plugin
+            assert quantity(term).read(twin.load_model(**config.plant_overrides())) == pytest.approx(values[term])
     elif ladder.ambiguous:
         assert term in ladder.ambiguous and not calibration.verdict.fits
         assert "does NOT fit" in calibration.verdict.text and cal_ladder.WORDS[term] in calibration.verdict.text

@@ -197,3 +197,18 @@ def test_a_rung_is_a_run_setting_and_reaches_the_batch_bit_for_bit():
     for single, member in zip(singles, batched):
         for name, column in single.trace.columns.items():
             np.testing.assert_array_equal(member.trace[name], column, err_msg=name)
+
+
+def test_maglev_linearize_takes_a_rung_and_refuses_what_is_not_the_plants(capsys):
+    import json
+
+    from maglev.cli import main
+
+    assert main(["linearize", "--gap-mm", "6", "--set", "force_exponent=2.2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["ladder"] == {"force_exponent": 2.2}
+    assert result["ball_poles_rad_s"][1] == pytest.approx(math.sqrt(2.2 * G / 0.006), rel=1e-5)
+    assert all(err < 1e-3 for err in result["relative_error"].values())  # the rung's own formulas
+    assert main(["linearize", "--set", "sensor_gain_mm_per_V=3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a constant of the plant" in err

@@ -40,7 +40,7 @@ from maglev.calibrate.shooting import Shooting, post_level_gap_m, solve
 from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, predict_held_out, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict
-from maglev.calibrate.windows import DEFAULT_WINDOW_S, TwinBatch, make_windows
+from maglev.calibrate.windows import DEFAULT_WINDOW_S, MAX_GROWTH, TwinBatch, make_windows, near_magnet_gap_m
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sim.runner import finite_or_none
@@ -393,6 +393,14 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
             else float(held_constants.measured_gap_m(post_level_gap_m()))
         )
         windows = make_windows(recording, 0, n_fit, length, max_windows, post_level_m=level)
+        near = 0 if windows.near_magnet is None else int(windows.near_magnet.sum())
+        if near:
+            notes.append(
+                f"{near} window(s) with the ball within {near_magnet_gap_m(window_s) * 1e3:.2g} mm of the magnet "
+                "(a launch's transient) are fitted for their current only: there the ball's unstable time "
+                f"constant is under a {MAX_GROWTH:g}th of a window, and a window's estimated start cannot "
+                "predict its motion."
+            )
         every = max(0, (n_fit - length) // length + 1)
         if len(windows) < every:
             notes.append(

@@ -6,8 +6,12 @@ milliseconds.  The recording is therefore cut into windows of ``window_s`` (60 m
 three unstable time constants: long enough for the constants to shape each window's motion,
 short enough for the ball to stay near its recorded path from the seeds), each run from its
 own initial state s_w = (x_b, ẋ_b, I).  A window is airborne when its measured gap stays
-``POST_MARGIN_M`` below the post's reading and above the magnet; the others give
-their current only (the coil does not see the ball).
+``POST_MARGIN_M`` below the post's reading and beyond ``near_magnet_gap_m`` from the magnet; the
+others give their current only (the coil does not see the ball).  Near the magnet the ball's
+pole √(2g/x_b) grows until a window holds more than ``MAX_GROWTH`` of its time constants: an
+error in the window's estimated state then grows e^4 = 55-fold across it, and the windows of a
+launch that passes 1.3 mm from the magnet (ω_b·W = 7) left a 65 µm residual that bent every
+constant (K_m −9 %) and called a rung of the ladder that is not there.
 
 All windows run as one ``mujoco.rollout`` batch (``TwinBatch``).  ``mujoco.sysid`` is not
 used: its residual builds every perturbed model's rollouts on MjData made from the first
@@ -28,6 +32,7 @@ import mujoco.rollout
 import numpy as np
 
 from maglev.calibrate.recording import Recording
+from maglev.sim.fields import nominal_params
 from maglev.twin.model import load_model
 from maglev.twin.params import COIL_ACTUATOR, GAP_JOINT
 from maglev.twin.plant import steps_per_period
@@ -36,6 +41,15 @@ from maglev.twin.plant import steps_per_period
 DEFAULT_WINDOW_S = 0.06
 #: A window is used for the motion only if its gap stays this far below the largest [m].
 POST_MARGIN_M = 0.3e-3
+#: ... and its ball's unstable pole ω_b = √(2g/x_b) times the window's length at most this.
+MAX_GROWTH = 4.0
+
+
+def near_magnet_gap_m(window_s: float) -> float:
+    """The gap below which a window of ``window_s`` holds more than ``MAX_GROWTH`` unstable time
+    constants, √(2g/x)·W > MAX_GROWTH ⟺ x < 2g·(W/MAX_GROWTH)² (4.4 mm for 60 ms; the servo
+    pattern flies 7.5–10.5 mm) [m]."""
+    return 2 * nominal_params().gravity_m_s2 * (window_s / MAX_GROWTH) ** 2
 
 
 @dataclass(frozen=True)
@@ -45,6 +59,7 @@ class Windows:
     start: np.ndarray
     length: int
     airborne: np.ndarray
+    near_magnet: np.ndarray | None = None  # windows too near the magnet for their motion to be fitted
 
     def __post_init__(self):
         if self.length < 3:
@@ -78,15 +93,16 @@ def make_windows(
     (evenly spread); with ``cover``, one more ending at ``stop`` so that every sample is in one.
     A window is airborne if its measured gap stays ``POST_MARGIN_M`` below ``post_level_m``, the
     post's reading (not the recording's largest gap: a run that never touches the post flies
-    everywhere), and above the magnet."""
+    everywhere), and beyond ``near_magnet_gap_m`` from the magnet."""
     starts = np.arange(first, stop - length + 1, length)
     if max_windows is not None and starts.size > max_windows:
         starts = starts[np.round(np.linspace(0, starts.size - 1, max_windows)).astype(int)]
     if cover and stop - length >= first and (starts.size == 0 or starts[-1] + length < stop):
         starts = np.append(starts, stop - length)
     gaps = recording.gap_meas_m[_sample_indices(starts, length)]
-    airborne = np.all(gaps < post_level_m - POST_MARGIN_M, axis=1) & np.all(gaps > POST_MARGIN_M, axis=1)
-    return Windows(starts, length, airborne)
+    near = np.any(gaps <= near_magnet_gap_m(length / recording.rate_hz), axis=1)
+    airborne = np.all(gaps < post_level_m - POST_MARGIN_M, axis=1) & ~near
+    return Windows(starts, length, airborne, near)
 
 
 def _default_threads() -> int:
