@@ -52,6 +52,8 @@ DEFAULT_FIT = ("km", "coil_resistance_ohm", "inductance_H", "sensor_gain_mm_per_
 FITTABLE = (*QUANTITIES, DRIFT_NAME)
 #: Every fitted name's unit.
 UNITS = {name: unit for name, (unit, _) in QUANTITIES.items()} | {DRIFT_NAME: "mm/s"}
+#: The delay is found when the best whole delay fits the current loop's law this much better than the next.
+DELAY_DISTINCT = 1.1
 #: At most this many windows are fitted by default, evenly spread over the fitted part (a note
 #: says so): a recording of any length calibrates in bounded time (300 windows of 60 ms: 18 s of
 #: data, about a minute on two cores).
@@ -383,6 +385,13 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
         if "delay_ms" in names:
             bar.set_description("calibrate: delay")
             delay = fit_delay(recording)
+            if not delay.rms_V > 0 or delay.next_best_ratio < DELAY_DISTINCT:
+                notes.append(
+                    f"delay_ms not fitted: no delay fits the current loop's law better than the next "
+                    f"(×{delay.next_best_ratio:.3g}, {delay.used_samples} samples inside the rail): the loop is "
+                    "mostly at its rail, and the delay is not observable."
+                )
+                delay, names = None, tuple(n for n in names if n != "delay_ms")
             bar.update()
         bar.set_description("calibrate: seeds")
         # the post's reading: where the recorded gap rests, else the held sensor's reading of T_b

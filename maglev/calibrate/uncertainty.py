@@ -8,8 +8,12 @@ residuals' autocorrelation gives, and by a bootstrap over blocks of windows when
 (a drift, a slow model error); the offset's also by a systematic bound for the post: the
 resting samples are predicted halfway between a rig's hard stop and the twin's 2 µm contact
 sink, so half the sink is added to the offset's half-width (linearly: a bound, not a noise)
-and √2·sink/2/Δt to the drift's (two rests Δt apart).  They still assume the model's structure: ``verdict`` says when
-the residual is far above what the sensor explains, and then they are not to be trusted.
+and √2·sink/2/Δt to the drift's (two rests Δt apart).  A current that barely moves (its
+residual under ``STILL_CURRENT_RATIO`` of the ADC's floor: a rig at its rail) is not dithered by
+its own changes, so its ADC's rounding is a bias, not a noise: the shift half a count of it
+makes in the constants, S⁻¹·J̃ᵀ·b, is added to their half-widths as a systematic bound.  They
+still assume the model's structure: ``verdict`` says when the residual is far above what the
+sensor explains, and then they are not to be trusted.
 
 Identifiability: K_m and M enter the motion only as K_m/M (the acceleration is
 g − (K_m/M)·I²/(2x_b²); the equilibrium current x_b·√(2·M·g/K_m) is the same ratio), so one of
@@ -33,6 +37,7 @@ import scipy.stats
 
 from maglev.calibrate.constants import DRIFT_NAME, LINEAR
 from maglev.calibrate.shooting import Shooting, post_sink_m
+from maglev.calibrate.verdict import noise_floor
 
 #: Blocks of the window bootstrap: consecutive windows over this long [s] resampled together,
 #: so a correlation slower than a window (a drift) is in the spread.
@@ -41,6 +46,9 @@ BLOCK_S = 0.6
 BOOTSTRAP_DRAWS = 4000
 #: Lags of the residual's autocorrelation counted in the effective sample size [samples].
 MAX_LAG = 20
+#: A current residual under this fraction of the current ADC's floor q_I/√12 is a current
+#: that barely moves: its rounding is a bias (half a count), bounded systematically.
+STILL_CURRENT_RATIO = 0.5
 
 
 def _row_times(problem: Shooting) -> np.ndarray:
@@ -127,6 +135,13 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
     t = float(scipy.stats.t.ppf(0.975, dof))
     sd = np.sqrt(np.diag(classical))
     half_theta = np.maximum(t * sd, boot_half)
+    floor_current = noise_floor()[1]
+    if problem.sigma[1] < STILL_CURRENT_RATIO * floor_current:  # half a count of the current's ADC, a bias
+        bias = np.zeros(r.size)
+        rows = slice(gap_rows, gap_rows + problem.n_windows * problem.length)
+        bias[rows] = floor_current * math.sqrt(12) / 2 / problem.sigma[1]
+        half_theta = half_theta + np.abs(inverse @ (projected.T @ bias))
+        out["still_current"] = True
     robust = np.cov(draws, rowvar=False).reshape(len(names), len(names))
     covariance = np.where(np.outer(t * sd >= boot_half, t * sd >= boot_half), classical, robust)
     scale = np.sqrt(np.clip(np.diag(covariance), 1e-300, None))
