@@ -56,7 +56,7 @@ def _covered(calibration, truth: dict) -> dict[str, bool]:
     return out
 
 
-def coverage(n: int, seed: int = 36) -> dict:
+def coverage(n: int, seed: int = 3636) -> dict:
     """N random rigs: the intervals' coverage, the verdicts, the drift notes."""
     rng = np.random.default_rng(seed)
     rows = []
@@ -89,14 +89,20 @@ def coverage(n: int, seed: int = 36) -> dict:
         )
     names = list(QUANSER)
     held = {name: sum(r["covered"].get(name, False) for r in rows) for name in names}
+    reported = {name: sum(name in r["covered"] for r in rows) for name in names}
     summary = {
         "recordings": n,
         "covered": held,
+        "reported": reported,
         "fits": sum(r["fits"] for r in rows),
         "drift_notes": sum(r["drift_note"] for r in rows),
         "rungs": sum(bool(r["rung"]) for r in rows),
     }
-    print(f"coverage over {n}: {held}; judged to fit {summary['fits']}; drift notes {summary['drift_notes']}")
+    print(
+        f"coverage over {n} (held/reported): "
+        + ", ".join(f"{name} {held[name]}/{reported[name]}" for name in names)
+        + f"; judged to fit {summary['fits']}; drift notes {summary['drift_notes']}; rungs {summary['rungs']}"
+    )
     return {"summary": summary, "rows": rows}
 
 

@@ -32,7 +32,7 @@ from maglev.sim.config import RunConfig
 from maglev.twin.quantities import quantity
 from tests.support.independent import K_READOUT, KM, RS, L, R, Rig
 from tests.support.recordings import twin_recording
-from tests.support.rigs import QUANSER, as_recording, record_rig
+from tests.support.rigs import QUANSER, as_recording, can_lift_off, random_truth, record_rig
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
 TWIN_REL_TOL = 0.01
@@ -417,6 +417,34 @@ def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant, tm
         shift = ladder.unidentified[term]["moves"]["sensor_gain_mm_per_V"] * value / cal_ladder.PLAUSIBLE[term]
         bias = math.log(calibration.values["sensor_gain_mm_per_V"] / truth["sensor_gain_mm_per_V"])
         assert bias == pytest.approx(-shift, rel=0.3), (bias, shift)
+
+
+#: Issue #36's random rigs in the slow suite: a few short ones (the benchmark runs 20 of 5–15 s).
+RIGS, RIGS_DURATION_S, RIGS_AT_LEAST = 5, 5.0, 4
+
+
+@pytest.mark.slow
+def test_intervals_hold_on_recordings_of_rigs_with_random_constants():
+    """Rigs we did not make, with issue #36's random constants (K_m ×0.7–2.0, R_c 6–16 Ω, …, 1 kHz
+    or 500 Hz): each reported constant's interval holds the truth in all but at most one, all but
+    at most one judged to fit, and none warns of a drift it does not have."""
+    rng = np.random.default_rng(3600)
+    held: dict[str, list[bool]] = {}
+    fits, drifts = 0, 0
+    for k in range(RIGS):
+        truth, rate, _ = random_truth(rng)
+        start = "post" if can_lift_off(truth) else "levitating"
+        log = record_rig(truth, RIGS_DURATION_S, seed=4000 + k, rate_hz=rate, start=start, stop_s=0.5)
+        calibration = cal.calibrate(as_recording(log, rate), progress=False)
+        fits += calibration.verdict.fits
+        drifts += any(note.startswith("Drift:") for note in calibration.notes)
+        for name in calibration.fitted:
+            value, error = calibration.values[name], calibration.values[name] - truth[name]
+            inside = value == truth[name] if name == "delay_ms" else abs(error) <= calibration.ci95[name]
+            held.setdefault(name, []).append(bool(inside))
+    assert drifts == 0 and fits >= RIGS_AT_LEAST
+    for name, inside in held.items():
+        assert sum(inside) >= len(inside) - (RIGS - RIGS_AT_LEAST), (name, inside)
 
 
 # ---- the twin in a batch is the twin ------------------------------------------------------------

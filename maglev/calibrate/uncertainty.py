@@ -8,11 +8,12 @@ residuals' autocorrelation gives, and by a bootstrap over blocks of windows when
 (a drift, a slow model error); the offset's also by a systematic bound for the post: the
 resting samples are predicted halfway between a rig's hard stop and the twin's 2 µm contact
 sink, so half the sink is added to the offset's half-width (linearly: a bound, not a noise)
-and √2·sink/2/Δt to the drift's (two rests Δt apart).  A current that barely moves (its
-residual under ``STILL_CURRENT_RATIO`` of the ADC's floor: a rig at its rail) is not dithered by
-its own changes, so its ADC's rounding is a bias, not a noise: the shift half a count of it
-makes in the constants, S⁻¹·J̃ᵀ·b, is added to their half-widths as a systematic bound.  They
-still assume the model's structure: ``verdict`` says when the residual is far above what the
+and √2·sink/2/Δt to the drift's (two rests Δt apart).  The motion's constants (K_m, M, the
+gain) are widened by ``MOTION_FACTOR``, calibrated on recordings of an independent rig.  A
+current that barely moves (its residual under ``STILL_CURRENT_RATIO`` of the ADC's floor: a rig
+at its rail) is not dithered by its own changes, so its ADC's rounding is a bias, not a noise:
+the shift half a count of it makes in the constants, S⁻¹·J̃ᵀ·b, is added to their half-widths
+as a systematic bound.  They still assume the model's structure: ``verdict`` says when the residual is far above what the
 sensor explains, and then they are not to be trusted.
 
 Identifiability: K_m and M enter the motion only as K_m/M (the acceleration is
@@ -46,6 +47,15 @@ BLOCK_S = 0.6
 BOOTSTRAP_DRAWS = 4000
 #: Lags of the residual's autocorrelation counted in the effective sample size [samples].
 MAX_LAG = 20
+#: The motion's constants (K_m, M, the sensor's gain: correlated −0.97 with each other) have
+#: intervals this much wider than the formulas give, calibrated on recordings of the independent
+#: rig (``tests/support/independent.py``, issue #36's 20 random rigs, seed 36): there K_m's
+#: interval held the truth in 16 of 20, its four misses 1.27–1.43 half-widths out, and the
+#: gain's in 17 (1.02–1.22); the formulas know the noise, not the twin's small differences from a
+#: rig (its soft post, its RK4 step), which the motion's constants feel first.  Checked on a fresh
+#: set of rigs (another seed): docs/calibration.md.
+MOTION_FACTOR = 1.5
+MOTION_NAMES = ("km", "mass_kg", "sensor_gain_mm_per_V")
 #: A current residual under this fraction of the current ADC's floor q_I/√12 is a current
 #: that barely moves: its rounding is a bias (half a count), bounded systematically.
 STILL_CURRENT_RATIO = 0.5
@@ -135,6 +145,7 @@ def uncertainty_at(problem: Shooting, z: np.ndarray, seed: int = 0) -> dict:
     t = float(scipy.stats.t.ppf(0.975, dof))
     sd = np.sqrt(np.diag(classical))
     half_theta = np.maximum(t * sd, boot_half)
+    half_theta = half_theta * np.array([MOTION_FACTOR if name in MOTION_NAMES else 1.0 for name in names])
     floor_current = noise_floor()[1]
     if problem.sigma[1] < STILL_CURRENT_RATIO * floor_current:  # half a count of the current's ADC, a bias
         bias = np.zeros(r.size)

@@ -110,7 +110,7 @@ def random_truth(rng: np.random.Generator) -> tuple[dict, float, float]:
     """Issue #36's random rig: K_m ×0.7–2.0, R_c 6–16 Ω, L_c ×0.7–1.4, sensor gain ×0.97–1.03,
     offset ±0.3 mm, a 0–3 ms delay; at 1 kHz or 500 Hz, 5–15 s.  Returns (truth, rate [Hz], duration [s])."""
     rate = float(rng.choice([1000.0, 500.0]))
-    delay_samples = int(rng.integers(0, round(3e-3 * rate) + 1))
+    delay_samples = int(rng.integers(0, math.floor(3e-3 * rate + 1e-9) + 1))  # whole samples within 3 ms
     truth = {
         "km": KM * rng.uniform(0.7, 2.0),
         "coil_resistance_ohm": rng.uniform(6.0, 16.0),
