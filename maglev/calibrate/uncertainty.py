@@ -13,8 +13,8 @@ gain) are widened by ``MOTION_FACTOR``, calibrated on recordings of an independe
 current that barely moves (its residual under ``STILL_CURRENT_RATIO`` of the ADC's floor: a rig
 at its rail) is not dithered by its own changes, so its ADC's rounding is a bias, not a noise:
 the shift half a count of it makes in the constants, S⁻¹·J̃ᵀ·b, is added to their half-widths
-as a systematic bound.  They still assume the model's structure: ``verdict`` says when the residual is far above what the
-sensor explains, and then they are not to be trusted.
+as a systematic bound.  They still assume the model's structure: ``verdict`` says when the
+residual is far above what the sensor explains, and then they are not to be trusted.
 
 Identifiability: K_m and M enter the motion only as K_m/M (the acceleration is
 g − (K_m/M)·I²/(2x_b²); the equilibrium current x_b·√(2·M·g/K_m) is the same ratio), so one of
