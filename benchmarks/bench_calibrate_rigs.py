@@ -6,7 +6,8 @@ with the project's PIV and current loop (``tests.support.rigs``):
 
 - ``--coverage N``: N rigs with random constants (K_m ×0.7–2.0, R_c 6–16 Ω, L_c ×0.7–1.4,
   sensor gain ×0.97–1.03, offset ±0.3 mm, a 0–3 ms delay, 1 kHz or 500 Hz, 5–15 s), from the
-  post where the rail can lift the ball, else levitating and put down at the end; for each
+  post where the rail can lift the ball, else levitating and put down at the end (a rig whose
+  rail cannot hold the ball at the pattern's 10.5 mm is drawn again: it records no flight); for each
   constant, how many 95 % intervals hold the truth (issue: at least 18 of 20), how many are judged
   to fit (at least 18), and how many carry a drift note (none: the rigs do not drift);
 - ``--beyond``: the four rigs beyond the ideal law (force ∝ x^-2.2, ∝ 1/(x + 0.3 mm)², K_m 10 %
@@ -27,9 +28,9 @@ import time
 import numpy as np
 
 from benchmarks.common import machine
-from maglev.calibrate import calibrate
+from maglev.calibrate import RecordingError, calibrate
 from tests.support.independent import Rig
-from tests.support.rigs import QUANSER, as_recording, can_lift_off, random_truth, record_rig
+from tests.support.rigs import QUANSER, as_recording, can_levitate, can_lift_off, random_truth, record_rig
 
 #: The four rigs beyond the ideal law: (the term calibrate names, its truth, the rig).
 BEYOND = {
@@ -62,10 +63,17 @@ def coverage(n: int, seed: int = 3636) -> dict:
     rows = []
     for k in range(n):
         truth, rate, duration = random_truth(rng)
+        while not can_levitate(truth):  # a rig whose rail cannot hold the ball records no flight
+            truth, rate, duration = random_truth(rng)
         start = "post" if can_lift_off(truth) else "levitating"
         log = record_rig(truth, duration, seed=1000 + k, rate_hz=rate, start=start, stop_s=0.5)
         began = time.perf_counter()
-        calibration = calibrate(as_recording(log, rate), progress=False)
+        try:
+            calibration = calibrate(as_recording(log, rate), progress=False)
+        except RecordingError as error:  # refused in one line: a recording calibrate cannot use
+            rows.append({"rig": k, "rate_hz": rate, "duration_s": duration, "start": start, "refused": str(error)})
+            print(f"  rig {k:2d}: {rate:g} Hz, {duration:4.1f} s from the {start:<10} refused: {error}", flush=True)
+            continue
         wall = time.perf_counter() - began
         row = {
             "rig": k,
@@ -88,20 +96,23 @@ def coverage(n: int, seed: int = 3636) -> dict:
             flush=True,
         )
     names = list(QUANSER)
-    held = {name: sum(r["covered"].get(name, False) for r in rows) for name in names}
-    reported = {name: sum(name in r["covered"] for r in rows) for name in names}
+    fitted = [r for r in rows if "refused" not in r]
+    held = {name: sum(r["covered"].get(name, False) for r in fitted) for name in names}
+    reported = {name: sum(name in r["covered"] for r in fitted) for name in names}
     summary = {
         "recordings": n,
         "covered": held,
         "reported": reported,
-        "fits": sum(r["fits"] for r in rows),
-        "drift_notes": sum(r["drift_note"] for r in rows),
-        "rungs": sum(bool(r["rung"]) for r in rows),
+        "refused": len(rows) - len(fitted),
+        "fits": sum(r["fits"] for r in fitted),
+        "drift_notes": sum(r["drift_note"] for r in fitted),
+        "rungs": sum(bool(r["rung"]) for r in fitted),
     }
     print(
         f"coverage over {n} (held/reported): "
         + ", ".join(f"{name} {held[name]}/{reported[name]}" for name in names)
-        + f"; judged to fit {summary['fits']}; drift notes {summary['drift_notes']}; rungs {summary['rungs']}"
+        + f"; refused {summary['refused']}; judged to fit {summary['fits']}; drift notes {summary['drift_notes']}; "
+        + f"rungs {summary['rungs']}"
     )
     return {"summary": summary, "rows": rows}
 

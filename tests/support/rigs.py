@@ -36,6 +36,12 @@ def can_lift_off(truth: dict) -> bool:
     return RAIL / (truth["coil_resistance_ohm"] + RS) >= TRAVEL * math.sqrt(2 * MASS * G / truth["km"])
 
 
+def can_levitate(truth: dict, gap_m: float = 0.0105, margin: float = 0.9) -> bool:
+    """The rail holds the ball at the servo pattern's largest gap with ``margin`` of its current
+    to spare: I_c0(x) = x·√(2·M·g/K_m) ≤ margin·24 V/(R_c + R_s).  A rig that cannot records no flight."""
+    return gap_m * math.sqrt(2 * MASS * G / truth["km"]) <= margin * RAIL / (truth["coil_resistance_ohm"] + RS)
+
+
 def record_rig(
     truth: dict,
     duration_s: float = 6.0,
