@@ -151,9 +151,16 @@ def launched(n: int, seed: int = 37) -> list[dict]:
     rows = []
     for k in range(n):
         truth, _, _ = random_truth(rng)
+        while not can_levitate(truth):  # a rig whose rail cannot hold the ball records no flight
+            truth, _, _ = random_truth(rng)
         truth["delay_ms"] = 0.0
         log = record_rig(truth, 8.0, seed=2000 + k, start="launched", stop_s=0.5)
-        calibration = calibrate(as_recording(log), progress=False)
+        try:
+            calibration = calibrate(as_recording(log), progress=False)
+        except RecordingError as error:
+            rows.append({"rig": k, "closest_mm": float(np.min(log["gap_m"]) * 1e3), "refused": str(error)})
+            print(f"  launched {k}: refused: {error}", flush=True)
+            continue
         row = {
             "rig": k,
             "closest_mm": float(np.min(log["gap_m"]) * 1e3),

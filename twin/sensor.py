@@ -14,7 +14,7 @@ with K_s the sensor's gain (``sensitivity_m_per_V``), K_r the gain the software 
 q = 2·V_range/2^bits (20/4096 V = 4.88 mV, i.e. 0.0138 mm of gap), and c the sensor's
 quadratic term (``quadratic_per_m``, a term of the plant's ladder, 0 by default: a linear
 sensor; ``docs/plant.md``).  Without noise, quantisation and quadratic term,
-quantisation, x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): a sensor whose gain is the
+x_meas = T_b − (K_r/K_s)·(T_b − x_b − x_o): a sensor whose gain is the
 software's (K_s = K_r) reads x_b + x_o, and the defaults (K_s = K_r, x_o = 0) read x_b.
 
 Current: the ADC reads the voltage across the sense resistor, I_meas = q·round(R_s·I/q)/R_s.

@@ -421,6 +421,12 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
                 f"{Path(recording.source).name}: the ball is airborne in none of the "
                 f"{window_s * 1e3:g} ms windows of the fitted part (0–{n_fit / recording.rate_hz:.3g} s): "
                 "there is no motion to identify"
+                + (
+                    f" ({int(windows.near_magnet.sum())} flew within {near_magnet_gap_m(window_s) * 1e3:.2g} mm of "
+                    "the magnet, too near for a window's motion to be predicted)"
+                    if windows.near_magnet is not None and windows.near_magnet.any()
+                    else ""
+                )
             )
         start = seed_constants(recording, windows, constants_fitted, held_constants)
         post = resting_samples(recording, start.km, start.mass_kg, params.gravity_m_s2)
