@@ -21,6 +21,7 @@ the coverage, some minutes; ``--long`` for the long recording).
 from __future__ import annotations
 
 import json
+import os
 import sys
 import tempfile
 import time
@@ -141,14 +142,24 @@ def long_recording(duration_s: float = LONG_DURATION_S) -> dict:
             text=True,
         )
         wall = time.perf_counter() - start
-    peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    peak_mb, cpu_s = usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime
+    load = os.getloadavg()[0]
     print(
         f"{duration_s:g} s recording, {size_mb:.1f} MB: maglev calibrate exit {done.returncode}, wall {wall:.1f} s "
-        f"(target < {LONG_TARGET_S:g} s), peak memory {peak_mb:.0f} MB (target < {LONG_TARGET_MB:g} MB)"
+        f"(target < {LONG_TARGET_S:g} s; CPU {cpu_s:.1f} s, load average {load:.1f} on {os.cpu_count()} cores), "
+        f"peak memory {peak_mb:.0f} MB (target < {LONG_TARGET_MB:g} MB)"
     )
     if done.returncode:
         print(done.stderr.strip())
-    return {"size_mb": size_mb, "wall_s": wall, "peak_mb": peak_mb, "exit": done.returncode}
+    return {
+        "size_mb": size_mb,
+        "wall_s": wall,
+        "cpu_s": cpu_s,
+        "load": load,
+        "peak_mb": peak_mb,
+        "exit": done.returncode,
+    }
 
 
 if __name__ == "__main__":
