@@ -29,6 +29,8 @@ equations and choices of its step):
   a bootstrap over blocks of windows), the score test for a drift, what K_m and M share;
 - ``verdict``: does the model fit (the residual against the sensor's noise floor), and a drift;
 - ``validation``: the held-out prediction and its NRMSE, calibrated against nominal;
+- ``ladder``: which rung of the plant's ladder the recording needs (score tests of the terms
+  beyond the ideal law, the called-for rungs refitted, likelihood ratio against the BIC's price);
 - ``fit``: ``calibrate``, which runs the steps, and its result ``Calibration``;
 - ``report``: ``results.md``, ``calibration.json``, ``calibrated.toml`` and the figures;
 - ``command``: ``maglev calibrate RECORDING``, load, calibrate and write;

@@ -39,7 +39,9 @@ PLANT_NAMES = tuple(q.name for q in select(fittable=True, in_model=True))
 SENSOR_NAMES = tuple(q.name for q in select(fittable=True, in_model=False))
 #: The ladder's fittable terms, each off at the model's value (``twin.quantities``).
 LADDER_NAMES = tuple(q.name for q in select(fittable=True, ladder=True))
-#: A linear drift of the sensor's offset [mm/s], fitted on request (not a constant of the twin).
+#: A linear drift of the sensor's offset [mm/s] about the fitted part's mean time: fitted when
+#: asked for, and the column of ``uncertainty.drift_test``'s score test; not a constant of the
+#: twin (the run configuration has no drift).
 DRIFT_NAME = "sensor_offset_drift_mm_per_s"
 #: The names fitted as they are, not by their logarithm (zero or either sign allowed).
 LINEAR = frozenset({"sensor_offset_mm", DRIFT_NAME, *LADDER_NAMES})

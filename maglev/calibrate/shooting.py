@@ -52,9 +52,6 @@ _Pair: TypeAlias = tuple[np.ndarray, np.ndarray]
 #: Forward-difference steps: ln of a plugin constant, and the initial states (gap [mm],
 #: velocity [mm/s], current [A]).  The sensor's columns are analytic.
 _STEP_LOG = 1e-6
-#: ``DRIFT_NAME``: a linear drift of the sensor's offset [mm/s] about the fitted part's mean time:
-#: fitted when asked for, and the column of ``uncertainty.drift_test``'s score test; not a
-#: constant of the twin (the run configuration has no drift).
 _STEP_STATE = (1e-6, 1e-4, 1e-6)
 
 
