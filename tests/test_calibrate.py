@@ -176,8 +176,8 @@ def test_a_note_that_no_longer_applies_is_not_shown():
     settings = dict(TWIN_CASES["piv-hot-coil-levitating"], stop_s=0.0, sensor_offset_mm=0.0)
     recording = _in_memory(twin_recording(4.0, **settings))
     calibration = cal.calibrate(
-        recording, fixed={"sensor_offset_mm": 0.0}, fit=("km", "sensor_gain_mm_per_V"), progress=False
-    )
+        recording, fixed={"sensor_offset_mm": 0.0}, fit=("km", "sensor_gain_mm_per_V"), progress=False, max_windows=20
+    )  # a note's logic: 20 windows of the 53 are enough (the model, R and L held wrong, fits slowly)
     assert not any("resting on the post" in note for note in calibration.notes)
     assert "resting on the post" not in calibration.summary_text()
 
@@ -211,7 +211,8 @@ def test_a_plant_fit_through_a_miscalibrated_sensor_says_it_does_not_fit():
     Quanser's (gain 1.03, offset +0.2 mm in truth): the residual is far above the noise floor,
     and the verdict says the intervals are not to be trusted."""
     made = twin_recording(DURATION_S, sensor_gain_scale=1.03, sensor_offset_mm=0.2, seed=21)
-    calibration = cal.calibrate(_in_memory(made), fit=("km", "coil_resistance_ohm", "inductance_H"), progress=False)
+    fit = ("km", "coil_resistance_ohm", "inductance_H")
+    calibration = cal.calibrate(_in_memory(made), fit=fit, progress=False, max_windows=30)  # 30 of 80 show it
     assert not calibration.verdict.fits
     assert calibration.verdict.gap_ratio > cal_verdict.LACK_OF_FIT_RATIO
     assert "does NOT fit" in calibration.summary_text() and "not to be trusted" in calibration.summary_text()
