@@ -132,7 +132,8 @@ class PlantParams:
             value = getattr(self, f.name)
             signed = f.name in _SIGNED
             if not (isinstance(value, (int, float)) and math.isfinite(value) and (signed or value > 0)):
-                raise ValueError(f"PlantParams.{f.name} = {value!r}: must be a finite number > 0")
+                rule = "a finite number" if signed else "a finite number > 0"
+                raise ValueError(f"PlantParams.{f.name} = {value!r}: must be {rule}")
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel) -> PlantParams:
