@@ -2,12 +2,18 @@
 
 Thresholds are the issue's: twin-made recordings within 1 % (the offset within 0.02 mm), a
 recording of the independent solve_ivp plant within 2 %; the delay is a whole number of
-samples and must be found exactly.
+samples and must be found exactly.  The plant's ladder (issue #36): the ideal law stands on
+recordings of an ideal plant, and on the four rigs beyond it it is never reported fitting with
+a biased sensor.
+
+Each recording is fitted once per session (``twin_runs``, ``independent_run``: session
+fixtures shared by the tests that read them); the statistical checks are ``slow``.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 
 import numpy as np
@@ -16,14 +22,17 @@ import scipy.io
 
 from maglev import calibrate as cal
 from maglev import twin
+from maglev.calibrate import constants as cal_constants
 from maglev.calibrate import fit as cal_fit
+from maglev.calibrate import ladder as cal_ladder
 from maglev.calibrate import report as cal_report
 from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
-from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
-from tests.support.independent import K_READOUT, KM, RS, L, R, record_independent
-from tests.support.recordings import servo_reference_m, twin_recording
+from maglev.twin.quantities import quantity
+from tests.support.independent import K_READOUT, KM, RS, L, R, Rig
+from tests.support.recordings import twin_recording
+from tests.support.rigs import QUANSER, as_recording, can_levitate, can_lift_off, random_truth, record_rig
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
 TWIN_REL_TOL = 0.01
@@ -85,7 +94,13 @@ def _assert_recovered(values: dict, truth: dict, names, rel_tol: float) -> None:
             assert values[name] == pytest.approx(truth[name], rel=rel_tol), (name, values[name], truth[name])
 
 
-@pytest.fixture(scope="module")
+def _truth_constants(truth: dict) -> cal_constants.Constants:
+    """The constants a recording was made with (the ladder's terms off unless given)."""
+    names = cal.PLANT_NAMES + cal.SENSOR_NAMES
+    return cal.nominal_constants().replace(**{k: truth[k] for k in names if k in truth})
+
+
+@pytest.fixture(scope="session")
 def twin_runs(tmp_path_factory):
     """Each case: its recording (written as a rig's CSV, read back) and its calibration."""
     out = {}
@@ -122,7 +137,7 @@ def test_calibrated_twin_predicts_the_held_out_segment_as_well_as_the_truth(twin
     for case, (made, recording, calibration) in twin_runs.items():
         v = calibration.validation
         assert v.windows > 0 and v.horizon_s > 0
-        truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
+        truth = _truth_constants(made.truth)
         best = cal.predict_held_out(
             recording,
             truth,
@@ -161,8 +176,8 @@ def test_a_note_that_no_longer_applies_is_not_shown():
     settings = dict(TWIN_CASES["piv-hot-coil-levitating"], stop_s=0.0, sensor_offset_mm=0.0)
     recording = _in_memory(twin_recording(4.0, **settings))
     calibration = cal.calibrate(
-        recording, fixed={"sensor_offset_mm": 0.0}, fit=("km", "sensor_gain_mm_per_V"), progress=False
-    )
+        recording, fixed={"sensor_offset_mm": 0.0}, fit=("km", "sensor_gain_mm_per_V"), progress=False, max_windows=20
+    )  # a note's logic: 20 windows of the 53 are enough (the model, R and L held wrong, fits slowly)
     assert not any("resting on the post" in note for note in calibration.notes)
     assert "resting on the post" not in calibration.summary_text()
 
@@ -182,7 +197,7 @@ def test_the_held_out_span_is_held_out_whole(twin_runs):
     assert np.all(made.true_gap_m[stop:] >= travel - 1e-5)  # after the span: resting only
     assert any("rests on the post from" in note for note in calibration.notes)
     # scored over the put-down itself: the resting windows are in the score
-    truth = cal.nominal_constants().replace(**{k: made.truth[k] for k in cal.PLANT_NAMES + cal.SENSOR_NAMES})
+    truth = _truth_constants(made.truth)
     window = round(calibration.window_s * rate)
     held = cal.predict_held_out(
         recording, truth, first, window, round(v.estimate_s * rate), (calibration.sigma_gap_m, 2e-3)
@@ -196,7 +211,8 @@ def test_a_plant_fit_through_a_miscalibrated_sensor_says_it_does_not_fit():
     Quanser's (gain 1.03, offset +0.2 mm in truth): the residual is far above the noise floor,
     and the verdict says the intervals are not to be trusted."""
     made = twin_recording(DURATION_S, sensor_gain_scale=1.03, sensor_offset_mm=0.2, seed=21)
-    calibration = cal.calibrate(_in_memory(made), fit=("km", "coil_resistance_ohm", "inductance_H"), progress=False)
+    fit = ("km", "coil_resistance_ohm", "inductance_H")
+    calibration = cal.calibrate(_in_memory(made), fit=fit, progress=False, max_windows=30)  # 30 of 80 show it
     assert not calibration.verdict.fits
     assert calibration.verdict.gap_ratio > cal_verdict.LACK_OF_FIT_RATIO
     assert "does NOT fit" in calibration.summary_text() and "not to be trusted" in calibration.summary_text()
@@ -211,7 +227,14 @@ def test_a_drifting_offset_is_found_and_warned():
     calibration = cal.calibrate(recording, progress=False)
     assert any(note.startswith("Drift:") for note in calibration.notes)
     assert calibration.verdict.drift_mm == pytest.approx(rate_mm_s * calibration.fit_end_s, rel=1 / 3)
-    # fitted, the drift is recovered and every interval holds the truth (the offset's at t̄)
+
+
+@pytest.mark.slow
+def test_a_drift_fitted_is_recovered_and_every_interval_holds_the_truth():
+    """Fitted, the drift is recovered and every interval holds the truth (the offset's at t̄)."""
+    rate_mm_s = 0.005
+    made = twin_recording(DURATION_S, **TWIN_CASES["piv-from-post"] | dict(sensor_offset_drift_mm_per_s=rate_mm_s))
+    recording = _in_memory(made)
     drift = cal_fit.DRIFT_NAME
     fitted = cal.calibrate(recording, fit=(*cal.DEFAULT_FIT, drift), progress=False)
     truth = made.truth | {drift: rate_mm_s}
@@ -257,6 +280,7 @@ def test_km_and_mass_enter_only_as_their_ratio(twin_runs):
         cal.calibrate(recording, fit=("km", "mass_kg"), progress=False)
 
 
+@pytest.mark.slow
 def test_mass_is_recovered_when_km_is_held():
     """The other way round: K_m known (fixed at the model's), the ball's mass fitted."""
     made = twin_recording(DURATION_S, mass_kg=0.0748, resistance_scale=0.9, sensor_offset_mm=0.2, seed=5)
@@ -285,34 +309,23 @@ def _in_memory(made) -> cal.Recording:
     )
 
 
-def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path):
-    """A rig the twin did not make: no MuJoCo, hard-stop post, its own sensor and ADC."""
-    controller = build_controller(RunConfig(controller="piv"))
-    current_loop = design_plant(1000.0).current_loop()
-    truth = {
-        "km": KM * 0.93,
-        "coil_resistance_ohm": (R - RS) * 0.85,
-        "inductance_H": L * 1.12,
-        "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03,
-        "sensor_offset_mm": 0.3,
-        "delay_ms": 1.0,
-    }
-    log = record_independent(
-        controller,
-        current_loop,
-        servo_reference_m(DURATION_S, 1000.0, 0.014),
-        1e-3,
-        km=truth["km"],
-        resistance_ohm=truth["coil_resistance_ohm"] + RS,
-        inductance_H=truth["inductance_H"],
-        sensor_gain_m_per_V=truth["sensor_gain_mm_per_V"] * 1e-3,
-        sensor_offset_m=truth["sensor_offset_mm"] * 1e-3,
-        noise_std_m=5e-6,
-        ideal_sensor=False,
-        delay_samples=1,
-        seed=11,
-    )
-    path = tmp_path / "rig.csv"
+#: The independent rig's truth: K_m −7 %, R_c −15 %, L_c +12 %, gain +3 %, offset +0.3 mm, 1 ms.
+INDEPENDENT_TRUTH = {
+    "km": KM * 0.93,
+    "coil_resistance_ohm": (R - RS) * 0.85,
+    "inductance_H": L * 1.12,
+    "sensor_gain_mm_per_V": K_READOUT * 1e3 * 1.03,
+    "sensor_offset_mm": 0.3,
+    "delay_ms": 1.0,
+}
+
+
+@pytest.fixture(scope="session")
+def independent_run(tmp_path_factory):
+    """A rig the twin did not make (no MuJoCo, a hard-stop post, its own sensor and ADC), logged
+    to a CSV and read back; and its calibration."""
+    log = record_rig(INDEPENDENT_TRUTH, DURATION_S)
+    path = tmp_path_factory.mktemp("rig") / "rig.csv"
     write_csv_atomic(
         path,
         {
@@ -325,8 +338,116 @@ def test_independent_solve_ivp_recording_is_recovered_within_2_percent(tmp_path)
         },
         fmt="%.10g",
     )
-    calibration = cal.calibrate(cal.load_recording(path), progress=False)
-    _assert_recovered(calibration.values, truth, cal.DEFAULT_FIT, INDEPENDENT_REL_TOL)
+    return cal.calibrate(cal.load_recording(path), progress=False)
+
+
+def test_independent_solve_ivp_recording_is_recovered_within_2_percent(independent_run):
+    _assert_recovered(independent_run.values, INDEPENDENT_TRUTH, cal.DEFAULT_FIT, INDEPENDENT_REL_TOL)
+
+
+def test_on_an_ideal_rig_the_ideal_law_stands_without_a_note_of_drift(independent_run, twin_runs):
+    """Issue #36: an ideal plant's recording climbs no rung and warns of no drift; on the rig's
+    hard-stop post the offset is no longer biased beyond its interval (it was by the twin's 2 µm sink)."""
+    for calibration in (independent_run, *(run[2] for run in twin_runs.values())):
+        assert calibration.ladder is not None and not calibration.ladder.needs_term, calibration.ladder
+        assert calibration.fitted == cal.DEFAULT_FIT and calibration.verdict.fits
+        assert not any(note.startswith("Drift:") for note in calibration.notes)
+    error = independent_run.values["sensor_offset_mm"] - INDEPENDENT_TRUTH["sensor_offset_mm"]
+    assert abs(error) <= independent_run.ci95["sensor_offset_mm"]
+
+
+def test_the_rung_decision():
+    """ΔBIC = ln N_eff − LR below −10 calls a rung; a rival within 10 of the best makes it ambiguous;
+    a rung that predicts the held-out span worse than the ideal law is refused."""
+    price = 9.0
+
+    def rung(name, ratio, holdout=0.10):
+        return cal_ladder.Rung(name, 0.1, ratio**0.5, ratio, 0.1, holdout)
+
+    assert cal_ladder.choose([rung("force_exponent", 18.0)], price, 0.10) == (None, ())  # ΔBIC −9
+    assert cal_ladder.choose([rung("force_exponent", 20.0)], price, 0.10) == ("force_exponent", ())
+    rungs = [rung("force_exponent", 120.0), rung("km_saturation_per_A2", 111.0), rung("inductance_gap_H", 60.0)]
+    assert cal_ladder.choose(rungs, price, 0.10) == (None, ("force_exponent", "km_saturation_per_A2"))
+    rungs[1] = rung("km_saturation_per_A2", 109.0)
+    assert cal_ladder.choose(rungs, price, 0.10) == ("force_exponent", ())
+    assert cal_ladder.choose([rung("force_exponent", 120.0, holdout=0.11)], price, 0.10) == (None, ())
+
+
+#: Issue #36's four rigs beyond the ideal law (each silently "fitted" before, its error absorbed
+#: into the sensor): the term, in calibration's name and unit, and the independent rig.
+BEYOND_IDEAL = {
+    "force ∝ x^-2.2": ("force_exponent", 2.2, Rig(exponent=2.2)),
+    "force ∝ 1/(x + 0.3 mm)²": ("force_gap_offset_mm", 0.3, Rig(gap_offset_m=3e-4)),
+    "K_m 10 % saturated at 2 A": ("km_saturation_per_A2", 1 / 36, Rig(saturation_per_A2=1 / 36)),
+    "a quadratic sensor": ("sensor_quadratic_per_mm", 0.004, Rig(sensor_quadratic_per_m=4.0)),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("plant", list(BEYOND_IDEAL))
+def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant, tmp_path):
+    """Issue #36: either the right rung is chosen and every interval (its term's too) holds the
+    truth; or the verdict says the model does not fit and names the term among the likely ones;
+    or, for a term no recording of this kind can identify (a gap offset: the ball under
+    F ∝ 1/(x + x₀)² flies as an ideal ball at x + x₀ would), a note names it with what it does to
+    the sensor's gain, and that shift is the bias the gain shows."""
+    term, value, rig = BEYOND_IDEAL[plant]
+    calibration = cal.calibrate(as_recording(record_rig(QUANSER, DURATION_S, rig=rig, seed=12)), progress=False)
+    ladder = calibration.ladder
+    truth = QUANSER | {term: value}
+    if ladder.chosen is not None:
+        assert ladder.chosen == term, ladder
+        for name in calibration.fitted_constants:
+            assert abs(calibration.values[name] - truth[name]) <= calibration.ci95[name], name
+        assert term in calibration.verdict.text and calibration.verdict.fits
+        # calibrated.toml carries the rung, and a run on it is that rung
+        cal.write_calibration(calibration, tmp_path / "out")
+        values = tomllib.loads((tmp_path / "out" / "calibrated.toml").read_text())
+        assert values[term] == calibration.values[term]
+        config = RunConfig().with_overrides(values)
+        assert getattr(config, term) == values[term]
+        if quantity(term).in_model:  # written into the twin's plugin
+            assert quantity(term).read(twin.load_model(**config.plant_overrides())) == pytest.approx(values[term])
+    elif ladder.ambiguous:
+        assert term in ladder.ambiguous and not calibration.verdict.fits
+        assert "does NOT fit" in calibration.verdict.text and cal_ladder.WORDS[term] in calibration.verdict.text
+    else:
+        assert term in ladder.unidentified, ladder
+        note = next(n for n in calibration.notes if cal_ladder.WORDS[term] in n)
+        assert "sensor_gain_mm_per_V" in note
+        shift = ladder.unidentified[term]["moves"]["sensor_gain_mm_per_V"] * value / cal_ladder.PLAUSIBLE[term]
+        bias = math.log(calibration.values["sensor_gain_mm_per_V"] / truth["sensor_gain_mm_per_V"])
+        assert bias == pytest.approx(-shift, rel=0.3), (bias, shift)
+
+
+#: Issue #36's random rigs in the slow suite: a few short ones (the benchmark runs 20 of 5–15 s).
+RIGS, RIGS_DURATION_S, RIGS_AT_LEAST = 5, 5.0, 4
+
+
+@pytest.mark.slow
+def test_intervals_hold_on_recordings_of_rigs_with_random_constants():
+    """Rigs we did not make, with issue #36's random constants (K_m ×0.7–2.0, R_c 6–16 Ω, …, 1 kHz
+    or 500 Hz): each reported constant's interval holds the truth in all but at most one, all but
+    at most one judged to fit, and none warns of a drift it does not have."""
+    rng = np.random.default_rng(3600)
+    held: dict[str, list[bool]] = {}
+    fits, drifts = 0, 0
+    for k in range(RIGS):
+        truth, rate, _ = random_truth(rng)
+        while not can_levitate(truth):
+            truth, rate, _ = random_truth(rng)
+        start = "post" if can_lift_off(truth) else "levitating"
+        log = record_rig(truth, RIGS_DURATION_S, seed=4000 + k, rate_hz=rate, start=start, stop_s=0.5)
+        calibration = cal.calibrate(as_recording(log, rate), progress=False)
+        fits += calibration.verdict.fits
+        drifts += any(note.startswith("Drift:") for note in calibration.notes)
+        for name in calibration.fitted:
+            value, error = calibration.values[name], calibration.values[name] - truth[name]
+            inside = value == truth[name] if name == "delay_ms" else abs(error) <= calibration.ci95[name]
+            held.setdefault(name, []).append(bool(inside))
+    assert drifts == 0 and fits >= RIGS_AT_LEAST
+    for name, inside in held.items():
+        assert sum(inside) >= len(inside) - (RIGS - RIGS_AT_LEAST), (name, inside)
 
 
 # ---- the twin in a batch is the twin ------------------------------------------------------------
@@ -727,3 +848,87 @@ def test_the_round_trip_is_one_command_each(tmp_path):
     assert config["km"] == values["km"] and config["sensor_offset_mm"] == values["sensor_offset_mm"]
     bad = maglev("calibrate", "rig/metrics.json", "--out", "nothing")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and not (tmp_path / "nothing").exists()
+
+
+# ---- files a lab has (issue #36) ----------------------------------------------------------------
+
+
+def test_a_semicolon_csv_with_decimal_commas_reads_as_the_comma_one(columns, tmp_path):
+    """A European spreadsheet's export: semicolons between cells, commas in the numbers."""
+    good = cal.load_recording(_write(tmp_path / "good.csv", columns))
+    text = (tmp_path / "good.csv").read_text().replace(",", ";").replace(".", ",")
+    (tmp_path / "euro.csv").write_text(text)
+    euro = cal.load_recording(tmp_path / "euro.csv")
+    for name in ("time_s", "gap_meas_m", "current_A", "voltage_V", "current_cmd_A", "ref_m"):
+        np.testing.assert_array_equal(getattr(euro, name), getattr(good, name), err_msg=name)
+    (tmp_path / "tabs.csv").write_text((tmp_path / "good.csv").read_text().replace(",", "\t"))
+    np.testing.assert_array_equal(cal.load_recording(tmp_path / "tabs.csv").gap_meas_m, good.gap_meas_m)
+
+
+def test_other_header_names_are_listed_with_the_column_option_to_map_them(columns, tmp_path):
+    """Issue #36: "it has: none (map one with column_map)" listed none of the file's columns and
+    named a Python option; the line lists them and suggests --column with the likely one."""
+    renamed = {"Time [s]": columns["time_s"], "I_coil [A]": columns["current_A"], "U (V)": columns["voltage_V"]}
+    renamed |= {"gap_meas_mm": columns["gap_meas_mm"]}
+    path = tmp_path / "lab.csv"
+    write_csv_atomic(path, renamed, fmt="%.10g")
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(path)
+    message = str(error.value)
+    assert "\n" not in message and "Time [s], I_coil [A], U (V), gap_meas_mm" in message
+    assert "--column time_s=Time [s]" in message and "column_map" not in message
+    mapped = cal.load_recording(path, {"time_s": "Time [s]", "current_A": "I_coil [A]", "voltage_V": "U (V)"})
+    np.testing.assert_allclose(mapped.current_A, columns["current_A"], rtol=1e-9)
+
+
+SWAPS = {
+    "current and voltage": ({"current_A": "voltage_V", "voltage_V": "current_A"}, "--column current_A=voltage_V"),
+    "current and command": ({"current_A": "current_cmd_A", "current_cmd_A": "current_A"}, "current_cmd_A"),
+}
+
+
+@pytest.mark.parametrize("case", list(SWAPS))
+def test_swapped_signals_are_told_apart_by_the_coils_law(case, columns, tmp_path):
+    """Issue #36: swapped current and voltage were blamed on milliamperes.  The coil's law
+    I[k+1] = a·I[k] + b·V[k] holds for the current and voltage only: the line names the swap."""
+    swap, expected = SWAPS[case]
+    path = _write(tmp_path / "rec.csv", columns, **{ours: columns[theirs] for ours, theirs in swap.items()})
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(path)
+    message = str(error.value)
+    assert "look swapped" in message and expected in message and "milliamperes" not in message, message
+    mapped = cal.load_recording(path, swap)  # said so, it reads
+    np.testing.assert_allclose(mapped.current_A, columns["current_A"], rtol=1e-9)
+
+
+def _matrix(columns, order):
+    return np.vstack([columns["time_s"], *[columns[n] * (1e-3 if n == "gap_meas_m" else 1) for n in order]])
+
+
+def test_a_mat_is_checked_by_its_values_and_simulinks_layouts_are_read(columns, tmp_path):
+    """Rows in another order are named by their values (not fitted as nonsense); a Simulink "To
+    Workspace" structure with time and one vector per signal read as QUARC's matrix is."""
+    quarc = ["gap_meas_mm", "current_A", "voltage_V", "ref_mm", "current_cmd_A"]
+    scipy.io.savemat(tmp_path / "good.mat", {"maglev": _matrix(columns, quarc)})
+    good = cal.load_recording(tmp_path / "good.mat")
+    shuffled = ["voltage_V", "ref_mm", "current_A", "current_cmd_A", "gap_meas_mm"]
+    scipy.io.savemat(tmp_path / "shuffled.mat", {"maglev": _matrix(columns, shuffled)})
+    with pytest.raises(cal.RecordingError) as error:
+        cal.load_recording(tmp_path / "shuffled.mat")
+    expected = (
+        "--column gap_meas_mm=6 --column current_A=4 --column voltage_V=2 --column ref_mm=3 --column current_cmd_A=5"
+    )
+    assert "not in QUARC's order" in str(error.value) and expected in str(error.value), str(error.value)
+    values = np.column_stack([columns[n] for n in quarc])
+    structure = {"time": columns["time_s"][:, None], "signals": {"values": values, "dimensions": 5}, "blockName": "x"}
+    scipy.io.savemat(tmp_path / "simulink.mat", {"maglev_out": structure})
+    vectors = {"time": columns["time_s"], "gap_meas_mm": columns["gap_meas_mm"], "I_coil": columns["current_A"]}
+    vectors |= {"voltage": columns["voltage_V"]}
+    scipy.io.savemat(tmp_path / "vectors.mat", vectors)
+    for name in ("simulink.mat", "vectors.mat"):
+        read = cal.load_recording(tmp_path / name)
+        for field in ("time_s", "gap_meas_m", "current_A", "voltage_V"):
+            np.testing.assert_array_equal(getattr(read, field), getattr(good, field), err_msg=(name, field))
+    scipy.io.savemat(tmp_path / "other.mat", {"a": np.ones((3, 3)), "b": np.ones((4, 4)), "s": {"x": 1.0}})
+    with pytest.raises(cal.RecordingError, match="Simulink To Workspace structure with time"):
+        cal.load_recording(tmp_path / "other.mat")

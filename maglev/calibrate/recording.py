@@ -7,21 +7,39 @@ refuses, with a ``RecordingError`` naming the column, row and value, a file with
 missing or not finite, time that does not increase uniformly (within ``PERIOD_TOLERANCE``),
 a rate the twin does not run at (a whole number of physics steps a sample), or less than
 ``MIN_DURATION_S`` of data.
+
+A CSV's delimiter (comma, semicolon, tab) and decimal separator (a point, or a European
+spreadsheet's comma under semicolons or tabs) are detected from its header and first rows, and
+its numbers parsed by NumPy in one pass (a 100 MB file in seconds, in about its own size of
+memory); a cell that is not a number is then found and named by its line.  A missing column is
+refused listing the file's columns and the ``--column`` that maps one.
 """
 
 from __future__ import annotations
 
 import codecs
 import csv
+import io
+import itertools
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.io
 
-from maglev.calibrate.plausibility import column_refusal, period_refusal
+from maglev.calibrate.plausibility import (
+    column_refusal,
+    current_problem,
+    gap_problem,
+    obeys_coil_law,
+    period_refusal,
+    swap_refusal,
+    voltage_problem,
+)
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params, physics_step_s
 from maglev.twin.sensor import SensorParams
@@ -183,14 +201,45 @@ def _check_column_map(column_map: Mapping[str, str | int] | None) -> tuple[dict[
     return out, scales
 
 
+#: The delimiters a CSV may use, and the decimal separators (a comma only under another delimiter).
+DELIMITERS = (",", ";", "\t")
+
+
+def _dialect(text: str) -> tuple[str, str]:
+    """(delimiter, decimal separator) of a CSV text, from its header and first rows: the
+    delimiter that splits the header into the most fields, the same number on the next rows; a
+    decimal comma when the delimiter is not a comma and the rows' numbers hold commas."""
+    lines = [line for line in text.splitlines()[:6] if line.strip()]
+    if not lines:
+        return ",", "."
+    counts = {d: lines[0].count(d) for d in DELIMITERS}
+    delimiter = max(DELIMITERS, key=lambda d: (counts[d], d == ","))
+    decimal = "."
+    if delimiter != "," and any(re.search(r"\d,\d", line) for line in lines[1:]):
+        decimal = ","
+    return delimiter, decimal
+
+
 def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
     """Columns by our names, from a CSV file with a header line; blank lines are skipped."""
     head = path.read_bytes()[:4]
     encoding = "utf-16" if head[:2] in (codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE) else "utf-8-sig"
     try:
-        with open(path, newline="", encoding=encoding) as f:
-            reader = csv.reader(f)
-            lines = [(number, row) for number, row in enumerate(reader, start=1) if any(c.strip() for c in row)]
+        text = path.read_text(encoding=encoding)
+    except UnicodeDecodeError as error:
+        raise RecordingError(
+            f"{path.name}: byte {error.start} ({error.object[error.start : error.start + 1]!r}) is not UTF-8 "
+            "text: save the recording as UTF-8 (or UTF-16 with its byte-order mark) CSV"
+        ) from None
+    delimiter, decimal = _dialect(text)
+    fast = _read_csv_fast(path, text, mapping, delimiter, decimal)
+    if fast is not None:
+        return fast
+    if decimal == ",":
+        text = text.replace(",", ".")
+    try:
+        reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter)
+        lines = [(number, row) for number, row in enumerate(reader, start=1) if any(c.strip() for c in row)]
     except UnicodeDecodeError as error:
         raise RecordingError(
             f"{path.name}: byte {error.start} ({error.object[error.start : error.start + 1]!r}) is not UTF-8 "
@@ -204,18 +253,11 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
     if not lines:
         raise RecordingError(f"{path.name}: empty file: a header line of column names is needed")
     header = [cell.strip() for cell in lines[0][1]]
-    if TWIN_MEASURED_CURRENT in header and "current_A" not in mapping:
-        mapping = mapping | {"current_A": TWIN_MEASURED_CURRENT}  # a twin trace: its current_A is the truth
-    for key, value in mapping.items():
-        if isinstance(value, int):
-            raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
-        if value not in header:
-            raise RecordingError(
-                f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; it has: {', '.join(header)}"
-            )
+    mapping = _check_header(path, header, mapping)
     body = lines[1:]
     numbers = np.array([number for number, _ in body], dtype=int)
-    raw, where = {}, {}
+    raw: dict[str, np.ndarray] = {}
+    where: dict[str, Any] = {}
     for name in COLUMNS:
         source = mapping.get(name, name)
         if source not in header:
@@ -232,11 +274,110 @@ def _read_csv(path: Path, mapping: dict) -> tuple[dict[str, np.ndarray], dict]:
                 ) from None
         raw[name] = values
         where[name] = (f"column {source!r}", "line", numbers)
+    where[_HEADER] = header
     return raw, where
 
 
+#: ``where``'s entry for the file's own column names (a CSV's header), for the messages.
+_HEADER = "__header__"
+
+
+def _check_header(path: Path, header: list[str], mapping: dict) -> dict:
+    """The column map checked against the header (a twin's trace: its measured current)."""
+    if TWIN_MEASURED_CURRENT in header and "current_A" not in mapping:
+        mapping = mapping | {"current_A": TWIN_MEASURED_CURRENT}  # a twin trace: its current_A is the truth
+    for key, value in mapping.items():
+        if isinstance(value, int):
+            raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
+        if value not in header:
+            raise RecordingError(
+                f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; it has: {', '.join(header)}"
+            )
+    return mapping
+
+
+def _read_csv_fast(path: Path, text: str, mapping: dict, delimiter: str, decimal: str):
+    """The columns in one NumPy pass, or None (blank lines, quotes, a row with more or fewer
+    cells than the header, a cell that is not a number) for the line-by-line reader to name the
+    problem."""
+    newline = text.find("\n")
+    header_line = text if newline < 0 else text[:newline]
+    header = [cell.strip().strip('"') for cell in header_line.rstrip("\r").split(delimiter)]
+    if not header_line.strip() or any('"' in cell for cell in header) or re.search(r"\n[ \t\r]*(\n|$)", text.rstrip()):
+        return None
+    mapping = _check_header(path, header, mapping)
+    wanted = {name: header.index(mapping.get(name, name)) for name in COLUMNS if mapping.get(name, name) in header}
+    if not wanted:
+        return {_HEADER: header}, {_HEADER: header}
+    body = text[newline + 1 :] if newline >= 0 else ""
+    rows = body.count("\n") + (0 if body.endswith("\n") or not body else 1)
+    if body.count(delimiter) != (len(header) - 1) * rows:  # a ragged row: the line-by-line reader names it
+        return None
+    if decimal == ",":
+        body = body.replace(",", ".")
+    try:
+        table = np.loadtxt(
+            io.StringIO(body), delimiter=delimiter, usecols=sorted(set(wanted.values())), ndmin=2, dtype=float
+        )
+    except ValueError:
+        return None
+    if table.shape[1] != len(set(wanted.values())):
+        return None
+    position = {column: k for k, column in enumerate(sorted(set(wanted.values())))}
+    numbers = np.arange(2, table.shape[0] + 2)
+    raw = {name: np.ascontiguousarray(table[:, position[index]]) for name, index in wanted.items()}
+    where: dict[str, Any] = {name: (f"column {header[index]!r}", "line", numbers) for name, index in wanted.items()}
+    where[_HEADER] = header
+    return raw, where
+
+
+def _simulink(name: str, value: np.ndarray) -> np.ndarray | None:
+    """A Simulink "To Workspace" structure with time (``s.time``, ``s.signals.values``, a row per
+    sample) as QUARC's layout (time in row 1, a signal per row), or None if ``value`` is not one."""
+    fields = value.dtype.names or ()
+    if value.dtype.kind != "V" or "time" not in fields or "signals" not in fields or value.size != 1:
+        return None
+    try:
+        time = np.asarray(value["time"].flat[0], dtype=float).ravel()
+        signals = value["signals"].flat[0]
+        values = np.asarray(signals["values"].flat[0], dtype=float)
+    except (KeyError, ValueError, TypeError, IndexError):
+        return None
+    values = values.reshape(len(time), -1) if values.size % max(len(time), 1) == 0 else values
+    if values.shape[0] != len(time):
+        return None
+    return np.vstack([time, values.T])
+
+
+def _vectors(content: dict) -> tuple[str, np.ndarray] | None:
+    """One vector per signal (time, gap, … each a variable of the same length), named as our
+    columns are or as a lab's header would be, as QUARC's layout; None if the file is not that."""
+    vectors = {
+        k: np.asarray(v, dtype=float).ravel()
+        for k, v in content.items()
+        if not k.startswith("__")
+        and isinstance(v, np.ndarray)
+        and v.dtype.kind in "fiu"
+        and min(v.shape, default=0) == 1
+    }
+    lengths = {len(v) for v in vectors.values()}
+    if len(vectors) < 4 or len(lengths) != 1 or lengths.pop() < 2:
+        return None
+    by_ours: dict[str, str] = {}
+    for ours in MAT_DEFAULT_ROWS:
+        source = ours if ours in vectors else _likely(ours, list(vectors))
+        if source is not None and source not in by_ours.values():
+            by_ours[ours] = source
+    if not {"time_s", "gap_meas_mm", "current_A", "voltage_V"} <= set(by_ours):
+        return None
+    rows = [vectors[by_ours[ours]] for ours in MAT_DEFAULT_ROWS if ours in by_ours]
+    return "+".join(by_ours.values()), np.vstack(rows)
+
+
 def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str, np.ndarray], dict]:
-    """Rows by our names, from QUARC's layout: a matrix with time in row 1, a signal per row."""
+    """Rows by our names, from QUARC's layout: a matrix with time in row 1, a signal per row; a
+    Simulink "To Workspace" structure with time, or one vector per signal named as our columns
+    (or a lab's header) are read into that layout; any other is refused naming what it holds."""
     try:
         content = scipy.io.loadmat(str(path))
     except Exception as error:  # scipy raises several types for a damaged file
@@ -246,6 +387,11 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
         for k, v in content.items()
         if not k.startswith("__") and isinstance(v, np.ndarray) and v.ndim == 2 and v.dtype.kind in "fiu"
     }
+    for key, value in content.items():
+        if not key.startswith("__") and isinstance(value, np.ndarray) and (layout := _simulink(key, value)) is not None:
+            matrices[key] = layout  # a Simulink structure, as QUARC's layout
+    if variable is None and (vectors := _vectors(content)) is not None and not mapping:
+        matrices = {vectors[0]: vectors[1]}
     if variable is not None:
         if variable not in matrices:
             raise RecordingError(
@@ -255,9 +401,15 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
     elif len(matrices) == 1:
         name, matrix = next(iter(matrices.items()))
     else:
+        held = ", ".join(
+            f"{k} ({'×'.join(map(str, v.shape))} {v.dtype.kind == 'V' and 'structure' or 'array'})"
+            for k, v in content.items()
+            if not k.startswith("__") and isinstance(v, np.ndarray)
+        )
         raise RecordingError(
-            f"{path.name}: {len(matrices)} numeric matrices ({', '.join(matrices) or 'none'}); "
-            "name the one to read (mat_variable)"
+            f"{path.name}: holds {held or 'no arrays'}; calibrate reads QUARC's layout (one matrix, time in row 1, "
+            "a signal per row: name it with mat_variable when there are several), a Simulink To Workspace "
+            "structure with time, or one vector per signal named time_s, gap_meas_mm, current_A, voltage_V"
         )
     nrows, ncols = matrix.shape
     if nrows > ncols:
@@ -280,17 +432,72 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
             raise RecordingError(f"column_map[{clash[0]!r}] = {rows['time_s']}: that row is time_s")
     else:
         rows = {n: i + 1 for i, n in enumerate(MAT_DEFAULT_ROWS) if i < nrows}
+        refusal = _mat_order_refusal(name, matrix)
+        if refusal is not None:
+            raise RecordingError(f"{path.name}: {refusal}")
     numbers = np.arange(1, ncols + 1)
     raw = {key: np.asarray(matrix[row - 1], dtype=float) for key, row in rows.items()}
     where = {key: (f"row {row} of {name!r}", "column", numbers) for key, row in rows.items()}
     return raw, where
 
 
+def _plausible_rows(matrix: np.ndarray, rows: dict[str, int], period_s: float) -> bool:
+    """Each row holds what its role says: the gap (mm), current, voltage and command within the
+    plant's limits, the current and voltage obeying the coil's law, the measured gap rougher than the
+    reference (the sensor's noise and ADC against a slew-limited path)."""
+    value = {role: np.asarray(matrix[row - 1], dtype=float) for role, row in rows.items()}
+    if not np.all(np.isfinite(matrix)):
+        return False
+    if gap_problem(value["gap_meas_mm"] * 1e-3) or current_problem(value["current_A"]):
+        return False
+    if voltage_problem(value["voltage_V"]) or not obeys_coil_law(value["current_A"], value["voltage_V"], period_s):
+        return False
+    if "current_cmd_A" in value and current_problem(value["current_cmd_A"]):
+        return False
+    if "ref_mm" in value:
+        rough = {role: float(np.std(np.diff(value[role], 2))) for role in ("gap_meas_mm", "ref_mm")}
+        if rough["ref_mm"] > rough["gap_meas_mm"] or gap_problem(value["ref_mm"] * 1e-3):
+            return False
+    return True
+
+
+def _mat_order_refusal(name: str, matrix: np.ndarray) -> str | None:
+    """QUARC's row order checked by the rows' values: None if it holds, or no order does (the
+    columns' own checks then say what is wrong); else the refusal naming the order the values
+    say, as the ``--column`` options that state it."""
+    nrows = matrix.shape[0]
+    roles = MAT_DEFAULT_ROWS[1:nrows]
+    if len(roles) < 3 or matrix.shape[1] < 3:
+        return None
+    steps = np.diff(matrix[0])
+    period = float(np.median(steps)) if steps.size else 0.0
+    if not (period > 0 and math.isfinite(period)):
+        return None
+    default = {role: i + 2 for i, role in enumerate(roles)}
+    if _plausible_rows(matrix, default, period):
+        return None
+    for order in itertools.permutations(range(2, nrows + 1), len(roles)):
+        rows = dict(zip(roles, order))
+        if _plausible_rows(matrix, rows, period):
+            options = " ".join(f"--column {role}={row}" for role, row in rows.items())
+            return (
+                f"matrix {name!r}'s rows are not in QUARC's order ({', '.join(MAT_DEFAULT_ROWS[:nrows])}): by their "
+                f"values row {rows['gap_meas_mm']} is the gap [mm], row {rows['current_A']} the current, row "
+                f"{rows['voltage_V']} the voltage; say so: {options}"
+            )
+    return None
+
+
 def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expected_rate_hz: float | None) -> Recording:
     """The checks, then SI units; ``where[name]`` says how to point at a sample of a column."""
-    _check_columns(path.name, raw)
+    raw.pop(_HEADER, None)
+    _check_columns(path.name, raw, where.pop(_HEADER, None))
     _check_finite(path.name, raw, where)
     rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
+    sources = {column: _source_of(where[column][0], column) for column in raw}
+    swapped = swap_refusal({c: raw[c] * COLUMNS[c][1] for c in raw}, sources, 1 / rate)
+    if swapped is not None:
+        raise RecordingError(f"{path.name}: {swapped}")
     si: dict[str, np.ndarray] = {}
     for column, values in raw.items():
         field_name, scale, _ = COLUMNS[column]
@@ -334,18 +541,42 @@ def _source_of(label: str, column: str) -> str:
     return column
 
 
-def _check_columns(name: str, raw: dict[str, np.ndarray]) -> None:
+def _check_columns(name: str, raw: dict[str, np.ndarray], header: list[str] | None) -> None:
+    """Every column needed is there; else the file's own columns and the ``--column`` that maps one."""
+    has = ", ".join(header) if header is not None else ", ".join(raw) or "none"
     for column in _REQUIRED:
         if column not in raw:
+            source = _likely(column, header) if header else None
+            hint = f"--column {column}={source or 'SOURCE'}"
             raise RecordingError(
-                f"{name}: no column {column!r} ({COLUMNS[column][2]}); "
-                f"it has: {', '.join(raw) or 'none'} (map one with column_map)"
+                f"{name}: no column {column!r} ({COLUMNS[column][2]}); the file's columns are: {has}; "
+                f"name the one that holds it: {hint}"
             )
     if not any(c in raw for c in _GAP_COLUMNS):
+        source = _likely("gap_meas_mm", header) if header else None
         raise RecordingError(
             f"{name}: no measured gap: a column gap_meas_mm (or gap_meas_m, or sensor_V) is needed; "
-            f"it has: {', '.join(raw)} (map one with column_map)"
+            f"the file's columns are: {has}; name the one that holds it: --column gap_meas_mm={source or 'SOURCE'}"
         )
+
+
+#: Words a lab's header uses for each of our columns (lower case), to suggest a --column.
+_ALIASES = {
+    "time_s": ("time", "t", "zeit", "temps", "seconds", "sec"),
+    "current_A": ("current", "i", "i_coil", "icoil", "coil_current", "strom", "courant", "ic"),
+    "voltage_V": ("voltage", "v", "u", "v_coil", "vcoil", "coil_voltage", "spannung", "tension", "vm", "amp"),
+    "gap_meas_mm": ("gap", "position", "x", "xb", "x_b", "ball", "ball_position", "pos", "y"),
+}
+
+
+def _likely(column: str, header: list[str]) -> str | None:
+    """The file's column a lab most likely used for ours, by its name (before any unit)."""
+    words = _ALIASES.get(column, ())
+    for cell in header:
+        stem = re.sub(r"[\s_]*[\[(]?(m?a|m?v|mm|m|µm|um|m?s)[\])]?$", "", cell.strip().lower())
+        if stem in words:
+            return cell
+    return None
 
 
 def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
