@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
+from maglev.request import FieldError, checked_field
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -221,9 +222,7 @@ def run(
     refs = [controllers.as_ref(name) for name in against]
     if out_dir is None:
         return typed(run_scenario(scenarios.get(scenario), overrides, progress=progress, against=refs))
-    outcome, path = run_scenario_to(
-        scenario, overrides, out_dir, force=force, progress=progress, against=refs, option="out_dir"
-    )
+    outcome, path = run_scenario_to(scenario, overrides, out_dir, force=force, progress=progress, against=refs)
     return typed(outcome, path)
 
 
@@ -246,15 +245,13 @@ def run_scenario_to(
     force: bool = False,
     progress: bool = True,
     against: Sequence[str] = (),
-    option: str = "--out",
 ) -> tuple[ScenarioResult, Path]:
     """Run scenario ``name`` and write every run into ``out`` (default: a fresh
-    ``runs/<scenario>/<UTC time>/``), all or nothing; an ``out`` that is not empty needs
-    ``force``.  ``option`` is what an error calls ``out``."""
+    ``runs/run/<scenario>/<UTC time>/``), all or nothing; an ``out`` that is not empty needs
+    ``force``."""
     scenario = scenarios.get(name)
     configs = scenario.configs(overrides, against)  # every setting checked before a directory is made
-    hint = "--force" if option.startswith("--") else "force=True"
-    output = OutputDir.claim(scenario.name, out, force=force, option=option, force_hint=hint)
+    output = OutputDir.claim("run", out, scenario=scenario.name, force=force)
     single = len(configs) == 1
     try:
         with output as staging:
@@ -309,26 +306,18 @@ def analyze_to(
     out: Path | str | None = None,
     force: bool = False,
     write: bool = True,
-    option: str = "out_dir",
 ) -> Analysis:
     """:func:`analyze` from overrides; ``write``: into ``out`` (default a fresh ``runs/analyze/<time>/``)."""
     from maglev.scenarios.eimc_tuning import most_stable_eimc
     from maglev.sim.analysis import analyze as analyze_loop
     from maglev.sim.analysis import format_analysis
-    from maglev.sim.fields import GapMM, checked
+    from maglev.sim.fields import GapMM
 
     config = RunConfig().with_overrides(overrides)
-    gap = None if gap_mm is None else checked(GapMM, gap_mm, "gap_mm" if option == "out_dir" else "--gap-mm")
+    gap = None if gap_mm is None else checked_field(GapMM, gap_mm, "gap_mm")
     if retune and config.controller != "eimc":
-        asked = "--retune" if option.startswith("--") else "retune=True"
-        raise ConfigError(f"{asked} re-tunes the EIMC's K2 and λ: use it with the eimc controller")
-    output = (
-        OutputDir.claim(
-            "analyze", out, force=force, option=option, force_hint="--force" if option[:2] == "--" else "force=True"
-        )
-        if write
-        else None
-    )
+        raise FieldError("retune", "re-tunes the EIMC's K2 and λ: use it with the eimc controller")
+    output = OutputDir.claim("analyze", out, force=force) if write else None
     result = analyze_loop(config, gap)
     summary = result.summary() | {"config": config.as_dict()}
     if retune:
@@ -462,10 +451,12 @@ def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float 
 # ---- sweep and calibrate: the owning packages' functions -------------------------------------
 @dataclass(frozen=True)
 class Sweep:
-    """``maglev sweep``'s rows, one per run (its point's settings, status and metrics)."""
+    """``maglev sweep``'s rows, one per run (its point's settings, status and metrics), and
+    where they were written (``out_dir``, or None)."""
 
     scenario: str
     rows: tuple[Mapping[str, Any], ...]
+    out_dir: Path | None = None
 
 
 def sweep_scenario(
@@ -478,48 +469,48 @@ def sweep_scenario(
     workers: int | None = None,
     progress: bool = False,
     controller: str | None = None,
-    batch: int | None = None,
+    batch: int | str | None = None,
+    dask: str | None = None,
+    out_dir: Path | str | None = None,
+    force: bool = False,
     **values: Any,
 ) -> Sweep:
     """Run ``scenario`` at every combination of ``grid`` ({setting: values}) and, with
     ``monte_carlo`` N, at N draws of each ``vary`` setting within ±P % ({setting: P}), in
-    ``workers`` processes (``maglev.sweep``'s engine; a controller by name or module:attr, as
-    workers import it), ``batch`` points a task run as one batch (None: ``maglev sweep``'s
-    ``--batch auto``; the rows are the same).  Writes nothing."""
+    ``workers`` processes or on the Dask scheduler at ``dask`` (a controller by name or
+    module:attr, as workers import it), ``batch`` points a task run as one batch (None or
+    "auto": ``maglev sweep``'s ``--batch auto``; the rows are the same).  The request is
+    ``maglev sweep``'s (``maglev.sweep.SweepRequest``), checked the same way before anything
+    runs: at most ``maglev.sweep.MAX_POINTS`` points, a seed ≥ 0, N ≥ 1.  With ``out_dir`` the
+    sweep is also written there as ``maglev sweep`` writes it; else nothing is written."""
     from maglev import sweep as engine
 
     if grid is not None and not isinstance(grid, Mapping):
-        raise ConfigError(f"grid = {grid!r}: must be a mapping of setting → values")
-    grid_values = engine.parse_grid(f"{k}={','.join(str(v) for v in vs)}" for k, vs in (grid or {}).items())
-    spreads = engine.parse_vary(f"{k}=±{p}%" for k, p in (vary or {}).items())
-    if bool(monte_carlo) != bool(spreads):
-        raise ConfigError("monte_carlo = N and vary = {setting: P} go together")
-    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int)):
-        raise ConfigError(f"batch = {batch!r}: must be a whole number ≥ 1 (points a task) or None (automatic)")
-    the_scenario = scenarios.get(scenario)
-    base = settings(controller, None, **values)
-    combos = engine.grid_points(grid_values)
-    if monte_carlo:
-        start = the_scenario.base.with_applicable(base)
-        draws = engine.monte_carlo_points(monte_carlo, spreads, start, checked_seed(sweep_seed, "sweep_seed"))
-        combos = [g | d for g in combos for d in draws]
-    points = engine.sweep_points(the_scenario, base, combos)
-    executor, _ = engine.make_executor(workers, None)
-    with executor:
-        rows = engine.run_sweep(the_scenario.name, base, points, executor, sweep_seed, progress=progress, batch=batch)
-    return Sweep(the_scenario.name, tuple(engine.sorted_rows(rows)))
+        raise FieldError("grid", "must be a mapping of setting → values", grid)
+    if vary is not None and not isinstance(vary, Mapping):
+        raise FieldError("vary", "must be a mapping of setting → ±P %", vary)
+    request = engine.SweepRequest.of(
+        scenario=scenario,
+        settings=settings(controller, None, **values),
+        grid={k: _values(k, vs) for k, vs in (grid or {}).items()},
+        vary=dict(vary or {}),
+        monte_carlo=monte_carlo,
+        sweep_seed=sweep_seed,
+        workers=workers,
+        batch=batch,
+        dask=dask,
+        out_dir=out_dir,
+        force=force,
+        progress=progress,
+    )
+    outcome = engine.execute(request, write=out_dir is not None)
+    return Sweep(outcome.planned.scenario.name, tuple(outcome.rows), outcome.path)
 
 
-def checked_seed(value: int | str, name: str) -> int:
-    """A seed: a whole number ≥ 0 (NumPy's generators take no negative seed)."""
-    from typing import Annotated
-
-    from pydantic import Field
-
-    from maglev.sim.fields import checked
-
-    seed: int = checked(Annotated[int, Field(ge=0)], value, name)
-    return seed
+def _values(key: str, values: Any) -> list[Any]:
+    if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+        raise FieldError("grid", "each setting's values must be a list", {key: values})
+    return list(values)
 
 
 def calibrate_recording(
@@ -538,12 +529,11 @@ def calibrate_recording(
     (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``,
     ``fixed`` values and ``rate_hz`` may be text as the command line has them (checked there)."""
     from maglev.calibrate import calibrate_command
-    from maglev.outputs import fresh_out_dir, mark_latest
 
-    out = fresh_out_dir("calibrate", out_dir, force)
+    output = OutputDir.claim("calibrate", out_dir, force=force)
     calibration = calibrate_command(
         recording,
-        out,
+        output,
         fit=fit,
         column_map=columns,
         rate_hz=rate_hz,
@@ -551,5 +541,4 @@ def calibrate_recording(
         fixed=fixed,
         mat_variable=mat_variable,
     )
-    mark_latest(out)
-    return calibration, out
+    return calibration, output.path

@@ -41,8 +41,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def one_line(error: BaseException) -> str:
+def one_line(error: BaseException | str) -> str:
     return " ".join(str(error).split())
+
+
+def shown(error: ConfigError, command: str) -> str:
+    """The error as the command line says it: a request's field named by its option
+    (``maglev.request``: the command module's ``OPTIONS``, else ``--field-name``)."""
+    from maglev.request import FieldError, option_namer
+
+    if isinstance(error, FieldError):
+        return error.shown(option_namer(getattr(command_module(command), "OPTIONS", None)))
+    return str(error)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as error:
         if args.debug:
             traceback.print_exc()
-        print(f"maglev {args.command}: error: {one_line(error)}", file=sys.stderr)
+        print(f"maglev {args.command}: error: {one_line(shown(error, args.command))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as stop:
         print(f"maglev {args.command}: interrupted; {one_line(stop) or 'nothing was written'}", file=sys.stderr)

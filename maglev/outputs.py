@@ -16,11 +16,14 @@ column's name), ``metrics.json`` (its configuration, metrics and outcome) and ``
 from __future__ import annotations
 
 import datetime
+import errno
 import io
 import json
 import os
+import re
 import shutil
 import tempfile
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -157,42 +160,68 @@ def write_run(result, out_dir: Path, metrics: dict, extra: dict | None = None) -
 
 
 def load_run(run_dir: Path):
-    """A run written by :func:`write_run`, read back as a ``sim.runner.RunResult`` (SI units)."""
+    """A run written by :func:`write_run`, read back as a ``sim.runner.RunResult`` (SI units).
+    A directory that is not one (a ``metrics.json`` that is not a table with a ``config`` table
+    and a known ``status``, a ``trace.csv`` without every column or any row) is one ConfigError
+    naming the file and what is wrong."""
     from maglev.sim.config import validated
-    from maglev.sim.errors import ConfigError
+    from maglev.sim.fields import nominal_params
     from maglev.sim.loop import Outcome, Trace
     from maglev.sim.runner import RunResult, reference_m
     from maglev.sim.status import RunStatus
 
     run_dir = Path(run_dir)
+
+    def refuse(file: str, what: str) -> ConfigError:
+        return ConfigError(f"run directory {str(run_dir)!r}: {file} {what}: not a run written by maglev run")
+
     try:
-        payload = json.loads((run_dir / "metrics.json").read_text())
-        table = np.genfromtxt(run_dir / "trace.csv", delimiter=",", names=True)
-    except (OSError, ValueError) as error:
-        raise ConfigError(f"run directory {str(run_dir)!r}: not a run ({error})") from None
+        payload = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as error:
+        raise refuse("metrics.json", f"cannot be read as JSON ({error})") from None
+    if not isinstance(payload, dict) or not isinstance(payload.get("config"), dict):
+        raise refuse("metrics.json", "must be a table with a 'config' table")
+    statuses = {s.value for s in RunStatus}
+    if payload.get("status") not in statuses:
+        raise refuse("metrics.json", f"has status {payload.get('status')!r}, not one of {', '.join(sorted(statuses))}")
+    t_end = payload.get("t_end_s")
+    if isinstance(t_end, bool) or not isinstance(t_end, (int, float)):
+        raise refuse("metrics.json", f"has t_end_s {t_end!r}, not a number of seconds")
     config = validated(payload["config"])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # an empty file's warning: refused below, in one line
+            table = np.genfromtxt(run_dir / "trace.csv", delimiter=",", names=True)
+    except (OSError, ValueError, IndexError) as error:  # IndexError: NumPy's on an empty file
+        raise refuse("trace.csv", f"cannot be read ({error})") from None
+    names = table.dtype.names or ()
+    missing = [name for name, column, _ in CSV_COLUMNS if column is not None and name not in names]
+    if missing:
+        raise refuse("trace.csv", f"lacks the column(s) {', '.join(missing)}")
+    if table.size == 0:
+        raise refuse("trace.csv", "has no rows")
     columns = {}
     for name, column, scale in CSV_COLUMNS:
         if column is not None:
-            columns[column] = np.atleast_1d(table[name]) / scale
+            columns[column] = np.atleast_1d(table[name]).astype(float) / scale
     trace = Trace(columns)
+    last_good = payload.get("last_good_state", {})
     outcome = Outcome(
         RunStatus(payload["status"]),
-        payload["t_end_s"],
-        payload.get("message", ""),
-        payload.get("last_good_state", {}),
+        float(t_end),
+        str(payload.get("message", "")),
+        last_good if isinstance(last_good, dict) else {},
     )
-    from maglev.sim.fields import nominal_params
-
     _, target = reference_m(config, nominal_params().travel_m)
+    wall = payload.get("wall_time_s", 0.0)
     return RunResult(
         config,
         trace,
         outcome,
-        payload.get("wall_time_s", 0.0),
+        float(wall) if isinstance(wall, (int, float)) else 0.0,
         nominal_params().voltage_limit_V,
         target,
-        payload.get("controller_label", config.controller),
+        str(payload.get("controller_label", config.controller)),
     )
 
 
@@ -236,22 +265,55 @@ def write_rows(rows: list[dict], out_dir, stem: str = "sweep") -> None:
 #: default outputs go under here (ignored by git)
 RUNS_DIR = Path("runs")
 
+#: what a write that the file system refuses is called, by errno: a one-line ConfigError, not our bug
+_FULL = {errno.ENOSPC: "the file system is full", errno.EDQUOT: "the disk quota is used up", errno.EROFS: "read-only"}
 
-def check_out_path(path: Path, force: bool = False, option: str = "--out", force_hint: str = "--force") -> None:
+
+def slug(name: str) -> str:
+    """``name`` as one path component: letters, digits, ``.``, ``_`` and ``-`` kept, every other run
+    of characters one ``-``, no leading dot (a scenario named ``../../x`` is ``x``)."""
+    text = re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip(".-")[:64]
+    return text or "unnamed"
+
+
+def check_out_path(path: Path, force: bool = False) -> Path:
     """An explicit output directory: new, or an empty directory, or (``force``) any directory;
-    never a file, a path under a file, or under a directory that does not exist.  A ConfigError
-    naming ``option`` and the path otherwise."""
-    shown = f"{option} {str(path)!r}"
+    never a file, a path under a file, or under a directory that does not exist; a symbolic link
+    is followed to a directory, and one that leads nowhere (dangling, a loop) is refused.  The
+    path to write (the link's target), or a :class:`~maglev.request.FieldError` of the field
+    ``out_dir`` (``--out`` on the command line)."""
+    from maglev.request import FieldError
+
+    given = str(path)
+    path = Path(path)
+
+    def refuse(detail: str) -> FieldError:
+        return FieldError("out_dir", detail, given)
+
+    if path.name in ("", ".", ".."):  # "." or "dir/..": its own name, so that a staging directory goes beside it
+        path = Path(os.path.abspath(path))
+    if path.is_symlink():
+        try:
+            target = path.resolve(strict=True)
+        except (OSError, RuntimeError):
+            raise refuse("is a symbolic link that leads nowhere (dangling, or a loop): give a directory") from None
+        if not target.is_dir():
+            raise refuse("is a link to a file, not to a directory: give a directory")
+        path = target
     for ancestor in reversed(path.parents):
         if ancestor.exists() and not ancestor.is_dir():
-            raise ConfigError(f"{shown}: {str(ancestor)!r} is a file, not a directory: choose a directory's path")
+            raise refuse(f"{str(ancestor)!r} is a file, not a directory: choose a directory's path")
     if path.exists() and not path.is_dir():
-        raise ConfigError(f"{shown} is a file: an output is a directory; choose a new or an empty one")
+        raise refuse("is a file: an output is a directory; choose a new or an empty one")
     if not path.parent.is_dir():
-        raise ConfigError(f"{shown}: its parent directory {str(path.parent)!r} does not exist: create it first")
+        raise refuse(f"its parent directory {str(path.parent)!r} does not exist: create it first")
     if path.is_dir() and any(path.iterdir()) and not force:
-        raise ConfigError(f"{shown} exists and is not empty: choose another or pass {force_hint}")
-    _check_writable(path.parent, shown)
+        raise refuse("exists and is not empty: choose another, or pass {force=True} to write into it")
+    try:
+        _check_writable(path.parent, "")
+    except ConfigError as error:
+        raise refuse(str(error).removeprefix(": ")) from None
+    return path
 
 
 def _check_writable(directory: Path, shown: str) -> None:
@@ -279,100 +341,185 @@ def check_file_path(path: Path, option: str) -> Path:
     return path
 
 
-def _default_dir(kind: str) -> Path:
-    """A fresh ``runs/<kind>/<UTC time>/`` (a ``-2``, ``-3``… suffix if two start in the same second)."""
+def default_dir(command: str, scenario: str | None = None) -> Path:
+    """A fresh ``runs/<command>/<scenario>/<UTC time>/`` (no ``<scenario>/`` for a command of no
+    scenario; a ``-2``, ``-3``… suffix if two start in the same second); both names slugged."""
     stamp = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H-%M-%SZ")
-    path = RUNS_DIR / kind / stamp
-    n = 2
+    parent = RUNS_DIR / slug(command) / slug(scenario) if scenario is not None else RUNS_DIR / slug(command)
+    path, n = parent / stamp, 2
     while path.exists():
-        path = RUNS_DIR / kind / f"{stamp}-{n}"
+        path = parent / f"{stamp}-{n}"
         n += 1
     return path
 
 
-def fresh_out_dir(kind: str, out: Path | str | None, force: bool = False) -> Path:
-    """Where a command's outputs go, for a command that writes into it directly (its files
-    one by one, each atomic): ``out`` as :func:`check_out_path` allows it, or by default a
-    fresh ``runs/<kind>/<UTC time>/``, so running the same command twice loses nothing.
-    :func:`mark_latest` then points ``runs/<kind>/latest`` at it.  :class:`OutputDir` is the
-    all-or-nothing form."""
+def fresh_out_dir(command: str, out: Path | str | None, force: bool = False, scenario: str | None = None) -> Path:
+    """Where a command that writes its files one by one puts them: ``out`` as
+    :func:`check_out_path` allows it, or :func:`default_dir`.  Only ``maglev serve`` (its
+    server, ``maglev.sil``) still calls this; every other command claims an :class:`OutputDir`
+    (``per_file=True`` is this, with the claim made atomic and the file system's refusals one
+    line)."""
     if out is not None:
-        path = Path(out)
-        check_out_path(path, force)
-        return path
-    return _default_dir(kind)
+        return check_out_path(Path(out), force)
+    return default_dir(command, scenario)
 
 
 def mark_latest(path: Path) -> None:
     """``<parent>/latest`` → ``path``, for a default output directory (replaced atomically)."""
     path = Path(path)
-    if path.parent.parent != RUNS_DIR or not path.is_dir():
+    if RUNS_DIR not in path.parents or not path.is_dir():
         return
     link = path.parent / "latest"
-    tmp = path.parent / f".latest.{os.getpid()}"
-    tmp.unlink(missing_ok=True)
+    tmp = path.parent / f".latest.{os.getpid()}.{os.urandom(4).hex()}"
     tmp.symlink_to(path.name)
     os.replace(tmp, link)
 
 
 class OutputDir:
-    """A command's output directory, written all or nothing.
+    """A command's output directory: the one output policy of every command.
 
-    ``OutputDir.claim(kind, out, force=...)`` checks the place (:func:`check_out_path`: a
-    ConfigError before any work) and picks it: ``out``, or a fresh ``runs/<kind>/<UTC time>/``.
-    Inside ``with output as staging:`` every file goes into ``staging``, a hidden directory
-    beside the final one (one file system, so the final rename is atomic); on a clean exit it
-    is renamed into place and, for a default directory, ``runs/<kind>/latest`` points at it; on
-    any exception (Ctrl-C included) the staging directory is removed and the final one is
+    ``OutputDir.claim(command, out, scenario=..., force=...)`` checks the place
+    (:func:`check_out_path`: a ConfigError before any work) and picks it: ``out`` (a link
+    followed), or a fresh ``runs/<command>/<scenario>/<UTC time>/`` (:func:`default_dir`).
+
+    All or nothing (the default): inside ``with output as staging:`` every file goes into
+    ``staging``, a hidden directory of a short name beside the final one (one file system, so
+    the final rename is atomic).  On a clean exit it is renamed into place by one ``rename``,
+    which the kernel refuses when the target has become a non-empty directory: two commands
+    given the same ``--out`` never merge, the second says so in one line and leaves nothing.
+    On any exception (Ctrl-C included) the staging directory is removed and the final one is
     untouched.  With ``force`` into a directory that holds files already, each staged file
     replaces its namesake there (atomically, one by one) and every other file stays: ``--force``
-    overwrites what the command writes, never what it does not (``maglev report --out docs``
-    beside the project's other documents).
+    overwrites what the command writes, never what it does not (``maglev report --out docs``).
+
+    Per file (``per_file=True``), for a command whose files must survive a kill (a sweep's
+    finished points, a served run): ``with output as path:`` claims the directory at once (the
+    same refusing rename, of a staging directory holding only the marker below) and every file
+    is written there atomically as it comes.
+
+    Either way the directory being written holds a hidden marker, ``.maglev-writing``, with a
+    token of this command's, removed at the end: a full file system (ENOSPC, a quota, a
+    read-only mount) and a directory removed from under the command (its marker gone) are one
+    ConfigError, and (all or nothing) leave nothing.
     """
 
-    def __init__(self, path: Path, default: bool, force: bool):
-        self.path, self.default, self.force = Path(path), default, force
-        self.staging = self.path.parent / f".{self.path.name}.staging-{os.getpid()}"
+    #: the marker of a directory being written: its token is this command's
+    MARKER = ".maglev-writing"
+
+    def __init__(self, path: Path, default: tuple[str, str | None] | None, force: bool, per_file: bool = False):
+        """``default``: the (command, scenario) a default directory is named by, or None for ``out``."""
+        self.path, self.default, self.force, self.per_file = Path(path), default, force, per_file
+        self.token = f"{os.getpid()}-{os.urandom(8).hex()}"
+        self.staging = self.path.parent / f".maglev-{self.token[-16:]}"
 
     @classmethod
     def claim(
         cls,
-        kind: str,
+        command: str,
         out: Path | str | None = None,
         *,
+        scenario: str | None = None,
         force: bool = False,
-        option: str = "--out",
-        force_hint: str = "--force",
+        per_file: bool = False,
     ) -> OutputDir:
         if out is None:
-            return cls(_default_dir(kind), default=True, force=False)
-        path = Path(out)
-        check_out_path(path, force, option, force_hint)
-        return cls(path, default=False, force=force)
+            naming = (command, scenario)
+            return cls(default_dir(*naming), default=naming, force=False, per_file=per_file)
+        return cls(check_out_path(Path(out), force), default=None, force=force, per_file=per_file)
+
+    def _error(self, detail: str) -> ConfigError:
+        """An error about the place: the ``out_dir`` field's (``--out``) for a place a user named."""
+        from maglev.request import FieldError
+
+        if self.default is None:
+            return FieldError("out_dir", detail, str(self.path))
+        return ConfigError(f"{str(self.path)!r}: {detail}")
+
+    @property
+    def _written(self) -> Path:
+        """The directory the files go into: the staging one, or (per file) the final one."""
+        return self.path if self.per_file else self.staging
 
     def __enter__(self) -> Path:
         self.staging.parent.mkdir(parents=True, exist_ok=True)
-        if self.staging.exists():
-            shutil.rmtree(self.staging)
         self.staging.mkdir()
-        return self.staging
+        (self.staging / self.MARKER).write_text(self.token)
+        if self.per_file:
+            if self.force and self.path.is_dir() and any(self.path.iterdir()):
+                os.replace(self.staging / self.MARKER, self.path / self.MARKER)  # --force: write among its files
+                self.staging.rmdir()
+            else:
+                self._rename_into_place()
+        return self._written
+
+    def _still_ours(self) -> bool:
+        """Whether the directory written into is the one this command made (its marker's token)."""
+        try:
+            return (self._written / self.MARKER).read_text() == self.token
+        except OSError:
+            return False
 
     def __exit__(self, kind, error, tb) -> None:
-        if kind is None:
+        ours = self._still_ours()
+        if ours:
+            (self._written / self.MARKER).unlink()
+        if kind is not None:
+            if not self.per_file:
+                shutil.rmtree(self.staging, ignore_errors=True)
+            self._raise_if_unwritable(error)
+            return
+        if not ours:
+            if not self.per_file:
+                shutil.rmtree(self.staging, ignore_errors=True)  # what another hand made in its place
+                raise self._error("its staging directory was removed while the command ran: nothing was written")
+            raise self._error("the directory was removed while the command wrote into it")
+        if self.per_file:
+            if self.default:
+                mark_latest(self.path)
+            return
+        try:
             self._commit()
-        else:
+        except BaseException:
             shutil.rmtree(self.staging, ignore_errors=True)
+            raise
+
+    def _raise_if_unwritable(self, error: BaseException | None) -> None:
+        """An exception from inside the ``with``: a file system that took no more files is one line."""
+        if isinstance(error, OSError) and error.errno in _FULL:
+            left = "nothing was written" if not self.per_file else "the files finished before it are kept"
+            raise self._error(f"cannot write ({_FULL[error.errno]}): {left}") from error
+        if isinstance(error, FileNotFoundError) and not (self.staging if not self.per_file else self.path).exists():
+            raise self._error("the directory was removed while the command wrote into it") from error
 
     def _commit(self) -> None:
-        if self.path.is_dir() and any(self.path.iterdir()):  # allowed by force: merge, file by file
+        if self.force and self.path.is_dir() and any(self.path.iterdir()):  # --force: merge, file by file
             for staged in sorted(p for p in self.staging.rglob("*") if not p.is_dir()):
                 target = self.path / staged.relative_to(self.staging)
                 target.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(staged, target)
             shutil.rmtree(self.staging, ignore_errors=True)
         else:
-            if self.path.exists():  # an empty directory
-                self.path.rmdir()
-            os.replace(self.staging, self.path)
+            self._rename_into_place()
         if self.default:
             mark_latest(self.path)
+
+    def _rename_into_place(self) -> None:
+        """``rename(staging, path)``: atomic, and refused by the kernel when ``path`` is a
+        directory that is not empty (another command's output); a default directory taken
+        meanwhile (two commands in one second) gives way to the next free name."""
+        while True:
+            try:
+                os.rename(self.staging, self.path)
+                return
+            except OSError as error:
+                if error.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR):
+                    if error.errno in _FULL:
+                        raise self._error(f"cannot write ({_FULL[error.errno]})") from error
+                    raise
+                if self.default is None:
+                    shutil.rmtree(self.staging, ignore_errors=True)
+                    raise self._error(
+                        "another command wrote there while this one ran; nothing of this one was written: "
+                        "choose another"
+                    ) from None
+                self.path = default_dir(*self.default)

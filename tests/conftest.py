@@ -11,11 +11,14 @@ def plant():
 
 
 class MaglevCommand:
-    """``maglev_cli("run", "servo", cwd=tmp_path)`` runs the command to its end
-    (``tests.support.cli.maglev``); ``maglev_cli.start(...)`` returns it running."""
+    """``maglev_cli("run", "servo", cwd=tmp_path)`` runs the command to its end in a child
+    process (``tests.support.cli.maglev``); ``maglev_cli.start(...)`` returns it running;
+    ``maglev_cli.here(...)`` runs it in this process (``tests.support.cli.in_process``: for
+    refusals and options, seconds faster each)."""
 
     __call__ = staticmethod(cli.maglev)
     start = staticmethod(cli.start)
+    here = staticmethod(cli.in_process)
 
 
 @pytest.fixture(scope="session")

@@ -166,3 +166,205 @@ def test_a_seeded_sample_of_each_kind_ends_in_a_status_or_one_line(kind, tmp_pat
 
     check()
     assert seen
+
+
+# ---- the output policy: never a merge, never a stray, one line -------------------------------------
+def _claim(path, **kwargs):
+    from maglev.outputs import OutputDir
+
+    return OutputDir.claim("run", path, **kwargs)
+
+
+def test_two_commands_given_the_same_out_never_merge(tmp_path):
+    from maglev.cli import shown
+    from maglev.sim.errors import ConfigError
+
+    out = tmp_path / "same"
+    first, second = _claim(out), _claim(out)  # both checked while it was empty, as two commands at once
+    with first as staging:
+        (staging / "trace.csv").write_text("servo")
+    with pytest.raises(ConfigError) as refused, second as staging:
+        (staging / "metrics.json").write_text("regulatory")
+    assert sorted(p.name for p in out.iterdir()) == ["trace.csv"]  # the first's whole output, nothing of the second
+    assert [p.name for p in tmp_path.iterdir()] == ["same"]  # no staging directory left
+    line = shown(refused.value, "run")
+    assert line.startswith(f"--out {str(out)!r}: another command wrote there") and "\n" not in line
+
+
+def test_two_default_directories_of_one_second_give_way_to_each_other(tmp_path, monkeypatch):
+    from maglev import outputs
+
+    monkeypatch.chdir(tmp_path)
+    first, second = outputs.OutputDir.claim("run", scenario="servo"), outputs.OutputDir.claim("run", scenario="servo")
+    assert first.path == second.path  # the same second's name, chosen before either wrote
+    for output, name in ((first, "a"), (second, "b")):
+        with output as staging:
+            (staging / name).write_text(name)
+    assert first.path != second.path and (first.path / "a").exists() and (second.path / "b").exists()
+
+
+def test_a_staging_name_is_short_whatever_the_target_is_called(tmp_path):
+    out = tmp_path / ("o" * 250)  # a valid name, within NAME_MAX (255)
+    with _claim(out) as staging:
+        assert len(staging.name) < 40
+        (staging / "f").write_text("1")
+    assert (out / "f").read_text() == "1"
+
+
+def test_a_symlinked_out_is_followed_to_a_directory_or_refused_in_one_line(tmp_path):
+    from maglev.cli import shown
+    from maglev.sim.errors import ConfigError
+
+    target = tmp_path / "real"
+    target.mkdir()
+    (tmp_path / "link").symlink_to(target)
+    with _claim(tmp_path / "link") as staging:
+        (staging / "f").write_text("1")
+    assert (target / "f").read_text() == "1" and (tmp_path / "link").is_symlink()
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")
+    for bad in ("dangling", "loop"):
+        with pytest.raises(ConfigError) as refused:
+            _claim(tmp_path / bad)  # before any work
+        assert "leads nowhere" in shown(refused.value, "run") and "\n" not in str(refused.value)
+    assert not (tmp_path / "nowhere").exists()
+
+
+def test_a_full_file_system_is_one_line_and_leaves_nothing(tmp_path):
+    import errno
+
+    from maglev.outputs import write_text_atomic
+    from maglev.sim.errors import ConfigError
+
+    out = tmp_path / "o"
+    with pytest.raises(ConfigError, match="file system is full.*nothing was written"), _claim(out) as staging:
+        write_text_atomic(staging / "trace.csv", "1")
+        raise OSError(errno.ENOSPC, "No space left on device")  # as the next write would
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_staging_directory_removed_mid_run_is_one_line_and_leaves_nothing(tmp_path):
+    import shutil
+
+    from maglev.outputs import write_text_atomic
+    from maglev.sim.errors import ConfigError
+
+    out = tmp_path / "o"
+    with pytest.raises(ConfigError, match="staging directory was removed"), _claim(out) as staging:
+        write_text_atomic(staging / "trace.csv", "1")
+        shutil.rmtree(staging)  # another hand (a cleaner of hidden directories)
+        write_text_atomic(staging / "metrics.json", "{}")  # recreates it, with a part of the output
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_scenario_name_is_slugged_before_it_becomes_a_path(tmp_path, monkeypatch):
+    import dataclasses
+
+    from maglev.scenarios import registry
+
+    stray = dataclasses.replace(registry.get("servo"), name="../../x")
+    monkeypatch.setitem(registry._LOCAL, "../../x", stray)  # as maglev.register_scenario(stray) does
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    from maglev.api import run_scenario_to
+
+    _, path = run_scenario_to("../../x", {"duration_s": 0.05}, None, progress=False)
+    assert path.resolve().is_relative_to(work / "runs" / "run") and path.parent.name == "x"
+    assert sorted(p.name for p in tmp_path.rglob("*") if not p.is_relative_to(work)) == ["a"]
+
+
+# ---- the API checks what the command checks ---------------------------------------------------------
+@pytest.mark.parametrize(
+    "keywords, says",
+    [
+        ({"monte_carlo": 1_000_000, "vary": {"km": 10}}, "monte_carlo=1000000: 1000000 points, more than"),
+        ({"grid": {"delay_ms": list(range(101)), "seed": list(range(100))}}, "grid: 101 × 100 = 10100 points"),
+        ({"monte_carlo": 0, "vary": {"km": 10}}, "monte_carlo=0: "),
+        ({"monte_carlo": True, "vary": {"km": 10}}, "monte_carlo=True: "),
+        ({"monte_carlo": 5}, "monte_carlo=5: needs at least one vary setting"),
+        ({"vary": {"km": 10}}, "vary={'km': 10.0}: needs monte_carlo N"),
+        ({"vary": {"km": 150}, "monte_carlo": 2}, "vary={'km': 150.0}: the spread must be in (0, 100) %"),
+        ({"grid": {"seed": [1]}, "sweep_seed": -1}, "sweep_seed=-1: "),
+        ({"grid": {"seed": [1]}, "batch": 0}, "batch=0: must be auto or a whole number"),
+        ({"grid": {"seed": [1]}, "workers": "many"}, "workers='many': "),
+        ({"grid": "seed=1,2"}, "grid='seed=1,2': must be a mapping"),
+        ({"grid": {"seed": 7}}, "grid={'seed': 7}: each setting's values must be a list"),
+    ],
+)
+def test_the_apis_sweep_is_checked_as_the_command_is_before_anything_runs(keywords, says, monkeypatch):
+    import maglev
+    from maglev.sim.errors import ConfigError
+    from maglev.sweep import command
+
+    monkeypatch.setattr(command, "_run", lambda *a: pytest.fail("a sweep ran"))  # nothing may run
+    with pytest.raises(ConfigError) as refused:
+        maglev.sweep_scenario("servo", **keywords)
+    assert str(refused.value).startswith(says), str(refused.value)
+    assert "--" not in str(refused.value)  # the API's names, not the command line's
+
+
+def test_the_commands_sweep_names_the_same_errors_by_its_options(tmp_path):
+    from tests.support.cli import in_process
+
+    million = in_process("sweep", "servo", "--monte-carlo", "1000000", "--vary", "km=±10%", cwd=tmp_path)
+    grid = ",".join(map(str, range(101)))
+    big = in_process("sweep", "servo", "--grid", f"delay_ms={grid}", "--grid", f"seed={grid[:-4]}", cwd=tmp_path)
+    seed = in_process("sweep", "servo", "--grid", "seed=1", "--sweep-seed", "-1", cwd=tmp_path)
+    assert million.stderr.startswith("maglev sweep: error: --monte-carlo 1000000: 1000000 points, more than")
+    assert big.stderr.startswith("maglev sweep: error: --grid: 101 × 100 = 10100 points")
+    assert seed.stderr.startswith("maglev sweep: error: --sweep-seed '-1': ")
+    assert {p.returncode for p in (million, big, seed)} == {2} and list(tmp_path.iterdir()) == []
+
+
+def test_a_resume_whose_points_is_a_file_is_one_line(tmp_path):
+    from tests.support.cli import in_process
+
+    args = ("sweep", "servo", "--grid", "seed=1", "--set", "duration_s=0.05", "--workers", "1", "--quiet")
+    first = in_process(*args, "--out", "sw", cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    import shutil
+
+    shutil.rmtree(tmp_path / "sw" / "points")
+    (tmp_path / "sw" / "points").write_text("")
+    again = in_process(*args, "--resume", "sw", cwd=tmp_path)
+    assert again.returncode == 2 and "points is a file" in again.stderr and "Traceback" not in again.stderr
+
+
+# ---- a damaged run directory handed to view, and view's --png ---------------------------------------
+TRACE_HEADER = (
+    "time_s,ref_mm,gap_mm,gap_meas_mm,error_mm,velocity_mm_s,current_A,current_meas_A,current_cmd_A,voltage_V"
+)
+
+
+@pytest.mark.parametrize(
+    "metrics, trace, says",
+    [
+        ('{"config": {}, "t_end_s": 1}', TRACE_HEADER + "\n" + ",".join("0" * 10), "status None"),
+        ('{"status": "ok", "t_end_s": 1}', TRACE_HEADER + "\n" + ",".join("0" * 10), "'config' table"),
+        ("[1, 2]", TRACE_HEADER + "\n" + ",".join("0" * 10), "'config' table"),
+        ('{"config": [], "status": "ok", "t_end_s": 1}', TRACE_HEADER, "'config' table"),
+        ('{"config": {}, "status": "ok", "t_end_s": 1}', "", "trace.csv"),
+        ('{"config": {}, "status": "ok", "t_end_s": 1}', "time_s\n0\n", "lacks the column"),
+        ('{"config": {}, "status": "ok", "t_end_s": 1}', TRACE_HEADER + "\n", "has no rows"),
+    ],
+)
+def test_a_damaged_run_directory_is_one_line(tmp_path, metrics, trace, says):
+    from maglev.outputs import load_run
+    from maglev.sim.errors import ConfigError
+
+    (tmp_path / "metrics.json").write_text(metrics)
+    (tmp_path / "trace.csv").write_text(trace)
+    with pytest.raises(ConfigError, match=says) as refused:
+        load_run(tmp_path)
+    assert "\n" not in str(refused.value)
+
+
+@pytest.mark.parametrize("png", ["afile/frames", "/proc/frames"])
+def test_view_png_where_no_directory_can_be_is_one_line_before_any_run(tmp_path, png):
+    from tests.support.cli import in_process
+
+    (tmp_path / "afile").write_text("x")
+    done = in_process("view", "servo", "--duration", "0.05", "--png", png, "--no-wait", "--quiet", cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr.startswith(f"maglev view: error: --png {png!r}"), done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]

@@ -261,12 +261,15 @@ def test_report_defaults_to_a_fresh_directory_under_runs(tmp_path, monkeypatch):
 
 
 def test_the_same_command_twice_keeps_both_runs(tmp_path):
-    """Without --out each run gets a fresh directory under runs/ (ignored by git), and
-    runs/<scenario>/latest points at the newest."""
+    """Without --out each run gets a fresh directory runs/<command>/<scenario>/<UTC time>/
+    (ignored by git), as the README says, and its latest points at the newest."""
+    from tests.support.cli import in_process
+
     for _ in range(2):
-        proc = maglev("run", "servo", "--duration", "0.2", "--quiet", cwd=tmp_path)
+        proc = in_process("run", "servo", "--duration", "0.2", "--quiet", cwd=tmp_path)
         assert proc.returncode == 0, proc.stderr
-    runs = sorted(p for p in (tmp_path / "runs" / "servo").iterdir() if p.name != "latest")
+    runs = sorted(p for p in (tmp_path / "runs" / "run" / "servo").iterdir() if p.name != "latest")
     assert len(runs) == 2 and all((p / "metrics.json").exists() for p in runs)
-    assert (tmp_path / "runs" / "servo" / "latest").resolve() == runs[-1].resolve()
+    assert (tmp_path / "runs" / "run" / "servo" / "latest").resolve() == runs[-1].resolve()
+    assert "runs/<command>/<scenario>/<UTC time>/" in (Path(__file__).parent.parent / "README.md").read_text()
     assert "/runs/" in (Path(__file__).parent.parent / ".gitignore").read_text().splitlines()

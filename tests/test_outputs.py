@@ -31,7 +31,7 @@ def test_force_writes_into_a_directory_only_once_the_new_files_are_complete(tmp_
     out = tmp_path / "o"
     out.mkdir()
     (out / "old.txt").write_text("old")
-    with pytest.raises(ConfigError, match="--force"):
+    with pytest.raises(ConfigError, match="out_dir=.*pass force=True"):  # the API's names (the CLI's: cli.shown)
         OutputDir.claim("x", out)
     with pytest.raises(KeyboardInterrupt), OutputDir.claim("x", out, force=True):
         raise KeyboardInterrupt
@@ -67,10 +67,13 @@ def _a_file(t):
     ],
 )
 def test_a_bad_out_path_is_one_line_naming_it(tmp_path, make, says):
+    from maglev.cli import shown
+
     path = make(tmp_path)
     with pytest.raises(ConfigError, match=says) as error:
         check_out_path(path)
-    assert "--out" in str(error.value) and str(path) in str(error.value) and "\n" not in str(error.value)
+    for front_end, name in ((str(error.value), "out_dir="), (shown(error.value, "run"), "--out ")):
+        assert front_end.startswith(name) and str(path) in front_end and "\n" not in front_end
 
 
 def _resident_bytes() -> int:

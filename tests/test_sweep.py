@@ -26,6 +26,7 @@ from maglev.sweep import (
     MAX_POINTS,
     SweepDirectory,
     SweepPlan,
+    SweepRequest,
     check_size,
     grid_points,
     make_executor,
@@ -99,7 +100,9 @@ def test_seeds_derive_from_the_sweep_seed_and_the_index():
 
 
 def test_grid_and_vary_parsing():
-    grid = parse_grid(["lambda=0.1,0.2", "controller=eimc,piv", "ideal_sensor=true"])
+    grid = SweepRequest.of(
+        scenario="servo", grid=parse_grid(["lambda=0.1,0.2", "controller=eimc,piv", "ideal_sensor=true"])
+    ).grid
     assert grid == {"controller.lambda_s": ["0.1", "0.2"], "controller": ["eimc", "piv"], "ideal_sensor": ["true"]}
     assert len(grid_points(grid)) == 4
     # typed by each point's own controller; λ means nothing to PIV, so its two points are one
@@ -109,7 +112,9 @@ def test_grid_and_vary_parsing():
         {"controller": "piv", "ideal_sensor": True},
         {"controller.lambda_s": 0.2, "controller": "eimc", "ideal_sensor": True},
     ]
-    assert parse_vary(["mass_kg=±20%", "km=+-5%"]) == {"mass_kg": 0.2, "km": 0.05}
+    assert parse_vary(["mass_kg=±20%", "km=+-5%"]) == {"mass_kg": 20.0, "km": 5.0}
+    spreads = SweepRequest.of(scenario="servo", vary=parse_vary(["mass_kg=±20%"]), monte_carlo=2).spreads
+    assert spreads == {"mass_kg": 0.2}
     for bad, field in ((["colour=1,2"], "colour"), (["lambda=abc"], "controller.lambda_s")):
         with pytest.raises(ConfigError, match=field):
             sweep_points(registry.get("servo"), {}, grid_points(parse_grid(bad)))
@@ -376,14 +381,22 @@ def test_the_monte_carlo_summary_against_numbers_computed_here():
 # ---- bounded sizes ---------------------------------------------------------------------------------
 def test_a_sweep_above_the_limit_is_refused_before_any_point_is_made():
     assert check_size({"delay_ms": ["0"] * 10}, MAX_POINTS // 10) == MAX_POINTS
-    with pytest.raises(ConfigError, match=rf"^--monte-carlo 1000000: 1000000 points, more than the {MAX_POINTS}"):
-        check_size({}, 1_000_000)
-    with pytest.raises(ConfigError, match=r"^--grid: 1000 × 1000 = 1000000 points"):
-        check_size({"a": ["0"] * 1000, "b": ["0"] * 1000}, None)
-    with pytest.raises(ConfigError, match=r"^--grid × --monte-carlo: 2 × 6000 = 12000 points"):
-        check_size({"controller": ["eimc", "piv"]}, 6000)
-    with pytest.raises(ConfigError, match="--monte-carlo 0: must be ≥ 1"):
-        check_size({}, 0)
+    from maglev.cli import shown
+
+    for size, on_the_command_line, in_python in (
+        (({}, 1_000_000), "--monte-carlo 1000000: 1000000 points, more than the 10000", "monte_carlo=1000000: 1000000"),
+        (({"a": ["0"] * 1000, "b": ["0"] * 1000}, None), "--grid: 1000 × 1000 = 1000000 points", "grid: 1000 × 1000"),
+        (
+            ({"controller": ["eimc", "piv"]}, 6000),
+            "--monte-carlo 6000: × --grid's 2 = 12000",
+            "monte_carlo=6000: × grid's",
+        ),
+        (({}, 0), "--monte-carlo 0: must be ≥ 1", "monte_carlo=0: must be ≥ 1"),
+    ):
+        with pytest.raises(ConfigError) as error:
+            check_size(*size)
+        assert shown(error.value, "sweep").startswith(on_the_command_line)
+        assert str(error.value).startswith(in_python), str(error.value)
 
 
 @pytest.mark.parametrize(

@@ -9,11 +9,12 @@ from maglev.calibrate.fit import Calibration, calibrate
 from maglev.calibrate.recording import load_recording
 from maglev.calibrate.report import write_calibration
 from maglev.calibrate.windows import DEFAULT_WINDOW_S
+from maglev.outputs import OutputDir
 
 
 def calibrate_command(
     recording_path: Path | str,
-    out_dir: Path | str,
+    out_dir: Path | str | OutputDir,
     fit: Sequence[str] | str | None = None,
     column_map: Mapping[str, str | int] | None = None,
     rate_hz: float | str | None = None,
@@ -25,6 +26,9 @@ def calibrate_command(
 ) -> Calibration:
     """``maglev calibrate RECORDING``: load, calibrate, write ``out_dir`` (nothing on error).
 
+    ``out_dir`` is the command's claimed :class:`~maglev.outputs.OutputDir` (all or nothing, the
+    one output policy), or a directory written into as ``--force`` would.
+
     The options may be given as the command line has them: ``fit`` as "km,inductance_H",
     ``fixed`` values and ``rate_hz`` as text, ``column_map`` values as ``SOURCE*SCALE``; every
     one that cannot be honoured is a ``ConfigError`` naming it, before anything is read or run.
@@ -33,5 +37,7 @@ def calibrate_command(
         fit = [name.strip() for name in fit.split(",") if name.strip()]
     recording = load_recording(recording_path, column_map, rate_hz, mat_variable=mat_variable)
     calibration = calibrate(recording, fit, fixed, window_s=window_s, progress=progress)
-    write_calibration(calibration, out_dir)
+    output = out_dir if isinstance(out_dir, OutputDir) else OutputDir.claim("calibrate", out_dir, force=True)
+    with output as staging:
+        write_calibration(calibration, staging)
     return calibration

@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from maglev.api import analyze_to
 
-    result = analyze_to(run_overrides(args), args.gap_mm, args.retune, args.out, args.force, option="--out")
+    result = analyze_to(run_overrides(args), args.gap_mm, args.retune, args.out, args.force)
     if args.json:
         print_json(result.summary)
     else:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from maglev.commands.options import AT_LEAST_ONE, COUNT, add_run_options, checked, run_overrides
+from maglev.commands.options import add_run_options, run_overrides
 
 HELP = "run a scenario over a grid or Monte-Carlo draws, in parallel"
 
@@ -34,33 +34,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def main(args: argparse.Namespace) -> int:
-    from maglev.sweep import sweep_command
+#: the fields whose option is not ``--`` and the field's name with ``-`` (``maglev.request``)
+OPTIONS = {"settings": "--set"}
 
-    return sweep_command(
-        args.scenario,
-        run_overrides(args),
-        grid=args.grid or [],
-        vary=args.vary or [],
-        monte_carlo=checked(AT_LEAST_ONE, args.monte_carlo, "--monte-carlo"),
-        workers=checked(AT_LEAST_ONE, args.workers, "--workers"),
-        batch=_batch(args.batch),
+
+def request(args: argparse.Namespace):
+    """The options' text parsed into a :class:`~maglev.sweep.plan.SweepRequest` (checked there)."""
+    from maglev.sweep.plan import SweepRequest, parse_grid, parse_vary
+
+    return SweepRequest.of(
+        scenario=args.scenario,
+        settings=run_overrides(args),
+        grid=parse_grid(args.grid or []),
+        vary=parse_vary(args.vary or []),
+        monte_carlo=args.monte_carlo,
+        workers=args.workers,
+        batch=None if args.batch == "auto" else args.batch,
         dask=args.dask,
-        sweep_seed=checked(COUNT, args.sweep_seed, "--sweep-seed"),
-        out=args.out,
+        sweep_seed=args.sweep_seed,
+        out_dir=args.out,
         force=args.force,
         progress=not args.quiet,
         resume=args.resume,
     )
 
 
-def _batch(text: str) -> int | None:
-    """``--batch``: None for ``auto``, else a whole number ≥ 1, or one line saying both are allowed."""
-    if text == "auto":
-        return None
-    from maglev.sim.errors import ConfigError
+def main(args: argparse.Namespace) -> int:
+    from maglev.sweep import sweep_command
 
-    try:
-        return checked(AT_LEAST_ONE, text, "--batch")
-    except ConfigError:
-        raise ConfigError(f"--batch = {text!r}: must be auto or a whole number ≥ 1 (points a task)") from None
+    return sweep_command(request(args))

@@ -89,7 +89,7 @@ class SilServer:
         self.budget_s = options.reply_budget_s(config.dt)
         limit_s = options.timeout_s + LIMIT_BEYOND_TIMEOUT_S
         self.prepared = prepare(config.with_overrides({"controller_time_limit_s": limit_s}))
-        self.out_dir = fresh_out_dir(f"serve-{self.scenario.name}", out, force)
+        self.out_dir = fresh_out_dir("serve", out, force, scenario=self.scenario.name)
         self.endpoint = TwinEndpoint(options.host, options.port, receive_buffer_bytes)
 
     @property

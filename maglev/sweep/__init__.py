@@ -16,7 +16,7 @@ the point's own; its rows depend only on the sweep seed and its index.  One modu
 """
 
 from maglev.sweep.batch import run_points
-from maglev.sweep.command import SAVE_EVERY_S, sweep_command
+from maglev.sweep.command import SAVE_EVERY_S, SweepOutcome, execute, sweep_command
 from maglev.sweep.directory import SweepDirectory, resume_plan
 from maglev.sweep.execution import (
     MAX_BATCH,
@@ -31,12 +31,15 @@ from maglev.sweep.execution import (
 from maglev.sweep.figure import map_figure, sweep_figure
 from maglev.sweep.plan import (
     MAX_POINTS,
+    PlannedSweep,
     SweepPlan,
+    SweepRequest,
     check_size,
     grid_points,
     monte_carlo_points,
     parse_grid,
     parse_vary,
+    plan_sweep,
     sweep_points,
 )
 from maglev.sweep.point import run_point
@@ -51,15 +54,20 @@ __all__ = [
     "SAVE_EVERY_S",
     "SweepDirectory",
     "SweepInterrupted",
+    "PlannedSweep",
+    "SweepOutcome",
     "SweepPlan",
+    "SweepRequest",
     "batch_size",
     "check_size",
+    "execute",
     "grid_points",
     "make_executor",
     "map_figure",
     "monte_carlo_points",
     "parse_grid",
     "parse_vary",
+    "plan_sweep",
     "resume_plan",
     "run_point",
     "run_points",

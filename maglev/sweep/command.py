@@ -1,84 +1,69 @@
-"""``maglev sweep``: the plan checked whole, then run in parallel, each point's rows written as it
-finishes; the tables, the figure (``map.png``) and the summary (``summary.md``, ``summary.json``)
-written at the end.  ``resume`` (a directory of this very sweep) runs only what it lacks.
+"""``maglev sweep``: a :class:`~maglev.sweep.plan.SweepRequest`'s plan checked whole, then run in
+parallel, each point's rows written as it finishes; the tables, the figure (``map.png``) and the
+summary (``summary.md``, ``summary.json``) written at the end.  ``resume`` (a directory of this
+very sweep) runs only what it lacks.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from maglev.outputs import fresh_out_dir, mark_latest, save_figure_atomic, write_json_atomic, write_text_atomic
+from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.processes import signals_end_the_run
+from maglev.request import FieldError
 from maglev.sim.errors import ConfigError
 from maglev.sim.status import RunStatus
 from maglev.sweep.directory import SweepDirectory, resume_plan
 from maglev.sweep.execution import SweepInterrupted, make_executor, run_sweep, sorted_rows
 from maglev.sweep.figure import sweep_figure
-from maglev.sweep.plan import (
-    SweepPlan,
-    check_size,
-    grid_points,
-    monte_carlo_points,
-    parse_grid,
-    parse_vary,
-    sweep_points,
-)
+from maglev.sweep.plan import PlannedSweep, SweepRequest, plan_sweep
 from maglev.sweep.summary import explain, lost_row, summarise, summary_markdown
 
 #: the tables are rewritten from the finished points at most this often during a sweep [s]
 SAVE_EVERY_S = 2.0
 
 
-def sweep_command(
-    scenario_name: str,
-    base: dict,
-    grid: list[str],
-    vary: list[str],
-    monte_carlo: int | None = None,
-    workers: int | None = None,
-    dask: str | None = None,
-    sweep_seed: int = 0,
-    out: str | None = None,
-    force: bool = False,
-    progress: bool = True,
-    resume: str | None = None,
-    batch: int | None = None,
-) -> int:
-    """``maglev sweep``; returns the exit code (a ConfigError for bad input, before any work).
-    ``batch``: points a task (``execution.run_sweep``); None picks ``execution.batch_size``."""
-    from maglev.scenarios import registry
+@dataclass
+class SweepOutcome:
+    """What a sweep did: its plan made into points, every row (sorted), the executor's
+    statistics, the points kept from a resumed directory, and where it was written (or None)."""
 
-    scenario = registry.get(scenario_name)
-    grid_values = parse_grid(grid)
-    spreads = parse_vary(vary)
-    if monte_carlo is not None and not spreads:
-        raise ConfigError("--monte-carlo N needs at least one --vary key=±P%")
-    if spreads and monte_carlo is None:
-        raise ConfigError("--vary needs --monte-carlo N")
-    check_size(grid_values, monte_carlo)
-    combos = grid_points(grid_values)
-    if monte_carlo:
-        start = scenario.base.with_applicable(base)
-        draws = monte_carlo_points(monte_carlo, spreads, start, sweep_seed)
-        combos = [g | d for g in combos for d in draws]
-    points = sweep_points(scenario, base, combos, progress=progress)
-    plan = SweepPlan(
-        scenario.name,
-        json.loads(json.dumps(dict(base), default=str)),
-        json.loads(json.dumps(points, default=str)),
-        sweep_seed,
+    planned: PlannedSweep
+    rows: list[dict]
+    stats: dict
+    kept: int
+    path: Path | None
+
+
+def execute(request: SweepRequest, write: bool = True) -> SweepOutcome:
+    """Run ``request``'s sweep: the command's and the API's one path.  ``write``: into its
+    directory (``request.out_dir``, ``request.resume`` or a fresh ``runs/sweep/<scenario>/<time>/``),
+    each point's rows as it finishes (an :class:`~maglev.outputs.OutputDir` per file, so a kill
+    keeps them for ``--resume``), the tables, the figure and the summary at the end.
+    :class:`SweepInterrupted` (``.outcome`` set) when a signal ended it."""
+    planned = plan_sweep(request)
+    if not write:
+        return _run(planned, None, {}, set())
+    if request.resume is not None:
+        directory = SweepDirectory(Path(request.resume))
+        kept, skip = resume_plan(directory, planned.plan)
+        return _run(planned, directory, kept, skip)
+    output = OutputDir.claim(
+        "sweep", request.out_dir, scenario=planned.scenario.name, force=request.force, per_file=True
     )
-    if resume is not None:
-        directory = SweepDirectory(Path(resume))
-        kept, skip = resume_plan(directory, plan)
-    else:
-        directory = SweepDirectory(fresh_out_dir(f"sweep-{scenario.name}", out, force))
-        kept, skip = {}, set()
-        directory.start(plan)
+    with output as path:
+        directory = SweepDirectory(path)
+        directory.start(planned.plan)
+        outcome = _run(planned, directory, {}, set())
+    outcome.path = output.path
+    return outcome
+
+
+def _run(planned: PlannedSweep, directory: SweepDirectory | None, kept: dict, skip: set[int]) -> SweepOutcome:
+    request = planned.request
     finished = dict(kept.items())
     saved_at = [time.monotonic()]
 
@@ -86,65 +71,108 @@ def sweep_command(
         return sorted_rows([r for rs in finished.values() for r in rs])
 
     def on_point(index, rows):
-        directory.save(index, rows)
         finished[index] = rows
+        if directory is None:
+            return
+        directory.save(index, rows)
         if time.monotonic() - saved_at[0] > SAVE_EVERY_S:
             directory.write_tables(all_rows())
             saved_at[0] = time.monotonic()
 
-    executor, client = make_executor(workers, dask)
+    executor, client = _executor(request)
     stats: dict = {}
-    swept = list(grid_values) + list(spreads)
+    outcome = SweepOutcome(planned, [], stats, len(skip), directory.path if directory else None)
     try:
         with signals_end_the_run(), executor:
             run_sweep(
-                scenario.name,
-                base,
-                points,
+                planned.scenario.name,
+                request.settings,
+                planned.points,
                 executor,
-                sweep_seed,
-                progress=progress,
+                request.sweep_seed,
+                progress=request.progress,
                 on_point=on_point,
                 skip=skip,
                 client=client,
                 stats=stats,
-                batch=batch,
+                batch=request.batch,
             )
     except SweepInterrupted as stop:
-        directory.write_tables(all_rows())
-        print(
-            f"maglev sweep: interrupted; {len(finished)} of {len(points)} points kept in {directory.path}/ "
-            f"(go on with --resume {directory.path})",
-            file=sys.stderr,
-        )
-        return stop.code
+        outcome.rows = all_rows()
+        if directory is not None:
+            directory.write_tables(outcome.rows)
+        stop.outcome = outcome  # type: ignore[attr-defined]
+        raise
     finally:
         if client is not None:
             client.close()
-    rows = all_rows()
-    directory.write_tables(rows)
-    if monte_carlo:
-        what = f"{monte_carlo} draws of {', '.join(spreads)}" + (f" × {', '.join(grid_values)}" if grid_values else "")
+    outcome.rows = all_rows()
+    if directory is not None:
+        _write_results(outcome, directory)
+    return outcome
+
+
+def _executor(request: SweepRequest):
+    """``make_executor``, an unreachable or malformed ``dask`` address one line naming it."""
+    try:
+        return make_executor(request.workers, request.dask)
+    except (OSError, TimeoutError, ValueError, TypeError) as error:
+        if request.dask is None or isinstance(error, ConfigError):
+            raise
+        reason = " ".join(str(error).split()) or type(error).__name__
+        raise FieldError("dask", f"cannot reach a Dask scheduler there ({reason})", request.dask) from None
+
+
+def title(planned: PlannedSweep) -> str:
+    request = planned.request
+    if request.monte_carlo:
+        what = f"{request.monte_carlo} draws of {', '.join(request.vary)}"
+        what += f" × {', '.join(request.grid)}" if request.grid else ""
     else:
-        what = f"sweep of {', '.join(swept) or 'nothing'}"
-    title = f"{scenario.title}: {what}"
-    figure = sweep_figure(rows, swept, title, monte_carlo=bool(monte_carlo))
+        what = f"sweep of {', '.join(request.swept) or 'nothing'}"
+    return f"{planned.scenario.title}: {what}"
+
+
+def _write_results(outcome: SweepOutcome, directory: SweepDirectory) -> None:
+    request, rows = outcome.planned.request, outcome.rows
+    directory.write_tables(rows)
+    heading = title(outcome.planned)
+    figure = sweep_figure(rows, request.swept, heading, monte_carlo=bool(request.monte_carlo))
     save_figure_atomic(figure, directory.path / "map.png", dpi=110)
-    summaries = summarise(rows, swept)
+    summaries = summarise(rows, request.swept)
     controllers = sorted({str(r["controller"]) for r in rows if r.get("controller")})
-    write_json_atomic(directory.path / "summary.json", {"title": title, "controllers": [asdict(s) for s in summaries]})
-    write_text_atomic(directory.path / "summary.md", summary_markdown(title, summaries, controllers))
-    mark_latest(directory.path)
+    write_json_atomic(
+        directory.path / "summary.json", {"title": heading, "controllers": [asdict(s) for s in summaries]}
+    )
+    write_text_atomic(directory.path / "summary.md", summary_markdown(heading, summaries, controllers))
+
+
+def sweep_command(request: SweepRequest) -> int:
+    """``maglev sweep``: :func:`execute`, and what it did in a few lines; the exit code."""
+    try:
+        outcome = execute(request)
+    except SweepInterrupted as stop:
+        done: SweepOutcome = stop.outcome  # type: ignore[attr-defined]
+        points = {row["index"] for row in done.rows}
+        print(
+            f"maglev sweep: interrupted; {len(points)} of {len(done.planned.points)} points kept in {done.path}/ "
+            f"(go on with --resume {done.path})",
+            file=sys.stderr,
+        )
+        return stop.code
+    rows, swept = outcome.rows, outcome.planned.request.swept
     failed = sum(r.get("status") == RunStatus.ERROR for r in rows)
     lost = sum(lost_row(r) for r in rows)
+    summaries = summarise(rows, swept)
+    controllers = sorted({str(r["controller"]) for r in rows if r.get("controller")})
     for summary in summaries:
         if summary.lost:
             print(explain(summary, controllers))
     print(
-        f"{len(points)} points ({len(skip)} kept from before), {len(rows)} runs: {len(rows) - failed - lost} ok, "
-        f"{lost} lost the ball or failed their controller, {failed} failed; {stats.get('retries', 0)} retries "
-        f"after a lost worker; {_per_task(stats)}; "
-        f"written to {directory.path}/ (sweep.csv, sweep.parquet, map.png, summary.md)"
+        f"{len(outcome.planned.points)} points ({outcome.kept} kept from before), {len(rows)} runs: "
+        f"{len(rows) - failed - lost} ok, {lost} lost the ball or failed their controller, {failed} failed; "
+        f"{outcome.stats.get('retries', 0)} retries after a lost worker; {_per_task(outcome.stats)}; "
+        f"written to {outcome.path}/ (sweep.csv, sweep.parquet, map.png, summary.md)"
     )
     return 0
 

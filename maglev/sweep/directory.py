@@ -79,7 +79,10 @@ class SweepDirectory:
         """The rows of every point written so far, by index; with ``plan``, each file checked
         against it (its index among the plan's points, its rows of that very point)."""
         out = {}
-        for file in sorted((self.path / "points").glob("*.json")):
+        points = self.path / "points"
+        if points.exists() and not points.is_dir():
+            raise self._error("points", "is a file, not the directory of the finished points: move it away")
+        for file in sorted(points.glob("*.json")):
             name = f"points/{file.name}"
             if not file.stem.isdigit():
                 raise self._error(name, "is not a point's file (its name must be the point's index, 000003.json)")

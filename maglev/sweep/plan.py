@@ -1,7 +1,12 @@
 """A sweep's plan: the points it runs, each checked before anything runs, and its bounded size.
 
+What a sweep is asked for is one :class:`SweepRequest` (``maglev.request``'s style): the command
+line parses its options' text into it, ``maglev.sweep_scenario`` passes its keywords, and both
+go through :func:`plan_sweep`, so the API checks what the command checks (sizes, seeds, draw
+counts), before anything runs.
+
 A grid is every combination of its keys' values (``--grid key=v1,v2,…``, in a fixed order); a
-Monte-Carlo sweep is N draws of each varied setting, uniform in ``base·(1 ± spread)``
+Monte-Carlo sweep is N draws of each varied setting, uniform in ``base·(1 ± P/100)``
 (``--vary key=±P%``), crossed with the grid.  Its size, ``∏ len(values) · N``, is known from the
 options alone and is refused above ``MAX_POINTS`` before one point is made: the plan is built,
 checked and written whole (``sweep.json``) so that a resume can compare it, and every point is a
@@ -11,13 +16,18 @@ run of seconds, so a larger sweep is days of work on a workstation and is better
 from __future__ import annotations
 
 import itertools
+import json
 import math
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
+from pydantic import field_validator, model_validator
+
+from maglev.request import AtLeastOne, Count, FieldError, Request
 from maglev.sim.config import ALIASES, PLANT_FIELDS, RunConfig
-from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sweep.seeds import draw_rng
 
@@ -31,52 +41,119 @@ def setting_key(key: str) -> str:
 
 
 def parse_grid(items: Iterable[str]) -> dict[str, list[str]]:
-    """``key=v1,v2,…`` items to {setting: [its values as text]}; each point checks them."""
+    """``--grid key=v1,v2,…`` items to {key: [its values as text]} (the request checks them)."""
     grid: dict[str, list[str]] = {}
     for item in items:
         key, sep, values = item.partition("=")
-        if not sep or not values.strip():
-            raise ConfigError(f"--grid {item!r}: must be key=v1,v2,...")
-        grid[setting_key(key)] = [v.strip() for v in values.split(",")]
+        if not sep or not key.strip() or not values.strip():
+            raise FieldError("grid", "must be key=v1,v2,...", item)
+        grid[key.strip()] = [v.strip() for v in values.split(",")]
     return grid
 
 
 def parse_vary(items: Iterable[str]) -> dict[str, float]:
-    """``key=±20%`` items to {setting: 0.2}."""
+    """``--vary key=±20%`` items to {key: 20.0}, the spread in percent (the request checks it)."""
     vary = {}
     for item in items:
         key, sep, spec = item.partition("=")
-        match = re.fullmatch(r"\s*(?:±|\+-|\+/-)?\s*([0-9.]+)\s*%\s*", spec)
-        if not sep or not match:
-            raise ConfigError(f"--vary {item!r}: must be key=±P% (for example mass_kg=±20%)")
-        try:
-            fraction = float(match.group(1)) / 100
-        except ValueError:
-            raise ConfigError(f"--vary {item!r}: {match.group(1)!r} is not a number") from None
-        if not 0 < fraction < 1:
-            raise ConfigError(f"--vary {item!r}: the spread must be in (0, 100) %")
-        vary[setting_key(key)] = fraction
+        match = re.fullmatch(r"\s*(?:±|\+-|\+/-)?\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*%\s*", spec)
+        if not sep or not key.strip() or not match:
+            raise FieldError("vary", "must be key=±P% (for example mass_kg=±20%)", item)
+        vary[key.strip()] = float(match.group(1))
     return vary
 
 
+class SweepRequest(Request):
+    """``maglev sweep`` / ``maglev.sweep_scenario``: a scenario at every combination of ``grid``
+    ({setting: values}) and, with ``monte_carlo`` N, at N draws of each ``vary`` setting within
+    ±P % ({setting: P}); ``settings`` are the base run settings.  Its size is checked against
+    :data:`MAX_POINTS` from the counts alone, before one point is made."""
+
+    command = "sweep"
+
+    scenario: str
+    settings: dict[str, Any] = {}
+    grid: dict[str, list[Any]] = {}
+    vary: dict[str, float] = {}
+    monte_carlo: AtLeastOne | None = None
+    sweep_seed: Count = 0
+    workers: AtLeastOne | None = None
+    batch: AtLeastOne | None = None  # None (or "auto"): execution.batch_size
+    dask: str | None = None
+    out_dir: Path | None = None
+    force: bool = False
+    resume: Path | None = None
+    progress: bool = True
+
+    @field_validator("batch", mode="before")
+    @classmethod
+    def _batch(cls, batch: Any) -> Any:
+        if batch is None or batch == "auto":
+            return None
+        try:
+            whole = int(batch) if not isinstance(batch, (bool, float)) else None
+        except (TypeError, ValueError):
+            whole = None
+        if whole is None or whole < 1:
+            raise FieldError("batch", "must be auto or a whole number ≥ 1 (points a task)", batch)
+        return whole
+
+    @field_validator("grid", mode="after")
+    @classmethod
+    def _grid(cls, grid: dict[str, list[Any]]) -> dict[str, list[Any]]:
+        for key, values in grid.items():
+            if not values:
+                raise FieldError("grid", "a swept setting needs at least one value", key)
+        return {setting_key(key): values for key, values in grid.items()}
+
+    @field_validator("vary", mode="after")
+    @classmethod
+    def _vary(cls, vary: dict[str, float]) -> dict[str, float]:
+        for key, percent in vary.items():
+            if not 0 < percent < 100:
+                raise FieldError("vary", "the spread must be in (0, 100) %", {key: percent})
+        return {setting_key(key): percent for key, percent in vary.items()}
+
+    @model_validator(mode="after")
+    def _together(self) -> SweepRequest:
+        if self.monte_carlo is not None and not self.vary:
+            raise FieldError("monte_carlo", "needs at least one {vary} setting=±P %", self.monte_carlo)
+        if self.vary and self.monte_carlo is None:
+            raise FieldError("vary", "needs {monte_carlo} N, the number of draws", dict(self.vary))
+        if self.resume is not None and self.out_dir is not None:
+            raise FieldError(
+                "out_dir", "a resumed sweep writes into its own directory: give {resume} alone", str(self.out_dir)
+            )
+        check_size(self.grid, self.monte_carlo)
+        return self
+
+    @property
+    def spreads(self) -> dict[str, float]:
+        """{setting: the spread as a fraction}."""
+        return {key: percent / 100 for key, percent in self.vary.items()}
+
+    @property
+    def swept(self) -> list[str]:
+        return list(self.grid) + list(self.vary)
+
+
 def check_size(grid: Mapping[str, list], monte_carlo: int | None) -> int:
-    """The number of points the options ask for, or a ConfigError naming the option, the size
+    """The number of points the options ask for, or a FieldError naming the option, the size
     and ``MAX_POINTS`` when it is above it (computed from the counts: nothing is built)."""
     if monte_carlo is not None and monte_carlo < 1:
-        raise ConfigError(f"--monte-carlo {monte_carlo}: must be ≥ 1 draw")
+        raise FieldError("monte_carlo", "must be ≥ 1 draw", monte_carlo)
     counts = [len(values) for values in grid.values()]
     grid_size = math.prod(counts)
     size = grid_size * (monte_carlo or 1)
     if size <= MAX_POINTS:
         return size
     shape = " × ".join(map(str, counts))
+    limit = f"more than the {MAX_POINTS} one sweep runs; split it into sweeps of at most that"
     if monte_carlo and grid_size > 1:
-        what = f"--grid × --monte-carlo: {shape} × {monte_carlo} = {size} points"
-    elif monte_carlo:
-        what = f"--monte-carlo {monte_carlo}: {size} points"
-    else:
-        what = f"--grid: {shape} = {size} points" if len(counts) > 1 else f"--grid: {size} points"
-    raise ConfigError(f"{what}, more than the {MAX_POINTS} one sweep runs; split it into sweeps of at most that")
+        raise FieldError("monte_carlo", f"× {{grid}}'s {shape} = {size} points, {limit}", monte_carlo)
+    if monte_carlo:
+        raise FieldError("monte_carlo", f"{size} points, {limit}", monte_carlo)
+    raise FieldError("grid", f"{shape} = {size} points, {limit}" if len(counts) > 1 else f"{size} points, {limit}")
 
 
 def grid_points(grid: Mapping[str, list]) -> list[dict]:
@@ -94,9 +171,9 @@ def monte_carlo_points(n: int, vary: Mapping[str, float], base: RunConfig, seed:
         if value is None and key in PLANT_FIELDS:
             value = nominal[key]
         if value is None:
-            raise ConfigError(f"--vary {key}: it has no base value to vary around; set one with --set {key}=…")
+            raise FieldError("vary", "has no base value to vary around: give the setting a value", key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"--vary {key}: only numeric settings can vary (it is {value!r})")
+            raise FieldError("vary", "only numeric settings can vary", {key: value})
         centre[key] = float(value)
     points = []
     for index in range(n):
@@ -153,3 +230,35 @@ class SweepPlan:
                 + ("" if len(self.points) != len(other.points) else ", with other values")
             )
         return out
+
+
+@dataclass(frozen=True)
+class PlannedSweep:
+    """A request made into points: the scenario, the points (typed, checked, deduplicated) and
+    the plan written as ``sweep.json``."""
+
+    request: SweepRequest
+    scenario: Any  # scenarios.scenario.Scenario
+    points: list[dict]
+    plan: SweepPlan
+
+
+def plan_sweep(request: SweepRequest) -> PlannedSweep:
+    """Every point of ``request``, checked before anything runs (a ConfigError naming the first
+    bad one); the one path of the command and the API."""
+    from maglev.scenarios import registry
+
+    scenario = registry.get(request.scenario)
+    combos = grid_points(request.grid)
+    if request.monte_carlo:
+        start = scenario.base.with_applicable(request.settings)
+        draws = monte_carlo_points(request.monte_carlo, request.spreads, start, request.sweep_seed)
+        combos = [g | d for g in combos for d in draws]
+    points = sweep_points(scenario, request.settings, combos, progress=request.progress)
+    plan = SweepPlan(
+        scenario.name,
+        json.loads(json.dumps(dict(request.settings), default=str)),
+        json.loads(json.dumps(points, default=str)),
+        request.sweep_seed,
+    )
+    return PlannedSweep(request, scenario, points, plan)

@@ -27,6 +27,18 @@ def loss_note(result) -> str:
     return "" if o.status.ok else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
 
 
+def check_png_dir(path: Path) -> Path:
+    """``--png DIR``: a directory of frames, checked as ``--out`` is (``outputs.check_out_path``:
+    not under a file, on a file system that takes files), before anything runs."""
+    from maglev.outputs import check_out_path
+    from maglev.request import FieldError
+
+    try:
+        return check_out_path(path, force=True)
+    except FieldError as error:
+        raise FieldError("png", error.detail, str(path)) from None
+
+
 def view_command(
     scenario_name: str,
     overrides: dict,
@@ -44,15 +56,17 @@ def view_command(
     A live view (``live``) and a plain replay are served until Ctrl-C (``wait``); a command that
     asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
     MuJoCo and starts no server.  Returns the exit code."""
-    from maglev.outputs import check_file_path, fresh_out_dir, load_run, mark_latest, write_scenario_run
+    from maglev.outputs import OutputDir, check_file_path, load_run, write_scenario_run
     from maglev.scenarios import registry
     from maglev.sim.runner import prepare, run
 
     if html:
         check_file_path(Path(html), "--html")
+    if png:
+        png = str(check_png_dir(Path(png)))
     replay = Path(scenario_name)
     if (replay / "metrics.json").exists():
-        result, scenario, variant, prepared, out_dir = load_run(replay), None, None, None, None
+        result, scenario, variant, prepared, output = load_run(replay), None, None, None, None
     else:
         scenario = registry.get(scenario_name)
         (variant, config), *rest = scenario.configs(overrides)
@@ -63,7 +77,7 @@ def view_command(
                 file=sys.stderr,
             )
         prepared = prepare(config)  # designs the controller: a bad setting stops here, before any output
-        out_dir = fresh_out_dir(f"view-{scenario.name}", out, force)
+        output = OutputDir.claim("view", out, scenario=scenario.name, force=force)
         result = None
     if host != LOOPBACK:
         print(
@@ -74,10 +88,10 @@ def view_command(
 
     def keep(result: RunResult) -> None:
         # only a new run is kept (a replay has its result from the start): these are set
-        assert scenario is not None and variant is not None and out_dir is not None
-        write_scenario_run(scenario, variant, result, scenario.metrics(result), out_dir, single=True, figure=False)
-        mark_latest(out_dir)
-        print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {out_dir}/")
+        assert scenario is not None and variant is not None and output is not None
+        with output as staging:
+            write_scenario_run(scenario, variant, result, scenario.metrics(result), staging, single=True, figure=False)
+        print(f"{scenario.title}: {result.outcome.status.value}{loss_note(result)}; results in {output.path}/")
 
     with signals_end_the_run():
         if live or html or not png:

@@ -1,8 +1,14 @@
-"""The ``maglev`` command as a user runs it, in a child process (``python -m maglev``): the one
-way the tests run the command line (the ``maglev_cli`` fixture is the same object)."""
+"""The ``maglev`` command as a user runs it: in a child process (``python -m maglev``), for what
+only a process shows (signals, exit paths, a fresh interpreter), and in this process through the
+command's entry function (:func:`in_process`: the same parser, the same exit codes and lines,
+without an interpreter's start), for everything else: refusals and options above all.  The
+``maglev_cli`` fixture is this module's functions."""
 
 from __future__ import annotations
 
+import contextlib
+import io
+import os
 import subprocess
 import sys
 from collections.abc import Callable
@@ -25,3 +31,22 @@ def start(*args, cwd=None, env=None, preexec_fn: Callable[[], object] | None = N
     return subprocess.Popen(
         argv(args), cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn
     )
+
+
+def in_process(*args, cwd=None) -> subprocess.CompletedProcess:
+    """``maglev ARGS…`` through ``maglev.cli.main`` in this process, in ``cwd``: its exit code
+    and what it printed, as :func:`maglev` returns them (argparse's own exit included)."""
+    from maglev.cli import main
+
+    out, err, here = io.StringIO(), io.StringIO(), os.getcwd()
+    if cwd is not None:
+        os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as stop:  # argparse: --help, a usage error
+                code = stop.code if isinstance(stop.code, int) else 2
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(["maglev", *map(str, args)], code, out.getvalue(), err.getvalue())

@@ -1,0 +1,150 @@
+"""One typed request per command, validated once; its errors carry the field, and each front-end
+names the field its own way.
+
+A command's request is a :class:`Request`: a frozen pydantic model of the command's fields
+(``SweepRequest`` for ``maglev sweep``), extra fields refused.  The two front-ends fill it and
+call the same function with it:
+
+- the Python API (``maglev.api``) passes its keywords: ``SweepRequest.of(grid={...}, ...)``;
+- the command line (``maglev.commands``) parses each option's text into the field's value
+  (``--grid lambda=0.2,0.3`` → ``grid={"lambda": ["0.2", "0.3"]}``), then the same.
+
+Any error about a field is a :class:`FieldError` (a ``ConfigError``): the field, the value and
+what is allowed.  ``str(error)`` names the field the Python way (``grid={...}: ...``); the
+command line prints ``error.shown(CLI)`` (``--grid '...': ...``), a command module's
+``OPTIONS`` mapping the fields whose option is not ``--`` and the field with ``-`` for ``_``.
+
+The style, for a new option: a field on the command's request (a type and, if needed, one
+validator raising :class:`FieldError`), its text parsed in the command module, its keyword in
+``maglev.api``; nothing checked twice.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import Annotated, Any, ClassVar, Self
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError
+
+from maglev.sim.errors import ConfigError
+
+_UNSET: Any = object()
+
+#: how a front-end names a field: field → its name, e.g. "grid" → "grid=" or "--grid"
+Namer = Callable[[str], str]
+
+
+def python_name(field: str) -> str:
+    """A field as the Python API names it: its keyword, ``grid=``."""
+    return f"{field}="
+
+
+#: the fields every command's options name otherwise than ``--field-name``
+OPTIONS = {"out_dir": "--out", "settings": "--set"}
+
+
+def option_namer(options: Mapping[str, str] | None = None) -> Namer:
+    """A field as the command line names it: ``options[field]``, :data:`OPTIONS`'s, else ``--field-name``."""
+    table = OPTIONS | dict(options or {})
+    return lambda field: table.get(field, "--" + field.replace("_", "-"))
+
+
+class FieldError(ConfigError):
+    """Bad input in one field of a request: ``field``, the ``value`` given (if any) and ``detail``,
+    what is wrong and what is allowed.  ``detail`` may name other fields as ``{field}`` (a flag
+    as ``{force=True}``), so that each front-end names them too (``force=True``, ``--force``);
+    a user's text goes into ``value``, never into ``detail``."""
+
+    def __init__(self, field: str, detail: str, value: Any = _UNSET):
+        self.field, self.detail, self.value = field, detail, value
+        super().__init__(self.shown(python_name))
+
+    def shown(self, name: Namer) -> str:
+        """The error in one line, each field named by ``name``."""
+        label = name(self.field)
+        if self.value is _UNSET:
+            label = label.removesuffix("=")
+        else:
+            label += ("" if label.endswith("=") else " ") + repr(self.value)
+        return f"{label}: {self.detail.format_map(_Names(name))}"
+
+
+class _Names(dict[str, str]):
+    def __init__(self, name: Namer):
+        super().__init__()
+        self.name = name
+
+    def __missing__(self, key: str) -> str:
+        field, _, flag = key.partition("=")  # "{force=True}": a flag, "force=True" or "--force"
+        named = self.name(field)
+        if named.endswith("="):
+            return named + flag if flag else named[:-1]
+        return named
+
+
+def _no_bool(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("a whole number, not true/false")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError("a finite whole number")
+    return value
+
+
+#: a whole number ≥ 1 (true/false refused, text such as "3" taken)
+AtLeastOne = Annotated[int, BeforeValidator(_no_bool), Field(ge=1)]
+#: a whole number ≥ 0
+Count = Annotated[int, BeforeValidator(_no_bool), Field(ge=0)]
+
+
+class Request(BaseModel):
+    """A command's request: every field typed, checked once by :meth:`of`."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=True)
+
+    #: the command a request is for (``maglev <command>``), for its messages
+    command: ClassVar[str] = ""
+
+    @classmethod
+    def of(cls, **fields: Any) -> Self:
+        """The request, or the first :class:`FieldError` (pydantic's, said as one named field)."""
+        try:
+            return cls.model_validate(fields)
+        except ValidationError as errors:
+            raise field_error(errors) from None
+
+
+def field_error(errors: ValidationError) -> FieldError:
+    """Pydantic's first error as a :class:`FieldError`: one raised by a validator as it is, else
+    the field (its first location), the value and pydantic's reason."""
+    first = errors.errors()[0]
+    raised = (first.get("ctx") or {}).get("error")
+    if isinstance(raised, FieldError):
+        return raised
+    where = first["loc"]
+    field = str(where[0]) if where else "request"
+    if first["type"] == "extra_forbidden":
+        return FieldError(field, "no such option")
+    inner = "".join(f"[{k!r}]" for k in where[1:])
+    return FieldError(field, f"{inner + ': ' if inner else ''}{_reason(first)}", first.get("input", _UNSET))
+
+
+def _reason(error: Any) -> str:
+    """What pydantic says is allowed, as the run settings say it ("must be ≥ 1")."""
+    from maglev.sim.fields import _ALLOWED
+
+    ctx = {k: f"{v:g}" if isinstance(v, float) else v for k, v in (error.get("ctx") or {}).items()}
+    if error["type"] in _ALLOWED:
+        return _ALLOWED[error["type"]].format(**ctx)
+    reason = str(error["msg"]).removeprefix("Value error, ")
+    return "must be " + reason[:1].lower() + reason[1:] if error["type"] == "value_error" else reason
+
+
+def checked_field(annotation: Any, value: Any, field: str) -> Any:
+    """One value (typed, or text as an option gives it) as ``annotation`` declares it, or a
+    :class:`FieldError` of ``field``: for a command's option that is not part of a request yet."""
+    adapter = TypeAdapter(annotation)
+    try:
+        return adapter.validate_strings(value) if isinstance(value, str) else adapter.validate_python(value)
+    except ValidationError as errors:
+        raise FieldError(field, _reason(errors.errors()[0]), value) from None
