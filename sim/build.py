@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING
 
 from maglev.sim.config import RunConfig
 from maglev.sim.design import ChainDescription, DesignPlant, design_plant, format_chain
-from maglev.sim.errors import ConfigError, in_users_code
+from maglev.sim.errors import ConfigError, in_users_code, where
+from maglev.sim.registry import BUILTIN
 
 if TYPE_CHECKING:
     from maglev.controllers.base import PositionController
@@ -26,8 +27,10 @@ def build_controller(config: RunConfig, plant: DesignPlant | None = None) -> Pos
     (default: the nominal twin at the run's rate and command delay).
 
     A factory that rejects its parameters (a ValueError: e.g. eq. (24) outside its domain),
-    or a user's factory that fails in their own code, is the user's input at fault: it becomes
-    a ConfigError naming the controller (its cause chained, for ``--debug``).
+    or a user's factory that fails (any ``Exception`` from the call: the user's factory is its
+    outermost frame), is the user's input at fault: it becomes a ConfigError naming the
+    controller (its cause chained, for ``--debug``).  What a design hands a factory
+    (``DesignPlant.linearization()``, ``chain()``) is read-only.
     """
     spec = config.controller_spec
     plant = plant or design_plant(config.rate_hz, config.delay_ms * 1e-3)
@@ -39,6 +42,13 @@ def build_controller(config: RunConfig, plant: DesignPlant | None = None) -> Pos
         if isinstance(error, ConfigError):
             raise
         raise ConfigError(f"controller {spec.ref!r}: {error}") from error
+    except Exception as error:
+        if spec.ref in BUILTIN:
+            raise  # a bug of ours
+        # a user's factory is the outermost frame of the call: whatever it raised, in its own
+        # code, in a DesignPlant method it misused, or in a builtin it named (module:attr), is
+        # the user's input failing
+        raise ConfigError(f"controller {spec.ref!r}: its factory failed ({where(error)})") from error
     check_controller(controller, plant.dt, spec.ref)
     return controller
 

@@ -45,12 +45,24 @@ class ChainDescription(TypedDict):
     dc_gain_m_per_A: float
 
 
+def read_only(*arrays: np.ndarray) -> None:
+    """Freeze what a design hands a factory: a result shared by every later design in the process
+    (cached) that a user's code edited in place would change them all, silently."""
+    for array in arrays:
+        array.setflags(write=False)
+
+
 @functools.lru_cache(maxsize=32)
 def _nominal_linearization(gap_m: float) -> Linearization:
     # the nominal model's linearisation is the same for every run: compute it once
     from maglev.twin.linearize import linearize
 
-    return linearize(Plant(model=load_model()), gap_m)
+    return _frozen(linearize(Plant(model=load_model()), gap_m))
+
+
+def _frozen(lin: Linearization) -> Linearization:
+    read_only(lin.A, lin.B, lin.current_to_gap_num, lin.current_to_gap_den)
+    return lin
 
 
 @dataclass(frozen=True)
@@ -85,12 +97,13 @@ class DesignPlant:
 
     def linearization(self, gap_m: float) -> Linearization:
         """The twin linearised at ``gap_m`` (a ``twin.linearize.Linearization``, by
-        ``mjd_transitionFD``; cached for the nominal model)."""
+        ``mjd_transitionFD``; cached for the nominal model).  Its arrays are read-only: copy
+        one to change it (``lin.A.copy()``)."""
         if self.model is None:
             return _nominal_linearization(gap_m)
         from maglev.twin.linearize import linearize
 
-        return linearize(Plant(model=self.model), gap_m)
+        return _frozen(linearize(Plant(model=self.model), gap_m))
 
     def current_loop(self) -> CurrentLoop:
         """Quanser's PI current loop at this rate (1.5 % overshoot, 15 ms peak time)."""
@@ -100,7 +113,7 @@ class DesignPlant:
         """What a position controller drives, as a discrete python-control state space at ``dt``:
         current command u [A] → (z⁻ⁿ, the command delay) → current loop → amplifier →
         ZOH-sampled twin linearised at ``gap_m`` → gap y [m], in deviations (cached for the
-        nominal model)."""
+        nominal model; its A, B, C, D read-only)."""
         if self.model is None:
             return _nominal_chain(self, gap_m, include_delay)
         return _chain(self, gap_m, include_delay)
@@ -132,7 +145,9 @@ def _chain(plant: DesignPlant, gap_m: float, include_delay: bool) -> control.Sta
 
     lin = plant.linearization(gap_m)
     delay = plant.command_delay_samples if include_delay else 0
-    return control.ss(plant_chain(plant.current_loop(), lin.A, lin.B, delay))
+    system = control.ss(plant_chain(plant.current_loop(), lin.A, lin.B, delay))
+    read_only(system.A, system.B, system.C, system.D)
+    return system
 
 
 _nominal_chain = functools.lru_cache(maxsize=64)(_chain)

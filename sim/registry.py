@@ -107,7 +107,7 @@ def spec_of(obj: object, ref: str | None = None, label: str | None = None, descr
     params = getattr(factory, PARAMS_ATTRIBUTE, None) or NoParams
     if not (inspect.isclass(params) and issubclass(params, BaseModel)):
         raise ConfigError(f"controller = {ref!r}: its Params must be a pydantic model, not {params!r}")
-    name = ref or f"{factory.__module__}:{factory.__qualname__}"
+    name = ref or _default_ref(factory)
     doc = (inspect.getdoc(factory) or "").strip().splitlines()
     return ControllerSpec(
         ref=name,
@@ -197,8 +197,10 @@ def register(obj: str | ControllerFactory, name: str | None = None) -> str:
     if isinstance(obj, str):
         resolve(obj)
         return obj
-    ref = name or f"{obj.__module__}:{obj.__qualname__}"
-    if name is None and "<locals>" not in ref and obj.__module__ != "__main__":
+    if not callable(obj):
+        raise ConfigError(f"controller = {obj!r}: must be a name, module:attr, a class or a factory of (params, plant)")
+    ref, importable = name or _default_ref(obj), name is None and hasattr(obj, "__qualname__")
+    if importable and "<locals>" not in ref and obj.__module__ != "__main__":
         try:
             if _import(ref, ref) is obj:
                 return ref
@@ -208,6 +210,15 @@ def register(obj: str | ControllerFactory, name: str | None = None) -> str:
         ref = _unique_ref(obj, ref)
     _LOCAL[ref] = spec_of(obj, ref)
     return ref
+
+
+def _default_ref(obj: object) -> str:
+    """``module:qualname`` of a class or function; of what a ``functools.partial`` wraps, or of a
+    callable object's class, for the factories that have no name of their own."""
+    target = obj.func if isinstance(obj, functools.partial) else obj
+    if not hasattr(target, "__qualname__"):
+        target = type(target)
+    return f"{getattr(target, '__module__', None) or 'user'}:{target.__qualname__}"
 
 
 def register_instance(controller: PositionController) -> str:

@@ -368,3 +368,52 @@ def test_view_png_where_no_directory_can_be_is_one_line_before_any_run(tmp_path,
     done = in_process("view", "servo", "--duration", "0.05", "--png", png, "--no-wait", "--quiet", cwd=tmp_path)
     assert done.returncode == 2 and done.stderr.startswith(f"maglev view: error: --png {png!r}"), done.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+# ---- what a user's factory is handed, and what a factory may be -------------------------------------
+def test_a_factory_cannot_change_what_later_designs_are_handed():
+    import numpy as np
+
+    import maglev
+    from maglev.sim.build import design_plant
+
+    plant = design_plant(1000.0)
+    before = {n: np.array(a) for n, a in (("A", plant.linearization(9e-3).A), ("chain", plant.chain(9e-3).A))}
+    lqr_alone = maglev.run("servo", controller="lqr", duration_s=0.3).metrics
+
+    def edits(params, design):
+        design.linearization(9e-3).A[1, 0] *= 3  # in place, on the object every design shares
+        raise AssertionError("not reached: the design inputs are read-only")
+
+    with pytest.raises(maglev.ConfigError, match="its factory failed.*read-only"):
+        maglev.run("servo", controller=edits, duration_s=0.3)
+    with pytest.raises(ValueError, match="read-only"):
+        plant.chain(9e-3).A[0, 0] = 0.0
+    assert np.array_equal(plant.linearization(9e-3).A, before["A"]) and np.array_equal(
+        plant.chain(9e-3).A, before["chain"]
+    )
+    assert maglev.run("servo", controller="lqr", duration_s=0.3).metrics == lqr_alone  # LQR designs as alone
+
+
+def test_any_callable_factory_is_taken():
+    import functools
+
+    import maglev
+    from tests.controllers_for_tests import FullCurrent
+
+    class Factory:
+        def __call__(self, params, plant):
+            return FullCurrent(params, plant)
+
+    for factory in (functools.partial(FullCurrent), Factory()):
+        result = maglev.run("servo", controller=factory, duration_s=0.05)
+        assert result.trace["current_cmd_A"][0] == 3.0  # the factory's controller stepped
+
+
+@pytest.mark.parametrize("attr", ["math:hypot", "builtins:print", "os:getcwd", "collections:OrderedDict"])
+def test_module_attr_naming_a_callable_that_is_not_a_factory_is_one_line(tmp_path, attr):
+    from tests.support.cli import in_process
+
+    done = in_process("run", "servo", "--quiet", "--duration", "0.05", "--controller", attr, "--out", "o", cwd=tmp_path)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert f"'{attr}'" in done.stderr and "Traceback" not in done.stderr and not (tmp_path / "o").exists()
