@@ -2,7 +2,7 @@ import json
 
 import pandas as pd
 
-from tests.support.cli import maglev
+from tests.support.cli import in_process as maglev  # refusals and options: in this process (seconds each faster)
 
 
 def test_analyze_json_and_figures(tmp_path):

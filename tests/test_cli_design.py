@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from tests.support.cli import maglev
+from tests.support.cli import in_process as maglev  # refusals and options: in this process (seconds each faster)
 
 
 def _design(*args):

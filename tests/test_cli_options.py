@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from tests.support.cli import maglev
+from tests.support.cli import in_process as maglev  # refusals and options: in this process (seconds each faster)
 
 
 def one_line_error(proc, *names):

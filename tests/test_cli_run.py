@@ -1,14 +1,13 @@
 """``maglev run``, ``list`` and ``report`` from the command line."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from tests.support.cli import maglev
+from tests.support.cli import in_process as maglev  # refusals and options: in this process (seconds each faster)
 
 
 def test_list_shows_scenarios_and_controllers():
@@ -154,8 +153,13 @@ def test_quick_report_writes_results_and_figures(tmp_path):
 
 
 def _with_test_controllers(*args):
-    env = dict(os.environ, PYTHONPATH=f"{Path(__file__).parent}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    return subprocess.run([sys.executable, "-m", "maglev", *args], capture_output=True, text=True, env=env)
+    """The command with this folder importable (``controllers_for_tests``), in this process."""
+    here = str(Path(__file__).parent)
+    sys.path.insert(0, here)
+    try:
+        return maglev(*args)
+    finally:
+        sys.path.remove(here)
 
 
 def test_a_user_error_is_one_line_and_a_bug_keeps_its_traceback(tmp_path, monkeypatch):
@@ -263,10 +267,8 @@ def test_report_defaults_to_a_fresh_directory_under_runs(tmp_path, monkeypatch):
 def test_the_same_command_twice_keeps_both_runs(tmp_path):
     """Without --out each run gets a fresh directory runs/<command>/<scenario>/<UTC time>/
     (ignored by git), as the README says, and its latest points at the newest."""
-    from tests.support.cli import in_process
-
     for _ in range(2):
-        proc = in_process("run", "servo", "--duration", "0.2", "--quiet", cwd=tmp_path)
+        proc = maglev("run", "servo", "--duration", "0.2", "--quiet", cwd=tmp_path)
         assert proc.returncode == 0, proc.stderr
     runs = sorted(p for p in (tmp_path / "runs" / "run" / "servo").iterdir() if p.name != "latest")
     assert len(runs) == 2 and all((p / "metrics.json").exists() for p in runs)

@@ -78,7 +78,7 @@ INVALID = [
 @pytest.mark.parametrize("args, field", INVALID, ids=[" ".join(a) for a, _ in INVALID])
 def test_invalid_input_exits_2_naming_the_field(tmp_path, maglev_cli, args, field):
     out = tmp_path / "out"
-    proc = maglev_cli("run", "servo", *args, "--out", out, "--quiet")
+    proc = maglev_cli.here("run", "servo", *args, "--out", out, "--quiet")
     assert proc.returncode == 2, proc.stderr
     assert field in proc.stderr and "Traceback" not in proc.stderr
     assert not out.exists()
@@ -95,12 +95,12 @@ def test_a_killed_run_leaves_nothing_half_written(tmp_path, maglev_cli, sig):
     """Killed mid-simulation (the progress bar has moved), a run leaves no metrics or complete ones."""
     out = tmp_path / "killed"
     # Ctrl-C as at a terminal: a shell's background job inherits SIGINT ignored, and Python then
-    # (rightly) never raises KeyboardInterrupt.  3000 s simulated is about 30 s of wall time.
+    # (rightly) never raises KeyboardInterrupt.  300 s simulated is some seconds of wall time: killed at 1 %.
     proc = maglev_cli.start(
         "run",
         "servo",
         "--duration",
-        "3000",
+        "300",
         "--out",
         out,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
@@ -211,7 +211,7 @@ def _run_with_config(maglev_cli, tmp_path, name, text):
     path = tmp_path / name
     path.write_text(text)
     out = tmp_path / "out"
-    return maglev_cli("run", "servo", "--config", path, "--out", out, "--quiet"), out
+    return maglev_cli.here("run", "servo", "--config", path, "--out", out, "--quiet"), out
 
 
 def test_a_settings_file_is_applied(tmp_path, maglev_cli):
@@ -247,5 +247,5 @@ def test_a_bad_settings_file_is_rejected_naming_the_field(tmp_path, maglev_cli, 
 
 
 def test_a_missing_settings_file_is_a_clear_error(tmp_path, maglev_cli):
-    proc = maglev_cli("run", "servo", "--config", tmp_path / "no.toml")
+    proc = maglev_cli.here("run", "servo", "--config", tmp_path / "no.toml")
     assert proc.returncode == 2 and "cannot read" in proc.stderr

@@ -534,14 +534,14 @@ def test_an_explicit_batch_is_capped_at_the_workers_even_share(tmp_path):
 
 @pytest.mark.parametrize("value", ["0", "-3", "abc", "1.5", "AUTO"])
 def test_a_bad_batch_is_one_line_and_exit_2(tmp_path, maglev_cli, value):
-    done = maglev_cli("sweep", "servo", "--grid", "delay_ms=0,1", "--batch", value, "--quiet", cwd=tmp_path)
+    done = maglev_cli.here("sweep", "servo", "--grid", "delay_ms=0,1", "--batch", value, "--quiet", cwd=tmp_path)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
     assert "--batch" in done.stderr and "auto" in done.stderr  # it names what is allowed
     assert not any(tmp_path.iterdir())
 
 
 def test_a_batched_sweep_from_the_command_line_says_so_and_writes_every_point(tmp_path, maglev_cli):
-    done = maglev_cli(
+    done = maglev_cli.here(
         "sweep", "servo", "--monte-carlo", "6", "--vary", "mass_kg=±5%", "--duration", "0.3",
         "--workers", "1", "--batch", "3", "--quiet", "--out", "s", cwd=tmp_path,
     )  # fmt: skip

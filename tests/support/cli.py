@@ -38,9 +38,10 @@ def in_process(*args, cwd=None) -> subprocess.CompletedProcess:
     and what it printed, as :func:`maglev` returns them (argparse's own exit included)."""
     from maglev.cli import main
 
-    out, err, here = io.StringIO(), io.StringIO(), os.getcwd()
+    out, err, here, path, modules = io.StringIO(), io.StringIO(), os.getcwd(), list(sys.path), set(sys.modules)
     if cwd is not None:
         os.chdir(cwd)
+    sys.path.insert(0, os.getcwd())  # as python -m puts the working directory first: a user's module there
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:
@@ -48,5 +49,12 @@ def in_process(*args, cwd=None) -> subprocess.CompletedProcess:
             except SystemExit as stop:  # argparse: --help, a usage error
                 code = stop.code if isinstance(stop.code, int) else 2
     finally:
+        directory = os.getcwd() + os.sep
         os.chdir(here)
+        sys.path[:] = path
+        for name in set(sys.modules) - modules if cwd is not None else ():
+            # a user's modules of the case's own directory: the next case has its own
+            file = getattr(sys.modules[name], "__file__", None) or ""
+            if file.startswith(directory) and not file.startswith(sys.prefix + os.sep):
+                del sys.modules[name]
     return subprocess.CompletedProcess(["maglev", *map(str, args)], code, out.getvalue(), err.getvalue())
