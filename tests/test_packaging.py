@@ -6,6 +6,7 @@ the pinned mujoco the plugin compiles against), installed into a folder of its o
 directory that holds the user's packages, so that both are first on ``sys.path``.
 """
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -86,3 +87,71 @@ def test_a_users_controllers_and_scenarios_packages_live_beside_it(wheel, tmp_pa
     maglev_file, twin_file, status = done.stdout.split()
     assert Path(maglev_file).is_relative_to(site) and Path(twin_file).is_relative_to(site / "maglev")
     assert status == "ok"
+
+
+@pytest.mark.parametrize("layer", ["twin", "controllers", "sim", "scenarios"])
+def test_a_layer_imported_from_the_checkout_by_its_own_name_says_the_one_name(layer, monkeypatch):
+    """From the checkout's root ``import twin`` would give a second copy of every class
+    (``twin.plant.Plant is not maglev.twin.plant.Plant``): it is refused, naming maglev.twin."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(ROOT))
+    monkeypatch.delitem(sys.modules, layer, raising=False)
+    with pytest.raises(ImportError, match=rf"^import maglev\.{layer}, not {layer}: ") as refused:
+        importlib.import_module(layer)
+    assert "\n" not in str(refused.value)
+    sys.modules.pop(layer, None)
+    assert importlib.import_module(f"maglev.{layer}").__name__ == f"maglev.{layer}"
+
+
+def test_plain_pytest_runs_from_the_checkout():
+    pytest_script = Path(sys.executable).parent / "pytest"
+    done = subprocess.run(
+        [str(pytest_script), "-q", "--co", "-p", "no:cacheprovider", "tests/test_status.py"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+    )
+    assert done.returncode == 0, done.stdout[-800:] + done.stderr[-800:]
+
+
+@pytest.mark.slow
+def test_the_sdist_builds_the_same_wheel_as_the_checkout(wheel, tmp_path):
+    """The sdist is the repository's tree as far as the wheel goes: a wheel built from the
+    unpacked sdist holds the very files of the checkout's wheel."""
+    import tarfile
+
+    from setuptools import build_meta
+
+    sdist = tmp_path / "sdist"
+    sdist.mkdir()
+    here = Path.cwd()
+    try:
+        os.chdir(ROOT)
+        name = build_meta.build_sdist(str(sdist))
+    finally:
+        os.chdir(here)
+    with tarfile.open(sdist / name) as archive:
+        archive.extractall(tmp_path / "src", filter="tar")
+    (source,) = (tmp_path / "src").iterdir()
+    again = tmp_path / "again"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(again),
+            str(source),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    (rebuilt,) = again.glob("maglev_twin-*.whl")
+    with zipfile.ZipFile(wheel) as a, zipfile.ZipFile(rebuilt) as b:
+        assert sorted(a.namelist()) == sorted(b.namelist())
