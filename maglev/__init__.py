@@ -9,8 +9,8 @@ result (``maglev.api`` is the manual):
 
 - :func:`run` → :class:`ScenarioRuns` (its :class:`Run` s: label, status, t_end_s, metrics,
   trace as a mapping of named columns, config);
-- :func:`analyze`, :func:`design`, :func:`linearize` → :class:`Analysis`, :class:`Design`,
-  :class:`Linearization`;
+- :func:`analyze`, :func:`design`, :func:`linearize` → :class:`AnalysisResult`, :class:`Design`,
+  :class:`LinearizationResult`;
 - :func:`sweep_scenario`, :func:`calibrate_recording`: ``maglev sweep`` and ``maglev
   calibrate`` (``maglev.sweep`` and ``maglev.calibrate`` are the packages that do them);
 - :func:`register_scenario`: a user's own experiment, named by every command like a built-in;
@@ -31,9 +31,9 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing is imported at run time)
-    from maglev.api import Analysis as Analysis
+    from maglev.api import AnalysisResult as AnalysisResult
     from maglev.api import Design as Design
-    from maglev.api import Linearization as Linearization
+    from maglev.api import LinearizationResult as LinearizationResult
     from maglev.api import Run as Run
     from maglev.api import ScenarioRuns as ScenarioRuns
     from maglev.api import analyze as analyze
@@ -65,9 +65,9 @@ _EXPORTS = {
     "calibrate_recording": "maglev.api:calibrate_recording",
     "Run": "maglev.api:Run",
     "ScenarioRuns": "maglev.api:ScenarioRuns",
-    "Analysis": "maglev.api:Analysis",
+    "AnalysisResult": "maglev.api:AnalysisResult",
     "Design": "maglev.api:Design",
-    "Linearization": "maglev.api:Linearization",
+    "LinearizationResult": "maglev.api:LinearizationResult",
     "load_run": "maglev.outputs:load_run",
     "RunConfig": "maglev.sim.config:RunConfig",
     "ConfigError": "maglev.sim.errors:ConfigError",
@@ -80,11 +80,11 @@ _EXPORTS = {
 
 #: the names of ``_EXPORTS``, sorted (a literal, so that a type checker reads it)
 __all__ = [
-    "Analysis",
+    "AnalysisResult",
     "ConfigError",
     "Design",
     "DesignPlant",
-    "Linearization",
+    "LinearizationResult",
     "PositionController",
     "Run",
     "RunConfig",

@@ -19,9 +19,9 @@ argument or the setting, the value and what is allowed):
   (``maglev config --schema``), ``controller_params={...}`` the controller's own.  With
   ``out_dir`` the runs are also written there as ``maglev run`` writes them (a non-empty
   directory only with ``force=True``).
-- :func:`analyze` (``maglev analyze``) → :class:`Analysis`: poles, margins, sensitivities.
+- :func:`analyze` (``maglev analyze``) → :class:`AnalysisResult`: poles, margins, sensitivities.
 - :func:`design` (``maglev design``) → :class:`Design`: a controller's designed gains.
-- :func:`linearize` (``maglev linearize``) → :class:`Linearization`.
+- :func:`linearize` (``maglev linearize``) → :class:`LinearizationResult`.
 - :func:`sweep_scenario` (``maglev sweep``) → :class:`Sweep`: the rows of a grid or
   Monte-Carlo sweep.  (``maglev.sweep`` is the module that runs sweeps, hence the name.)
 - :func:`calibrate_recording` (``maglev calibrate``): the fitted constants, written to a
@@ -56,10 +56,10 @@ if TYPE_CHECKING:
     from maglev.calibrate.fit import Calibration
 
 __all__ = [
-    "Analysis",
+    "AnalysisResult",
     "Columns",
     "Design",
-    "Linearization",
+    "LinearizationResult",
     "Run",
     "ScenarioRuns",
     "Sweep",
@@ -271,7 +271,7 @@ def run_scenario_to(
 
 # ---- analyze -------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Analysis:
+class AnalysisResult:
     """``maglev analyze``: ``summary`` (what analysis.json holds: poles, margins, H∞ cost, the
     settings, and ``retuned`` if asked), ``text`` (what the command prints), ``out_dir``."""
 
@@ -289,7 +289,7 @@ def analyze(
     out_dir: Path | str | None = None,
     force: bool = False,
     **values: Any,
-) -> Analysis:
+) -> AnalysisResult:
     """The closed loop linearised at ``gap_mm`` (default: the 9 mm set-point): poles, margins
     at the plant input, the sensitivities and eq. (17)'s H∞ cost; ``retune`` (EIMC only) adds
     the most stable K2 and λ.  With ``out_dir`` writes analysis.json, bode.png and
@@ -306,7 +306,7 @@ def analyze_to(
     out: Path | str | None = None,
     force: bool = False,
     write: bool = True,
-) -> Analysis:
+) -> AnalysisResult:
     """:func:`analyze` from overrides; ``write``: into ``out`` (default a fresh ``runs/analyze/<time>/``)."""
     from maglev.scenarios.eimc_tuning import most_stable_eimc
     from maglev.sim.analysis import analyze as analyze_loop
@@ -324,7 +324,7 @@ def analyze_to(
         summary["retuned"] = most_stable_eimc(config, gap)
     text = format_analysis(result, config, summary.get("retuned"))
     if output is None:
-        return Analysis(summary, text)
+        return AnalysisResult(summary, text)
     from maglev.figures import analysis_figures
 
     with output as staging:
@@ -332,7 +332,7 @@ def analyze_to(
         save_figure_atomic(bode, staging / "bode.png", dpi=110)
         save_figure_atomic(sens, staging / "sensitivity.png", dpi=110)
         write_json_atomic(staging / "analysis.json", summary)
-    return Analysis(summary, text, output.path)
+    return AnalysisResult(summary, text, output.path)
 
 
 # ---- design and linearize --------------------------------------------------------------------
@@ -417,7 +417,7 @@ def min_design_rate_hz(gap_m: float = DESIGN_GAP_M) -> float:
 
 
 @dataclass(frozen=True)
-class Linearization:
+class LinearizationResult:
     """``maglev linearize``: the twin linearised at ``gap_mm`` [mm]; ``chain`` the current-command
     → gap model a controller drives (at ``rate_hz``) instead of the ball's own model against
     eq. (31)/(32).  ``data`` is what ``--json`` prints, ``text`` the table."""
@@ -429,7 +429,7 @@ class Linearization:
     text: str
 
 
-def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float | str = 1000.0) -> Linearization:
+def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float | str = 1000.0) -> LinearizationResult:
     """The twin linearised by ``mjd_transitionFD`` at ``gap_mm`` (default 6 mm, eq. 32) against
     eq. (31)/(32); ``chain``: the current-command → gap model at ``rate_hz``."""
     from maglev.sim.fields import GapMM, checked
@@ -440,12 +440,12 @@ def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float 
 
         rate = checked_rate(rate_hz, "rate_hz")
         description = design_plant(rate).describe_chain(gap * 1e-3)
-        return Linearization(gap, True, rate, description, format_chain(description))
+        return LinearizationResult(gap, True, rate, description, format_chain(description))
     from maglev.twin import Plant
     from maglev.twin.linearize import comparison, format_comparison
 
     result = comparison(Plant(), gap * 1e-3)
-    return Linearization(gap, False, None, result, format_comparison(result))
+    return LinearizationResult(gap, False, None, result, format_comparison(result))
 
 
 # ---- sweep and calibrate: the owning packages' functions -------------------------------------

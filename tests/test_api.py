@@ -85,8 +85,12 @@ def test_design_and_linearize_return_what_the_commands_print():
     design = maglev.design("eimc", rate_hz=1000)
     assert isinstance(design, maglev.Design) and design.dt_s == pytest.approx(1e-3)
     assert design.as_dict()["controller"] == "eimc" and design.rows
+    from tests.support.cli import in_process
+
     lin = maglev.linearize(gap_mm=6)
-    assert isinstance(lin, maglev.Linearization) and not lin.chain and "6" in lin.text
+    printed = in_process("linearize", "--gap-mm", "6")
+    assert printed.returncode == 0 and printed.stdout.strip() == lin.text.strip()  # the command prints it
+    assert json.loads(in_process("linearize", "--gap-mm", "6", "--json").stdout) == json.loads(json.dumps(lin.data))
     chain = maglev.linearize(gap_mm=6, chain=True, rate_hz=500)
     assert chain.chain and chain.rate_hz == 500
 
@@ -103,8 +107,9 @@ def test_the_package_names_its_api_and_its_version():
     from importlib.metadata import version
 
     assert maglev.__version__ == version("maglev-twin")
-    for name in maglev.__all__:
-        assert getattr(maglev, name) is not None
+    manual = maglev.__doc__ or ""
+    for name in maglev.__all__:  # the package's manual names every export (its consumer, a reader)
+        assert name in manual, name
     assert {"run", "analyze", "design", "linearize", "sweep_scenario", "calibrate_recording"} <= set(maglev.__all__)
 
 

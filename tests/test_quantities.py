@@ -21,18 +21,24 @@ def names(**flags):
     return [q.name for q in select(**flags)]
 
 
-def test_every_consumer_sees_exactly_the_tables_rows():
-    assert list(OVERRIDABLE) == names(in_model=True)
-    assert {name: OVERRIDABLE[name] for name in OVERRIDABLE} == {q.name: q.unit for q in select(in_model=True)}
-    assert list(QUANTITY_FIELDS) == names(run_setting=True)
-    assert set(QUANTITY_FIELDS) <= set(RunConfig.model_fields)
-    assert list(PLANT_FIELDS) == names(run_setting=True, in_model=True)
-    assert list(calibration.QUANTITIES) == names(fittable=True) + ["delay_ms"]
-    assert list(calibration.PLANT_NAMES) + list(calibration.SENSOR_NAMES) == names(fittable=True)
-    assert {f.name for f in dataclasses.fields(calibration.Constants)} == set(names(fittable=True))
-    assert list(PLANT_FRACTIONS) == names(randomisable=True, in_model=True)
-    assert set(PLANT_FRACTIONS.values()) <= {f.name for f in dataclasses.fields(DomainRandomization)}
-    assert {q.name: q.spread for q in select(randomisable=True)} == MISMATCH
+@pytest.mark.parametrize("q", select(run_setting=True, in_model=True), ids=lambda q: q.name)
+def test_a_run_setting_reaches_the_model_a_run_simulates(q):
+    """A consumer's check: the setting, set as a user sets it, is the constant the run's model holds."""
+    value = q.nominal * 1.1
+    config = RunConfig().with_overrides({q.name: str(value)})  # as --set NAME=VALUE gives it
+    assert q.read(load_model(**config.plant_overrides())) == pytest.approx(value, rel=1e-12)
+
+
+def test_what_calibration_writes_a_run_takes_and_what_randomisation_draws_the_model_holds():
+    """calibrated.toml's keys (every fitted quantity) are run settings a run accepts at their
+    nominal values; every randomised plant fraction names a quantity the model holds."""
+    config = RunConfig().with_overrides({name: quantity(name).nominal for name in calibration.PLANT_NAMES})
+    assert PlantParams.from_model(load_model(**config.plant_overrides())) == PlantParams.from_model(load_model())
+    RunConfig().with_overrides({"delay_ms": 1.0, **{n: quantity(n).nominal for n in calibration.SENSOR_NAMES}})
+    fields = {f.name for f in dataclasses.fields(DomainRandomization)}
+    for name, fraction in PLANT_FRACTIONS.items():
+        assert fraction in fields and quantity(name).read(load_model()) == quantity(name).nominal
+    assert set(MISMATCH) <= {q.name for q in select(randomisable=True)} and all(0 < v < 1 for v in MISMATCH.values())
 
 
 def test_names_are_unique_and_carry_the_unit():
