@@ -61,15 +61,11 @@ class NoLinearModel(TypeError):
     """The controller offers no ``linear_system()``."""
 
 
-def sample_period_s(rate_hz: float) -> float:
-    """T = 1/f, with a check that the rate is a positive number."""
-    if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
-        raise ValueError(f"rate_hz = {rate_hz!r}: must be a number > 0 Hz")
-    return 1.0 / rate_hz
-
-
-def delay_samples(theta_s: float, dt: float) -> int:
-    """n = ⌊θ/T + ½⌋: a delay θ as the nearest whole number of samples (halves round up)."""
+def nearest_samples(theta_s: float, dt: float) -> int:
+    """n = ⌊θ/T + ½⌋: a design's model delay θ as the nearest whole number of samples (halves
+    round up).  Not the run's transport delay, which is the whole periods within it
+    (``sim.fields.delay_samples``, ⌊τ/T⌋): a model rounds to what it matches best, a delay line
+    holds whole samples only."""
     if not (math.isfinite(theta_s) and theta_s >= 0):
         raise ValueError(f"delay θ = {theta_s!r} s: must be ≥ 0 s")
     return int(math.floor(theta_s / dt + 0.5 + 1e-9))

@@ -124,11 +124,6 @@ class DiscreteTF:
             z[n - 1] = b[n] * u - a[n] * y
         return y
 
-    @property
-    def strictly_proper(self) -> bool:
-        """b₀ = 0: the output at sample k depends on inputs up to k − 1 only."""
-        return self._b[0] == 0.0
-
     def peek(self) -> float:
         """y[k] before u[k] is known, for a strictly proper filter (y[k] = z₁[k])."""
         if not self._strictly_proper:

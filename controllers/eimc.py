@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, Protocol, TypedDict
 
 import numpy as np
 
-from maglev.controllers.base import delay_samples
+from maglev.controllers.base import nearest_samples
 from maglev.controllers.blocks import DelayLine, DiscreteTF
 
 if TYPE_CHECKING:
@@ -281,7 +281,7 @@ class EIMC:
         self.dt = dt
         self.operating_gap_m = operating_gap_m
         self.operating_current_A = operating_current_A
-        self.delay_n = delay_samples(design.theta_s, dt)
+        self.delay_n = nearest_samples(design.theta_s, dt)
         self.k0 = _tf_block(design.k0(), dt, method)
         self.k1 = _tf_block(design.k1(), dt, method)
         self.k2 = _tf_block(design.k2(), dt, method)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 
-from maglev.controllers.base import delay_samples
+from maglev.controllers.base import nearest_samples
 from maglev.controllers.blocks import DelayLine, DiscreteTF
 
 
@@ -50,7 +50,7 @@ class ConventionalIMC:
         lam = lambda_s
         self.q = DiscreteTF([tau1_s * tau2_s, tau1_s - tau2_s, -1.0], [K * lam * lam, 2 * K * lam, K], dt, method)
         self.model = DiscreteTF([K], [tau1_s * tau2_s, tau1_s - tau2_s, -1.0], dt, "zoh")
-        self.model_delay = DelayLine(delay_samples(theta_s, dt))
+        self.model_delay = DelayLine(nearest_samples(theta_s, dt))
 
     def reset(self, initial_gap_m: float | None = None) -> None:
         """Zero state, or, with ``initial_gap_m``, at rest there with ỹ = y (e = 0): the same

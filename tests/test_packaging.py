@@ -97,7 +97,9 @@ def test_a_layer_imported_from_the_checkout_by_its_own_name_says_the_one_name(la
 
     monkeypatch.syspath_prepend(str(ROOT))
     monkeypatch.delitem(sys.modules, layer, raising=False)
-    with pytest.raises(ImportError, match=rf"^import maglev\.{layer}, not {layer}: ") as refused:
+    with pytest.raises(
+        ImportError, match=rf"^import maglev\.{layer}, not {layer}: the folder {layer}/ is maglev\.{layer}$"
+    ) as refused:
         importlib.import_module(layer)
     assert "\n" not in str(refused.value)
     sys.modules.pop(layer, None)

@@ -10,8 +10,8 @@ import pytest
 from maglev.calibrate import constants as calibration
 from maglev.gym.options import PLANT_FRACTIONS, DomainRandomization
 from maglev.report.measure import MISMATCH
-from maglev.sim.config import PLANT_FIELDS, QUANTITY_FIELDS, RunConfig
-from maglev.twin.model import OVERRIDABLE, load_model
+from maglev.sim.config import RunConfig
+from maglev.twin.model import load_model
 from maglev.twin.params import PlantParams
 from maglev.twin.quantities import QUANTITIES, RANGE_FACTOR, Where, quantity, select
 from maglev.twin.sensor import SensorParams

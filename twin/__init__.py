@@ -5,7 +5,7 @@ Importing this package loads the electromagnet actuator plugin into MuJoCo, so t
 """
 
 if __name__ != "maglev.twin":  # the checkout's folder imported by its own name: a second copy of every class
-    raise ImportError(f"import maglev.twin, not {__name__}: the folder twin/ is the package maglev.twin")
+    raise ImportError(f"import maglev.twin, not {__name__}: the folder twin/ is maglev.twin")
 
 import importlib.machinery
 from pathlib import Path

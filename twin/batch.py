@@ -411,10 +411,6 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     return index
 
 
-def _at(index: slice | np.ndarray, i: int) -> int:
-    return index.start + i if isinstance(index, slice) else int(index[i])
-
-
 def _constants(model: mujoco.MjModel, prefix: str) -> tuple:
     """What a member's constants are compiled into: its ball's mass, its timestep and its
     electromagnet's <config> text (``PlantParams.from_model`` reads them)."""

@@ -18,8 +18,3 @@ def magnetic_force_N(current_A, gap_m, km: float, min_gap_m: float):
 def current_derivative_A_s(voltage_V, current_A, inductance_H: float, resistance_ohm: float):
     """dI/dt = (V − (R_c + R_s)·I)/L_c, the coil's first-order law."""
     return (voltage_V - resistance_ohm * current_A) / inductance_H
-
-
-def ball_acceleration_m_s2(current_A, gap_m, mass_kg: float, gravity_m_s2: float, km: float, min_gap_m: float):
-    """ẍ_b = g − F/M_b (paper eq. 30, signs from first principles; x_b positive downward)."""
-    return gravity_m_s2 - magnetic_force_N(current_A, gap_m, km, min_gap_m) / mass_kg

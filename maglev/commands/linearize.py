@@ -17,7 +17,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="the current-command → gap model a controller drives (current loop and ZOH included)",
     )
-    parser.add_argument("--discrete", action="store_true", help="with --chain: at the control rate (it always is)")
     parser.add_argument("--rate", default="1000", help="with --chain: the control rate [Hz] (default 1000)")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
