@@ -134,7 +134,7 @@ class ScenarioRuns:
     out_dir: Path | None = None
 
     @property
-    def status(self) -> str:
+    def status(self) -> RunStatus:
         return self.runs[0].status
 
     @property

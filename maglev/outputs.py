@@ -19,6 +19,7 @@ import datetime
 import errno
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -97,7 +98,35 @@ def write_text_atomic(path: Path, text: str) -> None:
 
 
 def write_json_atomic(path: Path, obj) -> None:
-    write_text_atomic(path, json.dumps(obj, indent=2, allow_nan=False, default=_jsonable) + "\n")
+    """``obj`` as JSON: a number that is not finite (NaN, ±∞: JSON has none) is ``null``, "no
+    value"; a complex number, or anything else JSON cannot hold, is a ConfigError naming where
+    it is (a user's scenario whose metrics hold one), never a half-written file."""
+    write_text_atomic(path, json.dumps(_plain(obj, ()), indent=2, allow_nan=False) + "\n")
+
+
+def _plain(value, where: tuple):
+    """``value`` made of JSON's types (see :func:`write_json_atomic`); ``where``: its keys, for the error."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v, (*where, k)) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, (*where, i)) for i, v in enumerate(value)]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist(), where)
+    if value is None or isinstance(value, (str, bool)):
+        return value
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if hasattr(value, "value") and isinstance(value.value, (str, int)):  # enums
+        return value.value
+    shown = "".join(f"[{k!r}]" for k in where) or "the value"
+    kind = "a complex number" if isinstance(value, (complex, np.complexfloating)) else type(value).__name__
+    raise ConfigError(f"{shown} = {value!r} is {kind}: what is written to JSON must be a real number or text")
 
 
 def write_csv_atomic(path: Path, columns: Mapping[str, np.ndarray], fmt: str = "%.9g") -> None:
@@ -113,16 +142,6 @@ def save_figure_atomic(fig, path: Path, **kwargs) -> None:
     buffer = io.BytesIO()
     fig.savefig(buffer, format=Path(path).suffix.lstrip(".") or "png", **kwargs)
     write_bytes_atomic(path, buffer.getvalue())
-
-
-def _jsonable(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if hasattr(value, "value"):  # enums
-        return value.value
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 # ---- one run ---------------------------------------------------------------------------------

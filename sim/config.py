@@ -186,6 +186,13 @@ class RunConfig(_WithQuantities):
             )
         return value
 
+    @field_validator("noise_std_mm", "fault_spike_mm")
+    @classmethod
+    def _within_the_sensors_reach(cls, value: float) -> float:
+        if value > travel_mm():  # the sensor reads the travel only: a wider noise overflows its ADC
+            raise ValueError(f"must be ≤ {travel_mm():g} mm, the ball's whole travel (what the sensor can read)")
+        return value
+
     @field_validator("controller")
     @classmethod
     def _known_controller(cls, ref: str) -> str:
@@ -387,8 +394,17 @@ def load_settings_file(path: str) -> dict[str, Any]:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:
         raise ConfigError(f"--config {path!r}: not UTF-8 text (byte {error.start}); save it as UTF-8 {kind}") from None
+    def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        keys = [key for key, _ in pairs]
+        twice = next((key for key in keys if keys.count(key) > 1), None)
+        if twice is not None:  # JSON keeps the last silently; TOML refuses: so do we
+            raise ConfigError(f"--config {path!r}: the key {twice!r} is given twice: give each setting once")
+        return dict(pairs)
+
     try:
-        data = json.loads(text) if kind == "JSON" else tomllib.loads(text)
+        data = json.loads(text, object_pairs_hook=unique) if kind == "JSON" else tomllib.loads(text)
+    except ConfigError:
+        raise
     except (ValueError, tomllib.TOMLDecodeError) as error:
         raise ConfigError(f"--config {path!r}: not valid {kind} ({error})") from None
     except RecursionError:
@@ -406,4 +422,11 @@ def load_settings_file(path: str) -> dict[str, Any]:
     nested = [key for key, value in data.items() if isinstance(value, (dict, list))]
     if nested:
         raise ConfigError(f"--config {path!r}: {nested[0]!r} must be a single value, not a table or list")
+    # every value checked here, on its own file's terms: an option that overrides one later must
+    # not hide that the file is wrong (the controller's parameters need the file to name it)
+    own = data if "controller" in data else {k: v for k, v in data.items() if not k.startswith(CONTROLLER_PREFIX)}
+    try:
+        RunConfig(force=True).with_overrides(own)
+    except ConfigError as error:
+        raise ConfigError(f"--config {path!r}: {error}") from None
     return data

@@ -417,3 +417,56 @@ def test_module_attr_naming_a_callable_that_is_not_a_factory_is_one_line(tmp_pat
     done = in_process("run", "servo", "--quiet", "--duration", "0.05", "--controller", attr, "--out", "o", cwd=tmp_path)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert f"'{attr}'" in done.stderr and "Traceback" not in done.stderr and not (tmp_path / "o").exists()
+
+
+# ---- what a user's scenario hands back, and settings files -------------------------------------------
+@pytest.mark.parametrize("value, written", [(float("nan"), None), (None, None), (float("inf"), None), (2.5, 2.5)])
+def test_a_user_scenarios_metric_that_is_no_number_is_written_as_null(tmp_path, value, written, monkeypatch):
+    import dataclasses
+    import json
+
+    import maglev
+    from maglev.scenarios import registry
+
+    monkeypatch.setattr(registry, "_LOCAL", dict(registry._LOCAL))
+    odd = dataclasses.replace(registry.get("servo"), name="odd", metrics=lambda result: {"score": value})
+    result = maglev.run(maglev.register_scenario(odd), duration_s=0.05, out_dir=tmp_path / "o")
+    assert json.loads((tmp_path / "o" / "metrics.json").read_text())["metrics"]["score"] == written
+    assert result.runs[0].ok and "score" in result.metrics
+
+
+def test_a_user_scenarios_complex_metric_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+    import dataclasses
+
+    import maglev
+    from maglev.scenarios import registry
+
+    monkeypatch.setattr(registry, "_LOCAL", dict(registry._LOCAL))
+    odd = dataclasses.replace(registry.get("servo"), name="complex", metrics=lambda result: {"score": 1 + 2j})
+    maglev.register_scenario(odd)
+    with pytest.raises(maglev.ConfigError, match=r"\['metrics'\]\['score'\] = \(1\+2j\) is a complex number"):
+        maglev.run("complex", duration_s=0.05, out_dir=tmp_path / "o")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_json_settings_file_with_a_key_twice_is_refused(tmp_path):
+    from tests.support.cli import in_process
+
+    (tmp_path / "s.json").write_text('{"duration_s": 0.1, "duration_s": 0.2}')
+    done = in_process("run", "servo", "--quiet", "--config", "s.json", "--out", "o", cwd=tmp_path)
+    assert done.returncode == 2 and "'duration_s' is given twice" in done.stderr and not (tmp_path / "o").exists()
+
+
+def test_a_settings_file_value_an_option_overrides_is_still_checked(tmp_path):
+    from tests.support.cli import in_process
+
+    (tmp_path / "s.toml").write_text('duration_s = "long"\n')
+    done = in_process("run", "servo", "--quiet", "--config", "s.toml", "--duration", "0.1", "--out", "o", cwd=tmp_path)
+    assert done.returncode == 2 and "--config 's.toml': duration_s = 'long'" in done.stderr
+
+
+def test_a_noise_wider_than_the_sensors_reach_is_refused():
+    import maglev
+
+    with pytest.raises(maglev.ConfigError, match=r"noise_std_mm = 1e\+308: must be ≤ 14 mm"):
+        maglev.RunConfig().with_overrides({"noise_std_mm": "1e308"})
