@@ -9,6 +9,7 @@ output ``u`` (current command).  Saturations are left out (the linear regime).
 from __future__ import annotations
 
 import control
+import numpy as np
 
 from maglev.controllers.base import NoLinearModel
 from maglev.controllers.blocks import ClampedIntegrator, DiscreteTF
@@ -49,6 +50,8 @@ def controller_system(controller) -> control.LTI:
     system = linear() if linear is not None else None
     if system is None:
         raise NoLinearModel(f"{name} has no linear_system()")
+    if not isinstance(system, control.LTI):
+        raise BadLinearModel(f"{name}.linear_system() must return a python-control system, not {type(system).__name__}")
     if system.ninputs != 2 or system.noutputs != 1:
         raise BadLinearModel(
             f"{name}.linear_system() must map (r, y) to u: it has {system.ninputs} inputs and {system.noutputs} outputs"
@@ -57,7 +60,9 @@ def controller_system(controller) -> control.LTI:
         raise BadLinearModel(
             f"{name}.linear_system() must be discrete with dt = {controller.dt!r} s, not {system.dt!r}"
         )
+    ss = control.ss(system)
+    if not all(np.all(np.isfinite(np.asarray(m, dtype=complex))) for m in (ss.A, ss.B, ss.C, ss.D)):
+        raise BadLinearModel(f"{name}.linear_system() has matrices that are not finite")
     if list(system.input_labels) == ["r", "y"] and list(system.output_labels) == ["u"]:
-        return system
-    ss = control.ss(system)  # named by position: inputs (r, y), output u
+        return system  # named by position: inputs (r, y), output u
     return control.ss(ss.A, ss.B, ss.C, ss.D, ss.dt, inputs=["r", "y"], outputs=["u"], name=name)

@@ -34,9 +34,10 @@ from maglev.controllers.linear import BadLinearModel, controller_system
 from maglev.controllers.watchdog import ControllerTimeout, overrun_message
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
-from maglev.sim.errors import ConfigError, in_users_code
+from maglev.sim.errors import ConfigError, in_users_code, where
 from maglev.sim.fields import GapMM, checked
 from maglev.sim.linear import closed_loop, spectral_radius
+from maglev.sim.registry import BUILTIN
 from maglev.sim.runner import finite_or_none
 
 if TYPE_CHECKING:
@@ -188,7 +189,7 @@ class LinearLoop:
     def identified(self) -> IdentifiedLoop:
         """The loop identified from the controller's impulse response on the linearised twin
         (``sim.identify``; computed once per loop: it steps the controller 2 × 2¹⁵ times)."""
-        from maglev.sim.identify import identify
+        from maglev.sim.identify import NotACommand, identify
 
         gap, limit = self.gap_mm * 1e-3, self.config.controller_time_limit_s
         what = f"controller {self.config.controller!r}: its step, identified at {self.gap_mm:g} mm,"
@@ -197,6 +198,14 @@ class LinearLoop:
                 return identify(self.controller, self.chain, gap, self.lin.equilibrium_current_A, time_limit_s=limit)
         except ControllerTimeout as overrun:
             raise ConfigError(f"{what} {overrun_message(limit, overrun.args[0])}") from None
+        except NotACommand as error:
+            raise ConfigError(f"{what} {error}") from None
+        except ConfigError:
+            raise
+        except Exception as error:  # a user's step is the outermost frame of what it raised
+            if self.config.controller in BUILTIN:
+                raise
+            raise ConfigError(f"{what} failed ({where(error)})") from error
 
 
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
@@ -214,6 +223,12 @@ def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
         law = None
     except BadLinearModel as error:
         raise ConfigError(f"controller {config.controller!r}: {error}") from error
+    except ConfigError:
+        raise
+    except Exception as error:  # a user's linear_system() is the outermost frame of what it raised
+        if config.controller in BUILTIN:
+            raise
+        raise ConfigError(f"controller {config.controller!r}: its linear_system() failed ({where(error)})") from error
     system = None if law is None else closed_loop(law, chain)
     return LinearLoop(config, gap_mm, controller, current_loop, lin, chain, system)
 

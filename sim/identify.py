@@ -24,6 +24,7 @@ mode's |z| is estimated from the envelope's rate of decay (``_decay``).  N = 2¹
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -103,6 +104,18 @@ def identify(
     )
 
 
+class NotACommand(TypeError):
+    """A controller's step returned something that is not a current: its type and value."""
+
+
+def real_command(value: object) -> float:
+    """A step's command as a float: a real number (``numbers.Real``, NumPy's real scalars), not
+    true/false, text, a complex number or an array; NotACommand otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Real, np.integer, np.floating)):
+        raise NotACommand(f"returned {type(value).__name__} {value!r}, not a real number (a current command [A])")
+    return float(value)
+
+
 def _closed_loop(controller, A, B, C, gap_m, current_A, samples, impulse_A, watch: StepWatchdog):
     """The controller on the linear chain from rest at the operating point, an impulse at k = 0."""
     low, high = CURRENT_COMMAND_LIMITS_A
@@ -114,7 +127,7 @@ def _closed_loop(controller, A, B, C, gap_m, current_A, samples, impulse_A, watc
     for k in range(samples):
         y = float(C @ x)
         started[0] = clock()
-        command = controller.step(k * dt, gap_m, gap_m + y) if abs(y) < LOST_M else math.inf
+        command = real_command(controller.step(k * dt, gap_m, gap_m + y)) if abs(y) < LOST_M else math.inf
         started[0] = math.inf
         if not math.isfinite(command):  # diverged: the rest of the record is unbounded
             y_out[k:], u_out[k:] = math.inf, math.inf

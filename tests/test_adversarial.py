@@ -470,3 +470,42 @@ def test_a_noise_wider_than_the_sensors_reach_is_refused():
 
     with pytest.raises(maglev.ConfigError, match=r"noise_std_mm = 1e\+308: must be ≤ 14 mm"):
         maglev.RunConfig().with_overrides({"noise_std_mm": "1e308"})
+
+
+# ---- analyze on what a user's controller hands back ------------------------------------------------
+USER_CONTROLLER = (
+    "import control\nclass Thing:\n    def __init__(self, params, plant): self.dt = plant.dt\n"
+    "    def reset(self, initial_gap_m=None): pass\n"
+)
+
+
+@pytest.mark.parametrize(
+    "body, says",
+    [
+        ("    def step(self, t_s, ref_m, gap_m): return '1.0'\n", "returned str '1.0', not a real number"),
+        ("    def step(self, t_s, ref_m, gap_m): return 1j\n", "returned complex 1j, not a real number"),
+        ("    def step(self, t_s, ref_m, gap_m): return True\n", "returned bool True, not a real number"),
+        (
+            "    def step(self, t_s, ref_m, gap_m): return 1.0\n    def linear_system(self): return 'a system'\n",
+            "linear_system() must return a python-control system, not str",
+        ),
+        (
+            "    def step(self, t_s, ref_m, gap_m): return 1.0\n    def linear_system(self):\n"
+            "        return control.ss([[float('nan')]], [[1, 1]], [[1]], [[0, 0]], self.dt)\n",
+            "linear_system() has matrices that are not finite",
+        ),
+        (
+            "    def step(self, t_s, ref_m, gap_m): return 1.0\n    def linear_system(self):\n"
+            "        return control.tf([1], [1, 2]) * 'x'\n",
+            "its linear_system() failed (TypeError",
+        ),
+    ],
+    ids=["str", "complex", "bool", "not-a-system", "nan-matrix", "raises-in-control"],
+)
+def test_analyze_on_what_a_users_controller_hands_back_is_one_line(tmp_path, body, says):
+    from tests.support.cli import in_process
+
+    (tmp_path / "usermod.py").write_text(USER_CONTROLLER + body)
+    done = in_process("analyze", "--controller", "usermod:Thing", "--out", "o", cwd=tmp_path)
+    assert done.returncode == 2 and says in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "o").exists()

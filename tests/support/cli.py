@@ -57,4 +57,8 @@ def in_process(*args, cwd=None) -> subprocess.CompletedProcess:
             file = getattr(sys.modules[name], "__file__", None) or ""
             if file.startswith(directory) and not file.startswith(sys.prefix + os.sep):
                 del sys.modules[name]
+        if cwd is not None:  # and what the registry resolved from them
+            from maglev.sim import registry
+
+            registry._resolve_cached.cache_clear()
     return subprocess.CompletedProcess(["maglev", *map(str, args)], code, out.getvalue(), err.getvalue())
