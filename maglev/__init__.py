@@ -18,7 +18,8 @@ result (``maglev.api`` is the manual):
 - :class:`PositionController`: the interface a controller offers (``docs/controllers.md``);
   :func:`register_controller`; :class:`DesignPlant`: what a controller factory designs on;
 - :class:`RunConfig`, :class:`ConfigError`: the run settings and the error bad input raises;
-  ``scenarios``: the scenarios by name.
+  ``SCENARIOS``: the scenarios by name (``maglev.scenarios`` is the subpackage that holds them,
+  in every interpreter, whatever was imported before).
 
 Attributes are imported on first use, so ``import maglev`` (and the ``maglev`` command's
 start) stays fast.
@@ -44,7 +45,7 @@ if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing i
     from maglev.api import sweep_scenario as sweep_scenario
     from maglev.controllers.base import PositionController as PositionController
     from maglev.outputs import load_run as load_run
-    from maglev.scenarios.registry import SCENARIOS as scenarios
+    from maglev.scenarios.registry import SCENARIOS as SCENARIOS
     from maglev.scenarios.registry import register_scenario as register_scenario
     from maglev.sim.config import RunConfig as RunConfig
     from maglev.sim.design import DesignPlant as DesignPlant
@@ -74,12 +75,13 @@ _EXPORTS = {
     "PositionController": "maglev.controllers.base:PositionController",
     "DesignPlant": "maglev.sim.design:DesignPlant",
     "register_controller": "maglev.sim.registry:register",
-    "scenarios": "maglev.scenarios.registry:SCENARIOS",
+    "SCENARIOS": "maglev.scenarios.registry:SCENARIOS",
     "register_scenario": "maglev.scenarios.registry:register_scenario",
 }
 
 #: the names of ``_EXPORTS``, sorted (a literal, so that a type checker reads it)
 __all__ = [
+    "SCENARIOS",
     "AnalysisResult",
     "ConfigError",
     "Design",
@@ -97,13 +99,17 @@ __all__ = [
     "register_controller",
     "register_scenario",
     "run",
-    "scenarios",
     "sweep_scenario",
 ]
 
 
 def __getattr__(name: str) -> object:
-    if name not in _EXPORTS:
+    if name not in _EXPORTS:  # a subpackage (maglev.scenarios, maglev.twin …), as after its import
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as error:
+            if error.name != f"{__name__}.{name}":
+                raise
         raise AttributeError(f"module 'maglev' has no attribute {name!r}")
     module, _, attr = _EXPORTS[name].partition(":")
     value = getattr(importlib.import_module(module), attr)

@@ -119,3 +119,19 @@ def test_sweep_scenario_runs_every_point_of_the_grid():
     assert all(row["status"] == "ok" for row in sweep.rows)
     with pytest.raises(ConfigError, match="sweep_seed"):
         maglev.sweep_scenario("servo", vary={"mass_kg": 10}, monte_carlo=2, sweep_seed=-1, **SHORT)
+
+
+def test_maglev_scenarios_is_the_subpackage_in_every_interpreter_and_the_mapping_has_its_own_name():
+    """It had been the mapping in a fresh interpreter and the subpackage after ``maglev.run``."""
+    import subprocess
+    import sys
+
+    code = (
+        "import maglev, types\n"
+        "first = maglev.scenarios\n"
+        "maglev.run('servo', duration_s=0.01)\n"
+        "assert isinstance(first, types.ModuleType) and first is maglev.scenarios, first\n"
+        "assert maglev.SCENARIOS['servo'].name == 'servo'\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-600:]
