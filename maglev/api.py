@@ -194,6 +194,8 @@ def settings(
     overrides = dict(values)
     if controller is not None:
         overrides["controller"] = controllers.as_ref(controller)
+    if controller_params is not None and not isinstance(controller_params, Mapping):
+        raise FieldError("controller_params", "must be a mapping of the controller's parameters", controller_params)
     if controller_params:
         overrides["controller_params"] = dict(controller_params)
     return overrides
@@ -217,7 +219,9 @@ def run(
     writes them (refused if it is not empty, unless ``force=True``).
     """
     if isinstance(against, (str, bytes)):
-        raise ConfigError(f"against = {against!r}: must be a list of controllers, e.g. against=[{against!r}]")
+        raise FieldError("against", f"must be a list of controllers, e.g. against=[{against!r}]", against)
+    if not isinstance(against, Iterable):
+        raise FieldError("against", "must be a list of controllers", against)
     overrides = settings(controller, controller_params, **values)
     refs = [controllers.as_ref(name) for name in against]
     if out_dir is None:
@@ -435,6 +439,8 @@ def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float 
     from maglev.sim.fields import GapMM, checked
 
     gap = checked(GapMM, gap_mm, "gap_mm")
+    if not isinstance(chain, bool):
+        raise FieldError("chain", "must be True or False", chain)
     if chain:
         from maglev.sim.build import design_plant, format_chain
 
@@ -529,7 +535,9 @@ def calibrate_recording(
     (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``,
     ``fixed`` values and ``rate_hz`` may be text as the command line has them (checked there)."""
     from maglev.calibrate import calibrate_command
+    from maglev.outputs import as_path
 
+    recording = as_path(recording, "recording")
     output = OutputDir.claim("calibrate", out_dir, force=force)
     calibration = calibrate_command(
         recording,

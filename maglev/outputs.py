@@ -189,7 +189,7 @@ def load_run(run_dir: Path):
     from maglev.sim.runner import RunResult, reference_m
     from maglev.sim.status import RunStatus
 
-    run_dir = Path(run_dir)
+    run_dir = as_path(run_dir, "run_dir")
 
     def refuse(file: str, what: str) -> ConfigError:
         return ConfigError(f"run directory {str(run_dir)!r}: {file} {what}: not a run written by maglev run")
@@ -293,6 +293,15 @@ def slug(name: str) -> str:
     of characters one ``-``, no leading dot (a scenario named ``../../x`` is ``x``)."""
     text = re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip(".-")[:64]
     return text or "unnamed"
+
+
+def as_path(value: object, field: str) -> Path:
+    """A path a user gave (text or ``os.PathLike``), or a FieldError of ``field``."""
+    from maglev.request import FieldError
+
+    if isinstance(value, (bytes, bytearray)) or not isinstance(value, (str, os.PathLike)):
+        raise FieldError(field, "must be a path (text or a pathlib.Path)", value)
+    return Path(value)
 
 
 def check_out_path(path: Path, force: bool = False) -> Path:
@@ -444,7 +453,7 @@ class OutputDir:
         if out is None:
             naming = (command, scenario)
             return cls(default_dir(*naming), default=naming, force=False, per_file=per_file)
-        return cls(check_out_path(Path(out), force), default=None, force=force, per_file=per_file)
+        return cls(check_out_path(as_path(out, "out_dir"), force), default=None, force=force, per_file=per_file)
 
     def _error(self, detail: str) -> ConfigError:
         """An error about the place: the ``out_dir`` field's (``--out``) for a place a user named."""

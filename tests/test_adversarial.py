@@ -509,3 +509,28 @@ def test_analyze_on_what_a_users_controller_hands_back_is_one_line(tmp_path, bod
     done = in_process("analyze", "--controller", "usermod:Thing", "--out", "o", cwd=tmp_path)
     assert done.returncode == 2 and says in done.stderr, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+# ---- the Python API's arguments of the wrong type --------------------------------------------------
+@pytest.mark.parametrize(
+    "call, says",
+    [
+        (lambda m: m.run("servo", against=5), "against=5: must be a list"),
+        (lambda m: m.run("servo", out_dir=5, duration_s=0.01), "out_dir=5: must be a path"),
+        (lambda m: m.run("servo", controller_params=5), "controller_params=5: must be a mapping"),
+        (lambda m: m.run(123), "scenario = 123: must be a name"),
+        (lambda m: m.linearize(chain="yes"), "chain='yes': must be True or False"),
+        (lambda m: m.sweep_scenario("servo", grid={5: [1]}), "grid=5: its keys must be setting names"),
+        (lambda m: m.sweep_scenario(5), "scenario=5: must be text"),
+        (lambda m: m.calibrate_recording(5), "recording=5: must be a path"),
+        (lambda m: m.load_run(5), "run_dir=5: must be a path"),
+        (lambda m: m.analyze(gap_mm=[1]), "gap_mm=[1]: must be a number"),
+    ],
+    ids=lambda v: v if isinstance(v, str) else "",
+)
+def test_an_api_argument_of_the_wrong_type_is_a_config_error_naming_it(call, says):
+    import maglev
+
+    with pytest.raises(maglev.ConfigError) as refused:
+        call(maglev)
+    assert str(refused.value).startswith(says), str(refused.value)

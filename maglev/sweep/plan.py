@@ -98,6 +98,15 @@ class SweepRequest(Request):
             raise FieldError("batch", "must be auto or a whole number ≥ 1 (points a task)", batch)
         return whole
 
+    @field_validator("grid", "vary", mode="before")
+    @classmethod
+    def _keys(cls, table: Any, info: Any) -> Any:
+        if isinstance(table, Mapping):
+            bad = next((key for key in table if not isinstance(key, str)), None)
+            if bad is not None:
+                raise FieldError(info.field_name, "its keys must be setting names (text)", bad)
+        return table
+
     @field_validator("grid", mode="after")
     @classmethod
     def _grid(cls, grid: dict[str, list[Any]]) -> dict[str, list[Any]]:
