@@ -2,6 +2,8 @@
 traceback, a hang or a file outside ``--out``: the reproducers of what once failed, and a seeded
 sample of the generator whose long run is ``python -m benchmarks.soak_commands``."""
 
+import re
+
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
@@ -534,3 +536,42 @@ def test_an_api_argument_of_the_wrong_type_is_a_config_error_naming_it(call, say
     with pytest.raises(maglev.ConfigError) as refused:
         call(maglev)
     assert str(refused.value).startswith(says), str(refused.value)
+
+
+# ---- the environment's ControllerPolicy on a user's controller that fails --------------------------
+class _Fails:
+    def __init__(self, params, plant, how="step"):
+        self.dt, self.how = plant.dt, how
+
+    def reset(self, initial_gap_m=None):
+        if self.how == "reset":
+            raise RuntimeError("no reset")
+
+    def step(self, t_s, ref_m, gap_m):
+        return {"step": lambda: 1 / 0, "text": lambda: "1.0", "base": lambda: (_ for _ in ()).throw(GeneratorExit)}[
+            self.how
+        ]()
+
+
+@pytest.mark.parametrize(
+    "how, says",
+    [
+        ("reset", "its reset failed (RuntimeError: no reset"),
+        ("step", "its step at t = 0.000 s failed (ZeroDivisionError"),
+        ("text", "its step at t = 0.000 s returned str '1.0', not a real number"),
+        ("base", "its step at t = 0.000 s failed (GeneratorExit"),
+    ],
+)
+def test_the_environments_controller_policy_names_a_failing_controller(how, says):
+    import functools
+
+    pytest.importorskip("gymnasium")
+    import maglev.gym
+    from maglev.gym.policy import ControllerFailed, ControllerPolicy
+
+    env = maglev.gym.make("maglev/LevitationServo-v0", episode_s=0.1)
+    policy = ControllerPolicy(env, functools.partial(_Fails, how=how))
+    observation, _ = env.reset(seed=0)
+    with pytest.raises(ControllerFailed, match=rf"^controller '.*_Fails.*': {re.escape(says)}"):
+        policy.reset(observation)
+        policy(observation)

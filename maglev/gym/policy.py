@@ -33,6 +33,14 @@ from maglev.gym.env import levitation_env
 from maglev.sim import registry
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
+from maglev.sim.errors import where
+from maglev.sim.identify import NotACommand, real_command
+
+
+class ControllerFailed(RuntimeError):
+    """The policy's controller failed (its ``reset`` or ``step`` raised, or a step returned no real
+    number): the controller, when, and its own exception (chained as the cause).  Ctrl-C and
+    ``SystemExit`` pass as they are."""
 
 
 class ControllerPolicy:
@@ -66,15 +74,31 @@ class ControllerPolicy:
         """A new episode: the controller at rest at the measured gap y_0 (and, for the voltage
         action, the current loop's integrator at u_{−1}); ``observation`` is not read."""
         y, _, _, held = self.env.measurement
-        self.controller.reset(y)
+        try:
+            self.controller.reset(y)
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as error:
+            raise ControllerFailed(f"controller {self.label!r}: its reset failed ({where(error)})") from error
         if self.current_loop is not None:
             self.current_loop.reset(held)
         self._k = 0
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
-        """u_k for the observation of step k, shape (1,)."""
+        """u_k for the observation of step k, shape (1,); :class:`ControllerFailed` if the
+        controller fails."""
         y, current, ref, _ = self.env.measurement
-        u = self._step(self._k * self.dt, ref, y)
+        t_s = self._k * self.dt
+        try:
+            u = real_command(self._step(t_s, ref, y))
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except NotACommand as error:
+            raise ControllerFailed(f"controller {self.label!r}: its step at t = {t_s:.3f} s {error}") from None
+        except BaseException as error:
+            raise ControllerFailed(
+                f"controller {self.label!r}: its step at t = {t_s:.3f} s failed ({where(error)})"
+            ) from error
         self._k += 1
         if self.current_loop is not None:
             u = self.current_loop.step(u, current)
