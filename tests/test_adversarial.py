@@ -575,3 +575,23 @@ def test_the_environments_controller_policy_names_a_failing_controller(how, says
     with pytest.raises(ControllerFailed, match=rf"^controller '.*_Fails.*': {re.escape(says)}"):
         policy.reset(observation)
         policy(observation)
+
+
+@pytest.mark.parametrize(
+    "address, says",
+    [
+        ("not an address::", "invalid address"),
+        ("foo://x", "unknown address scheme"),
+        pytest.param("tcp://127.0.0.1:1", "Timed out", marks=pytest.mark.slow),
+    ],
+)
+def test_sweep_on_a_dask_address_that_leads_nowhere_is_one_line(tmp_path, address, says, monkeypatch):
+    pytest.importorskip("distributed")
+    from maglev.sweep import command
+    from tests.support.cli import in_process
+
+    monkeypatch.setattr(command, "DASK_CONNECT_S", 2)
+    args = ("sweep", "servo", "--grid", "seed=1", "--set", "duration_s=0.05", "--quiet", "--dask", address)
+    done = in_process(*args, "--out", "o", cwd=tmp_path)
+    assert done.returncode == 2 and done.stderr.startswith(f"maglev sweep: error: --dask {address!r}: "), done.stderr
+    assert says in done.stderr and len(done.stderr.strip().splitlines()) == 1 and list(tmp_path.iterdir()) == []

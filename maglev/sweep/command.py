@@ -54,15 +54,18 @@ def execute(request: SweepRequest, write: bool = True) -> SweepOutcome:
     output = OutputDir.claim(
         "sweep", request.out_dir, scenario=planned.scenario.name, force=request.force, per_file=True
     )
+    executor = _executor(request)  # a scheduler that cannot be reached is refused before the directory is made
     with output as path:
         directory = SweepDirectory(path)
         directory.start(planned.plan)
-        outcome = _run(planned, directory, {}, set())
+        outcome = _run(planned, directory, {}, set(), executor)
     outcome.path = output.path
     return outcome
 
 
-def _run(planned: PlannedSweep, directory: SweepDirectory | None, kept: dict, skip: set[int]) -> SweepOutcome:
+def _run(
+    planned: PlannedSweep, directory: SweepDirectory | None, kept: dict, skip: set[int], executor: tuple | None = None
+) -> SweepOutcome:
     request = planned.request
     finished = dict(kept.items())
     saved_at = [time.monotonic()]
@@ -79,16 +82,16 @@ def _run(planned: PlannedSweep, directory: SweepDirectory | None, kept: dict, sk
             directory.write_tables(all_rows())
             saved_at[0] = time.monotonic()
 
-    executor, client = _executor(request)
+    pool, client = executor or _executor(request)
     stats: dict = {}
     outcome = SweepOutcome(planned, [], stats, len(skip), directory.path if directory else None)
     try:
-        with signals_end_the_run(), executor:
+        with signals_end_the_run(), pool:
             run_sweep(
                 planned.scenario.name,
                 request.settings,
                 planned.points,
-                executor,
+                pool,
                 request.sweep_seed,
                 progress=request.progress,
                 on_point=on_point,
@@ -112,10 +115,19 @@ def _run(planned: PlannedSweep, directory: SweepDirectory | None, kept: dict, sk
     return outcome
 
 
+#: how long a sweep waits to reach a Dask scheduler [s] (dask's own default is 30 s)
+DASK_CONNECT_S = 10
+
+
 def _executor(request: SweepRequest):
     """``make_executor``, an unreachable or malformed ``dask`` address one line naming it."""
     try:
-        return make_executor(request.workers, request.dask)
+        if request.dask is None:
+            return make_executor(request.workers, None)
+        import dask
+
+        with dask.config.set({"distributed.comm.timeouts.connect": f"{DASK_CONNECT_S}s"}):
+            return make_executor(request.workers, request.dask)
     except (OSError, TimeoutError, ValueError, TypeError) as error:
         if request.dask is None or isinstance(error, ConfigError):
             raise
