@@ -441,7 +441,12 @@ DAMAGE = {
     "an empty list": ("points/000001.json", "[]", "must hold a list of the point's rows, found none"),
     "rows that are not tables": ("points/000001.json", "[[1, 2]]", "must hold rows that are tables, found a list"),
     "a row without an index": ("points/000001.json", '[{"status": "ok"}]', "holds a row of point None, not of point 1"),
-    "a row without a status": ("points/000001.json", '[{"index": 1}]', "holds a row without a status"),
+    "a row without a status": ("points/000001.json", '[{"index": 1}]', "holds a row without a run's status"),
+    "a row of no run's status": (
+        "points/000001.json",
+        '[{"index": 1, "status": "fine"}]',
+        "holds a row without a run's status (found 'fine')",
+    ),
     "a row of another point": (
         "points/000001.json",
         '[{"index": 1, "delay_ms": 5.0, "status": "ok"}]',

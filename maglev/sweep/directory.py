@@ -15,8 +15,11 @@ from typing import Any
 
 from maglev.outputs import write_json_atomic, write_rows
 from maglev.sim.errors import ConfigError
+from maglev.sim.status import RunStatus
 from maglev.sweep.plan import SweepPlan
 
+#: what a row's ``status`` may be: a run's (``sim.status.RunStatus``)
+STATUSES = frozenset(status.value for status in RunStatus)
 #: sweep.json's entries and the JSON types they hold
 PLAN_FIELDS: dict[str, type] = {"scenario": str, "base": dict, "points": list, "sweep_seed": int}
 
@@ -104,9 +107,9 @@ class SweepDirectory:
                 raise self._error(name, f"must hold rows that are tables, found {_kind(row)}")
             if row.get("index") != index or isinstance(row.get("index"), bool):
                 raise self._error(name, f"holds a row of point {row.get('index')!r}, not of point {index}")
-            if not isinstance(row.get("status"), str):
-                raise self._error(name, f"holds a row without a status (found {row.get('status')!r})")
-            if plan is None or row["status"] == "error":  # a failed point is run again, whatever it holds
+            if row.get("status") not in STATUSES:
+                raise self._error(name, f"holds a row without a run's status (found {row.get('status')!r})")
+            if plan is None or row["status"] == RunStatus.ERROR:  # a failed point is run again, whatever it holds
                 continue
             for key, value in plan.points[index].items():
                 if row.get(key) != value:
@@ -127,6 +130,6 @@ def resume_plan(directory: SweepDirectory, plan: SweepPlan) -> tuple[dict[int, l
     kept = {
         index: rows
         for index, rows in directory.finished(plan).items()
-        if not any(row.get("status") == "error" for row in rows)
+        if not any(row.get("status") == RunStatus.ERROR for row in rows)
     }
     return kept, set(kept)
