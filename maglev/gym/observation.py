@@ -33,10 +33,13 @@ units, unscaled: one frame, not a state (a memoryless law on it is barely stable
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
-OBSERVATION_KINDS = ("history", "legacy")
+#: what an observation is made of, as a type and as the tuple its check names
+ObservationKind = Literal["history", "legacy"]
+OBSERVATION_KINDS: tuple[ObservationKind, ...] = get_args(ObservationKind)
 #: E: the tracking error (and preview) scale [m]
 ERROR_SCALE_M = 2e-3
 #: V: the velocity scale [m/s]
@@ -62,7 +65,7 @@ class Observation:
     privileged : add the true gap velocity (history; benchmarking only: no rig measures it).
     """
 
-    kind: str = "history"
+    kind: ObservationKind = "history"
     frames: int = 4
     pending_commands: bool = True
     preview_samples: int = 0
@@ -91,7 +94,7 @@ class Observation:
         if isinstance(value, dict):
             return cls(**value)
         if value in OBSERVATION_KINDS:
-            return cls(kind=str(value))
+            return cls(kind=value)
         if value == "privileged":
             return cls(privileged=True)
         raise ValueError(

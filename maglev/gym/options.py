@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, Literal, get_args
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.observation import Observation
@@ -21,10 +21,15 @@ from maglev.twin.model import OVERRIDABLE
 from maglev.twin.plant import steps_per_period
 from maglev.twin.quantities import fraction_field, select
 
-TASKS = ("setpoint", "servo")
-ACTIONS = ("current", "voltage")
-ACTION_UNITS = ("normalized", "physical")
-INITIAL_STATES = ("levitating", "post")
+#: the choices, as types (a type checker reads them) and as the tuples the checks name
+Task = Literal["setpoint", "servo"]
+Action = Literal["current", "voltage"]
+ActionUnits = Literal["normalized", "physical"]
+InitialState = Literal["levitating", "post"]
+TASKS: tuple[Task, ...] = get_args(Task)
+ACTIONS: tuple[Action, ...] = get_args(Action)
+ACTION_UNITS: tuple[ActionUnits, ...] = get_args(ActionUnits)
+INITIAL_STATES: tuple[InitialState, ...] = get_args(InitialState)
 #: The longest episode [s] (``sim.config.MAX_DURATION_S``'s hour).
 MAX_EPISODE_S = 3600.0
 #: Eq. (37)'s pattern stays within its centre ± 1.5 mm (|sin a + 0.5·sin b| ≤ 1.5).
@@ -66,7 +71,7 @@ def _number(owner: str, name: str, value: Any, allowed: str, test) -> float:
     return float(value)
 
 
-def _choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> str:
+def _choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> Any:
     if value not in allowed:
         raise ValueError(f"{owner}.{name} = {value!r}: must be one of {', '.join(allowed)}")
     return value
@@ -192,13 +197,13 @@ class EnvOptions:
     render_width_px, render_height_px : the ``rgb_array`` frame's size.
     """
 
-    task: str = "setpoint"
-    action: str = "current"
-    action_units: str = "normalized"
+    task: Task = "setpoint"
+    action: Action = "current"
+    action_units: ActionUnits = "normalized"
     observation: Observation = field(default_factory=Observation)
     rate_hz: float = 1000.0
     episode_s: float = 2.0
-    initial: str = "levitating"
+    initial: InitialState = "levitating"
     setpoint_mm: tuple[float, float] = (7.0, 11.0)
     initial_offset_mm: float = 0.5
     initial_velocity_mm_s: float = 0.0
