@@ -1,11 +1,10 @@
 import json
-import subprocess
-import sys
 
 import pytest
 
 from maglev import twin
 from maglev.twin.linearize import linearize
+from tests.support.cli import in_process
 
 
 @pytest.fixture(scope="module")
@@ -28,12 +27,9 @@ def test_poles_at_9mm():
 
 
 def test_cli_json_has_the_documented_keys():
-    out = subprocess.run(
-        [sys.executable, "-m", "maglev", "linearize", "--gap-mm", "6", "--json"],
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout
+    done = in_process("linearize", "--gap-mm", "6", "--json")
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
     result = json.loads(out)
     keys = {"gap_mm", "equilibrium_current_A", "ball_poles_rad_s", "coil_pole_rad_s", "gain_m_per_A"}
     assert keys <= set(result) and keys <= set(result["analytic"])
@@ -42,7 +38,5 @@ def test_cli_json_has_the_documented_keys():
 
 
 def test_cli_rejects_a_gap_outside_the_travel():
-    proc = subprocess.run(
-        [sys.executable, "-m", "maglev", "linearize", "--gap-mm", "20"], capture_output=True, text=True
-    )
+    proc = in_process("linearize", "--gap-mm", "20")
     assert proc.returncode == 2 and "gap-mm" in proc.stderr

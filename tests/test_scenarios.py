@@ -286,7 +286,9 @@ def test_a_registered_scenario_runs_by_name_in_process_and_in_sweep_workers(user
     ],
 )
 def test_a_bad_scenario_name_is_one_line_naming_it(user_package, name, says):
-    proc = _maglev("run", name, cwd=user_package)
+    from tests.support.cli import in_process
+
+    proc = in_process("run", name, cwd=user_package)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and f"scenario = {name!r}" in proc.stderr and says in proc.stderr
 
