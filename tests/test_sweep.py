@@ -67,6 +67,7 @@ def test_sweep_of_8_gives_identical_rows_with_any_workers_and_batch(serial_rows,
     assert len({r["seed"] for r in serial_rows}) == 8  # every run has its own seed
 
 
+@pytest.mark.slow  # a local Dask cluster of two processes starts in seconds to tens of seconds: run apart
 def test_the_same_sweep_batched_on_a_dask_local_cluster(serial_rows):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
@@ -407,14 +408,8 @@ def test_a_sweep_above_the_limit_is_refused_before_any_point_is_made():
     ],
     ids=["monte-carlo", "grid"],
 )
-def test_a_million_point_sweep_is_one_line_and_exit_2(tmp_path, options):
-    proc = subprocess.run(
-        [sys.executable, "-m", "maglev", "sweep", "servo", *options, "--quiet", "--out", "s"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+def test_a_million_point_sweep_is_one_line_and_exit_2(tmp_path, maglev_cli, options):
+    proc = maglev_cli.here("sweep", "servo", *options, "--quiet", "--out", "s", cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     assert "1000000 points" in line and f"more than the {MAX_POINTS}" in line
@@ -492,13 +487,12 @@ def test_an_undamaged_directory_resumes_and_a_failed_point_runs_again(tmp_path):
     assert skip == {0, 1} and kept[1][0]["delay_ms"] == 1.0
 
 
-def test_resuming_a_damaged_sweep_from_the_command_line_is_one_line_and_exit_2(tmp_path):
-    argv = [sys.executable, "-m", "maglev", "sweep", "servo", "--grid", "delay_ms=0,1", "--duration", "2"]
-    argv += ["--workers", "1", "--quiet"]
-    made = subprocess.run([*argv, "--out", "s"], cwd=tmp_path, capture_output=True, text=True)
+def test_resuming_a_damaged_sweep_from_the_command_line_is_one_line_and_exit_2(tmp_path, maglev_cli):
+    argv = ["sweep", "servo", "--grid", "delay_ms=0,1", "--duration", "2", "--workers", "1", "--quiet"]
+    made = maglev_cli.here(*argv, "--out", "s", cwd=tmp_path)
     assert made.returncode == 0, made.stderr
     (tmp_path / "s" / "points" / "000001.json").write_text("")
-    again = subprocess.run([*argv, "--resume", "s"], cwd=tmp_path, capture_output=True, text=True)
+    again = maglev_cli.here(*argv, "--resume", "s", cwd=tmp_path)
     assert again.returncode == 2 and "Traceback" not in again.stderr
     (line,) = again.stderr.strip().splitlines()
     assert "points/000001.json is empty" in line

@@ -1,5 +1,5 @@
 """``maglev run``: one scenario, its runs side by side; trace.csv, metrics.json and figure.png per
-run, written all or nothing into a fresh ``runs/<scenario>/<UTC time>/`` or ``--out``."""
+run, written all or nothing into a fresh ``runs/run/<scenario>/<UTC time>/`` or ``--out``."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ HELP = "run a scenario; writes trace.csv, metrics.json, figure.png"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario name (see `maglev list`)")
     add_run_options(parser)
-    parser.add_argument("--out", help="output directory (default: a fresh runs/<scenario>/<time>/)")
+    parser.add_argument("--out", help="output directory (default: a fresh runs/run/<scenario>/<time>/)")
     parser.add_argument("--strict", action="store_true", help="exit 1 if any run lost the ball")
     parser.add_argument("--against", metavar="NAMES", help="also run these controllers (comma-separated), side by side")
 

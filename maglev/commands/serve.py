@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="wait this long for a controller, and for a valid reply before it counts as lost [s]",
     )
-    parser.add_argument("--out", help="output directory (default: a fresh runs/serve-<scenario>/<time>/)")
+    parser.add_argument("--out", help="output directory (default: a fresh runs/serve/<scenario>/<time>/)")
     parser.add_argument("--strict", action="store_true", help="exit 1 if the run's status is not ok")
 
 

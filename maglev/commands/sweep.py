@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "runs batched where a task has at least 16 of them, else a point a task)",
     )
     parser.add_argument("--sweep-seed", default="0", metavar="N", help="seed the per-run seeds derive from (≥ 0)")
-    parser.add_argument("--out", help="output directory (default: a fresh runs/sweep-<scenario>/<time>/)")
+    parser.add_argument("--out", help="output directory (default: a fresh runs/sweep/<scenario>/<time>/)")
     parser.add_argument(
         "--resume",
         metavar="DIR",

@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="127.0.0.1",
         help="the address the viewer listens on (default loopback; another one with a warning)",
     )
-    parser.add_argument("--out", help="where the run's results go (default: a fresh runs/view-<scenario>/<time>/)")
+    parser.add_argument("--out", help="where the run's results go (default: a fresh runs/view/<scenario>/<time>/)")
 
 
 def check_replay(path: Path) -> None:
