@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
-from maglev.request import FieldError, checked_field
+from maglev.request import AnalyzeRequest, FieldError, RunRequest
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -222,12 +222,16 @@ def run(
         raise FieldError("against", f"must be a list of controllers, e.g. against=[{against!r}]", against)
     if not isinstance(against, Iterable):
         raise FieldError("against", "must be a list of controllers", against)
-    overrides = settings(controller, controller_params, **values)
-    refs = [controllers.as_ref(name) for name in against]
-    if out_dir is None:
-        return typed(run_scenario(scenarios.get(scenario), overrides, progress=progress, against=refs))
-    outcome, path = run_scenario_to(scenario, overrides, out_dir, force=force, progress=progress, against=refs)
-    return typed(outcome, path)
+    request = RunRequest.of(
+        scenario=scenario,
+        settings=settings(controller, controller_params, **values),
+        against=[controllers.as_ref(name) for name in against],  # objects kept by identity, as refs
+        write=out_dir is not None,
+        out_dir=out_dir,
+        force=force,
+        progress=progress,
+    )
+    return typed(*execute_run(request))
 
 
 def scenario_result(
@@ -242,20 +246,16 @@ def scenario_result(
     return run(scenario, controller, against=against, controller_params=controller_params, **values)
 
 
-def run_scenario_to(
-    name: str,
-    overrides: Mapping[str, Any],
-    out: Path | str | None,
-    force: bool = False,
-    progress: bool = True,
-    against: Sequence[str] = (),
-) -> tuple[ScenarioResult, Path]:
-    """Run scenario ``name`` and write every run into ``out`` (default: a fresh
-    ``runs/run/<scenario>/<UTC time>/``), all or nothing; an ``out`` that is not empty needs
-    ``force``."""
-    scenario = scenarios.get(name)
-    configs = scenario.configs(overrides, against)  # every setting checked before a directory is made
-    output = OutputDir.claim("run", out, scenario=scenario.name, force=force)
+def execute_run(request: RunRequest) -> tuple[ScenarioResult, Path | None]:
+    """``maglev run``'s one path, the command's and :func:`run`'s: every run of the request's
+    scenario, and (``write``) every run written into ``out_dir`` (default: a fresh
+    ``runs/run/<scenario>/<UTC time>/``), all or nothing; an ``out_dir`` that is not empty
+    needs ``force``.  Every setting is checked before a directory is made."""
+    scenario = scenarios.get(request.scenario)
+    configs = scenario.configs(request.settings, request.against)
+    if not request.write:
+        return run_scenario(scenario, request.settings, progress=request.progress, against=request.against), None
+    output = OutputDir.claim("run", request.out_dir, scenario=scenario.name, force=request.force)
     single = len(configs) == 1
     try:
         with output as staging:
@@ -265,12 +265,31 @@ def run_scenario_to(
                     scenario, variant, result, metrics, staging if single else staging / variant.slug, single
                 )
 
-            outcome = run_scenario(scenario, overrides, progress=progress, on_run=write, against=against)
+            outcome = run_scenario(
+                scenario, request.settings, progress=request.progress, on_run=write, against=request.against
+            )
             if not single:
                 write_scenario_summary(outcome, staging)
     except KeyboardInterrupt:
         raise KeyboardInterrupt("nothing was written") from None
     return outcome, output.path
+
+
+def run_scenario_to(
+    name: str,
+    overrides: Mapping[str, Any],
+    out: Path | str | None,
+    force: bool = False,
+    progress: bool = True,
+    against: Sequence[str] = (),
+) -> tuple[ScenarioResult, Path]:
+    """:func:`execute_run` of these, written (the tests' shorthand)."""
+    request = RunRequest.of(
+        scenario=name, settings=dict(overrides), against=list(against), out_dir=out, force=force, progress=progress
+    )
+    outcome, path = execute_run(request)
+    assert path is not None  # written: a request's write is true by default
+    return outcome, path
 
 
 # ---- analyze -------------------------------------------------------------------------------
@@ -298,33 +317,31 @@ def analyze(
     at the plant input, the sensitivities and eq. (17)'s H∞ cost; ``retune`` (EIMC only) adds
     the most stable K2 and λ.  With ``out_dir`` writes analysis.json, bode.png and
     sensitivity.png there."""
-    return analyze_to(
-        settings(controller, controller_params, **values), gap_mm, retune, out_dir, force, write=out_dir is not None
+    request = AnalyzeRequest.of(
+        settings=settings(controller, controller_params, **values),
+        gap_mm=gap_mm,
+        retune=retune,
+        write=out_dir is not None,
+        out_dir=out_dir,
+        force=force,
     )
+    return execute_analyze(request)
 
 
-def analyze_to(
-    overrides: Mapping[str, Any],
-    gap_mm: float | str | None = None,
-    retune: bool = False,
-    out: Path | str | None = None,
-    force: bool = False,
-    write: bool = True,
-) -> AnalysisResult:
-    """:func:`analyze` from overrides; ``write``: into ``out`` (default a fresh ``runs/analyze/<time>/``)."""
+def execute_analyze(request: AnalyzeRequest) -> AnalysisResult:
+    """``maglev analyze``'s one path, the command's and :func:`analyze`'s."""
     from maglev.scenarios.eimc_tuning import most_stable_eimc
     from maglev.sim.analysis import analyze as analyze_loop
     from maglev.sim.analysis import format_analysis
-    from maglev.sim.fields import GapMM
 
-    config = RunConfig().with_overrides(overrides)
-    gap = None if gap_mm is None else checked_field(GapMM, gap_mm, "gap_mm")
-    if retune and config.controller != "eimc":
+    config = RunConfig().with_overrides(request.settings)
+    if request.retune and config.controller != "eimc":
         raise FieldError("retune", "re-tunes the EIMC's K2 and λ: use it with the eimc controller")
-    output = OutputDir.claim("analyze", out, force=force) if write else None
+    output = OutputDir.claim("analyze", request.out_dir, force=request.force) if request.write else None
+    gap = request.gap_mm
     result = analyze_loop(config, gap)
     summary = result.summary() | {"config": config.as_dict()}
-    if retune:
+    if request.retune:
         summary["retuned"] = most_stable_eimc(config, gap)
     text = format_analysis(result, config, summary.get("retuned"))
     if output is None:

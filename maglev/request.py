@@ -22,10 +22,12 @@ validator raising :class:`FieldError`), its text parsed in the command module, i
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Annotated, Any, ClassVar, Self
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
 
 from maglev.sim.errors import ConfigError
 
@@ -112,6 +114,62 @@ class Request(BaseModel):
             return cls.model_validate(fields)
         except ValidationError as errors:
             raise field_error(errors) from None
+
+
+def _path(value: Any) -> Any:
+    if value is not None and (isinstance(value, (bytes, bytearray)) or not isinstance(value, (str, os.PathLike))):
+        raise FieldError("out_dir", "must be a path (text or a pathlib.Path)", value)
+    return value
+
+
+#: an output directory a user names (text or a path), or None for the command's default
+OutDir = Annotated[Path | None, BeforeValidator(_path)]
+
+
+class RunRequest(Request):
+    """``maglev run`` / ``maglev.run``: the scenario, its run settings (``RunConfig``'s, checked
+    by it), the controllers run beside it (``against``: names, ``module:attr`` or the refs of
+    registered objects), and where the runs go (``write``: into ``out_dir``, or by default a
+    fresh ``runs/run/<scenario>/<time>/``)."""
+
+    command = "run"
+
+    scenario: str
+    settings: dict[str, Any] = {}
+    against: list[str] = []
+    write: bool = True
+    out_dir: OutDir = None
+    force: bool = False
+    progress: bool = True
+
+    @field_validator("against", mode="before")
+    @classmethod
+    def _against(cls, against: Any) -> Any:
+        if isinstance(against, (str, bytes)):
+            raise FieldError("against", f"must be a list of controllers, e.g. [{against!r}]", against)
+        return against
+
+
+class AnalyzeRequest(Request):
+    """``maglev analyze`` / ``maglev.analyze``: the loop of ``settings``' controller linearised at
+    ``gap_mm`` (None: the set-point); ``retune`` (EIMC only) adds the most stable K2 and λ;
+    ``write``: analysis.json and the figures into ``out_dir`` (default a fresh ``runs/analyze/<time>/``)."""
+
+    command = "analyze"
+
+    settings: dict[str, Any] = {}
+    gap_mm: float | None = None
+    retune: bool = False
+    write: bool = True
+    out_dir: OutDir = None
+    force: bool = False
+
+    @field_validator("gap_mm", mode="before")
+    @classmethod
+    def _gap(cls, gap_mm: Any) -> Any:
+        from maglev.sim.fields import GapMM
+
+        return None if gap_mm is None else checked_field(GapMM, gap_mm, "gap_mm")
 
 
 def field_error(errors: ValidationError) -> FieldError:

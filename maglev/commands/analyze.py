@@ -24,10 +24,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def main(args: argparse.Namespace) -> int:
-    from maglev.api import analyze_to
+def request(args: argparse.Namespace):
+    """The options' text parsed into an :class:`~maglev.request.AnalyzeRequest` (checked there)."""
+    from maglev.request import AnalyzeRequest
 
-    result = analyze_to(run_overrides(args), args.gap_mm, args.retune, args.out, args.force)
+    return AnalyzeRequest.of(
+        settings=run_overrides(args), gap_mm=args.gap_mm, retune=args.retune, out_dir=args.out, force=args.force
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.api import execute_analyze
+
+    result = execute_analyze(request(args))
     if args.json:
         print_json(result.summary)
     else:

@@ -19,15 +19,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--against", metavar="NAMES", help="also run these controllers (comma-separated), side by side")
 
 
+def request(args: argparse.Namespace):
+    """The options' text parsed into a :class:`~maglev.request.RunRequest` (checked there)."""
+    from maglev.request import RunRequest
+
+    return RunRequest.of(
+        scenario=args.scenario,
+        settings=run_overrides(args),
+        against=[name.strip() for name in (args.against or "").split(",") if name.strip()],
+        out_dir=args.out,
+        force=args.force,
+        progress=not args.quiet,
+    )
+
+
 def main(args: argparse.Namespace) -> int:
-    from maglev.api import run_scenario_to
+    from maglev.api import execute_run
     from maglev.processes import signals_end_the_run
 
-    against = [name.strip() for name in (args.against or "").split(",") if name.strip()]
     with signals_end_the_run():  # SIGTERM and SIGHUP too remove the unfinished output
-        outcome, out = run_scenario_to(
-            args.scenario, run_overrides(args), args.out, force=args.force, progress=not args.quiet, against=against
-        )
+        outcome, out = execute_run(request(args))
     print(outcome.scenario.title)
     print(outcome.table())
     if outcome.combined:
