@@ -45,7 +45,18 @@ def test_run_with_options_writes_outputs_and_prints_a_table(tmp_path):
 
 def test_python_m_maglev_runs_a_scenario(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "maglev", "run", "imc-unstable", "--out", str(tmp_path / "i"), "--quiet"],
+        [
+            sys.executable,
+            "-m",
+            "maglev",
+            "run",
+            "imc-unstable",
+            "--out",
+            str(tmp_path / "i"),
+            "--quiet",
+            "--duration",
+            "1.5",
+        ],
         capture_output=True,
         text=True,
     )

@@ -13,7 +13,14 @@ from maglev.sim.config import RunConfig
 sys.path.insert(0, str(Path(__file__).parent))
 
 
-@pytest.mark.parametrize("name, delay_ms", [("piv", 0.0), ("lqr", 0.0), ("eimc", 4.0)])
+@pytest.mark.parametrize(
+    "name, delay_ms",
+    [
+        ("eimc", 4.0),  # the hardest: the EIMC's own delay model against an added delay
+        pytest.param("piv", 0.0, marks=pytest.mark.slow),  # each identification steps 2 × 2¹⁵ samples
+        pytest.param("lqr", 0.0, marks=pytest.mark.slow),
+    ],
+)
 def test_identified_margins_match_the_linear_model(name, delay_ms):
     exact = analyze(RunConfig(controller=name, delay_ms=delay_ms))
     found = analyze(RunConfig(controller=f"controllers_for_tests:opaque_{name}", delay_ms=delay_ms))

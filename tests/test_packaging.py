@@ -30,6 +30,7 @@ def wheel(tmp_path_factory) -> Path:
     return built
 
 
+@pytest.mark.slow  # builds the wheel (the C plugin compiled): run apart
 def test_the_wheel_holds_maglev_and_its_metadata_only(wheel):
     with zipfile.ZipFile(wheel) as archive:
         top = {name.split("/")[0] for name in archive.namelist()}
@@ -53,6 +54,7 @@ def _package_files(folder: Path, prefix: str):
             yield Path(prefix) / path.name
 
 
+@pytest.mark.slow
 def test_a_users_controllers_and_scenarios_packages_live_beside_it(wheel, tmp_path):
     site = tmp_path / "site"
     subprocess.run(
