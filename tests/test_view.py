@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.cli import in_process
+
 meshcat = pytest.importorskip("meshcat")
 
 from maglev.sim.config import RunConfig  # noqa: E402
@@ -205,25 +207,7 @@ def test_a_lost_ball_is_shown_up_to_the_loss(tmp_path):
 def test_live_view_is_paced_to_real_time(tmp_path):
     """--live draws while simulating, never ahead of the wall clock: 1 s simulated takes ≥ 1 s."""
     out = tmp_path / "live"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "maglev",
-            "view",
-            "servo",
-            "--live",
-            "--duration",
-            "1",
-            "--no-wait",
-            "--out",
-            str(out),
-            "--quiet",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    proc = in_process("view", "servo", "--live", "--duration", "1", "--no-wait", "--out", out, "--quiet")
     assert proc.returncode == 0, proc.stderr
     import json
 
@@ -335,33 +319,9 @@ def test_the_viewer_listens_on_loopback_only_and_dies_with_its_parent(tmp_path, 
 
 
 def test_a_file_export_ends_the_command_and_a_run_directory_replays(tmp_path):
-    made = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "maglev",
-            "run",
-            "servo",
-            "--controller",
-            "piv",
-            "--duration",
-            "1",
-            "--quiet",
-            "--out",
-            "r",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-    )
+    made = in_process("run", "servo", "--controller", "piv", "--duration", "1", "--quiet", "--out", "r", cwd=tmp_path)
     assert made.returncode == 0, made.stderr
-    replay = subprocess.run(
-        [sys.executable, "-m", "maglev", "view", "r", "--html", "replay.html"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )  # no --no-wait: it must end by itself
+    replay = in_process("view", "r", "--html", "replay.html", cwd=tmp_path)  # no --no-wait: it must end by itself
     assert replay.returncode == 0, replay.stderr
     html = (tmp_path / "replay.html").read_text()
     assert "PIV" in html and "maglev-chart" in html
