@@ -1,10 +1,14 @@
 """Every file the application writes, where it goes, and reading a run back.
 
-Where: a command's outputs go into one directory, ``--out DIR`` or by default a fresh
-``runs/<command>/<UTC time>/`` with ``runs/<command>/latest`` pointing at the newest; a
-non-empty ``--out`` needs ``--force``; a file, a path under a file or a missing parent is a
-one-line ConfigError.  :class:`OutputDir` stages the whole directory and renames it into place
-at the end, so a failed or interrupted command leaves nothing.
+Where (the one output policy, :class:`OutputDir`, for every command): a command's outputs go
+into one directory, ``--out DIR`` (``out_dir=`` in Python) or by default a fresh
+``runs/<command>/<scenario>/<UTC time>/`` (:func:`default_dir`, the names slugged), with a
+``latest`` link beside the newest.  A non-empty ``--out`` needs ``--force``; a file, a path
+under a file, a missing parent or a link that leads nowhere is one FieldError before any work.
+The directory is staged and renamed into place at the end by one ``rename`` that refuses a
+filled target, so a failed or interrupted command leaves nothing and two never merge; a
+command whose files must survive a kill (a sweep) claims it at the start and writes file by
+file (``per_file=True``).
 
 Every file is written to a temporary name beside it, then renamed, so an interrupted run
 leaves either the complete file or none (os.replace is atomic on POSIX within one file

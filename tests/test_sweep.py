@@ -459,10 +459,20 @@ DAMAGE = {
         '{"scenario": "servo", "base": {}, "sweep_seed": 0}',
         "has no 'points'",
     ),
+    "sweep.json's seed as text": (
+        "sweep.json",
+        '{"scenario": "servo", "base": {}, "points": [], "sweep_seed": "0"}',
+        "'sweep_seed' must be a whole number ≥ 0, found text",
+    ),
+    "sweep.json's points holding a number": (
+        "sweep.json",
+        '{"scenario": "servo", "base": {}, "points": [{}, 3], "sweep_seed": 0}',
+        "'points' must be a list of tables, found a number among them",
+    ),
     "sweep.json's points of another type": (
         "sweep.json",
         '{"scenario": "servo", "base": {}, "points": 3, "sweep_seed": 0}',
-        "'points' must be a list, found a number",
+        "'points' must be a list of tables, found a number",
     ),
 }
 

@@ -2,7 +2,8 @@
 
 ``sweep.json`` holds the plan; ``points/<index>.json`` each finished point's rows, written
 atomically as the point finishes (a kill loses only the points in flight); ``sweep.csv`` and
-``sweep.parquet`` every finished row.  A resume reads them back and trusts nothing it reads:
+``sweep.parquet`` every finished row.  A resume reads them back and trusts nothing it reads
+(``sweep.json`` checked by a pydantic model, :class:`PlanFile`):
 a file that is not what this module writes (empty, not JSON, rows of another shape or another
 point, an index outside the plan) is a one-line ConfigError naming the file and what is wrong.
 """
@@ -11,7 +12,9 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from maglev.outputs import write_json_atomic, write_rows
 from maglev.sim.errors import ConfigError
@@ -20,8 +23,21 @@ from maglev.sweep.plan import SweepPlan
 
 #: what a row's ``status`` may be: a run's (``sim.status.RunStatus``)
 STATUSES = frozenset(status.value for status in RunStatus)
-#: sweep.json's entries and the JSON types they hold
-PLAN_FIELDS: dict[str, type] = {"scenario": str, "base": dict, "points": list, "sweep_seed": int}
+
+
+class PlanFile(BaseModel):
+    """sweep.json as :meth:`SweepPlan.as_json` writes it: its entries and the JSON types they hold."""
+
+    model_config = ConfigDict(strict=True)
+
+    scenario: str
+    base: dict[str, Any]
+    points: list[dict[str, Any]]
+    sweep_seed: Annotated[int, Field(ge=0)]
+
+
+#: what each of sweep.json's entries must be, in words
+PLAN_KINDS = {"scenario": "text", "base": "a table", "points": "a list of tables", "sweep_seed": "a whole number ≥ 0"}
 
 
 def _kind(value: Any) -> str:
@@ -63,17 +79,20 @@ class SweepDirectory:
             raise ConfigError(f"--resume {str(self.path)!r}: not a sweep directory (it has no sweep.json)")
         data = self._json(self.path / "sweep.json")
         if not isinstance(data, dict):
-            raise self._error("sweep.json", f"must be a table of {', '.join(PLAN_FIELDS)}, found {_kind(data)}")
-        for name, kind in PLAN_FIELDS.items():
-            if name not in data:
-                raise self._error("sweep.json", f"has no {name!r}")
-            value = data[name]
-            if not isinstance(value, kind) or isinstance(value, bool):
-                raise self._error("sweep.json", f"{name!r} must be {_kind(kind())}, found {_kind(value)}")
-        bad = next((point for point in data["points"] if not isinstance(point, dict)), None)
-        if bad is not None:
-            raise self._error("sweep.json", f"'points' must be a list of tables, found {_kind(bad)} among them")
-        return SweepPlan(data["scenario"], data["base"], data["points"], data["sweep_seed"])
+            raise self._error(
+                "sweep.json", f"must be a table of {', '.join(PlanFile.model_fields)}, found {_kind(data)}"
+            )
+        try:
+            plan = PlanFile.model_validate(data)
+        except ValidationError as errors:
+            first = errors.errors()[0]
+            name, *inner = first["loc"]
+            if first["type"] == "missing":
+                raise self._error("sweep.json", f"has no {name!r}") from None
+            among = " among them" if inner else ""
+            found = _kind(first["input"])
+            raise self._error("sweep.json", f"{name!r} must be {PLAN_KINDS[str(name)]}, found {found}{among}") from None
+        return SweepPlan(plan.scenario, plan.base, plan.points, plan.sweep_seed)
 
     def save(self, index: int, rows: list[dict]) -> None:
         write_json_atomic(self.path / "points" / f"{index:06d}.json", rows)
