@@ -28,5 +28,6 @@ def test_the_python_api_section_names_what_maglev_exports():
     text = (ROOT / "README.md").read_text()
     section = text[text.index("## Python API") :]
     section = section[: section.index("\n## ", 1)]
-    named = set(re.findall(r"\bmaglev\.([A-Za-z_]+)\b", section)) - {"api", "sweep", "calibrate", "__version__"}
+    packages = {"api", "sweep", "calibrate", "scenarios"}  # subpackages the section names as such
+    named = set(re.findall(r"\bmaglev\.([A-Za-z_]+)\b", section)) - packages - {"__version__"}
     assert named and named <= set(maglev.__all__), named - set(maglev.__all__)
