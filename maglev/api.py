@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
-from maglev.request import AnalyzeRequest, FieldError, RunRequest
+from maglev.request import AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -383,58 +383,30 @@ def design(
     """The gains ``which`` (eimc, piv, lqr, current, or any controller with ``describe()``)
     designs at ``rate_hz``; ``params`` (``lambda_s=0.17``) and ``controller_params`` are the
     controller's own parameters, as text or values."""
+    if controller_params is not None and not isinstance(controller_params, Mapping):
+        raise FieldError("controller_params", "must be a mapping of the controller's parameters", controller_params)
+    return execute_design(
+        DesignRequest.of(which=which, rate_hz=rate_hz, params={**(controller_params or {}), **params})
+    )
+
+
+def execute_design(request: DesignRequest) -> Design:
+    """``maglev design``'s one path, the command's and :func:`design`'s."""
     from maglev.sim.build import build_controller, design_plant
 
-    plant = design_plant(checked_rate(rate_hz, "rate_hz"))
+    plant, which = design_plant(request.rate_hz), request.which
     if which == "current":
-        if params or controller_params:
-            raise ConfigError(
-                f"design current: takes no parameters, not {', '.join({**params, **(controller_params or {})})}"
-            )
+        if request.params:
+            raise FieldError("params", "design current takes no parameters", sorted(request.params))
         gains, rows = plant.current_loop().design.describe()
     else:
-        overrides = {"controller": which} | {
-            f"controller.{k}": v for k, v in {**(controller_params or {}), **params}.items()
-        }
+        overrides = {"controller": which} | {f"controller.{k}": v for k, v in request.params.items()}
         config = RunConfig(rate_hz=plant.rate_hz).with_overrides(overrides)
         controller = build_controller(config, plant)
         if not hasattr(controller, "describe"):
             raise ConfigError(f"controller {which!r}: it describes no design (it has no describe())")
         gains, rows = controller.describe()
     return Design(which, plant.rate_hz, plant.dt, gains, tuple(rows))
-
-
-def checked_rate(value: float | str, name: str) -> float:
-    """A control rate [Hz] as the run configuration checks it (1000/n Hz), and fast enough to
-    design on: a ConfigError naming ``name``."""
-    from maglev.sim.fields import Positive, checked
-
-    rate = checked(Positive, value, name)
-    try:
-        rate = RunConfig().with_overrides({"rate_hz": rate}).rate_hz
-    except ConfigError as error:
-        raise ConfigError(str(error).replace("rate_hz", name, 1)) from None
-    minimum = min_design_rate_hz()
-    if rate < minimum:
-        raise ConfigError(
-            f"{name} = {rate:g}: must be ≥ {minimum:.3g} Hz to design on (at most one e-fold growth of the "
-            f"ball's unstable pole, {minimum:.3g} rad/s at {DESIGN_GAP_M * 1e3:g} mm, per sample)"
-        )
-    return rate
-
-
-#: the gap a design's rate bound is taken at [m]: the set-point of the paper's experiments
-DESIGN_GAP_M = 9e-3
-
-
-def min_design_rate_hz(gap_m: float = DESIGN_GAP_M) -> float:
-    """The slowest control rate a design is attempted at [Hz]: the gap error may grow at most
-    e-fold per sample, p·T ≤ 1 for the ball's unstable pole p (eq. 31 at ``gap_m``).  Slower,
-    the loop is all but open between samples and the designs' Riccati and pole-placement
-    numerics fail (e^{pT} per sample)."""
-    from maglev.sim.fields import nominal_params
-
-    return float(nominal_params().ball_pole_rad_s(gap_m))
 
 
 @dataclass(frozen=True)
@@ -453,17 +425,17 @@ class LinearizationResult:
 def linearize(*, gap_mm: float | str = 6.0, chain: bool = False, rate_hz: float | str = 1000.0) -> LinearizationResult:
     """The twin linearised by ``mjd_transitionFD`` at ``gap_mm`` (default 6 mm, eq. 32) against
     eq. (31)/(32); ``chain``: the current-command → gap model at ``rate_hz``."""
-    from maglev.sim.fields import GapMM, checked
+    return execute_linearize(LinearizeRequest.of(gap_mm=gap_mm, chain=chain, rate_hz=rate_hz))
 
-    gap = checked(GapMM, gap_mm, "gap_mm")
-    if not isinstance(chain, bool):
-        raise FieldError("chain", "must be True or False", chain)
-    if chain:
+
+def execute_linearize(request: LinearizeRequest) -> LinearizationResult:
+    """``maglev linearize``'s one path, the command's and :func:`linearize`'s."""
+    gap = request.gap_mm
+    if request.chain:
         from maglev.sim.build import design_plant, format_chain
 
-        rate = checked_rate(rate_hz, "rate_hz")
-        description = design_plant(rate).describe_chain(gap * 1e-3)
-        return LinearizationResult(gap, True, rate, description, format_chain(description))
+        description = design_plant(request.rate_hz).describe_chain(gap * 1e-3)
+        return LinearizationResult(gap, True, request.rate_hz, description, format_chain(description))
     from maglev.twin import Plant
     from maglev.twin.linearize import comparison, format_comparison
 

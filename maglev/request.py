@@ -27,7 +27,17 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Self
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+)
 
 from maglev.sim.errors import ConfigError
 
@@ -170,6 +180,60 @@ class AnalyzeRequest(Request):
         from maglev.sim.fields import GapMM
 
         return None if gap_mm is None else checked_field(GapMM, gap_mm, "gap_mm")
+
+
+def design_rate(value: Any, field: str) -> float:
+    """A control rate [Hz] to design at (``sim.build.design_rate_hz``), or a FieldError of ``field``."""
+    from maglev.sim.build import design_rate_hz
+    from maglev.sim.fields import Positive
+
+    rate = checked_field(Positive, value, field)
+    try:
+        return design_rate_hz(rate)
+    except ConfigError as error:  # the run configuration's own words: "rate_hz = 300.0: must be …"
+        raise FieldError(field, str(error).partition(": ")[2] or str(error), value) from None
+    except ValueError as error:
+        raise FieldError(field, str(error), value) from None
+
+
+class DesignRequest(Request):
+    """``maglev design`` / ``maglev.design``: the gains ``which`` (eimc, piv, lqr, current, or any
+    controller with ``describe()``) designs at ``rate_hz``, with its own ``params``."""
+
+    command = "design"
+
+    which: str = "eimc"
+    rate_hz: float = 1000.0
+    params: dict[str, Any] = {}
+
+    @field_validator("rate_hz", mode="before")
+    @classmethod
+    def _rate(cls, rate_hz: Any) -> float:
+        return design_rate(rate_hz, "rate_hz")
+
+
+class LinearizeRequest(Request):
+    """``maglev linearize`` / ``maglev.linearize``: the twin linearised at ``gap_mm``; ``chain``:
+    the current-command → gap model a controller drives, at ``rate_hz``."""
+
+    command = "linearize"
+
+    gap_mm: float = 6.0
+    chain: Annotated[bool, Strict()] = False
+    rate_hz: float = 1000.0
+
+    @field_validator("gap_mm", mode="before")
+    @classmethod
+    def _gap(cls, gap_mm: Any) -> float:
+        from maglev.sim.fields import GapMM
+
+        gap: float = checked_field(GapMM, gap_mm, "gap_mm")
+        return gap
+
+    @field_validator("rate_hz", mode="before")
+    @classmethod
+    def _rate(cls, rate_hz: Any, info: ValidationInfo) -> Any:
+        return design_rate(rate_hz, "rate_hz") if info.data.get("chain") else rate_hz
 
 
 def field_error(errors: ValidationError) -> FieldError:

@@ -61,3 +61,30 @@ def check_controller(controller: object, dt: float, name: str) -> None:
     period = getattr(controller, "dt", None)
     if not isinstance(period, (int, float)) or not abs(period - dt) <= 1e-12 * dt:  # NaN fails too
         raise ConfigError(f"controller {name!r}: its dt = {period!r} s must equal the control period {dt!r} s")
+
+
+#: the gap a design's rate bound is taken at [m]: the set-point of the paper's experiments
+RATE_BOUND_GAP_M = 9e-3
+
+
+def min_design_rate_hz(gap_m: float = RATE_BOUND_GAP_M) -> float:
+    """The slowest control rate a design is attempted at [Hz]: the gap error may grow at most
+    e-fold per sample, p·T ≤ 1 for the ball's unstable pole p (eq. 31 at ``gap_m``).  Slower,
+    the loop is all but open between samples and the designs' Riccati and pole-placement
+    numerics fail (e^{pT} per sample)."""
+    from maglev.sim.fields import nominal_params
+
+    return float(nominal_params().ball_pole_rad_s(gap_m))
+
+
+def design_rate_hz(rate_hz: float) -> float:
+    """A control rate [Hz] a run takes (1000/n Hz: ``RunConfig``'s check, a ConfigError) and fast
+    enough to design on (≥ :func:`min_design_rate_hz`: a ValueError saying what is allowed)."""
+    rate = RunConfig().with_overrides({"rate_hz": rate_hz}).rate_hz
+    minimum = min_design_rate_hz()
+    if rate < minimum:
+        raise ValueError(
+            f"must be ≥ {minimum:.3g} Hz to design on (at most one e-fold growth of the ball's unstable pole, "
+            f"{minimum:.3g} rad/s at {RATE_BOUND_GAP_M * 1e3:g} mm, per sample)"
+        )
+    return rate

@@ -394,6 +394,7 @@ def load_settings_file(path: str) -> dict[str, Any]:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:
         raise ConfigError(f"--config {path!r}: not UTF-8 text (byte {error.start}); save it as UTF-8 {kind}") from None
+
     def unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
         keys = [key for key, _ in pairs]
         twice = next((key for key in keys if keys.count(key) > 1), None)

@@ -521,7 +521,7 @@ def test_analyze_on_what_a_users_controller_hands_back_is_one_line(tmp_path, bod
         (lambda m: m.run("servo", out_dir=5, duration_s=0.01), "out_dir=5: must be a path"),
         (lambda m: m.run("servo", controller_params=5), "controller_params=5: must be a mapping"),
         (lambda m: m.run(123), "scenario=123: must be text"),
-        (lambda m: m.linearize(chain="yes"), "chain='yes': must be True or False"),
+        (lambda m: m.linearize(chain="yes"), "chain='yes': must be true or false"),
         (lambda m: m.sweep_scenario("servo", grid={5: [1]}), "grid=5: its keys must be setting names"),
         (lambda m: m.sweep_scenario(5), "scenario=5: must be text"),
         (lambda m: m.calibrate_recording(5), "recording=5: must be a path"),

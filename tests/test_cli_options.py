@@ -42,7 +42,7 @@ def test_bad_option_text_is_one_line_naming_it(tmp_path, args, names):
 
 def test_debug_shows_the_traceback_behind_the_one_line(tmp_path):
     proc = maglev("design", "eimc", "--rate", "abc", "--debug", cwd=tmp_path)
-    assert proc.returncode == 2 and "Traceback" in proc.stderr and "ConfigError" in proc.stderr
+    assert proc.returncode == 2 and "Traceback" in proc.stderr and "FieldError" in proc.stderr  # a ConfigError
     assert proc.stderr.strip().splitlines()[-1].startswith("maglev design: error: --rate")
 
 

@@ -23,12 +23,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
-def main(args: argparse.Namespace) -> int:
-    from maglev.api import checked_rate, design
+#: the fields whose option is not ``--`` and the field's name with ``-`` (``maglev.request``)
+OPTIONS = {"rate_hz": "--rate", "params": "--set"}
+
+
+def request(args: argparse.Namespace):
+    """The options' text parsed into a :class:`~maglev.request.DesignRequest` (checked there)."""
+    from maglev.request import DesignRequest
 
     params = {key: getattr(args, key) for key in ("lambda_s", "theta_ms", "k2_theta_ms") if getattr(args, key)}
     params |= {key.removeprefix("controller."): value for key, value in parse_pairs(args.set).items()}
-    result = design(args.which, rate_hz=checked_rate(args.rate, "--rate"), **params)
+    return DesignRequest.of(which=args.which, rate_hz=args.rate, params=params)
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.api import execute_design
+
+    result = execute_design(request(args))
     if args.json:
         print_json(result.as_dict())
         return 0

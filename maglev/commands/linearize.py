@@ -21,13 +21,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
-def main(args: argparse.Namespace) -> int:
-    from maglev.api import checked_rate, linearize
-    from maglev.sim.fields import GapMM, checked
+#: the fields whose option is not ``--`` and the field's name with ``-`` (``maglev.request``)
+OPTIONS = {"rate_hz": "--rate"}
 
-    gap_mm = checked(GapMM, args.gap_mm, "--gap-mm")
-    rate_hz = checked_rate(args.rate, "--rate") if args.chain else 1000.0
-    result = linearize(gap_mm=gap_mm, chain=args.chain, rate_hz=rate_hz)
+
+def request(args: argparse.Namespace):
+    """The options' text parsed into a :class:`~maglev.request.LinearizeRequest` (checked there)."""
+    from maglev.request import LinearizeRequest
+
+    return LinearizeRequest.of(gap_mm=args.gap_mm, chain=args.chain, rate_hz=args.rate)
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.api import execute_linearize
+
+    result = execute_linearize(request(args))
     if args.json:
         print_json(result.data)
     else:
