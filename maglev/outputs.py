@@ -19,6 +19,7 @@ column's name), ``metrics.json`` (its configuration, metrics and outcome) and ``
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import errno
 import io
@@ -443,6 +444,7 @@ class OutputDir:
         self.path, self.default, self.force, self.per_file = Path(path), default, force, per_file
         self.token = f"{os.getpid()}-{os.urandom(8).hex()}"
         self.staging = self.path.parent / f".maglev-{self.token[-16:]}"
+        self._merging = False  # --force into a directory that holds files (set on entry)
 
     @classmethod
     def claim(
@@ -476,8 +478,9 @@ class OutputDir:
         self.staging.parent.mkdir(parents=True, exist_ok=True)
         self.staging.mkdir()
         (self.staging / self.MARKER).write_text(self.token)
+        self._merging = self.force and self.path.is_dir() and any(self.path.iterdir())
         if self.per_file:
-            if self.force and self.path.is_dir() and any(self.path.iterdir()):
+            if self._merging:
                 os.replace(self.staging / self.MARKER, self.path / self.MARKER)  # --force: write among its files
                 self.staging.rmdir()
             else:
@@ -498,6 +501,9 @@ class OutputDir:
         if kind is not None:
             if not self.per_file:
                 shutil.rmtree(self.staging, ignore_errors=True)
+            elif ours and not self._merging:
+                with contextlib.suppress(OSError):  # claimed and left empty: as if never claimed
+                    self.path.rmdir()
             self._raise_if_unwritable(error)
             return
         if not ours:

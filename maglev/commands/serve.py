@@ -53,18 +53,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from maglev.outputs import OutputDir
+    from maglev.scenarios import registry
     from maglev.sil.server import serve_command
 
-    return serve_command(
-        args.scenario,
-        run_overrides(args),
-        host=args.host,
-        port=checked(PORT, args.port, "--port"),
-        pace=args.pace,
-        deadline_ms=checked(POSITIVE, args.deadline_ms, "--deadline-ms"),
-        timeout_s=checked(TIMEOUT, args.timeout, "--timeout"),
-        allow_remote=args.allow_remote,
-        out=args.out,
-        force=args.force,
-        strict=args.strict,
-    )
+    port = checked(PORT, args.port, "--port")
+    deadline_ms = checked(POSITIVE, args.deadline_ms, "--deadline-ms")
+    timeout_s = checked(TIMEOUT, args.timeout, "--timeout")
+    # the one output policy: the directory claimed here, file by file (a served run's files must
+    # survive a kill), and handed to the server as its --out
+    scenario = registry.get(args.scenario).name
+    with OutputDir.claim("serve", args.out, scenario=scenario, force=args.force, per_file=True) as out:
+        return serve_command(
+            args.scenario,
+            run_overrides(args),
+            host=args.host,
+            port=port,
+            pace=args.pace,
+            deadline_ms=deadline_ms,
+            timeout_s=timeout_s,
+            allow_remote=args.allow_remote,
+            out=str(out),
+            force=True,
+            strict=args.strict,
+        )
