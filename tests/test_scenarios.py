@@ -173,7 +173,7 @@ def test_outputs_are_written(tmp_path):
 
 
 def test_multi_variant_scenarios_write_one_directory_per_variant(tmp_path):
-    run_scenario_to("compare", {"duration_s": 3.0}, tmp_path, progress=False)
+    run_scenario_to("compare", {"duration_s": 0.5}, tmp_path, progress=False)  # the layout, not the physics
     assert (tmp_path / "eimc" / "trace.csv").exists() and (tmp_path / "piv" / "trace.csv").exists()
     combined = json.loads((tmp_path / "metrics.json").read_text())
     assert [r["variant"] for r in combined["runs"]] == ["EIMC", "PIV"]
