@@ -27,8 +27,14 @@ argument or the setting, the value and what is allowed):
 - :func:`calibrate_recording` (``maglev calibrate``): the fitted constants, written to a
   directory.  (``maglev.calibrate`` is the calibration package.)
 
-Each checks everything before it writes anything; an output directory is written all or
-nothing (``maglev.outputs.OutputDir``).  Nothing here prints.
+Each builds its command's typed request from its keywords (``maglev.request``: ``RunRequest``,
+``AnalyzeRequest``, ``DesignRequest``, ``LinearizeRequest``, ``maglev.sweep.SweepRequest``) and
+calls the very function the command calls with it (``execute_run``, ``execute_analyze``,
+``execute_design``, ``execute_linearize``, ``maglev.sweep.execute``), so the two check the same
+things the same way; an error names the keyword (``grid=``) where the command names its option
+(``--grid``).  A new option is a field of the request, a keyword here, and its text parsed in
+the command's module.  Each checks everything before it writes anything; an output directory
+is written all or nothing (``maglev.outputs.OutputDir``).  Nothing here prints.
 """
 
 from __future__ import annotations
