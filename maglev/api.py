@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
-from maglev.request import AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest
+from maglev.request import AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest, as_path
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -530,7 +530,6 @@ def calibrate_recording(
     (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``,
     ``fixed`` values and ``rate_hz`` may be text as the command line has them (checked there)."""
     from maglev.calibrate import calibrate_command
-    from maglev.outputs import as_path
 
     recording = as_path(recording, "recording")
     output = OutputDir.claim("calibrate", out_dir, force=force)

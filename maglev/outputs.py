@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from maglev.request import FieldError, as_path
 from maglev.sim.errors import ConfigError
 
 
@@ -300,23 +301,12 @@ def slug(name: str) -> str:
     return text or "unnamed"
 
 
-def as_path(value: object, field: str) -> Path:
-    """A path a user gave (text or ``os.PathLike``), or a FieldError of ``field``."""
-    from maglev.request import FieldError
-
-    if isinstance(value, (bytes, bytearray)) or not isinstance(value, (str, os.PathLike)):
-        raise FieldError(field, "must be a path (text or a pathlib.Path)", value)
-    return Path(value)
-
-
 def check_out_path(path: Path, force: bool = False) -> Path:
     """An explicit output directory: new, or an empty directory, or (``force``) any directory;
     never a file, a path under a file, or under a directory that does not exist; a symbolic link
     is followed to a directory, and one that leads nowhere (dangling, a loop) is refused.  The
     path to write (the link's target), or a :class:`~maglev.request.FieldError` of the field
     ``out_dir`` (``--out`` on the command line)."""
-    from maglev.request import FieldError
-
     given = str(path)
     path = Path(path)
 
@@ -463,8 +453,6 @@ class OutputDir:
 
     def _error(self, detail: str) -> ConfigError:
         """An error about the place: the ``out_dir`` field's (``--out``) for a place a user named."""
-        from maglev.request import FieldError
-
         if self.default is None:
             return FieldError("out_dir", detail, str(self.path))
         return ConfigError(f"{str(self.path)!r}: {detail}")

@@ -126,14 +126,15 @@ class Request(BaseModel):
             raise field_error(errors) from None
 
 
-def _path(value: Any) -> Any:
-    if value is not None and (isinstance(value, (bytes, bytearray)) or not isinstance(value, (str, os.PathLike))):
-        raise FieldError("out_dir", "must be a path (text or a pathlib.Path)", value)
-    return value
+def as_path(value: object, field: str) -> Path:
+    """A path a user gave (text or ``os.PathLike``), or a FieldError of ``field``."""
+    if isinstance(value, (bytes, bytearray)) or not isinstance(value, (str, os.PathLike)):
+        raise FieldError(field, "must be a path (text or a pathlib.Path)", value)
+    return Path(value)
 
 
 #: an output directory a user names (text or a path), or None for the command's default
-OutDir = Annotated[Path | None, BeforeValidator(_path)]
+OutDir = Annotated[Path | None, BeforeValidator(lambda v: None if v is None else as_path(v, "out_dir"))]
 
 
 class RunRequest(Request):
