@@ -25,7 +25,7 @@ import math
 import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Self
+from typing import Annotated, Any, Self
 
 from pydantic import (
     BaseModel,
@@ -114,9 +114,6 @@ class Request(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=True)
 
-    #: the command a request is for (``maglev <command>``), for its messages
-    command: ClassVar[str] = ""
-
     @classmethod
     def of(cls, **fields: Any) -> Self:
         """The request, or the first :class:`FieldError` (pydantic's, said as one named field)."""
@@ -143,8 +140,6 @@ class RunRequest(Request):
     registered objects), and where the runs go (``write``: into ``out_dir``, or by default a
     fresh ``runs/run/<scenario>/<time>/``)."""
 
-    command = "run"
-
     scenario: str
     settings: dict[str, Any] = {}
     against: list[str] = []
@@ -165,8 +160,6 @@ class AnalyzeRequest(Request):
     """``maglev analyze`` / ``maglev.analyze``: the loop of ``settings``' controller linearised at
     ``gap_mm`` (None: the set-point); ``retune`` (EIMC only) adds the most stable K2 and λ;
     ``write``: analysis.json and the figures into ``out_dir`` (default a fresh ``runs/analyze/<time>/``)."""
-
-    command = "analyze"
 
     settings: dict[str, Any] = {}
     gap_mm: float | None = None
@@ -201,8 +194,6 @@ class DesignRequest(Request):
     """``maglev design`` / ``maglev.design``: the gains ``which`` (eimc, piv, lqr, current, or any
     controller with ``describe()``) designs at ``rate_hz``, with its own ``params``."""
 
-    command = "design"
-
     which: str = "eimc"
     rate_hz: float = 1000.0
     params: dict[str, Any] = {}
@@ -216,8 +207,6 @@ class DesignRequest(Request):
 class LinearizeRequest(Request):
     """``maglev linearize`` / ``maglev.linearize``: the twin linearised at ``gap_mm``; ``chain``:
     the current-command → gap model a controller drives, at ``rate_hz``."""
-
-    command = "linearize"
 
     gap_mm: float = 6.0
     chain: Annotated[bool, Strict()] = False

@@ -69,8 +69,6 @@ class SweepRequest(Request):
     ±P % ({setting: P}); ``settings`` are the base run settings.  Its size is checked against
     :data:`MAX_POINTS` from the counts alone, before one point is made."""
 
-    command = "sweep"
-
     scenario: str
     settings: dict[str, Any] = {}
     grid: dict[str, list[Any]] = {}
