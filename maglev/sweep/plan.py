@@ -66,7 +66,8 @@ def parse_vary(items: Iterable[str]) -> dict[str, float]:
 class SweepRequest(Request):
     """``maglev sweep`` / ``maglev.sweep_scenario``: a scenario at every combination of ``grid``
     ({setting: values}) and, with ``monte_carlo`` N, at N draws of each ``vary`` setting within
-    ±P % ({setting: P}); ``settings`` are the base run settings.  Its size is checked against
+    ±P % ({setting: P}); ``settings`` are the base run settings.  With ``resume`` (a directory
+    of this very sweep: the same command again) ``out_dir`` is not used.  Its size is checked against
     :data:`MAX_POINTS` from the counts alone, before one point is made."""
 
     scenario: str
@@ -127,10 +128,6 @@ class SweepRequest(Request):
             raise FieldError("monte_carlo", "needs at least one {vary} setting=±P %", self.monte_carlo)
         if self.vary and self.monte_carlo is None:
             raise FieldError("vary", "needs {monte_carlo} N, the number of draws", dict(self.vary))
-        if self.resume is not None and self.out_dir is not None:
-            raise FieldError(
-                "out_dir", "a resumed sweep writes into its own directory: give {resume} alone", str(self.out_dir)
-            )
         check_size(self.grid, self.monte_carlo)
         return self
 
