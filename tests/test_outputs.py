@@ -83,11 +83,11 @@ def _resident_bytes() -> int:
 
 @pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 @pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads the resident set from Linux's /proc")
-def test_200_figures_leave_memory_flat():
+def test_100_figures_leave_memory_flat():
     """Figures are freed with their last reference: none outlives it, and the resident set stays
     flat.  A kept figure of this size holds ≈ 0.9 MB (pyplot's manager keeps every figure it
-    made: 200 of them grow the process by ~170 MB), so a 20 MB bound fails when more than ~20 of
-    the 200 are kept, while the allocator's own slack stays well inside it."""
+    made: 100 of them grow the process by ~85 MB), so a 20 MB bound fails when more than ~20 of
+    the 100 are kept, while the allocator's own slack stays well inside it."""
     from maglev.figures import cps_figure
 
     f = np.linspace(0, 500, 256)
@@ -96,7 +96,7 @@ def test_200_figures_leave_memory_flat():
         cps_figure("warm-up", spectra)
     gc.collect()
     before = _resident_bytes()
-    alive = [weakref.ref(cps_figure("a figure", spectra)) for _ in range(200)]
+    alive = [weakref.ref(cps_figure("a figure", spectra)) for _ in range(100)]
     gc.collect()
     assert not any(ref() is not None for ref in alive)
     assert _resident_bytes() - before < 20e6

@@ -42,6 +42,7 @@ from maglev.sweep import (
 )
 from maglev.sweep.labels import axis_label
 from maglev.sweep.summary import explain
+from tests.support.cli import in_process
 
 BASE = {"duration_s": 0.4, "controller": "eimc"}
 GRID = {"controller.lambda_s": [0.1, 0.2], "delay_ms": [0.0, 2.0], "noise_std_mm": [0.005, 0.01]}  # 8 points
@@ -134,22 +135,13 @@ def test_monte_carlo_draws_stay_in_the_band_and_are_reproducible():
 
 
 # ---- sweeps that survive: resume, lost workers ----------------------------------------------------
-def _sweep(*args, cwd, wait=True):
-    argv = [
-        sys.executable,
-        "-m",
-        "maglev",
-        "sweep",
-        "servo",
-        "--grid",
-        "delay_ms=0,1,2,3,4,5,6,7",
-        "--duration",
-        "25",
-        "--workers",
-        "1",
-        "--quiet",
-        *args,
-    ]
+def _sweep(*args, cwd, wait=True, duration_s="25"):
+    """The 8-point sweep, in a child process (``wait=False``: running, to be killed; the 25 s
+    runs give the kill its time), or (``duration_s`` short) to its end in this process."""
+    options = ["--grid", "delay_ms=0,1,2,3,4,5,6,7", "--duration", duration_s, "--workers", "1", "--quiet", *args]
+    if wait and duration_s != "25":
+        return in_process("sweep", "servo", *options, cwd=cwd)
+    argv = [sys.executable, "-m", "maglev", "sweep", "servo", *options]
     if wait:
         return subprocess.run(argv, cwd=cwd, capture_output=True, text=True)
     return subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -183,31 +175,12 @@ def test_a_killed_sweep_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path):
 
 @pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_resuming_another_sweeps_directory_is_refused_naming_what_differs(tmp_path):
-    first = _sweep("--out", "s", cwd=tmp_path)
+    first = _sweep("--out", "s", cwd=tmp_path, duration_s="1")
     assert first.returncode == 0, first.stderr
-    other = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "maglev",
-            "sweep",
-            "servo",
-            "--grid",
-            "delay_ms=0,1",
-            "--duration",
-            "25",
-            "--workers",
-            "1",
-            "--quiet",
-            "--resume",
-            "s",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-    )
+    options = ("--grid", "delay_ms=0,1", "--duration", "1", "--workers", "1", "--quiet", "--resume", "s")
+    other = in_process("sweep", "servo", *options, cwd=tmp_path)
     assert other.returncode == 2 and "the points: 8 there, 2 here" in other.stderr
-    seed = _sweep("--sweep-seed", "9", "--resume", "s", cwd=tmp_path)
+    seed = _sweep("--sweep-seed", "9", "--resume", "s", cwd=tmp_path, duration_s="1")
     assert seed.returncode == 2 and "sweep_seed: 0 there, 9 here" in seed.stderr
 
 
@@ -215,12 +188,12 @@ def test_resuming_another_sweeps_directory_is_refused_naming_what_differs(tmp_pa
 def test_a_resume_reruns_the_failed_points_only(tmp_path):
     from maglev.sweep import SweepDirectory
 
-    first = _sweep("--out", "s", cwd=tmp_path)
+    first = _sweep("--out", "s", cwd=tmp_path, duration_s="1")
     assert first.returncode == 0, first.stderr
     directory = SweepDirectory(tmp_path / "s")
     rows = directory.finished()
     directory.save(3, [{"index": 3, "status": "error", "error": "the worker died"}])
-    again = _sweep("--resume", "s", cwd=tmp_path)
+    again = _sweep("--resume", "s", cwd=tmp_path, duration_s="1")
     assert again.returncode == 0 and "(7 kept from before)" in again.stdout
     assert directory.finished()[3][0]["status"] == rows[3][0]["status"] != "error"
 
