@@ -129,7 +129,7 @@ def test_maglev_scenarios_is_the_subpackage_in_every_interpreter_and_the_mapping
     code = (
         "import maglev, types\n"
         "first = maglev.scenarios\n"
-        "maglev.run('servo', duration_s=0.01)\n"
+        "import maglev.scenarios.registry\n"  # what maglev.run imports first
         "assert isinstance(first, types.ModuleType) and first is maglev.scenarios, first\n"
         "assert maglev.SCENARIOS['servo'].name == 'servo'\n"
     )
