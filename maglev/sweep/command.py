@@ -6,6 +6,7 @@ very sweep) runs only what it lacks.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -36,6 +37,15 @@ class SweepOutcome:
     stats: dict
     kept: int
     path: Path | None
+
+    @property
+    def controllers(self) -> list[str]:
+        return sorted({str(r["controller"]) for r in self.rows if r.get("controller")})
+
+    @functools.cached_property
+    def summaries(self) -> list:
+        """Per controller and metric, over the finished rows (``summary.summarise``)."""
+        return summarise(self.rows, self.planned.request.swept)
 
 
 def execute(request: SweepRequest, write: bool = True) -> SweepOutcome:
@@ -151,8 +161,7 @@ def _write_results(outcome: SweepOutcome, directory: SweepDirectory) -> None:
     heading = title(outcome.planned)
     figure = sweep_figure(rows, request.swept, heading, monte_carlo=bool(request.monte_carlo))
     save_figure_atomic(figure, directory.path / "map.png", dpi=110)
-    summaries = summarise(rows, request.swept)
-    controllers = sorted({str(r["controller"]) for r in rows if r.get("controller")})
+    summaries, controllers = outcome.summaries, outcome.controllers
     write_json_atomic(
         directory.path / "summary.json", {"title": heading, "controllers": [asdict(s) for s in summaries]}
     )
@@ -172,14 +181,12 @@ def sweep_command(request: SweepRequest) -> int:
             file=sys.stderr,
         )
         return stop.code
-    rows, swept = outcome.rows, outcome.planned.request.swept
+    rows = outcome.rows
     failed = sum(r.get("status") == RunStatus.ERROR for r in rows)
     lost = sum(lost_row(r) for r in rows)
-    summaries = summarise(rows, swept)
-    controllers = sorted({str(r["controller"]) for r in rows if r.get("controller")})
-    for summary in summaries:
+    for summary in outcome.summaries:
         if summary.lost:
-            print(explain(summary, controllers))
+            print(explain(summary, outcome.controllers))
     print(
         f"{len(outcome.planned.points)} points ({outcome.kept} kept from before), {len(rows)} runs: "
         f"{len(rows) - failed - lost} ok, {lost} lost the ball or failed their controller, {failed} failed; "
