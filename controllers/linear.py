@@ -9,6 +9,7 @@ output ``u`` (current command).  Saturations are left out (the linear regime).
 from __future__ import annotations
 
 import control
+import numpy as np
 
 from maglev.controllers.base import NoLinearModel, measures_current
 from maglev.controllers.blocks import ClampedIntegrator, DiscreteTF
@@ -51,6 +52,8 @@ def controller_system(controller) -> control.LTI:
     if system is None:
         raise NoLinearModel(f"{name} has no linear_system()")
     inputs = ["r", "y", "i_meas"] if measures_current(controller) else ["r", "y"]
+    if not isinstance(system, control.LTI):
+        raise BadLinearModel(f"{name}.linear_system() must return a python-control system, not {type(system).__name__}")
     if system.ninputs != len(inputs) or system.noutputs != 1:
         raise BadLinearModel(
             f"{name}.linear_system() must map ({', '.join(inputs)}) to u: it has {system.ninputs} inputs and "
@@ -60,7 +63,10 @@ def controller_system(controller) -> control.LTI:
         raise BadLinearModel(
             f"{name}.linear_system() must be discrete with dt = {controller.dt!r} s, not {system.dt!r}"
         )
+    ss = control.ss(system)
+    if not all(np.all(np.isfinite(np.asarray(m, dtype=complex))) for m in (ss.A, ss.B, ss.C, ss.D)):
+        raise BadLinearModel(f"{name}.linear_system() has matrices that are not finite")
     if list(system.input_labels) == inputs and list(system.output_labels) == ["u"]:
         return system
-    ss = control.ss(system)  # named by position: inputs (r, y[, i_meas]), output u
+    # named by position: inputs (r, y[, i_meas]), output u
     return control.ss(ss.A, ss.B, ss.C, ss.D, ss.dt, inputs=inputs, outputs=["u"], name=name)

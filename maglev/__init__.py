@@ -9,8 +9,8 @@ result (``maglev.api`` is the manual):
 
 - :func:`run` → :class:`ScenarioRuns` (its :class:`Run` s: label, status, t_end_s, metrics,
   trace as a mapping of named columns, config);
-- :func:`analyze`, :func:`design`, :func:`linearize` → :class:`Analysis`, :class:`Design`,
-  :class:`Linearization`;
+- :func:`analyze`, :func:`design`, :func:`linearize` → :class:`AnalysisResult`, :class:`Design`,
+  :class:`LinearizationResult`;
 - :func:`sweep_scenario`, :func:`calibrate_recording`: ``maglev sweep`` and ``maglev
   calibrate`` (``maglev.sweep`` and ``maglev.calibrate`` are the packages that do them);
 - :func:`register_scenario`: a user's own experiment, named by every command like a built-in;
@@ -18,7 +18,8 @@ result (``maglev.api`` is the manual):
 - :class:`PositionController`: the interface a controller offers (``docs/controllers.md``);
   :func:`register_controller`; :class:`DesignPlant`: what a controller factory designs on;
 - :class:`RunConfig`, :class:`ConfigError`: the run settings and the error bad input raises;
-  ``scenarios``: the scenarios by name.
+  ``SCENARIOS``: the scenarios by name (``maglev.scenarios`` is the subpackage that holds them,
+  in every interpreter, whatever was imported before).
 
 Attributes are imported on first use, so ``import maglev`` (and the ``maglev`` command's
 start) stays fast.
@@ -31,9 +32,9 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing is imported at run time)
-    from maglev.api import Analysis as Analysis
+    from maglev.api import AnalysisResult as AnalysisResult
     from maglev.api import Design as Design
-    from maglev.api import Linearization as Linearization
+    from maglev.api import LinearizationResult as LinearizationResult
     from maglev.api import Run as Run
     from maglev.api import ScenarioRuns as ScenarioRuns
     from maglev.api import analyze as analyze
@@ -44,7 +45,7 @@ if TYPE_CHECKING:  # what ``__getattr__`` returns, for a type checker (nothing i
     from maglev.api import sweep_scenario as sweep_scenario
     from maglev.controllers.base import PositionController as PositionController
     from maglev.outputs import load_run as load_run
-    from maglev.scenarios.registry import SCENARIOS as scenarios
+    from maglev.scenarios.registry import SCENARIOS as SCENARIOS
     from maglev.scenarios.registry import register_scenario as register_scenario
     from maglev.sim.config import RunConfig as RunConfig
     from maglev.sim.design import DesignPlant as DesignPlant
@@ -65,26 +66,27 @@ _EXPORTS = {
     "calibrate_recording": "maglev.api:calibrate_recording",
     "Run": "maglev.api:Run",
     "ScenarioRuns": "maglev.api:ScenarioRuns",
-    "Analysis": "maglev.api:Analysis",
+    "AnalysisResult": "maglev.api:AnalysisResult",
     "Design": "maglev.api:Design",
-    "Linearization": "maglev.api:Linearization",
+    "LinearizationResult": "maglev.api:LinearizationResult",
     "load_run": "maglev.outputs:load_run",
     "RunConfig": "maglev.sim.config:RunConfig",
     "ConfigError": "maglev.sim.errors:ConfigError",
     "PositionController": "maglev.controllers.base:PositionController",
     "DesignPlant": "maglev.sim.design:DesignPlant",
     "register_controller": "maglev.sim.registry:register",
-    "scenarios": "maglev.scenarios.registry:SCENARIOS",
+    "SCENARIOS": "maglev.scenarios.registry:SCENARIOS",
     "register_scenario": "maglev.scenarios.registry:register_scenario",
 }
 
 #: the names of ``_EXPORTS``, sorted (a literal, so that a type checker reads it)
 __all__ = [
-    "Analysis",
+    "SCENARIOS",
+    "AnalysisResult",
     "ConfigError",
     "Design",
     "DesignPlant",
-    "Linearization",
+    "LinearizationResult",
     "PositionController",
     "Run",
     "RunConfig",
@@ -97,13 +99,17 @@ __all__ = [
     "register_controller",
     "register_scenario",
     "run",
-    "scenarios",
     "sweep_scenario",
 ]
 
 
 def __getattr__(name: str) -> object:
-    if name not in _EXPORTS:
+    if name not in _EXPORTS:  # a subpackage (maglev.scenarios, maglev.twin …), as after its import
+        try:
+            return importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as error:
+            if error.name != f"{__name__}.{name}":
+                raise
         raise AttributeError(f"module 'maglev' has no attribute {name!r}")
     module, _, attr = _EXPORTS[name].partition(":")
     value = getattr(importlib.import_module(module), attr)

@@ -19,16 +19,22 @@ argument or the setting, the value and what is allowed):
   (``maglev config --schema``), ``controller_params={...}`` the controller's own.  With
   ``out_dir`` the runs are also written there as ``maglev run`` writes them (a non-empty
   directory only with ``force=True``).
-- :func:`analyze` (``maglev analyze``) → :class:`Analysis`: poles, margins, sensitivities.
+- :func:`analyze` (``maglev analyze``) → :class:`AnalysisResult`: poles, margins, sensitivities.
 - :func:`design` (``maglev design``) → :class:`Design`: a controller's designed gains.
-- :func:`linearize` (``maglev linearize``) → :class:`Linearization`.
+- :func:`linearize` (``maglev linearize``) → :class:`LinearizationResult`.
 - :func:`sweep_scenario` (``maglev sweep``) → :class:`Sweep`: the rows of a grid or
   Monte-Carlo sweep.  (``maglev.sweep`` is the module that runs sweeps, hence the name.)
 - :func:`calibrate_recording` (``maglev calibrate``): the fitted constants, written to a
   directory.  (``maglev.calibrate`` is the calibration package.)
 
-Each checks everything before it writes anything; an output directory is written all or
-nothing (``maglev.outputs.OutputDir``).  Nothing here prints.
+Each builds its command's typed request from its keywords (``maglev.request``: ``RunRequest``,
+``AnalyzeRequest``, ``DesignRequest``, ``LinearizeRequest``, ``maglev.sweep.SweepRequest``) and
+calls the very function the command calls with it (``execute_run``, ``execute_analyze``,
+``execute_design``, ``execute_linearize``, ``maglev.sweep.execute``), so the two check the same
+things the same way; an error names the keyword (``grid=``) where the command names its option
+(``--grid``).  A new option is a field of the request, a keyword here, and its text parsed in
+the command's module.  Each checks everything before it writes anything; an output directory
+is written all or nothing (``maglev.outputs.OutputDir``).  Nothing here prints.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
+from maglev.request import AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest, as_path
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -55,10 +62,10 @@ if TYPE_CHECKING:
     from maglev.calibrate.fit import Calibration
 
 __all__ = [
-    "Analysis",
+    "AnalysisResult",
     "Columns",
     "Design",
-    "Linearization",
+    "LinearizationResult",
     "Run",
     "ScenarioRuns",
     "Sweep",
@@ -133,7 +140,7 @@ class ScenarioRuns:
     out_dir: Path | None = None
 
     @property
-    def status(self) -> str:
+    def status(self) -> RunStatus:
         return self.runs[0].status
 
     @property
@@ -193,6 +200,8 @@ def settings(
     overrides = dict(values)
     if controller is not None:
         overrides["controller"] = controllers.as_ref(controller)
+    if controller_params is not None and not isinstance(controller_params, Mapping):
+        raise FieldError("controller_params", "must be a mapping of the controller's parameters", controller_params)
     if controller_params:
         overrides["controller_params"] = dict(controller_params)
     return overrides
@@ -216,15 +225,19 @@ def run(
     writes them (refused if it is not empty, unless ``force=True``).
     """
     if isinstance(against, (str, bytes)):
-        raise ConfigError(f"against = {against!r}: must be a list of controllers, e.g. against=[{against!r}]")
-    overrides = settings(controller, controller_params, **values)
-    refs = [controllers.as_ref(name) for name in against]
-    if out_dir is None:
-        return typed(run_scenario(scenarios.get(scenario), overrides, progress=progress, against=refs))
-    outcome, path = run_scenario_to(
-        scenario, overrides, out_dir, force=force, progress=progress, against=refs, option="out_dir"
+        raise FieldError("against", f"must be a list of controllers, e.g. against=[{against!r}]", against)
+    if not isinstance(against, Iterable):
+        raise FieldError("against", "must be a list of controllers", against)
+    request = RunRequest.of(
+        scenario=scenario,
+        settings=settings(controller, controller_params, **values),
+        against=[controllers.as_ref(name) for name in against],  # objects kept by identity, as refs
+        write=out_dir is not None,
+        out_dir=out_dir,
+        force=force,
+        progress=progress,
     )
-    return typed(outcome, path)
+    return typed(*execute_run(request))
 
 
 def scenario_result(
@@ -239,22 +252,16 @@ def scenario_result(
     return run(scenario, controller, against=against, controller_params=controller_params, **values)
 
 
-def run_scenario_to(
-    name: str,
-    overrides: Mapping[str, Any],
-    out: Path | str | None,
-    force: bool = False,
-    progress: bool = True,
-    against: Sequence[str] = (),
-    option: str = "--out",
-) -> tuple[ScenarioResult, Path]:
-    """Run scenario ``name`` and write every run into ``out`` (default: a fresh
-    ``runs/<scenario>/<UTC time>/``), all or nothing; an ``out`` that is not empty needs
-    ``force``.  ``option`` is what an error calls ``out``."""
-    scenario = scenarios.get(name)
-    configs = scenario.configs(overrides, against)  # every setting checked before a directory is made
-    hint = "--force" if option.startswith("--") else "force=True"
-    output = OutputDir.claim(scenario.name, out, force=force, option=option, force_hint=hint)
+def execute_run(request: RunRequest) -> tuple[ScenarioResult, Path | None]:
+    """``maglev run``'s one path, the command's and :func:`run`'s: every run of the request's
+    scenario, and (``write``) every run written into ``out_dir`` (default: a fresh
+    ``runs/run/<scenario>/<UTC time>/``), all or nothing; an ``out_dir`` that is not empty
+    needs ``force``.  Every setting is checked before a directory is made."""
+    scenario = scenarios.get(request.scenario)
+    configs = scenario.configs(request.settings, request.against)
+    if not request.write:
+        return run_scenario(scenario, request.settings, progress=request.progress, against=request.against), None
+    output = OutputDir.claim("run", request.out_dir, scenario=scenario.name, force=request.force)
     single = len(configs) == 1
     try:
         with output as staging:
@@ -264,7 +271,9 @@ def run_scenario_to(
                     scenario, variant, result, metrics, staging if single else staging / variant.slug, single
                 )
 
-            outcome = run_scenario(scenario, overrides, progress=progress, on_run=write, against=against)
+            outcome = run_scenario(
+                scenario, request.settings, progress=request.progress, on_run=write, against=request.against
+            )
             if not single:
                 write_scenario_summary(outcome, staging)
     except KeyboardInterrupt:
@@ -272,9 +281,26 @@ def run_scenario_to(
     return outcome, output.path
 
 
+def run_scenario_to(
+    name: str,
+    overrides: Mapping[str, Any],
+    out: Path | str | None,
+    force: bool = False,
+    progress: bool = True,
+    against: Sequence[str] = (),
+) -> tuple[ScenarioResult, Path]:
+    """:func:`execute_run` of these, written (the tests' shorthand)."""
+    request = RunRequest.of(
+        scenario=name, settings=dict(overrides), against=list(against), out_dir=out, force=force, progress=progress
+    )
+    outcome, path = execute_run(request)
+    assert path is not None  # written: a request's write is true by default
+    return outcome, path
+
+
 # ---- analyze -------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Analysis:
+class AnalysisResult:
     """``maglev analyze``: ``summary`` (what analysis.json holds: poles, margins, H∞ cost, the
     settings, and ``retuned`` if asked), ``text`` (what the command prints), ``out_dir``."""
 
@@ -292,50 +318,40 @@ def analyze(
     out_dir: Path | str | None = None,
     force: bool = False,
     **values: Any,
-) -> Analysis:
+) -> AnalysisResult:
     """The closed loop linearised at ``gap_mm`` (default: the 9 mm set-point): poles, margins
     at the plant input, the sensitivities and eq. (17)'s H∞ cost; ``retune`` (EIMC only) adds
     the most stable K2 and λ.  With ``out_dir`` writes analysis.json, bode.png and
     sensitivity.png there."""
-    return analyze_to(
-        settings(controller, controller_params, **values), gap_mm, retune, out_dir, force, write=out_dir is not None
+    request = AnalyzeRequest.of(
+        settings=settings(controller, controller_params, **values),
+        gap_mm=gap_mm,
+        retune=retune,
+        write=out_dir is not None,
+        out_dir=out_dir,
+        force=force,
     )
+    return execute_analyze(request)
 
 
-def analyze_to(
-    overrides: Mapping[str, Any],
-    gap_mm: float | str | None = None,
-    retune: bool = False,
-    out: Path | str | None = None,
-    force: bool = False,
-    write: bool = True,
-    option: str = "out_dir",
-) -> Analysis:
-    """:func:`analyze` from overrides; ``write``: into ``out`` (default a fresh ``runs/analyze/<time>/``)."""
+def execute_analyze(request: AnalyzeRequest) -> AnalysisResult:
+    """``maglev analyze``'s one path, the command's and :func:`analyze`'s."""
     from maglev.scenarios.eimc_tuning import most_stable_eimc
     from maglev.sim.analysis import analyze as analyze_loop
     from maglev.sim.analysis import format_analysis
-    from maglev.sim.fields import GapMM, checked
 
-    config = RunConfig().with_overrides(overrides)
-    gap = None if gap_mm is None else checked(GapMM, gap_mm, "gap_mm" if option == "out_dir" else "--gap-mm")
-    if retune and config.controller != "eimc":
-        asked = "--retune" if option.startswith("--") else "retune=True"
-        raise ConfigError(f"{asked} re-tunes the EIMC's K2 and λ: use it with the eimc controller")
-    output = (
-        OutputDir.claim(
-            "analyze", out, force=force, option=option, force_hint="--force" if option[:2] == "--" else "force=True"
-        )
-        if write
-        else None
-    )
+    config = RunConfig().with_overrides(request.settings)
+    if request.retune and config.controller != "eimc":
+        raise FieldError("retune", "re-tunes the EIMC's K2 and λ: use it with the eimc controller")
+    output = OutputDir.claim("analyze", request.out_dir, force=request.force) if request.write else None
+    gap = request.gap_mm
     result = analyze_loop(config, gap)
     summary = result.summary() | {"config": config.as_dict()}
-    if retune:
+    if request.retune:
         summary["retuned"] = most_stable_eimc(config, gap)
     text = format_analysis(result, config, summary.get("retuned"))
     if output is None:
-        return Analysis(summary, text)
+        return AnalysisResult(summary, text)
     from maglev.figures import analysis_figures
 
     with output as staging:
@@ -343,7 +359,7 @@ def analyze_to(
         save_figure_atomic(bode, staging / "bode.png", dpi=110)
         save_figure_atomic(sens, staging / "sensitivity.png", dpi=110)
         write_json_atomic(staging / "analysis.json", summary)
-    return Analysis(summary, text, output.path)
+    return AnalysisResult(summary, text, output.path)
 
 
 # ---- design and linearize --------------------------------------------------------------------
@@ -373,19 +389,24 @@ def design(
     """The gains ``which`` (eimc, piv, lqr, current, or any controller with ``describe()``)
     designs at ``rate_hz``; ``params`` (``lambda_s=0.17``) and ``controller_params`` are the
     controller's own parameters, as text or values."""
+    if controller_params is not None and not isinstance(controller_params, Mapping):
+        raise FieldError("controller_params", "must be a mapping of the controller's parameters", controller_params)
+    return execute_design(
+        DesignRequest.of(which=which, rate_hz=rate_hz, params={**(controller_params or {}), **params})
+    )
+
+
+def execute_design(request: DesignRequest) -> Design:
+    """``maglev design``'s one path, the command's and :func:`design`'s."""
     from maglev.sim.build import build_controller, design_plant
 
-    plant = design_plant(checked_rate(rate_hz, "rate_hz"))
+    plant, which = design_plant(request.rate_hz), request.which
     if which == "current":
-        if params or controller_params:
-            raise ConfigError(
-                f"design current: takes no parameters, not {', '.join({**params, **(controller_params or {})})}"
-            )
+        if request.params:
+            raise FieldError("params", "design current takes no parameters", sorted(request.params))
         gains, rows = plant.current_loop().design.describe()
     else:
-        overrides = {"controller": which} | {
-            f"controller.{k}": v for k, v in {**(controller_params or {}), **params}.items()
-        }
+        overrides = {"controller": which} | {f"controller.{k}": v for k, v in request.params.items()}
         config = RunConfig(rate_hz=plant.rate_hz).with_overrides(overrides)
         controller = build_controller(config, plant)
         if not hasattr(controller, "describe"):
@@ -394,41 +415,8 @@ def design(
     return Design(which, plant.rate_hz, plant.dt, gains, tuple(rows))
 
 
-def checked_rate(value: float | str, name: str) -> float:
-    """A control rate [Hz] as the run configuration checks it (1000/n Hz), and fast enough to
-    design on: a ConfigError naming ``name``."""
-    from maglev.sim.fields import Positive, checked
-
-    rate = checked(Positive, value, name)
-    try:
-        rate = RunConfig().with_overrides({"rate_hz": rate}).rate_hz
-    except ConfigError as error:
-        raise ConfigError(str(error).replace("rate_hz", name, 1)) from None
-    minimum = min_design_rate_hz()
-    if rate < minimum:
-        raise ConfigError(
-            f"{name} = {rate:g}: must be ≥ {minimum:.3g} Hz to design on (at most one e-fold growth of the "
-            f"ball's unstable pole, {minimum:.3g} rad/s at {DESIGN_GAP_M * 1e3:g} mm, per sample)"
-        )
-    return rate
-
-
-#: the gap a design's rate bound is taken at [m]: the set-point of the paper's experiments
-DESIGN_GAP_M = 9e-3
-
-
-def min_design_rate_hz(gap_m: float = DESIGN_GAP_M) -> float:
-    """The slowest control rate a design is attempted at [Hz]: the gap error may grow at most
-    e-fold per sample, p·T ≤ 1 for the ball's unstable pole p (eq. 31 at ``gap_m``).  Slower,
-    the loop is all but open between samples and the designs' Riccati and pole-placement
-    numerics fail (e^{pT} per sample)."""
-    from maglev.sim.fields import nominal_params
-
-    return float(nominal_params().ball_pole_rad_s(gap_m))
-
-
 @dataclass(frozen=True)
-class Linearization:
+class LinearizationResult:
     """``maglev linearize``: the twin linearised at ``gap_mm`` [mm]; ``chain`` the current-command
     → gap model a controller drives (at ``rate_hz``) instead of the ball's own model against
     eq. (31)/(32).  ``data`` is what ``--json`` prints, ``text`` the table."""
@@ -446,38 +434,39 @@ def linearize(
     chain: bool = False,
     rate_hz: float | str = 1000.0,
     plant: Mapping[str, Any] | None = None,
-) -> Linearization:
+) -> LinearizationResult:
     """The twin linearised by ``mjd_transitionFD`` at ``gap_mm`` (default 6 mm, eq. 32) against
     eq. (31)/(32); ``chain``: the current-command → gap model at ``rate_hz``.  ``plant``: the
     plant's constants and ladder terms, as run settings (``{"force_gap_offset_mm": 0.3}``)."""
-    from maglev.sim.fields import GapMM, checked
+    return execute_linearize(LinearizeRequest.of(gap_mm=gap_mm, chain=chain, rate_hz=rate_hz, plant=plant or {}))
 
-    gap = checked(GapMM, gap_mm, "gap_mm")
-    if chain:
+
+def execute_linearize(request: LinearizeRequest) -> LinearizationResult:
+    """``maglev linearize``'s one path, the command's and :func:`linearize`'s."""
+    gap = request.gap_mm
+    if request.chain:
         from maglev.sim.build import design_plant, format_chain
 
-        rate = checked_rate(rate_hz, "rate_hz")
-        description = design_plant(rate).describe_chain(gap * 1e-3)
-        return Linearization(gap, True, rate, description, format_chain(description))
-    from maglev.sim.config import PLANT_FIELDS, RunConfig
+        description = design_plant(request.rate_hz).describe_chain(gap * 1e-3)
+        return LinearizationResult(gap, True, request.rate_hz, description, format_chain(description))
+    from maglev.sim.config import RunConfig
     from maglev.twin import Plant, load_model
     from maglev.twin.linearize import comparison, format_comparison
 
-    unknown = sorted(set(plant or {}) - set(PLANT_FIELDS))
-    if unknown:
-        raise ConfigError(f"--set {unknown[0]}: not a constant of the plant; allowed: {', '.join(PLANT_FIELDS)}")
-    model = load_model(**RunConfig().with_overrides(dict(plant or {})).plant_overrides())
+    model = load_model(**RunConfig().with_overrides(request.plant).plant_overrides())
     result = comparison(Plant(model=model), gap * 1e-3)
-    return Linearization(gap, False, None, result, format_comparison(result))
+    return LinearizationResult(gap, False, None, result, format_comparison(result))
 
 
 # ---- sweep and calibrate: the owning packages' functions -------------------------------------
 @dataclass(frozen=True)
 class Sweep:
-    """``maglev sweep``'s rows, one per run (its point's settings, status and metrics)."""
+    """``maglev sweep``'s rows, one per run (its point's settings, status and metrics), and
+    where they were written (``out_dir``, or None)."""
 
     scenario: str
     rows: tuple[Mapping[str, Any], ...]
+    out_dir: Path | None = None
 
 
 def sweep_scenario(
@@ -490,48 +479,48 @@ def sweep_scenario(
     workers: int | None = None,
     progress: bool = False,
     controller: str | None = None,
-    batch: int | None = None,
+    batch: int | str | None = None,
+    dask: str | None = None,
+    out_dir: Path | str | None = None,
+    force: bool = False,
     **values: Any,
 ) -> Sweep:
     """Run ``scenario`` at every combination of ``grid`` ({setting: values}) and, with
     ``monte_carlo`` N, at N draws of each ``vary`` setting within ±P % ({setting: P}), in
-    ``workers`` processes (``maglev.sweep``'s engine; a controller by name or module:attr, as
-    workers import it), ``batch`` points a task run as one batch (None: ``maglev sweep``'s
-    ``--batch auto``; the rows are the same).  Writes nothing."""
+    ``workers`` processes or on the Dask scheduler at ``dask`` (a controller by name or
+    module:attr, as workers import it), ``batch`` points a task run as one batch (None or
+    "auto": ``maglev sweep``'s ``--batch auto``; the rows are the same).  The request is
+    ``maglev sweep``'s (``maglev.sweep.SweepRequest``), checked the same way before anything
+    runs: at most ``maglev.sweep.MAX_POINTS`` points, a seed ≥ 0, N ≥ 1.  With ``out_dir`` the
+    sweep is also written there as ``maglev sweep`` writes it; else nothing is written."""
     from maglev import sweep as engine
 
     if grid is not None and not isinstance(grid, Mapping):
-        raise ConfigError(f"grid = {grid!r}: must be a mapping of setting → values")
-    grid_values = engine.parse_grid(f"{k}={','.join(str(v) for v in vs)}" for k, vs in (grid or {}).items())
-    spreads = engine.parse_vary(f"{k}=±{p}%" for k, p in (vary or {}).items())
-    if bool(monte_carlo) != bool(spreads):
-        raise ConfigError("monte_carlo = N and vary = {setting: P} go together")
-    if batch is not None and (isinstance(batch, bool) or not isinstance(batch, int)):
-        raise ConfigError(f"batch = {batch!r}: must be a whole number ≥ 1 (points a task) or None (automatic)")
-    the_scenario = scenarios.get(scenario)
-    base = settings(controller, None, **values)
-    combos = engine.grid_points(grid_values)
-    if monte_carlo:
-        start = the_scenario.base.with_applicable(base)
-        draws = engine.monte_carlo_points(monte_carlo, spreads, start, checked_seed(sweep_seed, "sweep_seed"))
-        combos = [g | d for g in combos for d in draws]
-    points = engine.sweep_points(the_scenario, base, combos)
-    executor, _ = engine.make_executor(workers, None)
-    with executor:
-        rows = engine.run_sweep(the_scenario.name, base, points, executor, sweep_seed, progress=progress, batch=batch)
-    return Sweep(the_scenario.name, tuple(engine.sorted_rows(rows)))
+        raise FieldError("grid", "must be a mapping of setting → values", grid)
+    if vary is not None and not isinstance(vary, Mapping):
+        raise FieldError("vary", "must be a mapping of setting → ±P %", vary)
+    request = engine.SweepRequest.of(
+        scenario=scenario,
+        settings=settings(controller, None, **values),
+        grid={k: _values(k, vs) for k, vs in (grid or {}).items()},
+        vary=dict(vary or {}),
+        monte_carlo=monte_carlo,
+        sweep_seed=sweep_seed,
+        workers=workers,
+        batch=batch,
+        dask=dask,
+        out_dir=out_dir,
+        force=force,
+        progress=progress,
+    )
+    outcome = engine.execute(request, write=out_dir is not None)
+    return Sweep(outcome.planned.scenario.name, tuple(outcome.rows), outcome.path)
 
 
-def checked_seed(value: int | str, name: str) -> int:
-    """A seed: a whole number ≥ 0 (NumPy's generators take no negative seed)."""
-    from typing import Annotated
-
-    from pydantic import Field
-
-    from maglev.sim.fields import checked
-
-    seed: int = checked(Annotated[int, Field(ge=0)], value, name)
-    return seed
+def _values(key: str, values: Any) -> list[Any]:
+    if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+        raise FieldError("grid", "each setting's values must be a list", {key: values})
+    return list(values)
 
 
 def calibrate_recording(
@@ -550,12 +539,12 @@ def calibrate_recording(
     (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``,
     ``fixed`` values and ``rate_hz`` may be text as the command line has them (checked there)."""
     from maglev.calibrate import calibrate_command
-    from maglev.outputs import fresh_out_dir, mark_latest
 
-    out = fresh_out_dir("calibrate", out_dir, force)
+    recording = as_path(recording, "recording")
+    output = OutputDir.claim("calibrate", out_dir, force=force)
     calibration = calibrate_command(
         recording,
-        out,
+        output,
         fit=fit,
         column_map=columns,
         rate_hz=rate_hz,
@@ -563,5 +552,4 @@ def calibrate_recording(
         fixed=fixed,
         mat_variable=mat_variable,
     )
-    mark_latest(out)
-    return calibration, out
+    return calibration, output.path

@@ -37,10 +37,11 @@ from maglev.controllers.linear import BadLinearModel, controller_system
 from maglev.controllers.watchdog import ControllerTimeout, overrun_message
 from maglev.sim.build import build_controller, design_plant
 from maglev.sim.config import RunConfig
-from maglev.sim.errors import ConfigError, in_users_code
+from maglev.sim.errors import ConfigError, in_users_code, where
 from maglev.sim.fields import GapMM, checked
 from maglev.sim.identify import SAMPLES
 from maglev.sim.linear import closed_loop, spectral_radius
+from maglev.sim.registry import BUILTIN
 from maglev.sim.runner import finite_or_none
 
 if TYPE_CHECKING:
@@ -218,6 +219,7 @@ class LinearLoop:
         return found
 
     def _identify(self) -> IdentifiedLoop:
+        from maglev.sim.failure import NotACommand
         from maglev.sim.identify import identify
 
         gap, limit = self.gap_mm * 1e-3, self.config.controller_time_limit_s
@@ -238,6 +240,14 @@ class LinearLoop:
                 )
         except ControllerTimeout:
             raise ConfigError(f"{what} {overrun_message(limit)}") from None
+        except NotACommand as error:
+            raise ConfigError(f"{what} {error}") from None
+        except ConfigError:
+            raise
+        except Exception as error:  # a user's step is the outermost frame of what it raised
+            if self.config.controller in BUILTIN:
+                raise
+            raise ConfigError(f"{what} failed ({where(error)})") from error
 
 
 @dataclass
@@ -289,6 +299,12 @@ def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
         law = None
     except BadLinearModel as error:
         raise ConfigError(f"controller {config.controller!r}: {error}") from error
+    except ConfigError:
+        raise
+    except Exception as error:  # a user's linear_system() is the outermost frame of what it raised
+        if config.controller in BUILTIN:
+            raise
+        raise ConfigError(f"controller {config.controller!r}: its linear_system() failed ({where(error)})") from error
     system = None if law is None else closed_loop(law, chain)
     return LinearLoop(config, gap_mm, controller, current_loop, lin, chain, system)
 

@@ -59,12 +59,24 @@ class ChainLimitsDescription(TypedDict):
     operating_voltage_V: float
 
 
+def read_only(*arrays: np.ndarray) -> None:
+    """Freeze what a design hands a factory: a result shared by every later design in the process
+    (cached) that a user's code edited in place would change them all, silently."""
+    for array in arrays:
+        array.setflags(write=False)
+
+
 @functools.lru_cache(maxsize=32)
 def _nominal_linearization(gap_m: float) -> Linearization:
     # the nominal model's linearisation is the same for every run: compute it once
     from maglev.twin.linearize import linearize
 
-    return linearize(Plant(model=load_model()), gap_m)
+    return _frozen(linearize(Plant(model=load_model()), gap_m))
+
+
+def _frozen(lin: Linearization) -> Linearization:
+    read_only(lin.A, lin.B, lin.current_to_gap_num, lin.current_to_gap_den)
+    return lin
 
 
 @dataclass(frozen=True)
@@ -99,12 +111,13 @@ class DesignPlant:
 
     def linearization(self, gap_m: float) -> Linearization:
         """The twin linearised at ``gap_m`` (a ``twin.linearize.Linearization``, by
-        ``mjd_transitionFD``; cached for the nominal model)."""
+        ``mjd_transitionFD``; cached for the nominal model).  Its arrays are read-only: copy
+        one to change it (``lin.A.copy()``)."""
         if self.model is None:
             return _nominal_linearization(gap_m)
         from maglev.twin.linearize import linearize
 
-        return linearize(Plant(model=self.model), gap_m)
+        return _frozen(linearize(Plant(model=self.model), gap_m))
 
     def current_loop(self) -> CurrentLoop:
         """Quanser's PI current loop at this rate (1.5 % overshoot, 15 ms peak time)."""
@@ -118,7 +131,7 @@ class DesignPlant:
         delay) → current loop → amplifier → ZOH-sampled twin linearised at ``gap_m``, in
         deviations; ``outputs`` any of ``sim.linear.CHAIN_OUTPUTS`` (the gap, the coil current,
         the amplifier's voltage, the PI's integral), default the gap alone (cached for the
-        nominal model).  ``chain_limits`` gives its rails."""
+        nominal model; its A, B, C, D read-only).  ``chain_limits`` gives its rails."""
         if self.model is None:
             return _nominal_chain(self, gap_m, include_delay, tuple(outputs))
         return _chain(self, gap_m, include_delay, tuple(outputs))
@@ -175,7 +188,9 @@ def _chain(plant: DesignPlant, gap_m: float, include_delay: bool, outputs: tuple
 
     lin = plant.linearization(gap_m)
     delay = plant.command_delay_samples if include_delay else 0
-    return plant_chain(plant.current_loop(), lin.A, lin.B, delay, outputs)
+    system = plant_chain(plant.current_loop(), lin.A, lin.B, delay, outputs)
+    read_only(system.A, system.B, system.C, system.D)
+    return system
 
 
 _nominal_chain = functools.lru_cache(maxsize=64)(_chain)

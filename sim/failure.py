@@ -54,6 +54,18 @@ def as_command(value: object) -> float | None:
     return float(value)
 
 
+class NotACommand(TypeError):
+    """A controller's step returned something that is not a current: its type and value."""
+
+
+def real_command(value: object) -> float:
+    """A step's command as a float (:func:`as_command`'s rule), or NotACommand naming what it was."""
+    command = as_command(value)
+    if command is None:
+        raise NotACommand(f"returned {type(value).__name__} {value!r}, not a real number (a current command [A])")
+    return command
+
+
 def raised(error: BaseException, limit_s: float) -> Failure:
     """The failure of a step that raised ``error`` (called inside the ``except`` that caught
     it, in the frame that called the step): the watchdog's overrun, or the controller's own."""

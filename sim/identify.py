@@ -32,6 +32,7 @@ import numpy as np
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A, measures_current
 from maglev.controllers.watchdog import DEFAULT_LIMIT_S, StepWatchdog
+from maglev.sim.failure import real_command
 
 #: samples of the identification record
 SAMPLES = 2**15
@@ -156,9 +157,9 @@ def _closed_loop(controller, chain: _Chain, samples, impulse_A, watch: StepWatch
         if abs(y) >= LOST_M:
             command = math.inf
         elif measuring:
-            command = controller.step(k * dt, gap_m, gap_m + y, current_A + float(C_current @ x), voltage)
+            command = real_command(controller.step(k * dt, gap_m, gap_m + y, current_A + float(C_current @ x), voltage))
         else:
-            command = controller.step(k * dt, gap_m, gap_m + y)
+            command = real_command(controller.step(k * dt, gap_m, gap_m + y))
         started[0] = math.inf
         if not math.isfinite(command):  # diverged: the rest of the record is unbounded
             y_out[k:], u_out[k:] = math.inf, math.inf

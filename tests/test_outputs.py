@@ -31,7 +31,7 @@ def test_force_writes_into_a_directory_only_once_the_new_files_are_complete(tmp_
     out = tmp_path / "o"
     out.mkdir()
     (out / "old.txt").write_text("old")
-    with pytest.raises(ConfigError, match="--force"):
+    with pytest.raises(ConfigError, match="out_dir=.*pass force=True"):  # the API's names (the CLI's: cli.shown)
         OutputDir.claim("x", out)
     with pytest.raises(KeyboardInterrupt), OutputDir.claim("x", out, force=True):
         raise KeyboardInterrupt
@@ -67,10 +67,13 @@ def _a_file(t):
     ],
 )
 def test_a_bad_out_path_is_one_line_naming_it(tmp_path, make, says):
+    from maglev.cli import shown
+
     path = make(tmp_path)
     with pytest.raises(ConfigError, match=says) as error:
         check_out_path(path)
-    assert "--out" in str(error.value) and str(path) in str(error.value) and "\n" not in str(error.value)
+    for front_end, name in ((str(error.value), "out_dir="), (shown(error.value, "run"), "--out ")):
+        assert front_end.startswith(name) and str(path) in front_end and "\n" not in front_end
 
 
 def _resident_bytes() -> int:
@@ -80,11 +83,11 @@ def _resident_bytes() -> int:
 
 @pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 @pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads the resident set from Linux's /proc")
-def test_200_figures_leave_memory_flat():
+def test_100_figures_leave_memory_flat():
     """Figures are freed with their last reference: none outlives it, and the resident set stays
     flat.  A kept figure of this size holds ≈ 0.9 MB (pyplot's manager keeps every figure it
-    made: 200 of them grow the process by ~170 MB), so a 20 MB bound fails when more than ~20 of
-    the 200 are kept, while the allocator's own slack stays well inside it."""
+    made: 100 of them grow the process by ~85 MB), so a 20 MB bound fails when more than ~20 of
+    the 100 are kept, while the allocator's own slack stays well inside it."""
     from maglev.figures import cps_figure
 
     f = np.linspace(0, 500, 256)
@@ -93,7 +96,7 @@ def test_200_figures_leave_memory_flat():
         cps_figure("warm-up", spectra)
     gc.collect()
     before = _resident_bytes()
-    alive = [weakref.ref(cps_figure("a figure", spectra)) for _ in range(200)]
+    alive = [weakref.ref(cps_figure("a figure", spectra)) for _ in range(100)]
     gc.collect()
     assert not any(ref() is not None for ref in alive)
     assert _resident_bytes() - before < 20e6

@@ -26,6 +26,7 @@ from maglev.sweep import (
     MAX_POINTS,
     SweepDirectory,
     SweepPlan,
+    SweepRequest,
     check_size,
     grid_points,
     make_executor,
@@ -41,6 +42,7 @@ from maglev.sweep import (
 )
 from maglev.sweep.labels import axis_label
 from maglev.sweep.summary import explain
+from tests.support.cli import in_process
 
 BASE = {"duration_s": 0.4, "controller": "eimc"}
 GRID = {"controller.lambda_s": [0.1, 0.2], "delay_ms": [0.0, 2.0], "noise_std_mm": [0.005, 0.01]}  # 8 points
@@ -66,6 +68,7 @@ def test_sweep_of_8_gives_identical_rows_with_any_workers_and_batch(serial_rows,
     assert len({r["seed"] for r in serial_rows}) == 8  # every run has its own seed
 
 
+@pytest.mark.slow  # a local Dask cluster of two processes starts in seconds to tens of seconds: run apart
 def test_the_same_sweep_batched_on_a_dask_local_cluster(serial_rows):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
@@ -99,7 +102,9 @@ def test_seeds_derive_from_the_sweep_seed_and_the_index():
 
 
 def test_grid_and_vary_parsing():
-    grid = parse_grid(["lambda=0.1,0.2", "controller=eimc,piv", "ideal_sensor=true"])
+    grid = SweepRequest.of(
+        scenario="servo", grid=parse_grid(["lambda=0.1,0.2", "controller=eimc,piv", "ideal_sensor=true"])
+    ).grid
     assert grid == {"controller.lambda_s": ["0.1", "0.2"], "controller": ["eimc", "piv"], "ideal_sensor": ["true"]}
     assert len(grid_points(grid)) == 4
     # typed by each point's own controller; λ means nothing to PIV, so its two points are one
@@ -109,7 +114,9 @@ def test_grid_and_vary_parsing():
         {"controller": "piv", "ideal_sensor": True},
         {"controller.lambda_s": 0.2, "controller": "eimc", "ideal_sensor": True},
     ]
-    assert parse_vary(["mass_kg=±20%", "km=+-5%"]) == {"mass_kg": 0.2, "km": 0.05}
+    assert parse_vary(["mass_kg=±20%", "km=+-5%"]) == {"mass_kg": 20.0, "km": 5.0}
+    spreads = SweepRequest.of(scenario="servo", vary=parse_vary(["mass_kg=±20%"]), monte_carlo=2).spreads
+    assert spreads == {"mass_kg": 0.2}
     for bad, field in ((["colour=1,2"], "colour"), (["lambda=abc"], "controller.lambda_s")):
         with pytest.raises(ConfigError, match=field):
             sweep_points(registry.get("servo"), {}, grid_points(parse_grid(bad)))
@@ -128,22 +135,13 @@ def test_monte_carlo_draws_stay_in_the_band_and_are_reproducible():
 
 
 # ---- sweeps that survive: resume, lost workers ----------------------------------------------------
-def _sweep(*args, cwd, wait=True):
-    argv = [
-        sys.executable,
-        "-m",
-        "maglev",
-        "sweep",
-        "servo",
-        "--grid",
-        "delay_ms=0,1,2,3,4,5,6,7",
-        "--duration",
-        "25",
-        "--workers",
-        "1",
-        "--quiet",
-        *args,
-    ]
+def _sweep(*args, cwd, wait=True, duration_s="25"):
+    """The 8-point sweep, in a child process (``wait=False``: running, to be killed; the 25 s
+    runs give the kill its time), or (``duration_s`` short) to its end in this process."""
+    options = ["--grid", "delay_ms=0,1,2,3,4,5,6,7", "--duration", duration_s, "--workers", "1", "--quiet", *args]
+    if wait and duration_s != "25":
+        return in_process("sweep", "servo", *options, cwd=cwd)
+    argv = [sys.executable, "-m", "maglev", "sweep", "servo", *options]
     if wait:
         return subprocess.run(argv, cwd=cwd, capture_output=True, text=True)
     return subprocess.Popen(argv, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -177,31 +175,12 @@ def test_a_killed_sweep_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path):
 
 @pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
 def test_resuming_another_sweeps_directory_is_refused_naming_what_differs(tmp_path):
-    first = _sweep("--out", "s", cwd=tmp_path)
+    first = _sweep("--out", "s", cwd=tmp_path, duration_s="1")
     assert first.returncode == 0, first.stderr
-    other = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "maglev",
-            "sweep",
-            "servo",
-            "--grid",
-            "delay_ms=0,1",
-            "--duration",
-            "25",
-            "--workers",
-            "1",
-            "--quiet",
-            "--resume",
-            "s",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-    )
+    options = ("--grid", "delay_ms=0,1", "--duration", "1", "--workers", "1", "--quiet", "--resume", "s")
+    other = in_process("sweep", "servo", *options, cwd=tmp_path)
     assert other.returncode == 2 and "the points: 8 there, 2 here" in other.stderr
-    seed = _sweep("--sweep-seed", "9", "--resume", "s", cwd=tmp_path)
+    seed = _sweep("--sweep-seed", "9", "--resume", "s", cwd=tmp_path, duration_s="1")
     assert seed.returncode == 2 and "sweep_seed: 0 there, 9 here" in seed.stderr
 
 
@@ -209,12 +188,12 @@ def test_resuming_another_sweeps_directory_is_refused_naming_what_differs(tmp_pa
 def test_a_resume_reruns_the_failed_points_only(tmp_path):
     from maglev.sweep import SweepDirectory
 
-    first = _sweep("--out", "s", cwd=tmp_path)
+    first = _sweep("--out", "s", cwd=tmp_path, duration_s="1")
     assert first.returncode == 0, first.stderr
     directory = SweepDirectory(tmp_path / "s")
     rows = directory.finished()
     directory.save(3, [{"index": 3, "status": "error", "error": "the worker died"}])
-    again = _sweep("--resume", "s", cwd=tmp_path)
+    again = _sweep("--resume", "s", cwd=tmp_path, duration_s="1")
     assert again.returncode == 0 and "(7 kept from before)" in again.stdout
     assert directory.finished()[3][0]["status"] == rows[3][0]["status"] != "error"
 
@@ -376,14 +355,22 @@ def test_the_monte_carlo_summary_against_numbers_computed_here():
 # ---- bounded sizes ---------------------------------------------------------------------------------
 def test_a_sweep_above_the_limit_is_refused_before_any_point_is_made():
     assert check_size({"delay_ms": ["0"] * 10}, MAX_POINTS // 10) == MAX_POINTS
-    with pytest.raises(ConfigError, match=rf"^--monte-carlo 1000000: 1000000 points, more than the {MAX_POINTS}"):
-        check_size({}, 1_000_000)
-    with pytest.raises(ConfigError, match=r"^--grid: 1000 × 1000 = 1000000 points"):
-        check_size({"a": ["0"] * 1000, "b": ["0"] * 1000}, None)
-    with pytest.raises(ConfigError, match=r"^--grid × --monte-carlo: 2 × 6000 = 12000 points"):
-        check_size({"controller": ["eimc", "piv"]}, 6000)
-    with pytest.raises(ConfigError, match="--monte-carlo 0: must be ≥ 1"):
-        check_size({}, 0)
+    from maglev.cli import shown
+
+    for size, on_the_command_line, in_python in (
+        (({}, 1_000_000), "--monte-carlo 1000000: 1000000 points, more than the 10000", "monte_carlo=1000000: 1000000"),
+        (({"a": ["0"] * 1000, "b": ["0"] * 1000}, None), "--grid: 1000 × 1000 = 1000000 points", "grid: 1000 × 1000"),
+        (
+            ({"controller": ["eimc", "piv"]}, 6000),
+            "--monte-carlo 6000: × --grid's 2 = 12000",
+            "monte_carlo=6000: × grid's",
+        ),
+        (({}, 0), "--monte-carlo 0: must be ≥ 1", "monte_carlo=0: must be ≥ 1"),
+    ):
+        with pytest.raises(ConfigError) as error:
+            check_size(*size)
+        assert shown(error.value, "sweep").startswith(on_the_command_line)
+        assert str(error.value).startswith(in_python), str(error.value)
 
 
 @pytest.mark.parametrize(
@@ -394,14 +381,8 @@ def test_a_sweep_above_the_limit_is_refused_before_any_point_is_made():
     ],
     ids=["monte-carlo", "grid"],
 )
-def test_a_million_point_sweep_is_one_line_and_exit_2(tmp_path, options):
-    proc = subprocess.run(
-        [sys.executable, "-m", "maglev", "sweep", "servo", *options, "--quiet", "--out", "s"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+def test_a_million_point_sweep_is_one_line_and_exit_2(tmp_path, maglev_cli, options):
+    proc = maglev_cli.here("sweep", "servo", *options, "--quiet", "--out", "s", cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     assert "1000000 points" in line and f"more than the {MAX_POINTS}" in line
@@ -428,7 +409,12 @@ DAMAGE = {
     "an empty list": ("points/000001.json", "[]", "must hold a list of the point's rows, found none"),
     "rows that are not tables": ("points/000001.json", "[[1, 2]]", "must hold rows that are tables, found a list"),
     "a row without an index": ("points/000001.json", '[{"status": "ok"}]', "holds a row of point None, not of point 1"),
-    "a row without a status": ("points/000001.json", '[{"index": 1}]', "holds a row without a status"),
+    "a row without a status": ("points/000001.json", '[{"index": 1}]', "holds a row without a run's status"),
+    "a row of no run's status": (
+        "points/000001.json",
+        '[{"index": 1, "status": "fine"}]',
+        "holds a row without a run's status (found 'fine')",
+    ),
     "a row of another point": (
         "points/000001.json",
         '[{"index": 1, "delay_ms": 5.0, "status": "ok"}]',
@@ -446,10 +432,20 @@ DAMAGE = {
         '{"scenario": "servo", "base": {}, "sweep_seed": 0}',
         "has no 'points'",
     ),
+    "sweep.json's seed as text": (
+        "sweep.json",
+        '{"scenario": "servo", "base": {}, "points": [], "sweep_seed": "0"}',
+        "'sweep_seed' must be a whole number ≥ 0, found text",
+    ),
+    "sweep.json's points holding a number": (
+        "sweep.json",
+        '{"scenario": "servo", "base": {}, "points": [{}, 3], "sweep_seed": 0}',
+        "'points' must be a list of tables, found a number among them",
+    ),
     "sweep.json's points of another type": (
         "sweep.json",
         '{"scenario": "servo", "base": {}, "points": 3, "sweep_seed": 0}',
-        "'points' must be a list, found a number",
+        "'points' must be a list of tables, found a number",
     ),
 }
 
@@ -474,13 +470,12 @@ def test_an_undamaged_directory_resumes_and_a_failed_point_runs_again(tmp_path):
     assert skip == {0, 1} and kept[1][0]["delay_ms"] == 1.0
 
 
-def test_resuming_a_damaged_sweep_from_the_command_line_is_one_line_and_exit_2(tmp_path):
-    argv = [sys.executable, "-m", "maglev", "sweep", "servo", "--grid", "delay_ms=0,1", "--duration", "2"]
-    argv += ["--workers", "1", "--quiet"]
-    made = subprocess.run([*argv, "--out", "s"], cwd=tmp_path, capture_output=True, text=True)
+def test_resuming_a_damaged_sweep_from_the_command_line_is_one_line_and_exit_2(tmp_path, maglev_cli):
+    argv = ["sweep", "servo", "--grid", "delay_ms=0,1", "--duration", "2", "--workers", "1", "--quiet"]
+    made = maglev_cli.here(*argv, "--out", "s", cwd=tmp_path)
     assert made.returncode == 0, made.stderr
     (tmp_path / "s" / "points" / "000001.json").write_text("")
-    again = subprocess.run([*argv, "--resume", "s"], cwd=tmp_path, capture_output=True, text=True)
+    again = maglev_cli.here(*argv, "--resume", "s", cwd=tmp_path)
     assert again.returncode == 2 and "Traceback" not in again.stderr
     (line,) = again.stderr.strip().splitlines()
     assert "points/000001.json is empty" in line
@@ -521,14 +516,14 @@ def test_an_explicit_batch_is_capped_at_the_workers_even_share(tmp_path):
 
 @pytest.mark.parametrize("value", ["0", "-3", "abc", "1.5", "AUTO"])
 def test_a_bad_batch_is_one_line_and_exit_2(tmp_path, maglev_cli, value):
-    done = maglev_cli("sweep", "servo", "--grid", "delay_ms=0,1", "--batch", value, "--quiet", cwd=tmp_path)
+    done = maglev_cli.here("sweep", "servo", "--grid", "delay_ms=0,1", "--batch", value, "--quiet", cwd=tmp_path)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
     assert "--batch" in done.stderr and "auto" in done.stderr  # it names what is allowed
     assert not any(tmp_path.iterdir())
 
 
 def test_a_batched_sweep_from_the_command_line_says_so_and_writes_every_point(tmp_path, maglev_cli):
-    done = maglev_cli(
+    done = maglev_cli.here(
         "sweep", "servo", "--monte-carlo", "6", "--vary", "mass_kg=±5%", "--duration", "0.3",
         "--workers", "1", "--batch", "3", "--quiet", "--out", "s", cwd=tmp_path,
     )  # fmt: skip

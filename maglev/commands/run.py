@@ -1,5 +1,5 @@
 """``maglev run``: one scenario, its runs side by side; trace.csv, metrics.json and figure.png per
-run, written all or nothing into a fresh ``runs/<scenario>/<UTC time>/`` or ``--out``."""
+run, written all or nothing into a fresh ``runs/run/<scenario>/<UTC time>/`` or ``--out``."""
 
 from __future__ import annotations
 
@@ -14,20 +14,31 @@ HELP = "run a scenario; writes trace.csv, metrics.json, figure.png"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario name (see `maglev list`)")
     add_run_options(parser)
-    parser.add_argument("--out", help="output directory (default: a fresh runs/<scenario>/<time>/)")
+    parser.add_argument("--out", help="output directory (default: a fresh runs/run/<scenario>/<time>/)")
     parser.add_argument("--strict", action="store_true", help="exit 1 if any run lost the ball")
     parser.add_argument("--against", metavar="NAMES", help="also run these controllers (comma-separated), side by side")
 
 
+def request(args: argparse.Namespace):
+    """The options' text parsed into a :class:`~maglev.request.RunRequest` (checked there)."""
+    from maglev.request import RunRequest
+
+    return RunRequest.of(
+        scenario=args.scenario,
+        settings=run_overrides(args),
+        against=[name.strip() for name in (args.against or "").split(",") if name.strip()],
+        out_dir=args.out,
+        force=args.force,
+        progress=not args.quiet,
+    )
+
+
 def main(args: argparse.Namespace) -> int:
-    from maglev.api import run_scenario_to
+    from maglev.api import execute_run
     from maglev.processes import signals_end_the_run
 
-    against = [name.strip() for name in (args.against or "").split(",") if name.strip()]
     with signals_end_the_run():  # SIGTERM and SIGHUP too remove the unfinished output
-        outcome, out = run_scenario_to(
-            args.scenario, run_overrides(args), args.out, force=args.force, progress=not args.quiet, against=against
-        )
+        outcome, out = execute_run(request(args))
     print(outcome.scenario.title)
     print(outcome.table())
     if outcome.combined:

@@ -55,13 +55,16 @@ units, unscaled, float64: one frame, not a state (a memoryless law on it is bare
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
 from maglev.sim.fields import MAX_DELAY_MS, physics_step_s, whole_samples
 from maglev.twin.plant import steps_per_period
 
-OBSERVATION_KINDS = ("history", "legacy")
+#: what an observation is made of, as a type and as the tuple its check names
+ObservationKind = Literal["history", "legacy"]
+OBSERVATION_KINDS: tuple[ObservationKind, ...] = get_args(ObservationKind)
 #: E: the tracking error (and preview) scale [m]
 ERROR_SCALE_M = 2e-3
 #: V: the velocity scale [m/s]
@@ -94,7 +97,7 @@ class Observation:
     privileged : add the true gap velocity (history; benchmarking only: no rig measures it).
     """
 
-    kind: str = "history"
+    kind: ObservationKind = "history"
     frames: int = 4
     pending_commands: bool = True
     preview_samples: int = 0
@@ -137,7 +140,7 @@ class Observation:
         if isinstance(value, dict):
             return cls(**value)
         if value in OBSERVATION_KINDS:
-            return cls(kind=str(value))
+            return cls(kind=value)
         if value == "privileged":
             return cls(privileged=True)
         raise ValueError(

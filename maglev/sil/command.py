@@ -2,8 +2,9 @@
 
     check the settings; bind the socket          (a client may announce itself from now on: its
                                                   datagrams wait in the socket, none is refused)
-    import the physics and build the run         (seconds on a loaded machine)
-    serve (``server.SilServer``); print the metrics and the link's statistics
+    import the physics; claim the output         (``OutputDir``, file by file: a served run's
+                                                  files must survive a kill)
+    build the run; serve it (``server.SilServer``); print the metrics and the link's statistics
 
 Only the socket's modules are imported before it is bound, so a client started with the twin
 (or before it) is never told "connection refused" while the twin builds.
@@ -11,6 +12,7 @@ Only the socket's modules are imported before it is bound, so a client started w
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from collections.abc import Mapping
 
@@ -45,14 +47,17 @@ def serve_command(
             file=sys.stderr,
         )
     print(f"maglev serve: bound udp://{listen_host}:{listen_port}; building the run", flush=True)
-    try:
+    with contextlib.ExitStack() as stack:
+        stack.callback(endpoint.close)  # on every way out, before the physics is even imported
+        from maglev.outputs import OutputDir
+        from maglev.scenarios import registry
         from maglev.scenarios.scenario import ScenarioResult
         from maglev.sil.server import SilServer
         from maglev.sil.stats import format_statistics
-    except BaseException:
-        endpoint.close()
-        raise
-    with SilServer(scenario, overrides, options, out, force, endpoint=endpoint) as server:
+
+        output = OutputDir.claim("serve", out, scenario=registry.get(scenario).name, force=force, per_file=True)
+        out_dir = stack.enter_context(output)
+        server = stack.enter_context(SilServer(scenario, overrides, options, out_dir, True, endpoint=endpoint))
         if server.other_variants:
             print(
                 f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "

@@ -2,7 +2,8 @@
 
 ``sweep.json`` holds the plan; ``points/<index>.json`` each finished point's rows, written
 atomically as the point finishes (a kill loses only the points in flight); ``sweep.csv`` and
-``sweep.parquet`` every finished row.  A resume reads them back and trusts nothing it reads:
+``sweep.parquet`` every finished row.  A resume reads them back and trusts nothing it reads
+(``sweep.json`` checked by a pydantic model, :class:`PlanFile`):
 a file that is not what this module writes (empty, not JSON, rows of another shape or another
 point, an index outside the plan) is a one-line ConfigError naming the file and what is wrong.
 """
@@ -11,14 +12,32 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from maglev.outputs import write_json_atomic, write_rows
 from maglev.sim.errors import ConfigError
+from maglev.sim.status import RunStatus
 from maglev.sweep.plan import SweepPlan
 
-#: sweep.json's entries and the JSON types they hold
-PLAN_FIELDS: dict[str, type] = {"scenario": str, "base": dict, "points": list, "sweep_seed": int}
+#: what a row's ``status`` may be: a run's (``sim.status.RunStatus``)
+STATUSES = frozenset(status.value for status in RunStatus)
+
+
+class PlanFile(BaseModel):
+    """sweep.json as :meth:`SweepPlan.as_json` writes it: its entries and the JSON types they hold."""
+
+    model_config = ConfigDict(strict=True)
+
+    scenario: str
+    base: dict[str, Any]
+    points: list[dict[str, Any]]
+    sweep_seed: Annotated[int, Field(ge=0)]
+
+
+#: what each of sweep.json's entries must be, in words
+PLAN_KINDS = {"scenario": "text", "base": "a table", "points": "a list of tables", "sweep_seed": "a whole number ≥ 0"}
 
 
 def _kind(value: Any) -> str:
@@ -60,17 +79,20 @@ class SweepDirectory:
             raise ConfigError(f"--resume {str(self.path)!r}: not a sweep directory (it has no sweep.json)")
         data = self._json(self.path / "sweep.json")
         if not isinstance(data, dict):
-            raise self._error("sweep.json", f"must be a table of {', '.join(PLAN_FIELDS)}, found {_kind(data)}")
-        for name, kind in PLAN_FIELDS.items():
-            if name not in data:
-                raise self._error("sweep.json", f"has no {name!r}")
-            value = data[name]
-            if not isinstance(value, kind) or isinstance(value, bool):
-                raise self._error("sweep.json", f"{name!r} must be {_kind(kind())}, found {_kind(value)}")
-        bad = next((point for point in data["points"] if not isinstance(point, dict)), None)
-        if bad is not None:
-            raise self._error("sweep.json", f"'points' must be a list of tables, found {_kind(bad)} among them")
-        return SweepPlan(data["scenario"], data["base"], data["points"], data["sweep_seed"])
+            raise self._error(
+                "sweep.json", f"must be a table of {', '.join(PlanFile.model_fields)}, found {_kind(data)}"
+            )
+        try:
+            plan = PlanFile.model_validate(data)
+        except ValidationError as errors:
+            first = errors.errors()[0]
+            name, *inner = first["loc"]
+            if first["type"] == "missing":
+                raise self._error("sweep.json", f"has no {name!r}") from None
+            among = " among them" if inner else ""
+            found = _kind(first["input"])
+            raise self._error("sweep.json", f"{name!r} must be {PLAN_KINDS[str(name)]}, found {found}{among}") from None
+        return SweepPlan(plan.scenario, plan.base, plan.points, plan.sweep_seed)
 
     def save(self, index: int, rows: list[dict]) -> None:
         write_json_atomic(self.path / "points" / f"{index:06d}.json", rows)
@@ -79,7 +101,10 @@ class SweepDirectory:
         """The rows of every point written so far, by index; with ``plan``, each file checked
         against it (its index among the plan's points, its rows of that very point)."""
         out = {}
-        for file in sorted((self.path / "points").glob("*.json")):
+        points = self.path / "points"
+        if points.exists() and not points.is_dir():
+            raise self._error("points", "is a file, not the directory of the finished points: move it away")
+        for file in sorted(points.glob("*.json")):
             name = f"points/{file.name}"
             if not file.stem.isdigit():
                 raise self._error(name, "is not a point's file (its name must be the point's index, 000003.json)")
@@ -101,9 +126,9 @@ class SweepDirectory:
                 raise self._error(name, f"must hold rows that are tables, found {_kind(row)}")
             if row.get("index") != index or isinstance(row.get("index"), bool):
                 raise self._error(name, f"holds a row of point {row.get('index')!r}, not of point {index}")
-            if not isinstance(row.get("status"), str):
-                raise self._error(name, f"holds a row without a status (found {row.get('status')!r})")
-            if plan is None or row["status"] == "error":  # a failed point is run again, whatever it holds
+            if row.get("status") not in STATUSES:
+                raise self._error(name, f"holds a row without a run's status (found {row.get('status')!r})")
+            if plan is None or row["status"] == RunStatus.ERROR:  # a failed point is run again, whatever it holds
                 continue
             for key, value in plan.points[index].items():
                 if row.get(key) != value:
@@ -124,6 +149,6 @@ def resume_plan(directory: SweepDirectory, plan: SweepPlan) -> tuple[dict[int, l
     kept = {
         index: rows
         for index, rows in directory.finished(plan).items()
-        if not any(row.get("status") == "error" for row in rows)
+        if not any(row.get("status") == RunStatus.ERROR for row in rows)
     }
     return kept, set(kept)
