@@ -223,7 +223,9 @@ class LinearizeRequest(Request):
             raise FieldError("plant", "must be a mapping of the plant's settings to their values", plant)
         unknown = sorted(set(plant) - set(PLANT_FIELDS))
         if unknown:
-            raise FieldError("plant", f"{unknown[0]!r} is not a constant of the plant; allowed: {', '.join(PLANT_FIELDS)}")
+            raise FieldError(
+                "plant", f"{unknown[0]!r} is not a constant of the plant; allowed: {', '.join(PLANT_FIELDS)}"
+            )
         return dict(plant)
 
     @field_validator("gap_mm", mode="before")
