@@ -1098,10 +1098,9 @@ def test_a_lock_step_twin_idles_while_its_controller_thinks(tmp_path, processes)
     """Lock-step, a controller in another process that thinks THINK_S before each reply (the
     protocol-1 client with a sleep), a signal every 10 ms: the twin sleeps in select while it
     waits, so its processor time (this process's) is a small part of the run's wall time (the
-    issue's target: under 40 %), and of each tick's thinking.  The twin's own work is some tens
-    of µs a tick (a few hundred on a saturated machine); a spinning wait takes all the time it
-    gets the processor for.  Per tick is the sharp test: on a loaded machine a spinning twin gets
-    only its share of a core while its wall time grows with the load."""
+    issue's target: under 40 %; a spinning wait takes all the time it gets the processor for).
+    Not per tick: a tick's work after a sleep costs several times a hot loop's (cold caches, a
+    wake-up; 0.5 ms against 0.06 ms measured here), and more under coverage's tracing."""
     thinking = PROTOCOL_1_CLIENT.replace("import math,", "import math, time,").replace(
         "    sock.send(COMMAND.pack(", f"    time.sleep({THINK_S!r})\n    sock.send(COMMAND.pack("
     )
@@ -1115,8 +1114,7 @@ def test_a_lock_step_twin_idles_while_its_controller_thinks(tmp_path, processes)
     stats, wall_s = served.statistics, served.result.wall_time_s
     assert client.returncode == 0 and served.result.outcome.status is RunStatus.OK, err
     assert stats["ticks"] == 300 and wall_s >= 300 * THINK_S
-    assert stats["twin_cpu_s"] < 0.4 * wall_s
-    assert stats["twin_cpu_s"] / stats["ticks"] < 0.4 * THINK_S, (stats["twin_cpu_s"], wall_s)
+    assert stats["twin_cpu_s"] < 0.4 * wall_s, (stats["twin_cpu_s"], wall_s)
 
 
 def test_in_real_time_a_reply_within_its_budget_is_never_counted_missed(tmp_path):
