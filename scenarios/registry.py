@@ -18,13 +18,13 @@ workers import it, so name it by ``module:attr`` or an entry point there.
 from __future__ import annotations
 
 import functools
-import importlib
 from collections.abc import Iterator, Mapping
 from importlib.metadata import entry_points
 
 from maglev.scenarios import compare, current_step, delay, imc_unstable, regulatory, servo, step
 from maglev.scenarios.scenario import Scenario
 from maglev.sim.errors import ConfigError
+from maglev.sim.registry import import_users_module
 
 ENTRY_POINT_GROUP = "maglev.scenarios"
 
@@ -84,7 +84,7 @@ def _names() -> list[str]:
 def _import(path: str, name: str) -> Scenario:
     module_name, _, attr = path.partition(":")
     try:
-        obj: object = importlib.import_module(module_name)
+        obj: object = import_users_module(module_name)
         for part in attr.split("."):
             obj = getattr(obj, part)
     except (ImportError, AttributeError, ValueError) as error:

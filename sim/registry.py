@@ -22,9 +22,12 @@ from __future__ import annotations
 import functools
 import importlib
 import inspect
+import os
+import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib.metadata import entry_points
+from types import ModuleType
 from typing import TYPE_CHECKING, Any, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -141,6 +144,20 @@ def _check_factory(obj: ControllerFactory, ref: str | None) -> None:
         pass
 
 
+def import_users_module(module_name: str) -> ModuleType:
+    """``importlib.import_module``, with the current directory searched last when the module is
+    found nowhere else: ``maglev run --controller mine:Law`` finds ``./mine.py`` as ``python -m
+    maglev`` does (appended to ``sys.path``, so a file there never shadows an installed module)."""
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as error:
+        here = os.getcwd()
+        if error.name != module_name.partition(".")[0] or here in sys.path or "" in sys.path:
+            raise
+        sys.path.append(here)
+        return importlib.import_module(module_name)
+
+
 def _import(path: str, ref: str) -> object:
     """``module:attr`` imported: a ConfigError naming ``ref`` if the text is not of that form, or
     if the module cannot be imported (whatever the user's module raised: its type, message and
@@ -149,7 +166,7 @@ def _import(path: str, ref: str) -> object:
     if not module_name.strip() or not attr.strip():
         raise ConfigError(f"controller = {ref!r}: must be a name, or module:attr with both parts")
     try:
-        obj: object = importlib.import_module(module_name)
+        obj: object = import_users_module(module_name)
     except ModuleNotFoundError as error:
         if error.name is None or not (module_name + ".").startswith(error.name + "."):
             raise ConfigError(f"controller = {ref!r}: could not import {module_name} ({where(error)})") from error

@@ -228,3 +228,25 @@ def test_a_controller_whose_period_is_nan_is_refused():
 
     with pytest.raises(ConfigError, match="nan"):
         check_controller(NaNPeriod(), 1e-3, "nan-period")
+
+
+def test_a_users_module_in_the_working_directory_is_found_last(tmp_path, monkeypatch):
+    """``maglev run --controller mine:Law`` from the folder holding ``mine.py`` finds it, as
+    ``python -m maglev`` would, from the console script too (whose ``sys.path`` lacks the
+    working directory); the directory is searched after every installed module, so a file there
+    named like one (``json.py``) never shadows it."""
+    import json
+    import sys
+
+    from maglev.sim.registry import import_users_module
+
+    (tmp_path / "mine_cwd_law.py").write_text("LAW = 42\n")
+    (tmp_path / "json.py").write_text("raise RuntimeError('shadowed')\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", str(tmp_path))])
+    monkeypatch.delitem(sys.modules, "mine_cwd_law", raising=False)
+    assert import_users_module("mine_cwd_law").LAW == 42
+    assert sys.path[-1] == str(tmp_path)
+    assert import_users_module("json") is json
+    with pytest.raises(ModuleNotFoundError):
+        import_users_module("no_such_module_anywhere_xyz")
