@@ -129,6 +129,48 @@ _MARGINS = (
 CROSSOVER_TOLERANCE = 1e-3
 
 
+def sampled_margins(loop: np.ndarray, omega: np.ndarray) -> dict[str, float]:
+    """Gain, phase, stability and delay margins of L read off its frequency response ``loop`` on
+    the ascending grid ``omega`` [rad/s] (0 included where L(0) is finite), crossings found by
+    linear interpolation between neighbouring points.
+
+    A phase crossover is where Im L changes sign with Re L < 0 (or ω = 0 with L(0) real and
+    negative: a loop without integral action on an open-loop unstable plant crosses there); its
+    gain margin is 1/|L| there, and the one nearest 1 (in dB) is reported, as python-control's
+    ``stability_margins`` reports it (< 1: a reduction margin).  A gain crossover is where |L|
+    passes 1; the smallest phase margin 180° + ∠L is reported, its delay margin pm/ω_gc.  The
+    stability (disk) margin is min |1 + L| over the grid.
+    """
+    loop, omega = np.asarray(loop, dtype=complex), np.asarray(omega, dtype=float)
+    gains: list[tuple[float, float]] = []  # (margin, ω)
+    if omega[0] == 0 and loop[0].real < 0 and abs(loop[0].imag) <= 1e-12 * abs(loop[0]):
+        gains.append((1 / abs(loop[0]), 0.0))
+    im = loop.imag
+    for k in np.flatnonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0):
+        f = im[k] / (im[k] - im[k + 1])
+        crossing = loop[k] + f * (loop[k + 1] - loop[k])
+        if crossing.real < 0:
+            gains.append((1 / abs(crossing.real), omega[k] + f * (omega[k + 1] - omega[k])))
+    phases: list[tuple[float, float]] = []  # (margin [deg], ω)
+    log_mag = np.log(np.abs(loop))
+    for k in np.flatnonzero(np.sign(log_mag[:-1]) * np.sign(log_mag[1:]) < 0):
+        f = log_mag[k] / (log_mag[k] - log_mag[k + 1])
+        crossing = loop[k] + f * (loop[k + 1] - loop[k])
+        margin = (math.degrees(np.angle(crossing)) + 360.0) % 360.0 - 180.0  # 180° + ∠L, in (−180°, 180°]
+        phases.append((margin, omega[k] + f * (omega[k + 1] - omega[k])))
+    gm, wpc = min(gains, key=lambda g: abs(math.log(g[0]))) if gains else (math.inf, math.nan)
+    pm, wgc = min(phases, key=lambda p: abs(p[0])) if phases else (math.inf, math.nan)
+    ok = math.isfinite(pm) and math.isfinite(wgc) and wgc > 0
+    return {
+        "gain_margin": float(gm),
+        "phase_margin_deg": float(pm),
+        "stability_margin": float(np.min(np.abs(1 + loop))),
+        "phase_crossover_rad_s": float(wpc),
+        "gain_crossover_rad_s": float(wgc),
+        "delay_margin_s": math.radians(pm) / wgc if ok else math.nan,
+    }
+
+
 def loop_margins(loop) -> dict[str, float]:
     """Gain, phase, stability and delay margins of a loop transfer L (negative feedback).
 
@@ -150,9 +192,8 @@ def loop_margins(loop) -> dict[str, float]:
             and abs(abs(frequency_response(loop, np.array([wgc]))[0]) - 1) > CROSSOVER_TOLERANCE
         )
         if spurious:
-            omega = frequency_grid(loop.dt)
-            sampled = control.frd(frequency_response(loop, omega), omega, dt=loop.dt)
-            gm, pm, sm, wpc, wgc, _ = control.stability_margins(sampled)
+            omega = np.concatenate([[0.0], frequency_grid(loop.dt)])
+            return sampled_margins(frequency_response(loop, omega), omega)
     ok = math.isfinite(pm) and math.isfinite(wgc) and wgc > 0
     return {
         "gain_margin": float(gm),
@@ -344,7 +385,14 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
         omega = frequency_grid(controller.dt)
         s_yd, r_ud = frequency_response(system[0, 1], omega), frequency_response(system[1, 1], omega)
         loop = frequency_response(loop_data, omega)
-    margins = loop_margins(loop_data) if stable or system is not None else dict.fromkeys(_MARGINS, math.nan)
+    if system is not None:
+        margins = loop_margins(loop_data)
+    elif stable:  # the identified loop's response, L(0) first where it is finite
+        at_dc = found.loop_at_dc
+        head = ([at_dc], [0.0]) if np.isfinite(at_dc) else ([], [])
+        margins = sampled_margins(np.concatenate([head[0], found.loop]), np.concatenate([head[1], omega]))
+    else:
+        margins = dict.fromkeys(_MARGINS, math.nan)
     analysis = Analysis(
         controller=config.controller_label,
         gap_mm=linear.gap_mm,
@@ -377,10 +425,14 @@ def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None)
     lines = [
         f"{a.controller} on the twin linearised at {a.gap_mm:g} mm, {config.rate_hz:g} Hz, "
         f"{config.delay_ms:g} ms added delay",
-        f"  internally stable          {'yes' if a.internally_stable else 'NO'} "
-        f"(spectral radius {a.spectral_radius:.5f}, {len(a.poles)} closed-loop poles)",
-        f"  gain margin (reduction)    {a.gain_margin:.3f} ({20 * np.log10(a.gain_margin):.1f} dB) "
-        f"at {a.phase_crossover_rad_s:.1f} rad/s",
+        f"  internally stable          {'yes' if a.internally_stable else 'NO'} (spectral radius "
+        + (
+            f"{a.spectral_radius:.5f}, {len(a.poles)} closed-loop poles)"
+            if len(a.poles)
+            else f"{a.spectral_radius:.5f}, from the impulse response's decay: no pole list)"
+        ),
+        f"  gain margin ({'reduction' if a.gain_margin < 1 else 'increase'}){' ' * (3 if a.gain_margin < 1 else 4)} "
+        f"{a.gain_margin:.3f} ({20 * np.log10(a.gain_margin):.1f} dB) at {a.phase_crossover_rad_s:.1f} rad/s",
         f"  phase margin               {a.phase_margin_deg:.1f}° at {a.gain_crossover_rad_s:.1f} rad/s",
         f"  delay margin               {a.delay_margin_ms:.2f} ms",
         f"  disk (stability) margin    {a.stability_margin:.3f}",
@@ -390,8 +442,11 @@ def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None)
         f"{'within' if a.r_ud_peak_db <= 6 else 'ABOVE'} the 6 dB bound",
         f"  H∞ cost of eq. (17)        {a.hinf_cost:.3f} (W1 = 1/(2·K_b), W2 = 1/2; ≤ 1 meets both bounds)",
     ]
-    slow = sorted(np.log(a.poles.astype(complex)) * config.rate_hz, key=lambda p: -p.real)[:6]
-    lines.append("  slowest closed-loop poles  " + ", ".join(f"{p.real:.1f}{p.imag:+.1f}j" for p in slow) + " rad/s")
+    if len(a.poles):
+        slow = sorted(np.log(a.poles.astype(complex)) * config.rate_hz, key=lambda p: -p.real)[:6]
+        lines.append(
+            "  slowest closed-loop poles  " + ", ".join(f"{p.real:.1f}{p.imag:+.1f}j" for p in slow) + " rad/s"
+        )
     if retuned:
         r = retuned
         lines.append(

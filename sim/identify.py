@@ -66,6 +66,14 @@ class IdentifiedLoop:
     def loop_frd(self) -> control.FrequencyResponseData:
         return control.frd(self.loop, self.omega_rad_s, dt=self.dt)
 
+    @property
+    def loop_at_dc(self) -> complex:
+        """L(0) = −R_ud(0)/(1 + R_ud(0)), R_ud(0) = Σ u_d (the DFT's bin 0); not finite for a
+        controller with integral action (R_ud(0) = −1), whose loop grows without bound there."""
+        r_0 = complex(np.sum(self.u_d))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return complex(-r_0 / (1 + r_0)) if 1 + r_0 != 0 else complex(math.inf)
+
 
 def identify(
     controller,

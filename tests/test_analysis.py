@@ -10,7 +10,7 @@ from maglev.controllers.base import overshoot_damping
 from maglev.controllers.eimc import EIMC, design_eimc, model_from_linearization
 from maglev.controllers.linear import controller_system
 from maglev.scenarios.eimc_tuning import k2_cost, k2_overrides, optimise_k2
-from maglev.sim.analysis import analyze, loop_margins
+from maglev.sim.analysis import analyze, frequency_grid, loop_margins, sampled_margins
 from maglev.sim.build import design_plant
 from maglev.sim.config import RunConfig
 
@@ -27,6 +27,42 @@ def test_margins_of_a_textbook_loop(dt):
     assert m["phase_margin_deg"] == pytest.approx(53.41, abs=0.05)
     assert m["gain_crossover_rad_s"] == pytest.approx(0.4457, rel=1e-3)
     assert m["delay_margin_s"] == pytest.approx(math.radians(53.41) / 0.4457, rel=2e-3)
+
+
+@pytest.mark.parametrize("dt", [None, 1e-3])
+def test_margins_read_off_a_sampled_response_match_the_textbook_loops(dt):
+    """The sampled response's margins (identified loops, spurious crossovers) on two loops whose
+    margins are known in closed form: L = 1/(s(s+1)(s+2)) (above), and L = 2/(s − 1), an
+    open-loop unstable plant under proportional feedback: L(0) = −2, so the reduction margin
+    1/2 is at ω = 0 (no crossing of the negative real axis elsewhere), |L| = 1 at √3 rad/s where
+    ∠L = −120° (PM 60°), and 1 + L = (s + 1)/(s − 1) has |1 + L| = 1 at every ω (disk margin 1)."""
+    textbook = control.tf([1], [1, 3, 2, 0])
+    unstable = control.tf([2], [1, -1])
+    if dt:
+        textbook, unstable = (control.sample_system(loop, dt, "zoh") for loop in (textbook, unstable))
+    omega = frequency_grid(dt or 1e-4)
+    m = sampled_margins(control.frequency_response(textbook, omega).complex, omega)
+    assert m["gain_margin"] == pytest.approx(6.0, rel=2e-3)
+    assert m["phase_margin_deg"] == pytest.approx(53.41, abs=0.05)
+    assert m["delay_margin_s"] == pytest.approx(math.radians(53.41) / 0.4457, rel=2e-3)
+    omega = np.concatenate([[0.0], omega])
+    response = control.frequency_response(unstable, omega).complex
+    m = sampled_margins(response, omega)
+    assert m["gain_margin"] == pytest.approx(0.5, rel=1e-9) and m["phase_crossover_rad_s"] == 0.0
+    assert m["phase_margin_deg"] == pytest.approx(60.0, abs=0.1)
+    assert m["gain_crossover_rad_s"] == pytest.approx(math.sqrt(3), rel=2e-3)
+    assert m["stability_margin"] == pytest.approx(1.0, abs=2e-3)
+
+
+@pytest.mark.parametrize("controller", ["eimc", "piv", "lqr", "mpc"])
+def test_each_built_ins_margins_are_consistent_with_its_nyquist_plot(controller):
+    """Geometry of the Nyquist plot: the disk margin min|1 + L| is at most |1 + L| at the gain
+    crossover, 2·sin(PM/2), and at the phase crossover, |1/GM − 1|; every margin is found (an
+    open-loop unstable plant has a reduction margin, GM < 1)."""
+    a = analyze(RunConfig().with_overrides({"controller": controller}))
+    assert 0 < a.gain_margin < 1 and 0 < a.phase_margin_deg < 90
+    assert a.stability_margin <= 2 * math.sin(math.radians(a.phase_margin_deg) / 2) + 1e-6
+    assert a.stability_margin <= abs(1 / a.gain_margin - 1) + 1e-6
 
 
 def _continuous_eimc_poles(design, ball):

@@ -29,10 +29,26 @@ def test_identified_margins_match_the_linear_model(name, delay_ms):
     assert found.delay_margin_ms == pytest.approx(exact.delay_margin_ms, rel=0.02)
     assert found.phase_margin_deg == pytest.approx(exact.phase_margin_deg, abs=0.5)
     assert found.gain_crossover_rad_s == pytest.approx(exact.gain_crossover_rad_s, rel=0.02)
+    assert found.gain_margin == pytest.approx(exact.gain_margin, rel=0.02)
+    assert found.stability_margin == pytest.approx(exact.stability_margin, rel=0.02)
     assert found.s_yd_peak_db == pytest.approx(exact.s_yd_peak_db, abs=0.2)
     assert found.r_ud_peak_db == pytest.approx(exact.r_ud_peak_db, abs=0.2)
     # the slowest mode: |z| = e^(−σT) from the envelope, against the largest eigenvalue
     assert found.spectral_radius == pytest.approx(exact.spectral_radius, abs=2e-4)
+
+
+@pytest.mark.slow
+def test_a_loop_without_integral_action_has_its_reduction_margin_at_zero_frequency():
+    """The MPC's loop gain stays finite at ω = 0 (L(0) real and below −1): its reduction margin
+    is there, 1/|L(0)|, off the DFT's grid; identified, it is found at ω = 0 and equals the state
+    space's, as do the disk and phase margins."""
+    exact = analyze(RunConfig(controller="mpc"))
+    found = analyze(RunConfig(controller="controllers_for_tests:opaque_mpc"))
+    assert found.method == "identified" and exact.phase_crossover_rad_s == found.phase_crossover_rad_s == 0.0
+    assert found.gain_margin == pytest.approx(exact.gain_margin, rel=0.02) and exact.gain_margin < 1
+    assert found.stability_margin == pytest.approx(exact.stability_margin, rel=0.02)
+    assert found.phase_margin_deg == pytest.approx(exact.phase_margin_deg, abs=0.5)
+    assert found.delay_margin_ms == pytest.approx(exact.delay_margin_ms, rel=0.02)
 
 
 def test_an_unstable_loop_is_identified_as_unstable():
