@@ -148,14 +148,17 @@ def test_quick_report_writes_results_and_figures(tmp_path):
     for controller, summary in results["sweep"]["mismatch"]["summary"].items():
         assert summary["kept_unliftable"] == 0
         assert summary["kept"] == summary["liftable"], controller
-    # beyond the paper: LQR on every comparison, with a verdict that follows from the numbers
+    # beyond the paper: LQR and the MPC on every comparison, each with a verdict that follows
+    # from the numbers
     table = {row["controller"]: row for row in results["beyond_the_paper"]["table"]}
-    assert set(table) == {"eimc", "piv", "lqr"}
-    (lqr,) = results["beyond_the_paper"]["verdicts"]
-    lqr_margin = table["lqr"]["delay_margin_ms"]
-    if lqr_margin < min(table["eimc"]["delay_margin_ms"], table["piv"]["delay_margin_ms"]):
-        assert f"delay margin {lqr_margin:.3g} ms" in lqr["not_better"]
-    assert "LQR" in text and "Beyond the paper" in text
+    assert set(table) == {"eimc", "piv", "lqr", "mpc"}
+    verdicts = {v["controller"]: v for v in results["beyond_the_paper"]["verdicts"]}
+    assert set(verdicts) == {"lqr", "mpc"}
+    for name, verdict in verdicts.items():
+        margin = table[name]["delay_margin_ms"]
+        if margin < min(table["eimc"]["delay_margin_ms"], table["piv"]["delay_margin_ms"]):
+            assert f"delay margin {margin:.3g} ms" in verdict["not_better"], name
+    assert "LQR" in text and "MPC" in text and "Beyond the paper" in text
     assert "## Quanser's specifications" in text and len(results["specifications"]["claims"]) == 2
     again = maglev("report", "--quick", "--out", str(tmp_path), "--quiet")
     assert again.returncode == 2 and "--force" in again.stderr

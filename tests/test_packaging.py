@@ -7,6 +7,7 @@ directory that holds the user's packages, so that both are first on ``sys.path``
 """
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -20,9 +21,13 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("wheel")
+    """The checkout's wheel, built from a copy of its tree (links kept): setuptools' build/ goes
+    into the copy, so nothing is written into the checkout and no stale build/ of it is packed."""
+    out, tree = tmp_path_factory.mktemp("wheel"), tmp_path_factory.mktemp("tree") / "checkout"
+    outputs = shutil.ignore_patterns(".git", ".venv*", "build", "runs", "*.egg-info", "__pycache__", "*.so")
+    shutil.copytree(ROOT, tree, symlinks=True, ignore=outputs)
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(tree)],
         check=True,
         capture_output=True,
     )
