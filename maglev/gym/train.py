@@ -54,6 +54,17 @@ class Algorithm:
     kwargs: dict[str, Any]
 
 
+#: SAC's and TD3's settings (the same: both learn from a replay buffer of 8 members' decisions)
+OFF_POLICY: dict[str, Any] = {
+    "buffer_size": 300_000,
+    "batch_size": 256,
+    "learning_starts": 5_000,
+    "train_freq": 1,
+    "gradient_steps": 8,
+    "learning_rate": 3e-4,
+    "policy_kwargs": {"net_arch": [64, 64]},
+}
+
 ALGORITHMS = {
     # on-policy: many members amortise the policy's forward pass; 2 048 decisions a rollout
     "ppo": Algorithm(
@@ -70,30 +81,8 @@ ALGORITHMS = {
     # off-policy: a gradient step per decision (8 members, 8 steps per batch of them): on the
     # shared machine 2 steps per batch had scored 0.05 after 42 688 decisions, 8 scored 0.58
     # after 10 000, at 126 decisions a second against 121 (docs/gym.md)
-    "sac": Algorithm(
-        8,
-        {
-            "buffer_size": 300_000,
-            "batch_size": 256,
-            "learning_starts": 5_000,
-            "train_freq": 1,
-            "gradient_steps": 8,
-            "learning_rate": 3e-4,
-            "policy_kwargs": {"net_arch": [64, 64]},
-        },
-    ),
-    "td3": Algorithm(
-        8,
-        {
-            "buffer_size": 300_000,
-            "batch_size": 256,
-            "learning_starts": 5_000,
-            "train_freq": 1,
-            "gradient_steps": 8,
-            "learning_rate": 3e-4,
-            "policy_kwargs": {"net_arch": [64, 64]},
-        },
-    ),
+    "sac": Algorithm(8, OFF_POLICY),
+    "td3": Algorithm(8, OFF_POLICY),
 }
 #: TD3's exploration: Gaussian action noise of this σ (of the half-range)
 TD3_NOISE = 0.1
