@@ -294,6 +294,62 @@ def test_the_vector_env_is_n_single_envs(interface, batched):
     vector.close()
 
 
+@pytest.mark.parametrize("interface", ["default", "legacy, from the post"])
+def test_a_batched_reset_in_place_is_the_single_envs_reset(interface):
+    """A batch's members reset in place (``LevitationVectorEnv._begin``: the episode drawn by
+    ``draw_episode``, loaded into the arrays): a partial reset with seeds and options, and a
+    second full reset, give each member its single environment's observation and info, and
+    the episodes go on as the single environments' do; an option a single environment refuses
+    is refused alike."""
+    gymnasium = pytest.importorskip("gymnasium")
+    import maglev.gym  # noqa: F401  registers the ids
+    from maglev.gym.env import LevitationEnv
+
+    n = 3
+    fields, hold_action, _ = VECTOR_INTERFACES[interface]
+    vector = gymnasium.make_vec(
+        "maglev/Levitation-v0", num_envs=n, vectorization_mode="vector_entry_point", batched=True, **fields
+    )
+    singles = [LevitationEnv(**fields) for _ in range(n)]
+    vector.reset(seed=3)
+    for i, env in enumerate(singles):
+        env.reset(seed=3 + i)
+    hold = np.full((n, 1), hold_action)
+
+    def step_all(steps):
+        for _ in range(steps):
+            obs, rewards, terminated, truncated, _ = vector.step(hold)
+            for i, env in enumerate(singles):
+                expected = env.step(hold[i])
+                np.testing.assert_array_equal(obs[i], expected[0])
+                assert (rewards[i], terminated[i], truncated[i]) == expected[1:4]
+
+    def compare(obs, infos, expected, members):
+        for i in members:
+            np.testing.assert_array_equal(obs[i], expected[i][0])
+            for key in ("time_s", "gap_m", "setpoint_m", "initial", "initial_gap_m", "sensor_seed", "status"):
+                assert infos["_" + key][i] and infos[key][i] == expected[i][1][key], key
+            assert infos["plant"]["km"][i] == expected[i][1]["plant"]["km"]
+        assert not any(infos["_setpoint_m"][i] for i in range(n) if i not in members)
+
+    step_all(30)
+    options = {"setpoint_mm": 9.5, "initial": "post"}
+    mask = np.array([True, False, True])
+    obs, infos = vector.reset(seed=[11, None, None], options={"reset_mask": mask} | options)
+    expected = {0: singles[0].reset(seed=11, options=options), 2: singles[2].reset(options=options)}
+    compare(obs, infos, expected, [0, 2])
+    step_all(40)
+    obs, infos = vector.reset(seed=20, options={"initial_gap_mm": 8.0})
+    expected = {i: env.reset(seed=20 + i, options={"initial_gap_mm": 8.0}) for i, env in enumerate(singles)}
+    compare(obs, infos, expected, [0, 1, 2])
+    step_all(40)
+    with pytest.raises(ValueError, match="initial_gap_mm"):
+        singles[0].reset(options={"initial_gap_mm": -1.0})
+    with pytest.raises(ValueError, match="initial_gap_mm"):
+        vector.reset(options={"initial_gap_mm": -1.0})
+    vector.close()
+
+
 def test_the_vector_env_one_after_the_other_runs_randomised_plants_a_batch_refuses():
     """Plant constants drawn per episode rebuild a member's plant: refused in a batch (naming
     the way out), stepped one after the other by default and when asked, each member its

@@ -29,7 +29,9 @@ Seeding: ``reset(seed=…)`` seeds ``np_random``, and every draw of the episode 
 in a fixed order (set-point, start, the four plant constants, noise, added delay, the
 sensor's noise seed, then the start's velocity and the sensor's gain and offset), each drawn
 whether or not it is used: the same seed gives the same
-episode, and switching one randomisation on leaves the others' draws unchanged.
+episode, and switching one randomisation on leaves the others' draws unchanged.  The draws are
+``draw_episode``'s, and an episode's start ``start_episode``'s: the vector environment
+(``maglev.gym.vector``) resets its members in place through the same two.
 
 ``reset(options=…)`` fixes this episode's ``setpoint_mm`` (or the pattern's centre),
 ``initial`` state, or levitating ``initial_gap_mm``, after the draws.
@@ -38,6 +40,7 @@ episode, and switching one randomisation on leaves the others' draws unchanged.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypedDict
 
 import gymnasium
@@ -45,6 +48,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from maglev.controllers.current import CurrentLoop
 from maglev.gym.observation import HistoryObserver
 from maglev.gym.options import PLANT_FRACTIONS, SENSOR_DRAWS, EnvOptions, highest_gap_mm
 from maglev.sim.build import design_plant
@@ -68,7 +72,7 @@ RESET_OPTIONS = ("setpoint_mm", "initial", "initial_gap_mm")
 _OK = RunStatus.OK  # compared by identity on every step (RunStatus.ok is a property call)
 
 
-class _EpisodeStart(TypedDict, total=False):
+class EpisodeStart(TypedDict, total=False):
     """An episode's set-point [mm] and start (``initial``, and ``initial_gap_mm`` when
     ``reset(options=…)`` gives it): the draws, then ``reset``'s options."""
 
@@ -137,73 +141,18 @@ class LevitationEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         o = self.options
-        rng = self.np_random
-        # every draw, in a fixed order, used or not (module docstring)
-        u_setpoint, u_start = rng.uniform(), rng.uniform(-1.0, 1.0)
-        u_plant = rng.uniform(-1.0, 1.0, len(PLANT_FRACTIONS))
-        u_noise, u_delay = rng.uniform(), rng.uniform()
-        sensor_seed = int(rng.integers(2**63))
-        u_velocity = rng.uniform(-1.0, 1.0)
-        u_sensor = rng.uniform(-1.0, 1.0, len(SENSOR_DRAWS))
-
-        low, high = o.setpoint_mm
-        episode: _EpisodeStart = {"setpoint_mm": low + (high - low) * u_setpoint, "initial": o.initial}
-        episode |= _reset_options(o, options)
-        setpoint_mm, initial = episode["setpoint_mm"], episode["initial"]
-        start_gap_mm = episode.get("initial_gap_mm", setpoint_mm + o.initial_offset_mm * u_start)
-        start_velocity_m_s = o.initial_velocity_mm_s * 1e-3 * u_velocity
-
-        dr = o.randomization
-        nominal = self._design.params
-        constants = {
-            name: getattr(nominal, name) * (1.0 + getattr(dr, fraction) * u)
-            for (name, fraction), u in zip(PLANT_FRACTIONS.items(), u_plant.tolist())
-        }
-        noise_mm = (
-            o.noise_std_mm
-            if dr.noise_std_mm is None
-            else dr.noise_std_mm[0] + (dr.noise_std_mm[1] - dr.noise_std_mm[0]) * u_noise
-        )
-        added_delay = min(math.floor(u_delay * (o.max_added_delay_samples + 1)), o.max_added_delay_samples)
-
-        sensor_u = dict(zip(SENSOR_DRAWS, u_sensor.tolist()))
-        sensor = SensorParams(
-            sensitivity_m_per_V=QUANSER_SENSITIVITY_M_PER_V
-            * (1.0 + dr.sensor_gain_fraction * sensor_u["sensitivity_m_per_V"]),
-            offset_m=dr.sensor_offset_mm * 1e-3 * sensor_u["offset_m"],
-            noise_std_m=noise_mm * 1e-3,
-            ideal=o.ideal_sensor,
-        )
-        plant = self._plant_for(constants if dr.varies_plant else None, sensor, sensor_seed)
-        self._reference = _reference(o, setpoint_mm, initial, plant.params.travel_m)
-        start_at_rest(plant, self._current_loop, initial, start_gap_mm * 1e-3, seed=sensor_seed)  # as prepare does
-        if initial != "post" and start_velocity_m_s:
-            plant.data.qvel[plant.velocity_index] = start_velocity_m_s
-            mujoco.mj_forward(plant.model, plant.data)
-        delay = o.command_delay_samples + added_delay
+        episode = draw_episode(o, self._design.params, self.np_random, checked_start(o, options))
+        plant = self._plant_for(episode.constants, episode.sensor, episode.sensor_seed)
+        self._reference = episode_reference(o, episode.setpoint_mm, episode.initial, plant.params.travel_m)
+        start_episode(plant, self._current_loop, episode)
+        delay = episode.command_delay_samples
         self._stepper = LoopStepper(plant, self._current_loop, delay)
         self._k = 0
         y, i_m = self._stepper.observe(self._reference[0])
         self._last = (y, i_m, self._reference[0], self._stepper.held_command)
         if self._observer is not None:
             self._observer.reset(y, i_m, self._stepper.held_command, delay)
-        info = self._info()
-        info |= {
-            "setpoint_m": setpoint_mm * 1e-3,
-            "initial": initial,
-            "initial_gap_m": plant.gap_m,
-            "initial_velocity_m_s": plant.velocity_m_s,
-            "noise_std_m": noise_mm * 1e-3,
-            "command_delay_samples": o.command_delay_samples + added_delay,
-            "sensor_seed": sensor_seed,
-            "plant": {
-                "mass_kg": plant.params.mass_kg,
-                "km": plant.params.km,
-                "coil_resistance_ohm": plant.params.coil_resistance_ohm,
-                "inductance_H": plant.params.inductance_H,
-            },
-            "sensor": {"sensitivity_m_per_V": sensor.sensitivity_m_per_V, "offset_m": sensor.offset_m},
-        }
+        info = self._info() | episode_info(episode, plant)
         if self.render_mode == "human":
             self._draw(force=True, restart=True)
         return self._observation(), info
@@ -269,11 +218,7 @@ class LevitationEnv(gymnasium.Env):
         if stepper is None:
             raise RuntimeError("LevitationEnv before reset()")
         gap, _, current = plant.state()
-        status = stepper.status
-        info = {"time_s": stepper.time_s, "gap_m": gap, "current_A": current, "status": status.value}
-        if status is not _OK:
-            info["message"] = stepper.message
-        return info
+        return status_info(stepper.time_s, gap, current, stepper.status, stepper.message)
 
     def _plant_for(self, constants: dict[str, float] | None, sensor: SensorParams, seed: int) -> Plant:
         """The episode's plant: the one in hand if its model and sensor are the same (an MjData
@@ -387,7 +332,117 @@ def levitation_env(env: gymnasium.Env) -> LevitationEnv:
     return raw
 
 
-def _reference(options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float) -> list[float]:
+@dataclass(frozen=True)
+class Episode:
+    """One episode's draws (the module docstring's order), ``reset``'s options applied: what a
+    ``LevitationEnv`` and a member of the vector environment start from."""
+
+    setpoint_mm: float
+    initial: str
+    start_gap_mm: float
+    start_velocity_m_s: float
+    #: the plant's constants where a randomisation varies them (None: the nominal model)
+    constants: dict[str, float] | None
+    noise_std_mm: float
+    sensor: SensorParams
+    sensor_seed: int
+    command_delay_samples: int
+
+
+def draw_episode(
+    options: EnvOptions, nominal: PlantParams, rng: np.random.Generator, start: EpisodeStart | None = None
+) -> Episode:
+    """The episode ``rng`` gives next: every draw in a fixed order, used or not (module
+    docstring), then ``start`` (``reset(options=…)``, checked) over the drawn set-point and start."""
+    o = options
+    u_setpoint, u_start = rng.uniform(), rng.uniform(-1.0, 1.0)
+    u_plant = rng.uniform(-1.0, 1.0, len(PLANT_FRACTIONS))
+    u_noise, u_delay = rng.uniform(), rng.uniform()
+    sensor_seed = int(rng.integers(2**63))
+    u_velocity = rng.uniform(-1.0, 1.0)
+    u_sensor = rng.uniform(-1.0, 1.0, len(SENSOR_DRAWS))
+
+    low, high = o.setpoint_mm
+    episode: EpisodeStart = {"setpoint_mm": low + (high - low) * u_setpoint, "initial": o.initial}
+    if start:
+        episode |= start
+    setpoint_mm, initial = episode["setpoint_mm"], episode["initial"]
+    dr = o.randomization
+    constants = (
+        {
+            name: getattr(nominal, name) * (1.0 + getattr(dr, fraction) * u)
+            for (name, fraction), u in zip(PLANT_FRACTIONS.items(), u_plant.tolist())
+        }
+        if dr.varies_plant
+        else None
+    )
+    noise_mm = (
+        o.noise_std_mm
+        if dr.noise_std_mm is None
+        else dr.noise_std_mm[0] + (dr.noise_std_mm[1] - dr.noise_std_mm[0]) * u_noise
+    )
+    added_delay = min(math.floor(u_delay * (o.max_added_delay_samples + 1)), o.max_added_delay_samples)
+    sensor_u = dict(zip(SENSOR_DRAWS, u_sensor.tolist()))
+    sensor = SensorParams(
+        sensitivity_m_per_V=QUANSER_SENSITIVITY_M_PER_V
+        * (1.0 + dr.sensor_gain_fraction * sensor_u["sensitivity_m_per_V"]),
+        offset_m=dr.sensor_offset_mm * 1e-3 * sensor_u["offset_m"],
+        noise_std_m=noise_mm * 1e-3,
+        ideal=o.ideal_sensor,
+    )
+    return Episode(
+        setpoint_mm=setpoint_mm,
+        initial=initial,
+        start_gap_mm=episode.get("initial_gap_mm", setpoint_mm + o.initial_offset_mm * u_start),
+        start_velocity_m_s=o.initial_velocity_mm_s * 1e-3 * u_velocity,
+        constants=constants,
+        noise_std_mm=noise_mm,
+        sensor=sensor,
+        sensor_seed=sensor_seed,
+        command_delay_samples=o.command_delay_samples + added_delay,
+    )
+
+
+def start_episode(plant: Plant, current_loop: CurrentLoop | None, episode: Episode) -> None:
+    """Put ``plant`` (its sensor's noise reseeded) and ``current_loop`` where ``episode`` starts
+    (``sim.loop.start_at_rest``, as a run's ``prepare`` does, then the drawn velocity)."""
+    start_at_rest(plant, current_loop, episode.initial, episode.start_gap_mm * 1e-3, seed=episode.sensor_seed)
+    if episode.initial != "post" and episode.start_velocity_m_s:
+        plant.data.qvel[plant.velocity_index] = episode.start_velocity_m_s
+        mujoco.mj_forward(plant.model, plant.data)
+
+
+def episode_info(episode: Episode, plant: Plant) -> dict[str, Any]:
+    """What ``reset``'s info adds to a step's: the episode drawn, and where its plant starts."""
+    params = plant.params
+    return {
+        "setpoint_m": episode.setpoint_mm * 1e-3,
+        "initial": episode.initial,
+        "initial_gap_m": plant.gap_m,
+        "initial_velocity_m_s": plant.velocity_m_s,
+        "noise_std_m": episode.noise_std_mm * 1e-3,
+        "command_delay_samples": episode.command_delay_samples,
+        "sensor_seed": episode.sensor_seed,
+        "plant": {
+            "mass_kg": params.mass_kg,
+            "km": params.km,
+            "coil_resistance_ohm": params.coil_resistance_ohm,
+            "inductance_H": params.inductance_H,
+        },
+        "sensor": {"sensitivity_m_per_V": episode.sensor.sensitivity_m_per_V, "offset_m": episode.sensor.offset_m},
+    }
+
+
+def status_info(time_s: float, gap_m: float, current_A: float, status: RunStatus, message: str) -> dict[str, Any]:
+    """A step's info: t_k [s], the true gap [m] and current [A], the status (and, once the ball
+    is lost, the message saying how)."""
+    info = {"time_s": time_s, "gap_m": gap_m, "current_A": current_A, "status": status.value}
+    if status is not _OK:
+        info["message"] = message
+    return info
+
+
+def episode_reference(options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float) -> list[float]:
     """r_0 … r_N: the scenarios' reference (``sim.runner.reference_m``) for this episode.
 
     Levitating at a set-point, the reference is the set-point throughout: that is what
@@ -421,10 +476,10 @@ def _observation_space(
     return spaces.Box(np.array(low), np.array(high), dtype=np.float64)
 
 
-def _reset_options(options: EnvOptions, overrides: dict[str, Any] | None) -> _EpisodeStart:
+def checked_start(options: EnvOptions, overrides: dict[str, Any] | None) -> EpisodeStart:
     """``reset(options=…)``, checked as the environment's own fields are."""
     if not overrides:
-        return _EpisodeStart()
+        return EpisodeStart()
     unknown = sorted(set(overrides) - set(RESET_OPTIONS))
     if unknown:
         raise ValueError(f"reset(options=…): unknown key(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}")
@@ -441,7 +496,7 @@ def _reset_options(options: EnvOptions, overrides: dict[str, Any] | None) -> _Ep
         )
     except ValueError as error:
         raise ValueError(f"reset(options=…): {str(error).replace('EnvOptions.', '')}") from None
-    episode = _EpisodeStart()
+    episode = EpisodeStart()
     if "setpoint_mm" in values:
         episode["setpoint_mm"] = checked.setpoint_mm[0]
     if "initial" in values:

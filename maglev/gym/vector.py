@@ -2,21 +2,25 @@
 
     envs = gymnasium.make_vec("maglev/Levitation-v0", num_envs=64, vectorization_mode="vector_entry_point")
 
-Each member is a ``LevitationEnv`` (``maglev.gym.env``): its ``reset`` is the single
-environment's own (the draws, the plant, the reference, the first observation, the info), and
-its physics and sensors are a column of one ``twin.batch.BatchPlant``, so a step of N members
-is one ``mj_step``.  The step repeats ``LevitationEnv.step`` over the members, element-wise:
-the action mapped as the options say, then the run loop's tick through
-``sim.stepper.BatchStepper`` (``LoopStepper``'s act and observe over arrays, by
-``sim.status``'s rules: the one batched tick, ``simulate_batch``'s too); the reward is the
-options' own ``reward``, its ``lost`` on the step a ball is lost.  A member's reset is its
-``LevitationEnv.reset``, its episode then taken up where that reset left its run (its public
-``stepper``, ``episode_reference_m``, ``observer`` and ``current_loop``).  So each member's
-observations, rewards, terminations and truncations are those of a ``LevitationEnv`` given
-the same seed and actions (``tests/test_batch.py`` compares them, for the default interface
-and ``maglev.gym.LEGACY``).  The ``history`` observation is ``observation.BatchHistory``: the
-members' frames in one set of arrays, and
-``HistoryObserver``'s arithmetic element-wise over them.
+Each member is a ``LevitationEnv`` (``maglev.gym.env``), whose plant's physics and sensors are
+a column of one ``twin.batch.BatchPlant``, so a step of N members is one ``mj_step``.  The
+first reset is each member's own ``LevitationEnv.reset``; after it, a member resets in place
+(``_begin``): its episode drawn from its own generator by the single environment's
+``draw_episode``, its plant and current loop put at the start by ``start_episode``, its first
+readings from its plant's own sensors, its first observation from its own observer, its info
+from ``status_info`` and ``episode_info``, all then loaded into the batch's arrays.  So a reset
+costs no stepper of its own and no first look of its own (``docs/benchmarks.md``).
+
+The step repeats ``LevitationEnv.step`` over the members, element-wise: the action mapped
+as the options say, then the run loop's tick through ``sim.stepper.BatchStepper``
+(``LoopStepper``'s act and observe over arrays, by ``sim.status``'s rules: the one batched
+tick, ``simulate_batch``'s too); the reward is the options' own ``reward``, its ``lost`` on
+the step a ball is lost.  So each member's observations, rewards, terminations and
+truncations are those of a ``LevitationEnv`` given the same seed and actions
+(``tests/test_batch.py`` compares them, for the default interface and ``maglev.gym.LEGACY``,
+through resets in place).  The ``history`` observation is ``observation.BatchHistory``: the
+members' frames in one set of arrays, and ``HistoryObserver``'s arithmetic element-wise over
+them.
 
 Autoreset: Gymnasium 1.x's ``NEXT_STEP`` mode (``SyncVectorEnv``'s): the step after a member
 terminates or truncates resets it (reward 0, not terminated, not truncated, the reset's
@@ -48,7 +52,15 @@ from gymnasium.vector.utils import batch_space
 from maglev.controllers.batched.blocks import BatchDelay
 from maglev.controllers.batched.current import BatchCurrentLoop
 from maglev.controllers.current import CurrentLoop
-from maglev.gym.env import LevitationEnv
+from maglev.gym.env import (
+    LevitationEnv,
+    checked_start,
+    draw_episode,
+    episode_info,
+    episode_reference,
+    start_episode,
+    status_info,
+)
 from maglev.gym.observation import BatchHistory, HistoryObserver
 from maglev.gym.options import PLANT_FRACTIONS
 from maglev.sim.status import RunStatus
@@ -90,6 +102,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         o = self.options = self.envs[0].options
         dr = o.randomization
         rebuilds = dr.varies_plant or dr.noise_std_mm is not None  # each episode's plant is a new one
+        self._sensor_draws = dr.sensor_gain_fraction > 0 or dr.sensor_offset_mm > 0  # each episode its sensor
         self.batched = num_envs >= BATCHED_FROM and not rebuilds if batched is None else batched
         if self.batched and rebuilds:
             raise ValueError(
@@ -140,16 +153,18 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
                 raise ValueError(f"reset(seed=…): {len(seeds)} seeds for {n} environments")
         which, options = self._reset_mask(options)
         infos: dict[str, Any] = {}
-        for i in which:
-            self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options)
-            infos = self._add_info(infos, info, i)
-        if self.batched:
-            if len(which) == n:
-                self._build()
-            self._start(which)
+        if self.batched and self._started:
+            infos = self._begin(which, seeds, options, infos)
         else:
             for i in which:
-                self._track(i)
+                self._obs[i], info = self.envs[i].reset(seed=seeds[i], options=options)
+                infos = self._add_info(infos, info, i)
+            if self.batched:
+                self._build()
+                self._start(which)
+            else:
+                for i in which:
+                    self._track(i)
         self._autoreset[which] = False
         self._started = True
         return self._obs.copy(), infos
@@ -181,35 +196,87 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             self._stepper = BatchStepper(self._batch, current, delay)
 
     def _start(self, which) -> None:
-        """Members ``which`` begin the episodes their environments were just reset to, where
-        each environment's ``reset`` left its run (``LevitationEnv.stepper``)."""
+        """Every member begins the episode its environment was just reset to, where each
+        environment's ``reset`` left its run (``LevitationEnv.stepper``): the first reset."""
+        steppers = [env.stepper for env in self.envs]
+        for i, env in enumerate(self.envs):
+            if env.plant is not cast(BatchPlant, self._batch).members[i]:
+                raise RuntimeError("LevitationVectorEnv: a member's plant was rebuilt on reset")
+            self._reference[i] = env.episode_reference_m
+        first = [(s.command_delay_samples, s.current_meas_A, s.status, s.message) for s in steppers]
+        self._load(list(which), first)
+
+    def _begin(
+        self, which: list[int], seeds: list[int | None], options: dict[str, Any] | None, infos: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Members ``which`` begin new episodes in place: each episode drawn from its member's
+        generator by ``LevitationEnv``'s own ``draw_episode`` (reseeded where ``seeds`` says, as
+        ``reset(seed=…)`` is), its plant and current loop put at its start by ``start_episode``,
+        its first readings taken by the plant's own sensors and its first observation by its own
+        observer, then loaded into the batch's arrays: what ``LevitationEnv.reset`` does, without
+        a ``LoopStepper`` of its own.  Returns ``infos`` with the resets' added (``_add_info``)."""
+        o, batch = self.options, cast(BatchPlant, self._batch)
+        start = checked_start(o, options)
+        first: list[tuple] = []
+        items, measured = [], []
+        for i in which:
+            env = self.envs[i]
+            if seeds[i] is not None:
+                gymnasium.Env.reset(env, seed=seeds[i])  # seeds its np_random, as LevitationEnv.reset does
+            episode = draw_episode(o, env.nominal_params, env.np_random, start)
+            plant = batch.members[i]
+            if episode.constants is not None or (self._sensor_draws and episode.sensor != plant.position_sensor.params):
+                raise RuntimeError("LevitationVectorEnv: a member's plant was rebuilt on reset")
+            self._reference[i] = episode_reference(o, episode.setpoint_mm, episode.initial, plant.params.travel_m)
+            start_episode(plant, env.current_loop, episode)
+            # the reset's LoopStepper.observe at t_0: a state just set is finite, so it measures
+            gap, velocity, current = plant.state()
+            first.append((episode.command_delay_samples, plant.measure_current_A(current), None, ""))
+            measured.append(plant.measure_gap_m(gap))
+            items.append((i, episode, gap, velocity, current))
+        self._load(which, first, measured)
+        t0 = cast(BatchStepper, self._stepper).t0_s  # t_0 + 0·T: the tick of a reset
+        for i, episode, gap, _, current in items:
+            info = status_info(float(t0[i]), gap, current, _STATUSES[self._status[i]], self._messages[i])
+            infos = self._add_info(infos, info | episode_info(episode, batch.members[i]), i)
+        return infos
+
+    def _load(self, which: list[int], first: list[tuple], measured_gap_m: list[float] | None = None) -> None:
+        """Members ``which`` take up, in the batch's arrays, the episodes their plants and current
+        loops were just put at the start of: ``first`` is each one's (command delay, I_m[0], the
+        status and message its reset's look at t_0 gave, or None for the batch's own look),
+        ``measured_gap_m`` its y[0] (None: its observation is in hand already)."""
         batch, stepper = self._batch, self._stepper
         assert batch is not None and stepper is not None
-        which = list(which)
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[which] = True
         batch.load_members(mask)
-        steppers = [self.envs[i].stepper for i in which]
-        for i in which:
-            if self.envs[i].plant is not batch.members[i]:
-                raise RuntimeError("LevitationVectorEnv: a member's plant was rebuilt on reset")
-            self._reference[i] = self.envs[i].episode_reference_m
-        stepper.start(mask, [s.command_delay_samples for s in steppers])
+        stepper.start(mask, [f[0] for f in first])
         # the reset's own look at t_0 (its LoopStepper.observe): the status rules go on from there
         ref0, state = self._reference[:, 0], (batch.gap_m, batch.velocity_m_s, batch.current_A)
-        stepper.monitor.check(stepper.time_s, ref0, *state, mask)
-        for i, single in zip(which, steppers):
-            env = self.envs[i]
+        found = dict(stepper.monitor.check(stepper.time_s, ref0, *state, mask))
+        for i, (_, current_meas, status, message) in zip(which, first):
             self._k[i] = 0
-            stepper.current_meas_A[i] = single.current_meas_A
-            self._status[i], self._messages[i] = _STATUSES.index(single.status), single.message
-            if single.status is not RunStatus.OK:
-                stepper.lose(i, (single.status, single.message))
-            if self._history is not None:
-                self._history.load(i, cast(HistoryObserver, env.observer))
-            self._u_prev[i] = env.measurement[3]
+            stepper.current_meas_A[i] = current_meas
+            if status is None:
+                status, message = found.get(i, (RunStatus.OK, ""))
+            self._status[i], self._messages[i] = _STATUSES.index(status), message
+            if status is not RunStatus.OK:
+                stepper.lose(i, (status, message))
+            self._u_prev[i] = stepper.held_command[i]
         if stepper.current_loop is not None:
             stepper.current_loop.load(which, [self.envs[i].current_loop for i in which])
+        if self._history is not None:
+            for j, i in enumerate(which):
+                observer = cast(HistoryObserver, self.envs[i].observer)
+                if measured_gap_m is not None:  # the reset's observer at its first readings, and its observation
+                    held, delay = float(stepper.held_command[i]), int(stepper.delay.n[i])
+                    observer.reset(measured_gap_m[j], float(stepper.current_meas_A[i]), held, delay)
+                    self._obs[i] = observer.observe(self._reference[i], 0, float(batch.velocity_m_s[i]))
+                self._history.load(i, observer)
+        elif measured_gap_m is not None:  # legacy: (y_0, I_m,0, r_0, the held command)
+            for j, i in enumerate(which):
+                self._obs[i] = (measured_gap_m[j], stepper.current_meas_A[i], ref0[i], stepper.held_command[i])
 
     # ---- stepping --------------------------------------------------------------------------
     def step(self, actions):
@@ -260,11 +327,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         terminated = stepping & (self._status != _OK)
         truncated = stepping & ~terminated & (self._k >= o.episode_steps)
         infos: dict[str, Any] = self._infos(t, gap, current, stepping)
-        for j in np.flatnonzero(resetting).tolist():
-            self._obs[j], info = self.envs[j].reset()
-            infos = self._add_info(infos, info, j)
         if resetting.any():
-            self._start(np.flatnonzero(resetting))
+            infos = self._begin(np.flatnonzero(resetting).tolist(), [None] * n, None, infos)
         self._autoreset = terminated | truncated
         return self._obs.copy(), reward, terminated, truncated, infos
 
