@@ -28,7 +28,6 @@ from maglev.sweep.execution import (
     run_sweep,
     sorted_rows,
 )
-from maglev.sweep.figure import map_figure, sweep_figure
 from maglev.sweep.plan import (
     MAX_POINTS,
     SweepPlan,
@@ -42,6 +41,18 @@ from maglev.sweep.plan import (
 from maglev.sweep.point import run_point
 from maglev.sweep.seeds import run_seed
 from maglev.sweep.summary import summarise
+
+#: the figure's names, imported on first use: matplotlib is not imported with the package
+_LAZY = {"map_figure": "maglev.sweep.figure", "sweep_figure": "maglev.sweep.figure"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "MAX_BATCH",

@@ -17,7 +17,6 @@ from maglev.sim.errors import ConfigError
 from maglev.sim.status import RunStatus
 from maglev.sweep.directory import SweepDirectory, resume_plan
 from maglev.sweep.execution import SweepInterrupted, make_executor, run_sweep, sorted_rows
-from maglev.sweep.figure import sweep_figure
 from maglev.sweep.plan import (
     SweepPlan,
     check_size,
@@ -93,6 +92,9 @@ def sweep_command(
             saved_at[0] = time.monotonic()
 
     executor, client = make_executor(workers, dask)
+    # matplotlib, imported when the sweep has begun (a refusal of bad input does not wait for it)
+    from maglev.sweep.figure import sweep_figure
+
     stats: dict = {}
     swept = list(grid_values) + list(spreads)
     try:

@@ -15,6 +15,7 @@ recorded on each of its points (status ``error``), and ``stats["task_errors"]`` 
 from __future__ import annotations
 
 import concurrent.futures
+import importlib
 import math
 import os
 from collections.abc import Iterable, Mapping
@@ -80,9 +81,34 @@ def worker_count(executor, client=None) -> int:
     return int(getattr(executor, "_max_workers", 1))  # CPython's pools set it; typeshed does not declare it
 
 
+#: what every run imports on its first design, whatever its controller: python-control (and
+#: through it scipy.signal, which imports scipy.stats and scipy.optimize) and the plant's
+#: linearisation; some 1.5 s of CPU on an idle machine (``docs/benchmarks.md``)
+PRELOAD = ("control", "maglev.twin.linearize")
+
+
+def start_worker() -> None:
+    """A local worker's initializer: ``worker_init``, and ``PRELOAD`` imported (already there
+    in a forked worker; a worker started afresh imports it before its first task)."""
+    worker_init()
+    _preload()
+
+
+def _preload() -> None:
+    for name in PRELOAD:
+        importlib.import_module(name)
+
+
 def _pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
-    """Local worker processes that end with this one, however it ends (``worker_init``)."""
-    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, initializer=worker_init)
+    """Local worker processes that end with this one, however it ends (``worker_init``).
+
+    ``PRELOAD`` is imported here, once, before the pool forks its workers (on its first task),
+    so each worker has it as it starts and shares its pages, rather than every worker importing
+    it in its first task: one import's CPU where there were as many as workers (the wall time
+    of a sweep on an idle machine is the same: the workers' imports ran side by side;
+    ``docs/benchmarks.md``)."""
+    _preload()
+    return concurrent.futures.ProcessPoolExecutor(max_workers=workers, initializer=start_worker)
 
 
 def run_sweep(
