@@ -239,23 +239,26 @@ class BatchSensors:
     def adopt(self, which: Iterable[int] | None = None) -> None:
         """Members ``which`` (indices; all by default) go on with their noise streams as they
         stand: the block in hand, and the generator for the next."""
-        noisy = set(self.noisy.tolist())
         for i in range(len(self._streams)) if which is None else which:
             stream = self._streams[i]
-            if i not in noisy:
+            if not stream.std_V > 0:  # no noise (as ``noisy`` says)
                 self._next[i] = 0
             else:  # what is left of its block, at the end of the member's row (none: a new one is due)
-                left = stream.block[stream.next :]
-                self._next[i] = self._block - left.size
-                self._noise[i, self._next[i] :] = left
+                self._place(i, stream.block[stream.next :])
+
+    def _place(self, i: int, samples: np.ndarray) -> None:
+        """Member i's next noise ``samples``, at the end of its row (its next sample the first)."""
+        self._next[i] = self._block - samples.size
+        self._noise[i, self._next[i] :] = samples
 
     def _noise_V(self) -> np.ndarray:
-        """One noise sample per member, from its own stream (a new block every ``BLOCK`` samples)."""
+        """One noise sample per member, from its own stream: a member whose row is used up takes
+        its stream's next block (growing as ``NoiseStream`` grows it: a short episode does not
+        draw ``BLOCK`` samples)."""
         due = self._next[self.noisy] == self._block
         if due.any():
             for i in self.noisy[due].tolist():
-                self._noise[i] = self._streams[i].new_block(self._block)
-                self._next[i] = 0
+                self._place(i, self._streams[i].new_block())
         value = self._noise[self._rows, self._next]
         if self._all_noisy:
             self._next += 1
