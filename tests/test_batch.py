@@ -359,10 +359,11 @@ def test_the_vector_env_one_after_the_other_runs_randomised_plants_a_batch_refus
     from maglev.gym.env import LevitationEnv
 
     fields = {"randomization": "declared"}
-    with pytest.raises(ValueError, match="batched=False"):
-        gymnasium.make_vec(
-            "maglev/Levitation-v0", num_envs=2, vectorization_mode="vector_entry_point", batched=True, **fields
-        )
+    for refused in (fields, {"randomization": {"sensor_offset_mm": 0.1}}):  # a sensor drawn: a new plant too
+        with pytest.raises(ValueError, match="batched=False"):
+            gymnasium.make_vec(
+                "maglev/Levitation-v0", num_envs=2, vectorization_mode="vector_entry_point", batched=True, **refused
+            )
     many = gymnasium.make_vec("maglev/Levitation-v0", num_envs=8, vectorization_mode="vector_entry_point", **fields)
     assert many.unwrapped.batched is False  # the default where a batch cannot be
     vector = gymnasium.make_vec(

@@ -29,9 +29,9 @@ member its own.  ``reset(options={"reset_mask": mask})`` resets only the members
 mask (Gymnasium's partial reset, ``SyncVectorEnv``'s), the others going on: SB3's same-step
 autoreset (``maglev.gym.sb3``) is built on it.
 
-A batch keeps one compiled model, so members whose episodes rebuild the plant (randomised
-plant constants or noise level) step one after the other by default, and ``batched=True``
-refuses them.
+A batch keeps its members' plants, so members whose episodes rebuild the plant (randomised
+plant constants, noise level, sensor gain or offset) step one after the other by default, and
+``batched=True`` refuses them.
 
 Small N: one batched step costs about a hundred NumPy calls whatever N is, more than the
 physics it saves below ``BATCHED_FROM`` members (``docs/benchmarks.md``).  There, by default,
@@ -84,7 +84,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
     num_envs : N, the members.
     batched : step the members as one batch (True) or one after the other (False); by
         default, as one batch from ``BATCHED_FROM`` members, unless each episode rebuilds its
-        plant (randomised constants or noise level), which a batch cannot.
+        plant (randomised constants, noise level, sensor gain or offset), which a batch cannot.
     fields : ``EnvOptions`` fields, as ``gymnasium.make`` takes them (the same for every member).
     """
 
@@ -101,13 +101,16 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self.envs = [LevitationEnv(**fields) for _ in range(num_envs)]
         o = self.options = self.envs[0].options
         dr = o.randomization
-        rebuilds = dr.varies_plant or dr.noise_std_mm is not None  # each episode's plant is a new one
-        self._sensor_draws = dr.sensor_gain_fraction > 0 or dr.sensor_offset_mm > 0  # each episode its sensor
+        # each episode's plant is a new one: its constants, its noise level or its sensor's gain or offset drawn
+        rebuilds = (
+            dr.varies_plant or dr.noise_std_mm is not None or dr.sensor_gain_fraction > 0 or dr.sensor_offset_mm > 0
+        )
         self.batched = num_envs >= BATCHED_FROM and not rebuilds if batched is None else batched
         if self.batched and rebuilds:
             raise ValueError(
-                "LevitationVectorEnv: randomization of the plant constants or of the noise level "
-                "(randomization.noise_std_mm) rebuilds each episode's plant, which a batch cannot: "
+                "LevitationVectorEnv: randomization of the plant constants, of the noise level "
+                "(randomization.noise_std_mm) or of the sensor's gain or offset rebuilds each episode's plant, "
+                "which a batch cannot: "
                 "use batched=False or leave it unset (the members one after the other)"
             )
         self.num_envs = num_envs
@@ -161,7 +164,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
                 infos = self._add_info(infos, info, i)
             if self.batched:
                 self._build()
-                self._start(which)
+                self._start()
             else:
                 for i in which:
                     self._track(i)
@@ -195,16 +198,14 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             delay = BatchDelay.of_size(self.num_envs, self._longest_delay)
             self._stepper = BatchStepper(self._batch, current, delay)
 
-    def _start(self, which) -> None:
+    def _start(self) -> None:
         """Every member begins the episode its environment was just reset to, where each
         environment's ``reset`` left its run (``LevitationEnv.stepper``): the first reset."""
         steppers = [env.stepper for env in self.envs]
         for i, env in enumerate(self.envs):
-            if env.plant is not cast(BatchPlant, self._batch).members[i]:
-                raise RuntimeError("LevitationVectorEnv: a member's plant was rebuilt on reset")
             self._reference[i] = env.episode_reference_m
         first = [(s.command_delay_samples, s.current_meas_A, s.status, s.message) for s in steppers]
-        self._load(list(which), first)
+        self._load(list(range(self.num_envs)), first)
 
     def _begin(
         self, which: list[int], seeds: list[int | None], options: dict[str, Any] | None, infos: dict[str, Any]
@@ -224,9 +225,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
             if seeds[i] is not None:
                 gymnasium.Env.reset(env, seed=seeds[i])  # seeds its np_random, as LevitationEnv.reset does
             episode = draw_episode(o, env.nominal_params, env.np_random, start)
-            plant = batch.members[i]
-            if episode.constants is not None or (self._sensor_draws and episode.sensor != plant.position_sensor.params):
-                raise RuntimeError("LevitationVectorEnv: a member's plant was rebuilt on reset")
+            plant = batch.members[i]  # the episode's plant is this one: a batch draws no plant (__init__)
             self._reference[i] = episode_reference(o, episode.setpoint_mm, episode.initial, plant.params.travel_m)
             start_episode(plant, env.current_loop, episode)
             # the reset's LoopStepper.observe at t_0: a state just set is finite, so it measures
