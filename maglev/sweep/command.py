@@ -19,7 +19,6 @@ from maglev.sim.errors import ConfigError
 from maglev.sim.status import RunStatus
 from maglev.sweep.directory import SweepDirectory, resume_plan
 from maglev.sweep.execution import SweepInterrupted, make_executor, run_sweep, sorted_rows
-from maglev.sweep.figure import sweep_figure
 from maglev.sweep.plan import PlannedSweep, SweepRequest, plan_sweep
 from maglev.sweep.summary import explain, lost_row, summarise, summary_markdown
 
@@ -159,6 +158,8 @@ def _write_results(outcome: SweepOutcome, directory: SweepDirectory) -> None:
     request, rows = outcome.planned.request, outcome.rows
     directory.write_tables(rows)
     heading = title(outcome.planned)
+    from maglev.sweep.figure import sweep_figure  # matplotlib: imported once there is a figure to draw
+
     figure = sweep_figure(rows, request.swept, heading, monte_carlo=bool(request.monte_carlo))
     save_figure_atomic(figure, directory.path / "map.png", dpi=110)
     summaries, controllers = outcome.summaries, outcome.controllers
