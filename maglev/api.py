@@ -443,17 +443,20 @@ def linearize(
 
 def execute_linearize(request: LinearizeRequest) -> LinearizationResult:
     """``maglev linearize``'s one path, the command's and :func:`linearize`'s."""
-    gap = request.gap_mm
-    if request.chain:
-        from maglev.sim.build import design_plant, format_chain
-
-        description = design_plant(request.rate_hz).describe_chain(gap * 1e-3)
-        return LinearizationResult(gap, True, request.rate_hz, description, format_chain(description))
     from maglev.sim.config import RunConfig
     from maglev.twin import Plant, load_model
+
+    gap = request.gap_mm
+    model = load_model(**RunConfig().with_overrides(request.plant).plant_overrides()) if request.plant else None
+    if request.chain:
+        from maglev.sim.build import DesignPlant, design_plant, format_chain
+
+        rate = request.rate_hz
+        chain = design_plant(rate) if model is None else DesignPlant(Plant(model=model).params, 1.0 / rate, 0.0, model)
+        description = chain.describe_chain(gap * 1e-3)
+        return LinearizationResult(gap, True, rate, description, format_chain(description))
     from maglev.twin.linearize import comparison, format_comparison
 
-    model = load_model(**RunConfig().with_overrides(request.plant).plant_overrides())
     result = comparison(Plant(model=model), gap * 1e-3)
     return LinearizationResult(gap, False, None, result, format_comparison(result))
 

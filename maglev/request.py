@@ -226,6 +226,9 @@ class LinearizeRequest(Request):
             raise FieldError(
                 "plant", f"{unknown[0]!r} is not a constant of the plant; allowed: {', '.join(PLANT_FIELDS)}"
             )
+        from maglev.sim.config import RunConfig
+
+        RunConfig().with_overrides(plant)  # each value as a run checks it (its ConfigError names the setting)
         return dict(plant)
 
     @field_validator("gap_mm", mode="before")
@@ -242,12 +245,13 @@ class LinearizeRequest(Request):
         return design_rate(rate_hz, "rate_hz") if info.data.get("chain") else rate_hz
 
 
-def field_error(errors: ValidationError) -> FieldError:
-    """Pydantic's first error as a :class:`FieldError`: one raised by a validator as it is, else
-    the field (its first location), the value and pydantic's reason."""
+def field_error(errors: ValidationError) -> ConfigError:
+    """Pydantic's first error as a :class:`FieldError`: one a validator raised (a FieldError or
+    the run settings' ConfigError, which names its own setting) as it is, else the field (its
+    first location), the value and pydantic's reason."""
     first = errors.errors()[0]
     raised = (first.get("ctx") or {}).get("error")
-    if isinstance(raised, FieldError):
+    if isinstance(raised, ConfigError):
         return raised
     where = first["loc"]
     field = str(where[0]) if where else "request"

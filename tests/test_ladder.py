@@ -180,6 +180,25 @@ def test_every_rung_linearises_to_its_own_formulas():
     assert lin.gain_m_per_A == pytest.approx(0.0070, rel=1e-2)  # the lag has unit gain
 
 
+def test_the_chain_a_controller_drives_is_linearised_on_the_rung_asked_for():
+    """``maglev linearize --chain --set`` designs on the plant of the settings, not the nominal one:
+    its unstable pole is e^{ω_b·T} with ω_b = √(n·g/(x_b0 + x0)), its I_c0 the offset's
+    (x_b0 + x0)/x_b0 times the nominal; bad values are refused before anything is built."""
+    import maglev
+
+    x0, n, dt = 3e-4, 2.2, 1e-3
+    nominal = maglev.linearize(gap_mm=6, chain=True).data
+    rung = maglev.linearize(gap_mm=6, chain=True, plant={"force_gap_offset_mm": x0 * 1e3, "force_exponent": n}).data
+    unstable = max(complex(*p).real for p in rung["poles_z"])
+    assert unstable == pytest.approx(math.exp(math.sqrt(n * G / (0.006 + x0)) * dt), rel=1e-5)
+    assert max(complex(*p).real for p in nominal["poles_z"]) == pytest.approx(math.exp(math.sqrt(2 * G / 0.006) * dt))
+    shifted = maglev.linearize(gap_mm=6, chain=True, plant={"force_gap_offset_mm": x0 * 1e3}).data
+    ratio = shifted["equilibrium_current_A"] / nominal["equilibrium_current_A"]
+    assert ratio == pytest.approx((0.006 + x0) / 0.006, rel=1e-9)
+    with pytest.raises(ConfigError, match=r"^force_gap_offset_mm = 'x': must be a number$"):
+        maglev.linearize(chain=True, plant={"force_gap_offset_mm": "x"})
+
+
 def test_a_rung_is_a_run_setting_and_reaches_the_batch_bit_for_bit():
     """``--set`` reaches the plugin; a batch of members on different rungs steps each as its own run."""
     base = RunConfig(duration_s=2.5)
