@@ -15,8 +15,9 @@ from typing import Annotated
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from maglev.sim.errors import ConfigError
-from maglev.twin.model import load_model
-from maglev.twin.params import PlantParams
+
+if typing.TYPE_CHECKING:
+    from maglev.twin.params import PlantParams
 
 #: Every settings model: immutable, no unknown keys, typed values as given (text goes through
 #: ``validate_strings``), no inf or NaN.
@@ -47,13 +48,19 @@ def whole_samples(delay_s: float, period_s: float) -> bool:
 
 @functools.lru_cache(maxsize=1)
 def nominal_params() -> PlantParams:
-    """The constants of the unmodified ``models/maglev.xml``."""
+    """The constants of the unmodified ``models/maglev.xml``.  (The model, and MuJoCo with it,
+    is imported only by the checks that read it: ``maglev serve`` checks its socket's options
+    with these types before it binds.)"""
+    from maglev.twin import PlantParams, load_model
+
     return PlantParams.from_model(load_model())
 
 
 @functools.lru_cache(maxsize=1)
 def physics_step_s() -> float:
     """The timestep of ``models/maglev.xml`` (read from the model: its one source)."""
+    from maglev.twin import load_model
+
     return float(load_model().opt.timestep)
 
 

@@ -100,3 +100,25 @@ def test_controllers_do_not_import_mujoco():
         "assert not [m for m in sys.modules if m.startswith('maglev.') and not m.startswith('maglev.controllers')]"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_serve_binds_before_it_imports_the_physics():
+    """``maglev serve --set …`` binds its socket before anything imports mujoco or reads the run's
+    settings (sim.config): a client started with the twin is never refused while it builds."""
+    code = (
+        "import sys\n"
+        "import maglev.sil.command as command\n"
+        "class Bound(Exception): pass\n"
+        "def endpoint(host, port):\n"
+        "    early = [m for m in ('mujoco', 'maglev.sim.config', 'maglev.twin') if m in sys.modules]\n"
+        "    assert not early, f'imported before the bind: {early}'\n"
+        "    raise Bound\n"
+        "command.TwinEndpoint = endpoint\n"
+        "from maglev.cli import main\n"
+        "try:\n"
+        "    main(['serve', 'servo', '--set', 'duration_s=1', '--port', '0'])\n"
+        "except Bound:\n"
+        "    print('bound first')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and "bound first" in done.stdout, done.stderr

@@ -57,7 +57,7 @@ def main(args: argparse.Namespace) -> int:
 
     return serve_command(
         args.scenario,
-        run_overrides(args),
+        lambda: run_overrides(args),  # after the bind: reading them imports the physics
         host=args.host,
         port=checked(PORT, args.port, "--port"),
         pace=args.pace,

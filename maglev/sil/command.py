@@ -1,20 +1,22 @@
 """``maglev serve`` as a command: listen first, then build the run, serve it, print what happened.
 
-    check the settings; bind the socket          (a client may announce itself from now on: its
+    check the socket's options; bind it          (a client may announce itself from now on: its
                                                   datagrams wait in the socket, none is refused)
-    import the physics; claim the output         (``OutputDir``, file by file: a served run's
+    import the physics; read and check the run's settings (``--config``, ``--set``);
+    claim the output                             (``OutputDir``, file by file: a served run's
                                                   files must survive a kill)
     build the run; serve it (``server.SilServer``); print the metrics and the link's statistics
 
-Only the socket's modules are imported before it is bound, so a client started with the twin
-(or before it) is never told "connection refused" while the twin builds.
+Only the socket's modules are imported before it is bound (the run's settings are read by a
+function called after the bind), so a client started with the twin (or before it) is never told
+"connection refused" while the twin builds.
 """
 
 from __future__ import annotations
 
 import contextlib
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from maglev.sil.link import TwinEndpoint
 from maglev.sil.options import ServeOptions, is_loopback
@@ -22,7 +24,7 @@ from maglev.sil.options import ServeOptions, is_loopback
 
 def serve_command(
     scenario: str,
-    overrides: Mapping,
+    overrides: Callable[[], Mapping],
     *,
     host: str,
     port: int,
@@ -34,7 +36,8 @@ def serve_command(
     force: bool,
     strict: bool,
 ) -> int:
-    """``maglev serve``: serve, print the run's metrics and the link's statistics; the exit code."""
+    """``maglev serve``: serve, print the run's metrics and the link's statistics; the exit code.
+    ``overrides()`` reads the run's settings, once the socket is bound."""
     options = ServeOptions(
         host=host, port=port, pace=pace, deadline_ms=deadline_ms, timeout_s=timeout_s, allow_remote=allow_remote
     )
@@ -55,9 +58,10 @@ def serve_command(
         from maglev.sil.server import SilServer
         from maglev.sil.stats import format_statistics
 
+        settings = overrides()  # a bad --config or --set: refused before an output is claimed
         output = OutputDir.claim("serve", out, scenario=registry.get(scenario).name, force=force, per_file=True)
         out_dir = stack.enter_context(output)
-        server = stack.enter_context(SilServer(scenario, overrides, options, out_dir, True, endpoint=endpoint))
+        server = stack.enter_context(SilServer(scenario, settings, options, out_dir, True, endpoint=endpoint))
         if server.other_variants:
             print(
                 f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "
