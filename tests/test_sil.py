@@ -523,6 +523,23 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
     assert_same_trace(served.result.trace, in_process(overrides).trace)
 
 
+def test_an_explicit_out_under_runs_leaves_the_latest_link_where_it_was(tmp_path, monkeypatch):
+    """``latest`` points at the newest default directory: a served run written to ``--out
+    runs/serve/servo/mine`` does not move it (the one output policy, maglev.outputs)."""
+    monkeypatch.chdir(tmp_path)
+    default = Path("runs/serve/servo/20260101T000000Z")
+    default.mkdir(parents=True)
+    (default.parent / "latest").symlink_to(default.name)
+    overrides = PIV | {"duration_s": 0.05}
+    with SilServer("servo", overrides, ServeOptions(port=0, pace="none"), out=default.parent / "mine") as twin:
+        client = ScriptedController(twin.address, RunConfig().with_overrides(overrides))
+        client.start()
+        served = twin.run()
+    client.join(30.0)
+    assert served.result.outcome.status is RunStatus.OK and (default.parent / "mine" / "trace.csv").exists()
+    assert os.readlink(default.parent / "latest") == default.name
+
+
 def test_a_repeated_announcement_is_answered_with_start_again(tmp_path):
     """A client whose START was lost announces again: the twin answers with the same START (and
     counts the announcement); the run is unaffected."""

@@ -94,6 +94,7 @@ class SilServer:
             limit_s = options.timeout_s + LIMIT_BEYOND_TIMEOUT_S
             self.prepared = prepare(config.with_overrides({"controller_time_limit_s": limit_s}))
             self.out_dir = fresh_out_dir("serve", out, force, scenario=self.scenario.name)
+            self._default_out = out is None  # only a default directory moves its ``latest`` link
         except BaseException:
             self.endpoint.close()
             raise
@@ -173,7 +174,8 @@ class SilServer:
         return result, remote, clock, cpu
 
     def _write(self, result: RunResult, metrics: dict, statistics: dict) -> None:
-        """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``."""
+        """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``
+        if the directory is a default one (an ``--out`` under ``runs/`` does not move it)."""
         config = {key: value for key, value in result.config.as_dict().items() if key not in TWIN_UNKNOWN}
         announced = {"protocol": self.endpoint.peer_version, "announced": self.endpoint.peer_description}
         extra = {"config": config, "controller": "remote", "remote_controller": announced, "sil": statistics}
@@ -187,7 +189,8 @@ class SilServer:
             extra=extra,
             figure=len(result.trace) > 0,
         )
-        mark_latest(self.out_dir)
+        if self._default_out:
+            mark_latest(self.out_dir)
 
 
 def _unrun(prepared, status: RunStatus, message: str, waited_s: float) -> RunResult:
