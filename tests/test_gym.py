@@ -850,15 +850,22 @@ def test_a_policy_of_another_observation_is_refused_in_one_line():
 
 # ---- the recipe -----------------------------------------------------------------------------------------------
 def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_same(tmp_path):
-    """One PPO rollout of 2 048 decisions through ``maglev.gym.train``: the result's fields agree with each other
+    """Two PPO rollouts of 2 048 decisions through ``maglev.gym.train``: the result's fields agree with each other
     (decisions over the training's seconds, the score from its own baselines, the documented
-    seeds), and the saved model, loaded back, scores what the result says."""
+    seeds), the model kept is the best checkpoint on the validation episodes (none of them
+    scored), and the saved model, loaded back, scores what the result says."""
     _sb3()
     from maglev.gym import train
-    from maglev.gym.benchmark import EPISODE_SEEDS, benchmark
+    from maglev.gym.benchmark import EPISODE_SEEDS, VALIDATION_SEEDS, benchmark
 
+    assert not set(VALIDATION_SEEDS) & set(EPISODE_SEEDS)
     out = tmp_path / "ppo"
-    result = train.train("ppo", 5.0, out, max_decisions=2048, eval_every=2048, eval_episodes=1, final_episodes=2)
+    result = train.train("ppo", 5.0, out, max_decisions=4096, eval_every=2048, eval_episodes=1, final_episodes=2)
+    curve = np.genfromtxt(out / "curve.csv", delimiter=",", names=True)
+    checkpoints = curve[curve["validation"] == 1]
+    assert len(checkpoints) == 3 and curve["validation"][-1] == 0  # 2 048, 4 096, the last; then the benchmark
+    assert result["kept_validation_score"] == pytest.approx(checkpoints["score"].max(), rel=1e-8)  # the CSV's digits
+    assert result["kept_decisions"] == checkpoints["decisions"][checkpoints["score"].argmax()]
     assert sorted(p.name for p in out.iterdir()) == ["curve.csv", "learning_curve.png", "model.zip", "result.json"]
     assert json.loads((out / "result.json").read_text()) == json.loads(json.dumps(result))
     assert result["decisions"] >= 2048 and result["decisions_per_s"] == pytest.approx(
@@ -873,6 +880,7 @@ def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_
     policy = train.load(out)
     again = benchmark(policy, episodes=2)
     assert again.score == result["score"] and again.policy == "PPO"
+    assert benchmark(policy, episodes=1, validation=True).score == result["kept_validation_score"]
     # and it trained: the saved weights are not those the same seed starts from
     import torch
     from stable_baselines3 import PPO

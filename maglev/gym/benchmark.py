@@ -49,6 +49,9 @@ from maglev.sim.errors import ConfigError
 BENCHMARK_ID = "maglev/Levitation-v0"
 #: the episodes' seeds (each fixes the set-point, the start, the noise and any drawn plant)
 EPISODE_SEEDS = tuple(range(10_000, 10_010))
+#: the validation episodes' seeds: drawn as the benchmark's are, never scored; a recipe selects
+#: its checkpoint on these (selecting on the scored episodes would fit the score itself)
+VALIDATION_SEEDS = tuple(range(20_000, 20_010))
 #: variant → the ``EnvOptions`` fields it sets over the id's defaults
 VARIANTS: dict[str, dict[str, Any]] = {
     "nominal": {},
@@ -133,15 +136,21 @@ def make_env(variant: str = "nominal", **interface: Any) -> gymnasium.Env:
 
 
 def benchmark(
-    policy: Any, variant: str = "nominal", *, episodes: int | None = None, label: str | None = None, **interface: Any
+    policy: Any,
+    variant: str = "nominal",
+    *,
+    episodes: int | None = None,
+    label: str | None = None,
+    validation: bool = False,
+    **interface: Any,
 ) -> BenchmarkResult:
     """``policy`` on ``variant``'s episodes, scored against random actions and LQR (module
-    docstring).  ``episodes``: the first n of ``EPISODE_SEEDS`` (all ten by default);
-    ``interface``: the policy's ``observation``, ``action`` or ``action_units`` (a
-    ``TrainedPolicy`` brings its own)."""
+    docstring).  ``episodes``: the first n of ``EPISODE_SEEDS`` (all ten by default), or with
+    ``validation`` of ``VALIDATION_SEEDS`` (for choosing among checkpoints); ``interface``: the
+    policy's ``observation``, ``action`` or ``action_units`` (a ``TrainedPolicy`` brings its own)."""
     interface = dict(getattr(policy, "interface", {})) | interface
     fields = variant_fields(variant, **interface)
-    seeds = _seeds(episodes)
+    seeds = _seeds(episodes, VALIDATION_SEEDS if validation else EPISODE_SEEDS)
     env = make_env(variant, **interface)
     make_policy, name = _policy(policy, env)
     runs = [rollout(env, make_policy(seed), seed=seed) for seed in seeds]
@@ -185,12 +194,12 @@ def benchmark_episodes(variant: str = "nominal") -> list[dict[str, Any]]:
     return rows
 
 
-def _seeds(episodes: int | None) -> tuple[int, ...]:
+def _seeds(episodes: int | None, seeds: tuple[int, ...]) -> tuple[int, ...]:
     if episodes is None:
-        return EPISODE_SEEDS
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= len(EPISODE_SEEDS):
-        raise ConfigError(f"benchmark: episodes = {episodes!r}: must be a whole number in [1, {len(EPISODE_SEEDS)}]")
-    return EPISODE_SEEDS[:episodes]
+        return seeds
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes <= len(seeds):
+        raise ConfigError(f"benchmark: episodes = {episodes!r}: must be a whole number in [1, {len(seeds)}]")
+    return seeds[:episodes]
 
 
 @functools.lru_cache(maxsize=64)

@@ -10,8 +10,10 @@ algorithm's settings are ``ALGORITHMS`` below (SB3's defaults but where named); 
 rate decays linearly with the wall time to 5 % at the end of the budget.
 
 ``--minutes`` is the wall time of the training and its scorings; ``decisions_per_s`` counts
-the training's seconds only.  Every ``--eval-every`` decisions the deterministic policy is scored on the first
-``--eval-episodes`` episodes of ``maglev.gym.benchmark`` (nominal), and at the end on all ten:
+the training's seconds only.  Every ``--eval-every`` decisions the deterministic policy is
+scored on ``--eval-episodes`` validation episodes (``maglev.gym.benchmark.VALIDATION_SEEDS``:
+drawn as the benchmark's, never scored), and so is the last policy; the best of these
+checkpoints is kept (a policy can get worse as it trains on: docs/gym.md) and scored at the end on the benchmark's ten episodes (nominal):
 score = (R/N − R/N_random)/(R/N_LQR − R/N_random), 0 for uniform random actions, 1 for LQR.
 
 Writes into ``--out`` (all or nothing: ``maglev.outputs.OutputDir``): ``result.json`` (the
@@ -201,28 +203,36 @@ def train(
     curve: list[dict[str, float]] = []
     scoring_s = 0.0  # the wall time spent scoring, not training
 
-    def evaluate(episodes: int | None):
+    def evaluate(episodes: int | None, validation: bool):
         nonlocal scoring_s
         began = time.perf_counter()
-        result = benchmark(model, "nominal", episodes=episodes, label=label)
+        result = benchmark(model, "nominal", episodes=episodes, label=label, validation=validation)
         scoring_s += time.perf_counter() - began
         return result
 
-    def record(decisions: int, result) -> None:
+    best: dict[str, Any] = {"score": -math.inf}  # the best checkpoint on the validation episodes
+
+    def record(decisions: int, result, validation: bool = True) -> None:
         wall = time.perf_counter() - start
         curve.append(
             {
                 "decisions": float(decisions),
                 "wall_min": wall / 60.0,
+                "validation": float(validation),
                 "score": result.score,
                 "return_per_step": result.return_per_step,
                 "held": float(result.held),
             }
         )
+        if validation and result.score > best["score"]:
+            import copy
+
+            best.update(score=result.score, decisions=decisions, state=copy.deepcopy(model.policy.state_dict()))
         if progress:
             rate = decisions / max(wall - scoring_s, 1e-9)  # the training's decisions a second so far
+            which = "validation" if validation else "benchmark"
             progress(
-                f"{label}: {decisions} decisions, {wall / 60:.1f} min ({rate:.0f} decisions/s): score "
+                f"{label}: {decisions} decisions, {wall / 60:.1f} min ({rate:.0f} decisions/s): {which} score "
                 f"{result.score:.3f} (R/N {result.return_per_step:.3f}, held {result.held}/{len(result.episodes)})"
             )
 
@@ -238,15 +248,17 @@ def train(
         def _on_step(self) -> bool:
             if self.num_timesteps >= self.next_eval:
                 self.next_eval += eval_every
-                record(self.num_timesteps, evaluate(eval_episodes))
+                record(self.num_timesteps, evaluate(eval_episodes, validation=True))
             return time.perf_counter() - start < budget_s
 
     with output as staging:
         model.learn(total_timesteps=max_decisions or 10**12, callback=Budget())
         train_s = time.perf_counter() - start - scoring_s  # the scorings during training are not training
         decisions = int(model.num_timesteps)
-        final = evaluate(final_episodes)
-        record(decisions, final)
+        record(decisions, evaluate(eval_episodes, validation=True))  # the last policy is a checkpoint too
+        model.policy.load_state_dict(best["state"])
+        final = evaluate(final_episodes, validation=False)
+        record(decisions, final, validation=False)
         result = {
             "algo": algo,
             "env_id": ENV_ID,
@@ -256,6 +268,8 @@ def train(
             "hyperparameters": {**settings.kwargs, "gamma": gamma(rate)},
             "minutes_budget": minutes,
             "decisions": decisions,
+            "kept_decisions": best["decisions"],
+            "kept_validation_score": best["score"],
             "train_wall_s": train_s,
             "decisions_per_s": decisions / train_s if train_s > 0 else math.nan,
             "wall_s": time.perf_counter() - start,
@@ -292,8 +306,16 @@ def _figure(curve: list[dict[str, float]], label: str, rate_hz: float, decisions
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    decisions = [row["decisions"] / 1e6 for row in curve]
-    ax.plot(decisions, [row["score"] for row in curve], "o-", ms=3, label=label)
+    checkpoints = [row for row in curve if row["validation"]]
+    ax.plot(
+        [row["decisions"] / 1e6 for row in checkpoints],
+        [row["score"] for row in checkpoints],
+        "o-",
+        ms=3,
+        label=f"{label}, validation episodes",
+    )
+    final = curve[-1]
+    ax.plot(final["decisions"] / 1e6, final["score"], "s", color="C3", label="the kept checkpoint, benchmark episodes")
     ax.axhline(1.0, color="k", lw=0.8, ls="--", label="LQR (1 by definition)")
     ax.axhline(0.95, color="r", lw=0.8, ls=":", label="target 0.95")
     ax.set_xlabel(f"decisions trained [millions] ({decisions_per_s:.0f} decisions/s)")
