@@ -9,16 +9,18 @@ A step of a controller fails when it
                           → "one controller step did not return within …"
     returns what is not a real number (``numbers.Real`` or a NumPy real scalar; a bool, str,
         Decimal, complex or array is not)
-                          → "the controller returned a T (…), not a real number"
+                          → "the controller returned T …, not a real number (a current command [A])"
     returns a real number that is not finite
-                          → "the controller returned nan"
+                          → "the controller returned nan, not a finite current command [A]"
     returns, but after longer than its limit
                           → "one controller step took … s (limit … s)"
 
 and its run ends with ``controller_error`` and that error (type, message, traceback).  The
 traceback is the step's own, from the call into the controller down (the frames of the loop
 that called it are not part of the controller's failure), so a controller fails in the same
-words in a single run (``sim.loop``) and as a batch's member (``sim.members``).
+words in a single run (``sim.loop``) and as a batch's member (``sim.members``); the callers
+outside a run (the identification of ``maglev analyze``, the environment's ``ControllerPolicy``)
+refuse the same values in the same words (``real_command``).
 """
 
 from __future__ import annotations
@@ -58,11 +60,27 @@ class NotACommand(TypeError):
     """A controller's step returned something that is not a current: its type and value."""
 
 
-def real_command(value: object) -> float:
-    """A step's command as a float (:func:`as_command`'s rule), or NotACommand naming what it was."""
-    command = as_command(value)
+def not_a_command(value: object, command: float | None) -> str | None:
+    """What is wrong with a step that returned ``value`` (``command``: ``as_command(value)``):
+    "returned str '1.0', not a real number …", "returned nan, …", or None for a finite real
+    number.  The one wording of the single run, the batch, the identification and the policy."""
     if command is None:
-        raise NotACommand(f"returned {type(value).__name__} {value!r}, not a real number (a current command [A])")
+        text = repr(value)
+        text = text if len(text) <= 40 else text[:37] + "..."
+        return f"returned {type(value).__name__} {text}, not a real number (a current command [A])"
+    if not math.isfinite(command):
+        return f"returned {command}, not a finite current command [A]"
+    return None
+
+
+def real_command(value: object) -> float:
+    """A step's command as a finite float (:func:`as_command`'s rule), or NotACommand saying
+    what it was (:func:`not_a_command`)."""
+    command = as_command(value)
+    why = not_a_command(value, command)
+    if why is not None:
+        raise NotACommand(why)
+    assert command is not None
     return command
 
 
@@ -81,12 +99,9 @@ def raised(error: BaseException, limit_s: float) -> Failure:
 def returned(value: object, command: float | None, took_s: float, limit_s: float) -> Failure | None:
     """The failure of a step that returned ``value`` (``command``: ``as_command(value)``)
     after ``took_s``, or None if it is a finite real number in time."""
-    if command is None:
-        text = repr(value)
-        text = text if len(text) <= 40 else text[:37] + "..."
-        message = f"the controller returned a {type(value).__name__} ({text}), not a real number"
-    elif not math.isfinite(command):
-        message = f"the controller returned {command}"
+    why = not_a_command(value, command)
+    if why is not None:
+        message = f"the controller {why}"
     elif took_s > limit_s:
         message = f"one controller step took {took_s:.3g} s (limit {limit_s:g} s)"
     else:
@@ -94,4 +109,14 @@ def returned(value: object, command: float | None, took_s: float, limit_s: float
     return message, {"type": "ControllerError", "message": message, "traceback": ""}
 
 
-__all__ = ["PASS_THROUGH", "Failure", "as_command", "passes", "raised", "returned"]
+__all__ = [
+    "PASS_THROUGH",
+    "Failure",
+    "NotACommand",
+    "as_command",
+    "not_a_command",
+    "passes",
+    "raised",
+    "real_command",
+    "returned",
+]

@@ -81,7 +81,7 @@ def test_a_command_that_is_not_a_real_number_is_the_controllers_error_naming_its
     singles, batched = single_and_batched([lambda v=v: Returning(v) for v in NOT_REAL])
     for value, single, member in zip(NOT_REAL, singles, batched):
         assert single.outcome.status is RunStatus.CONTROLLER_ERROR
-        assert f"returned a {type(value).__name__} (" in single.outcome.message
+        assert f"returned {type(value).__name__} " in single.outcome.message
         assert "not a real number" in single.outcome.message
         assert single.outcome.t_end_s == pytest.approx(0.009) and len(single.trace) == 9
         assert member.outcome == single.outcome
