@@ -88,12 +88,16 @@ def test_a_failing_point_is_a_row_with_its_error(batch):
         {"controller.lambda_s": 0.2},
         {"controller.k2_theta_ms": 30.0},  # θ/τ₁ = 1.7 fails eq. (24)
         {"controller.lambda_s": 0.1},
+        # 2 N towards the magnet, three times the ball's weight (0.68 N): the coil only pulls, so it is lost
+        {"disturbance": "force", "disturbance_start_s": 0.1, "disturbance_force_N": -2.0},
     ]
     with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
         rows = run_sweep("servo", {"duration_s": 0.3}, points, pool, progress=False, batch=batch)
-    assert [r["index"] for r in rows] == [0, 1, 2]
+    assert [r["index"] for r in rows] == [0, 1, 2, 3]
     assert rows[1]["status"] == "error" and "θ/τ₁" in rows[1]["error"]
-    assert rows[0]["status"] == "ok" and rows[2]["status"] == "ok"
+    assert rows[0]["status"] == "ok" and rows[2]["status"] == "ok" and rows[0]["error"] == rows[2]["error"] == ""
+    # a run that did not end ok says why in the same column (the outcome's message, with its time)
+    assert rows[3]["status"] in ("ball_dropped", "hit_magnet", "diverged") and " s" in rows[3]["error"]
 
 
 def test_seeds_derive_from_the_sweep_seed_and_the_index():

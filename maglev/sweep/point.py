@@ -64,7 +64,7 @@ def run_row(variant, result, metrics: Mapping) -> dict:
         "controller_label": result.controller_label,
         "status": result.outcome.status.value,
         "t_end_s": result.outcome.t_end_s,
-        "error": (result.outcome.error or {}).get("message", ""),
+        "error": "" if result.outcome.status.ok else result.outcome.message,  # why it did not end ok
         "wall_time_s": result.wall_time_s,
     } | {k: cell(v) for k, v in metrics.items() if k != "status"}
 
