@@ -138,6 +138,17 @@ def test_monte_carlo_draws_stay_in_the_band_and_are_reproducible():
     assert draws == monte_carlo_points(50, {"mass_kg": 0.2}, RunConfig(), seed=1)
 
 
+def test_varying_a_setting_whose_base_is_zero_is_refused_not_a_sweep_of_one_value(tmp_path):
+    """±P % of 0 is 0: a ladder's term that is off would be drawn N times the same."""
+    with pytest.raises(ConfigError, match=r"^vary='force_gap_offset_mm': its base value is 0.* or use grid$"):
+        monte_carlo_points(5, {"force_gap_offset_mm": 0.5}, RunConfig(), seed=1)
+    draws = monte_carlo_points(5, {"force_gap_offset_mm": 0.5}, RunConfig(force_gap_offset_mm=0.2), seed=1)
+    assert all(0.1 <= d["force_gap_offset_mm"] <= 0.3 for d in draws) and len({d["force_gap_offset_mm"] for d in draws}) == 5
+    done = in_process("sweep", "servo", "--monte-carlo", "3", "--vary", "eddy_time_constant_ms=±10%", "--out", "o", cwd=tmp_path)
+    assert done.returncode == 2 and "--vary 'eddy_time_constant_ms': its base value is 0" in done.stderr, done.stderr
+    assert "or use --grid" in done.stderr and list(tmp_path.iterdir()) == []
+
+
 # ---- sweeps that survive: resume, lost workers ----------------------------------------------------
 def _sweep(*args, cwd, wait=True, duration_s="25"):
     """The 8-point sweep, in a child process (``wait=False``: running, to be killed; the 25 s

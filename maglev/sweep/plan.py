@@ -178,6 +178,10 @@ def monte_carlo_points(n: int, vary: Mapping[str, float], base: RunConfig, seed:
             raise FieldError("vary", "has no base value to vary around: give the setting a value", key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise FieldError("vary", "only numeric settings can vary", {key: value})
+        if value == 0:  # a ladder's term off, a sensor's offset: ±P % of 0 is 0, every draw the same
+            raise FieldError(
+                "vary", "its base value is 0, and ±P % of 0 is 0: give it a value to vary around, or use {grid}", key
+            )
         centre[key] = float(value)
     points = []
     for index in range(n):
