@@ -68,6 +68,16 @@ def test_a_bad_out_is_one_line(tmp_path, where):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]
 
 
+def test_run_against_says_where_each_run_was_written(tmp_path):
+    """With --against the top directory holds the comparison and each run a directory of its own:
+    the closing line names them, and each one it names holds its trace."""
+    proc = maglev("run", "servo", "--duration", "0.05", "--quiet", "--against", "piv", "--out", "o", cwd=tmp_path)
+    last = proc.stdout.strip().splitlines()[-1]
+    assert proc.returncode == 0 and last.endswith("each run's trace.csv in run/, piv/)"), proc.stdout
+    assert (tmp_path / "o" / "run" / "trace.csv").is_file() and (tmp_path / "o" / "piv" / "trace.csv").is_file()
+    assert not (tmp_path / "o" / "trace.csv").exists() and (tmp_path / "o" / "metrics.json").is_file()
+
+
 def test_view_given_a_directory_of_runs_names_the_runs_in_it(tmp_path):
     """The directory ``maglev run --against`` writes holds one directory per run."""
     for slug in ("piv", "eimc"):

@@ -43,7 +43,8 @@ def main(args: argparse.Namespace) -> int:
     if args.json:
         print_json(result.as_dict())
         return 0
-    print(f"{args.which} design at {result.rate_hz:g} Hz (continuous gains)")
+    blocks = " (continuous gains; their discrete blocks below)" if "discrete" in result.gains else ""
+    print(f"{args.which} design at {result.rate_hz:g} Hz{blocks}")
     for name, value, unit in result.rows:
         print(f"  {name:<24}{value:>14.6g} {unit}")
     if "discrete" in result.gains:

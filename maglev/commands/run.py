@@ -50,5 +50,9 @@ def main(args: argparse.Namespace) -> int:
                 f"{variant.label}: {result.outcome.status.value} at {result.outcome.t_end_s:.3f} s: "
                 f"{error.get('type', '?')}: {' '.join(str(error.get('message', '')).split())}"
             )
-    print(f"written to {out}/ (trace.csv, metrics.json, figure.png)")
+    if len(outcome.runs) == 1:
+        print(f"written to {out}/ (trace.csv, metrics.json, figure.png)")
+    else:  # execute_run: each run in its variant's directory, the comparison beside them
+        runs = ", ".join(f"{variant.slug}/" for variant, _, _ in outcome.runs)
+        print(f"written to {out}/ (metrics.json, figure.png: the comparison; each run's trace.csv in {runs})")
     return 1 if args.strict and not all(r.outcome.status.ok for _, r, _ in outcome.runs) else 0
