@@ -79,7 +79,7 @@ def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult
         early.append(warned)
     check_batchable([p.config for p in prepared])
     if any(measures_current(p.controller) for p in prepared):  # it reads the current: each its own run
-        return [run(p, progress=False) for p in prepared]
+        return [_counting(run(p, progress=False), before) for p, before in zip(prepared, early)]
     for i, p in enumerate(prepared):
         if p.faults is not None:
             raise ConfigError(
@@ -92,10 +92,17 @@ def simulate_batch(configs: Sequence[RunConfig | PreparedRun]) -> list[RunResult
         result = RunResult(
             p.config, trace, outcome, share, p.plant.voltage_limit_V, p.target_m, p.config.controller_label
         )
-        result.mujoco_warnings = before.count + during.count
-        result.mujoco_warning = (before.messages + during.messages + [""])[0]
-        results.append(result)
+        result.mujoco_warnings, result.mujoco_warning = during.count, during.first
+        results.append(_counting(result, before))
     return results
+
+
+def _counting(result: RunResult, before) -> RunResult:
+    """``result`` with the warnings its preparation raised counted first, as ``sim.runner.run``
+    counts a config's (``before``: the preparation's ``captured_warnings``)."""
+    result.mujoco_warnings += before.count
+    result.mujoco_warning = before.first or result.mujoco_warning
+    return result
 
 
 def _schedule(prepared: Sequence[PreparedRun], name: str, n: int) -> np.ndarray | None:

@@ -174,6 +174,26 @@ class Wrapped:
         return self.inner.step(t_s, ref_m, gap_meas_m)
 
 
+@pytest.mark.parametrize("controller", ["eimc", "mpc"])  # stepped as a batch; measuring: each its own run
+def test_a_batchs_member_counts_the_warnings_its_preparation_raised_as_its_single_run(monkeypatch, controller):
+    """A config's MuJoCo warnings while it is prepared are its own (``sim.runner.run`` counts
+    them): the batch counts them too, on both of its paths."""
+    import maglev.sim.batch as batch
+    import maglev.sim.runner as runner
+
+    def warns(config):
+        mujoco.get_mju_user_warning()("raised while preparing")  # the handler captured_warnings installed
+        return prepare(config)
+
+    monkeypatch.setattr(batch, "prepare", warns)
+    monkeypatch.setattr(runner, "prepare", warns)
+    configs = [RunConfig(controller=controller, duration_s=0.05, seed=k) for k in range(2)]
+    singles, members = [run(c) for c in configs], simulate_batch(configs)
+    for single, member in zip(singles, members):
+        assert single.mujoco_warnings >= 1 and single.mujoco_warning == "raised while preparing"
+        assert (member.mujoco_warnings, member.mujoco_warning) == (single.mujoco_warnings, single.mujoco_warning)
+
+
 def test_a_lost_member_is_frozen_and_the_others_go_on():
     """IMC strikes the magnet (the paper's point), a user's controller raises, a mix of types
     runs one object per member: each is its single run, with its own status and time."""
