@@ -29,7 +29,9 @@ what the current loop receives.  And on the amplifier's ±24 V rail (``VoltageRa
 chain's voltage output V = C_V·x + D_V·u): while the voltage the estimate predicts,
 V̂ = C_V·x̂[k|k] + D_V·sat(u), is beyond the rail, the integrator holds too; optionally
 (``filter_clips``) the filter then predicts with the voltage the rail lets through (G: how V
-enters the state):
+enters the state), while the reading is within ``clip_band_m`` of the design gap (farther, on
+the way up from the post, the nominal model's V̂ is far from the voltage a mismatched plant
+needs, and predicting with its clip lost balls just after lift-off):
 
     x̂[k+1|k] = A·x̂[k|k] + B·sat(u[k]) + G·(clip(V̂, V_min, V_max) − V̂)
 
@@ -126,13 +128,15 @@ def design_lqr(
 class VoltageRail:
     """The amplifier's rail as the chain sees it, in deviations from the operating point: the
     voltage V = C_V·x + D_V·u, its limits, and G, how V enters the state (``sim.linear``);
-    ``filter_clips``: the filter predicts with the voltage the rail lets through too."""
+    ``filter_clips``: the filter predicts with the voltage the rail lets through too, while the
+    reading is within ``clip_band_m`` [m] of the design gap."""
 
     C_V: np.ndarray
     D_V: float
     G: np.ndarray
     limits_V: tuple[float, float]
     filter_clips: bool = False
+    clip_band_m: float = math.inf
 
 
 class LQR:
@@ -185,8 +189,8 @@ class LQR:
         if self.integrating:
             self.integral += self.dt * (r - y)
         self.x_pred = self._A @ x + self._B * applied
-        if rail is not None and on_rail and rail.filter_clips:  # it predicts with the voltage the rail gives
-            self.x_pred = self.x_pred + rail.G * (clipped - voltage)
+        if rail is not None and on_rail and rail.filter_clips and abs(y) < rail.clip_band_m:
+            self.x_pred = self.x_pred + rail.G * (clipped - voltage)  # it predicts with the voltage the rail gives
         return self.operating_current_A + float(u)
 
     def describe(self) -> tuple[dict, list[tuple[str, float, str]]]:

@@ -70,10 +70,10 @@ def piv_steps(config, edge_mm: float, duration_s: float = 1.5) -> dict:
 
     from maglev.controllers.piv import PIV
     from maglev.sim.analysis import linear_loop
-    from maglev.sim.build import build_controller, design_plant
+    from maglev.sim.build import build_controller, run_design_plant
     from maglev.sim.errors import ConfigError
 
-    plant = design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    plant = run_design_plant(config)
     piv = build_controller(config, plant)
     if not isinstance(piv, PIV):
         raise ConfigError(f"controller = {config.controller!r}: Quanser's specification is the PIV's")

@@ -35,7 +35,7 @@ from maglev.controllers.base import NoLinearModel, PositionController, measures_
 from maglev.controllers.current import CurrentLoop
 from maglev.controllers.linear import BadLinearModel, controller_system
 from maglev.controllers.watchdog import ControllerTimeout, overrun_message
-from maglev.sim.build import build_controller, design_plant
+from maglev.sim.build import build_controller, run_design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError, in_users_code, where
 from maglev.sim.fields import GapMM, checked
@@ -265,7 +265,7 @@ class LinearLoop:
 
         gap, limit = self.gap_mm * 1e-3, self.config.controller_time_limit_s
         what = f"controller {self.config.controller!r}: its step, identified at {self.gap_mm:g} mm,"
-        plant = design_plant(self.config.rate_hz, self.config.delay_ms * 1e-3)
+        plant = run_design_plant(self.config)
         chain = plant.chain(gap, outputs=("gap_m", "current_A", "voltage_V"))
         operating_voltage_V = plant.chain_limits(gap).operating_voltage_V
         try:
@@ -326,7 +326,7 @@ def identifications(samples: int | None = None) -> Iterator[None]:
 def linear_loop(config: RunConfig, gap_mm: float | None = None) -> LinearLoop:
     """The linear closed loop of ``config`` at ``gap_mm`` (default: the set-point)."""
     gap_mm = config.setpoint_mm if gap_mm is None else checked(GapMM, gap_mm, "gap_mm")
-    plant = design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    plant = run_design_plant(config)
     controller = build_controller(config, plant)
     current_loop = plant.current_loop()
     lin = plant.linearization(gap_mm * 1e-3)

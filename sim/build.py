@@ -3,7 +3,7 @@
 Every controller, built-in or a user's, is designed on a :class:`sim.design.DesignPlant`
 (``DesignPlant`` and ``design_plant`` are imported from here too): the nominal twin
 (``models/maglev.xml`` as it stands) at the run's control rate, with the run's known command
-delay.  A run whose plant constants differ from the model's is therefore a model mismatch, as
+delay and its set-point (:func:`run_design_plant`).  A run whose plant constants differ from the model's is therefore a model mismatch, as
 on a real rig.
 """
 
@@ -19,7 +19,21 @@ from maglev.sim.registry import BUILTIN
 if TYPE_CHECKING:
     from maglev.controllers.base import PositionController
 
-__all__ = ["ChainDescription", "DesignPlant", "build_controller", "check_controller", "design_plant", "format_chain"]
+__all__ = [
+    "ChainDescription",
+    "DesignPlant",
+    "build_controller",
+    "check_controller",
+    "design_plant",
+    "format_chain",
+    "run_design_plant",
+]
+
+
+def run_design_plant(config: RunConfig) -> DesignPlant:
+    """The nominal twin as ``config``'s controller is designed on it: the run's rate, its known
+    command delay and its set-point."""
+    return design_plant(config.rate_hz, config.delay_ms * 1e-3, config.setpoint_mm * 1e-3)
 
 
 def build_controller(config: RunConfig, plant: DesignPlant | None = None) -> PositionController:
@@ -33,7 +47,7 @@ def build_controller(config: RunConfig, plant: DesignPlant | None = None) -> Pos
     (``DesignPlant.linearization()``, ``chain()``) is read-only.
     """
     spec = config.controller_spec
-    plant = plant or design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    plant = plant or run_design_plant(config)
     params = spec.params.model_validate(config.controller_params)
     try:
         with in_users_code(f"controller {spec.ref!r}: its factory"):

@@ -76,7 +76,9 @@ class LQRParams(_DesignGap):
     """The LQR's weights (Bryson's rule: the largest value each quantity should take) and its
     Kalman filter's noise model (``controllers/lqr.py``)."""
 
-    design_gap_mm: GapMM = Field(9.0, description="the gap the chain model is linearised at [mm] (the set-point)")
+    design_gap_mm: GapMM | None = Field(
+        None, description="the gap the chain model is linearised at [mm]; none: the run's set-point (setpoint_mm)"
+    )
     gap_error_mm: Positive = Field(1.0, le=14.0, description="the gap error weighted as one unit of cost [mm]")
     integral_error_mm_s: Positive = Field(0.3, le=100.0, description="the integrated error weighted as one unit [mm·s]")
     current_A: Positive = Field(0.3, le=3.0, description="the command deviation weighted as one unit [A]")
@@ -90,15 +92,23 @@ class LQRParams(_DesignGap):
     )
     rail_aware_filter: bool = Field(
         False,
-        description="with voltage_anti_windup: the filter predicts with the voltage the rail lets through "
-        "(a smaller overshoot on the step down, a larger peak on a sensor step and less robustness to mismatch)",
+        description="with voltage_anti_windup: the filter predicts with the voltage the rail lets through, "
+        "within rail_filter_band_mm of the design gap (the step test's down edge: 5.5 % overshoot against 67 %; "
+        "the regulatory test's peak: 0.87 mm against 0.63)",
+    )
+    rail_filter_band_mm: Positive = Field(
+        2.0,
+        le=14.0,
+        description="the rail-aware filter predicts with the clipped voltage only within this of the design gap [mm]",
     )
 
 
 class MPCParams(_DesignGap):
     """The MPC's weights (Bryson's rule), horizon and estimator noise model (``controllers/mpc.py``)."""
 
-    design_gap_mm: GapMM = Field(9.0, description="the gap the chain model is linearised at [mm] (the set-point)")
+    design_gap_mm: GapMM | None = Field(
+        None, description="the gap the chain model is linearised at [mm]; none: the run's set-point (setpoint_mm)"
+    )
     gap_error_mm: Positive = Field(0.5, le=14.0, description="the gap error weighted as one unit of cost [mm]")
     current_A: Positive = Field(0.3, le=3.0, description="the command deviation weighted as one unit [A]")
     horizon_blocks: int = Field(30, ge=1, le=200, description="the horizon's number of blocks")
@@ -155,9 +165,14 @@ def imc(params: IMCParams, plant: DesignPlant) -> ConventionalIMC:
     )
 
 
+def _at_setpoint_m(design_gap_mm: float | None, plant: DesignPlant) -> float:
+    """The gap a design for the operating point linearises at [m]: the one given, or the run's set-point."""
+    return plant.setpoint_m if design_gap_mm is None else design_gap_mm * 1e-3
+
+
 def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     """LQR + integral + Kalman filter on the chain model at the design gap (``maglev linearize --chain``)."""
-    gap = params.design_gap_mm * 1e-3
+    gap = _at_setpoint_m(params.design_gap_mm, plant)
     chain = plant.chain(gap, include_delay=params.include_command_delay)
     noise_m = _gap_noise_m(params.measurement_noise_mm)
     design = design_lqr(
@@ -182,6 +197,7 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
             G=chain_voltage_input(lin.A, lin.B, plant.dt, delay),
             limits_V=limits.voltage_deviation_V,
             filter_clips=params.rail_aware_filter,
+            clip_band_m=params.rail_filter_band_mm * 1e-3,
         )
     return LQR(design, gap, plant.equilibrium_current_A(gap), rail=rail, post_gap_m=_post_reading_m(plant))
 
@@ -204,7 +220,7 @@ _STATE_SCALES = {"gap_m": 1e-3, "velocity_m_s": 0.03, "pi_integral_V": 10.0}
 def mpc(params: MPCParams, plant: DesignPlant) -> MPC:
     """The constrained MPC on the chain with its gap, current and voltage outputs at the design gap,
     the current box and the rail from ``DesignPlant.chain_limits``."""
-    gap = params.design_gap_mm * 1e-3
+    gap = _at_setpoint_m(params.design_gap_mm, plant)
     chain = plant.chain(gap, include_delay=params.include_command_delay, outputs=("gap_m", "current_A", "voltage_V"))
     limits = plant.chain_limits(gap)
     lin = plant.linearization(gap)

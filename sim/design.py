@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, TypedDict
 import mujoco
 import numpy as np
 
-from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A, SETPOINT_M
 from maglev.controllers.current import CurrentLoop, design_current_loop
 from maglev.sim.fields import delay_samples, nominal_params
 from maglev.twin.model import load_model
@@ -90,12 +90,16 @@ class DesignPlant:
     command_delay_s : the transport delay the run adds to the current command [s], known to
         the design (the EIMC's "model delay updated").
     model : the model designed on; None is the nominal ``models/maglev.xml``.
+    setpoint_m : the set-point the run holds, the centre of its reference [m] (a run's
+        ``setpoint_mm``): where a design for the operating point linearises (LQR's and the
+        MPC's by default).
     """
 
     params: PlantParams
     dt: float
     command_delay_s: float = 0.0
     model: mujoco.MjModel | None = None
+    setpoint_m: float = SETPOINT_M
 
     @property
     def rate_hz(self) -> float:
@@ -197,9 +201,9 @@ _nominal_chain = functools.lru_cache(maxsize=64)(_chain)
 
 
 @functools.lru_cache(maxsize=16)
-def design_plant(rate_hz: float = 1000.0, command_delay_s: float = 0.0) -> DesignPlant:
+def design_plant(rate_hz: float = 1000.0, command_delay_s: float = 0.0, setpoint_m: float = SETPOINT_M) -> DesignPlant:
     """The nominal twin at ``rate_hz``: what every controller is designed on."""
-    return DesignPlant(nominal_params(), 1.0 / rate_hz, command_delay_s)
+    return DesignPlant(nominal_params(), 1.0 / rate_hz, command_delay_s, setpoint_m=setpoint_m)
 
 
 def format_chain(result: ChainDescription) -> str:

@@ -12,7 +12,7 @@ from typing import SupportsFloat
 import numpy as np
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
-from maglev.sim.build import DesignPlant, build_controller, design_plant
+from maglev.sim.build import DesignPlant, build_controller, run_design_plant
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import in_users_code
 from maglev.sim.loop import Outcome, Trace, simulate, start_at_rest
@@ -228,9 +228,9 @@ def prepare(config: RunConfig) -> PreparedRun:
     plant = Plant(
         control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor, seed=config.seed
     )
-    design = design_plant(config.rate_hz, config.delay_ms * 1e-3)
+    design = run_design_plant(config)
     if config.design_on == "plant":
-        design = DesignPlant(plant.params, config.dt, config.delay_ms * 1e-3, plant.model)
+        design = DesignPlant(plant.params, config.dt, config.delay_ms * 1e-3, plant.model, config.setpoint_mm * 1e-3)
     controller = build_controller(config, design)
     schedules, pushes = faults(config, plant), disturbances(config)
     plant.contact_gate = ContactGate(

@@ -99,6 +99,20 @@ def test_the_rail_changes_nothing_where_it_does_not_bind():
         assert with_rail.step(k * 1e-3, 0.009, y) == without.step(k * 1e-3, 0.009, y)
 
 
+def test_the_filter_predicts_with_the_rails_voltage_only_within_its_band():
+    """rail_aware_filter: a reading beyond rail_filter_band_mm of the design gap (a ball on its way
+    up from the post) predicts as the plain filter does; within it, with the clipped voltage."""
+    params = {"rail_aware_filter": True, "rail_filter_band_mm": 1.0, "design_gap_mm": 9.0}
+    aware = build_controller(RunConfig(controller="lqr", controller_params=params))
+    plain = build_controller(RunConfig(controller="lqr", controller_params=params | {"rail_aware_filter": False}))
+    for gap_m, same in ((0.0115, True), (0.0095, False)):  # 2.5 mm and 0.5 mm below the design gap
+        for controller in (aware, plain):
+            controller.reset(0.009)
+            controller.step(0.0, 0.009, gap_m)  # a large error: the voltage asked for is beyond the rail
+        assert not aware.integrating and not plain.integrating  # both hold the integral on the rail
+        assert np.array_equal(aware.x_pred, plain.x_pred) is same, gap_m
+
+
 def test_it_declares_itself_and_its_parameters():
     assert LQR.label == "LQR"
     with pytest.raises(ValueError, match="controller.q_gap"):
@@ -111,9 +125,15 @@ def test_a_batch_of_rail_aware_lqrs_is_their_single_runs():
     from maglev.sim.runner import run
 
     square = {"reference": "square", "setpoint_mm": 6.0, "square_amplitude_mm": 1.0, "square_period_s": 1.0}
-    configs = [
-        RunConfig(controller="lqr", controller_params={"rail_aware_filter": True}, duration_s=1.2, seed=s, **square)
-        for s in (1, 2)
+    configs = [  # a 0.5 mm band: the ±1 mm edges leave it, the filter's clip stops and starts again
+        RunConfig(
+            controller="lqr",
+            controller_params={"rail_aware_filter": True, "rail_filter_band_mm": band},
+            duration_s=1.2,
+            seed=s,
+            **square,
+        )
+        for s, band in ((1, 2.0), (2, 0.5))
     ]
     for config, member in zip(configs, simulate_batch(configs)):
         alone = run(config, progress=False)

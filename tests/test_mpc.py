@@ -45,6 +45,32 @@ def test_it_knows_the_rail_where_the_lqr_does_not():
     assert mpc.metrics["down_overshoot_pct"] < 5.0 < 50.0 < plain.metrics["down_overshoot_pct"]
 
 
+def test_the_lqr_with_its_rail_aware_filter_at_the_set_point_stays_under_the_issues_20_percent():
+    """The LQR's anti-windup on the rail with ``rail_aware_filter``: the integral holds and the
+    filter predicts with the voltage the rail lets through, designed where the run holds the ball
+    (the step test's 6 mm, not the servo test's 9 mm: ω_b = √(2g/x_b0) is 57 rad/s there, not 47).
+    Without the filter's clip (the default), or designed at 9 mm, it overshoots far more."""
+    aware = {"rail_aware_filter": True}
+    lqr = maglev.run("step", controller="lqr", controller_params=aware, **SHORT_STEP)
+    unclipped = maglev.run("step", controller="lqr", **SHORT_STEP)
+    at_9mm = maglev.run("step", controller="lqr", controller_params=aware | {"design_gap_mm": 9.0}, **SHORT_STEP)
+    assert lqr.status == unclipped.status == at_9mm.status == "ok"
+    assert lqr.metrics["down_overshoot_pct"] < 20.0
+    assert 2 * lqr.metrics["down_overshoot_pct"] < min(
+        unclipped.metrics["down_overshoot_pct"], at_9mm.metrics["down_overshoot_pct"]
+    )
+
+
+def test_a_design_for_the_operating_point_linearises_at_the_runs_set_point():
+    """design_gap_mm unset: the LQR and the MPC are designed at setpoint_mm (the EIMC keeps eq. 32's 6 mm)."""
+    for name in ("lqr", "mpc"):
+        at_7 = build_controller(RunConfig(controller=name, setpoint_mm=7.0))
+        told = build_controller(RunConfig(controller=name, setpoint_mm=9.0, controller_params={"design_gap_mm": 7.0}))
+        assert at_7.operating_gap_m == told.operating_gap_m == pytest.approx(0.007)
+        assert build_controller(RunConfig(controller=name)).operating_gap_m == pytest.approx(0.009)
+    assert build_controller(RunConfig(controller="eimc", setpoint_mm=7.0)).operating_gap_m == pytest.approx(0.006)
+
+
 def test_it_declares_itself():
     assert "mpc" in registry.names()
     assert MPC.label == "MPC" and MPC.measures_current is True

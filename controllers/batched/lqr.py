@@ -1,7 +1,7 @@
 """``controllers.lqr.LQR`` over N members (one chain order), in ``LQR.step``'s arithmetic:
 
     x = x̂ + M(y − C·x̂),  u = N_u·r − K_x(x − N_x·r) − K_q·q,  q ← q + T(r − y) unless clamped,
-    x̂ ← A·x + B·clip(u)   (+ G·(clip_V(V) − V) where the rail binds and the filter clips)
+    x̂ ← A·x + B·clip(u)   (+ G·(clip_V(V) − V) where the rail binds and the filter clips, |y| < its band)
 
 with V = C_V·x + D_V·clip(u) off the post, the rail's anti-windup (``controllers.lqr.VoltageRail``).
 
@@ -61,6 +61,7 @@ class BatchLQR:
             self._low_V, self._high_V = (column(r.limits_V[i] for r in self._rails) for i in (0, 1))
             self._post = column(c.post_gap_m for c in members)
             self._clips = np.array([r.filter_clips for r in self._rails])
+            self._band = column(r.clip_band_m for r in self._rails)
         self._check_sums(members)
 
     def _check_sums(self, members: Sequence[LQR], draws: int = 16) -> None:
@@ -97,7 +98,8 @@ class BatchLQR:
         self.integral = np.where(free, self.integral + self._dt * (r - y), self.integral)
         self.x_pred = _gemv(self._A, x) + self._B * applied
         if self._rails:
-            self.x_pred = np.where((off_rail != 0.0) & self._clips, self.x_pred + self._G * off_rail, self.x_pred)
+            clips = (off_rail != 0.0) & self._clips & (np.abs(y) < self._band)
+            self.x_pred = np.where(clips, self.x_pred + self._G * off_rail, self.x_pred)
         return self._current + u
 
 
