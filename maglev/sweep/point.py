@@ -64,9 +64,18 @@ def run_row(variant, result, metrics: Mapping) -> dict:
         "controller_label": result.controller_label,
         "status": result.outcome.status.value,
         "t_end_s": result.outcome.t_end_s,
-        "error": "" if result.outcome.status.ok else result.outcome.message,  # why it did not end ok
+        "error": why_not_ok(result.outcome),
         "wall_time_s": result.wall_time_s,
     } | {k: cell(v) for k, v in metrics.items() if k != "status"}
+
+
+def why_not_ok(outcome) -> str:
+    """Why a run did not end ok: its outcome's message and, for a controller's failure, its
+    exception's own words ("the controller raised RuntimeError: …"); "" for a run that did."""
+    if outcome.status.ok:
+        return ""
+    detail = str((outcome.error or {}).get("message", ""))
+    return f"{outcome.message}: {detail}" if detail and detail not in outcome.message else outcome.message
 
 
 def error_row(error: BaseException) -> dict:
