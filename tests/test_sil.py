@@ -509,6 +509,7 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
             stranger.send(b"hello")
         stranger.settimeout(5.0)
         refusal = stranger.recv(64)
+        stranger_address = "{}:{}".format(*stranger.getsockname())
         joined.set()
         thread.join(60.0)
         stranger.close()
@@ -517,7 +518,10 @@ def test_a_second_client_is_refused_and_logged_once_and_the_first_is_served(tmp_
     assert code == 3 and "refused us" in capsys.readouterr().out
     assert refusal[:8] == struct.pack("<Q", REFUSED_SEQ)
     refusals = [line for line in lines if "refused a second client" in line]
-    assert len(refusals) == 2 and len(served.statistics["foreign_senders"]) == 2
+    # each sender logged once (another test's process may still be sending to a reused port: a third)
+    senders = served.statistics["foreign_senders"]
+    assert len(refusals) == len(senders) >= 2 and stranger_address in senders
+    assert sum(stranger_address in line for line in refusals) == 1
     assert served.statistics["rejected"]["foreign"] >= 6
     assert served.result.outcome.status is RunStatus.OK and not client.refused
     assert_same_trace(served.result.trace, in_process(overrides).trace)
