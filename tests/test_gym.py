@@ -849,6 +849,20 @@ def test_a_policy_of_another_observation_is_refused_in_one_line():
 
 
 # ---- the recipe -----------------------------------------------------------------------------------------------
+def test_training_one_algorithm_leaves_the_settings_of_the_next_as_they_were(tmp_path):
+    """SAC and TD3 share their settings; SB3 writes into the policy_kwargs it is given (SAC adds
+    use_sde, which TD3's policy refuses): the leaderboard trains them one after the other."""
+    _sb3()
+    import copy
+
+    from maglev.gym import train
+
+    before = copy.deepcopy(train.ALGORITHMS)
+    train.train("sac", 5.0, tmp_path / "sac", max_decisions=16, eval_every=16, eval_episodes=1, final_episodes=1)
+    assert train.ALGORITHMS == before
+    train.train("td3", 5.0, tmp_path / "td3", max_decisions=16, eval_every=16, eval_episodes=1, final_episodes=1)
+
+
 def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_same(tmp_path):
     """Two PPO rollouts of 2 048 decisions through ``maglev.gym.train``: the result's fields agree with each other
     (decisions over the training's seconds, the score from its own baselines, the documented

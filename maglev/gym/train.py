@@ -26,6 +26,7 @@ with :func:`load`).  A bad option is one line on stderr, exit 2.
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import math
@@ -183,7 +184,7 @@ def train(
     fields = dict(TRAIN_FIELDS)
     rate = EnvOptions(**fields).rate_hz
     venv = sb3_vec_env(n, ENV_ID, seed=seed, **fields)
-    kwargs = dict(settings.kwargs)
+    kwargs = copy.deepcopy(settings.kwargs)  # SB3 writes into policy_kwargs (SAC its use_sde): never ours
     lr = kwargs.pop("learning_rate")
     budget_s = minutes * 60.0
     start = time.perf_counter()
@@ -225,8 +226,6 @@ def train(
             }
         )
         if validation and result.score > best["score"]:
-            import copy
-
             best.update(score=result.score, decisions=decisions, state=copy.deepcopy(model.policy.state_dict()))
         if progress:
             rate = decisions / max(wall - scoring_s, 1e-9)  # the training's decisions a second so far
