@@ -1,4 +1,4 @@
-"""Software in the loop on loopback (issues 16, 35): what a lab needs to trust the real-time link.
+"""Software in the loop on loopback: what a lab needs to trust the real-time link.
 
 One command measures, for the C example (``examples/sil-c``) and ``maglev client``, at 1 kHz and
 500 Hz, as the machine is and with a spinning process on every core (``--hogs``):

@@ -8,8 +8,9 @@ from typing import Protocol
 #: The operating gap the paper's model, eq. (32), and Quanser's PIV design use [m].
 DESIGN_GAP_M = 0.006
 
-#: A run's set-point unless it names one, the centre of the servo pattern (Table 1's 9 mm) [m].
-SETPOINT_M = 0.009
+#: A run's set-point unless it names one, the centre of the servo pattern (Table 1's 9 mm) [mm]
+#: (in mm, as a run states it: 9.0·1e-3 is the gap in metres every design then uses, to the bit).
+SETPOINT_MM = 9.0
 
 #: Quanser limits the commanded coil current to this range [A].
 CURRENT_COMMAND_LIMITS_A = (0.0, 3.0)

@@ -216,11 +216,24 @@ class LQR:
                 "x = x_pred + M*(y - C.x_pred)",
                 "u = N_u*r - K_x.(x - N_x*r) - K_q*q",
                 "applied = min(max(u, lo - operating_current_A), hi - operating_current_A)",
-                "q = q + dt*(r - y), only if applied == u (conditional integration)",
-                "x_pred = A.x + B*applied;  I_cmd = operating_current_A + u",
+                "q = q + dt*(r - y), only if applied == u (conditional integration) and, with a rail, "
+                "V = C_V.x + D_V*applied is within voltage_limits_V (gap_meas below post_gap_m only)",
+                "x_pred = A.x + B*applied;  with filter_clips and |y| < clip_band_m: x_pred += G*(clip(V) - V)",
+                "I_cmd = operating_current_A + u",
             ],
             "reset": ["x_pred = N_x*(y0 - operating_gap_m) at the starting gap y0 (0 if none);  q = 0"],
         }
+        if self.rail is not None:  # the rail's anti-windup (deviations from the operating point)
+            rail = self.rail
+            gains["rail"] = {
+                "C_V": rail.C_V.tolist(),
+                "D_V": rail.D_V,
+                "G": rail.G.tolist(),
+                "voltage_limits_V": list(rail.limits_V),
+                "filter_clips": rail.filter_clips,
+                "clip_band_m": rail.clip_band_m if math.isfinite(rail.clip_band_m) else None,
+                "post_gap_m": self.post_gap_m,
+            }
         rows = [
             ("K_q", d.K_q, "A/(m·s)"),
             ("N_u", d.N_u, "A/m"),

@@ -444,7 +444,7 @@ def linearize(
 def execute_linearize(request: LinearizeRequest) -> LinearizationResult:
     """``maglev linearize``'s one path, the command's and :func:`linearize`'s."""
     from maglev.sim.config import RunConfig
-    from maglev.twin import Plant, load_model
+    from maglev.twin import Plant, PlantParams, load_model
 
     gap = request.gap_mm
     model = load_model(**RunConfig().with_overrides(request.plant).plant_overrides()) if request.plant else None
@@ -452,7 +452,7 @@ def execute_linearize(request: LinearizeRequest) -> LinearizationResult:
         from maglev.sim.build import DesignPlant, design_plant, format_chain
 
         rate = request.rate_hz
-        chain = design_plant(rate) if model is None else DesignPlant(Plant(model=model).params, 1.0 / rate, 0.0, model)
+        chain = design_plant(rate) if model is None else DesignPlant(PlantParams.from_model(model), 1.0 / rate, 0.0, model)
         description = chain.describe_chain(gap * 1e-3)
         return LinearizationResult(gap, True, rate, description, format_chain(description))
     from maglev.twin.linearize import comparison, format_comparison

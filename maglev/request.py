@@ -116,7 +116,7 @@ class Request(BaseModel):
 
     @classmethod
     def of(cls, **fields: Any) -> Self:
-        """The request, or the first :class:`FieldError` (pydantic's, said as one named field)."""
+        """The request, or the first error as one named field (:func:`field_error`)."""
         try:
             return cls.model_validate(fields)
         except ValidationError as errors:

@@ -94,7 +94,7 @@ class LQRParams(_DesignGap):
         False,
         description="with voltage_anti_windup: the filter predicts with the voltage the rail lets through, "
         "within rail_filter_band_mm of the design gap (the step test's down edge: 5.5 % overshoot against 67 %; "
-        "the regulatory test's peak: 0.87 mm against 0.63)",
+        "the regulatory test's peak: 0.87 mm against 0.63 mm)",
     )
     rail_filter_band_mm: Positive = Field(
         2.0,

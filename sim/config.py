@@ -19,7 +19,7 @@ from typing import Any, Literal, NoReturn
 
 from pydantic import BaseModel, Field, ValidationError, ValidationInfo, create_model, field_validator, model_validator
 
-from maglev.controllers.base import SETPOINT_M
+from maglev.controllers.base import SETPOINT_MM
 from maglev.controllers.watchdog import DEFAULT_LIMIT_S
 from maglev.sim import registry
 from maglev.sim.errors import ConfigError
@@ -97,7 +97,7 @@ class _Settings(BaseModel):
         "wave about setpoint_mm",
     )
     setpoint_mm: GapMM = Field(
-        SETPOINT_M * 1e3, description="the set-point, and the centre of the servo pattern [mm] (Table 1's 9 mm)"
+        SETPOINT_MM, description="the set-point, and the centre of the servo pattern [mm] (Table 1's 9 mm)"
     )
     slew_mm_s: Positive = Field(5.0, description="the reference's slew limit [mm/s] (Quanser's 5 mm/s)")
     slew_limit: bool = Field(True, description="the reference moves no faster than slew_mm_s (false: raw steps)")

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, TypedDict
 import mujoco
 import numpy as np
 
-from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A, SETPOINT_M
+from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A, SETPOINT_MM
 from maglev.controllers.current import CurrentLoop, design_current_loop
 from maglev.sim.fields import delay_samples, nominal_params
 from maglev.twin.model import load_model
@@ -99,7 +99,7 @@ class DesignPlant:
     dt: float
     command_delay_s: float = 0.0
     model: mujoco.MjModel | None = None
-    setpoint_m: float = SETPOINT_M
+    setpoint_m: float = SETPOINT_MM * 1e-3
 
     @property
     def rate_hz(self) -> float:
@@ -201,7 +201,9 @@ _nominal_chain = functools.lru_cache(maxsize=64)(_chain)
 
 
 @functools.lru_cache(maxsize=16)
-def design_plant(rate_hz: float = 1000.0, command_delay_s: float = 0.0, setpoint_m: float = SETPOINT_M) -> DesignPlant:
+def design_plant(
+    rate_hz: float = 1000.0, command_delay_s: float = 0.0, setpoint_m: float = SETPOINT_MM * 1e-3
+) -> DesignPlant:
     """The nominal twin at ``rate_hz``: what every controller is designed on."""
     return DesignPlant(nominal_params(), 1.0 / rate_hz, command_delay_s, setpoint_m=setpoint_m)
 

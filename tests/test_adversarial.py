@@ -487,6 +487,7 @@ USER_CONTROLLER = (
         ("    def step(self, t_s, ref_m, gap_m): return '1.0'\n", "returned str '1.0', not a real number"),
         ("    def step(self, t_s, ref_m, gap_m): return 1j\n", "returned complex 1j, not a real number"),
         ("    def step(self, t_s, ref_m, gap_m): return True\n", "returned bool True, not a real number"),
+        ("    def step(self, t_s, ref_m, gap_m): return float('inf')\n", "returned inf, not a finite current command [A]"),
         (
             "    def step(self, t_s, ref_m, gap_m): return 1.0\n    def linear_system(self): return 'a system'\n",
             "linear_system() must return a python-control system, not str",
@@ -502,7 +503,7 @@ USER_CONTROLLER = (
             "its linear_system() failed (TypeError",
         ),
     ],
-    ids=["str", "complex", "bool", "not-a-system", "nan-matrix", "raises-in-control"],
+    ids=["str", "complex", "bool", "inf", "not-a-system", "nan-matrix", "raises-in-control"],
 )
 def test_analyze_on_what_a_users_controller_hands_back_is_one_line(tmp_path, body, says):
     from tests.support.cli import in_process
@@ -548,9 +549,12 @@ class _Fails:
             raise RuntimeError("no reset")
 
     def step(self, t_s, ref_m, gap_m):
-        return {"step": lambda: 1 / 0, "text": lambda: "1.0", "base": lambda: (_ for _ in ()).throw(GeneratorExit)}[
-            self.how
-        ]()
+        return {
+            "step": lambda: 1 / 0,
+            "text": lambda: "1.0",
+            "nan": lambda: float("nan"),
+            "base": lambda: (_ for _ in ()).throw(GeneratorExit),
+        }[self.how]()
 
 
 @pytest.mark.parametrize(
@@ -559,6 +563,7 @@ class _Fails:
         ("reset", "its reset failed (RuntimeError: no reset"),
         ("step", "its step at t = 0.000 s failed (ZeroDivisionError"),
         ("text", "its step at t = 0.000 s returned str '1.0', not a real number"),
+        ("nan", "its step at t = 0.000 s returned nan, not a finite current command [A]"),
         ("base", "its step at t = 0.000 s failed (GeneratorExit"),
     ],
 )

@@ -40,3 +40,13 @@ def test_out_of_range_k2_delay_is_a_clean_error():
     proc = _design("eimc", "--k2-theta-ms", "30")
     assert proc.returncode == 2
     assert "θ/τ₁" in proc.stderr and "1.5" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_header_claims_continuous_gains_only_where_the_discrete_blocks_follow():
+    """EIMC's and PIV's rows are continuous gains with their z-domain blocks below; LQR's are
+    the discrete-time design's own gains (no continuous form)."""
+    for which, continuous in (("eimc", True), ("piv", True), ("lqr", False)):
+        lines = _design(which).stdout.splitlines()
+        assert lines[0].startswith(f"{which} design at 1000 Hz")
+        assert ("continuous gains" in lines[0]) is continuous
+        assert any(line.startswith("discrete blocks") for line in lines) is continuous

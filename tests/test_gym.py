@@ -879,7 +879,7 @@ def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_
     checkpoints = curve[curve["validation"] == 1]
     assert len(checkpoints) == 3 and curve["validation"][-1] == 0  # 2 048, 4 096, the last; then the benchmark
     assert result["kept_validation_score"] == pytest.approx(checkpoints["score"].max(), rel=1e-8)  # the CSV's digits
-    assert result["kept_decisions"] == checkpoints["decisions"][checkpoints["score"].argmax()]
+    assert result["kept_decisions"] == checkpoints["decisions"][checkpoints["score"].argmax()] == curve["decisions"][-1]
     assert sorted(p.name for p in out.iterdir()) == ["curve.csv", "learning_curve.png", "model.zip", "result.json"]
     assert json.loads((out / "result.json").read_text()) == json.loads(json.dumps(result))
     assert result["decisions"] >= 2048 and result["decisions_per_s"] == pytest.approx(

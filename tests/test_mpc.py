@@ -38,14 +38,14 @@ def test_its_linear_model_is_the_unconstrained_law():
 def test_it_knows_the_rail_where_the_lqr_does_not():
     """The step down: the current must fall and then rise again to catch the ball, and the
     amplifier's rail limits how fast; a law that plans inside the rail does not overshoot
-    (the issue's 5 %), the LQR without its anti-windup winds up past 50 %."""
+    (under 5 %), the LQR without its anti-windup winds up past 50 %."""
     mpc = maglev.run("step", controller="mpc", **SHORT_STEP)
     plain = maglev.run("step", controller="lqr", controller_params={"voltage_anti_windup": False}, **SHORT_STEP)
     assert mpc.status == "ok" and plain.status == "ok"
     assert mpc.metrics["down_overshoot_pct"] < 5.0 < 50.0 < plain.metrics["down_overshoot_pct"]
 
 
-def test_the_lqr_with_its_rail_aware_filter_at_the_set_point_stays_under_the_issues_20_percent():
+def test_the_lqr_with_its_rail_aware_filter_at_the_set_point_overshoots_the_step_down_under_20_percent():
     """The LQR's anti-windup on the rail with ``rail_aware_filter``: the integral holds and the
     filter predicts with the voltage the rail lets through, designed where the run holds the ball
     (the step test's 6 mm, not the servo test's 9 mm: ω_b = √(2g/x_b0) is 57 rad/s there, not 47).

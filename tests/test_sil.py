@@ -188,7 +188,7 @@ def assert_resends_explained(stats: dict, scripted_resends: int, scripted_duplic
     whose reply was merely slow (a loaded machine's > RETRANSMIT_FIRST_S), which the controller
     then answered twice: one more duplicate.  Nothing else re-sends."""
     slow = stats["rejected"]["duplicate"] - scripted_duplicates
-    assert stats["retransmissions"] == scripted_resends + slow, stats
+    assert slow >= 0 and stats["retransmissions"] == scripted_resends + slow, stats
 
 
 def assert_counts_add_up(stats: dict, rows: int) -> None:
@@ -368,12 +368,9 @@ def test_abusive_datagrams_in_a_whole_run_are_counted_and_change_nothing_else(tm
     served, _ = serve_scripted(tmp_path, overrides, script)
     stats = served.statistics
     abused = len([k for k in range(500) if k % 25 == 24])
-    slow = stats["rejected"]["duplicate"] - abused  # replies a loaded machine made slow (helper)
-    assert {key: count for key, count in stats["rejected"].items() if count} == {
-        "malformed": 3 * abused,
-        "duplicate": abused + slow,
-        "wrong_seq": abused,
-    }
+    rejected = {key: count for key, count in stats["rejected"].items() if count}
+    assert rejected.pop("duplicate") >= abused  # more if a loaded machine made a reply slow (helper)
+    assert rejected == {"malformed": 3 * abused, "wrong_seq": abused}
     assert stats["held_commands"] == 0 and stats["ticks"] == 500
     assert_resends_explained(stats, scripted_resends=0, scripted_duplicates=abused)
     assert served.result.outcome.status is RunStatus.OK

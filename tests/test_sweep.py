@@ -96,8 +96,8 @@ def test_a_failing_point_is_a_row_with_its_error(batch):
     assert [r["index"] for r in rows] == [0, 1, 2, 3]
     assert rows[1]["status"] == "error" and "θ/τ₁" in rows[1]["error"]
     assert rows[0]["status"] == "ok" and rows[2]["status"] == "ok" and rows[0]["error"] == rows[2]["error"] == ""
-    # a run that did not end ok says why in the same column (the outcome's message, with its time)
-    assert rows[3]["status"] in ("ball_dropped", "hit_magnet", "diverged") and " s" in rows[3]["error"]
+    # a run that did not end ok says why in the same column (the outcome's message)
+    assert rows[3]["status"] == "hit_magnet" and rows[3]["error"] == "the ball struck the magnet face"
 
 
 def test_seeds_derive_from_the_sweep_seed_and_the_index():

@@ -228,7 +228,7 @@ def train(
         if validation and result.score > best["score"]:
             best.update(score=result.score, decisions=decisions, state=copy.deepcopy(model.policy.state_dict()))
         if progress:
-            rate = decisions / max(wall - scoring_s, 1e-9)  # the training's decisions a second so far
+            rate = model.num_timesteps / max(wall - scoring_s, 1e-9)  # the training's decisions a second so far
             which = "validation" if validation else "benchmark"
             progress(
                 f"{label}: {decisions} decisions, {wall / 60:.1f} min ({rate:.0f} decisions/s): {which} score "
@@ -255,9 +255,11 @@ def train(
         train_s = time.perf_counter() - start - scoring_s  # the scorings during training are not training
         decisions = int(model.num_timesteps)
         record(decisions, evaluate(eval_episodes, validation=True))  # the last policy is a checkpoint too
-        model.policy.load_state_dict(best["state"])
+        if "state" in best:  # else no score was a number (a policy that returned NaN): the last one
+            model.policy.load_state_dict(best["state"])
+        kept = best.get("decisions", decisions)
         final = evaluate(final_episodes, validation=False)
-        record(decisions, final, validation=False)
+        record(kept, final, validation=False)
         result = {
             "algo": algo,
             "env_id": ENV_ID,
@@ -267,7 +269,7 @@ def train(
             "hyperparameters": {**settings.kwargs, "gamma": gamma(rate)},
             "minutes_budget": minutes,
             "decisions": decisions,
-            "kept_decisions": best["decisions"],
+            "kept_decisions": kept,
             "kept_validation_score": best["score"],
             "train_wall_s": train_s,
             "decisions_per_s": decisions / train_s if train_s > 0 else math.nan,

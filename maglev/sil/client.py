@@ -205,7 +205,8 @@ def client_command(overrides: Mapping, *, scenario: str | None, host: str, port:
         config = RunConfig().with_overrides(overrides)
     controller = build_controller(config)
     print(
-        f"maglev client: {config.controller_label} at {config.rate_hz:g} Hz for the twin at "
+        f"maglev client: {config.controller_label} at {config.rate_hz:g} Hz, designed for a set-point of "
+        f"{config.setpoint_mm:g} mm and {config.delay_ms:g} ms of added delay, for the twin at "
         f"udp://{options.host}:{options.port}",
         flush=True,
     )
