@@ -75,7 +75,8 @@ def _rail(steps: Mapping[str, Mapping[str, Any]]) -> str:
         return ""
     return (
         f"On the step down the ±24 V rail makes it overshoot {steps['LQR']['down_overshoot_pct']:.0f} % "
-        "(its integral held on the rail).  "
+        "(its integral held on the rail; `controller.rail_aware_filter=true` takes it to a few per cent at "
+        "a cost on the regulatory peak: docs/controllers.md).  "
     )
 
 

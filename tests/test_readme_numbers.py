@@ -67,7 +67,7 @@ def test_the_rail_sentence_quotes_the_step_test(results):
     """The LQR's and any other controller's step-down overshoot are the step test's own numbers."""
     steps = {r["variant"]: r["metrics"] for r in results["specifications"]["scenarios"]["step"]["runs"]}
     text = " ".join(numbers.findings(results).split())
-    assert f"overshoot {steps['LQR']['down_overshoot_pct']:.0f} % (its integral held on the rail)" in text
+    assert f"overshoot {steps['LQR']['down_overshoot_pct']:.0f} % (its integral held on the rail;" in text
     for row in results["beyond_the_paper"]["table"]:
         if row["controller"] not in ("eimc", "piv", "lqr") and row["label"] in steps:
             assert f"overshoots {steps[row['label']]['down_overshoot_pct']:.0f} % on the step down" in text
