@@ -452,7 +452,9 @@ def execute_linearize(request: LinearizeRequest) -> LinearizationResult:
         from maglev.sim.build import DesignPlant, design_plant, format_chain
 
         rate = request.rate_hz
-        chain = design_plant(rate) if model is None else DesignPlant(PlantParams.from_model(model), 1.0 / rate, 0.0, model)
+        chain = (
+            design_plant(rate) if model is None else DesignPlant(PlantParams.from_model(model), 1.0 / rate, 0.0, model)
+        )
         description = chain.describe_chain(gap * 1e-3)
         return LinearizationResult(gap, True, rate, description, format_chain(description))
     from maglev.twin.linearize import comparison, format_comparison

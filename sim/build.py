@@ -3,8 +3,8 @@
 Every controller, built-in or a user's, is designed on a :class:`sim.design.DesignPlant`
 (``DesignPlant`` and ``design_plant`` are imported from here too): the nominal twin
 (``models/maglev.xml`` as it stands) at the run's control rate, with the run's known command
-delay and its set-point (:func:`run_design_plant`).  A run whose plant constants differ from the model's is therefore a model mismatch, as
-on a real rig.
+delay and its set-point (:func:`run_design_plant`).  A run whose plant constants differ from
+the model's is therefore a model mismatch, as on a real rig.
 """
 
 from __future__ import annotations

@@ -32,6 +32,14 @@ class _DesignGap(BaseModel):
     )
 
 
+class _AtSetpoint(BaseModel):
+    model_config = SETTINGS_CONFIG
+
+    design_gap_mm: GapMM | None = Field(
+        None, description="the gap the chain model is linearised at [mm]; none: the run's set-point (setpoint_mm)"
+    )
+
+
 class IMCParams(_DesignGap):
     """The conventional IMC's parameters (paper section 3)."""
 
@@ -72,13 +80,10 @@ class PIVParams(_DesignGap):
     integrator_limit_A: Positive = Field(1.0, le=3.0, description="the integral term's clamp [A]")
 
 
-class LQRParams(_DesignGap):
+class LQRParams(_AtSetpoint):
     """The LQR's weights (Bryson's rule: the largest value each quantity should take) and its
     Kalman filter's noise model (``controllers/lqr.py``)."""
 
-    design_gap_mm: GapMM | None = Field(
-        None, description="the gap the chain model is linearised at [mm]; none: the run's set-point (setpoint_mm)"
-    )
     gap_error_mm: Positive = Field(1.0, le=14.0, description="the gap error weighted as one unit of cost [mm]")
     integral_error_mm_s: Positive = Field(0.3, le=100.0, description="the integrated error weighted as one unit [mm·s]")
     current_A: Positive = Field(0.3, le=3.0, description="the command deviation weighted as one unit [A]")
@@ -103,12 +108,9 @@ class LQRParams(_DesignGap):
     )
 
 
-class MPCParams(_DesignGap):
+class MPCParams(_AtSetpoint):
     """The MPC's weights (Bryson's rule), horizon and estimator noise model (``controllers/mpc.py``)."""
 
-    design_gap_mm: GapMM | None = Field(
-        None, description="the gap the chain model is linearised at [mm]; none: the run's set-point (setpoint_mm)"
-    )
     gap_error_mm: Positive = Field(0.5, le=14.0, description="the gap error weighted as one unit of cost [mm]")
     current_A: Positive = Field(0.3, le=3.0, description="the command deviation weighted as one unit [A]")
     horizon_blocks: int = Field(30, ge=1, le=200, description="the horizon's number of blocks")

@@ -487,7 +487,7 @@ USER_CONTROLLER = (
         ("    def step(self, t_s, ref_m, gap_m): return '1.0'\n", "returned str '1.0', not a real number"),
         ("    def step(self, t_s, ref_m, gap_m): return 1j\n", "returned complex 1j, not a real number"),
         ("    def step(self, t_s, ref_m, gap_m): return True\n", "returned bool True, not a real number"),
-        ("    def step(self, t_s, ref_m, gap_m): return float('inf')\n", "returned inf, not a finite current command [A]"),
+        ("    def step(self, t_s, ref_m, gap_m): return float('inf')\n", "returned inf, not a finite current command"),
         (
             "    def step(self, t_s, ref_m, gap_m): return 1.0\n    def linear_system(self): return 'a system'\n",
             "linear_system() must return a python-control system, not str",

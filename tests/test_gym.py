@@ -859,7 +859,7 @@ def test_training_one_algorithm_leaves_the_settings_of_the_next_as_they_were(tmp
 
     before = copy.deepcopy(train.ALGORITHMS)
     train.train("sac", 5.0, tmp_path / "sac", max_decisions=16, eval_every=16, eval_episodes=1, final_episodes=1)
-    assert train.ALGORITHMS == before
+    assert before == train.ALGORITHMS
     train.train("td3", 5.0, tmp_path / "td3", max_decisions=16, eval_every=16, eval_episodes=1, final_episodes=1)
 
 

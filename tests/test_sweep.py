@@ -143,8 +143,10 @@ def test_varying_a_setting_whose_base_is_zero_is_refused_not_a_sweep_of_one_valu
     with pytest.raises(ConfigError, match=r"^vary='force_gap_offset_mm': its base value is 0.* or use grid$"):
         monte_carlo_points(5, {"force_gap_offset_mm": 0.5}, RunConfig(), seed=1)
     draws = monte_carlo_points(5, {"force_gap_offset_mm": 0.5}, RunConfig(force_gap_offset_mm=0.2), seed=1)
-    assert all(0.1 <= d["force_gap_offset_mm"] <= 0.3 for d in draws) and len({d["force_gap_offset_mm"] for d in draws}) == 5
-    done = in_process("sweep", "servo", "--monte-carlo", "3", "--vary", "eddy_time_constant_ms=±10%", "--out", "o", cwd=tmp_path)
+    offsets = [d["force_gap_offset_mm"] for d in draws]
+    assert all(0.1 <= x <= 0.3 for x in offsets) and len(set(offsets)) == 5
+    args = ("sweep", "servo", "--monte-carlo", "3", "--vary", "eddy_time_constant_ms=±10%", "--out", "o")
+    done = in_process(*args, cwd=tmp_path)
     assert done.returncode == 2 and "--vary 'eddy_time_constant_ms': its base value is 0" in done.stderr, done.stderr
     assert "or use --grid" in done.stderr and list(tmp_path.iterdir()) == []
 

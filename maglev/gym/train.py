@@ -13,7 +13,8 @@ rate decays linearly with the wall time to 5 % at the end of the budget.
 the training's seconds only.  Every ``--eval-every`` decisions the deterministic policy is
 scored on ``--eval-episodes`` validation episodes (``maglev.gym.benchmark.VALIDATION_SEEDS``:
 drawn as the benchmark's, never scored), and so is the last policy; the best of these
-checkpoints is kept (a policy can get worse as it trains on: docs/gym.md) and scored at the end on the benchmark's ten episodes (nominal):
+checkpoints is kept (a policy can get worse as it trains on: docs/gym.md) and scored at the
+end on the benchmark's ten episodes (nominal):
 score = (R/N − R/N_random)/(R/N_LQR − R/N_random), 0 for uniform random actions, 1 for LQR.
 
 Writes into ``--out`` (all or nothing: ``maglev.outputs.OutputDir``): ``result.json`` (the
