@@ -3,6 +3,8 @@ traceback, a hang or a file outside ``--out``: the reproducers of what once fail
 sample of the generator whose long run is ``python -m benchmarks.soak_commands``."""
 
 import re
+import subprocess
+import sys
 
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
@@ -580,6 +582,30 @@ def test_the_environments_controller_policy_names_a_failing_controller(how, says
     with pytest.raises(ControllerFailed, match=rf"^controller '.*_Fails.*': {re.escape(says)}"):
         policy.reset(observation)
         policy(observation)
+
+
+def test_reaching_for_a_scheduler_leaves_dasks_own_configuration_whole():
+    """In a fresh interpreter (this one imported distributed long ago): the connect timeout is set
+    for the attempt only, and distributed's defaults survive it, whether the attempt fails or not
+    (dask.config.set's exit deleted the whole "distributed" section when distributed was first
+    imported inside it, and every later submit failed with KeyError: 'distributed')."""
+    pytest.importorskip("distributed")
+    code = (
+        "import dask\n"
+        "from maglev.sweep import command\n"
+        "from maglev.sweep.plan import SweepRequest\n"
+        "request = SweepRequest.of(scenario='servo', grid={'seed': [1]}, dask='foo://x')\n"
+        "try:\n"
+        "    command._executor(request)\n"
+        "except Exception as error:\n"
+        "    print(type(error).__name__)\n"
+        "print(dask.config.get('distributed.admin.large-graph-warning-threshold'))\n"
+        "print(dask.config.get('distributed.comm.timeouts.connect'))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    refused, threshold, timeout = done.stdout.split()
+    assert refused == "FieldError" and threshold and timeout == "30s"  # dask's default again
 
 
 @pytest.mark.parametrize(

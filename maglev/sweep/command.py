@@ -6,6 +6,7 @@ very sweep) runs only what it lacks.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
 import time
@@ -135,6 +136,10 @@ def _executor(request: SweepRequest):
             return make_executor(request.workers, None)
         import dask
 
+        with contextlib.suppress(ImportError):  # make_executor says what to install
+            # distributed's defaults into dask.config first: set()'s exit deletes a section it created,
+            # and distributed imported inside it would lose all of its own (KeyError: 'distributed')
+            import distributed  # noqa: F401
         with dask.config.set({"distributed.comm.timeouts.connect": f"{DASK_CONNECT_S}s"}):
             return make_executor(request.workers, request.dask)
     except (OSError, TimeoutError, ValueError, TypeError) as error:
