@@ -30,7 +30,7 @@ import numpy as np
 from benchmarks.common import machine
 from maglev.calibrate import RecordingError, calibrate
 from tests.support.independent import Rig
-from tests.support.rigs import QUANSER, as_recording, can_levitate, can_lift_off, random_truth, record_rig
+from tests.support.rigs import QUANSER, as_recording, can_lift_off, random_levitating_truth, record_rig
 
 #: The four rigs beyond the ideal law: (the term calibrate names, its truth, the rig).
 BEYOND = {
@@ -62,9 +62,7 @@ def coverage(n: int, seed: int = 3636) -> dict:
     rng = np.random.default_rng(seed)
     rows = []
     for k in range(n):
-        truth, rate, duration = random_truth(rng)
-        while not can_levitate(truth):  # a rig whose rail cannot hold the ball records no flight
-            truth, rate, duration = random_truth(rng)
+        truth, rate, duration = random_levitating_truth(rng)
         start = "post" if can_lift_off(truth) else "levitating"
         log = record_rig(truth, duration, seed=1000 + k, rate_hz=rate, start=start, stop_s=0.5)
         began = time.perf_counter()
@@ -150,9 +148,7 @@ def launched(n: int, seed: int = 37) -> list[dict]:
     rng = np.random.default_rng(seed)
     rows = []
     for k in range(n):
-        truth, _, _ = random_truth(rng)
-        while not can_levitate(truth):  # a rig whose rail cannot hold the ball records no flight
-            truth, _, _ = random_truth(rng)
+        truth, _, _ = random_levitating_truth(rng)
         truth["delay_ms"] = 0.0
         log = record_rig(truth, 8.0, seed=2000 + k, start="launched", stop_s=0.5)
         try:

@@ -224,14 +224,10 @@ def run(
     those controllers' runs; with ``out_dir`` the runs are written there as ``maglev run``
     writes them (refused if it is not empty, unless ``force=True``).
     """
-    if isinstance(against, (str, bytes)):
-        raise FieldError("against", f"must be a list of controllers, e.g. against=[{against!r}]", against)
-    if not isinstance(against, Iterable):
-        raise FieldError("against", "must be a list of controllers", against)
     request = RunRequest.of(
         scenario=scenario,
         settings=settings(controller, controller_params, **values),
-        against=[controllers.as_ref(name) for name in against],  # objects kept by identity, as refs
+        against=against,
         write=out_dir is not None,
         out_dir=out_dir,
         force=force,

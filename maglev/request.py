@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Annotated, Any, Self
 
@@ -151,9 +151,14 @@ class RunRequest(Request):
     @field_validator("against", mode="before")
     @classmethod
     def _against(cls, against: Any) -> Any:
+        """A list of controllers (names, or objects registered and kept by identity, as refs)."""
         if isinstance(against, (str, bytes)):
-            raise FieldError("against", f"must be a list of controllers, e.g. [{against!r}]", against)
-        return against
+            raise FieldError("against", "must be a list of controllers: one goes in a list too", against)
+        if not isinstance(against, Iterable):
+            raise FieldError("against", "must be a list of controllers", against)
+        from maglev.sim.registry import as_ref
+
+        return [as_ref(controller) for controller in against]
 
 
 class AnalyzeRequest(Request):

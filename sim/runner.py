@@ -228,9 +228,10 @@ def prepare(config: RunConfig) -> PreparedRun:
     plant = Plant(
         control_period_s=config.dt, model=load_model(**config.plant_overrides()), sensor=sensor, seed=config.seed
     )
-    design = run_design_plant(config)
     if config.design_on == "plant":
         design = DesignPlant(plant.params, config.dt, config.delay_ms * 1e-3, plant.model, config.setpoint_mm * 1e-3)
+    else:
+        design = run_design_plant(config)
     controller = build_controller(config, design)
     schedules, pushes = faults(config, plant), disturbances(config)
     plant.contact_gate = ContactGate(

@@ -32,7 +32,7 @@ from maglev.sim.config import RunConfig
 from maglev.twin.quantities import quantity
 from tests.support.independent import K_READOUT, KM, RS, L, R, Rig
 from tests.support.recordings import twin_recording
-from tests.support.rigs import QUANSER, as_recording, can_levitate, can_lift_off, random_truth, record_rig
+from tests.support.rigs import QUANSER, as_recording, can_lift_off, random_levitating_truth, record_rig
 
 #: issue #14: "each fitted constant within 1 % of the truth (offset within 0.02 mm)"
 TWIN_REL_TOL = 0.01
@@ -433,9 +433,7 @@ def test_intervals_hold_on_recordings_of_rigs_with_random_constants():
     held: dict[str, list[bool]] = {}
     fits, drifts = 0, 0
     for k in range(RIGS):
-        truth, rate, _ = random_truth(rng)
-        while not can_levitate(truth):
-            truth, rate, _ = random_truth(rng)
+        truth, rate, _ = random_levitating_truth(rng)
         start = "post" if can_lift_off(truth) else "levitating"
         log = record_rig(truth, RIGS_DURATION_S, seed=4000 + k, rate_hz=rate, start=start, stop_s=0.5)
         calibration = cal.calibrate(as_recording(log, rate), progress=False)

@@ -67,6 +67,14 @@ PIV = {"controller": "piv"}
 
 
 # ---- helpers ---------------------------------------------------------------------------------
+def end_all(started: list[subprocess.Popen]) -> None:
+    """Kill every process a fixture started that is still running, and reap them all."""
+    for proc in started:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate(timeout=30)
+
+
 @pytest.fixture
 def processes():
     """Popen of ``maglev`` commands (or of a Python ``script``); every one still running at the
@@ -80,10 +88,7 @@ def processes():
         return proc
 
     yield start
-    for proc in started:
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate(timeout=30)
+    end_all(started)
 
 
 def free_port() -> int:
@@ -1005,10 +1010,7 @@ def c_client(tmp_path_factory):
         return proc
 
     yield start
-    for proc in started:
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate(timeout=30)
+    end_all(started)
 
 
 def design_json(law: str, rate_hz: float) -> str:

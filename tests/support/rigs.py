@@ -112,6 +112,15 @@ def as_recording(log: dict, rate_hz: float = 1000.0, source: str = "rig") -> Rec
     )
 
 
+def random_levitating_truth(rng: np.random.Generator) -> tuple[dict, float, float]:
+    """``random_truth`` drawn again until the rig's rail can hold the ball (``can_levitate``):
+    a rig that cannot records no flight."""
+    truth, rate, duration = random_truth(rng)
+    while not can_levitate(truth):
+        truth, rate, duration = random_truth(rng)
+    return truth, rate, duration
+
+
 def random_truth(rng: np.random.Generator) -> tuple[dict, float, float]:
     """Issue #36's random rig: K_m ×0.7–2.0, R_c 6–16 Ω, L_c ×0.7–1.4, sensor gain ×0.97–1.03,
     offset ±0.3 mm, a 0–3 ms delay; at 1 kHz or 500 Hz, 5–15 s.  Returns (truth, rate [Hz], duration [s])."""
