@@ -39,6 +39,10 @@ class _AtSetpoint(BaseModel):
         None, description="the gap the chain model is linearised at [mm]; none: the run's set-point (setpoint_mm)"
     )
 
+    def design_gap_m(self, plant: DesignPlant) -> float:
+        """The gap the design linearises at [m]: the one given, or the run's set-point."""
+        return plant.setpoint_m if self.design_gap_mm is None else self.design_gap_mm * 1e-3
+
 
 class IMCParams(_DesignGap):
     """The conventional IMC's parameters (paper section 3)."""
@@ -167,14 +171,9 @@ def imc(params: IMCParams, plant: DesignPlant) -> ConventionalIMC:
     )
 
 
-def _at_setpoint_m(design_gap_mm: float | None, plant: DesignPlant) -> float:
-    """The gap a design for the operating point linearises at [m]: the one given, or the run's set-point."""
-    return plant.setpoint_m if design_gap_mm is None else design_gap_mm * 1e-3
-
-
 def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     """LQR + integral + Kalman filter on the chain model at the design gap (``maglev linearize --chain``)."""
-    gap = _at_setpoint_m(params.design_gap_mm, plant)
+    gap = params.design_gap_m(plant)
     chain = plant.chain(gap, include_delay=params.include_command_delay)
     noise_m = _gap_noise_m(params.measurement_noise_mm)
     design = design_lqr(
@@ -222,7 +221,7 @@ _STATE_SCALES = {"gap_m": 1e-3, "velocity_m_s": 0.03, "pi_integral_V": 10.0}
 def mpc(params: MPCParams, plant: DesignPlant) -> MPC:
     """The constrained MPC on the chain with its gap, current and voltage outputs at the design gap,
     the current box and the rail from ``DesignPlant.chain_limits``."""
-    gap = _at_setpoint_m(params.design_gap_mm, plant)
+    gap = params.design_gap_m(plant)
     chain = plant.chain(gap, include_delay=params.include_command_delay, outputs=("gap_m", "current_A", "voltage_V"))
     limits = plant.chain_limits(gap)
     lin = plant.linearization(gap)

@@ -259,6 +259,7 @@ def train(
         if "state" in best:  # else no score was a number (a policy that returned NaN): the last one
             model.policy.load_state_dict(best["state"])
         kept = best.get("decisions", decisions)
+        kept_score = best["score"] if "state" in best else None  # JSON has no −inf
         final = evaluate(final_episodes, validation=False)
         record(kept, final, validation=False)
         result = {
@@ -271,7 +272,7 @@ def train(
             "minutes_budget": minutes,
             "decisions": decisions,
             "kept_decisions": kept,
-            "kept_validation_score": best["score"],
+            "kept_validation_score": kept_score,
             "train_wall_s": train_s,
             "decisions_per_s": decisions / train_s if train_s > 0 else math.nan,
             "wall_s": time.perf_counter() - start,
