@@ -390,7 +390,8 @@ def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant, tm
     truth; or the verdict says the model does not fit and names the term among the likely ones;
     or, for a term no recording of this kind can identify (a gap offset: the ball under
     F ∝ 1/(x + x₀)² flies as an ideal ball at x + x₀ would), a note names it with what it does to
-    the sensor's gain, and that shift is the bias the gain shows."""
+    the sensor's gain, that shift is the bias the gain shows, and every interval, widened by what
+    the term moves, holds the truth: the gain is reported uncertain, not biased."""
     term, value, rig = BEYOND_IDEAL[plant]
     calibration = cal.calibrate(as_recording(record_rig(QUANSER, DURATION_S, rig=rig, seed=12)), progress=False)
     ladder = calibration.ladder
@@ -418,6 +419,8 @@ def test_the_ideal_law_never_fits_a_rig_beyond_it_with_a_biased_sensor(plant, tm
         shift = ladder.unidentified[term]["moves"]["sensor_gain_mm_per_V"] * value / cal_ladder.PLAUSIBLE[term]
         bias = math.log(calibration.values["sensor_gain_mm_per_V"] / truth["sensor_gain_mm_per_V"])
         assert bias == pytest.approx(-shift, rel=0.3), (bias, shift)
+        for name in calibration.fitted_constants:
+            assert abs(calibration.values[name] - truth[name]) <= calibration.ci95[name], name
 
 
 #: Issue #36's random rigs in the slow suite: a few short ones (the benchmark runs 20 of 5–15 s).

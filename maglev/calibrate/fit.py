@@ -32,7 +32,7 @@ import numpy as np
 
 from maglev.calibrate.constants import DRIFT_NAME, LADDER_NAMES, LINEAR, QUANTITIES, Constants, nominal_constants
 from maglev.calibrate.delay import DelayFit, fit_delay
-from maglev.calibrate.ladder import Ladder, climb, unidentified_notes, verdict_text
+from maglev.calibrate.ladder import Ladder, climb, unidentified_notes, verdict_text, widened
 from maglev.calibrate.plausibility import SENSOR_TOLERANCE_M
 from maglev.calibrate.recording import Recording, RecordingError
 from maglev.calibrate.seeds import resting_samples, seed_constants
@@ -123,6 +123,9 @@ class Calibration:
                 spread = f" (resolution {1e3 / self.rate_hz:g} ms)"
             else:
                 spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
+                narrow = self.diagnostics.get("ci95_assuming_unidentified_off", {}).get(name)
+                if narrow is not None and name in self.ci95 and self.ci95[name] > 1.01 * narrow:
+                    spread += f" (± {narrow:.3g} with the unidentified terms off)"
             if name in LINEAR or name == "delay_ms":
                 change = f" ({value - nominal:+.4g} {unit} from the model's {nominal:.5g})"
             else:
@@ -486,6 +489,9 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
                     constants_fitted = (*constants_fitted, problem.names[-1])
                     uncertainty = uncertainty_at(problem, z)
                 notes.extend(unidentified_notes(rungs))
+                ci95 = widened(rungs, uncertainty["ci95"], problem.constants(z[: problem.p]).as_dict())
+                std = {n: sd * ci95[n] / uncertainty["ci95"][n] for n, sd in uncertainty["std"].items()}
+                uncertainty = uncertainty | {"ci95": ci95, "std": std, "ci95_assuming": uncertainty["ci95"]}
             confound = confound_at(problem, z, constants_fitted)
             drift = drift_test(problem, z, uncertainty["inflation"])
             residual_time, residual_gap, residual_current = problem.residual_series(z)
@@ -550,6 +556,8 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
             "bootstrap_blocks": uncertainty["blocks"],
             "ci95_classical": uncertainty["ci95_classical"],
             "ci95_bootstrap": uncertainty["ci95_bootstrap"],
+            # the intervals before the moves of the terms the recording cannot identify (ladder.widened)
+            "ci95_assuming_unidentified_off": uncertainty.get("ci95_assuming", uncertainty["ci95"]),
         },
         residual_time_s=residual_time,
         residual_gap_m=residual_gap,

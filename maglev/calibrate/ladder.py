@@ -21,7 +21,8 @@ and the verdict says so, naming them.
 
 A term the recording cannot identify at all (its score-test interval, ±1.96·σ_δ, wider than
 ``PLAUSIBLE``, the size a rig's term has) is named in a note with what it would do to the fitted
-constants: the ideal law's values hold only if it is absent.  A gap offset is the usual one: a
+constants, and that move is added to their intervals (``widened``): the ideal law's values hold
+only if it is absent, their intervals whether it is absent or of a rig's size.  A gap offset is the usual one: a
 ball at x_b under F ∝ 1/(x_b + x_0)² moves as an ideal ball at x_b + x_0 would, so only the post
 tells them apart, and the sensor's gain and K_m absorb the rest.
 """
@@ -29,7 +30,7 @@ tells them apart, and the sensor's gain and K_m absorb the rest.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -209,6 +210,20 @@ def climb(
     return ladder, *fits[best]
 
 
+def widened(ladder: Ladder, ci95: Mapping[str, float], values: Mapping[str, float]) -> dict[str, float]:
+    """The fitted constants' intervals with what each term the recording cannot identify would
+    move them at a rig's size (``PLAUSIBLE``) added, |Δc| on top of the statistical half-width:
+    an interval then holds the truth whether the term is absent or as large as a rig's, rather
+    than narrowly around a value that assumes it away (a gap offset's 0.3 mm moves the sensor's
+    gain by about 2 %, a hundred times its statistical interval)."""
+    out = dict(ci95)
+    for found in ladder.unidentified.values():
+        for name, move in found["moves"].items():
+            if name in out:
+                out[name] += abs(move) * (1.0 if name in LINEAR else abs(values[name]))
+    return out
+
+
 def _value(name: str, value: float) -> str:
     unit = QUANTITIES[name][0]
     return f"{value:.3g}" + ("" if unit == "1" else f" {unit}")
@@ -260,6 +275,7 @@ def unidentified_notes(ladder: Ladder) -> list[str]:
         )
         notes.append(
             f"This recording cannot identify {WORDS[name]} (±{found['ci95']:.2g} {QUANTITIES[name][0]} at 95 %): "
-            f"the constants assume it is off; {_value(name, PLAUSIBLE[name])} of it would move {moves or 'nothing'}."
+            f"the constants assume it is off; {_value(name, PLAUSIBLE[name])} of it would move {moves or 'nothing'}, "
+            "and their intervals include that move."
         )
     return notes
