@@ -704,10 +704,12 @@ def test_a_held_ball_reads_about_one_in_every_component():
 
 # ---- Stable-Baselines3's door to the batched vector environment --------------------------------------------
 def _sb3():
-    """Stable-Baselines3 is the ``[rl]`` extra's, not ``[test]``'s: skip where it is absent."""
+    """Stable-Baselines3 is the ``[rl]`` extra's, not ``[test]``'s: skip where it is absent (the
+    tests that call this are marked ``rl``; CI installs the extra and runs them with the slow ones)."""
     return pytest.importorskip("stable_baselines3")
 
 
+@pytest.mark.rl
 @pytest.mark.parametrize("batched", [True, False], ids=["batched", "one after the other"])
 def test_sb3_vec_env_is_dummy_vec_env_of_single_envs(batched):
     """SB3's own reference semantics, DummyVecEnv over single environments seeded alike: the
@@ -761,6 +763,7 @@ def test_a_partial_reset_resets_only_its_members_and_refuses_a_bad_mask():
             vector.reset(options={"reset_mask": bad})
 
 
+@pytest.mark.rl
 def test_sb3_checks_pass_and_ppo_trains_on_the_batched_env():
     """SB3's env checker on the environment (no warning: float32 spaces, normalised action),
     and PPO on ``sb3_vec_env`` under SB3's NaN guard and monitor."""
@@ -849,6 +852,7 @@ def test_a_policy_of_another_observation_is_refused_in_one_line():
 
 
 # ---- the recipe -----------------------------------------------------------------------------------------------
+@pytest.mark.rl
 def test_training_one_algorithm_leaves_the_settings_of_the_next_as_they_were(tmp_path):
     """SAC and TD3 share their settings; SB3 writes into the policy_kwargs it is given (SAC adds
     use_sde, which TD3's policy refuses): the leaderboard trains them one after the other."""
@@ -863,6 +867,7 @@ def test_training_one_algorithm_leaves_the_settings_of_the_next_as_they_were(tmp
     train.train("td3", 5.0, tmp_path / "td3", max_decisions=16, eval_every=16, eval_episodes=1, final_episodes=1)
 
 
+@pytest.mark.rl
 def test_a_short_recipe_run_writes_a_consistent_result_and_its_model_scores_the_same(tmp_path):
     """Two PPO rollouts of 2 048 decisions through ``maglev.gym.train``: the result's fields agree with each other
     (decisions over the training's seconds, the score from its own baselines, the documented
