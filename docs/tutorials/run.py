@@ -9,6 +9,7 @@ cell's ``!maglev …`` is this installation's, and ``MUJOCO_GL=egl`` for MuJoCo'
     python docs/tutorials/run.py                 # execute each, check it, write nothing (CI)
     python docs/tutorials/run.py --write         # the same, and store each executed notebook in place
     python docs/tutorials/run.py --write rl      # only those whose name holds "rl"
+    python docs/tutorials/run.py --jobs 2        # two at a time, each in its own process (CI)
 
 Exit 0 when every tutorial passed, 1 otherwise (each failure one line naming the notebook).
 The RL tutorial needs the ``rl`` extra; all need the ``docs`` extra (nbclient, ipykernel).
@@ -17,6 +18,8 @@ The RL tutorial needs the ``rl`` extra; all need the ``docs`` extra (nbclient, i
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
+import contextlib
 import os
 import re
 import sys
@@ -138,29 +141,44 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--failed-to", type=Path, help="store a failed tutorial, executed as far as it ran, in this directory"
     )
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="tutorials executed at once, each in its own process (default 1: each one's wall time its own)",
+    )
     args = parser.parse_args(argv)
+    if args.jobs < 1:
+        print(f"{parser.prog}: error: --jobs = {args.jobs}: must be a whole number ≥ 1", file=sys.stderr)
+        return 2
     chosen = notebooks(args.names)
     if not chosen:
         print(f"{parser.prog}: error: no tutorial in {TUTORIALS} matches {args.names}", file=sys.stderr)
         return 2
+    failed = 0
+    with concurrent.futures.ProcessPoolExecutor(args.jobs) if args.jobs > 1 else contextlib.nullcontext() as pool:
+        runs = pool.map(execute, chosen) if pool is not None else map(execute, chosen)
+        for path, (executed, outcome) in zip(chosen, runs):
+            failed += report(path, executed, outcome, args)
+    return 1 if failed else 0
+
+
+def report(path: Path, executed: Any, outcome: Outcome, args: argparse.Namespace) -> bool:
+    """Print one tutorial's outcome, store it as ``--write`` and ``--failed-to`` say; whether it failed."""
     import nbformat
 
-    failed = 0
-    for path in chosen:
-        executed, outcome = execute(path)
-        verdict = "passed" if outcome.passed else "FAILED"
-        print(f"{path.name}: {verdict} in {outcome.wall_s:.0f} s, {outcome.figures} figures", flush=True)
-        for problem in outcome.problems:
-            print(f"  {path.name}: {problem}", flush=True)
-        failed += not outcome.passed
-        if args.failed_to and not outcome.passed:
-            args.failed_to.mkdir(parents=True, exist_ok=True)
-            nbformat.write(executed, args.failed_to / path.name)
-        if args.write and outcome.passed:
-            staged = path.with_name(f".{path.name}.tmp")
-            nbformat.write(executed, staged)
-            staged.replace(path)  # atomic: a tutorial is never half-written
-    return 1 if failed else 0
+    verdict = "passed" if outcome.passed else "FAILED"
+    print(f"{path.name}: {verdict} in {outcome.wall_s:.0f} s, {outcome.figures} figures", flush=True)
+    for problem in outcome.problems:
+        print(f"  {path.name}: {problem}", flush=True)
+    if args.failed_to and not outcome.passed:
+        args.failed_to.mkdir(parents=True, exist_ok=True)
+        nbformat.write(executed, args.failed_to / path.name)
+    if args.write and outcome.passed:
+        staged = path.with_name(f".{path.name}.tmp")
+        nbformat.write(executed, staged)
+        staged.replace(path)  # atomic: a tutorial is never half-written
+    return not outcome.passed
 
 
 if __name__ == "__main__":
