@@ -103,16 +103,35 @@ def _no_bool(value: Any) -> Any:
     return value
 
 
+def _not_bool(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("a number, not true/false")
+    return value
+
+
 #: a whole number ≥ 1 (true/false refused, text such as "3" taken)
 AtLeastOne = Annotated[int, BeforeValidator(_no_bool), Field(ge=1)]
 #: a whole number ≥ 0
 Count = Annotated[int, BeforeValidator(_no_bool), Field(ge=0)]
+#: a whole number in [0, 65535]: a UDP port to listen on (0: any free one)
+ListenPort = Annotated[int, BeforeValidator(_no_bool), Field(ge=0, le=65535)]
+#: a whole number in [1, 65535]: a UDP port to send to
+Port = Annotated[int, BeforeValidator(_no_bool), Field(ge=1, le=65535)]
+#: a finite number > 0 (true/false refused, text such as "2.5" taken)
+PositiveNumber = Annotated[float, BeforeValidator(_not_bool), Field(gt=0, allow_inf_nan=False)]
 
 
 class Request(BaseModel):
     """A command's request: every field typed, checked once by :meth:`of`."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=True)
+
+    def __init__(self, **fields: Any):
+        """The request from keywords: its first error a :class:`FieldError`, as :meth:`of`'s."""
+        try:
+            super().__init__(**fields)
+        except ValidationError as errors:
+            raise field_error(errors) from None
 
     @classmethod
     def of(cls, **fields: Any) -> Self:

@@ -32,6 +32,10 @@ def one_line_error(proc, *names):
         (["sweep", "servo", "--grid", "lambda=0.1", "--workers", "0"], ["--workers", "'0'", "≥ 1"]),
         (["serve", "servo", "--timeout", "1e308"], ["--timeout", "≤ 86400"]),
         (["client", "--port", "70000"], ["--port", "≤ 65535"]),
+        (["client", "--port", "0"], ["--port", "'0'", "≥ 1"]),
+        (["serve", "servo", "--port", "http"], ["--port", "'http'", "whole number"]),
+        (["serve", "servo", "--deadline-ms", "0"], ["--deadline-ms", "'0'", "> 0"]),
+        (["client", "--timeout", "nan"], ["--timeout", "'nan'"]),
         (["run", "current-step", "--controller", "piv"], ["controller", "'piv'", "current-step", "open"]),
     ],
 )

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from maglev.request import FieldError
 from maglev.scenarios import registry
 from maglev.scenarios.scenario import run_scenario
 from maglev.sil.link import TwinEndpoint
@@ -850,10 +851,13 @@ def _capture(errors, fn, *args):
 @pytest.mark.parametrize(
     "values, field",
     [
-        ({"host": "0.0.0.0"}, "--allow-remote"),
+        ({"host": "0.0.0.0"}, "allow_remote=True"),
         ({"port": -1}, "port"),
         ({"port": 65536}, "port"),
-        ({"port": "47100"}, "port"),
+        ({"port": True}, "port"),
+        ({"port": "forty"}, "port"),
+        ({"allow_remote": "yes"}, "allow_remote"),
+        ({"hots": "127.0.0.1"}, "hots"),
         ({"pace": "fast"}, "pace"),
         ({"deadline_ms": 0.0}, "deadline_ms"),
         ({"deadline_ms": math.nan}, "deadline_ms"),
@@ -862,8 +866,13 @@ def _capture(errors, fn, *args):
     ],
 )
 def test_bad_serve_settings_are_refused_naming_them(values, field):
-    with pytest.raises(ConfigError, match=field.replace("-", r"\-")):
+    """Each a FieldError naming its field as Python does (``allow_remote=True``; the command line's
+    ``--allow-remote`` is the test below); the text the command line hands over is parsed."""
+    with pytest.raises(FieldError, match=re.escape(field)):
         ServeOptions(**values)
+    assert ServeOptions(port="47100", timeout_s="2.5", deadline_ms="0.5") == ServeOptions(
+        port=47100, timeout_s=2.5, deadline_ms=0.5
+    )
 
 
 def test_loopback_is_the_default_and_another_host_needs_the_explicit_option():

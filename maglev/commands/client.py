@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from maglev.commands.options import add_run_options, checked, run_overrides
-from maglev.commands.serve import PORT, TIMEOUT
+from maglev.commands.options import add_run_options, run_overrides
 
 HELP = "run a controller as the remote side of `maglev serve`"
+
+#: the request's fields whose option is not --field-name (``maglev.sil.options.ClientOptions``)
+OPTIONS = {"timeout_s": "--timeout"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,6 +38,6 @@ def main(args: argparse.Namespace) -> int:
         run_overrides(args),
         scenario=args.scenario,
         host=args.host,
-        port=checked(PORT, args.port, "--port"),
-        timeout_s=checked(TIMEOUT, args.timeout, "--timeout"),
+        port=args.port,  # text: the request (ClientOptions) parses and checks each
+        timeout_s=args.timeout,
     )

@@ -4,19 +4,13 @@
 from __future__ import annotations
 
 import argparse
-from typing import Annotated
 
-from pydantic import Field
-
-from maglev.commands.options import POSITIVE, add_run_options, checked, run_overrides
+from maglev.commands.options import add_run_options, run_overrides
 
 HELP = "the twin in real time, for a controller in another process (UDP)"
 
-#: a UDP port (0: any free one)
-PORT = Annotated[int, Field(ge=0, le=65535)]
-#: the longest wait for the other side [s]: a day (a socket's timeout takes no more sensibly)
-MAX_TIMEOUT_S = 86400.0
-TIMEOUT = Annotated[float, Field(gt=0, le=MAX_TIMEOUT_S, allow_inf_nan=False)]
+#: the request's fields whose option is not --field-name (``maglev.sil.options.ServeOptions``)
+OPTIONS = {"timeout_s": "--timeout"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,10 +53,10 @@ def main(args: argparse.Namespace) -> int:
         args.scenario,
         lambda: run_overrides(args),  # after the bind: reading them imports the physics
         host=args.host,
-        port=checked(PORT, args.port, "--port"),
+        port=args.port,  # text: the request (ServeOptions) parses and checks each
         pace=args.pace,
-        deadline_ms=checked(POSITIVE, args.deadline_ms, "--deadline-ms"),
-        timeout_s=checked(TIMEOUT, args.timeout, "--timeout"),
+        deadline_ms=args.deadline_ms,
+        timeout_s=args.timeout,
         allow_remote=args.allow_remote,
         out=args.out,
         force=args.force,

@@ -191,7 +191,9 @@ def _check_period(twin_period_s: float, controller_period_s: float) -> None:
         )
 
 
-def client_command(overrides: Mapping, *, scenario: str | None, host: str, port: int, timeout_s: float) -> int:
+def client_command(
+    overrides: Mapping, *, scenario: str | None, host: str, port: int | str, timeout_s: float | str
+) -> int:
     """``maglev client``: build the controller the settings name, serve it, print how it ended; the exit code
     (0 when the run ended, 3 when no twin answered or it refused us)."""
     from maglev.scenarios import registry

@@ -27,17 +27,18 @@ def serve_command(
     overrides: Callable[[], Mapping],
     *,
     host: str,
-    port: int,
+    port: int | str,
     pace: str,
-    deadline_ms: float | None,
-    timeout_s: float,
+    deadline_ms: float | str | None,
+    timeout_s: float | str,
     allow_remote: bool,
     out: str | None,
     force: bool,
     strict: bool,
 ) -> int:
     """``maglev serve``: serve, print the run's metrics and the link's statistics; the exit code.
-    ``overrides()`` reads the run's settings, once the socket is bound."""
+    ``overrides()`` reads the run's settings, once the socket is bound; the options may be the
+    command line's text (``ServeOptions`` parses and checks them)."""
     options = ServeOptions(
         host=host, port=port, pace=pace, deadline_ms=deadline_ms, timeout_s=timeout_s, allow_remote=allow_remote
     )

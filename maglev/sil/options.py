@@ -1,13 +1,15 @@
-"""The settings of ``maglev serve`` and ``maglev client``, checked once: each error names its field."""
+"""The settings of ``maglev serve`` and ``maglev client``: each a typed request (``maglev.request``),
+checked once, each error a ``FieldError`` naming its field (``--port`` on the command line)."""
 
 from __future__ import annotations
 
 import ipaddress
-import math
 import socket
-from dataclasses import dataclass
+from typing import Annotated, Literal, Self
 
-from maglev.sim.errors import ConfigError
+from pydantic import Field, Strict, model_validator
+
+from maglev.request import FieldError, ListenPort, Port, PositiveNumber, Request
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 47100
@@ -15,13 +17,20 @@ DEFAULT_PORT = 47100
 #: twin's own part of a tick (physics, current loop, trace: about 25 µs) fits in the rest
 DEFAULT_DEADLINE_FRACTION = 0.9
 PACES = ("realtime", "none")
+Pace = Literal["realtime", "none"]
 #: how long a client waits for the twin by default [s]
 CLIENT_TIMEOUT_S = 60.0
 
 
-@dataclass(frozen=True)
-class ServeOptions:
-    """How the twin serves a remote controller.
+#: the longest wait for the other side [s]: a day (a socket's timeout takes no more sensibly)
+MAX_TIMEOUT_S = 86400.0
+#: how long one side waits for the other [s]
+TimeoutS = Annotated[PositiveNumber, Field(le=MAX_TIMEOUT_S)]
+
+
+class ServeOptions(Request):
+    """How the twin serves a remote controller: ``maglev serve``'s request (``ServeOptions(port=0)``;
+    a bad field is a ``FieldError`` naming it).
 
     Attributes
     ----------
@@ -36,25 +45,22 @@ class ServeOptions:
     """
 
     host: str = DEFAULT_HOST
-    port: int = DEFAULT_PORT
-    pace: str = "realtime"
-    deadline_ms: float | None = None
-    timeout_s: float = 10.0
-    allow_remote: bool = False
+    port: ListenPort = DEFAULT_PORT
+    pace: Pace = "realtime"
+    deadline_ms: PositiveNumber | None = None
+    timeout_s: TimeoutS = 10.0
+    allow_remote: Annotated[bool, Strict()] = False
 
-    def __post_init__(self):
-        _check_port(self.port, allow_any=True)
-        if self.pace not in PACES:
-            raise ConfigError(f"pace = {self.pace!r}: must be one of {', '.join(PACES)}")
-        if self.deadline_ms is not None and not _positive(self.deadline_ms):
-            raise ConfigError(f"deadline_ms = {self.deadline_ms!r}: must be a number > 0 ms")
-        if not _positive(self.timeout_s):
-            raise ConfigError(f"timeout_s = {self.timeout_s!r}: must be a number > 0 s")
+    @model_validator(mode="after")
+    def _loopback(self) -> Self:
         if not is_loopback(self.host) and not self.allow_remote:
-            raise ConfigError(
-                f"host = {self.host!r}: not a loopback address; the twin listens on another "
-                "host only with --allow-remote (anyone who can reach it can drive the twin)"
+            raise FieldError(
+                "host",
+                "not a loopback address; the twin listens on another host only with {allow_remote=True} "
+                "(anyone who can reach it can drive the twin)",
+                self.host,
             )
+        return self
 
     @property
     def realtime(self) -> bool:
@@ -67,16 +73,17 @@ class ServeOptions:
         if self.deadline_ms is None:
             return DEFAULT_DEADLINE_FRACTION * period_s
         if self.deadline_ms * 1e-3 >= period_s:
-            raise ConfigError(
-                f"deadline_ms = {self.deadline_ms!r}: must be below the control period "
-                f"({period_s * 1e3:g} ms) in real time; lower --rate, or use --pace none"
+            raise FieldError(
+                "deadline_ms",
+                f"must be below the control period ({period_s * 1e3:g} ms) in real time; lower the rate, "
+                "or run in lock-step ({pace} none)",
+                self.deadline_ms,
             )
         return self.deadline_ms * 1e-3
 
 
-@dataclass(frozen=True)
-class ClientOptions:
-    """Where ``maglev client`` finds the twin, and how long it waits for it.
+class ClientOptions(Request):
+    """Where ``maglev client`` finds the twin, and how long it waits for it (its request).
 
     Attributes
     ----------
@@ -87,22 +94,21 @@ class ClientOptions:
     """
 
     host: str = DEFAULT_HOST
-    port: int = DEFAULT_PORT
-    timeout_s: float = CLIENT_TIMEOUT_S
+    port: Port = DEFAULT_PORT
+    timeout_s: TimeoutS = CLIENT_TIMEOUT_S
 
-    def __post_init__(self):
-        _check_port(self.port, allow_any=False)
-        if not _positive(self.timeout_s):
-            raise ConfigError(f"timeout_s = {self.timeout_s!r}: must be a number > 0 s")
+    @model_validator(mode="after")
+    def _resolvable(self) -> Self:
         resolve(self.host, self.port)
+        return self
 
 
 def resolve(host: str, port: int) -> tuple[int, tuple]:
-    """(address family, socket address) of ``host``, or a ConfigError naming it."""
+    """(address family, socket address) of ``host``, or a FieldError naming it."""
     try:
         family, _, _, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
     except (socket.gaierror, UnicodeError) as error:
-        raise ConfigError(f"host = {host!r}: not an address this machine can resolve ({error})") from None
+        raise FieldError("host", f"not an address this machine can resolve ({error})", host) from None
     return family, address
 
 
@@ -110,14 +116,3 @@ def is_loopback(host: str) -> bool:
     """Whether ``host`` resolves to a loopback address (127.0.0.0/8, ::1)."""
     _, address = resolve(host, 0)
     return ipaddress.ip_address(address[0]).is_loopback
-
-
-def _check_port(port, allow_any: bool) -> None:
-    low = 0 if allow_any else 1
-    if isinstance(port, bool) or not isinstance(port, int) or not low <= port <= 65535:
-        any_port = " (0: any free port)" if allow_any else ""
-        raise ConfigError(f"port = {port!r}: must be an integer in [{low}, 65535]{any_port}")
-
-
-def _positive(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
