@@ -885,13 +885,15 @@ def test_other_header_names_are_listed_with_the_column_option_to_map_them(column
 SWAPS = {
     "current and voltage": ({"current_A": "voltage_V", "voltage_V": "current_A"}, "--column current_A=voltage_V"),
     "current and command": ({"current_A": "current_cmd_A", "current_cmd_A": "current_A"}, "current_cmd_A"),
+    "gap and reference": ({"gap_meas_mm": "ref_mm", "ref_mm": "gap_meas_mm"}, "--column gap_meas_mm=ref_mm"),
 }
 
 
 @pytest.mark.parametrize("case", list(SWAPS))
 def test_swapped_signals_are_told_apart_by_the_coils_law(case, columns, tmp_path):
     """Issue #36: swapped current and voltage were blamed on milliamperes.  The coil's law
-    I[k+1] = a·I[k] + b·V[k] holds for the current and voltage only: the line names the swap."""
+    I[k+1] = a·I[k] + b·V[k] holds for the current and voltage only, and the sensor's noise is in
+    the measured gap, not in the reference: the line names the swap."""
     swap, expected = SWAPS[case]
     path = _write(tmp_path / "rec.csv", columns, **{ours: columns[theirs] for ours, theirs in swap.items()})
     with pytest.raises(cal.RecordingError) as error:

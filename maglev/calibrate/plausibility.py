@@ -17,8 +17,9 @@ Between columns, the coil's law tells the current from the voltage and the comma
 measured current obeys I[k+1] = a·I[k] + b·V[k], a = e^(−R·T/L), b = (1 − a)/R, with R and L
 a coil's (``coil_law``); a command, or the voltage, in the current's column does not.  A pair
 of columns that obeys it only swapped is refused naming the swap and the ``--column`` options
-that state it (``swap_refusal``); so is a ``.mat`` whose rows are not in QUARC's order, with
-the order their values say (``recording``).
+that state it (``swap_refusal``), as is a measured gap smoother than the reference
+(``reference_swap_refusal``: the sensor's noise is in the gap, not in a reference); so is a
+``.mat`` whose rows are not in QUARC's order, with the order their values say (``recording``).
 
 A column that fails is refused in one line (``recording`` raises it as a ``RecordingError``) naming the column, what it
 holds and, when a power of 1000 would make it plausible, the likely unit mistake and the
@@ -211,6 +212,31 @@ def swap_refusal(columns: dict[str, np.ndarray], sources: dict[str, str], period
                     f"{sources[current]} and {sources[voltage]} do: the columns look swapped (say so: {options})"
                 )
     return None
+
+
+#: A reference this many times rougher than the measured gap is the measured gap (median |Δ²|).
+ROUGHER = 10.0
+
+
+def reference_swap_refusal(columns: dict[str, np.ndarray], sources: dict[str, str]) -> str | None:
+    """The one-line refusal of a measured gap and a reference that look swapped (None if not):
+    a measured gap carries the sensor's noise and the ADC's steps in every sample, a reference
+    (a slew-limited path, steps, eq. (37)'s sines) is smooth between its corners, so the median
+    of its |second difference| is far below the gap's; a "reference" ``ROUGHER`` times rougher
+    than the "gap" is the gap.  ``columns`` in SI units."""
+    gap = next((name for name in ("gap_meas_mm", "gap_meas_m") if name in columns), None)
+    ref = next((name for name in ("ref_mm", "ref_m") if name in columns), None)
+    if gap is None or ref is None or columns[gap].size < 3:
+        return None
+    rough = {name: float(np.median(np.abs(np.diff(columns[name], 2)))) for name in (gap, ref)}
+    if not rough[ref] > ROUGHER * rough[gap]:
+        return None
+    return (
+        f"{sources[gap]} ({gap}) is smoother than {sources[ref]} ({ref}): median |second difference| "
+        f"{rough[gap] * 1e6:.3g} µm against {rough[ref] * 1e6:.3g} µm, where a measured gap carries the sensor's "
+        f"noise and a reference does not: the columns look swapped (say so: --column {gap}={sources[ref]} "
+        f"--column {ref}={sources[gap]})"
+    )
 
 
 def _held(values: np.ndarray, unit: str) -> str:

@@ -37,6 +37,7 @@ from maglev.calibrate.plausibility import (
     gap_problem,
     obeys_coil_law,
     period_refusal,
+    reference_swap_refusal,
     swap_refusal,
     voltage_problem,
 )
@@ -495,7 +496,8 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
     _check_finite(path.name, raw, where)
     rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
     sources = {column: _source_of(where[column][0], column) for column in raw}
-    swapped = swap_refusal({c: raw[c] * COLUMNS[c][1] for c in raw}, sources, 1 / rate)
+    in_si = {c: raw[c] * COLUMNS[c][1] for c in raw}
+    swapped = swap_refusal(in_si, sources, 1 / rate) or reference_swap_refusal(in_si, sources)
     if swapped is not None:
         raise RecordingError(f"{path.name}: {swapped}")
     si: dict[str, np.ndarray] = {}
