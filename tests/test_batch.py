@@ -257,6 +257,13 @@ VECTOR_INTERFACES = {
         0.0,
         (-0.8, 0.8),
     ),
+    # a rung of the plant's ladder (EnvOptions.plant): the force law's offset and K_m's
+    # saturation in every member's plugin, the sensor's quadratic term in the batch's sensor chain
+    "a rung of the ladder": (
+        {"plant": {"force_gap_offset_mm": 0.3, "km_saturation_per_A2": 0.03, "sensor_quadratic_per_mm": 0.004}},
+        0.0,
+        (-0.8, 0.8),
+    ),
     # short episodes from the post: every reset puts a ball back on its post (contact periods)
     "legacy, from the post": (
         {"observation": "legacy", "reward": "legacy", "action_units": "physical", "initial": "post", "episode_s": 0.4},

@@ -947,3 +947,35 @@ def test_the_sensors_gain_and_offset_are_drawn_and_read_as_the_rig_would():
         gains.add(k_s)
         offsets.add(x_o)
     assert len(gains) == len(offsets) == 6
+
+
+def test_the_episodes_plant_is_the_rung_of_the_ladder_its_options_name():
+    """``EnvOptions.plant``: a levitating start holds I = I_c0 of the true plant, which under
+    F = K_m·I²/(2(x + x₀)²) is (x + x₀)·√(2Mg/K_m), (x + x₀)/x times the ideal plant's; the
+    sensor's quadratic term c reads the ball at x − c·u² (u = T_b − x, the distance from the
+    post); a randomised episode keeps the term; a name off the ladder, or a value a run refuses,
+    is one error naming it."""
+    from maglev.gym.env import LevitationEnv
+    from maglev.twin.sensor import SensorParams
+
+    fixed = {"setpoint_mm": 9.0, "initial_offset_mm": 0.0, "noise_std_mm": 0.0, "observation": "legacy"}
+    offset_mm, c_per_mm = 0.3, 0.004
+    ideal, rung = (
+        LevitationEnv(**fixed),
+        LevitationEnv(**fixed, plant={"force_gap_offset_mm": offset_mm, "sensor_quadratic_per_mm": c_per_mm}),
+    )
+    (y_ideal, *_), info_ideal = ideal.reset(seed=0)
+    (y_rung, *_), info_rung = rung.reset(seed=0)
+    assert info_rung["gap_m"] == info_ideal["gap_m"] == pytest.approx(9e-3)
+    assert info_rung["current_A"] / info_ideal["current_A"] == pytest.approx((9.0 + offset_mm) / 9.0, rel=1e-9)
+    u_mm = rung.plant.params.travel_m * 1e3 - 9.0
+    lsb_m = SensorParams().lsb_V * SensorParams().readout_m_per_V
+    assert abs((y_rung - y_ideal) - (-c_per_mm * u_mm**2 * 1e-3)) <= 1.5 * lsb_m
+    drawn = LevitationEnv(plant={"force_gap_offset_mm": offset_mm}, randomization={"km_fraction": 0.05})
+    drawn.reset(seed=1)
+    assert drawn.plant.params.force_gap_offset_m == pytest.approx(offset_mm * 1e-3)
+    assert drawn.plant.params.km != ideal.plant.params.km
+    with pytest.raises(ValueError, match=r"EnvOptions\.plant: 'km' is not a term of the plant's ladder"):
+        LevitationEnv(plant={"km": 7e-5})
+    with pytest.raises(ValueError, match=r"EnvOptions\.plant: .*force_exponent"):
+        LevitationEnv(plant={"force_exponent": 100.0})

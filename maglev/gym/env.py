@@ -104,7 +104,7 @@ class LevitationEnv(gymnasium.Env):
         o = self.options
         # one frame per step: RecordVideo and friends play it back in real time
         self.metadata = {**type(self).metadata, "render_fps": o.rate_hz}
-        self._nominal_model = load_model()
+        self._nominal_model = load_model(**o.model_terms)  # the episodes' plant: the ideal one, or a rung
         self._design = design_plant(o.rate_hz)
         self._current_loop = self._design.current_loop() if o.action == "current" else None
         self._action_low, self._action_high = o.action_limits
@@ -225,7 +225,7 @@ class LevitationEnv(gymnasium.Env):
         costs ~0.4 ms), otherwise a new one on the nominal or a freshly compiled model."""
         key = (None if constants is None else tuple(constants.values()), sensor)
         if self._plant is None or key != self._plant_key:
-            model = self._nominal_model if constants is None else load_model(**constants)
+            model = self._nominal_model if constants is None else load_model(**constants, **self.options.model_terms)
             self._plant = Plant(self.options.dt, model=model, sensor=sensor, seed=seed)
             self._plant_key = key
         return self._plant
@@ -389,6 +389,7 @@ def draw_episode(
         offset_m=dr.sensor_offset_mm * 1e-3 * sensor_u["offset_m"],
         noise_std_m=noise_mm * 1e-3,
         ideal=o.ideal_sensor,
+        **o.sensor_terms,
     )
     return Episode(
         setpoint_mm=setpoint_mm,

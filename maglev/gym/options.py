@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Literal, get_args
 
@@ -194,6 +195,11 @@ class EnvOptions:
         ``shaped`` (default) or ``legacy`` (today's: ``Reward.legacy()``).
     randomization : the per-episode draws (``DomainRandomization``), a table of its fields, or
         ``declared`` (every draw within its declared spread).
+    plant : the terms of the plant's ladder the episodes' plant has, as run settings
+        (``{"force_gap_offset_mm": 0.3}``, ``docs/plant.md``; ``maglev config --schema`` lists
+        them); the randomisation draws about that plant.  The current loop and every
+        ``ControllerPolicy`` stay designed on the ideal nominal model: a term is a mismatch
+        they do not know of, as on a rig.
     render_width_px, render_height_px : the ``rgb_array`` frame's size.
     """
 
@@ -213,6 +219,7 @@ class EnvOptions:
     ideal_sensor: bool = False
     reward: Reward = field(default_factory=Reward)
     randomization: DomainRandomization = field(default_factory=DomainRandomization)
+    plant: dict[str, float] = field(default_factory=dict)
     render_width_px: int = 640
     render_height_px: int = 480
 
@@ -294,6 +301,7 @@ class EnvOptions:
                 f"{tau_ms:g} ms (command_delay_ms plus randomization.max_added_delay_ms): give "
                 f"observation={{'max_delay_ms': {tau_ms:g}}} or more"
             )
+        object.__setattr__(self, "plant", _ladder_terms(owner, self.plant))
         for name in ("render_width_px", "render_height_px"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 4096:
@@ -332,10 +340,45 @@ class EnvOptions:
         """n_max: the fixed delay plus the largest added one [samples]."""
         return self.command_delay_samples + self.max_added_delay_samples
 
+    @functools.cached_property
+    def model_terms(self) -> dict[str, float]:
+        """``plant``'s terms of the model (the electromagnet plugin's), as ``twin.load_model`` takes them."""
+        from maglev.sim.config import RunConfig
+
+        return RunConfig().with_overrides(self.plant).plant_overrides()
+
+    @functools.cached_property
+    def sensor_terms(self) -> dict[str, float]:
+        """``plant``'s terms of the position sensor, as ``twin.sensor.SensorParams`` takes them (SI)."""
+        return {q.key: self.plant[q.name] * q.si_per_unit for q in LADDER if not q.in_model and q.name in self.plant}
+
     @property
     def action_scale(self) -> float:
         """u_max of the reward's effort term: 3 A, or the rail [V]."""
         return max(abs(limit) for limit in self.action_limits)
+
+
+#: the plant's ladder (``twin.quantities``): the terms ``EnvOptions.plant`` may set
+LADDER = select(ladder=True)
+
+
+def _ladder_terms(owner: str, plant: Any) -> dict[str, float]:
+    """``plant`` checked: a table of the ladder's terms, each value as a run checks it."""
+    from maglev.sim.config import RunConfig
+
+    names = [q.name for q in LADDER]
+    if not isinstance(plant, Mapping):
+        raise ValueError(f"{owner}.plant = {plant!r}: must be a table of the plant's ladder terms ({', '.join(names)})")
+    unknown = sorted(set(plant) - set(names))
+    if unknown:
+        raise ValueError(
+            f"{owner}.plant: {unknown[0]!r} is not a term of the plant's ladder; allowed: {', '.join(names)}"
+        )
+    try:
+        config = RunConfig().with_overrides(dict(plant))
+    except ValueError as error:  # the run settings' own words: "force_exponent = 5.0: must be …"
+        raise ValueError(f"{owner}.plant: {error}") from None
+    return {name: float(config.get(name)) for name in plant}
 
 
 def _nested(owner: str, name: str, value: Any, kind: type):

@@ -191,7 +191,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         module docstring)."""
         plants = [env.plant for env in self.envs]
         if self._batch is None or any(a is not b for a, b in zip(plants, self._batch.members)):
-            overrides = [{name: getattr(p.params, name) for name in PLANT_FRACTIONS} for p in plants]
+            terms = self.options.model_terms  # the rung every episode's plant has (EnvOptions.plant)
+            overrides = [{name: getattr(p.params, name) for name in PLANT_FRACTIONS} | terms for p in plants]
             self._batch = BatchPlant(plants, overrides)
             loops = [env.current_loop for env in self.envs]
             current = BatchCurrentLoop(cast(list[CurrentLoop], loops)) if loops[0] is not None else None
