@@ -348,7 +348,7 @@ class EnvOptions:
         return RunConfig().with_overrides(self.plant).plant_overrides()
 
     @functools.cached_property
-    def sensor_terms(self) -> dict[str, float]:
+    def sensor_terms(self) -> dict[str, Any]:
         """``plant``'s terms of the position sensor, as ``twin.sensor.SensorParams`` takes them (SI)."""
         return {q.key: self.plant[q.name] * q.si_per_unit for q in LADDER if not q.in_model and q.name in self.plant}
 
