@@ -1,10 +1,9 @@
 """One output policy: a fresh runs/<command>/<UTC time>/ or --out, --force, latest, all or nothing."""
 
-import gc
 import os
-import weakref
+import subprocess
+import sys
 
-import numpy as np
 import pytest
 
 from maglev.outputs import OutputDir, check_out_path
@@ -76,9 +75,28 @@ def test_a_bad_out_path_is_one_line_naming_it(tmp_path, make, says):
         assert front_end.startswith(name) and str(path) in front_end and "\n" not in front_end
 
 
-def _resident_bytes() -> int:
+#: the figures of ``test_100_figures_leave_memory_flat``, made in a fresh interpreter: the
+#: resident set of a test process that has run other tests (a pytest-xdist worker, threads
+#: left by a Dask client or a server) moves with them, not with the figures
+FIGURES_IN_A_FRESH_PROCESS = """
+import gc, os, weakref
+import numpy as np
+from maglev.figures import cps_figure
+
+def resident_bytes():
     with open("/proc/self/statm") as statm:
         return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+f = np.linspace(0, 500, 256)
+spectra = {"a": (f, np.cumsum(f)), "b": (f, np.cumsum(f) / 2)}
+for _ in range(20):  # font caches and the like, made once
+    cps_figure("warm-up", spectra)
+gc.collect()
+before = resident_bytes()
+alive = [weakref.ref(cps_figure("a figure", spectra)) for _ in range(100)]
+gc.collect()
+print(sum(ref() is not None for ref in alive), resident_bytes() - before)
+"""
 
 
 @pytest.mark.slow  # end to end, tens of seconds: run apart (python -m pytest -m slow)
@@ -88,18 +106,14 @@ def test_100_figures_leave_memory_flat():
     flat.  A kept figure of this size holds ≈ 0.9 MB (pyplot's manager keeps every figure it
     made: 100 of them grow the process by ~85 MB), so a 20 MB bound fails when more than ~20 of
     the 100 are kept, while the allocator's own slack stays well inside it."""
-    from maglev.figures import cps_figure
-
-    f = np.linspace(0, 500, 256)
-    spectra = {"a": (f, np.cumsum(f)), "b": (f, np.cumsum(f) / 2)}
-    for _ in range(20):  # font caches and the like, made once
-        cps_figure("warm-up", spectra)
-    gc.collect()
-    before = _resident_bytes()
-    alive = [weakref.ref(cps_figure("a figure", spectra)) for _ in range(100)]
-    gc.collect()
-    assert not any(ref() is not None for ref in alive)
-    assert _resident_bytes() - before < 20e6
+    env = dict(os.environ, MPLBACKEND="Agg")
+    done = subprocess.run(
+        [sys.executable, "-c", FIGURES_IN_A_FRESH_PROCESS], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    kept, grown_bytes = map(int, done.stdout.split())
+    assert kept == 0
+    assert grown_bytes < 20e6
 
 
 def test_force_into_a_directory_overwrites_what_it_writes_and_keeps_the_rest(tmp_path):
