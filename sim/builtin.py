@@ -19,7 +19,6 @@ from maglev.controllers.mpc import MPC, design_mpc
 from maglev.controllers.piv import PIV, design_piv
 from maglev.sim.design import DesignPlant
 from maglev.sim.fields import SETTINGS_CONFIG, DelayMS, GapMM, Positive
-from maglev.sim.linear import chain_force_input, chain_voltage_input
 from maglev.sim.registry import PARAMS_ATTRIBUTE
 from maglev.twin.sensor import SensorParams
 
@@ -189,6 +188,8 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
     )
     rail = None
     if params.voltage_anti_windup:
+        from maglev.sim.linear import chain_voltage_input  # python-control: imported when designed
+
         both = plant.chain(gap, include_delay=params.include_command_delay, outputs=("gap_m", "voltage_V"))
         lin, limits = plant.linearization(gap), plant.chain_limits(gap)
         delay = plant.command_delay_samples if params.include_command_delay else 0
@@ -221,6 +222,8 @@ _STATE_SCALES = {"gap_m": 1e-3, "velocity_m_s": 0.03, "pi_integral_V": 10.0}
 def mpc(params: MPCParams, plant: DesignPlant) -> MPC:
     """The constrained MPC on the chain with its gap, current and voltage outputs at the design gap,
     the current box and the rail from ``DesignPlant.chain_limits``."""
+    from maglev.sim.linear import chain_force_input, chain_voltage_input  # python-control: imported when designed
+
     gap = params.design_gap_m(plant)
     chain = plant.chain(gap, include_delay=params.include_command_delay, outputs=("gap_m", "current_A", "voltage_V"))
     limits = plant.chain_limits(gap)
