@@ -66,15 +66,18 @@ class FieldError(ConfigError):
     """Bad input in one field of a request: ``field``, the ``value`` given (if any) and ``detail``,
     what is wrong and what is allowed.  ``detail`` may name other fields as ``{field}`` (a flag
     as ``{force=True}``), so that each front-end names them too (``force=True``, ``--force``);
-    a user's text goes into ``value``, never into ``detail``."""
+    a user's text goes into ``value``, never into ``detail``.  ``key``: the entry of a mapping
+    field that is wrong (``fixed['km']='abc'`` in Python, ``--fix km='abc'`` on the command line)."""
 
-    def __init__(self, field: str, detail: str, value: Any = _UNSET):
-        self.field, self.detail, self.value = field, detail, value
+    def __init__(self, field: str, detail: str, value: Any = _UNSET, key: str | None = None):
+        self.field, self.detail, self.value, self.key = field, detail, value, key
         super().__init__(self.shown(python_name))
 
     def shown(self, name: Namer) -> str:
         """The error in one line, each field named by ``name``."""
         label = name(self.field)
+        if self.key is not None:  # an entry: fixed['km']= in Python, --fix km= as an option
+            label = f"{label[:-1]}[{self.key!r}]=" if label.endswith("=") else f"{label} {self.key}="
         if self.value is _UNSET:
             label = label.removesuffix("=")
         else:

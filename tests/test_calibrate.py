@@ -716,6 +716,30 @@ def test_every_refusal_is_one_line_and_exit_2(case, columns, tmp_path, capsys):
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
+@pytest.mark.parametrize(
+    "keywords, says",
+    [
+        ({"fit": "km,gain"}, "fit: unknown constant(s) gain"),
+        ({"fit": "km,mass_kg"}, "mass_kg in fixed"),
+        ({"fit": "inductance_H", "fixed": {"km": "abc"}}, "fixed['km']='abc': not a number"),
+        ({"fit": "km", "fixed": {"inductance_H": 1e-30}}, "fixed['inductance_H']=1e-30: must be within"),
+        ({"fixed": {"km": 7e-5}}, "fixed['km']: km is also in fit;"),
+        ({"rate_hz": "fast"}, "rate_hz='fast': not a number of Hz"),
+    ],
+)
+def test_the_python_api_names_its_keywords_where_the_command_line_names_its_options(keywords, says, columns, tmp_path):
+    """The same checks as the command line's (``REFUSALS``), each error a FieldError naming the
+    keyword (``fixed['km']``) where the command line names the option (``--fix km``); nothing written."""
+    from maglev import calibrate_recording
+    from maglev.request import FieldError
+
+    path = _write(tmp_path / "rec.csv", columns)
+    with pytest.raises(FieldError) as error:
+        calibrate_recording(path, out_dir=tmp_path / "out", **keywords)
+    assert says in str(error.value) and "--" not in str(error.value), str(error.value)
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
 def test_a_recording_in_another_encoding_or_with_an_over_long_field_is_refused(columns, tmp_path):
     path = _write(tmp_path / "rec.csv", columns)
     text = path.read_text()

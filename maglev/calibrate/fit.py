@@ -41,6 +41,7 @@ from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, predict_held_out, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, MAX_GROWTH, TwinBatch, make_windows, near_magnet_gap_m
+from maglev.request import FieldError
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sim.runner import finite_or_none
@@ -239,8 +240,8 @@ def _json_ready(value):
 def _check_fit(
     fit: Sequence[str] | None, fixed: Mapping[str, float | str] | None, recording: Recording
 ) -> tuple[tuple[str, ...], dict[str, float], list[str]]:
-    """The names to fit and the values to hold, checked (``ConfigError`` naming the option);
-    notes for the report."""
+    """The names to fit and the values to hold, checked (a ``FieldError`` naming ``fit`` or the
+    entry of ``fixed``, as each front end names them); notes for the report."""
     notes = []
     explicit = fit is not None
     if isinstance(fit, str):
@@ -248,47 +249,51 @@ def _check_fit(
     names = tuple(DEFAULT_FIT if fit is None else fit)
     unknown = [n for n in names if n not in FITTABLE]
     if unknown:
-        raise ConfigError(f"--fit: unknown constant(s) {', '.join(map(str, unknown))}; allowed: {', '.join(FITTABLE)}")
+        raise FieldError("fit", f"unknown constant(s) {', '.join(map(str, unknown))}; allowed: {', '.join(FITTABLE)}")
     if explicit and not names:
-        raise ConfigError(f"--fit: no constant named; allowed: {', '.join(FITTABLE)}")
+        raise FieldError("fit", f"no constant named; allowed: {', '.join(FITTABLE)}")
     if len(set(names)) != len(names):
-        raise ConfigError(f"--fit {','.join(names)}: a name appears twice")
+        raise FieldError("fit", "a name appears twice", ",".join(names))
     if "km" in names and "mass_kg" in names:
-        raise ConfigError(
-            "--fit: km and mass_kg together cannot be identified: the motion depends on K_m/M only "
-            "(and the equilibrium current on √(2·M·g/K_m)); fit one and fix the other "
-            "(weigh the ball: --fix mass_kg=...)"
+        raise FieldError(
+            "fit",
+            "km and mass_kg together cannot be identified: the motion depends on K_m/M only "
+            "(and the equilibrium current on √(2·M·g/K_m)); fit one and hold the other at a measured "
+            "value (the ball weighed: mass_kg in {fixed})",
         )
     nominal = nominal_constants().as_dict()
     held = {}
     for name, value in dict(fixed or {}).items():
         if name not in nominal:
-            allowed = ", ".join(nominal)
-            raise ConfigError(f"--fix {name}: cannot be held; allowed: {allowed}")
+            raise FieldError("fixed", f"cannot be held; allowed: {', '.join(nominal)}", key=name)
         if name in names:
-            raise ConfigError(f"--fix {name}: {name} is also in --fit; a constant is either fitted or held")
+            raise FieldError("fixed", f"{name} is also in {{fit}}; a constant is either fitted or held", key=name)
+        unit = QUANTITIES[name][0]
         if isinstance(value, str):
             try:
                 value = float(value)
             except ValueError:
-                raise ConfigError(f"--fix {name}={value!r}: not a number [{QUANTITIES[name][0]}]") from None
+                raise FieldError("fixed", f"not a number [{unit}]", value, key=name) from None
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"--fix {name}={value!r}: must be a finite number [{QUANTITIES[name][0]}]")
+            raise FieldError("fixed", f"must be a finite number [{unit}]", value, key=name)
         model = nominal[name]
         if name == "sensor_offset_mm":
             limit = SENSOR_TOLERANCE_M * 1e3
             if abs(value) > limit:
-                raise ConfigError(f"--fix {name}={value:g}: must be within ±{limit:g} mm (a sensor's offset)")
+                raise FieldError("fixed", f"must be within ±{limit:g} mm (a sensor's offset)", value, key=name)
         elif not model / FIXED_FACTOR <= value <= model * FIXED_FACTOR:
-            raise ConfigError(
-                f"--fix {name}={value:g}: must be within {model / FIXED_FACTOR:.4g}–{model * FIXED_FACTOR:.4g} "
-                f"{QUANTITIES[name][0]}, a factor {FIXED_FACTOR:g} of the model's {model:.5g}"
+            raise FieldError(
+                "fixed",
+                f"must be within {model / FIXED_FACTOR:.4g}–{model * FIXED_FACTOR:.4g} {unit}, a factor "
+                f"{FIXED_FACTOR:g} of the model's {model:.5g}",
+                value,
+                key=name,
             )
         held[name] = float(value)
     if "delay_ms" in names and recording.current_cmd_A is None:
         if explicit:
             raise RecordingError(
-                f"{Path(recording.source).name}: --fit asks for delay_ms, but the recording has no "
+                f"{Path(recording.source).name}: the fit asks for delay_ms, but the recording has no "
                 "current_cmd_A column: the delay is observable only with the current command"
             )
         names = tuple(n for n in names if n != "delay_ms")

@@ -223,13 +223,14 @@ def reference_swap_refusal(columns: dict[str, np.ndarray], sources: dict[str, st
     a measured gap carries the sensor's noise and the ADC's steps in every sample, a reference
     (a slew-limited path, steps, eq. (37)'s sines) is smooth between its corners, so the median
     of its |second difference| is far below the gap's; a "reference" ``ROUGHER`` times rougher
-    than the "gap" is the gap.  ``columns`` in SI units."""
+    than the "gap" is the gap, when its roughness is a sensor's (half an ADC count or more: a
+    flat or noise-free gap is not taken for a reference).  ``columns`` in SI units."""
     gap = next((name for name in ("gap_meas_mm", "gap_meas_m") if name in columns), None)
     ref = next((name for name in ("ref_mm", "ref_m") if name in columns), None)
     if gap is None or ref is None or columns[gap].size < 3:
         return None
     rough = {name: float(np.median(np.abs(np.diff(columns[name], 2)))) for name in (gap, ref)}
-    if not rough[ref] > ROUGHER * rough[gap]:
+    if not (rough[ref] > ROUGHER * rough[gap] and rough[ref] >= SensorParams().count_m / 2):
         return None
     return (
         f"{sources[gap]} ({gap}) is smoother than {sources[ref]} ({ref}): median |second difference| "

@@ -41,6 +41,7 @@ from maglev.calibrate.plausibility import (
     swap_refusal,
     voltage_problem,
 )
+from maglev.request import FieldError
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params, physics_step_s
 from maglev.twin.sensor import SensorParams
@@ -497,7 +498,7 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
     rate = _check_time(path.name, raw["time_s"], where["time_s"], expected_rate_hz)
     sources = {column: _source_of(where[column][0], column) for column in raw}
     in_si = {c: raw[c] * COLUMNS[c][1] for c in raw}
-    swapped = swap_refusal(in_si, sources, 1 / rate) or reference_swap_refusal(in_si, sources)
+    swapped = swap_refusal(in_si, sources, 1 / rate)
     if swapped is not None:
         raise RecordingError(f"{path.name}: {swapped}")
     si: dict[str, np.ndarray] = {}
@@ -508,6 +509,9 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
         if refusal is not None:
             raise RecordingError(f"{path.name}: {refusal}")
         si.setdefault(field_name, values * scale)  # the first of gap_meas_mm, gap_meas_m, sensor_V wins
+    swapped = reference_swap_refusal(in_si, sources)  # after each column's own check (a flat gap: no motion)
+    if swapped is not None:
+        raise RecordingError(f"{path.name}: {swapped}")
     if "gap_meas_mm" not in raw and "gap_meas_m" not in raw:  # the sensor's volts, as the gap they read
         refusal = column_refusal(
             "gap_meas_m",
@@ -593,14 +597,14 @@ def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
 
 
 def check_rate(rate_hz: object) -> float:
-    """The rate a user says the recording has (``--rate``): a finite number > 0 [Hz]."""
+    """The rate a user says the recording has (``rate_hz``, ``--rate``): a finite number > 0 [Hz]."""
     if isinstance(rate_hz, str):
         try:
             rate_hz = float(rate_hz)
         except ValueError:
-            raise RecordingError(f"--rate {rate_hz!r}: not a number of Hz") from None
+            raise FieldError("rate_hz", "not a number of Hz", rate_hz) from None
     if isinstance(rate_hz, bool) or not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
-        raise RecordingError(f"--rate {rate_hz!r}: must be a finite number > 0 Hz")
+        raise FieldError("rate_hz", "must be a finite number > 0 Hz", rate_hz)
     return float(rate_hz)
 
 

@@ -8,6 +8,9 @@ from maglev.commands.options import parse_pairs
 
 HELP = "fit the plant's constants to a recorded run (CSV or QUARC .mat)"
 
+#: the fields (``maglev.calibrate_recording``'s keywords) whose option is not --field-name
+OPTIONS = {"fixed": "--fix", "rate_hz": "--rate", "columns": "--column"}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
