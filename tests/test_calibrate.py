@@ -928,6 +928,16 @@ def test_swapped_signals_are_told_apart_by_the_coils_law(case, columns, tmp_path
     np.testing.assert_allclose(mapped.current_A, columns["current_A"], rtol=1e-9)
 
 
+@pytest.mark.parametrize("noise_std_mm", [0.0, 0.002])
+def test_a_quiet_sensors_gap_is_not_taken_for_the_reference(noise_std_mm, tmp_path):
+    """A gap read with less noise than an ADC count is mostly flat between counts (its median
+    |second difference| 0) while eq. (37)'s reference curves: neither is a swap (the reference is
+    not as rough as a sensor), so the recording reads as written."""
+    columns = twin_recording(2.0, seed=9, noise_std_mm=noise_std_mm).columns
+    recording = cal.load_recording(_write(tmp_path / "quiet.csv", columns))
+    np.testing.assert_allclose(recording.gap_meas_m, columns["gap_meas_mm"] * 1e-3, rtol=1e-9)
+
+
 def _matrix(columns, order):
     return np.vstack([columns["time_s"], *[columns[n] * (1e-3 if n == "gap_meas_m" else 1) for n in order]])
 

@@ -218,25 +218,32 @@ def swap_refusal(columns: dict[str, np.ndarray], sources: dict[str, str], period
 ROUGHER = 10.0
 
 
+def roughness_m(values_m: np.ndarray) -> float:
+    """The median |second difference| of a gap-like column [m]: a sensor's noise and ADC steps
+    in a measured gap, nearly zero in a reference between its corners."""
+    return float(np.median(np.abs(np.diff(values_m, 2)))) if values_m.size >= 3 else 0.0
+
+
+def reads_as_the_gap(ref_m: np.ndarray, gap_m: np.ndarray) -> bool:
+    """Whether the "reference" is the measured gap: ``ROUGHER`` times rougher than the "gap",
+    and as rough as a sensor (half an ADC count or more: a flat, a noise-free or a finely
+    quantised gap is not taken for a reference)."""
+    rough_ref = roughness_m(ref_m)
+    return rough_ref > ROUGHER * roughness_m(gap_m) and rough_ref >= SensorParams().count_m / 2
+
+
 def reference_swap_refusal(columns: dict[str, np.ndarray], sources: dict[str, str]) -> str | None:
-    """The one-line refusal of a measured gap and a reference that look swapped (None if not):
-    a measured gap carries the sensor's noise and the ADC's steps in every sample, a reference
-    (a slew-limited path, steps, eq. (37)'s sines) is smooth between its corners, so the median
-    of its |second difference| is far below the gap's; a "reference" ``ROUGHER`` times rougher
-    than the "gap" is the gap, when its roughness is a sensor's (half an ADC count or more: a
-    flat or noise-free gap is not taken for a reference).  ``columns`` in SI units."""
+    """The one-line refusal of a measured gap and a reference that look swapped (``reads_as_the_gap``;
+    None if not).  ``columns`` in SI units."""
     gap = next((name for name in ("gap_meas_mm", "gap_meas_m") if name in columns), None)
     ref = next((name for name in ("ref_mm", "ref_m") if name in columns), None)
-    if gap is None or ref is None or columns[gap].size < 3:
-        return None
-    rough = {name: float(np.median(np.abs(np.diff(columns[name], 2)))) for name in (gap, ref)}
-    if not (rough[ref] > ROUGHER * rough[gap] and rough[ref] >= SensorParams().count_m / 2):
+    if gap is None or ref is None or not reads_as_the_gap(columns[ref], columns[gap]):
         return None
     return (
         f"{sources[gap]} ({gap}) is smoother than {sources[ref]} ({ref}): median |second difference| "
-        f"{rough[gap] * 1e6:.3g} µm against {rough[ref] * 1e6:.3g} µm, where a measured gap carries the sensor's "
-        f"noise and a reference does not: the columns look swapped (say so: --column {gap}={sources[ref]} "
-        f"--column {ref}={sources[gap]})"
+        f"{roughness_m(columns[gap]) * 1e6:.3g} µm against {roughness_m(columns[ref]) * 1e6:.3g} µm, where a "
+        f"measured gap carries the sensor's noise and a reference does not: the columns look swapped (say so: "
+        f"--column {gap}={sources[ref]} --column {ref}={sources[gap]})"
     )
 
 

@@ -37,6 +37,7 @@ from maglev.calibrate.plausibility import (
     gap_problem,
     obeys_coil_law,
     period_refusal,
+    reads_as_the_gap,
     reference_swap_refusal,
     swap_refusal,
     voltage_problem,
@@ -445,8 +446,8 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
 
 def _plausible_rows(matrix: np.ndarray, rows: dict[str, int], period_s: float) -> bool:
     """Each row holds what its role says: the gap (mm), current, voltage and command within the
-    plant's limits, the current and voltage obeying the coil's law, the measured gap rougher than the
-    reference (the sensor's noise and ADC against a slew-limited path)."""
+    plant's limits, the current and voltage obeying the coil's law, the reference not the measured
+    gap (``reads_as_the_gap``: the sensor's noise and ADC against a slew-limited path)."""
     value = {role: np.asarray(matrix[row - 1], dtype=float) for role, row in rows.items()}
     if not np.all(np.isfinite(matrix)):
         return False
@@ -457,8 +458,8 @@ def _plausible_rows(matrix: np.ndarray, rows: dict[str, int], period_s: float) -
     if "current_cmd_A" in value and current_problem(value["current_cmd_A"]):
         return False
     if "ref_mm" in value:
-        rough = {role: float(np.std(np.diff(value[role], 2))) for role in ("gap_meas_mm", "ref_mm")}
-        if rough["ref_mm"] > rough["gap_meas_mm"] or gap_problem(value["ref_mm"] * 1e-3):
+        gap_m, ref_m = value["gap_meas_mm"] * 1e-3, value["ref_mm"] * 1e-3
+        if reads_as_the_gap(ref_m, gap_m) or gap_problem(ref_m):
             return False
     return True
 
