@@ -494,9 +494,10 @@ def _fit(recording, names, fixed, notes, length, split, estimate, max_windows, p
                     constants_fitted = (*constants_fitted, problem.names[-1])
                     uncertainty = uncertainty_at(problem, z)
                 notes.extend(unidentified_notes(rungs))
+                # the intervals widened by what a term the recording cannot see would move; the
+                # standard deviations (and the correlations) stay the fit's own, statistical ones
                 ci95 = widened(rungs, uncertainty["ci95"], problem.constants(z[: problem.p]).as_dict())
-                std = {n: sd * ci95[n] / uncertainty["ci95"][n] for n, sd in uncertainty["std"].items()}
-                uncertainty = uncertainty | {"ci95": ci95, "std": std, "ci95_assuming": uncertainty["ci95"]}
+                uncertainty = uncertainty | {"ci95": ci95, "ci95_assuming": uncertainty["ci95"]}
             confound = confound_at(problem, z, constants_fitted)
             drift = drift_test(problem, z, uncertainty["inflation"])
             residual_time, residual_gap, residual_current = problem.residual_series(z)

@@ -215,7 +215,9 @@ def widened(ladder: Ladder, ci95: Mapping[str, float], values: Mapping[str, floa
     move them at a rig's size (``PLAUSIBLE``) added, |Δc| on top of the statistical half-width:
     an interval then holds the truth whether the term is absent or as large as a rig's, rather
     than narrowly around a value that assumes it away (a gap offset's 0.3 mm moves the sensor's
-    gain by about 2 %, a hundred times its statistical interval)."""
+    gain by about 2 %, a hundred times its statistical interval).  The moves are the ideal fit's:
+    when a rung is chosen, its own term is not widened by the others (``unidentified`` is scored
+    at the ideal optimum)."""
     out = dict(ci95)
     for found in ladder.unidentified.values():
         for name, move in found["moves"].items():

@@ -137,7 +137,11 @@ def _interval_and_change(c: Calibration, key: str) -> tuple[str, str]:
         unit = "mm/s" if key == DRIFT_NAME else QUANTITIES[key][0]
         return f"{c.ci95[key]:.2g} {unit}", f"{value - nominal:+.4g} {unit}"
     ci = c.ci95[key]
-    return f"{_format(ci, 3)} {QUANTITIES[key][0]} ({ci / value * 100:.3f} %)", f"{(value / nominal - 1) * 100:+.3f} %"
+    shown = f"{_format(ci, 3)} {QUANTITIES[key][0]} ({ci / value * 100:.3f} %)"
+    narrow = c.diagnostics.get("ci95_assuming_unidentified_off", {}).get(key)
+    if narrow is not None and ci > 1.01 * narrow:
+        shown += f"; {narrow / value * 100:.3f} % with the unidentified terms off"
+    return shown, f"{(value / nominal - 1) * 100:+.3f} %"
 
 
 def _ladder_section(c: Calibration) -> list[str]:
@@ -232,7 +236,10 @@ def results_markdown(calibration: Calibration) -> str:
         f"{c.degrees_of_freedom} degrees of freedom), widened by n/n_eff = {diag['variance_inflation']:.3g} for "
         f"the residuals' autocorrelation (lag 1: {diag['lag1_autocorrelation_gap']:.2f} in the gap, "
         f"{diag['lag1_autocorrelation_current']:.2f} in the current), and the 95 % spread of a bootstrap over "
-        f"{diag['bootstrap_blocks']} blocks of windows.  They describe the noise, not a model error: see the verdict.",
+        f"{diag['bootstrap_blocks']} blocks of windows; where the recording cannot identify a term of the plant's "
+        "ladder (the notes name it), the interval adds what a rig's size of it would move the constant (the "
+        "narrow one, with the term off, beside it).  Beyond that they describe the noise, not a model error: "
+        "see the verdict.",
         "",
     ]
     if c.fitted_constants:
