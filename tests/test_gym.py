@@ -953,9 +953,13 @@ def test_the_episodes_plant_is_the_rung_of_the_ladder_its_options_name():
     """``EnvOptions.plant``: a levitating start holds I = I_c0 of the true plant, which under
     F = K_m·I²/(2(x + x₀)²) is (x + x₀)·√(2Mg/K_m), (x + x₀)/x times the ideal plant's; the
     sensor's quadratic term c reads the ball at x − c·u² (u = T_b − x, the distance from the
-    post); a randomised episode keeps the term; a name off the ladder, or a value a run refuses,
-    is one error naming it."""
+    post); a randomised episode keeps the term; options that differ only in ``plant`` hash alike;
+    a drifting coil (R_c + Ṙ_c·t, the model's clock) is not batched, and its members are the
+    single environment's through autoresets; a name off the ladder, or a value a run refuses, is
+    one error naming it."""
     from maglev.gym.env import LevitationEnv
+    from maglev.gym.options import EnvOptions
+    from maglev.gym.vector import BATCHED_FROM, LevitationVectorEnv
     from maglev.twin.sensor import SensorParams
 
     fixed = {"setpoint_mm": 9.0, "initial_offset_mm": 0.0, "noise_std_mm": 0.0, "observation": "legacy"}
@@ -975,6 +979,24 @@ def test_the_episodes_plant_is_the_rung_of_the_ladder_its_options_name():
     drawn.reset(seed=1)
     assert drawn.plant.params.force_gap_offset_m == pytest.approx(offset_mm * 1e-3)
     assert drawn.plant.params.km != ideal.plant.params.km
+    assert hash(rung.options) == hash(EnvOptions(**fixed, plant={"force_gap_offset_mm": 0.0}))  # by the others
+    # a drift reads the model's clock, which a batch's members share: one after the other, as singles
+    drifting = {"plant": {"coil_resistance_drift_ohm_per_s": 0.01}, "episode_s": 0.1}
+    vector = LevitationVectorEnv(num_envs=BATCHED_FROM, **drifting)
+    assert not vector.batched
+    with pytest.raises(ValueError, match="coil-resistance drift"):
+        LevitationVectorEnv(num_envs=BATCHED_FROM, batched=True, **drifting)
+    single = LevitationEnv(**drifting)
+    obs, _ = vector.reset(seed=3)
+    single_obs, _ = single.reset(seed=3)
+    for _ in range(2 * single.options.episode_steps + 1):  # through two autoresets
+        obs, *_ = vector.step(np.zeros((BATCHED_FROM, 1)))
+        single_obs, _, terminated, truncated, _ = single.step(np.zeros(1))
+        if terminated or truncated:
+            np.testing.assert_array_equal(obs[0], single_obs)
+            single_obs, _ = single.reset()
+            obs, *_ = vector.step(np.zeros((BATCHED_FROM, 1)))
+        np.testing.assert_array_equal(obs[0], single_obs)
     with pytest.raises(ValueError, match=r"EnvOptions\.plant: 'km' is not a term of the plant's ladder"):
         LevitationEnv(plant={"km": 7e-5})
     with pytest.raises(ValueError, match=r"EnvOptions\.plant: .*force_exponent"):

@@ -199,7 +199,8 @@ class EnvOptions:
         (``{"force_gap_offset_mm": 0.3}``, ``docs/plant.md``; ``maglev config --schema`` lists
         them); the randomisation draws about that plant.  The current loop and every
         ``ControllerPolicy`` stay designed on the ideal nominal model: a term is a mismatch
-        they do not know of, as on a rig.
+        they do not know of, as on a rig.  (``ideal_sensor`` reads the true gap: the sensor's
+        quadratic term too is then not applied.)
     render_width_px, render_height_px : the ``rgb_array`` frame's size.
     """
 
@@ -219,7 +220,7 @@ class EnvOptions:
     ideal_sensor: bool = False
     reward: Reward = field(default_factory=Reward)
     randomization: DomainRandomization = field(default_factory=DomainRandomization)
-    plant: dict[str, float] = field(default_factory=dict)
+    plant: dict[str, float] = field(default_factory=dict, hash=False)  # a table: hashed by the other fields
     render_width_px: int = 640
     render_height_px: int = 480
 
@@ -340,14 +341,20 @@ class EnvOptions:
         """n_max: the fixed delay plus the largest added one [samples]."""
         return self.command_delay_samples + self.max_added_delay_samples
 
-    @functools.cached_property
+    @property
     def model_terms(self) -> dict[str, float]:
         """``plant``'s terms of the model (the electromagnet plugin's), as ``twin.load_model`` takes them."""
         from maglev.sim.config import RunConfig
 
         return RunConfig().with_overrides(self.plant).plant_overrides()
 
-    @functools.cached_property
+    @property
+    def drifts(self) -> bool:
+        """``plant`` has a coil-resistance drift: R_c + Ṙ_c·t reads the model's clock, which
+        each episode restarts (a batch's members share one clock: ``LevitationVectorEnv``)."""
+        return bool(self.plant.get("coil_resistance_drift_ohm_per_s", 0.0))
+
+    @property
     def sensor_terms(self) -> dict[str, Any]:
         """``plant``'s terms of the position sensor, as ``twin.sensor.SensorParams`` takes them (SI)."""
         return {q.key: self.plant[q.name] * q.si_per_unit for q in LADDER if not q.in_model and q.name in self.plant}

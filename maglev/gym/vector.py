@@ -31,7 +31,8 @@ autoreset (``maglev.gym.sb3``) is built on it.
 
 A batch keeps its members' plants, so members whose episodes rebuild the plant (randomised
 plant constants, noise level, sensor gain or offset) step one after the other by default, and
-``batched=True`` refuses them.
+``batched=True`` refuses them; so are members whose plant drifts (``EnvOptions.plant``'s coil
+resistance drift reads the model's clock, one clock for the whole batch).
 
 Small N: one batched step costs about a hundred NumPy calls whatever N is, more than the
 physics it saves below ``BATCHED_FROM`` members (``docs/benchmarks.md``).  There, by default,
@@ -105,13 +106,19 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         rebuilds = (
             dr.varies_plant or dr.noise_std_mm is not None or dr.sensor_gain_fraction > 0 or dr.sensor_offset_mm > 0
         )
-        self.batched = num_envs >= BATCHED_FROM and not rebuilds if batched is None else batched
+        self.batched = num_envs >= BATCHED_FROM and not (rebuilds or o.drifts) if batched is None else batched
         if self.batched and rebuilds:
             raise ValueError(
                 "LevitationVectorEnv: randomization of the plant constants, of the noise level "
                 "(randomization.noise_std_mm) or of the sensor's gain or offset rebuilds each episode's plant, "
                 "which a batch cannot: "
                 "use batched=False or leave it unset (the members one after the other)"
+            )
+        if self.batched and o.drifts:
+            raise ValueError(
+                "LevitationVectorEnv: a coil-resistance drift (plant.coil_resistance_drift_ohm_per_s) reads the "
+                "model's clock, which each episode restarts and a batch's members share: use batched=False or "
+                "leave it unset (the members one after the other)"
             )
         self.num_envs = num_envs
         self.single_observation_space = self.envs[0].observation_space
