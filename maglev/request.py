@@ -138,11 +138,9 @@ class Request(BaseModel):
 
     @classmethod
     def of(cls, **fields: Any) -> Self:
-        """The request, or the first error as one named field (:func:`field_error`)."""
-        try:
-            return cls.model_validate(fields)
-        except ValidationError as errors:
-            raise field_error(errors) from None
+        """The request, or the first error as one named field (:func:`field_error`): the
+        keywords' constructor's, by name (a front end passes what it was handed)."""
+        return cls(**fields)
 
 
 def as_path(value: object, field: str) -> Path:

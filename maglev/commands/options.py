@@ -1,8 +1,8 @@
-"""What several commands share: the run options, their overrides, JSON on stdout, checked text.
+"""What several commands share: the run options, their overrides, JSON on stdout.
 
 An option's text is checked where the run configuration checks it (``sim.config`` for run
-settings, ``sim.fields.checked`` for the others), so a bad value is a ConfigError naming the
-option, the value and what is allowed.
+settings) or by the command's typed request (``maglev.request``), so a bad value is a
+ConfigError naming the option, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -10,9 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Annotated, Any
-
-from pydantic import Field
+from typing import Any
 
 from maglev.sim.errors import ConfigError
 
@@ -25,22 +23,6 @@ RUN_OPTIONS = {
     "rate": "rate_hz",
     "seed": "seed",
 }
-
-#: a number > 0 that is finite
-POSITIVE = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-#: a finite number
-FINITE = Annotated[float, Field(allow_inf_nan=False)]
-#: a whole number ≥ 0
-COUNT = Annotated[int, Field(ge=0)]
-#: a whole number ≥ 1
-AT_LEAST_ONE = Annotated[int, Field(ge=1)]
-
-
-def checked(annotation: Any, text: Any, option: str) -> Any:
-    """``text`` as ``annotation`` declares it, or a ConfigError naming ``option`` (None stays None)."""
-    from maglev.sim.fields import checked as check
-
-    return None if text is None else check(annotation, text, option)
 
 
 def print_json(payload: Any) -> None:
