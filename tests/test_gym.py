@@ -997,7 +997,7 @@ def test_the_episodes_plant_is_the_rung_of_the_ladder_its_options_name():
             single_obs, _ = single.reset()
             obs, *_ = vector.step(np.zeros((BATCHED_FROM, 1)))
         np.testing.assert_array_equal(obs[0], single_obs)
-    with pytest.raises(ValueError, match=r"EnvOptions\.plant: 'km' is not a term of the plant's ladder"):
+    with pytest.raises(ValueError, match=r"^plant\['km'\]: not a term of the plant's ladder"):
         LevitationEnv(plant={"km": 7e-5})
-    with pytest.raises(ValueError, match=r"EnvOptions\.plant: .*force_exponent"):
+    with pytest.raises(ValueError, match=r"^plant: .*force_exponent"):
         LevitationEnv(plant={"force_exponent": 100.0})

@@ -143,9 +143,10 @@ class Observation:
             return cls(kind=value)
         if value == "privileged":
             return cls(privileged=True)
-        raise ValueError(
-            f"EnvOptions.observation = {value!r}: must be history, legacy, privileged, an Observation or a "
-            "table of its fields"
+        from maglev.request import FieldError
+
+        raise FieldError(
+            "observation", "must be history, legacy, privileged, an Observation or a table of its fields", value
         )
 
     @property

@@ -1,8 +1,11 @@
 """The environment's settings, each checked once: an error names the field and what it allows.
 
 ``EnvOptions`` holds the task, the action, the episode, the sensor, the reward and the domain
-randomisation; ``gymnasium.make("maglev/Levitation-v0", **fields)`` passes its fields.  The
-plant's own numbers (the travel T_b, the physics step) are read from the model, never copied.
+randomisation; ``gymnasium.make("maglev/Levitation-v0", **fields)`` passes its fields.  Both it
+and ``DomainRandomization`` are typed requests (``maglev.request``: frozen pydantic models, an
+unknown field refused), each error a ``FieldError`` (a ``ValueError``) naming the field
+(``randomization.mass_fraction=1.0: …``).  The plant's own numbers (the travel T_b, the physics
+step) are read from the model, never copied.
 """
 
 from __future__ import annotations
@@ -10,12 +13,15 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
-from typing import Any, Literal, get_args
+from dataclasses import fields, replace
+from typing import Annotated, Any, Literal, Self, get_args
+
+from pydantic import Field, InstanceOf, Strict, field_validator, model_validator
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.observation import Observation
 from maglev.gym.reward import REWARD_KINDS, Reward
+from maglev.request import FieldError, Request
 from maglev.sim.fields import MAX_DELAY_MS, delay_samples, nominal_params, physics_step_s, whole_samples
 from maglev.sim.status import DROP_MARGIN_M
 from maglev.twin.model import OVERRIDABLE
@@ -66,20 +72,29 @@ def highest_gap_mm() -> float:
     return (nominal_params().travel_m - DROP_MARGIN_M) * 1e3
 
 
-def _number(owner: str, name: str, value: Any, allowed: str, test) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not test(value):
-        raise ValueError(f"{owner}.{name} = {value!r}: must be {allowed}")
-    return float(value)
+#: a finite number (an int taken, true/false and text refused)
+Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+#: a fraction in [0, 1)
+Fraction = Annotated[Number, Field(ge=0, lt=1)]
+#: a delay [ms] in [0, MAX_DELAY_MS]
+DelayMS = Annotated[Number, Field(ge=0, le=MAX_DELAY_MS)]
 
 
-def _choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> Any:
-    if value not in allowed:
-        raise ValueError(f"{owner}.{name} = {value!r}: must be one of {', '.join(allowed)}")
-    return value
+def _pair(field: str, value: Any) -> tuple[float, float]:
+    """A (low, high) pair of finite numbers, or one number for both; a FieldError of ``field``."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = (value, value)
+    try:
+        low, high = value
+    except (TypeError, ValueError):
+        raise FieldError(field, "must be a number or a (low, high) pair", value) from None
+    for end in (low, high):
+        if isinstance(end, bool) or not isinstance(end, (int, float)) or not math.isfinite(end):
+            raise FieldError(field, "must be a number or a (low, high) pair of finite numbers", value)
+    return float(low), float(high)
 
 
-@dataclass(frozen=True)
-class DomainRandomization:
+class DomainRandomization(Request):
     """Per-episode draws of the plant and its measurement chain, for sim-to-real work.
 
     Each plant constant is drawn uniformly within ± its fraction of the model's value and
@@ -106,34 +121,24 @@ class DomainRandomization:
     max_added_delay_ms : the largest added delay [ms], ≥ 0.
     """
 
-    mass_fraction: float = 0.0
-    km_fraction: float = 0.0
-    coil_resistance_fraction: float = 0.0
-    inductance_fraction: float = 0.0
-    sensor_gain_fraction: float = 0.0
-    sensor_offset_mm: float = 0.0
+    mass_fraction: Fraction = 0.0
+    km_fraction: Fraction = 0.0
+    coil_resistance_fraction: Fraction = 0.0
+    inductance_fraction: Fraction = 0.0
+    sensor_gain_fraction: Fraction = 0.0
+    sensor_offset_mm: Annotated[Number, Field(ge=0, le=2)] = 0.0
     noise_std_mm: tuple[float, float] | None = None
-    max_added_delay_ms: float = 0.0
+    max_added_delay_ms: DelayMS = 0.0
 
-    def __post_init__(self):
-        owner = "DomainRandomization"
-        for name in (*PLANT_FRACTIONS.values(), "sensor_gain_fraction"):
-            _number(owner, name, getattr(self, name), "a fraction in [0, 1)", lambda v: 0 <= v < 1)
-        _number(owner, "sensor_offset_mm", self.sensor_offset_mm, "in [0, 2] mm", lambda v: 0 <= v <= 2)
-        if self.noise_std_mm is not None:
-            low, high = _pair(owner, "noise_std_mm", self.noise_std_mm)
-            if not (0 <= low <= high):
-                raise ValueError(
-                    f"{owner}.noise_std_mm = {self.noise_std_mm!r}: must be (low, high) with 0 ≤ low ≤ high [mm]"
-                )
-            object.__setattr__(self, "noise_std_mm", (low, high))
-        _number(
-            owner,
-            "max_added_delay_ms",
-            self.max_added_delay_ms,
-            f"in [0, {MAX_DELAY_MS:g}] ms",
-            lambda v: 0 <= v <= MAX_DELAY_MS,
-        )
+    @field_validator("noise_std_mm", mode="before")
+    @classmethod
+    def _noise(cls, value: Any) -> Any:
+        if value is None:
+            return None
+        low, high = _pair("noise_std_mm", value)
+        if not 0 <= low <= high:
+            raise FieldError("noise_std_mm", "must be (low, high) with 0 ≤ low ≤ high [mm]", value)
+        return low, high
 
     @classmethod
     def declared(cls) -> DomainRandomization:
@@ -150,21 +155,7 @@ class DomainRandomization:
         return any(getattr(self, name) > 0 for name in PLANT_FRACTIONS.values())
 
 
-def _pair(owner: str, name: str, value: Any) -> tuple[float, float]:
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        value = (value, value)
-    try:
-        low, high = value
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} = {value!r}: must be a number or a (low, high) pair") from None
-    return (
-        _number(owner, name, low, "a finite number", lambda v: True),
-        _number(owner, name, high, "a finite number", lambda v: True),
-    )
-
-
-@dataclass(frozen=True)
-class EnvOptions:
+class EnvOptions(Request):
     """Everything an episode of the Levitation environment depends on (SI units unless named).
 
     Attributes
@@ -207,106 +198,125 @@ class EnvOptions:
     task: Task = "setpoint"
     action: Action = "current"
     action_units: ActionUnits = "normalized"
-    observation: Observation = field(default_factory=Observation)
-    rate_hz: float = 1000.0
-    episode_s: float = 2.0
+    observation: InstanceOf[Observation] = Field(default_factory=Observation)
+    rate_hz: Annotated[Number, Field(gt=0)] = 1000.0
+    episode_s: Annotated[Number, Field(gt=0, le=MAX_EPISODE_S)] = 2.0
     initial: InitialState = "levitating"
     setpoint_mm: tuple[float, float] = (7.0, 11.0)
-    initial_offset_mm: float = 0.5
-    initial_velocity_mm_s: float = 0.0
-    slew_mm_s: float = 5.0
-    command_delay_ms: float = 0.0
-    noise_std_mm: float = 0.005
-    ideal_sensor: bool = False
-    reward: Reward = field(default_factory=Reward)
-    randomization: DomainRandomization = field(default_factory=DomainRandomization)
-    plant: dict[str, float] = field(default_factory=dict, hash=False)  # a table: hashed by the other fields
-    render_width_px: int = 640
-    render_height_px: int = 480
+    initial_offset_mm: Annotated[Number, Field(ge=0)] = 0.5
+    initial_velocity_mm_s: Annotated[Number, Field(ge=0, le=MAX_INITIAL_VELOCITY_MM_S)] = 0.0
+    slew_mm_s: Annotated[Number, Field(gt=0)] = 5.0
+    command_delay_ms: DelayMS = 0.0
+    noise_std_mm: Annotated[Number, Field(ge=0)] = 0.005
+    ideal_sensor: Annotated[bool, Strict()] = False
+    reward: InstanceOf[Reward] = Field(default_factory=Reward)
+    randomization: InstanceOf[DomainRandomization] = Field(default_factory=DomainRandomization)
+    plant: dict[str, float] = Field(default_factory=dict)
+    render_width_px: Annotated[int, Strict(), Field(ge=16, le=4096)] = 640
+    render_height_px: Annotated[int, Strict(), Field(ge=16, le=4096)] = 480
 
-    def __post_init__(self):
-        owner = "EnvOptions"
-        _choice(owner, "task", self.task, TASKS)
-        _choice(owner, "action", self.action, ACTIONS)
-        _choice(owner, "action_units", self.action_units, ACTION_UNITS)
-        object.__setattr__(self, "observation", Observation.parse(self.observation))
-        _choice(owner, "initial", self.initial, INITIAL_STATES)
+    def __hash__(self) -> int:  # ``plant`` is a table: the other fields hash the options
+        return hash(tuple(v for k, v in self.__dict__.items() if k in type(self).model_fields and k != "plant"))
+
+    @field_validator("observation", mode="before")
+    @classmethod
+    def _observation(cls, value: Any) -> Observation:
+        try:
+            return Observation.parse(value)
+        except FieldError:
+            raise
+        except ValueError as error:  # a field of the table: its own words ("Observation.frames = 0: …")
+            raise FieldError("observation", str(error)) from None
+
+    @field_validator("rate_hz")
+    @classmethod
+    def _rate(cls, rate: float) -> float:
         step = physics_step_s()
-        rate = _number(owner, "rate_hz", self.rate_hz, "a number > 0 Hz", lambda v: v > 0)
         try:
             steps_per_period(1.0 / rate, step)
         except ValueError:
-            raise ValueError(
-                f"{owner}.rate_hz = {self.rate_hz!r}: must be {1 / step:g}/n Hz for a whole n "
-                f"(the physics step is {step * 1e3:g} ms)"
+            raise FieldError(
+                "rate_hz", f"must be {1 / step:g}/n Hz for a whole n (the physics step is {step * 1e3:g} ms)", rate
             ) from None
-        _number(
-            owner,
-            "episode_s",
-            self.episode_s,
-            f"in (0, {MAX_EPISODE_S:g}] s",
-            lambda v: 0 < v <= MAX_EPISODE_S and round(v * rate) >= 1,
-        )
+        return rate
+
+    @field_validator("setpoint_mm", mode="before")
+    @classmethod
+    def _setpoint(cls, value: Any) -> tuple[float, float]:
+        return _pair("setpoint_mm", value)
+
+    @field_validator("reward", mode="before")
+    @classmethod
+    def _reward(cls, value: Any) -> Reward:
+        if isinstance(value, str) and value in REWARD_KINDS:
+            return Reward.legacy() if value == "legacy" else Reward()
+        try:
+            return _nested("reward", value, Reward)
+        except FieldError:
+            raise
+        except ValueError as error:  # a field of the table: its own words ("Reward.kind = …")
+            raise FieldError("reward", str(error)) from None
+
+    @field_validator("randomization", mode="before")
+    @classmethod
+    def _randomization(cls, value: Any) -> DomainRandomization:
+        if value == "declared":
+            return DomainRandomization.declared()
+        if isinstance(value, DomainRandomization):
+            return value
+        if not isinstance(value, Mapping):
+            raise FieldError(
+                "randomization", "must be a DomainRandomization, a table of its fields, or 'declared'", value
+            )
+        try:
+            return DomainRandomization(**value)
+        except FieldError as error:  # named as a field of the table: randomization.mass_fraction=…
+            raise FieldError(f"randomization.{error.field}", error.detail, error.value, error.key) from None
+
+    @field_validator("plant", mode="before")
+    @classmethod
+    def _plant(cls, value: Any) -> dict[str, float]:
+        return _ladder_terms(value)
+
+    @model_validator(mode="after")
+    def _together(self) -> Self:
+        """The checks that read several fields: the episode's length in steps, the set-points'
+        reach, the delay in whole samples, the observation's delay slots."""
+        rate = self.rate_hz
+        if round(self.episode_s * rate) < 1:
+            raise FieldError("episode_s", f"must be at least one control period ({1e3 / rate:g} ms)", self.episode_s)
         top_mm = highest_gap_mm()
-        low, high = _pair(owner, "setpoint_mm", self.setpoint_mm)
-        offset = _number(owner, "initial_offset_mm", self.initial_offset_mm, "a number ≥ 0 mm", lambda v: v >= 0)
+        low, high = self.setpoint_mm
         # how far the reference (servo) or the start (levitating) may stray from a set-point
         reach, what = 0.0, "set-points"
-        if self.initial == "levitating" and offset > reach:
-            reach, what = offset, "set-points ± initial_offset_mm"
+        if self.initial == "levitating" and self.initial_offset_mm > reach:
+            reach, what = self.initial_offset_mm, "set-points ± {initial_offset_mm}"
         if self.task == "servo" and reach < SERVO_AMPLITUDE_MM:
             reach, what = SERVO_AMPLITUDE_MM, f"eq. (37)'s centre ± {SERVO_AMPLITUDE_MM:g} mm"
         if not (low - reach > 0 and low <= high and high + reach <= top_mm):
-            raise ValueError(
-                f"{owner}.setpoint_mm = {self.setpoint_mm!r}: must be (low, high) with low ≤ high and "
-                f"the {what} within (0, {top_mm:g}] mm (up to 1 mm below the post)"
+            raise FieldError(
+                "setpoint_mm",
+                f"must be (low, high) with low ≤ high and the {what} within (0, {top_mm:g}] mm (up to 1 mm "
+                "below the post)",
+                self.setpoint_mm,
             )
-        object.__setattr__(self, "setpoint_mm", (low, high))
-        _number(
-            owner,
-            "initial_velocity_mm_s",
-            self.initial_velocity_mm_s,
-            f"in [0, {MAX_INITIAL_VELOCITY_MM_S:g}] mm/s",
-            lambda v: 0 <= v <= MAX_INITIAL_VELOCITY_MM_S,
-        )
-        _number(owner, "slew_mm_s", self.slew_mm_s, "a number > 0 mm/s", lambda v: v > 0)
-        delay = _number(
-            owner,
-            "command_delay_ms",
-            self.command_delay_ms,
-            f"in [0, {MAX_DELAY_MS:g}] ms",
-            lambda v: 0 <= v <= MAX_DELAY_MS,
-        )
-        if not whole_samples(delay * 1e-3, 1.0 / rate):
-            raise ValueError(
-                f"{owner}.command_delay_ms = {self.command_delay_ms!r}: must be a whole number of "
-                f"{1e3 / rate:g} ms samples"
+        if not whole_samples(self.command_delay_ms * 1e-3, 1.0 / rate):
+            raise FieldError(
+                "command_delay_ms", f"must be a whole number of {1e3 / rate:g} ms samples", self.command_delay_ms
             )
-        _number(owner, "noise_std_mm", self.noise_std_mm, "a number ≥ 0 mm", lambda v: v >= 0)
-        if not isinstance(self.ideal_sensor, bool):
-            raise ValueError(f"{owner}.ideal_sensor = {self.ideal_sensor!r}: must be true or false")
-        reward: Any = self.reward
-        if isinstance(reward, str) and reward in REWARD_KINDS:
-            reward = Reward.legacy() if reward == "legacy" else Reward()
-        object.__setattr__(self, "reward", _nested(owner, "reward", reward, Reward))
-        randomization = DomainRandomization.declared() if self.randomization == "declared" else self.randomization
-        object.__setattr__(self, "randomization", _nested(owner, "randomization", randomization, DomainRandomization))
         observation = self.observation
         tau_ms = self.max_delay_samples * self.dt * 1e3
         if observation.delay_slots and observation.max_delay_ms is None:  # τ_max settled: 4 ms or the longest delay
-            observation = replace(observation, max_delay_ms=max(observation.delay_ms, round(tau_ms, 9)))
-            object.__setattr__(self, "observation", observation)
+            settled = replace(observation, max_delay_ms=max(observation.delay_ms, round(tau_ms, 9)))
+            object.__setattr__(self, "observation", settled)  # the one field a check completes
         elif observation.delay_slots and tau_ms > observation.delay_ms + 1e-9:
-            raise ValueError(
-                f"{owner}.observation.max_delay_ms = {observation.delay_ms:g}: the command delay here reaches "
-                f"{tau_ms:g} ms (command_delay_ms plus randomization.max_added_delay_ms): give "
-                f"observation={{'max_delay_ms': {tau_ms:g}}} or more"
+            raise FieldError(
+                "observation",
+                f"max_delay_ms = {observation.delay_ms:g}: the command delay here reaches {tau_ms:g} ms "
+                "({command_delay_ms} plus randomization.max_added_delay_ms): give "
+                f"{{'max_delay_ms': {tau_ms:g}}} or more",
             )
-        object.__setattr__(self, "plant", _ladder_terms(owner, self.plant))
-        for name in ("render_width_px", "render_height_px"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not 16 <= value <= 4096:
-                raise ValueError(f"{owner}.{name} = {value!r}: must be a whole number of pixels in [16, 4096]")
+        return self
 
     # ---- derived ---------------------------------------------------------------------------
     @property
@@ -369,33 +379,31 @@ class EnvOptions:
 LADDER = select(ladder=True)
 
 
-def _ladder_terms(owner: str, plant: Any) -> dict[str, float]:
+def _ladder_terms(plant: Any) -> dict[str, float]:
     """``plant`` checked: a table of the ladder's terms, each value as a run checks it."""
     from maglev.sim.config import RunConfig
 
     names = [q.name for q in LADDER]
     if not isinstance(plant, Mapping):
-        raise ValueError(f"{owner}.plant = {plant!r}: must be a table of the plant's ladder terms ({', '.join(names)})")
+        raise FieldError("plant", f"must be a table of the plant's ladder terms ({', '.join(names)})", plant)
     unknown = sorted(set(plant) - set(names))
     if unknown:
-        raise ValueError(
-            f"{owner}.plant: {unknown[0]!r} is not a term of the plant's ladder; allowed: {', '.join(names)}"
-        )
+        raise FieldError("plant", f"not a term of the plant's ladder; allowed: {', '.join(names)}", key=unknown[0])
     try:
         config = RunConfig().with_overrides(dict(plant))
     except ValueError as error:  # the run settings' own words: "force_exponent = 5.0: must be …"
-        raise ValueError(f"{owner}.plant: {error}") from None
+        raise FieldError("plant", str(error)) from None
     return {name: float(config.get(name)) for name in plant}
 
 
-def _nested(owner: str, name: str, value: Any, kind: type):
-    """A nested settings object, or a table of its fields."""
+def _nested(name: str, value: Any, kind: type):
+    """A nested settings object (a dataclass), or a table of its fields."""
     if isinstance(value, kind):
         return value
     if isinstance(value, dict):
         known = {f.name for f in fields(kind)}
         unknown = sorted(set(value) - known)
         if unknown:
-            raise ValueError(f"{owner}.{name}: unknown field(s) {unknown}; allowed: {sorted(known)}")
+            raise FieldError(name, f"unknown field(s) {unknown}; allowed: {sorted(known)}")
         return kind(**value)
-    raise ValueError(f"{owner}.{name} = {value!r}: must be a {kind.__name__} or a table of its fields")
+    raise FieldError(name, f"must be a {kind.__name__} or a table of its fields", value)
