@@ -54,11 +54,12 @@ units, unscaled, float64: one frame, not a state (a memoryless law on it is bare
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal, get_args
+from typing import Annotated, Literal, Self, get_args
 
 import numpy as np
+from pydantic import Field, Strict, field_validator, model_validator
 
+from maglev.request import FieldError, Request
 from maglev.sim.fields import MAX_DELAY_MS, physics_step_s, whole_samples
 from maglev.twin.plant import steps_per_period
 
@@ -80,8 +81,7 @@ MAX_FRAMES = 64
 MAX_PREVIEW_SAMPLES = 10_000
 
 
-@dataclass(frozen=True)
-class Observation:
+class Observation(Request):
     """The observation's options (module docstring).
 
     Attributes
@@ -98,38 +98,25 @@ class Observation:
     """
 
     kind: ObservationKind = "history"
-    frames: int = 4
-    pending_commands: bool = True
-    preview_samples: int = 0
-    privileged: bool = False
-    max_delay_ms: float | None = None
+    frames: Annotated[int, Strict(), Field(ge=1, le=MAX_FRAMES)] = 4
+    pending_commands: Annotated[bool, Strict()] = True
+    preview_samples: Annotated[int, Strict(), Field(ge=0, le=MAX_PREVIEW_SAMPLES)] = 0
+    privileged: Annotated[bool, Strict()] = False
+    max_delay_ms: Annotated[float, Strict(), Field(ge=0, le=MAX_DELAY_MS)] | None = None
 
-    def __post_init__(self):
-        owner = "Observation"
-        if self.kind not in OBSERVATION_KINDS:
-            raise ValueError(f"{owner}.kind = {self.kind!r}: must be one of {', '.join(OBSERVATION_KINDS)}")
-        for name, top in (("frames", MAX_FRAMES), ("preview_samples", MAX_PREVIEW_SAMPLES)):
-            value, bottom = getattr(self, name), 1 if name == "frames" else 0
-            if isinstance(value, bool) or not isinstance(value, int) or not bottom <= value <= top:
-                raise ValueError(f"{owner}.{name} = {value!r}: must be a whole number in [{bottom}, {top}]")
-        for name in ("pending_commands", "privileged"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{owner}.{name} = {getattr(self, name)!r}: must be true or false")
-        tau, step = self.max_delay_ms, physics_step_s()
-        if tau is not None and (
-            isinstance(tau, bool)
-            or not isinstance(tau, (int, float))
-            or not 0 <= tau <= MAX_DELAY_MS
-            or not whole_samples(tau * 1e-3, step)
-        ):
-            raise ValueError(
-                f"{owner}.max_delay_ms = {tau!r}: must be in [0, {MAX_DELAY_MS:g}] ms, a whole number of "
-                f"{step * 1e3:g} ms physics steps"
-            )
-        if tau is not None:
-            object.__setattr__(self, "max_delay_ms", float(tau))
+    @field_validator("max_delay_ms")
+    @classmethod
+    def _whole_steps(cls, tau: float | None) -> float | None:
+        step = physics_step_s()
+        if tau is not None and not whole_samples(tau * 1e-3, step):
+            raise FieldError("max_delay_ms", f"must be a whole number of {step * 1e3:g} ms physics steps", tau)
+        return tau
+
+    @model_validator(mode="after")
+    def _legacy_alone(self) -> Self:
         if self.kind == "legacy" and (self.frames, self.preview_samples, self.privileged) != (4, 0, False):
-            raise ValueError(f"{owner}: kind 'legacy' takes no frames, preview_samples or privileged (found {self!r})")
+            raise FieldError("kind", "'legacy' takes no frames, preview_samples or privileged", self.kind)
+        return self
 
     @classmethod
     def parse(cls, value: object) -> Observation:
@@ -139,12 +126,10 @@ class Observation:
             return value
         if isinstance(value, dict):
             return cls(**value)
-        if value in OBSERVATION_KINDS:
+        if isinstance(value, str) and value in OBSERVATION_KINDS:
             return cls(kind=value)
         if value == "privileged":
             return cls(privileged=True)
-        from maglev.request import FieldError
-
         raise FieldError(
             "observation", "must be history, legacy, privileged, an Observation or a table of its fields", value
         )

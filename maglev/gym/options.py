@@ -13,7 +13,6 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import fields, replace
 from typing import Annotated, Any, Literal, Self, get_args
 
 from pydantic import Field, InstanceOf, Strict, field_validator, model_validator
@@ -221,12 +220,9 @@ class EnvOptions(Request):
     @field_validator("observation", mode="before")
     @classmethod
     def _observation(cls, value: Any) -> Observation:
-        try:
-            return Observation.parse(value)
-        except FieldError:
-            raise
-        except ValueError as error:  # a field of the table: its own words ("Observation.frames = 0: …")
-            raise FieldError("observation", str(error)) from None
+        if isinstance(value, Mapping):
+            return _nested("observation", value, Observation)
+        return Observation.parse(value)
 
     @field_validator("rate_hz")
     @classmethod
@@ -250,28 +246,18 @@ class EnvOptions(Request):
     def _reward(cls, value: Any) -> Reward:
         if isinstance(value, str) and value in REWARD_KINDS:
             return Reward.legacy() if value == "legacy" else Reward()
-        try:
-            return _nested("reward", value, Reward)
-        except FieldError:
-            raise
-        except ValueError as error:  # a field of the table: its own words ("Reward.kind = …")
-            raise FieldError("reward", str(error)) from None
+        return _nested("reward", value, Reward)
 
     @field_validator("randomization", mode="before")
     @classmethod
     def _randomization(cls, value: Any) -> DomainRandomization:
-        if value == "declared":
+        if isinstance(value, str) and value == "declared":
             return DomainRandomization.declared()
-        if isinstance(value, DomainRandomization):
-            return value
-        if not isinstance(value, Mapping):
+        if isinstance(value, str):
             raise FieldError(
                 "randomization", "must be a DomainRandomization, a table of its fields, or 'declared'", value
             )
-        try:
-            return DomainRandomization(**value)
-        except FieldError as error:  # named as a field of the table: randomization.mass_fraction=…
-            raise FieldError(f"randomization.{error.field}", error.detail, error.value, error.key) from None
+        return _nested("randomization", value, DomainRandomization)
 
     @field_validator("plant", mode="before")
     @classmethod
@@ -307,7 +293,7 @@ class EnvOptions(Request):
         observation = self.observation
         tau_ms = self.max_delay_samples * self.dt * 1e3
         if observation.delay_slots and observation.max_delay_ms is None:  # τ_max settled: 4 ms or the longest delay
-            settled = replace(observation, max_delay_ms=max(observation.delay_ms, round(tau_ms, 9)))
+            settled = observation.model_copy(update={"max_delay_ms": max(observation.delay_ms, round(tau_ms, 9))})
             object.__setattr__(self, "observation", settled)  # the one field a check completes
         elif observation.delay_slots and tau_ms > observation.delay_ms + 1e-9:
             raise FieldError(
@@ -396,14 +382,14 @@ def _ladder_terms(plant: Any) -> dict[str, float]:
     return {name: float(config.get(name)) for name in plant}
 
 
-def _nested(name: str, value: Any, kind: type):
-    """A nested settings object (a dataclass), or a table of its fields."""
+def _nested(name: str, value: Any, kind: type[Request]) -> Any:
+    """A nested settings object (a typed request), or a table of its fields, its errors named as
+    fields of ``name`` (``reward.error_scale_mm=0.0``)."""
     if isinstance(value, kind):
         return value
-    if isinstance(value, dict):
-        known = {f.name for f in fields(kind)}
-        unknown = sorted(set(value) - known)
-        if unknown:
-            raise FieldError(name, f"unknown field(s) {unknown}; allowed: {sorted(known)}")
+    if not isinstance(value, Mapping):
+        raise FieldError(name, f"must be a {kind.__name__} or a table of its fields", value)
+    try:
         return kind(**value)
-    raise FieldError(name, f"must be a {kind.__name__} or a table of its fields", value)
+    except FieldError as error:
+        raise FieldError(f"{name}.{error.field}", error.detail, error.value, error.key) from None

@@ -34,19 +34,22 @@ at 9 mm costs 0.1·(1.286 A/3 A)² = 0.018 a step; it has no gradient beyond e_s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, Strict
+
+from maglev.request import Request
 
 REWARD_KINDS = ("shaped", "legacy")
 
 
-def _check(name: str, value: Any, allowed: str, test) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not test(value):
-        raise ValueError(f"Reward.{name} = {value!r}: must be {allowed}")
+#: a finite number (an int taken, true/false and text refused)
+_Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+#: a weight in [0, 1]
+_Weight = Annotated[_Number, Field(ge=0, le=1)]
 
 
-@dataclass(frozen=True)
-class Reward:
+class Reward(Request):
     """The reward's kind and constants (module docstring).
 
     Attributes
@@ -60,22 +63,13 @@ class Reward:
     termination_cost : C, the loss on the step the ball is lost (shaped; legacy: 0).
     """
 
-    kind: str = "shaped"
-    error_scale_mm: float = 1.0
-    effort_weight: float = 0.05
-    tracking_weight: float = 0.8
-    smoothing_mm: float = 0.01
-    rate_weight: float = 0.1
-    termination_cost: float = 100.0
-
-    def __post_init__(self):
-        if self.kind not in REWARD_KINDS:
-            raise ValueError(f"Reward.kind = {self.kind!r}: must be one of {', '.join(REWARD_KINDS)}")
-        _check("error_scale_mm", self.error_scale_mm, "a number > 0 mm", lambda v: v > 0)
-        for name in ("effort_weight", "tracking_weight", "rate_weight"):
-            _check(name, getattr(self, name), "a number in [0, 1]", lambda v: 0 <= v <= 1)
-        _check("smoothing_mm", self.smoothing_mm, "a number > 0 mm", lambda v: v > 0)
-        _check("termination_cost", self.termination_cost, "a number ≥ 0", lambda v: v >= 0)
+    kind: Literal["shaped", "legacy"] = "shaped"
+    error_scale_mm: Annotated[_Number, Field(gt=0)] = 1.0
+    effort_weight: _Weight = 0.05
+    tracking_weight: _Weight = 0.8
+    smoothing_mm: Annotated[_Number, Field(gt=0)] = 0.01
+    rate_weight: _Weight = 0.1
+    termination_cost: Annotated[_Number, Field(ge=0)] = 100.0
 
     @classmethod
     def legacy(cls, **fields: Any) -> Reward:
