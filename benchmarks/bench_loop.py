@@ -114,7 +114,7 @@ def tick_budget_us(config: RunConfig) -> dict[str, float]:
 def peak_memory_mb(config: RunConfig) -> float:
     """Peak resident memory of a fresh process running one scenario run [MB]."""
     code = (
-        "import resource, sys\nfrom sim.config import RunConfig\nfrom sim.runner import run\n"
+        "import resource, sys\nfrom maglev.sim.config import RunConfig\nfrom maglev.sim.runner import run\n"
         f"run(RunConfig.model_validate({config.as_dict()!r}), progress=False)\n"
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)"
     )
