@@ -378,17 +378,6 @@ def default_dir(command: str, scenario: str | None = None) -> Path:
     return path
 
 
-def fresh_out_dir(command: str, out: Path | str | None, force: bool = False, scenario: str | None = None) -> Path:
-    """Where a command that writes its files one by one puts them: ``out`` as
-    :func:`check_out_path` allows it, or :func:`default_dir`.  Only ``maglev serve`` (its
-    server, ``maglev.sil``) still calls this; every other command claims an :class:`OutputDir`
-    (``per_file=True`` is this, with the claim made atomic and the file system's refusals one
-    line)."""
-    if out is not None:
-        return check_out_path(Path(out), force)
-    return default_dir(command, scenario)
-
-
 def mark_latest(path: Path) -> None:
     """``<parent>/latest`` → ``path``, for a default output directory (replaced atomically)."""
     path = Path(path)

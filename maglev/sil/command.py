@@ -61,8 +61,8 @@ def serve_command(
 
         settings = overrides()  # a bad --config or --set: refused before an output is claimed
         output = OutputDir.claim("serve", out, scenario=registry.get(scenario).name, force=force, per_file=True)
-        out_dir = stack.enter_context(output)
-        server = stack.enter_context(SilServer(scenario, settings, options, out_dir, True, endpoint=endpoint))
+        stack.enter_context(output)  # claimed (the directory made) before the run is built
+        server = stack.enter_context(SilServer(scenario, settings, options, output, endpoint=endpoint))
         if server.other_variants:
             print(
                 f"maglev serve: serving the first of {server.other_variants + 1} variants ({server.variant.label}); "

@@ -22,6 +22,7 @@ records what the client announced (``remote_controller``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from collections.abc import Callable, Mapping
@@ -31,7 +32,7 @@ from typing import Literal
 
 import numpy as np
 
-from maglev.outputs import fresh_out_dir, mark_latest, write_scenario_run
+from maglev.outputs import OutputDir, write_scenario_run
 from maglev.scenarios import registry
 from maglev.scenarios.scenario import Scenario, Variant
 from maglev.sil.link import TwinEndpoint
@@ -79,7 +80,7 @@ class SilServer:
         scenario_name: str,
         overrides: Mapping,
         options: ServeOptions,
-        out: Path | str | None = None,
+        out: OutputDir | Path | str | None = None,
         force: bool = False,
         receive_buffer_bytes: int | None = None,
         endpoint: TwinEndpoint | None = None,
@@ -93,8 +94,15 @@ class SilServer:
             self.budget_s = options.reply_budget_s(config.dt)
             limit_s = options.timeout_s + LIMIT_BEYOND_TIMEOUT_S
             self.prepared = prepare(config.with_overrides({"controller_time_limit_s": limit_s}))
-            self.out_dir = fresh_out_dir("serve", out, force, scenario=self.scenario.name)
-            self._default_out = out is None  # only a default directory moves its ``latest`` link
+            # the one output policy (``maglev.outputs.OutputDir``), file by file: a served run's files
+            # must survive a kill; claimed here unless the caller has claimed it (``maglev serve``)
+            self._owned = not isinstance(out, OutputDir)
+            self.output = (
+                OutputDir.claim("serve", out, scenario=self.scenario.name, force=force, per_file=True)
+                if not isinstance(out, OutputDir)
+                else out
+            )
+            self.out_dir = self.output.path
         except BaseException:
             self.endpoint.close()
             raise
@@ -116,7 +124,7 @@ class SilServer:
     def run(self, log: Callable[[str], None] | None = None) -> Served:
         """Wait for a controller, run the scenario with it, write the outputs.  A signal ends the
         run, never the writing: SIGINT and SIGTERM are caught until the outputs are complete."""
-        with StopRequest() as stop:
+        with StopRequest() as stop, self.output if self._owned else contextlib.nullcontext():
             result, remote, clock, cpu = self._run(stop, log)
             stopped_by, exit_code = stop.signal, stop.exit_code
             period_s = self.prepared.plant.control_period_s
@@ -174,8 +182,8 @@ class SilServer:
         return result, remote, clock, cpu
 
     def _write(self, result: RunResult, metrics: dict, statistics: dict) -> None:
-        """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png; then ``latest``
-        if the directory is a default one (an ``--out`` under ``runs/`` does not move it)."""
+        """trace.csv, metrics.json (with "sil") and, if anything ran, figure.png (the output's
+        ``latest`` link is its ``OutputDir``'s: a default directory only)."""
         config = {key: value for key, value in result.config.as_dict().items() if key not in TWIN_UNKNOWN}
         announced = {"protocol": self.endpoint.peer_version, "announced": self.endpoint.peer_description}
         extra = {"config": config, "controller": "remote", "remote_controller": announced, "sil": statistics}
@@ -189,8 +197,6 @@ class SilServer:
             extra=extra,
             figure=len(result.trace) > 0,
         )
-        if self._default_out:
-            mark_latest(self.out_dir)
 
 
 def _unrun(prepared, status: RunStatus, message: str, waited_s: float) -> RunResult:
