@@ -11,6 +11,8 @@ One command measures, for the C example (``examples/sil-c``) and ``maglev client
     jitter            = σ of the interval between successive tick starts
     idle              = lock-step, a client that takes 1 ms a reply: the twin's processor time over
                         the run's wall time (a waiting twin sleeps: it must be a small fraction)
+    machine busy      = every process's processor time over the wall time, and of it the time a
+                        virtual machine's host ran something else (steal): the load it was under
     bare loop         = the machine's own floor: a Python loop that only sleeps until each 1 ms tick
                         is due, with the twin's scheduler requests (its lateness, its σ)
 
@@ -40,7 +42,7 @@ import numpy as np
 
 from benchmarks.common import machine
 from maglev.sil.scheduling import short_time_slice, timer_slack
-from maglev.sil.stats import machine_busy_s, percentiles_us
+from maglev.sil.stats import machine_cores, machine_times_s, percentiles_us
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_C = ROOT / "examples" / "sil-c"
@@ -66,7 +68,7 @@ def bare_loop(duration_s: float, period_s: float = 1e-3) -> dict:
     """A time-triggered Python loop that does nothing but sleep until each tick is due, with the
     twin's scheduler requests (1 ns timer slack, 0.1 ms time slice): a ``row`` of its own."""
     starts, lateness = array("d"), array("d")
-    busy_from, wall_from = machine_busy_s(), time.monotonic()
+    machine_from, wall_from = machine_times_s(), time.monotonic()
     with timer_slack(), short_time_slice():
         origin = time.monotonic()
         for k in range(1, round(duration_s / period_s) + 1):
@@ -91,7 +93,7 @@ def bare_loop(duration_s: float, period_s: float = 1e-3) -> dict:
         "overruns": None,
         "kernel_drops": None,
         "twin_cpu_percent": None,
-        "machine_busy_cores": None if busy_from is None else (machine_busy_s() - busy_from) / wall_s,
+        **machine_cores(machine_from, wall_s),
         "status": None,
     }
 
@@ -219,6 +221,7 @@ def row(label: str, metrics: dict) -> dict:
         "kernel_drops": sil["kernel_drops"],
         "twin_cpu_percent": 100 * sil["twin_cpu_s"] / metrics["wall_time_s"],
         "machine_busy_cores": sil["machine_busy_cores"],
+        "machine_steal_cores": sil.get("machine_steal_cores"),
         "status": metrics["status"],
     }
 
@@ -231,19 +234,20 @@ def table(rows: list[dict]) -> str:
     lines = [
         "| session | ticks | deadline misses | RTT p50 / p99 / max (µs, late replies in) "
         "| quickest late reply (µs) | lateness p50 / p99 / max (µs) | period σ (µs) | overruns | kernel drops "
-        "| twin CPU / wall | machine busy (cores) |",
-        "|---|---:|---:|---|---:|---|---:|---:|---:|---:|---:|",
+        "| twin CPU / wall | machine busy (cores) | of it, stolen by the host (cores) |",
+        "|---|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         sigma = "–" if r["period_std_us"] is None else f"{r['period_std_us']:.0f}"
         busy = "?" if r["machine_busy_cores"] is None else f"{r['machine_busy_cores']:.2f}"
+        steal = "?" if r.get("machine_steal_cores") is None else f"{r['machine_steal_cores']:.3f}"
         overruns = "–" if r["overruns"] is None else r["overruns"]
         misses = "–" if r["misses"] is None else f"{r['misses']} ({r['miss_percent']:.2f} %)"
         cpu = "–" if r["twin_cpu_percent"] is None else f"{r['twin_cpu_percent']:.0f} %"
         drops = "–" if r["kernel_drops"] is None else r["kernel_drops"]
         lines.append(
             f"| {r['session']} | {r['ticks']} | {misses} | {_us(r['rtt_us'])} | {_us([r['late_rtt_min_us']])} | "
-            f"{_us(r['lateness_us'])} | {sigma} | {overruns} | {drops} | {cpu} | {busy} |"
+            f"{_us(r['lateness_us'])} | {sigma} | {overruns} | {drops} | {cpu} | {busy} | {steal} |"
         )
     return "\n".join(lines)
 

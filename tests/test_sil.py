@@ -1171,6 +1171,9 @@ def test_in_real_time_a_reply_within_its_budget_is_never_counted_missed(tmp_path
         assert stats["late_rtt_min_us"] > budget_us, stats
     assert stats["deadline_misses"] <= stats["rejected"]["late"] + 1, stats
     assert_counts_add_up(stats, len(served.result.trace))
+    # the load it ran under: busy cores, of them the host's steal (a part of busy, never more)
+    busy, steal = stats["machine_busy_cores"], stats["machine_steal_cores"]
+    assert busy is None or (steal is not None and 0 <= steal <= busy <= (os.cpu_count() or 1) * 1.05), stats
 
 
 # ---- protocol 3: integrity ---------------------------------------------------------------------

@@ -40,7 +40,7 @@ from maglev.sil.options import ServeOptions
 from maglev.sil.pacing import Pacer, TickClock
 from maglev.sil.remote import RemoteController
 from maglev.sil.scheduling import short_time_slice, timer_slack
-from maglev.sil.stats import machine_busy_s, sil_statistics
+from maglev.sil.stats import machine_cores, machine_times_s, sil_statistics
 from maglev.sil.stop import StopRequest
 from maglev.sim.loop import TRACE_COLUMNS, Outcome, Trace
 from maglev.sim.runner import RunResult, prepare, run
@@ -129,7 +129,8 @@ class SilServer:
             stopped_by, exit_code = stop.signal, stop.exit_code
             period_s = self.prepared.plant.control_period_s
             statistics = sil_statistics(self.options, self.endpoint, remote, clock, period_s)
-            statistics |= {"twin_cpu_s": None, "machine_busy_cores": None} | cpu | {"stopped_by": stopped_by}
+            unmeasured = {"twin_cpu_s": None, "machine_busy_cores": None, "machine_steal_cores": None}
+            statistics |= unmeasured | cpu | {"stopped_by": stopped_by}
             metrics = self.scenario.metrics(result) if len(result.trace) else {}
             self._write(result, metrics, statistics)
         return Served(self.scenario, self.variant, result, metrics, statistics, self.out_dir, stopped_by, exit_code)
@@ -164,7 +165,7 @@ class SilServer:
             endpoint, plant, float(prepared.reference_m[0]), self.budget_s, options.timeout_s, clock, stop
         )
         remote.reset(plant.gap_m)
-        cpu_from, busy_from = time.process_time(), machine_busy_s()
+        cpu_from, machine_from = time.process_time(), machine_times_s()
         with timer_slack(), short_time_slice():
             result = run(
                 dataclasses.replace(prepared, controller=remote),
@@ -172,11 +173,7 @@ class SilServer:
                 on_tick=Pacer(remote, clock, stop),
                 tick_every=1,
             )
-        cpu = {"twin_cpu_s": time.process_time() - cpu_from, "machine_busy_cores": None}
-        if busy_from is not None and result.wall_time_s > 0:
-            busy_to = machine_busy_s()
-            if busy_to is not None:  # /proc/stat could not be read this time
-                cpu["machine_busy_cores"] = (busy_to - busy_from) / result.wall_time_s
+        cpu = {"twin_cpu_s": time.process_time() - cpu_from} | machine_cores(machine_from, result.wall_time_s)
         endpoint.send_end()
         result = dataclasses.replace(_ended(result, remote, stop, options.timeout_s), controller_label=LABEL)
         return result, remote, clock, cpu

@@ -11,6 +11,8 @@
     jitter_us.lateness_*   = p50, p99 and max of each tick's start after its due time [µs]
     machine_busy_cores     = processor time every process on the machine used during the run,
                              over its wall time (the load the timing figures were measured under)
+    machine_steal_cores    = of it, the time a virtual machine's host ran something else while this
+                             machine's cores wanted to run (/proc/stat's steal), over the wall time
 
 Percentiles are numpy's (linear interpolation); a statistic of no samples is None.
 """
@@ -45,15 +47,26 @@ def percentiles_us(samples_s, keys=("p50", "p99", "max")) -> dict[str, float | N
     return {key: float(np.percentile(values, q[key])) for key in keys}
 
 
-def machine_busy_s() -> float | None:
-    """Processor time all CPUs of this machine have spent busy since boot [s] (/proc/stat: all
-    but idle and I/O wait; None where it cannot be read)."""
+def machine_times_s() -> tuple[float, float] | None:
+    """(busy, stolen) processor time of all of this machine's CPUs since boot [s] (/proc/stat):
+    busy is all but idle and I/O wait, stolen included; stolen is the time a virtual machine's
+    host gave its cores to something else while they wanted to run.  None where it cannot be read."""
     try:
         with open("/proc/stat") as stat:
             jiffies = [int(x) for x in stat.readline().split()[1:9]]
     except (OSError, ValueError):
         return None
-    return (sum(jiffies) - jiffies[3] - jiffies[4]) / os.sysconf("SC_CLK_TCK")
+    tick = os.sysconf("SC_CLK_TCK")
+    return (sum(jiffies) - jiffies[3] - jiffies[4]) / tick, jiffies[7] / tick
+
+
+def machine_cores(since: tuple[float, float] | None, wall_s: float) -> dict[str, float | None]:
+    """``machine_busy_cores`` and ``machine_steal_cores`` over the ``wall_s`` since ``since``
+    (``machine_times_s()`` then); None where /proc/stat could not be read."""
+    now = machine_times_s()
+    if since is None or now is None or not wall_s > 0:
+        return {"machine_busy_cores": None, "machine_steal_cores": None}
+    return {"machine_busy_cores": (now[0] - since[0]) / wall_s, "machine_steal_cores": (now[1] - since[1]) / wall_s}
 
 
 def late_round_trips_s(late_replies, sent_ns) -> np.ndarray:
