@@ -2,7 +2,6 @@
 
 Each consumer must see exactly the table's rows, so that adding a constant is one row."""
 
-import dataclasses
 import math
 
 import pytest
@@ -37,7 +36,7 @@ def test_what_calibration_writes_a_run_takes_and_what_randomisation_draws_the_mo
     RunConfig().with_overrides({"delay_ms": 1.0, **{n: quantity(n).nominal for n in calibration.SENSOR_NAMES}})
     ladder = {n: (quantity(n).nominal + quantity(n).high) / 2 for n in calibration.LADDER_NAMES}  # a chosen rung
     assert RunConfig().with_overrides(ladder).plant_overrides().keys() >= {n for n in ladder if quantity(n).in_model}
-    fields = {f.name for f in dataclasses.fields(DomainRandomization)}
+    fields = set(DomainRandomization.model_fields)
     for name, fraction in PLANT_FRACTIONS.items():
         assert fraction in fields and quantity(name).read(load_model()) == quantity(name).nominal
     assert set(MISMATCH) <= {q.name for q in select(randomisable=True)} and all(0 < v < 1 for v in MISMATCH.values())
