@@ -270,6 +270,31 @@ class LinearizeRequest(Request):
         return design_rate(rate_hz, "rate_hz") if info.data.get("chain") else rate_hz
 
 
+class ReportRequest(Request):
+    """``maglev report`` / ``maglev.report.write_report``: every scenario, the paper's claims and
+    the figures, into ``out_dir`` (default a fresh ``runs/report/<time>/``), all or nothing;
+    ``quick``: short runs; ``controllers``: added to every comparison (names or ``module:attr``,
+    each resolved here, before a directory is claimed; repeats dropped)."""
+
+    out_dir: OutDir = None
+    force: Annotated[bool, Strict()] = False
+    quick: Annotated[bool, Strict()] = False
+    progress: Annotated[bool, Strict()] = True
+    controllers: tuple[str, ...] = ()
+
+    @field_validator("controllers", mode="before")
+    @classmethod
+    def _controllers(cls, controllers: Any) -> tuple[str, ...]:
+        if isinstance(controllers, (str, bytes)) or not isinstance(controllers, Iterable):
+            raise FieldError("controllers", "must be a list of controllers: one goes in a list too", controllers)
+        from maglev.sim.registry import resolve
+
+        names = tuple(dict.fromkeys(controllers))
+        for name in names:
+            resolve(name)  # a bad name: its ConfigError names it
+        return names
+
+
 def field_error(errors: ValidationError) -> ConfigError:
     """Pydantic's first error as a :class:`FieldError`: one a validator raised (a FieldError or
     the run settings' ConfigError, which names its own setting) as it is, else the field (its

@@ -1,6 +1,7 @@
 """``maglev run``, ``list`` and ``report`` from the command line."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -276,6 +277,34 @@ def test_report_defaults_to_a_fresh_directory_under_runs(tmp_path, monkeypatch):
 
     monkeypatch.setattr(maglev.report, "build_report", failing)
     assert main(["report", "--quiet", "--out", "r"]) == 130 and not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(
+    "keywords, python_says, option, says",
+    [
+        ({"controllers": "lqr"}, "controllers='lqr': must be a list", None, None),
+        ({"controllers": ["lqr", "no-such-law"]}, "no-such-law", ["--controller", "no-such-law"], "no-such-law"),
+        ({"quick_mode": "yes"}, "quick='yes'", None, None),
+    ],
+)
+def test_report_checks_its_arguments_once_before_it_claims_a_directory(
+    keywords, python_says, option, says, tmp_path, monkeypatch, capsys
+):
+    """``write_report``'s arguments are a ReportRequest: a bad one is a ConfigError naming it in
+    Python, one line (exit 2) on the command line, and no directory is made."""
+    import maglev.report
+    from maglev.cli import main
+    from maglev.sim.errors import ConfigError
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(maglev.report, "build_report", lambda *a, **k: pytest.fail("the report ran"))
+    with pytest.raises(ConfigError, match=re.escape(python_says)):
+        maglev.report.write_report(tmp_path / "r", **keywords)
+    if option is not None:
+        assert main(["report", "--quiet", "--out", "r2", *option]) == 2
+        err = capsys.readouterr().err
+        assert says in err and err.count("\n") == 1
+    assert not (tmp_path / "r").exists() and not (tmp_path / "r2").exists() and not (tmp_path / "runs").exists()
 
 
 def test_the_same_command_twice_keeps_both_runs(tmp_path):

@@ -7,6 +7,9 @@ import argparse
 
 HELP = "run every scenario; write the figures and results.md"
 
+#: the request's fields (``maglev.request.ReportRequest``) whose option is not --field-name
+OPTIONS = {"controllers": "--controller"}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="output directory (default: a fresh runs/report/<time>/)")

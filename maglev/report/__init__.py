@@ -23,8 +23,8 @@ from maglev.figures import analysis_figures, cps_figure, scenario_figure
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_text_atomic
 from maglev.report import claims as judge
 from maglev.report import measure, render
+from maglev.request import ReportRequest
 from maglev.sim.analysis import identifications
-from maglev.sim.registry import resolve
 from maglev.sweep.figure import map_figure
 
 if TYPE_CHECKING:
@@ -52,12 +52,14 @@ def write_report(
 ) -> Path:
     """``maglev report``: :func:`build_report` into ``out`` (default: a fresh
     ``runs/report/<UTC time>/``), all or nothing (``maglev.outputs.OutputDir``); a non-empty
-    ``out`` only with ``force``.  Returns the final ``results.md``."""
-    for name in dict.fromkeys(controllers):
-        resolve(name)  # a bad name stops here, before a directory is claimed
-    output = OutputDir.claim("report", out, force=force)
+    ``out`` only with ``force``.  The arguments are checked once, as a ``ReportRequest``
+    (``maglev.request``), before a directory is claimed.  Returns the final ``results.md``."""
+    request = ReportRequest.of(out_dir=out, force=force, quick=quick_mode, progress=progress, controllers=controllers)
+    output = OutputDir.claim("report", request.out_dir, force=request.force)
     with output as staging:
-        written = build_report(staging, quick_mode=quick_mode, progress=progress, controllers=controllers)
+        written = build_report(
+            staging, quick_mode=request.quick, progress=request.progress, controllers=request.controllers
+        )
     return output.path / written.relative_to(staging)
 
 
@@ -65,10 +67,9 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
     """Run everything, write figures, results.json and results.md into ``out_dir``.
 
     ``controllers``: names (or ``module:attr``) added beyond the paper's EIMC and PIV, besides
-    the built-in ``lqr``."""
+    the built-in ``lqr`` (checked by ``write_report``'s request; here a bad one fails where it
+    is first designed)."""
     requested = tuple(dict.fromkeys(controllers))
-    for name in requested:
-        resolve(name)  # a bad name stops here, before anything runs
     extra = tuple(dict.fromkeys(measure.BEYOND + requested))
     data: ReportData = {"quick": quick_mode, "requested": requested, "controllers": measure.PAPER + extra}
     samples = measure.QUICK_IDENTIFICATION_SAMPLES if quick_mode else None
