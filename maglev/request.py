@@ -98,6 +98,12 @@ class _Names(dict[str, str]):
         return named
 
 
+def literal(text: str) -> str:
+    """``text`` (a user's words, another error's message) as it reads inside a FieldError's
+    ``detail``: its braces doubled, so that naming the fields leaves it as it was."""
+    return text.replace("{", "{{").replace("}", "}}")
+
+
 def _no_bool(value: Any) -> Any:
     if isinstance(value, bool):
         raise ValueError("a whole number, not true/false")
@@ -122,6 +128,8 @@ ListenPort = Annotated[int, BeforeValidator(_no_bool), Field(ge=0, le=65535)]
 Port = Annotated[int, BeforeValidator(_no_bool), Field(ge=1, le=65535)]
 #: a finite number > 0 (true/false refused, text such as "2.5" taken)
 PositiveNumber = Annotated[float, BeforeValidator(_not_bool), Field(gt=0, allow_inf_nan=False)]
+#: a finite number given as one (an int or a numpy float taken; true/false and text refused)
+StrictNumber = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 
 
 class Request(BaseModel):
@@ -308,7 +316,7 @@ def field_error(errors: ValidationError) -> ConfigError:
     if first["type"] == "extra_forbidden":
         return FieldError(field, "no such option")
     inner = "".join(f"[{k!r}]" for k in where[1:])
-    return FieldError(field, f"{inner + ': ' if inner else ''}{_reason(first)}", first.get("input", _UNSET))
+    return FieldError(field, literal(f"{inner + ': ' if inner else ''}{_reason(first)}"), first.get("input", _UNSET))
 
 
 def _reason(error: Any) -> str:

@@ -725,6 +725,7 @@ def test_every_refusal_is_one_line_and_exit_2(case, columns, tmp_path, capsys):
         ({"fit": "km", "fixed": {"inductance_H": 1e-30}}, "fixed['inductance_H']=1e-30: must be within"),
         ({"fixed": {"km": 7e-5}}, "fixed['km']: km is also in fit;"),
         ({"rate_hz": "fast"}, "rate_hz='fast': not a number of Hz"),
+        ({"fit": "km,{x}"}, "fit: unknown constant(s) {x};"),  # a user's braces stay theirs
     ],
 )
 def test_the_python_api_names_its_keywords_where_the_command_line_names_its_options(keywords, says, columns, tmp_path):

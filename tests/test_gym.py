@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -384,10 +385,17 @@ def test_switching_randomisation_on_leaves_the_episodes_other_draws_alone():
         ({"reward": "sparse"}, "reward"),
         ({"reward": {"kind": "dense"}}, "kind"),
         ({"reward": {"termination_cost": -1.0}}, "termination_cost"),
+        ({"reward": {1: 2.0}}, "reward"),
+        # a delay the observation's slots cannot hold, settled or given
+        ({"command_delay_ms": 60.0, "randomization": {"max_added_delay_ms": 60.0}}, "observation.max_delay_ms"),
+        # a user's braces stay the user's (the error's field names are formatted into it)
+        ({"plant": {"force_exponent": "{"}}, "force_exponent = '{'"),
+        ({"observation": {"frames": "{x}"}}, "observation.frames='{x}'"),
     ],
 )
 def test_a_bad_option_is_refused_naming_it(fields, named):
-    with pytest.raises(ValueError, match=named):
+    """A ValueError (a FieldError) naming the field, as Python names it, whatever text it holds."""
+    with pytest.raises(ValueError, match=re.escape(named)):
         EnvOptions(**fields)
 
 
@@ -663,8 +671,12 @@ def test_one_observation_space_at_every_rate_delay_and_randomisation():
     assert all(space == spaces[0] for space in spaces) and spaces[0].dtype == np.float32
     assert _env().action_space.dtype == np.float32
     longer = {"command_delay_ms": 3.0, "randomization": {"max_added_delay_ms": 2.0}}  # up to 5 ms
-    with pytest.raises(ValueError, match="max_delay_ms"):  # beyond a declared τ_max: refused, not truncated
+    with pytest.raises(ValueError) as refused:  # beyond a declared τ_max: refused, not truncated
         EnvOptions(**longer, observation={"max_delay_ms": 4.0})
+    assert str(refused.value) == (
+        "observation.max_delay_ms=4.0: the command delay here reaches 5 ms (command_delay_ms plus "
+        "randomization.max_added_delay_ms): give 5 ms or more"
+    )
     assert _env(**longer).observation_space.shape == (spaces[0].shape[0] + 1,)  # undeclared: its own 5 ms
 
 

@@ -41,7 +41,7 @@ from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, predict_held_out, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, MAX_GROWTH, TwinBatch, make_windows, near_magnet_gap_m
-from maglev.request import FieldError
+from maglev.request import FieldError, literal
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sim.runner import finite_or_none
@@ -249,7 +249,8 @@ def _check_fit(
     names = tuple(DEFAULT_FIT if fit is None else fit)
     unknown = [n for n in names if n not in FITTABLE]
     if unknown:
-        raise FieldError("fit", f"unknown constant(s) {', '.join(map(str, unknown))}; allowed: {', '.join(FITTABLE)}")
+        unknown_text = literal(", ".join(map(str, unknown)))
+        raise FieldError("fit", f"unknown constant(s) {unknown_text}; allowed: {', '.join(FITTABLE)}")
     if explicit and not names:
         raise FieldError("fit", f"no constant named; allowed: {', '.join(FITTABLE)}")
     if len(set(names)) != len(names):
@@ -267,7 +268,9 @@ def _check_fit(
         if name not in nominal:
             raise FieldError("fixed", f"cannot be held; allowed: {', '.join(nominal)}", key=name)
         if name in names:
-            raise FieldError("fixed", f"{name} is also in {{fit}}; a constant is either fitted or held", key=name)
+            raise FieldError(
+                "fixed", f"{literal(name)} is also in {{fit}}; a constant is either fitted or held", key=name
+            )
         unit = QUANTITIES[name][0]
         if isinstance(value, str):
             try:

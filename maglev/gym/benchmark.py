@@ -42,6 +42,7 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+from pydantic import BaseModel
 
 from maglev.gym.evaluate import HELD_BAND_MM, Episode, Policy, rollout
 from maglev.sim.errors import ConfigError
@@ -115,6 +116,12 @@ class BenchmarkResult:
         }
 
 
+def _as_json(value: Any) -> Any:
+    """An interface's settings object (an ``Observation``, a ``Reward``) as the table of its
+    fields, which ``make_env`` takes back; anything else as its text."""
+    return value.model_dump() if isinstance(value, BaseModel) else str(value)
+
+
 def variant_fields(variant: str, **interface: Any) -> dict[str, Any]:
     """The options of ``variant``'s environment, with the policy's ``interface`` fields."""
     if variant not in VARIANTS:
@@ -154,7 +161,7 @@ def benchmark(
     env = make_env(variant, **interface)
     make_policy, name = _policy(policy, env)
     runs = [rollout(env, make_policy(seed), seed=seed) for seed in seeds]
-    baselines = _baselines(variant, json.dumps(interface, sort_keys=True, default=str), seeds)
+    baselines = _baselines(variant, json.dumps(interface, sort_keys=True, default=_as_json), seeds)
     mean = float(np.mean([e.return_per_step for e in runs]))
     return BenchmarkResult(
         policy=label or name,

@@ -496,7 +496,7 @@ def checked_start(options: EnvOptions, overrides: dict[str, Any] | None) -> Epis
             initial_offset_mm=0.0 if "initial_gap_mm" in values else options.initial_offset_mm,
         )
     except ValueError as error:
-        raise ValueError(f"reset(options=…): {str(error).replace('EnvOptions.', '')}") from None
+        raise ValueError(f"reset(options=…): {error}") from None
     episode = EpisodeStart()
     if "setpoint_mm" in values:
         episode["setpoint_mm"] = checked.setpoint_mm[0]

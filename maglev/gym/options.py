@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
 from collections.abc import Mapping
 from typing import Annotated, Any, Literal, Self, get_args
 
@@ -20,7 +21,7 @@ from pydantic import Field, InstanceOf, Strict, field_validator, model_validator
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.observation import Observation
 from maglev.gym.reward import REWARD_KINDS, Reward
-from maglev.request import FieldError, Request
+from maglev.request import FieldError, Request, StrictNumber, literal
 from maglev.sim.fields import MAX_DELAY_MS, delay_samples, nominal_params, physics_step_s, whole_samples
 from maglev.sim.status import DROP_MARGIN_M
 from maglev.twin.model import OVERRIDABLE
@@ -72,7 +73,7 @@ def highest_gap_mm() -> float:
 
 
 #: a finite number (an int taken, true/false and text refused)
-Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+Number = StrictNumber
 #: a fraction in [0, 1)
 Fraction = Annotated[Number, Field(ge=0, lt=1)]
 #: a delay [ms] in [0, MAX_DELAY_MS]
@@ -81,14 +82,14 @@ DelayMS = Annotated[Number, Field(ge=0, le=MAX_DELAY_MS)]
 
 def _pair(field: str, value: Any) -> tuple[float, float]:
     """A (low, high) pair of finite numbers, or one number for both; a FieldError of ``field``."""
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
         value = (value, value)
     try:
         low, high = value
     except (TypeError, ValueError):
         raise FieldError(field, "must be a number or a (low, high) pair", value) from None
     for end in (low, high):
-        if isinstance(end, bool) or not isinstance(end, (int, float)) or not math.isfinite(end):
+        if isinstance(end, bool) or not isinstance(end, numbers.Real) or not math.isfinite(end):
             raise FieldError(field, "must be a number or a (low, high) pair of finite numbers", value)
     return float(low), float(high)
 
@@ -293,14 +294,14 @@ class EnvOptions(Request):
         observation = self.observation
         tau_ms = self.max_delay_samples * self.dt * 1e3
         if observation.delay_slots and observation.max_delay_ms is None:  # τ_max settled: 4 ms or the longest delay
-            settled = observation.model_copy(update={"max_delay_ms": max(observation.delay_ms, round(tau_ms, 9))})
-            object.__setattr__(self, "observation", settled)  # the one field a check completes
+            settled = {**observation.model_dump(), "max_delay_ms": max(observation.delay_ms, round(tau_ms, 9))}
+            object.__setattr__(self, "observation", _nested("observation", settled, Observation))  # checked
         elif observation.delay_slots and tau_ms > observation.delay_ms + 1e-9:
             raise FieldError(
-                "observation",
-                f"max_delay_ms = {observation.delay_ms:g}: the command delay here reaches {tau_ms:g} ms "
-                "({command_delay_ms} plus randomization.max_added_delay_ms): give "
-                f"{{'max_delay_ms': {tau_ms:g}}} or more",
+                "observation.max_delay_ms",
+                f"the command delay here reaches {tau_ms:g} ms ({{command_delay_ms}} plus "
+                f"randomization.max_added_delay_ms): give {tau_ms:g} ms or more",
+                observation.delay_ms,
             )
         return self
 
@@ -378,7 +379,7 @@ def _ladder_terms(plant: Any) -> dict[str, float]:
     try:
         config = RunConfig().with_overrides(dict(plant))
     except ValueError as error:  # the run settings' own words: "force_exponent = 5.0: must be …"
-        raise FieldError("plant", str(error)) from None
+        raise FieldError("plant", literal(str(error))) from None
     return {name: float(config.get(name)) for name in plant}
 
 
@@ -389,6 +390,8 @@ def _nested(name: str, value: Any, kind: type[Request]) -> Any:
         return value
     if not isinstance(value, Mapping):
         raise FieldError(name, f"must be a {kind.__name__} or a table of its fields", value)
+    if not all(isinstance(key, str) for key in value):
+        raise FieldError(name, f"must be a table of a {kind.__name__}'s fields, by name", value)
     try:
         return kind(**value)
     except FieldError as error:

@@ -34,19 +34,18 @@ at 9 mm costs 0.1·(1.286 A/3 A)² = 0.018 a step; it has no gradient beyond e_s
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import Field, Strict
+from pydantic import Field
 
-from maglev.request import Request
+from maglev.request import Request, StrictNumber
 
-REWARD_KINDS = ("shaped", "legacy")
+RewardKind = Literal["shaped", "legacy"]
+REWARD_KINDS: tuple[RewardKind, ...] = get_args(RewardKind)
 
 
-#: a finite number (an int taken, true/false and text refused)
-_Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 #: a weight in [0, 1]
-_Weight = Annotated[_Number, Field(ge=0, le=1)]
+_Weight = Annotated[StrictNumber, Field(ge=0, le=1)]
 
 
 class Reward(Request):
@@ -63,13 +62,13 @@ class Reward(Request):
     termination_cost : C, the loss on the step the ball is lost (shaped; legacy: 0).
     """
 
-    kind: Literal["shaped", "legacy"] = "shaped"
-    error_scale_mm: Annotated[_Number, Field(gt=0)] = 1.0
+    kind: RewardKind = "shaped"
+    error_scale_mm: Annotated[StrictNumber, Field(gt=0)] = 1.0
     effort_weight: _Weight = 0.05
     tracking_weight: _Weight = 0.8
-    smoothing_mm: Annotated[_Number, Field(gt=0)] = 0.01
+    smoothing_mm: Annotated[StrictNumber, Field(gt=0)] = 0.01
     rate_weight: _Weight = 0.1
-    termination_cost: Annotated[_Number, Field(ge=0)] = 100.0
+    termination_cost: Annotated[StrictNumber, Field(ge=0)] = 100.0
 
     @classmethod
     def legacy(cls, **fields: Any) -> Reward:
