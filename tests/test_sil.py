@@ -727,9 +727,18 @@ def test_real_time_piv_through_maglev_client_meets_the_issue_bounds(tmp_path, pr
 
 # ---- how a session ends ----------------------------------------------------------------------------
 def test_no_controller_is_a_status_after_the_timeout_not_a_hang(tmp_path):
+    """… and the output is the one policy's (an OutputDir, file by file): the place checked when
+    the server is built, the directory made only when it serves (a signal meanwhile leaves
+    nothing), its marker gone at the end; an all-or-nothing OutputDir is refused."""
+    from maglev.outputs import OutputDir
+
+    with pytest.raises(ValueError, match="per-file"):
+        SilServer("servo", PIV, ServeOptions(port=0), out=OutputDir.claim("serve", tmp_path / "x"))
     start = time.monotonic()
     with SilServer("servo", PIV, ServeOptions(port=0, timeout_s=0.3), out=tmp_path / "none") as server:
+        assert not (tmp_path / "none").exists()
         served = server.run()
+    assert sorted(p.name for p in (tmp_path / "none").iterdir()) == ["metrics.json", "trace.csv"]
     assert 0.3 <= time.monotonic() - start < 5.0
     assert served.result.outcome.status is RunStatus.NO_CONTROLLER and len(served.result.trace) == 0
     metrics = json.loads((tmp_path / "none" / "metrics.json").read_text())

@@ -3,9 +3,10 @@
     check the socket's options; bind it          (a client may announce itself from now on: its
                                                   datagrams wait in the socket, none is refused)
     import the physics; read and check the run's settings (``--config``, ``--set``);
-    claim the output                             (``OutputDir``, file by file: a served run's
+    check the output's place                     (``OutputDir``, file by file: a served run's
                                                   files must survive a kill)
-    build the run; serve it (``server.SilServer``); print the metrics and the link's statistics
+    build the run; serve it (``server.SilServer``: the directory made as serving starts); print
+    the metrics and the link's statistics
 
 Only the socket's modules are imported before it is bound (the run's settings are read by a
 function called after the bind), so a client started with the twin (or before it) is never told
@@ -61,7 +62,8 @@ def serve_command(
 
         settings = overrides()  # a bad --config or --set: refused before an output is claimed
         output = OutputDir.claim("serve", out, scenario=registry.get(scenario).name, force=force, per_file=True)
-        stack.enter_context(output)  # claimed (the directory made) before the run is built
+        # the place checked now; the directory made when the run is served (SilServer.run), so a
+        # signal while the run is built leaves nothing
         server = stack.enter_context(SilServer(scenario, settings, options, output, endpoint=endpoint))
         if server.other_variants:
             print(

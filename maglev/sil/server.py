@@ -22,7 +22,6 @@ records what the client announced (``remote_controller``).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import time
 from collections.abc import Callable, Mapping
@@ -94,14 +93,14 @@ class SilServer:
             self.budget_s = options.reply_budget_s(config.dt)
             limit_s = options.timeout_s + LIMIT_BEYOND_TIMEOUT_S
             self.prepared = prepare(config.with_overrides({"controller_time_limit_s": limit_s}))
-            # the one output policy (``maglev.outputs.OutputDir``), file by file: a served run's files
-            # must survive a kill; claimed here unless the caller has claimed it (``maglev serve``)
-            self._owned = not isinstance(out, OutputDir)
-            self.output = (
-                OutputDir.claim("serve", out, scenario=self.scenario.name, force=force, per_file=True)
-                if not isinstance(out, OutputDir)
-                else out
-            )
+            # the one output policy (``maglev.outputs.OutputDir``), file by file (a served run's files
+            # must survive a kill): the place checked now, the directory made when serving starts
+            if isinstance(out, OutputDir):
+                if not out.per_file:
+                    raise ValueError("SilServer: the OutputDir must be a per-file one (per_file=True)")
+                self.output = out
+            else:
+                self.output = OutputDir.claim("serve", out, scenario=self.scenario.name, force=force, per_file=True)
             self.out_dir = self.output.path
         except BaseException:
             self.endpoint.close()
@@ -124,7 +123,7 @@ class SilServer:
     def run(self, log: Callable[[str], None] | None = None) -> Served:
         """Wait for a controller, run the scenario with it, write the outputs.  A signal ends the
         run, never the writing: SIGINT and SIGTERM are caught until the outputs are complete."""
-        with StopRequest() as stop, self.output if self._owned else contextlib.nullcontext():
+        with StopRequest() as stop, self.output:
             result, remote, clock, cpu = self._run(stop, log)
             stopped_by, exit_code = stop.signal, stop.exit_code
             period_s = self.prepared.plant.control_period_s
