@@ -22,6 +22,7 @@ validator raising :class:`FieldError`), its text parsed in the command module, i
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -130,6 +131,17 @@ Port = Annotated[int, BeforeValidator(_no_bool), Field(ge=1, le=65535)]
 PositiveNumber = Annotated[float, BeforeValidator(_not_bool), Field(gt=0, allow_inf_nan=False)]
 #: a finite number given as one (an int or a numpy float taken; true/false and text refused)
 StrictNumber = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+
+
+def _integral(value: Any) -> Any:
+    """A numpy integer as the int it is (anything else as given: the strict check decides)."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        return int(value)
+    return value
+
+
+#: a whole number given as one (an int or a numpy integer; true/false, floats and text refused)
+WholeNumber = Annotated[int, BeforeValidator(_integral), Strict()]
 
 
 class Request(BaseModel):

@@ -399,6 +399,25 @@ def test_a_bad_option_is_refused_naming_it(fields, named):
         EnvOptions(**fields)
 
 
+def test_numpy_numbers_are_the_numbers_they_hold():
+    """A hyper-parameter search hands numpy scalars: each is taken as the number it is (an
+    integer as an int), while true/false and a float where a whole number belongs stay refused."""
+    options = EnvOptions(
+        observation={"frames": np.int64(8), "preview_samples": np.int32(2)},
+        setpoint_mm=(np.float32(8.0), np.int64(10)),
+        noise_std_mm=np.float64(0.002),
+        render_width_px=np.int16(320),
+    )
+    assert options.observation.frames == 8 and type(options.observation.frames) is int
+    assert options.setpoint_mm == (8.0, 10.0) and options.render_width_px == 320
+    assert options == EnvOptions(
+        observation={"frames": 8, "preview_samples": 2}, setpoint_mm=(8, 10), noise_std_mm=0.002, render_width_px=320
+    )
+    for refused in ({"observation": {"frames": np.float64(8.0)}}, {"render_width_px": np.bool_(True)}):
+        with pytest.raises(ValueError, match="whole number"):
+            EnvOptions(**refused)
+
+
 @pytest.mark.parametrize(
     "options, named",
     [

@@ -21,7 +21,7 @@ from pydantic import Field, InstanceOf, Strict, field_validator, model_validator
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.observation import Observation
 from maglev.gym.reward import REWARD_KINDS, Reward
-from maglev.request import FieldError, Request, StrictNumber, literal
+from maglev.request import FieldError, Request, StrictNumber, WholeNumber, literal
 from maglev.sim.fields import MAX_DELAY_MS, delay_samples, nominal_params, physics_step_s, whole_samples
 from maglev.sim.status import DROP_MARGIN_M
 from maglev.twin.model import OVERRIDABLE
@@ -212,8 +212,8 @@ class EnvOptions(Request):
     reward: InstanceOf[Reward] = Field(default_factory=Reward)
     randomization: InstanceOf[DomainRandomization] = Field(default_factory=DomainRandomization)
     plant: dict[str, float] = Field(default_factory=dict)
-    render_width_px: Annotated[int, Strict(), Field(ge=16, le=4096)] = 640
-    render_height_px: Annotated[int, Strict(), Field(ge=16, le=4096)] = 480
+    render_width_px: Annotated[WholeNumber, Field(ge=16, le=4096)] = 640
+    render_height_px: Annotated[WholeNumber, Field(ge=16, le=4096)] = 480
 
     def __hash__(self) -> int:  # ``plant`` is a table: the other fields hash the options
         return hash(tuple(v for k, v in self.__dict__.items() if k in type(self).model_fields and k != "plant"))
