@@ -115,6 +115,12 @@ class Calibration:
         """The fitted constants of the twin: ``fitted`` without the delay."""
         return tuple(name for name in self.fitted if name != "delay_ms")
 
+    def narrow_ci95(self, name: str) -> float | None:
+        """``name``'s interval with the terms the recording cannot identify off, where the
+        reported one is wider by their moves (``ladder.widened``); None where it is not."""
+        narrow = self.diagnostics.get("ci95_assuming_unidentified_off", {}).get(name)
+        return narrow if narrow is not None and name in self.ci95 and self.ci95[name] > 1.01 * narrow else None
+
     def constant_lines(self) -> list[str]:
         """One line per fitted value: value, unit, 95 % half-width, change from the model."""
         lines = []
@@ -124,8 +130,7 @@ class Calibration:
                 spread = f" (resolution {1e3 / self.rate_hz:g} ms)"
             else:
                 spread = f" ± {self.ci95[name]:.3g}" if name in self.ci95 else ""
-                narrow = self.diagnostics.get("ci95_assuming_unidentified_off", {}).get(name)
-                if narrow is not None and name in self.ci95 and self.ci95[name] > 1.01 * narrow:
+                if (narrow := self.narrow_ci95(name)) is not None:
                     spread += f" (± {narrow:.3g} with the unidentified terms off)"
             if name in LINEAR or name == "delay_ms":
                 change = f" ({value - nominal:+.4g} {unit} from the model's {nominal:.5g})"

@@ -138,8 +138,7 @@ def _interval_and_change(c: Calibration, key: str) -> tuple[str, str]:
         return f"{c.ci95[key]:.2g} {unit}", f"{value - nominal:+.4g} {unit}"
     ci = c.ci95[key]
     shown = f"{_format(ci, 3)} {QUANTITIES[key][0]} ({ci / value * 100:.3f} %)"
-    narrow = c.diagnostics.get("ci95_assuming_unidentified_off", {}).get(key)
-    if narrow is not None and ci > 1.01 * narrow:
+    if (narrow := c.narrow_ci95(key)) is not None:
         shown += f"; {narrow / value * 100:.3f} % with the unidentified terms off"
     return shown, f"{(value / nominal - 1) * 100:+.3f} %"
 

@@ -59,7 +59,7 @@ from typing import Annotated, Literal, Self, get_args
 import numpy as np
 from pydantic import Field, Strict, field_validator, model_validator
 
-from maglev.request import FieldError, Request, WholeNumber
+from maglev.request import FieldError, Request, StrictNumber, WholeNumber
 from maglev.sim.fields import MAX_DELAY_MS, physics_step_s, whole_samples
 from maglev.twin.plant import steps_per_period
 
@@ -102,7 +102,7 @@ class Observation(Request):
     pending_commands: Annotated[bool, Strict()] = True
     preview_samples: Annotated[WholeNumber, Field(ge=0, le=MAX_PREVIEW_SAMPLES)] = 0
     privileged: Annotated[bool, Strict()] = False
-    max_delay_ms: Annotated[float, Strict(), Field(ge=0, le=MAX_DELAY_MS)] | None = None
+    max_delay_ms: Annotated[StrictNumber, Field(ge=0, le=MAX_DELAY_MS)] | None = None
 
     @field_validator("max_delay_ms")
     @classmethod

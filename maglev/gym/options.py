@@ -14,7 +14,7 @@ import functools
 import math
 import numbers
 from collections.abc import Mapping
-from typing import Annotated, Any, Literal, Self, get_args
+from typing import Annotated, Any, Literal, Self
 
 from pydantic import Field, InstanceOf, Strict, field_validator, model_validator
 
@@ -28,15 +28,11 @@ from maglev.twin.model import OVERRIDABLE
 from maglev.twin.plant import steps_per_period
 from maglev.twin.quantities import fraction_field, select
 
-#: the choices, as types (a type checker reads them) and as the tuples the checks name
+#: the choices, as types (the fields' own: a type checker and the validation read them)
 Task = Literal["setpoint", "servo"]
 Action = Literal["current", "voltage"]
 ActionUnits = Literal["normalized", "physical"]
 InitialState = Literal["levitating", "post"]
-TASKS: tuple[Task, ...] = get_args(Task)
-ACTIONS: tuple[Action, ...] = get_args(Action)
-ACTION_UNITS: tuple[ActionUnits, ...] = get_args(ActionUnits)
-INITIAL_STATES: tuple[InitialState, ...] = get_args(InitialState)
 #: The longest episode [s] (``sim.config.MAX_DURATION_S``'s hour).
 MAX_EPISODE_S = 3600.0
 #: Eq. (37)'s pattern stays within its centre ± 1.5 mm (|sin a + 0.5·sin b| ≤ 1.5).

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import ipaddress
 import socket
-from typing import Annotated, Literal, Self
+from typing import Annotated, Literal, Self, get_args
 
 from pydantic import Field, Strict, model_validator
 
@@ -16,8 +16,8 @@ DEFAULT_PORT = 47100
 #: the reply budget in real time, as a fraction of the control period, when none is given: the
 #: twin's own part of a tick (physics, current loop, trace: about 25 µs) fits in the rest
 DEFAULT_DEADLINE_FRACTION = 0.9
-PACES = ("realtime", "none")
 Pace = Literal["realtime", "none"]
+PACES: tuple[Pace, ...] = get_args(Pace)
 #: how long a client waits for the twin by default [s]
 CLIENT_TIMEOUT_S = 60.0
 
