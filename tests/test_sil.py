@@ -41,8 +41,8 @@ from maglev.sil.protocol import (
     START_SEQ,
     START_V2,
     START_V2_BYTES,
-    Observation,
-    Verdict,
+    DatagramVerdict,
+    TickMessage,
     checksum,
     decode_observation,
     encode_announcement,
@@ -224,7 +224,7 @@ def test_datagrams_are_little_endian_fixed_size_and_exact():
     assert decode_observation(observation) == (3, 0.003, 9.0e-3, 9.0138e-3, 1.2345678901234567)  # float64: exact
     command = encode_command(2**40 + 1, -0.1)
     assert len(command) == COMMAND_BYTES == 16 and command == struct.pack("<Q", 2**40 + 1) + struct.pack("<d", -0.1)
-    assert judge_reply(command, 2**40 + 1) == (Verdict.ACCEPTED, -0.1)
+    assert judge_reply(command, 2**40 + 1) == (DatagramVerdict.ACCEPTED, -0.1)
     assert (START_SEQ, END_SEQ) == (2**64 - 2, 2**64 - 1)
     assert decode_observation(encode_observation(END_SEQ, 0, 0, 0, 0)).is_control
     assert not decode_observation(observation).is_control
@@ -233,18 +233,18 @@ def test_datagrams_are_little_endian_fixed_size_and_exact():
 
 
 ABUSE = {  # name: (datagram, verdict), judged while tick 5 waits
-    "garbage": (b"not a command", Verdict.MALFORMED),
-    "empty": (b"", Verdict.MALFORMED),
-    "short": (encode_command(5, 1.0)[:15], Verdict.MALFORMED),
-    "long": (encode_command(5, 1.0) + b"\x00", Verdict.MALFORMED),
-    "oversized": (bytes(1500), Verdict.MALFORMED),
-    "observation echoed": (encode_observation(5, 0, 0, 0, 0), Verdict.MALFORMED),
-    "stale seq": (encode_command(4, 1.0), Verdict.LATE),
-    "announcement": (encode_announcement("again"), Verdict.ANNOUNCEMENT),
-    "future seq": (encode_command(6, 1.0), Verdict.WRONG_SEQ),
-    "NaN": (encode_command(5, math.nan), Verdict.NON_FINITE),
-    "+inf": (encode_command(5, math.inf), Verdict.NON_FINITE),
-    "-inf": (encode_command(5, -math.inf), Verdict.NON_FINITE),
+    "garbage": (b"not a command", DatagramVerdict.MALFORMED),
+    "empty": (b"", DatagramVerdict.MALFORMED),
+    "short": (encode_command(5, 1.0)[:15], DatagramVerdict.MALFORMED),
+    "long": (encode_command(5, 1.0) + b"\x00", DatagramVerdict.MALFORMED),
+    "oversized": (bytes(1500), DatagramVerdict.MALFORMED),
+    "observation echoed": (encode_observation(5, 0, 0, 0, 0), DatagramVerdict.MALFORMED),
+    "stale seq": (encode_command(4, 1.0), DatagramVerdict.LATE),
+    "announcement": (encode_announcement("again"), DatagramVerdict.ANNOUNCEMENT),
+    "future seq": (encode_command(6, 1.0), DatagramVerdict.WRONG_SEQ),
+    "NaN": (encode_command(5, math.nan), DatagramVerdict.NON_FINITE),
+    "+inf": (encode_command(5, math.inf), DatagramVerdict.NON_FINITE),
+    "-inf": (encode_command(5, -math.inf), DatagramVerdict.NON_FINITE),
 }
 
 
@@ -256,12 +256,12 @@ def test_each_bad_reply_gets_its_verdict(name):
 
 def test_a_reply_to_an_answered_tick_is_a_duplicate_and_to_an_unanswered_one_late():
     answered = bytes([1, 1, 0, 1, 1])
-    assert judge_reply(encode_command(3, 1.0), 5, answered)[0] is Verdict.DUPLICATE
-    assert judge_reply(encode_command(2, 1.0), 5, answered)[0] is Verdict.LATE
+    assert judge_reply(encode_command(3, 1.0), 5, answered)[0] is DatagramVerdict.DUPLICATE
+    assert judge_reply(encode_command(2, 1.0), 5, answered)[0] is DatagramVerdict.LATE
 
 
 def test_start_carries_the_period_and_version_to_a_protocol_2_client_only():
-    start = Observation(START_SEQ, 0.0, 9e-3, 14e-3, 0.0)
+    start = TickMessage(START_SEQ, 0.0, 9e-3, 14e-3, 0.0)
     old = encode_start(start, 1, 1e-3, 9e-4, realtime=True)
     assert old == encode_observation(*start) and len(old) == OBSERVATION_BYTES  # protocol 1: unchanged
     new = encode_start(start, 2, 2e-3, 9e-4, realtime=False)
@@ -283,8 +283,8 @@ def test_the_checksum_is_crc_32_and_any_corrupted_byte_is_caught():
     assert checksum(b"123456789") == 0xCBF43926
     reply = encode_command(5, 1.25, version=3)
     assert len(reply) == 20 and reply[:16] == encode_command(5, 1.25) and unseal(reply) == reply[:16]
-    assert judge_reply(reply, 5, version=3) == (Verdict.ACCEPTED, 1.25)
-    assert judge_reply(encode_command(5, 1.25), 5, version=3)[0] is Verdict.MALFORMED  # a protocol-2 reply
+    assert judge_reply(reply, 5, version=3) == (DatagramVerdict.ACCEPTED, 1.25)
+    assert judge_reply(encode_command(5, 1.25), 5, version=3)[0] is DatagramVerdict.MALFORMED  # a protocol-2 reply
     observation = encode_observation(7, 0.007, 9e-3, 9.1e-3, 1.1, version=3)
     announcement = encode_announcement("PIV")
     rng = np.random.default_rng(35)
@@ -292,14 +292,14 @@ def test_the_checksum_is_crc_32_and_any_corrupted_byte_is_caught():
         for flip in rng.integers(1, 256, 8):
             corrupted = bytearray(reply)
             corrupted[position] ^= int(flip)
-            assert judge_reply(bytes(corrupted), 5, version=3)[0] is Verdict.CORRUPT
+            assert judge_reply(bytes(corrupted), 5, version=3)[0] is DatagramVerdict.CORRUPT
     for datagram in (observation, announcement):
         for position in range(len(datagram)):
             corrupted = bytearray(datagram)
             corrupted[position] ^= int(rng.integers(1, 256))
             assert unseal(bytes(corrupted)) is None
     assert parse_announcement(announcement[:-1] + bytes([announcement[-1] ^ 1])) is None  # counted corrupt
-    assert judge_reply(announcement[:-1] + bytes([announcement[-1] ^ 1]), 5, version=3)[0] is Verdict.CORRUPT
+    assert judge_reply(announcement[:-1] + bytes([announcement[-1] ^ 1]), 5, version=3)[0] is DatagramVerdict.CORRUPT
 
 
 # ---- the datagram abuse table, through the twin's socket ----------------------------------------
@@ -342,8 +342,10 @@ def test_a_bad_or_missing_reply_is_counted_and_the_last_command_held(wire, name)
         assert not math.isfinite(command) and remote.ended == "non_finite"
     else:
         assert command == (2.0 if answered else 1.5) and remote.ended is None
-    verdict = Verdict.DUPLICATE if name == "stale seq" else None  # tick 4 was answered: a repeat
-    expected = {} if name == "silence" else {Verdict.FOREIGN if name == "foreign" else verdict or ABUSE[name][1]: 1}
+    verdict = DatagramVerdict.DUPLICATE if name == "stale seq" else None  # tick 4 was answered: a repeat
+    expected = (
+        {} if name == "silence" else {DatagramVerdict.FOREIGN if name == "foreign" else verdict or ABUSE[name][1]: 1}
+    )
     assert dict(endpoint.counts) == expected
     assert remote.deadline_misses == remote.held == (1 if name == "silence" else 0)
     if name == "foreign":
@@ -1275,7 +1277,7 @@ def test_a_corrupt_announcement_is_not_taken_and_one_made_to_look_older_is_put_r
         client.connect(endpoint.address)
         client.settimeout(5.0)
         client.send(good[:-1] + bytes([good[-1] ^ 0x10]))
-        assert endpoint.await_controller(0.2) is None and endpoint.counts[Verdict.CORRUPT] == 1
+        assert endpoint.await_controller(0.2) is None and endpoint.counts[DatagramVerdict.CORRUPT] == 1
         client.send(good[:3] + b"X" + good[4:])
         assert endpoint.await_controller(2.0) == client.getsockname() and endpoint.peer_version == 1
         remote = RemoteController(endpoint, plant, 0.009, budget_s=0.05, timeout_s=5.0)
@@ -1312,7 +1314,7 @@ def test_the_kernel_drop_counter_counts_exactly_what_a_flood_lost():
         assert endpoint.await_controller(1.0) == flood.getsockname()
         counted = None
         while True:  # until the kernel has handled every datagram (a loaded machine defers some)
-            now = (1 + endpoint.counts[Verdict.ANNOUNCEMENT], endpoint.kernel_drops())  # the first announced
+            now = (1 + endpoint.counts[DatagramVerdict.ANNOUNCEMENT], endpoint.kernel_drops())  # the first announced
             if now == counted:
                 break
             counted = now

@@ -44,8 +44,8 @@ from maglev.sil.protocol import (
     END_SEQ,
     PROTOCOL_VERSION,
     REFUSED_SEQ,
-    Observation,
-    Verdict,
+    DatagramVerdict,
+    TickMessage,
     encode_control,
     encode_start,
     judge_reply,
@@ -74,7 +74,7 @@ Address = tuple[str, int]
 class TwinEndpoint:
     """The twin's UDP socket, bound to ``host:port`` (module docstring).
 
-    ``counts`` holds how many datagrams got each :class:`Verdict` other than ACCEPTED;
+    ``counts`` holds how many datagrams got each :class:`DatagramVerdict` other than ACCEPTED;
     ``late_replies`` the (seq, arrival [ns, monotonic]) of each LATE one; ``start`` what START
     says (set by whoever sends it: ``set_start``), with which an announcement of the controller
     is answered.  ``receive_buffer_bytes`` sets ``SO_RCVBUF`` (None: the system's).
@@ -104,8 +104,8 @@ class TwinEndpoint:
         self.peer: Address | None = None
         self.peer_version = 1
         self.peer_description: str | None = None
-        self._start: tuple[Observation, float, float, bool] | None = None
-        self.counts: Counter[Verdict] = Counter()
+        self._start: tuple[TickMessage, float, float, bool] | None = None
+        self.counts: Counter[DatagramVerdict] = Counter()
         self.late_replies: list[tuple[int, int]] = []
         self.on_foreign: Callable[[Address], None] | None = None
         self.foreign_senders: list[str] = []
@@ -143,7 +143,7 @@ class TwinEndpoint:
             return self._ancillary_drops, "SO_RXQ_OVFL"
         return None, None
 
-    def set_start(self, start: Observation, period_s: float, reply_budget_s: float, realtime: bool) -> None:
+    def set_start(self, start: TickMessage, period_s: float, reply_budget_s: float, realtime: bool) -> None:
         """What START says: the fields of the reset, the period, the reply budget, the pace."""
         self._start = (start, period_s, reply_budget_s, realtime)
 
@@ -197,7 +197,7 @@ class TwinEndpoint:
     def _refuse(self, sender: Address, datagram: memoryview) -> None:
         """Count a foreign datagram; REFUSED to its sender (at most once a second, in the protocol
         it announced); report it once."""
-        self.counts[Verdict.FOREIGN] += 1
+        self.counts[DatagramVerdict.FOREIGN] += 1
         now = time.monotonic_ns()
         last = self._refused_ns.get(sender)
         if last is None:
@@ -226,7 +226,7 @@ class TwinEndpoint:
                 continue
             announced = parse_announcement(self._view[: got[0]])
             if announced is None:
-                self.counts[Verdict.CORRUPT] += 1
+                self.counts[DatagramVerdict.CORRUPT] += 1
                 continue
             self.peer = got[1]
             self.peer_version, self.peer_description = announced
@@ -235,7 +235,7 @@ class TwinEndpoint:
                 self._refuse(got[1], self._view[: got[0]])
                 continue
             announced = parse_announcement(self._view[: got[0]])
-            self.counts[Verdict.CORRUPT if announced is None else Verdict.ANNOUNCEMENT] += 1
+            self.counts[DatagramVerdict.CORRUPT if announced is None else DatagramVerdict.ANNOUNCEMENT] += 1
             self._raise_protocol(announced)
         return self.peer
 
@@ -247,7 +247,7 @@ class TwinEndpoint:
 
     def await_reply(
         self, seq: int, deadline_ns: int, answered, in_time_ns: int | None = None, stop=None
-    ) -> tuple[Verdict | None, float, int]:
+    ) -> tuple[DatagramVerdict | None, float, int]:
         """Tick ``seq``'s reply, waiting until ``deadline_ns`` (monotonic): (ACCEPTED, command
         [A], arrival [ns]), or (NON_FINITE, the command, arrival) for a non-finite one; (None,
         NaN, 0) if none came, or on a stop request.  A reply that arrives after ``in_time_ns``
@@ -274,20 +274,20 @@ class TwinEndpoint:
                 self._refuse(sender, datagram)
                 continue
             verdict, command = judge_reply(datagram, seq, answered, self.peer_version)
-            if verdict is Verdict.MALFORMED and first_reply and self.peer_version == 1:
-                verdict = Verdict.ANNOUNCEMENT  # protocol 1: before any reply, whatever it sends announces it
-            if verdict in (Verdict.ACCEPTED, Verdict.NON_FINITE) and arrival_ns > in_time_ns:
-                verdict = Verdict.LATE  # tick seq's reply, but after its deadline
-            if verdict is Verdict.ACCEPTED:
+            if verdict is DatagramVerdict.MALFORMED and first_reply and self.peer_version == 1:
+                verdict = DatagramVerdict.ANNOUNCEMENT  # protocol 1: before any reply, whatever it sends announces it
+            if verdict in (DatagramVerdict.ACCEPTED, DatagramVerdict.NON_FINITE) and arrival_ns > in_time_ns:
+                verdict = DatagramVerdict.LATE  # tick seq's reply, but after its deadline
+            if verdict is DatagramVerdict.ACCEPTED:
                 return verdict, command, arrival_ns
             self.counts[verdict] += 1
-            if verdict is Verdict.LATE:
+            if verdict is DatagramVerdict.LATE:
                 self.late_replies.append((_SEQ.unpack_from(datagram)[0], arrival_ns))
-            elif verdict is Verdict.ANNOUNCEMENT and self._start is not None:
+            elif verdict is DatagramVerdict.ANNOUNCEMENT and self._start is not None:
                 if first_reply:
                     self._raise_protocol(parse_announcement(datagram))
                 self.send(self.start_datagram())
-            elif verdict is Verdict.NON_FINITE:
+            elif verdict is DatagramVerdict.NON_FINITE:
                 return verdict, command, arrival_ns
 
     # ---- sending -----------------------------------------------------------------------------

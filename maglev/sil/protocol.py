@@ -65,7 +65,7 @@ REFUSED_SEQ = 2**64 - 3
 FIRST_CONTROL_SEQ = 2**64 - 2**16
 
 
-class Observation(NamedTuple):
+class TickMessage(NamedTuple):
     """One tick as the twin sends it (SI units)."""
 
     seq: int
@@ -87,7 +87,7 @@ class Announcement(NamedTuple):
     description: str | None
 
 
-class Verdict(enum.Enum):
+class DatagramVerdict(enum.Enum):
     """What the twin makes of a datagram from its controller while it waits for tick k's reply."""
 
     ACCEPTED = "accepted"  # a reply of the right size (and checksum), seq = k, a finite command, in time
@@ -136,14 +136,14 @@ def encode_observation(
     return framed(OBSERVATION.pack(seq, t_s, ref_m, gap_meas_m, current_A), version)
 
 
-def decode_observation(datagram: bytes) -> Observation:
-    """A 40-byte datagram as an :class:`Observation`; ValueError for any other size."""
+def decode_observation(datagram: bytes) -> TickMessage:
+    """A 40-byte datagram as an :class:`TickMessage`; ValueError for any other size."""
     if len(datagram) != OBSERVATION_BYTES:
         raise ValueError(f"an observation is {OBSERVATION_BYTES} bytes, not {len(datagram)}")
-    return Observation(*OBSERVATION.unpack(datagram))
+    return TickMessage(*OBSERVATION.unpack(datagram))
 
 
-def encode_start(start: Observation, version: int, period_s: float, reply_budget_s: float, realtime: bool) -> bytes:
+def encode_start(start: TickMessage, version: int, period_s: float, reply_budget_s: float, realtime: bool) -> bytes:
     """START as a client of ``version`` reads it: 40 bytes (protocol 1), 64 (protocol 2) or 68 (3)."""
     if version < 2:
         return OBSERVATION.pack(*start)
@@ -202,26 +202,28 @@ def is_announcement(datagram: bytes | memoryview) -> bool:
 
 def judge_reply(
     datagram: bytes | memoryview, expected_seq: int, answered=None, version: int = 2
-) -> tuple[Verdict, float]:
+) -> tuple[DatagramVerdict, float]:
     """(verdict, command [A]) for a datagram from a controller of protocol ``version`` while tick
     ``expected_seq`` waits; the command is NaN unless the verdict is ACCEPTED or NON_FINITE.
     ``answered[j]``, when given, says whether tick j < ``expected_seq`` got its reply (a repeat
     of it is a DUPLICATE, not LATE).  (The deadline and the sender are the caller's to judge: a
     datagram carries neither.)"""
     if is_announcement(datagram):
-        return (Verdict.CORRUPT if parse_announcement(datagram) is None else Verdict.ANNOUNCEMENT), math.nan
+        return (
+            DatagramVerdict.CORRUPT if parse_announcement(datagram) is None else DatagramVerdict.ANNOUNCEMENT
+        ), math.nan
     if len(datagram) != reply_bytes(version):
-        return Verdict.MALFORMED, math.nan
+        return DatagramVerdict.MALFORMED, math.nan
     if version >= CHECKSUMMED_FROM:
         payload = unseal(datagram)
         if payload is None:
-            return Verdict.CORRUPT, math.nan
+            return DatagramVerdict.CORRUPT, math.nan
         datagram = payload
     seq, command = COMMAND.unpack(datagram)
     if seq < expected_seq:
-        return (Verdict.DUPLICATE if answered is not None and answered[seq] else Verdict.LATE), math.nan
+        return (DatagramVerdict.DUPLICATE if answered is not None and answered[seq] else DatagramVerdict.LATE), math.nan
     if seq > expected_seq:
-        return Verdict.WRONG_SEQ, math.nan
+        return DatagramVerdict.WRONG_SEQ, math.nan
     if not math.isfinite(command):
-        return Verdict.NON_FINITE, command
-    return Verdict.ACCEPTED, command
+        return DatagramVerdict.NON_FINITE, command
+    return DatagramVerdict.ACCEPTED, command

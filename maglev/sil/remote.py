@@ -33,7 +33,7 @@ import time
 from array import array
 
 from maglev.sil.link import TwinEndpoint
-from maglev.sil.protocol import START_SEQ, Observation, Verdict, encode_observation
+from maglev.sil.protocol import START_SEQ, DatagramVerdict, TickMessage, encode_observation
 
 #: lock-step: the first re-send of an unanswered observation after this long; the interval
 #: doubles up to RETRANSMIT_MAX_S [s]
@@ -104,7 +104,7 @@ class RemoteController:
         START answers the controller's later announcements."""
         gap = self._plant.gap_m if initial_gap_m is None else initial_gap_m
         current = self._measure_current(self._plant.current_A)
-        start = Observation(START_SEQ, self._plant.time_s, self._first_reference_m, gap, current)
+        start = TickMessage(START_SEQ, self._plant.time_s, self._first_reference_m, gap, current)
         budget_s = self._budget_s if self._clock is not None else self._timeout_ns * 1e-9
         self._endpoint.set_start(start, self.dt, budget_s, self._clock is not None)
         self._endpoint.send(self._endpoint.start_datagram())
@@ -116,7 +116,7 @@ class RemoteController:
         self.seq += 1
         self.answered.append(0)
         current = self._measure_current(self._plant.current_A)
-        observation = Observation(seq, t_s, ref_m, gap_meas_m, current)
+        observation = TickMessage(seq, t_s, ref_m, gap_meas_m, current)
         sent_ns = self._send(observation)
         self.sent_ns.append(sent_ns)
         if self._clock is None or seq == 0:
@@ -124,7 +124,7 @@ class RemoteController:
         else:
             deadline_ns = sent_ns + self._budget_ns
             verdict, command, arrival_ns = self._endpoint.await_reply(seq, deadline_ns, self.answered, stop=self._stop)
-        if verdict is Verdict.ACCEPTED:
+        if verdict is DatagramVerdict.ACCEPTED:
             if seq == 0 and self._clock is not None:
                 self._clock.start()
             self.command_A = command
@@ -133,7 +133,7 @@ class RemoteController:
             self.rtt_ns.append(arrival_ns - sent_ns)
             self._last_valid_ns = arrival_ns
             return command
-        if verdict is Verdict.NON_FINITE:
+        if verdict is DatagramVerdict.NON_FINITE:
             self.ended, self.non_finite_command = "non_finite", command
             return command  # the loop ends the run: controller_error, as for an in-process controller
         if self._stop is not None and self._stop.requested:
@@ -145,14 +145,14 @@ class RemoteController:
         self.deadline_misses += 1
         return self.command_A
 
-    def _send(self, observation: Observation) -> int:
+    def _send(self, observation: TickMessage) -> int:
         """Send an observation in the controller's protocol (which its announcements may still
         raise before tick 0's reply: ``link``); when it was sent [ns, monotonic]."""
         return self._endpoint.send(encode_observation(*observation, version=self._endpoint.peer_version))
 
     def _await_retransmitting(
-        self, seq: int, observation: Observation, sent_ns: int
-    ) -> tuple[Verdict | None, float, int]:
+        self, seq: int, observation: TickMessage, sent_ns: int
+    ) -> tuple[DatagramVerdict | None, float, int]:
         """Wait for tick ``seq``'s reply up to the timeout, re-sending its observation with a
         bounded exponential backoff (module docstring)."""
         give_up_ns = sent_ns + self._timeout_ns

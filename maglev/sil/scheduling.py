@@ -56,12 +56,6 @@ def timer_slack(slack_ns: int = 1):
             libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(previous), 0, 0, 0)
 
 
-def time_slice_ns() -> int | None:
-    """This thread's time slice as the scheduler reports it [ns] (None where it cannot be read)."""
-    attr = _get_attr(_libc())
-    return None if attr is None else attr[_RUNTIME]
-
-
 @contextlib.contextmanager
 def short_time_slice(slice_ns: int = SLICE_NS):
     """This thread's time slice at ``slice_ns`` while inside, for a normal (SCHED_OTHER) thread

@@ -23,18 +23,18 @@ import os
 
 import numpy as np
 
-from maglev.sil.protocol import Verdict
+from maglev.sil.protocol import DatagramVerdict
 
 #: the rejected datagrams, in the order metrics.json lists them
 REJECTED = (
-    Verdict.LATE,
-    Verdict.DUPLICATE,
-    Verdict.WRONG_SEQ,
-    Verdict.MALFORMED,
-    Verdict.CORRUPT,
-    Verdict.NON_FINITE,
-    Verdict.FOREIGN,
-    Verdict.ANNOUNCEMENT,
+    DatagramVerdict.LATE,
+    DatagramVerdict.DUPLICATE,
+    DatagramVerdict.WRONG_SEQ,
+    DatagramVerdict.MALFORMED,
+    DatagramVerdict.CORRUPT,
+    DatagramVerdict.NON_FINITE,
+    DatagramVerdict.FOREIGN,
+    DatagramVerdict.ANNOUNCEMENT,
 )
 
 
