@@ -389,7 +389,7 @@ def test_switching_randomisation_on_leaves_the_episodes_other_draws_alone():
         # a delay the observation's slots cannot hold, settled or given
         ({"command_delay_ms": 60.0, "randomization": {"max_added_delay_ms": 60.0}}, "observation.max_delay_ms"),
         # a user's braces stay the user's (the error's field names are formatted into it)
-        ({"plant": {"force_exponent": "{"}}, "force_exponent = '{'"),
+        ({"plant": {"force_exponent": "{"}}, "plant['force_exponent']='{': must be a number"),
         ({"observation": {"frames": "{x}"}}, "observation.frames='{x}'"),
     ],
 )
@@ -422,7 +422,7 @@ def test_numpy_numbers_are_the_numbers_they_hold():
     "options, named",
     [
         ({"colour": 1}, "colour"),
-        ({"setpoint_mm": 13.9}, "setpoint_mm"),
+        ({"setpoint_mm": 13.9}, r"setpoint_mm=13\.9: must put the set-points"),  # the value given, not a pair
         ({"initial_gap_mm": 0.0}, "initial_gap_mm"),
         ({"initial": "magnet"}, "initial"),
     ],
@@ -1030,5 +1030,7 @@ def test_the_episodes_plant_is_the_rung_of_the_ladder_its_options_name():
         np.testing.assert_array_equal(obs[0], single_obs)
     with pytest.raises(ValueError, match=r"^plant\['km'\]: not a term of the plant's ladder"):
         LevitationEnv(plant={"km": 7e-5})
-    with pytest.raises(ValueError, match=r"^plant: .*force_exponent"):
+    with pytest.raises(ValueError, match=r"^plant\['force_exponent'\]=100\.0: must be"):
         LevitationEnv(plant={"force_exponent": 100.0})
+    with pytest.raises(ValueError, match=r"^plant\['force_gap_offset_mm'\]='a': must be a number"):
+        LevitationEnv(plant={"force_gap_offset_mm": "a"})

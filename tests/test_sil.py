@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maglev.request import FieldError
+from maglev.commands import serve as serve_command
+from maglev.request import FieldError, option_namer
 from maglev.scenarios import registry
 from maglev.scenarios.scenario import run_scenario
 from maglev.sil.link import TwinEndpoint
@@ -889,8 +890,13 @@ def test_bad_serve_settings_are_refused_naming_them(values, field):
 def test_loopback_is_the_default_and_another_host_needs_the_explicit_option():
     assert ServeOptions().host == "127.0.0.1"
     assert ServeOptions(host="0.0.0.0", allow_remote=True).host == "0.0.0.0"  # checked only, not bound
-    with pytest.raises(ConfigError, match="below the control period"):
+    with pytest.raises(FieldError, match="below the control period") as refused:
         ServeOptions(deadline_ms=1.0).reply_budget_s(1e-3)
+    # the remedies named as each front-end names them: the rate is a run setting, the pace serve's own
+    assert "lower the rate (rate_hz), or run in lock-step (pace none)" in str(refused.value)
+    assert "lower the rate (--rate), or run in lock-step (--pace none)" in refused.value.shown(
+        option_namer(serve_command.OPTIONS)
+    )
     assert ServeOptions(deadline_ms=0.5).reply_budget_s(1e-3) == 5e-4
     assert ServeOptions(pace="none", timeout_s=3.0).reply_budget_s(1e-3) == 3.0
 

@@ -10,7 +10,7 @@ from maglev.commands.options import add_run_options, run_overrides
 HELP = "the twin in real time, for a controller in another process (UDP)"
 
 #: the request's fields whose option is not --field-name (``maglev.sil.options.ServeOptions``)
-OPTIONS = {"timeout_s": "--timeout"}
+OPTIONS = {"timeout_s": "--timeout", "rate_hz": "--rate"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -277,12 +277,10 @@ class EnvOptions(Request):
         if self.task == "servo" and reach < SERVO_AMPLITUDE_MM:
             reach, what = SERVO_AMPLITUDE_MM, f"eq. (37)'s centre ± {SERVO_AMPLITUDE_MM:g} mm"
         if not (low - reach > 0 and low <= high and high + reach <= top_mm):
-            raise FieldError(
-                "setpoint_mm",
-                f"must be (low, high) with low ≤ high and the {what} within (0, {top_mm:g}] mm (up to 1 mm "
-                "below the post)",
-                self.setpoint_mm,
-            )
+            within = f"the {what} within (0, {top_mm:g}] mm (up to 1 mm below the post)"
+            if low == high:  # one set-point (a number, or reset(options=…)'s): named as given
+                raise FieldError("setpoint_mm", f"must put {within}", low)
+            raise FieldError("setpoint_mm", f"must be (low, high) with low ≤ high and {within}", self.setpoint_mm)
         if not whole_samples(self.command_delay_ms * 1e-3, 1.0 / rate):
             raise FieldError(
                 "command_delay_ms", f"must be a whole number of {1e3 / rate:g} ms samples", self.command_delay_ms
@@ -372,9 +370,15 @@ def _ladder_terms(plant: Any) -> dict[str, float]:
     unknown = sorted(set(plant) - set(names))
     if unknown:
         raise FieldError("plant", f"not a term of the plant's ladder; allowed: {', '.join(names)}", key=unknown[0])
+    for name, value in plant.items():  # each term alone first, so that its error names the entry
+        try:
+            RunConfig().with_overrides({name: value})
+        except ValueError as error:  # the run settings' own words: "force_exponent = 5.0: must be …"
+            detail = str(error).removeprefix(f"{name} = {value!r}: ")
+            raise FieldError("plant", literal(detail), value, key=name) from None
     try:
         config = RunConfig().with_overrides(dict(plant))
-    except ValueError as error:  # the run settings' own words: "force_exponent = 5.0: must be …"
+    except ValueError as error:  # the terms together (each was fine alone)
         raise FieldError("plant", literal(str(error))) from None
     return {name: float(config.get(name)) for name in plant}
 

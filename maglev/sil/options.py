@@ -75,8 +75,8 @@ class ServeOptions(Request):
         if self.deadline_ms * 1e-3 >= period_s:
             raise FieldError(
                 "deadline_ms",
-                f"must be below the control period ({period_s * 1e3:g} ms) in real time; lower the rate, "
-                "or run in lock-step ({pace} none)",
+                f"must be below the control period ({period_s * 1e3:g} ms) in real time; lower the rate "
+                "({rate_hz}), or run in lock-step ({pace} none)",
                 self.deadline_ms,
             )
         return self.deadline_ms * 1e-3
