@@ -655,6 +655,24 @@ def test_the_shaped_reward_has_a_gradient_at_several_millimetres_and_a_loss_is_w
     assert values[0] == pytest.approx(1 - reward.effort_weight * 0.43**2)
 
 
+@pytest.mark.parametrize("kind", ["shaped", "legacy"])
+def test_the_reward_of_arrays_is_the_reward_of_each_element_bit_for_bit(kind):
+    """The vector environment rewards its members in one call: each element must be the float
+    call's, to the last bit, across the errors, efforts and rates a run meets and beyond them
+    (NaN, ±inf, subnormal, huge), or a batched member's return would drift from its single run's."""
+    reward = EnvOptions(reward=kind).reward
+    rng = np.random.default_rng(7)
+    special = [0.0, -0.0, 5e-324, 1e-300, 1e300, math.inf, -math.inf, math.nan]
+    error = np.concatenate([rng.normal(0.0, 2e-3, 200), special, rng.normal(0.0, 1e-5, 8)])
+    fraction = np.concatenate([rng.uniform(-1.5, 1.5, 200), rng.uniform(-1, 1, 8), special])
+    rate = rng.uniform(-2.0, 2.0, error.size)
+    with np.errstate(all="ignore"):  # inf − inf: NaN, as the float arithmetic gives it
+        batched = reward(error, fraction, rate)
+    one_by_one = np.array([reward(e, f, r) for e, f, r in zip(error.tolist(), fraction.tolist(), rate.tolist())])
+    assert batched.shape == error.shape
+    np.testing.assert_array_equal(batched.view(np.int64), one_by_one.view(np.int64))  # the bits, NaNs included
+
+
 def test_the_shaped_reward_is_its_definition_along_an_episode():
     env = _env()
     reward = env.unwrapped.options.reward

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypedDict
+from typing import TYPE_CHECKING, Any, TypedDict, overload
 
 import gymnasium
 import mujoco
@@ -443,15 +443,28 @@ def status_info(time_s: float, gap_m: float, current_A: float, status: RunStatus
     return info
 
 
-def episode_reference(options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float) -> list[float]:
-    """r_0 … r_N: the scenarios' reference (``sim.runner.reference_m``) for this episode.
+@overload
+def episode_reference(options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float) -> list[float]: ...
+@overload
+def episode_reference(
+    options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float, out: np.ndarray
+) -> np.ndarray: ...
+def episode_reference(
+    options: EnvOptions, setpoint_mm: float, initial: str, travel_m: float, out: np.ndarray | None = None
+) -> list[float] | np.ndarray:
+    """r_0 … r_N: the scenarios' reference (``sim.runner.reference_m``) for this episode, as a
+    list (what one environment indexes), or written into ``out`` (a row of the vector
+    environment's array) and returned.
 
     Levitating at a set-point, the reference is the set-point throughout: that is what
     ``reference_m`` gives (a slew from the target to itself), without its per-sample loop,
     which would cost a short episode more than its steps."""
     steps = options.episode_steps + 1
     if options.task == "setpoint" and initial == "levitating":
-        return [setpoint_mm * 1e-3] * steps
+        if out is None:
+            return [setpoint_mm * 1e-3] * steps
+        out.fill(setpoint_mm * 1e-3)
+        return out
     run = RunConfig(
         reference=options.task,
         setpoint_mm=setpoint_mm,
@@ -460,7 +473,11 @@ def episode_reference(options: EnvOptions, setpoint_mm: float, initial: str, tra
         rate_hz=options.rate_hz,
         duration_s=steps / options.rate_hz,
     )
-    return reference_m(run, travel_m)[0].tolist()
+    samples = reference_m(run, travel_m)[0]
+    if out is None:
+        return samples.tolist()
+    out[:] = samples
+    return out
 
 
 def _observation_space(

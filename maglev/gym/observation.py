@@ -272,24 +272,26 @@ class BatchHistory:
 
     def observe(self, rows: np.ndarray, reference: np.ndarray, k: np.ndarray, velocity_m_s: np.ndarray) -> np.ndarray:
         """``HistoryObserver.observe`` for members ``rows``: ``reference`` every member's episode
-        samples (a row each), ``k`` the steps of ``rows``, one observation per row."""
+        samples (a row each), ``k`` the steps of ``rows``, one observation per row (its parts
+        as blocks of columns, each in the observer's arithmetic)."""
         like = self.like
-        v = like._v_max
-        y, i_m, u, n_d = self._y[rows], self._i[rows], self._u[rows], self._n_d[rows]
-        last = reference.shape[1] - 1
+        v, frames = like._v_max, like.frames
+        y, u, n_d = self._y[rows], self._u[rows], self._n_d[rows]
         r = reference[rows, k]
-        columns = [(r - like._half_travel) / like._half_travel, (r - y[:, 0]) / ERROR_SCALE_M]
-        columns += [np.clip((y[:, j] - y[:, j + 1]) / like._dy, -v, v) for j in range(like.frames - 1)]
-        columns += [i_m[:, j] for j in range(like.frames)]
-        columns += [u[:, j] for j in range(like.frames)]
-        if like.slots:
-            members = np.arange(len(rows))
-            for s in range(like.slots):  # slot s: u_{k−n_d+⌊s/n⌋}, or nothing beyond the delay
-                index = n_d - 1 - s // like.steps_per_sample
-                columns.append(np.where(index >= 0, u[members, np.maximum(index, 0)], 0.0))
-            columns.append(n_d * like.steps_per_sample / like.slots)
-        for j in range(1, like.preview + 1):
-            columns.append((reference[rows, np.minimum(k + j, last)] - r) / ERROR_SCALE_M)
+        blocks = [
+            ((r - like._half_travel) / like._half_travel)[:, None],
+            ((r - y[:, 0]) / ERROR_SCALE_M)[:, None],
+            np.clip((y[:, :-1] - y[:, 1:]) / like._dy, -v, v),
+            self._i[rows],
+            u[:, :frames],
+        ]
+        if like.slots:  # slot s: u_{k−n_d+⌊s/n⌋}, or nothing beyond the delay
+            index = n_d[:, None] - 1 - (np.arange(like.slots) // like.steps_per_sample)[None, :]
+            blocks.append(np.where(index >= 0, np.take_along_axis(u, np.maximum(index, 0), axis=1), 0.0))
+            blocks.append((n_d * like.steps_per_sample / like.slots)[:, None])
+        if like.preview:
+            ahead = np.minimum(k[:, None] + np.arange(1, like.preview + 1), reference.shape[1] - 1)
+            blocks.append((reference[rows[:, None], ahead] - r[:, None]) / ERROR_SCALE_M)
         if like.privileged:
-            columns.append(np.clip(velocity_m_s[rows] / VELOCITY_SCALE_M_S, -v, v))
-        return np.stack(columns, axis=1)
+            blocks.append(np.clip(velocity_m_s[rows] / VELOCITY_SCALE_M_S, -v, v)[:, None])
+        return np.concatenate(blocks, axis=1)

@@ -34,8 +34,9 @@ at 9 mm costs 0.1·(1.286 A/3 A)² = 0.018 a step; it has no gradient beyond e_s
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal, get_args
+from typing import Annotated, Any, Literal, get_args, overload
 
+import numpy as np
 from pydantic import Field
 
 from maglev.request import Request, StrictNumber
@@ -81,15 +82,24 @@ class Reward(Request):
         """The reward of the step at which the ball is lost: −C, or 0 (legacy)."""
         return 0.0 if self.kind == "legacy" else -float(self.termination_cost)
 
-    def __call__(self, error_m: float, action_fraction: float, rate_fraction: float = 0.0) -> float:
-        """The reward of a step with the ball held, for e [m], u/u_max and (u_k − u_{k−1})/Δu_max."""
+    @overload
+    def __call__(self, error_m: float, action_fraction: float, rate_fraction: float = 0.0) -> float: ...
+    @overload
+    def __call__(self, error_m: np.ndarray, action_fraction: np.ndarray, rate_fraction: np.ndarray) -> np.ndarray: ...
+    def __call__(self, error_m: Any, action_fraction: Any, rate_fraction: Any = 0.0) -> Any:
+        """The reward of a step with the ball held, for e [m], u/u_max and (u_k − u_{k−1})/Δu_max:
+        of floats, or element-wise of arrays (the vector environment's members), each element
+        in the same IEEE arithmetic, so bit for bit the float's."""
         if self.kind == "legacy":
             value = (
                 1.0 - abs(error_m) * 1e3 / self.error_scale_mm - self.effort_weight * action_fraction * action_fraction
             )
+            if isinstance(value, np.ndarray):
+                return np.where(value > 0.0, value, 0.0)  # NaN > 0 is false: 0, as the float's
             return value if value > 0.0 else 0.0
+        sqrt = np.sqrt if isinstance(error_m, np.ndarray) else math.sqrt  # both correctly rounded
         delta = self.smoothing_mm * 1e-3
-        h = (math.sqrt(error_m * error_m + delta * delta) - delta) / (self.error_scale_mm * 1e-3)
+        h = (sqrt(error_m * error_m + delta * delta) - delta) / (self.error_scale_mm * 1e-3)
         return (
             1.0
             - self.tracking_weight * h / (1.0 + h)

@@ -234,7 +234,7 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
                 gymnasium.Env.reset(env, seed=seeds[i])  # seeds its np_random, as LevitationEnv.reset does
             episode = draw_episode(o, env.nominal_params, env.np_random, start)
             plant = batch.members[i]  # the episode's plant is this one: a batch draws no plant (__init__)
-            self._reference[i] = episode_reference(o, episode.setpoint_mm, episode.initial, plant.params.travel_m)
+            episode_reference(o, episode.setpoint_mm, episode.initial, plant.params.travel_m, out=self._reference[i])
             start_episode(plant, env.current_loop, episode)
             # the reset's LoopStepper.observe at t_0: a state just set is finite, so it measures
             gap, velocity, current = plant.state()
@@ -319,9 +319,9 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         reward = np.where(stepping, o.reward.lost, 0.0)
         if ok.any():
             rows = np.flatnonzero(ok)
-            error = (ref - gap)[rows].tolist()
-            fraction, rate = (u / self._scale)[rows].tolist(), ((u - self._u_prev) / self._range)[rows].tolist()
-            reward[rows] = list(map(o.reward, error, fraction, rate))
+            reward[rows] = o.reward(
+                (ref - gap)[rows], (u / self._scale)[rows], ((u - self._u_prev) / self._range)[rows]
+            )
         update = stepped & (self._status != _DIVERGED)
         self._u_prev = np.where(update, u, self._u_prev)
         if self._history:
