@@ -28,9 +28,10 @@ argument or the setting, the value and what is allowed):
   directory.  (``maglev.calibrate`` is the calibration package.)
 
 Each builds its command's typed request from its keywords (``maglev.request``: ``RunRequest``,
-``AnalyzeRequest``, ``DesignRequest``, ``LinearizeRequest``, ``maglev.sweep.SweepRequest``) and
-calls the very function the command calls with it (``execute_run``, ``execute_analyze``,
-``execute_design``, ``execute_linearize``, ``maglev.sweep.execute``), so the two check the same
+``AnalyzeRequest``, ``DesignRequest``, ``LinearizeRequest``, ``CalibrateRequest``,
+``maglev.sweep.SweepRequest``) and calls the very function the command calls with it
+(``execute_run``, ``execute_analyze``, ``execute_design``, ``execute_linearize``,
+``execute_calibrate``, ``maglev.sweep.execute``), so the two check the same
 things the same way; an error names the keyword (``grid=``) where the command names its option
 (``--grid``).  A new option is a field of the request, a keyword here, and its text parsed in
 the command's module.  Each checks everything before it writes anything; an output directory
@@ -47,7 +48,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
-from maglev.request import AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest, as_path
+from maglev.request import (
+    AnalyzeRequest,
+    CalibrateRequest,
+    DesignRequest,
+    FieldError,
+    LinearizeRequest,
+    RunRequest,
+)
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -529,28 +537,48 @@ def calibrate_recording(
     *,
     out_dir: Path | str | None = None,
     force: bool = False,
-    fit: Sequence[str] | str | None = None,
-    fixed: Mapping[str, float | str] | None = None,
+    fit: Sequence[str] | None = None,
+    fixed: Mapping[str, float] | None = None,
     columns: Mapping[str, str | int] | None = None,
-    rate_hz: float | str | None = None,
+    rate_hz: float | None = None,
     mat_variable: str | None = None,
     progress: bool = False,
 ) -> tuple[Calibration, Path]:
     """``maglev calibrate``: fit the plant's constants to a recording, written to ``out_dir``
-    (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``,
-    ``fixed`` values and ``rate_hz`` may be text as the command line has them (checked there)."""
+    (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``:
+    a list of names (``["km", "inductance_H"]``); ``fixed``: {name: value in its unit};
+    ``columns``: {our column: the file's column, or a .mat row, ``"I_mA*0.001"`` to scale}.
+    The request is ``maglev calibrate``'s (``maglev.request.CalibrateRequest``), checked the
+    same way."""
+    request = CalibrateRequest.of(
+        recording=recording,
+        out_dir=out_dir,
+        force=force,
+        fit=fit,
+        fixed=fixed,
+        columns=columns,
+        rate_hz=rate_hz,
+        mat_variable=mat_variable,
+        progress=progress,
+    )
+    return execute_calibrate(request)
+
+
+def execute_calibrate(request: CalibrateRequest) -> tuple[Calibration, Path]:
+    """``maglev calibrate``'s one path, the command's and :func:`calibrate_recording`'s: the
+    output directory claimed (refused before any work if it cannot be written), the recording
+    loaded and fitted, and the results written all or nothing."""
     from maglev.calibrate import calibrate_command
 
-    recording = as_path(recording, "recording")
-    output = OutputDir.claim("calibrate", out_dir, force=force)
+    output = OutputDir.claim("calibrate", request.out_dir, force=request.force)
     calibration = calibrate_command(
-        recording,
+        request.recording,
         output,
-        fit=fit,
-        column_map=columns,
-        rate_hz=rate_hz,
-        progress=progress,
-        fixed=fixed,
-        mat_variable=mat_variable,
+        fit=request.fit,
+        column_map=request.columns or None,
+        rate_hz=request.rate_hz,
+        progress=request.progress,
+        fixed=request.fixed,
+        mat_variable=request.mat_variable,
     )
     return calibration, output.path

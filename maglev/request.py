@@ -142,6 +142,8 @@ def _integral(value: Any) -> Any:
 
 #: a whole number given as one (an int or a numpy integer; true/false, floats and text refused)
 WholeNumber = Annotated[int, BeforeValidator(_integral), Strict()]
+#: true or false, given as one (text such as "no", and numbers, refused)
+Flag = Annotated[bool, Strict()]
 
 
 class Request(BaseModel):
@@ -174,6 +176,32 @@ def as_path(value: object, field: str) -> Path:
 OutDir = Annotated[Path | None, BeforeValidator(lambda v: None if v is None else as_path(v, "out_dir"))]
 
 
+def real_number(value: Any, field: str, *, unit: str = "", key: str | None = None, positive: bool = False) -> float:
+    """A finite number [``unit``] a user gave: a real number (numpy's too) or text as an option
+    gives it ("7e-5"), > 0 if ``positive``; true/false refused.  Else a :class:`FieldError` of
+    ``field`` (of its entry ``key``, for a mapping: ``fixed['km']``, ``--fix km``)."""
+    given, shown = value, f" [{unit}]" if unit else ""
+    if isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            raise FieldError(field, f"not a number{shown}", given, key=key) from None
+    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or (positive and value <= 0):
+        raise FieldError(field, f"must be a finite number{' > 0' if positive else ''}{shown}", given, key=key)
+    return float(value)
+
+
+def names_list(value: Any, field: str, what: str) -> Any:
+    """A list of names (``what``: "controllers"), as a list field takes it: text alone is
+    refused (it would be read letter by letter), so is anything that is not a collection."""
+    if isinstance(value, (str, bytes)):
+        raise FieldError(field, f"must be a list of {what}: one goes in a list too", value)
+    if not isinstance(value, Iterable):
+        raise FieldError(field, f"must be a list of {what}", value)
+    return value
+
+
 class RunRequest(Request):
     """``maglev run`` / ``maglev.run``: the scenario, its run settings (``RunConfig``'s, checked
     by it), the controllers run beside it (``against``: names, ``module:attr`` or the refs of
@@ -192,13 +220,9 @@ class RunRequest(Request):
     @classmethod
     def _against(cls, against: Any) -> Any:
         """A list of controllers (names, or objects registered and kept by identity, as refs)."""
-        if isinstance(against, (str, bytes)):
-            raise FieldError("against", "must be a list of controllers: one goes in a list too", against)
-        if not isinstance(against, Iterable):
-            raise FieldError("against", "must be a list of controllers", against)
         from maglev.sim.registry import as_ref
 
-        return [as_ref(controller) for controller in against]
+        return [as_ref(controller) for controller in names_list(against, "against", "controllers")]
 
 
 class AnalyzeRequest(Request):
@@ -254,7 +278,7 @@ class LinearizeRequest(Request):
     the current-command → gap model a controller drives, at ``rate_hz``."""
 
     gap_mm: float = 6.0
-    chain: Annotated[bool, Strict()] = False
+    chain: Flag = False
     rate_hz: float = 1000.0
     #: the plant's constants and terms of its ladder, as run settings (``{"force_gap_offset_mm": 0.3}``)
     plant: dict[str, Any] = {}
@@ -297,22 +321,81 @@ class ReportRequest(Request):
     each resolved here, before a directory is claimed; repeats dropped)."""
 
     out_dir: OutDir = None
-    force: Annotated[bool, Strict()] = False
-    quick: Annotated[bool, Strict()] = False
-    progress: Annotated[bool, Strict()] = True
+    force: Flag = False
+    quick: Flag = False
+    progress: Flag = True
     controllers: tuple[str, ...] = ()
 
     @field_validator("controllers", mode="before")
     @classmethod
     def _controllers(cls, controllers: Any) -> tuple[str, ...]:
-        if isinstance(controllers, (str, bytes)) or not isinstance(controllers, Iterable):
-            raise FieldError("controllers", "must be a list of controllers: one goes in a list too", controllers)
         from maglev.sim.registry import resolve
 
-        names = tuple(dict.fromkeys(controllers))
+        names = tuple(dict.fromkeys(names_list(controllers, "controllers", "controllers")))
         for name in names:
             resolve(name)  # a bad name: its ConfigError names it
         return names
+
+
+class CalibrateRequest(Request):
+    """``maglev calibrate`` / ``maglev.calibrate_recording``: fit the plant's constants to the
+    ``recording`` (CSV or QUARC .mat), written into ``out_dir`` (default a fresh
+    ``runs/calibrate/<time>/``).  ``fit``: the names to fit (None: the default set); ``fixed``:
+    constants held at a measured value, in their units; ``columns``: our column → the file's
+    column (a .mat file: its row), ``SOURCE*SCALE`` to convert a unit; ``rate_hz``: the rate the
+    recording must have; ``mat_variable``: the .mat variable holding the matrix.
+
+    Here the shape of each is checked (a list of names, numbers, a positive rate, a column map
+    of our columns); which names can be fitted or held and at what values, and whether the
+    recording is plausible, the calibration checks (``maglev.calibrate``), as it does for any
+    caller."""
+
+    recording: Annotated[Path, BeforeValidator(lambda v: as_path(v, "recording"))]
+    out_dir: OutDir = None
+    force: Flag = False
+    fit: list[str] | None = None
+    fixed: dict[str, float] = {}
+    columns: dict[str, str | int] = {}
+    rate_hz: float | None = None
+    mat_variable: str | None = None
+    progress: Flag = True
+
+    @field_validator("fit", mode="before")
+    @classmethod
+    def _fit(cls, fit: Any) -> Any:
+        return None if fit is None else list(names_list(fit, "fit", "constants' names"))
+
+    @field_validator("fixed", mode="before")
+    @classmethod
+    def _fixed(cls, fixed: Any) -> dict[str, float]:
+        from maglev.calibrate.constants import QUANTITIES
+
+        if fixed is None:
+            return {}
+        if not isinstance(fixed, Mapping):
+            raise FieldError("fixed", "must be a mapping of constants to the values to hold", fixed)
+        held = {}
+        for name, value in fixed.items():
+            if not isinstance(name, str):
+                raise FieldError("fixed", "its keys must be constants' names (text)", name)
+            unit = QUANTITIES[name][0] if name in QUANTITIES else ""
+            held[name] = real_number(value, "fixed", unit=unit, key=name)
+        return held
+
+    @field_validator("columns", mode="before")
+    @classmethod
+    def _columns(cls, columns: Any) -> dict[str, str | int]:
+        from maglev.calibrate.recording import check_column_map
+
+        if columns is None:
+            return {}
+        check_column_map(columns, "columns")
+        return dict(columns)
+
+    @field_validator("rate_hz", mode="before")
+    @classmethod
+    def _rate(cls, rate_hz: Any) -> float | None:
+        return None if rate_hz is None else real_number(rate_hz, "rate_hz", unit="Hz", positive=True)
 
 
 def field_error(errors: ValidationError) -> ConfigError:

@@ -29,6 +29,7 @@ from maglev.calibrate import report as cal_report
 from maglev.calibrate import verdict as cal_verdict
 from maglev.outputs import write_csv_atomic
 from maglev.sim.config import RunConfig
+from maglev.sim.errors import ConfigError
 from maglev.twin.quantities import quantity
 from tests.support.independent import K_READOUT, KM, RS, L, R, Rig
 from tests.support.recordings import twin_recording
@@ -603,16 +604,24 @@ BAD_RECORDINGS = {
 }
 
 
+#: The column maps of a wrong shape, whatever the file: the option's error (a FieldError of
+#: ``column_map``, the front ends' ``columns``), not the recording's.
+BAD_MAPS = {"map names an unknown column", "map sends two names to one column"}
+
+
 @pytest.mark.parametrize("case", list(BAD_RECORDINGS))
 def test_bad_recordings_are_refused_naming_the_problem_and_nothing_is_written(case, columns, tmp_path):
+    from maglev.request import FieldError
+
     changes, options, expected = BAD_RECORDINGS[case]
     changes = {k: (v(columns) if callable(v) else v) for k, v in changes.items()}
     path = _write(tmp_path / "rec.csv", columns, **changes)
-    with pytest.raises(cal.RecordingError) as error:
+    refusal = FieldError if case in BAD_MAPS else cal.RecordingError
+    with pytest.raises(refusal) as error:
         cal.load_recording(path, options.get("column_map"), options.get("expected_rate_hz"))
     for text in expected:
         assert text in str(error.value), (text, str(error.value))
-    with pytest.raises(cal.RecordingError):
+    with pytest.raises(refusal):
         cal.calibrate_command(
             path,
             tmp_path / "out",
@@ -684,61 +693,140 @@ def test_the_unit_can_be_stated_instead_of_rewriting_the_file(columns, tmp_path)
     stated = cal.load_recording(path, {"current_A": "I_mA*0.001", "time_s": "time_s*1e-3"})
     np.testing.assert_allclose(stated.current_A, good.current_A, rtol=1e-9)
     assert stated.rate_hz == good.rate_hz
-    with pytest.raises(cal.RecordingError, match=r"column_map\['current_A'\] = 'I_mA\*milli'"):
+    with pytest.raises(ConfigError, match=r"column_map\['current_A'\]='I_mA\*milli': 'milli' after '\*' is not"):
         cal.load_recording(path, {"current_A": "I_mA*milli"})
 
 
-#: Every refusal of the command line: its arguments (beside the recording) and what the line says.
+#: Every refusal, as each front end is given it: the command line's arguments (beside the
+#: recording) and the Python keywords of the same bad value; the field as the command line and
+#: as Python name it (``maglev.request.FieldError``); and what both say of it.  The request
+#: refuses the shapes (a number, a positive rate, a column map), the calibration the rest
+#: (what can be fitted or held, at what values), before any fit.
 REFUSALS = {
-    "km and mass": (["--fit", "km,mass_kg"], "km and mass_kg together"),
-    "fix a fitted constant": (["--fix", "km=7e-5"], "--fix km: km is also in --fit"),
-    "fix not a number": (["--fit", "inductance_H", "--fix", "km=abc"], "--fix km='abc': not a number"),
-    "fix beyond the plant": (["--fix", "inductance_H=1e-30", "--fit", "km"], "--fix inductance_H=1e-30: must be"),
-    "fix the delay": (["--fit", "km", "--fix", "delay_ms=2"], "--fix delay_ms: cannot be held"),
-    "unknown fit": (["--fit", "km,gain"], "--fit: unknown constant(s) gain"),
-    "rate inf": (["--rate", "inf"], "--rate inf: must be a finite number"),
-    "rate text": (["--rate", "fast"], "--rate 'fast': not a number"),
-    "column scale": (["--column", "current_A=current_A*x"], "is not a number (SOURCE*SCALE"),
-    "column unknown": (["--column", "gap=gap_meas_mm"], "'gap' is not a recording column"),
+    "km and mass": (["--fit", "km,mass_kg"], {"fit": ["km", "mass_kg"]}, "--fit", "fit", "km and mass_kg together"),
+    "unknown fit": (["--fit", "km,gain"], {"fit": ["km", "gain"]}, "--fit", "fit", "unknown constant(s) gain;"),
+    "a user's braces": (["--fit", "km,{x}"], {"fit": ["km", "{x}"]}, "--fit", "fit", "unknown constant(s) {x};"),
+    "fix a fitted constant": (
+        ["--fix", "km=7e-5"],
+        {"fixed": {"km": 7e-5}},
+        "--fix km",
+        "fixed['km']",
+        "km is also in",
+    ),
+    "fix not a number": (
+        ["--fit", "inductance_H", "--fix", "km=abc"],
+        {"fit": ["inductance_H"], "fixed": {"km": "abc"}},
+        "--fix km='abc'",
+        "fixed['km']='abc'",
+        "not a number [N·m²/A²]",
+    ),
+    "fix not finite": (
+        ["--fit", "km", "--fix", "inductance_H=nan"],
+        {"fit": ["km"], "fixed": {"inductance_H": math.nan}},
+        "--fix inductance_H='nan'",
+        "fixed['inductance_H']=nan",
+        "must be a finite number [H]",
+    ),
+    "fix beyond the plant": (
+        ["--fix", "inductance_H=1e-30", "--fit", "km"],
+        {"fixed": {"inductance_H": 1e-30}, "fit": ["km"]},
+        "--fix inductance_H=1e-30",
+        "fixed['inductance_H']=1e-30",
+        "must be within",
+    ),
+    "fix the delay": (
+        ["--fit", "km", "--fix", "delay_ms=2"],
+        {"fit": ["km"], "fixed": {"delay_ms": 2}},
+        "--fix delay_ms",
+        "fixed['delay_ms']",
+        "cannot be held",
+    ),
+    "rate infinite": (
+        ["--rate", "inf"],
+        {"rate_hz": math.inf},
+        "--rate 'inf'",
+        "rate_hz=inf",
+        "must be a finite number > 0 [Hz]",
+    ),
+    "rate zero": (["--rate", "0"], {"rate_hz": 0}, "--rate '0'", "rate_hz=0", "must be a finite number > 0 [Hz]"),
+    "rate text": (["--rate", "fast"], {"rate_hz": "fast"}, "--rate 'fast'", "rate_hz='fast'", "not a number [Hz]"),
+    "column scale": (
+        ["--column", "current_A=current_A*x"],
+        {"columns": {"current_A": "current_A*x"}},
+        "--column current_A='current_A*x'",
+        "columns['current_A']='current_A*x'",
+        "'x' after '*' is not a number",
+    ),
+    "column scale zero": (
+        ["--column", "current_A=current_A*0"],
+        {"columns": {"current_A": "current_A*0"}},
+        "--column current_A='current_A*0'",
+        "columns['current_A']='current_A*0'",
+        "a finite, non-zero scale",
+    ),
+    "column unknown": (
+        ["--column", "gap=gap_meas_mm"],
+        {"columns": {"gap": "gap_meas_mm"}},
+        "--column gap",
+        "columns['gap']",
+        "not a recording column; allowed: time_s,",
+    ),
+    "two columns from one": (
+        ["--column", "current_A=voltage_V", "--column", "voltage_V=voltage_V"],
+        {"columns": {"current_A": "voltage_V", "voltage_V": "voltage_V"}},
+        "--column current_A='voltage_V'",
+        "columns['current_A']='voltage_V'",
+        "the same file column as voltage_V",
+    ),
 }
 
 
 @pytest.mark.parametrize("case", list(REFUSALS))
-def test_every_refusal_is_one_line_and_exit_2(case, columns, tmp_path, capsys):
-    from maglev.cli import main
+def test_both_front_ends_refuse_the_same_value_each_naming_the_field_its_own_way(case, columns, tmp_path, maglev_cli):
+    """The command line (one line, exit 2) and ``maglev.calibrate_recording`` (a ConfigError)
+    refuse the same bad value with the same words, the field named by its option there
+    (``--fix km``) and by its keyword here (``fixed['km']``); nothing written by either."""
+    from maglev import ConfigError, calibrate_recording
 
-    arguments, expected = REFUSALS[case]
+    arguments, keywords, option, keyword, says = REFUSALS[case]
     path = _write(tmp_path / "rec.csv", columns)
-    code = main(["calibrate", str(path), "--quiet", "--out", str(tmp_path / "out"), *arguments])
-    err = capsys.readouterr().err
-    assert code == 2 and expected in err, err
-    assert err.count("\n") == 1 and "Traceback" not in err
-    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+    done = maglev_cli.here("calibrate", path, "--quiet", "--out", tmp_path / "cli", *arguments)
+    line = done.stderr
+    assert done.returncode == 2 and line.count("\n") == 1 and "Traceback" not in line, line
+    assert line.startswith(f"maglev calibrate: error: {option}: ") and says in line, line
+    with pytest.raises(ConfigError) as error:
+        calibrate_recording(path, out_dir=tmp_path / "api", **keywords)
+    message = str(error.value)
+    assert message.startswith(f"{keyword}: ") and says in message and "--" not in message, message
+    for out in ("cli", "api"):
+        assert not (tmp_path / out).exists() or not any((tmp_path / out).iterdir())
 
 
 @pytest.mark.parametrize(
     "keywords, says",
     [
-        ({"fit": "km,gain"}, "fit: unknown constant(s) gain"),
-        ({"fit": "km,mass_kg"}, "mass_kg in fixed"),
-        ({"fit": "inductance_H", "fixed": {"km": "abc"}}, "fixed['km']='abc': not a number"),
-        ({"fit": "km", "fixed": {"inductance_H": 1e-30}}, "fixed['inductance_H']=1e-30: must be within"),
-        ({"fixed": {"km": 7e-5}}, "fixed['km']: km is also in fit;"),
-        ({"rate_hz": "fast"}, "rate_hz='fast': not a number of Hz"),
-        ({"fit": "km,{x}"}, "fit: unknown constant(s) {x};"),  # a user's braces stay theirs
+        ({"fit": "km,inductance_H"}, "fit='km,inductance_H': must be a list of constants' names: one goes in a list"),
+        ({"fit": 3}, "fit=3: must be a list of constants' names"),
+        ({"fixed": {"km": True}}, "fixed['km']=True: must be a finite number [N·m²/A²]"),
+        ({"fixed": [("km", 7e-5)]}, "fixed=[('km', 7e-05)]: must be a mapping of constants"),
+        ({"columns": {"current_A": 2.5}}, "columns['current_A']=2.5: must be a column name (CSV) or a row number"),
+        ({"rate_hz": True}, "rate_hz=True: must be a finite number > 0 [Hz]"),
+        ({"mat_variable": 3}, "mat_variable=3: must be text"),
+        ({"force": "no"}, "force='no': must be true or false"),
+        ({"recording": b"rec.csv"}, "recording=b'rec.csv': must be a path"),
     ],
 )
-def test_the_python_api_names_its_keywords_where_the_command_line_names_its_options(keywords, says, columns, tmp_path):
-    """The same checks as the command line's (``REFUSALS``), each error a FieldError naming the
-    keyword (``fixed['km']``) where the command line names the option (``--fix km``); nothing written."""
-    from maglev import calibrate_recording
-    from maglev.request import FieldError
+def test_the_python_api_refuses_what_the_command_line_cannot_give(keywords, says, tmp_path):
+    """What only Python can hand over (text for a list, true/false for a number, a number for a
+    column, bytes for a path) is refused by the request, naming the keyword, before the
+    recording is read: the file named here does not exist."""
+    from maglev import ConfigError, calibrate_recording
 
-    path = _write(tmp_path / "rec.csv", columns)
-    with pytest.raises(FieldError) as error:
-        calibrate_recording(path, out_dir=tmp_path / "out", **keywords)
-    assert says in str(error.value) and "--" not in str(error.value), str(error.value)
-    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+    keywords = {"recording": tmp_path / "missing.csv"} | keywords
+    with pytest.raises(ConfigError) as error:
+        calibrate_recording(out_dir=tmp_path / "out", **keywords)
+    assert str(error.value).startswith(says), str(error.value)
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_recording_in_another_encoding_or_with_an_over_long_field_is_refused(columns, tmp_path):

@@ -27,14 +27,11 @@ def calibrate_command(
     """``maglev calibrate RECORDING``: load, calibrate, write ``out_dir`` (nothing on error).
 
     ``out_dir`` is the command's claimed :class:`~maglev.outputs.OutputDir` (all or nothing, the
-    one output policy), or a directory written into as ``--force`` would.
-
-    The options may be given as the command line has them: ``fit`` as "km,inductance_H",
-    ``fixed`` values and ``rate_hz`` as text, ``column_map`` values as ``SOURCE*SCALE``; every
-    one that cannot be honoured is a ``ConfigError`` naming it, before anything is read or run.
+    one output policy), or a directory written into as ``--force`` would.  The front ends give
+    a checked ``maglev.request.CalibrateRequest``'s fields (``maglev.api.execute_calibrate``);
+    whatever cannot be honoured (a name that cannot be fitted or held, a value beyond the plant,
+    an implausible recording) is a ``ConfigError`` naming it, before anything is written.
     """
-    if isinstance(fit, str):
-        fit = [name.strip() for name in fit.split(",") if name.strip()]
     recording = load_recording(recording_path, column_map, rate_hz, mat_variable=mat_variable)
     calibration = calibrate(recording, fit, fixed, window_s=window_s, progress=progress)
     output = out_dir if isinstance(out_dir, OutputDir) else OutputDir.claim("calibrate", out_dir, force=True)

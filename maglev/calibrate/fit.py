@@ -41,7 +41,7 @@ from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, predict_held_out, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, MAX_GROWTH, TwinBatch, make_windows, near_magnet_gap_m
-from maglev.request import FieldError, literal
+from maglev.request import FieldError, literal, real_number
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sim.runner import finite_or_none
@@ -277,13 +277,7 @@ def _check_fit(
                 "fixed", f"{literal(name)} is also in {{fit}}; a constant is either fitted or held", key=name
             )
         unit = QUANTITIES[name][0]
-        if isinstance(value, str):
-            try:
-                value = float(value)
-            except ValueError:
-                raise FieldError("fixed", f"not a number [{unit}]", value, key=name) from None
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise FieldError("fixed", f"must be a finite number [{unit}]", value, key=name)
+        value = real_number(value, "fixed", unit=unit, key=name)  # the request's check, for a direct caller
         model = nominal[name]
         if name == "sensor_offset_mm":
             limit = SENSOR_TOLERANCE_M * 1e3

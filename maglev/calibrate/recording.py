@@ -42,7 +42,7 @@ from maglev.calibrate.plausibility import (
     swap_refusal,
     voltage_problem,
 )
-from maglev.request import FieldError
+from maglev.request import FieldError, literal, real_number
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params, physics_step_s
 from maglev.twin.sensor import SensorParams
@@ -145,7 +145,7 @@ def load_recording(
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
-    mapping, scales = _check_column_map(column_map)
+    mapping, scales = check_column_map(column_map)
     suffix = path.suffix.lower()
     if suffix == ".mat":
         raw, where = _read_mat(path, mapping, mat_variable)
@@ -159,11 +159,12 @@ def load_recording(
     return _build_recording(path, raw, where, rate_hz)
 
 
-def parse_source(key: str, value: str | int) -> tuple[str | int, float]:
+def parse_source(key: str, value: str | int, field: str = "column_map") -> tuple[str | int, float]:
     """A column map's value: the file's column (a name, or a .mat row number) and the scale to
-    our column's unit, written ``SOURCE*SCALE`` (``I_mA*0.001``: the file's I_mA in mA)."""
+    our column's unit, written ``SOURCE*SCALE`` (``I_mA*0.001``: the file's I_mA in mA); else a
+    FieldError of ``field``'s entry ``key``."""
     if isinstance(value, bool) or not isinstance(value, (str, int)) or value == "":
-        raise RecordingError(f"column_map[{key!r}] = {value!r}: must be a column name (CSV) or a row number (.mat)")
+        raise FieldError(field, "must be a column name (CSV) or a row number (.mat)", value, key=key)
     if isinstance(value, int):
         return value, 1.0
     source, star, factor = value.rpartition("*")
@@ -172,27 +173,29 @@ def parse_source(key: str, value: str | int) -> tuple[str | int, float]:
     try:
         scale = float(factor)
     except ValueError:
-        raise RecordingError(
-            f"column_map[{key!r}] = {value!r}: {factor!r} after '*' is not a number (SOURCE*SCALE, e.g. I_mA*0.001)"
-        ) from None
+        detail = f"{factor!r} after '*' is not a number (SOURCE*SCALE, e.g. I_mA*0.001)"
+        raise FieldError(field, literal(detail), value, key=key) from None
     if not (math.isfinite(scale) and scale != 0) or not source.strip():
-        raise RecordingError(
-            f"column_map[{key!r}] = {value!r}: SOURCE*SCALE needs a column and a finite, non-zero scale"
-        )
+        raise FieldError(field, "SOURCE*SCALE needs a column and a finite, non-zero scale", value, key=key)
     return source.strip(), scale
 
 
-def _check_column_map(column_map: Mapping[str, str | int] | None) -> tuple[dict[str, str | int], dict[str, float]]:
+def check_column_map(
+    column_map: Mapping[str, str | int] | None, field: str = "column_map"
+) -> tuple[dict[str, str | int], dict[str, float]]:
+    """A column map (our column → the file's, ``SOURCE*SCALE``) checked for its shape: our
+    columns only, each a column name or row number, no file column twice.  The sources and
+    the scales (those ≠ 1); a FieldError of ``field`` otherwise (``columns`` in the front ends)."""
     if column_map is None:
         return {}, {}
     if not isinstance(column_map, Mapping):
-        raise RecordingError(f"column_map = {column_map!r}: must be a mapping of column names")
+        raise FieldError(field, "must be a mapping of our columns to the file's", column_map)
     out: dict[str, str | int] = {}
     scales: dict[str, float] = {}
     for key, value in column_map.items():
         if key not in COLUMNS:
-            raise RecordingError(f"column_map: {key!r} is not a recording column; allowed: {', '.join(COLUMNS)}")
-        source, scale = parse_source(key, value)
+            raise FieldError(field, f"not a recording column; allowed: {', '.join(COLUMNS)}", key=str(key))
+        source, scale = parse_source(key, value, field)
         out[key] = source
         if scale != 1.0:
             scales[key] = scale
@@ -200,7 +203,7 @@ def _check_column_map(column_map: Mapping[str, str | int] | None) -> tuple[dict[
     for key, value in out.items():
         if targets.count(value) > 1:
             others = [k for k, v in out.items() if v == value and k != key]
-            raise RecordingError(f"column_map[{key!r}] = {value!r}: the same file column as {', '.join(others)}")
+            raise FieldError(field, f"the same file column as {', '.join(others)}", value, key=key)
     return out, scales
 
 
@@ -599,14 +602,7 @@ def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
 
 def check_rate(rate_hz: object) -> float:
     """The rate a user says the recording has (``rate_hz``, ``--rate``): a finite number > 0 [Hz]."""
-    if isinstance(rate_hz, str):
-        try:
-            rate_hz = float(rate_hz)
-        except ValueError:
-            raise FieldError("rate_hz", "not a number of Hz", rate_hz) from None
-    if isinstance(rate_hz, bool) or not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0):
-        raise FieldError("rate_hz", "must be a finite number > 0 Hz", rate_hz)
-    return float(rate_hz)
+    return real_number(rate_hz, "rate_hz", unit="Hz", positive=True)
 
 
 def _check_time(name: str, t: np.ndarray, where: tuple, expected_rate_hz: float | None) -> float:

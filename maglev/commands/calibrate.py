@@ -8,7 +8,8 @@ from maglev.commands.options import parse_pairs
 
 HELP = "fit the plant's constants to a recorded run (CSV or QUARC .mat)"
 
-#: the fields (``maglev.calibrate_recording``'s keywords) whose option is not --field-name
+#: the fields (``maglev.request.CalibrateRequest``'s, ``maglev.calibrate_recording``'s keywords)
+#: whose option is not --field-name
 OPTIONS = {"fixed": "--fix", "rate_hz": "--rate", "columns": "--column"}
 
 
@@ -43,23 +44,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def main(args: argparse.Namespace) -> int:
-    from maglev.api import calibrate_recording
+def request(args: argparse.Namespace):
+    """The options' text parsed into a :class:`~maglev.request.CalibrateRequest` (checked there):
+    ``--fit a,b`` a list of names, ``--fix`` and ``--column`` their tables (a whole number as a
+    .mat row)."""
+    from maglev.request import CalibrateRequest
 
+    fit = None if args.fit is None else [name.strip() for name in args.fit.split(",") if name.strip()]
     columns = {key: int(v) if v.strip().isdigit() else v for key, v in parse_pairs(args.column, "--column").items()}
-    # the calibration checks --fit, --fix and --rate itself (names, values, what can be honoured)
-    fixed = parse_pairs(args.fix, "--fix")
-    calibration, out = calibrate_recording(
-        args.recording,
+    return CalibrateRequest.of(
+        recording=args.recording,
         out_dir=args.out,
         force=args.force,
-        fit=args.fit,
-        fixed=fixed or None,
-        columns=columns or None,
+        fit=fit,
+        fixed=parse_pairs(args.fix, "--fix"),
+        columns=columns,
         rate_hz=args.rate,
         mat_variable=args.mat_variable,
         progress=not args.quiet,
     )
+
+
+def main(args: argparse.Namespace) -> int:
+    from maglev.api import execute_calibrate
+
+    calibration, out = execute_calibrate(request(args))
     print(calibration.summary_text())
     print(
         f"written to {out}/ (results.md, calibration.json, calibrated.toml, figures); "
