@@ -30,12 +30,12 @@ import re
 import shutil
 import tempfile
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from maglev.request import FieldError, as_path
+from maglev.request import FieldError, as_path, literal
 from maglev.sim.errors import ConfigError
 
 
@@ -325,45 +325,44 @@ def check_out_path(path: Path, force: bool = False) -> Path:
         if not target.is_dir():
             raise refuse("is a link to a file, not to a directory: give a directory")
         path = target
-    for ancestor in reversed(path.parents):
-        if ancestor.exists() and not ancestor.is_dir():
-            raise refuse(f"{str(ancestor)!r} is a file, not a directory: choose a directory's path")
+    _check_place(path, refuse)
     if path.exists() and not path.is_dir():
         raise refuse("is a file: an output is a directory; choose a new or an empty one")
-    if not path.parent.is_dir():
-        raise refuse(f"its parent directory {str(path.parent)!r} does not exist: create it first")
     if path.is_dir() and any(path.iterdir()) and not force:
         raise refuse("exists and is not empty: choose another, or pass {force=True} to write into it")
-    try:
-        _check_writable(path.parent, "")
-    except ConfigError as error:
-        raise refuse(str(error).removeprefix(": ")) from None
     return path
 
 
-def _check_writable(directory: Path, shown: str) -> None:
-    """Create and remove a directory in ``directory`` (the staging directory goes there): the
-    one test that a file system will take our files (permissions, read-only mounts, ``/proc``)."""
-    try:
-        os.rmdir(tempfile.mkdtemp(prefix=".maglev-probe-", dir=directory))
-    except OSError as error:
-        reason = f"cannot write in {str(directory)!r} ({error.strerror})"
-        raise ConfigError(f"{shown}: {reason}: choose a writable place") from None
+def check_file_path(path: Path, field: str) -> Path:
+    """A file a user named for an output (``html``, ``--html FILE``): not a directory, in a
+    directory that exists and takes files.  The path, or a :class:`~maglev.request.FieldError`
+    of ``field``."""
+    given = str(path)
+
+    def refuse(detail: str) -> FieldError:
+        return FieldError(field, detail, given)
+
+    _check_place(path, refuse)
+    if path.is_dir():
+        example = literal(repr(str(path / "replay.html")))
+        raise refuse(f"is a directory: name a file in it (for example {example})")
+    return path
 
 
-def check_file_path(path: Path, option: str) -> Path:
-    """A file a user named for an output (``--html FILE``): not a directory, in a directory that
-    exists.  A ConfigError naming ``option`` and the path otherwise."""
-    shown = f"{option} {str(path)!r}"
+def _check_place(path: Path, refuse: Callable[[str], FieldError]) -> None:
+    """Where ``path`` goes: no file among its parents, its directory there and taking files
+    (a directory made and removed in it: permissions, read-only mounts, ``/proc``); else
+    ``refuse(what is wrong)``.  The paths go into the detail as a user's text (``literal``)."""
     for ancestor in reversed(path.parents):
         if ancestor.exists() and not ancestor.is_dir():
-            raise ConfigError(f"{shown}: {str(ancestor)!r} is a file, not a directory")
-    if path.is_dir():
-        raise ConfigError(f"{shown} is a directory: name a file in it (for example {str(path / 'replay.html')!r})")
+            raise refuse(f"{literal(repr(str(ancestor)))} is a file, not a directory: choose a directory's path")
+    directory = literal(repr(str(path.parent)))
     if not path.parent.is_dir():
-        raise ConfigError(f"{shown}: its directory {str(path.parent)!r} does not exist: create it first")
-    _check_writable(path.parent, shown)
-    return path
+        raise refuse(f"its directory {directory} does not exist: create it first")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".maglev-probe-", dir=path.parent))
+    except OSError as error:
+        raise refuse(f"cannot write in {directory} ({error.strerror}): choose a writable place") from None
 
 
 def default_dir(command: str, scenario: str | None = None) -> Path:

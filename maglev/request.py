@@ -398,6 +398,42 @@ class CalibrateRequest(Request):
         return None if rate_hz is None else real_number(rate_hz, "rate_hz", unit="Hz", positive=True)
 
 
+def _path_or_none(field: str) -> Any:
+    """A validator: a path a user gave for ``field`` (text or a path), or None."""
+    return BeforeValidator(lambda v: None if v is None else as_path(v, field))
+
+
+class ViewRequest(Request):
+    """``maglev view``: the ``scenario``'s first run simulated with ``settings`` (or, a run
+    directory, that run replayed) and shown in meshcat, listening on ``host`` (loopback by
+    default; another address with a warning); ``live``: drawn as it is simulated, paced to real
+    time; ``html``: a standalone replay written to that file; ``png``: frames rendered into
+    that directory; ``wait``: serve until Ctrl-C (a command that writes files ends once they are
+    written); a new run's results into ``out_dir`` (default a fresh ``runs/view/<scenario>/<time>/``).
+
+    Here the shape of each is checked; where the files go (a writable place, a run directory
+    of one run) is checked by ``maglev.view.view_command``, before anything runs."""
+
+    scenario: Annotated[str, BeforeValidator(lambda v: os.fspath(v) if isinstance(v, os.PathLike) else v)]
+    settings: dict[str, Any] = {}
+    live: Flag = False
+    html: Annotated[Path | None, _path_or_none("html")] = None
+    png: Annotated[Path | None, _path_or_none("png")] = None
+    wait: Flag = True
+    out_dir: OutDir = None
+    force: Flag = False
+    progress: Flag = True
+    host: str = "127.0.0.1"  # loopback: maglev.view.server.LOOPBACK
+
+    @field_validator("host")
+    @classmethod
+    def _host(cls, host: str) -> str:
+        from maglev.sil.options import resolve
+
+        resolve(host, 0)  # an address this machine can listen on: a FieldError naming host otherwise
+        return host
+
+
 def field_error(errors: ValidationError) -> ConfigError:
     """Pydantic's first error as a :class:`FieldError`: one a validator raised (a FieldError or
     the run settings' ConfigError, which names its own setting) as it is, else the field (its

@@ -18,9 +18,10 @@ The style (``sweep.py`` is the model; ``maglev.request`` says why):
   ``runs/<command>/<scenario>/<time>/`` by default.
 
 A new option is a field on the request (its type, one validator if needed), its text parsed
-here, its keyword in ``maglev.api``.  The commands not yet on a request of their own (``run``,
-``analyze``, ``view``, ``design``, ``linearize``, ``calibrate``, ``serve``) check their
-options through ``maglev.commands.options`` and ``maglev.request.checked_field``.
+here, its keyword in ``maglev.api``.  Every command that takes more than a name has its
+request: ``run``, ``analyze``, ``design``, ``linearize``, ``report``, ``calibrate`` and ``view``
+in ``maglev.request``, ``sweep``'s in ``maglev.sweep.plan``, ``serve``'s and ``client``'s in
+``maglev.sil.options``.
 """
 
 from __future__ import annotations

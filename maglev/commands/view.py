@@ -4,10 +4,8 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from maglev.commands.options import add_run_options, run_overrides
-from maglev.sim.errors import ConfigError
 
 HELP = "watch a scenario in 3D (meshcat), live or replayed; export HTML"
 
@@ -27,34 +25,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="where the run's results go (default: a fresh runs/view/<scenario>/<time>/)")
 
 
-def check_replay(path: Path) -> None:
-    """A directory given to replay holds one run (trace.csv and metrics.json); the directory of
-    several runs (``maglev run --against``, a scenario's variants) is refused, naming them."""
-    if not path.is_dir() or (path / "trace.csv").exists():
-        return
-    runs = sorted(str(sub) for sub in path.iterdir() if (sub / "trace.csv").exists())
-    if runs:
-        raise ConfigError(f"{str(path)!r} holds {len(runs)} runs, not one: view one of {', '.join(runs)}")
-    raise ConfigError(f"{str(path)!r} is a directory but not a run (no trace.csv): give a run directory or a scenario")
+def request(args: argparse.Namespace):
+    """The options' text parsed into a :class:`~maglev.request.ViewRequest` (checked there)."""
+    from maglev.request import ViewRequest
 
-
-def main(args: argparse.Namespace) -> int:
-    check_replay(Path(args.scenario))
-    if args.png:
-        import os
-
-        os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is first imported: headless rendering
-    from maglev.view import view_command
-
-    return view_command(
-        args.scenario,
-        run_overrides(args),
+    return ViewRequest.of(
+        scenario=args.scenario,
+        settings=run_overrides(args),
         live=args.live,
         html=args.html,
         png=args.png,
         wait=not args.no_wait,
-        out=args.out,
+        out_dir=args.out,
         force=args.force,
         progress=not args.quiet,
         host=args.host,
     )
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.png is not None:  # before mujoco is first imported (the run settings import it): headless rendering
+        import os
+
+        os.environ.setdefault("MUJOCO_GL", "egl")
+    from maglev.view import view_command
+
+    return view_command(request(args))

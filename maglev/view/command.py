@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from maglev.processes import signals_end_the_run
+from maglev.request import FieldError, ViewRequest, literal
 from maglev.sim.errors import ConfigError
 from maglev.view.animation import build_animation
 from maglev.view.export import export_html
@@ -31,7 +32,6 @@ def check_png_dir(path: Path) -> Path:
     """``--png DIR``: a directory of frames, checked as ``--out`` is (``outputs.check_out_path``:
     not under a file, on a file system that takes files), before anything runs."""
     from maglev.outputs import check_out_path
-    from maglev.request import FieldError
 
     try:
         return check_out_path(path, force=True)
@@ -39,37 +39,38 @@ def check_png_dir(path: Path) -> Path:
         raise FieldError("png", error.detail, str(path)) from None
 
 
-def view_command(
-    scenario_name: str,
-    overrides: dict,
-    live: bool = False,
-    html: str | None = None,
-    png: str | None = None,
-    wait: bool = True,
-    out: str | None = None,
-    force: bool = False,
-    progress: bool = True,
-    host: str = LOOPBACK,
-) -> int:
+def check_replay(path: Path) -> None:
+    """A directory given to replay holds one run (trace.csv and metrics.json); the directory of
+    several runs (``maglev run --against``, a scenario's variants) is refused, naming them."""
+    if not path.is_dir() or (path / "trace.csv").exists():
+        return
+    runs = sorted(str(sub) for sub in path.iterdir() if (sub / "trace.csv").exists())
+    if runs:
+        raise ConfigError(f"{str(path)!r} holds {len(runs)} runs, not one: view one of {', '.join(runs)}")
+    raise ConfigError(f"{str(path)!r} is a directory but not a run (no trace.csv): give a run directory or a scenario")
+
+
+def view_command(request: ViewRequest) -> int:
     """``maglev view``: simulate a scenario's first run (or replay a run directory) and show it.
 
     A live view (``live``) and a plain replay are served until Ctrl-C (``wait``); a command that
     asks for files (``html``, ``png``) ends once they are written.  ``png`` alone renders with
-    MuJoCo and starts no server.  Returns the exit code."""
+    MuJoCo and starts no server.  Where the files go is checked before anything runs.  Returns
+    the exit code."""
     from maglev.outputs import OutputDir, check_file_path, load_run, write_scenario_run
     from maglev.scenarios import registry
     from maglev.sim.runner import prepare, run
 
-    if html:
-        check_file_path(Path(html), "--html")
-    if png:
-        png = str(check_png_dir(Path(png)))
-    replay = Path(scenario_name)
+    live, wait, progress, host = request.live, request.wait, request.progress, request.host
+    html = None if request.html is None else str(check_file_path(request.html, "html"))
+    png = None if request.png is None else str(check_png_dir(request.png))
+    replay = Path(request.scenario)
+    check_replay(replay)
     if (replay / "metrics.json").exists():
         result, scenario, variant, prepared, output = load_run(replay), None, None, None, None
     else:
-        scenario = registry.get(scenario_name)
-        (variant, config), *rest = scenario.configs(overrides)
+        scenario = registry.get(request.scenario)
+        (variant, config), *rest = scenario.configs(request.settings)
         if rest:
             print(
                 f"maglev view: showing the first of {len(rest) + 1} variants ({variant.label}); "
@@ -77,7 +78,7 @@ def view_command(
                 file=sys.stderr,
             )
         prepared = prepare(config)  # designs the controller: a bad setting stops here, before any output
-        output = OutputDir.claim("view", out, scenario=scenario.name, force=force)
+        output = OutputDir.claim("view", request.out_dir, scenario=scenario.name, force=request.force)
         result = None
     if host != LOOPBACK:
         print(
@@ -131,7 +132,7 @@ def _show(prepared, result, live: bool, html: str | None, serve: bool, progress:
             try:
                 write_text_atomic(Path(html), export_html(server.vis, result))
             except OSError as error:  # the place a user named cannot take a file
-                raise ConfigError(f"--html {html!r}: cannot write it ({error.strerror})") from error
+                raise FieldError("html", f"cannot write it ({literal(str(error.strerror))})", html) from error
             print(f"standalone replay written to {html}")
         if serve:
             print("serving; press Ctrl-C to stop", flush=True)

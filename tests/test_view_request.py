@@ -1,0 +1,162 @@
+"""``maglev view``'s request (``maglev.request.ViewRequest``): the command line and a Python caller
+of ``maglev.view.view_command`` refuse the same bad value with the same words, each naming the
+field its own way (``--html``, ``html=``), before anything is simulated or written."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from maglev.request import ViewRequest
+from maglev.sim.errors import ConfigError
+from maglev.view.command import view_command
+
+
+def _a_file(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    return "afile"
+
+
+def _two_runs(tmp_path):
+    """The directory ``maglev run --against`` writes: one directory per run, the comparison beside."""
+    for slug in ("piv", "eimc"):
+        (tmp_path / "both" / slug).mkdir(parents=True)
+        (tmp_path / "both" / slug / "trace.csv").write_text("time_s\n0\n")
+    (tmp_path / "both" / "metrics.json").write_text(json.dumps({"runs": []}))
+    return "both"
+
+
+#: A bad value as each front end is given it: the command line's arguments (after the scenario,
+#: which is the case's own when it names one) and the request's keywords; the field as the
+#: command line and as Python name it (None: an error of no one field, the same in both); and
+#: what both say.  Each is refused before the scenario runs: its output would be there.
+REFUSALS = {
+    "html under a file": (
+        lambda t: ["servo", "--html", f"{_a_file(t)}/r.html"],
+        lambda t: {"scenario": "servo", "html": "afile/r.html"},
+        "--html 'afile/r.html'",
+        "html='afile/r.html'",
+        "'afile' is a file, not a directory",
+    ),
+    "html a directory": (
+        lambda t: ["servo", "--html", "."],
+        lambda t: {"scenario": "servo", "html": "."},
+        "--html '.'",
+        "html='.'",
+        "is a directory: name a file in it",
+    ),
+    "html in a missing directory": (
+        lambda t: ["servo", "--html", "nowhere/r.html"],
+        lambda t: {"scenario": "servo", "html": "nowhere/r.html"},
+        "--html 'nowhere/r.html'",
+        "html='nowhere/r.html'",
+        "its directory 'nowhere' does not exist",
+    ),
+    "png under a file": (
+        lambda t: ["servo", "--png", f"{_a_file(t)}/frames"],
+        lambda t: {"scenario": "servo", "png": "afile/frames"},
+        "--png 'afile/frames'",
+        "png='afile/frames'",
+        "'afile' is a file, not a directory",
+    ),
+    "out under a file": (
+        lambda t: ["servo", "--out", f"{_a_file(t)}/run"],
+        lambda t: {"scenario": "servo", "out_dir": "afile/run"},
+        "--out 'afile/run'",
+        "out_dir='afile/run'",
+        "'afile' is a file, not a directory",
+    ),
+    "a host that is no address": (
+        lambda t: ["servo", "--host", "no such host.invalid"],
+        lambda t: {"scenario": "servo", "host": "no such host.invalid"},
+        "--host 'no such host.invalid'",
+        "host='no such host.invalid'",
+        "not an address this machine can resolve",
+    ),
+    "a directory of two runs": (
+        lambda t: [_two_runs(t)],
+        lambda t: {"scenario": "both"},
+        None,
+        None,
+        "holds 2 runs, not one: view one of both/eimc, both/piv",
+    ),
+    "an unknown scenario": (
+        lambda t: ["nosuch"],
+        lambda t: {"scenario": "nosuch"},
+        None,
+        None,
+        "nosuch",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(REFUSALS))
+def test_both_front_ends_refuse_the_same_value_each_naming_the_field_its_own_way(
+    case, tmp_path, maglev_cli, monkeypatch
+):
+    arguments, keywords, option, keyword, says = REFUSALS[case]
+    done = maglev_cli.here("view", *arguments(tmp_path), "--no-wait", "--quiet", cwd=tmp_path)
+    line = done.stderr
+    assert done.returncode == 2 and line.count("\n") == 1 and "Traceback" not in line, line
+    assert line.startswith(f"maglev view: error: {option + ': ' if option else ''}") and says in line, line
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError) as error:
+        view_command(ViewRequest.of(wait=False, progress=False, **keywords(tmp_path)))
+    message = str(error.value)
+    assert message.startswith(f"{keyword}: " if keyword else "") and says in message and "--" not in message, message
+    assert not (tmp_path / "runs").exists()  # nothing simulated: a new run's default output is there
+
+
+@pytest.mark.parametrize(
+    "keywords, says",
+    [
+        ({"html": 3}, "html=3: must be a path (text or a pathlib.Path)"),
+        ({"png": b"frames"}, "png=b'frames': must be a path"),
+        ({"live": "yes"}, "live='yes': must be true or false"),
+        ({"wait": 0}, "wait=0: must be true or false"),
+        ({"host": 127}, "host=127: must be text"),
+        ({"settings": ["duration_s", 1]}, "settings=['duration_s', 1]: "),
+        ({"scenario": None}, "scenario=None: must be text"),
+        ({"fps": 10}, "fps: no such option"),
+    ],
+)
+def test_the_request_refuses_what_the_command_line_cannot_give(keywords, says):
+    """What only Python can hand over (a number for a path or a host, text for a flag) is
+    refused naming the keyword, the value and what is allowed."""
+    with pytest.raises(ConfigError) as error:
+        ViewRequest.of(**({"scenario": "servo"} | keywords))
+    assert str(error.value).startswith(says), str(error.value)
+
+
+def test_a_good_request_keeps_the_values_as_the_command_line_gives_them(tmp_path):
+    """The command line's text and Python's values make the same request."""
+    from argparse import Namespace
+    from pathlib import Path
+
+    from maglev.commands.view import request
+
+    args = Namespace(
+        scenario="servo",
+        live=True,
+        html="r.html",
+        png=None,
+        no_wait=True,
+        out=str(tmp_path / "o"),
+        force=False,
+        quiet=True,
+        host="localhost",
+        duration="0.5",
+        set=["noise_std_mm=0"],
+    )
+    python = ViewRequest.of(
+        scenario="servo",
+        settings={"duration_s": "0.5", "noise_std_mm": "0"},
+        live=True,
+        html=Path("r.html"),
+        wait=False,
+        out_dir=tmp_path / "o",
+        progress=False,
+        host="localhost",
+    )
+    assert request(args) == python
