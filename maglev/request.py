@@ -105,30 +105,31 @@ def literal(text: str) -> str:
     return text.replace("{", "{{").replace("}", "}}")
 
 
-def _no_bool(value: Any) -> Any:
-    if isinstance(value, bool):
-        raise ValueError("a whole number, not true/false")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ValueError("a finite whole number")
-    return value
+def _not_bool(kind: str) -> Any:
+    """A validator for a field of ``kind`` ("whole number", "number"): true/false refused (pydantic
+    takes True as 1), and a float that is not finite, each named as that kind."""
+
+    def guard(value: Any) -> Any:
+        if isinstance(value, bool):
+            raise ValueError(f"a {kind}, not true/false")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"a finite {kind}")
+        return value
+
+    return BeforeValidator(guard)
 
 
-def _not_bool(value: Any) -> Any:
-    if isinstance(value, bool):
-        raise ValueError("a number, not true/false")
-    return value
-
-
+_WHOLE = _not_bool("whole number")
 #: a whole number ≥ 1 (true/false refused, text such as "3" taken)
-AtLeastOne = Annotated[int, BeforeValidator(_no_bool), Field(ge=1)]
+AtLeastOne = Annotated[int, _WHOLE, Field(ge=1)]
 #: a whole number ≥ 0
-Count = Annotated[int, BeforeValidator(_no_bool), Field(ge=0)]
+Count = Annotated[int, _WHOLE, Field(ge=0)]
 #: a whole number in [0, 65535]: a UDP port to listen on (0: any free one)
-ListenPort = Annotated[int, BeforeValidator(_no_bool), Field(ge=0, le=65535)]
+ListenPort = Annotated[int, _WHOLE, Field(ge=0, le=65535)]
 #: a whole number in [1, 65535]: a UDP port to send to
-Port = Annotated[int, BeforeValidator(_no_bool), Field(ge=1, le=65535)]
+Port = Annotated[int, _WHOLE, Field(ge=1, le=65535)]
 #: a finite number > 0 (true/false refused, text such as "2.5" taken)
-PositiveNumber = Annotated[float, BeforeValidator(_not_bool), Field(gt=0, allow_inf_nan=False)]
+PositiveNumber = Annotated[float, _not_bool("number"), Field(gt=0, allow_inf_nan=False)]
 #: a finite number given as one (an int or a numpy float taken; true/false and text refused)
 StrictNumber = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 
@@ -163,6 +164,14 @@ class Request(BaseModel):
         """The request, or the first error as one named field (:func:`field_error`): the
         keywords' constructor's, by name (a front end passes what it was handed)."""
         return cls(**fields)
+
+    def model_copy(self, *, update: Mapping[str, Any] | None = None, deep: bool = False) -> Self:
+        """A copy, with ``update``'s fields checked as :meth:`of` checks them (pydantic's own copy
+        takes them unchecked: ``update={"rate_hz": -1}`` would make a request no front end can)."""
+        copied = super().model_copy(deep=deep)
+        if not update:
+            return copied
+        return type(self)(**(dict(copied) | dict(update)))
 
 
 def as_path(value: object, field: str) -> Path:
