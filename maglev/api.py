@@ -28,8 +28,8 @@ argument or the setting, the value and what is allowed):
   directory.  (``maglev.calibrate`` is the calibration package.)
 
 Each builds its command's typed request from its keywords (``maglev.request``: ``RunRequest``,
-``AnalyzeRequest``, ``DesignRequest``, ``LinearizeRequest``, ``CalibrateRequest``,
-``maglev.sweep.SweepRequest``) and calls the very function the command calls with it
+``AnalyzeRequest``, ``DesignRequest``, ``LinearizeRequest``; ``maglev.sweep.SweepRequest``,
+``maglev.calibrate.command.CalibrateRequest``) and calls the very function the command calls with it
 (``execute_run``, ``execute_analyze``, ``execute_design``, ``execute_linearize``,
 ``execute_calibrate``, ``maglev.sweep.execute``), so the two check the same
 things the same way; an error names the keyword (``grid=``) where the command names its option
@@ -50,7 +50,6 @@ import numpy as np
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
 from maglev.request import (
     AnalyzeRequest,
-    CalibrateRequest,
     DesignRequest,
     FieldError,
     LinearizeRequest,
@@ -67,6 +66,7 @@ from maglev.sim.runner import RunResult
 from maglev.sim.status import RunStatus
 
 if TYPE_CHECKING:
+    from maglev.calibrate.command import CalibrateRequest
     from maglev.calibrate.fit import Calibration
 
 __all__ = [
@@ -548,8 +548,10 @@ def calibrate_recording(
     (default a fresh ``runs/calibrate/<time>/``); the calibration and where it went.  ``fit``:
     a list of names (``["km", "inductance_H"]``); ``fixed``: {name: value in its unit};
     ``columns``: {our column: the file's column, or a .mat row, ``"I_mA*0.001"`` to scale}.
-    The request is ``maglev calibrate``'s (``maglev.request.CalibrateRequest``), checked the
-    same way."""
+    The request is ``maglev calibrate``'s (``maglev.calibrate.command.CalibrateRequest``), checked
+    the same way."""
+    from maglev.calibrate.command import CalibrateRequest
+
     request = CalibrateRequest.of(
         recording=recording,
         out_dir=out_dir,

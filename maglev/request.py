@@ -181,8 +181,13 @@ def as_path(value: object, field: str) -> Path:
     return Path(value)
 
 
+def path_or_none(field: str) -> Any:
+    """A path field's validator: a path a user gave for ``field`` (text or a path), or None."""
+    return BeforeValidator(lambda v: None if v is None else as_path(v, field))
+
+
 #: an output directory a user names (text or a path), or None for the command's default
-OutDir = Annotated[Path | None, BeforeValidator(lambda v: None if v is None else as_path(v, "out_dir"))]
+OutDir = Annotated[Path | None, path_or_none("out_dir")]
 
 
 def real_number(value: Any, field: str, *, unit: str = "", key: str | None = None, positive: bool = False) -> float:
@@ -344,103 +349,6 @@ class ReportRequest(Request):
         for name in names:
             resolve(name)  # a bad name: its ConfigError names it
         return names
-
-
-class CalibrateRequest(Request):
-    """``maglev calibrate`` / ``maglev.calibrate_recording``: fit the plant's constants to the
-    ``recording`` (CSV or QUARC .mat), written into ``out_dir`` (default a fresh
-    ``runs/calibrate/<time>/``).  ``fit``: the names to fit (None: the default set); ``fixed``:
-    constants held at a measured value, in their units; ``columns``: our column → the file's
-    column (a .mat file: its row), ``SOURCE*SCALE`` to convert a unit; ``rate_hz``: the rate the
-    recording must have; ``mat_variable``: the .mat variable holding the matrix.
-
-    Here the shape of each is checked (a list of names, numbers, a positive rate, a column map
-    of our columns); which names can be fitted or held and at what values, and whether the
-    recording is plausible, the calibration checks (``maglev.calibrate``), as it does for any
-    caller."""
-
-    recording: Annotated[Path, BeforeValidator(lambda v: as_path(v, "recording"))]
-    out_dir: OutDir = None
-    force: Flag = False
-    fit: list[str] | None = None
-    fixed: dict[str, float] = {}
-    columns: dict[str, str | int] = {}
-    rate_hz: float | None = None
-    mat_variable: str | None = None
-    progress: Flag = True
-
-    @field_validator("fit", mode="before")
-    @classmethod
-    def _fit(cls, fit: Any) -> Any:
-        return None if fit is None else list(names_list(fit, "fit", "constants' names"))
-
-    @field_validator("fixed", mode="before")
-    @classmethod
-    def _fixed(cls, fixed: Any) -> dict[str, float]:
-        from maglev.calibrate.constants import QUANTITIES
-
-        if fixed is None:
-            return {}
-        if not isinstance(fixed, Mapping):
-            raise FieldError("fixed", "must be a mapping of constants to the values to hold", fixed)
-        held = {}
-        for name, value in fixed.items():
-            if not isinstance(name, str):
-                raise FieldError("fixed", "its keys must be constants' names (text)", name)
-            unit = QUANTITIES[name][0] if name in QUANTITIES else ""
-            held[name] = real_number(value, "fixed", unit=unit, key=name)
-        return held
-
-    @field_validator("columns", mode="before")
-    @classmethod
-    def _columns(cls, columns: Any) -> dict[str, str | int]:
-        from maglev.calibrate.recording import check_column_map
-
-        if columns is None:
-            return {}
-        check_column_map(columns, "columns")
-        return dict(columns)
-
-    @field_validator("rate_hz", mode="before")
-    @classmethod
-    def _rate(cls, rate_hz: Any) -> float | None:
-        return None if rate_hz is None else real_number(rate_hz, "rate_hz", unit="Hz", positive=True)
-
-
-def _path_or_none(field: str) -> Any:
-    """A validator: a path a user gave for ``field`` (text or a path), or None."""
-    return BeforeValidator(lambda v: None if v is None else as_path(v, field))
-
-
-class ViewRequest(Request):
-    """``maglev view``: the ``scenario``'s first run simulated with ``settings`` (or, a run
-    directory, that run replayed) and shown in meshcat, listening on ``host`` (loopback by
-    default; another address with a warning); ``live``: drawn as it is simulated, paced to real
-    time; ``html``: a standalone replay written to that file; ``png``: frames rendered into
-    that directory; ``wait``: serve until Ctrl-C (a command that writes files ends once they are
-    written); a new run's results into ``out_dir`` (default a fresh ``runs/view/<scenario>/<time>/``).
-
-    Here the shape of each is checked; where the files go (a writable place, a run directory
-    of one run) is checked by ``maglev.view.view_command``, before anything runs."""
-
-    scenario: Annotated[str, BeforeValidator(lambda v: os.fspath(v) if isinstance(v, os.PathLike) else v)]
-    settings: dict[str, Any] = {}
-    live: Flag = False
-    html: Annotated[Path | None, _path_or_none("html")] = None
-    png: Annotated[Path | None, _path_or_none("png")] = None
-    wait: Flag = True
-    out_dir: OutDir = None
-    force: Flag = False
-    progress: Flag = True
-    host: str = "127.0.0.1"  # loopback: maglev.view.server.LOOPBACK
-
-    @field_validator("host")
-    @classmethod
-    def _host(cls, host: str) -> str:
-        from maglev.sil.options import resolve
-
-        resolve(host, 0)  # an address this machine can listen on: a FieldError naming host otherwise
-        return host
 
 
 def field_error(errors: ValidationError) -> ConfigError:

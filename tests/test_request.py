@@ -7,18 +7,10 @@ import math
 
 import pytest
 
-from maglev.request import (
-    AtLeastOne,
-    CalibrateRequest,
-    Count,
-    DesignRequest,
-    FieldError,
-    PositiveNumber,
-    RunRequest,
-    ViewRequest,
-    checked_field,
-)
+from maglev.calibrate.command import CalibrateRequest
+from maglev.request import AtLeastOne, Count, DesignRequest, FieldError, PositiveNumber, RunRequest, checked_field
 from maglev.sweep.plan import SweepRequest
+from maglev.view import ViewRequest
 
 
 @pytest.mark.parametrize(

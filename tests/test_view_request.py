@@ -1,4 +1,4 @@
-"""``maglev view``'s request (``maglev.request.ViewRequest``): the command line and a Python caller
+"""``maglev view``'s request (``maglev.view.ViewRequest``): the command line and a Python caller
 of ``maglev.view.view_command`` refuse the same bad value with the same words, each naming the
 field its own way (``--html``, ``html=``), before anything is simulated or written."""
 
@@ -8,9 +8,8 @@ import json
 
 import pytest
 
-from maglev.request import ViewRequest
 from maglev.sim.errors import ConfigError
-from maglev.view.command import view_command
+from maglev.view import ViewRequest, view_command
 
 
 def _a_file(tmp_path):

@@ -19,9 +19,9 @@ The style (``sweep.py`` is the model; ``maglev.request`` says why):
 
 A new option is a field on the request (its type, one validator if needed), its text parsed
 here, its keyword in ``maglev.api``.  Every command that takes more than a name has its
-request: ``run``, ``analyze``, ``design``, ``linearize``, ``report``, ``calibrate`` and ``view``
-in ``maglev.request``, ``sweep``'s in ``maglev.sweep.plan``, ``serve``'s and ``client``'s in
-``maglev.sil.options``.
+request: ``run``, ``analyze``, ``design``, ``linearize`` and ``report`` in ``maglev.request``;
+``sweep``'s in ``maglev.sweep.plan``, ``calibrate``'s in ``maglev.calibrate.command``, ``view``'s
+in ``maglev.view.command``, ``serve``'s and ``client``'s in ``maglev.sil.options``.
 """
 
 from __future__ import annotations

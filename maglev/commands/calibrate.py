@@ -8,7 +8,7 @@ from maglev.commands.options import parse_pairs
 
 HELP = "fit the plant's constants to a recorded run (CSV or QUARC .mat)"
 
-#: the fields (``maglev.request.CalibrateRequest``'s, ``maglev.calibrate_recording``'s keywords)
+#: the fields (``maglev.calibrate.command.CalibrateRequest``'s, ``maglev.calibrate_recording``'s keywords)
 #: whose option is not --field-name
 OPTIONS = {"fixed": "--fix", "rate_hz": "--rate", "columns": "--column"}
 
@@ -45,10 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def request(args: argparse.Namespace):
-    """The options' text parsed into a :class:`~maglev.request.CalibrateRequest` (checked there):
+    """The options' text parsed into a :class:`~maglev.calibrate.command.CalibrateRequest` (checked there):
     ``--fit a,b`` a list of names, ``--fix`` and ``--column`` their tables (a whole number as a
     .mat row)."""
-    from maglev.request import CalibrateRequest
+    from maglev.calibrate.command import CalibrateRequest
 
     fit = None if args.fit is None else [name.strip() for name in args.fit.split(",") if name.strip()]
     columns = {key: int(v) if v.strip().isdigit() else v for key, v in parse_pairs(args.column, "--column").items()}

@@ -26,8 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def request(args: argparse.Namespace):
-    """The options' text parsed into a :class:`~maglev.request.ViewRequest` (checked there)."""
-    from maglev.request import ViewRequest
+    """The options' text parsed into a :class:`~maglev.view.ViewRequest` (checked there)."""
+    from maglev.view import ViewRequest
 
     return ViewRequest.of(
         scenario=args.scenario,

@@ -10,11 +10,11 @@ at true scale, in metres).  One module per job:
 - :mod:`~maglev.view.server`: a meshcat server on loopback that ends with this process;
 - :mod:`~maglev.view.live`: a run drawn as it is simulated, paced to real time;
 - :mod:`~maglev.view.png`: frames rendered by MuJoCo's own Renderer;
-- :mod:`~maglev.view.command`: ``maglev view``.
+- :mod:`~maglev.view.command`: ``maglev view``: its request (``ViewRequest``) and the command.
 """
 
 from maglev.view.animation import FPS, build_animation, frames
-from maglev.view.command import loss_note, view_command
+from maglev.view.command import ViewRequest, loss_note, view_command
 from maglev.view.export import CHART_WINDOW_S, export_html, overlay_data
 from maglev.view.geometry import SceneGeometry
 from maglev.view.live import play_live
@@ -29,6 +29,7 @@ __all__ = [
     "MaglevScene",
     "MeshcatServer",
     "SceneGeometry",
+    "ViewRequest",
     "ViewerUnavailable",
     "build_animation",
     "export_html",

@@ -1,16 +1,21 @@
-"""``maglev view``: simulate a scenario's first run (or replay a run directory) and show it:
-served in meshcat, live or replayed, exported as a standalone HTML page, or rendered to PNG.
+"""``maglev view``: its request (``ViewRequest``), and the command: simulate a scenario's first run
+(or replay a run directory) and show it: served in meshcat, live or replayed, exported as a
+standalone HTML page, or rendered to PNG.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated, Any
+
+from pydantic import BeforeValidator, field_validator
 
 from maglev.processes import signals_end_the_run
-from maglev.request import FieldError, ViewRequest, literal
+from maglev.request import FieldError, Flag, OutDir, Request, literal, path_or_none
+from maglev.sil.options import resolve
 from maglev.sim.errors import ConfigError
 from maglev.view.animation import build_animation
 from maglev.view.export import export_html
@@ -21,6 +26,35 @@ from maglev.view.server import LOOPBACK, MeshcatServer, ViewerUnavailable
 
 if TYPE_CHECKING:
     from maglev.sim.runner import RunResult
+
+
+class ViewRequest(Request):
+    """``maglev view``: the ``scenario``'s first run simulated with ``settings`` (or, a run
+    directory, that run replayed) and shown in meshcat, listening on ``host`` (loopback by
+    default; another address with a warning); ``live``: drawn as it is simulated, paced to real
+    time; ``html``: a standalone replay written to that file; ``png``: frames rendered into
+    that directory; ``wait``: serve until Ctrl-C (a command that writes files ends once they are
+    written); a new run's results into ``out_dir`` (default a fresh ``runs/view/<scenario>/<time>/``).
+
+    Here the shape of each is checked; where the files go (a writable place, a run directory
+    of one run) is checked by :func:`view_command`, before anything runs."""
+
+    scenario: Annotated[str, BeforeValidator(lambda v: os.fspath(v) if isinstance(v, os.PathLike) else v)]
+    settings: dict[str, Any] = {}
+    live: Flag = False
+    html: Annotated[Path | None, path_or_none("html")] = None
+    png: Annotated[Path | None, path_or_none("png")] = None
+    wait: Flag = True
+    out_dir: OutDir = None
+    force: Flag = False
+    progress: Flag = True
+    host: str = LOOPBACK
+
+    @field_validator("host")
+    @classmethod
+    def _host(cls, host: str) -> str:
+        resolve(host, 0)  # an address this machine can resolve: a FieldError naming host otherwise
+        return host
 
 
 def loss_note(result) -> str:
