@@ -48,13 +48,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
-from maglev.request import (
-    AnalyzeRequest,
-    DesignRequest,
-    FieldError,
-    LinearizeRequest,
-    RunRequest,
-)
+from maglev.request import AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers

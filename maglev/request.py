@@ -194,16 +194,23 @@ def real_number(value: Any, field: str, *, unit: str = "", key: str | None = Non
     """A finite number [``unit``] a user gave: a real number (numpy's too) or text as an option
     gives it ("7e-5"), > 0 if ``positive``; true/false refused.  Else a :class:`FieldError` of
     ``field`` (of its entry ``key``, for a mapping: ``fixed['km']``, ``--fix km``)."""
-    given, shown = value, f" [{unit}]" if unit else ""
+    shown = f" [{unit}]" if unit else ""
+    refusal = FieldError(field, f"must be a finite number{' > 0' if positive else ''}{shown}", value, key=key)
     if isinstance(value, str):
         try:
-            value = float(value)
+            number = float(value)
         except ValueError:
-            raise FieldError(field, f"not a number{shown}", given, key=key) from None
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (positive and value <= 0):
-        raise FieldError(field, f"must be a finite number{' > 0' if positive else ''}{shown}", given, key=key)
-    return float(value)
+            raise FieldError(field, f"not a number{shown}", value, key=key) from None
+    elif isinstance(value, numbers.Real) and not isinstance(value, bool):
+        try:
+            number = float(value)
+        except OverflowError:  # a whole number beyond any float
+            raise refusal from None
+    else:
+        raise refusal
+    if not math.isfinite(number) or (positive and number <= 0):
+        raise refusal
+    return number
 
 
 def names_list(value: Any, field: str, what: str) -> Any:

@@ -63,3 +63,31 @@ def test_a_copy_with_good_values_is_the_request_made_with_them():
     assert copied.fixed == {"mass_kg": 0.0712} and given.fixed == {}  # the original as it was
     deep = given.model_copy(deep=True)
     assert deep == given and deep.fit is not given.fit
+
+
+@pytest.mark.parametrize(
+    "value, says",
+    [
+        ("fast", "rate='fast': not a number [Hz]"),
+        ("1e999", "rate='1e999': must be a finite number > 0 [Hz]"),  # text that overflows a float
+        (10**400, "must be a finite number > 0 [Hz]"),  # a whole number beyond any float
+        (0, "rate=0: must be a finite number > 0 [Hz]"),
+        (True, "rate=True: must be a finite number > 0 [Hz]"),
+        (None, "rate=None: must be a finite number > 0 [Hz]"),
+    ],
+)
+def test_real_number_refuses_what_is_no_finite_positive_number(value, says):
+    from maglev.request import real_number
+
+    with pytest.raises(FieldError) as error:
+        real_number(value, "rate", unit="Hz", positive=True)
+    assert says in str(error.value)
+
+
+def test_real_number_takes_numpy_scalars_and_text_as_the_float_they_are():
+    import numpy as np
+
+    from maglev.request import real_number
+
+    taken = [real_number(v, "x") for v in (np.float32(2.5), np.int64(3), " 7e-5 ", -1)]
+    assert taken == [2.5, 3.0, 7e-5, -1.0] and all(type(v) is float for v in taken)
