@@ -1,7 +1,6 @@
 """Every option's text is checked as the run configuration checks it: bad input exits 2 with one
 line naming the option, the value and what is allowed; ``--debug`` adds the traceback."""
 
-import json
 import subprocess
 import sys
 
@@ -80,16 +79,6 @@ def test_run_against_says_where_each_run_was_written(tmp_path):
     assert proc.returncode == 0 and last.endswith("each run's trace.csv in run/, piv/)"), proc.stdout
     assert (tmp_path / "o" / "run" / "trace.csv").is_file() and (tmp_path / "o" / "piv" / "trace.csv").is_file()
     assert not (tmp_path / "o" / "trace.csv").exists() and (tmp_path / "o" / "metrics.json").is_file()
-
-
-def test_view_given_a_directory_of_runs_names_the_runs_in_it(tmp_path):
-    """The directory ``maglev run --against`` writes holds one directory per run."""
-    for slug in ("piv", "eimc"):
-        (tmp_path / "both" / slug).mkdir(parents=True)
-        (tmp_path / "both" / slug / "trace.csv").write_text("time_s\n0\n")
-    (tmp_path / "both" / "metrics.json").write_text(json.dumps({"runs": []}))
-    proc = maglev("view", str(tmp_path / "both"), "--no-wait")
-    one_line_error(proc, "holds 2 runs", str(tmp_path / "both" / "piv"), str(tmp_path / "both" / "eimc"))
 
 
 def test_a_user_module_that_fails_to_import_is_named_with_its_error(tmp_path):

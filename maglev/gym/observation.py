@@ -57,9 +57,9 @@ from __future__ import annotations
 from typing import Annotated, Literal, Self, get_args
 
 import numpy as np
-from pydantic import Field, Strict, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from maglev.request import FieldError, Request, StrictNumber, WholeNumber
+from maglev.request import FieldError, Flag, Request, StrictNumber, WholeNumber
 from maglev.sim.fields import MAX_DELAY_MS, physics_step_s, whole_samples
 from maglev.twin.plant import steps_per_period
 
@@ -99,9 +99,9 @@ class Observation(Request):
 
     kind: ObservationKind = "history"
     frames: Annotated[WholeNumber, Field(ge=1, le=MAX_FRAMES)] = 4
-    pending_commands: Annotated[bool, Strict()] = True
+    pending_commands: Flag = True
     preview_samples: Annotated[WholeNumber, Field(ge=0, le=MAX_PREVIEW_SAMPLES)] = 0
-    privileged: Annotated[bool, Strict()] = False
+    privileged: Flag = False
     max_delay_ms: Annotated[StrictNumber, Field(ge=0, le=MAX_DELAY_MS)] | None = None
 
     @field_validator("max_delay_ms")

@@ -16,12 +16,12 @@ import numbers
 from collections.abc import Mapping
 from typing import Annotated, Any, Literal, Self
 
-from pydantic import Field, InstanceOf, Strict, field_validator, model_validator
+from pydantic import Field, InstanceOf, field_validator, model_validator
 
 from maglev.controllers.base import CURRENT_COMMAND_LIMITS_A
 from maglev.gym.observation import Observation
 from maglev.gym.reward import REWARD_KINDS, Reward
-from maglev.request import FieldError, Request, StrictNumber, WholeNumber, literal
+from maglev.request import FieldError, Flag, Request, StrictNumber, WholeNumber, literal
 from maglev.sim.fields import MAX_DELAY_MS, delay_samples, nominal_params, physics_step_s, whole_samples
 from maglev.sim.status import DROP_MARGIN_M
 from maglev.twin.model import OVERRIDABLE
@@ -204,7 +204,7 @@ class EnvOptions(Request):
     slew_mm_s: Annotated[Number, Field(gt=0)] = 5.0
     command_delay_ms: DelayMS = 0.0
     noise_std_mm: Annotated[Number, Field(ge=0)] = 0.005
-    ideal_sensor: Annotated[bool, Strict()] = False
+    ideal_sensor: Flag = False
     reward: InstanceOf[Reward] = Field(default_factory=Reward)
     randomization: InstanceOf[DomainRandomization] = Field(default_factory=DomainRandomization)
     plant: dict[str, float] = Field(default_factory=dict)

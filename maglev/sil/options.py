@@ -7,9 +7,9 @@ import ipaddress
 import socket
 from typing import Annotated, Literal, Self, get_args
 
-from pydantic import Field, Strict, model_validator
+from pydantic import Field, model_validator
 
-from maglev.request import FieldError, ListenPort, Port, PositiveNumber, Request
+from maglev.request import FieldError, Flag, ListenPort, Port, PositiveNumber, Request
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 47100
@@ -49,7 +49,7 @@ class ServeOptions(Request):
     pace: Pace = "realtime"
     deadline_ms: PositiveNumber | None = None
     timeout_s: TimeoutS = 10.0
-    allow_remote: Annotated[bool, Strict()] = False
+    allow_remote: Flag = False
 
     @model_validator(mode="after")
     def _loopback(self) -> Self:
