@@ -55,7 +55,7 @@ REPRODUCERS = [
     ),
     Case(
         "rundir",
-        ("view", "rundir", "--html", "{out}/r.html", "--no-wait", "--out", "{out}"),
+        ("view", "rundir", "--html", "{out}/r.html", "--no-wait"),
         (("rundir", None), ("rundir/trace.csv", b"time_s,gap_m\n0,0.008\n1"), ("rundir/metrics.json", b"[1]")),
     ),
     Case(

@@ -26,6 +26,14 @@ def _two_runs(tmp_path):
     return "both"
 
 
+def _a_run(tmp_path):
+    """A run directory (what is in its files is read only after the options are checked)."""
+    (tmp_path / "arun").mkdir()
+    (tmp_path / "arun" / "trace.csv").write_text("time_s\n0\n")
+    (tmp_path / "arun" / "metrics.json").write_text("{}")
+    return "arun"
+
+
 #: A bad value as each front end is given it: the command line's arguments (after the scenario,
 #: which is the case's own when it names one) and the request's keywords; the field as the
 #: command line and as Python name it (None: an error of no one field, the same in both); and
@@ -79,6 +87,27 @@ REFUSALS = {
         None,
         None,
         "holds 2 runs, not one: view one of both/eimc, both/piv",
+    ),
+    "live on a replay": (
+        lambda t: [_a_run(t), "--live"],
+        lambda t: {"scenario": "arun", "live": True},
+        "--live",
+        "live",
+        "simulates a scenario; a run directory is replayed as it was recorded",
+    ),
+    "out on a replay": (
+        lambda t: [_a_run(t), "--out", "o"],
+        lambda t: {"scenario": "arun", "out_dir": "o"},
+        "--out 'o'",
+        "out_dir='o'",
+        "a run directory is replayed, not run again",
+    ),
+    "run settings on a replay": (
+        lambda t: [_a_run(t), "--duration", "5", "--force"],
+        lambda t: {"scenario": "arun", "settings": {"duration_s": "5", "force": True}, "force": True},
+        "--set {'duration_s': '5'}",
+        "settings={'duration_s': '5'}",
+        "choose a scenario's new run",
     ),
     "an unknown scenario": (
         lambda t: ["nosuch"],

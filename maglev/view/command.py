@@ -84,6 +84,22 @@ def check_replay(path: Path) -> None:
     raise ConfigError(f"{str(path)!r} is a directory but not a run (no trace.csv): give a run directory or a scenario")
 
 
+def check_as_recorded(request: ViewRequest) -> None:
+    """A run directory is replayed as it was recorded: nothing is simulated and no run written, so
+    the options that would choose or keep a new run (``live``, ``out_dir``, run settings) are
+    refused, not ignored (``force`` alone is harmless: there is nothing to overwrite)."""
+    settings = {key: value for key, value in request.settings.items() if key != "force"}
+    if request.live:
+        raise FieldError("live", "simulates a scenario; a run directory is replayed as it was recorded")
+    if request.out_dir is not None:
+        raise FieldError(
+            "out_dir", "a run directory is replayed, not run again: nothing goes there", str(request.out_dir)
+        )
+    if settings:
+        recorded = "a run directory is replayed as it was recorded"
+        raise FieldError("settings", f"choose a scenario's new run; {recorded}", settings)
+
+
 def view_command(request: ViewRequest) -> int:
     """``maglev view``: simulate a scenario's first run (or replay a run directory) and show it.
 
@@ -101,6 +117,7 @@ def view_command(request: ViewRequest) -> int:
     replay = Path(request.scenario)
     check_replay(replay)
     if (replay / "metrics.json").exists():
+        check_as_recorded(request)
         result, scenario, variant, prepared, output = load_run(replay), None, None, None, None
     else:
         scenario = registry.get(request.scenario)

@@ -233,7 +233,7 @@ def run_directory(draw) -> Case:
     metrics = draw(st.none() | JSON_FILE)
     if metrics is not None:
         files.append(("rundir/metrics.json", metrics))
-    argv = ("view", "rundir", "--html", "{out}/replay.html", "--no-wait", "--out", "{out}")
+    argv = ("view", "rundir", "--html", "{out}/replay.html", "--no-wait")  # a replay takes no --out
     return Case("rundir", argv, tuple(files))
 
 
