@@ -699,11 +699,25 @@ def test_the_unit_can_be_stated_instead_of_rewriting_the_file(columns, tmp_path)
 
 #: Every refusal, as each front end is given it: the command line's arguments (beside the
 #: recording) and the Python keywords of the same bad value; the field as the command line and
-#: as Python name it (``maglev.request.FieldError``); and what both say of it.  The request
+#: as Python name it (``maglev.request.FieldError``); and what both say of it (another field in it
+#: as ``{fit}``, named as each front end names it: ``--fit``, ``fit``).  The request
 #: refuses the shapes (a number, a positive rate, a column map), the calibration the rest
 #: (what can be fitted or held, at what values), before any fit.
 REFUSALS = {
-    "km and mass": (["--fit", "km,mass_kg"], {"fit": ["km", "mass_kg"]}, "--fit", "fit", "km and mass_kg together"),
+    "km and mass": (
+        ["--fit", "km,mass_kg"],
+        {"fit": ["km", "mass_kg"]},
+        "--fit",
+        "fit",
+        "km and mass_kg together cannot be identified",
+    ),
+    "km and mass, the advice": (
+        ["--fit", "km,mass_kg"],
+        {"fit": ["km", "mass_kg"]},
+        "--fit",
+        "fit",
+        "(the ball weighed: mass_kg in {fixed})",
+    ),
     "unknown fit": (["--fit", "km,gain"], {"fit": ["km", "gain"]}, "--fit", "fit", "unknown constant(s) gain;"),
     "a user's braces": (["--fit", "km,{x}"], {"fit": ["km", "{x}"]}, "--fit", "fit", "unknown constant(s) {x};"),
     "fix a fitted constant": (
@@ -711,7 +725,7 @@ REFUSALS = {
         {"fixed": {"km": 7e-5}},
         "--fix km",
         "fixed['km']",
-        "km is also in",
+        "km is also in {fit}; a constant is either fitted or held",
     ),
     "fix not a number": (
         ["--fit", "inductance_H", "--fix", "km=abc"],
@@ -789,15 +803,17 @@ def test_both_front_ends_refuse_the_same_value_each_naming_the_field_its_own_way
     from maglev import ConfigError, calibrate_recording
 
     arguments, keywords, option, keyword, says = REFUSALS[case]
+    on_the_line = says.replace("{fit}", "--fit").replace("{fixed}", "--fix")
+    in_python = says.replace("{fit}", "fit").replace("{fixed}", "fixed")
     path = _write(tmp_path / "rec.csv", columns)
     done = maglev_cli.here("calibrate", path, "--quiet", "--out", tmp_path / "cli", *arguments)
     line = done.stderr
     assert done.returncode == 2 and line.count("\n") == 1 and "Traceback" not in line, line
-    assert line.startswith(f"maglev calibrate: error: {option}: ") and says in line, line
+    assert line.startswith(f"maglev calibrate: error: {option}: ") and on_the_line in line, line
     with pytest.raises(ConfigError) as error:
         calibrate_recording(path, out_dir=tmp_path / "api", **keywords)
     message = str(error.value)
-    assert message.startswith(f"{keyword}: ") and says in message and "--" not in message, message
+    assert message.startswith(f"{keyword}: ") and in_python in message and "--" not in message, message
     for out in ("cli", "api"):
         assert not (tmp_path / out).exists() or not any((tmp_path / out).iterdir())
 
