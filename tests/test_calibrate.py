@@ -826,6 +826,8 @@ def test_both_front_ends_refuse_the_same_value_each_naming_the_field_its_own_way
         ({"fixed": {"km": True}}, "fixed['km']=True: must be a finite number [N·m²/A²]"),
         ({"fixed": [("km", 7e-5)]}, "fixed=[('km', 7e-05)]: must be a mapping of constants"),
         ({"columns": {"current_A": 2.5}}, "columns['current_A']=2.5: must be a column name (CSV) or a row number"),
+        ({"fixed": {1: 2.0}}, "fixed=1: its keys must be constants' names (text)"),
+        ({"columns": ["current_A"]}, "columns=['current_A']: must be a mapping of our columns to the file's"),
         ({"rate_hz": True}, "rate_hz=True: must be a finite number > 0 [Hz]"),
         ({"mat_variable": 3}, "mat_variable=3: must be text"),
         ({"force": "no"}, "force='no': must be true or false"),

@@ -60,6 +60,13 @@ REFUSALS = {
         "html='nowhere/r.html'",
         "its directory 'nowhere' does not exist",
     ),
+    "html where nothing can be written": (
+        lambda t: ["servo", "--html", "/proc/r.html"],
+        lambda t: {"scenario": "servo", "html": "/proc/r.html"},
+        "--html '/proc/r.html'",
+        "html='/proc/r.html'",
+        "cannot write in '/proc'",
+    ),
     "png under a file": (
         lambda t: ["servo", "--png", f"{_a_file(t)}/frames"],
         lambda t: {"scenario": "servo", "png": "afile/frames"},
@@ -87,6 +94,13 @@ REFUSALS = {
         None,
         None,
         "holds 2 runs, not one: view one of both/eimc, both/piv",
+    ),
+    "a directory that is no run": (
+        lambda t: [(t / "empty").mkdir() or "empty"],
+        lambda t: {"scenario": "empty"},
+        None,
+        None,
+        "'empty' is a directory but not a run (no trace.csv)",
     ),
     "live on a replay": (
         lambda t: [_a_run(t), "--live"],
