@@ -567,14 +567,19 @@ def execute_calibrate(request: CalibrateRequest) -> tuple[Calibration, Path]:
     from maglev.calibrate import calibrate_command
 
     output = OutputDir.claim("calibrate", request.out_dir, force=request.force)
-    calibration = calibrate_command(
-        request.recording,
-        output,
-        fit=request.fit,
-        column_map=request.columns or None,
-        rate_hz=request.rate_hz,
-        progress=request.progress,
-        fixed=request.fixed,
-        mat_variable=request.mat_variable,
-    )
+    try:
+        calibration = calibrate_command(
+            request.recording,
+            output,
+            fit=request.fit,
+            column_map=request.columns or None,
+            rate_hz=request.rate_hz,
+            progress=request.progress,
+            fixed=request.fixed,
+            mat_variable=request.mat_variable,
+        )
+    except FieldError as error:  # the map against the file: the library's column_map is the request's columns
+        if error.field != "column_map":
+            raise
+        raise FieldError("columns", error.detail, error.value, key=error.key) from None
     return calibration, output.path

@@ -604,9 +604,14 @@ BAD_RECORDINGS = {
 }
 
 
-#: The column maps of a wrong shape, whatever the file: the option's error (a FieldError of
-#: ``column_map``, the front ends' ``columns``), not the recording's.
-BAD_MAPS = {"map names an unknown column", "map sends two names to one column"}
+#: The column maps that cannot be honoured (of a wrong shape, or naming what the file lacks): the
+#: option's error (a FieldError of ``column_map``, the front ends' ``columns``), not the recording's.
+BAD_MAPS = {
+    "map names an unknown column",
+    "map sends two names to one column",
+    "map names a missing file column",
+    "map gives a CSV column a number",
+}
 
 
 @pytest.mark.parametrize("case", list(BAD_RECORDINGS))
@@ -785,6 +790,13 @@ REFUSALS = {
         "columns['gap']",
         "not a recording column; allowed: time_s,",
     ),
+    "a column the file lacks": (
+        ["--column", "current_A=I"],
+        {"columns": {"current_A": "I"}},
+        "--column current_A='I'",
+        "columns['current_A']='I'",
+        "rec.csv has no column 'I'; it has: time_s,",
+    ),
     "two columns from one": (
         ["--column", "current_A=voltage_V", "--column", "voltage_V=voltage_V"],
         {"columns": {"current_A": "voltage_V", "voltage_V": "voltage_V"}},
@@ -917,7 +929,7 @@ def test_quarc_mat_layout_reads_as_the_csv(columns, tmp_path):
     for name in ("time_s", "gap_meas_m", "current_A", "voltage_V", "current_cmd_A"):
         np.testing.assert_allclose(getattr(mat, name), getattr(csv, name), rtol=1e-9, atol=1e-15)
     assert mat.ref_m is None and mat.rate_hz == csv.rate_hz
-    with pytest.raises(cal.RecordingError, match=r"column_map\['current_A'\] = 9: matrix 'maglev' has rows 1–5"):
+    with pytest.raises(ConfigError, match=r"column_map\['current_A'\]=9: matrix 'maglev' has rows 1–5"):
         cal.load_recording(tmp_path / "rec.mat", {"voltage_V": 2, "gap_meas_m": 3, "current_A": 9})
     with pytest.raises(cal.RecordingError, match="transpose"):
         scipy.io.savemat(tmp_path / "t.mat", {"maglev": matrix.T})

@@ -136,10 +136,11 @@ def load_recording(
     expected_rate_hz : the rate the recording must have (None: any the twin can run).
     mat_variable : the ``.mat`` variable to read (None: the file's only matrix).
 
-    Raises ``RecordingError`` naming the column, row or value for a missing column, a bad
-    column map, a non-numeric or non-finite value, time that does not increase, a sample rate
-    that is not uniform, not the expected one or not one the twin runs at, and a recording
-    too short to identify anything.
+    Raises ``RecordingError`` naming the column, row or value for a missing column, a
+    non-numeric or non-finite value, time that does not increase, a sample rate that is not
+    uniform, not the expected one or not one the twin runs at, and a recording too short to
+    identify anything; a ``FieldError`` of ``column_map``'s entry for a map that cannot be
+    honoured (not our column, a file column the file lacks, a row beyond the matrix).
     """
     rate_hz = None if expected_rate_hz is None else check_rate(expected_rate_hz)
     path = Path(path)
@@ -294,11 +295,10 @@ def _check_header(path: Path, header: list[str], mapping: dict) -> dict:
         mapping = mapping | {"current_A": TWIN_MEASURED_CURRENT}  # a twin trace: its current_A is the truth
     for key, value in mapping.items():
         if isinstance(value, int):
-            raise RecordingError(f"column_map[{key!r}] = {value!r}: a CSV column is given by its name, not a number")
+            raise FieldError("column_map", "a CSV column is given by its name, not a number", value, key=key)
         if value not in header:
-            raise RecordingError(
-                f"column_map[{key!r}] = {value!r}: {path.name} has no column {value!r}; it has: {', '.join(header)}"
-            )
+            detail = f"{path.name} has no column {value!r}; it has: {', '.join(header)}"
+            raise FieldError("column_map", literal(detail), value, key=key)
     return mapping
 
 
@@ -426,16 +426,15 @@ def _read_mat(path: Path, mapping: dict, variable: str | None) -> tuple[dict[str
     mapping = {k: int(v) if isinstance(v, str) and v.isdigit() else v for k, v in mapping.items() if v != k}
     for key, value in mapping.items():
         if not isinstance(value, int):
-            raise RecordingError(
-                f"column_map[{key!r}] = {value!r}: a .mat signal is given by its row number (row 1 is time)"
-            )
+            raise FieldError("column_map", "a .mat signal is given by its row number (row 1 is time)", value, key=key)
         if not 1 <= value <= nrows:
-            raise RecordingError(f"column_map[{key!r}] = {value}: matrix {name!r} has rows 1–{nrows} (row 1 is time)")
+            detail = f"matrix {name!r} has rows 1–{nrows} (row 1 is time)"
+            raise FieldError("column_map", literal(detail), value, key=key)
     if mapping:
         rows = {"time_s": 1} | dict(mapping)
         clash = [k for k, v in mapping.items() if v == rows["time_s"] and k != "time_s"]
         if clash:
-            raise RecordingError(f"column_map[{clash[0]!r}] = {rows['time_s']}: that row is time_s")
+            raise FieldError("column_map", "that row is time_s", rows["time_s"], key=clash[0])
     else:
         rows = {n: i + 1 for i, n in enumerate(MAT_DEFAULT_ROWS) if i < nrows}
         refusal = _mat_order_refusal(name, matrix)
