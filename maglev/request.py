@@ -105,30 +105,31 @@ def literal(text: str) -> str:
     return text.replace("{", "{{").replace("}", "}}")
 
 
-def _no_bool(value: Any) -> Any:
-    if isinstance(value, bool):
-        raise ValueError("a whole number, not true/false")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ValueError("a finite whole number")
-    return value
+def _not_bool(kind: str) -> Any:
+    """A validator for a field of ``kind`` ("whole number", "number"): true/false refused (pydantic
+    takes True as 1), and a float that is not finite, each named as that kind."""
+
+    def guard(value: Any) -> Any:
+        if isinstance(value, bool):
+            raise ValueError(f"a {kind}, not true/false")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"a finite {kind}")
+        return value
+
+    return BeforeValidator(guard)
 
 
-def _not_bool(value: Any) -> Any:
-    if isinstance(value, bool):
-        raise ValueError("a number, not true/false")
-    return value
-
-
+_WHOLE = _not_bool("whole number")
 #: a whole number ≥ 1 (true/false refused, text such as "3" taken)
-AtLeastOne = Annotated[int, BeforeValidator(_no_bool), Field(ge=1)]
+AtLeastOne = Annotated[int, _WHOLE, Field(ge=1)]
 #: a whole number ≥ 0
-Count = Annotated[int, BeforeValidator(_no_bool), Field(ge=0)]
+Count = Annotated[int, _WHOLE, Field(ge=0)]
 #: a whole number in [0, 65535]: a UDP port to listen on (0: any free one)
-ListenPort = Annotated[int, BeforeValidator(_no_bool), Field(ge=0, le=65535)]
+ListenPort = Annotated[int, _WHOLE, Field(ge=0, le=65535)]
 #: a whole number in [1, 65535]: a UDP port to send to
-Port = Annotated[int, BeforeValidator(_no_bool), Field(ge=1, le=65535)]
+Port = Annotated[int, _WHOLE, Field(ge=1, le=65535)]
 #: a finite number > 0 (true/false refused, text such as "2.5" taken)
-PositiveNumber = Annotated[float, BeforeValidator(_not_bool), Field(gt=0, allow_inf_nan=False)]
+PositiveNumber = Annotated[float, _not_bool("number"), Field(gt=0, allow_inf_nan=False)]
 #: a finite number given as one (an int or a numpy float taken; true/false and text refused)
 StrictNumber = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 
@@ -142,6 +143,8 @@ def _integral(value: Any) -> Any:
 
 #: a whole number given as one (an int or a numpy integer; true/false, floats and text refused)
 WholeNumber = Annotated[int, BeforeValidator(_integral), Strict()]
+#: true or false, given as one (text such as "no", and numbers, refused)
+Flag = Annotated[bool, Strict()]
 
 
 class Request(BaseModel):
@@ -162,6 +165,14 @@ class Request(BaseModel):
         keywords' constructor's, by name (a front end passes what it was handed)."""
         return cls(**fields)
 
+    def model_copy(self, *, update: Mapping[str, Any] | None = None, deep: bool = False) -> Self:
+        """A copy, with ``update``'s fields checked as :meth:`of` checks them (pydantic's own copy
+        takes them unchecked: ``update={"rate_hz": -1}`` would make a request no front end can)."""
+        copied = super().model_copy(deep=deep)
+        if not update:
+            return copied
+        return type(self)(**(dict(copied) | dict(update)))
+
 
 def as_path(value: object, field: str) -> Path:
     """A path a user gave (text or ``os.PathLike``), or a FieldError of ``field``."""
@@ -170,8 +181,46 @@ def as_path(value: object, field: str) -> Path:
     return Path(value)
 
 
+def path_or_none(field: str) -> Any:
+    """A path field's validator: a path a user gave for ``field`` (text or a path), or None."""
+    return BeforeValidator(lambda v: None if v is None else as_path(v, field))
+
+
 #: an output directory a user names (text or a path), or None for the command's default
-OutDir = Annotated[Path | None, BeforeValidator(lambda v: None if v is None else as_path(v, "out_dir"))]
+OutDir = Annotated[Path | None, path_or_none("out_dir")]
+
+
+def real_number(value: Any, field: str, *, unit: str = "", key: str | None = None, positive: bool = False) -> float:
+    """A finite number [``unit``] a user gave: a real number (numpy's too) or text as an option
+    gives it ("7e-5"), > 0 if ``positive``; true/false refused.  Else a :class:`FieldError` of
+    ``field`` (of its entry ``key``, for a mapping: ``fixed['km']``, ``--fix km``)."""
+    shown = f" [{unit}]" if unit else ""
+    refusal = FieldError(field, f"must be a finite number{' > 0' if positive else ''}{shown}", value, key=key)
+    if isinstance(value, str):
+        try:
+            number = float(value)
+        except ValueError:
+            raise FieldError(field, f"not a number{shown}", value, key=key) from None
+    elif isinstance(value, numbers.Real) and not isinstance(value, bool):
+        try:
+            number = float(value)
+        except OverflowError:  # a whole number beyond any float
+            raise refusal from None
+    else:
+        raise refusal
+    if not math.isfinite(number) or (positive and number <= 0):
+        raise refusal
+    return number
+
+
+def names_list(value: Any, field: str, what: str) -> Any:
+    """A list of names (``what``: "controllers"), as a list field takes it: text alone is
+    refused (it would be read letter by letter), so is anything that is not a collection."""
+    if isinstance(value, (str, bytes)):
+        raise FieldError(field, f"must be a list of {what}: one goes in a list too", value)
+    if not isinstance(value, Iterable):
+        raise FieldError(field, f"must be a list of {what}", value)
+    return value
 
 
 class RunRequest(Request):
@@ -192,13 +241,9 @@ class RunRequest(Request):
     @classmethod
     def _against(cls, against: Any) -> Any:
         """A list of controllers (names, or objects registered and kept by identity, as refs)."""
-        if isinstance(against, (str, bytes)):
-            raise FieldError("against", "must be a list of controllers: one goes in a list too", against)
-        if not isinstance(against, Iterable):
-            raise FieldError("against", "must be a list of controllers", against)
         from maglev.sim.registry import as_ref
 
-        return [as_ref(controller) for controller in against]
+        return [as_ref(controller) for controller in names_list(against, "against", "controllers")]
 
 
 class AnalyzeRequest(Request):
@@ -254,7 +299,7 @@ class LinearizeRequest(Request):
     the current-command → gap model a controller drives, at ``rate_hz``."""
 
     gap_mm: float = 6.0
-    chain: Annotated[bool, Strict()] = False
+    chain: Flag = False
     rate_hz: float = 1000.0
     #: the plant's constants and terms of its ladder, as run settings (``{"force_gap_offset_mm": 0.3}``)
     plant: dict[str, Any] = {}
@@ -297,19 +342,17 @@ class ReportRequest(Request):
     each resolved here, before a directory is claimed; repeats dropped)."""
 
     out_dir: OutDir = None
-    force: Annotated[bool, Strict()] = False
-    quick: Annotated[bool, Strict()] = False
-    progress: Annotated[bool, Strict()] = True
+    force: Flag = False
+    quick: Flag = False
+    progress: Flag = True
     controllers: tuple[str, ...] = ()
 
     @field_validator("controllers", mode="before")
     @classmethod
     def _controllers(cls, controllers: Any) -> tuple[str, ...]:
-        if isinstance(controllers, (str, bytes)) or not isinstance(controllers, Iterable):
-            raise FieldError("controllers", "must be a list of controllers: one goes in a list too", controllers)
         from maglev.sim.registry import resolve
 
-        names = tuple(dict.fromkeys(controllers))
+        names = tuple(dict.fromkeys(names_list(controllers, "controllers", "controllers")))
         for name in names:
             resolve(name)  # a bad name: its ConfigError names it
         return names
