@@ -167,7 +167,7 @@ class BatchPlant:
         else:
             self.parked &= ~which
         self.sensors.adopt(None if which is None else np.flatnonzero(which))
-        self.gate.invalidate()
+        self.gate.invalidate(which)
         if which is None:  # a reset member's derived quantities: mj_step computes them from its state
             mujoco.mj_forward(self.model, self.data)
 

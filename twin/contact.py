@@ -103,6 +103,8 @@ class BatchContactGate:
     is stepped alone (collision detection on) only in periods its own gate looks in, and in
     all of them unless the long horizon's bound, the larger, cleared it (in practice it never
     does where the period's bound does not: ``tests/test_batch.py`` finds the same periods).
+    A member whose state is replaced (an environment's reset) is decided each period until the
+    next sort, the others keep what the sort found.
     """
 
     def __init__(self, gates: Sequence, every: int = 8):
@@ -119,9 +121,14 @@ class BatchContactGate:
         self._left = 0
         self._unsure = self.always  # members the long horizon could not clear (decided at the first call)
 
-    def invalidate(self) -> None:
-        """Decide afresh at the next call (a member's state was replaced)."""
-        self._left = 0
+    def invalidate(self, which: np.ndarray | None = None) -> None:
+        """Members ``which`` (a mask; default all) had their states replaced: decided each
+        period by the period's own bound until the next sort (all: sorted afresh at the next
+        call).  The others' states, and what the sort found of them, stand."""
+        if which is None:
+            self._left = 0
+        else:
+            self._unsure = self._unsure | which
 
     def _unsafe(self, gap_m, velocity_m_s, current_A, tau_s: np.ndarray) -> np.ndarray:
         """Which members could touch within ``tau_s`` of now (the module's bound)."""
