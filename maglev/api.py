@@ -532,9 +532,9 @@ def calibrate_recording(
     out_dir: Path | str | None = None,
     force: bool = False,
     fit: Sequence[str] | None = None,
-    fixed: Mapping[str, float] | None = None,
+    fixed: Mapping[str, float | str] | None = None,
     columns: Mapping[str, str | int] | None = None,
-    rate_hz: float | None = None,
+    rate_hz: float | str | None = None,
     mat_variable: str | None = None,
     progress: bool = False,
 ) -> tuple[Calibration, Path]:

@@ -16,7 +16,9 @@ command line prints ``error.shown(CLI)`` (``--grid '...': ...``), a command modu
 
 The style, for a new option: a field on the command's request (a type and, if needed, one
 validator raising :class:`FieldError`), its text parsed in the command module, its keyword in
-``maglev.api``; nothing checked twice.
+``maglev.api``; no rule written twice.  (A library function a user may call directly, such as
+``maglev.calibrate.calibrate``, applies the same rule again through the same helper:
+``real_number``, ``names_list``.)
 """
 
 from __future__ import annotations
@@ -178,6 +180,8 @@ def as_path(value: object, field: str) -> Path:
     """A path a user gave (text or ``os.PathLike``), or a FieldError of ``field``."""
     if isinstance(value, (bytes, bytearray)) or not isinstance(value, (str, os.PathLike)):
         raise FieldError(field, "must be a path (text or a pathlib.Path)", value)
+    if not os.fspath(value):  # Path("") is ".": an empty name is not the working directory
+        raise FieldError(field, "must name a file or directory (it is empty)", value)
     return Path(value)
 
 
@@ -232,10 +236,10 @@ class RunRequest(Request):
     scenario: str
     settings: dict[str, Any] = {}
     against: list[str] = []
-    write: bool = True
+    write: Flag = True
     out_dir: OutDir = None
-    force: bool = False
-    progress: bool = True
+    force: Flag = False
+    progress: Flag = True
 
     @field_validator("against", mode="before")
     @classmethod
@@ -253,10 +257,10 @@ class AnalyzeRequest(Request):
 
     settings: dict[str, Any] = {}
     gap_mm: float | None = None
-    retune: bool = False
-    write: bool = True
+    retune: Flag = False
+    write: Flag = True
     out_dir: OutDir = None
-    force: bool = False
+    force: Flag = False
 
     @field_validator("gap_mm", mode="before")
     @classmethod

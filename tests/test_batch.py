@@ -238,6 +238,18 @@ def test_a_batch_refuses_runs_it_cannot_step_together(other, words):
         simulate_batch([BASE, BASE.with_overrides(other)])
 
 
+def _users_reward():
+    """A user's ``Reward`` subclass whose call only floats can take (an ``if`` on the error): the
+    batch calls it a member at a time, as one environment does."""
+    from maglev.gym.reward import Reward
+
+    class Banded(Reward):
+        def __call__(self, error_m, action_fraction, rate_fraction=0.0):
+            return 1.0 - action_fraction * action_fraction if abs(error_m) < 1e-3 else 0.0
+
+    return Banded()
+
+
 VECTOR_INTERFACES = {
     # (options, the action that holds about 1.5 A, the band of the pushes)
     "legacy": ({"observation": "legacy", "reward": "legacy", "action_units": "physical"}, 1.5, (0.3, 2.7)),
@@ -264,6 +276,7 @@ VECTOR_INTERFACES = {
         0.0,
         (-0.8, 0.8),
     ),
+    "a user's reward": ({"reward": _users_reward()}, 0.0, (-0.8, 0.8)),
     # short episodes from the post: every reset puts a ball back on its post (contact periods)
     "legacy, from the post": (
         {"observation": "legacy", "reward": "legacy", "action_units": "physical", "initial": "post", "episode_s": 0.4},

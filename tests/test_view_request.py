@@ -119,16 +119,30 @@ REFUSALS = {
     "run settings on a replay": (
         lambda t: [_a_run(t), "--duration", "5", "--force"],
         lambda t: {"scenario": "arun", "settings": {"duration_s": "5", "force": True}, "force": True},
-        "--set {'duration_s': '5'}",
-        "settings={'duration_s': '5'}",
-        "choose a scenario's new run",
+        None,
+        None,
+        "the run settings duration_s choose a scenario's new run",
     ),
     "an unknown scenario": (
         lambda t: ["nosuch"],
         lambda t: {"scenario": "nosuch"},
         None,
         None,
-        "nosuch",
+        "scenario = 'nosuch': must be one of servo, regulatory",
+    ),
+    "an empty png directory": (
+        lambda t: ["servo", "--png", ""],
+        lambda t: {"scenario": "servo", "png": ""},
+        "--png ''",
+        "png=''",
+        "must name a file or directory (it is empty)",
+    ),
+    "an empty html file": (
+        lambda t: ["servo", "--html", ""],
+        lambda t: {"scenario": "servo", "html": ""},
+        "--html ''",
+        "html=''",
+        "must name a file or directory (it is empty)",
     ),
 }
 

@@ -41,7 +41,7 @@ from maglev.calibrate.uncertainty import confound_at, drift_test, uncertainty_at
 from maglev.calibrate.validation import ESTIMATE_S, Validation, predict_held_out, validate
 from maglev.calibrate.verdict import Verdict, drift_note, verdict
 from maglev.calibrate.windows import DEFAULT_WINDOW_S, MAX_GROWTH, TwinBatch, make_windows, near_magnet_gap_m
-from maglev.request import FieldError, literal, real_number
+from maglev.request import FieldError, literal, names_list, real_number
 from maglev.sim.errors import ConfigError
 from maglev.sim.fields import nominal_params
 from maglev.sim.runner import finite_or_none
@@ -249,9 +249,7 @@ def _check_fit(
     entry of ``fixed``, as each front end names them); notes for the report."""
     notes = []
     explicit = fit is not None
-    if isinstance(fit, str):
-        fit = [name.strip() for name in fit.split(",") if name.strip()]
-    names = tuple(DEFAULT_FIT if fit is None else fit)
+    names = tuple(DEFAULT_FIT if fit is None else names_list(fit, "fit", "constants' names"))  # the request's rule
     unknown = [n for n in names if n not in FITTABLE]
     if unknown:
         unknown_text = literal(", ".join(map(str, unknown)))

@@ -21,7 +21,9 @@ A new option is a field on the request (its type, one validator if needed), its 
 here, its keyword in ``maglev.api``.  Every command that takes more than a name has its
 request: ``run``, ``analyze``, ``design``, ``linearize`` and ``report`` in ``maglev.request``;
 ``sweep``'s in ``maglev.sweep.plan``, ``calibrate``'s in ``maglev.calibrate.command``, ``view``'s
-in ``maglev.view.command``, ``serve``'s and ``client``'s in ``maglev.sil.options``.
+in ``maglev.view.command``, ``serve``'s and ``client``'s in ``maglev.sil.options``; ``config``
+prints the run configuration its options make, so its request is ``RunConfig`` itself
+(``maglev.sim.config``); ``list`` takes nothing.
 """
 
 from __future__ import annotations

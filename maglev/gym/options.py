@@ -370,17 +370,14 @@ def _ladder_terms(plant: Any) -> dict[str, float]:
     unknown = sorted(set(plant) - set(names))
     if unknown:
         raise FieldError("plant", f"not a term of the plant's ladder; allowed: {', '.join(names)}", key=unknown[0])
-    for name, value in plant.items():  # each term alone first, so that its error names the entry
+    terms = {}
+    for name, value in plant.items():  # each term as a run checks it (no rule spans two terms)
         try:
-            RunConfig().with_overrides({name: value})
-        except ValueError as error:  # the run settings' own words: "force_exponent = 5.0: must be …"
+            terms[name] = float(RunConfig().with_overrides({name: value}).get(name))
+        except ValueError as error:  # the run settings' own words, its entry named: plant['force_exponent']=5.0
             detail = str(error).removeprefix(f"{name} = {value!r}: ")
             raise FieldError("plant", literal(detail), value, key=name) from None
-    try:
-        config = RunConfig().with_overrides(dict(plant))
-    except ValueError as error:  # the terms together (each was fine alone)
-        raise FieldError("plant", literal(str(error))) from None
-    return {name: float(config.get(name)) for name in plant}
+    return terms
 
 
 def _nested(name: str, value: Any, kind: type[Request]) -> Any:

@@ -64,6 +64,7 @@ from maglev.gym.env import (
 )
 from maglev.gym.observation import BatchHistory, HistoryObserver
 from maglev.gym.options import PLANT_FRACTIONS
+from maglev.gym.reward import Reward
 from maglev.sim.status import RunStatus
 from maglev.sim.stepper import BatchStepper
 from maglev.twin.batch import BatchPlant
@@ -132,6 +133,8 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         self._low, self._high = o.action_limits
         self._scale, self._range = o.action_scale, self._high - self._low
         self._normalized = o.action_units == "normalized"
+        # Reward's own call takes the members' arrays; a subclass's may not
+        self._reward_of_arrays = type(o.reward).__call__ is Reward.__call__
         self._centre, self._half = (self._low + self._high) / 2, (self._high - self._low) / 2
         self._history = (
             BatchHistory(first.observer, num_envs) if first.observer is not None else None
@@ -319,9 +322,11 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         reward = np.where(stepping, o.reward.lost, 0.0)
         if ok.any():
             rows = np.flatnonzero(ok)
-            reward[rows] = o.reward(
-                (ref - gap)[rows], (u / self._scale)[rows], ((u - self._u_prev) / self._range)[rows]
-            )
+            error, fraction, rate = (ref - gap)[rows], (u / self._scale)[rows], ((u - self._u_prev) / self._range)[rows]
+            if self._reward_of_arrays:  # one call for the members
+                reward[rows] = o.reward(error, fraction, rate)
+            else:  # a user's Reward subclass: called as one environment calls it, a member at a time
+                reward[rows] = list(map(o.reward, error.tolist(), fraction.tolist(), rate.tolist()))
         update = stepped & (self._status != _DIVERGED)
         self._u_prev = np.where(update, u, self._u_prev)
         if self._history:

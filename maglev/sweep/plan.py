@@ -22,11 +22,11 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import field_validator, model_validator
 
-from maglev.request import AtLeastOne, Count, FieldError, Request
+from maglev.request import AtLeastOne, Count, FieldError, Flag, OutDir, Request, path_or_none
 from maglev.sim.config import ALIASES, PLANT_FIELDS, RunConfig
 from maglev.sim.fields import nominal_params
 from maglev.sweep.seeds import draw_rng
@@ -79,10 +79,10 @@ class SweepRequest(Request):
     workers: AtLeastOne | None = None
     batch: AtLeastOne | None = None  # None (or "auto"): execution.batch_size
     dask: str | None = None
-    out_dir: Path | None = None
-    force: bool = False
-    resume: Path | None = None
-    progress: bool = True
+    out_dir: OutDir = None
+    force: Flag = False
+    resume: Annotated[Path | None, path_or_none("resume")] = None
+    progress: Flag = True
 
     @field_validator("batch", mode="before")
     @classmethod

@@ -95,9 +95,11 @@ def check_as_recorded(request: ViewRequest) -> None:
         raise FieldError(
             "out_dir", "a run directory is replayed, not run again: nothing goes there", str(request.out_dir)
         )
-    if settings:
-        recorded = "a run directory is replayed as it was recorded"
-        raise FieldError("settings", f"choose a scenario's new run; {recorded}", settings)
+    if settings:  # named as settings: each option sets one (--duration is duration_s), --set any
+        raise ConfigError(
+            f"the run settings {', '.join(sorted(settings))} choose a scenario's new run; "
+            "a run directory is replayed as it was recorded"
+        )
 
 
 def view_command(request: ViewRequest) -> int:
