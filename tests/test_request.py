@@ -48,6 +48,27 @@ COPIES = [
 ]
 
 
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda **f: RunRequest.of(scenario="servo", **f), "force"),
+        (lambda **f: RunRequest.of(scenario="servo", **f), "write"),
+        (lambda **f: SweepRequest.of(scenario="servo", **f), "progress"),
+        (lambda **f: CalibrateRequest.of(recording="r.csv", **f), "force"),
+        (lambda **f: ViewRequest.of(scenario="servo", **f), "wait"),
+    ],
+)
+@pytest.mark.parametrize("value", ["yes", 1, 0.0, None])
+def test_every_requests_flags_take_only_true_or_false(make, field, value):
+    """A flag of any command's request: pydantic's lax bool would read "yes", 1 or 0.0 as a
+    choice the user never wrote (force="yes" overwriting a directory); each request refuses it
+    alike, naming the field."""
+    with pytest.raises(FieldError) as error:
+        make(**{field: value})
+    assert str(error.value) == f"{field}={value!r}: must be true or false"
+    assert getattr(make(**{field: True}), field) is True
+
+
 @pytest.mark.parametrize("request_, update, says", COPIES)
 def test_a_copy_checks_its_update_as_the_request_does(request_, update, says):
     """``model_copy(update=...)``: pydantic's would take the values unchecked."""
