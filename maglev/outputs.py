@@ -333,10 +333,10 @@ def check_out_path(path: Path, force: bool = False) -> Path:
     return path
 
 
-def check_file_path(path: Path, field: str) -> Path:
+def check_file_path(path: Path, field: str, force: bool = False) -> Path:
     """A file a user named for an output (``html``, ``--html FILE``): not a directory, in a
-    directory that exists and takes files.  The path, or a :class:`~maglev.request.FieldError`
-    of ``field``."""
+    directory that exists and takes files, and new unless ``force`` (as a directory must be
+    new or empty).  The path, or a :class:`~maglev.request.FieldError` of ``field``."""
     given = str(path)
 
     def refuse(detail: str) -> FieldError:
@@ -346,6 +346,8 @@ def check_file_path(path: Path, field: str) -> Path:
     if path.is_dir():
         example = literal(repr(str(path / "replay.html")))
         raise refuse(f"is a directory: name a file in it (for example {example})")
+    if path.exists() and not force:
+        raise refuse("exists: choose another name, or pass {force=True} to replace it")
     return path
 
 

@@ -17,6 +17,13 @@ def _a_file(tmp_path):
     return "afile"
 
 
+def _earlier_frames(tmp_path):
+    """A directory of frames an earlier ``--png`` left (a shorter render would leave them beside its own)."""
+    (tmp_path / "frames").mkdir()
+    (tmp_path / "frames" / "frame_0019.png").write_bytes(b"\x89PNG")
+    return "frames"
+
+
 def _two_runs(tmp_path):
     """The directory ``maglev run --against`` writes: one directory per run, the comparison beside."""
     for slug in ("piv", "eimc"):
@@ -129,6 +136,20 @@ REFUSALS = {
         None,
         None,
         "scenario = 'nosuch': must be one of servo, regulatory",
+    ),
+    "png into frames of an earlier render": (
+        lambda t: ["servo", "--png", _earlier_frames(t)],
+        lambda t: {"scenario": "servo", "png": "frames"},
+        "--png 'frames'",
+        "png='frames'",
+        "exists and is not empty: choose another, or pass",
+    ),
+    "html over an existing file": (
+        lambda t: ["servo", "--html", _a_file(t)],
+        lambda t: {"scenario": "servo", "html": "afile"},
+        "--html 'afile'",
+        "html='afile'",
+        "exists: choose another name, or pass",
     ),
     "an empty png directory": (
         lambda t: ["servo", "--png", ""],

@@ -62,13 +62,14 @@ def loss_note(result) -> str:
     return "" if o.status.ok else f" (the ball was lost: {o.status.value} at {o.t_end_s:.3f} s; shown up to the loss)"
 
 
-def check_png_dir(path: Path) -> Path:
+def check_png_dir(path: Path, force: bool = False) -> Path:
     """``--png DIR``: a directory of frames, checked as ``--out`` is (``outputs.check_out_path``:
-    not under a file, on a file system that takes files), before anything runs."""
+    not under a file, on a file system that takes files, new or empty unless ``force``: frames
+    of an earlier render left beside this one's would read as one film), before anything runs."""
     from maglev.outputs import check_out_path
 
     try:
-        return check_out_path(path, force=True)
+        return check_out_path(path, force=force)
     except FieldError as error:
         raise FieldError("png", error.detail, str(path)) from None
 
@@ -114,8 +115,8 @@ def view_command(request: ViewRequest) -> int:
     from maglev.sim.runner import prepare, run
 
     live, wait, progress, host = request.live, request.wait, request.progress, request.host
-    html = None if request.html is None else str(check_file_path(request.html, "html"))
-    png = None if request.png is None else str(check_png_dir(request.png))
+    html = None if request.html is None else str(check_file_path(request.html, "html", request.force))
+    png = None if request.png is None else str(check_png_dir(request.png, request.force))
     replay = Path(request.scenario)
     check_replay(replay)
     if (replay / "metrics.json").exists():
