@@ -109,7 +109,11 @@ def analysis_figures(analysis) -> tuple[Figure, Figure]:
     ax_mag.set_ylabel("|L| [dB]")
     ax_mag.set_title(
         f"{analysis.controller} loop broken at the plant input, {analysis.gap_mm:g} mm: "
-        f"PM {analysis.phase_margin_deg:.1f}°, delay margin {analysis.delay_margin_ms:.1f} ms"
+        + (
+            f"PM {analysis.phase_margin_deg:.1f}°, delay margin {analysis.delay_margin_ms:.1f} ms"
+            if analysis.internally_stable
+            else "the closed loop is unstable (no margins)"
+        )
     )
     ax_phase.semilogx(w, np.degrees(np.unwrap(np.angle(analysis.loop))))
     ax_phase.set_ylabel("∠L [deg]")

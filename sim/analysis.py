@@ -87,7 +87,9 @@ class Analysis:
                 value = None
             out[key] = value
         out["closed_loop_poles"] = [[float(p.real), float(p.imag)] for p in self.poles]
-        out["six_db_bound"] = {"S_yd": self.s_yd_peak_db <= 6.0, "R_ud": self.r_ud_peak_db <= 6.0}
+        out["six_db_bound"] = (  # of an unstable loop: no steady response to hold to a bound
+            {"S_yd": self.s_yd_peak_db <= 6.0, "R_ud": self.r_ud_peak_db <= 6.0} if self.internally_stable else None
+        )
         out["weights"] = {"W1_A_per_m": 1 / (SIX_DB * self._kb), "W2": 1 / SIX_DB}
         return out
 
@@ -385,14 +387,14 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
         omega = frequency_grid(controller.dt)
         s_yd, r_ud = frequency_response(system[0, 1], omega), frequency_response(system[1, 1], omega)
         loop = frequency_response(loop_data, omega)
-    if system is not None:
+    if not stable:  # a margin is a stable loop's distance from instability: an unstable loop has none
+        margins = dict.fromkeys(_MARGINS, math.nan)
+    elif system is not None:
         margins = loop_margins(loop_data)
-    elif stable:  # the identified loop's response, L(0) first where it is finite
+    else:  # the identified loop's response, L(0) first where it is finite
         at_dc = found.loop_at_dc
         head = ([at_dc], [0.0]) if np.isfinite(at_dc) else ([], [])
         margins = sampled_margins(np.concatenate([head[0], found.loop]), np.concatenate([head[1], omega]))
-    else:
-        margins = dict.fromkeys(_MARGINS, math.nan)
     analysis = Analysis(
         controller=config.controller_label,
         gap_mm=linear.gap_mm,
@@ -420,6 +422,24 @@ def analyze(config: RunConfig, gap_mm: float | None = None) -> Analysis:
     return analysis
 
 
+def _margin_lines(a: Analysis) -> list[str]:
+    reduction = a.gain_margin < 1
+    return [
+        f"  gain margin ({'reduction' if reduction else 'increase'}){' ' * (3 if reduction else 4)} "
+        f"{a.gain_margin:.3f} ({20 * np.log10(a.gain_margin):.1f} dB) at {a.phase_crossover_rad_s:.1f} rad/s",
+        f"  phase margin               {a.phase_margin_deg:.1f}° at {a.gain_crossover_rad_s:.1f} rad/s",
+        f"  delay margin               {a.delay_margin_ms:.2f} ms",
+        f"  disk (stability) margin    {a.stability_margin:.3f}",
+    ]
+
+
+def _against_bound(a: Analysis, peak_db: float) -> str:
+    """A peak against eq. (15)/(16)'s 6 dB bound; of an unstable loop, a response it never settles to."""
+    if not a.internally_stable:
+        return "(the loop is unstable: not a response it settles to)"
+    return f"{'within' if peak_db <= 6 else 'ABOVE'} the 6 dB bound"
+
+
 def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None) -> str:
     """``analyze``'s result as the text ``maglev analyze`` prints (units on every number)."""
     lines = [
@@ -431,15 +451,15 @@ def format_analysis(a: Analysis, config: RunConfig, retuned: dict | None = None)
             if len(a.poles)
             else f"{a.spectral_radius:.5f}, from the impulse response's decay: no pole list)"
         ),
-        f"  gain margin ({'reduction' if a.gain_margin < 1 else 'increase'}){' ' * (3 if a.gain_margin < 1 else 4)} "
-        f"{a.gain_margin:.3f} ({20 * np.log10(a.gain_margin):.1f} dB) at {a.phase_crossover_rad_s:.1f} rad/s",
-        f"  phase margin               {a.phase_margin_deg:.1f}° at {a.gain_crossover_rad_s:.1f} rad/s",
-        f"  delay margin               {a.delay_margin_ms:.2f} ms",
-        f"  disk (stability) margin    {a.stability_margin:.3f}",
+        *(
+            _margin_lines(a)
+            if a.internally_stable
+            else ["  margins                    none: the closed loop is unstable (a margin is a stable loop's)"]
+        ),
         f"  peak |S_yd|/K_b (eq. 15)   {a.s_yd_peak_db:.1f} dB ({a.s_yd_peak_m_per_A * 1e3:.2f} mm/A)  "
-        f"{'within' if a.s_yd_peak_db <= 6 else 'ABOVE'} the 6 dB bound",
+        + _against_bound(a, a.s_yd_peak_db),
         f"  peak |R_ud| (eq. 16)       {a.r_ud_peak_db:.1f} dB ({a.r_ud_peak:.2f} A/A)  "
-        f"{'within' if a.r_ud_peak_db <= 6 else 'ABOVE'} the 6 dB bound",
+        + _against_bound(a, a.r_ud_peak_db),
         f"  H∞ cost of eq. (17)        {a.hinf_cost:.3f} (W1 = 1/(2·K_b), W2 = 1/2; ≤ 1 meets both bounds)",
     ]
     if len(a.poles):

@@ -26,9 +26,19 @@ def test_analyze_json_and_figures(tmp_path):
     assert (tmp_path / "bode.png").exists() and (tmp_path / "sensitivity.png").exists()
 
 
-def test_analyze_reports_an_unstable_delay(tmp_path):
+def test_analyze_reports_an_unstable_delay_without_margins(tmp_path):
+    """30 ms exceeds PIV's delay margin (about 9 ms at 9 mm), so its loop is unstable: a margin
+    is a stable loop's distance from instability, so none is shown (a delay margin of some
+    hundred ms would read as safe), nor a peak held to the 6 dB bound (an unstable loop never
+    settles to its frequency response)."""
     proc = maglev("analyze", "--controller", "piv", "--delay-ms", "30", cwd=tmp_path)  # its runs/ goes there
     assert proc.returncode == 0 and "internally stable          NO" in proc.stdout
+    assert "margins                    none: the closed loop is unstable" in proc.stdout
+    assert "delay margin" not in proc.stdout and "6 dB bound" not in proc.stdout
+    [written] = {path.resolve() for path in (tmp_path / "runs" / "analyze").glob("*/analysis.json")}  # and latest/
+    summary = json.loads(written.read_text())
+    assert summary["internally_stable"] is False and summary["six_db_bound"] is None
+    assert all(summary[k] is None for k in ("gain_margin", "phase_margin_deg", "delay_margin_ms", "stability_margin"))
 
 
 def test_sweep_writes_csv_parquet_and_a_map(tmp_path):
