@@ -698,6 +698,17 @@ def test_the_unit_can_be_stated_instead_of_rewriting_the_file(columns, tmp_path)
     stated = cal.load_recording(path, {"current_A": "I_mA*0.001", "time_s": "time_s*1e-3"})
     np.testing.assert_allclose(stated.current_A, good.current_A, rtol=1e-9)
     assert stated.rate_hz == good.rate_hz
+    assert "current_A ← I_mA" in stated.columns and "current_A" in good.columns  # what was read, and from where
+
+
+def test_a_twin_trace_is_read_by_its_measured_current_and_says_so(columns, tmp_path):
+    """A trace logs the true current and the ADC's reading of it: the reading is what a rig
+    records, so it is read, and the columns read say which (results.md prints them)."""
+    true = columns["current_A"] * 1000.0  # a true current no rig could log: were it read, it would be refused
+    path = _write(tmp_path / "trace.csv", columns, current_A=true, current_meas_A=columns["current_A"])
+    read = cal.load_recording(path)
+    np.testing.assert_allclose(read.current_A, columns["current_A"], rtol=1e-9)  # as written, 10 digits
+    assert "current_A ← current_meas_A" in read.columns
     with pytest.raises(ConfigError, match=r"column_map\['current_A'\]='I_mA\*milli': 'milli' after '\*' is not"):
         cal.load_recording(path, {"current_A": "I_mA*milli"})
 

@@ -83,7 +83,9 @@ class Recording:
 
     ``gap_meas_m`` is the gap the rig's software computed, x_meas = T_b − K_r·V_sensor
     (from ``sensor_V`` when the file holds volts).  ``current_A`` is the measured current,
-    ``voltage_V`` the amplifier's.  ``columns`` are the file's columns that were read.
+    ``voltage_V`` the amplifier's.  ``columns`` are the columns read, each as ``ours ← the
+    file's`` where the names differ (a twin's trace: ``current_A ← current_meas_A``, the current
+    as its ADC read it, not the true one it logs beside).
     """
 
     time_s: np.ndarray
@@ -537,7 +539,8 @@ def _build_recording(path: Path, raw: dict[str, np.ndarray], where: dict, expect
         ref_m=si.get("ref_m"),
         current_cmd_A=si.get("current_cmd_A"),
         source=str(path),
-        columns=tuple(raw),
+        # our columns, each with the file's it was read from where they differ (a .mat's row number)
+        columns=tuple(c if sources[c] == c else f"{c} ← {sources[c]}" for c in raw),
     )
 
 
