@@ -288,7 +288,7 @@ def test_a_scenario_name_is_slugged_before_it_becomes_a_path(tmp_path, monkeypat
         ({"monte_carlo": True, "vary": {"km": 10}}, "monte_carlo=True: "),
         ({"monte_carlo": 5}, "monte_carlo=5: needs at least one vary setting"),
         ({"vary": {"km": 10}}, "vary={'km': 10.0}: needs monte_carlo N"),
-        ({"vary": {"km": 150}, "monte_carlo": 2}, "vary={'km': 150.0}: the spread must be in (0, 100) %"),
+        ({"vary": {"km": 150}, "monte_carlo": 2}, "vary['km']=150.0: the spread must be in (0, 100) %"),
         ({"grid": {"seed": [1]}, "sweep_seed": -1}, "sweep_seed=-1: "),
         ({"grid": {"seed": [1]}, "batch": 0}, "batch=0: must be auto or a whole number"),
         ({"grid": {"seed": [1]}, "workers": "many"}, "workers='many': "),

@@ -128,6 +128,28 @@ def test_grid_and_vary_parsing():
         parse_grid(["lambda"])
     with pytest.raises(ConfigError, match="±P%"):
         parse_vary(["mass_kg=20"])
+    # a setting swept or varied twice (by its name or an alias): the second would replace the first
+    with pytest.raises(ConfigError, match=r"^grid='delay_ms=1': sweeps a setting a --grid before sweeps already"):
+        parse_grid(["delay_ms=0,5", "delay_ms=1"])
+    with pytest.raises(ConfigError, match=r"^grid='controller.lambda_s=0.3'"):
+        parse_grid(["lambda=0.2", "controller.lambda_s=0.3"])
+    with pytest.raises(ConfigError, match=r"^vary='km=±5%': varies a setting a --vary before"):
+        parse_vary(["km=±20%", "km=±5%"])
+    with pytest.raises(
+        ConfigError, match=r"^grid\['controller.lambda_s'\]: names the setting controller.lambda_s twice"
+    ):
+        SweepRequest.of(scenario="servo", grid={"lambda": [0.2], "controller.lambda_s": [0.3]})
+    with pytest.raises(ConfigError, match=r"^vary\['km'\]=200.0: the spread must be in \(0, 100\) %"):
+        SweepRequest.of(scenario="servo", vary={"km": 200.0}, monte_carlo=2)
+
+
+def test_a_resume_goes_on_in_its_own_directory_not_in_another_out(tmp_path):
+    """``--resume DIR`` with the command's own ``--out DIR`` is the same command again; with
+    another ``--out`` it would have written into DIR while the user named the other."""
+    same = SweepRequest.of(scenario="servo", resume=tmp_path / "s", out_dir=tmp_path / "s")
+    assert same.resume == same.out_dir
+    with pytest.raises(ConfigError, match=r"^out_dir='.*other': a resumed sweep goes on in its own directory"):
+        SweepRequest.of(scenario="servo", resume=tmp_path / "s", out_dir=tmp_path / "other")
 
 
 def test_monte_carlo_draws_stay_in_the_band_and_are_reproducible():
@@ -184,7 +206,7 @@ def test_a_killed_sweep_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path):
     assert 2 <= done < 8, "the kill came too late to test a resume"
     for file in points.glob("*.json"):
         json.loads(file.read_text())  # every point file is whole
-    resumed = _sweep("--out", "ignored", "--resume", "killed", cwd=tmp_path)
+    resumed = _sweep("--out", "killed", "--resume", "killed", cwd=tmp_path)  # the same command, --resume added
     assert resumed.returncode == 0, resumed.stderr
     assert f"({done} kept from before)" in resumed.stdout
     pd.testing.assert_frame_equal(_rows(tmp_path / "killed"), _rows(tmp_path / "whole"))

@@ -26,7 +26,7 @@ from typing import Annotated, Any
 
 from pydantic import field_validator, model_validator
 
-from maglev.request import AtLeastOne, Count, FieldError, Flag, OutDir, Request, path_or_none
+from maglev.request import AtLeastOne, Count, FieldError, Flag, OutDir, Request, literal, path_or_none
 from maglev.sim.config import ALIASES, PLANT_FIELDS, RunConfig
 from maglev.sim.fields import nominal_params
 from maglev.sweep.seeds import draw_rng
@@ -40,6 +40,18 @@ def setting_key(key: str) -> str:
     return ALIASES.get(key.strip(), key.strip())
 
 
+def _by_setting(field: str, table: dict[str, Any]) -> dict[str, Any]:
+    """``table`` by each key's setting (``lambda`` → ``controller.lambda_s``); two keys of one
+    setting (an alias and its name) are refused, naming the second."""
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        name = setting_key(key)
+        if name in out:
+            raise FieldError(field, f"names the setting {literal(name)} twice (an alias and its name?)", key=key)
+        out[name] = value
+    return out
+
+
 def parse_grid(items: Iterable[str]) -> dict[str, list[str]]:
     """``--grid key=v1,v2,…`` items to {key: [its values as text]} (the request checks them)."""
     grid: dict[str, list[str]] = {}
@@ -47,18 +59,22 @@ def parse_grid(items: Iterable[str]) -> dict[str, list[str]]:
         key, sep, values = item.partition("=")
         if not sep or not key.strip() or not values.strip():
             raise FieldError("grid", "must be key=v1,v2,...", item)
+        if setting_key(key) in map(setting_key, grid):  # a later one would silently replace it
+            raise FieldError("grid", "sweeps a setting a --grid before sweeps already: give its values once", item)
         grid[key.strip()] = [v.strip() for v in values.split(",")]
     return grid
 
 
 def parse_vary(items: Iterable[str]) -> dict[str, float]:
     """``--vary key=±20%`` items to {key: 20.0}, the spread in percent (the request checks it)."""
-    vary = {}
+    vary: dict[str, float] = {}
     for item in items:
         key, sep, spec = item.partition("=")
         match = re.fullmatch(r"\s*(?:±|\+-|\+/-)?\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*%\s*", spec)
         if not sep or not key.strip() or not match:
             raise FieldError("vary", "must be key=±P% (for example mass_kg=±20%)", item)
+        if setting_key(key) in map(setting_key, vary):
+            raise FieldError("vary", "varies a setting a --vary before varies already: give its spread once", item)
         vary[key.strip()] = float(match.group(1))
     return vary
 
@@ -112,18 +128,22 @@ class SweepRequest(Request):
         for key, values in grid.items():
             if not values:
                 raise FieldError("grid", "a swept setting needs at least one value", key)
-        return {setting_key(key): values for key, values in grid.items()}
+        return _by_setting("grid", grid)
 
     @field_validator("vary", mode="after")
     @classmethod
     def _vary(cls, vary: dict[str, float]) -> dict[str, float]:
         for key, percent in vary.items():
             if not 0 < percent < 100:
-                raise FieldError("vary", "the spread must be in (0, 100) %", {key: percent})
-        return {setting_key(key): percent for key, percent in vary.items()}
+                raise FieldError("vary", "the spread must be in (0, 100) %", percent, key=key)
+        return _by_setting("vary", vary)
 
     @model_validator(mode="after")
     def _together(self) -> SweepRequest:
+        if self.resume is not None and self.out_dir is not None and self.out_dir.absolute() != self.resume.absolute():
+            raise FieldError(  # the same command again may keep its --out: the directory it resumes
+                "out_dir", "a resumed sweep goes on in its own directory ({resume}), not another", str(self.out_dir)
+            )
         if self.monte_carlo is not None and not self.vary:
             raise FieldError("monte_carlo", "needs at least one {vary} setting=±P %", self.monte_carlo)
         if self.vary and self.monte_carlo is None:
