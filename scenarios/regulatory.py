@@ -27,16 +27,22 @@ RECOVERY_BAND_MM = 3 * SensorParams().count_m * 1e3
 
 
 def regulatory_metrics(result: RunResult) -> dict:
+    """The module docstring's metrics; those of the disturbance are None (shown "—") unless the
+    run (its trace: a lost ball's ends at the loss) outlasts the disturbance: a run that stops
+    before it, or within it, has no peak, no IAE and no recovery to measure, not zero."""
     c = result.config
     t = result.trace["time_s"]
     e_mm = result.error_m * 1e3
     after = window(t, c.disturbance_start_s)
     before = window(t, c.disturbance_start_s - 5.0, c.disturbance_start_s)
+    seen = len(t) > 0 and t[-1] >= c.disturbance_end_s
     return {
         "steady_error_before_mm": finite_or_none(max_abs(e_mm[before])),
-        "peak_deviation_mm": finite_or_none(max_abs(e_mm[after])),
-        "recovery_time_s": finite_or_none(recovery_time_s(t, e_mm, c.disturbance_end_s, RECOVERY_BAND_MM)),
-        "iae_mm_s": finite_or_none(iae(t[after], e_mm[after], result.dt)),
+        "peak_deviation_mm": finite_or_none(max_abs(e_mm[after])) if seen else None,
+        "recovery_time_s": finite_or_none(recovery_time_s(t, e_mm, c.disturbance_end_s, RECOVERY_BAND_MM))
+        if seen
+        else None,
+        "iae_mm_s": finite_or_none(iae(t[after], e_mm[after], result.dt)) if seen else None,
     }
 
 

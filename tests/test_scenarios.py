@@ -80,6 +80,20 @@ def test_regulatory_returns_to_the_set_point(quick_results):
         assert 0.15 < metrics["peak_deviation_mm"] < 1.0
 
 
+@pytest.mark.parametrize("duration_s", [3.0, 7.0])  # ends before the 6–8 s disturbance, and within it
+def test_a_run_that_does_not_outlast_the_disturbance_has_no_disturbance_metrics(maglev_scenario, duration_s):
+    """No peak, no IAE and no recovery where the run never saw the disturbance end: None (shown
+    "—"), not the 0 s recovery and 0 mm·s IAE an empty window sums to; the steady error before
+    it is still measured; and the λ comparison, having nothing to compare, is empty."""
+    quick = registry.get("regulatory").quick
+    outcome = maglev_scenario("regulatory", ideal_sensor=True, **(quick | {"duration_s": duration_s}))
+    for run_ in outcome.runs:
+        m = run_.metrics
+        assert m["peak_deviation_mm"] is m["recovery_time_s"] is m["iae_mm_s"] is None, m
+        assert m["steady_error_before_mm"] is not None
+    assert outcome.combined == {}
+
+
 def test_lambda_comparison_in_one_test(maglev_scenario):
     outcome = maglev_scenario("regulatory", ideal_sensor=True, **registry.get("regulatory").quick)
     labels = [run_.label for run_ in outcome.runs]
