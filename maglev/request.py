@@ -159,7 +159,7 @@ class Request(BaseModel):
         try:
             super().__init__(**fields)
         except ValidationError as errors:
-            raise field_error(errors) from None
+            raise field_error(errors, type(self)) from None
 
     @classmethod
     def of(cls, **fields: Any) -> Self:
@@ -362,10 +362,10 @@ class ReportRequest(Request):
         return names
 
 
-def field_error(errors: ValidationError) -> ConfigError:
+def field_error(errors: ValidationError, model: type[BaseModel] | None = None) -> ConfigError:
     """Pydantic's first error as a :class:`FieldError`: one a validator raised (a FieldError or
     the run settings' ConfigError, which names its own setting) as it is, else the field (its
-    first location), the value and pydantic's reason."""
+    first location), the value and pydantic's reason; an unknown field with ``model``'s fields."""
     first = errors.errors()[0]
     raised = (first.get("ctx") or {}).get("error")
     if isinstance(raised, ConfigError):
@@ -373,7 +373,8 @@ def field_error(errors: ValidationError) -> ConfigError:
     where = first["loc"]
     field = str(where[0]) if where else "request"
     if first["type"] == "extra_forbidden":
-        return FieldError(field, "no such option")
+        allowed = f"; allowed: {', '.join(model.model_fields)}" if model is not None else ""
+        return FieldError(field, literal(f"no such option{allowed}"))
     inner = "".join(f"[{k!r}]" for k in where[1:])
     return FieldError(field, literal(f"{inner + ': ' if inner else ''}{_reason(first)}"), first.get("input", _UNSET))
 

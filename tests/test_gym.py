@@ -391,6 +391,8 @@ def test_switching_randomisation_on_leaves_the_episodes_other_draws_alone():
         # a user's braces stay the user's (the error's field names are formatted into it)
         ({"plant": {"force_exponent": "{"}}, "plant['force_exponent']='{': must be a number"),
         ({"observation": {"frames": "{x}"}}, "observation.frames='{x}'"),
+        # a misspelt option: named, with the options there are
+        ({"setpont_mm": 9.0}, "setpont_mm: no such option; allowed: task, action, action_units"),
     ],
 )
 def test_a_bad_option_is_refused_naming_it(fields, named):
@@ -430,6 +432,19 @@ def test_numpy_numbers_are_the_numbers_they_hold():
 def test_a_bad_reset_option_is_refused_naming_it(options, named):
     with pytest.raises(ValueError, match=named):
         _env().reset(seed=0, options=options)
+
+
+@pytest.mark.parametrize(
+    "controller, params, named",
+    [("eimcc", None, "controller = 'eimcc': must be one of eimc, piv"), ("piv", {"kp": 1.0}, "controller.kp")],
+)
+def test_a_controller_policy_of_a_bad_name_or_parameter_is_one_config_error(controller, params, named):
+    """As a run names them (``maglev.ConfigError``, one line), not pydantic's report."""
+    import maglev
+
+    with pytest.raises(maglev.ConfigError, match=re.escape(named)) as error:
+        ControllerPolicy(_env(), controller, params)
+    assert "\n" not in str(error.value) and "pydantic" not in str(error.value)
 
 
 def test_the_normalized_maps_are_the_physical_ranges():

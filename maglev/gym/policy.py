@@ -34,7 +34,7 @@ from maglev.controllers.base import measures_current
 from maglev.gym.env import levitation_env
 from maglev.sim import registry
 from maglev.sim.build import build_controller, design_plant
-from maglev.sim.config import RunConfig
+from maglev.sim.config import validated
 from maglev.sim.errors import where
 from maglev.sim.failure import NotACommand, real_command
 
@@ -59,11 +59,13 @@ class ControllerPolicy:
     def __init__(self, env: gymnasium.Env, controller: Any = "piv", params: Mapping[str, Any] | None = None):
         self.env = levitation_env(env)
         options = self.env.options
-        config = RunConfig(
-            controller=registry.as_ref(controller),
-            controller_params=dict(params or {}),
-            rate_hz=options.rate_hz,
-            delay_ms=options.command_delay_ms,
+        config = validated(  # a bad name or parameter: one ConfigError naming it, as a run's
+            {
+                "controller": registry.as_ref(controller),
+                "controller_params": dict(params or {}),
+                "rate_hz": options.rate_hz,
+                "delay_ms": options.command_delay_ms,
+            }
         )
         self.label = config.controller_label
         self.controller = build_controller(config)
