@@ -20,6 +20,7 @@ from maglev.scenarios.servo import servo_metrics
 from maglev.sim.config import RunConfig
 from maglev.sim.errors import ConfigError
 from maglev.sim.runner import prepare, run
+from tests.support.cli import OnATerminal
 
 SHORT = {"duration_s": 1.5}
 
@@ -96,7 +97,8 @@ def test_a_killed_run_leaves_nothing_half_written(tmp_path, maglev_cli, sig):
     out = tmp_path / "killed"
     # Ctrl-C as at a terminal: a shell's background job inherits SIGINT ignored, and Python then
     # (rightly) never raises KeyboardInterrupt.  300 s simulated is some seconds of wall time: killed at 1 %.
-    proc = maglev_cli.start(
+    # On a terminal: the progress bar is drawn only there.
+    run = OnATerminal(
         "run",
         "servo",
         "--duration",
@@ -105,27 +107,33 @@ def test_a_killed_run_leaves_nothing_half_written(tmp_path, maglev_cli, sig):
         out,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    _wait_for_progress(proc)
-    proc.send_signal(sig)
-    _, stderr = proc.communicate(timeout=60)
+    _wait_for_progress(run)
+    run.proc.send_signal(sig)
+    code, stderr = run.finish(timeout_s=60)
     if sig == signal.SIGINT:
-        assert proc.returncode == 130 and "interrupted" in stderr
+        assert code == 130 and "interrupted" in stderr
     else:
-        assert proc.returncode == -signal.SIGKILL
+        assert code == -signal.SIGKILL
     metrics = out / "metrics.json"
     if metrics.exists():
         json.loads(metrics.read_text())  # complete, or it would not parse
     assert not list(out.glob("*.json")) or metrics.exists()
 
 
-def _wait_for_progress(proc, percent: int = 1) -> None:
-    """Read the progress bar (stderr, carriage-return separated) until it shows ``percent`` %."""
-    seen = ""
-    while proc.poll() is None:
-        seen += proc.stderr.read(1)
-        if re.search(rf"\b([{percent}-9]|\d\d)%\|", seen):
+def _wait_for_progress(run: OnATerminal, percent: int = 1) -> None:
+    """Read the progress bar (its terminal, carriage-return separated) until it shows ``percent`` %."""
+    while run.proc.poll() is None:
+        run.read()
+        if re.search(rf"\b([{percent}-9]|\d\d)%\|", run.seen):
             return
-    pytest.fail(f"the run ended before it was under way: {seen[-300:]}")
+    pytest.fail(f"the run ended before it was under way: {run.seen[-300:]}")
+
+
+def test_a_command_draws_no_progress_bar_into_a_pipe(maglev_cli, tmp_path):
+    """A run's stderr piped (a log file, CI): no bar, whose redraws would be lines of carriage
+    returns; on a terminal it is drawn (the test above waits for it)."""
+    done = maglev_cli("run", "servo", "--duration", "3", "--out", tmp_path / "o", cwd=tmp_path)
+    assert done.returncode == 0 and "\r" not in done.stderr and "%|" not in done.stderr, done.stderr
 
 
 def test_an_atomic_write_killed_at_any_moment_leaves_the_old_or_the_new_file(tmp_path):

@@ -305,7 +305,7 @@ def _check_fit(
 
 
 def _progress(enabled: bool, total: int):
-    """A tqdm bar on stderr, shown only on a terminal."""
+    """A tqdm bar on stderr, if ``enabled`` (the command line enables it on a terminal only)."""
     from tqdm import tqdm
 
     return tqdm(
@@ -314,7 +314,7 @@ def _progress(enabled: bool, total: int):
         unit="stage",
         file=sys.stderr,
         leave=False,
-        disable=not (enabled and sys.stderr.isatty()),
+        disable=not enabled,
     )
 
 

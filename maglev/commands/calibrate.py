@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from maglev.commands.options import parse_pairs
+from maglev.commands.options import parse_pairs, shows_progress
 
 HELP = "fit the plant's constants to a recorded run (CSV or QUARC .mat)"
 
@@ -61,7 +61,7 @@ def request(args: argparse.Namespace):
         columns=columns,
         rate_hz=args.rate,
         mat_variable=args.mat_variable,
-        progress=not args.quiet,
+        progress=shows_progress(args),
     )
 
 

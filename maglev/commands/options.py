@@ -25,6 +25,12 @@ RUN_OPTIONS = {
 }
 
 
+def shows_progress(args: argparse.Namespace) -> bool:
+    """A progress bar for a command on a terminal, unless ``--quiet``: never into a pipe or a
+    log file, where each redraw would be a line of carriage returns."""
+    return not args.quiet and sys.stderr.isatty()
+
+
 def print_json(payload: Any) -> None:
     json.dump(payload, sys.stdout, indent=2, ensure_ascii=False)
     print()

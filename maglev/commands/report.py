@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from maglev.commands.options import shows_progress
+
 HELP = "run every scenario; write the figures and results.md"
 
 #: the request's fields (``maglev.request.ReportRequest``) whose option is not --field-name
@@ -33,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
             args.out,
             force=args.force,
             quick_mode=args.quick,
-            progress=not args.quiet,
+            progress=shows_progress(args),
             controllers=args.controller or (),
         )
     print(f"report written to {path}")

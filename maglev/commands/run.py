@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from maglev.commands.options import add_run_options, run_overrides
+from maglev.commands.options import add_run_options, run_overrides, shows_progress
 
 HELP = "run a scenario; writes trace.csv, metrics.json, figure.png"
 
@@ -29,7 +29,7 @@ def request(args: argparse.Namespace):
         against=[name.strip() for name in (args.against or "").split(",") if name.strip()],
         out_dir=args.out,
         force=args.force,
-        progress=not args.quiet,
+        progress=shows_progress(args),
     )
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from maglev.commands.options import add_run_options, run_overrides
+from maglev.commands.options import add_run_options, run_overrides, shows_progress
 
 HELP = "run a scenario over a grid or Monte-Carlo draws, in parallel"
 
@@ -54,7 +54,7 @@ def request(args: argparse.Namespace):
         sweep_seed=args.sweep_seed,
         out_dir=args.out,
         force=args.force,
-        progress=not args.quiet,
+        progress=shows_progress(args),
         resume=args.resume,
     )
 

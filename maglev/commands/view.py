@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from maglev.commands.options import add_run_options, run_overrides
+from maglev.commands.options import add_run_options, run_overrides, shows_progress
 
 HELP = "watch a scenario in 3D (meshcat), live or replayed; export HTML"
 
@@ -38,7 +38,7 @@ def request(args: argparse.Namespace):
         wait=not args.no_wait,
         out_dir=args.out,
         force=args.force,
-        progress=not args.quiet,
+        progress=shows_progress(args),
         host=args.host,
     )
 

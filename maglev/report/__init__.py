@@ -73,7 +73,7 @@ def build_report(out_dir: Path, quick_mode: bool = False, progress: bool = True,
     extra = tuple(dict.fromkeys(measure.BEYOND + requested))
     data: ReportData = {"quick": quick_mode, "requested": requested, "controllers": measure.PAPER + extra}
     samples = measure.QUICK_IDENTIFICATION_SAMPLES if quick_mode else None
-    with _steps(progress and sys.stderr.isatty()) as step, identifications(samples):
+    with _steps(progress) as step, identifications(samples):
         note = step.note
         step()
         data["scenarios"] = measure.experiments(quick_mode, extra, note=note)

@@ -7,10 +7,15 @@ without an interpreter's start), for everything else: refusals and options above
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import io
 import os
+import pty
+import select
+import struct
 import subprocess
 import sys
+import termios
 from collections.abc import Callable
 
 #: no command of the suite takes this long; one that does has hung
@@ -31,6 +36,40 @@ def start(*args, cwd=None, env=None, preexec_fn: Callable[[], object] | None = N
     return subprocess.Popen(
         argv(args), cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec_fn
     )
+
+
+class OnATerminal:
+    """``maglev ARGS…`` with its stderr on a pseudo-terminal, as at a user's shell (a command
+    draws its progress bar there only, never into a pipe); stdout is discarded."""
+
+    def __init__(self, *args, cwd=None, preexec_fn: Callable[[], object] | None = None):
+        master, slave = pty.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))  # 80 columns: a bar's width
+        self.proc = subprocess.Popen(
+            argv(args), cwd=cwd, stdout=subprocess.DEVNULL, stderr=slave, preexec_fn=preexec_fn
+        )
+        os.close(slave)
+        self._master, self.seen = master, ""
+
+    def read(self, timeout_s: float = 1.0) -> str:
+        """What reached the terminal since the last read (up to ``timeout_s`` of waiting); ''
+        once nothing more can come."""
+        if not select.select([self._master], [], [], timeout_s)[0]:
+            return ""
+        try:
+            text = os.read(self._master, 4096).decode(errors="replace")
+        except OSError:  # EIO: the command's end of the terminal is closed
+            return ""
+        self.seen += text
+        return text
+
+    def finish(self, timeout_s: float) -> tuple[int, str]:
+        """The exit code, and all it wrote to the terminal."""
+        code = self.proc.wait(timeout_s)
+        while self.read(0.2):
+            pass
+        os.close(self._master)
+        return code, self.seen
 
 
 def in_process(*args, cwd=None) -> subprocess.CompletedProcess:
