@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from maglev.outputs import OutputDir, save_figure_atomic, write_json_atomic, write_scenario_run, write_scenario_summary
-from maglev.request import AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest
+from maglev.request import DESIGNED, AnalyzeRequest, DesignRequest, FieldError, LinearizeRequest, RunRequest
 from maglev.scenarios import registry as scenarios
 from maglev.scenarios.scenario import ScenarioResult, Variant, run_scenario
 from maglev.sim import registry as controllers
@@ -408,7 +408,10 @@ def execute_design(request: DesignRequest) -> Design:
         config = RunConfig(rate_hz=plant.rate_hz).with_overrides(overrides)
         controller = build_controller(config, plant)
         if not hasattr(controller, "describe"):
-            raise ConfigError(f"controller {which!r}: it describes no design (it has no describe())")
+            raise ConfigError(
+                f"controller {which!r}: it describes no design (no describe()); the built-ins that do: "
+                f"{', '.join(DESIGNED)}"
+            )
         gains, rows = controller.describe()
     return Design(which, plant.rate_hz, plant.dt, gains, tuple(rows))
 

@@ -284,6 +284,10 @@ def design_rate(value: Any, field: str) -> float:
         raise FieldError(field, str(error), value) from None
 
 
+#: what ``maglev design`` describes among the built-ins (any controller with ``describe()`` too)
+DESIGNED = ("eimc", "piv", "lqr", "current")
+
+
 class DesignRequest(Request):
     """``maglev design`` / ``maglev.design``: the gains ``which`` (eimc, piv, lqr, current, or any
     controller with ``describe()``) designs at ``rate_hz``, with its own ``params``."""

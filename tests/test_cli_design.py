@@ -50,3 +50,15 @@ def test_the_header_claims_continuous_gains_only_where_the_discrete_blocks_follo
         assert lines[0].startswith(f"{which} design at 1000 Hz")
         assert ("continuous gains" in lines[0]) is continuous
         assert any(line.startswith("discrete blocks") for line in lines) is continuous
+
+
+def test_what_design_says_it_describes_is_what_it_describes():
+    """``DESIGNED`` (the help's list and the refusal's) designs, each one; a built-in beyond it
+    is refused naming them."""
+    from maglev.request import DESIGNED
+
+    for which in DESIGNED:
+        assert _design(which, "--json").returncode == 0, which
+    assert ", ".join(DESIGNED) in maglev("design", "--help").stdout.replace("\n", " ").replace("  ", " ")
+    refused = _design("mpc")
+    assert refused.returncode == 2 and f"the built-ins that do: {', '.join(DESIGNED)}" in refused.stderr

@@ -146,6 +146,8 @@ def load_recording(
     """
     rate_hz = None if expected_rate_hz is None else check_rate(expected_rate_hz)
     path = Path(path)
+    if path.is_dir():
+        raise RecordingError(f"{path}: a directory, not a recording: give its CSV or .mat file (a run's trace.csv)")
     if not path.is_file():
         raise RecordingError(f"{path}: no such file")
     mapping, scales = check_column_map(column_map)

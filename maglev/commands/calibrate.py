@@ -71,7 +71,7 @@ def main(args: argparse.Namespace) -> int:
     calibration, out = execute_calibrate(request(args))
     print(calibration.summary_text())
     print(
-        f"written to {out}/ (results.md, calibration.json, calibrated.toml, figures); "
+        f"written to {out}/ ({', '.join(sorted(path.name for path in out.iterdir()))}); "
         f"run on it: maglev run SCENARIO --config {out}/calibrated.toml"
     )
     return 0
