@@ -391,7 +391,9 @@ def _reason(error: Any) -> str:
     if error["type"] in _ALLOWED:
         return _ALLOWED[error["type"]].format(**ctx)
     reason = str(error["msg"]).removeprefix("Value error, ")
-    return "must be " + reason[:1].lower() + reason[1:] if error["type"] == "value_error" else reason
+    if error["type"] != "value_error" or reason.startswith("must"):  # a validator's own "must …" as it is
+        return reason
+    return "must be " + reason[:1].lower() + reason[1:]
 
 
 def checked_field(annotation: Any, value: Any, field: str) -> Any:

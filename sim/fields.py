@@ -74,7 +74,7 @@ def _within_travel(gap_mm: float) -> float:
     equilibrium) and at most the travel."""
     low = nominal_params().min_gap_m * 1e3
     if not low < gap_mm <= travel_mm():
-        raise ValueError(f"in ({low:g}, {travel_mm():g}] mm: above the force law's min_gap, within the travel")
+        raise ValueError(f"must be in ({low:g}, {travel_mm():g}] mm: above the force law's min_gap, within the travel")
     return gap_mm
 
 

@@ -39,4 +39,5 @@ def test_cli_json_has_the_documented_keys():
 
 def test_cli_rejects_a_gap_outside_the_travel():
     proc = in_process("linearize", "--gap-mm", "20")
-    assert proc.returncode == 2 and "gap-mm" in proc.stderr
+    assert proc.returncode == 2 and "--gap-mm '20': must be in (0.5, 14] mm" in proc.stderr  # "must be" once
+    assert "must be must be" not in proc.stderr
