@@ -309,7 +309,9 @@ class RunConfig(_WithQuantities):
                     raise ConfigError(f"controller_params = {value!r}: must be a table of the controller's settings")
                 params.update(value)
             elif name not in RunConfig.model_fields:
-                raise ConfigError(f"unknown setting {key!r}; allowed: {_allowed()}")
+                raise ConfigError(
+                    f"unknown setting {key!r}; {_own_parameter(key, controller) or 'allowed: ' + _allowed()}"
+                )
             elif isinstance(value, str) and name != "controller":
                 data[name] = parse_text(RunConfig, name, value)
             else:
@@ -349,6 +351,20 @@ def validated(data: Mapping[str, Any]) -> RunConfig:
         return RunConfig.model_validate(dict(data))
     except ValidationError as error:
         raise config_error(error) from None
+
+
+def _own_parameter(key: str, controller: str) -> str:
+    """Where ``key`` goes if it is the controller's own parameter, not a run setting ("" if not)."""
+    try:
+        fields = registry.resolve(controller).params.model_fields
+    except ConfigError:  # the controller's own error comes when it is checked
+        return ""
+    if key not in fields:
+        return ""
+    return (
+        f"it is a parameter of {controller}: set it as {CONTROLLER_PREFIX}{key} "
+        f"(in Python: controller_params={{{key!r}: …}})"
+    )
 
 
 def _text_needs_parsing(schema: type[BaseModel], key: str) -> bool:

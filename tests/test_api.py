@@ -67,6 +67,11 @@ def test_options_are_keyword_only_and_errors_name_the_argument(tmp_path):
         maglev.linearize(gap_mm=-3)
     with pytest.raises(ConfigError, match="rate_hz"):
         maglev.design("eimc", rate_hz=0)
+    # a controller's own parameter given as a run setting: where it goes (``lambda`` is no keyword)
+    with pytest.raises(ConfigError, match=r"'lambda_s'; it is a parameter of eimc: .*controller_params=\{'lambda_s'"):
+        maglev.run("servo", lambda_s=0.1)
+    with pytest.raises(ConfigError, match=r"'lambda_s'; allowed: "):  # not PIV's: the settings there are
+        maglev.run("servo", controller="piv", lambda_s=0.1)
 
 
 def test_run_out_dir_refuses_a_non_empty_directory_unless_forced(tmp_path):

@@ -735,6 +735,13 @@ REFUSALS = {
         "(the ball weighed: mass_kg in {fixed})",
     ),
     "unknown fit": (["--fit", "km,gain"], {"fit": ["km", "gain"]}, "--fit", "fit", "unknown constant(s) gain;"),
+    "a .mat variable of a CSV": (
+        ["--mat-variable", "data"],
+        {"mat_variable": "data"},
+        "--mat-variable 'data'",
+        "mat_variable='data'",
+        "names a .mat file's matrix; this recording is a CSV",
+    ),
     "a user's braces": (["--fit", "km,{x}"], {"fit": ["km", "{x}"]}, "--fit", "fit", "unknown constant(s) {x};"),
     "fix a fitted constant": (
         ["--fix", "km=7e-5"],

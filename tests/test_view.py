@@ -323,6 +323,7 @@ def test_a_file_export_ends_the_command_and_a_run_directory_replays(tmp_path):
     assert made.returncode == 0, made.stderr
     replay = in_process("view", "r", "--html", "replay.html", cwd=tmp_path)  # no --no-wait: it must end by itself
     assert replay.returncode == 0, replay.stderr
+    assert "meshcat: open" not in replay.stdout  # nothing is served: no address to open
     html = (tmp_path / "replay.html").read_text()
     assert "PIV" in html and "maglev-chart" in html
     import json

@@ -155,6 +155,8 @@ def load_recording(
     if suffix == ".mat":
         raw, where = _read_mat(path, mapping, mat_variable)
     elif suffix in (".csv", ".txt"):
+        if mat_variable is not None:  # it would be ignored: a CSV has no variables
+            raise FieldError("mat_variable", "names a .mat file's matrix; this recording is a CSV", mat_variable)
         raw, where = _read_csv(path, mapping)
     else:
         raise RecordingError(f"{path}: unknown format {path.suffix!r}; calibrate reads .csv and .mat (QUARC)")

@@ -174,7 +174,8 @@ def _show(prepared, result, live: bool, html: str | None, serve: bool, progress:
     from maglev.twin.model import load_model
 
     with MeshcatServer(host) as server:
-        print(f"meshcat: open {server.url}", flush=True)
+        if serve or live:  # an export alone builds its page on the server and ends: nothing to open
+            print(f"meshcat: open {server.url}", flush=True)
         config = result.config if result is not None else prepared.config
         scene = MaglevScene(server.vis, load_model(**config.plant_overrides()))
         if result is None:
