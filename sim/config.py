@@ -189,7 +189,8 @@ class RunConfig(_WithQuantities):
         if value is not None and not q.allows(value):
             where = "model's" if q.in_model else "sensor's"
             raise ValueError(
-                f"must be within a factor {RANGE_FACTOR:g} of the {where} {q.nominal:g} ([{q.low:g}, {q.high:g}])"
+                f"must be within a factor {RANGE_FACTOR:g} of the {where} {q.nominal:g} {q.unit} "
+                f"([{q.low:g}, {q.high:g}] {q.unit})"
             )
         return value
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+import warnings
 
 import numpy as np
 import pytest
@@ -699,6 +700,20 @@ def test_the_unit_can_be_stated_instead_of_rewriting_the_file(columns, tmp_path)
     np.testing.assert_allclose(stated.current_A, good.current_A, rtol=1e-9)
     assert stated.rate_hz == good.rate_hz
     assert "current_A ← I_mA" in stated.columns and "current_A" in good.columns  # what was read, and from where
+
+
+def test_a_value_that_is_no_number_is_named_as_the_file_has_it_and_a_header_alone_has_no_samples(columns, tmp_path):
+    """One line naming the column, the line and the value as a number (not numpy's repr); a
+    header without rows: no samples, no warning from the reader."""
+    gap = columns["gap_meas_mm"].copy()
+    gap[3] = np.nan
+    with pytest.raises(cal.RecordingError, match=r"column 'gap_meas_mm' \(gap_meas_mm\), line 5: nan; every value"):
+        cal.load_recording(_write(tmp_path / "nan.csv", columns, gap_meas_mm=gap))
+    (tmp_path / "empty.csv").write_text(",".join(columns) + "\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # loadtxt's "input contained no data" would be one
+        with pytest.raises(cal.RecordingError, match="0 sample"):
+            cal.load_recording(tmp_path / "empty.csv")
 
 
 def test_a_twin_trace_is_read_by_its_measured_current_and_says_so(columns, tmp_path):

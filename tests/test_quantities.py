@@ -85,7 +85,7 @@ def test_ranges_bound_the_run_settings():
             assert math.isclose(q.high / q.low, RANGE_FACTOR**2)
     km = quantity("km")
     RunConfig().with_overrides({"km": km.high})
-    with pytest.raises(Exception, match=r"km = .*within a factor 100"):
-        RunConfig().with_overrides({"km": km.high * 1.01})
+    with pytest.raises(Exception, match=r"km = .*within a factor 100 of the model's 6.5308e-05 N·m²/A² \(\["):
+        RunConfig().with_overrides({"km": km.high * 1.01})  # every number with its unit
     with pytest.raises(Exception, match="sensor_offset_mm"):
         RunConfig().with_overrides({"sensor_offset_mm": quantity("sensor_offset_mm").high + 1})

@@ -136,7 +136,8 @@ class Calibration:
                 change = f" ({value - nominal:+.4g} {unit} from the model's {nominal:.5g})"
             else:
                 change = f" ({(value / nominal - 1) * 100:+.2f} % from the model's {nominal:.5g})"
-            lines.append(f"{name:<29}{value:.6g}{spread} {unit}{change}")
+            shown = f"{value:.6g} {unit}{spread}" if name == "delay_ms" else f"{value:.6g}{spread} {unit}"  # ± x unit
+            lines.append(f"{name:<29}{shown}{change}")
         return lines
 
     def verdict_lines(self) -> list[str]:

@@ -327,6 +327,8 @@ def _read_csv_fast(path: Path, text: str, mapping: dict, delimiter: str, decimal
         return None
     if decimal == ",":
         body = body.replace(",", ".")
+    if not rows:  # a header alone: no samples (the reader's count names it), not loadtxt's warning
+        return None
     try:
         table = np.loadtxt(
             io.StringIO(body), delimiter=delimiter, usecols=sorted(set(wanted.values())), ndmin=2, dtype=float
@@ -601,7 +603,7 @@ def _check_finite(name: str, raw: dict[str, np.ndarray], where: dict) -> None:
         if bad.size:
             label, unit, numbers = where[column]
             raise RecordingError(
-                f"{name}: {label} ({column}), {unit} {numbers[bad[0]]}: {values[bad[0]]!r}; "
+                f"{name}: {label} ({column}), {unit} {numbers[bad[0]]}: {float(values[bad[0]])!r}; "
                 f"every value must be a finite number ({bad.size} are not)"
             )
 
