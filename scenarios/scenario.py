@@ -70,6 +70,8 @@ class Scenario:
                 f"({self.fixed_controller}); choose another scenario"
             )
         out = self._configs(overrides, labelled="" if self.fixed_controller else "main")
+        if against:  # runs side by side, each in a directory named by its slug: the unnamed one's is its controller's
+            out = [(_by_controller(v, c) if v.slug == "run" else v, c) for v, c in out]
         shared = {
             key: value
             for key, value in overrides.items()

@@ -330,5 +330,7 @@ def test_every_run_is_named_by_its_controller():
     assert [v.slug for v, _ in configs][:2] == ["delay-10ms", "delay-30ms"]
     ((single, _),) = registry.get("servo").configs({"controller": "lqr"})
     assert (single.label, single.slug) == ("LQR", "run")
+    # side by side, each run's directory is its slug: the unnamed variant's is its controller's, not run/
+    assert [v.slug for v, _ in registry.get("servo").configs(against=("piv",))] == ["eimc", "piv"]
     step = [v.label for v, _ in registry.get("step").configs(against=("lqr",))]
     assert step == ["EIMC", "PIV", "LQR"]  # variants that choose the controller are named by it already
