@@ -42,6 +42,7 @@ not hold and the integral is what lifts a ball heavier than the model's.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,23 @@ class LQRDesign:
     N_u: float
     closed_loop_poles: np.ndarray
     estimator_poles: np.ndarray
+    #: the chain's state names, its unit last (``gap_m``, ``velocity_m_s``): K_x's, in order
+    state_labels: tuple[str, ...] = ()
+
+
+def _state_gains(d: LQRDesign) -> list[tuple[str, float, str]]:
+    """K_x's rows, each named by its state and in A per the state's unit (its name's suffix:
+    gap_m, velocity_m_s, current_A, pi_integral_V); by index where the chain named none."""
+    rows = []
+    for i, k in enumerate(d.K_x):
+        label = d.state_labels[i] if i < len(d.state_labels) else str(i)
+        unit = next((u for suffix, u in _STATE_UNITS if label.endswith(suffix)), None)
+        rows.append((f"K_x[{label}]", float(k), f"A/{unit}" if unit else "A per state unit"))
+    return rows
+
+
+#: a state name's unit suffix and the unit (longest first: velocity_m_s is m/s, not s)
+_STATE_UNITS = (("_m_s", "(m/s)"), ("_m", "m"), ("_A", "A"), ("_V", "V"))
 
 
 def design_lqr(
@@ -77,8 +95,10 @@ def design_lqr(
     process_noise_A: float,
     measurement_noise_m: float,
     state_weight: float = 1e-9,
+    state_labels: Sequence[str] = (),
 ) -> LQRDesign:
-    """LQR + integral action + steady-state Kalman filter on the chain (A, B, C) (module doc)."""
+    """LQR + integral action + steady-state Kalman filter on the chain (A, B, C) (module doc);
+    ``state_labels`` name its states (python-control's ``state_labels``), for ``describe``."""
     for name, value in (
         ("dt", dt),
         ("gap_error_m", gap_error_m),
@@ -121,6 +141,7 @@ def design_lqr(
         N_u=float(steady[n]),
         closed_loop_poles=np.asarray(poles),
         estimator_poles=np.asarray(estimator_poles),
+        state_labels=tuple(state_labels),
     )
 
 
@@ -237,7 +258,7 @@ class LQR:
         rows = [
             ("K_q", d.K_q, "A/(m·s)"),
             ("N_u", d.N_u, "A/m"),
-            *((f"K_x[{i}]", float(k), "A per state unit") for i, k in enumerate(d.K_x)),
+            *_state_gains(d),
             ("operating gap", self.operating_gap_m, "m"),
             ("operating current", self.operating_current_A, "A"),
         ]

@@ -185,6 +185,7 @@ def lqr(params: LQRParams, plant: DesignPlant) -> LQR:
         current_A=params.current_A,
         process_noise_A=params.process_noise_A,
         measurement_noise_m=noise_m,
+        state_labels=chain.state_labels,
     )
     rail = None
     if params.voltage_anti_windup:

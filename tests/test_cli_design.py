@@ -62,3 +62,20 @@ def test_what_design_says_it_describes_is_what_it_describes():
     assert ", ".join(DESIGNED) in maglev("design", "--help").stdout.replace("\n", " ").replace("  ", " ")
     refused = _design("mpc")
     assert refused.returncode == 2 and f"the built-ins that do: {', '.join(DESIGNED)}" in refused.stderr
+
+
+def test_the_lqr_gains_are_named_by_the_chains_states_each_in_its_unit():
+    """K_x's rows by state (the chain's ``state_labels``), each in A per the state's unit: a
+    gain in A/m on the gap, A/(m/s) on the velocity, A/A on the coil current, A/V on the PI
+    current loop's integral; on the gap, negative (more current lifts a ball that is too low)."""
+    lines = dict(
+        line.split(maxsplit=1) for line in _design("lqr").stdout.splitlines()[1:] if line.strip().startswith("K_x")
+    )
+    units = {name: text.split()[-1] for name, text in lines.items()}
+    assert units == {
+        "K_x[pi_integral_V]": "A/V",
+        "K_x[gap_m]": "A/m",
+        "K_x[velocity_m_s]": "A/(m/s)",
+        "K_x[current_A]": "A/A",
+    }
+    assert float(lines["K_x[gap_m]"].split()[0]) < 0
