@@ -4,7 +4,6 @@ run, written all or nothing into a fresh ``runs/run/<scenario>/<UTC time>/`` or 
 from __future__ import annotations
 
 import argparse
-import json
 
 from maglev.commands.options import add_run_options, run_overrides, shows_progress
 
@@ -42,7 +41,9 @@ def main(args: argparse.Namespace) -> int:
     print(outcome.scenario.title)
     print(outcome.table())
     if outcome.combined:
-        print("combined: " + json.dumps(outcome.combined, ensure_ascii=False))
+        # the runs compared (regulatory: which λ rejects better), one phrase each
+        words = {key: key.replace("_", " ").replace("iae", "IAE") for key in outcome.combined}
+        print("compared: " + "; ".join(f"{words[key]}: {value}" for key, value in outcome.combined.items()))
     for variant, result, _ in outcome.runs:
         error = result.outcome.error
         if error:  # the controller's own exception, in one line; its traceback is in metrics.json
