@@ -330,4 +330,6 @@ def test_a_file_export_ends_the_command_and_a_run_directory_replays(tmp_path):
 
     recorded = np.genfromtxt(tmp_path / "r" / "trace.csv", delimiter=",", names=True)
     data = json.loads(re.search(r"var d = (\{.*?\}), windowS", html).group(1))
+    # the strip chart's window: the 1 s run whole, not a 6 s axis four fifths empty
+    assert float(re.search(r"windowS = ([0-9.e+-]+);", html).group(1)) == pytest.approx(1.0, abs=2e-3)
     assert data["gap_mm"][0] == pytest.approx(recorded["gap_mm"][0], abs=1e-4)  # that run's trace, not a new one

@@ -44,7 +44,10 @@ def overlay_data(result, fps: int = FPS) -> dict:
 def export_html(vis, result) -> str:
     """meshcat's standalone page (viewer, scene and animation inline), with the numbers overlay and
     a strip chart of gap, reference and current over the last ``CHART_WINDOW_S`` of the animation
-    clock."""
+    clock (the whole run, if it is shorter)."""
     html = vis.static_html()
-    overlay = overlay_script().replace(DATA, json.dumps(overlay_data(result))).replace(WINDOW, f"{CHART_WINDOW_S:g}")
+    time_s = result.trace["time_s"]
+    span_s = float(time_s[-1] - time_s[0]) if len(time_s) > 1 else 0.0
+    window_s = min(CHART_WINDOW_S, span_s) if span_s > 0 else CHART_WINDOW_S  # a shorter run fills the chart
+    overlay = overlay_script().replace(DATA, json.dumps(overlay_data(result))).replace(WINDOW, f"{window_s:g}")
     return html.replace("</body>", overlay + "</body>", 1)
