@@ -76,8 +76,8 @@ def test_run_against_says_where_each_run_was_written(tmp_path):
     the closing line names them, and each one it names holds its trace."""
     proc = maglev("run", "servo", "--duration", "0.05", "--quiet", "--against", "piv", "--out", "o", cwd=tmp_path)
     last = proc.stdout.strip().splitlines()[-1]
-    assert proc.returncode == 0 and last.endswith("each run's trace.csv in run/, piv/)"), proc.stdout
-    assert (tmp_path / "o" / "run" / "trace.csv").is_file() and (tmp_path / "o" / "piv" / "trace.csv").is_file()
+    assert proc.returncode == 0 and last.endswith("each run's trace.csv in eimc/, piv/)"), proc.stdout
+    assert (tmp_path / "o" / "eimc" / "trace.csv").is_file() and (tmp_path / "o" / "piv" / "trace.csv").is_file()
     assert not (tmp_path / "o" / "trace.csv").exists() and (tmp_path / "o" / "metrics.json").is_file()
 
 
