@@ -447,6 +447,28 @@ def test_a_controller_policy_of_a_bad_name_or_parameter_is_one_config_error(cont
     assert "\n" not in str(error.value) and "pydantic" not in str(error.value)
 
 
+@pytest.mark.parametrize("action", [0.1, np.array([0.1, 0.2]), [0.0, 0.0], ["x"]])
+def test_an_action_that_is_not_one_number_in_an_array_is_refused_naming_the_space(action):
+    """A scalar, two numbers or text: a ValueError naming the action space's shape, where a
+    scalar had raised "'float' object is not subscriptable" and a second number was ignored."""
+    env = _env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"must be an array of shape \(1,\), as action_space Box"):
+        env.step(action)
+
+
+def test_the_vector_envs_actions_must_be_one_number_a_member():
+    from maglev.gym.vector import BATCHED_FROM, LevitationVectorEnv
+
+    for batched in (True, False):
+        vector = LevitationVectorEnv(BATCHED_FROM, batched=batched)
+        vector.reset(seed=0)
+        vector.step(np.zeros(BATCHED_FROM))  # (n,) and (n, 1) are one number a member
+        vector.step(np.zeros((BATCHED_FROM, 1)))
+        with pytest.raises(ValueError, match=rf"actions of shape \({BATCHED_FROM}, 2\); action_space is Box"):
+            vector.step(np.zeros((BATCHED_FROM, 2)))  # a second column had been ignored (batched)
+
+
 def test_the_normalized_maps_are_the_physical_ranges():
     env = Normalized(_legacy())
     assert np.allclose(env.to_normalized([0.0, 0.0, 0.0, 0.0]), [-1, -1, -1, -1])

@@ -163,7 +163,15 @@ class LevitationEnv(gymnasium.Env):
             raise RuntimeError("LevitationEnv.step() before reset()")
         if self._k >= self.options.episode_steps:
             raise RuntimeError(f"LevitationEnv.step(): the episode was truncated after {self._k} steps; reset()")
-        command = float(action[0])
+        try:  # one number, in an array of the action space's shape (1,)
+            if len(action) != 1:
+                raise TypeError
+            command = float(action[0])
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"LevitationEnv.step(action={action!r}): the action must be an array of shape (1,), "
+                f"as action_space {self.action_space} is"
+            ) from None
         if self._normalized:
             command = self._action_centre + self._action_half * command
         plant, reward = stepper.plant, self._lost_reward

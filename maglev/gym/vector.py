@@ -297,12 +297,18 @@ class LevitationVectorEnv(gymnasium.vector.VectorEnv):
         stepping = ~resetting
         if (stepping & (self._k >= o.episode_steps)).any():
             raise RuntimeError("LevitationVectorEnv.step(): a member's episode was truncated; reset()")
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape not in ((n, 1), (n,)):  # one number a member, as action_space is
+            raise ValueError(
+                f"LevitationVectorEnv.step(): actions of shape {actions.shape}; action_space is "
+                f"{self.action_space} (one number for each of the {n} members)"
+            )
         if not self.batched:
-            return self._step_each(np.asarray(actions, dtype=np.float64).reshape(n, -1), resetting)
+            return self._step_each(actions.reshape(n, 1), resetting)
         batch, stepper = self._batch, self._stepper
         assert batch is not None and stepper is not None
         stepper.stop(resetting)  # their episodes ended at the last step: reset below
-        command = np.asarray(actions, dtype=np.float64).reshape(n, -1)[:, 0]
+        command = actions.reshape(n)
         if self._normalized:
             command = self._centre + self._half * command
         stepper.act(command)  # LoopStepper.act: delay, current loop, the command check, the physics
