@@ -131,8 +131,10 @@ def _wait_for_progress(run: OnATerminal, percent: int = 1) -> None:
 
 def test_a_command_draws_no_progress_bar_into_a_pipe(maglev_cli, tmp_path):
     """A run's stderr piped (a log file, CI): no bar, whose redraws would be lines of carriage
-    returns; on a terminal it is drawn (the test above waits for it)."""
-    done = maglev_cli("run", "servo", "--duration", "3", "--out", tmp_path / "o", cwd=tmp_path)
+    returns; on a terminal it is drawn (the test above waits for it).  The run lasts well over
+    the bar's one-second delay (120 s simulated at some 50-100× real time), or no bar would be
+    drawn anyway."""
+    done = maglev_cli("run", "servo", "--duration", "120", "--out", tmp_path / "o", cwd=tmp_path)
     assert done.returncode == 0 and "\r" not in done.stderr and "%|" not in done.stderr, done.stderr
 
 
